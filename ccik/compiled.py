@@ -1,0 +1,188 @@
+"""Compiled evaluation of the symbolic models: CasADi-generated C, built once and cached on disk.
+
+CasADi's generic Python call costs tens of microseconds; a ctypes call into the same expressions
+compiled to C, on preallocated buffers, costs well under one. The C source is generated from the
+CasADi Functions (never written by hand), wrapped by a few lines that check the input and loop
+over batches, compiled with the system C compiler, and cached under a hash of the source:
+
+    $CCIK_CACHE_DIR, else $XDG_CACHE_HOME/ccik, else ~/.cache/ccik
+
+Without a C compiler, `load_kernels` returns None and callers fall back to CasADi's virtual
+machine (with one warning).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from .models.chain import Kind, SymbolicKinematics
+
+CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
+_lock = threading.Lock()
+_loaded: dict[str, "Kernels"] = {}
+_warned = False
+
+WRAPPER = r"""
+/* ccik wrapper: input checks and batching around the CasADi-generated functions above. */
+#include <math.h>
+#define CCIK_NQ {nq}
+#define CCIK_NG {ng}
+
+/* 0 if every length is finite and positive, else 1 + index of the first bad one. */
+static int ccik_check_lengths(const casadi_real *q) {{
+  int i;
+  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
+  return 0;
+}}
+
+/* 0 if all finite, else −(1 + index of the first non-finite entry). */
+static int ccik_check_output(const casadi_real *x, int n) {{
+  int i;
+  for (i = 0; i < n; ++i) if (!isfinite(x[i])) return -(i + 1);
+  return 0;
+}}
+
+int ccik_fk(const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
+  const casadi_real *arg[{fk_arg}]; casadi_real *res[{fk_res}];
+  casadi_int iw[{fk_iw} + 1]; casadi_real w[{fk_w} + 1];
+  int bad = ccik_check_lengths(q);
+  if (bad) return bad;
+  arg[0] = q; arg[1] = geometry; res[0] = tip_pose;
+  {fk_name}(arg, res, iw, w, 0);
+  return ccik_check_output(tip_pose, 16);
+}}
+
+/* Returns −(1 + 16 + j) when Jacobian entry j (row-major) is not finite. */
+int ccik_fk_jacobian(const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
+                     casadi_real *jacobian) {{
+  const casadi_real *arg[{fj_arg}]; casadi_real *res[{fj_res}];
+  casadi_int iw[{fj_iw} + 1]; casadi_real w[{fj_w} + 1];
+  int bad = ccik_check_lengths(q);
+  if (bad) return bad;
+  arg[0] = q; arg[1] = geometry; res[0] = tip_pose; res[1] = jacobian;
+  {fj_name}(arg, res, iw, w, 0);
+  bad = ccik_check_output(tip_pose, 16);
+  if (bad) return bad;
+  bad = ccik_check_output(jacobian, 6 * CCIK_NQ);
+  return bad ? bad - 16 : 0;
+}}
+
+/* N configurations, row-major (N, NQ) → (N, 16). Non-finite results are left for the caller. */
+void ccik_fk_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
+  const casadi_real *arg[{fk_arg}]; casadi_real *res[{fk_res}];
+  casadi_int iw[{fk_iw} + 1]; casadi_real w[{fk_w} + 1];
+  long k;
+  arg[1] = geometry;
+  for (k = 0; k < n; ++k) {{
+    arg[0] = q + k * CCIK_NQ; res[0] = tip_pose + 16 * k;
+    {fk_name}(arg, res, iw, w, 0);
+  }}
+}}
+"""
+
+
+def compiler() -> str | None:
+    """The C compiler to use ($CC, else cc or gcc on PATH), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("CCIK_CACHE_DIR")
+    if base:
+        return Path(base)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "ccik"
+
+
+def casadi_source(functions: list[ca.Function], casadi_real: str = "double") -> str:
+    """C source of CasADi Functions, generated in memory."""
+    cg = ca.CodeGenerator("ccik_generated.c", {"with_header": False, "casadi_real": casadi_real})
+    for f in functions:
+        cg.add(f)
+    return cg.dump()
+
+
+def kernel_source(sym: SymbolicKinematics) -> str:
+    fk, fj = sym.fk_rowmajor, sym.fk_jacobian
+    return casadi_source([fk, fj]) + WRAPPER.format(
+        nq=fk.size1_in(0), ng=fk.size1_in(1),
+        fk_name=fk.name(), fk_arg=fk.sz_arg(), fk_res=fk.sz_res(), fk_iw=fk.sz_iw(), fk_w=fk.sz_w(),
+        fj_name=fj.name(), fj_arg=fj.sz_arg(), fj_res=fj.sz_res(), fj_iw=fj.sz_iw(), fj_w=fj.sz_w(),
+    )
+
+
+def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile C source to a shared library in the cache (reused when the source is unchanged)."""
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
+    flags = CFLAGS + tuple(extra_flags)
+    digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
+    out_dir = cache_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / f"{name}_{digest}.so"
+    if lib.exists():
+        return lib
+    with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+        src = Path(tmp) / f"{name}.c"
+        src.write_text(source)
+        tmp_lib = Path(tmp) / lib.name
+        proc = subprocess.run([cc, *flags, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"C compilation of {name} failed:\n{proc.stderr[-2000:]}")
+        os.replace(tmp_lib, lib)  # atomic, so concurrent processes never load a partial file
+    return lib
+
+
+@dataclass
+class Kernels:
+    """ctypes entry points of one compiled Kind."""
+
+    library: ctypes.CDLL
+    fk: ctypes._CFuncPtr
+    fk_jacobian: ctypes._CFuncPtr
+    fk_batch: ctypes._CFuncPtr
+
+
+def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
+    """Compiled kernels for sym's Kind, built at first use; None (with one warning) without a compiler."""
+    global _warned
+    key = sym.kind.key
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+        if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
+            if not _warned:
+                warnings.warn(
+                    "ccik: no C compiler found; evaluating models with CasADi's virtual machine "
+                    "(about 20x slower). Install gcc or set $CC for the compiled fast path.",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+                _warned = True
+            return None
+        path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
+        lib = ctypes.CDLL(str(path))
+        vp = ctypes.c_void_p
+        for fname, nargs, restype in (("ccik_fk", 3, ctypes.c_int), ("ccik_fk_jacobian", 4, ctypes.c_int),
+                                      ("ccik_fk_batch", 4, None)):
+            fn = getattr(lib, fname)
+            fn.argtypes = [ctypes.c_long] + [vp] * 3 if fname == "ccik_fk_batch" else [vp] * nargs
+            fn.restype = restype
+        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch)
+        _loaded[key] = kernels
+        return kernels

@@ -1,0 +1,153 @@
+"""From one section formula to the whole arm: chaining, Jacobians and the CasADi Functions.
+
+The symbolic functions depend on the actuator lengths q (3 per section) and on the geometry
+vector (rest_length, radius, offset, n_disks per section), so one compiled function serves every
+robot with the same section count, model and options.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+
+from ..robot import ACTUATORS_PER_SECTION, GEOMETRY_PER_SECTION
+from .arc import SectionGeometry
+from . import MODELS
+
+
+@dataclass(frozen=True)
+class Kind:
+    """What determines the symbolic model: name, options and section count (not the geometry)."""
+
+    model: str
+    options: tuple  # sorted (name, value) pairs
+    n_sections: int
+
+    @property
+    def key(self) -> str:
+        text = json.dumps([self.model, list(self.options), self.n_sections])
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class SymbolicKinematics:
+    """CasADi Functions of (actuator_lengths [m], geometry) for one Kind.
+
+    fk:          → tip pose T (4×4, base frame)
+    fk_rowmajor: → T row-major (16,), for the compiled path
+    fk_jacobian: → (T row-major (16,), J row-major (6·n,)); J rows 0–2 ∂p/∂q, rows 3–5 ω with
+                  Ṙ = [ω]×R, both in the base frame. Columns of a section whose published formula
+                  is singular at this configuration are NaN.
+    points:      (q, geometry, ξ) → 3×n_sections, the backbone point at fraction ξ of each section
+    sections:    → each section's transform in its own base frame, stacked (4·n_sections × 4)
+    """
+
+    kind: Kind
+    fk: ca.Function
+    fk_rowmajor: ca.Function
+    fk_jacobian: ca.Function
+    points: ca.Function
+    sections: ca.Function
+
+
+def section_geometry(geometry: ca.SX, i: int) -> tuple[SectionGeometry, ca.SX]:
+    g = geometry[GEOMETRY_PER_SECTION * i : GEOMETRY_PER_SECTION * (i + 1)]
+    return SectionGeometry(rest_length=g[0], radius=g[1], n_disks=g[3]), g[2]
+
+
+def _rot_z3(angle) -> ca.SX:
+    c, s = ca.cos(angle), ca.sin(angle)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def _section(module, options, lengths, geometry, i, xi):
+    """Section i at fraction xi as (R, p), actuator offset ψ0 applied by conjugation with R_z(ψ0)."""
+    geom, offset = section_geometry(geometry, i)
+    T0 = module.section_transform(lengths[0], lengths[1], lengths[2], geom, xi, **options)
+    Rz = _rot_z3(offset)
+    return Rz @ T0[:3, :3] @ Rz.T, Rz @ T0[:3, 3]
+
+
+def _vee_skew(W: ca.SX) -> ca.SX:
+    """ω with [ω]× the skew-symmetric part of W."""
+    return 0.5 * ca.vertcat(W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1])
+
+
+def _homogeneous(R, p) -> ca.SX:
+    return ca.vertcat(ca.horzcat(R, p), ca.horzcat(ca.SX.zeros(1, 3), ca.SX.ones(1, 1)))
+
+
+@lru_cache(maxsize=None)
+def build(kind: Kind) -> SymbolicKinematics:
+    module = MODELS[kind.model]
+    options = dict(kind.options)
+    ns = kind.n_sections
+    n = ACTUATORS_PER_SECTION * ns
+    q = ca.SX.sym("actuator_lengths", n)
+    geometry = ca.SX.sym("geometry", GEOMETRY_PER_SECTION * ns)
+    xi = ca.SX.sym("xi")
+    lengths = [q[ACTUATORS_PER_SECTION * i : ACTUATORS_PER_SECTION * (i + 1)] for i in range(ns)]
+
+    local = [_section(module, options, lengths[i], geometry, i, 1.0) for i in range(ns)]
+    # Forward pass: prefix poses (R_A, p_A) of each section's base frame; then the tip.
+    R_A, p_A = [ca.SX.eye(3)], [ca.SX.zeros(3, 1)]
+    for R_i, p_i in local:
+        p_A.append(p_A[-1] + R_A[-1] @ p_i)
+        R_A.append(R_A[-1] @ R_i)
+    R_tip, p_tip = R_A[-1], p_A[-1]
+    # Backward pass: the tip relative to each section's end frame, (R_B, r_B).
+    R_B, r_B = [None] * ns, [None] * ns
+    R_B[-1], r_B[-1] = ca.SX.eye(3), ca.SX.zeros(3, 1)
+    for i in range(ns - 2, -1, -1):
+        R_next, p_next = local[i + 1]
+        r_B[i] = p_next + R_next @ r_B[i + 1]
+        R_B[i] = R_next @ R_B[i + 1]
+
+    # Jacobian by differentiating each section alone and composing: the chain rule on
+    # T = A·T_i(l_i)·B, far cheaper than differentiating the whole product symbolically.
+    columns = []
+    for i, (R_i, p_i) in enumerate(local):
+        l_i = lengths[i]
+        dp = ca.jacobian(p_i, l_i)
+        dR = ca.jacobian(ca.vec(R_i), l_i)  # column-major vec
+        singular = module.is_singular(l_i[0], l_i[1], l_i[2])
+        for j in range(ACTUATORS_PER_SECTION):
+            dR_j = ca.reshape(dR[:, j], 3, 3)
+            v = R_A[i] @ (dp[:, j] + dR_j @ r_B[i])
+            if module.ORTHONORMAL:
+                w = R_A[i] @ _vee_skew(dR_j @ R_i.T)
+            else:  # R is not exactly orthonormal: use the exact derivative of the product
+                w = _vee_skew(R_A[i] @ dR_j @ R_B[i] @ R_tip.T)
+            col = ca.vertcat(v, w)
+            if singular is not None:
+                # The straight limit substituted at exactly equal lengths has a finite derivative,
+                # but the published formula's derivative does not exist there: report, not hide.
+                col = ca.if_else(singular, ca.SX(float("nan")) * ca.SX.ones(6, 1), col)
+            columns.append(col)
+    J = ca.horzcat(*columns)
+    T = _homogeneous(R_tip, p_tip)
+
+    points = []
+    for i in range(ns):
+        R_x, p_x = _section(module, options, lengths[i], geometry, i, xi)
+        points.append(p_A[i] + R_A[i] @ p_x)
+    points = ca.horzcat(*points)
+
+    name = f"{kind.model}_{ns}s_{kind.key}"
+    inputs = ["actuator_lengths", "geometry"]
+    return SymbolicKinematics(
+        kind=kind,
+        fk=ca.Function(f"fk_{name}", [q, geometry], [T], inputs, ["tip_pose"]),
+        fk_rowmajor=ca.Function(f"fkr_{name}", [q, geometry], [ca.vec(T.T)], inputs, ["tip_pose"]),
+        fk_jacobian=ca.Function(
+            f"fkj_{name}", [q, geometry], [ca.vec(T.T), ca.vec(J.T)], inputs, ["tip_pose", "jacobian"]
+        ),
+        points=ca.Function(f"pts_{name}", [q, geometry, xi], [points], inputs + ["xi"], ["points"]),
+        sections=ca.Function(
+            f"sec_{name}", [q, geometry], [ca.vertcat(*[_homogeneous(R, p) for R, p in local])], inputs, ["sections"]
+        ),
+    )

@@ -1,0 +1,258 @@
+"""Robot descriptions: a chain of constant-curvature sections with three actuators each.
+
+Frames and actuator angles follow docs/conventions.md: actuator k of a section sits at radius
+`radius` and angle `offset + (k − 1)·2π/3` from the section base frame's +x axis.
+All quantities are SI (m, rad, Pa, s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .actuators import Actuator
+from .units import PRESSURE_UNITS
+
+ACTUATORS_PER_SECTION = 3
+GEOMETRY_PER_SECTION = 4  # rest_length, radius, offset, n_disks: the models' parameter layout
+
+
+@dataclass(frozen=True)
+class Section:
+    """One constant-curvature section.
+
+    rest_length: L0 [m], the actuators' length when unactuated (and the backbone's).
+    radius: d [m], distance of the actuators from the backbone.
+    offset: ψ0 [rad], angle of actuator 1 from the base frame's +x axis.
+    extensible: False for tendon-driven sections whose arc length stays L0, which imposes
+        l1 + l2 + l3 = 3·L0.
+    length_limits: (min, max) [m] for each actuator, or three such pairs. Default: the image of
+        the actuator's pressure limits; required when there is no pressure actuator.
+    actuator: the pressure → length map, or None for length-controlled actuators (tendons).
+    length_rate_limit: max |dl/dt| [m/s] per actuator (default: unlimited).
+    n_disks: spacer-disk count of a tendon section (0: continuous backbone). Jones's model
+        then uses the n-disk arc length.
+    """
+
+    rest_length: float
+    radius: float
+    offset: float = 0.0
+    extensible: bool = True
+    length_limits: tuple | None = None
+    actuator: Actuator | None = None
+    length_rate_limit: float = math.inf
+    n_disks: int = 0
+    name: str = ""
+
+    def __post_init__(self):
+        for attr in ("rest_length", "radius"):
+            value = float(getattr(self, attr))
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{attr} must be positive and finite, got {getattr(self, attr)}")
+            object.__setattr__(self, attr, value)
+        if not math.isfinite(float(self.offset)):
+            raise ValueError(f"offset must be finite, got {self.offset}")
+        object.__setattr__(self, "offset", float(self.offset))
+        if not (isinstance(self.n_disks, (int, np.integer)) and self.n_disks >= 0):
+            raise ValueError(f"n_disks must be a non-negative integer, got {self.n_disks!r}")
+        if not float(self.length_rate_limit) > 0:
+            raise ValueError(f"length_rate_limit must be positive, got {self.length_rate_limit}")
+        limits = self.length_limits
+        if limits is None:
+            if self.actuator is None:
+                raise ValueError("length_limits is required for a section without a pressure actuator")
+            limits = [self.rest_length + float(self.actuator.extension(p)) for p in self.actuator.pressure_limits]
+        limits = np.array(limits, dtype=float)
+        if limits.shape == (2,):
+            limits = np.tile(limits, (ACTUATORS_PER_SECTION, 1))
+        if limits.shape != (ACTUATORS_PER_SECTION, 2):
+            raise ValueError(f"length_limits must be (min, max) or three such pairs, got shape {limits.shape}")
+        if not np.all(np.isfinite(limits)):
+            raise ValueError("length_limits must be finite")
+        if np.any(limits[:, 0] <= 0):
+            raise ValueError(f"length_limits must be positive, got min {limits[:, 0].min()}")
+        if np.any(limits[:, 0] >= limits[:, 1]):
+            raise ValueError(f"length_limits need min < max, got {limits.tolist()}")
+        if np.any(limits[:, 0] > self.rest_length) or np.any(limits[:, 1] < self.rest_length):
+            raise ValueError(
+                f"rest_length {self.rest_length} m must lie within length_limits {limits.tolist()}"
+            )
+        object.__setattr__(self, "length_limits", tuple(map(tuple, limits)))
+
+    @property
+    def pressure_limits(self) -> np.ndarray:
+        """(3, 2) [Pa]; (−inf, inf) for length-controlled actuators."""
+        if self.actuator is None:
+            return np.tile([-np.inf, np.inf], (ACTUATORS_PER_SECTION, 1))
+        return np.tile(self.actuator.pressure_limits, (ACTUATORS_PER_SECTION, 1))
+
+    @property
+    def actuator_angles(self) -> np.ndarray:
+        """ψ_k = offset + (k − 1)·2π/3 [rad]."""
+        return self.offset + np.arange(ACTUATORS_PER_SECTION) * (2 * math.pi / 3)
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A chain of sections from base to tip. Actuator lengths are ordered section by section:
+    q = (l_1,1, l_1,2, l_1,3, l_2,1, ...) [m]."""
+
+    sections: Sequence[Section]
+    name: str = "robot"
+    description: str = ""
+    pressure_unit: str = "Pa"  # the unit its file declared, for display; values stay SI
+    source: str = field(default="<code>", compare=False)
+
+    def __post_init__(self):
+        sections = tuple(self.sections)
+        if not sections:
+            raise ValueError("a robot needs at least one section")
+        for i, s in enumerate(sections):
+            if not isinstance(s, Section):
+                raise ValueError(f"sections[{i}] must be a ccik.Section, got {type(s).__name__}")
+        object.__setattr__(self, "sections", sections)
+
+    @property
+    def n_sections(self) -> int:
+        return len(self.sections)
+
+    @property
+    def n_actuators(self) -> int:
+        return ACTUATORS_PER_SECTION * len(self.sections)
+
+    @property
+    def rest_lengths(self) -> np.ndarray:
+        """(n,) [m]."""
+        return np.repeat([s.rest_length for s in self.sections], ACTUATORS_PER_SECTION)
+
+    @property
+    def length_limits(self) -> np.ndarray:
+        """(n, 2) [m], the declared per-actuator length limits."""
+        return np.vstack([np.array(s.length_limits) for s in self.sections])
+
+    @property
+    def pressure_limits(self) -> np.ndarray:
+        """(n, 2) [Pa]; (−inf, inf) for actuators without a pressure model."""
+        return np.vstack([s.pressure_limits for s in self.sections])
+
+    @property
+    def has_pressure(self) -> np.ndarray:
+        """(n,) bool: which actuators have a pressure model."""
+        return np.repeat([s.actuator is not None for s in self.sections], ACTUATORS_PER_SECTION)
+
+    @property
+    def length_rate_limits(self) -> np.ndarray:
+        """(n,) [m/s]."""
+        return np.repeat([float(s.length_rate_limit) for s in self.sections], ACTUATORS_PER_SECTION)
+
+    @property
+    def pressure_rate_limits(self) -> np.ndarray:
+        """(n,) [Pa/s]; inf where there is no pressure model or no limit."""
+        return np.repeat(
+            [s.actuator.pressure_rate_limit if s.actuator else math.inf for s in self.sections],
+            ACTUATORS_PER_SECTION,
+        )
+
+    @property
+    def feasible_length_bounds(self) -> np.ndarray:
+        """(n, 2) [m]: length limits intersected with the image of the pressure limits.
+
+        The actuator maps are strictly increasing, so a pressure box is exactly a length box.
+        """
+        bounds = self.length_limits.copy()
+        for i, s in enumerate(self.sections):
+            if s.actuator is not None:
+                image = s.rest_length + s.actuator.extension(np.array(s.actuator.pressure_limits))
+                rows = slice(3 * i, 3 * i + 3)
+                bounds[rows, 0] = np.maximum(bounds[rows, 0], image[0])
+                bounds[rows, 1] = np.minimum(bounds[rows, 1], image[1])
+        if np.any(bounds[:, 0] > bounds[:, 1]):
+            raise ValueError(f"robot '{self.name}': length limits and pressure limits do not overlap")
+        return bounds
+
+    @property
+    def geometry(self) -> np.ndarray:
+        """Model parameters, GEOMETRY_PER_SECTION per section: (L0, d, ψ0, n_disks)."""
+        return np.array(
+            [[s.rest_length, s.radius, s.offset, float(s.n_disks)] for s in self.sections], dtype=float
+        ).ravel()
+
+    def sum_constraints(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (A, b) with A·q = b: l1 + l2 + l3 = 3·L0 for each inextensible section."""
+        rows, rhs = [], []
+        for i, s in enumerate(self.sections):
+            if not s.extensible:
+                row = np.zeros(self.n_actuators)
+                row[3 * i : 3 * i + 3] = 1.0
+                rows.append(row)
+                rhs.append(3.0 * s.rest_length)
+        return np.array(rows).reshape(-1, self.n_actuators), np.array(rhs)
+
+    def _vector(self, name: str, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_actuators,):
+            raise ValueError(f"{name} must have shape ({self.n_actuators},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{name} must be finite, got {x}")
+        return x
+
+    def _require_pressure(self):
+        missing = [i for i, s in enumerate(self.sections) if s.actuator is None]
+        if missing:
+            raise ValueError(f"robot '{self.name}': sections {missing} have no pressure actuator model")
+
+    def lengths_from_pressures(self, pressures) -> np.ndarray:
+        """Actuator lengths [m] for pressures [Pa], shape (n,). Raises ValueError if a pressure
+        is outside its limits."""
+        p = self._vector("pressures", pressures)
+        self._require_pressure()
+        lim = self.pressure_limits
+        bad = np.flatnonzero((p < lim[:, 0]) | (p > lim[:, 1]))
+        if bad.size:
+            i, unit = bad[0], self.pressure_unit
+            f = PRESSURE_UNITS.get(unit, 1.0)
+            raise ValueError(
+                f"pressures[{i}] = {p[i] / f:g} {unit} is outside its limits "
+                f"[{lim[i, 0] / f:g}, {lim[i, 1] / f:g}] {unit}"
+            )
+        out = np.empty_like(p)
+        for i, s in enumerate(self.sections):
+            rows = slice(3 * i, 3 * i + 3)
+            out[rows] = s.rest_length + s.actuator.extension(p[rows])
+        return out
+
+    def pressures_from_lengths(self, lengths) -> np.ndarray:
+        """Pressures [Pa] that produce actuator lengths [m], shape (n,). Lengths outside the
+        pressure range give pressures outside the pressure limits (not clamped)."""
+        q = self._vector("lengths", lengths)
+        self._require_pressure()
+        out = np.empty_like(q)
+        for i, s in enumerate(self.sections):
+            rows = slice(3 * i, 3 * i + 3)
+            out[rows] = s.actuator.pressure(q[rows] - s.rest_length)
+        return out
+
+    def pressure_slopes(self, lengths) -> np.ndarray:
+        """dp/dl [Pa/m] per actuator at lengths [m] (inf-free; 0 for length-controlled)."""
+        q = self._vector("lengths", lengths)
+        out = np.zeros_like(q)
+        for i, s in enumerate(self.sections):
+            if s.actuator is not None:
+                rows = slice(3 * i, 3 * i + 3)
+                out[rows] = 1.0 / s.actuator.slope(s.actuator.pressure(q[rows] - s.rest_length))
+        return out
+
+    def check_lengths(self, lengths, tol: float = 0.0) -> np.ndarray:
+        """Validate lengths [m] against every limit; raises ValueError naming the first violation."""
+        q = self._vector("lengths", lengths)
+        b = self.feasible_length_bounds
+        bad = np.flatnonzero((q < b[:, 0] - tol) | (q > b[:, 1] + tol))
+        if bad.size:
+            i = bad[0]
+            raise ValueError(
+                f"lengths[{i}] = {q[i]:.6g} m is outside its limits [{b[i, 0]:.6g}, {b[i, 1]:.6g}] m"
+            )
+        return q

@@ -1,0 +1,257 @@
+"""The four forward models against independent references (tests/reference.py) and each other."""
+
+import math
+
+import mpmath as mp
+import numpy as np
+import pytest
+
+import ccik
+import reference as ref
+from conftest import arc_lengths, random_lengths
+
+MODELS = ccik.MODEL_NAMES
+
+
+@pytest.fixture(scope="module")
+def models(octarm):
+    return {name: ccik.make_model(octarm, name) for name in MODELS}
+
+
+def test_jones_equals_allen_on_10000_configurations(octarm, models):
+    rng = np.random.default_rng(1)
+    Q = random_lengths(octarm, 10000, rng)
+    diffs = np.abs(np.diff(Q.reshape(-1, 3, 3)[:, :, [0, 1, 2, 0]], axis=2))
+    keep = (diffs >= 1e-6).all(axis=(1, 2))
+    Q = Q[keep]
+    assert len(Q) > 9900
+    dT = np.abs(models["jones"].fk_batch(Q) - models["allen"].fk_batch(Q)).max()
+    assert dT <= 1e-12, dT
+
+
+def _allen_vs_reference(model, q):
+    T = model.fk(q)
+    J = model.jacobian(q)
+    T_ref = ref.tip_pose(q, model.geometry)
+    J_ref = ref.jacobian(q, model.geometry)
+    return ref.relative_error(T, T_ref), ref.relative_error(J, J_ref)
+
+
+@pytest.mark.parametrize("difference", [None, 0.0, 1e-3, 1e-6, 1e-9, 1e-12])
+def test_allen_matches_50_digit_reference(octarm, models, difference):
+    rng = np.random.default_rng(7)
+    if difference is None:  # random configurations
+        configs = random_lengths(octarm, 3, rng)
+    else:  # near straight: each section's lengths differ by `difference`
+        base = octarm.rest_lengths + 0.02
+        signs = rng.choice([-1.0, 1.0], size=(3, octarm.n_actuators))
+        configs = base + difference * signs * rng.random((3, octarm.n_actuators))
+        if difference == 0:
+            configs = np.tile(base, (1, 1))
+    for q in configs:
+        e_T, e_J = _allen_vs_reference(models["allen"], q)
+        assert e_T <= 1e-12, (difference, e_T)
+        assert e_J <= 1e-12, (difference, e_J)
+
+
+def test_reference_is_independent_of_conventions_bug(octarm):
+    """Sanity of the reference itself: a single 78-psi muscle bends away from that muscle."""
+    q = octarm.lengths_from_pressures(np.r_[np.zeros(6), 78 * 6894.757293168361, 0, 0])
+    T = ref.to_numpy(ref.tip_pose(q, octarm.geometry))
+    # the base and mid sections are straight; the tip section bends towards −x by > 90°
+    angle = math.degrees(math.acos(T[2, 2]))
+    assert angle > 90
+    assert T[0, 3] < 0 and abs(T[1, 3]) < 1e-12
+
+
+def test_godage_error_falls_with_order_and_elongation_is_exact(octarm):
+    allen = ccik.make_model(octarm, "allen")
+    q = arc_lengths(0.33, 1.2, 0.7, 0.04).tolist() + arc_lengths(0.30, 0.9, 2.5, 0.032).tolist() \
+        + arc_lengths(0.29, 1.5, -1.0, 0.024).tolist()
+    q = np.array(q)
+    p_exact = allen.fk(q)[:3, 3]
+    errors = []
+    for order in range(2, 21):
+        errors.append(np.linalg.norm(ccik.make_model(octarm, "godage", order=order).fk(q)[:3, 3] - p_exact))
+    errors = np.array(errors)
+    # even orders add the next term of every series, so the error must fall strictly there
+    even = errors[::2]
+    assert np.all(np.diff(even) < 0), even
+    assert errors[-1] < 1e-9 and errors[0] > 1e-3
+    elongation = octarm.rest_lengths + np.repeat([0.05, 0.01, 0.09], 3)
+    for order in (1, 2, 5, 8, 20):
+        m = ccik.make_model(octarm, "godage", order=order)
+        assert np.abs(m.fk(elongation) - allen.fk(elongation)).max() <= 1e-12
+
+
+def test_godage_is_the_taylor_polynomial_of_the_exact_arc():
+    """Along a ray q = t·u, Godage order N equals the degree-N Taylor polynomial in t of the exact
+    arc, computed independently with mpmath (high-precision numerical derivatives)."""
+    section = ccik.Section(rest_length=0.3, radius=0.04, length_limits=(0.2, 0.4))
+    robot = ccik.Robot(sections=[section])
+    u = np.array([0.03, -0.01, 0.02])
+    t = 1.7
+    geometry = robot.geometry
+
+    def element(tt, a, b):
+        q = [mp.mpf("0.3") + tt * mp.mpf(float(x)) for x in u]
+        return ref.tip_pose(q, geometry)[a, b]
+
+    for order in (2, 3, 6):
+        model = ccik.make_model(robot, "godage", order=order)
+        T = model.fk(0.3 + t * u)
+        for a, b in ((0, 3), (2, 3), (0, 2), (1, 1)):
+            coeffs = mp.taylor(lambda tt: element(tt, a, b), 0, order)
+            expected = float(sum(c * mp.mpf(t) ** k for k, c in enumerate(coeffs)))
+            assert abs(T[a, b] - expected) < 1e-12, (order, a, b, T[a, b], expected)
+
+
+def test_walker_frazelle_exact_cases(octarm):
+    wf = ccik.make_model(octarm, "walker_frazelle")
+    allen = ccik.make_model(octarm, "allen")
+    rest = octarm.rest_lengths
+    cases = [
+        rest + np.r_[0.05, 0, 0, 0, 0.04, 0, 0, 0, 0.03],  # r = 0: one longest actuator
+        rest + np.r_[0.05, 0.05, 0, 0, 0.04, 0.04, 0.03, 0, 0.03],  # r = 1: two equal longest
+        rest + np.repeat([0.02, 0.05, 0.08], 3),  # pure elongation
+        rest + np.r_[0.05, 0.05, 0.05, 0.03, 0, 0, 0, 0.02, 0.02],
+    ]
+    for q in cases:
+        assert np.abs(wf.fk(q) - allen.fk(q)).max() <= 1e-12
+
+
+def test_walker_frazelle_direction_error_sweep():
+    robot = ccik.Robot(sections=[ccik.Section(rest_length=0.3, radius=0.04, length_limits=(0.2, 0.45))])
+    for span, bound in ((math.pi / 3, 1.2), ("paper", None)):
+        wf = ccik.make_model(robot, "walker_frazelle", span=span)
+        worst = 0.0
+        for beta in np.linspace(-math.pi, math.pi, 3601):
+            q = arc_lengths(0.32, 0.8, beta, 0.04)
+            p = wf.fk(q)[:3, 3]
+            err = abs(math.remainder(math.atan2(p[1], p[0]) - beta, 2 * math.pi))
+            worst = max(worst, math.degrees(err))
+        if bound is not None:
+            assert 1.0 < worst <= bound, worst  # about 1.1° (conventions.md)
+        else:
+            assert worst > 1.2, worst  # the printed formula is worse
+
+
+def test_walker_frazelle_ties_are_consistent(octarm):
+    """Ties in the ordering: either branch gives the same pose (continuity across the switch)."""
+    wf = ccik.make_model(octarm, "walker_frazelle")
+    rest = octarm.rest_lengths
+    for tie in ([0.04, 0.04, 0.01], [0.01, 0.04, 0.04], [0.04, 0.01, 0.04]):
+        q = rest + np.tile(tie, 3)
+        eps = 1e-9
+        for k in range(3):
+            q_eps = q.copy()
+            q_eps[k] += eps
+            assert np.abs(wf.fk(q_eps) - wf.fk(q)).max() < 1e-6
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_batch_backbone_and_jacobian_consistency(octarm, models, name):
+    model = models[name]
+    rng = np.random.default_rng(3)
+    Q = random_lengths(octarm, 50, rng, margin=1e-3)
+    batch = model.fk_batch(Q)
+    for q, T in zip(Q, batch):
+        assert np.array_equal(model.fk(q), T)
+    for q in Q[:5]:
+        T = model.fk(q)
+        assert np.abs(model.backbone(q, 7)[-1] - T[:3, 3]).max() <= 1e-15
+        J = model.jacobian(q)
+        h = 1e-6
+        for j in range(octarm.n_actuators):
+            dq = np.zeros_like(q)
+            dq[j] = h
+            Tp, Tm = model.fk(q + dq), model.fk(q - dq)
+            dp = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
+            W = (Tp[:3, :3] - Tm[:3, :3]) / (2 * h) @ T[:3, :3].T
+            w = 0.5 * np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])
+            assert np.allclose(J[:3, j], dp, rtol=1e-6, atol=1e-7), (j, J[:3, j], dp)
+            assert np.allclose(J[3:, j], w, rtol=1e-6, atol=1e-6), (j, J[3:, j], w)
+
+
+def test_backbone_shape_and_base(octarm, models):
+    bb = models["allen"].backbone(octarm.rest_lengths, points_per_section=10)
+    assert bb.shape == (31, 3)
+    assert np.array_equal(bb[0], np.zeros(3))
+    L = [s.rest_length for s in octarm.sections]
+    expected_z = np.concatenate([[0.0]] + [sum(L[:i]) + L[i] * np.arange(1, 11) / 10 for i in range(3)])
+    assert np.abs(bb[:, 2] - expected_z).max() <= 1e-15
+    assert np.abs(bb[:, :2]).max() == 0.0
+    with pytest.raises(ValueError, match="points_per_section"):
+        models["allen"].backbone(octarm.rest_lengths, points_per_section=0)
+
+
+@pytest.mark.parametrize("name", ["jones", "walker_frazelle"])
+def test_singular_models_raise_at_straight(octarm, models, name):
+    model = models[name]
+    q = octarm.rest_lengths.copy()
+    q[3:] += np.r_[0.01, 0.0, 0.02, 0.03, 0.0, 0.0]  # section 0 straight, the others bent
+    T = model.fk(q)  # the straight limit is returned
+    assert np.abs(T - models["allen"].fk(q)).max() <= 1e-12
+    with pytest.raises(ccik.SingularConfigurationError) as info:
+        model.jacobian(q)
+    msg = str(info.value)
+    assert name in msg and "section 0" in msg and "allen" in msg
+    assert info.value.section == 0
+
+
+@pytest.mark.parametrize("name", ["allen", "godage"])
+def test_smooth_models_are_finite_at_straight(octarm, models, name):
+    J = models[name].jacobian(octarm.rest_lengths)
+    assert np.isfinite(J).all()
+
+
+def test_geometry_is_a_parameter_not_a_constant(octarm):
+    import time
+
+    m1 = ccik.make_model(octarm, "allen")
+    sections = [ccik.Section(rest_length=s.rest_length, radius=1.05 * s.radius, actuator=s.actuator,
+                             length_limits=s.length_limits[0]) for s in octarm.sections]
+    other = ccik.Robot(sections=sections)
+    t0 = time.perf_counter()
+    m2 = ccik.make_model(other, "allen")
+    elapsed = time.perf_counter() - t0
+    assert m2.symbolic is m1.symbolic  # same compiled kind
+    assert elapsed < 0.05  # generous for CI noise; the benchmark reports the real figure
+    q = octarm.rest_lengths + np.r_[0.03, 0, 0, 0, 0, 0, 0, 0, 0]
+    assert not np.allclose(m1.fk(q), m2.fk(q))
+    # derivatives with respect to the geometry are available symbolically
+    import casadi as ca
+
+    g = ca.SX.sym("g", len(m1.geometry))
+    qs = ca.SX.sym("q", 9)
+    dT = ca.Function("d", [qs, g], [ca.jacobian(m1.parametric_function(qs, g)[0, 3], g)])
+    assert np.isfinite(np.array(dT(q, m1.geometry))).all()
+
+
+def test_function_is_composable(octarm, models):
+    import casadi as ca
+
+    f = models["allen"].function
+    q = octarm.rest_lengths + 0.01 * np.arange(9) / 9
+    assert np.allclose(np.array(f(q)), models["allen"].fk(q), atol=1e-15)
+    x = ca.MX.sym("x", 9)
+    assert ca.Function("g", [x], [ca.jacobian(f(x)[2, 3], x)])(q).shape == (1, 9)
+
+
+def test_tdcr_models(tdcr2):
+    """Jones with spacer disks differs from the mean-arc models by the n-disk correction."""
+    jones = ccik.make_model(tdcr2, "jones")
+    jones_mean = ccik.make_model(tdcr2, "jones", arc_length="mean")
+    allen = ccik.make_model(tdcr2, "allen")
+    q = np.r_[arc_lengths(0.04, 1.0, 0.3, 0.005), arc_lengths(0.04, 0.6, 2.0, 0.005, offset=math.pi / 3)]
+    assert np.abs(jones_mean.fk(q) - allen.fk(q)).max() <= 1e-12
+    n, d = 10, 0.005
+    l = q[:3]
+    g = (l**2).sum() - l[0] * l[1] - l[1] * l[2] - l[0] * l[2]
+    s_disks = n * d * l.sum() / math.sqrt(g) * math.asin(math.sqrt(g) / (3 * n * d))
+    assert s_disks > l.mean()  # chord-to-arc correction lengthens the arc
+    single = ccik.Robot(sections=[tdcr2.sections[0]])
+    p = ccik.make_model(single, "jones").fk(q[:3])[:3, 3]
+    kappa = 2 * math.sqrt(g) / (d * l.sum())
+    theta = s_disks * kappa
+    assert abs(np.linalg.norm(p[:2]) - (1 - math.cos(theta)) / kappa) < 1e-14
