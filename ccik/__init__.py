@@ -11,6 +11,25 @@ from .robot_file import bundled_robots, load_robot
 
 __version__ = "0.1.0"
 
+# Names provided by the heavier subpackages, imported on first use so that `import ccik` stays fast.
+_LAZY = {
+    "solve_ik": "ccik.ik", "IKResult": "ccik.ik", "PositionTarget": "ccik.ik", "PoseTarget": "ccik.ik",
+    "PointingTarget": "ccik.ik",
+    "ResolvedRateController": "ccik.control", "ControlStep": "ccik.control",
+    "track": "ccik.control", "TrackingResult": "ccik.control", "Trajectory": "ccik.control",
+    "load_trajectory": "ccik.control",
+}
+
+
+def __getattr__(name):
+    import importlib
+
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in ("codegen", "compare", "ik", "control"):
+        return importlib.import_module(f"ccik.{name}")
+    raise AttributeError(f"module 'ccik' has no attribute {name!r}")
+
 __all__ = [
     "AffineActuator", "PolynomialActuator", "CcikError", "RobotFileError", "SingularConfigurationError",
     "MODEL_NAMES", "Model", "make_model", "Robot", "Section", "bundled_robots", "load_robot",

@@ -1,0 +1,38 @@
+"""`ccik bench [fk|ik|control|codegen|all]`: every benchmark through one entry point."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+from pathlib import Path
+
+from ..bench import BENCHMARKS
+from .common import to_jsonable
+
+
+def register(sub):
+    p = sub.add_parser("bench", help="benchmarks: medians, percentiles and ratios against in-run baselines")
+    p.add_argument("name", nargs="?", default="all", choices=BENCHMARKS + ("all",))
+    p.add_argument("--robot", default=None, help="robot (default: each benchmark's own)")
+    p.add_argument("--quick", action="store_true", help="fewer samples (smoke test)")
+    p.add_argument("--json", dest="json_file", default=None, metavar="FILE", help="write every number to FILE")
+    p.add_argument("--set", dest="set_name", default=None, help="ik: problem set name")
+    p.add_argument("--n", type=int, default=None, help="ik: number of targets")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    names = BENCHMARKS if args.name == "all" else (args.name,)
+    results = {}
+    for name in names:
+        if importlib.util.find_spec(f"ccik.bench.{name}") is None:
+            print(f"== bench {name}: not available in this version")
+            continue
+        print(f"== bench {name}")
+        results[name] = importlib.import_module(f"ccik.bench.{name}").run(args)
+        print()
+    if args.json_file:
+        Path(args.json_file).write_text(json.dumps(to_jsonable(results), indent=2))
+        print(f"wrote {args.json_file}")
+    return 0
