@@ -168,16 +168,7 @@ class Model:
         return np.array(self.symbolic.sections(q, self.geometry)).reshape(self.robot.n_sections, 4, 4)
 
     # --- internals ---------------------------------------------------------------------
-    def _validated(self, actuator_lengths) -> np.ndarray:
-        q = np.asarray(actuator_lengths, dtype=float)
-        if q.shape != self._shape:
-            raise ValueError(f"actuator_lengths must have shape ({self.n_actuators},), got {q.shape}")
-        bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
-        if bad.size:
-            raise ValueError(f"actuator_lengths[{bad[0]}] = {q[bad[0]]}: lengths must be finite and positive")
-        return q
-
-    def _load(self, actuator_lengths):
+    def _as_lengths(self, actuator_lengths) -> np.ndarray:
         q = actuator_lengths
         if type(q) is not np.ndarray:
             try:
@@ -186,6 +177,18 @@ class Model:
                 raise ValueError(f"actuator_lengths must be an array of {self.n_actuators} numbers") from None
         if q.shape != self._shape:
             raise ValueError(f"actuator_lengths must have shape ({self.n_actuators},), got {q.shape}")
+        return q
+
+    def _validated(self, actuator_lengths) -> np.ndarray:
+        q = self._as_lengths(actuator_lengths).astype(float)
+        bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
+        if bad.size:
+            raise ValueError(f"actuator_lengths[{bad[0]}] = {q[bad[0]]}: lengths must be finite and positive")
+        return q
+
+    def _load(self, actuator_lengths):
+        """Copy into the evaluation buffer; finiteness and sign are checked by the kernel."""
+        q = self._as_lengths(actuator_lengths)
         try:
             np.copyto(self._q, q, casting="same_kind")
         except TypeError:

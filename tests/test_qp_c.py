@@ -184,14 +184,17 @@ def kkt_residuals(p, x, y, act):
     scale = 1 + np.abs(g).max() + np.abs(H).max() * np.abs(x).max() + np.abs(y).max()
     stat = np.abs(r).max() / scale
     # primal feasibility, scaled by 1 + |bound|
-    viol = [np.max(np.maximum(lb - x, x - ub) / (1 + np.minimum(np.abs(lb), np.abs(ub))), initial=0)]
+    def over(v, lo, hi):
+        with np.errstate(invalid="ignore"):
+            e_lo = np.where(np.isfinite(lo), (lo - v) / (1 + np.abs(lo)), 0.0)
+            e_hi = np.where(np.isfinite(hi), (v - hi) / (1 + np.abs(hi)), 0.0)
+        return max(0.0, float(np.max(e_lo, initial=0)), float(np.max(e_hi, initial=0)))
+
+    prim = over(x, lb, ub)
     if meq:
-        viol.append(np.max(np.abs(A @ x - b) / (1 + np.abs(b))))
+        prim = max(prim, float(np.max(np.abs(A @ x - b) / (1 + np.abs(b)))))
     if C is not None:
-        cx = C @ x
-        viol.append(np.max(np.maximum(clo - cx, cx - chi) / (1 + np.minimum(np.abs(clo), np.abs(chi))),
-                           initial=0))
-    prim = max(0.0, *viol)
+        prim = max(prim, over(C @ x, clo, chi))
     # dual sign and complementarity: y_i <= 0 only at a lower side, >= 0 only at an upper side
     ymax = 1 + np.abs(y).max()
     comp = dual = 0.0
