@@ -23,10 +23,10 @@ def check_options():
 
 def section_transform(l1, l2, l3, geometry: SectionGeometry, xi):
     """Transform of the section at fraction xi ∈ [0, 1], actuator 1 at angle 0."""
-    d = geometry.radius
+    inv_d = 1 / geometry.radius  # one division; a constant when the geometry is baked in
     s = (l1 + l2 + l3) / 3  # eq. 13
-    u = (l2 - l3) / (d * SQRT3)  # eq. 11
-    v = (s - l1) / d  # eq. 12
+    u = (l2 - l3) * (inv_d / SQRT3)  # eq. 11
+    v = (s - l1) * inv_d  # eq. 12
     # A point at fraction xi is the same arc with every parameter scaled by xi.
     u, v, s = xi * u, xi * v, xi * s
     theta2 = u * u + v * v

@@ -45,25 +45,26 @@ def polynomial(coefficient, x, n_terms: int):
     return acc
 
 
-# Below a² = 0.01 (a < 0.1 rad) the series is used: 7 terms leave a truncation error below
-# 0.01^7/15! ≈ 8e-27, and above it the closed forms and their derivatives lose under two digits.
-_SERIES_THRESHOLD = 0.01
-_SERIES_TERMS = 7
+# Below a² = 1e-4 (a < 0.01 rad) the series is used: 5 terms leave a truncation error below
+# 1e-20/11! ≈ 3e-28, and above it the closed forms and their derivatives lose under four digits
+# in terms that enter the Jacobian multiplied by a, i.e. a relative error below ε/a ≈ 1e-14.
+_SERIES_THRESHOLD = 1e-4
+_SERIES_TERMS = 5
 
 
 def arc_functions_of_square(x):
     """(sin a / a, (1 − cos a)/a², cos a) as smooth functions of x = a² ≥ 0.
 
-    The closed forms use only sin(a/2) and cos(a/2) (and one sqrt), which keeps both the value and
-    its derivative to three libm calls and avoids the cancellation in 1 − cos a.
+    The closed forms use only sin(a/2) and cos(a/2) (and one sqrt), with no cancellation in
+    1 − cos a; cos a = 1 − x·(1 − cos a)/a² then needs no series of its own.
     """
     a = ca.sqrt(ca.fmax(x, _SERIES_THRESHOLD))  # never 0, so the unused branch stays finite
-    sh, ch = ca.sin(a / 2), ca.cos(a / 2)
+    sh, ch = ca.sin(0.5 * a), ca.cos(0.5 * a)
+    sh_over_a = sh / a
     small = x < _SERIES_THRESHOLD
-    sinc = ca.if_else(small, polynomial(sinc_coefficient, x, _SERIES_TERMS), 2 * sh * ch / a)
-    versine = ca.if_else(small, polynomial(versine_coefficient, x, _SERIES_TERMS), 2 * (sh / a) ** 2)
-    cosine = ca.if_else(small, polynomial(cosine_coefficient, x, _SERIES_TERMS), 1 - 2 * sh * sh)
-    return sinc, versine, cosine
+    sinc = ca.if_else(small, polynomial(sinc_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * ch)
+    versine = ca.if_else(small, polynomial(versine_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * sh_over_a)
+    return sinc, versine, 1 - x * versine
 
 
 def rot_z(angle) -> ca.SX:

@@ -119,7 +119,10 @@ def build(kind: Kind) -> SymbolicKinematics:
             dR_j = ca.reshape(dR[:, j], 3, 3)
             v = R_A[i] @ (dp[:, j] + dR_j @ r_B[i])
             if module.ORTHONORMAL:
-                w = R_A[i] @ _vee_skew(dR_j @ R_i.T)
+                # dR_j·R_iᵀ is skew-symmetric, so three of its entries suffice (half the work).
+                w = R_A[i] @ ca.vertcat(
+                    ca.dot(dR_j[2, :], R_i[1, :]), ca.dot(dR_j[0, :], R_i[2, :]), ca.dot(dR_j[1, :], R_i[0, :])
+                )
             else:  # R is not exactly orthonormal: use the exact derivative of the product
                 w = _vee_skew(R_A[i] @ dR_j @ R_B[i] @ R_tip.T)
             col = ca.vertcat(v, w)
@@ -130,6 +133,8 @@ def build(kind: Kind) -> SymbolicKinematics:
             columns.append(col)
     J = ca.horzcat(*columns)
     T = _homogeneous(R_tip, p_tip)
+    # CasADi builds each derivative sweep's nodes anew; merging them halves the instruction count.
+    T, J = ca.cse([T, J])
 
     points = []
     for i in range(ns):
