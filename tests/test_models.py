@@ -1,4 +1,4 @@
-"""The four forward models against independent references (tests/reference.py) and each other."""
+"""The four forward models against independent references (ccik.reference) and each other."""
 
 import math
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ccik
-import reference as ref
+from ccik import reference as ref
 from conftest import arc_lengths, random_lengths
 
 MODELS = ccik.MODEL_NAMES

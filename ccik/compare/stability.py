@@ -1,0 +1,131 @@
+"""Numerical stability near the straight configuration, against a 50-digit reference.
+
+Every section is bent by the same small actuator length difference δ = l_max − l_min [m],
+from 1e-1 m down to 1e-15 m and then exactly 0 (all lengths equal). At each δ, each model's tip
+position and Jacobian are compared with the exact arc evaluated in mpmath at 50 digits, for
+exactly the float64 lengths the model sees. The error of a model that is exact in exact
+arithmetic (Jones, Allen) is then pure rounding; for Godage and Walker–Frazelle it also contains
+their approximation error, which shrinks with δ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import SingularConfigurationError
+from ..model import Model
+from ..robot import ACTUATORS_PER_SECTION, Robot
+
+EPS = float(np.finfo(float).eps)  # 2.2e-16, one unit of float64 relative rounding
+DISTANCES = tuple(10.0 ** -k for k in range(1, 16)) + (0.0,)  # [m]
+QUICK_DISTANCES = (1e-1, 1e-3, 1e-6, 1e-9, 1e-12, 1e-15, 0.0)
+# Bending direction of each section in the sweep [rad]: generic (no ties between actuators, so
+# Walker–Frazelle stays on one branch) and different per section.
+DIRECTIONS = (0.7, 2.9, 4.4)
+
+
+@dataclass
+class SweepPoint:
+    """One model at one distance from straight. Errors are relative, in the max norm:
+    max|Δp_i|/max|p_ref,i| for the tip position and max|ΔJ_ij|/max|J_ref,ij| for the Jacobian;
+    NaN where the model did not give a value."""
+
+    distance: float  # δ [m]
+    fk_error: float
+    jacobian_error: float
+    fk_status: str  # "ok", or "raised SingularConfigurationError (nan)" / "... (inf)"
+    jacobian_status: str
+
+    @property
+    def fk_digits_lost(self) -> float:
+        return digits_lost(self.fk_error)
+
+    @property
+    def jacobian_digits_lost(self) -> float:
+        return digits_lost(self.jacobian_error)
+
+
+@dataclass
+class StabilityResult:
+    distances: list[float]  # [m]
+    points: dict[str, list[SweepPoint]] = field(default_factory=dict)  # model label → per distance
+    lengths: list[list[float]] = field(default_factory=list)  # the swept configurations [m]
+
+    def worst(self, label: str, what: str = "fk") -> tuple[float, float]:
+        """(largest finite relative error, the largest δ [m] where it is reached to within 10 %)."""
+        errors = [(getattr(p, f"{what}_error"), p.distance) for p in self.points[label]]
+        errors = [e for e in errors if math.isfinite(e[0])]
+        if not errors:
+            return math.nan, math.nan
+        worst = max(e for e, _ in errors)
+        return worst, max(d for e, d in errors if e >= 0.9 * worst)
+
+    def singular_at(self, label: str) -> list[tuple[float, str, str]]:
+        """(δ, fk status, Jacobian status) wherever either did not give a finite value."""
+        return [(p.distance, p.fk_status, p.jacobian_status) for p in self.points[label]
+                if p.fk_status != "ok" or p.jacobian_status != "ok"]
+
+
+def digits_lost(relative_error: float) -> float:
+    """log10(error / ε), at least 0: how many of float64's ~16 digits are gone; NaN if no value."""
+    if not math.isfinite(relative_error):
+        return math.nan
+    return max(0.0, math.log10(relative_error / EPS)) if relative_error > 0 else 0.0
+
+
+def sweep_lengths(robot: Robot, distance: float) -> np.ndarray:
+    """(n,) lengths [m]: every section at the middle of its feasible range, bent so that its
+    actuator lengths span exactly `distance` (before rounding to float64)."""
+    bounds = robot.feasible_length_bounds
+    psi = np.arange(ACTUATORS_PER_SECTION) * (2 * math.pi / 3)
+    q = np.empty(robot.n_actuators)
+    for i in range(robot.n_sections):
+        rows = slice(ACTUATORS_PER_SECTION * i, ACTUATORS_PER_SECTION * (i + 1))
+        s = float(np.mean(bounds[rows]))
+        u = -np.cos(psi - DIRECTIONS[i % len(DIRECTIONS)])  # shorter on the bending side
+        q[rows] = s + distance * u / (u.max() - u.min())
+    return q
+
+
+def _raw_kind(model: Model, q: np.ndarray, jacobian: bool) -> str:
+    """What the published formula gives where the compiled call refused: nan or inf."""
+    T, J = model.symbolic.fk_jacobian(q, model.geometry)
+    values = np.array(J if jacobian else T, dtype=float).ravel()
+    return "nan" if np.isnan(values).any() else ("inf" if np.isinf(values).any() else "finite")
+
+
+def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=None) -> StabilityResult:
+    """Tip-position and Jacobian errors of each model against the 50-digit arc at each δ."""
+    from .. import reference
+
+    result = StabilityResult(distances=[float(d) for d in distances])
+    for label in models:
+        result.points[label] = []
+    for delta in distances:
+        q = sweep_lengths(robot, delta)
+        result.lengths.append(q.tolist())
+        T_ref = reference.tip_pose(q, robot.geometry)
+        J_ref = reference.jacobian(q, robot.geometry)
+        p_ref = T_ref[:3, 3]
+        for label, model in models.items():
+            fk_status = jac_status = "ok"
+            fk_err = jac_err = math.nan
+            try:
+                T = model.fk(q)
+                fk_err = reference.relative_error(T[:3, 3].reshape(3, 1), p_ref)
+            except SingularConfigurationError:
+                fk_status = f"raised SingularConfigurationError ({_raw_kind(model, q, False)})"
+            try:
+                J = model.jacobian(q)
+                jac_err = reference.relative_error(J, J_ref)
+            except SingularConfigurationError:
+                jac_status = f"raised SingularConfigurationError ({_raw_kind(model, q, True)})"
+            if fk_status == "ok" and not math.isfinite(fk_err):  # pragma: no cover - fk checks finiteness
+                fk_status = "nan"
+            result.points[label].append(SweepPoint(float(delta), fk_err, jac_err, fk_status, jac_status))
+        if progress:
+            progress(f"stability: δ = {delta:.0e} m done")
+    return result

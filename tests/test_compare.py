@@ -1,0 +1,283 @@
+"""`ccik compare`: the paper's configurations, accuracy, Table III, stability sweep, order study.
+
+References are independent of the code under test: the seed's tables typed in below, the 50-digit
+arc of ccik.reference, hand-computed group means, and known offsets in synthetic measurements.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik import reference as ref
+from ccik.cli import main
+from ccik.cli.compare import parse_orders
+from ccik.compare import (ConfigFileError, configuration_lengths, load_configurations, load_measured,
+                          run_comparison, table3)
+from ccik.compare.orders import OrderStudy
+from ccik.compare.stability import DISTANCES, digits_lost
+
+PSI = 6894.757293168361
+
+# The seed's Tables I and II as printed: one row per muscle, one column per configuration.
+TABLE_I = {  # CFG 1..4
+    "Base 1": (0, 0, 65, 52), "Base 2": (0, 0, 65, 52), "Base 3": (0, 0, 65, 52),
+    "Mid 1": (0, 52, 0, 52), "Mid 2": (0, 52, 0, 52), "Mid 3": (0, 52, 0, 52),
+    "Tip 1": (0, 0, 39, 52), "Tip 2": (0, 0, 39, 52), "Tip 3": (0, 0, 39, 52),
+}
+TABLE_II = {  # CFG 5..11
+    "Base 1": (0, 78, 0, 22, 0, 0, 0), "Base 2": (0, 0, 65, 0, 46, 0, 72), "Base 3": (0, 78, 65, 78, 46, 59, 0),
+    "Mid 1": (0, 0, 0, 0, 46, 0, 52), "Mid 2": (0, 0, 52, 78, 0, 0, 0), "Mid 3": (0, 0, 52, 78, 46, 59, 52),
+    "Tip 1": (0, 0, 0, 22, 46, 59, 0), "Tip 2": (78, 78, 39, 78, 46, 0, 78), "Tip 3": (0, 0, 39, 0, 0, 0, 0),
+}
+MUSCLES = ["Base 1", "Base 2", "Base 3", "Mid 1", "Mid 2", "Mid 3", "Tip 1", "Tip 2", "Tip 3"]
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_configurations()
+
+
+@pytest.fixture(scope="module")
+def result():
+    """The full default comparison (stability sweep, cost, Godage orders 1–20)."""
+    return run_comparison()
+
+
+def test_paper_file_matches_tables_I_and_II(paper):
+    assert paper.names == [f"CFG{k}" for k in range(1, 12)]
+    assert paper.pressure_unit == "psi" and list(paper.muscles) == MUSCLES
+    for k, c in enumerate(paper.configurations):
+        table, col = (TABLE_I, k) if k < 4 else (TABLE_II, k - 4)
+        expected = [table[m][col] for m in MUSCLES]
+        assert c.pressures_in_unit.tolist() == expected, c.name
+        np.testing.assert_allclose(c.pressures, np.array(expected) * PSI, rtol=1e-15)
+    cfg8 = paper.configurations[7]
+    assert cfg8.pressures_in_unit.tolist() == [22, 0, 78, 0, 78, 78, 22, 78, 0]
+    assert [c.group for c in paper.configurations] == ["control"] + ["elongation"] * 3 + ["bending"] * 7
+    assert [g.title for g in paper.groups] == ["CFG 1", "CFG 2-4", "CFG 5-11"]
+    assert all(c.measured_tip is None for c in paper.configurations)
+
+
+def test_lengths_follow_the_affine_muscles(paper, octarm):
+    L = configuration_lengths(octarm, paper)
+    # CFG 8, tip muscle 2 at 78 psi: 0.26 m + 78/90 of 35 % of 0.26 m (the robot file's gain)
+    assert L[7, 7] == pytest.approx(0.26 * (1 + 0.35 * 78 / 90), rel=1e-12)
+    assert np.all(L[0] == octarm.rest_lengths)
+
+
+def test_jones_equals_allen_and_both_are_the_exact_arc(result, octarm):
+    acc = result.accuracy
+    assert acc.pairwise["jones vs allen"].max() <= 1e-12
+    for q, p in zip(acc.lengths, acc.tips["allen"]):
+        exact = ref.to_numpy(ref.tip_pose(q, octarm.geometry))[:3, 3]
+        assert np.linalg.norm(p - exact) <= 1e-12
+    for name in ("jones", "allen"):
+        assert acc.from_exact[name].max() <= 1e-12
+    # Godage (N = 8) and Walker–Frazelle are exact for pure elongation, approximate when bent
+    for name in ("godage", "walker_frazelle"):
+        assert acc.from_exact[name][:4].max() <= 1e-12
+    assert acc.from_exact["godage"][4:].min() > 1e-7
+    assert acc.from_exact["walker_frazelle"].max() > 1e-3  # CFG 8 tests the interpolation
+
+
+def test_jones_singular_path_is_reported(result):
+    acc = result.accuracy
+    all3 = ["base", "mid", "tip"]
+    assert acc.jones_straight_sections[:6] == [all3, all3, all3, all3, ["base", "mid"], ["mid"]]
+    assert all(s == [] for s in acc.jones_straight_sections[6:])
+    assert all(j.startswith("SingularConfigurationError") for j in acc.jones_jacobian[:6])
+    assert acc.jones_jacobian[6:] == ["ok"] * 5
+
+
+def test_table3_means_by_hand(paper):
+    errors = np.arange(1.0, 12.0)  # CFG k has error k
+    t = table3(errors, paper)
+    assert t == {"CFG 1": 1.0, "CFG 2-4": 3.0, "CFG 5-11": 8.0, "Total": 6.0, "Total w/o control": 6.5}
+    # only some measured: CFG 2 and CFG 9
+    t = table3(np.array([2.0, 9.0]), paper, rows=[1, 8])
+    assert math.isnan(t["CFG 1"]) and t["CFG 2-4"] == 2.0 and t["CFG 5-11"] == 9.0 and t["Total"] == 5.5
+
+
+def _synthetic_measurements(octarm, paper, offsets):
+    L = configuration_lengths(octarm, paper)
+    exact = np.array([ref.to_numpy(ref.tip_pose(q, octarm.geometry))[:3, 3] for q in L])
+    return exact + offsets
+
+
+def test_measured_table_III_from_csv(tmp_path, octarm, paper):
+    direction = np.array([2.0, -1.0, 2.0]) / 3.0  # unit vector
+    offsets = np.outer(np.arange(1, 12) * 0.01, direction)  # CFG k measured k cm off the exact tip
+    tips = _synthetic_measurements(octarm, paper, offsets)
+    path = tmp_path / "measured.csv"
+    rows = ["# synthetic: exact arc + k cm", "configuration,x,y,z,unit"]
+    rows += [f"CFG{k + 1},{float(t[0]) * 100!r},{float(t[1]) * 100!r},{float(t[2]) * 100!r},cm"
+             for k, t in enumerate(tips)]
+    path.write_text("\n".join(rows) + "\n")
+    res = run_comparison(octarm, paper, measured=path, stability=False, cost=False, orders=())
+    ms = res.measured
+    expected_cm = {"CFG 1": 1.0, "CFG 2-4": 3.0, "CFG 5-11": 8.0, "Total": 6.0, "Total w/o control": 6.5}
+    for model in ("jones", "allen"):
+        for col, v in expected_cm.items():
+            assert ms.table[model][col] * 100 == pytest.approx(v, abs=1e-10), (model, col)
+    # an approximate model's error differs from the offset by at most its distance from the arc
+    for model in ("godage", "walker_frazelle"):
+        gap = np.abs(ms.errors[model] - np.arange(1, 12) * 0.01)
+        assert np.all(gap <= res.accuracy.from_exact[model] + 1e-12)
+    assert ms.missing == []
+
+
+def test_measured_toml_with_a_constant_offset(tmp_path, octarm, paper):
+    tips = _synthetic_measurements(octarm, paper, np.array([0.03, 0.04, 0.0]))  # 5 cm everywhere
+    lines = ['length_unit = "mm"']
+    for k in (0, 2, 5):  # CFG1, CFG3, CFG6 only
+        t = [float(v) * 1000 for v in tips[k]]
+        lines += ["[[measurement]]", f'configuration = "CFG{k + 1}"', f"tip = [{t[0]!r}, {t[1]!r}, {t[2]!r}]"]
+    path = tmp_path / "measured.toml"
+    path.write_text("\n".join(lines) + "\n")
+    res = run_comparison(octarm, paper, measured=path, stability=False, cost=False, orders=())
+    t = res.measured.table["allen"]
+    assert t["CFG 1"] == pytest.approx(0.05, abs=1e-12) and t["CFG 2-4"] == pytest.approx(0.05, abs=1e-12)
+    assert t["CFG 5-11"] == pytest.approx(0.05, abs=1e-12)
+    assert res.measured.configurations == ["CFG1", "CFG3", "CFG6"]
+    assert len(res.measured.missing) == 8
+
+
+def test_stability_sweep(result):
+    st = result.stability
+    assert st.distances == list(DISTANCES) and st.distances[0] == 0.1 and st.distances[-1] == 0.0
+    assert len(st.distances) == 16
+    for p in st.points["allen"]:  # Allen: within 1e-12 of the 50-digit arc at every distance
+        assert p.fk_status == p.jacobian_status == "ok"
+        assert p.fk_error <= 1e-12 and p.jacobian_error <= 1e-12, p
+    jones = {p.distance: p for p in st.points["jones"]}
+    assert jones[0.1].fk_error <= 1e-14  # far from straight it is exact to rounding
+    assert jones[1e-9].fk_digits_lost > 4 and jones[1e-9].jacobian_digits_lost > 10
+    assert jones[0.0].fk_status == "ok"  # exact straight limit substituted
+    assert jones[0.0].jacobian_status == "raised SingularConfigurationError (nan)"
+    printed = {p.distance: p for p in st.points["jones (printed radicand)"]}
+    # the printed radicand cancels: it loses digits earlier and fails (g < 0 → NaN) before straight
+    assert printed[1e-3].fk_error > 10 * jones[1e-3].fk_error
+    assert printed[1e-12].fk_status.startswith("raised SingularConfigurationError")
+    assert result.findings()["stability_worst"]["jones"]["fk"][0] > 1e-10
+
+
+def test_digits_lost():
+    assert digits_lost(0.0) == 0.0 and digits_lost(1e-17) == 0.0
+    assert digits_lost(2.220446049250313e-16 * 1e6) == pytest.approx(6.0)
+    assert math.isnan(digits_lost(math.nan))
+
+
+def test_godage_error_falls_with_order(result):
+    st = result.orders
+    assert st.orders == list(range(1, 21))
+    even = np.array(st.max_error[1::2])
+    assert np.all(np.diff(even) < 0), even
+    assert st.max_error[0] > 1e-2 and st.max_error[-1] < 1e-9
+    n_mm, n_um = st.order_for(1e-3), st.order_for(1e-6)
+    assert n_mm is not None and n_um is not None and n_mm < n_um
+    assert st.max_error[st.orders.index(n_mm)] <= 1e-3 < st.max_error[st.orders.index(n_mm) - 1]
+    assert len(st.fk_ns) == 20 and all(t > 0 for t in st.fk_batch_ns)
+
+
+def test_order_for_needs_every_larger_order_below():
+    st = OrderStudy(orders=[1, 2, 3, 4], max_error=[1.0, 1e-4, 1e-2, 1e-5], mean_error=[0] * 4, errors=[])
+    assert st.order_for(1e-3) == 4 and st.order_for(1e-6) is None and st.order_for(10) == 1
+
+
+def test_cost_is_measured_for_every_model(result):
+    for name in ccik.MODEL_NAMES:
+        c = result.cost[name]
+        assert 0 < c.fk_batch["median"] < c.fk["median"] < c.fk_jacobian["median"] * 1.5
+
+
+def test_quick_api_skips_the_slow_parts(octarm):
+    res = run_comparison(octarm, quick=True, cost=False)
+    assert res.orders is None and not res.cost and len(res.stability.distances) == 7
+    assert "jones_vs_allen_max_m" in res.findings()
+
+
+def test_cli_json_is_clean_and_complete(capsys):
+    assert main(["compare", "--json", "--quick", "--orders", "2,8"]) == 0
+    out, err = capsys.readouterr()
+    data = json.loads(out)
+    assert "[compare]" in err and "[compare]" not in out
+    assert set(data) >= {"accuracy", "stability", "cost_ns", "godage_orders", "findings", "configurations"}
+    assert data["godage_orders"]["orders"] == [2, 8]
+    assert data["accuracy"]["distance_from_exact_m"]["allen"]["CFG8"] <= 1e-12
+    assert data["configurations"]["items"][7]["pressures"] == [22, 0, 78, 0, 78, 78, 22, 78, 0]
+    jac = data["stability"]["models"]["jones"][-1]
+    assert jac["distance"] == 0 and jac["jacobian_error"] is None and jac["jacobian_status"].startswith("raised")
+
+
+def test_cli_out_writes_figures_and_report(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--quick", "--orders", "1-4", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Table III layout" in text and "Stability towards straight" in text
+    report = (out / "report.md").read_text()
+    for name in ("backbones", "accuracy", "stability", "godage_orders"):
+        png = out / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+        assert f"]({name}.png)" in report
+    assert "mean of CFG 2-11" in report
+
+
+def test_bad_configuration_files(tmp_path, octarm):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('pressure_unit = "psi"\n[[configuration]]\nname = "A"\npressures = [0, 0, 0]\n')
+    with pytest.raises(ValueError, match="'A' has 3 pressures"):
+        run_comparison(octarm, bad, stability=False, cost=False, orders=())
+    bad.write_text('pressure_unit = "psi"\n[[configuration]]\nname = "A"\npressures = [95, 0, 0, 0, 0, 0, 0, 0, 0]\n')
+    with pytest.raises(ValueError, match="configuration 'A': pressures\\[0\\] = 95 psi is outside"):
+        run_comparison(octarm, bad, stability=False, cost=False, orders=())
+    bad.write_text('pressure_unit = "atm"\n[[configuration]]\nname = "A"\npressures = [0]\n')
+    with pytest.raises(ConfigFileError, match="pressure_unit: unknown unit 'atm'"):
+        load_configurations(bad)
+    bad.write_text('[[configuration]]\nname = "A"\npressures = [0, "x"]\n')
+    with pytest.raises(ConfigFileError, match="A.pressures"):
+        load_configurations(bad)
+    bad.write_text('[[group]]\nname = "g"\n[[configuration]]\nname = "A"\ngroup = "h"\npressures = [0]\n')
+    with pytest.raises(ConfigFileError, match="unknown group 'h'"):
+        load_configurations(bad)
+    with pytest.raises(ValueError, match="cannot read configuration file"):
+        load_configurations(tmp_path / "missing.toml")
+
+
+def test_bad_measured_files(tmp_path, paper):
+    m = tmp_path / "m.csv"
+    m.write_text("configuration,x,y\nCFG1,0,0\n")
+    with pytest.raises(ConfigFileError, match="needs columns configuration,x,y,z"):
+        load_measured(m, paper.names)
+    m.write_text("configuration,x,y,z\nCFG99,0,0,1\n")
+    with pytest.raises(ConfigFileError, match="CFG99: unknown configuration"):
+        load_measured(m, paper.names)
+    m.write_text("configuration,x,y,z\nCFG1,0,nan,1\n")
+    with pytest.raises(ConfigFileError, match="finite"):
+        load_measured(m, paper.names)
+    m.write_text("configuration,x,y,z\nCFG1,0,0,1\nCFG1,0,0,1\n")
+    with pytest.raises(ConfigFileError, match="measured twice"):
+        load_measured(m, paper.names)
+    m.write_text("configuration,x,y,z,unit\nCFG1,0,0,1,ft\n")
+    with pytest.raises(ConfigFileError, match="unknown unit 'ft'"):
+        load_measured(m, paper.names)
+
+
+def test_parse_orders():
+    assert parse_orders(None) is None and parse_orders("0") == ()
+    assert parse_orders("1-3,8,2") == (1, 2, 3, 8)
+    with pytest.raises(ValueError, match="--orders"):
+        parse_orders("5-2")
+    with pytest.raises(ValueError, match="--orders"):
+        parse_orders("a")
+
+
+def test_example_measured_file_parses(paper):
+    from pathlib import Path
+
+    tips = load_measured(Path(__file__).parent / "data" / "measured_example.csv", paper.names)
+    assert list(tips) == paper.names
+    # CFG 1 is unactuated: the tip is straight above the base at 0.30 + 0.28 + 0.26 m, plus (3, -4, 0) cm
+    np.testing.assert_allclose(tips["CFG1"], [0.03, -0.04, 0.84], atol=1e-15)
