@@ -1,0 +1,72 @@
+"""`ccik track TRAJECTORY`: track a bundled or file trajectory with the QP resolved-rate controller."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..model import make_model
+from ..robot_file import load_robot
+from .common import add_robot_model_args, dump_json, model_options, to_jsonable
+
+
+def register(sub):
+    p = sub.add_parser("track", help="track a trajectory with the QP resolved-rate controller")
+    p.add_argument("trajectory", help="bundled trajectory name (circle, line, figure_eight, helix, pose_circle) or TOML path")
+    add_robot_model_args(p)
+    p.add_argument("--plant", default=None, metavar="SPEC",
+                   help="plant model MODEL[:key=value,...], e.g. godage:order=4 or allen:radius_scale=1.05 "
+                        "(default: the controller's model)")
+    p.add_argument("--dt", type=float, default=None, help="control period [s] (default: the trajectory's)")
+    p.add_argument("--solver", default="osqp", help="QP solver: osqp (persistent workspace) or a qpsolvers name, e.g. daqp")
+    p.add_argument("--no-tip-feedback", action="store_true",
+                   help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
+    p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
+    p.add_argument("--out", default=None, metavar="DIR", help="write DIR/<trajectory>.png and DIR/<trajectory>.json")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..control import ResolvedRateController, load_trajectory, track
+    from ..control.plant import parse_plant
+
+    robot = load_robot(args.robot)
+    model = make_model(robot, args.model, **model_options(args))
+    trajectory = load_trajectory(args.trajectory)
+    dt = trajectory.dt if args.dt is None else args.dt
+    plant = parse_plant(args.plant, robot) if args.plant else None
+    controller = ResolvedRateController(model, dt, solver=args.solver)
+    result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
+                   progress=trajectory.times(dt).size > 2000 or args.out is not None)
+    summary = result.summary(args.transient)
+    paths = {}
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        tag = trajectory.name + (f"_plant-{args.plant.replace(':', '-').replace(',', '-').replace('=', '')}" if args.plant else "")
+        paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
+        paths["json"] = str(out / f"{tag}.json")
+        Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
+    if args.json:
+        print(dump_json({**summary, **paths}))
+        return 0
+    s = summary
+    print(f"trajectory {trajectory.name}: {s['steps']} steps of {dt * 1e3:g} ms; controller {s['controller_model']}, "
+          f"plant {s['plant_model']}, solver {args.solver}, tip feedback {'on' if not args.no_tip_feedback else 'off'}")
+    print(f"  position error after {args.transient:g} s: RMS {s['rms_error_m'] * 1e6:.3f} µm, max {s['max_error_m'] * 1e6:.3f} µm "
+          f"(max over the whole run {s['max_error_all_m'] * 1e6:.3f} µm)")
+    if "rms_orientation_error_rad" in s:
+        print(f"  orientation error: RMS {s['rms_orientation_error_rad'] * 1e3:.3f} mrad, max {s['max_orientation_error_rad'] * 1e3:.3f} mrad")
+    v = s["violations"]
+    print(f"  limit violations > {s['tolerance']:g}: {s['violation_count']}  (largest: "
+          + ", ".join(f"{k} {val:.3g}" for k, val in v.items()) + ")")
+    if "pressure_limit_active_fraction" in s:
+        print(f"  pressure limit active at {100 * s['pressure_limit_active_fraction']:.1f} % of steps; "
+              f"length-rate limit at {100 * s['rate_limit_active_fraction']:.1f} %")
+    st, sp = s["solve_time_s"], s["step_time_s"]
+    print(f"  QP solve median {st['median'] * 1e6:.1f} µs, p99 {st['p99'] * 1e6:.1f} µs; whole step median "
+          f"{sp['median'] * 1e6:.1f} µs, p99 {sp['p99'] * 1e6:.1f} µs; statuses {s['statuses']}")
+    for k, pth in paths.items():
+        print(f"  wrote {pth}")
+    return 0

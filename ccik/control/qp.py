@@ -1,0 +1,191 @@
+"""QP backends for the controller: one persistent OSQP workspace, or any qpsolvers solver.
+
+Both solve the same problem (ccik.control.formulation.QP) in scaled variables u = δq / s, with s
+a fixed per-actuator scale (the rate box half-width): the boxes become O(1), which is what the
+solvers' tolerances are relative to. Scaling changes no solution. A backend never raises on a
+hard problem; it returns (δq, status, iterations), with status one of
+"solved", "inaccurate", "max_iter", "infeasible", "error".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .formulation import QP
+
+OSQP_INFTY = 1e30
+
+# OSQP's status_val → ours. Inaccurate and max-iteration iterates are still usable: the
+# controller projects them onto the limits.
+_OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 5: "error", 6: "error",
+                7: "max_iter", 8: "max_iter", 9: "error", 10: "error", 11: "error"}
+
+OSQP_DEFAULTS = dict(
+    # Tolerances on the scaled problem (u ∈ [−1, 1], max diag P = 1). The task directions of H are
+    # ~1e7 times stiffer than the redundant ones (μ, λ small), so ADMM resolves the tip motion
+    # far below a micrometre but the redundancy only to ~1e-4 m per step; polishing rarely fixes
+    # that and costs ~4 µs, so it is off by default. Limits never depend on these tolerances:
+    # the controller projects the result onto them exactly. Use solver="daqp" for the exact QP.
+    eps_abs=1e-5, eps_rel=1e-5,
+    eps_prim_inf=1e-7, eps_dual_inf=1e-7,
+    max_iter=500,  # bounded: ~0.05 µs per iteration for n = 9
+    polishing=False, polish_refine_iter=1, delta=1e-10,
+    warm_starting=True, check_termination=5, adaptive_rho=True, scaling=0,  # we scale ourselves
+    verbose=False,
+)
+
+
+class OSQPWorkspace:
+    """One OSQP solver set up once with the fixed sparsity of the controller's QP and updated in
+    place each step (values of P, q, l, u only), warm-started from the previous solution.
+
+    Variables x = (u, z): u = δq / s, and z an *anchor*: cost ½z² + z with 0 ≤ z ≤ 1, so z = 0
+    with its bound always active. It changes nothing in u, but guarantees that OSQP's polishing
+    (the exact active-set refinement after ADMM) always has an active constraint; without one,
+    OSQP 1.x prints "Polishing not needed" to stdout on every solve.
+    P = [triu((s sᵀ)∘H), 0; 0, 1]; A = [I 0; 0 1; S·diag(s) 0; C·diag(s) 0] (constant).
+    """
+
+    name = "osqp"
+
+    def __init__(self, n: int, S: np.ndarray, C: np.ndarray, scale: np.ndarray, finite_box: bool = False,
+                 **settings):
+        import osqp
+        import scipy.sparse as sp
+
+        allowed = set(OSQP_DEFAULTS) | {"rho", "sigma", "alpha", "scaling", "time_limit", "delta",
+                                        "adaptive_rho_interval", "adaptive_rho_tolerance"}
+        unknown = set(settings) - allowed
+        if unknown:
+            raise ValueError(f"unknown OSQP setting(s): {', '.join(sorted(unknown))}")
+        self.n, self.k, self.m_rows = n, S.shape[0], C.shape[0]
+        self.s = np.asarray(scale, dtype=float)
+        self.inv_s = 1.0 / self.s
+        self.ss = np.outer(self.s, self.s)
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # CSC order: by column, then row
+        rows, cols = rows[order], cols[order]
+        self._flat = rows * n + cols
+        nnz = rows.size
+        P = sp.csc_matrix((np.r_[np.where(rows == cols, 1.0, 0.0), 1.0], (np.r_[rows, n], np.r_[cols, n])),
+                          shape=(n + 1, n + 1))
+        A = np.zeros((n + 1 + self.k + self.m_rows, n + 1))
+        A[: n + 1, : n + 1] = np.eye(n + 1)
+        A[n + 1: n + 1 + self.k, :n] = S * self.s
+        A[n + 1 + self.k:, :n] = C * self.s
+        A = sp.csc_matrix(A)
+        self.m = A.shape[0]
+        self._Px = np.zeros(nnz + 1)
+        self._Px[-1] = 1.0
+        self._Pu = self._Px[:nnz]
+        self._g = np.zeros(n + 1)
+        self._g[-1] = 1.0
+        self._lu = np.zeros((2, self.m))
+        self._lu[0, :n], self._lu[1, :n + 1] = -1.0, 1.0
+        self._box = self._lu[:, :n]
+        self.settings = {**OSQP_DEFAULTS, **settings}
+        self._osqp = osqp.OSQP()
+        self._osqp.setup(P, self._g.copy(), A, self._lu[0].copy(), self._lu[1].copy(), **self.settings)
+        # The pybind solver object: the public wrapper adds ~15 µs of Python per solve (copies,
+        # info namespaces). Same library, same calls; fall back to the public API if absent.
+        self._raw = getattr(self._osqp, "_solver", None)
+        self._clip = not finite_box or self.m_rows > 0
+
+    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
+        n, k = self.n, self.k
+        lu = self._lu
+        np.multiply(qp.box, self.inv_s, out=self._box)
+        if k:
+            lu[0, n + 1:n + 1 + k] = qp.t
+            lu[1, n + 1:n + 1 + k] = qp.t
+        if self.m_rows:
+            lu[0, n + 1 + k:] = qp.r_lo
+            lu[1, n + 1 + k:] = qp.r_hi
+        if self._clip:  # unlimited sides → OSQP's infinity
+            np.maximum(lu, -OSQP_INFTY, out=lu)
+            np.minimum(lu, OSQP_INFTY, out=lu)
+        # Cost normalised so that max diag(P) = 1: OSQP's own cost scaling is clamped to
+        # [1e-4, 1e4] and its polish regularisation (delta) is absolute; the solution is unchanged.
+        Hs = qp.H * self.ss
+        c = 1.0 / Hs.ravel()[:: n + 1].max()
+        np.take(Hs, self._flat, out=self._Pu)
+        self._Pu *= c
+        np.multiply(qp.g, self.s * c, out=self._g[:n])
+        raw = self._raw
+        try:
+            if raw is not None:
+                raw.update_data_vec(q=self._g, l=lu[0], u=lu[1])
+                raw.update_data_mat(P_x=self._Px, P_i=None, A_x=None, A_i=None)
+                raw.solve()
+                info = raw.info
+                status, iters, x = _OSQP_STATUS.get(info.status_val, "error"), info.iter, raw.solution.x
+            else:  # pragma: no cover - other osqp builds
+                self._osqp.update(q=self._g, l=lu[0], u=lu[1], Px=self._Px)
+                res = self._osqp.solve(raise_error=False)
+                status, iters, x = _OSQP_STATUS.get(res.info.status_val, "error"), res.info.iter, res.x
+        except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
+            return np.zeros(n), "error", 0
+        u = x[:n]
+        if status in ("infeasible", "error") or not np.isfinite(u).all():
+            self._reset()
+            return np.zeros(n), status if status != "solved" else "error", int(iters)
+        return u * self.s, status, int(iters)
+
+    def _reset(self):
+        try:
+            self._osqp.warm_start(x=np.zeros(self.n + 1), y=np.zeros(self.m))
+        except Exception:  # noqa: BLE001  # pragma: no cover
+            pass
+
+
+class QpsolversBackend:
+    """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call.
+    Two-sided rows become G = [C; −C] with their finite sides only."""
+
+    def __init__(self, name: str, n: int, scale: np.ndarray, **options):
+        import qpsolvers
+
+        if name not in qpsolvers.available_solvers:
+            raise ValueError(f"QP solver {name!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+        self.name, self.n, self.options = name, n, options
+        self.s = np.asarray(scale, dtype=float)
+        self._qpsolvers = qpsolvers
+
+    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
+        qs = self._qpsolvers
+        s = self.s
+        P = qp.H * np.outer(s, s)
+        g = qp.g * s
+        G = h = A = b = None
+        if qp.C.shape[0]:
+            Cs = qp.C * s
+            up, dn = np.isfinite(qp.r_hi), np.isfinite(qp.r_lo)
+            G = np.vstack([Cs[up], -Cs[dn]])
+            h = np.concatenate([qp.r_hi[up], -qp.r_lo[dn]])
+            if G.shape[0] == 0:
+                G = h = None
+        if qp.S.shape[0]:
+            A, b = qp.S * s, qp.t.copy()
+        lb, ub = qp.lo / s, qp.hi / s
+        try:
+            problem = qs.Problem(P, g, G, h, A, b, lb, ub)
+            sol = qs.solve_problem(problem, solver=self.name, **self.options)
+        except Exception:  # noqa: BLE001 - never raise inside the control loop
+            return np.zeros(self.n), "error", 0
+        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+            return np.zeros(self.n), "infeasible", 0
+        iters = 0
+        extras = sol.extras or {}
+        for key in ("iter", "iterations", "iter_count"):
+            if key in extras:
+                try:
+                    iters = int(extras[key])
+                except (TypeError, ValueError):
+                    pass
+        info = extras.get("info")
+        if not iters and info is not None and hasattr(info, "__len__"):
+            try:
+                iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
+            except (TypeError, ValueError, IndexError):
+                pass
+        return sol.x * s, "solved", iters

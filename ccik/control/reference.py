@@ -1,0 +1,112 @@
+"""`Reference`: what the controller tracks at one instant, and rotation helpers on SO(3).
+
+Frames: everything is in the robot's base frame. Units: m, m/s, rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _vec(name: str, value, shape: tuple) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers with shape {shape}") from None
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """Desired tip position [m] (base frame), optionally orientation (3×3 rotation), with
+    optional feed-forward velocity [m/s] and angular velocity ω [rad/s] (Ṙ = [ω]×R, base frame).
+
+    A reference without orientation is a position reference (the controller's task is 3-D).
+    """
+
+    position: np.ndarray
+    orientation: np.ndarray | None = None
+    velocity: np.ndarray | None = None
+    angular_velocity: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", _vec("reference position", self.position, (3,)))
+        v = np.zeros(3) if self.velocity is None else _vec("reference velocity", self.velocity, (3,))
+        object.__setattr__(self, "velocity", v)
+        if self.orientation is None:
+            if self.angular_velocity is not None:
+                raise ValueError("reference angular_velocity needs an orientation")
+            return
+        R = _vec("reference orientation", self.orientation, (3, 3))
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+            raise ValueError("reference orientation must be a rotation matrix (RᵀR = I, det R = +1)")
+        object.__setattr__(self, "orientation", R)
+        w = np.zeros(3) if self.angular_velocity is None else _vec(
+            "reference angular_velocity", self.angular_velocity, (3,))
+        object.__setattr__(self, "angular_velocity", w)
+
+    @property
+    def is_pose(self) -> bool:
+        return self.orientation is not None
+
+
+def as_reference(reference) -> Reference:
+    """Accept a Reference, a position (3,), or a pose (4, 4) homogeneous transform."""
+    if isinstance(reference, Reference):
+        return reference
+    a = np.asarray(reference, dtype=float) if not hasattr(reference, "position") else None
+    if a is not None and a.shape == (3,):
+        return Reference(a)
+    if a is not None and a.shape == (4, 4):
+        if not np.all(np.isfinite(a)):
+            raise ValueError("reference pose must be finite")
+        return Reference(a[:3, 3], a[:3, :3])
+    if a is None:  # duck-typed target objects (e.g. ccik.ik targets) with position / orientation
+        return Reference(reference.position, getattr(reference, "orientation", None))
+    raise ValueError(f"reference must be a ccik.control.Reference, a position (3,) or a pose (4, 4); got shape {a.shape}")
+
+
+def hat(w) -> np.ndarray:
+    """Skew matrix [w]× with [w]× v = w × v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def so3_exp(w) -> np.ndarray:
+    """Rotation exp([w]×) (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    th = math.sqrt(float(w @ w))
+    K = hat(w)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (math.sin(th) / th) * K + ((1 - math.cos(th)) / th**2) * K @ K
+
+
+def so3_log(R) -> np.ndarray:
+    """Rotation vector w with exp([w]×) = R, |w| ∈ [0, π]. Accurate near 0 and near π."""
+    R = np.asarray(R, dtype=float)
+    s = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # sin θ · axis
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos θ
+    sn = math.sqrt(float(s @ s))
+    th = math.atan2(sn, c)
+    if c > -0.99:  # θ < ~172°: w = θ/sin θ · s is well conditioned
+        return s * (th / sn if sn > 1e-300 else 1.0)
+    # Near π: axis from the symmetric part, R + Rᵀ − (tr R − 1) I = 2(1 − cos θ) a aᵀ; sign from s.
+    B = 0.5 * (R + R.T) - c * np.eye(3)
+    k = int(np.argmax(np.diag(B)))
+    a = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    if a @ s < 0:
+        a = -a
+    return th * a / np.linalg.norm(a)
+
+
+def orientation_error(R_ref, R) -> np.ndarray:
+    """e_o = log(R_ref Rᵀ)^∨ [rad], base frame: the rotation that takes R to R_ref
+    (exp([e_o]×) R = R_ref). Matches the Jacobian's ω rows (Ṙ = [ω]×R)."""
+    return so3_log(R_ref @ R.T)

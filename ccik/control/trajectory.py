@@ -1,0 +1,237 @@
+"""Time-parameterised tip trajectories, read from problems/trajectories/*.toml.
+
+A trajectory maps time t ∈ [0, duration] [s] to a `Reference` (position [m], velocity [m/s],
+and for pose trajectories orientation and angular velocity [rad/s], base frame). Motion along
+the path follows a phase σ(t) whose speed ramps up and down with a quintic smoothstep over
+`ramp` seconds, so position, velocity and acceleration are continuous and start and end at rest.
+
+File format (SI units):
+    name, description, kind = "line" | "circle" | "figure_eight" | "helix"
+    duration [s], ramp [s] (default 1.0), dt [s] (suggested control period, default 0.01)
+    line:          start, end [m]                            (σ: 0 → 1 over the duration)
+    circle:        center, radius, axis (normal), start_direction, speed [m/s]
+    figure_eight:  center, size (half-width a) [m], axis, start_direction, speed [m/s]
+                   (Gerono lemniscate a·(sin φ, sin φ cos φ) in the plane)
+    helix:         center, radius, axis, start_direction, speed [m/s], pitch [m per turn]
+    [orientation]  optional table making it a pose trajectory: rotation_vector [rad] of the
+                   orientation R0 at σ = 0, axis, amplitude [rad], frequency [Hz]:
+                   R(t) = exp([axis·amplitude·sin(2π·f·τ(t))]×)·R0, τ the ramped time.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from ..robot_file import PROBLEMS_DIR
+from .reference import Reference, hat, so3_exp
+
+TRAJECTORIES_DIR = PROBLEMS_DIR / "trajectories"
+KINDS = ("line", "circle", "figure_eight", "helix")
+_KEYS = {
+    "common": {"name", "description", "kind", "duration", "ramp", "dt", "orientation", "robot"},
+    "line": {"start", "end"},
+    "circle": {"center", "radius", "axis", "start_direction", "speed"},
+    "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
+    "helix": {"center", "radius", "axis", "start_direction", "speed", "pitch"},
+}
+_ORIENTATION_KEYS = {"rotation_vector", "axis", "amplitude", "frequency"}
+
+
+def _ramp_time(t: float, duration: float, ramp: float) -> tuple[float, float, float]:
+    """τ(t), τ'(t), τ''(t): a time warp with τ' rising 0 → 1 over [0, ramp] and falling back to 0
+    over [duration − ramp, duration], each by the quintic smoothstep h(x) = 10x³ − 15x⁴ + 6x⁵."""
+
+    def rise(x):  # ∫h, h, h' on x ∈ [0, 1]
+        return x**4 * (2.5 - 3 * x + x**2), x**3 * (10 - 15 * x + 6 * x**2), 30 * x**2 * (1 - x) ** 2
+
+    t = min(max(t, 0.0), duration)
+    if ramp <= 0:
+        return t, 1.0, 0.0
+    tau, d, dd = 0.0, 1.0, 0.0
+    if t < ramp:
+        I, h, hp = rise(t / ramp)
+        return ramp * I, h, hp / ramp
+    tau = ramp * 0.5 + (min(t, duration - ramp) - ramp)
+    if t > duration - ramp:
+        x = (t - (duration - ramp)) / ramp
+        I, h, hp = rise(1 - x)
+        # ∫ of the falling part from duration − ramp to t: ramp·(½ − (∫h)(1 − x)) + ... (symmetric)
+        tau = ramp * 0.5 + (duration - 2 * ramp) + ramp * (0.5 - I)
+        return tau, h, -hp / ramp
+    return tau, d, dd
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A smooth, time-parameterised tip trajectory (module docstring). Call `reference(t)`."""
+
+    name: str
+    kind: str
+    duration: float
+    params: dict
+    ramp: float = 1.0
+    dt: float = 0.01
+    description: str = ""
+    orientation: dict | None = None
+    robot: str = ""
+    source: str = field(default="<code>", compare=False)
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"trajectory kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        for attr in ("duration", "dt"):
+            v = getattr(self, attr)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"trajectory {attr} must be a positive number [s], got {v!r}")
+        if not (math.isfinite(self.ramp) and 0 <= 2 * self.ramp <= self.duration):
+            raise ValueError(f"trajectory ramp must be in [0, duration/2] s, got {self.ramp!r}")
+        p = self.params
+        vec = lambda k: _vec3(self.name, k, p.get(k))  # noqa: E731
+        if self.kind == "line":
+            self._set(start=vec("start"), end=vec("end"))
+        else:
+            axis = _unit(self.name, "axis", p.get("axis", [0.0, 0.0, 1.0]))
+            d0 = _vec3(self.name, "start_direction", p.get("start_direction", [1.0, 0.0, 0.0]))
+            d0 = d0 - (d0 @ axis) * axis
+            if np.linalg.norm(d0) < 1e-9:
+                raise ValueError(f"trajectory {self.name}: start_direction must not be parallel to axis")
+            d0 /= np.linalg.norm(d0)
+            self._set(center=vec("center"), axis=axis, u=d0, v=np.cross(axis, d0),
+                      speed=_pos(self.name, "speed", p.get("speed")))
+            size_key = "size" if self.kind == "figure_eight" else "radius"
+            self._set(size=_pos(self.name, size_key, p.get(size_key)))
+            if self.kind == "helix":
+                self._set(pitch=_num(self.name, "pitch", p.get("pitch")))
+        if self.orientation is not None:
+            o = self.orientation
+            unknown = set(o) - _ORIENTATION_KEYS
+            if unknown:
+                raise ValueError(f"trajectory {self.name}: unknown [orientation] key(s) {sorted(unknown)}")
+            self._set(R0=so3_exp(_vec3(self.name, "orientation.rotation_vector", o.get("rotation_vector", [0, 0, 0]))),
+                      o_axis=_unit(self.name, "orientation.axis", o.get("axis", [1, 0, 0])),
+                      o_amp=_num(self.name, "orientation.amplitude", o.get("amplitude", 0.0)),
+                      o_freq=_num(self.name, "orientation.frequency", o.get("frequency", 0.0)))
+
+    def _set(self, **kw):
+        cache = self.__dict__.setdefault("_c", {})
+        cache.update(kw)
+
+    @property
+    def is_pose(self) -> bool:
+        return self.orientation is not None
+
+    def times(self, dt: float | None = None) -> np.ndarray:
+        """Sample times 0, dt, ..., ≤ duration [s]."""
+        dt = self.dt if dt is None else dt
+        return np.arange(int(math.floor(self.duration / dt + 1e-9)) + 1) * dt
+
+    def reference(self, t: float) -> Reference:
+        """The Reference at time t [s] (clamped to [0, duration])."""
+        c = self._c
+        tau, dtau, _ = _ramp_time(float(t), self.duration, self.ramp)
+        if self.kind == "line":
+            T_move = self.duration - self.ramp  # τ runs over [0, duration − ramp]
+            s, ds = tau / T_move, dtau / T_move
+            pos = c["start"] + s * (c["end"] - c["start"])
+            vel = ds * (c["end"] - c["start"])
+        else:
+            a, w = c["size"], c["speed"] / c["size"]  # phase rate [rad/s] at full speed
+            phi, dphi = w * tau, w * dtau
+            u, v, n = c["u"], c["v"], c["axis"]
+            if self.kind == "circle":
+                pos = c["center"] + a * (math.cos(phi) * u + math.sin(phi) * v)
+                vel = a * dphi * (-math.sin(phi) * u + math.cos(phi) * v)
+            elif self.kind == "helix":
+                k = c["pitch"] / (2 * math.pi)
+                pos = c["center"] + a * (math.cos(phi) * u + math.sin(phi) * v) + k * phi * n
+                vel = dphi * (a * (-math.sin(phi) * u + math.cos(phi) * v) + k * n)
+            else:  # figure_eight (Gerono): a·(sin φ, sin φ·cos φ)
+                pos = c["center"] + a * (math.sin(phi) * u + 0.5 * math.sin(2 * phi) * v)
+                vel = a * dphi * (math.cos(phi) * u + math.cos(2 * phi) * v)
+        if not self.is_pose:
+            return Reference(pos, velocity=vel)
+        ang = c["o_amp"] * math.sin(2 * math.pi * c["o_freq"] * tau)
+        dang = c["o_amp"] * 2 * math.pi * c["o_freq"] * math.cos(2 * math.pi * c["o_freq"] * tau) * dtau
+        R = so3_exp(c["o_axis"] * ang) @ c["R0"]
+        return Reference(pos, R, vel, c["o_axis"] * dang)
+
+    def positions(self, dt: float | None = None) -> np.ndarray:
+        """(N, 3) reference positions at `times(dt)` [m]."""
+        return np.array([self.reference(t).position for t in self.times(dt)])
+
+
+def _num(name, key, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"trajectory {name}: {key} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _pos(name, key, v):
+    v = _num(name, key, v)
+    if v <= 0:
+        raise ValueError(f"trajectory {name}: {key} must be positive, got {v}")
+    return v
+
+
+def _vec3(name, key, v):
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        a = np.array([np.nan])
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"trajectory {name}: {key} must be 3 finite numbers, got {v!r}")
+    return a
+
+
+def _unit(name, key, v):
+    a = _vec3(name, key, v)
+    nrm = np.linalg.norm(a)
+    if nrm < 1e-12:
+        raise ValueError(f"trajectory {name}: {key} must be non-zero")
+    return a / nrm
+
+
+def bundled_trajectories() -> list[str]:
+    """Names of the trajectories in problems/trajectories."""
+    return sorted(p.stem for p in TRAJECTORIES_DIR.glob("*.toml"))
+
+
+def load_trajectory(name_or_path: str | Path) -> Trajectory:
+    """Load a bundled trajectory by name ("circle", ...) or a TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix and not path.exists():
+        path = TRAJECTORIES_DIR / f"{name_or_path}.toml"
+        if not path.exists():
+            raise ValueError(f"unknown trajectory '{name_or_path}': not a file, and not one of the bundled "
+                             f"trajectories ({', '.join(bundled_trajectories())})")
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read trajectory file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"trajectory file {path} is not valid TOML: {exc}") from None
+    kind = data.get("kind")
+    if kind not in KINDS:
+        raise ValueError(f"trajectory file {path}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    unknown = set(data) - _KEYS["common"] - _KEYS[kind]
+    if unknown:
+        raise ValueError(f"trajectory file {path}: unknown key(s) {', '.join(sorted(unknown))} for kind {kind!r}")
+    params = {k: v for k, v in data.items() if k in _KEYS[kind]}
+    name = str(data.get("name", path.stem))
+    try:
+        return Trajectory(name=name, kind=kind, duration=data.get("duration"), params=params,
+                          ramp=float(data.get("ramp", 1.0)), dt=data.get("dt", 0.01),
+                          description=str(data.get("description", "")), orientation=data.get("orientation"),
+                          robot=str(data.get("robot", "")), source=str(path))
+    except (TypeError, KeyError) as exc:
+        raise ValueError(f"trajectory file {path}: {exc}") from None

@@ -1,0 +1,136 @@
+"""Trajectories and tracking: smoothness, the acceptance circle, zero violations everywhere."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.control import ResolvedRateController, Trajectory, bundled_trajectories, load_trajectory, track
+from ccik.control.reference import so3_log
+
+from test_control import TOL, independent_violation
+
+TRAJECTORIES = ("circle", "line", "figure_eight", "helix", "pose_circle")
+
+
+def test_bundled_set():
+    assert set(TRAJECTORIES) <= set(bundled_trajectories())
+    assert load_trajectory("pose_circle").is_pose
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_trajectory_is_smooth_and_consistent(name):
+    tr = load_trajectory(name)
+    h = 1e-5
+    for t in np.linspace(0.01, tr.duration - 0.01, 57):
+        r0, rm, rp = tr.reference(t), tr.reference(t - h), tr.reference(t + h)
+        assert np.allclose((rp.position - rm.position) / (2 * h), r0.velocity, atol=1e-7)
+        if tr.is_pose:
+            w = so3_log(rp.orientation @ rm.orientation.T) / (2 * h)
+            assert np.allclose(w, r0.angular_velocity, atol=1e-6)
+    # starts and ends at rest, with continuous velocity at the ramp joints
+    assert np.allclose(tr.reference(0).velocity, 0) and np.allclose(tr.reference(tr.duration).velocity, 0)
+    for tj in (tr.ramp, tr.duration - tr.ramp):
+        a, b = tr.reference(tj - 1e-9).velocity, tr.reference(tj + 1e-9).velocity
+        assert np.allclose(a, b, atol=1e-7)
+
+
+def test_circle_radius_and_speed():
+    tr = load_trajectory("circle")
+    c = np.array(tr.params["center"])
+    for t in np.linspace(0, tr.duration, 40):
+        r = tr.reference(t)
+        assert np.linalg.norm(r.position - c) == pytest.approx(0.05, abs=1e-12)
+    mid = tr.reference(tr.duration / 2)
+    assert np.linalg.norm(mid.velocity) == pytest.approx(0.05, rel=1e-12)
+
+
+def test_malformed_trajectory_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('kind = "circle"\nduration = 5\ncenter = [0, 0]\nradius = 0.05\nspeed = 0.05\n')
+    with pytest.raises(ValueError, match="center"):
+        load_trajectory(p)
+    p.write_text('kind = "spiral"\nduration = 5\n')
+    with pytest.raises(ValueError, match="kind"):
+        load_trajectory(p)
+    p.write_text('kind = "line"\nstart = [0,0,0]\nend=[0,0,1]\nduration = 5\nspeed = 3\n')
+    with pytest.raises(ValueError, match="unknown key"):
+        load_trajectory(p)
+    with pytest.raises(ValueError, match="unknown trajectory"):
+        load_trajectory("no_such_trajectory")
+
+
+@pytest.fixture(scope="module")
+def allen(octarm):
+    return ccik.make_model(octarm, "allen")
+
+
+@pytest.fixture(scope="module")
+def runs(allen):
+    out = {}
+    for name in TRAJECTORIES:
+        tr = load_trajectory(name)
+        out[name] = track(allen, tr, ResolvedRateController(allen, tr.dt))
+    return out
+
+
+def test_acceptance_circle(octarm, runs):
+    """RMS ≤ 0.1 mm after 1 s, with pressure limits active along the path."""
+    res = runs["circle"]
+    after = res.t >= 1.0
+    rms = math.sqrt(np.mean(res.error[after] ** 2))
+    assert rms <= 1e-4
+    # independent: some muscle at exactly 0 psi (its lower pressure limit) at many steps
+    P = np.array([octarm.pressures_from_lengths(q) for q in res.q])
+    at_limit = np.any(np.abs(P - octarm.pressure_limits[:, 0]) <= 1e-6, axis=1)
+    assert at_limit[:-1][after].mean() > 0.5
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_every_step_of_every_trajectory_within_limits(octarm, runs, name):
+    res = runs[name]
+    worst = max(independent_violation(octarm, res.q[k], res.q[k + 1], res.dt) for k in range(len(res.t)))
+    assert worst <= TOL
+    assert res.summary()["violation_count"] == 0
+    assert res.summary()["rms_error_m"] <= 1e-4
+
+
+def test_daqp_tracks_too(allen):
+    tr = load_trajectory("line")
+    res = track(allen, tr, ResolvedRateController(allen, tr.dt, solver="daqp"))
+    assert res.summary()["violation_count"] == 0 and res.summary()["rms_error_m"] <= 1e-4
+
+
+def test_perturbed_plant_and_plot(octarm, allen, tmp_path):
+    from ccik.control.plant import parse_plant
+
+    tr = load_trajectory("circle")
+    plant = parse_plant("allen:radius_scale=1.05", octarm)
+    fb = track(allen, tr, ResolvedRateController(allen, tr.dt), plant)
+    open_loop = track(allen, tr, ResolvedRateController(allen, tr.dt), plant, tip_feedback=False)
+    # with tip feedback the loop corrects most of the model error; without, it cannot
+    assert fb.summary()["rms_error_m"] < open_loop.summary()["rms_error_m"]
+    assert fb.summary()["violation_count"] == 0
+    png = fb.plot(tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 10_000 and png.endswith(".png")
+
+
+def test_track_argument_errors(allen, octarm):
+    tr = load_trajectory("line")
+    other = ccik.make_model(octarm, "allen")
+    with pytest.raises(ValueError, match="different model"):
+        track(allen, tr, ResolvedRateController(other, 0.01))
+    with pytest.raises(ValueError, match="trajectory"):
+        track(allen, "line", ResolvedRateController(allen, 0.01))
+
+
+def test_cli_track_json(tmp_path, capsys):
+    from ccik.cli import main
+
+    assert main(["track", "line", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["violation_count"] == 0 and out["rms_error_m"] <= 1e-4
+    assert (tmp_path / "line.png").exists()
+    assert main(["track", "line", "--plant", "nosuch"]) == 1
