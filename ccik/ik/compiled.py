@@ -1,0 +1,119 @@
+"""The compiled LM loop: csrc/ccik_qp.c + csrc/ccik_ik.c built once (cached like the model
+kernels) and called once per start through ctypes. The model's own compiled FK + Jacobian
+kernel is passed in as a function pointer, so one library serves every model.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from ..compiled import build_shared_library, compiler
+
+CSRC = Path(__file__).resolve().parent.parent / "csrc"
+_lock = threading.Lock()
+_lib = None
+
+c_double_p = ctypes.POINTER(ctypes.c_double)
+
+
+class CProblem(ctypes.Structure):
+    _fields_ = [("n", ctypes.c_int), ("m_eq", ctypes.c_int), ("lb", ctypes.c_void_p), ("ub", ctypes.c_void_p),
+                ("A_eq", ctypes.c_void_p), ("b_eq", ctypes.c_void_p), ("q_rest", ctypes.c_void_p),
+                ("geometry", ctypes.c_void_p), ("fkj", ctypes.c_void_p)]
+
+
+class CTarget(ctypes.Structure):
+    _fields_ = [("kind", ctypes.c_int), ("p", ctypes.c_double * 3), ("R", ctypes.c_double * 9),
+                ("z", ctypes.c_double * 3), ("weight", ctypes.c_double)]
+
+
+class COptions(ctypes.Structure):
+    _fields_ = [("max_iter", ctypes.c_int), ("tol_position", ctypes.c_double), ("tol_orientation", ctypes.c_double),
+                ("posture_weight", ctypes.c_double), ("step_tol", ctypes.c_double), ("posture_tol", ctypes.c_double),
+                ("polish_tol", ctypes.c_double), ("lambda0", ctypes.c_double), ("posture_max_iter", ctypes.c_int)]
+
+
+class CInfo(ctypes.Structure):
+    _fields_ = [("status", ctypes.c_int), ("iterations", ctypes.c_int), ("position_error", ctypes.c_double),
+                ("orientation_error", ctypes.c_double), ("cost", ctypes.c_double)]
+
+
+def library_source() -> tuple[str, tuple[str, ...]]:
+    headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h"))
+    tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
+    source = f"/* headers {tag} */\n" + (CSRC / "ccik_qp.c").read_text() + "\n" + (CSRC / "ccik_ik.c").read_text()
+    return source, ("-I", str(CSRC))
+
+
+def load_library():
+    """The compiled IK library, or None without a C compiler (or with CCIK_NO_COMPILE set)."""
+    global _lib
+    import os
+
+    with _lock:
+        if _lib is not None:
+            return _lib
+        if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
+            return None
+        source, flags = library_source()
+        lib = ctypes.CDLL(str(build_shared_library(source, "ccik_ik", flags)))
+        lib.ccik_ik_solve.restype = ctypes.c_int
+        lib.ccik_ik_solve.argtypes = [ctypes.c_void_p] * 8
+        lib.ccik_ik_work_size.restype = ctypes.c_size_t
+        lib.ccik_ik_work_size.argtypes = [ctypes.c_int, ctypes.c_int]
+        lib.ccik_ik_iwork_size.restype = ctypes.c_size_t
+        lib.ccik_ik_iwork_size.argtypes = [ctypes.c_int, ctypes.c_int]
+        _lib = lib
+        return lib
+
+
+class CompiledLM:
+    """One robot + model bound to the C solver, with its buffers preallocated (not thread-safe;
+    make one per thread)."""
+
+    def __init__(self, lib, fkj_pointer: int, geometry, lb, ub, A, b):
+        self.lib = lib
+        n, m = lb.size, A.shape[0]
+        keep = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        self._geometry, self._lb, self._ub = keep(geometry), keep(lb), keep(ub)
+        self._A, self._b = keep(A.reshape(m, n)), keep(b.reshape(m))
+        self._q_rest = np.zeros(n)
+        self._q0 = np.zeros(n)
+        self._q = np.zeros(n)
+        self._work = np.zeros(lib.ccik_ik_work_size(n, m))
+        self._iwork = np.zeros(lib.ccik_ik_iwork_size(n, m), dtype=np.int32)
+        self.problem = CProblem(n, m, self._lb.ctypes.data, self._ub.ctypes.data,
+                                self._A.ctypes.data if m else None, self._b.ctypes.data if m else None,
+                                self._q_rest.ctypes.data, self._geometry.ctypes.data, fkj_pointer)
+        self.target = CTarget()
+        self.options = COptions()
+        self.info = CInfo()
+        self._args = [ctypes.byref(self.problem), ctypes.byref(self.target), ctypes.byref(self.options),
+                      self._q0.ctypes.data, self._q.ctypes.data, ctypes.byref(self.info),
+                      self._work.ctypes.data, self._iwork.ctypes.data]
+        self._fn = lib.ccik_ik_solve
+
+    def set_target(self, kind: int, p, R, z, weight: float):
+        t = self.target
+        t.kind = kind
+        t.p[:] = p
+        t.R[:] = np.ravel(R)
+        t.z[:] = z
+        t.weight = weight
+
+    def set_options(self, opt, q_rest):
+        o = self.options
+        o.max_iter, o.tol_position, o.tol_orientation = opt.max_iter, opt.tol_position, opt.tol_orientation
+        o.posture_weight, o.step_tol, o.posture_tol = opt.posture_weight, opt.step_tol, opt.posture_tol
+        o.polish_tol, o.lambda0, o.posture_max_iter = opt.polish_tol, opt.lambda0, opt.posture_max_iter
+        self._q_rest[:] = q_rest
+
+    def solve(self, q0) -> tuple[np.ndarray, CInfo]:
+        self._q0[:] = q0
+        self._fn(*self._args)
+        return self._q.copy(), self.info

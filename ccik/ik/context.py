@@ -1,0 +1,78 @@
+"""Per-model IK data that is worth computing once: limits, sum constraints, the compiled solver."""
+
+from __future__ import annotations
+
+import ctypes
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SingularConfigurationError
+from .compiled import CompiledLM, load_library
+
+_contexts: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+@dataclass
+class Context:
+    lb: np.ndarray
+    ub: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    weight: float                   # default orientation weight [m/rad]: total rest length
+    compiled: CompiledLM | None
+    pressure_affine: tuple | None   # (L0, gain, reference, p_lo, p_hi) arrays when all actuators are affine
+    has_pressure: bool
+
+    def fkj(self, model):
+        """Python FK + Jacobian for the numpy path: None where the model is singular."""
+        def f(q):
+            try:
+                return model.fk_jacobian(q)
+            except SingularConfigurationError:
+                return None
+            except ValueError:  # non-finite result far outside any physical range
+                return None
+        return f
+
+
+def context(model) -> Context:
+    ctx = _contexts.get(model)
+    if ctx is not None:
+        return ctx
+    robot = model.robot
+    bounds = robot.feasible_length_bounds
+    lb, ub = np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1])
+    A, b = robot.sum_constraints()
+    compiled = None
+    lib = load_library()
+    kernels = getattr(model, "_kernels", None)
+    if lib is not None and kernels is not None:
+        pointer = ctypes.cast(kernels.fk_jacobian, ctypes.c_void_p).value
+        compiled = CompiledLM(lib, pointer, model.geometry, lb, ub, A, b)
+    affine = None
+    has_pressure = bool(np.all(robot.has_pressure))
+    if has_pressure and all(getattr(s.actuator, "is_affine", False) for s in robot.sections):
+        rep = lambda f: np.repeat([f(s) for s in robot.sections], 3)  # noqa: E731
+        affine = (rep(lambda s: s.rest_length), rep(lambda s: s.actuator.gain),
+                  rep(lambda s: s.actuator.reference_pressure),
+                  robot.pressure_limits[:, 0].copy(), robot.pressure_limits[:, 1].copy())
+    weight = float(sum(s.rest_length for s in robot.sections))
+    ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure)
+    _contexts[model] = ctx
+    return ctx
+
+
+def pressures(ctx: Context, robot, q: np.ndarray) -> np.ndarray | None:
+    """Pressures [Pa] at in-limit lengths q, clipped to the pressure limits (rounding only)."""
+    if not ctx.has_pressure:
+        return None
+    if ctx.pressure_affine is not None:
+        L0, gain, ref, lo, hi = ctx.pressure_affine
+        p = ref + (q - L0) / gain
+    else:
+        p = robot.pressures_from_lengths(q)
+        lim = robot.pressure_limits
+        lo, hi = lim[:, 0], lim[:, 1]
+    return np.minimum(np.maximum(p, lo), hi)

@@ -1,0 +1,237 @@
+"""`solve_ik`: actuator lengths that put the tip at a target, within every limit of the robot."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from . import lm
+from .context import context, pressures
+from .result import IKResult
+from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, as_target
+
+SOLVERS = ("lm", "ipopt")
+BACKENDS = ("auto", "c", "numpy")
+Q0_TOL = 1e-9  # m: q0 may exceed a limit by this much (rounding) and is then projected
+# Orientation weight of start k, relative to the nominal one, cycled. For a reachable target
+# the weight changes only the path, not the solution; varying it across restarts escapes the
+# local minima of pose tasks where the orientation matches but the position does not.
+# Starts are ranked by the nominal-weight cost.
+WEIGHT_SCHEDULE = (1.0, 0.05, 0.3)
+
+STATUS_TEXT = {
+    lm.CONVERGED: "converged",
+    lm.MAX_ITER: "iteration limit reached",
+    lm.STALLED: "stalled at a local minimum",
+    lm.SINGULAR_START: "model singular at the start point",
+    lm.INFEASIBLE_LIMITS: "the limits admit no configuration",
+    lm.QP_FAILED: "a step QP failed",
+    lm.BAD_INPUT: "bad input to the C solver",
+    lm.TIME_LIMIT: "time limit reached",
+}
+
+
+def _positive(name, value, integer=False, allow_zero=False):
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        v = int(value) if integer else float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a {'whole ' if integer else ''}number, got {value!r}") from None
+    if integer and v != value:
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+        raise ValueError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
+    return v
+
+
+def _vector(name, x, n):
+    try:
+        a = np.array(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of {n} numbers") from None
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise ValueError(f"{name}[{bad[0]}] = {a[bad[0]]} is not finite")
+    return a
+
+
+def _nominal_cost(kind, info, weight) -> float:
+    """½|r|² at the nominal orientation weight, from the run's errors (r as in residual.py)."""
+    pe, oe = info.position_error, info.orientation_error
+    if kind == KIND_POSITION:
+        return 0.5 * pe * pe
+    rot = oe if kind == KIND_POSE else 2.0 * math.sin(0.5 * oe)  # |log| or |z − z*|
+    return 0.5 * (pe * pe + (weight * rot) ** 2)
+
+
+def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=None, q_rest=None,
+             redundancy: str = "rest", restarts: int = 5, seed: int = 0, max_iter: int = 100,
+             time_limit: float = 1.0, tol_position: float = 1e-6, tol_orientation: float = 1e-6,
+             posture_weight: float = 1e-2, posture_iterations: int = 15, backend: str = "auto") -> IKResult:
+    """Actuator lengths q [m] that bring the tip of `model` to `target`, within every limit.
+
+    target: a position (3,) [m], a pose (4, 4), or a PositionTarget / PoseTarget / PointingTarget,
+        all in the robot's base frame.
+    q0: first start (n,) [m], within the limits (default: q_rest). Values that exceed a limit by
+        ≤ 1e-9 m are projected; anything further raises ValueError.
+    solver: "lm" (default: Levenberg–Marquardt, exact Jacobian, one box + equality QP per
+        iteration, compiled C with a numpy fallback) or "ipopt" (CasADi nlpsol, the reference).
+    orientation_weight: [m/rad] for pose and pointing targets (default: the robot's total rest
+        length).
+    q_rest, redundancy: among the many solutions of a redundant task, return the one nearest
+        (locally) to q_rest (default: the robot's rest lengths), or to q0 with redundancy="q0".
+    restarts, seed: up to `restarts` further starts, uniform within the limits from
+        numpy.random.default_rng(seed); the solver stops at the first success.
+    max_iter: iterations per start; time_limit [s]: no new start (and, without C, no new
+        iteration) after this much wall time.
+    tol_position [m], tol_orientation [rad]: the success rule.
+    posture_weight: weight ρ of the posture term ½ρ|q − q_rest|² (0: plain minimum-step LM).
+    posture_iterations: at most this many iterations pull towards q_rest before the posture
+        term is dropped; more gives a solution nearer q_rest at a higher cost (the default keeps
+        the median solve under 100 µs; see `ccik bench ik`).
+    backend: "auto" (C if a compiler is available), "c" or "numpy" (lm only).
+
+    An unreachable target is not an error: the result has success=False, the closest q found,
+    and a status giving the remaining distance. Like Model, not thread-safe per model (the
+    compiled solver's buffers are shared): use one model per thread.
+    """
+    t_start = time.perf_counter()
+    robot = model.robot
+    n = robot.n_actuators
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if redundancy not in ("rest", "q0"):
+        raise ValueError(f"redundancy must be 'rest' or 'q0', got {redundancy!r}")
+    tgt = as_target(target, orientation_weight)
+    restarts = _positive("restarts", restarts, integer=True, allow_zero=True)
+    max_iter = _positive("max_iter", max_iter, integer=True)
+    time_limit = _positive("time_limit", time_limit)
+    tol_position = _positive("tol_position", tol_position)
+    tol_orientation = _positive("tol_orientation", tol_orientation)
+    posture_weight = _positive("posture_weight", posture_weight, allow_zero=True)
+    posture_iterations = _positive("posture_iterations", posture_iterations, integer=True, allow_zero=True)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    ctx = context(model)
+    notes = []
+    if q0 is not None:
+        q0 = _vector("q0", q0, n)
+        over = np.maximum(ctx.lb - q0, q0 - ctx.ub)
+        i = int(np.argmax(over))
+        if over[i] > Q0_TOL:
+            raise ValueError(f"q0[{i}] = {q0[i]:.9g} m is outside its limits [{ctx.lb[i]:.9g}, {ctx.ub[i]:.9g}] m")
+        if ctx.A.shape[0]:
+            res = ctx.A @ q0 - ctx.b
+            k = int(np.argmax(np.abs(res)))
+            if abs(res[k]) > Q0_TOL:
+                raise ValueError(f"q0 violates the sum constraint of inextensible section row {k} "
+                                 f"(l1 + l2 + l3 − 3·L0 = {res[k]:.3g} m)")
+    if q_rest is not None:
+        if redundancy == "q0":
+            raise ValueError("give either q_rest or redundancy='q0', not both")
+        q_rest = _vector("q_rest", q_rest, n)
+    elif redundancy == "q0":
+        if q0 is None:
+            raise ValueError("redundancy='q0' needs q0")
+        q_rest = q0
+    else:
+        q_rest = robot.rest_lengths
+    first = q0 if q0 is not None else q_rest
+
+    kind = tgt.kind
+    target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
+    target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
+    weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
+    opt = lm.LMOptions(max_iter=max_iter, tol_position=tol_position, tol_orientation=tol_orientation,
+                       posture_weight=posture_weight, posture_max_iter=posture_iterations)
+    problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, tgt.position, target_R, target_z, weight)
+
+    if solver == "ipopt":
+        from .ipopt import solve_one_ipopt
+        def run(q_start, deadline, w):
+            return solve_one_ipopt(model, replace(problem, weight=w), q_start, opt, deadline)
+        used = "casadi-ipopt"
+    else:
+        use_c = ctx.compiled is not None and backend != "numpy"
+        if backend == "c" and ctx.compiled is None:
+            raise ValueError("backend='c' needs a C compiler and the model's compiled kernels")
+        if use_c:
+            c = ctx.compiled
+            c.set_options(opt, q_rest)
+
+            def run(q_start, deadline, w):
+                c.set_target(kind, tgt.position, target_R, target_z, w)
+                q, info = c.solve(q_start)
+                return q, lm.RunInfo(info.status, info.iterations, info.position_error,
+                                     info.orientation_error, info.cost)
+            used = "c"
+        else:
+            fkj = ctx.fkj(model)
+            def run(q_start, deadline, w):
+                return lm.solve_one(fkj, replace(problem, weight=w) if w != weight else problem, q_start, opt,
+                                    deadline)
+            used = "numpy"
+
+    deadline = t_start + time_limit
+    rng = None
+    best_q, best, iterations, attempts, singular = None, None, 0, 0, 0
+    for k in range(restarts + 1):
+        if k == 0:
+            q_start = first
+        else:
+            if time.perf_counter() > deadline:
+                notes.append(f"time limit {time_limit:g} s reached after {k} starts")
+                break
+            if rng is None:
+                rng = np.random.default_rng(seed)
+            q_start = ctx.lb + rng.random(n) * (ctx.ub - ctx.lb)
+        q, info = run(q_start, deadline, weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)])
+        info.cost = _nominal_cost(kind, info, weight)
+        attempts = k + 1
+        iterations += info.iterations
+        if info.status == lm.SINGULAR_START:
+            singular += 1
+        if info.status in (lm.INFEASIBLE_LIMITS, lm.BAD_INPUT):
+            best_q, best = q, info
+            break
+        if best is None or (not math.isnan(info.cost) and (math.isnan(best.cost) or info.cost < best.cost)):
+            best_q, best = q, info
+        if info.status == lm.CONVERGED:
+            best_q, best = q, info
+            break
+    q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
+    success = best.status == lm.CONVERGED
+    pe, oe = best.position_error, best.orientation_error
+    if kind == KIND_POSITION:
+        oe_out = None
+    else:
+        oe_out = float(oe)
+    if success:
+        status = f"converged: position error {pe:.2e} m"
+        if oe_out is not None:
+            status += f", orientation error {oe:.2e} rad"
+    elif best.status == lm.INFEASIBLE_LIMITS:
+        status = "failed: " + STATUS_TEXT[best.status]
+    elif math.isnan(pe):
+        status = (f"failed: {STATUS_TEXT[lm.SINGULAR_START]} for all {attempts} starts "
+                  f"(model '{model.name}' has no Jacobian there, for example near straight)")
+    else:
+        status = (f"unreachable or not found: closest point {pe:.3g} m from the target"
+                  + (f", orientation {oe:.3g} rad off" if oe_out is not None else "")
+                  + f" after {attempts} start{'s' if attempts > 1 else ''} ({STATUS_TEXT[best.status]})")
+    if singular and not math.isnan(pe):
+        notes.append(f"model singular at {singular} start point(s) (near straight)")
+    if notes:
+        status += "; " + "; ".join(notes)
+    return IKResult(q=q, pressures=pressures(ctx, robot, q), success=success, position_error=float(pe),
+                    orientation_error=oe_out, iterations=iterations, restarts=attempts - 1,
+                    time_s=time.perf_counter() - t_start, status=status,
+                    solver="ipopt" if solver == "ipopt" else "lm", backend=used)
