@@ -11,25 +11,37 @@
  * relative to |bound|).
  *
  * METHOD.  Goldfarb-Idnani dual active-set method (the algorithm of quadprog) with these choices:
- *   - H = L L' (Cholesky) once; the method works on J = L^-T Q and an upper-triangular R with
- *     L^-1 N_A = Q1 R (N_A = active constraint normals).  Each step is O(n^2): no factorization
- *     is ever redone, which is what makes it fast for n <= ~30 and exact (no tolerances on the
- *     optimality test other than a primal feasibility threshold).
- *   - Why dual active set rather than an ADMM/interior point method: for 9-20 variables it gives
- *     the exact solution (active set + multipliers) in a handful of O(n^2) steps, has no
- *     tuning, needs no initial feasible point, detects infeasibility by a Farkas certificate
- *     (a violated constraint linearly dependent on the active set with no multiplier that
- *     can be reduced), and a starting active set can be passed in (warm start).
- *   - Each bound is a constraint with normal +-e_i, so its data costs O(n) (a row of J) rather
- *     than O(n^2); each two-sided row is one constraint that can be active at one side.
- *   - Adding a constraint uses one Householder reflection (one sqrt) instead of n-q Givens
- *     rotations; dropping uses Givens rotations on the Hessenberg R.
- *   - Equalities (A_eq rows, lb == ub, c_lo == c_hi) are added first and never dropped.  A
- *     row dependent on those already active is skipped if consistent, else INFEASIBLE.
- *   - The most violated constraint (violation divided by the row's 2-norm) enters first.
- *   - After convergence one step of iterative refinement on the KKT system of the final active
- *     set (using the same factors) brings stationarity and active-constraint residuals to
- *     rounding level; the solution is re-checked afterwards.
+ *   - Why a dual active-set method rather than ADMM (OSQP) or an interior point: for 9-20
+ *     variables it returns the exact solution (active set and multipliers, KKT residuals at
+ *     rounding level) after a handful of O(n^2) steps, has nothing to tune, needs no feasible
+ *     starting point (it starts from the unconstrained minimizer, which is dual feasible),
+ *     detects infeasibility by a Farkas certificate, and accepts a starting active set.  Its
+ *     work is bounded and deterministic: at most max_iter steps, no allocation.
+ *   - H = L L' (Cholesky) once.  The method keeps J = L^-T Q and an upper triangular R with
+ *     L^-1 N_A = Q1 R (N_A: normals of the active constraints), updated in O(n^2) per step, so
+ *     nothing is ever refactorized.
+ *   - Each bound is a constraint with normal +-e_i: its data cost O(n) (a row of J), not
+ *     O(n^2).  A two-sided row is one constraint, active at one side or not at all.
+ *   - Adding a constraint applies one Householder reflection to J (one sqrt; the primal step
+ *     then comes for free as a column of J); dropping one uses Givens rotations on R.
+ *   - Equalities (A_eq rows, lb == ub, c_lo == c_hi) are added first and never dropped.  A row
+ *     dependent on the equalities already active is skipped if consistent, else INFEASIBLE.
+ *   - The most violated constraint (violation divided by the row 2-norm) enters next.  For a
+ *     violated constraint dependent on the active set, consistency is decided from the data
+ *     (b_c versus the combination of active right-hand sides), not from the rounded iterate:
+ *     consistent means it is implied (skipped), otherwise the standard dual step or, if no
+ *     multiplier can decrease, INFEASIBLE.
+ *   - At convergence, iterative refinement on the KKT system of the final active set (same
+ *     factors; 1 pass, 2-3 if the first correction is large) brings stationarity and active
+ *     constraint residuals to rounding level; then feasibility and multiplier signs are
+ *     re-checked and the iteration resumes if needed.
+ *   - Warm start (ccik_qp_solve_ex with warm != 0): the given working set is first tried
+ *     directly -- bounds in it are fixed, its rows held with equality, and the remaining
+ *     equality-constrained QP in the free variables is solved by a Cholesky factorization of
+ *     H_FF and a QR factorization of the constraint rows (plus refinement).  If the result
+ *     passes every optimality test it is returned (info->iter = 0) at a fraction of the cost
+ *     of a cold solve; otherwise the dual method runs from the working set.  This is what
+ *     makes sequences of nearly identical QPs (LM iterations, controller steps) cheap.
  *
  * ARRAYS are dense, row-major (C order):
  *   H     n x n.  Only the lower triangle H[i*n + j], j <= i, is read.
@@ -62,6 +74,11 @@
  * For NOT_CONVEX, BAD_INPUT and INFEASIBLE found before iterating, x (and y) are zero-filled
  * and `active` is left unchanged.
  *
+ * ACCURACY.  On SOLVED: stationarity and active-constraint residuals are at rounding level
+ * (typically 1e-16 relative, 1e-12 or better unless H is very ill-conditioned); inactive
+ * constraints are satisfied to CCIK_QP_TOL_PRIMAL; multipliers have the right sign exactly
+ * (rounding-level wrong-sign values are set to 0).
+ *
  * PRECISION.  ccik_real is double unless compiled with -DCCIK_REAL=float (or long double).
  * Tolerances follow the precision and can be overridden at compile time:
  *   CCIK_QP_TOL_PRIMAL  constraint a'x >= b counts as violated when b - a'x > tol*(|a| + |b|)
@@ -69,7 +86,12 @@
  *   CCIK_QP_TOL_DEP     a constraint is linearly dependent on the active set when the part of
  *                       H^-1/2 a outside the active span is below tol times its norm.
  *                       Default 1e-10 (double), 3e-4 (float).
+ * In float, keep H reasonably conditioned (cond(H) up to ~1e5): the factorization fails
+ * (NOT_CONVEX) or results degrade beyond that.
  * Do not compile with -ffast-math: NaN/Inf detection relies on IEEE comparisons.
+ *
+ * The implementation uses only static functions and macros prefixed qp_/QP_ (undefined at the
+ * end of ccik_qp.c), so it can be concatenated with other sources into one translation unit.
  */
 #ifndef CCIK_QP_H
 #define CCIK_QP_H
@@ -110,9 +132,9 @@ typedef struct {
 
 /* Workspace sizes (elements, not bytes). */
 #define CCIK_QP_WORK_SIZE(n, m_eq, m_in) \
-    ((size_t)2 * (size_t)(n) * (size_t)(n) + (size_t)8 * (size_t)(n) + (size_t)(m_in) + (size_t)1)
+    ((size_t)2 * (size_t)(n) * (size_t)(n) + (size_t)9 * (size_t)(n) + (size_t)(m_in) + (size_t)1)
 #define CCIK_QP_IWORK_SIZE(n, m_eq, m_in) \
-    ((size_t)2 * (size_t)(n) + (size_t)(m_eq) + (size_t)(m_in) + (size_t)1)
+    ((size_t)2 * (size_t)(n) + (size_t)2 * ((size_t)(m_eq) + (size_t)(m_in)) + (size_t)1)
 
 size_t ccik_qp_work_size(int n, int m_eq, int m_in);
 size_t ccik_qp_iwork_size(int n, int m_eq, int m_in);

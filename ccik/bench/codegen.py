@@ -1,0 +1,140 @@
+"""`ccik bench codegen`: the generated C timed in C (a harness built on the fly), and the same
+calls through the Python bindings (ccik.codegen.load), with the toolkit's Python paths for context.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..codegen import generate, load
+from ..codegen.build import build
+from ..codegen.generate import STRICT_CFLAGS, TEMPLATES
+from ..model import make_model
+from ..robot_file import load_robot
+from . import format_row, header, machine_info, per_call_times, print_machine, summary
+
+TARGETS_NS = {"fk_jacobian": 200.0, "controller_step": 5000.0, "ik_solve_position": 10000.0}
+FMA_FLAGS = ("-mfma", "-ffp-contract=fast")  # x86-64 with FMA3; ISO C99 mode disables contraction
+
+
+def harness_source(what) -> str:
+    """The C timing harness for the generated parts `what`."""
+    src = (TEMPLATES / "bench_fk.c.in").read_text()
+    funcs, calls = [], []
+    if "controller" in what:
+        funcs.append((TEMPLATES / "bench_controller.c.in").read_text())
+        calls.append('  bench_controller(n_samples, samples);\n  report("controller_step", samples, n_samples);')
+    if "ik" in what:
+        funcs.append((TEMPLATES / "bench_ik.c.in").read_text())
+        calls.append('  {\n    int ok;\n    bench_ik(n_samples, samples, &ok);\n'
+                     '    report("ik_solve_position", samples, n_samples);\n'
+                     '    printf("ik_converged %d %d\\n", ok, n_samples);\n  }')
+    return src.replace("@EXTRA_FUNCTIONS@", "\n".join(funcs)).replace("@EXTRA@", "\n".join(calls))
+
+
+def run_c_harness(folder, what, n_samples: int, flags=()) -> dict:
+    exe = build(folder, "exe", extra_flags=flags, main=harness_source(what), name="bench")
+    proc = subprocess.run([str(exe), str(n_samples)], capture_output=True, text=True, timeout=600, check=True)
+    out = {}
+    for line in proc.stdout.splitlines():
+        name, *vals = line.split()
+        if name == "ik_converged":
+            out["ik_converged"] = (int(vals[0]), int(vals[1]))
+            continue
+        med, p5, p95, p99, n = map(float, vals)
+        out[name] = {"median": med, "p5": p5, "p95": p95, "p99": p99, "n": int(n)}
+    return out
+
+
+def run(args) -> dict:
+    robot = load_robot(getattr(args, "robot", None) or "octarm")
+    model_name = getattr(args, "model", None) or "allen"
+    quick = getattr(args, "quick", False)
+    n_samples = 300 if quick else 2000
+    model = make_model(robot, model_name)
+    info = machine_info()
+    print_machine(info)
+    what = ["fk", "jacobian", "controller"]
+    try:
+        import ccik.ik  # noqa: F401
+        what.append("ik")
+    except ImportError:  # pragma: no cover
+        pass
+    results = {"machine": info, "robot": robot.name, "model": model_name, "c": {}, "python": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "gen"
+        try:
+            generate(model, folder, what=what)
+        except ValueError as exc:  # e.g. a nonlinear actuator map: controller not generated
+            print(f"note: {exc}; timing FK + Jacobian only")
+            what = ["fk", "jacobian"]
+            generate(model, folder, what=what)
+        print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name})")
+        print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}   target")
+        for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS)):
+            try:
+                c = run_c_harness(folder, what, n_samples, flags=flags)
+            except (RuntimeError, subprocess.CalledProcessError) as exc:
+                print(f"  ({label}: not available here: {str(exc).splitlines()[0][:100]})")
+                continue
+            print(f"  flags: {STRICT_CFLAGS} {' '.join(flags)}")
+            for name, st in c.items():
+                if name == "ik_converged":
+                    continue
+                target = TARGETS_NS.get(name)
+                flag = "" if target is None else f"  <= {target:g} ns: {'yes' if st['median'] <= target else 'NO'}"
+                print(format_row(f"C {name}", st, scale=1.0, unit="ns") + flag)
+            if "ik_converged" in c:
+                ok, n = c["ik_converged"]
+                print(f"  IK runs converged: {ok}/{n} (one start each, from the rest lengths)")
+            results["c"][label] = c
+
+        print("\nthe same calls through Python (us per call)")
+        print(header())
+        lib = load(folder)
+        b = robot.feasible_length_bounds
+        rng = np.random.default_rng(0)
+        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+        calls = 2000 if quick else 20000
+        py = {}
+        py["model.fk_jacobian (toolkit, compiled)"] = summary(per_call_times(lambda: model.fk_jacobian(q), calls=calls))
+        py["codegen.load(...).fk_jacobian"] = summary(per_call_times(lambda: lib.fk_jacobian(q), calls=calls))
+        raw = lib._call_fkj
+        py["codegen ctypes call only (no copies)"] = summary(per_call_times(raw, calls=calls))
+        base = py["model.fk_jacobian (toolkit, compiled)"]
+        for k, st in py.items():
+            print(format_row(k, st, baseline=base if k != next(iter(py)) else None))
+        if "controller" in what:
+            from ..control import ResolvedRateController
+
+            T = model.fk(q)
+            ref = T[:3, 3] + np.array([0.01, -0.01, 0.005])
+            cc = lib.controller(0.01)
+            cc.set_reference(ref)
+            ctrl_calls = calls // 10
+            st_c = summary(per_call_times(lambda: cc.step(q), calls=ctrl_calls, batch=20))
+            py_ctrl = ResolvedRateController(model, 0.01)
+            st_py = summary(per_call_times(lambda: py_ctrl.step(q, ref), calls=ctrl_calls, batch=20))
+            print(format_row("ResolvedRateController.step (osqp)", st_py))
+            print(format_row("codegen controller step via ctypes", st_c, baseline=st_py))
+            py["ResolvedRateController.step (osqp)"], py["codegen controller step"] = st_py, st_c
+        if "ik" in what:
+            from ..ik import solve_ik
+
+            ik = lib.ik()
+            Q = b[:, 0] + rng.random((64, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+            P = [model.fk(x)[:3, 3] for x in Q]
+            it = iter(range(10**9))
+            st_ik = summary(per_call_times(lambda: ik.solve(P[next(it) % 64]), calls=calls // 10, batch=1))
+            it2 = iter(range(10**9))
+            st_pik = summary(per_call_times(lambda: solve_ik(model, P[next(it2) % 64], restarts=0),
+                                            calls=calls // 20, batch=1))
+            print(format_row("ccik.solve_ik (restarts=0)", st_pik))
+            print(format_row("codegen IK solve via ctypes", st_ik, baseline=st_pik))
+            py["ccik.solve_ik"], py["codegen ik solve"] = st_pik, st_ik
+        results["python"] = py
+    return results

@@ -1,0 +1,38 @@
+"""`ccik codegen`: write self-contained C99 (FK, Jacobian, IK, controller step) for one robot."""
+
+from __future__ import annotations
+
+from ..model import make_model
+from ..robot_file import load_robot
+from .common import add_robot_model_args, model_options
+
+
+def register(sub):
+    p = sub.add_parser("codegen", help="generate embedded C99 (FK, Jacobian, IK, controller) for a robot")
+    add_robot_model_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--what", default="fk,jacobian", help="comma list of fk, jacobian, ik, controller (default: fk,jacobian)")
+    p.add_argument("--float", action="store_true", help="single precision by default (CCIK_REAL=float)")
+    p.add_argument("--build", action="store_true", help="also run the folder's Makefile and its example")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..codegen import generate
+
+    robot = load_robot(args.robot)
+    model = make_model(robot, args.model, **model_options(args))
+    gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double")
+    print(f"wrote {gen.out_dir}: {', '.join(sorted(p.name for p in gen.out_dir.iterdir() if p.is_file()))}")
+    print(f"parts: {', '.join(gen.what)}; precision: {gen.precision}; {gen.n_actuators} actuators")
+    if args.build:
+        import subprocess
+
+        for target in ("all", "run"):
+            proc = subprocess.run(["make", "-C", str(gen.out_dir), target], capture_output=True, text=True)
+            print(proc.stdout, end="")
+            if proc.returncode != 0:
+                raise RuntimeError(f"make {target} failed in {gen.out_dir}: {proc.stderr.strip()[-500:]}")
+    else:
+        print(f"build and run the example: make -C {gen.out_dir} run")
+    return 0

@@ -1,0 +1,14 @@
+"""Code generation for embedded use: self-contained C99 for FK, Jacobian, IK and the controller.
+
+    from ccik import codegen
+    codegen.generate(model, "out/octarm_allen", what="fk,jacobian")
+    lib = codegen.load("out/octarm_allen")      # ctypes bindings of the compiled folder
+    T, J = lib.fk_jacobian(q)
+
+`ccik codegen --robot octarm --model allen --out DIR` does the same from the shell.
+"""
+
+from .generate import PARTS, Generated, baked_functions, generate
+from .load import GeneratedLibrary, load
+
+__all__ = ["PARTS", "Generated", "GeneratedLibrary", "baked_functions", "generate", "load"]

@@ -1,0 +1,264 @@
+"""`generate(model, out_dir, what=..., precision=...)`: a self-contained C99 folder for one robot.
+
+FK and Jacobian come from the model's own CasADi expressions (`model.symbolic.fk_rowmajor` and
+`fk_jacobian`) evaluated on a symbolic q with this robot's geometry substituted as numbers, so
+CasADi folds the constants (a zero actuator offset removes its rotations) before the
+instructions are printed as C (`ccik.codegen.emit`). The IK loop, the QP solver and the
+controller step are hand-written C in ccik/csrc, copied next to the generated file with the
+robot's limits baked in as `const` data.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..model import Model
+from .emit import function_body, literal, math_helpers
+
+CSRC = Path(__file__).resolve().parent.parent / "csrc"
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+PARTS = ("fk", "jacobian", "ik", "controller")
+STRICT_CFLAGS = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
+MANIFEST = "ccik_codegen.json"
+# Single precision (CCIK_REAL=float) against the double-precision Python model, over random
+# in-limit configurations of the bundled robots: max |ΔT| (m for positions, 1 for rotations) and
+# max |ΔJ| / max |J|. Measured (octarm): Allen 2.9e-6 / 2.1e-6, Godage 1.2e-6 / 1.1e-6, Jones
+# 1.4e-6 / 2.0e-5, Walker–Frazelle 2.1e-6 / 1.6e-5 (Jones's √g and Walker–Frazelle's ratio lose
+# more digits); the bounds below leave a factor ≥ 3. Part of it is rounding q itself to float.
+FLOAT_TOLERANCE = {"T": 1e-5, "J": 1e-4}
+
+
+@dataclass(frozen=True)
+class Generated:
+    """What `generate` wrote: the folder, its C sources, and the parts included."""
+
+    out_dir: Path
+    sources: tuple[str, ...]
+    what: tuple[str, ...]
+    precision: str
+    n_actuators: int
+
+    def manifest(self) -> dict:
+        return json.loads((self.out_dir / MANIFEST).read_text())
+
+
+def baked_functions(model: Model) -> tuple[ca.Function, ca.Function]:
+    """(fk, fk_jacobian) as SX Functions of q alone, geometry folded in as constants.
+
+    fk: q (n) → T row-major (16); fk_jacobian: q → (T row-major (16), J row-major (6n)).
+    """
+    n = model.n_actuators
+    q = ca.SX.sym("q", n)
+    geometry = ca.DM(model.geometry)
+    T = model.symbolic.fk_rowmajor(q, geometry)
+    T2, J = model.symbolic.fk_jacobian(q, geometry)
+    opts = {"cse": True}  # common-subexpression elimination across T and J
+    fk = ca.Function("ccik_fk_eval", [q], [ca.densify(T)], opts)
+    fkj = ca.Function("ccik_fkj_eval", [q], [ca.densify(T2), ca.densify(J)], opts)
+    return fk, fkj
+
+
+def _parse_what(what) -> tuple[str, ...]:
+    if isinstance(what, str):
+        what = [w.strip() for w in what.split(",") if w.strip()]
+    what = tuple(what)
+    bad = [w for w in what if w not in PARTS]
+    if bad or not what:
+        raise ValueError(f"what must be a non-empty subset of {', '.join(PARTS)}, got {what!r}")
+    need = set(what) | {"fk", "jacobian"}  # IK and controller call both
+    return tuple(p for p in PARTS if p in need)
+
+
+def _carray(values, per_line: int = 4) -> str:
+    items = [literal(float(v)) for v in np.ravel(values)]
+    rows = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    return "{\n    " + ",\n    ".join(rows) + "\n}"
+
+
+def _robot_data(model: Model) -> dict:
+    robot = model.robot
+    bounds = robot.feasible_length_bounds
+    A, b = robot.sum_constraints()
+    affine = all(s.actuator is None or s.actuator.is_affine for s in robot.sections)
+    slopes = robot.pressure_slopes(robot.rest_lengths) if robot.has_pressure.any() else np.zeros(robot.n_actuators)
+    gain = np.zeros(robot.n_actuators)
+    for i, sec in enumerate(robot.sections):
+        if sec.actuator is not None and sec.actuator.is_affine:
+            gain[3 * i:3 * i + 3] = sec.actuator.gain
+    p_ref = np.zeros(robot.n_actuators)
+    if robot.has_pressure.all():
+        p_ref = robot.pressures_from_lengths(robot.rest_lengths)
+    return {
+        "rest_lengths": robot.rest_lengths,
+        "length_min": bounds[:, 0], "length_max": bounds[:, 1],
+        "length_rate": robot.length_rate_limits,
+        "pressure_rate": robot.pressure_rate_limits,
+        "pressure_min": robot.pressure_limits[:, 0], "pressure_max": robot.pressure_limits[:, 1],
+        "has_pressure": robot.has_pressure.astype(float),
+        "pressure_slope": slopes,  # dp/dl [Pa/m], exact for affine actuators
+        "pressure_at_rest": p_ref, "length_per_pressure": gain,
+        "inextensible": [0 if s.extensible else 1 for s in robot.sections],
+        "sum_rows": A, "sum_rhs": b, "affine": affine,
+    }
+
+
+def _controller_defaults(model: Model) -> str:
+    """The Python controller's default weights, read from ResolvedRateController itself (dt = 1 s,
+    so its gain is gain·dt) and baked in for ccik_controller_init."""
+    from ..control import ResolvedRateController
+
+    w = ResolvedRateController(model, 1.0).weights
+    rows = [("GAIN_DT", w.gain, "K_p·dt (ccik_controller_init sets K_p = this / dt)"),
+            ("ORIENTATION_GAIN_DT", w.orientation_gain, "K_o·dt"),
+            ("POSITION_WEIGHT", w.position_weight, "w_p [1/m^2]"),
+            ("ORIENTATION_WEIGHT", w.orientation_weight, "w_o [1/rad^2]"),
+            ("DAMPING", w.damping, "lambda [1/m^2]"), ("REST_WEIGHT", w.rest_weight, "mu [1/m^2]")]
+    lines = ["/* Defaults of ccik.control.ResolvedRateController, used by ccik_controller_init. */"]
+    lines += [f"#define CCIK_CTRL_DEFAULT_{k} {literal(float(v))} /* {c} */" for k, v, c in rows]
+    return "\n".join(lines)
+
+
+def data_affine(model: Model) -> bool:
+    return all(s.actuator is None or s.actuator.is_affine for s in model.robot.sections)
+
+
+def _table(model: Model, data: dict) -> str:
+    lines = [" *   i  section  L0 [m]   d [m]   length [min, max] [m]   rate [m/s]   pressure [min, max] [Pa]"]
+    for i in range(model.n_actuators):
+        s = model.robot.sections[i // 3]
+        lines.append(
+            f" *  {i:2d}  {i // 3:3d}     {s.rest_length:.4f}  {s.radius:.4f}  "
+            f"[{data['length_min'][i]:.6f}, {data['length_max'][i]:.6f}]  {data['length_rate'][i]:8.4g}   "
+            f"[{data['pressure_min'][i]:.6g}, {data['pressure_max'][i]:.6g}]"
+        )
+    return "\n".join(lines)
+
+
+def _render(name: str, **values) -> str:
+    text = (TEMPLATES / name).read_text()
+    for key, value in values.items():
+        text = text.replace("@" + key + "@", str(value))
+    leftover = re.findall(r"@[A-Z][A-Z_]*@", text)
+    if leftover:  # a template placeholder with no value: a bug here, not in user input
+        raise RuntimeError(f"template {name}: unfilled placeholder(s) {leftover}")
+    return text
+
+
+def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
+             overwrite: bool = True) -> Generated:
+    """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
+
+    what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
+    sequence); fk and jacobian are always included. precision: "double" or "float" (the
+    default of CCIK_REAL in the generated header; the sources build in either).
+    """
+    if not isinstance(model, Model):
+        raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
+    if precision not in ("double", "float"):
+        raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
+    parts = _parse_what(what)
+    missing = [p for p in ("ik", "controller") if p in parts and not (CSRC / f"ccik_{'ik' if p == 'ik' else 'controller'}.c").exists()]
+    if missing:
+        raise ValueError(f"part(s) {', '.join(missing)} are not available in this version of ccik")
+    if "controller" in parts and not data_affine(model):
+        raise ValueError("the C controller step needs affine actuator maps (or none); "
+                         f"robot '{model.robot.name}' has a nonlinear one")
+    if "ik" in parts and precision == "float":
+        raise ValueError("the C IK (ccik_ik.c) is double precision only; generate it without --float")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out_dir {out} exists and is not a directory")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise ValueError(f"out_dir {out} is not empty (pass overwrite=True)")
+    out.mkdir(parents=True, exist_ok=True)
+
+    n = model.n_actuators
+    fk, fkj = baked_functions(model)
+    fk_body, used1 = function_body(fk, finite_flag="*finite")
+    fkj_body, used2 = function_body(fkj, finite_flag="*finite")
+    data = _robot_data(model)
+    uses_qp = "controller" in parts or "ik" in parts
+    robot = model.robot
+    opts = ", ".join(f"{k}={v!r}" for k, v in model.options.items()) or "none"
+    common = dict(
+        ROBOT=robot.name, MODEL=model.name, OPTIONS=opts, NQ=n, NS=robot.n_sections,
+        PRECISION=precision, CFLAGS=STRICT_CFLAGS,
+    )
+
+    def indent(body: str) -> str:
+        return "\n".join("  " + line for line in body.splitlines())
+
+    arrays = []
+    for key, comment in (("rest_lengths", "rest length L0 of each actuator's section [m]"),
+                         ("length_min", "feasible length lower bound (length limits ∩ pressure-limit image) [m]"),
+                         ("length_max", "feasible length upper bound [m]"),
+                         ("length_rate", "max |dl/dt| [m/s] (INFINITY: none)"),
+                         ("pressure_min", "pressure lower limit [Pa] (-INFINITY: no pressure model)"),
+                         ("pressure_max", "pressure upper limit [Pa]"),
+                         ("pressure_rate", "max |dp/dt| [Pa/s] (INFINITY: none)"),
+                         ("pressure_slope", "dp/dl [Pa/m] of the actuator map at rest (exact when affine)"),
+                         ("pressure_at_rest", "pressure at the rest length [Pa]"),
+                         ("length_per_pressure", "dl/dp [m/Pa] of affine actuator maps (0: none)")):
+        arrays.append(f"/* {comment} */\nconst ccik_real ccik_{key}[CCIK_NQ] = {_carray(data[key])};")
+    arrays.append("/* 1 for sections whose length sum is fixed (l1 + l2 + l3 = 3 L0) */\n"
+                  f"const int ccik_inextensible[CCIK_N_SECTIONS] = {{{', '.join(map(str, data['inextensible']))}}};")
+    model_c = _render(
+        "ccik_model.c.in", **common,
+        MATH=math_helpers(used1 | used2),
+        FK_BODY=indent(fk_body), FKJ_BODY=indent(fkj_body),
+        FK_OPS=fk.n_instructions(), FKJ_OPS=fkj.n_instructions(),
+        ROBOT_DATA="\n\n".join(arrays),
+        SUM_ROWS=len(data["sum_rhs"]),
+    )
+    real_block = (
+        '#include "ccik_qp.h" /* defines ccik_real from CCIK_REAL */' if uses_qp else
+        "typedef CCIK_REAL ccik_real;"
+    )
+    includes = []
+    if "ik" in parts:
+        weight = float(sum(sec.rest_length for sec in robot.sections))
+        includes.append(_render("ik_api.h.in", IK_WEIGHT=repr(weight)).strip())
+    if "controller" in parts:
+        includes.append(_controller_defaults(model) + '\n#include "ccik_controller.h"')
+    header = _render(
+        "ccik.h.in", **common, TABLE=_table(model, data), REAL_BLOCK=real_block,
+        REAL_DEFAULT="float" if precision == "float" else "double",
+        PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
+        INEXTENSIBLE=len(data["sum_rhs"]),
+    )
+    (out / "ccik.h").write_text(header)
+    (out / "ccik_model.c").write_text(model_c)
+    sources = ["ccik_model.c"]
+    copies = []
+    if uses_qp:
+        copies += ["ccik_qp.h", "ccik_qp.c"]
+    if "ik" in parts:
+        copies += ["ccik_ik.h", "ccik_ik.c"]
+        (out / "ccik_ik_robot.c").write_text(_render("ccik_ik_robot.c.in", **common))
+        sources.append("ccik_ik_robot.c")
+    if "controller" in parts:
+        copies += ["ccik_controller.h", "ccik_controller.c"]
+    for name in copies:
+        shutil.copyfile(CSRC / name, out / name)
+        if name.endswith(".c"):
+            sources.append(name)
+    example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
+    (out / "main.c").write_text(_render(example, **common))
+    real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
+    (out / "Makefile").write_text(_render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag))
+    (out / "README.md").write_text(_render("README.md.in", **common, PARTS=", ".join(parts)))
+    manifest = {
+        "generator": "ccik.codegen", "robot": robot.name, "model": model.name, "options": model.options,
+        "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
+        "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
+        "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
+    }
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    return Generated(out, tuple(sources), parts, precision, n)

@@ -1,0 +1,326 @@
+"""Generated C controller step and IK against the Python controller (exact QP backend) and
+ccik.solve_ik; limits, fallbacks, independence of instances, sanitizers. Skipped without a C compiler."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik import codegen
+from ccik.codegen.build import SANITIZE, build, objects
+from ccik.codegen.generate import TEMPLATES
+from ccik.compiled import compiler
+from ccik.control import Reference, ResolvedRateController
+from ccik.control.limits import project
+from ccik.control.reference import so3_exp
+from conftest import random_lengths
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc/gcc) on PATH: codegen needs one")
+DT = 0.01
+
+
+@pytest.fixture(scope="module", params=["octarm", "tdcr2"])
+def setup(request, tmp_path_factory):
+    robot = ccik.load_robot(request.param)
+    model = ccik.make_model(robot, "allen")
+    folder = tmp_path_factory.mktemp(f"{robot.name}_ctrl")
+    codegen.generate(model, folder, what="fk,jacobian,ik,controller")
+    return robot, model, folder, codegen.load(folder)
+
+
+def feasible_lengths(robot, n, rng):
+    """Random lengths within the limits that also satisfy each inextensible section's sum."""
+    Q = random_lengths(robot, n, rng)
+    L0 = robot.rest_lengths
+    for i, s in enumerate(robot.sections):
+        if not s.extensible:  # half-size deviations with zero mean stay inside symmetric limits
+            d = 0.5 * (Q[:, 3 * i:3 * i + 3] - L0[3 * i])
+            Q[:, 3 * i:3 * i + 3] = L0[3 * i] + d - d.mean(axis=1, keepdims=True)
+    assert np.all((Q >= robot.feasible_length_bounds[:, 0]) & (Q <= robot.feasible_length_bounds[:, 1]))
+    return Q
+
+
+def states(robot, n, seed, outside=0.2):
+    """Random lengths: mostly in the limits (sums satisfied), a fraction anywhere near them."""
+    rng = np.random.default_rng(seed)
+    Q = feasible_lengths(robot, n, rng)
+    b = robot.feasible_length_bounds
+    k = int(outside * n)
+    span = b[:, 1] - b[:, 0]
+    Q[:k] = b[:, 0] - 0.05 * span + rng.random((k, robot.n_actuators)) * 1.1 * span
+    return Q, rng
+
+
+def references(model, Q, rng, scale):
+    """Position references near the current tip; every other one a pose reference."""
+    out = []
+    for i, q in enumerate(Q):
+        T = model.fk(q)
+        p = T[:3, 3] + scale * rng.standard_normal(3)
+        R = so3_exp(0.2 * rng.standard_normal(3)) @ T[:3, :3] if i % 2 else None
+        out.append((p, R))
+    return out
+
+
+def exact_step(py, q, ref):
+    """Reference for the C step: the Python controller's QP (formulation.build_qp via py.qp),
+    normalised (u = δq/s, objective / max diag) and solved by daqp with tight tolerances, then
+    the controller's own projection. None where daqp gives up (it does, at tight tolerances, on
+    some degenerate box + equality problems); the KKT certificate below covers every case."""
+    import qpsolvers
+
+    qp = py.qp(q, ref)
+    s = py.scale
+    c = np.max(np.diag(qp.H)) * s.max() ** 2
+    has_eq = qp.S.shape[0] > 0
+    u = qpsolvers.solve_qp(qp.H * np.outer(s, s) / c, qp.g * s / c, None, None, qp.S * s if has_eq else None,
+                           qp.t if has_eq else None, qp.lo / s, qp.hi / s, solver="daqp",
+                           primal_tol=1e-12, dual_tol=1e-12)
+    if u is None:
+        return None
+    box = np.vstack([qp.lo, qp.hi])
+    dq = project(u * s, box, py.limits.groups, qp.t) if py.limits.groups else np.clip(u * s, qp.lo, qp.hi)
+    return q + dq
+
+
+def kkt_distance_bound(qp, x):
+    """Upper bound on |x − x*| for the strictly convex QP from x's KKT residual, independent of
+    any QP solver. x must be feasible. With g_i = (H x + g)_i + ν_j (j the sum row of i), the
+    residual is g_i on free coordinates, min(g_i, 0) at a lower bound, max(g_i, 0) at an upper
+    one and 0 if lo_i = hi_i; ν is chosen exactly to minimise it (1-D convex piecewise quadratic
+    per row). Then |x − x*| ≤ ρ / λ_min(H)."""
+    lo, hi, S, t = qp.lo, qp.hi, qp.S, qp.t
+    assert np.all(x >= lo) and np.all(x <= hi)
+    if S.shape[0]:
+        assert np.abs(S @ x - t).max() <= 1e-15
+    r = qp.H @ x + qp.g
+    at = 1e-15 * (1 + np.abs(lo) + np.abs(hi))  # at a bound up to rounding
+    kind = np.where(lo == hi, 3, np.where(x <= lo + at, 1, np.where(x >= hi - at, 2, 0)))
+
+    def resid(vals, kinds):
+        return np.select([kinds == 0, kinds == 1, kinds == 2], [vals, np.minimum(vals, 0), np.maximum(vals, 0)], 0.0)
+
+    total = resid(r, kind)
+    for row in S:
+        G = np.flatnonzero(row)
+        rg, kg = r[G], kind[G]
+        cands = list(-rg)
+        knots = np.sort(-rg)
+        edges = np.concatenate([[-np.inf], knots, [np.inf]])
+        for a, b in zip(edges[:-1], edges[1:]):
+            mid = 0.5 * (a + b) if np.isfinite(a + b) else (b - 1 if np.isfinite(b) else a + 1)
+            on = resid(rg + mid, kg) != 0  # the terms that are quadratic on (a, b)
+            if on.any():
+                nu = -rg[on].mean()
+                if a <= nu <= b:
+                    cands.append(nu)
+        best = min(cands, key=lambda nu: np.sum(resid(rg + nu, kg) ** 2))
+        total[G] = resid(rg + best, kg)
+    return np.linalg.norm(total) / np.linalg.eigvalsh(qp.H)[0]
+
+
+def test_controller_step_matches_python_exact_backend(setup):
+    robot, model, folder, lib = setup
+    py = ResolvedRateController(model, DT, solver="daqp")
+    c = lib.controller_like(py)
+    Q, rng = states(robot, 1100, seed=1)
+    refs = references(model, Q, rng, scale=2 * py.limits.rate_hi.min())  # about the reach of one step
+    worst, interior, compared = 0.0, 0, 0
+    for q, (p, R) in zip(Q, refs):
+        ref = Reference(p, R)
+        a = py.step(q, ref)
+        b = c.step(q, p, orientation=R)
+        assert b.status == "solved"
+        assert kkt_distance_bound(py.qp(q, ref), b.dq) <= 1e-9
+        x = exact_step(py, q, ref)
+        if x is not None:
+            worst = max(worst, np.abs(x - b.q_next).max())
+            compared += 1
+        np.testing.assert_allclose(b.error, a.error, atol=1e-12)
+        if a.pressures is not None:  # the same map: p(q_next) [Pa]
+            np.testing.assert_allclose(b.pressures, robot.pressures_from_lengths(b.q_next), rtol=1e-12, atol=1e-6)
+        interior += np.any((b.dq > py.limits.delta_bounds(q)[0] + 1e-9) & (b.dq < py.limits.delta_bounds(q)[1] - 1e-9))
+    assert worst <= 1e-8, worst
+    assert compared >= len(Q) // 2
+    assert interior > len(Q) // 4  # the comparison is not only about clipped (box-bound) steps
+
+
+def test_controller_respects_limits_and_moves_back(setup):
+    robot, model, folder, lib = setup
+    c = lib.controller(DT)
+    py = ResolvedRateController(model, DT)
+    Q, rng = states(robot, 300, seed=2, outside=0.5)
+    b = robot.feasible_length_bounds
+    rate = np.minimum(py.limits.rate_hi, -py.limits.rate_lo)
+    S, rhs = robot.sum_constraints()
+    for q in Q:
+        p = model.fk(q)[:3, 3] + 0.2 * rng.standard_normal(3)  # far: limits become active
+        s = c.step(q, p)
+        assert s.status == "solved"
+        assert np.all(np.abs(s.dq) <= rate + 1e-15)
+        inside = (q >= b[:, 0]) & (q <= b[:, 1])
+        qn = s.q_next
+        assert np.all((qn[inside] >= b[inside, 0] - 1e-12) & (qn[inside] <= b[inside, 1] + 1e-12))
+        below, above = q < b[:, 0], q > b[:, 1]
+        assert np.all(qn[below] >= q[below]) and np.all(qn[above] <= q[above])  # never further out
+        if S.shape[0] and inside.all():  # the sums move towards their value, never away
+            assert np.all(np.abs(S @ qn - rhs) <= np.abs(S @ q - rhs) + 1e-15)
+
+
+def test_two_controllers_are_independent(setup):
+    robot, model, folder, lib = setup
+    c1, c2, c3 = lib.controller(DT), lib.controller(DT), lib.controller(DT)
+    q1 = q3 = robot.rest_lengths * 1.02
+    q2 = robot.rest_lengths * 1.01
+    p1, p2 = model.fk(q1)[:3, 3] + 0.01, model.fk(q2)[:3, 3] - 0.01
+    for _ in range(20):  # c1 and c2 interleaved, c3 alone with c1's inputs
+        q1 = c1.step(q1, p1).q_next
+        q2 = c2.step(q2, p2).q_next
+        q3 = c3.step(q3, p1).q_next
+    assert np.array_equal(q1, q3)
+
+
+def test_controller_bad_input(setup):
+    robot, model, folder, lib = setup
+    c = lib.controller(DT)
+    q = robot.rest_lengths.copy()
+    p = model.fk(q)[:3, 3]
+    for bad in (np.nan, np.inf, -1.0):
+        q2 = q.copy()
+        q2[1] = bad
+        with pytest.raises(ValueError, match="bad input"):
+            c.step(q2, p)
+    with pytest.raises(ValueError, match="bad input"):
+        c.step(q, [np.nan, 0, 0])
+    c.config.damping = c.config.rest_weight = 0.0  # not strictly convex: refused, not solved
+    with pytest.raises(ValueError, match="bad input"):
+        c.step(q, p)
+    with pytest.raises(ValueError, match="dt"):
+        lib.controller(0.0)
+
+
+def test_frozen_actuator_is_held(setup):
+    robot, model, folder, lib = setup
+    c = lib.controller(DT)
+    q = robot.rest_lengths * 1.03
+    k = c.config
+    k.rate_lo[0], k.rate_hi[0] = 0.0, 0.0  # allowed
+    s = c.step(q, model.fk(q)[:3, 3] + 0.01)
+    assert s.status == "solved" and s.dq[0] == 0.0
+
+
+def test_ik_matches_python_solve_ik(setup):
+    robot, model, folder, lib = setup
+    ik = lib.ik()
+    Q = feasible_lengths(robot, 150, np.random.default_rng(3))
+    worst, converged = 0.0, 0
+    for qt in Q:
+        p = model.fk(qt)[:3, 3]
+        a = ccik.solve_ik(model, p, restarts=0)
+        b = ik.solve(p)
+        assert b.success == a.success
+        worst = max(worst, np.abs(a.q - b.q).max())
+        converged += b.success
+        if b.success:
+            assert np.linalg.norm(model.fk(b.q)[:3, 3] - p) <= 1e-6
+    assert worst <= 1e-8, worst
+    assert converged >= 0.9 * len(Q)
+
+
+def test_sanitized_controller_and_ik_agree(setup):
+    robot, model, folder, lib = setup
+    probe = subprocess.run([compiler(), "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(folder / ".build" / "probe")],
+                           input="int main(void){return 0;}", capture_output=True, text=True)
+    if probe.returncode != 0:
+        pytest.skip("compiler cannot build with -fsanitize=address,undefined")
+    exe = build(folder, "exe", extra_flags=SANITIZE + ("-O1",), main=(TEMPLATES / "harness_ctrl.c.in").read_text(),
+                name="harness_ctrl")
+    Q, rng = states(robot, 200, seed=4)
+    refs = references(model, Q, rng, scale=0.005)
+    py = ResolvedRateController(model, DT, solver="daqp")
+    n = robot.n_actuators
+    recs, expect = [], []
+    for i, (q, (p, R)) in enumerate(zip(Q, refs)):
+        if i % 4 == 3:  # IK from the rest lengths to a reachable target
+            pt = model.fk(feasible_lengths(robot, 1, rng)[0])[:3, 3]
+            recs.append(np.concatenate([[1, DT], robot.rest_lengths, pt, [0], np.zeros(9)]))
+            expect.append(lib.ik().solve(pt).q)
+        else:
+            recs.append(np.concatenate([[0, DT], q, p, [R is not None], (R if R is not None else np.eye(3)).ravel()]))
+            expect.append(lib.controller(DT).step(q, p, orientation=R).q_next)  # the plain build
+    proc = subprocess.run([str(exe)], input=np.array(recs).tobytes(), capture_output=True, timeout=120)
+    assert proc.returncode == 0 and proc.stderr == b"", proc.stderr.decode()[-2000:]
+    out = np.frombuffer(proc.stdout, dtype=float).reshape(len(recs), 1 + n)
+    assert np.abs(out[:, 1:] - np.array(expect)).max() <= 1e-12
+
+
+def test_no_allocator_no_writable_globals_in_controller_and_ik(setup):
+    import shutil
+
+    robot, model, folder, lib = setup
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("nm not found")
+    for obj in objects(folder):
+        lines = subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout.splitlines()
+        undefined = {ln.split()[-1] for ln in lines if ln.split()[-2] == "U"}
+        assert not undefined & {"malloc", "calloc", "realloc", "free"}, (obj.name, undefined)
+        assert not [ln for ln in lines if ln.split()[-2] in "DdBbC"], obj.name
+
+
+def test_example_tracking_loop_runs(setup, tmp_path):
+    robot, model, folder, lib = setup
+    exe = build(folder, "exe", main="main.c", name="example")
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "max tip error after 1 s" in run.stdout
+
+
+def test_controller_refuses_nonlinear_actuators_and_float_ik(tmp_path):
+    from ccik.actuators import PolynomialActuator
+
+    act = PolynomialActuator((1e-6, 1e-12), (0.0, 6e5))
+    sec = ccik.Section(0.3, 0.03, actuator=act)
+    model = ccik.make_model(ccik.Robot([sec], name="poly"), "allen")
+    with pytest.raises(ValueError, match="affine"):
+        codegen.generate(model, tmp_path / "a", what="controller")
+    octarm = ccik.make_model(ccik.load_robot("octarm"), "allen")
+    with pytest.raises(ValueError, match="double precision"):
+        codegen.generate(octarm, tmp_path / "b", what="ik", precision="float")
+
+
+def test_float_controller_keeps_the_limits(tmp_path):
+    """Single precision: the step stays within every limit (to float rounding). Its QP optimum is
+    not resolved as in double with the default damping (documented in ccik_controller.h)."""
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    codegen.generate(model, tmp_path, what="controller", precision="float")
+    c = codegen.load(tmp_path).controller(DT)
+    py = ResolvedRateController(model, DT)
+    rate = np.minimum(py.limits.rate_hi, -py.limits.rate_lo)
+    b = robot.feasible_length_bounds
+    Q, rng = states(robot, 300, seed=7, outside=0.0)
+    solved = 0
+    for q in Q:
+        s = c.step(q, model.fk(q)[:3, 3] + 0.05 * rng.standard_normal(3))
+        solved += s.status == "solved"
+        assert np.all(np.abs(s.dq) <= rate * (1 + 1e-6))
+        assert np.all((s.q_next >= b[:, 0] - 1e-6) & (s.q_next <= b[:, 1] + 1e-6))
+    assert solved >= 0.95 * len(Q)
+
+
+def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
+    """Jones's Jacobian does not exist at equal lengths: status model_error, δq = projection of 0."""
+    model = ccik.make_model(octarm, "jones")
+    codegen.generate(model, tmp_path, what="controller")
+    c = codegen.load(tmp_path).controller(DT)
+    q = octarm.rest_lengths.copy()
+    s = c.step(q, [0.0, 0.0, 0.8])
+    assert s.status == "model_error" and np.all(s.dq == 0) and np.all(np.isnan(s.error))
+    q_out = q.copy()
+    q_out[0] -= 0.01  # below its limit, other actuators straight (still singular for section 2, 3)
+    s = c.step(q_out, [0.0, 0.0, 0.8])
+    assert s.status == "model_error" and s.dq[0] > 0 and np.all(s.dq[1:] == 0)
