@@ -157,7 +157,8 @@ def _codegen(robot, out, result, progress):
     folder = out / "c_controller"
     codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"))
     lib = codegen.load(folder)
-    ctrl = ResolvedRateController(model, dt=0.01, solver="daqp")
+    ctrl = ResolvedRateController(model, dt=0.01, solver="daqp")  # exact QP solutions: the reference
+    c_ctrl = lib.controller_like(ctrl)
     trajectory = load_trajectory("circle")
     rng = np.random.default_rng(7)
     b = robot.feasible_length_bounds
@@ -170,7 +171,7 @@ def _codegen(robot, out, result, progress):
         py = ctrl.step(q, ref)
         t_py.append(time.perf_counter() - t)
         t = time.perf_counter()
-        c = lib.controller_step(q, ref.position, ref.velocity)
+        c = c_ctrl.step(q, ref.position, ref.velocity)
         t_c.append(time.perf_counter() - t)
         worst = max(worst, float(np.max(np.abs(c.q_next - py.q_next))))
     result.codegen = {"folder": str(folder), "states": n, "max_q_next_difference_m": worst,
@@ -224,7 +225,7 @@ def _write_report(r: DemoResult) -> Path:
                f"{IK_TARGETS} reachable position targets (tips of random in-limit configurations of the exact arc). "
                "Each model solves them; the last column is where the exact arc really puts the tip with that "
                "model's answer, i.e. the model's own error seen through IK.", "",
-               "| model | solved | median time | true-arc tip error (max) | max |q − q_allen| |", "|---|---|---|---|---|"]
+               "| model | solved | median time | true-arc tip error (max) | max abs(q − q_allen) |", "|---|---|---|---|---|"]
         for m, v in r.ik["by_model"].items():
             md.append(f"| {m} | {v['solved']}/{IK_TARGETS} | {v['median_time_s'] * 1e6:.0f} µs | "
                       f"{v['max_exact_arc_error_m']:.1e} m | {r.ik['max_q_difference_vs_allen_m'][m]:.1e} m |")

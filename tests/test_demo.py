@@ -1,0 +1,41 @@
+"""`ccik demo`, the README's run command: the report, its figures, and the no-compiler path."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import ROOT
+
+
+def run_demo(out: Path, env_extra=None):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", **(env_extra or {})}
+    return subprocess.run([sys.executable, "-m", "ccik", "demo", "--out", str(out)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_demo_writes_report_with_figures(tmp_path):
+    out = run_demo(tmp_path / "demo")
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.strip().splitlines()
+    assert lines[0].startswith("ccik demo on robot 'octarm'")
+    assert [line[:2] for line in lines[1:5]] == ["1.", "2.", "3.", "4."]
+    assert "0 limit violations" in out.stdout
+    assert "skipped" not in lines[4]
+    report = (tmp_path / "demo" / "report.md").read_text()
+    for figure in ("backbones.png", "stability.png", "tracking.png"):
+        assert f"]({figure})" in report
+        data = (tmp_path / "demo" / figure).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    assert (tmp_path / "demo" / "c_controller" / "Makefile").exists()
+    assert "step 1/4" in out.stderr and "step 4/4" in out.stderr  # progress goes to stderr
+
+
+def test_demo_without_a_compiler_skips_the_c_step(tmp_path):
+    # Only the interpreter's own folder on PATH: no cc, gcc or clang, and no $CC.
+    env = {"PATH": str(Path(sys.executable).parent), "CC": "", "CCIK_CACHE_DIR": str(tmp_path / "cache")}
+    out = run_demo(tmp_path / "demo", env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "4. C controller: skipped (no C compiler found" in out.stdout
+    assert "Skipped: no C compiler found" in (tmp_path / "demo" / "report.md").read_text()
+    assert "no C compiler found; evaluating models with CasADi's virtual machine" in out.stderr
