@@ -181,8 +181,13 @@ def kkt_residuals(p, x, y, act):
         r += A.T @ ye
     if C is not None:
         r += C.T @ yi
-    scale = 1 + np.abs(g).max() + np.abs(H).max() * np.abs(x).max() + np.abs(y).max()
-    stat = np.abs(r).max() / scale
+    # scale: magnitude of the terms that cancel in each row (backward-error style)
+    terms = np.abs(H) @ np.abs(x) + np.abs(g) + np.abs(yb)
+    if meq:
+        terms += np.abs(A.T) @ np.abs(ye)
+    if C is not None:
+        terms += np.abs(C.T) @ np.abs(yi)
+    stat = np.max(np.abs(r) / (1 + terms))
     # primal feasibility, scaled by 1 + |bound|
     def over(v, lo, hi):
         with np.errstate(invalid="ignore"):
@@ -306,8 +311,8 @@ def test_compiles_strict_both_precisions_and_no_heap_or_globals(build_dir):
 
 
 def test_workspace_sizes(qp):
-    assert qp.lib.ccik_qp_work_size(9, 1, 0) == 2 * 81 + 8 * 9 + 1
-    assert qp.lib.ccik_qp_iwork_size(9, 1, 3) == 2 * 9 + 1 + 3 + 1
+    assert qp.lib.ccik_qp_work_size(9, 1, 0) == 2 * 81 + 9 * 9 + 1
+    assert qp.lib.ccik_qp_iwork_size(9, 1, 3) == 2 * 9 + 2 * (1 + 3) + 1
 
 
 def test_unconstrained_and_simple_box(qp):
@@ -413,27 +418,31 @@ def test_infeasible_detected(qp):
 
 
 def test_random_infeasible_never_solved(qp):
-    """Equality or general row pushed just outside the box: always INFEASIBLE; just inside: SOLVED."""
+    """A row a'x = b or a'x >= b pushed just outside the box (b above max a'x) is always
+    INFEASIBLE; pulled just inside (b in [min a'x, max a'x]) it is SOLVED, KKT-exact."""
     rng = np.random.default_rng(99)
-    for trial in range(300):
+    for trial in range(600):
         p = random_problem(rng, mi=0, meq=0)
         n = len(p["g"])
         lb = np.where(np.isfinite(p["lb"]), p["lb"], -1.0)
         ub = np.where(np.isfinite(p["ub"]), p["ub"], 1.0)
         a = rng.standard_normal(n)
         hi = np.sum(np.where(a > 0, a * ub, a * lb))  # max of a'x over the box
+        lo = np.sum(np.where(a > 0, a * lb, a * ub))  # min
         gap = 10.0 ** rng.uniform(-6, 0) * (1 + abs(hi))
+        inner = hi - 10.0 ** rng.uniform(-6, 0) * (hi - lo)
         prob = dict(p, lb=lb, ub=ub)
         if trial % 2:
-            out = qp.solve(**dict(prob, A=a[None], b=np.array([hi + gap])))
-            inside = qp.solve(**dict(prob, A=a[None], b=np.array([hi - gap])))
+            out = dict(prob, A=a[None], b=np.array([hi + gap]))
+            inside = dict(prob, A=a[None], b=np.array([inner]))
         else:
-            out = qp.solve(**dict(prob, C=a[None], clo=np.array([hi + gap]), chi=np.array([INF])))
-            inside = qp.solve(**dict(prob, C=a[None], clo=np.array([hi - gap]), chi=np.array([INF])))
-        assert out[0] == INFEASIBLE, (trial, out[0])
-        if np.any(lb == ub) and trial % 2 and gap < 1e-9:
-            continue
-        assert inside[0] == SOLVED, (trial, inside[0])
+            out = dict(prob, C=a[None], clo=np.array([hi + gap]), chi=np.array([INF]))
+            inside = dict(prob, C=a[None], clo=np.array([inner]), chi=np.array([INF]))
+        assert qp.solve(**out)[0] == INFEASIBLE, trial
+        st, x, y, act, info = qp.solve(**inside)
+        assert st == SOLVED, (trial, st)
+        stat, prim, comp, dual = kkt_residuals(inside, x, y, act)
+        assert stat <= 1e-12 and prim <= 1e-10 and comp <= 1e-10 and dual == 0, (trial, stat, prim, comp)
 
 
 def test_bad_input_and_not_convex(qp):
@@ -484,9 +493,10 @@ def test_max_iter_honoured(qp):
 
 def test_warm_start(qp):
     """A sequence of nearly identical QPs (as in resolved-rate control): warm-started solves give
-    the cold solution and take fewer steps; arbitrary warm-start content is harmless."""
+    the cold solution, mostly through the direct working-set solve (info.iter == 0), and take
+    fewer steps; arbitrary warm-start content is harmless."""
     rng = np.random.default_rng(11)
-    cold_it = warm_it = 0
+    cold_it = warm_it = direct = total = 0
     for seq in range(30):
         p = random_problem(rng, n=9, meq=1, mi=2)
         act = None
@@ -499,8 +509,13 @@ def test_warm_start(qp):
                 assert st == SOLVED
                 assert np.abs(xw - xc).max() <= 1e-10 * (1 + np.abs(xc).max())
                 assert np.abs(yw - yc).max() <= 1e-8 * (1 + np.abs(yc).max())
+                stat, prim, comp, dual = kkt_residuals(q, xw, yw, aw)
+                assert stat <= 1e-12 and prim <= 1e-10 and comp <= 1e-10 and dual == 0
+                assert np.array_equal(aw, ac) or iw.iter > 0  # same optimal active set
                 cold_it += ic.iter
                 warm_it += iw.iter
+                direct += iw.iter == 0
+                total += 1
                 ac = aw
             act = ac
         # garbage warm start
@@ -508,8 +523,32 @@ def test_warm_start(qp):
         st, xj, *_ = qp.solve(**p, active=junk, warm=True)
         st0, x0, *_ = qp.solve(**p)
         assert st == st0 == SOLVED and np.abs(xj - x0).max() <= 1e-10 * (1 + np.abs(x0).max())
-    assert warm_it < cold_it
-    print(f"\nGI steps over the sequences: cold {cold_it}, warm {warm_it}")
+    assert warm_it < cold_it / 3 and direct >= 0.7 * total
+    print(f"\nGI steps over the sequences: cold {cold_it}, warm {warm_it}; direct {direct}/{total}")
+
+
+def test_warm_start_exact_active_set_random(qp):
+    """Warm start from the optimal active set of the same problem: the direct solve must
+    reproduce the cold solution (KKT-exact), and a perturbed active set must still be safe."""
+    rng = np.random.default_rng(12)
+    direct = 0
+    N = 400
+    for trial in range(N):
+        p = random_problem(rng)
+        st, x, y, act, info = qp.solve(**p)
+        assert st == SOLVED
+        for k in range(2):
+            a0 = act.copy()
+            if k:
+                flip = rng.random(len(a0)) < 0.3
+                a0[flip] = rng.integers(-1, 3, int(flip.sum()))
+            st2, x2, y2, act2, info2 = qp.solve(**p, active=a0, warm=True)
+            assert st2 == SOLVED, (trial, k)
+            assert np.abs(x2 - x).max() <= 1e-9 * (1 + np.abs(x).max()), (trial, k)
+            stat, prim, comp, dual = kkt_residuals(p, x2, y2, act2)
+            assert stat <= 1e-12 and prim <= 1e-10 and comp <= 1e-10 and dual == 0, (trial, k, stat, prim)
+            direct += k == 0 and info2.iter == 0
+    assert direct >= 0.9 * N
 
 
 def test_degenerate_and_redundant(qp):
@@ -542,6 +581,79 @@ def test_degenerate_and_redundant(qp):
     A = rng.standard_normal((n, n))
     st, x, *_ = qp.solve(H, g, A=A, b=A @ xf)
     assert st == SOLVED and np.allclose(x, xf, atol=1e-10)
+
+
+def degenerate_problem(rng):
+    """Feasible QP whose optimum is a highly degenerate point: many bounds and rows active at
+    x_f with zero or positive multipliers, duplicated / scaled rows, rows equal to unit
+    vectors (duplicating bounds), dependent equalities, and condition numbers up to ~1e8."""
+    n = int(rng.integers(2, 16))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    H = (Q * 10.0 ** rng.uniform(-4, 4, n)) @ Q.T
+    H = 0.5 * (H + H.T)
+    xf = rng.uniform(-1, 1, n)
+    lb, ub, yb = np.full(n, -INF), np.full(n, INF), np.zeros(n)
+    for i in range(n):
+        k = rng.integers(5)
+        if k == 0:
+            lb[i], ub[i], yb[i] = xf[i], xf[i] + rng.uniform(0, 1), -rng.uniform(0, 1) * rng.integers(2)
+        elif k == 1:
+            ub[i], yb[i] = xf[i], rng.uniform(0, 1) * rng.integers(2)
+        elif k == 2:
+            lb[i], ub[i] = xf[i] - rng.uniform(0, 1), xf[i] + rng.uniform(0, 1)
+        elif k == 3 and rng.random() < 0.2:
+            lb[i] = ub[i] = xf[i]
+            yb[i] = rng.standard_normal()
+    mi = int(rng.integers(0, 2 * n))
+    C = rng.standard_normal((mi, n))
+    for j in range(mi):
+        if rng.random() < 0.3:
+            C[j] = C[rng.integers(mi)] * rng.uniform(0.5, 2)
+        if rng.random() < 0.1:
+            C[j] = 0
+            C[j, rng.integers(n)] = 1
+    yi, clo, chi = np.zeros(mi), np.full(mi, -INF), np.full(mi, INF)
+    for j in range(mi):
+        k, cx = rng.integers(4), C[j] @ xf
+        if k == 0:
+            clo[j], yi[j] = cx, -rng.uniform(0, 1) * rng.integers(2)
+        elif k == 1:
+            chi[j], yi[j] = cx, rng.uniform(0, 1) * rng.integers(2)
+        elif k == 2:
+            clo[j], chi[j] = cx - rng.uniform(0, 1), cx + rng.uniform(0, 1)
+    meq = int(min(rng.integers(0, 4), n))
+    A = rng.standard_normal((meq, n))
+    if meq > 1 and rng.random() < 0.3:
+        A[1] = 2 * A[0]
+    ye = rng.standard_normal(meq)
+    g = -(H @ xf + yb + A.T @ ye + C.T @ yi)
+    if rng.random() < 0.5:
+        g = g + rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 1)
+    return dict(H=H, g=g, lb=lb, ub=ub, A=A if meq else None, b=A @ xf if meq else None,
+                C=C if mi else None, clo=clo if mi else None, chi=chi if mi else None)
+
+
+def test_degenerate_random(qp):
+    """Degenerate and redundant random problems: SOLVED, KKT at rounding level (primal
+    residuals scaled by |x|), cold and warm-started alike, never cycling into MAX_ITER."""
+    rng = np.random.default_rng(2718)
+    max_steps = 0
+    for trial in range(400):
+        p = degenerate_problem(rng)
+        st, x, y, act, info = qp.solve(**p)
+        assert st == SOLVED, (trial, st, info.iter)
+        max_steps = max(max_steps, info.iter)
+        xs = 1 + np.abs(x).max() * np.sqrt(len(x))
+        stat, prim, comp, dual = kkt_residuals(p, x, y, act)
+        assert stat <= 1e-12 and prim / xs <= 1e-10 and comp / xs <= 1e-10 and dual == 0, \
+            (trial, stat, prim, comp)
+        st2, x2, y2, act2, info2 = qp.solve(**p, active=act, warm=True)
+        assert st2 == SOLVED
+        stat, prim, comp, dual = kkt_residuals(p, x2, y2, act2)
+        assert stat <= 1e-12 and prim / xs <= 1e-10 and comp / xs <= 1e-10 and dual == 0
+        if np.linalg.cond(p["H"]) < 1e6:
+            assert np.abs(x2 - x).max() <= 1e-8 * xs
+    print(f"\nmost steps in a degenerate solve: {max_steps}")
 
 
 def test_ill_conditioned_lm(qp):
@@ -607,7 +719,7 @@ int main(int argc, char **argv) {
   int hdr[5];
   if (!f || !o || argc < 3) return 2;
   while (fread(hdr, sizeof(int), 5, f) == 5) {
-    int n = hdr[0], me = hdr[1], mi = hdr[2], mask = hdr[3], warm = hdr[4], st, k;
+    int n = hdr[0], me = hdr[1], mi = hdr[2], mask = hdr[3], warm = hdr[4], st;
     double *H = rd(f, n * n, 1), *g = rd(f, n, mask & 1), *lb = rd(f, n, mask & 2), *ub = rd(f, n, mask & 4);
     double *A = rd(f, me * n, me > 0), *b = rd(f, me, me > 0), *C = rd(f, mi * n, mi > 0);
     double *lo = rd(f, mi, mi > 0), *hi = rd(f, mi, mi > 0);
@@ -616,7 +728,7 @@ int main(int argc, char **argv) {
     double *w = malloc(sizeof(double) * ccik_qp_work_size(n, me, mi));
     int *iw = malloc(sizeof(int) * ccik_qp_iwork_size(n, me, mi));
     ccik_qp_info info;
-    for (k = 0; k < n + mi; ++k) act[k] = (k * 7 + 3) % 3 - 1;
+    if (fread(act, sizeof(int), (size_t)(n + mi), f) != (size_t)(n + mi)) return 4;
     st = ccik_qp_solve_ex(n, me, mi, H, g, lb, ub, A, b, C, lo, hi, x, &info, w, iw, 0, y, act, warm);
     fwrite(&st, sizeof(int), 1, o);
     fwrite(&info.iter, sizeof(int), 1, o);
@@ -666,11 +778,16 @@ def test_sanitizers(build_dir, qp):
         me = 0 if p["A"] is None else p["A"].shape[0]
         mi = 0 if p["C"] is None else p["C"].shape[0]
         mask = (p["g"] is not None) | (p["lb"] is not None) << 1 | (p["ub"] is not None) << 2
+        if t % 3 == 1:  # the optimal active set: exercises the direct warm-start solve
+            act0 = qp.solve(**p)[3].astype(np.int32)
+            warm = True
+        else:  # an arbitrary one (used when warm)
+            act0 = np.array([(k * 7 + 3) % 3 - 1 for k in range(n + mi)], np.int32)
         blob += struct.pack("5i", n, me, mi, mask, int(warm))
         for key in ("H", "g", "lb", "ub", "A", "b", "C", "clo", "chi"):
             if p[key] is not None:
                 blob += np.ascontiguousarray(p[key], np.float64).tobytes()
-        act0 = np.array([(k * 7 + 3) % 3 - 1 for k in range(n + mi)], np.int32)
+        blob += act0.tobytes()
         expect.append((n + me + mi, qp.solve(**p, active=act0, warm=warm)))
     fin, fout = build_dir / "san_in.bin", build_dir / "san_out.bin"
     fin.write_bytes(bytes(blob))
@@ -694,6 +811,38 @@ def test_sanitizers(build_dir, qp):
         assert np.allclose(ys, y, rtol=1e-7, atol=1e-7)
     assert pos == len(out)
     assert {SOLVED, INFEASIBLE, BAD_INPUT} <= statuses
+
+
+def test_no_uninitialized_reads_valgrind(build_dir, qp):
+    """The workspace is never read before written (memcheck sees heap buffers left
+    uninitialized by the driver), so results cannot depend on its previous content."""
+    vg = shutil.which("valgrind")
+    if vg is None:
+        pytest.skip("valgrind not installed")
+    drv = build_dir / "driver.c"
+    drv.write_text(DRIVER)
+    exe = build_dir / "driver_plain"
+    r = _run([CC, "-std=c99", "-O2", "-g", f"-I{CSRC}", str(drv), str(SRC), "-o", str(exe), "-lm"])
+    assert r.returncode == 0, r.stderr
+    rng = np.random.default_rng(4321)
+    blob = bytearray()
+    for t in range(150):
+        p = random_problem(rng)
+        n, me = p["H"].shape[0], 0 if p["A"] is None else p["A"].shape[0]
+        mi = 0 if p["C"] is None else p["C"].shape[0]
+        act0 = qp.solve(**p)[3].astype(np.int32) if t % 2 else np.zeros(n + mi, np.int32)
+        blob += struct.pack("5i", n, me, mi, 7, t % 2)
+        for key in ("H", "g", "lb", "ub", "A", "b", "C", "clo", "chi"):
+            if p[key] is not None:
+                blob += np.ascontiguousarray(p[key], np.float64).tobytes()
+        blob += act0.tobytes()
+    fin, fout = build_dir / "vg_in.bin", build_dir / "vg_out.bin"
+    fin.write_bytes(bytes(blob))
+    r = _run([vg, "--error-exitcode=3", "--quiet", str(exe), str(fin), str(fout)], timeout=120)
+    if r.returncode != 0 and "valgrind" in r.stderr and "ERROR SUMMARY" not in r.stderr and \
+            "uninitialised" not in r.stderr and "Invalid" not in r.stderr:
+        pytest.skip(f"valgrind does not run here: {r.stderr[-300:]}")
+    assert r.returncode == 0, r.stderr[-4000:]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,6 +19,7 @@ from . import format_row, header, machine_info, per_call_times, print_machine, s
 
 TARGETS_NS = {"fk_jacobian": 200.0, "controller_step": 5000.0, "ik_solve_position": 10000.0}
 FMA_FLAGS = ("-mfma", "-ffp-contract=fast")  # x86-64 with FMA3; ISO C99 mode disables contraction
+NATIVE_FLAGS = ("-march=native", "-ffp-contract=fast")  # tuned for this host, as an embedded build would be
 
 
 def harness_source(what) -> str:
@@ -75,7 +76,8 @@ def run(args) -> dict:
             generate(model, folder, what=what)
         print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name})")
         print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}   target")
-        for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS)):
+        for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS),
+                             ("-O2 " + " ".join(NATIVE_FLAGS), NATIVE_FLAGS)):
             try:
                 c = run_c_harness(folder, what, n_samples, flags=flags)
             except (RuntimeError, subprocess.CalledProcessError) as exc:

@@ -313,17 +313,17 @@ static ccik_real qp_tail_sq(const ccik_qp_ws_ *p, int from)
  * P of columns q..n-1 of J maps d2 to alpha*e1, so R gains the column [d1; alpha].  The update
  * J2 <- J2 P needs w = J2 v with v = d2 - alpha e1.  Afterwards z = J2 d2 (the primal step
  * direction of the old factorization) equals alpha * J[:,q], so a full step needs no separate
- * z product.  Returns alpha.
+ * z product.  zn = ||d2||^2 > 0 (computed by the caller).  Returns alpha.
  */
-static ccik_real qp_add_col(ccik_qp_ws_ *p)
+static ccik_real qp_add_col(ccik_qp_ws_ *p, ccik_real zn)
 {
     const int n = p->n, q = p->q;
     ccik_real *J = p->J, *d = p->d, *w = p->w3, *Rq = p->R + (size_t)q * n;
-    const ccik_real dq = d[q], tail = qp_tail_sq(p, q + 1);
+    const ccik_real dq = d[q];
     ccik_real alpha = dq;
     int i, k;
-    if (tail != 0) {
-        const ccik_real sigma = qp_sqrt(dq * dq + tail);
+    if (q < n - 1) { /* (for q = n-1 the reflection would only flip the sign of J[:,q]) */
+        const ccik_real sigma = qp_sqrt(zn);
         const ccik_real *Jq = J + (size_t)q * n;
         ccik_real *c = p->z; /* free here: full steps use z = alpha J[:,q] instead */
         ccik_real beta, vq;
@@ -595,7 +595,7 @@ static int qp_add_equality(ccik_qp_ws_ *p, int c, ccik_real *x, int max_iter)
     p->act[p->q] = c;
     p->st[c] = sg;
     p->u[p->q] = t;
-    t *= qp_add_col(p); /* x += t z with z = alpha J[:,q] */
+    t *= qp_add_col(p, zn); /* x += t z with z = alpha J[:,q] */
     qp_vaxpy(t, p->J + (size_t)(p->q - 1) * n, x, n);
     p->qeq = p->q;
     return CCIK_QP_SOLVED;
@@ -612,7 +612,7 @@ static void qp_warm_add(ccik_qp_ws_ *p, int c, int sg)
     if (zn <= p->tdep2 * dd) return; /* dependent: leave it out */
     p->act[p->q] = c;
     p->st[c] = sg;
-    qp_add_col(p);
+    qp_add_col(p, zn);
 }
 
 /*
@@ -697,7 +697,7 @@ static int qp_gi_loop(ccik_qp_ws_ *p, ccik_real *x, int max_iter, int *pend_c, i
             p->act[p->q] = c;
             p->st[c] = sg;
             p->u[p->q] = up + t2;
-            t2 *= qp_add_col(p); /* full step x += t2 z, z = alpha J[:,q] */
+            t2 *= qp_add_col(p, zn); /* full step x += t2 z, z = alpha J[:,q] */
             qp_vaxpy(t2, p->J + (size_t)(p->q - 1) * n, x, n);
             break;
         }
