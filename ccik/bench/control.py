@@ -47,9 +47,18 @@ def run(args) -> dict:
                 out.append(time.perf_counter() - t0)
         return np.array(out)
 
+    from ..control.fastpath import FusedOSQPLoader
+
     fast = ResolvedRateController(model, traj.dt)
     exact = ResolvedRateController(model, traj.dt, solver="daqp")
+    plain = ResolvedRateController(model, traj.dt, solver_options={"refine": False})
+    # The controller as it runs without a C compiler: numpy loader, no refinement.
+    no_cc = ResolvedRateController(model, traj.dt)
+    no_cc._fused = FusedOSQPLoader(no_cc.backend, no_cc.weights, no_cc.limits, no_cc.dt)
+    no_cc.backend.refine = None
     T_fast = per_step(lambda k: fast.step(states[k], refs[k]), reps)
+    T_plain = per_step(lambda k: plain.step(states[k], refs[k]), max(1, reps // 4))
+    T_no_cc = per_step(lambda k: no_cc.step(states[k], refs[k]), max(1, reps // 4))
     T_exact = per_step(lambda k: exact.step(states[k], refs[k]), max(1, reps // 4))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -68,15 +77,27 @@ def run(args) -> dict:
     rows = {
         "naive qpsolvers.solve_qp(osqp) per step (baseline)": base,
         "ResolvedRateController.step, OSQP workspace": summary(T_fast),
+        "  same, refine=False": summary(T_plain),
+        "  same, numpy loader, no refinement (no C compiler)": summary(T_no_cc),
         "ResolvedRateController.step, solver='daqp'": summary(T_exact),
         "  of which model.fk_jacobian": summary(np.array(fkj)),
     }
-    print(f"\ncontroller step on {robot.name}/allen, {len(refs)} states of the '{traj.name}' trajectory "
+    loader = type(fast._fused).__name__ if fast._fused is not None else "build_qp"
+    results["loader"] = loader
+    print(f"\ncontroller step on {robot.name}/allen (QP loader: {loader}), {len(refs)} states of the '{traj.name}' trajectory "
           f"x {reps} (times in us; one sample per call, includes the timer)")
     print(header())
     for label, st in rows.items():
         print(format_row(label, st, baseline=base if "baseline" not in label and "fk_jacobian" not in label else None))
     results["rows"] = rows
+    # Accuracy against the exact QP optimum (daqp), same states, one pass each.
+    dq_exact = [exact.step(states[k], refs[k]).dq for k in range(len(refs))]
+    acc = {}
+    for label, ctrl in (("OSQP workspace (refined)", fast), ("OSQP, refine=False", plain)):
+        d = np.array([np.abs(ctrl.step(states[k], refs[k]).dq - dq_exact[k]).max() for k in range(len(refs))])
+        acc[label] = {"median_m": float(np.median(d)), "max_m": float(d.max())}
+        print(f"max |dq - dq_daqp| per step, {label}: median {np.median(d):.1e} m, max {d.max():.1e} m")
+    results["accuracy_vs_daqp"] = acc
     results["speedup_vs_naive"] = base["median"] / rows["ResolvedRateController.step, OSQP workspace"]["median"]
     print(f"\nOSQP fast path vs naive baseline: {results['speedup_vs_naive']:.1f}x (median). For context: pink/mink "
           "take ~75 us per differential-IK step on 6-7 DoF rigid arms.")

@@ -2,6 +2,9 @@
 
 The QP is stated exactly in ccik.control.formulation; the limits in ccik.control.limits; the
 solvers in ccik.control.qp. This module validates inputs, runs the step and packages the result.
+With solver="osqp" and no user rows, the step loads the QP through ccik.control.fastpath (the same
+data as build_qp, written into preallocated buffers, in C when a compiler is available): a step is
+~20 µs from Python on octarm (`ccik bench control`).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import numpy as np
 
 from ..errors import SingularConfigurationError
 from ..model import Model
+from .fastpath import make_loader
 from .formulation import QP, Weights, build_qp
 from .limits import Limit, LimitSet, project, robot_limits
 from .qp import OSQPWorkspace, QpsolversBackend
@@ -30,7 +34,8 @@ class ControlStep:
     dq: q_next − q [m]. pressures: at q_next [Pa], None if the robot has no pressure model.
     error: task error at the input state, (3,) [m] or (6,) [m, rad] (formulation.task_error).
     position_error [m], orientation_error [rad] (nan for position references): its norms.
-    status: "solved"; "inaccurate" or "max_iter" (solver iterate, projected onto the limits);
+    status: "solved"; "inaccurate" or "max_iter" (solver iterate, or its exact refinement when
+        that passes its KKT check (ccik.control.qp), projected onto the limits);
         "infeasible", "error" (QP not solved) or "model_error" (FK/Jacobian failed): fallback
         step = projection of δq = 0, i.e. hold, or move back towards the limits.
     iterations: QP solver iterations (0 if unknown). solve_time: QP solve [s].
@@ -69,9 +74,11 @@ class ResolvedRateController:
       gain K_p [1/s] (0.5/dt: halves the error each step), orientation_gain K_o [= gain];
       position_weight w_p [1.0 /m²], orientation_weight w_o [0.01 /rad²: 1 rad ~ 10 cm];
       damping λ [1e-6 /m²], rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths];
-      solver ["osqp": persistent workspace, tip motion exact to ≪ 1 µm, redundancy to ~0.1 mm;
-        or any qpsolvers name, e.g. "daqp": exact active-set solution, the reference for ports],
-      solver_options [dict]; limits [robot_limits(robot)]: a list of ccik.control.limits.Limit;
+      solver ["osqp": persistent workspace, warm-started; with a C compiler its solution is refined
+        to the exact QP optimum (ccik.control.qp), otherwise exact in the tip motion to ≪ 1 µm
+        but only to ~0.1 mm in the redundant directions; or any qpsolvers name, e.g. "daqp":
+        exact active-set solution, the reference for ports],
+      solver_options [dict]: solver settings; for "osqp" also refine [True]; limits [robot_limits(robot)]: a list of ccik.control.limits.Limit;
       constraints: extra Limit objects (e.g. LinearConstraint rows) added to `limits`.
     Requires 0 ≤ K·dt ≤ 1 (no overshoot of the discrete error dynamics).
     """
@@ -117,20 +124,25 @@ class ResolvedRateController:
         if not isinstance(solver, str):
             raise ValueError(f"solver must be a name (str), got {solver!r}")
         self.solver = solver
+        refine = bool(sopts.pop("refine", True)) if solver == "osqp" else False
         if solver == "osqp":
             finite = bool(np.all(np.isfinite(np.minimum(L.rate_hi, L.pos_hi - L.pos_lo))) and not L.dynamic)
             self.backend = OSQPWorkspace(n, L.S, L.C, self.scale, finite_box=finite, **sopts)
         else:
             self.backend = QpsolversBackend(solver, n, self.scale, **sopts)
+        # The hot path (fastpath module): OSQP without user rows. Otherwise build_qp + solve.
+        self._fused = make_loader(self.backend, self.weights, L, dt) if solver == "osqp" else None
+        if refine and getattr(self._fused, "can_refine", False):
+            self.backend.refine = self._fused.refine
         self._no_groups = not L.groups
         self._pressure = None
         if self.robot.has_pressure.all():
             if all(s.actuator.is_affine for s in self.robot.sections):
                 g = np.repeat([s.actuator.gain for s in self.robot.sections], 3)
-                p0 = np.repeat([s.actuator.reference_pressure for s in self.robot.sections], 3)
-                L0 = self.robot.rest_lengths
-                inv = 1.0 / g
-                self._pressure = lambda q: (q - L0) * inv + p0  # noqa: E731
+                self._p0 = np.repeat([s.actuator.reference_pressure for s in self.robot.sections], 3)
+                self._L0 = self.robot.rest_lengths.copy()
+                self._inv_gain = 1.0 / g
+                self._pressure = self._affine_pressures
             else:
                 self._pressure = self.robot.pressures_from_lengths
 
@@ -163,7 +175,12 @@ class ResolvedRateController:
         except (SingularConfigurationError, ValueError, ArithmeticError):
             # positive finite lengths passed _check_q: the model itself failed at this state
             ok = False
-        if ok:
+        if ok and self._fused is not None:
+            box, targets, error = self._fused.load(q, T if T_meas is None else T_meas, J, ref)
+            t0 = time.perf_counter()
+            dq, status, iters = self.backend.run()
+            solve_time = time.perf_counter() - t0
+        elif ok:
             qp = build_qp(q, T if T_meas is None else T_meas, J, ref, self.weights, self.limits, self.dt)
             t0 = time.perf_counter()
             dq, status, iters = self.backend.solve(qp)
@@ -176,15 +193,25 @@ class ResolvedRateController:
             error = np.full(6 if ref.is_pose else 3, np.nan)
         if status in ("infeasible", "error"):
             dq = np.zeros(self.n)  # hold (projection below moves an out-of-limit start back)
-        if self._no_groups:
-            dq = np.minimum(np.maximum(dq, box[0]), box[1])
+        if self._no_groups:  # the exact projection onto the box is a clip (dq is ours: in place)
+            np.maximum(dq, box[0], out=dq)
+            np.minimum(dq, box[1], out=dq)
         else:
             dq = project(dq, box, self.limits.groups, targets)
         q_next = q + dq
-        pe = math.sqrt(error[0] ** 2 + error[1] ** 2 + error[2] ** 2)
-        oe = math.sqrt(error[3] ** 2 + error[4] ** 2 + error[5] ** 2) if error.shape[0] == 6 else math.nan
+        e = error.tolist()
+        pe = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+        oe = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2) if len(e) == 6 else math.nan
         p = self._pressure(q_next) if self._pressure is not None else None
         return ControlStep(q_next, dq, p, error, pe, oe, status, iters, solve_time)
+
+    def _affine_pressures(self, q: np.ndarray) -> np.ndarray:
+        """p = (q − L0)/gain + p_ref [Pa] for affine actuators (robot.pressures_from_lengths
+        without its per-section Python loop)."""
+        p = np.subtract(q, self._L0)
+        p *= self._inv_gain
+        p += self._p0
+        return p
 
     # ------------------------------------------------------------------------------------
     def _check_q(self, q) -> np.ndarray:
@@ -195,8 +222,10 @@ class ResolvedRateController:
                 raise ValueError(f"q must be an array of {self.n} actuator lengths [m]") from None
         if q.shape != (self.n,):
             raise ValueError(f"q must have shape ({self.n},), got {q.shape}")
-        # Two reductions: min > 0 is False for NaN and −inf; the sum is inf for +inf.
-        if not (q.min() > 0 and math.isfinite(q.sum())):
+        # min > 0 is False for −inf, and the sum is non-finite for any NaN or ±inf; on a 9-list
+        # in Python both beat numpy's reductions (~0.3 µs against ~1.5 µs).
+        x = q.tolist()
+        if not (min(x) > 0 and math.isfinite(sum(x))):
             if not np.isfinite(q).all():
                 raise ValueError(f"q must be finite, got {q.tolist()}")
             raise ValueError(f"q must be positive actuator lengths [m], got {q.tolist()}")

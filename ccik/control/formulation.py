@@ -90,8 +90,9 @@ def task_error(T: np.ndarray, reference: Reference) -> np.ndarray:
 
 def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, weights: Weights,
              limits: LimitSet, dt: float) -> QP:
-    """The QP of one controller step (module docstring). Dense numpy, written with few array
-    operations because it is also the controller's hot path (~5 µs for n = 9)."""
+    """The QP of one controller step (module docstring), in dense numpy: the reference. The
+    controller's OSQP hot path writes the same data without building it (ccik.control.fastpath,
+    tested equal to this); the qpsolvers backends, user rows and `ResolvedRateController.qp` use it."""
     n = q.shape[0]
     ep = reference.position - T[:3, 3]
     wp = weights.position_weight

@@ -283,6 +283,10 @@ class LimitSet:
         self.c_hi = np.concatenate([r[2] for r in rows]) if rows else np.zeros(0)
         self._pos = np.vstack([self.pos_lo, self.pos_hi])
         self._box = np.empty((2, n))
+        # delta_bounds' operands with matching (2, n) shapes: numpy's broadcasting costs more
+        # than the arithmetic on arrays this small (the box is built on every control step).
+        self._rate_lo2 = np.vstack([self.rate_lo, self.rate_lo])
+        self._rate_hi2 = np.vstack([self.rate_hi, self.rate_hi])
 
     def rate_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The rate box on δq [m] at q: the intersection of all rate limits."""
@@ -304,11 +308,15 @@ class LimitSet:
         full rate), so a start outside the limits is never driven further out. Returns a view of
         an internal buffer (valid until the next call).
         """
-        r_lo, r_hi = self.rate_bounds(q)
         box = self._box
         np.subtract(self._pos, q, out=box)
-        np.maximum(box, r_lo, out=box)
-        np.minimum(box, r_hi, out=box)
+        if self.dynamic:
+            r_lo, r_hi = self.rate_bounds(q)
+            np.maximum(box, r_lo, out=box)
+            np.minimum(box, r_hi, out=box)
+        else:
+            np.maximum(box, self._rate_lo2, out=box)
+            np.minimum(box, self._rate_hi2, out=box)
         return box
 
     def sum_targets(self, q: np.ndarray, box: np.ndarray) -> np.ndarray:

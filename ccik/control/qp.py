@@ -5,9 +5,16 @@ a fixed per-actuator scale (the rate box half-width): the boxes become O(1), whi
 solvers' tolerances are relative to. Scaling changes no solution. A backend never raises on a
 hard problem; it returns (δq, status, iterations), with status one of
 "solved", "inaccurate", "max_iter", "infeasible", "error".
+
+OSQP's ADMM iterate is accurate in the tip directions but only to ~0.1 mm in the redundant ones
+(OSQP_DEFAULTS). With the controller's compiled loader, `OSQPWorkspace.refine` replaces it by the
+exact optimum of the box QP, found by an active-set method started from OSQP's active set and
+accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine; +~1 µs).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -23,9 +30,10 @@ _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 
 OSQP_DEFAULTS = dict(
     # Tolerances on the scaled problem (u ∈ [−1, 1], max diag P = 1). The task directions of H are
     # ~1e7 times stiffer than the redundant ones (μ, λ small), so ADMM resolves the tip motion
-    # far below a micrometre but the redundancy only to ~1e-4 m per step; polishing rarely fixes
-    # that and costs ~4 µs, so it is off by default. Limits never depend on these tolerances:
-    # the controller projects the result onto them exactly. Use solver="daqp" for the exact QP.
+    # far below a micrometre but the redundancy only to ~1e-4 m per step. OSQP's polishing costs
+    # ~5 µs and fixes that only to ~2e-6 m (its regularisation), in 90 % of steps; the refinement
+    # of OSQP's solution (module docstring) makes it exact in ~1 µs, so polishing is off. Limits
+    # never depend on these tolerances: the controller projects the result onto them exactly.
     eps_abs=1e-5, eps_rel=1e-5,
     eps_prim_inf=1e-7, eps_dual_inf=1e-7,
     max_iter=500,  # bounded: ~0.05 µs per iteration for n = 9
@@ -54,7 +62,7 @@ class OSQPWorkspace:
         import scipy.sparse as sp
 
         allowed = set(OSQP_DEFAULTS) | {"rho", "sigma", "alpha", "scaling", "time_limit", "delta",
-                                        "adaptive_rho_interval", "adaptive_rho_tolerance"}
+                                        "adaptive_rho_interval", "adaptive_rho_tolerance", "check_dualgap"}
         unknown = set(settings) - allowed
         if unknown:
             raise ValueError(f"unknown OSQP setting(s): {', '.join(sorted(unknown))}")
@@ -75,11 +83,13 @@ class OSQPWorkspace:
         A[n + 1 + self.k:, :n] = C * self.s
         A = sp.csc_matrix(A)
         self.m = A.shape[0]
-        self._Px = np.zeros(nnz + 1)
-        self._Px[-1] = 1.0
+        # P's values and the linear cost share one buffer [P_u, 1 | g_u, 1] (anchor entries = 1),
+        # so that a loader can fill and normalise both with one take and one multiply.
+        self._cost = np.zeros(nnz + 1 + n + 1)
+        self._Px, self._g = self._cost[:nnz + 1], self._cost[nnz + 1:]
+        self._Px[-1] = self._g[-1] = 1.0
         self._Pu = self._Px[:nnz]
-        self._g = np.zeros(n + 1)
-        self._g[-1] = 1.0
+        self.nnz = nnz
         self._lu = np.zeros((2, self.m))
         self._lu[0, :n], self._lu[1, :n + 1] = -1.0, 1.0
         self._box = self._lu[:, :n]
@@ -89,9 +99,22 @@ class OSQPWorkspace:
         # The pybind solver object: the public wrapper adds ~15 µs of Python per solve (copies,
         # info namespaces). Same library, same calls; fall back to the public API if absent.
         self._raw = getattr(self._osqp, "_solver", None)
+        if self._raw is not None:
+            # pybind returns the same live info/solution objects on every access: keep them.
+            self._info, self._solution = self._raw.info, self._raw.solution
+        self._l, self._u = self._lu[0], self._lu[1]
         self._clip = not finite_box or self.m_rows > 0
+        # Optional exact refinement of OSQP's solution: callable (x, y) → δq [m] or None, set by
+        # the controller's compiled loader (ccik.control.fastpath.CompiledOSQPLoader.refine).
+        self.refine = None
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
+        """δq [m], status, iterations for a QP built by formulation.build_qp."""
+        self.load(qp)
+        return self.run()
+
+    def load(self, qp: QP) -> None:
+        """Write the scaled data of `qp` into the workspace buffers (P values, q, l, u)."""
         n, k = self.n, self.k
         lu = self._lu
         np.multiply(qp.box, self.inv_s, out=self._box)
@@ -101,9 +124,8 @@ class OSQPWorkspace:
         if self.m_rows:
             lu[0, n + 1 + k:] = qp.r_lo
             lu[1, n + 1 + k:] = qp.r_hi
-        if self._clip:  # unlimited sides → OSQP's infinity
-            np.maximum(lu, -OSQP_INFTY, out=lu)
-            np.minimum(lu, OSQP_INFTY, out=lu)
+        if self._clip:
+            self.clip_infinite()
         # Cost normalised so that max diag(P) = 1: OSQP's own cost scaling is clamped to
         # [1e-4, 1e4] and its polish regularisation (delta) is absolute; the solution is unchanged.
         Hs = qp.H * self.ss
@@ -111,25 +133,46 @@ class OSQPWorkspace:
         np.take(Hs, self._flat, out=self._Pu)
         self._Pu *= c
         np.multiply(qp.g, self.s * c, out=self._g[:n])
+
+    def clip_infinite(self) -> None:
+        """Unlimited sides (±inf) of l, u → ±OSQP's infinity."""
+        lu = self._lu
+        np.maximum(lu, -OSQP_INFTY, out=lu)
+        np.minimum(lu, OSQP_INFTY, out=lu)
+
+    def run(self) -> tuple[np.ndarray, str, int]:
+        """Send the loaded buffers to OSQP, solve warm-started, and return (δq [m], status, iters)."""
+        n = self.n
         raw = self._raw
         try:
             if raw is not None:
-                raw.update_data_vec(q=self._g, l=lu[0], u=lu[1])
-                raw.update_data_mat(P_x=self._Px, P_i=None, A_x=None, A_i=None)
+                # Positional arguments: pybind's keyword matching costs ~0.3 µs per call here.
+                raw.update_data_vec(self._g, self._l, self._u)
+                raw.update_data_mat(self._Px, None, None, None)
                 raw.solve()
-                info = raw.info
-                status, iters, x = _OSQP_STATUS.get(info.status_val, "error"), info.iter, raw.solution.x
+                info, sol = self._info, self._solution
+                status, iters, x = _OSQP_STATUS.get(info.status_val, "error"), info.iter, sol.x
             else:  # pragma: no cover - other osqp builds
-                self._osqp.update(q=self._g, l=lu[0], u=lu[1], Px=self._Px)
-                res = self._osqp.solve(raise_error=False)
-                status, iters, x = _OSQP_STATUS.get(res.info.status_val, "error"), res.info.iter, res.x
+                self._osqp.update(q=self._g, l=self._l, u=self._u, Px=self._Px)
+                sol = self._osqp.solve(raise_error=False)
+                status, iters, x = _OSQP_STATUS.get(sol.info.status_val, "error"), sol.info.iter, sol.x
         except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
             return np.zeros(n), "error", 0
+        failed = status in ("infeasible", "error")
+        if self.refine is not None and not failed:  # (it checks x, y for NaN/inf itself)
+            try:
+                dq = self.refine(x, sol.y)
+            except Exception:  # noqa: BLE001  # pragma: no cover - keep OSQP's iterate
+                dq = None
+            if dq is not None:
+                return dq, status, iters
         u = x[:n]
-        if status in ("infeasible", "error") or not np.isfinite(u).all():
+        # u·u is finite iff every entry is (|u| ≲ 1 here, so no overflow); one dot instead of
+        # isfinite + all. The exact test runs only if the cheap one fails.
+        if failed or not (math.isfinite(u @ u) or np.isfinite(u).all()):
             self._reset()
             return np.zeros(n), status if status != "solved" else "error", int(iters)
-        return u * self.s, status, int(iters)
+        return np.multiply(u, self.s), status, iters
 
     def _reset(self):
         try:
