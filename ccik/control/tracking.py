@@ -122,8 +122,17 @@ class TrackingResult:
         mm = 1e3
         ax.plot(*(self.reference.T * mm), "k--", lw=1.2, label="reference")
         ax.plot(*(self.tip.T * mm), "C0", lw=1.0, label="plant tip")
+        # Equal scales on all three axes: otherwise a planar path's micrometre-level height error
+        # is stretched to fill the box and looks like large excursions.
+        pts = np.vstack([self.reference, self.tip]) * mm
+        centre = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
+        half = 0.5 * max(float(np.ptp(pts, axis=0).max()), 1.0)
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.set_box_aspect((1, 1, 1))
         ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]"); ax.set_zlabel("z [mm]")
-        ax.set_title(f"{self.trajectory.name}: tip path")
+        ax.set_title(f"{self.trajectory.name}: tip path (equal axes)")
         ax.legend(loc="upper left", fontsize=8)
         ax2 = fig.add_subplot(1, 3, 2)
         ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1)
