@@ -17,10 +17,10 @@ else:  # pragma: no cover
 
 from .actuators import AffineActuator, PolynomialActuator
 from .errors import RobotFileError
+from .problems import PROBLEMS_DIR, bundled_names, resolve
 from .robot import Robot, Section
 from .units import si_factor
 
-PROBLEMS_DIR = Path(__file__).resolve().parent.parent / "problems"
 ROBOTS_DIR = PROBLEMS_DIR / "robots"
 
 _TOP_KEYS = {"name", "description", "length_unit", "pressure_unit", "angle_unit", "section"}
@@ -33,19 +33,12 @@ _ACTUATOR_KEYS = {"model", "gain", "coefficients", "reference_pressure", "pressu
 
 def bundled_robots() -> list[str]:
     """Names of the robots shipped in problems/robots."""
-    return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+    return bundled_names(ROBOTS_DIR)
 
 
 def load_robot(name_or_path: str | Path) -> Robot:
     """Load a bundled robot by name ("octarm", "tdcr2") or a TOML file by path."""
-    path = Path(name_or_path)
-    if not path.suffix and not path.exists():
-        path = ROBOTS_DIR / f"{name_or_path}.toml"
-        if not path.exists():
-            raise ValueError(
-                f"unknown robot '{name_or_path}': not a file, and not one of the bundled robots "
-                f"({', '.join(bundled_robots())})"
-            )
+    path = resolve(name_or_path, ROBOTS_DIR, "robot")
     try:
         text = path.read_text()
     except OSError as exc:

@@ -32,7 +32,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from ..robot_file import PROBLEMS_DIR
+from ..problems import PROBLEMS_DIR, bundled_names, resolve
 from .reference import Reference, hat, so3_exp
 
 TRAJECTORIES_DIR = PROBLEMS_DIR / "trajectories"
@@ -203,17 +203,12 @@ def _unit(name, key, v):
 
 def bundled_trajectories() -> list[str]:
     """Names of the trajectories in problems/trajectories."""
-    return sorted(p.stem for p in TRAJECTORIES_DIR.glob("*.toml"))
+    return bundled_names(TRAJECTORIES_DIR)
 
 
 def load_trajectory(name_or_path: str | Path) -> Trajectory:
     """Load a bundled trajectory by name ("circle", ...) or a TOML file by path."""
-    path = Path(name_or_path)
-    if not path.suffix and not path.exists():
-        path = TRAJECTORIES_DIR / f"{name_or_path}.toml"
-        if not path.exists():
-            raise ValueError(f"unknown trajectory '{name_or_path}': not a file, and not one of the bundled "
-                             f"trajectories ({', '.join(bundled_trajectories())})")
+    path = resolve(name_or_path, TRAJECTORIES_DIR, "trajectory", "trajectories")
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
