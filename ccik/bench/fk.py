@@ -37,6 +37,22 @@ def run(args) -> dict:
         print(format_row(f"{name}: fk + jacobian, two calls", both, baseline=base))
         results["per_call"][name] = {"casadi_call": base, "fk_jacobian": fast, "fk": fk, "fk_then_jacobian": both}
 
+    # A new geometry of an already-compiled kind only binds a parameter vector.
+    from dataclasses import replace
+
+    allen = make_model(robot, "allen")
+    times = []
+    for k in range(200):
+        other = replace(robot, sections=[replace(s, radius=s.radius * (1 + 1e-3 * (k + 1))) for s in robot.sections])
+        t0 = time.perf_counter()
+        make_model(other, "allen")
+        times.append(time.perf_counter() - t0)
+    st = summary(times)
+    print(f"\nmake_model for a new geometry of a compiled kind (allen): median {st['median'] * 1e3:.3f} ms, "
+          f"p99 {st['p99'] * 1e3:.3f} ms")
+    results["make_model_new_geometry_s"] = st
+    del allen
+
     n_batch = 100_000 if quick else 1_000_000
     Q = b[:, 0] + rng.random((n_batch, robot.n_actuators)) * (b[:, 1] - b[:, 0])
     print(f"\nfk_batch of {n_batch} configurations (s), median of 5 runs")
