@@ -65,6 +65,17 @@ def baked_functions(model: Model) -> tuple[ca.Function, ca.Function]:
     return fk, fkj
 
 
+def position_function(model: Model) -> ca.Function:
+    """q → (tip position (3), rows 0–2 of the Jacobian row-major (3n)): the part of fk_jacobian
+    a position-target IK reads, from the same CasADi expressions (CasADi drops the rest), geometry
+    folded in as constants."""
+    n = model.n_actuators
+    q = ca.SX.sym("q", n)
+    T, J = model.symbolic.fk_jacobian(q, ca.DM(model.geometry))
+    p = ca.vertcat(T[3], T[7], T[11])
+    return ca.Function("ccik_fkp_eval", [q], [ca.densify(p), ca.densify(J[0:3 * n])], {"cse": True})
+
+
 def _parse_what(what) -> tuple[str, ...]:
     if isinstance(what, str):
         what = [w.strip() for w in what.split(",") if w.strip()]
@@ -241,7 +252,11 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         copies += ["ccik_qp.h", "ccik_qp.c"]
     if "ik" in parts:
         copies += ["ccik_ik.h", "ccik_ik.c"]
-        (out / "ccik_ik_robot.c").write_text(_render("ccik_ik_robot.c.in", **common))
+        fkp = position_function(model)
+        fkp_body, used_p = function_body(fkp, finite_flag="*finite")
+        (out / "ccik_ik_robot.c").write_text(_render(
+            "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=indent(fkp_body),
+            FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()))
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
         copies += ["ccik_controller.h", "ccik_controller.c"]

@@ -9,6 +9,9 @@
 #define IK_LAMBDA_MIN_REL 1e-7
 #define IK_LAMBDA_MAX_REL 1e16
 #define IK_NEAR_PI 1e-3
+#define IK_DIRECT_TRIES 6          /* working-set guesses of the direct step */
+#define IK_PRIMAL_ITER 40          /* then at most this many solves of its primal active-set method */
+#define IK_DIRECT_TOL_PRIMAL 1e-15 /* m: rounding-level bound violation accepted (the step is clipped) */
 
 size_t ccik_ik_work_size(int n, int m_eq) { return CCIK_IK_WORK_SIZE(n, m_eq); }
 size_t ccik_ik_iwork_size(int n, int m_eq) { return CCIK_IK_IWORK_SIZE(n, m_eq); }
@@ -142,6 +145,200 @@ static void ik_repair_equalities(const ccik_ik_problem *pb, double *q) {
     }
 }
 
+/* The LM step QP without equality rows,
+ *
+ *     min 1/2 x^T (Jr^T Jr + c I) x + g^T x   s.t.  lo <= x <= hi   (lo <= 0 <= hi, c > 0),
+ *
+ * on a working set `active` (n ccik_qp_active values): bounds in the set hold x_i at lo_i /
+ * hi_i and the free variables F solve their reduced system by Woodbury's identity,
+ * x_F = (b_F - Jf^T M^-1 Jf b_F) / c with the m x m M = c I + Jf Jf^T (m = 3 or 6 residual rows;
+ * one small Cholesky, unrolled for m = 3).  Writes x (n) and u = Jr x (m, in w + 36).  Returns 0
+ * if M is not numerically positive definite.  w: scratch of 7n + 48 doubles; idx: n ints. */
+static int ik_reduced_solve(int n, int m, const double *Jr, double c, const double *g, const double *lo,
+                            const double *hi, const int *active, double *x, double *w, int *idx) {
+    double *L = w, *u = w + 36, *y = u + 6, *b = y + 6, *Jf = b + n;
+    int i, j, k, nf = 0;
+    for (i = 0; i < n; ++i) {
+        if (active[i] == CCIK_QP_INACTIVE) {
+            idx[nf++] = i;
+            x[i] = 0.0;
+        } else {
+            x[i] = active[i] == CCIK_QP_AT_UPPER ? hi[i] : lo[i];
+        }
+    }
+    for (k = 0; k < m; ++k) { /* u = J x (x_F = 0 here, so J_W x_W); Jf = J's free columns */
+        const double *Jk = Jr + (size_t)k * n;
+        double s = 0.0;
+        if (nf < n)
+            for (i = 0; i < n; ++i) s += Jk[i] * x[i];
+        u[k] = s;
+        for (j = 0; j < nf; ++j) Jf[k * nf + j] = Jk[idx[j]];
+    }
+    for (j = 0; j < nf; ++j) { /* b_F = -g_F - (J^T J)_FW x_W (the c I part has no FW block) */
+        double s = -g[idx[j]];
+        if (nf < n)
+            for (k = 0; k < m; ++k) s -= Jf[k * nf + j] * u[k];
+        b[j] = s;
+    }
+    if (m == 3) { /* position targets: the computation below, unrolled */
+        const double *J0 = Jf, *J1 = Jf + nf, *J2 = Jf + 2 * nf;
+        double m00 = c, m10 = 0.0, m20 = 0.0, m11 = c, m21 = 0.0, m22 = c, f0 = 0.0, f1 = 0.0, f2 = 0.0;
+        double e0, e1, e2, l10, l20, l21, y0, y1, y2, inv_c = 1.0 / c;
+        for (i = 0; i < nf; ++i) {
+            m00 += J0[i] * J0[i]; m10 += J1[i] * J0[i]; m20 += J2[i] * J0[i];
+            m11 += J1[i] * J1[i]; m21 += J2[i] * J1[i]; m22 += J2[i] * J2[i];
+            f0 += J0[i] * b[i];   f1 += J1[i] * b[i];   f2 += J2[i] * b[i];
+        }
+        /* M = L D L^T (no square roots); e_k = 1 / D_k */
+        if (!(m00 > 0.0)) return 0;
+        e0 = 1.0 / m00;
+        l10 = m10 * e0;
+        l20 = m20 * e0;
+        m11 -= l10 * m10;
+        if (!(m11 > 0.0)) return 0;
+        e1 = 1.0 / m11;
+        l21 = (m21 - l20 * m10) * e1;
+        m22 -= l20 * m20 + l21 * l21 * m11;
+        if (!(m22 > 0.0)) return 0;
+        e2 = 1.0 / m22;
+        f1 -= l10 * f0;
+        f2 -= l20 * f0 + l21 * f1;
+        y2 = f2 * e2;
+        y1 = f1 * e1 - l21 * y2;
+        y0 = f0 * e0 - l10 * y1 - l20 * y2;
+        for (j = 0; j < nf; ++j) x[idx[j]] = (b[j] - J0[j] * y0 - J1[j] * y1 - J2[j] * y2) * inv_c;
+    } else {
+        for (j = 0; j < m; ++j) { /* M = c I + Jf Jf^T = L L^T (lower, stride 6); y = L^-1 Jf b */
+            double sy = 0.0;
+            for (k = 0; k <= j; ++k) {
+                double s = k == j ? c : 0.0;
+                for (i = 0; i < nf; ++i) s += Jf[j * nf + i] * Jf[k * nf + i];
+                for (i = 0; i < k; ++i) s -= L[j * 6 + i] * L[k * 6 + i];
+                if (k < j) {
+                    L[j * 6 + k] = s / L[k * 6 + k];
+                } else {
+                    if (!(s > 0.0)) return 0;
+                    L[j * 6 + j] = sqrt(s);
+                }
+            }
+            for (i = 0; i < nf; ++i) sy += Jf[j * nf + i] * b[i];
+            for (k = 0; k < j; ++k) sy -= L[j * 6 + k] * y[k];
+            y[j] = sy / L[j * 6 + j];
+        }
+        for (j = m - 1; j >= 0; --j) { /* y = L^-T y = M^-1 Jf b */
+            double s = y[j];
+            for (k = j + 1; k < m; ++k) s -= L[k * 6 + j] * y[k];
+            y[j] = s / L[j * 6 + j];
+        }
+        for (j = 0; j < nf; ++j) {
+            double s = b[j];
+            for (k = 0; k < m; ++k) s -= Jf[k * nf + j] * y[k];
+            x[idx[j]] = s / c;
+        }
+    }
+    for (k = 0; k < m; ++k) { /* u = J x, for the multipliers (H x + g)_i = (J^T u)_i + c x_i + g_i */
+        const double *Jk = Jr + (size_t)k * n;
+        double s = 0.0;
+        for (i = 0; i < n; ++i) s += Jk[i] * x[i];
+        u[k] = s;
+    }
+    return 1;
+}
+
+/* (H x + g)_i for the x of the last ik_reduced_solve (u = Jr x in w + 36). */
+static double ik_multiplier(int n, int m, const double *Jr, double c, const double *g, const double *x,
+                            const double *w, int i) {
+    const double *u = w + 36;
+    double s = g[i] + c * x[i];
+    int k;
+    for (k = 0; k < m; ++k) s += Jr[k * n + i] * u[k];
+    return s;
+}
+
+/* The step QP above, solved without ccik_qp (returns 1, x the optimum) or not (returns 0: the
+ * caller runs the full QP).  `active` is the working-set guess on entry (the previous
+ * iteration's active set) and the optimum's active set on success.
+ *   1. Up to IK_DIRECT_TRIES guesses: solve on the set, accept if x satisfies the KKT
+ *      conditions (lo <= x <= hi, every active bound's multiplier of the right sign); else
+ *      add the violated bounds, drop the wrong-sign ones and retry.  LM iterates mostly keep
+ *      their active set, so the first guess usually passes.
+ *   2. Otherwise a primal active-set method from x = 0 (feasible: lo <= 0 <= hi), as
+ *      qp.step_qp: solve on the working set, step to the solution or to the first bound in the
+ *      way (which joins the set); at the solution drop the bound whose multiplier is most
+ *      wrong, or stop when there is none.  At most IK_PRIMAL_ITER solves.
+ * Either way an accepted x satisfies the KKT conditions (to the tolerances of qp.step_qp); the
+ * QP is strictly convex, so it is the unique optimum, what ccik_qp_solve returns to rounding.
+ * w: scratch of 8n + 48 doubles; idx: n ints. */
+static int ik_direct_step(int n, int m, const double *Jr, double c, const double *g, const double *lo,
+                          const double *hi, int *active, double *x, double *w, int *idx) {
+    double *xc = w + 7 * n + 48;
+    int i, t;
+    double tol_d = 0.0;
+    for (i = 0; i < n; ++i) if (fabs(g[i]) > tol_d) tol_d = fabs(g[i]);
+    tol_d = 1e-13 * (1.0 + tol_d); /* the optimality tolerance of qp.step_qp (the numpy path) */
+    for (i = 0; i < n; ++i)
+        if (lo[i] >= hi[i]) active[i] = CCIK_QP_FIXED;
+    for (t = 0; t < IK_DIRECT_TRIES; ++t) {
+        int changed = 0;
+        if (!ik_reduced_solve(n, m, Jr, c, g, lo, hi, active, x, w, idx)) return 0;
+        for (i = 0; i < n; ++i) {
+            if (active[i] == CCIK_QP_INACTIVE) {
+                if (!(x[i] >= lo[i] - IK_DIRECT_TOL_PRIMAL)) { active[i] = CCIK_QP_AT_LOWER; changed = 1; }
+                else if (!(x[i] <= hi[i] + IK_DIRECT_TOL_PRIMAL)) { active[i] = CCIK_QP_AT_UPPER; changed = 1; }
+            } else if (active[i] != CCIK_QP_FIXED) {
+                double s = ik_multiplier(n, m, Jr, c, g, x, w, i);
+                /* KKT: at a lower bound (H x + g)_i >= 0, at an upper bound <= 0 (to rounding:
+                 * a bound that is just active with a zero multiplier must not flip-flop) */
+                if (active[i] == CCIK_QP_AT_LOWER ? !(s >= -tol_d) : !(s <= tol_d)) {
+                    active[i] = CCIK_QP_INACTIVE;
+                    changed = 1;
+                }
+            }
+        }
+        if (!changed) return 1;
+    }
+    /* 2. primal active set from x = 0: xc is the current (feasible) point */
+    for (i = 0; i < n; ++i) {
+        if (active[i] != CCIK_QP_FIXED) active[i] = CCIK_QP_INACTIVE;
+        xc[i] = active[i] == CCIK_QP_FIXED ? lo[i] : 0.0;
+    }
+    for (t = 0; t < IK_PRIMAL_ITER; ++t) {
+        double alpha = 1.0, worst = tol_d;
+        int block = -1, drop = -1;
+        if (!ik_reduced_solve(n, m, Jr, c, g, lo, hi, active, x, w, idx)) return 0;
+        for (i = 0; i < n; ++i) { /* ratio test on the free variables */
+            double p;
+            if (active[i] != CCIK_QP_INACTIVE) continue;
+            p = x[i] - xc[i];
+            if (p < 0.0 && x[i] < lo[i]) {
+                double a = (lo[i] - xc[i]) / p;
+                if (a < alpha) { alpha = a; block = i; }
+            } else if (p > 0.0 && x[i] > hi[i]) {
+                double a = (hi[i] - xc[i]) / p;
+                if (a < alpha) { alpha = a; block = i; }
+            }
+        }
+        if (block >= 0) {
+            for (i = 0; i < n; ++i)
+                if (active[i] == CCIK_QP_INACTIVE) xc[i] += alpha * (x[i] - xc[i]);
+            active[block] = x[block] < lo[block] ? CCIK_QP_AT_LOWER : CCIK_QP_AT_UPPER;
+            xc[block] = active[block] == CCIK_QP_AT_LOWER ? lo[block] : hi[block];
+            continue;
+        }
+        for (i = 0; i < n; ++i) { /* at the working-set optimum: the most wrong multiplier */
+            double s, v;
+            xc[i] = x[i];
+            if (active[i] != CCIK_QP_AT_LOWER && active[i] != CCIK_QP_AT_UPPER) continue;
+            s = ik_multiplier(n, m, Jr, c, g, x, w, i);
+            v = active[i] == CCIK_QP_AT_LOWER ? -s : s;
+            if (v > worst) { worst = v; drop = i; }
+        }
+        if (drop < 0) return 1;
+        active[drop] = CCIK_QP_INACTIVE;
+    }
+    return 0;
+}
+
 static int ik_finish(ccik_ik_info *info, int status, int it, double pe, double oe, double cost) {
     if (info) {
         info->status = status;
@@ -156,7 +353,7 @@ static int ik_finish(ccik_ik_info *info, int status, int it, double pe, double o
 int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
                   const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork) {
     int n, meq, m, mn, i, j, k, it = 0, phase, status = CCIK_IK_MAX_ITER, rc, qmax;
-    double *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw;
+    double *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw, *dsw;
     int *active, *qpiw;
     double pe, oe, pen, oen, rho, cost, scale, lam, nu, lam_min, lam_max;
     ccik_qp_info qi;
@@ -171,14 +368,24 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     r = Jn + 6 * n;     rn = r + 6;        Jr = rn + 6;        Jrn = Jr + 6 * n;
     H = Jrn + 6 * n;    g = H + n * n;     dq = g + n;         qn = dq + n;
     lo = qn + n;        hi = lo + n;       dr = hi + n;        drn = dr + n;
-    zeq = drn + n;      qpw = zeq + meq + 4;
+    zeq = drn + n;      qpw = zeq + meq + 4;   dsw = qpw + CCIK_QP_WORK_SIZE(n, meq, 0);
     active = iwork;     qpiw = iwork + n;
     qmax = ccik_qp_default_max_iter(n, meq, 0);
 
-    /* Project q0 onto the limits: min 1/2 |q - q0|^2. */
-    for (i = 0; i < n * n; ++i) H[i] = 0.0;
-    for (i = 0; i < n; ++i) { H[i * n + i] = 1.0; g[i] = -q0[i]; }
-    rc = ccik_qp_solve(n, meq, 0, H, g, pb->lb, pb->ub, pb->A_eq, pb->b_eq, NULL, NULL, NULL, q, &qi, qpw, qpiw, qmax);
+    /* Project q0 onto the limits: min 1/2 |q - q0|^2.  Without sum rows, for finite q0 and
+     * consistent bounds, that is the clip below (no QP needed); otherwise the QP decides (and
+     * reports infeasible limits or bad input). */
+    rc = meq == 0 ? CCIK_QP_SOLVED : CCIK_QP_BAD_INPUT;
+    for (i = 0; i < n && rc == CCIK_QP_SOLVED; ++i)
+        if (!(q0[i] - q0[i] == 0.0 && pb->lb[i] <= pb->ub[i])) rc = CCIK_QP_BAD_INPUT;
+    if (rc == CCIK_QP_SOLVED) {
+        memcpy(q, q0, sizeof(double) * (size_t)n);
+    } else {
+        for (i = 0; i < n * n; ++i) H[i] = 0.0;
+        for (i = 0; i < n; ++i) { H[i * n + i] = 1.0; g[i] = -q0[i]; }
+        rc = ccik_qp_solve(n, meq, 0, H, g, pb->lb, pb->ub, pb->A_eq, pb->b_eq, NULL, NULL, NULL, q, &qi, qpw, qpiw,
+                           qmax);
+    }
     if (rc != CCIK_QP_SOLVED) {
         for (i = 0; i < n; ++i) q[i] = q0[i] < pb->lb[i] ? pb->lb[i] : (q0[i] > pb->ub[i] ? pb->ub[i] : q0[i]);
         return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, NAN, NAN, NAN);
@@ -202,37 +409,47 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
             H[i * n + j] = s_;                                             \
             H[j * n + i] = s_;                                             \
         }
-    JTJ();
-    scale = 0.0;
-    for (i = 0; i < n; ++i) if (H[i * n + i] > scale) scale = H[i * n + i];
+    scale = 0.0; /* max diag(Jr^T Jr) */
+    for (i = 0; i < n; ++i) {
+        double s = 0.0;
+        for (k = 0; k < m; ++k) s += Jr[k * n + i] * Jr[k * n + i];
+        if (s > scale) scale = s;
+    }
     if (scale < 1e-12) scale = 1e-12;
     lam = opt->lambda0 * scale;
     nu = 2.0;
     lam_min = IK_LAMBDA_MIN_REL * scale;
     lam_max = IK_LAMBDA_MAX_REL * scale;
-    (void)active;
+    /* First working-set guess of the direct step: the bounds q starts on. */
+    for (i = 0; i < n; ++i)
+        active[i] = q[i] <= pb->lb[i] ? CCIK_QP_AT_LOWER : (q[i] >= pb->ub[i] ? CCIK_QP_AT_UPPER : CCIK_QP_INACTIVE);
 
     while (it < opt->max_iter) {
         double step, pred, Jdq_sq, ratio, cost_new;
         int accepted = 0;
         ++it;
-        /* H = Jr^T Jr + (lam + rho) I is rebuilt from Jr each time (H is overwritten by nothing
-         * else, but the diagonal shift changes). */
-        JTJ();
         for (i = 0; i < n; ++i) {
-            H[i * n + i] += lam + rho;
             g[i] = rho * dr[i];
-            for (k = 0; k < m; ++k) g[i] += Jr[k * n + i] * r[k];
             lo[i] = pb->lb[i] - q[i];
             hi[i] = pb->ub[i] - q[i];
         }
+        for (k = 0; k < m; ++k) /* g = Jr^T r + rho dr, row by row (the same sums, vectorisable) */
+            for (i = 0; i < n; ++i) g[i] += Jr[k * n + i] * r[k];
         for (k = 0; k < meq; ++k) /* A dq = b - A q: ~0, removes rounding drift of the sums */
             zeq[k] = pb->b_eq[k] - ik_dot(pb->A_eq + (size_t)k * n, q, n);
-        /* Cold start: a warm start from the previous active set would save a few QP steps, but
-         * ccik_qp_solve_ex's warm start can return a non-optimal point when a warm-started
-         * bound should be released (reported; reproducer in the IK notes). */
-        rc = ccik_qp_solve(n, meq, 0, H, g, lo, hi, pb->A_eq, zeq, NULL, NULL, NULL, dq, &qi, qpw, qpiw, qmax);
-        if (rc != CCIK_QP_SOLVED) { status = CCIK_IK_QP_FAILED; break; }
+        /* Without sum rows, first the direct step on the previous active set (ik_direct_step:
+         * the same optimum, certified by the KKT conditions, at a fraction of the cost).
+         * Otherwise, or if it does not certify, the full QP with H = Jr^T Jr + (lam + rho) I,
+         * cold-started (a warm start from the previous active set would save a few QP steps,
+         * but ccik_qp_solve_ex's warm start can return a non-optimal point when a warm-started
+         * bound should be released); it also gives the active set for the next direct step. */
+        if (meq > 0 || !ik_direct_step(n, m, Jr, lam + rho, g, lo, hi, active, dq, dsw, qpiw)) {
+            JTJ();
+            for (i = 0; i < n; ++i) H[i * n + i] += lam + rho;
+            rc = ccik_qp_solve_ex(n, meq, 0, H, g, lo, hi, pb->A_eq, zeq, NULL, NULL, NULL, dq, &qi, qpw, qpiw, qmax,
+                                  NULL, active, 0);
+            if (rc != CCIK_QP_SOLVED) { status = CCIK_IK_QP_FAILED; break; }
+        }
         step = 0.0;
         for (i = 0; i < n; ++i) if (fabs(dq[i]) > step) step = fabs(dq[i]);
         if (step <= (phase == 0 ? opt->posture_tol : opt->step_tol) || (phase == 0 && it > opt->posture_max_iter)) {

@@ -6,9 +6,9 @@
  *     minimise  1/2 |r(q)|^2 + 1/2 rho |q - q_rest|^2   s.t.  lb <= q <= ub,  A_eq q = b_eq
  *
  * with the exact model Jacobian (from a caller-supplied FK + Jacobian function) and one dense
- * box + equality QP per iteration (ccik_qp.c, Goldfarb-Idnani), so every iterate is within the
- * limits.  Then the posture term is switched off (rho = 0) and a few steps remove its bias from
- * the task error.  This is the same algorithm, step for step, as ccik/ik/lm.py (the numpy
+ * box + equality QP per iteration (ccik_qp.c, Goldfarb-Idnani; without sum rows a structured
+ * direct solve, see BOUNDS ON WORK), so every iterate is within the limits.  Then the posture
+ * term is switched off (rho = 0) and a few steps remove its bias from the task error.  This is the same algorithm, step for step, as ccik/ik/lm.py (the numpy
  * fallback); ccik's tests check that the two agree.
  *
  * UNITS AND FRAMES.  SI: q and lengths in m, positions in m, angles in rad.  Targets, the tip
@@ -25,7 +25,15 @@
  * `iwork` (CCIK_IK_IWORK_SIZE ints).  Concurrent calls with separate workspaces are safe.
  *
  * BOUNDS ON WORK.  At most opt->max_iter iterations, each one FK + Jacobian evaluation and one
- * QP (itself bounded by ccik_qp_default_max_iter steps), plus one projection QP at the start.
+ * QP (itself bounded by ccik_qp_default_max_iter steps), plus one projection QP at the start
+ * (a clip when m_eq = 0).  Without sum rows (m_eq = 0) the step QP is solved in ccik_ik.c itself, exploiting H = Jr^T Jr +
+ * c I with Jr of only m = 3 or 6 rows (Woodbury: one m x m factorisation per working set):
+ * first on the previous iteration's active set (at most 6 guesses), then, if needed, by a
+ * primal active-set method (at most 40 solves), each result accepted only when the KKT
+ * conditions certify it as the QP's unique optimum; ccik_qp runs only if both fail.  On
+ * octarm position targets (20,000 solves from the rest lengths) no QP call was left, and the
+ * median generated-C solve of `ccik bench codegen` went from ~21 us to ~9 us (with the
+ * position-only FK + Jacobian of ccik codegen's ccik_ik_robot.c: ~8.5 us).
  * There is no clock in C99; callers that need a wall-time limit bound max_iter (the Python
  * wrapper checks its deadline between restarts).
  */
@@ -98,7 +106,7 @@ typedef struct {
 } ccik_ik_info;
 
 #define CCIK_IK_WORK_SIZE(n, m_eq) \
-    ((size_t)(n) * (size_t)(n) + (size_t)31 * (size_t)(n) + (size_t)(m_eq) + (size_t)48 + \
+    ((size_t)(n) * (size_t)(n) + (size_t)39 * (size_t)(n) + (size_t)(m_eq) + (size_t)96 + \
      CCIK_QP_WORK_SIZE(n, m_eq, 0))
 #define CCIK_IK_IWORK_SIZE(n, m_eq) ((size_t)(n) + CCIK_QP_IWORK_SIZE(n, m_eq, 0))
 

@@ -1,6 +1,7 @@
 """The two small QPs of the IK step, in numpy (the fallback when no C compiler is present; the
-compiled path solves the same problems with csrc/ccik_qp.c). Both are strictly convex, so their
-solution is unique and the two implementations agree to rounding.
+compiled path solves the same problems with csrc/ccik_qp.c, or, without sum rows, with the
+structured direct solve in csrc/ccik_ik.c). Both are strictly convex, so their solution is unique
+and the implementations agree to rounding.
 
 - `step_qp`: min ½ xᵀHx + gᵀx s.t. lo ≤ x ≤ hi, A x = c, with lo ≤ 0 ≤ hi and c ≈ 0:
   a primal active-set method started at x = 0.
