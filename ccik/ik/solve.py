@@ -11,7 +11,7 @@ import numpy as np
 from . import lm
 from .context import context, pressures
 from .result import IKResult
-from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, as_target
+from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, as_target, finite_vector
 
 SOLVERS = ("lm", "ipopt")
 BACKENDS = ("auto", "c", "numpy")
@@ -46,19 +46,6 @@ def _positive(name, value, integer=False, allow_zero=False):
     if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
         raise ValueError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
     return v
-
-
-def _vector(name, x, n):
-    try:
-        a = np.array(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of {n} numbers") from None
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] = {a[bad[0]]} is not finite")
-    return a
 
 
 def _nominal_cost(kind, info, weight) -> float:
@@ -123,7 +110,7 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     ctx = context(model)
     notes = []
     if q0 is not None:
-        q0 = _vector("q0", q0, n)
+        q0 = finite_vector("q0", q0, n)
         over = np.maximum(ctx.lb - q0, q0 - ctx.ub)
         i = int(np.argmax(over))
         if over[i] > Q0_TOL:
@@ -137,7 +124,7 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     if q_rest is not None:
         if redundancy == "q0":
             raise ValueError("give either q_rest or redundancy='q0', not both")
-        q_rest = _vector("q_rest", q_rest, n)
+        q_rest = finite_vector("q_rest", q_rest, n)
     elif redundancy == "q0":
         if q0 is None:
             raise ValueError("redundancy='q0' needs q0")

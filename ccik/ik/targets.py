@@ -22,15 +22,17 @@ KIND_POSITION, KIND_POSE, KIND_POINTING = 0, 1, 2
 ORTHONORMAL_TOL = 1e-9
 
 
-def _finite_vector(name: str, x, n: int) -> np.ndarray:
+def finite_vector(name: str, x, n: int) -> np.ndarray:
+    """x as a float array of shape (n,); ValueError naming `name` (and the first bad entry)."""
     try:
         a = np.array(x, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be an array of {n} numbers") from None
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise ValueError(f"{name} must be finite: {name}[{bad[0]}] = {a[bad[0]]}")
     return a
 
 
@@ -57,7 +59,7 @@ class PositionTarget:
     orientation_weight: None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "position", _finite_vector("target position", self.position, 3))
+        object.__setattr__(self, "position", finite_vector("target position", self.position, 3))
 
 
 @dataclass(frozen=True)
@@ -110,8 +112,8 @@ class PointingTarget:
     kind: int = field(default=KIND_POINTING, init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "position", _finite_vector("target position", self.position, 3))
-        z = _finite_vector("target direction", self.direction, 3)
+        object.__setattr__(self, "position", finite_vector("target position", self.position, 3))
+        z = finite_vector("target direction", self.direction, 3)
         norm = np.linalg.norm(z)
         if not norm > 1e-12:
             raise ValueError("target direction must be a non-zero vector")
