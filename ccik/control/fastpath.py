@@ -40,6 +40,16 @@ from .qp import OSQPWorkspace
 from .reference import Reference, orientation_error
 
 
+def _load_sum_targets(loader, q: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Write the sum rows' targets t (S·δq = t) into the workspace's bounds; returns t."""
+    if not loader._has_sums:
+        return loader.limits.b
+    t = loader.limits.sum_targets(q, box)
+    loader._t_lo[:] = t
+    loader._t_hi[:] = t
+    return t
+
+
 class FusedOSQPLoader:
     """Loads one controller step's QP into an OSQPWorkspace without building a formulation.QP.
 
@@ -118,12 +128,7 @@ class FusedOSQPLoader:
         # Constraints: the box (already the intersection of every limit), then the sums.
         box = self.limits.delta_bounds(q)
         np.multiply(box, ws.inv_s, out=ws._box)
-        if self._has_sums:
-            t = self.limits.sum_targets(q, box)
-            self._t_lo[:] = t
-            self._t_hi[:] = t
-        else:
-            t = self.limits.b
+        t = _load_sum_targets(self, q, box)
         if ws._clip:
             ws.clip_infinite()
         return box, t, error
@@ -395,12 +400,7 @@ class CompiledOSQPLoader:
             self._call6()
             error = self._err.copy()
         box = self._box
-        if self._has_sums:
-            t = self.limits.sum_targets(q, box)
-            self._t_lo[:] = t
-            self._t_hi[:] = t
-        else:
-            t = self.limits.b
+        t = _load_sum_targets(self, q, box)
         return box, t, error
 
 
