@@ -204,7 +204,8 @@ def summary_lines(r: DemoResult) -> list[str]:
     elif g:
         lines.append(f"4. C controller on {g['states']} states: max |q_next(C) - q_next(Python)| = "
                      f"{g['max_q_next_difference_m']:.1e} m; step {g['c_step_via_ctypes_median_s'] * 1e6:.1f} us "
-                     f"(C via ctypes) vs {g['python_step_median_s'] * 1e6:.0f} us (Python, daqp)")
+                     f"(C through ctypes, with the reference update) vs {g['python_step_median_s'] * 1e6:.0f} us "
+                     f"(Python, daqp)")
     return lines
 
 
