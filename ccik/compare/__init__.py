@@ -41,7 +41,7 @@ JONES_PRINTED = "jones (printed radicand)"  # the stability sweep's extra varian
 def require(module: str, purpose: str):
     """Import `module` or raise an ImportError that says what it is for and how to get it."""
     if importlib.util.find_spec(module) is None:
-        raise ImportError(f"ccik compare needs {module} for {purpose}: pip install {module}")
+        raise ImportError(f"ccik compare needs {module} for {purpose}: pip install {module} (or ccik[report])")
     return importlib.import_module(module)
 
 
