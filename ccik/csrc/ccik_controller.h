@@ -25,7 +25,7 @@
  *   ccik_qp, cold start            1.9 us median, agrees with daqp to 1e-13;
  *   CasADi qrqp, code-generated    13 us median (indicative: our harness's results did not match
  *                                  daqp, while qrqp from Python did, so it may be mis-driven);
- *   OSQP from Python (warm, polished, the toolkit's fast path): ~50 us per controller step.
+ *   OSQP from Python (the toolkit's fast path, warm + exact refinement): ~20 us per step.
  * A whole C controller step (FK + Jacobian + QP + projection, warm start) is ~2.5 us median
  * (`ccik bench codegen`). An active-set method also returns the exact optimum, so no solver
  * tolerance enters the limits, and it has no parameters to tune.
