@@ -206,17 +206,14 @@ def test_smooth_models_are_finite_at_straight(octarm, models, name):
 
 
 def test_geometry_is_a_parameter_not_a_constant(octarm):
-    import time
-
     m1 = ccik.make_model(octarm, "allen")
     sections = [ccik.Section(rest_length=s.rest_length, radius=1.05 * s.radius, actuator=s.actuator,
                              length_limits=s.length_limits[0]) for s in octarm.sections]
     other = ccik.Robot(sections=sections)
-    t0 = time.perf_counter()
     m2 = ccik.make_model(other, "allen")
-    elapsed = time.perf_counter() - t0
-    assert m2.symbolic is m1.symbolic  # same compiled kind
-    assert elapsed < 0.05  # generous for CI noise; the benchmark reports the real figure
+    # same symbolic kind and the same compiled library: only the geometry vector differs
+    # (its cost, ~0.01 ms, is measured by `ccik bench fk`, not here)
+    assert m2.symbolic is m1.symbolic and m2._kernels is m1._kernels
     q = octarm.rest_lengths + np.r_[0.03, 0, 0, 0, 0, 0, 0, 0, 0]
     assert not np.allclose(m1.fk(q), m2.fk(q))
     # derivatives with respect to the geometry are available symbolically

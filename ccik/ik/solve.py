@@ -76,7 +76,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     restarts, seed: up to `restarts` further starts, uniform within the limits from
         numpy.random.default_rng(seed); the solver stops at the first success.
     max_iter: iterations per start; time_limit [s]: no new start (and, without C, no new
-        iteration) after this much wall time.
+        iteration) after this much wall time, counted from when the solver is ready (the one-time
+        compilation of a model's kernels at first use is not counted; time_s includes it).
     tol_position [m], tol_orientation [rad]: the success rule.
     posture_weight: weight ρ of the posture term ½ρ|q − q_rest|² (0: plain minimum-step LM).
     posture_iterations: at most this many iterations pull towards q_rest before the posture
@@ -167,7 +168,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
                                     deadline)
             used = "numpy"
 
-    deadline = t_start + time_limit
+    # The budget bounds the solve itself: a first call may have spent seconds compiling kernels.
+    deadline = time.perf_counter() + time_limit
     rng = None
     best_q, best, iterations, attempts, singular = None, None, 0, 0, 0
     for k in range(restarts + 1):
