@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from ..model import make_model
-from ..robot_file import load_robot
-from .common import add_robot_model_args, model_options
+from .common import add_robot_model_args, robot_and_model
 
 
 def register(sub):
@@ -20,8 +18,7 @@ def register(sub):
 def run(args) -> int:
     from ..codegen import generate
 
-    robot = load_robot(args.robot)
-    model = make_model(robot, args.model, **model_options(args))
+    robot, model = robot_and_model(args)
     gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double")
     print(f"wrote {gen.out_dir}: {', '.join(sorted(p.name for p in gen.out_dir.iterdir() if p.is_file()))}")
     print(f"parts: {', '.join(gen.what)}; precision: {gen.precision}; {gen.n_actuators} actuators")

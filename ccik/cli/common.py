@@ -32,6 +32,15 @@ def model_options(args) -> dict:
     return opts
 
 
+def robot_and_model(args):
+    """(Robot, Model) from --robot, --model and the model options."""
+    from ..model import make_model
+    from ..robot_file import load_robot
+
+    robot = load_robot(args.robot)
+    return robot, make_model(robot, args.model, **model_options(args))
+
+
 def pressure_factor(robot) -> float:
     """SI factor of the robot file's declared pressure unit."""
     return PRESSURE_UNITS.get(robot.pressure_unit, 1.0)

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import make_model
-from ..robot_file import load_robot
-from .common import add_robot_model_args, dump_json, model_options, pressure_factor
+from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
 
 
 def register(sub):
@@ -22,8 +20,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    robot = load_robot(args.robot)
-    model = make_model(robot, args.model, **model_options(args))
+    robot, model = robot_and_model(args)
     n = robot.n_actuators
     if args.pressures is not None:
         if len(args.pressures) != n:

@@ -5,9 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..ik import PointingTarget, solve_ik
-from ..model import make_model
-from ..robot_file import load_robot
-from .common import add_robot_model_args, dump_json, model_options, pressure_factor
+from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
 
 
 def register(sub):
@@ -26,8 +24,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    robot = load_robot(args.robot)
-    model = make_model(robot, args.model, **model_options(args))
+    robot, model = robot_and_model(args)
     if args.pose is not None:
         T = np.eye(4)
         T[:3, :3] = np.array(args.pose).reshape(3, 3)

@@ -5,9 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..model import make_model
-from ..robot_file import load_robot
-from .common import add_robot_model_args, dump_json, model_options, to_jsonable
+from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
 
 
 def register(sub):
@@ -31,8 +29,7 @@ def run(args) -> int:
     from ..control import ResolvedRateController, load_trajectory, track
     from ..control.plant import parse_plant
 
-    robot = load_robot(args.robot)
-    model = make_model(robot, args.model, **model_options(args))
+    robot, model = robot_and_model(args)
     trajectory = load_trajectory(args.trajectory)
     dt = trajectory.dt if args.dt is None else args.dt
     plant = parse_plant(args.plant, robot) if args.plant else None

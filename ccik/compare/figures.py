@@ -230,6 +230,16 @@ def stability(result, path: Path) -> Path:
     return path
 
 
+def _order_cost_axis(ax, N, ylabel: str, title: str) -> None:
+    """Common layout of the cost-against-order panels."""
+    ax.set_ylim(0, None)
+    ax.set_xlabel("truncation order N")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.set_xticks(N[:: max(1, len(N) // 20)])
+    ax.grid(True, alpha=0.3)
+
+
 def godage_orders(result, path: Path) -> Path:
     """Godage's tip error and cost against its truncation order N."""
     plt = _plt()
@@ -261,12 +271,8 @@ def godage_orders(result, path: Path) -> Path:
             if m != "godage":
                 ax.axhline(c.fk_batch["median"], color=STYLE[m]["color"], ls=STYLE[m]["ls"], lw=1.2,
                            label=f"{result.label(m)} fk")
-        ax.set_ylim(0, None)
-        ax.set_xlabel("truncation order N")
-        ax.set_ylabel("time per FK evaluation in C [ns] (median, fk_batch)")
-        ax.set_title("Cost of the compiled kernel (no Python overhead)")
-        ax.set_xticks(N[:: max(1, len(N) // 20)])
-        ax.grid(True, alpha=0.3)
+        _order_cost_axis(ax, N, "time per FK evaluation in C [ns] (median, fk_batch)",
+                         "Cost of the compiled kernel (no Python overhead)")
         ax2 = ax.twinx()
         ax2.plot(N, st.operations, ":", color="0.3", label="operations in fk + Jacobian (right axis)")
         ax2.set_ylabel("operations in the fk + Jacobian expression graph")
@@ -281,12 +287,8 @@ def godage_orders(result, path: Path) -> Path:
             c = result.cost["allen"]
             ax.axhline(c.fk["median"], color="tab:orange", ls="-", lw=1.2, label="Allen fk")
             ax.axhline(c.fk_jacobian["median"], color="tab:orange", ls="-.", lw=1.2, label="Allen fk + Jacobian")
-        ax.set_ylim(0, None)
-        ax.set_xlabel("truncation order N")
-        ax.set_ylabel("time per call from Python [ns] (median)")
-        ax.set_title("Cost of one call from Python (model.fk, model.fk_jacobian)")
-        ax.set_xticks(N[:: max(1, len(N) // 20)])
-        ax.grid(True, alpha=0.3)
+        _order_cost_axis(ax, N, "time per call from Python [ns] (median)",
+                         "Cost of one call from Python (model.fk, model.fk_jacobian)")
         ax.legend(fontsize=9, loc="lower right")
     fig.suptitle("Godage mode-shape model: accuracy and cost against the truncation order "
                  "(shared machine: timings are noisy)", fontsize=13)
