@@ -54,6 +54,23 @@ def test_allen_matches_50_digit_reference(octarm, models, difference):
         assert e_J <= 1e-12, (difference, e_J)
 
 
+@pytest.mark.parametrize("side", [-1e-9, 0.0, 1e-9, 1e-3])
+def test_allen_at_series_switch_matches_reference(octarm, models, side):
+    """Each section's θ² at the threshold where sin a/a and (1 − cos a)/a² switch from series to
+    closed form (and their derivative, taken once per section and chained in): both sides agree
+    with the 50-digit reference to 1e-12."""
+    from ccik.models.arc import _SERIES_THRESHOLD
+
+    q = octarm.rest_lengths.copy()
+    theta = math.sqrt(_SERIES_THRESHOLD * (1 + side))
+    for i, sec in enumerate(octarm.sections):  # l = (L, L + a, L − a): u = 2a/(√3 d), v = 0
+        a = theta * math.sqrt(3) * sec.radius / 2
+        q[3 * i + 1] += a
+        q[3 * i + 2] -= a
+    e_T, e_J = _allen_vs_reference(models["allen"], q)
+    assert e_T <= 1e-12 and e_J <= 1e-12, (side, e_T, e_J)
+
+
 def test_reference_is_independent_of_conventions_bug(octarm):
     """Sanity of the reference itself: a single 78-psi muscle bends away from that muscle."""
     q = octarm.lengths_from_pressures(np.r_[np.zeros(6), 78 * 6894.757293168361, 0, 0])

@@ -62,10 +62,12 @@ def function_body(f: ca.Function, finite_flag: str | None = None) -> tuple[str, 
     """C statements evaluating `f` (inputs `in<i>[k]`, outputs `out<i>[k]`) and the math helpers used.
 
     Every output must be dense (callers densify): CasADi writes only structural nonzeros.
-    finite_flag: name of an int to set to 1 iff every output is finite. Each output w adds
-    w·0 (NaN for ±inf and NaN, else ±0) to one of four accumulators as it is produced: cheap,
+    finite_flag: name of an int set to 1 if every output is finite, and to 0 if one is not or
+    (finite outputs summing past the double range, which callers must allow for by scanning) the
+    sum overflows. Each output is added to one of four accumulators as it is produced: a NaN or
+    ±inf output makes the sum NaN or ±inf, and s − s == 0 fails for exactly those. Cheap,
     independent work, where a compare-and-branch loop over the stored outputs afterwards cost
-    ~90 ns of a 285 ns FK + Jacobian (octarm).
+    ~90 ns of a 285 ns FK + Jacobian (octarm), and w·0 per output (no false alarms) 7 ns more.
     """
     if not f.is_a("SXFunction"):
         raise ValueError(f"{f.name()} is not an SX Function")
@@ -85,7 +87,7 @@ def function_body(f: ca.Function, finite_flag: str | None = None) -> tuple[str, 
         elif op == "OP_OUTPUT":
             lines.append(f"out{outs[0]}[{outs[1]}] = w{ins[0]};")
             if finite_flag:
-                lines.append(f"chk{n_out % 4} += w{ins[0]} * (ccik_real)0;")
+                lines.append(f"chk{n_out % 4} += w{ins[0]};")
                 n_out += 1
         elif op in _UNARY:
             expr = _UNARY[op].format(f"w{ins[0]}")
@@ -105,7 +107,7 @@ def function_body(f: ca.Function, finite_flag: str | None = None) -> tuple[str, 
     assert not used_w or used_w[-1] < n_w
     if finite_flag:
         decl.append("ccik_real chk0 = 0, chk1 = 0, chk2 = 0, chk3 = 0;")
-        lines.append(f"chk0 = (chk0 + chk1) + (chk2 + chk3);\n{finite_flag} = chk0 == chk0;")
+        lines.append(f"chk0 = (chk0 + chk1) + (chk2 + chk3);\n{finite_flag} = chk0 - chk0 == 0;")
     return "\n".join(decl + lines), used
 
 

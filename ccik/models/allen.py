@@ -23,10 +23,12 @@ def check_options():
 
 def section_transform(l1, l2, l3, geometry: SectionGeometry, xi):
     """Transform of the section at fraction xi ∈ [0, 1], actuator 1 at angle 0."""
-    inv_d = 1 / geometry.radius  # one division; a constant when the geometry is baked in
-    s = (l1 + l2 + l3) / 3  # eq. 13
+    # Products with constants where the geometry is baked in: a division costs ~10 products.
+    # (CasADi would turn x·(1/d) back into x/d, but not x·((1/d)/3).)
+    inv_d = 1 / geometry.radius
+    s = (l1 + l2 + l3) * (1 / 3)  # eq. 13
     u = (l2 - l3) * (inv_d / SQRT3)  # eq. 11
-    v = (s - l1) * inv_d  # eq. 12
+    v = (l2 + l3 - 2 * l1) * (inv_d / 3)  # eq. 12, v = (s − l1)/d with s substituted
     # A point at fraction xi is the same arc with every parameter scaled by xi.
     u, v, s = xi * u, xi * v, xi * s
     theta2 = u * u + v * v

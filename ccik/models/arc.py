@@ -7,6 +7,8 @@ derivatives, at a = 0; going through a = √x would put an infinite derivative i
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import casadi as ca
@@ -45,25 +47,99 @@ def polynomial(coefficient, x, n_terms: int):
     return acc
 
 
-# Below a² = 1e-4 (a < 0.01 rad) the series is used: 5 terms leave a truncation error below
-# 1e-20/11! ≈ 3e-28, and above it the closed forms and their derivatives lose under four digits
-# in terms that enter the Jacobian multiplied by a, i.e. a relative error below ε/a ≈ 1e-14.
+# Below a² = 1e-4 (a < 0.01 rad) the series is used: 4 terms leave a truncation error below
+# (1e-4)^4/9! ≈ 3e-22 in the value and 4·(1e-4)^3/9! ≈ 1e-17 in d/dx (of ~1/6), and above it the
+# closed forms and their derivatives lose under four digits in terms that enter the Jacobian
+# multiplied by a, i.e. a relative error below ε/a ≈ 1e-14.
 _SERIES_THRESHOLD = 1e-4
-_SERIES_TERMS = 5
+_SERIES_TERMS = 4
+
+
+def _sinc_and_versine(x):
+    """(sin a / a, (1 − cos a)/a²) of x = a² ≥ 0, series below the threshold, closed form above.
+
+    The closed forms use only sin(a/2) and cos(a/2) (and one sqrt), with no cancellation in
+    1 − cos a.
+    """
+    small = x < _SERIES_THRESHOLD
+    # The threshold, not 0, in the unused branch keeps it finite (and its derivative free of ties).
+    x_closed = ca.if_else(small, _SERIES_THRESHOLD, x)
+    # 1/a as √(1/x) so that sin(a/2)/a is a product: its derivative then needs 2 divisions, not 5.
+    inv_a = ca.sqrt(1 / x_closed)
+    a = x_closed * inv_a
+    sh, ch = ca.sin(0.5 * a), ca.cos(0.5 * a)
+    sh_over_a = sh * inv_a
+    sinc = ca.if_else(small, polynomial(sinc_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * ch)
+    versine = ca.if_else(small, polynomial(versine_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * sh_over_a)
+    return ca.vertcat(sinc, versine)
+
+
+@dataclass(frozen=True)
+class DeferredScalar:
+    """A vector function f of one scalar x, left as a placeholder symbol in an expression.
+
+    Differentiating an expression through f by forward AD repeats f's internal chain (series,
+    branch, sqrt and division) once per direction. With f a placeholder, the expression is
+    differentiated as if f were constant, f'(x) (from AD of f alone, once) enters by the chain
+    rule, and `resolve` substitutes the values: the same derivative, a fraction of the work.
+    """
+
+    x: ca.SX  # the argument, an expression of the variables
+    placeholder: ca.SX  # symbols standing for f(x)
+    value: ca.SX  # f(x)
+    derivative: ca.SX  # f'(x), same shape as value
+
+
+_DEFERRING: list[list[DeferredScalar]] = []
+
+
+@contextmanager
+def deferred_scalars():
+    """Inside this block arc_functions_of_square returns placeholders; yields their records."""
+    records: list[DeferredScalar] = []
+    _DEFERRING.append(records)
+    try:
+        yield records
+    finally:
+        _DEFERRING.pop()
+
+
+def jacobian_through_deferred(expr: ca.SX, variables: ca.SX, records) -> ca.SX:
+    """d expr / d variables with every deferred scalar resolved by the chain rule, and expr's value.
+
+    Returns (value, jacobian), both with the placeholders substituted.
+    """
+    jac = ca.jacobian(expr, variables)
+    for r in records:
+        if ca.depends_on(r.x, ca.vertcat(*[q.placeholder for q in records])):
+            raise NotImplementedError("a deferred scalar of another deferred scalar")
+        jac = jac + (ca.jacobian(expr, r.placeholder) @ r.derivative) @ ca.jacobian(r.x, variables)
+    return resolve(expr, records), resolve(jac, records)
+
+
+def resolve(expr: ca.SX, records) -> ca.SX:
+    if not records:
+        return expr
+    return ca.substitute(expr, ca.vertcat(*[r.placeholder for r in records]),
+                         ca.vertcat(*[r.value for r in records]))
 
 
 def arc_functions_of_square(x):
     """(sin a / a, (1 − cos a)/a², cos a) as smooth functions of x = a² ≥ 0.
 
-    The closed forms use only sin(a/2) and cos(a/2) (and one sqrt), with no cancellation in
-    1 − cos a; cos a = 1 − x·(1 − cos a)/a² then needs no series of its own.
+    cos a = 1 − x·(1 − cos a)/a² needs no series of its own. Inside `deferred_scalars()` the
+    first two are placeholders (see DeferredScalar).
     """
-    a = ca.sqrt(ca.fmax(x, _SERIES_THRESHOLD))  # never 0, so the unused branch stays finite
-    sh, ch = ca.sin(0.5 * a), ca.cos(0.5 * a)
-    sh_over_a = sh / a
-    small = x < _SERIES_THRESHOLD
-    sinc = ca.if_else(small, polynomial(sinc_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * ch)
-    versine = ca.if_else(small, polynomial(versine_coefficient, x, _SERIES_TERMS), 2 * sh_over_a * sh_over_a)
+    if _DEFERRING:
+        arg = ca.SX.sym("x")
+        f = _sinc_and_versine(arg)
+        value, derivative = ca.substitute([f, ca.jacobian(f, arg)], [arg], [x])
+        record = DeferredScalar(x, ca.SX.sym("sinc_versine", 2), value, derivative)
+        _DEFERRING[-1].append(record)
+        sinc, versine = record.placeholder[0], record.placeholder[1]
+    else:
+        f = _sinc_and_versine(x)
+        sinc, versine = f[0], f[1]
     return sinc, versine, 1 - x * versine
 
 

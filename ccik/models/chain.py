@@ -15,7 +15,7 @@ from functools import lru_cache
 import casadi as ca
 
 from ..robot import ACTUATORS_PER_SECTION, GEOMETRY_PER_SECTION
-from .arc import SectionGeometry
+from .arc import SectionGeometry, deferred_scalars, jacobian_through_deferred
 from . import MODELS
 
 
@@ -112,8 +112,10 @@ def build(kind: Kind) -> SymbolicKinematics:
     columns = []
     for i, (R_i, p_i) in enumerate(local):
         l_i = lengths[i]
-        dp = ca.jacobian(p_i, l_i)
-        dR = ca.jacobian(ca.vec(R_i), l_i)  # column-major vec
+        with deferred_scalars() as records:
+            R_d, p_d = _section(module, options, l_i, geometry, i, 1.0)
+        _, d_section = jacobian_through_deferred(ca.vertcat(p_d, ca.vec(R_d)), l_i, records)
+        dp, dR = d_section[:3, :], d_section[3:, :]  # R column-major vec
         singular = module.is_singular(l_i[0], l_i[1], l_i[2])
         for j in range(ACTUATORS_PER_SECTION):
             dR_j = ca.reshape(dR[:, j], 3, 3)
