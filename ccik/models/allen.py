@@ -21,16 +21,21 @@ def check_options():
     pass
 
 
-def section_transform(l1, l2, l3, geometry: SectionGeometry, xi):
-    """Transform of the section at fraction xi ∈ [0, 1], actuator 1 at angle 0."""
+def section_coordinates(l1, l2, l3, geometry: SectionGeometry):
+    """(u, v, s): the bend components [rad] and arc length [m] of the whole section, eqs. 11–13."""
     # Products with constants where the geometry is baked in: a division costs ~10 products.
     # (CasADi would turn x·(1/d) back into x/d, but not x·((1/d)/3).)
     inv_d = 1 / geometry.radius
     s = (l1 + l2 + l3) * (1 / 3)  # eq. 13
     u = (l2 - l3) * (inv_d / SQRT3)  # eq. 11
     v = (l2 + l3 - 2 * l1) * (inv_d / 3)  # eq. 12, v = (s − l1)/d with s substituted
+    return ca.vertcat(u, v, s)
+
+
+def transform_of_coordinates(coordinates, xi):
+    """Eq. 10 at fraction xi ∈ [0, 1] of the section with coordinates (u, v, s)."""
     # A point at fraction xi is the same arc with every parameter scaled by xi.
-    u, v, s = xi * u, xi * v, xi * s
+    u, v, s = xi * coordinates[0], xi * coordinates[1], xi * coordinates[2]
     theta2 = u * u + v * v
     zeta, versine, cos_theta = arc_functions_of_square(theta2)
     gamma = -versine
@@ -40,6 +45,11 @@ def section_transform(l1, l2, l3, geometry: SectionGeometry, xi):
         ca.horzcat(-zeta * v, zeta * u, cos_theta, zeta * s),
         ca.horzcat(0, 0, 0, 1),
     )
+
+
+def section_transform(l1, l2, l3, geometry: SectionGeometry, xi):
+    """Transform of the section at fraction xi ∈ [0, 1], actuator 1 at angle 0."""
+    return transform_of_coordinates(section_coordinates(l1, l2, l3, geometry), xi)
 
 
 def is_singular(l1, l2, l3):

@@ -64,12 +64,45 @@ def _rot_z3(angle) -> ca.SX:
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
+def _conjugated(T0, offset):
+    """(R, p) of a section transform with actuator 1 at angle 0, for actuator 1 at ψ0 = offset."""
+    Rz = _rot_z3(offset)
+    return Rz @ T0[:3, :3] @ Rz.T, Rz @ T0[:3, 3]
+
+
 def _section(module, options, lengths, geometry, i, xi):
     """Section i at fraction xi as (R, p), actuator offset ψ0 applied by conjugation with R_z(ψ0)."""
     geom, offset = section_geometry(geometry, i)
-    T0 = module.section_transform(lengths[0], lengths[1], lengths[2], geom, xi, **options)
-    Rz = _rot_z3(offset)
-    return Rz @ T0[:3, :3] @ Rz.T, Rz @ T0[:3, 3]
+    return _conjugated(module.section_transform(lengths[0], lengths[1], lengths[2], geom, xi, **options), offset)
+
+
+def _section_derivative(module, options, lengths, geometry, i):
+    """(∂p/∂c, ∂vec(R)/∂c, ∂c/∂l) of section i (ξ = 1) in the model's section coordinates c.
+
+    A model whose transform depends on the lengths only through a few coordinates (Allen: u, v,
+    s) declares `section_coordinates` and `transform_of_coordinates`. Its derivative is taken in
+    c, where R does not depend on s and p is linear in s, so one of the three directions is
+    almost free, and is mapped to lengths after the composition by ∂c/∂l (constant for Allen).
+    Other models use c = l (∂c/∂l is None).
+    """
+    geom, offset = section_geometry(geometry, i)
+    coordinates = getattr(module, "section_coordinates", None)
+    if coordinates is None:
+        c, c_of_l = lengths, None
+        def transform():
+            return module.section_transform(lengths[0], lengths[1], lengths[2], geom, 1.0, **options)
+    else:
+        c_of_l = coordinates(lengths[0], lengths[1], lengths[2], geom, **options)
+        c = ca.SX.sym("c", c_of_l.numel())
+        def transform():
+            return module.transform_of_coordinates(c, 1.0, **options)
+    with deferred_scalars() as records:
+        R, p = _conjugated(transform(), offset)
+    _, d = jacobian_through_deferred(ca.vertcat(p, ca.vec(R)), c, records)
+    if c_of_l is None:
+        return d[:3, :], d[3:, :], None
+    d = ca.substitute(d, c, c_of_l)
+    return d[:3, :], d[3:, :], ca.jacobian(c_of_l, lengths)
 
 
 def _vee_skew(W: ca.SX) -> ca.SX:
@@ -112,12 +145,10 @@ def build(kind: Kind) -> SymbolicKinematics:
     columns = []
     for i, (R_i, p_i) in enumerate(local):
         l_i = lengths[i]
-        with deferred_scalars() as records:
-            R_d, p_d = _section(module, options, l_i, geometry, i, 1.0)
-        _, d_section = jacobian_through_deferred(ca.vertcat(p_d, ca.vec(R_d)), l_i, records)
-        dp, dR = d_section[:3, :], d_section[3:, :]  # R column-major vec
+        dp, dR, dc_dl = _section_derivative(module, options, l_i, geometry, i)  # R column-major vec
         singular = module.is_singular(l_i[0], l_i[1], l_i[2])
-        for j in range(ACTUATORS_PER_SECTION):
+        twists = []  # of each section coordinate, composed to the tip in the base frame
+        for j in range(dp.shape[1]):
             dR_j = ca.reshape(dR[:, j], 3, 3)
             v = R_A[i] @ (dp[:, j] + dR_j @ r_B[i])
             if module.ORTHONORMAL:
@@ -127,7 +158,12 @@ def build(kind: Kind) -> SymbolicKinematics:
                 )
             else:  # R is not exactly orthonormal: use the exact derivative of the product
                 w = _vee_skew(R_A[i] @ dR_j @ R_B[i] @ R_tip.T)
-            col = ca.vertcat(v, w)
+            twists.append(ca.vertcat(v, w))
+        twists = ca.horzcat(*twists)
+        if dc_dl is not None:
+            twists = twists @ dc_dl
+        for j in range(ACTUATORS_PER_SECTION):
+            col = twists[:, j]
             if singular is not None:
                 # The straight limit substituted at exactly equal lengths has a finite derivative,
                 # but the published formula's derivative does not exist there: report, not hide.
