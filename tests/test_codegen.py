@@ -244,3 +244,17 @@ def test_constants_are_folded(allen):
     # the geometry is not an input any more, and folding removes work relative to the parametric form
     assert fk.n_in() == 1 and fkj.n_in() == 1
     assert fkj.n_instructions() < allen.symbolic.fk_jacobian.n_instructions()
+
+
+def test_bench_harness_reports_every_measurement_and_its_baseline_agrees(allen, tmp_path):
+    """`ccik bench codegen`'s C harness, small: every measurement is reported with positive
+    times, and CasADi's own C of the same Function (the baseline) gives the same T and J."""
+    from ccik.bench.codegen import BASELINE, run_c_harness
+
+    out = tmp_path / "gen"
+    codegen.generate(allen, out, what=("fk", "jacobian", "controller", "ik"))
+    c = run_c_harness(out, ("fk", "jacobian", "controller", "ik"), 50, model=allen)
+    for name in ("fk_jacobian", BASELINE, "fk", "controller_step", "ik_solve_position"):
+        assert 0 < c[name]["p5"] <= c[name]["median"] <= c[name]["p99"], name
+    assert c["ik_converged"][0] == c["ik_converged"][1]
+    assert c["baseline_max_abs_diff"] <= 1e-12

@@ -4,19 +4,23 @@ calls through the Python bindings (ccik.codegen.load), with the toolkit's Python
 
 from __future__ import annotations
 
+import hashlib
+import os
 import subprocess
 import tempfile
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from ..codegen import generate, load
-from ..codegen.build import build
-from ..codegen.generate import STRICT_CFLAGS, TEMPLATES
+from ..codegen.build import build, require_compiler
+from ..codegen.generate import STRICT_CFLAGS, TEMPLATES, baked_functions
 from ..model import make_model
 from ..robot_file import load_robot
 from . import format_row, header, machine_info, per_call_times, print_machine, summary
 
+BASELINE = "fk_jacobian_casadi_codegen"  # CasADi's own C of the same Function, no checks
 TARGETS_NS = {"fk_jacobian": 200.0, "controller_step": 5000.0, "ik_solve_position": 10000.0}
 FMA_FLAGS = ("-mfma", "-ffp-contract=fast")  # x86-64 with FMA3; ISO C99 mode disables contraction
 NATIVE_FLAGS = ("-march=native", "-ffp-contract=fast")  # tuned for this host, as an embedded build would be
@@ -28,23 +32,54 @@ def harness_source(what) -> str:
     funcs, calls = [], []
     if "controller" in what:
         funcs.append((TEMPLATES / "bench_controller.c.in").read_text())
-        calls.append('  bench_controller(n_samples, samples);\n  report("controller_step", samples, n_samples);')
+        calls.append('  bench_controller(n_samples, extra);\n  report("controller_step", extra, n_samples);')
     if "ik" in what:
         funcs.append((TEMPLATES / "bench_ik.c.in").read_text())
-        calls.append('  {\n    int ok;\n    bench_ik(n_samples, samples, &ok);\n'
-                     '    report("ik_solve_position", samples, n_samples);\n'
+        calls.append('  {\n    int ok;\n    bench_ik(n_samples, extra, &ok);\n'
+                     '    report("ik_solve_position", extra, n_samples);\n'
                      '    printf("ik_converged %d %d\\n", ok, n_samples);\n  }')
     return src.replace("@EXTRA_FUNCTIONS@", "\n".join(funcs)).replace("@EXTRA@", "\n".join(calls))
 
 
-def run_c_harness(folder, what, n_samples: int, flags=()) -> dict:
-    exe = build(folder, "exe", extra_flags=flags, main=harness_source(what), name="bench")
+def casadi_baseline(model, folder, flags=()) -> tuple[Path, list[str]]:
+    """CasADi's own generated C for the same baked fk_jacobian Function as ccik_fk_jacobian, as
+    an object compiled with -std=c99 -O2 and `flags` (its sources are not ours, so without
+    -Werror), and the -D flags that switch it on in the harness."""
+    _, fkj = baked_functions(model)
+    x = fkj.sx_in()
+    f = ca.Function("casadi_fkj", x, fkj.call(x), {"cse": True})
+    out = Path(folder) / ".baseline"
+    out.mkdir(exist_ok=True)
+    gen = ca.CodeGenerator("casadi_fkj.c", {"casadi_int": "long long int"})
+    gen.add(f)
+    gen.generate(str(out) + os.sep)
+    obj = out / f"casadi_fkj_{hashlib.sha256(' '.join(flags).encode()).hexdigest()[:12]}.o"
+    cc = require_compiler()
+    cmd = [cc, "-std=c99", "-O2", *flags, "-w", "-c", str(out / "casadi_fkj.c"), "-o", str(obj)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling the CasADi baseline failed: {proc.stderr[-500:]}")
+    sizes = {"ARG": f.sz_arg(), "RES": f.sz_res(), "IW": f.sz_iw(), "W": f.sz_w()}
+    return obj, ["-DCCIK_BENCH_BASELINE"] + [f"-DCASADI_FKJ_SZ_{k}={v}" for k, v in sizes.items()]
+
+
+def run_c_harness(folder, what, n_samples: int, flags=(), model=None) -> dict:
+    """Build and run the harness; with `model`, CasADi's own C of the same Function is timed too."""
+    objects, defines = [], []
+    if model is not None:
+        obj, defines = casadi_baseline(model, folder, flags)
+        objects.append(obj)
+    exe = build(folder, "exe", extra_flags=tuple(flags) + tuple(defines), main=harness_source(what),
+                name="bench", extra_objects=objects)
     proc = subprocess.run([str(exe), str(n_samples)], capture_output=True, text=True, timeout=600, check=True)
     out = {}
     for line in proc.stdout.splitlines():
         name, *vals = line.split()
         if name == "ik_converged":
             out["ik_converged"] = (int(vals[0]), int(vals[1]))
+            continue
+        if name == "baseline_max_abs_diff":
+            out[name] = float(vals[0])
             continue
         med, p5, p95, p99, n = map(float, vals)
         out[name] = {"median": med, "p5": p5, "p95": p95, "p99": p99, "n": int(n)}
@@ -79,17 +114,22 @@ def run(args) -> dict:
         for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS),
                              ("-O2 " + " ".join(NATIVE_FLAGS), NATIVE_FLAGS)):
             try:
-                c = run_c_harness(folder, what, n_samples, flags=flags)
+                c = run_c_harness(folder, what, n_samples, flags=flags, model=model)
             except (RuntimeError, subprocess.CalledProcessError) as exc:
                 print(f"  ({label}: not available here: {str(exc).splitlines()[0][:100]})")
                 continue
             print(f"  flags: {STRICT_CFLAGS} {' '.join(flags)}")
+            baseline = c.get(BASELINE)
+            if baseline is not None:
+                print(format_row("C fk_jacobian, CasADi's codegen (baseline)", baseline, scale=1.0, unit="ns")
+                      + f"  (max |difference| from ours {c['baseline_max_abs_diff']:.1e})")
             for name, st in c.items():
-                if name == "ik_converged":
+                if name in ("ik_converged", "baseline_max_abs_diff", BASELINE):
                     continue
                 target = TARGETS_NS.get(name)
                 flag = "" if target is None else f"  <= {target:g} ns: {'yes' if st['median'] <= target else 'NO'}"
-                print(format_row(f"C {name}", st, scale=1.0, unit="ns") + flag)
+                ratio = baseline if name == "fk_jacobian" else None
+                print(format_row(f"C {name}", st, scale=1.0, unit="ns", baseline=ratio) + flag)
             if "ik_converged" in c:
                 ok, n = c["ik_converged"]
                 print(f"  IK runs converged: {ok}/{n} (one start each, from the rest lengths)")

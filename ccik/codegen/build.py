@@ -48,11 +48,12 @@ def require_compiler() -> str:
 
 
 def build(folder, kind: str = "shared", extra_flags=(), main: str | None = None, real: str | None = None,
-          name: str = "ccik") -> Path:
+          name: str = "ccik", extra_objects=()) -> Path:
     """Compile the folder's sources with the strict flags plus `extra_flags`.
 
     kind "shared": a .so for ctypes; "exe": an executable from the sources and `main` (C source
-    text or a file name in the folder). real: "float"/"double" overrides CCIK_REAL.
+    text or a file name in the folder), linked with `extra_objects` (e.g. a benchmark baseline).
+    real: "float"/"double" overrides CCIK_REAL.
     """
     folder = Path(folder)
     cc = require_compiler()
@@ -70,6 +71,7 @@ def build(folder, kind: str = "shared", extra_flags=(), main: str | None = None,
             if not is_file:
                 main_path.write_text(main)
             extra_src.append(main_path)
+        extra_src += [Path(o) for o in extra_objects]
         digest = _digest(sources + extra_src, [cc, kind] + flags)
         out_dir = folder / ".build"
         out_dir.mkdir(exist_ok=True)
