@@ -7,6 +7,7 @@ derivatives, at a = 0; going through a = √x would put an infinite derivative i
 from __future__ import annotations
 
 import math
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -90,24 +91,30 @@ class DeferredScalar:
     derivative: ca.SX  # f'(x), same shape as value
 
 
-_DEFERRING: list[list[DeferredScalar]] = []
+_SCOPES = threading.local()  # per thread: the stack of open deferred_scalars() record lists
+
+
+def _open_scopes() -> list:
+    if not hasattr(_SCOPES, "stack"):
+        _SCOPES.stack = []
+    return _SCOPES.stack
 
 
 @contextmanager
 def deferred_scalars():
     """Inside this block arc_functions_of_square returns placeholders; yields their records."""
     records: list[DeferredScalar] = []
-    _DEFERRING.append(records)
+    _open_scopes().append(records)
     try:
         yield records
     finally:
-        _DEFERRING.pop()
+        _open_scopes().pop()
 
 
-def jacobian_through_deferred(expr: ca.SX, variables: ca.SX, records) -> ca.SX:
-    """d expr / d variables with every deferred scalar resolved by the chain rule, and expr's value.
+def jacobian_through_deferred(expr: ca.SX, variables: ca.SX, records) -> tuple[ca.SX, ca.SX]:
+    """(value, jacobian) of expr with respect to variables, deferred scalars chained in.
 
-    Returns (value, jacobian), both with the placeholders substituted.
+    Both are returned with the placeholders substituted by the functions' values.
     """
     jac = ca.jacobian(expr, variables)
     for r in records:
@@ -130,12 +137,13 @@ def arc_functions_of_square(x):
     cos a = 1 − x·(1 − cos a)/a² needs no series of its own. Inside `deferred_scalars()` the
     first two are placeholders (see DeferredScalar).
     """
-    if _DEFERRING:
+    scopes = _open_scopes()
+    if scopes:
         arg = ca.SX.sym("x")
         f = _sinc_and_versine(arg)
         value, derivative = ca.substitute([f, ca.jacobian(f, arg)], [arg], [x])
         record = DeferredScalar(x, ca.SX.sym("sinc_versine", 2), value, derivative)
-        _DEFERRING[-1].append(record)
+        scopes[-1].append(record)
         sinc, versine = record.placeholder[0], record.placeholder[1]
     else:
         f = _sinc_and_versine(x)
