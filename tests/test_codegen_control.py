@@ -200,6 +200,38 @@ def test_controller_bad_input(setup):
         c.step(q, p)
     with pytest.raises(ValueError, match="dt"):
         lib.controller(0.0)
+    with pytest.raises(ValueError, match="dt"):
+        lib.controller(1e-320)  # positive, but the gains K·dt/dt overflow
+    c = lib.controller(DT)
+    for R in (2 * np.eye(3), np.diag([1.0, 1.0, -1.0]), np.zeros((3, 3))):  # not rotations
+        with pytest.raises(ValueError, match="bad input"):
+            c.step(q, p, orientation=R)
+    assert c.step(q, p, orientation=model.fk(q)[:3, :3]).status == "solved"
+
+
+def test_ik_bad_input_is_reported_and_q_stays_within_limits(setup):
+    robot, model, folder, lib = setup
+    b = robot.feasible_length_bounds
+    T = model.fk(feasible_lengths(robot, 1, np.random.default_rng(5))[0])
+    p, R = T[:3, 3], T[:3, :3]
+    cases = [dict(position=[np.nan, 0, 0]), dict(position=[np.inf, 0, 0]),
+             dict(position=p, orientation=np.where(np.eye(3) > 0, np.nan, R)),
+             dict(position=p, orientation=2 * R), dict(position=p, orientation=R @ np.diag([1.0, 1.0, -1.0])),
+             dict(position=p, direction=[0.0, 0.0, 0.0]), dict(position=p, direction=[np.nan, 0, 1]),
+             dict(position=p, orientation=R, weight=0.0), dict(position=p, direction=R[:, 2], weight=-1.0),
+             dict(position=p, q0=np.full(robot.n_actuators, np.nan))]
+    for case in cases:
+        r = lib.ik().solve(**case)
+        assert r.status == "bad_input", case
+        assert np.all(np.isfinite(r.q)) and np.all(r.q >= b[:, 0]) and np.all(r.q <= b[:, 1]), case
+    for field, value in (("max_iter", 0), ("posture_max_iter", -1), ("tol_position", 0.0),
+                         ("tol_orientation", np.nan), ("lambda0", np.nan), ("posture_weight", -1.0),
+                         ("polish_tol", np.inf)):
+        ik = lib.ik()
+        setattr(ik.options, field, value)
+        assert ik.solve(p).status == "bad_input", field
+    ik = lib.ik()  # a non-unit direction is normalised, as ccik.ik.PointingTarget does
+    assert ik.solve(p, direction=3 * R[:, 2]).success
 
 
 def test_frozen_actuator_is_held(setup):
@@ -212,22 +244,38 @@ def test_frozen_actuator_is_held(setup):
     assert s.status == "solved" and s.dq[0] == 0.0
 
 
-def test_ik_matches_python_solve_ik(setup):
+def test_ik_matches_python_numpy_solver_on_1000_targets(setup):
+    """The generated C IK against ccik's numpy LM (an independent implementation of the same
+    algorithm: numpy linear algebra and QP, CasADi-compiled FK): 400 position, 300 pose and 300
+    pointing targets at the tips of random in-limit configurations, one start from the rest
+    lengths. Same outcome, q within 1e-8 m, and the same iteration count when converged (a run
+    that stalls at a local minimum ends with steps whose cost change is rounding noise, so its
+    count may differ by a few; its q may not)."""
+    from ccik.ik import PointingTarget
+
     robot, model, folder, lib = setup
     ik = lib.ik()
-    Q = feasible_lengths(robot, 150, np.random.default_rng(3))
+    Q = feasible_lengths(robot, 1000, np.random.default_rng(3))
     worst, converged = 0.0, 0
-    for qt in Q:
-        p = model.fk(qt)[:3, 3]
-        a = ccik.solve_ik(model, p, restarts=0)
-        b = ik.solve(p)
-        assert b.success == a.success
+    for k, qt in enumerate(Q):
+        T = model.fk(qt)
+        if k < 400:
+            target, c_target = T[:3, 3], {}
+        elif k < 700:
+            target, c_target = T, {"orientation": T[:3, :3]}
+        else:
+            target, c_target = PointingTarget(T[:3, 3], T[:3, 2]), {"direction": T[:3, 2]}
+        a = ccik.solve_ik(model, target, restarts=0, backend="numpy")
+        b = ik.solve(T[:3, 3], **c_target)
+        assert b.success == a.success, k
+        if b.success:
+            assert b.iterations == a.iterations, k
         worst = max(worst, np.abs(a.q - b.q).max())
         converged += b.success
         if b.success:
-            assert np.linalg.norm(model.fk(b.q)[:3, 3] - p) <= 1e-6
+            assert np.linalg.norm(model.fk(b.q)[:3, 3] - T[:3, 3]) <= 1e-6
     assert worst <= 1e-8, worst
-    assert converged >= 0.9 * len(Q)
+    assert converged >= 0.95 * len(Q)
 
 
 def test_sanitized_controller_and_ik_agree(setup):
@@ -271,12 +319,56 @@ def test_no_allocator_no_writable_globals_in_controller_and_ik(setup):
         assert not [ln for ln in lines if ln.split()[-2] in "DdBbC"], obj.name
 
 
-def test_example_tracking_loop_runs(setup, tmp_path):
+def test_full_folder_builds_with_its_own_makefile_and_tracks(setup, tmp_path):
+    """The folder with every part, copied without ccik's build cache, built by its Makefile
+    (strict flags) and its example run: every status 0, and after the first second the tip
+    within 2 % of the distance it travels per second of the moving reference."""
+    import re
+    import shutil
+
+    if shutil.which("make") is None:
+        pytest.skip("make not found")
     robot, model, folder, lib = setup
-    exe = build(folder, "exe", main="main.c", name="example")
-    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    copy = tmp_path / "clean"
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".build"))
+    proc = subprocess.run(["make", "-C", str(copy)], capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert "-Werror" in proc.stdout and "-pedantic" in proc.stdout
+    run = subprocess.run([str(copy / "example")], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "max tip error after 1 s" in run.stdout
+    assert set(re.findall(r"status (\d+)", run.stdout)) == {"0"}
+    speed = float(re.search(r"circle radius \S+ m at (\S+) m/s", run.stdout).group(1))
+    assert float(re.search(r"max tip error after 1 s: (\S+) m", run.stdout).group(1)) <= 0.02 * speed * 1.0
+
+
+def test_float_build_of_a_folder_with_ik_is_refused_clearly(setup, tmp_path):
+    import shutil
+
+    robot, model, folder, lib = setup
+    with pytest.raises(ValueError, match="double precision only"):
+        codegen.load(folder, real="float")
+    if shutil.which("make") is None:
+        pytest.skip("make not found")
+    copy = tmp_path / "clean"
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".build"))
+    proc = subprocess.run(["make", "-C", str(copy), "CPPFLAGS=-DCCIK_REAL=float"], capture_output=True,
+                          text=True, timeout=180)
+    assert proc.returncode != 0
+    assert "ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float" in proc.stderr
+
+
+def test_header_states_this_robots_iteration_bounds(setup):
+    """The QP step bound printed in ccik.h is the one the compiled code uses."""
+    import ctypes
+
+    robot, model, folder, lib = setup
+    m_eq = sum(not s.extensible for s in robot.sections)
+    f = lib.lib.ccik_qp_default_max_iter
+    f.argtypes, f.restype = [ctypes.c_int] * 3, ctypes.c_int
+    bound = f(robot.n_actuators, m_eq, 0)
+    header = (folder / "ccik.h").read_text()
+    assert f"one QP of at most {bound} active-set steps" in header
+    assert f"then if needed one QP of at most {bound} steps" in header or m_eq
 
 
 def test_controller_refuses_nonlinear_actuators_and_float_ik(tmp_path):

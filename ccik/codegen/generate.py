@@ -141,15 +141,112 @@ def data_affine(model: Model) -> bool:
 
 
 def _table(model: Model, data: dict) -> str:
-    lines = [" *   i  section  L0 [m]   d [m]   length [min, max] [m]   rate [m/s]   pressure [min, max] [Pa]"]
+    lines = [" *   i  section  L0 [m]   d [m]   psi0 [rad]  length [min, max] [m]   rate [m/s]   "
+             "pressure [min, max] [Pa]   rate [Pa/s]"]
+    offsets = model.geometry.reshape(model.robot.n_sections, -1)[:, 2]  # (L0, d, psi0, n_disks)
     for i in range(model.n_actuators):
         s = model.robot.sections[i // 3]
         lines.append(
-            f" *  {i:2d}  {i // 3:3d}     {s.rest_length:.4f}  {s.radius:.4f}  "
+            f" *  {i:2d}  {i // 3:3d}     {s.rest_length:.4f}  {s.radius:.4f}  {offsets[i // 3]:+.4f}     "
             f"[{data['length_min'][i]:.6f}, {data['length_max'][i]:.6f}]  {data['length_rate'][i]:8.4g}   "
-            f"[{data['pressure_min'][i]:.6g}, {data['pressure_max'][i]:.6g}]"
+            f"[{data['pressure_min'][i]:.6g}, {data['pressure_max'][i]:.6g}]   {data['pressure_rate'][i]:8.4g}"
         )
     return "\n".join(lines)
+
+
+def qp_max_iter(n: int, m_eq: int, m_in: int = 0) -> int:
+    """ccik_qp_default_max_iter (ccik/csrc/ccik_qp.c), for the header; a test checks the two agree."""
+    return 50 + 10 * (n + m_eq + m_in)
+
+
+def _bounds_text(model: Model, parts, n_sum_rows: int) -> str:
+    """The header's ITERATION BOUNDS paragraph, with this robot's numbers."""
+    n = model.n_actuators
+    qp = qp_max_iter(n, n_sum_rows)
+    lines = [" * ITERATION BOUNDS (this robot). ccik_fk / ccik_jacobian / ccik_fk_jacobian: straight-line",
+             " * code, no loops over iterations."]
+    if "controller" in parts:
+        lines.append(f" * ccik_controller_step: one QP of at most {qp} active-set steps (cfg.max_iter <= 0;"
+                     " else cfg.max_iter).")
+    if "ik" in parts:
+        step = (f"the direct step (at most 6 working-set guesses and 40 solves), then if needed one QP of at"
+                f" most {qp} steps" if n_sum_rows == 0 else f"one QP of at most {qp} steps")
+        lines.append(f" * ccik_ik_solve_robot: at most opt->max_iter (default 100) LM iterations, each one FK +"
+                     f" Jacobian (position targets: the position rows only) and {step}"
+                     + ("" if n_sum_rows == 0 else f", plus one projection QP of at most {qp} steps at the start")
+                     + ".")
+    import textwrap
+    out = []
+    for line in lines:
+        body = line[3:]
+        out += [" * " + w for w in textwrap.wrap(body, 94)]
+    return "\n".join(out)
+
+
+def _example_motion(model: Model) -> tuple[float, np.ndarray]:
+    """main.c's tip speed [m/s] (5 % of the arm's rest length per second) and its start: each
+    section bent a little within the feasible box (first actuator longer; the lengths stay within
+    the box whatever the bending plane), its length sum kept if inextensible."""
+    robot = model.robot
+    lo, hi = robot.feasible_length_bounds.T
+    q = lo + np.tile([0.6, 0.3, 0.3], robot.n_sections) * (hi - lo)
+    for i, sec in enumerate(robot.sections):
+        if not sec.extensible:
+            k = slice(3 * i, 3 * i + 3)
+            q[k] = robot.rest_lengths[k] + 0.1 * (hi[k] - lo[k]).min() * np.array([2.0, -1.0, -1.0]) / 2
+    return 0.05 * float(sum(s.rest_length for s in robot.sections)), np.clip(q, lo, hi)
+
+
+def _readme_precision(parts, precision: str) -> str:
+    if "ik" in parts:
+        return ("\nThis folder includes the IK, which is double precision only (`ccik_ik.c`); for a\n"
+                "single-precision build generate a folder without it (`--what fk,jacobian,controller --float`).")
+    other = "double" if precision == "float" else "float"
+    return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
+
+
+def _readme_parts(parts) -> str:
+    """README sections for the controller and the IK, when generated."""
+    out = []
+    if "controller" in parts:
+        out.append("""
+## Controller (`ccik_controller.h`)
+
+One QP resolved-rate step per call, the same QP as `ccik.control.ResolvedRateController`
+(agreement ≤ 1e-8 m with an exact QP solver): q_next within the length, pressure and rate limits.
+
+    static ccik_controller ctrl;             /* one per controller (ccik_controller_sizeof() bytes) */
+    ccik_controller_init(&ctrl, 0.01);       /* dt [s]; defaults of the Python controller */
+    ccik_reference ref = {0};                /* position [m], velocity [m/s], optional pose */
+    ccik_controller_result res;
+    rc = ccik_controller_step(&ctrl, q, &ref, q_next, &res);
+
+Return codes (`enum ccik_controller_status`): 0 solved; 1 QP step limit (its iterate, projected
+onto the limits); 2 QP infeasible, 3 QP error, 4 FK/Jacobian not finite at q: each falls back
+to the projection of dq = 0 (hold, or move back into the limits); 5 bad input (NaN/inf or
+non-positive q, a non-finite reference, an orientation that is not a rotation, a bad
+configuration, NULL): nothing written. `main.c` tracks a circle about the base axis with it.
+""")
+    if "ik" in parts:
+        out.append("""
+## Inverse kinematics (`ccik_ik.h`, declared in `ccik.h`)
+
+One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate within the
+limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
+
+    static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
+    double p[3] = {0.1, 0.0, 0.7}, q[CCIK_NQ];
+    ccik_ik_info info;
+    rc = ccik_ik_solve_position(p, NULL, q, &info, &ws);   /* from the rest lengths */
+
+Pose and pointing targets: `ccik_ik_solve_robot` with a `ccik_ik_target`. Return codes
+(`enum ccik_ik_status`): 0 converged (1e-6 m, 1e-6 rad by default); 1 iteration limit; 2 stalled
+(a local minimum: the target may be unreachable; `q` is the closest point found); 3 FK failed
+at the start; 4 inconsistent limits; 5 a QP failed; 6 bad input (NULL, non-finite numbers, a
+rotation that is not one, a zero direction, non-positive weight or tolerances). `q` is always
+within the limits.
+""")
+    return "".join(out)
 
 
 def _render(name: str, **values) -> str:
@@ -241,6 +338,9 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     header = _render(
         "ccik.h.in", **common, TABLE=_table(model, data), REAL_BLOCK=real_block,
         REAL_DEFAULT="float" if precision == "float" else "double",
+        PRECISION_NOTE=(" * The IK (ccik_ik.c) is double only: this folder builds in double." if "ik" in parts else
+                        " * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double."),
+        BOUNDS=_bounds_text(model, parts, len(data["sum_rhs"])),
         PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
         INEXTENSIBLE=len(data["sum_rhs"]),
     )
@@ -265,10 +365,16 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         if name.endswith(".c"):
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
-    (out / "main.c").write_text(_render(example, **common))
+    speed, q_start = _example_motion(model)
+    (out / "main.c").write_text(_render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
+                                        EXAMPLE_Q0=_carray(q_start, per_line=3)))
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
-    (out / "Makefile").write_text(_render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag))
-    (out / "README.md").write_text(_render("README.md.in", **common, PARTS=", ".join(parts)))
+    headers = ["ccik.h"] + [c for c in copies if c.endswith(".h")]
+    (out / "Makefile").write_text(_render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
+                                          HEADERS=" ".join(headers)))
+    (out / "README.md").write_text(_render("README.md.in", **common, PARTS=", ".join(parts),
+                                           PRECISION_BUILD=_readme_precision(parts, precision),
+                                           PART_SECTIONS=_readme_parts(parts)))
     manifest = {
         "generator": "ccik.codegen", "robot": robot.name, "model": model.name, "options": model.options,
         "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,

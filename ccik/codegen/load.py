@@ -41,6 +41,9 @@ class GeneratedLibrary:
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
         self.dtype = np.float32 if self.precision == "float" else np.float64
         self.what = tuple(self.manifest["what"])
+        if self.precision == "float" and "ik" in self.what:
+            raise ValueError(f"{self.folder} includes the IK, which is double precision only: build it in "
+                             "double, or generate a folder without ik for single precision")
         self.n_actuators = n = int(self.manifest["n_actuators"])
         self.path = build(self.folder, "shared", extra_flags=extra_flags, real=self.precision)
         self.lib = lib = ctypes.CDLL(str(self.path))

@@ -20,6 +20,8 @@ static int r_finite(ccik_real x) { return x - x == 0; }
 static ccik_real r_max(ccik_real a, ccik_real b) { return a > b ? a : b; } /* like np.maximum w/o NaN */
 static ccik_real r_min(ccik_real a, ccik_real b) { return a < b ? a : b; }
 
+static int config_ok(const ccik_controller_config *k);
+
 void ccik_controller_set_rate_limits(ccik_controller_config *cfg)
 {
     int i;
@@ -59,7 +61,8 @@ int ccik_controller_init(ccik_controller *c, ccik_real dt)
     }
     ccik_controller_set_rate_limits(&c->cfg);
     c->warm = 0;
-    return CCIK_CTRL_SOLVED;
+    /* a dt so small that K_p = K_p dt / dt overflows */
+    return config_ok(&c->cfg) ? CCIK_CTRL_SOLVED : CCIK_CTRL_BAD_INPUT;
 }
 
 static int config_ok(const ccik_controller_config *k)
@@ -80,6 +83,21 @@ static int config_ok(const ccik_controller_config *k)
     return 1;
 }
 
+/* R^T R = I to 1e-6 and det R > 0, the rule of ccik.control.Reference. */
+static int is_rotation(const ccik_real R[9])
+{
+    int i, j, k;
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j) {
+            ccik_real s = 0;
+            for (k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
+            s -= (i == j) ? 1 : 0;
+            if (!(s <= (ccik_real)1e-6 && s >= -(ccik_real)1e-6)) return 0;
+        }
+    return R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+           R[2] * (R[3] * R[7] - R[4] * R[6]) > 0;
+}
+
 static int reference_ok(const ccik_reference *r)
 {
     int i;
@@ -90,7 +108,7 @@ static int reference_ok(const ccik_reference *r)
         if (!r_finite(r->orientation[i])) return 0;
     for (i = 0; i < 3; ++i)
         if (!r_finite(r->angular_velocity[i])) return 0;
-    return 1;
+    return is_rotation(r->orientation);
 }
 
 /* Rotation vector w with exp([w]x) = M, |w| in [0, pi] (ccik.control.reference.so3_log). */

@@ -63,8 +63,9 @@ enum ccik_controller_status {
     CCIK_CTRL_INFEASIBLE = 2,  /* QP infeasible: fallback dq = projection of 0 (hold / move back) */
     CCIK_CTRL_QP_ERROR = 3,    /* QP not convex or bad data: same fallback */
     CCIK_CTRL_MODEL_ERROR = 4, /* FK/Jacobian not finite at q: same fallback, error = NaN */
-    CCIK_CTRL_BAD_INPUT = 5    /* NaN/inf/non-positive q, non-finite reference, bad config or NULL:
-                                  nothing is written */
+    CCIK_CTRL_BAD_INPUT = 5    /* NaN/inf/non-positive q, non-finite reference, an orientation
+                                  that is not a rotation (R^T R = I to 1e-6, det > 0), bad config
+                                  or NULL: nothing is written */
 };
 
 /* What to track: tip position [m] (and orientation, row-major rotation) in the base frame,
@@ -73,7 +74,7 @@ typedef struct {
     ccik_real position[3];
     ccik_real velocity[3];
     int has_orientation;           /* 0: position reference (3-D task), 1: pose (6-D) */
-    ccik_real orientation[9];
+    ccik_real orientation[9];      /* a rotation: R^T R = I to 1e-6, det R = +1 */
     ccik_real angular_velocity[3];
 } ccik_reference;
 
@@ -117,7 +118,8 @@ typedef struct {
 /* Defaults of ccik.control.ResolvedRateController(model, dt), baked into ccik.h at generation
  * (CCIK_CTRL_DEFAULT_*: gain = CCIK_CTRL_DEFAULT_GAIN_DT / dt, weights, damping, rest weight),
  * q_rest = rest lengths, the robot's limits (ccik_length_min/max, rates for this dt).
- * Returns 0, or CCIK_CTRL_BAD_INPUT if dt is not positive and finite. */
+ * Returns 0, or CCIK_CTRL_BAD_INPUT if dt is not positive and finite or so small that a gain
+ * overflows (the controller is then not usable). */
 int ccik_controller_init(ccik_controller *c, ccik_real dt);
 
 /* Recompute rate_lo/rate_hi from the robot tables for cfg.dt (call after changing dt). */

@@ -4,6 +4,10 @@
 #include <math.h>
 #include <string.h>
 
+/* ccik_ik.c is double precision throughout and calls ccik_qp in double: a build with
+ * -DCCIK_REAL=float stops here, with this name in the message, rather than at a type error. */
+typedef char ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float[sizeof(ccik_real) == sizeof(double) ? 1 : -1];
+
 #define IK_ACCEPT_RATIO 1e-4
 #define IK_LAMBDA_DOWN (1.0 / 3.0)
 #define IK_LAMBDA_MIN_REL 1e-7
@@ -13,8 +17,61 @@
 #define IK_PRIMAL_ITER 40          /* then at most this many solves of its primal active-set method */
 #define IK_DIRECT_TOL_PRIMAL 1e-15 /* m: rounding-level bound violation accepted (the step is clipped) */
 
+#define IK_ORTHONORMAL_TOL 1e-9     /* |R^T R - I| of a pose target, as ccik/ik/targets.py */
+
 size_t ccik_ik_work_size(int n, int m_eq) { return CCIK_IK_WORK_SIZE(n, m_eq); }
 size_t ccik_ik_iwork_size(int n, int m_eq) { return CCIK_IK_IWORK_SIZE(n, m_eq); }
+
+static double ik_dot(const double *a, const double *b, int n);
+
+static int ik_finite(double x) { return x - x == 0.0; }
+
+static int ik_positive(double x) { return ik_finite(x) && x > 0.0; }
+
+static int ik_non_negative(double x) { return ik_finite(x) && x >= 0.0; }
+
+/* 1 if the target and options can be solved for (the rules of ccik/ik/targets.py and solve.py:
+ * finite entries, a rotation with det +1 to 1e-9, a non-zero direction, a positive weight,
+ * positive tolerances), with *tt the target to use (z normalised); else 0. */
+static int ik_check_input(const ccik_ik_target *t, const ccik_ik_options *opt, ccik_ik_target *tt) {
+    int i, j, k;
+    double norm;
+    *tt = *t;
+    for (i = 0; i < 3; ++i)
+        if (!ik_finite(t->p[i])) return 0;
+    if (t->kind == CCIK_IK_POSE) {
+        const double *R = t->R;
+        for (i = 0; i < 9; ++i)
+            if (!ik_finite(R[i])) return 0;
+        for (i = 0; i < 3; ++i)
+            for (j = 0; j < 3; ++j) {
+                double s = 0.0;
+                for (k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
+                if (!(fabs(s - (i == j ? 1.0 : 0.0)) <= IK_ORTHONORMAL_TOL)) return 0;
+            }
+        if (!(R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+              R[2] * (R[3] * R[7] - R[4] * R[6]) > 0.0))
+            return 0;
+    }
+    if (t->kind == CCIK_IK_POINTING) {
+        norm = sqrt(ik_dot(t->z, t->z, 3));
+        if (!ik_positive(norm)) return 0;
+        if (norm != 1.0)
+            for (i = 0; i < 3; ++i) tt->z[i] = t->z[i] / norm;
+    }
+    if (t->kind != CCIK_IK_POSITION && !ik_positive(t->weight)) return 0;
+    return opt->max_iter >= 1 && opt->posture_max_iter >= 0 && ik_positive(opt->tol_position) &&
+           ik_positive(opt->tol_orientation) && ik_non_negative(opt->posture_weight) &&
+           ik_non_negative(opt->step_tol) && ik_non_negative(opt->posture_tol) && ik_positive(opt->polish_tol) &&
+           ik_positive(opt->lambda0);
+}
+
+/* x clipped to [lo, hi]; a non-finite x is replaced by a finite bound first, so the result is
+ * within the limits whenever they are consistent. */
+static double ik_clip(double x, double lo, double hi) {
+    if (!ik_finite(x)) x = ik_finite(lo) ? lo : (ik_finite(hi) ? hi : 0.0);
+    return x < lo ? lo : (x > hi ? hi : x);
+}
 
 static double ik_dot(const double *a, const double *b, int n) {
     double s = 0.0;
@@ -358,8 +415,10 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     double pe, oe, pen, oen, rho, cost, scale, lam, nu, lam_min, lam_max;
     ccik_qp_info qi;
 
+    ccik_ik_target checked;
+
     if (!pb || !t || !opt || !q0 || !q || !work || !iwork || !pb->lb || !pb->ub || !pb->q_rest || !pb->fkj ||
-        pb->n < 1 || pb->m_eq < 0 || (pb->m_eq > 0 && (!pb->A_eq || !pb->b_eq)) || opt->max_iter < 0 ||
+        pb->n < 1 || pb->m_eq < 0 || (pb->m_eq > 0 && (!pb->A_eq || !pb->b_eq)) ||
         t->kind < CCIK_IK_POSITION || t->kind > CCIK_IK_POINTING)
         return ik_finish(info, CCIK_IK_BAD_INPUT, 0, NAN, NAN, NAN);
     n = pb->n;
@@ -387,11 +446,14 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
                            qmax);
     }
     if (rc != CCIK_QP_SOLVED) {
-        for (i = 0; i < n; ++i) q[i] = q0[i] < pb->lb[i] ? pb->lb[i] : (q0[i] > pb->ub[i] ? pb->ub[i] : q0[i]);
+        for (i = 0; i < n; ++i) q[i] = ik_clip(q0[i], pb->lb[i], pb->ub[i]);
         return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, NAN, NAN, NAN);
     }
-    for (i = 0; i < n; ++i) q[i] = q[i] < pb->lb[i] ? pb->lb[i] : (q[i] > pb->ub[i] ? pb->ub[i] : q[i]);
+    for (i = 0; i < n; ++i) q[i] = ik_clip(q[i], pb->lb[i], pb->ub[i]);
     ik_repair_equalities(pb, q);
+    /* checked after the projection, so that q holds a point within the limits here too */
+    if (!ik_check_input(t, opt, &checked)) return ik_finish(info, CCIK_IK_BAD_INPUT, 0, NAN, NAN, NAN);
+    t = &checked;
     if (pb->fkj(q, pb->geometry, T, J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, NAN, NAN, NAN);
     m = ik_residual(t, n, T, J, r, Jr, &pe, &oe);
     mn = m * n;

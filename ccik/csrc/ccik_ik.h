@@ -63,7 +63,11 @@ enum ccik_ik_status {
     CCIK_IK_SINGULAR_START = 3,    /* fkj failed at the (projected) start point */
     CCIK_IK_INFEASIBLE_LIMITS = 4, /* the limits admit no q (lb > ub or inconsistent A_eq) */
     CCIK_IK_QP_FAILED = 5,         /* a step QP did not solve (should not happen) */
-    CCIK_IK_BAD_INPUT = 6          /* NULL pointer, n < 1, max_iter < 1 */
+    CCIK_IK_BAD_INPUT = 6          /* NULL pointer, n < 1, a non-finite q0, target or option, a
+                                    * pose rotation not orthonormal with det +1 (to 1e-9), a zero
+                                    * pointing direction, weight <= 0 (pose, pointing), max_iter < 1,
+                                    * posture_max_iter < 0, tolerances or lambda0 <= 0; q then
+                                    * holds the start point projected onto the limits */
 };
 
 typedef struct {
@@ -81,7 +85,7 @@ typedef struct {
     int kind;                /* ccik_ik_kind */
     double p[3];             /* target position [m] */
     double R[9];             /* POSE: target rotation, row-major */
-    double z[3];             /* POINTING: unit direction of the tip z axis */
+    double z[3];             /* POINTING: direction of the tip z axis (normalised here) */
     double weight;           /* orientation weight w [m/rad] */
 } ccik_ik_target;
 
