@@ -258,3 +258,13 @@ def test_bench_harness_reports_every_measurement_and_its_baseline_agrees(allen, 
         assert 0 < c[name]["p5"] <= c[name]["median"] <= c[name]["p99"], name
     assert c["ik_converged"][0] == c["ik_converged"][1]
     assert c["baseline_max_abs_diff"] <= 1e-12
+
+
+def test_bench_reports_the_middle_of_its_runs_whole():
+    from ccik.bench.codegen import middle_run
+
+    runs = [{"fk_jacobian": {"median": m}, "fk": {"median": f}, "ik_converged": (k, 3)}
+            for m, f, k in ((300.0, 1.0, 1), (150.0, 2.0, 2), (200.0, 3.0, 3))]
+    out = middle_run(runs)
+    assert out["fk_jacobian"] == {"median": 200.0, "run_medians": [300.0, 150.0, 200.0]}
+    assert out["fk"]["median"] == 3.0 and out["ik_converged"] == (3, 3)  # every row from that run

@@ -279,6 +279,9 @@ def test_ik_matches_python_numpy_solver_on_1000_targets(setup):
 
 
 def test_sanitized_controller_and_ik_agree(setup):
+    """An -fsanitize=address,undefined build of the controller and IK, on 1,000 records, runs
+    cleanly and agrees with the plain build to 1e-12 and with the independent Python references
+    to 1e-8: the exact-QP controller step (where daqp solves it) and the numpy LM."""
     robot, model, folder, lib = setup
     probe = subprocess.run([compiler(), "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(folder / ".build" / "probe")],
                            input="int main(void){return 0;}", capture_output=True, text=True)
@@ -286,23 +289,28 @@ def test_sanitized_controller_and_ik_agree(setup):
         pytest.skip("compiler cannot build with -fsanitize=address,undefined")
     exe = build(folder, "exe", extra_flags=SANITIZE + ("-O1",), main=(TEMPLATES / "harness_ctrl.c.in").read_text(),
                 name="harness_ctrl")
-    Q, rng = states(robot, 200, seed=4)
-    refs = references(model, Q, rng, scale=0.005)
+    Q, rng = states(robot, 1000, seed=4)
     py = ResolvedRateController(model, DT, solver="daqp")
+    refs = references(model, Q, rng, scale=2 * py.limits.rate_hi.min())
     n = robot.n_actuators
-    recs, expect = [], []
+    recs, plain, independent = [], [], []
     for i, (q, (p, R)) in enumerate(zip(Q, refs)):
         if i % 4 == 3:  # IK from the rest lengths to a reachable target
             pt = model.fk(feasible_lengths(robot, 1, rng)[0])[:3, 3]
             recs.append(np.concatenate([[1, DT], robot.rest_lengths, pt, [0], np.zeros(9)]))
-            expect.append(lib.ik().solve(pt).q)
+            plain.append(lib.ik().solve(pt).q)
+            independent.append(ccik.solve_ik(model, pt, restarts=0, backend="numpy").q)
         else:
             recs.append(np.concatenate([[0, DT], q, p, [R is not None], (R if R is not None else np.eye(3)).ravel()]))
-            expect.append(lib.controller(DT).step(q, p, orientation=R).q_next)  # the plain build
-    proc = subprocess.run([str(exe)], input=np.array(recs).tobytes(), capture_output=True, timeout=120)
+            plain.append(lib.controller(DT).step(q, p, orientation=R).q_next)
+            independent.append(exact_step(py, q, Reference(p, R)))
+    proc = subprocess.run([str(exe)], input=np.array(recs).tobytes(), capture_output=True, timeout=300)
     assert proc.returncode == 0 and proc.stderr == b"", proc.stderr.decode()[-2000:]
     out = np.frombuffer(proc.stdout, dtype=float).reshape(len(recs), 1 + n)
-    assert np.abs(out[:, 1:] - np.array(expect)).max() <= 1e-12
+    assert np.abs(out[:, 1:] - np.array(plain)).max() <= 1e-12
+    compared = [k for k, x in enumerate(independent) if x is not None]
+    assert len(compared) >= 0.7 * len(recs)
+    assert np.abs(out[compared, 1:] - np.array([independent[k] for k in compared])).max() <= 1e-8
 
 
 def test_no_allocator_no_writable_globals_in_controller_and_ik(setup):

@@ -20,6 +20,7 @@ from ..model import make_model
 from ..robot_file import load_robot
 from . import format_row, header, machine_info, per_call_times, print_machine, summary
 
+REPEATS = 3  # harness runs per flag set
 BASELINE = "fk_jacobian_casadi_codegen"  # CasADi's own C of the same Function, no checks
 TARGETS_NS = {"fk_jacobian": 200.0, "controller_step": 5000.0, "ik_solve_position": 10000.0}
 FMA_FLAGS = ("-mfma", "-ffp-contract=fast")  # x86-64 with FMA3; ISO C99 mode disables contraction
@@ -63,14 +64,34 @@ def casadi_baseline(model, folder, flags=()) -> tuple[Path, list[str]]:
     return obj, ["-DCCIK_BENCH_BASELINE"] + [f"-DCASADI_FKJ_SZ_{k}={v}" for k, v in sizes.items()]
 
 
-def run_c_harness(folder, what, n_samples: int, flags=(), model=None) -> dict:
-    """Build and run the harness; with `model`, CasADi's own C of the same Function is timed too."""
+def build_c_harness(folder, what, flags=(), model=None) -> Path:
+    """The harness executable; with `model`, CasADi's own C of the same Function is timed too."""
     objects, defines = [], []
     if model is not None:
         obj, defines = casadi_baseline(model, folder, flags)
         objects.append(obj)
-    exe = build(folder, "exe", extra_flags=tuple(flags) + tuple(defines), main=harness_source(what),
-                name="bench", extra_objects=objects)
+    return build(folder, "exe", extra_flags=tuple(flags) + tuple(defines), main=harness_source(what),
+                 name="bench", extra_objects=objects)
+
+
+def run_c_harness(folder, what, n_samples: int, flags=(), model=None) -> dict:
+    """Build and run the harness once (see build_c_harness, run_c_exe)."""
+    return run_c_exe(build_c_harness(folder, what, flags, model), n_samples)
+
+
+def middle_run(runs: list[dict], key: str = "fk_jacobian") -> dict:
+    """The run whose `key` median is the median of the runs' (all its rows from that one run, so
+    that its ratios compare like with like), each measurement with every run's median added
+    under "run_medians"."""
+    middle = sorted(runs, key=lambda r: r[key]["median"])[len(runs) // 2]
+    out = dict(middle)
+    for name, st in middle.items():
+        if isinstance(st, dict):
+            out[name] = dict(st, run_medians=[r[name]["median"] for r in runs])
+    return out
+
+
+def run_c_exe(exe, n_samples: int) -> dict:
     proc = subprocess.run([str(exe), str(n_samples)], capture_output=True, text=True, timeout=600, check=True)
     out = {}
     for line in proc.stdout.splitlines():
@@ -109,15 +130,24 @@ def run(args) -> dict:
             print(f"note: {exc}; timing FK + Jacobian only")
             what = ["fk", "jacobian"]
             generate(model, folder, what=what)
-        print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name})")
-        print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}   target")
+        print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name}); "
+              f"{REPEATS} runs per flag set, taken in turn, and the middle one shown")
+        print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}")
+        exes = {}
         for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS),
                              ("-O2 " + " ".join(NATIVE_FLAGS), NATIVE_FLAGS)):
             try:
-                c = run_c_harness(folder, what, n_samples, flags=flags, model=model)
-            except (RuntimeError, subprocess.CalledProcessError) as exc:
+                exes[label] = (flags, build_c_harness(folder, what, flags, model))
+            except RuntimeError as exc:
                 print(f"  ({label}: not available here: {str(exc).splitlines()[0][:100]})")
-                continue
+        # In turn, so that a slow spell of a shared machine (they last seconds) hits one run of
+        # each flag set rather than all runs of one.
+        runs = {label: [] for label in exes}
+        for _ in range(REPEATS):
+            for label, (_, exe) in exes.items():
+                runs[label].append(run_c_exe(exe, n_samples))
+        for label, (flags, _) in exes.items():
+            c = middle_run(runs[label])
             print(f"  flags: {STRICT_CFLAGS} {' '.join(flags)}")
             baseline = c.get(BASELINE)
             if baseline is not None:
@@ -129,7 +159,9 @@ def run(args) -> dict:
                 target = TARGETS_NS.get(name)
                 flag = "" if target is None else f"  <= {target:g} ns: {'yes' if st['median'] <= target else 'NO'}"
                 ratio = baseline if name == "fk_jacobian" else None
-                print(format_row(f"C {name}", st, scale=1.0, unit="ns", baseline=ratio) + flag)
+                medians = " / ".join(f"{m:.0f}" for m in st["run_medians"])
+                print(format_row(f"C {name}", st, scale=1.0, unit="ns", baseline=ratio) + flag
+                      + f"  (run medians {medians})")
             if "ik_converged" in c:
                 ok, n = c["ik_converged"]
                 print(f"  IK runs converged: {ok}/{n} (one start each, from the rest lengths)")
