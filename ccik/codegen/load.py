@@ -216,7 +216,7 @@ class CController:
         rc = self._call()
         if rc == 5:
             raise ValueError("ccik_controller_step: bad input (q not finite and positive, reference not "
-                             "finite, or an invalid configuration)")
+                             "finite, an orientation that is not a rotation, or an invalid configuration)")
         r = self._res
         rows = 6 if self._ref.has_orientation else 3
         return CControlStep(self._qn.astype(float), np.array(r.dq[:], float), np.array(r.pressures[:], float),
