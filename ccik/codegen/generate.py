@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,26 +162,21 @@ def qp_max_iter(n: int, m_eq: int, m_in: int = 0) -> int:
 
 def _bounds_text(model: Model, parts, n_sum_rows: int) -> str:
     """The header's ITERATION BOUNDS paragraph, with this robot's numbers."""
-    n = model.n_actuators
-    qp = qp_max_iter(n, n_sum_rows)
-    lines = [" * ITERATION BOUNDS (this robot). ccik_fk / ccik_jacobian / ccik_fk_jacobian: straight-line",
-             " * code, no loops over iterations."]
+    qp = qp_max_iter(model.n_actuators, n_sum_rows)
+    sentences = ["ITERATION BOUNDS (this robot). ccik_fk / ccik_jacobian / ccik_fk_jacobian: straight-line "
+                 "code, no loops over iterations."]
     if "controller" in parts:
-        lines.append(f" * ccik_controller_step: one QP of at most {qp} active-set steps (cfg.max_iter <= 0;"
-                     " else cfg.max_iter).")
+        sentences.append(f"ccik_controller_step: one QP of at most {qp} active-set steps (cfg.max_iter <= 0; "
+                         "else cfg.max_iter).")
     if "ik" in parts:
-        step = (f"the direct step (at most 6 working-set guesses and 40 solves), then if needed one QP of at"
-                f" most {qp} steps" if n_sum_rows == 0 else f"one QP of at most {qp} steps")
-        lines.append(f" * ccik_ik_solve_robot: at most opt->max_iter (default 100) LM iterations, each one FK +"
-                     f" Jacobian (position targets: the position rows only) and {step}"
-                     + ("" if n_sum_rows == 0 else f", plus one projection QP of at most {qp} steps at the start")
-                     + ".")
-    import textwrap
-    out = []
-    for line in lines:
-        body = line[3:]
-        out += [" * " + w for w in textwrap.wrap(body, 94)]
-    return "\n".join(out)
+        if n_sum_rows == 0:
+            step = (f"the direct step (at most 6 working-set guesses and 40 solves), then if needed one QP of "
+                    f"at most {qp} steps")
+        else:
+            step = f"one QP of at most {qp} steps, plus one projection QP of at most {qp} steps at the start"
+        sentences.append("ccik_ik_solve_robot: at most opt->max_iter (default 100) LM iterations, each one FK + "
+                         f"Jacobian (position targets: the position rows only) and {step}.")
+    return "\n".join(" * " + line for sentence in sentences for line in textwrap.wrap(sentence, 94))
 
 
 def _example_motion(model: Model) -> tuple[float, np.ndarray]:

@@ -111,17 +111,15 @@ def deferred_scalars():
         _open_scopes().pop()
 
 
-def jacobian_through_deferred(expr: ca.SX, variables: ca.SX, records) -> tuple[ca.SX, ca.SX]:
-    """(value, jacobian) of expr with respect to variables, deferred scalars chained in.
-
-    Both are returned with the placeholders substituted by the functions' values.
-    """
+def jacobian_through_deferred(expr: ca.SX, variables: ca.SX, records) -> ca.SX:
+    """d expr / d variables, deferred scalars chained in and their placeholders substituted."""
+    placeholders = ca.vertcat(*[r.placeholder for r in records])
     jac = ca.jacobian(expr, variables)
     for r in records:
-        if ca.depends_on(r.x, ca.vertcat(*[q.placeholder for q in records])):
+        if ca.depends_on(r.x, placeholders):
             raise NotImplementedError("a deferred scalar of another deferred scalar")
         jac = jac + (ca.jacobian(expr, r.placeholder) @ r.derivative) @ ca.jacobian(r.x, variables)
-    return resolve(expr, records), resolve(jac, records)
+    return resolve(jac, records)
 
 
 def resolve(expr: ca.SX, records) -> ca.SX:

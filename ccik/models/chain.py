@@ -87,18 +87,16 @@ def _section_derivative(module, options, lengths, geometry, i):
     """
     geom, offset = section_geometry(geometry, i)
     coordinates = getattr(module, "section_coordinates", None)
-    if coordinates is None:
-        c, c_of_l = lengths, None
-        def transform():
-            return module.section_transform(lengths[0], lengths[1], lengths[2], geom, 1.0, **options)
-    else:
-        c_of_l = coordinates(lengths[0], lengths[1], lengths[2], geom, **options)
-        c = ca.SX.sym("c", c_of_l.numel())
-        def transform():
-            return module.transform_of_coordinates(c, 1.0, **options)
     with deferred_scalars() as records:
-        R, p = _conjugated(transform(), offset)
-    _, d = jacobian_through_deferred(ca.vertcat(p, ca.vec(R)), c, records)
+        if coordinates is None:
+            c, c_of_l = lengths, None
+            T0 = module.section_transform(lengths[0], lengths[1], lengths[2], geom, 1.0, **options)
+        else:
+            c_of_l = coordinates(lengths[0], lengths[1], lengths[2], geom, **options)
+            c = ca.SX.sym("c", c_of_l.numel())
+            T0 = module.transform_of_coordinates(c, 1.0, **options)
+    R, p = _conjugated(T0, offset)
+    d = jacobian_through_deferred(ca.vertcat(p, ca.vec(R)), c, records)
     if c_of_l is None:
         return d[:3, :], d[3:, :], None
     d = ca.substitute(d, c, c_of_l)
