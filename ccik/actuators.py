@@ -10,11 +10,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numbers
+
 import numpy as np
+
+MAX_COEFFICIENTS = 10  # a higher polynomial degree overflows in pressure units and is never needed
+
+
+def _real(name: str, value) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    return float(value)
 
 
 def _check_limits(name: str, limits) -> tuple[float, float]:
-    lo, hi = (float(v) for v in limits)
+    try:
+        lo, hi = limits
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (min, max), got {limits!r}") from None
+    lo, hi = _real(name, lo), _real(name, hi)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got {limits}")
     if not lo < hi:
@@ -36,11 +50,11 @@ class AffineActuator:
     pressure_rate_limit: float = math.inf
 
     def __post_init__(self):
-        if not (math.isfinite(self.gain) and self.gain > 0):
+        gain = _real("gain", self.gain)
+        if not (math.isfinite(gain) and gain > 0):
             raise ValueError(f"gain must be positive and finite, got {self.gain}")
-        object.__setattr__(self, "pressure_limits", _check_limits("pressure_limits", self.pressure_limits))
-        if not self.pressure_rate_limit > 0:
-            raise ValueError(f"pressure_rate_limit must be positive, got {self.pressure_rate_limit}")
+        object.__setattr__(self, "gain", gain)
+        _check_common(self)
 
     is_affine = True
 
@@ -74,14 +88,16 @@ class PolynomialActuator:
     is_affine = False
 
     def __post_init__(self):
-        coeffs = tuple(float(c) for c in self.coefficients)
+        if isinstance(self.coefficients, (str, bytes)) or not hasattr(self.coefficients, "__len__"):
+            raise ValueError(f"coefficients must be a list of numbers, got {self.coefficients!r}")
+        coeffs = tuple(_real("coefficients", c) for c in self.coefficients)
         if not coeffs or not all(math.isfinite(c) for c in coeffs):
             raise ValueError(f"coefficients must be a non-empty list of finite numbers, got {self.coefficients}")
+        if len(coeffs) > MAX_COEFFICIENTS:
+            raise ValueError(f"coefficients: at most {MAX_COEFFICIENTS} (degree {MAX_COEFFICIENTS}), got {len(coeffs)}")
         object.__setattr__(self, "coefficients", coeffs)
-        lo, hi = _check_limits("pressure_limits", self.pressure_limits)
-        object.__setattr__(self, "pressure_limits", (lo, hi))
-        if not self.pressure_rate_limit > 0:
-            raise ValueError(f"pressure_rate_limit must be positive, got {self.pressure_rate_limit}")
+        _check_common(self)
+        lo, hi = self.pressure_limits
         # Work in x = p − p0 so that coefficients are used exactly as written.
         poly = np.polynomial.Polynomial((0.0,) + coeffs)
         object.__setattr__(self, "_poly", poly)
@@ -90,10 +106,16 @@ class PolynomialActuator:
         # Strictly increasing on [lo, hi] ⇔ derivative > 0 at the ends and at every interior
         # stationary point candidate (real roots of the derivative inside the interval).
         candidates = [x_lo, x_hi, 0.5 * (x_lo + x_hi)]
-        for root in deriv.roots() if deriv.degree() > 0 else []:
+        with np.errstate(all="ignore"):
+            roots = deriv.roots() if deriv.degree() > 0 else []
+        for root in roots:
             if abs(root.imag) < 1e-12 * max(1.0, abs(root.real)) and x_lo <= root.real <= x_hi:
                 candidates.append(root.real)
-        slopes = deriv(np.array(candidates))
+        with np.errstate(all="ignore"):
+            slopes = deriv(np.array(candidates))
+            ends = poly(np.array([x_lo, x_hi]))
+        if not (np.all(np.isfinite(slopes)) and np.all(np.isfinite(ends))):
+            raise ValueError("coefficients give a non-finite length on the pressure limits (overflow)")
         if np.any(slopes <= 0):
             raise ValueError(
                 "actuator map is not strictly increasing on the pressure limits "
@@ -138,6 +160,21 @@ class PolynomialActuator:
                 p = p_new
             out.flat[i] = p
         return out.reshape(np.shape(extension))
+
+
+def _check_common(actuator):
+    """Limits, rate limit and reference pressure shared by every actuator model."""
+    lo, hi = _check_limits("pressure_limits", actuator.pressure_limits)
+    object.__setattr__(actuator, "pressure_limits", (lo, hi))
+    p0 = _real("reference_pressure", actuator.reference_pressure)
+    if not (math.isfinite(p0) and lo <= p0 <= hi):
+        raise ValueError(f"reference_pressure {p0:g} Pa must be finite and within pressure_limits [{lo:g}, {hi:g}] Pa "
+                         "(the rest length is the length at the reference pressure)")
+    object.__setattr__(actuator, "reference_pressure", p0)
+    rate = _real("pressure_rate_limit", actuator.pressure_rate_limit)
+    if not rate > 0:
+        raise ValueError(f"pressure_rate_limit must be positive, got {actuator.pressure_rate_limit}")
+    object.__setattr__(actuator, "pressure_rate_limit", rate)
 
 
 Actuator = AffineActuator | PolynomialActuator

@@ -14,11 +14,14 @@ import numpy as np
 
 from .compiled import Kernels, load_kernels
 from .errors import SingularConfigurationError
+from .inputs import real_array
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
 from .robot import ACTUATORS_PER_SECTION, Robot
 
 MODEL_NAMES = tuple(MODELS)
+
+SUM_TOL = 1e-9  # [m]: how far l1 + l2 + l3 of an inextensible section may be from 3·L0 (rounding)
 
 
 def make_model(robot: Robot, name: str, **options) -> "Model":
@@ -66,6 +69,8 @@ class Model:
         ptr = lambda a: ctypes.c_void_p(a.ctypes.data)  # noqa: E731
         self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr = ptr(self._q), ptr(self.geometry), ptr(self._T), ptr(self._J)
         self._function: ca.Function | None = None
+        # (first actuator index, 3·L0) of each inextensible section: its lengths must sum to 3·L0.
+        self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections) if not s.extensible)
         # Zero-argument evaluators on the fixed buffers; the hot path is one call and two copies.
         if self._kernels is not None:
             # Closures rather than functools.partial: partial defeats ctypes' fast call path.
@@ -99,13 +104,23 @@ class Model:
         return self.symbolic.fk
 
     # --- numeric evaluation ------------------------------------------------------------
-    def fk(self, actuator_lengths) -> np.ndarray:
-        """Tip pose (4, 4) for actuator lengths (n,) [m]. Limits are not checked (see
-        Robot.check_lengths); lengths must be finite and positive."""
+    # Every entry point takes its lengths through `_load` (one evaluation) or `_validated`
+    # (arrays): real numbers of the right shape, finite and positive, or a ValueError naming
+    # `actuator_lengths`. `fk`, `fk_batch`, `backbone` and `section_transforms` also refuse
+    # lengths off an inextensible section's sum l1 + l2 + l3 = 3·L0 (by more than SUM_TOL)
+    # unless allow_outside_limits=True; the length and pressure boxes are not checked here
+    # (Robot.check_lengths does), so models can be evaluated far from rest. `fk_jacobian` and
+    # `jacobian` are the solvers' inner loop and differentiate in every direction, so they
+    # accept any finite positive lengths.
+    def fk(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
+        """Tip pose (4, 4) for actuator lengths (n,) [m], base frame. Lengths must be finite and
+        positive, and on every inextensible section's sum constraint unless allow_outside_limits."""
         self._load(actuator_lengths)
         rc = self._eval_fk()
         if rc:
             self._fail(rc, actuator_lengths)
+        if self._sums and not allow_outside_limits:
+            self._check_sums(self._q)
         return self._T.copy()
 
     def jacobian(self, actuator_lengths) -> np.ndarray:
@@ -121,15 +136,19 @@ class Model:
             self._fail(rc, actuator_lengths)
         return self._T.copy(), self._J.copy()
 
-    def fk_batch(self, actuator_lengths) -> np.ndarray:
+    def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """Tip poses (N, 4, 4) for actuator lengths (N, n) [m], evaluated in C without a Python loop."""
-        Q = np.ascontiguousarray(actuator_lengths, dtype=float)
-        if Q.ndim != 2 or Q.shape[1] != self.n_actuators:
-            raise ValueError(f"actuator_lengths must have shape (N, {self.n_actuators}), got {Q.shape}")
+        Q = np.ascontiguousarray(real_array(actuator_lengths, "actuator_lengths", (-1, self.n_actuators)))
         bad = ~(np.isfinite(Q) & (Q > 0))
         if bad.any():
             r, c = np.argwhere(bad)[0]
             raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
+        if self._sums and not allow_outside_limits:
+            for start, target in self._sums:
+                off = np.abs(Q[:, start:start + 3].sum(axis=1) - target)
+                if off.max(initial=0.0) > SUM_TOL:
+                    row = int(np.argmax(off))
+                    self._check_sums(Q[row], where=f"actuator_lengths[{row}]")
         N = Q.shape[0]
         out = np.empty((N, 4, 4))
         if N == 0:
@@ -142,57 +161,75 @@ class Model:
         finite = np.isfinite(out).all(axis=(1, 2))
         if not finite.all():
             row = int(np.flatnonzero(~finite)[0])
-            self.fk(Q[row])  # raises the specific error for that row
+            self.fk(Q[row], allow_outside_limits=True)  # raises the specific error for that row
             raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
         return out
 
-    def backbone(self, actuator_lengths, points_per_section: int = 20) -> np.ndarray:
+    def backbone(self, actuator_lengths, points_per_section: int = 20,
+                 allow_outside_limits: bool = False) -> np.ndarray:
         """(1 + n_sections·points_per_section, 3) backbone points [m] from the base (origin) to
         the tip, at fractions ξ = k/points_per_section, k = 1..points_per_section, of each section."""
         if isinstance(points_per_section, bool) or not isinstance(points_per_section, (int, np.integer)) \
                 or points_per_section < 1:
             raise ValueError(f"points_per_section must be a positive integer, got {points_per_section!r}")
-        q = self._validated(actuator_lengths)
+        q = self._validated(actuator_lengths, allow_outside_limits)
         xi = np.arange(1, points_per_section + 1) / points_per_section
         pts = np.array(self.symbolic.points.map(points_per_section)(q, self.geometry, xi.reshape(1, -1)))
         # columns are ordered (ξ_1: s1..sn, ξ_2: s1..sn, ...); reorder to section by section
         pts = pts.reshape(3, points_per_section, self.robot.n_sections).transpose(2, 1, 0).reshape(-1, 3)
         if not np.isfinite(pts).all():
-            self.fk(q)
-            raise SingularConfigurationError(self.name, -1, "backbone point not finite")  # pragma: no cover
+            raise self._not_finite(q, "backbone point not finite")
         return np.vstack([np.zeros(3), pts])
 
-    def section_transforms(self, actuator_lengths) -> np.ndarray:
-        """(n_sections, 4, 4): each section's transform in its own base frame."""
-        q = self._validated(actuator_lengths)
-        return np.array(self.symbolic.sections(q, self.geometry)).reshape(self.robot.n_sections, 4, 4)
+    def section_transforms(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
+        """(n_sections, 4, 4): each section's transform in its own base frame. Raises where `fk`
+        raises (never returns NaN)."""
+        q = self._validated(actuator_lengths, allow_outside_limits)
+        tfs = np.array(self.symbolic.sections(q, self.geometry)).reshape(self.robot.n_sections, 4, 4)
+        if not np.isfinite(tfs).all():
+            raise self._not_finite(q, "section transform not finite")
+        return tfs
 
     # --- internals ---------------------------------------------------------------------
-    def _as_lengths(self, actuator_lengths) -> np.ndarray:
-        q = actuator_lengths
-        if type(q) is not np.ndarray:
-            try:
-                q = np.asarray(q, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"actuator_lengths must be an array of {self.n_actuators} numbers") from None
-        if q.shape != self._shape:
-            raise ValueError(f"actuator_lengths must have shape ({self.n_actuators},), got {q.shape}")
-        return q
-
-    def _validated(self, actuator_lengths) -> np.ndarray:
-        q = self._as_lengths(actuator_lengths).astype(float)
-        bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
-        if bad.size:
-            raise ValueError(f"actuator_lengths[{bad[0]}] = {q[bad[0]]}: lengths must be finite and positive")
-        return q
-
     def _load(self, actuator_lengths):
         """Copy into the evaluation buffer; finiteness and sign are checked by the kernel."""
-        q = self._as_lengths(actuator_lengths)
-        try:
-            np.copyto(self._q, q, casting="same_kind")
-        except TypeError:
-            raise ValueError(f"actuator_lengths must be real numbers, got dtype {q.dtype}") from None
+        q = actuator_lengths
+        if type(q) is not np.ndarray or q.dtype.char != "d" or q.shape != self._shape:
+            q = real_array(q, "actuator_lengths", self._shape)
+        np.copyto(self._q, q)
+
+    def _validated(self, actuator_lengths, allow_outside_limits: bool) -> np.ndarray:
+        """Checked copy of the lengths, after the same evaluation `fk` does, so that every
+        entry point raises where `fk` raises."""
+        self._load(actuator_lengths)
+        rc = self._eval_fk()
+        if rc:
+            self._fail(rc, actuator_lengths)
+        if self._sums and not allow_outside_limits:
+            self._check_sums(self._q)
+        return self._q.copy()
+
+    def _check_sums(self, q: np.ndarray, where: str = "actuator_lengths"):
+        v = q.tolist()
+        for start, target in self._sums:
+            total = v[start] + v[start + 1] + v[start + 2]
+            if abs(total - target) > SUM_TOL:
+                raise ValueError(
+                    f"{where}[{start}:{start + 3}] sum to {total:.9g} m, but section {start // 3} is inextensible: "
+                    f"l1 + l2 + l3 must equal 3·L0 = {target:.9g} m (off by {total - target:+.3g} m); "
+                    f"pass allow_outside_limits=True to evaluate anyway"
+                )
+
+    def _not_finite(self, q: np.ndarray, what: str) -> Exception:
+        """The error for a non-finite intermediate result where the tip pose itself was finite."""
+        if self.singular_model:
+            tfs = np.array(self.symbolic.sections(q, self.geometry)).reshape(-1, 4, 4)
+            bad = [i for i in range(len(tfs)) if not np.isfinite(tfs[i]).all()]
+            return SingularConfigurationError(self.name, bad[0] if bad else -1, what)
+        return ValueError(
+            f"model '{self.name}' gave a non-finite result ({what}) for actuator lengths "
+            f"{np.array2string(q, precision=6)}: lengths far outside any physical range?"
+        )
 
     def _vm_eval(self, jacobian: bool) -> int:
         q = self._q

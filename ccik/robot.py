@@ -8,16 +8,28 @@ All quantities are SI (m, rad, Pa, s).
 from __future__ import annotations
 
 import math
+import numbers
+import warnings
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from .actuators import Actuator
+from .actuators import Actuator, AffineActuator, PolynomialActuator
+from .inputs import real_array
 from .units import PRESSURE_UNITS
 
 ACTUATORS_PER_SECTION = 3
 GEOMETRY_PER_SECTION = 4  # rest_length, radius, offset, n_disks: the models' parameter layout
+PRESSURE_LENGTH_TOL = 1e-9  # [m]: lengths this close outside the pressure range are rounding
+IMPLAUSIBLE_LENGTH = 10.0  # [m]: a continuum section longer than this suggests mm or cm given as m
+
+
+def _real(name: str, value) -> float:
+    """A real number (not bool, str or complex) as float, or ValueError starting with `name`."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -48,24 +60,41 @@ class Section:
     name: str = ""
 
     def __post_init__(self):
+        # Messages start with the field's name: the robot-file loader reports them under it.
         for attr in ("rest_length", "radius"):
-            value = float(getattr(self, attr))
+            value = _real(attr, getattr(self, attr))
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{attr} must be positive and finite, got {getattr(self, attr)}")
             object.__setattr__(self, attr, value)
-        if not math.isfinite(float(self.offset)):
+        offset = _real("offset", self.offset)
+        if not math.isfinite(offset):
             raise ValueError(f"offset must be finite, got {self.offset}")
-        object.__setattr__(self, "offset", float(self.offset))
-        if not (isinstance(self.n_disks, (int, np.integer)) and self.n_disks >= 0):
+        object.__setattr__(self, "offset", offset)
+        if not isinstance(self.extensible, (bool, np.bool_)):
+            raise ValueError(f"extensible must be True or False, got {self.extensible!r}")
+        object.__setattr__(self, "extensible", bool(self.extensible))
+        if isinstance(self.n_disks, (bool, np.bool_)) or not (isinstance(self.n_disks, (int, np.integer))
+                                                             and self.n_disks >= 0):
             raise ValueError(f"n_disks must be a non-negative integer, got {self.n_disks!r}")
-        if not float(self.length_rate_limit) > 0:
+        object.__setattr__(self, "n_disks", int(self.n_disks))
+        rate = _real("length_rate_limit", self.length_rate_limit)
+        if not rate > 0:
             raise ValueError(f"length_rate_limit must be positive, got {self.length_rate_limit}")
+        object.__setattr__(self, "length_rate_limit", rate)
+        if not isinstance(self.name, str):
+            raise ValueError(f"name must be a string, got {type(self.name).__name__} {self.name!r}")
+        if self.actuator is not None and not isinstance(self.actuator, (AffineActuator, PolynomialActuator)):
+            raise ValueError(f"actuator must be an AffineActuator, a PolynomialActuator or None, "
+                             f"got {type(self.actuator).__name__}")
         limits = self.length_limits
         if limits is None:
             if self.actuator is None:
                 raise ValueError("length_limits is required for a section without a pressure actuator")
             limits = [self.rest_length + float(self.actuator.extension(p)) for p in self.actuator.pressure_limits]
-        limits = np.array(limits, dtype=float)
+        try:
+            limits = np.array(limits, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"length_limits must be (min, max) numbers or three such pairs, got {limits!r}") from None
         if limits.shape == (2,):
             limits = np.tile(limits, (ACTUATORS_PER_SECTION, 1))
         if limits.shape != (ACTUATORS_PER_SECTION, 2):
@@ -80,7 +109,41 @@ class Section:
             raise ValueError(
                 f"rest_length {self.rest_length} m must lie within length_limits {limits.tolist()}"
             )
-        object.__setattr__(self, "length_limits", tuple(map(tuple, limits)))
+        object.__setattr__(self, "length_limits", tuple(tuple(float(v) for v in row) for row in limits))
+        bounds = limits.copy()
+        if self.actuator is not None:
+            image = [self.rest_length + float(self.actuator.extension(p)) for p in self.actuator.pressure_limits]
+            bounds[:, 0] = np.maximum(bounds[:, 0], image[0])
+            bounds[:, 1] = np.minimum(bounds[:, 1], image[1])
+            if np.any(bounds[:, 0] >= bounds[:, 1]):
+                raise ValueError(
+                    f"length_limits {limits[0].tolist()} m and the lengths the actuator's pressure_limits "
+                    f"produce, [{image[0]:.6g}, {image[1]:.6g}] m, do not overlap"
+                )
+        if not self.extensible:
+            lo, hi = bounds[:, 0].sum(), bounds[:, 1].sum()
+            if not lo <= 3 * self.rest_length <= hi:
+                raise ValueError(
+                    f"extensible = false needs l1 + l2 + l3 = 3·rest_length = {3 * self.rest_length:.6g} m, "
+                    f"outside what the limits allow, [{lo:.6g}, {hi:.6g}] m"
+                )
+        object.__setattr__(self, "_feasible", bounds)
+        self._warn_if_implausible()
+
+    def _warn_if_implausible(self):
+        """One warning for SI values that look like another unit (mm, cm or degrees given as SI)."""
+        odd = []
+        if self.rest_length > IMPLAUSIBLE_LENGTH:
+            odd.append(f"rest_length = {self.rest_length:g} m is longer than {IMPLAUSIBLE_LENGTH:g} m")
+        if self.radius > self.rest_length:
+            odd.append(f"radius = {self.radius:g} m is larger than rest_length = {self.rest_length:g} m")
+        if abs(self.offset) > 2 * math.pi:
+            odd.append(f"offset = {self.offset:g} rad is more than a full turn")
+        if odd:
+            warnings.warn(
+                f"section {self.name or '(unnamed)'}: {'; '.join(odd)}. ccik works in SI units (m, rad, Pa): "
+                "were these values meant in mm, cm or degrees? Convert them, or load a robot file that "
+                "declares its units.", UserWarning, stacklevel=4)
 
     @property
     def pressure_limits(self) -> np.ndarray:
@@ -114,6 +177,13 @@ class Robot:
             if not isinstance(s, Section):
                 raise ValueError(f"sections[{i}] must be a ccik.Section, got {type(s).__name__}")
         object.__setattr__(self, "sections", sections)
+        for attr in ("name", "description", "pressure_unit"):
+            if not isinstance(getattr(self, attr), str):
+                raise ValueError(f"{attr} must be a string, got {getattr(self, attr)!r}")
+        if self.pressure_unit not in PRESSURE_UNITS:
+            raise ValueError(f"pressure_unit must be one of {', '.join(PRESSURE_UNITS)}, got {self.pressure_unit!r}")
+        object.__setattr__(self, "_feasible", np.vstack([s._feasible for s in sections]))
+        self._feasible.setflags(write=False)
 
     @property
     def n_sections(self) -> int:
@@ -162,16 +232,7 @@ class Robot:
 
         The actuator maps are strictly increasing, so a pressure box is exactly a length box.
         """
-        bounds = self.length_limits.copy()
-        for i, s in enumerate(self.sections):
-            if s.actuator is not None:
-                image = s.rest_length + s.actuator.extension(np.array(s.actuator.pressure_limits))
-                rows = slice(3 * i, 3 * i + 3)
-                bounds[rows, 0] = np.maximum(bounds[rows, 0], image[0])
-                bounds[rows, 1] = np.minimum(bounds[rows, 1], image[1])
-        if np.any(bounds[:, 0] > bounds[:, 1]):
-            raise ValueError(f"robot '{self.name}': length limits and pressure limits do not overlap")
-        return bounds
+        return self._feasible.copy()
 
     @property
     def geometry(self) -> np.ndarray:
@@ -192,9 +253,7 @@ class Robot:
         return np.array(rows).reshape(-1, self.n_actuators), np.array(rhs)
 
     def _vector(self, name: str, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.n_actuators,):
-            raise ValueError(f"{name} must have shape ({self.n_actuators},), got {x.shape}")
+        x = real_array(x, name, (self.n_actuators,))
         if not np.all(np.isfinite(x)):
             raise ValueError(f"{name} must be finite, got {x}")
         return x
@@ -213,7 +272,7 @@ class Robot:
         bad = np.flatnonzero((p < lim[:, 0]) | (p > lim[:, 1]))
         if bad.size:
             i, unit = bad[0], self.pressure_unit
-            f = PRESSURE_UNITS.get(unit, 1.0)
+            f = PRESSURE_UNITS[unit]
             raise ValueError(
                 f"pressures[{i}] = {p[i] / f:g} {unit} is outside its limits "
                 f"[{lim[i, 0] / f:g}, {lim[i, 1] / f:g}] {unit}"
@@ -224,16 +283,37 @@ class Robot:
             out[rows] = s.rest_length + s.actuator.extension(p[rows])
         return out
 
-    def pressures_from_lengths(self, lengths) -> np.ndarray:
-        """Pressures [Pa] that produce actuator lengths [m], shape (n,). Lengths outside the
-        pressure range give pressures outside the pressure limits (not clamped)."""
+    def pressures_from_lengths(self, lengths, allow_outside_limits: bool = False) -> np.ndarray:
+        """Pressures [Pa] that produce actuator lengths [m], shape (n,). Raises ValueError for a
+        length the pressure limits cannot produce (beyond PRESSURE_LENGTH_TOL, rounding), unless
+        allow_outside_limits: then the map is extrapolated (pressures outside their limits)."""
         q = self._vector("lengths", lengths)
         self._require_pressure()
+        if not allow_outside_limits:
+            lo, hi = self._pressure_image()
+            bad = np.flatnonzero((q < lo - PRESSURE_LENGTH_TOL) | (q > hi + PRESSURE_LENGTH_TOL))
+            if bad.size:
+                i, unit = bad[0], self.pressure_unit
+                f = PRESSURE_UNITS[unit]
+                plim = self.pressure_limits[i] / f
+                raise ValueError(
+                    f"lengths[{i}] = {q[i]:.6g} m is outside [{lo[i]:.6g}, {hi[i]:.6g}] m, the lengths that "
+                    f"pressure_limits [{plim[0]:g}, {plim[1]:g}] {unit} produce; pass allow_outside_limits=True "
+                    f"to extrapolate"
+                )
         out = np.empty_like(q)
         for i, s in enumerate(self.sections):
             rows = slice(3 * i, 3 * i + 3)
             out[rows] = s.actuator.pressure(q[rows] - s.rest_length)
         return out
+
+    def _pressure_image(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (n,) [m]: the lengths the pressure limits produce."""
+        lo, hi = np.empty(self.n_actuators), np.empty(self.n_actuators)
+        for i, s in enumerate(self.sections):
+            rows = slice(3 * i, 3 * i + 3)
+            lo[rows], hi[rows] = (s.rest_length + float(s.actuator.extension(p)) for p in s.actuator.pressure_limits)
+        return lo, hi
 
     def pressure_slopes(self, lengths) -> np.ndarray:
         """dp/dl [Pa/m] per actuator at lengths [m] (inf-free; 0 for length-controlled)."""
@@ -246,13 +326,22 @@ class Robot:
         return out
 
     def check_lengths(self, lengths, tol: float = 0.0) -> np.ndarray:
-        """Validate lengths [m] against every limit; raises ValueError naming the first violation."""
+        """Validate lengths [m] against every limit (length and pressure limits, and each
+        inextensible section's l1 + l2 + l3 = 3·L0 within max(tol, 1e-9 m)); raises ValueError
+        naming the first violation."""
         q = self._vector("lengths", lengths)
-        b = self.feasible_length_bounds
+        b = self._feasible
         bad = np.flatnonzero((q < b[:, 0] - tol) | (q > b[:, 1] + tol))
         if bad.size:
             i = bad[0]
             raise ValueError(
                 f"lengths[{i}] = {q[i]:.6g} m is outside its limits [{b[i, 0]:.6g}, {b[i, 1]:.6g}] m"
             )
+        for i, s in enumerate(self.sections):
+            total = float(q[3 * i:3 * i + 3].sum())
+            if not s.extensible and abs(total - 3 * s.rest_length) > max(tol, 1e-9):
+                raise ValueError(
+                    f"lengths[{3 * i}:{3 * i + 3}] sum to {total:.9g} m, but section {i} is inextensible: "
+                    f"l1 + l2 + l3 must equal 3·L0 = {3 * s.rest_length:.9g} m"
+                )
         return q

@@ -15,11 +15,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .actuators import AffineActuator, PolynomialActuator
+from .actuators import MAX_COEFFICIENTS, AffineActuator, PolynomialActuator
 from .errors import RobotFileError
 from .problems import PROBLEMS_DIR, bundled_names, resolve
 from .robot import Robot, Section
-from .units import si_factor
+from .units import ANGLE_UNITS, LENGTH_UNITS, PRESSURE_UNITS, si_factor
 
 ROBOTS_DIR = PROBLEMS_DIR / "robots"
 
@@ -38,11 +38,18 @@ def bundled_robots() -> list[str]:
 
 def load_robot(name_or_path: str | Path) -> Robot:
     """Load a bundled robot by name ("octarm", "tdcr2") or a TOML file by path."""
+    if not isinstance(name_or_path, (str, Path)):
+        raise ValueError(f"load_robot needs a robot name or a path, got {type(name_or_path).__name__}")
     path = resolve(name_or_path, ROBOTS_DIR, "robot")
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise ValueError(f"cannot read robot file {path}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RobotFileError(str(path), "<encoding>",
+                             f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -50,79 +57,140 @@ def load_robot(name_or_path: str | Path) -> Robot:
     return robot_from_dict(data, source=str(path))
 
 
+# The unit each field is given in (a field not listed here is unitless).
+_LENGTH_FIELDS = ("rest_length", "radius", "length_limits", "length_rate_limit")
+_PRESSURE_FIELDS = ("pressure_limits", "reference_pressure", "pressure_rate_limit", "gain", "coefficients")
+
+
 def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
     """Build a Robot from the parsed contents of a robot file."""
     fail = lambda field, problem: RobotFileError(source, field, problem)  # noqa: E731
     _reject_unknown(data, _TOP_KEYS, "", fail)
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise fail(key, f"must be a string, got {data[key]!r}")
 
+    raw_sections = data.get("section")
+    if raw_sections is None:
+        raise fail("section", "missing: a robot needs at least one [[section]] table")
+    if not isinstance(raw_sections, list) or not all(isinstance(t, dict) for t in raw_sections):
+        raise fail("section", f"must be an array of [[section]] tables, got {raw_sections!r}")
+    if not raw_sections:
+        raise fail("section", "empty: a robot needs at least one [[section]] table")
+    for i, raw in enumerate(raw_sections):
+        _reject_unknown(raw, _SECTION_KEYS, f"section[{i}].", fail)
+        if "actuator" in raw:
+            _reject_unknown(raw["actuator"], _ACTUATOR_KEYS, f"section[{i}].actuator.", fail)
+
+    # A quantity without a declared unit is refused: silently taking 60 as radians, 6 as Pa or
+    # 200 as metres gives a plausible-looking wrong robot.
     units = {}
-    for kind, default in (("length", "m"), ("pressure", "Pa"), ("angle", "rad")):
-        unit = data.get(f"{kind}_unit", default)
+    for kind, table in (("length", LENGTH_UNITS), ("pressure", PRESSURE_UNITS), ("angle", ANGLE_UNITS)):
+        key = f"{kind}_unit"
+        if key not in data:
+            user = _first_use(raw_sections, kind)
+            if user is not None:
+                raise fail(key, f"missing: {user} is a {kind}; declare its unit, e.g. {key} = "
+                                f"\"{next(iter(table))}\" (one of {', '.join(table)})")
+            units[kind] = None
+            continue
+        unit = data[key]
+        if not isinstance(unit, str):
+            raise fail(key, f"must be a string naming a unit ({', '.join(table)}), got {unit!r}")
         try:
             units[kind] = si_factor(kind, unit)
         except KeyError as exc:
-            raise fail(f"{kind}_unit", str(exc.args[0])) from None
+            raise fail(key, str(exc.args[0])) from None
     to_m, to_pa, to_rad = units["length"], units["pressure"], units["angle"]
 
-    raw_sections = data.get("section")
-    if not isinstance(raw_sections, list) or not raw_sections:
-        raise fail("section", "missing: a robot needs at least one [[section]] table")
+    sections = [_section(raw, f"section[{i}]", i, to_m, to_pa, to_rad, fail) for i, raw in enumerate(raw_sections)]
+    try:
+        return Robot(
+            sections=sections,
+            name=data.get("name", Path(source).stem),
+            description=data.get("description", ""),
+            pressure_unit=data.get("pressure_unit", "Pa"),
+            source=source,
+        )
+    except ValueError as exc:
+        raise fail(_leading_field(exc, {"name", "description", "pressure_unit"}) or "<robot>", str(exc)) from None
 
-    sections = []
+
+def _first_use(raw_sections, kind: str) -> str | None:
+    """'section[i].field' of the first value given in `kind` units, or None."""
     for i, raw in enumerate(raw_sections):
-        where = f"section[{i}]"
-        _reject_unknown(raw, _SECTION_KEYS, where + ".", fail)
-        for key in ("rest_length", "radius"):
-            if key not in raw:
-                raise fail(f"{where}.{key}", "missing")
-            value = _number(raw[key], f"{where}.{key}", fail)
-            if not value > 0:
-                raise fail(f"{where}.{key}", f"must be positive, got {raw[key]}")
-        actuator = None
-        if "actuator" in raw:
-            actuator = _actuator(raw["actuator"], f"{where}.actuator", to_m, to_pa, fail)
-        limits = raw.get("length_limits")
-        if limits is not None:
-            limits = _limits(limits, f"{where}.length_limits", fail, scale=to_m)
-        extensible = raw.get("extensible", True)
-        if not isinstance(extensible, bool):
-            raise fail(f"{where}.extensible", f"must be true or false, got {extensible!r}")
-        rate = _number(raw.get("length_rate_limit", math.inf), f"{where}.length_rate_limit", fail)
-        if not rate > 0:
-            raise fail(f"{where}.length_rate_limit", f"must be positive, got {rate}")
-        n_disks = raw.get("n_disks", 0)
-        if not isinstance(n_disks, int) or isinstance(n_disks, bool) or n_disks < 0:
-            raise fail(f"{where}.n_disks", f"must be a non-negative integer, got {n_disks!r}")
-        try:
-            sections.append(
-                Section(
-                    rest_length=raw["rest_length"] * to_m,
-                    radius=raw["radius"] * to_m,
-                    offset=_number(raw.get("offset", 0.0), f"{where}.offset", fail) * to_rad,
-                    extensible=extensible,
-                    length_limits=limits,
-                    actuator=actuator,
-                    length_rate_limit=rate * to_m,
-                    n_disks=n_disks,
-                    name=str(raw.get("name", f"section{i}")),
-                )
-            )
-        except ValueError as exc:
-            field = str(exc).split(" ", 1)[0]
-            field = field if field in _SECTION_KEYS else "<section>"
-            raise fail(f"{where}.{field}", str(exc)) from None
-    return Robot(
-        sections=sections,
-        name=str(data.get("name", Path(source).stem)),
-        description=str(data.get("description", "")),
-        pressure_unit=data.get("pressure_unit", "Pa"),
-        source=source,
-    )
+        if kind == "length":
+            for key in _LENGTH_FIELDS:
+                if key in raw:
+                    return f"section[{i}].{key}"
+            act = raw.get("actuator")
+            if isinstance(act, dict) and ("gain" in act or "coefficients" in act):
+                return f"section[{i}].actuator.{'gain' if 'gain' in act else 'coefficients'}"
+        elif kind == "pressure":
+            act = raw.get("actuator")
+            if isinstance(act, dict):
+                for key in _PRESSURE_FIELDS:
+                    if key in act:
+                        return f"section[{i}].actuator.{key}"
+        elif "offset" in raw:
+            return f"section[{i}].offset"
+    return None
+
+
+def _leading_field(exc: Exception, fields) -> str | None:
+    """The field a model-side ValueError is about: its message starts with the field's name."""
+    word = str(exc).split(" ", 1)[0].rstrip(":")
+    return word if word in fields else None
+
+
+def _section(raw, where, index, to_m, to_pa, to_rad, fail):
+    for key in ("rest_length", "radius"):
+        if key not in raw:
+            raise fail(f"{where}.{key}", "missing")
+        value = _number(raw[key], f"{where}.{key}", fail)
+        if not (math.isfinite(value) and value > 0):
+            raise fail(f"{where}.{key}", f"must be positive and finite, got {raw[key]}")
+    name = raw.get("name", f"section{index}")
+    if not isinstance(name, str):
+        raise fail(f"{where}.name", f"must be a string, got {name!r}")
+    offset = _number(raw.get("offset", 0.0), f"{where}.offset", fail)
+    if not math.isfinite(offset):
+        raise fail(f"{where}.offset", f"must be finite, got {offset}")
+    actuator = None
+    if "actuator" in raw:
+        actuator = _actuator(raw["actuator"], f"{where}.actuator", to_m, to_pa, fail)
+    limits = raw.get("length_limits")
+    if limits is not None:
+        limits = _limits(limits, f"{where}.length_limits", fail, scale=to_m)
+    extensible = raw.get("extensible", True)
+    if not isinstance(extensible, bool):
+        raise fail(f"{where}.extensible", f"must be true or false, got {extensible!r}")
+    rate = _number(raw.get("length_rate_limit", math.inf), f"{where}.length_rate_limit", fail)
+    if not rate > 0:
+        raise fail(f"{where}.length_rate_limit", f"must be positive, got {rate}")
+    n_disks = raw.get("n_disks", 0)
+    if not isinstance(n_disks, int) or isinstance(n_disks, bool) or n_disks < 0:
+        raise fail(f"{where}.n_disks", f"must be a non-negative integer, got {n_disks!r}")
+    try:
+        return Section(
+            rest_length=raw["rest_length"] * to_m,
+            radius=raw["radius"] * to_m,
+            offset=offset * (to_rad if to_rad is not None else 1.0),
+            extensible=extensible,
+            length_limits=limits,
+            actuator=actuator,
+            length_rate_limit=rate * to_m,
+            n_disks=n_disks,
+            name=name,
+        )
+    except ValueError as exc:
+        field = _leading_field(exc, _SECTION_KEYS) or "<section>"
+        raise fail(f"{where}.{field}", str(exc)) from None
 
 
 def _reject_unknown(table, allowed, prefix, fail):
     if not isinstance(table, dict):
-        raise fail(prefix.rstrip(".") or "<top>", "must be a table")
+        raise fail(prefix.rstrip(".") or "<top>", f"must be a table, got {table!r}")
     for key in table:
         if key not in allowed:
             raise fail(prefix + key, f"unknown field (allowed: {', '.join(sorted(allowed))})")
@@ -131,7 +199,10 @@ def _reject_unknown(table, allowed, prefix, fail):
 def _number(value, field, fail) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise fail(field, f"must be a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # a TOML integer beyond float range
+        raise fail(field, f"too large, got {value}") from None
     if math.isnan(value):
         raise fail(field, "must not be NaN")
     return value
@@ -149,12 +220,21 @@ def _limits(value, field, fail, scale):
 
 
 def _actuator(raw, where, to_m, to_pa, fail):
-    _reject_unknown(raw, _ACTUATOR_KEYS, where + ".", fail)
     model = raw.get("model", "affine")
+    if model not in ("affine", "polynomial"):
+        raise fail(f"{where}.model", f"unknown actuator model {model!r} (known: affine, polynomial)")
+    unused = "coefficients" if model == "affine" else "gain"
+    if unused in raw:
+        raise fail(f"{where}.{unused}", f"not used by model = \"{model}\" "
+                                        f"({'gain' if model == 'affine' else 'coefficients'} is); remove it")
     if "pressure_limits" not in raw:
         raise fail(f"{where}.pressure_limits", "missing")
     p_lim = _limits(raw["pressure_limits"], f"{where}.pressure_limits", fail, scale=to_pa)
     p0 = _number(raw.get("reference_pressure", 0.0), f"{where}.reference_pressure", fail) * to_pa
+    if not (math.isfinite(p0) and p_lim[0] <= p0 <= p_lim[1]):
+        raise fail(f"{where}.reference_pressure",
+                   f"must be finite and within pressure_limits {raw['pressure_limits']}, got {raw.get('reference_pressure', 0)} "
+                   "(the rest length is the length at the reference pressure)")
     rate = _number(raw.get("pressure_rate_limit", math.inf), f"{where}.pressure_rate_limit", fail)
     if not rate > 0:
         raise fail(f"{where}.pressure_rate_limit", f"must be positive, got {rate}")
@@ -164,20 +244,23 @@ def _actuator(raw, where, to_m, to_pa, fail):
             if "gain" not in raw:
                 raise fail(f"{where}.gain", "missing (length per pressure unit)")
             gain = _number(raw["gain"], f"{where}.gain", fail) * to_m / to_pa
-            if not gain > 0:
-                raise fail(f"{where}.gain", f"must be positive (extensor muscle), got {raw['gain']}")
+            if not (math.isfinite(gain) and gain > 0):
+                raise fail(f"{where}.gain", f"must be positive and finite (extensor muscle), got {raw['gain']}")
             return AffineActuator(gain=gain, pressure_limits=p_lim, reference_pressure=p0, pressure_rate_limit=rate)
-        if model == "polynomial":
-            coeffs = raw.get("coefficients")
-            if not isinstance(coeffs, list) or not coeffs:
-                raise fail(f"{where}.coefficients", "missing: a list c_1..c_K of length_unit/pressure_unit^k")
-            coeffs = [
-                _number(c, f"{where}.coefficients[{k}]", fail) * to_m / to_pa ** (k + 1) for k, c in enumerate(coeffs)
-            ]
-            return PolynomialActuator(coefficients=tuple(coeffs), pressure_limits=p_lim, reference_pressure=p0,
-                                      pressure_rate_limit=rate)
+        coeffs = raw.get("coefficients")
+        if not isinstance(coeffs, list) or not coeffs:
+            raise fail(f"{where}.coefficients", "missing: a list c_1..c_K of length_unit/pressure_unit^k")
+        if len(coeffs) > MAX_COEFFICIENTS:
+            raise fail(f"{where}.coefficients", f"at most {MAX_COEFFICIENTS} coefficients, got {len(coeffs)}")
+        si = []
+        for k, c in enumerate(coeffs):
+            value = _number(c, f"{where}.coefficients[{k}]", fail) * to_m / to_pa ** (k + 1)
+            if not math.isfinite(value) or (value == 0.0 and c != 0):
+                raise fail(f"{where}.coefficients[{k}]", f"{c} is out of floating-point range in SI units")
+            si.append(value)
+        return PolynomialActuator(coefficients=tuple(si), pressure_limits=p_lim, reference_pressure=p0,
+                                  pressure_rate_limit=rate)
     except ValueError as exc:
         if isinstance(exc, RobotFileError):
             raise
-        raise fail(f"{where}.model", str(exc)) from None
-    raise fail(f"{where}.model", f"unknown actuator model '{model}' (known: affine, polynomial)")
+        raise fail(f"{where}.{_leading_field(exc, _ACTUATOR_KEYS) or 'model'}", str(exc)) from None
