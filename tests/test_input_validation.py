@@ -70,3 +70,117 @@ def test_jones_near_straight_is_reported_not_nan(octarm):
         else:
             assert np.isfinite(T).all()
     assert raised > 0
+
+
+# --- issue 12 --------------------------------------------------------------------------------
+
+ENTRY_POINTS = ["fk", "jacobian", "fk_jacobian", "backbone", "section_transforms", "fk_batch"]
+
+
+def call(model, method, q):
+    """Call an entry point with one configuration (fk_batch gets it as a batch of one)."""
+    if method == "fk_batch":
+        return model.fk_batch([q] if isinstance(q, list) else np.asarray(q)[None])
+    return getattr(model, method)(q)
+
+
+@pytest.mark.parametrize("method", ENTRY_POINTS)
+@pytest.mark.parametrize(
+    "bad, what",
+    [
+        (["0.3"] * 9, "strings"),
+        ([True] * 9, "boolean"),
+        ([0.3] * 8 + [True], "boolean"),
+        (np.ones(9, dtype=bool), "booleans"),
+        (np.full(9, 0.3 + 1e-3j), "complex"),
+        ([0.3 + 0j] * 9, "complex"),
+        (np.array([0.3] * 9, dtype=object).astype(str), "strings"),
+        ([{}] * 9, "dict"),
+    ],
+)
+def test_non_real_lengths_are_refused(allen, method, bad, what):
+    """numpy would convert "0.3" and True to numbers and drop imaginary parts without a word."""
+    with pytest.raises(ValueError, match=f"actuator_lengths must be an array of real numbers.*{what}"):
+        call(allen, method, bad)
+
+
+@pytest.mark.parametrize("bad", [{}, "0.3", None, {"a": 1}])
+def test_non_arrays_are_refused(allen, bad):
+    for method in ("fk", "fk_batch", "backbone", "section_transforms", "jacobian"):
+        with pytest.raises(ValueError, match="actuator_lengths must be an array of real numbers"):
+            getattr(allen, method)(bad)
+
+
+def test_integer_and_float32_lengths_are_accepted(octarm, allen):
+    q = octarm.rest_lengths
+    for x in (q.astype(np.float32), list(q), tuple(q), [np.float64(v) for v in q]):
+        np.testing.assert_allclose(allen.fk(x), allen.fk(q), atol=1e-7)
+    unit = ccik.Robot(sections=[ccik.Section(rest_length=1.0, radius=0.1, length_limits=(0.5, 2.0))])
+    m = ccik.make_model(unit, "allen")
+    np.testing.assert_allclose(m.fk([1, 1, 1]), _straight(1.0), atol=1e-15)  # equal lengths: straight
+
+
+def _straight(length):
+    T = np.eye(4)
+    T[2, 3] = length
+    return T
+
+
+@pytest.mark.parametrize("method", ["fk", "fk_batch", "backbone", "section_transforms"])
+def test_inextensible_sum_is_checked(tdcr2, method):
+    """tdcr2 sections are 40 mm: six lengths of 45 mm put the tip 90 mm up (exact arc: straight
+    section of length 45 mm each), which the robot cannot do."""
+    model = ccik.make_model(tdcr2, "allen")
+    q = np.full(6, 0.045)
+    with pytest.raises(ValueError, match=r"actuator_lengths.*\[0:3\] sum to 0.135 m.*3·L0 = 0.12 m.*allow_outside_limits"):
+        call(model, method, q)
+    if method == "fk":
+        np.testing.assert_allclose(model.fk(q, allow_outside_limits=True), _straight(0.09), atol=1e-15)
+    elif method == "fk_batch":
+        assert model.fk_batch(q[None], allow_outside_limits=True).shape == (1, 4, 4)
+    else:
+        getattr(model, method)(q, allow_outside_limits=True)
+    # on the constraint (and within rounding of it) there is no complaint
+    on = tdcr2.rest_lengths + np.array([1e-3, -2e-3, 1e-3, 0, 1e-3, -1e-3]) + 1e-12
+    call(model, method, on)
+    # the solvers' entry points differentiate off the constraint and accept it
+    model.fk_jacobian(q)
+
+
+def test_cli_fk_refuses_inextensible_sum_violation():
+    from ccik.cli import main
+
+    args = ["fk", "--robot", "tdcr2", "--lengths"] + ["0.045"] * 6
+    assert main(args) == 1
+    assert main(args + ["--allow-outside-limits"]) == 0
+
+
+@pytest.mark.parametrize("name", ["jones", "allen", "godage", "walker_frazelle"])
+def test_section_transforms_raises_where_fk_raises(octarm, name):
+    """Huge lengths overflow every model: section_transforms used to return NaN there."""
+    model = ccik.make_model(octarm, name)
+    q = np.full(9, 1e154)
+    q[0] = 2e154
+    with pytest.raises(ValueError) as fk_error:
+        model.fk(q)
+    with pytest.raises(type(fk_error.value)):
+        model.section_transforms(q)
+    with pytest.raises(type(fk_error.value)):
+        model.backbone(q)
+
+
+def test_section_transforms_of_jones_expanded_near_straight(octarm):
+    jones = ccik.make_model(octarm, "jones", radicand="expanded")
+    rng = np.random.default_rng(5)
+    raised = 0
+    for _ in range(200):
+        q = octarm.rest_lengths + 0.05 + 1e-9 * rng.standard_normal(9) * (rng.random(9) < 0.5)
+        try:
+            jones.fk(q)
+        except ccik.SingularConfigurationError:
+            raised += 1
+            with pytest.raises(ccik.SingularConfigurationError):
+                jones.section_transforms(q)
+        else:
+            assert np.isfinite(jones.section_transforms(q)).all()
+    assert raised > 0

@@ -153,3 +153,142 @@ def test_malformed_files_name_file_and_field(tmp_path, edit, field, problem):
 def test_unknown_robot_name():
     with pytest.raises(ValueError, match="unknown robot 'nope'.*octarm"):
         ccik.load_robot("nope")
+
+
+# --- issue 12: missing units, load-time checks, code-built robots ---------------------------
+
+@pytest.mark.parametrize(
+    "edit, field, user",
+    [
+        (lambda t: t.replace('angle_unit = "deg"\n', ""), "angle_unit", "section[0].offset"),
+        (lambda t: t.replace('pressure_unit = "psi"\n', ""), "pressure_unit", "section[0].actuator."),
+        (lambda t: t.replace('length_unit = "cm"\n', ""), "length_unit", "section[0].rest_length"),
+    ],
+)
+def test_a_quantity_needs_its_unit(tmp_path, edit, field, user):
+    """Without angle_unit, offset = 30 was 30 rad; without length_unit the arm was 30 m long."""
+    path = write(tmp_path, edit(GOOD))
+    with pytest.raises(ccik.RobotFileError) as info:
+        ccik.load_robot(path)
+    msg = str(info.value)
+    assert str(path) in msg and f"field '{field}'" in msg and "missing" in msg and user in msg, msg
+
+
+def test_units_only_needed_for_quantities_given(tmp_path):
+    """A tendon robot without actuators or offsets needs no pressure or angle unit."""
+    text = """
+    length_unit = "mm"
+    [[section]]
+    rest_length = 40
+    radius = 5
+    extensible = false
+    length_limits = [35, 45]
+    """
+    robot = ccik.load_robot(write(tmp_path, text))
+    assert robot.sections[0].rest_length == pytest.approx(0.04)
+
+
+@pytest.mark.parametrize(
+    "edit, field, problem",
+    [
+        (lambda t: t.replace("pressure_rate_limit = 100", "pressure_rate_limit = 100\nreference_pressure = 95"),
+         "section[0].actuator.reference_pressure", "within pressure_limits"),
+        (lambda t: t.replace("pressure_rate_limit = 100", "pressure_rate_limit = 100\nreference_pressure = inf"),
+         "section[0].actuator.reference_pressure", "finite"),
+        # pressures 0..90 psi give 30..40.5 cm; limits 41..50 cm cannot be reached (rest moved too)
+        (lambda t: t.replace("rest_length = 30", "rest_length = 30\nextensible = false")
+                    .replace("length_limits = [30, 40.5]", "length_limits = [30, 40.5]")
+                    .replace("pressure_limits = [0, 90]", "pressure_limits = [-90, 0]\nreference_pressure = 0"),
+         "section[0].length_limits", "do not overlap"),
+        (lambda t: t.replace("gain = 0.11666666666666667", "gain = 0.11666666666666667\ncoefficients = [1.0]"),
+         "section[0].actuator.coefficients", "not used"),
+        (lambda t: t.replace('name = "test"', "name = 5"), "name", "must be a string"),
+        (lambda t: t.replace("rest_length = 30", 'rest_length = 30\nname = ["a"]'), "section[0].name", "string"),
+        (lambda t: t.replace('length_unit = "cm"', 'length_unit = ["m"]'), "length_unit", "must be a string"),
+        (lambda t: t.replace("offset = 30", 'offset = "north"'), "section[0].offset", "must be a number"),
+        (lambda t: t.split("[[section]]")[0] + "section = 5\n", "section", "array of [[section]] tables"),
+        (lambda t: t.replace('model = "affine"\ngain = 0.11666666666666667',
+                             'model = "polynomial"\ncoefficients = [' + ", ".join(["0.1"] * 50) + "]"),
+         "section[0].actuator.coefficients", "at most"),
+    ],
+)
+def test_nonsense_is_refused_at_load_time(tmp_path, edit, field, problem):
+    path = write(tmp_path, edit(GOOD))
+    with pytest.raises(ccik.RobotFileError) as info:
+        ccik.load_robot(path)
+    msg = str(info.value)
+    assert str(path) in msg and f"field '{field}'" in msg and problem in msg, msg
+    assert msg.count(str(path)) == 1, f"doubled message: {msg}"
+
+
+def test_inextensible_section_whose_sum_is_outside_its_limits(tmp_path):
+    """Pressures 10..90 psi give lengths 31.2..40.5 cm, so l1 + l2 + l3 = 3·L0 = 90 cm is never
+    reachable; on main this loaded and failed later in IK."""
+    text = GOOD.replace("rest_length = 30", "rest_length = 30\nextensible = false").replace(
+        "pressure_limits = [0, 90]", "pressure_limits = [10, 90]")
+    with pytest.raises(ccik.RobotFileError, match=r"section\[0\]\.actuator\.reference_pressure.*within"):
+        ccik.load_robot(write(tmp_path, text))
+
+
+def test_non_utf8_file_is_a_robot_file_error(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(textwrap.dedent(GOOD).replace('"test"', '"t\xe9st"').encode("latin-1"))
+    with pytest.raises(ccik.RobotFileError, match=r"field '<encoding>': not UTF-8.*0xe9") as info:
+        ccik.load_robot(path)
+    assert str(path) in str(info.value)
+
+
+def test_implausible_si_values_in_code_give_one_warning():
+    """rest_length = 40 (meant mm) is a 40 m section: one warning that names the likely mistake."""
+    with pytest.warns(UserWarning, match="rest_length = 40 m.*mm, cm or degrees") as record:
+        ccik.Section(rest_length=40, radius=5, length_limits=(35, 45))
+    assert len(record) == 1
+    with pytest.warns(UserWarning, match="radius = 0.05 m is larger than rest_length"):
+        ccik.Section(rest_length=0.04, radius=0.05, length_limits=(0.035, 0.045))
+    with pytest.warns(UserWarning, match="offset = 60 rad"):
+        ccik.Section(rest_length=0.04, radius=0.005, offset=60, length_limits=(0.035, 0.045))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ccik.load_robot("octarm"), ccik.load_robot("tdcr2")
+        ccik.Section(rest_length=0.04, radius=0.005, offset=math.pi / 3, length_limits=(0.035, 0.045))
+
+
+def test_code_built_section_refuses_non_numbers():
+    for bad in ("0.04", True, 0.04 + 0j):
+        with pytest.raises(ValueError, match="rest_length must be a real number"):
+            ccik.Section(rest_length=bad, radius=0.005, length_limits=(0.035, 0.045))
+    with pytest.raises(ValueError, match="reference_pressure"):
+        ccik.AffineActuator(gain=1e-7, pressure_limits=(0, 1e5), reference_pressure=2e5)
+    with pytest.raises(ValueError, match="at most"):
+        ccik.PolynomialActuator(coefficients=(1e-7,) * 50, pressure_limits=(0, 1e5))
+
+
+def test_pressures_from_lengths_checks_its_input(octarm):
+    """Lengths the pressure limits cannot produce were mapped to -1.18e6 Pa without a word."""
+    with pytest.raises(ValueError, match=r"lengths\[0\] = 0.1 m is outside \[0.3, 0.405\] m.*\[0, 90\] psi"):
+        octarm.pressures_from_lengths(np.full(9, 0.1))
+    with pytest.raises(ValueError, match=r"lengths must be an array of real numbers"):
+        octarm.pressures_from_lengths(["0.3"] * 9)
+    # extrapolation on request, exact inverse of the affine map (l − L0)/gain
+    q = np.full(9, 0.1)
+    p = octarm.pressures_from_lengths(q, allow_outside_limits=True)
+    gains = np.repeat([s.actuator.gain for s in octarm.sections], 3)
+    np.testing.assert_allclose(p, (q - octarm.rest_lengths) / gains, rtol=1e-12)
+    # the limits themselves (and rounding just beyond) are fine
+    b = octarm.feasible_length_bounds
+    np.testing.assert_allclose(octarm.pressures_from_lengths(b[:, 1] + 1e-12), 90 * PSI, rtol=1e-6)
+
+
+def test_repr_has_plain_numbers(octarm, tdcr2):
+    for robot in (octarm, tdcr2):
+        text = repr(robot)
+        assert "np.float64" not in text and "array(" not in text, text
+        assert "length_limits=((0.3, 0.405)" in repr(octarm)
+
+
+def test_check_lengths_checks_inextensible_sums(tdcr2):
+    with pytest.raises(ValueError, match=r"lengths\[0:3\] sum to 0.135 m.*inextensible.*0.12"):
+        tdcr2.check_lengths(np.full(6, 0.045))
+    tdcr2.check_lengths(tdcr2.rest_lengths)

@@ -14,7 +14,7 @@ def register(sub):
     group.add_argument("--lengths", type=float, nargs="+", metavar="L", help="actuator lengths [m], 3 per section")
     group.add_argument("--pressures", type=float, nargs="+", metavar="P",
                        help="actuator pressures in the robot file's pressure unit, 3 per section")
-    p.add_argument("--allow-outside-limits", action="store_true", help="evaluate lengths outside the robot's limits")
+    p.add_argument("--allow-outside-limits", action="store_true", help="evaluate lengths outside the robot's limits or off an inextensible section's sum")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(handler=run)
 
@@ -32,10 +32,13 @@ def run(args) -> int:
             raise ValueError(f"--lengths needs {n} values for robot '{robot.name}', got {len(args.lengths)}")
         lengths = np.array(args.lengths)
         if not args.allow_outside_limits:
-            robot.check_lengths(lengths)
+            try:
+                robot.check_lengths(lengths)
+            except ValueError as exc:
+                raise ValueError(f"{exc}; --allow-outside-limits evaluates them anyway") from None
     else:
         lengths = robot.rest_lengths
-    T = model.fk(lengths)
+    T = model.fk(lengths, allow_outside_limits=args.allow_outside_limits)
     if args.json:
         print(dump_json({"robot": robot.name, "model": model.name, "options": model.options,
                          "actuator_lengths_m": lengths, "tip_pose": T, "tip_position_m": T[:3, 3]}))
