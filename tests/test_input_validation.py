@@ -161,12 +161,14 @@ def test_section_transforms_raises_where_fk_raises(octarm, name):
     model = ccik.make_model(octarm, name)
     q = np.full(9, 1e154)
     q[0] = 2e154
-    with pytest.raises(ValueError) as fk_error:
+    try:
         model.fk(q)
-    with pytest.raises(type(fk_error.value)):
-        model.section_transforms(q)
-    with pytest.raises(type(fk_error.value)):
-        model.backbone(q)
+    except (ValueError, ArithmeticError) as exc:
+        for method in ("section_transforms", "backbone"):
+            with pytest.raises(type(exc)):
+                getattr(model, method)(q)
+    else:  # Walker–Frazelle stays finite here: then so must the others
+        assert np.isfinite(model.section_transforms(q)).all() and np.isfinite(model.backbone(q)).all()
 
 
 def test_section_transforms_of_jones_expanded_near_straight(octarm):
