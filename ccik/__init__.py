@@ -26,11 +26,18 @@ def __getattr__(name):
 
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
-    if name in ("codegen", "compare", "ik", "control"):
+    if name in _SUBPACKAGES:
         return importlib.import_module(f"ccik.{name}")
     raise AttributeError(f"module 'ccik' has no attribute {name!r}")
 
+_SUBPACKAGES = ("codegen", "compare", "ik", "control")
+
 __all__ = [
     "AffineActuator", "PolynomialActuator", "CcikError", "RobotFileError", "SingularConfigurationError",
-    "MODEL_NAMES", "Model", "make_model", "Robot", "Section", "bundled_robots", "load_robot",
+    "MODEL_NAMES", "Model", "make_model", "Robot", "Section", "bundled_robots", "load_robot", "__version__",
+    *_LAZY, *_SUBPACKAGES,
 ]
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,10 +1,14 @@
 """`ccik demo`: everything ccik does, on one robot, in under a minute.
 
-1. the seed paper's model comparison (short form);
+1. the seed paper's model comparison (short form; on a robot other than the paper's OctArm,
+   the four models against the 50-digit exact arc on sampled in-limit configurations);
 2. IK for a handful of targets with every model, and how much their answers disagree;
-3. circle tracking with the QP controller while pressure limits are active;
+3. circle tracking with the QP controller (on octarm: the bundled circle, pressure limits
+   active; on another robot: a circle about the base axis sized to it);
 4. the C controller generated, compiled and run against the Python one (skipped without a
    C compiler, with a note).
+
+Steps 3 and 4 use one model (`model`, default Allen); steps 1 and 2 use all four.
 
 Writes report.md and its figures into the output folder; prints a concise summary.
 """
@@ -31,6 +35,8 @@ class DemoResult:
 
     robot: str
     out_dir: Path
+    model: str = "allen"
+    model_options: dict = field(default_factory=dict)
     compare: dict = field(default_factory=dict)
     ik: dict = field(default_factory=dict)
     tracking: dict = field(default_factory=dict)
@@ -44,13 +50,16 @@ def _progress(message: str) -> None:
     print(f"[ccik demo] {message}", file=sys.stderr, flush=True)
 
 
-def run_demo(robot="octarm", out_dir="out/demo", progress=_progress) -> DemoResult:
-    """Run the four steps on `robot` (a name, path or Robot) and write out_dir/report.md."""
+def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str = "allen",
+             model_options: dict | None = None) -> DemoResult:
+    """Run the four steps on `robot` (a name, path or Robot) and write out_dir/report.md.
+    `model` (with `model_options`) is the controller's model in steps 3 and 4."""
     t0 = time.perf_counter()
     robot = load_robot(robot) if not hasattr(robot, "sections") else robot
+    make_model(robot, model, **(model_options or {}))  # a bad name or option fails now, not after step 2
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    result = DemoResult(robot=robot.name, out_dir=out)
+    result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}))
     for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
         progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
         fn(robot, out, result, progress)
@@ -59,33 +68,113 @@ def run_demo(robot="octarm", out_dir="out/demo", progress=_progress) -> DemoResu
     return result
 
 
+def _is_paper_robot(robot) -> bool:
+    return _is_paper_robot_name(robot.name) and robot.has_pressure.all()
+
+
+def _is_paper_robot_name(name: str) -> bool:
+    return name == "octarm"
+
+
 def _compare(robot, out, result, progress):
-    """model comparison on the seed paper's 11 configurations (short form)"""
+    """model comparison against the exact arc (short form)"""
+    if not _is_paper_robot(robot):
+        return _compare_sampled(robot, out, result, progress)
     from .compare import run_comparison
     from .compare.figures import backbones, stability
 
-    paper = robot.name == "octarm"
-    cmp = run_comparison(robot, None if paper else _single_configs(robot), quick=True, cost=False,
-                         progress=lambda m: progress("  " + m))
+    cmp = run_comparison(robot, None, quick=True, cost=False, progress=lambda m: progress("  " + m))
     f = cmp.findings()
     acc = cmp.accuracy
     exact = {m: float(np.max(d)) for m, d in acc.from_exact.items()}
-    result.compare = {"findings": f, "max_distance_from_exact_arc_m": exact, "configurations": len(acc.configurations)}
+    result.compare = {"findings": f, "max_distance_from_exact_arc_m": exact, "configurations": len(acc.configurations),
+                      "source": "the seed paper's Tables I-II"}
     result.figures["backbones"] = str(backbones(cmp, robot, out / "backbones.png").name)
     if cmp.stability is not None:
         result.figures["stability"] = str(stability(cmp, out / "stability.png").name)
 
 
-def _single_configs(robot):  # pragma: no cover - only for robots other than the paper's
-    raise ValueError("the demo's comparison uses the seed paper's OctArm configurations; use --robot octarm, "
-                     "or `ccik compare --robot R --configs FILE` for another robot")
+COMPARE_SAMPLES = 6
+
+
+def feasible_samples(robot, n: int, rng) -> np.ndarray:
+    """(n, n_actuators) random lengths [m] within every limit, on the inextensible sums."""
+    from .ik.qp import project
+
+    b = robot.feasible_length_bounds
+    A, rhs = robot.sum_constraints()
+    Q = b[:, 0] + rng.random((n, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+    if A.shape[0]:
+        Q = np.array([project(q, b[:, 0], b[:, 1], A, rhs) for q in Q])
+    return Q
+
+
+def _compare_sampled(robot, out, result, progress):
+    """The four models against the 50-digit exact arc on sampled configurations (any robot)."""
+    from . import reference
+    from .compare import require
+    from .compare.stability import QUICK_DISTANCES, sweep
+
+    require("mpmath", "the 50-digit reference arc")
+    Q = feasible_samples(robot, COMPARE_SAMPLES, np.random.default_rng(11))
+    models = {name: make_model(robot, name) for name in MODEL_NAMES}
+    exact = np.array([reference.to_numpy(reference.tip_pose(q, robot.geometry))[:3, 3] for q in Q])
+    tips = {name: np.array([m.fk(q)[:3, 3] for q in Q]) for name, m in models.items()}
+    off = {name: float(np.max(np.linalg.norm(p - exact, axis=1))) for name, p in tips.items()}
+    progress(f"  accuracy: {COMPARE_SAMPLES} sampled in-limit configurations, robot {robot.name}")
+    findings = {"jones_vs_allen_max_m": float(np.max(np.linalg.norm(tips["jones"] - tips["allen"], axis=1)))}
+    result.compare = {"findings": findings, "max_distance_from_exact_arc_m": off, "configurations": COMPARE_SAMPLES,
+                      "source": "random in-limit configurations"}
+    try:
+        _sampled_backbones(robot, models, Q, out / "backbones.png")
+        result.figures["backbones"] = "backbones.png"
+        from types import SimpleNamespace
+
+        from .compare.figures import stability
+
+        progress("  stability: sweep towards straight against the 50-digit reference")
+        b = robot.feasible_length_bounds
+        width = float(np.min(b[:, 1] - b[:, 0]))  # the sweep bends within the feasible box
+        st = sweep(robot, models, [d for d in QUICK_DISTANCES if d <= 0.5 * width])
+        from .compare import DISPLAY
+
+        options = {name: dict(m.options) for name, m in models.items()}
+        label = lambda name: (f"Godage (N={options['godage']['order']})" if name == "godage"  # noqa: E731
+                              else DISPLAY.get(name, name))
+        shim = SimpleNamespace(stability=st, model_options=options, label=label)  # what the figure reads
+        result.figures["stability"] = stability(shim, out / "stability.png").name
+    except ImportError as exc:  # pragma: no cover - matplotlib is a dependency of the report extra
+        progress(f"  figures skipped: {exc}")
+
+
+def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 24):
+    from . import reference
+    from .compare.figures import _plt
+
+    plt = _plt()
+    n = min(len(Q), 3)
+    fig = plt.figure(figsize=(5.4 * n, 5.6))
+    for k in range(n):
+        ax = fig.add_subplot(1, n, k + 1, projection="3d")
+        pts = reference.backbone(Q[k], robot.geometry, points_per_section)
+        ax.plot(*pts.T, color="k", lw=6, alpha=0.25, label="exact arc (50-digit)")
+        for name, model in models.items():
+            ax.plot(*model.backbone(Q[k], points_per_section).T, lw=1.4, label=name)
+        ax.set_title(f"configuration {k + 1}", fontsize=10)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    fig.axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"Backbones of sampled in-limit configurations, robot {robot.name}", fontsize=13)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _ik_targets(robot, n: int) -> np.ndarray:
     """Reachable targets: tips of random in-limit configurations under the exact arc (Allen)."""
-    rng = np.random.default_rng(2024)
-    b = robot.feasible_length_bounds
-    Q = b[:, 0] + rng.random((n, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+    Q = feasible_samples(robot, n, np.random.default_rng(2024))
     allen = make_model(robot, "allen")
     return np.array([allen.fk(q)[:3, 3] for q in Q])
 
@@ -123,12 +212,36 @@ def _inverse_kinematics(robot, out, result, progress):
                  "statuses": {f"{x['model']}#{x['target']}": x["status"] for x in rows if not x["success"]}}
 
 
-def _tracking(robot, out, result, progress):
-    """circle tracking with the QP controller (pressure limits active)"""
-    from .control import ResolvedRateController, load_trajectory, track
+def demo_circle(robot):
+    """The tracking circle: the bundled one on the paper's octarm; otherwise a circle about the
+    base axis through the tip of a gently bent in-limit configuration, one turn at 1 rad/s."""
+    from .control import Trajectory, load_trajectory
 
-    model = make_model(robot, "allen")
-    trajectory = load_trajectory("circle")
+    if _is_paper_robot(robot):
+        return load_trajectory("circle")
+    lo, hi = robot.feasible_length_bounds.T
+    q = lo + np.tile([0.6, 0.3, 0.3], robot.n_sections) * (hi - lo)
+    for i, sec in enumerate(robot.sections):
+        if not sec.extensible:  # bend about the rest length, keeping l1 + l2 + l3 = 3·L0
+            k = slice(3 * i, 3 * i + 3)
+            q[k] = sec.rest_length + 0.2 * (hi[k] - lo[k]).min() * np.array([2.0, -1.0, -1.0]) / 2
+    tip = make_model(robot, "allen").fk(np.clip(q, lo, hi))[:3, 3]
+    radius = float(np.hypot(tip[0], tip[1]))
+    ramp = 1.0
+    return Trajectory(
+        name="circle", kind="circle", duration=2 * np.pi + 2 * ramp, ramp=ramp, dt=0.01, robot=robot.name,
+        description=f"circle about the base axis, radius {radius * 1e3:.1f} mm at 1 rad/s",
+        params={"center": [0.0, 0.0, float(tip[2])], "radius": radius, "axis": [0.0, 0.0, 1.0],
+                "start_direction": [tip[0] / radius, tip[1] / radius, 0.0], "speed": radius},
+    )
+
+
+def _tracking(robot, out, result, progress):
+    """circle tracking with the QP controller"""
+    from .control import ResolvedRateController, track
+
+    model = make_model(robot, result.model, **result.model_options)
+    trajectory = demo_circle(robot)
     ctrl = ResolvedRateController(model, dt=0.01)
     res = track(model, trajectory, ctrl)
     s = res.summary()
@@ -151,21 +264,20 @@ def _codegen(robot, out, result, progress):
     except ImportError as exc:  # pragma: no cover
         result.codegen = {"skipped": f"code generation unavailable: {exc}"}
         return
-    from .control import ResolvedRateController, load_trajectory
+    from .control import ResolvedRateController
 
-    model = make_model(robot, "allen")
+    model = make_model(robot, result.model, **result.model_options)
     folder = out / "c_controller"
     codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"))
     lib = codegen.load(folder)
     ctrl = ResolvedRateController(model, dt=0.01, solver="daqp")  # exact QP solutions: the reference
     c_ctrl = lib.controller_like(ctrl)
-    trajectory = load_trajectory("circle")
+    trajectory = demo_circle(robot)
     rng = np.random.default_rng(7)
     b = robot.feasible_length_bounds
     worst, n = 0.0, 200
     t_c, t_py = [], []
-    for k in range(n):
-        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+    for k, q in enumerate(feasible_samples(robot, n, rng)):
         ref = trajectory.reference(k * 0.05)
         t = time.perf_counter()
         py = ctrl.step(q, ref)
@@ -185,7 +297,8 @@ def summary_lines(r: DemoResult) -> list[str]:
     c = r.compare
     if c:
         f = c["findings"]
-        lines.append(f"1. model comparison, {c['configurations']} paper configurations: Jones vs Allen max "
+        which = "paper" if c.get("source", "").startswith("the seed") else "sampled in-limit"
+        lines.append(f"1. model comparison, {c['configurations']} {which} configurations: Jones vs Allen max "
                      f"{f['jones_vs_allen_max_m']:.1e} m; distance from the exact arc: "
                      + ", ".join(f"{m} {v:.1e} m" for m, v in c["max_distance_from_exact_arc_m"].items()))
     if r.ik:
@@ -194,9 +307,10 @@ def summary_lines(r: DemoResult) -> list[str]:
             f"{v['max_exact_arc_error_m']:.1e} m" for m, v in r.ik["by_model"].items()))
     t = r.tracking
     if t:
-        lines.append(f"3. circle tracking: RMS {t['rms_error_m'] * 1e6:.1f} um (max {t['max_error_m'] * 1e6:.1f} um) "
-                     f"after {t['transient_s']:.0f} s, pressure limits active on "
-                     f"{t.get('pressure_limit_active_fraction', 0) * 100:.0f} % of steps, "
+        pressure = (f"pressure limits active on {t['pressure_limit_active_fraction'] * 100:.0f} % of steps, "
+                    if "pressure_limit_active_fraction" in t else "")
+        lines.append(f"3. circle tracking ({_model_label(r)}): RMS {t['rms_error_m'] * 1e6:.1f} um "
+                     f"(max {t['max_error_m'] * 1e6:.1f} um) after {t['transient_s']:.0f} s, {pressure}"
                      f"{t['violation_count']} limit violations, step median {t['step_time_s']['median'] * 1e6:.0f} us")
     g = r.codegen
     if g.get("skipped"):
@@ -209,13 +323,31 @@ def summary_lines(r: DemoResult) -> list[str]:
     return lines
 
 
+def _model_label(r: DemoResult) -> str:
+    opts = ", ".join(f"{k}={v}" for k, v in r.model_options.items())
+    return f"model {r.model}{' (' + opts + ')' if opts else ''}"
+
+
+def _model_flags(r: DemoResult) -> str:
+    flags = f"--model {r.model}"
+    for key, value in r.model_options.items():
+        flags += f" --{key} {value}"
+    return flags
+
+
 def _write_report(r: DemoResult) -> Path:
     md = ["# ccik demo", "", f"Robot `{r.robot}`, {r.runtime_s:.0f} s. Reproduce: `ccik demo --robot {r.robot} "
-          f"--out {r.out_dir}`.", "", "## Summary", ""]
+          f"{_model_flags(r)} --out {r.out_dir}`.", "", "## Summary", ""]
     md += [f"- {line}" for line in summary_lines(r)[1:]]
-    md += ["", "## 1. The seed paper's model comparison (short form)", "",
-           "Backbones of the 11 configurations of the seed's Tables I–II, four models over the exact arc "
-           "(50-digit reference). Full study: `ccik compare --out DIR`.", ""]
+    if r.compare.get("source", "").startswith("the seed"):
+        md += ["", "## 1. The seed paper's model comparison (short form)", "",
+               "Backbones of the 11 configurations of the seed's Tables I–II, four models over the exact arc "
+               "(50-digit reference). Full study: `ccik compare --out DIR`.", ""]
+    else:
+        md += ["", "## 1. The four models against the exact arc (short form)", "",
+               f"Backbones of {r.compare.get('configurations', 0)} random in-limit configurations of `{r.robot}`, "
+               "four models over the exact arc (50-digit reference). The seed paper's Tables I–II are OctArm "
+               "pressures: `ccik compare --robot R --configs FILE` runs the full study on your configurations.", ""]
     if "backbones" in r.figures:
         md.append(f"![backbones]({r.figures['backbones']})")
     if "stability" in r.figures:
@@ -234,10 +366,17 @@ def _write_report(r: DemoResult) -> Path:
             md += ["", "Unsolved: " + "; ".join(f"{k}: {v}" for k, v in r.ik["statuses"].items())]
     if r.tracking:
         t = r.tracking
-        md += ["", "## 3. Circle tracking with the QP resolved-rate controller", "",
-               f"Circle of radius 5 cm at 5 cm/s, dt = {t['dt']} s. RMS error {t['rms_error_m'] * 1e6:.1f} µm after "
-               f"{t['transient_s']:.0f} s, pressure limits active on {t.get('pressure_limit_active_fraction', 0) * 100:.0f} % "
-               f"of the steps, {t['violation_count']} limit violations. Reproduce: `ccik track circle --out DIR`.", ""]
+        if _is_paper_robot_name(r.robot):
+            what = "Circle of radius 5 cm at 5 cm/s"
+            again = f"`ccik track circle {_model_flags(r)} --out DIR`"
+        else:
+            what = "A circle about the base axis sized to the robot (`ccik.demo.demo_circle`), one turn at 1 rad/s"
+            again = f"`ccik demo --robot {r.robot} {_model_flags(r)}`"
+        pressure = (f"pressure limits active on {t['pressure_limit_active_fraction'] * 100:.0f} % of the steps, "
+                    if "pressure_limit_active_fraction" in t else "")
+        md += ["", f"## 3. Circle tracking with the QP resolved-rate controller ({_model_label(r)})", "",
+               f"{what}, dt = {t['dt']} s. RMS error {t['rms_error_m'] * 1e6:.1f} µm after "
+               f"{t['transient_s']:.0f} s, {pressure}{t['violation_count']} limit violations. Reproduce: {again}.", ""]
         if "tracking" in r.figures:
             md.append(f"![tracking]({r.figures['tracking']})")
     g = r.codegen
@@ -247,8 +386,8 @@ def _write_report(r: DemoResult) -> Path:
     elif g:
         md.append(f"Generated into `{g['folder']}` (its own Makefile, header, main.c and README). On {g['states']} "
                   f"random states the C controller step matches the Python controller (daqp) to "
-                  f"{g['max_q_next_difference_m']:.1e} m. Reproduce: `ccik codegen --robot {r.robot} --model allen "
-                  f"--out DIR`.")
+                  f"{g['max_q_next_difference_m']:.1e} m. Reproduce: `ccik codegen --robot {r.robot} "
+                  f"{_model_flags(r)} --out DIR`.")
     path = r.out_dir / "report.md"
     path.write_text("\n".join(md) + "\n")
     return path

@@ -1,5 +1,9 @@
 """The `ccik` command line. Each subcommand lives in its own module `ccik/cli/<name>.py`
-with `register(subparsers)`; the subcommand's handler returns the exit code."""
+with `register(subparsers)`; the subcommand's handler returns the exit code.
+
+Exit codes: 0 success; 1 an error (one line on stderr); 2 a usage error (argparse); 3 `ccik ik`
+found no solution within the tolerances (it prints the closest point it found); 130 interrupted.
+"""
 
 from __future__ import annotations
 
@@ -8,15 +12,26 @@ import importlib
 import importlib.util
 import os
 import sys
+from pathlib import Path
 
 SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "bench")
 
 
+class Parser(argparse.ArgumentParser):
+    """No abbreviated options: `--order 4` must never be read as `--orders 4`."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="ccik", description="Kinematics and control of multisection continuum robots."
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    from .. import __version__
+
+    parser = Parser(prog="ccik", description="Kinematics and control of multisection continuum robots.",
+                    epilog="Exit codes: 0 ok, 1 error, 2 usage error, 3 `ccik ik` found no solution.")
+    parser.add_argument("--version", action="version", version=f"ccik {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in SUBCOMMANDS:
         if importlib.util.find_spec(f"ccik.cli.{name}") is not None:
             importlib.import_module(f"ccik.cli.{name}").register(sub)
@@ -34,13 +49,42 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ccik: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except Exception as exc:  # one line, not a traceback; CCIK_DEBUG=1 shows it
         if os.environ.get("CCIK_DEBUG"):
             raise
         kind = "error" if isinstance(exc, (ValueError, ArithmeticError, OSError, RuntimeError)) else type(exc).__name__
         message = " ".join(str(exc).split()) or type(exc).__name__
-        print(f"ccik: {kind}: {message}", file=sys.stderr)
+        print(f"ccik: {kind}: {_name_the_cache(exc) or message}", file=sys.stderr)
         return 1
+
+
+def _quiet_broken_pipe() -> int:
+    """The reader of our stdout went away (`ccik bench | head -1`): stop without a message. stdout
+    is pointed at /dev/null so that the interpreter's final flush does not complain either."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - stdout without a file descriptor
+        pass
+    return 141  # 128 + SIGPIPE, what a shell reports for a command killed by the closed pipe
+
+
+def _name_the_cache(exc: Exception) -> str | None:
+    """An OSError inside $CCIK_CACHE_DIR: say that the folder comes from that variable."""
+    base = os.environ.get("CCIK_CACHE_DIR")
+    filename = getattr(exc, "filename", None)
+    if not (isinstance(exc, OSError) and base and filename):
+        return None
+    try:
+        inside = Path(os.path.abspath(filename)).is_relative_to(os.path.abspath(base))
+    except (TypeError, ValueError):  # pragma: no cover
+        return None
+    if not inside:
+        return None
+    return (f"cannot use the compiled-kernel cache CCIK_CACHE_DIR={base}: {exc.strerror or exc} ({filename}); "
+            "set CCIK_CACHE_DIR to a writable folder, or unset it for the default ~/.cache/ccik")
 
 
 if __name__ == "__main__":  # pragma: no cover

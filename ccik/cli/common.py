@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
@@ -11,15 +12,48 @@ from ..model import MODEL_NAMES
 from ..units import PRESSURE_UNITS
 
 
-def add_robot_model_args(parser, model: bool = True):
-    parser.add_argument("--robot", default="octarm", help="bundled robot name or path to a robot TOML (default: octarm)")
+def add_robot_model_args(parser, model: bool = True, robot_default: str | None = "octarm",
+                         robot_help: str | None = None, model_help: str | None = None):
+    """--robot, and with `model` also --model, --order (Godage) and --span (Walker–Frazelle):
+    the arguments every command takes (README, command line)."""
+    parser.add_argument("--robot", default=robot_default,
+                        help=robot_help or f"bundled robot name or path to a robot TOML (default: {robot_default})")
     if model:
-        parser.add_argument("--model", default="allen", choices=MODEL_NAMES, help="forward model (default: allen)")
-        parser.add_argument("--order", type=int, default=None, help="Godage truncation order N")
-        parser.add_argument("--span", default=None, help="Walker-Frazelle span [rad] or 'paper'")
+        parser.add_argument("--model", default="allen", choices=MODEL_NAMES,
+                            help=model_help or "forward model (default: allen)")
+        parser.add_argument("--order", type=positive_int("--order"), default=None, metavar="N",
+                            help="Godage truncation order N (with --model godage)")
+        parser.add_argument("--span", default=None, metavar="RAD|paper",
+                            help="Walker-Frazelle span [rad] or 'paper' (with --model walker_frazelle)")
+
+
+def positive_int(flag: str):
+    """argparse type: an integer ≥ 1, with an error message naming the flag."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} needs a whole number, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{flag} needs a positive whole number, got {value}")
+        return value
+
+    parse.__name__ = "a positive integer"
+    return parse
+
+
+def parse_span(text: str):
+    """--span: a number of radians or 'paper'."""
+    if text == "paper":
+        return "paper"
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"--span needs a number of radians or 'paper', got {text!r}") from None
 
 
 def model_options(args) -> dict:
+    """make_model options from --order and --span (each refused with any other --model)."""
     opts = {}
     if getattr(args, "order", None) is not None:
         if args.model != "godage":
@@ -28,7 +62,7 @@ def model_options(args) -> dict:
     if getattr(args, "span", None) is not None:
         if args.model != "walker_frazelle":
             raise ValueError("--span applies to --model walker_frazelle only")
-        opts["span"] = args.span if args.span == "paper" else float(args.span)
+        opts["span"] = parse_span(args.span)
     return opts
 
 
@@ -37,13 +71,23 @@ def robot_and_model(args):
     from ..model import make_model
     from ..robot_file import load_robot
 
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot if args.robot is not None else "octarm")
     return robot, make_model(robot, args.model, **model_options(args))
 
 
 def pressure_factor(robot) -> float:
     """SI factor of the robot file's declared pressure unit."""
-    return PRESSURE_UNITS.get(robot.pressure_unit, 1.0)
+    return PRESSURE_UNITS[robot.pressure_unit]
+
+
+def format_pressures(values_pa, robot) -> str:
+    """Pressures in the robot file's unit, fixed-point with the same decimals for all (a value
+    that rounds to zero prints as 0, not as 1.38874e-05)."""
+    f = pressure_factor(robot)
+    v = np.asarray(values_pa, dtype=float) / f
+    span = float(np.nanmax(np.abs(v))) if v.size else 0.0
+    decimals = 3 if span >= 1 else 6
+    return " ".join(f"{x:.{decimals}f}".replace("-0." + "0" * decimals, "0." + "0" * decimals) for x in v)
 
 
 def to_jsonable(x):

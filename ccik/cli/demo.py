@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from .common import dump_json
+from .common import add_robot_model_args, dump_json, model_options
 
 
 def register(sub):
     p = sub.add_parser("demo", help="the whole toolkit on one robot in under a minute: comparison, IK, tracking, C")
-    p.add_argument("--robot", default="octarm", help="bundled robot name or robot TOML (default: octarm)")
+    add_robot_model_args(p, model_help="the controller's model in the tracking and C steps (default: allen; "
+                                       "the comparison and IK steps use all four)")
     p.add_argument("--out", default="out/demo", help="output folder for report.md and figures (default: out/demo)")
     p.add_argument("--json", action="store_true", help="print every number as JSON instead of the summary")
     p.set_defaults(handler=run)
@@ -16,9 +17,10 @@ def register(sub):
 def run(args) -> int:
     from ..demo import run_demo, summary_lines
 
-    result = run_demo(args.robot, args.out)
+    result = run_demo(args.robot, args.out, model=args.model, model_options=model_options(args))
     if args.json:
-        print(dump_json({"robot": result.robot, "compare": result.compare, "ik": result.ik,
+        print(dump_json({"robot": result.robot, "model": result.model, "model_options": result.model_options,
+                         "compare": result.compare, "ik": result.ik,
                          "tracking": result.tracking, "codegen": result.codegen, "report": str(result.report),
                          "runtime_s": result.runtime_s}))
     else:

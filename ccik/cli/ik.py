@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..ik import PointingTarget, solve_ik
-from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
+from .common import add_robot_model_args, dump_json, format_pressures, robot_and_model
 
 
 def register(sub):
@@ -36,7 +36,6 @@ def run(args) -> int:
         target = np.array(args.target)
     r = solve_ik(model, target, solver=args.solver, orientation_weight=args.orientation_weight,
                  restarts=args.restarts, seed=args.seed)
-    f = pressure_factor(robot)
     if args.json:
         print(dump_json({"robot": robot.name, "model": model.name, "success": r.success, "status": r.status,
                          "actuator_lengths_m": r.q, "pressures_pa": r.pressures,
@@ -48,6 +47,6 @@ def run(args) -> int:
     print(f"status: {r.status}")
     print("actuator lengths [m]: " + " ".join(f"{v:.9f}" for v in r.q))
     if r.pressures is not None:
-        print(f"pressures [{robot.pressure_unit}]:     " + " ".join(f"{v / f:.6g}" for v in r.pressures))
+        print(f"pressures [{robot.pressure_unit}]:     " + format_pressures(r.pressures, robot))
     print(f"iterations {r.iterations}, restarts {r.restarts}, time {r.time_s * 1e3:.3f} ms")
     return 0 if r.success else 3
