@@ -39,3 +39,34 @@ def test_demo_without_a_compiler_skips_the_c_step(tmp_path):
     assert "4. C controller: skipped (no C compiler found" in out.stdout
     assert "Skipped: no C compiler found" in (tmp_path / "demo" / "report.md").read_text()
     assert "no C compiler found; evaluating models with CasADi's virtual machine" in out.stderr
+
+
+def test_demo_on_another_robot_with_another_model(tmp_path):
+    """`ccik demo --robot tdcr2` exited 1 and `--model` did not exist (README: every command
+    takes --robot and --model)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, "-m", "ccik", "demo", "--robot", "tdcr2", "--model", "godage", "--order", "6",
+                          "--out", str(tmp_path / "demo"), "--json"], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    import json
+
+    data = json.loads(out.stdout)
+    assert data["robot"] == "tdcr2" and data["model"] == "godage" and data["model_options"] == {"order": 6}
+    assert data["tracking"]["violation_count"] == 0
+    assert all(v["solved"] == 5 for v in data["ik"]["by_model"].values())
+    # Allen is the exact arc: its distance from the 50-digit reference is rounding only
+    assert data["compare"]["max_distance_from_exact_arc_m"]["allen"] < 1e-14
+    report = (tmp_path / "demo" / "report.md").read_text()
+    assert "Robot `tdcr2`" in report and "--model godage --order 6" in report
+    for figure in ("backbones.png", "stability.png", "tracking.png"):
+        assert f"]({figure})" in report and (tmp_path / "demo" / figure).stat().st_size > 10_000
+
+
+def test_demo_refuses_a_bad_model_option_before_running(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "ccik", "demo", "--model", "allen", "--order", "3",
+                          "--out", str(tmp_path / "demo")], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 1 and "--order applies to --model godage only" in out.stderr
+    assert "step 1/4" not in out.stderr
