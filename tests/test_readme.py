@@ -169,3 +169,14 @@ def test_pyproject_license_is_an_spdx_string():
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["license"] == "MIT"
+
+
+def test_docs_cite_the_seed_by_title_and_name_only_files_in_the_repo():
+    for doc in (ROOT / "docs" / "conventions.md", ROOT / "README.md"):
+        text = doc.read_text()
+        assert "000_f20c9827d3411157" not in text and "seed/" not in text, doc
+        for path in re.findall(r"`((?:ccik|docs|problems|tests|examples|benchmarks)/[\w./-]+\.\w+)`", text):
+            assert (ROOT / path).exists(), f"{doc.name} names {path}, which is not in the repository"
+    conventions = (ROOT / "docs" / "conventions.md").read_text()
+    assert "*A Comparison of Constant Curvature Forward Kinematics for Multisection Continuum\nManipulators*" \
+        in conventions
