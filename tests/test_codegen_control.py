@@ -58,7 +58,7 @@ def references(model, Q, rng, scale):
     """Position references near the current tip; every other one a pose reference."""
     out = []
     for i, q in enumerate(Q):
-        T = model.fk(q)
+        T = model.fk(q, allow_outside_limits=True)  # some states are off the sums on purpose
         p = T[:3, 3] + scale * rng.standard_normal(3)
         R = so3_exp(0.2 * rng.standard_normal(3)) @ T[:3, :3] if i % 2 else None
         out.append((p, R))
@@ -141,7 +141,7 @@ def test_controller_step_matches_python_exact_backend(setup):
             compared += 1
         np.testing.assert_allclose(b.error, a.error, atol=1e-12)
         if a.pressures is not None:  # the same map: p(q_next) [Pa]
-            np.testing.assert_allclose(b.pressures, robot.pressures_from_lengths(b.q_next), rtol=1e-12, atol=1e-6)
+            np.testing.assert_allclose(b.pressures, robot.pressures_from_lengths(b.q_next, allow_outside_limits=True), rtol=1e-12, atol=1e-6)
         interior += np.any((b.dq > py.limits.delta_bounds(q)[0] + 1e-9) & (b.dq < py.limits.delta_bounds(q)[1] - 1e-9))
     assert worst <= 1e-8, worst
     assert compared >= len(Q) // 2
@@ -157,7 +157,7 @@ def test_controller_respects_limits_and_moves_back(setup):
     rate = np.minimum(py.limits.rate_hi, -py.limits.rate_lo)
     S, rhs = robot.sum_constraints()
     for q in Q:
-        p = model.fk(q)[:3, 3] + 0.2 * rng.standard_normal(3)  # far: limits become active
+        p = model.fk(q, allow_outside_limits=True)[:3, 3] + 0.2 * rng.standard_normal(3)  # far: limits become active
         s = c.step(q, p)
         assert s.status == "solved"
         assert np.all(np.abs(s.dq) <= rate + 1e-15)
@@ -175,7 +175,8 @@ def test_two_controllers_are_independent(setup):
     c1, c2, c3 = lib.controller(DT), lib.controller(DT), lib.controller(DT)
     q1 = q3 = robot.rest_lengths * 1.02
     q2 = robot.rest_lengths * 1.01
-    p1, p2 = model.fk(q1)[:3, 3] + 0.01, model.fk(q2)[:3, 3] - 0.01
+    p1 = model.fk(q1, allow_outside_limits=True)[:3, 3] + 0.01
+    p2 = model.fk(q2, allow_outside_limits=True)[:3, 3] - 0.01
     for _ in range(20):  # c1 and c2 interleaved, c3 alone with c1's inputs
         q1 = c1.step(q1, p1).q_next
         q2 = c2.step(q2, p2).q_next
@@ -240,7 +241,7 @@ def test_frozen_actuator_is_held(setup):
     q = robot.rest_lengths * 1.03
     k = c.config
     k.rate_lo[0], k.rate_hi[0] = 0.0, 0.0  # allowed
-    s = c.step(q, model.fk(q)[:3, 3] + 0.01)
+    s = c.step(q, model.fk(q, allow_outside_limits=True)[:3, 3] + 0.01)
     assert s.status == "solved" and s.dq[0] == 0.0
 
 

@@ -144,7 +144,8 @@ class ResolvedRateController:
                 self._inv_gain = 1.0 / g
                 self._pressure = self._affine_pressures
             else:
-                self._pressure = self.robot.pressures_from_lengths
+                # states outside the limits (recovery) have pressures outside theirs: extrapolate
+                self._pressure = lambda q: self.robot.pressures_from_lengths(q, allow_outside_limits=True)
 
     def __repr__(self):
         return f"ResolvedRateController({self.model!r}, dt={self.dt}, solver={self.solver!r})"

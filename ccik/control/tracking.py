@@ -32,7 +32,7 @@ def limit_violations(robot, Q: np.ndarray, dt: float) -> dict:
     dQ = np.diff(Q, axis=0)
     out["length_rate"] = float(max(0.0, np.max(np.abs(dQ) - robot.length_rate_limits * dt))) if len(dQ) else 0.0
     if robot.has_pressure.all():
-        P = np.array([robot.pressures_from_lengths(q) for q in Q])
+        P = np.array([robot.pressures_from_lengths(q, allow_outside_limits=True) for q in Q])
         pl = robot.pressure_limits
         out["pressure"] = float(max(0.0, np.max(pl[:, 0] - P), np.max(P - pl[:, 1])))
         rate = robot.pressure_rate_limits * dt
@@ -245,7 +245,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     rate_margin = np.min((rates - dQ) / rates, axis=1)
     P = pm = prm = None
     if robot.has_pressure.all():
-        P = np.array([robot.pressures_from_lengths(x) for x in Q])
+        P = np.array([robot.pressures_from_lengths(x, allow_outside_limits=True) for x in Q])
         pl = robot.pressure_limits
         pm = np.min(np.minimum(P - pl[:, 0], pl[:, 1] - P), axis=1)
         prate = robot.pressure_rate_limits * dt
