@@ -21,6 +21,7 @@ from .robot import ACTUATORS_PER_SECTION, Robot
 
 MODEL_NAMES = tuple(MODELS)
 
+_FLOAT64 = np.dtype(np.float64)
 SUM_TOL = 1e-9  # [m]: how far l1 + l2 + l3 of an inextensible section may be from 3·L0 (rounding)
 
 
@@ -120,7 +121,10 @@ class Model:
         if rc:
             self._fail(rc, actuator_lengths)
         if self._sums and not allow_outside_limits:
-            self._check_sums(self._q)
+            v = self._q.tolist()  # Python floats: cheaper than numpy for three additions
+            for i, target in self._sums:
+                if abs(v[i] + v[i + 1] + v[i + 2] - target) > SUM_TOL:
+                    self._check_sums(self._q)  # raises, with the message
         return self._T.copy()
 
     def jacobian(self, actuator_lengths) -> np.ndarray:
@@ -194,7 +198,7 @@ class Model:
     def _load(self, actuator_lengths):
         """Copy into the evaluation buffer; finiteness and sign are checked by the kernel."""
         q = actuator_lengths
-        if type(q) is not np.ndarray or q.dtype.char != "d" or q.shape != self._shape:
+        if type(q) is not np.ndarray or q.dtype is not _FLOAT64 or q.shape != self._shape:
             q = real_array(q, "actuator_lengths", self._shape)
         np.copyto(self._q, q)
 
