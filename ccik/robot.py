@@ -118,7 +118,7 @@ class Section:
             if np.any(bounds[:, 0] >= bounds[:, 1]):
                 raise ValueError(
                     f"length_limits {limits[0].tolist()} m and the lengths the actuator's pressure_limits "
-                    f"produce, [{image[0]:.6g}, {image[1]:.6g}] m, do not overlap"
+                    f"produce, [{image[0]:.6g}, {image[1]:.6g}] m, do not overlap (or meet in one length only)"
                 )
         if not self.extensible:
             lo, hi = bounds[:, 0].sum(), bounds[:, 1].sum()
