@@ -142,8 +142,8 @@ class Section:
         if odd:
             warnings.warn(
                 f"section {self.name or '(unnamed)'}: {'; '.join(odd)}. ccik works in SI units (m, rad, Pa): "
-                "were these values meant in mm, cm or degrees? Convert them, or load a robot file that "
-                "declares its units.", UserWarning, stacklevel=4)
+                "is a unit wrong (mm or cm given as m, degrees as rad)? Values built in code are SI; a robot "
+                "file declares length_unit and angle_unit.", UserWarning, stacklevel=4)
 
     @property
     def pressure_limits(self) -> np.ndarray:

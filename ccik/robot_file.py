@@ -46,7 +46,7 @@ def load_robot(name_or_path: str | Path) -> Robot:
     except OSError as exc:
         raise ValueError(f"cannot read robot file {path}: {exc.strerror}") from None
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8").removeprefix("\ufeff")  # a byte-order mark is not an error
     except UnicodeDecodeError as exc:
         raise RobotFileError(str(path), "<encoding>",
                              f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
@@ -232,9 +232,10 @@ def _actuator(raw, where, to_m, to_pa, fail):
     p_lim = _limits(raw["pressure_limits"], f"{where}.pressure_limits", fail, scale=to_pa)
     p0 = _number(raw.get("reference_pressure", 0.0), f"{where}.reference_pressure", fail) * to_pa
     if not (math.isfinite(p0) and p_lim[0] <= p0 <= p_lim[1]):
+        given = f"got {raw['reference_pressure']}" if "reference_pressure" in raw else "not given, so 0"
         raise fail(f"{where}.reference_pressure",
-                   f"must be finite and within pressure_limits {raw['pressure_limits']}, got {raw.get('reference_pressure', 0)} "
-                   "(the rest length is the length at the reference pressure)")
+                   f"must be finite and within pressure_limits {raw['pressure_limits']}, {given}: it is the "
+                   "pressure at which the actuator has the section's rest length")
     rate = _number(raw.get("pressure_rate_limit", math.inf), f"{where}.pressure_rate_limit", fail)
     if not rate > 0:
         raise fail(f"{where}.pressure_rate_limit", f"must be positive, got {rate}")

@@ -78,6 +78,10 @@ def test_no_abbreviated_options(capsys):
         main(["fk", "--allow"])
     assert info.value.code == 2
     assert "unrecognized arguments: --allow" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["compare", "--godage", "4"])  # was read as --godage-order 4
+    assert info.value.code == 2
+    assert "unrecognized arguments: --godage" in capsys.readouterr().err
 
 
 def test_version(capsys):

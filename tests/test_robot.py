@@ -230,6 +230,18 @@ def test_inextensible_section_whose_sum_is_outside_its_limits(tmp_path):
         ccik.load_robot(write(tmp_path, text))
 
 
+def test_reference_pressure_default_outside_the_limits(tmp_path):
+    path = write(tmp_path, GOOD.replace("pressure_limits = [0, 90]", "pressure_limits = [10, 90]"))
+    with pytest.raises(ccik.RobotFileError, match=r"reference_pressure'.*\[10, 90\], not given, so 0"):
+        ccik.load_robot(path)
+
+
+def test_utf8_byte_order_mark_is_fine(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + textwrap.dedent(GOOD).encode())
+    assert ccik.load_robot(path).name == "test"
+
+
 def test_non_utf8_file_is_a_robot_file_error(tmp_path):
     path = tmp_path / "latin1.toml"
     path.write_bytes(textwrap.dedent(GOOD).replace('"test"', '"t\xe9st"').encode("latin-1"))
@@ -240,7 +252,7 @@ def test_non_utf8_file_is_a_robot_file_error(tmp_path):
 
 def test_implausible_si_values_in_code_give_one_warning():
     """rest_length = 40 (meant mm) is a 40 m section: one warning that names the likely mistake."""
-    with pytest.warns(UserWarning, match="rest_length = 40 m.*mm, cm or degrees") as record:
+    with pytest.warns(UserWarning, match="rest_length = 40 m.*mm or cm given as m") as record:
         ccik.Section(rest_length=40, radius=5, length_limits=(35, 45))
     assert len(record) == 1
     with pytest.warns(UserWarning, match="radius = 0.05 m is larger than rest_length"):
