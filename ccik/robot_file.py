@@ -90,7 +90,7 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
         if key not in data:
             user = _first_use(raw_sections, kind)
             if user is not None:
-                raise fail(key, f"missing: {user} is a {kind}; declare its unit, e.g. {key} = "
+                raise fail(key, f"missing: {user} is {'an' if kind == 'angle' else 'a'} {kind}; declare its unit, e.g. {key} = "
                                 f"\"{next(iter(table))}\" (one of {', '.join(table)})")
             units[kind] = None
             continue

@@ -67,8 +67,10 @@ print("tendon arm tip at rest [m]:", ccik.make_model(arm, "jones").fk(arm.rest_l
 # Malformed files fail with the file, the field and the problem:
 with tempfile.TemporaryDirectory() as tmp:
     bad = Path(tmp) / "bad.toml"
-    bad.write_text(ROBOT_TOML.replace("radius = 25", "radius = -25"))
-    try:
-        ccik.load_robot(bad)
-    except ccik.RobotFileError as exc:
-        print("RobotFileError:", str(exc).replace(str(bad), "bad.toml"))
+    # a negative radius; a file that gives offsets without angle_unit (60 would silently be 60 rad)
+    for text in (ROBOT_TOML.replace("radius = 25", "radius = -25"), ROBOT_TOML.replace('angle_unit = "deg"\n', "")):
+        bad.write_text(text)
+        try:
+            ccik.load_robot(bad)
+        except ccik.RobotFileError as exc:
+            print("RobotFileError:", str(exc).replace(str(bad), "bad.toml"))
