@@ -31,13 +31,13 @@ def run(args) -> int:
         if len(args.lengths) != n:
             raise ValueError(f"--lengths needs {n} values for robot '{robot.name}', got {len(args.lengths)}")
         lengths = np.array(args.lengths)
-        if not args.allow_outside_limits:
-            try:
-                robot.check_lengths(lengths)
-            except ValueError as exc:
-                raise ValueError(f"{exc}; --allow-outside-limits evaluates them anyway") from None
     else:
         lengths = robot.rest_lengths
+    if not args.allow_outside_limits:  # box limits and inextensible sums, for lengths and pressures alike
+        try:
+            robot.check_lengths(lengths)
+        except ValueError as exc:
+            raise ValueError(f"{exc}; --allow-outside-limits evaluates them anyway") from None
     T = model.fk(lengths, allow_outside_limits=args.allow_outside_limits)
     if args.json:
         print(dump_json({"robot": robot.name, "model": model.name, "options": model.options,
