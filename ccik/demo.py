@@ -41,6 +41,7 @@ class DemoResult:
     ik: dict = field(default_factory=dict)
     tracking: dict = field(default_factory=dict)
     codegen: dict = field(default_factory=dict)
+    tracking_note: str = ""
     figures: dict = field(default_factory=dict)
     report: Path | None = None
     runtime_s: float = 0.0
@@ -236,6 +237,25 @@ def demo_circle(robot):
     )
 
 
+def _start(robot, model):
+    """None (start at rest), or rest lengths bent very slightly where `model`'s Jacobian is
+    singular at exactly equal lengths (Jones, Walker–Frazelle): a controller cannot start there."""
+    from .errors import SingularConfigurationError
+
+    try:
+        model.jacobian(robot.rest_lengths)
+        return None
+    except SingularConfigurationError:
+        pass
+    lo, hi = robot.feasible_length_bounds.T
+    q = robot.rest_lengths.copy()
+    for i, sec in enumerate(robot.sections):
+        k = slice(3 * i, 3 * i + 3)
+        d = 1e-3 * float((hi[k] - lo[k]).min())
+        q[k] += d * (np.array([2.0, -1.0, -1.0]) if not sec.extensible else np.array([1.0, 0.0, 0.0]))
+    return np.clip(q, lo, hi)
+
+
 def _tracking(robot, out, result, progress):
     """circle tracking with the QP controller"""
     from .control import ResolvedRateController, track
@@ -243,7 +263,12 @@ def _tracking(robot, out, result, progress):
     model = make_model(robot, result.model, **result.model_options)
     trajectory = demo_circle(robot)
     ctrl = ResolvedRateController(model, dt=0.01)
-    res = track(model, trajectory, ctrl)
+    q0 = _start(robot, model)
+    if q0 is not None:
+        result.tracking_note = (f"started {np.max(np.abs(q0 - robot.rest_lengths)) * 1e6:.0f} µm off straight: "
+                                f"model {model.name}'s Jacobian is singular at exactly equal lengths")
+        progress("  " + result.tracking_note)
+    res = track(model, trajectory, ctrl, q0=q0)
     s = res.summary()
     result.tracking = s
     result.figures["tracking"] = Path(res.plot(out / "tracking.png")).name
@@ -376,7 +401,8 @@ def _write_report(r: DemoResult) -> Path:
                     if "pressure_limit_active_fraction" in t else "")
         md += ["", f"## 3. Circle tracking with the QP resolved-rate controller ({_model_label(r)})", "",
                f"{what}, dt = {t['dt']} s. RMS error {t['rms_error_m'] * 1e6:.1f} µm after "
-               f"{t['transient_s']:.0f} s, {pressure}{t['violation_count']} limit violations. Reproduce: {again}.", ""]
+               f"{t['transient_s']:.0f} s, {pressure}{t['violation_count']} limit violations. Reproduce: {again}."
+               + (f" The run {r.tracking_note}." if r.tracking_note else ""), ""]
         if "tracking" in r.figures:
             md.append(f"![tracking]({r.figures['tracking']})")
     g = r.codegen

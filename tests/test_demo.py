@@ -70,3 +70,24 @@ def test_demo_refuses_a_bad_model_option_before_running(tmp_path):
                          timeout=120)
     assert out.returncode == 1 and "--order applies to --model godage only" in out.stderr
     assert "step 1/4" not in out.stderr
+
+
+def test_demo_tracking_starts_off_straight_for_models_singular_there(octarm, tdcr2):
+    """`ccik demo --model jones`: Jones's Jacobian is singular at exactly equal lengths, so the
+    controller could not leave rest (RMS 266 mm). The demo starts 0.1 % of the range off straight."""
+    import numpy as np
+
+    import ccik
+    from ccik.demo import _start, demo_circle
+
+    assert _start(octarm, ccik.make_model(octarm, "allen")) is None
+    for robot in (octarm, tdcr2):
+        for name in ("jones", "walker_frazelle"):
+            model = ccik.make_model(robot, name)
+            q0 = _start(robot, model)
+            robot.check_lengths(q0)  # within every limit, sums kept
+            assert 0 < np.max(np.abs(q0 - robot.rest_lengths)) < 1e-3
+            model.jacobian(q0)  # not singular
+    jones = ccik.make_model(octarm, "jones")
+    run = ccik.track(jones, demo_circle(octarm), ccik.ResolvedRateController(jones, dt=0.01), q0=_start(octarm, jones))
+    assert run.summary()["rms_error_m"] < 1e-4 and run.summary()["violation_count"] == 0
