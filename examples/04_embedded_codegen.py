@@ -5,6 +5,7 @@ Writes the C folder to $CCIK_EXAMPLE_OUT (default: out/examples)/octarm_allen_c.
 """
 
 import os
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ model = ccik.make_model(robot, "allen")
 out = Path(os.environ.get("CCIK_EXAMPLE_OUT", "out/examples")) / "octarm_allen_c"
 
 generated = codegen.generate(model, out, what=("fk", "jacobian", "ik", "controller"))
-print("generated:", ", ".join(sorted(p.name for p in out.iterdir() if p.is_file())))
+print("generated:", ", ".join(sorted(generated.files)))
 
 if compiler() is None:
     print("no C compiler found: the folder is written, but it cannot be built and compared here")
@@ -42,4 +43,5 @@ p = model.fk(q)[:3, 3] + np.array([2e-3, -1e-3, 0.0])
 step_py = ctrl.step(q, p)
 step_c = c_ctrl.step(q, p, np.zeros(3))
 print(f"controller step, C vs Python: max |dq| difference {np.abs(step_c.q_next - step_py.q_next).max():.1e} m")
-print(f"build it yourself: make -C {out} && {out}/main")
+# The folder's Makefile builds ./example (and `make -C DIR run` runs it).
+print(f"build it yourself: make -C {shlex.quote(str(out))} && {shlex.quote(str(out / 'example'))}")

@@ -8,19 +8,26 @@ from .common import add_robot_model_args, robot_and_model
 def register(sub):
     p = sub.add_parser("codegen", help="generate embedded C99 (FK, Jacobian, IK, controller) for a robot")
     add_robot_model_args(p)
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder: missing, empty, or one ccik generated before (created if missing)")
     p.add_argument("--what", default="fk,jacobian", help="comma list of fk, jacobian, ik, controller (default: fk,jacobian)")
     p.add_argument("--float", action="store_true", help="single precision by default (CCIK_REAL=float)")
     p.add_argument("--build", action="store_true", help="also run the folder's Makefile and its example")
+    p.add_argument("--force", action="store_true",
+                   help="write even into a folder holding files ccik did not write (overwrites those that collide)")
     p.set_defaults(handler=run)
 
 
 def run(args) -> int:
     from ..codegen import generate
 
+    if not args.out.strip():
+        raise ValueError("--out must name a folder, got an empty string (use --out . for the current folder)")
     robot, model = robot_and_model(args)
-    gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double")
-    print(f"wrote {gen.out_dir}: {', '.join(sorted(p.name for p in gen.out_dir.iterdir() if p.is_file()))}")
+    gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force)
+    print(f"wrote {gen.out_dir}: {', '.join(sorted(gen.files))}")
+    if gen.removed:
+        print(f"removed its stale files and build products: {', '.join(sorted(gen.removed))}")
     print(f"parts: {', '.join(gen.what)}; precision: {gen.precision}; {gen.n_actuators} actuators")
     if args.build:
         import subprocess

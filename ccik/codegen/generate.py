@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,13 +20,14 @@ import casadi as ca
 import numpy as np
 
 from ..model import Model
+from . import folder
 from .emit import function_body, literal, math_helpers
 
 CSRC = Path(__file__).resolve().parent.parent / "csrc"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 PARTS = ("fk", "jacobian", "ik", "controller")
 STRICT_CFLAGS = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
-MANIFEST = "ccik_codegen.json"
+MANIFEST = folder.MANIFEST
 # Single precision (CCIK_REAL=float) against the double-precision Python model, over random
 # in-limit configurations of the bundled robots: max |ΔT| (m for positions, 1 for rotations) and
 # max |ΔJ| / max |J|. Measured (octarm): Allen 2.9e-6 / 2.1e-6, Godage 1.2e-6 / 1.1e-6, Jones
@@ -45,6 +45,8 @@ class Generated:
     what: tuple[str, ...]
     precision: str
     n_actuators: int
+    files: tuple[str, ...] = ()    # every file ccik wrote (the manifest last)
+    removed: tuple[str, ...] = ()  # its stale files and old build products, removed
 
     def manifest(self) -> dict:
         return json.loads((self.out_dir / MANIFEST).read_text())
@@ -201,8 +203,9 @@ def _readme_precision(parts, precision: str) -> str:
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
 
-def _readme_parts(parts) -> str:
-    """README sections for the controller and the IK, when generated."""
+def _readme_parts(parts, ik_example=None) -> str:
+    """README sections for the controller and the IK, when generated. ik_example: (target
+    position [m], start q0 or None for the rest lengths), from `ik_example`."""
     out = []
     if "controller" in parts:
         out.append("""
@@ -224,16 +227,25 @@ non-positive q, a non-finite reference, an orientation that is not a rotation, a
 configuration, NULL): nothing written. `main.c` tracks a circle about the base axis with it.
 """)
     if "ik" in parts:
-        out.append("""
+        p, q0 = ik_example
+        start = "NULL" if q0 is None else "q0"
+        start_decl = "" if q0 is None else (
+            "\n    /* a bent start: the model is singular when straight */\n    static const double q0[CCIK_NQ] = {"
+            + ", ".join(_decimal(v) for v in q0) + "};")
+        where = "from the rest lengths" if q0 is None else "from q0"
+        out.append(f"""
 ## Inverse kinematics (`ccik_ik.h`, declared in `ccik.h`)
 
 One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate within the
 limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
 
     static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
-    double p[3] = {0.1, 0.0, 0.7}, q[CCIK_NQ];
+    double p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
     ccik_ik_info info;
-    rc = ccik_ik_solve_position(p, NULL, q, &info, &ws);   /* from the rest lengths */
+    int rc = ccik_ik_solve_position(p, {start}, q, &info, &ws);   /* {where} */
+
+This robot reaches that target (it is the tip of an in-limit configuration, computed when the
+folder was generated): rc is 0 and info.position_error is below 1e-6 m.
 
 Pose and pointing targets: `ccik_ik_solve_robot` with a `ccik_ik_target`. Return codes
 (`enum ccik_ik_status`): 0 converged (1e-6 m, 1e-6 rad by default); 1 iteration limit; 2 stalled
@@ -243,6 +255,41 @@ rotation that is not one, a zero direction, non-positive weight or tolerances). 
 within the limits.
 """)
     return "".join(out)
+
+
+def _decimal(v: float) -> str:
+    """A length [m] to the nanometre, as C and Python read it back (no -0, no 1e-17)."""
+    return f"{round(float(v), 9) + 0.0:.9g}"
+
+
+def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
+    """A position target for the README's IK snippet that this robot reaches from the snippet's
+    start: the tip of a configuration between the rest lengths and main.c's bent start, printed
+    to 9 digits, and checked with the numpy twin of the C solver (ccik.ik.lm, one run, as
+    ccik_ik_solve_position does). The start is the rest lengths (NULL in C) unless the model is
+    singular there (Jones, Walker–Frazelle when straight): then main.c's bent start."""
+    from ..ik import lm
+    from ..ik.context import context
+
+    robot = model.robot
+    ctx = context(model)
+    fkj = ctx.fkj(model)
+    rest = robot.rest_lengths
+    _, bent = _example_motion(model)
+    starts = [None, bent] if fkj(rest) is not None else [bent]
+    for scale in (0.5, 0.25, 0.1, 0.02):
+        q_target = rest + scale * (bent - rest)
+        try:
+            p = model.fk(q_target)[:3, 3]
+        except Exception:  # noqa: BLE001 - a singular model at this blend: try the next one
+            continue
+        p = np.array([float(_decimal(v)) for v in p])
+        for q0 in starts:
+            pb = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, rest, 0, p, np.eye(3), np.zeros(3), 0.0)
+            _, info = lm.solve_one(fkj, pb, rest if q0 is None else q0, lm.LMOptions())
+            if info.status == lm.CONVERGED:
+                return p, q0
+    raise RuntimeError(f"no IK example target found for robot {robot.name!r}, model {model.name!r}")
 
 
 def _render(name: str, **values) -> str:
@@ -256,12 +303,16 @@ def _render(name: str, **values) -> str:
 
 
 def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
-             overwrite: bool = True) -> Generated:
+             force: bool = False) -> Generated:
     """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
 
     what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
     sequence); fk and jacobian are always included. precision: "double" or "float" (the
     default of CCIK_REAL in the generated header; the sources build in either).
+    force: write even into a folder that holds files ccik did not write (see
+    `ccik.codegen.folder`: by default only a missing or empty folder, or one ccik generated
+    before, is written; its stale ccik files and build products are removed). Nothing is
+    written before every check has passed.
     """
     if not isinstance(model, Model):
         raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
@@ -276,12 +327,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                          f"robot '{model.robot.name}' has a nonlinear one")
     if "ik" in parts and precision == "float":
         raise ValueError("the C IK (ccik_ik.c) is double precision only; generate it without --float")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"out_dir {out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise ValueError(f"out_dir {out} is not empty (pass overwrite=True)")
-    out.mkdir(parents=True, exist_ok=True)
+    out = folder.check_out_dir(out_dir)
+    files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
 
     n = model.n_actuators
     fk, fkj = baked_functions(model)
@@ -340,8 +387,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
         INEXTENSIBLE=len(data["sum_rhs"]),
     )
-    (out / "ccik.h").write_text(header)
-    (out / "ccik_model.c").write_text(model_c)
+    files["ccik.h"] = header.encode()
+    files["ccik_model.c"] = model_c.encode()
     sources = ["ccik_model.c"]
     copies = []
     if uses_qp:
@@ -350,32 +397,36 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         copies += ["ccik_ik.h", "ccik_ik.c"]
         fkp = position_function(model)
         fkp_body, used_p = function_body(fkp, finite_flag="*finite")
-        (out / "ccik_ik_robot.c").write_text(_render(
+        files["ccik_ik_robot.c"] = _render(
             "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=indent(fkp_body),
-            FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()))
+            FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()).encode()
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
         copies += ["ccik_controller.h", "ccik_controller.c"]
     for name in copies:
-        shutil.copyfile(CSRC / name, out / name)
+        files[name] = (CSRC / name).read_bytes()
         if name.endswith(".c"):
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)
-    (out / "main.c").write_text(_render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
-                                        EXAMPLE_Q0=_carray(q_start, per_line=3)))
+    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
+                              EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h"] + [c for c in copies if c.endswith(".h")]
-    (out / "Makefile").write_text(_render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
-                                          HEADERS=" ".join(headers)))
-    (out / "README.md").write_text(_render("README.md.in", **common, PARTS=", ".join(parts),
-                                           PRECISION_BUILD=_readme_precision(parts, precision),
-                                           PART_SECTIONS=_readme_parts(parts)))
+    files["Makefile"] = _render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
+                                HEADERS=" ".join(headers)).encode()
+    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
+                                 PRECISION_BUILD=_readme_precision(parts, precision),
+                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
+                                 ).encode()
     manifest = {
         "generator": "ccik.codegen", "robot": robot.name, "model": model.name, "options": model.options,
         "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
         "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
         "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
+        "files": {name: folder.sha256(data) for name, data in files.items()},
     }
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
-    return Generated(out, tuple(sources), parts, precision, n)
+    files[MANIFEST] = json.dumps(manifest, indent=2).encode()
+    stale, products = folder.plan(out, files, sources, force=force)
+    removed = folder.write(out, files, stale, products)
+    return Generated(out, tuple(sources), parts, precision, n, tuple(files), tuple(removed))

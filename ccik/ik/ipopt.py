@@ -34,6 +34,7 @@ def _solver(model, pb: lm.Problem, max_iter: int):
     n = pb.lb.size
     q = ca.MX.sym("q", n)
     par = ca.MX.sym("par", 3 + 9 + 3 + 1 + n + 1)  # p*, R* (row-major), z*, w, q_rest, ρ
+    normals = ca.MX.sym("normals", 6)  # u, v: two unit vectors normal to z* (pointing targets)
     T = model.symbolic.fk(q, model.geometry)
     p, R = T[:3, 3], T[:3, :3]
     pt, Rt, zt, w, qr, rho = par[0:3], ca.reshape(par[3:12], 3, 3).T, par[12:15], par[15], par[16:16 + n], par[16 + n]
@@ -52,14 +53,14 @@ def _solver(model, pb: lm.Problem, max_iter: int):
         Re = R @ Rt.T
         task.append(0.5 * ca.vertcat(Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]))
     elif pb.kind == KIND_POINTING:
-        u, v = par[16 + n + 1:16 + n + 4], par[16 + n + 4:16 + n + 7]
+        u, v = normals[0:3], normals[3:6]
         task += [ca.dot(u, R[:, 2]), ca.dot(v, R[:, 2])]
     task = ca.vertcat(*task)
     lin = [ca.mtimes(ca.DM(pb.A), q)] if pb.A.shape[0] else []
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
             "ipopt.tol": 1e-14, "ipopt.acceptable_tol": 1e-12, "ipopt.bound_relax_factor": 0.0,
             "ipopt.honor_original_bounds": "yes"}
-    par_full = ca.vertcat(par, ca.MX.sym("normals", 6))
+    par_full = ca.vertcat(par, normals)
     nlp = {"x": q, "p": par_full, "f": f}
     if lin:
         nlp["g"] = lin[0]

@@ -1,0 +1,197 @@
+"""Output folders of ccik codegen: never destroy a user's file, never leave stale ones; the
+generated README's IK snippet compiles and gives the documented result; examples/04's build
+command works. (issue 12, items 1, 2, 14, 16)"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik import codegen
+from ccik.cli import main as cli_main
+from ccik.codegen.folder import MANIFEST, FolderNotOwnedError
+from ccik.compiled import compiler
+from conftest import ROOT
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(scope="module")
+def allen(octarm):
+    return ccik.make_model(octarm, "allen")
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+def test_user_files_are_never_overwritten(allen, tmp_path):
+    (tmp_path / "Makefile").write_text("all:\n\techo mine\n")
+    (tmp_path / "README.md").write_text("my project\n")
+    before = _snapshot(tmp_path)
+    with pytest.raises(FolderNotOwnedError, match=r"Makefile.*README\.md|README\.md.*Makefile") as exc:
+        codegen.generate(allen, tmp_path)
+    assert "\n" not in str(exc.value) and "--force" in str(exc.value)
+    assert _snapshot(tmp_path) == before  # nothing written, nothing removed
+
+
+def test_force_overwrites_collisions_and_keeps_the_rest(allen, tmp_path):
+    (tmp_path / "Makefile").write_text("mine\n")
+    (tmp_path / "notes.txt").write_text("keep me\n")
+    gen = codegen.generate(allen, tmp_path, force=True)
+    assert (tmp_path / "notes.txt").read_text() == "keep me\n"
+    assert "notes.txt" not in gen.files
+    assert (tmp_path / "Makefile").read_text() != "mine\n"
+    # notes.txt is still not ccik's: the next run without force refuses, naming it
+    with pytest.raises(FolderNotOwnedError, match="notes.txt"):
+        codegen.generate(allen, tmp_path)
+
+
+def test_empty_out_dir_is_refused(allen, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "Makefile").write_text("project makefile\n")
+    with pytest.raises(ValueError, match="out_dir"):
+        codegen.generate(allen, "")
+    assert cli_main(["codegen", "--robot", "octarm", "--out", ""]) != 0
+    assert "--out" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["Makefile"]
+    assert (tmp_path / "Makefile").read_text() == "project makefile\n"
+    # "." is a folder the user named explicitly: still refused, it is not ccik's
+    assert cli_main(["codegen", "--robot", "octarm", "--out", "."]) != 0
+    assert (tmp_path / "Makefile").read_text() == "project makefile\n"
+
+
+def test_regenerating_replaces_own_files_and_removes_stale_ones(allen, tmp_path, capsys):
+    out = tmp_path / "gen"
+    first = codegen.generate(allen, out, what="fk,jacobian,ik,controller")
+    assert (out / "ccik_controller.c").exists() and (out / "ccik_ik.c").exists()
+    # build products of the folder's Makefile and of load(), as a user would have them
+    for name in ("ccik_model.o", "ccik_controller.o", "libccik.a", "example"):
+        (out / name).write_bytes(b"\x7fELF")
+    (out / ".build").mkdir()
+    (out / ".build" / "libccik_x.so").write_bytes(b"")
+    assert cli_main(["codegen", "--robot", "octarm", "--out", str(out), "--what", "fk"]) == 0
+    printed = capsys.readouterr().out
+    now = {p.name for p in out.iterdir()}
+    expected = {"ccik.h", "ccik_model.c", "main.c", "Makefile", "README.md", MANIFEST}
+    assert now == expected, now ^ expected
+    wrote = re.search(r"^wrote [^:]+: (.*)$", printed, re.M).group(1).split(", ")
+    assert set(wrote) == expected  # only ccik's own files, no .o / libccik.a / user files
+    assert set(first.files) > expected
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["what"] == ["fk", "jacobian"]
+    assert set(manifest["files"]) == expected - {MANIFEST}
+
+
+def test_a_ccik_file_edited_by_the_user_is_not_overwritten(allen, tmp_path):
+    codegen.generate(allen, tmp_path)
+    main_c = tmp_path / "main.c"
+    main_c.write_text(main_c.read_text() + "\n/* my change */\n")
+    edited = main_c.read_text()
+    with pytest.raises(FolderNotOwnedError, match="edited.*main.c"):
+        codegen.generate(allen, tmp_path)
+    assert main_c.read_text() == edited
+    codegen.generate(allen, tmp_path, force=True)
+    assert "my change" not in main_c.read_text()
+
+
+def test_folder_from_an_older_manifest_is_recognised(allen, tmp_path):
+    codegen.generate(allen, tmp_path, what="fk,jacobian,controller")
+    manifest = json.loads((tmp_path / MANIFEST).read_text())
+    del manifest["files"]  # as written before the file list existed
+    (tmp_path / MANIFEST).write_text(json.dumps(manifest))
+    gen = codegen.generate(allen, tmp_path, what="fk")
+    assert not (tmp_path / "ccik_controller.c").exists()
+    assert "ccik_controller.c" in gen.removed
+
+
+def test_out_dir_that_is_a_file_is_refused(allen, tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(ValueError, match="not a folder"):
+        codegen.generate(allen, f)
+    assert f.read_text() == "x"
+
+
+# --- the generated README's IK snippet (item 14) -------------------------------------------
+
+def _ik_snippet(readme: str) -> str:
+    section = readme.split("## Inverse kinematics", 1)[1].split("\n## ", 1)[0]
+    blocks, current = [], []
+    for line in section.splitlines():
+        if line.startswith("    "):
+            current.append(line[4:])
+        elif current and line.strip():
+            blocks.append("\n".join(current))
+            current = []
+    if current:
+        blocks.append("\n".join(current))
+    return blocks[0]
+
+
+HARNESS = """#include <stdio.h>
+#include "ccik.h"
+int main(void) {
+%s
+    printf("rc %%d\\n", rc);
+    for (int i = 0; i < 3; ++i) printf("p %%.17g\\n", p[i]);
+    for (int i = 0; i < CCIK_NQ; ++i) printf("q %%.17g\\n", q[i]);
+    return 0;
+}
+"""
+
+
+@needs_cc
+@pytest.mark.parametrize("robot_name,model_name", [("octarm", "allen"), ("tdcr2", "jones")])
+def test_readme_ik_snippet_compiles_and_reaches_its_target(robot_name, model_name, tmp_path):
+    robot = ccik.load_robot(robot_name)
+    model = ccik.make_model(robot, model_name)
+    gen = codegen.generate(model, tmp_path / "gen", what="ik")
+    snippet = _ik_snippet((gen.out_dir / "README.md").read_text())
+    assert "ccik_ik_solve_position" in snippet
+    main = tmp_path / "snippet.c"
+    main.write_text(HARNESS % snippet)
+    sources = [str(gen.out_dir / s) for s in gen.sources]
+    exe = tmp_path / "snippet"
+    cc = subprocess.run([compiler(), "-std=c99", "-O1", "-Wall", "-Werror", "-I", str(gen.out_dir), str(main),
+                         *sources, "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr[-2000:]
+    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout
+    rc = int(re.search(r"^rc (-?\d+)$", out, re.M).group(1))
+    p = np.array([float(v) for v in re.findall(r"^p (\S+)$", out, re.M)])
+    q = np.array([float(v) for v in re.findall(r"^q (\S+)$", out, re.M)])
+    assert rc == 0  # the README: "rc is 0 and info.position_error is below 1e-6 m"
+    # independent check: the Python model's FK at the C solution
+    assert np.linalg.norm(model.fk(q)[:3, 3] - p) < 1e-6
+    b = robot.feasible_length_bounds
+    assert np.all(q >= b[:, 0] - 1e-12) and np.all(q <= b[:, 1] + 1e-12)
+    A, rhs = robot.sum_constraints()
+    if A.shape[0]:
+        assert np.max(np.abs(A @ q - rhs)) < 1e-12
+    # and the Python binding of the same folder gives the same answer
+    if model_name == "allen":
+        r = codegen.load(gen.out_dir).ik().solve(p)
+        assert r.success and np.linalg.norm(model.fk(r.q)[:3, 3] - p) < 1e-6
+
+
+# --- examples/04 (item 16) ----------------------------------------------------------------
+
+@needs_cc
+@pytest.mark.skipif(subprocess.run(["which", "make"], capture_output=True).returncode != 0, reason="no make")
+def test_example_04_prints_a_build_command_that_works(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CCIK_EXAMPLE_OUT": str(tmp_path / "with space")}
+    run = subprocess.run([sys.executable, str(ROOT / "examples" / "04_embedded_codegen.py")], cwd=ROOT,
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    command = re.search(r"^build it yourself: (.*)$", run.stdout, re.M).group(1)
+    built = subprocess.run(command, shell=True, capture_output=True, text=True, timeout=300)
+    assert built.returncode == 0, built.stderr[-2000:]
+    assert "make" in shlex.split(command)[0]
