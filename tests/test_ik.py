@@ -193,7 +193,10 @@ def test_malformed_options_raise(allen_octarm, octarm):
     p = allen_octarm.fk(octarm.rest_lengths + 0.01)[:3, 3]
     q_out = octarm.rest_lengths.copy()
     q_out[4] -= 0.01
-    for kwargs, match in [({"q0": q_out}, r"q0\[4\]"), ({"q0": np.ones(3)}, "q0"), ({"solver": "x"}, "solver"),
+    # a start outside the limits is a guess, projected (issue 12, item 13), not an error
+    r = solve_ik(allen_octarm, p, q0=q_out)
+    assert r.success and r"q0[4]" in r.status and "projected" in r.status
+    for kwargs, match in [({"q0": np.ones(3)}, "q0"), ({"solver": "x"}, "solver"),
                           ({"restarts": -1}, "restarts"), ({"max_iter": 0}, "max_iter"),
                           ({"q0": np.full(9, np.nan)}, "q0"), ({"time_limit": np.inf}, "time_limit"),
                           ({"orientation_weight": 1.0}, "orientation_weight")]:
@@ -203,11 +206,13 @@ def test_malformed_options_raise(allen_octarm, octarm):
         PoseTarget(np.eye(4), orientation_weight=-1.0)
 
 
-def test_q0_sum_constraint_checked(allen_tdcr2, tdcr2):
+def test_q0_off_the_sum_constraint_is_projected(allen_tdcr2, tdcr2):
     q0 = tdcr2.rest_lengths.copy()
     q0[0] += 1e-4
-    with pytest.raises(ValueError, match="sum constraint"):
-        solve_ik(allen_tdcr2, allen_tdcr2.fk(tdcr2.rest_lengths), q0=q0)
+    r = solve_ik(allen_tdcr2, allen_tdcr2.fk(tdcr2.rest_lengths), q0=q0)
+    assert "q0 projected" in r.status and "sum" in r.status
+    A, b = tdcr2.sum_constraints()
+    assert np.max(np.abs(A @ r.q - b)) < 1e-12
 
 
 def test_jones_straight_start_is_reported_not_raised(octarm):

@@ -16,6 +16,9 @@ def register(sub):
     g.add_argument("--pose", type=float, nargs=9, metavar="R", help="target rotation, 9 numbers row-major")
     g.add_argument("--pointing", type=float, nargs=3, metavar=("ZX", "ZY", "ZZ"), help="tip z-axis direction")
     p.add_argument("--orientation-weight", type=float, default=None, help="m/rad (default: total rest length)")
+    p.add_argument("--q0", type=float, nargs="+", metavar="L", default=None,
+                   help="start actuator lengths [m] (default: rest); projected onto the limits and sum constraints "
+                        "if outside, as the status then says")
     p.add_argument("--solver", default="lm", choices=("lm", "ipopt"))
     p.add_argument("--restarts", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
@@ -34,7 +37,10 @@ def run(args) -> int:
         target = PointingTarget(args.target, args.pointing)
     else:
         target = np.array(args.target)
-    r = solve_ik(model, target, solver=args.solver, orientation_weight=args.orientation_weight,
+    if args.q0 is not None and len(args.q0) != robot.n_actuators:
+        raise ValueError(f"--q0 needs {robot.n_actuators} actuator lengths [m] for robot {robot.name}, "
+                         f"got {len(args.q0)}")
+    r = solve_ik(model, target, q0=args.q0, solver=args.solver, orientation_weight=args.orientation_weight,
                  restarts=args.restarts, seed=args.seed)
     f = pressure_factor(robot)
     if args.json:

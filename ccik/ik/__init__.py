@@ -7,6 +7,6 @@ exact Jacobians), qp (numpy step and projection QPs), lm (the LM algorithm, nump
 
 from .result import IKResult
 from .solve import solve_ik
-from .targets import PointingTarget, PoseTarget, PositionTarget
+from .targets import PointingTarget, PoseTarget, PositionTarget, nearest_rotation
 
-__all__ = ["solve_ik", "IKResult", "PositionTarget", "PoseTarget", "PointingTarget"]
+__all__ = ["solve_ik", "IKResult", "PositionTarget", "PoseTarget", "PointingTarget", "nearest_rotation"]

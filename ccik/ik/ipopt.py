@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from . import lm
+from .context import context
 from .residual import angle_between, log_so3
 from .targets import KIND_POINTING, KIND_POSE
 
@@ -74,12 +75,28 @@ def _solver(model, pb: lm.Problem, max_iter: int):
     return per_model[key]
 
 
+def _feasible(x, previous: np.ndarray, pb: lm.Problem) -> np.ndarray:
+    """IPOPT's answer moved onto {lb ≤ q ≤ ub, A q = b}: the nearest such point. IPOPT keeps
+    the bounds at every iterate but meets the equalities only at convergence, so a run that
+    stops early (iteration limit, NaN of a singular model such as Jones's or Walker–Frazelle's
+    near straight) can return q off an inextensible section's sum; clipping alone would keep
+    that. Non-finite answers keep `previous` (a feasible point)."""
+    x = np.array(x, dtype=float).ravel()
+    if not np.all(np.isfinite(x)):
+        return previous
+    q = lm.project(x, pb.lb, pb.ub, pb.A, pb.b)
+    return previous if q is None else lm.repair_equalities(q, pb.lb, pb.ub, pb.A, pb.b)
+
+
 def solve_one_ipopt(model, pb: lm.Problem, q0, opt: lm.LMOptions, deadline: float = math.inf):
     """One IPOPT run (posture solve, then ρ = 0 polish); same return convention as lm.solve_one."""
     least_squares, nearest, m_task = _solver(model, pb, opt.max_iter)
     qs = lm.project(q0, pb.lb, pb.ub, pb.A, pb.b)
     if qs is None:
         return np.clip(q0, pb.lb, pb.ub), lm.RunInfo(lm.INFEASIBLE_LIMITS, 0, math.nan, math.nan, math.nan)
+    qs = lm.repair_equalities(qs, pb.lb, pb.ub, pb.A, pb.b)
+    if context(model).fkj(model)(qs) is None:  # NaN gradient at the start: IPOPT cannot begin
+        return qs, lm.RunInfo(lm.SINGULAR_START, 0, math.nan, math.nan, math.nan)
     z = pb.target_z
     u = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= max(np.linalg.norm(u), 1e-300)
@@ -91,7 +108,7 @@ def solve_one_ipopt(model, pb: lm.Problem, q0, opt: lm.LMOptions, deadline: floa
     # 1: least squares with the posture term (always well posed, also for unreachable targets).
     sol = least_squares(x0=qs, p=par, **kw)
     iterations = int(least_squares.stats().get("iter_count", 0))
-    q = np.minimum(np.maximum(np.array(sol["x"]).ravel(), pb.lb), pb.ub)
+    q = _feasible(sol["x"], qs, pb)
     # 2: the exact nearest-to-q_rest solution (task as equalities), started there, for a
     # redundant task; kept only if it solved (an unreachable target has no feasible point).
     # Otherwise 2': least squares without the posture term, which removes its bias.
@@ -103,13 +120,13 @@ def solve_one_ipopt(model, pb: lm.Problem, q0, opt: lm.LMOptions, deadline: floa
         sol2 = nearest(x0=q, p=par, **kw2)
         iterations += int(nearest.stats().get("iter_count", 0))
         if nearest.stats().get("success", False):
-            q = np.minimum(np.maximum(np.array(sol2["x"]).ravel(), pb.lb), pb.ub)
+            q = _feasible(sol2["x"], q, pb)
             done = True
     if not done and opt.posture_weight > 0 and time.perf_counter() < deadline:
         par[16 + n] = 0.0
         sol = least_squares(x0=q, p=par, **kw)
         iterations += int(least_squares.stats().get("iter_count", 0))
-        q = np.minimum(np.maximum(np.array(sol["x"]).ravel(), pb.lb), pb.ub)
+        q = _feasible(sol["x"], q, pb)
     try:
         T = model.fk(q)
     except Exception:

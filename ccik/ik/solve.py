@@ -9,13 +9,14 @@ from dataclasses import replace
 import numpy as np
 
 from . import lm
+from .qp import project
 from .context import context, pressures
 from .result import IKResult
-from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, as_target, finite_vector
+from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, as_target, finite_vector
 
 SOLVERS = ("lm", "ipopt")
 BACKENDS = ("auto", "c", "numpy")
-Q0_TOL = 1e-9  # m: q0 may exceed a limit by this much (rounding) and is then projected
+Q0_TOL = 1e-9  # m: projecting q0 by up to this much is rounding, not worth a note
 # Orientation weight of start k, relative to the nominal one, cycled. For a reachable target
 # the weight changes only the path, not the solution; varying it across restarts escapes the
 # local minima of pose tasks where the orientation matches but the position does not.
@@ -48,6 +49,30 @@ def _positive(name, value, integer=False, allow_zero=False):
     return v
 
 
+def _project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
+    """q0 moved onto the feasible set {lb ≤ q ≤ ub, A q = b} (the nearest point), and a note
+    for the status when it moved by more than rounding (Q0_TOL). A start is only a guess."""
+    q = project(q0, ctx.lb, ctx.ub, ctx.A, ctx.b)
+    if q is None:  # the limits admit no configuration: the solver reports it
+        return q0, ""
+    moved = float(np.max(np.abs(q - q0))) if q0.size else 0.0
+    if moved <= Q0_TOL:
+        return q, ""
+    parts = []
+    over = np.maximum(ctx.lb - q0, q0 - ctx.ub)
+    if np.max(over) > Q0_TOL:
+        i = int(np.argmax(over))
+        parts.append(f"{int(np.sum(over > Q0_TOL))} length(s) outside the limits, e.g. q0[{i}] = {q0[i]:.6g} m "
+                     f"not in [{ctx.lb[i]:.6g}, {ctx.ub[i]:.6g}] m")
+    if ctx.A.shape[0]:
+        res = ctx.A @ q0 - ctx.b
+        k = int(np.argmax(np.abs(res)))
+        if abs(res[k]) > Q0_TOL:
+            parts.append(f"off an inextensible section's sum (l1 + l2 + l3 − 3·L0 = {res[k]:.3g} m)")
+    return q, (f"q0 projected onto the limits and sum constraints ({'; '.join(parts) or 'rounding'}; moved by up "
+               f"to {moved:.3g} m)")
+
+
 def _nominal_cost(kind, info, weight) -> float:
     """½|r|² at the nominal orientation weight, from the run's errors (r as in residual.py)."""
     pe, oe = info.position_error, info.orientation_error
@@ -65,8 +90,9 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
 
     target: a position (3,) [m], a pose (4, 4), or a PositionTarget / PoseTarget / PointingTarget,
         all in the robot's base frame.
-    q0: first start (n,) [m], within the limits (default: q_rest). Values that exceed a limit by
-        ≤ 1e-9 m are projected; anything further raises ValueError.
+    q0: first start (n,) [m] (default: q_rest). A start outside the limits or off an
+        inextensible section's sum constraint is projected onto them (the nearest feasible
+        point), and the status says so (beyond 1e-9 m of rounding).
     solver: "lm" (default: Levenberg–Marquardt, exact Jacobian, one box + equality QP per
         iteration, compiled C with a numpy fallback) or "ipopt" (CasADi nlpsol, the reference).
     orientation_weight: [m/rad] for pose and pointing targets (default: the robot's total rest
@@ -110,18 +136,15 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
         raise ValueError(f"seed must be an integer, got {seed!r}")
     ctx = context(model)
     notes = []
+    deviation = getattr(tgt, "rotation_deviation", 0.0)
+    if deviation > ORTHONORMAL_TOL:
+        notes.append(f"target rotation re-orthonormalised (max |RᵀR − I| was {deviation:.1e}, as from a "
+                     "truncated model)")
     if q0 is not None:
         q0 = finite_vector("q0", q0, n)
-        over = np.maximum(ctx.lb - q0, q0 - ctx.ub)
-        i = int(np.argmax(over))
-        if over[i] > Q0_TOL:
-            raise ValueError(f"q0[{i}] = {q0[i]:.9g} m is outside its limits [{ctx.lb[i]:.9g}, {ctx.ub[i]:.9g}] m")
-        if ctx.A.shape[0]:
-            res = ctx.A @ q0 - ctx.b
-            k = int(np.argmax(np.abs(res)))
-            if abs(res[k]) > Q0_TOL:
-                raise ValueError(f"q0 violates the sum constraint of inextensible section row {k} "
-                                 f"(l1 + l2 + l3 − 3·L0 = {res[k]:.3g} m)")
+        q0, note = _project_start(q0, ctx)
+        if note:
+            notes.append(note)
     if q_rest is not None:
         if redundancy == "q0":
             raise ValueError("give either q_rest or redundancy='q0', not both")

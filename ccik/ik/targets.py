@@ -19,7 +19,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 KIND_POSITION, KIND_POSE, KIND_POINTING = 0, 1, 2
-ORTHONORMAL_TOL = 1e-9
+ORTHONORMAL_TOL = 1e-9  # max |RᵀR − I| taken as a rotation as it is (rounding)
+# max |RᵀR − I| accepted and re-orthonormalised (nearest rotation, polar factor). Truncated
+# models return slightly non-orthonormal rotations: Godage's order-8 series (its default)
+# reaches 2.1e-2 on octarm at the corners of its limits (order 12: 4e-5, order 4: 0.9).
+ROTATION_TOL = 0.05
 
 
 def finite_vector(name: str, x, n: int) -> np.ndarray:
@@ -62,14 +66,31 @@ class PositionTarget:
         object.__setattr__(self, "position", finite_vector("target position", self.position, 3))
 
 
+def nearest_rotation(R) -> np.ndarray:
+    """The rotation nearest to R (3, 3) in the Frobenius norm: the orthogonal polar factor U·Vᵀ
+    of R = U·S·Vᵀ. ValueError if det R ≤ 0 (a reflection, or rank-deficient)."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError("nearest_rotation needs a finite (3, 3) matrix")
+    if not np.linalg.det(R) > 0:
+        raise ValueError(f"nearest_rotation: det R = {np.linalg.det(R):.3g} is not positive")
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
 @dataclass(frozen=True)
 class PoseTarget:
-    """Tip pose T (4, 4) [m], base frame. The rotation must be orthonormal (‖RᵀR − I‖ ≤ 1e-9,
-    det +1) and the last row (0, 0, 0, 1)."""
+    """Tip pose T (4, 4) [m], base frame, last row (0, 0, 0, 1).
+
+    The rotation R must be a rotation to within ROTATION_TOL = 0.05 (max |RᵀR − I|, det > 0).
+    Beyond rounding (1e-9) it is replaced by its nearest rotation, and `rotation_deviation`
+    records how far it was (solve_ik says so in its status): poses from a truncated model such
+    as Godage's series are off by up to 2e-2 at large bends. Farther is an error."""
 
     pose: np.ndarray
     orientation_weight: float | None = None
     kind: int = field(default=KIND_POSE, init=False, repr=False)
+    rotation_deviation: float = field(default=0.0, init=False, repr=False)  # max |RᵀR − I| as given
 
     def __post_init__(self):
         try:
@@ -83,13 +104,21 @@ class PoseTarget:
         if np.max(np.abs(T[3] - [0, 0, 0, 1])) > ORTHONORMAL_TOL:
             raise ValueError(f"target pose: last row must be (0, 0, 0, 1), got {T[3]}")
         R = T[:3, :3]
-        dev = np.max(np.abs(R.T @ R - np.eye(3)))
-        if dev > ORTHONORMAL_TOL or np.linalg.det(R) < 0:
+        dev = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        det = float(np.linalg.det(R))
+        if dev > ROTATION_TOL or not det > 0:
             raise ValueError(
-                f"target pose: rotation is not orthonormal with det +1 (max |RᵀR − I| = {dev:.2e}, "
-                f"det = {np.linalg.det(R):.6f})"
+                f"target pose: rotation is not a rotation (max |RᵀR − I| = {dev:.2e}, det = {det:.6f}; "
+                f"accepted up to {ROTATION_TOL:g} with det > 0 and then re-orthonormalised). If the pose came "
+                "from a truncated model (Godage's series at a low order), raise its order "
+                "(make_model(robot, 'godage', order=12)) or pass ccik.ik.nearest_rotation(R) yourself"
             )
+        T = T.copy()
+        T[3] = (0.0, 0.0, 0.0, 1.0)
+        if dev > ORTHONORMAL_TOL:
+            T[:3, :3] = nearest_rotation(R)
         object.__setattr__(self, "pose", T)
+        object.__setattr__(self, "rotation_deviation", dev)
         object.__setattr__(self, "orientation_weight", _weight(self.orientation_weight))
 
     @property
@@ -135,7 +164,9 @@ def as_target(target, orientation_weight=None) -> Target:
         if orientation_weight is None:
             return target
         if isinstance(target, PoseTarget):
-            return PoseTarget(target.pose, orientation_weight)
+            out = PoseTarget(target.pose, orientation_weight)
+            object.__setattr__(out, "rotation_deviation", target.rotation_deviation)
+            return out
         return PointingTarget(target.position, target.direction, orientation_weight)
     try:
         a = np.asarray(target, dtype=float)
