@@ -31,6 +31,11 @@ def _violation(robot, q) -> float:
     return v
 
 
+def _position_error(model, q, tgt) -> float:
+    p = tgt[:3, 3] if np.ndim(tgt) == 2 else tgt
+    return float(np.linalg.norm(model.fk(q)[:3, 3] - p))
+
+
 def _row(label, times, ok, its, extra=""):
     st = summary(np.array(times))
     return (f"  {label:<34s} success {100 * np.mean(ok):7.3f} %  median {st['median'] * 1e6:9.1f} us  "
@@ -64,6 +69,7 @@ def _run_set(name, N, n_base, quick):
         return out
     robot = load_robot(ps.robot)
     model = make_model(robot, "allen")
+    pe = []
     for tgt in ps.targets:
         t0 = time.perf_counter()
         r = solve_ik(model, tgt)
@@ -72,10 +78,28 @@ def _run_set(name, N, n_base, quick):
         its.append(r.iterations)
         viol.append(_violation(robot, r.q))
         restarts.append(r.restarts)
+        pe.append(_position_error(model, r.q, tgt))
     label = "ccik lm" + (" (unreachable: success must be 0)" if not ps.reachable else "")
     line, st = _row(label, times, ok, its, f"  max limit violation {max(viol):.1e} m, restarts used {np.mean(restarts):.3f}/target")
     print(line)
     out["ccik"] = {**st, "success": float(np.mean(ok)), "max_violation": max(viol)}
+    if ps.reachable:
+        # The posture objective (nearest to rest) must not cost task accuracy: the same targets
+        # without it, position error measured by FK at the returned q (not the solver's report).
+        t2, ok2, its2, pe2 = [], [], [], []
+        for tgt in ps.targets:
+            t0 = time.perf_counter()
+            r = solve_ik(model, tgt, posture_weight=0.0)
+            t2.append(time.perf_counter() - t0)
+            ok2.append(r.success)
+            its2.append(r.iterations)
+            pe2.append(_position_error(model, r.q, tgt))
+        line, st2 = _row("ccik lm without posture term", t2, ok2, its2)
+        print(line)
+        print(f"  max position error by FK: with posture term {max(pe):.2e} m, without {max(pe2):.2e} m "
+              f"(tolerance {TOL_P:g} m)")
+        out["ccik"]["max_position_error"] = max(pe)
+        out["no_posture"] = {**st2, "success": float(np.mean(ok2)), "max_position_error": max(pe2)}
     # the numpy fallback and the IPOPT reference on a few targets, for scale
     if name in ("octarm_position", "octarm_pose", "tdcr2_pose"):
         n_small = min(N, 10 if quick else 50)

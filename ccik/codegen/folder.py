@@ -28,6 +28,7 @@ from ..errors import CcikError
 
 MANIFEST = "ccik_codegen.json"
 BUILD_DIR = ".build"
+TMP_SUFFIX = ".ccik-tmp"  # a file being written (left only by an interrupted run)
 # Products of the generated Makefile besides the objects (SOURCES:.c=.o).
 MAKE_PRODUCTS = ("libccik.a", "example")
 # Every name an older ccik (manifest without "files") could have written.
@@ -108,7 +109,7 @@ def plan(out: Path, files: dict[str, bytes], sources, force: bool = False) -> tu
                 edited.append(name)
             elif name not in files and name != MANIFEST:
                 stale.append(name)
-        elif name in products and manifest is not None:
+        elif manifest is not None and (name in products or name.endswith(TMP_SUFFIX)):
             remove.append(name)
         else:
             foreign.append(name)
@@ -132,7 +133,7 @@ def write(out: Path, files: dict[str, bytes], stale, remove) -> list[str]:
     old build products. Returns the names removed."""
     out.mkdir(parents=True, exist_ok=True)
     for name, data in files.items():
-        tmp = out / f".{name}.ccik-tmp"
+        tmp = out / f".{name}{TMP_SUFFIX}"
         tmp.write_bytes(data)
         os.replace(tmp, out / name)
     removed = []

@@ -289,7 +289,8 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
             _, info = lm.solve_one(fkj, pb, rest if q0 is None else q0, lm.LMOptions())
             if info.status == lm.CONVERGED:
                 return p, q0
-    raise RuntimeError(f"no IK example target found for robot {robot.name!r}, model {model.name!r}")
+    # Last resort (never needed by the bundled robots): the tip at the bent start, from there.
+    return np.array([float(_decimal(v)) for v in model.fk(bent)[:3, 3]]), bent
 
 
 def _render(name: str, **values) -> str:
