@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..ik import PointingTarget, solve_ik
+from ..ik.solve import DEFAULT_RESTARTS
 from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
 
 
@@ -20,7 +21,8 @@ def register(sub):
                    help="start actuator lengths [m] (default: rest); projected onto the limits and sum constraints "
                         "if outside, as the status then says")
     p.add_argument("--solver", default="lm", choices=("lm", "ipopt"))
-    p.add_argument("--restarts", type=int, default=5)
+    p.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS,
+                   help=f"further random starts after a failed one (default: {DEFAULT_RESTARTS})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(handler=run)

@@ -15,6 +15,11 @@ from .result import IKResult
 from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, as_target, finite_vector
 
 SOLVERS = ("lm", "ipopt")
+# Further random starts after a failed first one. They cost only when a start fails (unreachable
+# targets, local minima). 10 rather than 5: on pose targets of 30 random robots (2-4 sections,
+# some inextensible; 4,500 targets from their FK) 5 restarts leave 3.6 % unsolved, 10 leave 1.2 %,
+# 20 leave 0.6 %; on octarm_pose one target in 10,000 needs 7.
+DEFAULT_RESTARTS = 10
 BACKENDS = ("auto", "c", "numpy")
 Q0_TOL = 1e-9  # m: projecting q0 by up to this much is rounding, not worth a note
 # Orientation weight of start k, relative to the nominal one, cycled. For a reachable target
@@ -83,7 +88,7 @@ def _nominal_cost(kind, info, weight) -> float:
 
 
 def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=None, q_rest=None,
-             redundancy: str = "rest", restarts: int = 5, seed: int = 0, max_iter: int = 100,
+             redundancy: str = "rest", restarts: int = DEFAULT_RESTARTS, seed: int = 0, max_iter: int = 100,
              time_limit: float = 1.0, tol_position: float = 1e-6, tol_orientation: float = 1e-6,
              posture_weight: float = 1e-2, posture_iterations: int = 15, backend: str = "auto") -> IKResult:
     """Actuator lengths q [m] that bring the tip of `model` to `target`, within every limit.
