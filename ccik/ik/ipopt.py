@@ -6,8 +6,10 @@ with r as in residual.py except the pose's orientation rows, which are (w/√2)�
 smooth everywhere, zero only at θ = 0, and equal to w·θ to first order. Then, started at that
 point, the exact problem: minimise ½|q − q_rest|² s.t. task = 0, limits (the nearest solution
 to the rest posture, locally) for redundant tasks, kept when IPOPT reports success; else a
-second least-squares solve with ρ = 0. Slow (milliseconds); for
-general constraints and for checking the default solver.
+second least-squares solve with ρ = 0. Each answer is moved onto the box and the sum
+constraints (IPOPT meets equalities only at convergence), and a start where the model is
+singular is reported as such, as with the LM solver. Slow (milliseconds); for general
+constraints and for checking the default solver.
 """
 
 from __future__ import annotations
