@@ -17,7 +17,8 @@ typedef char ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float[sizeof(cci
 #define IK_PRIMAL_ITER 40          /* then at most this many solves of its primal active-set method */
 #define IK_DIRECT_TOL_PRIMAL 1e-15 /* m: rounding-level bound violation accepted (the step is clipped) */
 
-#define IK_ORTHONORMAL_TOL 1e-9     /* |R^T R - I| of a pose target, as ccik/ik/targets.py */
+#define IK_ORTHONORMAL_TOL 1e-9     /* |R^T R - I| of a pose target: a rotation to rounding (ccik.ik.PoseTarget
+                                       re-orthonormalises rotations off by up to 0.05 before they get here) */
 
 size_t ccik_ik_work_size(int n, int m_eq) { return CCIK_IK_WORK_SIZE(n, m_eq); }
 size_t ccik_ik_iwork_size(int n, int m_eq) { return CCIK_IK_IWORK_SIZE(n, m_eq); }
