@@ -203,8 +203,8 @@ def _readme_precision(parts, precision: str) -> str:
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
 
-def _readme_parts(parts, ik_example=None) -> str:
-    """README sections for the controller and the IK, when generated. ik_example: (target
+def _readme_parts(parts, example=None) -> str:
+    """README sections for the controller and the IK, when generated. example: (IK target
     position [m], start q0 or None for the rest lengths), from `ik_example`."""
     out = []
     if "controller" in parts:
@@ -227,7 +227,7 @@ non-positive q, a non-finite reference, an orientation that is not a rotation, a
 configuration, NULL): nothing written. `main.c` tracks a circle about the base axis with it.
 """)
     if "ik" in parts:
-        p, q0 = ik_example
+        p, q0 = example
         start = "NULL" if q0 is None else "q0"
         start_decl = "" if q0 is None else (
             "\n    /* a bent start: the model is singular when straight */\n    static const double q0[CCIK_NQ] = {"
@@ -329,6 +329,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if "ik" in parts and precision == "float":
         raise ValueError("the C IK (ccik_ik.c) is double precision only; generate it without --float")
     out = folder.check_out_dir(out_dir)
+    folder.plan(out, {}, (), force=force)  # refuse a foreign folder before the slow part
     files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
 
     n = model.n_actuators
