@@ -195,3 +195,15 @@ def test_example_04_prints_a_build_command_that_works(tmp_path):
     built = subprocess.run(command, shell=True, capture_output=True, text=True, timeout=300)
     assert built.returncode == 0, built.stderr[-2000:]
     assert "make" in shlex.split(command)[0]
+
+
+def test_readme_names_flags_that_exist(capsys):
+    readme = (ROOT / "README.md").read_text()
+    for command, flag in (("codegen", "--force"), ("ik", "--q0")):
+        assert f"`ccik {command} " in readme and flag in readme
+        with pytest.raises(SystemExit) as exc:
+            cli_main([command, "--help"])
+        assert exc.value.code == 0
+        assert flag in capsys.readouterr().out
+    assert "ccik.ik.nearest_rotation" in readme
+    from ccik.ik import nearest_rotation  # noqa: F401

@@ -5,10 +5,13 @@
     lib = codegen.load("out/octarm_allen")      # ctypes bindings of the compiled folder
     T, J = lib.fk_jacobian(q)
 
-`ccik codegen --robot octarm --model allen --out DIR` does the same from the shell.
+`ccik codegen --robot octarm --model allen --out DIR` does the same from the shell. ccik writes
+only into a missing or empty folder or one it generated before (`ccik.codegen.folder`); anything
+else raises FolderNotOwnedError unless force=True.
 """
 
+from .folder import FolderNotOwnedError
 from .generate import PARTS, Generated, baked_functions, generate
 from .load import GeneratedLibrary, load
 
-__all__ = ["PARTS", "Generated", "GeneratedLibrary", "baked_functions", "generate", "load"]
+__all__ = ["PARTS", "FolderNotOwnedError", "Generated", "GeneratedLibrary", "baked_functions", "generate", "load"]
