@@ -1,4 +1,4 @@
-"""The four forward models against independent references (ccik.reference) and each other."""
+"""The four forward models against independent references (ccik.exact_arc) and each other."""
 
 import math
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ccik
-from ccik import reference as ref
+from ccik import exact_arc as ref
 from conftest import arc_lengths, random_lengths
 
 MODELS = ccik.MODEL_NAMES

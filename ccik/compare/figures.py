@@ -55,7 +55,7 @@ def _cm(x: float) -> str:
 
 def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) -> Path:
     """Each configuration's backbone in 3D, the four models over the exact arc."""
-    from .. import reference
+    from .. import exact_arc
 
     plt = _plt()
     from matplotlib.ticker import MaxNLocator
@@ -68,7 +68,7 @@ def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) ->
     models = {m: make_model(robot, m, **result.model_options[m]) for m in result.model_options}
     for k, (c, q) in enumerate(zip(cs.configurations, result.lengths)):
         ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
-        curves = {"exact": reference.backbone(q, robot.geometry, points_per_section)}
+        curves = {"exact": exact_arc.backbone(q, robot.geometry, points_per_section)}
         for m, model in models.items():
             curves[m] = model.backbone(q, points_per_section)
         for m in STYLE:

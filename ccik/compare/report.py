@@ -201,7 +201,7 @@ def markdown_report(result, figures: dict[str, str]) -> str:
           f"({len(result.configs.configurations)}, pressures in {result.configs.pressure_unit}). "
           f"Models: {', '.join(result.label(m) for m in result.model_options)}. "
           "Every distance is against the exact constant-curvature arc, computed independently in "
-          "mpmath at 50 digits (`ccik.reference`), unless it says measured.", "",
+          "mpmath at 50 digits (`ccik.exact_arc`), unless it says measured.", "",
           "## Findings", ""]
     md += [line for line in summary_lines(result)[1:]]
     md += ["", "Jones's singular path: where a section's three actuator lengths are exactly equal (every "

@@ -99,7 +99,7 @@ def _raw_kind(model: Model, q: np.ndarray, jacobian: bool) -> str:
 
 def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=None) -> StabilityResult:
     """Tip-position and Jacobian errors of each model against the 50-digit arc at each δ."""
-    from .. import reference
+    from .. import exact_arc
 
     result = StabilityResult(distances=[float(d) for d in distances])
     for label in models:
@@ -107,20 +107,20 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
     for delta in distances:
         q = sweep_lengths(robot, delta)
         result.lengths.append(q.tolist())
-        T_ref = reference.tip_pose(q, robot.geometry)
-        J_ref = reference.jacobian(q, robot.geometry)
+        T_ref = exact_arc.tip_pose(q, robot.geometry)
+        J_ref = exact_arc.jacobian(q, robot.geometry)
         p_ref = T_ref[:3, 3]
         for label, model in models.items():
             fk_status = jac_status = "ok"
             fk_err = jac_err = math.nan
             try:
                 T = model.fk(q)
-                fk_err = reference.relative_error(T[:3, 3].reshape(3, 1), p_ref)
+                fk_err = exact_arc.relative_error(T[:3, 3].reshape(3, 1), p_ref)
             except SingularConfigurationError:
                 fk_status = f"raised SingularConfigurationError ({_raw_kind(model, q, False)})"
             try:
                 J = model.jacobian(q)
-                jac_err = reference.relative_error(J, J_ref)
+                jac_err = exact_arc.relative_error(J, J_ref)
             except SingularConfigurationError:
                 jac_status = f"raised SingularConfigurationError ({_raw_kind(model, q, True)})"
             if fk_status == "ok" and not math.isfinite(fk_err):  # pragma: no cover - fk checks finiteness

@@ -14,7 +14,7 @@ try:
     import mpmath as mp
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError(
-        "ccik.reference needs mpmath (the 50-digit reference of ccik compare): pip install mpmath"
+        "ccik.exact_arc needs mpmath (the 50-digit reference of ccik compare): pip install mpmath"
     ) from exc
 import numpy as np
 
