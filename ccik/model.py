@@ -24,9 +24,10 @@ MODEL_NAMES = tuple(MODELS)
 def make_model(robot: Robot, name: str, **options) -> "Model":
     """Forward model `name` ("jones", "godage", "allen", "walker_frazelle") of `robot`.
 
-    Options: godage `order` (Taylor degree N, default 8); walker_frazelle `span` (interpolation
-    span [rad], default π/3, or "paper" for the seed's printed eq. 15); jones `arc_length`
-    ("auto": n-disk arc length for sections with spacer disks, default; or "mean").
+    Options: godage `order` (Taylor degree N, default 9) and `form` ("horner", default, or
+    "shape_matrix"); walker_frazelle `span` (interpolation span [rad], default π/3, or "paper"
+    for the seed's printed eq. 15); jones `arc_length` ("auto": n-disk arc length with arcsin
+    for sections with spacer disks, default; "sin": the seed's printed eq. 2; or "mean").
     """
     if not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")

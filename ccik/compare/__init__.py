@@ -5,9 +5,13 @@
     result = run_comparison(robot, configs, measured="tips.csv", quick=True)
 
 `run_comparison` returns a ComparisonResult: accuracy against the exact arc (a 50-digit
-reference) and between models, Table III against measured tips when given, the near-straight
-stability sweep, compiled-path cost, and Godage's accuracy and cost against its order.
-`ccik compare` prints it, writes it as JSON, or writes figures and a report.md.
+reference, ccik.exact_arc) and between models, Table III against measured tips when given, the
+near-straight stability sweep, the compiled FK's cost on random configurations, Godage's accuracy
+and cost against its order (on the configurations and the workspace corners), the seed's printed
+variants (Walker–Frazelle's span, Jones's n-disk arc length), the sensitivity of Table III to the
+illustrative geometry, and, from all of these, where this reproduction and the paper differ
+(ccik.compare.differences). `ccik compare` prints it, writes it as JSON, or writes figures and a
+report.md.
 
 Needs mpmath (the reference) at run time, and matplotlib for the figures; neither is imported
 by `import ccik`.
@@ -16,6 +20,7 @@ by `import ccik`.
 from __future__ import annotations
 
 import importlib.util
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,19 +28,24 @@ from pathlib import Path
 import numpy as np
 
 from ..model import make_model
+from ..models.godage import DEFAULT_ORDER as GODAGE_DEFAULT_ORDER
 from ..robot import Robot
 from ..robot_file import load_robot
 from .accuracy import AccuracyResult, MeasuredResult, compare_accuracy, compare_measured, table3, table3_columns
 from .configs import (PAPER_CONFIGS, Configuration, ConfigurationSet, ConfigFileError, Group, load_configurations,
                       load_measured)
-from .cost import ModelCost, model_cost
+from .cost import CostStudy, ModelCost, cost_study, random_configurations
 from .orders import DEFAULT_ORDERS, QUICK_ORDERS, THRESHOLDS, OrderStudy, order_study
+from .sensitivity import SensitivityStudy, sensitivity_study
 from .stability import DISTANCES, QUICK_DISTANCES, StabilityResult, sweep
+from .variants import JONES_DISK_COUNTS, JonesArcLengths, WalkerFrazelleSpans, jones_arc_lengths, walker_frazelle_spans
 
 # The four models of the comparison, in the seed's order, with their display names.
 MODELS = ("jones", "godage", "allen", "walker_frazelle")
 DISPLAY = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
 JONES_PRINTED = "jones (printed radicand)"  # the stability sweep's extra variant
+GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
+N_RANDOM = 1000  # random in-limit configurations for the cost and Walker–Frazelle studies
 
 
 def require(module: str, purpose: str):
@@ -57,8 +67,11 @@ class ComparisonResult:
     accuracy: AccuracyResult
     measured: MeasuredResult | None = None
     stability: StabilityResult | None = None
-    cost: dict[str, ModelCost] = field(default_factory=dict)
+    cost: CostStudy | None = None
     orders: OrderStudy | None = None
+    spans: WalkerFrazelleSpans | None = None
+    jones_arcs: JonesArcLengths | None = None
+    sensitivity: SensitivityStudy | None = None
     runtime_s: float = 0.0
     machine: dict = field(default_factory=dict)
     robot_object: Robot | None = field(default=None, repr=False)  # the Robot compared
@@ -70,7 +83,17 @@ class ComparisonResult:
     def label(self, name: str) -> str:
         if name == "godage":
             return f"Godage (N={self.model_options['godage']['order']})"
+        if name == GODAGE_SHAPE_MATRIX:
+            return f"Godage (N={self.godage_order}, shape matrix)"
+        if name == "walker_frazelle" and self.model_options["walker_frazelle"]["span"] == "paper":
+            return "Walker-Frazelle (span 1 rad)"
+        if name == "jones" and self.model_options["jones"]["arc_length"] not in ("auto", "mean"):
+            return f"Jones ({self.model_options['jones']['arc_length']} arc)"
         return DISPLAY.get(name, name)
+
+    @property
+    def godage_order(self) -> int:
+        return int(self.model_options.get("godage", {}).get("order", GODAGE_DEFAULT_ORDER))
 
     def findings(self) -> dict:
         """The headline numbers the issue's acceptance asks for."""
@@ -89,6 +112,9 @@ class ComparisonResult:
             }
         if self.orders is not None:
             out["godage_order_for"] = {k: self.orders.order_for(v) for k, v in THRESHOLDS.items()}
+            if self.orders.workspace_max_error:
+                out["godage_order_for_workspace"] = {k: self.orders.order_for(v, workspace=True)
+                                                     for k, v in THRESHOLDS.items()}
         return out
 
     def to_dict(self) -> dict:
@@ -131,11 +157,22 @@ class ComparisonResult:
                                 "jacobian_digits_lost": p.jacobian_digits_lost} for p in pts]
                            for m, pts in self.stability.points.items()},
             }
-        if self.cost:
-            d["cost_ns"] = {m: vars(c) for m, c in self.cost.items()}
+        if self.cost is not None:
+            d["cost"] = {"n_configs": self.cost.n_configs, "rounds": self.cost.rounds,
+                         "models": {m: vars(c) for m, c in self.cost.models.items()},
+                         "ranking": self.cost.ranking(), "beats": self.cost.beats}
         if self.orders is not None:
             d["godage_orders"] = {**vars(self.orders),
                                   "order_for": {k: self.orders.order_for(v) for k, v in THRESHOLDS.items()}}
+        if self.spans is not None:
+            d["walker_frazelle_spans"] = {**vars(self.spans), "spans": {k: vars(v) for k, v in self.spans.spans.items()}}
+        if self.jones_arcs is not None:
+            d["jones_arc_lengths"] = vars(self.jones_arcs)
+        if self.sensitivity is not None:
+            d["sensitivity"] = self.sensitivity.to_dict()
+        from .differences import differences
+
+        d["differences"] = [vars(s) for s in differences(self)]
         return d
 
 
@@ -168,31 +205,45 @@ def configuration_lengths(robot: Robot, configs: ConfigurationSet) -> np.ndarray
 
 
 def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet | str | Path | None = None, *,
-                   measured: dict | str | Path | None = None, godage_order: int = 8, quick: bool = False,
-                   stability: bool = True, cost: bool = True, orders=None, distances=None,
-                   progress=None) -> ComparisonResult:
+                   measured: dict | str | Path | None = None, godage_order: int | None = None,
+                   models=None, span="pi/3", jones_arc_length: str = "auto", jones_disks=JONES_DISK_COUNTS,
+                   quick: bool = False, stability: bool = True, cost: bool = True, orders=None, distances=None,
+                   variants: bool = True, sensitivity: bool = True, n_random: int = N_RANDOM,
+                   cost_rounds: int | None = None, progress=None) -> ComparisonResult:
     """Run the comparison. robot/configs: objects, names or paths (default: the paper's
     configurations on the robot they name, octarm). measured: {name: (3,) [m]} or a CSV/TOML file;
-    measured tips inside the configuration file are used too. quick: a short form for demos
-    (7 stability distances, fewer timing calls, no Godage order study). orders: Godage orders to
-    study (default 1–20; () to skip). progress: callable taking one line of text.
+    measured tips inside the configuration file are used too. models: names to compare (default
+    all four). godage_order (default ccik.models.godage.DEFAULT_ORDER), span ("pi/3", "paper" or
+    rad) and jones_arc_length set the compared models' options. jones_disks: disk counts for the
+    study of Jones's printed n-disk arc length (() to skip). quick: a short form for demos (7
+    stability distances, fewer timing rounds, no Godage order study). orders: Godage orders to
+    study (default 1–20; () to skip). n_random: random configurations for the cost table and the
+    Walker–Frazelle spans (at least 1,000 unless quick). progress: callable taking one line of text.
     """
     require("mpmath", "the 50-digit reference arc")
     from ..models.godage import check_options as check_godage
 
+    godage_order = GODAGE_DEFAULT_ORDER if godage_order is None else godage_order
+    check_godage(order=godage_order)
     for order in (orders or ()):
         check_godage(order=order)  # fail now, not after the other parts
+    names = _model_names(models)
+    if span == "pi/3":
+        span = math.pi / 3
+    if isinstance(n_random, bool) or not isinstance(n_random, int) or n_random < (10 if quick else 1000):
+        raise ValueError(f"n_random must be an integer ≥ {10 if quick else 1000}, got {n_random!r}")
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     robot, configs = _resolve(robot, configs)
     lengths = configuration_lengths(robot, configs)
-    models = {name: make_model(robot, name, **({"order": godage_order} if name == "godage" else {}))
-              for name in MODELS}
+    options = {"godage": {"order": godage_order}, "walker_frazelle": {"span": span},
+               "jones": {"arc_length": jones_arc_length}, "allen": {}}
+    compared = {name: make_model(robot, name, **options[name]) for name in names}
     say(f"accuracy: {len(configs.configurations)} configurations, robot {robot.name}")
-    accuracy = compare_accuracy(robot, configs, models, lengths)
+    accuracy = compare_accuracy(robot, configs, compared, lengths)
     result = ComparisonResult(
         robot=robot.name, robot_description=robot.description, configs=configs, lengths=lengths,
-        model_options={name: dict(m.options) for name, m in models.items()}, accuracy=accuracy,
+        model_options={name: dict(m.options) for name, m in compared.items()}, accuracy=accuracy,
         robot_object=robot,
     )
     tips = configs.measured()
@@ -203,29 +254,58 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         result.measured = compare_measured(accuracy, configs, tips)
     if stability:
         say("stability: sweep towards straight against the 50-digit reference")
-        swept = {"jones": models["jones"], JONES_PRINTED: make_model(robot, "jones", radicand="expanded"),
-                 **{k: v for k, v in models.items() if k != "jones"}}
+        swept = dict(compared)
+        if "jones" in compared:
+            swept = {"jones": compared["jones"],
+                     JONES_PRINTED: make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length),
+                     **{k: v for k, v in compared.items() if k != "jones"}}
         result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
+    Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
         from ..bench import machine_info
 
         result.machine = machine_info()
-        q_time = lengths[int(np.argmax(np.ptp(lengths.reshape(len(lengths), -1, 3), axis=2).sum(axis=1)))]
-        for name, m in models.items():
-            say(f"cost: {name}")
-            result.cost[name] = model_cost(m, q_time, calls=2000 if quick else 20000,
-                                           batch_size=2000 if quick else 20000)
+        timed = dict(compared)
+        if "godage" in compared:
+            say(f"cost: compiling Godage's shape-matrix form at N = {godage_order} (cached after the first run)")
+            timed[GODAGE_SHAPE_MATRIX] = make_model(robot, "godage", order=godage_order, form="shape_matrix")
+        rounds = cost_rounds or (7 if quick else 31)
+        say(f"cost: fk in C on {n_random} random configurations, {len(timed)} models interleaved in {rounds} rounds")
+        result.cost = cost_study(timed, Q_random, rounds=rounds)
     if orders is None:
         orders = () if quick else DEFAULT_ORDERS
     if len(orders):
         say(f"godage orders {min(orders)}..{max(orders)} (a new order compiles a kernel once, ~1 s)")
-        result.orders = order_study(robot, lengths, accuracy.exact_tips, orders, timing=cost, progress=say)
+        result.orders = order_study(robot, lengths, accuracy.exact_tips, orders, timing=cost,
+                                    timing_configs=Q_random, rounds=cost_rounds or 15, progress=say)
+    if variants:
+        say("variants: Walker-Frazelle span pi/3 and 1 rad; Jones n-disk arc length (sin, arcsin)")
+        result.spans = walker_frazelle_spans(robot, Q_random, lengths, accuracy.exact_tips)
+        if len(jones_disks):
+            result.jones_arcs = jones_arc_lengths(robot, lengths, accuracy.exact_tips, jones_disks)
+    if sensitivity:
+        say("sensitivity: Table III means with the geometry changed by ±10 %")
+        result.sensitivity = sensitivity_study(robot, configs, lengths_of=configuration_lengths,
+                                               options=options, names=[n for n in names if n in ("godage", "walker_frazelle")] or names,
+                                               measured=tips or None)
     result.runtime_s = time.perf_counter() - t_start
     return result
 
 
+def _model_names(models) -> tuple[str, ...]:
+    if models is None:
+        return MODELS
+    if isinstance(models, str):
+        models = [m.strip() for m in models.split(",") if m.strip()]
+    models = list(models)
+    unknown = [m for m in models if m not in MODELS]
+    if unknown or not models:
+        raise ValueError(f"models: unknown or empty {unknown or models!r}; choose from {', '.join(MODELS)}")
+    return tuple(m for m in MODELS if m in models)  # the seed's order, no duplicates
+
+
 __all__ = [
     "run_comparison", "ComparisonResult", "AccuracyResult", "MeasuredResult", "StabilityResult", "OrderStudy",
-    "ModelCost", "Configuration", "ConfigurationSet", "ConfigFileError", "Group", "load_configurations",
+    "ModelCost", "CostStudy", "Configuration", "ConfigurationSet", "ConfigFileError", "Group", "load_configurations",
     "load_measured", "configuration_lengths", "table3", "MODELS", "PAPER_CONFIGS",
 ]

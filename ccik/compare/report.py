@@ -9,11 +9,7 @@ from .configs import pressure_text
 from .orders import THRESHOLDS
 from .stability import EPS, digits_lost
 
-DISPLAY_PLAIN = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
-PAPER_TABLE3_CM = {  # the seed's Table III (errors against the OctArm measurements), for reference
-    "jones": (3.5, 5.3, 6.8, 6.3), "walker_frazelle": (3.3, 5.0, 8.0, 7.1),
-    "godage": (3.6, 2.7, 13.1, 9.9), "allen": (3.5, 5.3, 6.8, 6.3),
-}
+from .differences import PAPER_TABLE3_CM, differences  # noqa: E402  (the seed's Table III, typed in)
 
 
 def _e(x, unit: str = "") -> str:
@@ -107,14 +103,20 @@ def _label(result, lab: str) -> str:
 
 
 def cost_lines(result) -> list[str]:
-    if not result.cost:
+    cs = result.cost
+    if cs is None:
         return []
-    out = ["Cost through the compiled path [ns per evaluation, median (p5-p95)]"]
+    out = [f"Cost of the compiled FK (C, fk_batch) on {cs.n_configs} random in-limit configurations, models "
+           f"interleaved in {cs.rounds} rounds [ns per configuration]; instructions of the expression graphs"]
     rows = []
-    for m, c in result.cost.items():
-        rows.append([result.label(m)] + [f"{s['median']:.0f} ({s['p5']:.0f}-{s['p95']:.0f})"
-                                         for s in (c.fk, c.fk_jacobian, c.fk_batch)])
-    out += _table(["model", "fk (Python call)", "fk_jacobian (Python call)", "fk in C (fk_batch)"], rows)
+    rank = {m: k + 1 for k, group in enumerate(cs.ranking()) for m in group}
+    for m, c in sorted(cs.models.items(), key=lambda mc: mc[1].fk_ns):
+        rows.append([result.label(m), f"{c.fk_ns:.0f}", f"{c.fk_ns_p25:.0f}-{c.fk_ns_p75:.0f}",
+                     f"{100 * c.spread:.0f} %", str(rank[m]), str(c.fk_operations), str(c.fk_jacobian_operations)])
+    out += _table(["model", "fk median", "p25-p75", "IQR/median", "rank", "ops fk", "ops fk+J"], rows)
+    out += [f"rank: models share a rank unless one was faster in at least 80 % of the paired rounds. "
+            f"ops: instructions the generated C executes (machine-independent). Time through a Python call "
+            f"is not shown: it measures call overhead, not the model."]
     return out
 
 
@@ -122,20 +124,51 @@ def orders_lines(result) -> list[str]:
     st = result.orders
     if st is None:
         return []
-    out = ["Godage against its truncation order N: tip distance from the exact arc on the configurations"]
-    header = ["N", "max error [m]", "mean error [m]", "ops (fk+J)"]
-    timed = bool(st.fk_ns)
+    out = ["Godage against its truncation order N: largest tip distance from the exact arc on the configurations"
+           + (f" and on the {st.n_corners} workspace corners (one or two actuators at full extension per section)"
+              if st.workspace_max_error else "")]
+    header = ["N", "max error [m]", "mean error [m]"]
+    if st.workspace_max_error:
+        header += ["workspace max [m]"]
+    header += ["ops fk", "ops fk+J"]
+    timed = bool(st.fk_batch_ns)
     if timed:
-        header += ["fk [ns]", "fk_jacobian [ns]", "fk in C [ns]"]
+        header += ["fk in C [ns]", "p25-p75"]
     rows = []
     for k, n in enumerate(st.orders):
-        row = [str(n), _e(st.max_error[k]), _e(st.mean_error[k]), str(st.operations[k])]
+        row = [str(n), _e(st.max_error[k]), _e(st.mean_error[k])]
+        if st.workspace_max_error:
+            row += [_e(st.workspace_max_error[k])]
+        row += [str(st.fk_operations[k]), str(st.operations[k])]
         if timed:
-            row += [f"{st.fk_ns[k]:.0f}", f"{st.fk_jacobian_ns[k]:.0f}", f"{st.fk_batch_ns[k]:.0f}"]
+            row += [f"{st.fk_batch_ns[k]:.0f}", f"{st.fk_batch_p25[k]:.0f}-{st.fk_batch_p75[k]:.0f}"]
         rows.append(row)
     out += _table(header, rows)
-    out += [", ".join(f"order for {k}: {_order(st.order_for(v))}" for k, v in THRESHOLDS.items())]
+    out += ["configurations: " + ", ".join(f"order for {k}: {_order(st.order_for(v))}" for k, v in THRESHOLDS.items())]
+    if st.workspace_max_error:
+        out += ["workspace corners: " + ", ".join(f"order for {k}: {_order(st.order_for(v, workspace=True))}"
+                                                 for k, v in THRESHOLDS.items())]
+    if timed:
+        out += [orders_monotone_note(st)]
     return out
+
+
+def orders_monotone_note(st) -> str:
+    """Whether the timings follow the instruction counts, and why they need not."""
+    ops, ns = st.fk_operations, st.fk_batch_ns
+    inversions = [(st.orders[k], st.orders[k + 1]) for k in range(len(ns) - 1) if ns[k + 1] < ns[k]]
+    ops_inv = [(st.orders[k], st.orders[k + 1]) for k in range(len(ops) - 1) if ops[k + 1] < ops[k]]
+    text = (f"Timed on {st.n_timing_configs} random configurations, orders interleaved in {st.timing_rounds} rounds. "
+            f"Instruction count {'non-decreasing' if not ops_inv else 'decreasing at ' + str(ops_inv)} in N; it grows "
+            "in steps because an odd order adds terms to only some of the series (d0 + 2k ≤ N). ")
+    if inversions:
+        text += ("Median time decreases at N = " + ", ".join(f"{a}→{b}" for a, b in inversions)
+                 + ": within the spread where the instruction counts differ by a few percent; the time of a "
+                 "kernel this small is set by memory traffic and the compiler's scheduling as much as by its "
+                 "instruction count.")
+    else:
+        text += "Median time is non-decreasing in N."
+    return text
 
 
 def _order(order) -> str:
@@ -163,23 +196,63 @@ def summary_lines(result) -> list[str]:
     if "godage_order_for" in f:
         out.append("- Godage order needed on these configurations: "
                    + ", ".join(f"{k}: {_order(v)}" for k, v in f["godage_order_for"].items()))
+    if "godage_order_for_workspace" in f:
+        out.append("- Godage order needed on the workspace corners: "
+                   + ", ".join(f"{k}: {_order(v)}" for k, v in f["godage_order_for_workspace"].items()))
     out.append(f"- computed in {result.runtime_s:.1f} s (figures not included)")
     return out
 
 
-def paper_table3_note(label=lambda m: m) -> str:
-    """How the seed's Table III 'Total' relates to its group columns (1, 3 and 7 configurations)."""
-    parts = []
-    for m, (c1, c24, c511, total) in PAPER_TABLE3_CM.items():
-        all11 = (c1 + 3 * c24 + 7 * c511) / 11
-        actuated = (3 * c24 + 7 * c511) / 10
-        parts.append(f"{label(m)}: printed {total}, mean of all 11 {all11:.2f}, mean of CFG 2-11 {actuated:.2f}")
-    return ("The seed's Table III [cm] (CFG 1 / CFG 2-4 / CFG 5-11 / Total): "
-            + "; ".join(f"{label(m)} {'/'.join(map(str, v))}" for m, v in PAPER_TABLE3_CM.items())
-            + ". Recomputing its Total from its group means: " + "; ".join(parts)
-            + ". The printed Total matches the mean over the ten actuated configurations (our 'Total w/o control' "
-            "column), not the mean over all eleven (our 'Total' column), although the text says 'all "
-            "configurations'. Both are reported.")
+def variants_lines(result) -> list[str]:
+    out = []
+    sp = result.spans
+    if sp is not None:
+        out += [f"Walker-Frazelle's interpolation span: ccik's π/3 against the seed's printed eq. 15 (1 rad); "
+                f"{sp.n_random} random in-limit configurations"]
+        rows = [[lab, f"{math.degrees(v.direction_error_max):.2f}", _e(v.tip_error_max), _e(v.tip_error_mean),
+                 _e(v.config_tip_error_max)] for lab, v in sp.spans.items()]
+        out += _table(["span", "max direction error [deg]", "max tip error [m]", "mean tip error [m]",
+                       "max on the configurations [m]"], rows)
+    ja = result.jones_arcs
+    if ja is not None:
+        out += ["", "Jones with the n-disk arc length of eq. 2 (every section given n disks): tip distance from "
+                "the exact arc of a continuous backbone (Allen) on the configurations [m]"]
+        cols = [f"{form}, n={n}" for n in ja.disk_counts for form in ja.distance]
+        rows = [[name] + [_e(ja.distance[form][n][i]) for n in ja.disk_counts for form in ja.distance]
+                for i, name in enumerate(result.accuracy.configurations)]
+        out += _table(["config"] + cols, rows)
+    return out
+
+
+def sensitivity_lines(result) -> list[str]:
+    se = result.sensitivity
+    if se is None:
+        return []
+    cols = result.columns
+    out = ["Sensitivity to the illustrative geometry: Table III means of the tip distance from the exact arc [m] "
+           "with one part of the geometry ×0.9 / ×1.1; last column: mean (max) displacement of the exact tip"]
+    rows = [["nominal", result.label(m)] + [_e(se.nominal[m][c]) for c in cols] + ["-"] for m in se.models]
+    for (part, f), table in se.distance.items():
+        for m in se.models:
+            rows.append([f"{part} ×{f:g}", result.label(m)] + [_e(table[m][c]) for c in cols]
+                        + [f"{_e(se.exact_shift_mean[(part, f)])} ({_e(se.exact_shift_max[(part, f)])})"])
+    out += _table(["geometry", "model"] + cols + ["exact tip moves [m]"], rows)
+    if se.measured:
+        out += ["", "Same variants, Table III against the measured tips [cm]"]
+        rows = [["nominal", result.label(m)] + [f"{se.nominal_measured[m][c] * 100:.2f}" for c in cols]
+                for m in se.nominal_measured]
+        for (part, f), table in se.measured.items():
+            rows += [[f"{part} ×{f:g}", result.label(m)] + [f"{table[m][c] * 100:.2f}" for c in cols] for m in table]
+        out += _table(["geometry", "model"] + cols, rows)
+    return out
+
+
+def differences_lines(result) -> list[str]:
+    items = differences(result)
+    if not items:
+        return []
+    return ["Where this reproduction and the paper differ (computed in this run)"] + [
+        f"- {s.title}: {s.text}" for s in items]
 
 
 def text_report(result) -> str:
@@ -188,7 +261,8 @@ def text_report(result) -> str:
         [f"ccik compare: robot {result.robot}, configurations {result.configs.name} ({result.configs.source})",
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
-        cost_lines(result), orders_lines(result), summary_lines(result),
+        cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
+        summary_lines(result), differences_lines(result),
     ]
     return "\n\n".join("\n".join(s) for s in sections if s) + "\n"
 
@@ -196,13 +270,22 @@ def text_report(result) -> str:
 def markdown_report(result, figures: dict[str, str]) -> str:
     """report.md: the findings in prose, the figures, and the tables (as preformatted text)."""
     f = result.findings()
+    layout = ", ".join(f"{s.name or i}: actuator k at {math.degrees(s.offset):g}° + (k−1)·120°"
+                       for i, s in enumerate(result.robot_object.sections)) if result.robot_object else ""
     md = [f"# Model comparison: {result.robot}", "",
           f"Robot: {result.robot_description or result.robot}. Configurations: `{result.configs.source}` "
           f"({len(result.configs.configurations)}, pressures in {result.configs.pressure_unit}). "
           f"Models: {', '.join(result.label(m) for m in result.model_options)}. "
           "Every distance is against the exact constant-curvature arc, computed independently in "
           "mpmath at 50 digits (`ccik.exact_arc`), unless it says measured.", "",
-          "## Findings", ""]
+          f"Assumed muscle layout ({layout}): the seed gives neither the geometry nor the layout; where the "
+          "geometry is illustrative, the section 'The geometry is assumed' below and the sensitivity table say "
+          "how much the numbers depend on it.", "",
+          "## Where this reproduction and the paper differ", "",
+          "Each statement is computed in this run from the numbers it quotes.", ""]
+    for st in differences(result):
+        md += [f"- **{st.title}.** {st.text}", ""]
+    md += ["## Findings", ""]
     md += [line for line in summary_lines(result)[1:]]
     md += ["", "Jones's singular path: where a section's three actuator lengths are exactly equal (every "
            "section of the pure-elongation configurations, and the unactuated sections of the others), "
@@ -212,8 +295,6 @@ def markdown_report(result, figures: dict[str, str]) -> str:
     if result.measured is None:
         md += ["No measured tips were given (the seed reports only averages), so Table III is shown "
                "against the exact arc; pass `--measured FILE` for the errors against measurements.", ""]
-    if result.configs.name == "octarm_paper":
-        md += paper_table3_note(lambda m: DISPLAY_PLAIN.get(m, m)), ""
     if result.stability is not None:
         md += ["Reading the stability sweep: errors are relative to the largest entry of the reference "
                "(for the tip, about the arm's reach). Near straight, the bent part of the tip position "
@@ -221,10 +302,12 @@ def markdown_report(result, figures: dict[str, str]) -> str:
                "entirely: (1 − cos sκ)/κ rounds to 0 and the section comes out straight. For Godage and "
                "Walker-Frazelle the error also contains their approximation error, which is not a "
                "rounding effect.", ""]
-    titles = {"backbones": "Backbones of every configuration, four models overlaid",
-              "accuracy": "Distance from the exact arc by model and Table III group",
+    titles = {"backbones": "Backbones of every configuration, four models overlaid, tip deviations magnified",
+              "accuracy": "Distance from the exact arc by model and Table III group, beside the seed's Table III",
               "stability": "Stability towards straight against the 50-digit reference",
-              "godage_orders": "Godage: accuracy and cost against the truncation order"}
+              "godage_orders": "Godage: accuracy and cost against the truncation order",
+              "walker_frazelle_direction": "Walker-Frazelle: error against the bending direction",
+              "sensitivity": "Table III means with the geometry changed by ±10 %"}
     for key, path in figures.items():
         md += [f"## {titles.get(key, key)}", "", f"![{titles.get(key, key)}]({path})", ""]
     md += ["## Tables", "", "```text", text_report(result).rstrip(), "```", ""]

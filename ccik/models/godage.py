@@ -11,27 +11,41 @@ Every element factors into pieces of known degree in q (conventions.md):
 times the series sin(a)/a and (1 − cos a)/a² in x. A product "degree-d0 polynomial × Σ c_k x^k"
 keeps the terms with d0 + 2k ≤ N, which is exactly the truncated Taylor polynomial.
 
-Default order N = 8. Godage's papers use low orders; the reference found for the seed's
-comparison uses 8 (a worksheet expands to about 10). The error grows with the bending angle and
-falls with N; pure elongation is exact for every N ≥ 1.
+Default order N = 9, from a stated criterion on the whole workspace rather than on a handful of
+configurations: the smallest N whose tip is within 1 mm of the exact arc at every corner of the
+bundled octarm's workspace (one or two muscles at full pressure in every section, 6³ = 216
+configurations; `ccik.compare.orders.workspace_order_study`). Measured: N = 8 gives 1.06 mm
+there, N = 9 gives 0.18 mm, 1 µm needs N = 13. The error grows with the bending angle and falls
+with N; pure elongation is exact for every N ≥ 1.
 """
 
 from __future__ import annotations
+
+import math
+from functools import lru_cache
 
 import casadi as ca
 
 from .arc import SQRT3, SectionGeometry, polynomial, sinc_coefficient, versine_coefficient
 
 NAME = "godage"
-OPTIONS = {"order": 8}
+DEFAULT_ORDER = 9  # see the module docstring for the criterion
+WORKSPACE_TOLERANCE = 1e-3  # [m], the criterion: tip within 1 mm of the exact arc anywhere
+OPTIONS = {"order": DEFAULT_ORDER, "form": "horner"}
+# form "horner": the truncated series factored as above and evaluated by Horner's rule (default,
+# cheapest); "shape_matrix": Godage's explicit form, a constant shape matrix times the vector of
+# every monomial of total degree ≤ N in the joint variables. Same polynomial, different cost.
+FORMS = ("horner", "shape_matrix")
 SINGULAR = False
 ORTHONORMAL = False  # truncated series: R is orthonormal only to the truncation error
 MAX_ORDER = 40
 
 
-def check_options(order):
+def check_options(order, form="horner"):
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:
         raise ValueError(f"option order must be an integer in [1, {MAX_ORDER}], got {order!r}")
+    if form not in FORMS:
+        raise ValueError(f"option form must be one of {', '.join(map(repr, FORMS))}, got {form!r}")
 
 
 def truncated(coefficient, x, base_degree: int, order: int):
@@ -41,8 +55,10 @@ def truncated(coefficient, x, base_degree: int, order: int):
     return polynomial(coefficient, x, (order - base_degree) // 2 + 1)
 
 
-def section_transform(l1, l2, l3, geometry: SectionGeometry, xi, order=8):
+def section_transform(l1, l2, l3, geometry: SectionGeometry, xi, order=DEFAULT_ORDER, form="horner"):
     """Order-N modal transform of the section at fraction xi ∈ [0, 1], actuator 1 at angle 0."""
+    if form == "shape_matrix":
+        return shape_matrix_transform(l1, l2, l3, geometry, xi, order)
     L0, d = geometry.rest_length, geometry.radius
     q1, q2, q3 = l1 - L0, l2 - L0, l3 - L0
     w1 = (q2 + q3 - 2 * q1) / (3 * d)
@@ -64,6 +80,90 @@ def section_transform(l1, l2, l3, geometry: SectionGeometry, xi, order=8):
     radial = xi**2 * (L0 * versine(1) + mean_q * versine(2))
     axial = xi * (L0 * sinc(0) + mean_q * sinc(1))
     p = ca.vertcat(radial * w1, radial * w2, axial)
+    return ca.vertcat(ca.horzcat(R, p), ca.horzcat(0, 0, 0, 1))
+
+
+# --- Godage's explicit form ------------------------------------------------------------------
+# With z = ξ·q/d (dimensionless), every element is a polynomial in z with constant coefficients:
+# R = Φ_R·m(z), p = ξ·L0·Φ_A·m(z) + d·Φ_B·m(z), where m(z) holds every monomial z1^a z2^b z3^c of
+# total degree ≤ N (the ξ-scaling holds because w, x and mean(q) scale with ξ exactly as z does).
+# The coefficients are computed once per order by multiplying truncated polynomials.
+
+def _poly_mul(a: dict, b: dict, order: int) -> dict:
+    out: dict = {}
+    for ea, ca_ in a.items():
+        for eb, cb in b.items():
+            e = (ea[0] + eb[0], ea[1] + eb[1], ea[2] + eb[2])
+            if sum(e) <= order:
+                out[e] = out.get(e, 0.0) + ca_ * cb
+    return out
+
+
+def _poly_add(*terms) -> dict:
+    out: dict = {}
+    for scale, p in terms:
+        for e, c in p.items():
+            out[e] = out.get(e, 0.0) + scale * c
+    return out
+
+
+def _series(coefficient, x: dict, order: int) -> dict:
+    """Σ_k c_k x^k truncated at total degree `order` (x has degree 2)."""
+    out, power = {(0, 0, 0): coefficient(0)}, {(0, 0, 0): 1.0}
+    for k in range(1, order // 2 + 1):
+        power = _poly_mul(power, x, order)
+        out = _poly_add((1.0, out), (coefficient(k), power))
+    return out
+
+
+@lru_cache(maxsize=None)
+def shape_matrices(order: int):
+    """(monomial exponents (M, 3), Φ_R (9, M) row-major R, Φ_A (3, M), Φ_B (3, M)) of order N."""
+    third, root3 = 1.0 / 3.0, 1.0 / math.sqrt(3.0)
+    w1 = {(1, 0, 0): -2 * third, (0, 1, 0): third, (0, 0, 1): third}
+    w2 = {(0, 1, 0): -root3, (0, 0, 1): root3}
+    mean = {(1, 0, 0): third, (0, 1, 0): third, (0, 0, 1): third}
+    x = _poly_add((1.0, _poly_mul(w1, w1, order)), (1.0, _poly_mul(w2, w2, order)))
+    sinc, vers = _series(sinc_coefficient, x, order), _series(versine_coefficient, x, order)
+    zero, one = {}, {(0, 0, 0): 1.0}
+    K = [[zero, zero, w1], [zero, zero, w2], [_poly_add((-1.0, w1)), _poly_add((-1.0, w2)), zero]]
+    K2 = [[_poly_add(*[(1.0, _poly_mul(K[i][k], K[k][j], order)) for k in range(3)]) for j in range(3)]
+          for i in range(3)]
+    R = [[_poly_add((1.0, one if i == j else zero), (1.0, _poly_mul(sinc, K[i][j], order)),
+                    (1.0, _poly_mul(vers, K2[i][j], order))) for j in range(3)] for i in range(3)]
+    A = [_poly_mul(vers, w1, order), _poly_mul(vers, w2, order), sinc]
+    B = [_poly_mul(mean, a, order) for a in A]
+    exponents = sorted({(a, b, n - a - b) for n in range(order + 1) for a in range(n + 1) for b in range(n - a + 1)},
+                       key=lambda e: (sum(e), tuple(-v for v in e)))
+    column = {e: j for j, e in enumerate(exponents)}
+
+    def matrix(polys):
+        rows, cols, vals = [], [], []
+        for r, p in enumerate(polys):
+            for e, c in p.items():
+                if c != 0.0:
+                    rows.append(r)
+                    cols.append(column[e])
+                    vals.append(c)
+        return ca.DM.triplet(rows, cols, ca.DM(vals), len(polys), len(exponents))
+
+    return exponents, matrix([R[i][j] for i in range(3) for j in range(3)]), matrix(A), matrix(B)
+
+
+def shape_matrix_transform(l1, l2, l3, geometry: SectionGeometry, xi, order: int):
+    """The order-N modal transform as Godage writes it: shape matrices times monomials of q."""
+    L0, d = geometry.rest_length, geometry.radius
+    exponents, Phi_R, Phi_A, Phi_B = shape_matrices(order)
+    scale = xi / d
+    z = [(l1 - L0) * scale, (l2 - L0) * scale, (l3 - L0) * scale]
+    value = {(0, 0, 0): ca.SX(1)}
+    for e in exponents[1:]:  # each monomial is a lower one times one variable
+        i = next(k for k in range(3) if e[k] > 0)
+        lower = (e[0] - (i == 0), e[1] - (i == 1), e[2] - (i == 2))
+        value[e] = value[lower] * z[i]
+    m = ca.vertcat(*[value[e] for e in exponents])
+    R = ca.reshape(ca.mtimes(Phi_R, m), 3, 3).T  # Φ_R rows are R row-major
+    p = xi * L0 * ca.mtimes(Phi_A, m) + d * ca.mtimes(Phi_B, m)
     return ca.vertcat(ca.horzcat(R, p), ca.horzcat(0, 0, 0, 1))
 
 

@@ -20,15 +20,17 @@ from .arc import SQRT3, SectionGeometry, jones_arc_transform, translation_z
 
 NAME = "jones"
 OPTIONS = {"arc_length": "auto", "radicand": "stable"}
-# arc_length "auto": n-disk arc length where the section has disks, "mean": always the mean.
+# arc_length "auto" (= "arcsin"): the n-disk arc length with arcsin where the section has disks;
+# "sin": the seed's printed eq. 2, with sin; "mean": always the mean length (continuous backbone).
+ARC_LENGTHS = ("auto", "arcsin", "sin", "mean")
 # radicand "stable": g as a sum of squared differences, "expanded": as printed in the seed.
 SINGULAR = True
 ORTHONORMAL = True  # the rotation block is exactly a rotation
 
 
 def check_options(arc_length, radicand):
-    if arc_length not in ("auto", "mean"):
-        raise ValueError(f"option arc_length must be 'auto' or 'mean', got {arc_length!r}")
+    if arc_length not in ARC_LENGTHS:
+        raise ValueError(f"option arc_length must be one of {', '.join(map(repr, ARC_LENGTHS))}, got {arc_length!r}")
     if radicand not in ("stable", "expanded"):
         raise ValueError(f"option radicand must be 'stable' or 'expanded', got {radicand!r}")
 
@@ -44,9 +46,12 @@ def section_transform(l1, l2, l3, geometry: SectionGeometry, xi, arc_length="aut
     # Eq. 4 in two-argument form: the printed one-argument arctan loses the quadrant.
     phi = ca.atan2(SQRT3 * (l2 + l3 - 2 * l1), 3 * (l2 - l3))
     s_mean = (l1 + l2 + l3) / 3  # continuous backbone (eq. 13)
-    if arc_length == "auto":
-        # Eq. 2 with arcsin (Jones & Walker 2006; the seed prints sin). Tends to s_mean as n → ∞.
-        s_disks = n * d * (l1 + l2 + l3) / ca.sqrt(g) * ca.asin(ca.sqrt(g) / (3 * n * d))
+    if arc_length != "mean":
+        # Eq. 2 with arcsin (Jones & Walker 2006) or, as the seed prints it, with sin. Both tend
+        # to s_mean as n → ∞; they differ from it by ±(s·g)/(54·n²·d²) to leading order.
+        half_angle = ca.sqrt(g) / (3 * n * d)
+        trig = ca.sin(half_angle) if arc_length == "sin" else ca.asin(half_angle)
+        s_disks = n * d * (l1 + l2 + l3) / ca.sqrt(g) * trig
         s = ca.if_else(n > 0, s_disks, s_mean)
     else:
         s = s_mean
