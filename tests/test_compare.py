@@ -179,7 +179,10 @@ def test_godage_error_falls_with_order(result):
     n_mm, n_um = st.order_for(1e-3), st.order_for(1e-6)
     assert n_mm is not None and n_um is not None and n_mm < n_um
     assert st.max_error[st.orders.index(n_mm)] <= 1e-3 < st.max_error[st.orders.index(n_mm) - 1]
-    assert len(st.fk_ns) == 20 and all(t > 0 for t in st.fk_batch_ns)
+    assert len(st.fk_batch_ns) == 20 and all(t > 0 for t in st.fk_batch_ns)
+    # the corners of the workspace bend more than the paper's configurations
+    assert st.n_corners == 216 and all(w >= e for w, e in zip(st.workspace_max_error, st.max_error))
+    assert np.all(np.diff(st.fk_operations) >= 0) and np.all(np.diff(st.operations) >= 0)
 
 
 def test_order_for_needs_every_larger_order_below():
@@ -188,14 +191,19 @@ def test_order_for_needs_every_larger_order_below():
 
 
 def test_cost_is_measured_for_every_model(result):
+    cs = result.cost
+    assert cs.n_configs >= 1000 and cs.rounds >= 3
     for name in ccik.MODEL_NAMES:
-        c = result.cost[name]
-        assert 0 < c.fk_batch["median"] < c.fk["median"] < c.fk_jacobian["median"] * 1.5
+        c = cs.models[name]
+        assert c.fk_ns_p25 <= c.fk_ns <= c.fk_ns_p75 and len(c.fk_ns_rounds) == cs.rounds
+        assert 0 < c.fk_operations < c.fk_jacobian_operations
+    ranked = [m for group in cs.ranking() for m in group]
+    assert sorted(ranked) == sorted(cs.models)
 
 
 def test_quick_api_skips_the_slow_parts(octarm):
-    res = run_comparison(octarm, quick=True, cost=False)
-    assert res.orders is None and not res.cost and len(res.stability.distances) == 7
+    res = run_comparison(octarm, quick=True, cost=False, variants=False, sensitivity=False)
+    assert res.orders is None and res.cost is None and len(res.stability.distances) == 7
     assert "jones_vs_allen_max_m" in res.findings()
 
 
@@ -204,7 +212,8 @@ def test_cli_json_is_clean_and_complete(capsys):
     out, err = capsys.readouterr()
     data = json.loads(out)
     assert "[compare]" in err and "[compare]" not in out
-    assert set(data) >= {"accuracy", "stability", "cost_ns", "godage_orders", "findings", "configurations"}
+    assert set(data) >= {"accuracy", "stability", "cost", "godage_orders", "findings", "configurations",
+                         "differences", "walker_frazelle_spans", "jones_arc_lengths", "sensitivity"}
     assert data["godage_orders"]["orders"] == [2, 8]
     assert data["accuracy"]["distance_from_exact_m"]["allen"]["CFG8"] <= 1e-12
     assert data["configurations"]["items"][7]["pressures"] == [22, 0, 78, 0, 78, 78, 22, 78, 0]
@@ -218,11 +227,11 @@ def test_cli_out_writes_figures_and_report(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "Table III layout" in text and "Stability towards straight" in text
     report = (out / "report.md").read_text()
-    for name in ("backbones", "accuracy", "stability", "godage_orders"):
+    for name in ("backbones", "accuracy", "stability", "godage_orders", "walker_frazelle_direction", "sensitivity"):
         png = out / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
         assert f"]({name}.png)" in report
-    assert "mean of CFG 2-11" in report
+    assert "## Where this reproduction and the paper differ" in report and "CFG 2-11: 6.35" in report
 
 
 def test_bad_configuration_files(tmp_path, octarm):

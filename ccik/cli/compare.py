@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
+
+from ..models.godage import DEFAULT_ORDER as GODAGE_DEFAULT_ORDER
 
 
 def register(sub):
     p = sub.add_parser(
         "compare", help="compare the four models: accuracy, Table III, stability near straight, cost",
-        description="Rerun the seed paper's model comparison (Tables I-III) on a robot. Tables go to "
-                    "stdout, progress to stderr. Needs mpmath; --out needs matplotlib.")
+        description="Rerun the seed paper's model comparison (Tables I-III) on a robot, and say where it and "
+                    "the paper differ. Tables go to stdout, progress to stderr. Needs mpmath; --out needs matplotlib.",
+        allow_abbrev=False)  # so that --order is never read as --orders
     p.add_argument("--robot", default=None,
                    help="bundled robot name or robot TOML (default: the one the configuration file names, octarm)")
+    p.add_argument("--model", default=None, metavar="NAMES",
+                   help="models to compare, comma-separated (default: all four: jones,godage,allen,walker_frazelle)")
     p.add_argument("--configs", default=None, metavar="FILE",
                    help="configuration file (default: problems/octarm_paper.toml, the seed's Tables I and II)")
     p.add_argument("--measured", default=None, metavar="FILE",
@@ -21,10 +27,48 @@ def register(sub):
     p.add_argument("--json", action="store_true", help="print every number as JSON instead of tables")
     p.add_argument("--orders", default=None, metavar="N-M",
                    help="Godage orders to study, e.g. 1-20 (default) or 2,4,8 or 0 to skip")
-    p.add_argument("--godage-order", type=int, default=8, help="Godage order in the main comparison (default 8)")
+    p.add_argument("--order", "--godage-order", dest="godage_order", type=int, default=None,
+                   help=f"Godage order N of the compared model (default {GODAGE_DEFAULT_ORDER}, the smallest within "
+                        "1 mm of the exact arc on the octarm workspace corners)")
+    p.add_argument("--span", default=None,
+                   help="Walker-Frazelle span of the compared model: 'paper' (the seed's printed eq. 15, 1 rad) or "
+                        "a number [rad] (default pi/3); the report shows both spans either way")
+    p.add_argument("--jones-arc", default="auto", choices=("auto", "mean", "sin", "arcsin"),
+                   help="Jones arc length of the compared model: auto (n-disk arcsin where the robot has disks, "
+                        "default), mean, or the seed's printed eq. 2 (sin)")
+    p.add_argument("--jones-disks", default="3,10", metavar="N,M",
+                   help="disk counts for the study of Jones's printed n-disk arc length (default 3,10; 0 to skip)")
     p.add_argument("--quick", action="store_true",
-                   help="short form: fewer stability distances and timing calls, no order study")
+                   help="short form: fewer stability distances and timing rounds, no order study")
     p.set_defaults(handler=run)
+
+
+def parse_span(text: str | None):
+    """'paper', 'pi/3' or a number [rad] → the walker_frazelle span option; None → default."""
+    if text is None or text.strip() == "pi/3":
+        return "pi/3"
+    if text.strip() == "paper":
+        return "paper"
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"--span: expected 'paper', 'pi/3' or a number in (0, pi) rad, got {text!r}") from None
+    if not 0 < value < math.pi:
+        raise ValueError(f"--span: must be in (0, pi) rad, got {text!r}")
+    return value
+
+
+def parse_counts(text: str) -> tuple[int, ...]:
+    """'3,10' → (3, 10); '0' or '' → ()."""
+    if text.strip() in ("0", ""):
+        return ()
+    try:
+        counts = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--jones-disks: cannot read {text!r}; use e.g. 3,10 or 0") from None
+    if any(n < 1 for n in counts):
+        raise ValueError(f"--jones-disks: disk counts must be positive, got {text!r}")
+    return counts
 
 
 def parse_orders(text: str | None):
@@ -63,7 +107,9 @@ def run(args) -> int:
 
         require("matplotlib", "the figures of --out")
     result = run_comparison(args.robot, args.configs, measured=args.measured, godage_order=args.godage_order,
-                            quick=args.quick, orders=orders, progress=progress)
+                            models=args.model, span=parse_span(args.span), jones_arc_length=args.jones_arc,
+                            jones_disks=parse_counts(args.jones_disks), quick=args.quick, orders=orders,
+                            progress=progress)
     if args.out:
         from ..compare.figures import write_figures
 

@@ -85,9 +85,9 @@ class ComparisonResult:
             return f"Godage (N={self.model_options['godage']['order']})"
         if name == GODAGE_SHAPE_MATRIX:
             return f"Godage (N={self.godage_order}, shape matrix)"
-        if name == "walker_frazelle" and self.model_options["walker_frazelle"]["span"] == "paper":
+        if name == "walker_frazelle" and self.model_options.get(name, {}).get("span") == "paper":
             return "Walker-Frazelle (span 1 rad)"
-        if name == "jones" and self.model_options["jones"]["arc_length"] not in ("auto", "mean"):
+        if name == "jones" and self.model_options.get(name, {}).get("arc_length", "auto") not in ("auto", "mean"):
             return f"Jones ({self.model_options['jones']['arc_length']} arc)"
         return DISPLAY.get(name, name)
 
@@ -99,10 +99,11 @@ class ComparisonResult:
         """The headline numbers the issue's acceptance asks for."""
         acc = self.accuracy
         out = {
-            "jones_vs_allen_max_m": float(acc.pairwise["jones vs allen"].max()),
             "jones_straight_sections": dict(zip(acc.configurations, acc.jones_straight_sections)),
             "max_distance_from_exact_m": {m: float(acc.from_exact[m].max()) for m in acc.from_exact},
         }
+        if "jones vs allen" in acc.pairwise:
+            out["jones_vs_allen_max_m"] = float(acc.pairwise["jones vs allen"].max())
         if self.stability is not None:
             st = self.stability
             out["stability_worst"] = {

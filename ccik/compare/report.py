@@ -178,9 +178,10 @@ def _order(order) -> str:
 def summary_lines(result) -> list[str]:
     f = result.findings()
     out = ["Findings"]
-    out.append(f"- Jones vs Allen, all configurations: max tip distance {f['jones_vs_allen_max_m']:.1e} m")
+    if "jones_vs_allen_max_m" in f:
+        out.append(f"- Jones vs Allen, all configurations: max tip distance {f['jones_vs_allen_max_m']:.1e} m")
     straight = [n for n, s in f["jones_straight_sections"].items() if s]
-    if straight:
+    if straight and "jones" in result.model_options:
         out.append(f"- Jones took its exact straight limit (l1 = l2 = l3 exactly) in {', '.join(straight)}; "
                    "its Jacobian raises SingularConfigurationError there")
     if "stability_worst" in f:

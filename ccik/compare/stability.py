@@ -53,6 +53,12 @@ class StabilityResult:
     distances: list[float]  # [m]
     points: dict[str, list[SweepPoint]] = field(default_factory=dict)  # model label → per distance
     lengths: list[list[float]] = field(default_factory=list)  # the swept configurations [m]
+    tip_scale: list[float] = field(default_factory=list)  # max |p_ref,i| [m] per distance (the fk error's unit)
+    bend_offset: list[float] = field(default_factory=list)  # [m] see lateral_offset_effect
+
+    def tip_error_m(self, label: str) -> list[float]:
+        """Un-normalised tip error [m] per distance (NaN where the model gave no value)."""
+        return [p.fk_error * scale for p, scale in zip(self.points[label], self.tip_scale)]
 
     def worst(self, label: str, what: str = "fk") -> tuple[float, float]:
         """(largest finite relative error, the largest δ [m] where it is reached to within 10 %)."""
@@ -97,6 +103,25 @@ def _raw_kind(model: Model, q: np.ndarray, jacobian: bool) -> str:
     return "nan" if np.isnan(values).any() else ("inf" if np.isinf(values).any() else "finite")
 
 
+def lateral_offset_effect(q, geometry) -> float:
+    """[m] max-norm change of the exact tip when every section's own lateral offset
+    ((1 − cos θ)/κ, the term that rounds away near straight) is dropped and its rotation kept:
+    the tip error of a model that has lost that term entirely (50 digits)."""
+    from .. import exact_arc
+
+    mp = exact_arc.mp
+    with exact_arc._digits():
+        R, p, p_dropped = mp.eye(3), mp.matrix([0, 0, 0]), mp.matrix([0, 0, 0])
+        for i in range(len(q) // ACTUATORS_PER_SECTION):
+            d, offset = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
+            s, theta, beta = exact_arc.arc_parameters(*(mp.mpf(float(x)) for x in q[3 * i : 3 * i + 3]), d)
+            Ri, pi = exact_arc.arc_transform(s, theta, beta + offset)
+            p = p + R * pi
+            p_dropped = p_dropped + R * mp.matrix([0, 0, pi[2]])
+            R = R * Ri
+        return float(max(abs(p[k] - p_dropped[k]) for k in range(3)))
+
+
 def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=None) -> StabilityResult:
     """Tip-position and Jacobian errors of each model against the 50-digit arc at each δ."""
     from .. import exact_arc
@@ -110,6 +135,8 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
         T_ref = exact_arc.tip_pose(q, robot.geometry)
         J_ref = exact_arc.jacobian(q, robot.geometry)
         p_ref = T_ref[:3, 3]
+        result.tip_scale.append(float(max(abs(v) for v in p_ref)))
+        result.bend_offset.append(lateral_offset_effect(q, robot.geometry))
         for label, model in models.items():
             fk_status = jac_status = "ok"
             fk_err = jac_err = math.nan
