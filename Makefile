@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test bench install clean
+.PHONY: run test bench install clean docs-figures
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,11 @@ run: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest
+
+# The comparison's figures and report in docs/figures (README.md shows them and quotes its
+# numbers): regenerate them with this command so that they cannot drift from the code.
+docs-figures: $(VENV)/.installed
+	$(BIN)/ccik compare --out docs/figures > docs/figures/compare.txt
 
 bench: $(VENV)/.installed
 	$(BIN)/ccik bench all --json out/bench.json

@@ -154,6 +154,8 @@ class ComparisonResult:
         if self.stability is not None:
             d["stability"] = {
                 "distances_m": self.stability.distances, "lengths_m": self.stability.lengths,
+                "tip_scale_m": self.stability.tip_scale, "lateral_offset_effect_m": self.stability.bend_offset,
+                "tip_error_m": {m: self.stability.tip_error_m(m) for m in self.stability.points},
                 "models": {m: [{**vars(p), "fk_digits_lost": p.fk_digits_lost,
                                 "jacobian_digits_lost": p.jacobian_digits_lost} for p in pts]
                            for m, pts in self.stability.points.items()},

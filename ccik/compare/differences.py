@@ -156,8 +156,10 @@ def cost_statement(result) -> Statement | None:
     numbers = {"fk_ns": med, "fk_operations": ops, "ranking": ranking, "n_configs": cs.n_configs, "rounds": cs.rounds}
     order_txt = " < ".join(" = ".join(result.label(m) for m in g) for g in ranking)
     text = (f"The seed calls Godage computationally intensive. Timed in C on {cs.n_configs} random configurations "
-            f"({cs.rounds} interleaved rounds, median ns per FK): {order_txt} "
-            f"(= where the models did not differ in {100 * 0.8:.0f} % of the rounds). By instruction count "
+            f"({cs.rounds} interleaved rounds, median ns per FK): {order_txt}"
+            + (" ('=': neither model was faster in 80 % of the paired rounds)" if any(len(g) > 1 for g in ranking)
+               else " (each model faster than the next in at least 80 % of the paired rounds)")
+            + f". By instruction count "
             f"(machine-independent) the cheapest of the compared forms is {result.label(cheapest_ops)} "
             f"({ops[cheapest_ops]}); Godage at N = {result.godage_order} has {ops['godage']}, Allen "
             f"{ops.get('allen', 'n/a')}. ccik evaluates Godage's truncated series by Horner's rule in the three "
@@ -196,12 +198,15 @@ def wf_stability_statement(result) -> Statement | None:
         text = ("The seed presents Walker-Frazelle as removing the singularity of Jones's model. In ccik's sweep "
                 f"towards straight, for δ ≤ 1e-9 m Walker-Frazelle's tip error is {verdict} (ratio "
                 f"{min(ratios):.2f}–{max(ratios):.2f} over {len(ratios)} distances): both evaluate (1 − cos sκ)/κ "
-                f"and lose the bend the same way. At exactly equal lengths its Jacobian is "
-                f"{'not finite (' + jac0 + ')' if jac0 != 'ok' else 'finite'}")
+                "and lose the sections' lateral offsets the same way.")
+        if jac0 != "ok":
+            text += (" At exactly equal lengths (δ = 0) its Jacobian is not finite: ccik raises "
+                     "SingularConfigurationError there, as for Jones.")
+        others = [d for d in nonfinite_jac if d != 0]
+        if others:
+            text += f" Its Jacobian is also non-finite at δ = {', '.join(f'{d:.0e}' for d in others)} m."
     else:
-        text = "The sweep has no distance ≤ 1e-9 m to compare Walker-Frazelle with Jones at"
-    text += (f"; non-finite at δ = {', '.join(f'{d:.0e}' if d else '0' for d in nonfinite_jac)} m." if nonfinite_jac
-             else ".")
+        text = "The sweep has no distance ≤ 1e-9 m to compare Walker-Frazelle with Jones at."
     return Statement("wf_stability", "Walker-Frazelle's stability is Jones's", text, numbers)
 
 

@@ -31,6 +31,14 @@ def _status(s: str) -> str:
     return "ok" if s == "ok" else ("raised/" + s.split("(")[-1].rstrip(")") if "raised" in s else s)
 
 
+def _display_path(source: str) -> str:
+    """A configuration file's path relative to the working directory when it is inside it."""
+    try:
+        return str(Path(source).resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return source
+
+
 def configuration_lines(result) -> list[str]:
     cs = result.configs
     rows = []
@@ -95,6 +103,17 @@ def stability_lines(result) -> list[str]:
                     row.append(f"{err:.1e} ({getattr(p, what + '_digits_lost'):.1f})")
             rows.append(row)
         out += _table(["δ [m]"] + [_label(result, lab) for lab in labels], rows)
+    if st.bend_offset:
+        out += ["", "tip error [m] (max norm), beside the effect of the sections' lateral offsets (1 − cos θ)/κ on "
+                "the tip: a model whose error equals it has lost those offsets entirely"]
+        rows = []
+        for k, delta in enumerate(st.distances):
+            row = [f"{delta:.0e}" if delta else "0 (equal)", _e(st.bend_offset[k])]
+            for lab in labels:
+                err = st.tip_error_m(lab)[k]
+                row.append(_e(err) if math.isfinite(err) else _status(st.points[lab][k].fk_status))
+            rows.append(row)
+        out += _table(["δ [m]", "lateral offsets"] + [_label(result, lab) for lab in labels], rows)
     return out
 
 
@@ -259,7 +278,8 @@ def differences_lines(result) -> list[str]:
 def text_report(result) -> str:
     """Everything as plain-text tables (what `ccik compare` prints)."""
     sections = [
-        [f"ccik compare: robot {result.robot}, configurations {result.configs.name} ({result.configs.source})",
+        [f"ccik compare: robot {result.robot}, configurations {result.configs.name} "
+         f"({_display_path(result.configs.source)})",
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
         cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
@@ -274,7 +294,7 @@ def markdown_report(result, figures: dict[str, str]) -> str:
     layout = ", ".join(f"{s.name or i}: actuator k at {math.degrees(s.offset):g}° + (k−1)·120°"
                        for i, s in enumerate(result.robot_object.sections)) if result.robot_object else ""
     md = [f"# Model comparison: {result.robot}", "",
-          f"Robot: {result.robot_description or result.robot}. Configurations: `{result.configs.source}` "
+          f"Robot: {result.robot_description or result.robot}. Configurations: `{_display_path(result.configs.source)}` "
           f"({len(result.configs.configurations)}, pressures in {result.configs.pressure_unit}). "
           f"Models: {', '.join(result.label(m) for m in result.model_options)}. "
           "Every distance is against the exact constant-curvature arc, computed independently in "
@@ -300,7 +320,8 @@ def markdown_report(result, figures: dict[str, str]) -> str:
         md += ["Reading the stability sweep: errors are relative to the largest entry of the reference "
                "(for the tip, about the arm's reach). Near straight, the bent part of the tip position "
                "is proportional to δ, so an error that falls in proportion to δ means that part is lost "
-               "entirely: (1 − cos sκ)/κ rounds to 0 and the section comes out straight. For Godage and "
+               "entirely: (1 − cos sκ)/κ rounds to 0 and the section loses its lateral offset (its rotation is kept; "
+               "the third panel and table show it in metres). For Godage and "
                "Walker-Frazelle the error also contains their approximation error, which is not a "
                "rounding effect.", ""]
     titles = {"backbones": "Backbones of every configuration, four models overlaid, tip deviations magnified",
