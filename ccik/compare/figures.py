@@ -413,9 +413,11 @@ def godage_orders(result, path: Path) -> Path:
         ax.text(N.min(), tol * 1.4, f"{nice} on the {where}: N = {order}" if order else f"{nice}: not reached",
                 color=color, fontsize=10)
     n0 = result.godage_order
-    ax.axvline(n0, color="k", lw=1, ls="--")
-    ax.text(n0 + 0.2, 3, f"default N = {n0}", fontsize=10)
-    lo = max(FLOOR, min(min(st.max_error), min(st.workspace_max_error or [1.0])) / 3)
+    if N.min() <= n0 <= N.max():
+        ax.axvline(n0, color="k", lw=1, ls="--")
+        ax.text(n0 + 0.2, 3, f"compared N = {n0}", fontsize=10)
+    # low enough for every curve and both thresholds (texts outside the axes break the layout)
+    lo = max(FLOOR, min(min(st.mean_error), min(THRESHOLDS.values())) / 3)
     ax.set_ylim(lo, 20)
     log_length_axis(ax.yaxis, lo, 20)
     ax.set_xlabel("truncation order N (total degree of the Taylor polynomials)")
