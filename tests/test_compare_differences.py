@@ -152,6 +152,10 @@ def test_each_statement_quotes_the_numbers_of_its_run(run, octarm):
     assert f"{cost['shape_matrix_ns']:.0f} ns" in statements["cost"].text
     st = statements["wf_stability"].numbers
     assert st["equal_within_factor_2"] and st["wf_jacobian_at_equal_lengths"].startswith("raised")
+    sweep = run.stability
+    expected = [w.fk_error / j.fk_error for w, j, d in zip(sweep.points["walker_frazelle"], sweep.points["jones"],
+                                                            sweep.distances) if 0 < d <= 1e-9]
+    assert st["wf_over_jones_fk_error"] == expected and f"{min(expected):.2f}" in statements["wf_stability"].text
     assert statements["total"].numbers["printed_is_mean_cfg_2_11"]
     sp = statements["span"].numbers
     assert sp["paper_direction_error_max"] > 2 * sp["pi3_direction_error_max"]
@@ -223,6 +227,9 @@ def test_cli_compare_model_order_span_and_variants(capsys, tmp_path):
     assert set(data["models"]) == {"godage", "allen"} and data["models"]["godage"]["order"] == 4
     assert "godage_orders" not in data  # --order is the compared model's order, never --orders
     assert "jones_arc_lengths" not in data
+    cost = next(s for s in data["differences"] if s["key"] == "cost")
+    assert cost["numbers"]["shape_matrix_operations"] == data["cost"]["models"]["godage (shape matrix)"]["fk_operations"]
+    assert "N = 4" in cost["text"] and set(cost["numbers"]["fk_ns"]) == {"godage", "allen", "godage (shape matrix)"}
     out = tmp_path / "cmp"
     assert main(["compare", "--span", "paper", "--jones-arc", "sin", "--quick", "--orders", "0", "--out", str(out)]) == 0
     capsys.readouterr()

@@ -285,11 +285,16 @@ def geometry_statement(result) -> Statement | None:
     shift = max(se.exact_shift_mean.values())
     numbers["exact_tip_shift_mean_max_m"] = shift
     numbers["exact_tip_shift_max_m"] = max(se.exact_shift_max.values())
-    text = ("The robot's geometry is illustrative and the muscle layout assumed (actuator k at (k−1)·120°, offsets 0); "
-            f"the seed gives neither. Changing one of {', '.join(se.parts)} by ±10 %: " + "; ".join(parts)
+    robot = result.robot_object
+    offsets = sorted({round(math.degrees(s.offset), 6) for s in robot.sections}) if robot is not None else [0.0]
+    layout = (f"actuator k at (k−1)·120°{', offsets 0' if offsets == [0.0] else ' plus each section offset'}")
+    illustrative = robot is None or "illustrative" in (robot.description or "").lower()
+    opening = (f"The robot's geometry is illustrative and the muscle layout assumed ({layout}); the seed gives neither."
+               if illustrative else f"Every number here depends on the robot's geometry and layout ({layout}).")
+    text = (opening + f" Changing one of {', '.join(se.parts)} by ±10 %: " + "; ".join(parts)
             + f". The exact tip itself moves by {_len(shift)} on average (at most "
-            f"{_len(numbers['exact_tip_shift_max_m'])}), so errors against measurements on another arm's geometry "
-            "say little about these models.")
+            f"{_len(numbers['exact_tip_shift_max_m'])})" + (", so errors measured on an arm of another geometry "
+                                                           "say little about these models." if illustrative else "."))
     return Statement("geometry", "The geometry is assumed", text, numbers)
 
 
