@@ -133,13 +133,15 @@ def wf_vs_godage_statement(result) -> Statement | None:
     better_from = next((o for o in st.orders if all(means[p] <= wf for p in st.orders if p >= o)), None)
     numbers = {"column": col, "walker_frazelle_mean_m": wf, "godage_orders_worse_than_wf": worse,
                "godage_better_from_order": better_from, "godage_mean_by_order_m": means}
-    text = (f"Walker-Frazelle is closer to the exact arc than Godage on average ({col}: Walker-Frazelle "
+    wf_name = result.label("walker_frazelle")
+    text = (f"{wf_name} is closer to the exact arc than Godage on average ({col}: {wf_name} "
             f"{_len(wf)}) only for Godage orders " + (", ".join(map(str, worse)) if worse else "none")
             + (f"; from N = {better_from} on Godage is closer (N = {better_from}: {_len(means[better_from])})."
                if better_from else "."))
     if _is_paper(result):
         text += (f" The seed ranks Walker-Frazelle ahead of Godage ({PAPER_TABLE3_CM['walker_frazelle'][3]} against "
-                 f"{PAPER_TABLE3_CM['godage'][3]} cm Total), which in ccik holds only at those low orders.")
+                 f"{PAPER_TABLE3_CM['godage'][3]} cm Total), which in ccik "
+                 + ("holds only at those orders." if worse else "holds at no scanned order."))
     return Statement("wf_vs_godage", "Walker-Frazelle against Godage, by Godage's order", text, numbers)
 
 

@@ -6,10 +6,9 @@ import math
 from pathlib import Path
 
 from .configs import pressure_text
+from .differences import PAPER_TABLE3_CM, differences  # noqa: F401  (PAPER_TABLE3_CM: the seed's Table III)
 from .orders import THRESHOLDS
 from .stability import EPS, digits_lost
-
-from .differences import PAPER_TABLE3_CM, differences  # noqa: E402  (the seed's Table III, typed in)
 
 
 def _e(x, unit: str = "") -> str:
