@@ -1,9 +1,10 @@
 """Computational cost of the models: the compiled FK kernel timed on random configurations.
 
 Method (the machine may be shared, so single timings are noise): draw `n_configs` (≥ 1,000)
-random in-limit configurations; in each of `rounds` rounds, time one `fk_batch` call over all of
-them for every model in turn, the order rotating from round to round, so that every model sees
-the same background load. A model's cost is the median over rounds of ns per configuration, with
+random in-limit configurations; in each of `rounds` rounds, time `fk_batch` over all of them (in
+chunks of CHUNK, keeping the median chunk) for every model in turn, the order rotating from round
+to round, so that every model sees the same background load. A model's cost is the median over
+rounds of ns per configuration, with
 the interquartile range as its spread. Models are ranked pairwise by the rounds themselves: A is
 cheaper than B when A was faster in at least RANK_FRACTION of the rounds (a paired comparison,
 insensitive to load that changes between rounds); otherwise they tie.
@@ -24,6 +25,7 @@ from ..model import Model
 from ..robot import Robot
 
 RANK_FRACTION = 0.8  # fraction of rounds a model must win to rank as cheaper
+CHUNK = 250  # configurations per timed fk_batch call
 
 
 @dataclass
@@ -95,13 +97,21 @@ def cost_study(models: dict[str, Model], Q: np.ndarray, rounds: int = 21) -> Cos
     names = list(models)
     for m in models.values():
         m.fk_batch(Q)  # warm up, and fail here (not mid-timing) on a configuration a model refuses
+    # Each round times every model on the whole set in chunks of CHUNK configurations and keeps the
+    # median chunk: a chunk that the scheduler preempted (other processes on a shared machine)
+    # then does not set the round's value, while the per-call overhead stays below ~5 ns per
+    # configuration.
+    chunks = [np.ascontiguousarray(Q[k : k + CHUNK]) for k in range(0, Q.shape[0], CHUNK)]
     times = {m: [] for m in names}
     for r in range(rounds):
         order = names[r % len(names):] + names[: r % len(names)]
         for m in order:
-            t0 = time.perf_counter()
-            models[m].fk_batch(Q)
-            times[m].append((time.perf_counter() - t0) / Q.shape[0] * 1e9)
+            per_chunk = []
+            for chunk in chunks:
+                t0 = time.perf_counter()
+                models[m].fk_batch(chunk)
+                per_chunk.append((time.perf_counter() - t0) / chunk.shape[0] * 1e9)
+            times[m].append(float(np.median(per_chunk)))
     study = CostStudy(n_configs=Q.shape[0], rounds=rounds)
     for m in names:
         t = np.array(times[m])
