@@ -484,7 +484,7 @@ def walker_frazelle_direction(result, path: Path) -> Path:
         for k in range(7):
             ax.axvline(60 * k, color="0.6", lw=0.6, ls=":")
         ax.set_xticks(range(0, 361, 60))
-        ax.set_xlabel(f"bending direction β of the {name} section [deg] (dotted: an actuator or midway)")
+        ax.set_xlabel(f"bending direction β of the {name} section [deg] (dotted: towards or away from an actuator)")
         ax.set_xlim(0, 360)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=9)
@@ -495,7 +495,8 @@ def walker_frazelle_direction(result, path: Path) -> Path:
     for ax in axes:
         ax.set_ylim(0, None)
     fig.suptitle(f"Walker-Frazelle against the bending direction: {name} section bent by "
-                 f"{math.degrees(sp.sweep_bend):.0f}°, exact at the actuators and midway between them (r ∈ {{0, 1}})",
+                 f"{math.degrees(sp.sweep_bend):.0f}°; with π/3 exact every 30°: at r ∈ {{0, 1}} (dotted) and, "
+                 "by symmetry, at r = 1/2",
                  fontsize=12)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
