@@ -132,6 +132,9 @@ def cost_lines(result) -> list[str]:
         rows.append([result.label(m), f"{c.fk_ns:.0f}", f"{c.fk_ns_p25:.0f}-{c.fk_ns_p75:.0f}",
                      f"{100 * c.spread:.0f} %", str(rank[m]), str(c.fk_operations), str(c.fk_jacobian_operations)])
     out += _table(["model", "fk median", "p25-p75", "IQR/median", "rank", "ops fk", "ops fk+J"], rows)
+    if result.machine:
+        out += [f"machine: {result.machine.get('cpu')}, {result.machine.get('cores')} cores, "
+                f"Python {result.machine.get('python')} (timings on a shared machine vary by 10-20 % between runs)"]
     out += [f"rank: models share a rank unless one was faster in at least 80 % of the paired rounds. "
             f"ops: instructions the generated C executes (machine-independent). Time through a Python call "
             f"is not shown: it measures call overhead, not the model."]
