@@ -18,6 +18,8 @@ _LAZY = {
     "ResolvedRateController": "ccik.control", "ControlStep": "ccik.control",
     "track": "ccik.control", "TrackingResult": "ccik.control", "Trajectory": "ccik.control",
     "load_trajectory": "ccik.control",
+    "calibrate": "ccik.calibrate", "Measurements": "ccik.calibrate", "load_measurements": "ccik.calibrate",
+    "CalibrationResult": "ccik.calibrate",
 }
 
 
@@ -26,7 +28,7 @@ def __getattr__(name):
 
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
-    if name in ("codegen", "compare", "ik", "control"):
+    if name in ("codegen", "compare", "ik", "control", "calibrate"):
         return importlib.import_module(f"ccik.{name}")
     raise AttributeError(f"module 'ccik' has no attribute {name!r}")
 

@@ -1,0 +1,304 @@
+"""`calibrate`: fit a robot's geometry, actuator maps and measurement frame to measured tips."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..robot import Robot
+from .fitted_robot import fitted_robot
+from .identifiability import DEFAULT_TOLERANCE, analyse, merge_reports
+from .measurement_model import MeasurementFunctions, rotation_matrix
+from .measurements import Measurements
+from .parameters import ParameterLayout, layout_for
+from .result import CalibrationResult, ParameterEstimate
+from .solver import LOSSES, levenberg_marquardt
+
+
+def calibrate(
+    robot: Robot,
+    data: Measurements,
+    model: str = "allen",
+    parameters=None,
+    *,
+    loss: str = "linear",
+    loss_scale: float | None = None,
+    prior: dict | None = None,
+    measurement_noise: float = 5e-4,
+    base_pose="auto",
+    cv_folds: int = 5,
+    max_iterations: int = 100,
+    time_limit: float = 60.0,
+    identifiability_tolerance: float = DEFAULT_TOLERANCE,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+    **model_options,
+) -> CalibrationResult:
+    """Least-squares fit of `parameters` (names or groups, see ccik.calibrate.parameters; default:
+    geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
+    tips [m, measurement frame].
+
+    loss: "linear", "huber" or "soft_l1" on each sample's tip-error norm, with `loss_scale` [m]
+    (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
+    standard deviation [SI]} towards the nominal values, weighed against tip errors of
+    `measurement_noise` [m]. base_pose: "auto" (rigid alignment of the nominal tips to the
+    measured ones) or a (4, 4) initial guess of the robot base in the measurement frame.
+    cv_folds: k of the k-fold cross-validated RMS (0 to skip). Model options (order, span, ...)
+    go to make_model. Parameters the data cannot separate are fixed at nominal and reported.
+    The fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
+    with ok=False and the reason.
+    """
+    t_start = time.perf_counter()
+    say = progress or (lambda msg: None)
+    if not isinstance(robot, Robot):
+        raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
+    if not isinstance(data, Measurements):
+        raise ValueError(f"data must be a ccik.Measurements, got {type(data).__name__}")
+    data.check_for(robot)
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    if loss_scale is not None and not (math.isfinite(loss_scale) and loss_scale > 0):
+        raise ValueError(f"loss_scale must be a positive length [m], got {loss_scale}")
+    if not (isinstance(cv_folds, (int, np.integer)) and not isinstance(cv_folds, bool) and cv_folds >= 0 and cv_folds != 1):
+        raise ValueError(f"cv_folds must be 0 (no cross-validation) or an integer ≥ 2, got {cv_folds!r}")
+    if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
+        raise ValueError(f"max_iterations must be a positive integer, got {max_iterations!r}")
+    if not (math.isfinite(measurement_noise) and measurement_noise > 0):
+        raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
+
+    layout = layout_for(robot, data.input_kind)
+    selected = layout.select(parameters)
+    N = len(data)
+    if 3 * N <= len(selected):
+        raise ValueError(
+            f"{N} samples give {3 * N} tip coordinates for {len(selected)} parameters: need more than "
+            f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
+        )
+    functions = MeasurementFunctions(robot, model, model_options, layout)
+    problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise)
+
+    # Initial measurement frame: a rigid alignment of the nominal tips to the measured ones.
+    theta0 = layout.nominal
+    R0, t0 = _initial_frame(problem, theta0, base_pose)
+    for k, a in enumerate("xyz"):
+        theta0[layout.index(f"base_position[{a}]")] = t0[k]
+    problem.nominal = theta0.copy()
+    problem.rotation_guess = R0
+
+    y0 = functions.positions(data.inputs, theta0, R0)
+    residuals_before = y0 - data.tip_positions
+    if not np.isfinite(residuals_before).all():
+        raise ValueError(f"model '{model}' is not finite on some samples at the nominal parameters")
+
+    protected = set(problem.prior_indices) & set(selected)
+    _, J0 = functions.positions_and_jacobian(data.inputs, theta0, R0)
+    kept, report = analyse(J0.reshape(3 * N, -1), selected, layout, identifiability_tolerance, protected)
+    if report.unidentifiable:
+        say(report.message)
+
+    scale = loss_scale
+    fit = problem.fit(kept, theta0, "linear", 1.0, max_iterations, time_limit, say)
+    if loss != "linear":
+        if scale is None:  # from the linear fit, then once more from the robust one
+            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+            fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+        fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+
+    # Identifiability at the solution too: what neither point can separate stays fixed, and
+    # the fit is repeated once if the solution reveals more.
+    _, J = functions.positions_and_jacobian(data.inputs, fit.theta, R0)
+    kept2, report2 = analyse(J.reshape(3 * N, -1), selected, layout, identifiability_tolerance, protected)
+    final = sorted(set(kept) & set(kept2))
+    if final != sorted(kept):
+        theta = fit.theta.copy()
+        dropped = sorted(set(kept) - set(final))
+        theta[dropped] = theta0[dropped]
+        say(report2.message)
+        fit = problem.fit(np.array(final, dtype=int), theta, loss, scale or 1.0, max_iterations, time_limit, say)
+    kept = np.array(final, dtype=int)
+    report = merge_reports(report, report2, J.reshape(3 * N, -1), kept, layout)
+    fit_seconds = time.perf_counter() - t_start
+
+    theta = fit.theta
+    residuals_after = problem.residuals(theta)
+    se = problem.standard_errors(theta, kept, loss, scale or 1.0)
+    estimates = []
+    for i, p in enumerate(layout.parameters):
+        status = "fitted" if i in kept else "fixed: unidentifiable" if p.name in report.unidentifiable else "not selected"
+        change = 100.0 * (theta[i] - theta0[i]) / abs(theta0[i]) if theta0[i] != 0 else float("nan")
+        estimates.append(ParameterEstimate(p.name, p.unit, float(theta0[i]), float(theta[i]),
+                                           float(se.get(i, float("nan"))), float(change), status))
+    at_bound = [layout.names[i] for i in kept
+                if theta[i] <= layout.lower[i] * (1 + 1e-12) or theta[i] >= layout.upper[i] * (1 - 1e-12)]
+
+    cv_errors, cv_note = None, ""
+    if cv_folds:
+        say(f"{cv_folds}-fold cross-validation")
+        cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
+                                                    max_iterations, time_limit)
+    ok = fit.converged and np.isfinite(residuals_after).all()
+    message = fit.message if not ok else "converged"
+    if at_bound:
+        message += f"; at a physical bound: {', '.join(at_bound)}"
+    try:
+        new_robot = fitted_robot(robot, layout, theta)
+    except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone
+        ok, new_robot = False, None
+        message = f"the fitted values do not make a valid robot: {exc}"
+
+    R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
+    base = np.eye(4)
+    base[:3, :3] = R_fit
+    base[:3, 3] = [theta[layout.index(f"base_position[{a}]")] for a in "xyz"]
+    return CalibrationResult(
+        robot=new_robot, input_robot=robot, base_pose=base,
+        marker_offset=np.array([theta[layout.index(f"marker_offset[{a}]")] for a in "xyz"]),
+        model=model, model_options=dict(model_options), input_kind=data.input_kind,
+        parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=functions,
+        residuals_before=residuals_before, residuals_after=residuals_after,
+        cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
+        identifiability=report, ok=bool(ok), status=fit.status, message=message, iterations=fit.iterations,
+        fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
+        data_source=data.source, n_samples=N,
+    )
+
+
+class _Fit:
+    def __init__(self, theta, result):
+        self.theta = theta
+        self.converged = result.converged
+        self.status = result.status
+        self.message = result.message
+        self.iterations = result.iterations
+
+
+class _Problem:
+    """The residuals of one data set for a choice of free parameters, in scaled coordinates."""
+
+    def __init__(self, functions: MeasurementFunctions, layout: ParameterLayout, inputs, tips, prior, noise):
+        self.functions, self.layout = functions, layout
+        self.inputs, self.tips = inputs, tips
+        self.nominal = layout.nominal
+        self.rotation_guess = np.eye(3)
+        self.scales = layout.scales
+        self.prior_sigma = {}
+        for key, sigma in (prior or {}).items():
+            sigma = float(sigma)
+            if not (math.isfinite(sigma) and sigma > 0):
+                raise ValueError(f"prior[{key!r}] must be a positive standard deviation, got {sigma}")
+            for i in layout.select([key]):
+                self.prior_sigma[int(i)] = sigma
+        self.prior_indices = sorted(self.prior_sigma)
+        self.noise = noise
+
+    def residuals(self, theta, rows=None) -> np.ndarray:
+        U = self.inputs if rows is None else self.inputs[rows]
+        Y = self.tips if rows is None else self.tips[rows]
+        return self.functions.positions(U, theta, self.rotation_guess) - Y
+
+    def _fun(self, kept, theta_base, rows):
+        U = self.inputs if rows is None else self.inputs[rows]
+        Y = self.tips if rows is None else self.tips[rows]
+        s = self.scales[kept]
+        prior = [(k, i) for k, i in enumerate(kept) if i in self.prior_sigma]
+
+        def theta_of(x):
+            theta = theta_base.copy()
+            theta[kept] = self.nominal[kept] + s * x
+            return theta
+
+        def fun(x):
+            theta = theta_of(x)
+            y, J = self.functions.positions_and_jacobian(U, theta, self.rotation_guess)
+            r = (y - Y).ravel()
+            Jx = J.reshape(r.size, -1)[:, kept] * s
+            if prior:
+                w = np.array([self.noise / self.prior_sigma[i] for _, i in prior])
+                rp = w * np.array([theta[i] - self.nominal[i] for _, i in prior])
+                Jp = np.zeros((len(prior), len(kept)))
+                for row, (k, _) in enumerate(prior):
+                    Jp[row, k] = w[row] * s[k]
+                r, Jx = np.concatenate([r, rp]), np.vstack([Jx, Jp])
+            return r, Jx
+
+        return fun, theta_of, U.shape[0]
+
+    def fit(self, kept, theta_start, loss, scale, max_iterations, time_limit, say, rows=None) -> _Fit:
+        fun, theta_of, n = self._fun(kept, theta_start, rows)
+        s = self.scales[kept]
+        x0 = (theta_start[kept] - self.nominal[kept]) / s
+        lo = (self.layout.lower[kept] - self.nominal[kept]) / s
+        hi = (self.layout.upper[kept] - self.nominal[kept]) / s
+        report = None if rows is not None else (lambda it, cost: say(f"iteration {it}: cost {cost:.6g}"))
+        result = levenberg_marquardt(fun, x0, lo, hi, 3, n, loss, scale, max_iterations, time_limit,
+                                     progress=report)
+        return _Fit(theta_of(result.x), result)
+
+    def standard_errors(self, theta, kept, loss, scale) -> dict[int, float]:
+        """{index: standard error [SI]} from the Jacobian and the residual variance (weighted by
+        the robust loss's weights at the solution)."""
+        fun, _, n = self._fun(kept, theta, None)
+        x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
+        r, J = fun(x)
+        from .solver import robust_rho
+
+        _, drho = robust_rho((r[: 3 * n].reshape(n, 3) ** 2).sum(axis=1), loss, scale)
+        w = np.concatenate([np.repeat(drho, 3), np.ones(r.size - 3 * n)])
+        dof = 3 * n - len(kept)
+        if dof <= 0:
+            return {}
+        sigma2 = float((w[: 3 * n] * r[: 3 * n] ** 2).sum()) / dof
+        H = J.T @ (J * w[:, None])
+        cov = np.linalg.pinv(H) * sigma2
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
+        return {int(i): float(v) for i, v in zip(kept, se)}
+
+    def cross_validate(self, kept, theta, loss, scale, k, seed, max_iterations, time_limit):
+        """Held-out tip errors [m] (N,) of k fits, each on the other folds; (errors, note)."""
+        N = self.inputs.shape[0]
+        if N < k or 3 * (N - N // k - 1) <= len(kept):
+            return None, f"too few samples ({N}) for {k}-fold cross-validation of {len(kept)} parameters"
+        order = np.random.default_rng(seed).permutation(N)
+        errors = np.full(N, np.nan)
+        failed = 0
+        for fold in np.array_split(order, k):
+            train = np.setdiff1d(order, fold)
+            fit = self.fit(kept, theta, loss, scale, max_iterations, time_limit, None, rows=train)
+            failed += not fit.converged
+            errors[fold] = np.linalg.norm(self.residuals(fit.theta, fold), axis=1)
+        note = f"{failed} of {k} cross-validation fits did not converge" if failed else ""
+        return errors, note
+
+
+def _initial_frame(problem: _Problem, theta, base_pose):
+    """(R, t): the initial base pose in the measurement frame."""
+    if isinstance(base_pose, str):
+        if base_pose != "auto":
+            raise ValueError(f"base_pose must be 'auto' or a (4, 4) transform, got {base_pose!r}")
+        tips = problem.functions.positions(problem.inputs, theta, np.eye(3))
+        return _rigid_alignment(tips, problem.tips)
+    T = np.asarray(base_pose, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"base_pose must be a finite (4, 4) transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise ValueError("base_pose: its rotation block is not a rotation matrix")
+    return R.copy(), T[:3, 3].copy()
+
+
+def _rigid_alignment(a: np.ndarray, b: np.ndarray):
+    """(R, t) minimising Σ‖R aᵢ + t − bᵢ‖² (Kabsch); identity rotation when a is degenerate."""
+    ca_, cb = a.mean(axis=0), b.mean(axis=0)
+    if a.shape[0] < 3:
+        return np.eye(3), cb - ca_
+    H = (a - ca_).T @ (b - cb)
+    U, S, Vt = np.linalg.svd(H)
+    if S[1] <= 1e-9 * max(S[0], 1e-300):  # collinear tips: the rotation is not determined
+        return np.eye(3), cb - ca_
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, cb - R @ ca_

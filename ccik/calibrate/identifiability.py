@@ -1,0 +1,113 @@
+"""Which parameters the data can separate: rank and condition of the parameter Jacobian.
+
+Columns are normalised to unit length (so units do not matter), then taken one by one in the
+layout's priority order; a column that lies within `tolerance` (relative) of the span of the
+columns kept before it cannot be separated from them, and is fixed. The report names it and the
+parameters it is confounded with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .parameters import ParameterLayout
+
+DEFAULT_TOLERANCE = 1e-6
+
+
+@dataclass
+class Identifiability:
+    """rank and condition number (of the unit-column Jacobian of the parameters that were fitted),
+    the unidentifiable parameters (fixed at nominal) with what each is confounded with."""
+
+    rank: int
+    n_selected: int
+    condition_number: float
+    condition_number_selected: float  # all selected parameters, before fixing (inf if rank-deficient)
+    unidentifiable: list[str] = field(default_factory=list)
+    confounded_with: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def message(self) -> str:
+        if not self.unidentifiable:
+            return (f"all {self.n_selected} selected parameters are identifiable "
+                    f"(rank {self.rank}, condition number {self.condition_number:.3g})")
+        parts = []
+        for name in self.unidentifiable:
+            others = self.confounded_with.get(name, [])
+            parts.append(f"{name} (" + (f"cannot be separated from {', '.join(others)}" if others
+                                        else "has no effect on these data") + ")")
+        return (f"{len(self.unidentifiable)} of {self.n_selected} selected parameters cannot be identified from "
+                f"these data and are fixed at their nominal values: " + "; ".join(parts)
+                + f". Rank {self.rank}, condition number of the rest {self.condition_number:.3g}.")
+
+
+def analyse(J: np.ndarray, selected, layout: ParameterLayout, tolerance: float = DEFAULT_TOLERANCE,
+            protected=()) -> tuple[np.ndarray, Identifiability]:
+    """(indices kept, report) for the Jacobian J (m, P) of every layout parameter.
+
+    protected: indices never fixed (their prior makes them determined).
+    """
+    selected = list(selected)
+    norms = np.linalg.norm(J[:, selected], axis=0)
+    big = max(norms.max(initial=0.0), 1e-300)
+    order = layout.priority(selected)
+    order = [i for i in order if i in protected] + [i for i in order if i not in protected]
+    kept, basis, dropped, confounded = [], np.zeros((J.shape[0], 0)), [], {}
+    for i in order:
+        n = np.linalg.norm(J[:, i])
+        if n <= 1e-14 * big:
+            if i in protected:
+                kept.append(i)
+                continue
+            dropped.append(i)
+            confounded[layout.names[i]] = []
+            continue
+        col = J[:, i] / n
+        residual = col - basis @ (basis.T @ col)
+        residual -= basis @ (basis.T @ residual)  # re-orthogonalise: tolerances near 1e-8 need it
+        rnorm = np.linalg.norm(residual)
+        if rnorm > tolerance or i in protected:
+            kept.append(i)
+            basis = np.column_stack([basis, residual / max(rnorm, 1e-300)])
+        else:
+            dropped.append(i)
+            A = J[:, kept] / np.linalg.norm(J[:, kept], axis=0)
+            coef = np.linalg.lstsq(A, col, rcond=None)[0]
+            weight = np.abs(coef)
+            confounded[layout.names[i]] = [layout.names[kept[k]] for k in np.argsort(-weight)
+                                           if weight[k] > 0.05 * weight.max()][:6]
+    kept = sorted(kept)
+    report = Identifiability(
+        rank=len(kept), n_selected=len(selected),
+        condition_number=_condition(J[:, kept]), condition_number_selected=_condition(J[:, selected]),
+        unidentifiable=[layout.names[i] for i in sorted(dropped)],
+        confounded_with=confounded,
+    )
+    return np.array(kept, dtype=int), report
+
+
+def _condition(A: np.ndarray) -> float:
+    if A.shape[1] == 0:
+        return 1.0
+    norms = np.linalg.norm(A, axis=0)
+    if np.any(norms == 0):
+        return float("inf")
+    s = np.linalg.svd(A / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray, kept, layout) -> Identifiability:
+    """One report for parameters fixed at either analysis point, rank and condition of `kept`."""
+    names = set(first.unidentifiable) | set(second.unidentifiable)
+    kept_names = {layout.names[i] for i in kept}
+    names -= kept_names
+    confounded = {**second.confounded_with, **first.confounded_with}
+    return Identifiability(
+        rank=len(kept), n_selected=first.n_selected, condition_number=_condition(J[:, kept]),
+        condition_number_selected=second.condition_number_selected,
+        unidentifiable=[n for n in layout.names if n in names],
+        confounded_with={n: confounded.get(n, []) for n in names},
+    )

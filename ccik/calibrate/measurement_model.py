@@ -1,0 +1,133 @@
+"""The measurement model: commanded inputs and calibration parameters → the tracked marker's
+position in the measurement frame, with its exact Jacobian with respect to the parameters.
+
+    y = t_b + R_b · (p_tip(l, g) + R_tip(l, g) · m),   R_b = R_guess · exp([r]×)
+
+l are the actuator lengths (given, or L0 + map(p − p_ref) from pressures), g the models' geometry
+vector, (t_b, r) the base pose and m the marker offset. The forward kinematics is the model's own
+symbolic function (`Model.parametric_function`), so every model name gets the same fit, and the
+derivatives are CasADi's exact ones.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..model import make_model
+from ..models.arc import arc_functions_of_square
+from ..robot import ACTUATORS_PER_SECTION, Robot
+from .parameters import ParameterLayout
+
+
+def _skew(w):
+    return ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
+
+
+def rotation_of_vector(w) -> ca.SX:
+    """exp([w]×), smooth at w = 0 (sin a/a and (1 − cos a)/a² as functions of a²)."""
+    K = _skew(w)
+    zeta, versine, _ = arc_functions_of_square(ca.dot(w, w))
+    return ca.SX.eye(3) + zeta * K + versine * (K @ K)
+
+
+def rotation_matrix(w) -> np.ndarray:
+    """Numeric exp([w]×) for a rotation vector w [rad]."""
+    w = np.asarray(w, dtype=float)
+    a = float(np.linalg.norm(w))
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if a < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
+
+
+def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
+    acts = []
+    for s in robot.sections:
+        a = s.actuator
+        acts.append(None if (a is None or layout.inputs == "lengths") else
+                    ("affine",) if a.is_affine else ("polynomial", len(a.coefficients)))
+    return tuple(acts), tuple(float(s.n_disks) for s in robot.sections)
+
+
+class MeasurementFunctions:
+    """Numeric evaluation of y and ∂y/∂θ for N samples at once (CasADi, mapped)."""
+
+    def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
+        kind = make_model(robot, model, **model_options).kind
+        acts, disks = _structure(robot, layout)
+        self.layout = layout
+        self.n_parameters = len(layout)
+        self._single, self._single_y = _build(kind, acts, disks, tuple(layout.names), layout.inputs)
+        self._mapped: dict = {}
+
+    def _map(self, n: int, jacobian: bool):
+        key = (n, jacobian)
+        if key not in self._mapped:
+            if len(self._mapped) > 8:
+                self._mapped.clear()
+            self._mapped[key] = (self._single if jacobian else self._single_y).map(n, "serial")
+        return self._mapped[key]
+
+    def positions(self, inputs: np.ndarray, theta: np.ndarray, rotation_guess: np.ndarray) -> np.ndarray:
+        """(N, 3) marker positions [m] in the measurement frame."""
+        N = inputs.shape[0]
+        y = self._map(N, False)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        return np.asarray(y).T.reshape(N, 3)
+
+    def positions_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3) positions [m], (N, 3, P) ∂y/∂θ [SI])."""
+        N = inputs.shape[0]
+        y, J = self._map(N, True)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        y = np.asarray(y).T.reshape(N, 3)
+        J = np.asarray(J).reshape(3, N, self.n_parameters).transpose(1, 0, 2)
+        return y, J
+
+
+@lru_cache(maxsize=32)
+def _build(kind, acts, disks, names, inputs):
+    ns = kind.n_sections
+    n = ACTUATORS_PER_SECTION * ns
+    P = len(names)
+    index = {name: i for i, name in enumerate(names)}
+    theta = ca.SX.sym("theta", P)
+    u = ca.SX.sym("inputs", n)
+    rotation_guess = ca.SX.sym("rotation_guess", 9)  # column-major 3×3
+    R_guess = ca.reshape(rotation_guess, 3, 3)
+    geometry, lengths = [], []
+    for i in range(ns):
+        L0 = theta[index[f"rest_length[{i}]"]]
+        geometry += [L0, theta[index[f"radius[{i}]"]], theta[index[f"offset[{i}]"]], disks[i]]
+        for k in range(ACTUATORS_PER_SECTION):
+            ui = u[ACTUATORS_PER_SECTION * i + k]
+            if acts[i] is None:
+                lengths.append(ui)
+                continue
+            x = ui - theta[index[f"reference_pressure[{i}]"]]
+            if acts[i][0] == "affine":
+                lengths.append(L0 + theta[index[f"gain[{i}]"]] * x)
+            else:
+                ext, power = 0, 1
+                for c in range(1, acts[i][1] + 1):
+                    power = power * x
+                    ext = ext + theta[index[f"coefficient[{i}][{c}]"]] * power
+                lengths.append(L0 + ext)
+    T = make_symbolic(kind)(ca.vertcat(*lengths), ca.vertcat(*geometry))
+    base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
+    base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
+    marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
+    R_b = R_guess @ rotation_of_vector(base_r)
+    y = base_t + R_b @ (T[:3, 3] + T[:3, :3] @ marker)
+    J = ca.jacobian(y, theta)
+    args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
+    with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
+    only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
+    return with_j, only_y
+
+
+def make_symbolic(kind):
+    from ..models.chain import build
+
+    return build(kind).fk

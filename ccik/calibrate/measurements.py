@@ -1,0 +1,224 @@
+"""`Measurements`: commanded actuator inputs with the measured tips, and their file formats.
+
+CSV: one row per sample, a header row naming the columns with their units in brackets, as the
+robot files declare units:
+
+    # comment lines start with '#'
+    p1 [psi], p2 [psi], ..., p9 [psi], x [mm], y [mm], z [mm]
+
+Input columns are ``p1..pn`` (pressures) or ``l1..ln`` (actuator lengths), section by section;
+the measured marker position is ``x, y, z``. Units: the length and pressure units of robot files
+(m, cm, mm, in; Pa, kPa, MPa, bar, psi). NumPy ``.npz``: arrays ``pressures`` [Pa] or ``lengths``
+[m], and ``tip_positions`` [m] (N, 3) or ``tip_poses`` (N, 4, 4), in SI.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..robot import Robot
+from ..units import LENGTH_UNITS, PRESSURE_UNITS
+
+_HEADER = re.compile(r"^\s*([A-Za-z_]+)(\d*)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Commanded inputs and measured tips, SI, in the measurement system's frame.
+
+    pressures: (N, n) [Pa] or lengths: (N, n) [m] (exactly one); tip_positions: (N, 3) [m] or
+    tip_poses: (N, 4, 4) (their translations are the measured marker positions).
+    """
+
+    pressures: np.ndarray | None = None
+    lengths: np.ndarray | None = None
+    tip_positions: np.ndarray | None = None
+    tip_poses: np.ndarray | None = None
+    source: str = "<code>"
+
+    def __post_init__(self):
+        if (self.pressures is None) == (self.lengths is None):
+            raise ValueError("Measurements: give exactly one of pressures (N, n) [Pa] or lengths (N, n) [m]")
+        if (self.tip_positions is None) == (self.tip_poses is None):
+            raise ValueError("Measurements: give exactly one of tip_positions (N, 3) or tip_poses (N, 4, 4)")
+        name = "pressures" if self.pressures is not None else "lengths"
+        inputs = _array(name, self.pressures if self.pressures is not None else self.lengths, 2)
+        if self.tip_poses is not None:
+            poses = _array("tip_poses", self.tip_poses, 3)
+            if poses.shape[1:] != (4, 4):
+                raise ValueError(f"Measurements: tip_poses must have shape (N, 4, 4), got {poses.shape}")
+            object.__setattr__(self, "tip_poses", poses)
+            tips = poses[:, :3, 3]
+        else:
+            tips = _array("tip_positions", self.tip_positions, 2)
+            if tips.shape[1] != 3:
+                raise ValueError(f"Measurements: tip_positions must have shape (N, 3), got {tips.shape}")
+        if inputs.shape[0] != tips.shape[0]:
+            raise ValueError(
+                f"Measurements: {name} has {inputs.shape[0]} samples but the measured tips have {tips.shape[0]}"
+            )
+        object.__setattr__(self, name, inputs)
+        object.__setattr__(self, "tip_positions", np.ascontiguousarray(tips))
+
+    @property
+    def input_kind(self) -> str:
+        """"pressures" or "lengths"."""
+        return "pressures" if self.pressures is not None else "lengths"
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """(N, n) pressures [Pa] or lengths [m]."""
+        return self.pressures if self.pressures is not None else self.lengths
+
+    def __len__(self):
+        return self.inputs.shape[0]
+
+    def subset(self, rows) -> "Measurements":
+        rows = np.asarray(rows)
+        kw = {self.input_kind: self.inputs[rows], "tip_positions": self.tip_positions[rows]}
+        return Measurements(**kw, source=self.source)
+
+    def check_for(self, robot: Robot) -> None:
+        """ValueError if the inputs do not fit `robot` (column count, sign, actuator models)."""
+        n = robot.n_actuators
+        if self.inputs.shape[1] != n:
+            raise ValueError(
+                f"Measurements: {self.input_kind} has {self.inputs.shape[1]} columns but robot "
+                f"'{robot.name}' has {n} actuators"
+            )
+        if self.input_kind == "pressures":
+            missing = [i for i, s in enumerate(robot.sections) if s.actuator is None]
+            if missing:
+                raise ValueError(f"Measurements: pressures given, but sections {missing} of robot "
+                                 f"'{robot.name}' have no pressure actuator model; give lengths")
+        elif np.any(self.lengths <= 0):
+            r, c = np.argwhere(self.lengths <= 0)[0]
+            raise ValueError(f"Measurements: lengths[{r}, {c}] = {self.lengths[r, c]} m is not positive")
+
+
+def _array(name, value, ndim) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"Measurements: {name} must be an array of numbers") from None
+    if a.ndim != ndim:
+        raise ValueError(f"Measurements: {name} must be {ndim}-D, got shape {a.shape}")
+    if a.shape[0] == 0:
+        raise ValueError(f"Measurements: {name} has no samples")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        row = int(np.argwhere(bad)[0][0])
+        raise ValueError(f"Measurements: {name} row {row} is not finite (NaN or inf): remove or fix that sample")
+    return a
+
+
+def load_measurements(path: str | Path) -> Measurements:
+    """Read a CSV (header with units, see the module docstring) or NumPy .npz file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"measurements file {path} does not exist")
+    if path.suffix.lower() == ".npz":
+        return _load_npz(path)
+    return _load_csv(path)
+
+
+def _load_npz(path: Path) -> Measurements:
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as exc:  # a corrupt archive raises several different errors
+        raise ValueError(f"{path}: not a readable .npz file ({exc})") from None
+    known = {"pressures", "lengths", "tip_positions", "tip_poses"}
+    unknown = set(data.files) - known
+    if unknown:
+        raise ValueError(f"{path}: unknown array(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
+    try:
+        return Measurements(**{k: data[k] for k in data.files}, source=str(path))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def _load_csv(path: Path) -> Measurements:
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot read measurements file {path}: {exc}") from None
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise ValueError(f"{path}: no header row (expected e.g. 'p1 [psi], ..., x [mm], y [mm], z [mm]')")
+    header_line, header = lines[0]
+    names = next(csv.reader([header]))
+    columns = {}  # kind -> {index: (column, factor)}
+    for col, raw in enumerate(names):
+        m = _HEADER.match(raw)
+        if not m:
+            raise ValueError(f"{path}: header column {col + 1} {raw.strip()!r} is not 'name [unit]'")
+        base, number, unit = m.group(1).lower(), m.group(2), m.group(3)
+        if base in ("p", "l"):
+            if not number:
+                raise ValueError(f"{path}: header column {raw.strip()!r} needs an actuator number (p1, l1, ...)")
+            kind, table, key = ("pressures", PRESSURE_UNITS, int(number)) if base == "p" else ("lengths", LENGTH_UNITS, int(number))
+        elif base in ("x", "y", "z") and not number:
+            kind, table, key = "tip", LENGTH_UNITS, "xyz".index(base)
+        else:
+            raise ValueError(f"{path}: unknown column {raw.strip()!r} (known: p1..pn [pressure unit], "
+                             "l1..ln [length unit], x, y, z [length unit])")
+        if not unit:
+            raise ValueError(f"{path}: column {raw.strip()!r} has no unit; write it as e.g. "
+                             f"'{base}{number} [{'psi' if base == 'p' else 'mm'}]'")
+        if unit not in table:
+            raise ValueError(f"{path}: column {raw.strip()!r}: unknown unit '{unit}' (known: {', '.join(table)})")
+        slot = columns.setdefault(kind, {})
+        if key in slot:
+            raise ValueError(f"{path}: column {raw.strip()!r} appears twice")
+        slot[key] = (col, table[unit])
+    if "pressures" in columns and "lengths" in columns:
+        raise ValueError(f"{path}: give pressure columns (p1..) or length columns (l1..), not both")
+    kind = "pressures" if "pressures" in columns else "lengths" if "lengths" in columns else None
+    if kind is None:
+        raise ValueError(f"{path}: no input columns (p1..pn or l1..ln)")
+    if sorted(columns.get("tip", {})) != [0, 1, 2]:
+        raise ValueError(f"{path}: the measured tip needs columns x, y and z")
+    indices = sorted(columns[kind])
+    if indices != list(range(1, len(indices) + 1)):
+        raise ValueError(f"{path}: {kind} columns must be numbered 1..n without gaps, got {indices}")
+    rows = []
+    for line_no, line in lines[1:]:
+        values = next(csv.reader([line]))
+        if len(values) != len(names):
+            raise ValueError(f"{path}: line {line_no} has {len(values)} values, the header has {len(names)}")
+        try:
+            rows.append([float(v) for v in values])
+        except ValueError:
+            raise ValueError(f"{path}: line {line_no}: not a number in {line.strip()!r}") from None
+    if not rows:
+        raise ValueError(f"{path}: no samples after the header")
+    data = np.array(rows)
+    bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{path}: line {lines[1 + bad[0]][0]} has a NaN or infinite value: remove or fix that sample")
+    inputs = np.column_stack([data[:, columns[kind][k][0]] * columns[kind][k][1] for k in indices])
+    tips = np.column_stack([data[:, columns["tip"][k][0]] * columns["tip"][k][1] for k in range(3)])
+    return Measurements(**{kind: inputs, "tip_positions": tips}, source=str(path))
+
+
+def write_measurements_csv(path: str | Path, data: Measurements, pressure_unit: str = "Pa",
+                           length_unit: str = "m", comment: str = "") -> Path:
+    """Write `data` as a CSV that `load_measurements` reads (inputs and tips in the given units)."""
+    path = Path(path)
+    n = data.inputs.shape[1]
+    if data.input_kind == "pressures":
+        f_in, head = PRESSURE_UNITS[pressure_unit], [f"p{k + 1} [{pressure_unit}]" for k in range(n)]
+    else:
+        f_in, head = LENGTH_UNITS[length_unit], [f"l{k + 1} [{length_unit}]" for k in range(n)]
+    f_tip = LENGTH_UNITS[length_unit]
+    head += [f"{a} [{length_unit}]" for a in "xyz"]
+    out = [f"# {ln}" for ln in comment.splitlines()] + [", ".join(head)]
+    for u, y in zip(data.inputs / f_in, data.tip_positions / f_tip):
+        out.append(", ".join(f"{v:.17g}" for v in np.concatenate([u, y])))
+    path.write_text("\n".join(out) + "\n")
+    return path

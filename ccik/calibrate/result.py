@@ -1,0 +1,189 @@
+"""`CalibrationResult`: the fitted robot and measurement frame, errors, parameters and reports."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..robot import Robot
+from .identifiability import Identifiability
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """One row of the parameter table, SI units. status: "fitted", "fixed: unidentifiable" or
+    "not selected"; standard_error is NaN unless fitted; change_percent relative to nominal."""
+
+    name: str
+    unit: str
+    nominal: float
+    fitted: float
+    standard_error: float
+    change_percent: float
+    status: str
+
+
+def _rms(residuals) -> float:
+    return float(np.sqrt(np.mean(np.sum(np.asarray(residuals) ** 2, axis=1))))
+
+
+@dataclass
+class CalibrationResult:
+    """robot: the fitted Robot (None if the fitted values do not make a valid robot); base_pose
+    (4, 4): the robot's base in the measurement frame; marker_offset (3,) [m]: the marker in the
+    tip frame. Residuals are predicted − measured tips (N, 3) [m] in the measurement frame; the
+    "before" ones use the nominal robot with the initial frame (the rigid alignment of its tips)."""
+
+    robot: Robot | None
+    input_robot: Robot
+    base_pose: np.ndarray
+    marker_offset: np.ndarray
+    model: str
+    model_options: dict
+    input_kind: str
+    parameters: list[ParameterEstimate]
+    theta: np.ndarray
+    layout: object
+    rotation_guess: np.ndarray
+    functions: object
+    residuals_before: np.ndarray
+    residuals_after: np.ndarray
+    cv_errors: np.ndarray | None
+    cv_folds: int
+    cv_note: str
+    identifiability: Identifiability
+    ok: bool
+    status: str
+    message: str
+    iterations: int
+    fit_seconds: float
+    loss: str
+    loss_scale: float | None
+    measured: np.ndarray
+    data_source: str
+    n_samples: int
+    notes: list[str] = field(default_factory=list)
+
+    # --- errors [m] ---------------------------------------------------------------------
+    @property
+    def rms_before(self) -> float:
+        return _rms(self.residuals_before)
+
+    @property
+    def rms_after(self) -> float:
+        return _rms(self.residuals_after)
+
+    @property
+    def max_before(self) -> float:
+        return float(np.linalg.norm(self.residuals_before, axis=1).max())
+
+    @property
+    def max_after(self) -> float:
+        return float(np.linalg.norm(self.residuals_after, axis=1).max())
+
+    @property
+    def cv_rms(self) -> float:
+        """k-fold cross-validated RMS tip error [m] (NaN when cross-validation was skipped)."""
+        if self.cv_errors is None:
+            return float("nan")
+        return float(np.sqrt(np.mean(self.cv_errors**2)))
+
+    @property
+    def fitted_parameters(self) -> dict[str, float]:
+        return {p.name: p.fitted for p in self.parameters if p.status == "fitted"}
+
+    @property
+    def standard_errors(self) -> dict[str, float]:
+        return {p.name: p.standard_error for p in self.parameters if p.status == "fitted"}
+
+    # --- prediction ----------------------------------------------------------------------
+    def predict(self, inputs=None, *, pressures=None, lengths=None) -> np.ndarray:
+        """Marker positions (N, 3) [m] in the measurement frame for new inputs (N, n): pressures
+        [Pa] or lengths [m], the kind the calibration data used."""
+        given = {"inputs": inputs, "pressures": pressures, "lengths": lengths}
+        given = {k: v for k, v in given.items() if v is not None}
+        if len(given) != 1:
+            raise ValueError(f"predict: give one array of {self.input_kind} (N, n)")
+        (key, value), = given.items()
+        if key not in ("inputs", self.input_kind):
+            raise ValueError(f"predict: this calibration used {self.input_kind}, got {key}")
+        U = np.array(value, dtype=float)
+        if U.ndim == 1:
+            U = U[None, :]
+        n = self.input_robot.n_actuators
+        if U.ndim != 2 or U.shape[1] != n:
+            raise ValueError(f"predict: {self.input_kind} must have shape (N, {n}), got {U.shape}")
+        if not np.isfinite(U).all():
+            raise ValueError(f"predict: {self.input_kind} must be finite")
+        if U.shape[0] == 0:
+            return np.zeros((0, 3))
+        return self.functions.positions(U, self.theta, self.rotation_guess)
+
+    # --- reports -------------------------------------------------------------------------
+    def summary(self) -> str:
+        mm = 1e3
+        lines = [
+            f"calibration of {self.input_robot.name} ({self.model}) on {self.n_samples} samples from {self.data_source}",
+            f"  status: {'ok' if self.ok else 'FAILED'} ({self.status}: {self.message}), "
+            f"{self.iterations} iterations, {self.fit_seconds:.3g} s, loss {self.loss}"
+            + (f" (scale {self.loss_scale * mm:.3g} mm)" if self.loss != "linear" and self.loss_scale else ""),
+            f"  RMS tip error before {self.rms_before * mm:.3f} mm (max {self.max_before * mm:.3f}), "
+            f"after {self.rms_after * mm:.3f} mm (max {self.max_after * mm:.3f})",
+            f"  {self.cv_folds}-fold cross-validated RMS {self.cv_rms * mm:.3f} mm" if self.cv_folds
+            else f"  cross-validation skipped{': ' + self.cv_note if self.cv_note else ''}",
+            f"  identifiability: {self.identifiability.message}",
+        ]
+        if self.cv_note and self.cv_folds:
+            lines.append(f"  note: {self.cv_note}")
+        lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines) + "\n"
+
+    def parameter_table(self) -> str:
+        """Markdown table: nominal, fitted, standard error, change [%]."""
+        rows = ["| parameter | unit | nominal | fitted | std. error | change % | status |",
+                "|---|---|---|---|---|---|---|"]
+        for p in self.parameters:
+            if p.status == "not selected":
+                continue
+            se = f"{p.standard_error:.3g}" if np.isfinite(p.standard_error) else "-"
+            ch = f"{p.change_percent:+.2f}" if np.isfinite(p.change_percent) else "-"
+            rows.append(f"| {p.name} | {p.unit} | {p.nominal:.6g} | {p.fitted:.6g} | {se} | {ch} | {p.status} |")
+        return "\n".join(rows) + "\n"
+
+    def to_dict(self) -> dict:
+        return {
+            "ok": self.ok, "status": self.status, "message": self.message, "model": self.model,
+            "model_options": self.model_options, "n_samples": self.n_samples, "input_kind": self.input_kind,
+            "rms_before_m": self.rms_before, "rms_after_m": self.rms_after, "max_before_m": self.max_before,
+            "max_after_m": self.max_after, "cv_rms_m": self.cv_rms, "cv_folds": self.cv_folds,
+            "iterations": self.iterations, "fit_seconds": self.fit_seconds, "loss": self.loss,
+            "loss_scale_m": self.loss_scale,
+            "identifiability": {
+                "rank": self.identifiability.rank, "n_selected": self.identifiability.n_selected,
+                "condition_number": self.identifiability.condition_number,
+                "unidentifiable": self.identifiability.unidentifiable,
+                "confounded_with": self.identifiability.confounded_with,
+                "message": self.identifiability.message,
+            },
+            "base_pose": self.base_pose.tolist(), "marker_offset_m": self.marker_offset.tolist(),
+            "parameters": [p.__dict__ for p in self.parameters if p.status != "not selected"],
+        }
+
+    def save(self, path, overwrite: bool = False) -> Path:
+        """The fitted robot as a TOML robot file (the input file's units), loadable by
+        ccik.load_robot, with a comment block on the data and the errors. Refuses to overwrite
+        an existing file unless overwrite=True."""
+        from .robot_toml import write_robot_toml
+
+        if self.robot is None:
+            raise ValueError(f"no fitted robot to save: {self.message}")
+        return write_robot_toml(self, Path(path), overwrite=overwrite)
+
+    def plot(self, path) -> Path:
+        """Residuals before and after (per sample and histogram) and measured vs predicted tips
+        in 3-D, as one PNG. Needs matplotlib."""
+        from .figures import plot_calibration
+
+        return plot_calibration(self, Path(path))

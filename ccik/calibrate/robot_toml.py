@@ -1,0 +1,105 @@
+"""Writing a fitted robot as a TOML robot file in the units of the file it came from."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from ..units import si_factor
+
+
+def _source_units(robot) -> dict:
+    units = {"length_unit": "m", "pressure_unit": robot.pressure_unit or "Pa", "angle_unit": "rad"}
+    try:
+        raw = tomllib.loads(Path(robot.source).read_text())
+    except (OSError, ValueError):
+        return units
+    for key in units:
+        if isinstance(raw.get(key), str):
+            units[key] = raw[key]
+    return units
+
+
+def _num(x: float) -> str:
+    return repr(float(x)) if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+
+def _str(s: str) -> str:
+    return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
+
+
+def robot_toml_text(result) -> str:
+    robot = result.robot
+    units = _source_units(result.input_robot)
+    to_m = si_factor("length", units["length_unit"])
+    to_pa = si_factor("pressure", units["pressure_unit"])
+    to_rad = si_factor("angle", units["angle_unit"])
+    mm = 1e3
+    ident = result.identifiability
+    T = result.base_pose
+    lines = [
+        f"# Calibrated by ccik from {result.data_source} ({result.n_samples} samples, {result.input_kind}),",
+        f"# model '{result.model}'{' ' + str(result.model_options) if result.model_options else ''}, loss {result.loss}.",
+        f"# Input robot: {result.input_robot.source}.",
+        f"# RMS tip error: before {result.rms_before * mm:.4g} mm, after {result.rms_after * mm:.4g} mm "
+        f"(max {result.max_after * mm:.4g} mm);",
+        (f"# held-out ({result.cv_folds}-fold cross-validated) RMS {result.cv_rms * mm:.4g} mm."
+         if result.cv_folds else "# no cross-validation was run."),
+        f"# Status: {'ok' if result.ok else 'FAILED'} ({result.message}).",
+        f"# Identifiability: {ident.message}",
+        "# The measurement frame is not part of the robot: base pose in the measurement frame [m]",
+    ]
+    lines += [f"#   [{', '.join(f'{v: .9f}' for v in row)}]" for row in T]
+    lines += [f"# and marker offset in the tip frame [m]: [{', '.join(f'{v:.9f}' for v in result.marker_offset)}]", ""]
+    lines += [f"name = {_str(robot.name)}"]
+    if robot.description:
+        lines += [f"description = {_str(robot.description + ' (calibrated)')}"]
+    lines += [f"length_unit = {_str(units['length_unit'])}", f"pressure_unit = {_str(units['pressure_unit'])}",
+              f"angle_unit = {_str(units['angle_unit'])}"]
+    for s in robot.sections:
+        limits = [tuple(r) for r in s.length_limits]
+        lo, hi = max(r[0] for r in limits), min(r[1] for r in limits)
+        lines += ["", "[[section]]"]
+        if s.name:
+            lines.append(f"name = {_str(s.name)}")
+        lines += [
+            f"rest_length = {_num(s.rest_length / to_m)}",
+            f"radius = {_num(s.radius / to_m)}",
+            f"offset = {_num(s.offset / to_rad)}",
+            f"extensible = {'true' if s.extensible else 'false'}",
+            f"length_limits = [{_num(lo / to_m)}, {_num(hi / to_m)}]",
+        ]
+        if math.isfinite(s.length_rate_limit):
+            lines.append(f"length_rate_limit = {_num(s.length_rate_limit / to_m)}")
+        if s.n_disks:
+            lines.append(f"n_disks = {int(s.n_disks)}")
+        a = s.actuator
+        if a is not None:
+            lines += ["[section.actuator]", f"model = {_str('affine' if a.is_affine else 'polynomial')}"]
+            if a.is_affine:
+                lines.append(f"gain = {_num(a.gain * to_pa / to_m)}")
+            else:
+                coeffs = ", ".join(_num(c * to_pa ** (k + 1) / to_m) for k, c in enumerate(a.coefficients))
+                lines.append(f"coefficients = [{coeffs}]")
+            lines += [
+                f"reference_pressure = {_num(a.reference_pressure / to_pa)}",
+                f"pressure_limits = [{_num(a.pressure_limits[0] / to_pa)}, {_num(a.pressure_limits[1] / to_pa)}]",
+            ]
+            if math.isfinite(a.pressure_rate_limit):
+                lines.append(f"pressure_rate_limit = {_num(a.pressure_rate_limit / to_pa)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_robot_toml(result, path: Path, overwrite: bool = False) -> Path:
+    if path.suffix == "":
+        path = path.with_suffix(".toml")
+    if path.exists() and not overwrite:
+        raise ValueError(f"{path} exists; refusing to overwrite it (choose a new file name)")
+    path.write_text(robot_toml_text(result))
+    return path

@@ -1,0 +1,296 @@
+"""Calibration: exact parameter Jacobians, the synthetic acceptance runs, identifiability, errors."""
+
+from __future__ import annotations
+
+import math
+
+import mpmath as mp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import ccik
+from ccik.calibrate import Measurements, calibrate, layout_for, synthetic_measurements
+from ccik.calibrate.measurement_model import MeasurementFunctions
+from ccik.reference import arc_parameters, arc_transform
+
+OCTARM = ccik.load_robot("octarm")
+
+
+# --- an independent mpmath measurement model (exact arc, Rodrigues, affine/polynomial maps) ----
+def _mp_rotation(w):
+    a = mp.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    K = mp.matrix([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if a == 0:
+        return mp.eye(3)
+    return mp.eye(3) + (mp.sin(a) / a) * K + ((1 - mp.cos(a)) / a**2) * K * K
+
+
+def _mp_measurement(robot, layout, theta, u, R_guess):
+    v = dict(zip(layout.names, theta))
+    R, p = mp.eye(3), mp.matrix([0, 0, 0])
+    for i, s in enumerate(robot.sections):
+        L0, d, psi = v[f"rest_length[{i}]"], v[f"radius[{i}]"], v[f"offset[{i}]"]
+        lengths = []
+        for k in range(3):
+            x = mp.mpf(float(u[3 * i + k]))
+            if layout.inputs == "lengths":
+                lengths.append(x)
+                continue
+            x -= v[f"reference_pressure[{i}]"]
+            if s.actuator.is_affine:
+                lengths.append(L0 + v[f"gain[{i}]"] * x)
+            else:
+                lengths.append(L0 + sum(v[f"coefficient[{i}][{c}]"] * x**c
+                                        for c in range(1, len(s.actuator.coefficients) + 1)))
+        arc_s, th, beta = arc_parameters(*lengths, d)
+        Ri, pi = arc_transform(arc_s, th, beta + psi)
+        p = p + R * pi
+        R = R * Ri
+    m = mp.matrix([v[f"marker_offset[{a}]"] for a in "xyz"])
+    t = mp.matrix([v[f"base_position[{a}]"] for a in "xyz"])
+    Rb = mp.matrix(R_guess.tolist()) * _mp_rotation([v[f"base_rotation[{a}]"] for a in "xyz"])
+    return t + Rb * (p + R * m)
+
+
+def _check_jacobian(robot, inputs, model, rng, **opts):
+    layout = layout_for(robot, inputs)
+    theta = layout.nominal + layout.scales * rng.uniform(-0.05, 0.05, len(layout))
+    R_guess = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+    f = MeasurementFunctions(robot, model, opts, layout)
+    if inputs == "pressures":
+        lim = robot.pressure_limits
+        U = rng.uniform(lim[:, 0], lim[:, 1], size=(3, robot.n_actuators))
+    else:
+        U = robot.rest_lengths + rng.uniform(0.0, 0.1, size=(3, robot.n_actuators)) * robot.rest_lengths
+    _, J = f.positions_and_jacobian(U, theta, R_guess)
+    worst = 0.0
+    with mp.workdps(40):
+        for n in range(U.shape[0]):
+            for j in range(len(layout)):
+                h = mp.mpf(10) ** -15 * layout.scales[j]
+                tp = [mp.mpf(float(x)) for x in theta]
+                tm = list(tp)
+                tp[j] += h
+                tm[j] -= h
+                col = (_mp_measurement(robot, layout, tp, U[n], R_guess)
+                       - _mp_measurement(robot, layout, tm, U[n], R_guess)) / (2 * h)
+                ref = np.array([float(c) for c in col])
+                scale = max(np.linalg.norm(ref), 1e-300)
+                err = np.linalg.norm(J[n, :, j] - ref) / scale if np.linalg.norm(ref) > 0 else np.linalg.norm(J[n, :, j])
+                worst = max(worst, err)
+                assert err < 1e-9, (layout.names[j], err, J[n, :, j], ref)
+    return worst
+
+
+def test_parameter_jacobian_matches_mpmath_octarm_pressures():
+    _check_jacobian(OCTARM, "pressures", "allen", np.random.default_rng(1))
+
+
+def test_parameter_jacobian_matches_mpmath_jones_and_lengths():
+    _check_jacobian(OCTARM, "pressures", "jones", np.random.default_rng(2))
+    _check_jacobian(ccik.load_robot("tdcr2"), "lengths", "allen", np.random.default_rng(3))
+
+
+def test_parameter_jacobian_matches_mpmath_polynomial_map():
+    s = OCTARM.sections
+    poly = [ccik.Section(rest_length=x.rest_length, radius=x.radius, offset=0.1 * i,
+                         actuator=ccik.PolynomialActuator(coefficients=(1.5e-7, 2e-13, -1e-19),
+                                                          pressure_limits=(0.0, 6e5), reference_pressure=1e4))
+            for i, x in enumerate(s)]
+    _check_jacobian(ccik.Robot(sections=poly[:2]), "pressures", "allen", np.random.default_rng(4))
+
+
+# --- the synthetic acceptance runs ---------------------------------------------------------
+def _equivalent_truth(truth, robot, result):
+    """The true parameters in the gauge the fit chose (Allen): ψ0 of section 0 fixed at nominal
+    by moving the base yaw and the marker, and each threshold pressure fixed at nominal by moving
+    L0 (l = L0 + g·(p − p0) depends on L0 − g·p0 only). Derived by hand, not from the fit."""
+    eq = dict(truth)
+    fixed = set(result.identifiability.unidentifiable)
+    assert fixed == {"offset[0]", "reference_pressure[0]", "reference_pressure[1]", "reference_pressure[2]"}
+    b = truth["offset[0]"] - robot.sections[0].offset
+    Rz = Rotation.from_rotvec([0, 0, b]).as_matrix()
+    for i in range(robot.n_sections):
+        eq[f"offset[{i}]"] = truth[f"offset[{i}]"] - b
+        p0_nom = robot.sections[i].actuator.reference_pressure
+        eq[f"rest_length[{i}]"] = truth[f"rest_length[{i}]"] - truth[f"gain[{i}]"] * (truth[f"reference_pressure[{i}]"] - p0_nom)
+        eq[f"reference_pressure[{i}]"] = p0_nom
+    m = Rz.T @ np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
+    Rb = Rotation.from_rotvec([truth[f"base_rotation[{a}]"] for a in "xyz"]).as_matrix() @ Rz
+    r_rel = Rotation.from_matrix(result.rotation_guess.T @ Rb).as_rotvec()
+    for k, a in enumerate("xyz"):
+        eq[f"marker_offset[{a}]"] = m[k]
+        eq[f"base_rotation[{a}]"] = r_rel[k]
+    return eq
+
+
+def _heldout_rms(result, truth, seed, n=300, noise=5e-4):
+    test = synthetic_measurements(OCTARM, n, noise, seed=seed, truth=truth)
+    e = result.predict(pressures=test.measurements.pressures) - test.measurements.tip_positions
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1)))), test.noise_rms
+
+
+def test_octarm_60_samples_heldout_within_10_percent_of_noise_floor():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=7)
+    result = calibrate(OCTARM, syn.measurements)
+    assert result.ok, result.message
+    assert result.rms_before > 0.01  # centimetres before calibration
+    rms, floor = _heldout_rms(result, syn.truth, seed=10_007)
+    assert rms <= 1.10 * floor, (rms, floor)
+    assert result.cv_rms <= 1.25 * syn.noise_rms  # k-fold agrees with the independent held-out set
+    assert result.rms_after < syn.noise_rms  # in-sample beats the noise (it fits some of it)
+
+
+def test_true_parameters_within_three_standard_errors_in_95_percent_of_50_runs():
+    inside = {}
+    all_inside = 0
+    for seed in range(50):
+        syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=100 + seed)
+        result = calibrate(OCTARM, syn.measurements, cv_folds=0)
+        assert result.ok, result.message
+        eq = _equivalent_truth(syn.truth, OCTARM, result)
+        ok_all = True
+        for p in result.parameters:
+            if p.status != "fitted":
+                continue
+            z = abs(p.fitted - eq[p.name]) / p.standard_error
+            inside.setdefault(p.name, []).append(z <= 3.0)
+            ok_all &= z <= 3.0
+        all_inside += ok_all
+    coverage = {k: float(np.mean(v)) for k, v in inside.items()}
+    assert len(coverage) == 20
+    assert min(coverage.values()) >= 0.95, coverage
+    assert all_inside >= 0.85 * 50  # all 20 at once: ≈ 0.997^20 ≈ 0.95 expected
+
+
+def test_outliers_robust_loss_within_20_percent_and_plain_loss_worse():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=11, outlier_fraction=0.05)
+    assert syn.outliers.sum() == 3
+    robust = calibrate(OCTARM, syn.measurements, loss="soft_l1", cv_folds=0)
+    plain = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    assert robust.ok and plain.ok
+    rms_robust, floor = _heldout_rms(robust, syn.truth, seed=10_011)
+    rms_plain, _ = _heldout_rms(plain, syn.truth, seed=10_011)
+    assert rms_robust <= 1.20 * floor, (rms_robust, floor)
+    assert rms_plain >= 2.0 * rms_robust, (rms_plain, rms_robust)
+    huber = calibrate(OCTARM, syn.measurements, loss="huber", cv_folds=0)
+    assert _heldout_rms(huber, syn.truth, seed=10_011)[0] <= 1.20 * floor
+
+
+def test_one_bending_plane_is_reported_and_fit_returns():
+    truth = synthetic_measurements(OCTARM, 2, seed=3).truth
+    for i in range(3):
+        truth[f"offset[{i}]"] = 0.0  # every section bends in the same plane
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=3, truth=truth, plane=True)
+    result = calibrate(OCTARM, syn.measurements)
+    un = set(result.identifiability.unidentifiable)
+    # Planar tips: the marker's offset normal to the plane and the base's position along that
+    # normal move every tip by the same vector, so only their sum is seen.
+    assert {"marker_offset[y]"} <= un or {"base_position[y]"} <= un, un
+    assert "marker_offset[y]" in result.identifiability.message
+    assert result.rms_after < 3 * syn.noise_rms
+    assert np.isfinite(result.cv_rms)
+
+
+def test_never_actuated_section_is_reported_by_name():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=5, idle_sections=(1,))
+    result = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    un = set(result.identifiability.unidentifiable)
+    # Section 1 stays straight at p = p_min: its radius, its ψ0 and its gain have no effect.
+    assert {"radius[1]", "gain[1]"} <= un, un
+    assert "radius[1]" in result.identifiability.message
+    assert result.ok
+    assert result.rms_after < 2 * syn.noise_rms
+
+
+@pytest.mark.parametrize("model,opts", [("jones", {}), ("godage", {"order": 8}), ("walker_frazelle", {})])
+def test_same_fit_for_every_model_name(model, opts):
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=21)
+    result = calibrate(OCTARM, syn.measurements, model=model, cv_folds=0, **opts)
+    assert result.rms_after < result.rms_before / 5
+    if model != "walker_frazelle":  # the others are (nearly) the exact arc the data came from
+        assert result.rms_after < 1.2 * syn.noise_rms
+    else:  # a piecewise approximation, up to 1.3 cm off the arc: its own error remains
+        assert result.rms_after > 3 * syn.noise_rms
+
+
+def test_truth_outside_model_class_leaves_an_error():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=9, sag=0.1)
+    result = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    assert result.rms_after > 1.5 * syn.noise_rms  # what calibration cannot fix shows
+
+
+# --- results: save, load, predict ----------------------------------------------------------
+def test_saved_robot_loads_and_reproduces_predictions(tmp_path):
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=13)
+    result = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    path = result.save(tmp_path / "fitted.toml")
+    text = path.read_text()
+    assert "psi" in text and "deg" in text and "# RMS tip error" in text
+    loaded = ccik.load_robot(path)
+    P = syn.measurements.pressures[:10]
+    model = ccik.make_model(loaded, "allen")
+    T = model.fk_batch(np.array([loaded.lengths_from_pressures(p) if np.all(p >= loaded.pressure_limits[:, 0])
+                                 else _lengths(loaded, p) for p in P]))
+    tips = T[:, :3, 3] + T[:, :3, :3] @ result.marker_offset
+    world = tips @ result.base_pose[:3, :3].T + result.base_pose[:3, 3]
+    assert np.abs(world - result.predict(pressures=P)).max() < 1e-9
+    with pytest.raises(ValueError, match="refusing to overwrite"):
+        result.save(path)
+    assert OCTARM.sections[0].rest_length == 0.30  # the input robot is unchanged
+
+
+def _lengths(robot, p):
+    return np.concatenate([s.rest_length + s.actuator.extension(p[3 * i:3 * i + 3]) for i, s in enumerate(robot.sections)])
+
+
+def test_csv_round_trip_in_declared_units(tmp_path):
+    from ccik.calibrate import write_measurements_csv
+
+    syn = synthetic_measurements(OCTARM, 20, 5e-4, seed=2)
+    path = write_measurements_csv(tmp_path / "d.csv", syn.measurements, pressure_unit="psi", length_unit="mm",
+                                  comment="test data")
+    back = ccik.load_measurements(path)
+    assert np.allclose(back.pressures, syn.measurements.pressures, rtol=1e-14)
+    assert np.allclose(back.tip_positions, syn.measurements.tip_positions, rtol=1e-14)
+    np.savez(tmp_path / "d.npz", pressures=syn.measurements.pressures, tip_positions=syn.measurements.tip_positions)
+    assert np.array_equal(ccik.load_measurements(tmp_path / "d.npz").pressures, syn.measurements.pressures)
+
+
+def test_committed_octarm_dataset_calibrates():
+    from ccik.problems import PROBLEMS_DIR
+
+    data = ccik.load_measurements(PROBLEMS_DIR / "calibration" / "octarm_synthetic.csv")
+    result = calibrate(OCTARM, data)
+    assert result.ok and result.rms_after < 1e-3 and result.rms_before > 1e-2
+
+
+# --- bad input -----------------------------------------------------------------------------
+def test_bad_input_errors(tmp_path):
+    P = np.zeros((10, 9))
+    Y = np.zeros((10, 3))
+    with pytest.raises(ValueError, match="10 samples but the measured tips have 9"):
+        Measurements(pressures=P, tip_positions=Y[:9])
+    bad = P.copy()
+    bad[4, 2] = np.nan
+    with pytest.raises(ValueError, match="row 4 is not finite"):
+        Measurements(pressures=bad, tip_positions=Y)
+    (tmp_path / "nounits.csv").write_text("p1,p2,p3,p4,p5,p6,p7,p8,p9,x,y,z\n" + ",".join(["0"] * 12) + "\n")
+    with pytest.raises(ValueError, match="has no unit"):
+        ccik.load_measurements(tmp_path / "nounits.csv")
+    (tmp_path / "nan.csv").write_text("p1 [psi],x [m],y [m],z [m]\n1,2,3,4\n1,nan,3,4\n")
+    with pytest.raises(ValueError, match="line 3 has a NaN"):
+        ccik.load_measurements(tmp_path / "nan.csv")
+    syn = synthetic_measurements(OCTARM, 20, seed=1)
+    with pytest.raises(ValueError, match="unknown parameter 'stiffness'"):
+        calibrate(OCTARM, syn.measurements, parameters=["radius", "stiffness"])
+    with pytest.raises(ValueError, match="5 samples give 15 tip coordinates for 24 parameters"):
+        calibrate(OCTARM, syn.measurements.subset(range(5)))
+    with pytest.raises(ValueError, match="has 3 columns but robot 'octarm' has 9"):
+        calibrate(OCTARM, Measurements(pressures=np.zeros((20, 3)), tip_positions=np.zeros((20, 3))))
+    with pytest.raises(ValueError, match="loss must be one of"):
+        calibrate(OCTARM, syn.measurements, loss="cauchy")
+    with pytest.raises(ValueError, match="gain' needs pressure data"):
+        calibrate(ccik.load_robot("tdcr2"), Measurements(lengths=np.full((20, 6), 0.04), tip_positions=Y[:1].repeat(20, 0)),
+                  parameters=["gain"])
