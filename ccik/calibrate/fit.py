@@ -95,6 +95,12 @@ def calibrate(
 
     protected = set(problem.prior_indices) & set(selected)
     _, J0 = functions.positions_and_jacobian(data.inputs, theta0, R0)
+    bad = np.flatnonzero(~np.isfinite(J0).all(axis=(1, 2)))
+    if bad.size:
+        raise ValueError(
+            f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
+                       f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
+                       "'allen' or 'godage', or leave out those samples")
     kept, report = analyse(J0.reshape(3 * N, -1), selected, layout, identifiability_tolerance, protected)
     if report.unidentifiable:
         say(report.message)

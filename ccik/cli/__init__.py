@@ -9,7 +9,7 @@ import importlib.util
 import os
 import sys
 
-SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "bench")
+SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -24,6 +24,9 @@ def register(sub):
     p.add_argument("--godage-order", type=int, default=8, help="Godage order in the main comparison (default 8)")
     p.add_argument("--quick", action="store_true",
                    help="short form: fewer stability distances and timing calls, no order study")
+    p.add_argument("--calibrate", nargs="?", const=True, default=None, metavar="DATA",
+                   help="add Table III after calibrating each model (ccik.calibrate): leave-one-out over the "
+                        "measured configurations, or fitted to the calibration samples in DATA")
     p.set_defaults(handler=run)
 
 
@@ -53,6 +56,7 @@ def run(args) -> int:
     from ..compare import run_comparison
     from ..compare.report import text_report, write_report
     from .common import dump_json
+    from ..calibrate import load_measurements
 
     def progress(msg: str):
         print(f"[compare] {msg}", file=sys.stderr, flush=True)
@@ -70,8 +74,18 @@ def run(args) -> int:
         figures = write_figures(result, args.out, progress=progress)
         path = write_report(result, args.out, figures)
         progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
+    calibrated = None
+    if args.calibrate is not None:
+        from ..calibrate.table3 import calibrated_table3
+
+        calibrated = calibrated_table3(result, None if args.calibrate is True else load_measurements(args.calibrate),
+                                       progress=progress)
     if args.json:
-        print(dump_json(result.to_dict()))
+        print(dump_json({**result.to_dict(), **({"calibrated": calibrated.to_dict()} if calibrated else {})}))
     else:
         print(text_report(result), end="")
+        if calibrated is not None:
+            from ..compare.accuracy import table3_columns
+
+            print(calibrated.text(table3_columns(result.configs)), end="")
     return 0

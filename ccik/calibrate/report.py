@@ -1,0 +1,58 @@
+"""report.md of a calibration, and the output folder rule (never overwrite a user's files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+STAMP = ".ccik-calibrate"
+
+
+def prepare_output_folder(out: Path) -> Path:
+    """Create `out`, or accept it if it is empty or was written by ccik calibrate before (it
+    holds the stamp file); otherwise ValueError, so that no user file is overwritten."""
+    out = Path(out)
+    if out.exists():
+        if not out.is_dir():
+            raise ValueError(f"--out {out} is a file, not a folder")
+        if any(out.iterdir()) and not (out / STAMP).exists():
+            raise ValueError(f"--out {out} is not empty and was not written by ccik calibrate; "
+                             "choose an empty or new folder")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / STAMP).write_text("written by ccik calibrate; its files here may be replaced by the next run\n")
+    return out
+
+
+def report_markdown(result, figure: str | None, robot_file: str | None, command: str = "") -> str:
+    mm = 1e3
+    r = result
+    lines = [
+        f"# Calibration of {r.input_robot.name} ({r.model})",
+        "",
+        f"Data: `{r.data_source}`, {r.n_samples} samples of {r.input_kind}. Loss: {r.loss}"
+        + (f" (scale {r.loss_scale * mm:.3g} mm)" if r.loss != "linear" and r.loss_scale else "") + ".",
+        (f"Command: `{command}`" if command else ""),
+        "",
+        f"**Status: {'ok' if r.ok else 'FAILED'}** ({r.status}: {r.message}); {r.iterations} iterations, "
+        f"{r.fit_seconds:.3g} s.",
+        "",
+        "| tip error [mm] | RMS | max |",
+        "|---|---|---|",
+        f"| before (nominal robot, aligned frame) | {r.rms_before * mm:.3f} | {r.max_before * mm:.3f} |",
+        f"| after (in sample) | {r.rms_after * mm:.3f} | {r.max_after * mm:.3f} |",
+    ]
+    if r.cv_folds:
+        cv = r.cv_errors * mm
+        lines.append(f"| held out ({r.cv_folds}-fold cross-validation) | {r.cv_rms * mm:.3f} | {cv.max():.3f} |")
+    else:
+        lines += ["", f"Cross-validation skipped{': ' + r.cv_note if r.cv_note else ''}."]
+    lines += ["", "## Identifiability", "", r.identifiability.message, "",
+              "## Parameters", "", "SI units; standard errors from the Jacobian and the residual variance.", "",
+              r.parameter_table(), "## Measurement frame", "",
+              "Base pose of the robot in the measurement frame:", "", "```"]
+    lines += ["  ".join(f"{v: .6f}" for v in row) for row in r.base_pose]
+    lines += ["```", "", f"Marker offset in the tip frame [m]: {', '.join(f'{v:.6f}' for v in r.marker_offset)}", ""]
+    if robot_file:
+        lines += [f"Fitted robot file: `{robot_file}` (loadable with `ccik.load_robot`).", ""]
+    if figure:
+        lines += [f"![calibration]({figure})", ""]
+    return "\n".join(lines)

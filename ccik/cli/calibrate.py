@@ -1,0 +1,68 @@
+"""`ccik calibrate`: fit a robot's geometry, actuator maps and measurement frame to measured tips."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import add_robot_model_args, model_options
+
+
+def register(sub):
+    p = sub.add_parser(
+        "calibrate", help="calibrate a robot from measured tips: geometry, actuator maps, base pose, marker",
+        description="Least-squares calibration with exact parameter Jacobians. Prints the before/after "
+                    "summary; --out DIR writes the fitted robot TOML, report.md and calibration.png "
+                    "(DIR must be new, empty, or written by ccik calibrate before). Exit 1 if the fit fails.")
+    add_robot_model_args(p)
+    p.add_argument("--measured", required=True, metavar="FILE",
+                   help="measurements: CSV with a unit header (p1 [psi], ..., x [mm], y [mm], z [mm]) or .npz")
+    p.add_argument("--parameters", default=None, metavar="LIST",
+                   help="comma-separated names or groups (default: geometry,actuators,base_pose,marker_offset)")
+    p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1"), help="robust loss")
+    p.add_argument("--loss-scale", type=float, default=None, metavar="M", help="robust loss scale [m]")
+    p.add_argument("--folds", type=int, default=5, help="k of the k-fold cross-validation (0: skip)")
+    p.add_argument("--max-iterations", type=int, default=100)
+    p.add_argument("--out", default=None, metavar="DIR", help="write the fitted robot, report.md and figure")
+    p.add_argument("--json", action="store_true", help="print every number as JSON")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..calibrate import calibrate, load_measurements
+    from ..calibrate.report import prepare_output_folder, report_markdown
+    from ..robot_file import load_robot
+    from .common import dump_json
+
+    def progress(msg: str):
+        print(f"[calibrate] {msg}", file=sys.stderr, flush=True)
+
+    robot = load_robot(args.robot)
+    data = load_measurements(args.measured)
+    out = prepare_output_folder(Path(args.out)) if args.out else None
+    result = calibrate(robot, data, model=args.model, parameters=args.parameters, loss=args.loss,
+                       loss_scale=args.loss_scale, cv_folds=args.folds, max_iterations=args.max_iterations,
+                       progress=progress, **model_options(args))
+    files = {}
+    if out is not None:
+        if result.robot is not None:
+            files["robot"] = str(result.save(out / f"{robot.name}_calibrated.toml", overwrite=True))
+        try:
+            files["figure"] = str(result.plot(out / "calibration.png"))
+        except RuntimeError as exc:  # no matplotlib: the report says so
+            progress(str(exc))
+        command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
+        text = report_markdown(result, "calibration.png" if "figure" in files else None,
+                               Path(files["robot"]).name if "robot" in files else None, command)
+        (out / "report.md").write_text(text)
+        files["report"] = str(out / "report.md")
+        progress(f"wrote {', '.join(files.values())}")
+    if args.json:
+        print(dump_json({**result.to_dict(), "files": files}))
+    else:
+        print(result.summary(), end="")
+        print(result.parameter_table(), end="")
+    if not result.ok:
+        print(f"ccik: error: calibration failed: {result.message}", file=sys.stderr)
+        return 1
+    return 0
