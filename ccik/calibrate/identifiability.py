@@ -51,6 +51,7 @@ def analyse(J: np.ndarray, selected, layout: ParameterLayout, tolerance: float =
     protected: indices never fixed (their prior makes them determined).
     """
     selected = list(selected)
+    J = _reduced(J)
     norms = np.linalg.norm(J[:, selected], axis=0)
     big = max(norms.max(initial=0.0), 1e-300)
     order = layout.priority(selected)
@@ -101,6 +102,7 @@ def _condition(A: np.ndarray) -> float:
 
 def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray, kept, layout) -> Identifiability:
     """One report for parameters fixed at either analysis point, rank and condition of `kept`."""
+    J = _reduced(J)
     names = set(first.unidentifiable) | set(second.unidentifiable)
     kept_names = {layout.names[i] for i in kept}
     names -= kept_names
@@ -111,3 +113,12 @@ def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray
         unidentifiable=[n for n in layout.names if n in names],
         confounded_with={n: confounded.get(n, []) for n in names},
     )
+
+
+def _reduced(J: np.ndarray) -> np.ndarray:
+    """A (P, P) matrix B with BᵀB = JᵀJ (S·Vᵀ of the SVD, backward stable): everything here
+    depends on J only through JᵀJ, and the small matrix is much cheaper to work on."""
+    if J.shape[0] <= J.shape[1] or not np.isfinite(J).all():
+        return J
+    _, S, Vt = np.linalg.svd(J, full_matrices=False)
+    return S[:, None] * Vt
