@@ -16,7 +16,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..model import make_model
+from ..models import MODELS
+from ..models.chain import Kind, build
 from ..models.arc import arc_functions_of_square
 from ..robot import ACTUATORS_PER_SECTION, Robot
 from .parameters import ParameterLayout
@@ -43,6 +44,21 @@ def rotation_matrix(w) -> np.ndarray:
     return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
 
 
+def model_kind(robot: Robot, name: str, options: dict) -> Kind:
+    """The symbolic model's Kind, with make_model's checks of the name and options but without
+    compiling its C kernels (the calibration evaluates its own CasADi functions)."""
+    if name not in MODELS:
+        raise ValueError(f"unknown model name {name!r}; choose one of {', '.join(MODELS)}")
+    module = MODELS[name]
+    unknown = set(options) - set(module.OPTIONS)
+    if unknown:
+        allowed = ", ".join(module.OPTIONS) or "none"
+        raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
+    resolved = {**module.OPTIONS, **options}
+    module.check_options(**resolved)
+    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
+
+
 def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
     acts = []
     for s in robot.sections:
@@ -56,7 +72,7 @@ class MeasurementFunctions:
     """Numeric evaluation of y and ∂y/∂θ for N samples at once (CasADi, mapped)."""
 
     def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
-        kind = make_model(robot, model, **model_options).kind
+        kind = model_kind(robot, model, model_options)
         acts, disks = _structure(robot, layout)
         self.layout = layout
         self.n_parameters = len(layout)
@@ -114,7 +130,7 @@ def _build(kind, acts, disks, names, inputs):
                     power = power * x
                     ext = ext + theta[index[f"coefficient[{i}][{c}]"]] * power
                 lengths.append(L0 + ext)
-    T = make_symbolic(kind)(ca.vertcat(*lengths), ca.vertcat(*geometry))
+    T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
     base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
     base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
     marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
@@ -125,9 +141,3 @@ def _build(kind, acts, disks, names, inputs):
     with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
     only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
     return with_j, only_y
-
-
-def make_symbolic(kind):
-    from ..models.chain import build
-
-    return build(kind).fk

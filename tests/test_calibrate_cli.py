@@ -1,0 +1,95 @@
+"""`ccik calibrate` and `ccik compare --calibrate`: files, exit codes, the output folder rule."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+import ccik
+from conftest import ROOT
+
+DATA = ROOT / "problems" / "calibration" / "octarm_synthetic.csv"
+SAG = ROOT / "problems" / "calibration" / "octarm_sag.csv"
+
+
+def ccik_cli(*args):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "ccik", *map(str, args)], capture_output=True, text=True, env=env,
+                          cwd=ROOT)
+
+
+def test_calibrate_writes_robot_report_figure_and_json(tmp_path):
+    out = tmp_path / "cal"
+    run = ccik_cli("calibrate", "--robot", "octarm", "--measured", DATA, "--out", out, "--json")
+    assert run.returncode == 0, run.stderr
+    d = json.loads(run.stdout)
+    assert d["ok"] and d["rms_before_m"] > 0.01 and d["rms_after_m"] < 1e-3 and d["cv_rms_m"] < 1.2e-3
+    assert "reference_pressure[0]" in d["identifiability"]["unidentifiable"]
+    assert {"robot", "report", "figure"} <= set(d["files"])
+    robot = ccik.load_robot(d["files"]["robot"])
+    assert robot.n_sections == 3 and abs(robot.sections[0].rest_length - 0.30) < 0.03
+    report = (out / "report.md").read_text()
+    assert "Identifiability" in report and "held out" in report
+    assert "[calibrate] iteration" in run.stderr  # progress
+    # A second run may replace what ccik wrote before.
+    again = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--model", "godage", "--order", "6")
+    assert again.returncode == 0, again.stderr
+    assert "godage" in (out / "report.md").read_text()
+
+
+def test_calibrate_never_writes_into_a_user_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    run = ccik_cli("calibrate", "--measured", DATA, "--out", tmp_path)
+    assert run.returncode == 1 and "not empty" in run.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_calibrate_failure_exits_nonzero(tmp_path):
+    run = ccik_cli("calibrate", "--measured", DATA, "--max-iterations", "1", "--folds", "0")
+    assert run.returncode == 1 and "calibration failed" in run.stderr
+    bad = tmp_path / "bad.csv"
+    bad.write_text("p1,x,y,z\n1,2,3,4\n")
+    run = ccik_cli("calibrate", "--measured", bad)
+    assert run.returncode == 1 and "has no unit" in run.stderr and "Traceback" not in run.stderr
+    run = ccik_cli("calibrate", "--measured", DATA, "--parameters", "radius,stiffness")
+    assert run.returncode == 1 and "unknown parameter 'stiffness'" in run.stderr
+
+
+def test_truth_outside_the_model_class_shows_in_the_report():
+    data = ccik.load_measurements(SAG)
+    clean = ccik.calibrate(ccik.load_robot("octarm"), ccik.load_measurements(DATA), cv_folds=0)
+    sag = ccik.calibrate(ccik.load_robot("octarm"), data, cv_folds=0)
+    assert sag.ok
+    assert sag.rms_after > 2 * clean.rms_after  # the sag is not a constant-curvature effect
+
+
+def test_compare_calibrate_leave_one_out():
+    run = ccik_cli("compare", "--measured", ROOT / "tests" / "data" / "measured_example.csv", "--calibrate",
+                   "--quick", "--orders", "0", "--json")
+    assert run.returncode == 0, run.stderr
+    cal = json.loads(run.stdout)["calibrated"]
+    # The example is the exact arc shifted by (3, -4, 0) cm and rounded to 0.1 mm: after fitting
+    # the base position (with each configuration held out) Allen is within the rounding.
+    allen = np.array(cal["errors_m"]["allen"])
+    assert allen.max() < 3e-4 and cal["before_m"]["allen"]["Total"] > 0.04
+    assert "jones" in cal["failures"]  # its parameter Jacobian is not finite at straight sections
+
+
+def test_calibrated_table3_with_calibration_data():
+    from ccik.calibrate import synthetic_measurements
+    from ccik.calibrate.table3 import calibrated_table3
+    from ccik.compare import run_comparison
+
+    robot = ccik.load_robot("octarm")
+    syn = synthetic_measurements(robot, 60, 5e-4, seed=4)
+    configs = ccik.compare.load_configurations()
+    P = np.array([c.pressures for c in configs.configurations])
+    tips = synthetic_measurements(robot, len(P), 5e-4, seed=99, truth=syn.truth, pressures=P)
+    measured = dict(zip(configs.names, tips.measurements.tip_positions))
+    comparison = run_comparison(robot, configs, measured=measured, stability=False, cost=False, orders=())
+    cal = calibrated_table3(comparison, syn.measurements)
+    assert cal.table["allen"]["Total"] < 2e-3 < comparison.measured.table["allen"]["Total"]
