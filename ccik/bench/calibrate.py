@@ -21,10 +21,12 @@ def _problem_of(result, data):
     kept = np.array([i for i, p in enumerate(result.parameters) if p.status == "fitted"])
     problem = _Problem(result.functions, result.layout, data.inputs, data.tip_positions, None, 5e-4)
     problem.nominal, problem.rotation_guess = theta0.copy(), result.rotation_guess
+    shift = theta0 - result.layout.nominal
+    problem.lower, problem.upper = result.layout.lower + shift, result.layout.upper + shift
     fun, theta_of, _ = problem._fun(kept, theta0, None)
     s = problem.scales[kept]
-    lo = (result.layout.lower[kept] - theta0[kept]) / s
-    hi = (result.layout.upper[kept] - theta0[kept]) / s
+    lo = (problem.lower[kept] - theta0[kept]) / s
+    hi = (problem.upper[kept] - theta0[kept]) / s
     return problem, kept, theta0, fun, theta_of, lo, hi
 
 

@@ -87,13 +87,14 @@ def calibrate(
         theta0[layout.index(f"base_position[{a}]")] = t0[k]
     problem.nominal = theta0.copy()
     problem.rotation_guess = R0
+    problem.lower = layout.lower + (theta0 - layout.nominal)  # the base position's box moves with its guess
+    problem.upper = layout.upper + (theta0 - layout.nominal)
 
     y0 = functions.positions(data.inputs, theta0, R0)
     residuals_before = y0 - data.tip_positions
     if not np.isfinite(residuals_before).all():
         raise ValueError(f"model '{model}' is not finite on some samples at the nominal parameters")
 
-    protected = set(problem.prior_indices) & set(selected)
     _, J0 = functions.positions_and_jacobian(data.inputs, theta0, R0)
     bad = np.flatnonzero(~np.isfinite(J0).all(axis=(1, 2)))
     if bad.size:
@@ -101,7 +102,7 @@ def calibrate(
             f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
                        f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
                        "'allen' or 'godage', or leave out those samples")
-    kept, report = analyse(J0.reshape(3 * N, -1), selected, layout, identifiability_tolerance, protected)
+    kept, report = analyse(problem.with_prior_rows(J0), selected, layout, identifiability_tolerance)
     if report.unidentifiable:
         say(report.message)
 
@@ -117,7 +118,7 @@ def calibrate(
     # Identifiability at the solution too: what neither point can separate stays fixed, and
     # the fit is repeated once if the solution reveals more.
     _, J = functions.positions_and_jacobian(data.inputs, fit.theta, R0)
-    kept2, report2 = analyse(J.reshape(3 * N, -1), selected, layout, identifiability_tolerance, protected)
+    kept2, report2 = analyse(problem.with_prior_rows(J), selected, layout, identifiability_tolerance)
     final = sorted(set(kept) & set(kept2))
     if final != sorted(kept):
         theta = fit.theta.copy()
@@ -126,7 +127,7 @@ def calibrate(
         say(report2.message)
         fit = problem.fit(np.array(final, dtype=int), theta, loss, scale or 1.0, max_iterations, time_limit, say)
     kept = np.array(final, dtype=int)
-    report = merge_reports(report, report2, J.reshape(3 * N, -1), kept, layout)
+    report = merge_reports(report, report2, problem.with_prior_rows(J), kept, layout)
     fit_seconds = time.perf_counter() - t_start
 
     theta = fit.theta
@@ -138,8 +139,9 @@ def calibrate(
         change = 100.0 * (theta[i] - theta0[i]) / abs(theta0[i]) if theta0[i] != 0 else float("nan")
         estimates.append(ParameterEstimate(p.name, p.unit, float(theta0[i]), float(theta[i]),
                                            float(se.get(i, float("nan"))), float(change), status))
+    width = problem.upper - problem.lower
     at_bound = [layout.names[i] for i in kept
-                if theta[i] <= layout.lower[i] * (1 + 1e-12) or theta[i] >= layout.upper[i] * (1 - 1e-12)]
+                if theta[i] <= problem.lower[i] + 1e-9 * width[i] or theta[i] >= problem.upper[i] - 1e-9 * width[i]]
 
     cv_errors, cv_note = None, ""
     if cv_folds:
@@ -200,6 +202,17 @@ class _Problem:
                 self.prior_sigma[int(i)] = sigma
         self.prior_indices = sorted(self.prior_sigma)
         self.noise = noise
+        self.lower, self.upper = layout.lower, layout.upper
+
+    def with_prior_rows(self, J: np.ndarray) -> np.ndarray:
+        """(3N + n_prior, P): the data Jacobian (N, 3, P) [m/SI] and the prior's rows in the same units."""
+        J = J.reshape(-1, J.shape[-1])
+        if not self.prior_indices:
+            return J
+        rows = np.zeros((len(self.prior_indices), J.shape[1]))
+        for r, i in enumerate(self.prior_indices):
+            rows[r, i] = self.noise / self.prior_sigma[i]
+        return np.vstack([J, rows])
 
     def residuals(self, theta, rows=None) -> np.ndarray:
         U = self.inputs if rows is None else self.inputs[rows]
@@ -237,8 +250,8 @@ class _Problem:
         fun, theta_of, n = self._fun(kept, theta_start, rows)
         s = self.scales[kept]
         x0 = (theta_start[kept] - self.nominal[kept]) / s
-        lo = (self.layout.lower[kept] - self.nominal[kept]) / s
-        hi = (self.layout.upper[kept] - self.nominal[kept]) / s
+        lo = (self.lower[kept] - self.nominal[kept]) / s
+        hi = (self.upper[kept] - self.nominal[kept]) / s
         report = None if rows is not None else (lambda it, cost: say(f"iteration {it}: cost {cost:.6g}"))
         result = levenberg_marquardt(fun, x0, lo, hi, 3, n, loss, scale, max_iterations, time_limit,
                                      progress=report)

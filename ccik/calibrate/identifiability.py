@@ -44,25 +44,21 @@ class Identifiability:
                 + f". Rank {self.rank}, condition number of the rest {self.condition_number:.3g}.")
 
 
-def analyse(J: np.ndarray, selected, layout: ParameterLayout, tolerance: float = DEFAULT_TOLERANCE,
-            protected=()) -> tuple[np.ndarray, Identifiability]:
-    """(indices kept, report) for the Jacobian J (m, P) of every layout parameter.
-
-    protected: indices never fixed (their prior makes them determined).
-    """
+def analyse(J: np.ndarray, selected, layout: ParameterLayout,
+            tolerance: float = DEFAULT_TOLERANCE) -> tuple[np.ndarray, Identifiability]:
+    """(indices kept, report) for the Jacobian J (m, P) of every layout parameter (with the
+    prior's rows, if any, which make their parameters determined)."""
     selected = list(selected)
-    J = _reduced(J)
+    # Columns as the effect of a typical change of each parameter [m], before any factorisation:
+    # SI columns differ by up to 1e18 (m/Pa² against Pa), which would drown the small ones.
+    J = _reduced(J * layout.scales)
     norms = np.linalg.norm(J[:, selected], axis=0)
     big = max(norms.max(initial=0.0), 1e-300)
     order = layout.priority(selected)
-    order = [i for i in order if i in protected] + [i for i in order if i not in protected]
     kept, basis, dropped, confounded = [], np.zeros((J.shape[0], 0)), [], {}
     for i in order:
         n = np.linalg.norm(J[:, i])
         if n <= 1e-14 * big:
-            if i in protected:
-                kept.append(i)
-                continue
             dropped.append(i)
             confounded[layout.names[i]] = []
             continue
@@ -70,7 +66,7 @@ def analyse(J: np.ndarray, selected, layout: ParameterLayout, tolerance: float =
         residual = col - basis @ (basis.T @ col)
         residual -= basis @ (basis.T @ residual)  # re-orthogonalise: tolerances near 1e-8 need it
         rnorm = np.linalg.norm(residual)
-        if rnorm > tolerance or i in protected:
+        if rnorm > tolerance:
             kept.append(i)
             basis = np.column_stack([basis, residual / max(rnorm, 1e-300)])
         else:
@@ -102,7 +98,7 @@ def _condition(A: np.ndarray) -> float:
 
 def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray, kept, layout) -> Identifiability:
     """One report for parameters fixed at either analysis point, rank and condition of `kept`."""
-    J = _reduced(J)
+    J = _reduced(J * layout.scales)
     names = set(first.unidentifiable) | set(second.unidentifiable)
     kept_names = {layout.names[i] for i in kept}
     names -= kept_names
