@@ -33,6 +33,7 @@ def calibrate(
     max_iterations: int = 100,
     time_limit: float = 60.0,
     identifiability_tolerance: float = DEFAULT_TOLERANCE,
+    max_relative_standard_error: float = 0.25,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
     **model_options,
@@ -46,7 +47,10 @@ def calibrate(
     standard deviation [SI]} towards the nominal values, weighed against tip errors of
     `measurement_noise` [m]. base_pose: "auto" (rigid alignment of the nominal tips to the
     measured ones) or a (4, 4) initial guess of the robot base in the measurement frame.
-    cv_folds: k of the k-fold cross-validated RMS (0 to skip). Model options (order, span, ...)
+    cv_folds: k of the k-fold cross-validated RMS (0 to skip). A parameter is fixed as
+    unidentifiable when its column is within identifiability_tolerance of the others' span, or
+    when its standard error exceeds max_relative_standard_error times its scale (L0, d, gain,
+    the pressure span, 1 rad, a tenth of the robot's length). Model options (order, span, ...)
     go to make_model. Parameters the data cannot separate are fixed at nominal and reported.
     The fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
     with ok=False and the reason.
@@ -127,6 +131,32 @@ def calibrate(
         say(report2.message)
         fit = problem.fit(np.array(final, dtype=int), theta, loss, scale or 1.0, max_iterations, time_limit, say)
     kept = np.array(final, dtype=int)
+
+    # Parameters the data determine only to worse than their own scale (a standard error above
+    # it: e.g. L0 against a threshold pressure, which only a model's truncation error separates)
+    # are fixed too, one at a time, the lowest in priority first.
+    for _ in range(len(kept)):
+        cov = problem.covariance(fit.theta, kept, loss, scale or 1.0)
+        if cov is None:
+            break
+        rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        poor = [int(kept[k]) for k in np.flatnonzero(rel > max_relative_standard_error)]
+        if not poor:
+            break
+        worst = layout.priority(poor)[-1]
+        k = list(kept).index(worst)
+        corr = cov[k] / np.maximum(rel[k] * rel, 1e-300)
+        name = layout.names[worst]
+        report.unidentifiable.append(name)
+        report.confounded_with[name] = [layout.names[kept[j]] for j in np.argsort(-np.abs(corr))
+                                        if j != k and abs(corr[j]) > 0.9][:4]
+        report.poorly_determined[name] = float(rel[k])
+        say(f"{name} is determined only to {rel[k]:.3g} times its scale: fixed at nominal")
+        theta = fit.theta.copy()
+        theta[worst] = theta0[worst]
+        kept = np.array([i for i in kept if i != worst], dtype=int)
+        fit = problem.fit(kept, theta, loss, scale or 1.0, max_iterations, time_limit, say)
+        _, J = functions.positions_and_jacobian(data.inputs, fit.theta, R0)
     report = merge_reports(report, report2, problem.with_prior_rows(J), kept, layout)
     fit_seconds = time.perf_counter() - t_start
 
@@ -260,6 +290,15 @@ class _Problem:
     def standard_errors(self, theta, kept, loss, scale) -> dict[int, float]:
         """{index: standard error [SI]} from the Jacobian and the residual variance (weighted by
         the robust loss's weights at the solution)."""
+        cov = self.covariance(theta, kept, loss, scale)
+        if cov is None:
+            return {}
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
+        return {int(i): float(v) for i, v in zip(kept, se)}
+
+    def covariance(self, theta, kept, loss, scale) -> np.ndarray | None:
+        """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
+        degrees of freedom."""
         fun, _, n = self._fun(kept, theta, None)
         x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
         r, J = fun(x)
@@ -269,12 +308,10 @@ class _Problem:
         w = np.concatenate([np.repeat(drho, 3), np.ones(r.size - 3 * n)])
         dof = 3 * n - len(kept)
         if dof <= 0:
-            return {}
+            return None
         sigma2 = float((w[: 3 * n] * r[: 3 * n] ** 2).sum()) / dof
         H = J.T @ (J * w[:, None])
-        cov = np.linalg.pinv(H) * sigma2
-        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
-        return {int(i): float(v) for i, v in zip(kept, se)}
+        return np.linalg.pinv(H) * sigma2
 
     def cross_validate(self, kept, theta, loss, scale, k, seed, max_iterations, time_limit):
         """Held-out tip errors [m] (N,) of k fits, each on the other folds; (errors, note)."""

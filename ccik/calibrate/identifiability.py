@@ -28,6 +28,7 @@ class Identifiability:
     condition_number_selected: float  # all selected parameters, before fixing (inf if rank-deficient)
     unidentifiable: list[str] = field(default_factory=list)
     confounded_with: dict[str, list[str]] = field(default_factory=dict)
+    poorly_determined: dict[str, float] = field(default_factory=dict)  # name → standard error / scale
 
     @property
     def message(self) -> str:
@@ -37,6 +38,10 @@ class Identifiability:
         parts = []
         for name in self.unidentifiable:
             others = self.confounded_with.get(name, [])
+            if name in self.poorly_determined:
+                parts.append(f"{name} (standard error {self.poorly_determined[name]:.3g} times its scale"
+                             + (f"; correlated with {', '.join(others)}" if others else "") + ")")
+                continue
             parts.append(f"{name} (" + (f"cannot be separated from {', '.join(others)}" if others
                                         else "has no effect on these data") + ")")
         return (f"{len(self.unidentifiable)} of {self.n_selected} selected parameters cannot be identified from "
@@ -108,6 +113,7 @@ def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray
         condition_number_selected=second.condition_number_selected,
         unidentifiable=[n for n in layout.names if n in names],
         confounded_with={n: confounded.get(n, []) for n in names},
+        poorly_determined={**second.poorly_determined, **first.poorly_determined},
     )
 
 
