@@ -294,3 +294,76 @@ def test_bad_input_errors(tmp_path):
     with pytest.raises(ValueError, match="gain' needs pressure data"):
         calibrate(ccik.load_robot("tdcr2"), Measurements(lengths=np.full((20, 6), 0.04), tip_positions=Y[:1].repeat(20, 0)),
                   parameters=["gain"])
+
+
+# --- other robots, priors, gauges ------------------------------------------------------------
+def _tendon_measurements(robot, n, noise, seed):
+    """Length commands of inextensible sections (sum 3·L0), tips by the production FK, a base
+    far away and turned by ~115°, a marker offset."""
+    from ccik.calibrate.measurement_model import rotation_matrix
+
+    rng = np.random.default_rng(seed)
+    Q = []
+    for _ in range(n):
+        q = []
+        for s in robot.sections:
+            lo, hi = s.length_limits[0]
+            d = rng.uniform(-1, 1, 3)
+            q += list(s.rest_length + (d - d.mean()) * (hi - lo) * 0.4)
+        Q.append(q)
+    Q = np.array(Q)
+    T = ccik.make_model(robot, "allen").fk_batch(Q)
+    R, t = rotation_matrix([0.1, -0.2, 2.0]), np.array([1.0, 2.0, -0.5])
+    Y = (T[:, :3, 3] + T[:, :3, :3] @ [0.003, 0.0, 0.01]) @ R.T + t + rng.normal(0, noise, (n, 3))
+    return Measurements(lengths=Q, tip_positions=Y)
+
+
+def test_tendon_arms_with_length_data():
+    for robot in (ccik.load_robot("tdcr2"),
+                  ccik.Robot(sections=[ccik.Section(rest_length=0.05, radius=0.006, extensible=False, offset=0.3 * i,
+                                                    length_limits=(0.045, 0.055)) for i in range(4)])):
+        data = _tendon_measurements(robot, 80, 2e-5, seed=robot.n_sections)
+        result = calibrate(robot, data)
+        assert result.ok, result.message
+        assert result.rms_after < 1.2 * 2e-5 * math.sqrt(3) and result.rms_before > 1e-3
+        # With length commands L0 enters the Allen model nowhere (the arc length is the mean length).
+        assert {f"rest_length[{i}]" for i in range(robot.n_sections)} <= set(result.identifiability.unidentifiable)
+        assert np.allclose(result.base_pose[:3, 3], [1.0, 2.0, -0.5], atol=2e-3)
+
+
+def test_polynomial_threshold_pressure_is_confounded_with_L0_and_c1():
+    s = OCTARM.sections
+    robot = ccik.Robot(sections=[ccik.Section(rest_length=x.rest_length, radius=x.radius,
+                                              actuator=ccik.PolynomialActuator(coefficients=(1.2e-7, 4e-13),
+                                                                               pressure_limits=(0, 6.2e5)))
+                                 for x in s])
+    syn = synthetic_measurements(robot, 80, 5e-4, seed=7)
+    result = calibrate(robot, syn.measurements, cv_folds=0)
+    assert result.ok and result.rms_after < syn.noise_rms * 1.05
+    # p0 shifts are absorbed exactly by L0 and c1 (a re-expansion of the quadratic).
+    assert set(result.identifiability.confounded_with["reference_pressure[1]"]) == {"rest_length[1]", "coefficient[1][1]"}
+
+
+def test_prior_makes_a_threshold_pressure_determined():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=8)
+    result = calibrate(OCTARM, syn.measurements, prior={"reference_pressure": 3 * 6894.757}, cv_folds=0)
+    assert "reference_pressure[0]" not in result.identifiability.unidentifiable
+    row = next(p for p in result.parameters if p.name == "reference_pressure[0]")
+    assert row.status == "fitted" and np.isfinite(row.standard_error)
+
+
+def test_godage_separates_L0_from_threshold_only_through_truncation_and_says_so():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=21)
+    result = calibrate(OCTARM, syn.measurements, model="godage", order=8, cv_folds=0)
+    assert "reference_pressure[0]" in result.identifiability.poorly_determined
+    assert "times its scale" in result.identifiability.message
+    assert all(p.standard_error < 0.25 * abs(p.nominal) for p in result.parameters
+               if p.status == "fitted" and p.name.startswith("rest_length"))
+
+
+def test_calibrate_is_callable_as_package_and_function():
+    import ccik.calibrate as package
+
+    syn = synthetic_measurements(OCTARM, 20, 5e-4, seed=1)
+    assert callable(ccik.calibrate) and callable(package)
+    assert ccik.calibrate(OCTARM, syn.measurements, cv_folds=0).ok

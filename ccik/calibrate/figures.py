@@ -44,6 +44,8 @@ def plot_calibration(result, path: Path) -> Path:
     ax = fig.add_subplot(1, 3, 3, projection="3d")
     m = result.measured * mm
     p = (result.measured + result.residuals_after) * mm
+    b = (result.measured + result.residuals_before) * mm
+    ax.scatter(b[:, 0], b[:, 1], b[:, 2], s=6, alpha=0.4, label="predicted (nominal)")
     ax.scatter(m[:, 0], m[:, 1], m[:, 2], s=10, label="measured")
     ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=10, marker="x", label="predicted (fitted)")
     ax.set_xlabel("x [mm]")
