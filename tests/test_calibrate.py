@@ -367,3 +367,21 @@ def test_calibrate_is_callable_as_package_and_function():
     syn = synthetic_measurements(OCTARM, 20, 5e-4, seed=1)
     assert callable(ccik.calibrate) and callable(package)
     assert ccik.calibrate(OCTARM, syn.measurements, cv_folds=0).ok
+
+
+def test_compiled_and_virtual_machine_paths_agree(monkeypatch):
+    from ccik.calibrate import measurement_model as mm
+
+    layout = layout_for(OCTARM, "pressures")
+    rng = np.random.default_rng(0)
+    theta = layout.nominal + layout.scales * rng.uniform(-0.05, 0.05, len(layout))
+    U = rng.uniform(0, 6e5, size=(7, 9))
+    R = Rotation.from_rotvec([0.3, -0.2, 1.0]).as_matrix()
+    fast = MeasurementFunctions(OCTARM, "allen", {}, layout)
+    slow = MeasurementFunctions(OCTARM, "allen", {}, layout)
+    slow._batch = None  # CasADi's virtual machine, as without a C compiler
+    y1, J1 = fast.positions_and_jacobian(U, theta, R)
+    y2, J2 = slow.positions_and_jacobian(U, theta, R)
+    assert fast._batch is not None or mm._compiled  # a compiler is present on the test machine
+    assert np.abs(y1 - y2).max() < 1e-14 and np.abs(J1 - J2).max() <= 1e-12 * np.abs(J2).max()
+    assert np.abs(fast.positions(U, theta, R) - y2).max() < 1e-14

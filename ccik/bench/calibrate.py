@@ -93,6 +93,10 @@ def run(args) -> dict:
         rows = {"ccik LM, exact Jacobian (calibrate, all steps)": (stats, res.rms_after)}
         problem, kept, theta0, fun, theta_of, lo, hi = _problem_of(res, data)
         x0 = np.zeros(len(kept))
+        from ..calibrate.solver import levenberg_marquardt
+
+        st, th = _timed(lambda: theta_of(levenberg_marquardt(fun, x0, lo, hi, 3, n).x), reps)
+        rows["ccik LM alone, same residual as the rows below"] = (st, _rms(problem, th))
         if least_squares is not None:
             for label, jac in (("scipy least_squares trf, finite differences", "2-point"),
                                ("scipy least_squares trf, exact Jacobian", "exact")):

@@ -68,8 +68,55 @@ def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
     return tuple(acts), tuple(float(s.n_disks) for s in robot.sections)
 
 
+_WRAPPER = r"""
+/* ccik calibration: the measurement function over N samples. inputs (N, NU) row-major,
+   y (N, 3), dy_dtheta (N, P, 3): per sample the 3×P Jacobian column-major. */
+void ccik_calibration_batch(long n, const casadi_real *inputs, const casadi_real *theta,
+                            const casadi_real *rotation_guess, casadi_real *y, casadi_real *jacobian) {{
+  const casadi_real *arg[{arg}]; casadi_real *res[{res}];
+  casadi_int iw[{iw} + 1]; casadi_real w[{w} + 1];
+  long k;
+  arg[1] = theta; arg[2] = rotation_guess;
+  for (k = 0; k < n; ++k) {{
+    arg[0] = inputs + k * {nu}; res[0] = y + 3 * k;
+    if (jacobian) {{ res[1] = jacobian + 3 * {p} * k; {fj}(arg, res, iw, w, 0); }}
+    else {fy}(arg, res, iw, w, 0);
+  }}
+}}
+"""
+_compiled: dict = {}
+
+
+def _compiled_batch(with_j: ca.Function, only_y: ca.Function):
+    """ctypes entry of the batch loop compiled from the CasADi functions (cached on disk), or
+    None without a C compiler (then CasADi's virtual machine evaluates them)."""
+    import ctypes
+    import os
+
+    from ..compiled import build_shared_library, casadi_source, compiler
+
+    key = with_j.name() + str(hash(with_j.serialize()))
+    if key in _compiled:
+        return _compiled[key]
+    fn = None
+    if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+        try:
+            size = {k: max(getattr(with_j, f"sz_{k}")(), getattr(only_y, f"sz_{k}")()) for k in ("arg", "res", "iw", "w")}
+            source = casadi_source([with_j, only_y]) + _WRAPPER.format(
+                **size, nu=with_j.size1_in(0), p=with_j.size2_out(1), fj=with_j.name(), fy=only_y.name())
+            lib = ctypes.CDLL(str(build_shared_library(source, "ccik_calibration")))
+            fn = lib.ccik_calibration_batch
+            fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 5
+            fn.restype = None
+        except (RuntimeError, OSError):
+            fn = None
+    _compiled[key] = fn
+    return fn
+
+
 class MeasurementFunctions:
-    """Numeric evaluation of y and ∂y/∂θ for N samples at once (CasADi, mapped)."""
+    """Numeric evaluation of y and ∂y/∂θ for N samples at once: compiled C (generated from the
+    CasADi functions) when a compiler is available, else CasADi's virtual machine, mapped."""
 
     def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
         kind = model_kind(robot, model, model_options)
@@ -77,6 +124,7 @@ class MeasurementFunctions:
         self.layout = layout
         self.n_parameters = len(layout)
         self._single, self._single_y = _build(kind, acts, disks, tuple(layout.names), layout.inputs)
+        self._batch = _compiled_batch(self._single, self._single_y)
         self._mapped: dict = {}
 
     def _map(self, n: int, jacobian: bool):
@@ -87,14 +135,29 @@ class MeasurementFunctions:
             self._mapped[key] = (self._single if jacobian else self._single_y).map(n, "serial")
         return self._mapped[key]
 
+    def _c_eval(self, inputs, theta, rotation_guess, jacobian: bool):
+        U = np.ascontiguousarray(inputs, dtype=float)
+        th = np.ascontiguousarray(theta, dtype=float)
+        rg = np.ascontiguousarray(rotation_guess.reshape(-1, order="F"), dtype=float)
+        N = U.shape[0]
+        y = np.empty((N, 3))
+        J = np.empty((N, self.n_parameters, 3)) if jacobian else None
+        self._batch(N, U.ctypes.data, th.ctypes.data, rg.ctypes.data, y.ctypes.data,
+                    J.ctypes.data if jacobian else None)
+        return y, (J.transpose(0, 2, 1) if jacobian else None)
+
     def positions(self, inputs: np.ndarray, theta: np.ndarray, rotation_guess: np.ndarray) -> np.ndarray:
         """(N, 3) marker positions [m] in the measurement frame."""
+        if self._batch is not None:
+            return self._c_eval(inputs, theta, rotation_guess, False)[0]
         N = inputs.shape[0]
         y = self._map(N, False)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
         return np.asarray(y).T.reshape(N, 3)
 
     def positions_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
         """((N, 3) positions [m], (N, 3, P) ∂y/∂θ [SI])."""
+        if self._batch is not None:
+            return self._c_eval(inputs, theta, rotation_guess, True)
         N = inputs.shape[0]
         y, J = self._map(N, True)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
         y = np.asarray(y).T.reshape(N, 3)
@@ -136,7 +199,7 @@ def _build(kind, acts, disks, names, inputs):
     marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
     R_b = R_guess @ rotation_of_vector(base_r)
     y = base_t + R_b @ (T[:3, 3] + T[:3, :3] @ marker)
-    J = ca.jacobian(y, theta)
+    J = ca.densify(ca.jacobian(y, theta))  # dense, so that generated C writes every entry
     args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
     with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
     only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
