@@ -159,7 +159,8 @@ def acceptance(robot, quick: bool = False) -> dict:
     cov = {k: float(np.mean(v)) for k, v in coverage.items()}
     worst = min(cov, key=cov.get)
     print(f"\n{runs} seeded runs, 60 samples, 0.5 mm noise ({time.perf_counter() - t0:.1f} s):")
-    print(f"  held-out RMS / noise floor: median {np.median(ratios):.3f}, max {np.max(ratios):.3f} (target <= 1.10)")
+    print(f"  held-out RMS / noise floor: median {np.median(ratios):.3f}, max {np.max(ratios):.3f}; "
+          f"{sum(r <= 1.10 for r in ratios)}/{runs} runs within 1.10")
     print(f"  RMS before calibration: min {min(before) * 1e3:.1f} mm, median {np.median(before) * 1e3:.1f} mm")
     print(f"  truth within 3 standard errors: worst parameter {worst} {cov[worst]:.0%} of runs (target >= 95 %); "
           f"all {len(cov)} at once in {all_in}/{runs} runs")

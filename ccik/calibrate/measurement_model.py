@@ -87,7 +87,7 @@ void ccik_calibration_batch(long n, const casadi_real *inputs, const casadi_real
 _compiled: dict = {}
 
 
-def _compiled_batch(with_j: ca.Function, only_y: ca.Function):
+def _compiled_batch(key: tuple, with_j: ca.Function, only_y: ca.Function):
     """ctypes entry of the batch loop compiled from the CasADi functions (cached on disk), or
     None without a C compiler (then CasADi's virtual machine evaluates them)."""
     import ctypes
@@ -95,7 +95,6 @@ def _compiled_batch(with_j: ca.Function, only_y: ca.Function):
 
     from ..compiled import build_shared_library, casadi_source, compiler
 
-    key = with_j.name() + str(hash(with_j.serialize()))
     if key in _compiled:
         return _compiled[key]
     fn = None
@@ -123,8 +122,9 @@ class MeasurementFunctions:
         acts, disks = _structure(robot, layout)
         self.layout = layout
         self.n_parameters = len(layout)
-        self._single, self._single_y = _build(kind, acts, disks, tuple(layout.names), layout.inputs)
-        self._batch = _compiled_batch(self._single, self._single_y)
+        structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
+        self._single, self._single_y = _build(*structure)
+        self._batch = _compiled_batch(structure, self._single, self._single_y)
         self._mapped: dict = {}
 
     def _map(self, n: int, jacobian: bool):
