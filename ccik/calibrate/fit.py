@@ -109,6 +109,14 @@ def calibrate(
     kept, report = analyse(problem.with_prior_rows(J0), selected, layout, identifiability_tolerance)
     if report.unidentifiable:
         say(report.message)
+    # The same test before the fit, with the expected noise, so that a nearly flat direction
+    # does not send the first fit wandering along its valley.
+    for _ in range(len(kept)):
+        worst = _poorly_determined(problem.covariance(theta0, kept, "linear", 1.0, sigma=measurement_noise),
+                                   kept, layout, max_relative_standard_error, report, say)
+        if worst is None:
+            break
+        kept = np.array([i for i in kept if i != worst], dtype=int)
 
     scale = loss_scale
     fit = problem.fit(kept, theta0, "linear", 1.0, max_iterations, time_limit, say)
@@ -133,25 +141,13 @@ def calibrate(
     kept = np.array(final, dtype=int)
 
     # Parameters the data determine only to worse than their own scale (a standard error above
-    # it: e.g. L0 against a threshold pressure, which only a model's truncation error separates)
-    # are fixed too, one at a time, the lowest in priority first.
+    # a fraction of it: e.g. L0 against a threshold pressure, which only a model's truncation
+    # error separates) are fixed too, one at a time, the lowest in priority first.
     for _ in range(len(kept)):
-        cov = problem.covariance(fit.theta, kept, loss, scale or 1.0)
-        if cov is None:
+        worst = _poorly_determined(problem.covariance(fit.theta, kept, loss, scale or 1.0), kept, layout,
+                                   max_relative_standard_error, report, say)
+        if worst is None:
             break
-        rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        poor = [int(kept[k]) for k in np.flatnonzero(rel > max_relative_standard_error)]
-        if not poor:
-            break
-        worst = layout.priority(poor)[-1]
-        k = list(kept).index(worst)
-        corr = cov[k] / np.maximum(rel[k] * rel, 1e-300)
-        name = layout.names[worst]
-        report.unidentifiable.append(name)
-        report.confounded_with[name] = [layout.names[kept[j]] for j in np.argsort(-np.abs(corr))
-                                        if j != k and abs(corr[j]) > 0.9][:4]
-        report.poorly_determined[name] = float(rel[k])
-        say(f"{name} is determined only to {rel[k]:.3g} times its scale: fixed at nominal")
         theta = fit.theta.copy()
         theta[worst] = theta0[worst]
         kept = np.array([i for i in kept if i != worst], dtype=int)
@@ -203,6 +199,27 @@ def calibrate(
         fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
         data_source=data.source, n_samples=N,
     )
+
+
+def _poorly_determined(cov, kept, layout, threshold, report, say) -> int | None:
+    """The lowest-priority parameter whose scaled standard error exceeds `threshold` (recorded in
+    the report with its most correlated partners), or None."""
+    if cov is None:
+        return None
+    rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    poor = [int(kept[k]) for k in np.flatnonzero(rel > threshold)]
+    if not poor:
+        return None
+    worst = layout.priority(poor)[-1]
+    k = list(kept).index(worst)
+    corr = cov[k] / np.maximum(rel[k] * rel, 1e-300)
+    name = layout.names[worst]
+    report.unidentifiable.append(name)
+    report.confounded_with[name] = [layout.names[kept[j]] for j in np.argsort(-np.abs(corr))
+                                    if j != k and abs(corr[j]) > 0.9][:4]
+    report.poorly_determined[name] = float(rel[k])
+    say(f"{name} is determined only to {rel[k]:.3g} times its scale: fixed at nominal")
+    return worst
 
 
 class _Fit:
@@ -296,9 +313,9 @@ class _Problem:
         se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
         return {int(i): float(v) for i, v in zip(kept, se)}
 
-    def covariance(self, theta, kept, loss, scale) -> np.ndarray | None:
+    def covariance(self, theta, kept, loss, scale, sigma: float | None = None) -> np.ndarray | None:
         """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
-        degrees of freedom."""
+        degrees of freedom. sigma [m]: the noise per coordinate (default: from the residuals)."""
         fun, _, n = self._fun(kept, theta, None)
         x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
         r, J = fun(x)
@@ -309,7 +326,7 @@ class _Problem:
         dof = 3 * n - len(kept)
         if dof <= 0:
             return None
-        sigma2 = float((w[: 3 * n] * r[: 3 * n] ** 2).sum()) / dof
+        sigma2 = float((w[: 3 * n] * r[: 3 * n] ** 2).sum()) / dof if sigma is None else sigma**2
         H = J.T @ (J * w[:, None])
         return np.linalg.pinv(H) * sigma2
 

@@ -97,10 +97,12 @@ def levenberg_marquardt(
             status, message = "converged", "gradient below tolerance"
             break
         D = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
+        Hf, gf, Df = H[np.ix_(free, free)], g[free], D[free]  # active bounds stay put this step
         accepted = False
         while not accepted:
+            step = np.zeros_like(x)
             try:
-                step = -np.linalg.solve(H + lam * np.diag(D), g)
+                step[free] = -np.linalg.solve(Hf + lam * np.diag(Df), gf)
             except np.linalg.LinAlgError:
                 lam *= nu
                 nu *= 2
