@@ -291,6 +291,11 @@ def test_bad_input_errors(tmp_path):
         calibrate(OCTARM, Measurements(pressures=np.zeros((20, 3)), tip_positions=np.zeros((20, 3))))
     with pytest.raises(ValueError, match="loss must be one of"):
         calibrate(OCTARM, syn.measurements, loss="cauchy")
+    with pytest.raises(ValueError, match=r"outside robot 'octarm''s limits \[0, 90\] psi .*pressure unit"):
+        calibrate(OCTARM, Measurements(pressures=syn.measurements.pressures * 100, tip_positions=syn.measurements.tip_positions))
+    wrong_unit = calibrate(OCTARM, Measurements(pressures=syn.measurements.pressures,
+                                                tip_positions=syn.measurements.tip_positions * 1000), cv_folds=0)
+    assert not wrong_unit.ok and "check the units" in wrong_unit.message
     with pytest.raises(ValueError, match="gain' needs pressure data"):
         calibrate(ccik.load_robot("tdcr2"), Measurements(lengths=np.full((20, 6), 0.04), tip_positions=Y[:1].repeat(20, 0)),
                   parameters=["gain"])

@@ -175,7 +175,13 @@ def calibrate(
         cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
                                                     max_iterations, time_limit)
     ok = fit.converged and np.isfinite(residuals_after).all()
-    message = fit.message if not ok else "converged"
+    message = fit.message
+    size = sum(s.rest_length for s in robot.sections)
+    rms_after = float(np.sqrt(np.mean(np.sum(residuals_after**2, axis=1))))
+    if ok and rms_after > 0.5 * size:
+        ok = False
+        message = (f"converged, but the fitted tips are {rms_after:.3g} m off (RMS), more than half the "
+                   f"robot's length ({size:.3g} m): check the units and frame of the measurements")
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
     try:

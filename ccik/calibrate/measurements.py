@@ -96,6 +96,16 @@ class Measurements:
             if missing:
                 raise ValueError(f"Measurements: pressures given, but sections {missing} of robot "
                                  f"'{robot.name}' have no pressure actuator model; give lengths")
+            lim = robot.pressure_limits
+            slack = 1e-9 * (lim[:, 1] - lim[:, 0])
+            bad = np.argwhere((self.pressures < lim[:, 0] - slack) | (self.pressures > lim[:, 1] + slack))
+            if bad.size:
+                r, c = bad[0]
+                f = PRESSURE_UNITS.get(robot.pressure_unit, 1.0)
+                raise ValueError(
+                    f"Measurements: pressures[{r}, {c}] = {self.pressures[r, c] / f:g} {robot.pressure_unit} is outside "
+                    f"robot '{robot.name}''s limits [{lim[c, 0] / f:g}, {lim[c, 1] / f:g}] {robot.pressure_unit} "
+                    f"({len(np.unique(bad[:, 0]))} samples): check the file's pressure unit")
         elif np.any(self.lengths <= 0):
             r, c = np.argwhere(self.lengths <= 0)[0]
             raise ValueError(f"Measurements: lengths[{r}, {c}] = {self.lengths[r, c]} m is not positive")
