@@ -254,6 +254,12 @@ def test_csv_round_trip_in_declared_units(tmp_path):
     back = ccik.load_measurements(path)
     assert np.allclose(back.pressures, syn.measurements.pressures, rtol=1e-14)
     assert np.allclose(back.tip_positions, syn.measurements.tip_positions, rtol=1e-14)
+    # Units declared once, as in robot files, above a header of bare names.
+    (tmp_path / "declared.csv").write_text('# length_unit = "mm"\n# pressure_unit = "psi"\n'
+                                           + ",".join([f"p{k}" for k in range(1, 10)] + ["x", "y", "z"]) + "\n"
+                                           + ",".join(["10"] * 9 + ["1", "2", "3"]) + "\n")
+    d = ccik.load_measurements(tmp_path / "declared.csv")
+    assert np.allclose(d.pressures, 10 * 6894.757293168361) and np.allclose(d.tip_positions, [[1e-3, 2e-3, 3e-3]])
     np.savez(tmp_path / "d.npz", pressures=syn.measurements.pressures, tip_positions=syn.measurements.tip_positions)
     assert np.array_equal(ccik.load_measurements(tmp_path / "d.npz").pressures, syn.measurements.pressures)
 

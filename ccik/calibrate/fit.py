@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from ..robot import Robot
+from ..robot_file import load_robot
 from .fitted_robot import fitted_robot
 from .identifiability import DEFAULT_TOLERANCE, analyse, merge_reports
 from .measurement_model import MeasurementFunctions, rotation_matrix
-from .measurements import Measurements
+from .measurements import Measurements, load_measurements
 from .parameters import ParameterLayout, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .solver import LOSSES, levenberg_marquardt
@@ -38,7 +40,8 @@ def calibrate(
     progress: Callable[[str], None] | None = None,
     **model_options,
 ) -> CalibrationResult:
-    """Least-squares fit of `parameters` (names or groups, see ccik.calibrate.parameters; default:
+    """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
+    CSV/.npz path) of `parameters` (names or groups, see ccik.calibrate.parameters; default:
     geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
     tips [m, measurement frame].
 
@@ -57,10 +60,14 @@ def calibrate(
     """
     t_start = time.perf_counter()
     say = progress or (lambda msg: None)
+    if isinstance(robot, (str, Path)):
+        robot = load_robot(robot)
     if not isinstance(robot, Robot):
-        raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
+        raise ValueError(f"robot must be a ccik.Robot or a robot name or file, got {type(robot).__name__}")
+    if isinstance(data, (str, Path)):
+        data = load_measurements(data)
     if not isinstance(data, Measurements):
-        raise ValueError(f"data must be a ccik.Measurements, got {type(data).__name__}")
+        raise ValueError(f"data must be a ccik.Measurements or a measurements file, got {type(data).__name__}")
     data.check_for(robot)
     if loss not in LOSSES:
         raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")

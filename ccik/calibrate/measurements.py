@@ -6,6 +6,9 @@ robot files declare units:
     # comment lines start with '#'
     p1 [psi], p2 [psi], ..., p9 [psi], x [mm], y [mm], z [mm]
 
+or, as in robot files, declared once in comment lines (``# length_unit = "mm"``,
+``# pressure_unit = "psi"``) above a header of bare names. A column without a unit either way is
+an error.
 Input columns are ``p1..pn`` (pressures) or ``l1..ln`` (actuator lengths), section by section;
 the measured marker position is ``x, y, z``. Units: the length and pressure units of robot files
 (m, cm, mm, in; Pa, kPa, MPa, bar, psi). NumPy ``.npz``: arrays ``pressures`` [Pa] or ``lengths``
@@ -24,7 +27,8 @@ import numpy as np
 from ..robot import Robot
 from ..units import LENGTH_UNITS, PRESSURE_UNITS
 
-_HEADER = re.compile(r"^\s*([A-Za-z_]+)(\d*)\s*(?:\[\s*([^\]]*?)\s*\])?\s*$")
+_HEADER = re.compile(r"^\s*([A-Za-z_]+?)_?(\d*)\s*(?:[\[(]\s*([^\])]*?)\s*[\])])?\s*$")
+_DECLARED = re.compile(r"^\s*#?\s*(length_unit|pressure_unit)\s*[=:]\s*[\"']?([A-Za-z]+)[\"']?\s*$")
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,13 @@ def _load_csv(path: Path) -> Measurements:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"cannot read measurements file {path}: {exc}") from None
-    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    declared = {}
+    for ln in text.splitlines():
+        m = _DECLARED.match(ln)
+        if m:
+            declared[m.group(1)] = m.group(2)
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
+             if ln.strip() and not ln.lstrip().startswith("#") and not _DECLARED.match(ln)]
     if not lines:
         raise ValueError(f"{path}: no header row (expected e.g. 'p1 [psi], ..., x [mm], y [mm], z [mm]')")
     header_line, header = lines[0]
@@ -178,8 +188,11 @@ def _load_csv(path: Path) -> Measurements:
             raise ValueError(f"{path}: unknown column {raw.strip()!r} (known: p1..pn [pressure unit], "
                              "l1..ln [length unit], x, y, z [length unit])")
         if not unit:
+            unit = declared.get("pressure_unit" if base == "p" else "length_unit")
+        if not unit:
             raise ValueError(f"{path}: column {raw.strip()!r} has no unit; write it as e.g. "
-                             f"'{base}{number} [{'psi' if base == 'p' else 'mm'}]'")
+                             f"'{base}{number} [{'psi' if base == 'p' else 'mm'}]', or declare "
+                             f"'# {'pressure' if base == 'p' else 'length'}_unit = ...' above the header")
         if unit not in table:
             raise ValueError(f"{path}: column {raw.strip()!r}: unknown unit '{unit}' (known: {', '.join(table)})")
         slot = columns.setdefault(kind, {})
