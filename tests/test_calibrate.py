@@ -396,3 +396,11 @@ def test_compiled_and_virtual_machine_paths_agree(monkeypatch):
     assert fast._batch is not None or mm._compiled  # a compiler is present on the test machine
     assert np.abs(y1 - y2).max() < 1e-14 and np.abs(J1 - J2).max() <= 1e-12 * np.abs(J2).max()
     assert np.abs(fast.positions(U, theta, R) - y2).max() < 1e-14
+
+
+def test_nothing_identifiable_returns_not_ok_with_the_reason():
+    syn = synthetic_measurements(OCTARM, 60, 5e-4, seed=5, idle_sections=(1,))
+    result = calibrate(OCTARM, syn.measurements, parameters="radius[1],gain[1]")
+    assert not result.ok and result.status == "unidentifiable"
+    assert result.identifiability.unidentifiable == ["radius[1]", "gain[1]"]
+    assert result.rms_after == result.rms_before  # nothing was changed

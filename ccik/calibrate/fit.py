@@ -55,7 +55,7 @@ def calibrate(
     when its standard error exceeds max_relative_standard_error times its scale (L0, d, gain,
     the pressure span, 1 rad, a tenth of the robot's length). Model options (order, span, ...)
     go to make_model. Parameters the data cannot separate are fixed at nominal and reported.
-    The fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
+    Each fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
     with ok=False and the reason.
     """
     t_start = time.perf_counter()
@@ -177,7 +177,9 @@ def calibrate(
                 if theta[i] <= problem.lower[i] + 1e-9 * width[i] or theta[i] >= problem.upper[i] - 1e-9 * width[i]]
 
     cv_errors, cv_note = None, ""
-    if cv_folds:
+    if cv_folds and len(kept) == 0:
+        cv_note = "nothing was fitted"
+    elif cv_folds:
         say(f"{cv_folds}-fold cross-validation")
         cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
                                                     max_iterations, time_limit)
@@ -185,10 +187,10 @@ def calibrate(
     message = fit.message
     size = sum(s.rest_length for s in robot.sections)
     rms_after = float(np.sqrt(np.mean(np.sum(residuals_after**2, axis=1))))
-    if ok and rms_after > 0.5 * size:
+    if rms_after > 0.5 * size:
+        message = (f"{'converged, but ' if ok else message + '; '}the fitted tips are {rms_after:.3g} m off (RMS), "
+                   f"more than half the robot's length ({size:.3g} m): check the units and frame of the measurements")
         ok = False
-        message = (f"converged, but the fitted tips are {rms_after:.3g} m off (RMS), more than half the "
-                   f"robot's length ({size:.3g} m): check the units and frame of the measurements")
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
     try:
@@ -307,6 +309,11 @@ class _Problem:
         return fun, theta_of, U.shape[0]
 
     def fit(self, kept, theta_start, loss, scale, max_iterations, time_limit, say, rows=None) -> _Fit:
+        if len(kept) == 0:  # every selected parameter was fixed: nothing is left to fit
+            from .solver import SolverResult
+
+            return _Fit(theta_start.copy(), SolverResult(np.zeros(0), float("nan"), 0, 0, False, "unidentifiable",
+                                                         "no selected parameter can be identified from these data"))
         fun, theta_of, n = self._fun(kept, theta_start, rows)
         s = self.scales[kept]
         x0 = (theta_start[kept] - self.nominal[kept]) / s

@@ -57,8 +57,8 @@ def analyse(J: np.ndarray, selected, layout: ParameterLayout,
     # Columns as the effect of a typical change of each parameter [m], before any factorisation:
     # SI columns differ by up to 1e18 (m/Pa² against Pa), which would drown the small ones.
     J = _reduced(J * layout.scales)
-    norms = np.linalg.norm(J[:, selected], axis=0)
-    big = max(norms.max(initial=0.0), 1e-300)
+    # "No effect" is relative to the largest effect of any parameter of the robot, selected or not.
+    big = max(np.linalg.norm(J, axis=0).max(initial=0.0), 1e-300)
     order = layout.priority(selected)
     kept, basis, dropped, confounded = [], np.zeros((J.shape[0], 0)), [], {}
     for i in order:
