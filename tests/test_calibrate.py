@@ -404,3 +404,36 @@ def test_nothing_identifiable_returns_not_ok_with_the_reason():
     assert not result.ok and result.status == "unidentifiable"
     assert result.identifiability.unidentifiable == ["radius[1]", "gain[1]"]
     assert result.rms_after == result.rms_before  # nothing was changed
+
+
+def test_measured_poses_add_orientation_residuals():
+    from ccik.calibrate.fit import _Problem
+
+    syn = synthetic_measurements(OCTARM, 40, 5e-4, seed=12)
+    truth_fit = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    # Poses of the true marker frame (orientation from the true robot), positions as measured.
+    layout = layout_for(OCTARM, "pressures")
+    theta = np.array([syn.truth[n] for n in layout.names])
+    R, _ = truth_fit.functions.orientations_and_jacobian(syn.measurements.pressures, theta, np.eye(3))
+    poses = np.tile(np.eye(4), (40, 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = R, syn.measurements.tip_positions
+    result = calibrate(OCTARM, Measurements(pressures=syn.measurements.pressures, tip_poses=poses), cv_folds=0)
+    assert result.ok and result.rms_after < 1.2 * syn.noise_rms
+    # The orientation rows' Jacobian against central differences of their residual.
+    problem = _Problem(result.functions, layout, syn.measurements.pressures, syn.measurements.tip_positions,
+                       None, 5e-4, rotations=R, orientation_weight=0.1)
+    problem.rotation_guess = result.rotation_guess
+    r0, J = problem._data_rows(problem.inputs, problem.tips, R, result.theta)
+    assert J.shape == (40, 6, len(layout))
+    for j in (layout.index("radius[1]"), layout.index("base_rotation[z]"), layout.index("gain[2]")):
+        h = 1e-6 * layout.scales[j]
+        tp, tm = result.theta.copy(), result.theta.copy()
+        tp[j] += h
+        tm[j] -= h
+        fd = (problem._data_rows(problem.inputs, problem.tips, R, tp)[0]
+              - problem._data_rows(problem.inputs, problem.tips, R, tm)[0]) / (2 * h)
+        assert np.abs(fd - J[:, :, j]).max() <= 1e-6 * np.abs(J[:, :, j]).max()
+    bad = poses.copy()
+    bad[3, :3, :3] *= 2
+    with pytest.raises(ValueError, match=r"tip_poses\[3\] has a rotation block that is not a rotation"):
+        Measurements(pressures=syn.measurements.pressures, tip_poses=bad)

@@ -30,6 +30,7 @@ def calibrate(
     loss_scale: float | None = None,
     prior: dict | None = None,
     measurement_noise: float = 5e-4,
+    orientation_weight: float = 0.1,
     base_pose="auto",
     cv_folds: int = 5,
     max_iterations: int = 100,
@@ -49,7 +50,9 @@ def calibrate(
     (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
     standard deviation [SI]} towards the nominal values, weighed against tip errors of
     `measurement_noise` [m]. base_pose: "auto" (rigid alignment of the nominal tips to the
-    measured ones) or a (4, 4) initial guess of the robot base in the measurement frame.
+    measured ones) or a (4, 4) initial guess of the robot base in the measurement frame. With
+    measured tip_poses the marker frame's orientation error [rad] enters too, weighted by
+    orientation_weight [m/rad] (the marker frame is taken parallel to the tip frame).
     cv_folds: k of the k-fold cross-validated RMS (0 to skip). A parameter is fixed as
     unidentifiable when its column is within identifiability_tolerance of the others' span, or
     when its standard error exceeds max_relative_standard_error times its scale (L0, d, gain,
@@ -89,7 +92,11 @@ def calibrate(
             f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
         )
     functions = MeasurementFunctions(robot, model, model_options, layout)
-    problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise)
+    if not (math.isfinite(orientation_weight) and orientation_weight > 0):
+        raise ValueError(f"orientation_weight must be a positive length per radian [m/rad], got {orientation_weight}")
+    rotations = None if data.tip_poses is None else data.tip_poses[:, :3, :3]
+    problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
+                       rotations, orientation_weight)
 
     # Initial measurement frame: a rigid alignment of the nominal tips to the measured ones.
     theta0 = layout.nominal
@@ -113,7 +120,7 @@ def calibrate(
             f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
                        f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
                        "'allen' or 'godage', or leave out those samples")
-    kept, report = analyse(problem.with_prior_rows(J0), selected, layout, identifiability_tolerance)
+    kept, report = analyse(problem.jacobian(theta0), selected, layout, identifiability_tolerance)
     if report.unidentifiable:
         say(report.message)
     # The same test before the fit, with the expected noise, so that a nearly flat direction
@@ -136,8 +143,8 @@ def calibrate(
 
     # Identifiability at the solution too: what neither point can separate stays fixed, and
     # the fit is repeated once if the solution reveals more.
-    _, J = functions.positions_and_jacobian(data.inputs, fit.theta, R0)
-    kept2, report2 = analyse(problem.with_prior_rows(J), selected, layout, identifiability_tolerance)
+    J = problem.jacobian(fit.theta)
+    kept2, report2 = analyse(J, selected, layout, identifiability_tolerance)
     final = sorted(set(kept) & set(kept2))
     if final != sorted(kept):
         theta = fit.theta.copy()
@@ -159,8 +166,8 @@ def calibrate(
         theta[worst] = theta0[worst]
         kept = np.array([i for i in kept if i != worst], dtype=int)
         fit = problem.fit(kept, theta, loss, scale or 1.0, max_iterations, time_limit, say)
-        _, J = functions.positions_and_jacobian(data.inputs, fit.theta, R0)
-    report = merge_reports(report, report2, problem.with_prior_rows(J), kept, layout)
+        J = problem.jacobian(fit.theta)
+    report = merge_reports(report, report2, J, kept, layout)
     fit_seconds = time.perf_counter() - t_start
 
     theta = fit.theta
@@ -249,9 +256,14 @@ class _Fit:
 class _Problem:
     """The residuals of one data set for a choice of free parameters, in scaled coordinates."""
 
-    def __init__(self, functions: MeasurementFunctions, layout: ParameterLayout, inputs, tips, prior, noise):
+    def __init__(self, functions: MeasurementFunctions, layout: ParameterLayout, inputs, tips, prior, noise,
+                 rotations=None, orientation_weight: float = 0.1):
         self.functions, self.layout = functions, layout
         self.inputs, self.tips = inputs, tips
+        # Measured marker orientations (N, 3, 3), if poses were given: 3 more residuals per sample,
+        # the rotation error [rad] times orientation_weight [m/rad].
+        self.rotations, self.orientation_weight = rotations, orientation_weight
+        self.group = 3 if rotations is None else 6
         self.nominal = layout.nominal
         self.rotation_guess = np.eye(3)
         self.scales = layout.scales
@@ -266,8 +278,27 @@ class _Problem:
         self.noise = noise
         self.lower, self.upper = layout.lower, layout.upper
 
+    def jacobian(self, theta) -> np.ndarray:
+        """(group·N + n_prior, P): the data Jacobian [m/SI] (orientation rows included) and the
+        prior's rows in the same units, for the identifiability analysis."""
+        _, J = self._data_rows(self.inputs, self.tips, self.rotations, theta)
+        return self.with_prior_rows(J)
+
+    def _data_rows(self, U, Y, Rm, theta):
+        """(r (N, group), J (N, group, P)) of the data at θ [SI]."""
+        y, J = self.functions.positions_and_jacobian(U, theta, self.rotation_guess)
+        if Rm is None:
+            return y - Y, J
+        R, dR = self.functions.orientations_and_jacobian(U, theta, self.rotation_guess)
+        w = self.orientation_weight
+        M = np.einsum("nji,njk->nik", Rm, R)  # R_measuredᵀ R_predicted
+        e = 0.5 * np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1)
+        dM = np.einsum("nji,njkp->nikp", Rm, dR)
+        de = 0.5 * np.stack([dM[:, 2, 1] - dM[:, 1, 2], dM[:, 0, 2] - dM[:, 2, 0], dM[:, 1, 0] - dM[:, 0, 1]], axis=1)
+        return np.concatenate([y - Y, w * e], axis=1), np.concatenate([J, w * de], axis=1)
+
     def with_prior_rows(self, J: np.ndarray) -> np.ndarray:
-        """(3N + n_prior, P): the data Jacobian (N, 3, P) [m/SI] and the prior's rows in the same units."""
+        """(rows + n_prior, P): a data Jacobian [m/SI] and the prior's rows in the same units."""
         J = J.reshape(-1, J.shape[-1])
         if not self.prior_indices:
             return J
@@ -284,6 +315,7 @@ class _Problem:
     def _fun(self, kept, theta_base, rows):
         U = self.inputs if rows is None else self.inputs[rows]
         Y = self.tips if rows is None else self.tips[rows]
+        Rm = None if self.rotations is None else self.rotations if rows is None else self.rotations[rows]
         s = self.scales[kept]
         prior = [(k, i) for k, i in enumerate(kept) if i in self.prior_sigma]
 
@@ -294,8 +326,8 @@ class _Problem:
 
         def fun(x):
             theta = theta_of(x)
-            y, J = self.functions.positions_and_jacobian(U, theta, self.rotation_guess)
-            r = (y - Y).ravel()
+            r, J = self._data_rows(U, Y, Rm, theta)
+            r = r.ravel()
             Jx = J.reshape(r.size, -1)[:, kept] * s
             if prior:
                 w = np.array([self.noise / self.prior_sigma[i] for _, i in prior])
@@ -320,7 +352,7 @@ class _Problem:
         lo = (self.lower[kept] - self.nominal[kept]) / s
         hi = (self.upper[kept] - self.nominal[kept]) / s
         report = None if rows is not None else (lambda it, cost: say(f"iteration {it}: cost {cost:.6g}"))
-        result = levenberg_marquardt(fun, x0, lo, hi, 3, n, loss, scale, max_iterations, time_limit,
+        result = levenberg_marquardt(fun, x0, lo, hi, self.group, n, loss, scale, max_iterations, time_limit,
                                      progress=report)
         return _Fit(theta_of(result.x), result)
 
@@ -341,12 +373,13 @@ class _Problem:
         r, J = fun(x)
         from .solver import robust_rho
 
-        _, drho = robust_rho((r[: 3 * n].reshape(n, 3) ** 2).sum(axis=1), loss, scale)
-        w = np.concatenate([np.repeat(drho, 3), np.ones(r.size - 3 * n)])
-        dof = 3 * n - len(kept)
+        g = self.group
+        _, drho = robust_rho((r[: g * n].reshape(n, g) ** 2).sum(axis=1), loss, scale)
+        w = np.concatenate([np.repeat(drho, g), np.ones(r.size - g * n)])
+        dof = g * n - len(kept)
         if dof <= 0:
             return None
-        sigma2 = float((w[: 3 * n] * r[: 3 * n] ** 2).sum()) / dof if sigma is None else sigma**2
+        sigma2 = float((w[: g * n] * r[: g * n] ** 2).sum()) / dof if sigma is None else sigma**2
         H = J.T @ (J * w[:, None])
         return np.linalg.pinv(H) * sigma2
 

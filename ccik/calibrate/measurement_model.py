@@ -123,7 +123,7 @@ class MeasurementFunctions:
         self.layout = layout
         self.n_parameters = len(layout)
         structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
-        self._single, self._single_y = _build(*structure)
+        self._single, self._single_y, self._rotation = _build(*structure)
         self._batch = _compiled_batch(structure, self._single, self._single_y)
         self._mapped: dict = {}
 
@@ -164,6 +164,19 @@ class MeasurementFunctions:
         J = np.asarray(J).reshape(3, N, self.n_parameters).transpose(1, 0, 2)
         return y, J
 
+    def orientations_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3, 3) marker-frame rotations in the measurement frame, (N, 3, 3, P) their
+        derivatives), by CasADi's virtual machine (poses are the less common input)."""
+        N = inputs.shape[0]
+        key = (N, "rotation")
+        if key not in self._mapped:
+            self._mapped[key] = self._rotation.map(N, "serial")
+        R, dR = self._mapped[key](inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        R = np.asarray(R).T.reshape(N, 3, 3).transpose(0, 2, 1)  # column-major vec → matrix
+        dR = np.asarray(dR).reshape(9, N, self.n_parameters).transpose(1, 0, 2)
+        dR = dR.reshape(N, 3, 3, self.n_parameters).transpose(0, 2, 1, 3)
+        return R, dR
+
 
 @lru_cache(maxsize=32)
 def _build(kind, acts, disks, names, inputs):
@@ -203,4 +216,9 @@ def _build(kind, acts, disks, names, inputs):
     args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
     with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
     only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
-    return with_j, only_y
+    # The marker frame's orientation (tip frame axes) and its derivative, for measured poses.
+    R_marker = ca.vec(R_b @ T[:3, :3])  # column-major
+    dR = ca.densify(ca.jacobian(R_marker, theta))
+    rotation = ca.Function("calibration_orientation_jacobian", args, [R_marker, dR], arg_names,
+                           ["marker_rotation", "d_marker_rotation_dtheta"])
+    return with_j, only_y, rotation

@@ -36,7 +36,8 @@ class Measurements:
     """Commanded inputs and measured tips, SI, in the measurement system's frame.
 
     pressures: (N, n) [Pa] or lengths: (N, n) [m] (exactly one); tip_positions: (N, 3) [m] or
-    tip_poses: (N, 4, 4) (their translations are the measured marker positions).
+    tip_poses: (N, 4, 4), the marker frame (taken parallel to the tip frame): its translation is the
+    measured marker position and its rotation enters the fit too.
     """
 
     pressures: np.ndarray | None = None
@@ -56,6 +57,12 @@ class Measurements:
             poses = _array("tip_poses", self.tip_poses, 3)
             if poses.shape[1:] != (4, 4):
                 raise ValueError(f"Measurements: tip_poses must have shape (N, 4, 4), got {poses.shape}")
+            R = poses[:, :3, :3]
+            err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+            bad = np.flatnonzero((err > 1e-6) | (np.linalg.det(R) <= 0))
+            if bad.size:
+                raise ValueError(f"Measurements: tip_poses[{bad[0]}] has a rotation block that is not a rotation "
+                                 f"({bad.size} samples)")
             object.__setattr__(self, "tip_poses", poses)
             tips = poses[:, :3, 3]
         else:
@@ -84,7 +91,11 @@ class Measurements:
 
     def subset(self, rows) -> "Measurements":
         rows = np.asarray(rows)
-        kw = {self.input_kind: self.inputs[rows], "tip_positions": self.tip_positions[rows]}
+        kw = {self.input_kind: self.inputs[rows]}
+        if self.tip_poses is not None:
+            kw["tip_poses"] = self.tip_poses[rows]
+        else:
+            kw["tip_positions"] = self.tip_positions[rows]
         return Measurements(**kw, source=self.source)
 
     def check_for(self, robot: Robot) -> None:
