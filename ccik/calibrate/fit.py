@@ -80,6 +80,8 @@ def calibrate(
         raise ValueError(f"cv_folds must be 0 (no cross-validation) or an integer ≥ 2, got {cv_folds!r}")
     if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
         raise ValueError(f"max_iterations must be a positive integer, got {max_iterations!r}")
+    if not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
     if not (math.isfinite(measurement_noise) and measurement_noise > 0):
         raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
 
