@@ -18,6 +18,8 @@ _LAZY = {
     "ResolvedRateController": "ccik.control", "ControlStep": "ccik.control",
     "track": "ccik.control", "TrackingResult": "ccik.control", "Trajectory": "ccik.control",
     "load_trajectory": "ccik.control",
+    "calibrate": "ccik.calibrate", "Measurements": "ccik.calibrate", "load_measurements": "ccik.calibrate",
+    "CalibrationResult": "ccik.calibrate",
 }
 
 
@@ -30,7 +32,7 @@ def __getattr__(name):
         return importlib.import_module(f"ccik.{name}")
     raise AttributeError(f"module 'ccik' has no attribute {name!r}")
 
-_SUBPACKAGES = ("codegen", "compare", "ik", "control")
+_SUBPACKAGES = ("codegen", "compare", "ik", "control", "calibrate")
 
 __all__ = [
     "AffineActuator", "PolynomialActuator", "CcikError", "RobotFileError", "SingularConfigurationError",

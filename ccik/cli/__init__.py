@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "bench")
+SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench")
 
 
 class Parser(argparse.ArgumentParser):
