@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 import ccik
 from ccik.calibrate import Measurements, calibrate, layout_for, synthetic_measurements
 from ccik.calibrate.measurement_model import MeasurementFunctions
-from ccik.reference import arc_parameters, arc_transform
+from ccik.exact_arc import arc_parameters, arc_transform
 
 OCTARM = ccik.load_robot("octarm")
 
