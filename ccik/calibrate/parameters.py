@@ -158,8 +158,9 @@ def layout_for(robot: Robot, inputs: str) -> ParameterLayout:
                     upper = 10.0 * c if (k == 1 and c > 0) else bound
                     params.append(Parameter(f"coefficient[{i}][{k}]", "coefficient", i, c, scale, lower, upper,
                                             f"m/Pa^{k}", index=k))
+            # A Robot's reference pressure must lie within its pressure limits (L0 is the length there).
             params.append(Parameter(f"reference_pressure[{i}]", "reference_pressure", i, a.reference_pressure,
-                                    span, a.reference_pressure - span, a.reference_pressure + span, "Pa"))
+                                    span, lo, hi, "Pa"))
     for group, scale, bound, unit in (("base_position", 0.1 * total, 10.0 * total, "m"),
                                       ("base_rotation", 1.0, math.pi, "rad"),
                                       ("marker_offset", 0.1 * total, total, "m")):
