@@ -44,7 +44,10 @@ def _convert(value, name: str) -> np.ndarray:
         for v in flat:
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
                 raise ValueError(f"{name} must be an array of real numbers, got {type(v).__name__} {_short(v)}")
-        return np.array([float(v) for v in flat], dtype=float).reshape(arr.shape)
+        try:
+            return np.array([float(v) for v in flat], dtype=float).reshape(arr.shape)
+        except OverflowError:  # a Python int beyond the float range
+            raise ValueError(f"{name} has a value too large for a float (beyond 1.8e308)") from None
     if kind not in "iuf":
         raise ValueError(f"{name} must be an array of real numbers, got {_KIND_NAMES.get(kind, arr.dtype)}")
     if isinstance(value, (list, tuple)) and _has_bool(value):

@@ -274,13 +274,20 @@ class Robot:
             i, unit = bad[0], self.pressure_unit
             f = PRESSURE_UNITS[unit]
             raise ValueError(
-                f"pressures[{i}] = {p[i] / f:g} {unit} is outside its limits "
+                f"pressures[{i}] = {p[i] / f:.12g} {unit} is outside its limits "
                 f"[{lim[i, 0] / f:g}, {lim[i, 1] / f:g}] {unit}"
             )
         out = np.empty_like(p)
         for i, s in enumerate(self.sections):
             rows = slice(3 * i, 3 * i + 3)
             out[rows] = s.rest_length + s.actuator.extension(p[rows])
+        # A pressure at its limit can land one rounding step outside the length limit it defines
+        # (90 psi -> 0.37800000000000006 m); snap such values onto the limit so that they pass
+        # check_lengths. Anything further out is a real conflict and is left for the checks.
+        b = self._feasible
+        for k in (0, 1):
+            near = np.abs(out - b[:, k]) <= PRESSURE_LENGTH_TOL
+            out[near] = b[near, k]
         return out
 
     def pressures_from_lengths(self, lengths, allow_outside_limits: bool = False) -> np.ndarray:
@@ -335,7 +342,8 @@ class Robot:
         if bad.size:
             i = bad[0]
             raise ValueError(
-                f"lengths[{i}] = {q[i]:.6g} m is outside its limits [{b[i, 0]:.6g}, {b[i, 1]:.6g}] m"
+                f"lengths[{i}] = {q[i]:.12g} m is outside its limits [{b[i, 0]:.12g}, {b[i, 1]:.12g}] m "
+                f"(by {max(b[i, 0] - q[i], q[i] - b[i, 1]):.3g} m)"
             )
         for i, s in enumerate(self.sections):
             total = float(q[3 * i:3 * i + 3].sum())

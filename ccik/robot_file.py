@@ -40,6 +40,8 @@ def load_robot(name_or_path: str | Path) -> Robot:
     """Load a bundled robot by name ("octarm", "tdcr2") or a TOML file by path."""
     if not isinstance(name_or_path, (str, Path)):
         raise ValueError(f"load_robot needs a robot name or a path, got {type(name_or_path).__name__}")
+    if not str(name_or_path).strip():
+        raise ValueError("load_robot needs a robot name or a path, got an empty string")
     path = resolve(name_or_path, ROBOTS_DIR, "robot")
     try:
         raw = path.read_bytes()

@@ -118,3 +118,59 @@ def test_ik_prints_pressures_fixed_point(octarm):
 def test_cli_fk_sum_message_names_the_flag():
     line = one_error_line(ccik_cli("fk", "--robot", "tdcr2", "--lengths", *["0.045"] * 6))
     assert "inextensible" in line and "--allow-outside-limits" in line, line
+
+
+def test_pressures_at_their_limits_are_accepted_and_give_the_limit_lengths():
+    # 90 psi maps onto 0.378 m only up to rounding; the CLI must not refuse the documented limit.
+    robot = ccik.load_robot("octarm")
+    hi = robot.pressure_limits[:, 1] / 6894.757293168361
+    run = ccik_cli("fk", "--pressures", *[f"{v:.12g}" for v in hi], "--json")
+    assert run.returncode == 0, run.stderr
+    lengths = np.array(json.loads(run.stdout)["actuator_lengths_m"])
+    assert np.all(lengths <= robot.length_limits[:, 1]) and np.allclose(lengths, robot.length_limits[:, 1], atol=1e-12)
+
+
+def test_negative_numbers_in_scientific_notation_are_values():
+    run = ccik_cli("ik", "--target", "-1e-3", "0", "0.8", "--json")
+    assert run.returncode == 0, run.stderr
+    q = np.array(json.loads(run.stdout)["actuator_lengths_m"])
+    tip = ccik.make_model(ccik.load_robot("octarm"), "allen").fk(q)[:3, 3]
+    assert np.linalg.norm(tip - [-1e-3, 0, 0.8]) < 1e-6
+    run = ccik_cli("fk", "--lengths", "-1e-3", *["0.3"] * 8)
+    assert run.returncode == 1 and "expected" not in run.stderr
+
+
+def test_non_finite_lengths_are_not_a_limit_question():
+    run = ccik_cli("fk", "--lengths", "inf", *["0.3"] * 8)
+    assert run.returncode == 1 and "finite" in run.stderr and "--allow-outside-limits" not in run.stderr
+
+
+def test_ccik_debug_zero_means_off_and_empty_robot_is_named():
+    env = {**os.environ, "CCIK_DEBUG": "0", "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-m", "ccik", "fk", "--robot", "nope"], capture_output=True, text=True,
+                         env=env, cwd=ROOT)
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    run = ccik_cli("fk", "--robot", "")
+    assert run.returncode == 1 and "empty" in run.stderr
+
+
+def test_limit_messages_show_the_digits_that_matter():
+    robot = ccik.load_robot("tdcr2")
+    q = robot.rest_lengths.copy()
+    q[0] = robot.length_limits[0, 1] + 1e-10
+    try:
+        robot.check_lengths(q)
+    except ValueError as exc:
+        assert "by 1e-10 m" in str(exc)
+    else:
+        raise AssertionError("check_lengths accepted a length beyond its limit")
+
+
+def test_huge_python_ints_are_a_value_error():
+    model = ccik.make_model(ccik.load_robot("octarm"), "allen")
+    try:
+        model.fk([10**400] * 9)
+    except ValueError as exc:
+        assert "too large" in str(exc)
+    else:
+        raise AssertionError("fk accepted 10**400")

@@ -11,8 +11,11 @@ import argparse
 import importlib
 import importlib.util
 import os
+import re
 import sys
 from pathlib import Path
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
 
 SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench")
 
@@ -23,6 +26,9 @@ class Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
+        # argparse takes "-1e-3" for an option (its matcher knows only -1 and -1.5); no ccik option
+        # looks like a number, so every such word is a value.
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         return _quiet_broken_pipe()
     except Exception as exc:  # one line, not a traceback; CCIK_DEBUG=1 shows it
-        if os.environ.get("CCIK_DEBUG"):
+        if os.environ.get("CCIK_DEBUG", "").strip().lower() not in ("", "0", "false", "no", "off"):
             raise
         kind = "error" if isinstance(exc, (ValueError, ArithmeticError, OSError, RuntimeError)) else type(exc).__name__
         message = " ".join(str(exc).split()) or type(exc).__name__

@@ -33,6 +33,8 @@ def run(args) -> int:
         lengths = np.array(args.lengths)
     else:
         lengths = robot.rest_lengths
+    if not np.all(np.isfinite(lengths)):
+        raise ValueError("lengths must be finite (got " + " ".join(f"{v:g}" for v in lengths) + ")")
     if not args.allow_outside_limits:  # box limits and inextensible sums, for lengths and pressures alike
         try:
             robot.check_lengths(lengths)
