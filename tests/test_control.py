@@ -24,7 +24,7 @@ def allen(octarm):
 
 @pytest.fixture(scope="module")
 def controllers(allen):
-    return {s: ResolvedRateController(allen, 0.01, solver=s) for s in ("osqp", "daqp")}
+    return {s: ResolvedRateController(allen, 0.01, solver=s, secondary="weighted") for s in ("osqp", "daqp", "ccik")}
 
 
 def independent_violation(robot, q, q_next, dt):
@@ -74,9 +74,9 @@ def _cost_gradient(model, q, ref, dq, w, dt):
     return w.position_weight * Jt.T @ (Jt @ dq - dt * v) + w.damping * dq + w.rest_weight * (q + dq - w.q_rest)
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "ccik"])
 def test_step_satisfies_kkt(octarm, allen, controllers, solver):
-    """Box-only QP (octarm): at the optimum each gradient entry is ≥ 0 at a lower bound, ≤ 0 at an
+    """The single weighted QP (secondary="weighted"), box only (octarm): at the optimum each gradient entry is ≥ 0 at a lower bound, ≤ 0 at an
     upper bound and 0 when free. Bounds rebuilt from the robot data. OSQP passes through the exact
     active-set refinement of its solution (fastpath.ccik_rr_refine)."""
     from ccik.control import fastpath
@@ -110,7 +110,7 @@ def test_osqp_matches_exact_in_tip_motion(octarm, allen, controllers):
     directions; its redundant directions are only good to ~0.1 mm (hence the refinement)."""
     rng = np.random.default_rng(4)
     b = octarm.feasible_length_bounds
-    plain = ResolvedRateController(allen, 0.01, solver_options={"refine": False})
+    plain = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted", solver_options={"refine": False})
     assert plain.backend.refine is None
     for _ in range(20):
         q = b[:, 0] + 0.1 * (b[:, 1] - b[:, 0]) + rng.random(9) * 0.5 * (b[:, 1] - b[:, 0])
@@ -128,7 +128,7 @@ def test_refined_osqp_equals_exact(octarm, allen, controllers):
 
     if fastpath._kernel() is None:
         pytest.skip("no C compiler: no refinement")
-    ctrl = ResolvedRateController(allen, 0.01)
+    ctrl = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted")
     refined = []
     inner = ctrl.backend.refine
     ctrl.backend.refine = lambda x, y: refined.append(inner(x, y)) or refined[-1]
@@ -142,7 +142,7 @@ def test_refined_osqp_equals_exact(octarm, allen, controllers):
         ref = Reference(T[:3, 3] + rng.normal(scale=[2e-4, 2e-3, 2e-2][k % 3], size=3), R,
                         rng.normal(scale=0.05, size=3))
         a, e = ctrl.step(q, ref), controllers["daqp"].step(q, ref)
-        assert a.status == e.status == "solved"
+        assert a.status == e.status and a.ok
         box = ctrl.limits.delta_bounds(q)
         active += np.any((e.dq <= box[0] + 1e-15) | (e.dq >= box[1] - 1e-15))
         if refined[-1] is not None:
@@ -158,7 +158,7 @@ def test_qp_matches_formula(octarm, allen, controllers):
     T, J = allen.fk(q), allen.jacobian(q)
     R_ref = Rotation.from_rotvec([0.01, -0.02, 0.005]).as_matrix() @ T[:3, :3]
     ref = Reference(T[:3, 3] + [0.001, 0, 0], R_ref, [0.01, 0, 0], [0, 0.1, 0])
-    qp = ctrl.qp(q, ref)
+    qp = ctrl.qp(q, ref)  # secondary="weighted": the posture term is in this QP
     w = ctrl.weights
     W = np.diag([w.position_weight] * 3 + [w.orientation_weight] * 3)
     eo = Rotation.from_matrix(R_ref @ T[:3, :3].T).as_rotvec()
@@ -280,7 +280,7 @@ def test_outside_limit_start_moves_back(octarm, allen, controllers):
         x = q.copy()
         for k in range(10):
             step = ctrl.step(x, allen.fk(q)[:3, 3])
-            assert step.status in ("solved", "inaccurate", "max_iter")
+            assert step.status in ("recovering", "solved", "inaccurate", "max_iter")
             if x[0] < b[0, 0] - rate[0]:  # far out: back at exactly the full rate
                 assert step.q_next[0] == x[0] + rate[0]
             else:  # within one step: back inside
@@ -328,7 +328,7 @@ def test_bad_arguments(allen, octarm):
     with pytest.raises(ValueError, match="not installed"):
         ResolvedRateController(allen, 0.01, solver="no_such_solver")
     with pytest.raises(ValueError, match="unknown OSQP"):
-        ResolvedRateController(allen, 0.01, solver_options={"eps": 1})
+        ResolvedRateController(allen, 0.01, solver="osqp", solver_options={"eps": 1})
 
 
 def test_project_against_qp(tdcr2):
@@ -362,7 +362,7 @@ def test_fused_osqp_data_equal_build_qp(octarm, tdcr2, robot_name, options, load
 
     robot = {"octarm": octarm, "tdcr2": tdcr2}[robot_name]
     model = ccik.make_model(robot, "allen")
-    ctrl = ResolvedRateController(model, 0.01, **options)
+    ctrl = ResolvedRateController(model, 0.01, solver="osqp", secondary="weighted", **options)
     ws = ctrl.backend
     if loader == "compiled" and fastpath._kernel() is None:
         pytest.skip("no C compiler")
@@ -388,7 +388,7 @@ def test_fused_osqp_data_equal_build_qp(octarm, tdcr2, robot_name, options, load
         box, t, e = fused.load(q, T if Tm is None else Tm, J, ref)
         box, t, e = box.copy(), np.array(t), e.copy()
         cost, lu = ws._cost.copy(), ws._lu.copy()
-        qp = build_qp(q, T if Tm is None else Tm, J, ref, ctrl.weights, ctrl.limits, ctrl.dt)
+        qp = build_qp(q, T if Tm is None else Tm, J, ref, ctrl.weights, ctrl.limits, ctrl.dt, "weighted")
         ws.load(qp)
         nnz = ws.nnz
         P_ref, g_ref = ws._cost[:nnz], ws._cost[nnz + 1:-1]  # without the anchor entries (= 1)
@@ -407,7 +407,7 @@ def test_refinement_from_bad_guesses(octarm, allen, controllers):
 
     if fastpath._kernel() is None:
         pytest.skip("no C compiler: no refinement")
-    ctrl = ResolvedRateController(allen, 0.01)
+    ctrl = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted")
     loader = ctrl._fused
     loader.rounds = 100  # from random guesses it may take ~2n rounds (from OSQP's: 1–2)
     rng = np.random.default_rng(9)

@@ -1,29 +1,36 @@
-"""`ResolvedRateController`: one QP over actuator-length changes per control step.
+"""`ResolvedRateController`: one resolved-rate step over actuator-length changes per control period.
 
-The QP is stated exactly in ccik.control.formulation; the limits in ccik.control.limits; the
-solvers in ccik.control.qp. This module validates inputs, runs the step and packages the result.
-With solver="osqp" and no user rows, the step loads the QP through ccik.control.fastpath (the same
-data as build_qp, written into preallocated buffers, in C when a compiler is available): a step is
-~20 µs from Python on octarm (`ccik bench control`).
+The QP is stated exactly in ccik.control.formulation (a task stage and a lexicographic posture
+stage); the limits in ccik.control.limits; the backends in ccik.control.qp. The default backend
+"ccik" runs the whole step (FK + Jacobian, both QPs, projection) in one call into compiled C
+(ccik.control.native: csrc/ccik_rr.c + csrc/ccik_qp.c, the code the generated C controller
+uses too). Other backends ("osqp", any qpsolvers name) solve the same scaled QPs from Python
+and have their answers checked (qp.kkt_residual).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import SingularConfigurationError
 from ..model import Model
 from .fastpath import make_loader
-from .formulation import QP, Weights, build_qp
+from .formulation import QP, Weights, build_qp, posture_qp
 from .limits import Limit, LimitSet, project, robot_limits
 from .qp import OSQPWorkspace, QpsolversBackend
 from .reference import Reference, as_reference
 
-STATUSES = ("solved", "inaccurate", "max_iter", "infeasible", "error", "model_error")
+_NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
+STATUSES = ("solved", "recovering", "inaccurate", "max_iter", "infeasible", "error", "model_error")
+FALLBACK_STATUSES = ("infeasible", "error", "model_error")
+OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
+_warned_no_compiler = []
 
 
 @dataclass(slots=True)
@@ -33,12 +40,16 @@ class ControlStep:
     q_next: commanded actuator lengths [m] (satisfies every length, pressure, rate and sum limit).
     dq: q_next − q [m]. pressures: at q_next [Pa], None if the robot has no pressure model.
     error: task error at the input state, (3,) [m] or (6,) [m, rad] (formulation.task_error).
-    position_error [m], orientation_error [rad] (nan for position references): its norms.
-    status: "solved"; "inaccurate" or "max_iter" (solver iterate, or its exact refinement when
-        that passes its KKT check (ccik.control.qp), projected onto the limits);
-        "infeasible", "error" (QP not solved) or "model_error" (FK/Jacobian failed): fallback
-        step = projection of δq = 0, i.e. hold, or move back towards the limits.
-    iterations: QP solver iterations (0 if unknown). solve_time: QP solve [s].
+    position_error [m]; orientation_error [rad], None for position references (as IKResult).
+    status: "solved" (the task QP solved exactly, or checked within qp.KKT_TOL);
+        "recovering": solved, but q was outside a length/pressure bound, a sum constraint or a
+        user row by more than 1e-9 m: q_next moves back towards the limits at the rate limits;
+        "inaccurate" or "max_iter": the solver's iterate (not at the optimum), projected onto
+        the limits; "infeasible", "error" (QP not solved, or non-finite data such as a
+        reference 1e300 m away) or "model_error" (FK/Jacobian failed): fallback step =
+        projection of δq = 0, i.e. hold, or move back towards the limits.
+    iterations: QP solver iterations, both stages (0 if unknown). solve_time: the step's solve [s]
+        (for the default backend: the whole compiled call, FK + Jacobian + both QPs).
     """
 
     q_next: np.ndarray
@@ -46,14 +57,15 @@ class ControlStep:
     pressures: np.ndarray | None
     error: np.ndarray
     position_error: float
-    orientation_error: float
+    orientation_error: float | None
     status: str
     iterations: int
     solve_time: float
 
     @property
     def ok(self) -> bool:
-        return self.status == "solved"
+        """The QP was solved ("solved" or "recovering")."""
+        return self.status == "solved" or self.status == "recovering"
 
 
 def _positive(name, value, allow_zero=False):
@@ -67,24 +79,33 @@ def _positive(name, value, allow_zero=False):
 
 
 class ResolvedRateController:
-    """Resolved-rate tip controller over actuator lengths, one QP per step (formulation docs).
+    """Resolved-rate tip controller over actuator lengths: per step a task QP and a posture QP
+    (ccik.control.formulation), then the exact projection onto the limits.
 
     model: the controller's ccik Model. dt: control period [s].
     Options (defaults in brackets):
       gain K_p [1/s] (0.5/dt: halves the error each step), orientation_gain K_o [= gain];
       position_weight w_p [1.0 /m²], orientation_weight w_o [0.01 /rad²: 1 rad ~ 10 cm];
-      damping λ [1e-6 /m²], rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths];
-      solver ["osqp": persistent workspace, warm-started; with a C compiler its solution is refined
-        to the exact QP optimum (ccik.control.qp), otherwise exact in the tip motion to ≪ 1 µm
-        but only to ~0.1 mm in the redundant directions; or any qpsolvers name, e.g. "daqp":
-        exact active-set solution, the reference for ports],
-      solver_options [dict]: solver settings; for "osqp" also refine [True]; limits [robot_limits(robot)]: a list of ccik.control.limits.Limit;
+      damping λ [1e-6 /m²] (bounded steps near singularities; its accuracy cost: formulation),
+      rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths]; the posture never biases
+        the task: secondary ["lexicographic"; or "nullspace", "weighted" for comparison];
+      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~3 µs per step on
+        octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
+        warning. "osqp": a persistent OSQP workspace (stage 1; with a compiler refined to the
+        exact optimum when there are no sum rows); or any qpsolvers name, e.g. "daqp"];
+      solver_options [dict]: backend settings ("osqp": OSQP settings and refine [True];
+        "ccik": max_iter [0: ccik_qp's default]);
+      limits [robot_limits(robot)]: a list of ccik.control.limits.Limit;
       constraints: extra Limit objects (e.g. LinearConstraint rows) added to `limits`.
     Requires 0 ≤ K·dt ≤ 1 (no overshoot of the discrete error dynamics).
+
+    Threads: `step` is safe to call from several threads on one controller: a lock serialises
+    the steps (each uses the controller's preallocated buffers and warm start). For parallel
+    speed use one controller per thread.
     """
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
-                "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints")
+                "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints", "secondary")
 
     def __init__(self, model: Model, dt: float, **options):
         if not isinstance(model, Model):
@@ -104,8 +125,10 @@ class ResolvedRateController:
         q_rest = self.robot.rest_lengths if q_rest is None else self.robot._vector("q_rest", q_rest)
         damping = _positive("damping", options.get("damping", 1e-6), allow_zero=True)
         rest_weight = _positive("rest_weight", options.get("rest_weight", 1e-4), allow_zero=True)
-        if damping + rest_weight <= 0:
-            raise ValueError("damping + rest_weight must be positive (the QP must be strictly convex)")
+        secondary = options.get("secondary", "lexicographic")
+        if secondary not in ("lexicographic", "nullspace", "weighted"):
+            raise ValueError(f"secondary must be 'lexicographic', 'nullspace' or 'weighted', got {secondary!r}")
+        self.secondary = secondary
         self.weights = Weights(gain, ogain, _positive("position_weight", options.get("position_weight", 1.0)),
                                _positive("orientation_weight", options.get("orientation_weight", 0.01)),
                                damping, rest_weight, np.array(q_rest, dtype=float))
@@ -117,25 +140,17 @@ class ResolvedRateController:
         L = self.limits
         half = np.minimum(L.rate_hi, -L.rate_lo)
         span = L.pos_hi - L.pos_lo
+        # Scale: the rate box half-width, else the length span, else 1 m; capped to [1e-9, 1] m
+        # so that a huge rate limit (1e10 m/s) does not make the scaled box degenerate.
         scale = np.where(np.isfinite(half), half, np.where(np.isfinite(span), span, 1.0))
-        self.scale = np.where(scale > 0, scale, 1.0)
-        solver = options.get("solver", "osqp")
+        scale = np.where(scale > 0, scale, 1.0)
+        self.scale = np.clip(scale, 1e-9, np.maximum(np.where(np.isfinite(span), span, 1.0), 1e-9))
+        solver = options.get("solver", "ccik")
         sopts = dict(options.get("solver_options") or {})
         if not isinstance(solver, str):
             raise ValueError(f"solver must be a name (str), got {solver!r}")
-        self.solver = solver
-        refine = bool(sopts.pop("refine", True)) if solver == "osqp" else False
-        if solver == "osqp":
-            finite = bool(np.all(np.isfinite(np.minimum(L.rate_hi, L.pos_hi - L.pos_lo))) and not L.dynamic)
-            self.backend = OSQPWorkspace(n, L.S, L.C, self.scale, finite_box=finite, **sopts)
-        else:
-            self.backend = QpsolversBackend(solver, n, self.scale, **sopts)
-        # The hot path (fastpath module): OSQP without user rows. Otherwise build_qp + solve.
-        self._fused = make_loader(self.backend, self.weights, L, dt) if solver == "osqp" else None
-        if refine and getattr(self._fused, "can_refine", False):
-            self.backend.refine = self._fused.refine
-        self._no_groups = not L.groups
         self._pressure = None
+        affine = None
         if self.robot.has_pressure.all():
             if all(s.actuator.is_affine for s in self.robot.sections):
                 g = np.repeat([s.actuator.gain for s in self.robot.sections], 3)
@@ -143,21 +158,72 @@ class ResolvedRateController:
                 self._L0 = self.robot.rest_lengths.copy()
                 self._inv_gain = 1.0 / g
                 self._pressure = self._affine_pressures
+                affine = (self._p0, self._inv_gain, self._L0)
             else:
                 self._pressure = self.robot.pressures_from_lengths
+        self._lock = threading.Lock()
+        self._native = None
+        if solver == "ccik":
+            from .native import CompiledStep, load_library
+
+            lib = load_library() if model._kernels is not None else None
+            if lib is None:
+                if not _warned_no_compiler:
+                    _warned_no_compiler.append(True)
+                    warnings.warn("ccik: no C compiler for the compiled controller step; using solver='osqp' "
+                                  "(~5x slower, exact only without sum rows)", RuntimeWarning, stacklevel=2)
+                solver = "osqp"
+                sopts = {}
+            else:
+                max_iter = int(sopts.pop("max_iter", 0))
+                if sopts:
+                    raise ValueError(f"unknown solver option(s) for 'ccik': {', '.join(sorted(sopts))}")
+                self._native = CompiledStep(lib, model, self.weights, L, self.scale, dt, secondary, max_iter,
+                                            affine)
+                self._n_native_p = self._pressure is not None and affine is None
+        self.solver = solver
+        self.backend = None
+        self._fused = None
+        if self._native is None:
+            stage1_weights = self.weights if secondary == "weighted" else replace(self.weights, rest_weight=0.0)
+            self._stage1_weights = stage1_weights
+            refine = bool(sopts.pop("refine", True)) if solver == "osqp" else False
+            if solver == "osqp":
+                finite = bool(np.all(np.isfinite(np.minimum(L.rate_hi, L.pos_hi - L.pos_lo))) and not L.dynamic)
+                self.backend = OSQPWorkspace(n, L.S, L.C, self.scale, finite_box=finite, **sopts)
+                if secondary != "nullspace":
+                    self._fused = make_loader(self.backend, stage1_weights, L, dt)
+                if refine and getattr(self._fused, "can_refine", False):
+                    self.backend.refine = self._fused.refine
+                self._posture_backend = None
+                try:
+                    self._posture_backend = QpsolversBackend("osqp", n, self.scale)
+                except (ValueError, ImportError):  # pragma: no cover - qpsolvers without osqp
+                    pass
+            else:
+                self.backend = QpsolversBackend(solver, n, self.scale, **sopts)
+                self._posture_backend = self.backend
+        self._no_groups = not L.groups
+        self._dynamic = bool(L.dynamic)
 
     def __repr__(self):
         return f"ResolvedRateController({self.model!r}, dt={self.dt}, solver={self.solver!r})"
 
     # ------------------------------------------------------------------------------------
     def qp(self, q, reference, tip_pose=None) -> QP:
-        """The QP this controller would solve at q (formulation.build_qp), for inspection/ports."""
+        """Stage 1 (the task QP) this controller would solve at q (formulation.build_qp)."""
         q = self._check_q(q)
         ref = as_reference(reference)
         T, J = self.model.fk_jacobian(q)
         if tip_pose is not None:
             T = self._check_pose(tip_pose)
-        return build_qp(q, T, J, ref, self.weights, self.limits, self.dt)
+        return build_qp(q, T, J, ref, self.weights, self.limits, self.dt, self.secondary)
+
+    def reset(self) -> None:
+        """Forget the warm start (the next step solves cold)."""
+        with self._lock:
+            if self._native is not None:
+                self._native.reset()
 
     def step(self, q, reference, tip_pose=None) -> ControlStep:
         """One control step from actuator lengths q [m] towards `reference` (a Reference, a
@@ -166,44 +232,122 @@ class ResolvedRateController:
 
         Raises ValueError at once for NaN/inf or misshapen input; otherwise never raises: a QP
         or model failure gives a fallback step and a status (ControlStep)."""
-        q = self._check_q(q)
+        if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (self.n,):
+            q = self._check_q(q)
         ref = reference if type(reference) is Reference else as_reference(reference)
         T_meas = None if tip_pose is None else self._check_pose(tip_pose)
+        nat = self._native
+        if nat is None:
+            self._check_q(q)
+            with self._lock:
+                return self._step_python(q, ref, T_meas)
+        # The compiled step, inline (each Python call layer costs ~0.2 µs here).
+        n = self.n
+        pose = ref.orientation is not None
+        # `a[...] = b` is the cheapest copy into a preallocated buffer from Python (~0.08 µs).
+        with self._lock:
+            nat.q[...] = q
+            if self._dynamic:
+                nat.rate_lo[...], nat.rate_hi[...] = self.limits.rate_bounds(q)
+            nat.ref_p[...] = ref.position
+            nat.ref_v[...] = ref.velocity
+            if pose:
+                nat.ref_R[...] = ref.orientation
+                nat.ref_w[...] = ref.angular_velocity
+            t0 = time.perf_counter()
+            if T_meas is None:
+                rc = nat.run_pose() if pose else nat.run_position()
+            else:
+                nat.T_meas[...] = T_meas
+                rc = nat.run_pose_meas() if pose else nat.run_position_meas()
+            solve_time = time.perf_counter() - t0
+            out = nat.out.copy()
+            info = nat.info.tolist()
+        if rc < 0:
+            self._check_q(q)  # raises the specific message
+            raise ValueError(f"q must be finite positive actuator lengths [m], got {q.tolist()}")
+        status = "recovering" if rc == 0 and info[1] & 1 else _NATIVE_STATUS[rc]
+        p = None
+        if self._pressure is not None:
+            p = self._pressure(out[:n]) if self._n_native_p else out[2 * n:3 * n]
+        if rc == 4:
+            err = np.full(6 if pose else 3, np.nan)
+            return ControlStep(out[:n], out[n:2 * n], p, err, math.nan, math.nan if pose else None, status, 0,
+                               solve_time)
+        if pose:
+            err = out[3 * n:3 * n + 6]
+            e0, e1, e2, e3, e4, e5 = err.tolist()
+            return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), math.hypot(e3, e4, e5),
+                               status, info[2], solve_time)
+        err = out[3 * n:3 * n + 3]
+        e0, e1, e2 = err.tolist()
+        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time)
+
+    def _outside(self, q) -> bool:
+        L = self.limits
+        if np.any(q < L.pos_lo - OUTSIDE_TOL) or np.any(q > L.pos_hi + OUTSIDE_TOL):
+            return True
+        if L.S.shape[0] and np.any(np.abs(L.S @ q - L.b) > OUTSIDE_TOL):
+            return True
+        if L.C.shape[0]:
+            Cq = L.C @ q
+            return bool(np.any(Cq < L.c_lo - OUTSIDE_TOL) or np.any(Cq > L.c_hi + OUTSIDE_TOL))
+        return False
+
+    def _step_python(self, q, ref, T_meas) -> ControlStep:
         try:
             T, J = self.model.fk_jacobian(q)
-            ok = True
+            ok = bool(np.isfinite(T).all() and np.isfinite(J).all())
         except (SingularConfigurationError, ValueError, ArithmeticError):
-            # positive finite lengths passed _check_q: the model itself failed at this state
             ok = False
-        if ok and self._fused is not None:
-            box, targets, error = self._fused.load(q, T if T_meas is None else T_meas, J, ref)
-            t0 = time.perf_counter()
-            dq, status, iters = self.backend.run()
-            solve_time = time.perf_counter() - t0
-        elif ok:
-            qp = build_qp(q, T if T_meas is None else T_meas, J, ref, self.weights, self.limits, self.dt)
-            t0 = time.perf_counter()
-            dq, status, iters = self.backend.solve(qp)
-            solve_time = time.perf_counter() - t0
-            box, targets, error = qp.box, qp.t, qp.error
+        L = self.limits
+        t0 = time.perf_counter()
+        error = None
+        if ok:
+            Tu = T if T_meas is None else T_meas
+            try:
+                if self._fused is not None:
+                    box, targets, error = self._fused.load(q, Tu, J, ref)
+                    box = box.copy()
+                    dq, status, iters = self.backend.run()
+                    task = None
+                else:
+                    task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
+                    dq, status, iters = self.backend.solve(task)
+                    box, targets, error = task.box, task.t, task.error
+                if status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0 \
+                        and self._posture_backend is not None:
+                    if task is None:
+                        task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
+                    dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights))
+                    iters += it2
+                    if st2 == "solved":
+                        dq = dq2
+            except (FloatingPointError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+                ok = False
+        solve_time = time.perf_counter() - t0
+        if not ok or error is None:
+            box = L.delta_bounds(q).copy()
+            targets = L.sum_targets(q, box) if L.S.shape[0] else L.b
+            status = "error" if error is not None else "model_error"
+            if error is None:
+                error = np.full(3 if ref.orientation is None else 6, np.nan)
+            dq, iters = np.zeros(self.n), 0
+        if status in FALLBACK_STATUSES or not np.all(np.isfinite(dq)):
+            dq = np.zeros(self.n)
+            status = status if status in FALLBACK_STATUSES else "error"
+        if self._no_groups:
+            dq = np.minimum(np.maximum(dq, box[0]), box[1])
         else:
-            box = self.limits.delta_bounds(q).copy()
-            targets = self.limits.sum_targets(q, box)
-            dq, status, iters, solve_time = np.zeros(self.n), "model_error", 0, 0.0
-            error = np.full(6 if ref.is_pose else 3, np.nan)
-        if status in ("infeasible", "error"):
-            dq = np.zeros(self.n)  # hold (projection below moves an out-of-limit start back)
-        if self._no_groups:  # the exact projection onto the box is a clip (dq is ours: in place)
-            np.maximum(dq, box[0], out=dq)
-            np.minimum(dq, box[1], out=dq)
-        else:
-            dq = project(dq, box, self.limits.groups, targets)
+            dq = project(dq, box, L.groups, targets)
+        if status == "solved" and self._outside(q):
+            status = "recovering"
         q_next = q + dq
         e = error.tolist()
-        pe = math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
-        oe = math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2) if len(e) == 6 else math.nan
+        pe = math.hypot(e[0], e[1], e[2])
+        oe = math.hypot(e[3], e[4], e[5]) if len(e) == 6 else None
         p = self._pressure(q_next) if self._pressure is not None else None
-        return ControlStep(q_next, dq, p, error, pe, oe, status, iters, solve_time)
+        return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time)
 
     def _affine_pressures(self, q: np.ndarray) -> np.ndarray:
         """p = (q − L0)/gain + p_ref [Pa] for affine actuators (robot.pressures_from_lengths

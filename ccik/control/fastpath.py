@@ -62,8 +62,8 @@ class FusedOSQPLoader:
         s = workspace.s
         self.ws, self.limits, self.n = workspace, limits, n
         sp, so = math.sqrt(weights.position_weight), math.sqrt(weights.orientation_weight)
-        sigma = math.sqrt(weights.damping + weights.rest_weight)  # > 0 (checked by the controller)
-        self._kappa = weights.rest_weight / sigma
+        sigma = math.sqrt(weights.damping + weights.rest_weight)
+        self._kappa = weights.rest_weight / sigma if sigma > 0 else 0.0
         self._q_rest = weights.q_rest
         # Per task size m (3: position, 6: pose): the row weights √w·s, the stacked matrix A with
         # its constant block σ·diag(s), and the views written each step.
@@ -358,7 +358,7 @@ class CompiledOSQPLoader:
         self._prm = np.concatenate([sigma * s, weights.q_rest, limits.pos_lo, limits.pos_hi, limits.rate_lo,
                                     limits.rate_hi, workspace.inv_s,
                                     [-dt * sp, -dt * so, weights.gain, weights.orientation_gain,
-                                     weights.rest_weight / sigma], s])
+                                     weights.rest_weight / sigma if sigma > 0 else 0.0], s])
         self._box = np.zeros((2, n))
         self._err, self._Js, self._H, self._g = np.zeros(6), np.zeros((6, n)), np.zeros((n, n)), np.zeros(n)
         self._x, self._y = np.zeros(n + 1), np.zeros(workspace.m)

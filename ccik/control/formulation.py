@@ -1,4 +1,4 @@
-"""The controller's QP, exactly: one function of (q, FK, J, reference, limits).
+"""The controller's QP, exactly: a function of (q, FK, J, reference, limits), in two stages.
 
 Notation: n actuators, q [m] the current actuator lengths, T = FK(q) (4×4, base frame) with
 position p and rotation R, J = ∂(p, θ)/∂q (6×n; rows 3–5 are ω with Ṙ = [ω]×R, base frame),
@@ -10,11 +10,7 @@ Task error and desired velocity
         e_o = log(R_ref·Rᵀ)^∨ ∈ ℝ³, |e_o| ≤ π  (base frame; exp([e_o]×)·R = R_ref)
     v* = v_ff + K·e with K = diag(K_p·I₃ [, K_o·I₃]) [1/s]; v_ff = (v_ref [, ω_ref]).
 
-Cost (the issue's)   ½‖J_t δq − dt·v*‖²_W + ½λ‖δq‖² + ½μ‖q + δq − q_rest‖²
-    ⇒  H = J_tᵀ W J_t + (λ + μ)·I,    g = −dt·J_tᵀ W v* + μ·(q − q_rest)
-    (the constant term is dropped; H is positive definite because λ + μ > 0).
-
-Constraints (see ccik.control.limits)
+Constraints, the same in both stages (see ccik.control.limits)
     box          lo ≤ δq ≤ hi,  lo = clip(q_lo − q, r_lo, r_hi),  hi = clip(q_hi − q, r_lo, r_hi)
                  q_lo, q_hi: length bounds ∩ pressure bounds (exact length images);
                  r_lo, r_hi: the rate box, ∩ of ±(length rate)·dt and the pressure-rate image
@@ -23,14 +19,49 @@ Constraints (see ccik.control.limits)
     equalities   S δq = t,  t = clip(b − S q, S·lo, S·hi)   (inextensible sums, S q⁺ = b)
     rows         c_lo − C q ≤ C δq ≤ c_hi − C q             (user constraints on q⁺)
 
+Stage 1, the task (`build_qp`)
+    min ½‖J_t δq − dt·v*‖²_W + ½λ‖δq‖²      ⇒  H₁ = J_tᵀ W J_t + λ·I,  g₁ = −dt·J_tᵀ W v*
+Stage 2, the posture, lexicographic (`posture_qp`; only if μ > 0)
+    min ½μ‖q + δq − q_rest‖² + ½λ‖δq‖²  s.t.  J_t δq = J_t δq₁ and the constraints above
+    ⇒  H₂ = (μ + λ)·I,  g₂ = μ·(q − q_rest); the m = 3 or 6 task rows join the equalities.
+    δq₁ is feasible for stage 2, so stage 2 always has a solution, and it moves the tip exactly
+    as stage 1 does: the posture uses only the motions that leave the task unchanged (the null
+    space of J_t within the limits) and never trades tip accuracy for posture. If stage 2 is not
+    solved the step keeps δq₁ (ControlStep.status is still that of stage 1).
+
+The damping λ (default 1e-6 m⁻²) bounds the step near singularities. It is the only bias left
+in the tip motion: along a singular direction of J_t with value σ (J_tᵀWJ_t's eigenvalue σ²),
+stage 1 achieves the fraction σ²/(σ² + λ) of the requested motion. Where J is well conditioned
+(σ ≳ 0.1 on the bundled robots) that is a relative error < 1e-4 per step, which the feedback
+K·e removes (steady state: ~2·1e-4 of one step's motion, ≪ 1 nm at dt = 10 ms). Near a
+singularity (σ² ≲ λ) the step in that direction shrinks instead of blowing up.
+
+Why lexicographic, not a null-space projector or one weighted QP. Measured with
+`python -m ccik.bench.control --secondary` (and tests/test_control_secondary.py):
+  - weighted (one QP with ½μ‖q + δq − q_rest‖² beside the task; ccik < 0.2): biased wherever q is
+    far from q_rest: 0.3–0.6 mm on a circle far from rest;
+  - null space (one QP, ½μ‖N(q + δq − q_rest)‖², N = I − J_t⁺J_t): unbiased while no limit is
+    active, but an active bound couples the null space back into the task (the bias returns,
+    smaller), and N is undefined at singular J (a regularised J⁺ changes N discontinuously);
+  - lexicographic: exact by construction whenever the QPs are solved, defined at singularities,
+    one extra small QP (≈ +1 µs in C). Chosen as the default (option secondary="lexicographic";
+    "nullspace" and "weighted" remain selectable for comparison).
+
+Scaled problem, the one every backend receives (ccik.control.qp, csrc/ccik_rr.c)
+    u = δq / s with s the per-actuator scale (the rate box half-width, else the length span);
+    each stage's cost (sHs, s∘g) is divided by its largest diagonal entry; a stage without a
+    Tikhonov term (λ = 0 in stage 1) gets 1e-12 on the normalised diagonal (keeps H₁ positive
+    definite when J_t has a null space); each equality or user row is divided by its 2-norm.
+    None of this changes the solution (beyond that 1e-12 term when λ = 0).
+
 Solution and guarantee
     δq* = argmin, then q⁺ = q + P(δq*) with P the exact Euclidean projection onto {box, S δq = t}
     (ccik.control.limits.project). For an exact solver P is the identity up to rounding; for an
     iterative one (OSQP) it removes the solver's tolerance from the limits, so q⁺ satisfies the
     length, pressure, length-rate, pressure-rate and sum limits to rounding (≤ 1e-12 m).
 
-A port (e.g. generated C) that builds (H, g, lo, hi, S, t, C, c_lo − Cq, c_hi − Cq) this way and
-solves the QP exactly reproduces `ResolvedRateController(..., solver="daqp")` to rounding.
+The default backend ("ccik") is csrc/ccik_rr.c, the same function that the generated C
+controller calls: the two controllers are one algorithm with two bindings.
 """
 
 from __future__ import annotations
@@ -45,7 +76,7 @@ from .reference import Reference, orientation_error
 
 @dataclass(frozen=True)
 class Weights:
-    """QP parameters. gain K_p, orientation_gain K_o [1/s]; position_weight w_p [1/m²],
+    """QP parameters (the posture term enters stage 2 only, see the module docstring). gain K_p, orientation_gain K_o [1/s]; position_weight w_p [1/m²],
     orientation_weight w_o [1/rad²]; damping λ and rest_weight μ [1/m²]; q_rest [m]."""
 
     gain: float
@@ -70,6 +101,8 @@ class QP:
     r_lo: np.ndarray
     r_hi: np.ndarray
     error: np.ndarray  # the task error e at q (3 or 6)
+    Jt: np.ndarray | None = None  # the task rows J_t (3 or 6, n)
+    tikhonov: float = 1.0  # the cost's multiple of I (λ, or μ + λ); 0: the scaled QP is regularised
 
     @property
     def lo(self) -> np.ndarray:
@@ -89,10 +122,10 @@ def task_error(T: np.ndarray, reference: Reference) -> np.ndarray:
 
 
 def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, weights: Weights,
-             limits: LimitSet, dt: float) -> QP:
-    """The QP of one controller step (module docstring), in dense numpy: the reference. The
-    controller's OSQP hot path writes the same data without building it (ccik.control.fastpath,
-    tested equal to this); the qpsolvers backends, user rows and `ResolvedRateController.qp` use it."""
+             limits: LimitSet, dt: float, secondary: str = "lexicographic") -> QP:
+    """Stage 1 of one controller step (module docstring), in dense numpy, unscaled: the reference
+    statement used by the Python backends and `ResolvedRateController.qp`. With secondary =
+    "weighted" or "nullspace" the posture term is added here (single-QP variants)."""
     n = q.shape[0]
     ep = reference.position - T[:3, 3]
     wp = weights.position_weight
@@ -108,10 +141,32 @@ def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, 
                             reference.angular_velocity + weights.orientation_gain * eo])
         wv = (-dt * w) * v
         H = (w[:, None] * Jt).T @ Jt
-    H.ravel()[:: n + 1] += weights.damping + weights.rest_weight
+    H.ravel()[:: n + 1] += weights.damping
     g = Jt.T @ wv
-    g += weights.rest_weight * (q - weights.q_rest)
+    mu = weights.rest_weight
+    if mu and secondary == "weighted":
+        H.ravel()[:: n + 1] += mu
+        g += mu * (q - weights.q_rest)
+    elif mu and secondary == "nullspace":
+        M = Jt @ Jt.T
+        M.ravel()[:: M.shape[0] + 1] += 1e-12 * np.trace(M) + 1e-300
+        N = np.eye(n) - Jt.T @ np.linalg.solve(M, Jt)
+        H += mu * N
+        g += mu * (N @ (q - weights.q_rest))
     box = limits.delta_bounds(q).copy()
     t = limits.sum_targets(q, box) if limits.S.shape[0] else limits.b
     r_lo, r_hi = limits.row_bounds(q) if limits.C.shape[0] else (limits.c_lo, limits.c_hi)
-    return QP(H, g, box, limits.S, t, limits.C, r_lo, r_hi, e)
+    tik = weights.damping + (mu if secondary == "weighted" else 0.0)
+    return QP(H, g, box, limits.S, t, limits.C, r_lo, r_hi, e, Jt, tik)
+
+
+def posture_qp(q: np.ndarray, task: QP, dq1: np.ndarray, weights: Weights) -> QP:
+    """Stage 2 (module docstring): min ½μ‖q + δq − q_rest‖² + ½λ‖δq‖² with the task motion
+    J_t δq = J_t δq₁ of stage 1's solution dq1 added to the equalities."""
+    n = q.shape[0]
+    H = np.eye(n) * (weights.rest_weight + weights.damping)
+    g = weights.rest_weight * (q - weights.q_rest)
+    S = np.vstack([task.S, task.Jt])
+    t = np.concatenate([task.t, task.Jt @ dq1])
+    return QP(H, g, task.box, S, t, task.C, task.r_lo, task.r_hi, task.error, task.Jt,
+              weights.rest_weight + weights.damping)

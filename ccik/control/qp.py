@@ -181,9 +181,79 @@ class OSQPWorkspace:
             pass
 
 
+KKT_TOL = 1e-8  # relative stationarity and absolute feasibility tolerance on the scaled QP (|u| ≲ 1)
+REG = 1e-12      # the relative diagonal term of a normalised QP without damping (formulation docstring)
+
+
+def scaled_problem(qp: QP, s: np.ndarray):
+    """The scaled, normalised problem every backend receives (formulation docstring):
+    min ½uᵀPu + cᵀu, lb ≤ u ≤ ub, A u = b, r_lo ≤ G u ≤ r_hi, with u = δq / s.
+    Returns (P, c, lb, ub, A, b, G, r_lo, r_hi)."""
+    P = qp.H * np.outer(s, s)
+    d = float(np.max(np.diag(P)))
+    if not (d > 0 and math.isfinite(d)):
+        raise FloatingPointError("QP cost is not finite and positive definite")
+    P /= d
+    if not qp.tikhonov > 0:
+        P.ravel()[:: P.shape[0] + 1] += REG
+    c = qp.g * s / d
+
+    def rows(M, *rhs):
+        M = M * s
+        norm = np.linalg.norm(M, axis=1)
+        norm = np.where((norm > 0) & np.isfinite(norm), norm, 1.0)
+        return (M / norm[:, None],) + tuple(r / norm for r in rhs)
+
+    A, b = rows(qp.S, qp.t) if qp.S.shape[0] else (None, None)
+    G, r_lo, r_hi = rows(qp.C, qp.r_lo, qp.r_hi) if qp.C.shape[0] else (None, None, None)
+    return P, c, qp.lo / s, qp.hi / s, A, b, G, r_lo, r_hi
+
+
+def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
+    """Largest KKT violation of u for the scaled problem, computed independently of any solver's
+    multipliers: the primal infeasibility, and the stationarity residual ‖Pu + c + Nᵀy‖ with
+    the best sign-constrained multipliers y on the constraints active at u (a bounded least
+    squares, scipy lsq_linear), relative to max(1, ‖Pu‖, ‖c‖)."""
+    from scipy.optimize import lsq_linear
+
+    u = np.asarray(u, dtype=float)
+    if not np.all(np.isfinite(u)):
+        return math.inf
+    act = 1e-9
+    viol = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
+    cols, lo_b = [], []
+    n = u.size
+    for i in np.flatnonzero(u - lb <= act):
+        e = np.zeros(n); e[i] = -1.0; cols.append(e); lo_b.append(0.0)
+    for i in np.flatnonzero(ub - u <= act):
+        e = np.zeros(n); e[i] = 1.0; cols.append(e); lo_b.append(0.0)
+    if A is not None:
+        viol = max(viol, float(np.max(np.abs(A @ u - b), initial=0.0)))
+        for row in A:
+            cols.append(row); lo_b.append(-np.inf)
+    if G is not None:
+        Gu = G @ u
+        viol = max(viol, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
+        for j in np.flatnonzero(Gu - r_lo <= act):
+            cols.append(-G[j]); lo_b.append(0.0)
+        for j in np.flatnonzero(r_hi - Gu <= act):
+            cols.append(G[j]); lo_b.append(0.0)
+    grad = P @ u + c
+    scale = max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
+    if cols:
+        N = np.array(cols).T
+        res = lsq_linear(N, -grad, bounds=(np.array(lo_b), np.full(len(lo_b), np.inf)), method="bvls")
+        r = float(np.linalg.norm(N @ res.x + grad))
+    else:
+        r = float(np.linalg.norm(grad))
+    return max(viol, r / scale)
+
+
 class QpsolversBackend:
-    """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call.
-    Two-sided rows become G = [C; −C] with their finite sides only."""
+    """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call,
+    on the scaled problem (scaled_problem). Each answer is checked (kkt_residual ≤ KKT_TOL):
+    a solution off the optimum is reported "inaccurate", never "solved". Two-sided rows become
+    G = [C; −C] with their finite sides only."""
 
     def __init__(self, name: str, n: int, scale: np.ndarray, **options):
         import qpsolvers
@@ -193,25 +263,27 @@ class QpsolversBackend:
         self.name, self.n, self.options = name, n, options
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
+        self.last_kkt = math.nan
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         qs = self._qpsolvers
         s = self.s
-        P = qp.H * np.outer(s, s)
-        g = qp.g * s
-        G = h = A = b = None
-        if qp.C.shape[0]:
-            Cs = qp.C * s
-            up, dn = np.isfinite(qp.r_hi), np.isfinite(qp.r_lo)
-            G = np.vstack([Cs[up], -Cs[dn]])
-            h = np.concatenate([qp.r_hi[up], -qp.r_lo[dn]])
+        try:
+            P, c, lb, ub, A, b, Gn, r_lo, r_hi = scaled_problem(qp, s)
+        except (FloatingPointError, ValueError):
+            return np.zeros(self.n), "error", 0
+        if not (np.all(np.isfinite(c)) and not np.any(np.isnan(lb)) and not np.any(np.isnan(ub))
+                and (b is None or np.all(np.isfinite(b)))):
+            return np.zeros(self.n), "error", 0
+        G = h = None
+        if Gn is not None:
+            up, dn = np.isfinite(r_hi), np.isfinite(r_lo)
+            G = np.vstack([Gn[up], -Gn[dn]])
+            h = np.concatenate([r_hi[up], -r_lo[dn]])
             if G.shape[0] == 0:
                 G = h = None
-        if qp.S.shape[0]:
-            A, b = qp.S * s, qp.t.copy()
-        lb, ub = qp.lo / s, qp.hi / s
         try:
-            problem = qs.Problem(P, g, G, h, A, b, lb, ub)
+            problem = qs.Problem(P, c, G, h, A, b, lb, ub)
             sol = qs.solve_problem(problem, solver=self.name, **self.options)
         except Exception:  # noqa: BLE001 - never raise inside the control loop
             return np.zeros(self.n), "error", 0
@@ -231,4 +303,6 @@ class QpsolversBackend:
                 iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
             except (TypeError, ValueError, IndexError):
                 pass
-        return sol.x * s, "solved", iters
+        self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x)
+        status = "solved" if self.last_kkt <= KKT_TOL else "inaccurate"
+        return sol.x * s, status, iters

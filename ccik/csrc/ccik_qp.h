@@ -79,7 +79,8 @@
  * constraints are satisfied to CCIK_QP_TOL_PRIMAL; multipliers have the right sign exactly
  * (rounding-level wrong-sign values are set to 0).
  *
- * PRECISION.  ccik_real is double unless compiled with -DCCIK_REAL=float (or long double).
+ * PRECISION.  ccik_real comes from ccik_real.h: double unless compiled with -DCCIK_REAL=float
+ *             (or long double), or unless a generated folder's ccik_real.h says otherwise.
  * Tolerances follow the precision and can be overridden at compile time:
  *   CCIK_QP_TOL_PRIMAL  constraint a'x >= b counts as violated when b - a'x > tol*(|a| + |b|)
  *                       (|a| = 1 for bounds).  Default 1e-12 (double), 1e-5 (float).
@@ -102,10 +103,7 @@
 extern "C" {
 #endif
 
-#ifndef CCIK_REAL
-#define CCIK_REAL double
-#endif
-typedef CCIK_REAL ccik_real;
+#include "ccik_real.h" /* ccik_real: CCIK_REAL, one definition for the whole folder */
 
 enum ccik_qp_status {
     CCIK_QP_SOLVED = 0,

@@ -1,0 +1,186 @@
+"""The default controller step in compiled C: csrc/ccik_rr.c (the formulation) + csrc/ccik_qp.c
+(the exact dense QP), built once per process like the model kernels (ccik.compiled).
+
+One ctypes call per step does FK + Jacobian (the model's own compiled kernel, called through its
+function pointer), builds both stages of the QP (ccik.control.formulation), solves them exactly,
+projects onto the limits and writes q⁺, δq, pressures (affine maps) and the task error into one
+output buffer. The generated C controller (ccik_controller.c) calls the same ccik_rr_step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from ..compiled import build_shared_library, compiler
+
+CSRC = Path(__file__).resolve().parent.parent / "csrc"
+
+# Glue for Python only: FK + J through the model kernel's function pointer, then ccik_rr_step,
+# then q+ = q + dq and the affine pressures, all on buffers set up once.
+GLUE = r"""
+typedef int (*ccik_fkj_fn)(const double *, const double *, double *, double *);
+typedef struct {
+    const ccik_rr_problem *pb;
+    double *work; int *iwork;
+    const double *q, *geometry;
+    double *T, *J;
+    const double *T_meas;            /* NULL: use the model's T */
+    const double *ref;
+    double *out;                     /* q_next (n), dq (n), pressures (n), err (6) */
+    int *info;                       /* status, flags, iterations, model rc */
+    const double *p_ref, *inv_gain, *L0; /* affine pressures: p = (q+ - L0) inv_gain + p_ref */
+    ccik_fkj_fn fkj;
+    int has_pressure;
+} ccik_rr_args;
+
+int ccik_rr_call(const ccik_rr_args *a, int has_orientation, int use_meas)
+{
+    const int n = a->pb->n;
+    double *qn = a->out, *dq = a->out + n, *p = a->out + 2 * n, *err = a->out + 3 * n;
+    int i, rc, st;
+    for (i = 0; i < n; ++i)
+        if (!(a->q[i] > 0) || a->q[i] - a->q[i] != 0) { a->info[0] = -1; return -1; }
+    rc = a->fkj(a->q, a->geometry, a->T, a->J);
+    a->info[3] = rc;
+    if (rc) {
+        ccik_rr_hold(a->pb, a->work, a->q, dq, a->info + 1);
+        for (i = 0; i < 6; ++i) err[i] = 0;
+        a->info[2] = 0;
+        st = 4;
+    } else {
+        st = ccik_rr_step(a->pb, a->work, a->iwork, a->q, use_meas ? a->T_meas : a->T, a->J, a->ref,
+                          has_orientation, dq, err, a->info + 1, a->info + 2);
+    }
+    for (i = 0; i < n; ++i) qn[i] = a->q[i] + dq[i];
+    if (a->has_pressure)
+        for (i = 0; i < n; ++i) p[i] = (qn[i] - a->L0[i]) * a->inv_gain[i] + a->p_ref[i];
+    a->info[0] = st;
+    return st;
+}
+"""
+
+STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
+SECONDARY = {"lexicographic": 0, "nullspace": 1, "weighted": 2}
+OUTSIDE, POSTURE_SKIPPED = 1, 2
+
+_lock = threading.Lock()
+_lib: list = []
+
+
+def library_source() -> str:
+    """One translation unit: ccik_real.h, ccik_qp.h/.c, ccik_rr.h/.c and the glue (the hash of
+    the text is the cache key, so any edit rebuilds)."""
+    parts = []
+    for name in ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_rr.h", "ccik_rr.c"):
+        text = (CSRC / name).read_text()
+        text = "\n".join(line for line in text.splitlines()
+                         if not line.strip().startswith(('#include "ccik_real.h"', '#include "ccik_qp.h"',
+                                                         '#include "ccik_rr.h"')))
+        parts.append(f"/* ---- {name} ---- */\n{text}")
+    return "\n".join(parts) + "\n" + GLUE
+
+
+def load_library():
+    """The compiled step library, or None without a C compiler (or with $CCIK_NO_COMPILE)."""
+    with _lock:
+        if not _lib:
+            lib = None
+            if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+                try:
+                    source = library_source()
+                    lib = ctypes.CDLL(str(build_shared_library(source, "ccik_rr")))
+                    lib.ccik_rr_call.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+                    lib.ccik_rr_call.restype = ctypes.c_int
+                    for f in (lib.ccik_rr_work_size, lib.ccik_rr_iwork_size):
+                        f.argtypes, f.restype = [ctypes.c_int] * 3, ctypes.c_size_t
+                except (OSError, RuntimeError, subprocess.CalledProcessError):  # pragma: no cover
+                    lib = None
+            _lib.append(lib)
+        return _lib[0]
+
+
+def source_digest() -> str:
+    return hashlib.sha256(library_source().encode()).hexdigest()[:16]
+
+
+class _Problem(ctypes.Structure):
+    _fields_ = [("n", ctypes.c_int), ("n_groups", ctypes.c_int), ("group_ptr", ctypes.c_void_p),
+                ("group_idx", ctypes.c_void_p), ("group_rhs", ctypes.c_void_p), ("m_rows", ctypes.c_int),
+                ("C", ctypes.c_void_p), ("c_lo", ctypes.c_void_p), ("c_hi", ctypes.c_void_p)] + \
+               [(k, ctypes.c_double) for k in ("dt", "gain", "orientation_gain", "position_weight",
+                                               "orientation_weight", "damping", "rest_weight")] + \
+               [(k, ctypes.c_void_p) for k in ("q_rest", "q_lo", "q_hi", "rate_lo", "rate_hi", "scale")] + \
+               [("max_iter", ctypes.c_int), ("secondary", ctypes.c_int)]
+
+
+class _Args(ctypes.Structure):
+    _fields_ = [(k, ctypes.c_void_p) for k in ("pb", "work", "iwork", "q", "geometry", "T", "J", "T_meas", "ref",
+                                               "out", "info", "p_ref", "inv_gain", "L0", "fkj")] + \
+               [("has_pressure", ctypes.c_int)]
+
+
+class CompiledStep:
+    """Buffers and the prebuilt call of one controller (not shared between threads: the
+    controller holds a lock around `run`)."""
+
+    def __init__(self, lib, model, weights, limits, scale, dt: float, secondary: str, max_iter: int = 0,
+                 pressure=None):
+        n = model.n_actuators
+        self.n = n
+        self._keep = []  # every array the C side points to
+
+        def arr(a, dtype=np.float64):
+            a = np.ascontiguousarray(a, dtype=dtype)
+            self._keep.append(a)
+            return a
+
+        def ptr(a):
+            return a.ctypes.data
+
+        groups = limits.groups
+        gptr = arr(np.cumsum([0] + [len(G) for G in groups]), np.intc)
+        gidx = arr(np.concatenate(groups) if groups else np.zeros(0), np.intc)
+        grhs = arr(limits.b)
+        C, c_lo, c_hi = arr(limits.C), arr(limits.c_lo), arr(limits.c_hi)
+        w = weights
+        vecs = [arr(v) for v in (w.q_rest, limits.pos_lo, limits.pos_hi, limits.rate_lo, limits.rate_hi, scale)]
+        k, m = len(groups), C.shape[0]
+        self.problem = _Problem(n, k, ptr(gptr), ptr(gidx), ptr(grhs), m, ptr(C), ptr(c_lo), ptr(c_hi),
+                                dt, w.gain, w.orientation_gain, w.position_weight, w.orientation_weight,
+                                w.damping, w.rest_weight, *(ptr(v) for v in vecs), int(max_iter),
+                                SECONDARY[secondary])
+        self.rate_lo, self.rate_hi = vecs[3], vecs[4]  # rewritten per step for dynamic limits
+        self.work = arr(np.zeros(lib.ccik_rr_work_size(n, k, m)))
+        self.iwork = arr(np.zeros(lib.ccik_rr_iwork_size(n, k, m)), np.intc)
+        self.q = arr(np.zeros(n))
+        self.T, self.J = arr(np.zeros((4, 4))), arr(np.zeros((6, n)))
+        self.T_meas = arr(np.zeros((4, 4)))
+        self.ref = arr(np.zeros(18))
+        self.ref_p, self.ref_v, self.ref_R, self.ref_w = (self.ref[0:3], self.ref[3:6], self.ref[6:15].reshape(3, 3),
+                                                          self.ref[15:18])
+        self.out = arr(np.zeros(3 * n + 6))
+        self.info = arr(np.zeros(4), np.intc)
+        has_p = pressure is not None
+        p_ref, inv_gain, L0 = (arr(v) for v in (pressure if has_p else (np.zeros(n),) * 3))
+        kern = model._kernels
+        fkj = ctypes.cast(kern.fk_jacobian, ctypes.c_void_p).value
+        self.args = _Args(ctypes.addressof(self.problem), ptr(self.work), ptr(self.iwork), ptr(self.q),
+                          ptr(arr(model.geometry)), ptr(self.T), ptr(self.J), ptr(self.T_meas), ptr(self.ref),
+                          ptr(self.out), ptr(self.info), ptr(p_ref), ptr(inv_gain), ptr(L0), fkj, int(has_p))
+        call, ap = lib.ccik_rr_call, ctypes.byref(self.args)
+        # Closures on prebuilt arguments: ctypes' fastest call path (as in ccik.model).
+        self.run_position = lambda: call(ap, 0, 0)  # noqa: E731
+        self.run_pose = lambda: call(ap, 1, 0)  # noqa: E731
+        self.run_position_meas = lambda: call(ap, 0, 1)  # noqa: E731
+        self.run_pose_meas = lambda: call(ap, 1, 1)  # noqa: E731
+
+    def reset(self):
+        """Forget the warm-start active sets."""
+        self.iwork[:] = 0

@@ -1,0 +1,402 @@
+/*
+ * ccik_rr.c -- the resolved-rate controller's QP step (see ccik_rr.h and
+ * ccik/control/formulation.py, which states the same problem in the same order).
+ */
+#include <math.h>
+#include <stddef.h>
+
+#include "ccik_rr.h"
+
+#define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
+#define RR_OUTSIDE_TOL ((ccik_real)1e-9) /* [m]: a start further off a limit is "outside" */
+#define RR_REG ((ccik_real)1e-12)        /* relative Tikhonov term of a normalised QP without damping */
+
+static ccik_real rr_sqrt(ccik_real x) { return RR_FLOAT_ ? (ccik_real)sqrtf((float)x) : (ccik_real)sqrt((double)x); }
+static ccik_real rr_atan2(ccik_real y, ccik_real x)
+{
+    return RR_FLOAT_ ? (ccik_real)atan2f((float)y, (float)x) : (ccik_real)atan2((double)y, (double)x);
+}
+static int rr_finite(ccik_real x) { return x - x == 0; }
+static ccik_real rr_max(ccik_real a, ccik_real b) { return a > b ? a : b; } /* np.maximum without NaN */
+static ccik_real rr_min(ccik_real a, ccik_real b) { return a < b ? a : b; }
+static ccik_real rr_clip(ccik_real x, ccik_real lo, ccik_real hi) { return rr_min(rr_max(x, lo), hi); }
+
+size_t ccik_rr_work_size(int n, int k, int m)
+{
+    if (n < 0) n = 0;
+    if (k < 0) k = 0;
+    if (m < 0) m = 0;
+    return CCIK_RR_WORK_SIZE(n, k, m);
+}
+
+size_t ccik_rr_iwork_size(int n, int k, int m)
+{
+    if (n < 0) n = 0;
+    if (k < 0) k = 0;
+    if (m < 0) m = 0;
+    return CCIK_RR_IWORK_SIZE(n, k, m);
+}
+
+/* The work layout (reals), shared by step and hold. */
+typedef struct {
+    ccik_real *H, *A, *Cs, *g, *lo, *hi, *ls, *us, *u1, *u2, *dq0, *knots, *vals, *tmp, *Z, *clo, *chi, *beq,
+        *a, *M, *qp;
+} rr_ws;
+
+static void rr_carve(const ccik_rr_problem *pb, ccik_real *w, rr_ws *p)
+{
+    const size_t n = (size_t)pb->n, k = (size_t)pb->n_groups, m = (size_t)pb->m_rows;
+    p->H = w; w += n * n;
+    p->A = w; w += (k + 6) * n;
+    p->Cs = w; w += m * n;
+    p->g = w; w += n;
+    p->lo = w; w += n;
+    p->hi = w; w += n;
+    p->ls = w; w += n;
+    p->us = w; w += n;
+    p->u1 = w; w += n;
+    p->u2 = w; w += n;
+    p->dq0 = w; w += n;
+    p->knots = w; w += 2 * n;
+    p->vals = w; w += 2 * n;
+    p->tmp = w; w += n;
+    p->Z = w; w += 6 * n; /* 19 n since g */
+    p->clo = w; w += m;
+    p->chi = w; w += m;
+    p->beq = w; w += k + 6;
+    p->a = w; w += 6;
+    p->M = w; w += 36 + 16;
+    p->qp = w;
+}
+
+/* Box on dq (LimitSet.delta_bounds), sum targets t (LimitSet.sum_targets, into beq[0..k)) and
+ * user-row bounds (LimitSet.row_bounds); returns 1 if q is outside a limit by > RR_OUTSIDE_TOL. */
+static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
+{
+    const int n = pb->n;
+    int i, j, r, outside = 0;
+    for (i = 0; i < n; ++i) {
+        p->lo[i] = rr_clip(pb->q_lo[i] - q[i], pb->rate_lo[i], pb->rate_hi[i]);
+        p->hi[i] = rr_clip(pb->q_hi[i] - q[i], pb->rate_lo[i], pb->rate_hi[i]);
+        if (q[i] < pb->q_lo[i] - RR_OUTSIDE_TOL || q[i] > pb->q_hi[i] + RR_OUTSIDE_TOL) outside = 1;
+    }
+    for (j = 0; j < pb->n_groups; ++j) {
+        ccik_real sq = 0, slo = 0, shi = 0, d;
+        for (r = pb->group_ptr[j]; r < pb->group_ptr[j + 1]; ++r) {
+            const int a = pb->group_idx[r];
+            sq += q[a];
+            slo += p->lo[a];
+            shi += p->hi[a];
+        }
+        d = pb->group_rhs[j] - sq;
+        if (d > RR_OUTSIDE_TOL || d < -RR_OUTSIDE_TOL) outside = 1;
+        p->beq[j] = rr_clip(d, slo, shi);
+    }
+    for (r = 0; r < pb->m_rows; ++r) {
+        ccik_real cq = 0;
+        for (i = 0; i < n; ++i) cq += pb->C[(size_t)r * n + i] * q[i];
+        if (cq < pb->c_lo[r] - RR_OUTSIDE_TOL || cq > pb->c_hi[r] + RR_OUTSIDE_TOL) outside = 1;
+        p->clo[r] = pb->c_lo[r] - cq;
+        p->chi[r] = pb->c_hi[r] - cq;
+    }
+    return outside;
+}
+
+/* Euclidean projection of x onto {lo <= y <= hi, sum_{G_j} y = t_j} (ccik.control.limits.project):
+ * per group, y(nu) = clip(x - nu, lo, hi) with nu found exactly from the breakpoints. */
+static void rr_project(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *x, ccik_real *out)
+{
+    const int n = pb->n;
+    int i, j, r, c, m, nk;
+    for (i = 0; i < n; ++i) out[i] = rr_clip(x[i], p->lo[i], p->hi[i]);
+    for (j = 0; j < pb->n_groups; ++j) {
+        const int *G = pb->group_idx + pb->group_ptr[j];
+        const int gs = pb->group_ptr[j + 1] - pb->group_ptr[j];
+        const ccik_real t = p->beq[j];
+        ccik_real f0 = 0, nu, res, tmp;
+        for (r = 0; r < gs; ++r) f0 += out[G[r]];
+        if (f0 == t) continue;
+        m = 0;
+        for (r = 0; r < gs; ++r) {
+            p->knots[m++] = x[G[r]] - p->hi[G[r]];
+            p->knots[m++] = x[G[r]] - p->lo[G[r]];
+        }
+        for (i = 1; i < m; ++i) /* insertion sort, then unique */
+            for (c = i; c > 0 && p->knots[c - 1] > p->knots[c]; --c) {
+                tmp = p->knots[c];
+                p->knots[c] = p->knots[c - 1];
+                p->knots[c - 1] = tmp;
+            }
+        nk = 1;
+        for (i = 1; i < m; ++i)
+            if (p->knots[i] != p->knots[nk - 1]) p->knots[nk++] = p->knots[i];
+        for (i = 0; i < nk; ++i) {
+            ccik_real s = 0;
+            for (r = 0; r < gs; ++r) s += rr_clip(x[G[r]] - p->knots[i], p->lo[G[r]], p->hi[G[r]]);
+            p->vals[i] = s;
+        }
+        if (t >= p->vals[0]) {
+            nu = p->knots[0];
+        } else if (t <= p->vals[nk - 1]) {
+            nu = p->knots[nk - 1];
+        } else {
+            for (c = 1; c < nk && !(p->vals[c] < t); ++c) {
+            }
+            nu = p->knots[c - 1] +
+                 (p->vals[c - 1] - t) * (p->knots[c] - p->knots[c - 1]) / (p->vals[c - 1] - p->vals[c]);
+        }
+        res = t;
+        for (r = 0; r < gs; ++r) {
+            out[G[r]] = rr_clip(x[G[r]] - nu, p->lo[G[r]], p->hi[G[r]]);
+            res -= out[G[r]];
+        }
+        for (r = 0; r < gs; ++r) /* the last rounding residual onto a free coordinate */
+            if (out[G[r]] + res > p->lo[G[r]] && out[G[r]] + res < p->hi[G[r]]) {
+                out[G[r]] += res;
+                break;
+            }
+    }
+}
+
+void ccik_rr_hold(const ccik_rr_problem *pb, ccik_real *work, const ccik_real *q, ccik_real *dq, int *flags)
+{
+    rr_ws P;
+    int i;
+    rr_carve(pb, work, &P);
+    *flags = rr_limits(pb, &P, q) ? CCIK_RR_OUTSIDE : 0;
+    for (i = 0; i < pb->n; ++i) P.dq0[i] = 0;
+    rr_project(pb, &P, P.dq0, dq);
+}
+
+/* Rotation vector w with exp([w]x) = M, |w| in [0, pi] (ccik.control.reference.so3_log). */
+static void rr_so3_log(const ccik_real M[9], ccik_real w[3])
+{
+    ccik_real s[3], c, sn, th, B[9], a[3], na, f;
+    int i, k;
+    s[0] = (ccik_real)0.5 * (M[7] - M[5]);
+    s[1] = (ccik_real)0.5 * (M[2] - M[6]);
+    s[2] = (ccik_real)0.5 * (M[3] - M[1]);
+    c = (ccik_real)0.5 * (M[0] + M[4] + M[8] - (ccik_real)1.0);
+    sn = rr_sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+    th = rr_atan2(sn, c);
+    if (c > (ccik_real)-0.99) {
+        f = sn > (ccik_real)1e-300 ? th / sn : (ccik_real)1;
+        for (i = 0; i < 3; ++i) w[i] = s[i] * f;
+        return;
+    }
+    for (i = 0; i < 3; ++i)
+        for (k = 0; k < 3; ++k) B[3 * i + k] = (ccik_real)0.5 * (M[3 * i + k] + M[3 * k + i]) - (i == k ? c : 0);
+    k = 0;
+    for (i = 1; i < 3; ++i)
+        if (B[4 * i] > B[4 * k]) k = i;
+    f = rr_sqrt(rr_max(B[4 * k], (ccik_real)1e-300));
+    for (i = 0; i < 3; ++i) a[i] = B[3 * i + k] / f;
+    if (a[0] * s[0] + a[1] * s[1] + a[2] * s[2] < 0)
+        for (i = 0; i < 3; ++i) a[i] = -a[i];
+    na = rr_sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+    for (i = 0; i < 3; ++i) w[i] = th * a[i] / na;
+}
+
+/* Divide a row (and its right-hand sides) by its 2-norm, so that ccik_qp's relative
+ * tolerances see O(1) rows whatever the scale of s and J. */
+static void rr_normalise_row(ccik_real *row, int n, ccik_real *b0, ccik_real *b1)
+{
+    ccik_real s = 0;
+    int i;
+    for (i = 0; i < n; ++i) s += row[i] * row[i];
+    s = rr_sqrt(s);
+    if (!(s > 0) || !rr_finite(s)) return;
+    for (i = 0; i < n; ++i) row[i] /= s;
+    if (b0) *b0 /= s;
+    if (b1) *b1 /= s;
+}
+
+/* Null-space projector term of the NULLSPACE variant: H += mu s_i s_j N_ij, g += mu s o N (q - q_rest),
+ * N = I - J_t^T (J_t J_t^T + eps I)^-1 J_t (unweighted, unscaled J_t). */
+static int rr_nullspace(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q, const ccik_real *J, int m)
+{
+    const int n = pb->n;
+    const ccik_real mu = pb->rest_weight, *s = pb->scale;
+    ccik_real *M = p->M, *Z = p->Z, *d = p->tmp, tr = 0;
+    int i, j, r, c;
+    for (r = 0; r < m; ++r)
+        for (c = 0; c <= r; ++c) {
+            ccik_real v = 0;
+            for (j = 0; j < n; ++j) v += J[r * n + j] * J[c * n + j];
+            M[r * 6 + c] = v;
+        }
+    for (r = 0; r < m; ++r) tr += M[r * 6 + r];
+    for (r = 0; r < m; ++r) M[r * 6 + r] += (ccik_real)1e-12 * tr + (ccik_real)1e-300;
+    for (c = 0; c < m; ++c) { /* Cholesky, lower */
+        ccik_real v = M[c * 6 + c];
+        for (j = 0; j < c; ++j) v -= M[c * 6 + j] * M[c * 6 + j];
+        if (!(v > 0)) return 0;
+        M[c * 6 + c] = rr_sqrt(v);
+        for (r = c + 1; r < m; ++r) {
+            ccik_real t = M[r * 6 + c];
+            for (j = 0; j < c; ++j) t -= M[r * 6 + j] * M[c * 6 + j];
+            M[r * 6 + c] = t / M[c * 6 + c];
+        }
+    }
+    for (j = 0; j < n; ++j) { /* Z[:, j] = (J J^T)^-1 J[:, j] */
+        for (r = 0; r < m; ++r) {
+            ccik_real t = J[r * n + j];
+            for (c = 0; c < r; ++c) t -= M[r * 6 + c] * Z[c * n + j];
+            Z[r * n + j] = t / M[r * 6 + r];
+        }
+        for (r = m - 1; r >= 0; --r) {
+            ccik_real t = Z[r * n + j];
+            for (c = r + 1; c < m; ++c) t -= M[c * 6 + r] * Z[c * n + j];
+            Z[r * n + j] = t / M[r * 6 + r];
+        }
+    }
+    for (i = 0; i < n; ++i) d[i] = q[i] - pb->q_rest[i];
+    for (i = 0; i < n; ++i) {
+        ccik_real nd = d[i];
+        for (j = 0; j < n; ++j) {
+            ccik_real jz = 0;
+            for (r = 0; r < m; ++r) jz += J[r * n + i] * Z[r * n + j];
+            nd -= jz * d[j];
+            if (j <= i) p->H[i * n + j] += mu * s[i] * s[j] * ((i == j ? 1 : 0) - jz);
+        }
+        p->g[i] += mu * s[i] * nd;
+    }
+    return 1;
+}
+
+int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const ccik_real *q,
+                 const ccik_real *T, const ccik_real *J, const ccik_real *ref, int has_orientation,
+                 ccik_real *dq, ccik_real *err, int *flags, int *iterations)
+{
+    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows, m = has_orientation ? 6 : 3;
+    const ccik_real *s = pb->scale, lam = pb->damping, mu = pb->rest_weight;
+    int *warm1 = iwork, *warm2 = iwork + 1, *act1 = iwork + 4, *act2 = iwork + 4 + n + mr;
+    int *qiw = iwork + 4 + 2 * (n + mr);
+    ccik_qp_info info;
+    rr_ws P;
+    ccik_real e[6], Rt[9], Mr[9], dmax, c, reg;
+    int i, j, r, st1, st2, status, finite = 1;
+
+    rr_carve(pb, work, &P);
+    *flags = rr_limits(pb, &P, q) ? CCIK_RR_OUTSIDE : 0;
+    *iterations = 0;
+
+    /* Task error e and the task rows Js (stored below the sum rows in A), a = sqrt(w) dt v*. */
+    for (i = 0; i < 3; ++i) e[i] = ref[i] - T[4 * i + 3];
+    for (i = 3; i < 6; ++i) e[i] = 0;
+    if (has_orientation) {
+        for (i = 0; i < 3; ++i)
+            for (j = 0; j < 3; ++j) Rt[3 * i + j] = T[4 * j + i];
+        for (i = 0; i < 3; ++i)
+            for (j = 0; j < 3; ++j)
+                Mr[3 * i + j] = (ref[6 + 3 * i] * Rt[j] + ref[6 + 3 * i + 1] * Rt[3 + j]) + ref[6 + 3 * i + 2] * Rt[6 + j];
+        rr_so3_log(Mr, e + 3);
+    }
+    for (i = 0; i < 6; ++i) err[i] = e[i];
+    for (r = 0; r < m; ++r) {
+        const ccik_real sw = rr_sqrt(r < 3 ? pb->position_weight : pb->orientation_weight);
+        const ccik_real v = r < 3 ? ref[3 + r] + pb->gain * e[r] : ref[15 + r - 3] + pb->orientation_gain * e[r];
+        ccik_real *row = P.A + (size_t)(k + r) * n;
+        P.a[r] = sw * pb->dt * v;
+        for (j = 0; j < n; ++j) row[j] = sw * J[r * n + j] * s[j];
+    }
+    /* Sum rows in scaled variables (normalised), user rows likewise. */
+    for (j = 0; j < k; ++j) {
+        ccik_real *row = P.A + (size_t)j * n;
+        for (i = 0; i < n; ++i) row[i] = 0;
+        for (r = pb->group_ptr[j]; r < pb->group_ptr[j + 1]; ++r) row[pb->group_idx[r]] = s[pb->group_idx[r]];
+        rr_normalise_row(row, n, P.beq + j, NULL);
+    }
+    for (r = 0; r < mr; ++r) {
+        for (i = 0; i < n; ++i) P.Cs[(size_t)r * n + i] = pb->C[(size_t)r * n + i] * s[i];
+        rr_normalise_row(P.Cs + (size_t)r * n, n, P.clo + r, P.chi + r);
+    }
+    for (i = 0; i < n; ++i) {
+        P.ls[i] = P.lo[i] / s[i];
+        P.us[i] = P.hi[i] / s[i];
+    }
+
+    /* Stage 1 (task): H = Js^T Js + lambda diag(s^2) [+ the single-QP posture variants]. */
+    for (i = 0; i < n; ++i) {
+        ccik_real gi = 0;
+        for (j = 0; j <= i; ++j) {
+            ccik_real h = 0;
+            for (r = 0; r < m; ++r) h += P.A[(size_t)(k + r) * n + i] * P.A[(size_t)(k + r) * n + j];
+            P.H[i * n + j] = h;
+        }
+        P.H[i * n + i] += lam * s[i] * s[i];
+        for (r = 0; r < m; ++r) gi += P.A[(size_t)(k + r) * n + i] * P.a[r];
+        P.g[i] = -gi;
+        if (pb->secondary == CCIK_RR_WEIGHTED) {
+            P.H[i * n + i] += mu * s[i] * s[i];
+            P.g[i] += mu * s[i] * (q[i] - pb->q_rest[i]);
+        }
+    }
+    if (pb->secondary == CCIK_RR_NULLSPACE && mu > 0 && !rr_nullspace(pb, &P, q, J, m)) finite = 0;
+    dmax = 0;
+    for (i = 0; i < n; ++i) dmax = rr_max(dmax, P.H[i * n + i]);
+    for (i = 0; i < n && finite; ++i) {
+        if (!rr_finite(P.g[i]) || P.ls[i] != P.ls[i] || P.us[i] != P.us[i]) finite = 0;
+        for (j = 0; j <= i; ++j)
+            if (!rr_finite(P.H[i * n + j])) finite = 0;
+    }
+    for (j = 0; j < k; ++j)
+        if (!rr_finite(P.beq[j])) finite = 0;
+    for (r = 0; r < m; ++r)
+        if (!rr_finite(P.a[r])) finite = 0;
+    for (r = 0; r < mr; ++r)
+        if (P.clo[r] != P.clo[r] || P.chi[r] != P.chi[r]) finite = 0;
+    if (!finite || !(dmax > 0) || !rr_finite(dmax)) {
+        status = finite ? CCIK_RR_QP_ERROR : CCIK_RR_BAD_INPUT;
+        *warm1 = *warm2 = 0;
+        for (i = 0; i < n; ++i) P.dq0[i] = 0;
+        rr_project(pb, &P, P.dq0, dq);
+        return status;
+    }
+    c = 1 / dmax;
+    reg = (pb->secondary == CCIK_RR_WEIGHTED ? lam + mu : lam) > 0 ? 0 : RR_REG;
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j <= i; ++j) P.H[i * n + j] *= c;
+        P.H[i * n + i] += reg;
+        P.g[i] *= c;
+    }
+    st1 = ccik_qp_solve_ex(n, k, mr, P.H, P.g, P.ls, P.us, k ? P.A : NULL, k ? P.beq : NULL, mr ? P.Cs : NULL,
+                           mr ? P.clo : NULL, mr ? P.chi : NULL, P.u1, &info, P.qp, qiw, pb->max_iter, NULL,
+                           act1, *warm1);
+    *warm1 = st1 == CCIK_QP_SOLVED;
+    *iterations += info.iter;
+    for (i = 0; i < n; ++i) P.dq0[i] = (st1 == CCIK_QP_SOLVED || st1 == CCIK_QP_MAX_ITER) ? s[i] * P.u1[i] : 0;
+
+    /* Stage 2 (posture, lexicographic): the task motion Js u1 held as m equality rows. */
+    if (st1 == CCIK_QP_SOLVED && pb->secondary == CCIK_RR_LEXICOGRAPHIC && mu > 0) {
+        dmax = 0;
+        for (i = 0; i < n; ++i) dmax = rr_max(dmax, (mu + lam) * s[i] * s[i]);
+        c = 1 / dmax;
+        for (i = 0; i < n; ++i) {
+            for (j = 0; j < i; ++j) P.H[i * n + j] = 0;
+            P.H[i * n + i] = c * (mu + lam) * s[i] * s[i];
+            P.g[i] = c * mu * s[i] * (q[i] - pb->q_rest[i]);
+        }
+        for (r = 0; r < m; ++r) {
+            ccik_real *row = P.A + (size_t)(k + r) * n, b = 0;
+            for (j = 0; j < n; ++j) b += row[j] * P.u1[j];
+            P.beq[k + r] = b;
+            rr_normalise_row(row, n, P.beq + k + r, NULL);
+        }
+        st2 = ccik_qp_solve_ex(n, k + m, mr, P.H, P.g, P.ls, P.us, P.A, P.beq, mr ? P.Cs : NULL, mr ? P.clo : NULL,
+                               mr ? P.chi : NULL, P.u2, &info, P.qp, qiw, pb->max_iter, NULL, act2, *warm2);
+        *warm2 = st2 == CCIK_QP_SOLVED;
+        *iterations += info.iter;
+        if (st2 == CCIK_QP_SOLVED)
+            for (i = 0; i < n; ++i) P.dq0[i] = s[i] * P.u2[i];
+        else
+            *flags |= CCIK_RR_POSTURE_SKIPPED;
+    }
+    status = st1 == CCIK_QP_SOLVED ? CCIK_RR_SOLVED : st1 == CCIK_QP_MAX_ITER ? CCIK_RR_MAX_ITER
+           : st1 == CCIK_QP_INFEASIBLE ? CCIK_RR_INFEASIBLE : st1 == CCIK_QP_BAD_INPUT ? CCIK_RR_BAD_INPUT
+           : CCIK_RR_QP_ERROR;
+    for (i = 0; i < n; ++i)
+        if (!rr_finite(P.dq0[i])) P.dq0[i] = 0;
+    rr_project(pb, &P, P.dq0, dq);
+    return status;
+}
