@@ -206,7 +206,8 @@ def test_float_cli_folder_builds_with_its_makefile(allen, tmp_path):
 
     out = tmp_path / "f"
     assert main(["codegen", "--robot", "octarm", "--model", "allen", "--out", str(out), "--float"]) == 0
-    assert "#define CCIK_REAL float" in (out / "ccik.h").read_text()
+    assert "#define CCIK_REAL float" in (out / "ccik_real.h").read_text()  # one definition for the folder
+    assert "#define CCIK_REAL" not in (out / "ccik.h").read_text()
     _make_and_run(out)
 
 

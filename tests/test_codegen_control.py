@@ -65,25 +65,19 @@ def references(model, Q, rng, scale):
     return out
 
 
-def exact_step(py, q, ref):
-    """Reference for the C step: the Python controller's QP (formulation.build_qp via py.qp),
-    normalised (u = δq/s, objective / max diag) and solved by daqp with tight tolerances, then
-    the controller's own projection. None where daqp gives up (it does, at tight tolerances, on
-    some degenerate box + equality problems); the KKT certificate below covers every case."""
-    import qpsolvers
+_EXACT: dict = {}
 
-    qp = py.qp(q, ref)
-    s = py.scale
-    c = np.max(np.diag(qp.H)) * s.max() ** 2
-    has_eq = qp.S.shape[0] > 0
-    u = qpsolvers.solve_qp(qp.H * np.outer(s, s) / c, qp.g * s / c, None, None, qp.S * s if has_eq else None,
-                           qp.t if has_eq else None, qp.lo / s, qp.hi / s, solver="daqp",
-                           primal_tol=1e-12, dual_tol=1e-12)
-    if u is None:
-        return None
-    box = np.vstack([qp.lo, qp.hi])
-    dq = project(u * s, box, py.limits.groups, qp.t) if py.limits.groups else np.clip(u * s, qp.lo, qp.hi)
-    return q + dq
+
+def exact_step(py, q, ref):
+    """Reference for the C step: the same two-stage QP (ccik.control.formulation) solved from
+    Python by daqp (an independent QP solver), each answer KKT-checked by the backend
+    (qp.kkt_residual), then the controller's own projection. None where daqp's answer fails
+    its check."""
+    ex = _EXACT.get(id(py.model))
+    if ex is None:
+        ex = _EXACT[id(py.model)] = ResolvedRateController(py.model, py.dt, solver="daqp")
+    st = ex.step(q, ref)
+    return st.q_next if st.ok else None
 
 
 def kkt_distance_bound(qp, x):
@@ -123,28 +117,39 @@ def kkt_distance_bound(qp, x):
 
 
 def test_controller_step_matches_python_exact_backend(setup):
+    """1,000+ random states (a fifth outside the limits) and references, half of them poses: the
+    generated C step equals the Python controller's default step to 1e-9 m (one algorithm,
+    two bindings), and both equal the two-stage QP solved independently by daqp (Python
+    backend, KKT-checked) to 1e-8 m; its stage 1 (the task) satisfies the independent KKT
+    bound of kkt_distance_bound."""
     robot, model, folder, lib = setup
-    py = ResolvedRateController(model, DT, solver="daqp")
+    py = ResolvedRateController(model, DT)
+    ex = ResolvedRateController(model, DT, solver="daqp")
+    task_only = ResolvedRateController(model, DT, solver="daqp", rest_weight=0.0)
     c = lib.controller_like(py)
     Q, rng = states(robot, 1100, seed=1)
     refs = references(model, Q, rng, scale=2 * py.limits.rate_hi.min())  # about the reach of one step
-    worst, interior, compared = 0.0, 0, 0
-    for q, (p, R) in zip(Q, refs):
+    worst, worst_ex, interior, compared = 0.0, 0.0, 0, 0
+    for i, (q, (p, R)) in enumerate(zip(Q, refs)):
         ref = Reference(p, R)
         a = py.step(q, ref)
         b = c.step(q, p, orientation=R)
-        assert b.status == "solved"
-        assert kkt_distance_bound(py.qp(q, ref), b.dq) <= 1e-9
-        x = exact_step(py, q, ref)
-        if x is not None:
-            worst = max(worst, np.abs(x - b.q_next).max())
+        assert b.status == "solved" and a.ok
+        worst = max(worst, np.abs(a.q_next - b.q_next).max())
+        e = ex.step(q, ref)
+        if e.ok:
+            worst_ex = max(worst_ex, np.abs(e.q_next - b.q_next).max())
             compared += 1
+        if i % 10 == 0:  # stage 1 alone (no posture) is the task QP's exact optimum
+            t = task_only.step(q, ref)
+            assert kkt_distance_bound(task_only.qp(q, ref), t.dq) <= 1e-9
         np.testing.assert_allclose(b.error, a.error, atol=1e-12)
         if a.pressures is not None:  # the same map: p(q_next) [Pa]
             np.testing.assert_allclose(b.pressures, robot.pressures_from_lengths(b.q_next), rtol=1e-12, atol=1e-6)
         interior += np.any((b.dq > py.limits.delta_bounds(q)[0] + 1e-9) & (b.dq < py.limits.delta_bounds(q)[1] - 1e-9))
-    assert worst <= 1e-8, worst
-    assert compared >= len(Q) // 2
+    assert worst <= 1e-9, worst
+    assert worst_ex <= 1e-8, worst_ex
+    assert compared >= 0.9 * len(Q)
     assert interior > len(Q) // 4  # the comparison is not only about clipped (box-bound) steps
 
 

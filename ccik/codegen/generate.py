@@ -321,10 +321,11 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         ROBOT_DATA="\n\n".join(arrays),
         SUM_ROWS=len(data["sum_rhs"]),
     )
-    real_block = (
-        '#include "ccik_qp.h" /* defines ccik_real from CCIK_REAL */' if uses_qp else
-        "typedef CCIK_REAL ccik_real;"
-    )
+    # One definition of ccik_real for the whole folder (ccik_real.h, with this folder's default),
+    # included by ccik.h and ccik_qp.h alike: no source compiled alone can pick another precision.
+    real_block = '#include "ccik_real.h" /* ccik_real = CCIK_REAL, default ' + precision + ' in this folder */'
+    if uses_qp:
+        real_block += '\n#include "ccik_qp.h"'
     includes = []
     if "ik" in parts:
         weight = float(sum(sec.rest_length for sec in robot.sections))
@@ -341,6 +342,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         INEXTENSIBLE=len(data["sum_rhs"]),
     )
     (out / "ccik.h").write_text(header)
+    (out / "ccik_real.h").write_text((CSRC / "ccik_real.h").read_text().replace(
+        "#define CCIK_REAL double", f"#define CCIK_REAL {precision}"))
     (out / "ccik_model.c").write_text(model_c)
     sources = ["ccik_model.c"]
     copies = []
@@ -355,7 +358,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
             FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()))
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
-        copies += ["ccik_controller.h", "ccik_controller.c"]
+        copies += ["ccik_rr.h", "ccik_rr.c", "ccik_controller.h", "ccik_controller.c"]
     for name in copies:
         shutil.copyfile(CSRC / name, out / name)
         if name.endswith(".c"):
@@ -365,7 +368,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     (out / "main.c").write_text(_render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
                                         EXAMPLE_Q0=_carray(q_start, per_line=3)))
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
-    headers = ["ccik.h"] + [c for c in copies if c.endswith(".h")]
+    headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
     (out / "Makefile").write_text(_render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
                                           HEADERS=" ".join(headers)))
     (out / "README.md").write_text(_render("README.md.in", **common, PARTS=", ".join(parts),

@@ -118,7 +118,8 @@ def _config_type(real, n):
     class Config(ctypes.Structure):
         _fields_ = [(f, real) for f in ("dt", "gain", "orientation_gain", "position_weight", "orientation_weight",
                                         "damping", "rest_weight")] + \
-                   [(f, real * n) for f in ("q_rest", "q_lo", "q_hi", "rate_lo", "rate_hi")] + [("max_iter", ctypes.c_int)]
+                   [(f, real * n) for f in ("q_rest", "q_lo", "q_hi", "rate_lo", "rate_hi")] + [("max_iter", ctypes.c_int)] + \
+                   [("scale", real * n), ("secondary", ctypes.c_int)]
     return Config
 
 
@@ -133,7 +134,7 @@ def _result_type(real, n):
     class Result(ctypes.Structure):
         _fields_ = [("dq", real * n), ("pressures", real * n), ("error", real * 6), ("position_error", real),
                     ("orientation_error", real), ("status", ctypes.c_int), ("qp_status", ctypes.c_int),
-                    ("iterations", ctypes.c_int)]
+                    ("iterations", ctypes.c_int), ("flags", ctypes.c_int)]
     return Result
 
 
@@ -151,6 +152,7 @@ class CControlStep:
     status: str
     qp_status: int
     iterations: int
+    flags: int = 0
 
 
 class CController:
@@ -193,6 +195,8 @@ class CController:
         k.damping, k.rest_weight = w.damping, w.rest_weight
         k.q_rest[:], k.q_lo[:], k.q_hi[:] = list(w.q_rest), list(L.pos_lo), list(L.pos_hi)
         k.rate_lo[:], k.rate_hi[:] = list(L.rate_lo), list(L.rate_hi)
+        k.scale[:] = list(controller.scale)
+        k.secondary = {"lexicographic": 0, "nullspace": 1, "weighted": 2}[controller.secondary]
         return c
 
     def set_reference(self, position, velocity=None, orientation=None, angular_velocity=None):
@@ -221,7 +225,7 @@ class CController:
         rows = 6 if self._ref.has_orientation else 3
         return CControlStep(self._qn.astype(float), np.array(r.dq[:], float), np.array(r.pressures[:], float),
                             np.array(r.error[:rows], float), float(r.position_error), float(r.orientation_error),
-                            CONTROLLER_STATUS[rc], int(r.qp_status), int(r.iterations))
+                            CONTROLLER_STATUS[rc], int(r.qp_status), int(r.iterations), int(r.flags))
 
 
 IK_STATUS = ("converged", "max_iter", "stalled", "singular_start", "infeasible_limits", "qp_failed", "bad_input")

@@ -125,6 +125,8 @@ class ResolvedRateController:
         q_rest = self.robot.rest_lengths if q_rest is None else self.robot._vector("q_rest", q_rest)
         damping = _positive("damping", options.get("damping", 1e-6), allow_zero=True)
         rest_weight = _positive("rest_weight", options.get("rest_weight", 1e-4), allow_zero=True)
+        if damping + rest_weight <= 0:
+            raise ValueError("damping + rest_weight must be positive (the QP must be strictly convex)")
         secondary = options.get("secondary", "lexicographic")
         if secondary not in ("lexicographic", "nullspace", "weighted"):
             raise ValueError(f"secondary must be 'lexicographic', 'nullspace' or 'weighted', got {secondary!r}")

@@ -7,7 +7,8 @@
  * ccik/control/formulation.py), so with an exact QP backend (daqp, quadprog) the two agree to
  * rounding; ccik's tests check <= 1e-8 m over random states and references.
  *
- *   minimise over dq   1/2 |J_t dq - dt v*|^2_W + 1/2 lambda |dq|^2 + 1/2 mu |q + dq - q_rest|^2
+ *   task     min over dq  1/2 |J_t dq - dt v*|^2_W + 1/2 lambda |dq|^2           -> dq1
+ *   posture  min over dq  1/2 mu |q + dq - q_rest|^2 + 1/2 lambda |dq|^2  s.t. J_t dq = J_t dq1
  *   v* = v_ff + K e;  e = p_ref - p  (position reference)
  *                     e = (p_ref - p, log(R_ref R^T)^v)  (pose reference; W = diag(w_p I, w_o I))
  *   s.t.  lo <= dq <= hi,  lo = min(max(q_lo - q, rate_lo), rate_hi),  hi = min(max(q_hi - q, rate_lo), rate_hi)
@@ -19,21 +20,16 @@
  * UNITS. q, dq [m]; dt [s]; gains [1/s]; position weight [1/m^2], orientation weight [1/rad^2];
  * damping lambda and rest weight mu [1/m^2]; pressures [Pa]; base frame throughout.
  *
- * QP METHOD. ccik_qp (Goldfarb-Idnani dual active set, dense, n = CCIK_NQ variables, box + one
- * equality per inextensible section), warm-started from the previous step's active set.
- * Measured on the octarm controller's QPs (n = 9, box only; Xeon 2.6 GHz, gcc -O2), per solve:
- *   ccik_qp, cold start            1.9 us median, agrees with daqp to 1e-13;
- *   CasADi qrqp, code-generated    13 us median (indicative: our harness's results did not match
- *                                  daqp, while qrqp from Python did, so it may be mis-driven);
- *   OSQP from Python (the toolkit's fast path, warm + exact refinement): ~20 us per step.
- * A whole C controller step (FK + Jacobian + QP + projection, warm start) is ~2.5 us median
- * (`ccik bench codegen`). An active-set method also returns the exact optimum, so no solver
- * tolerance enters the limits, and it has no parameters to tune.
+ * QP METHOD. ccik_rr_step (ccik_rr.h): the SAME C function that ccik.control.ResolvedRateController
+ * runs by default from Python, so the two controllers are one algorithm (they differ only in the
+ * FK/Jacobian rounding; ccik's tests check <= 1e-9 m per step on 1,000 states). Two exact
+ * dense QPs (ccik_qp, Goldfarb-Idnani dual active set, warm-started from the previous step's
+ * active set): the task, then the posture with the task motion held as equalities
+ * (lexicographic: the posture never moves the tip). An active-set method returns the exact
+ * optimum, so no solver tolerance enters the limits, and it has no parameters to tune.
  * SINGLE PRECISION (-DCCIK_REAL=float) builds and keeps every limit (the final projection), but
- * with the default damping the QP (condition ~1e6: a 3-D task over 9 actuators, the null space
- * held only by lambda + mu) is not resolved like in double: over random octarm states the tip
- * after one step differs from the double step by 0.2 um median, 34 um p95, 3 mm at worst. Use
- * double for control, or raise cfg.damping / cfg.rest_weight for float.
+ * the task QP (condition ~1e6 with the default damping) is not resolved like in double. Use
+ * double for control, or raise cfg.damping for float.
  *
  * BOUNDS ON WORK. One FK + Jacobian evaluation, one QP of at most cfg.max_iter active-set steps
  * (<= 0: ccik_qp_default_max_iter(CCIK_NQ, m_eq, 0)), one projection: no loop depends on data.
@@ -49,13 +45,14 @@
 
 #include "ccik.h"
 #include "ccik_qp.h"
+#include "ccik_rr.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define CCIK_CONTROLLER_WORK_SIZE CCIK_QP_WORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
-#define CCIK_CONTROLLER_IWORK_SIZE CCIK_QP_IWORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
+#define CCIK_CONTROLLER_WORK_SIZE CCIK_RR_WORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
+#define CCIK_CONTROLLER_IWORK_SIZE CCIK_RR_IWORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
 
 enum ccik_controller_status {
     CCIK_CTRL_SOLVED = 0,      /* QP solved exactly */
@@ -91,17 +88,19 @@ typedef struct {
     ccik_real q_hi[CCIK_NQ];
     ccik_real rate_lo[CCIK_NQ];    /* bounds on dq per step [m] (default: length-rate and */
     ccik_real rate_hi[CCIK_NQ];    /*  pressure-rate limits times dt; must contain 0) */
-    int max_iter;                  /* QP active-set steps, <= 0: solver default */
+    int max_iter;                  /* QP active-set steps per stage, <= 0: solver default */
+    ccik_real scale[CCIK_NQ];      /* variable scale s [m] (u = dq / s; ccik_controller_set_rate_limits
+                                      sets it: the rate box half-width, else the length span) */
+    int secondary;                 /* ccik_rr_secondary: CCIK_RR_LEXICOGRAPHIC (default) */
 } ccik_controller_config;
 
 typedef struct {
     ccik_controller_config cfg;    /* may be changed between steps */
-    int active[CCIK_NQ];           /* QP working set of the last step (warm start) */
-    int warm;                      /* use `active` on the next step */
-    ccik_real H[CCIK_NQ * CCIK_NQ], g[CCIK_NQ], lo[CCIK_NQ], hi[CCIK_NQ];
-    ccik_real A_eq[(CCIK_N_INEXTENSIBLE + 1) * CCIK_NQ], b_eq[CCIK_N_INEXTENSIBLE + 1];
+    int group_ptr[CCIK_N_SECTIONS + 1], group_idx[CCIK_NQ]; /* the inextensible sections */
+    ccik_real group_rhs[CCIK_N_SECTIONS + 1];
+    int n_groups;
     ccik_real work[CCIK_CONTROLLER_WORK_SIZE];
-    int iwork[CCIK_CONTROLLER_IWORK_SIZE];
+    int iwork[CCIK_CONTROLLER_IWORK_SIZE]; /* holds the warm-start active sets */
 } ccik_controller;
 
 typedef struct {
@@ -111,8 +110,10 @@ typedef struct {
     ccik_real position_error;      /* |error[0:3]| [m] */
     ccik_real orientation_error;   /* |error[3:6]| [rad], NaN for position references */
     int status;                    /* ccik_controller_status (the return value) */
-    int qp_status;                 /* ccik_qp_status */
-    int iterations;                /* QP active-set steps */
+    int qp_status;                 /* ccik_rr_status of the step */
+    int iterations;                /* QP active-set steps, both stages */
+    int flags;                     /* CCIK_RR_OUTSIDE: q was outside a limit (the step moves back);
+                                      CCIK_RR_POSTURE_SKIPPED: stage 2 failed, stage 1's step kept */
 } ccik_controller_result;
 
 /* Defaults of ccik.control.ResolvedRateController(model, dt), baked into ccik.h at generation
@@ -122,7 +123,7 @@ typedef struct {
  * overflows (the controller is then not usable). */
 int ccik_controller_init(ccik_controller *c, ccik_real dt);
 
-/* Recompute rate_lo/rate_hi from the robot tables for cfg.dt (call after changing dt). */
+/* Recompute rate_lo/rate_hi (and scale) from the robot tables for cfg.dt (call after changing dt). */
 void ccik_controller_set_rate_limits(ccik_controller_config *cfg);
 
 /* One step from lengths q [m] towards ref: writes q_next (within every limit) and res (may be

@@ -40,7 +40,7 @@ size_t ccik_rr_iwork_size(int n, int k, int m)
 /* The work layout (reals), shared by step and hold. */
 typedef struct {
     ccik_real *H, *A, *Cs, *g, *lo, *hi, *ls, *us, *u1, *u2, *dq0, *knots, *vals, *tmp, *Z, *clo, *chi, *beq,
-        *a, *M, *qp;
+        *a, *M, *tsum, *qp;
 } rr_ws;
 
 static void rr_carve(const ccik_rr_problem *pb, ccik_real *w, rr_ws *p)
@@ -66,10 +66,11 @@ static void rr_carve(const ccik_rr_problem *pb, ccik_real *w, rr_ws *p)
     p->beq = w; w += k + 6;
     p->a = w; w += 6;
     p->M = w; w += 36 + 16;
+    p->tsum = w; w += k;
     p->qp = w;
 }
 
-/* Box on dq (LimitSet.delta_bounds), sum targets t (LimitSet.sum_targets, into beq[0..k)) and
+/* Box on dq (LimitSet.delta_bounds), sum targets t [m] (LimitSet.sum_targets, into tsum and beq) and
  * user-row bounds (LimitSet.row_bounds); returns 1 if q is outside a limit by > RR_OUTSIDE_TOL. */
 static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
 {
@@ -90,7 +91,7 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
         }
         d = pb->group_rhs[j] - sq;
         if (d > RR_OUTSIDE_TOL || d < -RR_OUTSIDE_TOL) outside = 1;
-        p->beq[j] = rr_clip(d, slo, shi);
+        p->tsum[j] = p->beq[j] = rr_clip(d, slo, shi);
     }
     for (r = 0; r < pb->m_rows; ++r) {
         ccik_real cq = 0;
@@ -112,7 +113,7 @@ static void rr_project(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *x, 
     for (j = 0; j < pb->n_groups; ++j) {
         const int *G = pb->group_idx + pb->group_ptr[j];
         const int gs = pb->group_ptr[j + 1] - pb->group_ptr[j];
-        const ccik_real t = p->beq[j];
+        const ccik_real t = p->tsum[j];
         ccik_real f0 = 0, nu, res, tmp;
         for (r = 0; r < gs; ++r) f0 += out[G[r]];
         if (f0 == t) continue;
@@ -355,6 +356,9 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     }
     c = 1 / dmax;
     reg = (pb->secondary == CCIK_RR_WEIGHTED ? lam + mu : lam) > 0 ? 0 : RR_REG;
+    /* In float, ccik_qp's Cholesky needs cond(H) below ~1e5: a floor of 1e-5 (relative) on the
+     * diagonal, which shortens the float step in poorly conditioned directions (ccik_controller.h). */
+    if (RR_FLOAT_) reg = rr_max(reg, (ccik_real)1e-5);
     for (i = 0; i < n; ++i) {
         for (j = 0; j <= i; ++j) P.H[i * n + j] *= c;
         P.H[i * n + i] += reg;

@@ -73,7 +73,7 @@ typedef struct {
 /* Workspace sizes for n actuators, k sum rows, m user rows. */
 #define CCIK_RR_WORK_SIZE(n, k, m)                                                                  \
     ((size_t)(n) * (size_t)(n) + (size_t)((k) + 6) * (size_t)(n) + (size_t)(m) * (size_t)(n) +     \
-     (size_t)20 * (size_t)(n) + (size_t)2 * (size_t)(m) + (size_t)(k) + (size_t)64 +                 \
+     (size_t)20 * (size_t)(n) + (size_t)2 * (size_t)(m) + (size_t)2 * (size_t)(k) + (size_t)64 +                 \
      CCIK_QP_WORK_SIZE(n, (k) + 6, m))
 #define CCIK_RR_IWORK_SIZE(n, k, m) \
     ((size_t)4 + (size_t)2 * ((size_t)(n) + (size_t)(m)) + CCIK_QP_IWORK_SIZE(n, (k) + 6, m))
