@@ -12,11 +12,15 @@ def register(sub):
     p = sub.add_parser("track", help="track a trajectory with the QP resolved-rate controller")
     p.add_argument("trajectory", help="bundled trajectory name (circle, line, figure_eight, helix, pose_circle) or TOML path")
     add_robot_model_args(p)
+    p.set_defaults(robot=None)  # the trajectory file's `robot` key, else octarm
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help="plant model MODEL[:key=value,...], e.g. godage:order=4 or allen:radius_scale=1.05 "
                         "(default: the controller's model)")
     p.add_argument("--dt", type=float, default=None, help="control period [s] (default: the trajectory's)")
-    p.add_argument("--solver", default="osqp", help="QP solver: osqp (persistent workspace) or a qpsolvers name, e.g. daqp")
+    p.add_argument("--solver", default="ccik", help="QP solver: ccik (compiled exact step, default), osqp, or a "
+                   "qpsolvers name, e.g. daqp")
+    p.add_argument("--error-threshold", type=float, default=5e-3, metavar="M",
+                   help="the run fails if the tip error after the transient exceeds this [m] (default 0.005)")
     p.add_argument("--no-tip-feedback", action="store_true",
                    help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
     p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
@@ -26,16 +30,33 @@ def register(sub):
 
 
 def run(args) -> int:
+    import sys
+
     from ..control import ResolvedRateController, load_trajectory, track
     from ..control.plant import parse_plant
+    from ..control.tracking import UnreachableTrajectoryError
+    from ..robot_file import load_robot
 
-    robot, model = robot_and_model(args)
     trajectory = load_trajectory(args.trajectory)
+    if args.robot is None:
+        args.robot = trajectory.robot or "octarm"
+    elif trajectory.robot and load_robot(args.robot).name != trajectory.robot:
+        raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
+                         f"but --robot {args.robot} was given; drop --robot or use a trajectory for that robot")
+    robot, model = robot_and_model(args)
     dt = trajectory.dt if args.dt is None else args.dt
+    if not args.transient >= 0 or not args.transient < trajectory.duration:
+        raise ValueError(f"--transient {args.transient:g} s must be ≥ 0 and shorter than the trajectory "
+                         f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
     controller = ResolvedRateController(model, dt, solver=args.solver)
-    result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
-                   progress=trajectory.times(dt).size > 2000 or args.out is not None)
+    try:
+        result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
+                       progress=trajectory.times(dt).size > 2000 or args.out is not None,
+                       transient=args.transient, error_threshold=args.error_threshold)
+    except UnreachableTrajectoryError as exc:
+        print(f"ccik: tracking refused: {exc}", file=sys.stderr)
+        return 1
     summary = result.summary(args.transient)
     paths = {}
     if args.out:
@@ -45,9 +66,12 @@ def run(args) -> int:
         paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
         paths["json"] = str(out / f"{tag}.json")
         Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
+    failed = not summary["ok"]
     if args.json:
         print(dump_json({**summary, **paths}))
-        return 0
+        if failed:
+            print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
+        return 1 if failed else 0
     s = summary
     print(f"trajectory {trajectory.name}: {s['steps']} steps of {dt * 1e3:g} ms; controller {s['controller_model']}, "
           f"plant {s['plant_model']}, solver {args.solver}, tip feedback {'on' if not args.no_tip_feedback else 'off'}")
@@ -66,4 +90,8 @@ def run(args) -> int:
           f"{sp['median'] * 1e6:.1f} µs, p99 {sp['p99'] * 1e6:.1f} µs; statuses {s['statuses']}")
     for k, pth in paths.items():
         print(f"  wrote {pth}")
+    print(f"  verdict: {summary['verdict']}")
+    if failed:
+        print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
+        return 1
     return 0

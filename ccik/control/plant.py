@@ -40,15 +40,29 @@ def parse_plant(spec: str, robot: Robot) -> Model:
     if name not in MODEL_NAMES:
         raise ValueError(f"--plant: unknown model {name!r}; choose one of {', '.join(MODEL_NAMES)}")
     opts: dict = {}
+    allowed = _SCALES + tuple(_model_options(name))
     for item in filter(None, (s.strip() for s in rest.split(","))):
         key, eq, value = item.partition("=")
+        key, value = key.strip(), value.strip()
         if not eq:
             raise ValueError(f"--plant: expected key=value, got {item!r}")
-        key = key.strip()
-        if key == "order":
-            opts[key] = int(value)
-        elif key in _SCALES or key == "span" and value != "paper":
-            opts[key] = float(value)
-        else:
-            opts[key] = value
+        if key not in allowed:
+            raise ValueError(f"--plant: unknown option {key!r} for model {name}; allowed: {', '.join(allowed)}")
+        try:
+            if key == "order":
+                opts[key] = int(value)
+            elif key in _SCALES or key == "span" and value != "paper":
+                opts[key] = float(value)
+            else:
+                opts[key] = value
+        except ValueError:
+            kind = "an integer" if key == "order" else "a number" + (" or 'paper'" if key == "span" else "")
+            raise ValueError(f"--plant: {key} must be {kind}, got {value!r}") from None
     return make_plant(robot, name, **opts)
+
+
+def _model_options(name: str) -> tuple:
+    """The option names of model `name` (its module's OPTIONS)."""
+    import importlib
+
+    return tuple(importlib.import_module(f"ccik.models.{name}").OPTIONS)

@@ -21,6 +21,13 @@ from .reference import Reference, orientation_error
 from .trajectory import Trajectory
 
 VIOLATION_TOL = 1e-9  # [m] for lengths, [Pa] for pressures (SI units, absolute)
+ERROR_THRESHOLD = 5e-3  # [m]: a run whose tip error after the transient exceeds this has failed
+FALLBACK = ("model_error", "infeasible", "error")  # step statuses that fail a run
+REACH_TOL = 1e-3  # [m]: a trajectory point farther than this from the reachable set is out of reach
+
+
+class UnreachableTrajectoryError(ValueError):
+    """Some points of the trajectory lie outside the robot's reach (found by IK before the run)."""
 
 
 def limit_violations(robot, Q: np.ndarray, dt: float) -> dict:
@@ -68,12 +75,18 @@ class TrackingResult:
     controller_model: str = ""
     plant_model: str = ""
     violations: dict = field(default_factory=dict)
+    error_threshold: float = ERROR_THRESHOLD  # [m], for ok / verdict
+    singular_model: bool = False  # the controller's model is singular when straight (Jones, W–F)
+    _transient: float = 1.0  # [s], for ok / verdict (track's `transient`)
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
         often pressure limits were active, status counts and solve-time percentiles [s]."""
         after = self.t >= transient - 1e-12
-        e = self.error[after] if after.any() else self.error
+        if not after.any():
+            raise ValueError(f"transient {transient:g} s is not shorter than the run "
+                             f"({self.t.size * self.dt:g} s): no steps left for the error statistics")
+        e = self.error[after]
         out = {
             "trajectory": self.trajectory.name, "steps": int(self.t.size), "dt": self.dt,
             "controller_model": self.controller_model, "plant_model": self.plant_model,
@@ -107,7 +120,47 @@ class TrackingResult:
                               "max": float(np.max(sp))}
         out["iterations"] = {"median": float(np.median(self.iterations)), "max": int(np.max(self.iterations))}
         out["settle_steps"] = self.settle_steps
+        ok, verdict = self._verdict(out)
+        out["ok"], out["verdict"] = ok, verdict
         return out
+
+    def _verdict(self, s: dict) -> tuple[bool, str]:
+        n = int(self.t.size)
+        counts = s["statuses"]
+        reasons = []
+        for st in FALLBACK:
+            k = counts.get(st, 0)
+            if not k:
+                continue
+            why = f"{k} of {n} steps {st}"
+            if st == "model_error" and getattr(self, "singular_model", False):
+                name = self.controller_model.split()[0]
+                why = (f"{name} is singular at the straight start ({why}); use --model allen or godage"
+                       if k == n else f"{name} was singular ({why}); use --model allen or godage")
+            reasons.append(why)
+        if s["violation_count"]:
+            worst = max(s["violations"], key=s["violations"].get)
+            reasons.append(f"{s['violation_count']} limit(s) violated (largest: {worst} {s['violations'][worst]:.3g})")
+        thr = self.error_threshold
+        if not s["max_error_m"] <= thr:
+            reasons.append(f"tip error after {s['transient_s']:g} s up to {s['max_error_m'] * 1e3:.3g} mm "
+                           f"(RMS {s['rms_error_m'] * 1e3:.3g} mm) > threshold {thr * 1e3:g} mm")
+        if reasons:
+            return False, "; ".join(reasons)
+        return True, (f"ok: RMS {s['rms_error_m'] * 1e6:.3g} µm, max {s['max_error_m'] * 1e6:.3g} µm after "
+                      f"{s['transient_s']:g} s; no fallback step, no limit violation")
+
+    @property
+    def ok(self) -> bool:
+        """The run succeeded: no fallback step (model_error, infeasible, error), no limit
+        violation (> 1e-9), tip error after the transient (default 1 s) ≤ error_threshold
+        (default 5 mm). See `verdict`."""
+        return self._verdict(self.summary(self._transient))[0]
+
+    @property
+    def verdict(self) -> str:
+        """One line: why the run failed, or its error figures (with `ok`)."""
+        return self._verdict(self.summary(self._transient))[1]
 
     def plot(self, path, transient: float = 1.0) -> str:
         """PNG: tip path against the reference (3D), position error over time, pressures with
@@ -184,9 +237,29 @@ def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int
     return q, max_steps
 
 
+def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float = REACH_TOL) -> list:
+    """IK (position only) at `points` times spread over the trajectory; returns
+    [(t [s], reference point (3,) [m], distance [m] to the nearest reachable point)] for the
+    points farther than tol [m] (empty: every checked point is reachable)."""
+    from ..ik import solve_ik
+
+    bad = []
+    for t in np.linspace(0.0, trajectory.duration, points):
+        p = trajectory.reference(float(t)).position
+        if not np.all(np.isfinite(p)):
+            bad.append((float(t), p, math.inf))
+            continue
+        r = solve_ik(model, p, restarts=3, time_limit=0.5)
+        d = float(np.linalg.norm(model.fk(r.q)[:3, 3] - p))
+        if d > tol:
+            bad.append((float(t), p, d))
+    return bad
+
+
 def track(model, trajectory: Trajectory, controller: ResolvedRateController, plant=None, *,
           q0=None, settle: bool = True, settle_steps: int = 3000, tip_feedback: bool = True,
-          progress: bool = False) -> TrackingResult:
+          progress: bool = False, check_reachable: bool = True, transient: float = 1.0,
+          error_threshold: float = ERROR_THRESHOLD) -> TrackingResult:
     """Track `trajectory` with `controller` (built on `model`) on `plant` (default: model).
 
     q0: initial actuator lengths [m] (default: rest lengths). settle: first run the controller on
@@ -194,6 +267,10 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     run starts on the path. tip_feedback: the controller's error uses the plant's measured tip
     pose (a tip tracker); False: lengths only (the controller's own FK), so a model mismatch
     shows up as error. progress: print a progress line to stderr every 10 %.
+    check_reachable: before the run, IK at 5 points of the trajectory (check_reach); raises
+    UnreachableTrajectoryError if one lies more than 1 mm outside the robot's reach.
+    transient [s], error_threshold [m]: what TrackingResult.ok / verdict judge (the run fails on
+    any fallback step, a limit violation, or a tip error above the threshold after the transient).
     """
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
@@ -206,6 +283,14 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     if not hasattr(plant, "fk"):
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
     dt = controller.dt
+    if check_reachable:
+        bad = check_reach(model, trajectory)
+        if bad:
+            t, p, d = bad[0]
+            raise UnreachableTrajectoryError(
+                f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
+                f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is "
+                + (f"{d * 1e3:.3g} mm from the nearest reachable point" if math.isfinite(d) else "not finite"))
     times = trajectory.times(dt)
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
@@ -224,7 +309,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         ref = trajectory.reference(t)
         T = plant.fk(q)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
-        err[k] = math.sqrt(float(np.sum((ref.position - T[:3, 3]) ** 2)))
+        d = ref.position - T[:3, 3]
+        err[k] = math.hypot(*d.tolist())
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
         t0 = time.perf_counter()
@@ -254,4 +340,5 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
     return TrackingResult(robot, trajectory, dt, times, Q, P, tip, ref_pos, err, oerr, length_margin, pm,
                           rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
-                          name(model), name(plant), limit_violations(robot, Q, dt))
+                          name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
+                          bool(getattr(model, "singular_model", False)), float(transient))
