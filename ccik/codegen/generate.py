@@ -131,7 +131,8 @@ def _controller_defaults(model: Model) -> str:
             ("ORIENTATION_GAIN_DT", w.orientation_gain, "K_o·dt"),
             ("POSITION_WEIGHT", w.position_weight, "w_p [1/m^2]"),
             ("ORIENTATION_WEIGHT", w.orientation_weight, "w_o [1/rad^2]"),
-            ("DAMPING", w.damping, "lambda [1/m^2]"), ("REST_WEIGHT", w.rest_weight, "mu [1/m^2]")]
+            ("DAMPING", w.damping, "lambda [1/m^2]"), ("REST_WEIGHT", w.rest_weight, "mu [1/m^2]"),
+            ("POSTURE_GAIN", w.posture_gain, "K_r [1/s] of the posture stage")]
     lines = ["/* Defaults of ccik.control.ResolvedRateController, used by ccik_controller_init. */"]
     lines += [f"#define CCIK_CTRL_DEFAULT_{k} {literal(float(v))} /* {c} */" for k, v, c in rows]
     return "\n".join(lines)

@@ -119,7 +119,7 @@ def _config_type(real, n):
         _fields_ = [(f, real) for f in ("dt", "gain", "orientation_gain", "position_weight", "orientation_weight",
                                         "damping", "rest_weight")] + \
                    [(f, real * n) for f in ("q_rest", "q_lo", "q_hi", "rate_lo", "rate_hi")] + [("max_iter", ctypes.c_int)] + \
-                   [("scale", real * n), ("secondary", ctypes.c_int)]
+                   [("scale", real * n), ("secondary", ctypes.c_int), ("posture_gain", real)]
     return Config
 
 
@@ -197,6 +197,7 @@ class CController:
         k.rate_lo[:], k.rate_hi[:] = list(L.rate_lo), list(L.rate_hi)
         k.scale[:] = list(controller.scale)
         k.secondary = {"lexicographic": 0, "nullspace": 1, "weighted": 2}[controller.secondary]
+        k.posture_gain = w.posture_gain
         return c
 
     def set_reference(self, position, velocity=None, orientation=None, angular_velocity=None):

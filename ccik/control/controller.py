@@ -87,8 +87,9 @@ class ResolvedRateController:
       gain K_p [1/s] (0.5/dt: halves the error each step), orientation_gain K_o [= gain];
       position_weight w_p [1.0 /m²], orientation_weight w_o [0.01 /rad²: 1 rad ~ 10 cm];
       damping λ [1e-6 /m²] (bounded steps near singularities; its accuracy cost: formulation),
-      rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths]; the posture never biases
-        the task: secondary ["lexicographic"; or "nullspace", "weighted" for comparison];
+      rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths] at posture_gain K_r [0.1 /s];
+        the posture never biases the task: secondary ["lexicographic"; or "nullspace",
+        "weighted" (the pre-0.2 single QP) for comparison];
       solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~3 µs per step on
         octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
         warning. "osqp": a persistent OSQP workspace (stage 1; with a compiler refined to the
@@ -105,7 +106,8 @@ class ResolvedRateController:
     """
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
-                "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints", "secondary")
+                "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints", "secondary",
+                "posture_gain")
 
     def __init__(self, model: Model, dt: float, **options):
         if not isinstance(model, Model):
@@ -131,9 +133,12 @@ class ResolvedRateController:
         if secondary not in ("lexicographic", "nullspace", "weighted"):
             raise ValueError(f"secondary must be 'lexicographic', 'nullspace' or 'weighted', got {secondary!r}")
         self.secondary = secondary
+        pgain = _positive("posture_gain", options.get("posture_gain", 0.1), allow_zero=True)
+        if pgain * dt > 1 + 1e-12:
+            raise ValueError(f"posture_gain·dt must be ≤ 1 (got {pgain * dt:g})")
         self.weights = Weights(gain, ogain, _positive("position_weight", options.get("position_weight", 1.0)),
                                _positive("orientation_weight", options.get("orientation_weight", 0.01)),
-                               damping, rest_weight, np.array(q_rest, dtype=float))
+                               damping, rest_weight, np.array(q_rest, dtype=float), pgain)
         limits = options.get("limits")
         limits = robot_limits(self.robot) if limits is None else list(limits)
         extra = options.get("constraints") or []
@@ -321,7 +326,7 @@ class ResolvedRateController:
                         and self._posture_backend is not None:
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights))
+                    dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights, self.dt))
                     iters += it2
                     if st2 == "solved":
                         dq = dq2

@@ -22,8 +22,13 @@ Constraints, the same in both stages (see ccik.control.limits)
 Stage 1, the task (`build_qp`)
     min ½‖J_t δq − dt·v*‖²_W + ½λ‖δq‖²      ⇒  H₁ = J_tᵀ W J_t + λ·I,  g₁ = −dt·J_tᵀ W v*
 Stage 2, the posture, lexicographic (`posture_qp`; only if μ > 0)
-    min ½μ‖q + δq − q_rest‖² + ½λ‖δq‖²  s.t.  J_t δq = J_t δq₁ and the constraints above
-    ⇒  H₂ = (μ + λ)·I,  g₂ = μ·(q − q_rest); the m = 3 or 6 task rows join the equalities.
+    min ½μ‖δq + K_r·dt·(q − q_rest)‖² + ½λ‖δq‖²  s.t.  J_t δq = J_t δq₁ and the constraints above
+    ⇒  H₂ = (μ + λ)·I,  g₂ = μ·K_r·dt·(q − q_rest); the m = 3 or 6 task rows join the equalities.
+    K_r (posture_gain, default 0.1 /s) asks for a posture motion of K_r·dt of the way to q_rest
+    per step. It must be slow: a null-space motion δn is tip-neutral only to first order, its
+    second-order tip drift ~ ‖∂²p/∂q²‖·‖δn‖² is an error that the feedback K then has to remove.
+    With K_r·dt = 1 (the posture of the pre-0.2 cost, in effect) the motion uses the whole rate box
+    each step and that drift reaches 0.5 mm on circles far from rest; with 0.1 /s it is < 1 µm.
     δq₁ is feasible for stage 2, so stage 2 always has a solution, and it moves the tip exactly
     as stage 1 does: the posture uses only the motions that leave the task unchanged (the null
     space of J_t within the limits) and never trades tip accuracy for posture. If stage 2 is not
@@ -86,6 +91,7 @@ class Weights:
     damping: float
     rest_weight: float
     q_rest: np.ndarray
+    posture_gain: float = 0.1  # K_r [1/s]: the posture stage asks for δq = −K_r·dt·(q − q_rest)
 
 
 @dataclass
@@ -152,7 +158,7 @@ def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, 
         M.ravel()[:: M.shape[0] + 1] += 1e-12 * np.trace(M) + 1e-300
         N = np.eye(n) - Jt.T @ np.linalg.solve(M, Jt)
         H += mu * N
-        g += mu * (N @ (q - weights.q_rest))
+        g += mu * weights.posture_gain * dt * (N @ (q - weights.q_rest))
     box = limits.delta_bounds(q).copy()
     t = limits.sum_targets(q, box) if limits.S.shape[0] else limits.b
     r_lo, r_hi = limits.row_bounds(q) if limits.C.shape[0] else (limits.c_lo, limits.c_hi)
@@ -160,12 +166,12 @@ def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, 
     return QP(H, g, box, limits.S, t, limits.C, r_lo, r_hi, e, Jt, tik)
 
 
-def posture_qp(q: np.ndarray, task: QP, dq1: np.ndarray, weights: Weights) -> QP:
-    """Stage 2 (module docstring): min ½μ‖q + δq − q_rest‖² + ½λ‖δq‖² with the task motion
-    J_t δq = J_t δq₁ of stage 1's solution dq1 added to the equalities."""
+def posture_qp(q: np.ndarray, task: QP, dq1: np.ndarray, weights: Weights, dt: float) -> QP:
+    """Stage 2 (module docstring): min ½μ‖δq + K_r·dt·(q − q_rest)‖² + ½λ‖δq‖² with the task
+    motion J_t δq = J_t δq₁ of stage 1's solution dq1 added to the equalities."""
     n = q.shape[0]
     H = np.eye(n) * (weights.rest_weight + weights.damping)
-    g = weights.rest_weight * (q - weights.q_rest)
+    g = (weights.rest_weight * weights.posture_gain * dt) * (q - weights.q_rest)
     S = np.vstack([task.S, task.Jt])
     t = np.concatenate([task.t, task.Jt @ dq1])
     return QP(H, g, task.box, S, t, task.C, task.r_lo, task.r_hi, task.error, task.Jt,

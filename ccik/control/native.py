@@ -117,7 +117,7 @@ class _Problem(ctypes.Structure):
                [(k, ctypes.c_double) for k in ("dt", "gain", "orientation_gain", "position_weight",
                                                "orientation_weight", "damping", "rest_weight")] + \
                [(k, ctypes.c_void_p) for k in ("q_rest", "q_lo", "q_hi", "rate_lo", "rate_hi", "scale")] + \
-               [("max_iter", ctypes.c_int), ("secondary", ctypes.c_int)]
+               [("max_iter", ctypes.c_int), ("secondary", ctypes.c_int), ("posture_gain", ctypes.c_double)]
 
 
 class _Args(ctypes.Structure):
@@ -155,7 +155,7 @@ class CompiledStep:
         self.problem = _Problem(n, k, ptr(gptr), ptr(gidx), ptr(grhs), m, ptr(C), ptr(c_lo), ptr(c_hi),
                                 dt, w.gain, w.orientation_gain, w.position_weight, w.orientation_weight,
                                 w.damping, w.rest_weight, *(ptr(v) for v in vecs), int(max_iter),
-                                SECONDARY[secondary])
+                                SECONDARY[secondary], w.posture_gain)
         self.rate_lo, self.rate_hi = vecs[3], vecs[4]  # rewritten per step for dynamic limits
         self.work = arr(np.zeros(lib.ccik_rr_work_size(n, k, m)))
         self.iwork = arr(np.zeros(lib.ccik_rr_iwork_size(n, k, m)), np.intc)

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
-from .reference import Reference, orientation_error
+from .reference import Reference, orientation_error, so3_log
 from .trajectory import Trajectory
 
 VIOLATION_TOL = 1e-9  # [m] for lengths, [Pa] for pressures (SI units, absolute)
@@ -237,6 +237,16 @@ def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int
     return q, max_steps
 
 
+def _secant(trajectory: Trajectory, ref: Reference, t: float, dt: float) -> Reference:
+    nxt = trajectory.reference(min(t + dt, trajectory.duration))
+    h = min(t + dt, trajectory.duration) - t
+    if h <= 0:
+        return Reference(ref.position, ref.orientation, np.zeros(3), None if ref.orientation is None else np.zeros(3))
+    v = (nxt.position - ref.position) / h
+    w = None if ref.orientation is None else so3_log(nxt.orientation @ ref.orientation.T) / h
+    return Reference(ref.position, ref.orientation, v, w)
+
+
 def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float = REACH_TOL) -> list:
     """IK (position only) at `points` times spread over the trajectory; returns
     [(t [s], reference point (3,) [m], distance [m] to the nearest reachable point)] for the
@@ -259,7 +269,7 @@ def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float = REA
 def track(model, trajectory: Trajectory, controller: ResolvedRateController, plant=None, *,
           q0=None, settle: bool = True, settle_steps: int = 3000, tip_feedback: bool = True,
           progress: bool = False, check_reachable: bool = True, transient: float = 1.0,
-          error_threshold: float = ERROR_THRESHOLD) -> TrackingResult:
+          error_threshold: float = ERROR_THRESHOLD, feedforward: str = "secant") -> TrackingResult:
     """Track `trajectory` with `controller` (built on `model`) on `plant` (default: model).
 
     q0: initial actuator lengths [m] (default: rest lengths). settle: first run the controller on
@@ -267,6 +277,10 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     run starts on the path. tip_feedback: the controller's error uses the plant's measured tip
     pose (a tip tracker); False: lengths only (the controller's own FK), so a model mismatch
     shows up as error. progress: print a progress line to stderr every 10 %.
+    feedforward: "secant" (default): the reference's feed-forward velocity is the step's exact
+    displacement (p(t + dt) − p(t))/dt (and log(R(t + dt)·R(t)ᵀ)/dt), since the command is reached
+    at t + dt; "tangent": the trajectory's instantaneous velocity, which leaves a chord error
+    ½·|a|·dt² per step (a: the path's acceleration; 6 µm for 5 cm/s on a 2 cm circle at 10 ms).
     check_reachable: before the run, IK at 5 points of the trajectory (check_reach); raises
     UnreachableTrajectoryError if one lies more than 1 mm outside the robot's reach.
     transient [s], error_threshold [m]: what TrackingResult.ok / verdict judge (the run fails on
@@ -276,6 +290,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
     if not isinstance(trajectory, Trajectory):
         raise ValueError(f"trajectory must be a ccik.control.Trajectory, got {type(trajectory).__name__}")
+    if feedforward not in ("secant", "tangent"):
+        raise ValueError(f"feedforward must be 'secant' or 'tangent', got {feedforward!r}")
     if controller.model is not model:
         raise ValueError("controller was built on a different model than `model`")
     robot = model.robot
@@ -305,8 +321,11 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     Q[0] = q
     report = max(1, N // 10)
     t_start = time.perf_counter()
+    secant = feedforward == "secant"
     for k, t in enumerate(times):
         ref = trajectory.reference(t)
+        if secant:
+            ref = _secant(trajectory, ref, t, dt)
         T = plant.fk(q)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
         d = ref.position - T[:3, 3]

@@ -57,6 +57,7 @@ int ccik_controller_init(ccik_controller *c, ccik_real dt)
     c->cfg.rest_weight = CCIK_CTRL_DEFAULT_REST_WEIGHT;
     c->cfg.max_iter = 0;
     c->cfg.secondary = CCIK_RR_LEXICOGRAPHIC;
+    c->cfg.posture_gain = CCIK_CTRL_DEFAULT_POSTURE_GAIN;
     for (i = 0; i < NQ; ++i) {
         c->cfg.q_rest[i] = ccik_rest_lengths[i];
         c->cfg.q_lo[i] = ccik_length_min[i];
@@ -95,6 +96,7 @@ static int config_ok(const ccik_controller_config *k)
             return 0;
     }
     if (k->secondary < CCIK_RR_LEXICOGRAPHIC || k->secondary > CCIK_RR_WEIGHTED) return 0;
+    if (!(k->posture_gain >= 0) || !(k->posture_gain * k->dt <= (ccik_real)1.000001)) return 0;
     return 1;
 }
 
@@ -163,6 +165,7 @@ int ccik_controller_step(ccik_controller *c, const ccik_real q[CCIK_NQ], const c
     pb.scale = k->scale;
     pb.max_iter = k->max_iter;
     pb.secondary = k->secondary;
+    pb.posture_gain = k->posture_gain;
     rows = ref->has_orientation ? 6 : 3;
     for (i = 0; i < 3; ++i) {
         r18[i] = ref->position[i];

@@ -8,7 +8,7 @@
  * rounding; ccik's tests check <= 1e-8 m over random states and references.
  *
  *   task     min over dq  1/2 |J_t dq - dt v*|^2_W + 1/2 lambda |dq|^2           -> dq1
- *   posture  min over dq  1/2 mu |q + dq - q_rest|^2 + 1/2 lambda |dq|^2  s.t. J_t dq = J_t dq1
+ *   posture  min over dq  1/2 mu |dq + K_r dt (q - q_rest)|^2 + 1/2 lambda |dq|^2  s.t. J_t dq = J_t dq1
  *   v* = v_ff + K e;  e = p_ref - p  (position reference)
  *                     e = (p_ref - p, log(R_ref R^T)^v)  (pose reference; W = diag(w_p I, w_o I))
  *   s.t.  lo <= dq <= hi,  lo = min(max(q_lo - q, rate_lo), rate_hi),  hi = min(max(q_hi - q, rate_lo), rate_hi)
@@ -92,6 +92,7 @@ typedef struct {
     ccik_real scale[CCIK_NQ];      /* variable scale s [m] (u = dq / s; ccik_controller_set_rate_limits
                                       sets it: the rate box half-width, else the length span) */
     int secondary;                 /* ccik_rr_secondary: CCIK_RR_LEXICOGRAPHIC (default) */
+    ccik_real posture_gain;        /* K_r [1/s] of the posture stage (default 0.1), K_r dt <= 1 */
 } ccik_controller_config;
 
 typedef struct {

@@ -251,7 +251,7 @@ static int rr_nullspace(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q,
             Z[r * n + j] = t / M[r * 6 + r];
         }
     }
-    for (i = 0; i < n; ++i) d[i] = q[i] - pb->q_rest[i];
+    for (i = 0; i < n; ++i) d[i] = pb->posture_gain * pb->dt * (q[i] - pb->q_rest[i]);
     for (i = 0; i < n; ++i) {
         ccik_real nd = d[i];
         for (j = 0; j < n; ++j) {
@@ -379,7 +379,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         for (i = 0; i < n; ++i) {
             for (j = 0; j < i; ++j) P.H[i * n + j] = 0;
             P.H[i * n + i] = c * (mu + lam) * s[i] * s[i];
-            P.g[i] = c * mu * s[i] * (q[i] - pb->q_rest[i]);
+            P.g[i] = c * mu * s[i] * pb->posture_gain * pb->dt * (q[i] - pb->q_rest[i]);
         }
         for (r = 0; r < m; ++r) {
             ccik_real *row = P.A + (size_t)(k + r) * n, b = 0;

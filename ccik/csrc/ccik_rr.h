@@ -13,10 +13,10 @@
  *   sums    sum_{i in G_j} dq_i = t_j = clip(b_j - sum q, sum lo, sum hi)   (disjoint groups)
  *   rows    c_lo - C q <= C dq <= c_hi - C q                                 (user rows)
  *   task    (stage 1)  min 1/2 |Js u - a|^2 + 1/2 lambda |s o u|^2            over the limits
- *   posture (stage 2, secondary = LEXICOGRAPHIC, mu > 0)
- *                      min 1/2 mu |q + s o u - q_rest|^2 + 1/2 lambda |s o u|^2
+ *   posture (stage 2, secondary = LEXICOGRAPHIC, mu > 0), a = K_r dt
+ *                      min 1/2 mu |s o u + a (q - q_rest)|^2 + 1/2 lambda |s o u|^2
  *                      s.t. Js u = Js u1 (the task motion of stage 1 kept exactly) and the limits
- *   (NULLSPACE: one QP, stage 1 plus 1/2 mu |N (q + dq - q_rest)|^2, N = I - J_t^+ J_t;
+ *   (NULLSPACE: one QP, stage 1 plus 1/2 mu |N (dq + a (q - q_rest))|^2, N = I - J_t^+ J_t;
  *    WEIGHTED: one QP, stage 1 plus 1/2 mu |q + dq - q_rest|^2 -- the pre-0.2 form, biased.)
  * Each QP's cost is divided by its largest diagonal entry (and gets 1e-12 on the diagonal if it
  * has no Tikhonov term: lambda = 0 in stage 1), then goes to ccik_qp_solve_ex (exact dual active set, KKT-checked), warm-started
@@ -68,6 +68,7 @@ typedef struct {
     const ccik_real *q_rest, *q_lo, *q_hi, *rate_lo, *rate_hi, *scale; /* n each */
     int max_iter;                /* per QP; <= 0: ccik_qp_default_max_iter */
     int secondary;               /* ccik_rr_secondary */
+    ccik_real posture_gain;      /* K_r [1/s]: the posture asks for dq = -K_r dt (q - q_rest) per step */
 } ccik_rr_problem;
 
 /* Workspace sizes for n actuators, k sum rows, m user rows. */

@@ -1,0 +1,343 @@
+"""The controller's two-stage QP (ccik.control.formulation) against independent references:
+the posture never biases the task (20 seeded random circles far from rest), every backend's
+step is within 1e-9 m of the exact optimum (certified by an independent KKT bound) on tdcr2, a
+4-section tendon arm and 20 random robots with sum rows, and the failure paths of the issue."""
+
+from __future__ import annotations
+
+import threading
+import zlib
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.control import Reference, ResolvedRateController, Trajectory, track
+from ccik.control.native import load_library
+from ccik.control.tracking import check_reach
+
+needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled controller step")
+DT = 0.01
+DEBUG = False
+
+
+# --- robots -----------------------------------------------------------------------------------
+def tendon_arm(n_sections=4, seed=None):
+    """A tendon arm built in code: inextensible sections (sum rows), length-controlled."""
+    rng = np.random.default_rng(seed)
+    secs = []
+    for i in range(n_sections):
+        L0 = 0.04 if seed is None else rng.uniform(0.02, 0.1)
+        d = 0.005 if seed is None else rng.uniform(0.002, 0.2 * L0)
+        ext = False if seed is None else bool(rng.random() < 0.3)
+        span = 0.125 * L0 if seed is None else rng.uniform(0.05, 0.2) * L0
+        secs.append(ccik.Section(rest_length=L0, radius=d, offset=(i * np.pi / 3) if seed is None else rng.uniform(0, 2 * np.pi),
+                                 extensible=ext, length_limits=(L0 - span, L0 + span),
+                                 length_rate_limit=0.25 * L0 if seed is None else rng.uniform(0.05, 0.5) * L0))
+    if seed is not None and all(s.extensible for s in secs):
+        secs[0] = ccik.Section(rest_length=secs[0].rest_length, radius=secs[0].radius, extensible=False,
+                               length_limits=secs[0].length_limits, length_rate_limit=secs[0].length_rate_limit)
+    return ccik.Robot(sections=tuple(secs), name=f"tendon{n_sections}" + ("" if seed is None else f"_r{seed}"))
+
+
+def feasible_state(robot, rng, spread=0.8):
+    """Random q inside the limits with every inextensible sum exact."""
+    b = robot.feasible_length_bounds
+    mid, half = b.mean(axis=1), 0.5 * (b[:, 1] - b[:, 0])
+    q = mid + spread * half * rng.uniform(-1, 1, robot.n_actuators)
+    for i, s in enumerate(robot.sections):
+        if not s.extensible:
+            g = slice(3 * i, 3 * i + 3)
+            q[g] = s.rest_length + 0.5 * (q[g] - q[g].mean())  # sum = 3 L0 and still inside
+    return q
+
+
+# --- an independent exact solution -------------------------------------------------------------
+def exact_on_active_set(H, g, lo, hi, A, b, x):
+    """The exact optimum x* of min ½xᵀHx + gᵀx, lo ≤ x ≤ hi, A x = b, computed in 40-digit
+    arithmetic (mpmath) on the active set that x exhibits: the bounds x sits on are fixed, the
+    KKT system of the rest is solved exactly, and x* is accepted only if it is feasible and
+    every multiplier of a fixed bound has the right sign (then it IS the optimum of the convex
+    QP, whoever guessed the active set). A bound counts as one x sits on within 1e-9 of the box
+    width (where iterative solvers stop). Returns x* (float), or None if that test fails."""
+    import mpmath as mp
+
+    mp.mp.dps = 40
+    n = x.size
+    near = 1e-9 * np.where(np.isfinite(hi - lo), hi - lo, 1.0)  # an iterative solver stops that close
+    at_lo = x <= lo + near
+    at_hi = (x >= hi - near) & ~at_lo
+    fixed = at_lo | at_hi
+    F = np.flatnonzero(~fixed)
+    xc = np.where(at_lo, lo, np.where(at_hi, hi, 0.0))
+    A = np.zeros((0, n)) if A is None else A
+    b = np.zeros(0) if b is None else b
+    # drop equality rows dependent on the others (e.g. a zero task row), by rank on the free part
+    rows = []
+    for i in range(A.shape[0]):
+        cand = rows + [i]
+        if np.linalg.matrix_rank(A[cand][:, F], tol=1e-10 * max(1.0, np.abs(A).max())) == len(cand):
+            rows.append(i)
+    Ar, br = A[rows], b[rows]
+    nf, m = F.size, len(rows)
+    K = mp.zeros(nf + m, nf + m)
+    rhs = mp.zeros(nf + m, 1)
+    for i, fi in enumerate(F):
+        for j, fj in enumerate(F):
+            K[i, j] = mp.mpf(H[fi, fj])
+        for k in range(m):
+            K[i, nf + k] = K[nf + k, i] = mp.mpf(Ar[k, fi])
+        rhs[i] = -mp.mpf(g[fi]) - mp.fsum(mp.mpf(H[fi, c]) * mp.mpf(xc[c]) for c in np.flatnonzero(fixed))
+    for k in range(m):
+        rhs[nf + k] = mp.mpf(br[k]) - mp.fsum(mp.mpf(Ar[k, c]) * mp.mpf(xc[c]) for c in np.flatnonzero(fixed))
+    sol = mp.lu_solve(K, rhs) if nf + m else mp.zeros(0, 1)
+    xs = [mp.mpf(v) for v in xc]
+    for i, fi in enumerate(F):
+        xs[fi] = sol[i]
+    out = np.array([float(v) for v in xs])
+    if np.any(out < lo - 1e-15 * (1 + np.abs(lo))) or np.any(out > hi + 1e-15 * (1 + np.abs(hi))):
+        return None
+    # Multipliers: any ν (every row) with (Hx + g)_F + A_Fᵀν = 0 and the right signs on the fixed
+    # bounds proves optimality; a small LP (the rows may be dependent on the free part).
+    from scipy.optimize import linprog
+
+    r = np.array([float(mp.fsum(mp.mpf(H[i, j]) * xs[j] for j in range(n)) + mp.mpf(g[i])) for i in range(n)])
+    sc = np.abs(r).max() + 1e-300
+    r = r / sc
+    if A.shape[0] == 0:
+        ok = np.all(np.abs(r[~fixed]) <= 1e-9) and np.all(r[at_lo] >= -1e-9) and np.all(r[at_hi] <= 1e-9)
+        return out if ok else None
+    An = A / np.maximum(np.abs(A).max(axis=1, keepdims=True), 1e-300)
+    A_ub = np.vstack([-An[:, at_lo].T, An[:, at_hi].T])
+    b_ub = np.concatenate([r[at_lo] + 1e-9, -r[at_hi] + 1e-9])
+    res = linprog(np.zeros(A.shape[0]), A_ub=A_ub if A_ub.size else None, b_ub=b_ub if A_ub.size else None,
+                  A_eq=An[:, F].T if F.size else None, b_eq=-r[F] if F.size else None,
+                  bounds=[(None, None)] * A.shape[0], method="highs")
+    return out if res.status == 0 else None
+
+
+def stage_errors(ctrl_task, ctrl_full, q, ref):
+    """|dq1 − dq1*| and |dq − dq2*| [m] for the task-only controller (rest_weight 0: stage 1)
+    and the full controller (stage 2, against the task motion of the exact dq1*), with the exact
+    solutions of exact_on_active_set; and |J_t (dq − dq1)| (the posture's effect on the tip)."""
+    s1, s2 = ctrl_task.step(q, ref), ctrl_full.step(q, ref)
+    qp = ctrl_task.qp(q, ref)  # stage-1 data at q, in metres (build_qp)
+    A = qp.S if qp.S.shape[0] else None
+    x1 = exact_on_active_set(qp.H, qp.g, qp.lo, qp.hi, A, qp.t, s1.dq)
+    assert x1 is not None, "stage 1: the active set of the step is not optimal"
+    w = ctrl_full.weights
+    A2 = np.vstack([qp.S, qp.Jt])
+    t2 = np.concatenate([qp.t, qp.Jt @ x1])
+    H2 = np.eye(q.size) * (w.rest_weight + w.damping)
+    g2 = w.rest_weight * w.posture_gain * ctrl_full.dt * (q - w.q_rest)  # formulation: μ·K_r·dt·(q − q_rest)
+    x2 = exact_on_active_set(H2, g2, qp.lo, qp.hi, A2, t2, s2.dq)
+    assert x2 is not None, "stage 2: the active set of the step is not optimal"
+    return s1, s2, np.abs(s1.dq - x1).max(), np.abs(s2.dq - x2).max(), np.abs(qp.Jt @ (s2.dq - s1.dq)).max()
+
+
+ROBOTS = ["tdcr2", "tendon4"] + [f"random{k}" for k in range(20)]
+
+
+def _robot(name):
+    if name == "tdcr2":
+        return ccik.load_robot("tdcr2")
+    if name == "tendon4":
+        return tendon_arm(4)
+    return tendon_arm(int(np.random.default_rng(int(name[6:])).integers(1, 4)), seed=int(name[6:]))
+
+
+@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp"])
+def test_steps_are_exact_on_robots_with_sum_rows(solver):
+    """tdcr2, a 4-section tendon arm and 20 random robots with sum rows: every well-posed step
+    (state inside the limits, sums exact) is `solved`, and both stages are within 1e-9 m of the
+    exact optimum (exact_on_active_set, 40 digits); the posture stage keeps the task motion."""
+    worst1 = worst2 = worst_m = 0.0
+    steps = 0
+    for name in ROBOTS:
+        robot = _robot(name)
+        model = ccik.make_model(robot, "allen")
+        task = ResolvedRateController(model, DT, solver=solver, rest_weight=0.0)
+        full = ResolvedRateController(model, DT, solver=solver)
+        rng = np.random.default_rng(zlib.crc32(name.encode()))
+        for k in range(12 if name.startswith("random") else 40):
+            q = feasible_state(robot, rng)
+            T = model.fk(q)
+            reach = 3 * float(np.min(task.limits.rate_hi))
+            p = T[:3, 3] + rng.normal(scale=[0.2 * reach, reach, 20 * reach][k % 3], size=3)  # incl. out of reach
+            ref = Reference(p, velocity=rng.normal(scale=0.01, size=3))
+            s1, s2, b1, b2, mism = stage_errors(task, full, q, ref)
+            assert s1.status == "solved" and s2.status == "solved", (name, k, s1.status, s2.status)
+            worst1, worst2, worst_m = max(worst1, b1), max(worst2, b2), max(worst_m, mism)
+            steps += 1
+    assert worst1 <= 1e-9, worst1
+    assert worst2 <= 1e-9, worst2
+    assert worst_m <= 1e-12, worst_m  # [m]: the posture does not move the tip
+    assert steps >= 320
+
+
+@needs_cc
+def test_default_and_daqp_agree_on_random_robots():
+    """The compiled default and the Python daqp path (same scaled problem, other solver)."""
+    for name in ROBOTS[:8]:
+        robot = _robot(name)
+        model = ccik.make_model(robot, "allen")
+        a, b = ResolvedRateController(model, DT), ResolvedRateController(model, DT, solver="daqp")
+        rng = np.random.default_rng(3)
+        for k in range(10):
+            q = feasible_state(robot, rng)
+            p = model.fk(q)[:3, 3] + rng.normal(scale=0.003, size=3)
+            x, y = a.step(q, p), b.step(q, p)
+            assert x.status == y.status == "solved"
+            assert np.abs(x.dq - y.dq).max() <= 1e-9
+
+
+# --- no task bias from the posture: 20 seeded circles far from rest -------------------------------
+def random_circles(model, n, seed):
+    """n reachable circles: radius 2–5 cm, speed 2–5 cm/s, random tilt, centre at the tip of a
+    random state spread over the workspace (most far from rest); reachability checked by IK."""
+    robot = model.robot
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        q = feasible_state(robot, rng, spread=0.85)
+        centre = model.fk(q)[:3, 3]
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        start = np.cross(axis, rng.normal(size=3))
+        start /= np.linalg.norm(start)
+        tr = Trajectory(f"c{len(out)}", "circle", 2.5, dict(center=centre.tolist(), radius=float(rng.uniform(0.02, 0.05)),
+                                                             axis=axis.tolist(), start_direction=start.tolist(),
+                                                             speed=float(rng.uniform(0.02, 0.05))), ramp=0.5, dt=DT)
+        if not check_reach(model, tr, points=8, tol=1e-5):
+            out.append((tr, float(np.abs(q - robot.rest_lengths).max())))
+    return out
+
+
+@needs_cc
+def test_posture_does_not_bias_tracking_on_random_circles():
+    """Default settings, model = plant, dt = 10 ms: RMS tip error ≤ 10 µm after a 1 s transient on
+    each of 20 seeded random reachable circles (many far from rest), zero limit violations, every
+    step solved; the old single weighted QP shows the bias on the same circles."""
+    model = ccik.make_model(ccik.load_robot("octarm"), "allen")
+    circles = random_circles(model, 20, seed=11)
+    assert sum(d > 0.05 for _, d in circles) >= 10  # far from rest: > 5 cm of actuator stroke
+    worst_weighted = 0.0
+    for i, (tr, _) in enumerate(circles):
+        res = track(model, tr, ResolvedRateController(model, DT), check_reachable=False)
+        s = res.summary(1.0)
+        assert s["rms_error_m"] <= 10e-6, (i, s["rms_error_m"])
+        assert s["violation_count"] == 0 and res.ok
+        assert set(res.statuses) <= {"solved"}, s["statuses"]
+        if i < 4:
+            old = track(model, tr, ResolvedRateController(model, DT, secondary="weighted"), check_reachable=False)
+            worst_weighted = max(worst_weighted, old.summary(1.0)["rms_error_m"])
+    assert worst_weighted > 5 * 10e-6  # the bias the lexicographic stage removes
+
+
+# --- failure paths ------------------------------------------------------------------------------
+@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp", "osqp"])
+def test_huge_finite_inputs_give_a_status_not_an_exception(tdcr2, solver):
+    model = ccik.make_model(tdcr2, "allen")
+    c = ResolvedRateController(model, DT, solver=solver)
+    q = tdcr2.rest_lengths.copy()
+    for p in ([1.4e154, 0, 0], [1e300, -1e300, 1e300], [0, 0, 1e-300]):
+        st = c.step(q, p)
+        assert st.status in ("solved", "inaccurate", "max_iter", "error", "infeasible")
+        assert np.all(np.isfinite(st.q_next))
+        S, b = tdcr2.sum_constraints()
+        assert np.abs(S @ st.q_next - b).max() <= 1e-12
+    st = c.step(q * 1e150, [0, 0, 0.08])  # lengths far outside any range: the model fails
+    assert st.status in ("model_error", "recovering", "error") and np.all(np.isfinite(st.q_next))
+
+
+def test_huge_rate_limit_does_not_raise(tdcr2):
+    import dataclasses
+
+    secs = [dataclasses.replace(s, length_rate_limit=1e10) for s in tdcr2.sections]
+    robot = dataclasses.replace(tdcr2, sections=secs)
+    model = ccik.make_model(robot, "allen")
+    for solver in ("osqp", "daqp") + (("ccik",) if load_library() else ()):
+        c = ResolvedRateController(model, DT, solver=solver)
+        st = c.step(robot.rest_lengths, model.fk(robot.rest_lengths)[:3, 3] + [0.001, 0, 0])
+        assert st.status in ("solved", "inaccurate", "max_iter")
+
+
+@needs_cc
+def test_start_off_a_sum_moves_back_within_the_rate_limits(tdcr2):
+    model = ccik.make_model(tdcr2, "allen")
+    c = ResolvedRateController(model, DT)
+    S, b = tdcr2.sum_constraints()
+    q = tdcr2.rest_lengths.copy()
+    q[:3] += 0.001  # section 1's sum 3 mm too long (rate: 0.1 mm per step per actuator)
+    p = model.fk(tdcr2.rest_lengths)[:3, 3]
+    rate = tdcr2.length_rate_limits * DT
+    gaps = []
+    for k in range(15):
+        st = c.step(q, p)
+        gap = np.abs(S @ st.q_next - b).max()
+        assert np.all(np.abs(st.dq) <= rate + 1e-15)
+        if np.abs(S @ q - b).max() > 1e-9:
+            assert st.status == "recovering"
+        gaps.append(gap)
+        q = st.q_next
+    assert gaps[0] == pytest.approx(0.003 - 3 * rate[0], abs=1e-12)  # back at the full rate
+    assert gaps[-1] <= 1e-12 and st.status == "solved"
+
+
+@needs_cc
+def test_one_controller_shared_by_threads(octarm):
+    """Four threads on one controller: no crash, every step within the limits, and each step's
+    result equals a single-threaded step from the same state (the lock serialises them)."""
+    model = ccik.make_model(octarm, "allen")
+    c = ResolvedRateController(model, DT)
+    ref_ctrl = ResolvedRateController(model, DT)
+    rng = np.random.default_rng(5)
+    work = [(feasible_state(octarm, rng), None) for _ in range(200)]
+    work = [(q, model.fk(q)[:3, 3] + rng.normal(scale=0.003, size=3)) for q, _ in work]
+    out = [None] * len(work)
+    errors = []
+
+    def run(idx):
+        try:
+            for i in idx:
+                out[i] = c.step(*work[i])
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(range(k, len(work), 4),)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    b = octarm.feasible_length_bounds
+    for (q, p), st in zip(work, out):
+        assert np.all(st.q_next >= b[:, 0] - 1e-12) and np.all(st.q_next <= b[:, 1] + 1e-12)
+        assert np.abs(st.dq - ref_ctrl.step(q, p).dq).max() <= 1e-12
+
+
+def test_orientation_error_is_none_for_position_references(octarm):
+    model = ccik.make_model(octarm, "allen")
+    for solver in ("daqp",) + (("ccik",) if load_library() else ()):
+        c = ResolvedRateController(model, DT, solver=solver)
+        q = octarm.rest_lengths
+        assert c.step(q, [0, 0, 0.8]).orientation_error is None
+        T = model.fk(q)
+        assert c.step(q, T).orientation_error == pytest.approx(0.0, abs=1e-12)
+
+
+def test_no_compiler_falls_back_to_osqp_with_one_warning(octarm, monkeypatch):
+    import warnings
+
+    from ccik.control import controller as ctl
+
+    monkeypatch.setattr("ccik.control.native.load_library", lambda: None)
+    monkeypatch.setattr(ctl, "_warned_no_compiler", [])
+    model = ccik.make_model(octarm, "allen")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        a = ResolvedRateController(model, DT)
+        b = ResolvedRateController(model, DT)
+    assert a.solver == b.solver == "osqp"
+    assert sum("no C compiler" in str(x.message) for x in w) == 1
+    assert a.step(octarm.rest_lengths, model.fk(octarm.rest_lengths)[:3, 3]).ok
