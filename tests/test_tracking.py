@@ -10,6 +10,7 @@ import ccik
 from ccik.control import ResolvedRateController, Trajectory, bundled_trajectories, load_trajectory, track
 from ccik.control.reference import so3_log
 
+from conftest import ROOT
 from test_control import TOL, independent_violation
 
 TRAJECTORIES = ("circle", "line", "figure_eight", "helix", "pose_circle")
@@ -134,3 +135,67 @@ def test_cli_track_json(tmp_path, capsys):
     assert out["violation_count"] == 0 and out["rms_error_m"] <= 1e-4
     assert (tmp_path / "line.png").exists()
     assert main(["track", "line", "--plant", "nosuch"]) == 1
+
+
+# --- runs that report failure (issue 11) and CLI messages (issue 12) ---------------------------
+@pytest.mark.parametrize("model", ["jones", "walker_frazelle"])
+def test_cli_track_singular_model_fails_with_reason(model, capsys):
+    from ccik.cli import main
+
+    assert main(["track", "line", "--model", model]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ccik: tracking failed:")
+    assert "model_error" in err[0] and "use --model allen or godage" in err[0]
+
+
+def test_tracking_result_ok_and_verdict(allen, octarm):
+    tr = load_trajectory("line")
+    res = track(allen, tr, ResolvedRateController(allen, tr.dt))
+    s = res.summary()
+    assert res.ok and s["ok"] and res.verdict.startswith("ok")
+    assert s["statuses"] == {"solved": tr.times(tr.dt).size}
+    jones = ccik.make_model(octarm, "jones")
+    bad = track(jones, tr, ResolvedRateController(jones, tr.dt), check_reachable=False)
+    assert not bad.ok and "model_error" in bad.verdict
+    strict = track(allen, tr, ResolvedRateController(allen, tr.dt), error_threshold=1e-12)
+    assert not strict.ok and "threshold" in strict.verdict
+
+
+def test_out_of_reach_trajectory_is_refused_before_the_run(tmp_path, capsys):
+    from ccik.cli import main
+
+    src = (ROOT / "problems" / "trajectories" / "circle.toml").read_text()
+    far = tmp_path / "far.toml"
+    far.write_text(src.replace("center = [-0.25, 0.0, 0.75]", "center = [5.0, 5.0, 5.0]"))
+    assert main(["track", str(far)]) == 1
+    err = capsys.readouterr().err
+    assert "out of reach" in err and "tracking refused" in err
+    free = tmp_path / "free.toml"
+    free.write_text(src.replace('robot = "octarm"', ""))
+    assert main(["track", str(free), "--robot", "tdcr2"]) == 1
+    assert "reach of tdcr2" in capsys.readouterr().err
+
+
+def test_trajectory_robot_key_is_honoured_and_conflicts_refused(tmp_path, capsys):
+    from ccik.cli import main
+
+    src = (ROOT / "problems" / "trajectories" / "line.toml").read_text()
+    t = tmp_path / "t.toml"
+    t.write_text(src.replace('robot = "octarm"', 'robot = "tdcr2"'))
+    assert main(["track", str(t), "--json"]) == 1  # runs on tdcr2 (octarm's line is out of its reach)
+    assert "reach of tdcr2" in capsys.readouterr().err
+    assert main(["track", "line", "--robot", "tdcr2"]) == 1
+    assert "is for robot 'octarm'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--plant", "godage:order=abc"], "order must be an integer, got 'abc'"),
+    (["--plant", "allen:foo=1"], "allowed: radius_scale, rest_length_scale"),
+    (["--transient", "100"], "shorter than the trajectory"),
+])
+def test_cli_track_argument_messages(args, message, capsys):
+    from ccik.cli import main
+
+    assert main(["track", "line", *args]) == 1
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

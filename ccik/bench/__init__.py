@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-BENCHMARKS = ("fk", "ik", "control", "codegen")
+BENCHMARKS = ("fk", "ik", "control", "codegen", "qp")
 
 
 def machine_info() -> dict:

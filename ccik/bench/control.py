@@ -1,9 +1,13 @@
-"""`ccik bench control`: controller step time from Python, against a naive per-step
-qpsolvers.solve_qp(..., solver="osqp") that rebuilds OSQP every call (same QP, same states)."""
+"""`ccik bench control`: controller step time from Python, all in one run on the same states:
+the default compiled step (solver="ccik"), the OSQP path, daqp through qpsolvers, and a naive
+per-step qpsolvers.solve_qp(..., solver="osqp") that rebuilds OSQP every call (the baseline);
+then the accuracy of each against the exact optimum, and the secondary-objective variants
+(lexicographic / null space / weighted) on circles far from rest (speed and tip bias)."""
 
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -20,9 +24,31 @@ def _naive(qp, scale):
                               eps_abs=1e-5, eps_rel=1e-5, polish=False, verbose=False)
 
 
-def run(args) -> dict:
-    import warnings
+def _far_circles(model, n, seed):
+    """n reachable circles (radius 2–5 cm, 2–5 cm/s, random tilt) centred at random far states."""
+    from ..control import Trajectory
+    from ..control.tracking import check_reach
 
+    robot = model.robot
+    rng = np.random.default_rng(seed)
+    b = robot.feasible_length_bounds
+    out = []
+    while len(out) < n:
+        q = b.mean(axis=1) + 0.85 * 0.5 * (b[:, 1] - b[:, 0]) * rng.uniform(-1, 1, robot.n_actuators)
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        start = np.cross(axis, rng.normal(size=3))
+        start /= np.linalg.norm(start)
+        tr = Trajectory(f"far{len(out)}", "circle", 3.0,
+                        dict(center=model.fk(q)[:3, 3].tolist(), radius=float(rng.uniform(0.02, 0.05)),
+                             axis=axis.tolist(), start_direction=start.tolist(), speed=float(rng.uniform(0.02, 0.05))),
+                        ramp=0.5, dt=0.01)
+        if not check_reach(model, tr, points=6, tol=1e-5):
+            out.append(tr)
+    return out
+
+
+def run(args) -> dict:
     from ..control import ResolvedRateController, load_trajectory, track
 
     robot = load_robot(getattr(args, "robot", None) or "octarm")
@@ -30,13 +56,21 @@ def run(args) -> dict:
     info = machine_info()
     print_machine(info)
     model = make_model(robot, "allen")
-    traj = load_trajectory("circle")
-    # States and references along the acceptance circle (recorded with the exact solver).
-    rec = track(model, traj, ResolvedRateController(model, traj.dt, solver="daqp"), settle=True)
-    states = rec.q[:-1]
-    refs = [traj.reference(t) for t in rec.t]
+    traj = load_trajectory("circle") if robot.name == "octarm" else None
+    default = ResolvedRateController(model, 0.01)
+    if traj is not None:  # states and references along the acceptance circle
+        rec = track(model, traj, ResolvedRateController(model, traj.dt, solver="daqp"), settle=True)
+        states = rec.q[:-1]
+        refs = [traj.reference(t) for t in rec.t]
+        label = f"the '{traj.name}' trajectory"
+    else:
+        rng = np.random.default_rng(0)
+        b = robot.feasible_length_bounds
+        states = b[:, 0] + rng.random((500, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+        refs = [model.fk(q)[:3, 3] + rng.normal(scale=1e-3, size=3) for q in states]
+        label = "random states"
     reps = 3 if quick else 20
-    results = {"machine": info, "robot": robot.name, "model": "allen", "trajectory": traj.name, "states": len(refs)}
+    results = {"machine": info, "robot": robot.name, "model": "allen", "states": len(refs)}
 
     def per_step(fn, reps):
         out = []
@@ -47,26 +81,14 @@ def run(args) -> dict:
                 out.append(time.perf_counter() - t0)
         return np.array(out)
 
-    from ..control.fastpath import FusedOSQPLoader
-
-    fast = ResolvedRateController(model, traj.dt)
-    exact = ResolvedRateController(model, traj.dt, solver="daqp")
-    plain = ResolvedRateController(model, traj.dt, solver_options={"refine": False})
-    # The controller as it runs without a C compiler: numpy loader, no refinement.
-    no_cc = ResolvedRateController(model, traj.dt)
-    no_cc._fused = FusedOSQPLoader(no_cc.backend, no_cc.weights, no_cc.limits, no_cc.dt)
-    no_cc.backend.refine = None
-    T_fast = per_step(lambda k: fast.step(states[k], refs[k]), reps)
-    T_plain = per_step(lambda k: plain.step(states[k], refs[k]), max(1, reps // 4))
-    T_no_cc = per_step(lambda k: no_cc.step(states[k], refs[k]), max(1, reps // 4))
-    T_exact = per_step(lambda k: exact.step(states[k], refs[k]), max(1, reps // 4))
+    osqp = ResolvedRateController(model, 0.01, solver="osqp")
+    exact = ResolvedRateController(model, 0.01, solver="daqp")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        def naive(k):
-            qp = fast.qp(states[k], refs[k])
-            x = _naive(qp, fast.scale)
-            return x
-        T_naive = per_step(naive, max(1, reps // 4))
+        T_default = per_step(lambda k: default.step(states[k], refs[k]), reps)
+        T_osqp = per_step(lambda k: osqp.step(states[k], refs[k]), max(1, reps // 4))
+        T_exact = per_step(lambda k: exact.step(states[k], refs[k]), max(1, reps // 4))
+        T_naive = per_step(lambda k: _naive(default.qp(states[k], refs[k]), default.scale), max(1, reps // 4))
     fkj = []
     for _ in range(reps):
         for k in range(len(refs)):
@@ -75,30 +97,55 @@ def run(args) -> dict:
             fkj.append(time.perf_counter() - t0)
     base = summary(T_naive)
     rows = {
-        "naive qpsolvers.solve_qp(osqp) per step (baseline)": base,
-        "ResolvedRateController.step, OSQP workspace": summary(T_fast),
-        "  same, refine=False": summary(T_plain),
-        "  same, numpy loader, no refinement (no C compiler)": summary(T_no_cc),
-        "ResolvedRateController.step, solver='daqp'": summary(T_exact),
-        "  of which model.fk_jacobian": summary(np.array(fkj)),
+        "naive qpsolvers.solve_qp(osqp) per step, stage 1 only (baseline)": base,
+        "ResolvedRateController.step, default (compiled, solver='ccik')": summary(T_default),
+        "ResolvedRateController.step, solver='osqp'": summary(T_osqp),
+        "ResolvedRateController.step, solver='daqp' (qpsolvers)": summary(T_exact),
+        "  for scale: model.fk_jacobian alone": summary(np.array(fkj)),
     }
-    loader = type(fast._fused).__name__ if fast._fused is not None else "build_qp"
-    results["loader"] = loader
-    print(f"\ncontroller step on {robot.name}/allen (QP loader: {loader}), {len(refs)} states of the '{traj.name}' trajectory "
-          f"x {reps} (times in us; one sample per call, includes the timer)")
+    print(f"\ncontroller step on {robot.name}/allen, {len(refs)} states of {label} x {reps} "
+          "(times in us; one sample per call, includes the timer)")
     print(header())
-    for label, st in rows.items():
-        print(format_row(label, st, baseline=base if "baseline" not in label and "fk_jacobian" not in label else None))
+    for lbl, st in rows.items():
+        print(format_row(lbl, st, baseline=base if "baseline" not in lbl and "fk_jacobian" not in lbl else None))
     results["rows"] = rows
-    # Accuracy against the exact QP optimum (daqp), same states, one pass each.
-    dq_exact = [exact.step(states[k], refs[k]).dq for k in range(len(refs))]
+    dmed = rows["ResolvedRateController.step, default (compiled, solver='ccik')"]["median"]
+    results["default_median_us"] = dmed * 1e6
+    results["speedup_vs_naive"] = base["median"] / dmed
+    results["speedup_vs_osqp"] = rows["ResolvedRateController.step, solver='osqp'"]["median"] / dmed
+    print(f"default step: median {dmed * 1e6:.2f} us; {results['speedup_vs_osqp']:.1f}x the OSQP path, "
+          f"{results['speedup_vs_naive']:.1f}x the naive baseline (medians, same run)")
+    # Accuracy and statuses against daqp (same two-stage QP, KKT-checked), one pass each.
     acc = {}
-    for label, ctrl in (("OSQP workspace (refined)", fast), ("OSQP, refine=False", plain)):
-        d = np.array([np.abs(ctrl.step(states[k], refs[k]).dq - dq_exact[k]).max() for k in range(len(refs))])
-        acc[label] = {"median_m": float(np.median(d)), "max_m": float(d.max())}
-        print(f"max |dq - dq_daqp| per step, {label}: median {np.median(d):.1e} m, max {d.max():.1e} m")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref_steps = [exact.step(states[k], refs[k]) for k in range(len(refs))]
+        for lbl, ctrl in (("default", default), ("osqp", osqp)):
+            steps = [ctrl.step(states[k], refs[k]) for k in range(len(refs))]
+            d = np.array([np.abs(s.dq - r.dq).max() for s, r in zip(steps, ref_steps)])
+            counts: dict = {}
+            for s in steps:
+                counts[s.status] = counts.get(s.status, 0) + 1
+            acc[lbl] = {"median_m": float(np.median(d)), "max_m": float(d.max()), "statuses": counts}
+            print(f"max |dq - dq_daqp| per step, {lbl}: median {np.median(d):.1e} m, max {d.max():.1e} m; "
+                  f"statuses {counts}")
     results["accuracy_vs_daqp"] = acc
-    results["speedup_vs_naive"] = base["median"] / rows["ResolvedRateController.step, OSQP workspace"]["median"]
-    print(f"\nOSQP fast path vs naive baseline: {results['speedup_vs_naive']:.1f}x (median). For context: pink/mink "
-          "take ~75 us per differential-IK step on 6-7 DoF rigid arms.")
+    # Secondary objective: which formulation is faster and keeps the task (formulation docstring).
+    n_circ = 2 if quick else 6
+    circles = _far_circles(model, n_circ, seed=11)
+    sec = {}
+    print(f"\nsecondary objective on {n_circ} reachable circles far from rest (radius 2-5 cm, 2-5 cm/s, "
+          "1 s transient; compiled step):")
+    for variant in ("lexicographic", "nullspace", "weighted"):
+        rms, tstep = [], []
+        for tr in circles:
+            res = track(model, tr, ResolvedRateController(model, 0.01, secondary=variant), check_reachable=False)
+            s = res.summary(1.0)
+            rms.append(s["rms_error_m"])
+            tstep.append(s["step_time_s"]["median"])
+        sec[variant] = {"rms_error_max_m": float(max(rms)), "rms_error_median_m": float(np.median(rms)),
+                        "step_median_s": float(np.median(tstep))}
+        print(f"  {variant:<14} RMS tip error: median {np.median(rms) * 1e6:8.2f} um, worst {max(rms) * 1e6:8.2f} um; "
+              f"step median {np.median(tstep) * 1e6:.2f} us")
+    results["secondary"] = sec
     return results

@@ -1,5 +1,4 @@
-#!/usr/bin/env python3
-"""Benchmark of the embedded C QP solver (ccik/csrc/ccik_qp.c) on IK-sized problems.
+"""`ccik bench qp`: benchmark of the embedded C QP solver (ccik/csrc/ccik_qp.c) on IK-sized problems.
 
 Problem family: n = 9 variables (joint increments of a 3-section robot), Levenberg-Marquardt
 Hessian H = J'J + lambda I (J 6 x 9), g = -J'e, box bounds on every variable (a few active at
@@ -11,7 +10,7 @@ the solution) and one equality row.  Timed:
   * DAQP (direct Python API and through qpsolvers) and OSQP (through qpsolvers), on the same
     problems, with the agreement of their solutions.
 
-Usage: python benchmarks/bench_qp.py [--problems 2000] [--reps 20] [--native]
+Usage: ccik bench qp [--quick], or python -m ccik.bench.qp [--problems 2000] [--reps 20] [--native]
 """
 
 from __future__ import annotations
@@ -30,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-CSRC = ROOT / "ccik" / "csrc"
+CSRC = Path(__file__).resolve().parents[1] / "csrc"
 
 BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -365,6 +363,13 @@ def main(argv=None):
                        for x, (_, _, lb, ub, _, _) in zip(x_c, probs)])
         print(f"  (mean number of active bounds at the solution: {act:.2f} of {n})")
     return 0
+
+
+def run(args) -> dict:
+    """`ccik bench qp` entry point (fewer problems with --quick)."""
+    argv = ["--problems", "300", "--reps", "3", "--runs", "2", "--py-problems", "100"] if getattr(args, "quick", False) else []
+    rc = main(argv)
+    return {"exit_code": rc}
 
 
 if __name__ == "__main__":
