@@ -95,7 +95,12 @@ def test_every_step_of_every_trajectory_within_limits(octarm, runs, name):
     worst = max(independent_violation(octarm, res.q[k], res.q[k + 1], res.dt) for k in range(len(res.t)))
     assert worst <= TOL
     assert res.summary()["violation_count"] == 0
-    assert res.summary()["rms_error_m"] <= 1e-4
+    # issue 11: RMS ≤ 10 µm after the 1 s transient on every bundled trajectory (default settings),
+    # RMS computed here from the recorded plant tip and the trajectory itself
+    after = res.t >= 1.0
+    ref = np.array([load_trajectory(name).reference(t).position for t in res.t])
+    assert math.sqrt(np.mean(np.sum((res.tip[after] - ref[after]) ** 2, axis=1))) <= 10e-6
+    assert res.ok and set(res.statuses) == {"solved"}
 
 
 def test_daqp_tracks_too(allen):

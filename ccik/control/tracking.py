@@ -188,31 +188,46 @@ class TrackingResult:
         ax.set_title(f"{self.trajectory.name}: tip path (equal axes)")
         ax.legend(loc="upper left", fontsize=8)
         ax2 = fig.add_subplot(1, 3, 2)
-        ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1)
-        ax2.axvline(transient, color="0.6", ls=":", lw=1)
+        ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1, label="position error")
+        ax2.axvline(transient, color="0.6", ls=":", lw=1, label=f"end of transient ({transient:g} s)")
         s = self.summary(transient)
-        ax2.set_title(f"position error: RMS {s['rms_error_m'] * 1e6:.2f} µm, max {s['max_error_m'] * 1e6:.2f} µm (t ≥ {transient:g} s)",
-                      fontsize=9)
+        title = f"position error: RMS {s['rms_error_m'] * 1e6:.2f} µm, max {s['max_error_m'] * 1e6:.2f} µm (t ≥ {transient:g} s)"
         ax2.set_xlabel("t [s]"); ax2.set_ylabel("|p_ref − p| [µm]")
         ax2.grid(True, which="both", alpha=0.3)
+        handles, labels = ax2.get_legend_handles_labels()
+        if self.orientation_error is not None:
+            ax2b = ax2.twinx()
+            ax2b.semilogy(self.t, np.maximum(self.orientation_error, 1e-12) * 1e3, "C3", lw=1,
+                          label="orientation error")
+            ax2b.set_ylabel("|log(R_ref Rᵀ)| [mrad]", color="C3")
+            title += f"\norientation error: RMS {s['rms_orientation_error_rad'] * 1e3:.3g} mrad"
+            h2, l2 = ax2b.get_legend_handles_labels()
+            handles, labels = handles + h2, labels + l2
+        ax2.legend(handles, labels, fontsize=7, loc="upper right")
+        ax2.set_title(title, fontsize=9)
         ax3 = fig.add_subplot(1, 3, 3)
         tq = np.append(self.t, self.t[-1] + self.dt)
+        n_lines = self.q.shape[1]
+        # Distinct colours for any number of actuators (the default cycle repeats after 10).
+        cmap = plt.get_cmap("tab10" if n_lines <= 10 else "tab20" if n_lines <= 20 else "turbo")
+        colours = [cmap(i) for i in range(n_lines)] if n_lines <= 20 else [cmap(x) for x in np.linspace(0, 1, n_lines)]
         if self.pressures is not None:
             unit = self.robot.pressure_unit
             f = PRESSURE_UNITS.get(unit, 1.0)
+            for v in np.unique(self.robot.pressure_limits):  # under the data: a pressure resting on a limit stays visible
+                ax3.axhline(v / f, color="r", ls="--", lw=0.8, alpha=0.6, zorder=1)
             for i in range(self.pressures.shape[1]):
-                ax3.plot(tq, self.pressures[:, i] / f, lw=1, label=f"p{i + 1}")
-            for v in np.unique(self.robot.pressure_limits):
-                ax3.axhline(v / f, color="r", ls="--", lw=1)
+                ax3.plot(tq, self.pressures[:, i] / f, lw=1.2, color=colours[i], label=f"p{i + 1}", zorder=3)
             ax3.set_ylabel(f"pressure [{unit}]")
-            ax3.set_title("pressures (limits dashed)", fontsize=9)
+            ax3.set_title("pressures (limits dashed, drawn underneath)", fontsize=9)
         else:
-            for i in range(self.q.shape[1]):
-                ax3.plot(tq, self.q[:, i] * 1e3, lw=1, label=f"l{i + 1}")
             for v in np.unique(self.robot.length_limits):
-                ax3.axhline(v * 1e3, color="r", ls="--", lw=1)
+                ax3.axhline(v * 1e3, color="r", ls="--", lw=0.8, alpha=0.6, zorder=1)
+            for i in range(self.q.shape[1]):
+                ax3.plot(tq, self.q[:, i] * 1e3, lw=1.2, color=colours[i], label=f"l{i + 1}", zorder=3)
             ax3.set_ylabel("actuator length [mm]")
-            ax3.set_title("actuator lengths (limits dashed)", fontsize=9)
+            ax3.set_title("actuator lengths (limits dashed, drawn underneath)", fontsize=9)
+        ax3.margins(y=0.06)
         ax3.set_xlabel("t [s]")
         ax3.legend(fontsize=6, ncol=3, loc="best")
         fig.suptitle(f"robot {self.robot.name}: controller {self.controller_model}, plant {self.plant_model}, "
