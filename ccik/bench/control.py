@@ -147,5 +147,24 @@ def run(args) -> dict:
                         "step_median_s": float(np.median(tstep))}
         print(f"  {variant:<14} RMS tip error: median {np.median(rms) * 1e6:8.2f} um, worst {max(rms) * 1e6:8.2f} um; "
               f"step median {np.median(tstep) * 1e6:.2f} us")
+    # The posture's effect on the tip motion at random states (limits often active): |J (dq − dq_task)|
+    # with dq_task the step without posture (rest_weight 0).
+    rng = np.random.default_rng(1)
+    b = robot.feasible_length_bounds
+    task_only = ResolvedRateController(model, 0.01, rest_weight=0.0)
+    ctrls = {v: ResolvedRateController(model, 0.01, secondary=v) for v in sec}
+    moved = {v: [] for v in sec}
+    for _ in range(60 if quick else 300):
+        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+        J = model.jacobian(q)[:3]
+        p = model.fk(q)[:3, 3] + rng.normal(scale=3e-4, size=3)
+        t = task_only.step(q, p).dq
+        for v, c in ctrls.items():
+            moved[v].append(float(np.linalg.norm(J @ (c.step(q, p).dq - t))))
+    print("tip motion changed by the posture in one step, random states in the limits (many at a bound):")
+    for v in sec:
+        a = np.array(moved[v])
+        sec[v]["tip_motion_change_max_m"] = float(a.max())
+        print(f"  {v:<14} median {np.median(a):.1e} m, max {a.max():.1e} m")
     results["secondary"] = sec
     return results

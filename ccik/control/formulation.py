@@ -41,16 +41,22 @@ stage 1 achieves the fraction σ²/(σ² + λ) of the requested motion. Where J 
 K·e removes (steady state: ~2·1e-4 of one step's motion, ≪ 1 nm at dt = 10 ms). Near a
 singularity (σ² ≲ λ) the step in that direction shrinks instead of blowing up.
 
-Why lexicographic, not a null-space projector or one weighted QP. Measured with
-`python -m ccik.bench.control --secondary` (and tests/test_control_secondary.py):
+Why lexicographic, not a null-space projector or one weighted QP. Measured by `ccik bench control`
+(octarm, compiled step; 6 reachable circles far from rest, radius 2–5 cm, 2–5 cm/s, RMS after 1 s;
+and the change of one step's tip motion J·δq caused by the posture, 300 random states in the
+limits, many at a bound; the machine was shared, so step times are indicative):
+    variant          circles: worst RMS   tip motion change, max   step median
+    lexicographic    0.82 µm              8.9e-19 m (rounding)     7.4 µs
+    nullspace        0.82 µm              8.3e-11 m                7.8 µs
+    weighted         534 µm               9.4e-6 m                 9.4 µs
   - weighted (one QP with ½μ‖q + δq − q_rest‖² beside the task; ccik < 0.2): biased wherever q is
-    far from q_rest: 0.3–0.6 mm on a circle far from rest;
-  - null space (one QP, ½μ‖N(q + δq − q_rest)‖², N = I − J_t⁺J_t): unbiased while no limit is
-    active, but an active bound couples the null space back into the task (the bias returns,
-    smaller), and N is undefined at singular J (a regularised J⁺ changes N discontinuously);
+    far from q_rest;
+  - null space (one QP, ½μ‖N(δq + K_r·dt·(q − q_rest))‖², N = I − J_t⁺J_t): unbiased while no limit
+    is active; an active bound couples the null space back into the task (small: 8e-11 m), and N
+    needs a regularised J_t⁺ at singular J;
   - lexicographic: exact by construction whenever the QPs are solved, defined at singularities,
-    one extra small QP (≈ +1 µs in C). Chosen as the default (option secondary="lexicographic";
-    "nullspace" and "weighted" remain selectable for comparison).
+    no slower (the second QP has a diagonal cost). Chosen as the default (option
+    secondary="lexicographic"; "nullspace" and "weighted" stay selectable for comparison).
 
 Scaled problem, the one every backend receives (ccik.control.qp, csrc/ccik_rr.c)
     u = δq / s with s the per-actuator scale (the rate box half-width, else the length span);

@@ -15,6 +15,7 @@ accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -249,6 +250,9 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     return max(viol, r / scale)
 
 
+_SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
+
+
 class QpsolversBackend:
     """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call,
     on the scaled problem (scaled_problem). Each answer is checked (kkt_residual ≤ KKT_TOL):
@@ -282,9 +286,17 @@ class QpsolversBackend:
             h = np.concatenate([r_hi[up], -r_lo[dn]])
             if G.shape[0] == 0:
                 G = h = None
+        if self.name in _SPARSE_SOLVERS:  # they convert dense input with a warning per call
+            import scipy.sparse as sp
+
+            P = sp.csc_matrix(P)
+            G = None if G is None else sp.csc_matrix(G)
+            A = None if A is None else sp.csc_matrix(A)
         try:
             problem = qs.Problem(P, c, G, h, A, b, lb, ub)
-            sol = qs.solve_problem(problem, solver=self.name, **self.options)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
+                sol = qs.solve_problem(problem, solver=self.name, **self.options)
         except Exception:  # noqa: BLE001 - never raise inside the control loop
             return np.zeros(self.n), "error", 0
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
