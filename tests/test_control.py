@@ -229,7 +229,7 @@ def test_inextensible_sums_hold(tdcr2, seed, solver):
         q = step.q_next
 
 
-@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("solver", ["daqp", "osqp", "ccik"])
 def test_polynomial_actuator_pressure_rate_is_exact(solver):
     """Nonlinear actuators: the pressure-rate box depends on q (dynamic limits; for OSQP the numpy
     loader of ccik.control.fastpath)."""
@@ -240,7 +240,7 @@ def test_polynomial_actuator_pressure_rate_is_exact(solver):
     robot = ccik.Robot([sec(0.3), sec(0.28)], name="poly")
     model = ccik.make_model(robot, "allen")
     ctrl = ResolvedRateController(model, 0.01, solver=solver)
-    assert solver == "daqp" or isinstance(ctrl._fused, FusedOSQPLoader)
+    assert solver != "osqp" or isinstance(ctrl._fused, FusedOSQPLoader)
     rng = np.random.default_rng(5)
     b = robot.feasible_length_bounds
     for _ in range(30):
@@ -248,6 +248,8 @@ def test_polynomial_actuator_pressure_rate_is_exact(solver):
         ref = Reference(model.fk(q)[:3, 3] + rng.normal(scale=0.05, size=3))
         step = ctrl.step(q, ref)
         assert independent_violation(robot, q, step.q_next, 0.01) <= TOL
+        if step.pressures is not None:  # the nonlinear map at q_next
+            assert np.allclose(step.pressures, robot.pressures_from_lengths(step.q_next), rtol=1e-12, atol=1e-6)
 
 
 # --- fallbacks, outside-limit starts, bad input ------------------------------------------------

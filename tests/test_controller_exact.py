@@ -341,3 +341,25 @@ def test_no_compiler_falls_back_to_osqp_with_one_warning(octarm, monkeypatch):
     assert a.solver == b.solver == "osqp"
     assert sum("no C compiler" in str(x.message) for x in w) == 1
     assert a.step(octarm.rest_lengths, model.fk(octarm.rest_lengths)[:3, 3]).ok
+
+
+@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp"])
+def test_tdcr2_reference_outside_the_workspace_is_solved(tdcr2, solver):
+    """A reference the 80 mm arm cannot reach, held for 300 steps: every step `solved` (the QP is
+    well posed: the task is a least-squares cost), the tip ends at the closest reachable point
+    it converges to, every sum exact, and each step equals the exact two-stage optimum."""
+    model = ccik.make_model(tdcr2, "allen")
+    c = ResolvedRateController(model, DT, solver=solver)
+    task = ResolvedRateController(model, DT, solver=solver, rest_weight=0.0)
+    S, b = tdcr2.sum_constraints()
+    q = tdcr2.rest_lengths.copy()
+    ref = Reference([0.1, 0.0, 0.05])
+    for k in range(300):
+        st = c.step(q, ref)
+        assert st.status == "solved", (k, st.status)
+        assert np.abs(S @ st.q_next - b).max() <= 1e-12
+        if k % 50 == 0:
+            _, _, e1, e2, mism = stage_errors(task, c, q, ref)
+            assert e1 <= 1e-9 and e2 <= 1e-9 and mism <= 1e-12
+        q = st.q_next
+    assert np.linalg.norm(model.fk(q)[:3, 3] - ref.position) > 0.03  # out of reach indeed

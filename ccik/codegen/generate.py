@@ -209,8 +209,9 @@ def _readme_parts(parts) -> str:
         out.append("""
 ## Controller (`ccik_controller.h`)
 
-One QP resolved-rate step per call, the same QP as `ccik.control.ResolvedRateController`
-(agreement ≤ 1e-8 m with an exact QP solver): q_next within the length, pressure and rate limits.
+One resolved-rate step per call, the same C function (`ccik_rr_step`, ccik_rr.c) as the default
+`ccik.control.ResolvedRateController` step (agreement ≤ 1e-9 m per step): a task QP, then a
+posture QP that keeps the task motion, q_next within the length, pressure and rate limits.
 
     static ccik_controller ctrl;             /* one per controller (ccik_controller_sizeof() bytes) */
     ccik_controller_init(&ctrl, 0.01);       /* dt [s]; defaults of the Python controller */

@@ -23,7 +23,7 @@ from ..model import Model
 from .fastpath import make_loader
 from .formulation import QP, Weights, build_qp, posture_qp
 from .limits import Limit, LimitSet, project, robot_limits
-from .qp import OSQPWorkspace, QpsolversBackend
+from .qp import KKT_TOL, OSQPWorkspace, QpsolversBackend, kkt_residual, scaled_problem
 from .reference import Reference, as_reference
 
 _NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
@@ -322,6 +322,12 @@ class ResolvedRateController:
                     task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     dq, status, iters = self.backend.solve(task)
                     box, targets, error = task.box, task.t, task.error
+                if status == "solved" and self.solver == "osqp" and not self.backend.refined:
+                    # OSQP's own "solved" is within its tolerances only: check the KKT conditions.
+                    if task is None:
+                        task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
+                    if kkt_residual(*scaled_problem(task, self.scale), dq / self.scale) > KKT_TOL:
+                        status = "inaccurate"
                 if status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0 \
                         and self._posture_backend is not None:
                     if task is None:

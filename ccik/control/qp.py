@@ -108,6 +108,7 @@ class OSQPWorkspace:
         # Optional exact refinement of OSQP's solution: callable (x, y) → δq [m] or None, set by
         # the controller's compiled loader (ccik.control.fastpath.CompiledOSQPLoader.refine).
         self.refine = None
+        self.refined = False  # the last run returned the refined (exact) optimum
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         """δq [m], status, iterations for a QP built by formulation.build_qp."""
@@ -160,12 +161,14 @@ class OSQPWorkspace:
         except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
             return np.zeros(n), "error", 0
         failed = status in ("infeasible", "error")
+        self.refined = False
         if self.refine is not None and not failed:  # (it checks x, y for NaN/inf itself)
             try:
                 dq = self.refine(x, sol.y)
             except Exception:  # noqa: BLE001  # pragma: no cover - keep OSQP's iterate
                 dq = None
             if dq is not None:
+                self.refined = True  # the exact optimum (KKT-checked by the refinement itself)
                 return dq, status, iters
         u = x[:n]
         # u·u is finite iff every entry is (|u| ≲ 1 here, so no overflow); one dot instead of
@@ -286,14 +289,15 @@ class QpsolversBackend:
             h = np.concatenate([r_hi[up], -r_lo[dn]])
             if G.shape[0] == 0:
                 G = h = None
+        Pq, Gq, Aq = P, G, A
         if self.name in _SPARSE_SOLVERS:  # they convert dense input with a warning per call
             import scipy.sparse as sp
 
-            P = sp.csc_matrix(P)
-            G = None if G is None else sp.csc_matrix(G)
-            A = None if A is None else sp.csc_matrix(A)
+            Pq = sp.csc_matrix(P)
+            Gq = None if G is None else sp.csc_matrix(G)
+            Aq = None if A is None else sp.csc_matrix(A)
         try:
-            problem = qs.Problem(P, c, G, h, A, b, lb, ub)
+            problem = qs.Problem(Pq, c, Gq, h, Aq, b, lb, ub)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
                 sol = qs.solve_problem(problem, solver=self.name, **self.options)
