@@ -429,3 +429,32 @@ def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
     q_out[0] -= 0.01  # below its limit, other actuators straight (still singular for section 2, 3)
     s = c.step(q_out, [0.0, 0.0, 0.8])
     assert s.status == "model_error" and s.dq[0] > 0 and np.all(s.dq[1:] == 0)
+
+
+@pytest.mark.parametrize("precision", ["float", "double"])
+def test_folder_builds_without_its_makefile_in_one_precision(tmp_path, precision):
+    """Issue 12 item 15: `cc -O2 -I. ccik_model.c ccik_qp.c ccik_controller.c main.c -lm` (no
+    Makefile, no -DCCIK_REAL) builds a --float folder entirely in float (one ccik_real.h for the
+    whole folder) and its example tracks: no step infeasible or bad, and the float header and
+    the QP agree on sizeof(ccik_real)."""
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    codegen.generate(model, tmp_path, what="fk,jacobian,controller", precision=precision)
+    check = tmp_path / "check.c"
+    check.write_text('#include <stdio.h>\n#include "ccik.h"\n'
+                     'int main(void) { printf("%u\\n", (unsigned)sizeof(ccik_real)); return 0; }\n')
+    cc = compiler()
+    exe = tmp_path / "ex"
+    r = subprocess.run([cc, "-O2", "-std=c99", "-I.", "ccik_model.c", "ccik_qp.c", "ccik_controller.c", "main.c",
+                        "-o", str(exe), "-lm"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r2 = subprocess.run([cc, "-std=c99", "-I.", "check.c", "-o", "check"], cwd=tmp_path, capture_output=True, text=True)
+    assert r2.returncode == 0, r2.stderr
+    size = int(subprocess.run([str(tmp_path / "check")], capture_output=True, text=True).stdout)
+    assert size == (4 if precision == "float" else 8)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout
+    statuses = [int(line.split("status")[1].split()[0]) for line in out.splitlines() if "status" in line]
+    assert statuses and all(s in (0, 1) for s in statuses), out[-2000:]
+    assert "bad input" not in out
+    worst = float(out.split("max tip error after 1 s:")[1].split("m;")[0])
+    assert worst < (1e-3 if precision == "float" else 1e-4)
