@@ -193,9 +193,9 @@ def run(args) -> dict:
             st_c = summary(per_call_times(lambda: cc.step(q), calls=ctrl_calls, batch=20))
             py_ctrl = ResolvedRateController(model, 0.01)
             st_py = summary(per_call_times(lambda: py_ctrl.step(q, ref), calls=ctrl_calls, batch=20))
-            print(format_row("ResolvedRateController.step (osqp)", st_py))
+            print(format_row("ResolvedRateController.step (default)", st_py))
             print(format_row("codegen controller step via ctypes", st_c, baseline=st_py))
-            py["ResolvedRateController.step (osqp)"], py["codegen controller step"] = st_py, st_c
+            py["ResolvedRateController.step (default)"], py["codegen controller step"] = st_py, st_c
         if "ik" in what:
             from ..ik import solve_ik
 

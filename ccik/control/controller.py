@@ -241,23 +241,33 @@ class ResolvedRateController:
         or model failure gives a fallback step and a status (ControlStep)."""
         if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (self.n,):
             q = self._check_q(q)
-        ref = reference if type(reference) is Reference else as_reference(reference)
-        T_meas = None if tip_pose is None else self._check_pose(tip_pose)
         nat = self._native
+        # A plain position (3,) array skips building a Reference (~3 µs of validation) when its
+        # entries are finite (a NaN or inf sum sends it through as_reference, which raises).
+        if (nat is not None and type(reference) is np.ndarray and reference.shape == (3,)
+                and reference.dtype == np.float64 and math.isfinite(sum(reference.tolist()))):
+            ref = None
+        else:
+            ref = reference if type(reference) is Reference else as_reference(reference)
+        T_meas = None if tip_pose is None else self._check_pose(tip_pose)
         if nat is None:
             self._check_q(q)
             with self._lock:
                 return self._step_python(q, ref, T_meas)
         # The compiled step, inline (each Python call layer costs ~0.2 µs here).
         n = self.n
-        pose = ref.orientation is not None
+        pose = ref is not None and ref.orientation is not None
         # `a[...] = b` is the cheapest copy into a preallocated buffer from Python (~0.08 µs).
         with self._lock:
             nat.q[...] = q
             if self._dynamic:
                 nat.rate_lo[...], nat.rate_hi[...] = self.limits.rate_bounds(q)
-            nat.ref_p[...] = ref.position
-            nat.ref_v[...] = ref.velocity
+            if ref is None:
+                nat.ref_p[...] = reference
+                nat.ref_v[...] = 0.0
+            else:
+                nat.ref_p[...] = ref.position
+                nat.ref_v[...] = ref.velocity
             if pose:
                 nat.ref_R[...] = ref.orientation
                 nat.ref_w[...] = ref.angular_velocity
