@@ -3,7 +3,8 @@
 - `ResolvedRateController(model, dt, **options).step(q, reference) -> ControlStep`
   (QP: ccik.control.formulation; limits: ccik.control.limits; solvers: ccik.control.qp).
 - `Trajectory`, `load_trajectory(name_or_path)` (problems/trajectories/*.toml).
-- `track(model, trajectory, controller, plant=None) -> TrackingResult`.
+- `track(model, trajectory, controller, plant=None) -> TrackingResult` (.ok, .verdict; an
+  out-of-reach trajectory raises `UnreachableTrajectoryError` before the run).
 """
 
 from .controller import ControlStep, ResolvedRateController
@@ -14,7 +15,7 @@ from .reference import Reference
 __all__ = [
     "ResolvedRateController", "ControlStep", "Reference", "Limit", "LimitSet", "LengthBounds",
     "PressureBounds", "LengthRateLimit", "PressureRateLimit", "SumConstraint", "LinearConstraint",
-    "robot_limits", "track", "TrackingResult", "Trajectory", "load_trajectory", "bundled_trajectories",
+    "robot_limits", "track", "TrackingResult", "UnreachableTrajectoryError", "Trajectory", "load_trajectory", "bundled_trajectories",
     "make_plant",
 ]
 
@@ -23,7 +24,7 @@ def __getattr__(name):
     if name in ("Trajectory", "load_trajectory", "bundled_trajectories"):
         from . import trajectory
         return getattr(trajectory, name)
-    if name in ("track", "TrackingResult"):
+    if name in ("track", "TrackingResult", "UnreachableTrajectoryError"):
         from . import tracking
         return getattr(tracking, name)
     if name == "make_plant":
