@@ -213,14 +213,55 @@ def scaled_problem(qp: QP, s: np.ndarray):
     return P, c, qp.lo / s, qp.hi / s, A, b, G, r_lo, r_hi
 
 
+def _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act) -> float:
+    """kkt_residual's quick form: the row multipliers from the free coordinates alone (least
+    squares), then the bound multipliers' signs. Exact when those multipliers are unique;
+    otherwise it can only overstate the residual (kkt_residual then solves the full problem)."""
+    grad = P @ u + c
+    lo_act, hi_act = u - lb <= act, ub - u <= act
+    hi_act &= ~lo_act
+    free = ~(lo_act | hi_act)
+    rows, sign = [], []
+    if A is not None:
+        rows.append(A)
+        sign.append(np.zeros(A.shape[0]))
+    if G is not None:
+        Gu = G @ u
+        at_lo, at_hi = Gu - r_lo <= act, r_hi - Gu <= act
+        rows += [G[at_lo], G[at_hi & ~at_lo]]
+        sign += [-np.ones(int(at_lo.sum())), np.ones(int((at_hi & ~at_lo).sum()))]
+    r = grad
+    bad = 0.0
+    if rows:
+        M = np.vstack(rows)
+        sg = np.concatenate(sign)
+        if M.shape[0]:
+            nu = np.linalg.lstsq(M[:, free].T, -grad[free], rcond=None)[0] if free.any() else np.zeros(M.shape[0])
+            r = grad + M.T @ nu
+            bad = float(np.max(np.maximum(-sg * nu, 0.0) * (sg != 0), initial=0.0))
+    res = max(float(np.max(np.abs(r[free]), initial=0.0)), float(np.max(-r[lo_act], initial=0.0)),
+              float(np.max(r[hi_act], initial=0.0)), bad)
+    return res / max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
+
+
 def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     """Largest KKT violation of u for the scaled problem, computed independently of any solver's
     multipliers: the primal infeasibility, and the stationarity residual ‖Pu + c + Nᵀy‖ with
     the best sign-constrained multipliers y on the constraints active at u (a bounded least
-    squares, scipy lsq_linear), relative to max(1, ‖Pu‖, ‖c‖)."""
+    squares, scipy lsq_linear; a quick least-squares form first), relative to max(1, ‖Pu‖, ‖c‖)."""
     from scipy.optimize import lsq_linear
 
     u = np.asarray(u, dtype=float)
+    if np.all(np.isfinite(u)):
+        viol0 = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
+        if A is not None:
+            viol0 = max(viol0, float(np.max(np.abs(A @ u - b), initial=0.0)))
+        if G is not None:
+            Gu = G @ u
+            viol0 = max(viol0, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
+        quick = max(viol0, _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, 1e-9))
+        if quick <= KKT_TOL:
+            return quick
     if not np.all(np.isfinite(u)):
         return math.inf
     act = 1e-9
