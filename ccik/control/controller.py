@@ -90,7 +90,7 @@ class ResolvedRateController:
       rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths] at posture_gain K_r [0.1 /s];
         the posture never biases the task: secondary ["lexicographic"; or "nullspace",
         "weighted" (the pre-0.2 single QP) for comparison];
-      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~3 µs per step on
+      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~5 µs per step on
         octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
         warning. "osqp": a persistent OSQP workspace (stage 1; with a compiler refined to the
         exact optimum when there are no sum rows); or any qpsolvers name, e.g. "daqp"];
@@ -178,7 +178,8 @@ class ResolvedRateController:
                 if not _warned_no_compiler:
                     _warned_no_compiler.append(True)
                     warnings.warn("ccik: no C compiler for the compiled controller step; using solver='osqp' "
-                                  "(~5x slower, exact only without sum rows)", RuntimeWarning, stacklevel=2)
+                                  "(about 1 ms per step instead of ~5 µs; exact only without sum rows)",
+                                  RuntimeWarning, stacklevel=2)
                 solver = "osqp"
                 sopts = {}
             else:
