@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate")
+BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate", "qp")
 
 
 def machine_info() -> dict:

@@ -133,7 +133,8 @@ def _controller_defaults(model: Model) -> str:
             ("ORIENTATION_GAIN_DT", w.orientation_gain, "K_o·dt"),
             ("POSITION_WEIGHT", w.position_weight, "w_p [1/m^2]"),
             ("ORIENTATION_WEIGHT", w.orientation_weight, "w_o [1/rad^2]"),
-            ("DAMPING", w.damping, "lambda [1/m^2]"), ("REST_WEIGHT", w.rest_weight, "mu [1/m^2]")]
+            ("DAMPING", w.damping, "lambda [1/m^2]"), ("REST_WEIGHT", w.rest_weight, "mu [1/m^2]"),
+            ("POSTURE_GAIN", w.posture_gain, "K_r [1/s] of the posture stage")]
     lines = ["/* Defaults of ccik.control.ResolvedRateController, used by ccik_controller_init. */"]
     lines += [f"#define CCIK_CTRL_DEFAULT_{k} {literal(float(v))} /* {c} */" for k, v, c in rows]
     return "\n".join(lines)
@@ -211,8 +212,9 @@ def _readme_parts(parts, example=None) -> str:
         out.append("""
 ## Controller (`ccik_controller.h`)
 
-One QP resolved-rate step per call, the same QP as `ccik.control.ResolvedRateController`
-(agreement ≤ 1e-8 m with an exact QP solver): q_next within the length, pressure and rate limits.
+One resolved-rate step per call, the same C function (`ccik_rr_step`, ccik_rr.c) as the default
+`ccik.control.ResolvedRateController` step (agreement ≤ 1e-9 m per step): a task QP, then a
+posture QP that keeps the task motion, q_next within the length, pressure and rate limits.
 
     static ccik_controller ctrl;             /* one per controller (ccik_controller_sizeof() bytes) */
     ccik_controller_init(&ctrl, 0.01);       /* dt [s]; defaults of the Python controller */
@@ -370,10 +372,11 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         ROBOT_DATA="\n\n".join(arrays),
         SUM_ROWS=len(data["sum_rhs"]),
     )
-    real_block = (
-        '#include "ccik_qp.h" /* defines ccik_real from CCIK_REAL */' if uses_qp else
-        "typedef CCIK_REAL ccik_real;"
-    )
+    # One definition of ccik_real for the whole folder (ccik_real.h, with this folder's default),
+    # included by ccik.h and ccik_qp.h alike: no source compiled alone can pick another precision.
+    real_block = '#include "ccik_real.h" /* ccik_real = CCIK_REAL, default ' + precision + ' in this folder */'
+    if uses_qp:
+        real_block += '\n#include "ccik_qp.h"'
     includes = []
     if "ik" in parts:
         weight = float(sum(sec.rest_length for sec in robot.sections))
@@ -390,6 +393,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         INEXTENSIBLE=len(data["sum_rhs"]),
     )
     files["ccik.h"] = header.encode()
+    files["ccik_real.h"] = (CSRC / "ccik_real.h").read_text().replace(
+        "#define CCIK_REAL double", f"#define CCIK_REAL {precision}").encode()
     files["ccik_model.c"] = model_c.encode()
     sources = ["ccik_model.c"]
     copies = []
@@ -404,17 +409,17 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
             FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()).encode()
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
-        copies += ["ccik_controller.h", "ccik_controller.c"]
+        copies += ["ccik_rr.h", "ccik_rr.c", "ccik_controller.h", "ccik_controller.c"]
     for name in copies:
         files[name] = (CSRC / name).read_bytes()
-        if name.endswith(".c"):
+        if name.endswith(".c") and name != "ccik_rr.c":  # ccik_rr.c is #included by ccik_controller.c
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)
     files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
                               EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
-    headers = ["ccik.h"] + [c for c in copies if c.endswith(".h")]
+    headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
     files["Makefile"] = _render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
                                 HEADERS=" ".join(headers)).encode()
     files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),

@@ -15,6 +15,7 @@ accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -107,6 +108,7 @@ class OSQPWorkspace:
         # Optional exact refinement of OSQP's solution: callable (x, y) → δq [m] or None, set by
         # the controller's compiled loader (ccik.control.fastpath.CompiledOSQPLoader.refine).
         self.refine = None
+        self.refined = False  # the last run returned the refined (exact) optimum
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         """δq [m], status, iterations for a QP built by formulation.build_qp."""
@@ -159,12 +161,14 @@ class OSQPWorkspace:
         except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
             return np.zeros(n), "error", 0
         failed = status in ("infeasible", "error")
+        self.refined = False
         if self.refine is not None and not failed:  # (it checks x, y for NaN/inf itself)
             try:
                 dq = self.refine(x, sol.y)
             except Exception:  # noqa: BLE001  # pragma: no cover - keep OSQP's iterate
                 dq = None
             if dq is not None:
+                self.refined = True  # the exact optimum (KKT-checked by the refinement itself)
                 return dq, status, iters
         u = x[:n]
         # u·u is finite iff every entry is (|u| ≲ 1 here, so no overflow); one dot instead of
@@ -181,9 +185,123 @@ class OSQPWorkspace:
             pass
 
 
+KKT_TOL = 1e-8  # relative stationarity and absolute feasibility tolerance on the scaled QP (|u| ≲ 1)
+REG = 1e-12      # the relative diagonal term of a normalised QP without damping (formulation docstring)
+
+
+def scaled_problem(qp: QP, s: np.ndarray):
+    """The scaled, normalised problem every backend receives (formulation docstring):
+    min ½uᵀPu + cᵀu, lb ≤ u ≤ ub, A u = b, r_lo ≤ G u ≤ r_hi, with u = δq / s.
+    Returns (P, c, lb, ub, A, b, G, r_lo, r_hi)."""
+    P = qp.H * np.outer(s, s)
+    d = float(np.max(np.diag(P)))
+    if not (d > 0 and math.isfinite(d)):
+        raise FloatingPointError("QP cost is not finite and positive definite")
+    P /= d
+    if not qp.tikhonov > 0:
+        P.ravel()[:: P.shape[0] + 1] += REG
+    c = qp.g * s / d
+
+    def rows(M, *rhs):
+        M = M * s
+        norm = np.linalg.norm(M, axis=1)
+        norm = np.where((norm > 0) & np.isfinite(norm), norm, 1.0)
+        return (M / norm[:, None],) + tuple(r / norm for r in rhs)
+
+    A, b = rows(qp.S, qp.t) if qp.S.shape[0] else (None, None)
+    G, r_lo, r_hi = rows(qp.C, qp.r_lo, qp.r_hi) if qp.C.shape[0] else (None, None, None)
+    return P, c, qp.lo / s, qp.hi / s, A, b, G, r_lo, r_hi
+
+
+def _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act) -> float:
+    """kkt_residual's quick form: the row multipliers from the free coordinates alone (least
+    squares), then the bound multipliers' signs. Exact when those multipliers are unique;
+    otherwise it can only overstate the residual (kkt_residual then solves the full problem)."""
+    grad = P @ u + c
+    lo_act, hi_act = u - lb <= act, ub - u <= act
+    hi_act &= ~lo_act
+    free = ~(lo_act | hi_act)
+    rows, sign = [], []
+    if A is not None:
+        rows.append(A)
+        sign.append(np.zeros(A.shape[0]))
+    if G is not None:
+        Gu = G @ u
+        at_lo, at_hi = Gu - r_lo <= act, r_hi - Gu <= act
+        rows += [G[at_lo], G[at_hi & ~at_lo]]
+        sign += [-np.ones(int(at_lo.sum())), np.ones(int((at_hi & ~at_lo).sum()))]
+    r = grad
+    bad = 0.0
+    if rows:
+        M = np.vstack(rows)
+        sg = np.concatenate(sign)
+        if M.shape[0]:
+            nu = np.linalg.lstsq(M[:, free].T, -grad[free], rcond=None)[0] if free.any() else np.zeros(M.shape[0])
+            r = grad + M.T @ nu
+            bad = float(np.max(np.maximum(-sg * nu, 0.0) * (sg != 0), initial=0.0))
+    res = max(float(np.max(np.abs(r[free]), initial=0.0)), float(np.max(-r[lo_act], initial=0.0)),
+              float(np.max(r[hi_act], initial=0.0)), bad)
+    return res / max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
+
+
+def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
+    """Largest KKT violation of u for the scaled problem, computed independently of any solver's
+    multipliers: the primal infeasibility, and the stationarity residual ‖Pu + c + Nᵀy‖ with
+    the best sign-constrained multipliers y on the constraints active at u (a bounded least
+    squares, scipy lsq_linear; a quick least-squares form first), relative to max(1, ‖Pu‖, ‖c‖)."""
+    from scipy.optimize import lsq_linear
+
+    u = np.asarray(u, dtype=float)
+    if np.all(np.isfinite(u)):
+        viol0 = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
+        if A is not None:
+            viol0 = max(viol0, float(np.max(np.abs(A @ u - b), initial=0.0)))
+        if G is not None:
+            Gu = G @ u
+            viol0 = max(viol0, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
+        quick = max(viol0, _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, 1e-9))
+        if quick <= KKT_TOL:
+            return quick
+    if not np.all(np.isfinite(u)):
+        return math.inf
+    act = 1e-9
+    viol = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
+    cols, lo_b = [], []
+    n = u.size
+    for i in np.flatnonzero(u - lb <= act):
+        e = np.zeros(n); e[i] = -1.0; cols.append(e); lo_b.append(0.0)
+    for i in np.flatnonzero(ub - u <= act):
+        e = np.zeros(n); e[i] = 1.0; cols.append(e); lo_b.append(0.0)
+    if A is not None:
+        viol = max(viol, float(np.max(np.abs(A @ u - b), initial=0.0)))
+        for row in A:
+            cols.append(row); lo_b.append(-np.inf)
+    if G is not None:
+        Gu = G @ u
+        viol = max(viol, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
+        for j in np.flatnonzero(Gu - r_lo <= act):
+            cols.append(-G[j]); lo_b.append(0.0)
+        for j in np.flatnonzero(r_hi - Gu <= act):
+            cols.append(G[j]); lo_b.append(0.0)
+    grad = P @ u + c
+    scale = max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
+    if cols:
+        N = np.array(cols).T
+        res = lsq_linear(N, -grad, bounds=(np.array(lo_b), np.full(len(lo_b), np.inf)), method="bvls")
+        r = float(np.linalg.norm(N @ res.x + grad))
+    else:
+        r = float(np.linalg.norm(grad))
+    return max(viol, r / scale)
+
+
+_SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
+
+
 class QpsolversBackend:
-    """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call.
-    Two-sided rows become G = [C; −C] with their finite sides only."""
+    """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call,
+    on the scaled problem (scaled_problem). Each answer is checked (kkt_residual ≤ KKT_TOL):
+    a solution off the optimum is reported "inaccurate", never "solved". Two-sided rows become
+    G = [C; −C] with their finite sides only."""
 
     def __init__(self, name: str, n: int, scale: np.ndarray, **options):
         import qpsolvers
@@ -193,26 +311,37 @@ class QpsolversBackend:
         self.name, self.n, self.options = name, n, options
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
+        self.last_kkt = math.nan
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         qs = self._qpsolvers
         s = self.s
-        P = qp.H * np.outer(s, s)
-        g = qp.g * s
-        G = h = A = b = None
-        if qp.C.shape[0]:
-            Cs = qp.C * s
-            up, dn = np.isfinite(qp.r_hi), np.isfinite(qp.r_lo)
-            G = np.vstack([Cs[up], -Cs[dn]])
-            h = np.concatenate([qp.r_hi[up], -qp.r_lo[dn]])
+        try:
+            P, c, lb, ub, A, b, Gn, r_lo, r_hi = scaled_problem(qp, s)
+        except (FloatingPointError, ValueError):
+            return np.zeros(self.n), "error", 0
+        if not (np.all(np.isfinite(c)) and not np.any(np.isnan(lb)) and not np.any(np.isnan(ub))
+                and (b is None or np.all(np.isfinite(b)))):
+            return np.zeros(self.n), "error", 0
+        G = h = None
+        if Gn is not None:
+            up, dn = np.isfinite(r_hi), np.isfinite(r_lo)
+            G = np.vstack([Gn[up], -Gn[dn]])
+            h = np.concatenate([r_hi[up], -r_lo[dn]])
             if G.shape[0] == 0:
                 G = h = None
-        if qp.S.shape[0]:
-            A, b = qp.S * s, qp.t.copy()
-        lb, ub = qp.lo / s, qp.hi / s
+        Pq, Gq, Aq = P, G, A
+        if self.name in _SPARSE_SOLVERS:  # they convert dense input with a warning per call
+            import scipy.sparse as sp
+
+            Pq = sp.csc_matrix(P)
+            Gq = None if G is None else sp.csc_matrix(G)
+            Aq = None if A is None else sp.csc_matrix(A)
         try:
-            problem = qs.Problem(P, g, G, h, A, b, lb, ub)
-            sol = qs.solve_problem(problem, solver=self.name, **self.options)
+            problem = qs.Problem(Pq, c, Gq, h, Aq, b, lb, ub)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
+                sol = qs.solve_problem(problem, solver=self.name, **self.options)
         except Exception:  # noqa: BLE001 - never raise inside the control loop
             return np.zeros(self.n), "error", 0
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
@@ -231,4 +360,6 @@ class QpsolversBackend:
                 iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
             except (TypeError, ValueError, IndexError):
                 pass
-        return sol.x * s, "solved", iters
+        self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x)
+        status = "solved" if self.last_kkt <= KKT_TOL else "inaccurate"
+        return sol.x * s, status, iters

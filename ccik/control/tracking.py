@@ -17,10 +17,17 @@ import numpy as np
 
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
-from .reference import Reference, orientation_error
+from .reference import Reference, orientation_error, so3_log
 from .trajectory import Trajectory
 
 VIOLATION_TOL = 1e-9  # [m] for lengths, [Pa] for pressures (SI units, absolute)
+ERROR_THRESHOLD = 5e-3  # [m]: a run whose tip error after the transient exceeds this has failed
+FALLBACK = ("model_error", "infeasible", "error")  # step statuses that fail a run
+REACH_TOL = 1e-3  # [m]: a trajectory point farther than this from the reachable set is out of reach
+
+
+class UnreachableTrajectoryError(ValueError):
+    """Some points of the trajectory lie outside the robot's reach (found by IK before the run)."""
 
 
 def limit_violations(robot, Q: np.ndarray, dt: float) -> dict:
@@ -68,12 +75,18 @@ class TrackingResult:
     controller_model: str = ""
     plant_model: str = ""
     violations: dict = field(default_factory=dict)
+    error_threshold: float = ERROR_THRESHOLD  # [m], for ok / verdict
+    singular_model: bool = False  # the controller's model is singular when straight (Jones, W–F)
+    _transient: float = 1.0  # [s], for ok / verdict (track's `transient`)
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
         often pressure limits were active, status counts and solve-time percentiles [s]."""
         after = self.t >= transient - 1e-12
-        e = self.error[after] if after.any() else self.error
+        if not after.any():
+            raise ValueError(f"transient {transient:g} s is not shorter than the run "
+                             f"({self.t.size * self.dt:g} s): no steps left for the error statistics")
+        e = self.error[after]
         out = {
             "trajectory": self.trajectory.name, "steps": int(self.t.size), "dt": self.dt,
             "controller_model": self.controller_model, "plant_model": self.plant_model,
@@ -107,7 +120,47 @@ class TrackingResult:
                               "max": float(np.max(sp))}
         out["iterations"] = {"median": float(np.median(self.iterations)), "max": int(np.max(self.iterations))}
         out["settle_steps"] = self.settle_steps
+        ok, verdict = self._verdict(out)
+        out["ok"], out["verdict"] = ok, verdict
         return out
+
+    def _verdict(self, s: dict) -> tuple[bool, str]:
+        n = int(self.t.size)
+        counts = s["statuses"]
+        reasons = []
+        for st in FALLBACK:
+            k = counts.get(st, 0)
+            if not k:
+                continue
+            why = f"{k} of {n} steps {st}"
+            if st == "model_error" and getattr(self, "singular_model", False):
+                name = self.controller_model.split()[0]
+                why = (f"{name} is singular at the straight start ({why}); use --model allen or godage"
+                       if k == n else f"{name} was singular ({why}); use --model allen or godage")
+            reasons.append(why)
+        if s["violation_count"]:
+            worst = max(s["violations"], key=s["violations"].get)
+            reasons.append(f"{s['violation_count']} limit(s) violated (largest: {worst} {s['violations'][worst]:.3g})")
+        thr = self.error_threshold
+        if not s["max_error_m"] <= thr:
+            reasons.append(f"tip error after {s['transient_s']:g} s up to {s['max_error_m'] * 1e3:.3g} mm "
+                           f"(RMS {s['rms_error_m'] * 1e3:.3g} mm) > threshold {thr * 1e3:g} mm")
+        if reasons:
+            return False, "; ".join(reasons)
+        return True, (f"ok: RMS {s['rms_error_m'] * 1e6:.3g} µm, max {s['max_error_m'] * 1e6:.3g} µm after "
+                      f"{s['transient_s']:g} s; no fallback step, no limit violation")
+
+    @property
+    def ok(self) -> bool:
+        """The run succeeded: no fallback step (model_error, infeasible, error), no limit
+        violation (> 1e-9), tip error after the transient (default 1 s) ≤ error_threshold
+        (default 5 mm). See `verdict`."""
+        return self._verdict(self.summary(self._transient))[0]
+
+    @property
+    def verdict(self) -> str:
+        """One line: why the run failed, or its error figures (with `ok`)."""
+        return self._verdict(self.summary(self._transient))[1]
 
     def plot(self, path, transient: float = 1.0) -> str:
         """PNG: tip path against the reference (3D), position error over time, pressures with
@@ -135,31 +188,46 @@ class TrackingResult:
         ax.set_title(f"{self.trajectory.name}: tip path (equal axes)")
         ax.legend(loc="upper left", fontsize=8)
         ax2 = fig.add_subplot(1, 3, 2)
-        ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1)
-        ax2.axvline(transient, color="0.6", ls=":", lw=1)
+        ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1, label="position error")
+        ax2.axvline(transient, color="0.6", ls=":", lw=1, label=f"end of transient ({transient:g} s)")
         s = self.summary(transient)
-        ax2.set_title(f"position error: RMS {s['rms_error_m'] * 1e6:.2f} µm, max {s['max_error_m'] * 1e6:.2f} µm (t ≥ {transient:g} s)",
-                      fontsize=9)
+        title = f"position error: RMS {s['rms_error_m'] * 1e6:.2f} µm, max {s['max_error_m'] * 1e6:.2f} µm (t ≥ {transient:g} s)"
         ax2.set_xlabel("t [s]"); ax2.set_ylabel("|p_ref − p| [µm]")
         ax2.grid(True, which="both", alpha=0.3)
+        handles, labels = ax2.get_legend_handles_labels()
+        if self.orientation_error is not None:
+            ax2b = ax2.twinx()
+            ax2b.semilogy(self.t, np.maximum(self.orientation_error, 1e-12) * 1e3, "C3", lw=1,
+                          label="orientation error")
+            ax2b.set_ylabel("|log(R_ref Rᵀ)| [mrad]", color="C3")
+            title += f"\norientation error: RMS {s['rms_orientation_error_rad'] * 1e3:.3g} mrad"
+            h2, l2 = ax2b.get_legend_handles_labels()
+            handles, labels = handles + h2, labels + l2
+        ax2.legend(handles, labels, fontsize=7, loc="upper right")
+        ax2.set_title(title, fontsize=9)
         ax3 = fig.add_subplot(1, 3, 3)
         tq = np.append(self.t, self.t[-1] + self.dt)
+        n_lines = self.q.shape[1]
+        # Distinct colours for any number of actuators (the default cycle repeats after 10).
+        cmap = plt.get_cmap("tab10" if n_lines <= 10 else "tab20" if n_lines <= 20 else "turbo")
+        colours = [cmap(i) for i in range(n_lines)] if n_lines <= 20 else [cmap(x) for x in np.linspace(0, 1, n_lines)]
         if self.pressures is not None:
             unit = self.robot.pressure_unit
             f = PRESSURE_UNITS.get(unit, 1.0)
+            for v in np.unique(self.robot.pressure_limits):  # under the data: a pressure resting on a limit stays visible
+                ax3.axhline(v / f, color="r", ls="--", lw=0.8, alpha=0.6, zorder=1)
             for i in range(self.pressures.shape[1]):
-                ax3.plot(tq, self.pressures[:, i] / f, lw=1, label=f"p{i + 1}")
-            for v in np.unique(self.robot.pressure_limits):
-                ax3.axhline(v / f, color="r", ls="--", lw=1)
+                ax3.plot(tq, self.pressures[:, i] / f, lw=1.2, color=colours[i], label=f"p{i + 1}", zorder=3)
             ax3.set_ylabel(f"pressure [{unit}]")
-            ax3.set_title("pressures (limits dashed)", fontsize=9)
+            ax3.set_title("pressures (limits dashed, drawn underneath)", fontsize=9)
         else:
-            for i in range(self.q.shape[1]):
-                ax3.plot(tq, self.q[:, i] * 1e3, lw=1, label=f"l{i + 1}")
             for v in np.unique(self.robot.length_limits):
-                ax3.axhline(v * 1e3, color="r", ls="--", lw=1)
+                ax3.axhline(v * 1e3, color="r", ls="--", lw=0.8, alpha=0.6, zorder=1)
+            for i in range(self.q.shape[1]):
+                ax3.plot(tq, self.q[:, i] * 1e3, lw=1.2, color=colours[i], label=f"l{i + 1}", zorder=3)
             ax3.set_ylabel("actuator length [mm]")
-            ax3.set_title("actuator lengths (limits dashed)", fontsize=9)
+            ax3.set_title("actuator lengths (limits dashed, drawn underneath)", fontsize=9)
+        ax3.margins(y=0.06)
         ax3.set_xlabel("t [s]")
         ax3.legend(fontsize=6, ncol=3, loc="best")
         fig.suptitle(f"robot {self.robot.name}: controller {self.controller_model}, plant {self.plant_model}, "
@@ -184,9 +252,39 @@ def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int
     return q, max_steps
 
 
+def _secant(trajectory: Trajectory, ref: Reference, t: float, dt: float) -> Reference:
+    nxt = trajectory.reference(min(t + dt, trajectory.duration))
+    h = min(t + dt, trajectory.duration) - t
+    if h <= 0:
+        return Reference(ref.position, ref.orientation, np.zeros(3), None if ref.orientation is None else np.zeros(3))
+    v = (nxt.position - ref.position) / h
+    w = None if ref.orientation is None else so3_log(nxt.orientation @ ref.orientation.T) / h
+    return Reference(ref.position, ref.orientation, v, w)
+
+
+def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float = REACH_TOL) -> list:
+    """IK (position only) at `points` times spread over the trajectory; returns
+    [(t [s], reference point (3,) [m], distance [m] to the nearest reachable point)] for the
+    points farther than tol [m] (empty: every checked point is reachable)."""
+    from ..ik import solve_ik
+
+    bad = []
+    for t in np.linspace(0.0, trajectory.duration, points):
+        p = trajectory.reference(float(t)).position
+        if not np.all(np.isfinite(p)):
+            bad.append((float(t), p, math.inf))
+            continue
+        r = solve_ik(model, p, restarts=3, time_limit=0.5)
+        d = float(np.linalg.norm(model.fk(r.q)[:3, 3] - p))
+        if d > tol:
+            bad.append((float(t), p, d))
+    return bad
+
+
 def track(model, trajectory: Trajectory, controller: ResolvedRateController, plant=None, *,
           q0=None, settle: bool = True, settle_steps: int = 3000, tip_feedback: bool = True,
-          progress: bool = False) -> TrackingResult:
+          progress: bool = False, check_reachable: bool = True, transient: float = 1.0,
+          error_threshold: float = ERROR_THRESHOLD, feedforward: str = "secant") -> TrackingResult:
     """Track `trajectory` with `controller` (built on `model`) on `plant` (default: model).
 
     q0: initial actuator lengths [m] (default: rest lengths). settle: first run the controller on
@@ -194,11 +292,21 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     run starts on the path. tip_feedback: the controller's error uses the plant's measured tip
     pose (a tip tracker); False: lengths only (the controller's own FK), so a model mismatch
     shows up as error. progress: print a progress line to stderr every 10 %.
+    feedforward: "secant" (default): the reference's feed-forward velocity is the step's exact
+    displacement (p(t + dt) − p(t))/dt (and log(R(t + dt)·R(t)ᵀ)/dt), since the command is reached
+    at t + dt; "tangent": the trajectory's instantaneous velocity, which leaves a chord error
+    ½·|a|·dt² per step (a: the path's acceleration; 6 µm for 5 cm/s on a 2 cm circle at 10 ms).
+    check_reachable: before the run, IK at 5 points of the trajectory (check_reach); raises
+    UnreachableTrajectoryError if one lies more than 1 mm outside the robot's reach.
+    transient [s], error_threshold [m]: what TrackingResult.ok / verdict judge (the run fails on
+    any fallback step, a limit violation, or a tip error above the threshold after the transient).
     """
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
     if not isinstance(trajectory, Trajectory):
         raise ValueError(f"trajectory must be a ccik.control.Trajectory, got {type(trajectory).__name__}")
+    if feedforward not in ("secant", "tangent"):
+        raise ValueError(f"feedforward must be 'secant' or 'tangent', got {feedforward!r}")
     if controller.model is not model:
         raise ValueError("controller was built on a different model than `model`")
     robot = model.robot
@@ -206,6 +314,14 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     if not hasattr(plant, "fk"):
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
     dt = controller.dt
+    if check_reachable:
+        bad = check_reach(model, trajectory)
+        if bad:
+            t, p, d = bad[0]
+            raise UnreachableTrajectoryError(
+                f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
+                f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is "
+                + (f"{d * 1e3:.3g} mm from the nearest reachable point" if math.isfinite(d) else "not finite"))
     times = trajectory.times(dt)
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
@@ -220,11 +336,15 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     Q[0] = q
     report = max(1, N // 10)
     t_start = time.perf_counter()
+    secant = feedforward == "secant"
     for k, t in enumerate(times):
         ref = trajectory.reference(t)
+        if secant:
+            ref = _secant(trajectory, ref, t, dt)
         T = plant.fk(q)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
-        err[k] = math.sqrt(float(np.sum((ref.position - T[:3, 3]) ** 2)))
+        d = ref.position - T[:3, 3]
+        err[k] = math.hypot(*d.tolist())
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
         t0 = time.perf_counter()
@@ -254,4 +374,5 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
     return TrackingResult(robot, trajectory, dt, times, Q, P, tip, ref_pos, err, oerr, length_margin, pm,
                           rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
-                          name(model), name(plant), limit_violations(robot, Q, dt))
+                          name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
+                          bool(getattr(model, "singular_model", False)), float(transient))
