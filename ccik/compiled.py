@@ -89,6 +89,14 @@ void ccik_fk_batch(long n, const casadi_real *q, const casadi_real *geometry, ca
     {fk_name}(arg, res, iw, w, 0);
   }}
 }}
+
+/* N configurations → tip poses (N, 16) and Jacobians (N, 6·NQ); rc[k] as ccik_fk_jacobian's. */
+void ccik_fk_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
+                            casadi_real *jacobian, int *rc) {{
+  long k;
+  for (k = 0; k < n; ++k)
+    rc[k] = ccik_fk_jacobian(q + k * CCIK_NQ, geometry, tip_pose + 16 * k, jacobian + 6 * CCIK_NQ * k);
+}}
 """
 
 
@@ -156,6 +164,7 @@ class Kernels:
     fk: ctypes._CFuncPtr
     fk_jacobian: ctypes._CFuncPtr
     fk_batch: ctypes._CFuncPtr
+    fk_jacobian_batch: ctypes._CFuncPtr
 
 
 def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
@@ -178,11 +187,13 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
         lib = ctypes.CDLL(str(path))
         vp = ctypes.c_void_p
-        for fname, nargs, restype in (("ccik_fk", 3, ctypes.c_int), ("ccik_fk_jacobian", 4, ctypes.c_int),
-                                      ("ccik_fk_batch", 4, None)):
+        for fname, argtypes, restype in (("ccik_fk", [vp] * 3, ctypes.c_int),
+                                         ("ccik_fk_jacobian", [vp] * 4, ctypes.c_int),
+                                         ("ccik_fk_batch", [ctypes.c_long] + [vp] * 3, None),
+                                         ("ccik_fk_jacobian_batch", [ctypes.c_long] + [vp] * 5, None)):
             fn = getattr(lib, fname)
-            fn.argtypes = [ctypes.c_long] + [vp] * 3 if fname == "ccik_fk_batch" else [vp] * nargs
+            fn.argtypes = argtypes
             fn.restype = restype
-        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch)
+        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch, lib.ccik_fk_jacobian_batch)
         _loaded[key] = kernels
         return kernels

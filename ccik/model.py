@@ -43,6 +43,10 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
     return Model(robot, kind)
 
 
+def _rebuild_model(robot: Robot, name: str, options: tuple) -> "Model":
+    return make_model(robot, name, **dict(options))
+
+
 class Model:
     """A forward model of one robot. Cheap to create once its kind (model, options, section
     count) has been compiled; not thread-safe (it owns its evaluation buffers): make one per thread.
@@ -145,6 +149,50 @@ class Model:
             self.fk(Q[row])  # raises the specific error for that row
             raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
         return out
+
+    def fk_jacobian_batch(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
+        """Tip poses (N, 4, 4) and Jacobians (N, 6, n) for actuator lengths (N, n) [m], in C
+        without a Python loop. A row where the model is not defined raises as fk_jacobian would."""
+        Q = self._batch_lengths(actuator_lengths)
+        N, n = Q.shape[0], self.n_actuators
+        T, J = np.empty((N, 4, 4)), np.empty((N, 6, n))
+        if N == 0:
+            return T, J
+        if self._kernels is not None:
+            rc = np.zeros(N, dtype=np.intc)
+            self._kernels.fk_jacobian_batch(N, Q.ctypes.data, self.geometry.ctypes.data, T.ctypes.data,
+                                            J.ctypes.data, rc.ctypes.data)
+            bad = np.flatnonzero(rc)
+        else:
+            Tm, Jm = self.symbolic.fk_jacobian.map(N, "serial")(Q.T, self.geometry)
+            T[:] = np.array(Tm).T.reshape(N, 4, 4)
+            J[:] = np.array(Jm).reshape(6, N, n).transpose(1, 0, 2)
+            bad = np.flatnonzero(~(np.isfinite(T).all(axis=(1, 2)) & np.isfinite(J).all(axis=(1, 2))))
+        if bad.size:
+            row = int(bad[0])
+            self.fk_jacobian(Q[row])  # raises the specific error for that row
+            raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
+        return T, J
+
+    def __reduce__(self):
+        # By description, never by pointer: the receiving process rebuilds (and compiles or loads
+        # from its cache) the kernels of this kind.
+        return (_rebuild_model, (self.robot, self.name, tuple(sorted(self.options.items()))))
+
+    def _batch_lengths(self, actuator_lengths) -> np.ndarray:
+        if isinstance(actuator_lengths, np.ndarray) and actuator_lengths.dtype.kind not in "fiu":
+            raise ValueError(f"actuator_lengths must be real numbers, got dtype {actuator_lengths.dtype}")
+        try:
+            Q = np.ascontiguousarray(actuator_lengths, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"actuator_lengths must be an (N, {self.n_actuators}) array of numbers") from None
+        if Q.ndim != 2 or Q.shape[1] != self.n_actuators:
+            raise ValueError(f"actuator_lengths must have shape (N, {self.n_actuators}), got {Q.shape}")
+        bad = ~(np.isfinite(Q) & (Q > 0))
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
+        return Q
 
     def backbone(self, actuator_lengths, points_per_section: int = 20) -> np.ndarray:
         """(1 + n_sections·points_per_section, 3) backbone points [m] from the base (origin) to

@@ -1,0 +1,160 @@
+"""Where chunks run: threads on this machine, or the workers of a Dask cluster.
+
+Chunks are pure functions of (model description, rows): Dask may run one twice (a retry after a
+worker died) and gets the same rows. Results are put back in input order, so a batch has exactly
+N rows whatever happened to the tasks.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor, as_completed
+
+import numpy as np
+
+from .spec import ModelSpec
+
+DEFAULT_THREAD_CHUNK = 2048
+DEFAULT_CLUSTER_CHUNK = 20000
+RETRIES = 3
+
+
+class Progress:
+    """progress=True: one updating line on stderr (at most 4 times a second); a callable gets
+    (done_rows, total_rows); False: nothing."""
+
+    def __init__(self, progress, total: int, label: str):
+        self.callback = progress if callable(progress) else None
+        self.show = progress is True
+        self.total, self.label, self.done = total, label, 0
+        self.t0 = self.last = time.perf_counter()
+
+    def add(self, rows: int):
+        self.done += rows
+        if self.callback is not None:
+            self.callback(self.done, self.total)
+        if self.show:
+            now = time.perf_counter()
+            if now - self.last >= 0.25 or self.done >= self.total:
+                self.last = now
+                pct = 100.0 * self.done / max(self.total, 1)
+                sys.stderr.write(f"\r{self.label}: {self.done}/{self.total} rows ({pct:5.1f} %), "
+                                 f"{now - self.t0:.1f} s")
+                if self.done >= self.total:
+                    sys.stderr.write("\n")
+                sys.stderr.flush()
+
+
+def resolve_workers(workers) -> int:
+    if workers is None:
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    return int(workers)
+
+
+def resolve_chunk(chunk_size, n_rows: int, workers: int, default: int) -> int:
+    if chunk_size is None:
+        # Several chunks per worker balance uneven rows; not so small that call overhead shows.
+        return max(1, min(default, math.ceil(n_rows / (4 * workers)) if n_rows else 1))
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    return int(chunk_size)
+
+
+def bounds(n_rows: int, chunk: int) -> list[tuple[int, int]]:
+    return [(b, min(b + chunk, n_rows)) for b in range(0, n_rows, chunk)] or [(0, 0)]
+
+
+def ik_chunk(spec: ModelSpec, job):
+    """A cluster task: this process's model for `spec`, then the rows of `job`."""
+    from .ik import solve_rows
+
+    return solve_rows(spec.model(), job)
+
+
+def local_map(n_rows: int, local, *, workers, chunk_size, progress, label) -> list:
+    """local(begin, end) for every chunk of rows, on `workers` threads (the C loops release the
+    GIL); the outputs in row order."""
+    n_workers = resolve_workers(workers)
+    pieces = bounds(n_rows, resolve_chunk(chunk_size, n_rows, n_workers, DEFAULT_THREAD_CHUNK))
+    bar = Progress(progress, n_rows, label)
+    outputs = [None] * len(pieces)
+    if n_workers == 1 or len(pieces) == 1:
+        for i, (b, e) in enumerate(pieces):
+            outputs[i] = local(b, e)
+            bar.add(e - b)
+        return outputs
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        futures = {pool.submit(local, b, e): i for i, (b, e) in enumerate(pieces)}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            outputs[i] = fut.result()
+            bar.add(pieces[i][1] - pieces[i][0])
+    return outputs
+
+
+def cluster_map(client, n_rows: int, task, spec: ModelSpec, piece, *, chunk_size, progress, label, failed) -> list:
+    """task(spec, piece(begin, end)) for every chunk of rows on the cluster's workers; the outputs
+    in row order. Each task carries only its own rows, so a retry (after a worker died) resends one
+    chunk. A task that fails for good gives failed(begin, end, reason) for its rows."""
+    from distributed import as_completed as cluster_completed
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    pieces = bounds(n_rows, resolve_chunk(chunk_size, n_rows, n_workers, DEFAULT_CLUSTER_CHUNK))
+    bar = Progress(progress, n_rows, label)
+    batch = uuid.uuid4().hex[:12]
+    futures = [client.submit(task, spec, piece(b, e), key=f"ccik-{label.replace(' ', '-')}-{batch}-{i}",
+                             retries=RETRIES) for i, (b, e) in enumerate(pieces)]
+    index = {f.key: i for i, f in enumerate(futures)}
+    outputs = [None] * len(pieces)
+    for fut in cluster_completed(futures):
+        i = index[fut.key]
+        b, e = pieces[i]
+        try:
+            outputs[i] = fut.result()
+        except Exception as exc:  # failed for good after the retries: the rows say so
+            outputs[i] = failed(b, e, f"{type(exc).__name__}: {exc}")
+        bar.add(e - b)
+    return outputs
+
+
+def concat(outputs: list[dict]) -> dict:
+    out = {}
+    for k in outputs[0]:
+        if k == "error":
+            continue
+        parts = [o[k] for o in outputs]
+        out[k] = None if any(p is None for p in parts) else np.concatenate(parts, axis=0)
+    return out
+
+
+def ik_chunk(spec: ModelSpec, job):
+    """A cluster task: this process's model for `spec` (built once per process), then the rows."""
+    from .ik import solve_rows
+
+    return solve_rows(spec.model(), job)
+
+
+def run_ik(model, job, *, workers, client, chunk_size, progress):
+    from .ik import failed_rows, solve_rows
+    from .result import BatchIKResult
+
+    t0 = time.perf_counter()
+    n_rows = job.n_rows
+    if client is not None:
+        outputs = cluster_map(client, n_rows, ik_chunk, ModelSpec.of(model), job.rows, chunk_size=chunk_size,
+                              progress=progress, label="batch IK",
+                              failed=lambda b, e, r: failed_rows(model, job.rows(b, e), r))
+    else:
+        outputs = local_map(n_rows, lambda b, e: solve_rows(model, job.rows(b, e)), workers=workers,
+                            chunk_size=chunk_size, progress=progress, label="batch IK")
+    errors = [o["error"] for o in outputs if o.get("error")]
+    arrays = concat(outputs)
+    return BatchIKResult(model_name=model.name, robot_name=model.robot.name, kind=job.kind,
+                         tol_position=job.options["tol_position"], time_s=time.perf_counter() - t0,
+                         errors=errors, **{k: arrays[k] for k in BatchIKResult.ARRAYS})

@@ -1,0 +1,232 @@
+"""`ccik.batch.workspace`: the reachable tip workspace of a robot, sampled in actuator space.
+
+Samples lie within every limit: length limits intersected with the pressure limits, and each
+inextensible section's sum l1 + l2 + l3 = 3·L0 (sampled on that plane within the box). The volume
+is the number of occupied voxels of edge `resolution` [m] times its cube; its convergence is the
+same count on the first 1 %, 10 % and all of the samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .evaluate import fk as batch_fk
+
+METHODS = ("sobol", "uniform")
+RESOLUTION_PER_LENGTH = 1 / 25  # default voxel edge: total rest length / 25
+
+
+def _unit_samples(n: int, d: int, method: str, seed: int) -> np.ndarray:
+    if method == "sobol":
+        from scipy.stats import qmc
+
+        m = max(0, math.ceil(math.log2(max(n, 1))))
+        return qmc.Sobol(d, scramble=True, seed=seed).random_base2(m)[:n]
+    return np.random.default_rng(seed).random((n, d))
+
+
+def sample_actuator_space(robot, n_samples: int, *, seed: int = 0, method: str = "sobol") -> np.ndarray:
+    """(n_samples, n) actuator lengths [m] within every limit of `robot`.
+
+    Extensible sections: uniform in the feasible box. Inextensible sections: (l1, l2) uniform in
+    their box, l3 = 3·L0 − l1 − l2, rows outside l3's limits redrawn (uniform on the plane's
+    polygon). method "sobol" (scrambled, scipy) or "uniform" (numpy.random.default_rng(seed)).
+    """
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "sobol":
+        try:
+            import scipy.stats  # noqa: F401
+        except ImportError:
+            method = "uniform"
+    b = robot.feasible_length_bounds
+    lo, hi = b[:, 0], b[:, 1]
+    n = robot.n_actuators
+    out = np.empty((n_samples, n))
+    fill = np.zeros(n_samples, dtype=bool)
+    inext = [i for i, s in enumerate(robot.sections) if not s.extensible]
+    # Oversample for the rejection on inextensible planes, then draw more if still short.
+    accept = 1.0
+    for i in inext:
+        s = robot.sections[i]
+        u = np.random.default_rng(seed + 1).random((4096, 2))
+        l12 = lo[3 * i:3 * i + 2] + u * (hi[3 * i:3 * i + 2] - lo[3 * i:3 * i + 2])
+        l3 = 3 * s.rest_length - l12.sum(axis=1)
+        accept *= max(np.mean((l3 >= lo[3 * i + 2]) & (l3 <= hi[3 * i + 2])), 1e-3)
+    rows, attempt = 0, 0
+    while rows < n_samples:
+        need = n_samples - rows
+        draw = int(min(need / accept * 1.1 + 64, 50 * n_samples))
+        U = _unit_samples(draw, n, method, seed + attempt)
+        Q = lo + U * (hi - lo)
+        ok = np.ones(draw, dtype=bool)
+        for i in inext:
+            s = robot.sections[i]
+            Q[:, 3 * i + 2] = 3 * s.rest_length - Q[:, 3 * i] - Q[:, 3 * i + 1]
+            ok &= (Q[:, 3 * i + 2] >= lo[3 * i + 2]) & (Q[:, 3 * i + 2] <= hi[3 * i + 2])
+        Q = Q[ok][:need]
+        out[rows:rows + len(Q)] = Q
+        rows += len(Q)
+        attempt += 1
+        if attempt > 100:
+            raise ValueError("could not sample the actuator space: the inextensible sum constraints leave "
+                             "(almost) no room within the length limits")
+    del fill
+    return out
+
+
+def voxel_volume(points: np.ndarray, resolution: float) -> tuple[float, int]:
+    """(volume [m³], occupied voxel count) of points (N, 3) [m] on a grid of edge resolution [m]."""
+    if len(points) == 0:
+        return 0.0, 0
+    idx = np.floor(points / resolution).astype(np.int64)
+    idx -= idx.min(axis=0)
+    span = idx.max(axis=0) + 1
+    keys = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
+    count = int(np.unique(keys).size)
+    return count * resolution ** 3, count
+
+
+@dataclass
+class Workspace:
+    """Sampled reachable workspace. points: (N, 3) tip positions [m]; directions: (N, 3) tip z
+    axes; actuator_lengths: (N, n) [m]; volume [m³] at `resolution` [m]; convergence: list of
+    (samples, volume [m³]) on growing prefixes of the samples."""
+
+    robot_name: str
+    model_name: str
+    actuator_lengths: np.ndarray
+    points: np.ndarray
+    directions: np.ndarray
+    resolution: float
+    volume: float
+    voxels: int
+    convergence: list = field(default_factory=list)
+    method: str = "sobol"
+    time_s: float = 0.0
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(3, 2) min and max of the tip positions [m]."""
+        return np.stack([self.points.min(axis=0), self.points.max(axis=0)], axis=1)
+
+    @property
+    def relative_change(self) -> float | None:
+        """|V(N) − V(N/10)| / V(N) of the last two convergence entries."""
+        if len(self.convergence) < 2 or not self.convergence[-1][1]:
+            return None
+        return abs(self.convergence[-1][1] - self.convergence[-2][1]) / self.convergence[-1][1]
+
+    def summary(self) -> dict:
+        return {"robot": self.robot_name, "model": self.model_name, "samples": int(len(self.points)),
+                "method": self.method, "resolution_m": self.resolution, "volume_m3": self.volume,
+                "voxels": self.voxels, "convergence": [{"samples": s, "volume_m3": v} for s, v in self.convergence],
+                "relative_change_last_decade": self.relative_change,
+                "bounds_m": self.bounds.tolist(), "time_s": self.time_s}
+
+    def dexterity(self, resolution: float | None = None, bins: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """Per occupied voxel, the fraction of the sphere of tip directions reached (0–1), from
+        the sampled tip z axes binned on `bins` × 2·`bins` equal-area cells (cos θ × φ).
+        Returns (voxel centres (M, 3) [m], fraction (M,))."""
+        h = self.resolution if resolution is None else float(resolution)
+        if not (h > 0 and math.isfinite(h)):
+            raise ValueError(f"resolution must be positive [m], got {resolution!r}")
+        if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
+            raise ValueError(f"bins must be a positive integer, got {bins!r}")
+        idx = np.floor(self.points / h).astype(np.int64)
+        base = idx.min(axis=0)
+        idx -= base
+        span = idx.max(axis=0) + 1
+        keys = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
+        z = self.directions
+        ct = np.clip(((z[:, 2] + 1) / 2 * bins).astype(np.int64), 0, bins - 1)
+        ph = np.clip(((np.arctan2(z[:, 1], z[:, 0]) + np.pi) / (2 * np.pi) * 2 * bins).astype(np.int64),
+                     0, 2 * bins - 1)
+        cell = ct * 2 * bins + ph
+        pairs = np.unique(keys * (2 * bins * bins) + cell)
+        vox, counts = np.unique(pairs // (2 * bins * bins), return_counts=True)
+        i0 = vox // (span[1] * span[2])
+        i1 = (vox // span[2]) % span[1]
+        i2 = vox % span[2]
+        centres = (np.stack([i0, i1, i2], axis=1) + base + 0.5) * h
+        return centres, counts / (2 * bins * bins)
+
+    def plot(self, path, max_points: int = 20000):
+        """Figure with the point cloud and three sections (xy, xz, yz through the centroid) of the
+        occupied voxels, written to `path` (png, pdf, svg)."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        P = self.points
+        step = max(1, len(P) // max_points)
+        fig = plt.figure(figsize=(11, 9))
+        ax = fig.add_subplot(2, 2, 1, projection="3d")
+        ax.scatter(P[::step, 0], P[::step, 1], P[::step, 2], s=0.5, alpha=0.3)
+        ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+        ax.set_title(f"{self.robot_name} / {self.model_name}: {len(P)} samples, "
+                     f"{self.volume * 1e3:.4g} L at {self.resolution * 1e3:.3g} mm")
+        h = self.resolution
+        centre = P.mean(axis=0)
+        for k, (a, b, c, name) in enumerate(((0, 1, 2, "xy"), (0, 2, 1, "xz"), (1, 2, 0, "yz"))):
+            axk = fig.add_subplot(2, 2, k + 2)
+            near = np.abs(P[:, c] - centre[c]) <= h / 2
+            Q = P[near]
+            if len(Q):
+                ia = np.floor(Q[:, a] / h).astype(int)
+                ib = np.floor(Q[:, b] / h).astype(int)
+                grid = np.zeros((ib.max() - ib.min() + 1, ia.max() - ia.min() + 1))
+                grid[ib - ib.min(), ia - ia.min()] = 1
+                axk.imshow(grid, origin="lower", cmap="Blues", vmin=0, vmax=1.5, interpolation="nearest",
+                           extent=(ia.min() * h, (ia.max() + 1) * h, ib.min() * h, (ib.max() + 1) * h))
+            axes = "xyz"
+            axk.set_xlabel(f"{axes[a]} [m]"), axk.set_ylabel(f"{axes[b]} [m]")
+            axk.set_title(f"{name} section at {axes[c]} = {centre[c]:.3f} m (voxels of {h * 1e3:.3g} mm)")
+            axk.set_aspect("equal")
+        fig.tight_layout()
+        path = Path(path)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+
+def workspace(model, n_samples: int, *, seed: int = 0, method: str = "sobol", resolution: float | None = None,
+              workers: int | None = None, client=None, chunk_size: int | None = None,
+              progress=False) -> Workspace:
+    """Sample n_samples actuator configurations within every limit, evaluate the tips (in
+    chunks, on threads or a cluster), and measure the reachable volume on voxels of edge
+    `resolution` [m] (default: total rest length / 25), with its convergence in the sample count."""
+    import time
+
+    t0 = time.perf_counter()
+    robot = model.robot
+    if resolution is None:
+        resolution = RESOLUTION_PER_LENGTH * float(sum(s.rest_length for s in robot.sections))
+    elif isinstance(resolution, bool) or not (isinstance(resolution, (int, float, np.floating))
+                                              and math.isfinite(resolution) and resolution > 0):
+        raise ValueError(f"resolution must be a positive length [m], got {resolution!r}")
+    Q = sample_actuator_space(robot, n_samples, seed=seed, method=method)
+    T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size, progress=progress)
+    points = np.ascontiguousarray(T[:, :3, 3])
+    directions = np.ascontiguousarray(T[:, :3, 2])
+    convergence = []
+    for frac in (0.01, 0.1, 1.0):
+        m = int(round(frac * n_samples))
+        if m >= 1 and (not convergence or m > convergence[-1][0]):
+            convergence.append((m, voxel_volume(points[:m], resolution)[0]))
+    volume, voxels = voxel_volume(points, resolution)
+    used = method
+    if method == "sobol":
+        try:
+            import scipy.stats  # noqa: F401
+        except ImportError:
+            used = "uniform"
+    return Workspace(robot.name, model.name, Q, points, directions, float(resolution), volume, voxels,
+                     convergence, used, time.perf_counter() - t0)
