@@ -151,6 +151,11 @@ def run_ik(model, job, *, workers, client, chunk_size, progress):
                               progress=progress, label="batch IK",
                               failed=lambda b, e, r: failed_rows(model, job.rows(b, e), r))
     else:
+        from .ik import _c_path
+
+        if _c_path(model, job) is None:
+            # Row-by-row Python solves hold the GIL and share the model's buffers: one thread.
+            workers = 1
         outputs = local_map(n_rows, lambda b, e: solve_rows(model, job.rows(b, e)), workers=workers,
                             chunk_size=chunk_size, progress=progress, label="batch IK")
     errors = [o["error"] for o in outputs if o.get("error")]

@@ -80,6 +80,8 @@ class Job:
 
 
 def _finite_rows(name: str, a: np.ndarray) -> None:
+    if a.size == 0:
+        return
     bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
@@ -96,7 +98,7 @@ def _as_array(name, x, dtype=float) -> np.ndarray:
     return a
 
 
-def parse_targets(targets, orientation_weight=None):
+def parse_targets(targets, orientation_weight=None, _unit_directions=False):
     """(kind, P (N, 3), R (N, 9) | None, Z (N, 3) | None, orientation weight | None) from an
     (N, 3) position array, an (N, 4, 4) pose array, PointingTargets, or a list of target objects."""
     if isinstance(targets, PointingTargets):
@@ -110,7 +112,7 @@ def parse_targets(targets, orientation_weight=None):
         w = _weight(orientation_weight if orientation_weight is not None else targets.orientation_weight)
         # The same arithmetic as PointingTarget, row by row (np.linalg.norm of a 3-vector).
         Z = Z.copy()
-        for k in range(Z.shape[0]):
+        for k in range(0 if _unit_directions else Z.shape[0]):
             norm = np.linalg.norm(Z[k])
             if not norm > 1e-12:
                 raise ValueError(f"targets.directions[{k}] must be a non-zero vector")
@@ -135,7 +137,7 @@ def parse_targets(targets, orientation_weight=None):
             raise ValueError("targets: pointing targets of one batch must share one orientation_weight")
         return parse_targets(PointingTargets(np.array([t.position for t in targets]),
                                              np.array([t.direction for t in targets]), weights.pop()),
-                             orientation_weight)
+                             orientation_weight, _unit_directions=True)  # PointingTarget normalised them
     a = _as_array("targets", targets)
     if a.ndim == 2 and a.shape[1] == 3:
         if orientation_weight is not None:
