@@ -19,6 +19,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import sys
 import threading
 import warnings
 from dataclasses import dataclass
@@ -31,7 +32,10 @@ from .models.chain import Kind, SymbolicKinematics
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
-_warned = False
+# The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
+NO_COMPILER_WARNING = ("ccik: no C compiler found (or CCIK_NO_COMPILE is set); evaluating models with CasADi's "
+                       "virtual machine, about 8x slower per call than compiled C (`ccik bench fk` measures "
+                       "it). Install gcc or set $CC for the compiled path.")
 
 WRAPPER = r"""
 /* ccik wrapper: input checks and batching around the CasADi-generated functions above. */
@@ -134,17 +138,31 @@ def kernel_source(sym: SymbolicKinematics) -> str:
 
 
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile C source to a shared library in the cache (reused when the source is unchanged)."""
+    """Compile C source to a shared library in the cache (reused when the source is unchanged).
+
+    A cached file that no longer loads (truncated by a full disk or a killed copy) is rebuilt,
+    with one warning."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
     flags = CFLAGS + tuple(extra_flags)
     digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
     out_dir = cache_dir()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"cannot create the kernel cache {out_dir} (set $CCIK_CACHE_DIR to a writable folder): "
+                      f"{exc.strerror or exc}") from None
     lib = out_dir / f"{name}_{digest}.so"
     if lib.exists():
-        return lib
+        problem = _damaged(lib)
+        if problem is None:
+            return lib
+        _warn_once(f"damaged:{lib}", f"ccik: the cached kernel {lib} was damaged ({problem}); rebuilt it.")
+        try:
+            lib.unlink()
+        except FileNotFoundError:
+            pass
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
@@ -154,6 +172,37 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
             raise RuntimeError(f"C compilation of {name} failed:\n{proc.stderr[-2000:]}")
         os.replace(tmp_lib, lib)  # atomic, so concurrent processes never load a partial file
     return lib
+
+
+def _damaged(lib: Path) -> str | None:
+    """Why the cached library cannot be loaded, or None when it loads."""
+    try:
+        ctypes.CDLL(str(lib))
+    except OSError as exc:
+        return " ".join(str(exc).replace(str(lib) + ":", "").split()) or "does not load"
+    return None
+
+
+_warned_keys: set[str] = set()
+
+
+def _warn_once(key: str, message: str) -> None:
+    """One RuntimeWarning per key and process, attributed to the caller's code (the first frame
+    outside ccik), so that no ccik source line is printed with it."""
+    if key in _warned_keys:
+        return
+    _warned_keys.add(key)
+    package = str(Path(__file__).resolve().parent)
+    frame = sys._getframe(1)
+    while frame is not None and (frame.f_code.co_filename.startswith(package)
+                                 or frame.f_code.co_filename.startswith("<frozen")):
+        frame = frame.f_back
+    if frame is None or frame.f_code.co_filename.endswith(("/bin/ccik", "runpy.py")):
+        filename, lineno = "ccik", 0  # the command line: no source line to show
+    else:
+        filename, lineno = frame.f_code.co_filename, frame.f_lineno
+    warnings.warn_explicit(message, RuntimeWarning, filename, lineno, module="ccik",
+                           registry={}, module_globals=None)
 
 
 @dataclass
@@ -169,20 +218,12 @@ class Kernels:
 
 def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
     """Compiled kernels for sym's Kind, built at first use; None (with one warning) without a compiler."""
-    global _warned
     key = sym.kind.key
     with _lock:
         if key in _loaded:
             return _loaded[key]
         if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
-            if not _warned:
-                warnings.warn(
-                    "ccik: no C compiler found; evaluating models with CasADi's virtual machine "
-                    "(about 20x slower). Install gcc or set $CC for the compiled fast path.",
-                    RuntimeWarning,
-                    stacklevel=3,
-                )
-                _warned = True
+            _warn_once("no-compiler", NO_COMPILER_WARNING)
             return None
         path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
         lib = ctypes.CDLL(str(path))
@@ -197,3 +238,42 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch, lib.ccik_fk_jacobian_batch)
         _loaded[key] = kernels
         return kernels
+
+
+_fastcall = None
+_fastcall_tried = False
+CSRC = Path(__file__).resolve().parent / "csrc"
+
+
+def load_fastcall():
+    """The `ccik_fastcall` extension module (csrc/ccik_fastcall.c), built at first use beside the
+    kernels; None where it cannot be built (no compiler, no Python or numpy headers), and then
+    Model uses ctypes. CCIK_NO_FASTCALL=1 disables it."""
+    global _fastcall, _fastcall_tried
+    with _lock:
+        if _fastcall_tried:
+            return _fastcall
+        _fastcall_tried = True
+        if compiler() is None or os.environ.get("CCIK_NO_COMPILE") or os.environ.get("CCIK_NO_FASTCALL"):
+            return None
+        try:
+            import importlib.machinery
+            import importlib.util
+            import sysconfig
+
+            import numpy as np
+
+            include = sysconfig.get_paths().get("include")
+            if not include or not (Path(include) / "Python.h").exists():
+                return None
+            source = (f"/* python {sys.version.split()[0]} {sys.implementation.cache_tag} "
+                      f"numpy {np.__version__} */\n" + (CSRC / "ccik_fastcall.c").read_text())
+            path = build_shared_library(source, "ccik_fastcall", ("-I", include, "-I", np.get_include()))
+            loader = importlib.machinery.ExtensionFileLoader("ccik_fastcall", str(path))
+            spec = importlib.util.spec_from_file_location("ccik_fastcall", str(path), loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+            _fastcall = module
+        except Exception:  # any build or load problem: the ctypes path works everywhere
+            _fastcall = None
+        return _fastcall

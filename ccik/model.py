@@ -7,18 +7,23 @@ homogeneous transforms of the tip frame in the robot's base frame [m].
 from __future__ import annotations
 
 import ctypes
+import math
+import weakref
 from functools import partial
 
 import casadi as ca
 import numpy as np
 
-from .compiled import Kernels, load_kernels
+from .compiled import Kernels, load_fastcall, load_kernels
 from .errors import SingularConfigurationError
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
 from .robot import ACTUATORS_PER_SECTION, Robot
 
 MODEL_NAMES = tuple(MODELS)
+# m: the per-call fast path takes lengths whose inextensible sums are exact to this; anything
+# else goes through the full (Python) input checks, which decide.
+FAST_SUM_TOL = 1e-12
 
 
 def make_model(robot: Robot, name: str, **options) -> "Model":
@@ -70,16 +75,41 @@ class Model:
         ptr = lambda a: ctypes.c_void_p(a.ctypes.data)  # noqa: E731
         self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr = ptr(self._q), ptr(self.geometry), ptr(self._T), ptr(self._J)
         self._function: ca.Function | None = None
-        # Zero-argument evaluators on the fixed buffers; the hot path is one call and two copies.
+        # Zero-argument evaluators on the fixed buffers, for the checked (slow) path.
         if self._kernels is not None:
             # Closures rather than functools.partial: partial defeats ctypes' fast call path.
             c_fk, c_fkj = self._kernels.fk, self._kernels.fk_jacobian
             qp, gp, tp, jp = self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr
             self._eval_fk = lambda: c_fk(qp, gp, tp)
             self._eval_fkj = lambda: c_fkj(qp, gp, tp, jp)
+            self.backend = "compiled"
         else:
+            # No compiler: CasADi's virtual machine through FunctionBuffer, which evaluates on
+            # these buffers in place (no DM conversion; faster than a plain CasADi call).
+            self._vm_buffers = []
+            for f, outs in ((self.symbolic.fk_rowmajor, (self._T,)), (self.symbolic.fk_jacobian, (self._T, self._J))):
+                buf, ev = f.buffer()
+                buf.set_arg(0, memoryview(self._q))
+                buf.set_arg(1, memoryview(self.geometry))
+                for i, out in enumerate(outs):
+                    buf.set_res(i, memoryview(out))
+                self._vm_buffers.append((buf, ev))
             self._eval_fk = partial(self._vm_eval, jacobian=False)
             self._eval_fkj = partial(self._vm_eval, jacobian=True)
+            self.backend = "casadi-vm"
+        # Per-call path: the ccik_fastcall extension (one C call from Python), else the checked path.
+        self._fk_call, self._fkj_call = self._fk_checked, self._fk_jacobian_checked
+        fast = load_fastcall() if self._kernels is not None else None
+        if fast is not None:
+            A, b = robot.sum_constraints()
+            first = tuple(int(np.flatnonzero(row)[0]) for row in A)
+            me = weakref.ref(self)  # no reference cycle model ↔ evaluator
+            ev = fast.evaluator(ctypes.cast(self._kernels.fk, ctypes.c_void_p).value,
+                                ctypes.cast(self._kernels.fk_jacobian, ctypes.c_void_p).value,
+                                self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
+                                lambda q: me()._fk_checked(q), lambda q: me()._fk_jacobian_checked(q))
+            self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
+            self.backend = "compiled+fastcall"
 
     def __repr__(self):
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
@@ -106,6 +136,9 @@ class Model:
     def fk(self, actuator_lengths) -> np.ndarray:
         """Tip pose (4, 4) for actuator lengths (n,) [m]. Limits are not checked (see
         Robot.check_lengths); lengths must be finite and positive."""
+        return self._fk_call(actuator_lengths)
+
+    def _fk_checked(self, actuator_lengths) -> np.ndarray:
         self._load(actuator_lengths)
         rc = self._eval_fk()
         if rc:
@@ -119,6 +152,9 @@ class Model:
 
     def fk_jacobian(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
         """(tip pose (4, 4), Jacobian (6, n)) in one evaluation."""
+        return self._fkj_call(actuator_lengths)
+
+    def _fk_jacobian_checked(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
         self._load(actuator_lengths)
         rc = self._eval_fkj()
         if rc:
@@ -244,16 +280,14 @@ class Model:
 
     def _vm_eval(self, jacobian: bool) -> int:
         q = self._q
-        bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
-        if bad.size:
+        if not (q.min() > 0.0 and q.max() < math.inf):  # one cheap test; the exact one when it fails
+            bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
             return int(bad[0]) + 1
-        T, J = self.symbolic.fk_jacobian(q, self.geometry)
-        self._T[:] = np.array(T).reshape(4, 4)
-        if not np.isfinite(self._T).all():
-            return -(int(np.flatnonzero(~np.isfinite(self._T.ravel()))[0]) + 1)
-        if jacobian:
-            self._J[:] = np.array(J).reshape(6, self.n_actuators)
-            if not np.isfinite(self._J).all():
+        self._vm_buffers[1 if jacobian else 0][1]()
+        if not math.isfinite(self._T.sum() + (self._J.sum() if jacobian else 0.0)):
+            if not np.isfinite(self._T).all():
+                return -(int(np.flatnonzero(~np.isfinite(self._T.ravel()))[0]) + 1)
+            if jacobian and not np.isfinite(self._J).all():
                 return -(17 + int(np.flatnonzero(~np.isfinite(self._J.ravel()))[0]))
         return 0
 
