@@ -34,8 +34,9 @@ _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
 # The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
 NO_COMPILER_WARNING = ("ccik: no C compiler found (or CCIK_NO_COMPILE is set); evaluating models with CasADi's "
-                       "virtual machine, about 8x slower per call than compiled C (`ccik bench fk` measures "
-                       "it). Install gcc or set $CC for the compiled path.")
+                       "virtual machine: about 15x slower per call than compiled C, yet 4x faster than a plain "
+                       "CasADi call (`ccik bench fk`, octarm/Allen). Install gcc or set $CC for the "
+                       "compiled path.")
 
 WRAPPER = r"""
 /* ccik wrapper: input checks and batching around the CasADi-generated functions above. */

@@ -57,7 +57,9 @@ class Model:
     count) has been compiled; not thread-safe (it owns its evaluation buffers): make one per thread.
     """
 
-    def __init__(self, robot: Robot, kind: Kind):
+    def __init__(self, robot: Robot, kind: Kind, compiled: bool = True):
+        """compiled=False: CasADi's virtual machine even where a C compiler exists (the
+        no-compiler fallback, for comparisons)."""
         self.robot = robot
         self.name = kind.model
         self.options = dict(kind.options)
@@ -66,7 +68,7 @@ class Model:
         self.singular_model = MODELS[kind.model].SINGULAR
         self.symbolic: SymbolicKinematics = build(kind)
         self.geometry = np.ascontiguousarray(robot.geometry, dtype=float)
-        self._kernels: Kernels | None = load_kernels(self.symbolic)
+        self._kernels: Kernels | None = load_kernels(self.symbolic) if compiled else None
         n = self.n_actuators
         self._shape = (n,)
         self._q = np.zeros(n)

@@ -3,12 +3,21 @@
 Samples lie within every limit: length limits intersected with the pressure limits, and each
 inextensible section's sum l1 + l2 + l3 = 3·L0 (sampled on that plane within the box). The volume
 is the number of occupied voxels of edge `resolution` [m] times its cube; its convergence is the
-same count on the first 1 %, 10 % and all of the samples.
+same count for 1 %, 10 % and all of the samples.
+
+Uniform (or Sobol) samples of actuator space reach the workspace's outer parts rarely: a
+multisection arm that can curl reaches its extreme tip positions only from corners of the
+actuator box. method="explore" (the default) therefore spends 10 % of the samples globally (Sobol)
+and grows the rest from the samples in the least-visited voxels, by random steps and jumps to
+actuator limits (always within every limit): the voxel count then approaches the true
+reachable volume much faster (on octarm at 84 mm voxels, 10⁶ samples: 3.5 m³ against 2.6 m³
+from Sobol samples; `ccik workspace --method ...`).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,8 +25,11 @@ import numpy as np
 
 from .evaluate import fk as batch_fk
 
-METHODS = ("sobol", "uniform")
-RESOLUTION_PER_LENGTH = 1 / 25  # default voxel edge: total rest length / 25
+METHODS = ("explore", "sobol", "uniform")
+RESOLUTION_PER_LENGTH = 1 / 10  # default voxel edge: total rest length / 10
+# explore: the share of global samples, the rounds of growth, the step [share of each actuator's
+# range] and the chance that a child's actuator jumps to one of its limits.
+EXPLORE_GLOBAL, EXPLORE_ROUNDS, EXPLORE_STEP, EXPLORE_SNAP = 0.1, 8, 0.2, 0.3
 
 
 def _unit_samples(n: int, d: int, method: str, seed: int) -> np.ndarray:
@@ -91,6 +103,63 @@ def voxel_volume(points: np.ndarray, resolution: float) -> tuple[float, int]:
     keys = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
     count = int(np.unique(keys).size)
     return count * resolution ** 3, count
+
+
+def _voxel_keys(points: np.ndarray, resolution: float) -> np.ndarray:
+    idx = np.floor(points / resolution).astype(np.int64) + (1 << 20)
+    return (idx[:, 0] << 42) | (idx[:, 1] << 21) | idx[:, 2]
+
+
+def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: int = 0, workers=None, client=None,
+                           chunk_size=None, progress=False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(actuator lengths (N, n) [m], tip positions (N, 3) [m], tip z axes (N, 3)): 10 % uniform
+    samples, then rounds of children of the samples in rarely visited voxels (weight 1/count²),
+    each a random step of EXPLORE_STEP of every actuator's range or, with chance EXPLORE_SNAP per
+    actuator, a jump to a limit; clipped to the limits, inextensible sums kept exact (a child that
+    would leave l3's limits keeps its parent's section)."""
+    robot = model.robot
+    rng = np.random.default_rng(seed)
+    b = robot.feasible_length_bounds
+    lo, hi = b[:, 0], b[:, 1]
+    n = robot.n_actuators
+    inext = [i for i, s in enumerate(robot.sections) if not s.extensible]
+    n0 = max(1, min(n_samples, int(EXPLORE_GLOBAL * n_samples)))
+
+    def tips(Q):
+        T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size)
+        return np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, 2])
+
+    Q = np.empty((n_samples, n))
+    P = np.empty((n_samples, 3))
+    Z = np.empty((n_samples, 3))
+    Q[:n0] = sample_actuator_space(robot, n0, seed=seed, method="uniform")
+    P[:n0], Z[:n0] = tips(Q[:n0])
+    done = n0
+    for r in range(EXPLORE_ROUNDS):
+        m = (n_samples - n0) // EXPLORE_ROUNDS if r < EXPLORE_ROUNDS - 1 else n_samples - done
+        if m <= 0:
+            continue
+        _, inv, cnt = np.unique(_voxel_keys(P[:done], resolution), return_inverse=True, return_counts=True)
+        w = 1.0 / np.square(cnt.astype(float))[inv]
+        parents = Q[:done][rng.choice(done, size=m, p=w / w.sum())]
+        C = parents + EXPLORE_STEP * (hi - lo) * rng.standard_normal((m, n))
+        jump = rng.random((m, n)) < EXPLORE_SNAP
+        C = np.clip(np.where(jump, np.where(rng.random((m, n)) < 0.5, lo, hi), C), lo, hi)
+        for i in inext:
+            s = robot.sections[i]
+            c = slice(3 * i, 3 * i + 3)
+            C[:, 3 * i + 2] = 3 * s.rest_length - C[:, 3 * i] - C[:, 3 * i + 1]
+            bad = (C[:, 3 * i + 2] < lo[3 * i + 2]) | (C[:, 3 * i + 2] > hi[3 * i + 2])
+            C[bad, c] = parents[bad, c]
+        Q[done:done + m] = C
+        P[done:done + m], Z[done:done + m] = tips(C)
+        done += m
+        if progress is True:
+            sys.stderr.write(f"\rworkspace: {done}/{n_samples} samples")
+            sys.stderr.flush()
+    if progress is True:
+        sys.stderr.write("\n")
+    return Q, P, Z
 
 
 @dataclass
@@ -197,7 +266,7 @@ class Workspace:
         return path
 
 
-def workspace(model, n_samples: int, *, seed: int = 0, method: str = "sobol", resolution: float | None = None,
+def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", resolution: float | None = None,
               workers: int | None = None, client=None, chunk_size: int | None = None,
               progress=False) -> Workspace:
     """Sample n_samples actuator configurations within every limit, evaluate the tips (in
@@ -212,16 +281,30 @@ def workspace(model, n_samples: int, *, seed: int = 0, method: str = "sobol", re
     elif isinstance(resolution, bool) or not (isinstance(resolution, (int, float, np.floating))
                                               and math.isfinite(resolution) and resolution > 0):
         raise ValueError(f"resolution must be a positive length [m], got {resolution!r}")
-    Q = sample_actuator_space(robot, n_samples, seed=seed, method=method)
-    T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size, progress=progress)
-    points = np.ascontiguousarray(T[:, :3, 3])
-    directions = np.ascontiguousarray(T[:, :3, 2])
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+
+    def sample(n):
+        if method == "explore":
+            return explore_actuator_space(model, n, resolution, seed=seed, workers=workers, client=client,
+                                          chunk_size=chunk_size, progress=progress and n == n_samples)
+        Q = sample_actuator_space(robot, n, seed=seed, method=method)
+        T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size,
+                     progress=progress and n == n_samples)
+        return Q, np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, 2])
+
+    Q, points, directions = sample(n_samples)
+    volume, voxels = voxel_volume(points, resolution)
     convergence = []
-    for frac in (0.01, 0.1, 1.0):
+    for frac in (0.01, 0.1):
         m = int(round(frac * n_samples))
         if m >= 1 and (not convergence or m > convergence[-1][0]):
-            convergence.append((m, voxel_volume(points[:m], resolution)[0]))
-    volume, voxels = voxel_volume(points, resolution)
+            # explore: a run of its own with m samples (its samples are not a prefix); else the prefix
+            P = sample(m)[1] if method == "explore" else points[:m]
+            convergence.append((m, voxel_volume(P, resolution)[0]))
+    convergence.append((n_samples, volume))
     used = method
     if method == "sobol":
         try:

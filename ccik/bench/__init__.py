@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-BENCHMARKS = ("fk", "ik", "control", "codegen")
+BENCHMARKS = ("fk", "ik", "control", "codegen", "batch")
+LABEL_WIDTH = 56
 
 
 def machine_info() -> dict:
@@ -79,10 +80,13 @@ def format_row(label: str, stats: dict, scale: float = 1e6, unit: str = "us", ba
     ratio = ""
     if baseline is not None:
         ratio = f"  {baseline['median'] / stats['median']:8.1f}x"
-    return (f"{label:<44s} {stats['median'] * scale:10.3f} {stats['p5'] * scale:10.3f} "
-            f"{stats['p95'] * scale:10.3f} {stats['p99'] * scale:10.3f} {unit}{ratio}")
+    numbers = (f" {stats['median'] * scale:10.3f} {stats['p5'] * scale:10.3f} "
+               f"{stats['p95'] * scale:10.3f} {stats['p99'] * scale:10.3f} {unit}{ratio}")
+    if len(label) > LABEL_WIDTH:  # a long label gets its own line, so the columns stay aligned
+        return label + "\n" + " " * LABEL_WIDTH + numbers
+    return f"{label:<{LABEL_WIDTH}s}" + numbers
 
 
 def header(unit: str = "us", with_ratio: bool = True) -> str:
-    return (f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}"
+    return (f"{'':<{LABEL_WIDTH}s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}"
             + ("      speed-up vs baseline" if with_ratio else ""))

@@ -1,14 +1,32 @@
-"""`ccik bench fk`: forward kinematics + Jacobian from Python, against plain CasADi calls."""
+"""`ccik bench fk`: forward kinematics + Jacobian from Python, beside CasADi's own call paths.
+
+Rows per model, in one run: the plain CasADi Function call (the baseline), CasADi's
+FunctionBuffer (in-place evaluation, no input checks) on the virtual machine and on the compiled
+kernel, ccik's checked ctypes path, ccik's per-call path (`Model.fk_jacobian`), and the
+no-compiler fallback (CasADi's virtual machine through FunctionBuffer, with ccik's checks).
+"""
 
 from __future__ import annotations
 
 import time
 
+import casadi as ca
 import numpy as np
 
-from ..model import MODEL_NAMES, make_model
+from ..model import MODEL_NAMES, Model, make_model
 from ..robot_file import load_robot
 from . import format_row, header, machine_info, per_call_times, print_machine, summary
+
+
+def _buffer_call(function: ca.Function, q, geometry, n):
+    """CasADi FunctionBuffer bound to fixed numpy arrays: the floor of a Python call."""
+    T, J = np.zeros(16), np.zeros(6 * n)
+    buf, ev = function.buffer()
+    buf.set_arg(0, memoryview(q))
+    buf.set_arg(1, memoryview(geometry))
+    buf.set_res(0, memoryview(T))
+    buf.set_res(1, memoryview(J))
+    return buf, ev, (q, geometry, T, J)
 
 
 def run(args) -> dict:
@@ -19,7 +37,8 @@ def run(args) -> dict:
     print_machine(info)
     rng = np.random.default_rng(0)
     b = robot.feasible_length_bounds
-    q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+    q = np.ascontiguousarray(b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0]))
+    n = robot.n_actuators
     results = {"machine": info, "robot": robot.name, "per_call": {}, "batch": {}}
     print(f"\nper call from Python, robot {robot.name}, {calls} calls (times in us)")
     print(header())
@@ -28,14 +47,41 @@ def run(args) -> dict:
         sym = model.symbolic
         geometry = model.geometry
         base = summary(per_call_times(lambda: sym.fk_jacobian(q, geometry), calls=calls // 10, batch=20))
-        fast = summary(per_call_times(lambda: model.fk_jacobian(q), calls=calls))
-        fk = summary(per_call_times(lambda: model.fk(q), calls=calls))
-        both = summary(per_call_times(lambda: (model.fk(q), model.jacobian(q)), calls=calls))
+        row = {"casadi_call": base}
         print(format_row(f"{name}: casadi Function call (baseline)", base))
-        print(format_row(f"{name}: fk_jacobian (compiled)", fast, baseline=base))
-        print(format_row(f"{name}: fk (compiled)", fk))
-        print(format_row(f"{name}: fk + jacobian, two calls", both, baseline=base))
-        results["per_call"][name] = {"casadi_call": base, "fk_jacobian": fast, "fk": fk, "fk_then_jacobian": both}
+        keep = _buffer_call(sym.fk_jacobian, q, geometry, n)
+        row["casadi_buffer_vm"] = summary(per_call_times(keep[1], calls=calls))
+        print(format_row(f"{name}: casadi FunctionBuffer, virtual machine", row["casadi_buffer_vm"], baseline=base))
+        if model._kernels is not None:
+            from ..compiled import build_shared_library, kernel_source
+
+            path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
+            ext = ca.external(sym.fk_jacobian.name(), str(path))
+            keep_c = _buffer_call(ext, q, geometry, n)
+            row["casadi_buffer_compiled"] = summary(per_call_times(keep_c[1], calls=calls))
+            print(format_row(f"{name}: casadi FunctionBuffer, compiled, no checks", row["casadi_buffer_compiled"],
+                             baseline=base))
+            row["fk_jacobian_ctypes"] = summary(per_call_times(lambda: model._fk_jacobian_checked(q), calls=calls))
+            print(format_row(f"{name}: fk_jacobian via ctypes (checked path)", row["fk_jacobian_ctypes"],
+                             baseline=base))
+        row["fk_jacobian"] = summary(per_call_times(lambda: model.fk_jacobian(q), calls=calls))
+        print(format_row(f"{name}: fk_jacobian ({model.backend})", row["fk_jacobian"], baseline=base))
+        row["fk"] = summary(per_call_times(lambda: model.fk(q), calls=calls))
+        print(format_row(f"{name}: fk ({model.backend})", row["fk"], baseline=base))
+        row["fk_then_jacobian"] = summary(per_call_times(lambda: (model.fk(q), model.jacobian(q)), calls=calls))
+        print(format_row(f"{name}: fk + jacobian, two calls", row["fk_then_jacobian"], baseline=base))
+        vm = Model(robot, model.kind, compiled=False)
+        row["fk_jacobian_no_compiler"] = summary(per_call_times(lambda: vm.fk_jacobian(q), calls=calls // 4))
+        print(format_row(f"{name}: fk_jacobian, no-compiler fallback (VM)",
+                         row["fk_jacobian_no_compiler"], baseline=base))
+        row["no_compiler_slowdown"] = row["fk_jacobian_no_compiler"]["median"] / row["fk_jacobian"]["median"]
+        row["backend"] = model.backend
+        results["per_call"][name] = row
+        del keep
+    print("\nno-compiler fallback per fk_jacobian, relative to " +
+          ", ".join(f"{k}: {v['no_compiler_slowdown']:.1f}x slower than compiled, "
+                    f"{v['casadi_call']['median'] / v['fk_jacobian_no_compiler']['median']:.1f}x faster than a "
+                    f"plain CasADi call" for k, v in results["per_call"].items() if k == "allen"))
 
     # A new geometry of an already-compiled kind only binds a parameter vector.
     from dataclasses import replace
@@ -55,7 +101,7 @@ def run(args) -> dict:
 
     n_batch = 100_000 if quick else 1_000_000
     Q = b[:, 0] + rng.random((n_batch, robot.n_actuators)) * (b[:, 1] - b[:, 0])
-    print(f"\nfk_batch of {n_batch} configurations (s), median of 5 runs")
+    print(f"\nfk_batch of {n_batch} configurations (s), median of {2 if quick else 5} runs, one thread")
     for name in MODEL_NAMES:
         model = make_model(robot, name)
         model.fk_batch(Q[:10])
