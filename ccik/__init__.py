@@ -26,7 +26,7 @@ def __getattr__(name):
 
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
-    if name in ("codegen", "compare", "ik", "control"):
+    if name in ("codegen", "compare", "ik", "control", "batch"):
         return importlib.import_module(f"ccik.{name}")
     raise AttributeError(f"module 'ccik' has no attribute {name!r}")
 

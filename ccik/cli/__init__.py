@@ -9,7 +9,7 @@ import importlib.util
 import os
 import sys
 
-SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "bench")
+SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "bench", "batch", "workspace")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,91 @@
+"""`ccik workspace`: the reachable tip workspace, its volume and its convergence in the sample count."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from .common import add_robot_model_args, dump_json, robot_and_model
+
+MANIFEST = ".ccik-workspace"
+FILES = ("workspace.json", "workspace.png")
+
+
+def _count(text: str) -> int:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"--samples must be a number such as 100000 or 1e6, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 1 and v == int(v)):
+        raise ValueError(f"--samples must be a positive whole number, got {text!r}")
+    return int(v)
+
+
+def register(sub):
+    p = sub.add_parser("workspace", help="reachable workspace: samples within every limit, voxel volume, figure")
+    add_robot_model_args(p)
+    p.add_argument("--samples", default="100000", help="number of samples, e.g. 1e6 (default 1e5)")
+    p.add_argument("--method", default="explore", choices=("explore", "sobol", "uniform"))
+    p.add_argument("--resolution", type=float, default=None, help="voxel edge [m] (default: total rest length / 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None, help="threads (default: every core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (needs ccik[distributed])")
+    p.add_argument("--out", default=None, metavar="DIR", help="write workspace.json and workspace.png here")
+    p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="machine-readable summary")
+    p.set_defaults(handler=run)
+
+
+def _check_out(out: Path, force: bool):
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    if out.is_dir() and not force:
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in FILES + (MANIFEST,))
+        mine = (out / MANIFEST).exists()
+        if foreign or (not mine and any(out.iterdir())):
+            raise ValueError(f"--out {out} holds files ccik did not write ({', '.join(foreign) or 'unknown'}); "
+                             "use an empty folder or add --force")
+
+
+def run(args) -> int:
+    from ..batch import workspace
+
+    n = _count(args.samples)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        _check_out(out, args.force)
+    robot, model = robot_and_model(args)
+    client = None
+    if args.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ValueError("--scheduler needs dask.distributed: pip install 'ccik[distributed]'") from None
+        client = Client(args.scheduler, timeout="20s")
+    try:
+        ws = workspace(model, n, seed=args.seed, method=args.method, resolution=args.resolution,
+                       workers=args.workers, client=client, progress=not args.no_progress and not args.json)
+    finally:
+        if client is not None:
+            client.close()
+    s = ws.summary()
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MANIFEST).write_text("written by ccik workspace\n")
+        (out / "workspace.json").write_text(json.dumps(json.loads(dump_json(s)), indent=2))
+        ws.plot(out / "workspace.png")
+        s["out"] = str(out)
+    if args.json:
+        print(dump_json(s))
+        return 0
+    print(f"robot {robot.name}, model {model.name}: {n} samples ({ws.method}) in {ws.time_s:.2f} s")
+    print(f"reachable volume {ws.volume:.4g} m^3 ({ws.voxels} voxels of {ws.resolution * 1e3:.3g} mm)")
+    print("convergence: " + ", ".join(f"{m} samples {v:.4g} m^3" for m, v in ws.convergence)
+          + (f"; last decade {100 * ws.relative_change:.2f} %" if ws.relative_change is not None else ""))
+    b = ws.bounds
+    print("tip bounds [m]: " + ", ".join(f"{a} {b[i, 0]:.3f}..{b[i, 1]:.3f}" for i, a in enumerate("xyz")))
+    if out is not None:
+        print(f"wrote {out / 'workspace.json'}, {out / 'workspace.png'}")
+    return 0
