@@ -1,0 +1,89 @@
+"""`ccik batch-ik`, `ccik workspace` and `ccik bench batch` from the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik import batch
+from ccik.batch.workspace import sample_actuator_space
+from ccik.cli import main
+
+
+@pytest.fixture(scope="module")
+def positions(octarm):
+    model = ccik.make_model(octarm, "allen")
+    P = model.fk_batch(sample_actuator_space(octarm, 40, seed=31, method="uniform"))[:, :3, 3]
+    P[7] += [0, 0, 1.5]  # unreachable
+    return P
+
+
+def test_batch_ik_npz_in_mm_equals_the_api(octarm, positions, tmp_path, capsys):
+    src = tmp_path / "t.npz"
+    np.savez(src, positions=positions * 1000, length_unit="mm")
+    out = tmp_path / "r.npz"
+    rc = main(["batch-ik", str(src), "--out", str(out), "--json", "--no-progress", "--workers", "2"])
+    assert rc == 3  # one target is unreachable: not silent
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["targets"] == 40 and summary["solved"] == 39
+    ref = batch.solve_ik(ccik.make_model(octarm, "allen"), positions * 1000 * 1e-3, progress=False)
+    data = np.load(out)
+    assert np.array_equal(data["q"], ref.q) and not data["success"][7]
+    assert data["status_name"][7] in ("stalled", "max_iter")
+
+
+def test_batch_ik_csv_and_never_overwrites(positions, tmp_path, capsys):
+    src = tmp_path / "t.csv"
+    src.write_text("x,y,z\n" + "\n".join(",".join(repr(float(v)) for v in p) for p in positions[:5]) + "\n")
+    out = tmp_path / "r.npz"
+    out.write_text("my data")
+    assert main(["batch-ik", str(src), "--out", str(out), "--no-progress"]) == 1
+    assert "exists" in capsys.readouterr().err and out.read_text() == "my data"
+    assert main(["batch-ik", str(src), "--out", str(out), "--no-progress", "--force"]) == 0
+    assert np.load(out)["q"].shape == (5, 9)
+
+
+@pytest.mark.parametrize("content, match", [
+    ("a,b,c\n1,2,3\n", "header"),
+    ("x,y,z\n1,2,nope\n", "number"),
+    ("x_furlong,y_furlong,z_furlong\n1,2,3\n", "unit"),
+    ("x,y,z\n0.1,0,nan\n", "finite"),
+])
+def test_batch_ik_malformed_csv(tmp_path, capsys, content, match):
+    src = tmp_path / "t.csv"
+    src.write_text(content)
+    assert main(["batch-ik", str(src), "--out", str(tmp_path / "r.npz"), "--no-progress"]) == 1
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "r.npz").exists()
+
+
+def test_batch_ik_pointing_npz(octarm, tmp_path, capsys):
+    model = ccik.make_model(octarm, "allen")
+    T = model.fk_batch(sample_actuator_space(octarm, 6, seed=32, method="uniform"))
+    src = tmp_path / "p.npz"
+    np.savez(src, positions=T[:, :3, 3], directions=T[:, :3, 2])
+    assert main(["batch-ik", str(src), "--out", str(tmp_path / "r.npz"), "--no-progress"]) == 0
+    singles = [ccik.solve_ik(model, ccik.PointingTarget(t[:3, 3], t[:3, 2])) for t in T]
+    assert np.array_equal(np.load(tmp_path / "r.npz")["q"], np.array([s.q for s in singles]))
+
+
+def test_workspace_cli_json_and_folder_rules(tmp_path, capsys):
+    out = tmp_path / "ws"
+    assert main(["workspace", "--samples", "2e3", "--out", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["samples"] == 2000 and s["volume_m3"] > 0 and len(s["convergence"]) == 3
+    assert (out / "workspace.png").exists() and json.loads((out / "workspace.json").read_text())["samples"] == 2000
+    assert main(["workspace", "--samples", "1e3", "--out", str(out)]) == 0  # its own folder: fine
+    capsys.readouterr()
+    (out / "notes.txt").write_text("mine")
+    assert main(["workspace", "--samples", "1e3", "--out", str(out)]) == 1
+    assert "notes.txt" in capsys.readouterr().err and (out / "notes.txt").read_text() == "mine"
+    assert main(["workspace", "--samples", "0.5"]) == 1
+    assert main(["workspace", "--samples", "1e3", "--robot", "tdcr2", "--no-progress"]) == 0
+
+
+def test_bench_batch_quick(capsys):
+    assert main(["bench", "batch", "--quick", "--n", "2000"]) == 0
+    text = capsys.readouterr().out
+    assert "identical workers 1 vs 2: True" in text and "identical to the loop: True" in text
