@@ -1,0 +1,182 @@
+"""ccik/compiled.py and Model's per-call path: the fast extension, the fallbacks, the cache."""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.bench import LABEL_WIDTH, format_row, header
+from ccik.compiled import cache_dir, compiler
+from ccik.model import Model
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="needs a C compiler")
+
+
+def run_python(code: str, env_extra: dict, cwd) -> subprocess.CompletedProcess:
+    env = {**os.environ, **env_extra}
+    script = cwd / "script.py"
+    script.write_text(textwrap.dedent(code))
+    return subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def allen(octarm):
+    return ccik.make_model(octarm, "allen")
+
+
+@needs_cc
+def test_fast_path_equals_the_checked_path_bit_for_bit(octarm, tdcr2):
+    rng = np.random.default_rng(41)
+    for robot in (octarm, tdcr2):
+        for name in ccik.MODEL_NAMES:
+            model = ccik.make_model(robot, name)
+            assert model.backend == "compiled+fastcall"
+            from ccik.batch.workspace import sample_actuator_space
+
+            for q in sample_actuator_space(robot, 20, seed=int(rng.integers(1000)), method="uniform"):
+                T, J = model.fk_jacobian(q)
+                T2, J2 = model._fk_jacobian_checked(q)
+                assert np.array_equal(T, T2) and np.array_equal(J, J2) and np.array_equal(model.fk(q), T2)
+                assert T.flags.owndata and J.shape == (6, robot.n_actuators)
+                T[0, 0] = 99.0  # fresh arrays each call
+                assert model.fk(q)[0, 0] != 99.0
+
+
+@needs_cc
+def test_fast_path_keeps_every_input_check(allen):
+    q = allen.robot.rest_lengths * 1.05
+    ref = allen._fk_jacobian_checked(q)
+    for same in (list(q), tuple(q), q.astype(">f8"), np.repeat(q, 2)[::2], q.astype(np.float32).astype(float)):
+        out = allen.fk_jacobian(same)
+        assert np.allclose(out[0], ref[0]) and np.allclose(out[1], ref[1])
+    for bad, match in ((-q, r"actuator_lengths\[0\]"), (np.where(np.arange(9) == 4, np.nan, q), r"\[4\]"),
+                       (q[:8], "shape"), (np.array(["0.3"] * 9), "real|number"),
+                       (q.astype(complex), "real|complex"), ("abc", "shape|number|real")):
+        with pytest.raises(ValueError, match=match):
+            allen.fk_jacobian(bad)
+        with pytest.raises(ValueError, match=match):
+            allen.fk(bad)
+    # whatever the input validation decides (bools, ints, 0-d, nested lists), both paths decide alike
+    for odd in (np.ones(9, dtype=bool), np.full(9, 1, dtype=np.int64), [[v] for v in q], np.float64(0.3), None):
+        outcomes = []
+        for fn in (allen.fk_jacobian, allen._fk_jacobian_checked):
+            try:
+                outcomes.append(("value", np.concatenate([a.ravel() for a in fn(odd)])))
+            except (ValueError, TypeError) as exc:
+                outcomes.append((type(exc).__name__, str(exc)))
+        assert outcomes[0][0] == outcomes[1][0]
+        if outcomes[0][0] == "value":
+            assert np.array_equal(outcomes[0][1], outcomes[1][1])
+        else:
+            assert outcomes[0][1] == outcomes[1][1]
+
+
+@needs_cc
+def test_off_sum_lengths_take_the_checked_path(tdcr2):
+    # whatever the checked path decides for lengths off an inextensible sum, the fast path agrees
+    model = ccik.make_model(tdcr2, "allen")
+    q = tdcr2.rest_lengths.copy()
+    q[0] += 1e-4
+    try:
+        ref = ("value", model._fk_checked(q))
+    except ValueError as exc:
+        ref = ("error", str(exc))
+    try:
+        got = ("value", model.fk(q))
+    except ValueError as exc:
+        got = ("error", str(exc))
+    assert got[0] == ref[0]
+    if got[0] == "value":
+        assert np.array_equal(got[1], ref[1])
+    else:
+        assert got[1] == ref[1]
+
+
+def test_virtual_machine_fallback_agrees_and_checks(octarm):
+    from ccik.batch.workspace import sample_actuator_space
+
+    for name in ccik.MODEL_NAMES:
+        compiled = ccik.make_model(octarm, name)
+        vm = Model(octarm, compiled.kind, compiled=False)
+        assert vm.backend == "casadi-vm"
+        for q in sample_actuator_space(octarm, 5, seed=42, method="uniform"):
+            T, J = vm.fk_jacobian(q)
+            T2, J2 = compiled.fk_jacobian(q)
+            assert np.allclose(T, T2, atol=1e-14) and np.allclose(J, J2, atol=1e-12)
+            assert np.allclose(vm.fk(q), T2, atol=1e-14)
+        with pytest.raises(ValueError, match=r"actuator_lengths\[2\]"):
+            vm.fk(np.where(np.arange(9) == 2, np.inf, octarm.rest_lengths))
+    jones = Model(octarm, ccik.make_model(octarm, "jones").kind, compiled=False)
+    with pytest.raises(ccik.SingularConfigurationError):
+        jones.jacobian(octarm.rest_lengths)
+
+
+@needs_cc
+def test_no_compiler_warning_once_without_internal_source(tmp_path):
+    proc = run_python("""
+        import ccik
+        robot = ccik.load_robot("octarm")
+        a = ccik.make_model(robot, "allen")
+        b = ccik.make_model(robot, "jones")
+        print(a.backend, a.fk(robot.rest_lengths)[2, 3])
+    """, {"CCIK_NO_COMPILE": "1"}, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[0] == "casadi-vm"
+    assert proc.stderr.count("RuntimeWarning") == 1
+    assert "virtual machine" in proc.stderr and "x slower" in proc.stderr
+    assert "compiled.py" not in proc.stderr and "warnings.warn" not in proc.stderr
+    assert "script.py" in proc.stderr  # attributed to the user's line
+
+
+@needs_cc
+def test_truncated_kernel_is_rebuilt_with_one_warning(tmp_path):
+    cache = tmp_path / "cache"
+    shutil.copytree(cache_dir(), cache, ignore=shutil.ignore_patterns("tmp*"))
+    code = """
+        import numpy as np, ccik
+        robot = ccik.load_robot("octarm")
+        m = ccik.make_model(robot, "allen")
+        print(repr(float(m.fk(robot.rest_lengths * 1.1)[2, 3])), m.backend)
+    """
+    first = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert first.returncode == 0, first.stderr
+    damaged = [p for p in cache.glob("ccik_allen_3s_*.so")]
+    assert damaged
+    for p in damaged:
+        p.write_bytes(p.read_bytes()[:100])
+    again = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout == first.stdout
+    assert again.stderr.count("damaged") == 1 and "rebuilt" in again.stderr
+    third = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert third.returncode == 0 and "damaged" not in third.stderr
+
+
+@needs_cc
+def test_fastcall_can_be_switched_off(tmp_path):
+    code = """
+        import ccik
+        robot = ccik.load_robot("octarm")
+        m = ccik.make_model(robot, "allen")
+        print(m.backend, repr(m.fk_jacobian(robot.rest_lengths * 1.1)[1].sum()))
+    """
+    on = run_python(code, {}, tmp_path)
+    off = run_python(code, {"CCIK_NO_FASTCALL": "1"}, tmp_path)
+    assert on.stdout.split()[0] == "compiled+fastcall" and off.stdout.split()[0] == "compiled"
+    assert on.stdout.split()[1] == off.stdout.split()[1]
+
+
+def test_bench_rows_stay_aligned_for_long_labels():
+    stats = {"median": 1e-6, "p5": 1e-6, "p95": 2e-6, "p99": 3e-6}
+    head = header()
+    col = head.index("median") + len("median")
+    short = format_row("short", stats)
+    long = format_row("x" * (LABEL_WIDTH + 20), stats, baseline=stats)
+    number_line = long.splitlines()[-1]
+    assert short.index("1.000") + len("1.000") == col
+    assert number_line.index("1.000") + len("1.000") == col
