@@ -95,6 +95,15 @@ void ccik_fk_batch(long n, const casadi_real *q, const casadi_real *geometry, ca
   }}
 }}
 
+/* fk_batch with every check of ccik_fk: −1 when all N rows are fine, else the first bad row
+ * (its inputs not finite and positive, or its pose not finite); rows after it are not computed. */
+long ccik_fk_batch_checked(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
+  long k;
+  for (k = 0; k < n; ++k)
+    if (ccik_fk(q + k * CCIK_NQ, geometry, tip_pose + 16 * k)) return k;
+  return -1;
+}}
+
 /* N configurations → tip poses (N, 16) and Jacobians (N, 6·NQ); rc[k] as ccik_fk_jacobian's. */
 void ccik_fk_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
                             casadi_real *jacobian, int *rc) {{
@@ -215,6 +224,7 @@ class Kernels:
     fk_jacobian: ctypes._CFuncPtr
     fk_batch: ctypes._CFuncPtr
     fk_jacobian_batch: ctypes._CFuncPtr
+    fk_batch_checked: ctypes._CFuncPtr
 
 
 def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
@@ -232,11 +242,13 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         for fname, argtypes, restype in (("ccik_fk", [vp] * 3, ctypes.c_int),
                                          ("ccik_fk_jacobian", [vp] * 4, ctypes.c_int),
                                          ("ccik_fk_batch", [ctypes.c_long] + [vp] * 3, None),
-                                         ("ccik_fk_jacobian_batch", [ctypes.c_long] + [vp] * 5, None)):
+                                         ("ccik_fk_jacobian_batch", [ctypes.c_long] + [vp] * 5, None),
+                                         ("ccik_fk_batch_checked", [ctypes.c_long] + [vp] * 3, ctypes.c_long)):
             fn = getattr(lib, fname)
             fn.argtypes = argtypes
             fn.restype = restype
-        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch, lib.ccik_fk_jacobian_batch)
+        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch, lib.ccik_fk_jacobian_batch,
+                          lib.ccik_fk_batch_checked)
         _loaded[key] = kernels
         return kernels
 

@@ -165,26 +165,24 @@ class Model:
 
     def fk_batch(self, actuator_lengths) -> np.ndarray:
         """Tip poses (N, 4, 4) for actuator lengths (N, n) [m], evaluated in C without a Python loop."""
-        Q = np.ascontiguousarray(actuator_lengths, dtype=float)
-        if Q.ndim != 2 or Q.shape[1] != self.n_actuators:
-            raise ValueError(f"actuator_lengths must have shape (N, {self.n_actuators}), got {Q.shape}")
-        bad = ~(np.isfinite(Q) & (Q > 0))
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
-            raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
-        N = Q.shape[0]
-        out = np.empty((N, 4, 4))
-        if N == 0:
-            return out
-        if self._kernels is not None:
-            self._kernels.fk_batch(N, Q.ctypes.data, self.geometry.ctypes.data, out.ctypes.data)
+        if self._kernels is None:
+            Q = self._batch_lengths(actuator_lengths)
+            N = Q.shape[0]
+            out = np.empty((N, 4, 4))
+            if N:
+                flat = self.symbolic.fk_jacobian.map(N, "serial")
+                out[:] = np.array(flat(Q.T, self.geometry)[0]).T.reshape(N, 4, 4)
+            bad = np.flatnonzero(~np.isfinite(out).all(axis=(1, 2)))
+            row = int(bad[0]) if bad.size else -1
         else:
-            flat = self.symbolic.fk_jacobian.map(N, "serial")
-            out[:] = np.array(flat(Q.T, self.geometry)[0]).T.reshape(N, 4, 4)
-        finite = np.isfinite(out).all(axis=(1, 2))
-        if not finite.all():
-            row = int(np.flatnonzero(~finite)[0])
-            self.fk(Q[row])  # raises the specific error for that row
+            Q = self._batch_array(actuator_lengths)
+            N = Q.shape[0]
+            out = np.empty((N, 4, 4))
+            # the C loop checks every row (lengths finite and positive, pose finite) as fk does
+            row = int(self._kernels.fk_batch_checked(N, Q.ctypes.data, self.geometry.ctypes.data, out.ctypes.data))
+        if row >= 0:
+            self._batch_lengths(Q)  # names the bad entry (row, column) when it is an input
+            self.fk(Q[row])  # else raises the specific error for that row
             raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
         return out
 
@@ -218,6 +216,15 @@ class Model:
         return (_rebuild_model, (self.robot, self.name, tuple(sorted(self.options.items()))))
 
     def _batch_lengths(self, actuator_lengths) -> np.ndarray:
+        Q = self._batch_array(actuator_lengths)
+        bad = ~(np.isfinite(Q) & (Q > 0))
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
+        return Q
+
+    def _batch_array(self, actuator_lengths) -> np.ndarray:
+        """(N, n) contiguous float64 array; values are checked by the caller."""
         if isinstance(actuator_lengths, np.ndarray) and actuator_lengths.dtype.kind not in "fiu":
             raise ValueError(f"actuator_lengths must be real numbers, got dtype {actuator_lengths.dtype}")
         try:
@@ -226,10 +233,6 @@ class Model:
             raise ValueError(f"actuator_lengths must be an (N, {self.n_actuators}) array of numbers") from None
         if Q.ndim != 2 or Q.shape[1] != self.n_actuators:
             raise ValueError(f"actuator_lengths must have shape (N, {self.n_actuators}), got {Q.shape}")
-        bad = ~(np.isfinite(Q) & (Q > 0))
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
-            raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
         return Q
 
     def backbone(self, actuator_lengths, points_per_section: int = 20) -> np.ndarray:

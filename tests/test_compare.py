@@ -190,7 +190,10 @@ def test_order_for_needs_every_larger_order_below():
 def test_cost_is_measured_for_every_model(result):
     for name in ccik.MODEL_NAMES:
         c = result.cost[name]
-        assert 0 < c.fk_batch["median"] < c.fk["median"] < c.fk_jacobian["median"] * 1.5
+        # measured and positive; no ordering of timings (the machine may be shared, and a per-call
+        # fk is now within ~100 ns of a batch row, so an ordering would be noise)
+        assert 0 < c.fk_batch["median"] and 0 < c.fk["median"] and 0 < c.fk_jacobian["median"]
+        assert c.fk_batch["n"] >= 1 and c.fk["n"] >= 1
 
 
 def test_quick_api_skips_the_slow_parts(octarm):
