@@ -33,10 +33,10 @@ CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
 # The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
-NO_COMPILER_WARNING = ("ccik: no C compiler found (or CCIK_NO_COMPILE is set); evaluating models with CasADi's "
-                       "virtual machine: about 15x slower per call than compiled C, yet 4x faster than a plain "
-                       "CasADi call (`ccik bench fk`, octarm/Allen). Install gcc or set $CC for the "
-                       "compiled path.")
+NO_COMPILER_WARNING = ("ccik: no C compiler found; evaluating models with CasADi's virtual machine, "
+                       "about 15x slower per call than compiled C, yet 4x faster than a plain CasADi call "
+                       "(`ccik bench fk`, octarm/Allen). Install gcc or set $CC (unset CCIK_NO_COMPILE) for "
+                       "the compiled path.")
 
 WRAPPER = r"""
 /* ccik wrapper: input checks and batching around the CasADi-generated functions above. */
@@ -208,10 +208,10 @@ def _warn_once(key: str, message: str) -> None:
                                  or frame.f_code.co_filename.startswith("<frozen")):
         frame = frame.f_back
     if frame is None or frame.f_code.co_filename.endswith(("/bin/ccik", "runpy.py")):
-        filename, lineno = "ccik", 0  # the command line: no source line to show
-    else:
-        filename, lineno = frame.f_code.co_filename, frame.f_lineno
-    warnings.warn_explicit(message, RuntimeWarning, filename, lineno, module="ccik",
+        # the command line: one plain line, no source location
+        sys.stderr.write(message.replace("ccik: ", "ccik: warning: ", 1) + "\n")
+        return
+    warnings.warn_explicit(message, RuntimeWarning, frame.f_code.co_filename, frame.f_lineno, module="ccik",
                            registry={}, module_globals=None)
 
 

@@ -29,6 +29,8 @@ def _run(model, actuator_lengths, task, local, label, workers, client, chunk_siz
         outputs = engine.cluster_map(client, n_rows, task, ModelSpec.of(model), lambda b, e: Q[b:e],
                                      chunk_size=chunk_size, progress=progress, label=label, failed=failed)
     else:
+        if model._kernels is None:
+            workers = 1  # CasADi's virtual machine holds the GIL: threads would only add overhead
         outputs = engine.local_map(n_rows, lambda b, e: local(Q[b:e]), workers=workers, chunk_size=chunk_size,
                                    progress=progress, label=label)
     return engine.concat(outputs)
