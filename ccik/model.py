@@ -111,6 +111,9 @@ class Model:
                                 self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
                                 lambda q: me()._fk_checked(q), lambda q: me()._fk_jacobian_checked(q))
             self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
+            # The bound C methods themselves, so that a call has no Python frame (the class
+            # methods below document them and are the same functions otherwise).
+            self.fk, self.fk_jacobian = ev.fk, ev.fk_jacobian
             self.backend = "compiled+fastcall"
 
     def __repr__(self):
