@@ -226,7 +226,7 @@ class Workspace:
         centres = (np.stack([i0, i1, i2], axis=1) + base + 0.5) * h
         return centres, counts / (2 * bins * bins)
 
-    def plot(self, path, max_points: int = 20000):
+    def plot(self, path, max_points: int = 8000):
         """Figure with the point cloud and three sections (xy, xz, yz through the centroid) of the
         occupied voxels, written to `path` (png, pdf, svg)."""
         import matplotlib
