@@ -1,4 +1,4 @@
-"""`ccik bench [fk|ik|control|codegen|all]`: every benchmark through one entry point."""
+"""`ccik bench [fk|ik|control|codegen|batch|all]`: every benchmark through one entry point."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def register(sub):
     p.add_argument("--quick", action="store_true", help="fewer samples (smoke test)")
     p.add_argument("--json", dest="json_file", default=None, metavar="FILE", help="write every number to FILE")
     p.add_argument("--set", dest="set_name", default=None, help="ik: problem set name")
-    p.add_argument("--n", type=int, default=None, help="ik: number of targets")
+    p.add_argument("--n", type=int, default=None, help="ik, batch: number of targets")
     p.set_defaults(handler=run)
 
 
