@@ -47,14 +47,30 @@ def run(args) -> dict:
     t_loop = (time.perf_counter() - t0) / n_loop
     print(f"  per-target Python loop (ccik.solve_ik), {n_loop} targets: {t_loop * 1e6:.1f} us per target "
           f"-> {t_loop * n_targets:.1f} s for all (extrapolated)")
+    # The same targets through the loop and one batch call, in interleaved rounds: a ratio that a
+    # shared machine's slow spells affect alike.
+    sub = P[:min(n_loop, 400)]
+    loop_t, batch_t = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for p in sub:
+            solve_ik(model, p)
+        loop_t.append((time.perf_counter() - t0) / len(sub))
+        t0 = time.perf_counter()
+        batch_solve_ik(model, sub, workers=1, progress=False)
+        batch_t.append((time.perf_counter() - t0) / len(sub))
+    ratio = float(np.median(loop_t) / np.median(batch_t))
+    print(f"  interleaved, the same {len(sub)} targets x 5 rounds: loop {np.median(loop_t) * 1e6:.1f} us, one batch "
+          f"call (1 thread) {np.median(batch_t) * 1e6:.1f} us per target: {ratio:.1f}x")
     runs = {}
     for workers in (1, 2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = batch_solve_ik(model, P, workers=workers, progress=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         runs[workers] = (wall, res)
         print(f"  ccik.batch.solve_ik, workers={workers}: {wall:.2f} s wall ({wall / n_targets * 1e6:.2f} us per "
-              f"target), {t_loop * n_targets / wall:.1f}x the loop; success {res.success.mean() * 100:.3f} %")
+              f"target; CPU {cpu / n_targets * 1e6:.2f} us per target), {t_loop * n_targets / wall:.1f}x the loop; "
+              f"success {res.success.mean() * 100:.3f} %")
     (w1, r1), (w2, r2) = runs[1], runs[2]
     same_workers = bool(np.array_equal(r1.q, r2.q) and np.array_equal(r1.iterations, r2.iterations))
     same_loop = bool(np.array_equal(r2.q[:n_loop], np.array([r.q for r in loop])))
@@ -68,4 +84,4 @@ def run(args) -> dict:
     return {"machine": info, "targets": n_targets, "loop_targets": n_loop, "loop_s_per_target": t_loop,
             "workers_1_s": w1, "workers_2_s": w2, "scaling": w1 / w2, "speedup_vs_loop_2_workers": t_loop * n_targets / w2,
             "success_rate": float(ok.mean()), "max_position_error_m": float(pe.max()),
-            "identical_workers": same_workers, "identical_loop": same_loop, "summary": r2.summary()}
+            "identical_workers": same_workers, "interleaved_ratio": ratio, "identical_loop": same_loop, "summary": r2.summary()}
