@@ -123,6 +123,11 @@ def run(args) -> int:
         raise ValueError(f"--out {out}: use a .npz or .parquet file name")
     if out.exists() and not args.force:
         raise ValueError(f"--out {out} exists; not overwriting it (add --force)")
+    if out.suffix.lower() == ".parquet":
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
+            raise ValueError(f"--out {out}: writing .parquet needs pyarrow (pip install pyarrow); use .npz")
     targets, q0 = read_targets(Path(args.targets))
     robot, model = robot_and_model(args)
     client = None
