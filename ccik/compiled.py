@@ -34,7 +34,7 @@ _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
 # The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
 NO_COMPILER_WARNING = ("ccik: no C compiler found; evaluating models with CasADi's virtual machine, "
-                       "about 15x slower per call than compiled C, yet 4x faster than a plain CasADi call "
+                       "about 20x slower per call than compiled C, yet 3.5x faster than a plain CasADi call "
                        "(`ccik bench fk`, octarm/Allen). Install gcc or set $CC (unset CCIK_NO_COMPILE) for "
                        "the compiled path.")
 
