@@ -1,6 +1,5 @@
 """ccik.batch: batch IK equals per-target solve_ik bit for bit; FK / Jacobian batches; results I/O."""
 
-import math
 import pickle
 
 import numpy as np
@@ -10,7 +9,6 @@ import ccik
 from ccik import batch
 from ccik.batch.workspace import sample_actuator_space
 
-FIELDS = ("q", "position_error", "iterations", "success")
 
 
 def reachable_positions(model, n, seed):

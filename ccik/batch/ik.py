@@ -11,7 +11,6 @@ from __future__ import annotations
 import ctypes
 import inspect
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
