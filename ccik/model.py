@@ -109,7 +109,8 @@ class Model:
             ev = fast.evaluator(ctypes.cast(self._kernels.fk, ctypes.c_void_p).value,
                                 ctypes.cast(self._kernels.fk_jacobian, ctypes.c_void_p).value,
                                 self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
-                                lambda q: me()._fk_checked(q), lambda q: me()._fk_jacobian_checked(q))
+                                lambda *a, **k: me()._fk_checked(*a, **k),
+                                lambda *a, **k: me()._fk_jacobian_checked(*a, **k))
             self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
             # The bound C methods themselves, so that a call has no Python frame (the class
             # methods below document them and are the same functions otherwise).

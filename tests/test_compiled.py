@@ -180,3 +180,15 @@ def test_bench_rows_stay_aligned_for_long_labels():
     number_line = long.splitlines()[-1]
     assert short.index("1.000") + len("1.000") == col
     assert number_line.index("1.000") + len("1.000") == col
+
+
+@needs_cc
+def test_fast_methods_pass_other_calls_to_the_checked_path(allen, monkeypatch):
+    # options given to fk / fk_jacobian (for example by the input validation) reach the checked path
+    seen = []
+    monkeypatch.setattr(type(allen), "_fk_checked", lambda self, q, **kw: seen.append(kw) or "checked")
+    q = allen.robot.rest_lengths * 1.05
+    assert allen.fk(q, allow_outside_limits=True) == "checked" and seen == [{"allow_outside_limits": True}]
+    assert isinstance(allen.fk(q), np.ndarray)  # the plain call stays on the fast path
+    with pytest.raises(TypeError):
+        allen.fk()

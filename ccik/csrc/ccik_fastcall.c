@@ -49,25 +49,31 @@ static int fast_input(Evaluator *self, PyObject *q, const double **data) {
     return 1;
 }
 
-static PyObject *ev_fk(Evaluator *self, PyObject *q) {
+/* One positional argument and no keywords is the fast case; any other call (extra options such
+ * as a validator's flags) goes to the Python fallback unchanged. */
+#define EV_SIMPLE(nargs, kwnames) ((nargs) == 1 && (!(kwnames) || PyTuple_GET_SIZE(kwnames) == 0))
+
+static PyObject *ev_fk(Evaluator *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const double *data;
     npy_intp dims[2] = {4, 4};
     PyObject *T;
-    if (!fast_input(self, q, &data)) return PyObject_CallOneArg(self->fallback_fk, q);
+    if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
+        return PyObject_Vectorcall(self->fallback_fk, args, nargs, kwnames);
     T = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
     if (!T) return NULL;
     if (self->fk(data, self->g, (double *)PyArray_DATA((PyArrayObject *)T))) {
         Py_DECREF(T);
-        return PyObject_CallOneArg(self->fallback_fk, q);
+        return PyObject_Vectorcall(self->fallback_fk, args, nargs, kwnames);
     }
     return T;
 }
 
-static PyObject *ev_fkj(Evaluator *self, PyObject *q) {
+static PyObject *ev_fkj(Evaluator *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const double *data;
     npy_intp dt[2] = {4, 4}, dj[2];
     PyObject *T, *J;
-    if (!fast_input(self, q, &data)) return PyObject_CallOneArg(self->fallback_fkj, q);
+    if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
+        return PyObject_Vectorcall(self->fallback_fkj, args, nargs, kwnames);
     dj[0] = 6; dj[1] = self->n;
     T = PyArray_SimpleNew(2, dt, NPY_DOUBLE);
     if (!T) return NULL;
@@ -76,7 +82,7 @@ static PyObject *ev_fkj(Evaluator *self, PyObject *q) {
     if (self->fkj(data, self->g, (double *)PyArray_DATA((PyArrayObject *)T),
                   (double *)PyArray_DATA((PyArrayObject *)J))) {
         Py_DECREF(T); Py_DECREF(J);
-        return PyObject_CallOneArg(self->fallback_fkj, q);
+        return PyObject_Vectorcall(self->fallback_fkj, args, nargs, kwnames);
     }
     {
         PyObject *out = PyTuple_New(2);
@@ -95,8 +101,10 @@ static void ev_dealloc(Evaluator *self) {
 }
 
 static PyMethodDef ev_methods[] = {
-    {"fk", (PyCFunction)ev_fk, METH_O, "tip pose (4, 4) for actuator lengths (n,) [m]"},
-    {"fk_jacobian", (PyCFunction)ev_fkj, METH_O, "(tip pose (4, 4), Jacobian (6, n)) for actuator lengths (n,) [m]"},
+    {"fk", (PyCFunction)(void (*)(void))ev_fk, METH_FASTCALL | METH_KEYWORDS,
+     "tip pose (4, 4) for actuator lengths (n,) [m]"},
+    {"fk_jacobian", (PyCFunction)(void (*)(void))ev_fkj, METH_FASTCALL | METH_KEYWORDS,
+     "(tip pose (4, 4), Jacobian (6, n)) for actuator lengths (n,) [m]"},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject EvaluatorType = {
