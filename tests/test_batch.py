@@ -104,17 +104,33 @@ def test_bad_options_and_q0(allen):
     with pytest.raises(ValueError, match="max_iter"):
         batch.solve_ik(allen, P, max_iter=0, progress=False)
     q0 = np.tile(allen.robot.rest_lengths, (3, 1))
-    q0[2, 4] = 10.0
-    with pytest.raises(ValueError, match=r"q0\[2, 4\]"):
+    q0[2, 4] = np.nan
+    with pytest.raises(ValueError, match=r"q0\[2\]"):
         batch.solve_ik(allen, P, q0, progress=False)
     with pytest.raises(ValueError, match="workers"):
         batch.solve_ik(allen, P, workers=0, progress=False)
     with pytest.raises(ValueError, match="chunk_size"):
         batch.solve_ik(allen, P, chunk_size=-1, progress=False)
     T = np.tile(np.eye(4), (2, 1, 1))
-    T[1, :3, :3] *= 1.01
-    with pytest.raises(ValueError, match="orthonormal"):
+    T[1, :3, :3] *= 1.2
+    with pytest.raises(ValueError, match=r"targets\[1\].*rotation"):
         batch.solve_ik(allen, T, progress=False)
+
+
+def test_starts_outside_the_limits_and_near_rotations_as_solve_ik(allen, tdcr2):
+    # a q0 outside the limits (or off a sum) is projected, a slightly non-orthonormal pose is
+    # re-orthonormalised: row by row exactly as solve_ik does
+    T = reachable_positions(allen, 6, seed=14)
+    T[:, :3, :3] *= 1.001
+    q0 = np.tile(allen.robot.rest_lengths, (6, 1))
+    q0[::2, 4] = 10.0
+    singles = [ccik.solve_ik(allen, t, q) for t, q in zip(T, q0)]
+    assert_rows_equal(batch.solve_ik(allen, T, q0, progress=False), singles, "pose")
+    model = ccik.make_model(tdcr2, "allen")
+    P = reachable_positions(model, 5, seed=15)[:, :3, 3]
+    q0 = np.tile(tdcr2.rest_lengths + 0.002, (5, 1))  # off every sum
+    singles = [ccik.solve_ik(model, p, q) for p, q in zip(P, q0)]
+    assert_rows_equal(batch.solve_ik(model, P, q0, progress=False), singles)
 
 
 def test_empty_batch_and_progress_callback(allen):
@@ -179,6 +195,6 @@ def test_model_pickles_by_description(allen):
     q = allen.robot.rest_lengths * 1.05
     assert clone is not allen and clone.name == allen.name and np.array_equal(clone.fk(q), allen.fk(q))
     g = ccik.make_model(allen.robot, "godage", order=5)
-    assert pickle.loads(pickle.dumps(g)).options == {"order": 5}
+    assert pickle.loads(pickle.dumps(g)).options == g.options and g.options["order"] == 5
     spec = batch.ModelSpec.of(g)
     assert spec.model() is spec.model() and spec.key == batch.ModelSpec.of(ccik.make_model(g.robot, "godage", order=5)).key

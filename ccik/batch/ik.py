@@ -17,7 +17,7 @@ import numpy as np
 
 from ..ik import lm
 from ..ik.context import context, pressures
-from ..ik.solve import BACKENDS, Q0_TOL, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _positive
+from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _positive, _project_start
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
                           PoseTarget, PositionTarget, _weight)
@@ -149,9 +149,15 @@ def parse_targets(targets, orientation_weight=None, _unit_directions=False):
         R = a[:, :3, :3]
         dev = np.max(np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)), axis=(1, 2))
         det = np.linalg.det(R) if len(R) else np.zeros(0)
-        bad = (last > ORTHONORMAL_TOL) | (dev > ORTHONORMAL_TOL * 0.999) | (det < 0)
-        for k in np.flatnonzero(bad):
-            PoseTarget(a[k])  # the single-target check decides, and its error names the problem
+        bad = (last > ORTHONORMAL_TOL) | (dev > ORTHONORMAL_TOL * 0.999) | ~(det > 0)
+        if bad.any():
+            a = a.copy()
+            for k in np.flatnonzero(bad):
+                try:  # the single-target rule decides: an error, or the re-orthonormalised pose
+                    a[k] = PoseTarget(a[k]).pose
+                except ValueError as exc:
+                    raise ValueError(f"targets[{k}]: {exc}") from None
+            R = a[:, :3, :3]
         return (KIND_POSE, np.ascontiguousarray(a[:, :3, 3]), np.ascontiguousarray(R.reshape(-1, 9)), None,
                 _weight(orientation_weight))
     raise ValueError(f"targets must be positions (N, 3), poses (N, 4, 4) or PointingTargets, got shape {a.shape}")
@@ -191,17 +197,13 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
             raise ValueError(f"q0 must have shape ({n},) or ({N}, {n}), got {q0.shape}")
         Q = q0.reshape(-1, n)
         _finite_rows("q0", Q)
-        over = np.maximum(ctx.lb - Q, Q - ctx.ub)
-        if Q.size and over.max() > Q0_TOL:
-            k, i = np.unravel_index(int(np.argmax(over)), over.shape)
-            raise ValueError(f"q0[{k}, {i}] = {Q[k, i]:.9g} m is outside its limits "
-                             f"[{ctx.lb[i]:.9g}, {ctx.ub[i]:.9g}] m")
-        if ctx.A.shape[0] and Q.size:
-            res = Q @ ctx.A.T - ctx.b
-            if np.abs(res).max() > Q0_TOL:
-                k, r = np.unravel_index(int(np.argmax(np.abs(res))), res.shape)
-                raise ValueError(f"q0[{k}] violates the sum constraint of inextensible section row {r} "
-                                 f"(l1 + l2 + l3 − 3·L0 = {res[k, r]:.3g} m)")
+        # As solve_ik: each start is projected onto the limits and sum constraints (a start is a
+        # guess); without sums the projection is a clip, elementwise and so vectorised.
+        if ctx.A.shape[0]:
+            Q = np.array([_project_start(row, ctx)[0] for row in Q]).reshape(Q.shape)
+        else:
+            Q = np.clip(Q, ctx.lb, ctx.ub)
+        q0 = Q.reshape(q0.shape)
         q0 = np.ascontiguousarray(q0)
     if o["q_rest"] is not None:
         if o["redundancy"] == "q0":

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-BENCHMARKS = ("fk", "ik", "control", "codegen", "batch")
+BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate", "batch")
 LABEL_WIDTH = 56
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..ik import PointingTarget, solve_ik
-from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
+from ..ik.solve import DEFAULT_RESTARTS
+from .common import add_robot_model_args, dump_json, format_pressures, robot_and_model
 
 
 def register(sub):
@@ -16,8 +17,12 @@ def register(sub):
     g.add_argument("--pose", type=float, nargs=9, metavar="R", help="target rotation, 9 numbers row-major")
     g.add_argument("--pointing", type=float, nargs=3, metavar=("ZX", "ZY", "ZZ"), help="tip z-axis direction")
     p.add_argument("--orientation-weight", type=float, default=None, help="m/rad (default: total rest length)")
+    p.add_argument("--q0", type=float, nargs="+", metavar="L", default=None,
+                   help="start actuator lengths [m] (default: rest); projected onto the limits and sum constraints "
+                        "if outside, as the status then says")
     p.add_argument("--solver", default="lm", choices=("lm", "ipopt"))
-    p.add_argument("--restarts", type=int, default=5)
+    p.add_argument("--restarts", type=int, default=DEFAULT_RESTARTS,
+                   help=f"further random starts after a failed one (default: {DEFAULT_RESTARTS})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(handler=run)
@@ -34,9 +39,11 @@ def run(args) -> int:
         target = PointingTarget(args.target, args.pointing)
     else:
         target = np.array(args.target)
-    r = solve_ik(model, target, solver=args.solver, orientation_weight=args.orientation_weight,
+    if args.q0 is not None and len(args.q0) != robot.n_actuators:
+        raise ValueError(f"--q0 needs {robot.n_actuators} actuator lengths [m] for robot {robot.name}, "
+                         f"got {len(args.q0)}")
+    r = solve_ik(model, target, q0=args.q0, solver=args.solver, orientation_weight=args.orientation_weight,
                  restarts=args.restarts, seed=args.seed)
-    f = pressure_factor(robot)
     if args.json:
         print(dump_json({"robot": robot.name, "model": model.name, "success": r.success, "status": r.status,
                          "actuator_lengths_m": r.q, "pressures_pa": r.pressures,
@@ -48,6 +55,6 @@ def run(args) -> int:
     print(f"status: {r.status}")
     print("actuator lengths [m]: " + " ".join(f"{v:.9f}" for v in r.q))
     if r.pressures is not None:
-        print(f"pressures [{robot.pressure_unit}]:     " + " ".join(f"{v / f:.6g}" for v in r.pressures))
+        print(f"pressures [{robot.pressure_unit}]:     " + format_pressures(r.pressures, robot))
     print(f"iterations {r.iterations}, restarts {r.restarts}, time {r.time_s * 1e3:.3f} ms")
     return 0 if r.success else 3

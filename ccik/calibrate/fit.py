@@ -1,0 +1,432 @@
+"""`calibrate`: fit a robot's geometry, actuator maps and measurement frame to measured tips."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..robot import Robot
+from ..robot_file import load_robot
+from .fitted_robot import fitted_robot
+from .identifiability import DEFAULT_TOLERANCE, analyse, merge_reports
+from .measurement_model import MeasurementFunctions, rotation_matrix
+from .measurements import Measurements, load_measurements
+from .parameters import ParameterLayout, layout_for
+from .result import CalibrationResult, ParameterEstimate
+from .solver import LOSSES, levenberg_marquardt
+
+
+def calibrate(
+    robot: Robot,
+    data: Measurements,
+    model: str = "allen",
+    parameters=None,
+    *,
+    loss: str = "linear",
+    loss_scale: float | None = None,
+    prior: dict | None = None,
+    measurement_noise: float = 5e-4,
+    orientation_weight: float = 0.1,
+    base_pose="auto",
+    cv_folds: int = 5,
+    max_iterations: int = 100,
+    time_limit: float = 60.0,
+    identifiability_tolerance: float = DEFAULT_TOLERANCE,
+    max_relative_standard_error: float = 0.25,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+    **model_options,
+) -> CalibrationResult:
+    """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
+    CSV/.npz path) of `parameters` (names or groups, see ccik.calibrate.parameters; default:
+    geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
+    tips [m, measurement frame].
+
+    loss: "linear", "huber" or "soft_l1" on each sample's tip-error norm, with `loss_scale` [m]
+    (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
+    standard deviation [SI]} towards the nominal values, weighed against tip errors of
+    `measurement_noise` [m]. base_pose: "auto" (rigid alignment of the nominal tips to the
+    measured ones) or a (4, 4) initial guess of the robot base in the measurement frame. With
+    measured tip_poses the marker frame's orientation error [rad] enters too, weighted by
+    orientation_weight [m/rad] (the marker frame is taken parallel to the tip frame).
+    cv_folds: k of the k-fold cross-validated RMS (0 to skip). A parameter is fixed as
+    unidentifiable when its column is within identifiability_tolerance of the others' span, or
+    when its standard error exceeds max_relative_standard_error times its scale (L0, d, gain,
+    the pressure span, 1 rad, a tenth of the robot's length). Model options (order, span, ...)
+    go to make_model. Parameters the data cannot separate are fixed at nominal and reported.
+    Each fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
+    with ok=False and the reason.
+    """
+    t_start = time.perf_counter()
+    say = progress or (lambda msg: None)
+    if isinstance(robot, (str, Path)):
+        robot = load_robot(robot)
+    if not isinstance(robot, Robot):
+        raise ValueError(f"robot must be a ccik.Robot or a robot name or file, got {type(robot).__name__}")
+    if isinstance(data, (str, Path)):
+        data = load_measurements(data)
+    if not isinstance(data, Measurements):
+        raise ValueError(f"data must be a ccik.Measurements or a measurements file, got {type(data).__name__}")
+    data.check_for(robot)
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    if loss_scale is not None and not (math.isfinite(loss_scale) and loss_scale > 0):
+        raise ValueError(f"loss_scale must be a positive length [m], got {loss_scale}")
+    if not (isinstance(cv_folds, (int, np.integer)) and not isinstance(cv_folds, bool) and cv_folds >= 0 and cv_folds != 1):
+        raise ValueError(f"cv_folds must be 0 (no cross-validation) or an integer ≥ 2, got {cv_folds!r}")
+    if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
+        raise ValueError(f"max_iterations must be a positive integer, got {max_iterations!r}")
+    if not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    if not (math.isfinite(measurement_noise) and measurement_noise > 0):
+        raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
+
+    layout = layout_for(robot, data.input_kind)
+    selected = layout.select(parameters)
+    N = len(data)
+    if 3 * N <= len(selected):
+        raise ValueError(
+            f"{N} samples give {3 * N} tip coordinates for {len(selected)} parameters: need more than "
+            f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
+        )
+    functions = MeasurementFunctions(robot, model, model_options, layout)
+    if not (math.isfinite(orientation_weight) and orientation_weight > 0):
+        raise ValueError(f"orientation_weight must be a positive length per radian [m/rad], got {orientation_weight}")
+    rotations = None if data.tip_poses is None else data.tip_poses[:, :3, :3]
+    problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
+                       rotations, orientation_weight)
+
+    # Initial measurement frame: a rigid alignment of the nominal tips to the measured ones.
+    theta0 = layout.nominal
+    R0, t0 = _initial_frame(problem, theta0, base_pose)
+    for k, a in enumerate("xyz"):
+        theta0[layout.index(f"base_position[{a}]")] = t0[k]
+    problem.nominal = theta0.copy()
+    problem.rotation_guess = R0
+    problem.lower = layout.lower + (theta0 - layout.nominal)  # the base position's box moves with its guess
+    problem.upper = layout.upper + (theta0 - layout.nominal)
+
+    y0 = functions.positions(data.inputs, theta0, R0)
+    residuals_before = y0 - data.tip_positions
+    if not np.isfinite(residuals_before).all():
+        raise ValueError(f"model '{model}' is not finite on some samples at the nominal parameters")
+
+    _, J0 = functions.positions_and_jacobian(data.inputs, theta0, R0)
+    bad = np.flatnonzero(~np.isfinite(J0).all(axis=(1, 2)))
+    if bad.size:
+        raise ValueError(
+            f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
+                       f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
+                       "'allen' or 'godage', or leave out those samples")
+    kept, report = analyse(problem.jacobian(theta0), selected, layout, identifiability_tolerance)
+    if report.unidentifiable:
+        say(report.message)
+    # The same test before the fit, with the expected noise, so that a nearly flat direction
+    # does not send the first fit wandering along its valley.
+    for _ in range(len(kept)):
+        worst = _poorly_determined(problem.covariance(theta0, kept, "linear", 1.0, sigma=measurement_noise),
+                                   kept, layout, max_relative_standard_error, report, say)
+        if worst is None:
+            break
+        kept = np.array([i for i in kept if i != worst], dtype=int)
+
+    scale = loss_scale
+    fit = problem.fit(kept, theta0, "linear", 1.0, max_iterations, time_limit, say)
+    if loss != "linear":
+        if scale is None:  # from the linear fit, then once more from the robust one
+            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+            fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+        fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+
+    # Identifiability at the solution too: what neither point can separate stays fixed, and
+    # the fit is repeated once if the solution reveals more.
+    J = problem.jacobian(fit.theta)
+    kept2, report2 = analyse(J, selected, layout, identifiability_tolerance)
+    final = sorted(set(kept) & set(kept2))
+    if final != sorted(kept):
+        theta = fit.theta.copy()
+        dropped = sorted(set(kept) - set(final))
+        theta[dropped] = theta0[dropped]
+        say(report2.message)
+        fit = problem.fit(np.array(final, dtype=int), theta, loss, scale or 1.0, max_iterations, time_limit, say)
+    kept = np.array(final, dtype=int)
+
+    # Parameters the data determine only to worse than their own scale (a standard error above
+    # a fraction of it: e.g. L0 against a threshold pressure, which only a model's truncation
+    # error separates) are fixed too, one at a time, the lowest in priority first.
+    for _ in range(len(kept)):
+        worst = _poorly_determined(problem.covariance(fit.theta, kept, loss, scale or 1.0), kept, layout,
+                                   max_relative_standard_error, report, say)
+        if worst is None:
+            break
+        theta = fit.theta.copy()
+        theta[worst] = theta0[worst]
+        kept = np.array([i for i in kept if i != worst], dtype=int)
+        fit = problem.fit(kept, theta, loss, scale or 1.0, max_iterations, time_limit, say)
+        J = problem.jacobian(fit.theta)
+    report = merge_reports(report, report2, J, kept, layout)
+    fit_seconds = time.perf_counter() - t_start
+
+    theta = fit.theta
+    residuals_after = problem.residuals(theta)
+    se = problem.standard_errors(theta, kept, loss, scale or 1.0)
+    estimates = []
+    for i, p in enumerate(layout.parameters):
+        status = "fitted" if i in kept else "fixed: unidentifiable" if p.name in report.unidentifiable else "not selected"
+        change = 100.0 * (theta[i] - theta0[i]) / abs(theta0[i]) if theta0[i] != 0 else float("nan")
+        estimates.append(ParameterEstimate(p.name, p.unit, float(theta0[i]), float(theta[i]),
+                                           float(se.get(i, float("nan"))), float(change), status))
+    width = problem.upper - problem.lower
+    at_bound = [layout.names[i] for i in kept
+                if theta[i] <= problem.lower[i] + 1e-9 * width[i] or theta[i] >= problem.upper[i] - 1e-9 * width[i]]
+
+    cv_errors, cv_note = None, ""
+    if cv_folds and len(kept) == 0:
+        cv_note = "nothing was fitted"
+    elif cv_folds:
+        say(f"{cv_folds}-fold cross-validation")
+        cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
+                                                    max_iterations, time_limit)
+    ok = fit.converged and np.isfinite(residuals_after).all()
+    message = fit.message
+    size = sum(s.rest_length for s in robot.sections)
+    rms_after = float(np.sqrt(np.mean(np.sum(residuals_after**2, axis=1))))
+    if rms_after > 0.5 * size:
+        message = (f"{'converged, but ' if ok else message + '; '}the fitted tips are {rms_after:.3g} m off (RMS), "
+                   f"more than half the robot's length ({size:.3g} m): check the units and frame of the measurements")
+        ok = False
+    if at_bound:
+        message += f"; at a physical bound: {', '.join(at_bound)}"
+    try:
+        new_robot = fitted_robot(robot, layout, theta)
+    except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone
+        ok, new_robot = False, None
+        message = f"the fitted values do not make a valid robot: {exc}"
+
+    R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
+    base = np.eye(4)
+    base[:3, :3] = R_fit
+    base[:3, 3] = [theta[layout.index(f"base_position[{a}]")] for a in "xyz"]
+    return CalibrationResult(
+        robot=new_robot, input_robot=robot, base_pose=base,
+        marker_offset=np.array([theta[layout.index(f"marker_offset[{a}]")] for a in "xyz"]),
+        model=model, model_options=dict(model_options), input_kind=data.input_kind,
+        parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=functions,
+        residuals_before=residuals_before, residuals_after=residuals_after,
+        cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
+        identifiability=report, ok=bool(ok), status=fit.status, message=message, iterations=fit.iterations,
+        fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
+        data_source=data.source, n_samples=N,
+    )
+
+
+def _poorly_determined(cov, kept, layout, threshold, report, say) -> int | None:
+    """The lowest-priority parameter whose scaled standard error exceeds `threshold` (recorded in
+    the report with its most correlated partners), or None."""
+    if cov is None:
+        return None
+    rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    poor = [int(kept[k]) for k in np.flatnonzero(rel > threshold)]
+    if not poor:
+        return None
+    worst = layout.priority(poor)[-1]
+    k = list(kept).index(worst)
+    corr = cov[k] / np.maximum(rel[k] * rel, 1e-300)
+    name = layout.names[worst]
+    report.unidentifiable.append(name)
+    report.confounded_with[name] = [layout.names[kept[j]] for j in np.argsort(-np.abs(corr))
+                                    if j != k and abs(corr[j]) > 0.9][:4]
+    report.poorly_determined[name] = float(rel[k])
+    say(f"{name} is determined only to {rel[k]:.3g} times its scale: fixed at nominal")
+    return worst
+
+
+class _Fit:
+    def __init__(self, theta, result):
+        self.theta = theta
+        self.converged = result.converged
+        self.status = result.status
+        self.message = result.message
+        self.iterations = result.iterations
+
+
+class _Problem:
+    """The residuals of one data set for a choice of free parameters, in scaled coordinates."""
+
+    def __init__(self, functions: MeasurementFunctions, layout: ParameterLayout, inputs, tips, prior, noise,
+                 rotations=None, orientation_weight: float = 0.1):
+        self.functions, self.layout = functions, layout
+        self.inputs, self.tips = inputs, tips
+        # Measured marker orientations (N, 3, 3), if poses were given: 3 more residuals per sample,
+        # the rotation error [rad] times orientation_weight [m/rad].
+        self.rotations, self.orientation_weight = rotations, orientation_weight
+        self.group = 3 if rotations is None else 6
+        self.nominal = layout.nominal
+        self.rotation_guess = np.eye(3)
+        self.scales = layout.scales
+        self.prior_sigma = {}
+        for key, sigma in (prior or {}).items():
+            sigma = float(sigma)
+            if not (math.isfinite(sigma) and sigma > 0):
+                raise ValueError(f"prior[{key!r}] must be a positive standard deviation, got {sigma}")
+            for i in layout.select([key]):
+                self.prior_sigma[int(i)] = sigma
+        self.prior_indices = sorted(self.prior_sigma)
+        self.noise = noise
+        self.lower, self.upper = layout.lower, layout.upper
+
+    def jacobian(self, theta) -> np.ndarray:
+        """(group·N + n_prior, P): the data Jacobian [m/SI] (orientation rows included) and the
+        prior's rows in the same units, for the identifiability analysis."""
+        _, J = self._data_rows(self.inputs, self.tips, self.rotations, theta)
+        return self.with_prior_rows(J)
+
+    def _data_rows(self, U, Y, Rm, theta):
+        """(r (N, group), J (N, group, P)) of the data at θ [SI]."""
+        y, J = self.functions.positions_and_jacobian(U, theta, self.rotation_guess)
+        if Rm is None:
+            return y - Y, J
+        R, dR = self.functions.orientations_and_jacobian(U, theta, self.rotation_guess)
+        w = self.orientation_weight
+        M = np.einsum("nji,njk->nik", Rm, R)  # R_measuredᵀ R_predicted
+        e = 0.5 * np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1)
+        dM = np.einsum("nji,njkp->nikp", Rm, dR)
+        de = 0.5 * np.stack([dM[:, 2, 1] - dM[:, 1, 2], dM[:, 0, 2] - dM[:, 2, 0], dM[:, 1, 0] - dM[:, 0, 1]], axis=1)
+        return np.concatenate([y - Y, w * e], axis=1), np.concatenate([J, w * de], axis=1)
+
+    def with_prior_rows(self, J: np.ndarray) -> np.ndarray:
+        """(rows + n_prior, P): a data Jacobian [m/SI] and the prior's rows in the same units."""
+        J = J.reshape(-1, J.shape[-1])
+        if not self.prior_indices:
+            return J
+        rows = np.zeros((len(self.prior_indices), J.shape[1]))
+        for r, i in enumerate(self.prior_indices):
+            rows[r, i] = self.noise / self.prior_sigma[i]
+        return np.vstack([J, rows])
+
+    def residuals(self, theta, rows=None) -> np.ndarray:
+        U = self.inputs if rows is None else self.inputs[rows]
+        Y = self.tips if rows is None else self.tips[rows]
+        return self.functions.positions(U, theta, self.rotation_guess) - Y
+
+    def _fun(self, kept, theta_base, rows):
+        U = self.inputs if rows is None else self.inputs[rows]
+        Y = self.tips if rows is None else self.tips[rows]
+        Rm = None if self.rotations is None else self.rotations if rows is None else self.rotations[rows]
+        s = self.scales[kept]
+        prior = [(k, i) for k, i in enumerate(kept) if i in self.prior_sigma]
+
+        def theta_of(x):
+            theta = theta_base.copy()
+            theta[kept] = self.nominal[kept] + s * x
+            return theta
+
+        def fun(x):
+            theta = theta_of(x)
+            r, J = self._data_rows(U, Y, Rm, theta)
+            r = r.ravel()
+            Jx = J.reshape(r.size, -1)[:, kept] * s
+            if prior:
+                w = np.array([self.noise / self.prior_sigma[i] for _, i in prior])
+                rp = w * np.array([theta[i] - self.nominal[i] for _, i in prior])
+                Jp = np.zeros((len(prior), len(kept)))
+                for row, (k, _) in enumerate(prior):
+                    Jp[row, k] = w[row] * s[k]
+                r, Jx = np.concatenate([r, rp]), np.vstack([Jx, Jp])
+            return r, Jx
+
+        return fun, theta_of, U.shape[0]
+
+    def fit(self, kept, theta_start, loss, scale, max_iterations, time_limit, say, rows=None) -> _Fit:
+        if len(kept) == 0:  # every selected parameter was fixed: nothing is left to fit
+            from .solver import SolverResult
+
+            return _Fit(theta_start.copy(), SolverResult(np.zeros(0), float("nan"), 0, 0, False, "unidentifiable",
+                                                         "no selected parameter can be identified from these data"))
+        fun, theta_of, n = self._fun(kept, theta_start, rows)
+        s = self.scales[kept]
+        x0 = (theta_start[kept] - self.nominal[kept]) / s
+        lo = (self.lower[kept] - self.nominal[kept]) / s
+        hi = (self.upper[kept] - self.nominal[kept]) / s
+        report = None if rows is not None else (lambda it, cost: say(f"iteration {it}: cost {cost:.6g}"))
+        result = levenberg_marquardt(fun, x0, lo, hi, self.group, n, loss, scale, max_iterations, time_limit,
+                                     progress=report)
+        return _Fit(theta_of(result.x), result)
+
+    def standard_errors(self, theta, kept, loss, scale) -> dict[int, float]:
+        """{index: standard error [SI]} from the Jacobian and the residual variance (weighted by
+        the robust loss's weights at the solution)."""
+        cov = self.covariance(theta, kept, loss, scale)
+        if cov is None:
+            return {}
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
+        return {int(i): float(v) for i, v in zip(kept, se)}
+
+    def covariance(self, theta, kept, loss, scale, sigma: float | None = None) -> np.ndarray | None:
+        """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
+        degrees of freedom. sigma [m]: the noise per coordinate (default: from the residuals)."""
+        fun, _, n = self._fun(kept, theta, None)
+        x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
+        r, J = fun(x)
+        from .solver import robust_rho
+
+        g = self.group
+        _, drho = robust_rho((r[: g * n].reshape(n, g) ** 2).sum(axis=1), loss, scale)
+        w = np.concatenate([np.repeat(drho, g), np.ones(r.size - g * n)])
+        dof = g * n - len(kept)
+        if dof <= 0:
+            return None
+        sigma2 = float((w[: g * n] * r[: g * n] ** 2).sum()) / dof if sigma is None else sigma**2
+        H = J.T @ (J * w[:, None])
+        return np.linalg.pinv(H) * sigma2
+
+    def cross_validate(self, kept, theta, loss, scale, k, seed, max_iterations, time_limit):
+        """Held-out tip errors [m] (N,) of k fits, each on the other folds; (errors, note)."""
+        N = self.inputs.shape[0]
+        if N < k or 3 * (N - N // k - 1) <= len(kept):
+            return None, f"too few samples ({N}) for {k}-fold cross-validation of {len(kept)} parameters"
+        order = np.random.default_rng(seed).permutation(N)
+        errors = np.full(N, np.nan)
+        failed = 0
+        for fold in np.array_split(order, k):
+            train = np.setdiff1d(order, fold)
+            fit = self.fit(kept, theta, loss, scale, max_iterations, time_limit, None, rows=train)
+            failed += not fit.converged
+            errors[fold] = np.linalg.norm(self.residuals(fit.theta, fold), axis=1)
+        note = f"{failed} of {k} cross-validation fits did not converge" if failed else ""
+        return errors, note
+
+
+def _initial_frame(problem: _Problem, theta, base_pose):
+    """(R, t): the initial base pose in the measurement frame."""
+    if isinstance(base_pose, str):
+        if base_pose != "auto":
+            raise ValueError(f"base_pose must be 'auto' or a (4, 4) transform, got {base_pose!r}")
+        tips = problem.functions.positions(problem.inputs, theta, np.eye(3))
+        return _rigid_alignment(tips, problem.tips)
+    T = np.asarray(base_pose, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"base_pose must be a finite (4, 4) transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise ValueError("base_pose: its rotation block is not a rotation matrix")
+    return R.copy(), T[:3, 3].copy()
+
+
+def _rigid_alignment(a: np.ndarray, b: np.ndarray):
+    """(R, t) minimising Σ‖R aᵢ + t − bᵢ‖² (Kabsch); identity rotation when a is degenerate."""
+    ca_, cb = a.mean(axis=0), b.mean(axis=0)
+    if a.shape[0] < 3:
+        return np.eye(3), cb - ca_
+    H = (a - ca_).T @ (b - cb)
+    U, S, Vt = np.linalg.svd(H)
+    if S[1] <= 1e-9 * max(S[0], 1e-300):  # collinear tips: the rotation is not determined
+        return np.eye(3), cb - ca_
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0])
+    R = Vt.T @ D @ U.T
+    return R, cb - R @ ca_

@@ -1,0 +1,224 @@
+"""The measurement model: commanded inputs and calibration parameters → the tracked marker's
+position in the measurement frame, with its exact Jacobian with respect to the parameters.
+
+    y = t_b + R_b · (p_tip(l, g) + R_tip(l, g) · m),   R_b = R_guess · exp([r]×)
+
+l are the actuator lengths (given, or L0 + map(p − p_ref) from pressures), g the models' geometry
+vector, (t_b, r) the base pose and m the marker offset. The forward kinematics is the model's own
+symbolic function (`Model.parametric_function`), so every model name gets the same fit, and the
+derivatives are CasADi's exact ones.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ..models import MODELS
+from ..models.chain import Kind, build
+from ..models.arc import arc_functions_of_square
+from ..robot import ACTUATORS_PER_SECTION, Robot
+from .parameters import ParameterLayout
+
+
+def _skew(w):
+    return ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
+
+
+def rotation_of_vector(w) -> ca.SX:
+    """exp([w]×), smooth at w = 0 (sin a/a and (1 − cos a)/a² as functions of a²)."""
+    K = _skew(w)
+    zeta, versine, _ = arc_functions_of_square(ca.dot(w, w))
+    return ca.SX.eye(3) + zeta * K + versine * (K @ K)
+
+
+def rotation_matrix(w) -> np.ndarray:
+    """Numeric exp([w]×) for a rotation vector w [rad]."""
+    w = np.asarray(w, dtype=float)
+    a = float(np.linalg.norm(w))
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if a < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
+
+
+def model_kind(robot: Robot, name: str, options: dict) -> Kind:
+    """The symbolic model's Kind, with make_model's checks of the name and options but without
+    compiling its C kernels (the calibration evaluates its own CasADi functions)."""
+    if name not in MODELS:
+        raise ValueError(f"unknown model name {name!r}; choose one of {', '.join(MODELS)}")
+    module = MODELS[name]
+    unknown = set(options) - set(module.OPTIONS)
+    if unknown:
+        allowed = ", ".join(module.OPTIONS) or "none"
+        raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
+    resolved = {**module.OPTIONS, **options}
+    module.check_options(**resolved)
+    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
+
+
+def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
+    acts = []
+    for s in robot.sections:
+        a = s.actuator
+        acts.append(None if (a is None or layout.inputs == "lengths") else
+                    ("affine",) if a.is_affine else ("polynomial", len(a.coefficients)))
+    return tuple(acts), tuple(float(s.n_disks) for s in robot.sections)
+
+
+_WRAPPER = r"""
+/* ccik calibration: the measurement function over N samples. inputs (N, NU) row-major,
+   y (N, 3), dy_dtheta (N, P, 3): per sample the 3×P Jacobian column-major. */
+void ccik_calibration_batch(long n, const casadi_real *inputs, const casadi_real *theta,
+                            const casadi_real *rotation_guess, casadi_real *y, casadi_real *jacobian) {{
+  const casadi_real *arg[{arg}]; casadi_real *res[{res}];
+  casadi_int iw[{iw} + 1]; casadi_real w[{w} + 1];
+  long k;
+  arg[1] = theta; arg[2] = rotation_guess;
+  for (k = 0; k < n; ++k) {{
+    arg[0] = inputs + k * {nu}; res[0] = y + 3 * k;
+    if (jacobian) {{ res[1] = jacobian + 3 * {p} * k; {fj}(arg, res, iw, w, 0); }}
+    else {fy}(arg, res, iw, w, 0);
+  }}
+}}
+"""
+_compiled: dict = {}
+
+
+def _compiled_batch(key: tuple, with_j: ca.Function, only_y: ca.Function):
+    """ctypes entry of the batch loop compiled from the CasADi functions (cached on disk), or
+    None without a C compiler (then CasADi's virtual machine evaluates them)."""
+    import ctypes
+    import os
+
+    from ..compiled import build_shared_library, casadi_source, compiler
+
+    if key in _compiled:
+        return _compiled[key]
+    fn = None
+    if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+        try:
+            size = {k: max(getattr(with_j, f"sz_{k}")(), getattr(only_y, f"sz_{k}")()) for k in ("arg", "res", "iw", "w")}
+            source = casadi_source([with_j, only_y]) + _WRAPPER.format(
+                **size, nu=with_j.size1_in(0), p=with_j.size2_out(1), fj=with_j.name(), fy=only_y.name())
+            lib = ctypes.CDLL(str(build_shared_library(source, "ccik_calibration")))
+            fn = lib.ccik_calibration_batch
+            fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 5
+            fn.restype = None
+        except (RuntimeError, OSError):
+            fn = None
+    _compiled[key] = fn
+    return fn
+
+
+class MeasurementFunctions:
+    """Numeric evaluation of y and ∂y/∂θ for N samples at once: compiled C (generated from the
+    CasADi functions) when a compiler is available, else CasADi's virtual machine, mapped."""
+
+    def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
+        kind = model_kind(robot, model, model_options)
+        acts, disks = _structure(robot, layout)
+        self.layout = layout
+        self.n_parameters = len(layout)
+        structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
+        self._single, self._single_y, self._rotation = _build(*structure)
+        self._batch = _compiled_batch(structure, self._single, self._single_y)
+        self._mapped: dict = {}
+
+    def _map(self, n: int, jacobian: bool):
+        key = (n, jacobian)
+        if key not in self._mapped:
+            if len(self._mapped) > 8:
+                self._mapped.clear()
+            self._mapped[key] = (self._single if jacobian else self._single_y).map(n, "serial")
+        return self._mapped[key]
+
+    def _c_eval(self, inputs, theta, rotation_guess, jacobian: bool):
+        U = np.ascontiguousarray(inputs, dtype=float)
+        th = np.ascontiguousarray(theta, dtype=float)
+        rg = np.ascontiguousarray(rotation_guess.reshape(-1, order="F"), dtype=float)
+        N = U.shape[0]
+        y = np.empty((N, 3))
+        J = np.empty((N, self.n_parameters, 3)) if jacobian else None
+        self._batch(N, U.ctypes.data, th.ctypes.data, rg.ctypes.data, y.ctypes.data,
+                    J.ctypes.data if jacobian else None)
+        return y, (J.transpose(0, 2, 1) if jacobian else None)
+
+    def positions(self, inputs: np.ndarray, theta: np.ndarray, rotation_guess: np.ndarray) -> np.ndarray:
+        """(N, 3) marker positions [m] in the measurement frame."""
+        if self._batch is not None:
+            return self._c_eval(inputs, theta, rotation_guess, False)[0]
+        N = inputs.shape[0]
+        y = self._map(N, False)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        return np.asarray(y).T.reshape(N, 3)
+
+    def positions_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3) positions [m], (N, 3, P) ∂y/∂θ [SI])."""
+        if self._batch is not None:
+            return self._c_eval(inputs, theta, rotation_guess, True)
+        N = inputs.shape[0]
+        y, J = self._map(N, True)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        y = np.asarray(y).T.reshape(N, 3)
+        J = np.asarray(J).reshape(3, N, self.n_parameters).transpose(1, 0, 2)
+        return y, J
+
+    def orientations_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
+        """((N, 3, 3) marker-frame rotations in the measurement frame, (N, 3, 3, P) their
+        derivatives), by CasADi's virtual machine (poses are the less common input)."""
+        N = inputs.shape[0]
+        key = (N, "rotation")
+        if key not in self._mapped:
+            self._mapped[key] = self._rotation.map(N, "serial")
+        R, dR = self._mapped[key](inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        R = np.asarray(R).T.reshape(N, 3, 3).transpose(0, 2, 1)  # column-major vec → matrix
+        dR = np.asarray(dR).reshape(9, N, self.n_parameters).transpose(1, 0, 2)
+        dR = dR.reshape(N, 3, 3, self.n_parameters).transpose(0, 2, 1, 3)
+        return R, dR
+
+
+@lru_cache(maxsize=32)
+def _build(kind, acts, disks, names, inputs):
+    ns = kind.n_sections
+    n = ACTUATORS_PER_SECTION * ns
+    P = len(names)
+    index = {name: i for i, name in enumerate(names)}
+    theta = ca.SX.sym("theta", P)
+    u = ca.SX.sym("inputs", n)
+    rotation_guess = ca.SX.sym("rotation_guess", 9)  # column-major 3×3
+    R_guess = ca.reshape(rotation_guess, 3, 3)
+    geometry, lengths = [], []
+    for i in range(ns):
+        L0 = theta[index[f"rest_length[{i}]"]]
+        geometry += [L0, theta[index[f"radius[{i}]"]], theta[index[f"offset[{i}]"]], disks[i]]
+        for k in range(ACTUATORS_PER_SECTION):
+            ui = u[ACTUATORS_PER_SECTION * i + k]
+            if acts[i] is None:
+                lengths.append(ui)
+                continue
+            x = ui - theta[index[f"reference_pressure[{i}]"]]
+            if acts[i][0] == "affine":
+                lengths.append(L0 + theta[index[f"gain[{i}]"]] * x)
+            else:
+                ext, power = 0, 1
+                for c in range(1, acts[i][1] + 1):
+                    power = power * x
+                    ext = ext + theta[index[f"coefficient[{i}][{c}]"]] * power
+                lengths.append(L0 + ext)
+    T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
+    base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
+    base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
+    marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
+    R_b = R_guess @ rotation_of_vector(base_r)
+    y = base_t + R_b @ (T[:3, 3] + T[:3, :3] @ marker)
+    J = ca.densify(ca.jacobian(y, theta))  # dense, so that generated C writes every entry
+    args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
+    with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
+    only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
+    # The marker frame's orientation (tip frame axes) and its derivative, for measured poses.
+    R_marker = ca.vec(R_b @ T[:3, :3])  # column-major
+    dR = ca.densify(ca.jacobian(R_marker, theta))
+    rotation = ca.Function("calibration_orientation_jacobian", args, [R_marker, dR], arg_names,
+                           ["marker_rotation", "d_marker_rotation_dtheta"])
+    return with_j, only_y, rotation
