@@ -158,11 +158,7 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
     flags = CFLAGS + tuple(extra_flags)
     digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
     out_dir = cache_dir()
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"cannot create the kernel cache {out_dir} (set $CCIK_CACHE_DIR to a writable folder): "
-                      f"{exc.strerror or exc}") from None
+    out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
     lib = out_dir / f"{name}_{digest}.so"
     if lib.exists():
         problem = _damaged(lib)
