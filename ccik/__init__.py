@@ -32,7 +32,7 @@ def __getattr__(name):
         return importlib.import_module(f"ccik.{name}")
     raise AttributeError(f"module 'ccik' has no attribute {name!r}")
 
-_SUBPACKAGES = ("codegen", "compare", "ik", "control", "calibrate")
+_SUBPACKAGES = ("codegen", "compare", "ik", "control", "calibrate", "batch")
 
 __all__ = [
     "AffineActuator", "PolynomialActuator", "CcikError", "RobotFileError", "SingularConfigurationError",

@@ -19,6 +19,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import sys
 import threading
 import warnings
 from dataclasses import dataclass
@@ -31,7 +32,11 @@ from .models.chain import Kind, SymbolicKinematics
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
-_warned = False
+# The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
+NO_COMPILER_WARNING = ("ccik: no C compiler found; evaluating models with CasADi's virtual machine, "
+                       "about 20x slower per call than compiled C, yet 3.5x faster than a plain CasADi call "
+                       "(`ccik bench fk`, octarm/Allen). Install gcc or set $CC (unset CCIK_NO_COMPILE) for "
+                       "the compiled path.")
 
 WRAPPER = r"""
 /* ccik wrapper: input checks and batching around the CasADi-generated functions above. */
@@ -89,6 +94,23 @@ void ccik_fk_batch(long n, const casadi_real *q, const casadi_real *geometry, ca
     {fk_name}(arg, res, iw, w, 0);
   }}
 }}
+
+/* fk_batch with every check of ccik_fk: −1 when all N rows are fine, else the first bad row
+ * (its inputs not finite and positive, or its pose not finite); rows after it are not computed. */
+long ccik_fk_batch_checked(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
+  long k;
+  for (k = 0; k < n; ++k)
+    if (ccik_fk(q + k * CCIK_NQ, geometry, tip_pose + 16 * k)) return k;
+  return -1;
+}}
+
+/* N configurations → tip poses (N, 16) and Jacobians (N, 6·NQ); rc[k] as ccik_fk_jacobian's. */
+void ccik_fk_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
+                            casadi_real *jacobian, int *rc) {{
+  long k;
+  for (k = 0; k < n; ++k)
+    rc[k] = ccik_fk_jacobian(q + k * CCIK_NQ, geometry, tip_pose + 16 * k, jacobian + 6 * CCIK_NQ * k);
+}}
 """
 
 
@@ -126,17 +148,27 @@ def kernel_source(sym: SymbolicKinematics) -> str:
 
 
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile C source to a shared library in the cache (reused when the source is unchanged)."""
+    """Compile C source to a shared library in the cache (reused when the source is unchanged).
+
+    A cached file that no longer loads (truncated by a full disk or a killed copy) is rebuilt,
+    with one warning."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
     flags = CFLAGS + tuple(extra_flags)
     digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
     out_dir = cache_dir()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
     lib = out_dir / f"{name}_{digest}.so"
     if lib.exists():
-        return lib
+        problem = _damaged(lib)
+        if problem is None:
+            return lib
+        _warn_once(f"damaged:{lib}", f"ccik: the cached kernel {lib} was damaged ({problem}); rebuilt it.")
+        try:
+            lib.unlink()
+        except FileNotFoundError:
+            pass
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
@@ -148,6 +180,37 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
     return lib
 
 
+def _damaged(lib: Path) -> str | None:
+    """Why the cached library cannot be loaded, or None when it loads."""
+    try:
+        ctypes.CDLL(str(lib))
+    except OSError as exc:
+        return " ".join(str(exc).replace(str(lib) + ":", "").split()) or "does not load"
+    return None
+
+
+_warned_keys: set[str] = set()
+
+
+def _warn_once(key: str, message: str) -> None:
+    """One RuntimeWarning per key and process, attributed to the caller's code (the first frame
+    outside ccik), so that no ccik source line is printed with it."""
+    if key in _warned_keys:
+        return
+    _warned_keys.add(key)
+    package = str(Path(__file__).resolve().parent)
+    frame = sys._getframe(1)
+    while frame is not None and (frame.f_code.co_filename.startswith(package)
+                                 or frame.f_code.co_filename.startswith("<frozen")):
+        frame = frame.f_back
+    if frame is None or frame.f_code.co_filename.endswith(("/bin/ccik", "runpy.py")):
+        # the command line: one plain line, no source location
+        sys.stderr.write(message.replace("ccik: ", "ccik: warning: ", 1) + "\n")
+        return
+    warnings.warn_explicit(message, RuntimeWarning, frame.f_code.co_filename, frame.f_lineno, module="ccik",
+                           registry={}, module_globals=None)
+
+
 @dataclass
 class Kernels:
     """ctypes entry points of one compiled Kind."""
@@ -156,33 +219,70 @@ class Kernels:
     fk: ctypes._CFuncPtr
     fk_jacobian: ctypes._CFuncPtr
     fk_batch: ctypes._CFuncPtr
+    fk_jacobian_batch: ctypes._CFuncPtr
+    fk_batch_checked: ctypes._CFuncPtr
 
 
 def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
     """Compiled kernels for sym's Kind, built at first use; None (with one warning) without a compiler."""
-    global _warned
     key = sym.kind.key
     with _lock:
         if key in _loaded:
             return _loaded[key]
         if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
-            if not _warned:
-                warnings.warn(
-                    "ccik: no C compiler found; evaluating models with CasADi's virtual machine "
-                    "(about 20x slower). Install gcc or set $CC for the compiled fast path.",
-                    RuntimeWarning,
-                    stacklevel=3,
-                )
-                _warned = True
+            _warn_once("no-compiler", NO_COMPILER_WARNING)
             return None
         path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
         lib = ctypes.CDLL(str(path))
         vp = ctypes.c_void_p
-        for fname, nargs, restype in (("ccik_fk", 3, ctypes.c_int), ("ccik_fk_jacobian", 4, ctypes.c_int),
-                                      ("ccik_fk_batch", 4, None)):
+        for fname, argtypes, restype in (("ccik_fk", [vp] * 3, ctypes.c_int),
+                                         ("ccik_fk_jacobian", [vp] * 4, ctypes.c_int),
+                                         ("ccik_fk_batch", [ctypes.c_long] + [vp] * 3, None),
+                                         ("ccik_fk_jacobian_batch", [ctypes.c_long] + [vp] * 5, None),
+                                         ("ccik_fk_batch_checked", [ctypes.c_long] + [vp] * 3, ctypes.c_long)):
             fn = getattr(lib, fname)
-            fn.argtypes = [ctypes.c_long] + [vp] * 3 if fname == "ccik_fk_batch" else [vp] * nargs
+            fn.argtypes = argtypes
             fn.restype = restype
-        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch)
+        kernels = Kernels(lib, lib.ccik_fk, lib.ccik_fk_jacobian, lib.ccik_fk_batch, lib.ccik_fk_jacobian_batch,
+                          lib.ccik_fk_batch_checked)
         _loaded[key] = kernels
         return kernels
+
+
+_fastcall = None
+_fastcall_tried = False
+CSRC = Path(__file__).resolve().parent / "csrc"
+
+
+def load_fastcall():
+    """The `ccik_fastcall` extension module (csrc/ccik_fastcall.c), built at first use beside the
+    kernels; None where it cannot be built (no compiler, no Python or numpy headers), and then
+    Model uses ctypes. CCIK_NO_FASTCALL=1 disables it."""
+    global _fastcall, _fastcall_tried
+    with _lock:
+        if _fastcall_tried:
+            return _fastcall
+        _fastcall_tried = True
+        if compiler() is None or os.environ.get("CCIK_NO_COMPILE") or os.environ.get("CCIK_NO_FASTCALL"):
+            return None
+        try:
+            import importlib.machinery
+            import importlib.util
+            import sysconfig
+
+            import numpy as np
+
+            include = sysconfig.get_paths().get("include")
+            if not include or not (Path(include) / "Python.h").exists():
+                return None
+            source = (f"/* python {sys.version.split()[0]} {sys.implementation.cache_tag} "
+                      f"numpy {np.__version__} */\n" + (CSRC / "ccik_fastcall.c").read_text())
+            path = build_shared_library(source, "ccik_fastcall", ("-I", include, "-I", np.get_include()))
+            loader = importlib.machinery.ExtensionFileLoader("ccik_fastcall", str(path))
+            spec = importlib.util.spec_from_file_location("ccik_fastcall", str(path), loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+            _fastcall = module
+        except Exception:  # any build or load problem: the ctypes path works everywhere
+            _fastcall = None
+        return _fastcall

@@ -7,12 +7,14 @@ homogeneous transforms of the tip frame in the robot's base frame [m].
 from __future__ import annotations
 
 import ctypes
+import math
+import weakref
 from functools import partial
 
 import casadi as ca
 import numpy as np
 
-from .compiled import Kernels, load_kernels
+from .compiled import Kernels, load_fastcall, load_kernels
 from .errors import SingularConfigurationError
 from .inputs import real_array
 from .models import MODELS
@@ -20,6 +22,9 @@ from .models.chain import Kind, SymbolicKinematics, build
 from .robot import ACTUATORS_PER_SECTION, Robot
 
 MODEL_NAMES = tuple(MODELS)
+# m: the per-call fast path takes lengths whose inextensible sums are exact to this; anything
+# else goes through the full (Python) input checks, which decide.
+FAST_SUM_TOL = 1e-12
 
 _FLOAT64 = np.dtype(np.float64)
 SUM_TOL = 1e-9  # [m]: how far l1 + l2 + l3 of an inextensible section may be from 3·L0 (rounding)
@@ -48,12 +53,18 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
     return Model(robot, kind)
 
 
+def _rebuild_model(robot: Robot, name: str, options: tuple) -> "Model":
+    return make_model(robot, name, **dict(options))
+
+
 class Model:
     """A forward model of one robot. Cheap to create once its kind (model, options, section
     count) has been compiled; not thread-safe (it owns its evaluation buffers): make one per thread.
     """
 
-    def __init__(self, robot: Robot, kind: Kind):
+    def __init__(self, robot: Robot, kind: Kind, compiled: bool = True):
+        """compiled=False: CasADi's virtual machine even where a C compiler exists (the
+        no-compiler fallback, for comparisons)."""
         self.robot = robot
         self.name = kind.model
         self.options = dict(kind.options)
@@ -62,7 +73,7 @@ class Model:
         self.singular_model = MODELS[kind.model].SINGULAR
         self.symbolic: SymbolicKinematics = build(kind)
         self.geometry = np.ascontiguousarray(robot.geometry, dtype=float)
-        self._kernels: Kernels | None = load_kernels(self.symbolic)
+        self._kernels: Kernels | None = load_kernels(self.symbolic) if compiled else None
         n = self.n_actuators
         self._shape = (n,)
         self._q = np.zeros(n)
@@ -73,16 +84,45 @@ class Model:
         self._function: ca.Function | None = None
         # (first actuator index, 3·L0) of each inextensible section: its lengths must sum to 3·L0.
         self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections) if not s.extensible)
-        # Zero-argument evaluators on the fixed buffers; the hot path is one call and two copies.
+        # Zero-argument evaluators on the fixed buffers, for the checked (slow) path.
         if self._kernels is not None:
             # Closures rather than functools.partial: partial defeats ctypes' fast call path.
             c_fk, c_fkj = self._kernels.fk, self._kernels.fk_jacobian
             qp, gp, tp, jp = self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr
             self._eval_fk = lambda: c_fk(qp, gp, tp)
             self._eval_fkj = lambda: c_fkj(qp, gp, tp, jp)
+            self.backend = "compiled"
         else:
+            # No compiler: CasADi's virtual machine through FunctionBuffer, which evaluates on
+            # these buffers in place (no DM conversion; faster than a plain CasADi call).
+            self._vm_buffers = []
+            for f, outs in ((self.symbolic.fk_rowmajor, (self._T,)), (self.symbolic.fk_jacobian, (self._T, self._J))):
+                buf, ev = f.buffer()
+                buf.set_arg(0, memoryview(self._q))
+                buf.set_arg(1, memoryview(self.geometry))
+                for i, out in enumerate(outs):
+                    buf.set_res(i, memoryview(out))
+                self._vm_buffers.append((buf, ev))
             self._eval_fk = partial(self._vm_eval, jacobian=False)
             self._eval_fkj = partial(self._vm_eval, jacobian=True)
+            self.backend = "casadi-vm"
+        # Per-call path: the ccik_fastcall extension (one C call from Python), else the checked path.
+        self._fk_call, self._fkj_call = self._fk_checked, self._fk_jacobian_checked
+        fast = load_fastcall() if self._kernels is not None else None
+        if fast is not None:
+            A, b = robot.sum_constraints()
+            first = tuple(int(np.flatnonzero(row)[0]) for row in A)
+            me = weakref.ref(self)  # no reference cycle model ↔ evaluator
+            ev = fast.evaluator(ctypes.cast(self._kernels.fk, ctypes.c_void_p).value,
+                                ctypes.cast(self._kernels.fk_jacobian, ctypes.c_void_p).value,
+                                self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
+                                lambda *a, **k: me()._fk_checked(*a, **k),
+                                lambda *a, **k: me()._fk_jacobian_checked(*a, **k))
+            self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
+            # The bound C methods themselves, so that a call has no Python frame (the class
+            # methods below document them and are the same functions otherwise).
+            self.fk, self.fk_jacobian = ev.fk, ev.fk_jacobian
+            self.backend = "compiled+fastcall"
 
     def __repr__(self):
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
@@ -114,9 +154,15 @@ class Model:
     # (Robot.check_lengths does), so models can be evaluated far from rest. `fk_jacobian` and
     # `jacobian` are the solvers' inner loop and differentiate in every direction, so they
     # accept any finite positive lengths.
+    # With the ccik_fastcall extension, the instance's fk / fk_jacobian are its C methods: a call
+    # fk(q) with a float64 (n,) array whose lengths meet every sum to FAST_SUM_TOL is one C call;
+    # every other call goes to _fk_checked / _fk_jacobian_checked with its arguments.
     def fk(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """Tip pose (4, 4) for actuator lengths (n,) [m], base frame. Lengths must be finite and
         positive, and on every inextensible section's sum constraint unless allow_outside_limits."""
+        return self._fk_checked(actuator_lengths, allow_outside_limits)
+
+    def _fk_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         self._load(actuator_lengths)
         rc = self._eval_fk()
         if rc:
@@ -135,6 +181,9 @@ class Model:
 
     def fk_jacobian(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
         """(tip pose (4, 4), Jacobian (6, n)) in one evaluation."""
+        return self._fkj_call(actuator_lengths)
+
+    def _fk_jacobian_checked(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
         self._load(actuator_lengths)
         rc = self._eval_fkj()
         if rc:
@@ -143,32 +192,77 @@ class Model:
 
     def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """Tip poses (N, 4, 4) for actuator lengths (N, n) [m], evaluated in C without a Python loop."""
-        Q = np.ascontiguousarray(real_array(actuator_lengths, "actuator_lengths", (-1, self.n_actuators)))
+        if self._kernels is None:
+            Q = self._batch_lengths(actuator_lengths)
+            self._check_batch_sums(Q, allow_outside_limits)
+            N = Q.shape[0]
+            out = np.empty((N, 4, 4))
+            if N:
+                flat = self.symbolic.fk_jacobian.map(N, "serial")
+                out[:] = np.array(flat(Q.T, self.geometry)[0]).T.reshape(N, 4, 4)
+            bad = np.flatnonzero(~np.isfinite(out).all(axis=(1, 2)))
+            row = int(bad[0]) if bad.size else -1
+        else:
+            Q = self._batch_array(actuator_lengths)
+            self._check_batch_sums(Q, allow_outside_limits)
+            N = Q.shape[0]
+            out = np.empty((N, 4, 4))
+            # the C loop checks every row (lengths finite and positive, pose finite) as fk does
+            row = int(self._kernels.fk_batch_checked(N, Q.ctypes.data, self.geometry.ctypes.data, out.ctypes.data))
+        if row >= 0:
+            self._batch_lengths(Q)  # names the bad entry (row, column) when it is an input
+            self._fk_checked(Q[row], allow_outside_limits=True)  # else raises the specific error for that row
+            raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
+        return out
+
+    def _check_batch_sums(self, Q: np.ndarray, allow_outside_limits: bool):
+        if self._sums and not allow_outside_limits and Q.size:
+            for start, target in self._sums:
+                off = np.abs(Q[:, start:start + 3].sum(axis=1) - target)
+                if np.nanmax(off, initial=0.0) > SUM_TOL:
+                    row = int(np.nanargmax(off))
+                    self._check_sums(Q[row], where=f"actuator_lengths[{row}]")
+
+    def fk_jacobian_batch(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
+        """Tip poses (N, 4, 4) and Jacobians (N, 6, n) for actuator lengths (N, n) [m], in C
+        without a Python loop. A row where the model is not defined raises as fk_jacobian would."""
+        Q = self._batch_lengths(actuator_lengths)
+        N, n = Q.shape[0], self.n_actuators
+        T, J = np.empty((N, 4, 4)), np.empty((N, 6, n))
+        if N == 0:
+            return T, J
+        if self._kernels is not None:
+            rc = np.zeros(N, dtype=np.intc)
+            self._kernels.fk_jacobian_batch(N, Q.ctypes.data, self.geometry.ctypes.data, T.ctypes.data,
+                                            J.ctypes.data, rc.ctypes.data)
+            bad = np.flatnonzero(rc)
+        else:
+            Tm, Jm = self.symbolic.fk_jacobian.map(N, "serial")(Q.T, self.geometry)
+            T[:] = np.array(Tm).T.reshape(N, 4, 4)
+            J[:] = np.array(Jm).reshape(6, N, n).transpose(1, 0, 2)
+            bad = np.flatnonzero(~(np.isfinite(T).all(axis=(1, 2)) & np.isfinite(J).all(axis=(1, 2))))
+        if bad.size:
+            row = int(bad[0])
+            self.fk_jacobian(Q[row])  # raises the specific error for that row
+            raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
+        return T, J
+
+    def __reduce__(self):
+        # By description, never by pointer: the receiving process rebuilds (and compiles or loads
+        # from its cache) the kernels of this kind.
+        return (_rebuild_model, (self.robot, self.name, tuple(sorted(self.options.items()))))
+
+    def _batch_lengths(self, actuator_lengths) -> np.ndarray:
+        Q = self._batch_array(actuator_lengths)
         bad = ~(np.isfinite(Q) & (Q > 0))
         if bad.any():
             r, c = np.argwhere(bad)[0]
             raise ValueError(f"actuator_lengths[{r}, {c}] = {Q[r, c]}: lengths must be finite and positive")
-        if self._sums and not allow_outside_limits:
-            for start, target in self._sums:
-                off = np.abs(Q[:, start:start + 3].sum(axis=1) - target)
-                if off.max(initial=0.0) > SUM_TOL:
-                    row = int(np.argmax(off))
-                    self._check_sums(Q[row], where=f"actuator_lengths[{row}]")
-        N = Q.shape[0]
-        out = np.empty((N, 4, 4))
-        if N == 0:
-            return out
-        if self._kernels is not None:
-            self._kernels.fk_batch(N, Q.ctypes.data, self.geometry.ctypes.data, out.ctypes.data)
-        else:
-            flat = self.symbolic.fk_jacobian.map(N, "serial")
-            out[:] = np.array(flat(Q.T, self.geometry)[0]).T.reshape(N, 4, 4)
-        finite = np.isfinite(out).all(axis=(1, 2))
-        if not finite.all():
-            row = int(np.flatnonzero(~finite)[0])
-            self.fk(Q[row], allow_outside_limits=True)  # raises the specific error for that row
-            raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
-        return out
+        return Q
+
+    def _batch_array(self, actuator_lengths) -> np.ndarray:
+        """(N, n) contiguous float64 array; values are checked by the caller."""
+        return np.ascontiguousarray(real_array(actuator_lengths, "actuator_lengths", (-1, self.n_actuators)))
 
     def backbone(self, actuator_lengths, points_per_section: int = 20,
                  allow_outside_limits: bool = False) -> np.ndarray:
@@ -238,16 +332,14 @@ class Model:
 
     def _vm_eval(self, jacobian: bool) -> int:
         q = self._q
-        bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
-        if bad.size:
+        if not (q.min() > 0.0 and q.max() < math.inf):  # one cheap test; the exact one when it fails
+            bad = np.flatnonzero(~(np.isfinite(q) & (q > 0)))
             return int(bad[0]) + 1
-        T, J = self.symbolic.fk_jacobian(q, self.geometry)
-        self._T[:] = np.array(T).reshape(4, 4)
-        if not np.isfinite(self._T).all():
-            return -(int(np.flatnonzero(~np.isfinite(self._T.ravel()))[0]) + 1)
-        if jacobian:
-            self._J[:] = np.array(J).reshape(6, self.n_actuators)
-            if not np.isfinite(self._J).all():
+        self._vm_buffers[1 if jacobian else 0][1]()
+        if not math.isfinite(self._T.sum() + (self._J.sum() if jacobian else 0.0)):
+            if not np.isfinite(self._T).all():
+                return -(int(np.flatnonzero(~np.isfinite(self._T.ravel()))[0]) + 1)
+            if jacobian and not np.isfinite(self._J).all():
                 return -(17 + int(np.flatnonzero(~np.isfinite(self._J.ravel()))[0]))
         return 0
 

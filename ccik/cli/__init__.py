@@ -17,7 +17,7 @@ from pathlib import Path
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
 
-SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench")
+SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench", "batch-ik", "workspace")
 
 
 class Parser(argparse.ArgumentParser):
@@ -39,8 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ccik {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     for name in SUBCOMMANDS:
-        if importlib.util.find_spec(f"ccik.cli.{name}") is not None:
-            importlib.import_module(f"ccik.cli.{name}").register(sub)
+        module = f"ccik.cli.{name.replace('-', '_')}"  # `batch-ik` lives in batch_ik.py
+        if importlib.util.find_spec(module) is not None:
+            importlib.import_module(module).register(sub)
     return parser
 
 
