@@ -81,7 +81,7 @@ def test_regenerating_replaces_own_files_and_removes_stale_ones(allen, tmp_path,
     assert cli_main(["codegen", "--robot", "octarm", "--out", str(out), "--what", "fk"]) == 0
     printed = capsys.readouterr().out
     now = {p.name for p in out.iterdir()}
-    expected = {"ccik.h", "ccik_model.c", "main.c", "Makefile", "README.md", MANIFEST}
+    expected = {"ccik.h", "ccik_real.h", "ccik_model.c", "main.c", "Makefile", "README.md", MANIFEST}
     assert now == expected, now ^ expected
     wrote = re.search(r"^wrote [^:]+: (.*)$", printed, re.M).group(1).split(", ")
     assert set(wrote) == expected  # only ccik's own files, no .o / libccik.a / user files
@@ -108,6 +108,8 @@ def test_folder_from_an_older_manifest_is_recognised(allen, tmp_path):
     manifest = json.loads((tmp_path / MANIFEST).read_text())
     del manifest["files"]  # as written before the file list existed
     (tmp_path / MANIFEST).write_text(json.dumps(manifest))
+    for newer in ("ccik_real.h", "ccik_rr.c", "ccik_rr.h"):  # files that ccik of that time did not write
+        (tmp_path / newer).unlink()
     gen = codegen.generate(allen, tmp_path, what="fk")
     assert not (tmp_path / "ccik_controller.c").exists()
     assert "ccik_controller.c" in gen.removed
