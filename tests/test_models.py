@@ -269,3 +269,33 @@ def test_tdcr_models(tdcr2):
     kappa = 2 * math.sqrt(g) / (d * l.sum())
     theta = s_disks * kappa
     assert abs(np.linalg.norm(p[:2]) - (1 - math.cos(theta)) / kappa) < 1e-14
+
+
+def _fd_tip(model, q, j, h):
+    """Forward and backward differences of the full tip twist (position rows, and ω from R)."""
+    def twist(qa, qb):
+        Ta, Tb = model.fk(qa), model.fk(qb)
+        D = Tb[:3, :3] @ Ta[:3, :3].T
+        W = (D - D.T) / 2  # ≈ [ω]x·h to O(h²)
+        return np.concatenate([Tb[:3, 3] - Ta[:3, 3], [W[2, 1], W[0, 2], W[1, 0]]]) / h
+    e = np.zeros(q.size)
+    e[j] = h
+    return twist(q, q + e), twist(q - e, q)
+
+
+@pytest.mark.parametrize("section", [(0.35, 0.30, 0.30), (0.35, 0.35, 0.30), (0.35, 0.32, 0.32),
+                                     (0.30, 0.30, 0.36), (0.31, 0.36, 0.31)])
+@pytest.mark.parametrize("span", [math.pi / 3, "paper"])
+def test_walker_frazelle_jacobian_is_one_sided_at_ties(octarm, section, span):
+    """At a tie of the two shortest or two longest lengths the Jacobian column of every actuator
+    equals its forward or its backward finite difference (one branch), not a mixture."""
+    m = ccik.make_model(octarm, "walker_frazelle", span=span)
+    q = np.array([*section, 0.33, 0.31, 0.29, 0.30, 0.31, 0.27])
+    J = m.jacobian(q)
+    h = 1e-7
+    for j in range(9):
+        fwd, bwd = _fd_tip(m, q, j, h)
+        err = min(np.max(np.abs(J[:, j] - fwd)), np.max(np.abs(J[:, j] - bwd)))
+        assert err < 1e-4, (j, J[:, j], fwd, bwd)
+    # the tied section's columns differ between the two sides, so the test distinguishes them
+    assert max(np.max(np.abs(np.subtract(*_fd_tip(m, q, j, h)))) for j in range(3)) > 0.1
