@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +56,7 @@ def geodesic(Ra, Rb):
 def test_reachable_targets_succeed_within_limits(case, backend, allen_octarm, allen_tdcr2):
     model = allen_tdcr2 if case.startswith("tdcr2") else allen_octarm
     robot = model.robot
-    rng = np.random.default_rng(hash(case) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(case.encode()))  # stable across processes (not hash())
     N = 25 if backend == "c" else 8
     for q_true in feasible(robot, rng, N):
         T = model.fk(q_true)

@@ -408,8 +408,8 @@ static int ik_finish(ccik_ik_info *info, int status, int it, double pe, double o
     return status;
 }
 
-int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
-                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork) {
+static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
+                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork, double rho0) {
     int n, meq, m, mn, i, j, k, it = 0, phase, status = CCIK_IK_MAX_ITER, rc, qmax;
     double *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw, *dsw;
     int *active, *qpiw;
@@ -458,7 +458,7 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     if (pb->fkj(q, pb->geometry, T, J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, NAN, NAN, NAN);
     m = ik_residual(t, n, T, J, r, Jr, &pe, &oe);
     mn = m * n;
-    rho = opt->posture_weight;
+    rho = rho0;
     phase = rho > 0.0 ? 0 : 1;
     if (phase == 1) rho = 0.0;
     for (i = 0; i < n; ++i) dr[i] = q[i] - pb->q_rest[i];
@@ -575,4 +575,34 @@ int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
 #undef JTJ
     if (pe <= opt->tol_position && !(oe > opt->tol_orientation)) status = CCIK_IK_CONVERGED;
     return ik_finish(info, status, it, pe, oe, 0.5 * ik_dot(r, r, m));
+}
+
+/* Lexicographic: the posture term may only choose among solutions of the task.  A run with the
+ * posture phase that ends without convergence is followed by a task-only run (rho = 0) from the
+ * same start, and the run with the smaller task cost is returned (a converged one first).  So a
+ * start that the task-only solver brings to the target also succeeds with the posture term,
+ * and the extra run costs only on failing starts. */
+int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
+                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork) {
+    ccik_ik_info first, second;
+    double *saved;
+    int n, status;
+    status = ik_run(pb, t, opt, q0, q, &first, work, iwork, opt ? opt->posture_weight : 0.0);
+    if (!(status == CCIK_IK_MAX_ITER || status == CCIK_IK_STALLED || status == CCIK_IK_QP_FAILED) ||
+        !(opt->posture_weight > 0.0)) {
+        if (info) *info = first;
+        return status;
+    }
+    n = pb->n;
+    saved = work + CCIK_IK_WORK_SIZE(n, pb->m_eq) - (size_t)n; /* beyond ik_run's scratch */
+    memcpy(saved, q, sizeof(double) * (size_t)n);
+    status = ik_run(pb, t, opt, q0, q, &second, work, iwork, 0.0);
+    second.iterations += first.iterations;
+    if (status != CCIK_IK_CONVERGED && !(second.cost < first.cost)) {
+        memcpy(q, saved, sizeof(double) * (size_t)n);
+        first.iterations = second.iterations;
+        second = first;
+    }
+    if (info) *info = second;
+    return second.status;
 }

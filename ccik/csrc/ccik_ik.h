@@ -8,7 +8,9 @@
  * with the exact model Jacobian (from a caller-supplied FK + Jacobian function) and one dense
  * box + equality QP per iteration (ccik_qp.c, Goldfarb-Idnani; without sum rows a structured
  * direct solve, see BOUNDS ON WORK), so every iterate is within the limits.  Then the posture
- * term is switched off (rho = 0) and a few steps remove its bias from the task error.  This is the same algorithm, step for step, as ccik/ik/lm.py (the numpy
+ * term is switched off (rho = 0) and a few steps remove its bias from the task error.  The
+ * posture term never costs accuracy: when that run does not converge, a task-only run (rho = 0)
+ * from the same start follows, and the one with the smaller task error is returned.  This is the same algorithm, step for step, as ccik/ik/lm.py (the numpy
  * fallback); ccik's tests check that the two agree.
  *
  * UNITS AND FRAMES.  SI: q and lengths in m, positions in m, angles in rad.  Targets, the tip
@@ -24,7 +26,7 @@
  * `work` (ccik_ik_work_size(n, m_eq) doubles, or CCIK_IK_WORK_SIZE for static arrays) and
  * `iwork` (CCIK_IK_IWORK_SIZE ints).  Concurrent calls with separate workspaces are safe.
  *
- * BOUNDS ON WORK.  At most opt->max_iter iterations, each one FK + Jacobian evaluation and one
+ * BOUNDS ON WORK.  At most opt->max_iter iterations (2 max_iter when the task-only run follows), each one FK + Jacobian evaluation and one
  * QP (itself bounded by ccik_qp_default_max_iter steps), plus one projection QP at the start
  * (a clip when m_eq = 0).  Without sum rows (m_eq = 0) the step QP is solved in ccik_ik.c itself, exploiting H = Jr^T Jr +
  * c I with Jr of only m = 3 or 6 rows (Woodbury: one m x m factorisation per working set):
@@ -110,7 +112,7 @@ typedef struct {
 } ccik_ik_info;
 
 #define CCIK_IK_WORK_SIZE(n, m_eq) \
-    ((size_t)(n) * (size_t)(n) + (size_t)39 * (size_t)(n) + (size_t)(m_eq) + (size_t)96 + \
+    ((size_t)(n) * (size_t)(n) + (size_t)40 * (size_t)(n) + (size_t)(m_eq) + (size_t)96 + \
      CCIK_QP_WORK_SIZE(n, m_eq, 0))
 #define CCIK_IK_IWORK_SIZE(n, m_eq) ((size_t)(n) + CCIK_QP_IWORK_SIZE(n, m_eq, 0))
 

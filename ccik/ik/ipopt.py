@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 import weakref
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -91,7 +92,20 @@ def _feasible(x, previous: np.ndarray, pb: lm.Problem) -> np.ndarray:
 
 
 def solve_one_ipopt(model, pb: lm.Problem, q0, opt: lm.LMOptions, deadline: float = math.inf):
-    """One IPOPT run (posture solve, then ρ = 0 polish); same return convention as lm.solve_one."""
+    """One IPOPT run (posture solve, then ρ = 0 polish); same return convention as lm.solve_one,
+    and lexicographic like it: when the run with the posture term does not converge, a task-only
+    run (ρ = 0) from the same start follows, and the smaller task cost wins."""
+    q, info = _run_ipopt(model, pb, q0, opt, deadline)
+    if opt.posture_weight > 0 and info.status == lm.STALLED and time.perf_counter() < deadline:
+        q2, info2 = _run_ipopt(model, pb, q0, replace(opt, posture_weight=0.0), deadline)
+        info2.iterations += info.iterations
+        if info2.status == lm.CONVERGED or info2.cost < info.cost:
+            return q2, info2
+        info.iterations = info2.iterations
+    return q, info
+
+
+def _run_ipopt(model, pb: lm.Problem, q0, opt: lm.LMOptions, deadline: float):
     least_squares, nearest, m_task = _solver(model, pb, opt.max_iter)
     qs = lm.project(q0, pb.lb, pb.ub, pb.A, pb.b)
     if qs is None:

@@ -14,7 +14,10 @@ tests check that the two agree. The algorithm, for residual r(q) (see residual.p
   below `step_tol`, the posture term is switched off (ρ = 0) and a few Gauss–Newton-like steps
   remove its O(ρ) bias from the task error; the second time the step falls below `step_tol`,
   the solver stops.
-- Iterations (one FK + Jacobian evaluation and one QP each) are bounded by `max_iter`.
+- The posture term never costs accuracy (lexicographic): a run with it that does not converge is
+  followed by a task-only run (ρ = 0) from the same start, and the better task cost wins.
+- Iterations (one FK + Jacobian evaluation and one QP each) are bounded by `max_iter` per run
+  (2·max_iter when the task-only run follows).
 """
 
 from __future__ import annotations
@@ -79,7 +82,23 @@ class RunInfo:
 
 def solve_one(fkj, pb: Problem, q0: np.ndarray, opt: LMOptions, deadline: float = math.inf, trace=None):
     """One LM run from q0. fkj(q) → (T (4,4), J (6,n)) or None where the model is singular.
-    Returns (q, RunInfo); q is always within the limits (q0's projection if nothing better)."""
+    Returns (q, RunInfo); q is always within the limits (q0's projection if nothing better).
+
+    Lexicographic: the posture term only chooses among solutions. When the run with the posture
+    phase does not converge, a task-only run (ρ = 0) from the same start follows and the run with
+    the smaller task cost is returned (a converged one first): a start that the task-only solver
+    solves is solved with the posture term too."""
+    q, info = _run(fkj, pb, q0, opt, opt.posture_weight, deadline, trace)
+    if opt.posture_weight > 0 and info.status in (MAX_ITER, STALLED, QP_FAILED):
+        q2, info2 = _run(fkj, pb, q0, opt, 0.0, deadline, trace)
+        info2.iterations += info.iterations
+        if info2.status == CONVERGED or info2.cost < info.cost:
+            return q2, info2
+        info.iterations = info2.iterations
+    return q, info
+
+
+def _run(fkj, pb: Problem, q0: np.ndarray, opt: LMOptions, rho: float, deadline: float, trace):
     q = project(q0, pb.lb, pb.ub, pb.A, pb.b)
     if q is None:
         return np.clip(q0, pb.lb, pb.ub), RunInfo(INFEASIBLE_LIMITS, 0, math.nan, math.nan, math.nan)
@@ -90,7 +109,6 @@ def solve_one(fkj, pb: Problem, q0: np.ndarray, opt: LMOptions, deadline: float 
     T, J = out
     args = (pb.kind, pb.target_p, pb.target_R, pb.target_z, pb.weight)
     r, Jr, pe, oe = residual(*args, T, J)
-    rho = opt.posture_weight
     phase = 0 if rho > 0 else 1
     if phase == 1:
         rho = 0.0
