@@ -17,7 +17,7 @@ import pytest
 import ccik
 from ccik import codegen
 from ccik.cli import main as cli_main
-from ccik.codegen.folder import MANIFEST, FolderNotOwnedError
+from ccik.codegen.folder import MANIFEST, FolderNotOwnedError, mark_build_dir
 from ccik.compiled import compiler
 from conftest import ROOT
 
@@ -74,9 +74,10 @@ def test_regenerating_replaces_own_files_and_removes_stale_ones(allen, tmp_path,
     first = codegen.generate(allen, out, what="fk,jacobian,ik,controller")
     assert (out / "ccik_controller.c").exists() and (out / "ccik_ik.c").exists()
     # build products of the folder's Makefile and of load(), as a user would have them
-    for name in ("ccik_model.o", "ccik_controller.o", "libccik.a", "example"):
+    for name in ("ccik_model.o", "ccik_controller.o", "example"):
         (out / name).write_bytes(b"\x7fELF")
-    (out / ".build").mkdir()
+    (out / "libccik.a").write_bytes(b"!<arch>\n")
+    mark_build_dir(out / ".build")  # as ccik.codegen.load creates it
     (out / ".build" / "libccik_x.so").write_bytes(b"")
     assert cli_main(["codegen", "--robot", "octarm", "--out", str(out), "--what", "fk"]) == 0
     printed = capsys.readouterr().out
@@ -108,7 +109,13 @@ def test_folder_from_an_older_manifest_is_recognised(allen, tmp_path):
     manifest = json.loads((tmp_path / MANIFEST).read_text())
     del manifest["files"]  # as written before the file list existed
     (tmp_path / MANIFEST).write_text(json.dumps(manifest))
-    gen = codegen.generate(allen, tmp_path, what="fk")
+    # without hashes, the files users edit are protected: refused, naming them, nothing changed
+    before = _snapshot(tmp_path)
+    with pytest.raises(FolderNotOwnedError, match="older ccik.*Makefile") as exc:
+        codegen.generate(allen, tmp_path, what="fk")
+    assert "main.c" in str(exc.value) and "README.md" in str(exc.value) and "\n" not in str(exc.value)
+    assert _snapshot(tmp_path) == before
+    gen = codegen.generate(allen, tmp_path, what="fk", force=True)
     assert not (tmp_path / "ccik_controller.c").exists()
     assert "ccik_controller.c" in gen.removed
 
@@ -207,3 +214,73 @@ def test_readme_names_flags_that_exist(capsys):
         assert flag in capsys.readouterr().out
     assert "ccik.ik.nearest_rotation" in readme
     from ccik.ik import nearest_rotation  # noqa: F401
+
+
+# --- build products are removed only when they really are ccik's (tester items 3-5) ---------
+
+def test_user_folders_named_like_build_products_are_never_deleted(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    (out / "example").mkdir()
+    (out / "example" / "data.csv").write_text("mine\n")
+    (out / ".build").mkdir()  # not created by load(): no marker
+    (out / ".build" / "notes").write_text("mine\n")
+    (out / "libccik.a").write_text("not an archive\n")
+    (out / "ccik_model.o").write_text("my text\n")
+    for force in (False, True):
+        if not force:
+            with pytest.raises(FolderNotOwnedError, match="example"):
+                codegen.generate(allen, out)
+        else:
+            codegen.generate(allen, out, force=True)
+        assert (out / "example" / "data.csv").read_text() == "mine\n"
+        assert (out / ".build" / "notes").read_text() == "mine\n"
+        assert (out / "libccik.a").read_text() == "not an archive\n"
+        assert (out / "ccik_model.o").read_text() == "my text\n"
+
+
+def test_marked_build_folder_with_a_user_file_is_kept(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    mark_build_dir(out / ".build")
+    (out / ".build" / "libccik_0123.so").write_bytes(b"\x7fELF")
+    (out / ".build" / "my notes.txt").write_text("mine\n")
+    with pytest.raises(FolderNotOwnedError, match=r"\.build"):
+        codegen.generate(allen, out)
+    codegen.generate(allen, out, force=True)
+    assert (out / ".build" / "my notes.txt").read_text() == "mine\n"
+
+
+@needs_cc
+def test_build_folder_of_load_is_removed_on_regeneration(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    codegen.load(out)  # compiles into out/.build
+    assert (out / ".build").is_dir()
+    gen = codegen.generate(allen, out)
+    assert ".build" in gen.removed and not (out / ".build").exists()
+
+
+@pytest.mark.parametrize("files", ["missing", [], [1], None, "Makefile", ["Makefile"], {"Makefile": 3},
+                                   {"Makefile": "x" * 64, "../up": "y" * 64}])
+def test_malformed_manifest_is_foreign(allen, tmp_path, files):
+    (tmp_path / "Makefile").write_text("mine\n")
+    manifest = {"generator": "ccik.codegen"}
+    if files != "missing":
+        manifest["files"] = files
+    (tmp_path / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(FolderNotOwnedError, match="Makefile"):
+        codegen.generate(allen, tmp_path)
+    assert (tmp_path / "Makefile").read_text() == "mine\n"
+
+
+def test_force_with_a_folder_at_a_file_name_writes_nothing(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out, what="fk,jacobian")
+    before = _snapshot(out)
+    (out / "ccik_ik.c").mkdir()
+    with pytest.raises(FolderNotOwnedError, match="ccik_ik.c.*folder"):
+        codegen.generate(allen, out, what="fk,jacobian,ik", force=True)
+    assert _snapshot(out) == before  # no partial write, manifest unchanged
+    assert sorted(p.name for p in out.iterdir() if p.name.endswith(".ccik-tmp")) == []
+    assert (out / "ccik_ik.c").is_dir()

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from ..compiled import compiler
+from .folder import mark_build_dir
 from .generate import MANIFEST, STRICT_CFLAGS
 
 SANITIZE = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all", "-g")
@@ -74,7 +75,7 @@ def build(folder, kind: str = "shared", extra_flags=(), main: str | None = None,
         extra_src += [Path(o) for o in extra_objects]
         digest = _digest(sources + extra_src, [cc, kind] + flags)
         out_dir = folder / ".build"
-        out_dir.mkdir(exist_ok=True)
+        mark_build_dir(out_dir)
         target = out_dir / (f"lib{name}_{digest}.so" if kind == "shared" else f"{name}_{digest}")
         if target.exists():
             return target
@@ -93,8 +94,9 @@ def objects(folder, extra_flags=()) -> list[Path]:
     folder = Path(folder)
     cc = require_compiler()
     flags = shlex.split(STRICT_CFLAGS) + list(extra_flags)
+    mark_build_dir(folder / ".build")
     out_dir = folder / ".build" / "obj"
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(exist_ok=True)
     result = []
     for src in _sources(folder):
         obj = out_dir / (src.stem + ".o")
