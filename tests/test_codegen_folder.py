@@ -284,3 +284,39 @@ def test_force_with_a_folder_at_a_file_name_writes_nothing(allen, tmp_path):
     assert _snapshot(out) == before  # no partial write, manifest unchanged
     assert sorted(p.name for p in out.iterdir() if p.name.endswith(".ccik-tmp")) == []
     assert (out / "ccik_ik.c").is_dir()
+
+
+# --- CLI messages (tester items 6, 7, 13) ------------------------------------------------------
+
+def test_printed_build_command_is_shell_quoted(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["codegen", "--robot", "octarm", "--out", "sp ace"]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("build and run")][0]
+    cmd = shlex.split(line.split(": ", 1)[1])
+    assert cmd == ["make", "-C", "sp ace", "run"]
+
+
+@pytest.mark.parametrize("case", ["dangling", "file/sub", "/proc/nope"])
+def test_bad_out_dirs_get_one_line_messages(tmp_path, capsys, monkeypatch, case):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dangling").symlink_to("nowhere")
+    (tmp_path / "file").write_text("x")
+    assert cli_main(["codegen", "--robot", "octarm", "--out", case]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Errno" not in err and case in err, err
+    assert (tmp_path / "file").read_text() == "x" and not (tmp_path / "nowhere").exists()
+
+
+def test_build_without_make_says_so_before_writing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no make here
+    assert cli_main(["codegen", "--robot", "octarm", "--out", "gen", "--build"]) == 1
+    err = capsys.readouterr().err
+    assert "make" in err and "Errno" not in err and not (tmp_path / "gen").exists()
+
+
+def test_what_names_the_bad_entry_and_accepts_any_case(allen, tmp_path):
+    with pytest.raises(ValueError, match="'IKK'.*fk, jacobian, ik, controller"):
+        codegen.generate(allen, tmp_path / "a", what="fk,fk,IKK")
+    gen = codegen.generate(allen, tmp_path / "b", what="fk,fk,IK")
+    assert gen.what == ("fk", "jacobian", "ik")

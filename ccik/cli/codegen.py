@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import shlex
+import shutil
+import subprocess
+import sys
+import warnings
+
 from .common import add_robot_model_args, robot_and_model
 
 
@@ -18,25 +24,35 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"ccik: warning: {message}", file=sys.stderr)
+
+
 def run(args) -> int:
     from ..codegen import generate
 
     if not args.out.strip():
         raise ValueError("--out must name a folder, got an empty string (use --out . for the current folder)")
-    robot, model = robot_and_model(args)
+    if args.build and shutil.which("make") is None:
+        raise ValueError("--build needs `make` on PATH, and none was found; nothing was written "
+                         "(generate without --build, then build with any C99 compiler)")
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning  # not the internal source line of the warning
+        robot, model = robot_and_model(args)
     gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force)
     print(f"wrote {gen.out_dir}: {', '.join(sorted(gen.files))}")
     if gen.removed:
         print(f"removed its stale files and build products: {', '.join(sorted(gen.removed))}")
     print(f"parts: {', '.join(gen.what)}; precision: {gen.precision}; {gen.n_actuators} actuators")
     if args.build:
-        import subprocess
-
         for target in ("all", "run"):
-            proc = subprocess.run(["make", "-C", str(gen.out_dir), target], capture_output=True, text=True)
+            try:
+                proc = subprocess.run(["make", "-C", str(gen.out_dir), target], capture_output=True, text=True)
+            except OSError as exc:
+                raise RuntimeError(f"could not run make in {gen.out_dir}: {exc.strerror or exc}") from None
             print(proc.stdout, end="")
             if proc.returncode != 0:
                 raise RuntimeError(f"make {target} failed in {gen.out_dir}: {proc.stderr.strip()[-500:]}")
     else:
-        print(f"build and run the example: make -C {gen.out_dir} run")
+        print(f"build and run the example: make -C {shlex.quote(str(gen.out_dir))} run")
     return 0

@@ -163,8 +163,18 @@ def check_out_dir(out_dir) -> Path:
     if not isinstance(out_dir, (str, os.PathLike)):
         raise ValueError(f"out_dir must be a path, got {type(out_dir).__name__}")
     out = Path(out_dir)
+    if out.is_symlink() and not out.exists():
+        raise ValueError(f"out_dir {out} is a symbolic link to a missing folder ({os.readlink(out)})")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out_dir {out} exists and is not a folder")
+    if not out.exists():
+        parent = out.absolute().parent
+        while not parent.exists() and not parent.is_symlink() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise ValueError(f"out_dir {out} cannot be created: {parent} is not a folder")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise ValueError(f"out_dir {out} cannot be created: no permission to write in {parent}")
     return out
 
 
@@ -223,7 +233,10 @@ def write(out: Path, files: dict[str, bytes], stale, remove) -> list[str]:
     """Write `files` (name → bytes) into out, each atomically (the manifest last, so an
     interrupted run leaves the previous manifest), and remove `stale` own files and old build
     products. Returns the names removed."""
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"out_dir {out} cannot be created: {exc.strerror or exc}") from None
     order = [n for n in files if n != MANIFEST] + ([MANIFEST] if MANIFEST in files else [])
     for name in order:
         tmp = out / f".{name}{TMP_SUFFIX}"

@@ -80,13 +80,20 @@ def position_function(model: Model) -> ca.Function:
 
 
 def _parse_what(what) -> tuple[str, ...]:
+    """Part names, case-insensitive; repeats are allowed (a set); unknown names are named."""
     if isinstance(what, str):
         what = [w.strip() for w in what.split(",") if w.strip()]
-    what = tuple(what)
-    bad = [w for w in what if w not in PARTS]
-    if bad or not what:
-        raise ValueError(f"what must be a non-empty subset of {', '.join(PARTS)}, got {what!r}")
-    need = set(what) | {"fk", "jacobian"}  # IK and controller call both
+    try:
+        what = tuple(what)
+    except TypeError:
+        raise ValueError(f"what must be a comma list or a sequence of {', '.join(PARTS)}, got {what!r}") from None
+    bad = [w for w in what if not isinstance(w, str) or w.strip().lower() not in PARTS]
+    if bad:
+        raise ValueError(f"what: unknown part{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))}; "
+                         f"the parts are {', '.join(PARTS)} (case-insensitive, comma-separated)")
+    if not what:
+        raise ValueError(f"what must name at least one of {', '.join(PARTS)}")
+    need = {w.strip().lower() for w in what} | {"fk", "jacobian"}  # IK and controller call both
     return tuple(p for p in PARTS if p in need)
 
 
