@@ -182,7 +182,7 @@ def test_numpy_qp_against_qpsolvers():
     (np.array([0.1, np.nan, 0.5]), "finite"),
     (np.zeros(4), "shape"),
     (np.diag([1.0, 1.0, 2.0, 1.0]), "orthonormal"),
-    (np.diag([1.0, 1.0, -1.0, 1.0]), "orthonormal"),
+    (np.diag([1.0, 1.0, -1.0, 1.0]), "reflection"),
     ("abc", "target"),
 ])
 def test_malformed_targets_raise(bad, match, allen_octarm):

@@ -144,7 +144,7 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
     double ep[3], R[9], M[9], phi[3], theta;
     int i, j, k;
     for (i = 0; i < 3; ++i) ep[i] = T[i * 4 + 3] - t->p[i];
-    *pe = sqrt(ep[0] * ep[0] + ep[1] * ep[1] + ep[2] * ep[2]);
+    *pe = hypot(hypot(ep[0], ep[1]), ep[2]); /* no overflow for huge targets */
     for (i = 0; i < 3; ++i) r[i] = ep[i];
     memcpy(Jr, J, sizeof(double) * 3 * (size_t)n);
     if (t->kind == CCIK_IK_POSITION) {

@@ -65,7 +65,7 @@ def residual(kind: int, target_p, target_R, target_z, w: float, T: np.ndarray, J
     """(r, ∂r/∂q or None, position error [m], orientation error [rad] or nan)."""
     p = T[:3, 3]
     ep = p - target_p
-    pos_err = math.sqrt(float(ep @ ep))
+    pos_err = math.hypot(*ep)  # no overflow for huge targets
     if kind == KIND_POSITION:
         return ep, (J[:3] if jacobian else None), pos_err, math.nan
     R = T[:3, :3]

@@ -21,7 +21,8 @@ SOLVERS = ("lm", "ipopt")
 # 20 leave 0.6 %; on octarm_pose one target in 10,000 needs 7.
 DEFAULT_RESTARTS = 10
 BACKENDS = ("auto", "c", "numpy")
-Q0_TOL = 1e-9  # m: projecting q0 by up to this much is rounding, not worth a note
+Q0_TOL = 1e-9
+FAR_FACTOR = 1e6  # targets beyond this many robot lengths are solved in their direction (no overflow)  # m: projecting q0 by up to this much is rounding, not worth a note
 # Orientation weight of start k, relative to the nominal one, cycled. For a reachable target
 # the weight changes only the path, not the solution; varying it across restarts escapes the
 # local minima of pose tasks where the orientation matches but the position does not.
@@ -163,12 +164,21 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     first = q0 if q0 is not None else q_rest
 
     kind = tgt.kind
+    # A target farther than FAR_FACTOR × (1 + the longest possible robot) is solved as the point
+    # in its direction at that distance: the same closest configuration, but |r|² stays finite
+    # (1e300 m would overflow it). The reported distance is measured to the real target.
+    target_p = tgt.position
+    far = FAR_FACTOR * (1.0 + float(np.sum(ctx.ub)))
+    distance = math.hypot(*target_p)
+    clamped = distance > far
+    if clamped:
+        target_p = target_p / distance * far
     target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
     target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
     weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
     opt = lm.LMOptions(max_iter=max_iter, tol_position=tol_position, tol_orientation=tol_orientation,
                        posture_weight=posture_weight, posture_max_iter=posture_iterations)
-    problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, tgt.position, target_R, target_z, weight)
+    problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, target_p, target_R, target_z, weight)
 
     if solver == "ipopt":
         from .ipopt import solve_one_ipopt
@@ -184,7 +194,7 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
             c.set_options(opt, q_rest)
 
             def run(q_start, deadline, w):
-                c.set_target(kind, tgt.position, target_R, target_z, w)
+                c.set_target(kind, target_p, target_R, target_z, w)
                 q, info = c.solve(q_start)
                 return q, lm.RunInfo(info.status, info.iterations, info.position_error,
                                      info.orientation_error, info.cost)
@@ -227,6 +237,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
     success = best.status == lm.CONVERGED
     pe, oe = best.position_error, best.orientation_error
+    if clamped and not math.isnan(pe):
+        pe = math.hypot(*(model.fk(q)[:3, 3] - tgt.position))
     if kind == KIND_POSITION:
         oe_out = None
     else:

@@ -18,7 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..inputs import real_array
+
 KIND_POSITION, KIND_POSE, KIND_POINTING = 0, 1, 2
+GODAGE_SIZED = 1.0  # max |RᵀR − I| up to which a truncated series (Godage, low order) may explain it
 ORTHONORMAL_TOL = 1e-9  # max |RᵀR − I| taken as a rotation as it is (rounding)
 # max |RᵀR − I| accepted and re-orthonormalised (nearest rotation, polar factor). Truncated
 # models return slightly non-orthonormal rotations: Godage's order-8 series (its default)
@@ -28,10 +31,7 @@ ROTATION_TOL = 0.05
 
 def finite_vector(name: str, x, n: int) -> np.ndarray:
     """x as a float array of shape (n,); ValueError naming `name` (and the first bad entry)."""
-    try:
-        a = np.array(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of {n} numbers") from None
+    a = np.array(real_array(x, name), dtype=float)  # numbers only: no strings, bools or None
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
     bad = np.flatnonzero(~np.isfinite(a))
@@ -93,10 +93,7 @@ class PoseTarget:
     rotation_deviation: float = field(default=0.0, init=False, repr=False)  # max |RᵀR − I| as given
 
     def __post_init__(self):
-        try:
-            T = np.array(self.pose, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("target pose must be a 4x4 array of numbers") from None
+        T = np.array(real_array(self.pose, "target pose"), dtype=float)
         if T.shape != (4, 4):
             raise ValueError(f"target pose must have shape (4, 4), got {T.shape}")
         if not np.all(np.isfinite(T)):
@@ -107,11 +104,17 @@ class PoseTarget:
         dev = float(np.max(np.abs(R.T @ R - np.eye(3))))
         det = float(np.linalg.det(R))
         if dev > ROTATION_TOL or not det > 0:
+            what = f"max |RᵀR − I| = {dev:.2e}, det = {det:.6f}"
+            if not det > 0 and dev <= ROTATION_TOL:
+                raise ValueError(f"target pose: det = {det:.6f}: a reflection, not a rotation ({what}); "
+                                 "a right-handed rotation has det = +1")
+            hint = ""
+            if det > 0 and dev <= GODAGE_SIZED:
+                hint = (". If the pose came from a truncated model (Godage's series at a low order), raise its "
+                        "order (make_model(robot, 'godage', order=12)) or pass ccik.ik.nearest_rotation(R) yourself")
             raise ValueError(
-                f"target pose: rotation is not a rotation (max |RᵀR − I| = {dev:.2e}, det = {det:.6f}; "
-                f"accepted up to {ROTATION_TOL:g} with det > 0 and then re-orthonormalised). If the pose came "
-                "from a truncated model (Godage's series at a low order), raise its order "
-                "(make_model(robot, 'godage', order=12)) or pass ccik.ik.nearest_rotation(R) yourself"
+                f"target pose: rotation is not a rotation ({what}; accepted up to {ROTATION_TOL:g} with det > 0 "
+                f"and then re-orthonormalised){hint}"
             )
         T = T.copy()
         T[3] = (0.0, 0.0, 0.0, 1.0)
@@ -169,9 +172,9 @@ def as_target(target, orientation_weight=None) -> Target:
             return out
         return PointingTarget(target.position, target.direction, orientation_weight)
     try:
-        a = np.asarray(target, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("target must be a position (3,), a pose (4, 4) or a ccik target object") from None
+        a = real_array(target, "target")
+    except ValueError as exc:
+        raise ValueError(f"{exc}: give a position (3,), a pose (4, 4) or a ccik target object") from None
     if a.shape == (3,):
         if orientation_weight is not None:
             raise ValueError("orientation_weight does not apply to a position target")
