@@ -268,3 +268,26 @@ def test_bench_reports_the_middle_of_its_runs_whole():
     out = middle_run(runs)
     assert out["fk_jacobian"] == {"median": 200.0, "run_medians": [300.0, 150.0, 200.0]}
     assert out["fk"]["median"] == 3.0 and out["ik_converged"] == (3, 3)  # every row from that run
+
+
+@pytest.mark.parametrize("model_name", ["walker_frazelle", "jones"])
+def test_generated_ik_default_start_is_not_singular(octarm, model_name, tmp_path):
+    """Singular-when-straight models: load(dir).ik().solve(p) starts just off straight (the
+    straight rest start would always return singular_start), and bad shapes are ValueErrors."""
+    model = ccik.make_model(octarm, model_name)
+    codegen.generate(model, tmp_path, what="fk,jacobian,ik")
+    ik = codegen.load(tmp_path).ik()
+    q_true = octarm.rest_lengths + np.tile([0.03, -0.01, -0.02], 3)
+    p = model.fk(q_true)[:3, 3]
+    r = ik.solve(p)
+    assert r.status == "converged", r.status
+    assert np.linalg.norm(model.fk(r.q)[:3, 3] - p) <= 1e-6  # re-measured with the Python model
+    b = octarm.feasible_length_bounds
+    assert np.all(r.q >= b[:, 0] - 1e-12) and np.all(r.q <= b[:, 1] + 1e-12)
+    for bad in ([0.1, 0.2], np.zeros((3, 3)), ["0.1", "0", "0.7"], [np.nan, 0, 0.7]):
+        with pytest.raises(ValueError, match="position"):
+            ik.solve(bad)
+    with pytest.raises(ValueError, match="q0"):
+        ik.solve(p, q0=np.zeros(4))
+    with pytest.raises(ValueError, match="orientation"):
+        ik.solve(p, orientation=np.eye(4))

@@ -264,6 +264,10 @@ class CIK:
         lib.ccik_ik_default_options(ctypes.byref(self.options))
         self._q0, self._q, self._q_rest = np.zeros(n), np.zeros(n), np.zeros(n)
         self.rest = np.array(glib.manifest["rest_lengths"])
+        from ..models import MODELS
+
+        module = MODELS.get(glib.manifest.get("model"))
+        self.singular_straight = bool(getattr(module, "SINGULAR", False))
         args = [ctypes.byref(self.target), ctypes.byref(self.options), self._q0.ctypes.data,
                 self._q_rest.ctypes.data, self._q.ctypes.data, ctypes.byref(self.info), ctypes.addressof(self._ws)]
         fn = lib.ccik_ik_solve_robot
@@ -271,15 +275,23 @@ class CIK:
 
     def set_target(self, position, orientation=None, direction=None, weight=None):
         """Position (3,) [m]; with orientation (3, 3): a pose target; with direction (3,): pointing."""
+        from ..ik.targets import finite_vector
+
+        if orientation is not None and direction is not None:
+            raise ValueError("give orientation (a pose target) or direction (pointing), not both")
+        p = finite_vector("position", position, 3)
+        R = None if orientation is None else finite_vector("orientation", np.ravel(_real(orientation, "orientation",
+                                                                                          (3, 3))), 9)
+        z = None if direction is None else finite_vector("direction", direction, 3)
         t = self.target
-        t.p[:] = [float(v) for v in np.asarray(position, dtype=float).reshape(3)]
+        t.p[:] = [float(v) for v in p]
         t.R[:] = [float(v) for v in np.eye(3).ravel()]
         t.z[:] = [0.0, 0.0, 0.0]
         t.kind, t.weight = 0, 0.0
-        if orientation is not None:
-            t.kind, t.R[:] = 1, [float(v) for v in np.asarray(orientation, dtype=float).reshape(9)]
-        elif direction is not None:
-            t.kind, t.z[:] = 2, [float(v) for v in np.asarray(direction, dtype=float).reshape(3)]
+        if R is not None:
+            t.kind, t.R[:] = 1, [float(v) for v in R]
+        elif z is not None:
+            t.kind, t.z[:] = 2, [float(v) for v in z]
         if t.kind:
             t.weight = float(weight if weight is not None else self.default_weight)
 
@@ -287,12 +299,37 @@ class CIK:
     def default_weight(self) -> float:
         return float(np.sum(self.rest[::3]))
 
+    def default_start(self) -> np.ndarray:
+        """The start `solve` uses without q0: the rest lengths, or for a model that is singular
+        when straight (Jones, Walker–Frazelle) the rest lengths bent slightly in every section,
+        (+δ, 0, −δ) with δ = 1e-3 of its rest length (sums unchanged), as a straight start would
+        always end in singular_start."""
+        q = self.rest.copy()
+        if self.singular_straight:
+            for i in range(0, self.n, 3):
+                delta = 1e-3 * q[i]
+                q[i] += delta
+                q[i + 2] -= delta
+        return q
+
     def solve(self, position=None, q0=None, q_rest=None, **target) -> CIKResult:
+        """One run from q0 (default: default_start()) towards the target (set here, or before
+        with set_target). ValueError for a wrong-shaped or non-finite argument."""
+        from ..ik.targets import finite_vector
+
         if position is not None:
             self.set_target(position, **target)
-        self._q0[:] = self.rest if q0 is None else np.asarray(q0, dtype=float).reshape(self.n)
-        self._q_rest[:] = self.rest if q_rest is None else np.asarray(q_rest, dtype=float).reshape(self.n)
+        elif target:
+            raise ValueError(f"{', '.join(target)} given without a position")
+        self._q0[:] = self.default_start() if q0 is None else finite_vector("q0", q0, self.n)
+        self._q_rest[:] = self.rest if q_rest is None else finite_vector("q_rest", q_rest, self.n)
         rc = self._call()
         i = self.info
         return CIKResult(self._q.copy(), IK_STATUS[rc] if 0 <= rc < len(IK_STATUS) else str(rc), int(i.iterations),
                          float(i.position_error), float(i.orientation_error), float(i.cost))
+
+
+def _real(value, name, shape):
+    from ..inputs import real_array
+
+    return real_array(value, name, shape)
