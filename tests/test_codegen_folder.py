@@ -8,6 +8,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 
@@ -320,3 +321,20 @@ def test_what_names_the_bad_entry_and_accepts_any_case(allen, tmp_path):
         codegen.generate(allen, tmp_path / "a", what="fk,fk,IKK")
     gen = codegen.generate(allen, tmp_path / "b", what="fk,fk,IK")
     assert gen.what == ("fk", "jacobian", "ik")
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+@pytest.mark.parametrize("robot_name", ["tdcr2", "octarm"])
+def test_example_prints_pressures_only_for_pressure_robots(robot_name, tmp_path):
+    robot = ccik.load_robot(robot_name)
+    codegen.generate(ccik.make_model(robot, "allen"), tmp_path, what="fk,jacobian,controller")
+    run = subprocess.run(["make", "-C", str(tmp_path), "run"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    last = [x for x in run.stdout.splitlines() if x.startswith("max tip error")][-1]
+    if robot.has_pressure.any():
+        lo, hi = map(float, re.search(r"pressures in \[(\S+), (\S+)\] Pa", last).groups())
+        lim = robot.pressure_limits
+        assert lim[:, 0].min() - 1e-6 <= lo <= hi <= lim[:, 1].max() + 1e-6 and hi > lo
+    else:
+        assert "Pa" not in last and "tendon" in last, last

@@ -418,7 +418,18 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)
-    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
+    has_p = robot.has_pressure
+    if has_p.all():
+        report = 'printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa\\n", worst, p_min, p_max);'
+    elif has_p.any():
+        report = ('printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa (pressure actuators '
+                  'only; the others are tendons)\\n", worst, p_min, p_max);')
+    else:  # tendons only: the pressure outputs are placeholders, not pressures
+        report = ('printf("max tip error after 1 s: %.3e m (tendon-driven: no pressure actuators)\\n", worst);\n'
+                  '  (void)p_min;\n  (void)p_max;')
+    mask = "{" + ", ".join("1" if h else "0" for h in has_p) + "}"
+    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
+                              PRESSURE_ACTUATOR=mask,
                               EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h"] + [c for c in copies if c.endswith(".h")]
