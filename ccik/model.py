@@ -44,6 +44,8 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
         raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
     resolved = {**module.OPTIONS, **options}
     module.check_options(**resolved)
+    if hasattr(module, "check_robot"):  # a per-robot accuracy check (Godage's series), once here
+        module.check_robot(robot, set(options), **resolved)
     kind = Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
     return Model(robot, kind)
 

@@ -1,6 +1,7 @@
 """The four forward models against independent references (ccik.exact_arc) and each other."""
 
 import math
+import re
 
 import mpmath as mp
 import numpy as np
@@ -299,3 +300,36 @@ def test_walker_frazelle_jacobian_is_one_sided_at_ties(octarm, section, span):
         assert err < 1e-4, (j, J[:, j], fwd, bwd)
     # the tied section's columns differ between the two sides, so the test distinguishes them
     assert max(np.max(np.abs(np.subtract(*_fd_tip(m, q, j, h)))) for j in range(3)) > 0.1
+
+
+def test_godage_warns_at_construction_when_the_limits_allow_bends_its_series_cannot_represent():
+    """The tester's robot: L0 = 0.1, d = 0.02, limits (0.05, 0.2); bent to its limits, order 9 gives
+    a matrix far from a rotation. make_model warns (naming an order that is enough), and that order
+    really is accurate there: compared with the exact arc (Allen)."""
+    import warnings
+
+    sec = ccik.Section(rest_length=0.1, radius=0.02, length_limits=(0.05, 0.2))
+    robot = ccik.Robot(sections=[sec, sec], name="wide")
+    with pytest.warns(RuntimeWarning, match=r"order=(\d+)") as rec:
+        m = ccik.make_model(robot, "godage")
+    needed = int(re.search(r"order=(\d+)", str(rec[0].message)).group(1))
+    assert len(rec) == 1 and rec[0].filename == __file__  # points at the caller, once
+    q = np.array([0.2, 0.05, 0.05, 0.2, 0.05, 0.05])
+    R = m.fk(q)[:3, :3]
+    assert np.max(np.abs(R.T @ R - np.eye(3))) > 1.0  # the nonsense the warning is about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        better = ccik.make_model(robot, "godage", order=needed)  # no warning at the named order
+    one = ccik.Robot(sections=[sec], name="one")
+    Rn = ccik.make_model(one, "godage", order=needed).fk(q[:3])[:3, :3]
+    Ra = ccik.make_model(one, "allen").fk(q[:3])[:3, :3]
+    assert np.max(np.abs(Rn - Ra)) <= 1e-2  # a section at its largest bend: within the documented bound
+    assert np.max(np.abs(better.fk(q)[:3, :3].T @ better.fk(q)[:3, :3] - np.eye(3))) < 0.1
+    # the bundled robots stay quiet at the default order
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in ("octarm", "tdcr2"):
+            ccik.make_model(ccik.load_robot(name), "godage")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ccik.make_model(robot, "godage", order=9)  # an order chosen explicitly is deliberate: quiet

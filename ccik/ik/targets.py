@@ -24,7 +24,7 @@ KIND_POSITION, KIND_POSE, KIND_POINTING = 0, 1, 2
 GODAGE_SIZED = 1.0  # max |RᵀR − I| up to which a truncated series (Godage, low order) may explain it
 ORTHONORMAL_TOL = 1e-9  # max |RᵀR − I| taken as a rotation as it is (rounding)
 # max |RᵀR − I| accepted and re-orthonormalised (nearest rotation, polar factor). Truncated
-# models return slightly non-orthonormal rotations: Godage's order-8 series (its default)
+# models return slightly non-orthonormal rotations: Godage's order-8 series (the default is 9)
 # reaches 2.1e-2 on octarm at the corners of its limits (order 12: 4e-5, order 4: 0.9).
 ROTATION_TOL = 0.05
 

@@ -17,6 +17,11 @@ bundled octarm's workspace (one or two muscles at full pressure in every section
 configurations; `ccik.compare.orders.workspace_order_study`). Measured: N = 8 gives 1.06 mm
 there, N = 9 gives 0.18 mm, 1 µm needs N = 13. The error grows with the bending angle and falls
 with N; pure elongation is exact for every N ≥ 1.
+
+Other robots may bend farther: make_model(robot, "godage") at the default order computes the
+largest bending angle the robot's limits allow and warns once (naming the order needed) when the
+series' rotation there is off the exact one by more than TRUNCATION_BOUND = 1e-2 per element
+(check_robot; no per-call cost).
 """
 
 from __future__ import annotations
@@ -169,3 +174,83 @@ def shape_matrix_transform(l1, l2, l3, geometry: SectionGeometry, xi, order: int
 
 def is_singular(l1, l2, l3):
     return None
+
+
+# --- accuracy at the robot's largest bend (checked once per make_model) ----------------------
+# The series is accurate only up to some bending angle; past it the pose is nonsense (a 2-section
+# robot with d = L0/5 bent to its limits: |RᵀR − I| = 40 at order 9). make_model calls
+# check_robot, which warns when the worst section's rotation at the largest bending angle its
+# limits allow is off the exact one by more than TRUNCATION_BOUND (per element), naming the
+# order that would do. On the bundled octarm (largest bend 2.53 rad) order 9 is off by 2.8e-3 (order 8: 1.1e-2).
+TRUNCATION_BOUND = 1e-2  # max |R_N − R| of one section at its largest bend
+
+
+def max_bending_angle(lb, ub, radius: float, rest_length: float, extensible: bool) -> float:
+    """Largest bending angle φ = |w| [rad] of a section with lengths in the box [lb, ub] (3,)
+    (and l1 + l2 + l3 = 3·L0 if inextensible). |w| is convex in q: the maximum is at a vertex of
+    the box (or of its intersection with the sum plane)."""
+    import itertools
+
+    import numpy as np
+
+    vertices = []
+    corners = [np.array(c) for c in itertools.product(*zip(lb, ub))]
+    if extensible:
+        vertices = corners
+    else:
+        target = 3.0 * rest_length
+        for a, b in itertools.combinations(corners, 2):
+            if np.count_nonzero(a != b) != 1:
+                continue  # not a box edge
+            sa, sb = a.sum() - target, b.sum() - target
+            if sa == 0:
+                vertices.append(a)
+            if sa * sb < 0:
+                vertices.append(a + (b - a) * sa / (sa - sb))
+    best = 0.0
+    for q in vertices:
+        w1 = (q[1] + q[2] - 2 * q[0]) / (3 * radius)
+        w2 = (q[2] - q[1]) / (SQRT3 * radius)
+        best = max(best, math.hypot(w1, w2))
+    return best
+
+
+def truncation_error(angle: float, order: int) -> float:
+    """max |R_N − R| over the elements of one section's rotation bent by `angle` [rad]: the
+    order-N series against the exact rotation (the position's relative error is of the same size)."""
+    import numpy as np
+
+    x = angle * angle
+    s = truncated(sinc_coefficient, x, 1, order)
+    v = truncated(versine_coefficient, x, 2, order)
+    K = np.array([[0.0, 0.0, angle], [0.0, 0.0, 0.0], [-angle, 0.0, 0.0]])  # bending about y
+    R_series = np.eye(3) + s * K + v * (K @ K)
+    K1 = K / angle if angle > 0 else K
+    R_exact = np.eye(3) + math.sin(angle) * K1 + (1.0 - math.cos(angle)) * (K1 @ K1)
+    return float(np.max(np.abs(R_series - R_exact)))
+
+
+def check_robot(robot, given=(), order=DEFAULT_ORDER, form="horner"):
+    """Warn (once per make_model) when, at the default order, the robot's limits allow bends the
+    series cannot represent to TRUNCATION_BOUND; the message names the largest angle and the order
+    needed. An order the caller chose (`"order" in given`) is taken as deliberate: no warning
+    (order studies compare low orders on purpose)."""
+    import warnings
+
+    if "order" in given:
+        return
+
+    bounds = robot.feasible_length_bounds
+    angle = max((max_bending_angle(bounds[3 * i:3 * i + 3, 0], bounds[3 * i:3 * i + 3, 1], s.radius, s.rest_length,
+                                   s.extensible) for i, s in enumerate(robot.sections)), default=0.0)
+    if not math.isfinite(angle) or truncation_error(angle, order) <= TRUNCATION_BOUND:
+        return
+    needed = next((n for n in range(order + 1, MAX_ORDER + 1)
+                   if truncation_error(angle, n) <= TRUNCATION_BOUND), None)
+    advice = (f"use order={needed} or more" if needed is not None else
+              f"no order up to {MAX_ORDER} is enough: use the 'allen' model")
+    warnings.warn(
+        f"godage order {order}: robot {robot.name!r} can bend a section by {angle:.3g} rad within its limits, "
+        f"where the truncated series is off the exact rotation by {truncation_error(angle, order):.2g} "
+        f"(max |R_N − R|, bound {TRUNCATION_BOUND:g}); poses there are not accurate: {advice}",
+        RuntimeWarning, stacklevel=3)
