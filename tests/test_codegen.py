@@ -284,9 +284,10 @@ def test_generated_ik_default_start_is_not_singular(octarm, model_name, tmp_path
     assert np.linalg.norm(model.fk(r.q)[:3, 3] - p) <= 1e-6  # re-measured with the Python model
     b = octarm.feasible_length_bounds
     assert np.all(r.q >= b[:, 0] - 1e-12) and np.all(r.q <= b[:, 1] + 1e-12)
-    for bad in ([0.1, 0.2], np.zeros((3, 3)), ["0.1", "0", "0.7"], [np.nan, 0, 0.7]):
+    for bad in ([0.1, 0.2], np.zeros((3, 3)), ["0.1", "0", "0.7"]):
         with pytest.raises(ValueError, match="position"):
             ik.solve(bad)
+    assert ik.solve([np.nan, 0, 0.7]).status == "bad_input"  # non-finite: C's documented status
     with pytest.raises(ValueError, match="q0"):
         ik.solve(p, q0=np.zeros(4))
     with pytest.raises(ValueError, match="orientation"):

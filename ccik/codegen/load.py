@@ -275,14 +275,13 @@ class CIK:
 
     def set_target(self, position, orientation=None, direction=None, weight=None):
         """Position (3,) [m]; with orientation (3, 3): a pose target; with direction (3,): pointing."""
-        from ..ik.targets import finite_vector
-
         if orientation is not None and direction is not None:
             raise ValueError("give orientation (a pose target) or direction (pointing), not both")
-        p = finite_vector("position", position, 3)
-        R = None if orientation is None else finite_vector("orientation", np.ravel(_real(orientation, "orientation",
-                                                                                          (3, 3))), 9)
-        z = None if direction is None else finite_vector("direction", direction, 3)
+        # Shapes and types here (ValueError naming the argument); non-finite values go to C, which
+        # reports them as the documented bad_input status.
+        p = _real(position, "position", (3,))
+        R = None if orientation is None else np.ravel(_real(orientation, "orientation", (3, 3)))
+        z = None if direction is None else _real(direction, "direction", (3,))
         t = self.target
         t.p[:] = [float(v) for v in p]
         t.R[:] = [float(v) for v in np.eye(3).ravel()]
@@ -314,15 +313,14 @@ class CIK:
 
     def solve(self, position=None, q0=None, q_rest=None, **target) -> CIKResult:
         """One run from q0 (default: default_start()) towards the target (set here, or before
-        with set_target). ValueError for a wrong-shaped or non-finite argument."""
-        from ..ik.targets import finite_vector
-
+        with set_target). ValueError for a wrong-shaped or non-numeric argument; non-finite
+        values give the status bad_input (checked in C)."""
         if position is not None:
             self.set_target(position, **target)
         elif target:
             raise ValueError(f"{', '.join(target)} given without a position")
-        self._q0[:] = self.default_start() if q0 is None else finite_vector("q0", q0, self.n)
-        self._q_rest[:] = self.rest if q_rest is None else finite_vector("q_rest", q_rest, self.n)
+        self._q0[:] = self.default_start() if q0 is None else _real(q0, "q0", (self.n,))
+        self._q_rest[:] = self.rest if q_rest is None else _real(q_rest, "q_rest", (self.n,))
         rc = self._call()
         i = self.info
         return CIKResult(self._q.copy(), IK_STATUS[rc] if 0 <= rc < len(IK_STATUS) else str(rc), int(i.iterations),
