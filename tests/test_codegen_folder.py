@@ -338,3 +338,13 @@ def test_example_prints_pressures_only_for_pressure_robots(robot_name, tmp_path)
         assert lim[:, 0].min() - 1e-6 <= lo <= hi <= lim[:, 1].max() + 1e-6 and hi > lo
     else:
         assert "Pa" not in last and "tendon" in last, last
+
+
+def test_no_compiler_warning_is_one_line_without_source(tmp_path):
+    env = {**os.environ, "CCIK_NO_COMPILE": "1", "CCIK_CACHE_DIR": str(tmp_path / "cache")}
+    for cmd in (["codegen", "--out", str(tmp_path / "gen")], ["ik", "--target", "0.1", "0", "0.7"]):
+        out = subprocess.run([sys.executable, "-m", "ccik", *cmd], capture_output=True, text=True, env=env,
+                             timeout=600)
+        warning = [x for x in out.stderr.splitlines() if "no C compiler" in x]
+        assert len(warning) == 1 and warning[0].startswith("ccik: warning: no C compiler"), out.stderr
+        assert "return Model" not in out.stderr and ".py:" not in out.stderr, out.stderr

@@ -25,7 +25,9 @@ def register(sub):
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"ccik: warning: {message}", file=sys.stderr)
+    text = str(message)
+    text = text[len("ccik: "):] if text.startswith("ccik: ") else text
+    print(f"ccik: warning: {text}", file=sys.stderr)
 
 
 def run(args) -> int:
