@@ -8,6 +8,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 
@@ -17,7 +18,7 @@ import pytest
 import ccik
 from ccik import codegen
 from ccik.cli import main as cli_main
-from ccik.codegen.folder import MANIFEST, FolderNotOwnedError
+from ccik.codegen.folder import MANIFEST, FolderNotOwnedError, mark_build_dir
 from ccik.compiled import compiler
 from conftest import ROOT
 
@@ -74,9 +75,10 @@ def test_regenerating_replaces_own_files_and_removes_stale_ones(allen, tmp_path,
     first = codegen.generate(allen, out, what="fk,jacobian,ik,controller")
     assert (out / "ccik_controller.c").exists() and (out / "ccik_ik.c").exists()
     # build products of the folder's Makefile and of load(), as a user would have them
-    for name in ("ccik_model.o", "ccik_controller.o", "libccik.a", "example"):
+    for name in ("ccik_model.o", "ccik_controller.o", "example"):
         (out / name).write_bytes(b"\x7fELF")
-    (out / ".build").mkdir()
+    (out / "libccik.a").write_bytes(b"!<arch>\n")
+    mark_build_dir(out / ".build")  # as ccik.codegen.load creates it
     (out / ".build" / "libccik_x.so").write_bytes(b"")
     assert cli_main(["codegen", "--robot", "octarm", "--out", str(out), "--what", "fk"]) == 0
     printed = capsys.readouterr().out
@@ -110,7 +112,13 @@ def test_folder_from_an_older_manifest_is_recognised(allen, tmp_path):
     (tmp_path / MANIFEST).write_text(json.dumps(manifest))
     for newer in ("ccik_real.h", "ccik_rr.c", "ccik_rr.h"):  # files that ccik of that time did not write
         (tmp_path / newer).unlink()
-    gen = codegen.generate(allen, tmp_path, what="fk")
+    # without hashes, the files users edit are protected: refused, naming them, nothing changed
+    before = _snapshot(tmp_path)
+    with pytest.raises(FolderNotOwnedError, match="older ccik.*Makefile") as exc:
+        codegen.generate(allen, tmp_path, what="fk")
+    assert "main.c" in str(exc.value) and "README.md" in str(exc.value) and "\n" not in str(exc.value)
+    assert _snapshot(tmp_path) == before
+    gen = codegen.generate(allen, tmp_path, what="fk", force=True)
     assert not (tmp_path / "ccik_controller.c").exists()
     assert "ccik_controller.c" in gen.removed
 
@@ -209,3 +217,136 @@ def test_readme_names_flags_that_exist(capsys):
         assert flag in capsys.readouterr().out
     assert "ccik.ik.nearest_rotation" in readme
     from ccik.ik import nearest_rotation  # noqa: F401
+
+
+# --- build products are removed only when they really are ccik's (tester items 3-5) ---------
+
+def test_user_folders_named_like_build_products_are_never_deleted(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    (out / "example").mkdir()
+    (out / "example" / "data.csv").write_text("mine\n")
+    (out / ".build").mkdir()  # not created by load(): no marker
+    (out / ".build" / "notes").write_text("mine\n")
+    (out / "libccik.a").write_text("not an archive\n")
+    (out / "ccik_model.o").write_text("my text\n")
+    for force in (False, True):
+        if not force:
+            with pytest.raises(FolderNotOwnedError, match="example"):
+                codegen.generate(allen, out)
+        else:
+            codegen.generate(allen, out, force=True)
+        assert (out / "example" / "data.csv").read_text() == "mine\n"
+        assert (out / ".build" / "notes").read_text() == "mine\n"
+        assert (out / "libccik.a").read_text() == "not an archive\n"
+        assert (out / "ccik_model.o").read_text() == "my text\n"
+
+
+def test_marked_build_folder_with_a_user_file_is_kept(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    mark_build_dir(out / ".build")
+    (out / ".build" / "libccik_0123.so").write_bytes(b"\x7fELF")
+    (out / ".build" / "my notes.txt").write_text("mine\n")
+    with pytest.raises(FolderNotOwnedError, match=r"\.build"):
+        codegen.generate(allen, out)
+    codegen.generate(allen, out, force=True)
+    assert (out / ".build" / "my notes.txt").read_text() == "mine\n"
+
+
+@needs_cc
+def test_build_folder_of_load_is_removed_on_regeneration(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out)
+    codegen.load(out)  # compiles into out/.build
+    assert (out / ".build").is_dir()
+    gen = codegen.generate(allen, out)
+    assert ".build" in gen.removed and not (out / ".build").exists()
+
+
+@pytest.mark.parametrize("files", ["missing", [], [1], None, "Makefile", ["Makefile"], {"Makefile": 3},
+                                   {"Makefile": "x" * 64, "../up": "y" * 64}])
+def test_malformed_manifest_is_foreign(allen, tmp_path, files):
+    (tmp_path / "Makefile").write_text("mine\n")
+    manifest = {"generator": "ccik.codegen"}
+    if files != "missing":
+        manifest["files"] = files
+    (tmp_path / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(FolderNotOwnedError, match="Makefile"):
+        codegen.generate(allen, tmp_path)
+    assert (tmp_path / "Makefile").read_text() == "mine\n"
+
+
+def test_force_with_a_folder_at_a_file_name_writes_nothing(allen, tmp_path):
+    out = tmp_path / "gen"
+    codegen.generate(allen, out, what="fk,jacobian")
+    before = _snapshot(out)
+    (out / "ccik_ik.c").mkdir()
+    with pytest.raises(FolderNotOwnedError, match="ccik_ik.c.*folder"):
+        codegen.generate(allen, out, what="fk,jacobian,ik", force=True)
+    assert _snapshot(out) == before  # no partial write, manifest unchanged
+    assert sorted(p.name for p in out.iterdir() if p.name.endswith(".ccik-tmp")) == []
+    assert (out / "ccik_ik.c").is_dir()
+
+
+# --- CLI messages (tester items 6, 7, 13) ------------------------------------------------------
+
+def test_printed_build_command_is_shell_quoted(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["codegen", "--robot", "octarm", "--out", "sp ace"]) == 0
+    line = [x for x in capsys.readouterr().out.splitlines() if x.startswith("build and run")][0]
+    cmd = shlex.split(line.split(": ", 1)[1])
+    assert cmd == ["make", "-C", "sp ace", "run"]
+
+
+@pytest.mark.parametrize("case", ["dangling", "file/sub", "/proc/nope"])
+def test_bad_out_dirs_get_one_line_messages(tmp_path, capsys, monkeypatch, case):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dangling").symlink_to("nowhere")
+    (tmp_path / "file").write_text("x")
+    assert cli_main(["codegen", "--robot", "octarm", "--out", case]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Errno" not in err and case in err, err
+    assert (tmp_path / "file").read_text() == "x" and not (tmp_path / "nowhere").exists()
+
+
+def test_build_without_make_says_so_before_writing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no make here
+    assert cli_main(["codegen", "--robot", "octarm", "--out", "gen", "--build"]) == 1
+    err = capsys.readouterr().err
+    assert "make" in err and "Errno" not in err and not (tmp_path / "gen").exists()
+
+
+def test_what_names_the_bad_entry_and_accepts_any_case(allen, tmp_path):
+    with pytest.raises(ValueError, match="'IKK'.*fk, jacobian, ik, controller"):
+        codegen.generate(allen, tmp_path / "a", what="fk,fk,IKK")
+    gen = codegen.generate(allen, tmp_path / "b", what="fk,fk,IK")
+    assert gen.what == ("fk", "jacobian", "ik")
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+@pytest.mark.parametrize("robot_name", ["tdcr2", "octarm"])
+def test_example_prints_pressures_only_for_pressure_robots(robot_name, tmp_path):
+    robot = ccik.load_robot(robot_name)
+    codegen.generate(ccik.make_model(robot, "allen"), tmp_path, what="fk,jacobian,controller")
+    run = subprocess.run(["make", "-C", str(tmp_path), "run"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    last = [x for x in run.stdout.splitlines() if x.startswith("max tip error")][-1]
+    if robot.has_pressure.any():
+        lo, hi = map(float, re.search(r"pressures in \[(\S+), (\S+)\] Pa", last).groups())
+        lim = robot.pressure_limits
+        assert lim[:, 0].min() - 1e-6 <= lo <= hi <= lim[:, 1].max() + 1e-6 and hi > lo
+    else:
+        assert "Pa" not in last and "tendon" in last, last
+
+
+def test_no_compiler_warning_is_one_line_without_source(tmp_path):
+    env = {**os.environ, "CCIK_NO_COMPILE": "1", "CCIK_CACHE_DIR": str(tmp_path / "cache")}
+    for cmd in (["codegen", "--out", str(tmp_path / "gen")], ["ik", "--target", "0.1", "0", "0.7"]):
+        out = subprocess.run([sys.executable, "-m", "ccik", *cmd], capture_output=True, text=True, env=env,
+                             timeout=600)
+        warning = [x for x in out.stderr.splitlines() if "no C compiler" in x]
+        assert len(warning) == 1 and warning[0].startswith("ccik: warning: no C compiler"), out.stderr
+        assert "return Model" not in out.stderr and ".py:" not in out.stderr, out.stderr

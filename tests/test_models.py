@@ -1,6 +1,7 @@
 """The four forward models against independent references (ccik.exact_arc) and each other."""
 
 import math
+import re
 
 import mpmath as mp
 import numpy as np
@@ -269,3 +270,66 @@ def test_tdcr_models(tdcr2):
     kappa = 2 * math.sqrt(g) / (d * l.sum())
     theta = s_disks * kappa
     assert abs(np.linalg.norm(p[:2]) - (1 - math.cos(theta)) / kappa) < 1e-14
+
+
+def _fd_tip(model, q, j, h):
+    """Forward and backward differences of the full tip twist (position rows, and ω from R)."""
+    def twist(qa, qb):
+        Ta, Tb = model.fk(qa), model.fk(qb)
+        D = Tb[:3, :3] @ Ta[:3, :3].T
+        W = (D - D.T) / 2  # ≈ [ω]x·h to O(h²)
+        return np.concatenate([Tb[:3, 3] - Ta[:3, 3], [W[2, 1], W[0, 2], W[1, 0]]]) / h
+    e = np.zeros(q.size)
+    e[j] = h
+    return twist(q, q + e), twist(q - e, q)
+
+
+@pytest.mark.parametrize("section", [(0.35, 0.30, 0.30), (0.35, 0.35, 0.30), (0.35, 0.32, 0.32),
+                                     (0.30, 0.30, 0.36), (0.31, 0.36, 0.31)])
+@pytest.mark.parametrize("span", [math.pi / 3, "paper"])
+def test_walker_frazelle_jacobian_is_one_sided_at_ties(octarm, section, span):
+    """At a tie of the two shortest or two longest lengths the Jacobian column of every actuator
+    equals its forward or its backward finite difference (one branch), not a mixture."""
+    m = ccik.make_model(octarm, "walker_frazelle", span=span)
+    q = np.array([*section, 0.33, 0.31, 0.29, 0.30, 0.31, 0.27])
+    J = m.jacobian(q)
+    h = 1e-7
+    for j in range(9):
+        fwd, bwd = _fd_tip(m, q, j, h)
+        err = min(np.max(np.abs(J[:, j] - fwd)), np.max(np.abs(J[:, j] - bwd)))
+        assert err < 1e-4, (j, J[:, j], fwd, bwd)
+    # the tied section's columns differ between the two sides, so the test distinguishes them
+    assert max(np.max(np.abs(np.subtract(*_fd_tip(m, q, j, h)))) for j in range(3)) > 0.1
+
+
+def test_godage_warns_at_construction_when_the_limits_allow_bends_its_series_cannot_represent():
+    """The tester's robot: L0 = 0.1, d = 0.02, limits (0.05, 0.2); bent to its limits, order 9 gives
+    a matrix far from a rotation. make_model warns (naming an order that is enough), and that order
+    really is accurate there: compared with the exact arc (Allen)."""
+    import warnings
+
+    sec = ccik.Section(rest_length=0.1, radius=0.02, length_limits=(0.05, 0.2))
+    robot = ccik.Robot(sections=[sec, sec], name="wide")
+    with pytest.warns(RuntimeWarning, match=r"order=(\d+)") as rec:
+        m = ccik.make_model(robot, "godage")
+    needed = int(re.search(r"order=(\d+)", str(rec[0].message)).group(1))
+    assert len(rec) == 1 and rec[0].filename == __file__  # points at the caller, once
+    q = np.array([0.2, 0.05, 0.05, 0.2, 0.05, 0.05])
+    R = m.fk(q)[:3, :3]
+    assert np.max(np.abs(R.T @ R - np.eye(3))) > 1.0  # the nonsense the warning is about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        better = ccik.make_model(robot, "godage", order=needed)  # no warning at the named order
+    one = ccik.Robot(sections=[sec], name="one")
+    Rn = ccik.make_model(one, "godage", order=needed).fk(q[:3])[:3, :3]
+    Ra = ccik.make_model(one, "allen").fk(q[:3])[:3, :3]
+    assert np.max(np.abs(Rn - Ra)) <= 1e-2  # a section at its largest bend: within the documented bound
+    assert np.max(np.abs(better.fk(q)[:3, :3].T @ better.fk(q)[:3, :3] - np.eye(3))) < 0.1
+    # the bundled robots stay quiet at the default order
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in ("octarm", "tdcr2"):
+            ccik.make_model(ccik.load_robot(name), "godage")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ccik.make_model(robot, "godage", order=9)  # an order chosen explicitly is deliberate: quiet

@@ -80,13 +80,20 @@ def position_function(model: Model) -> ca.Function:
 
 
 def _parse_what(what) -> tuple[str, ...]:
+    """Part names, case-insensitive; repeats are allowed (a set); unknown names are named."""
     if isinstance(what, str):
         what = [w.strip() for w in what.split(",") if w.strip()]
-    what = tuple(what)
-    bad = [w for w in what if w not in PARTS]
-    if bad or not what:
-        raise ValueError(f"what must be a non-empty subset of {', '.join(PARTS)}, got {what!r}")
-    need = set(what) | {"fk", "jacobian"}  # IK and controller call both
+    try:
+        what = tuple(what)
+    except TypeError:
+        raise ValueError(f"what must be a comma list or a sequence of {', '.join(PARTS)}, got {what!r}") from None
+    bad = [w for w in what if not isinstance(w, str) or w.strip().lower() not in PARTS]
+    if bad:
+        raise ValueError(f"what: unknown part{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))}; "
+                         f"the parts are {', '.join(PARTS)} (case-insensitive, comma-separated)")
+    if not what:
+        raise ValueError(f"what must name at least one of {', '.join(PARTS)}")
+    need = {w.strip().lower() for w in what} | {"fk", "jacobian"}  # IK and controller call both
     return tuple(p for p in PARTS if p in need)
 
 
@@ -416,7 +423,18 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)
-    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}",
+    has_p = robot.has_pressure
+    if has_p.all():
+        report = 'printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa\\n", worst, p_min, p_max);'
+    elif has_p.any():
+        report = ('printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa (pressure actuators '
+                  'only; the others are tendons)\\n", worst, p_min, p_max);')
+    else:  # tendons only: the pressure outputs are placeholders, not pressures
+        report = ('printf("max tip error after 1 s: %.3e m (tendon-driven: no pressure actuators)\\n", worst);\n'
+                  '  (void)p_min;\n  (void)p_max;')
+    mask = "{" + ", ".join("1" if h else "0" for h in has_p) + "}"
+    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
+                              PRESSURE_ACTUATOR=mask,
                               EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
