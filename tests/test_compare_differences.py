@@ -231,10 +231,14 @@ def test_cli_compare_model_order_span_and_variants(capsys, tmp_path):
     assert cost["numbers"]["shape_matrix_operations"] == data["cost"]["models"]["godage (shape matrix)"]["fk_operations"]
     assert "N = 4" in cost["text"] and set(cost["numbers"]["fk_ns"]) == {"godage", "allen", "godage (shape matrix)"}
     out = tmp_path / "cmp"
-    assert main(["compare", "--span", "paper", "--jones-arc", "sin", "--quick", "--orders", "0", "--out", str(out)]) == 0
+    assert main(["compare", "--span", "paper", "--quick", "--orders", "0", "--out", str(out)]) == 0
     capsys.readouterr()
     report = (out / "report.md").read_text()
-    assert "Walker-Frazelle (span 1 rad)" in report and "Jones (sin arc)" in report
+    assert "Walker-Frazelle (span 1 rad)" in report
+    # the octarm has no spacer disks: the n-disk arc length would change nothing but the label
+    assert main(["compare", "--jones-arc", "sin", "--quick", "--orders", "0"]) == 1
+    err = capsys.readouterr().err
+    assert "--jones-arc" in err and "no spacer disks" in err
     assert "Walker-Frazelle's printed span" in report and "Jones's printed n-disk arc length" in report
     for bad, message in ((["--model", "bogus"], "models"), (["--span", "5"], "--span"),
                          (["--jones-disks", "x"], "--jones-disks")):

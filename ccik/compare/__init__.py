@@ -85,8 +85,12 @@ class ComparisonResult:
             return f"Godage (N={self.model_options['godage']['order']})"
         if name == GODAGE_SHAPE_MATRIX:
             return f"Godage (N={self.godage_order}, shape matrix)"
-        if name == "walker_frazelle" and self.model_options.get(name, {}).get("span") == "paper":
-            return "Walker-Frazelle (span 1 rad)"
+        if name == "walker_frazelle":
+            span = self.model_options.get(name, {}).get("span", math.pi / 3)
+            if span == "paper":
+                return "Walker-Frazelle (span 1 rad)"
+            if isinstance(span, (int, float)) and not math.isclose(float(span), math.pi / 3, rel_tol=1e-12):
+                return f"Walker-Frazelle (span {float(span):.4g} rad)"
         if name == "jones" and self.model_options.get(name, {}).get("arc_length", "auto") not in ("auto", "mean"):
             return f"Jones ({self.model_options['jones']['arc_length']} arc)"
         return DISPLAY.get(name, name)
@@ -238,6 +242,11 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     robot, configs = _resolve(robot, configs)
+    if jones_arc_length in ("sin", "arcsin") and "jones" in names and not any(s.n_disks for s in robot.sections):
+        raise ValueError(f"--jones-arc {jones_arc_length} (jones_arc_length): robot '{robot.name}' has no spacer "
+                         "disks (n_disks = 0 in every section), so the n-disk arc length does not apply and Jones "
+                         "would be unchanged; use --jones-arc auto or mean, or --jones-disks N,M for the study of "
+                         "the n-disk form with N and M disks per section")
     lengths = configuration_lengths(robot, configs)
     options = {"godage": {"order": godage_order}, "walker_frazelle": {"span": span},
                "jones": {"arc_length": jones_arc_length}, "allen": {}}

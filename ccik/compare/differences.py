@@ -25,6 +25,7 @@ PAPER_TABLE3_CM = {  # the seed's Table III [cm] (CFG 1, CFG 2-4, CFG 5-11, Tota
     "jones": (3.5, 5.3, 6.8, 6.3), "walker_frazelle": (3.3, 5.0, 8.0, 7.1),
     "godage": (3.6, 2.7, 13.1, 9.9), "allen": (3.5, 5.3, 6.8, 6.3),
 }
+PAPER_ROUNDING_CM = 0.1  # the seed prints Table III to 0.1 cm
 PAPER_COLUMNS = ("CFG 1", "CFG 2-4", "CFG 5-11", "Total")
 PAPER_NAMES = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
 
@@ -78,13 +79,31 @@ def elongation_statement(result) -> Statement | None:
             f"{pair:.1e} m on these rows.")
     if _is_paper(result):
         cfg1 = {m: PAPER_TABLE3_CM[m][0] for m in acc.tips if m in PAPER_TABLE3_CM}
+        cfg24 = {m: PAPER_TABLE3_CM[m][1] for m in acc.tips if m in PAPER_TABLE3_CM}
         spread = max(cfg1.values()) - min(cfg1.values())
-        numbers["paper_cfg1_cm"] = cfg1
-        numbers["paper_cfg1_spread_cm"] = spread
-        text += (" The seed's CFG 1 errors are " + " / ".join(f"{v} cm" for v in cfg1.values())
-                 + f" ({', '.join(PAPER_NAMES[m] for m in cfg1)}), a spread of {spread:.1f} cm that cannot "
-                 "come from the models as printed: it must come from the measurement, the fitted geometry or "
-                 "rounding in the seed's own evaluation.")
+        spread24 = max(cfg24.values()) - min(cfg24.values())
+        # Each printed mean is rounded to 0.1 cm, so two of them can differ by rounding by at most 0.1 cm.
+        rounding = PAPER_ROUNDING_CM  # two values, each within half a step of the truth
+        numbers.update(paper_cfg1_cm=cfg1, paper_cfg1_spread_cm=spread, paper_cfg24_cm=cfg24,
+                       paper_cfg24_spread_cm=spread24, paper_rounding_bound_cm=rounding)
+        godage_exact = None
+        if result.orders is not None and "godage" in acc.tips:
+            godage_exact = max(max(e[i] for i in rows) for e in result.orders.errors)
+            numbers["godage_max_from_exact_all_orders_m"] = godage_exact
+        fmt = lambda d: " / ".join(f"{PAPER_NAMES[m]} {v} cm" for m, v in d.items())  # noqa: E731
+        text += (f" The seed's CFG 1 errors are {fmt(cfg1)}, a spread of {spread:.1f} cm. Every model is scored "
+                 "against the same measured tip per configuration, so a shared measurement cannot give them "
+                 "different errors here"
+                 + (f", and rounding the printed means to {PAPER_ROUNDING_CM} cm can account for at most "
+                    f"{rounding:.1f} cm" if spread > rounding + 1e-9 else
+                    f"; rounding the printed means to {PAPER_ROUNDING_CM} cm can account for up to {rounding:.1f} cm")
+                 + ". What is left is a geometry fitted per model or the seed's own implementations of the models."
+                 f" The same holds for the seed's CFG 2-4 column ({fmt(cfg24)}, a spread of {spread24:.1f} cm), the "
+                 "basis of its claim that Godage is better in elongation: Godage's truncated series is exact under "
+                 "pure elongation at any order"
+                 + (f" (ccik, every scanned order {min(result.orders.orders)}–{max(result.orders.orders)}: at most "
+                    f"{godage_exact:.1e} m from the exact arc on these rows)" if godage_exact is not None else "")
+                 + ", so no truncation order explains it.")
     return Statement("elongation", "Pure elongation: the models cannot differ", text, numbers)
 
 
@@ -113,12 +132,22 @@ def godage_order_statement(result) -> Statement | None:
             f"its mean distance from the exact arc. At ccik's order N = {n} that is {_len(at_default)} on CFG 5-11 "
             f"(at most {_len(numbers['default_max_m'])} on any configuration). ")
     if reproduce:
-        text += (f"A mean distance of at least {gap * 100:.1f} cm, needed for the seed's ranking, occurs only for "
-                 f"N ≤ {max(reproduce)} (N = {max(reproduce)}: {_len(means[max(reproduce)])}; N = "
-                 f"{max(reproduce) + 1}: {_len(means.get(max(reproduce) + 1, math.nan))}), so the seed's Godage "
-                 f"behaves like a truncation of order about {max(reproduce)}.")
-    else:
-        text += f"No scanned order ({min(st.orders)}–{max(st.orders)}) is that far off."
+        top = max(reproduce)
+        nxt = next((o for o in st.orders if o > top), None)
+        if nxt is None:
+            where = f"for every scanned order up to N = {top} ({_len(means[top])})"
+        elif nxt == top + 1:
+            where = f"only for N ≤ {top} (N = {top}: {_len(means[top])}; N = {nxt}: {_len(means[nxt])})"
+        else:
+            where = (f"for N ≤ {top} of the scanned orders (N = {top}: {_len(means[top])}; next scanned N = {nxt}: "
+                     f"{_len(means[nxt])}; the threshold lies between {top} and {nxt}, orders in between were not "
+                     "scanned)")
+        numbers["next_scanned_order"] = nxt
+        text += (f"A mean distance of at least {gap * 100:.1f} cm, needed for the seed's ranking, occurs {where}. "
+                 f"If the seed's bending gap came from truncation alone, its Godage would be of order about {top}; "
+                 "but its CFG 2-4 column differs between models by more than rounding where every order is exact "
+                 "(see 'Pure elongation'), so the seed's numbers contain model differences that no truncation "
+                 "explains, and the gap need not come from truncation either.")
     return Statement("godage_order", "Godage in bending: which order reproduces the seed", text, numbers)
 
 
@@ -136,13 +165,36 @@ def wf_vs_godage_statement(result) -> Statement | None:
     wf_name = result.label("walker_frazelle")
     text = (f"{wf_name} is closer to the exact arc than Godage on average ({col}: {wf_name} "
             f"{_len(wf)}) only for Godage orders " + (", ".join(map(str, worse)) if worse else "none")
-            + (f"; from N = {better_from} on Godage is closer (N = {better_from}: {_len(means[better_from])})."
-               if better_from else "."))
+            + (f"; from N = {better_from} on Godage is closer (N = {better_from}: {_len(means[better_from])})"
+               if better_from else "")
+            + (f" (the change lies between the scanned orders {prev} and {better_from})."
+               if better_from and (prev := max((o for o in st.orders if o < better_from), default=None)) is not None
+               and prev != better_from - 1 else "."))
     if _is_paper(result):
         text += (f" The seed ranks Walker-Frazelle ahead of Godage ({PAPER_TABLE3_CM['walker_frazelle'][3]} against "
                  f"{PAPER_TABLE3_CM['godage'][3]} cm Total), which in ccik "
                  + ("holds only at those orders." if worse else "holds at no scanned order."))
     return Statement("wf_vs_godage", "Walker-Frazelle against Godage, by Godage's order", text, numbers)
+
+
+LOST_FRACTION = 0.5  # an error at least this fraction of the offsets' effect: the offset is lost
+OPS_TIE = 0.05  # instruction counts within 5 % of each other are a tie: one count is no ranking
+
+
+def ops_ranking(ops: dict[str, int]) -> list[list[str]]:
+    """Forms from fewest to most instructions, as groups of ties: a form joins the previous group
+    when its count is within OPS_TIE of the group's smallest."""
+    groups: list[list[str]] = []
+    for m in sorted(ops, key=ops.get):
+        if groups and ops[m] <= ops[groups[-1][0]] * (1 + OPS_TIE):
+            groups[-1].append(m)
+        else:
+            groups.append([m])
+    return groups
+
+
+def _rank_of(ranking: list[list[str]], name: str) -> int:
+    return next(k for k, g in enumerate(ranking) if name in g)
 
 
 def cost_statement(result) -> Statement | None:
@@ -154,29 +206,67 @@ def cost_statement(result) -> Statement | None:
     ranking = cs.ranking()
     med = {m: c.fk_ns for m, c in cs.models.items()}
     ops = {m: c.fk_operations for m, c in cs.models.items()}
-    cheapest_ops = min((m for m in ops if m != GODAGE_SHAPE_MATRIX), key=ops.get)
-    numbers = {"fk_ns": med, "fk_operations": ops, "ranking": ranking, "n_configs": cs.n_configs, "rounds": cs.rounds}
-    order_txt = " < ".join(" = ".join(result.label(m) for m in g) for g in ranking)
+    compared = [m for m in cs.models if m != GODAGE_SHAPE_MATRIX]
+    ops_groups = ops_ranking({m: ops[m] for m in compared})
+    fewest = ops_groups[0]
+    g = _rank_of(ranking, "godage")
+    others = [m for m in compared if m != "godage"]
+    faster = [m for m in others if _rank_of(ranking, m) < g]  # measured faster than Godage (Horner)
+    tied = [m for m in others if _rank_of(ranking, m) == g]
+    slower = [m for m in others if _rank_of(ranking, m) > g]
+    numbers = {"fk_ns": med, "fk_operations": ops, "ranking": ranking, "n_configs": cs.n_configs, "rounds": cs.rounds,
+               "fewest_operations": fewest, "operations_ranking": ops_groups, "operations_tie_fraction": OPS_TIE,
+               "faster_than_godage": faster, "tied_with_godage": tied, "slower_than_godage": slower}
+    names = lambda ms: ", ".join(result.label(m) for m in ms)  # noqa: E731
+    order_txt = " < ".join(" = ".join(result.label(m) for m in grp) for grp in ranking)
     text = (f"The seed calls Godage computationally intensive. Timed in C on {cs.n_configs} random configurations "
             f"({cs.rounds} interleaved rounds, median ns per FK): {order_txt}"
-            + (" ('=': neither model was faster in 80 % of the paired rounds)" if any(len(g) > 1 for g in ranking)
-               else " (each model faster than the next in at least 80 % of the paired rounds)")
-            + f". By instruction count "
-            f"(machine-independent) the cheapest of the compared forms is {result.label(cheapest_ops)} "
-            f"({ops[cheapest_ops]}); Godage at N = {result.godage_order} has {ops['godage']}, Allen "
-            f"{ops.get('allen', 'n/a')}. ccik evaluates Godage's truncated series by Horner's rule in the three "
-            "quantities it depends on (see ccik/models/godage.py).")
+            + (" ('=': neither model was faster in 80 % of the paired rounds)" if any(len(grp) > 1 for grp in ranking)
+               else " (each model faster than the next in at least 80 % of the paired rounds)") + ". ")
+    if not others:
+        verdict = "no other model was timed"
+    elif not faster and not tied:
+        verdict = "the seed's claim does not hold: Godage is the fastest of the compared models"
+    elif not faster:
+        verdict = f"the seed's claim does not hold: Godage ties with {names(tied)} for the fastest"
+    elif not slower and not tied:
+        verdict = "the seed's claim holds: Godage is the slowest of the compared models"
+    else:
+        verdict = (f"the seed's claim holds only in part: {names(faster)} faster, "
+                   + (f"{names(tied)} tied, " if tied else "") + (f"{names(slower)} slower" if slower else "none slower"))
+    text += f"In this run {verdict}. By instruction count (machine-independent; counts within {OPS_TIE:.0%} are a tie) "
+    text += ((f"the fewest are {names(fewest)} (" + ", ".join(f"{ops[m]}" for m in fewest) + "), a tie")
+             if len(fewest) > 1 else f"the fewest is {names(fewest)} ({ops[fewest[0]]})")
+    text += (f"; Godage at N = {result.godage_order} has {ops['godage']}" + (f", Allen {ops['allen']}" if "allen" in ops else "")
+             + ". ccik evaluates Godage's truncated series by Horner's rule in the three quantities it depends on "
+             "(see ccik/models/godage.py).")
+    if not faster:
+        title = "Cost: Godage by Horner's rule is " + ("among the cheapest" if tied else "the cheapest")
+    elif not slower and not tied:
+        title = "Cost: Godage is the dearest, as the seed says"
+    else:
+        title = "Cost: Godage is neither the cheapest nor the dearest"
     if GODAGE_SHAPE_MATRIX in cs.models:
         sm = cs.models[GODAGE_SHAPE_MATRIX]
-        base = "allen" if "allen" in med else cheapest_ops
+        base = "allen" if "allen" in med else fewest[0]
+        s_rank = _rank_of(ranking, GODAGE_SHAPE_MATRIX)
+        sm_beats = [m for m in others if _rank_of(ranking, m) > s_rank]  # measured slower than the shape matrix
+        sm_ties = [m for m in others if _rank_of(ranking, m) == s_rank]
         numbers.update(shape_matrix_ns=sm.fk_ns, shape_matrix_operations=sm.fk_operations,
-                       shape_matrix_vs_horner=sm.fk_ns / med["godage"], shape_matrix_vs_base=sm.fk_ns / med[base])
+                       shape_matrix_vs_horner=sm.fk_ns / med["godage"], shape_matrix_vs_base=sm.fk_ns / med[base],
+                       shape_matrix_faster_than=sm_beats, shape_matrix_tied_with=sm_ties)
         text += (f" Godage's explicit form (a constant shape matrix times all monomials of degree ≤ N in the joint "
                  f"variables, as the seed describes it) computes the same polynomial with {sm.fk_operations} "
                  f"instructions and {sm.fk_ns:.0f} ns: {sm.fk_ns / med['godage']:.1f}× the Horner form and "
-                 f"{sm.fk_ns / med[base]:.1f}× {result.label(base)}. The seed's claim holds for that form, not for "
-                 "the model as such.")
-    return Statement("cost", "Cost: Godage is cheap when evaluated by Horner's rule", text, numbers)
+                 f"{sm.fk_ns / med[base]:.1f}× {result.label(base)}. ")
+        if others and not sm_beats and not sm_ties:
+            text += "That form is the slowest of all: the seed's claim holds for it, not for the model as such."
+        elif others:
+            text += ("Even that form is measured faster than " + names(sm_beats) if sm_beats else "That form")
+            text += ((", and ties with " if sm_beats else " ties with ") + names(sm_ties) if sm_ties else "")
+            text += (", so the seed's claim does not hold even for the form it describes."
+                     if sm_beats else ", so the seed's claim holds for it only against the models it is slower than.")
+    return Statement("cost", title, text, numbers)
 
 
 def wf_stability_statement(result) -> Statement | None:
@@ -195,12 +285,31 @@ def wf_stability_statement(result) -> Statement | None:
                "equal_within_factor_2": same, "wf_jacobian_at_equal_lengths": jac0,
                "wf_jacobian_nonfinite_at_m": nonfinite_jac,
                "wf_worst_fk_error": max((p.fk_error for p in wf if math.isfinite(p.fk_error)), default=math.nan)}
+    offsets = st.bend_offset
+    lost = None  # the largest δ from which on (towards 0) both models' error is at least half the offsets' effect
+    if offsets:
+        err = {m: st.tip_error_m(m) for m in ("walker_frazelle", "jones")}
+        for k in sorted((k for k, d in enumerate(st.distances) if d > 0), key=lambda k: st.distances[k]):
+            if offsets[k] > 0 and all(math.isfinite(err[m][k]) and err[m][k] >= LOST_FRACTION * offsets[k]
+                                      for m in err):
+                lost = st.distances[k]
+            else:
+                break
+        numbers["offsets_lost_from_m"] = lost
+        numbers["lost_fraction"] = LOST_FRACTION
     if ratios:
         verdict = "the same as Jones's" if same else "not the same as Jones's"
         text = ("The seed presents Walker-Frazelle as removing the singularity of Jones's model. In ccik's sweep "
                 f"towards straight, for δ ≤ 1e-9 m Walker-Frazelle's tip error is {verdict} (ratio "
                 f"{min(ratios):.2f}–{max(ratios):.2f} over {len(ratios)} distances): both evaluate (1 − cos sκ)/κ "
                 "and lose the sections' lateral offsets the same way.")
+        if offsets:
+            k9 = max(small, key=lambda k: st.distances[k])
+            text += (f" At δ = {st.distances[k9]:.0e} m the offsets move the tip by {offsets[k9]:.1e} m and the "
+                     f"errors are {err['walker_frazelle'][k9]:.1e} (Walker-Frazelle) and {err['jones'][k9]:.1e} m "
+                     "(Jones), so part of the offset survives there; ")
+            text += (f"both lose it entirely (error ≥ {LOST_FRACTION:g} × the offsets' effect) for δ ≤ {lost:.0e} m."
+                     if lost is not None else "at no swept δ is the whole offset lost by both.")
         if jac0 != "ok":
             text += (" At exactly equal lengths (δ = 0) its Jacobian is not finite: ccik raises "
                      "SingularConfigurationError there, as for Jones.")
@@ -284,7 +393,8 @@ def geometry_statement(result) -> Statement | None:
         col = "CFG 5-11" if "CFG 5-11" in result.columns else result.columns[-1]
         parts.append(f"{result.label(m)}'s {col} mean {_len(se.nominal[m][col])} changes by up to "
                      f"{_len(se.largest_change(m, col))}")
-    shift = max(se.exact_shift_mean.values())
+    shift_lo, shift = min(se.exact_shift_mean.values()), max(se.exact_shift_mean.values())
+    numbers["exact_tip_shift_mean_min_m"] = shift_lo
     numbers["exact_tip_shift_mean_max_m"] = shift
     numbers["exact_tip_shift_max_m"] = max(se.exact_shift_max.values())
     robot = result.robot_object
@@ -294,8 +404,9 @@ def geometry_statement(result) -> Statement | None:
     opening = (f"The robot's geometry is illustrative and the muscle layout assumed ({layout}); the seed gives neither."
                if illustrative else f"Every number here depends on the robot's geometry and layout ({layout}).")
     text = (opening + f" Changing one of {', '.join(se.parts)} by ±10 %: " + "; ".join(parts)
-            + f". The exact tip itself moves by {_len(shift)} on average (at most "
-            f"{_len(numbers['exact_tip_shift_max_m'])})" + (", so errors measured on an arm of another geometry "
+            + f". The exact tip itself moves, averaged over the configurations, by {_len(shift_lo)} to "
+            f"{_len(shift)} depending on the variant ({len(se.exact_shift_mean)} variants; at most "
+            f"{_len(numbers['exact_tip_shift_max_m'])} on one configuration)" + (", so errors measured on an arm of another geometry "
                                                            "say little about these models." if illustrative else "."))
     return Statement("geometry", "The geometry is assumed", text, numbers)
 

@@ -131,8 +131,22 @@ def order_study(robot: Robot, lengths: np.ndarray, exact_tips: np.ndarray, order
     return study
 
 
+def order_text(study: OrderStudy, tolerance: float, workspace: bool = False) -> str:
+    """'N = 7', or, when the scan skipped the orders just below the one found, the range the
+    threshold lies in ('N between 5 and 8 (…)'), or 'not reached in the scanned orders'."""
+    order = study.order_for(tolerance, workspace)
+    if order is None:
+        return "not reached in the scanned orders"
+    below = [o for o in study.orders if o < order]
+    if order == 1 or (below and max(below) == order - 1):
+        return f"N = {order}"
+    low = max(below) + 1 if below else 1
+    return (f"N between {low} and {order} (N = {order} meets it; orders {low}–{order - 1} were not scanned, "
+            f"scan them with --orders {low}-{order})")
+
+
 def fmt_order(order: int | None) -> str:
     return "not reached" if order is None else str(order)
 
 
-__all__ = ["OrderStudy", "order_study", "workspace_corners", "workspace_order_study", "DEFAULT_ORDER"]
+__all__ = ["OrderStudy", "order_study", "order_text", "workspace_corners", "workspace_order_study", "DEFAULT_ORDER"]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .configs import pressure_text
 from .differences import PAPER_TABLE3_CM, differences  # noqa: F401  (PAPER_TABLE3_CM: the seed's Table III)
-from .orders import THRESHOLDS
+from .orders import THRESHOLDS, order_text
 from .stability import EPS, digits_lost
 
 
@@ -88,7 +88,8 @@ def stability_lines(result) -> list[str]:
     out = [f"Stability towards straight: relative error against the 50-digit arc (ε = {EPS:.1e}); "
            "δ = actuator length difference in every section"]
     for what in ("fk", "jacobian"):
-        out += ["", ("tip position" if what == "fk" else "Jacobian") + " relative error (digits lost)"]
+        out += ["", ("tip position" if what == "fk" else "Jacobian") + " relative error (digits lost, for the exact-arc models only: "
+                "Godage's and Walker-Frazelle's error is mostly their approximation's, not rounding)"]
         rows = []
         for k, delta in enumerate(st.distances):
             row = [f"{delta:.0e}" if delta else "0 (equal)"]
@@ -99,7 +100,8 @@ def stability_lines(result) -> list[str]:
                     row.append(_status(status))
                 else:
                     err = getattr(p, f"{what}_error")
-                    row.append(f"{err:.1e} ({getattr(p, what + '_digits_lost'):.1f})")
+                    row.append(f"{err:.1e}" if lab in APPROXIMATIONS
+                               else f"{err:.1e} ({getattr(p, what + '_digits_lost'):.1f})")
             rows.append(row)
         out += _table(["δ [m]"] + [_label(result, lab) for lab in labels], rows)
     if st.bend_offset:
@@ -165,9 +167,9 @@ def orders_lines(result) -> list[str]:
             row += [f"{st.fk_batch_ns[k]:.0f}", f"{st.fk_batch_p25[k]:.0f}-{st.fk_batch_p75[k]:.0f}"]
         rows.append(row)
     out += _table(header, rows)
-    out += ["configurations: " + ", ".join(f"order for {k}: {_order(st.order_for(v))}" for k, v in THRESHOLDS.items())]
+    out += ["configurations: " + ", ".join(f"order for {k}: {order_text(st, v)}" for k, v in THRESHOLDS.items())]
     if st.workspace_max_error:
-        out += ["workspace corners: " + ", ".join(f"order for {k}: {_order(st.order_for(v, workspace=True))}"
+        out += ["workspace corners: " + ", ".join(f"order for {k}: {order_text(st, v, workspace=True)}"
                                                  for k, v in THRESHOLDS.items())]
     if timed:
         out += [orders_monotone_note(st)]
@@ -183,17 +185,27 @@ def orders_monotone_note(st) -> str:
             f"Instruction count {'non-decreasing' if not ops_inv else 'decreasing at ' + str(ops_inv)} in N; it grows "
             "in steps because an odd order adds terms to only some of the series (d0 + 2k ≤ N). ")
     if inversions:
-        text += ("Median time decreases at N = " + ", ".join(f"{a}→{b}" for a, b in inversions)
-                 + ": within the spread where the instruction counts differ by a few percent; the time of a "
-                 "kernel this small is set by memory traffic and the compiler's scheduling as much as by its "
-                 "instruction count.")
+        overlap = [(a, b) for a, b in inversions
+                   if st.fk_batch_ns[st.orders.index(b)] >= st.fk_batch_p25[st.orders.index(a)]
+                   or st.fk_batch_ns[st.orders.index(a)] <= st.fk_batch_p75[st.orders.index(b)]]
+        text += ("Median time decreases at N = " + ", ".join(f"{a}→{b}" for a, b in inversions) + "; "
+                 + (f"at {', '.join(f'{a}→{b}' for a, b in overlap)} one median lies inside the other's p25-p75 "
+                    "range" if overlap else "no such median lies inside the other's p25-p75 range")
+                 + (f", at {', '.join(f'{a}→{b}' for a, b in inversions if (a, b) not in overlap)} it does not"
+                    if overlap and len(overlap) < len(inversions) else "") + ". ")
     else:
-        text += "Median time is non-decreasing in N."
+        text += "Median time is non-decreasing in N. "
+    text += ("These timings come from their own harness (the Godage orders interleaved with each other in "
+             f"{st.timing_rounds} rounds); the cost table times the compared models interleaved with each other, "
+             "so the same order can differ between the two tables: compare times only within one table.")
     return text
 
 
 def _order(order) -> str:
     return "not reached in the scanned orders" if order is None else f"N = {order}"
+
+
+APPROXIMATIONS = ("godage", "walker_frazelle")  # models that are not the exact arc
 
 
 def summary_lines(result) -> list[str]:
@@ -209,18 +221,23 @@ def summary_lines(result) -> list[str]:
         for lab, w in f["stability_worst"].items():
             fk, jac = w["fk"], w["jacobian"]
             sing = w["singular_at_m"]
-            out.append(f"- {_label(result, lab)}: worst relative error tip {fk[0]:.1e} ({digits_lost(fk[0]):.1f} "
+            if lab in APPROXIMATIONS:  # their error is mostly the approximation's, not rounding: no "digits lost"
+                out.append(f"- {_label(result, lab)}: largest relative error of the approximation (not rounding) "
+                           f"tip {fk[0]:.1e} (δ = {fk[1]:.0e} m), Jacobian {jac[0]:.1e} (δ = {jac[1]:.0e} m)"
+                           + (f"; singular at δ = {', '.join(f'{d:.0e}' if d else '0 (equal)' for d in sing)} m"
+                              if sing else ""))
+                continue
+            out.append(f"- {_label(result, lab)}: worst relative rounding error tip {fk[0]:.1e} ({digits_lost(fk[0]):.1f} "
                        f"digits lost, δ = {fk[1]:.0e} m), Jacobian {jac[0]:.1e} ({digits_lost(jac[0]):.1f} digits "
                        f"lost, δ = {jac[1]:.0e} m)"
-                       + ("; includes the model's approximation error" if lab in ("godage", "walker_frazelle") else "")
                        + (f"; singular at δ = {', '.join(f'{d:.0e}' if d else '0 (equal)' for d in sing)} m"
                           if sing else ""))
     if "godage_order_for" in f:
         out.append("- Godage order needed on these configurations: "
-                   + ", ".join(f"{k}: {_order(v)}" for k, v in f["godage_order_for"].items()))
+                   + ", ".join(f"{k}: {order_text(result.orders, v)}" for k, v in THRESHOLDS.items()))
     if "godage_order_for_workspace" in f:
         out.append("- Godage order needed on the workspace corners: "
-                   + ", ".join(f"{k}: {_order(v)}" for k, v in f["godage_order_for_workspace"].items()))
+                   + ", ".join(f"{k}: {order_text(result.orders, v, workspace=True)}" for k, v in THRESHOLDS.items()))
     out.append(f"- computed in {result.runtime_s:.1f} s (figures not included)")
     return out
 
@@ -277,16 +294,16 @@ def differences_lines(result) -> list[str]:
         f"- {s.title}: {s.text}" for s in items]
 
 
-def text_report(result) -> str:
-    """Everything as plain-text tables (what `ccik compare` prints)."""
+def text_report(result, prose: bool = True) -> str:
+    """Everything as plain-text tables (what `ccik compare` prints); prose=False leaves out the
+    Findings and the differences (report.md gives them as text above its tables)."""
     sections = [
         [f"ccik compare: robot {result.robot}, configurations {result.configs.name} "
          f"({_display_path(result.configs.source)})",
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
         cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
-        summary_lines(result), differences_lines(result),
-    ]
+    ] + ([summary_lines(result), differences_lines(result)] if prose else [])
     return "\n\n".join("\n".join(s) for s in sections if s) + "\n"
 
 
@@ -334,7 +351,7 @@ def markdown_report(result, figures: dict[str, str]) -> str:
               "sensitivity": "Table III means with the geometry changed by ±10 %"}
     for key, path in figures.items():
         md += [f"## {titles.get(key, key)}", "", f"![{titles.get(key, key)}]({path})", ""]
-    md += ["## Tables", "", "```text", text_report(result).rstrip(), "```", ""]
+    md += ["## Tables", "", "```text", text_report(result, prose=False).rstrip(), "```", ""]
     return "\n".join(md)
 
 
