@@ -131,8 +131,9 @@ class ComparisonResult:
             "configurations": {
                 "name": self.configs.name, "source": self.configs.source, "pressure_unit": self.configs.pressure_unit,
                 "groups": [vars(g) for g in self.configs.groups],
+                "length_unit": self.configs.length_unit,
                 "items": [{"name": c.name, "group": c.group, "pressures": c.pressures_in_unit,
-                           "pressures_pa": c.pressures, "actuator_lengths_m": q}
+                           "pressures_pa": c.pressures, "lengths": c.lengths_in_unit, "actuator_lengths_m": q}
                           for c, q in zip(self.configs.configurations, self.lengths)],
             },
             "models": self.model_options,
@@ -184,6 +185,7 @@ class ComparisonResult:
 
 
 def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
+    default = configs is None
     if configs is None or isinstance(configs, (str, Path)):
         configs = load_configurations(PAPER_CONFIGS if configs is None else configs)
     elif not isinstance(configs, ConfigurationSet):
@@ -194,21 +196,53 @@ def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
         robot = load_robot(robot)
     elif not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, a bundled robot name or a path, got {type(robot).__name__}")
+    if default and configs.configurations[0].inputs.size != robot.n_actuators:
+        configs = sampled_configurations(robot)  # the paper's configurations do not fit this robot
     return robot, configs
 
 
 def configuration_lengths(robot: Robot, configs: ConfigurationSet) -> np.ndarray:
-    """(m, n) actuator lengths [m] from each configuration's pressures."""
+    """(m, n) actuator lengths [m]: each configuration's lengths, or its pressures mapped to lengths."""
     out = []
     for c in configs.configurations:
-        if c.pressures.size != robot.n_actuators:
-            raise ValueError(f"configuration {c.name!r} has {c.pressures.size} pressures; robot "
-                             f"'{robot.name}' has {robot.n_actuators} actuators")
+        kind = "pressures" if c.pressures is not None else "actuator lengths"
+        if c.inputs.size != robot.n_actuators:
+            hint = ("" if configs.source == "<sampled>" else
+                    f"; write a configuration file for this robot ({robot.n_actuators} `pressures` or `lengths` per "
+                    "configuration) and pass it with --configs, or leave --configs out to compare on sampled "
+                    "in-limit configurations")
+            raise ValueError(f"configuration {c.name!r} has {c.inputs.size} {kind}; robot "
+                             f"'{robot.name}' has {robot.n_actuators} actuators{hint}")
         try:
-            out.append(robot.lengths_from_pressures(c.pressures))
+            if c.pressures is not None:
+                out.append(robot.lengths_from_pressures(c.pressures))
+            else:
+                out.append(robot.check_lengths(c.lengths))
         except ValueError as exc:
             raise ValueError(f"configuration {c.name!r}: {exc}") from None
-    return np.array(out)
+    return np.array(out, dtype=float)
+
+
+N_SAMPLED = 10  # bent configurations sampled when the paper's configurations do not fit the robot
+
+
+def sampled_configurations(robot: Robot, n: int = N_SAMPLED, seed: int = 0) -> ConfigurationSet:
+    """The rest configuration (every actuator at its section's rest length: straight) as a control
+    case, and `n` random in-limit configurations (ccik.compare.cost.random_configurations): what
+    the comparison runs on for a robot the paper's configuration file does not fit."""
+    rest = np.repeat([s.rest_length for s in robot.sections], 3)
+    Q = random_configurations(robot, n, seed=seed)
+    items = [Configuration("REST", "rest", None, None, None, rest, rest)]
+    items += [Configuration(f"S{k + 1}", "sampled", None, None, None, q, q) for k, q in enumerate(Q)]
+    return ConfigurationSet(
+        name=f"{robot.name}_sampled", configurations=tuple(items),
+        groups=(Group("rest", "rest", "every actuator at its rest length (control)", control=True),
+                Group("sampled", f"S1-S{n}", f"random in-limit configurations (seed {seed})")),
+        length_unit="m", robot=robot.name, source="<sampled>",
+        description=f"rest and {n} random in-limit configurations of robot '{robot.name}' (seed {seed}): the "
+                    f"paper's configurations do not fit its "
+                    f"{robot.n_actuators} actuators",
+    )
 
 
 def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet | str | Path | None = None, *,

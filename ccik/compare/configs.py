@@ -1,8 +1,9 @@
 """The configurations a comparison runs on, and optional measured tip positions.
 
 A configuration file (problems/octarm_paper.toml is the seed paper's) lists named actuator
-pressures in a declared unit, grouped as the columns of the paper's Table III. Values are
-converted to SI on load: pressures [Pa], measured positions [m] in the robot's base frame.
+pressures (`pressures`, in `pressure_unit`) or actuator lengths (`lengths`, in `length_unit`),
+grouped as the columns of the paper's Table III. Values are converted to SI on load: pressures
+[Pa], lengths and measured positions [m] in the robot's base frame.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ PAPER_CONFIGS = PROBLEMS_DIR / "octarm_paper.toml"
 
 _TOP_KEYS = {"name", "description", "robot", "pressure_unit", "length_unit", "muscles", "group", "configuration"}
 _GROUP_KEYS = {"name", "title", "description", "control"}
-_CONFIG_KEYS = {"name", "group", "pressures", "measured_tip"}
+_CONFIG_KEYS = {"name", "group", "pressures", "lengths", "measured_tip"}
 
 
 class ConfigFileError(ValueError):
@@ -49,13 +50,21 @@ class Group:
 
 @dataclass(frozen=True)
 class Configuration:
-    """One named configuration: actuator pressures [Pa] (3 per section, base first)."""
+    """One named configuration: actuator pressures [Pa] or actuator lengths [m] (exactly one of
+    the two; 3 per section, base first)."""
 
     name: str
     group: str
-    pressures: np.ndarray  # [Pa]
-    pressures_in_unit: np.ndarray  # as written in the file, in ConfigurationSet.pressure_unit
+    pressures: np.ndarray | None  # [Pa]
+    pressures_in_unit: np.ndarray | None  # as written in the file, in ConfigurationSet.pressure_unit
     measured_tip: np.ndarray | None = None  # [m], robot base frame
+    lengths: np.ndarray | None = None  # [m]
+    lengths_in_unit: np.ndarray | None = None  # as written in the file, in ConfigurationSet.length_unit
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """The values as given: pressures [Pa] or lengths [m]."""
+        return self.pressures if self.pressures is not None else self.lengths
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,7 @@ class ConfigurationSet:
     configurations: tuple[Configuration, ...]
     groups: tuple[Group, ...]
     pressure_unit: str = "Pa"
+    length_unit: str = "m"
     robot: str | None = None  # the robot the file was written for, if it names one
     muscles: tuple[str, ...] = ()
     description: str = ""
@@ -138,8 +148,9 @@ def configurations_from_dict(data: dict, source: str = "<dict>") -> Configuratio
     configs, seen, n, declared = [], set(), None, bool(groups)
     for k, c in enumerate(raw):
         where = f"configuration[{k}]"
-        if not isinstance(c, dict) or "name" not in c or "pressures" not in c:
-            raise ConfigFileError(source, where, "needs a name and pressures")
+        if not isinstance(c, dict) or "name" not in c or (("pressures" in c) == ("lengths" in c)):
+            raise ConfigFileError(source, where, "needs a name and either pressures (in pressure_unit) or "
+                                                 "lengths (actuator lengths, in length_unit), not both")
         bad = set(c) - _CONFIG_KEYS
         if bad:
             raise ConfigFileError(source, f"{where}.{sorted(bad)[0]}", "unknown field")
@@ -147,8 +158,11 @@ def configurations_from_dict(data: dict, source: str = "<dict>") -> Configuratio
         if name in seen:
             raise ConfigFileError(source, where, f"duplicate configuration name {name!r}")
         seen.add(name)
-        p = _vector(source, f"{name}.pressures", c["pressures"], n)
+        key = "pressures" if "pressures" in c else "lengths"
+        p = _vector(source, f"{name}.{key}", c[key], n)
         n = p.size
+        if key == "lengths" and np.any(p <= 0):
+            raise ConfigFileError(source, f"{name}.lengths", f"actuator lengths must be positive, got {c[key]!r}")
         group = str(c.get("group", "all"))
         if group not in names:
             if declared:
@@ -158,13 +172,16 @@ def configurations_from_dict(data: dict, source: str = "<dict>") -> Configuratio
         tip = None
         if "measured_tip" in c:
             tip = _vector(source, f"{name}.measured_tip", c["measured_tip"], 3) * LENGTH_UNITS[l_unit]
-        configs.append(Configuration(name, group, p * PRESSURE_UNITS[p_unit], p, tip))
+        if key == "pressures":
+            configs.append(Configuration(name, group, p * PRESSURE_UNITS[p_unit], p, tip))
+        else:
+            configs.append(Configuration(name, group, None, None, tip, p * LENGTH_UNITS[l_unit], p))
     muscles = tuple(str(m) for m in data.get("muscles", ()))
     if muscles and len(muscles) != n:
-        raise ConfigFileError(source, "muscles", f"has {len(muscles)} names for {n} pressures")
+        raise ConfigFileError(source, "muscles", f"has {len(muscles)} names for {n} actuators")
     return ConfigurationSet(
         name=str(data.get("name", Path(source).stem)), configurations=tuple(configs), groups=tuple(groups),
-        pressure_unit=p_unit, robot=data.get("robot"), muscles=muscles,
+        pressure_unit=p_unit, length_unit=l_unit, robot=data.get("robot"), muscles=muscles,
         description=str(data.get("description", "")), source=source,
     )
 
@@ -229,6 +246,13 @@ def _add(out: dict, path, name: str, tip: np.ndarray):
     if name in out:
         raise ConfigFileError(path, name, "measured twice")
     out[name] = tip
+
+
+def input_text(config: Configuration, configs: ConfigurationSet) -> str:
+    """A configuration's pressures or lengths as given, in the file's unit."""
+    if config.pressures is not None:
+        return pressure_text(config.pressures_in_unit, configs.pressure_unit, configs.muscles)
+    return pressure_text(config.lengths_in_unit, configs.length_unit, configs.muscles)
 
 
 def pressure_text(values, unit: str, muscles=()) -> str:

@@ -73,7 +73,7 @@ def elongation_statement(result) -> Statement | None:
     pair = max(float(acc.pairwise[p][rows].max()) for p in acc.pairwise)
     exact = max(float(acc.from_exact[m][rows].max()) for m in acc.from_exact)
     numbers = {"configurations": names, "max_pairwise_m": pair, "max_from_exact_m": exact}
-    text = (f"In {', '.join(names)} every section is straight (pure elongation). There every model is the "
+    text = (f"In {', '.join(names)} every section is straight (no bending: at rest or pure elongation). There every model is the "
             f"exact arc: the largest distance between any two models' tips is {pair:.1e} m and from the exact "
             f"arc {exact:.1e} m. So errors against any measurement can differ between models by at most "
             f"{pair:.1e} m on these rows.")
@@ -301,8 +301,9 @@ def wf_stability_statement(result) -> Statement | None:
         verdict = "the same as Jones's" if same else "not the same as Jones's"
         text = ("The seed presents Walker-Frazelle as removing the singularity of Jones's model. In ccik's sweep "
                 f"towards straight, for δ ≤ 1e-9 m Walker-Frazelle's tip error is {verdict} (ratio "
-                f"{min(ratios):.2f}–{max(ratios):.2f} over {len(ratios)} distances): both evaluate (1 − cos sκ)/κ "
-                "and lose the sections' lateral offsets the same way.")
+                f"{min(ratios):.2f}–{max(ratios):.2f} over {len(ratios)} distances)"
+                + (": both evaluate (1 − cos sκ)/κ and lose the sections' lateral offsets the same way." if same
+                   else "."))
         if offsets:
             k9 = max(small, key=lambda k: st.distances[k])
             text += (f" At δ = {st.distances[k9]:.0e} m the offsets move the tip by {offsets[k9]:.1e} m and the "

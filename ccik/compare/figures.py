@@ -13,7 +13,7 @@ import numpy as np
 
 from ..model import make_model
 from ..robot import Robot
-from .configs import pressure_text
+from .configs import input_text
 from .orders import THRESHOLDS
 from .stability import EPS
 
@@ -144,7 +144,7 @@ def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) ->
         exact_models = [m for m in ("jones", "allen") if m in off]
         if exact_models:
             dev.append(f"Jones/Allen {_dev(max(off[m][k] for m in exact_models))}")
-        ax.set_title(f"{c.name} ({c.group})\n{pressure_text(c.pressures_in_unit, cs.pressure_unit, cs.muscles)}\n"
+        ax.set_title(f"{c.name} ({c.group})\n{input_text(c, cs)}\n"
                      f"off the exact arc: {', '.join(dev)}", fontsize=9)
         axes3d.append((ax, k))
     ax = fig.add_subplot(nrows, ncols, n + 1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .configs import pressure_text
+from .configs import input_text
 from .differences import PAPER_TABLE3_CM, differences  # noqa: F401  (PAPER_TABLE3_CM: the seed's Table III)
 from .orders import THRESHOLDS, order_text
 from .stability import EPS, digits_lost
@@ -38,13 +38,18 @@ def _display_path(source: str) -> str:
         return source
 
 
+def _given_head(cs) -> str:
+    kinds = {c.pressures is not None for c in cs.configurations}
+    return "pressures" if kinds == {True} else ("lengths as given" if kinds == {False} else "pressures or lengths")
+
+
 def configuration_lines(result) -> list[str]:
     cs = result.configs
     rows = []
     for c, q, straight in zip(cs.configurations, result.lengths, result.accuracy.jones_straight_sections):
-        rows.append([c.name, c.group, pressure_text(c.pressures_in_unit, cs.pressure_unit, cs.muscles),
+        rows.append([c.name, c.group, input_text(c, cs),
                      " ".join(f"{v:.4f}" for v in q), ",".join(straight) or "-"])
-    return _table(["config", "group", "pressures", "actuator lengths [m]", "Jones straight limit in"], rows)
+    return _table(["config", "group", _given_head(cs), "actuator lengths [m]", "Jones straight limit in"], rows)
 
 
 def accuracy_lines(result) -> list[str]:
@@ -86,7 +91,9 @@ def stability_lines(result) -> list[str]:
         return []
     labels = list(st.points)
     out = [f"Stability towards straight: relative error against the 50-digit arc (ε = {EPS:.1e}); "
-           "δ = actuator length difference in every section"]
+           "δ = actuator length difference in every section"
+           + (f" (δ = {', '.join(f'{d:.0e}' for d in st.skipped)} m left out: they need a non-positive "
+              "actuator length on this robot)" if st.skipped else "")]
     for what in ("fk", "jacobian"):
         out += ["", ("tip position" if what == "fk" else "Jacobian") + " relative error (digits lost, for the exact-arc models only: "
                 "Godage's and Walker-Frazelle's error is mostly their approximation's, not rounding)"]
@@ -299,12 +306,19 @@ def text_report(result, prose: bool = True) -> str:
     Findings and the differences (report.md gives them as text above its tables)."""
     sections = [
         [f"ccik compare: robot {result.robot}, configurations {result.configs.name} "
-         f"({_display_path(result.configs.source)})",
+         f"({_display_path(result.configs.source)})"
+         + (f": {result.configs.description}" if result.configs.source == "<sampled>" else ""),
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
         cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
     ] + ([summary_lines(result), differences_lines(result)] if prose else [])
     return "\n\n".join("\n".join(s) for s in sections if s) + "\n"
+
+
+def _given(cs) -> str:
+    kinds = {c.pressures is not None for c in cs.configurations}
+    return " and ".join(["pressures in " + cs.pressure_unit] * (True in kinds)
+                        + ["actuator lengths in " + cs.length_unit] * (False in kinds))
 
 
 def markdown_report(result, figures: dict[str, str]) -> str:
@@ -314,7 +328,8 @@ def markdown_report(result, figures: dict[str, str]) -> str:
                        for i, s in enumerate(result.robot_object.sections)) if result.robot_object else ""
     md = [f"# Model comparison: {result.robot}", "",
           f"Robot: {result.robot_description or result.robot}. Configurations: `{_display_path(result.configs.source)}` "
-          f"({len(result.configs.configurations)}, pressures in {result.configs.pressure_unit}). "
+          f"({len(result.configs.configurations)}, " + _given(result.configs) + "). "
+          + (f"{result.configs.description}. " if result.configs.source == "<sampled>" else "") +
           f"Models: {', '.join(result.label(m) for m in result.model_options)}. "
           "Every distance is against the exact constant-curvature arc, computed independently in "
           "mpmath at 50 digits (`ccik.exact_arc`), unless it says measured.", "",

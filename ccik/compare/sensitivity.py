@@ -7,6 +7,9 @@ from the same pressures: each approximate model's Table III means of the tip dis
 exact arc, the same means against the measured tips when there are any, and how far the exact
 tip itself moves (which bounds how much any measured error could change).
 
+Configurations given as actuator lengths are scaled with the arm under "length" and do not
+depend on "extension" (left out when no configuration gives pressures).
+
 Parts: "radius" (every section's actuator radius d), "length" (rest length, length limits and
 actuator gain together: the same arm, scaled), "extension" (actuator gain, and the upper length
 limit with it: the same arm, stiffer or softer muscles; only for affine pressure actuators).
@@ -87,9 +90,12 @@ def sensitivity_study(robot: Robot, configs: ConfigurationSet, lengths_of, optio
                       measured: dict | None = None, factors=FACTORS) -> SensitivityStudy:
     """Table III means for every (part, factor) variant of the geometry. lengths_of(robot, configs)
     gives the actuator lengths of the configurations; options: model name → make_model options."""
-    def run(r: Robot):
+    def run(r: Robot, length_factor: float = 1.0):
+        # configurations given as lengths scale with the arm ("length"); pressures map through it
+        cs = configs if length_factor == 1.0 else replace(configs, configurations=tuple(
+            c if c.lengths is None else replace(c, lengths=c.lengths * length_factor) for c in configs.configurations))
         models = {n: make_model(r, n, **options.get(n, {})) for n in names}
-        acc = compare_accuracy(r, configs, models, lengths_of(r, configs))
+        acc = compare_accuracy(r, cs, models, lengths_of(r, cs))
         ms = compare_measured(acc, configs, measured) if measured else None
         return acc, ms
 
@@ -97,11 +103,13 @@ def sensitivity_study(robot: Robot, configs: ConfigurationSet, lengths_of, optio
     parts = [p for p in PARTS if p != "extension" or all(isinstance(s.actuator, AffineActuator) for s in robot.sections)]
     if any(s.actuator is not None and not isinstance(s.actuator, AffineActuator) for s in robot.sections):
         parts = [p for p in parts if p == "radius"]
+    if all(c.pressures is None for c in configs.configurations):
+        parts = [p for p in parts if p != "extension"]  # the actuator gain does not change given lengths
     study = SensitivityStudy(parts=parts, factors=list(factors), models=list(names), nominal=acc0.table_exact,
                              nominal_measured=ms0.table if ms0 else {})
     for part in parts:
         for f in factors:
-            acc, ms = run(scaled_robot(robot, part, f))
+            acc, ms = run(scaled_robot(robot, part, f), f if part == "length" else 1.0)
             study.distance[(part, f)] = acc.table_exact
             if ms is not None:
                 study.measured[(part, f)] = ms.table

@@ -55,6 +55,7 @@ class StabilityResult:
     lengths: list[list[float]] = field(default_factory=list)  # the swept configurations [m]
     tip_scale: list[float] = field(default_factory=list)  # max |p_ref,i| [m] per distance (the fk error's unit)
     bend_offset: list[float] = field(default_factory=list)  # [m] see lateral_offset_effect
+    skipped: list[float] = field(default_factory=list)  # [m] distances that need a non-positive length
 
     def tip_error_m(self, label: str) -> list[float]:
         """Un-normalised tip error [m] per distance (NaN where the model gave no value)."""
@@ -126,7 +127,15 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
     """Tip-position and Jacobian errors of each model against the 50-digit arc at each δ."""
     from .. import exact_arc
 
-    result = StabilityResult(distances=[float(d) for d in distances])
+    feasible, skipped = [], []
+    for d in distances:
+        # a distance that would make an actuator length non-positive cannot be swept on this robot
+        # (the sweep may leave the length limits a little: the models are defined beyond them)
+        (feasible if np.all(sweep_lengths(robot, float(d)) > 0) else skipped).append(float(d))
+    if not feasible:
+        raise ValueError(f"stability sweep: no distance of {list(distances)} gives positive lengths on robot '{robot.name}'")
+    distances = feasible
+    result = StabilityResult(distances=feasible, skipped=skipped)
     for label in models:
         result.points[label] = []
     for delta in distances:
