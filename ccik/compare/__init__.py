@@ -197,7 +197,9 @@ def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
     elif not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, a bundled robot name or a path, got {type(robot).__name__}")
     if default and configs.configurations[0].inputs.size != robot.n_actuators:
-        configs = sampled_configurations(robot)  # the paper's configurations do not fit this robot
+        configs = sampled_configurations(robot, reason=f"the paper's configurations give "
+                                         f"{configs.configurations[0].inputs.size} pressures, robot '{robot.name}' "
+                                         f"has {robot.n_actuators} actuators")
     return robot, configs
 
 
@@ -226,7 +228,7 @@ def configuration_lengths(robot: Robot, configs: ConfigurationSet) -> np.ndarray
 N_SAMPLED = 10  # bent configurations sampled when the paper's configurations do not fit the robot
 
 
-def sampled_configurations(robot: Robot, n: int = N_SAMPLED, seed: int = 0) -> ConfigurationSet:
+def sampled_configurations(robot: Robot, n: int = N_SAMPLED, seed: int = 0, reason: str = "") -> ConfigurationSet:
     """The rest configuration (every actuator at its section's rest length: straight) as a control
     case, and `n` random in-limit configurations (ccik.compare.cost.random_configurations): what
     the comparison runs on for a robot the paper's configuration file does not fit."""
@@ -239,9 +241,8 @@ def sampled_configurations(robot: Robot, n: int = N_SAMPLED, seed: int = 0) -> C
         groups=(Group("rest", "rest", "every actuator at its rest length (control)", control=True),
                 Group("sampled", f"S1-S{n}", f"random in-limit configurations (seed {seed})")),
         length_unit="m", robot=robot.name, source="<sampled>",
-        description=f"rest and {n} random in-limit configurations of robot '{robot.name}' (seed {seed}): the "
-                    f"paper's configurations do not fit its "
-                    f"{robot.n_actuators} actuators",
+        description=f"sampled: the rest configuration and {n} random in-limit configurations of robot "
+                    f"'{robot.name}' (seed {seed})" + (f", since {reason}" if reason else ""),
     )
 
 
@@ -353,5 +354,5 @@ def _model_names(models) -> tuple[str, ...]:
 __all__ = [
     "run_comparison", "ComparisonResult", "AccuracyResult", "MeasuredResult", "StabilityResult", "OrderStudy",
     "ModelCost", "CostStudy", "Configuration", "ConfigurationSet", "ConfigFileError", "Group", "load_configurations",
-    "load_measured", "configuration_lengths", "table3", "MODELS", "PAPER_CONFIGS",
+    "load_measured", "configuration_lengths", "sampled_configurations", "table3", "MODELS", "PAPER_CONFIGS",
 ]
