@@ -49,15 +49,21 @@ def length_text(x: float) -> str:
     return f"{x:.0e} m"
 
 
+def decade_text(v: float) -> str:
+    """A decade of metres in one notation for every tick of a log axis: '1e-13 m', '1e-2 m', '1 m'."""
+    k = round(math.log10(v))
+    return "1 m" if k == 0 else f"1e{k:d} m"
+
+
 def log_length_axis(axis, lo: float, hi: float) -> None:
-    """Decade ticks on a log axis of lengths [m], labelled '1 µm', '10 µm', ...; no minor labels
-    (matplotlib's defaults give labels such as '6×10^0 µm')."""
+    """Decade ticks on a log axis of lengths [m], all labelled in metres ('1e-6 m', '1e-2 m': one
+    notation over the whole axis); no minor labels."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
 
     decades = [10.0 ** k for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)]
     step = max(1, len(decades) // 8)
     axis.set_major_locator(FixedLocator(decades[::step]))
-    axis.set_major_formatter(FuncFormatter(lambda v, _pos: length_text(v)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: decade_text(v)))
     axis.set_minor_locator(LogLocator(subs=(2, 5)) if step == 1 else FixedLocator([]))
     axis.set_minor_formatter(NullFormatter())
 
@@ -154,8 +160,10 @@ def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) ->
     ax.text(0.5, 0.02, f"robot: {result.robot}\nblack dots: section joints; markers: tips\n"
             "Jones and Allen coincide with the exact arc; WF = Walker-Frazelle\n"
             "inset (upper left of each panel): each model's tip minus the exact tip\n"
-            "(grey ring, at the centre), magnified: see its scale bar; horizontal and\n"
-            "vertical components. Markers: ○ Jones, □ Godage, △ Allen, ◆ Walker-Frazelle",
+            "(grey ring, at the centre), magnified: see its scale bar; its horizontal axis is\n"
+            "the deviation's component along the horizontal (x-y) direction of the largest\n"
+            "deviation, its vertical axis the z component.\n"
+            "Markers: ○ Jones, □ Godage, △ Allen, ◆ Walker-Frazelle",
             ha="center", fontsize=10, transform=ax.transAxes)
     fig.suptitle(f"Backbones of the {n} configurations, robot {result.robot}: the four models over the exact arc",
                  fontsize=15)
@@ -226,7 +234,7 @@ def accuracy(result, path: Path) -> Path:
     names = acc.configurations
     paper = _is_paper(result)
     panels = 2 + (paper or result.measured is not None)
-    fig, axes = plt.subplots(1, panels, figsize=(7.5 * panels, 6.2))
+    fig, axes = plt.subplots(1, panels, figsize=(7.5 * panels, 7.0))
     floor = _rounding_floor(result)
     zero_at, top = floor / 30, 1.0
     ax = axes[0]
@@ -242,7 +250,8 @@ def accuracy(result, path: Path) -> Path:
     log_length_axis(ax.yaxis, zero_at, top)
     _zero_tick(ax, zero_at)
     ax.set_title("Each configuration: tip distance from the exact arc")
-    ax.legend(fontsize=9, loc="upper left", ncol=2)
+    # below the axes: inside, a long label (e.g. the printed span's) would cover the largest markers
+    ax.legend(fontsize=9, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     ax.grid(True, which="major", alpha=0.3)
     ax = axes[1]
     _group_bars(ax, result, acc.table_exact, scale=1.0, log=True, zero_at=zero_at,
@@ -293,7 +302,7 @@ def _floor_band(ax, floor: float, zero_at: float) -> None:
 
 def _zero_tick(ax, zero_at: float) -> None:
     ticks = [t for t in ax.get_yticks() if t > zero_at * 1.5]
-    ax.set_yticks([zero_at] + ticks, ["0"] + [length_text(t) for t in ticks])
+    ax.set_yticks([zero_at] + ticks, ["0"] + [decade_text(t) for t in ticks])
 
 
 def _group_bars(ax, result, table, scale, log, ylabel, title, zero_at=FLOOR):
