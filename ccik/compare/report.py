@@ -196,8 +196,9 @@ def orders_monotone_note(st) -> str:
                    if st.fk_batch_ns[st.orders.index(b)] >= st.fk_batch_p25[st.orders.index(a)]
                    or st.fk_batch_ns[st.orders.index(a)] <= st.fk_batch_p75[st.orders.index(b)]]
         text += ("Median time decreases at N = " + ", ".join(f"{a}→{b}" for a, b in inversions) + "; "
-                 + (f"at {', '.join(f'{a}→{b}' for a, b in overlap)} one median lies inside the other's p25-p75 "
-                    "range" if overlap else "no such median lies inside the other's p25-p75 range")
+                 + ("at each, one median lies inside the other's p25-p75 range" if len(overlap) == len(inversions)
+                    else f"at {', '.join(f'{a}→{b}' for a, b in overlap)} one median lies inside the other's "
+                         "p25-p75 range" if overlap else "no such median lies inside the other's p25-p75 range")
                  + (f", at {', '.join(f'{a}→{b}' for a, b in inversions if (a, b) not in overlap)} it does not"
                     if overlap and len(overlap) < len(inversions) else "") + ". ")
     else:
