@@ -270,3 +270,18 @@ def test_cli_tdcr2_compare_runs(capsys):
     assert main(["compare", "--robot", "tdcr2", "--quick", "--orders", "0", "--jones-disks", "0"]) == 0
     out = capsys.readouterr().out
     assert "tdcr2_sampled" in out and "random in-limit configurations" in out
+
+
+def test_a_robot_without_pressure_model_and_nine_actuators_is_sampled_too(tdcr2):
+    # three tendon sections: 9 actuators like the paper's 9 pressures, but no pressure model
+    tdcr3 = dataclasses.replace(tdcr2, sections=tuple(tdcr2.sections) + (tdcr2.sections[0],), name="tdcr3")
+    r = _fast(tdcr3)
+    assert r.configs.source == "<sampled>" and "no pressure actuator model" in r.configs.description
+    for q in r.lengths:
+        tdcr3.check_lengths(q)
+
+
+def test_calibrate_refuses_configurations_without_pressures(capsys):
+    assert main(["compare", "--robot", "tdcr2", "--quick", "--orders", "0", "--jones-disks", "0",
+                 "--calibrate"]) == 1
+    assert "--calibrate" in capsys.readouterr().err

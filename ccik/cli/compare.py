@@ -20,7 +20,9 @@ def register(sub):
     p.add_argument("--model", default=None, metavar="NAMES",
                    help="models to compare, comma-separated (default: all four: jones,godage,allen,walker_frazelle)")
     p.add_argument("--configs", default=None, metavar="FILE",
-                   help="configuration file (default: problems/octarm_paper.toml, the seed's Tables I and II)")
+                   help="configuration file, pressures or actuator lengths per configuration (default: "
+                        "problems/octarm_paper.toml, the seed's Tables I and II; for a robot those do not fit, "
+                        "its rest and 10 random in-limit configurations)")
     p.add_argument("--measured", default=None, metavar="FILE",
                    help="measured tip positions, CSV (configuration,x,y,z[,unit]) or TOML: adds Table III against them")
     p.add_argument("--out", default=None, metavar="DIR", help="write figures (PNG) and report.md to DIR")
@@ -35,7 +37,8 @@ def register(sub):
                         "a number [rad] (default pi/3); the report shows both spans either way")
     p.add_argument("--jones-arc", default="auto", choices=("auto", "mean", "sin", "arcsin"),
                    help="Jones arc length of the compared model: auto (n-disk arcsin where the robot has disks, "
-                        "default), mean, or the seed's printed eq. 2 (sin)")
+                        "default), mean, or the seed's printed eq. 2 (sin); sin and arcsin need a robot with "
+                        "spacer disks (refused otherwise)")
     p.add_argument("--jones-disks", default="3,10", metavar="N,M",
                    help="disk counts for the study of Jones's printed n-disk arc length (default 3,10; 0 to skip)")
     p.add_argument("--quick", action="store_true",
@@ -121,6 +124,9 @@ def run(args) -> int:
         path = write_report(result, args.out, figures)
         progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
     calibrated = None
+    if args.calibrate is not None and any(c.pressures is None for c in result.configs.configurations):
+        raise ValueError("--calibrate: the configurations are given as actuator lengths (or sampled), but the "
+                         "calibration fits pressure-to-length maps and needs each configuration's pressures")
     if args.calibrate is not None:
         from ..calibrate.table3 import calibrated_table3
 

@@ -196,10 +196,17 @@ def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
         robot = load_robot(robot)
     elif not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, a bundled robot name or a path, got {type(robot).__name__}")
-    if default and configs.configurations[0].inputs.size != robot.n_actuators:
-        configs = sampled_configurations(robot, reason=f"the paper's configurations give "
-                                         f"{configs.configurations[0].inputs.size} pressures, robot '{robot.name}' "
-                                         f"has {robot.n_actuators} actuators")
+    if default:
+        n_given = configs.configurations[0].inputs.size
+        if n_given != robot.n_actuators:
+            reason = f"the paper's configurations give {n_given} pressures, robot '{robot.name}' has " \
+                     f"{robot.n_actuators} actuators"
+        elif any(s.actuator is None for s in robot.sections):
+            reason = f"robot '{robot.name}' has no pressure actuator model to map the paper's pressures"
+        else:
+            reason = ""
+        if reason:
+            configs = sampled_configurations(robot, reason=reason)
     return robot, configs
 
 
