@@ -285,3 +285,11 @@ def test_calibrate_refuses_configurations_without_pressures(capsys):
     assert main(["compare", "--robot", "tdcr2", "--quick", "--orders", "0", "--jones-disks", "0",
                  "--calibrate"]) == 1
     assert "--calibrate" in capsys.readouterr().err
+
+
+def test_wf_stability_title_follows_the_ratio(full):
+    s = _by_key(full)["wf_stability"]
+    ratios = s.numbers["wf_over_jones_fk_error"]
+    same = all(0.5 <= r <= 2 for r in ratios)
+    assert s.numbers["equal_within_factor_2"] == same
+    assert (s.title == "Walker-Frazelle's stability is Jones's") == same

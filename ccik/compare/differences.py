@@ -319,7 +319,8 @@ def wf_stability_statement(result) -> Statement | None:
             text += f" Its Jacobian is also non-finite at δ = {', '.join(f'{d:.0e}' for d in others)} m."
     else:
         text = "The sweep has no distance ≤ 1e-9 m to compare Walker-Frazelle with Jones at."
-    return Statement("wf_stability", "Walker-Frazelle's stability is Jones's", text, numbers)
+    title = "Walker-Frazelle's stability is Jones's" if same else "Walker-Frazelle's stability near straight, beside Jones's"
+    return Statement("wf_stability", title, text, numbers)
 
 
 def total_statement(result) -> Statement | None:
