@@ -85,8 +85,12 @@ class ComparisonResult:
             return f"Godage (N={self.model_options['godage']['order']})"
         if name == GODAGE_SHAPE_MATRIX:
             return f"Godage (N={self.godage_order}, shape matrix)"
-        if name == "walker_frazelle" and self.model_options.get(name, {}).get("span") == "paper":
-            return "Walker-Frazelle (span 1 rad)"
+        if name == "walker_frazelle":
+            span = self.model_options.get(name, {}).get("span", math.pi / 3)
+            if span == "paper":
+                return "Walker-Frazelle (span 1 rad)"
+            if isinstance(span, (int, float)) and not math.isclose(float(span), math.pi / 3, rel_tol=1e-12):
+                return f"Walker-Frazelle (span {float(span):.4g} rad)"
         if name == "jones" and self.model_options.get(name, {}).get("arc_length", "auto") not in ("auto", "mean"):
             return f"Jones ({self.model_options['jones']['arc_length']} arc)"
         return DISPLAY.get(name, name)
@@ -127,8 +131,9 @@ class ComparisonResult:
             "configurations": {
                 "name": self.configs.name, "source": self.configs.source, "pressure_unit": self.configs.pressure_unit,
                 "groups": [vars(g) for g in self.configs.groups],
+                "length_unit": self.configs.length_unit,
                 "items": [{"name": c.name, "group": c.group, "pressures": c.pressures_in_unit,
-                           "pressures_pa": c.pressures, "actuator_lengths_m": q}
+                           "pressures_pa": c.pressures, "lengths": c.lengths_in_unit, "actuator_lengths_m": q}
                           for c, q in zip(self.configs.configurations, self.lengths)],
             },
             "models": self.model_options,
@@ -180,6 +185,7 @@ class ComparisonResult:
 
 
 def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
+    default = configs is None
     if configs is None or isinstance(configs, (str, Path)):
         configs = load_configurations(PAPER_CONFIGS if configs is None else configs)
     elif not isinstance(configs, ConfigurationSet):
@@ -190,21 +196,61 @@ def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
         robot = load_robot(robot)
     elif not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, a bundled robot name or a path, got {type(robot).__name__}")
+    if default:
+        n_given = configs.configurations[0].inputs.size
+        if n_given != robot.n_actuators:
+            reason = f"the paper's configurations give {n_given} pressures, robot '{robot.name}' has " \
+                     f"{robot.n_actuators} actuators"
+        elif any(s.actuator is None for s in robot.sections):
+            reason = f"robot '{robot.name}' has no pressure actuator model to map the paper's pressures"
+        else:
+            reason = ""
+        if reason:
+            configs = sampled_configurations(robot, reason=reason)
     return robot, configs
 
 
 def configuration_lengths(robot: Robot, configs: ConfigurationSet) -> np.ndarray:
-    """(m, n) actuator lengths [m] from each configuration's pressures."""
+    """(m, n) actuator lengths [m]: each configuration's lengths, or its pressures mapped to lengths."""
     out = []
     for c in configs.configurations:
-        if c.pressures.size != robot.n_actuators:
-            raise ValueError(f"configuration {c.name!r} has {c.pressures.size} pressures; robot "
-                             f"'{robot.name}' has {robot.n_actuators} actuators")
+        kind = "pressures" if c.pressures is not None else "actuator lengths"
+        if c.inputs.size != robot.n_actuators:
+            hint = ("" if configs.source == "<sampled>" else
+                    f"; write a configuration file for this robot ({robot.n_actuators} `pressures` or `lengths` per "
+                    "configuration) and pass it with --configs, or leave --configs out to compare on sampled "
+                    "in-limit configurations")
+            raise ValueError(f"configuration {c.name!r} has {c.inputs.size} {kind}; robot "
+                             f"'{robot.name}' has {robot.n_actuators} actuators{hint}")
         try:
-            out.append(robot.lengths_from_pressures(c.pressures))
+            if c.pressures is not None:
+                out.append(robot.lengths_from_pressures(c.pressures))
+            else:
+                out.append(robot.check_lengths(c.lengths))
         except ValueError as exc:
             raise ValueError(f"configuration {c.name!r}: {exc}") from None
-    return np.array(out)
+    return np.array(out, dtype=float)
+
+
+N_SAMPLED = 10  # bent configurations sampled when the paper's configurations do not fit the robot
+
+
+def sampled_configurations(robot: Robot, n: int = N_SAMPLED, seed: int = 0, reason: str = "") -> ConfigurationSet:
+    """The rest configuration (every actuator at its section's rest length: straight) as a control
+    case, and `n` random in-limit configurations (ccik.compare.cost.random_configurations): what
+    the comparison runs on for a robot the paper's configuration file does not fit."""
+    rest = np.repeat([s.rest_length for s in robot.sections], 3)
+    Q = random_configurations(robot, n, seed=seed)
+    items = [Configuration("REST", "rest", None, None, None, rest, rest)]
+    items += [Configuration(f"S{k + 1}", "sampled", None, None, None, q, q) for k, q in enumerate(Q)]
+    return ConfigurationSet(
+        name=f"{robot.name}_sampled", configurations=tuple(items),
+        groups=(Group("rest", "rest", "every actuator at its rest length (control)", control=True),
+                Group("sampled", f"S1-S{n}", f"random in-limit configurations (seed {seed})")),
+        length_unit="m", robot=robot.name, source="<sampled>",
+        description=f"sampled: the rest configuration and {n} random in-limit configurations of robot "
+                    f"'{robot.name}' (seed {seed})" + (f", since {reason}" if reason else ""),
+    )
 
 
 def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet | str | Path | None = None, *,
@@ -238,6 +284,11 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
     robot, configs = _resolve(robot, configs)
+    if jones_arc_length in ("sin", "arcsin") and "jones" in names and not any(s.n_disks for s in robot.sections):
+        raise ValueError(f"--jones-arc {jones_arc_length} (jones_arc_length): robot '{robot.name}' has no spacer "
+                         "disks (n_disks = 0 in every section), so the n-disk arc length does not apply and Jones "
+                         "would be unchanged; use --jones-arc auto or mean, or --jones-disks N,M for the study of "
+                         "the n-disk form with N and M disks per section")
     lengths = configuration_lengths(robot, configs)
     options = {"godage": {"order": godage_order}, "walker_frazelle": {"span": span},
                "jones": {"arc_length": jones_arc_length}, "allen": {}}
@@ -310,5 +361,5 @@ def _model_names(models) -> tuple[str, ...]:
 __all__ = [
     "run_comparison", "ComparisonResult", "AccuracyResult", "MeasuredResult", "StabilityResult", "OrderStudy",
     "ModelCost", "CostStudy", "Configuration", "ConfigurationSet", "ConfigFileError", "Group", "load_configurations",
-    "load_measured", "configuration_lengths", "table3", "MODELS", "PAPER_CONFIGS",
+    "load_measured", "configuration_lengths", "sampled_configurations", "table3", "MODELS", "PAPER_CONFIGS",
 ]
