@@ -5,7 +5,8 @@ import pytest
 
 import ccik
 from ccik import batch
-from ccik.batch.workspace import explore_actuator_space, sample_actuator_space, voxel_volume
+from ccik.batch.workspace import (CENTRE_TOL, NEIGHBOURS, explore_actuator_space, reachable_centres,
+                                  sample_actuator_space, voxel_volume)
 
 
 def test_voxel_volume_of_a_filled_cube_and_a_point():
@@ -68,17 +69,88 @@ def test_explore_stays_within_limits_and_reaches_further(tdcr2, octarm):
 def test_workspace_convergence_plot_and_dexterity(octarm, tmp_path):
     model = ccik.make_model(octarm, "allen")
     ws = batch.workspace(model, 20000, seed=4)
-    assert [m for m, _ in ws.convergence] == [200, 2000, 20000]
-    assert ws.convergence[-1][1] == ws.volume and ws.volume == ws.voxels * ws.resolution ** 3
+    assert [m for m, _ in ws.convergence] == [2000, 6666, 20000]
+    assert [m for m, _ in ws.sampled_convergence] == [2000, 6666, 20000]
+    assert ws.convergence[-1][1] == ws.volume and ws.volume == pytest.approx(ws.voxels * ws.resolution ** 3, rel=1e-12)
+    assert ws.sampled_volume == voxel_volume(ws.points, ws.resolution)[0]
     assert ws.resolution == pytest.approx(sum(s.rest_length for s in octarm.sections) / 10)
     assert np.allclose(np.linalg.norm(ws.directions, axis=1), 1.0)
     path = ws.plot(tmp_path / "ws.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     centres, frac = ws.dexterity()
-    assert len(centres) == ws.voxels and np.all((frac > 0) & (frac <= 1))
+    assert len(centres) == ws.sampled_voxels and np.all((frac > 0) & (frac <= 1))
     assert np.all(centres >= ws.bounds[:, 0] - ws.resolution) and np.all(centres <= ws.bounds[:, 1] + ws.resolution)
     s = ws.summary()
     assert s["samples"] == 20000 and s["relative_change_last_decade"] == ws.relative_change
+    assert ws.relative_change == abs(ws.convergence[-1][1] - ws.convergence[0][1]) / ws.volume
+
+
+def _four_section_tendon_arm():
+    sec = dict(rest_length=0.05, radius=0.006, length_limits=(0.046, 0.054), extensible=False)
+    return ccik.Robot(name="tendon4", sections=tuple(ccik.Section(**sec) for _ in range(4)))
+
+
+@pytest.mark.parametrize("robot_name", ["tdcr2", "octarm", "tendon4"])
+def test_reached_centres_are_certified_and_converge_in_the_sample_count(robot_name, request):
+    """Every counted centre is reached: FK (the per-call model, not the batch path) of its actuator
+    lengths lies within CENTRE_TOL of it, within every limit. And the volume from 10x fewer
+    samples is within 1 % (the sampled-voxel count is not: it keeps growing on octarm)."""
+    robot = _four_section_tendon_arm() if robot_name == "tendon4" else request.getfixturevalue(robot_name)
+    model = ccik.make_model(robot, "allen")
+    h = 0.2 if robot_name == "octarm" else None  # coarse voxels keep the test fast; default elsewhere
+    n = 5000 if robot_name == "tendon4" else 20000
+    ws = batch.workspace(model, n, seed=7, resolution=h)
+    centres, q, tried = reachable_centres(model, ws.actuator_lengths, ws.points, ws.resolution)
+    assert np.array_equal(centres, ws.centres) and tried == ws.centres_tried and len(centres) > 20
+    b = robot.feasible_length_bounds
+    assert np.all((q >= b[:, 0] - 1e-12) & (q <= b[:, 1] + 1e-12))
+    A, sums = robot.sum_constraints()
+    if A.shape[0]:
+        assert np.abs(q @ A.T - sums).max() < 1e-9
+    tips = np.array([model.fk(qi)[:3, 3] for qi in q[:: max(1, len(q) // 300)]])
+    assert np.linalg.norm(tips - centres[:: max(1, len(q) // 300)], axis=1).max() <= CENTRE_TOL * (1 + 1e-9)
+    # centres lie on the voxel lattice, at distinct voxels
+    idx = centres / ws.resolution - 0.5
+    assert np.allclose(idx, np.round(idx), atol=1e-9) and len(np.unique(np.round(idx), axis=0)) == len(idx)
+    (m0, v0), (m1, v1) = ws.convergence[0], ws.convergence[-1]
+    assert (m0, m1) == (n // 10, n) and abs(v1 - v0) / v1 < 0.01
+
+
+def test_unreached_neighbours_are_unreachable(tdcr2):
+    """The flood tried every neighbour of a reached centre; those it did not reach are checked
+    with the per-target solver and many more restarts: (almost) none of them is reachable."""
+    model = ccik.make_model(tdcr2, "allen")
+    ws = batch.workspace(model, 5000, seed=2, convergence=False)
+    h = ws.resolution
+    lattice = {tuple(v) for v in np.round(ws.centres / h - 0.5).astype(int).tolist()}
+    rim = {tuple(np.add(v, o)) for v in lattice for o in NEIGHBOURS.tolist()} - lattice
+    rim = np.array(sorted(rim))
+    rng = np.random.default_rng(0)
+    pick = rim[rng.choice(len(rim), size=min(40, len(rim)), replace=False)]
+    found = sum(ccik.solve_ik(model, (p + 0.5) * h, restarts=30, seed=1).success for p in pick)
+    assert found <= 2, f"{found} of {len(pick)} unreached neighbours are reachable"
+
+
+def test_volume_of_a_single_section_against_dense_sampling():
+    """One extensible section: 3 actuators map onto a 3-D workspace. Brute force: the voxels whose
+    centre lies within h/10 of one of 2·10⁶ uniform samples' tips. Nearly all of them are
+    counted, and those that are not are found unreachable by the per-target solver with 30
+    restarts (they lie just outside the workspace)."""
+    robot = ccik.Robot(name="one", sections=(ccik.Section(rest_length=0.2, radius=0.02,
+                                                          length_limits=(0.16, 0.26)),))
+    model = ccik.make_model(robot, "allen")
+    h = 0.01
+    ws = batch.workspace(model, 3000, seed=1, resolution=h, convergence=False)
+    Q = sample_actuator_space(robot, 2_000_000, seed=5, method="uniform")
+    P = model.fk_batch(Q)[:, :3, 3]
+    near = np.abs(P / h - 0.5 - np.round(P / h - 0.5)).max(axis=1) <= 0.1
+    dense = {tuple(v) for v in np.round(P[near] / h - 0.5).astype(int).tolist()}
+    got = {tuple(v) for v in np.round(ws.centres / h - 0.5).astype(int).tolist()}
+    assert len(dense) > 200 and len(dense - got) <= 0.1 * len(dense)
+    missed = np.array(sorted(dense - got))
+    pick = missed[np.random.default_rng(0).choice(len(missed), size=min(30, len(missed)), replace=False)]
+    found = sum(ccik.solve_ik(model, (v + 0.5) * h, restarts=30, seed=1).success for v in pick)
+    assert found <= 1, f"{found} of {len(pick)} missed centres are reachable"
 
 
 def test_dexterity_equals_a_brute_force_count(octarm):

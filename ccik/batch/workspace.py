@@ -134,17 +134,40 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
     Z = np.empty((n_samples, 3))
     Q[:n0] = sample_actuator_space(robot, n0, seed=seed, method="uniform")
     P[:n0], Z[:n0] = tips(Q[:n0])
+    counted = 0
     done = n0
+    # Visits per voxel: a dense grid over the reach sphere when it is small, else sparse keys.
+    reach = float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
+    side = int(2 * math.ceil(reach / resolution) + 3)
+    cell = np.empty(n_samples, dtype=np.int64)
+    if side ** 3 <= 1 << 24:
+        visits = np.zeros(side ** 3, dtype=np.int64)
+        half = side // 2
+
+        def counter(Pn):
+            i = np.clip(np.floor(Pn / resolution).astype(np.int64) + half, 0, side - 1)
+            lin = (i[:, 0] * side + i[:, 1]) * side + i[:, 2]
+            cell[counted:counted + len(Pn)] = lin
+            visits[:] += np.bincount(lin, minlength=side ** 3)
+            return visits
+    else:
+        def counter(Pn):
+            k = _voxel_keys(P[:counted + len(Pn)], resolution)
+            _, inv, cnt = np.unique(k, return_inverse=True, return_counts=True)
+            cell[:counted + len(Pn)] = inv
+            return cnt
     for r in range(EXPLORE_ROUNDS):
         m = (n_samples - n0) // EXPLORE_ROUNDS if r < EXPLORE_ROUNDS - 1 else n_samples - done
         if m <= 0:
             continue
-        _, inv, cnt = np.unique(_voxel_keys(P[:done], resolution), return_inverse=True, return_counts=True)
-        w = 1.0 / np.square(cnt.astype(float))[inv]
+        cells = counter(P[counted:done])
+        counted = done
+        w = 1.0 / np.square(cells[cell[:done]].astype(float))
         parents = Q[:done][rng.choice(done, size=m, p=w / w.sum())]
         C = parents + EXPLORE_STEP * (hi - lo) * rng.standard_normal((m, n))
-        jump = rng.random((m, n)) < EXPLORE_SNAP
-        C = np.clip(np.where(jump, np.where(rng.random((m, n)) < 0.5, lo, hi), C), lo, hi)
+        u = rng.random((m, n))  # u < SNAP: jump to a limit, the lower one when u < SNAP / 2
+        C = np.clip(C, lo, hi, out=C)
+        C = np.where(u < EXPLORE_SNAP, np.where(u < EXPLORE_SNAP / 2, lo, hi), C)
         for i in inext:
             s = robot.sections[i]
             c = slice(3 * i, 3 * i + 3)
@@ -162,11 +185,96 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
     return Q, P, Z
 
 
+_KEY_OFFSET = 1 << 20
+NEIGHBOURS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
+CENTRE_TOL = 1e-6  # [m]: a voxel centre counts when IK reaches it this closely (checked by FK)
+CENTRE_RESTARTS = 1  # IK restarts per voxel centre, beyond the seed from a sample (2 finds 0.2 % more on octarm)
+
+
+def _keys(idx: np.ndarray) -> np.ndarray:
+    i = idx + _KEY_OFFSET
+    return (i[..., 0] << 42) | (i[..., 1] << 21) | i[..., 2]
+
+
+def _unkeys(keys: np.ndarray) -> np.ndarray:
+    mask = (1 << 21) - 1
+    return np.stack([(keys >> 42) & mask, (keys >> 21) & mask, keys & mask], axis=-1) - _KEY_OFFSET
+
+
+def reachable_centres(model, actuator_lengths: np.ndarray, points: np.ndarray, resolution: float, *,
+                      workers=None, client=None, max_rounds: int = 1000) -> tuple[np.ndarray, np.ndarray, int]:
+    """Voxel centres (M, 3) [m] that the tip provably reaches, with the actuator lengths (M, n) [m]
+    that reach each one, and the number of centres tried.
+
+    Candidates are the voxels holding a sample and their 26 neighbours; each is solved by IK
+    (position only, tolerance CENTRE_TOL, CENTRE_RESTARTS restarts), seeded with the first sample in
+    the voxel it came from. Each reached centre's neighbours become candidates,
+    seeded with its solution, until no new centre is reached (a flood fill of the reachable
+    centres, bounded by the reach sphere). A centre counts only if FK of the IK solution lies within
+    CENTRE_TOL of it and the solution is within every limit: the count is a certified lower bound
+    of the centres in the workspace; it misses a reachable centre only where IK fails from every
+    start, or a piece of workspace no sample and no reached neighbour leads to."""
+    from .evaluate import fk as batch_fk
+    from .ik import solve_ik as batch_solve_ik
+
+    robot = model.robot
+    h = float(resolution)
+    b = robot.feasible_length_bounds
+    A, sums = robot.sum_constraints()
+    reach = float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
+    occ_keys, first = np.unique(_keys(np.floor(points / h).astype(np.int64)), return_index=True)
+    occ_q = actuator_lengths[first]
+
+    def spread(src_keys, src_q):
+        """Candidates: src voxels and their neighbours (keys, seeds), unique, inside the reach sphere."""
+        I = _unkeys(src_keys)
+        nk = np.concatenate([src_keys] + [_keys(I + o) for o in NEIGHBOURS])
+        nq = np.concatenate([np.arange(len(src_keys))] * (len(NEIGHBOURS) + 1))
+        u, at = np.unique(nk, return_index=True)
+        centre = (_unkeys(u) + 0.5) * h
+        inside = np.linalg.norm(centre, axis=1) <= reach + h
+        return u[inside], src_q[nq[at[inside]]]
+
+    tried = np.empty(0, dtype=np.int64)
+    got_keys, got_q = [], []
+    cand_keys, cand_q = spread(occ_keys, occ_q)
+    for _ in range(max_rounds):
+        new = ~np.isin(cand_keys, tried)
+        cand_keys, cand_q = cand_keys[new], cand_q[new]
+        if len(cand_keys) == 0:
+            break
+        tried = np.union1d(tried, cand_keys)
+        centres = (_unkeys(cand_keys) + 0.5) * h
+        res = batch_solve_ik(model, centres, cand_q, workers=workers, client=client, progress=False,
+                             restarts=CENTRE_RESTARTS, tol_position=CENTRE_TOL)
+        q = res.q
+        ok = np.asarray(res.success, dtype=bool) & np.all(np.isfinite(q), axis=1)
+        if ok.any():
+            tip = batch_fk(model, q[ok], workers=workers, client=client)[:, :3, 3]
+            certified = np.linalg.norm(tip - centres[ok], axis=1) <= CENTRE_TOL * (1 + 1e-9)
+            certified &= np.all((q[ok] >= b[:, 0] - 1e-12) & (q[ok] <= b[:, 1] + 1e-12), axis=1)
+            if A.shape[0]:
+                certified &= np.abs(q[ok] @ A.T - sums).max(axis=1) <= 1e-9
+            ok[np.flatnonzero(ok)[~certified]] = False
+        got_keys.append(cand_keys[ok])
+        got_q.append(q[ok])
+        if not ok.any():
+            break
+        cand_keys, cand_q = spread(cand_keys[ok], q[ok])
+    keys_in = np.concatenate(got_keys) if got_keys else np.empty(0, dtype=np.int64)
+    q_in = np.concatenate(got_q) if got_q else np.empty((0, robot.n_actuators))
+    o = np.argsort(keys_in)
+    return (_unkeys(keys_in[o]) + 0.5) * h, q_in[o], int(len(tried))
+
+
 @dataclass
 class Workspace:
     """Sampled reachable workspace. points: (N, 3) tip positions [m]; directions: (N, 3) tip z
-    axes; actuator_lengths: (N, n) [m]; volume [m³] at `resolution` [m]; convergence: list of
-    (samples, volume [m³]) on growing prefixes of the samples."""
+    axes; actuator_lengths: (N, n) [m]; volume [m³]: resolution³ × the number of voxel centres
+    (edge `resolution` [m]) the tip provably reaches (`centres`, (M, 3) [m]); voxels: that number;
+    sampled_volume [m³]: resolution³ × the voxels holding a sample (sampled_voxels); convergence:
+    list of (samples, volume [m³]) with the first n/10, n/3 and all n samples as seeds;
+    sampled_convergence: the same for sampled_volume."""
 
     robot_name: str
     model_name: str
@@ -179,6 +287,11 @@ class Workspace:
     convergence: list = field(default_factory=list)
     method: str = "sobol"
     time_s: float = 0.0
+    centres: np.ndarray | None = None
+    sampled_volume: float = 0.0
+    sampled_voxels: int = 0
+    sampled_convergence: list = field(default_factory=list)
+    centres_tried: int = 0
 
     @property
     def bounds(self) -> np.ndarray:
@@ -187,16 +300,20 @@ class Workspace:
 
     @property
     def relative_change(self) -> float | None:
-        """|V(N) − V(N/10)| / V(N) of the last two convergence entries."""
+        """|V(n) − V(n/10)| / V(n): the volume's change over the last tenfold of samples (seeds)."""
         if len(self.convergence) < 2 or not self.convergence[-1][1]:
             return None
-        return abs(self.convergence[-1][1] - self.convergence[-2][1]) / self.convergence[-1][1]
+        return abs(self.convergence[-1][1] - self.convergence[0][1]) / self.convergence[-1][1]
 
     def summary(self) -> dict:
         return {"robot": self.robot_name, "model": self.model_name, "samples": int(len(self.points)),
-                "method": self.method, "resolution_m": self.resolution, "volume_m3": self.volume,
-                "voxels": self.voxels, "convergence": [{"samples": s, "volume_m3": v} for s, v in self.convergence],
+                "method": self.method, "resolution_m": self.resolution,
+                "estimator": "voxel centres reached by IK (certified by FK), times resolution^3",
+                "volume_m3": self.volume, "voxels": self.voxels, "centres_tried": self.centres_tried,
+                "convergence": [{"samples": s, "volume_m3": v} for s, v in self.convergence],
                 "relative_change_last_decade": self.relative_change,
+                "sampled_volume_m3": self.sampled_volume, "sampled_voxels": self.sampled_voxels,
+                "sampled_convergence": [{"samples": s, "volume_m3": v} for s, v in self.sampled_convergence],
                 "bounds_m": self.bounds.tolist(), "time_s": self.time_s}
 
     def dexterity(self, resolution: float | None = None, bins: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -227,8 +344,8 @@ class Workspace:
         return centres, counts / (2 * bins * bins)
 
     def plot(self, path, max_points: int = 8000):
-        """Figure with the point cloud and three sections (xy, xz, yz through the centroid) of the
-        occupied voxels, written to `path` (png, pdf, svg)."""
+        """Figure with the point cloud (at most max_points of it) and three sections (xy, xz, yz
+        through the centroid) of the reached voxel centres, written to `path` (png, pdf, svg)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -246,8 +363,10 @@ class Workspace:
         centre = P.mean(axis=0)
         for k, (a, b, c, name) in enumerate(((0, 1, 2, "xy"), (0, 2, 1, "xz"), (1, 2, 0, "yz"))):
             axk = fig.add_subplot(2, 2, k + 2)
-            near = np.abs(P[:, c] - centre[c]) <= h / 2
-            Q = P[near]
+            # the reached voxel centres (the volume's voxels) in the layer nearest the centroid
+            C = self.centres if self.centres is not None and len(self.centres) else P
+            near = np.abs(C[:, c] - centre[c]) <= h / 2
+            Q = C[near]
             if len(Q):
                 ia = np.floor(Q[:, a] / h).astype(int)
                 ib = np.floor(Q[:, b] / h).astype(int)
@@ -268,10 +387,12 @@ class Workspace:
 
 def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", resolution: float | None = None,
               workers: int | None = None, client=None, chunk_size: int | None = None,
-              progress=False) -> Workspace:
-    """Sample n_samples actuator configurations within every limit, evaluate the tips (in
-    chunks, on threads or a cluster), and measure the reachable volume on voxels of edge
-    `resolution` [m] (default: total rest length / 25), with its convergence in the sample count."""
+              progress=False, convergence: bool = True) -> Workspace:
+    """Sample n_samples actuator configurations within every limit, evaluate the tips (in chunks,
+    on threads or a cluster), and measure the reachable volume: resolution³ × the voxel centres
+    the tip provably reaches (`reachable_centres`), voxels of edge `resolution` [m] (default:
+    total rest length / 10). With convergence=True the same volume is measured with the first
+    n/10 and n/3 of the samples as seeds, so the convergence in the sample count is reported."""
     import time
 
     t0 = time.perf_counter()
@@ -285,31 +406,29 @@ def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", 
         raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    resolution = float(resolution)
 
-    def sample(n):
-        if method == "explore":
-            return explore_actuator_space(model, n, resolution, seed=seed, workers=workers, client=client,
-                                          chunk_size=chunk_size, progress=progress and n == n_samples)
-        Q = sample_actuator_space(robot, n, seed=seed, method=method)
-        T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size,
-                     progress=progress and n == n_samples)
-        return Q, np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, 2])
-
-    Q, points, directions = sample(n_samples)
-    volume, voxels = voxel_volume(points, resolution)
-    convergence = []
-    for frac in (0.01, 0.1):
-        m = int(round(frac * n_samples))
-        if m >= 1 and (not convergence or m > convergence[-1][0]):
-            # explore: a run of its own with m samples (its samples are not a prefix); else the prefix
-            P = sample(m)[1] if method == "explore" else points[:m]
-            convergence.append((m, voxel_volume(P, resolution)[0]))
-    convergence.append((n_samples, volume))
+    if method == "explore":
+        Q, points, directions = explore_actuator_space(model, n_samples, resolution, seed=seed, workers=workers,
+                                                       client=client, chunk_size=chunk_size, progress=progress)
+    else:
+        Q = sample_actuator_space(robot, n_samples, seed=seed, method=method)
+        T = batch_fk(model, Q, workers=workers, client=client, chunk_size=chunk_size, progress=progress)
+        points, directions = np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, 2])
+    sizes = [n_samples]
+    if convergence:
+        sizes = sorted({m for m in (n_samples // 10, n_samples // 3) if 1 <= m < n_samples}) + [n_samples]
+    conv, sconv = [], []
+    for m in sizes:
+        c, cq, tried = reachable_centres(model, Q[:m], points[:m], resolution, workers=workers, client=client)
+        conv.append((m, len(c) * resolution ** 3))
+        sconv.append((m, voxel_volume(points[:m], resolution)[0]))
+    sampled_volume, sampled_voxels = voxel_volume(points, resolution)
     used = method
     if method == "sobol":
         try:
             import scipy.stats  # noqa: F401
         except ImportError:
             used = "uniform"
-    return Workspace(robot.name, model.name, Q, points, directions, float(resolution), volume, voxels,
-                     convergence, used, time.perf_counter() - t0)
+    return Workspace(robot.name, model.name, Q, points, directions, resolution, len(c) * resolution ** 3, len(c),
+                     conv, used, time.perf_counter() - t0, c, sampled_volume, sampled_voxels, sconv, tried)

@@ -81,9 +81,13 @@ def run(args) -> int:
         print(dump_json(s))
         return 0
     print(f"robot {robot.name}, model {model.name}: {n} samples ({ws.method}) in {ws.time_s:.2f} s")
-    print(f"reachable volume {ws.volume:.4g} m^3 ({ws.voxels} voxels of {ws.resolution * 1e3:.3g} mm)")
-    print("convergence: " + ", ".join(f"{m} samples {v:.4g} m^3" for m, v in ws.convergence)
-          + (f"; last decade {100 * ws.relative_change:.2f} %" if ws.relative_change is not None else ""))
+    print(f"reachable volume {ws.volume:.4g} m^3 ({ws.voxels} voxel centres of {ws.resolution * 1e3:.3g} mm "
+          f"reached by IK, of {ws.centres_tried} tried)")
+    print("convergence (samples as seeds): " + ", ".join(f"{m} samples {v:.4g} m^3" for m, v in ws.convergence)
+          + (f"; change over the last tenfold {100 * ws.relative_change:.2f} %"
+             if ws.relative_change is not None else ""))
+    print(f"voxels holding a sample: {ws.sampled_volume:.4g} m^3 ({ws.sampled_voxels}; grows with the samples: "
+          + ", ".join(f"{v:.4g}" for _, v in ws.sampled_convergence) + ")")
     b = ws.bounds
     print("tip bounds [m]: " + ", ".join(f"{a} {b[i, 0]:.3f}..{b[i, 1]:.3f}" for i, a in enumerate("xyz")))
     if out is not None:
