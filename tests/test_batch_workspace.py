@@ -168,3 +168,8 @@ def test_dexterity_equals_a_brute_force_count(octarm):
     assert all(got[k] == len(v) / (2 * bins * bins) for k, v in cells.items())
     with pytest.raises(ValueError, match="bins"):
         ws.dexterity(bins=0)
+
+
+def test_too_fine_a_resolution_is_refused_before_the_ik(octarm):
+    with pytest.raises(ValueError, match="resolution .* too fine"):
+        batch.workspace(ccik.make_model(octarm, "allen"), 200_000, resolution=0.002)

@@ -1,17 +1,28 @@
-"""`ccik.batch.workspace`: the reachable tip workspace of a robot, sampled in actuator space.
+"""`ccik.batch.workspace`: the reachable tip workspace of a robot and its volume.
 
 Samples lie within every limit: length limits intersected with the pressure limits, and each
-inextensible section's sum l1 + l2 + l3 = 3·L0 (sampled on that plane within the box). The volume
-is the number of occupied voxels of edge `resolution` [m] times its cube; its convergence is the
-same count for 1 %, 10 % and all of the samples.
+inextensible section's sum l1 + l2 + l3 = 3·L0 (kept exact). method="explore" (the default)
+spends 10 % of the samples uniformly and grows the rest from the samples in the least-visited
+voxels (random steps and jumps to actuator limits); "sobol" and "uniform" sample the box only.
 
-Uniform (or Sobol) samples of actuator space reach the workspace's outer parts rarely: a
-multisection arm that can curl reaches its extreme tip positions only from corners of the
-actuator box. method="explore" (the default) therefore spends 10 % of the samples globally (Sobol)
-and grows the rest from the samples in the least-visited voxels, by random steps and jumps to
-actuator limits (always within every limit): the voxel count then approaches the true
-reachable volume much faster (on octarm at 84 mm voxels, 10⁶ samples: 3.5 m³ against 2.6 m³
-from Sobol samples; `ccik workspace --method ...`).
+The volume estimator (`Workspace.volume`) is V = h³ · #{voxel centres the tip provably reaches},
+on the lattice of voxels of edge h (`resolution`; default: total rest length / 10, 84 mm on
+octarm, 8 mm on tdcr2). The candidates are the voxels that hold a sample and their 26
+neighbours; each centre is solved by the batch IK (position only, tolerance CENTRE_TOL = 1e-6 m,
+CENTRE_RESTARTS) seeded by a sample of the voxel it came from, and each reached centre's
+neighbours become candidates seeded by its solution until none is reached (a flood fill bounded by
+the reach sphere). A centre counts only if FK of its solution lies within CENTRE_TOL of it and the
+solution is within every limit. This is the midpoint rule for the volume of the reachable set W:
+it converges to |W| as h → 0 (error of the order of W's surface area times h), and at a fixed h it
+depends on the samples only through the seeds, so it settles with few samples: on octarm at 84 mm,
+2.92 m³ with 10⁴, 10⁵ and 10⁶ samples (changes below 0.2 %), while the count of voxels that
+hold a sample (`sampled_volume`, reported beside it) still grows by 8 % from 10⁵ to 10⁶ samples
+(the outer voxels that W only clips are hit ever more rarely). It misses a reachable centre only
+where IK fails from every start, or a piece of W that no sample and no reached neighbour leads to;
+it is a lower bound of the centre count, never counting an unreached centre. For a workspace
+thinner than h (tendon arms with few sections) it is far below `sampled_volume`, which then counts
+every voxel the thin set touches. `Workspace.convergence` is V with the first n/10, n/3 and all n
+samples as seeds; `relative_change` is |V(n) − V(n/10)| / V(n).
 """
 
 from __future__ import annotations
@@ -188,6 +199,7 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
 _KEY_OFFSET = 1 << 20
 NEIGHBOURS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 CENTRE_TOL = 1e-6  # [m]: a voxel centre counts when IK reaches it this closely (checked by FK)
+MAX_CENTRES = 400_000  # IK solves per volume; beyond this the resolution is refused as too fine
 CENTRE_RESTARTS = 1  # IK restarts per voxel centre, beyond the seed from a sample (2 finds 0.2 % more on octarm)
 
 
@@ -224,6 +236,9 @@ def reachable_centres(model, actuator_lengths: np.ndarray, points: np.ndarray, r
     reach = float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
     occ_keys, first = np.unique(_keys(np.floor(points / h).astype(np.int64)), return_index=True)
     occ_q = actuator_lengths[first]
+    if 4 * len(occ_keys) > MAX_CENTRES:  # each sampled voxel brings itself and its rim: refuse before any IK
+        raise ValueError(f"resolution {h:g} m is too fine: the samples alone hold {len(occ_keys)} voxels, and the "
+                         f"volume would need more than {MAX_CENTRES} IK solves; pass a coarser resolution")
 
     def spread(src_keys, src_q):
         """Candidates: src voxels and their neighbours (keys, seeds), unique, inside the reach sphere."""
@@ -243,6 +258,9 @@ def reachable_centres(model, actuator_lengths: np.ndarray, points: np.ndarray, r
         cand_keys, cand_q = cand_keys[new], cand_q[new]
         if len(cand_keys) == 0:
             break
+        if len(tried) + len(cand_keys) > MAX_CENTRES:
+            raise ValueError(f"resolution {h:g} m is too fine: the volume would need more than {MAX_CENTRES} "
+                             "IK solves (voxel centres); pass a coarser resolution")
         tried = np.union1d(tried, cand_keys)
         centres = (_unkeys(cand_keys) + 0.5) * h
         res = batch_solve_ik(model, centres, cand_q, workers=workers, client=client, progress=False,
