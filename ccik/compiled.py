@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -150,8 +151,8 @@ def kernel_source(sym: SymbolicKinematics) -> str:
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile C source to a shared library in the cache (reused when the source is unchanged).
 
-    A cached file that no longer loads (truncated by a full disk or a killed copy) is rebuilt,
-    with one warning."""
+    Each library has a sidecar recording its size and SHA-256; a cached file that does not match
+    it (truncated by a full disk or a killed copy, or without a record) is rebuilt, with one warning."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
@@ -160,15 +161,19 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
     out_dir = cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
     lib = out_dir / f"{name}_{digest}.so"
-    if lib.exists():
+    sidecar = _sidecar(lib)
+    if lib.exists() or sidecar.exists():
+        # Verified by size and SHA-256 from the sidecar, never by loading: mapping a truncated
+        # library in-process can kill the interpreter with SIGBUS.
         problem = _damaged(lib)
         if problem is None:
             return lib
-        _warn_once(f"damaged:{lib}", f"ccik: the cached kernel {lib} was damaged ({problem}); rebuilt it.")
-        try:
-            lib.unlink()
-        except FileNotFoundError:
-            pass
+        _warn_once(f"damaged:{lib}:{problem}", f"ccik: the cached library {lib} could not be verified ({problem}); rebuilt it.")
+        for path in (sidecar, lib):
+            try:
+                path.unlink()
+            except FileNotFoundError:
+                pass
     with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
@@ -176,16 +181,40 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
         proc = subprocess.run([cc, *flags, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"C compilation of {name} failed:\n{proc.stderr[-2000:]}")
-        os.replace(tmp_lib, lib)  # atomic, so concurrent processes never load a partial file
+        data = tmp_lib.read_bytes()
+        tmp_sidecar = Path(tmp) / sidecar.name
+        tmp_sidecar.write_text(json.dumps({"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}))
+        # Both atomic, library first: a process that reads in between sees an old or missing
+        # sidecar, fails verification and rebuilds; it never loads an unverified file.
+        os.replace(tmp_lib, lib)
+        os.replace(tmp_sidecar, sidecar)
     return lib
 
 
+def _sidecar(lib: Path) -> Path:
+    """The JSON record {size, sha256} of a built library, written after the build."""
+    return lib.with_name(lib.name + ".sha256.json")
+
+
 def _damaged(lib: Path) -> str | None:
-    """Why the cached library cannot be loaded, or None when it loads."""
+    """Why the cached library fails verification against its sidecar, or None when it matches."""
     try:
-        ctypes.CDLL(str(lib))
+        record = json.loads(_sidecar(lib).read_text())
+        size, digest = int(record["size"]), str(record["sha256"])
+    except FileNotFoundError:
+        return "no size and hash record"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "its size and hash record is unreadable"
+    try:
+        data = lib.read_bytes()
+    except FileNotFoundError:
+        return "the library is missing"
     except OSError as exc:
-        return " ".join(str(exc).replace(str(lib) + ":", "").split()) or "does not load"
+        return f"unreadable: {exc.strerror or exc}"
+    if len(data) != size:
+        return f"{len(data)} bytes, built with {size}"
+    if hashlib.sha256(data).hexdigest() != digest:
+        return "its SHA-256 differs from the one recorded at build time"
     return None
 
 

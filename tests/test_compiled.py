@@ -152,9 +152,72 @@ def test_truncated_kernel_is_rebuilt_with_one_warning(tmp_path):
     again = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
     assert again.returncode == 0, again.stderr
     assert again.stdout == first.stdout
-    assert again.stderr.count("damaged") == 1 and "rebuilt" in again.stderr
+    assert again.stderr.count("could not be verified") == 1 and "rebuilt" in again.stderr
     third = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
-    assert third.returncode == 0 and "damaged" not in third.stderr
+    assert third.returncode == 0 and "could not be verified" not in third.stderr
+
+
+LIBRARY_KINDS = ("ccik_allen_3s_", "ccik_fastcall_", "ccik_batch_")
+
+
+@needs_cc
+@pytest.mark.parametrize("keep", [1000, 4000, 20000])
+def test_truncated_libraries_of_every_kind_are_rebuilt_without_a_crash(tmp_path, keep):
+    """A library cut short (full disk, killed copy) must never be mapped: loading it in-process can
+    kill Python with SIGBUS. Each kind is truncated, a fresh process must succeed with one warning each."""
+    cache = tmp_path / "cache"
+    code = """
+        import numpy as np, ccik
+        from ccik import batch
+        robot = ccik.load_robot("octarm")
+        m = ccik.make_model(robot, "allen")
+        q = robot.rest_lengths * 1.05
+        T, J = m.fk_jacobian(q)
+        r = batch.solve_ik(m, T[None, :3, 3], progress=False, workers=1)
+        print(m.backend, repr(float(m.fk(q)[2, 3])), repr(float(J.sum())), r.status_names[0])
+    """
+    first = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.split()[0] == "compiled+fastcall"
+    truncated = []
+    for prefix in LIBRARY_KINDS:
+        (lib,) = cache.glob(prefix + "*.so")
+        data = lib.read_bytes()
+        lib.write_bytes(data[:keep if keep < len(data) else len(data) // 2])
+        truncated.append(lib)
+    again = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert again.returncode == 0, (again.returncode, again.stderr)  # -7 would be SIGBUS
+    assert again.stdout == first.stdout
+    assert again.stderr.count("could not be verified") == len(LIBRARY_KINDS), again.stderr
+    for lib in truncated:
+        assert again.stderr.count(str(lib)) == 1
+    third = run_python(code, {"CCIK_CACHE_DIR": str(cache)}, tmp_path)
+    assert third.returncode == 0 and "could not be verified" not in third.stderr and third.stdout == first.stdout
+
+
+@needs_cc
+def test_library_with_same_size_but_other_bytes_or_no_record_is_rebuilt(tmp_path, monkeypatch):
+    import ctypes
+
+    from ccik.compiled import _damaged, build_shared_library
+
+    cache = tmp_path / "cache"
+    source = "int ccik_answer(void) { return 42; }\n"
+    monkeypatch.setenv("CCIK_CACHE_DIR", str(cache))
+    lib = build_shared_library(source, "ccik_probe")
+    sidecar = lib.with_name(lib.name + ".sha256.json")
+    assert sidecar.exists()
+    flipped = bytearray(lib.read_bytes())
+    flipped[len(flipped) // 2] ^= 0xFF
+    lib.write_bytes(bytes(flipped))
+    with pytest.warns(RuntimeWarning, match="SHA-256 differs"):
+        assert build_shared_library(source, "ccik_probe") == lib
+    assert lib.read_bytes() != bytes(flipped) and _damaged(lib) is None
+    assert ctypes.CDLL(str(lib)).ccik_answer() == 42
+    sidecar.unlink()
+    with pytest.warns(RuntimeWarning, match="no size and hash record"):
+        build_shared_library(source, "ccik_probe")
+    assert sidecar.exists() and _damaged(lib) is None
 
 
 @needs_cc
