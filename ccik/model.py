@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-import weakref
+import threading
 from functools import partial
 
 import casadi as ca
@@ -61,7 +61,8 @@ def _rebuild_model(robot: Robot, name: str, options: tuple) -> "Model":
 
 class Model:
     """A forward model of one robot. Cheap to create once its kind (model, options, section
-    count) has been compiled; not thread-safe (it owns its evaluation buffers): make one per thread.
+    count) has been compiled. Thread-safe: threads may share one model (the per-call fast path
+    has no shared state; the checked path locks its evaluation buffers).
     """
 
     def __init__(self, robot: Robot, kind: Kind, compiled: bool = True):
@@ -81,6 +82,9 @@ class Model:
         self._q = np.zeros(n)
         self._T = np.zeros((4, 4))
         self._J = np.zeros((6, n))
+        # Guards _q/_T/_J (and the VM's work buffers) on the checked path: ctypes releases the
+        # GIL during the call, so threads sharing a model would otherwise mix their buffers.
+        self._buffer_lock = threading.Lock()
         ptr = lambda a: ctypes.c_void_p(a.ctypes.data)  # noqa: E731
         self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr = ptr(self._q), ptr(self.geometry), ptr(self._T), ptr(self._J)
         self._function: ca.Function | None = None
@@ -114,12 +118,12 @@ class Model:
         if fast is not None:
             A, b = robot.sum_constraints()
             first = tuple(int(np.flatnonzero(row)[0]) for row in A)
-            me = weakref.ref(self)  # no reference cycle model ↔ evaluator
             ev = fast.evaluator(ctypes.cast(self._kernels.fk, ctypes.c_void_p).value,
                                 ctypes.cast(self._kernels.fk_jacobian, ctypes.c_void_p).value,
                                 self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
-                                lambda *a, **k: me()._fk_checked(*a, **k),
-                                lambda *a, **k: me()._fk_jacobian_checked(*a, **k))
+                                # strong: a saved m.fk keeps its model alive (the cycle
+                                # model ↔ evaluator is collected; the Evaluator supports GC)
+                                self._fk_checked, self._fk_jacobian_checked)
             self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
             # The bound C methods themselves, so that a call has no Python frame (the class
             # methods below document them and are the same functions otherwise).
@@ -165,16 +169,17 @@ class Model:
         return self._fk_checked(actuator_lengths, allow_outside_limits)
 
     def _fk_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
-        self._load(actuator_lengths)
-        rc = self._eval_fk()
-        if rc:
-            self._fail(rc, actuator_lengths)
-        if self._sums and not allow_outside_limits:
-            v = self._q.tolist()  # Python floats: cheaper than numpy for three additions
-            for i, target in self._sums:
-                if abs(v[i] + v[i + 1] + v[i + 2] - target) > SUM_TOL:
-                    self._check_sums(self._q)  # raises, with the message
-        return self._T.copy()
+        with self._buffer_lock:
+            self._load(actuator_lengths)
+            rc = self._eval_fk()
+            if rc:
+                self._fail(rc, actuator_lengths)
+            if self._sums and not allow_outside_limits:
+                v = self._q.tolist()  # Python floats: cheaper than numpy for three additions
+                for i, target in self._sums:
+                    if abs(v[i] + v[i + 1] + v[i + 2] - target) > SUM_TOL:
+                        self._check_sums(self._q)  # raises, with the message
+            return self._T.copy()
 
     def jacobian(self, actuator_lengths) -> np.ndarray:
         """(6, n): rows 0–2 ∂p/∂q, rows 3–5 ω with Ṙ = [ω]×R, base frame. Raises
@@ -186,11 +191,12 @@ class Model:
         return self._fkj_call(actuator_lengths)
 
     def _fk_jacobian_checked(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
-        self._load(actuator_lengths)
-        rc = self._eval_fkj()
-        if rc:
-            self._fail(rc, actuator_lengths)
-        return self._T.copy(), self._J.copy()
+        with self._buffer_lock:
+            self._load(actuator_lengths)
+            rc = self._eval_fkj()
+            if rc:
+                self._fail(rc, actuator_lengths)
+            return self._T.copy(), self._J.copy()
 
     def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """Tip poses (N, 4, 4) for actuator lengths (N, n) [m], evaluated in C without a Python loop."""
@@ -302,13 +308,14 @@ class Model:
     def _validated(self, actuator_lengths, allow_outside_limits: bool) -> np.ndarray:
         """Checked copy of the lengths, after the same evaluation `fk` does, so that every
         entry point raises where `fk` raises."""
-        self._load(actuator_lengths)
-        rc = self._eval_fk()
-        if rc:
-            self._fail(rc, actuator_lengths)
-        if self._sums and not allow_outside_limits:
-            self._check_sums(self._q)
-        return self._q.copy()
+        with self._buffer_lock:
+            self._load(actuator_lengths)
+            rc = self._eval_fk()
+            if rc:
+                self._fail(rc, actuator_lengths)
+            if self._sums and not allow_outside_limits:
+                self._check_sums(self._q)
+            return self._q.copy()
 
     def _check_sums(self, q: np.ndarray, where: str = "actuator_lengths"):
         v = q.tolist()

@@ -246,10 +246,11 @@ def test_bench_rows_stay_aligned_for_long_labels():
 
 
 @needs_cc
-def test_fast_methods_pass_other_calls_to_the_checked_path(allen, monkeypatch):
+def test_fast_methods_pass_other_calls_to_the_checked_path(octarm, monkeypatch):
     # options given to fk / fk_jacobian (for example by the input validation) reach the checked path
     seen = []
-    monkeypatch.setattr(type(allen), "_fk_checked", lambda self, q, **kw: seen.append(kw) or "checked")
+    monkeypatch.setattr(Model, "_fk_checked", lambda self, q, **kw: seen.append(kw) or "checked")
+    allen = ccik.make_model(octarm, "allen")  # binds its fallbacks at construction
     q = allen.robot.rest_lengths * 1.05
     assert allen.fk(q, allow_outside_limits=True) == "checked" and seen == [{"allow_outside_limits": True}]
     assert isinstance(allen.fk(q), np.ndarray)  # the plain call stays on the fast path

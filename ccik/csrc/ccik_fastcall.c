@@ -8,6 +8,10 @@
  * l1 + l2 + l3 = 3 L0 to within sum_tol.  Anything else -- lists, other dtypes, a violated sum,
  * a non-finite result -- goes to the Python fallback, which validates the input and raises the
  * specific error (or evaluates when its own rules accept the input).
+ *
+ * Thread safety: the fast path holds the GIL throughout, reads only the caller's array and the
+ * immutable geometry, keeps the kernel's work arrays on the C stack and writes into new output
+ * arrays, so threads sharing one model never share a buffer here.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -53,8 +57,15 @@ static int fast_input(Evaluator *self, PyObject *q, const double **data) {
  * as a validator's flags) goes to the Python fallback unchanged. */
 #define EV_SIMPLE(nargs, kwnames) ((nargs) == 1 && (!(kwnames) || PyTuple_GET_SIZE(kwnames) == 0))
 
+/* A cleared evaluator (only reachable while the GC breaks a cycle) has no fallbacks. */
+static PyObject *ev_cleared(void) {
+    PyErr_SetString(PyExc_RuntimeError, "ccik_fastcall.Evaluator: the model was released");
+    return NULL;
+}
+
 static PyObject *ev_fk(Evaluator *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const double *data;
+    if (!self->fallback_fk) return ev_cleared();
     npy_intp dims[2] = {4, 4};
     PyObject *T;
     if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
@@ -72,6 +83,7 @@ static PyObject *ev_fkj(Evaluator *self, PyObject *const *args, Py_ssize_t nargs
     const double *data;
     npy_intp dt[2] = {4, 4}, dj[2];
     PyObject *T, *J;
+    if (!self->fallback_fkj) return ev_cleared();
     if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
         return PyObject_Vectorcall(self->fallback_fkj, args, nargs, kwnames);
     dj[0] = 6; dj[1] = self->n;
@@ -93,11 +105,26 @@ static PyObject *ev_fkj(Evaluator *self, PyObject *const *args, Py_ssize_t nargs
     }
 }
 
+/* The fallbacks are the model's bound methods (strong references: a bound fk outlives a dropped
+ * model), and the model holds this evaluator: a reference cycle, so the type takes part in GC. */
+static int ev_traverse(Evaluator *self, visitproc visit, void *arg) {
+    Py_VISIT(self->geometry);
+    Py_VISIT(self->fallback_fk);
+    Py_VISIT(self->fallback_fkj);
+    return 0;
+}
+
+static int ev_clear(Evaluator *self) {
+    Py_CLEAR(self->fallback_fk);
+    Py_CLEAR(self->fallback_fkj);
+    Py_CLEAR(self->geometry);
+    return 0;
+}
+
 static void ev_dealloc(Evaluator *self) {
-    Py_XDECREF(self->geometry);
-    Py_XDECREF(self->fallback_fk);
-    Py_XDECREF(self->fallback_fkj);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+    PyObject_GC_UnTrack((PyObject *)self);
+    ev_clear(self);
+    PyObject_GC_Del(self);
 }
 
 static PyMethodDef ev_methods[] = {
@@ -111,8 +138,10 @@ static PyTypeObject EvaluatorType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "ccik_fastcall.Evaluator",
     .tp_basicsize = sizeof(Evaluator),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_dealloc = (destructor)ev_dealloc,
+    .tp_traverse = (traverseproc)ev_traverse,
+    .tp_clear = (inquiry)ev_clear,
     .tp_methods = ev_methods,
     .tp_doc = "compiled FK / FK + Jacobian of one model, called from Python without ctypes",
 };
@@ -136,8 +165,9 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "geometry must be a contiguous float64 array");
         return NULL;
     }
-    self = PyObject_New(Evaluator, &EvaluatorType);
+    self = PyObject_GC_New(Evaluator, &EvaluatorType);
     if (!self) return NULL;
+    self->geometry = self->fallback_fk = self->fallback_fkj = NULL;
     self->fk = (fk_fn)(uintptr_t)fk_addr;
     self->fkj = (fkj_fn)(uintptr_t)fkj_addr;
     Py_INCREF(geometry); self->geometry = geometry;
@@ -151,6 +181,7 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
     self->sum_tol = tol;
     Py_INCREF(fb_fk); self->fallback_fk = fb_fk;
     Py_INCREF(fb_fkj); self->fallback_fkj = fb_fkj;
+    PyObject_GC_Track((PyObject *)self);
     if (PyErr_Occurred()) { Py_DECREF(self); return NULL; }
     return (PyObject *)self;
 }
