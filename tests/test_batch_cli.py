@@ -87,3 +87,61 @@ def test_bench_batch_quick(capsys):
     assert main(["bench", "batch", "--quick", "--n", "2000"]) == 0
     text = capsys.readouterr().out
     assert "identical workers 1 vs 2: True" in text and "identical to the loop: True" in text
+
+
+@pytest.mark.parametrize("where", ["missing folder", "directory", "directory with --force", "read-only folder"])
+def test_batch_ik_checks_the_out_path_before_solving(positions, tmp_path, capsys, monkeypatch, where):
+    import os
+
+    from ccik import batch as batch_pkg
+
+    src = tmp_path / "t.npz"
+    np.savez(src, positions=positions[:3])
+    extra = []
+    if where == "missing folder":
+        out = tmp_path / "nodir" / "x.npz"
+    elif where.startswith("directory"):
+        out = tmp_path / "d.npz"
+        out.mkdir()
+        extra = ["--force"] if "force" in where else []
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        if os.access(ro, os.W_OK):  # root ignores the mode
+            pytest.skip("running as root: folder permissions are not enforced")
+        out = ro / "x.npz"
+    called = []
+    monkeypatch.setattr(batch_pkg, "solve_ik", lambda *a, **k: called.append(1))
+    assert main(["batch-ik", str(src), "--out", str(out), "--no-progress", *extra]) == 1
+    err = capsys.readouterr().err
+    assert "--out" in err and str(out) in err
+    assert not called  # refused before any solving
+    assert (out.is_dir() and not any(out.iterdir())) if where.startswith("directory") else not out.exists()
+
+
+@pytest.mark.parametrize("arrays, match", [
+    ({"positions": np.zeros((2, 3)) + 0.1, "q0": np.array(["a"] * 9)}, "'q0' must be numbers"),
+    ({"positions": np.array([[0.1, 0, "x"]], dtype=object)}, "'positions' is not numeric"),
+    ({"positions": np.array([["0.1", "0", "0.5"]])}, "'positions' must be numbers"),
+])
+def test_batch_ik_npz_with_non_numeric_arrays_names_file_and_array(tmp_path, capsys, arrays, match):
+    src = tmp_path / "bad.npz"
+    np.savez(src, **arrays)
+    assert main(["batch-ik", str(src), "--out", str(tmp_path / "r.npz"), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert match in err and str(src) in err and "Traceback" not in err
+    assert not (tmp_path / "r.npz").exists()
+
+
+def test_batch_ik_csv_with_byte_order_mark_and_nan_line(positions, tmp_path, capsys):
+    rows = "\n".join(",".join(repr(float(v)) for v in p) for p in positions[:3])
+    src = tmp_path / "bom.csv"
+    src.write_bytes(b"\xef\xbb\xbf" + ("x,y,z\n" + rows + "\n").encode())
+    assert main(["batch-ik", str(src), "--out", str(tmp_path / "r.npz"), "--no-progress"]) == 0
+    assert np.array_equal(np.load(tmp_path / "r.npz")["q"].shape, (3, 9))
+    nan = tmp_path / "nan.csv"
+    nan.write_text("x,y,z\n\n0.1,0,0.5\n0.1,nan,0.5\n")  # the blank line 2 is skipped; NaN on line 4
+    assert main(["batch-ik", str(nan), "--out", str(tmp_path / "s.npz"), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "line 4" in err and "finite" in err

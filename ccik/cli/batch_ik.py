@@ -10,6 +10,8 @@ Exit code: 0 when every target is solved, 3 when some are not (their rows say wh
 from __future__ import annotations
 
 import csv
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -60,28 +62,31 @@ def read_targets(path: Path):
         except Exception as exc:
             raise ValueError(f"{path}: not a readable .npz file ({exc})") from None
         keys = set(data.files)
-        f = _unit(f"{path}: length_unit", data["length_unit"]) if "length_unit" in keys else 1.0
-        q0 = data["q0"] * f if "q0" in keys else None
+        try:
+            unit = data["length_unit"] if "length_unit" in keys else None
+        except ValueError:
+            raise ValueError(f"{path}: 'length_unit' must be a string such as 'mm'") from None
+        f = _unit(f"{path}: length_unit", unit) if unit is not None else 1.0
+        q0 = _number_array(path, "q0", data) * f if "q0" in keys else None
         if "poses" in keys:
-            T = np.array(data["poses"], dtype=float)
+            T = _number_array(path, "poses", data)
             if T.ndim == 3 and T.shape[1:] == (4, 4):
                 T[:, :3, 3] *= f
             return T, q0
         pos_key = "positions" if "positions" in keys else "targets" if "targets" in keys else None
         if pos_key is None:
             raise ValueError(f"{path}: needs an array 'positions' (N, 3) or 'poses' (N, 4, 4); has {sorted(keys)}")
-        P = np.asarray(data[pos_key])
-        if P.dtype.kind not in "fiu":
-            raise ValueError(f"{path}: '{pos_key}' must be numbers, got dtype {P.dtype}")
+        P = _number_array(path, pos_key, data)
         if P.ndim == 3 and P.shape[1:] == (4, 4):
             T = P.astype(float)
             T[:, :3, 3] *= f
             return T, q0
         if "directions" in keys:
-            return PointingTargets(P * f, data["directions"]), q0
+            return PointingTargets(P * f, _number_array(path, "directions", data)), q0
         return P * f, q0
     if suffix == ".csv":
-        with open(path, newline="", encoding="utf-8", errors="strict") as fh:
+        # utf-8-sig: spreadsheet programs often start a CSV with a byte-order mark
+        with open(path, newline="", encoding="utf-8-sig", errors="strict") as fh:
             try:
                 rows = list(csv.reader(fh))
             except (csv.Error, UnicodeDecodeError) as exc:
@@ -105,14 +110,50 @@ def read_targets(path: Path):
         pointing = [header.index(c) for c in ("zx", "zy", "zz") if c in header]
         if pointing and len(pointing) != 3:
             raise ValueError(f"{path}: pointing targets need all of zx, zy, zz")
-        body = [r for r in rows[1:] if any(c.strip() for c in r)]
-        try:
-            P = np.array([[float(r[cols[a]]) for a in "xyz"] for r in body]).reshape(-1, 3) * factor
-            Z = np.array([[float(r[i]) for i in pointing] for r in body]).reshape(-1, 3) if pointing else None
-        except (ValueError, IndexError) as exc:
-            raise ValueError(f"{path}: every row needs a number in each column ({exc})") from None
+        # (file line, row): line numbers count the header as line 1
+        body = [(line, r) for line, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
+        P, Z = [], []
+        for line, r in body:
+            try:
+                p = [float(r[cols[a]]) for a in "xyz"]
+                z = [float(r[i]) for i in pointing]
+            except (ValueError, IndexError) as exc:
+                raise ValueError(f"{path}, line {line}: every row needs a number in each column ({exc})") from None
+            if not all(math.isfinite(v) for v in p + z):
+                raise ValueError(f"{path}, line {line}: targets must be finite, got {r}")
+            P.append(p)
+            Z.append(z)
+        P = np.array(P, dtype=float).reshape(-1, 3) * factor
+        Z = np.array(Z, dtype=float).reshape(-1, 3) if pointing else None
         return (PointingTargets(P, Z) if Z is not None else P), None
     raise ValueError(f"targets file {path}: use .npz or .csv")
+
+
+def check_out_path(out: Path, force: bool) -> None:
+    """Before any solving: --out must be a new file (or an existing file with --force) in an
+    existing, writable folder, so that a long run never fails only when it saves."""
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a directory; give a file name inside it")
+    if out.exists() and not force:
+        raise ValueError(f"--out {out} exists; not overwriting it (add --force)")
+    parent = out.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {out}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: the folder {parent} is not writable")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise ValueError(f"--out {out}: the file is not writable")
+
+
+def _number_array(path: Path, key: str, data) -> np.ndarray:
+    """data[key] as a float array, or a ValueError naming the file and the array."""
+    try:
+        a = data[key]
+    except ValueError as exc:  # object arrays need pickle, which is refused for safety
+        raise ValueError(f"{path}: array '{key}' is not numeric (object arrays are not read: {exc})") from None
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{path}: '{key}' must be numbers, got dtype {a.dtype}")
+    return np.asarray(a, dtype=float)
 
 
 def run(args) -> int:
@@ -121,8 +162,7 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".npz", ".parquet"):
         raise ValueError(f"--out {out}: use a .npz or .parquet file name")
-    if out.exists() and not args.force:
-        raise ValueError(f"--out {out} exists; not overwriting it (add --force)")
+    check_out_path(out, args.force)
     if out.suffix.lower() == ".parquet":
         import importlib.util
 
