@@ -198,3 +198,36 @@ def test_model_pickles_by_description(allen):
     assert pickle.loads(pickle.dumps(g)).options == g.options and g.options["order"] == 5
     spec = batch.ModelSpec.of(g)
     assert spec.model() is spec.model() and spec.key == batch.ModelSpec.of(ccik.make_model(g.robot, "godage", order=5)).key
+
+
+def test_time_limit_status_is_the_same_on_every_path(octarm):
+    model = ccik.make_model(octarm, "allen")
+    P = np.array([[0.0, 0.0, 5.0], [0.3, 0.0, 3.0]])  # far out of reach: every start fails
+    names = {}
+    for backend in ("auto", "numpy"):
+        r = batch.solve_ik(model, P, progress=False, workers=1, restarts=3, time_limit=1e-9, backend=backend)
+        assert not r.success.any() and r.time_limited.all()
+        names[backend] = list(r.status_names)
+        single = ccik.solve_ik(model, P[0], restarts=3, time_limit=1e-9)
+        assert "time limit" in single.status and not single.success
+    assert names["auto"] == names["numpy"] == ["time_limit", "time_limit"]
+    # without the limit the restarts run out and the status is the solver's own
+    r = batch.solve_ik(model, P, progress=False, workers=1, restarts=1)
+    assert not r.time_limited.any() and "time_limit" not in r.status_names
+
+
+def test_empty_list_and_bad_progress(octarm):
+    model = ccik.make_model(octarm, "allen")
+    empty = batch.solve_ik(model, [], progress=False)
+    assert len(empty) == 0 and empty.q.shape == (0, 9)
+    assert len(batch.solve_ik(model, np.zeros((0, 3)), progress=False)) == 0
+    for bad in ("yes", 1, 0.5):
+        with pytest.raises(ValueError, match="progress"):
+            batch.solve_ik(model, np.array([[0.0, 0.0, 1.0]]), progress=bad)
+    seen = []
+    batch.solve_ik(model, [octarm_tip(model)], progress=lambda d, t: seen.append((d, t)))
+    assert seen and seen[-1] == (1, 1)
+
+
+def octarm_tip(model):
+    return model.fk(model.robot.rest_lengths)[:3, 3]

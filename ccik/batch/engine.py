@@ -23,13 +23,21 @@ DEFAULT_CLUSTER_CHUNK = 20000
 RETRIES = 3
 
 
+def check_progress(progress):
+    """progress must be True, False (or None) or a callable(done_rows, total_rows)."""
+    if not (progress is None or isinstance(progress, (bool, np.bool_)) or callable(progress)):
+        raise ValueError(f"progress must be True, False or a callable(done_rows, total_rows), got {progress!r}")
+    return progress
+
+
 class Progress:
     """progress=True: one updating line on stderr (at most 4 times a second); a callable gets
     (done_rows, total_rows); False: nothing."""
 
     def __init__(self, progress, total: int, label: str):
+        check_progress(progress)
         self.callback = progress if callable(progress) else None
-        self.show = progress is True
+        self.show = progress is True or progress is np.True_
         self.total, self.label, self.done = total, label, 0
         self.t0 = self.last = time.perf_counter()
 

@@ -137,6 +137,8 @@ def parse_targets(targets, orientation_weight=None, _unit_directions=False):
         return parse_targets(PointingTargets(np.array([t.position for t in targets]),
                                              np.array([t.direction for t in targets]), weights.pop()),
                              orientation_weight, _unit_directions=True)  # PointingTarget normalised them
+    if isinstance(targets, (list, tuple)) and len(targets) == 0:
+        targets = np.zeros((0, 3))  # an empty batch, as np.zeros((0, 3))
     a = _as_array("targets", targets)
     if a.ndim == 2 and a.shape[1] == 3:
         if orientation_weight is not None:
@@ -314,6 +316,9 @@ def _solve_rows_python(model, job: Job, out: dict) -> dict:
 
 def _finish(model, job: Job, out: dict) -> dict:
     ctx = context(model)
+    # As solve_ik (and the row-by-row path): a target left unsolved because the time limit
+    # stopped its restarts has status time_limit, whatever the last start ended with.
+    out["status"][(out["status"] != lm.CONVERGED) & (out["time_limited"] != 0)] = lm.TIME_LIMIT
     if out.pop("clip", True):
         out["q"] = np.minimum(np.maximum(out["q"], ctx.lb), ctx.ub)
     if job.kind == KIND_POSITION:
@@ -359,5 +364,6 @@ def solve_ik(model, targets, q0=None, *, workers: int | None = None, client=None
     ccik.solve_ik(model, targets[k], q0[k], **ik_options) (bit for bit on the C path). Rows that
     fail are rows with success=False and a status, never missing rows.
     """
+    engine.check_progress(progress)
     job = make_job(model, targets, q0, ik_options)
     return engine.run_ik(model, job, workers=workers, client=client, chunk_size=chunk_size, progress=progress)
