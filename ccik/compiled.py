@@ -178,7 +178,10 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
         src = Path(tmp) / f"{name}.c"
         src.write_text(source)
         tmp_lib = Path(tmp) / lib.name
-        proc = subprocess.run([cc, *flags, "-o", str(tmp_lib), str(src), "-lm"], capture_output=True, text=True)
+        # relative names, run in the temporary folder: the object records the source file name,
+        # so that concurrent builds of one source give identical bytes (and match either sidecar)
+        proc = subprocess.run([cc, *flags, "-o", tmp_lib.name, src.name, "-lm"], capture_output=True, text=True,
+                              cwd=tmp)
         if proc.returncode != 0:
             raise RuntimeError(f"C compilation of {name} failed:\n{proc.stderr[-2000:]}")
         data = tmp_lib.read_bytes()
