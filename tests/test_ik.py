@@ -315,3 +315,26 @@ def test_pointing_target_validation():
         PointingTarget([0, 0, 0.5], [0, 0, 0])
     t = PointingTarget([0, 0, 0.5], [0, 0, 2.0])
     np.testing.assert_array_equal(t.direction, [0, 0, 1.0])
+
+
+def test_solve_ik_from_threads_sharing_a_model_matches_serial_results():
+    import threading
+
+    model = ccik.make_model(ccik.load_robot("octarm"), "allen")
+    rng = np.random.default_rng(7)
+    lo, hi = model.robot.length_limits.T
+    targets = [model.fk(lo + (hi - lo) * rng.random(lo.size))[:3, 3] for _ in range(40)]
+    serial = [ccik.solve_ik(model, p, restarts=2).q for p in targets]
+    results = {}
+
+    def work(k):
+        for rep in range(3):
+            for i, p in enumerate(targets):
+                results[(k, rep, i)] = ccik.solve_ik(model, p, restarts=2).q
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(np.array_equal(q, serial[i]) for (_, _, i), q in results.items())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import threading
 import weakref
 from dataclasses import dataclass
 
@@ -11,7 +12,16 @@ import numpy as np
 from ..errors import SingularConfigurationError
 from .compiled import CompiledLM, load_library
 
-_contexts: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# One context per model and thread: the compiled solver's buffers are written on every solve, so
+# threads sharing a model must not share them.
+_per_thread = threading.local()
+
+
+def _contexts() -> "weakref.WeakKeyDictionary":
+    table = getattr(_per_thread, "contexts", None)
+    if table is None:
+        table = _per_thread.contexts = weakref.WeakKeyDictionary()
+    return table
 
 
 @dataclass
@@ -38,7 +48,7 @@ class Context:
 
 
 def context(model) -> Context:
-    ctx = _contexts.get(model)
+    ctx = _contexts().get(model)
     if ctx is not None:
         return ctx
     robot = model.robot
@@ -60,7 +70,7 @@ def context(model) -> Context:
                   robot.pressure_limits[:, 0].copy(), robot.pressure_limits[:, 1].copy())
     weight = float(sum(s.rest_length for s in robot.sections))
     ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure)
-    _contexts[model] = ctx
+    _contexts()[model] = ctx
     return ctx
 
 

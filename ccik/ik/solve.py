@@ -118,8 +118,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     backend: "auto" (C if a compiler is available), "c" or "numpy" (lm only).
 
     An unreachable target is not an error: the result has success=False, the closest q found,
-    and a status giving the remaining distance. Like Model, not thread-safe per model (the
-    compiled solver's buffers are shared): use one model per thread.
+    and a status giving the remaining distance. Safe to call from several threads with the same
+    model: each thread gets its own compiled-solver buffers.
     """
     t_start = time.perf_counter()
     robot = model.robot
