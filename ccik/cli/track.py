@@ -19,8 +19,12 @@ def register(sub):
     p.add_argument("--dt", type=float, default=None, help="control period [s] (default: the trajectory's)")
     p.add_argument("--solver", default="ccik", help="QP solver: ccik (compiled exact step, default), osqp, or a "
                    "qpsolvers name, e.g. daqp")
-    p.add_argument("--error-threshold", type=float, default=5e-3, metavar="M",
-                   help="the run fails if the tip error after the transient exceeds this [m] (default 0.005)")
+    p.add_argument("--error-threshold", type=float, default=None, metavar="M",
+                   help="the run fails if the tip error after the transient exceeds this [m] "
+                        "(default 1e-2 × the robot's length, the sum of its rest lengths)")
+    p.add_argument("--orientation-threshold", type=float, default=0.05, metavar="RAD",
+                   help="pose trajectories: the run fails if the orientation error after the transient "
+                        "exceeds this [rad] (default 0.05, ~2.9°)")
     p.add_argument("--no-tip-feedback", action="store_true",
                    help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
     p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
@@ -53,7 +57,8 @@ def run(args) -> int:
     try:
         result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
                        progress=trajectory.times(dt).size > 2000 or args.out is not None,
-                       transient=args.transient, error_threshold=args.error_threshold)
+                       transient=args.transient, error_threshold=args.error_threshold,
+                       orientation_threshold=args.orientation_threshold)
     except UnreachableTrajectoryError as exc:
         print(f"ccik: tracking refused: {exc}", file=sys.stderr)
         return 1
@@ -87,7 +92,8 @@ def run(args) -> int:
               f"length-rate limit at {100 * s['rate_limit_active_fraction']:.1f} %")
     st, sp = s["solve_time_s"], s["step_time_s"]
     print(f"  QP solve median {st['median'] * 1e6:.1f} µs, p99 {st['p99'] * 1e6:.1f} µs; whole step median "
-          f"{sp['median'] * 1e6:.1f} µs, p99 {sp['p99'] * 1e6:.1f} µs; statuses {s['statuses']}")
+          f"{sp['median'] * 1e6:.1f} µs, p99 {sp['p99'] * 1e6:.1f} µs; statuses {s['statuses']}"
+          + (f"; posture stage skipped on {s['posture_skipped_steps']} steps" if s["posture_skipped_steps"] else ""))
     for k, pth in paths.items():
         print(f"  wrote {pth}")
     print(f"  verdict: {summary['verdict']}")

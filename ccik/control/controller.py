@@ -50,6 +50,9 @@ class ControlStep:
         projection of δq = 0, i.e. hold, or move back towards the limits.
     iterations: QP solver iterations, both stages (0 if unknown). solve_time: the step's solve [s]
         (for the default backend: the whole compiled call, FK + Jacobian + both QPs).
+    posture_skipped: the lexicographic posture stage was due (stage 1 solved, rest_weight > 0)
+        but its answer was not applied (its QP was not solved or failed the KKT check): q_next is
+        the stage-1 step (task-optimal, without the posture bias). Counted in the tracking summary.
     """
 
     q_next: np.ndarray
@@ -61,6 +64,7 @@ class ControlStep:
     status: str
     iterations: int
     solve_time: float
+    posture_skipped: bool = False
 
     @property
     def ok(self) -> bool:
@@ -135,7 +139,11 @@ class ResolvedRateController:
         self.secondary = secondary
         pgain = _positive("posture_gain", options.get("posture_gain", 0.1), allow_zero=True)
         if pgain * dt > 1 + 1e-12:
-            raise ValueError(f"posture_gain·dt must be ≤ 1 (got {pgain * dt:g})")
+            given = "posture_gain" in options
+            raise ValueError(
+                f"dt = {dt:g} s is too long for posture_gain = {pgain:g} /s{'' if given else ' (the default)'}: "
+                f"posture_gain·dt = {pgain * dt:g} must be ≤ 1 (the posture stage would overshoot q_rest); "
+                f"use dt ≤ {1 / pgain:g} s or pass posture_gain={1 / dt:.3g} (≤ 1/dt)")
         self.weights = Weights(gain, ogain, _positive("position_weight", options.get("position_weight", 1.0)),
                                _positive("orientation_weight", options.get("orientation_weight", 0.01)),
                                damping, rest_weight, np.array(q_rest, dtype=float), pgain)
@@ -297,10 +305,11 @@ class ResolvedRateController:
             err = out[3 * n:3 * n + 6]
             e0, e1, e2, e3, e4, e5 = err.tolist()
             return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), math.hypot(e3, e4, e5),
-                               status, info[2], solve_time)
+                               status, info[2], solve_time, bool(info[1] & 2))
         err = out[3 * n:3 * n + 3]
         e0, e1, e2 = err.tolist()
-        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time)
+        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time,
+                           bool(info[1] & 2))
 
     def _outside(self, q) -> bool:
         L = self.limits
@@ -322,6 +331,7 @@ class ResolvedRateController:
         L = self.limits
         t0 = time.perf_counter()
         error = None
+        skipped = False
         if ok:
             Tu = T if T_meas is None else T_meas
             try:
@@ -348,6 +358,10 @@ class ResolvedRateController:
                     iters += it2
                     if st2 == "solved":
                         dq = dq2
+                    else:
+                        skipped = True
+                elif status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0:
+                    skipped = True
             except (FloatingPointError, ValueError, ArithmeticError, np.linalg.LinAlgError):
                 ok = False
         solve_time = time.perf_counter() - t0
@@ -372,7 +386,7 @@ class ResolvedRateController:
         pe = math.hypot(e[0], e[1], e[2])
         oe = math.hypot(e[3], e[4], e[5]) if len(e) == 6 else None
         p = self._pressure(q_next) if self._pressure is not None else None
-        return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time)
+        return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time, skipped)
 
     def _affine_pressures(self, q: np.ndarray) -> np.ndarray:
         """p = (q − L0)/gain + p_ref [Pa] for affine actuators (robot.pressures_from_lengths

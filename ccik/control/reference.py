@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..ik.targets import ROTATION_TOL, nearest_rotation
+
 
 def _vec(name: str, value, shape: tuple) -> np.ndarray:
     try:
@@ -29,6 +31,8 @@ class Reference:
     optional feed-forward velocity [m/s] and angular velocity ω [rad/s] (Ṙ = [ω]×R, base frame).
 
     A reference without orientation is a position reference (the controller's task is 3-D).
+    The orientation must be a rotation to within ROTATION_TOL = 0.05 (max |RᵀR − I|, det > 0, the
+    tolerance solve_ik uses); it is replaced by its nearest rotation (re-orthonormalised).
     """
 
     position: np.ndarray
@@ -45,8 +49,13 @@ class Reference:
                 raise ValueError("reference angular_velocity needs an orientation")
             return
         R = _vec("reference orientation", self.orientation, (3, 3))
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-            raise ValueError("reference orientation must be a rotation matrix (RᵀR = I, det R = +1)")
+        dev = float(np.abs(R.T @ R - np.eye(3)).max())
+        if dev > ROTATION_TOL or np.linalg.det(R) <= 0:
+            raise ValueError(f"reference orientation must be a rotation matrix (RᵀR = I within {ROTATION_TOL:g}, "
+                             f"det R = +1); got max |RᵀR − I| = {dev:.3g}, det {np.linalg.det(R):.3g}")
+        if dev > 1e-12:
+            # as solve_ik: poses from a truncated model (Godage's series) are slightly off SO(3)
+            R = nearest_rotation(R)
         object.__setattr__(self, "orientation", R)
         w = np.zeros(3) if self.angular_velocity is None else _vec(
             "reference angular_velocity", self.angular_velocity, (3,))

@@ -21,9 +21,42 @@ from .reference import Reference, orientation_error, so3_log
 from .trajectory import Trajectory
 
 VIOLATION_TOL = 1e-9  # [m] for lengths, [Pa] for pressures (SI units, absolute)
-ERROR_THRESHOLD = 5e-3  # [m]: a run whose tip error after the transient exceeds this has failed
+# Default thresholds scale with the robot's length L (sum of the sections' rest lengths [m]):
+ERROR_THRESHOLD_REL = 1e-2  # error threshold = 1e-2·L (10 mm on a 1 m arm, 1.5 mm on a 15 cm one)
+REACH_TOL_REL = 1e-3  # reach tolerance = 1e-3·L
+ORIENTATION_THRESHOLD = 0.05  # [rad] (~2.9°): pose runs fail above this orientation error after the transient
+REACH_ORIENTATION_TOL = 0.01  # [rad]: a pose farther than this (in orientation) from the reachable set is out of reach
+ERROR_THRESHOLD = 5e-3  # [m] (kept for callers; the default is ERROR_THRESHOLD_REL·L)
+REACH_TOL = 1e-3  # [m] (kept for callers; the default is REACH_TOL_REL·L)
 FALLBACK = ("model_error", "infeasible", "error")  # step statuses that fail a run
-REACH_TOL = 1e-3  # [m]: a trajectory point farther than this from the reachable set is out of reach
+UNSOLVED = ("inaccurate", "max_iter")  # QP not solved to optimality (iterate projected)
+UNSOLVED_FRACTION = 0.01  # a run fails if more than 1 % of its steps are UNSOLVED
+MAX_STEPS = 10**7  # track refuses longer runs (memory ~ 200 bytes·n per step, and time)
+
+
+def robot_length(robot) -> float:
+    """Sum of the sections' rest lengths [m]: the scale for the default thresholds."""
+    return float(sum(s.rest_length for s in robot.sections))
+
+
+def default_error_threshold(robot) -> float:
+    """ERROR_THRESHOLD_REL·robot_length [m]."""
+    return ERROR_THRESHOLD_REL * robot_length(robot)
+
+
+def default_reach_tol(robot) -> float:
+    """REACH_TOL_REL·robot_length [m]."""
+    return REACH_TOL_REL * robot_length(robot)
+
+
+def _threshold(name: str, v) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {v!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be positive and finite, got {v!r}")
+    return x
 
 
 class UnreachableTrajectoryError(ValueError):
@@ -76,8 +109,10 @@ class TrackingResult:
     plant_model: str = ""
     violations: dict = field(default_factory=dict)
     error_threshold: float = ERROR_THRESHOLD  # [m], for ok / verdict
+    orientation_threshold: float = ORIENTATION_THRESHOLD  # [rad], for ok / verdict (pose runs)
     singular_model: bool = False  # the controller's model is singular when straight (Jones, W–F)
     _transient: float = 1.0  # [s], for ok / verdict (track's `transient`)
+    posture_skipped: np.ndarray | None = None  # (N,) bool: the step's posture stage was not applied
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
@@ -112,6 +147,8 @@ class TrackingResult:
         for s in self.statuses:
             counts[s] = counts.get(s, 0) + 1
         out["statuses"] = counts
+        out["unsolved_steps"] = int(sum(counts.get(k, 0) for k in UNSOLVED))
+        out["posture_skipped_steps"] = int(sum(self.posture_skipped)) if self.posture_skipped is not None else 0
         st = self.solve_times
         out["solve_time_s"] = {"median": float(np.median(st)), "p99": float(np.percentile(st, 99)),
                                "max": float(np.max(st))}
@@ -138,6 +175,11 @@ class TrackingResult:
                 why = (f"{name} is singular at the straight start ({why}); use --model allen or godage"
                        if k == n else f"{name} was singular ({why}); use --model allen or godage")
             reasons.append(why)
+        unsolved = s.get("unsolved_steps", 0)
+        if unsolved > UNSOLVED_FRACTION * n:
+            parts = ", ".join(f"{counts[k]} {k}" for k in UNSOLVED if counts.get(k))
+            reasons.append(f"{unsolved} of {n} steps not solved by the QP ({parts}; more than "
+                           f"{UNSOLVED_FRACTION:.0%} of the steps)")
         if s["violation_count"]:
             worst = max(s["violations"], key=s["violations"].get)
             reasons.append(f"{s['violation_count']} limit(s) violated (largest: {worst} {s['violations'][worst]:.3g})")
@@ -145,16 +187,27 @@ class TrackingResult:
         if not s["max_error_m"] <= thr:
             reasons.append(f"tip error after {s['transient_s']:g} s up to {s['max_error_m'] * 1e3:.3g} mm "
                            f"(RMS {s['rms_error_m'] * 1e3:.3g} mm) > threshold {thr * 1e3:g} mm")
+        othr = self.orientation_threshold
+        if "max_orientation_error_rad" in s and not s["max_orientation_error_rad"] <= othr:
+            reasons.append(f"orientation error after {s['transient_s']:g} s up to "
+                           f"{math.degrees(s['max_orientation_error_rad']):.3g}° > threshold {math.degrees(othr):.3g}°")
         if reasons:
             return False, "; ".join(reasons)
-        return True, (f"ok: RMS {s['rms_error_m'] * 1e6:.3g} µm, max {s['max_error_m'] * 1e6:.3g} µm after "
-                      f"{s['transient_s']:g} s; no fallback step, no limit violation")
+        extra = f", {unsolved} unsolved step(s)" if unsolved else ""
+        if s.get("posture_skipped_steps"):
+            extra += f", posture stage skipped on {s['posture_skipped_steps']} step(s)"
+        orient = (f", orientation max {math.degrees(s['max_orientation_error_rad']):.3g}°"
+                  if "max_orientation_error_rad" in s else "")
+        return True, (f"ok: RMS {s['rms_error_m'] * 1e6:.3g} µm, max {s['max_error_m'] * 1e6:.3g} µm{orient} after "
+                      f"{s['transient_s']:g} s; no fallback step, no limit violation{extra}")
 
     @property
     def ok(self) -> bool:
-        """The run succeeded: no fallback step (model_error, infeasible, error), no limit
-        violation (> 1e-9), tip error after the transient (default 1 s) ≤ error_threshold
-        (default 5 mm). See `verdict`."""
+        """The run succeeded: no fallback step (model_error, infeasible, error), at most 1 %
+        (UNSOLVED_FRACTION) of the steps "inaccurate"/"max_iter", no limit violation (> 1e-9),
+        tip error after the transient (default 1 s) ≤ error_threshold (default 1e-2 × the
+        robot's length) and, for pose runs, orientation error ≤ orientation_threshold (default
+        0.05 rad). See `verdict`."""
         return self._verdict(self.summary(self._transient))[0]
 
     @property
@@ -262,29 +315,63 @@ def _secant(trajectory: Trajectory, ref: Reference, t: float, dt: float) -> Refe
     return Reference(ref.position, ref.orientation, v, w)
 
 
-def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float = REACH_TOL) -> list:
-    """IK (position only) at `points` times spread over the trajectory; returns
-    [(t [s], reference point (3,) [m], distance [m] to the nearest reachable point)] for the
-    points farther than tol [m] (empty: every checked point is reachable)."""
+def check_reach(model, trajectory: Trajectory, points: int = 5, tol: float | None = None,
+                orientation_tol: float = REACH_ORIENTATION_TOL) -> list:
+    """IK at `points` times spread over the trajectory (the pose for pose trajectories, else the
+    position); returns [(t [s], reference point (3,) [m], distance [m] to the nearest reachable
+    point)] for the points farther than tol [m] (default REACH_TOL_REL × the robot's length), or,
+    for pose trajectories, whose best orientation is farther than orientation_tol [rad] (the
+    distance is then reported as the position distance of that IK answer; see
+    `check_reach_details` for the orientation). Empty: every checked point is reachable."""
+    return [b[:3] for b in check_reach_details(model, trajectory, points, tol, orientation_tol)]
+
+
+def check_reach_details(model, trajectory: Trajectory, points: int = 5, tol: float | None = None,
+                        orientation_tol: float = REACH_ORIENTATION_TOL) -> list:
+    """As check_reach, with a 4th entry per point: the orientation distance [rad] (0 for
+    position trajectories)."""
     from ..ik import solve_ik
 
+    tol = default_reach_tol(model.robot) if tol is None else _threshold("reach tolerance", tol)
     bad = []
     for t in np.linspace(0.0, trajectory.duration, points):
-        p = trajectory.reference(float(t)).position
+        ref = trajectory.reference(float(t))
+        p = ref.position
         if not np.all(np.isfinite(p)):
-            bad.append((float(t), p, math.inf))
+            bad.append((float(t), p, math.inf, math.inf))
+            continue
+        if ref.orientation is not None:
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = ref.orientation, p
+            r = solve_ik(model, T, restarts=3, time_limit=0.5)
+            F = model.fk(r.q)
+            d = float(np.linalg.norm(F[:3, 3] - p))
+            o = float(np.linalg.norm(orientation_error(ref.orientation, F[:3, :3])))
+            if d > tol or o > orientation_tol:
+                bad.append((float(t), p, d, o))
             continue
         r = solve_ik(model, p, restarts=3, time_limit=0.5)
         d = float(np.linalg.norm(model.fk(r.q)[:3, 3] - p))
         if d > tol:
-            bad.append((float(t), p, d))
+            bad.append((float(t), p, d, 0.0))
     return bad
+
+
+def _rate_margin(rates: np.ndarray, dQ: np.ndarray) -> np.ndarray:
+    """min over actuators with a finite rate limit of (rate·dt − |δ|)/(rate·dt); 1 (idle) when no
+    actuator has a finite limit. Infinite limits never bind, so they are skipped."""
+    finite = np.isfinite(rates) & (rates > 0)
+    if not finite.any():
+        return np.ones(dQ.shape[0])
+    r = rates[finite]
+    return np.min((r - dQ[:, finite]) / r, axis=1)
 
 
 def track(model, trajectory: Trajectory, controller: ResolvedRateController, plant=None, *,
           q0=None, settle: bool = True, settle_steps: int = 3000, tip_feedback: bool = True,
           progress: bool = False, check_reachable: bool = True, transient: float = 1.0,
-          error_threshold: float = ERROR_THRESHOLD, feedforward: str = "secant") -> TrackingResult:
+          error_threshold: float | None = None, orientation_threshold: float = ORIENTATION_THRESHOLD,
+          reach_tol: float | None = None, feedforward: str = "secant") -> TrackingResult:
     """Track `trajectory` with `controller` (built on `model`) on `plant` (default: model).
 
     q0: initial actuator lengths [m] (default: rest lengths). settle: first run the controller on
@@ -296,10 +383,15 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     displacement (p(t + dt) − p(t))/dt (and log(R(t + dt)·R(t)ᵀ)/dt), since the command is reached
     at t + dt; "tangent": the trajectory's instantaneous velocity, which leaves a chord error
     ½·|a|·dt² per step (a: the path's acceleration; 6 µm for 5 cm/s on a 2 cm circle at 10 ms).
-    check_reachable: before the run, IK at 5 points of the trajectory (check_reach); raises
-    UnreachableTrajectoryError if one lies more than 1 mm outside the robot's reach.
-    transient [s], error_threshold [m]: what TrackingResult.ok / verdict judge (the run fails on
-    any fallback step, a limit violation, or a tip error above the threshold after the transient).
+    check_reachable: before the run, IK at 5 points of the trajectory (check_reach; the pose for
+    pose trajectories); raises UnreachableTrajectoryError if one lies more than reach_tol [m]
+    (default 1e-3 × the robot's length L = sum of rest lengths) or, for poses, more than 0.01 rad
+    outside the robot's reach.
+    transient [s] (≥ 0, shorter than the run), error_threshold [m] (default 1e-2 × L),
+    orientation_threshold [rad] (default 0.05, pose runs): what TrackingResult.ok / verdict judge
+    (the run fails on any fallback step, more than 1 % unsolved steps, a limit violation, or an
+    error above a threshold after the transient). Runs of more than MAX_STEPS = 10⁷ steps
+    (duration/dt) are refused with a ValueError.
     """
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
@@ -314,14 +406,35 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     if not hasattr(plant, "fk"):
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
     dt = controller.dt
+    error_threshold = (default_error_threshold(robot) if error_threshold is None
+                       else _threshold("error_threshold", error_threshold))
+    orientation_threshold = _threshold("orientation_threshold", orientation_threshold)
+    try:
+        transient = float(transient)
+    except (TypeError, ValueError):
+        raise ValueError(f"transient must be a number [s], got {transient!r}") from None
+    if not (math.isfinite(transient) and 0 <= transient < trajectory.duration):
+        raise ValueError(f"transient must be ≥ 0 and shorter than the trajectory ({trajectory.duration:g} s), "
+                         f"got {transient!r}")
+    n_steps = trajectory.duration / dt
+    if not n_steps <= MAX_STEPS:
+        raise ValueError(f"the run would take {n_steps:.3g} steps (duration {trajectory.duration:g} s / dt {dt:g} s), "
+                         f"more than the limit of {MAX_STEPS:.0e}: use a larger dt or a shorter trajectory")
     if check_reachable:
-        bad = check_reach(model, trajectory)
+        bad = check_reach_details(model, trajectory, tol=reach_tol)
         if bad:
-            t, p, d = bad[0]
+            t, p, d, o = bad[0]
+            rtol = default_reach_tol(robot) if reach_tol is None else float(reach_tol)
+            where = (f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {rtol * 1e3:.3g} mm)"
+                     if math.isfinite(d) else "not finite")
+            if trajectory.is_pose and math.isfinite(d):
+                where = (f"not reachable as a pose: the best IK pose is {d * 1e3:.3g} mm off in position "
+                         f"(tolerance {rtol * 1e3:.3g} mm) and {math.degrees(o):.3g}° in orientation (tolerance "
+                         f"{math.degrees(REACH_ORIENTATION_TOL):.2g}°); {robot.name} has "
+                         f"{model.n_actuators - len(robot.sum_constraints()[1])} degrees of freedom")
             raise UnreachableTrajectoryError(
                 f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
-                f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is "
-                + (f"{d * 1e3:.3g} mm from the nearest reachable point" if math.isfinite(d) else "not finite"))
+                f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
     times = trajectory.times(dt)
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
@@ -333,6 +446,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     err = np.empty(N)
     oerr = np.empty(N) if trajectory.is_pose else None
     solve_t, step_t, iters, statuses = np.empty(N), np.empty(N), np.empty(N, dtype=int), []
+    skipped = np.zeros(N, dtype=bool)
     Q[0] = q
     report = max(1, N // 10)
     t_start = time.perf_counter()
@@ -352,6 +466,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         step_t[k] = time.perf_counter() - t0
         solve_t[k], iters[k] = step.solve_time, step.iterations
         statuses.append(step.status)
+        skipped[k] = step.posture_skipped
         q = step.q_next
         Q[k + 1] = q
         if progress and (k + 1) % report == 0:
@@ -360,19 +475,17 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
                   f"error {err[k] * 1e6:.2f} µm)", file=sys.stderr, flush=True)
     b = robot.length_limits
     length_margin = np.min(np.minimum(Q - b[:, 0], b[:, 1] - Q), axis=1)
-    rates = robot.length_rate_limits * dt
-    dQ = np.abs(np.diff(Q, axis=0))
-    rate_margin = np.min((rates - dQ) / rates, axis=1)
+    rate_margin = _rate_margin(robot.length_rate_limits * dt, np.abs(np.diff(Q, axis=0)))
     P = pm = prm = None
     if robot.has_pressure.all():
         P = np.array([robot.pressures_from_lengths(x, allow_outside_limits=True) for x in Q])
         pl = robot.pressure_limits
         pm = np.min(np.minimum(P - pl[:, 0], pl[:, 1] - P), axis=1)
-        prate = robot.pressure_rate_limits * dt
-        prm = np.min((prate - np.abs(np.diff(P, axis=0))) / prate, axis=1)
+        prm = _rate_margin(robot.pressure_rate_limits * dt, np.abs(np.diff(P, axis=0)))
     name = lambda m: m.name + (f" {m.options}" if getattr(m, "options", None) else "") + (  # noqa: E731
         f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
     return TrackingResult(robot, trajectory, dt, times, Q, P, tip, ref_pos, err, oerr, length_margin, pm,
                           rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
                           name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
-                          bool(getattr(model, "singular_model", False)), float(transient))
+                          float(orientation_threshold), bool(getattr(model, "singular_model", False)),
+                          float(transient), skipped)

@@ -44,6 +44,7 @@ _KEYS = {
     "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
     "helix": {"center", "radius", "axis", "start_direction", "speed", "pitch"},
 }
+MAX_SAMPLES = 10**7  # times() refuses more samples (a run of 10⁷ steps already takes minutes)
 _ORIENTATION_KEYS = {"rotation_vector", "axis", "amplitude", "frequency"}
 
 
@@ -96,6 +97,12 @@ class Trajectory:
         if not (math.isfinite(self.ramp) and 0 <= 2 * self.ramp <= self.duration):
             raise ValueError(f"trajectory ramp must be in [0, duration/2] s, got {self.ramp!r}")
         p = self.params
+        if not isinstance(p, dict):
+            raise ValueError(f"trajectory {self.name}: params must be a dict, got {type(p).__name__}")
+        unknown = set(p) - _KEYS[self.kind]
+        if unknown:
+            raise ValueError(f"trajectory {self.name}: unknown parameter(s) {', '.join(sorted(unknown))} for kind "
+                             f"{self.kind!r}; allowed: {', '.join(sorted(_KEYS[self.kind]))}")
         vec = lambda k: _vec3(self.name, k, p.get(k))  # noqa: E731
         if self.kind == "line":
             self._set(start=vec("start"), end=vec("end"))
@@ -133,6 +140,10 @@ class Trajectory:
     def times(self, dt: float | None = None) -> np.ndarray:
         """Sample times 0, dt, ..., ≤ duration [s]."""
         dt = self.dt if dt is None else dt
+        n = self.duration / dt
+        if not n <= MAX_SAMPLES:
+            raise ValueError(f"trajectory {self.name}: {n:.3g} samples (duration {self.duration:g} s / dt {dt:g} s) "
+                             f"exceed the limit of {MAX_SAMPLES:.0e}; use a larger dt or a shorter duration")
         return np.arange(int(math.floor(self.duration / dt + 1e-9)) + 1) * dt
 
     def reference(self, t: float) -> Reference:
