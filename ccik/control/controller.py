@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import SingularConfigurationError
 from ..model import Model
 from .fastpath import make_loader
-from .formulation import QP, Weights, build_qp, posture_qp
+from .formulation import QP, Weights, build_qp, posture_qp, saturate_reference, task_error
 from .limits import Limit, LimitSet, project, robot_limits
 from .qp import KKT_TOL, OSQPWorkspace, QpsolversBackend, kkt_residual, scaled_problem
 from .reference import Reference, as_reference
@@ -234,7 +234,10 @@ class ResolvedRateController:
         T, J = self.model.fk_jacobian(q)
         if tip_pose is not None:
             T = self._check_pose(tip_pose)
-        return build_qp(q, T, J, ref, self.weights, self.limits, self.dt, self.secondary)
+        ref = saturate_reference(T, J, ref, self.weights, self.limits.delta_bounds(q), self.dt)
+        qp = build_qp(q, T, J, ref, self.weights, self.limits, self.dt, self.secondary)
+        qp.error = task_error(T, as_reference(reference))
+        return qp
 
     def reset(self) -> None:
         """Forget the warm start (the next step solves cold)."""
@@ -335,6 +338,10 @@ class ResolvedRateController:
         if ok:
             Tu = T if T_meas is None else T_meas
             try:
+                err0 = error = task_error(Tu, ref)
+                if not np.all(np.isfinite(err0)):
+                    raise ValueError("non-finite task error")
+                ref = saturate_reference(Tu, J, ref, self.weights, L.delta_bounds(q), self.dt)
                 if self._fused is not None:
                     box, targets, error = self._fused.load(q, Tu, J, ref)
                     box = box.copy()
@@ -362,6 +369,7 @@ class ResolvedRateController:
                         skipped = True
                 elif status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0:
                     skipped = True
+                error = err0
             except (FloatingPointError, ValueError, ArithmeticError, np.linalg.LinAlgError):
                 ok = False
         solve_time = time.perf_counter() - t0

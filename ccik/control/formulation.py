@@ -77,12 +77,13 @@ controller calls: the two controllers are one algorithm with two bindings.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .limits import LimitSet
-from .reference import Reference, orientation_error
+from .reference import Reference, orientation_error, so3_exp
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,49 @@ def task_error(T: np.ndarray, reference: Reference) -> np.ndarray:
     if reference.orientation is None:
         return ep
     return np.concatenate([ep, orientation_error(reference.orientation, T[:3, :3])])
+
+
+SATURATION_MARGIN = 10.0  # csrc/ccik_rr.c RR_SAT
+
+
+def saturation_factor(v_ff: np.ndarray, e: np.ndarray, gain: float, Jb: np.ndarray, box: np.ndarray,
+                      dt: float) -> float:
+    """f ∈ [0, 1]: the commanded task velocity v = v_ff + K·e of one block (position or
+    orientation rows Jb (3, n)) is used as f·v. f < 1 when |dt·v| exceeds SATURATION_MARGIN times
+    the largest displacement a step in the box can make, D = Σ_j |Jb[:, j]|·max(|lo_j|, |hi_j|):
+    then |dt·f·v| = 10·D. Such a command saturates the step anyway (the rate limits bind); the
+    clip keeps a reference 1e50 m away from overflowing the QP data, so the step is the correct
+    saturated one. Overflow-safe (computed with the inputs normalised by their largest entry);
+    the same formula as csrc/ccik_rr.c (rr_task_velocity)."""
+    sig = max(float(np.max(np.abs(v_ff))), float(np.max(np.abs(e))))
+    if not (sig > 1e-30 and math.isfinite(sig)):
+        return 1.0
+    w = v_ff / sig + gain * (e / sig)
+    nw = math.sqrt(float(w @ w))
+    D = SATURATION_MARGIN * float(np.sqrt((Jb * Jb).sum(axis=0)) @ np.maximum(np.abs(box[0]), np.abs(box[1])))
+    if dt * nw > D / sig:
+        return D / (dt * nw) / sig
+    return 1.0
+
+
+def saturate_reference(T: np.ndarray, J: np.ndarray, reference: Reference, weights: Weights, box: np.ndarray,
+                       dt: float) -> Reference:
+    """The reference whose task velocity is the saturated one (saturation_factor) at tip pose T:
+    position T_p + f·e_p with velocity f·v_ff, and orientation exp(f_o·e_o)·R with angular velocity
+    f_o·ω_ff. Returns `reference` itself when nothing saturates."""
+    ep = reference.position - T[:3, 3]
+    f = saturation_factor(reference.velocity, ep, weights.gain, J[:3], box, dt)
+    fo, eo = 1.0, None
+    if reference.orientation is not None:
+        eo = orientation_error(reference.orientation, T[:3, :3])
+        fo = saturation_factor(reference.angular_velocity, eo, weights.orientation_gain, J[3:6], box, dt)
+    if f == 1.0 and fo == 1.0:
+        return reference
+    pos = T[:3, 3] + f * ep
+    if reference.orientation is None:
+        return Reference(pos, velocity=f * reference.velocity)
+    R = so3_exp(fo * eo) @ T[:3, :3] if fo != 1.0 else reference.orientation
+    return Reference(pos, R, f * reference.velocity, fo * reference.angular_velocity)
 
 
 def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, weights: Weights,

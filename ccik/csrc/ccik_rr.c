@@ -10,6 +10,7 @@
 #define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
 #define RR_OUTSIDE_TOL ((ccik_real)1e-9) /* [m]: a start further off a limit is "outside" */
 #define RR_REG ((ccik_real)1e-12)        /* relative Tikhonov term of a normalised QP without damping */
+#define RR_SAT ((ccik_real)10)           /* task-velocity saturation margin (formulation.SATURATION_MARGIN) */
 
 static ccik_real rr_sqrt(ccik_real x) { return RR_FLOAT_ ? (ccik_real)sqrtf((float)x) : (ccik_real)sqrt((double)x); }
 static ccik_real rr_atan2(ccik_real y, ccik_real x)
@@ -20,6 +21,40 @@ static int rr_finite(ccik_real x) { return x - x == 0; }
 static ccik_real rr_max(ccik_real a, ccik_real b) { return a > b ? a : b; } /* np.maximum without NaN */
 static ccik_real rr_min(ccik_real a, ccik_real b) { return a < b ? a : b; }
 static ccik_real rr_clip(ccik_real x, ccik_real lo, ccik_real hi) { return rr_min(rr_max(x, lo), hi); }
+static ccik_real rr_abs(ccik_real x) { return x < 0 ? -x : x; }
+
+/* The commanded task velocity v = v_ff + K e of one block (position b = 0, orientation b = 1),
+ * saturated (formulation.saturation_factor): |dt v| is at most RR_SAT times the largest block
+ * displacement a step in the box [lo, hi] can make, sum_j |J_b[:, j]| max(|lo_j|, |hi_j|). A
+ * larger command saturates the step anyway; the clip keeps a reference 1e50 m away from
+ * overflowing the QP data. Computed with the inputs normalised by their largest entry. */
+static void rr_task_velocity(const ccik_real *vf, const ccik_real *e, ccik_real K, const ccik_real *J, int n,
+                             const ccik_real *lo, const ccik_real *hi, ccik_real dt, ccik_real *v)
+{
+    ccik_real sig = 0, w[3], w2 = 0, D = 0, nw;
+    int r, j;
+    for (r = 0; r < 3; ++r) sig = rr_max(sig, rr_max(rr_abs(vf[r]), rr_abs(e[r])));
+    if (!(sig > (ccik_real)1e-30) || !rr_finite(sig)) { /* tiny, zero, or non-finite: no saturation */
+        for (r = 0; r < 3; ++r) v[r] = vf[r] + K * e[r];
+        return;
+    }
+    sig = 1 / sig;
+    for (r = 0; r < 3; ++r) {
+        w[r] = vf[r] * sig + K * (e[r] * sig);
+        w2 += w[r] * w[r];
+    }
+    nw = rr_sqrt(w2);
+    for (j = 0; j < n; ++j) {
+        ccik_real c2 = 0;
+        for (r = 0; r < 3; ++r) c2 += J[r * n + j] * J[r * n + j];
+        D += rr_sqrt(c2) * rr_max(rr_abs(lo[j]), rr_abs(hi[j]));
+    }
+    D *= RR_SAT;
+    if (dt * nw > D * sig) /* saturated: |dt v| = dt |w| / sig > D */
+        for (r = 0; r < 3; ++r) v[r] = w[r] * (D / (dt * nw));
+    else
+        for (r = 0; r < 3; ++r) v[r] = w[r] / sig;
+}
 
 size_t ccik_rr_work_size(int n, int k, int m)
 {
@@ -275,7 +310,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     int *qiw = iwork + 4 + 2 * (n + mr);
     ccik_qp_info info;
     rr_ws P;
-    ccik_real e[6], Rt[9], Mr[9], dmax, c, reg;
+    ccik_real e[6], vt[6], Rt[9], Mr[9], dmax, c, reg;
     int i, j, r, st1, st2, status, finite = 1;
 
     rr_carve(pb, work, &P);
@@ -294,9 +329,11 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         rr_so3_log(Mr, e + 3);
     }
     for (i = 0; i < 6; ++i) err[i] = e[i];
+    rr_task_velocity(ref + 3, e, pb->gain, J, n, P.lo, P.hi, pb->dt, vt);
+    if (has_orientation) rr_task_velocity(ref + 15, e + 3, pb->orientation_gain, J + 3 * n, n, P.lo, P.hi, pb->dt, vt + 3);
     for (r = 0; r < m; ++r) {
         const ccik_real sw = rr_sqrt(r < 3 ? pb->position_weight : pb->orientation_weight);
-        const ccik_real v = r < 3 ? ref[3 + r] + pb->gain * e[r] : ref[15 + r - 3] + pb->orientation_gain * e[r];
+        const ccik_real v = vt[r];
         ccik_real *row = P.A + (size_t)(k + r) * n;
         P.a[r] = sw * pb->dt * v;
         for (j = 0; j < n; ++j) row[j] = sw * J[r * n + j] * s[j];
