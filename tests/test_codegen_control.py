@@ -134,7 +134,7 @@ def test_controller_step_matches_python_exact_backend(setup):
         ref = Reference(p, R)
         a = py.step(q, ref)
         b = c.step(q, p, orientation=R)
-        assert b.status == "solved" and a.ok
+        assert a.ok and b.status == a.status  # "recovering" from states outside the limits, in both
         worst = max(worst, np.abs(a.q_next - b.q_next).max())
         e = ex.step(q, ref)
         if e.ok:
@@ -164,9 +164,11 @@ def test_controller_respects_limits_and_moves_back(setup):
     for q in Q:
         p = model.fk(q, allow_outside_limits=True)[:3, 3] + 0.2 * rng.standard_normal(3)  # far: limits become active
         s = c.step(q, p)
-        assert s.status == "solved"
-        assert np.all(np.abs(s.dq) <= rate + 1e-15)
         inside = (q >= b[:, 0]) & (q <= b[:, 1])
+        off_sum = bool(S.shape[0]) and np.abs(S @ q - rhs).max() > 1e-9
+        far_out = np.any(q < b[:, 0] - 1e-9) or np.any(q > b[:, 1] + 1e-9) or off_sum
+        assert s.status == ("recovering" if far_out else "solved"), (s.status, far_out)
+        assert np.all(np.abs(s.dq) <= rate + 1e-15)
         qn = s.q_next
         assert np.all((qn[inside] >= b[inside, 0] - 1e-12) & (qn[inside] <= b[inside, 1] + 1e-12))
         below, above = q < b[:, 0], q > b[:, 1]
@@ -247,7 +249,7 @@ def test_frozen_actuator_is_held(setup):
     k = c.config
     k.rate_lo[0], k.rate_hi[0] = 0.0, 0.0  # allowed
     s = c.step(q, model.fk(q, allow_outside_limits=True)[:3, 3] + 0.01)
-    assert s.status == "solved" and s.dq[0] == 0.0
+    assert s.status in ("solved", "recovering") and s.dq[0] == 0.0  # tdcr2: 1.03·rest is off its sums
 
 
 def test_ik_matches_python_numpy_solver_on_1000_targets(setup):

@@ -111,7 +111,7 @@ class GeneratedLibrary:
                              f"{np.array2string(self._q, precision=6)}")
 
 
-CONTROLLER_STATUS = ("solved", "max_iter", "infeasible", "qp_error", "model_error", "bad_input")
+CONTROLLER_STATUS = ("solved", "max_iter", "infeasible", "qp_error", "model_error", "bad_input", "recovering")
 
 
 def _config_type(real, n):

@@ -37,7 +37,10 @@ _warned_no_compiler = []
 class ControlStep:
     """Result of one controller step.
 
-    q_next: commanded actuator lengths [m] (satisfies every length, pressure, rate and sum limit).
+    q_next: commanded actuator lengths [m] (satisfies every length, pressure, rate and sum limit
+        when q does; from a q outside them it moves back at the rate limits; from a q more than
+        one length span outside a length limit, e.g. 1e200 m, it is q clipped to the limits and
+        projected onto the sums, status "error", rate limits not applied).
     dq: q_next − q [m]. pressures: at q_next [Pa], None if the robot has no pressure model.
     error: task error at the input state, (3,) [m] or (6,) [m, rad] (formulation.task_error).
     position_error [m]; orientation_error [rad], None for position references (as IKResult).
@@ -296,6 +299,8 @@ class ResolvedRateController:
         if rc < 0:
             self._check_q(q)  # raises the specific message
             raise ValueError(f"q must be finite positive actuator lengths [m], got {q.tolist()}")
+        if (rc != 0 or info[1] & 1) and self._gross(q):
+            return self._rescue(q, ref, pose)
         status = "recovering" if rc == 0 and info[1] & 1 else _NATIVE_STATUS[rc]
         p = None
         if self._pressure is not None:
@@ -325,7 +330,29 @@ class ResolvedRateController:
             return bool(np.any(Cq < L.c_lo - OUTSIDE_TOL) or np.any(Cq > L.c_hi + OUTSIDE_TOL))
         return False
 
+    def _gross(self, q) -> bool:
+        """q lies more than one length span outside a length limit: not a drift to recover from
+        at the rate limits (e.g. q = 1e200 m)."""
+        L = self.limits
+        span = L.pos_hi - L.pos_lo
+        return bool(np.any(q < L.pos_lo - span) or np.any(q > L.pos_hi + span))
+
+    def _rescue(self, q, ref, pose) -> ControlStep:
+        """Status "error" from a grossly outside state: q_next = q clipped to the length limits,
+        then projected onto the sums (the rate limits cannot apply: no rate-limited step reaches
+        the limits), so that q_next is within every position limit."""
+        L = self.limits
+        box = np.vstack([L.pos_lo, L.pos_hi])
+        x = np.minimum(np.maximum(q, box[0]), box[1])
+        if L.groups:
+            x = project(x, box, L.groups, L.b)
+        n_err = 6 if pose else 3
+        p = self._pressure(x) if self._pressure is not None else None
+        return ControlStep(x, x - q, p, np.full(n_err, np.nan), math.nan, math.nan if pose else None, "error", 0, 0.0)
+
     def _step_python(self, q, ref, T_meas) -> ControlStep:
+        if self._gross(q):
+            return self._rescue(q, ref, ref.orientation is not None)
         try:
             T, J = self.model.fk_jacobian(q)
             ok = bool(np.isfinite(T).all() and np.isfinite(J).all())

@@ -191,6 +191,7 @@ int ccik_controller_step(ccik_controller *c, const ccik_real q[CCIK_NQ], const c
                           &res->iterations);
         status = st == CCIK_RR_SOLVED ? CCIK_CTRL_SOLVED : st == CCIK_RR_MAX_ITER ? CCIK_CTRL_MAX_ITER
                : st == CCIK_RR_INFEASIBLE ? CCIK_CTRL_INFEASIBLE : CCIK_CTRL_QP_ERROR;
+        if (status == CCIK_CTRL_SOLVED && (res->flags & CCIK_RR_OUTSIDE)) status = CCIK_CTRL_RECOVERING;
     }
     res->qp_status = st;
     for (i = 0; i < NQ; ++i) q_next[i] = q[i] + res->dq[i];

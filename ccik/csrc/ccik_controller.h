@@ -60,9 +60,12 @@ enum ccik_controller_status {
     CCIK_CTRL_INFEASIBLE = 2,  /* QP infeasible: fallback dq = projection of 0 (hold / move back) */
     CCIK_CTRL_QP_ERROR = 3,    /* QP not convex or bad data: same fallback */
     CCIK_CTRL_MODEL_ERROR = 4, /* FK/Jacobian not finite at q: same fallback, error = NaN */
-    CCIK_CTRL_BAD_INPUT = 5    /* NaN/inf/non-positive q, non-finite reference, an orientation
+    CCIK_CTRL_BAD_INPUT = 5,   /* NaN/inf/non-positive q, non-finite reference, an orientation
                                   that is not a rotation (R^T R = I to 1e-6, det > 0), bad config
                                   or NULL: nothing is written */
+    CCIK_CTRL_RECOVERING = 6   /* QP solved, but q was outside a length bound or a sum by more than
+                                  1e-9 m (flags & CCIK_RR_OUTSIDE): q_next moves back at the rate
+                                  limits (Python's status "recovering") */
 };
 
 /* What to track: tip position [m] (and orientation, row-major rotation) in the base frame,
