@@ -23,3 +23,61 @@ def test_gross_state_gives_error_and_q_next_within_limits(robot_name, solver, va
     S, rhs = robot.sum_constraints()
     if S.shape[0]:
         assert np.abs(S @ s.q_next - rhs).max() <= 1e-12
+
+
+def _random_mixed_arm(seed):
+    """The random mixed (extensible + inextensible) arm of the issue-11 review (seed 4: daqp
+    said "infeasible" at state 16, where δq = 0 is feasible)."""
+    rng = np.random.default_rng(seed)
+    secs = []
+    for _ in range(rng.integers(2, 4)):
+        L0 = rng.uniform(0.03, 0.2)
+        ext = bool(rng.random() < 0.5)
+        secs.append(ccik.Section(rest_length=L0, radius=L0 * rng.uniform(0.05, 0.15), offset=rng.uniform(0, 2),
+                                 extensible=ext, length_limits=(L0 * 0.85, L0 * (1.3 if ext else 1.15)),
+                                 length_rate_limit=L0 * rng.uniform(0.1, 0.5)))
+    return ccik.Robot(sections=secs), rng
+
+
+def test_daqp_never_reports_infeasible_when_zero_is_feasible():
+    pytest.importorskip("daqp")
+    robot, rng = _random_mixed_arm(4)
+    m = ccik.make_model(robot, "allen")
+    rw, pg = rng.choice([1e-4, 1.0]), rng.choice([0.1, 50.0])
+    a = ResolvedRateController(m, 0.01, rest_weight=rw, posture_gain=pg)
+    b = ResolvedRateController(m, 0.01, solver="daqp", rest_weight=rw, posture_gain=pg)
+    L = a.limits
+    checked = 0
+    for k in range(60):
+        q = L.pos_lo + rng.random(a.n) * (L.pos_hi - L.pos_lo)
+        if k % 2:
+            q = np.where(rng.random(a.n) < 0.3, L.pos_hi, q)
+        if L.S.shape[0]:
+            q = q - np.linalg.pinv(L.S) @ (L.S @ q - L.b)
+            if np.any(q < L.pos_lo - 1e-12) or np.any(q > L.pos_hi + 1e-12):
+                continue
+        ref = m.fk(q)[:3, 3] + rng.normal(size=3) * 10 ** rng.uniform(-5, -1)
+        x, y = a.step(q, ref), b.step(q, ref)
+        assert y.status != "infeasible", k  # δq = 0 is feasible here (q inside, on its sums)
+        assert y.ok
+        if x.ok:
+            np.testing.assert_allclose(y.q_next, x.q_next, atol=1e-8)
+        checked += 1
+    assert checked > 10
+
+
+def test_backend_reports_infeasible_only_when_proven():
+    from ccik.control.formulation import QP
+    from ccik.control.qp import QpsolversBackend
+
+    pytest.importorskip("daqp")
+    n = 3
+    be = QpsolversBackend("daqp", n, np.ones(n))
+    box = np.vstack([-np.ones(n), np.ones(n)])
+    S = np.ones((1, n))
+    empty = np.zeros((0, n))
+    bad = QP(np.eye(n), np.zeros(n), box, S, np.array([5.0]), empty, np.zeros(0), np.zeros(0), np.zeros(3))
+    assert be.solve(bad)[1] == "infeasible"  # Σ δq = 5 with |δq_i| ≤ 1: empty
+    good = QP(np.eye(n), np.ones(n), box, S, np.array([0.5]), empty, np.zeros(0), np.zeros(0), np.zeros(3))
+    dq, st, _ = be.solve(good)
+    assert st == "solved" and abs(dq.sum() - 0.5) < 1e-9

@@ -297,6 +297,20 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
 _SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
 
 
+def _infeasible(lb, ub, A, b, G, h) -> bool:
+    """The constraints {lb ≤ x ≤ ub, A x = b, G x ≤ h} are proven empty by an LP (HiGHS).
+    Only then may a backend's failure be reported as "infeasible"."""
+    from scipy.optimize import linprog
+
+    n = lb.shape[0]
+    bounds = [(None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi) for lo, hi in zip(lb, ub)]
+    try:
+        r = linprog(np.zeros(n), A_ub=G, b_ub=h, A_eq=A, b_eq=b, bounds=bounds, method="highs")
+    except ValueError:
+        return False
+    return r.status == 2
+
+
 class QpsolversBackend:
     """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call,
     on the scaled problem (scaled_problem). Each answer is checked (kkt_residual ≤ KKT_TOL):
@@ -313,8 +327,21 @@ class QpsolversBackend:
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
 
-    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
+    def _call(self, P, c, G, h, A, b, lb, ub):
+        """The solver's solution, or None when it found none (or raised)."""
         qs = self._qpsolvers
+        try:
+            problem = qs.Problem(P, c, G, h, A, b, lb, ub)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
+                sol = qs.solve_problem(problem, solver=self.name, **self.options)
+        except Exception:  # noqa: BLE001 - never raise inside the control loop
+            return None
+        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+            return None
+        return sol
+
+    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         s = self.s
         try:
             P, c, lb, ub, A, b, Gn, r_lo, r_hi = scaled_problem(qp, s)
@@ -337,15 +364,22 @@ class QpsolversBackend:
             Pq = sp.csc_matrix(P)
             Gq = None if G is None else sp.csc_matrix(G)
             Aq = None if A is None else sp.csc_matrix(A)
-        try:
-            problem = qs.Problem(Pq, c, Gq, h, Aq, b, lb, ub)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
-                sol = qs.solve_problem(problem, solver=self.name, **self.options)
-        except Exception:  # noqa: BLE001 - never raise inside the control loop
-            return np.zeros(self.n), "error", 0
-        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            return np.zeros(self.n), "infeasible", 0
+        sol = self._call(Pq, c, Gq, h, Aq, b, lb, ub)
+        if sol is None:
+            # A failure is not a proof of infeasibility. The scaled cost can be very ill-conditioned
+            # (eigenvalues of P from ~1e-9 to 1 with damping 1e-6: the arm's null space), and daqp's
+            # dual active set then gives up on a feasible problem with equality rows (a random
+            # 3-section mixed arm: δq = 0 feasible, "infeasible" returned). Retry once with a
+            # relative Tikhonov term 1e-7 on the normalised cost; the answer is judged by the KKT
+            # check on the original problem below ("solved" only if it is within KKT_TOL).
+            Pr = P + 1e-7 * np.eye(P.shape[0])
+            if self.name in _SPARSE_SOLVERS:
+                import scipy.sparse as sp
+
+                Pr = sp.csc_matrix(Pr)
+            sol = self._call(Pr, c, Gq, h, Aq, b, lb, ub)
+        if sol is None:
+            return np.zeros(self.n), ("infeasible" if _infeasible(lb, ub, A, b, G, h) else "error"), 0
         iters = 0
         extras = sol.extras or {}
         for key in ("iter", "iterations", "iter_count"):
