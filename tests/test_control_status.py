@@ -81,3 +81,38 @@ def test_backend_reports_infeasible_only_when_proven():
     good = QP(np.eye(n), np.ones(n), box, S, np.array([0.5]), empty, np.zeros(0), np.zeros(0), np.zeros(3))
     dq, st, _ = be.solve(good)
     assert st == "solved" and abs(dq.sum() - 0.5) < 1e-9
+
+
+@pytest.mark.parametrize("robot_name", ["octarm", "tdcr2"])
+def test_osqp_applies_the_posture_stage_and_matches_the_exact_step(robot_name):
+    robot = ccik.load_robot(robot_name)
+    m = ccik.make_model(robot, "allen")
+    c = ResolvedRateController(m, 0.01, solver="osqp")
+    exact = ResolvedRateController(m, 0.01)  # compiled exact two-stage step
+    L = c.limits
+    rng = np.random.default_rng(3)
+    for _ in range(15):
+        q = L.pos_lo + (0.2 + 0.6 * rng.random(c.n)) * (L.pos_hi - L.pos_lo)
+        if L.S.shape[0]:
+            q = q - np.linalg.pinv(L.S) @ (L.S @ q - L.b)
+        ref = m.fk(q)[:3, 3] + rng.normal(size=3) * 1e-3
+        a, b = c.step(q, ref), exact.step(q, ref)
+        assert a.status == "solved" and not a.posture_skipped
+        np.testing.assert_allclose(a.q_next, b.q_next, atol=1e-9)
+
+
+def test_posture_skipped_is_flagged_and_counted(octarm):
+    from ccik.control import Trajectory, track
+
+    m = ccik.make_model(octarm, "allen")
+    c = ResolvedRateController(m, 0.01, solver="osqp")
+    c._posture_backend.solve = lambda qp: (np.zeros(c.n), "inaccurate", 0)  # a posture stage that fails
+    q = octarm.rest_lengths * 1.05
+    s = c.step(q, m.fk(q)[:3, 3] + 1e-3)
+    assert s.status == "solved" and s.posture_skipped
+    p = m.fk(q)[:3, 3]
+    tr = Trajectory(name="short", kind="line", duration=1.0, ramp=0.3, params=dict(start=list(p), end=list(p + 1e-3)))
+    res = track(m, tr, c, q0=q, check_reachable=False, transient=0.5)
+    summ = res.summary(0.5)
+    assert summ["posture_skipped_steps"] == len(res.statuses)
+    assert "posture stage skipped" in res.verdict

@@ -29,6 +29,7 @@ from .reference import Reference, as_reference
 _NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
 STATUSES = ("solved", "recovering", "inaccurate", "max_iter", "infeasible", "error", "model_error")
 FALLBACK_STATUSES = ("infeasible", "error", "model_error")
+OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": True, "max_iter": 20000}  # solver="osqp": stage 2, retries
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 _warned_no_compiler = []
 
@@ -217,7 +218,9 @@ class ResolvedRateController:
                     self.backend.refine = self._fused.refine
                 self._posture_backend = None
                 try:
-                    self._posture_backend = QpsolversBackend("osqp", n, self.scale)
+                    # Tight tolerances and polishing: with OSQP's defaults (1e-3) its posture answer
+                    # never passed the KKT check, so the posture stage was never applied.
+                    self._posture_backend = QpsolversBackend("osqp", n, self.scale, **OSQP_EXACT)
                 except (ValueError, ImportError):  # pragma: no cover - qpsolvers without osqp
                     pass
             else:
@@ -384,6 +387,16 @@ class ResolvedRateController:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     if kkt_residual(*scaled_problem(task, self.scale), dq / self.scale) > KKT_TOL:
                         status = "inaccurate"
+                if status in ("inaccurate", "max_iter") and self.solver == "osqp" and self._posture_backend is not None:
+                    # The persistent workspace (loose tolerances, for speed) did not reach the
+                    # optimum (typical with sum rows, e.g. tdcr2): one cold solve at tight
+                    # tolerances with polishing, KKT-checked like every qpsolvers answer.
+                    if task is None:
+                        task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
+                    dq_r, st_r, it_r = self._posture_backend.solve(task)
+                    iters += it_r
+                    if st_r == "solved":
+                        dq, status = dq_r, st_r
                 if status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0 \
                         and self._posture_backend is not None:
                     if task is None:
