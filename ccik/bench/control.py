@@ -126,9 +126,11 @@ def run(args) -> dict:
             counts: dict = {}
             for s in steps:
                 counts[s.status] = counts.get(s.status, 0) + 1
-            acc[lbl] = {"median_m": float(np.median(d)), "max_m": float(d.max()), "statuses": counts}
+            skipped = int(sum(s.posture_skipped for s in steps))
+            acc[lbl] = {"median_m": float(np.median(d)), "max_m": float(d.max()), "statuses": counts,
+                        "posture_skipped": skipped}
             print(f"max |dq - dq_daqp| per step, {lbl}: median {np.median(d):.1e} m, max {d.max():.1e} m; "
-                  f"statuses {counts}")
+                  f"statuses {counts}; posture stage skipped on {skipped} steps")
     results["accuracy_vs_daqp"] = acc
     # Secondary objective: which formulation is faster and keeps the task (formulation docstring).
     n_circ = 2 if quick else 6
