@@ -217,6 +217,26 @@ def test_controller_bad_input(setup):
     assert c.step(q, p, orientation=model.fk(q)[:3, :3]).status == "solved"
 
 
+def test_controller_accepts_a_near_rotation_like_python(setup):
+    """A reference orientation off SO(3) by 1e-3 (as Godage's FK) is re-orthonormalised in C as in
+    Python (nearest rotation): the same step; 0.2 off is refused by both."""
+    robot, model, folder, lib = setup
+    py = ResolvedRateController(model, DT)
+    c = lib.controller_like(py)
+    Q, rng = states(robot, 20, seed=7, outside=0.0)
+    for q in Q:
+        T = model.fk(q)
+        R = so3_exp(0.05 * rng.standard_normal(3)) @ T[:3, :3] + 1e-3 * rng.standard_normal((3, 3))
+        p = T[:3, 3] + 1e-3 * rng.standard_normal(3)
+        a, b = py.step(q, Reference(p, R)), c.step(q, p, orientation=R)
+        assert b.status == a.status
+        np.testing.assert_allclose(b.q_next, a.q_next, atol=1e-9)
+    with pytest.raises(ValueError, match="bad input"):
+        c.step(Q[0], p, orientation=R + 0.2 * np.eye(3))
+    with pytest.raises(ValueError, match="rotation"):
+        Reference(p, R + 0.2 * np.eye(3))
+
+
 def test_ik_bad_input_is_reported_and_q_stays_within_limits(setup):
     robot, model, folder, lib = setup
     b = robot.feasible_length_bounds

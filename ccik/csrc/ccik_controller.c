@@ -114,10 +114,34 @@ static int is_rotation(const ccik_real R[9])
             ccik_real s = 0;
             for (k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
             s -= (i == j) ? 1 : 0;
-            if (!(s <= (ccik_real)1e-6 && s >= -(ccik_real)1e-6)) return 0;
+            if (!(s <= (ccik_real)0.05 && s >= -(ccik_real)0.05)) return 0; /* ROTATION_TOL, as solve_ik */
         }
     return R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
            R[2] * (R[3] * R[7] - R[4] * R[6]) > 0;
+}
+
+/* The nearest rotation (orthogonal polar factor) of R (row-major, a rotation to within 0.05):
+ * Newton-Schulz, R <- R (3I - R^T R) / 2, quadratic: 0.05 -> ~1e-20 in 5 steps (as Python's
+ * nearest_rotation, which re-orthonormalises Godage's slightly non-orthogonal poses). */
+static void orthonormalise(ccik_real R[9])
+{
+    int it, i, j, k;
+    for (it = 0; it < 6; ++it) {
+        ccik_real M[9], N[9];
+        for (i = 0; i < 3; ++i)
+            for (j = 0; j < 3; ++j) {
+                ccik_real v = 0;
+                for (k = 0; k < 3; ++k) v += R[k * 3 + i] * R[k * 3 + j];
+                M[i * 3 + j] = ((i == j) ? 3 : 0) - v;
+            }
+        for (i = 0; i < 3; ++i)
+            for (j = 0; j < 3; ++j) {
+                ccik_real v = 0;
+                for (k = 0; k < 3; ++k) v += R[i * 3 + k] * M[k * 3 + j];
+                N[i * 3 + j] = (ccik_real)0.5 * v;
+            }
+        for (i = 0; i < 9; ++i) R[i] = N[i];
+    }
 }
 
 static int reference_ok(const ccik_reference *r)
@@ -178,6 +202,7 @@ int ccik_controller_step(ccik_controller *c, const ccik_real q[CCIK_NQ], const c
         r18[15 + i] = ref->has_orientation ? ref->angular_velocity[i] : 0;
     }
     for (i = 0; i < 9; ++i) r18[6 + i] = ref->has_orientation ? ref->orientation[i] : (i % 4 == 0);
+    if (ref->has_orientation) orthonormalise(r18 + 6);
     res->iterations = 0;
     res->flags = 0;
     rc = ccik_fk_jacobian(q, T, J);

@@ -61,7 +61,8 @@ enum ccik_controller_status {
     CCIK_CTRL_QP_ERROR = 3,    /* QP not convex or bad data: same fallback */
     CCIK_CTRL_MODEL_ERROR = 4, /* FK/Jacobian not finite at q: same fallback, error = NaN */
     CCIK_CTRL_BAD_INPUT = 5,   /* NaN/inf/non-positive q, non-finite reference, an orientation
-                                  that is not a rotation (R^T R = I to 1e-6, det > 0), bad config
+                                  that is not a rotation (R^T R = I to 0.05, det > 0;
+                                  within that it is re-orthonormalised, as in Python), bad config
                                   or NULL: nothing is written */
     CCIK_CTRL_RECOVERING = 6   /* QP solved, but q was outside a length bound or a sum by more than
                                   1e-9 m (flags & CCIK_RR_OUTSIDE): q_next moves back at the rate
