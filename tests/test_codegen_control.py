@@ -134,7 +134,7 @@ def test_controller_step_matches_python_exact_backend(setup):
         ref = Reference(p, R)
         a = py.step(q, ref)
         b = c.step(q, p, orientation=R)
-        assert b.status == "solved" and a.ok
+        assert a.ok and b.status == a.status  # "recovering" from states outside the limits, in both
         worst = max(worst, np.abs(a.q_next - b.q_next).max())
         e = ex.step(q, ref)
         if e.ok:
@@ -164,9 +164,11 @@ def test_controller_respects_limits_and_moves_back(setup):
     for q in Q:
         p = model.fk(q, allow_outside_limits=True)[:3, 3] + 0.2 * rng.standard_normal(3)  # far: limits become active
         s = c.step(q, p)
-        assert s.status == "solved"
-        assert np.all(np.abs(s.dq) <= rate + 1e-15)
         inside = (q >= b[:, 0]) & (q <= b[:, 1])
+        off_sum = bool(S.shape[0]) and np.abs(S @ q - rhs).max() > 1e-9
+        far_out = np.any(q < b[:, 0] - 1e-9) or np.any(q > b[:, 1] + 1e-9) or off_sum
+        assert s.status == ("recovering" if far_out else "solved"), (s.status, far_out)
+        assert np.all(np.abs(s.dq) <= rate + 1e-15)
         qn = s.q_next
         assert np.all((qn[inside] >= b[inside, 0] - 1e-12) & (qn[inside] <= b[inside, 1] + 1e-12))
         below, above = q < b[:, 0], q > b[:, 1]
@@ -215,6 +217,26 @@ def test_controller_bad_input(setup):
     assert c.step(q, p, orientation=model.fk(q)[:3, :3]).status == "solved"
 
 
+def test_controller_accepts_a_near_rotation_like_python(setup):
+    """A reference orientation off SO(3) by 1e-3 (as Godage's FK) is re-orthonormalised in C as in
+    Python (nearest rotation): the same step; 0.2 off is refused by both."""
+    robot, model, folder, lib = setup
+    py = ResolvedRateController(model, DT)
+    c = lib.controller_like(py)
+    Q, rng = states(robot, 20, seed=7, outside=0.0)
+    for q in Q:
+        T = model.fk(q)
+        R = so3_exp(0.05 * rng.standard_normal(3)) @ T[:3, :3] + 1e-3 * rng.standard_normal((3, 3))
+        p = T[:3, 3] + 1e-3 * rng.standard_normal(3)
+        a, b = py.step(q, Reference(p, R)), c.step(q, p, orientation=R)
+        assert b.status == a.status
+        np.testing.assert_allclose(b.q_next, a.q_next, atol=1e-9)
+    with pytest.raises(ValueError, match="bad input"):
+        c.step(Q[0], p, orientation=R + 0.2 * np.eye(3))
+    with pytest.raises(ValueError, match="rotation"):
+        Reference(p, R + 0.2 * np.eye(3))
+
+
 def test_ik_bad_input_is_reported_and_q_stays_within_limits(setup):
     robot, model, folder, lib = setup
     b = robot.feasible_length_bounds
@@ -247,7 +269,7 @@ def test_frozen_actuator_is_held(setup):
     k = c.config
     k.rate_lo[0], k.rate_hi[0] = 0.0, 0.0  # allowed
     s = c.step(q, model.fk(q, allow_outside_limits=True)[:3, 3] + 0.01)
-    assert s.status == "solved" and s.dq[0] == 0.0
+    assert s.status in ("solved", "recovering") and s.dq[0] == 0.0  # tdcr2: 1.03·rest is off its sums
 
 
 def test_ik_matches_python_numpy_solver_on_1000_targets(setup):

@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import SingularConfigurationError
 from ..model import Model
 from .fastpath import make_loader
-from .formulation import QP, Weights, build_qp, posture_qp
+from .formulation import QP, Weights, build_qp, posture_qp, saturate_reference, task_error
 from .limits import Limit, LimitSet, project, robot_limits
 from .qp import KKT_TOL, OSQPWorkspace, QpsolversBackend, kkt_residual, scaled_problem
 from .reference import Reference, as_reference
@@ -29,6 +29,7 @@ from .reference import Reference, as_reference
 _NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
 STATUSES = ("solved", "recovering", "inaccurate", "max_iter", "infeasible", "error", "model_error")
 FALLBACK_STATUSES = ("infeasible", "error", "model_error")
+OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": True, "max_iter": 20000}  # solver="osqp": stage 2, retries
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 _warned_no_compiler = []
 
@@ -37,7 +38,10 @@ _warned_no_compiler = []
 class ControlStep:
     """Result of one controller step.
 
-    q_next: commanded actuator lengths [m] (satisfies every length, pressure, rate and sum limit).
+    q_next: commanded actuator lengths [m] (satisfies every length, pressure, rate and sum limit
+        when q does; from a q outside them it moves back at the rate limits; from a q more than
+        one length span outside a length limit, e.g. 1e200 m, it is q clipped to the limits and
+        projected onto the sums, status "error", rate limits not applied).
     dq: q_next − q [m]. pressures: at q_next [Pa], None if the robot has no pressure model.
     error: task error at the input state, (3,) [m] or (6,) [m, rad] (formulation.task_error).
     position_error [m]; orientation_error [rad], None for position references (as IKResult).
@@ -50,6 +54,9 @@ class ControlStep:
         projection of δq = 0, i.e. hold, or move back towards the limits.
     iterations: QP solver iterations, both stages (0 if unknown). solve_time: the step's solve [s]
         (for the default backend: the whole compiled call, FK + Jacobian + both QPs).
+    posture_skipped: the lexicographic posture stage was due (stage 1 solved, rest_weight > 0)
+        but its answer was not applied (its QP was not solved or failed the KKT check): q_next is
+        the stage-1 step (task-optimal, without the posture bias). Counted in the tracking summary.
     """
 
     q_next: np.ndarray
@@ -61,6 +68,7 @@ class ControlStep:
     status: str
     iterations: int
     solve_time: float
+    posture_skipped: bool = False
 
     @property
     def ok(self) -> bool:
@@ -135,7 +143,11 @@ class ResolvedRateController:
         self.secondary = secondary
         pgain = _positive("posture_gain", options.get("posture_gain", 0.1), allow_zero=True)
         if pgain * dt > 1 + 1e-12:
-            raise ValueError(f"posture_gain·dt must be ≤ 1 (got {pgain * dt:g})")
+            given = "posture_gain" in options
+            raise ValueError(
+                f"dt = {dt:g} s is too long for posture_gain = {pgain:g} /s{'' if given else ' (the default)'}: "
+                f"posture_gain·dt = {pgain * dt:g} must be ≤ 1 (the posture stage would overshoot q_rest); "
+                f"use dt ≤ {1 / pgain:g} s or pass posture_gain={1 / dt:.3g} (≤ 1/dt)")
         self.weights = Weights(gain, ogain, _positive("position_weight", options.get("position_weight", 1.0)),
                                _positive("orientation_weight", options.get("orientation_weight", 0.01)),
                                damping, rest_weight, np.array(q_rest, dtype=float), pgain)
@@ -206,7 +218,9 @@ class ResolvedRateController:
                     self.backend.refine = self._fused.refine
                 self._posture_backend = None
                 try:
-                    self._posture_backend = QpsolversBackend("osqp", n, self.scale)
+                    # Tight tolerances and polishing: with OSQP's defaults (1e-3) its posture answer
+                    # never passed the KKT check, so the posture stage was never applied.
+                    self._posture_backend = QpsolversBackend("osqp", n, self.scale, **OSQP_EXACT)
                 except (ValueError, ImportError):  # pragma: no cover - qpsolvers without osqp
                     pass
             else:
@@ -226,7 +240,10 @@ class ResolvedRateController:
         T, J = self.model.fk_jacobian(q)
         if tip_pose is not None:
             T = self._check_pose(tip_pose)
-        return build_qp(q, T, J, ref, self.weights, self.limits, self.dt, self.secondary)
+        ref = saturate_reference(T, J, ref, self.weights, self.limits.delta_bounds(q), self.dt)
+        qp = build_qp(q, T, J, ref, self.weights, self.limits, self.dt, self.secondary)
+        qp.error = task_error(T, as_reference(reference))
+        return qp
 
     def reset(self) -> None:
         """Forget the warm start (the next step solves cold)."""
@@ -285,6 +302,8 @@ class ResolvedRateController:
         if rc < 0:
             self._check_q(q)  # raises the specific message
             raise ValueError(f"q must be finite positive actuator lengths [m], got {q.tolist()}")
+        if (rc != 0 or info[1] & 1) and self._gross(q):
+            return self._rescue(q, ref, pose)
         status = "recovering" if rc == 0 and info[1] & 1 else _NATIVE_STATUS[rc]
         p = None
         if self._pressure is not None:
@@ -297,10 +316,11 @@ class ResolvedRateController:
             err = out[3 * n:3 * n + 6]
             e0, e1, e2, e3, e4, e5 = err.tolist()
             return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), math.hypot(e3, e4, e5),
-                               status, info[2], solve_time)
+                               status, info[2], solve_time, bool(info[1] & 2))
         err = out[3 * n:3 * n + 3]
         e0, e1, e2 = err.tolist()
-        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time)
+        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time,
+                           bool(info[1] & 2))
 
     def _outside(self, q) -> bool:
         L = self.limits
@@ -313,7 +333,29 @@ class ResolvedRateController:
             return bool(np.any(Cq < L.c_lo - OUTSIDE_TOL) or np.any(Cq > L.c_hi + OUTSIDE_TOL))
         return False
 
+    def _gross(self, q) -> bool:
+        """q lies more than one length span outside a length limit: not a drift to recover from
+        at the rate limits (e.g. q = 1e200 m)."""
+        L = self.limits
+        span = L.pos_hi - L.pos_lo
+        return bool(np.any(q < L.pos_lo - span) or np.any(q > L.pos_hi + span))
+
+    def _rescue(self, q, ref, pose) -> ControlStep:
+        """Status "error" from a grossly outside state: q_next = q clipped to the length limits,
+        then projected onto the sums (the rate limits cannot apply: no rate-limited step reaches
+        the limits), so that q_next is within every position limit."""
+        L = self.limits
+        box = np.vstack([L.pos_lo, L.pos_hi])
+        x = np.minimum(np.maximum(q, box[0]), box[1])
+        if L.groups:
+            x = project(x, box, L.groups, L.b)
+        n_err = 6 if pose else 3
+        p = self._pressure(x) if self._pressure is not None else None
+        return ControlStep(x, x - q, p, np.full(n_err, np.nan), math.nan, math.nan if pose else None, "error", 0, 0.0)
+
     def _step_python(self, q, ref, T_meas) -> ControlStep:
+        if self._gross(q):
+            return self._rescue(q, ref, ref.orientation is not None)
         try:
             T, J = self.model.fk_jacobian(q)
             ok = bool(np.isfinite(T).all() and np.isfinite(J).all())
@@ -322,9 +364,14 @@ class ResolvedRateController:
         L = self.limits
         t0 = time.perf_counter()
         error = None
+        skipped = False
         if ok:
             Tu = T if T_meas is None else T_meas
             try:
+                err0 = error = task_error(Tu, ref)
+                if not np.all(np.isfinite(err0)):
+                    raise ValueError("non-finite task error")
+                ref = saturate_reference(Tu, J, ref, self.weights, L.delta_bounds(q), self.dt)
                 if self._fused is not None:
                     box, targets, error = self._fused.load(q, Tu, J, ref)
                     box = box.copy()
@@ -340,6 +387,16 @@ class ResolvedRateController:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     if kkt_residual(*scaled_problem(task, self.scale), dq / self.scale) > KKT_TOL:
                         status = "inaccurate"
+                if status in ("inaccurate", "max_iter") and self.solver == "osqp" and self._posture_backend is not None:
+                    # The persistent workspace (loose tolerances, for speed) did not reach the
+                    # optimum (typical with sum rows, e.g. tdcr2): one cold solve at tight
+                    # tolerances with polishing, KKT-checked like every qpsolvers answer.
+                    if task is None:
+                        task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
+                    dq_r, st_r, it_r = self._posture_backend.solve(task)
+                    iters += it_r
+                    if st_r == "solved":
+                        dq, status = dq_r, st_r
                 if status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0 \
                         and self._posture_backend is not None:
                     if task is None:
@@ -348,6 +405,11 @@ class ResolvedRateController:
                     iters += it2
                     if st2 == "solved":
                         dq = dq2
+                    else:
+                        skipped = True
+                elif status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0:
+                    skipped = True
+                error = err0
             except (FloatingPointError, ValueError, ArithmeticError, np.linalg.LinAlgError):
                 ok = False
         solve_time = time.perf_counter() - t0
@@ -372,7 +434,7 @@ class ResolvedRateController:
         pe = math.hypot(e[0], e[1], e[2])
         oe = math.hypot(e[3], e[4], e[5]) if len(e) == 6 else None
         p = self._pressure(q_next) if self._pressure is not None else None
-        return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time)
+        return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time, skipped)
 
     def _affine_pressures(self, q: np.ndarray) -> np.ndarray:
         """p = (q − L0)/gain + p_ref [Pa] for affine actuators (robot.pressures_from_lengths
