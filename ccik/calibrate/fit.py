@@ -12,12 +12,17 @@ import numpy as np
 from ..robot import Robot
 from ..robot_file import load_robot
 from .fitted_robot import fitted_robot
-from .identifiability import DEFAULT_TOLERANCE, analyse, merge_reports
+from .identifiability import DEFAULT_TOLERANCE, _condition, _reduced, analyse
 from .measurement_model import MeasurementFunctions, rotation_matrix
 from .measurements import Measurements, load_measurements
 from .parameters import ParameterLayout, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .solver import LOSSES, levenberg_marquardt
+
+# The measurement noise [m] per coordinate assumed when none is given: a typical optical tracker.
+# Residuals above 30 times it (10 times a given measurement_noise) fail the fit as not at the
+# noise floor; above 10 times the default they are a warning.
+DEFAULT_NOISE = 5e-4
 
 
 def calibrate(
@@ -29,7 +34,7 @@ def calibrate(
     loss: str = "linear",
     loss_scale: float | None = None,
     prior: dict | None = None,
-    measurement_noise: float = 5e-4,
+    measurement_noise: float | None = None,
     orientation_weight: float = 0.1,
     base_pose="auto",
     cv_folds: int = 5,
@@ -50,7 +55,14 @@ def calibrate(
     (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
     standard deviation [SI]} towards the nominal values, weighed against tip errors of
     `measurement_noise` [m]. base_pose: "auto" (rigid alignment of the nominal tips to the
-    measured ones) or a (4, 4) initial guess of the robot base in the measurement frame. With
+    measured ones) as the starting guess when the base pose is fitted, and the identity when it
+    is not (data in the robot's base frame); "identity"; or a (4, 4) transform of the robot base
+    in the measurement frame: the starting guess when fitted, held fixed when base_pose is left
+    out of `parameters`. The summary's notes say which. measurement_noise [m] per coordinate
+    (default 0.5 mm): weighs the prior and sets the noise floor: a fit whose residuals exceed 10
+    times it (30 times the default) returns ok=False with the reason; when the first fit is
+    above 3 times it, the fit restarts with each fitted section offset ψ0 turned by ±120° (a
+    muscle-numbering error) and keeps the lowest cost. With
     measured tip_poses the marker frame's orientation error [rad] enters too, weighted by
     orientation_weight [m/rad] (the marker frame is taken parallel to the tip frame).
     cv_folds: k of the k-fold cross-validated RMS (0 to skip). A parameter is fixed as
@@ -82,7 +94,10 @@ def calibrate(
         raise ValueError(f"max_iterations must be a positive integer, got {max_iterations!r}")
     if not (isinstance(time_limit, (int, float)) and time_limit > 0):
         raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
-    if not (math.isfinite(measurement_noise) and measurement_noise > 0):
+    noise_given = measurement_noise is not None
+    if measurement_noise is None:
+        measurement_noise = DEFAULT_NOISE
+    if not (isinstance(measurement_noise, (int, float)) and math.isfinite(measurement_noise) and measurement_noise > 0):
         raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
 
     layout = layout_for(robot, data.input_kind)
@@ -100,9 +115,33 @@ def calibrate(
     problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
                        rotations, orientation_weight)
 
-    # Initial measurement frame: a rigid alignment of the nominal tips to the measured ones.
+    # The measurement frame. A fitted base pose starts from a rigid alignment of the nominal
+    # tips to the measured ones ("auto") or from the given transform; a base pose left out of
+    # `parameters` is held at the given transform, or the identity (data in the robot's base
+    # frame) for "auto"/"identity": never at an alignment the fit cannot correct.
     theta0 = layout.nominal
+    fit_position = any(layout.parameters[i].group == "base_position" for i in selected)
+    fit_rotation = any(layout.parameters[i].group == "base_rotation" for i in selected)
     R0, t0 = _initial_frame(problem, theta0, base_pose)
+    if isinstance(base_pose, str):
+        if not fit_rotation:
+            R0 = np.eye(3)
+        if not fit_position:
+            t0 = np.zeros(3)
+        if (fit_position or fit_rotation) and base_pose == "auto":
+            frame_note = ("base pose fitted, starting from a rigid alignment of the nominal tips to the data"
+                          + ("" if fit_position and fit_rotation else
+                             f"; base {'rotation' if fit_position else 'position'} held at "
+                             f"{'identity' if fit_position else 'zero'}"))
+        elif fit_position or fit_rotation:
+            frame_note = "base pose fitted, starting from the identity"
+        else:
+            frame_note = "base pose not fitted: held at the identity (data in the robot's base frame)"
+    else:
+        frame_note = ("base pose fitted, starting from the given base_pose" if fit_position or fit_rotation
+                      else "base pose not fitted: held at the given base_pose")
+    if fit_position != fit_rotation and not isinstance(base_pose, str):
+        frame_note += f" (only base_{'position' if fit_position else 'rotation'} fitted)"
     for k, a in enumerate("xyz"):
         theta0[layout.index(f"base_position[{a}]")] = t0[k]
     problem.nominal = theta0.copy()
@@ -122,54 +161,78 @@ def calibrate(
             f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
                        f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
                        "'allen' or 'godage', or leave out those samples")
-    kept, report = analyse(problem.jacobian(theta0), selected, layout, identifiability_tolerance)
-    if report.unidentifiable:
-        say(report.message)
-    # The same test before the fit, with the expected noise, so that a nearly flat direction
-    # does not send the first fit wandering along its valley.
-    for _ in range(len(kept)):
-        worst = _poorly_determined(problem.covariance(theta0, kept, "linear", 1.0, sigma=measurement_noise),
-                                   kept, layout, max_relative_standard_error, report, say)
-        if worst is None:
-            break
-        kept = np.array([i for i in kept if i != worst], dtype=int)
+    def choose(theta, loss_now, scale_now, sigma):
+        """(kept, report): the rank test, then fixing what is determined only to worse than its
+        scale (a standard error above a fraction of it, e.g. L0 against a threshold pressure),
+        one at a time, the lowest in priority first, all at θ."""
+        kept, report = analyse(problem.jacobian(theta), selected, layout, identifiability_tolerance)
+        for _ in range(len(kept)):
+            worst = _poorly_determined(problem.covariance(theta, kept, loss_now, scale_now, sigma=sigma),
+                                       kept, layout, max_relative_standard_error, report, say)
+            if worst is None:
+                break
+            kept = np.array([i for i in kept if i != worst], dtype=int)
+        report.rank = len(kept)
+        report.condition_number = _condition_of(problem.jacobian(theta), kept, layout)
+        return kept, report
 
+    # Before the fit, with the expected noise, so that a nearly flat direction does not send the
+    # first fit wandering along its valley.
+    kept, report = choose(theta0, "linear", 1.0, measurement_noise)
+    if report.unidentifiable:
+        say("at the nominal point: " + report.message)
+    iterations = 0
     scale = loss_scale
     fit = problem.fit(kept, theta0, "linear", 1.0, max_iterations, time_limit, say)
+    iterations += fit.iterations
+    # Multi-start over each section's ψ0 in 120° steps when the first fit is not near the
+    # noise floor: a muscle-numbering error is a common local minimum that LM cannot leave.
+    restarts = []
+    if _noise_per_coordinate(problem.residuals(fit.theta)) > 3.0 * measurement_noise:
+        best = fit
+        for i in kept:
+            if layout.parameters[i].group != "offset":
+                continue
+            for shift in (2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0):
+                start = theta0.copy()
+                start[i] += shift
+                trial = problem.fit(kept, start, "linear", 1.0, max_iterations, time_limit, lambda m: None)
+                iterations += trial.iterations
+                if trial.converged and trial.cost < best.cost:
+                    best = trial
+                    restarts.append(f"{layout.names[i]} {math.degrees(shift):+.0f}°")
+        if best is not fit:
+            say(f"a restart with {restarts[-1]} from nominal reached a lower cost")
+            restarts = [restarts[-1]]
+            fit = best
     if loss != "linear":
         if scale is None:  # from the linear fit, then once more from the robust one
             scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
             fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+            iterations += fit.iterations
             scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
         fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
+        iterations += fit.iterations
 
-    # Identifiability at the solution too: what neither point can separate stays fixed, and
-    # the fit is repeated once if the solution reveals more.
-    J = problem.jacobian(fit.theta)
-    kept2, report2 = analyse(J, selected, layout, identifiability_tolerance)
-    final = sorted(set(kept) & set(kept2))
-    if final != sorted(kept):
-        theta = fit.theta.copy()
-        dropped = sorted(set(kept) - set(final))
-        theta[dropped] = theta0[dropped]
-        say(report2.message)
-        fit = problem.fit(np.array(final, dtype=int), theta, loss, scale or 1.0, max_iterations, time_limit, say)
-    kept = np.array(final, dtype=int)
-
-    # Parameters the data determine only to worse than their own scale (a standard error above
-    # a fraction of it: e.g. L0 against a threshold pressure, which only a model's truncation
-    # error separates) are fixed too, one at a time, the lowest in priority first.
-    for _ in range(len(kept)):
-        worst = _poorly_determined(problem.covariance(fit.theta, kept, loss, scale or 1.0), kept, layout,
-                                   max_relative_standard_error, report, say)
-        if worst is None:
+    # Identifiability again at the solution, from scratch: what the nominal point could not
+    # separate may be identifiable where the fit went (and the reverse). Refit until the set
+    # of fitted parameters settles (a few rounds at most).
+    rounds = 1
+    settled = False
+    for rounds in range(1, 5):
+        kept_new, report = choose(fit.theta, loss, scale or 1.0, None)
+        if sorted(kept_new) == sorted(kept):
+            settled = True
             break
         theta = fit.theta.copy()
-        theta[worst] = theta0[worst]
-        kept = np.array([i for i in kept if i != worst], dtype=int)
+        dropped = sorted(set(kept) - set(kept_new))
+        theta[dropped] = theta0[dropped]
+        admitted = [layout.names[i] for i in sorted(set(kept_new) - set(kept))]
+        say(f"at the solution: {report.message}" + (f" (re-admitted: {', '.join(admitted)})" if admitted else ""))
+        kept = np.array(sorted(kept_new), dtype=int)
         fit = problem.fit(kept, theta, loss, scale or 1.0, max_iterations, time_limit, say)
-        J = problem.jacobian(fit.theta)
-    report = merge_reports(report, report2, J, kept, layout)
+        iterations += fit.iterations
+    J = problem.jacobian(fit.theta)
     fit_seconds = time.perf_counter() - t_start
 
     theta = fit.theta
@@ -192,6 +255,9 @@ def calibrate(
         say(f"{cv_folds}-fold cross-validation")
         cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
                                                     max_iterations, time_limit)
+    notes = [frame_note, "identifiability tested at the solution" + (
+        f" (fitted set settled after {rounds} re-test{'s' if rounds > 1 else ''})" if settled
+        else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
     ok = fit.converged and np.isfinite(residuals_after).all()
     message = fit.message
     size = sum(s.rest_length for s in robot.sections)
@@ -199,6 +265,21 @@ def calibrate(
     if rms_after > 0.5 * size:
         message = (f"{'converged, but ' if ok else message + '; '}the fitted tips are {rms_after:.3g} m off (RMS), "
                    f"more than half the robot's length ({size:.3g} m): check the units and frame of the measurements")
+        ok = False
+    noise_hat = _noise_per_coordinate(residuals_after)
+    if restarts:
+        notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} was kept "
+                     "(check the section's muscle numbering)")
+    if noise_hat > 10.0 * measurement_noise and not noise_given and noise_hat <= 30.0 * measurement_noise:
+        notes.append(f"warning: the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
+                     f"{noise_hat / measurement_noise:.0f} times the default measurement noise "
+                     f"({measurement_noise * 1e3:.3g} mm): a model that does not fit these data, or a local minimum; "
+                     "give measurement_noise to make this a failure")
+    elif noise_hat > 10.0 * measurement_noise:
+        message += (f"; the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
+                    f"{noise_hat / measurement_noise:.0f} times the expected measurement noise "
+                    f"(measurement_noise = {measurement_noise * 1e3:.3g} mm): the fit is not at the noise floor "
+                    "(a local minimum, wrong units or frame, or a model that does not fit these data)")
         ok = False
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
@@ -219,10 +300,22 @@ def calibrate(
         parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=functions,
         residuals_before=residuals_before, residuals_after=residuals_after,
         cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
-        identifiability=report, ok=bool(ok), status=fit.status, message=message, iterations=fit.iterations,
+        identifiability=report, ok=bool(ok), status=fit.status, message=message, iterations=iterations,
         fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
-        data_source=data.source, n_samples=N,
+        data_source=data.source, n_samples=N, notes=notes,
     )
+
+
+def _noise_per_coordinate(residuals) -> float:
+    """Robust estimate [m] of the residuals' standard deviation per coordinate (1.4826 × MAD
+    about zero), insensitive to a few outliers."""
+    r = np.asarray(residuals, dtype=float).ravel()
+    return float(1.4826 * np.median(np.abs(r))) if r.size else 0.0
+
+
+def _condition_of(J, kept, layout) -> float:
+    """Condition number of the unit-column Jacobian of the fitted parameters."""
+    return _condition(_reduced(J * layout.scales)[:, kept])
 
 
 def _poorly_determined(cov, kept, layout, threshold, report, say) -> int | None:
@@ -253,6 +346,7 @@ class _Fit:
         self.status = result.status
         self.message = result.message
         self.iterations = result.iterations
+        self.cost = result.cost
 
 
 class _Problem:
@@ -405,8 +499,10 @@ class _Problem:
 def _initial_frame(problem: _Problem, theta, base_pose):
     """(R, t): the initial base pose in the measurement frame."""
     if isinstance(base_pose, str):
+        if base_pose == "identity":
+            return np.eye(3), np.zeros(3)
         if base_pose != "auto":
-            raise ValueError(f"base_pose must be 'auto' or a (4, 4) transform, got {base_pose!r}")
+            raise ValueError(f"base_pose must be 'auto', 'identity' or a (4, 4) transform, got {base_pose!r}")
         tips = problem.functions.positions(problem.inputs, theta, np.eye(3))
         return _rigid_alignment(tips, problem.tips)
     T = np.asarray(base_pose, dtype=float)

@@ -101,22 +101,6 @@ def _condition(A: np.ndarray) -> float:
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
 
 
-def merge_reports(first: Identifiability, second: Identifiability, J: np.ndarray, kept, layout) -> Identifiability:
-    """One report for parameters fixed at either analysis point, rank and condition of `kept`."""
-    J = _reduced(J * layout.scales)
-    names = set(first.unidentifiable) | set(second.unidentifiable)
-    kept_names = {layout.names[i] for i in kept}
-    names -= kept_names
-    confounded = {**second.confounded_with, **first.confounded_with}
-    return Identifiability(
-        rank=len(kept), n_selected=first.n_selected, condition_number=_condition(J[:, kept]),
-        condition_number_selected=second.condition_number_selected,
-        unidentifiable=[n for n in layout.names if n in names],
-        confounded_with={n: confounded.get(n, []) for n in names},
-        poorly_determined={**second.poorly_determined, **first.poorly_determined},
-    )
-
-
 def _reduced(J: np.ndarray) -> np.ndarray:
     """A (P, P) matrix B with BᵀB = JᵀJ (S·Vᵀ of the SVD, backward stable): everything here
     depends on J only through JᵀJ, and the small matrix is much cheaper to work on."""

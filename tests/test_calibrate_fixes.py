@@ -1,0 +1,100 @@
+"""Calibration review fixes: base frame held when not fitted, identifiability re-tested at the
+solution, ψ0 multi-start and the noise floor, marker rotation, output hygiene. Truth: synthetic
+data made here with make_model(truth).fk, independent of the calibration's measurement model."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import ccik
+
+OCTARM = ccik.load_robot("octarm")
+DATA = Path(__file__).resolve().parents[1] / "problems" / "calibration" / "octarm_synthetic.csv"
+
+
+def _truth(robot, rng):
+    sections = []
+    for s in robot.sections:
+        a = s.actuator
+        sections.append(dc.replace(s, length_limits=None, rest_length=s.rest_length * (1 + 0.04 * rng.uniform(-1, 1)),
+                                   radius=s.radius * (1 + 0.08 * rng.uniform(-1, 1)),
+                                   offset=s.offset + 0.1 * rng.uniform(-1, 1),
+                                   actuator=dc.replace(a, gain=a.gain * (1 + 0.1 * rng.uniform(-1, 1)))))
+    return dc.replace(robot, sections=tuple(sections))
+
+
+def _poses(truth, pressures, T, marker, marker_rotation=np.eye(3)):
+    model = ccik.make_model(truth, "allen")
+    out = []
+    for p in pressures:
+        G = T @ model.fk(truth.lengths_from_pressures(p), allow_outside_limits=True)
+        H = np.eye(4)
+        H[:3, :3] = G[:3, :3] @ marker_rotation
+        H[:3, 3] = G[:3, 3] + G[:3, :3] @ marker
+        out.append(H)
+    return np.array(out)
+
+
+def _pressures(rng, n):
+    return rng.uniform(0, 0.8 * 620528, (n, 9))
+
+
+def test_base_pose_left_out_is_the_identity_not_an_alignment():
+    rng = np.random.default_rng(12)
+    truth = _truth(OCTARM, rng)
+    P = _pressures(rng, 50)
+    Y = _poses(truth, P, np.eye(4), np.zeros(3))[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y),
+                         parameters=["geometry", "actuators"], cv_folds=0)
+    assert res.ok, res.message
+    np.testing.assert_array_equal(res.base_pose, np.eye(4))
+    assert any("held at the identity" in n for n in res.notes)
+    for fitted, true in zip(res.robot.sections, truth.sections):
+        assert abs(fitted.rest_length - true.rest_length) < 2e-3  # the Kabsch-held fit was ~1.5 cm off
+    # A given transform is held as given when the base pose is not fitted.
+    T = np.eye(4)
+    T[:3, 3] = [0.01, -0.02, 0.005]
+    res2 = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y + T[:3, 3]),
+                          parameters=["geometry", "actuators"], base_pose=T, cv_folds=0)
+    np.testing.assert_allclose(res2.base_pose, T, atol=1e-15)
+    assert abs(res2.rms_after - res.rms_after) < 1e-6
+    with pytest.raises(ValueError, match="base_pose"):
+        ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y), base_pose="kabsch")
+
+
+@pytest.mark.parametrize("factor", [0.2])
+def test_identifiability_is_retested_at_the_solution(factor):
+    start = dc.replace(OCTARM, sections=tuple(dc.replace(s, actuator=dc.replace(s.actuator, gain=s.actuator.gain * factor))
+                                              for s in OCTARM.sections))
+    reference = ccik.calibrate(OCTARM, DATA, cv_folds=0)
+    res = ccik.calibrate(start, DATA, cv_folds=0)
+    assert res.ok, res.message
+    # Far from nominal the nominal-point test fixed radius[2] and marker_offset[z] (2 mm RMS);
+    # re-tested at the solution they are fitted and the fit reaches the same floor.
+    assert res.rms_after < 1.05 * reference.rms_after
+    assert sorted(res.identifiability.unidentifiable) == sorted(reference.identifiability.unidentifiable)
+    assert res.iterations > reference.iterations  # every stage counted
+
+
+def test_offset_numbering_error_restarts_and_a_stuck_fit_is_not_ok():
+    rng = np.random.default_rng(13)
+    truth = _truth(OCTARM, rng)
+    s = list(truth.sections)
+    s[1] = dc.replace(s[1], offset=s[1].offset + 2 * np.pi / 3)
+    truth = dc.replace(truth, sections=tuple(s))
+    P = _pressures(rng, 50)
+    Y = _poses(truth, P, np.eye(4), np.array([0.003, -0.004, 0.015]))[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+    data = ccik.Measurements(pressures=P, tip_positions=Y)
+    res = ccik.calibrate(OCTARM, data, cv_folds=0)
+    assert res.ok, res.message
+    assert res.rms_after < 2 * np.sqrt(3) * 5e-4
+    assert any("restart with offset[" in n and "120°" in n for n in res.notes), res.notes
+    # Only the marker fitted: the residuals stay far above the stated noise → not ok, with why.
+    stuck = ccik.calibrate(OCTARM, data, parameters=["marker_offset"], base_pose="identity",
+                           measurement_noise=5e-4, cv_folds=0)
+    assert not stuck.ok and "noise floor" in stuck.message
