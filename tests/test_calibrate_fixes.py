@@ -97,3 +97,25 @@ def test_offset_numbering_error_restarts_and_a_stuck_fit_is_not_ok():
     stuck = ccik.calibrate(OCTARM, data, parameters=["marker_offset"], base_pose="identity",
                            measurement_noise=5e-4, cv_folds=0)
     assert not stuck.ok and "noise floor" in stuck.message
+
+
+def test_marker_rotation_is_fitted_with_poses():
+    rng = np.random.default_rng(15)
+    truth = _truth(OCTARM, rng)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.02, -0.03, 0.04]).as_matrix()
+    T[:3, 3] = [0.01, -0.02, 0.015]
+    Rm = Rotation.from_rotvec([0.17, 0.0, 0.0]).as_matrix()  # the marker body turned 10° about x
+    P = _pressures(rng, 70)
+    H = _poses(truth, P, T, np.array([0.003, -0.004, 0.015]), Rm)
+    H[:, :3, 3] += rng.normal(0, 5e-4, (70, 3))
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P[:50], tip_poses=H[:50]), cv_folds=0)
+    assert res.ok, res.message
+    held_out = np.linalg.norm(res.predict(pressures=P[50:]) - H[50:, :3, 3], axis=1)
+    assert np.sqrt(np.mean(held_out**2)) < 1.5e-3  # was 6 mm with the marker held parallel
+    # The fitted marker orientation in the tip frame, up to the gauge about the tip's z axis:
+    # offset[0] is held at nominal (confounded with base_rotation[z]), so the twist it leaves
+    # (truth's offset[0]) moves into marker_rotation[z]; x and y are determined.
+    error = Rotation.from_matrix(res.marker_rotation.T @ Rm).as_rotvec()
+    assert np.abs(error[:2]).max() < np.radians(0.5), np.degrees(error)
+    assert abs(abs(error[2]) - abs(truth.sections[0].offset)) < np.radians(0.5), np.degrees(error)

@@ -15,7 +15,7 @@ from .fitted_robot import fitted_robot
 from .identifiability import DEFAULT_TOLERANCE, _condition, _reduced, analyse
 from .measurement_model import MeasurementFunctions, rotation_matrix
 from .measurements import Measurements, load_measurements
-from .parameters import ParameterLayout, layout_for
+from .parameters import DEFAULT_PARAMETERS, ParameterLayout, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .solver import LOSSES, levenberg_marquardt
 
@@ -64,7 +64,9 @@ def calibrate(
     above 3 times it, the fit restarts with each fitted section offset ψ0 turned by ±120° (a
     muscle-numbering error) and keeps the lowest cost. With
     measured tip_poses the marker frame's orientation error [rad] enters too, weighted by
-    orientation_weight [m/rad] (the marker frame is taken parallel to the tip frame).
+    orientation_weight [m/rad]; the marker body's orientation in the tip frame (marker_rotation,
+    3 rotation-vector parameters) is fitted by default with poses (leave it out of `parameters`
+    to hold the marker frame parallel to the tip frame).
     cv_folds: k of the k-fold cross-validated RMS (0 to skip). A parameter is fixed as
     unidentifiable when its column is within identifiability_tolerance of the others' span, or
     when its standard error exceeds max_relative_standard_error times its scale (L0, d, gain,
@@ -101,6 +103,8 @@ def calibrate(
         raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
 
     layout = layout_for(robot, data.input_kind)
+    if parameters is None and data.tip_poses is not None:
+        parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
     selected = layout.select(parameters)
     N = len(data)
     if 3 * N <= len(selected):

@@ -216,8 +216,9 @@ def _build(kind, acts, disks, names, inputs):
     args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
     with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
     only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
-    # The marker frame's orientation (tip frame axes) and its derivative, for measured poses.
-    R_marker = ca.vec(R_b @ T[:3, :3])  # column-major
+    # The marker frame's orientation (the tip frame turned by marker_rotation) and its derivative, for measured poses.
+    marker_r = ca.vertcat(*[theta[index[f"marker_rotation[{a}]"]] for a in "xyz"])
+    R_marker = ca.vec(R_b @ T[:3, :3] @ rotation_of_vector(marker_r))  # column-major
     dR = ca.densify(ca.jacobian(R_marker, theta))
     rotation = ca.Function("calibration_orientation_jacobian", args, [R_marker, dR], arg_names,
                            ["marker_rotation", "d_marker_rotation_dtheta"])

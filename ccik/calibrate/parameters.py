@@ -8,11 +8,13 @@ One flat vector θ holds every parameter a fit could touch, in SI units:
   (polynomial, k = 1..K), and ``reference_pressure[i]`` [Pa];
 - the measurement frame: ``base_position[x|y|z]`` [m] and ``base_rotation[x|y|z]`` [rad] (a
   rotation vector applied after the initial base-pose guess), and ``marker_offset[x|y|z]`` [m],
-  the tracked marker in the tip frame.
+  the tracked marker in the tip frame, and ``marker_rotation[x|y|z]`` [rad], the marker body's
+  orientation in the tip frame (a rotation vector; only measured poses see it, so it is in the
+  default set only for pose data).
 
 Groups select several at once: rest_length, radius, offset, gain, coefficient,
 reference_pressure, geometry, actuators, base_position, base_rotation, base_pose,
-marker_offset, all. ``rest_length[1]`` selects one.
+marker_offset, marker_rotation, all. ``rest_length[1]`` selects one.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from ..robot import Robot
 AXES = ("x", "y", "z")
 SECTION_GROUPS = ("rest_length", "radius", "offset")
 ACTUATOR_GROUPS = ("gain", "coefficient", "reference_pressure")
-FRAME_GROUPS = ("base_position", "base_rotation", "marker_offset")
+FRAME_GROUPS = ("base_position", "base_rotation", "marker_offset", "marker_rotation")
 GROUPS = {
     "geometry": SECTION_GROUPS,
     "actuators": ACTUATOR_GROUPS,
@@ -39,7 +41,7 @@ DEFAULT_PARAMETERS = ("geometry", "actuators", "base_pose", "marker_offset")
 # When the data cannot separate several parameters, the one latest in this order is fixed:
 # the measurement frame absorbs what it can, the first section's ψ0 is the conventional gauge of
 # the base frame's x axis, and a threshold pressure is what an extension at rest explains least.
-_PRIORITY = ("base_position", "base_rotation", "marker_offset", "rest_length", "radius", "gain",
+_PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation", "rest_length", "radius", "gain",
              "coefficient", "offset", "reference_pressure")
 
 
@@ -163,7 +165,8 @@ def layout_for(robot: Robot, inputs: str) -> ParameterLayout:
                                     span, lo, hi, "Pa"))
     for group, scale, bound, unit in (("base_position", 0.1 * total, 10.0 * total, "m"),
                                       ("base_rotation", 1.0, math.pi, "rad"),
-                                      ("marker_offset", 0.1 * total, total, "m")):
+                                      ("marker_offset", 0.1 * total, total, "m"),
+                                      ("marker_rotation", 1.0, math.pi, "rad")):
         for k, axis in enumerate(AXES):
             params.append(Parameter(f"{group}[{axis}]", group, -1, 0.0, scale, -bound, bound, unit, index=k))
     return ParameterLayout(tuple(params), inputs)

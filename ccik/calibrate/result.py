@@ -98,6 +98,13 @@ class CalibrationResult:
     def standard_errors(self) -> dict[str, float]:
         return {p.name: p.standard_error for p in self.parameters if p.status == "fitted"}
 
+    @property
+    def marker_rotation(self) -> np.ndarray:
+        """(3, 3) the marker body's orientation in the tip frame (identity unless fitted)."""
+        from .measurement_model import rotation_matrix
+
+        return rotation_matrix([self.theta[self.layout.index(f"marker_rotation[{a}]")] for a in "xyz"])
+
     # --- prediction ----------------------------------------------------------------------
     def predict(self, inputs=None, *, pressures=None, lengths=None) -> np.ndarray:
         """Marker positions (N, 3) [m] in the measurement frame for new inputs (N, n): pressures
@@ -168,6 +175,7 @@ class CalibrationResult:
                 "message": self.identifiability.message,
             },
             "base_pose": self.base_pose.tolist(), "marker_offset_m": self.marker_offset.tolist(),
+            "marker_rotation": self.marker_rotation.tolist(),
             "parameters": [p.__dict__ for p in self.parameters if p.status != "not selected"],
         }
 

@@ -66,6 +66,8 @@ def perturbed_parameters(robot: Robot, rng: np.random.Generator, scale: float = 
             v = 0.03 * u
         elif p.group == "base_rotation":
             v = math.radians(5.0) * u
+        elif p.group == "marker_rotation":
+            v = 0.0  # synthetic poses keep the marker parallel to the tip frame
         else:  # marker_offset
             v = 0.02 * u if p.index < 2 else rng.uniform(0.01, 0.03) * scale
         truth[p.name] = float(v)
