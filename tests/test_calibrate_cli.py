@@ -93,3 +93,44 @@ def test_calibrated_table3_with_calibration_data():
     comparison = run_comparison(robot, configs, measured=measured, stability=False, cost=False, orders=())
     cal = calibrated_table3(comparison, syn.measurements)
     assert cal.table["allen"]["Total"] < 2e-3 < comparison.measured.table["allen"]["Total"]
+
+
+def test_reused_out_folder_has_no_stale_files_and_a_failure_writes_no_robot(tmp_path):
+    out = tmp_path / "cal"
+    first = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0")
+    assert first.returncode == 0, first.stderr
+    assert (out / "octarm_calibrated.toml").exists()
+    # Bad parameters: the run stops before writing anything (no new empty stamped folder).
+    fresh = tmp_path / "fresh"
+    bad = ccik_cli("calibrate", "--measured", DATA, "--out", fresh, "--parameters", "stiffness")
+    assert bad.returncode == 1 and not fresh.exists()
+    # A failed fit in the reused folder: the old fitted robot goes, the report says FAILED.
+    failed = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0", "--parameters",
+                      "marker_offset", "--base-frame", "identity", "--noise", "0.0005")
+    assert failed.returncode == 1
+    assert not (out / "octarm_calibrated.toml").exists()
+    report = (out / "report.md").read_text()
+    assert "FAILED" in report.splitlines()[0] and "No fitted robot file was written" in report
+    # A user's own file in the folder is never removed.
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("mine")
+    refused = ccik_cli("calibrate", "--measured", DATA, "--out", tmp_path / "mine", "--folds", "0")
+    assert refused.returncode == 1 and (tmp_path / "mine" / "notes.txt").read_text() == "mine"
+
+
+def test_plot_refuses_to_overwrite_and_leaves_the_backend_alone(tmp_path):
+    import matplotlib
+
+    before = matplotlib.get_backend()
+    result = ccik.calibrate(ccik.load_robot("octarm"), DATA, cv_folds=0)
+    target = tmp_path / "precious.png"
+    target.write_bytes(b"user data")
+    try:
+        result.plot(target)
+        raise AssertionError("plot overwrote an existing file")
+    except FileExistsError:
+        pass
+    assert target.read_bytes() == b"user data"
+    written = result.plot(target, overwrite=True)
+    assert written.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert matplotlib.get_backend() == before

@@ -8,18 +8,25 @@ from pathlib import Path
 import numpy as np
 
 
-def plot_calibration(result, path: Path) -> Path:
+def plot_calibration(result, path: Path, overwrite: bool = False) -> Path:
+    """Write the figure to `path` (.png added without a suffix); refuses an existing file unless
+    overwrite=True. Uses a bare Figure with the Agg canvas: matplotlib's global state (pyplot,
+    the backend) is left alone."""
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
     except ImportError:
         raise RuntimeError("CalibrationResult.plot needs matplotlib: pip install matplotlib") from None
+    path = Path(path)
+    if path.suffix == "":
+        path = path.with_suffix(".png")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
     mm = 1e3
     before = np.linalg.norm(result.residuals_before, axis=1) * mm
     after = np.linalg.norm(result.residuals_after, axis=1) * mm
-    fig = plt.figure(figsize=(13, 4.2))
+    fig = Figure(figsize=(13, 4.2))
+    FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 3, 1)
     k = np.arange(len(before))
     ax.semilogy(k, before, "o", ms=3, label=f"before (RMS {result.rms_before * mm:.3g} mm)")
@@ -54,9 +61,5 @@ def plot_calibration(result, path: Path) -> Path:
     ax.legend(fontsize=7)
     ax.set_title("measurement frame")
     fig.tight_layout()
-    path = Path(path)
-    if path.suffix == "":
-        path = path.with_suffix(".png")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -7,9 +7,9 @@ from pathlib import Path
 STAMP = ".ccik-calibrate"
 
 
-def prepare_output_folder(out: Path) -> Path:
-    """Create `out`, or accept it if it is empty or was written by ccik calibrate before (it
-    holds the stamp file); otherwise ValueError, so that no user file is overwritten."""
+def check_output_folder(out: Path) -> Path:
+    """ValueError unless `out` is new, empty, or was written by ccik calibrate before (it holds
+    the stamp file), so that no user file is overwritten. Creates nothing."""
     out = Path(out)
     if out.exists():
         if not out.is_dir():
@@ -17,17 +17,40 @@ def prepare_output_folder(out: Path) -> Path:
         if any(out.iterdir()) and not (out / STAMP).exists():
             raise ValueError(f"--out {out} is not empty and was not written by ccik calibrate; "
                              "choose an empty or new folder")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / STAMP).write_text("written by ccik calibrate; its files here may be replaced by the next run\n")
     return out
+
+
+def prepare_output_folder(out: Path) -> Path:
+    """Create `out` (after check_output_folder) and remove the files an earlier ccik calibrate
+    run wrote there (listed in its stamp), so that no stale fitted robot or report survives."""
+    out = check_output_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stamp = out / STAMP
+    if stamp.exists():
+        for line in stamp.read_text().splitlines()[1:]:
+            name = line.strip()
+            target = out / name
+            # Only plain files directly in the folder, named by ccik's own stamp.
+            if name and "/" not in name and "\\" not in name and target.is_file():
+                target.unlink()
+    record_outputs(out, [])
+    return out
+
+
+def record_outputs(out: Path, names) -> None:
+    """Write the stamp with the names of the files this run wrote (removed by the next run)."""
+    (Path(out) / STAMP).write_text("written by ccik calibrate; its files here may be replaced by the next run\n"
+                                   + "".join(f"{n}\n" for n in names))
 
 
 def report_markdown(result, figure: str | None, robot_file: str | None, command: str = "") -> str:
     mm = 1e3
     r = result
     lines = [
-        f"# Calibration of {r.input_robot.name} ({r.model})",
+        f"# Calibration of {r.input_robot.name} ({r.model})" + ("" if r.ok else ": FAILED"),
         "",
+        *([] if r.ok else [f"**FAILED: {r.message}.** No fitted robot file was written; the numbers below "
+                           "are those of the failed fit, for diagnosis only.", ""]),
         f"Data: `{r.data_source}`, {r.n_samples} samples of {r.input_kind}. Loss: {r.loss}"
         + (f" (scale {r.loss_scale * mm:.3g} mm)" if r.loss != "linear" and r.loss_scale else "") + ".",
         (f"Command: `{command}`" if command else ""),
@@ -46,6 +69,7 @@ def report_markdown(result, figure: str | None, robot_file: str | None, command:
     else:
         lines += ["", f"Cross-validation skipped{': ' + r.cv_note if r.cv_note else ''}."]
     lines += ["", "## Identifiability", "", r.identifiability.message, "",
+              *[f"Note: {n}." for n in r.notes], "",
               "## Parameters", "", "SI units; standard errors from the Jacobian and the residual variance.", "",
               r.parameter_table(), "## Measurement frame", "",
               "Base pose of the robot in the measurement frame:", "", "```"]

@@ -189,9 +189,10 @@ class CalibrationResult:
             raise ValueError(f"no fitted robot to save: {self.message}")
         return write_robot_toml(self, Path(path), overwrite=overwrite)
 
-    def plot(self, path) -> Path:
+    def plot(self, path, overwrite: bool = False) -> Path:
         """Residuals before and after (per sample and histogram) and measured vs predicted tips
-        in 3-D, as one PNG. Needs matplotlib."""
+        in 3-D, as one PNG. Refuses to overwrite an existing file unless overwrite=True. Needs
+        matplotlib (its global backend is not changed)."""
         from .figures import plot_calibration
 
-        return plot_calibration(self, Path(path))
+        return plot_calibration(self, Path(path), overwrite=overwrite)

@@ -23,6 +23,16 @@ def register(sub):
     p.add_argument("--loss-scale", type=float, default=None, metavar="M", help="robust loss scale [m]")
     p.add_argument("--folds", type=int, default=5, help="k of the k-fold cross-validation (0: skip)")
     p.add_argument("--max-iterations", type=int, default=100)
+    frame = p.add_mutually_exclusive_group()
+    frame.add_argument("--base-frame", choices=("auto", "identity"), default="auto",
+                       help="auto: fitted base pose starts from a rigid alignment of the nominal tips (held at "
+                            "the identity when base_pose is not in --parameters); identity: start from / hold "
+                            "at the identity")
+    frame.add_argument("--base-pose", default=None, metavar="FILE",
+                       help="a 4×4 transform [m] (whitespace text) of the robot base in the measurement frame: "
+                            "the starting guess, or held fixed when base_pose is not in --parameters")
+    p.add_argument("--noise", type=float, default=None, metavar="M",
+                   help="measurement noise per coordinate [m]: residuals above 10 times it fail the fit")
     p.add_argument("--out", default=None, metavar="DIR", help="write the fitted robot, report.md and figure")
     p.add_argument("--json", action="store_true", help="print every number as JSON")
     p.set_defaults(handler=run)
@@ -30,7 +40,7 @@ def register(sub):
 
 def run(args) -> int:
     from ..calibrate import calibrate, load_measurements
-    from ..calibrate.report import prepare_output_folder, report_markdown
+    from ..calibrate.report import check_output_folder, prepare_output_folder, record_outputs, report_markdown
     from ..robot_file import load_robot
     from .common import dump_json
 
@@ -39,16 +49,26 @@ def run(args) -> int:
 
     robot = load_robot(args.robot)
     data = load_measurements(args.measured)
-    out = prepare_output_folder(Path(args.out)) if args.out else None
+    if args.out:
+        check_output_folder(Path(args.out))  # before the fit; nothing is written if it raises
+    base_pose = args.base_frame
+    if args.base_pose is not None:
+        import numpy as np
+
+        try:
+            base_pose = np.loadtxt(args.base_pose, ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--base-pose {args.base_pose}: cannot read a 4×4 transform ({exc})") from None
     result = calibrate(robot, data, model=args.model, parameters=args.parameters, loss=args.loss,
                        loss_scale=args.loss_scale, cv_folds=args.folds, max_iterations=args.max_iterations,
-                       progress=progress, **model_options(args))
+                       base_pose=base_pose, measurement_noise=args.noise, progress=progress, **model_options(args))
     files = {}
+    out = prepare_output_folder(Path(args.out)) if args.out else None
     if out is not None:
-        if result.robot is not None:
+        if result.robot is not None and result.ok:
             files["robot"] = str(result.save(out / f"{robot.name}_calibrated.toml", overwrite=True))
         try:
-            files["figure"] = str(result.plot(out / "calibration.png"))
+            files["figure"] = str(result.plot(out / "calibration.png", overwrite=True))
         except RuntimeError as exc:  # no matplotlib: the report says so
             progress(str(exc))
         command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
@@ -56,6 +76,7 @@ def run(args) -> int:
                                Path(files["robot"]).name if "robot" in files else None, command)
         (out / "report.md").write_text(text)
         files["report"] = str(out / "report.md")
+        record_outputs(out, [Path(f).name for f in files.values()])
         progress(f"wrote {', '.join(files.values())}")
     if args.json:
         print(dump_json({**result.to_dict(), "files": files}))
