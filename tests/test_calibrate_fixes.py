@@ -119,3 +119,28 @@ def test_marker_rotation_is_fitted_with_poses():
     error = Rotation.from_matrix(res.marker_rotation.T @ Rm).as_rotvec()
     assert np.abs(error[:2]).max() < np.radians(0.5), np.degrees(error)
     assert abs(abs(error[2]) - abs(truth.sections[0].offset)) < np.radians(0.5), np.degrees(error)
+
+
+def test_generate_validates_refuses_to_overwrite_and_supports_length_driven_robots(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "problems" / "calibration" / "generate.py"
+
+    def run(*args):
+        return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True)
+
+    out = tmp_path / "tdcr2.csv"
+    first = run("--robot", "tdcr2", "--samples", "30", "--noise-mm", "0.05", "--out", out)
+    assert first.returncode == 0, first.stderr
+    data = ccik.load_measurements(out)
+    assert data.input_kind == "lengths" and len(data) == 30
+    res = ccik.calibrate("tdcr2", data, cv_folds=0, measurement_noise=5e-5)
+    assert res.ok and res.rms_after < 3 * np.sqrt(3) * 5e-5, res.summary()
+    again = run("--robot", "tdcr2", "--out", out)
+    assert again.returncode != 0 and "--force" in again.stderr
+    for bad in (["--samples", "0"], ["--noise-mm", "-1"], ["--outliers", "2"], ["--outliers", "-0.1"],
+                ["--truth-order", "0"]):
+        r = run(*bad, "--out", tmp_path / "x.csv")
+        assert r.returncode == 2 and "error" in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+    assert not (tmp_path / "x.csv").exists()

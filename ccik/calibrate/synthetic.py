@@ -113,12 +113,20 @@ def synthetic_measurements(
     constant-curvature model."""
     rng = np.random.default_rng(seed)
     truth = dict(truth) if truth is not None else perturbed_parameters(robot, rng)
-    layout = layout_for(robot, "pressures")
+    by_pressure = all(s.actuator is not None for s in robot.sections)
+    layout = layout_for(robot, "pressures" if by_pressure else "lengths")
     theta = np.array([truth.get(name, p.nominal) for name, p in zip(layout.names, layout.parameters)])
-    true_robot = fitted_robot(robot, layout, theta)
-    P = sample_pressures(robot, n_samples, rng, plane, idle_sections) if pressures is None else np.asarray(pressures, float)
-    Q = np.array([true_robot.lengths_from_pressures(p) if _in_limits(true_robot, p) else _lengths(true_robot, p)
-                  for p in P])
+    if by_pressure:
+        true_robot = fitted_robot(robot, layout, theta)
+        P = sample_pressures(robot, n_samples, rng, plane, idle_sections) if pressures is None else np.asarray(pressures, float)
+        Q = np.array([true_robot.lengths_from_pressures(p) if _in_limits(true_robot, p) else _lengths(true_robot, p)
+                      for p in P])
+    else:
+        # A length-driven robot: the commanded lengths are the inputs; the truth keeps each
+        # section's limits (an inextensible section's rest length is its fixed length).
+        true_robot = _length_truth(robot, layout, theta)
+        Q = sample_lengths(true_robot, n_samples, rng)
+        P = Q
     T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q)
     marker = np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     local = T[:, :3, 3] + T[:, :3, :3] @ marker
@@ -138,8 +146,38 @@ def synthetic_measurements(
         eps[idx] += direction * rng.uniform(*outlier_size, size=(k, 1))
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = R, t
-    return SyntheticData(Measurements(pressures=P, tip_positions=clean + eps, source=f"synthetic(seed={seed})"),
+    kind = {"pressures": P} if by_pressure else {"lengths": P}
+    return SyntheticData(Measurements(**kind, tip_positions=clean + eps, source=f"synthetic(seed={seed})"),
                          truth, true_robot, base, marker, eps, outliers, clean)
+
+
+def sample_lengths(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3·sections) actuator lengths [m] uniform within each section's length limits; an
+    inextensible section's three lengths sum to 3·L0 (its backbone length is fixed)."""
+    rows = np.empty((n, robot.n_actuators))
+    for i, s in enumerate(robot.sections):
+        lim = np.asarray(s.length_limits, float)
+        L0 = s.rest_length
+        if getattr(s, "extensible", True):
+            rows[:, 3 * i: 3 * i + 3] = rng.uniform(lim[:, 0], lim[:, 1], size=(n, 3))
+            continue
+        half = 0.5 * min(float(np.min(L0 - lim[:, 0])), float(np.min(lim[:, 1] - L0)))
+        a = rng.uniform(-half, half, size=(n, 2))
+        rows[:, 3 * i: 3 * i + 3] = L0 + np.column_stack([a[:, 0], a[:, 1], -a[:, 0] - a[:, 1]])
+    return rows
+
+
+def _length_truth(robot, layout, theta) -> Robot:
+    import dataclasses
+
+    value = dict(zip(layout.names, theta))
+    sections = []
+    for i, s in enumerate(robot.sections):
+        extensible = getattr(s, "extensible", True)
+        sections.append(dataclasses.replace(
+            s, rest_length=s.rest_length if not extensible else s.rest_length,
+            radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"])))
+    return dataclasses.replace(robot, sections=tuple(sections))
 
 
 def _in_limits(robot, p) -> bool:
