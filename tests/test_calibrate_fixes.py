@@ -144,3 +144,36 @@ def test_generate_validates_refuses_to_overwrite_and_supports_length_driven_robo
         r = run(*bad, "--out", tmp_path / "x.csv")
         assert r.returncode == 2 and "error" in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
     assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize("mode", ["poses", "huber"])
+def test_standard_errors_match_the_scatter_over_seeds(mode):
+    # z = (fitted − truth) / standard error over independent data sets: its RMS is ~1 when the
+    # standard errors are right (pooling orientation and position rows, or plugging robust
+    # weights into the variance, gave ~0.4).
+    z = []
+    for seed in range(8):
+        rng = np.random.default_rng(300 + seed)
+        truth = _truth(OCTARM, rng)
+        marker = np.array([0.004, -0.003, 0.015])
+        P = _pressures(rng, 50)
+        H = _poses(truth, P, np.eye(4), marker)
+        if mode == "poses":
+            for i in range(len(H)):
+                H[i, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.02, 3)).as_matrix() @ H[i, :3, :3]
+            H[:, :3, 3] += rng.normal(0, 5e-4, (50, 3))
+            data, kw = ccik.Measurements(pressures=P, tip_poses=H), {}
+        else:
+            Y = H[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+            Y[rng.choice(50, 3, replace=False)] += rng.normal(0, 0.03, (3, 3))
+            data, kw = ccik.Measurements(pressures=P, tip_positions=Y), {"loss": "huber"}
+        res = ccik.calibrate(OCTARM, data, cv_folds=0, **kw)
+        fitted, se = res.fitted_parameters, res.standard_errors
+        for i, s in enumerate(truth.sections):
+            for name, true in ((f"rest_length[{i}]", s.rest_length), (f"radius[{i}]", s.radius),
+                               (f"gain[{i}]", s.actuator.gain)):
+                if name in se:
+                    z.append((fitted[name] - true) / se[name])
+        z.append((fitted["marker_offset[x]"] - marker[0]) / se["marker_offset[x]"])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.7 < rms < 1.6, rms

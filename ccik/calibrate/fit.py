@@ -467,7 +467,11 @@ class _Problem:
 
     def covariance(self, theta, kept, loss, scale, sigma: float | None = None) -> np.ndarray | None:
         """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
-        degrees of freedom. sigma [m]: the noise per coordinate (default: from the residuals)."""
+        degrees of freedom. sigma [m]: the noise per coordinate, for σ²·(JᵀWJ)⁻¹ before a fit.
+        Without it, the robust (sandwich) covariance A⁻¹BA⁻¹ at the solution: A = Σ wᵢJᵢᵀJᵢ (the
+        IRLS weights wᵢ of the loss) and B = Σ wᵢ²(Jᵢᵀrᵢ)(Jᵢᵀrᵢ)ᵀ over samples, so position and
+        orientation rows each count with their own scatter and down-weighted outliers do not
+        inflate it; scaled by m/(m − P) for the degrees of freedom."""
         fun, _, n = self._fun(kept, theta, None)
         x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
         r, J = fun(x)
@@ -479,9 +483,17 @@ class _Problem:
         dof = g * n - len(kept)
         if dof <= 0:
             return None
-        sigma2 = float((w[: g * n] * r[: g * n] ** 2).sum()) / dof if sigma is None else sigma**2
-        H = J.T @ (J * w[:, None])
-        return np.linalg.pinv(H) * sigma2
+        A = J.T @ (J * w[:, None])
+        Ainv = np.linalg.pinv(A)
+        if sigma is not None:
+            return Ainv * sigma**2
+        Jd = J[: g * n].reshape(n, g, -1)
+        grad = np.einsum("ngk,ng->nk", Jd, r[: g * n].reshape(n, g)) * drho[:, None]
+        B = grad.T @ grad
+        if r.size > g * n:  # prior rows: pseudo-observations with the noise's variance
+            Jp = J[g * n:]
+            B += Jp.T @ Jp * self.noise**2
+        return Ainv @ B @ Ainv * (g * n / dof)
 
     def cross_validate(self, kept, theta, loss, scale, k, seed, max_iterations, time_limit):
         """Held-out tip errors [m] (N,) of k fits, each on the other folds; (errors, note)."""
