@@ -177,3 +177,15 @@ def test_standard_errors_match_the_scatter_over_seeds(mode):
         z.append((fitted["marker_offset[x]"] - marker[0]) / se["marker_offset[x]"])
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.7 < rms < 1.6, rms
+
+
+def test_cross_validation_folds_are_independent_calibrations():
+    data = ccik.load_measurements(DATA).subset(np.arange(40))
+    res = ccik.calibrate(OCTARM, data, cv_folds=4, seed=1)
+    order = np.random.default_rng(1).permutation(40)
+    for fold in np.array_split(order, 4):
+        train = np.sort(np.setdiff1d(order, fold))
+        alone = ccik.calibrate(OCTARM, data.subset(train), cv_folds=0)  # sees nothing of the fold
+        expected = np.linalg.norm(alone.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
+        np.testing.assert_allclose(res.cv_errors[fold], expected, rtol=1e-9, atol=1e-12)
+    assert res.cv_rms > res.rms_after  # held out is worse than in sample

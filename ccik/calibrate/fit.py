@@ -257,8 +257,14 @@ def calibrate(
         cv_note = "nothing was fitted"
     elif cv_folds:
         say(f"{cv_folds}-fold cross-validation")
-        cv_errors, cv_note = problem.cross_validate(kept, theta, loss, scale or 1.0, cv_folds, seed,
-                                                    max_iterations, time_limit)
+        cv_errors, cv_note = _cross_validate(
+            robot, data, len(kept), cv_folds, seed,
+            dict(model=model, parameters=parameters, loss=loss, loss_scale=loss_scale, prior=prior,
+                 measurement_noise=measurement_noise if noise_given else None,
+                 orientation_weight=orientation_weight, base_pose=base_pose, cv_folds=0,
+                 max_iterations=max_iterations, time_limit=time_limit,
+                 identifiability_tolerance=identifiability_tolerance,
+                 max_relative_standard_error=max_relative_standard_error, **model_options))
     notes = [frame_note, "identifiability tested at the solution" + (
         f" (fitted set settled after {rounds} re-test{'s' if rounds > 1 else ''})" if settled
         else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
@@ -308,6 +314,29 @@ def calibrate(
         fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
         data_source=data.source, n_samples=N, notes=notes,
     )
+
+
+def _cross_validate(robot, data, n_fitted, k, seed, options):
+    """Held-out tip errors [m] (N,) of k complete calibrations, each on the other folds only:
+    from nominal, with its own initial frame, identifiability, restarts and robust scale, so
+    the held-out error is not borrowed from the full-data fit. (errors, note)."""
+    N = len(data)
+    if N < k or 3 * (N - N // k - 1) <= n_fitted:
+        return None, f"too few samples ({N}) for {k}-fold cross-validation of {n_fitted} parameters"
+    order = np.random.default_rng(seed).permutation(N)
+    errors = np.full(N, np.nan)
+    failed = 0
+    for fold in np.array_split(order, k):
+        train = np.sort(np.setdiff1d(order, fold))
+        try:
+            sub = calibrate(robot, data.subset(train), **options)
+        except ValueError:
+            failed += 1
+            continue
+        failed += not sub.ok
+        errors[fold] = np.linalg.norm(sub.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
+    note = f"{failed} of {k} cross-validation fits failed or did not converge" if failed else ""
+    return errors, note
 
 
 def _noise_per_coordinate(residuals) -> float:
@@ -494,22 +523,6 @@ class _Problem:
             Jp = J[g * n:]
             B += Jp.T @ Jp * self.noise**2
         return Ainv @ B @ Ainv * (g * n / dof)
-
-    def cross_validate(self, kept, theta, loss, scale, k, seed, max_iterations, time_limit):
-        """Held-out tip errors [m] (N,) of k fits, each on the other folds; (errors, note)."""
-        N = self.inputs.shape[0]
-        if N < k or 3 * (N - N // k - 1) <= len(kept):
-            return None, f"too few samples ({N}) for {k}-fold cross-validation of {len(kept)} parameters"
-        order = np.random.default_rng(seed).permutation(N)
-        errors = np.full(N, np.nan)
-        failed = 0
-        for fold in np.array_split(order, k):
-            train = np.setdiff1d(order, fold)
-            fit = self.fit(kept, theta, loss, scale, max_iterations, time_limit, None, rows=train)
-            failed += not fit.converged
-            errors[fold] = np.linalg.norm(self.residuals(fit.theta, fold), axis=1)
-        note = f"{failed} of {k} cross-validation fits did not converge" if failed else ""
-        return errors, note
 
 
 def _initial_frame(problem: _Problem, theta, base_pose):

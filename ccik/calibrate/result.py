@@ -86,9 +86,9 @@ class CalibrationResult:
     @property
     def cv_rms(self) -> float:
         """k-fold cross-validated RMS tip error [m] (NaN when cross-validation was skipped)."""
-        if self.cv_errors is None:
+        if self.cv_errors is None or not np.isfinite(self.cv_errors).any():
             return float("nan")
-        return float(np.sqrt(np.mean(self.cv_errors**2)))
+        return float(np.sqrt(np.nanmean(self.cv_errors**2)))  # a failed fold is named in cv_note
 
     @property
     def fitted_parameters(self) -> dict[str, float]:
