@@ -189,3 +189,26 @@ def test_cross_validation_folds_are_independent_calibrations():
         expected = np.linalg.norm(alone.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
         np.testing.assert_allclose(res.cv_errors[fold], expected, rtol=1e-9, atol=1e-12)
     assert res.cv_rms > res.rms_after  # held out is worse than in sample
+
+
+def test_small_input_checks(tmp_path):
+    text = DATA.read_text()
+    bom = tmp_path / "bom.csv"
+    bom.write_text("\ufeff" + text, encoding="utf-8")
+    a, b = ccik.load_measurements(bom), ccik.load_measurements(DATA)
+    np.testing.assert_array_equal(a.inputs, b.inputs)
+    with pytest.raises(ValueError, match="is a folder"):
+        ccik.load_measurements(tmp_path)
+    H = np.tile(np.eye(4), (5, 1, 1))
+    H[2, 3, 0] = 0.5
+    with pytest.raises(ValueError, match=r"tip_poses\[2\] has bottom row"):
+        ccik.Measurements(pressures=np.zeros((5, 9)), tip_poses=H)
+    res = ccik.calibrate(OCTARM, b, cv_folds=0)
+    too_high = b.inputs[:2].copy()
+    too_high[1, 4] = 10 * OCTARM.pressure_limits[4, 1]
+    with pytest.raises(ValueError, match=r"pressures\[1, 4\].*outside"):
+        res.predict(pressures=too_high)
+    assert np.isfinite(res.predict(pressures=too_high, allow_outside_limits=True)).all()
+    res.data_source = "line one\nline two"
+    saved = res.save(tmp_path / "fit.toml")
+    assert ccik.load_robot(saved).n_sections == 3

@@ -57,6 +57,10 @@ class Measurements:
             poses = _array("tip_poses", self.tip_poses, 3)
             if poses.shape[1:] != (4, 4):
                 raise ValueError(f"Measurements: tip_poses must have shape (N, 4, 4), got {poses.shape}")
+            bottom = np.flatnonzero(np.abs(poses[:, 3, :] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) > 1e-9)
+            if bottom.size:
+                raise ValueError(f"Measurements: tip_poses[{bottom[0]}] has bottom row {poses[bottom[0], 3].tolist()}, "
+                                 f"not [0, 0, 0, 1] ({bottom.size} samples)")
             R = poses[:, :3, :3]
             err = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
             bad = np.flatnonzero((err > 1e-6) | (np.linalg.det(R) <= 0))
@@ -145,6 +149,8 @@ def _array(name, value, ndim) -> np.ndarray:
 def load_measurements(path: str | Path) -> Measurements:
     """Read a CSV (header with units, see the module docstring) or NumPy .npz file."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"measurements file {path} is a folder, not a file")
     if not path.is_file():
         raise ValueError(f"measurements file {path} does not exist")
     if path.suffix.lower() == ".npz":
@@ -169,7 +175,7 @@ def _load_npz(path: Path) -> Measurements:
 
 def _load_csv(path: Path) -> Measurements:
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not a column name
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"cannot read measurements file {path}: {exc}") from None
     declared = {}

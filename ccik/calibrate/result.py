@@ -106,9 +106,10 @@ class CalibrationResult:
         return rotation_matrix([self.theta[self.layout.index(f"marker_rotation[{a}]")] for a in "xyz"])
 
     # --- prediction ----------------------------------------------------------------------
-    def predict(self, inputs=None, *, pressures=None, lengths=None) -> np.ndarray:
+    def predict(self, inputs=None, *, pressures=None, lengths=None, allow_outside_limits: bool = False) -> np.ndarray:
         """Marker positions (N, 3) [m] in the measurement frame for new inputs (N, n): pressures
-        [Pa] or lengths [m], the kind the calibration data used."""
+        [Pa] or lengths [m], the kind the calibration data used. Inputs outside the robot's
+        pressure or length limits raise ValueError unless allow_outside_limits=True."""
         given = {"inputs": inputs, "pressures": pressures, "lengths": lengths}
         given = {k: v for k, v in given.items() if v is not None}
         if len(given) != 1:
@@ -126,6 +127,14 @@ class CalibrationResult:
             raise ValueError(f"predict: {self.input_kind} must be finite")
         if U.shape[0] == 0:
             return np.zeros((0, 3))
+        if not allow_outside_limits:
+            robot = self.input_robot  # the limits the measurements were checked against
+            lim = robot.pressure_limits if self.input_kind == "pressures" else robot.length_limits
+            out = np.argwhere((U < lim[:, 0] - 1e-12 * np.abs(lim[:, 0])) | (U > lim[:, 1] + 1e-12 * np.abs(lim[:, 1])))
+            if out.size:
+                r, c = out[0]
+                raise ValueError(f"predict: {self.input_kind}[{r}, {c}] = {U[r, c]:g} is outside the robot's limits "
+                                 f"[{lim[c, 0]:g}, {lim[c, 1]:g}] (SI); pass allow_outside_limits=True to extrapolate")
         return self.functions.positions(U, self.theta, self.rotation_guess)
 
     # --- reports -------------------------------------------------------------------------

@@ -44,7 +44,7 @@ def robot_toml_text(result) -> str:
     ident = result.identifiability
     T = result.base_pose
     lines = [
-        f"# Calibrated by ccik from {result.data_source} ({result.n_samples} samples, {result.input_kind}),",
+        f"# Calibrated by ccik from {' '.join(str(result.data_source).split())} ({result.n_samples} samples, {result.input_kind}),",
         f"# model '{result.model}'{' ' + str(result.model_options) if result.model_options else ''}, loss {result.loss}.",
         f"# Input robot: {result.input_robot.source}.",
         f"# RMS tip error: before {result.rms_before * mm:.4g} mm, after {result.rms_after * mm:.4g} mm "
