@@ -134,3 +134,10 @@ def test_plot_refuses_to_overwrite_and_leaves_the_backend_alone(tmp_path):
     written = result.plot(target, overwrite=True)
     assert written.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert matplotlib.get_backend() == before
+
+
+def test_compare_calibrate_with_too_few_configurations_says_why(tmp_path):
+    few = tmp_path / "few.csv"
+    few.write_text("configuration,x,y,z,unit\nCFG1,3.00,-4.00,84.00,cm\nCFG2,3.00,-4.00,87.66,cm\n")
+    run = ccik_cli("compare", "--measured", few, "--calibrate", "--quick", "--orders", "0")
+    assert run.returncode == 1 and "at least 4 measured configurations, got 2" in run.stderr, run.stderr

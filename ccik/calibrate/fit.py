@@ -133,7 +133,8 @@ def calibrate(
         if not fit_position:
             t0 = np.zeros(3)
         if (fit_position or fit_rotation) and base_pose == "auto":
-            frame_note = ("base pose fitted, starting from a rigid alignment of the nominal tips to the data"
+            frame_note = ("base pose fitted, starting from a rigid alignment of the nominal tips to the data "
+                          "(the 'nominal' base_position in the table is that alignment's)"
                           + ("" if fit_position and fit_rotation else
                              f"; base {'rotation' if fit_position else 'position'} held at "
                              f"{'identity' if fit_position else 'zero'}"))

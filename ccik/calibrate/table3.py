@@ -61,6 +61,9 @@ def calibrated_table3(comparison, data: Measurements | None = None, parameters=N
     rows = [configs.names.index(n) for n in measured.configurations]
     P = np.array([configs.configurations[i].pressures for i in rows])
     tips = measured.measured_tips
+    if data is None and len(rows) < 4:  # say so once, instead of a table of NaN
+        raise ValueError(f"--calibrate: leave-one-out calibration needs at least 4 measured configurations, got "
+                         f"{len(rows)}; measure more or give calibration data (--calibrate FILE)")
     errors, failures, method = {}, {}, ""
     for label in measured.errors:
         name = label if label in comparison.model_options else None
