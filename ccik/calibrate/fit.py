@@ -294,11 +294,13 @@ def calibrate(
         ok = False
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
+    status = fit.status
     try:
         new_robot = fitted_robot(robot, layout, theta)
     except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone
-        ok, new_robot = False, None
-        message = f"the fitted values do not make a valid robot: {exc}"
+        ok, new_robot, status = False, None, "invalid_robot"
+        message = (f"the fitted values do not make a valid robot: {exc}; constrain the map with a prior "
+                   "(prior={'coefficient': σ}) or a lower polynomial order, or fit over the full pressure range")
 
     R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
     base = np.eye(4)
@@ -311,7 +313,7 @@ def calibrate(
         parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=functions,
         residuals_before=residuals_before, residuals_after=residuals_after,
         cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
-        identifiability=report, ok=bool(ok), status=fit.status, message=message, iterations=iterations,
+        identifiability=report, ok=bool(ok), status=status, message=message, iterations=iterations,
         fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
         data_source=data.source, n_samples=N, notes=notes,
     )
