@@ -86,9 +86,9 @@ class CalibrationResult:
     @property
     def cv_rms(self) -> float:
         """k-fold cross-validated RMS tip error [m] (NaN when cross-validation was skipped)."""
-        if self.cv_errors is None:
+        if self.cv_errors is None or not np.isfinite(self.cv_errors).any():
             return float("nan")
-        return float(np.sqrt(np.mean(self.cv_errors**2)))
+        return float(np.sqrt(np.nanmean(self.cv_errors**2)))  # a failed fold is named in cv_note
 
     @property
     def fitted_parameters(self) -> dict[str, float]:
@@ -98,10 +98,18 @@ class CalibrationResult:
     def standard_errors(self) -> dict[str, float]:
         return {p.name: p.standard_error for p in self.parameters if p.status == "fitted"}
 
+    @property
+    def marker_rotation(self) -> np.ndarray:
+        """(3, 3) the marker body's orientation in the tip frame (identity unless fitted)."""
+        from .measurement_model import rotation_matrix
+
+        return rotation_matrix([self.theta[self.layout.index(f"marker_rotation[{a}]")] for a in "xyz"])
+
     # --- prediction ----------------------------------------------------------------------
-    def predict(self, inputs=None, *, pressures=None, lengths=None) -> np.ndarray:
+    def predict(self, inputs=None, *, pressures=None, lengths=None, allow_outside_limits: bool = False) -> np.ndarray:
         """Marker positions (N, 3) [m] in the measurement frame for new inputs (N, n): pressures
-        [Pa] or lengths [m], the kind the calibration data used."""
+        [Pa] or lengths [m], the kind the calibration data used. Inputs outside the robot's
+        pressure or length limits raise ValueError unless allow_outside_limits=True."""
         given = {"inputs": inputs, "pressures": pressures, "lengths": lengths}
         given = {k: v for k, v in given.items() if v is not None}
         if len(given) != 1:
@@ -119,6 +127,14 @@ class CalibrationResult:
             raise ValueError(f"predict: {self.input_kind} must be finite")
         if U.shape[0] == 0:
             return np.zeros((0, 3))
+        if not allow_outside_limits:
+            robot = self.input_robot  # the limits the measurements were checked against
+            lim = robot.pressure_limits if self.input_kind == "pressures" else robot.length_limits
+            out = np.argwhere((U < lim[:, 0] - 1e-12 * np.abs(lim[:, 0])) | (U > lim[:, 1] + 1e-12 * np.abs(lim[:, 1])))
+            if out.size:
+                r, c = out[0]
+                raise ValueError(f"predict: {self.input_kind}[{r}, {c}] = {U[r, c]:g} is outside the robot's limits "
+                                 f"[{lim[c, 0]:g}, {lim[c, 1]:g}] (SI); pass allow_outside_limits=True to extrapolate")
         return self.functions.positions(U, self.theta, self.rotation_guess)
 
     # --- reports -------------------------------------------------------------------------
@@ -168,6 +184,7 @@ class CalibrationResult:
                 "message": self.identifiability.message,
             },
             "base_pose": self.base_pose.tolist(), "marker_offset_m": self.marker_offset.tolist(),
+            "marker_rotation": self.marker_rotation.tolist(),
             "parameters": [p.__dict__ for p in self.parameters if p.status != "not selected"],
         }
 
@@ -181,9 +198,10 @@ class CalibrationResult:
             raise ValueError(f"no fitted robot to save: {self.message}")
         return write_robot_toml(self, Path(path), overwrite=overwrite)
 
-    def plot(self, path) -> Path:
+    def plot(self, path, overwrite: bool = False) -> Path:
         """Residuals before and after (per sample and histogram) and measured vs predicted tips
-        in 3-D, as one PNG. Needs matplotlib."""
+        in 3-D, as one PNG. Refuses to overwrite an existing file unless overwrite=True. Needs
+        matplotlib (its global backend is not changed)."""
         from .figures import plot_calibration
 
-        return plot_calibration(self, Path(path))
+        return plot_calibration(self, Path(path), overwrite=overwrite)
