@@ -168,7 +168,11 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
         problem = _damaged(lib)
         if problem is None:
             return lib
-        _warn_once(f"damaged:{lib}:{problem}", f"ccik: the cached library {lib} could not be verified ({problem}); rebuilt it.")
+        # No record (a cache from an older ccik, or another process between its two renames) or no
+        # library: rebuilt quietly. A record that the file contradicts is damage: say so once.
+        if problem not in (_NO_RECORD, _NO_LIBRARY):
+            _warn_once(f"damaged:{lib}:{problem}",
+                       f"ccik: the cached library {lib} could not be verified ({problem}); rebuilt it.")
         for path in (sidecar, lib):
             try:
                 path.unlink()
@@ -194,6 +198,10 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
     return lib
 
 
+_NO_RECORD = "no size and hash record"
+_NO_LIBRARY = "the library is missing"
+
+
 def _sidecar(lib: Path) -> Path:
     """The JSON record {size, sha256} of a built library, written after the build."""
     return lib.with_name(lib.name + ".sha256.json")
@@ -205,13 +213,13 @@ def _damaged(lib: Path) -> str | None:
         record = json.loads(_sidecar(lib).read_text())
         size, digest = int(record["size"]), str(record["sha256"])
     except FileNotFoundError:
-        return "no size and hash record"
+        return _NO_RECORD
     except (OSError, ValueError, KeyError, TypeError):
         return "its size and hash record is unreadable"
     try:
         data = lib.read_bytes()
     except FileNotFoundError:
-        return "the library is missing"
+        return _NO_LIBRARY
     except OSError as exc:
         return f"unreadable: {exc.strerror or exc}"
     if len(data) != size:

@@ -214,10 +214,14 @@ def test_library_with_same_size_but_other_bytes_or_no_record_is_rebuilt(tmp_path
         assert build_shared_library(source, "ccik_probe") == lib
     assert lib.read_bytes() != bytes(flipped) and _damaged(lib) is None
     assert ctypes.CDLL(str(lib)).ccik_answer() == 42
+    # a cache written by an older ccik has no record: rebuilt, quietly (nothing was damaged)
     sidecar.unlink()
-    with pytest.warns(RuntimeWarning, match="no size and hash record"):
+    lib.write_bytes(bytes(flipped))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
         build_shared_library(source, "ccik_probe")
-    assert sidecar.exists() and _damaged(lib) is None
+    assert sidecar.exists() and _damaged(lib) is None and lib.read_bytes() != bytes(flipped)
 
 
 @needs_cc
