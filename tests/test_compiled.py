@@ -216,7 +216,9 @@ def test_library_with_same_size_but_other_bytes_or_no_record_is_rebuilt(tmp_path
     assert ctypes.CDLL(str(lib)).ccik_answer() == 42
     # a cache written by an older ccik has no record: rebuilt, quietly (nothing was damaged)
     sidecar.unlink()
-    lib.write_bytes(bytes(flipped))
+    # a new file, not a write into the one this process has mapped (that would corrupt its pages)
+    (tmp_path / "older.so").write_bytes(bytes(flipped))
+    os.replace(tmp_path / "older.so", lib)
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")
