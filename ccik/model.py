@@ -38,6 +38,15 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
     for the seed's printed eq. 15); jones `arc_length` ("auto": n-disk arc length with arcsin
     for sections with spacer disks, default; "sin": the seed's printed eq. 2; or "mean").
     """
+    kind = model_kind(robot, name, options)
+    module = MODELS[name]
+    if hasattr(module, "check_robot"):  # a per-robot accuracy check (Godage's series), once here
+        module.check_robot(robot, set(options), **dict(kind.options))
+    return Model(robot, kind)
+
+
+def model_kind(robot: Robot, name: str, options: dict) -> Kind:
+    """The symbolic model's Kind for `robot`, with the name and options checked; compiles nothing."""
     if not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
     if name not in MODELS:
@@ -49,10 +58,7 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
         raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
     resolved = {**module.OPTIONS, **options}
     module.check_options(**resolved)
-    if hasattr(module, "check_robot"):  # a per-robot accuracy check (Godage's series), once here
-        module.check_robot(robot, set(options), **resolved)
-    kind = Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
-    return Model(robot, kind)
+    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
 
 
 def _rebuild_model(robot: Robot, name: str, options: tuple) -> "Model":

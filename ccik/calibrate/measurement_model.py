@@ -16,7 +16,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..models import MODELS
+from ..model import model_kind
 from ..models.chain import Kind, build
 from ..models.arc import arc_functions_of_square
 from ..robot import ACTUATORS_PER_SECTION, Robot
@@ -42,21 +42,6 @@ def rotation_matrix(w) -> np.ndarray:
     if a < 1e-8:
         return np.eye(3) + K + 0.5 * K @ K
     return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
-
-
-def model_kind(robot: Robot, name: str, options: dict) -> Kind:
-    """The symbolic model's Kind, with make_model's checks of the name and options but without
-    compiling its C kernels (the calibration evaluates its own CasADi functions)."""
-    if name not in MODELS:
-        raise ValueError(f"unknown model name {name!r}; choose one of {', '.join(MODELS)}")
-    module = MODELS[name]
-    unknown = set(options) - set(module.OPTIONS)
-    if unknown:
-        allowed = ", ".join(module.OPTIONS) or "none"
-        raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
-    resolved = {**module.OPTIONS, **options}
-    module.check_options(**resolved)
-    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
 
 
 def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
