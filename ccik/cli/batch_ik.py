@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..units import LENGTH_UNITS
-from .common import add_robot_model_args, dump_json, robot_and_model
+from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 
 
 def register(sub):
@@ -170,16 +170,7 @@ def run(args) -> int:
             raise ValueError(f"--out {out}: writing .parquet needs pyarrow (pip install pyarrow); use .npz")
     targets, q0 = read_targets(Path(args.targets))
     robot, model = robot_and_model(args)
-    client = None
-    if args.scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ValueError("--scheduler needs dask.distributed: pip install 'ccik[distributed]'") from None
-        try:
-            client = Client(args.scheduler, timeout="20s")
-        except OSError as exc:
-            raise ValueError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+    client = dask_client(args.scheduler)
     try:
         res = batch.solve_ik(model, targets, q0, workers=args.workers, client=client, chunk_size=args.chunk_size,
                              progress=not args.no_progress, solver=args.solver, restarts=args.restarts,

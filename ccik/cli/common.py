@@ -109,3 +109,17 @@ def to_jsonable(x):
 
 def dump_json(obj) -> str:
     return json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
+
+
+def dask_client(address: str | None):
+    """A dask.distributed Client for --scheduler ADDRESS, or None without one."""
+    if not address:
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs dask.distributed: pip install 'ccik[distributed]'") from None
+    try:
+        return Client(address, timeout="20s")
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot connect ({exc})") from None

@@ -6,7 +6,7 @@ import json
 import math
 from pathlib import Path
 
-from .common import add_robot_model_args, dump_json, robot_and_model
+from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 
 MANIFEST = ".ccik-workspace"
 FILES = ("workspace.json", "workspace.png")
@@ -57,13 +57,7 @@ def run(args) -> int:
     if out is not None:
         _check_out(out, args.force)
     robot, model = robot_and_model(args)
-    client = None
-    if args.scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ValueError("--scheduler needs dask.distributed: pip install 'ccik[distributed]'") from None
-        client = Client(args.scheduler, timeout="20s")
+    client = dask_client(args.scheduler)
     try:
         ws = workspace(model, n, seed=args.seed, method=args.method, resolution=args.resolution,
                        workers=args.workers, client=client, progress=not args.no_progress and not args.json)
