@@ -176,15 +176,7 @@ class Model:
 
     def _fk_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         with self._buffer_lock:
-            self._load(actuator_lengths)
-            rc = self._eval_fk()
-            if rc:
-                self._fail(rc, actuator_lengths)
-            if self._sums and not allow_outside_limits:
-                v = self._q.tolist()  # Python floats: cheaper than numpy for three additions
-                for i, target in self._sums:
-                    if abs(v[i] + v[i + 1] + v[i + 2] - target) > SUM_TOL:
-                        self._check_sums(self._q)  # raises, with the message
+            self._evaluate_checked(actuator_lengths, allow_outside_limits)
             return self._T.copy()
 
     def jacobian(self, actuator_lengths) -> np.ndarray:
@@ -315,13 +307,17 @@ class Model:
         """Checked copy of the lengths, after the same evaluation `fk` does, so that every
         entry point raises where `fk` raises."""
         with self._buffer_lock:
-            self._load(actuator_lengths)
-            rc = self._eval_fk()
-            if rc:
-                self._fail(rc, actuator_lengths)
-            if self._sums and not allow_outside_limits:
-                self._check_sums(self._q)
+            self._evaluate_checked(actuator_lengths, allow_outside_limits)
             return self._q.copy()
+
+    def _evaluate_checked(self, actuator_lengths, allow_outside_limits: bool):
+        """Load, evaluate FK into the buffers and check the sums; the caller holds _buffer_lock."""
+        self._load(actuator_lengths)
+        rc = self._eval_fk()
+        if rc:
+            self._fail(rc, actuator_lengths)
+        if self._sums and not allow_outside_limits:
+            self._check_sums(self._q)
 
     def _check_sums(self, q: np.ndarray, where: str = "actuator_lengths"):
         v = q.tolist()
