@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections import Counter
 
 import numpy as np
 
@@ -120,9 +121,15 @@ def run(args) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref_steps = [exact.step(states[k], refs[k]) for k in range(len(refs))]
+        # daqp's own answer is a reference only where it passed its KKT check
+        trusted = [r.status == "solved" for r in ref_steps]
+        n_bad = len(trusted) - sum(trusted)
+        print(f"daqp (the reference below) not solved on {n_bad} of {len(trusted)} steps "
+              f"(statuses {dict(Counter(r.status for r in ref_steps))}); those steps are left out")
+        acc["daqp_not_solved"] = n_bad
         for lbl, ctrl in (("default", default), ("osqp", osqp)):
             steps = [ctrl.step(states[k], refs[k]) for k in range(len(refs))]
-            d = np.array([np.abs(s.dq - r.dq).max() for s, r in zip(steps, ref_steps)])
+            d = np.array([np.abs(s.dq - r.dq).max() for s, r, ok in zip(steps, ref_steps, trusted) if ok])
             counts: dict = {}
             for s in steps:
                 counts[s.status] = counts.get(s.status, 0) + 1

@@ -10,14 +10,16 @@ and have their answers checked (qp.kkt_residual).
 
 from __future__ import annotations
 
+import ctypes
 import math
 import threading
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from ..compiled import load_fastcall
 from ..errors import SingularConfigurationError
 from ..model import Model
 from .fastpath import make_loader
@@ -76,6 +78,16 @@ class ControlStep:
         return self.status == "solved" or self.status == "recovering"
 
 
+def norm3(a: float, b: float, c: float) -> float:
+    """|(a, b, c)| as the C step computes it (csrc/ccik_fastcall.c, norm3), so that both paths
+    report the same bits: scaled by the largest entry (no overflow or underflow)."""
+    m = max(abs(a), abs(b), abs(c))
+    if not (0 < m < math.inf):
+        return math.hypot(a, b, c)  # 0, inf or NaN
+    a, b, c = a / m, b / m, c / m
+    return m * math.sqrt(a * a + b * b + c * c)
+
+
 def _positive(name, value, allow_zero=False):
     try:
         v = float(value)
@@ -98,8 +110,8 @@ class ResolvedRateController:
       rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths] at posture_gain K_r [0.1 /s];
         the posture never biases the task: secondary ["lexicographic"; or "nullspace",
         "weighted" (the pre-0.2 single QP) for comparison];
-      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~5 µs per step on
-        octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
+      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~3 µs per step from
+        Python on octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
         warning. "osqp": a persistent OSQP workspace (stage 1; with a compiler refined to the
         exact optimum when there are no sum rows); or any qpsolvers name, e.g. "daqp"];
       solver_options [dict]: backend settings ("osqp": OSQP settings and refine [True];
@@ -108,9 +120,10 @@ class ResolvedRateController:
       constraints: extra Limit objects (e.g. LinearConstraint rows) added to `limits`.
     Requires 0 ≤ K·dt ≤ 1 (no overshoot of the discrete error dynamics).
 
-    Threads: `step` is safe to call from several threads on one controller: a lock serialises
-    the steps (each uses the controller's preallocated buffers and warm start). For parallel
-    speed use one controller per thread.
+    Threads: `step` is safe to call from several threads on one controller. The default
+    backend's C step (ccik_fastcall) holds the GIL from its first read to its last write; every
+    other path holds the controller's lock around its buffers and warm start. Steps are
+    therefore serialised: for parallel speed use one controller per thread.
     """
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
@@ -182,7 +195,7 @@ class ResolvedRateController:
                 # states outside the limits (recovery) have pressures outside theirs: extrapolate
                 self._pressure = lambda q: self.robot.pressures_from_lengths(q, allow_outside_limits=True)
         self._lock = threading.Lock()
-        self._native = None
+        self._native = self._fast_workspace = None
         if solver == "ccik":
             from .native import CompiledStep, load_library
 
@@ -191,7 +204,7 @@ class ResolvedRateController:
                 if not _warned_no_compiler:
                     _warned_no_compiler.append(True)
                     warnings.warn("ccik: no C compiler for the compiled controller step; using solver='osqp' "
-                                  "(about 1 ms per step instead of ~5 µs; exact only without sum rows)",
+                                  "(about 1 ms per step instead of ~3 µs)",
                                   RuntimeWarning, stacklevel=2)
                 solver = "osqp"
                 sopts = {}
@@ -199,9 +212,12 @@ class ResolvedRateController:
                 max_iter = int(sopts.pop("max_iter", 0))
                 if sopts:
                     raise ValueError(f"unknown solver option(s) for 'ccik': {', '.join(sorted(sopts))}")
-                self._native = CompiledStep(lib, model, self.weights, L, self.scale, dt, secondary, max_iter,
-                                            affine)
+                def workspace():
+                    return CompiledStep(lib, model, self.weights, L, self.scale, dt, secondary, max_iter, affine)
+
+                self._native = workspace()
                 self._n_native_p = self._pressure is not None and affine is None
+                self._install_fast_step(lib, workspace, affine is not None)
         self.solver = solver
         self.backend = None
         self._fused = None
@@ -232,6 +248,27 @@ class ResolvedRateController:
     def __repr__(self):
         return f"ResolvedRateController({self.model!r}, dt={self.dt}, solver={self.solver!r})"
 
+    def _install_fast_step(self, lib, workspace, has_pressure: bool) -> None:
+        """With the ccik_fastcall extension, the instance's `step` is its C method (csrc/ccik_fastcall.c,
+        Stepper): a step from a float64 (n,) q towards a (3,) position or a Reference, without a
+        measured tip pose, that ends "solved" inside the limits is one C call (no Python frame,
+        ~2 µs less than the code in `step`). Every other call goes to `step` below with its
+        arguments; that path keeps its own workspace, under the lock. Not used with dynamic rate
+        limits, a non-affine pressure map or a subclass that overrides `step`."""
+        if self.limits.dynamic or self._n_native_p or type(self).step is not ResolvedRateController.step:
+            return
+        fast = load_fastcall()
+        if fast is None:
+            return
+        ws = self._fast_workspace = workspace()
+        call = ctypes.cast(lib.ccik_rr_call, ctypes.c_void_p).value
+        # the bound class method, strong (the Stepper supports GC, so the cycle is collected)
+        fallback = ResolvedRateController.step.__get__(self)
+        stepper = fast.stepper(call, ctypes.addressof(ws.args), ws.q.ctypes.data, ws.ref.ctypes.data,
+                               ws.out.ctypes.data, ws.info.ctypes.data, self.n, has_pressure, ws, ControlStep,
+                               tuple(f.name for f in fields(ControlStep)), Reference, fallback)
+        self.step = stepper.step
+
     # ------------------------------------------------------------------------------------
     def qp(self, q, reference, tip_pose=None) -> QP:
         """Stage 1 (the task QP) this controller would solve at q (formulation.build_qp)."""
@@ -250,6 +287,8 @@ class ResolvedRateController:
         with self._lock:
             if self._native is not None:
                 self._native.reset()
+            if self._fast_workspace is not None:
+                self._fast_workspace.reset()
 
     def step(self, q, reference, tip_pose=None) -> ControlStep:
         """One control step from actuator lengths q [m] towards `reference` (a Reference, a
@@ -315,11 +354,11 @@ class ResolvedRateController:
         if pose:
             err = out[3 * n:3 * n + 6]
             e0, e1, e2, e3, e4, e5 = err.tolist()
-            return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), math.hypot(e3, e4, e5),
+            return ControlStep(out[:n], out[n:2 * n], p, err, norm3(e0, e1, e2), norm3(e3, e4, e5),
                                status, info[2], solve_time, bool(info[1] & 2))
         err = out[3 * n:3 * n + 3]
         e0, e1, e2 = err.tolist()
-        return ControlStep(out[:n], out[n:2 * n], p, err, math.hypot(e0, e1, e2), None, status, info[2], solve_time,
+        return ControlStep(out[:n], out[n:2 * n], p, err, norm3(e0, e1, e2), None, status, info[2], solve_time,
                            bool(info[1] & 2))
 
     def _outside(self, q) -> bool:
@@ -431,8 +470,8 @@ class ResolvedRateController:
             status = "recovering"
         q_next = q + dq
         e = error.tolist()
-        pe = math.hypot(e[0], e[1], e[2])
-        oe = math.hypot(e[3], e[4], e[5]) if len(e) == 6 else None
+        pe = norm3(e[0], e[1], e[2])
+        oe = norm3(e[3], e[4], e[5]) if len(e) == 6 else None
         p = self._pressure(q_next) if self._pressure is not None else None
         return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time, skipped)
 

@@ -59,7 +59,7 @@ static int fast_input(Evaluator *self, PyObject *q, const double **data) {
 
 /* A cleared evaluator (only reachable while the GC breaks a cycle) has no fallbacks. */
 static PyObject *ev_cleared(void) {
-    PyErr_SetString(PyExc_RuntimeError, "ccik_fastcall.Evaluator: the model was released");
+    PyErr_SetString(PyExc_RuntimeError, "ccik_fastcall: the object this method belongs to was released");
     return NULL;
 }
 
@@ -186,14 +186,267 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
     return (PyObject *)self;
 }
 
+/* ---------------------------------------------------------------------------------------------
+ * Stepper: ResolvedRateController.step for the compiled backend (ccik/control/native.py), one C
+ * call from Python.  The common case -- q a float64 (n,) array, the reference a float64 (3,)
+ * position or a ccik Reference, no measured tip pose -- copies its inputs into the step's own
+ * buffers, calls ccik_rr_call (csrc/ccik_rr.c through native.py's glue) and builds the
+ * ControlStep here.  Every other call, and every step whose status is not "solved" from inside
+ * the limits (model error, recovery, QP failure, non-finite data), goes to the Python step with
+ * its arguments unchanged; that path has its own workspace and lock, and raises the specific
+ * errors.
+ *
+ * Thread safety: the fast path holds the GIL from the first read of its inputs to the last
+ * write of its outputs, so threads sharing one controller never interleave in its buffers.
+ * ControlStep is a slots dataclass: its fields are written at the member offsets read from the
+ * class at set-up (checked there), which skips the dataclass __init__ (~0.5 us).
+ * ------------------------------------------------------------------------------------------- */
+#include <time.h>
+#ifndef Py_T_OBJECT_EX
+#include <structmember.h>
+#define Py_T_OBJECT_EX T_OBJECT_EX
+#endif
+
+typedef int (*rr_call_fn)(const void *args, int has_orientation, int use_meas);
+#define ST_FIELDS 10
+
+typedef struct {
+    PyObject_HEAD
+    rr_call_fn call;
+    const void *args;
+    double *q, *ref, *out;
+    const int *info;
+    npy_intp n;
+    int has_pressure;
+    PyObject *keep;          /* the Python object that owns the buffers */
+    PyObject *step_type;     /* ControlStep */
+    PyObject *ref_type;      /* ccik.control.Reference */
+    PyObject *fallback;      /* the Python step (q, reference, tip_pose=None) */
+    PyObject *solved;        /* "solved" */
+    Py_ssize_t offset[ST_FIELDS];
+} Stepper;
+
+static PyObject *s_position, *s_orientation, *s_velocity, *s_angular_velocity;
+
+static double now_seconds(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* Copy a float64 C-contiguous array of `size` finite entries into dst; 0 if it is not one. */
+static int copy_finite(PyObject *o, npy_intp size, int ndim, double *dst) {
+    PyArrayObject *a;
+    const double *src;
+    npy_intp i;
+    if (!PyArray_CheckExact(o)) return 0;
+    a = (PyArrayObject *)o;
+    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != ndim || PyArray_SIZE(a) != size ||
+        !PyArray_ISCARRAY_RO(a) || PyArray_ISBYTESWAPPED(a)) return 0;
+    src = (const double *)PyArray_DATA(a);
+    for (i = 0; i < size; ++i) {
+        if (src[i] - src[i] != 0) return 0;
+        dst[i] = src[i];
+    }
+    return 1;
+}
+
+/* Reference fields into ref[0:18] (p, v, R row-major, w); returns 1 (position), 2 (pose), 0. */
+static int load_reference(Stepper *self, PyObject *r) {
+    double *ref = self->ref;
+    int kind = 0, i;
+    if (PyArray_CheckExact(r)) {
+        if (!copy_finite(r, 3, 1, ref)) return 0;
+        for (i = 3; i < 6; ++i) ref[i] = 0;
+        return 1;
+    }
+    if ((PyObject *)Py_TYPE(r) != self->ref_type) return 0;
+    {
+        PyObject *p = PyObject_GetAttr(r, s_position), *v = NULL, *R = NULL, *w = NULL;
+        if (!p) goto done;
+        v = PyObject_GetAttr(r, s_velocity);
+        R = PyObject_GetAttr(r, s_orientation);
+        if (!v || !R) goto done;
+        if (!copy_finite(p, 3, 1, ref) || !copy_finite(v, 3, 1, ref + 3)) goto done;
+        if (R == Py_None) { kind = 1; goto done; }
+        w = PyObject_GetAttr(r, s_angular_velocity);
+        if (w && copy_finite(R, 9, 2, ref + 6) && copy_finite(w, 3, 1, ref + 15)) kind = 2;
+    done:
+        Py_XDECREF(p); Py_XDECREF(v); Py_XDECREF(R); Py_XDECREF(w);
+        PyErr_Clear();  /* an attribute error goes to the Python step, which reports it */
+    }
+    return kind;
+}
+
+/* |(a, b, c)| scaled by the largest entry, as controller.norm3 (the same operations in the same
+ * order: both paths report the same bits; the fast path sees finite entries only). */
+static double norm3(double a, double b, double c) {
+    double m = fabs(a);
+    if (fabs(b) > m) m = fabs(b);
+    if (fabs(c) > m) m = fabs(c);
+    if (!(m > 0)) return 0;
+    a /= m; b /= m; c /= m;
+    return m * sqrt(a * a + b * b + c * c);
+}
+
+static PyObject *vector_from(const double *src, npy_intp size) {
+    PyObject *a = PyArray_SimpleNew(1, &size, NPY_DOUBLE);
+    if (a) memcpy(PyArray_DATA((PyArrayObject *)a), src, (size_t)size * sizeof(double));
+    return a;
+}
+
+static PyObject *st_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
+    const npy_intp n = self->n;
+    PyObject *v[ST_FIELDS] = {NULL}, *res;
+    double t0, t1, pe, oe = 0;
+    int kind, rc, i, ne;
+    if (!self->fallback) return ev_cleared();
+    /* (lengths that are not positive make ccik_rr_call return -1: the Python step raises) */
+    if (nargs != 2 || (kwnames && PyTuple_GET_SIZE(kwnames)) || !copy_finite(args[0], n, 1, self->q) ||
+        !(kind = load_reference(self, args[1])))
+        return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
+    t0 = now_seconds();
+    rc = self->call(self->args, kind == 2, 0);
+    t1 = now_seconds();
+    if (rc != 0 || (self->info[1] & 1))
+        return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
+    ne = kind == 2 ? 6 : 3;
+    v[0] = vector_from(self->out, n);
+    v[1] = vector_from(self->out + n, n);
+    if (self->has_pressure) v[2] = vector_from(self->out + 2 * n, n);
+    else { v[2] = Py_None; Py_INCREF(Py_None); }
+    v[3] = vector_from(self->out + 3 * n, ne);
+    {
+        const double *e = self->out + 3 * n;
+        pe = norm3(e[0], e[1], e[2]);
+        if (kind == 2) oe = norm3(e[3], e[4], e[5]);
+    }
+    v[4] = PyFloat_FromDouble(pe);
+    if (kind == 2) v[5] = PyFloat_FromDouble(oe);
+    else { v[5] = Py_None; Py_INCREF(Py_None); }
+    v[6] = self->solved; Py_INCREF(self->solved);
+    v[7] = PyLong_FromLong(self->info[2]);
+    v[8] = PyFloat_FromDouble(t1 - t0);
+    v[9] = (self->info[1] & 2) ? Py_True : Py_False; Py_INCREF(v[9]);
+    for (i = 0; i < ST_FIELDS; ++i)
+        if (!v[i]) goto fail;
+    res = ((PyTypeObject *)self->step_type)->tp_alloc((PyTypeObject *)self->step_type, 0);
+    if (!res) goto fail;
+    for (i = 0; i < ST_FIELDS; ++i) *(PyObject **)((char *)res + self->offset[i]) = v[i];  /* steals */
+    return res;
+fail:
+    for (i = 0; i < ST_FIELDS; ++i) Py_XDECREF(v[i]);
+    return NULL;
+}
+
+static int st_traverse(Stepper *self, visitproc visit, void *arg) {
+    Py_VISIT(self->keep);
+    Py_VISIT(self->step_type);
+    Py_VISIT(self->ref_type);
+    Py_VISIT(self->fallback);
+    return 0;
+}
+
+static int st_clear(Stepper *self) {
+    Py_CLEAR(self->keep);
+    Py_CLEAR(self->step_type);
+    Py_CLEAR(self->ref_type);
+    Py_CLEAR(self->fallback);
+    return 0;
+}
+
+static void st_dealloc(Stepper *self) {
+    PyObject_GC_UnTrack((PyObject *)self);
+    st_clear(self);
+    Py_CLEAR(self->solved);
+    PyObject_GC_Del(self);
+}
+
+static PyMethodDef st_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))st_step, METH_FASTCALL | METH_KEYWORDS,
+     "ControlStep from actuator lengths q (n,) [m] towards a reference (ResolvedRateController.step)"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject StepperType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "ccik_fastcall.Stepper",
+    .tp_basicsize = sizeof(Stepper),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_dealloc = (destructor)st_dealloc,
+    .tp_traverse = (traverseproc)st_traverse,
+    .tp_clear = (inquiry)st_clear,
+    .tp_methods = st_methods,
+    .tp_doc = "the compiled controller step of one ResolvedRateController, called from Python without ctypes",
+};
+
+/* stepper(call_address, args_address, q_address, ref_address, out_address, info_address, n,
+ *         has_pressure, keep, step_type, field_names, ref_type, fallback) */
+static PyObject *make_stepper(PyObject *mod, PyObject *args) {
+    unsigned long long call, a, q, ref, out, info;
+    Py_ssize_t n, i;
+    int has_p;
+    PyObject *keep, *step_type, *names, *ref_type, *fallback;
+    Stepper *self;
+    Py_ssize_t offset[ST_FIELDS];
+    (void)mod;
+    if (!PyArg_ParseTuple(args, "KKKKKKnpOO!O!O!O", &call, &a, &q, &ref, &out, &info, &n, &has_p, &keep,
+                          &PyType_Type, &step_type, &PyTuple_Type, &names, &PyType_Type, &ref_type, &fallback))
+        return NULL;
+    if (PyTuple_GET_SIZE(names) != ST_FIELDS) {
+        PyErr_Format(PyExc_ValueError, "ControlStep must have %d fields", ST_FIELDS);
+        return NULL;
+    }
+    /* Each field must be a slot (a member descriptor holding an object) inside the instance. */
+    for (i = 0; i < ST_FIELDS; ++i) {
+        PyObject *d = PyDict_GetItemWithError(((PyTypeObject *)step_type)->tp_dict, PyTuple_GET_ITEM(names, i));
+        PyMemberDef *m;
+        if (!d || !PyObject_TypeCheck(d, &PyMemberDescr_Type)) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_TypeError, "ControlStep fields must be slots");
+            return NULL;
+        }
+        m = ((PyMemberDescrObject *)d)->d_member;
+        if (m->type != Py_T_OBJECT_EX || m->offset < (Py_ssize_t)sizeof(PyObject) ||
+            m->offset + (Py_ssize_t)sizeof(PyObject *) > ((PyTypeObject *)step_type)->tp_basicsize) {
+            PyErr_SetString(PyExc_TypeError, "ControlStep fields must be object slots");
+            return NULL;
+        }
+        offset[i] = m->offset;
+    }
+    self = PyObject_GC_New(Stepper, &StepperType);
+    if (!self) return NULL;
+    self->call = (rr_call_fn)(uintptr_t)call;
+    self->args = (const void *)(uintptr_t)a;
+    self->q = (double *)(uintptr_t)q;
+    self->ref = (double *)(uintptr_t)ref;
+    self->out = (double *)(uintptr_t)out;
+    self->info = (const int *)(uintptr_t)info;
+    self->n = n;
+    self->has_pressure = has_p;
+    for (i = 0; i < ST_FIELDS; ++i) self->offset[i] = offset[i];
+    Py_INCREF(keep); self->keep = keep;
+    Py_INCREF(step_type); self->step_type = step_type;
+    Py_INCREF(ref_type); self->ref_type = ref_type;
+    Py_INCREF(fallback); self->fallback = fallback;
+    self->solved = PyUnicode_InternFromString("solved");
+    PyObject_GC_Track((PyObject *)self);
+    if (!self->solved) { Py_DECREF(self); return NULL; }
+    return (PyObject *)self;
+}
+
 static PyMethodDef module_methods[] = {
     {"evaluator", make_evaluator, METH_VARARGS, "an Evaluator bound to one compiled kernel"},
+    {"stepper", make_stepper, METH_VARARGS, "a Stepper bound to one compiled controller step"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "ccik_fastcall", NULL, -1, module_methods};
 
 PyMODINIT_FUNC PyInit_ccik_fastcall(void) {
     import_array();
-    if (PyType_Ready(&EvaluatorType) < 0) return NULL;
+    if (PyType_Ready(&EvaluatorType) < 0 || PyType_Ready(&StepperType) < 0) return NULL;
+    s_position = PyUnicode_InternFromString("position");
+    s_orientation = PyUnicode_InternFromString("orientation");
+    s_velocity = PyUnicode_InternFromString("velocity");
+    s_angular_velocity = PyUnicode_InternFromString("angular_velocity");
+    if (!s_position || !s_orientation || !s_velocity || !s_angular_velocity) return NULL;
     return PyModule_Create(&moduledef);
 }
