@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-PROBLEMS_DIR = Path(__file__).resolve().parent.parent / "problems"
+# In the repository ccik/_problems is a link to problems/; in an installed wheel it is a copy.
+PROBLEMS_DIR = (Path(__file__).parent / "_problems").resolve()
 
 
 def bundled_names(folder: Path) -> list[str]:
