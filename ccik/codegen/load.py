@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +29,8 @@ def load(folder, real: str | None = None, extra_flags=()) -> "GeneratedLibrary":
 
 
 class GeneratedLibrary:
-    """ctypes bindings of one generated folder. Not thread-safe (owns its buffers)."""
+    """ctypes bindings of one generated folder. Threads may share it: each call holds the
+    object's lock around its buffers (the C call itself releases the GIL)."""
 
     def __init__(self, folder, real: str | None = None, extra_flags=()):
         self.folder = Path(folder)
@@ -61,6 +63,7 @@ class GeneratedLibrary:
         self._call_fk = lambda: fk(qp, tp)
         self._call_fkj = lambda: fkj(qp, tp, jp)
         self._call_j = lambda: jac(qp, jp)
+        self._lock = threading.Lock()
 
     def __repr__(self):
         m = self.manifest
@@ -69,20 +72,23 @@ class GeneratedLibrary:
     # --- kinematics --------------------------------------------------------------------
     def fk(self, actuator_lengths) -> np.ndarray:
         """Tip pose (4, 4) from the generated C."""
-        self._load(actuator_lengths)
-        self._check(self._call_fk())
-        return self._T.copy()
+        with self._lock:
+            self._load(actuator_lengths)
+            self._check(self._call_fk())
+            return self._T.copy()
 
     def jacobian(self, actuator_lengths) -> np.ndarray:
         """Jacobian (6, n) from the generated C (rows: ∂p/∂q, then ω; base frame)."""
-        self._load(actuator_lengths)
-        self._check(self._call_j())
-        return self._J.copy()
+        with self._lock:
+            self._load(actuator_lengths)
+            self._check(self._call_j())
+            return self._J.copy()
 
     def fk_jacobian(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
-        self._load(actuator_lengths)
-        self._check(self._call_fkj())
-        return self._T.copy(), self._J.copy()
+        with self._lock:
+            self._load(actuator_lengths)
+            self._check(self._call_fkj())
+            return self._T.copy(), self._J.copy()
 
     def controller(self, dt: float) -> "CController":
         """A C controller state with the defaults of ResolvedRateController(model, dt)."""
@@ -156,7 +162,9 @@ class CControlStep:
 
 
 class CController:
-    """The generated `ccik_controller` driven from Python (one C state object per instance)."""
+    """The generated `ccik_controller` driven from Python (one C state object per instance).
+    Threads may share it: `step` and `set_reference` hold the object's lock (pass the reference
+    to `step` so that it cannot be replaced by another thread between the two calls)."""
 
     def __init__(self, glib: "GeneratedLibrary", dt: float):
         if "controller" not in glib.what:
@@ -181,6 +189,7 @@ class CController:
                 self._qn.ctypes.data, ctypes.addressof(self._res)]
         step = lib.ccik_controller_step
         self._call = lambda: step(*args)
+        self._lock = threading.RLock()
 
     @classmethod
     def like(cls, glib: "GeneratedLibrary", controller) -> "CController":
@@ -201,6 +210,10 @@ class CController:
         return c
 
     def set_reference(self, position, velocity=None, orientation=None, angular_velocity=None):
+        with self._lock:
+            self._set_reference(position, velocity, orientation, angular_velocity)
+
+    def _set_reference(self, position, velocity=None, orientation=None, angular_velocity=None):
         r = self._ref
         r.position[:] = [float(v) for v in np.asarray(position, dtype=float).reshape(3)]
         r.velocity[:] = [0.0] * 3 if velocity is None else [float(v) for v in np.asarray(velocity, dtype=float).reshape(3)]
@@ -212,13 +225,17 @@ class CController:
 
     def step(self, q, position=None, velocity=None, orientation=None, angular_velocity=None) -> CControlStep:
         """One C step from q [m]; the reference arguments (if given) replace the current one."""
-        if position is not None:
-            self.set_reference(position, velocity, orientation, angular_velocity)
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ValueError(f"q must have shape ({self.n},), got {q.shape}")
-        self._q[:] = q
-        rc = self._call()
+        with self._lock:
+            if position is not None:
+                self._set_reference(position, velocity, orientation, angular_velocity)
+            self._q[:] = q
+            rc = self._call()
+            return self._result(rc)
+
+    def _result(self, rc: int) -> CControlStep:
         if rc == 5:
             raise ValueError("ccik_controller_step: bad input (q not finite and positive, reference not "
                              "finite, an orientation that is not a rotation, or an invalid configuration)")
@@ -249,7 +266,8 @@ class CIKResult:
 
 
 class CIK:
-    """ccik_ik_solve_robot of a generated folder: one LM run (no restarts) per call."""
+    """ccik_ik_solve_robot of a generated folder: one LM run (no restarts) per call. Threads
+    may share it: `solve` and `set_target` hold the object's lock (pass the target to `solve`)."""
 
     def __init__(self, glib: "GeneratedLibrary"):
         from ..ik.compiled import CInfo, COptions, CTarget
@@ -277,6 +295,7 @@ class CIK:
                 self._q_rest.ctypes.data, self._q.ctypes.data, ctypes.byref(self.info), ctypes.addressof(self._ws)]
         fn = lib.ccik_ik_solve_robot
         self._call = lambda: fn(*args)
+        self._lock = threading.RLock()
 
     def set_target(self, position, orientation=None, direction=None, weight=None):
         """Position (3,) [m]; with orientation (3, 3): a pose target; with direction (3,): pointing."""
@@ -287,6 +306,10 @@ class CIK:
         p = _real(position, "position", (3,))
         R = None if orientation is None else np.ravel(_real(orientation, "orientation", (3, 3)))
         z = None if direction is None else _real(direction, "direction", (3,))
+        with self._lock:
+            self._set_target(p, R, z, weight)
+
+    def _set_target(self, p, R, z, weight):
         t = self.target
         t.p[:] = [float(v) for v in p]
         t.R[:] = [float(v) for v in np.eye(3).ravel()]
@@ -320,13 +343,19 @@ class CIK:
         """One run from q0 (default: default_start()) towards the target (set here, or before
         with set_target). ValueError for a wrong-shaped or non-numeric argument; non-finite
         values give the status bad_input (checked in C)."""
-        if position is not None:
-            self.set_target(position, **target)
-        elif target:
+        if position is None and target:
             raise ValueError(f"{', '.join(target)} given without a position")
-        self._q0[:] = self.default_start() if q0 is None else _real(q0, "q0", (self.n,))
-        self._q_rest[:] = self.rest if q_rest is None else _real(q_rest, "q_rest", (self.n,))
-        rc = self._call()
+        q0 = self.default_start() if q0 is None else _real(q0, "q0", (self.n,))
+        q_rest = self.rest if q_rest is None else _real(q_rest, "q_rest", (self.n,))
+        with self._lock:
+            if position is not None:
+                self.set_target(position, **target)
+            self._q0[:] = q0
+            self._q_rest[:] = q_rest
+            rc = self._call()
+            return self._result(rc)
+
+    def _result(self, rc: int) -> CIKResult:
         i = self.info
         return CIKResult(self._q.copy(), IK_STATUS[rc] if 0 <= rc < len(IK_STATUS) else str(rc), int(i.iterations),
                          float(i.position_error), float(i.orientation_error), float(i.cost))
