@@ -16,7 +16,7 @@ from ccik.compiled import compiler
 from ccik.control import Reference, ResolvedRateController
 from ccik.control.limits import project
 from ccik.control.reference import so3_exp
-from conftest import random_lengths
+from conftest import random_lengths, run_in_threads
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc/gcc) on PATH: codegen needs one")
 DT = 0.01
@@ -194,29 +194,14 @@ def test_two_controllers_are_independent(setup):
 def test_loaded_objects_shared_by_threads(setup):
     """Four threads sharing one loaded library, C controller and C IK: every result equals the
     same call made alone (each call holds the object's lock; without it the buffers interleave)."""
-    import threading
-
     robot, model, folder, lib = setup
     ctrl, ik = lib.controller(DT), lib.ik()
     rng = np.random.default_rng(12)
     Q = feasible_lengths(robot, 240, rng)
     P = [model.fk(q)[:3, 3] + 0.002 * rng.standard_normal(3) for q in Q]
     alone = [(lib.fk_jacobian(q), ctrl.step(q, p).q_next, ik.solve(p, q0=q).q) for q, p in zip(Q, P)]
-    out, errors = [None] * len(Q), []
-
-    def run(idx):
-        try:
-            for i in idx:
-                out[i] = (lib.fk_jacobian(Q[i]), ctrl.step(Q[i], P[i]).q_next, ik.solve(P[i], q0=Q[i]).q)
-        except Exception as exc:  # noqa: BLE001
-            errors.append(exc)
-
-    threads = [threading.Thread(target=run, args=(range(k, len(Q), 4),)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+    out = run_in_threads(lambda i: (lib.fk_jacobian(Q[i]), ctrl.step(Q[i], P[i]).q_next,
+                                    ik.solve(P[i], q0=Q[i]).q), len(Q))
     for (TJ, qn, qik), (TJ0, qn0, qik0) in zip(out, alone):
         np.testing.assert_array_equal(TJ[0], TJ0[0])
         np.testing.assert_array_equal(TJ[1], TJ0[1])

@@ -5,7 +5,6 @@ Python path on every input it does not, no interleaving when threads share one c
 from __future__ import annotations
 
 import gc
-import threading
 import weakref
 
 import numpy as np
@@ -17,6 +16,7 @@ from ccik.control import Reference, ResolvedRateController
 from ccik.control.controller import ControlStep
 from ccik.control.native import load_library
 
+from conftest import run_in_threads
 from test_controller_exact import feasible_state, tendon_arm
 
 pytestmark = pytest.mark.skipif(load_library() is None or load_fastcall() is None,
@@ -129,21 +129,7 @@ def test_threads_mixing_the_c_and_python_steps(octarm):
         p = model.fk(q)[:3, 3] + rng.normal(scale=3e-3, size=3)
         work.append(((q, p), {}) if i % 3 == 0 else (((q.tolist(), p), {}) if i % 3 == 1 else
                                                      ((q, p), {"tip_pose": model.fk(q)})))
-    out, errors = [None] * len(work), []
-
-    def run(idx):
-        try:
-            for i in idx:
-                out[i] = c.step(*work[i][0], **work[i][1])
-        except Exception as exc:  # noqa: BLE001
-            errors.append(exc)
-
-    threads = [threading.Thread(target=run, args=(range(k, len(work), 4),)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+    out = run_in_threads(lambda i: c.step(*work[i][0], **work[i][1]), len(work))
     for (args, kw), st in zip(work, out):
         # warm starts differ between the threads' orders: the exact optimum does not
         assert np.abs(st.dq - solo.step(*args, **kw).dq).max() <= 1e-12

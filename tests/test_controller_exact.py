@@ -5,7 +5,6 @@ step is within 1e-9 m of the exact optimum (certified by an independent KKT boun
 
 from __future__ import annotations
 
-import threading
 import zlib
 
 import numpy as np
@@ -15,6 +14,7 @@ import ccik
 from ccik.control import Reference, ResolvedRateController, Trajectory, track
 from ccik.control.native import load_library
 from ccik.control.tracking import check_reach
+from conftest import run_in_threads
 
 needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled controller step")
 DT = 0.01
@@ -294,22 +294,7 @@ def test_one_controller_shared_by_threads(octarm):
     rng = np.random.default_rng(5)
     work = [(feasible_state(octarm, rng), None) for _ in range(200)]
     work = [(q, model.fk(q)[:3, 3] + rng.normal(scale=0.003, size=3)) for q, _ in work]
-    out = [None] * len(work)
-    errors = []
-
-    def run(idx):
-        try:
-            for i in idx:
-                out[i] = c.step(*work[i])
-        except Exception as exc:  # noqa: BLE001
-            errors.append(exc)
-
-    threads = [threading.Thread(target=run, args=(range(k, len(work), 4),)) for k in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert not errors
+    out = run_in_threads(lambda i: c.step(*work[i]), len(work))
     b = octarm.feasible_length_bounds
     for (q, p), st in zip(work, out):
         assert np.all(st.q_next >= b[:, 0] - 1e-12) and np.all(st.q_next <= b[:, 1] + 1e-12)
