@@ -289,6 +289,32 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         return kernels
 
 
+_libraries: dict[str, ctypes.CDLL | None] = {}
+_library_lock = threading.Lock()
+
+
+def load_c_library(name: str, source, declare, quiet: bool = False) -> ctypes.CDLL | None:
+    """The shared library `name`, built once per process from source() -> (C text, extra
+    compiler flags) through build_shared_library (cached on disk by the text's hash), with its
+    functions' ctypes signatures set by declare(lib). None without a C compiler or with
+    $CCIK_NO_COMPILE set (callers then use their Python path); a build or load error raises,
+    or with quiet=True gives None too."""
+    with _library_lock:  # held through the build: one build per library and process
+        if name not in _libraries:
+            lib = None
+            if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+                try:
+                    text, flags = source()
+                    lib = ctypes.CDLL(str(build_shared_library(text, name, tuple(flags))))
+                    declare(lib)
+                except (OSError, RuntimeError, subprocess.CalledProcessError):
+                    if not quiet:
+                        raise
+                    lib = None
+            _libraries[name] = lib
+        return _libraries[name]
+
+
 _fastcall = None
 _fastcall_tried = False
 CSRC = Path(__file__).resolve().parent / "csrc"

@@ -8,14 +8,10 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import threading
 
-from ..compiled import build_shared_library, compiler
+from ..compiled import load_c_library
 from ..ik.compiled import CSRC
 
-_lock = threading.Lock()
-_lib = None
 vp = ctypes.c_void_p
 
 
@@ -31,20 +27,18 @@ class CBatchResults(ctypes.Structure):
                 ("time_limited", vp), ("position_error", vp), ("orientation_error", vp)]
 
 
+def _source() -> tuple[str, tuple[str, ...]]:
+    headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h"))
+    tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
+    return f"/* headers {tag} */\n" + (CSRC / "ccik_batch.c").read_text(), ("-I", str(CSRC))
+
+
+def _declare(lib) -> None:
+    fn = lib.ccik_batch_ik_solve
+    fn.restype = ctypes.c_long
+    fn.argtypes = [vp, vp, vp, vp, ctypes.c_long, ctypes.c_long, vp, vp, vp, vp]
+
+
 def load_library():
     """The compiled batch loop, or None without a C compiler (or with CCIK_NO_COMPILE set)."""
-    global _lib
-    with _lock:
-        if _lib is not None:
-            return _lib
-        if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
-            return None
-        headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h"))
-        tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
-        source = f"/* headers {tag} */\n" + (CSRC / "ccik_batch.c").read_text()
-        lib = ctypes.CDLL(str(build_shared_library(source, "ccik_batch", ("-I", str(CSRC)))))
-        fn = lib.ccik_batch_ik_solve
-        fn.restype = ctypes.c_long
-        fn.argtypes = [vp, vp, vp, vp, ctypes.c_long, ctypes.c_long, vp, vp, vp, vp]
-        _lib = lib
-        return lib
+    return load_c_library("ccik_batch", _source, _declare)

@@ -27,13 +27,10 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
-import subprocess
-import threading
 
 import numpy as np
 
-from ..compiled import build_shared_library, compiler
+from ..compiled import load_c_library
 from .formulation import Weights
 from .limits import LimitSet
 from .qp import OSQPWorkspace
@@ -311,25 +308,15 @@ class _Data(ctypes.Structure):
                                                      "err", "Js", "H", "g", "x", "y", "v", "W", "w", "dq", "act")]
 
 
-_lib_lock = threading.Lock()
-_lib: list = []  # [function or None], built at first use
+def _declare(lib) -> None:
+    lib.ccik_rr_load.argtypes, lib.ccik_rr_load.restype = [ctypes.c_void_p, ctypes.c_int], None
+    lib.ccik_rr_refine.argtypes, lib.ccik_rr_refine.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
 
 
 def _kernel():
     """(ccik_rr_load, ccik_rr_refine) compiled, or None without a C compiler (or with $CCIK_NO_COMPILE)."""
-    with _lib_lock:
-        if not _lib:
-            fn = None
-            if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
-                try:
-                    lib = ctypes.CDLL(str(build_shared_library(C_SOURCE, "ccik_rr_load")))
-                    fn = lib.ccik_rr_load, lib.ccik_rr_refine
-                    fn[0].argtypes, fn[0].restype = [ctypes.c_void_p, ctypes.c_int], None
-                    fn[1].argtypes, fn[1].restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
-                except (OSError, RuntimeError, subprocess.CalledProcessError):  # pragma: no cover
-                    fn = None
-            _lib.append(fn)
-        return _lib[0]
+    lib = load_c_library("ccik_rr_load", lambda: (C_SOURCE, ()), _declare, quiet=True)
+    return None if lib is None else (lib.ccik_rr_load, lib.ccik_rr_refine)
 
 
 class CompiledOSQPLoader:

@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import subprocess
-import threading
 from pathlib import Path
 
 import numpy as np
 
-from ..compiled import build_shared_library, compiler
+from ..compiled import load_c_library
 
 CSRC = Path(__file__).resolve().parent.parent / "csrc"
 
@@ -70,8 +67,6 @@ STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_err
 SECONDARY = {"lexicographic": 0, "nullspace": 1, "weighted": 2}
 OUTSIDE, POSTURE_SKIPPED = 1, 2
 
-_lock = threading.Lock()
-_lib: list = []
 
 
 def library_source() -> str:
@@ -87,23 +82,17 @@ def library_source() -> str:
     return "\n".join(parts) + "\n" + GLUE
 
 
+def _declare(lib) -> None:
+    lib.ccik_rr_call.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+    lib.ccik_rr_call.restype = ctypes.c_int
+    for f in (lib.ccik_rr_work_size, lib.ccik_rr_iwork_size):
+        f.argtypes, f.restype = [ctypes.c_int] * 3, ctypes.c_size_t
+
+
 def load_library():
-    """The compiled step library, or None without a C compiler (or with $CCIK_NO_COMPILE)."""
-    with _lock:
-        if not _lib:
-            lib = None
-            if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
-                try:
-                    source = library_source()
-                    lib = ctypes.CDLL(str(build_shared_library(source, "ccik_rr")))
-                    lib.ccik_rr_call.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
-                    lib.ccik_rr_call.restype = ctypes.c_int
-                    for f in (lib.ccik_rr_work_size, lib.ccik_rr_iwork_size):
-                        f.argtypes, f.restype = [ctypes.c_int] * 3, ctypes.c_size_t
-                except (OSError, RuntimeError, subprocess.CalledProcessError):  # pragma: no cover
-                    lib = None
-            _lib.append(lib)
-        return _lib[0]
+    """The compiled step library, or None without a C compiler (or with $CCIK_NO_COMPILE), or
+    if it does not build (the controller then falls back to OSQP with a warning)."""
+    return load_c_library("ccik_rr", lambda: (library_source(), ()), _declare, quiet=True)
 
 
 def source_digest() -> str:

@@ -7,16 +7,13 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import threading
 from pathlib import Path
 
 import numpy as np
 
-from ..compiled import build_shared_library, compiler
+from ..compiled import load_c_library
 
 CSRC = Path(__file__).resolve().parent.parent / "csrc"
-_lock = threading.Lock()
-_lib = None
 
 c_double_p = ctypes.POINTER(ctypes.c_double)
 
@@ -50,26 +47,16 @@ def library_source() -> tuple[str, tuple[str, ...]]:
     return source, ("-I", str(CSRC))
 
 
+def _declare(lib) -> None:
+    lib.ccik_ik_solve.restype = ctypes.c_int
+    lib.ccik_ik_solve.argtypes = [ctypes.c_void_p] * 8
+    for f in (lib.ccik_ik_work_size, lib.ccik_ik_iwork_size):
+        f.restype, f.argtypes = ctypes.c_size_t, [ctypes.c_int, ctypes.c_int]
+
+
 def load_library():
     """The compiled IK library, or None without a C compiler (or with CCIK_NO_COMPILE set)."""
-    global _lib
-    import os
-
-    with _lock:
-        if _lib is not None:
-            return _lib
-        if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
-            return None
-        source, flags = library_source()
-        lib = ctypes.CDLL(str(build_shared_library(source, "ccik_ik", flags)))
-        lib.ccik_ik_solve.restype = ctypes.c_int
-        lib.ccik_ik_solve.argtypes = [ctypes.c_void_p] * 8
-        lib.ccik_ik_work_size.restype = ctypes.c_size_t
-        lib.ccik_ik_work_size.argtypes = [ctypes.c_int, ctypes.c_int]
-        lib.ccik_ik_iwork_size.restype = ctypes.c_size_t
-        lib.ccik_ik_iwork_size.argtypes = [ctypes.c_int, ctypes.c_int]
-        _lib = lib
-        return lib
+    return load_c_library("ccik_ik", library_source, _declare)
 
 
 class CompiledLM:
