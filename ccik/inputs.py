@@ -7,6 +7,7 @@ without a word.
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -69,3 +70,21 @@ def _has_bool(seq) -> bool:
 def _short(value) -> str:
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+def positive_number(name: str, value, *, integer: bool = False, allow_zero: bool = False, unit: str = ""):
+    """`value` as a float (an int with integer=True) that is finite and positive (or zero with
+    allow_zero), or ValueError naming `name` (and its unit, e.g. "m/rad"). Booleans are refused."""
+    u = f" [{unit}]" if unit else ""
+    kind = "whole number" if integer else "number"
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a {kind}{u}, got {value!r}")
+    try:
+        v = int(value) if integer else float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a {kind}{u}, got {value!r}") from None
+    if integer and v != value:
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+        raise ValueError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite{u}, got {value!r}")
+    return v

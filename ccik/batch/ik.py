@@ -17,7 +17,8 @@ import numpy as np
 
 from ..ik import lm
 from ..ik.context import context, pressures
-from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _positive, _project_start
+from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
+from ..inputs import positive_number
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
                           PoseTarget, PositionTarget, _weight)
@@ -181,11 +182,11 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
         raise ValueError(f"redundancy must be 'rest' or 'q0', got {o['redundancy']!r}")
     kind, P, R, Z, w_override = parse_targets(targets, o["orientation_weight"])
     o["orientation_weight"] = w_override
-    restarts = _positive("restarts", o["restarts"], integer=True, allow_zero=True)
+    restarts = positive_number("restarts", o["restarts"], integer=True, allow_zero=True)
     for name, integer, zero in (("max_iter", True, False), ("time_limit", False, False),
                                 ("tol_position", False, False), ("tol_orientation", False, False),
                                 ("posture_weight", False, True), ("posture_iterations", True, True)):
-        o[name] = _positive(name, o[name], integer=integer, allow_zero=zero)
+        o[name] = positive_number(name, o[name], integer=integer, allow_zero=zero)
     seed = o["seed"]
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ValueError(f"seed must be an integer, got {seed!r}")

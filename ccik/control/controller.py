@@ -21,6 +21,7 @@ import numpy as np
 
 from ..compiled import load_fastcall
 from ..errors import SingularConfigurationError
+from ..inputs import positive_number
 from ..model import Model
 from .fastpath import make_loader
 from .formulation import QP, Weights, build_qp, posture_qp, saturate_reference, task_error
@@ -88,16 +89,6 @@ def norm3(a: float, b: float, c: float) -> float:
     return m * math.sqrt(a * a + b * b + c * c)
 
 
-def _positive(name, value, allow_zero=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
-    return v
-
-
 class ResolvedRateController:
     """Resolved-rate tip controller over actuator lengths: per step a task QP and a posture QP
     (ccik.control.formulation), then the exact projection onto the limits.
@@ -138,31 +129,31 @@ class ResolvedRateController:
             raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))}; allowed: {', '.join(self._OPTIONS)}")
         self.model, self.robot = model, model.robot
         n = self.n = model.n_actuators
-        self.dt = dt = _positive("dt", dt)
-        gain = _positive("gain", options.get("gain", 0.5 / dt), allow_zero=True)
-        ogain = _positive("orientation_gain", options.get("orientation_gain", gain), allow_zero=True)
+        self.dt = dt = positive_number("dt", dt)
+        gain = positive_number("gain", options.get("gain", 0.5 / dt), allow_zero=True)
+        ogain = positive_number("orientation_gain", options.get("orientation_gain", gain), allow_zero=True)
         for name, k in (("gain", gain), ("orientation_gain", ogain)):
             if k * dt > 1 + 1e-12:
                 raise ValueError(f"{name}·dt must be ≤ 1 (got {k * dt:g}): the error would overshoot")
         q_rest = options.get("q_rest")
         q_rest = self.robot.rest_lengths if q_rest is None else self.robot._vector("q_rest", q_rest)
-        damping = _positive("damping", options.get("damping", 1e-6), allow_zero=True)
-        rest_weight = _positive("rest_weight", options.get("rest_weight", 1e-4), allow_zero=True)
+        damping = positive_number("damping", options.get("damping", 1e-6), allow_zero=True)
+        rest_weight = positive_number("rest_weight", options.get("rest_weight", 1e-4), allow_zero=True)
         if damping + rest_weight <= 0:
             raise ValueError("damping + rest_weight must be positive (the QP must be strictly convex)")
         secondary = options.get("secondary", "lexicographic")
         if secondary not in ("lexicographic", "nullspace", "weighted"):
             raise ValueError(f"secondary must be 'lexicographic', 'nullspace' or 'weighted', got {secondary!r}")
         self.secondary = secondary
-        pgain = _positive("posture_gain", options.get("posture_gain", 0.1), allow_zero=True)
+        pgain = positive_number("posture_gain", options.get("posture_gain", 0.1), allow_zero=True)
         if pgain * dt > 1 + 1e-12:
             given = "posture_gain" in options
             raise ValueError(
                 f"dt = {dt:g} s is too long for posture_gain = {pgain:g} /s{'' if given else ' (the default)'}: "
                 f"posture_gain·dt = {pgain * dt:g} must be ≤ 1 (the posture stage would overshoot q_rest); "
                 f"use dt ≤ {1 / pgain:g} s or pass posture_gain={1 / dt:.3g} (≤ 1/dt)")
-        self.weights = Weights(gain, ogain, _positive("position_weight", options.get("position_weight", 1.0)),
-                               _positive("orientation_weight", options.get("orientation_weight", 0.01)),
+        self.weights = Weights(gain, ogain, positive_number("position_weight", options.get("position_weight", 1.0)),
+                               positive_number("orientation_weight", options.get("orientation_weight", 0.01)),
                                damping, rest_weight, np.array(q_rest, dtype=float), pgain)
         limits = options.get("limits")
         limits = robot_limits(self.robot) if limits is None else list(limits)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..inputs import positive_number
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
 from .reference import Reference, orientation_error, so3_log
@@ -47,16 +48,6 @@ def default_error_threshold(robot) -> float:
 def default_reach_tol(robot) -> float:
     """REACH_TOL_REL·robot_length [m]."""
     return REACH_TOL_REL * robot_length(robot)
-
-
-def _threshold(name: str, v) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {v!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise ValueError(f"{name} must be positive and finite, got {v!r}")
-    return x
 
 
 class UnreachableTrajectoryError(ValueError):
@@ -332,7 +323,7 @@ def check_reach_details(model, trajectory: Trajectory, points: int = 5, tol: flo
     position trajectories)."""
     from ..ik import solve_ik
 
-    tol = default_reach_tol(model.robot) if tol is None else _threshold("reach tolerance", tol)
+    tol = default_reach_tol(model.robot) if tol is None else positive_number("reach tolerance", tol, unit="m")
     bad = []
     for t in np.linspace(0.0, trajectory.duration, points):
         ref = trajectory.reference(float(t))
@@ -407,8 +398,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
     dt = controller.dt
     error_threshold = (default_error_threshold(robot) if error_threshold is None
-                       else _threshold("error_threshold", error_threshold))
-    orientation_threshold = _threshold("orientation_threshold", orientation_threshold)
+                       else positive_number("error_threshold", error_threshold, unit="m"))
+    orientation_threshold = positive_number("orientation_threshold", orientation_threshold, unit="rad")
     try:
         transient = float(transient)
     except (TypeError, ValueError):

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..inputs import positive_number
 from . import lm
 from .qp import project
 from .context import context, pressures
@@ -39,20 +40,6 @@ STATUS_TEXT = {
     lm.BAD_INPUT: "bad input to the C solver",
     lm.TIME_LIMIT: "time limit reached",
 }
-
-
-def _positive(name, value, integer=False, allow_zero=False):
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        v = int(value) if integer else float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a {'whole ' if integer else ''}number, got {value!r}") from None
-    if integer and v != value:
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
-        raise ValueError(f"{name} must be {'non-negative' if allow_zero else 'positive'} and finite, got {value!r}")
-    return v
 
 
 def _project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
@@ -131,13 +118,13 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     if redundancy not in ("rest", "q0"):
         raise ValueError(f"redundancy must be 'rest' or 'q0', got {redundancy!r}")
     tgt = as_target(target, orientation_weight)
-    restarts = _positive("restarts", restarts, integer=True, allow_zero=True)
-    max_iter = _positive("max_iter", max_iter, integer=True)
-    time_limit = _positive("time_limit", time_limit)
-    tol_position = _positive("tol_position", tol_position)
-    tol_orientation = _positive("tol_orientation", tol_orientation)
-    posture_weight = _positive("posture_weight", posture_weight, allow_zero=True)
-    posture_iterations = _positive("posture_iterations", posture_iterations, integer=True, allow_zero=True)
+    restarts = positive_number("restarts", restarts, integer=True, allow_zero=True)
+    max_iter = positive_number("max_iter", max_iter, integer=True)
+    time_limit = positive_number("time_limit", time_limit)
+    tol_position = positive_number("tol_position", tol_position)
+    tol_orientation = positive_number("tol_orientation", tol_orientation)
+    posture_weight = positive_number("posture_weight", posture_weight, allow_zero=True)
+    posture_iterations = positive_number("posture_iterations", posture_iterations, integer=True, allow_zero=True)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     ctx = context(model)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..inputs import real_array
+from ..inputs import positive_number, real_array
 
 KIND_POSITION, KIND_POSE, KIND_POINTING = 0, 1, 2
 GODAGE_SIZED = 1.0  # max |RᵀR − I| up to which a truncated series (Godage, low order) may explain it
@@ -41,17 +41,7 @@ def finite_vector(name: str, x, n: int) -> np.ndarray:
 
 
 def _weight(w) -> float | None:
-    if w is None:
-        return None
-    if isinstance(w, bool):
-        raise ValueError(f"orientation_weight must be a positive number [m/rad], got {w!r}")
-    try:
-        w = float(w)
-    except (TypeError, ValueError):
-        raise ValueError(f"orientation_weight must be a positive number [m/rad], got {w!r}") from None
-    if not (np.isfinite(w) and w > 0):
-        raise ValueError(f"orientation_weight must be positive and finite [m/rad], got {w}")
-    return w
+    return None if w is None else positive_number("orientation_weight", w, unit="m/rad")
 
 
 @dataclass(frozen=True)
