@@ -26,3 +26,8 @@ def si_factor(kind: str, unit: str) -> float:
     if unit not in table:
         raise KeyError(f"unknown {kind} unit '{unit}'; known: {', '.join(table)}")
     return table[unit]
+
+
+def known_units(kind: str) -> tuple[str, ...]:
+    """The unit names accepted for `kind` ("length", "pressure", "angle")."""
+    return tuple(_TABLES[kind])

@@ -63,6 +63,29 @@ def test_malformed_trajectory_file(tmp_path):
         load_trajectory("no_such_trajectory")
 
 
+def test_trajectory_file_in_declared_units(tmp_path):
+    """mm and deg in the file give the same references as the SI file (speed in mm/s)."""
+    common = 'kind = "helix"\naxis = [0, 0, 1]\nstart_direction = [1, 0, 0]\nduration = 6\nramp = 1\n'
+    si = tmp_path / "si.toml"
+    si.write_text(common + "center = [-0.25, 0.0, 0.7]\nradius = 0.04\nspeed = 0.05\npitch = 0.03\n"
+                  "[orientation]\nrotation_vector = [0.2, -0.6, 0.0]\naxis = [1, 0, 0]\namplitude = 0.1\n"
+                  "frequency = 0.2\n")
+    mm = tmp_path / "mm.toml"
+    mm.write_text('length_unit = "mm"\nangle_unit = "deg"\n' + common +
+                  "center = [-250, 0, 700]\nradius = 40\nspeed = 50\npitch = 30\n"
+                  f"[orientation]\nrotation_vector = [{math.degrees(0.2)!r}, {math.degrees(-0.6)!r}, 0]\n"
+                  f"axis = [1, 0, 0]\namplitude = {math.degrees(0.1)!r}\nfrequency = 0.2\n")
+    a, b = load_trajectory(si), load_trajectory(mm)
+    for t in np.linspace(0, 6, 37):
+        ra, rb = a.reference(t), b.reference(t)
+        for f in ("position", "velocity", "orientation", "angular_velocity"):
+            np.testing.assert_allclose(getattr(rb, f), getattr(ra, f), rtol=0, atol=1e-14)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('length_unit = "furlong"\n' + common + "center = [0, 0, 1]\nradius = 1\nspeed = 1\npitch = 0\n")
+    with pytest.raises(ValueError, match="length_unit must be one of m, cm, mm, in, got 'furlong'"):
+        load_trajectory(bad)
+
+
 @pytest.fixture(scope="module")
 def allen(octarm):
     return ccik.make_model(octarm, "allen")

@@ -5,7 +5,10 @@ and for pose trajectories orientation and angular velocity [rad/s], base frame).
 the path follows a phase σ(t) whose speed ramps up and down with a quintic smoothstep over
 `ramp` seconds, so position, velocity and acceleration are continuous and start and end at rest.
 
-File format (SI units):
+File format (SI units unless the file declares others):
+    length_unit = "m" | "cm" | "mm" | "in" (default "m": positions, sizes, pitch, and the
+    speed in length_unit/s), angle_unit = "rad" | "deg" (default "rad": the [orientation]
+    rotation_vector and amplitude), as in robot files
     name, description, kind = "line" | "circle" | "figure_eight" | "helix"
     duration [s], ramp [s] (default 1.0), dt [s] (suggested control period, default 0.01)
     line:          start, end [m]                            (σ: 0 → 1 over the duration)
@@ -33,12 +36,14 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from ..problems import PROBLEMS_DIR, bundled_names, resolve
+from ..units import known_units, si_factor
 from .reference import Reference, hat, so3_exp
 
 TRAJECTORIES_DIR = PROBLEMS_DIR / "trajectories"
 KINDS = ("line", "circle", "figure_eight", "helix")
 _KEYS = {
-    "common": {"name", "description", "kind", "duration", "ramp", "dt", "orientation", "robot"},
+    "common": {"name", "description", "kind", "duration", "ramp", "dt", "orientation", "robot", "length_unit",
+               "angle_unit"},
     "line": {"start", "end"},
     "circle": {"center", "radius", "axis", "start_direction", "speed"},
     "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
@@ -212,6 +217,29 @@ def _unit(name, key, v):
     return a / nrm
 
 
+_LENGTH_KEYS = {"start", "end", "center", "radius", "size", "pitch", "speed"}  # speed: length_unit/s
+
+
+def _file_unit(path, data, key, kind, default) -> float:
+    unit = data.get(key, default)
+    try:
+        return si_factor(kind, unit) if isinstance(unit, str) else si_factor(kind, "?")
+    except KeyError:
+        raise ValueError(f"trajectory file {path}: {key} must be one of {', '.join(known_units(kind))}, "
+                         f"got {unit!r}") from None
+
+
+def _scaled(value, factor: float):
+    """A number or a list of numbers times factor; anything else unchanged (Trajectory reports it)."""
+    if factor == 1.0:
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return value * factor
+    if isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        return [v * factor for v in value]
+    return value
+
+
 def bundled_trajectories() -> list[str]:
     """Names of the trajectories in problems/trajectories."""
     return bundled_names(TRAJECTORIES_DIR)
@@ -234,10 +262,17 @@ def load_trajectory(name_or_path: str | Path) -> Trajectory:
         raise ValueError(f"trajectory file {path}: unknown key(s) {', '.join(sorted(unknown))} for kind {kind!r}")
     params = {k: v for k, v in data.items() if k in _KEYS[kind]}
     name = str(data.get("name", path.stem))
+    length = _file_unit(path, data, "length_unit", "length", "m")
+    angle = _file_unit(path, data, "angle_unit", "angle", "rad")
+    orientation = data.get("orientation")
     try:
+        params = {k: _scaled(v, length if k in _LENGTH_KEYS else 1.0) for k, v in params.items()}
+        if isinstance(orientation, dict):
+            orientation = {k: _scaled(v, angle if k in ("rotation_vector", "amplitude") else 1.0)
+                           for k, v in orientation.items()}
         return Trajectory(name=name, kind=kind, duration=data.get("duration"), params=params,
                           ramp=float(data.get("ramp", 1.0)), dt=data.get("dt", 0.01),
-                          description=str(data.get("description", "")), orientation=data.get("orientation"),
+                          description=str(data.get("description", "")), orientation=orientation,
                           robot=str(data.get("robot", "")), source=str(path))
     except (TypeError, KeyError) as exc:
         raise ValueError(f"trajectory file {path}: {exc}") from None
