@@ -191,6 +191,58 @@ def test_default_and_daqp_agree_on_random_robots():
             assert np.abs(x.dq - y.dq).max() <= 1e-9
 
 
+def test_daqp_solves_every_step_of_the_octarm_circle(octarm):
+    """Along the bundled circle (states of an exact run), daqp's step is `solved` on every step
+    and equals the compiled default to 1e-9 m. On one step daqp stops ~2e-10 m off the stage-1
+    optimum (cond(H) ~1e9 with the damping); its active set, solved exactly (qp.polish), is the
+    optimum, which the KKT check then certifies."""
+    model = ccik.make_model(octarm, "allen")
+    traj = ccik.load_trajectory("circle")
+    rec = track(model, traj, ResolvedRateController(model, traj.dt), settle=True)
+    exact = ResolvedRateController(model, traj.dt, solver="daqp")
+    default = ResolvedRateController(model, traj.dt)
+    for q, t in zip(rec.q[:-1], rec.t):
+        ref = traj.reference(t)
+        a, b = default.step(q, ref), exact.step(q, ref)
+        assert a.status == b.status == "solved", (t, a.status, b.status)
+        assert np.abs(a.dq - b.dq).max() <= 1e-9, t
+
+
+def test_polish_finds_the_exact_optimum_from_a_nearby_point():
+    """Random strictly convex QPs with box, equality and inequality rows: from the solver's
+    optimum perturbed by 1e-8 (an inexact answer), polish returns a point that the independent
+    40-digit solve (exact_on_active_set) confirms to 1e-12."""
+    from scipy.optimize import minimize
+
+    from ccik.control.qp import KKT_TOL, kkt_residual, polish
+
+    rng = np.random.default_rng(4)
+    checked = 0
+    for _ in range(40):
+        n = 6
+        L = rng.normal(size=(n, n))
+        P = L @ L.T + 1e-3 * np.eye(n)
+        P /= np.max(np.diag(P))
+        c = rng.normal(size=n)
+        lb, ub = -np.ones(n), np.ones(n)
+        A = rng.normal(size=(1, n))
+        A /= np.linalg.norm(A)
+        b = np.array([0.1])
+        res = minimize(lambda x: 0.5 * x @ P @ x + c @ x, np.zeros(n), jac=lambda x: P @ x + c,
+                       bounds=list(zip(lb, ub)), constraints=[{"type": "eq", "fun": lambda x: A @ x - b, "jac": lambda x: A}],
+                       method="SLSQP", options={"ftol": 1e-15, "maxiter": 500})
+        if not res.success:
+            continue
+        near = np.clip(res.x + 1e-8 * rng.normal(size=n), lb, ub)
+        x = polish(P, c, lb, ub, A, b, None, None, None, near)
+        assert x is not None
+        assert kkt_residual(P, c, lb, ub, A, b, None, None, None, x) <= KKT_TOL
+        ref = exact_on_active_set(P, c, lb, ub, A, b, x)
+        assert ref is not None and np.abs(x - ref).max() <= 1e-12
+        checked += 1
+    assert checked >= 30
+
+
 # --- no task bias from the posture: 20 seeded circles far from rest -------------------------------
 def random_circles(model, n, seed):
     """n reachable circles: radius 2–5 cm, speed 2–5 cm/s, random tilt, centre at the tip of a

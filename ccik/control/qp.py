@@ -294,6 +294,50 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     return max(viol, r / scale)
 
 
+def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> np.ndarray | None:
+    """The exact optimum on the active set a solver's answer u exhibits, or None.
+
+    For each closeness 1e-9, 1e-7, 1e-5 (|u| ≲ 1), the bounds and rows u sits on within it are
+    held as equalities and the KKT system of the rest is solved (least squares: rows may be
+    dependent). The first point that passes kkt_residual ≤ KKT_TOL is returned: it IS the
+    optimum of the convex QP, whoever guessed the active set. Used when a backend's own answer
+    fails the check (daqp stops ~1e-7 off on ill-conditioned steps)."""
+    n = u.size
+    if not np.all(np.isfinite(u)):
+        return None
+    for act in (1e-9, 1e-7, 1e-5):
+        at_lo, at_hi = u - lb <= act, ub - u <= act
+        at_hi &= ~at_lo
+        fixed = at_lo | at_hi
+        x = np.where(at_lo, lb, np.where(at_hi, ub, u))
+        rows, rhs = [], []
+        if A is not None:
+            rows.append(A); rhs.append(b)
+        if G is not None:
+            Gu = G @ u
+            on_lo, on_hi = Gu - r_lo <= act, r_hi - Gu <= act
+            on_hi &= ~on_lo
+            rows += [G[on_lo], G[on_hi]]; rhs += [r_lo[on_lo], r_hi[on_hi]]
+        F = np.flatnonzero(~fixed)
+        M = np.vstack(rows)[:, F] if rows else np.zeros((0, F.size))
+        t = (np.concatenate(rhs) - (np.vstack(rows)[:, fixed] @ x[fixed] if fixed.any() else 0.0)) if rows \
+            else np.zeros(0)
+        m = M.shape[0]
+        K = np.zeros((F.size + m, F.size + m))
+        K[:F.size, :F.size] = P[np.ix_(F, F)]
+        K[:F.size, F.size:] = M.T
+        K[F.size:, :F.size] = M
+        r = np.concatenate([-c[F] - P[np.ix_(F, np.flatnonzero(fixed))] @ x[fixed], t])
+        try:
+            z = np.linalg.lstsq(K, r, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            continue
+        x[F] = z[:F.size]
+        if kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
+            return x
+    return None
+
+
 _SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
 
 
@@ -394,6 +438,11 @@ class QpsolversBackend:
                 iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
             except (TypeError, ValueError, IndexError):
                 pass
-        self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x)
+        u = sol.x
+        self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
+        if self.last_kkt > KKT_TOL:  # near the optimum but off it: try its active set exactly
+            x = polish(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
+            if x is not None:
+                u, self.last_kkt = x, kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
         status = "solved" if self.last_kkt <= KKT_TOL else "inaccurate"
-        return sol.x * s, status, iters
+        return u * s, status, iters
