@@ -431,7 +431,8 @@ class ResolvedRateController:
                         and self._posture_backend is not None:
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights, self.dt))
+                    dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights, self.dt),
+                                                                guess=dq)
                     iters += it2
                     if st2 == "solved":
                         dq = dq2

@@ -244,6 +244,20 @@ def _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act) -> float:
     return res / max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
 
 
+def _kkt_quick(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
+    """kkt_residual's first test: the primal violation and _kkt_fast (an upper bound: a point it
+    passes is certified; one it fails may still be optimal with non-unique multipliers)."""
+    viol = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
+    if A is not None:
+        viol = max(viol, float(np.max(np.abs(A @ u - b), initial=0.0)))
+    if G is not None:
+        Gu = G @ u
+        viol = max(viol, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
+    if viol > KKT_TOL:
+        return viol
+    return max(viol, _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, 1e-9))
+
+
 def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     """Largest KKT violation of u for the scaled problem, computed independently of any solver's
     multipliers: the primal infeasibility, and the stationarity residual ‖Pu + c + Nᵀy‖ with
@@ -252,18 +266,11 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     from scipy.optimize import lsq_linear
 
     u = np.asarray(u, dtype=float)
-    if np.all(np.isfinite(u)):
-        viol0 = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
-        if A is not None:
-            viol0 = max(viol0, float(np.max(np.abs(A @ u - b), initial=0.0)))
-        if G is not None:
-            Gu = G @ u
-            viol0 = max(viol0, float(np.max(r_lo - Gu, initial=0.0)), float(np.max(Gu - r_hi, initial=0.0)))
-        quick = max(viol0, _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, 1e-9))
-        if quick <= KKT_TOL:
-            return quick
     if not np.all(np.isfinite(u)):
         return math.inf
+    quick = _kkt_quick(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
+    if quick <= KKT_TOL:
+        return quick
     act = 1e-9
     viol = max(0.0, float(np.max(lb - u, initial=0.0)), float(np.max(u - ub, initial=0.0)))
     cols, lo_b = [], []
@@ -333,7 +340,9 @@ def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> np.ndarray | None:
         except np.linalg.LinAlgError:
             continue
         x[F] = z[:F.size]
-        if kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
+        # the quick test only: it certifies what it passes (a rejected candidate costs nothing
+        # but the solver's own answer, which stands)
+        if np.all(np.isfinite(x)) and _kkt_quick(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
             return x
     return None
 
@@ -385,7 +394,10 @@ class QpsolversBackend:
             return None
         return sol
 
-    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
+    def solve(self, qp: QP, guess: np.ndarray | None = None) -> tuple[np.ndarray, str, int]:
+        """δq [m], status, iterations. guess: a δq [m] whose active set is likely the optimum's
+        (the task stage's answer, for the posture stage): that set is solved exactly first
+        (polish) and, when the KKT check certifies it, the solver is not called."""
         s = self.s
         try:
             P, c, lb, ub, A, b, Gn, r_lo, r_hi = scaled_problem(qp, s)
@@ -394,6 +406,11 @@ class QpsolversBackend:
         if not (np.all(np.isfinite(c)) and not np.any(np.isnan(lb)) and not np.any(np.isnan(ub))
                 and (b is None or np.all(np.isfinite(b)))):
             return np.zeros(self.n), "error", 0
+        if guess is not None:
+            x = polish(P, c, lb, ub, A, b, Gn, r_lo, r_hi, np.asarray(guess, dtype=float) / s)
+            if x is not None:  # certified by polish's KKT test
+                self.last_kkt = _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
+                return x * s, "solved", 0
         G = h = None
         if Gn is not None:
             up, dn = np.isfinite(r_hi), np.isfinite(r_lo)
@@ -439,10 +456,14 @@ class QpsolversBackend:
             except (TypeError, ValueError, IndexError):
                 pass
         u = sol.x
-        self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
-        if self.last_kkt > KKT_TOL:  # near the optimum but off it: try its active set exactly
+        self.last_kkt = _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u) if np.all(np.isfinite(u)) else math.inf
+        if self.last_kkt > KKT_TOL:
+            # Near the optimum but off it (or multipliers the quick test cannot find): its active
+            # set solved exactly first (cheap), then the full check of the solver's own answer.
             x = polish(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
             if x is not None:
-                u, self.last_kkt = x, kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
+                u, self.last_kkt = x, _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
+            else:
+                self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
         status = "solved" if self.last_kkt <= KKT_TOL else "inaccurate"
         return u * s, status, iters
