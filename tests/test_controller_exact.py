@@ -116,11 +116,14 @@ def exact_on_active_set(H, g, lo, hi, A, b, x):
     return out if res.status == 0 else None
 
 
-def stage_errors(ctrl_task, ctrl_full, q, ref):
+def stage_errors(ctrl_task, ctrl_full, q, ref, only_solved=False):
     """|dq1 − dq1*| and |dq − dq2*| [m] for the task-only controller (rest_weight 0: stage 1)
     and the full controller (stage 2, against the task motion of the exact dq1*), with the exact
-    solutions of exact_on_active_set; and |J_t (dq − dq1)| (the posture's effect on the tip)."""
+    solutions of exact_on_active_set; and |J_t (dq − dq1)| (the posture's effect on the tip).
+    only_solved: None unless both steps are "solved" (the others make no claim to be exact)."""
     s1, s2 = ctrl_task.step(q, ref), ctrl_full.step(q, ref)
+    if only_solved and not (s1.status == s2.status == "solved"):
+        return None
     qp = ctrl_task.qp(q, ref)  # stage-1 data at q, in metres (build_qp)
     A = qp.S if qp.S.shape[0] else None
     x1 = exact_on_active_set(qp.H, qp.g, qp.lo, qp.hi, A, qp.t, s1.dq)
@@ -146,13 +149,14 @@ def _robot(name):
     return tendon_arm(int(np.random.default_rng(int(name[6:])).integers(1, 4)), seed=int(name[6:]))
 
 
-@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp"])
+@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp", "osqp"])
 def test_steps_are_exact_on_robots_with_sum_rows(solver):
     """tdcr2, a 4-section tendon arm and 20 random robots with sum rows: every well-posed step
-    (state inside the limits, sums exact) is `solved`, and both stages are within 1e-9 m of the
-    exact optimum (exact_on_active_set, 40 digits); the posture stage keeps the task motion."""
+    (state inside the limits, sums exact) is `solved` (OSQP, an iterative solver: at least 98 %),
+    and both stages of every solved step are within 1e-9 m of the exact optimum
+    (exact_on_active_set, 40 digits); the posture stage keeps the task motion."""
     worst1 = worst2 = worst_m = 0.0
-    steps = 0
+    steps = unsolved = 0
     for name in ROBOTS:
         robot = _robot(name)
         model = ccik.make_model(robot, "allen")
@@ -165,10 +169,15 @@ def test_steps_are_exact_on_robots_with_sum_rows(solver):
             reach = 3 * float(np.min(task.limits.rate_hi))
             p = T[:3, 3] + rng.normal(scale=[0.2 * reach, reach, 20 * reach][k % 3], size=3)  # incl. out of reach
             ref = Reference(p, velocity=rng.normal(scale=0.01, size=3))
-            s1, s2, b1, b2, mism = stage_errors(task, full, q, ref)
+            out = stage_errors(task, full, q, ref, only_solved=solver == "osqp")
+            steps += 1
+            if out is None:
+                unsolved += 1
+                continue
+            s1, s2, b1, b2, mism = out
             assert s1.status == "solved" and s2.status == "solved", (name, k, s1.status, s2.status)
             worst1, worst2, worst_m = max(worst1, b1), max(worst2, b2), max(worst_m, mism)
-            steps += 1
+    assert unsolved <= 0.02 * steps, (unsolved, steps)
     assert worst1 <= 1e-9, worst1
     assert worst2 <= 1e-9, worst2
     assert worst_m <= 1e-12, worst_m  # [m]: the posture does not move the tip

@@ -5,7 +5,8 @@ stage); the limits in ccik.control.limits; the backends in ccik.control.qp. The 
 "ccik" runs the whole step (FK + Jacobian, both QPs, projection) in one call into compiled C
 (ccik.control.native: csrc/ccik_rr.c + csrc/ccik_qp.c, the code the generated C controller
 uses too). Other backends ("osqp", any qpsolvers name) solve the same scaled QPs from Python
-and have their answers checked (qp.kkt_residual).
+and have their answers certified (qp.certify: solved exactly on their active set, or within a
+bounded distance of the optimum).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from ..model import Model
 from .fastpath import make_loader
 from .formulation import QP, Weights, build_qp, posture_qp, saturate_reference, task_error
 from .limits import Limit, LimitSet, project, robot_limits
-from .qp import KKT_TOL, OSQPWorkspace, QpsolversBackend, kkt_residual, scaled_problem
+from .qp import OSQPWorkspace, QpsolversBackend, certify, scaled_problem
 from .reference import Reference, as_reference
 
 _NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
@@ -48,7 +49,7 @@ class ControlStep:
     dq: q_next − q [m]. pressures: at q_next [Pa], None if the robot has no pressure model.
     error: task error at the input state, (3,) [m] or (6,) [m, rad] (formulation.task_error).
     position_error [m]; orientation_error [rad], None for position references (as IKResult).
-    status: "solved" (the task QP solved exactly, or checked within qp.KKT_TOL);
+    status: "solved" (the task QP solved exactly, or certified by qp.certify);
         "recovering": solved, but q was outside a length/pressure bound, a sum constraint or a
         user row by more than 1e-9 m: q_next moves back towards the limits at the rate limits;
         "inaccurate" or "max_iter": the solver's iterate (not at the optimum), projected onto
@@ -412,11 +413,15 @@ class ResolvedRateController:
                     dq, status, iters = self.backend.solve(task)
                     box, targets, error = task.box, task.t, task.error
                 if status == "solved" and self.solver == "osqp" and not self.backend.refined:
-                    # OSQP's own "solved" is within its tolerances only: check the KKT conditions.
+                    # OSQP's own "solved" is within its tolerances only: certify it (qp.certify;
+                    # its active set solved exactly, or a bound on the distance to the optimum).
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    if kkt_residual(*scaled_problem(task, self.scale), dq / self.scale) > KKT_TOL:
+                    x, _ = certify(*scaled_problem(task, self.scale), dq / self.scale)
+                    if x is None:
                         status = "inaccurate"
+                    else:
+                        dq = x * self.scale
                 if status in ("inaccurate", "max_iter") and self.solver == "osqp" and self._posture_backend is not None:
                     # The persistent workspace (loose tolerances, for speed) did not reach the
                     # optimum (typical with sum rows, e.g. tdcr2): one cold solve at tight

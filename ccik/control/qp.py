@@ -301,15 +301,15 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     return max(viol, r / scale)
 
 
-def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> np.ndarray | None:
+def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough: bool = False) -> np.ndarray | None:
     """The exact optimum on the active set a solver's answer u exhibits, or None.
 
     For each closeness 1e-9, 1e-7, 1e-5 (|u| ≲ 1), the bounds and rows u sits on within it are
     held as equalities and the KKT system of the rest is solved (least squares: rows may be
-    dependent). The first point that passes kkt_residual ≤ KKT_TOL is returned: it IS the
-    optimum of the convex QP, whoever guessed the active set. Used when a backend's own answer
-    fails the check (daqp stops ~1e-7 off on ill-conditioned steps)."""
-    n = u.size
+    dependent). The first point that passes the quick KKT test (≤ KKT_TOL), or with thorough=True
+    the full one (kkt_residual: sign-constrained multipliers, needed when they are not unique,
+    e.g. more active bounds and rows than free coordinates), is returned: it IS the optimum of
+    the convex QP, whoever guessed the active set (certify)."""
     if not np.all(np.isfinite(u)):
         return None
     for act in (1e-9, 1e-7, 1e-5):
@@ -344,7 +344,35 @@ def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> np.ndarray | None:
         # but the solver's own answer, which stands)
         if np.all(np.isfinite(x)) and _kkt_quick(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
             return x
+        if thorough and np.all(np.isfinite(x)) and kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
+            return x
     return None
+
+
+GAP_TOL = 1e-9  # certified bound on max |u − u*| (scaled: δq within 1e-9·s m of the optimum)
+
+
+def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> tuple[np.ndarray | None, float]:
+    """(x, residual): x a certified optimum of the scaled QP, or None if u cannot be certified.
+
+    First u's active set solved exactly (polish); that point is the optimum when it passes the
+    KKT test. Otherwise u itself, when its KKT residual is within KKT_TOL AND the residual
+    bounds its distance to the optimum by GAP_TOL: ‖u − u*‖ ≤ ‖r‖/σ_min(P) for the strongly
+    convex QP. The residual alone is not enough: with the default damping σ_min(P) ~ 1e-9
+    (the arm's null space), and an answer within KKT_TOL was up to 1e-5 m off (OSQP on tdcr2)."""
+    if not np.all(np.isfinite(u)):
+        return None, math.inf
+    x = polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough=True)
+    if x is not None:
+        return x, kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
+    res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
+    if res > KKT_TOL:
+        return None, res
+    sigma = float(np.linalg.eigvalsh(P)[0])
+    scale = max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
+    if sigma > 0 and res * scale / sigma <= GAP_TOL:
+        return u, res
+    return None, res
 
 
 _SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
@@ -455,15 +483,7 @@ class QpsolversBackend:
                 iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
             except (TypeError, ValueError, IndexError):
                 pass
-        u = sol.x
-        self.last_kkt = _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u) if np.all(np.isfinite(u)) else math.inf
-        if self.last_kkt > KKT_TOL:
-            # Near the optimum but off it (or multipliers the quick test cannot find): its active
-            # set solved exactly first (cheap), then the full check of the solver's own answer.
-            x = polish(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
-            if x is not None:
-                u, self.last_kkt = x, _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
-            else:
-                self.last_kkt = kkt_residual(P, c, lb, ub, A, b, Gn, r_lo, r_hi, u)
-        status = "solved" if self.last_kkt <= KKT_TOL else "inaccurate"
-        return u * s, status, iters
+        x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x)
+        if x is None:  # the solver's answer, not certified (finite: _call checked)
+            return sol.x * s, "inaccurate", iters
+        return x * s, "solved", iters
