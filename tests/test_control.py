@@ -253,14 +253,18 @@ def test_polynomial_actuator_pressure_rate_is_exact(solver):
 
 
 # --- fallbacks, outside-limit starts, bad input ------------------------------------------------
-def test_infeasible_user_rows_hold_position(octarm, allen):
-    C = np.ones((1, 9))  # Σ q⁺ ≥ 100 m: impossible
-    for solver in ("osqp", "daqp"):
-        ctrl = ResolvedRateController(allen, 0.01, solver=solver, constraints=[LinearConstraint(C, [100.0], [np.inf])])
-        q = octarm.rest_lengths + 0.01
-        step = ctrl.step(q, allen.fk(q)[:3, 3] + 0.01)
-        assert step.status == "infeasible"
-        assert np.array_equal(step.q_next, q)
+def test_infeasible_user_rows_are_refused(octarm, allen):
+    """Rows no lengths within the limits can meet are refused at construction (the controller
+    would drive the arm to its limits for ever); rows that can be met are accepted, even at the
+    boundary of what the limits allow."""
+    C = np.ones((1, 9))
+    top = float(octarm.feasible_length_bounds[:, 1].sum())
+    for solver in ("ccik", "osqp", "daqp"):
+        with pytest.raises(ValueError, match="no actuator lengths within the length limits"):
+            ResolvedRateController(allen, 0.01, solver=solver, constraints=[LinearConstraint(C, [100.0], [np.inf])])
+        with pytest.raises(ValueError, match="no actuator lengths"):
+            ResolvedRateController(allen, 0.01, solver=solver, constraints=[LinearConstraint(C, [top + 1e-6], [np.inf])])
+        ResolvedRateController(allen, 0.01, solver=solver, constraints=[LinearConstraint(C, [top - 1e-6], [np.inf])])
 
 
 def test_user_rows_are_respected(octarm, allen):

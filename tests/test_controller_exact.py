@@ -323,6 +323,34 @@ def test_huge_rate_limit_does_not_raise(tdcr2):
         assert st.status in ("solved", "inaccurate", "max_iter")
 
 
+@pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp", "osqp"])
+def test_start_off_a_user_row_moves_back_at_the_rate_limits(octarm, solver):
+    """A state 3.5 rate steps off a user row (a mixed-sign row on three muscles) recovers: every
+    step `recovering` moves the row's value by its full reach over the rate box, towards the
+    row, until it is met; then steps are `solved` and keep it."""
+    from ccik.control.limits import LinearConstraint
+
+    model = ccik.make_model(octarm, "allen")
+    q0 = octarm.rest_lengths * 1.05
+    C = np.zeros((1, 9))
+    C[0, [0, 4, 8]] = [1.0, -0.5, 2.0]
+    probe = ResolvedRateController(model, DT, solver=solver)
+    reach = float(np.abs(C[0]) @ probe.limits.rate_hi)  # the most C δq can change in one step
+    row = LinearConstraint(C, [float(C[0] @ q0) + 3.5 * reach], [np.inf])
+    c = ResolvedRateController(model, DT, solver=solver, constraints=[row])
+    x, ref = q0.copy(), model.fk(q0)[:3, 3]
+    gaps = []
+    for _ in range(8):
+        st = c.step(x, ref)
+        gaps.append(float(row.lower[0] - C[0] @ x))
+        assert st.status in ("recovering", "solved"), st.status
+        assert (st.status == "recovering") == (gaps[-1] > 1e-9)
+        x = st.q_next
+    assert gaps[0] == pytest.approx(3.5 * reach, rel=1e-12)
+    assert np.diff(gaps)[:3] == pytest.approx([-reach] * 3, rel=1e-9)  # the full reach per step
+    assert gaps[4] <= 1e-9 and float(C[0] @ x) >= row.lower[0] - 1e-9
+
+
 @needs_cc
 def test_start_off_a_sum_moves_back_within_the_rate_limits(tdcr2):
     model = ccik.make_model(tdcr2, "allen")

@@ -211,7 +211,7 @@ def build_qp(q: np.ndarray, T: np.ndarray, J: np.ndarray, reference: Reference, 
         g += mu * weights.posture_gain * dt * (N @ (q - weights.q_rest))
     box = limits.delta_bounds(q).copy()
     t = limits.sum_targets(q, box) if limits.S.shape[0] else limits.b
-    r_lo, r_hi = limits.row_bounds(q) if limits.C.shape[0] else (limits.c_lo, limits.c_hi)
+    r_lo, r_hi = limits.row_bounds(q, box) if limits.C.shape[0] else (limits.c_lo, limits.c_hi)
     tik = weights.damping + (mu if secondary == "weighted" else 0.0)
     return QP(H, g, box, limits.S, t, limits.C, r_lo, r_hi, e, Jt, tik)
 

@@ -281,12 +281,31 @@ class LimitSet:
         self.C = np.vstack([r[0] for r in rows]) if rows else np.zeros((0, n))
         self.c_lo = np.concatenate([r[1] for r in rows]) if rows else np.zeros(0)
         self.c_hi = np.concatenate([r[2] for r in rows]) if rows else np.zeros(0)
+        if self.C.shape[0]:
+            self._check_rows_feasible()
         self._pos = np.vstack([self.pos_lo, self.pos_hi])
         self._box = np.empty((2, n))
         # delta_bounds' operands with matching (2, n) shapes: numpy's broadcasting costs more
         # than the arithmetic on arrays this small (the box is built on every control step).
         self._rate_lo2 = np.vstack([self.rate_lo, self.rate_lo])
         self._rate_hi2 = np.vstack([self.rate_hi, self.rate_hi])
+
+    def _check_rows_feasible(self) -> None:
+        """ValueError when no lengths within the length limits meet the sums and the user rows
+        (an LP, HiGHS): a controller could only drive the arm towards its limits for ever."""
+        from scipy.optimize import linprog
+
+        bounds = [(None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi)
+                  for lo, hi in zip(self.pos_lo, self.pos_hi)]
+        up, dn = np.isfinite(self.c_hi), np.isfinite(self.c_lo)
+        G = np.vstack([self.C[up], -self.C[dn]])
+        h = np.concatenate([self.c_hi[up], -self.c_lo[dn]])
+        res = linprog(np.zeros(self.n), A_ub=G if G.shape[0] else None, b_ub=h if G.shape[0] else None,
+                      A_eq=self.S if self.S.shape[0] else None, b_eq=self.b if self.S.shape[0] else None,
+                      bounds=bounds, method="highs")
+        if res.status == 2:
+            raise ValueError("LinearConstraint rows: no actuator lengths within the length limits (and the "
+                             "inextensible sums) satisfy them (an LP proves it); check their lower/upper bounds")
 
     def rate_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The rate box on δq [m] at q: the intersection of all rate limits."""
@@ -325,10 +344,18 @@ class LimitSet:
         t = self.b - self.S @ q
         return np.clip(t, self.S @ box[0], self.S @ box[1])
 
-    def row_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) of C δq for the user rows: c_lo − C q ≤ C δq ≤ c_hi − C q."""
+    def row_bounds(self, q: np.ndarray, box: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of C δq for the user rows: c_lo − C q ≤ C δq ≤ c_hi − C q, each side moved
+        to the reach [m_r, M_r] of C_r δq over the box when it lies beyond it (as sum_targets):
+        a state off a row moves back towards it at the rate limits instead of holding with an
+        infeasible QP."""
         Cq = self.C @ q
-        return self.c_lo - Cq, self.c_hi - Cq
+        lo, hi = self.c_lo - Cq, self.c_hi - Cq
+        if box is not None:
+            Cp, Cn = np.maximum(self.C, 0.0), np.minimum(self.C, 0.0)
+            reach_lo, reach_hi = Cp @ box[0] + Cn @ box[1], Cp @ box[1] + Cn @ box[0]
+            lo, hi = np.minimum(lo, reach_hi), np.maximum(hi, reach_lo)
+        return lo, hi
 
 
 def project(dq: np.ndarray, box: np.ndarray, groups: list, targets: np.ndarray) -> np.ndarray:

@@ -128,12 +128,20 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
         if (d > RR_OUTSIDE_TOL || d < -RR_OUTSIDE_TOL) outside = 1;
         p->tsum[j] = p->beq[j] = rr_clip(d, slo, shi);
     }
+    /* User rows; a side beyond the row's reach over the box moves to it (limits.row_bounds):
+     * a state off a row moves back at the rate limits. */
     for (r = 0; r < pb->m_rows; ++r) {
-        ccik_real cq = 0;
-        for (i = 0; i < n; ++i) cq += pb->C[(size_t)r * n + i] * q[i];
+        ccik_real cq = 0, reach_lo = 0, reach_hi = 0;
+        for (i = 0; i < n; ++i) {
+            const ccik_real c = pb->C[(size_t)r * n + i];
+            cq += c * q[i];
+            if (c == 0) continue;
+            reach_lo += c > 0 ? c * p->lo[i] : c * p->hi[i];
+            reach_hi += c > 0 ? c * p->hi[i] : c * p->lo[i];
+        }
         if (cq < pb->c_lo[r] - RR_OUTSIDE_TOL || cq > pb->c_hi[r] + RR_OUTSIDE_TOL) outside = 1;
-        p->clo[r] = pb->c_lo[r] - cq;
-        p->chi[r] = pb->c_hi[r] - cq;
+        p->clo[r] = rr_min(pb->c_lo[r] - cq, reach_hi);
+        p->chi[r] = rr_max(pb->c_hi[r] - cq, reach_lo);
     }
     return outside;
 }
