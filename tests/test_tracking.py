@@ -214,6 +214,15 @@ def test_trajectory_robot_key_is_honoured_and_conflicts_refused(tmp_path, capsys
     assert "reach of tdcr2" in capsys.readouterr().err
     assert main(["track", "line", "--robot", "tdcr2"]) == 1
     assert "is for robot 'octarm'" in capsys.readouterr().err
+    # the key as a path, absolute or beside the trajectory: the same robot as its bundled name
+    octarm_file = ROOT / "problems" / "robots" / "octarm.toml"
+    (tmp_path / "arm.toml").write_text(octarm_file.read_text())
+    for key in (str(octarm_file), "arm.toml"):
+        t.write_text(src.replace('robot = "octarm"', f'robot = "{key}"'))
+        assert main(["track", str(t), "--robot", "octarm", "--json"]) == 0, capsys.readouterr().err
+        assert main(["track", str(t), "--json"]) == 0, capsys.readouterr().err
+        assert main(["track", str(t), "--robot", "tdcr2"]) == 1
+        assert "is for robot" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, message", [

@@ -33,6 +33,17 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
+def _robot_key(trajectory) -> str:
+    """The trajectory's `robot` key; a relative path is taken relative to the trajectory file."""
+    key = trajectory.robot
+    if key and (key.endswith(".toml") or "/" in key or "\\" in key) and not Path(key).is_absolute() \
+            and trajectory.source != "<code>":
+        beside = Path(trajectory.source).parent / key
+        if beside.exists():
+            return str(beside)
+    return key
+
+
 def run(args) -> int:
     import sys
 
@@ -42,11 +53,21 @@ def run(args) -> int:
     from ..robot_file import load_robot
 
     trajectory = load_trajectory(args.trajectory)
+    key = _robot_key(trajectory)
     if args.robot is None:
-        args.robot = trajectory.robot or "octarm"
-    elif trajectory.robot and load_robot(args.robot).name != trajectory.robot:
-        raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
-                         f"but --robot {args.robot} was given; drop --robot or use a trajectory for that robot")
+        args.robot = key or "octarm"
+    elif key:
+        # the same robot: the same name once loaded (a bundled name, a path, or a file beside the
+        # trajectory's); a key that names no loadable robot is compared as written
+        given = load_robot(args.robot).name
+        try:
+            wanted = load_robot(key).name
+        except ValueError:
+            wanted = trajectory.robot
+        if given != wanted:
+            raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
+                             f"but --robot {args.robot} ({given!r}) was given; drop --robot or use a trajectory "
+                             "for that robot")
     robot, model = robot_and_model(args)
     dt = trajectory.dt if args.dt is None else args.dt
     if not args.transient >= 0 or not args.transient < trajectory.duration:

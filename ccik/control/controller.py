@@ -22,7 +22,8 @@ import numpy as np
 
 from ..compiled import load_fastcall
 from ..errors import SingularConfigurationError
-from ..inputs import positive_number
+from ..ik.targets import ROTATION_TOL, nearest_rotation
+from ..inputs import positive_number, real_array
 from ..model import Model
 from .fastpath import make_loader
 from .formulation import QP, Weights, build_qp, posture_qp, saturate_reference, task_error
@@ -33,7 +34,9 @@ from .reference import Reference, as_reference
 _NATIVE_STATUS = {0: "solved", 1: "max_iter", 2: "infeasible", 3: "error", 4: "model_error", 5: "error"}
 STATUSES = ("solved", "recovering", "inaccurate", "max_iter", "infeasible", "error", "model_error")
 FALLBACK_STATUSES = ("infeasible", "error", "model_error")
-OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": True, "max_iter": 20000}  # solver="osqp": stage 2, retries
+# solver="osqp": stage 2 and retries. No OSQP polishing: qp.certify solves the answer's active set
+# exactly anyway (and OSQP's polish prints "Polishing not needed" to stdout on some steps).
+OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": False, "max_iter": 20000}
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 _warned_no_compiler = []
 
@@ -201,7 +204,11 @@ class ResolvedRateController:
                 solver = "osqp"
                 sopts = {}
             else:
-                max_iter = int(sopts.pop("max_iter", 0))
+                max_iter = positive_number("solver_options['max_iter']", sopts.pop("max_iter", 0), integer=True,
+                                           allow_zero=True)
+                if max_iter > 10**6:
+                    raise ValueError(f"solver_options['max_iter'] must be at most 1000000 (0: ccik_qp's default), "
+                                     f"got {max_iter}")
                 if sopts:
                     raise ValueError(f"unknown solver option(s) for 'ccik': {', '.join(sorted(sopts))}")
                 def workspace():
@@ -226,7 +233,7 @@ class ResolvedRateController:
                     self.backend.refine = self._fused.refine
                 self._posture_backend = None
                 try:
-                    # Tight tolerances and polishing: with OSQP's defaults (1e-3) its posture answer
+                    # Tight tolerances (certify then polishes): with OSQP's defaults (1e-3) its posture answer
                     # never passed the KKT check, so the posture stage was never applied.
                     self._posture_backend = QpsolversBackend("osqp", n, self.scale, **OSQP_EXACT)
                 except (ValueError, ImportError):  # pragma: no cover - qpsolvers without osqp
@@ -483,23 +490,34 @@ class ResolvedRateController:
     # ------------------------------------------------------------------------------------
     def _check_q(self, q) -> np.ndarray:
         if type(q) is not np.ndarray or q.dtype != np.float64:
-            try:
-                q = np.asarray(q, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"q must be an array of {self.n} actuator lengths [m]") from None
+            q = real_array(q, "q (actuator lengths [m])")
         if q.shape != (self.n,):
             raise ValueError(f"q must have shape ({self.n},), got {q.shape}")
-        # min > 0 is False for −inf, and the sum is non-finite for any NaN or ±inf; on a 9-list
-        # in Python both beat numpy's reductions (~0.3 µs against ~1.5 µs).
+        # min > 0 is False for −inf, and the sum is non-finite for any NaN or ±inf (or on
+        # overflow of huge finite lengths: then the exact test decides); on a 9-list in Python
+        # both beat numpy's reductions (~0.3 µs against ~1.5 µs).
         x = q.tolist()
         if not (min(x) > 0 and math.isfinite(sum(x))):
             if not np.isfinite(q).all():
                 raise ValueError(f"q must be finite, got {q.tolist()}")
-            raise ValueError(f"q must be positive actuator lengths [m], got {q.tolist()}")
+            if not np.all(q > 0):
+                raise ValueError(f"q must be positive actuator lengths [m], got {q.tolist()}")
         return q
 
     def _check_pose(self, T) -> np.ndarray:
-        T = np.asarray(T, dtype=float)
+        """A measured tip pose: finite (4, 4), last row (0, 0, 0, 1), rotation part a rotation to
+        within ROTATION_TOL (as reference orientations), re-orthonormalised."""
+        T = real_array(T, "tip_pose")
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ValueError("tip_pose must be a finite (4, 4) homogeneous transform")
+        if np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+            raise ValueError(f"tip_pose's last row must be (0, 0, 0, 1), got {T[3].tolist()}")
+        R = T[:3, :3]
+        dev = float(np.abs(R.T @ R - np.eye(3)).max())
+        if dev > ROTATION_TOL or np.linalg.det(R) <= 0:
+            raise ValueError(f"tip_pose's rotation part must be a rotation (RᵀR = I within {ROTATION_TOL:g}, det +1); "
+                             f"got max |RᵀR − I| = {dev:.3g}, det {np.linalg.det(R):.3g}")
+        if dev > 1e-12:
+            T = T.copy()
+            T[:3, :3] = nearest_rotation(R)
         return T

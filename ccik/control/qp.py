@@ -402,11 +402,21 @@ class QpsolversBackend:
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
-            raise ValueError(f"QP solver {name!r} is not installed; available: {', '.join(qpsolvers.available_solvers)}")
+            raise ValueError(f"QP solver {name!r} is not installed; available: ccik (the default, compiled), "
+                             f"{', '.join(qpsolvers.available_solvers)}")
         self.name, self.n, self.options = name, n, options
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
+        # A solver's own refusal of its options (an unknown keyword, a wrong type) here, once:
+        # inside the loop every exception becomes a step status, which would hide it.
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                qpsolvers.solve_problem(qpsolvers.Problem(np.eye(1), np.zeros(1), lb=-np.ones(1), ub=np.ones(1)),
+                                        solver=name, **options)
+        except Exception as exc:  # noqa: BLE001 - reported with the solver's own message
+            raise ValueError(f"solver_options for {name!r} refused by the solver: {type(exc).__name__}: {exc}") from None
 
     def _call(self, P, c, G, h, A, b, lb, ub):
         """The solver's solution, or None when it found none (or raised)."""

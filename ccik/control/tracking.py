@@ -426,12 +426,15 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
             raise UnreachableTrajectoryError(
                 f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
                 f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
+    # The plant's tip is the controller's own FK when the plant is its model: no measured pose
+    # then (the same step; and the compiled step's one-call path takes no tip_pose).
+    measured = tip_feedback and plant is not getattr(controller, "model", None)
     times = trajectory.times(dt)
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
     n_settle = 0
     if settle:
-        q, n_settle = _settle(controller, plant, trajectory.reference(0.0), q, tip_feedback, settle_steps, 1e-5)
+        q, n_settle = _settle(controller, plant, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
     Q = np.empty((N + 1, n))
     tip, ref_pos = np.empty((N, 3)), np.empty((N, 3))
     err = np.empty(N)
@@ -453,7 +456,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
         t0 = time.perf_counter()
-        step = controller.step(q, ref, tip_pose=T if tip_feedback else None)
+        step = controller.step(q, ref, tip_pose=T if measured else None)
         step_t[k] = time.perf_counter() - t0
         solve_t[k], iters[k] = step.solve_time, step.iterations
         statuses.append(step.status)
