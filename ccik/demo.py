@@ -52,20 +52,23 @@ def _progress(message: str) -> None:
 
 
 def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str = "allen",
-             model_options: dict | None = None) -> DemoResult:
+             model_options: dict | None = None, force: bool = False) -> DemoResult:
     """Run the four steps on `robot` (a name, path or Robot) and write out_dir/report.md.
-    `model` (with `model_options`) is the controller's model in steps 3 and 4."""
+    `model` (with `model_options`) is the controller's model in steps 3 and 4. out_dir must be
+    new, empty or an earlier demo's (ccik.outputs; force=True writes beside other files)."""
+    from .outputs import OutputFolder
+
     t0 = time.perf_counter()
+    folder = OutputFolder(out_dir, "ccik demo", force=force, option="output folder")
     robot = load_robot(robot) if not hasattr(robot, "sections") else robot
     make_model(robot, model, **(model_options or {}))  # a bad name or option fails now, not after step 2
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}))
-    for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
-        progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
-        fn(robot, out, result, progress)
-    result.runtime_s = time.perf_counter() - t0
-    result.report = _write_report(result)
+    with folder as out:
+        result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}))
+        for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
+            progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
+            fn(robot, out, result, progress)
+        result.runtime_s = time.perf_counter() - t0
+        result.report = _write_report(result)
     return result
 
 

@@ -26,6 +26,7 @@ def register(sub):
     p.add_argument("--measured", default=None, metavar="FILE",
                    help="measured tip positions, CSV (configuration,x,y,z[,unit]) or TOML: adds Table III against them")
     p.add_argument("--out", default=None, metavar="DIR", help="write figures (PNG) and report.md to DIR")
+    p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print every number as JSON instead of tables")
     p.add_argument("--orders", default=None, metavar="N-M",
                    help="Godage orders to study, e.g. 1-20 (default) or 2,4,8 or 0 to skip")
@@ -109,29 +110,42 @@ def run(args) -> int:
         print(f"[compare] {msg}", file=sys.stderr, flush=True)
 
     orders = parse_orders(args.orders)
-    if args.out:  # fail before the long computation if matplotlib is missing
+    # Everything that can be refused is refused before the long computation.
+    folder = None
+    if args.out:
         from ..compare import require
+        from ..outputs import OutputFolder
 
         require("matplotlib", "the figures of --out")
-    result = run_comparison(args.robot, args.configs, measured=args.measured, godage_order=args.godage_order,
+        folder = OutputFolder(args.out, "ccik compare", force=args.force)
+    from ..compare import _resolve
+
+    robot, configs = _resolve(args.robot, args.configs)
+    calibration_data = None
+    if args.calibrate is not None:
+        if args.measured is None and not configs.measured():
+            raise ValueError("--calibrate needs measured tips (--measured FILE or measured_tip in the configurations)")
+        if any(c.pressures is None for c in configs.configurations):
+            raise ValueError("--calibrate: the configurations are given as actuator lengths (or sampled), but the "
+                             "calibration fits pressure-to-length maps and needs each configuration's pressures")
+        if args.calibrate is not True:
+            calibration_data = load_measurements(args.calibrate)
+    result = run_comparison(robot, configs, measured=args.measured, godage_order=args.godage_order,
                             models=args.model, span=parse_span(args.span), jones_arc_length=args.jones_arc,
                             jones_disks=parse_counts(args.jones_disks), quick=args.quick, orders=orders,
                             progress=progress)
-    if args.out:
+    if folder is not None:
         from ..compare.figures import write_figures
 
-        figures = write_figures(result, args.out, progress=progress)
-        path = write_report(result, args.out, figures)
+        with folder as out:
+            figures = write_figures(result, out, progress=progress)
+            path = write_report(result, out, figures)
         progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
     calibrated = None
-    if args.calibrate is not None and any(c.pressures is None for c in result.configs.configurations):
-        raise ValueError("--calibrate: the configurations are given as actuator lengths (or sampled), but the "
-                         "calibration fits pressure-to-length maps and needs each configuration's pressures")
     if args.calibrate is not None:
         from ..calibrate.table3 import calibrated_table3
 
-        calibrated = calibrated_table3(result, None if args.calibrate is True else load_measurements(args.calibrate),
-                                       progress=progress)
+        calibrated = calibrated_table3(result, calibration_data, progress=progress)
     if args.json:
         print(dump_json({**result.to_dict(), **({"calibrated": calibrated.to_dict()} if calibrated else {})}))
     else:

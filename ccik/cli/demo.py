@@ -10,6 +10,7 @@ def register(sub):
     add_robot_model_args(p, model_help="the controller's model in the tracking and C steps (default: allen; "
                                        "the comparison and IK steps use all four)")
     p.add_argument("--out", default="out/demo", help="output folder for report.md and figures (default: out/demo)")
+    p.add_argument("--force", action="store_true", help="write into the folder even if it holds other files")
     p.add_argument("--json", action="store_true", help="print every number as JSON instead of the summary")
     p.set_defaults(handler=run)
 
@@ -17,7 +18,7 @@ def register(sub):
 def run(args) -> int:
     from ..demo import run_demo, summary_lines
 
-    result = run_demo(args.robot, args.out, model=args.model, model_options=model_options(args))
+    result = run_demo(args.robot, args.out, model=args.model, model_options=model_options(args), force=args.force)
     if args.json:
         print(dump_json({"robot": result.robot, "model": result.model, "model_options": result.model_options,
                          "compare": result.compare, "ik": result.ik,

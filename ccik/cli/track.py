@@ -29,6 +29,7 @@ def register(sub):
                    help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
     p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
     p.add_argument("--out", default=None, metavar="DIR", help="write DIR/<trajectory>.png and DIR/<trajectory>.json")
+    p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(handler=run)
 
@@ -53,6 +54,11 @@ def run(args) -> int:
     from ..robot_file import load_robot
 
     trajectory = load_trajectory(args.trajectory)
+    folder = None
+    if args.out:
+        from ..outputs import OutputFolder
+
+        folder = OutputFolder(args.out, "ccik track", force=args.force)
     key = _robot_key(trajectory)
     if args.robot is None:
         args.robot = key or "octarm"
@@ -85,13 +91,13 @@ def run(args) -> int:
         return 1
     summary = result.summary(args.transient)
     paths = {}
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        tag = trajectory.name + (f"_plant-{args.plant.replace(':', '-').replace(',', '-').replace('=', '')}" if args.plant else "")
-        paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
-        paths["json"] = str(out / f"{tag}.json")
-        Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
+    if folder is not None:
+        with folder as out:
+            tag = trajectory.name + (f"_plant-{args.plant.replace(':', '-').replace(',', '-').replace('=', '')}"
+                                     if args.plant else "")
+            paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
+            paths["json"] = str(out / f"{tag}.json")
+            Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
     failed = not summary["ok"]
     if args.json:
         print(dump_json({**summary, **paths}))

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 
-MANIFEST = ".ccik-workspace"
+LEGACY_MARKER = ".ccik-workspace"
 FILES = ("workspace.json", "workspace.png")
 
 
@@ -38,24 +38,17 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
-def _check_out(out: Path, force: bool):
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
-    if out.is_dir() and not force:
-        foreign = sorted(p.name for p in out.iterdir() if p.name not in FILES + (MANIFEST,))
-        mine = (out / MANIFEST).exists()
-        if foreign or (not mine and any(out.iterdir())):
-            raise ValueError(f"--out {out} holds files ccik did not write ({', '.join(foreign) or 'unknown'}); "
-                             "use an empty folder or add --force")
-
-
 def run(args) -> int:
     from ..batch import workspace
 
     n = _count(args.samples)
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        _check_out(out, args.force)
+    folder = None
+    if args.out:
+        from ..outputs import OutputFolder
+
+        # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
+        folder = OutputFolder(args.out, "ccik workspace", force=args.force,
+                              legacy=FILES + (LEGACY_MARKER,) if (Path(args.out) / LEGACY_MARKER).is_file() else ())
     robot, model = robot_and_model(args)
     client = dask_client(args.scheduler)
     try:
@@ -65,11 +58,11 @@ def run(args) -> int:
         if client is not None:
             client.close()
     s = ws.summary()
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / MANIFEST).write_text("written by ccik workspace\n")
-        (out / "workspace.json").write_text(json.dumps(json.loads(dump_json(s)), indent=2))
-        ws.plot(out / "workspace.png")
+    out = None
+    if folder is not None:
+        with folder as out:
+            (out / "workspace.json").write_text(json.dumps(json.loads(dump_json(s)), indent=2))
+            ws.plot(out / "workspace.png")
         s["out"] = str(out)
     if args.json:
         print(dump_json(s))

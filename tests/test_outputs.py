@@ -1,0 +1,77 @@
+"""Output folders (ccik.outputs): a command writes only into a new or empty folder, or one it
+wrote before, and refuses before any work when a user's file is there; --force writes beside
+the user's files and never deletes one."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ccik.cli import main
+from ccik.outputs import STAMP, FolderNotOwnedError, OutputFolder
+
+
+def test_folder_rules(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(out, "ccik x") as d:  # new
+        (d / "a.txt").write_text("1")
+        (d / "sub").mkdir()
+        (d / "sub" / "inner").write_text("i")
+    stamp = json.loads((out / STAMP).read_text())
+    assert stamp["files"].keys() == {"a.txt"} and stamp["folders"] == ["sub"]
+    with OutputFolder(out, "ccik x") as d:  # its own: the stale a.txt is removed, sub kept
+        assert not (d / "a.txt").exists() and (d / "sub" / "inner").exists()
+        (d / "b.txt").write_text("2")
+    with pytest.raises(FolderNotOwnedError, match="ccik y did not write"):
+        OutputFolder(out, "ccik y")  # another command's folder
+    (out / "b.txt").write_text("edited")  # ccik's file, edited by the user: now the user's
+    (out / "mine.txt").write_text("user")
+    with pytest.raises(FolderNotOwnedError, match=r"b\.txt, mine\.txt"):
+        OutputFolder(out, "ccik x")
+    with OutputFolder(out, "ccik x", force=True) as d:
+        (d / "c.txt").write_text("3")
+    assert (out / "mine.txt").read_text() == "user" and (out / "b.txt").read_text() == "edited"
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(ValueError, match="is a file, not a folder"):
+        OutputFolder(f, "ccik x")
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "notes").mkdir()
+    with pytest.raises(FolderNotOwnedError, match=r"notes/"):
+        OutputFolder(user, "ccik x")
+
+
+@pytest.mark.parametrize("argv, name", [
+    (["compare", "--quick", "--orders", "0", "--model", "allen", "--jones-disks", "0"], "report.md"),
+    (["track", "line", "--dt", "0.05"], "line.json"),
+    (["workspace", "--samples", "300", "--no-progress"], "workspace.json"),
+])
+def test_commands_refuse_a_users_folder_and_rerun_in_their_own(tmp_path, capsys, argv, name):
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / name).write_text("my own file")
+    assert main([*argv, "--out", str(user)]) == 1
+    err = capsys.readouterr().err
+    assert "did not write there" in err and name in err and len(err.strip().splitlines()) == 1
+    assert (user / name).read_text() == "my own file"
+    own = tmp_path / "own"
+    assert main([*argv, "--out", str(own)]) == 0, capsys.readouterr().err
+    assert (own / name).exists()
+    if argv[0] != "compare":  # (compare takes 5 s a run; the rules are the same code)
+        assert main([*argv, "--out", str(own)]) == 0  # its own folder: rewritten
+    (own / "notes.txt").write_text("user")
+    assert main([*argv, "--out", str(own)]) == 1  # refused before the run
+    if argv[0] != "compare":
+        assert main([*argv, "--out", str(own), "--force"]) == 0
+    assert (own / "notes.txt").read_text() == "user"
+
+
+def test_compare_refuses_before_the_computation(tmp_path, capsys):
+    f = tmp_path / "f"
+    f.write_text("x")
+    assert main(["compare", "--out", str(f)]) == 1
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert main(["compare", "--calibrate"]) == 1
+    assert "--calibrate needs measured tips" in capsys.readouterr().err
