@@ -438,6 +438,23 @@ def test_controller_refuses_nonlinear_actuators_and_float_ik(tmp_path):
         codegen.generate(octarm, tmp_path / "b", what="ik", precision="float")
 
 
+def test_float_controller_on_a_tendon_arm_is_not_recovering_inside_its_limits(tmp_path):
+    """Single precision on tdcr2 (inextensible sums): a state on its sums, within the limits,
+    is not reported outside (a 1e-9 m test is below float resolution for a 0.12 m sum)."""
+    robot = ccik.load_robot("tdcr2")
+    model = ccik.make_model(robot, "allen")
+    codegen.generate(model, tmp_path, what="controller", precision="float")
+    c = codegen.load(tmp_path).controller(DT)
+    rng = np.random.default_rng(2)
+    Q = feasible_lengths(robot, 200, rng)
+    statuses = [c.step(q, model.fk(q)[:3, 3] + 1e-4 * rng.standard_normal(3)).status for q in Q]
+    assert "recovering" not in statuses
+    assert statuses.count("solved") >= 0.95 * len(Q)
+    far = Q[0].copy()
+    far[0] += 1e-5  # 10 µm off a sum: outside in float too
+    assert c.step(far, model.fk(Q[0])[:3, 3]).status == "recovering"
+
+
 def test_float_controller_keeps_the_limits(tmp_path):
     """Single precision: the step stays within every limit (to float rounding). Its QP optimum is
     not resolved as in double with the default damping (documented in ccik_controller.h)."""

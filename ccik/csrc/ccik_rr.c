@@ -2,13 +2,17 @@
  * ccik_rr.c -- the resolved-rate controller's QP step (see ccik_rr.h and
  * ccik/control/formulation.py, which states the same problem in the same order).
  */
+#include <float.h>
 #include <math.h>
 #include <stddef.h>
 
 #include "ccik_rr.h"
 
 #define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
-#define RR_OUTSIDE_TOL ((ccik_real)1e-9) /* [m]: a start further off a limit is "outside" */
+/* [m]: a start further off a limit than this is "outside" (status recovering): 1e-9 m as in
+ * Python; in float also 8 rounding units of the value compared (a tendon sum 3 L0 = 0.12 m is
+ * only known to ~1e-8 m in float, and every step would report "recovering"). */
+#define RR_OUTSIDE_TOL(x) (RR_FLOAT_ ? (ccik_real)1e-9 + (ccik_real)(8 * FLT_EPSILON) * rr_abs(x) : (ccik_real)1e-9)
 #define RR_REG ((ccik_real)1e-12)        /* relative Tikhonov term of a normalised QP without damping */
 #define RR_SAT ((ccik_real)10)           /* task-velocity saturation margin (formulation.SATURATION_MARGIN) */
 
@@ -114,7 +118,7 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
     for (i = 0; i < n; ++i) {
         p->lo[i] = rr_clip(pb->q_lo[i] - q[i], pb->rate_lo[i], pb->rate_hi[i]);
         p->hi[i] = rr_clip(pb->q_hi[i] - q[i], pb->rate_lo[i], pb->rate_hi[i]);
-        if (q[i] < pb->q_lo[i] - RR_OUTSIDE_TOL || q[i] > pb->q_hi[i] + RR_OUTSIDE_TOL) outside = 1;
+        if (q[i] < pb->q_lo[i] - RR_OUTSIDE_TOL(q[i]) || q[i] > pb->q_hi[i] + RR_OUTSIDE_TOL(q[i])) outside = 1;
     }
     for (j = 0; j < pb->n_groups; ++j) {
         ccik_real sq = 0, slo = 0, shi = 0, d;
@@ -125,7 +129,7 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
             shi += p->hi[a];
         }
         d = pb->group_rhs[j] - sq;
-        if (d > RR_OUTSIDE_TOL || d < -RR_OUTSIDE_TOL) outside = 1;
+        if (d > RR_OUTSIDE_TOL(sq) || d < -RR_OUTSIDE_TOL(sq)) outside = 1;
         p->tsum[j] = p->beq[j] = rr_clip(d, slo, shi);
     }
     /* User rows; a side beyond the row's reach over the box moves to it (limits.row_bounds):
@@ -139,7 +143,7 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
             reach_lo += c > 0 ? c * p->lo[i] : c * p->hi[i];
             reach_hi += c > 0 ? c * p->hi[i] : c * p->lo[i];
         }
-        if (cq < pb->c_lo[r] - RR_OUTSIDE_TOL || cq > pb->c_hi[r] + RR_OUTSIDE_TOL) outside = 1;
+        if (cq < pb->c_lo[r] - RR_OUTSIDE_TOL(cq) || cq > pb->c_hi[r] + RR_OUTSIDE_TOL(cq)) outside = 1;
         p->clo[r] = rr_min(pb->c_lo[r] - cq, reach_hi);
         p->chi[r] = rr_max(pb->c_hi[r] - cq, reach_lo);
     }
