@@ -179,21 +179,27 @@ class Model:
             self._evaluate_checked(actuator_lengths, allow_outside_limits)
             return self._T.copy()
 
-    def jacobian(self, actuator_lengths) -> np.ndarray:
+    def jacobian(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """(6, n): rows 0–2 ∂p/∂q, rows 3–5 ω with Ṙ = [ω]×R, base frame. Raises
-        SingularConfigurationError where the model's published Jacobian is not finite."""
-        return self.fk_jacobian(actuator_lengths)[1]
+        SingularConfigurationError where the model's published Jacobian is not finite; lengths
+        off an inextensible sum are refused as by fk unless allow_outside_limits."""
+        if allow_outside_limits:
+            return self.fk_jacobian(actuator_lengths, allow_outside_limits=True)[1]
+        return self.fk_jacobian(actuator_lengths)[1]  # (one positional argument: the C path)
 
-    def fk_jacobian(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
-        """(tip pose (4, 4), Jacobian (6, n)) in one evaluation."""
-        return self._fkj_call(actuator_lengths)
+    def fk_jacobian(self, actuator_lengths, allow_outside_limits: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(tip pose (4, 4), Jacobian (6, n)) in one evaluation; the lengths' rules as fk's
+        (solvers that step off a sum, e.g. the controller recovering, pass allow_outside_limits)."""
+        return self._fkj_call(actuator_lengths, allow_outside_limits)
 
-    def _fk_jacobian_checked(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
+    def _fk_jacobian_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> tuple[np.ndarray, np.ndarray]:
         with self._buffer_lock:
             self._load(actuator_lengths)
             rc = self._eval_fkj()
             if rc:
                 self._fail(rc, actuator_lengths)
+            if self._sums and not allow_outside_limits:
+                self._check_sums(self._q)
             return self._T.copy(), self._J.copy()
 
     def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
@@ -229,10 +235,12 @@ class Model:
                     row = int(np.nanargmax(off))
                     self._check_sums(Q[row], where=f"actuator_lengths[{row}]")
 
-    def fk_jacobian_batch(self, actuator_lengths) -> tuple[np.ndarray, np.ndarray]:
+    def fk_jacobian_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Tip poses (N, 4, 4) and Jacobians (N, 6, n) for actuator lengths (N, n) [m], in C
-        without a Python loop. A row where the model is not defined raises as fk_jacobian would."""
+        without a Python loop. A row where the model is not defined raises as fk_jacobian would;
+        rows off an inextensible sum are refused as by fk_batch unless allow_outside_limits."""
         Q = self._batch_lengths(actuator_lengths)
+        self._check_batch_sums(Q, allow_outside_limits)
         N, n = Q.shape[0], self.n_actuators
         T, J = np.empty((N, 4, 4)), np.empty((N, 6, n))
         if N == 0:
@@ -249,7 +257,7 @@ class Model:
             bad = np.flatnonzero(~(np.isfinite(T).all(axis=(1, 2)) & np.isfinite(J).all(axis=(1, 2))))
         if bad.size:
             row = int(bad[0])
-            self.fk_jacobian(Q[row])  # raises the specific error for that row
+            self.fk_jacobian(Q[row], allow_outside_limits=True)  # raises the specific error for that row
             raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
         return T, J
 

@@ -107,7 +107,7 @@ def test_two_section_tendon_robot(tdcr2, tmp_path):
     g = codegen.load(tmp_path)
     for q in random_lengths(tdcr2, 100, np.random.default_rng(3)):
         T, J = g.fk_jacobian(q)
-        T0, J0 = model.fk_jacobian(q)
+        T0, J0 = model.fk_jacobian(q, allow_outside_limits=True)  # the same function off the sums too
         assert np.abs(T - T0).max() <= 1e-12 and np.abs(J - J0).max() <= 1e-12
 
 

@@ -52,6 +52,27 @@ def test_huge_reference_gives_the_saturated_step(allen, octarm, solver):
         assert np.all(s.dq >= box[0] - 1e-12) and np.all(s.dq <= box[1] + 1e-12)
 
 
+def test_measured_tip_far_away_gives_the_same_saturated_step_on_every_backend(allen, octarm):
+    """A measured tip pose 1e6 .. 1e300 m away (the reference at the model's tip): the error is
+    huge and finite, the step saturated; every backend takes the same step (the Python backends
+    lost it to rounding, T_p + f·e = T_p, before the task was posed at the measured tip)."""
+    q = octarm.rest_lengths * 1.05
+    T = allen.fk(q)
+    J = allen.jacobian(q)[:3]
+    for x in (1e6, 1e15, 1e300):
+        Tm = T.copy()
+        Tm[0, 3] = x
+        moves = {}
+        for solver in _backends():
+            st = ResolvedRateController(allen, 0.01, solver=solver).step(q, T[:3, 3], tip_pose=Tm)
+            assert st.status == "solved", (x, solver, st.status)
+            moves[solver] = J @ st.dq
+        ref = moves["ccik"]
+        assert ref[0] < -1e-2  # towards -x at the saturated rate
+        for solver, m in moves.items():
+            np.testing.assert_allclose(m, ref, rtol=0, atol=1e-9, err_msg=f"{solver} at x = {x:g}")
+
+
 @pytest.mark.parametrize("solver", _backends())
 def test_huge_pose_reference_is_solved(allen, octarm, solver):
     lo, hi = octarm.length_limits.T

@@ -186,3 +186,26 @@ def test_section_transforms_of_jones_expanded_near_straight(octarm):
         else:
             assert np.isfinite(jones.section_transforms(q)).all()
     assert raised > 0
+
+
+def test_jacobians_refuse_lengths_off_an_inextensible_sum_like_fk():
+    """fk_jacobian, jacobian, fk_jacobian_batch and ccik.batch.jacobian apply fk's rule: lengths
+    off an inextensible section's sum are refused (a pose of no real configuration) unless
+    allow_outside_limits=True, which evaluates the model there (solvers step off the sum)."""
+    import ccik
+
+    robot = ccik.load_robot("tdcr2")
+    model = ccik.make_model(robot, "allen")
+    off = np.full(6, 0.045)  # sums 0.135 m, 3·L0 = 0.12 m
+    calls = (model.fk, model.fk_jacobian, model.jacobian, lambda q: model.fk_batch(q[None]),
+             lambda q: model.fk_jacobian_batch(q[None]), lambda q: ccik.batch.jacobian(model, q[None]),
+             lambda q: ccik.batch.fk(model, q[None]))
+    for f in calls:
+        with pytest.raises(ValueError, match="inextensible"):
+            f(off)
+    T, J = model.fk_jacobian(off, allow_outside_limits=True)
+    np.testing.assert_array_equal(T, model.fk(off, allow_outside_limits=True))
+    np.testing.assert_array_equal(J, model.jacobian(off, allow_outside_limits=True))
+    np.testing.assert_array_equal(model.fk_jacobian_batch(off[None], allow_outside_limits=True)[1][0], J)
+    q = robot.rest_lengths
+    np.testing.assert_array_equal(model.fk_jacobian(q)[0], model.fk(q))

@@ -22,6 +22,7 @@ def _fkj_chunk(spec: ModelSpec, Q):
 
 def _run(model, actuator_lengths, task, local, label, workers, client, chunk_size, progress):
     Q = model._batch_lengths(actuator_lengths)  # one check for all rows, before any chunk runs
+    model._check_batch_sums(Q, False)  # (inextensible sums, as fk_batch / fk_jacobian_batch)
     n_rows = Q.shape[0]
     if client is not None:
         def failed(b, e, reason):

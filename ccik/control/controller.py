@@ -119,6 +119,8 @@ class ResolvedRateController:
     backend's C step (ccik_fastcall) holds the GIL from its first read to its last write; every
     other path holds the controller's lock around its buffers and warm start. Steps are
     therefore serialised: for parallel speed use one controller per thread.
+    Settings (dt, weights, limits, solver, ...) are fixed once built, and a controller is not
+    copied or pickled: build another with the same arguments.
     """
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
@@ -243,6 +245,24 @@ class ResolvedRateController:
                 self._posture_backend = self.backend
         self._no_groups = not L.groups
         self._dynamic = bool(L.dynamic)
+        self._built = True
+
+    # Settings are read-only once built: the compiled step baked them in (a changed dt would be
+    # ignored by it while the Python path used it). Build a new controller to change one.
+    _READ_ONLY = frozenset({"model", "robot", "n", "dt", "weights", "limits", "scale", "solver", "secondary",
+                            "backend"})
+
+    def __setattr__(self, name, value):
+        if name in self._READ_ONLY and getattr(self, "_built", False):
+            raise AttributeError(f"ResolvedRateController.{name} is fixed when the controller is built; "
+                                 f"build a new one (ResolvedRateController(model, dt, **options))")
+        object.__setattr__(self, name, value)
+
+    def __copy__(self):
+        raise TypeError("a ResolvedRateController holds compiled workspaces and a lock: build a new one "
+                        "with the same arguments instead of copying it")
+
+    __deepcopy__ = __reduce_ex__ = lambda self, *args: self.__copy__()  # noqa: E731
 
     def __repr__(self):
         return f"ResolvedRateController({self.model!r}, dt={self.dt}, solver={self.solver!r})"
@@ -273,7 +293,7 @@ class ResolvedRateController:
         """Stage 1 (the task QP) this controller would solve at q (formulation.build_qp)."""
         q = self._check_q(q)
         ref = as_reference(reference)
-        T, J = self.model.fk_jacobian(q)
+        T, J = self.model.fk_jacobian(q, allow_outside_limits=True)
         if tip_pose is not None:
             T = self._check_pose(tip_pose)
         ref = saturate_reference(T, J, ref, self.weights, self.limits.delta_bounds(q), self.dt)
@@ -395,7 +415,7 @@ class ResolvedRateController:
         if self._gross(q):
             return self._rescue(q, ref, ref.orientation is not None)
         try:
-            T, J = self.model.fk_jacobian(q)
+            T, J = self.model.fk_jacobian(q, allow_outside_limits=True)
             ok = bool(np.isfinite(T).all() and np.isfinite(J).all())
         except (SingularConfigurationError, ValueError, ArithmeticError):
             ok = False
@@ -409,6 +429,13 @@ class ResolvedRateController:
                 err0 = error = task_error(Tu, ref)
                 if not np.all(np.isfinite(err0)):
                     raise ValueError("non-finite task error")
+                if T_meas is not None:
+                    # The task in a frame at the measured tip (errors and J are translation-free):
+                    # a tip measured far away (1e300 m) would otherwise round T_p + f·e back to T_p
+                    # and lose the saturated step the compiled backend takes.
+                    Tu = Tu.copy()
+                    ref = Reference(ref.position - Tu[:3, 3], ref.orientation, ref.velocity, ref.angular_velocity)
+                    Tu[:3, 3] = 0.0
                 ref = saturate_reference(Tu, J, ref, self.weights, L.delta_bounds(q), self.dt)
                 if self._fused is not None:
                     box, targets, error = self._fused.load(q, Tu, J, ref)

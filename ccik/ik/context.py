@@ -39,7 +39,7 @@ class Context:
         """Python FK + Jacobian for the numpy path: None where the model is singular."""
         def f(q):
             try:
-                return model.fk_jacobian(q)
+                return model.fk_jacobian(q, allow_outside_limits=True)
             except SingularConfigurationError:
                 return None
             except ValueError:  # non-finite result far outside any physical range

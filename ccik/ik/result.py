@@ -13,7 +13,8 @@ class IKResult:
     success is False (then it is the closest point found to the target).
 
     q: actuator lengths [m], (n,).
-    pressures: actuator pressures [Pa] at q, (n,), or None for robots without pressure models.
+    pressures: actuator pressures [Pa] at q, (n,), or None unless every section has a pressure model
+        (a robot that mixes pressure-driven and length-driven sections gets None).
     success: position_error ≤ tol_position and (for pose/pointing targets) orientation_error ≤
         tol_orientation.
     position_error: |p(q) − p*| [m] (NaN if the model is undefined at q, see status).
