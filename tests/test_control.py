@@ -380,7 +380,7 @@ def test_fused_osqp_data_equal_build_qp(octarm, tdcr2, robot_name, options, load
     n = robot.n_actuators
     for k in range(40):
         q = b[:, 0] - 0.002 + rng.random(n) * (b[:, 1] - b[:, 0] + 0.004)
-        T, J = model.fk_jacobian(q)
+        T, J = model.fk_jacobian(q, allow_outside_limits=True)  # states off the limits too
         R = Rotation.from_rotvec(rng.normal(scale=0.2, size=3)).as_matrix() @ T[:3, :3] if k % 2 else None
         ref = Reference(T[:3, 3] + rng.normal(scale=0.01, size=3), R, rng.normal(scale=0.05, size=3),
                         rng.normal(scale=0.1, size=3) if R is not None else None)

@@ -143,8 +143,10 @@ def test_inextensible_sum_is_checked(tdcr2, method):
     # on the constraint (and within rounding of it) there is no complaint
     on = tdcr2.rest_lengths + np.array([1e-3, -2e-3, 1e-3, 0, 1e-3, -1e-3]) + 1e-12
     call(model, method, on)
-    # the solvers' entry points differentiate off the constraint and accept it
-    model.fk_jacobian(q)
+    # the Jacobians apply the same rule; solvers that step off the constraint say so
+    with pytest.raises(ValueError, match="inextensible"):
+        model.fk_jacobian(q)
+    model.fk_jacobian(q, allow_outside_limits=True)
 
 
 def test_cli_fk_refuses_inextensible_sum_violation():

@@ -314,8 +314,9 @@ class ResolvedRateController:
         position (3,) or a pose (4, 4)). tip_pose: a measured tip pose (4, 4) to use for the
         error instead of the model's FK (the Jacobian still comes from the model).
 
-        Raises ValueError at once for NaN/inf or misshapen input; otherwise never raises: a QP
-        or model failure gives a fallback step and a status (ControlStep)."""
+        Raises ValueError at once for NaN/inf or misshapen input (a Reference is checked when it
+        is built; arrays of one changed to NaN afterwards give status "error"); otherwise never
+        raises: a QP or model failure gives a fallback step and a status (ControlStep)."""
         if type(q) is not np.ndarray or q.dtype != np.float64 or q.shape != (self.n,):
             q = self._check_q(q)
         nat = self._native
