@@ -43,7 +43,10 @@ class Section:
         l1 + l2 + l3 = 3·L0.
     length_limits: (min, max) [m] for each actuator, or three such pairs. Default: the image of
         the actuator's pressure limits; required when there is no pressure actuator.
-    actuator: the pressure → length map, or None for length-controlled actuators (tendons).
+    actuator: the pressure → length map shared by the three muscles, a sequence of three maps
+        (muscle 1, 2, 3: each its own gain, reference pressure, limits, even model), or None
+        for length-controlled actuators (tendons). Three equal maps are stored as the shared
+        one; otherwise `actuator` is the tuple of the three. `actuators` always gives three.
     length_rate_limit: max |dl/dt| [m/s] per actuator (default: unlimited).
     n_disks: spacer-disk count of a tendon section (0: continuous backbone). Jones's model
         then uses the n-disk arc length.
@@ -54,7 +57,7 @@ class Section:
     offset: float = 0.0
     extensible: bool = True
     length_limits: tuple | None = None
-    actuator: Actuator | None = None
+    actuator: Actuator | Sequence[Actuator] | None = None
     length_rate_limit: float = math.inf
     n_disks: int = 0
     name: str = ""
@@ -83,14 +86,17 @@ class Section:
         object.__setattr__(self, "length_rate_limit", rate)
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {type(self.name).__name__} {self.name!r}")
-        if self.actuator is not None and not isinstance(self.actuator, (AffineActuator, PolynomialActuator)):
-            raise ValueError(f"actuator must be an AffineActuator, a PolynomialActuator or None, "
-                             f"got {type(self.actuator).__name__}")
+        maps = _actuator_maps(self.actuator)
+        # Three equal maps are the shared one: a Section has one description whichever way it was given.
+        object.__setattr__(self, "actuator", None if maps is None else maps[0] if _all_equal(maps) else maps)
+        object.__setattr__(self, "_maps", maps)
+        images = None if maps is None else np.array(
+            [[self.rest_length + float(a.extension(p)) for p in a.pressure_limits] for a in maps])
         limits = self.length_limits
         if limits is None:
-            if self.actuator is None:
+            if maps is None:
                 raise ValueError("length_limits is required for a section without a pressure actuator")
-            limits = [self.rest_length + float(self.actuator.extension(p)) for p in self.actuator.pressure_limits]
+            limits = images  # each muscle's own image of its pressure limits
         try:
             limits = np.array(limits, dtype=float)
         except (TypeError, ValueError):
@@ -111,14 +117,16 @@ class Section:
             )
         object.__setattr__(self, "length_limits", tuple(tuple(float(v) for v in row) for row in limits))
         bounds = limits.copy()
-        if self.actuator is not None:
-            image = [self.rest_length + float(self.actuator.extension(p)) for p in self.actuator.pressure_limits]
-            bounds[:, 0] = np.maximum(bounds[:, 0], image[0])
-            bounds[:, 1] = np.minimum(bounds[:, 1], image[1])
-            if np.any(bounds[:, 0] >= bounds[:, 1]):
+        if maps is not None:
+            bounds[:, 0] = np.maximum(bounds[:, 0], images[:, 0])
+            bounds[:, 1] = np.minimum(bounds[:, 1], images[:, 1])
+            bad = np.flatnonzero(bounds[:, 0] >= bounds[:, 1])
+            if bad.size:
+                k = int(bad[0])
+                which = "the actuator's" if self.actuators_shared else f"muscle {k + 1}'s"
                 raise ValueError(
-                    f"length_limits {limits[0].tolist()} m and the lengths the actuator's pressure_limits "
-                    f"produce, [{image[0]:.6g}, {image[1]:.6g}] m, do not overlap (or meet in one length only)"
+                    f"length_limits {limits[k].tolist()} m and the lengths {which} pressure_limits "
+                    f"produce, [{images[k, 0]:.6g}, {images[k, 1]:.6g}] m, do not overlap (or meet in one length only)"
                 )
         if not self.extensible:
             lo, hi = bounds[:, 0].sum(), bounds[:, 1].sum()
@@ -146,16 +154,59 @@ class Section:
                 "file declares length_unit and angle_unit.", UserWarning, stacklevel=4)
 
     @property
+    def actuators(self) -> tuple | None:
+        """The three muscles' pressure → length maps (muscle 1, 2, 3; the shared map three
+        times), or None for length-controlled actuators."""
+        return self._maps
+
+    @property
+    def actuators_shared(self) -> bool:
+        """True when the three muscles share one map (or there is none): `actuator` is that map.
+        Otherwise `actuator` is the tuple of the three maps."""
+        return not isinstance(self.actuator, tuple)
+
+    @property
     def pressure_limits(self) -> np.ndarray:
-        """(3, 2) [Pa]; (−inf, inf) for length-controlled actuators."""
-        if self.actuator is None:
+        """(3, 2) [Pa], per muscle; (−inf, inf) for length-controlled actuators."""
+        if self._maps is None:
             return np.tile([-np.inf, np.inf], (ACTUATORS_PER_SECTION, 1))
-        return np.tile(self.actuator.pressure_limits, (ACTUATORS_PER_SECTION, 1))
+        return np.array([a.pressure_limits for a in self._maps], dtype=float)
 
     @property
     def actuator_angles(self) -> np.ndarray:
         """ψ_k = offset + (k − 1)·2π/3 [rad]."""
         return self.offset + np.arange(ACTUATORS_PER_SECTION) * (2 * math.pi / 3)
+
+
+def _actuator_maps(value) -> tuple | None:
+    """(map, map, map) from None, one map (shared) or a sequence of three; ValueError naming
+    `actuator` otherwise."""
+    kinds = (AffineActuator, PolynomialActuator)
+    if value is None:
+        return None
+    if isinstance(value, kinds):
+        return (value,) * ACTUATORS_PER_SECTION
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__") or not hasattr(value, "__iter__"):
+        raise ValueError(f"actuator must be an AffineActuator, a PolynomialActuator, a sequence of three of "
+                         f"them (one per muscle) or None, got {type(value).__name__}")
+    maps = tuple(value)
+    if len(maps) != ACTUATORS_PER_SECTION:
+        raise ValueError(f"actuator: a per-muscle sequence needs exactly {ACTUATORS_PER_SECTION} maps "
+                         f"(muscle 1, 2, 3), got {len(maps)}")
+    if any(a is None for a in maps):
+        if all(a is None for a in maps):
+            return None
+        raise ValueError("actuator: a section's muscles are all pressure-driven or all length-driven; "
+                         f"got None mixed with maps ({', '.join(type(a).__name__ for a in maps)})")
+    for k, a in enumerate(maps):
+        if not isinstance(a, kinds):
+            raise ValueError(f"actuator: muscle {k + 1}'s map must be an AffineActuator or a PolynomialActuator, "
+                             f"got {type(a).__name__}")
+    return maps
+
+
+def _all_equal(maps) -> bool:
+    return all(a == maps[0] for a in maps[1:])
 
 
 @dataclass(frozen=True)
@@ -211,7 +262,12 @@ class Robot:
     @property
     def has_pressure(self) -> np.ndarray:
         """(n,) bool: which actuators have a pressure model."""
-        return np.repeat([s.actuator is not None for s in self.sections], ACTUATORS_PER_SECTION)
+        return np.repeat([s.actuators is not None for s in self.sections], ACTUATORS_PER_SECTION)
+
+    @property
+    def actuators(self) -> tuple:
+        """(n,) each actuator's pressure → length map, None for length-controlled ones."""
+        return tuple(a for s in self.sections for a in (s.actuators or (None,) * ACTUATORS_PER_SECTION))
 
     @property
     def length_rate_limits(self) -> np.ndarray:
@@ -221,10 +277,7 @@ class Robot:
     @property
     def pressure_rate_limits(self) -> np.ndarray:
         """(n,) [Pa/s]; inf where there is no pressure model or no limit."""
-        return np.repeat(
-            [s.actuator.pressure_rate_limit if s.actuator else math.inf for s in self.sections],
-            ACTUATORS_PER_SECTION,
-        )
+        return np.array([a.pressure_rate_limit if a is not None else math.inf for a in self.actuators])
 
     @property
     def feasible_length_bounds(self) -> np.ndarray:
@@ -259,7 +312,7 @@ class Robot:
         return x
 
     def _require_pressure(self):
-        missing = [i for i, s in enumerate(self.sections) if s.actuator is None]
+        missing = [i for i, s in enumerate(self.sections) if s.actuators is None]
         if missing:
             raise ValueError(f"robot '{self.name}': sections {missing} have no pressure actuator model")
 
@@ -277,10 +330,8 @@ class Robot:
                 f"pressures[{i}] = {p[i] / f:.12g} {unit} is outside its limits "
                 f"[{lim[i, 0] / f:g}, {lim[i, 1] / f:g}] {unit}"
             )
-        out = np.empty_like(p)
-        for i, s in enumerate(self.sections):
-            rows = slice(3 * i, 3 * i + 3)
-            out[rows] = s.rest_length + s.actuator.extension(p[rows])
+        out = np.array([float(a.extension(p[j])) for j, a in enumerate(self.actuators)])
+        out += self.rest_lengths
         # A pressure at its limit can land one rounding step outside the length limit it defines
         # (90 psi -> 0.37800000000000006 m); snap such values onto the limit so that they pass
         # check_lengths. Anything further out is a real conflict and is left for the checks.
@@ -308,28 +359,23 @@ class Robot:
                     f"pressure_limits [{plim[0]:g}, {plim[1]:g}] {unit} produce; pass allow_outside_limits=True "
                     f"to extrapolate"
                 )
-        out = np.empty_like(q)
-        for i, s in enumerate(self.sections):
-            rows = slice(3 * i, 3 * i + 3)
-            out[rows] = s.actuator.pressure(q[rows] - s.rest_length)
-        return out
+        L0 = self.rest_lengths
+        return np.array([float(a.pressure(q[j] - L0[j])) for j, a in enumerate(self.actuators)])
 
     def _pressure_image(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (n,) [m]: the lengths the pressure limits produce."""
-        lo, hi = np.empty(self.n_actuators), np.empty(self.n_actuators)
-        for i, s in enumerate(self.sections):
-            rows = slice(3 * i, 3 * i + 3)
-            lo[rows], hi[rows] = (s.rest_length + float(s.actuator.extension(p)) for p in s.actuator.pressure_limits)
-        return lo, hi
+        image = np.array([[float(a.extension(p)) for p in a.pressure_limits] for a in self.actuators])
+        image += self.rest_lengths[:, None]
+        return image[:, 0], image[:, 1]
 
     def pressure_slopes(self, lengths) -> np.ndarray:
         """dp/dl [Pa/m] per actuator at lengths [m] (inf-free; 0 for length-controlled)."""
         q = self._vector("lengths", lengths)
         out = np.zeros_like(q)
-        for i, s in enumerate(self.sections):
-            if s.actuator is not None:
-                rows = slice(3 * i, 3 * i + 3)
-                out[rows] = 1.0 / s.actuator.slope(s.actuator.pressure(q[rows] - s.rest_length))
+        L0 = self.rest_lengths
+        for j, a in enumerate(self.actuators):
+            if a is not None:
+                out[j] = 1.0 / float(a.slope(a.pressure(q[j] - L0[j])))
         return out
 
     def check_lengths(self, lengths, tol: float = 0.0) -> np.ndarray:

@@ -26,7 +26,7 @@ ROBOTS_DIR = PROBLEMS_DIR / "robots"
 _TOP_KEYS = {"name", "description", "length_unit", "pressure_unit", "angle_unit", "section"}
 _SECTION_KEYS = {
     "name", "rest_length", "radius", "offset", "extensible", "length_limits",
-    "length_rate_limit", "n_disks", "actuator",
+    "length_rate_limit", "n_disks", "actuator", "actuators",
 }
 _ACTUATOR_KEYS = {"model", "gain", "coefficients", "reference_pressure", "pressure_limits", "pressure_rate_limit"}
 
@@ -83,6 +83,20 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
         _reject_unknown(raw, _SECTION_KEYS, f"section[{i}].", fail)
         if "actuator" in raw:
             _reject_unknown(raw["actuator"], _ACTUATOR_KEYS, f"section[{i}].actuator.", fail)
+        if "actuators" in raw:
+            if "actuator" in raw:
+                raise fail(f"section[{i}].actuators", "give either one [section.actuator] table (shared by the "
+                                                      "three muscles) or three [[section.actuators]] tables "
+                                                      "(one per muscle), not both")
+            tables = raw["actuators"]
+            if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+                raise fail(f"section[{i}].actuators", "must be three [[section.actuators]] tables (muscle 1, 2, 3), "
+                                                      f"got {tables!r}")
+            if len(tables) != 3:
+                raise fail(f"section[{i}].actuators", "needs exactly three [[section.actuators]] tables "
+                                                      f"(muscle 1, 2, 3), got {len(tables)}")
+            for k, t in enumerate(tables):
+                _reject_unknown(t, _ACTUATOR_KEYS, f"section[{i}].actuators[{k}].", fail)
 
     # A quantity without a declared unit is refused: silently taking 60 as radians, 6 as Pa or
     # 200 as metres gives a plausible-looking wrong robot.
@@ -125,18 +139,27 @@ def _first_use(raw_sections, kind: str) -> str | None:
             for key in _LENGTH_FIELDS:
                 if key in raw:
                     return f"section[{i}].{key}"
-            act = raw.get("actuator")
-            if isinstance(act, dict) and ("gain" in act or "coefficients" in act):
-                return f"section[{i}].actuator.{'gain' if 'gain' in act else 'coefficients'}"
+            for where, act in _actuator_tables(raw, i):
+                if "gain" in act or "coefficients" in act:
+                    return f"{where}.{'gain' if 'gain' in act else 'coefficients'}"
         elif kind == "pressure":
-            act = raw.get("actuator")
-            if isinstance(act, dict):
+            for where, act in _actuator_tables(raw, i):
                 for key in _PRESSURE_FIELDS:
                     if key in act:
-                        return f"section[{i}].actuator.{key}"
+                        return f"{where}.{key}"
         elif "offset" in raw:
             return f"section[{i}].offset"
     return None
+
+
+def _actuator_tables(raw, i) -> list:
+    """[(where, table)] of a section's actuator tables: the shared one or the per-muscle ones."""
+    if isinstance(raw.get("actuator"), dict):
+        return [(f"section[{i}].actuator", raw["actuator"])]
+    tables = raw.get("actuators")
+    if isinstance(tables, list):
+        return [(f"section[{i}].actuators[{k}]", t) for k, t in enumerate(tables) if isinstance(t, dict)]
+    return []
 
 
 def _leading_field(exc: Exception, fields) -> str | None:
@@ -161,9 +184,18 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
     actuator = None
     if "actuator" in raw:
         actuator = _actuator(raw["actuator"], f"{where}.actuator", to_m, to_pa, fail)
+    elif "actuators" in raw:  # per muscle (checked to be three tables above)
+        actuator = tuple(_actuator(t, f"{where}.actuators[{k}]", to_m, to_pa, fail)
+                         for k, t in enumerate(raw["actuators"]))
     limits = raw.get("length_limits")
     if limits is not None:
-        limits = _limits(limits, f"{where}.length_limits", fail, scale=to_m)
+        if isinstance(limits, list) and limits and all(isinstance(v, list) for v in limits):
+            if len(limits) != 3:
+                raise fail(f"{where}.length_limits", f"must be [min, max] or three such pairs (one per muscle), "
+                                                     f"got {len(limits)} pairs")
+            limits = tuple(_limits(v, f"{where}.length_limits[{k}]", fail, scale=to_m) for k, v in enumerate(limits))
+        else:
+            limits = _limits(limits, f"{where}.length_limits", fail, scale=to_m)
     extensible = raw.get("extensible", True)
     if not isinstance(extensible, bool):
         raise fail(f"{where}.extensible", f"must be true or false, got {extensible!r}")
@@ -187,6 +219,8 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
         )
     except ValueError as exc:
         field = _leading_field(exc, _SECTION_KEYS) or "<section>"
+        if field == "actuator" and "actuators" in raw:
+            field = "actuators"
         raise fail(f"{where}.{field}", str(exc)) from None
 
 

@@ -102,9 +102,9 @@ def calibrate(
     if not (isinstance(measurement_noise, (int, float)) and math.isfinite(measurement_noise) and measurement_noise > 0):
         raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
 
-    layout = layout_for(robot, data.input_kind)
     if parameters is None and data.tip_poses is not None:
         parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
+    layout = layout_for(robot, data.input_kind, parameters)  # per-muscle maps where selected
     selected = layout.select(parameters)
     N = len(data)
     if 3 * N <= len(selected):

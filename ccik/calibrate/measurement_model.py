@@ -45,9 +45,8 @@ def rotation_matrix(w) -> np.ndarray:
 
 
 def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
-    acts = []
-    for s in robot.sections:
-        a = s.actuator
+    acts = []  # per muscle: its map's form (the layout's names say whose parameters it uses)
+    for a in robot.actuators:
         acts.append(None if (a is None or layout.inputs == "lengths") else
                     ("affine",) if a.is_affine else ("polynomial", len(a.coefficients)))
     return tuple(acts), tuple(float(s.n_disks) for s in robot.sections)
@@ -178,18 +177,25 @@ def _build(kind, acts, disks, names, inputs):
         L0 = theta[index[f"rest_length[{i}]"]]
         geometry += [L0, theta[index[f"radius[{i}]"]], theta[index[f"offset[{i}]"]], disks[i]]
         for k in range(ACTUATORS_PER_SECTION):
-            ui = u[ACTUATORS_PER_SECTION * i + k]
-            if acts[i] is None:
+            j = ACTUATORS_PER_SECTION * i + k
+            ui = u[j]
+            if acts[j] is None:
                 lengths.append(ui)
                 continue
-            x = ui - theta[index[f"reference_pressure[{i}]"]]
-            if acts[i][0] == "affine":
-                lengths.append(L0 + theta[index[f"gain[{i}]"]] * x)
+
+            def value(group, tail=""):
+                # the muscle's own parameter where the layout has one, else its section's
+                own = f"muscle_{group}[{j}]{tail}"
+                return theta[index[own] if own in index else index[f"{group}[{i}]{tail}"]]
+
+            x = ui - value("reference_pressure")
+            if acts[j][0] == "affine":
+                lengths.append(L0 + value("gain") * x)
             else:
                 ext, power = 0, 1
-                for c in range(1, acts[i][1] + 1):
+                for c in range(1, acts[j][1] + 1):
                     power = power * x
-                    ext = ext + theta[index[f"coefficient[{i}][{c}]"]] * power
+                    ext = ext + value("coefficient", f"[{c}]") * power
                 lengths.append(L0 + ext)
     T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
     base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])

@@ -111,7 +111,7 @@ class Measurements:
                 f"'{robot.name}' has {n} actuators"
             )
         if self.input_kind == "pressures":
-            missing = [i for i, s in enumerate(robot.sections) if s.actuator is None]
+            missing = [i for i, s in enumerate(robot.sections) if s.actuators is None]
             if missing:
                 raise ValueError(f"Measurements: pressures given, but sections {missing} of robot "
                                  f"'{robot.name}' have no pressure actuator model; give lengths")

@@ -6,6 +6,10 @@ One flat vector θ holds every parameter a fit could touch, in SI units:
 - per section actuator map (shared by the section's three muscles, as in a robot file), only
   with pressure data: ``gain[i]`` [m/Pa] (affine) or ``coefficient[i][k]`` [m/Pa^k]
   (polynomial, k = 1..K), and ``reference_pressure[i]`` [Pa];
+- per muscle (actuator j = 0..n−1, section by section), only with pressure data:
+  ``muscle_gain[j]`` [m/Pa], ``muscle_coefficient[j][k]`` [m/Pa^k] and
+  ``muscle_reference_pressure[j]`` [Pa]: each muscle's own map (McKibben muscles differ by
+  several percent);
 - the measurement frame: ``base_position[x|y|z]`` [m] and ``base_rotation[x|y|z]`` [rad] (a
   rotation vector applied after the initial base-pose guess), and ``marker_offset[x|y|z]`` [m],
   the tracked marker in the tip frame, and ``marker_rotation[x|y|z]`` [rad], the marker body's
@@ -13,13 +17,24 @@ One flat vector θ holds every parameter a fit could touch, in SI units:
   default set only for pose data).
 
 Groups select several at once: rest_length, radius, offset, gain, coefficient,
-reference_pressure, geometry, actuators, base_position, base_rotation, base_pose,
-marker_offset, marker_rotation, all. ``rest_length[1]`` selects one.
+reference_pressure, muscle_gain, muscle_coefficient, muscle_reference_pressure, geometry,
+actuators, muscles (the three muscle groups), base_position, base_rotation, base_pose,
+marker_offset, marker_rotation, all (section-level maps).
+``rest_length[1]`` selects one.
+
+Section or muscle maps: a per-muscle parameter replaces the section-level one of the same kind
+(the map: gain or coefficients; or the reference pressure) for its section. Selecting
+``muscle_gain`` (or ``muscle_gain[4]``) fits each muscle of those sections its own gain; the
+section-level ``gain[i]`` of those sections is then not a parameter, and a section-level group
+(``gain``, ``actuators``) selects the muscle-level parameters that replace it. Naming both
+``gain[1]`` and a ``muscle_gain[j]`` of section 1 is an error. A section whose muscles already
+have different maps (a per-muscle robot file) has only the muscle-level parameters.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,10 +44,15 @@ from ..robot import Robot
 AXES = ("x", "y", "z")
 SECTION_GROUPS = ("rest_length", "radius", "offset")
 ACTUATOR_GROUPS = ("gain", "coefficient", "reference_pressure")
+MUSCLE_GROUPS = ("muscle_gain", "muscle_coefficient", "muscle_reference_pressure")
+# The two kinds of map parameter: a section uses section-level or per-muscle values for each.
+_KIND = {"gain": "map", "coefficient": "map", "reference_pressure": "reference",
+         "muscle_gain": "map", "muscle_coefficient": "map", "muscle_reference_pressure": "reference"}
 FRAME_GROUPS = ("base_position", "base_rotation", "marker_offset", "marker_rotation")
 GROUPS = {
     "geometry": SECTION_GROUPS,
     "actuators": ACTUATOR_GROUPS,
+    "muscles": MUSCLE_GROUPS,
     "base_pose": ("base_position", "base_rotation"),
     "all": SECTION_GROUPS + ACTUATOR_GROUPS + FRAME_GROUPS,
 }
@@ -42,7 +62,8 @@ DEFAULT_PARAMETERS = ("geometry", "actuators", "base_pose", "marker_offset")
 # the measurement frame absorbs what it can, the first section's ψ0 is the conventional gauge of
 # the base frame's x axis, and a threshold pressure is what an extension at rest explains least.
 _PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation", "rest_length", "radius", "gain",
-             "coefficient", "offset", "reference_pressure")
+             "coefficient", "muscle_gain", "muscle_coefficient", "offset", "reference_pressure",
+             "muscle_reference_pressure")
 
 
 @dataclass(frozen=True)
@@ -59,6 +80,7 @@ class Parameter:
     upper: float
     unit: str
     index: int = 0  # axis or coefficient index
+    actuator: int = -1  # the muscle (0..n−1) of a per-muscle parameter
 
 
 @dataclass(frozen=True)
@@ -102,15 +124,17 @@ class ParameterLayout:
         if isinstance(selection, str):
             selection = [s.strip() for s in selection.split(",") if s.strip()]
         chosen: list[int] = []
-        base_groups = SECTION_GROUPS + ACTUATOR_GROUPS + FRAME_GROUPS
+        base_groups = SECTION_GROUPS + ACTUATOR_GROUPS + MUSCLE_GROUPS + FRAME_GROUPS
         for item in selection:
             if not isinstance(item, str):
                 raise ValueError(f"parameters: expected names, got {item!r}")
             composite = item in GROUPS
             groups = GROUPS.get(item, (item,))
+            # a section-level actuator group also takes the per-muscle parameters that replace it
+            groups = tuple(groups) + tuple("muscle_" + g for g in groups if g in ACTUATOR_GROUPS)
             hits = [i for i, p in enumerate(self.parameters) if p.group in groups or p.name == item]
             if not hits and not composite:
-                if item in ACTUATOR_GROUPS and self.inputs == "lengths":
+                if item.split("[")[0] in ACTUATOR_GROUPS + MUSCLE_GROUPS and self.inputs == "lengths":
                     raise ValueError(f"parameters: {item!r} needs pressure data (these measurements give lengths)")
                 if item in base_groups:
                     raise ValueError(f"parameters: this robot has no {item!r} parameter")
@@ -130,12 +154,67 @@ class ParameterLayout:
             rank = _PRIORITY.index(p.group)
             # ψ0 of section 0 last among the offsets: it is the base frame's gauge.
             sub = -p.section if p.group == "offset" else p.section
-            return (rank, sub, p.index)
+            return (rank, sub, p.actuator, p.index)
         return sorted(indices, key=key)
 
 
-def layout_for(robot: Robot, inputs: str) -> ParameterLayout:
-    """All parameters of `robot` for input kind "pressures" or "lengths"."""
+def _expand(selection) -> list[str]:
+    if selection is None:
+        selection = DEFAULT_PARAMETERS
+    if isinstance(selection, str):
+        selection = [s.strip() for s in selection.split(",") if s.strip()]
+    out = []
+    for item in selection:
+        if not isinstance(item, str):
+            raise ValueError(f"parameters: expected names, got {item!r}")
+        out.extend(GROUPS.get(item, (item,)))
+    return out
+
+
+_NAME = re.compile(r"^(gain|coefficient|reference_pressure|muscle_gain|muscle_coefficient|"
+                   r"muscle_reference_pressure)\[(\d+)\](?:\[\d+\])?$")
+
+
+def per_muscle_kinds(robot: Robot, selection=None) -> dict[int, set]:
+    """{section: {"map", "reference"}}: which kinds of map parameter each section fits per muscle,
+    for `selection` (see the module docstring). ValueError for a section-level name that a
+    per-muscle one replaces."""
+    n = robot.n_actuators
+    modes: dict[int, set] = {i: set() for i in range(robot.n_sections)}
+    for i, s in enumerate(robot.sections):
+        if s.actuators is not None and not s.actuators_shared:
+            modes[i] |= {"map", "reference"}  # no section-level map to fit
+    items = _expand(selection)
+
+    def has(i, group):
+        maps = robot.sections[i].actuators
+        return maps is not None and (group != "muscle_gain" or any(a.is_affine for a in maps)) and (
+            group != "muscle_coefficient" or any(not a.is_affine for a in maps))
+
+    for item in items:
+        m = _NAME.match(item)
+        if item in MUSCLE_GROUPS:
+            for i in range(robot.n_sections):
+                if has(i, item):
+                    modes[i].add(_KIND[item])
+        elif m and m.group(1).startswith("muscle_") and int(m.group(2)) < n:
+            modes[int(m.group(2)) // 3].add(_KIND[m.group(1)])
+    for item in items:
+        m = _NAME.match(item)
+        if m and not m.group(1).startswith("muscle_"):
+            i = int(m.group(2))
+            if i < robot.n_sections and _KIND[m.group(1)] in modes[i]:
+                why = ("its muscles have their own maps" if not robot.sections[i].actuators_shared
+                       else f"a per-muscle {_KIND[m.group(1)]} parameter of section {i} is selected too")
+                raise ValueError(f"parameters: {item!r} is not a parameter here: {why}; name the muscles' "
+                                 f"own (muscle_{m.group(1)}[{3 * i}..{3 * i + 2}]) instead")
+    return modes
+
+
+def layout_for(robot: Robot, inputs: str, selection=None) -> ParameterLayout:
+    """All parameters of `robot` for input kind "pressures" or "lengths". `selection` (the
+    parameters to be fitted) decides which sections have per-muscle map parameters in place of
+    section-level ones (see the module docstring); None: only sections whose muscles differ."""
     total = sum(s.rest_length for s in robot.sections)
     params: list[Parameter] = []
     for i, s in enumerate(robot.sections):
@@ -146,23 +225,14 @@ def layout_for(robot: Robot, inputs: str) -> ParameterLayout:
         params.append(Parameter(f"offset[{i}]", "offset", i, s.offset, 1.0,
                                 s.offset - math.pi, s.offset + math.pi, "rad"))
     if inputs == "pressures":
+        modes = per_muscle_kinds(robot, selection)
         for i, s in enumerate(robot.sections):
-            a = s.actuator
-            lo, hi = a.pressure_limits
-            span = hi - lo
-            if a.is_affine:
-                params.append(Parameter(f"gain[{i}]", "gain", i, a.gain, a.gain, 0.1 * a.gain, 10.0 * a.gain, "m/Pa"))
-            else:
-                for k, c in enumerate(a.coefficients, start=1):
-                    scale = abs(c) if c != 0 else s.rest_length / span**k
-                    bound = 10.0 * max(abs(c), s.rest_length / span**k)
-                    lower = 0.1 * c if (k == 1 and c > 0) else -bound
-                    upper = 10.0 * c if (k == 1 and c > 0) else bound
-                    params.append(Parameter(f"coefficient[{i}][{k}]", "coefficient", i, c, scale, lower, upper,
-                                            f"m/Pa^{k}", index=k))
-            # A Robot's reference pressure must lie within its pressure limits (L0 is the length there).
-            params.append(Parameter(f"reference_pressure[{i}]", "reference_pressure", i, a.reference_pressure,
-                                    span, lo, hi, "Pa"))
+            for kind in ("map", "reference"):
+                if kind in modes[i]:
+                    for k, a in enumerate(s.actuators):
+                        params += _map_parameters(s, a, kind, "muscle_", f"{3 * i + k}", i, 3 * i + k)
+                else:
+                    params += _map_parameters(s, s.actuators[0], kind, "", f"{i}", i, -1)
     for group, scale, bound, unit in (("base_position", 0.1 * total, 10.0 * total, "m"),
                                       ("base_rotation", 1.0, math.pi, "rad"),
                                       ("marker_offset", 0.1 * total, total, "m"),
@@ -170,3 +240,31 @@ def layout_for(robot: Robot, inputs: str) -> ParameterLayout:
         for k, axis in enumerate(AXES):
             params.append(Parameter(f"{group}[{axis}]", group, -1, 0.0, scale, -bound, bound, unit, index=k))
     return ParameterLayout(tuple(params), inputs)
+
+
+def _map_parameters(s, a, kind, prefix, where, i, j) -> list[Parameter]:
+    """The parameters of one actuator map `a` of section `s`: its gain or coefficients ("map") or
+    its reference pressure ("reference"), named prefix + group + [where]."""
+    lo, hi = a.pressure_limits
+    span = hi - lo
+    if kind == "reference":
+        # A Robot's reference pressure must lie within its pressure limits (L0 is the length there).
+        # Per-muscle thresholds of affine muscles and L0 meet only in l_j = (L0 − g_j·p_ref,j) + g_j·p:
+        # one of the four is fixed (a gauge), and the others may then need values beyond the limits;
+        # the fitted robot moves L0 and them together (exactly the same lengths) back within them.
+        wide = j >= 0 and all(m.is_affine for m in s.actuators)
+        return [Parameter(f"{prefix}reference_pressure[{where}]", prefix + "reference_pressure", i,
+                          a.reference_pressure, span, lo - span if wide else lo, hi + span if wide else hi,
+                          "Pa", actuator=j)]
+    if a.is_affine:
+        return [Parameter(f"{prefix}gain[{where}]", prefix + "gain", i, a.gain, a.gain, 0.1 * a.gain,
+                          10.0 * a.gain, "m/Pa", actuator=j)]
+    out = []
+    for k, c in enumerate(a.coefficients, start=1):
+        scale = abs(c) if c != 0 else s.rest_length / span**k
+        bound = 10.0 * max(abs(c), s.rest_length / span**k)
+        lower = 0.1 * c if (k == 1 and c > 0) else -bound
+        upper = 10.0 * c if (k == 1 and c > 0) else bound
+        out.append(Parameter(f"{prefix}coefficient[{where}][{k}]", prefix + "coefficient", i, c, scale, lower, upper,
+                             f"m/Pa^{k}", index=k, actuator=j))
+    return out

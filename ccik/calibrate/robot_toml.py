@@ -64,7 +64,6 @@ def robot_toml_text(result) -> str:
               f"angle_unit = {_str(units['angle_unit'])}"]
     for s in robot.sections:
         limits = [tuple(r) for r in s.length_limits]
-        lo, hi = max(r[0] for r in limits), min(r[1] for r in limits)
         lines += ["", "[[section]]"]
         if s.name:
             lines.append(f"name = {_str(s.name)}")
@@ -73,15 +72,20 @@ def robot_toml_text(result) -> str:
             f"radius = {_num(s.radius / to_m)}",
             f"offset = {_num(s.offset / to_rad)}",
             f"extensible = {'true' if s.extensible else 'false'}",
-            f"length_limits = [{_num(lo / to_m)}, {_num(hi / to_m)}]",
+            "length_limits = " + (f"[{_num(limits[0][0] / to_m)}, {_num(limits[0][1] / to_m)}]"
+                                  if all(r == limits[0] for r in limits) else  # per muscle: three pairs
+                                  "[" + ", ".join(f"[{_num(lo / to_m)}, {_num(hi / to_m)}]" for lo, hi in limits) + "]"),
         ]
         if math.isfinite(s.length_rate_limit):
             lines.append(f"length_rate_limit = {_num(s.length_rate_limit / to_m)}")
         if s.n_disks:
             lines.append(f"n_disks = {int(s.n_disks)}")
-        a = s.actuator
-        if a is not None:
-            lines += ["[section.actuator]", f"model = {_str('affine' if a.is_affine else 'polynomial')}"]
+        if s.actuators is None:
+            continue
+        # One shared table, or three per-muscle tables when the muscles' maps differ.
+        header = "[section.actuator]" if s.actuators_shared else "[[section.actuators]]"
+        for a in s.actuators[:1] if s.actuators_shared else s.actuators:
+            lines += [header, f"model = {_str('affine' if a.is_affine else 'polynomial')}"]
             if a.is_affine:
                 lines.append(f"gain = {_num(a.gain * to_pa / to_m)}")
             else:

@@ -44,11 +44,14 @@ class SyntheticData:
         return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
-def perturbed_parameters(robot: Robot, rng: np.random.Generator, scale: float = 1.0) -> dict:
+def perturbed_parameters(robot: Robot, rng: np.random.Generator, scale: float = 1.0,
+                         per_muscle: bool = False) -> dict:
     """True parameter values [SI]: rest lengths ±5 %, radii ±10 %, offsets ±10°, gains ±15 %,
     threshold pressures 1–4 psi, base pose off by up to 3 cm and 5°, marker offset up to 2 cm
-    sideways and 1–3 cm along the tip axis (uniform draws; `scale` multiplies every range)."""
-    layout = layout_for(robot, "pressures" if all(s.actuator for s in robot.sections) else "lengths")
+    sideways and 1–3 cm along the tip axis (uniform draws; `scale` multiplies every range).
+    per_muscle: every muscle its own gain (or coefficients) and threshold (muscle_gain[j], ...)."""
+    layout = layout_for(robot, "pressures" if all(s.actuators for s in robot.sections) else "lengths",
+                        ("geometry", "muscles") if per_muscle else None)
     truth = {}
     for p in layout.parameters:
         u = rng.uniform(-1.0, 1.0) * scale
@@ -58,9 +61,9 @@ def perturbed_parameters(robot: Robot, rng: np.random.Generator, scale: float = 
             v = p.nominal * (1 + 0.10 * u)
         elif p.group == "offset":
             v = p.nominal + math.radians(10.0) * u
-        elif p.group in ("gain", "coefficient"):
+        elif p.group in ("gain", "coefficient", "muscle_gain", "muscle_coefficient"):
             v = p.nominal * (1 + 0.15 * u)
-        elif p.group == "reference_pressure":
+        elif p.group in ("reference_pressure", "muscle_reference_pressure"):
             v = p.nominal + rng.uniform(1.0, 4.0) * PSI * scale
         elif p.group == "base_position":
             v = 0.03 * u
@@ -106,15 +109,23 @@ def synthetic_measurements(
     truth_options: dict | None = None,
     sag: float = 0.0,
     pressures: np.ndarray | None = None,
+    per_muscle: bool = False,
 ) -> SyntheticData:
     """Measurements of a perturbed `robot` (see perturbed_parameters; or `truth`), noise [m] per
     axis (Gaussian), outliers displaced by outlier_size [m] in a random direction. sag [1/m]: a
     gravity-like droop of the tip by sag·(horizontal reach)² along the base's −z, outside every
-    constant-curvature model."""
+    constant-curvature model. per_muscle: the truth gives each muscle its own map (drawn, or
+    the muscle_* entries of `truth`; a muscle without its own entry has its section's value)."""
     rng = np.random.default_rng(seed)
-    truth = dict(truth) if truth is not None else perturbed_parameters(robot, rng)
-    by_pressure = all(s.actuator is not None for s in robot.sections)
-    layout = layout_for(robot, "pressures" if by_pressure else "lengths")
+    truth = dict(truth) if truth is not None else perturbed_parameters(robot, rng, per_muscle=per_muscle)
+    by_pressure = all(s.actuators is not None for s in robot.sections)
+    per_muscle = per_muscle or any(name.startswith("muscle_") for name in truth)
+    layout = layout_for(robot, "pressures" if by_pressure else "lengths", ("geometry", "muscles") if per_muscle else None)
+    if per_muscle:  # a muscle-level value not given is its section's, where that is given
+        for p in layout.parameters:
+            section_name = p.name.replace("muscle_", "", 1).replace(f"[{p.actuator}]", f"[{p.section}]", 1)
+            if p.actuator >= 0 and p.name not in truth and section_name in truth:
+                truth[p.name] = truth[section_name]
     theta = np.array([truth.get(name, p.nominal) for name, p in zip(layout.names, layout.parameters)])
     if by_pressure:
         true_robot = fitted_robot(robot, layout, theta)
@@ -186,5 +197,4 @@ def _in_limits(robot, p) -> bool:
 
 
 def _lengths(robot, p):
-    return np.concatenate([s.rest_length + s.actuator.extension(p[3 * i: 3 * i + 3])
-                           for i, s in enumerate(robot.sections)])
+    return np.array([L0 + float(a.extension(x)) for L0, a, x in zip(robot.rest_lengths, robot.actuators, p)])

@@ -107,12 +107,12 @@ def _robot_data(model: Model) -> dict:
     robot = model.robot
     bounds = robot.feasible_length_bounds
     A, b = robot.sum_constraints()
-    affine = all(s.actuator is None or s.actuator.is_affine for s in robot.sections)
+    affine = all(a is None or a.is_affine for a in robot.actuators)
     slopes = robot.pressure_slopes(robot.rest_lengths) if robot.has_pressure.any() else np.zeros(robot.n_actuators)
     gain = np.zeros(robot.n_actuators)
-    for i, sec in enumerate(robot.sections):
-        if sec.actuator is not None and sec.actuator.is_affine:
-            gain[3 * i:3 * i + 3] = sec.actuator.gain
+    for j, a in enumerate(robot.actuators):  # per muscle
+        if a is not None and a.is_affine:
+            gain[j] = a.gain
     p_ref = np.zeros(robot.n_actuators)
     if robot.has_pressure.all():
         p_ref = robot.pressures_from_lengths(robot.rest_lengths)
@@ -148,7 +148,7 @@ def _controller_defaults(model: Model) -> str:
 
 
 def data_affine(model: Model) -> bool:
-    return all(s.actuator is None or s.actuator.is_affine for s in model.robot.sections)
+    return all(a is None or a.is_affine for a in model.robot.actuators)
 
 
 def _table(model: Model, data: dict) -> str:

@@ -201,7 +201,7 @@ def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
         if n_given != robot.n_actuators:
             reason = f"the paper's configurations give {n_given} pressures, robot '{robot.name}' has " \
                      f"{robot.n_actuators} actuators"
-        elif any(s.actuator is None for s in robot.sections):
+        elif any(s.actuators is None for s in robot.sections):
             reason = f"robot '{robot.name}' has no pressure actuator model to map the paper's pressures"
         else:
             reason = ""

@@ -42,20 +42,23 @@ def scaled_robot(robot: Robot, part: str, factor: float) -> Robot:
         if part == "radius":
             sections.append(replace(s, radius=s.radius * factor))
         elif part == "length":
-            act = s.actuator
-            if isinstance(act, AffineActuator):
-                act = replace(act, gain=act.gain * factor)
-            elif act is not None:
+            if s.actuators is not None and not _affine(s):
                 raise ValueError("part 'length' needs affine actuators")
+            act = None if s.actuators is None else [replace(a, gain=a.gain * factor) for a in s.actuators]
             limits = tuple((lo * factor, hi * factor) for lo, hi in s.length_limits)
             sections.append(replace(s, rest_length=s.rest_length * factor, length_limits=limits, actuator=act))
         else:
-            if not isinstance(s.actuator, AffineActuator):
+            if s.actuators is None or not _affine(s):
                 raise ValueError("part 'extension' needs affine pressure actuators")
             limits = tuple((lo, s.rest_length + (hi - s.rest_length) * factor) for lo, hi in s.length_limits)
-            sections.append(replace(s, actuator=replace(s.actuator, gain=s.actuator.gain * factor),
+            sections.append(replace(s, actuator=[replace(a, gain=a.gain * factor) for a in s.actuators],
                                     length_limits=limits))
     return replace(robot, sections=sections, name=f"{robot.name} ({part} ×{factor:g})")
+
+
+def _affine(section) -> bool:
+    """Every muscle of the section has an affine map (False without maps)."""
+    return section.actuators is not None and all(isinstance(a, AffineActuator) for a in section.actuators)
 
 
 @dataclass
@@ -100,8 +103,8 @@ def sensitivity_study(robot: Robot, configs: ConfigurationSet, lengths_of, optio
         return acc, ms
 
     acc0, ms0 = run(robot)
-    parts = [p for p in PARTS if p != "extension" or all(isinstance(s.actuator, AffineActuator) for s in robot.sections)]
-    if any(s.actuator is not None and not isinstance(s.actuator, AffineActuator) for s in robot.sections):
+    parts = [p for p in PARTS if p != "extension" or all(_affine(s) for s in robot.sections)]
+    if any(s.actuators is not None and not _affine(s) for s in robot.sections):
         parts = [p for p in parts if p == "radius"]
     if all(c.pressures is None for c in configs.configurations):
         parts = [p for p in parts if p != "extension"]  # the actuator gain does not change given lengths

@@ -175,9 +175,10 @@ class ResolvedRateController:
         self._pressure = None
         affine = None
         if self.robot.has_pressure.all():
-            if all(s.actuator.is_affine for s in self.robot.sections):
-                g = np.repeat([s.actuator.gain for s in self.robot.sections], 3)
-                self._p0 = np.repeat([s.actuator.reference_pressure for s in self.robot.sections], 3)
+            maps = self.robot.actuators  # per muscle
+            if all(a.is_affine for a in maps):
+                g = np.array([a.gain for a in maps])
+                self._p0 = np.array([a.reference_pressure for a in maps])
                 self._L0 = self.robot.rest_lengths.copy()
                 self._inv_gain = 1.0 / g
                 self._pressure = self._affine_pressures

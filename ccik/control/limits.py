@@ -102,11 +102,11 @@ class PressureBounds(Limit):
     def position_box(self, q):
         n = self.robot.n_actuators
         lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
-        for i, s in enumerate(self.robot.sections):
-            if s.actuator is not None:
-                rows = slice(3 * i, 3 * i + 3)
-                e = s.actuator.extension(np.array(s.actuator.pressure_limits))
-                lo[rows], hi[rows] = s.rest_length + e[0], s.rest_length + e[1]
+        L0 = self.robot.rest_lengths
+        for j, a in enumerate(self.robot.actuators):
+            if a is not None:
+                e = a.extension(np.array(a.pressure_limits))
+                lo[j], hi[j] = L0[j] + e[0], L0[j] + e[1]
         return lo, hi
 
 
@@ -145,25 +145,23 @@ class PressureRateLimit(Limit):
     robot: Robot
 
     def __post_init__(self):
-        object.__setattr__(self, "static", all(
-            s.actuator is None or s.actuator.is_affine for s in self.robot.sections))
+        object.__setattr__(self, "static", all(a is None or a.is_affine for a in self.robot.actuators))
 
     def rate_box(self, q, dt):
         n = self.robot.n_actuators
         lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
-        for i, s in enumerate(self.robot.sections):
-            a = s.actuator
+        L0 = self.robot.rest_lengths
+        for j, a in enumerate(self.robot.actuators):  # each muscle its own map
             if a is None or not math.isfinite(a.pressure_rate_limit):
                 continue
-            rows = slice(3 * i, 3 * i + 3)
             step = a.pressure_rate_limit * dt
             if a.is_affine:
-                lo[rows], hi[rows] = -a.gain * step, a.gain * step
+                lo[j], hi[j] = -a.gain * step, a.gain * step
                 continue
-            e = q[rows] - s.rest_length
+            e = q[j] - L0[j]
             p = a.pressure(e)
-            lo[rows] = np.minimum(_extension(a, p - step) - e, 0.0)
-            hi[rows] = np.maximum(_extension(a, p + step) - e, 0.0)
+            lo[j] = min(float(_extension(a, p - step)) - e, 0.0)
+            hi[j] = max(float(_extension(a, p + step)) - e, 0.0)
         return lo, hi
 
 

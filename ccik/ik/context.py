@@ -63,10 +63,9 @@ def context(model) -> Context:
         compiled = CompiledLM(lib, pointer, model.geometry, lb, ub, A, b)
     affine = None
     has_pressure = bool(np.all(robot.has_pressure))
-    if has_pressure and all(getattr(s.actuator, "is_affine", False) for s in robot.sections):
-        rep = lambda f: np.repeat([f(s) for s in robot.sections], 3)  # noqa: E731
-        affine = (rep(lambda s: s.rest_length), rep(lambda s: s.actuator.gain),
-                  rep(lambda s: s.actuator.reference_pressure),
+    if has_pressure and all(a.is_affine for a in robot.actuators):
+        affine = (robot.rest_lengths, np.array([a.gain for a in robot.actuators]),
+                  np.array([a.reference_pressure for a in robot.actuators]),
                   robot.pressure_limits[:, 0].copy(), robot.pressure_limits[:, 1].copy())
     weight = float(sum(s.rest_length for s in robot.sections))
     ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure)
