@@ -302,6 +302,13 @@ def calibrate(
         message = (f"the fitted values do not make a valid robot: {exc}; constrain the map with a prior "
                    "(prior={'coefficient': σ}) or a lower polynomial order, or fit over the full pressure range")
 
+    if new_robot is not None:
+        for i, (s, t) in enumerate(zip(robot.sections, new_robot.sections)):
+            L0 = theta[layout.index(f"rest_length[{i}]")]
+            if t.rest_length != L0:
+                notes.append(f"section {i}: its muscles' fitted thresholds lie outside their pressure limits in "
+                             f"the fit's gauge; the fitted robot moves rest_length[{i}] ({L0:.6g} → "
+                             f"{t.rest_length:.6g} m) and them together into the limits (the same lengths)")
     R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
     base = np.eye(4)
     base[:3, :3] = R_fit

@@ -18,7 +18,9 @@ def register(sub):
     p.add_argument("--measured", required=True, metavar="FILE",
                    help="measurements: CSV with a unit header (p1 [psi], ..., x [mm], y [mm], z [mm]) or .npz")
     p.add_argument("--parameters", default=None, metavar="LIST",
-                   help="comma-separated names or groups (default: geometry,actuators,base_pose,marker_offset)")
+                   help="comma-separated names or groups (default: geometry,actuators,base_pose,marker_offset; "
+                        "per-muscle maps: muscles, or muscle_gain, muscle_reference_pressure, muscle_coefficient, "
+                        "or one muscle's, e.g. muscle_gain[4], in place of its section's)")
     p.add_argument("--loss", default="linear", choices=("linear", "huber", "soft_l1"), help="robust loss")
     p.add_argument("--loss-scale", type=float, default=None, metavar="M", help="robust loss scale [m]")
     p.add_argument("--folds", type=int, default=5, help="k of the k-fold cross-validation (0: skip)")
