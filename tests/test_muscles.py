@@ -218,6 +218,17 @@ def test_robot_file_per_muscle_tables(tmp_path):
         ccik.load_robot(path)
 
 
+def test_readme_per_muscle_example_loads(tmp_path):
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("**Per-muscle maps.**"):].split("```toml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "pm.toml"
+    path.write_text('name = "pm"\nlength_unit = "mm"\npressure_unit = "psi"\n' + block)
+    a, b, c = ccik.load_robot(path).sections[0].actuators
+    assert (a.gain, b.reference_pressure, c.coefficients[1]) == pytest.approx((1.1e-3 / PSI, 3 * PSI, 4e-6 / PSI**2))
+
+
 # --- calibration ------------------------------------------------------------------------------
 def _mp_measurement(robot, layout, theta, u, R_guess):
     """Tip marker in the measurement frame at 40 digits: exact arcs, each muscle's map from its
@@ -335,6 +346,7 @@ def test_per_muscle_fit_recovers_each_gain_and_section_fit_cannot(tmp_path):
     # L0 and a section's three thresholds meet only in L0 − g_j·r_j: one of them per section is the gauge
     assert set(fit.identifiability.unidentifiable) == {"offset[0]"} | {f"muscle_reference_pressure[{j}]" for j in (2, 5, 8)}
     floor = held.noise_rms
+    print(f"held-out RMS per muscle {heldout(fit) * 1e3:.3f} mm, noise floor {floor * 1e3:.3f} mm")
     assert heldout(fit) <= 1.1 * floor, (heldout(fit), floor)
     # the fitted robot reproduces the fit's predictions through its own per-muscle maps, and its
     # every threshold lies within its pressure limits (L0 moved with them where needed)
@@ -351,6 +363,7 @@ def test_per_muscle_fit_recovers_each_gain_and_section_fit_cannot(tmp_path):
     _assert_same_robot(loaded, robot)
 
     section = calibrate(OCTARM, syn.measurements, cv_folds=0)  # the section-level default
+    print(f"held-out RMS per section {heldout(section) * 1e3:.3f} mm")
     assert heldout(section) > 5 * floor, heldout(section)
 
 
