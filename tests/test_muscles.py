@@ -409,3 +409,37 @@ def test_a_muscle_never_pressurised_is_named():
     assert "muscle_gain[4]" in ident.unidentifiable and "no effect" in ident.message
     assert {p.name: p.status for p in fit.parameters}["muscle_gain[4]"] == "fixed: unidentifiable"
     assert [n for n in ident.unidentifiable if n.startswith("muscle_gain")] == ["muscle_gain[4]"]
+
+
+def _predicted_by_robot(result, pressures):
+    """Tips in the measurement frame through the fitted Robot's own maps and FK (not θ)."""
+    robot = result.robot
+    T = ccik.make_model(robot, "allen").fk_batch(np.array([robot.lengths_from_pressures(p) for p in pressures]))
+    B = result.base_pose
+    return (T[:, :3, 3] + T[:, :3, :3] @ result.marker_offset) @ B[:3, :3].T + B[:3, 3]
+
+
+def test_polynomial_and_affine_muscles_fit_and_the_fitted_robot_reproduces_the_fit():
+    """A robot whose sections mix polynomial and affine muscles (so only per-muscle parameters
+    exist): thresholds of 1–4 psi on every muscle, fitted to the noise floor; the fitted robot
+    keeps every threshold within its limits (L0, thresholds and coefficients moved together)
+    and gives the fit's own predictions."""
+    secs = []
+    for s in OCTARM.sections:
+        g = s.actuator.gain
+        secs.append(Section(rest_length=s.rest_length, radius=s.radius, actuator=[
+            PolynomialActuator(coefficients=(0.8 * g, 0.4 * g / (90 * PSI)), pressure_limits=(0, 90 * PSI)),
+            AffineActuator(gain=g, pressure_limits=(0, 90 * PSI)),
+            PolynomialActuator(coefficients=(1.1 * g, -0.1 * g / (90 * PSI)), pressure_limits=(0, 80 * PSI))]))
+    robot = ccik.Robot(sections=secs, name="mixed")
+    syn = synthetic_measurements(robot, 100, 5e-4, seed=3)
+    assert "muscle_coefficient[8][2]" in syn.truth and "gain[0]" not in syn.truth
+    fit = calibrate(robot, syn.measurements, cv_folds=0)
+    assert fit.ok, fit.message
+    noise = float(np.sqrt(np.mean(syn.noise**2)))  # per coordinate
+    assert fit.rms_after <= 1.1 * math.sqrt(3) * noise
+    for s in fit.robot.sections:
+        for a in s.actuators:
+            assert a.pressure_limits[0] <= a.reference_pressure <= a.pressure_limits[1]
+    P = syn.measurements.pressures[:25]
+    np.testing.assert_allclose(_predicted_by_robot(fit, P), fit.predict(pressures=P), atol=1e-9)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.polynomial import Polynomial
 
 from ..actuators import PolynomialActuator
 from ..robot import Robot
@@ -45,19 +46,39 @@ def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Ro
 def _in_limits_gauge(L0: float, maps: tuple, values: list) -> tuple[float, list]:
     """(L0, values) giving the same lengths with every reference pressure within its limits.
 
-    values: per muscle (gain or coefficients, reference pressure). Affine muscles: l_j = L0 +
-    g_j·(p − r_j) is unchanged by L0 → L0 + δ, r_j → r_j + δ/g_j; δ is the smallest shift that
-    brings every r_j within [p_min,j, p_max,j] (none if they already are, or if no shift can:
-    then the actuator's own check reports it). Unchanged otherwise."""
+    values: per muscle (gain or coefficients, reference pressure r_j). With e_j the muscle's
+    extension as a function of p, l_j = L0 + e_j(p) is unchanged by L0 → L0 + δ, e_j → e_j − δ:
+    the new reference r'_j solves e_j(r'_j) = δ (affine: r_j + δ/g_j) and the coefficients are
+    e_j's Taylor coefficients about it. δ is the smallest shift that brings every r'_j within
+    [p_min,j, p_max,j] (none if they already are, or if no shift can: then the actuator's own
+    check reports it)."""
     limits = [a.pressure_limits for a in maps]
-    if all(lo <= r <= hi for (_, r), (lo, hi) in zip(values, limits)) or not all(a.is_affine for a in maps):
+    if all(lo <= r <= hi for (_, r), (lo, hi) in zip(values, limits)):
         return L0, values
-    low = max(g * (lo - r) for (g, r), (lo, hi) in zip(values, limits))
-    high = min(g * (hi - r) for (g, r), (lo, hi) in zip(values, limits))
-    if low > high:
+    ext = [Polynomial((0.0, shape) if a.is_affine else (0.0,) + tuple(shape))(Polynomial((-r, 1.0)))
+           for a, (shape, r) in zip(maps, values)]  # e_j as a polynomial in p
+    low = max(float(e(lo)) for e, (lo, hi) in zip(ext, limits))
+    high = min(float(e(hi)) for e, (lo, hi) in zip(ext, limits))
+    if not low <= high:
         return L0, values
     delta = min(max(0.0, low), high)
-    return L0 + delta, [(g, min(max(r + delta / g, lo), hi)) for (g, r), (lo, hi) in zip(values, limits)]
+    out = []
+    for a, e, (shape, r), (lo, hi) in zip(maps, ext, values, limits):
+        if a.is_affine:
+            out.append((shape, min(max(r + delta / shape, lo), hi)))
+            continue
+        a_, b_ = lo, hi  # bisection: e_j is increasing on the limits where the map is valid
+        for _ in range(200):
+            mid = 0.5 * (a_ + b_)
+            if float(e(mid)) < delta:
+                a_ = mid
+            else:
+                b_ = mid
+        r_new = 0.5 * (a_ + b_)
+        taylor = e(Polynomial((r_new, 1.0))).coef  # e_j(r'_j + x), constant term = δ
+        coeffs = tuple(float(c) for c in np.pad(taylor[1:], (0, len(shape)))[:len(shape)])
+        out.append((coeffs, r_new))
+    return L0 + delta, out
 
 
 def _fitted_values(a, value: dict, i: int, j: int) -> tuple:

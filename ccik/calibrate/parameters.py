@@ -249,10 +249,10 @@ def _map_parameters(s, a, kind, prefix, where, i, j) -> list[Parameter]:
     span = hi - lo
     if kind == "reference":
         # A Robot's reference pressure must lie within its pressure limits (L0 is the length there).
-        # Per-muscle thresholds of affine muscles and L0 meet only in l_j = (L0 − g_j·p_ref,j) + g_j·p:
+        # Per-muscle thresholds and L0 meet only in l_j = L0 + e_j(p − p_ref,j) (affine: L0 − g_j·p_ref,j):
         # one of the four is fixed (a gauge), and the others may then need values beyond the limits;
-        # the fitted robot moves L0 and them together (exactly the same lengths) back within them.
-        wide = j >= 0 and all(m.is_affine for m in s.actuators)
+        # the fitted robot moves L0 and them together (the same lengths) back within them.
+        wide = j >= 0
         return [Parameter(f"{prefix}reference_pressure[{where}]", prefix + "reference_pressure", i,
                           a.reference_pressure, span, lo - span if wide else lo, hi + span if wide else hi,
                           "Pa", actuator=j)]
