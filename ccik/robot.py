@@ -330,8 +330,7 @@ class Robot:
                 f"pressures[{i}] = {p[i] / f:.12g} {unit} is outside its limits "
                 f"[{lim[i, 0] / f:g}, {lim[i, 1] / f:g}] {unit}"
             )
-        out = np.array([float(a.extension(p[j])) for j, a in enumerate(self.actuators)])
-        out += self.rest_lengths
+        out = self._per_muscle(lambda a, x: a.extension(x), p) + self.rest_lengths
         # A pressure at its limit can land one rounding step outside the length limit it defines
         # (90 psi -> 0.37800000000000006 m); snap such values onto the limit so that they pass
         # check_lengths. Anything further out is a real conflict and is left for the checks.
@@ -359,8 +358,18 @@ class Robot:
                     f"pressure_limits [{plim[0]:g}, {plim[1]:g}] {unit} produce; pass allow_outside_limits=True "
                     f"to extrapolate"
                 )
-        L0 = self.rest_lengths
-        return np.array([float(a.pressure(q[j] - L0[j])) for j, a in enumerate(self.actuators)])
+        return self._per_muscle(lambda a, x: a.pressure(x), q - self.rest_lengths)
+
+    def _per_muscle(self, f, x: np.ndarray) -> np.ndarray:
+        """f(map, x[rows]) for each section's rows: one call for a shared map, one per muscle otherwise."""
+        out = np.empty_like(x)
+        for i, s in enumerate(self.sections):
+            rows = slice(3 * i, 3 * i + 3)
+            if s.actuators_shared:
+                out[rows] = f(s.actuator, x[rows])
+            else:
+                out[rows] = [float(f(a, x[3 * i + k])) for k, a in enumerate(s.actuators)]
+        return out
 
     def _pressure_image(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (n,) [m]: the lengths the pressure limits produce."""

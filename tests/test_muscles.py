@@ -443,3 +443,33 @@ def test_polynomial_and_affine_muscles_fit_and_the_fitted_robot_reproduces_the_f
             assert a.pressure_limits[0] <= a.reference_pressure <= a.pressure_limits[1]
     P = syn.measurements.pressures[:25]
     np.testing.assert_allclose(_predicted_by_robot(fit, P), fit.predict(pressures=P), atol=1e-9)
+
+
+def test_cli_selects_per_muscle_groups(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    truth = _muscle_truth(11)
+    syn = synthetic_measurements(OCTARM, 120, 5e-4, seed=11, truth=truth)
+    rows = np.column_stack([syn.measurements.pressures / PSI, syn.measurements.tip_positions * 1e3])
+    csv = tmp_path / "m.csv"
+    header = ",".join([f"p{k} [psi]" for k in range(1, 10)] + ["x [mm]", "y [mm]", "z [mm]"])
+    np.savetxt(csv, rows, delimiter=",", header=header, comments="", fmt="%.12g")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-m", "ccik", "calibrate", "--measured", str(csv), "--parameters",
+                          "geometry,muscles,base_pose,marker_offset", "--folds", "0", "--out", str(tmp_path / "out"),
+                          "--json"], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    d = json.loads(run.stdout)
+    assert d["ok"] and d["rms_after_m"] < 1e-3
+    robot = ccik.load_robot(d["files"]["robot"])
+    gains = [a.gain for a in robot.actuators]
+    np.testing.assert_allclose(gains, [truth[f"muscle_gain[{j}]"] for j in range(9)], rtol=0.03)
+    assert len(set(gains)) == 9
+    bad = subprocess.run([sys.executable, "-m", "ccik", "calibrate", "--measured", str(csv), "--parameters",
+                          "gain[0],muscle_gain[1]"], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert bad.returncode == 1 and "muscle_gain[0..2]" in bad.stderr and bad.stderr.count("\n") == 1
