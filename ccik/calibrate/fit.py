@@ -49,7 +49,8 @@ def calibrate(
     """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
     CSV/.npz path) of `parameters` (names or groups, see ccik.calibrate.parameters; default:
     geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
-    tips [m, measurement frame].
+    tips [m, measurement frame]. Per-muscle maps: "muscles" (or muscle_gain, muscle_coefficient,
+    muscle_reference_pressure, or one muscle's, muscle_gain[4]) in place of the section's shared map.
 
     loss: "linear", "huber" or "soft_l1" on each sample's tip-error norm, with `loss_scale` [m]
     (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
