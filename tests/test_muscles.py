@@ -213,6 +213,15 @@ def test_robot_file_per_muscle_tables(tmp_path):
         with pytest.raises(ccik.RobotFileError) as info:
             ccik.load_robot(path)
         assert field in str(info.value), str(info.value)
+    # per-muscle length limits: three pairs, in the file's length unit
+    path.write_text(_FILE.format(body="length_limits = [[295, 400], [297, 390], [300, 380]]\n" + _TABLES))
+    assert ccik.load_robot(path).sections[0].length_limits[1] == pytest.approx((0.297, 0.39))
+    for pairs, field in (("[[295, 400], [297, 390]]", "section[0].length_limits"),
+                         ("[[295, 400], [297], [300, 380]]", "section[0].length_limits[1]")):
+        path.write_text(_FILE.format(body=f"length_limits = {pairs}\n" + _TABLES))
+        with pytest.raises(ccik.RobotFileError) as info:
+            ccik.load_robot(path)
+        assert field in str(info.value), str(info.value)
     path.write_text(_FILE.format(body=_TABLES).replace('pressure_unit = "psi"\n', ""))
     with pytest.raises(ccik.RobotFileError, match="pressure_unit"):
         ccik.load_robot(path)
