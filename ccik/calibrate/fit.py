@@ -49,7 +49,8 @@ def calibrate(
     """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
     CSV/.npz path) of `parameters` (names or groups, see ccik.calibrate.parameters; default:
     geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
-    tips [m, measurement frame].
+    tips [m, measurement frame]. Per-muscle maps: "muscles" (or muscle_gain, muscle_coefficient,
+    muscle_reference_pressure, or one muscle's, muscle_gain[4]) in place of the section's shared map.
 
     loss: "linear", "huber" or "soft_l1" on each sample's tip-error norm, with `loss_scale` [m]
     (default: from the residuals of a first linear fit, 2 × their median). prior: {name or group:
@@ -102,9 +103,9 @@ def calibrate(
     if not (isinstance(measurement_noise, (int, float)) and math.isfinite(measurement_noise) and measurement_noise > 0):
         raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
 
-    layout = layout_for(robot, data.input_kind)
     if parameters is None and data.tip_poses is not None:
         parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
+    layout = layout_for(robot, data.input_kind, parameters)  # per-muscle maps where selected
     selected = layout.select(parameters)
     N = len(data)
     if 3 * N <= len(selected):
@@ -302,6 +303,13 @@ def calibrate(
         message = (f"the fitted values do not make a valid robot: {exc}; constrain the map with a prior "
                    "(prior={'coefficient': σ}) or a lower polynomial order, or fit over the full pressure range")
 
+    if new_robot is not None:
+        for i, (s, t) in enumerate(zip(robot.sections, new_robot.sections)):
+            L0 = theta[layout.index(f"rest_length[{i}]")]
+            if t.rest_length != L0:
+                notes.append(f"section {i}: its muscles' fitted thresholds lie outside their pressure limits in "
+                             f"the fit's gauge; the fitted robot moves rest_length[{i}] ({L0:.6g} → "
+                             f"{t.rest_length:.6g} m) and them together into the limits (the same lengths)")
     R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
     base = np.eye(4)
     base[:3, :3] = R_fit
