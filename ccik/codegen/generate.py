@@ -298,8 +298,11 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
             _, info = lm.solve_one(fkj, pb, rest if q0 is None else q0, lm.LMOptions())
             if info.status == lm.CONVERGED:
                 return p, q0
-    # Last resort (never needed by the bundled robots): the tip at the bent start, from there.
-    return np.array([float(_decimal(v)) for v in model.fk(bent)[:3, 3]]), bent
+    # Last resort (never needed by the bundled robots; e.g. an inextensible section whose limits
+    # allow only its rest lengths): the rest tip from the rest lengths, else the bent start's.
+    if starts[0] is None:
+        return np.array([float(_decimal(v)) for v in model.fk(rest)[:3, 3]]), None
+    return np.array([float(_decimal(v)) for v in model.fk(bent, allow_outside_limits=True)[:3, 3]]), bent
 
 
 def _render(name: str, **values) -> str:
