@@ -199,7 +199,7 @@ def _equivalent_truth(truth, robot, result):
     for i, s in enumerate(robot.sections):
         eq[f"offset[{i}]"] = truth[f"offset[{i}]"] - b
         eq[f"rest_length[{i}]"] = truth[f"rest_length[{i}]"] - truth[f"gain[{i}]"] * (
-            truth[f"reference_pressure[{i}]"] - s.actuator.reference_pressure)
+            truth[f"reference_pressure[{i}]"] - s.actuators[0].reference_pressure)  # (shared maps here)
     m = Rz.T @ np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     Rb = rotation_matrix([truth[f"base_rotation[{a}]"] for a in "xyz"]) @ Rz
     r_rel = _log(result.rotation_guess.T @ Rb)
