@@ -26,6 +26,20 @@ def _mp_rotation(w):
     return mp.eye(3) + (mp.sin(a) / a) * K + ((1 - mp.cos(a)) / a**2) * K * K
 
 
+def mp_column(robot, layout, theta, u, R_guess, j, measure=None) -> np.ndarray:
+    """Column j of the measurement Jacobian by a 40-digit central difference (step 1e-15 of the
+    parameter's scale) of `measure` (default _mp_measurement), independent of CasADi; call
+    inside mp.workdps(40)."""
+    measure = measure or _mp_measurement
+    h = mp.mpf(10) ** -15 * layout.scales[j]
+    tp = [mp.mpf(float(x)) for x in theta]
+    tm = list(tp)
+    tp[j] += h
+    tm[j] -= h
+    col = (measure(robot, layout, tp, u, R_guess) - measure(robot, layout, tm, u, R_guess)) / (2 * h)
+    return np.array([float(c) for c in col])
+
+
 def _mp_measurement(robot, layout, theta, u, R_guess):
     v = dict(zip(layout.names, theta))
     R, p = mp.eye(3), mp.matrix([0, 0, 0])
@@ -68,14 +82,7 @@ def _check_jacobian(robot, inputs, model, rng, **opts):
     with mp.workdps(40):
         for n in range(U.shape[0]):
             for j in range(len(layout)):
-                h = mp.mpf(10) ** -15 * layout.scales[j]
-                tp = [mp.mpf(float(x)) for x in theta]
-                tm = list(tp)
-                tp[j] += h
-                tm[j] -= h
-                col = (_mp_measurement(robot, layout, tp, U[n], R_guess)
-                       - _mp_measurement(robot, layout, tm, U[n], R_guess)) / (2 * h)
-                ref = np.array([float(c) for c in col])
+                ref = mp_column(robot, layout, theta, U[n], R_guess, j)
                 scale = max(np.linalg.norm(ref), 1e-300)
                 err = np.linalg.norm(J[n, :, j] - ref) / scale if np.linalg.norm(ref) > 0 else np.linalg.norm(J[n, :, j])
                 worst = max(worst, err)

@@ -20,6 +20,7 @@ from ccik.calibrate import calibrate, layout_for, synthetic_measurements
 from ccik.calibrate.measurement_model import MeasurementFunctions
 from ccik.control import ResolvedRateController
 from ccik.exact_arc import arc_parameters, arc_transform
+from test_calibrate import mp_column
 
 PSI = 6894.757293168361
 OCTARM = ccik.load_robot("octarm")
@@ -292,14 +293,7 @@ def test_muscle_parameter_jacobian_matches_mpmath():
             y_ref = _mp_measurement(robot, layout, [mp.mpf(float(x)) for x in theta], U[n], R_guess)
             np.testing.assert_allclose(y[n], [float(c) for c in y_ref], atol=1e-13)
             for j in muscle_columns:
-                h = mp.mpf(10) ** -15 * layout.scales[j]
-                tp = [mp.mpf(float(x)) for x in theta]
-                tm = list(tp)
-                tp[j] += h
-                tm[j] -= h
-                col = (_mp_measurement(robot, layout, tp, U[n], R_guess)
-                       - _mp_measurement(robot, layout, tm, U[n], R_guess)) / (2 * h)
-                ref = np.array([float(c) for c in col])
+                ref = mp_column(robot, layout, theta, U[n], R_guess, j, _mp_measurement)
                 assert np.linalg.norm(ref) > 0, names[j]
                 assert np.linalg.norm(J[n, :, j] - ref) <= 1e-9 * np.linalg.norm(ref), (names[j], J[n, :, j], ref)
 
