@@ -17,7 +17,9 @@ Constraints, the same in both stages (see ccik.control.limits)
                  (affine maps: ±gain·ṗ_max·dt). Outside [q_lo, q_hi] the rate wins, so the
                  box lies on the side that moves back towards the limits.
     equalities   S δq = t,  t = clip(b − S q, S·lo, S·hi)   (inextensible sums, S q⁺ = b)
-    rows         c_lo − C q ≤ C δq ≤ c_hi − C q             (user constraints on q⁺)
+    rows         c_lo − C q ≤ C δq ≤ c_hi − C q             (user constraints on q⁺), each side
+                 moved to the row's reach over the box [Σ min(C_rj·lo_j, C_rj·hi_j), Σ max(...)]
+                 when it lies beyond it: a state off a row moves back at the rate limits
 
 Stage 1, the task (`build_qp`)
     min ½‖J_t δq − dt·v*‖²_W + ½λ‖δq‖²      ⇒  H₁ = J_tᵀ W J_t + λ·I,  g₁ = −dt·J_tᵀ W v*
@@ -72,7 +74,11 @@ Solution and guarantee
     length, pressure, length-rate, pressure-rate and sum limits to rounding (≤ 1e-12 m).
 
 The default backend ("ccik") is csrc/ccik_rr.c, the same function that the generated C
-controller calls: the two controllers are one algorithm with two bindings.
+controller calls: the two controllers are one algorithm with two bindings. Other backends'
+answers are certified (ccik.control.qp.certify) before they count as solved: the active set
+they exhibit is solved exactly and must pass the KKT test with sign-constrained multipliers,
+or their own KKT residual r must bound the distance to the optimum, ‖r‖/σ_min(H) ≤ 1e-9 in
+scaled units (a small residual alone is not enough: σ_min ~ 1e-9 with the default damping).
 """
 
 from __future__ import annotations
