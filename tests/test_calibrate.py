@@ -337,8 +337,12 @@ def test_tendon_arms_with_length_data():
         result = calibrate(robot, data)
         assert result.ok, result.message
         assert result.rms_after < 1.2 * 2e-5 * math.sqrt(3) and result.rms_before > 1e-3
-        # With length commands L0 enters the Allen model nowhere (the arc length is the mean length).
-        assert {f"rest_length[{i}]" for i in range(robot.n_sections)} <= set(result.identifiability.unidentifiable)
+        # With length commands an inextensible section's L0 is the data's l1 + l2 + l3 over 3 (it
+        # enters the Allen model nowhere else), set from them rather than fitted.
+        status = {p.name: p for p in result.parameters}
+        for i, s in enumerate(robot.sections):
+            assert status[f"rest_length[{i}]"].status.startswith("set from the data")
+            assert abs(status[f"rest_length[{i}]"].fitted - data.lengths[:, 3 * i:3 * i + 3].sum(axis=1).mean() / 3) < 1e-15
         assert np.allclose(result.base_pose[:3, 3], [1.0, 2.0, -0.5], atol=2e-3)
 
 

@@ -9,12 +9,14 @@ from typing import Callable
 
 import numpy as np
 
+from ..inputs import positive_number
 from ..robot import Robot
 from ..robot_file import load_robot
 from .fitted_robot import fitted_robot
 from .identifiability import DEFAULT_TOLERANCE, _condition, _reduced, analyse
 from .measurement_model import MeasurementFunctions, rotation_matrix
 from .measurements import Measurements, load_measurements
+from .plausibility import check_actuator_maps
 from .parameters import DEFAULT_PARAMETERS, ParameterLayout, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .solver import LOSSES, levenberg_marquardt
@@ -86,26 +88,45 @@ def calibrate(
     if not isinstance(data, Measurements):
         raise ValueError(f"data must be a ccik.Measurements or a measurements file, got {type(data).__name__}")
     data.check_for(robot)
-    if loss not in LOSSES:
+    if not isinstance(loss, str) or loss not in LOSSES:
         raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-    if loss_scale is not None and not (math.isfinite(loss_scale) and loss_scale > 0):
-        raise ValueError(f"loss_scale must be a positive length [m], got {loss_scale}")
-    if not (isinstance(cv_folds, (int, np.integer)) and not isinstance(cv_folds, bool) and cv_folds >= 0 and cv_folds != 1):
+    if loss_scale is not None:
+        loss_scale = positive_number("loss_scale", loss_scale, unit="m")
+    if isinstance(cv_folds, bool) or not isinstance(cv_folds, (int, np.integer)) or cv_folds < 0 or cv_folds == 1:
         raise ValueError(f"cv_folds must be 0 (no cross-validation) or an integer ≥ 2, got {cv_folds!r}")
-    if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 1):
-        raise ValueError(f"max_iterations must be a positive integer, got {max_iterations!r}")
-    if not (isinstance(time_limit, (int, float)) and time_limit > 0):
-        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    max_iterations = positive_number("max_iterations", max_iterations, integer=True)
+    time_limit = positive_number("time_limit", time_limit, unit="s")
     noise_given = measurement_noise is not None
     if measurement_noise is None:
         measurement_noise = DEFAULT_NOISE
-    if not (isinstance(measurement_noise, (int, float)) and math.isfinite(measurement_noise) and measurement_noise > 0):
-        raise ValueError(f"measurement_noise must be a positive length [m], got {measurement_noise}")
+    measurement_noise = positive_number("measurement_noise", measurement_noise, unit="m")
+    orientation_weight = positive_number("orientation_weight", orientation_weight, unit="m/rad")
+    # A tolerance of 0 (or below) would disable the rank test, 1 or more would fix everything.
+    identifiability_tolerance = positive_number("identifiability_tolerance", identifiability_tolerance)
+    if identifiability_tolerance >= 1:
+        raise ValueError(f"identifiability_tolerance must be below 1 (a relative column distance), "
+                         f"got {identifiability_tolerance!r}")
+    max_relative_standard_error = positive_number("max_relative_standard_error", max_relative_standard_error)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be a callable taking one line of text, or None, got {progress!r}")
+    prior = _check_prior(prior)
 
     layout = layout_for(robot, data.input_kind)
     if parameters is None and data.tip_poses is not None:
         parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
     selected = layout.select(parameters)
+    # Length data of an inextensible section fix its L0 (l1 + l2 + l3 = 3·L0 on every row): a
+    # free rest_length there is set from the sums, not fitted; off-sum rows are refused.
+    free_l0 = {layout.parameters[i].section: int(i) for i in selected if layout.parameters[i].group == "rest_length"}
+    from_sums = {free_l0[k]: L0 for k, L0 in data.rest_lengths_from_sums(robot, free_l0).items()}
+    for i, L0 in from_sums.items():
+        if not layout.lower[i] <= L0 <= layout.upper[i]:
+            raise ValueError(f"Measurements: the lengths of section {layout.parameters[i].section} sum to "
+                             f"3·{L0:.6g} m, outside the bounds of {layout.names[i]} "
+                             f"[{layout.lower[i]:.6g}, {layout.upper[i]:.6g}] m: check the length unit")
+    selected = np.array([i for i in selected if i not in from_sums], dtype=int)
     N = len(data)
     if 3 * N <= len(selected):
         raise ValueError(
@@ -113,8 +134,6 @@ def calibrate(
             f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
         )
     functions = MeasurementFunctions(robot, model, model_options, layout)
-    if not (math.isfinite(orientation_weight) and orientation_weight > 0):
-        raise ValueError(f"orientation_weight must be a positive length per radian [m/rad], got {orientation_weight}")
     rotations = None if data.tip_poses is None else data.tip_poses[:, :3, :3]
     problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
                        rotations, orientation_weight)
@@ -149,6 +168,9 @@ def calibrate(
         frame_note += f" (only base_{'position' if fit_position else 'rotation'} fitted)"
     for k, a in enumerate("xyz"):
         theta0[layout.index(f"base_position[{a}]")] = t0[k]
+    reported_nominal = theta0.copy()  # the table's nominal: the input robot's L0, not the sums'
+    for i, L0 in from_sums.items():
+        theta0[i] = L0
     problem.nominal = theta0.copy()
     problem.rotation_guess = R0
     problem.lower = layout.lower + (theta0 - layout.nominal)  # the base position's box moves with its guess
@@ -194,7 +216,7 @@ def calibrate(
     # noise floor: a muscle-numbering error is a common local minimum that LM cannot leave.
     restarts = []
     if _noise_per_coordinate(problem.residuals(fit.theta)) > 3.0 * measurement_noise:
-        best = fit
+        best, best_start = fit, None
         for i in kept:
             if layout.parameters[i].group != "offset":
                 continue
@@ -204,11 +226,22 @@ def calibrate(
                 trial = problem.fit(kept, start, "linear", 1.0, max_iterations, time_limit, lambda m: None)
                 iterations += trial.iterations
                 if trial.converged and trial.cost < best.cost:
-                    best = trial
-                    restarts.append(f"{layout.names[i]} {math.degrees(shift):+.0f}°")
+                    best, best_start = trial, (i, shift)
         if best is not fit:
-            say(f"a restart with {restarts[-1]} from nominal reached a lower cost")
-            restarts = [restarts[-1]]
+            # A restart that came back to the first fit's offsets (mod 360°) is the same minimum
+            # reached a little lower, not a muscle-numbering error: only a kept offset that
+            # moved by more than 60° from the first fit's is named.
+            moved = [(layout.names[j], math.degrees(_wrapped(best.theta[j] - fit.theta[j]))) for j in kept
+                     if layout.parameters[j].group == "offset"
+                     and abs(_wrapped(best.theta[j] - fit.theta[j])) > math.pi / 3.0]
+            i, shift = best_start
+            if moved:
+                restarts = [f"{layout.names[i]} {math.degrees(shift):+.0f}°"
+                            + "".join(f"; {name} moved {deg:+.0f}° from the first fit's" for name, deg in moved)]
+                say(f"a restart with {restarts[0]} from nominal reached a lower cost")
+            else:
+                say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° returned to the first fit's "
+                    "offsets at a slightly lower cost")
             fit = best
     if loss != "linear":
         if scale is None:  # from the linear fit, then once more from the robust one
@@ -245,9 +278,11 @@ def calibrate(
     se = problem.standard_errors(theta, kept, loss, scale or 1.0)
     estimates = []
     for i, p in enumerate(layout.parameters):
-        status = "fitted" if i in kept else "fixed: unidentifiable" if p.name in report.unidentifiable else "not selected"
-        change = 100.0 * (theta[i] - theta0[i]) / abs(theta0[i]) if theta0[i] != 0 else float("nan")
-        estimates.append(ParameterEstimate(p.name, p.unit, float(theta0[i]), float(theta[i]),
+        status = ("fitted" if i in kept else "set from the data: l1 + l2 + l3 = 3·L0" if i in from_sums
+                  else "fixed: unidentifiable" if p.name in report.unidentifiable else "not selected")
+        nominal = reported_nominal[i]
+        change = 100.0 * (theta[i] - nominal) / abs(nominal) if nominal != 0 else float("nan")
+        estimates.append(ParameterEstimate(p.name, p.unit, float(nominal), float(theta[i]),
                                            float(se.get(i, float("nan"))), float(change), status))
     width = problem.upper - problem.lower
     at_bound = [layout.names[i] for i in kept
@@ -302,6 +337,16 @@ def calibrate(
         message = (f"the fitted values do not make a valid robot: {exc}; constrain the map with a prior "
                    "(prior={'coefficient': σ}) or a lower polynomial order, or fit over the full pressure range")
 
+    if new_robot is not None and data.input_kind == "pressures":
+        # A gain far from nominal, or data in a corner of the limits, is a warning (the fit does
+        # reproduce the data, and a nominal gain may be a rough guess: started from gains ×0.2 the
+        # fit recovers the truth); a map that takes the pressure limits to lengths outside
+        # 0.5–2 L0 is not a physical muscle and would be saved as such: not ok.
+        map_notes, implausible = check_actuator_maps(robot, new_robot, data.pressures)
+        notes += map_notes
+        if implausible:
+            ok, status = False, "implausible_robot"
+            message += "; " + implausible
     R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
     base = np.eye(4)
     base[:3, :3] = R_fit
@@ -340,6 +385,27 @@ def _cross_validate(robot, data, n_fitted, k, seed, options):
         errors[fold] = np.linalg.norm(sub.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
     note = f"{failed} of {k} cross-validation fits failed or did not converge" if failed else ""
     return errors, note
+
+
+def _wrapped(angle: float) -> float:
+    """`angle` [rad] wrapped to [-π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _check_prior(prior) -> dict | None:
+    """prior as {name or group: standard deviation [SI]} (positive, finite), or ValueError
+    naming the entry; names are checked against the robot's parameters later."""
+    if prior is None:
+        return None
+    if not isinstance(prior, dict):
+        raise ValueError(f"prior must be a dict {{parameter name or group: standard deviation [SI]}}, "
+                         f"got {type(prior).__name__} {prior!r}")
+    checked = {}
+    for key, sigma in prior.items():
+        if not isinstance(key, str):
+            raise ValueError(f"prior: keys must be parameter names or groups, got {key!r}")
+        checked[key] = positive_number(f"prior[{key!r}]", sigma)
+    return checked
 
 
 def _noise_per_coordinate(residuals) -> float:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..inputs import real_array
 from ..robot import Robot
 from ..units import LENGTH_UNITS, PRESSURE_UNITS
 
@@ -93,6 +94,49 @@ class Measurements:
     def __len__(self):
         return self.inputs.shape[0]
 
+    def rest_lengths_from_sums(self, robot: Robot, free_sections=()) -> dict[int, float]:
+        """{section: L0 [m]} that length data determine for the inextensible sections whose
+        rest_length is free (in `free_sections`), after checking every inextensible section's
+        sums l1 + l2 + l3.
+
+        An inextensible section's three lengths always sum to 3·L0, so its rows must agree to
+        ccik.model.SUM_TOL (1e-9 m, the tolerance of the models' own FK check): with L0 free they
+        must share one sum (which then is 3·L0, not a fitted value), otherwise they must meet the
+        nominal 3·L0. Anything else is a ValueError naming the section and rows, so that the
+        fitted robot can evaluate its own training data. Pressure data: {} (nothing to check).
+        """
+        from ..model import SUM_TOL
+
+        if self.input_kind != "lengths":
+            return {}
+        found = {}
+        free = set(int(i) for i in free_sections)
+        for i, s in enumerate(robot.sections):
+            if s.extensible:
+                continue
+            sums = self.lengths[:, 3 * i:3 * i + 3].sum(axis=1)
+            if i in free:
+                target = float(np.mean(sums))
+                bad = np.flatnonzero(np.abs(sums - target) > SUM_TOL)
+                if bad.size:
+                    raise ValueError(
+                        f"Measurements: section {i} of robot '{robot.name}' is inextensible, so l1 + l2 + l3 = 3·L0 "
+                        f"on every row, but the rows' sums range from {sums.min():.9g} to {sums.max():.9g} m "
+                        f"(rows {_rows(bad)} are more than {SUM_TOL:g} m from their mean {target:.9g} m): "
+                        "check the lengths, or project each row onto one sum")
+                found[i] = target / 3.0
+            else:
+                target = 3.0 * s.rest_length
+                bad = np.flatnonzero(np.abs(sums - target) > SUM_TOL)
+                if bad.size:
+                    worst = bad[np.argmax(np.abs(sums[bad] - target))]
+                    raise ValueError(
+                        f"Measurements: section {i} of robot '{robot.name}' is inextensible (l1 + l2 + l3 = 3·L0 = "
+                        f"{target:.9g} m), but rows {_rows(bad)} are off by more than {SUM_TOL:g} m (row {worst}: "
+                        f"{sums[worst] - target:+.3g} m); fit rest_length[{i}] (the sums then give L0) if the lengths "
+                        "are right, or correct them")
+        return found
+
     def subset(self, rows) -> "Measurements":
         rows = np.asarray(rows)
         kw = {self.input_kind: self.inputs[rows]}
@@ -130,11 +174,14 @@ class Measurements:
             raise ValueError(f"Measurements: lengths[{r}, {c}] = {self.lengths[r, c]} m is not positive")
 
 
+def _rows(rows, limit: int = 8) -> str:
+    """'3, 7, 12 (of 40 rows)' style list of row indices."""
+    head = ", ".join(str(int(r)) for r in rows[:limit])
+    return head + (f", ... ({len(rows)} rows)" if len(rows) > limit else "")
+
+
 def _array(name, value, ndim) -> np.ndarray:
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"Measurements: {name} must be an array of numbers") from None
+    a = np.array(real_array(value, f"Measurements: {name}"), dtype=float)  # a copy: the caller's array may change
     if a.ndim != ndim:
         raise ValueError(f"Measurements: {name} must be {ndim}-D, got shape {a.shape}")
     if a.shape[0] == 0:

@@ -13,7 +13,8 @@ from .identifiability import Identifiability
 
 @dataclass(frozen=True)
 class ParameterEstimate:
-    """One row of the parameter table, SI units. status: "fitted", "fixed: unidentifiable" or
+    """One row of the parameter table, SI units. status: "fitted", "fixed: unidentifiable",
+    "set from the data: l1 + l2 + l3 = 3·L0" (an inextensible section's L0 given length data) or
     "not selected"; standard_error is NaN unless fitted; change_percent relative to nominal."""
 
     name: str
@@ -188,15 +189,30 @@ class CalibrationResult:
             "parameters": [p.__dict__ for p in self.parameters if p.status != "not selected"],
         }
 
-    def save(self, path, overwrite: bool = False) -> Path:
+    def save(self, path, overwrite: bool = False, allow_failed: bool = False) -> Path:
         """The fitted robot as a TOML robot file (the input file's units), loadable by
-        ccik.load_robot, with a comment block on the data and the errors. Refuses to overwrite
-        an existing file unless overwrite=True."""
+        ccik.load_robot, with a comment block on the data and the errors. `path` is a file name
+        ending in .toml (a name without a suffix gets .toml); another suffix or an existing
+        folder is a ValueError (give a file name inside it). Refuses to overwrite an existing
+        file unless overwrite=True, and a failed fit (ok=False) unless allow_failed=True (the
+        file then says FAILED in its comments), as `ccik calibrate` writes no robot for one."""
         from .robot_toml import write_robot_toml
 
         if self.robot is None:
             raise ValueError(f"no fitted robot to save: {self.message}")
-        return write_robot_toml(self, Path(path), overwrite=overwrite)
+        if not self.ok and not allow_failed:
+            raise ValueError(f"the calibration failed ({self.status}: {self.message}); refusing to save its robot "
+                             "(pass allow_failed=True to save it anyway, for diagnosis)")
+        path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{path} is a folder; give the robot file's name, e.g. {path / 'robot_calibrated.toml'}")
+        if path.suffix == "":
+            path = path.with_suffix(".toml")
+            if path.is_dir():
+                raise ValueError(f"{path} is a folder; give the robot file's name")
+        elif path.suffix.lower() != ".toml":
+            raise ValueError(f"{path}: a robot file's name must end in .toml, got {path.suffix!r}")
+        return write_robot_toml(self, path, overwrite=overwrite)
 
     def plot(self, path, overwrite: bool = False) -> Path:
         """Residuals before and after (per sample and histogram) and measured vs predicted tips

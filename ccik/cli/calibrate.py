@@ -62,6 +62,9 @@ def run(args) -> int:
     result = calibrate(robot, data, model=args.model, parameters=args.parameters, loss=args.loss,
                        loss_scale=args.loss_scale, cv_folds=args.folds, max_iterations=args.max_iterations,
                        base_pose=base_pose, measurement_noise=args.noise, progress=progress, **model_options(args))
+    for note in result.notes:  # warnings also on stderr, where a script's log sees them
+        if note.startswith("warning:"):
+            print(f"ccik: {note}", file=sys.stderr)
     files = {}
     out = prepare_output_folder(Path(args.out)) if args.out else None
     if out is not None:

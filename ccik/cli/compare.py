@@ -146,6 +146,8 @@ def run(args) -> int:
         from ..calibrate.table3 import calibrated_table3
 
         calibrated = calibrated_table3(result, calibration_data, progress=progress)
+    for warning in (result.measured.warnings if result.measured is not None else ()):
+        print(f"ccik: {warning}", file=sys.stderr)  # again after the tables, where it is seen
     if args.json:
         print(dump_json({**result.to_dict(), **({"calibrated": calibrated.to_dict()} if calibrated else {})}))
     else:

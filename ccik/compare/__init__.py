@@ -154,7 +154,7 @@ class ComparisonResult:
             d["measured"] = {
                 "measured_tip_m": dict(zip(ms.configurations, ms.measured_tips)),
                 "error_m": {m: dict(zip(ms.configurations, e)) for m, e in ms.errors.items()},
-                "table3_error_m": ms.table, "missing": ms.missing,
+                "table3_error_m": ms.table, "missing": ms.missing, "warnings": ms.warnings,
             }
         if self.stability is not None:
             d["stability"] = {
@@ -305,7 +305,10 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         extra = measured if isinstance(measured, dict) else load_measured(measured, configs.names)
         tips.update({str(k): np.asarray(v, dtype=float).reshape(3) for k, v in extra.items()})
     if tips:
-        result.measured = compare_measured(accuracy, configs, tips)
+        result.measured = compare_measured(accuracy, configs, tips,
+                                           robot_length=sum(sec.rest_length for sec in robot.sections))
+        for warning in result.measured.warnings:
+            say(warning)
     if stability:
         say("stability: sweep towards straight against the 50-digit reference")
         swept = dict(compared)

@@ -119,22 +119,44 @@ class MeasuredResult:
     errors: dict[str, np.ndarray]  # model → (k,) [m]
     table: dict[str, dict[str, float]]  # model → Table III column → mean error [m]
     missing: list[str]  # configurations without a measurement
+    warnings: list[str] = field(default_factory=list)  # implausible measurements (units, frame)
 
 
 def compare_measured(accuracy: AccuracyResult, configs: ConfigurationSet,
-                     measured: dict[str, np.ndarray]) -> MeasuredResult:
+                     measured: dict[str, np.ndarray], robot_length: float | None = None) -> MeasuredResult:
     """Errors ‖p_model − p_measured‖ [m] per configuration and their Table III means.
 
     The seed: "the errors are calculated as the euclidean error with respect to the manual
-    measurements recorded for each configuration", averaged per column.
+    measurements recorded for each configuration", averaged per column. robot_length [m] (the
+    sum of the rest lengths), if given: a measured tip further than half of it from every
+    model's prediction is named in `warnings` (as calibrate's "check units" test): no
+    constant-curvature model is that wrong, a unit or frame is.
     """
     rows = [i for i, name in enumerate(configs.names) if name in measured]
     if not rows:
         raise ValueError("no measured tip matches a configuration name")
     tips = np.array([measured[configs.names[i]] for i in rows])
     errors = {label: np.linalg.norm(t[rows] - tips, axis=1) for label, t in accuracy.tips.items()}
+    names = [configs.names[i] for i in rows]
+    warnings = []
+    if robot_length is not None and errors:
+        nearest = np.min(np.array(list(errors.values())), axis=0)
+        far = np.flatnonzero(nearest > 0.5 * robot_length)
+        if far.size:
+            predicted = np.median(np.array([np.linalg.norm(t[rows], axis=1) for t in accuracy.tips.values()]), axis=0)
+            sizes = np.linalg.norm(tips, axis=1)
+            ok = (sizes > 0) & (predicted > 0)
+            ratio = float(np.median(predicted[ok] / sizes[ok])) if ok.any() else float("nan")
+            listed = ", ".join(names[k] for k in far[:6]) + (", ..." if far.size > 6 else "")
+            warnings.append(
+                f"warning: {far.size} of {len(names)} measured tips ({listed}) are up to {nearest[far].max():.3g} m "
+                f"from every model's prediction, more than half the robot's length ({robot_length:.3g} m)"
+                + (f"; the predicted tips are about {ratio:.3g}× as far from the base as the measured ones"
+                   if np.isfinite(ratio) else "")
+                + ": check the measured file's length unit (CSV: the unit column, default m; TOML: length_unit) "
+                "and that the tips are in the robot's base frame")
     return MeasuredResult(
-        configurations=[configs.names[i] for i in rows], measured_tips=tips, errors=errors,
+        configurations=names, measured_tips=tips, errors=errors,
         table={label: table3(e, configs, rows) for label, e in errors.items()},
-        missing=[n for n in configs.names if n not in measured],
+        missing=[n for n in configs.names if n not in measured], warnings=warnings,
     )

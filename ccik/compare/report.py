@@ -74,7 +74,7 @@ def measured_lines(result) -> list[str]:
     if ms is None:
         return []
     cols = result.columns
-    out = [f"Table III: average Euclidean error against the measured tips [cm] "
+    out = list(ms.warnings) + [f"Table III: average Euclidean error against the measured tips [cm] "
            f"({len(ms.configurations)} configurations measured"
            + (f"; missing {', '.join(ms.missing)}" if ms.missing else "") + ")"]
     out += _table(["model"] + cols, [[result.label(m)] + [f"{ms.table[m][c] * 100:.2f}" for c in cols]
@@ -348,6 +348,8 @@ def markdown_report(result, figures: dict[str, str]) -> str:
            "the published formula is 0/0; ccik's `jones` model then evaluates the exact straight limit "
            "(a translation along z by the mean length), so its tip is exact there, while its Jacobian, "
            "which does not exist there in the published form, raises `SingularConfigurationError`.", ""]
+    if result.measured is not None and result.measured.warnings:
+        md += [f"**{w[0].upper() + w[1:]}.**" for w in result.measured.warnings] + [""]
     if result.measured is None:
         md += ["No measured tips were given (the seed reports only averages), so Table III is shown "
                "against the exact arc; pass `--measured FILE` for the errors against measurements.", ""]
