@@ -91,22 +91,22 @@ def calibrate(
     if not isinstance(loss, str) or loss not in LOSSES:
         raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     if loss_scale is not None:
-        loss_scale = positive_number("loss_scale", loss_scale, unit="m")
+        loss_scale = _number("loss_scale", loss_scale, unit="m")
     if isinstance(cv_folds, bool) or not isinstance(cv_folds, (int, np.integer)) or cv_folds < 0 or cv_folds == 1:
         raise ValueError(f"cv_folds must be 0 (no cross-validation) or an integer ≥ 2, got {cv_folds!r}")
-    max_iterations = positive_number("max_iterations", max_iterations, integer=True)
-    time_limit = positive_number("time_limit", time_limit, unit="s")
+    max_iterations = _number("max_iterations", max_iterations, integer=True)
+    time_limit = _number("time_limit", time_limit, unit="s")
     noise_given = measurement_noise is not None
     if measurement_noise is None:
         measurement_noise = DEFAULT_NOISE
-    measurement_noise = positive_number("measurement_noise", measurement_noise, unit="m")
-    orientation_weight = positive_number("orientation_weight", orientation_weight, unit="m/rad")
+    measurement_noise = _number("measurement_noise", measurement_noise, unit="m")
+    orientation_weight = _number("orientation_weight", orientation_weight, unit="m/rad")
     # A tolerance of 0 (or below) would disable the rank test, 1 or more would fix everything.
-    identifiability_tolerance = positive_number("identifiability_tolerance", identifiability_tolerance)
+    identifiability_tolerance = _number("identifiability_tolerance", identifiability_tolerance)
     if identifiability_tolerance >= 1:
         raise ValueError(f"identifiability_tolerance must be below 1 (a relative column distance), "
                          f"got {identifiability_tolerance!r}")
-    max_relative_standard_error = positive_number("max_relative_standard_error", max_relative_standard_error)
+    max_relative_standard_error = _number("max_relative_standard_error", max_relative_standard_error)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if progress is not None and not callable(progress):
@@ -236,9 +236,9 @@ def calibrate(
                      and abs(_wrapped(best.theta[j] - fit.theta[j])) > math.pi / 3.0]
             i, shift = best_start
             if moved:
-                restarts = [f"{layout.names[i]} {math.degrees(shift):+.0f}°"
-                            + "".join(f"; {name} moved {deg:+.0f}° from the first fit's" for name, deg in moved)]
-                say(f"a restart with {restarts[0]} from nominal reached a lower cost")
+                restarts = [f"{layout.names[i]} {math.degrees(shift):+.0f}° was kept, which moved "
+                            + ", ".join(f"{name} by {deg:+.0f}°" for name, deg in moved) + " from the first fit"]
+                say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° from nominal reached a lower cost")
             else:
                 say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° returned to the first fit's "
                     "offsets at a slightly lower cost")
@@ -314,7 +314,7 @@ def calibrate(
         ok = False
     noise_hat = _noise_per_coordinate(residuals_after)
     if restarts:
-        notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} was kept "
+        notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} "
                      "(check the section's muscle numbering)")
     if noise_hat > 10.0 * measurement_noise and not noise_given and noise_hat <= 30.0 * measurement_noise:
         notes.append(f"warning: the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
@@ -387,6 +387,13 @@ def _cross_validate(robot, data, n_fitted, k, seed, options):
     return errors, note
 
 
+def _number(name: str, value, **kw):
+    """ccik.inputs.positive_number, refusing strings too (an option is a number, not text)."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    return positive_number(name, value, **kw)
+
+
 def _wrapped(angle: float) -> float:
     """`angle` [rad] wrapped to [-π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
@@ -404,7 +411,7 @@ def _check_prior(prior) -> dict | None:
     for key, sigma in prior.items():
         if not isinstance(key, str):
             raise ValueError(f"prior: keys must be parameter names or groups, got {key!r}")
-        checked[key] = positive_number(f"prior[{key!r}]", sigma)
+        checked[key] = _number(f"prior[{key!r}]", sigma)
     return checked
 
 

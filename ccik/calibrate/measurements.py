@@ -116,15 +116,15 @@ class Measurements:
                 continue
             sums = self.lengths[:, 3 * i:3 * i + 3].sum(axis=1)
             if i in free:
-                target = float(np.mean(sums))
+                target = float(np.median(sums))  # a few rows off do not move it
                 bad = np.flatnonzero(np.abs(sums - target) > SUM_TOL)
                 if bad.size:
                     raise ValueError(
                         f"Measurements: section {i} of robot '{robot.name}' is inextensible, so l1 + l2 + l3 = 3·L0 "
                         f"on every row, but the rows' sums range from {sums.min():.9g} to {sums.max():.9g} m "
-                        f"(rows {_rows(bad)} are more than {SUM_TOL:g} m from their mean {target:.9g} m): "
+                        f"(rows {_rows(bad)} are more than {SUM_TOL:g} m from their median {target:.9g} m): "
                         "check the lengths, or project each row onto one sum")
-                found[i] = target / 3.0
+                found[i] = float(np.mean(sums)) / 3.0
             else:
                 target = 3.0 * s.rest_length
                 bad = np.flatnonzero(np.abs(sums - target) > SUM_TOL)
