@@ -58,6 +58,9 @@ def test_a_gain_far_from_nominal_is_a_warning_when_the_map_is_physical():
     res = ccik.calibrate(guess, ccik.load_measurements(DATA), cv_folds=0)
     assert res.ok, res.message
     assert any("gain[0] moved by a factor" in n for n in res.notes)
+    reference = ccik.calibrate(OCTARM, ccik.load_measurements(DATA), cv_folds=0).fitted_parameters
+    for i in range(3):
+        assert abs(res.fitted_parameters[f"gain[{i}]"] / reference[f"gain[{i}]"] - 1) < 1e-6
     assert not any("% of the limits" in n for n in res.notes)  # the data span the limits
     # Only part of the pressure range used: a note on the span, still ok.
     rng = np.random.default_rng(3)

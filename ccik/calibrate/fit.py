@@ -76,6 +76,17 @@ def calibrate(
     go to make_model. Parameters the data cannot separate are fixed at nominal and reported.
     Each fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
     with ok=False and the reason.
+
+    Actuator maps are checked for the signature of a wrong pressure unit (ccik.calibrate.
+    plausibility): a fitted gain (polynomial: c1) more than 2× from nominal, or pressure data
+    spanning under 25 % of a section's limits, is a "warning:" note and the fit stays ok (it
+    reproduces the data, and a nominal gain can be a rough guess); a fitted map that takes the
+    pressure limits to lengths outside 0.5–2 L0 is not a physical muscle, and the saved robot's
+    length limits would be that image, so the result is ok=False (status "implausible_robot").
+    Length data of an inextensible section must meet l1 + l2 + l3 = 3·L0 on every row (to
+    ccik.model.SUM_TOL): a free rest_length there is set from the sums (not fitted), a held one
+    must match them; otherwise ValueError naming the section and rows. Every option is checked
+    (ValueError naming it).
     """
     t_start = time.perf_counter()
     say = progress or (lambda msg: None)
