@@ -351,13 +351,20 @@ def test_start_off_a_user_row_moves_back_at_the_rate_limits(octarm, solver):
     assert gaps[4] <= 1e-9 and float(C[0] @ x) >= row.lower[0] - 1e-9
 
 
-@needs_cc
-def test_start_off_a_sum_moves_back_within_the_rate_limits(tdcr2):
+@pytest.mark.parametrize("solver, where", [pytest.param("ccik", 0, marks=needs_cc), ("daqp", 0), ("osqp", 0),
+                                           pytest.param("ccik", 1, marks=needs_cc), ("daqp", 1), ("osqp", 1)])
+def test_start_off_a_sum_moves_back_within_the_rate_limits(tdcr2, solver, where):
+    """Every step off a sum is `recovering` (on every backend: the Python ones once called a
+    step `inaccurate` or `infeasible` here), at the full rate, then `solved` on the sum."""
     model = ccik.make_model(tdcr2, "allen")
-    c = ResolvedRateController(model, DT)
+    c = ResolvedRateController(model, DT, solver=solver)
     S, b = tdcr2.sum_constraints()
     q = tdcr2.rest_lengths.copy()
-    q[:3] += 0.001  # section 1's sum 3 mm too long (rate: 0.1 mm per step per actuator)
+    if where:  # both sections off, in opposite senses
+        q[0] += 0.003
+        q[4] -= 0.003
+    else:
+        q[:3] += 0.001  # section 1's sum 3 mm too long (rate: 0.1 mm per step per actuator)
     p = model.fk(tdcr2.rest_lengths)[:3, 3]
     rate = tdcr2.length_rate_limits * DT
     gaps = []

@@ -38,6 +38,7 @@ FALLBACK_STATUSES = ("infeasible", "error", "model_error")
 # exactly anyway (and OSQP's polish prints "Polishing not needed" to stdout on some steps).
 OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": False, "max_iter": 20000}
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
+MIN_EXACT_DAMPING = 1e-8  # [1/m²]: below it δq is not determined to 1e-9 m in the redundant directions
 _warned_no_compiler = []
 
 
@@ -147,6 +148,12 @@ class ResolvedRateController:
         rest_weight = positive_number("rest_weight", options.get("rest_weight", 1e-4), allow_zero=True)
         if damping + rest_weight <= 0:
             raise ValueError("damping + rest_weight must be positive (the QP must be strictly convex)")
+        if damping < MIN_EXACT_DAMPING:
+            warnings.warn(f"damping = {damping:g} /m² is below {MIN_EXACT_DAMPING:g}: the task QP is ill-conditioned in "
+                          "the arm's redundant directions, so δq there is determined only to ~1e-16/damping of "
+                          "its size (up to ~1e-7 m at damping 1e-10; the tip motion is not affected): 'solved' "
+                          "means solved to that precision; the default 1e-6 keeps it < 1e-9 m",
+                          RuntimeWarning, stacklevel=2)
         secondary = options.get("secondary", "lexicographic")
         if secondary not in ("lexicographic", "nullspace", "weighted"):
             raise ValueError(f"secondary must be 'lexicographic', 'nullspace' or 'weighted', got {secondary!r}")
@@ -448,25 +455,28 @@ class ResolvedRateController:
                     task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     dq, status, iters = self.backend.solve(task)
                     box, targets, error = task.box, task.t, task.error
-                if status == "solved" and self.solver == "osqp" and not self.backend.refined:
+                if status == "solved" and self.solver == "osqp":
                     # OSQP's own "solved" is within its tolerances only: certify it (qp.certify;
                     # its active set solved exactly, or a bound on the distance to the optimum).
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    x, _ = certify(*scaled_problem(task, self.scale), dq / self.scale)
+                    x, _ = certify(*scaled_problem(task, self.scale), dq / self.scale, self.scale)
                     if x is None:
                         status = "inaccurate"
                     else:
                         dq = x * self.scale
-                if status in ("inaccurate", "max_iter") and self.solver == "osqp" and self._posture_backend is not None:
+                if status in ("inaccurate", "max_iter", "infeasible") and self.solver == "osqp" \
+                        and self._posture_backend is not None:
                     # The persistent workspace (loose tolerances, for speed) did not reach the
-                    # optimum (typical with sum rows, e.g. tdcr2): one cold solve at tight
-                    # tolerances with polishing, KKT-checked like every qpsolvers answer.
+                    # optimum (typical with sum rows, e.g. tdcr2), or called a feasible recovery
+                    # step infeasible (its own detection, no proof): one cold solve at tight
+                    # tolerances, certified like every qpsolvers answer ("infeasible" only when
+                    # an LP proves it).
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     dq_r, st_r, it_r = self._posture_backend.solve(task)
                     iters += it_r
-                    if st_r == "solved":
+                    if st_r == "solved" or status == "infeasible":
                         dq, status = dq_r, st_r
                 if status == "solved" and self.secondary == "lexicographic" and self.weights.rest_weight > 0 \
                         and self._posture_backend is not None:

@@ -349,30 +349,41 @@ def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough: bool = False) -> np.n
     return None
 
 
-GAP_TOL = 1e-9  # certified bound on max |u − u*| (scaled: δq within 1e-9·s m of the optimum)
+# [m]: the certified bound on |δq − δq*| for a step to count as solved. A bound, not the error:
+# the polished answers that pass it are exact to ~1e-12 m; it is ~100× the rounding floor of
+# the bound itself on tendon arms (σ_min ~ 2e-8, ‖c‖ ~ 40 on a recovering tdcr2 step: 2e-9 m).
+GAP_TOL = 1e-8
 
 
-def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> tuple[np.ndarray | None, float]:
+def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u, scale=None) -> tuple[np.ndarray | None, float]:
     """(x, residual): x a certified optimum of the scaled QP, or None if u cannot be certified.
 
-    First u's active set solved exactly (polish); that point is the optimum when it passes the
-    KKT test. Otherwise u itself, when its KKT residual is within KKT_TOL AND the residual
-    bounds its distance to the optimum by GAP_TOL: ‖u − u*‖ ≤ ‖r‖/σ_min(P) for the strongly
-    convex QP. The residual alone is not enough: with the default damping σ_min(P) ~ 1e-9
-    (the arm's null space), and an answer within KKT_TOL was up to 1e-5 m off (OSQP on tdcr2)."""
+    Candidates: u's active set solved exactly (polish), then u itself. A candidate counts when
+    its KKT residual (sign-constrained multipliers, kkt_residual) is within KKT_TOL AND that
+    residual r bounds its distance to the optimum by GAP_TOL in metres: for the strongly convex
+    QP ‖u − u*‖ ≤ ‖r‖/σ_min(P), times the largest scale s [m] (δq = s∘u; scale None: 1). The
+    residual alone is not enough: with the default damping σ_min(P) ~ 1e-9 (the arm's null
+    space), and answers within KKT_TOL were up to 5e-5 m off (OSQP on tendon arms, a polished
+    active set with a multiplier of slightly wrong sign)."""
     if not np.all(np.isfinite(u)):
         return None, math.inf
+    sigma = float(np.linalg.eigvalsh(P)[0])
+    s_max = 1.0 if scale is None else float(np.max(scale))
+
+    def gap(x, res) -> float:
+        if not sigma > 0:
+            return math.inf
+        return res * max(1.0, float(np.linalg.norm(P @ x)), float(np.linalg.norm(c))) / sigma * s_max
+
     x = polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough=True)
     if x is not None:
-        return x, kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
-    res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
-    if res > KKT_TOL:
-        return None, res
-    sigma = float(np.linalg.eigvalsh(P)[0])
-    scale = max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c)))
-    if sigma > 0 and res * scale / sigma <= GAP_TOL:
-        return u, res
-    return None, res
+        res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
+        if res <= KKT_TOL and gap(x, res) <= GAP_TOL:
+            return x, res
+    res_u = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
+    if res_u <= KKT_TOL and gap(u, res_u) <= GAP_TOL:
+        return u, res_u
+    return None, res_u
 
 
 _SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
@@ -445,9 +456,9 @@ class QpsolversBackend:
                 and (b is None or np.all(np.isfinite(b)))):
             return np.zeros(self.n), "error", 0
         if guess is not None:
-            x = polish(P, c, lb, ub, A, b, Gn, r_lo, r_hi, np.asarray(guess, dtype=float) / s)
-            if x is not None:  # certified by polish's KKT test
-                self.last_kkt = _kkt_quick(P, c, lb, ub, A, b, Gn, r_lo, r_hi, x)
+            x, res = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, np.asarray(guess, dtype=float) / s, s)
+            if x is not None:
+                self.last_kkt = res
                 return x * s, "solved", 0
         G = h = None
         if Gn is not None:
@@ -493,7 +504,7 @@ class QpsolversBackend:
                 iters = int(info[1])  # daqp: (exitflag, iterations, ...) in some versions
             except (TypeError, ValueError, IndexError):
                 pass
-        x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x)
+        x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x, s)
         if x is None:  # the solver's answer, not certified (finite: _call checked)
             return sol.x * s, "inaccurate", iters
         return x * s, "solved", iters
