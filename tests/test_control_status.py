@@ -116,3 +116,33 @@ def test_posture_skipped_is_flagged_and_counted(octarm):
     summ = res.summary(0.5)
     assert summ["posture_skipped_steps"] == len(res.statuses)
     assert "posture stage skipped" in res.verdict
+
+
+def test_settings_are_fixed_once_built(octarm):
+    """dt, weights, limits and their arrays cannot be changed under a built controller (the
+    compiled step baked them in), and it is not copied; bad backend settings are refused when
+    it is built, not step after step; a damping too small for 1e-9 m is warned about."""
+    import copy
+    import warnings
+
+    m = ccik.make_model(octarm, "allen")
+    c = ResolvedRateController(m, 0.01)
+    with pytest.raises(AttributeError, match="fixed when the controller is built"):
+        c.dt = 0.02
+    for a in (c.weights.q_rest, c.limits.pos_hi, c.limits.rate_hi, c.scale):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 1.0
+    with pytest.raises(TypeError, match="build a new one"):
+        copy.deepcopy(c)
+    assert c.step(octarm.rest_lengths, [0, 0, 0.8]).status == "solved"  # still usable
+    for solver, opts, msg in (("osqp", {"max_iter": 0}, "max_iter must be positive"),
+                              ("osqp", {"eps_abs": -1.0}, "eps_abs must be non-negative"),
+                              ("daqp", {"foo": 1}, "refused by the solver"),
+                              ("ccik", {"max_iter": -5}, "max_iter"),
+                              ("ccik", {"max_iter": 2.5}, "max_iter")):
+        with pytest.raises(ValueError, match=msg):
+            ResolvedRateController(m, 0.01, solver=solver, solver_options=opts)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        ResolvedRateController(m, 0.01, damping=1e-10)
+    assert any("ill-conditioned" in str(x.message) for x in w)

@@ -5,11 +5,14 @@ the user's files and never deletes one."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 from ccik.cli import main
 from ccik.outputs import STAMP, FolderNotOwnedError, OutputFolder
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_folder_rules(tmp_path):
@@ -75,3 +78,13 @@ def test_compare_refuses_before_the_computation(tmp_path, capsys):
     assert "is a file, not a folder" in capsys.readouterr().err
     assert main(["compare", "--calibrate"]) == 1
     assert "--calibrate needs measured tips" in capsys.readouterr().err
+
+
+def test_track_writes_inside_out_whatever_the_trajectory_name(tmp_path):
+    src = (ROOT / "problems" / "trajectories" / "line.toml").read_text()
+    t = tmp_path / "t.toml"
+    t.write_text(src.replace('name = "line"', 'name = "../../victim"'))
+    out = tmp_path / "a" / "b"
+    assert main(["track", str(t), "--dt", "0.05", "--out", str(out)]) == 0
+    assert [p for p in tmp_path.glob("**/victim*") if p.parent != out] == []
+    assert sorted(p.name for p in out.iterdir()) == sorted([STAMP, "victim.json", "victim.png"])

@@ -223,6 +223,12 @@ def test_trajectory_robot_key_is_honoured_and_conflicts_refused(tmp_path, capsys
         assert main(["track", str(t), "--json"]) == 0, capsys.readouterr().err
         assert main(["track", str(t), "--robot", "tdcr2"]) == 1
         assert "is for robot" in capsys.readouterr().err
+    # another robot under the same name (a different radius) is another robot
+    other = tmp_path / "octarm.toml"
+    other.write_text(octarm_file.read_text().replace("radius = 0.040", "radius = 0.044"))
+    t.write_text(src)
+    assert main(["track", str(t), "--robot", str(other)]) == 1
+    assert "another robot" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, message", [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
@@ -63,16 +64,17 @@ def run(args) -> int:
     if args.robot is None:
         args.robot = key or "octarm"
     elif key:
-        # the same robot: the same name once loaded (a bundled name, a path, or a file beside the
-        # trajectory's); a key that names no loadable robot is compared as written
-        given = load_robot(args.robot).name
+        # the same robot: the same sections once loaded (a bundled name, a path, or a file beside
+        # the trajectory's); a key that names no loadable robot is compared with the robot's name
+        given = load_robot(args.robot)
         try:
-            wanted = load_robot(key).name
+            wanted = load_robot(key)
+            same = given.sections == wanted.sections  # the same geometry, limits and maps
         except ValueError:
-            wanted = trajectory.robot
-        if given != wanted:
+            same = given.name == trajectory.robot
+        if not same:
             raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
-                             f"but --robot {args.robot} ({given!r}) was given; drop --robot or use a trajectory "
+                             f"but --robot {args.robot} ({given.name!r}, another robot) was given; drop --robot or use a trajectory "
                              "for that robot")
     robot, model = robot_and_model(args)
     dt = trajectory.dt if args.dt is None else args.dt
@@ -93,8 +95,9 @@ def run(args) -> int:
     paths = {}
     if folder is not None:
         with folder as out:
-            tag = trajectory.name + (f"_plant-{args.plant.replace(':', '-').replace(',', '-').replace('=', '')}"
-                                     if args.plant else "")
+            tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "")
+            # a file name, never a path (a trajectory named "../x" must not write beside --out)
+            tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
             paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
             paths["json"] = str(out / f"{tag}.json")
             Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))

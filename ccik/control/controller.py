@@ -253,6 +253,11 @@ class ResolvedRateController:
                 self._posture_backend = self.backend
         self._no_groups = not L.groups
         self._dynamic = bool(L.dynamic)
+        # The settings' arrays too are fixed (the compiled step holds its own copies: an edit in
+        # place would change the Python backends only).
+        for a in (self.scale, self.weights.q_rest, L.pos_lo, L.pos_hi, L.rate_lo, L.rate_hi, L.S, L.b, L.C, L.c_lo,
+                  L.c_hi):
+            a.setflags(write=False)
         self._built = True
 
     # Settings are read-only once built: the compiled step baked them in (a changed dt would be

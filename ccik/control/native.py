@@ -126,7 +126,7 @@ class CompiledStep:
         self._keep = []  # every array the C side points to
 
         def arr(a, dtype=np.float64):
-            a = np.ascontiguousarray(a, dtype=dtype)
+            a = np.array(a, dtype=dtype, order="C", copy=True)  # the C side's own copy
             self._keep.append(a)
             return a
 

@@ -19,6 +19,7 @@ import warnings
 
 import numpy as np
 
+from ..inputs import positive_number
 from .formulation import QP
 
 OSQP_INFTY = 1e30
@@ -96,7 +97,19 @@ class OSQPWorkspace:
         self._box = self._lu[:, :n]
         self.settings = {**OSQP_DEFAULTS, **settings}
         self._osqp = osqp.OSQP()
-        self._osqp.setup(P, self._g.copy(), A, self._lu[0].copy(), self._lu[1].copy(), **self.settings)
+        # the common settings checked here, so that OSQP's C code does not print its own error first
+        for key in ("max_iter", "check_termination"):
+            if key in settings:
+                positive_number(f"OSQP setting {key}", settings[key], integer=True, allow_zero=key != "max_iter")
+        for key in ("eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "time_limit", "delta", "rho", "sigma"):
+            if key in settings:
+                positive_number(f"OSQP setting {key}", settings[key], allow_zero=key != "rho" and key != "sigma")
+        try:
+            self._osqp.setup(P, self._g.copy(), A, self._lu[0].copy(), self._lu[1].copy(), **self.settings)
+        except Exception as exc:  # noqa: BLE001 - OSQP's own refusal (OSQPException codes, ValueError)
+            given = {k: v for k, v in settings.items()}
+            raise ValueError(f"OSQP refused its settings {given or '(the defaults)'}: {type(exc).__name__}: {exc} "
+                             "(e.g. max_iter must be positive, tolerances non-negative)") from None
         # The pybind solver object: the public wrapper adds ~15 µs of Python per solve (copies,
         # info namespaces). Same library, same calls; fall back to the public API if absent.
         self._raw = getattr(self._osqp, "_solver", None)
