@@ -78,13 +78,6 @@ def bounds(n_rows: int, chunk: int) -> list[tuple[int, int]]:
     return [(b, min(b + chunk, n_rows)) for b in range(0, n_rows, chunk)] or [(0, 0)]
 
 
-def ik_chunk(spec: ModelSpec, job):
-    """A cluster task: this process's model for `spec`, then the rows of `job`."""
-    from .ik import solve_rows
-
-    return solve_rows(spec.model(), job)
-
-
 def local_map(n_rows: int, local, *, workers, chunk_size, progress, label) -> list:
     """local(begin, end) for every chunk of rows, on `workers` threads (the C loops release the
     GIL); the outputs in row order."""
@@ -97,12 +90,19 @@ def local_map(n_rows: int, local, *, workers, chunk_size, progress, label) -> li
             outputs[i] = local(b, e)
             bar.add(e - b)
         return outputs
-    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+    pool = ThreadPoolExecutor(max_workers=n_workers)
+    try:
         futures = {pool.submit(local, b, e): i for i, (b, e) in enumerate(pieces)}
         for fut in as_completed(futures):
             i = futures[fut]
             outputs[i] = fut.result()
             bar.add(pieces[i][1] - pieces[i][0])
+    except BaseException:
+        # Ctrl-C (or a failed chunk): the chunks not yet started are dropped, so the wait is
+        # for the chunks running now (one chunk per thread; a C loop cannot be stopped midway).
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return outputs
 
 
@@ -112,7 +112,7 @@ def cluster_map(client, n_rows: int, task, spec: ModelSpec, piece, *, chunk_size
     chunk. A task that fails for good gives failed(begin, end, reason) for its rows."""
     from distributed import as_completed as cluster_completed
 
-    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    n_workers = check_client(client)
     pieces = bounds(n_rows, resolve_chunk(chunk_size, n_rows, n_workers, DEFAULT_CLUSTER_CHUNK))
     bar = Progress(progress, n_rows, label)
     batch = uuid.uuid4().hex[:12]
@@ -120,15 +120,47 @@ def cluster_map(client, n_rows: int, task, spec: ModelSpec, piece, *, chunk_size
                              retries=RETRIES) for i, (b, e) in enumerate(pieces)]
     index = {f.key: i for i, f in enumerate(futures)}
     outputs = [None] * len(pieces)
-    for fut in cluster_completed(futures):
-        i = index[fut.key]
-        b, e = pieces[i]
+    try:
+        for fut in cluster_completed(futures):
+            i = index[fut.key]
+            b, e = pieces[i]
+            try:
+                outputs[i] = fut.result()
+            except Exception as exc:  # failed for good after the retries: the rows say so
+                outputs[i] = failed(b, e, " ".join(f"{type(exc).__name__}: {exc}".split()))
+            bar.add(e - b)
+    except BaseException:
+        # Ctrl-C: the cluster drops the chunks not yet done instead of computing them for nobody.
         try:
-            outputs[i] = fut.result()
-        except Exception as exc:  # failed for good after the retries: the rows say so
-            outputs[i] = failed(b, e, f"{type(exc).__name__}: {exc}")
-        bar.add(e - b)
+            client.cancel(futures, force=True)
+        except Exception:
+            pass
+        raise
     return outputs
+
+
+# A cluster without workers would take the chunks and never run them: wait this long [s] for a
+# first worker, then refuse.
+WORKER_WAIT_S = 30.0
+
+
+def check_client(client) -> int:
+    """The number of workers of a usable `client` (a running dask.distributed Client with at least
+    one worker, waited for up to WORKER_WAIT_S), or a ValueError naming the scheduler."""
+    if not all(hasattr(client, a) for a in ("submit", "scheduler_info", "wait_for_workers")):
+        raise ValueError(f"client must be a dask.distributed Client, got {type(client).__name__}")
+    address = getattr(getattr(client, "scheduler", None), "address", None) or "?"
+    if getattr(client, "status", "running") != "running":
+        raise ValueError(f"client: the Dask client of scheduler {address} is {client.status}, not running")
+    workers = len(client.scheduler_info().get("workers", {}))
+    if workers == 0:
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except Exception:  # TimeoutError (its type differs between versions)
+            raise ValueError(f"the Dask scheduler {address} has no workers (waited {WORKER_WAIT_S:g} s for one); "
+                             "start workers with `dask worker ADDRESS`") from None
+        workers = len(client.scheduler_info().get("workers", {}))
+    return max(1, workers)
 
 
 def concat(outputs: list[dict]) -> dict:

@@ -18,7 +18,7 @@ import numpy as np
 from ..ik import lm
 from ..ik.context import context, pressures
 from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
-from ..inputs import positive_number
+from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
                           PoseTarget, PositionTarget, _weight)
@@ -26,6 +26,10 @@ from . import engine
 from .result import BatchIKResult
 
 CHUNK_FAILED = 8
+# A batch draws every restart start up front (one (restarts, n) array shared by all rows, the C
+# loop reads it): more than this many restarts is refused rather than filling memory. (The time
+# limit stops a target's restarts long before: 10⁵ LM runs take seconds per target.)
+MAX_RESTARTS = 100_000
 # Index = status code: 0–7 are ccik_ik_status / ccik.ik.lm codes; 8: the chunk's task failed
 # (after the cluster's retries), so the row has no solution.
 STATUS_NAMES = ("converged", "max_iter", "stalled", "singular_start", "infeasible_limits", "qp_failed",
@@ -88,14 +92,10 @@ def _finite_rows(name: str, a: np.ndarray) -> None:
         raise ValueError(f"{name}[{k}] is not finite: {a[k].tolist()}")
 
 
-def _as_array(name, x, dtype=float) -> np.ndarray:
-    if isinstance(x, np.ndarray) and x.dtype.kind not in "fiu":
-        raise ValueError(f"{name} must be real numbers, got dtype {x.dtype}")
-    try:
-        a = np.array(x, dtype=dtype)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers") from None
-    return a
+def _as_array(name, x) -> np.ndarray:
+    """A float64 copy of `x`; strings, booleans, complex and other non-numbers refused as
+    ccik.solve_ik refuses them (ccik.inputs.real_array)."""
+    return np.array(real_array(x, name), dtype=float)
 
 
 def parse_targets(targets, orientation_weight=None, _unit_directions=False):
@@ -183,13 +183,16 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
     kind, P, R, Z, w_override = parse_targets(targets, o["orientation_weight"])
     o["orientation_weight"] = w_override
     restarts = positive_number("restarts", o["restarts"], integer=True, allow_zero=True)
+    if restarts > MAX_RESTARTS:
+        raise ValueError(f"restarts must be at most {MAX_RESTARTS} in a batch (every start is drawn up front, "
+                         f"{MAX_RESTARTS} x n floats), got {restarts}")
     for name, integer, zero in (("max_iter", True, False), ("time_limit", False, False),
                                 ("tol_position", False, False), ("tol_orientation", False, False),
                                 ("posture_weight", False, True), ("posture_iterations", True, True)):
         o[name] = positive_number(name, o[name], integer=integer, allow_zero=zero)
     seed = o["seed"]
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer (numpy.random.default_rng), got {seed!r}")
     robot = model.robot
     n = robot.n_actuators
     ctx = context(model)
@@ -223,7 +226,9 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
         q_rest = robot.rest_lengths
     q_rest = np.ascontiguousarray(q_rest, dtype=float)
     rng = np.random.default_rng(seed)
-    starts = np.array([ctx.lb + rng.random(n) * (ctx.ub - ctx.lb) for _ in range(restarts)]).reshape(restarts, n)
+    # The stream of solve_ik's rng.random(n) calls, one (restarts, n) draw (the same doubles, row
+    # by row), and the same elementwise arithmetic: bit for bit its starts.
+    starts = ctx.lb + rng.random((restarts, n)) * (ctx.ub - ctx.lb)
     weight = 0.0 if kind == KIND_POSITION else (w_override or ctx.weight)
     weights = np.array([weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)] for k in range(restarts + 1)])
     lm_options = lm.LMOptions(max_iter=o["max_iter"], tol_position=o["tol_position"],

@@ -19,7 +19,8 @@ class BatchIKResult:
     iterations: (N,) LM iterations summed over starts; restarts: (N,) starts after the first.
     status: (N,) codes, names in `status_names` (ccik.batch.STATUS_NAMES).
     time_limited: (N,) bool, the per-target time limit stopped the restarts.
-    errors: messages of chunks that failed for good (their rows have status "chunk_failed").
+    errors: messages of chunks that failed for good (their rows have status "chunk_failed"); saved
+    (distinct) as the array `errors` of the .npz, or the `ccik_errors` metadata (JSON) of the .parquet.
     """
 
     ARRAYS = ("q", "pressures", "success", "position_error", "orientation_error", "iterations", "attempts",
@@ -79,7 +80,12 @@ class BatchIKResult:
             "restarts_mean": float(self.restarts.mean()) if N else None,
             "time_s": self.time_s, "model": self.model_name, "robot": self.robot_name,
             "failed_chunks": len(self.errors),
+            "errors": self.distinct_errors(),
         }
+
+    def distinct_errors(self) -> list[str]:
+        """The distinct reasons of the chunks that failed for good, in first-seen order."""
+        return list(dict.fromkeys(str(e) for e in self.errors))
 
     def columns(self) -> dict[str, np.ndarray]:
         cols = {k: getattr(self, k) for k in self.ARRAYS if getattr(self, k) is not None}
@@ -94,9 +100,11 @@ class BatchIKResult:
         if path.exists() and not force:
             raise FileExistsError(f"{path} exists; not overwriting it (use force=True / --force)")
         suffix = path.suffix.lower()
+        # the reasons of failed chunks travel with the rows they emptied
+        errors = np.array(self.distinct_errors(), dtype=str)
         if suffix == ".npz":
             with open(path, "wb") as f:
-                np.savez(f, **self.columns())
+                np.savez(f, **self.columns(), errors=errors)
         elif suffix == ".parquet":
             try:
                 import pyarrow as pa
@@ -111,7 +119,9 @@ class BatchIKResult:
                         cols[f"{prefix}_{j}"] = v[:, j]
                 else:
                     cols[k] = v
-            pq.write_table(pa.table(cols), path)
+            import json
+
+            pq.write_table(pa.table(cols, metadata={"ccik_errors": json.dumps(errors.tolist())}), path)
         else:
             raise ValueError(f"unknown result format {path.suffix!r}: use .npz or .parquet")
         return path

@@ -38,6 +38,12 @@ from .evaluate import fk as batch_fk
 
 METHODS = ("explore", "sobol", "uniform")
 RESOLUTION_PER_LENGTH = 1 / 10  # default voxel edge: total rest length / 10
+# Accepted resolutions h, with the reach ρ (the sum of each section's longest actuator, a bound on
+# |tip|): h ≤ ρ/4 (coarser voxels than that hold the whole workspace in a few centres: no volume),
+# and h ≥ ρ/2¹⁹ (a voxel index, its neighbours included, must fit the 21 bits per axis of a key).
+MAX_RESOLUTION_PER_REACH = 1 / 4
+MIN_RESOLUTION_PER_REACH = 2.0 ** -19
+MAX_SAMPLES = 10_000_000  # ~130 bytes per sample (lengths, tip, axis, voxel): 1.3 GB on octarm
 # explore: the share of global samples, the rounds of growth, the step [share of each actuator's
 # range] and the chance that a child's actuator jumps to one of its limits.
 EXPLORE_GLOBAL, EXPLORE_ROUNDS, EXPLORE_STEP, EXPLORE_SNAP = 0.1, 8, 0.2, 0.3
@@ -55,12 +61,13 @@ def _unit_samples(n: int, d: int, method: str, seed: int) -> np.ndarray:
 def sample_actuator_space(robot, n_samples: int, *, seed: int = 0, method: str = "sobol") -> np.ndarray:
     """(n_samples, n) actuator lengths [m] within every limit of `robot`.
 
-    Extensible sections: uniform in the feasible box. Inextensible sections: (l1, l2) uniform in
-    their box, l3 = 3·L0 − l1 − l2, rows outside l3's limits redrawn (uniform on the plane's
-    polygon). method "sobol" (scrambled, scipy) or "uniform" (numpy.random.default_rng(seed)).
+    Extensible sections: uniform in the feasible box. Inextensible sections: (l1, l2) uniform on
+    the polygon of their sum plane (`sum_polygon`: l3 = 3·L0 − l1 − l2 within its limits too),
+    sampled directly, so a narrow polygon (limits close to L0, a section pinned straight) costs
+    nothing more; an empty one is a ValueError. method "sobol" (scrambled, scipy) or "uniform"
+    (numpy.random.default_rng(seed)).
     """
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
-        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    seed = check_seed(seed)
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if method == "sobol":
@@ -68,57 +75,116 @@ def sample_actuator_space(robot, n_samples: int, *, seed: int = 0, method: str =
             import scipy.stats  # noqa: F401
         except ImportError:
             method = "uniform"
+    n_samples = check_samples(n_samples)
     b = robot.feasible_length_bounds
     lo, hi = b[:, 0], b[:, 1]
     n = robot.n_actuators
-    out = np.empty((n_samples, n))
-    fill = np.zeros(n_samples, dtype=bool)
-    inext = [i for i, s in enumerate(robot.sections) if not s.extensible]
-    # Oversample for the rejection on inextensible planes, then draw more if still short.
-    accept = 1.0
-    for i in inext:
-        s = robot.sections[i]
-        u = np.random.default_rng(seed + 1).random((4096, 2))
-        l12 = lo[3 * i:3 * i + 2] + u * (hi[3 * i:3 * i + 2] - lo[3 * i:3 * i + 2])
-        l3 = 3 * s.rest_length - l12.sum(axis=1)
-        accept *= max(np.mean((l3 >= lo[3 * i + 2]) & (l3 <= hi[3 * i + 2])), 1e-3)
-    rows, attempt = 0, 0
-    while rows < n_samples:
-        need = n_samples - rows
-        draw = int(min(need / accept * 1.1 + 64, 50 * n_samples))
-        U = _unit_samples(draw, n, method, seed + attempt)
-        Q = lo + U * (hi - lo)
-        ok = np.ones(draw, dtype=bool)
-        for i in inext:
-            s = robot.sections[i]
-            Q[:, 3 * i + 2] = 3 * s.rest_length - Q[:, 3 * i] - Q[:, 3 * i + 1]
-            ok &= (Q[:, 3 * i + 2] >= lo[3 * i + 2]) & (Q[:, 3 * i + 2] <= hi[3 * i + 2])
-        Q = Q[ok][:need]
-        out[rows:rows + len(Q)] = Q
-        rows += len(Q)
-        attempt += 1
-        if attempt > 100:
-            raise ValueError("could not sample the actuator space: the inextensible sum constraints leave "
-                             "(almost) no room within the length limits")
-    del fill
-    return out
+    polygons = {i: sum_polygon(robot, i) for i, s in enumerate(robot.sections) if not s.extensible}
+    U = _unit_samples(n_samples, n, method, seed)
+    Q = lo + U * (hi - lo)
+    for i, triangles in polygons.items():
+        Q[:, 3 * i:3 * i + 2] = _in_triangles(triangles, U[:, 3 * i], U[:, 3 * i + 1])
+        Q[:, 3 * i + 2] = 3 * robot.sections[i].rest_length - Q[:, 3 * i] - Q[:, 3 * i + 1]
+        # (rounding of the sum may step 1 ulp past a limit)
+        Q[:, 3 * i:3 * i + 3] = np.clip(Q[:, 3 * i:3 * i + 3], lo[3 * i:3 * i + 3], hi[3 * i:3 * i + 3])
+    return Q
+
+
+def sum_polygon(robot, i: int) -> np.ndarray:
+    """The feasible (l1, l2) of inextensible section i, l3 = 3·L0 − l1 − l2 within its limits too,
+    as a fan of triangles (T, 3, 2) [m] (a segment or a point gives degenerate triangles), or a
+    ValueError when no lengths within the limits meet the sum."""
+    b = robot.feasible_length_bounds[3 * i:3 * i + 3]
+    total = 3 * robot.sections[i].rest_length
+    (a1, b1), (a2, b2), (a3, b3) = b
+    # the box [a1, b1] x [a2, b2] cut by total - b3 <= l1 + l2 <= total - a3 (Sutherland-Hodgman)
+    poly = [(a1, a2), (b1, a2), (b1, b2), (a1, b2)]
+    for sign, limit in ((1.0, total - a3), (-1.0, -(total - b3))):  # sign·(l1 + l2) <= limit
+        cut = []
+        for k in range(len(poly)):
+            p, q = poly[k], poly[(k + 1) % len(poly)]
+            fp, fq = sign * (p[0] + p[1]) - limit, sign * (q[0] + q[1]) - limit
+            if fp <= 0:
+                cut.append(p)
+            if (fp < 0 < fq) or (fq < 0 < fp):
+                t = fp / (fp - fq)
+                cut.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+        poly = cut
+        if not poly:
+            raise ValueError(f"section {i + 1} (inextensible): no lengths within the limits {b.tolist()} m add up "
+                             f"to 3·L0 = {total:g} m; the robot has no feasible configuration")
+    P = np.array(poly, dtype=float)
+    if len(P) < 3:
+        P = np.concatenate([P, np.repeat(P[-1:], 3 - len(P), axis=0)])
+    return np.stack([np.repeat(P[:1], len(P) - 2, axis=0), P[1:-1], P[2:]], axis=1)
+
+
+def _in_triangles(triangles: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Points (N, 2) uniform on the union of `triangles` (T, 3, 2) from unit samples u, v (N,):
+    u picks a triangle by area and is reused within it (keeps Sobol points well spread); a
+    degenerate set (all areas zero: a segment or a point) is sampled along its triangles' edges."""
+    A, B, C = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    area = 0.5 * np.abs((B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (B[:, 1] - A[:, 1]) * (C[:, 0] - A[:, 0]))
+    scale = max(float(np.abs(triangles).max()), 1e-300)
+    if not area.sum() > 1e-24 * scale ** 2:  # a segment (or a point): uniform along its longest edge
+        E = np.concatenate([np.stack([A, B], 1), np.stack([B, C], 1), np.stack([A, C], 1)])
+        e = E[np.argmax(np.linalg.norm(E[:, 1] - E[:, 0], axis=1))]
+        return e[0] + u[:, None] * (e[1] - e[0])
+    cdf = np.cumsum(area) / area.sum()
+    k = np.minimum(np.searchsorted(cdf, u, side="right"), len(area) - 1)
+    lower = np.concatenate([[0.0], cdf[:-1]])[k]
+    w = np.clip((u - lower) / np.maximum(cdf[k] - lower, 1e-300), 0.0, 1.0)
+    flip = w + v > 1  # fold the unit square onto the triangle
+    w, v = np.where(flip, 1 - w, w), np.where(flip, 1 - v, v)
+    return A[k] + w[:, None] * (B[k] - A[k]) + v[:, None] * (C[k] - A[k])
+
+
+def check_samples(n_samples) -> int:
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    if n_samples > MAX_SAMPLES:
+        raise ValueError(f"n_samples must be at most {MAX_SAMPLES:.0e} (about 130 bytes each in memory), "
+                         f"got {n_samples:.3g}")
+    return int(n_samples)
+
+
+def check_seed(seed) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def reach(robot) -> float:
+    """A bound on |tip| [m]: the sum of each section's longest actuator length."""
+    b = robot.feasible_length_bounds
+    return float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
+
+
+def check_resolution(robot, resolution, name: str = "resolution") -> float:
+    """`resolution` [m] as a float within [reach/2¹⁹, reach/4], or a ValueError naming `name`,
+    the robot's reach and that range."""
+    rho = reach(robot)
+    lo, hi = MIN_RESOLUTION_PER_REACH * rho, MAX_RESOLUTION_PER_REACH * rho
+    if isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a length [m], got {resolution!r}")
+    h = float(resolution)
+    if not (math.isfinite(h) and lo <= h <= hi):
+        raise ValueError(f"{name} {resolution!r} m is outside {lo:.3g}..{hi:.3g} m for {robot.name} (reach "
+                         f"{rho:.4g} m): coarser than reach/4 leaves no measurable volume, finer than reach/2^19 "
+                         f"cannot be indexed (the voxel edge is in metres: 84 mm is 0.084)")
+    return h
 
 
 def voxel_volume(points: np.ndarray, resolution: float) -> tuple[float, int]:
     """(volume [m³], occupied voxel count) of points (N, 3) [m] on a grid of edge resolution [m]."""
     if len(points) == 0:
         return 0.0, 0
-    idx = np.floor(points / resolution).astype(np.int64)
-    idx -= idx.min(axis=0)
-    span = idx.max(axis=0) + 1
-    keys = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
-    count = int(np.unique(keys).size)
+    count = int(np.unique(np.floor(points / resolution).astype(np.int64), axis=0).shape[0])
     return count * resolution ** 3, count
 
 
 def _voxel_keys(points: np.ndarray, resolution: float) -> np.ndarray:
-    idx = np.floor(points / resolution).astype(np.int64) + (1 << 20)
-    return (idx[:, 0] << 42) | (idx[:, 1] << 21) | idx[:, 2]
+    return _keys(np.floor(points / resolution).astype(np.int64))
 
 
 def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: int = 0, workers=None, client=None,
@@ -204,6 +270,10 @@ CENTRE_RESTARTS = 1  # IK restarts per voxel centre, beyond the seed from a samp
 
 
 def _keys(idx: np.ndarray) -> np.ndarray:
+    """One int64 per voxel index (21 bits per axis). Indices beyond ±2²⁰ would alias another
+    voxel: refused (check_resolution keeps them within ±(2¹⁹ + 2))."""
+    if idx.size and np.abs(idx).max() >= _KEY_OFFSET:
+        raise ValueError("voxel index beyond the key range: the resolution is too fine for this reach")
     i = idx + _KEY_OFFSET
     return (i[..., 0] << 42) | (i[..., 1] << 21) | i[..., 2]
 
@@ -338,32 +408,41 @@ class Workspace:
         """Per occupied voxel, the fraction of the sphere of tip directions reached (0–1), from
         the sampled tip z axes binned on `bins` × 2·`bins` equal-area cells (cos θ × φ).
         Returns (voxel centres (M, 3) [m], fraction (M,))."""
-        h = self.resolution if resolution is None else float(resolution)
-        if not (h > 0 and math.isfinite(h)):
-            raise ValueError(f"resolution must be positive [m], got {resolution!r}")
+        if resolution is None:
+            h = self.resolution
+        else:
+            if isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, (int, float, np.integer,
+                                                                                       np.floating)):
+                raise ValueError(f"resolution must be a length [m], got {resolution!r}")
+            h = float(resolution)
+            extent = float(np.abs(self.points).max()) if len(self.points) else 0.0
+            if not (math.isfinite(h) and h > 0 and extent / h < 2.0 ** 19):
+                raise ValueError(f"resolution must be a positive length [m] above {extent * 2.0 ** -19:.3g} m "
+                                 f"(tips up to {extent:.4g} m from the base), got {resolution!r}")
         if isinstance(bins, bool) or not isinstance(bins, (int, np.integer)) or bins < 1:
             raise ValueError(f"bins must be a positive integer, got {bins!r}")
-        idx = np.floor(self.points / h).astype(np.int64)
-        base = idx.min(axis=0)
-        idx -= base
-        span = idx.max(axis=0) + 1
-        keys = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
+        keys = _keys(np.floor(self.points / h).astype(np.int64))
         z = self.directions
         ct = np.clip(((z[:, 2] + 1) / 2 * bins).astype(np.int64), 0, bins - 1)
         ph = np.clip(((np.arctan2(z[:, 1], z[:, 0]) + np.pi) / (2 * np.pi) * 2 * bins).astype(np.int64),
                      0, 2 * bins - 1)
         cell = ct * 2 * bins + ph
-        pairs = np.unique(keys * (2 * bins * bins) + cell)
-        vox, counts = np.unique(pairs // (2 * bins * bins), return_counts=True)
-        i0 = vox // (span[1] * span[2])
-        i1 = (vox // span[2]) % span[1]
-        i2 = vox % span[2]
-        centres = (np.stack([i0, i1, i2], axis=1) + base + 0.5) * h
+        pairs = np.unique(np.stack([keys, cell], axis=1), axis=0)
+        vox, counts = np.unique(pairs[:, 0], return_counts=True)
+        centres = (_unkeys(vox) + 0.5) * h
         return centres, counts / (2 * bins * bins)
 
-    def plot(self, path, max_points: int = 8000):
+    def plot(self, path, max_points: int = 8000, overwrite: bool = False) -> Path:
         """Figure with the point cloud (at most max_points of it) and three sections (xy, xz, yz
-        through the centroid) of the reached voxel centres, written to `path` (png, pdf, svg)."""
+        through the centroid) of the reached voxel centres, written to `path` (png, pdf, svg).
+        Refuses to replace an existing file unless overwrite=True (never a folder)."""
+        path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{path} is a folder; give a file name for the figure")
+        if (path.exists() or path.is_symlink()) and not overwrite:
+            raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+        if not path.parent.is_dir():
+            raise ValueError(f"{path}: the folder {path.parent} does not exist")
         import matplotlib
 
         matplotlib.use("Agg")
@@ -397,7 +476,6 @@ class Workspace:
             axk.set_title(f"{name} section at {axes[c]} = {centre[c]:.3f} m (voxels of {h * 1e3:.3g} mm)")
             axk.set_aspect("equal")
         fig.tight_layout()
-        path = Path(path)
         fig.savefig(path, dpi=110)
         plt.close(fig)
         return path
@@ -417,11 +495,9 @@ def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", 
     robot = model.robot
     if resolution is None:
         resolution = RESOLUTION_PER_LENGTH * float(sum(s.rest_length for s in robot.sections))
-    elif isinstance(resolution, bool) or not (isinstance(resolution, (int, float, np.floating))
-                                              and math.isfinite(resolution) and resolution > 0):
-        raise ValueError(f"resolution must be a positive length [m], got {resolution!r}")
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
-        raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+    resolution = check_resolution(robot, resolution)
+    n_samples = check_samples(n_samples)
+    seed = check_seed(seed)
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     resolution = float(resolution)

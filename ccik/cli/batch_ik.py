@@ -4,12 +4,16 @@ TARGETS.npz: `positions` (N, 3) [m], or `poses` (N, 4, 4), or `positions` + `dir
 (pointing targets); optional `q0` ((n,) or (N, n), m) and `length_unit` (a string: m, cm, mm, in;
 default m). TARGETS.csv: a header row with columns `x, y, z` (metres) or `x_mm, y_mm, z_mm`
 (any unit of ccik.units), optionally `zx, zy, zz` for pointing targets.
-Exit code: 0 when every target is solved, 3 when some are not (their rows say why), 1 on errors.
+Exit code: 0 when every target is solved, 3 when some are not (their rows say why), 1 on errors
+(also when chunks failed on the cluster: their reasons are printed, in --json and in the file).
+The IK options default to those of ccik.solve_ik.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
+import inspect
 import math
 import os
 import sys
@@ -19,6 +23,28 @@ import numpy as np
 
 from ..units import LENGTH_UNITS
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
+
+
+def _ik_defaults() -> dict:
+    from ..ik.solve import solve_ik
+
+    return {k: v.default for k, v in inspect.signature(solve_ik).parameters.items()
+            if v.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+def non_negative_int(flag: str):
+    """argparse type: an integer >= 0, with an error message naming the flag."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} needs a whole number, got {text!r}") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{flag} needs a whole number >= 0, got {value}")
+        return value
+
+    parse.__name__ = "a non-negative integer"
+    return parse
 
 
 def register(sub):
@@ -32,11 +58,20 @@ def register(sub):
                    help="Dask scheduler, e.g. tcp://host:8786 (needs ccik[distributed])")
     p.add_argument("--chunk-size", type=int, default=None, help="targets per task")
     p.add_argument("--solver", default="lm", choices=("lm", "ipopt"))
-    p.add_argument("--restarts", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-iter", type=int, default=100)
-    p.add_argument("--tol-position", type=float, default=1e-6, help="m")
+    d = _ik_defaults()  # the defaults of ccik.solve_ik (and so of ccik.batch.solve_ik)
+    p.add_argument("--restarts", type=non_negative_int("--restarts"), default=d["restarts"],
+                   help=f"further random starts per target (default {d['restarts']})")
+    p.add_argument("--seed", type=non_negative_int("--seed"), default=d["seed"],
+                   help=f"seed of the restart starts (default {d['seed']})")
+    p.add_argument("--max-iter", type=int, default=d["max_iter"], help=f"LM iterations per start (default {d['max_iter']})")
+    p.add_argument("--time-limit", type=float, default=d["time_limit"],
+                   help=f"s per target, over all its starts (default {d['time_limit']:g})")
+    p.add_argument("--tol-position", type=float, default=d["tol_position"], help=f"m (default {d['tol_position']:g})")
+    p.add_argument("--tol-orientation", type=float, default=d["tol_orientation"],
+                   help=f"rad, pose and pointing targets (default {d['tol_orientation']:g})")
     p.add_argument("--orientation-weight", type=float, default=None, help="m/rad (pose and pointing targets)")
+    p.add_argument("--posture-weight", type=float, default=d["posture_weight"],
+                   help=f"pull towards the rest lengths, >= 0 (default {d['posture_weight']:g})")
     p.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     p.add_argument("--json", action="store_true", help="machine-readable summary")
     p.set_defaults(handler=run)
@@ -97,12 +132,20 @@ def read_targets(path: Path):
         cols = {}
         factor = None
         for axis in "xyz":
-            match = [i for i, h in enumerate(header) if h == axis or h.startswith(axis + "_")]
-            if len(match) != 1:
-                raise ValueError(f"{path}: the header needs one column '{axis}' (metres) or '{axis}_UNIT'; "
-                                 f"got {header}")
+            # 'x' (metres) or 'x_UNIT' with a known unit; other columns (x_extra, notes) are not read
+            match = [i for i, h in enumerate(header) if h == axis or (h.startswith(axis + "_")
+                                                                        and h.split("_", 1)[1] in LENGTH_UNITS)]
+            if not match:
+                unknown = [h for h in header if h.startswith(axis + "_")]
+                if unknown:
+                    _unit(f"{path}: column {unknown[0]!r}", unknown[0].split("_", 1)[1])
+                raise ValueError(f"{path}: the header needs a column '{axis}' (metres) or '{axis}_UNIT' "
+                                 f"(UNIT one of {', '.join(LENGTH_UNITS)}); got {header}")
+            if len(match) > 1:
+                raise ValueError(f"{path}: the header has {len(match)} columns for {axis} "
+                                 f"({', '.join(header[i] for i in match)}); keep one")
             h = header[match[0]]
-            fa = 1.0 if h == axis else _unit(f"{path}: column {h!r}", h.split("_", 1)[1])
+            fa = 1.0 if h == axis else LENGTH_UNITS[h.split("_", 1)[1]]
             if factor is not None and fa != factor:
                 raise ValueError(f"{path}: x, y and z must have the same unit")
             factor = fa
@@ -143,6 +186,14 @@ def check_out_path(out: Path, force: bool) -> None:
         raise ValueError(f"--out {out}: the folder {parent} is not writable")
     if out.exists() and not os.access(out, os.W_OK):
         raise ValueError(f"--out {out}: the file is not writable")
+    # os.access says yes to root everywhere (and to /proc): create and remove a file to know
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".ccik-write-test-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write into the folder {parent} ({exc.strerror or exc})") from None
 
 
 def _number_array(path: Path, key: str, data) -> np.ndarray:
@@ -156,10 +207,28 @@ def _number_array(path: Path, key: str, data) -> np.ndarray:
     return np.asarray(a, dtype=float)
 
 
+def _check_options(args) -> None:
+    """The IK options, refused with the flag's name before any work (the API names them without --)."""
+    from ..batch.ik import MAX_RESTARTS
+    from ..inputs import positive_number
+
+    if args.restarts > MAX_RESTARTS:
+        raise ValueError(f"--restarts must be at most {MAX_RESTARTS} (every start is drawn up front), "
+                         f"got {args.restarts}")
+    for flag, value, integer, zero in (("--max-iter", args.max_iter, True, False),
+                                       ("--time-limit", args.time_limit, False, False),
+                                       ("--tol-position", args.tol_position, False, False),
+                                       ("--tol-orientation", args.tol_orientation, False, False),
+                                       ("--posture-weight", args.posture_weight, False, True)):
+        positive_number(flag, value, integer=integer, allow_zero=zero)
+
+
 def run(args) -> int:
     from .. import batch
 
     out = Path(args.out)
+    if not args.out.strip():
+        raise ValueError("--out is empty: give a result file name (.npz or .parquet)")
     if out.suffix.lower() not in (".npz", ".parquet"):
         raise ValueError(f"--out {out}: use a .npz or .parquet file name")
     check_out_path(out, args.force)
@@ -168,20 +237,24 @@ def run(args) -> int:
 
         if importlib.util.find_spec("pyarrow") is None:
             raise ValueError(f"--out {out}: writing .parquet needs pyarrow (pip install pyarrow); use .npz")
+    _check_options(args)
     targets, q0 = read_targets(Path(args.targets))
     robot, model = robot_and_model(args)
     client = dask_client(args.scheduler)
     try:
         res = batch.solve_ik(model, targets, q0, workers=args.workers, client=client, chunk_size=args.chunk_size,
                              progress=not args.no_progress, solver=args.solver, restarts=args.restarts,
-                             seed=args.seed, max_iter=args.max_iter, tol_position=args.tol_position,
-                             orientation_weight=args.orientation_weight)
+                             seed=args.seed, max_iter=args.max_iter, time_limit=args.time_limit,
+                             tol_position=args.tol_position, tol_orientation=args.tol_orientation,
+                             posture_weight=args.posture_weight, orientation_weight=args.orientation_weight)
     finally:
         if client is not None:
             client.close()
     res.save(out, force=args.force)
     s = res.summary()
     s["out"] = str(out)
+    for reason in s["errors"]:  # one line per distinct reason of chunks that failed on the cluster
+        print(f"ccik: chunk failed: {reason}", file=sys.stderr)
     if args.json:
         print(dump_json(s))
     else:
@@ -191,6 +264,10 @@ def run(args) -> int:
         if pe["median"] is not None:
             print(f"position error median {pe['median']:.2e} m, p99 {pe['p99']:.2e} m, max {pe['max']:.2e} m")
         print(f"wrote {out}")
+    if s["failed_chunks"]:
+        print(f"ccik: {s['failed_chunks']} chunk(s) failed ({s['status_counts'].get('chunk_failed', 0)} target(s) "
+              "not solved for that reason); the result has their rows with status chunk_failed", file=sys.stderr)
+        return 1
     if s["targets"] and s["solved"] < s["targets"]:
         print(f"ccik: {s['targets'] - s['solved']} target(s) not solved (see the status column)", file=sys.stderr)
         return 3

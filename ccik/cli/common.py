@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import time
 
 import numpy as np
 
@@ -111,15 +112,92 @@ def dump_json(obj) -> str:
     return json.dumps(to_jsonable(obj), indent=2, allow_nan=False)
 
 
+SCHEDULER_TIMEOUT_S = 10.0  # connecting to --scheduler and its first reply [s]
+
+
+def parse_scheduler(address: str) -> tuple[str, int]:
+    """(host, port) of a --scheduler address `tcp://host:port` (or `host:port`), or a ValueError."""
+    text = address.strip()
+    if not text:
+        raise ValueError("--scheduler is empty: give a Dask scheduler address such as tcp://host:8786, or leave "
+                         "--scheduler out to run on this machine")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    if scheme != "tcp":
+        raise ValueError(f"--scheduler {address}: only tcp:// scheduler addresses are supported, such as "
+                         f"tcp://host:8786 (got {scheme}://)")
+    host, colon, port = rest.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host  # [IPv6]:port
+    if not colon or not host or "/" in rest or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"--scheduler {address}: expected tcp://HOST:PORT, such as tcp://host:8786")
+    return host, int(port)
+
+
+def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None:
+    """A Dask scheduler greets a new connection at once with a small handshake frame (an 8-byte
+    little-endian length, then the frames). Anything else (no answer, a web server's reply, a
+    refused connection) is refused here, within `timeout`, before Dask reads it (a dashboard
+    port never answers; an HTTP reply read as a frame length asks for exabytes)."""
+    import socket
+
+    deadline = time.monotonic() + timeout
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: cannot connect ({exc.strerror or exc})") from None
+    head = b""
+    try:
+        while len(head) < 8:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise socket.timeout
+            sock.settimeout(left)
+            chunk = sock.recv(8 - len(head))
+            if not chunk:
+                break
+            head += chunk
+    except (socket.timeout, TimeoutError):
+        raise ValueError(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s (a Dask "
+                         "dashboard or another service on that port?)") from None
+    except OSError as exc:
+        raise ValueError(f"--scheduler {address}: the connection failed ({exc.strerror or exc})") from None
+    finally:
+        sock.close()
+    size = int.from_bytes(head, "little") if len(head) == 8 else 0
+    if not 0 < size <= 1 << 20:
+        shown = head[:8].decode("latin-1").encode("unicode_escape").decode()
+        raise ValueError(f"--scheduler {address}: this is not a Dask scheduler (it answered {shown!r}; the "
+                         "scheduler port is usually 8786, the dashboard's 8787)")
+
+
 def dask_client(address: str | None):
-    """A dask.distributed Client for --scheduler ADDRESS, or None without one."""
-    if not address:
+    """A dask.distributed Client for --scheduler ADDRESS with at least one worker, or None
+    without --scheduler. Every failure is a ValueError naming --scheduler and the address, in
+    bounded time (SCHEDULER_TIMEOUT_S to connect, ccik.batch.engine.WORKER_WAIT_S for a worker)."""
+    if address is None:
         return None
+    if not isinstance(address, str):
+        raise ValueError(f"--scheduler must be an address such as tcp://host:8786, got {address!r}")
+    host, port = parse_scheduler(address)
     try:
         from distributed import Client
     except ImportError:
         raise ValueError("--scheduler needs dask.distributed: pip install 'ccik[distributed]'") from None
+    from ..batch import engine
+
+    _probe_scheduler(address, host, port, SCHEDULER_TIMEOUT_S)
+    url = f"tcp://[{host}]:{port}" if ":" in host else f"tcp://{host}:{port}"
     try:
-        return Client(address, timeout="20s")
-    except OSError as exc:
-        raise ValueError(f"--scheduler {address}: cannot connect ({exc})") from None
+        client = Client(url, timeout=f"{SCHEDULER_TIMEOUT_S}s", set_as_default=False)
+    except Exception as exc:  # OSError, TimeoutError, a malformed reply: all one line
+        raise ValueError(f"--scheduler {address}: cannot connect ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:200]})") from None
+    try:
+        engine.check_client(client)
+    except BaseException as exc:
+        client.close()
+        if isinstance(exc, ValueError):
+            raise ValueError(f"--scheduler {address}: {exc}") from None
+        raise
+    return client
