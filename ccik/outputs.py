@@ -63,10 +63,20 @@ class OutputFolder:
     it (e.g. a codegen folder with its own manifest)."""
 
     def __init__(self, path, command: str, force: bool = False, option: str = "--out",
-                 legacy: tuple[str, ...] = ()):
+                 legacy: tuple[str, ...] = (), names: tuple[str, ...] = ()):
+        """names: the files the run will write; any of them that is there as a folder or a
+        symbolic link (which --force could not replace, or would write through) is refused now."""
+        if str(path).strip() == "":
+            raise ValueError(f"{option} is empty: give a folder name")
         self.path, self.command, self.force = Path(path), command, force
         if self.path.exists() and not self.path.is_dir():
             raise ValueError(f"{option} {self.path} is a file, not a folder")
+        for name in names:
+            p = self.path / name
+            if p.is_symlink() or (p.exists() and not p.is_file()):
+                what = "a symbolic link" if p.is_symlink() else "a folder" if p.is_dir() else "not a regular file"
+                raise ValueError(f"{option} {self.path}: {name} there is {what}; {command} writes a file of that "
+                                 "name (rename or remove it, or choose another folder)")
         self._ours: dict[str, str] = {}
         self._dirs: set[str] = set()
         self.foreign: list[str] = []

@@ -75,3 +75,21 @@ def test_compare_refuses_before_the_computation(tmp_path, capsys):
     assert "is a file, not a folder" in capsys.readouterr().err
     assert main(["compare", "--calibrate"]) == 1
     assert "--calibrate needs measured tips" in capsys.readouterr().err
+
+
+def test_names_that_are_folders_or_links_are_refused_even_with_force(tmp_path):
+    out = tmp_path / "o"
+    (out / "report.png").mkdir(parents=True)
+    with pytest.raises(ValueError, match="report.png there is a folder"):
+        OutputFolder(out, "ccik x", force=True, names=("report.png",))
+    OutputFolder(out, "ccik x", force=True)  # without names=: as before (the caller's business)
+    link = tmp_path / "l"
+    link.mkdir()
+    (link / "report.json").symlink_to(tmp_path / "elsewhere.json")
+    with pytest.raises(ValueError, match="symbolic link"):
+        OutputFolder(link, "ccik x", force=True, names=("report.json",))
+    with pytest.raises(ValueError, match="--out is empty"):
+        OutputFolder("", "ccik x")
+    ok = tmp_path / "ok"
+    with OutputFolder(ok, "ccik x", names=("report.json",)) as d:  # a new folder: nothing to refuse
+        (d / "report.json").write_text("{}")

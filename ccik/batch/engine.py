@@ -121,7 +121,7 @@ def cluster_map(client, n_rows: int, task, spec: ModelSpec, piece, *, chunk_size
     index = {f.key: i for i, f in enumerate(futures)}
     outputs = [None] * len(pieces)
     try:
-        for fut in cluster_completed(futures):
+        for fut in cluster_completed(futures, loop=client.loop):  # (not default_client(): any client)
             i = index[fut.key]
             b, e = pieces[i]
             try:

@@ -238,10 +238,10 @@ def run(args) -> int:
         if importlib.util.find_spec("pyarrow") is None:
             raise ValueError(f"--out {out}: writing .parquet needs pyarrow (pip install pyarrow); use .npz")
     _check_options(args)
-    targets, q0 = read_targets(Path(args.targets))
-    robot, model = robot_and_model(args)
-    client = dask_client(args.scheduler)
+    client = dask_client(args.scheduler)  # a wrong address fails now, not after reading the targets
     try:
+        targets, q0 = read_targets(Path(args.targets))
+        robot, model = robot_and_model(args)
         res = batch.solve_ik(model, targets, q0, workers=args.workers, client=client, chunk_size=args.chunk_size,
                              progress=not args.no_progress, solver=args.solver, restarts=args.restarts,
                              seed=args.seed, max_iter=args.max_iter, time_limit=args.time_limit,

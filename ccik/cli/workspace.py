@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+from .batch_ik import non_negative_int
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 
 LEGACY_MARKER = ".ccik-workspace"
@@ -13,12 +14,16 @@ FILES = ("workspace.json", "workspace.png")
 
 
 def _count(text: str) -> int:
+    from ..batch.workspace import MAX_SAMPLES
+
     try:
         v = float(text)
     except ValueError:
         raise ValueError(f"--samples must be a number such as 100000 or 1e6, got {text!r}") from None
     if not (math.isfinite(v) and v >= 1 and v == int(v)):
         raise ValueError(f"--samples must be a positive whole number, got {text!r}")
+    if v > MAX_SAMPLES:
+        raise ValueError(f"--samples must be at most {MAX_SAMPLES:.0e} (about 130 bytes each in memory), got {text}")
     return int(v)
 
 
@@ -27,8 +32,9 @@ def register(sub):
     add_robot_model_args(p)
     p.add_argument("--samples", default="100000", help="number of samples, e.g. 1e6 (default 1e5)")
     p.add_argument("--method", default="explore", choices=("explore", "sobol", "uniform"))
-    p.add_argument("--resolution", type=float, default=None, help="voxel edge [m] (default: total rest length / 10)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resolution", type=float, default=None,
+                   help="voxel edge [m], within reach/2^19..reach/4 (default: total rest length / 10)")
+    p.add_argument("--seed", type=non_negative_int("--seed"), default=0)
     p.add_argument("--workers", type=int, default=None, help="threads (default: every core)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler (needs ccik[distributed])")
     p.add_argument("--out", default=None, metavar="DIR", help="write workspace.json and workspace.png here")
@@ -41,15 +47,19 @@ def register(sub):
 def run(args) -> int:
     from ..batch import workspace
 
+    from ..batch.workspace import check_resolution
+
     n = _count(args.samples)
     folder = None
-    if args.out:
+    if args.out is not None:
         from ..outputs import OutputFolder
 
         # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
-        folder = OutputFolder(args.out, "ccik workspace", force=args.force,
+        folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES,
                               legacy=FILES + (LEGACY_MARKER,) if (Path(args.out) / LEGACY_MARKER).is_file() else ())
     robot, model = robot_and_model(args)
+    if args.resolution is not None:
+        check_resolution(robot, args.resolution, name="--resolution")
     client = dask_client(args.scheduler)
     try:
         ws = workspace(model, n, seed=args.seed, method=args.method, resolution=args.resolution,
@@ -62,7 +72,7 @@ def run(args) -> int:
     if folder is not None:
         with folder as out:
             (out / "workspace.json").write_text(json.dumps(json.loads(dump_json(s)), indent=2))
-            ws.plot(out / "workspace.png")
+            ws.plot(out / "workspace.png", overwrite=True)  # (the folder rule decided: ours, or --force)
         s["out"] = str(out)
     if args.json:
         print(dump_json(s))
