@@ -344,3 +344,12 @@ def test_batch_refuses_non_real_targets_like_solve_ik(allen, targets):
         ccik.solve_ik(allen, targets[0])
     with pytest.raises(ValueError, match="targets must be an array of real numbers"):
         batch.solve_ik(allen, targets, progress=False)
+
+
+def test_scheduler_pointed_at_a_worker_is_refused(one_worker_cluster, tmp_path, capsys):
+    worker = list(one_worker_cluster.scheduler_info["workers"])[0]
+    t0 = time.monotonic()
+    assert main(["batch-ik", str(tmp_path / "t.npz"), "--out", str(tmp_path / "r.npz"), "--scheduler", worker]) == 1
+    err = capsys.readouterr().err.strip()
+    assert f"--scheduler {worker}" in err and "Worker, not the scheduler" in err and len(err.splitlines()) == 1
+    assert time.monotonic() - t0 < 15

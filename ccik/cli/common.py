@@ -171,6 +171,22 @@ def _probe_scheduler(address: str, host: str, port: int, timeout: float) -> None
                          "scheduler port is usually 8786, the dashboard's 8787)")
 
 
+def _identity(url: str, timeout: float) -> dict:
+    """The server's identity (its "type": Scheduler, Worker, ...), asked within `timeout` [s]."""
+    import asyncio
+
+    from distributed.core import rpc
+
+    async def ask():
+        r = rpc(url, timeout=timeout)
+        try:
+            return await asyncio.wait_for(r.identity(), timeout)
+        finally:
+            await r.close_rpc()
+
+    return asyncio.run(ask())
+
+
 def dask_client(address: str | None):
     """A dask.distributed Client for --scheduler ADDRESS with at least one worker, or None
     without --scheduler. Every failure is a ValueError naming --scheduler and the address, in
@@ -188,6 +204,14 @@ def dask_client(address: str | None):
 
     _probe_scheduler(address, host, port, SCHEDULER_TIMEOUT_S)
     url = f"tcp://[{host}]:{port}" if ":" in host else f"tcp://{host}:{port}"
+    try:  # a Dask worker speaks the same protocol: only a scheduler takes a client
+        kind = _identity(url, SCHEDULER_TIMEOUT_S).get("type")
+    except Exception as exc:
+        raise ValueError(f"--scheduler {address}: no Dask scheduler answered ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:200]})") from None
+    if kind != "Scheduler":
+        raise ValueError(f"--scheduler {address}: this is a Dask {kind or 'service'}, not the scheduler (its "
+                         "address is printed by `dask scheduler`, usually port 8786)")
     try:
         client = Client(url, timeout=f"{SCHEDULER_TIMEOUT_S}s", set_as_default=False)
     except Exception as exc:  # OSError, TimeoutError, a malformed reply: all one line
