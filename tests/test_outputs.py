@@ -88,3 +88,33 @@ def test_track_writes_inside_out_whatever_the_trajectory_name(tmp_path):
     assert main(["track", str(t), "--dt", "0.05", "--out", str(out)]) == 0
     assert [p for p in tmp_path.glob("**/victim*") if p.parent != out] == []
     assert sorted(p.name for p in out.iterdir()) == sorted([STAMP, "victim.json", "victim.png"])
+
+
+def test_names_that_are_folders_or_links_are_refused_even_with_force(tmp_path):
+    out = tmp_path / "o"
+    (out / "report.png").mkdir(parents=True)
+    with pytest.raises(ValueError, match="report.png there is a folder"):
+        OutputFolder(out, "ccik x", force=True, names=("report.png",))
+    OutputFolder(out, "ccik x", force=True)  # without names=: as before (the caller's business)
+    link = tmp_path / "l"
+    link.mkdir()
+    (link / "report.json").symlink_to(tmp_path / "elsewhere.json")
+    with pytest.raises(ValueError, match="symbolic link"):
+        OutputFolder(link, "ccik x", force=True, names=("report.json",))
+    with pytest.raises(ValueError, match="--out is empty"):
+        OutputFolder("", "ccik x")
+    ok = tmp_path / "ok"
+    with OutputFolder(ok, "ccik x", names=("report.json",)) as d:  # a new folder: nothing to refuse
+        (d / "report.json").write_text("{}")
+
+
+def test_force_does_not_write_beside_symbolic_links(tmp_path):
+    """A link in the folder could point anywhere: a run writing a file of its name (track's
+    line.json here) would replace its target, so --force refuses such a folder."""
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "line.json").symlink_to(precious)
+    assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
+    assert precious.read_text() == "keep"
