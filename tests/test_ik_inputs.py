@@ -63,3 +63,13 @@ def test_huge_target_distance_is_finite_and_right(allen, backend, x):
     assert r.position_error == pytest.approx(math.hypot(*(tip - [x, 0, 0])), rel=1e-12)
     assert tip[0] > 0.9  # the arm stretches towards +x (reach about 0.98 m)
     assert f"{r.position_error:.3g}" in r.status
+
+
+def test_negative_seed_is_refused_by_name(octarm):
+    """A negative seed is refused at once, named (numpy would fail only once a restart is
+    needed, with its own message, and accept it silently when the first start converges)."""
+    import ccik
+
+    model = ccik.make_model(octarm, "allen")
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        ccik.solve_ik(model, model.fk(octarm.rest_lengths)[:3, 3], seed=-1)

@@ -125,8 +125,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     tol_orientation = positive_number("tol_orientation", tol_orientation)
     posture_weight = positive_number("posture_weight", posture_weight, allow_zero=True)
     posture_iterations = positive_number("posture_iterations", posture_iterations, integer=True, allow_zero=True)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer (numpy.random.default_rng's seeds), got {seed!r}")
     ctx = context(model)
     notes = []
     deviation = getattr(tgt, "rotation_deviation", 0.0)
