@@ -167,3 +167,21 @@ def test_nonaffine_pressures_use_the_python_step():
     st = ctrl.step(q, model.fk(q)[:3, 3] + 1e-3)
     assert st.status == "solved"
     np.testing.assert_allclose(st.pressures, robot.pressures_from_lengths(st.q_next), rtol=1e-12)
+
+
+def test_tip_pose_none_takes_the_c_step(octarm):
+    """step(q, p, None) and step(q, p, tip_pose=None) are the plain step (track() calls it so):
+    the C path runs (its workspace's counters move, the Python path's do not)."""
+    model = ccik.make_model(octarm, "allen")
+    ctrl = ResolvedRateController(model, DT)
+    q = octarm.rest_lengths * 1.05
+    p = model.fk(q)[:3, 3] + 1e-3
+    for call in (lambda: ctrl.step(q, p, None), lambda: ctrl.step(q, p, tip_pose=None)):
+        ctrl._native.info[:] = -7
+        ctrl._fast_workspace.info[:] = -7
+        st = call()
+        assert st.status == "solved"
+        assert (ctrl._native.info == -7).all() and not (ctrl._fast_workspace.info == -7).all()
+    ctrl._native.info[:] = -7
+    ctrl.step(q, p, model.fk(q))  # a measured pose: the Python path
+    assert not (ctrl._native.info == -7).all()

@@ -456,7 +456,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
         t0 = time.perf_counter()
-        step = controller.step(q, ref, tip_pose=T if measured else None)
+        step = controller.step(q, ref, T) if measured else controller.step(q, ref)
         step_t[k] = time.perf_counter() - t0
         solve_t[k], iters[k] = step.solve_time, step.iterations
         statuses.append(step.status)

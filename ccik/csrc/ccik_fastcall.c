@@ -301,9 +301,18 @@ static PyObject *st_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs,
     double t0, t1, pe, oe = 0;
     int kind, rc, i, ne;
     if (!self->fallback) return ev_cleared();
-    /* (lengths that are not positive make ccik_rr_call return -1: the Python step raises) */
-    if (nargs != 2 || (kwnames && PyTuple_GET_SIZE(kwnames)) || !copy_finite(args[0], n, 1, self->q) ||
-        !(kind = load_reference(self, args[1])))
+    /* step(q, reference), step(q, reference, None) or step(q, reference, tip_pose=None): no
+     * measured pose. (Lengths that are not positive make ccik_rr_call return -1: the Python
+     * step raises.) */
+    {
+        Py_ssize_t nkw = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+        int plain = nargs == 2 && nkw == 0;
+        if (!plain && nargs == 3 && nkw == 0) plain = args[2] == Py_None;
+        if (!plain && nargs == 2 && nkw == 1)
+            plain = args[2] == Py_None && PyUnicode_CompareWithASCIIString(PyTuple_GET_ITEM(kwnames, 0), "tip_pose") == 0;
+        if (!plain) return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
+    }
+    if (!copy_finite(args[0], n, 1, self->q) || !(kind = load_reference(self, args[1])))
         return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
     t0 = now_seconds();
     rc = self->call(self->args, kind == 2, 0);
