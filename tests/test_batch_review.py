@@ -116,7 +116,7 @@ def test_scheduler_that_is_not_dask_fails_in_bounded_time(tmp_path, capsys, monk
 @pytest.fixture(scope="module")
 def empty_cluster():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None, protocol="tcp",
+    cluster = distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=":0", protocol="tcp",
                                        silence_logs=50)
     yield cluster
     cluster.close()
@@ -183,7 +183,7 @@ def test_vectorised_starts_equal_solve_ik_rows_with_restarts(allen):
 @pytest.fixture(scope="module")
 def one_worker_cluster():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0",
                                        protocol="tcp", silence_logs=50)
     yield cluster
     cluster.close()
