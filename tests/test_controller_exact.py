@@ -116,6 +116,21 @@ def exact_on_active_set(H, g, lo, hi, A, b, x):
     return out if res.status == 0 else None
 
 
+def independent_rows(A, scale, tol):
+    """Indices of the rows of A (in order) whose component orthogonal to the rows kept before
+    them has norm > tol, each row taken as A_r∘scale / ‖A_r∘scale‖ (the scaled problem's rows)."""
+    basis, keep = [], []
+    for i, row in enumerate(A):
+        r = row * scale
+        r = r / np.linalg.norm(r)
+        for b in basis:
+            r = r - (r @ b) * b
+        if np.linalg.norm(r) > tol:
+            basis.append(r / np.linalg.norm(r))
+            keep.append(i)
+    return keep
+
+
 def stage_errors(ctrl_task, ctrl_full, q, ref, only_solved=False):
     """|dq1 − dq1*| and |dq − dq2*| [m] for the task-only controller (rest_weight 0: stage 1)
     and the full controller (stage 2, against the task motion of the exact dq1*), with the exact
@@ -131,6 +146,11 @@ def stage_errors(ctrl_task, ctrl_full, q, ref, only_solved=False):
     w = ctrl_full.weights
     A2 = np.vstack([qp.S, qp.Jt])
     t2 = np.concatenate([qp.t, qp.Jt @ x1])
+    # The posture stage holds the task rows that are independent of the sums (and of each other)
+    # by more than 1e-6 in scaled, normalised form (formulation: nearly implied rows are dropped;
+    # the tip motion they carry is < 1e-6 of the step). Which rows: found here independently.
+    keep = independent_rows(A2, ctrl_full.scale, 1e-6)
+    A2, t2 = A2[keep], t2[keep]
     H2 = np.eye(q.size) * (w.rest_weight + w.damping)
     g2 = w.rest_weight * w.posture_gain * ctrl_full.dt * (q - w.q_rest)  # formulation: μ·K_r·dt·(q − q_rest)
     x2 = exact_on_active_set(H2, g2, qp.lo, qp.hi, A2, t2, s2.dq)
@@ -444,3 +464,30 @@ def test_tdcr2_reference_outside_the_workspace_is_solved(tdcr2, solver):
             assert e1 <= 1e-9 and e2 <= 1e-9 and mism <= 1e-12
         q = st.q_next
     assert np.linalg.norm(model.fk(q)[:3, 3] - ref.position) > 0.03  # out of reach indeed
+
+
+# Two tdcr2 cases a stranger found (states from a random sweep): a step after another, which a
+# warm start from the previous active set took 4.6e-5 m off the optimum while "solved"; and a
+# posture stage whose task rows are nearly dependent on the sums (σ_min 2e-9), 1.1e-6 m off.
+_Q116 = [0.03871650747728263, 0.04264963851525328, 0.0386338540074641, 0.0395462017151819, 0.039573656993478035,
+         0.040880141291340065]
+_R116 = [0.01055440308072457, -0.022868494198957093, 0.07478296996033901]
+_Q117 = [0.03701112743916548, 0.04471013629243192, 0.038278736268402586, 0.039432740520322945, 0.039014987560446315,
+         0.04155227191923074]
+_R117 = [0.027443589625469143, -0.04145972742438269, 0.06521817208544856]
+_Q193 = [0.03905568641067225, 0.042669520476780624, 0.03827479311254713, 0.03942701847862249, 0.039686371390582134,
+         0.040886610130795385]
+_R193 = [0.01083749104853133, -0.02528671111851154, 0.07493866101139735]
+
+
+@needs_cc
+def test_tdcr2_steps_after_steps_and_near_dependent_posture_rows_are_exact(tdcr2):
+    model = ccik.make_model(tdcr2, "allen")
+    task = ResolvedRateController(model, DT, rest_weight=0.0)
+    full = ResolvedRateController(model, DT)
+    for ctrl in (task, full):
+        ctrl.step(np.array(_Q116), np.array(_R116))  # the previous step (its active set)
+    _, _, b1, b2, _ = stage_errors(task, full, np.array(_Q117), np.array(_R117))
+    assert b1 <= 1e-9 and b2 <= 1e-9, (b1, b2)
+    _, _, b1, b2, mism = stage_errors(task, full, np.array(_Q193), np.array(_R193))
+    assert b1 <= 1e-9 and b2 <= 1e-9 and mism <= 1e-12, (b1, b2, mism)

@@ -25,7 +25,11 @@ Stage 1, the task (`build_qp`)
     min ½‖J_t δq − dt·v*‖²_W + ½λ‖δq‖²      ⇒  H₁ = J_tᵀ W J_t + λ·I,  g₁ = −dt·J_tᵀ W v*
 Stage 2, the posture, lexicographic (`posture_qp`; only if μ > 0)
     min ½μ‖δq + K_r·dt·(q − q_rest)‖² + ½λ‖δq‖²  s.t.  J_t δq = J_t δq₁ and the constraints above
-    ⇒  H₂ = (μ + λ)·I,  g₂ = μ·K_r·dt·(q − q_rest); the m = 3 or 6 task rows join the equalities.
+    ⇒  H₂ = (μ + λ)·I,  g₂ = μ·K_r·dt·(q − q_rest); the m = 3 or 6 task rows join the equalities,
+    made orthonormal to the sums and to each other in the scaled problem; a task row whose part
+    independent of the rows before it is below 1e-6 (normalised) is implied by them and dropped
+    (it carries < 1e-6 of the step's tip motion; kept, such rows left the optimum 1e-6 m
+    uncertain in the redundant directions on a tendon arm). Each QP is solved cold.
     K_r (posture_gain, default 0.1 /s) asks for a posture motion of K_r·dt of the way to q_rest
     per step. It must be slow: a null-space motion δn is tip-neutral only to first order, its
     second-order tip drift ~ ‖∂²p/∂q²‖·‖δn‖² is an error that the feedback K then has to remove.

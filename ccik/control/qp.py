@@ -222,8 +222,36 @@ def scaled_problem(qp: QP, s: np.ndarray):
         return (M / norm[:, None],) + tuple(r / norm for r in rhs)
 
     A, b = rows(qp.S, qp.t) if qp.S.shape[0] else (None, None)
+    if A is not None:
+        A, b = _orthonormal_rows(A, b)
     G, r_lo, r_hi = rows(qp.C, qp.r_lo, qp.r_hi) if qp.C.shape[0] else (None, None, None)
     return P, c, qp.lo / s, qp.hi / s, A, b, G, r_lo, r_hi
+
+
+DEP_TOL = 1e-6  # an equality row whose part independent of the rows before it is smaller is dropped
+
+
+def _orthonormal_rows(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Equality rows A u = b (each of norm 1) made orthonormal in order, right-hand sides
+    alongside (modified Gram–Schmidt, as csrc/ccik_rr.c does for the posture stage): the same
+    solutions while the system is consistent; a row left with norm < DEP_TOL is implied by the
+    others and dropped. The sums have disjoint supports (unchanged); the posture stage's task
+    rows can be nearly dependent on them (σ_min ~ 2e-9 on a tendon arm), which left its optimum
+    1e-6 m uncertain in the redundant directions."""
+    Q, t = [], []
+    for row, rhs in zip(A, b):
+        r, v = row.copy(), float(rhs)
+        for base, bv in zip(Q, t):
+            c = float(r @ base)
+            r -= c * base
+            v -= c * bv
+        nrm = float(np.linalg.norm(r))
+        if nrm > DEP_TOL and math.isfinite(nrm):
+            Q.append(r / nrm)
+            t.append(v / nrm)
+    if not Q:
+        return None, None
+    return np.array(Q), np.array(t)
 
 
 def _kkt_fast(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act) -> float:

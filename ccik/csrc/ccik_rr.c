@@ -9,6 +9,11 @@
 #include "ccik_rr.h"
 
 #define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
+/* Each QP is solved cold (Goldfarb–Idnani from the unconstrained minimum). A warm start from the
+ * previous step's active set was ~0.3 µs faster but, on an ill-conditioned tendon-arm step
+ * (σ_min(H) ~ 1e-8), its direct solve on that set passed the tolerance test 4.6e-5 m off the
+ * optimum: exactness first. */
+#define RR_WARM_START 0
 /* [m]: a start further off a limit than this is "outside" (status recovering): 1e-9 m as in
  * Python; in float also 8 rounding units of the value compared (a tendon sum 3 L0 = 0.12 m is
  * only known to ~1e-8 m in float, and every step would report "recovering"). */
@@ -259,6 +264,37 @@ static void rr_normalise_row(ccik_real *row, int n, ccik_real *b0, ccik_real *b1
     if (b1) *b1 /= s;
 }
 
+/* The posture stage's task rows made orthonormal to the sum rows (disjoint supports, already
+ * orthonormal) and to each other, in place, right-hand sides alongside (modified Gram–Schmidt:
+ * the same feasible set while the sums hold); a row left with norm below RR_DEP_TOL is implied by
+ * the others and dropped. Nearly dependent rows (σ_min ~ 2e-9 on a tendon arm) otherwise made the
+ * stage-2 optimum 1e-6 m uncertain in the redundant directions. Returns the rows kept. */
+#define RR_DEP_TOL ((ccik_real)1e-6)
+static int rr_orthonormal_task_rows(ccik_real *A, ccik_real *beq, int n, int k, int m)
+{
+    int r, l, i, kept = 0;
+    for (r = 0; r < m; ++r) {
+        ccik_real *row = A + (size_t)(k + r) * n, b = beq[k + r], nrm = 0;
+        for (l = 0; l < k + kept; ++l) {
+            const ccik_real *base = A + (size_t)l * n;
+            ccik_real c = 0;
+            for (i = 0; i < n; ++i) c += row[i] * base[i];
+            for (i = 0; i < n; ++i) row[i] -= c * base[i];
+            b -= c * beq[l];
+        }
+        for (i = 0; i < n; ++i) nrm += row[i] * row[i];
+        nrm = rr_sqrt(nrm);
+        if (!(nrm > RR_DEP_TOL) || !rr_finite(nrm)) continue;
+        {
+            ccik_real *dst = A + (size_t)(k + kept) * n;
+            for (i = 0; i < n; ++i) dst[i] = row[i] / nrm;
+            beq[k + kept] = b / nrm;
+        }
+        ++kept;
+    }
+    return kept;
+}
+
 /* Null-space projector term of the NULLSPACE variant: H += mu s_i s_j N_ij, g += mu s o N (q - q_rest),
  * N = I - J_t^T (J_t J_t^T + eps I)^-1 J_t (unweighted, unscaled J_t). */
 static int rr_nullspace(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q, const ccik_real *J, int m)
@@ -323,7 +359,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     ccik_qp_info info;
     rr_ws P;
     ccik_real e[6], vt[6], Rt[9], Mr[9], dmax, c, reg;
-    int i, j, r, st1, st2, status, finite = 1;
+    int i, j, r, st1, st2, status, m2, finite = 1;
 
     rr_carve(pb, work, &P);
     *flags = rr_limits(pb, &P, q) ? CCIK_RR_OUTSIDE : 0;
@@ -415,7 +451,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     }
     st1 = ccik_qp_solve_ex(n, k, mr, P.H, P.g, P.ls, P.us, k ? P.A : NULL, k ? P.beq : NULL, mr ? P.Cs : NULL,
                            mr ? P.clo : NULL, mr ? P.chi : NULL, P.u1, &info, P.qp, qiw, pb->max_iter, NULL,
-                           act1, *warm1);
+                           act1, RR_WARM_START && *warm1);
     *warm1 = st1 == CCIK_QP_SOLVED;
     *iterations += info.iter;
     for (i = 0; i < n; ++i) P.dq0[i] = (st1 == CCIK_QP_SOLVED || st1 == CCIK_QP_MAX_ITER) ? s[i] * P.u1[i] : 0;
@@ -436,8 +472,10 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
             P.beq[k + r] = b;
             rr_normalise_row(row, n, P.beq + k + r, NULL);
         }
-        st2 = ccik_qp_solve_ex(n, k + m, mr, P.H, P.g, P.ls, P.us, P.A, P.beq, mr ? P.Cs : NULL, mr ? P.clo : NULL,
-                               mr ? P.chi : NULL, P.u2, &info, P.qp, qiw, pb->max_iter, NULL, act2, *warm2);
+        m2 = rr_orthonormal_task_rows(P.A, P.beq, n, k, m);
+        st2 = ccik_qp_solve_ex(n, k + m2, mr, P.H, P.g, P.ls, P.us, P.A, P.beq, mr ? P.Cs : NULL, mr ? P.clo : NULL,
+                               mr ? P.chi : NULL, P.u2, &info, P.qp, qiw, pb->max_iter, NULL, act2,
+                               RR_WARM_START && *warm2);
         *warm2 = st2 == CCIK_QP_SOLVED;
         *iterations += info.iter;
         if (st2 == CCIK_QP_SOLVED)
