@@ -43,6 +43,7 @@ class DemoResult:
     codegen: dict = field(default_factory=dict)
     tracking_note: str = ""
     figures: dict = field(default_factory=dict)
+    force: bool = False  # write beside other files (the output folder and step 4's codegen folder)
     report: Path | None = None
     runtime_s: float = 0.0
 
@@ -60,10 +61,16 @@ def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str 
 
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, "ccik demo", force=force, option="output folder")
+    existing = Path(out_dir) / "c_controller"
+    if existing.exists() and not force:  # step 4's codegen folder: its own rule, checked now, not at step 4
+        from .codegen.folder import plan
+
+        plan(existing, {}, ())
     robot = load_robot(robot) if not hasattr(robot, "sections") else robot
     make_model(robot, model, **(model_options or {}))  # a bad name or option fails now, not after step 2
     with folder as out:
-        result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}))
+        result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}),
+                            force=force)
         for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
             progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
             fn(robot, out, result, progress)
@@ -296,7 +303,7 @@ def _codegen(robot, out, result, progress):
 
     model = make_model(robot, result.model, **result.model_options)
     folder = out / "c_controller"
-    codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"))
+    codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"), force=result.force)
     lib = codegen.load(folder)
     ctrl = ResolvedRateController(model, dt=0.01, solver="daqp")  # exact QP solutions: the reference
     c_ctrl = lib.controller_like(ctrl)

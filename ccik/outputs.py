@@ -96,12 +96,14 @@ class OutputFolder:
                 continue
             foreign.append(p.name + ("/" if p.is_dir() else ""))
         self.foreign = foreign
-        links = sorted(p.name for p in self.path.iterdir() if p.is_symlink())
+        # a file written under a link's name would change whatever it points to (a hard link: a
+        # file elsewhere too)
+        links = sorted(p.name for p in self.path.iterdir()
+                       if p.is_symlink() or (p.is_file() and p.name in foreign and p.stat().st_nlink > 1))
         if links and force:
-            # a file written under a link's name would change whatever it points to
             raise FolderNotOwnedError(
-                f"{option} {self.path} holds symbolic links ({', '.join(links[:5])}); --force does not write "
-                "beside links: use a new or empty folder")
+                f"{option} {self.path} holds links ({', '.join(links[:5])}: symbolic, or files with other hard "
+                "links); --force does not write beside links: use a new or empty folder")
         if foreign and not force:
             shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
             raise FolderNotOwnedError(

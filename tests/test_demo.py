@@ -29,6 +29,14 @@ def test_demo_writes_report_with_figures(tmp_path):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     assert (tmp_path / "demo" / "c_controller" / "Makefile").exists()
     assert "step 1/4" in out.stderr and "step 4/4" in out.stderr  # progress goes to stderr
+    # its own folder again, but with the generated main.c edited: refused before any work, and
+    # nothing deleted (the previous report stays)
+    main_c = tmp_path / "demo" / "c_controller" / "main.c"
+    main_c.write_text(main_c.read_text() + "// my edit\n")
+    again = run_demo(tmp_path / "demo")
+    assert again.returncode == 1 and "edited since ccik wrote them: main.c" in again.stderr
+    assert "step 1/4" not in again.stderr
+    assert (tmp_path / "demo" / "report.md").read_text() == report and main_c.read_text().endswith("// my edit\n")
 
 
 def test_demo_without_a_compiler_skips_the_c_step(tmp_path):

@@ -118,3 +118,13 @@ def test_force_does_not_write_beside_symbolic_links(tmp_path):
     (out / "line.json").symlink_to(precious)
     assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
     assert precious.read_text() == "keep"
+
+
+def test_force_does_not_write_beside_hard_links(tmp_path):
+    notes = tmp_path / "notes.json"
+    notes.write_text("keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "line.json").hardlink_to(notes)
+    assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
+    assert notes.read_text() == "keep"

@@ -57,8 +57,10 @@ def run(args) -> int:
     trajectory = load_trajectory(args.trajectory)
     folder = None
     if args.out:
+        from ..compare import require
         from ..outputs import OutputFolder
 
+        require("matplotlib", "the figure of --out", "ccik track")  # before the run, not after
         folder = OutputFolder(args.out, "ccik track", force=args.force)
     key = _robot_key(trajectory)
     if args.robot is None:

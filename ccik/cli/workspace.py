@@ -52,9 +52,11 @@ def run(args) -> int:
     n = _count(args.samples)
     folder = None
     if args.out is not None:
+        from ..compare import require
         from ..outputs import OutputFolder
 
         # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
+        require("matplotlib", "the figure of --out", "ccik workspace")  # before the run, not after
         folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES,
                               legacy=FILES + (LEGACY_MARKER,) if (Path(args.out) / LEGACY_MARKER).is_file() else ())
     robot, model = robot_and_model(args)

@@ -48,10 +48,10 @@ GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
 N_RANDOM = 1000  # random in-limit configurations for the cost and Walker–Frazelle studies
 
 
-def require(module: str, purpose: str):
+def require(module: str, purpose: str, command: str = "ccik compare"):
     """Import `module` or raise an ImportError that says what it is for and how to get it."""
     if importlib.util.find_spec(module) is None:
-        raise ImportError(f"ccik compare needs {module} for {purpose}: pip install {module} (or ccik[report])")
+        raise ImportError(f"{command} needs {module} for {purpose}: pip install {module} (or ccik[report])")
     return importlib.import_module(module)
 
 
