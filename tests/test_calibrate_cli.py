@@ -44,7 +44,7 @@ def test_calibrate_writes_robot_report_figure_and_json(tmp_path):
 def test_calibrate_never_writes_into_a_user_folder(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     run = ccik_cli("calibrate", "--measured", DATA, "--out", tmp_path)
-    assert run.returncode == 1 and "not empty" in run.stderr
+    assert run.returncode == 1 and "did not write there (notes.txt)" in run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
@@ -116,6 +116,12 @@ def test_reused_out_folder_has_no_stale_files_and_a_failure_writes_no_robot(tmp_
     (tmp_path / "mine" / "notes.txt").write_text("mine")
     refused = ccik_cli("calibrate", "--measured", DATA, "--out", tmp_path / "mine", "--folds", "0")
     assert refused.returncode == 1 and (tmp_path / "mine" / "notes.txt").read_text() == "mine"
+    # ccik's own report, edited by the user since, is the user's now: refused, kept
+    with open(out / "report.md", "a") as f:
+        f.write("my notes\n")
+    edited = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0")
+    assert edited.returncode == 1 and "report.md" in edited.stderr
+    assert (out / "report.md").read_text().endswith("my notes\n")
 
 
 def test_plot_refuses_to_overwrite_and_leaves_the_backend_alone(tmp_path):

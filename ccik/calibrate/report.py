@@ -1,46 +1,6 @@
-"""report.md of a calibration, and the output folder rule (never overwrite a user's files)."""
+"""report.md of a calibration (the output folder rule is ccik.outputs, used by `ccik calibrate`)."""
 
 from __future__ import annotations
-
-from pathlib import Path
-
-STAMP = ".ccik-calibrate"
-
-
-def check_output_folder(out: Path) -> Path:
-    """ValueError unless `out` is new, empty, or was written by ccik calibrate before (it holds
-    the stamp file), so that no user file is overwritten. Creates nothing."""
-    out = Path(out)
-    if out.exists():
-        if not out.is_dir():
-            raise ValueError(f"--out {out} is a file, not a folder")
-        if any(out.iterdir()) and not (out / STAMP).exists():
-            raise ValueError(f"--out {out} is not empty and was not written by ccik calibrate; "
-                             "choose an empty or new folder")
-    return out
-
-
-def prepare_output_folder(out: Path) -> Path:
-    """Create `out` (after check_output_folder) and remove the files an earlier ccik calibrate
-    run wrote there (listed in its stamp), so that no stale fitted robot or report survives."""
-    out = check_output_folder(out)
-    out.mkdir(parents=True, exist_ok=True)
-    stamp = out / STAMP
-    if stamp.exists():
-        for line in stamp.read_text().splitlines()[1:]:
-            name = line.strip()
-            target = out / name
-            # Only plain files directly in the folder, named by ccik's own stamp.
-            if name and "/" not in name and "\\" not in name and target.is_file():
-                target.unlink()
-    record_outputs(out, [])
-    return out
-
-
-def record_outputs(out: Path, names) -> None:
-    """Write the stamp with the names of the files this run wrote (removed by the next run)."""
-    (Path(out) / STAMP).write_text("written by ccik calibrate; its files here may be replaced by the next run\n"
-                                   + "".join(f"{n}\n" for n in names))
 
 
 def report_markdown(result, figure: str | None, robot_file: str | None, command: str = "") -> str:

@@ -36,13 +36,14 @@ def register(sub):
     p.add_argument("--noise", type=float, default=None, metavar="M",
                    help="measurement noise per coordinate [m]: residuals above 10 times it fail the fit")
     p.add_argument("--out", default=None, metavar="DIR", help="write the fitted robot, report.md and figure")
+    p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print every number as JSON")
     p.set_defaults(handler=run)
 
 
 def run(args) -> int:
     from ..calibrate import calibrate, load_measurements
-    from ..calibrate.report import check_output_folder, prepare_output_folder, record_outputs, report_markdown
+    from ..outputs import OutputFolder
     from ..robot_file import load_robot
     from .common import dump_json
 
@@ -52,7 +53,12 @@ def run(args) -> int:
     robot = load_robot(args.robot)
     data = load_measurements(args.measured)
     if args.out:
-        check_output_folder(Path(args.out))  # before the fit; nothing is written if it raises
+        # before the fit; nothing is written if it raises (".ccik-calibrate": the names-only stamp
+        # of earlier versions: the files it lists, and it, count as ccik's)
+        legacy = Path(args.out) / LEGACY_STAMP
+        names = [ln.strip() for ln in legacy.read_text().splitlines()[1:]] if legacy.is_file() else []
+        folder = OutputFolder(args.out, "ccik calibrate", force=args.force,
+                              legacy=tuple(n for n in names if n) + ((LEGACY_STAMP,) if legacy.is_file() else ()))
     base_pose = args.base_frame
     if args.base_pose is not None:
         import numpy as np
@@ -68,22 +74,11 @@ def run(args) -> int:
         if note.startswith("warning:"):
             print(f"ccik: {note}", file=sys.stderr)
     files = {}
-    out = prepare_output_folder(Path(args.out)) if args.out else None
-    if out is not None:
-        if result.robot is not None and result.ok:
-            files["robot"] = str(result.save(out / f"{robot.name}_calibrated.toml", overwrite=True))
-        try:
-            files["figure"] = str(result.plot(out / "calibration.png", overwrite=True))
-        except RuntimeError as exc:  # no matplotlib: the report says so
-            progress(str(exc))
-        command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
-        text = report_markdown(result, "calibration.png" if "figure" in files else None,
-                               Path(files["robot"]).name if "robot" in files else None, command)
-        (out / "report.md").write_text(text)
-        files["report"] = str(out / "report.md")
-        record_outputs(out, [Path(f).name for f in files.values()])
-        progress(f"wrote {', '.join(files.values())}")
+    if args.out:
+        with folder as out:
+            _write_outputs(out, result, robot, files, progress)
     if args.json:
+
         print(dump_json({**result.to_dict(), "files": files}))
     else:
         print(result.summary(), end="")
@@ -92,3 +87,24 @@ def run(args) -> int:
         print(f"ccik: error: calibration failed: {result.message}", file=sys.stderr)
         return 1
     return 0
+
+
+LEGACY_STAMP = ".ccik-calibrate"
+
+
+def _write_outputs(out, result, robot, files: dict, progress) -> None:
+    """The fitted robot (only of a successful fit), the figure and report.md into `out`."""
+    from ..calibrate.report import report_markdown
+
+    if result.robot is not None and result.ok:
+        files["robot"] = str(result.save(out / f"{robot.name}_calibrated.toml", overwrite=True))
+    try:
+        files["figure"] = str(result.plot(out / "calibration.png", overwrite=True))
+    except RuntimeError as exc:  # no matplotlib: the report says so
+        progress(str(exc))
+    command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
+    text = report_markdown(result, "calibration.png" if "figure" in files else None,
+                           Path(files["robot"]).name if "robot" in files else None, command)
+    (out / "report.md").write_text(text)
+    files["report"] = str(out / "report.md")
+    progress(f"wrote {', '.join(files.values())}")
