@@ -167,6 +167,11 @@ class CalibrationResult:
             se = f"{p.standard_error:.3g}" if np.isfinite(p.standard_error) else "-"
             ch = f"{p.change_percent:+.2f}" if np.isfinite(p.change_percent) else "-"
             rows.append(f"| {p.name} | {p.unit} | {p.nominal:.6g} | {p.fitted:.6g} | {se} | {ch} | {p.status} |")
+        if any(p.name.startswith("base_rotation") and p.status != "not selected" for p in self.parameters):
+            rows.append("")
+            rows.append("base_rotation is a rotation vector applied after the initial base-pose guess (its "
+                        "nominal 0 is that guess), not the base's absolute rotation: the fitted base frame is "
+                        "`base_pose`.")
         return "\n".join(rows) + "\n"
 
     def to_dict(self) -> dict:
