@@ -106,7 +106,7 @@ class ResolvedRateController:
       rest_weight μ [1e-4 /m²] towards q_rest [robot rest lengths] at posture_gain K_r [0.1 /s];
         the posture never biases the task: secondary ["lexicographic"; or "nullspace",
         "weighted" (the pre-0.2 single QP) for comparison];
-      solver ["ccik": compiled C, exact dual active-set QP, warm-started, ~3 µs per step from
+      solver ["ccik": compiled C, exact dual active-set QP (solved cold), ~3.5 µs per step from
         Python on octarm (`ccik bench control`); without a C compiler it falls back to "osqp" with one
         warning. "osqp": a persistent OSQP workspace (stage 1; with a compiler refined to the
         exact optimum when there are no sum rows); or any qpsolvers name, e.g. "daqp"];
@@ -118,7 +118,7 @@ class ResolvedRateController:
 
     Threads: `step` is safe to call from several threads on one controller. The default
     backend's C step (ccik_fastcall) holds the GIL from its first read to its last write; every
-    other path holds the controller's lock around its buffers and warm start. Steps are
+    other path holds the controller's lock around its buffers. Steps are
     therefore serialised: for parallel speed use one controller per thread.
     Settings (dt, weights, limits, solver, ...) are fixed once built, and a controller is not
     copied or pickled: build another with the same arguments.
@@ -315,7 +315,8 @@ class ResolvedRateController:
         return qp
 
     def reset(self) -> None:
-        """Forget the warm start (the next step solves cold)."""
+        """Forget the warm-start state (the compiled step solves each QP cold anyway; OSQP's
+        workspace starts cold at the next step)."""
         with self._lock:
             if self._native is not None:
                 self._native.reset()
