@@ -23,8 +23,9 @@
  * QP METHOD. ccik_rr_step (ccik_rr.h): the SAME C function that ccik.control.ResolvedRateController
  * runs by default from Python, so the two controllers are one algorithm (they differ only in the
  * FK/Jacobian rounding; ccik's tests check <= 1e-9 m per step on 1,000 states). Two exact
- * dense QPs (ccik_qp, Goldfarb-Idnani dual active set, warm-started from the previous step's
- * active set): the task, then the posture with the task motion held as equalities
+ * dense QPs (ccik_qp, Goldfarb-Idnani dual active set, each solved cold: a warm start from the
+ * previous step's active set could end off the optimum on ill-conditioned steps): the task, then
+ * the posture with the task motion held as equalities
  * (lexicographic: the posture never moves the tip). An active-set method returns the exact
  * optimum, so no solver tolerance enters the limits, and it has no parameters to tune.
  * SINGLE PRECISION (-DCCIK_REAL=float) builds and keeps every limit (the final projection), but
@@ -105,7 +106,7 @@ typedef struct {
     ccik_real group_rhs[CCIK_N_SECTIONS + 1];
     int n_groups;
     ccik_real work[CCIK_CONTROLLER_WORK_SIZE];
-    int iwork[CCIK_CONTROLLER_IWORK_SIZE]; /* holds the warm-start active sets */
+    int iwork[CCIK_CONTROLLER_IWORK_SIZE]; /* the QPs' working storage */
 } ccik_controller;
 
 typedef struct {

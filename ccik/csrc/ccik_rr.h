@@ -19,8 +19,8 @@
  *   (NULLSPACE: one QP, stage 1 plus 1/2 mu |N (dq + a (q - q_rest))|^2, N = I - J_t^+ J_t;
  *    WEIGHTED: one QP, stage 1 plus 1/2 mu |q + dq - q_rest|^2 -- the pre-0.2 form, biased.)
  * Each QP's cost is divided by its largest diagonal entry (and gets 1e-12 on the diagonal if it
- * has no Tikhonov term: lambda = 0 in stage 1), then goes to ccik_qp_solve_ex (exact dual active set, KKT-checked), warm-started
- * from the previous step's active set of the same stage. dq = s o u, then the exact Euclidean
+ * has no Tikhonov term: lambda = 0 in stage 1), then goes to ccik_qp_solve_ex (exact dual active set, KKT-checked), solved
+ * cold (RR_WARM_START in ccik_rr.c). dq = s o u, then the exact Euclidean
  * projection onto the box and the sums (rounding only, for an exact solve).
  *
  * RETURN (ccik_rr_status): SOLVED, MAX_ITER (stage 1 hit max_iter: its iterate, projected),
@@ -31,7 +31,7 @@
  * 1e-9 m (the step then moves back at the rate limits), CCIK_RR_POSTURE_SKIPPED.
  *
  * MEMORY. No allocation, no globals: work (ccik_rr_work_size reals) and iwork (ccik_rr_iwork_size
- * ints, zeroed before the first step: it holds the warm-start active sets) belong to one
+ * ints, zeroed before the first step: the QPs' working storage) belong to one
  * controller; concurrent steps need separate work/iwork.
  */
 #ifndef CCIK_RR_H
