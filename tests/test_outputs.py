@@ -108,23 +108,16 @@ def test_names_that_are_folders_or_links_are_refused_even_with_force(tmp_path):
         (d / "report.json").write_text("{}")
 
 
-def test_force_does_not_write_beside_symbolic_links(tmp_path):
-    """A link in the folder could point anywhere: a run writing a file of its name (track's
-    line.json here) would replace its target, so --force refuses such a folder."""
+@pytest.mark.parametrize("kind", ["symbolic", "hard"])
+def test_force_does_not_write_beside_links(tmp_path, kind):
+    """A link in the folder could point anywhere (a hard link: a file elsewhere too): a run
+    writing a file of its name (track's line.json here) would change its target, so --force
+    refuses such a folder."""
     precious = tmp_path / "precious.txt"
     precious.write_text("keep")
     out = tmp_path / "out"
     out.mkdir()
-    (out / "line.json").symlink_to(precious)
+    link = out / "line.json"
+    link.symlink_to(precious) if kind == "symbolic" else link.hardlink_to(precious)
     assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
     assert precious.read_text() == "keep"
-
-
-def test_force_does_not_write_beside_hard_links(tmp_path):
-    notes = tmp_path / "notes.json"
-    notes.write_text("keep")
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "line.json").hardlink_to(notes)
-    assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
-    assert notes.read_text() == "keep"

@@ -11,7 +11,6 @@ The IK options default to those of ccik.solve_ik.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import inspect
 import math
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..units import LENGTH_UNITS
-from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
+from .common import add_robot_model_args, dask_client, dump_json, robot_and_model, whole_number
 
 
 def _ik_defaults() -> dict:
@@ -34,17 +33,7 @@ def _ik_defaults() -> dict:
 
 def non_negative_int(flag: str):
     """argparse type: an integer >= 0, with an error message naming the flag."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} needs a whole number, got {text!r}") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{flag} needs a whole number >= 0, got {value}")
-        return value
-
-    parse.__name__ = "a non-negative integer"
-    return parse
+    return whole_number(flag, 0)
 
 
 def register(sub):

@@ -28,19 +28,25 @@ def add_robot_model_args(parser, model: bool = True, robot_default: str | None =
                             help="Walker-Frazelle span [rad] or 'paper' (with --model walker_frazelle)")
 
 
-def positive_int(flag: str):
-    """argparse type: an integer ≥ 1, with an error message naming the flag."""
+def whole_number(flag: str, minimum: int = 1):
+    """argparse type: an integer ≥ minimum, with an error message naming the flag."""
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{flag} needs a whole number, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{flag} needs a positive whole number, got {value}")
+        if value < minimum:
+            what = "a positive whole number" if minimum == 1 else f"a whole number >= {minimum}"
+            raise argparse.ArgumentTypeError(f"{flag} needs {what}, got {value}")
         return value
 
-    parse.__name__ = "a positive integer"
+    parse.__name__ = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
     return parse
+
+
+def positive_int(flag: str):
+    """argparse type: an integer ≥ 1, with an error message naming the flag."""
+    return whole_number(flag, 1)
 
 
 def parse_span(text: str):
