@@ -121,7 +121,6 @@ class OSQPWorkspace:
         # Optional exact refinement of OSQP's solution: callable (x, y) → δq [m] or None, set by
         # the controller's compiled loader (ccik.control.fastpath.CompiledOSQPLoader.refine).
         self.refine = None
-        self.refined = False  # the last run returned the refined (exact) optimum
 
     def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
         """δq [m], status, iterations for a QP built by formulation.build_qp."""
@@ -174,14 +173,12 @@ class OSQPWorkspace:
         except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
             return np.zeros(n), "error", 0
         failed = status in ("infeasible", "error")
-        self.refined = False
         if self.refine is not None and not failed:  # (it checks x, y for NaN/inf itself)
             try:
                 dq = self.refine(x, sol.y)
             except Exception:  # noqa: BLE001  # pragma: no cover - keep OSQP's iterate
                 dq = None
-            if dq is not None:
-                self.refined = True  # the exact optimum (KKT-checked by the refinement itself)
+            if dq is not None:  # the exact optimum of the box QP (the controller still certifies it)
                 return dq, status, iters
         u = x[:n]
         # u·u is finite iff every entry is (|u| ≲ 1 here, so no overflow); one dot instead of
