@@ -194,12 +194,7 @@ class Model:
 
     def _fk_jacobian_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> tuple[np.ndarray, np.ndarray]:
         with self._buffer_lock:
-            self._load(actuator_lengths)
-            rc = self._eval_fkj()
-            if rc:
-                self._fail(rc, actuator_lengths)
-            if self._sums and not allow_outside_limits:
-                self._check_sums(self._q)
+            self._evaluate_checked(actuator_lengths, allow_outside_limits, jacobian=True)
             return self._T.copy(), self._J.copy()
 
     def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
@@ -318,10 +313,11 @@ class Model:
             self._evaluate_checked(actuator_lengths, allow_outside_limits)
             return self._q.copy()
 
-    def _evaluate_checked(self, actuator_lengths, allow_outside_limits: bool):
-        """Load, evaluate FK into the buffers and check the sums; the caller holds _buffer_lock."""
+    def _evaluate_checked(self, actuator_lengths, allow_outside_limits: bool, jacobian: bool = False):
+        """Load, evaluate FK (and the Jacobian) into the buffers and check the sums; the caller
+        holds _buffer_lock."""
         self._load(actuator_lengths)
-        rc = self._eval_fk()
+        rc = self._eval_fkj() if jacobian else self._eval_fk()
         if rc:
             self._fail(rc, actuator_lengths)
         if self._sums and not allow_outside_limits:
