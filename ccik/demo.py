@@ -15,6 +15,7 @@ Writes report.md and its figures into the output folder; prints a concise summar
 
 from __future__ import annotations
 
+import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -44,6 +45,7 @@ class DemoResult:
     tracking_note: str = ""
     figures: dict = field(default_factory=dict)
     force: bool = False  # write beside other files (the output folder and step 4's codegen folder)
+    robot_arg: str | None = None  # --robot as given (a bundled name or a path), for the "Reproduce:" commands
     report: Path | None = None
     runtime_s: float = 0.0
 
@@ -66,16 +68,17 @@ def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str 
         from .codegen.folder import plan
 
         plan(existing, {}, ())
+    robot_arg = str(robot) if isinstance(robot, (str, Path)) else None
     robot = load_robot(robot) if not hasattr(robot, "sections") else robot
     make_model(robot, model, **(model_options or {}))  # a bad name or option fails now, not after step 2
-    with folder as out:
-        result = DemoResult(robot=robot.name, out_dir=out, model=model, model_options=dict(model_options or {}),
-                            force=force)
+    with folder as staged:  # the figures and report.md, moved into the folder together at the end
+        result = DemoResult(robot=robot.name, out_dir=folder.path, model=model,
+                            model_options=dict(model_options or {}), force=force, robot_arg=robot_arg)
         for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
             progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
-            fn(robot, out, result, progress)
+            fn(robot, staged, result, progress)
         result.runtime_s = time.perf_counter() - t0
-        result.report = _write_report(result)
+        result.report = folder.final(_write_report(result, staged))
     return result
 
 
@@ -160,11 +163,17 @@ def _compare_sampled(robot, out, result, progress):
 
 def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 24):
     from . import exact_arc as reference
-    from .compare.figures import _plt
+    from .compare import require
 
-    plt = _plt()
+    require("matplotlib", "the figures")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .outputs import save_figure
+
     n = min(len(Q), 3)
-    fig = plt.figure(figsize=(5.4 * n, 5.6))
+    fig = Figure(figsize=(5.4 * n, 5.6))  # no pyplot: the user's matplotlib backend is left alone
+    FigureCanvasAgg(fig)
     for k in range(n):
         ax = fig.add_subplot(1, n, k + 1, projection="3d")
         pts = reference.backbone(Q[k], robot.geometry, points_per_section)
@@ -178,9 +187,7 @@ def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 2
     fig.axes[0].legend(fontsize=8, loc="upper left")
     fig.suptitle(f"Backbones of sampled in-limit configurations, robot {robot.name}", fontsize=13)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def _ik_targets(robot, n: int) -> np.ndarray:
@@ -302,7 +309,7 @@ def _codegen(robot, out, result, progress):
     from .control import ResolvedRateController
 
     model = make_model(robot, result.model, **result.model_options)
-    folder = out / "c_controller"
+    folder = result.out_dir / "c_controller"  # in place, not staged: the codegen folder has its own manifest
     codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"), force=result.force)
     lib = codegen.load(folder)
     ctrl = ResolvedRateController(model, dt=0.01, solver="daqp")  # exact QP solutions: the reference
@@ -364,15 +371,21 @@ def _model_label(r: DemoResult) -> str:
 
 
 def _model_flags(r: DemoResult) -> str:
-    flags = f"--model {r.model}"
+    flags = f"--model {shlex.quote(r.model)}"
     for key, value in r.model_options.items():
-        flags += f" --{key} {value}"
+        flags += f" --{key} {shlex.quote(str(value))}"
     return flags
 
 
-def _write_report(r: DemoResult) -> Path:
-    md = ["# ccik demo", "", f"Robot `{r.robot}`, {r.runtime_s:.0f} s. Reproduce: `ccik demo --robot {r.robot} "
-          f"{_model_flags(r)} --out {r.out_dir}`.", "", "## Summary", ""]
+def _robot_flag(r: DemoResult) -> str:
+    """--robot as the demo was given it (a path as given, quoted for a shell), else its name."""
+    return f"--robot {shlex.quote(r.robot_arg if r.robot_arg is not None else r.robot)}"
+
+
+def _write_report(r: DemoResult, staged: Path) -> Path:
+    """report.md into `staged` (the run's staging folder); returns its path there."""
+    md = ["# ccik demo", "", f"Robot `{r.robot}`, {r.runtime_s:.0f} s. Reproduce: `ccik demo {_robot_flag(r)} "
+          f"{_model_flags(r)} --out {shlex.quote(str(r.out_dir))}`.", "", "## Summary", ""]
     md += [f"- {line}" for line in summary_lines(r)[1:]]
     if r.compare.get("source", "").startswith("the seed"):
         md += ["", "## 1. The seed paper's model comparison (short form)", "",
@@ -403,10 +416,10 @@ def _write_report(r: DemoResult) -> Path:
         t = r.tracking
         if _is_paper_robot_name(r.robot):
             what = "Circle of radius 5 cm at 5 cm/s"
-            again = f"`ccik track circle {_model_flags(r)} --out DIR`"
+            again = f"`ccik track circle {_robot_flag(r)} {_model_flags(r)} --out DIR`"
         else:
             what = "A circle about the base axis sized to the robot (`ccik.demo.demo_circle`), one turn at 1 rad/s"
-            again = f"`ccik demo --robot {r.robot} {_model_flags(r)}`"
+            again = f"`ccik demo {_robot_flag(r)} {_model_flags(r)} --out DIR`"
         pressure = (f"pressure limits active on {t['pressure_limit_active_fraction'] * 100:.0f} % of the steps, "
                     if "pressure_limit_active_fraction" in t else "")
         md += ["", f"## 3. Circle tracking with the QP resolved-rate controller ({_model_label(r)})", "",
@@ -422,8 +435,8 @@ def _write_report(r: DemoResult) -> Path:
     elif g:
         md.append(f"Generated into `{g['folder']}` (its own Makefile, header, main.c and README). On {g['states']} "
                   f"random states the C controller step matches the Python controller (daqp) to "
-                  f"{g['max_q_next_difference_m']:.1e} m. Reproduce: `ccik codegen --robot {r.robot} "
+                  f"{g['max_q_next_difference_m']:.1e} m. Reproduce: `ccik codegen {_robot_flag(r)} "
                   f"{_model_flags(r)} --out DIR`.")
-    path = r.out_dir / "report.md"
-    path.write_text("\n".join(md) + "\n")
-    return path
+    from .outputs import atomic_write_text
+
+    return atomic_write_text(staged / "report.md", "\n".join(md) + "\n")

@@ -1,27 +1,109 @@
-"""Output folders of the command line: ccik writes only where it cannot destroy a user's file.
+"""Output files and folders: ccik writes only where it cannot destroy a user's file.
+
+Every file is written as a new temporary file in the target's folder and renamed into place
+(`atomic_write_bytes`, `atomic_write_text`, `save_figure`): a symbolic or hard link at the
+target's name is replaced, never written through, and a reader never sees half a file.
 
 A folder may be written when it is new, empty, or written by the same ccik command before. The
-command leaves a stamp (STAMP, JSON) listing each file it wrote with its SHA-256; a later run
-may replace or remove exactly those files, and only while they are unchanged. Anything else in
-the folder is the user's: the run is refused before any work is done, with one line naming those
-files, unless force=True, which writes beside them and replaces only the ones whose names the
-run writes. Nothing of the user's is ever deleted. (`ccik codegen` has its own, richer manifest:
-ccik.codegen.folder.)
+command keeps a stamp (STAMP, JSON) listing each file it wrote there with its SHA-256; a later
+run may replace exactly those files, and only while they are unchanged. The files of earlier
+runs stay (a run replaces only the files of the names it writes) and the stamp accumulates
+them. Anything else in the folder is the user's: the run is refused before any work is done,
+with one line naming those files, unless force=True, which writes beside them and replaces only
+the ones whose names the run writes. Nothing of the user's is ever deleted. A run's files are
+written into a private staging folder and moved into place together at the end: a run that
+fails or is interrupted (Ctrl-C) leaves the folder as it was. (`ccik codegen` has its own,
+richer manifest: ccik.codegen.folder.)
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
+import shutil
+import signal
+import tempfile
+import threading
 from pathlib import Path
 
 from .errors import CcikError
 
 STAMP = ".ccik-outputs.json"
+TEMP_PREFIX = ".ccik-tmp-"  # a file being written (left only by a killed process)
+STAGING_PREFIX = ".ccik-staging-"  # a run's files before they are moved into place
 
 
 class FolderNotOwnedError(CcikError, ValueError):
     """The output folder holds files ccik did not write there (or that were edited since)."""
+
+
+_MODE: int | None = None
+
+
+def _file_mode() -> int:
+    """Permissions of a new file as open() would create it: 0o666 less the umask."""
+    global _MODE
+    if _MODE is None:
+        mask = os.umask(0o022)
+        os.umask(mask)
+        _MODE = 0o666 & ~mask
+    return _MODE
+
+
+def _atomic(path, write, overwrite: bool) -> Path:
+    path = Path(path)
+    if path.is_dir() and not path.is_symlink():
+        raise IsADirectoryError(f"{path} is a folder; give a file name")
+    if not overwrite and (path.exists() or path.is_symlink()):
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+    parent = path.parent
+    if not parent.is_dir():
+        raise FileNotFoundError(f"{path}: the folder {parent} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=parent, prefix=TEMP_PREFIX, suffix=".tmp")
+    try:
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, _file_mode())
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            try:  # a link fails if anything appeared at `path` meanwhile: never replaces it
+                os.link(tmp, path)
+            except FileExistsError:
+                raise FileExistsError(f"{path} exists; pass overwrite=True to replace it") from None
+            except OSError:  # a file system without hard links
+                if path.exists() or path.is_symlink():
+                    raise FileExistsError(f"{path} exists; pass overwrite=True to replace it") from None
+                os.replace(tmp, path)
+            else:
+                os.unlink(tmp)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_bytes(path, data: bytes, overwrite: bool = True) -> Path:
+    """Write `data` to `path` as a new file renamed into place (a link there is replaced, never
+    written through). overwrite=False: FileExistsError if anything is at `path`."""
+    return _atomic(path, lambda f: f.write(data), overwrite)
+
+
+def atomic_write_text(path, text: str, overwrite: bool = True, encoding: str = "utf-8") -> Path:
+    """`atomic_write_bytes` of `text` encoded."""
+    return atomic_write_bytes(path, text.encode(encoding), overwrite)
+
+
+def save_figure(fig, path, overwrite: bool = True, **savefig_options) -> Path:
+    """fig.savefig into a new file renamed into place; the format from the suffix (png, pdf,
+    svg; png without one)."""
+    path = Path(path)
+    fmt = savefig_options.pop("format", None) or path.suffix[1:].lower() or "png"
+    return _atomic(path, lambda f: fig.savefig(f, format=fmt, **savefig_options), overwrite)
 
 
 def _sha(path: Path) -> str | None:
@@ -33,6 +115,24 @@ def _sha(path: Path) -> str | None:
 
 def _plain_name(k) -> bool:
     return isinstance(k, str) and "/" not in k and "\\" not in k and k not in ("", ".", "..")
+
+
+def _leftover(p: Path) -> bool:
+    """A temporary file or staging folder of a ccik run that was killed."""
+    return (p.name.startswith(TEMP_PREFIX) and p.is_file() or p.name.startswith(STAGING_PREFIX) and p.is_dir()) \
+        and not p.is_symlink()
+
+
+def _check_stamp(folder: Path, option: str) -> None:
+    """A stamp that is a link (or not a file) is not ours: refused, whatever --force says."""
+    path = folder / STAMP
+    if not (path.exists() or path.is_symlink()):
+        return
+    what = ("a symbolic link" if path.is_symlink() else "not a regular file" if not path.is_file()
+            else "a file with other hard links" if path.stat().st_nlink > 1 else None)
+    if what:
+        raise FolderNotOwnedError(f"{option} {folder}: its {STAMP} is {what}, not a stamp ccik wrote; ccik never "
+                                  f"writes through it (remove {path}, or choose another folder)")
 
 
 def _stamp(folder: Path, command: str) -> tuple[dict[str, str], set[str]]:
@@ -52,15 +152,30 @@ def _stamp(folder: Path, command: str) -> tuple[dict[str, str], set[str]]:
     return files, {k for k in dirs if _plain_name(k)} if isinstance(dirs, list) else set()
 
 
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Ctrl-C waits until the block is done (main thread, POSIX): files are moved all together."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class OutputFolder:
     """`with OutputFolder(path, "ccik compare", option="--out") as out:` ... write files in `out`.
 
     The constructor checks (and raises FolderNotOwnedError, or ValueError for a path that is a
     file) without creating anything, so call it before long work. Entering creates the folder
-    and removes the files the previous run of the same command wrote (unchanged ones), so no
-    stale output survives; leaving records what this run wrote (also after an error). Sub-folders
-    the command created count as its own; what is inside them is the business of whatever wrote
-    it (e.g. a codegen folder with its own manifest)."""
+    and returns a private staging folder inside it; leaving without an error moves what was
+    written there into `path` (replacing the files of the same names) and records it in the
+    stamp beside the files of the command's earlier runs. Leaving with an error (Ctrl-C
+    included) discards the staged files: the folder keeps its earlier state. Sub-folders the
+    command created count as its own; what is inside them is the business of whatever wrote it
+    (e.g. a codegen folder with its own manifest, which may be written in `path` directly)."""
 
     def __init__(self, path, command: str, force: bool = False, option: str = "--out",
                  legacy: tuple[str, ...] = (), names: tuple[str, ...] = ()):
@@ -68,7 +183,7 @@ class OutputFolder:
         symbolic link (which --force could not replace, or would write through) is refused now."""
         if str(path).strip() == "":
             raise ValueError(f"{option} is empty: give a folder name")
-        self.path, self.command, self.force = Path(path), command, force
+        self.path, self.command, self.force, self.option = Path(path), command, force, option
         if self.path.exists() and not self.path.is_dir():
             raise ValueError(f"{option} {self.path} is a file, not a folder")
         for name in names:
@@ -79,9 +194,11 @@ class OutputFolder:
                                  "name (rename or remove it, or choose another folder)")
         self._ours: dict[str, str] = {}
         self._dirs: set[str] = set()
+        self._staging: Path | None = None
         self.foreign: list[str] = []
         if not self.path.is_dir():
             return
+        _check_stamp(self.path, option)
         self._ours, self._dirs = _stamp(self.path, command)
         # legacy: files an older ccik wrote here without a stamp (no hashes): taken as the command's.
         for name in legacy:
@@ -89,8 +206,7 @@ class OutputFolder:
                 self._ours.setdefault(name, "")
         foreign = []
         for p in sorted(self.path.iterdir()):
-            if p.name == STAMP or (p.is_file() and not p.is_symlink() and p.name in self._ours
-                                   and (self._ours[p.name] in ("", _sha(p)))):
+            if p.name == STAMP or _leftover(p) or self.owns(p.name):
                 continue
             if p.is_dir() and not p.is_symlink() and p.name in self._dirs:
                 continue
@@ -110,25 +226,80 @@ class OutputFolder:
                 f"{option} {self.path} holds files {command} did not write there ({shown}); use a new or empty "
                 "folder, or --force to write beside them (files with the names it writes are replaced)")
 
-    def __enter__(self) -> Path:
-        self.path.mkdir(parents=True, exist_ok=True)
-        for name, digest in self._ours.items():
-            target = self.path / name
-            if target.is_file() and not target.is_symlink() and digest in ("", _sha(target)):
-                target.unlink()
-        self._before = {p.name: _sha(p) for p in self.path.iterdir() if p.is_file()}
-        self._dirs_before = {p.name for p in self.path.iterdir() if p.is_dir()} - self._dirs
-        return self.path
+    def owns(self, name: str) -> bool:
+        """`name` in the folder is a file this command wrote there, unchanged since."""
+        p = self.path / name
+        return (name in self._ours and p.is_file() and not p.is_symlink()
+                and self._ours[name] in ("", _sha(p)))
 
-    def __exit__(self, *exc) -> None:
-        written = {}
+    def __enter__(self) -> Path:
+        self._created = not self.path.exists()
+        self.path.mkdir(parents=True, exist_ok=True)
+        _check_stamp(self.path, self.option)  # (again: the folder may have changed since the check)
         for p in self.path.iterdir():
-            if p.name == STAMP or not p.is_file() or p.is_symlink():
-                continue
-            digest = _sha(p)
-            if digest is not None and self._before.get(p.name) != digest:
-                written[p.name] = digest
-        folders = sorted(p.name for p in self.path.iterdir()
-                         if p.is_dir() and not p.is_symlink() and p.name not in self._dirs_before)
-        (self.path / STAMP).write_text(json.dumps({"command": self.command, "files": written, "folders": folders},
-                                                  indent=1) + "\n", encoding="utf-8")
+            if _leftover(p):
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        self._dirs_before = {p.name for p in self.path.iterdir() if p.is_dir()} - self._dirs
+        self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.path))
+        return self._staging
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            with _sigint_deferred():
+                if exc_type is None:
+                    self._commit()
+                elif self._new_folders():  # e.g. a codegen folder written in place: ours still
+                    self._write_stamp({n: d for n, d in self._ours.items() if self.owns(n)})
+        finally:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            if exc_type is not None and self._created:
+                with contextlib.suppress(OSError):
+                    self.path.rmdir()  # a new folder left empty: as if never made
+
+    def _new_folders(self) -> set[str]:
+        return {p.name for p in self.path.iterdir() if p.is_dir() and not p.is_symlink()
+                and p.name not in self._dirs_before and not _leftover(p)}
+
+    def _commit(self) -> None:
+        staged = _walk(self._staging)
+        for rel in staged:  # refuse before moving anything: the files appear all together
+            target = self.path / rel
+            for parent in list(reversed(target.relative_to(self.path).parents))[1:]:
+                d = self.path / parent
+                if d.is_symlink() or (d.exists() and not d.is_dir()):
+                    raise FolderNotOwnedError(f"{self.option} {self.path}: {parent} is not a folder ccik can "
+                                              f"write into (a link or a file); nothing was written")
+            if target.is_symlink() or (target.exists() and not target.is_file()):
+                raise FolderNotOwnedError(f"{self.option} {self.path}: {rel} there is a link or a folder; "
+                                          f"{self.command} writes a file of that name; nothing was written")
+        written = {}
+        for rel in staged:
+            source, target = self._staging / rel, self.path / rel
+            if len(rel.parts) == 1:
+                written[rel.name] = _sha(source)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(source, target)
+        files = {n: (d or _sha(self.path / n)) for n, d in self._ours.items() if n not in written and self.owns(n)}
+        files.update(written)
+        self._write_stamp(files)
+
+    def _write_stamp(self, files: dict[str, str]) -> None:
+        folders = sorted(d for d in self._dirs | self._new_folders() if (self.path / d).is_dir())
+        atomic_write_text(self.path / STAMP, json.dumps({"command": self.command, "files": dict(sorted(files.items())),
+                                                         "folders": folders}, indent=1) + "\n")
+
+    def final(self, path) -> Path:
+        """Where a file written at `path` in the staging folder ends up."""
+        p = Path(path)
+        if self._staging is not None and p.is_relative_to(self._staging):
+            return self.path / p.relative_to(self._staging)
+        return p
+
+
+def _walk(root: Path) -> list[Path]:
+    """Files under `root`, relative to it (links skipped: nothing a ccik run writes)."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        base = Path(dirpath).relative_to(root)
+        out += [base / f for f in sorted(filenames) if not (Path(dirpath) / f).is_symlink()]
+    return sorted(out)

@@ -23,9 +23,10 @@ def test_folder_rules(tmp_path):
         (d / "sub" / "inner").write_text("i")
     stamp = json.loads((out / STAMP).read_text())
     assert stamp["files"].keys() == {"a.txt"} and stamp["folders"] == ["sub"]
-    with OutputFolder(out, "ccik x") as d:  # its own: the stale a.txt is removed, sub kept
-        assert not (d / "a.txt").exists() and (d / "sub" / "inner").exists()
+    with OutputFolder(out, "ccik x") as d:  # its own: written beside the earlier run's files
         (d / "b.txt").write_text("2")
+    assert (out / "a.txt").read_text() == "1" and (out / "sub" / "inner").read_text() == "i"
+    assert json.loads((out / STAMP).read_text())["files"].keys() == {"a.txt", "b.txt"}
     with pytest.raises(FolderNotOwnedError, match="ccik y did not write"):
         OutputFolder(out, "ccik y")  # another command's folder
     (out / "b.txt").write_text("edited")  # ccik's file, edited by the user: now the user's

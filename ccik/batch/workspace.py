@@ -443,19 +443,20 @@ class Workspace:
             raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
         if not path.parent.is_dir():
             raise ValueError(f"{path}: the folder {path.parent} does not exist")
-        import matplotlib
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from ..outputs import save_figure
 
         P = self.points
         step = max(1, len(P) // max_points)
-        fig = plt.figure(figsize=(11, 9))
+        fig = Figure(figsize=(11, 9))  # no pyplot: the user's backend (a notebook's) is left alone
+        FigureCanvasAgg(fig)
         ax = fig.add_subplot(2, 2, 1, projection="3d")
         ax.scatter(P[::step, 0], P[::step, 1], P[::step, 2], s=0.5, alpha=0.3)
         ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
         ax.set_title(f"{self.robot_name} / {self.model_name}: {len(P)} samples, "
-                     f"{self.volume * 1e3:.4g} L at {self.resolution * 1e3:.3g} mm")
+                     f"{self.volume:.4g} m³ at {self.resolution * 1e3:.3g} mm")
         h = self.resolution
         centre = P.mean(axis=0)
         for k, (a, b, c, name) in enumerate(((0, 1, 2, "xy"), (0, 2, 1, "xz"), (1, 2, 0, "yz"))):
@@ -476,9 +477,7 @@ class Workspace:
             axk.set_title(f"{name} section at {axes[c]} = {centre[c]:.3f} m (voxels of {h * 1e3:.3g} mm)")
             axk.set_aspect("equal")
         fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return save_figure(fig, path, overwrite=overwrite, dpi=110)
 
 
 def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", resolution: float | None = None,

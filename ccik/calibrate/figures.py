@@ -20,7 +20,7 @@ def plot_calibration(result, path: Path, overwrite: bool = False) -> Path:
     path = Path(path)
     if path.suffix == "":
         path = path.with_suffix(".png")
-    if path.exists() and not overwrite:
+    if (path.exists() or path.is_symlink()) and not overwrite:
         raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
     mm = 1e3
     before = np.linalg.norm(result.residuals_before, axis=1) * mm
@@ -61,5 +61,6 @@ def plot_calibration(result, path: Path, overwrite: bool = False) -> Path:
     ax.legend(fontsize=7)
     ax.set_title("measurement frame")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    from ..outputs import save_figure
+
+    return save_figure(fig, path, overwrite=overwrite, dpi=110)

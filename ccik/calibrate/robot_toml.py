@@ -103,7 +103,8 @@ def robot_toml_text(result) -> str:
 def write_robot_toml(result, path: Path, overwrite: bool = False) -> Path:
     if path.suffix == "":
         path = path.with_suffix(".toml")
-    if path.exists() and not overwrite:
+    if (path.exists() or path.is_symlink()) and not overwrite:
         raise ValueError(f"{path} exists; refusing to overwrite it (choose a new file name)")
-    path.write_text(robot_toml_text(result))
-    return path
+    from ..outputs import atomic_write_text
+
+    return atomic_write_text(path, robot_toml_text(result), overwrite=overwrite)

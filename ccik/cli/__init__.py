@@ -13,6 +13,7 @@ import importlib.util
 import os
 import re
 import sys
+import warnings
 from pathlib import Path
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
@@ -24,7 +25,10 @@ class Parser(argparse.ArgumentParser):
     """No abbreviated options: `--order 4` must never be read as `--orders 4`."""
 
     def __init__(self, *args, **kwargs):
+        from .common import HelpFormatter
+
         kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", HelpFormatter)  # --help shows the defaults
         super().__init__(*args, **kwargs)
         # argparse takes "-1e-3" for an option (its matcher knows only -1 and -1.5); no ccik option
         # looks like a number, so every such word is a value.
@@ -51,8 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
+    from .common import one_line_warning
+
     try:
-        return int(args.handler(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = one_line_warning  # "ccik: warning: ...", not a source line
+            return int(args.handler(args) or 0)
     except KeyboardInterrupt:
         print("ccik: interrupted", file=sys.stderr)
         return 130

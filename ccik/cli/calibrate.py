@@ -73,10 +73,10 @@ def run(args) -> int:
     for note in result.notes:  # warnings also on stderr, where a script's log sees them
         if note.startswith("warning:"):
             print(f"ccik: {note}", file=sys.stderr)
-    files = {}
+    files, kept = {}, None
     if args.out:
-        with folder as out:
-            _write_outputs(out, result, robot, files, progress)
+        with folder as staged:
+            kept = _write_outputs(staged, folder, result, robot, files, progress)
     if args.json:
 
         print(dump_json({**result.to_dict(), "files": files}))
@@ -84,7 +84,8 @@ def run(args) -> int:
         print(result.summary(), end="")
         print(result.parameter_table(), end="")
     if not result.ok:
-        print(f"ccik: error: calibration failed: {result.message}", file=sys.stderr)
+        print(f"ccik: error: calibration failed ({result.status}: {result.message})"
+              + (f"; kept the earlier good fit {kept}" if kept else ""), file=sys.stderr)
         return 1
     return 0
 
@@ -92,19 +93,33 @@ def run(args) -> int:
 LEGACY_STAMP = ".ccik-calibrate"
 
 
-def _write_outputs(out, result, robot, files: dict, progress) -> None:
-    """The fitted robot (only of a successful fit), the figure and report.md into `out`."""
+def _write_outputs(staged, folder, result, robot, files: dict, progress) -> Path | None:
+    """The fitted robot (only of a successful fit), the figure and report.md, written in the
+    staging folder `staged` of `folder` (moved into place together when the run ends). A failed
+    fit leaves the earlier good fit's robot file of the folder in place: returns its path then."""
     from ..calibrate.report import report_markdown
+    from ..outputs import atomic_write_text
 
+    name = f"{robot.name}_calibrated.toml"
+    kept = None
     if result.robot is not None and result.ok:
-        files["robot"] = str(result.save(out / f"{robot.name}_calibrated.toml", overwrite=True))
+        result.save(staged / name)
+        files["robot"] = str(folder.path / name)
+    elif folder.owns(name):
+        kept = folder.path / name
     try:
-        files["figure"] = str(result.plot(out / "calibration.png", overwrite=True))
+        result.plot(staged / "calibration.png")
+        files["figure"] = str(folder.path / "calibration.png")
     except RuntimeError as exc:  # no matplotlib: the report says so
         progress(str(exc))
     command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
     text = report_markdown(result, "calibration.png" if "figure" in files else None,
-                           Path(files["robot"]).name if "robot" in files else None, command)
-    (out / "report.md").write_text(text)
-    files["report"] = str(out / "report.md")
-    progress(f"wrote {', '.join(files.values())}")
+                           name if "robot" in files else None, command)
+    if kept is not None:  # said at the top, where the FAILED line is
+        head, _, rest = text.partition("\n")
+        text = (f"{head}\n\nThe earlier good fit `{name}` in this folder was kept; this run's failed fit did not "
+                f"replace it.\n{rest}")
+    atomic_write_text(staged / "report.md", text)
+    files["report"] = str(folder.path / "report.md")
+    progress(f"writing {', '.join(files.values())}" + (f"; kept the earlier good fit {kept}" if kept else ""))
+    return kept

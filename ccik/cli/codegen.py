@@ -5,8 +5,6 @@ from __future__ import annotations
 import shlex
 import shutil
 import subprocess
-import sys
-import warnings
 
 from .common import add_robot_model_args, robot_and_model
 
@@ -24,12 +22,6 @@ def register(sub):
     p.set_defaults(handler=run)
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None):
-    text = str(message)
-    text = text[len("ccik: "):] if text.startswith("ccik: ") else text
-    print(f"ccik: warning: {text}", file=sys.stderr)
-
-
 def run(args) -> int:
     from ..codegen import generate
 
@@ -38,9 +30,7 @@ def run(args) -> int:
     if args.build and shutil.which("make") is None:
         raise ValueError("--build needs `make` on PATH, and none was found; nothing was written "
                          "(generate without --build, then build with any C99 compiler)")
-    with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning  # not the internal source line of the warning
-        robot, model = robot_and_model(args)
+    robot, model = robot_and_model(args)  # (warnings: one line each, ccik.cli.main)
     gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force)
     print(f"wrote {gen.out_dir}: {', '.join(sorted(gen.files))}")
     if gen.removed:

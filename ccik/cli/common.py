@@ -5,12 +5,36 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 
 import numpy as np
 
 from ..model import MODEL_NAMES
 from ..units import PRESSURE_UNITS
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """--help shows each option's default: "(default: X)" appended unless the help text already
+    says its default (or there is none to say: None, False, a suppressed one)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default is None or default is False or default is argparse.SUPPRESS
+                or not action.option_strings or isinstance(action, argparse._HelpAction)):
+            return text
+        shown = ",".join(map(str, default)) if isinstance(default, (list, tuple)) else default
+        return f"{text} (default: {shown})".lstrip()
+
+
+def one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """warnings.showwarning of the command line: `ccik: warning: ...` on one line, without the
+    source line and the category (installed by ccik.cli.main, not at import of the library)."""
+    text = " ".join(str(message).split())
+    text = text[len("ccik: "):] if text.startswith("ccik: ") else text
+    text = text[len("warning: "):] if text.startswith("warning: ") else text
+    print(f"ccik: warning: {text}", file=sys.stderr if file is None else file)
 
 
 def add_robot_model_args(parser, model: bool = True, robot_default: str | None = "octarm",

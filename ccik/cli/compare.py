@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 from ..models.godage import DEFAULT_ORDER as GODAGE_DEFAULT_ORDER
 
@@ -137,10 +136,10 @@ def run(args) -> int:
     if folder is not None:
         from ..compare.figures import write_figures
 
-        with folder as out:
-            figures = write_figures(result, out, progress=progress)
-            path = write_report(result, out, figures)
-        progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
+        with folder as staged:  # (moved into --out together at the end)
+            figures = write_figures(result, staged, progress=progress)
+            path = folder.final(write_report(result, staged, figures))
+        progress(f"wrote {path} and {len(figures)} figures in {folder.path}")
     calibrated = None
     if args.calibrate is not None:
         from ..calibrate.table3 import calibrated_table3

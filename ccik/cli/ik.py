@@ -29,13 +29,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    import warnings
-
-    from .codegen import _one_line_warning
-
-    with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning  # "ccik: warning: ...", not an internal source line
-        robot, model = robot_and_model(args)
+    robot, model = robot_and_model(args)
     if args.pose is not None:
         T = np.eye(4)
         T[:3, :3] = np.array(args.pose).reshape(3, 3)

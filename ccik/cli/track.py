@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+from ..outputs import OutputFolder, atomic_write_text
 from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
 
 
@@ -58,8 +59,6 @@ def run(args) -> int:
     folder = None
     if args.out:
         from ..compare import require
-        from ..outputs import OutputFolder
-
         require("matplotlib", "the figure of --out", "ccik track")  # before the run, not after
         folder = OutputFolder(args.out, "ccik track", force=args.force)
     key = _robot_key(trajectory)
@@ -100,9 +99,10 @@ def run(args) -> int:
             tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "")
             # a file name, never a path (a trajectory named "../x" must not write beside --out)
             tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
-            paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
-            paths["json"] = str(out / f"{tag}.json")
-            Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
+            result.plot(out / f"{tag}.png", args.transient)
+            atomic_write_text(out / f"{tag}.json", json.dumps(to_jsonable(summary), indent=2))
+        # (each trajectory's files beside those of earlier runs in the same folder)
+        paths = {"plot": str(folder.path / f"{tag}.png"), "json": str(folder.path / f"{tag}.json")}
     failed = not summary["ok"]
     if args.json:
         print(dump_json({**summary, **paths}))

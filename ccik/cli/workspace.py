@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from .batch_ik import non_negative_int
+from ..outputs import OutputFolder, atomic_write_text
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 
 LEGACY_MARKER = ".ccik-workspace"
@@ -53,8 +54,6 @@ def run(args) -> int:
     folder = None
     if args.out is not None:
         from ..compare import require
-        from ..outputs import OutputFolder
-
         # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
         require("matplotlib", "the figure of --out", "ccik workspace")  # before the run, not after
         folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES,
@@ -72,9 +71,10 @@ def run(args) -> int:
     s = ws.summary()
     out = None
     if folder is not None:
-        with folder as out:
-            (out / "workspace.json").write_text(json.dumps(json.loads(dump_json(s)), indent=2))
-            ws.plot(out / "workspace.png", overwrite=True)  # (the folder rule decided: ours, or --force)
+        with folder as staged:
+            atomic_write_text(staged / "workspace.json", json.dumps(json.loads(dump_json(s)), indent=2))
+            ws.plot(staged / "workspace.png")
+        out = folder.path
         s["out"] = str(out)
     if args.json:
         print(dump_json(s))

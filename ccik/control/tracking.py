@@ -206,15 +206,25 @@ class TrackingResult:
         """One line: why the run failed, or its error figures (with `ok`)."""
         return self._verdict(self.summary(self._transient))[1]
 
-    def plot(self, path, transient: float = 1.0) -> str:
+    def plot(self, path, transient: float = 1.0, overwrite: bool = False) -> str:
         """PNG: tip path against the reference (3D), position error over time, pressures with
-        their limits (or actuator lengths for robots without pressure). Returns the path."""
+        their limits (or actuator lengths for robots without pressure). Returns the path.
+        Refuses (FileExistsError) to replace an existing file unless overwrite=True; the file is
+        written new and renamed into place. matplotlib's global state (pyplot, the backend) is
+        left alone."""
+        from pathlib import Path
+
         import matplotlib
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from ..outputs import save_figure
 
-        fig = plt.figure(figsize=(15, 4.8))
+        path = Path(path)
+        if (path.exists() or path.is_symlink()) and not overwrite:  # before drawing, not after
+            raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+        fig = Figure(figsize=(15, 4.8))
+        FigureCanvasAgg(fig)
         ax = fig.add_subplot(1, 3, 1, projection="3d")
         mm = 1e3
         ax.plot(*(self.reference.T * mm), "k--", lw=1.2, label="reference")
@@ -253,7 +263,7 @@ class TrackingResult:
         tq = np.append(self.t, self.t[-1] + self.dt)
         n_lines = self.q.shape[1]
         # Distinct colours for any number of actuators (the default cycle repeats after 10).
-        cmap = plt.get_cmap("tab10" if n_lines <= 10 else "tab20" if n_lines <= 20 else "turbo")
+        cmap = matplotlib.colormaps["tab10" if n_lines <= 10 else "tab20" if n_lines <= 20 else "turbo"]
         colours = [cmap(i) for i in range(n_lines)] if n_lines <= 20 else [cmap(x) for x in np.linspace(0, 1, n_lines)]
         if self.pressures is not None:
             unit = self.robot.pressure_unit
@@ -277,9 +287,7 @@ class TrackingResult:
         fig.suptitle(f"robot {self.robot.name}: controller {self.controller_model}, plant {self.plant_model}, "
                      f"dt = {self.dt * 1e3:g} ms; limit violations (> 1e-9): {s['violation_count']}", fontsize=10)
         fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return str(path)
+        return str(save_figure(fig, path, overwrite=overwrite, dpi=110))
 
 
 def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int, tol: float):
