@@ -174,3 +174,42 @@ def test_huge_python_ints_are_a_value_error():
         assert "too large" in str(exc)
     else:
         raise AssertionError("fk accepted 10**400")
+
+
+def test_warnings_print_as_one_ccik_line_from_the_command_line_only(tmp_path, capsys):
+    import warnings
+
+    from ccik.cli import main
+
+    robot = tmp_path / "metres.toml"  # tdcr2's millimetre values declared as metres: a unit warning
+    robot.write_text((ROOT / "problems" / "robots" / "tdcr2.toml").read_text().replace('length_unit = "mm"',
+                                                                                       'length_unit = "m"'))
+    library_showwarning = warnings.showwarning
+    main(["fk", "--robot", str(robot), "--json"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if "warning" in line.lower()]
+    assert lines and all(line.startswith("ccik: warning: section ") for line in lines), err
+    assert "UserWarning" not in err and "warnings.warn(" not in err  # no category, no source line
+    assert warnings.showwarning is library_showwarning  # the library's own warnings are left as Python has them
+
+
+def test_help_shows_every_default():
+    """`ccik calibrate --help` showed no defaults (and the README said --loss soft_l1)."""
+    import argparse
+
+    from ccik.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in sub.choices.items():
+        text = " ".join(p.format_help().split())
+        for action in p._actions:
+            default = action.default
+            if not action.option_strings or default in (None, False, argparse.SUPPRESS):
+                continue
+            shown = ",".join(map(str, default)) if isinstance(default, (list, tuple)) else str(default)
+            assert "default" in (action.help or "") or f"(default: {shown})" in text, (name, action.dest)
+    calibrate = " ".join(sub.choices["calibrate"].format_help().split())
+    assert "(default: linear)" in calibrate and "(default: 100)" in calibrate
+    readme = (ROOT / "README.md").read_text()
+    assert "[--loss soft_l1]" not in readme

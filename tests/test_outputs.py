@@ -122,3 +122,123 @@ def test_force_does_not_write_beside_links(tmp_path, kind):
     link.symlink_to(precious) if kind == "symbolic" else link.hardlink_to(precious)
     assert main(["track", "line", "--dt", "0.05", "--out", str(out), "--force"]) == 1
     assert precious.read_text() == "keep"
+
+
+@pytest.mark.parametrize("kind", ["symbolic", "hard"])
+@pytest.mark.parametrize("argv", [
+    ["track", "line", "--dt", "0.05"],
+    ["workspace", "--samples", "300", "--no-progress"],
+    ["calibrate", "--measured", str(ROOT / "problems" / "calibration" / "octarm_synthetic.csv"), "--folds", "0"],
+    ["compare", "--quick", "--orders", "0", "--model", "allen", "--jones-disks", "0"],
+])
+def test_a_stamp_that_is_a_link_is_refused_and_its_target_kept(tmp_path, capsys, kind, argv):
+    """A stamp name linked to a user's file: writing the stamp would overwrite that file."""
+    important = tmp_path / "important.txt"
+    important.write_text("precious")
+    out = tmp_path / "out"
+    out.mkdir()
+    stamp = out / STAMP
+    stamp.symlink_to(important) if kind == "symbolic" else stamp.hardlink_to(important)
+    for force in ((), ("--force",)):
+        assert main([*argv, "--out", str(out), *force]) == 1
+        err = capsys.readouterr().err
+        assert STAMP in err and ("symbolic link" if kind == "symbolic" else "hard links") in err
+        assert len(err.strip().splitlines()) == 1
+        assert important.read_text() == "precious"
+    assert sorted(p.name for p in out.iterdir()) == [STAMP]
+
+
+def test_atomic_writes_replace_links_and_never_write_through_them(tmp_path):
+    from ccik.outputs import atomic_write_bytes, atomic_write_text
+
+    target = tmp_path / "target.txt"
+    target.write_text("precious")
+    sym, hard = tmp_path / "sym.txt", tmp_path / "hard.txt"
+    sym.symlink_to(target)
+    hard.hardlink_to(target)
+    atomic_write_text(sym, "new")
+    atomic_write_bytes(hard, b"new too")
+    assert target.read_text() == "precious" and target.stat().st_nlink == 1
+    assert not sym.is_symlink() and sym.read_text() == "new" and hard.read_text() == "new too"
+    with pytest.raises(FileExistsError, match="exists"):
+        atomic_write_text(target, "x", overwrite=False)
+    dangling = tmp_path / "dangling"
+    dangling.symlink_to(tmp_path / "nowhere")
+    with pytest.raises(FileExistsError):
+        atomic_write_text(dangling, "x", overwrite=False)
+    assert not (tmp_path / "nowhere").exists()
+    fresh = atomic_write_text(tmp_path / "fresh.txt", "x", overwrite=False)
+    assert fresh.read_text() == "x" and oct(fresh.stat().st_mode & 0o777) != oct(0o600)  # umask, not mkstemp's 0600
+
+    class Boom(Exception):
+        pass
+
+    def fail(f):
+        f.write(b"half")
+        raise Boom
+
+    from ccik.outputs import _atomic
+
+    with pytest.raises(Boom):
+        _atomic(target, fail, overwrite=True)
+    assert target.read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dangling", "fresh.txt", "hard.txt", "sym.txt", "target.txt"]
+
+
+def test_an_interrupted_run_leaves_the_folder_as_it_was(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(out, "ccik x") as d:
+        (d / "a.txt").write_text("first")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(KeyboardInterrupt):
+        with OutputFolder(out, "ccik x") as d:
+            (d / "a.txt").write_text("second")
+            (d / "b.txt").write_text("second")
+            raise KeyboardInterrupt
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    new = tmp_path / "new"
+    with pytest.raises(RuntimeError):
+        with OutputFolder(new, "ccik x") as d:
+            (d / "a.txt").write_text("x")
+            raise RuntimeError("failed")
+    assert not new.exists()  # all or nothing: not even the folder
+
+
+@pytest.mark.slow
+def test_track_keeps_the_files_of_each_trajectory_in_one_folder(tmp_path):
+    out = tmp_path / "res"
+    for name in ("circle", "line", "helix"):
+        assert main(["track", name, "--dt", "0.05", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [STAMP] + [f"{n}.{ext}" for n in ("circle", "line", "helix") for ext in ("json", "png")])
+    assert json.loads((out / "circle.json").read_text())["trajectory"] == "circle"
+    stamp = json.loads((out / STAMP).read_text())
+    assert sorted(stamp["files"]) == sorted(f"{n}.{ext}" for n in ("circle", "line", "helix") for ext in ("json", "png"))
+    assert main(["track", "line", "--dt", "0.05", "--out", str(out)]) == 0  # stamp accumulates: still ours
+
+
+@pytest.mark.slow
+def test_workspace_plot_leaves_matplotlib_alone_and_gives_the_volume_in_cubic_metres(tmp_path, monkeypatch):
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    import ccik
+    from ccik import outputs
+    from ccik.batch import workspace
+
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")  # a backend other than Agg, as a notebook has its own
+    try:
+        figures_before = plt.get_fignums()
+        ws = workspace(ccik.make_model(ccik.load_robot("octarm"), "allen"), 300, progress=False)
+        drawn = []
+        real = outputs.save_figure
+        monkeypatch.setattr(outputs, "save_figure", lambda fig, path, **kw: drawn.append(fig) or real(fig, path, **kw))
+        ws.plot(tmp_path / "ws.png")
+        assert matplotlib.get_backend() == "svg" and plt.get_fignums() == figures_before
+        title = drawn[0].axes[0].get_title()
+        assert f"{ws.volume:.4g} m³" in title and " L " not in title  # the unit `ccik workspace` prints
+        with pytest.raises(FileExistsError):
+            ws.plot(tmp_path / "ws.png")
+    finally:
+        matplotlib.use(previous)

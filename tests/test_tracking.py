@@ -242,3 +242,27 @@ def test_cli_track_argument_messages(args, message, capsys):
     assert main(["track", "line", *args]) == 1
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_plot_leaves_matplotlib_alone_and_refuses_to_overwrite(tmp_path):
+    """TrackingResult.plot switched the global backend to Agg (breaking a notebook's) and
+    overwrote an existing file."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")  # a backend other than Agg
+    try:
+        model = ccik.make_model(ccik.load_robot("octarm"), "allen")
+        run = track(model, load_trajectory("line"), ResolvedRateController(model, dt=0.05))
+        figures_before = plt.get_fignums()
+        precious = tmp_path / "precious.png"
+        precious.write_bytes(b"user data")
+        with pytest.raises(FileExistsError, match="overwrite=True"):
+            run.plot(precious)
+        assert precious.read_bytes() == b"user data"
+        with open(run.plot(precious, overwrite=True), "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+        assert matplotlib.get_backend() == "svg" and plt.get_fignums() == figures_before
+    finally:
+        matplotlib.use(previous)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import sys
@@ -18,14 +19,26 @@ class HelpFormatter(argparse.HelpFormatter):
     """--help shows each option's default: "(default: X)" appended unless the help text already
     says its default (or there is none to say: None, False, a suppressed one)."""
 
+    @staticmethod
+    def _says_default(action) -> bool:
+        d = action.default
+        return bool(action.option_strings) and not (d is None or d is False or d is argparse.SUPPRESS
+                                                    or isinstance(action, (argparse._HelpAction,
+                                                                           argparse._VersionAction)))
+
+    def _format_action(self, action):
+        if not action.help and self._says_default(action):  # an option without help text: its default
+            action = copy.copy(action)
+            action.help = "(default: %(default)s)"
+        return super()._format_action(action)
+
     def _get_help_string(self, action):
-        text = action.help or ""
-        default = action.default
-        if ("default" in text or default is None or default is False or default is argparse.SUPPRESS
-                or not action.option_strings or isinstance(action, argparse._HelpAction)):
+        text = (action.help or "").strip()
+        if "default" in text or not self._says_default(action):
             return text
-        shown = ",".join(map(str, default)) if isinstance(default, (list, tuple)) else default
-        return f"{text} (default: {shown})".lstrip()
+        d = action.default
+        shown = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else str(d)
+        return f"{text} (default: {shown.replace('%', '%%')})".lstrip()
 
 
 def one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
