@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import ccik
 from conftest import ROOT
@@ -95,7 +96,8 @@ def test_calibrated_table3_with_calibration_data():
     assert cal.table["allen"]["Total"] < 2e-3 < comparison.measured.table["allen"]["Total"]
 
 
-def test_reused_out_folder_has_no_stale_files_and_a_failure_writes_no_robot(tmp_path):
+@pytest.mark.slow
+def test_reused_out_folder_keeps_the_good_fit_when_a_later_fit_fails(tmp_path):
     out = tmp_path / "cal"
     first = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0")
     assert first.returncode == 0, first.stderr
@@ -104,13 +106,21 @@ def test_reused_out_folder_has_no_stale_files_and_a_failure_writes_no_robot(tmp_
     fresh = tmp_path / "fresh"
     bad = ccik_cli("calibrate", "--measured", DATA, "--out", fresh, "--parameters", "stiffness")
     assert bad.returncode == 1 and not fresh.exists()
-    # A failed fit in the reused folder: the old fitted robot goes, the report says FAILED.
+    # A failed fit in the reused folder: the earlier good fit stays, and the error line and the
+    # report (headed FAILED) say so.
+    good = (out / "octarm_calibrated.toml").read_text()
     failed = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0", "--parameters",
                       "marker_offset", "--base-frame", "identity", "--noise", "0.0005")
     assert failed.returncode == 1
-    assert not (out / "octarm_calibrated.toml").exists()
+    assert (out / "octarm_calibrated.toml").read_text() == good
+    error = [line for line in failed.stderr.splitlines() if line.startswith("ccik: error:")]
+    assert len(error) == 1 and "calibration failed" in error[0]
+    assert f"kept the earlier good fit {out / 'octarm_calibrated.toml'}" in error[0]
     report = (out / "report.md").read_text()
     assert "FAILED" in report.splitlines()[0] and "No fitted robot file was written" in report
+    assert "earlier good fit `octarm_calibrated.toml` in this folder was kept" in report
+    # and it is still ccik's: the next run may replace it
+    assert "octarm_calibrated.toml" in json.loads((out / ".ccik-outputs.json").read_text())["files"]
     # A user's own file in the folder is never removed.
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("mine")
@@ -147,3 +157,30 @@ def test_compare_calibrate_with_too_few_configurations_says_why(tmp_path):
     few.write_text("configuration,x,y,z,unit\nCFG1,3.00,-4.00,84.00,cm\nCFG2,3.00,-4.00,87.66,cm\n")
     run = ccik_cli("compare", "--measured", few, "--calibrate", "--quick", "--orders", "0")
     assert run.returncode == 1 and "at least 4 measured configurations, got 2" in run.stderr, run.stderr
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_writing_leaves_the_earlier_results(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during `calibrate` left a folder with only the TOML: a run's files appear all
+    together or not at all."""
+    from ccik.calibrate import figures
+    from ccik.cli import main
+
+    out = tmp_path / "cal"
+    argv = ["calibrate", "--measured", str(DATA), "--folds", "0", "--out", str(out)]
+    assert main(argv) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures, "plot_calibration", interrupted)  # after the TOML, before the report
+    assert main(argv) == 130
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1] == "ccik: interrupted"
+    assert [line for line in err.splitlines() if line.startswith("ccik:")] == ["ccik: interrupted"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    fresh = tmp_path / "fresh"
+    assert main([*argv[:-1], str(fresh)]) == 130
+    assert not fresh.exists()

@@ -99,3 +99,40 @@ def test_demo_tracking_starts_off_straight_for_models_singular_there(octarm, tdc
     jones = ccik.make_model(octarm, "jones")
     run = ccik.track(jones, demo_circle(octarm), ccik.ResolvedRateController(jones, dt=0.01), q0=_start(octarm, jones))
     assert run.summary()["rms_error_m"] < 1e-4 and run.summary()["violation_count"] == 0
+
+
+def test_reproduce_commands_of_a_robot_given_by_path_parse_and_load_it(tmp_path, monkeypatch):
+    """`ccik demo --robot ./my_arm.toml` wrote "Reproduce: ccik demo --robot my_arm ...", which
+    fails. Every command in the report must parse and name the same robot file."""
+    import re
+    import shlex
+
+    import ccik
+    from ccik.cli import build_parser
+    from ccik.demo import DemoResult, _write_report
+
+    folder = tmp_path / "my robots"
+    folder.mkdir()
+    source = (ROOT / "problems" / "robots" / "tdcr2.toml").read_text()
+    (folder / "my arm.toml").write_text(source.replace('name = "tdcr2"', 'name = "my_arm"'))
+    monkeypatch.chdir(tmp_path)
+    given = "./my robots/my arm.toml"
+    staged = tmp_path / "staged"
+    staged.mkdir()
+    result = DemoResult(robot="my_arm", out_dir=Path("out dir"), model="godage", model_options={"order": 6},
+                        robot_arg=given, tracking={"dt": 0.01, "rms_error_m": 1e-6, "max_error_m": 2e-6, "transient_s": 1.0,
+                                                   "violation_count": 0, "step_time_s": {"median": 1e-5}},
+                        codegen={"folder": "out dir/c_controller", "states": 1, "max_q_next_difference_m": 0.0,
+                                 "c_step_via_ctypes_median_s": 1e-6, "python_step_median_s": 1e-4})
+    report = _write_report(result, staged).read_text()
+    reproduced = re.findall(r"Reproduce: `(ccik [^`]*)`", report)
+    assert len(reproduced) == 3, report  # the demo, the tracking and the C step
+    expected = ccik.load_robot(given)
+    for command in reproduced:
+        argv = shlex.split(command)
+        args = build_parser().parse_args(argv[1:])
+        assert args.robot == given and args.model == "godage" and args.order == 6
+        assert ccik.load_robot(args.robot).sections == expected.sections
+        assert ccik.load_robot(args.robot).name == "my_arm"
+    demo = build_parser().parse_args(shlex.split(reproduced[0])[1:])
+    assert demo.command == "demo" and demo.out == "out dir"
