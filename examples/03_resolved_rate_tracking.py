@@ -37,4 +37,4 @@ print(f"perturbed plant: RMS error {robust['rms_error_m'] * 1e6:.1f} um")
 
 out = Path(os.environ.get("CCIK_EXAMPLE_OUT", "out/examples"))
 out.mkdir(parents=True, exist_ok=True)
-print("plot:", result.plot(out / "circle.png"))
+print("plot:", result.plot(out / "circle.png", overwrite=True))  # the example's own figure, rerun
