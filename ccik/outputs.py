@@ -22,6 +22,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import tempfile
@@ -117,10 +118,13 @@ def _plain_name(k) -> bool:
     return isinstance(k, str) and "/" not in k and "\\" not in k and k not in ("", ".", "..")
 
 
+_LEFTOVER = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp|" + re.escape(STAGING_PREFIX) + r"[a-z0-9_]{8}")
+
+
 def _leftover(p: Path) -> bool:
-    """A temporary file or staging folder of a ccik run that was killed."""
-    return (p.name.startswith(TEMP_PREFIX) and p.is_file() or p.name.startswith(STAGING_PREFIX) and p.is_dir()) \
-        and not p.is_symlink()
+    """A temporary file or staging folder of a ccik run that was killed (the names tempfile
+    gives them)."""
+    return bool(_LEFTOVER.fullmatch(p.name)) and not p.is_symlink() and (p.is_file() or p.is_dir())
 
 
 def _check_stamp(folder: Path, option: str) -> None:

@@ -242,3 +242,18 @@ def test_workspace_plot_leaves_matplotlib_alone_and_gives_the_volume_in_cubic_me
             ws.plot(tmp_path / "ws.png")
     finally:
         matplotlib.use(previous)
+
+
+def test_a_killed_runs_leftovers_are_cleared_and_not_taken_for_the_users(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(out, "ccik x") as d:
+        (d / "a.txt").write_text("1")
+    (out / ".ccik-tmp-abcd1234.tmp").write_text("half")  # what a killed run leaves
+    (out / ".ccik-staging-abcd1234").mkdir()
+    (out / ".ccik-staging-abcd1234" / "b.txt").write_text("staged")
+    with OutputFolder(out, "ccik x") as d:
+        (d / "b.txt").write_text("2")
+    assert sorted(p.name for p in out.iterdir()) == [STAMP, "a.txt", "b.txt"]
+    (out / ".ccik-tmp-mine").write_text("user")  # not a name ccik gives: the user's
+    with pytest.raises(FolderNotOwnedError, match=r"\.ccik-tmp-mine"):
+        OutputFolder(out, "ccik x")
