@@ -60,6 +60,7 @@ def run(args) -> int:
     folder = None
     if args.out:
         from ..compare import require
+
         require("matplotlib", "the figure of --out", "ccik track")  # before the run, not after
         folder = OutputFolder(args.out, "ccik track", force=args.force)
     key = _robot_key(trajectory)

@@ -54,6 +54,7 @@ def run(args) -> int:
     folder = None
     if args.out is not None:
         from ..compare import require
+
         # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
         require("matplotlib", "the figure of --out", "ccik workspace")  # before the run, not after
         folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES,
