@@ -289,6 +289,120 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         return kernels
 
 
+PARTIAL_WRAPPER = r"""
+/* ccik partial kernels: parts of fk_jacobian, from the same CasADi expressions (CasADi keeps only
+ * the nodes an output needs, so every entry is computed by the same operations as there). */
+#include <math.h>
+#define CCIK_NQ {nq}
+
+static int ccik_check_lengths(const casadi_real *q) {{
+  int i;
+  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
+  return 0;
+}}
+
+/* Tip position and rows 0-2 of the Jacobian: writes T[3], T[7], T[11] and J[0 .. 3 NQ) only, the
+ * entries a position-target IK reads.  Return codes as ccik_fk_jacobian's (for those entries). */
+int ccik_fk_position_jacobian(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
+                              casadi_real *J) {{
+  const casadi_real *arg[{fp_arg}]; casadi_real *res[{fp_res}];
+  casadi_int iw[{fp_iw} + 1]; casadi_real w[{fp_w} + 1];
+  casadi_real p[3];
+  int i, bad = ccik_check_lengths(q);
+  if (bad) return bad;
+  arg[0] = q; arg[1] = geometry; res[0] = p; res[1] = J;
+  {fp_name}(arg, res, iw, w, 0);
+  T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
+  for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
+  for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
+  return 0;
+}}
+
+/* N configurations (N, NQ) -> Jacobians (N, 6 NQ) only; rc[k] as ccik_fk_jacobian's for row k
+ * (0, 1 + index of a bad length, or -(1 + 16 + j) for a non-finite entry j). */
+void ccik_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *jacobian,
+                         int *rc) {{
+  const casadi_real *arg[{jo_arg}]; casadi_real *res[{jo_res}];
+  casadi_int iw[{jo_iw} + 1]; casadi_real w[{jo_w} + 1];
+  long k;
+  int i, bad;
+  arg[1] = geometry;
+  for (k = 0; k < n; ++k) {{
+    casadi_real *Jk = jacobian + 6 * CCIK_NQ * k;
+    bad = ccik_check_lengths(q + k * CCIK_NQ);
+    if (!bad) {{
+      arg[0] = q + k * CCIK_NQ; res[0] = Jk;
+      {jo_name}(arg, res, iw, w, 0);
+      for (i = 0; i < 6 * CCIK_NQ; ++i) if (!isfinite(Jk[i])) {{ bad = -(1 + 16 + i); break; }}
+    }}
+    rc[k] = bad;
+  }}
+}}
+"""
+
+
+def partial_functions(sym: SymbolicKinematics) -> tuple[ca.Function, ca.Function]:
+    """(position: (q, geometry) -> (tip position (3), Jacobian rows 0-2 row-major (3n)),
+    jacobian: (q, geometry) -> Jacobian row-major (6n)): outputs of sym.fk_jacobian, on the same
+    SX graph (no re-simplification), so their entries equal fk_jacobian's bit for bit."""
+    fj = sym.fk_jacobian
+    x = fj.sx_in()
+    T, J = fj.call(x)
+    n = fj.size1_in(0)
+    name = fj.name()
+    position = ca.Function(f"{name}_pos", x, [ca.vertcat(T[3], T[7], T[11]), J[0:3 * n]])
+    jacobian = ca.Function(f"{name}_jac", x, [J])
+    return position, jacobian
+
+
+def partial_kernel_source(sym: SymbolicKinematics) -> str:
+    fp, jo = partial_functions(sym)
+    return casadi_source([fp, jo]) + PARTIAL_WRAPPER.format(
+        nq=fp.size1_in(0),
+        fp_name=fp.name(), fp_arg=fp.sz_arg(), fp_res=fp.sz_res(), fp_iw=fp.sz_iw(), fp_w=fp.sz_w(),
+        jo_name=jo.name(), jo_arg=jo.sz_arg(), jo_res=jo.sz_res(), jo_iw=jo.sz_iw(), jo_w=jo.sz_w(),
+    )
+
+
+@dataclass
+class PartialKernels:
+    """ctypes entry points of one Kind's partial kernels (PARTIAL_WRAPPER)."""
+
+    library: ctypes.CDLL
+    fk_position_jacobian: ctypes._CFuncPtr
+    jacobian_batch: ctypes._CFuncPtr
+
+
+_partial: dict[str, PartialKernels | None] = {}
+
+
+def load_partial_kernels(sym: SymbolicKinematics) -> PartialKernels | None:
+    """The position-only FK + Jacobian and the Jacobian-only batch kernel of sym's Kind, in a
+    library of their own built at first use (so that models that never need them never compile
+    them); None without a compiler, with CCIK_NO_COMPILE set, or if the build fails (callers then
+    use the full fk_jacobian kernel)."""
+    key = sym.kind.key
+    with _lock:
+        if key in _partial:
+            return _partial[key]
+        out = None
+        if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+            try:
+                path = build_shared_library(partial_kernel_source(sym),
+                                            f"ccik_{sym.kind.model}_{sym.kind.n_sections}s_partial")
+                lib = ctypes.CDLL(str(path))
+                vp = ctypes.c_void_p
+                lib.ccik_fk_position_jacobian.argtypes = [vp] * 4
+                lib.ccik_fk_position_jacobian.restype = ctypes.c_int
+                lib.ccik_jacobian_batch.argtypes = [ctypes.c_long] + [vp] * 4
+                lib.ccik_jacobian_batch.restype = None
+                out = PartialKernels(lib, lib.ccik_fk_position_jacobian, lib.ccik_jacobian_batch)
+            except (OSError, RuntimeError):
+                out = None
+        _partial[key] = out
+        return out
+
+
 _libraries: dict[str, ctypes.CDLL | None] = {}
 _library_lock = threading.Lock()
 

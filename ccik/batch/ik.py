@@ -287,7 +287,10 @@ def solve_rows(model, job: Job) -> dict:
     iwork = np.zeros(ik.ccik_ik_iwork_size(n, m), dtype=np.int32)
     qrun = np.zeros(n)
     solve_ptr = ctypes.cast(ik.ccik_ik_solve, ctypes.c_void_p).value
-    lib.ccik_batch_ik_solve(solve_ptr, ctypes.byref(ctx.compiled.problem), ctypes.byref(tg), ctypes.byref(copt),
+    # the problem of solve_ik for this kind of target (its arrays are kept by ctx.compiled)
+    problem = type(ctx.compiled.problem).from_buffer_copy(ctx.compiled.problem)
+    problem.fkj = ctx.compiled.fkj_for(job.kind)
+    lib.ccik_batch_ik_solve(solve_ptr, ctypes.byref(problem), ctypes.byref(tg), ctypes.byref(copt),
                             0, N, ctypes.byref(res), work.ctypes.data, iwork.ctypes.data, qrun.ctypes.data)
     return _finish(model, job, out)
 

@@ -28,7 +28,7 @@ class CBatchResults(ctypes.Structure):
 
 
 def _source() -> tuple[str, tuple[str, ...]]:
-    headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h"))
+    headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h", "ccik_batch.h"))
     tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
     return f"/* headers {tag} */\n" + (CSRC / "ccik_batch.c").read_text(), ("-I", str(CSRC))
 

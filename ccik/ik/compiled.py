@@ -63,8 +63,11 @@ class CompiledLM:
     """One robot + model bound to the C solver, with its buffers preallocated (not thread-safe;
     make one per thread)."""
 
-    def __init__(self, lib, fkj_pointer: int, geometry, lb, ub, A, b):
+    def __init__(self, lib, fkj_pointer: int, geometry, lb, ub, A, b, position_pointer: int | None = None):
         self.lib = lib
+        # position targets use the position-only kernel when there is one
+        self._fkj = {0: position_pointer or fkj_pointer}
+        self._fkj_full = fkj_pointer
         n, m = lb.size, A.shape[0]
         keep = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         self._geometry, self._lb, self._ub = keep(geometry), keep(lb), keep(ub)
@@ -88,10 +91,15 @@ class CompiledLM:
     def set_target(self, kind: int, p, R, z, weight: float):
         t = self.target
         t.kind = kind
+        self.problem.fkj = self.fkj_for(kind)
         t.p[:] = p
         t.R[:] = np.ravel(R)
         t.z[:] = z
         t.weight = weight
+
+    def fkj_for(self, kind: int) -> int:
+        """Address of the FK + Jacobian kernel that targets of `kind` need."""
+        return self._fkj.get(kind, self._fkj_full)
 
     def set_options(self, opt, q_rest):
         o = self.options

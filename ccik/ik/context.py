@@ -5,11 +5,12 @@ from __future__ import annotations
 import ctypes
 import threading
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import SingularConfigurationError
+from ..compiled import load_partial_kernels
 from .compiled import CompiledLM, load_library
 
 # One context per model and thread: the compiled solver's buffers are written on every solve, so
@@ -34,6 +35,9 @@ class Context:
     compiled: CompiledLM | None
     pressure_affine: tuple | None   # (L0, gain, reference, p_lo, p_hi) arrays when all actuators are affine
     has_pressure: bool
+    position_fkj: int | None = None  # address of the position-only FK + Jacobian kernel
+    fast: object = None              # ccik_iksolve.Solver (fastpath.py), made at first use; False: none
+    plans: dict = field(default_factory=dict)  # validated options -> ccik_iksolve.Plan
 
     def fkj(self, model):
         """Python FK + Jacobian for the numpy path: None where the model is singular."""
@@ -56,11 +60,17 @@ def context(model) -> Context:
     lb, ub = np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1])
     A, b = robot.sum_constraints()
     compiled = None
+    position = None
     lib = load_library()
     kernels = getattr(model, "_kernels", None)
     if lib is not None and kernels is not None:
         pointer = ctypes.cast(kernels.fk_jacobian, ctypes.c_void_p).value
-        compiled = CompiledLM(lib, pointer, model.geometry, lb, ub, A, b)
+        # Position targets read only the tip position and the Jacobian's position rows: their
+        # own kernel, from the same expressions (bit for bit those entries of fk_jacobian).
+        partial = load_partial_kernels(model.symbolic)
+        if partial is not None:
+            position = ctypes.cast(partial.fk_position_jacobian, ctypes.c_void_p).value
+        compiled = CompiledLM(lib, pointer, model.geometry, lb, ub, A, b, position)
     affine = None
     has_pressure = bool(np.all(robot.has_pressure))
     if has_pressure and all(a.is_affine for a in robot.actuators):
@@ -68,7 +78,7 @@ def context(model) -> Context:
                   np.array([a.reference_pressure for a in robot.actuators]),
                   robot.pressure_limits[:, 0].copy(), robot.pressure_limits[:, 1].copy())
     weight = float(sum(s.rest_length for s in robot.sections))
-    ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure)
+    ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure, position)
     _contexts()[model] = ctx
     return ctx
 

@@ -9,11 +9,12 @@ from dataclasses import replace
 import numpy as np
 
 from ..inputs import positive_number
-from . import lm
+from . import fastpath, lm
 from .qp import project
 from .context import context, pressures
 from .result import IKResult
-from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, as_target, finite_vector
+from .targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PositionTarget, as_target,
+                      finite_vector)
 
 SOLVERS = ("lm", "ipopt")
 # Further random starts after a failed first one. They cost only when a start fails (unreachable
@@ -109,15 +110,72 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     model: each thread gets its own compiled-solver buffers.
     """
     t_start = time.perf_counter()
-    robot = model.robot
-    n = robot.n_actuators
-    if solver not in SOLVERS:
-        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
-    if redundancy not in ("rest", "q0"):
-        raise ValueError(f"redundancy must be 'rest' or 'q0', got {redundancy!r}")
-    tgt = as_target(target, orientation_weight)
+    if orientation_weight is None and q_rest is None:
+        # Position targets on the compiled path: one C call (fastpath.py) with the options
+        # validated once per set of values; any other call, or one it declines, goes on below.
+        key = (solver, redundancy, backend, type(restarts), restarts, type(seed), seed, type(max_iter), max_iter,
+               type(time_limit), time_limit, type(tol_position), tol_position, type(tol_orientation),
+               tol_orientation, type(posture_weight), posture_weight, type(posture_iterations),
+               posture_iterations)
+        result = _solve_fast(model, target, q0, key, t_start)
+        if result is not None:
+            return result
+    return _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed, max_iter,
+                  time_limit, tol_position, tol_orientation, posture_weight, posture_iterations, backend, t_start)
+
+
+def _solve_fast(model, target, q0, key, t_start) -> IKResult | None:
+    """solve_ik through ccik_iksolve, or None where that path does not apply."""
+    if type(target) is PositionTarget:
+        target = target.position
+    if type(target) is not np.ndarray:
+        return None
+    ctx = context(model)
+    fast = ctx.fast
+    if fast is None:
+        far = FAR_FACTOR * (1.0 + float(np.sum(ctx.ub)))
+        fast = ctx.fast = fastpath.solver(model, ctx, far, Q0_TOL) or False
+    if fast is False:
+        return None
+    try:
+        entry = ctx.plans.get(key)
+    except TypeError:  # an unhashable option value: the full path validates (and names) it
+        return None
+    if entry is None:
+        entry = _fast_plan(model, ctx, key)
+        if entry is None:
+            return None
+    plan, time_limit = entry
+    out = fast.solve(target, q0, plan)
+    if out is None:
+        return None
+    q, p, status, iterations, attempts, singular, limited, pe = out
+    notes = [f"time limit {time_limit:g} s reached after {attempts} starts"] if limited else []
+    if p is None and ctx.has_pressure:
+        p = pressures(ctx, model.robot, q)
+    return _result(model, q, p, KIND_POSITION, status, pe, math.nan, iterations, attempts, singular, notes,
+                   t_start, "lm", "c")
+
+
+def _fast_plan(model, ctx, key):
+    """The Plan for `key`'s options when they are valid and the fast path serves them, else None
+    (invalid options raise on the full path, with its messages)."""
+    (solver, redundancy, backend, _, restarts, _, seed, _, max_iter, _, time_limit, _, tol_position, _,
+     tol_orientation, _, posture_weight, _, posture_iterations) = key
+    if solver != "lm" or backend not in ("auto", "c") or redundancy != "rest":
+        return None
+    try:
+        opts = _options(restarts, seed, max_iter, time_limit, tol_position, tol_orientation, posture_weight,
+                        posture_iterations)
+    except ValueError:
+        return None
+    restarts, opt, time_limit = opts
+    return fastpath.plan(ctx, key, opt, restarts, seed, time_limit)
+
+
+def _options(restarts, seed, max_iter, time_limit, tol_position, tol_orientation, posture_weight,
+             posture_iterations) -> tuple[int, lm.LMOptions, float]:
+    """(restarts, LMOptions, time_limit) validated, or ValueError naming the option."""
     restarts = positive_number("restarts", restarts, integer=True, allow_zero=True)
     max_iter = positive_number("max_iter", max_iter, integer=True)
     time_limit = positive_number("time_limit", time_limit)
@@ -127,6 +185,26 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     posture_iterations = positive_number("posture_iterations", posture_iterations, integer=True, allow_zero=True)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer (numpy.random.default_rng's seeds), got {seed!r}")
+    opt = lm.LMOptions(max_iter=max_iter, tol_position=tol_position, tol_orientation=tol_orientation,
+                       posture_weight=posture_weight, posture_max_iter=posture_iterations)
+    return restarts, opt, time_limit
+
+
+def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed, max_iter,
+           time_limit, tol_position, tol_orientation, posture_weight, posture_iterations, backend,
+           t_start) -> IKResult:
+    """solve_ik in Python around one C (or numpy, or IPOPT) call per start: every input."""
+    robot = model.robot
+    n = robot.n_actuators
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if redundancy not in ("rest", "q0"):
+        raise ValueError(f"redundancy must be 'rest' or 'q0', got {redundancy!r}")
+    tgt = as_target(target, orientation_weight)
+    restarts, opt, time_limit = _options(restarts, seed, max_iter, time_limit, tol_position, tol_orientation,
+                                         posture_weight, posture_iterations)
     ctx = context(model)
     notes = []
     deviation = getattr(tgt, "rotation_deviation", 0.0)
@@ -163,8 +241,6 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
     target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
     weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
-    opt = lm.LMOptions(max_iter=max_iter, tol_position=tol_position, tol_orientation=tol_orientation,
-                       posture_weight=posture_weight, posture_max_iter=posture_iterations)
     problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, target_p, target_R, target_z, weight)
 
     if solver == "ipopt":
@@ -222,10 +298,16 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
             best_q, best = q, info
             break
     q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
-    success = best.status == lm.CONVERGED
     pe, oe = best.position_error, best.orientation_error
     if clamped and not math.isnan(pe):
         pe = math.hypot(*(model.fk(q)[:3, 3] - tgt.position))
+    return _result(model, q, pressures(ctx, robot, q), kind, best.status, pe, oe, iterations, attempts, singular,
+                   notes, t_start, "ipopt" if solver == "ipopt" else "lm", used)
+
+
+def _result(model, q, p, kind, code, pe, oe, iterations, attempts, singular, notes, t_start, solver, used) -> IKResult:
+    """The IKResult of the best start (status `code`, errors pe [m] and oe [rad]), with the notes."""
+    success = code == lm.CONVERGED
     if kind == KIND_POSITION:
         oe_out = None
     else:
@@ -234,20 +316,19 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
         status = f"converged: position error {pe:.2e} m"
         if oe_out is not None:
             status += f", orientation error {oe:.2e} rad"
-    elif best.status == lm.INFEASIBLE_LIMITS:
-        status = "failed: " + STATUS_TEXT[best.status]
+    elif code == lm.INFEASIBLE_LIMITS:
+        status = "failed: " + STATUS_TEXT[code]
     elif math.isnan(pe):
         status = (f"failed: {STATUS_TEXT[lm.SINGULAR_START]} for all {attempts} starts "
                   f"(model '{model.name}' has no Jacobian there, for example near straight)")
     else:
         status = (f"unreachable or not found: closest point {pe:.3g} m from the target"
                   + (f", orientation {oe:.3g} rad off" if oe_out is not None else "")
-                  + f" after {attempts} start{'s' if attempts > 1 else ''} ({STATUS_TEXT[best.status]})")
+                  + f" after {attempts} start{'s' if attempts > 1 else ''} ({STATUS_TEXT[code]})")
     if singular and not math.isnan(pe):
         notes.append(f"model singular at {singular} start point(s) (near straight)")
     if notes:
         status += "; " + "; ".join(notes)
-    return IKResult(q=q, pressures=pressures(ctx, robot, q), success=success, position_error=float(pe),
+    return IKResult(q=q, pressures=p, success=success, position_error=float(pe),
                     orientation_error=oe_out, iterations=iterations, restarts=attempts - 1,
-                    time_s=time.perf_counter() - t_start, status=status,
-                    solver="ipopt" if solver == "ipopt" else "lm", backend=used)
+                    time_s=time.perf_counter() - t_start, status=status, solver=solver, backend=used)
