@@ -403,6 +403,67 @@ def load_partial_kernels(sym: SymbolicKinematics) -> PartialKernels | None:
         return out
 
 
+BAKED_WRAPPER = r"""
+/* ccik baked position kernel: ccik_fk_position_jacobian with one robot's geometry folded into the
+ * generated code as constants (the geometry argument is ignored). */
+#include <math.h>
+#define CCIK_NQ {nq}
+
+int ccik_fk_position_jacobian_baked(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
+                                    casadi_real *J) {{
+  const casadi_real *arg[{fp_arg}]; casadi_real *res[{fp_res}];
+  casadi_int iw[{fp_iw} + 1]; casadi_real w[{fp_w} + 1];
+  casadi_real p[3];
+  int i;
+  (void)geometry;
+  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
+  arg[0] = q; res[0] = p; res[1] = J;
+  {fp_name}(arg, res, iw, w, 0);
+  T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
+  for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
+  for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
+  return 0;
+}}
+"""
+
+_baked: dict[str, ctypes._CFuncPtr | None] = {}
+# sqrt inlined as one instruction (correctly rounded either way: the same values, no errno).
+BAKED_FLAGS = ("-fno-math-errno",)
+
+
+def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFuncPtr | None:
+    """ccik_fk_position_jacobian for one robot's `geometry` folded in as constants (as `ccik
+    codegen` does): fewer instructions, since CasADi evaluates the geometry-only subexpressions
+    at generation. Built per robot at first use and cached on disk; None without a compiler or if
+    the build fails. Callers check it against the generic kernel before relying on it."""
+    import numpy as np
+
+    g = np.ascontiguousarray(geometry, dtype=float)
+    key = sym.kind.key + ":" + g.tobytes().hex()
+    with _lock:
+        if key in _baked:
+            return _baked[key]
+        fn = None
+        if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+            try:
+                n = sym.fk_jacobian.size1_in(0)
+                q = ca.SX.sym("q", n)
+                T, J = sym.fk_jacobian(q, ca.DM(g))
+                f = ca.Function(f"{sym.fk_jacobian.name()}_baked", [q],
+                                [ca.densify(ca.vertcat(T[3], T[7], T[11])), ca.densify(J[0:3 * n])], {"cse": True})
+                source = casadi_source([f]) + BAKED_WRAPPER.format(
+                    nq=n, fp_name=f.name(), fp_arg=f.sz_arg(), fp_res=f.sz_res(), fp_iw=f.sz_iw(), fp_w=f.sz_w())
+                path = build_shared_library(source, f"ccik_{sym.kind.model}_{sym.kind.n_sections}s_baked", BAKED_FLAGS)
+                lib = ctypes.CDLL(str(path))
+                fn = lib.ccik_fk_position_jacobian_baked
+                fn.argtypes = [ctypes.c_void_p] * 4
+                fn.restype = ctypes.c_int
+            except (OSError, RuntimeError):
+                fn = None
+        _baked[key] = fn
+        return fn
+
+
 _libraries: dict[str, ctypes.CDLL | None] = {}
 _library_lock = threading.Lock()
 

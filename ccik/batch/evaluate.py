@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled import load_partial_kernels
+from ..errors import SingularConfigurationError
 from . import engine
 from .spec import ModelSpec
 
@@ -49,8 +51,53 @@ def jacobian(model, actuator_lengths, *, workers: int | None = None, client=None
              progress=False, with_pose: bool = False):
     """Jacobians (N, 6, n) (rows ∂p/∂q, then ω; base frame) for actuator lengths (N, n) [m]; with
     with_pose=True, (poses (N, 4, 4), Jacobians). Row k equals model.fk_jacobian(actuator_lengths[k])."""
-    def local(Q):
-        T, J = model.fk_jacobian_batch(Q)
-        return {"T": T, "J": J}
-    out = _run(model, actuator_lengths, _fkj_chunk, local, "batch Jacobian", workers, client, chunk_size, progress)
-    return (out["T"], out["J"]) if with_pose else out["J"]
+    if with_pose:
+        def local(Q):
+            T, J = model.fk_jacobian_batch(Q)
+            return {"T": T, "J": J}
+        out = _run(model, actuator_lengths, _fkj_chunk, local, "batch Jacobian", workers, client, chunk_size,
+                   progress)
+        return out["T"], out["J"]
+    if client is not None:
+        return _run(model, actuator_lengths, _jac_chunk, None, "batch Jacobian", workers, client, chunk_size,
+                    progress)["J"]
+    # On this machine every chunk writes its rows of one preallocated array (no concatenation).
+    Q = model._batch_lengths(actuator_lengths)
+    model._check_batch_sums(Q, False)
+    N = Q.shape[0]
+    J = np.empty((N, 6, model.n_actuators))
+    if model._kernels is None:
+        workers = 1  # CasADi's virtual machine holds the GIL: threads would only add overhead
+
+    def local(b, e):
+        jacobians_into(model, Q[b:e], J[b:e])
+
+    engine.local_map(N, local, workers=workers, chunk_size=chunk_size, progress=progress, label="batch Jacobian")
+    return J
+
+
+def _jac_chunk(spec: ModelSpec, Q):
+    model = spec.model()
+    J = np.empty((Q.shape[0], 6, model.n_actuators))
+    jacobians_into(model, np.ascontiguousarray(Q), J)
+    return {"J": J}
+
+
+def jacobians_into(model, Q: np.ndarray, J: np.ndarray) -> None:
+    """J[k] = the Jacobian (6, n) at row k of Q (N, n) [m], checked lengths: with the compiled
+    Jacobian-only kernel (ccik.compiled.load_partial_kernels), else fk_jacobian_batch. A row where
+    the model is not defined raises as model.fk_jacobian would."""
+    partial = load_partial_kernels(model.symbolic) if model._kernels is not None else None
+    N = Q.shape[0]
+    if partial is None:
+        J[:] = model.fk_jacobian_batch(Q, allow_outside_limits=True)[1]
+        return
+    if N == 0:
+        return
+    rc = np.zeros(N, dtype=np.intc)
+    partial.jacobian_batch(N, Q.ctypes.data, model.geometry.ctypes.data, J.ctypes.data, rc.ctypes.data)
+    bad = np.flatnonzero(rc)
+    if bad.size:
+        row = int(bad[0])
+        model.fk_jacobian(Q[row], allow_outside_limits=True)  # raises the specific error for that row
+        raise SingularConfigurationError(model.name, -1, f"row {row} of the batch")  # pragma: no cover

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ik import lm
-from ..ik.context import context, pressures
+from ..ik.context import baked_position_fkj, context, pressures
 from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
@@ -30,6 +30,10 @@ CHUNK_FAILED = 8
 # loop reads it): more than this many restarts is refused rather than filling memory. (The time
 # limit stops a target's restarts long before: 10⁵ LM runs take seconds per target.)
 MAX_RESTARTS = 100_000
+# From this many position targets on, a batch compiles (once per robot, cached on disk; about a
+# second) the position kernel with the robot's geometry folded in, ~30 % fewer instructions than
+# the generic one and checked equal to it bit for bit (ccik.ik.context.baked_position_fkj).
+BAKE_MIN_TARGETS = 20_000
 # Index = status code: 0–7 are ccik_ik_status / ccik.ik.lm codes; 8: the chunk's task failed
 # (after the cluster's retries), so the row has no solution.
 STATUS_NAMES = ("converged", "max_iter", "stalled", "singular_start", "infeasible_limits", "qp_failed",
@@ -62,6 +66,7 @@ class Job:
     nominal_weight: float
     options: dict                 # solve_ik keyword arguments, resolved
     lm_options: lm.LMOptions
+    bake: bool = False            # position targets: use the robot's baked position kernel (if it checks out)
 
     @property
     def n_rows(self) -> int:
@@ -70,7 +75,7 @@ class Job:
     def rows(self, begin: int, end: int) -> "Job":
         cut = lambda a: a if a is None or a.ndim == 1 else a[begin:end]  # noqa: E731
         return Job(self.kind, self.P[begin:end], cut(self.R), cut(self.Z), cut(self.q0), cut(self.q_rest),
-                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options)
+                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options, self.bake)
 
     def target(self, k: int):
         if self.kind == KIND_POSITION:
@@ -234,7 +239,8 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
     lm_options = lm.LMOptions(max_iter=o["max_iter"], tol_position=o["tol_position"],
                               tol_orientation=o["tol_orientation"], posture_weight=o["posture_weight"],
                               posture_max_iter=o["posture_iterations"])
-    return Job(kind, P, R, Z, q0, q_rest, starts, weights, weight, o, lm_options)
+    return Job(kind, P, R, Z, q0, q_rest, starts, weights, weight, o, lm_options,
+               bake=kind == KIND_POSITION and N >= BAKE_MIN_TARGETS)
 
 
 def _c_path(model, job: Job):
@@ -290,6 +296,8 @@ def solve_rows(model, job: Job) -> dict:
     # the problem of solve_ik for this kind of target (its arrays are kept by ctx.compiled)
     problem = type(ctx.compiled.problem).from_buffer_copy(ctx.compiled.problem)
     problem.fkj = ctx.compiled.fkj_for(job.kind)
+    if job.bake:
+        problem.fkj = baked_position_fkj(model, ctx) or problem.fkj
     lib.ccik_batch_ik_solve(solve_ptr, ctypes.byref(problem), ctypes.byref(tg), ctypes.byref(copt),
                             0, N, ctypes.byref(res), work.ctypes.data, iwork.ctypes.data, qrun.ctypes.data)
     return _finish(model, job, out)

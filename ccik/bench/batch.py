@@ -1,14 +1,21 @@
-"""`ccik bench batch`: 10⁶ position targets on octarm (Allen) through ccik.batch.solve_ik.
+"""`ccik bench batch`: position targets on octarm (Allen) through ccik.batch.solve_ik, beside the
+generated C IK (`ccik codegen --what ik`, ccik_ik_solve_position from the rest lengths, one start)
+on the same targets, timed in CPU time in the same run; and ccik.batch.jacobian beside
+Model.fk_jacobian_batch.
 
-In the same run: the per-target Python loop (ccik.solve_ik) on a subset as the baseline, the
-batch with workers = 1 and = 2 (scaling), bit-for-bit checks between them, and the success rate
-at tol_position = 1e-6 m.
+In the same run: interleaved rounds of (generated C IK, batch on 1 thread) on a subset, for the
+per-target CPU ratio; the per-target Python loop (ccik.solve_ik) as the simple baseline; then all
+targets on 1 and 2 workers (wall and process CPU time), with bit-for-bit checks between them and
+against the loop. The default is 10⁶ targets; --quick uses 10⁴.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -17,12 +24,106 @@ from ..model import make_model
 from ..robot_file import load_robot
 from . import machine_info, print_machine
 
+ROUNDS = 5
+
+HARNESS = r"""
+/* Times ccik_ik_solve_position over the targets of a file (N x 3 doubles): CPU and wall time. */
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "ccik.h"
+
+static double seconds(clockid_t clock)
+{
+  struct timespec t;
+  clock_gettime(clock, &t);
+  return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+int main(int argc, char **argv)
+{
+  static ccik_ik_workspace ws;
+  double q[CCIK_NQ], sink = 0.0, c0, w0, *P;
+  ccik_ik_info info;
+  long n, k, converged = 0;
+  FILE *f;
+  if (argc != 3) return 2;
+  n = atol(argv[2]);
+  P = malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
+  f = fopen(argv[1], "rb");
+  if (!P || !f || fread(P, sizeof(double), 3 * (size_t)n, f) != 3 * (size_t)n) return 3;
+  fclose(f);
+  c0 = seconds(CLOCK_PROCESS_CPUTIME_ID);
+  w0 = seconds(CLOCK_MONOTONIC);
+  for (k = 0; k < n; ++k) {
+    converged += ccik_ik_solve_position(P + 3 * k, NULL, q, &info, &ws) == CCIK_IK_CONVERGED;
+    sink += q[0];
+  }
+  printf("%.9f %.9f %ld %g\n", seconds(CLOCK_PROCESS_CPUTIME_ID) - c0, seconds(CLOCK_MONOTONIC) - w0, converged,
+         sink);
+  free(P);
+  return 0;
+}
+"""
+
 
 def _load() -> str:
     try:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:  # pragma: no cover
         return "n/a"
+
+
+class GeneratedIK:
+    """The generated C IK of `model` (ccik codegen), built once as an executable that solves a
+    file of position targets and reports its own CPU time."""
+
+    def __init__(self, model, folder: Path):
+        from ..codegen import generate
+        from ..codegen.build import build
+
+        generate(model, folder / "gen", what=("fk", "jacobian", "ik"))
+        self.exe = build(folder / "gen", "exe", main=HARNESS, name="bench_batch_ik")
+        self.folder = folder
+
+    def run(self, P: np.ndarray) -> tuple[float, float, int]:
+        """(CPU s, wall s, converged) for solving every row of P from the rest lengths."""
+        path = self.folder / "targets.bin"
+        np.ascontiguousarray(P, dtype=float).tofile(path)
+        out = subprocess.run([str(self.exe), str(path), str(len(P))], capture_output=True, text=True, check=True,
+                             timeout=3600).stdout.split()
+        return float(out[0]), float(out[1]), int(out[2])
+
+
+def _jacobian_rows(model, robot):
+    """ccik.batch.jacobian beside Model.fk_jacobian_batch and a Python loop of fk_jacobian, interleaved."""
+    from ..batch import jacobian
+    from ..batch.workspace import sample_actuator_space
+
+    Q = sample_actuator_space(robot, 20000, seed=3, method="uniform")
+    J_ref = model.fk_jacobian_batch(Q)[1]
+    same = bool(np.array_equal(jacobian(model, Q, workers=1), J_ref))
+    cands = {"Model.fk_jacobian_batch (T and J)": lambda: model.fk_jacobian_batch(Q),
+             "ccik.batch.jacobian (J only, 1 worker)": lambda: jacobian(model, Q, workers=1),
+             "Python loop of model.fk_jacobian": lambda: [model.fk_jacobian(q) for q in Q[:2000]]}
+    rows = {k: [] for k in cands}
+    for _ in range(ROUNDS):
+        for k, fn in cands.items():
+            n = 2000 if k.startswith("Python") else len(Q)
+            w0, c0 = time.perf_counter(), time.thread_time()
+            fn()
+            rows[k].append(((time.thread_time() - c0) / n, (time.perf_counter() - w0) / n))
+    print(f"\nJacobians of {len(Q)} configurations ({ROUNDS} interleaved rounds, medians; ns per configuration)")
+    out = {}
+    base = np.median([c for c, _ in rows["Model.fk_jacobian_batch (T and J)"]])
+    for k, v in rows.items():
+        cpu, wall = np.median([c for c, _ in v]), np.median([w for _, w in v])
+        out[k] = {"cpu_s": float(cpu), "wall_s": float(wall)}
+        print(f"  {k:<44s} CPU {cpu * 1e9:8.0f} ns  wall {wall * 1e9:8.0f} ns  ({cpu / base:.2f}x fk_jacobian_batch)")
+    print(f"  ccik.batch.jacobian equal to fk_jacobian_batch's J bit for bit: {same}")
+    out["identical"] = same
+    return out
 
 
 def run(args) -> dict:
@@ -34,54 +135,69 @@ def run(args) -> dict:
     model = make_model(robot, "allen")
     n_targets = int(getattr(args, "n", None) or (10_000 if quick else 1_000_000))
     n_loop = min(n_targets, 200 if quick else 2000)
+    n_sub = min(n_targets, 2000 if quick else 20000)
     info = machine_info()
     print_machine(info)
-    print(f"load average before: {_load()} (the machine may be shared)")
+    print(f"load average before: {_load()} (the machine may be shared; CPU times are the measure)")
     Q = sample_actuator_space(robot, n_targets, seed=1, method="uniform")
     P = model.fk_batch(Q)[:, :3, 3].copy()  # reachable by construction
     print(f"\n{n_targets} position targets on {robot.name} (allen), tol_position 1e-6 m, defaults otherwise")
     batch_solve_ik(model, P[:100], progress=False)  # compile / load the kernels outside the timings
+    results = {"machine": info, "targets": n_targets}
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = GeneratedIK(model, Path(tmp))
+        gen.run(P[:100])
+        # Interleaved rounds on the same targets: the generated C IK (one start, from the rest
+        # lengths) and the batch (solve_ik's restarts, on 1 thread), per-target CPU time.
+        sub = P[:n_sub]
+        g_cpu, b_cpu, g_conv = [], [], 0
+        for _ in range(ROUNDS):
+            c, _, g_conv = gen.run(sub)
+            g_cpu.append(c / len(sub))
+            c0 = time.thread_time()
+            rs = batch_solve_ik(model, sub, workers=1, progress=False)
+            b_cpu.append((time.thread_time() - c0) / len(sub))
+        g, b = float(np.median(g_cpu)), float(np.median(b_cpu))
+        print(f"  interleaved, the same {len(sub)} targets x {ROUNDS} rounds, CPU per target (medians):")
+        print(f"    generated C IK (ccik codegen, one start, -O2): {g * 1e6:7.2f} us "
+              f"(converged {g_conv}/{len(sub)})")
+        print(f"    ccik.batch.solve_ik, 1 worker:                 {b * 1e6:7.2f} us "
+              f"(success {rs.success.mean() * 100:.3f} %, restarts used {np.mean(rs.attempts - 1):.4f}/target)"
+              f"  -> {b / g:.2f}x the generated C IK")
+        results.update(generated_c_cpu_s=g, batch_cpu_s=b, ratio_to_generated=b / g)
 
-    t0 = time.perf_counter()
-    loop = [solve_ik(model, p) for p in P[:n_loop]]
-    t_loop = (time.perf_counter() - t0) / n_loop
-    print(f"  per-target Python loop (ccik.solve_ik), {n_loop} targets: {t_loop * 1e6:.1f} us per target "
-          f"-> {t_loop * n_targets:.1f} s for all (extrapolated)")
-    # The same targets through the loop and one batch call, in interleaved rounds: a ratio that a
-    # shared machine's slow spells affect alike.
-    sub = P[:min(n_loop, 400)]
-    loop_t, batch_t = [], []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for p in sub:
-            solve_ik(model, p)
-        loop_t.append((time.perf_counter() - t0) / len(sub))
-        t0 = time.perf_counter()
-        batch_solve_ik(model, sub, workers=1, progress=False)
-        batch_t.append((time.perf_counter() - t0) / len(sub))
-    ratio = float(np.median(loop_t) / np.median(batch_t))
-    print(f"  interleaved, the same {len(sub)} targets x 5 rounds: loop {np.median(loop_t) * 1e6:.1f} us, one batch "
-          f"call (1 thread) {np.median(batch_t) * 1e6:.1f} us per target: {ratio:.1f}x")
-    runs = {}
-    for workers in (1, 2):
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = batch_solve_ik(model, P, workers=workers, progress=False)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        runs[workers] = (wall, res)
-        print(f"  ccik.batch.solve_ik, workers={workers}: {wall:.2f} s wall ({wall / n_targets * 1e6:.2f} us per "
-              f"target; CPU {cpu / n_targets * 1e6:.2f} us per target), {t_loop * n_targets / wall:.1f}x the loop; "
-              f"success {res.success.mean() * 100:.3f} %")
-    (w1, r1), (w2, r2) = runs[1], runs[2]
+        c0 = time.thread_time()
+        loop = [solve_ik(model, p) for p in P[:n_loop]]
+        t_loop = (time.thread_time() - c0) / n_loop
+        print(f"  per-target Python loop (ccik.solve_ik), {n_loop} targets: CPU {t_loop * 1e6:.1f} us per target")
+        results["loop_cpu_s"] = t_loop
+
+        runs = {}
+        for workers in (1, 2):
+            w0, c0 = time.perf_counter(), time.process_time()
+            res = batch_solve_ik(model, P, workers=workers, progress=False)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            runs[workers] = (wall, cpu, res)
+            print(f"  ccik.batch.solve_ik, {n_targets} targets, workers={workers}: {wall:.2f} s wall, process CPU "
+                  f"{cpu / n_targets * 1e6:.2f} us per target; success {res.success.mean() * 100:.3f} %  "
+                  f"(load average {_load()})")
+        gc, gw, _ = gen.run(P)
+        print(f"  generated C IK, all {n_targets} targets, 1 thread: {gw:.2f} s wall, CPU {gc / n_targets * 1e6:.2f} us "
+              f"per target")
+    (w1, c1, r1), (w2, c2, r2) = runs[1], runs[2]
     same_workers = bool(np.array_equal(r1.q, r2.q) and np.array_equal(r1.iterations, r2.iterations))
     same_loop = bool(np.array_equal(r2.q[:n_loop], np.array([r.q for r in loop])))
     ok = r2.success
     pe = r2.position_error[ok]
+    print(f"  batch CPU per target (1 worker) / generated C IK CPU per target: {c1 / gc:.2f}x")
     print(f"  scaling 1 -> 2 workers: {w1 / w2:.2f}x; q identical workers 1 vs 2: {same_workers}; "
           f"first {n_loop} rows identical to the loop: {same_loop}")
     print(f"  success {ok.mean() * 100:.3f} % ({int((~ok).sum())} not solved: {r2.summary()['status_counts']}); "
           f"solved rows' position error median {np.median(pe):.2e} m, max {pe.max():.2e} m")
+    results.update(workers_1_s=w1, workers_2_s=w2, workers_1_cpu_s=c1, workers_2_cpu_s=c2,
+                   generated_all_cpu_s=gc, generated_all_wall_s=gw, scaling=w1 / w2,
+                   success_rate=float(ok.mean()), max_position_error_m=float(pe.max()),
+                   identical_workers=same_workers, identical_loop=same_loop, summary=r2.summary())
+    results["jacobian"] = _jacobian_rows(model, robot)
     print(f"load average after: {_load()}")
-    return {"machine": info, "targets": n_targets, "loop_targets": n_loop, "loop_s_per_target": t_loop,
-            "workers_1_s": w1, "workers_2_s": w2, "scaling": w1 / w2, "speedup_vs_loop_2_workers": t_loop * n_targets / w2,
-            "success_rate": float(ok.mean()), "max_position_error_m": float(pe.max()),
-            "identical_workers": same_workers, "interleaved_ratio": ratio, "identical_loop": same_loop, "summary": r2.summary()}
+    return results

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SingularConfigurationError
-from ..compiled import load_partial_kernels
+from ..compiled import load_baked_position_kernel, load_partial_kernels
 from .compiled import CompiledLM, load_library
 
 # One context per model and thread: the compiled solver's buffers are written on every solve, so
@@ -38,6 +38,7 @@ class Context:
     position_fkj: int | None = None  # address of the position-only FK + Jacobian kernel
     fast: object = None              # ccik_iksolve.Solver (fastpath.py), made at first use; False: none
     plans: dict = field(default_factory=dict)  # validated options -> ccik_iksolve.Plan
+    baked: object = None             # address of the checked baked position kernel; False: none
 
     def fkj(self, model):
         """Python FK + Jacobian for the numpy path: None where the model is singular."""
@@ -95,3 +96,37 @@ def pressures(ctx: Context, robot, q: np.ndarray) -> np.ndarray | None:
         lim = robot.pressure_limits
         lo, hi = lim[:, 0], lim[:, 1]
     return np.minimum(np.maximum(p, lo), hi)
+
+
+BAKE_CHECK_CONFIGS = 256  # configurations on which a baked kernel must equal the generic one
+
+
+def baked_position_fkj(model, ctx: Context) -> int | None:
+    """Address of the position kernel with this robot's geometry folded in (load_baked_position_kernel),
+    when it equals the generic position kernel bit for bit on the rest lengths and
+    BAKE_CHECK_CONFIGS random in-limit configurations (CasADi folds the geometry by the same
+    floating-point operations the generic code runs, so they agree); else None."""
+    if ctx.baked is None:
+        ctx.baked = _checked_baked(model, ctx) or False
+    return ctx.baked or None
+
+
+def _checked_baked(model, ctx: Context) -> int | None:
+    partial = load_partial_kernels(model.symbolic) if ctx.position_fkj is not None else None
+    baked = load_baked_position_kernel(model.symbolic, model.geometry) if partial is not None else None
+    if baked is None:
+        return None
+    n = ctx.lb.size
+    rng = np.random.default_rng(0)
+    lo, hi = np.maximum(ctx.lb, 1e-9), np.maximum(ctx.ub, 1e-9)
+    Q = np.vstack([model.robot.rest_lengths, lo + rng.random((BAKE_CHECK_CONFIGS, n)) * (hi - lo)])
+    g = np.ascontiguousarray(model.geometry, dtype=float)
+    T1, J1, T2, J2 = np.zeros(16), np.zeros(6 * n), np.zeros(16), np.zeros(6 * n)
+    for q in Q:
+        q = np.ascontiguousarray(q)
+        r1 = partial.fk_position_jacobian(q.ctypes.data, g.ctypes.data, T1.ctypes.data, J1.ctypes.data)
+        r2 = baked(q.ctypes.data, g.ctypes.data, T2.ctypes.data, J2.ctypes.data)
+        if r1 != r2 or (r1 == 0 and not (np.array_equal(T1[[3, 7, 11]], T2[[3, 7, 11]])
+                                         and np.array_equal(J1[:3 * n], J2[:3 * n]))):
+            return None
+    return ctypes.cast(baked, ctypes.c_void_p).value
