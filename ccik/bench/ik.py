@@ -136,6 +136,58 @@ def _run_set(name, N, n_base, quick):
     return out
 
 
+def _position_call_rows(n: int, rounds: int = 5) -> dict:
+    """solve_ik on octarm position targets, per call from Python (CPU time, time.thread_time),
+    beside the same solves in one C call (ccik.batch.solve_ik, 1 thread: the compiled LM and
+    restart loop alone) and the Python path around one C call per start that solve_ik took before
+    its one-call path; interleaved rounds, medians."""
+    import os
+
+    from ..batch import solve_ik as batch_solve_ik
+    from ..ik.solve import DEFAULT_RESTARTS, _solve
+
+    ps = generate("octarm_position", n)
+    model = make_model(load_robot(ps.robot), "allen")
+    P = np.ascontiguousarray(np.array(ps.targets, dtype=float))
+    args = ("lm", None, None, "rest", DEFAULT_RESTARTS, 0, 100, 1.0, 1e-6, 1e-6, 1e-2, 15, "auto")
+    solve_ik(model, P[0])
+    batch_solve_ik(model, P[:10], workers=1, progress=False)
+    fast, python, c = [], [], []
+    same = True
+    for _ in range(rounds):
+        for p in P:
+            t0 = time.thread_time()
+            solve_ik(model, p)
+            fast.append(time.thread_time() - t0)
+        for p in P:
+            t0 = time.thread_time()
+            _solve(model, p, None, *args, 0.0)
+            python.append(time.thread_time() - t0)
+        t0 = time.thread_time()
+        res = batch_solve_ik(model, P, workers=1, progress=False)
+        c.append((time.thread_time() - t0) / len(P))
+    ref = [_solve(model, p, None, *args, 0.0) for p in P]
+    got = [solve_ik(model, p) for p in P]
+    same = all(np.array_equal(a.q, b.q) and a.status == b.status and a.iterations == b.iterations
+               and a.restarts == b.restarts and a.position_error == b.position_error for a, b in zip(ref, got))
+    same = same and np.array_equal(res.q, np.array([r.q for r in got]))
+    med = lambda x: float(np.median(x))  # noqa: E731
+    try:
+        load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:  # pragma: no cover
+        load = "n/a"
+    print(f"\noctarm_position, {n} targets x {rounds} interleaved rounds, CPU time per solve (load average {load})")
+    print(f"  ccik.solve_ik (one C call per solve)             median {med(fast) * 1e6:7.1f} us  "
+          f"mean {np.mean(fast) * 1e6:7.1f} us  (target <= 40 us: {'yes' if med(fast) <= 40e-6 else 'NO'})")
+    print(f"  the same solves in one C call (batch, 1 thread)  mean   {med(c) * 1e6:7.1f} us per target "
+          f"(median of {rounds} rounds): the C solve")
+    print(f"  solve_ik's Python path (one C call per start)    median {med(python) * 1e6:7.1f} us  "
+          f"mean {np.mean(python) * 1e6:7.1f} us  ({med(python) / med(fast):.1f}x the one-call path)")
+    print(f"  results of the three identical (q, status, iterations, restarts, errors): {same}")
+    return {"solve_ik_median_s": med(fast), "c_solve_per_target_s": med(c), "python_path_median_s": med(python),
+            "identical": bool(same)}
+
+
 def run(args) -> dict:
     quick = getattr(args, "quick", False)
     name = getattr(args, "set_name", None)
@@ -149,6 +201,8 @@ def run(args) -> dict:
     print(f"success rule: position error <= {TOL_P:g} m and orientation error <= {TOL_R:g} rad; "
           f"every returned q within every limit")
     results = {"machine": info, "sets": {}}
+    if "octarm_position" in names:
+        results["position_calls"] = _position_call_rows(200 if quick else 2000)
     for nm in names:
         if n_arg:
             N = n_arg
