@@ -69,10 +69,11 @@ def _run_set(name, N, n_base, quick):
         return out
     robot = load_robot(ps.robot)
     model = make_model(robot, "allen")
-    pe = []
+    pe, cpu = [], []
     for tgt in ps.targets:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         r = solve_ik(model, tgt)
+        cpu.append(time.thread_time() - c0)
         times.append(time.perf_counter() - t0)
         ok.append(r.success)
         its.append(r.iterations)
@@ -81,8 +82,8 @@ def _run_set(name, N, n_base, quick):
         pe.append(_position_error(model, r.q, tgt))
     label = "ccik lm" + (" (unreachable: success must be 0)" if not ps.reachable else "")
     line, st = _row(label, times, ok, its, f"  max limit violation {max(viol):.1e} m, restarts used {np.mean(restarts):.3f}/target")
-    print(line)
-    out["ccik"] = {**st, "success": float(np.mean(ok)), "max_violation": max(viol)}
+    print(line + f"\n    (wall times; CPU time median {np.median(cpu) * 1e6:.1f} us, p95 {np.percentile(cpu, 95) * 1e6:.1f} us)")
+    out["ccik"] = {**st, "success": float(np.mean(ok)), "max_violation": max(viol), "cpu_median": float(np.median(cpu))}
     if ps.reachable:
         # The posture objective (nearest to rest) must not cost task accuracy: the same targets
         # without it, position error measured by FK at the returned q (not the solver's report).
@@ -198,6 +199,11 @@ def run(args) -> dict:
             raise ValueError(f"unknown problem set {nm!r}; choose one of {', '.join(SETS)}")
     info = machine_info()
     print_machine(info)
+    try:
+        import os
+        print("load average: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (the machine may be shared)")
+    except OSError:  # pragma: no cover
+        pass
     print(f"success rule: position error <= {TOL_P:g} m and orientation error <= {TOL_R:g} rad; "
           f"every returned q within every limit")
     results = {"machine": info, "sets": {}}
