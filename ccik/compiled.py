@@ -389,7 +389,7 @@ def load_partial_kernels(sym: SymbolicKinematics) -> PartialKernels | None:
         if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
             try:
                 path = build_shared_library(partial_kernel_source(sym),
-                                            f"ccik_{sym.kind.model}_{sym.kind.n_sections}s_partial")
+                                            f"ccik_partial_{sym.kind.model}_{sym.kind.n_sections}s")
                 lib = ctypes.CDLL(str(path))
                 vp = ctypes.c_void_p
                 lib.ccik_fk_position_jacobian.argtypes = [vp] * 4
@@ -453,7 +453,7 @@ def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFu
                                 [ca.densify(ca.vertcat(T[3], T[7], T[11])), ca.densify(J[0:3 * n])], {"cse": True})
                 source = casadi_source([f]) + BAKED_WRAPPER.format(
                     nq=n, fp_name=f.name(), fp_arg=f.sz_arg(), fp_res=f.sz_res(), fp_iw=f.sz_iw(), fp_w=f.sz_w())
-                path = build_shared_library(source, f"ccik_{sym.kind.model}_{sym.kind.n_sections}s_baked", BAKED_FLAGS)
+                path = build_shared_library(source, f"ccik_baked_{sym.kind.model}_{sym.kind.n_sections}s", BAKED_FLAGS)
                 lib = ctypes.CDLL(str(path))
                 fn = lib.ccik_fk_position_jacobian_baked
                 fn.argtypes = [ctypes.c_void_p] * 4
