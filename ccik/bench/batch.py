@@ -3,10 +3,10 @@ generated C IK (`ccik codegen --what ik`, ccik_ik_solve_position from the rest l
 on the same targets, timed in CPU time in the same run; and ccik.batch.jacobian beside
 Model.fk_jacobian_batch.
 
-In the same run: interleaved rounds of (generated C IK, batch on 1 thread) on a subset, for the
-per-target CPU ratio; the per-target Python loop (ccik.solve_ik) as the simple baseline; then all
-targets on 1 and 2 workers (wall and process CPU time), with bit-for-bit checks between them and
-against the loop. The default is 10⁶ targets; --quick uses 10⁴.
+In the same run: every target in blocks taken in turn by the generated C IK and by the batch on 1
+thread, for the per-target CPU ratio; the per-target Python loop (ccik.solve_ik) as the simple
+baseline; then all targets on 2 workers (wall and process CPU time), with bit-for-bit checks
+against the 1-thread rows and the loop. The default is 10⁶ targets; --quick uses 10⁴.
 """
 
 from __future__ import annotations
@@ -135,7 +135,6 @@ def run(args) -> dict:
     model = make_model(robot, "allen")
     n_targets = int(getattr(args, "n", None) or (10_000 if quick else 1_000_000))
     n_loop = min(n_targets, 200 if quick else 2000)
-    n_sub = min(n_targets, 2000 if quick else 20000)
     info = machine_info()
     print_machine(info)
     print(f"load average before: {_load()} (the machine may be shared; CPU times are the measure)")
@@ -144,60 +143,61 @@ def run(args) -> dict:
     print(f"\n{n_targets} position targets on {robot.name} (allen), tol_position 1e-6 m, defaults otherwise")
     batch_solve_ik(model, P[:100], progress=False)  # compile / load the kernels outside the timings
     results = {"machine": info, "targets": n_targets}
+    n_blocks = 10
+    edges = np.linspace(0, n_targets, n_blocks + 1).astype(int)
     with tempfile.TemporaryDirectory() as tmp:
         gen = GeneratedIK(model, Path(tmp))
         gen.run(P[:100])
-        # Interleaved rounds on the same targets: the generated C IK (one start, from the rest
-        # lengths) and the batch (solve_ik's restarts, on 1 thread), per-target CPU time.
-        sub = P[:n_sub]
-        g_cpu, b_cpu, g_conv = [], [], 0
-        for _ in range(ROUNDS):
-            c, _, g_conv = gen.run(sub)
-            g_cpu.append(c / len(sub))
+        # Every target, in blocks taken in turn by the generated C IK (one start, from the rest
+        # lengths) and by the batch (solve_ik's restarts, 1 thread): per-target CPU time of each
+        # over the same targets, a slow spell of a shared machine hitting both alike.
+        g_cpu, b_cpu, g_conv, parts = [], [], 0, []
+        for b, e in zip(edges[:-1], edges[1:]):
+            c, _, conv = gen.run(P[b:e])
+            g_cpu.append(c)
+            g_conv += conv
             c0 = time.thread_time()
-            rs = batch_solve_ik(model, sub, workers=1, progress=False)
-            b_cpu.append((time.thread_time() - c0) / len(sub))
-        g, b = float(np.median(g_cpu)), float(np.median(b_cpu))
-        print(f"  interleaved, the same {len(sub)} targets x {ROUNDS} rounds, CPU per target (medians):")
+            parts.append(batch_solve_ik(model, P[b:e], workers=1, progress=False))
+            b_cpu.append(time.thread_time() - c0)
+        g, b = sum(g_cpu) / n_targets, sum(b_cpu) / n_targets
+        block_ratio = float(np.median(np.array(b_cpu) / np.array(g_cpu)))
+        q1 = np.concatenate([r.q for r in parts])
+        it1 = np.concatenate([r.iterations for r in parts])
+        ok1 = np.concatenate([r.success for r in parts])
+        att1 = np.concatenate([r.attempts for r in parts])
+        print(f"  all {n_targets} targets in {n_blocks} blocks, taken in turn; CPU time per target:")
         print(f"    generated C IK (ccik codegen, one start, -O2): {g * 1e6:7.2f} us "
-              f"(converged {g_conv}/{len(sub)})")
+              f"(converged {g_conv}/{n_targets})")
         print(f"    ccik.batch.solve_ik, 1 worker:                 {b * 1e6:7.2f} us "
-              f"(success {rs.success.mean() * 100:.3f} %, restarts used {np.mean(rs.attempts - 1):.4f}/target)"
-              f"  -> {b / g:.2f}x the generated C IK")
-        results.update(generated_c_cpu_s=g, batch_cpu_s=b, ratio_to_generated=b / g)
+              f"(success {ok1.mean() * 100:.3f} %, restarts used {np.mean(att1 - 1):.4f}/target)")
+        print(f"    ratio {b / g:.2f}x the generated C IK (median over the blocks {block_ratio:.2f}x; "
+              f"load average {_load()})")
+        results.update(generated_c_cpu_s=g, batch_cpu_s=b, ratio_to_generated=b / g, block_ratio=block_ratio)
 
         c0 = time.thread_time()
         loop = [solve_ik(model, p) for p in P[:n_loop]]
         t_loop = (time.thread_time() - c0) / n_loop
-        print(f"  per-target Python loop (ccik.solve_ik), {n_loop} targets: CPU {t_loop * 1e6:.1f} us per target")
+        print(f"  per-target Python loop (ccik.solve_ik), {n_loop} targets: CPU {t_loop * 1e6:.1f} us per target "
+              f"({t_loop / b:.1f}x the batch)")
         results["loop_cpu_s"] = t_loop
 
-        runs = {}
-        for workers in (1, 2):
-            w0, c0 = time.perf_counter(), time.process_time()
-            res = batch_solve_ik(model, P, workers=workers, progress=False)
-            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-            runs[workers] = (wall, cpu, res)
-            print(f"  ccik.batch.solve_ik, {n_targets} targets, workers={workers}: {wall:.2f} s wall, process CPU "
-                  f"{cpu / n_targets * 1e6:.2f} us per target; success {res.success.mean() * 100:.3f} %  "
-                  f"(load average {_load()})")
-        gc, gw, _ = gen.run(P)
-        print(f"  generated C IK, all {n_targets} targets, 1 thread: {gw:.2f} s wall, CPU {gc / n_targets * 1e6:.2f} us "
-              f"per target")
-    (w1, c1, r1), (w2, c2, r2) = runs[1], runs[2]
-    same_workers = bool(np.array_equal(r1.q, r2.q) and np.array_equal(r1.iterations, r2.iterations))
+        w0, c0 = time.perf_counter(), time.process_time()
+        r2 = batch_solve_ik(model, P, workers=2, progress=False)
+        w2, c2 = time.perf_counter() - w0, time.process_time() - c0
+        print(f"  ccik.batch.solve_ik, all {n_targets} targets, workers=2: {w2:.2f} s wall, process CPU "
+              f"{c2 / n_targets * 1e6:.2f} us per target (load average {_load()}; on 2 idle cores the wall "
+              f"time would be about CPU / 2 = {c2 / 2:.1f} s)")
+    same_workers = bool(np.array_equal(q1, r2.q) and np.array_equal(it1, r2.iterations))
     same_loop = bool(np.array_equal(r2.q[:n_loop], np.array([r.q for r in loop])))
     ok = r2.success
     pe = r2.position_error[ok]
-    print(f"  batch CPU per target (1 worker) / generated C IK CPU per target: {c1 / gc:.2f}x")
-    print(f"  scaling 1 -> 2 workers: {w1 / w2:.2f}x; q identical workers 1 vs 2: {same_workers}; "
-          f"first {n_loop} rows identical to the loop: {same_loop}")
+    print(f"  q identical 1 worker (blocks) vs 2 workers: {same_workers}; first {n_loop} rows identical to the "
+          f"loop: {same_loop}")
     print(f"  success {ok.mean() * 100:.3f} % ({int((~ok).sum())} not solved: {r2.summary()['status_counts']}); "
           f"solved rows' position error median {np.median(pe):.2e} m, max {pe.max():.2e} m")
-    results.update(workers_1_s=w1, workers_2_s=w2, workers_1_cpu_s=c1, workers_2_cpu_s=c2,
-                   generated_all_cpu_s=gc, generated_all_wall_s=gw, scaling=w1 / w2,
-                   success_rate=float(ok.mean()), max_position_error_m=float(pe.max()),
-                   identical_workers=same_workers, identical_loop=same_loop, summary=r2.summary())
+    results.update(workers_2_s=w2, workers_2_cpu_s=c2, success_rate=float(ok.mean()),
+                   max_position_error_m=float(pe.max()), identical_workers=same_workers, identical_loop=same_loop,
+                   summary=r2.summary())
     results["jacobian"] = _jacobian_rows(model, robot)
     print(f"load average after: {_load()}")
     return results

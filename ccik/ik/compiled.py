@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..compiled import load_c_library
+from .targets import KIND_POSITION
 
 CSRC = Path(__file__).resolve().parent.parent / "csrc"
 
@@ -66,7 +67,7 @@ class CompiledLM:
     def __init__(self, lib, fkj_pointer: int, geometry, lb, ub, A, b, position_pointer: int | None = None):
         self.lib = lib
         # position targets use the position-only kernel when there is one
-        self._fkj = {0: position_pointer or fkj_pointer}
+        self._fkj = {KIND_POSITION: position_pointer or fkj_pointer}
         self._fkj_full = fkj_pointer
         n, m = lb.size, A.shape[0]
         keep = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..compiled import build_shared_library, compiler
 from .compiled import CSRC
+from .targets import KIND_POSITION
 
 _lock = threading.Lock()
 _module = None
@@ -63,7 +64,7 @@ def load_module():
 
 def solver(model, ctx, far: float, q0_tol: float):
     """A Solver for `model` with the buffers of one thread (ctx is per model and thread), or None."""
-    if ctx.compiled is None or ctx.position_fkj is None or not np.all(ctx.lb <= ctx.ub):
+    if ctx.compiled is None or not np.all(ctx.lb <= ctx.ub):
         return None
     mod = load_module()
     if mod is None:
@@ -88,7 +89,8 @@ def solver(model, ctx, far: float, q0_tol: float):
     keep = (lb, ub, A, b, q_rest, geometry, work, iwork, scratch, affine, ik, batch)
     address = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
     # (far / 2)²: targets from there on take the Python path, which clamps the far ones exactly
-    return mod.solver(address(ik.ccik_ik_solve), address(batch.ccik_batch_ik_solve), ctx.position_fkj, geometry,
+    fkj = ctx.compiled.fkj_for(KIND_POSITION)  # the position-only kernel where there is one
+    return mod.solver(address(ik.ccik_ik_solve), address(batch.ccik_batch_ik_solve), fkj, geometry,
                       lb, ub, A, b, q_rest, work, iwork, scratch, affine, (0.5 * far) ** 2, q0_tol, keep)
 
 
