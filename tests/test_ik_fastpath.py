@@ -161,3 +161,22 @@ def test_sum_constrained_robot_same_as_python_path():
         p = m.fk(q, allow_outside_limits=True)[:3, 3]
         assert_same(solve_ik(m, p), python_path(m, p))
         assert_same(solve_ik(m, p, m.robot.rest_lengths), python_path(m, p, m.robot.rest_lengths))
+
+
+def test_strided_targets_and_starts_take_the_one_call_path(model, monkeypatch):
+    """Rows of a pose stack (T[:, :3, 3]) are strided views: they are served by the C call too."""
+    import ccik.ik.solve as solve_module
+
+    rng = np.random.default_rng(17)
+    Q = random_lengths(model.robot, 8, rng)
+    P = model.fk_batch(Q)[:, :3, 3]  # (N, 3) view, rows not contiguous
+    Q0 = np.asfortranarray(random_lengths(model.robot, 8, rng))  # rows strided
+    assert not P[0].flags.c_contiguous and not Q0[0].flags.c_contiguous
+    expected = [python_path(model, p.copy(), q0.copy()) for p, q0 in zip(P, Q0)]
+
+    def python_loop(*args, **kwargs):
+        raise AssertionError("took the Python loop")
+
+    monkeypatch.setattr(solve_module, "_solve", python_loop)
+    for p, q0, ref in zip(P, Q0, expected):
+        assert_same(solve_ik(model, p, q0), ref)

@@ -11,6 +11,7 @@ against the 1-thread rows and the loop. The default is 10⁶ targets; --quick us
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import tempfile
@@ -146,14 +147,18 @@ def run(args) -> dict:
     n_blocks = 10
     edges = np.linspace(0, n_targets, n_blocks + 1).astype(int)
     with tempfile.TemporaryDirectory() as tmp:
-        gen = GeneratedIK(model, Path(tmp))
-        gen.run(P[:100])
+        try:
+            gen = GeneratedIK(model, Path(tmp))
+            gen.run(P[:100])
+        except (RuntimeError, ValueError, OSError, subprocess.CalledProcessError) as exc:
+            print(f"  (the generated C IK is not available here: {str(exc).splitlines()[0][:100]})")
+            gen = None
         # Every target, in blocks taken in turn by the generated C IK (one start, from the rest
         # lengths) and by the batch (solve_ik's restarts, 1 thread): per-target CPU time of each
         # over the same targets, a slow spell of a shared machine hitting both alike.
         g_cpu, b_cpu, g_conv, parts = [], [], 0, []
         for b, e in zip(edges[:-1], edges[1:]):
-            c, _, conv = gen.run(P[b:e])
+            c, _, conv = gen.run(P[b:e]) if gen is not None else (math.nan, math.nan, 0)
             g_cpu.append(c)
             g_conv += conv
             c0 = time.thread_time()
@@ -191,8 +196,8 @@ def run(args) -> dict:
     same_loop = bool(np.array_equal(r2.q[:n_loop], np.array([r.q for r in loop])))
     ok = r2.success
     pe = r2.position_error[ok]
-    print(f"  q identical 1 worker (blocks) vs 2 workers: {same_workers}; first {n_loop} rows identical to the "
-          f"loop: {same_loop}")
+    print(f"  q identical workers 1 vs 2: {same_workers} (1 worker: the blocks above); first {n_loop} rows "
+          f"identical to the loop: {same_loop}")
     print(f"  success {ok.mean() * 100:.3f} % ({int((~ok).sum())} not solved: {r2.summary()['status_counts']}); "
           f"solved rows' position error median {np.median(pe):.2e} m, max {pe.max():.2e} m")
     results.update(workers_2_s=w2, workers_2_cpu_s=c2, success_rate=float(ok.mean()),

@@ -5,7 +5,7 @@
  * clip of q to the limits and the affine pressures.  Built at first use (ccik/ik/fastpath.py);
  * without Python headers or a compiler solve_ik keeps its Python loop.
  *
- * Only the common case is handled: the target a float64 (3,) array of finite entries well inside
+ * Only the common case is handled: the target a float64 (3,) array (any stride) of finite entries well inside
  * solve_ik's far-target distance, q0 None or a float64 (n,) finite array within rounding
  * (Q0_TOL) of the limits, and no sum rows when q0 is given.  For anything else solve() returns
  * None and the caller takes its Python path, which validates the input, writes the notes of its
@@ -55,6 +55,25 @@ static PyTypeObject PlanType = {
     .tp_dealloc = (destructor)plan_dealloc,
     .tp_doc = "validated solve_ik options, frozen for ccik_iksolve.Solver.solve",
 };
+
+/* Copy a float64 1-D array of n finite entries (any stride) into dst; 0 if it is not one. */
+static int read_finite(PyObject *o, npy_intp n, double *dst) {
+    PyArrayObject *a;
+    const char *src;
+    npy_intp i, stride;
+    if (!PyArray_CheckExact(o)) return 0;
+    a = (PyArrayObject *)o;
+    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != n ||
+        !PyArray_ISALIGNED(a) || PyArray_ISBYTESWAPPED(a)) return 0;
+    src = (const char *)PyArray_DATA(a);
+    stride = PyArray_STRIDE(a, 0);
+    for (i = 0; i < n; ++i) {
+        double x = *(const double *)(src + i * stride);
+        if (x - x != 0.0) return 0;
+        dst[i] = x;
+    }
+    return 1;
+}
 
 static int c_float64(PyObject *o, int ndim, npy_intp size) {
     PyArrayObject *a;
@@ -122,7 +141,7 @@ static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > h
 /* solve(target, q0, plan) -> (q, pressures or None, status, iterations, attempts, singular,
  * time_limited, position_error), or None when the call is not the common case above. */
 static PyObject *solver_solve(Solver *self, PyObject *const *args, Py_ssize_t nargs) {
-    const double *p, *start;
+    const double *start;
     double pd[3];
     Plan *plan;
     ccik_batch_targets tg;
@@ -136,23 +155,14 @@ static PyObject *solver_solve(Solver *self, PyObject *const *args, Py_ssize_t na
         return NULL;
     }
     plan = (Plan *)args[2];
-    if (!c_float64(args[0], 1, 3)) Py_RETURN_NONE;
-    p = (const double *)PyArray_DATA((PyArrayObject *)args[0]);
-    for (i = 0; i < 3; ++i) {
-        if (p[i] - p[i] != 0.0) Py_RETURN_NONE;
-        pd[i] = p[i];
-    }
+    if (!read_finite(args[0], 3, pd)) Py_RETURN_NONE;
     if (!(pd[0] * pd[0] + pd[1] * pd[1] + pd[2] * pd[2] < self->near_sq)) Py_RETURN_NONE;
     start = self->q_rest;
     if (args[1] != Py_None) {
-        const double *q0;
-        if (self->pb.m_eq > 0 || !c_float64(args[1], 1, n)) Py_RETURN_NONE;
-        q0 = (const double *)PyArray_DATA((PyArrayObject *)args[1]);
+        if (self->pb.m_eq > 0 || !read_finite(args[1], n, self->qstart)) Py_RETURN_NONE;
         for (i = 0; i < n; ++i) {
-            double c;
-            if (q0[i] - q0[i] != 0.0) Py_RETURN_NONE;
-            c = clip(q0[i], self->pb.lb[i], self->pb.ub[i]);
-            if (!(fabs(c - q0[i]) <= self->q0_tol)) Py_RETURN_NONE;
+            double c = clip(self->qstart[i], self->pb.lb[i], self->pb.ub[i]);
+            if (!(fabs(c - self->qstart[i]) <= self->q0_tol)) Py_RETURN_NONE;
             self->qstart[i] = c;
         }
         start = self->qstart;
