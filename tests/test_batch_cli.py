@@ -83,6 +83,7 @@ def test_workspace_cli_json_and_folder_rules(tmp_path, capsys):
     assert main(["workspace", "--samples", "1e3", "--robot", "tdcr2", "--no-progress"]) == 0
 
 
+@pytest.mark.slow  # builds the generated C IK beside the batch
 def test_bench_batch_quick(capsys):
     assert main(["bench", "batch", "--quick", "--n", "2000"]) == 0
     text = capsys.readouterr().out
