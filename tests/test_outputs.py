@@ -257,3 +257,39 @@ def test_a_killed_runs_leftovers_are_cleared_and_not_taken_for_the_users(tmp_pat
     (out / ".ccik-tmp-mine").write_text("user")  # not a name ccik gives: the user's
     with pytest.raises(FolderNotOwnedError, match=r"\.ccik-tmp-mine"):
         OutputFolder(out, "ccik x")
+
+
+def test_batch_results_and_bench_json_replace_links_instead_of_writing_through(tmp_path, monkeypatch):
+    import types
+
+    import numpy as np
+
+    import ccik
+    import ccik.batch
+
+    model = ccik.make_model(ccik.load_robot("octarm"), "allen")
+    target = model.fk(model.robot.rest_lengths)[:3, 3]
+    result = ccik.batch.solve_ik(model, target[None, :], workers=1)
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep")
+    link = tmp_path / "rows.npz"
+    link.symlink_to(precious)
+    with pytest.raises(FileExistsError):
+        result.save(link)
+    result.save(link, force=True)
+    assert precious.read_text() == "keep" and not link.is_symlink()
+    assert np.load(link)["q"].shape == (1, 9)
+    with pytest.raises(ValueError, match="unknown result format"):
+        result.save(tmp_path / "rows.csv")
+    assert not (tmp_path / "rows.csv").exists()
+
+    # `ccik bench --json FILE` through a hard link: the link's other name keeps its bytes
+    import ccik.cli.bench as bench_cli
+
+    fake = types.SimpleNamespace(run=lambda args: {"median_ns": 1.0})
+    monkeypatch.setattr(bench_cli.importlib, "import_module", lambda name: fake)
+    bench_json = tmp_path / "bench.json"
+    bench_json.hardlink_to(precious)
+    assert bench_cli.run(types.SimpleNamespace(name="fk", json_file=str(bench_json))) == 0
+    assert precious.read_text() == "keep" and precious.stat().st_nlink == 1
+    assert json.loads(bench_json.read_text()) == {"fk": {"median_ns": 1.0}}

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ..outputs import atomic_write_bytes
 
 
 @dataclass
@@ -97,14 +100,17 @@ class BatchIKResult:
         """Write to `path`: .npz (numpy), or .parquet (needs pyarrow; one row per target, q and
         pressures as columns q_0.. / pressure_0..). Refuses to replace an existing file unless force."""
         path = Path(path)
-        if path.exists() and not force:
+        if (path.exists() or path.is_symlink()) and not force:
             raise FileExistsError(f"{path} exists; not overwriting it (use force=True / --force)")
         suffix = path.suffix.lower()
+        if suffix not in (".npz", ".parquet"):
+            raise ValueError(f"unknown result format {path.suffix!r}: use .npz or .parquet")
         # the reasons of failed chunks travel with the rows they emptied
         errors = np.array(self.distinct_errors(), dtype=str)
         if suffix == ".npz":
-            with open(path, "wb") as f:
-                np.savez(f, **self.columns(), errors=errors)
+            buf = io.BytesIO()
+            np.savez(buf, **self.columns(), errors=errors)
+            atomic_write_bytes(path, buf.getvalue(), overwrite=force)
         elif suffix == ".parquet":
             try:
                 import pyarrow as pa
@@ -121,7 +127,7 @@ class BatchIKResult:
                     cols[k] = v
             import json
 
-            pq.write_table(pa.table(cols, metadata={"ccik_errors": json.dumps(errors.tolist())}), path)
-        else:
-            raise ValueError(f"unknown result format {path.suffix!r}: use .npz or .parquet")
+            sink = pa.BufferOutputStream()
+            pq.write_table(pa.table(cols, metadata={"ccik_errors": json.dumps(errors.tolist())}), sink)
+            atomic_write_bytes(path, sink.getvalue().to_pybytes(), overwrite=force)
         return path

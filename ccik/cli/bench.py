@@ -5,9 +5,9 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
-from pathlib import Path
 
 from ..bench import BENCHMARKS
+from ..outputs import atomic_write_text
 from .common import to_jsonable
 
 
@@ -33,6 +33,6 @@ def run(args) -> int:
         results[name] = importlib.import_module(f"ccik.bench.{name}").run(args)
         print()
     if args.json_file:
-        Path(args.json_file).write_text(json.dumps(to_jsonable(results), indent=2))
+        atomic_write_text(args.json_file, json.dumps(to_jsonable(results), indent=2))
         print(f"wrote {args.json_file}")
     return 0
