@@ -63,7 +63,7 @@ def test_truth_outside_the_model_class_shows_in_the_report():
     data = ccik.load_measurements(SAG)
     clean = ccik.calibrate(ccik.load_robot("octarm"), ccik.load_measurements(DATA), cv_folds=0)
     sag = ccik.calibrate(ccik.load_robot("octarm"), data, cv_folds=0)
-    assert sag.ok
+    assert not sag.ok and sag.status == "model_inadequate", sag.message
     assert sag.rms_after > 2 * clean.rms_after  # the sag is not a constant-curvature effect
 
 

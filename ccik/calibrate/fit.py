@@ -12,11 +12,13 @@ import numpy as np
 from ..inputs import positive_number
 from ..robot import Robot
 from ..robot_file import load_robot
+from . import adequacy as _adequacy
+from .blas import single_blas_thread
 from .fitted_robot import fitted_robot
 from .identifiability import DEFAULT_TOLERANCE, _condition, _reduced, analyse
 from .measurement_model import MeasurementFunctions, rotation_matrix
 from .measurements import Measurements, load_measurements
-from .plausibility import check_actuator_maps
+from .plausibility import check_actuator_maps, implausible_moves
 from .parameters import DEFAULT_PARAMETERS, ParameterLayout, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .solver import LOSSES, levenberg_marquardt
@@ -27,7 +29,12 @@ from .solver import LOSSES, levenberg_marquardt
 DEFAULT_NOISE = 5e-4
 
 
-def calibrate(
+def calibrate(robot, data, model: str = "allen", parameters=None, **options) -> CalibrationResult:
+    with single_blas_thread():  # small dense algebra: extra BLAS threads only wait for cores
+        return _calibrate(robot, data, model, parameters, **options)
+
+
+def _calibrate(
     robot: Robot,
     data: Measurements,
     model: str = "allen",
@@ -46,6 +53,7 @@ def calibrate(
     max_relative_standard_error: float = 0.25,
     seed: int = 0,
     progress: Callable[[str], None] | None = None,
+    _assess: bool = True,
     **model_options,
 ) -> CalibrationResult:
     """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
@@ -145,6 +153,17 @@ def calibrate(
             f"{N} samples give {3 * N} tip coordinates for {len(selected)} parameters: need more than "
             f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
         )
+    # Repeated identical commands measure the noise, not the model: they count once towards the
+    # sample minimum, the identifiability analysis and the cross-validation folds.
+    labels, distinct = _adequacy.command_groups(data.inputs)
+    G = len(distinct)
+    too_few = (f"{G} distinct commands ({N} samples; repeated commands count once) give {3 * G} distinct tip "
+               f"coordinates for {len(selected)} parameters: need more than {len(selected) // 3} distinct commands "
+               "(many more for a useful fit), or fewer parameters") if 3 * G <= len(selected) else ""
+    repeat_noise, repeat_dof = _adequacy.noise_from_repeats(data.tip_positions, labels)
+    noise_measured = not noise_given and repeat_dof >= _adequacy.MIN_PURE_ERROR_DOF and repeat_noise > 0
+    if noise_measured:  # the data's own noise, in place of the default guess
+        measurement_noise = repeat_noise
     functions = MeasurementFunctions(robot, model, model_options, layout)
     rotations = None if data.tip_poses is None else data.tip_poses[:, :3, :3]
     problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
@@ -204,15 +223,17 @@ def calibrate(
         """(kept, report): the rank test, then fixing what is determined only to worse than its
         scale (a standard error above a fraction of it, e.g. L0 against a threshold pressure),
         one at a time, the lowest in priority first, all at θ."""
-        kept, report = analyse(problem.jacobian(theta), selected, layout, identifiability_tolerance)
+        J_distinct = problem.jacobian(theta, rows=distinct)  # each distinct command once
+        kept, report = analyse(J_distinct, selected, layout, identifiability_tolerance)
         for _ in range(len(kept)):
-            worst = _poorly_determined(problem.covariance(theta, kept, loss_now, scale_now, sigma=sigma),
+            worst = _poorly_determined(problem.covariance(theta, kept, loss_now, scale_now, sigma=sigma,
+                                                          rows=distinct),
                                        kept, layout, max_relative_standard_error, report, say)
             if worst is None:
                 break
             kept = np.array([i for i in kept if i != worst], dtype=int)
         report.rank = len(kept)
-        report.condition_number = _condition_of(problem.jacobian(theta), kept, layout)
+        report.condition_number = _condition_of(J_distinct, kept, layout)
         return kept, report
 
     # Before the fit, with the expected noise, so that a nearly flat direction does not send the
@@ -306,13 +327,13 @@ def calibrate(
     elif cv_folds:
         say(f"{cv_folds}-fold cross-validation")
         cv_errors, cv_note = _cross_validate(
-            robot, data, len(kept), cv_folds, seed,
+            robot, data, labels, len(kept), cv_folds, seed,
             dict(model=model, parameters=parameters, loss=loss, loss_scale=loss_scale, prior=prior,
                  measurement_noise=measurement_noise if noise_given else None,
                  orientation_weight=orientation_weight, base_pose=base_pose, cv_folds=0,
                  max_iterations=max_iterations, time_limit=time_limit,
                  identifiability_tolerance=identifiability_tolerance,
-                 max_relative_standard_error=max_relative_standard_error, **model_options))
+                 max_relative_standard_error=max_relative_standard_error, _assess=False, **model_options))
     notes = [frame_note, "identifiability tested at the solution" + (
         f" (fitted set settled after {rounds} re-test{'s' if rounds > 1 else ''})" if settled
         else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
@@ -325,23 +346,47 @@ def calibrate(
                    f"more than half the robot's length ({size:.3g} m): check the units and frame of the measurements")
         ok = False
     noise_hat = _noise_per_coordinate(residuals_after)
+    structurally_ok = ok  # converged, finite, not off by half the robot: the model's verdict applies
     if restarts:
         notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} "
                      "(check the section's muscle numbering)")
-    if noise_hat > 10.0 * measurement_noise and not noise_given and noise_hat <= 30.0 * measurement_noise:
+    if noise_hat > 10.0 * measurement_noise and not (noise_given or noise_measured) \
+            and noise_hat <= 30.0 * measurement_noise:
         notes.append(f"warning: the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
                      f"{noise_hat / measurement_noise:.0f} times the default measurement noise "
                      f"({measurement_noise * 1e3:.3g} mm): a model that does not fit these data, or a local minimum; "
                      "give measurement_noise to make this a failure")
     elif noise_hat > 10.0 * measurement_noise:
         message += (f"; the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
-                    f"{noise_hat / measurement_noise:.0f} times the expected measurement noise "
-                    f"(measurement_noise = {measurement_noise * 1e3:.3g} mm): the fit is not at the noise floor "
+                    f"{noise_hat / measurement_noise:.0f} times the "
+                    + (f"noise measured by repeated commands ({measurement_noise * 1e3:.3g} mm)" if noise_measured
+                       else f"expected measurement noise (measurement_noise = {measurement_noise * 1e3:.3g} mm)")
+                    + ": the fit is not at the noise floor "
                     "(a local minimum, wrong units or frame, or a model that does not fit these data)")
         ok = False
+    # Can the model class explain the data? Evidence that needs no guessed noise level.
+    adequacy = None
+    if _assess:
+        predicted = residuals_after + data.tip_positions
+        adequacy = _adequacy.assess(data.tip_positions, residuals_after, predicted, labels, len(kept),
+                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0,
+                                    seed)
+    moved = implausible_moves(estimates)
+    status_override = None
+    if too_few:
+        ok, status_override = False, "too_few_distinct_commands"
+        message = too_few + ("; " + message if message else "")
+    elif adequacy is not None and adequacy.inadequate and structurally_ok:
+        ok, status_override = False, "model_inadequate"
+        message = (f"the {model} model cannot explain these data: " + "; ".join(adequacy.evidence)
+                   + (f"; the fit absorbed it into implausible parameters: {'; '.join(moved)}" if moved else "")
+                   + _suggestion(model) + f" (fit: {message})")
+    if moved and status_override != "model_inadequate":
+        notes.append("warning: parameters moved implausibly far from the robot file (an effect the model does not "
+                     "contain, or a wrong robot file): " + "; ".join(moved))
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
-    status = fit.status
+    status = status_override or fit.status
     try:
         new_robot = fitted_robot(robot, layout, theta)
     except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone
@@ -364,7 +409,8 @@ def calibrate(
         map_notes, implausible = check_actuator_maps(robot, new_robot, data.pressures)
         notes += map_notes
         if implausible:
-            ok, status = False, "implausible_robot"
+            ok = False
+            status = status if status_override else "implausible_robot"
             message += "; " + implausible
     R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
     base = np.eye(4)
@@ -379,24 +425,46 @@ def calibrate(
         cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
         identifiability=report, ok=bool(ok), status=status, message=message, iterations=iterations,
         fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
-        data_source=data.source, n_samples=N, notes=notes,
+        data_source=data.source, n_samples=N, notes=notes, n_distinct=G, adequacy=adequacy, implausible=moved,
     )
 
 
-def _cross_validate(robot, data, n_fitted, k, seed, options):
+calibrate.__doc__ = _calibrate.__doc__
+
+
+def _suggestion(model: str) -> str:
+    """The rod model as the next candidate, once it is in the model registry."""
+    from ..models import MODELS
+
+    if "cosserat" in MODELS and model != "cosserat":
+        return ("; a constant-curvature model has no gravity sag or non-uniform bending: try model='cosserat' "
+                "(`--model cosserat`, the static rod with its own weight) and compare the cross-validated RMS")
+    return ""
+
+
+def _rms_of_errors(errors) -> float:
+    """RMS [m] of per-sample held-out errors (NaN when absent)."""
+    if errors is None or not np.isfinite(errors).any():
+        return float("nan")
+    return float(np.sqrt(np.nanmean(np.asarray(errors) ** 2)))
+
+
+def _cross_validate(robot, data, labels, n_fitted, k, seed, options):
     """Held-out tip errors [m] (N,) of k complete calibrations, each on the other folds only:
     from nominal, with its own initial frame, identifiability, restarts and robust scale, so
-    the held-out error is not borrowed from the full-data fit. (errors, note)."""
+    the held-out error is not borrowed from the full-data fit. Folds split the distinct commands
+    (labels (N,)): every repeat of a command is in the same fold. (errors, note)."""
     N = len(data)
-    if N < k or 3 * (N - N // k - 1) <= n_fitted:
-        return None, f"too few samples ({N}) for {k}-fold cross-validation of {n_fitted} parameters"
-    order = np.random.default_rng(seed).permutation(N)
+    G = int(labels.max()) + 1
+    if G < k or 3 * (G - G // k - 1) <= n_fitted:
+        return None, (f"too few distinct commands ({G} of {N} samples) for {k}-fold cross-validation of "
+                      f"{n_fitted} parameters")
     errors = np.full(N, np.nan)
     failed = 0
-    for fold in np.array_split(order, k):
-        train = np.sort(np.setdiff1d(order, fold))
+    for fold in group_folds(labels, k, seed):
+        train = np.setdiff1d(np.arange(N), fold)
         try:
-            sub = calibrate(robot, data.subset(train), **options)
+            sub = _calibrate(robot, data.subset(train), **options)
         except ValueError:
             failed += 1
             continue
@@ -404,6 +472,15 @@ def _cross_validate(robot, data, n_fitted, k, seed, options):
         errors[fold] = np.linalg.norm(sub.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
     note = f"{failed} of {k} cross-validation fits failed or did not converge" if failed else ""
     return errors, note
+
+
+def group_folds(labels: np.ndarray, k: int, seed: int = 0) -> list[np.ndarray]:
+    """k folds (sample indices, sorted) that split the distinct commands `labels` (N,) at random
+    (seeded): every repeat of a command lies in the same fold, so no fold is tested on a
+    command it was trained on."""
+    labels = np.asarray(labels)
+    order = np.random.default_rng(seed).permutation(int(labels.max()) + 1)
+    return [np.flatnonzero(np.isin(labels, groups)) for groups in np.array_split(order, k)]
 
 
 def _number(name: str, value, **kw):
@@ -502,10 +579,13 @@ class _Problem:
         self.noise = noise
         self.lower, self.upper = layout.lower, layout.upper
 
-    def jacobian(self, theta) -> np.ndarray:
-        """(group·N + n_prior, P): the data Jacobian [m/SI] (orientation rows included) and the
-        prior's rows in the same units, for the identifiability analysis."""
-        _, J = self._data_rows(self.inputs, self.tips, self.rotations, theta)
+    def jacobian(self, theta, rows=None) -> np.ndarray:
+        """(group·N + n_prior, P): the data Jacobian [m/SI] (orientation rows included) of the
+        samples `rows` (default all) and the prior's rows in the same units, for the
+        identifiability analysis."""
+        U, Y = (self.inputs, self.tips) if rows is None else (self.inputs[rows], self.tips[rows])
+        Rm = None if self.rotations is None else self.rotations if rows is None else self.rotations[rows]
+        _, J = self._data_rows(U, Y, Rm, theta)
         return self.with_prior_rows(J)
 
     def _data_rows(self, U, Y, Rm, theta):
@@ -589,14 +669,14 @@ class _Problem:
         se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
         return {int(i): float(v) for i, v in zip(kept, se)}
 
-    def covariance(self, theta, kept, loss, scale, sigma: float | None = None) -> np.ndarray | None:
+    def covariance(self, theta, kept, loss, scale, sigma: float | None = None, rows=None) -> np.ndarray | None:
         """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
         degrees of freedom. sigma [m]: the noise per coordinate, for σ²·(JᵀWJ)⁻¹ before a fit.
         Without it, the robust (sandwich) covariance A⁻¹BA⁻¹ at the solution: A = Σ wᵢJᵢᵀJᵢ (the
         IRLS weights wᵢ of the loss) and B = Σ wᵢ²(Jᵢᵀrᵢ)(Jᵢᵀrᵢ)ᵀ over samples, so position and
         orientation rows each count with their own scatter and down-weighted outliers do not
-        inflate it; scaled by m/(m − P) for the degrees of freedom."""
-        fun, _, n = self._fun(kept, theta, None)
+        inflate it; scaled by m/(m − P) for the degrees of freedom. rows: the samples (default all)."""
+        fun, _, n = self._fun(kept, theta, rows)
         x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
         r, J = fun(x)
         from .solver import robust_rho

@@ -81,3 +81,34 @@ def check_actuator_maps(nominal: Robot, fitted: Robot | None, pressures: np.ndar
                    f"{LENGTH_RATIO[0]:g}–{LENGTH_RATIO[1]:g} L0, not a physical muscle ({'; '.join(failures)}): "
                    f"{_UNIT_HINT}")
     return notes, failure
+
+
+# Moves from the robot file that no real robot makes, so that a fit reaching them absorbs what the
+# model cannot represent (e.g. gravity's sag): a marker offset beyond a tape measure's error (and
+# beyond the synthetic generator's 3 cm), a rest length or radius off by tens of per cent. Each
+# must also be significant: more than SIGNIFICANCE standard errors.
+MARKER_MOVE = 0.04  # [m], per axis
+REST_LENGTH_CHANGE = 0.20  # relative
+RADIUS_CHANGE = 0.25  # relative
+SIGNIFICANCE = 3.0
+
+
+def implausible_moves(parameters) -> list[str]:
+    """One phrase per fitted parameter (ParameterEstimate) that moved implausibly far from the
+    robot file's value, naming it with its change and standard error."""
+    out = []
+    for p in parameters:
+        if p.status != "fitted":
+            continue
+        group = p.name.split("[", 1)[0]
+        move = p.fitted - p.nominal
+        se = p.standard_error if np.isfinite(p.standard_error) else 0.0
+        significant = abs(move) > SIGNIFICANCE * se
+        if group == "marker_offset" and abs(move) > MARKER_MOVE and significant:
+            out.append(f"{p.name} {move * 1e3:+.1f} mm from the robot file's {p.nominal * 1e3:.1f} mm "
+                       f"(standard error {se * 1e3:.2g} mm)")
+        elif group in ("rest_length", "radius") and p.nominal > 0 and significant and \
+                abs(move) > (REST_LENGTH_CHANGE if group == "rest_length" else RADIUS_CHANGE) * p.nominal:
+            out.append(f"{p.name} {100 * move / p.nominal:+.0f} % ({p.nominal * 1e3:.4g} → {p.fitted * 1e3:.4g} mm, "
+                       f"standard error {se * 1e3:.2g} mm)")
+    return out

@@ -11,7 +11,9 @@ def report_markdown(result, figure: str | None, robot_file: str | None, command:
         "",
         *([] if r.ok else [f"**FAILED: {r.message}.** No fitted robot file was written; the numbers below "
                            "are those of the failed fit, for diagnosis only.", ""]),
-        f"Data: `{r.data_source}`, {r.n_samples} samples of {r.input_kind}. Loss: {r.loss}"
+        f"Data: `{r.data_source}`, {r.n_samples} samples of {r.input_kind}"
+        + (f" ({r.n_distinct} distinct commands)" if r.n_distinct and r.n_distinct != r.n_samples else "")
+        + f". Loss: {r.loss}"
         + (f" (scale {r.loss_scale * mm:.3g} mm)" if r.loss != "linear" and r.loss_scale else "") + ".",
         (f"Command: `{command}`" if command else ""),
         "",
@@ -28,6 +30,14 @@ def report_markdown(result, figure: str | None, robot_file: str | None, command:
         lines.append(f"| held out ({r.cv_folds}-fold cross-validation) | {r.cv_rms * mm:.3f} | {cv.max():.3f} |")
     else:
         lines += ["", f"Cross-validation skipped{': ' + r.cv_note if r.cv_note else ''}."]
+    if r.adequacy is not None:
+        lines += ["", "## Can the model explain the data?", "",
+                  *[f"- {line}" for line in r.adequacy.lines()], ""]
+        lines += (["Evidence that it cannot:", "", *[f"- {e}" for e in r.adequacy.evidence], ""]
+                  if r.adequacy.evidence else ["No test found a model error.", ""])
+    if r.implausible:
+        lines += ["Parameters that moved implausibly far from the robot file:", "",
+                  *[f"- {m}" for m in r.implausible], ""]
     lines += ["", "## Identifiability", "", r.identifiability.message, "",
               *[f"Note: {n}." for n in r.notes], "",
               "## Parameters", "", "SI units; standard errors from the Jacobian and the residual variance.", "",

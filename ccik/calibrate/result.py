@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..robot import Robot
+from .adequacy import Adequacy
 from .identifiability import Identifiability
 
 
@@ -66,6 +67,9 @@ class CalibrationResult:
     data_source: str
     n_samples: int
     notes: list[str] = field(default_factory=list)
+    n_distinct: int = 0  # distinct commands (repeats of an identical command count once)
+    adequacy: Adequacy | None = None  # can the model class explain the data (ccik.calibrate.adequacy)
+    implausible: list[str] = field(default_factory=list)  # parameters moved implausibly far, named
 
     # --- errors [m] ---------------------------------------------------------------------
     @property
@@ -142,7 +146,9 @@ class CalibrationResult:
     def summary(self) -> str:
         mm = 1e3
         lines = [
-            f"calibration of {self.input_robot.name} ({self.model}) on {self.n_samples} samples from {self.data_source}",
+            f"calibration of {self.input_robot.name} ({self.model}) on {self.n_samples} samples"
+            + (f" ({self.n_distinct} distinct commands)" if self.n_distinct and self.n_distinct != self.n_samples else "")
+            + f" from {self.data_source}",
             f"  status: {'ok' if self.ok else 'FAILED'} ({self.status}: {self.message}), "
             f"{self.iterations} iterations, {self.fit_seconds:.3g} s, loss {self.loss}"
             + (f" (scale {self.loss_scale * mm:.3g} mm)" if self.loss != "linear" and self.loss_scale else ""),
@@ -152,6 +158,8 @@ class CalibrationResult:
             else f"  cross-validation skipped{': ' + self.cv_note if self.cv_note else ''}",
             f"  identifiability: {self.identifiability.message}",
         ]
+        if self.adequacy is not None:
+            lines.append("  adequacy: " + "; ".join(self.adequacy.lines()))
         if self.cv_note and self.cv_folds:
             lines.append(f"  note: {self.cv_note}")
         lines += [f"  note: {n}" for n in self.notes]
@@ -180,6 +188,9 @@ class CalibrationResult:
             "model_options": self.model_options, "n_samples": self.n_samples, "input_kind": self.input_kind,
             "rms_before_m": self.rms_before, "rms_after_m": self.rms_after, "max_before_m": self.max_before,
             "max_after_m": self.max_after, "cv_rms_m": self.cv_rms, "cv_folds": self.cv_folds,
+            "n_distinct": self.n_distinct,
+            "adequacy": None if self.adequacy is None else self.adequacy.to_dict(),
+            "implausible_parameters": list(self.implausible),
             "iterations": self.iterations, "fit_seconds": self.fit_seconds, "loss": self.loss,
             "loss_scale_m": self.loss_scale,
             "identifiability": {

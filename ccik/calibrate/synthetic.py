@@ -115,7 +115,9 @@ def synthetic_measurements(
     axis (Gaussian), outliers displaced by outlier_size [m] in a random direction. sag [1/m]: a
     gravity-like droop of the tip by sag·(horizontal reach)² along the base's −z, outside every
     constant-curvature model. per_muscle: the truth gives each muscle its own map (drawn, or
-    the muscle_* entries of `truth`; a muscle without its own entry has its section's value)."""
+    the muscle_* entries of `truth`; a muscle without its own entry has its section's value).
+    A length-driven robot's truth has no rest_length entries: its lengths define the arcs and
+    its rest lengths stay the robot file's (the data cannot carry another)."""
     rng = np.random.default_rng(seed)
     truth = dict(truth) if truth is not None else perturbed_parameters(robot, rng, per_muscle=per_muscle)
     by_pressure = all(s.actuators is not None for s in robot.sections)
@@ -138,6 +140,9 @@ def synthetic_measurements(
         true_robot = _length_truth(robot, layout, theta)
         Q = sample_lengths(true_robot, n_samples, rng)
         P = Q
+        # Length data cannot carry a rest length: the arc of a section is its lengths' mean
+        # (an inextensible section's sums fix L0 at the robot file's), so no true value exists.
+        truth = {k: v for k, v in truth.items() if not k.startswith("rest_length[")}
     T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q)
     marker = np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     local = T[:, :3, 3] + T[:, :3, :3] @ marker
@@ -184,10 +189,8 @@ def _length_truth(robot, layout, theta) -> Robot:
     value = dict(zip(layout.names, theta))
     sections = []
     for i, s in enumerate(robot.sections):
-        extensible = getattr(s, "extensible", True)
-        sections.append(dataclasses.replace(
-            s, rest_length=s.rest_length if not extensible else s.rest_length,
-            radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"])))
+        sections.append(dataclasses.replace(  # the rest length stays: the lengths define the arcs
+            s, radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"])))
     return dataclasses.replace(robot, sections=tuple(sections))
 
 

@@ -22,8 +22,10 @@ import argparse
 import math
 from pathlib import Path
 
+import numpy as np
+
 import ccik
-from ccik.calibrate import synthetic_measurements, write_measurements_csv
+from ccik.calibrate import Measurements, synthetic_measurements, write_measurements_csv
 
 HERE = Path(__file__).resolve().parent
 
@@ -43,6 +45,138 @@ def write(robot_name, out, samples, noise_mm, seed, outliers=0.0, sag=0.0, truth
     units = {"pressure_unit": robot.pressure_unit} if syn.measurements.input_kind == "pressures" else {}
     path = write_measurements_csv(out, syn.measurements, length_unit="mm", comment=what, **units)
     print(f"wrote {path} (noise RMS {syn.noise_rms * 1e3:.3f} mm)")
+    return path
+
+
+# --- a static rod under its own weight: the truth outside every constant-curvature model --------
+#
+# Each section carries the muscles' curvature: the unloaded constant-curvature arc that its
+# actuator lengths define (ccik's own section transform gives its bending vector ω and length
+# L), with the curvature's magnitude varying by ±VARIATION along the section, u₀(s) =
+# (ω/L)·(1 + VARIATION·cos(πs/L)) (the same total bend). The rod then deforms under its own weight
+# w [N per metre of rest length: a section extended by 35 % keeps its weight] with bending
+# stiffness EI = EI₀·(1 + STIFFENING·p̄/p_max) (p̄: the section's mean pressure) and torsional
+# stiffness GJ = EI/(1 + ν). Kirchhoff rod, discretised into NODES segments per section of
+# piecewise-constant curvature (each integrated exactly); without a free-end load the internal
+# force is the weight beyond s, so the moment at each segment's middle is
+# m = Σ_{j beyond} (c_j − c) × W_j ĝ, and u = u₀ + K⁻¹Rᵀm, iterated to a fixed point.
+ROD_WEIGHT = (14.0, 9.0, 5.0)  # [N/m] per section
+ROD_EI = (6.0, 3.0, 1.2)  # [N·m²] unpressurised
+STIFFENING = 1.0  # EI doubles at full pressure
+VARIATION = 0.15
+POISSON = 0.3
+NODES = 40
+GRAVITY = (0.0, 0.0, -1.0)  # in the robot's base frame
+TRACKER_BASE_POSITION = (0.08, -0.06, 0.0466)  # [m], 11 cm
+TRACKER_BASE_ROTATION = (0.03, -0.05, 0.6)  # rotation vector [rad]
+
+
+def _rodrigues(w):
+    """(…, 3, 3) rotation matrices of rotation vectors w (…, 3)."""
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    small = th < 1e-8
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th) / np.where(small, 1.0, th))
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
+    return np.eye(3) + a * K + b * K @ K
+
+
+def _arc_chord(u, h):
+    """(…, 3): ∫₀ʰ exp(σû) e₃ dσ, the chord of a segment of constant body curvature u (…, 3)."""
+    th = np.linalg.norm(u, axis=-1)[..., None] * h
+    K = np.zeros(u.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -u[..., 2], u[..., 1], -u[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    e3 = np.array([0.0, 0.0, 1.0])
+    Ke = K @ e3
+    KKe = np.einsum("...ij,...j->...i", K, Ke)
+    small = th < 1e-6
+    n2 = np.where(small, 1.0, th / h) ** 2
+    c1 = np.where(small, h**2 / 2 - h**2 * th**2 / 24, (1 - np.cos(th)) / n2)
+    c2 = np.where(small, h**3 / 6 - h**3 * th**2 / 120, (th - np.sin(th)) * h / (n2 * np.where(small, 1.0, th)))
+    return h * e3 + c1 * Ke + c2 * KKe
+
+
+def rod_tips(robot, pressures, weights=ROD_WEIGHT, stiffness=ROD_EI, stiffening=STIFFENING, variation=VARIATION,
+             gravity=GRAVITY, nodes=NODES, tol=1e-13, max_iterations=500):
+    """(N, 3) tip positions [m] in the robot's base frame of the static rod for pressures (N, 9) [Pa]."""
+    P = np.atleast_2d(np.asarray(pressures, float))
+    model = ccik.make_model(robot, "allen")
+    n_sec, N = robot.n_sections, P.shape[0]
+    u0 = np.zeros((N, n_sec * nodes, 3))
+    h = np.zeros((N, n_sec * nodes))
+    W = np.zeros((N, n_sec * nodes))
+    EI = np.zeros((N, n_sec * nodes))
+    profile = 1.0 + variation * np.cos(np.pi * (np.arange(nodes) + 0.5) / nodes)
+    for n in range(N):
+        q = robot.lengths_from_pressures(P[n])
+        for i, T in enumerate(model.section_transforms(q)):
+            R = T[:3, :3]
+            angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+            axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+            omega = axis * (angle / (2 * math.sin(angle)) if angle > 1e-12 else 0.5)
+            L = float(np.mean(q[3 * i:3 * i + 3]))
+            seg = slice(i * nodes, (i + 1) * nodes)
+            u0[n, seg] = (omega / L)[None, :] * profile[:, None]
+            h[n, seg] = L / nodes
+            W[n, seg] = weights[i] * robot.sections[i].rest_length / nodes  # mass conserved
+            lim = robot.sections[i].actuators[0].pressure_limits
+            EI[n, seg] = stiffness[i] * (1.0 + stiffening * float(np.mean(P[n, 3 * i:3 * i + 3])) / lim[1])
+    K = np.stack([EI, EI, EI / (1.0 + POISSON)], axis=-1)
+    g = np.asarray(gravity, float) / np.linalg.norm(gravity)
+    u = u0.copy()
+    for it in range(max_iterations):
+        R = np.tile(np.eye(3), (N, 1, 1))
+        p = np.zeros((N, 3))
+        mids, Rmid = np.zeros((N, u.shape[1], 3)), np.zeros((N, u.shape[1], 3, 3))
+        for k in range(u.shape[1]):
+            hk = h[:, k][:, None]
+            mids[:, k] = p + np.einsum("nij,nj->ni", R, _arc_chord(u[:, k], hk / 2))
+            Rmid[:, k] = R @ _rodrigues(u[:, k] * hk / 2)
+            p = p + np.einsum("nij,nj->ni", R, _arc_chord(u[:, k], hk))
+            R = R @ _rodrigues(u[:, k] * hk)
+        # weight beyond each segment's middle: half its own (at the quarter point ≈ the middle) and all distal
+        S0 = np.cumsum(W[:, ::-1], axis=1)[:, ::-1] - 0.5 * W
+        S1 = np.cumsum((W[..., None] * mids)[:, ::-1], axis=1)[:, ::-1] - 0.5 * W[..., None] * mids
+        m = np.cross(S1 - mids * S0[..., None], g)  # [N·m], base frame
+        u_new = u0 + np.einsum("nkji,nkj->nki", Rmid, m) / K
+        change = float(np.max(np.abs(u_new - u) * h[..., None]))
+        u = 0.5 * u + 0.5 * u_new
+        if change < tol:
+            return p
+    raise RuntimeError(f"rod_tips: the fixed point did not converge in {max_iterations} iterations ({change:.3g} rad)")
+
+
+def write_rod(out, distinct=80, repeated=10, repeats=3, noise_mm=0.3, seed=2027, force=False):
+    """A rod-truth data set: `distinct` commands, `repeated` of them measured `repeats` times in all."""
+    from ccik.calibrate.measurement_model import rotation_matrix
+    from ccik.calibrate.synthetic import sample_pressures
+
+    out = Path(out)
+    if out.exists() and not force:
+        raise SystemExit(f"generate.py: {out} exists; pass --force to replace it")
+    robot = ccik.load_robot("octarm")
+    rng = np.random.default_rng(seed)
+    P = sample_pressures(robot, distinct, rng)
+    P = np.vstack([P, np.repeat(P[:repeated], repeats - 1, axis=0)])
+    local = rod_tips(robot, P)
+    R = rotation_matrix(TRACKER_BASE_ROTATION)
+    tips = local @ R.T + np.asarray(TRACKER_BASE_POSITION) + rng.normal(0.0, noise_mm * 1e-3, size=local.shape)
+    what = (f"rod-truth octarm data: {distinct} distinct commands, {repeated} of them measured {repeats} times "
+            f"({len(P)} rows), seed {seed}, noise {noise_mm} mm per axis\n"
+            "generated by problems/calibration/generate.py (its own static-rod simulator, not ccik's models):\n"
+            f"  a Kirchhoff rod carrying each section's constant-curvature arc with the curvature ±{VARIATION:.0%} "
+            "along it, under its own weight\n"
+            f"  linear_weight = {list(ROD_WEIGHT)} N/m (per rest length), bending_stiffness = {list(ROD_EI)} N·m² "
+            f"× (1 + {STIFFENING:g}·mean pressure / max), GJ = EI/(1 + {POISSON:g})\n"
+            f"  gravity_direction = {list(GRAVITY)} in the base frame; geometry and actuator maps of the robot file\n"
+            f"  true base_position = {list(TRACKER_BASE_POSITION)} m, base_rotation (rotation vector) = "
+            f"{list(TRACKER_BASE_ROTATION)} rad, marker_offset = [0, 0, 0] m")
+    path = write_measurements_csv(out, Measurements(pressures=P, tip_positions=tips), pressure_unit=robot.pressure_unit,
+                                  length_unit="mm", comment=what)
+    print(f"wrote {path}")
     return path
 
 
@@ -77,6 +211,7 @@ def main():
     if a.out is None:
         write("octarm", HERE / "octarm_synthetic.csv", 60, 0.5, 2026, force=a.force)
         write("octarm", HERE / "octarm_sag.csv", 60, 0.5, 2026, sag=0.1, force=a.force)
+        write_rod(HERE / "octarm_rod.csv", force=a.force)
         return
     opts = {"order": a.truth_order} if a.truth_order is not None else None
     try:

@@ -1,0 +1,243 @@
+"""Can the fitted model class explain the data? Evidence that does not need a guessed noise level.
+
+Three tests, each on the fitted residuals r (predicted − measured tips [m]):
+
+- **Lack of fit against pure error.** Repeated identical commands measure the noise without any
+  model: the pooled within-group variance σ²_pe = Σ_g Σ_i ‖y_i − ȳ_g‖² / (3(N − G)) per
+  coordinate (G distinct commands). The residual sum of squares splits into that pure error and
+  the lack of fit Σ_g n_g ‖r̄_g‖² on 3G − p degrees of freedom; their ratio is F-distributed for
+  an adequate model (the classical regression lack-of-fit test). The tail is Paulson's normal
+  approximation of F, so SciPy is not needed.
+- **Neighbouring residuals.** Noise is independent from sample to sample, model error is smooth:
+  neighbouring configurations then err alike. The statistic is the mean inner product of each
+  distinct command's residual with those of its k = 5 nearest neighbours (neighbours by the
+  fitted model's tip position, a function of the command: in the 9-D command space samples are
+  too sparse to have near neighbours), over the mean squared residual (a Moran's I over the
+  k-nearest-neighbour graph). Its null distribution is that of the same graph with the residuals
+  permuted among the commands (seeded), and the verdict uses the standardised value
+  z = (I − mean) / sd of that permutation distribution. The fit itself makes neighbouring
+  residuals slightly anti-correlated (r = (I − H)ε), so the permutation null is conservative.
+- **Cross-validated against in-sample RMS.** For a linear least-squares fit of p parameters to m
+  coordinates, E[in-sample SS] = σ²(m − p) and a held-out coordinate errs by σ²(1 + p/m_train):
+  the expected ratio is √((1 + p/m_train)/(1 − p/m)). Far above it (RATIO_FACTOR times) means
+  model error or overfitting.
+
+The thresholds below are the documented choices; each test reports its statistic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Lack of fit: an adequate model exceeds this F tail probability only by chance (one in 10⁴).
+LACK_OF_FIT_P = 1e-4
+# Pure-error degrees of freedom below this: too few repeats to estimate the noise.
+MIN_PURE_ERROR_DOF = 6
+# Neighbour correlation: standardised against the permutation null; 4 is a one-sided normal tail
+# of 3e-5 (the permutation null is near normal for tens of commands or more).
+NEIGHBOURS = 5
+NEIGHBOUR_Z = 4.0
+PERMUTATIONS = 500
+MIN_DISTINCT_FOR_NEIGHBOURS = 12
+# Cross-validated RMS more than this factor above the ratio the parameter count predicts.
+RATIO_FACTOR = 2.0
+
+
+@dataclass
+class Adequacy:
+    """The evidence on whether the model class explains the data (SI units).
+
+    n_distinct: distinct commands; repeat_noise [m] per coordinate from repeated commands (NaN
+    without repeats) on repeat_dof degrees of freedom; lack_of_fit_F and its tail probability;
+    neighbour_correlation (Moran's I of the residuals over the 5-nearest-neighbour graph) and its
+    z against the permutation null; cv_ratio (cross-validated over in-sample RMS) and the ratio
+    the parameter count predicts; evidence: one sentence per test that fired.
+    """
+
+    n_distinct: int
+    repeat_noise: float = float("nan")
+    repeat_dof: int = 0
+    lack_of_fit_F: float = float("nan")
+    lack_of_fit_p: float = float("nan")
+    lack_of_fit_dof: tuple[int, int] = (0, 0)
+    neighbour_correlation: float = float("nan")
+    neighbour_z: float = float("nan")
+    cv_ratio: float = float("nan")
+    cv_ratio_expected: float = float("nan")
+    evidence: list[str] = field(default_factory=list)
+
+    @property
+    def inadequate(self) -> bool:
+        return bool(self.evidence)
+
+    def to_dict(self) -> dict:
+        return {"n_distinct": self.n_distinct, "repeat_noise_m": self.repeat_noise, "repeat_dof": self.repeat_dof,
+                "lack_of_fit_F": self.lack_of_fit_F, "lack_of_fit_p": self.lack_of_fit_p,
+                "lack_of_fit_dof": list(self.lack_of_fit_dof), "neighbour_correlation": self.neighbour_correlation,
+                "neighbour_z": self.neighbour_z, "cv_ratio": self.cv_ratio,
+                "cv_ratio_expected": self.cv_ratio_expected, "evidence": list(self.evidence),
+                "inadequate": self.inadequate}
+
+    def lines(self) -> list[str]:
+        """One line per statistic, for the summary and the report."""
+        mm = 1e3
+        out = [f"{self.n_distinct} distinct commands"]
+        if self.repeat_dof:
+            out.append(f"noise from repeated commands: {self.repeat_noise * mm:.3g} mm per coordinate "
+                       f"({self.repeat_dof} degrees of freedom)")
+            if math.isfinite(self.lack_of_fit_F):
+                out.append(f"lack of fit against it: F = {self.lack_of_fit_F:.3g} on {self.lack_of_fit_dof[0]}, "
+                           f"{self.lack_of_fit_dof[1]} degrees of freedom (tail probability "
+                           f"{self.lack_of_fit_p:.2g}; threshold {LACK_OF_FIT_P:g})")
+        else:
+            out.append("no repeated commands: the noise is not measured by the data")
+        if math.isfinite(self.neighbour_z):
+            out.append(f"neighbouring residuals: correlation {self.neighbour_correlation:+.3f}, z = "
+                       f"{self.neighbour_z:.2f} against {PERMUTATIONS} permutations (threshold {NEIGHBOUR_Z:g})")
+        if math.isfinite(self.cv_ratio):
+            out.append(f"cross-validated / in-sample RMS {self.cv_ratio:.3g} (the parameter count predicts "
+                       f"{self.cv_ratio_expected:.3g}; threshold {RATIO_FACTOR:g}× that)")
+        return out
+
+
+def command_groups(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(labels (N,), first (G,)): the distinct command each sample repeats (identical rows), and
+    the first sample of each distinct command, in order of first appearance."""
+    U = np.ascontiguousarray(np.asarray(inputs, dtype=float))
+    _, first, labels = np.unique(U, axis=0, return_index=True, return_inverse=True)
+    labels = np.asarray(labels).ravel()
+    order = np.argsort(first)  # relabel by first appearance: stable, readable
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return rank[labels], np.sort(first)
+
+
+def noise_from_repeats(tips: np.ndarray, labels: np.ndarray) -> tuple[float, int]:
+    """(σ [m] per coordinate, degrees of freedom) of the pooled within-group scatter of the
+    measured tips of repeated identical commands; (NaN, 0) without repeats."""
+    Y = np.asarray(tips, dtype=float)
+    G = int(labels.max()) + 1 if labels.size else 0
+    dof = Y.shape[1] * (Y.shape[0] - G)
+    if dof <= 0:
+        return float("nan"), 0
+    means = np.zeros((G, Y.shape[1]))
+    np.add.at(means, labels, Y)
+    means /= np.bincount(labels, minlength=G)[:, None]
+    ss = float(np.sum((Y - means[labels]) ** 2))
+    return math.sqrt(ss / dof), int(dof)
+
+
+def f_tail(F: float, d1: int, d2: int) -> float:
+    """P(X ≥ F) for X ~ F(d1, d2), by Paulson's cube-root normal approximation (accurate to a
+    few per cent of the tail for d1, d2 ≥ 3, which is all the verdict needs)."""
+    if not (F > 0) or d1 <= 0 or d2 <= 0:
+        return 1.0
+    a, b = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
+    c = F ** (1.0 / 3.0)
+    z = ((1.0 - b) * c - (1.0 - a)) / math.sqrt(b * c * c + a)
+    return 0.5 * math.erfc(z / math.sqrt(2.0))
+
+
+def lack_of_fit(residuals: np.ndarray, labels: np.ndarray, n_params: int, pure_ss: float, pure_dof: int):
+    """(F, tail probability, (df_lof, df_pe)) of the lack-of-fit test, or NaNs if undefined."""
+    r = np.asarray(residuals, dtype=float)
+    G = int(labels.max()) + 1
+    means = np.zeros((G, r.shape[1]))
+    np.add.at(means, labels, r)
+    counts = np.bincount(labels, minlength=G)
+    means /= counts[:, None]
+    ss_lof = float(np.sum(counts[:, None] * means**2))
+    df_lof = r.shape[1] * G - n_params
+    if df_lof <= 0 or pure_dof <= 0 or pure_ss <= 0:
+        return float("nan"), float("nan"), (max(df_lof, 0), pure_dof)
+    F = (ss_lof / df_lof) / (pure_ss / pure_dof)
+    return F, f_tail(F, df_lof, pure_dof), (df_lof, pure_dof)
+
+
+def neighbour_correlation(residuals: np.ndarray, positions: np.ndarray, k: int = NEIGHBOURS,
+                          permutations: int = PERMUTATIONS, seed: int = 0) -> tuple[float, float]:
+    """(I, z): Moran's I of residuals (G, 3) over the k-nearest-neighbour graph of positions
+    (G, d), and its standardised value against the permutation null (seeded)."""
+    r = np.asarray(residuals, dtype=float)
+    X = np.asarray(positions, dtype=float)
+    G = r.shape[0]
+    k = min(k, G - 1)
+    if k < 1:
+        return float("nan"), float("nan")
+    scale = np.maximum(X.std(axis=0), 1e-300)
+    Xs = X / scale
+    D = np.sum((Xs[:, None, :] - Xs[None, :, :]) ** 2, axis=-1)
+    np.fill_diagonal(D, np.inf)
+    nb = np.argpartition(D, k - 1, axis=1)[:, :k]
+    a, b = np.repeat(np.arange(G), k), nb.ravel()
+    r = r - r.mean(axis=0)
+    den = float(np.sum(r * r)) / G
+    if den <= 0:
+        return float("nan"), float("nan")
+
+    def stat(rr):
+        return float(np.mean(np.sum(rr[a] * rr[b], axis=1))) / den
+
+    observed = stat(r)
+    rng = np.random.default_rng(seed)
+    null = np.array([stat(r[rng.permutation(G)]) for _ in range(permutations)])
+    sd = float(null.std())
+    return observed, (observed - float(null.mean())) / sd if sd > 0 else float("nan")
+
+
+def expected_cv_ratio(n_coordinates: int, n_params: int, folds: int) -> float:
+    """√((1 + p/m_train)/(1 − p/m)): the cross-validated over in-sample RMS of a linear
+    least-squares fit of p parameters to m coordinates with k folds (NaN if p ≥ m)."""
+    m, p = float(n_coordinates), float(n_params)
+    if p >= m or folds < 2:
+        return float("nan")
+    m_train = m * (folds - 1) / folds
+    return math.sqrt((1.0 + p / m_train) / (1.0 - p / m))
+
+
+def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms_after: float,
+           folds: int, seed: int = 0) -> Adequacy:
+    """The evidence for measured tips (N, 3), residuals (N, 3) and predictions (N, 3) [m], with
+    the distinct-command labels (N,), the number of fitted parameters and the CV result."""
+    tips = np.asarray(tips, dtype=float)
+    G = int(labels.max()) + 1
+    out = Adequacy(n_distinct=G)
+    sigma, dof = noise_from_repeats(tips, labels)
+    mm = 1e3
+    if dof >= MIN_PURE_ERROR_DOF:
+        out.repeat_noise, out.repeat_dof = sigma, dof
+        F, p, dfs = lack_of_fit(residuals, labels, n_params, sigma**2 * dof, dof)
+        out.lack_of_fit_F, out.lack_of_fit_p, out.lack_of_fit_dof = F, p, dfs
+        if math.isfinite(p) and p < LACK_OF_FIT_P:
+            lof = math.sqrt(max(F, 0.0)) * sigma
+            out.evidence.append(
+                f"the residuals at distinct commands ({lof * mm:.3g} mm per coordinate, lack-of-fit mean square) are "
+                f"{math.sqrt(F):.3g} times the noise that repeated commands measure ({sigma * mm:.3g} mm; F = {F:.3g} "
+                f"on {dfs[0]}, {dfs[1]} degrees of freedom, tail probability {p:.2g} < {LACK_OF_FIT_P:g})")
+    if G >= MIN_DISTINCT_FOR_NEIGHBOURS:
+        counts = np.bincount(labels, minlength=G)
+        rbar = np.zeros((G, 3))
+        np.add.at(rbar, labels, np.asarray(residuals, float)[:, :3])
+        rbar /= counts[:, None]
+        pbar = np.zeros((G, 3))
+        np.add.at(pbar, labels, np.asarray(predicted, float))
+        pbar /= counts[:, None]
+        I, z = neighbour_correlation(rbar, pbar, seed=seed)
+        out.neighbour_correlation, out.neighbour_z = I, z
+        if math.isfinite(z) and z > NEIGHBOUR_Z:
+            out.evidence.append(
+                f"neighbouring configurations have correlated residuals (correlation {I:+.2f} with the "
+                f"{min(NEIGHBOURS, G - 1)} nearest, z = {z:.1f} against the permuted residuals, threshold "
+                f"{NEIGHBOUR_Z:g}): a smooth error of the model, not noise")
+    if folds and math.isfinite(cv_rms) and rms_after > 0:
+        expected = expected_cv_ratio(3 * G, n_params, folds)
+        out.cv_ratio, out.cv_ratio_expected = cv_rms / rms_after, expected
+        if math.isfinite(expected) and out.cv_ratio > RATIO_FACTOR * expected:
+            out.evidence.append(
+                f"the cross-validated RMS ({cv_rms * mm:.3g} mm) is {out.cv_ratio:.3g} times the in-sample RMS "
+                f"({rms_after * mm:.3g} mm), where {n_params} parameters on {G} distinct commands predict "
+                f"{expected:.3g}: model error or overfitting")
+    return out
