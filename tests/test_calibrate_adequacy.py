@@ -247,3 +247,11 @@ def test_length_data_carry_no_true_rest_length():
     assert syn.measurements.input_kind == "lengths"
     assert not [k for k in syn.truth if k.startswith("rest_length[")]
     assert "radius[0]" in syn.truth
+
+
+def test_generator_writes_no_true_rest_length_for_length_data(tmp_path):
+    gen = _generator()
+    path = gen.write("tdcr2", tmp_path / "t.csv", 12, 0.05, 3)
+    comments = [line for line in path.read_text().splitlines() if line.startswith("#")]
+    assert any("radius[0]" in line for line in comments)
+    assert not any("rest_length" in line for line in comments)

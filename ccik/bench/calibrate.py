@@ -1,11 +1,14 @@
 """`ccik bench calibrate`: calibration fit time for 60 and 1,000 samples beside
 scipy.optimize.least_squares (finite differences, and the same exact Jacobian) and CasADi's
-IPOPT in the same run, then the statistical acceptance runs (coverage of the standard errors
-over 50 seeds, outliers with and without the robust loss, degenerate data).
+IPOPT in the same run; the BLAS thread limit at 1,000 samples (as shipped, the limit lifted, and
+a one-thread process, interleaved, CPU and wall time, load average); then the statistical
+acceptance runs (coverage of the standard errors over 50 seeds, outliers with and without the
+robust loss, degenerate data).
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -125,7 +128,61 @@ def run(args) -> dict:
         st, res_cv = _timed(lambda: calibrate(robot, data), 1 if n == 1000 else reps)
         print(f"  {'with 5-fold cross-validation (6 fits)':<50s} {st['median'] * 1e3:9.2f}")
         out["fits"][n]["with_cv_seconds"] = st
+    out["blas_threads"] = blas_threads(robot, quick)
     out["acceptance"] = acceptance(robot, quick)
+    return out
+
+
+def blas_threads(robot, quick: bool = False, n: int = 1000) -> dict:
+    """calibrate at n samples: as shipped (one BLAS thread inside), with the limit lifted (the
+    BLAS's own thread count), and inside a process-wide one-thread limit (the reference),
+    interleaved; process CPU time (all threads) and wall time, medians."""
+    from ..calibrate import blas, calibrate, synthetic_measurements
+
+    if not blas.available():
+        print("\nBLAS threads: threadpoolctl is not installed, so calibration runs with the BLAS's own threads "
+              "(pip install threadpoolctl)")
+        return {"available": False}
+    from threadpoolctl import threadpool_limits
+
+    data = synthetic_measurements(robot, n, 5e-4, seed=1).measurements
+    calibrate(robot, data, cv_folds=0)  # built and warm
+    threads = blas.blas_threads()
+
+    def shipped():
+        calibrate(robot, data, cv_folds=0)
+
+    def lifted():
+        with blas.lifted():
+            calibrate(robot, data, cv_folds=0)
+
+    def one_thread():
+        with threadpool_limits(limits=1):
+            calibrate(robot, data, cv_folds=0)
+
+    candidates = {"calibrate as shipped (one BLAS thread inside)": shipped,
+                  f"calibrate with the limit lifted ({threads} BLAS threads)": lifted,
+                  "calibrate in a one-thread process (reference)": one_thread}
+    cpu = {k: [] for k in candidates}
+    wall = {k: [] for k in candidates}
+    load_before = os.getloadavg()
+    for _ in range(2 if quick else 5):
+        for label, fn in candidates.items():  # interleaved: the load drifts alike for all
+            c0, w0 = time.process_time(), time.perf_counter()
+            fn()
+            cpu[label].append(time.process_time() - c0)
+            wall[label].append(time.perf_counter() - w0)
+    load_after = os.getloadavg()
+    ref = "calibrate in a one-thread process (reference)"
+    print(f"\nBLAS threads, {n} samples, no cross-validation; load average {load_before[0]:.2f} before, "
+          f"{load_after[0]:.2f} after, {os.cpu_count()} cores; medians of {len(cpu[ref])} interleaved runs")
+    print(f"  {'':<52s} {'CPU [s]':>9s} {'wall [s]':>9s}  CPU / ref  wall / ref")
+    out = {"load_average": [load_before, load_after], "blas_threads": threads}
+    for label in candidates:
+        c, w = float(np.median(cpu[label])), float(np.median(wall[label]))
+        cr, wr = c / float(np.median(cpu[ref])), w / float(np.median(wall[ref]))
+        print(f"  {label:<52s} {c:9.3f} {w:9.3f}  {cr:8.2f}x  {wr:8.2f}x")
+        out[label] = {"cpu_s": c, "wall_s": w, "cpu_ratio": cr, "wall_ratio": wr}
     return out
 
 

@@ -14,6 +14,7 @@ import threading
 _controller = None
 _lock = threading.Lock()
 _depth = threading.local()
+_lifted = False  # set by `lifted()`, for benchmarks that measure the unlimited BLAS
 
 
 def _get_controller():
@@ -38,7 +39,7 @@ def available() -> bool:
 def single_blas_thread():
     """Limit the BLAS to one thread inside the block (re-entrant; a no-op without threadpoolctl)."""
     depth = getattr(_depth, "n", 0)
-    controller = _get_controller() if depth == 0 else None
+    controller = _get_controller() if depth == 0 and not _lifted else None
     _depth.n = depth + 1
     try:
         if controller:
@@ -48,3 +49,24 @@ def single_blas_thread():
             yield
     finally:
         _depth.n = depth
+
+
+def blas_threads() -> int | None:
+    """The BLAS thread count in effect here (None without threadpoolctl)."""
+    controller = _get_controller()
+    if not controller:
+        return None
+    counts = [m.num_threads for m in controller.select(user_api="blas").lib_controllers]
+    return max(counts) if counts else None
+
+
+@contextlib.contextmanager
+def lifted():
+    """Inside the block, single_blas_thread does nothing (the BLAS's own thread count): for
+    benchmarks comparing the two."""
+    global _lifted
+    before, _lifted = _lifted, True
+    try:
+        yield
+    finally:
+        _lifted = before

@@ -11,6 +11,9 @@ actuator lengths as inputs. Without --out it rewrites the two committed sets (wi
   marker offset), 60 samples, 0.5 mm noise per axis;
 - octarm_sag.csv: the same truth with a gravity-like sag of 0.1·(reach)² along −z, which no
   constant-curvature model contains (what calibration cannot fix).
+- octarm_rod.csv: a static rod under its own weight (this script's own simulator, rod_tips below),
+  80 commands of which 10 are measured 3 times, 0.3 mm noise.
+Length-driven data get no true rest_length (the lengths define the arcs; they cannot carry one).
 --per-muscle gives every muscle its own gain (±15 %) and threshold (1–4 psi) in the truth, as real
 McKibben muscles differ (fit it with --parameters geometry,muscles,base_pose,marker_offset).
 The true parameters are written beside each file as a comment block.
