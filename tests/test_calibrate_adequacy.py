@@ -255,3 +255,15 @@ def test_generator_writes_no_true_rest_length_for_length_data(tmp_path):
     comments = [line for line in path.read_text().splitlines() if line.startswith("#")]
     assert any("radius[0]" in line for line in comments)
     assert not any("rest_length" in line for line in comments)
+
+
+def test_outliers_under_a_robust_loss_are_not_taken_for_lack_of_fit():
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = np.repeat(sample_pressures(OCTARM, 30, np.random.default_rng(9)), 3, axis=0)
+    syn = synthetic_measurements(OCTARM, len(P), 5e-4, seed=9, pressures=P, outlier_fraction=0.05)
+    linear = calibrate(OCTARM, syn.measurements, cv_folds=0)
+    robust = calibrate(OCTARM, syn.measurements, cv_folds=0, loss="soft_l1")
+    assert robust.ok, robust.message
+    assert robust.adequacy.lack_of_fit_p > 1e-3
+    assert linear.adequacy.lack_of_fit_p < robust.adequacy.lack_of_fit_p  # the outliers weigh on a linear fit

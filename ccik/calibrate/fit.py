@@ -86,6 +86,16 @@ def _calibrate(
     Each fit is bounded by max_iterations and time_limit [s]; a fit that did not converge returns
     with ok=False and the reason.
 
+    Repeated identical commands count once towards the sample minimum, the identifiability
+    analysis and the cross-validation folds (split by distinct command); too few distinct
+    commands is ok=False (status "too_few_distinct_commands"). Their scatter measures the noise,
+    which then replaces the default measurement_noise. Whether the model class can explain the
+    data is judged without a guessed noise (ccik.calibrate.adequacy: lack of fit against the
+    repeats, correlated residuals of neighbouring configurations, cross-validated against
+    in-sample RMS): evidence of a model error is ok=False, status "model_inadequate", with the
+    evidence and the parameters that moved implausibly far from the robot file (ccik.calibrate.
+    plausibility.implausible_moves) in the message; such moves alone are a "warning:" note.
+
     Actuator maps are checked for the signature of a wrong pressure unit (ccik.calibrate.
     plausibility): a fitted gain (polynomial: c1) more than 2× from nominal, or pressure data
     spanning under 25 % of a section's limits, is a "warning:" note and the fit stays ok (it
@@ -367,8 +377,12 @@ def _calibrate(
     # Can the model class explain the data? Evidence that needs no guessed noise level.
     adequacy = None
     if _assess:
-        predicted = residuals_after + data.tip_positions
-        adequacy = _adequacy.assess(data.tip_positions, residuals_after, predicted, labels, len(kept),
+        # A robust loss treats samples beyond 3 × its scale as outliers: so do the tests.
+        rows = np.arange(N) if loss == "linear" or not scale else \
+            np.flatnonzero(np.linalg.norm(residuals_after, axis=1) <= 3.0 * scale)
+        sub_labels = np.unique(labels[rows], return_inverse=True)[1].ravel()
+        predicted = residuals_after[rows] + data.tip_positions[rows]
+        adequacy = _adequacy.assess(data.tip_positions[rows], residuals_after[rows], predicted, sub_labels, len(kept),
                                     _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0,
                                     seed)
     moved = implausible_moves(estimates)
@@ -381,6 +395,8 @@ def _calibrate(
         message = (f"the {model} model cannot explain these data: " + "; ".join(adequacy.evidence)
                    + (f"; the fit absorbed it into implausible parameters: {'; '.join(moved)}" if moved else "")
                    + _suggestion(model) + f" (fit: {message})")
+    if status_override == "model_inadequate":  # the verdict replaces the default-noise warning
+        notes = [n for n in notes if not n.startswith("warning: the residuals")]
     if moved and status_override != "model_inadequate":
         notes.append("warning: parameters moved implausibly far from the robot file (an effect the model does not "
                      "contain, or a wrong robot file): " + "; ".join(moved))
