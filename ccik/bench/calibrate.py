@@ -197,11 +197,12 @@ def acceptance(robot, quick: bool = False) -> dict:
 
     out = {}
     runs = 10 if quick else 50
-    ratios, before, coverage, all_in = [], [], {}, 0
+    ratios, before, coverage, all_in, verdict_ok = [], [], {}, 0, 0
     t0 = time.perf_counter()
     for seed in range(runs):
         syn = synthetic_measurements(robot, 60, 5e-4, seed=100 + seed)
         res = calibrate(robot, syn.measurements, cv_folds=0)
+        verdict_ok += res.ok
         rms, floor = heldout(res, syn.truth, 20_000 + seed)
         ratios.append(rms / floor)
         before.append(res.rms_before)
@@ -221,7 +222,8 @@ def acceptance(robot, quick: bool = False) -> dict:
     print(f"  RMS before calibration: min {min(before) * 1e3:.1f} mm, median {np.median(before) * 1e3:.1f} mm")
     print(f"  truth within 3 standard errors: worst parameter {worst} {cov[worst]:.0%} of runs (target >= 95 %); "
           f"all {len(cov)} at once in {all_in}/{runs} runs")
-    out["runs"] = {"heldout_over_floor": ratios, "rms_before_m": before, "coverage": cov, "all_inside": all_in}
+    print(f"  verdict ok (constant-curvature truth, no cross-validation): {verdict_ok}/{runs} runs")
+    out["runs"] = {"verdict_ok": verdict_ok, "heldout_over_floor": ratios, "rms_before_m": before, "coverage": cov, "all_inside": all_in}
 
     syn = synthetic_measurements(robot, 60, 5e-4, seed=11, outlier_fraction=0.05)
     rows = {}
@@ -241,7 +243,18 @@ def acceptance(robot, quick: bool = False) -> dict:
     print("\ndegenerate data:")
     print(f"  one bending plane: {plane.identifiability.message}")
     print(f"  section 1 never actuated: {idle.identifiability.message}")
-    out["degenerate"] = {"plane": plane.identifiability.unidentifiable, "idle": idle.identifiability.unidentifiable}
+    from ..calibrate import Measurements
+
+    one = synthetic_measurements(robot, 1, 5e-4, seed=3).measurements
+    copies = calibrate(robot, Measurements(pressures=np.repeat(one.pressures, 60, axis=0),
+                                           tip_positions=np.repeat(one.tip_positions, 60, axis=0)))
+    five = synthetic_measurements(robot, 5, 5e-4, seed=6).measurements
+    repeated = calibrate(robot, Measurements(pressures=np.tile(five.pressures, (12, 1)),
+                                             tip_positions=np.tile(five.tip_positions, (12, 1))))
+    print(f"  60 copies of one sample: ok={copies.ok} ({copies.status})")
+    print(f"  5 distinct samples repeated to 60: ok={repeated.ok} ({repeated.status})")
+    out["degenerate"] = {"plane": plane.identifiability.unidentifiable, "idle": idle.identifiability.unidentifiable,
+                         "copies_of_one": copies.status, "five_repeated": repeated.status}
     return out
 
 
