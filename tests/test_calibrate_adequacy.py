@@ -15,7 +15,7 @@ import pytest
 import ccik
 from ccik.calibrate import Measurements, calibrate, synthetic_measurements
 from ccik.calibrate.adequacy import (command_groups, expected_cv_ratio, f_tail, neighbour_correlation,
-                                     noise_from_repeats)
+                                     noise_from_repeats, permutation_moments)
 from ccik.calibrate.fit import group_folds
 from ccik.calibrate.plausibility import implausible_moves
 from ccik.calibrate.result import ParameterEstimate
@@ -79,6 +79,20 @@ def test_neighbour_correlation_separates_noise_from_a_smooth_error():
     _, z_noise = neighbour_correlation(noise, X)
     I, z_smooth = neighbour_correlation(smooth, X)
     assert abs(z_noise) < 3 and z_smooth > 6 and I > 0.3
+
+
+def test_permutation_moments_match_random_permutations():
+    rng = np.random.default_rng(5)
+    G, k = 30, 4
+    r = rng.standard_t(4, size=(G, 3)) + np.array([0.0, 1.0, 0.0]) * rng.normal(size=(G, 1))
+    r -= r.mean(axis=0)
+    nb = np.array([rng.choice(np.delete(np.arange(G), i), k, replace=False) for i in range(G)])
+    a, b = np.repeat(np.arange(G), k), nb.ravel()
+    samples = np.array([np.sum(r[p[a]] * r[p[b]]) for p in (rng.permutation(G) for _ in range(40000))])
+    mean, var = permutation_moments(r, a, b)
+    sd = np.sqrt(var)
+    assert abs(samples.mean() - mean) < 4 * sd / np.sqrt(samples.size)
+    assert samples.std() == pytest.approx(sd, rel=0.03)  # Monte Carlo error of an sd: ~0.4 %, heavy tails
 
 
 def test_expected_cv_ratio_is_the_linear_least_squares_value():

@@ -72,7 +72,6 @@ def _ipopt(result, data, problem, kept, theta0):
 
 
 def run(args) -> dict:
-    from ..calibrate import calibrate, synthetic_measurements
     from ..robot_file import load_robot
 
     info = machine_info()
@@ -81,12 +80,24 @@ def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     out: dict = {"machine": info, "robot": robot.name, "fits": {}}
     print(f"robot {robot.name}, model allen, synthetic data (0.5 mm noise, the generator's perturbations); "
-          "times per fit without cross-validation [ms]")
+          "times per fit without cross-validation [ms], one BLAS thread for every row")
     print(f"{'':<52s} {'median':>9s} {'p5':>9s} {'p95':>9s}   rms [mm]  ratio vs ccik")
     try:
         from scipy.optimize import least_squares
     except ImportError:  # pragma: no cover
         least_squares = None
+    from ..calibrate.blas import single_blas_thread
+
+    with single_blas_thread():  # every row as calibrate runs: one BLAS thread (the section below)
+        _fits(robot, quick, least_squares, out)
+    out["blas_threads"] = blas_threads(robot, quick)
+    out["acceptance"] = acceptance(robot, quick)
+    return out
+
+
+def _fits(robot, quick, least_squares, out):
+    from ..calibrate import calibrate, synthetic_measurements
+
     for n in (60, 1000):
         syn = synthetic_measurements(robot, n, 5e-4, seed=1)
         data = syn.measurements
@@ -128,9 +139,6 @@ def run(args) -> dict:
         st, res_cv = _timed(lambda: calibrate(robot, data), 1 if n == 1000 else reps)
         print(f"  {'with 5-fold cross-validation (6 fits)':<50s} {st['median'] * 1e3:9.2f}")
         out["fits"][n]["with_cv_seconds"] = st
-    out["blas_threads"] = blas_threads(robot, quick)
-    out["acceptance"] = acceptance(robot, quick)
-    return out
 
 
 def blas_threads(robot, quick: bool = False, n: int = 1000) -> dict:

@@ -14,9 +14,9 @@ Three tests, each on the fitted residuals r (predicted − measured tips [m]):
   fitted model's tip position, a function of the command: in the 9-D command space samples are
   too sparse to have near neighbours), over the mean squared residual (a Moran's I over the
   k-nearest-neighbour graph). Its null distribution is that of the same graph with the residuals
-  permuted among the commands (seeded), and the verdict uses the standardised value
-  z = (I − mean) / sd of that permutation distribution. The fit itself makes neighbouring
-  residuals slightly anti-correlated (r = (I − H)ε), so the permutation null is conservative.
+  permuted among the commands; the verdict uses the standardised value z = (I − mean) / sd from
+  that distribution's exact mean and variance (permutation_moments). The fit itself makes
+  neighbouring residuals slightly anti-correlated (r = (I − H)ε), so the null is conservative.
 - **Cross-validated against in-sample RMS.** For a linear least-squares fit of p parameters to m
   coordinates, E[in-sample SS] = σ²(m − p) and a held-out coordinate errs by σ²(1 + p/m_train):
   the expected ratio is √((1 + p/m_train)/(1 − p/m)). Far above it (RATIO_FACTOR times) means
@@ -40,7 +40,6 @@ MIN_PURE_ERROR_DOF = 6
 # of 3e-5 (the permutation null is near normal for tens of commands or more).
 NEIGHBOURS = 5
 NEIGHBOUR_Z = 4.0
-PERMUTATIONS = 500
 MIN_DISTINCT_FOR_NEIGHBOURS = 12
 # Cross-validated RMS more than this factor above the ratio the parameter count predicts.
 RATIO_FACTOR = 2.0
@@ -96,7 +95,7 @@ class Adequacy:
             out.append("no repeated commands: the noise is not measured by the data")
         if math.isfinite(self.neighbour_z):
             out.append(f"neighbouring residuals: correlation {self.neighbour_correlation:+.3f}, z = "
-                       f"{self.neighbour_z:.2f} against {PERMUTATIONS} permutations (threshold {NEIGHBOUR_Z:g})")
+                       f"{self.neighbour_z:.2f} against the residuals permuted among the commands (threshold {NEIGHBOUR_Z:g})")
         if math.isfinite(self.cv_ratio):
             out.append(f"cross-validated / in-sample RMS {self.cv_ratio:.3g} (the parameter count predicts "
                        f"{self.cv_ratio_expected:.3g}; threshold {RATIO_FACTOR:g}× that)")
@@ -157,35 +156,64 @@ def lack_of_fit(residuals: np.ndarray, labels: np.ndarray, n_params: int, pure_s
     return F, f_tail(F, df_lof, pure_dof), (df_lof, pure_dof)
 
 
-def neighbour_correlation(residuals: np.ndarray, positions: np.ndarray, k: int = NEIGHBOURS,
-                          permutations: int = PERMUTATIONS, seed: int = 0) -> tuple[float, float]:
-    """(I, z): Moran's I of residuals (G, 3) over the k-nearest-neighbour graph of positions
-    (G, d), and its standardised value against the permutation null (seeded)."""
+def neighbour_correlation(residuals: np.ndarray, positions: np.ndarray, k: int = NEIGHBOURS) -> tuple[float, float]:
+    """(I, z): Moran's I of residuals (G, c) over the k-nearest-neighbour graph of positions
+    (G, d), and its standardised value z = (I − E)/sd under the permutation null (the residuals
+    shuffled among the commands), from that distribution's exact mean and variance."""
     r = np.asarray(residuals, dtype=float)
     X = np.asarray(positions, dtype=float)
     G = r.shape[0]
     k = min(k, G - 1)
-    if k < 1:
+    if k < 1 or G < 4:
         return float("nan"), float("nan")
-    scale = np.maximum(X.std(axis=0), 1e-300)
-    Xs = X / scale
-    D = np.sum((Xs[:, None, :] - Xs[None, :, :]) ** 2, axis=-1)
+    Xs = X / np.maximum(X.std(axis=0), 1e-300)
+    sq = np.sum(Xs * Xs, axis=1)
+    D = sq[:, None] + sq[None, :] - 2.0 * (Xs @ Xs.T)  # squared distances
     np.fill_diagonal(D, np.inf)
     nb = np.argpartition(D, k - 1, axis=1)[:, :k]
     a, b = np.repeat(np.arange(G), k), nb.ravel()
     r = r - r.mean(axis=0)
-    den = float(np.sum(r * r)) / G
+    norms2 = np.sum(r * r, axis=1)
+    den = float(norms2.sum()) / G
     if den <= 0:
         return float("nan"), float("nan")
+    Z = float(np.sum(r[a] * r[b]))
+    mean, var = permutation_moments(r, a, b)
+    E = a.size * den
+    return Z / E, (Z - mean) / math.sqrt(var) if var > 0 else float("nan")
 
-    def stat(rr):
-        return float(np.mean(np.sum(rr[a] * rr[b], axis=1))) / den
 
-    observed = stat(r)
-    rng = np.random.default_rng(seed)
-    null = np.array([stat(r[rng.permutation(G)]) for _ in range(permutations)])
-    sd = float(null.std())
-    return observed, (observed - float(null.mean())) / sd if sd > 0 else float("nan")
+def permutation_moments(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """(mean, variance) of Z = Σ_e ⟨r_π(a_e), r_π(b_e)⟩ over the uniform random permutations π
+    of the G rows of r (centred, (G, c)), for directed edges a_e ≠ b_e without duplicates.
+
+    Z = Σ_{i≠j} s_ij y_ij with s = (w + wᵀ)/2 (w: the edge indicator) and y_ij = ⟨r_i, r_j⟩, both
+    symmetric with zero diagonal. Splitting the pairs of index pairs in E[Z²] by how many
+    indices they share (Mantel 1967; Hubert's quadratic assignment): with S0 = Σ s, A1 = Σ s²,
+    A2 = Σ_i (Σ_j s_ij)², and Y0, B1, B2 the same sums of y,
+    E[Z] = S0·Y0/(n)₂ and E[Z²] = 2A1B1/(n)₂ + 4(A2 − A1)(B2 − B1)/(n)₃
+    + (S0² − 2A1 − 4(A2 − A1))(Y0² − 2B1 − 4(B2 − B1))/(n)₄, (n)_m the falling factorials.
+    """
+    G = r.shape[0]
+    n2, n3, n4 = G * (G - 1), G * (G - 1) * (G - 2), G * (G - 1) * (G - 2) * (G - 3)
+    # the graph's sums
+    S0 = float(a.size)
+    edges = set(zip(a.tolist(), b.tolist()))
+    mutual = sum((j, i) in edges for i, j in edges)
+    A1 = mutual + 0.5 * (a.size - mutual)
+    row = 0.5 * (np.bincount(a, minlength=G) + np.bincount(b, minlength=G))
+    A2 = float(np.sum(row**2))
+    # the residuals' sums (zero diagonal of y; the rows of a centred r sum to −‖r_i‖²)
+    norms2 = np.sum(r * r, axis=1)
+    gram = r.T @ r
+    Y0 = float(np.sum(r.sum(axis=0) ** 2) - norms2.sum())
+    B1 = float(np.sum(gram * gram) - np.sum(norms2**2))
+    rowsum = r @ r.sum(axis=0) - norms2
+    B2 = float(np.sum(rowsum**2))
+    mean = S0 * Y0 / n2
+    second = (2.0 * A1 * B1 / n2 + 4.0 * (A2 - A1) * (B2 - B1) / n3
+              + (S0**2 - 2.0 * A1 - 4.0 * (A2 - A1)) * (Y0**2 - 2.0 * B1 - 4.0 * (B2 - B1)) / n4)
+    return mean, max(second - mean**2, 0.0)
 
 
 def expected_cv_ratio(n_coordinates: int, n_params: int, folds: int) -> float:
@@ -225,7 +253,7 @@ def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms
         pbar = np.zeros((G, 3))
         np.add.at(pbar, labels, np.asarray(predicted, float))
         pbar /= counts[:, None]
-        I, z = neighbour_correlation(rbar, pbar, seed=seed)
+        I, z = neighbour_correlation(rbar, pbar)
         out.neighbour_correlation, out.neighbour_z = I, z
         if math.isfinite(z) and z > NEIGHBOUR_Z:
             out.evidence.append(
