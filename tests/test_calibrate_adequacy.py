@@ -281,3 +281,23 @@ def test_outliers_under_a_robust_loss_are_not_taken_for_lack_of_fit():
     assert robust.ok, robust.message
     assert robust.adequacy.lack_of_fit_p > 1e-3
     assert linear.adequacy.lack_of_fit_p < robust.adequacy.lack_of_fit_p  # the outliers weigh on a linear fit
+
+
+def test_every_failed_leave_one_out_fold_is_named():
+    from types import SimpleNamespace
+
+    from ccik.calibrate.table3 import _held_out_errors
+
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = sample_pressures(OCTARM, 6, np.random.default_rng(2))
+    model = ccik.make_model(OCTARM, "allen")
+    tips = np.array([model.fk(OCTARM.lengths_from_pressures(p))[:3, 3] for p in P])  # the nominal robot exactly
+    tips[0] += [10.0, 0.0, 0.0]  # far beyond half the robot's length: every fold that trains on it fails
+    measured = SimpleNamespace(configurations=[f"CFG{k}" for k in range(6)])
+    failures = {}
+    errors, _ = _held_out_errors("allen", {}, OCTARM, None, None, P, tips, list(range(6)), measured, failures)
+    assert np.isfinite(errors).all()  # no fold is dropped from the mean
+    assert failures["allen"].startswith("5 of 6 leave-one-out fits failed")
+    for k in range(1, 6):
+        assert f"CFG{k} left out" in failures["allen"]

@@ -96,12 +96,15 @@ def _held_out_errors(name, opts, robot, data, parameters, P, tips, rows, measure
         raise ValueError(f"leave-one-out calibration needs at least 4 measured configurations, got {len(rows)}")
     chosen = parameters or LEAVE_ONE_OUT_PARAMETERS
     errors = np.empty(len(rows))
+    failed = []
     for k in range(len(rows)):
         train = [j for j in range(len(rows)) if j != k]
         sub = Measurements(pressures=P[train], tip_positions=tips[train], source="measured configurations")
         result = calibrate(robot, sub, model=name, parameters=chosen, base_pose=np.eye(4), cv_folds=0, **opts)
-        if not result.ok:
-            failures[name] = f"{measured.configurations[k]} left out: {result.message}"
+        if not result.ok:  # every failed fold is named (its error stays in the mean, flagged)
+            failed.append(f"{measured.configurations[k]} left out: {result.message}")
         errors[k] = np.linalg.norm(result.predict(pressures=P[k:k + 1])[0] - tips[k])
+    if failed:
+        failures[name] = f"{len(failed)} of {len(rows)} leave-one-out fits failed: " + " | ".join(failed)
     method = f"leave-one-out over the {len(rows)} measured configurations, parameters {', '.join(chosen)}"
     return errors, method
