@@ -301,3 +301,17 @@ def test_every_failed_leave_one_out_fold_is_named():
     assert failures["allen"].startswith("5 of 6 leave-one-out fits failed")
     for k in range(1, 6):
         assert f"CFG{k} left out" in failures["allen"]
+
+
+def test_a_cross_validated_rms_far_above_the_in_sample_one_is_evidence():
+    from ccik.calibrate.adequacy import assess
+
+    rng = np.random.default_rng(3)
+    tips, r = rng.normal(size=(60, 3)), 5e-4 * rng.normal(size=(60, 3))
+    labels = np.arange(60)
+    expected = expected_cv_ratio(180, 20, 5)
+    rms = float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
+    fine = assess(tips, r, tips + r, labels, 20, 1.5 * expected * rms, rms, 5)
+    over = assess(tips, r, tips + r, labels, 20, 2.5 * expected * rms, rms, 5)
+    assert not fine.inadequate and fine.cv_ratio == pytest.approx(1.5 * expected)
+    assert over.inadequate and "model error or overfitting" in over.evidence[0]

@@ -6,13 +6,14 @@ tips (`calibrate`), with identifiability, standard errors and cross-validation.
     print(result.summary()); result.save("fitted.toml"); result.plot("calibration.png")
 """
 
+from .adequacy import Adequacy
 from .fit import calibrate
 from .measurements import Measurements, load_measurements, write_measurements_csv
 from .parameters import DEFAULT_PARAMETERS, GROUPS, layout_for
 from .result import CalibrationResult, ParameterEstimate
 from .synthetic import SyntheticData, synthetic_measurements
 
-__all__ = ["calibrate", "Measurements", "load_measurements", "write_measurements_csv", "CalibrationResult",
+__all__ = ["calibrate", "Adequacy", "Measurements", "load_measurements", "write_measurements_csv", "CalibrationResult",
            "ParameterEstimate", "SyntheticData", "synthetic_measurements", "layout_for", "DEFAULT_PARAMETERS",
            "GROUPS"]
 
