@@ -315,3 +315,13 @@ def test_a_cross_validated_rms_far_above_the_in_sample_one_is_evidence():
     over = assess(tips, r, tips + r, labels, 20, 2.5 * expected * rms, rms, 5)
     assert not fine.inadequate and fine.cv_ratio == pytest.approx(1.5 * expected)
     assert over.inadequate and "model error or overfitting" in over.evidence[0]
+
+
+def test_nearest_neighbours_in_blocks_match_brute_force():
+    from ccik.calibrate.adequacy import nearest_neighbours
+
+    X = np.random.default_rng(4).normal(size=(50, 3))
+    D = np.linalg.norm(X[:, None] - X[None], axis=-1)
+    np.fill_diagonal(D, np.inf)
+    brute = np.sort(np.argsort(D, axis=1)[:, :3], axis=1)
+    assert (np.sort(nearest_neighbours(X, 3, chunk=7), axis=1) == brute).all()

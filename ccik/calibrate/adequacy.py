@@ -166,12 +166,7 @@ def neighbour_correlation(residuals: np.ndarray, positions: np.ndarray, k: int =
     k = min(k, G - 1)
     if k < 1 or G < 4:
         return float("nan"), float("nan")
-    Xs = X / np.maximum(X.std(axis=0), 1e-300)
-    sq = np.sum(Xs * Xs, axis=1)
-    D = sq[:, None] + sq[None, :] - 2.0 * (Xs @ Xs.T)  # squared distances
-    np.fill_diagonal(D, np.inf)
-    nb = np.argpartition(D, k - 1, axis=1)[:, :k]
-    a, b = np.repeat(np.arange(G), k), nb.ravel()
+    a, b = np.repeat(np.arange(G), k), nearest_neighbours(X / np.maximum(X.std(axis=0), 1e-300), k).ravel()
     r = r - r.mean(axis=0)
     norms2 = np.sum(r * r, axis=1)
     den = float(norms2.sum()) / G
@@ -181,6 +176,20 @@ def neighbour_correlation(residuals: np.ndarray, positions: np.ndarray, k: int =
     mean, var = permutation_moments(r, a, b)
     E = a.size * den
     return Z / E, (Z - mean) / math.sqrt(var) if var > 0 else float("nan")
+
+
+def nearest_neighbours(X: np.ndarray, k: int, chunk: int = 1024) -> np.ndarray:
+    """(G, k) indices of each row's k nearest other rows of X (G, d), Euclidean; in blocks of
+    rows, so memory stays O(chunk · G)."""
+    G = X.shape[0]
+    sq = np.sum(X * X, axis=1)
+    out = np.empty((G, k), dtype=int)
+    for start in range(0, G, chunk):
+        rows = slice(start, min(start + chunk, G))
+        D = sq[rows, None] + sq[None, :] - 2.0 * (X[rows] @ X.T)  # squared distances
+        D[np.arange(D.shape[0]), np.arange(start, start + D.shape[0])] = np.inf
+        out[rows] = np.argpartition(D, k - 1, axis=1)[:, :k]
+    return out
 
 
 def permutation_moments(r: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
