@@ -236,7 +236,7 @@ def expected_cv_ratio(n_coordinates: int, n_params: int, folds: int) -> float:
 
 
 def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms_after: float,
-           folds: int, seed: int = 0) -> Adequacy:
+           folds: int) -> Adequacy:
     """The evidence for measured tips (N, 3), residuals (N, 3) and predictions (N, 3) [m], with
     the distinct-command labels (N,), the number of fitted parameters and the CV result."""
     tips = np.asarray(tips, dtype=float)

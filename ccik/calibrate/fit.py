@@ -383,8 +383,7 @@ def _calibrate(
         sub_labels = np.unique(labels[rows], return_inverse=True)[1].ravel()
         predicted = residuals_after[rows] + data.tip_positions[rows]
         adequacy = _adequacy.assess(data.tip_positions[rows], residuals_after[rows], predicted, sub_labels, len(kept),
-                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0,
-                                    seed)
+                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0)
     moved = implausible_moves(estimates)
     status_override = None
     if too_few:
