@@ -202,9 +202,9 @@ def test_rod_truth_is_inadequate_for_every_constant_curvature_model(model, opts)
     assert "Can the model explain the data?" in report_markdown(res, None, None)
 
 
-@pytest.mark.parametrize("model", ["allen", "godage"])
-def test_bundled_sag_set_is_inadequate_and_names_the_absorbed_parameters(model):
-    res = calibrate(OCTARM, ccik.load_measurements(DATA / "octarm_sag.csv"), model=model)
+@pytest.mark.parametrize("model,opts", CC_MODELS)
+def test_bundled_sag_set_is_inadequate_and_names_the_absorbed_parameters(model, opts):
+    res = calibrate(OCTARM, ccik.load_measurements(DATA / "octarm_sag.csv"), model=model, **opts)
     assert not res.ok and res.status == "model_inadequate", res.message
     names = [m.split(" ", 1)[0] for m in res.implausible]
     assert "marker_offset[z]" in names and "rest_length[2]" in names  # true marker z +22 mm, fitted -48
