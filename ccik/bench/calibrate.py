@@ -1,11 +1,14 @@
 """`ccik bench calibrate`: calibration fit time for 60 and 1,000 samples beside
 scipy.optimize.least_squares (finite differences, and the same exact Jacobian) and CasADi's
-IPOPT in the same run, then the statistical acceptance runs (coverage of the standard errors
-over 50 seeds, outliers with and without the robust loss, degenerate data).
+IPOPT in the same run; the BLAS thread limit at 1,000 samples (as shipped, the limit lifted, and
+a one-thread process, interleaved, CPU and wall time, load average); then the statistical
+acceptance runs (coverage of the standard errors over 50 seeds, outliers with and without the
+robust loss, degenerate data).
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -69,7 +72,6 @@ def _ipopt(result, data, problem, kept, theta0):
 
 
 def run(args) -> dict:
-    from ..calibrate import calibrate, synthetic_measurements
     from ..robot_file import load_robot
 
     info = machine_info()
@@ -78,12 +80,24 @@ def run(args) -> dict:
     quick = bool(getattr(args, "quick", False))
     out: dict = {"machine": info, "robot": robot.name, "fits": {}}
     print(f"robot {robot.name}, model allen, synthetic data (0.5 mm noise, the generator's perturbations); "
-          "times per fit without cross-validation [ms]")
+          "times per fit without cross-validation [ms], one BLAS thread for every row")
     print(f"{'':<52s} {'median':>9s} {'p5':>9s} {'p95':>9s}   rms [mm]  ratio vs ccik")
     try:
         from scipy.optimize import least_squares
     except ImportError:  # pragma: no cover
         least_squares = None
+    from ..calibrate.blas import single_blas_thread
+
+    with single_blas_thread():  # every row as calibrate runs: one BLAS thread (the section below)
+        _fits(robot, quick, least_squares, out)
+    out["blas_threads"] = blas_threads(robot, quick)
+    out["acceptance"] = acceptance(robot, quick)
+    return out
+
+
+def _fits(robot, quick, least_squares, out):
+    from ..calibrate import calibrate, synthetic_measurements
+
     for n in (60, 1000):
         syn = synthetic_measurements(robot, n, 5e-4, seed=1)
         data = syn.measurements
@@ -125,7 +139,58 @@ def run(args) -> dict:
         st, res_cv = _timed(lambda: calibrate(robot, data), 1 if n == 1000 else reps)
         print(f"  {'with 5-fold cross-validation (6 fits)':<50s} {st['median'] * 1e3:9.2f}")
         out["fits"][n]["with_cv_seconds"] = st
-    out["acceptance"] = acceptance(robot, quick)
+
+
+def blas_threads(robot, quick: bool = False, n: int = 1000) -> dict:
+    """calibrate at n samples: as shipped (one BLAS thread inside), with the limit lifted (the
+    BLAS's own thread count), and inside a process-wide one-thread limit (the reference),
+    interleaved; process CPU time (all threads) and wall time, medians."""
+    from ..calibrate import blas, calibrate, synthetic_measurements
+
+    if not blas.available():
+        print("\nBLAS threads: threadpoolctl is not installed, so calibration runs with the BLAS's own threads "
+              "(pip install threadpoolctl)")
+        return {"available": False}
+    from threadpoolctl import threadpool_limits
+
+    data = synthetic_measurements(robot, n, 5e-4, seed=1).measurements
+    calibrate(robot, data, cv_folds=0)  # built and warm
+    threads = blas.blas_threads()
+
+    def shipped():
+        calibrate(robot, data, cv_folds=0)
+
+    def lifted():
+        with blas.lifted():
+            calibrate(robot, data, cv_folds=0)
+
+    def one_thread():
+        with threadpool_limits(limits=1):
+            calibrate(robot, data, cv_folds=0)
+
+    candidates = {"calibrate as shipped (one BLAS thread inside)": shipped,
+                  f"calibrate with the limit lifted ({threads} BLAS threads)": lifted,
+                  "calibrate in a one-thread process (reference)": one_thread}
+    cpu = {k: [] for k in candidates}
+    wall = {k: [] for k in candidates}
+    load_before = os.getloadavg()
+    for _ in range(2 if quick else 5):
+        for label, fn in candidates.items():  # interleaved: the load drifts alike for all
+            c0, w0 = time.process_time(), time.perf_counter()
+            fn()
+            cpu[label].append(time.process_time() - c0)
+            wall[label].append(time.perf_counter() - w0)
+    load_after = os.getloadavg()
+    ref = "calibrate in a one-thread process (reference)"
+    print(f"\nBLAS threads, {n} samples, no cross-validation; load average {load_before[0]:.2f} before, "
+          f"{load_after[0]:.2f} after, {os.cpu_count()} cores; medians of {len(cpu[ref])} interleaved runs")
+    print(f"  {'':<52s} {'CPU [s]':>9s} {'wall [s]':>9s}  CPU / ref  wall / ref")
+    out = {"load_average": [load_before, load_after], "blas_threads": threads}
+    for label in candidates:
+        c, w = float(np.median(cpu[label])), float(np.median(wall[label]))
+        cr, wr = c / float(np.median(cpu[ref])), w / float(np.median(wall[ref]))
+        print(f"  {label:<52s} {c:9.3f} {w:9.3f}  {cr:8.2f}x  {wr:8.2f}x")
+        out[label] = {"cpu_s": c, "wall_s": w, "cpu_ratio": cr, "wall_ratio": wr}
     return out
 
 
@@ -140,11 +205,12 @@ def acceptance(robot, quick: bool = False) -> dict:
 
     out = {}
     runs = 10 if quick else 50
-    ratios, before, coverage, all_in = [], [], {}, 0
+    ratios, before, coverage, all_in, verdict_ok = [], [], {}, 0, 0
     t0 = time.perf_counter()
     for seed in range(runs):
         syn = synthetic_measurements(robot, 60, 5e-4, seed=100 + seed)
         res = calibrate(robot, syn.measurements, cv_folds=0)
+        verdict_ok += res.ok
         rms, floor = heldout(res, syn.truth, 20_000 + seed)
         ratios.append(rms / floor)
         before.append(res.rms_before)
@@ -164,7 +230,8 @@ def acceptance(robot, quick: bool = False) -> dict:
     print(f"  RMS before calibration: min {min(before) * 1e3:.1f} mm, median {np.median(before) * 1e3:.1f} mm")
     print(f"  truth within 3 standard errors: worst parameter {worst} {cov[worst]:.0%} of runs (target >= 95 %); "
           f"all {len(cov)} at once in {all_in}/{runs} runs")
-    out["runs"] = {"heldout_over_floor": ratios, "rms_before_m": before, "coverage": cov, "all_inside": all_in}
+    print(f"  verdict ok (constant-curvature truth, no cross-validation): {verdict_ok}/{runs} runs")
+    out["runs"] = {"verdict_ok": verdict_ok, "heldout_over_floor": ratios, "rms_before_m": before, "coverage": cov, "all_inside": all_in}
 
     syn = synthetic_measurements(robot, 60, 5e-4, seed=11, outlier_fraction=0.05)
     rows = {}
@@ -184,7 +251,18 @@ def acceptance(robot, quick: bool = False) -> dict:
     print("\ndegenerate data:")
     print(f"  one bending plane: {plane.identifiability.message}")
     print(f"  section 1 never actuated: {idle.identifiability.message}")
-    out["degenerate"] = {"plane": plane.identifiability.unidentifiable, "idle": idle.identifiability.unidentifiable}
+    from ..calibrate import Measurements
+
+    one = synthetic_measurements(robot, 1, 5e-4, seed=3).measurements
+    copies = calibrate(robot, Measurements(pressures=np.repeat(one.pressures, 60, axis=0),
+                                           tip_positions=np.repeat(one.tip_positions, 60, axis=0)))
+    five = synthetic_measurements(robot, 5, 5e-4, seed=6).measurements
+    repeated = calibrate(robot, Measurements(pressures=np.tile(five.pressures, (12, 1)),
+                                             tip_positions=np.tile(five.tip_positions, (12, 1))))
+    print(f"  60 copies of one sample: ok={copies.ok} ({copies.status})")
+    print(f"  5 distinct samples repeated to 60: ok={repeated.ok} ({repeated.status})")
+    out["degenerate"] = {"plane": plane.identifiability.unidentifiable, "idle": idle.identifiability.unidentifiable,
+                         "copies_of_one": copies.status, "five_repeated": repeated.status}
     return out
 
 
