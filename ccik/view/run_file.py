@@ -1,0 +1,177 @@
+"""A tracking run saved for replay: `ccik track --out DIR` writes DIR/<trajectory>.run.json,
+`ccik view --play FILE` and `Viewer.play` read it.
+
+Format (JSON, SI units: m, s, rad; `"format": "ccik-run"`, `"version": 1`):
+  robot: the robot's name; robot_source: the file it was loaded from ("<code>" if built in code);
+  model: the controller's model; trajectory: its name; dt [s];
+  t (N,) [s]; q (N+1, n) [m] (q[k] the state at t_k, q[N] the last command);
+  tip (N, 3), reference (N, 3) [m]; error (N,) [m];
+  obstacles (optional): a list of spheres {"center": [x, y, z], "radius": r} [m], base frame.
+Frame k of a replay shows q[k] with the tip at tip[k].
+No viser here: writing a run needs nothing beyond numpy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "ccik-run"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A sphere [m], base frame."""
+
+    center: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class Run:
+    """A replayable tracking run (see the module docstring for the fields and units)."""
+
+    robot: str
+    model: str
+    trajectory: str
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    tip: np.ndarray
+    reference: np.ndarray
+    error: np.ndarray
+    obstacles: tuple = ()
+    robot_source: str = "<code>"
+    source: str = field(default="<code>", compare=False)
+
+    @property
+    def frames(self) -> int:
+        return int(self.t.size)
+
+
+def run_from_result(result, obstacles=()) -> Run:
+    """The Run of a ccik.control.TrackingResult (and optional obstacles: Obstacle or dicts)."""
+    robot = result.robot
+    return Run(robot.name, result.controller_model, result.trajectory.name, float(result.dt),
+               np.asarray(result.t, float), np.asarray(result.q, float), np.asarray(result.tip, float),
+               np.asarray(result.reference, float), np.asarray(result.error, float),
+               tuple(_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)),
+               getattr(robot, "source", "<code>"))
+
+
+def run_record(run: Run) -> dict:
+    """The JSON object of a Run."""
+    return {
+        "format": FORMAT, "version": VERSION, "units": "SI (m, s, rad)",
+        "robot": run.robot, "robot_source": run.robot_source, "model": run.model,
+        "trajectory": run.trajectory, "dt": run.dt,
+        "t": run.t.tolist(), "q": run.q.tolist(), "tip": run.tip.tolist(),
+        "reference": run.reference.tolist(), "error": run.error.tolist(),
+        "obstacles": [{"center": o.center.tolist(), "radius": o.radius} for o in run.obstacles],
+    }
+
+
+def write_run(result, path, obstacles=()) -> str:
+    """Write a TrackingResult (or a Run) to `path` as a new file renamed into place (never
+    through a link). Returns the path."""
+    run = result if isinstance(result, Run) else run_from_result(result, obstacles)
+    path = Path(path)
+    if path.is_symlink():
+        raise ValueError(f"{path} is a symbolic link; ccik does not write through links")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(run_record(run), f, allow_nan=False)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return str(path)
+
+
+def _array(data: dict, key: str, shape: tuple, where: str) -> np.ndarray:
+    if key not in data:
+        raise ValueError(f"{where}: `{key}` is missing")
+    try:
+        a = np.array(data[key], dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: `{key}` must be an array of numbers") from None
+    want = tuple(a.shape[i] if s == -1 else s for i, s in enumerate(shape)) if a.ndim == len(shape) else shape
+    if a.ndim != len(shape) or a.shape != want:
+        raise ValueError(f"{where}: `{key}` must have shape {_shape_text(shape)}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{where}: `{key}` must be finite (null or NaN found)")
+    return a
+
+
+def _shape_text(shape) -> str:
+    return "(" + ", ".join("N" if s == -1 else str(s) for s in shape) + ")"
+
+
+def _obstacle(o, where: str) -> Obstacle:
+    if isinstance(o, Obstacle):
+        return o
+    if not isinstance(o, dict) or set(o) != {"center", "radius"}:
+        raise ValueError(f"{where} must be a sphere {{\"center\": [x, y, z], \"radius\": r}} [m], got {o!r}")
+    try:
+        c = np.array(o["center"], dtype=float)
+        r = float(o["radius"])
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: center must be three numbers and radius a number [m]") from None
+    if c.shape != (3,) or not np.all(np.isfinite(c)) or not (math.isfinite(r) and r > 0):
+        raise ValueError(f"{where}: center must be three finite numbers and radius positive [m], got {o!r}")
+    return Obstacle(c, r)
+
+
+def load_run(path) -> Run:
+    """Read a run file (the module docstring's format); ValueError naming the field otherwise."""
+    path = Path(path)
+    where = str(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{where}: no such run file (`ccik track TRAJ --out DIR` writes DIR/TRAJ.run.json)") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{where}: not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: a run file holds one JSON object")
+    if data.get("format") != FORMAT:
+        hint = (" (this is the summary of `ccik track --out`; replay its .run.json beside it)"
+                if "verdict" in data else "")
+        raise ValueError(f"{where}: not a ccik run file (`format` must be {FORMAT!r}){hint}")
+    if data.get("version") != VERSION:
+        raise ValueError(f"{where}: run file version {data.get('version')!r} is not supported (this ccik reads {VERSION})")
+    for key in ("robot", "model", "trajectory"):
+        if not isinstance(data.get(key), str):
+            raise ValueError(f"{where}: `{key}` must be a string")
+    try:
+        dt = float(data.get("dt"))
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: `dt` must be a number [s]") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"{where}: `dt` must be positive [s], got {data.get('dt')!r}")
+    t = _array(data, "t", (-1,), where)
+    N = t.size
+    if N == 0:
+        raise ValueError(f"{where}: `t` is empty: a run needs at least one frame")
+    q = _array(data, "q", (N + 1, -1), where)
+    tip = _array(data, "tip", (N, 3), where)
+    reference = _array(data, "reference", (N, 3), where)
+    error = _array(data, "error", (N,), where)
+    obstacles = data.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise ValueError(f"{where}: `obstacles` must be a list of spheres")
+    obs = tuple(_obstacle(o, f"{where}: obstacles[{i}]") for i, o in enumerate(obstacles))
+    source = data.get("robot_source", "<code>")
+    return Run(data["robot"], data["model"], data["trajectory"], dt, t, q, tip, reference, error, obs,
+               source if isinstance(source, str) else "<code>", str(path))

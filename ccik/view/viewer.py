@@ -1,0 +1,406 @@
+"""`Viewer`: a live 3-D view of a continuum robot in the browser (viser), for scripts and notebooks.
+
+    v = Viewer(model)            # serves http://127.0.0.1:8080 (or the next free port); returns at once
+    v.show(q)                    # draw actuator lengths q (n,) [m]
+    T = v.target                 # the draggable target gizmo's pose (4, 4), base frame [m]
+    v.play(result)               # replay a TrackingResult or a saved run (time slider)
+    v.close()
+
+The view draws the robot's base frame as the scene's world frame (z up): lengths in metres.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from . import server as _server
+from .geometry import (POINTS_PER_SECTION, arm_shape, binding, cylinder_mesh, quaternion_wxyz,
+                       rotation_from_wxyz, tube_faces, tube_vertices)
+from .run_file import Run, load_run, run_from_result
+
+BACKBONE_COLOR = (230, 140, 20)  # amber: unlike the red/green/blue of the frames and the gizmo
+COMPARE_COLOR = (90, 120, 230)
+ACTUATOR_COLOR = (60, 70, 90)
+BINDING_COLOR = (220, 20, 20)
+DISK_COLOR = (170, 170, 180)
+REFERENCE_COLOR = (40, 40, 40)
+DISK_THICKNESS_FRACTION = 0.08  # of the disk radius
+
+
+def _robot_length(robot) -> float:
+    return float(sum(s.rest_length for s in robot.sections))
+
+
+class ArmDrawing:
+    """The scene nodes of one arm (backbone tube, actuator paths, disks, tip frame) under `root`."""
+
+    def __init__(self, scene, model, root: str, color=BACKBONE_COLOR, opacity: float | None = None,
+                 points_per_section: int = POINTS_PER_SECTION):
+        self.scene, self.model, self.root = scene, model, root
+        self.points_per_section = points_per_section
+        robot = model.robot
+        self.length = _robot_length(robot)
+        q = robot.rest_lengths
+        shape = arm_shape(model, q, points_per_section)
+        self.shape = shape
+        self._faces = tube_faces(shape.backbone.shape[0])
+        self.backbone = scene.add_mesh_simple(f"{root}/backbone", tube_vertices(shape.backbone, shape.frames, shape.radii),
+                                              self._faces, color=color, opacity=opacity, cast_shadow=False,
+                                              receive_shadow=False)
+        self._segments = [np.stack([a[:-1], a[1:]], axis=1) for a in shape.actuators]
+        self._counts = [s.shape[0] for s in self._segments]
+        width = max(0.15 * min(s.radius for s in robot.sections), 2e-4)
+        self.actuators = scene.add_line_segments(f"{root}/actuators", np.concatenate(self._segments),
+                                                 self._actuator_colors(np.zeros(model.n_actuators, bool)),
+                                                 thickness=width)
+        self.disks = []
+        if shape.disks.shape[0]:
+            v, f = cylinder_mesh()
+            r = float(shape.disk_radii.max())
+            v = v * np.array([r, r, DISK_THICKNESS_FRACTION * r])
+            self.disks = scene.add_batched_meshes_simple(
+                f"{root}/disks", v, f, batched_wxyzs=quaternion_wxyz(shape.disks[:, :3, :3]),
+                batched_positions=shape.disks[:, :3, 3], batched_colors=DISK_COLOR, opacity=opacity,
+                cast_shadow=False, receive_shadow=False)
+        self.tip = scene.add_frame(f"{root}/tip", axes_length=0.08 * self.length, axes_radius=0.006 * self.length,
+                                   origin_radius=0.01 * self.length)
+        self.update(q)
+
+    def _actuator_colors(self, bind: np.ndarray) -> np.ndarray:
+        parts = [np.tile(np.array(BINDING_COLOR if b else ACTUATOR_COLOR, np.uint8), (c, 2, 1))
+                 for b, c in zip(bind, self._counts)]
+        return np.concatenate(parts)
+
+    def update(self, q, bind: np.ndarray | None = None):
+        """Draw lengths q [m]; `bind` (n,) bool colours the actuators at a limit."""
+        shape = arm_shape(self.model, q, self.points_per_section)
+        self.shape = shape
+        self.backbone.vertices = tube_vertices(shape.backbone, shape.frames, shape.radii).astype(np.float32)
+        self.actuators.points = np.concatenate([np.stack([a[:-1], a[1:]], axis=1) for a in shape.actuators]).astype(np.float32)
+        if bind is not None:
+            self.actuators.colors = self._actuator_colors(bind)
+        if self.disks:
+            self.disks.batched_positions = shape.disks[:, :3, 3]
+            self.disks.batched_wxyzs = quaternion_wxyz(shape.disks[:, :3, :3])
+        self.tip.position = shape.tip[:3, 3]
+        self.tip.wxyz = quaternion_wxyz(shape.tip[:3, :3])
+        return shape
+
+    def remove(self):
+        for h in (self.backbone, self.actuators, self.tip, *([self.disks] if self.disks else [])):
+            h.remove()
+
+
+class Viewer:
+    """A live view of `model` (a ccik Model) at http://host:port; returns at once, updated by
+    `show` from the caller's loop (thread-safe). host defaults to 127.0.0.1 (this machine only);
+    another address serves the view (and its controls) to every machine that can reach it.
+    port=None: the first free port from 8080 up; an explicit port in use raises ViewError.
+    """
+
+    def __init__(self, model, host: str = _server.DEFAULT_HOST, port: int | None = None, *,
+                 points_per_section: int = POINTS_PER_SECTION, label: str | None = None):
+        from ..model import Model
+
+        if not isinstance(model, Model):
+            raise ValueError(f"model must be a ccik Model (ccik.make_model), got {type(model).__name__}")
+        self.host = host
+        self._lock = threading.RLock()
+        self._closed = False
+        self._play_thread = None
+        self._play_stop = threading.Event()
+        self._run = None
+        self.server = _server.start(host, port, label or f"ccik · {model.robot.name}")
+        try:
+            self._build(model, points_per_section)
+        except BaseException:
+            _server.stop(self.server)
+            raise
+
+    # --- construction ------------------------------------------------------------------
+    def _build(self, model, points_per_section):
+        s = self.server
+        self.model = model
+        robot = model.robot
+        L = _robot_length(robot)
+        self.scale = L
+        s.scene.set_up_direction("+z")
+        s.scene.add_grid("/ccik/grid", width=1.2 * L, height=1.2 * L, cell_size=L / 10, section_size=L / 2,
+                         position=(0.0, 0.0, 0.0))
+        self.base = s.scene.add_frame("/ccik/base", axes_length=0.15 * L, axes_radius=0.008 * L,
+                                      origin_radius=0.015 * L)
+        self.arm = ArmDrawing(s.scene, model, "/ccik/arm", points_per_section=points_per_section)
+        self.compared: ArmDrawing | None = None
+        self.q = robot.rest_lengths.copy()
+        tip = self.arm.shape.tip
+        self.gizmo = s.scene.add_transform_controls("/ccik/target", scale=0.2 * L, position=tip[:3, 3],
+                                                    wxyz=quaternion_wxyz(tip[:3, :3]), depth_test=False)
+        self.set_camera()
+        self.bars = s.gui.add_html(self._bars_html(self.q), order=1000.0)
+        self.updates = 0  # scene updates sent by show() (each moves the backbone)
+
+    def set_camera(self, position=None, look_at=None):
+        """The camera new browser tabs start with (default: from the front-right, the arm in view)."""
+        L = self.scale
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.45 * L) if look_at is None else tuple(look_at)
+        self.server.initial_camera.position = (0.85 * L, -0.85 * L, 0.75 * L) if position is None else tuple(position)
+
+    # --- the public API ----------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        return _server.url(self.server, self.host)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def show(self, q) -> None:
+        """Draw actuator lengths q (n,) [m] (lengths off the limits are drawn, and their bars
+        flag them). Raises ValueError for non-finite or non-positive lengths."""
+        q = np.array(q, dtype=float)
+        if q.shape != (self.model.n_actuators,):
+            raise ValueError(f"q must have shape ({self.model.n_actuators},), got {q.shape}")
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("the viewer is closed")
+            length_bind, pressure_bind = binding(self.model.robot, q)
+            with self.server.atomic():
+                self.arm.update(q, length_bind | pressure_bind)
+                self.bars.content = self._bars_html(q, length_bind, pressure_bind)
+            self.q = q
+            self.updates += 1
+
+    @property
+    def tip(self) -> np.ndarray:
+        """The drawn tip pose (4, 4) [m], base frame."""
+        return self.arm.shape.tip.copy()
+
+    @property
+    def target(self) -> np.ndarray:
+        """The target gizmo's pose (4, 4) [m], base frame (drag it in the page, or set it)."""
+        T = np.eye(4)
+        T[:3, :3] = rotation_from_wxyz(self.gizmo.wxyz)
+        T[:3, 3] = self.gizmo.position
+        return T
+
+    @target.setter
+    def target(self, value) -> None:
+        a = np.array(value, dtype=float)
+        if a.shape == (3,):
+            if not np.all(np.isfinite(a)):
+                raise ValueError("target position must be finite")
+            self.gizmo.position = a
+            return
+        if a.shape != (4, 4) or not np.all(np.isfinite(a)):
+            raise ValueError(f"target must be a position (3,) or a pose (4, 4) [m], got shape {a.shape}")
+        self.gizmo.position = a[:3, 3]
+        self.gizmo.wxyz = quaternion_wxyz(a[:3, :3])
+
+    def compare(self, model) -> ArmDrawing:
+        """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
+        `show_compared(q)` moves it (it starts at its rest lengths)."""
+        with self._lock:
+            if self.compared is not None:
+                self.compared.remove()
+            self.compared = ArmDrawing(self.server.scene, model, "/ccik/compare", color=COMPARE_COLOR, opacity=0.55,
+                                       points_per_section=self.arm.points_per_section)
+            return self.compared
+
+    def show_compared(self, q) -> None:
+        if self.compared is None:
+            raise RuntimeError("no compared robot: call compare(model) first")
+        with self._lock:
+            self.compared.update(np.asarray(q, float))
+
+    def points(self, points, color=(40, 110, 200), size: float | None = None, name: str = "points"):
+        """A point cloud (N, 3) [m], e.g. a workspace's reachable tips."""
+        p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        return self.server.scene.add_point_cloud(f"/ccik/{name}", p, colors=color, point_size=size or 0.006 * self.scale,
+                                                 point_shape="circle")
+
+    def play(self, result, speed: float = 1.0, start: bool = True, loop: bool = True) -> Run:
+        """Replay a tracking run: a TrackingResult, a Run, or the path of a run file (`ccik track
+        --out` writes DIR/TRAJ.run.json). Draws the reference path, the tip trail coloured by
+        its error, the obstacles, and a time slider; plays in real time × speed in a background
+        thread (start=False: paused). Returns the Run; `seek(k)` shows frame k."""
+        if isinstance(result, Run):
+            run = result
+        elif hasattr(result, "trajectory") and hasattr(result, "tip"):
+            run = run_from_result(result)
+        else:
+            run = load_run(result)
+        n = self.model.n_actuators
+        if run.q.shape[1] != n:
+            raise ValueError(f"the run has {run.q.shape[1]} actuators, the viewer's robot "
+                             f"{self.model.robot.name} has {n}")
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive number, got {speed!r}")
+        self.stop_playback()
+        s = self.server
+        with self._lock:
+            self._run = run
+            self._play_speed = float(speed)
+            self._play_loop = loop
+            scene = s.scene
+            ref = run.reference
+            if len(ref) > 1:
+                scene.add_line_segments("/ccik/play/reference", np.stack([ref[:-1], ref[1:]], 1).astype(np.float32),
+                                        REFERENCE_COLOR, thickness=0.004 * self.scale)
+            seg = np.stack([run.tip[:-1], run.tip[1:]], 1) if len(run.tip) > 1 else np.zeros((0, 2, 3))
+            self._trail_segments = seg.astype(np.float32)
+            self._trail_colors = np.repeat(error_colors(run.error[1:], run.error.max())[:, None, :], 2, axis=1) \
+                if len(seg) else np.zeros((0, 2, 3), np.uint8)
+            self._trail = None
+            for i, o in enumerate(run.obstacles):
+                scene.add_icosphere(f"/ccik/play/obstacle{i}", radius=o.radius, color=(200, 60, 60), opacity=0.45,
+                                    position=tuple(o.center))
+            gui = s.gui
+            if getattr(self, "_play_gui", None):
+                for h in self._play_gui:
+                    h.remove()
+            folder = gui.add_folder("Playback", order=10.0)
+            with folder:
+                self.time_slider = gui.add_slider("time [s]", min=float(run.t[0]), max=float(run.t[-1]) + 1e-9,
+                                                  step=run.dt, initial_value=float(run.t[0]))
+                self.playing = gui.add_checkbox("playing", initial_value=start)
+                self.play_info = gui.add_markdown(f"run **{run.trajectory}**, {run.frames} frames; "
+                                                  f"max error {run.error.max() * 1e3:.3g} mm (trail: green 0 → red max)")
+            self._play_gui = (folder,)
+            self._frame = -1
+
+            @self.time_slider.on_update
+            def _(_event):
+                if not self._seeking:
+                    k = int(round((self.time_slider.value - run.t[0]) / run.dt))
+                    self.seek(k)
+
+            self._seeking = False
+            self.seek(0)
+        self._play_stop.clear()
+        self._play_thread = threading.Thread(target=self._play_loop_run, name="ccik-view-play", daemon=True)
+        self._play_thread.start()
+        return run
+
+    def seek(self, k: int) -> None:
+        """Show frame k of the run being played: its lengths q[k], and the trail up to it."""
+        run = self._run
+        if run is None:
+            raise RuntimeError("nothing is being played: call play() first")
+        k = int(min(max(k, 0), run.frames - 1))
+        with self._lock:
+            self.show(run.q[k])
+            self._frame = k
+            if k > 0 and len(self._trail_segments):
+                pts, cols = self._trail_segments[:k], self._trail_colors[:k]
+                if self._trail is None:
+                    self._trail = self.server.scene.add_line_segments("/ccik/play/trail", pts, cols,
+                                                                      thickness=0.006 * self.scale)
+                else:
+                    self._trail.points, self._trail.colors = pts, cols
+            self._seeking = True
+            try:
+                self.time_slider.value = float(run.t[k])
+            finally:
+                self._seeking = False
+
+    @property
+    def frame(self) -> int:
+        """The run's frame on show (-1: none)."""
+        return getattr(self, "_frame", -1)
+
+    def _play_loop_run(self):
+        run = self._run
+        t0, k0 = time.monotonic(), max(self.frame, 0)
+        while not self._play_stop.wait(1 / 60):
+            if not self.playing.value:
+                t0, k0 = time.monotonic(), max(self.frame, 0)
+                continue
+            k = k0 + int((time.monotonic() - t0) * self._play_speed / run.dt)
+            if k >= run.frames:
+                if not self._play_loop:
+                    self.seek(run.frames - 1)
+                    self.playing.value = False
+                    continue
+                t0, k0, k = time.monotonic(), 0, 0
+            if k != self.frame:
+                try:
+                    self.seek(k)
+                except RuntimeError:  # closed meanwhile
+                    return
+
+    def stop_playback(self):
+        self._play_stop.set()
+        t = self._play_thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=2.0)
+        self._play_thread = None
+
+    def wait_for_client(self, timeout: float) -> bool:
+        """Wait until a browser tab is connected (True) or `timeout` [s] passes (False)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.server.get_clients():
+                return True
+            time.sleep(0.05)
+        return bool(self.server.get_clients())
+
+    def close(self) -> None:
+        """Stop the playback and the server (idempotent)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self.stop_playback()
+        _server.stop(self.server)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # --- the bars ----------------------------------------------------------------------
+    def _bars_html(self, q, length_bind=None, pressure_bind=None) -> str:
+        robot = self.model.robot
+        n = robot.n_actuators
+        length_bind = np.zeros(n, bool) if length_bind is None else length_bind
+        pressure_bind = np.zeros(n, bool) if pressure_bind is None else pressure_bind
+        b = robot.length_limits
+        rows = ["<div style='font: 11px monospace'>"]
+        rows.append("<b>actuator lengths [mm]</b> (limits at the ends; red: at a limit)")
+        for j in range(n):
+            rows.append(_bar(f"l{j + 1}", q[j] * 1e3, b[j, 0] * 1e3, b[j, 1] * 1e3, length_bind[j]))
+        if robot.has_pressure.all():
+            from ..units import PRESSURE_UNITS
+
+            f = PRESSURE_UNITS[robot.pressure_unit]
+            p = robot.pressures_from_lengths(q, allow_outside_limits=True) / f
+            pl = robot.pressure_limits / f
+            rows.append(f"<b>pressures [{robot.pressure_unit}]</b>")
+            for j in range(n):
+                rows.append(_bar(f"p{j + 1}", p[j], pl[j, 0], pl[j, 1], pressure_bind[j]))
+        rows.append("</div>")
+        return "".join(rows)
+
+
+def _bar(label: str, value: float, lo: float, hi: float, bind: bool) -> str:
+    frac = 0.0 if not hi > lo else min(max((value - lo) / (hi - lo), 0.0), 1.0)
+    color = "#dc1414" if bind else "#5577aa"
+    weight = "bold" if bind else "normal"
+    return (f"<div style='display:flex;align-items:center;gap:4px;font-weight:{weight}'>"
+            f"<span style='width:2.2em'>{label}</span>"
+            f"<span style='flex:1;height:8px;background:#ddd;position:relative'>"
+            f"<span style='position:absolute;left:0;top:0;bottom:0;width:{100 * frac:.1f}%;background:{color}'></span>"
+            f"</span><span style='width:9em;text-align:right'>{value:.4g} [{lo:.4g}, {hi:.4g}]</span></div>")
+
+
+def error_colors(error: np.ndarray, largest: float) -> np.ndarray:
+    """(N, 3) uint8 colours of errors [m]: green at 0, yellow at half of `largest`, red at it."""
+    x = np.clip(np.asarray(error, float) / largest, 0.0, 1.0) if largest > 0 else np.zeros(len(error))
+    r = np.clip(2 * x, 0, 1)
+    g = np.clip(2 * (1 - x), 0, 1)
+    return (np.stack([r, g, np.zeros_like(x)], axis=1) * 200 + 30).astype(np.uint8)
