@@ -17,7 +17,7 @@ from pathlib import Path
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
 
-SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench", "batch-ik", "workspace")
+SUBCOMMANDS = ("demo", "fk", "ik", "compare", "track", "codegen", "calibrate", "bench", "batch-ik", "workspace", "view")
 
 
 class Parser(argparse.ArgumentParser):

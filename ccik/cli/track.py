@@ -32,6 +32,7 @@ def register(sub):
     p.add_argument("--out", default=None, metavar="DIR", help="write DIR/<trajectory>.png and DIR/<trajectory>.json")
     p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--view", action="store_true", help="stream the run live to a browser view (needs ccik[view])")
     p.set_defaults(handler=run)
 
 
@@ -85,6 +86,11 @@ def run(args) -> int:
                          f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
     controller = ResolvedRateController(model, dt, solver=args.solver)
+    viewer = None
+    if args.view:  # the plant draws each step, paced in real time (ccik.view.live)
+        from .view import live_view
+
+        viewer, plant = live_view(model, plant, trajectory, dt)
     try:
         result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
                        progress=trajectory.times(dt).size > 2000 or args.out is not None,
@@ -92,7 +98,13 @@ def run(args) -> int:
                        orientation_threshold=args.orientation_threshold)
     except UnreachableTrajectoryError as exc:
         print(f"ccik: tracking refused: {exc}", file=sys.stderr)
+        if viewer is not None:
+            viewer.close()
         return 1
+    except BaseException:
+        if viewer is not None:
+            viewer.close()
+        raise
     summary = result.summary(args.transient)
     paths = {}
     if folder is not None:
@@ -103,9 +115,16 @@ def run(args) -> int:
             paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
             paths["json"] = str(out / f"{tag}.json")
             Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
+            from ..view.run_file import write_run  # the time series, for `ccik view --play`
+
+            paths["run"] = write_run(result, out / f"{tag}.run.json")
     failed = not summary["ok"]
     if args.json:
-        print(dump_json({**summary, **paths}))
+        print(dump_json({**summary, **paths}), flush=True)
+        if viewer is not None:
+            from .view import hold_view
+
+            hold_view(viewer, result, "track")
         if failed:
             print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
         return 1 if failed else 0
@@ -129,6 +148,10 @@ def run(args) -> int:
     for k, pth in paths.items():
         print(f"  wrote {pth}")
     print(f"  verdict: {summary['verdict']}")
+    if viewer is not None:
+        from .view import hold_view
+
+        hold_view(viewer, result, "track")
     if failed:
         print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
         return 1

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 POINTS_PER_SECTION = 100  # backbone samples per section (the streaming load)
-TUBE_SIDES = 12  # vertices around the backbone tube
+TUBE_SIDES = 10  # vertices around the backbone tube
+ACTUATOR_STRIDE = 4  # actuator paths use every 4th backbone sample (they are thin: a smaller stream)
 TUBE_RADIUS_FRACTION = 0.35  # backbone tube radius as a fraction of the section's actuator radius d
 DISK_RADIUS_FRACTION = 1.35  # spacer-disk radius as a fraction of d (the tendons pass inside it)
 
@@ -91,6 +92,7 @@ def arm_shape(model, q, points_per_section: int = POINTS_PER_SECTION) -> ArmShap
     for i, sec in enumerate(robot.sections):
         first = 0 if not sec.extensible else i
         idx = np.arange(first * P, (i + 1) * P + 1)  # backbone indices the path passes
+        idx = np.unique(np.append(idx[::ACTUATOR_STRIDE], idx[-1]))
         F = frames[idx]
         for psi in sec.actuator_angles:
             offset = sec.radius * np.array([math.cos(psi), math.sin(psi), 0.0])

@@ -57,6 +57,7 @@ class ArmDrawing:
         self.actuators = scene.add_line_segments(f"{root}/actuators", np.concatenate(self._segments),
                                                  self._actuator_colors(np.zeros(model.n_actuators, bool)),
                                                  thickness=width)
+        self._bind = np.zeros(model.n_actuators, bool)
         self.disks = []
         if shape.disks.shape[0]:
             v, f = cylinder_mesh()
@@ -81,8 +82,9 @@ class ArmDrawing:
         self.shape = shape
         self.backbone.vertices = tube_vertices(shape.backbone, shape.frames, shape.radii).astype(np.float32)
         self.actuators.points = np.concatenate([np.stack([a[:-1], a[1:]], axis=1) for a in shape.actuators]).astype(np.float32)
-        if bind is not None:
+        if bind is not None and not np.array_equal(bind, self._bind):
             self.actuators.colors = self._actuator_colors(bind)
+            self._bind = np.array(bind)
         if self.disks:
             self.disks.batched_positions = shape.disks[:, :3, 3]
             self.disks.batched_wxyzs = quaternion_wxyz(shape.disks[:, :3, :3])
@@ -170,7 +172,9 @@ class Viewer:
             length_bind, pressure_bind = binding(self.model.robot, q)
             with self.server.atomic():
                 self.arm.update(q, length_bind | pressure_bind)
-                self.bars.content = self._bars_html(q, length_bind, pressure_bind)
+                html = self._bars_html(q, length_bind, pressure_bind)
+                if html != self.bars.content:
+                    self.bars.content = html
             self.q = q
             self.updates += 1
 
@@ -200,6 +204,14 @@ class Viewer:
         self.gizmo.position = a[:3, 3]
         self.gizmo.wxyz = quaternion_wxyz(a[:3, :3])
 
+    def set_model(self, model) -> None:
+        """Draw with another forward model of the same robot (e.g. godage instead of allen)."""
+        if model.n_actuators != self.model.n_actuators:
+            raise ValueError("set_model needs a model of a robot with the same actuators")
+        with self._lock:
+            self.model = self.arm.model = model
+            self.show(self.q)
+
     def compare(self, model) -> ArmDrawing:
         """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
         `show_compared(q)` moves it (it starts at its rest lengths)."""
@@ -215,6 +227,28 @@ class Viewer:
             raise RuntimeError("no compared robot: call compare(model) first")
         with self._lock:
             self.compared.update(np.asarray(q, float))
+
+    def path(self, points, color=REFERENCE_COLOR, name: str = "reference"):
+        """A polyline (N, 3) [m], e.g. a trajectory's reference path."""
+        p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        if len(p) < 2:
+            return None
+        return self.server.scene.add_line_segments(f"/ccik/play/{name}", np.stack([p[:-1], p[1:]], 1), color,
+                                                   thickness=0.004 * self.scale)
+
+    def trail(self, points, color=(30, 160, 60)):
+        """The tip's trail so far (N, 3) [m] (live runs)."""
+        p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        if len(p) < 2:
+            return
+        seg = np.stack([p[:-1], p[1:]], 1)
+        cols = np.tile(np.array(color, np.uint8), (len(seg), 2, 1))
+        h = getattr(self, "_live_trail", None)
+        if h is None:
+            self._live_trail = self.server.scene.add_line_segments("/ccik/live/trail", seg, cols,
+                                                                   thickness=0.006 * self.scale)
+        else:
+            h.points, h.colors = seg, cols
 
     def points(self, points, color=(40, 110, 200), size: float | None = None, name: str = "points"):
         """A point cloud (N, 3) [m], e.g. a workspace's reachable tips."""

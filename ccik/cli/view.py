@@ -1,0 +1,198 @@
+"""`ccik view`: a live 3-D view of a robot in the browser (viser; pip install 'ccik[view]').
+
+The page shows the arm (backbone tube, spacer disks, actuator paths, base and tip frames), a target
+gizmo the arm follows (resolved-rate controller at --rate Hz, or IK on release), FK sliders, and
+the actuator lengths and pressures against their limits. --play replays a saved tracking run,
+--compare overlays a second robot. Serves 127.0.0.1 (this machine) unless --host says otherwise.
+"""
+
+from __future__ import annotations
+
+import ast
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from .common import add_robot_model_args, model_options
+
+
+def register(sub):
+    p = sub.add_parser("view", help="live 3-D view in the browser (needs ccik[view])")
+    add_robot_model_args(p)
+    p.set_defaults(robot=None, model=None)  # octarm and allen, or the --play run's
+    add_view_args(p)
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser tab; print the address")
+    p.add_argument("--play", default=None, metavar="RUN.json",
+                   help="replay a saved tracking run (`ccik track TRAJ --out DIR` writes DIR/TRAJ.run.json)")
+    p.add_argument("--speed", type=float, default=1.0, help="--play: replay speed (1 = real time)")
+    p.add_argument("--compare", default=None, metavar="ROBOT",
+                   help="overlay a second robot (bundled name or TOML), e.g. the nominal one under a fitted one")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+                   help="controller steps per second when the arm follows the target (default 50)")
+    p.set_defaults(handler=run)
+
+
+def add_view_args(p):
+    """--host and --port (also for `ccik track --view` and `ccik workspace --view`)."""
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve the view on (default 127.0.0.1: this machine only; another address, "
+                        "e.g. 0.0.0.0, lets every machine that reaches it see the view and move the arm)")
+    p.add_argument("--port", type=_port, default=None, help="port (default: the first free one from 8080 up)")
+
+
+def _port(text: str) -> int:
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--port needs a whole number, got {text!r}") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"--port must be within 1..65535, got {v}")
+    return v
+
+
+def _model_of_run(text: str) -> tuple[str, dict]:
+    """(name, options) of a run's controller model, as TrackingResult names it ("godage {'order': 4}")."""
+    name, _, rest = text.strip().partition(" ")
+    options = {}
+    rest = rest.split(" [")[0].strip()
+    if rest:
+        try:
+            options = ast.literal_eval(rest)
+        except (ValueError, SyntaxError):
+            options = {}
+    return name, options if isinstance(options, dict) else {}
+
+
+def start_viewer(model, args, what: str):
+    """A Viewer on --host/--port, with the one line that says where (and what a non-local host exposes)."""
+    from ..view import Viewer
+
+    viewer = Viewer(model, host=args.host, port=args.port)
+    note = "" if args.host in ("127.0.0.1", "localhost", "::1") else (
+        f" (bound to {args.host}: anyone who can reach this address sees the view and can move its controls)")
+    print(f"ccik {what}: serving {viewer.url}{note}", flush=True)
+    return viewer
+
+
+def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
+    """Block until Ctrl-C (or SIGTERM); with until_tabs_close also until the last browser tab
+    closes. A closed tab is one line on stderr, never a traceback."""
+    closed = threading.Event()
+    @viewer.server.on_client_disconnect
+    def _(_client):
+        left = len(viewer.server.get_clients())
+        more = f"; still serving {viewer.url} (Ctrl-C to stop)" if not until_tabs_close else ""
+        print(f"ccik {what}: a browser tab closed ({left} open){more}", file=sys.stderr, flush=True)
+        if until_tabs_close and left == 0:
+            closed.set()
+
+    if until_tabs_close and not viewer.server.get_clients():
+        closed.set()  # the last tab closed before we listened
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while not closed.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        print(f"ccik {what}: stopped", file=sys.stderr, flush=True)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return 0
+
+
+def _interrupt(*_):
+    raise KeyboardInterrupt
+
+
+def run(args) -> int:
+    from ..model import make_model
+    from ..robot_file import load_robot
+    from ..view import load_run
+    from ..view.app import ViewApp
+    from ..view.server import open_browser
+
+    run_data = load_run(args.play) if args.play else None
+    if args.robot is None:
+        source = run_data.robot_source if run_data is not None else None
+        args.robot = source if source and source != "<code>" and Path(source).is_file() else (
+            run_data.robot if run_data is not None else "octarm")
+    options = model_options(args) if args.model is not None else {}
+    if args.model is None:
+        args.model, options = _model_of_run(run_data.model) if run_data is not None else ("allen", {})
+    if not (args.speed > 0 and args.speed < float("inf")):
+        raise ValueError(f"--speed must be a positive number, got {args.speed:g}")
+    robot = load_robot(args.robot)
+    model = make_model(robot, args.model, **options)
+    other = make_model(load_robot(args.compare), args.model, **options) if args.compare else None
+    if other is not None and other.n_actuators != model.n_actuators:
+        raise ValueError(f"--compare {args.compare}: {other.robot.name} has {other.n_actuators} actuators, "
+                         f"{robot.name} {model.n_actuators}: overlaid robots need the same actuators")
+    viewer = start_viewer(model, args, "view")
+    app = None
+    try:
+        if other is not None:
+            viewer.compare(other)
+        if run_data is not None:
+            viewer.play(run_data, speed=args.speed)
+        else:
+            app = ViewApp(viewer, rate=args.rate)
+        if not args.no_browser and not open_browser(viewer.url):
+            print(f"ccik view: open {viewer.url} in a browser", file=sys.stderr, flush=True)
+        return serve(viewer, "view")
+    finally:
+        if app is not None:
+            app.close()
+        viewer.close()
+
+
+def wait_for_browser(viewer, what: str, timeout: float = 15.0) -> bool:
+    """Open a tab (where a display allows) and wait for one to connect, at most `timeout` [s]."""
+    from ..view.server import open_browser
+
+    if not open_browser(viewer.url):
+        print(f"ccik {what}: open {viewer.url} in a browser (starting in {timeout:g} s or when it connects)",
+              file=sys.stderr, flush=True)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if viewer.server.get_clients():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def live_view(model, plant, trajectory, dt: float):
+    """`ccik track --view`: (viewer, plant) where the plant draws each control step, paced in
+    real time; the reference path is drawn first. Waits up to 15 s for a browser tab."""
+    import argparse
+
+    import numpy as np
+
+    from ..view.live import LivePlant
+
+    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), "track")
+    try:
+        times = trajectory.times(dt)
+        viewer.path(np.array([trajectory.reference(float(t)).position for t in times]))
+        wait_for_browser(viewer, "track")
+    except BaseException:
+        viewer.close()
+        raise
+    return viewer, LivePlant(plant if plant is not None else model, viewer, dt)
+
+
+def hold_view(viewer, result, what: str) -> None:
+    """After a streamed run: replay it (time slider) until Ctrl-C or the last tab closes."""
+    try:
+        if viewer.server.get_clients():
+            print(f"ccik {what}: replaying the run at {viewer.url}; close the tab or press Ctrl-C to end",
+                  file=sys.stderr, flush=True)
+            viewer.play(result, start=False)
+            serve(viewer, what, until_tabs_close=True)
+    finally:
+        viewer.close()
