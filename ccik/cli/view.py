@@ -196,3 +196,24 @@ def hold_view(viewer, result, what: str) -> None:
             serve(viewer, what, until_tabs_close=True)
     finally:
         viewer.close()
+
+
+def show_points(model, points, what: str, max_points: int = 200_000) -> None:
+    """`ccik workspace --view`: the point cloud (N, 3) [m] beside the arm at rest, served until
+    Ctrl-C or the last tab closes (at most max_points points, evenly subsampled)."""
+    import argparse
+
+    import numpy as np
+
+    pts = np.asarray(points, float).reshape(-1, 3)
+    if len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), what)
+    try:
+        viewer.points(pts, name="workspace")
+        if wait_for_browser(viewer, what, timeout=60.0):
+            print(f"ccik {what}: {len(pts)} points at {viewer.url}; close the tab or press Ctrl-C to end",
+                  file=sys.stderr, flush=True)
+            serve(viewer, what, until_tabs_close=True)
+    finally:
+        viewer.close()

@@ -41,6 +41,7 @@ def register(sub):
     p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="machine-readable summary")
+    p.add_argument("--view", action="store_true", help="show the reachable tips in a browser view (needs ccik[view])")
     p.set_defaults(handler=run)
 
 
@@ -91,4 +92,8 @@ def run(args) -> int:
     print("tip bounds [m]: " + ", ".join(f"{a} {b[i, 0]:.3f}..{b[i, 1]:.3f}" for i, a in enumerate("xyz")))
     if out is not None:
         print(f"wrote {out / 'workspace.json'}, {out / 'workspace.png'}")
+    if args.view:
+        from .view import show_points
+
+        show_points(model, ws.points, "workspace")
     return 0

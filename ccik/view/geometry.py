@@ -137,8 +137,9 @@ def tube_vertices(points: np.ndarray, frames: np.ndarray, radii: np.ndarray, sid
     """(M·sides + 2, 3) vertices of a tube around `points` (M, 3): rings in each frame's xy-plane
     of radius `radii` (M,), then the two cap centres (first and last point)."""
     a = np.arange(sides) * (2 * math.pi / sides)
-    circle = np.stack([np.cos(a), np.sin(a)], axis=1)  # (sides, 2)
-    ring = np.einsum("sk,mjk->msj", circle, frames[:, :, :2]) * radii[:, None, None]
+    c, s = np.cos(a)[None, :, None], np.sin(a)[None, :, None]
+    r = radii[:, None, None]
+    ring = (r * frames[:, None, :, 0]) * c + (r * frames[:, None, :, 1]) * s  # (M, sides, 3)
     v = (points[:, None, :] + ring).reshape(-1, 3)
     return np.vstack([v, points[0], points[-1]])
 
@@ -190,17 +191,17 @@ def cylinder_mesh(sides: int = 24) -> tuple[np.ndarray, np.ndarray]:
     return v, f.astype(np.uint32)
 
 
-def binding(robot, q, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def binding(robot, q, tol: float = 1e-6, pressures=None) -> tuple[np.ndarray, np.ndarray]:
     """(length_binding, pressure_binding) (n,) bool: actuators within tol of a length bound
     (as a fraction of the bound's span) or of a pressure limit. Pressure flags are False for
-    length-controlled actuators."""
+    length-controlled actuators. pressures: those of q [Pa] if already known."""
     q = np.asarray(q, dtype=float)
     b = robot.length_limits
     span = b[:, 1] - b[:, 0]
     length = (q - b[:, 0] <= tol * span) | (b[:, 1] - q <= tol * span)
     pressure = np.zeros(q.size, dtype=bool)
     if robot.has_pressure.all():
-        p = robot.pressures_from_lengths(q, allow_outside_limits=True)
+        p = robot.pressures_from_lengths(q, allow_outside_limits=True) if pressures is None else pressures
         pl = robot.pressure_limits
         ps = pl[:, 1] - pl[:, 0]
         pressure = (p - pl[:, 0] <= tol * ps) | (pl[:, 1] - p <= tol * ps)

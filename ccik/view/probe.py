@@ -69,6 +69,33 @@ async def _count(ws_url: str, seconds: float, node: str, connect_timeout: float,
     return times
 
 
+async def _first_frame(ws_url: str, timeout: float, linger: float):
+    import websockets
+    import viser
+
+    async with websockets.connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
+                                  open_timeout=timeout, compression=None) as ws:
+        await ws.send(_camera_message())
+        messages = _messages_of(await asyncio.wait_for(ws.recv(), timeout=timeout))
+        end = time.monotonic() + linger  # stay a moment: the server registers the tab on our camera
+        while (left := end - time.monotonic()) > 0:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), timeout=left)
+            except asyncio.TimeoutError:
+                break
+            if isinstance(frame, bytes):
+                messages += _messages_of(frame)
+        return messages
+
+
+def first_frame(url: str, timeout: float = 10.0, linger: float = 1.0) -> list:
+    """Connect as a tab does, read the first frame (the scene so far) and what comes within
+    `linger` [s], and close the tab. Returns the messages (dicts with "type" and, for scene
+    nodes, "name")."""
+    ws_url = url.replace("http://", "ws://").replace("https://", "wss://")
+    return asyncio.run(_first_frame(ws_url, timeout, linger))
+
+
 def count_updates(url: str, seconds: float = 3.0, node: str = BACKBONE_NODE, connect_timeout: float = 10.0,
                   start_after: float = 0.0) -> list:
     """The receive times [s, monotonic] of the updates of scene node `node` that a client of

@@ -142,6 +142,8 @@ class Viewer:
         self.gizmo = s.scene.add_transform_controls("/ccik/target", scale=0.2 * L, position=tip[:3, 3],
                                                     wxyz=quaternion_wxyz(tip[:3, :3]), depth_test=False)
         self.set_camera()
+        self._pressure = bool(robot.has_pressure.all())
+        self._length_limits, self._pressure_limits = robot.length_limits, robot.pressure_limits
         self.bars = s.gui.add_html(self._bars_html(self.q), order=1000.0)
         self.updates = 0  # scene updates sent by show() (each moves the backbone)
 
@@ -166,13 +168,17 @@ class Viewer:
         q = np.array(q, dtype=float)
         if q.shape != (self.model.n_actuators,):
             raise ValueError(f"q must have shape ({self.model.n_actuators},), got {q.shape}")
+        if not (np.all(np.isfinite(q)) and np.all(q > 0)):
+            raise ValueError(f"q: actuator lengths must be finite and positive [m], got {q.tolist()}")
         with self._lock:
             if self._closed:
                 raise RuntimeError("the viewer is closed")
-            length_bind, pressure_bind = binding(self.model.robot, q)
+            robot = self.model.robot
+            p = robot.pressures_from_lengths(q, allow_outside_limits=True) if self._pressure else None
+            length_bind, pressure_bind = binding(robot, q, pressures=p)
             with self.server.atomic():
                 self.arm.update(q, length_bind | pressure_bind)
-                html = self._bars_html(q, length_bind, pressure_bind)
+                html = self._bars_html(q, length_bind, pressure_bind, p)
                 if html != self.bars.content:
                     self.bars.content = html
             self.q = q
@@ -210,7 +216,7 @@ class Viewer:
             raise ValueError("set_model needs a model of a robot with the same actuators")
         with self._lock:
             self.model = self.arm.model = model
-            self.show(self.q)
+            self.show(self.q)  # (the same robot: its limits stay)
 
     def compare(self, model) -> ArmDrawing:
         """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
@@ -398,23 +404,24 @@ class Viewer:
         self.close()
 
     # --- the bars ----------------------------------------------------------------------
-    def _bars_html(self, q, length_bind=None, pressure_bind=None) -> str:
+    def _bars_html(self, q, length_bind=None, pressure_bind=None, pressures=None) -> str:
         robot = self.model.robot
         n = robot.n_actuators
         length_bind = np.zeros(n, bool) if length_bind is None else length_bind
         pressure_bind = np.zeros(n, bool) if pressure_bind is None else pressure_bind
-        b = robot.length_limits
+        b = self._length_limits
         rows = ["<div style='font: 11px monospace'>"]
-        rows.append("<b>actuator lengths [mm]</b> (limits at the ends; red: at a limit)")
+        rows.append(f"<b>actuator lengths [mm]</b>: bar from the lower to the upper limit "
+                    f"({b[0, 0] * 1e3:.4g}–{b[0, 1] * 1e3:.4g} for l1); red: at a limit")
         for j in range(n):
             rows.append(_bar(f"l{j + 1}", q[j] * 1e3, b[j, 0] * 1e3, b[j, 1] * 1e3, length_bind[j]))
         if robot.has_pressure.all():
             from ..units import PRESSURE_UNITS
 
             f = PRESSURE_UNITS[robot.pressure_unit]
-            p = robot.pressures_from_lengths(q, allow_outside_limits=True) / f
-            pl = robot.pressure_limits / f
-            rows.append(f"<b>pressures [{robot.pressure_unit}]</b>")
+            p = (robot.pressures_from_lengths(q, allow_outside_limits=True) if pressures is None else pressures) / f
+            pl = self._pressure_limits / f
+            rows.append(f"<b>pressures [{robot.pressure_unit}]</b> ({pl[0, 0]:.4g}–{pl[0, 1]:.4g} for p1)")
             for j in range(n):
                 rows.append(_bar(f"p{j + 1}", p[j], pl[j, 0], pl[j, 1], pressure_bind[j]))
         rows.append("</div>")
@@ -429,7 +436,8 @@ def _bar(label: str, value: float, lo: float, hi: float, bind: bool) -> str:
             f"<span style='width:2.2em'>{label}</span>"
             f"<span style='flex:1;height:8px;background:#ddd;position:relative'>"
             f"<span style='position:absolute;left:0;top:0;bottom:0;width:{100 * frac:.1f}%;background:{color}'></span>"
-            f"</span><span style='width:9em;text-align:right'>{value:.4g} [{lo:.4g}, {hi:.4g}]</span></div>")
+            f"</span><span style='width:4.5em;text-align:right;white-space:nowrap' title='limits [{lo:.6g}, {hi:.6g}]'>"
+            f"{value:.4g}</span></div>")
 
 
 def error_colors(error: np.ndarray, largest: float) -> np.ndarray:

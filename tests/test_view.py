@@ -1,0 +1,379 @@
+"""ccik.view: the drawn geometry, run files, the Viewer and the `ccik view` command (no browser;
+tests/test_view_browser.py loads the page in Chromium)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.view.geometry import (ACTUATOR_STRIDE, arm_shape, binding, quaternion_wxyz, rotation_from_wxyz, tube_faces,
+                                tube_vertices)
+from ccik.view.run_file import load_run, run_from_result, write_run
+
+ROOT = Path(__file__).resolve().parents[1]
+HAS_VISER = __import__("importlib").util.find_spec("viser") is not None
+needs_viser = pytest.mark.skipif(not HAS_VISER, reason="viser is not installed (pip install 'ccik[view]')")
+
+
+@pytest.fixture(scope="module")
+def octarm():
+    return ccik.make_model(ccik.load_robot("octarm"), "allen")
+
+
+@pytest.fixture(scope="module")
+def tdcr():
+    return ccik.make_model(ccik.load_robot("tdcr2"), "allen")
+
+
+def _bent_octarm(robot):
+    q = robot.rest_lengths.copy()
+    hi = robot.feasible_length_bounds[:, 1]
+    q[[0, 4, 8]] = hi[[0, 4, 8]]
+    q[3] = 0.5 * (robot.rest_lengths[3] + hi[3])
+    return q
+
+
+def _bent_tdcr(robot):
+    q = robot.rest_lengths.copy()
+    d = 0.002
+    q[:3] += [-d, d / 2, d / 2]
+    q[3:] += [d / 2, -d, d / 2]
+    return q
+
+
+# --- geometry ----------------------------------------------------------------------------
+def test_arm_shape_tip_and_backbone_are_the_models(octarm):
+    q = _bent_octarm(octarm.robot)
+    shape = arm_shape(octarm, q)
+    T = octarm.fk(q)
+    assert np.allclose(shape.backbone[-1], T[:3, 3], atol=1e-12)
+    assert np.allclose(shape.tip, T, atol=1e-9)  # the frames' bend reproduces the model's tip rotation
+    assert np.allclose(shape.backbone, octarm.backbone(q, 100), atol=0)
+    assert shape.backbone.shape == (1 + 3 * 100, 3)
+
+
+def test_backbone_frames_are_tangent_rotations(octarm):
+    q = _bent_octarm(octarm.robot)
+    shape = arm_shape(octarm, q)
+    F = shape.frames
+    assert np.allclose(np.einsum("mij,mik->mjk", F, F), np.eye(3), atol=1e-12)
+    chord = np.diff(shape.backbone, axis=0)
+    chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+    mid = F[:-1, :, 2] + F[1:, :, 2]  # the tangent halfway is the chord direction on an arc
+    mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+    assert np.max(np.abs(chord - mid)) < 1e-9
+
+
+def test_muscle_paths_are_as_long_as_their_lengths(octarm):
+    """Each drawn muscle runs at radius d and angle psi_k: its polyline length is the actuator
+    length l_k = s - theta d cos(psi_k - beta) (conventions), to the polyline's chord error."""
+    robot = octarm.robot
+    q = _bent_octarm(robot)
+    shape = arm_shape(octarm, q)
+    assert len(shape.actuators) == robot.n_actuators
+    lengths = np.array([np.linalg.norm(np.diff(a, axis=0), axis=1).sum() for a in shape.actuators])
+    # each muscle is an arc of angle theta (Allen's u, v; conventions) drawn as a polyline of K
+    # equal chords: length l_k·sin(theta/2K)/(theta/2K)
+    K = 100 // ACTUATOR_STRIDE
+    expected = []
+    for i, sec in enumerate(robot.sections):
+        l1, l2, l3 = q[3 * i:3 * i + 3]
+        u, v = (l2 - l3) / (sec.radius * math.sqrt(3)), ((l1 + l2 + l3) / 3 - l1) / sec.radius
+        h = math.hypot(u, v) / (2 * K)
+        expected += [l * math.sin(h) / h for l in (l1, l2, l3)]
+    assert np.allclose(lengths, expected, rtol=1e-9, atol=0)
+    assert not np.allclose(lengths, robot.rest_lengths, rtol=1e-3)  # the bend is visible in them
+
+
+def test_muscles_sit_at_their_radius_and_angle(octarm):
+    robot = octarm.robot
+    q = _bent_octarm(robot)
+    shape = arm_shape(octarm, q)
+    sec = robot.sections[0]
+    for k, psi in enumerate(sec.actuator_angles):
+        start = shape.actuators[k][0]  # at the base, in the base frame
+        assert np.allclose(start, sec.radius * np.array([math.cos(psi), math.sin(psi), 0.0]), atol=1e-15)
+
+
+def test_tendons_run_from_the_base_and_disks_follow_the_backbone(tdcr):
+    robot = tdcr.robot
+    q = _bent_tdcr(robot)
+    shape = arm_shape(tdcr, q)
+    # the distal section's tendons start at the robot's base (they pass through section 1)
+    s2 = robot.sections[1]
+    start = shape.actuators[3][0]
+    assert np.allclose(start, s2.radius * np.array([math.cos(s2.actuator_angles[0]), math.sin(s2.actuator_angles[0]), 0]))
+    lengths = np.array([np.linalg.norm(np.diff(a, axis=0), axis=1).sum() for a in shape.actuators])
+    # a distal tendon's path spans both sections: its own length plus the proximal section's
+    # path at its radius and angle; a proximal tendon's is its own length
+    assert np.allclose(lengths[:3], q[:3], rtol=1e-4)  # tendons bend little here: chord error < 1e-5
+    assert shape.disks.shape[0] == 1 + sum(s.n_disks for s in robot.sections)
+    assert np.allclose(shape.disks[-1], tdcr.fk(q), atol=1e-9)  # the last disk is at the tip
+    assert np.allclose(shape.disks[0], np.eye(4))
+    # every disk centre lies on the backbone polyline
+    for T in shape.disks:
+        assert np.min(np.linalg.norm(shape.backbone - T[:3, 3], axis=1)) < 0.5 * 0.04 / 100 + 1e-12
+
+
+def test_tube_vertices_lie_at_the_radius_around_the_backbone(octarm):
+    q = _bent_octarm(octarm.robot)
+    s = arm_shape(octarm, q)
+    v = tube_vertices(s.backbone, s.frames, s.radii)
+    M = s.backbone.shape[0]
+    ring = v[:-2].reshape(M, -1, 3) - s.backbone[:, None, :]
+    assert np.allclose(np.linalg.norm(ring, axis=2), s.radii[:, None], rtol=1e-12)
+    assert np.allclose(np.einsum("msj,mj->ms", ring, s.frames[:, :, 2]), 0.0, atol=1e-12)  # across the tangent
+    f = tube_faces(M)
+    assert f.max() == v.shape[0] - 1 and f.min() == 0
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        A = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        R = A * np.sign(np.linalg.det(A))
+        assert np.allclose(rotation_from_wxyz(quaternion_wxyz(R)), R, atol=1e-12)
+    assert np.allclose(quaternion_wxyz(np.diag([1.0, -1.0, -1.0])) ** 2, [0, 1, 0, 0])  # 180° about x
+
+
+def test_binding_flags_limits(octarm):
+    robot = octarm.robot
+    q = _bent_octarm(robot)
+    lb, pb = binding(robot, q)
+    b = robot.feasible_length_bounds
+    expect = np.isclose(q, b[:, 0]) | np.isclose(q, b[:, 1])
+    assert lb.tolist() == expect.tolist() and expect.any() and not expect.all()
+    assert pb.tolist() == expect.tolist()  # octarm's length limits are its pressure limits' image
+
+
+# --- run files -----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_run(octarm):
+    from ccik.control import ResolvedRateController, load_trajectory, track
+
+    traj = load_trajectory("circle")
+    c = ResolvedRateController(octarm, 0.01)
+    return track(octarm, traj, c, transient=0.5)
+
+
+def test_run_file_round_trip_keeps_the_series(short_run, tmp_path):
+    path = write_run(short_run, tmp_path / "r.run.json", obstacles=[{"center": [0.1, 0.0, 0.5], "radius": 0.05}])
+    run = load_run(path)
+    assert np.array_equal(run.tip, short_run.tip) and np.array_equal(run.q, short_run.q)
+    assert np.array_equal(run.t, short_run.t) and np.array_equal(run.error, short_run.error)
+    assert run.robot == "octarm" and run.model.startswith("allen") and run.dt == short_run.dt
+    assert len(run.obstacles) == 1 and run.obstacles[0].radius == 0.05
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda d: d.pop("tip"), "tip"), (lambda d: d.__setitem__("q", d["q"][:-1]), "q"),
+    (lambda d: d.__setitem__("obstacles", [{"center": [0, 0], "radius": 1}]), "obstacles[0]"),
+    (lambda d: d.__setitem__("format", "x"), "format"), (lambda d: d.__setitem__("dt", -1), "dt"),
+    (lambda d: d["error"].__setitem__(0, None), "error"),
+])
+def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
+    path = Path(write_run(short_run, tmp_path / "r.run.json"))
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        load_run(path)
+
+
+def test_a_track_summary_is_refused_with_a_pointer(tmp_path):
+    p = tmp_path / "circle.json"
+    p.write_text(json.dumps({"trajectory": "circle", "verdict": "ok"}))
+    with pytest.raises(ValueError, match=r"\.run\.json"):
+        load_run(p)
+
+
+def test_write_run_never_writes_through_a_link(short_run, tmp_path):
+    target = tmp_path / "elsewhere.json"
+    target.write_text("keep")
+    link = tmp_path / "r.run.json"
+    link.symlink_to(target)
+    with pytest.raises(ValueError, match="link"):
+        write_run(short_run, link)
+    assert target.read_text() == "keep"
+
+
+# --- the Viewer (a server, no browser) ------------------------------------------------------
+@pytest.fixture
+def viewer(octarm):
+    from ccik.view import Viewer
+
+    v = Viewer(octarm)
+    try:
+        yield v
+    finally:
+        v.close()
+
+
+@needs_viser
+def test_viewer_shows_lengths_and_reads_and_writes_the_target(viewer, octarm):
+    q = _bent_octarm(octarm.robot)
+    viewer.show(q)
+    assert np.allclose(viewer.tip, octarm.fk(q), atol=1e-9)
+    v = np.asarray(viewer.arm.backbone.vertices)
+    assert np.allclose(v[-1], octarm.fk(q)[:3, 3], atol=1e-6)  # the streamed mesh's tip cap (float32)
+    viewer.target = [0.1, 0.2, 0.5]
+    assert np.allclose(viewer.target[:3, 3], [0.1, 0.2, 0.5])
+    T = octarm.fk(q)
+    viewer.target = T
+    assert np.allclose(viewer.target, T, atol=1e-9)
+    with pytest.raises(ValueError, match="shape"):
+        viewer.show(q[:3])
+    with pytest.raises(ValueError, match="finite and positive"):
+        viewer.show(np.full(9, np.nan))
+    assert viewer.url.startswith("http://127.0.0.1:")
+
+
+@needs_viser
+def test_viewer_refuses_a_port_in_use_in_one_line(octarm):
+    from ccik.view import Viewer, ViewError
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ViewError, match=f"port {port} on 127.0.0.1 is in use"):
+            Viewer(octarm, port=port)
+
+
+@needs_viser
+def test_playback_frames_have_the_run_files_tips(viewer, short_run, tmp_path):
+    run = load_run(write_run(short_run, tmp_path / "r.run.json"))
+    played = viewer.play(tmp_path / "r.run.json", start=False)
+    assert played.frames == run.frames
+    for k in (0, 1, run.frames // 3, run.frames - 1):
+        viewer.seek(k)
+        assert viewer.frame == k
+        assert np.allclose(viewer.tip[:3, 3], run.tip[k], atol=1e-12, rtol=0)  # the JSON's tip
+        assert np.allclose(np.asarray(viewer.arm.backbone.vertices)[-1], run.tip[k], atol=1e-6)
+        assert viewer.time_slider.value == pytest.approx(run.t[k])
+
+
+@needs_viser
+def test_playback_plays_in_time(viewer, short_run):
+    viewer.play(short_run, speed=4.0, loop=False)
+    deadline = time.monotonic() + 10
+    while viewer.playing.value and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert viewer.frame == short_run.t.size - 1
+
+
+@needs_viser
+def test_compare_overlays_a_second_robot(viewer, octarm):
+    import dataclasses
+
+    from ccik.robot import Robot
+
+    r = octarm.robot  # a "fitted" robot: sections 2 % longer
+    longer = Robot([dataclasses.replace(s, rest_length=1.02 * s.rest_length) for s in r.sections], name="fitted")
+    other = ccik.make_model(longer, "allen")
+    drawing = viewer.compare(other)
+    q = _bent_octarm(r)
+    viewer.show_compared(q)
+    assert np.allclose(drawing.shape.tip, other.fk(q), atol=1e-9)
+    assert not np.allclose(drawing.shape.tip, viewer.tip, atol=1e-3)  # the two arms differ
+
+
+# --- the command ---------------------------------------------------------------------------
+def _env():
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "BROWSER")}
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _wait_for_url(proc, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if "serving http://" in line:
+            return line.split("serving ", 1)[1].split()[0]
+        if not line and proc.poll() is not None:
+            break
+    raise AssertionError(f"no address printed within {timeout:g} s (exit {proc.poll()})")
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+@needs_viser
+def test_cli_refuses_a_port_in_use_in_one_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        p = subprocess.run([sys.executable, "-m", "ccik", "view", "--no-browser", "--port", str(port)],
+                           capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1
+    assert p.stderr.strip().splitlines() == [
+        f"ccik: error: port {port} on 127.0.0.1 is in use (another `ccik view`?); choose another with --port, "
+        "or leave --port out to take a free one"]
+
+
+@needs_viser
+def test_cli_closed_tab_is_one_line_and_sigterm_stops(tmp_path):
+    from ccik.view.probe import first_frame
+
+    proc = subprocess.Popen([sys.executable, "-m", "ccik", "view", "--no-browser"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        url = _wait_for_url(proc, 120)
+        assert url.startswith("http://127.0.0.1:")
+        first = first_frame(url, timeout=30)  # a tab opens, receives the scene, and closes
+        assert "/ccik/arm/backbone" in {m.get("name") for m in first}
+        time.sleep(2.0)  # the server's disconnect callback prints the line
+    finally:
+        _stop(proc)
+    err = proc.stderr.read()
+    assert proc.returncode == 0
+    assert "Traceback" not in err
+    assert "ccik view: a browser tab closed (0 open); still serving" in err
+    assert err.strip().splitlines()[-1] == "ccik view: stopped"
+
+
+@needs_viser
+def test_cli_compare_needs_the_same_actuators():
+    p = subprocess.run([sys.executable, "-m", "ccik", "view", "--no-browser", "--robot", "octarm",
+                        "--compare", "tdcr2"], capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1 and "same actuators" in p.stderr and "Traceback" not in p.stderr
+
+
+@needs_viser
+@pytest.mark.slow
+def test_track_view_streams_at_least_30_updates_per_second():
+    """`ccik track circle --view`: a websocket client (ccik.view.probe, viser's protocol) counts
+    the backbone's scene updates it receives over 3 s of the run."""
+    from ccik.view.probe import count_updates
+
+    proc = subprocess.Popen([sys.executable, "-m", "ccik", "track", "circle", "--view"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        url = _wait_for_url(proc, 120)
+        times = count_updates(url, seconds=3.0, connect_timeout=60, start_after=0.5)
+        out, err = proc.communicate(timeout=120)  # the run ends; the tab closed: the command ends
+    finally:
+        _stop(proc)
+    assert len(times) / 3.0 >= 30, f"{len(times)} updates in 3 s"
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "verdict: ok" in out
