@@ -69,9 +69,9 @@ class ViewApp:
         def _(_e):
             self._change_model(self.model_choice.value)
 
-        @viewer.gizmo.on_drag_end
-        def _(_e):
-            if self.mode.value == MODES[1]:
+        @viewer.gizmo.on_update
+        def _(event):
+            if self.mode.value == MODES[1] and getattr(event, "phase", "end") == "end":  # let go
                 self.solve_ik()
 
         @reset.on_click

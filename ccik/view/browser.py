@@ -53,6 +53,7 @@ def screenshot(url: str, out, width: int = 1280, height: int = 800, budget_ms: i
         fd, tmp_out = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
         os.close(fd)
         shutil.copyfile(shot, tmp_out)
+        os.chmod(tmp_out, 0o666 & ~_umask())  # mkstemp makes 0600; a user's file gets the usual mode
         os.replace(tmp_out, out)
     return out
 
@@ -64,3 +65,9 @@ def read_png(path):
 
     a = np.asarray(iio.imread(path))
     return a[..., :3] if a.ndim == 3 else np.repeat(a[..., None], 3, axis=2)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

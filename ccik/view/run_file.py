@@ -89,6 +89,7 @@ def write_run(result, path, obstacles=()) -> str:
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(run_record(run), f, allow_nan=False)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a user's file gets the usual mode
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -175,3 +176,9 @@ def load_run(path) -> Run:
     source = data.get("robot_source", "<code>")
     return Run(data["robot"], data["model"], data["trajectory"], dt, t, q, tip, reference, error, obs,
                source if isinstance(source, str) else "<code>", str(path))
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

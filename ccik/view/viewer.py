@@ -430,11 +430,12 @@ class Viewer:
 
 def _bar(label: str, value: float, lo: float, hi: float, bind: bool) -> str:
     frac = 0.0 if not hi > lo else min(max((value - lo) / (hi - lo), 0.0), 1.0)
-    color = "#dc1414" if bind else "#5577aa"
+    # a binding limit: the whole track turns red (a bar at its lower limit has no fill to colour)
+    color, track, text = ("#dc1414", "#f3b4b4", "#c00000") if bind else ("#5577aa", "#ddd", "inherit")
     weight = "bold" if bind else "normal"
-    return (f"<div style='display:flex;align-items:center;gap:4px;font-weight:{weight}'>"
+    return (f"<div style='display:flex;align-items:center;gap:4px;font-weight:{weight};color:{text}'>"
             f"<span style='width:2.2em'>{label}</span>"
-            f"<span style='flex:1;height:8px;background:#ddd;position:relative'>"
+            f"<span style='flex:1;height:8px;background:{track};position:relative'>"
             f"<span style='position:absolute;left:0;top:0;bottom:0;width:{100 * frac:.1f}%;background:{color}'></span>"
             f"</span><span style='width:4.5em;text-align:right;white-space:nowrap' title='limits [{lo:.6g}, {hi:.6g}]'>"
             f"{value:.4g}</span></div>")
