@@ -377,3 +377,107 @@ def test_track_view_streams_at_least_30_updates_per_second():
     assert len(times) / 3.0 >= 30, f"{len(times)} updates in 3 s"
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "verdict: ok" in out
+
+
+@needs_viser
+def test_playback_draws_the_runs_obstacles(viewer, short_run):
+    from ccik.view import Obstacle, run_from_result
+
+    run = run_from_result(short_run, obstacles=[Obstacle(np.array([0.1, 0.0, 0.5]), 0.05),
+                                                {"center": [-0.1, 0.0, 0.4], "radius": 0.03}])
+    viewer.play(run, start=False)
+    from ccik.view.probe import first_frame
+
+    messages = first_frame(viewer.url, timeout=30, linger=0.2)  # what a tab receives
+    spheres = {m["name"]: m for m in messages if str(m.get("name", "")).startswith("/ccik/play/obstacle")}
+    assert set(spheres) == {"/ccik/play/obstacle0", "/ccik/play/obstacle1"}
+    assert "/ccik/play/reference" in {m.get("name") for m in messages}
+
+
+# --- the page's behaviour (ViewApp), without a browser ---------------------------------------
+@needs_viser
+def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
+    from ccik.view.app import ViewApp
+
+    app = ViewApp(viewer, rate=50)
+    try:
+        goal = np.array([0.30, 0.15, 0.62])
+        viewer.target = goal
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and np.linalg.norm(viewer.tip[:3, 3] - goal) > 1e-4:
+            time.sleep(0.05)
+        assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-4
+        assert np.allclose(viewer.tip, octarm.fk(viewer.q), atol=1e-9)
+        octarm.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
+    finally:
+        app.close()
+
+
+@needs_viser
+def test_ik_on_release_and_fk_sliders(tdcr):
+    from ccik.view import Viewer
+    from ccik.view.app import MODES, ViewApp
+
+    v = Viewer(tdcr)
+    app = ViewApp(v)
+    try:
+        app.mode.value = MODES[1]
+        robot = tdcr.robot
+        goal = tdcr.fk(_bent_tdcr(robot))[:3, 3]
+        v.target = goal
+        r = app.solve_ik()
+        assert r.success and np.linalg.norm(v.tip[:3, 3] - goal) < 1e-5
+        app.mode.value = MODES[2]
+        app._sync_sliders()
+        before = v.q.copy()
+        app.sliders[0].value = before[0] * 1e3 - 1.0  # 1 mm shorter
+        app._slider_moved(0)
+        q = v.q
+        assert q[0] == pytest.approx(before[0] - 1e-3, abs=1e-12)
+        assert q[:3].sum() == pytest.approx(3 * robot.sections[0].rest_length, abs=1e-12)  # inextensible
+        assert np.allclose(q[3:], before[3:])
+    finally:
+        app.close()
+        v.close()
+
+
+# --- run files from the command line, and the other commands' --view ---------------------------
+@needs_viser
+def test_track_out_writes_a_run_that_view_play_serves(tmp_path):
+    from ccik.view.probe import first_frame
+
+    p = subprocess.run([sys.executable, "-m", "ccik", "track", "circle", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=300, env=_env())
+    assert p.returncode == 0, p.stderr
+    run_path = tmp_path / "out" / "circle.run.json"
+    run = load_run(run_path)
+    summary = json.loads((tmp_path / "out" / "circle.json").read_text())
+    assert run.frames == summary["steps"]
+    assert np.sqrt(np.mean(run.error[run.t >= 1.0] ** 2)) == pytest.approx(summary["rms_error_m"], rel=1e-12)
+    proc = subprocess.Popen([sys.executable, "-m", "ccik", "view", "--no-browser", "--play", str(run_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        url = _wait_for_url(proc, 120)
+        names = {m.get("name") for m in first_frame(url, timeout=30)}
+        assert {"/ccik/play/reference", "/ccik/arm/backbone"} <= names
+    finally:
+        _stop(proc)
+    err = proc.stderr.read()
+    assert proc.returncode == 0 and "Traceback" not in err
+
+
+@needs_viser
+def test_workspace_view_serves_the_point_cloud_until_the_tab_closes():
+    from ccik.view.probe import first_frame
+
+    proc = subprocess.Popen([sys.executable, "-m", "ccik", "workspace", "--samples", "500", "--no-progress",
+                             "--view"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        url = _wait_for_url(proc, 300)
+        names = {m.get("name") for m in first_frame(url, timeout=30)}
+        assert "/ccik/workspace" in names
+        out, err = proc.communicate(timeout=60)  # the tab closed: the command ends by itself
+    finally:
+        _stop(proc)
+    assert proc.returncode == 0 and "Traceback" not in err
+    assert "a browser tab closed (0 open)" in err
