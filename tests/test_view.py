@@ -191,11 +191,24 @@ def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
         load_run(path)
 
 
-def test_a_track_summary_is_refused_with_a_pointer(tmp_path):
+def test_a_track_summary_without_a_run_is_refused_with_a_pointer(tmp_path):
     p = tmp_path / "circle.json"
     p.write_text(json.dumps({"trajectory": "circle", "verdict": "ok"}))
-    with pytest.raises(ValueError, match=r"\.run\.json"):
+    with pytest.raises(ValueError, match="run it again"):
         load_run(p)
+
+
+def test_add_run_keeps_the_summary_and_adds_the_series(short_run, tmp_path):
+    from ccik.view.run_file import add_run
+
+    p = tmp_path / "circle.json"
+    summary = {"trajectory": "circle", "verdict": "ok", "rms_error_m": 1e-6}
+    p.write_text(json.dumps(summary, indent=2))
+    add_run(p, short_run)
+    data = json.loads(p.read_text())
+    assert {k: data[k] for k in summary} == summary
+    run = load_run(p)
+    assert np.array_equal(run.tip, short_run.tip) and np.array_equal(run.q, short_run.q)
 
 
 def test_write_run_never_writes_through_a_link(short_run, tmp_path):
@@ -443,15 +456,17 @@ def test_ik_on_release_and_fk_sliders(tdcr):
 
 # --- run files from the command line, and the other commands' --view ---------------------------
 @needs_viser
-def test_track_out_writes_a_run_that_view_play_serves(tmp_path):
+def test_track_out_saves_the_run_that_view_play_serves(tmp_path):
     from ccik.view.probe import first_frame
 
     p = subprocess.run([sys.executable, "-m", "ccik", "track", "circle", "--out", str(tmp_path / "out")],
                        capture_output=True, text=True, timeout=300, env=_env())
     assert p.returncode == 0, p.stderr
-    run_path = tmp_path / "out" / "circle.run.json"
+    run_path = tmp_path / "out" / "circle.json"
     run = load_run(run_path)
-    summary = json.loads((tmp_path / "out" / "circle.json").read_text())
+    summary = json.loads(run_path.read_text())
+    assert sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith(".")) == [
+        "circle.json", "circle.png"]
     assert run.frames == summary["steps"]
     assert np.sqrt(np.mean(run.error[run.t >= 1.0] ** 2)) == pytest.approx(summary["rms_error_m"], rel=1e-12)
     proc = subprocess.Popen([sys.executable, "-m", "ccik", "view", "--no-browser", "--play", str(run_path)],

@@ -115,9 +115,9 @@ def run(args) -> int:
             paths["plot"] = result.plot(out / f"{tag}.png", args.transient)
             paths["json"] = str(out / f"{tag}.json")
             Path(paths["json"]).write_text(json.dumps(to_jsonable(summary), indent=2))
-            from ..view.run_file import write_run  # the time series, for `ccik view --play`
+            from ..view.run_file import add_run  # the time series too, for `ccik view --play`
 
-            paths["run"] = write_run(result, out / f"{tag}.run.json")
+            add_run(paths["json"], result)
     failed = not summary["ok"]
     if args.json:
         print(dump_json({**summary, **paths}), flush=True)

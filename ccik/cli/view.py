@@ -25,7 +25,7 @@ def register(sub):
     add_view_args(p)
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab; print the address")
     p.add_argument("--play", default=None, metavar="RUN.json",
-                   help="replay a saved tracking run (`ccik track TRAJ --out DIR` writes DIR/TRAJ.run.json)")
+                   help="replay a saved tracking run (the DIR/TRAJ.json of `ccik track TRAJ --out DIR`)")
     p.add_argument("--speed", type=float, default=1.0, help="--play: replay speed (1 = real time)")
     p.add_argument("--compare", default=None, metavar="ROBOT",
                    help="overlay a second robot (bundled name or TOML), e.g. the nominal one under a fitted one")

@@ -1,7 +1,8 @@
-"""A tracking run saved for replay: `ccik track --out DIR` writes DIR/<trajectory>.run.json,
-`ccik view --play FILE` and `Viewer.play` read it.
+"""A tracking run saved for replay: `ccik track --out DIR` puts it under the key "run" of its
+summary DIR/<trajectory>.json; `ccik view --play FILE` and `Viewer.play` read it (from such a
+summary, or from a file holding the run object alone, as `write_run` writes).
 
-Format (JSON, SI units: m, s, rad; `"format": "ccik-run"`, `"version": 1`):
+Format of the run object (JSON, SI units: m, s, rad; `"format": "ccik-run"`, `"version": 1`):
   robot: the robot's name; robot_source: the file it was loaded from ("<code>" if built in code);
   model: the controller's model; trajectory: its name; dt [s];
   t (N,) [s]; q (N+1, n) [m] (q[k] the state at t_k, q[N] the last command);
@@ -83,12 +84,18 @@ def write_run(result, path, obstacles=()) -> str:
     through a link). Returns the path."""
     run = result if isinstance(result, Run) else run_from_result(result, obstacles)
     path = Path(path)
+    _replace(path, json.dumps(run_record(run), allow_nan=False))
+    return str(path)
+
+
+def _replace(path: Path, text: str) -> None:
+    """Write `text` to `path` as a new file renamed into place (never through a link)."""
     if path.is_symlink():
         raise ValueError(f"{path} is a symbolic link; ccik does not write through links")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(run_record(run), f, allow_nan=False)
+            f.write(text)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a user's file gets the usual mode
         os.replace(tmp, path)
     except BaseException:
@@ -97,6 +104,19 @@ def write_run(result, path, obstacles=()) -> str:
         except OSError:
             pass
         raise
+
+
+def add_run(summary_path, result, obstacles=()) -> str:
+    """Add the run's time series under "run" to the summary JSON that `ccik track --out` wrote
+    (the summary stays as it was, indented; the series follow on one line)."""
+    path = Path(summary_path)
+    text = path.read_text().rstrip()
+    if not (text.startswith("{") and text.endswith("}")):
+        raise ValueError(f"{path}: not a JSON object")
+    run = result if isinstance(result, Run) else run_from_result(result, obstacles)
+    series = json.dumps(run_record(run), allow_nan=False)
+    body = text[:-1].rstrip()
+    _replace(path, body + ("," if body != "{" else "") + '\n  "run": ' + series + "\n}\n")
     return str(path)
 
 
@@ -141,13 +161,17 @@ def load_run(path) -> Run:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ValueError(f"{where}: no such run file (`ccik track TRAJ --out DIR` writes DIR/TRAJ.run.json)") from None
+        raise ValueError(f"{where}: no such run file (`ccik track TRAJ --out DIR` writes DIR/TRAJ.json)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{where}: not JSON ({exc})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{where}: a run file holds one JSON object")
+    if "run" in data and "verdict" in data:  # the summary of `ccik track --out`
+        where, data = f"{where}: run", data["run"]
+        if not isinstance(data, dict):
+            raise ValueError(f"{where} must be a JSON object")
     if data.get("format") != FORMAT:
-        hint = (" (this is the summary of `ccik track --out`; replay its .run.json beside it)"
+        hint = (" (a summary of `ccik track --out` from before runs were saved: run it again)"
                 if "verdict" in data else "")
         raise ValueError(f"{where}: not a ccik run file (`format` must be {FORMAT!r}){hint}")
     if data.get("version") != VERSION:

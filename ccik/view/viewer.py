@@ -264,7 +264,7 @@ class Viewer:
 
     def play(self, result, speed: float = 1.0, start: bool = True, loop: bool = True) -> Run:
         """Replay a tracking run: a TrackingResult, a Run, or the path of a run file (`ccik track
-        --out` writes DIR/TRAJ.run.json). Draws the reference path, the tip trail coloured by
+        TRAJ --out DIR` writes it into DIR/TRAJ.json). Draws the reference path, the tip trail coloured by
         its error, the obstacles, and a time slider; plays in real time × speed in a background
         thread (start=False: paused). Returns the Run; `seek(k)` shows frame k."""
         if isinstance(result, Run):
