@@ -496,3 +496,11 @@ def test_workspace_view_serves_the_point_cloud_until_the_tab_closes():
         _stop(proc)
     assert proc.returncode == 0 and "Traceback" not in err
     assert "a browser tab closed (0 open)" in err
+
+
+@needs_viser
+def test_a_host_that_is_not_ours_is_one_line(octarm):
+    from ccik.view import Viewer, ViewError
+
+    with pytest.raises(ViewError, match="not an address of this machine"):
+        Viewer(octarm, host="192.0.2.1")  # TEST-NET-1: never bound here (and nothing is sent)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
 import importlib.util
 import io
@@ -28,13 +29,16 @@ def require_viser():
 
 def port_in_use(host: str, port: int) -> bool:
     """True if `port` on `host` cannot be bound now (SO_REUSEADDR as the server itself sets, so a
-    socket in TIME_WAIT does not count)."""
+    socket in TIME_WAIT does not count). ViewError if `host` is no address of this machine."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
-        except OSError:
+        except OSError as exc:
+            if exc.errno in (errno.EADDRNOTAVAIL, errno.EAFNOSUPPORT):
+                raise ViewError(f"host {host}: not an address of this machine ({exc.strerror}); "
+                                "use 127.0.0.1, or 0.0.0.0 for every interface") from None
             return True
     return False
 
@@ -61,6 +65,8 @@ def start(host: str = DEFAULT_HOST, port: int | None = None, label: str = "ccik"
         if port_in_use(host, port):
             raise ViewError(f"port {port} on {host} is in use (another `ccik view`?); choose another with "
                             "--port, or leave --port out to take a free one")
+    else:
+        port_in_use(host, 0)  # only that the host is ours: viser would try 1000 ports and hang
     with quiet():
         server = viser.ViserServer(host=host, port=DEFAULT_PORT if port is None else port, label=label,
                                    verbose=False)

@@ -282,6 +282,9 @@ class Viewer:
         self.stop_playback()
         s = self.server
         with self._lock:
+            if getattr(self, "_live_trail", None) is not None:  # a streamed run's trail: the replay draws its own
+                self._live_trail.remove()
+                self._live_trail = None
             self._run = run
             self._play_speed = float(speed)
             self._play_loop = loop
@@ -333,6 +336,8 @@ class Viewer:
         k = int(min(max(k, 0), run.frames - 1))
         with self._lock:
             self.show(run.q[k])
+            if self.compared is not None:
+                self.compared.update(run.q[k])
             self._frame = k
             if k > 0 and len(self._trail_segments):
                 pts, cols = self._trail_segments[:k], self._trail_colors[:k]
