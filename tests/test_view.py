@@ -345,6 +345,7 @@ def test_cli_refuses_a_port_in_use_in_one_line():
 
 
 @needs_viser
+@pytest.mark.slow
 def test_cli_closed_tab_is_one_line_and_sigterm_stops(tmp_path):
     from ccik.view.probe import first_frame
 
@@ -456,6 +457,7 @@ def test_ik_on_release_and_fk_sliders(tdcr):
 
 # --- run files from the command line, and the other commands' --view ---------------------------
 @needs_viser
+@pytest.mark.slow
 def test_track_out_saves_the_run_that_view_play_serves(tmp_path):
     from ccik.view.probe import first_frame
 
@@ -482,6 +484,7 @@ def test_track_out_saves_the_run_that_view_play_serves(tmp_path):
 
 
 @needs_viser
+@pytest.mark.slow
 def test_workspace_view_serves_the_point_cloud_until_the_tab_closes():
     from ccik.view.probe import first_frame
 
