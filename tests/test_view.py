@@ -507,3 +507,22 @@ def test_a_host_that_is_not_ours_is_one_line(octarm):
 
     with pytest.raises(ViewError, match="not an address of this machine"):
         Viewer(octarm, host="192.0.2.1")  # TEST-NET-1: never bound here (and nothing is sent)
+
+
+def test_without_viser_the_view_says_how_to_install_it(monkeypatch, octarm):
+    import ccik.view.server as server
+    from ccik.cli import main
+    from ccik.view import Viewer, ViewError
+
+    real = server.importlib.util.find_spec
+    monkeypatch.setattr(server.importlib.util, "find_spec", lambda name, *a: None if name == "viser" else real(name, *a))
+    with pytest.raises(ViewError, match=r"pip install 'ccik\[view\]'"):
+        Viewer(octarm)
+    assert main(["view", "--no-browser"]) == 1
+
+
+def test_workspace_view_and_json_are_refused_together(capsys):
+    from ccik.cli import main
+
+    assert main(["workspace", "--samples", "100", "--view", "--json"]) == 1
+    assert "--view and --json cannot be combined" in capsys.readouterr().err

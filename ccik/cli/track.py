@@ -120,9 +120,11 @@ def run(args) -> int:
             add_run(paths["json"], result)
     failed = not summary["ok"]
     if args.json:
-        print(dump_json({**summary, **paths}), flush=True)
+        print(dump_json({**summary, **paths}))
         if viewer is not None:
             from .view import hold_view
+
+            sys.stdout.flush()
 
             hold_view(viewer, result, "track")
         if failed:

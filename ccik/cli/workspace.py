@@ -51,6 +51,8 @@ def run(args) -> int:
     from ..batch.workspace import check_resolution
 
     n = _count(args.samples)
+    if args.view and args.json:
+        raise ValueError("--view and --json cannot be combined (the view waits for a browser tab; --json is for scripts)")
     folder = None
     if args.out is not None:
         from ..compare import require
