@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 from ..outputs import OutputFolder, atomic_write_text
+from ..view.run_file import summary_with_run
 from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
 
 
@@ -34,6 +35,7 @@ def register(sub):
     p.add_argument("--out", default=None, metavar="DIR", help="write DIR/<trajectory>.png and DIR/<trajectory>.json")
     p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--view", action="store_true", help="stream the run live to a browser view (needs ccik[view])")
     p.set_defaults(handler=run)
 
 
@@ -86,6 +88,11 @@ def run(args) -> int:
                          f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
     controller = ResolvedRateController(model, dt, solver=args.solver)
+    viewer = None
+    if args.view:  # the plant draws each step, paced in real time (ccik.view.live)
+        from .view import live_view
+
+        viewer, plant = live_view(model, plant, trajectory, dt)
     try:
         result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
                        progress=trajectory.times(dt).size > 2000 or args.out is not None,
@@ -93,7 +100,13 @@ def run(args) -> int:
                        orientation_threshold=args.orientation_threshold)
     except UnreachableTrajectoryError as exc:
         print(f"ccik: tracking refused: {exc}", file=sys.stderr)
+        if viewer is not None:
+            viewer.close()
         return 1
+    except BaseException:
+        if viewer is not None:
+            viewer.close()
+        raise
     summary = result.summary(args.transient)
     paths = {}
     if folder is not None:
@@ -102,12 +115,20 @@ def run(args) -> int:
             # a file name, never a path (a trajectory named "../x" must not write beside --out)
             tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
             result.plot(out / f"{tag}.png", args.transient)
-            atomic_write_text(out / f"{tag}.json", json.dumps(to_jsonable(summary), indent=2))
+            # the time series too, for `ccik view --play`
+            atomic_write_text(out / f"{tag}.json",
+                              summary_with_run(json.dumps(to_jsonable(summary), indent=2), result))
         # (each trajectory's files beside those of earlier runs in the same folder)
         paths = {"plot": str(folder.path / f"{tag}.png"), "json": str(folder.path / f"{tag}.json")}
     failed = not summary["ok"]
     if args.json:
         print(dump_json({**summary, **paths}))
+        if viewer is not None:
+            from .view import hold_view
+
+            sys.stdout.flush()
+
+            hold_view(viewer, result, "track")
         if failed:
             print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
         return 1 if failed else 0
@@ -131,6 +152,10 @@ def run(args) -> int:
     for k, pth in paths.items():
         print(f"  wrote {pth}")
     print(f"  verdict: {summary['verdict']}")
+    if viewer is not None:
+        from .view import hold_view
+
+        hold_view(viewer, result, "track")
     if failed:
         print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
         return 1
