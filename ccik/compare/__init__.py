@@ -35,9 +35,11 @@ from .accuracy import AccuracyResult, MeasuredResult, compare_accuracy, compare_
 from .configs import (PAPER_CONFIGS, Configuration, ConfigurationSet, ConfigFileError, Group, load_configurations,
                       load_measured)
 from .cost import CostStudy, ModelCost, cost_study, random_configurations
-from .orders import DEFAULT_ORDERS, QUICK_ORDERS, THRESHOLDS, OrderStudy, order_study
+from .forms import ALLEN_PRINTED, JONES_REWRITTEN, FormModel
+from .orders import DEFAULT_ORDERS, QUICK_ORDERS, THRESHOLDS, OrderGeometryStudy, OrderStudy, order_geometry_study, order_study
 from .sensitivity import SensitivityStudy, sensitivity_study
-from .stability import DISTANCES, QUICK_DISTANCES, StabilityResult, sweep
+from .stability import (DISTANCES, QUICK_DISTANCES, RADICAND_DISTANCES, LiteralSweep, StabilityResult, literal_sweep,
+                        sweep)
 from .variants import JONES_DISK_COUNTS, JonesArcLengths, WalkerFrazelleSpans, jones_arc_lengths, walker_frazelle_spans
 
 # The four models of the comparison, in the seed's order, with their display names.
@@ -45,6 +47,8 @@ MODELS = ("jones", "godage", "allen", "walker_frazelle")
 DISPLAY = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
 JONES_PRINTED = "jones (printed radicand)"  # the stability sweep's extra variant
 GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
+ORDER_GEOMETRY_COLUMN = "CFG 5-11"  # the seed's bending column, where its Godage is far off
+ORDER_GEOMETRY_MAX = 10  # orders above this are far below any centimetre error: not rescanned per geometry
 N_RANDOM = 1000  # random in-limit configurations for the cost and Walker–Frazelle studies
 
 
@@ -72,6 +76,8 @@ class ComparisonResult:
     spans: WalkerFrazelleSpans | None = None
     jones_arcs: JonesArcLengths | None = None
     sensitivity: SensitivityStudy | None = None
+    radicand: LiteralSweep | None = None  # Jones's printed radicand evaluated literally, many δ
+    order_geometry: OrderGeometryStudy | None = None  # Godage's CFG 5-11 mean by order and geometry
     runtime_s: float = 0.0
     machine: dict = field(default_factory=dict)
     robot_object: Robot | None = field(default=None, repr=False)  # the Robot compared
@@ -94,6 +100,21 @@ class ComparisonResult:
         if name == "jones" and self.model_options.get(name, {}).get("arc_length", "auto") not in ("auto", "mean"):
             return f"Jones ({self.model_options['jones']['arc_length']} arc)"
         return DISPLAY.get(name, name)
+
+    def sweep_label(self, key: str) -> str:
+        """Label of a stability-sweep line: a compared model, or a formula in its other evaluation
+        (ccik.compare.forms); Jones and Allen say which evaluation they are when both are swept."""
+        fixed = {ALLEN_PRINTED: "Allen (printed)", JONES_REWRITTEN: "Jones (rewritten)",
+                 JONES_PRINTED: "Jones (printed radicand)"}
+        if key in fixed:
+            return fixed[key]
+        swept = self.stability.points if self.stability is not None else {}
+        base = self.label(key) if key in self.model_options else key
+        if key == "jones" and JONES_REWRITTEN in swept:
+            return base + " (printed)"
+        if key == "allen" and ALLEN_PRINTED in swept:
+            return base + " (rewritten)"
+        return base
 
     @property
     def godage_order(self) -> int:
@@ -178,6 +199,10 @@ class ComparisonResult:
             d["jones_arc_lengths"] = vars(self.jones_arcs)
         if self.sensitivity is not None:
             d["sensitivity"] = self.sensitivity.to_dict()
+        if self.radicand is not None:
+            d["printed_radicand_literal"] = vars(self.radicand)
+        if self.order_geometry is not None:
+            d["godage_order_by_geometry"] = self.order_geometry.to_dict()
         from .differences import differences
 
         d["differences"] = [vars(s) for s in differences(self)]
@@ -311,12 +336,20 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
             say(warning)
     if stability:
         say("stability: sweep towards straight against the 50-digit reference")
-        swept = dict(compared)
-        if "jones" in compared:
-            swept = {"jones": compared["jones"],
-                     JONES_PRINTED: make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length),
-                     **{k: v for k, v in compared.items() if k != "jones"}}
+        # Jones and Allen each in both evaluations: as printed and rewritten (ccik.compare.forms)
+        swept = {}
+        for name, model in compared.items():
+            if name == "allen":
+                swept[ALLEN_PRINTED] = FormModel(robot, ALLEN_PRINTED)
+            swept[name] = model
+            if name == "jones":
+                swept[JONES_REWRITTEN] = FormModel(robot, JONES_REWRITTEN, arc_length=jones_arc_length)
+                swept[JONES_PRINTED] = make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length)
         result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
+        if "jones" in compared:
+            say("stability: Jones's printed radicand evaluated literally at many distances")
+            result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
+                                            RADICAND_DISTANCES[::2] if quick else RADICAND_DISTANCES)
     Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
         from ..bench import machine_info
@@ -335,6 +368,11 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         say(f"godage orders {min(orders)}..{max(orders)} (a new order compiles a kernel once, ~1 s)")
         result.orders = order_study(robot, lengths, accuracy.exact_tips, orders, timing=cost,
                                     timing_configs=Q_random, rounds=cost_rounds or 15, progress=say)
+        if "godage" in compared and ORDER_GEOMETRY_COLUMN in table3_columns(configs):
+            say("godage orders on the geometry variants (radius and length scaled)")
+            result.order_geometry = order_geometry_study(
+                robot, configs, configuration_lengths, [o for o in orders if o <= ORDER_GEOMETRY_MAX],
+                ORDER_GEOMETRY_COLUMN)
     if variants:
         say("variants: Walker-Frazelle span pi/3 and 1 rad; Jones n-disk arc length (sin, arcsin)")
         result.spans = walker_frazelle_spans(robot, Q_random, lengths, accuracy.exact_tips)

@@ -144,10 +144,14 @@ def godage_order_statement(result) -> Statement | None:
                      "scanned)")
         numbers["next_scanned_order"] = nxt
         text += (f"A mean distance of at least {gap * 100:.1f} cm, needed for the seed's ranking, occurs {where}. "
-                 f"If the seed's bending gap came from truncation alone, its Godage would be of order about {top}; "
+                 f"If the seed's bending gap came from truncation alone, its Godage would be of order about {top} on this "
+                 "geometry; "
                  "but its CFG 2-4 column differs between models by more than rounding where every order is exact "
                  "(see 'Pure elongation'), so the seed's numbers contain model differences that no truncation "
                  "explains, and the gap need not come from truncation either.")
+    more, extra = order_geometry_text(result, gap)
+    text += more
+    numbers.update(extra)
     return Statement("godage_order", "Godage in bending: which order reproduces the seed", text, numbers)
 
 
@@ -175,6 +179,139 @@ def wf_vs_godage_statement(result) -> Statement | None:
                  f"{PAPER_TABLE3_CM['godage'][3]} cm Total), which in ccik "
                  + ("holds only at those orders." if worse else "holds at no scanned order."))
     return Statement("wf_vs_godage", "Walker-Frazelle against Godage, by Godage's order", text, numbers)
+
+
+def _finite_max(values, distances, positive_only: bool = True) -> tuple[float, float]:
+    """(largest finite value, its δ) over the distances (δ > 0 only unless positive_only=False)."""
+    pairs = [(v, d) for v, d in zip(values, distances) if math.isfinite(v) and (d > 0 or not positive_only)]
+    return max(pairs) if pairs else (math.nan, math.nan)
+
+
+def _at(values, distances, delta):
+    """The value at distance δ, or None when δ was not swept."""
+    return next((v for v, d in zip(values, distances) if d == delta), None)
+
+
+def forms_statement(result) -> Statement | None:
+    """Jones and Allen each as printed and rewritten: what is intrinsic, what is evaluation order."""
+    from .forms import ALLEN_PRINTED, JONES_REWRITTEN
+
+    st = result.stability
+    need = ("jones", JONES_REWRITTEN, ALLEN_PRINTED, "allen")
+    if st is None or any(k not in st.points for k in need):
+        return None
+    D = st.distances
+    tip = {k: st.tip_error_m(k) for k in need}
+    jac = {k: [p.jacobian_error for p in st.points[k]] for k in need}
+    zero = next((i for i, d in enumerate(D) if d == 0), None)
+    numbers = {"distances_m": D, "tip_error_m": tip, "jacobian_relative_error": jac,
+               "lateral_offset_effect_m": st.bend_offset}
+    worst = {k: _finite_max(tip[k], D) for k in need}
+    worst_jac = {k: _finite_max(jac[k], D) for k in need}
+    numbers.update(worst_tip_m={k: w[0] for k, w in worst.items()}, worst_tip_at_m={k: w[1] for k, w in worst.items()},
+                   worst_jacobian={k: w[0] for k, w in worst_jac.items()},
+                   worst_jacobian_at_m={k: w[1] for k, w in worst_jac.items()})
+    # Printed Allen against printed Jones where rounding dominates (the error above 100 ε of the reach)
+    lossy = [i for i, d in enumerate(D) if d > 0 and math.isfinite(tip["jones"][i]) and math.isfinite(tip[ALLEN_PRINTED][i])
+             and tip["jones"][i] > 100 * EPS * st.tip_scale[i]]
+    ratios = [tip[ALLEN_PRINTED][i] / tip["jones"][i] for i in lossy]
+    numbers["allen_printed_over_jones"] = ratios
+    numbers["allen_printed_over_jones_at_m"] = [D[i] for i in lossy]
+    status0 = ({k: (st.points[k][zero].fk_status, st.points[k][zero].jacobian_status) for k in need}
+               if zero is not None else {})
+    numbers["at_equal_lengths"] = status0
+    L = result.sweep_label
+    quoted = [d for d in (1e-5, 1e-9) if d in D] or ([worst[ALLEN_PRINTED][1]] if math.isfinite(worst[ALLEN_PRINTED][1]) else [])
+    text = (f"The stability study sweeps Jones and Allen each in two evaluations of the same formula. "
+            f"{L(ALLEN_PRINTED)}, the seed's eq. 10 evaluated literally (γ = (cos θ − 1)/θ², ζ = sin θ/θ, "
+            "θ = √(u² + v²)), loses the sections' lateral offsets exactly as Jones's eq. 1 does: its tip is "
+            + ", ".join(f"{_at(tip[ALLEN_PRINTED], D, d):.1e} m off at δ = {d:.0e} m (Jones "
+                        f"{_at(tip['jones'], D, d):.1e} m)" for d in quoted)
+            + (f", within a factor {min(ratios):.2f}–{max(ratios):.2f} of Jones's at the {len(ratios)} distances where "
+               "rounding dominates" if ratios else "") + ". ")
+    if zero is not None and status0[ALLEN_PRINTED][0] != "ok":
+        text += "At exactly equal lengths it is 0/0 and gives NaN, though the seed says ζ and γ 'are still defined' there. "
+    text += (f"Rewritten, neither loses anything: {L(JONES_REWRITTEN)} (1 − cos sκ as 2 sin²(sκ/2)) is at most "
+             f"{worst[JONES_REWRITTEN][0]:.1e} m off at every δ > 0 and {L('allen')} (series in θ²) "
+             f"{worst['allen'][0]:.1e} m, against {worst['jones'][0]:.1e} m for {L('jones')} "
+             f"(δ = {worst['jones'][1]:.0e} m). So the lost offset is evaluation order, in both models. ")
+    intrinsic = (f"What is intrinsic to Jones is its parametrisation: at exactly equal lengths κ = 0 and "
+                 "φ = atan2(0, 0) in any evaluation (ccik substitutes the straight limit: tip "
+                 + (f"{tip[JONES_REWRITTEN][zero]:.1e} m off, Jacobian {_status_word(status0[JONES_REWRITTEN][1])}"
+                    if zero is not None else "not swept")
+                 + "), and its Jacobian goes through √g and φ, whose derivatives grow as 1/δ: even rewritten its "
+                 f"Jacobian's relative error reaches {worst_jac[JONES_REWRITTEN][0]:.1e} (δ = "
+                 f"{worst_jac[JONES_REWRITTEN][1]:.0e} m), against {worst_jac['jones'][0]:.1e} as printed. ")
+    text += intrinsic
+    text += (f"Allen has nothing intrinsic: rewritten, its tip is within {worst['allen'][0]:.1e} m and its Jacobian "
+             f"within {worst_jac['allen'][0]:.1e} (relative) at every δ"
+             + (" including exactly equal lengths" if zero is not None and status0["allen"] == ("ok", "ok") else "")
+             + f"; as printed, its Jacobian is as bad as Jones's ({worst_jac[ALLEN_PRINTED][0]:.1e}).")
+    return Statement("stability_forms", "Jones and Allen, each as printed and rewritten", text, numbers)
+
+
+def _status_word(status: str) -> str:
+    return "finite" if status == "ok" else "not finite (SingularConfigurationError)"
+
+
+def radicand_statement(result) -> Statement | None:
+    rs = result.radicand
+    if rs is None or not rs.distances:
+        return None
+    nan_at, finite_at = rs.nan_at, rs.finite_at
+    ratio, at = rs.worst_ratio()
+    worse = [d for d, e, o in zip(rs.distances, rs.tip_error, rs.lateral_offset) if math.isfinite(e) and e > o > 0]
+    worst_err, worst_at = _finite_max(rs.tip_error, rs.distances)
+    numbers = {"distances_m": rs.distances, "nan_at_m": nan_at, "finite_at_m": finite_at,
+               "worst_ratio_to_lateral_offset": ratio, "worst_ratio_at_m": at,
+               "finite_and_worse_than_dropping_the_offsets_at_m": worse,
+               "worst_tip_error_m": worst_err, "worst_tip_error_at_m": worst_at}
+    main = result.stability
+    swept_nan = ([p.distance for p in main.points[rs.label] if p.fk_status != "ok" and p.distance > 0]
+                 if main is not None and rs.label in main.points else [])
+    numbers["main_sweep_nan_at_m"] = swept_nan
+    text = (f"Jones with its radicand as printed (g = l1² + l2² + l3² − l1·l2 − l2·l3 − l1·l3, which cancels terms "
+            f"of size l²) is evaluated literally at {len(rs.distances)} distances from {max(rs.distances):.0e} to "
+            f"{min(rs.distances):.0e} m (4 per decade). Its tip is NaN at {len(nan_at)} of them, where rounding makes "
+            f"some section's g negative, and finite at the other {len(finite_at)}")
+    if finite_at:
+        text += (f"; there it is off by up to {worst_err:.1e} m (δ = {worst_at:.2e} m) and by up to {ratio:.3g}× the "
+                 f"sections' lateral offsets' effect on the tip (δ = {at:.2e} m)")
+        if worse:
+            text += (f"; at {len(worse)} distances it is finite and further off than a model that dropped the lateral "
+                     "offsets entirely")
+    text += ". "
+    if swept_nan:
+        text += (f"The main sweep happens to hit NaN at every δ ≤ {max(swept_nan):.0e} m it visits, but whether g rounds "
+                 "negative is chance; ")
+    text += ("a finite wrong answer is worse than NaN, which is at least seen: ccik's compiled call raises "
+             "SingularConfigurationError on NaN and cannot flag a wrong finite tip.")
+    return Statement("printed_radicand", "Jones's printed radicand, evaluated literally", text, numbers)
+
+
+def order_geometry_text(result, gap: float) -> tuple[str, dict]:
+    """The order that reproduces a CFG 5-11 gap [m], on each geometry variant (text, numbers)."""
+    og = result.order_geometry
+    if og is None:
+        return "", {}
+    orders = {f"radius x{a:g}, length x{b:g}": og.highest_order_at_least((a, b), gap) for (a, b) in og.means}
+    found = [o for o in orders.values() if o is not None]
+    numbers = {"order_by_geometry": orders, "geometry_orders_scanned": og.orders}
+    if not found:
+        return (f" On none of the {len(orders)} geometry variants does a scanned order reach it.", numbers)
+    lo, hi = min(found), max(found)
+    examples = []
+    for target in dict.fromkeys((lo, hi)):  # the first variant at the lowest and at the highest order
+        key, name = next((key, k) for key, (k, o) in zip(og.means, orders.items()) if o == target)
+        examples.append(f"{name.replace('x', '×')}: N = {target} ({og.means[key][target] * 100:.2f} cm)")
+    parts = examples
+    text = (f" That order depends on the assumed geometry: with the actuator radius ×{min(a for a, _ in og.means):g}–"
+            f"{max(a for a, _ in og.means):g} and the length ×{min(b for _, b in og.means):g}–"
+            f"{max(b for _, b in og.means):g} ({len(orders)} variants, table 'Godage's CFG 5-11 mean by order'), the "
+            f"highest order that reproduces the gap is N = {lo}" + (f" to {hi}" if hi != lo else "")
+            + (f", e.g. {'; '.join(parts[:2])}" if parts else "") + ".")
+    numbers.update(order_by_geometry_min=lo, order_by_geometry_max=hi)
+    return text, numbers
 
 
 LOST_FRACTION = 0.5  # an error at least this fraction of the offsets' effect: the offset is lost
@@ -413,8 +550,133 @@ def geometry_statement(result) -> Statement | None:
     return Statement("geometry", "The geometry is assumed", text, numbers)
 
 
+def wf_complexity_statement(result) -> Statement | None:
+    """The seed calls Walker-Frazelle's complexity low (Sec. II.D) and increased (Sec. IV.A)."""
+    cs = result.cost
+    if cs is None or "walker_frazelle" not in cs.models or "jones" not in cs.models:
+        return None
+    ops = {m: c.fk_operations for m, c in cs.models.items()}
+    jops = {m: c.fk_jacobian_operations for m, c in cs.models.items()}
+    ns = {m: c.fk_ns for m, c in cs.models.items()}
+    ranking = cs.ranking()
+    wf, jo = "walker_frazelle", "jones"
+    rank = {m: _rank_of(ranking, m) for m in cs.models}
+    cheaper_ops = ops[wf] < ops[jo] * (1 - OPS_TIE)
+    dearer_ops = ops[wf] > ops[jo] * (1 + OPS_TIE)
+    faster = rank[wf] < rank[jo]
+    slower = rank[wf] > rank[jo]
+    numbers = {"fk_operations": ops, "fk_jacobian_operations": jops, "fk_ns": ns, "ranking": ranking,
+               "wf_over_jones_operations": ops[wf] / ops[jo], "wf_over_jones_ns": ns[wf] / ns[jo],
+               "wf_cheaper_than_jones": bool(cheaper_ops or faster), "wf_dearer_than_jones": bool(dearer_ops or slower)}
+    others = [m for m in ("jones", "allen") if m in cs.models]
+    text = ("The seed says Walker-Frazelle was built 'with the intent of low computational complexity' (Sec. II.D) and "
+            "that its stability 'comes at the cost of increased computational complexity' (Sec. IV.A); it measures "
+            f"neither. In this run its FK has {ops[wf]} instructions ("
+            + ", ".join(f"{result.label(m)} {ops[m]}" for m in others) + f"; FK + Jacobian {jops[wf]}, "
+            + ", ".join(f"{result.label(m)} {jops[m]}" for m in others)
+            + f") and takes {ns[wf]:.0f} ns in C (" + ", ".join(f"{result.label(m)} {ns[m]:.0f} ns" for m in others)
+            + f"; {ns[wf] / ns[jo]:.2f}× Jones, "
+            + ("faster than" if faster else "slower than" if slower else "tied with") + " Jones by the paired rounds). ")
+    if cheaper_ops or faster:
+        verdict = "It is cheaper than Jones, the model it approximates: Sec. II.D holds, Sec. IV.A does not."
+    elif dearer_ops or slower:
+        verdict = ("It is not cheaper than Jones, the model it approximates: Sec. IV.A's 'increased' holds, "
+                   "Sec. II.D's 'low' does not.")
+    else:
+        verdict = "It costs the same as Jones within the tie margins: neither 'low' nor 'increased' holds."
+    text += verdict
+    return Statement("wf_complexity", "Walker-Frazelle's complexity: 'low' and 'increased'", text, numbers)
+
+
+def several_cm_statement(result) -> Statement | None:
+    """'Several centimeters closer than either approximation' against the seed's own Table III."""
+    if not _is_paper(result):
+        return None
+    total = {m: PAPER_TABLE3_CM[m][3] for m in PAPER_TABLE3_CM}
+    bending = {m: PAPER_TABLE3_CM[m][2] for m in PAPER_TABLE3_CM}
+    exact_total = min(total["jones"], total["allen"])
+    gap = {m: round(total[m] - exact_total, 6) for m in ("walker_frazelle", "godage")}
+    gap_bending = {m: round(bending[m] - min(bending["jones"], bending["allen"]), 6) for m in ("walker_frazelle", "godage")}
+    numbers = {"paper_total_cm": total, "gap_total_cm": gap, "gap_cfg_5_11_cm": gap_bending}
+    text = ("The seed says Jones and Allen were 'several centimeters closer on average to the true value than either "
+            f"of the approximation models'. By its own Table III (Total) they are {gap['godage']:.1f} cm closer than "
+            f"Godage ({total['godage']} against {exact_total} cm) but only {gap['walker_frazelle']:.1f} cm closer than "
+            f"Walker-Frazelle ({total['walker_frazelle']} against {exact_total} cm; CFG 5-11: "
+            f"{gap_bending['walker_frazelle']:.1f} cm): not several centimetres.")
+    acc = result.accuracy
+    if "walker_frazelle" in acc.table_exact:
+        col = "Total w/o control" if "Total w/o control" in result.columns else "Total"
+        wf = float(acc.table_exact["walker_frazelle"][col])
+        wf_max = float(acc.from_exact["walker_frazelle"].max())
+        numbers.update(wf_mean_from_exact_m=wf, wf_max_from_exact_m=wf_max, column=col)
+        text += (f" In this run Walker-Frazelle's tip is {_len(wf)} from the exact arc on average ({col}; at most "
+                 f"{_len(wf_max)}), which bounds by how much its mean error can exceed an exact model's against any "
+                 f"measurement: the seed's {gap['walker_frazelle']:.1f} cm is {gap['walker_frazelle'] / 100 / wf:.0f}× "
+                 "that bound on this geometry.")
+    return Statement("several_cm", "'Several centimeters closer than either approximation'", text, numbers)
+
+
+def stability_claim_statement(result) -> Statement | None:
+    """The abstract promises numerical stability, which the seed never measures."""
+    st = result.stability
+    if st is None:
+        return None
+    from .forms import ALLEN_PRINTED
+
+    exact_models = [m for m in st.points if m not in ("godage", "walker_frazelle")]
+    worst = {m: (st.worst(m, "fk"), st.worst(m, "jacobian")) for m in exact_models}
+    numbers = {"worst_fk": {m: w[0] for m, w in worst.items()}, "worst_jacobian": {m: w[1] for m, w in worst.items()},
+               "digits_lost_fk": {m: _digits(w[0][0]) for m, w in worst.items()},
+               "digits_lost_jacobian": {m: _digits(w[1][0]) for m, w in worst.items()},
+               "distances_m": st.distances}
+    text = ("The abstract says 'the comparative accuracy of the models is reported, along with relative numerical "
+            "stability'. The seed reports accuracy only (Table III against hand measurements, printed to 0.1 cm); it "
+            "has no stability measurement, no near-straight configuration and no Jacobian. This run measures it "
+            f"against a 50-digit arc at {len(st.distances)} distances δ from straight: worst digits lost of float64's "
+            "16, tip / Jacobian: "
+            + "; ".join(f"{result.sweep_label(m)} {numbers['digits_lost_fk'][m]:.1f} / "
+                        f"{numbers['digits_lost_jacobian'][m]:.1f}" for m in exact_models)
+            + ". The seed's stability statements (Jones 'unstable when approaching zero curvature', Allen and "
+            "Walker-Frazelle stable) are claims it did not test"
+            + ("; Allen is stable only as rewritten" if ALLEN_PRINTED in st.points and "allen" in st.points else "")
+            + ("; Walker-Frazelle's is not borne out (see 'Walker-Frazelle's stability')"
+               if "walker_frazelle" in st.points and "jones" in st.points else "") + ".")
+    return Statement("stability_claim", "The abstract's 'relative numerical stability' is not measured", text, numbers)
+
+
+def _digits(relative_error: float) -> float:
+    from .stability import digits_lost
+
+    return digits_lost(relative_error)
+
+
+def jones_allen_statement(result) -> Statement | None:
+    """Why the seed could not separate Jones and Allen: they differ by under 1 nm everywhere."""
+    st, acc = result.stability, result.accuracy
+    if st is None or "jones" not in st.points or "allen" not in st.points:
+        return None
+    dist = st.tip_distance_m("jones", "allen")
+    worst, at = _finite_max(dist, st.distances, positive_only=False)
+    configs = float(acc.pairwise["jones vs allen"].max()) if "jones vs allen" in acc.pairwise else math.nan
+    numbers = {"sweep_distance_m": dist, "sweep_max_m": worst, "sweep_max_at_m": at, "configurations_max_m": configs,
+               "under_1_nm": bool(worst < 1e-9 and (not math.isfinite(configs) or configs < 1e-9))}
+    resolution = PAPER_ROUNDING_CM / 100
+    text = ("The seed 'tested several scenarios in order to separate these two models' and found them identical. "
+            f"In this run Jones's and Allen's tips differ by at most {worst:.1e} m over the {len(dist)} swept distances "
+            f"from straight (largest at δ = {at:.0e} m, where Jones's rounding is worst)"
+            + (f" and by at most {configs:.1e} m on the configurations" if math.isfinite(configs) else "")
+            + (": under 1 nm everywhere" if numbers["under_1_nm"] else "")
+            + f", {resolution / max(worst, configs if math.isfinite(configs) else 0, 1e-300):.0e}× below the "
+            f"{PAPER_ROUNDING_CM} cm to which Table III is printed. No measurement of a real arm can separate them; "
+            "only the Jacobian near straight does (see 'Jones and Allen, each as printed and rewritten').")
+    return Statement("jones_vs_allen", "Why Jones and Allen could not be separated", text, numbers)
+
+
 BUILDERS = (elongation_statement, godage_order_statement, wf_vs_godage_statement, cost_statement,
-            wf_stability_statement, total_statement, span_statement, jones_arc_statement, geometry_statement)
+            wf_stability_statement, forms_statement, radicand_statement, total_statement, span_statement,
+            jones_arc_statement, geometry_statement,
+            # what the seed says that its own evidence does not support
+            wf_complexity_statement, several_cm_statement, stability_claim_statement, jones_allen_statement)
 
 
 def differences(result) -> list[Statement]:

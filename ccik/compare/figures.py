@@ -24,8 +24,11 @@ STYLE = {  # model → line style; drawn in this order so the exact models stay 
     "jones": dict(color="tab:blue", lw=2.2, ls="-"),
     "allen": dict(color="tab:orange", lw=1.6, ls="--"),
     "jones (printed radicand)": dict(color="tab:purple", lw=1.6, ls="-"),
+    "jones (rewritten)": dict(color="tab:cyan", lw=1.6, ls="--"),
+    "allen (printed)": dict(color="tab:brown", lw=1.6, ls=":"),
 }
-MARKERS = {"jones": "o", "godage": "s", "allen": "^", "walker_frazelle": "D", "jones (printed radicand)": "v"}
+MARKERS = {"jones": "o", "godage": "s", "allen": "^", "walker_frazelle": "D", "jones (printed radicand)": "v",
+           "jones (rewritten)": "P", "allen (printed)": "<"}
 FLOOR = 1e-18  # where exact zeros are drawn on log axes
 
 
@@ -89,7 +92,7 @@ def nice_length(x: float) -> float:
 
 
 def _label(result, name: str) -> str:
-    return result.label(name) if name in result.model_options else name.replace("jones", "Jones")
+    return result.sweep_label(name)
 
 
 def _dev(x: float) -> str:

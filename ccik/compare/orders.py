@@ -149,4 +149,57 @@ def fmt_order(order: int | None) -> str:
     return "not reached" if order is None else str(order)
 
 
-__all__ = ["OrderStudy", "order_study", "order_text", "workspace_corners", "workspace_order_study", "DEFAULT_ORDER"]
+# Geometry variants for the order Godage would need to reproduce a given error: actuator radius
+# and arm length (rest length, limits and gain together, ccik.compare.sensitivity) scaled.
+GEOMETRY_RADIUS_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)
+GEOMETRY_LENGTH_FACTORS = (0.9, 1.0, 1.1)
+
+
+@dataclass
+class OrderGeometryStudy:
+    """Godage's mean tip distance [m] from the exact arc over `column` of Table III, per order,
+    on the robot with its radius and length scaled: means[(radius factor, length factor)][order]."""
+
+    column: str
+    orders: list[int]
+    means: dict[tuple, dict[int, float]] = field(default_factory=dict)
+
+    def highest_order_at_least(self, key: tuple, threshold: float) -> int | None:
+        """Largest scanned order whose mean is at least `threshold` [m] (None if none)."""
+        at_least = [o for o, m in self.means[key].items() if m >= threshold]
+        return max(at_least) if at_least else None
+
+    def to_dict(self) -> dict:
+        return {"column": self.column, "orders": self.orders,
+                "mean_m": {f"radius x{a:g}, length x{b:g}": v for (a, b), v in self.means.items()}}
+
+
+def order_geometry_study(robot: Robot, configs, lengths_of, orders, column: str,
+                         radius_factors=GEOMETRY_RADIUS_FACTORS,
+                         length_factors=GEOMETRY_LENGTH_FACTORS) -> OrderGeometryStudy:
+    """Godage's Table III mean over `column` at each order, on every radius × length variant of
+    the robot (the same pressures; configurations given as lengths scale with the arm).
+    lengths_of(robot, configs): the configurations' actuator lengths."""
+    from dataclasses import replace
+
+    from .accuracy import table3
+    from .sensitivity import scaled_robot
+
+    study = OrderGeometryStudy(column=column, orders=[int(o) for o in orders])
+    for a in radius_factors:
+        for b in length_factors:
+            r = robot if a == 1.0 else scaled_robot(robot, "radius", a)
+            cs = configs
+            if b != 1.0:
+                r = scaled_robot(r, "length", b)
+                cs = replace(configs, configurations=tuple(
+                    c if c.lengths is None else replace(c, lengths=c.lengths * b) for c in configs.configurations))
+            Q = lengths_of(r, cs)
+            exact = exact_tip_positions(r, Q)
+            study.means[(a, b)] = {
+                o: table3(np.linalg.norm(tip_positions(make_model(r, "godage", order=o), Q) - exact, axis=1), cs)[column]
+                for o in study.orders}
+    return study
+
+
+__all__ = ["OrderStudy", "OrderGeometryStudy", "order_geometry_study", "order_study", "order_text", "workspace_corners", "workspace_order_study", "DEFAULT_ORDER"]

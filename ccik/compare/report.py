@@ -94,6 +94,7 @@ def stability_lines(result) -> list[str]:
            "δ = actuator length difference in every section"
            + (f" (δ = {', '.join(f'{d:.0e}' for d in st.skipped)} m left out: they need a non-positive "
               "actuator length on this robot)" if st.skipped else "")]
+    out += [line for line in forms_legend(result) if line]
     for what in ("fk", "jacobian"):
         out += ["", ("tip position" if what == "fk" else "Jacobian") + " relative error (digits lost, for the exact-arc models only: "
                 "Godage's and Walker-Frazelle's error is mostly their approximation's, not rounding)"]
@@ -125,8 +126,52 @@ def stability_lines(result) -> list[str]:
     return out
 
 
+def forms_legend(result) -> list[str]:
+    """What each Jones and Allen line of the sweep evaluates."""
+    from .forms import ALLEN_PRINTED, JONES_REWRITTEN
+
+    st = result.stability
+    lines = []
+    if "jones" in st.points and JONES_REWRITTEN in st.points:
+        lines.append(f"{result.sweep_label('jones')} = ccik's jones: eq. 1's lateral offset (1 − cos sκ)/κ as printed "
+                     f"(radicand g as a sum of squares); {result.sweep_label(JONES_REWRITTEN)}: the same with "
+                     "1 − cos sκ = 2 sin²(sκ/2); Jones (printed radicand): g also as printed, l1² + l2² + l3² − "
+                     "l1·l2 − l2·l3 − l1·l3. All three take the straight limit at exactly equal lengths.")
+    if "allen" in st.points and ALLEN_PRINTED in st.points:
+        lines.append(f"{result.sweep_label(ALLEN_PRINTED)}: eq. 10 literally, θ = √(u² + v²), ζ = sin θ/θ, "
+                     f"γ = (cos θ − 1)/θ² (0/0 at θ = 0); {result.sweep_label('allen')} = ccik's allen: ζ and γ "
+                     "as series in θ² near 0, closed forms in sin(θ/2) above.")
+    return lines
+
+
+def radicand_lines(result) -> list[str]:
+    rs = result.radicand
+    if rs is None:
+        return []
+    out = [f"{result.sweep_label(rs.label)} evaluated literally (no finiteness check) at {len(rs.distances)} "
+           "distances: tip error [m] against the 50-digit arc, beside the lateral offsets' effect"]
+    rows = []
+    for d, e, o in zip(rs.distances, rs.tip_error, rs.lateral_offset):
+        rows.append([f"{d:.2e}", "NaN" if not math.isfinite(e) else f"{e:.1e}", f"{o:.1e}",
+                     "-" if not math.isfinite(e) or o <= 0 else f"{e / o:.3g}"])
+    out += _table(["δ [m]", "tip error [m]", "lateral offsets [m]", "error / offsets"], rows)
+    return out
+
+
+def order_geometry_lines(result) -> list[str]:
+    og = result.order_geometry
+    if og is None:
+        return []
+    out = [f"Godage's {og.column} mean distance from the exact arc [cm] by order, with the actuator radius and the "
+           "arm's length scaled (rest length, limits and gain together)"]
+    rows = [[f"radius ×{a:g}, length ×{b:g}"] + [f"{m[o] * 100:.2f}" for o in og.orders]
+            for (a, b), m in og.means.items()]
+    out += _table(["geometry"] + [f"N={o}" for o in og.orders], rows)
+    return out
+
+
 def _label(result, lab: str) -> str:
-    return result.label(lab) if lab in result.model_options else lab.replace("jones", "Jones")
+    return result.sweep_label(lab)
 
 
 def cost_lines(result) -> list[str]:
@@ -311,7 +356,8 @@ def text_report(result, prose: bool = True) -> str:
          + (f": {result.configs.description}" if result.configs.source == "<sampled>" else ""),
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
-        cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
+        radicand_lines(result), cost_lines(result), orders_lines(result), order_geometry_lines(result),
+        variants_lines(result), sensitivity_lines(result),
     ] + ([summary_lines(result), differences_lines(result)] if prose else [])
     return "\n\n".join("\n".join(s) for s in sections if s) + "\n"
 

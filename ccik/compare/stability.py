@@ -38,6 +38,7 @@ class SweepPoint:
     jacobian_error: float
     fk_status: str  # "ok", or "raised SingularConfigurationError (nan)" / "... (inf)"
     jacobian_status: str
+    tip: list = field(default_factory=list)  # the model's tip position [m] (empty where it gave none)
 
     @property
     def fk_digits_lost(self) -> float:
@@ -56,6 +57,11 @@ class StabilityResult:
     tip_scale: list[float] = field(default_factory=list)  # max |p_ref,i| [m] per distance (the fk error's unit)
     bend_offset: list[float] = field(default_factory=list)  # [m] see lateral_offset_effect
     skipped: list[float] = field(default_factory=list)  # [m] distances that need a non-positive length
+
+    def tip_distance_m(self, a: str, b: str) -> list[float]:
+        """Distance [m] between two models' tips per distance (NaN where either gave none)."""
+        return [float(np.linalg.norm(np.subtract(p.tip, r.tip))) if p.tip and r.tip else math.nan
+                for p, r in zip(self.points[a], self.points[b])]
 
     def tip_error_m(self, label: str) -> list[float]:
         """Un-normalised tip error [m] per distance (NaN where the model gave no value)."""
@@ -149,8 +155,10 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
         for label, model in models.items():
             fk_status = jac_status = "ok"
             fk_err = jac_err = math.nan
+            tip = []
             try:
                 T = model.fk(q)
+                tip = T[:3, 3].tolist()
                 fk_err = exact_arc.relative_error(T[:3, 3].reshape(3, 1), p_ref)
             except SingularConfigurationError:
                 fk_status = f"raised SingularConfigurationError ({_raw_kind(model, q, False)})"
@@ -161,7 +169,63 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
                 jac_status = f"raised SingularConfigurationError ({_raw_kind(model, q, True)})"
             if fk_status == "ok" and not math.isfinite(fk_err):  # pragma: no cover - fk checks finiteness
                 fk_status = "nan"
-            result.points[label].append(SweepPoint(float(delta), fk_err, jac_err, fk_status, jac_status))
+            result.points[label].append(SweepPoint(float(delta), fk_err, jac_err, fk_status, jac_status, tip))
         if progress:
             progress(f"stability: δ = {delta:.0e} m done")
     return result
+
+
+# The printed radicand's study: many distances, since whether it is NaN depends on rounding.
+RADICAND_DISTANCES = tuple(float(10.0 ** (-k / 4)) for k in range(24, 61))  # 1e-6 … 1e-15 m, 4 per decade
+
+
+@dataclass
+class LiteralSweep:
+    """A formula evaluated literally (no check, no substitution beyond the model's own) at many
+    distances δ [m]: tip error [m] against the 50-digit arc, NaN where the formula gave NaN;
+    lateral_offset: the sections' lateral offsets' effect on the tip [m] (lateral_offset_effect)."""
+
+    label: str
+    distances: list[float]
+    tip_error: list[float]
+    lateral_offset: list[float]
+
+    @property
+    def nan_at(self) -> list[float]:
+        return [d for d, e in zip(self.distances, self.tip_error) if not math.isfinite(e)]
+
+    @property
+    def finite_at(self) -> list[float]:
+        return [d for d, e in zip(self.distances, self.tip_error) if math.isfinite(e)]
+
+    def ratios(self) -> list[float]:
+        """tip error / lateral offsets' effect, at the finite distances (NaN where the effect is 0)."""
+        return [e / o if o > 0 else math.nan for e, o in zip(self.tip_error, self.lateral_offset) if math.isfinite(e)]
+
+    def worst_ratio(self, below: float = math.inf) -> tuple[float, float]:
+        """(largest tip error / lateral offsets' effect, its δ) over finite distances δ ≤ below."""
+        pairs = [(e / o, d) for d, e, o in zip(self.distances, self.tip_error, self.lateral_offset)
+                 if math.isfinite(e) and o > 0 and d <= below]
+        return max(pairs) if pairs else (math.nan, math.nan)
+
+
+def literal_sweep(robot: Robot, model, label: str, distances=RADICAND_DISTANCES) -> LiteralSweep:
+    """The tip of `model` as its formula gives it (model.symbolic.fk_jacobian, no finiteness
+    check) at each δ of `distances` on sweep_lengths, against the 50-digit arc."""
+    from .. import exact_arc
+
+    out = LiteralSweep(label, [], [], [])
+    for delta in distances:
+        q = sweep_lengths(robot, float(delta))
+        if not np.all(q > 0):
+            continue
+        T, _ = model.symbolic.fk_jacobian(q, model.geometry)
+        tip = np.array(T, dtype=float).reshape(4, 4)[:3, 3]
+        with exact_arc._digits():
+            ref = exact_arc.tip_pose(q, robot.geometry)
+            err = (float(max(abs(exact_arc.mp.mpf(float(tip[k])) - ref[k, 3]) for k in range(3)))
+                   if np.isfinite(tip).all() else math.nan)
+        out.distances.append(float(delta))
+        out.tip_error.append(err)
+        out.lateral_offset.append(lateral_offset_effect(q, robot.geometry))
+    return out
