@@ -134,6 +134,10 @@ def run(args) -> int:
                             models=args.model, span=parse_span(args.span), jones_arc_length=args.jones_arc,
                             jones_disks=parse_counts(args.jones_disks), quick=args.quick, orders=orders,
                             progress=progress)
+    if args.calibrate is not None:  # before the report, which shows every fold
+        from ..compare.calibrated import calibrated_comparison
+
+        result.calibrated = calibrated_comparison(result, calibration_data, progress=progress)
     if folder is not None:
         from ..compare.figures import write_figures
 
@@ -141,19 +145,10 @@ def run(args) -> int:
             figures = write_figures(result, out, progress=progress)
             path = write_report(result, out, figures)
         progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
-    calibrated = None
-    if args.calibrate is not None:
-        from ..calibrate.table3 import calibrated_table3
-
-        calibrated = calibrated_table3(result, calibration_data, progress=progress)
     for warning in (result.measured.warnings if result.measured is not None else ()):
         print(f"ccik: {warning}", file=sys.stderr)  # again after the tables, where it is seen
     if args.json:
-        print(dump_json({**result.to_dict(), **({"calibrated": calibrated.to_dict()} if calibrated else {})}))
+        print(dump_json(result.to_dict()))
     else:
         print(text_report(result), end="")
-        if calibrated is not None:
-            from ..compare.accuracy import table3_columns
-
-            print(calibrated.text(table3_columns(result.configs)), end="")
     return 0

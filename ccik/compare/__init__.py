@@ -78,6 +78,7 @@ class ComparisonResult:
     sensitivity: SensitivityStudy | None = None
     radicand: LiteralSweep | None = None  # Jones's printed radicand evaluated literally, many δ
     order_geometry: OrderGeometryStudy | None = None  # Godage's CFG 5-11 mean by order and geometry
+    calibrated: object | None = None  # ccik.compare.calibrated.CalibratedComparison, when asked for
     runtime_s: float = 0.0
     machine: dict = field(default_factory=dict)
     robot_object: Robot | None = field(default=None, repr=False)  # the Robot compared
@@ -203,6 +204,8 @@ class ComparisonResult:
             d["printed_radicand_literal"] = vars(self.radicand)
         if self.order_geometry is not None:
             d["godage_order_by_geometry"] = self.order_geometry.to_dict()
+        if self.calibrated is not None:
+            d["calibrated"] = self.calibrated.to_dict()
         from .differences import differences
 
         d["differences"] = [vars(s) for s in differences(self)]

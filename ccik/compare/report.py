@@ -170,6 +170,14 @@ def order_geometry_lines(result) -> list[str]:
     return out
 
 
+def calibrated_lines(result) -> list[str]:
+    """Table III after calibration, with every failed fold (ccik.compare.calibrated)."""
+    cal = getattr(result, "calibrated", None)
+    if cal is None:
+        return []
+    return cal.text(result.columns).rstrip("\n").split("\n")
+
+
 def _label(result, lab: str) -> str:
     return result.sweep_label(lab)
 
@@ -355,7 +363,8 @@ def text_report(result, prose: bool = True) -> str:
          f"({_display_path(result.configs.source)})"
          + (f": {result.configs.description}" if result.configs.source == "<sampled>" else ""),
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
-        configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
+        configuration_lines(result), accuracy_lines(result), measured_lines(result), calibrated_lines(result),
+        stability_lines(result),
         radicand_lines(result), cost_lines(result), orders_lines(result), order_geometry_lines(result),
         variants_lines(result), sensitivity_lines(result),
     ] + ([summary_lines(result), differences_lines(result)] if prose else [])
