@@ -290,3 +290,41 @@ def test_example_measured_file_parses(paper):
     assert list(tips) == paper.names
     # CFG 1 is unactuated: the tip is straight above the base at 0.30 + 0.28 + 0.26 m, plus (3, -4, 0) cm
     np.testing.assert_allclose(tips["CFG1"], [0.03, -0.04, 0.84], atol=1e-15)
+
+
+def test_every_failed_fold_is_shown_and_the_means_say_over_which_folds(octarm, paper):
+    """An outlier of 30 cm in CFG10 makes the leave-one-out fits that see it fail: each failed
+    fold is listed with its status, in-sample RMS and held-out error, and the 'after' means are
+    given over every fold and over the ok folds, as recomputed here from independent fits."""
+    from ccik.calibrate import Measurements
+    from ccik.compare.calibrated import LEAVE_ONE_OUT_PARAMETERS, calibrated_comparison
+    from ccik.compare.report import text_report
+
+    Q = configuration_lengths(octarm, paper)
+    tips = np.array([ref.to_numpy(ref.tip_pose(q, octarm.geometry))[:3, 3] for q in Q]) + [0.03, -0.04, 0.0]
+    tips[paper.names.index("CFG10")] += [0.0, 0.0, 0.3]
+    res = run_comparison(octarm, paper, measured=dict(zip(paper.names, tips)), models="allen", stability=False,
+                         cost=False, orders=(), variants=False, sensitivity=False)
+    res.calibrated = cal = calibrated_comparison(res)
+    P = np.array([c.pressures for c in paper.configurations])
+    fits = []
+    for k in range(len(P)):  # the folds, fitted here independently of the table's code
+        train = [j for j in range(len(P)) if j != k]
+        r = ccik.calibrate(octarm, Measurements(pressures=P[train], tip_positions=tips[train]), model="allen",
+                           parameters=LEAVE_ONE_OUT_PARAMETERS, base_pose=np.eye(4), cv_folds=0)
+        fits.append((r, float(np.linalg.norm(r.predict(pressures=P[k:k + 1])[0] - tips[k]))))
+    failed = [k for k, (r, _) in enumerate(fits) if not r.ok]
+    assert failed and len(failed) < len(fits)  # some folds fail, some do not
+    text = text_report(res)
+    assert f"Allen: {len(fits) - len(failed)} of {len(fits)} folds ok" in text
+    for k, (r, err) in enumerate(fits):
+        line = f"FAILED fold, {paper.names[k]} held out: status {r.status}, in-sample RMS {r.rms_after * 1e3:.3g} mm, " \
+               f"held-out error {err * 100:.2f} cm"
+        assert (line in text) == (k in failed), line
+    errors = np.array([e for _, e in fits])
+    ok = np.array([r.ok for r, _ in fits])
+    assert cal.table["allen"]["Total"] == pytest.approx(errors.mean(), rel=1e-9)
+    assert cal.table_ok["allen"]["Total"] == pytest.approx(errors[ok].mean(), rel=1e-9)
+    assert f"{errors.mean() * 100:6.2f} [{errors[ok].mean() * 100:6.2f}]" in text
+    folds = res.to_dict()["calibrated"]["folds"]["allen"]
+    assert [f["ok"] for f in folds] == ok.tolist() and len(folds) == len(fits)

@@ -20,7 +20,8 @@ from ccik.compare import configuration_lengths, load_configurations, run_compari
 from ccik.compare.cost import CostStudy, ModelCost, random_configurations
 from ccik.compare.differences import differences
 from ccik.compare.orders import workspace_corners
-from ccik.compare.report import markdown_report
+from ccik.compare.report import markdown_report, text_report
+from ccik.compare.stability import digits_lost
 from ccik.compare.sensitivity import scaled_robot
 from ccik.compare.variants import with_disks
 from ccik.models.godage import DEFAULT_ORDER, WORKSPACE_TOLERANCE
@@ -125,7 +126,8 @@ def test_jones_printed_arc_lengths_bracket_the_mean_and_shrink_as_one_over_n_squ
 def test_each_statement_quotes_the_numbers_of_its_run(run, octarm):
     statements = {s.key: s for s in differences(run)}
     assert set(statements) == {"elongation", "godage_order", "wf_vs_godage", "cost", "wf_stability", "total",
-                               "span", "jones_arc", "geometry"}
+                               "span", "jones_arc", "geometry", "stability_forms", "printed_radicand",
+                               "wf_complexity", "several_cm", "stability_claim", "jones_vs_allen"}
     acc = run.accuracy
     el = statements["elongation"].numbers
     assert el["configurations"] == ["CFG1", "CFG2", "CFG3", "CFG4"]
@@ -246,3 +248,235 @@ def test_cli_compare_model_order_span_and_variants(capsys, tmp_path):
         assert message in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["compare", "--ord", "4"])  # no abbreviations
+
+
+
+# --- independent float64 evaluations of the printed formulas, and an independent 50-digit arc ----
+
+SQRT3 = math.sqrt(3.0)
+
+
+def _rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _chain_tip(q, geometry, section):
+    T = np.eye(4)
+    for i in range(len(q) // 3):
+        H = section(*q[3 * i:3 * i + 3], geometry[4 * i + 1])
+        if H is None:
+            return np.full(3, np.nan)
+        off = geometry[4 * i + 2]
+        T = T @ _rz(off) @ H @ _rz(-off)
+    return T[:3, 3]
+
+
+def allen_eq10_literal(l1, l2, l3, d):
+    """Seed eq. 10 in float64, in the printed order: θ = √(u² + v²), ζ = sin θ/θ, γ = (cos θ − 1)/θ²."""
+    s = (l1 + l2 + l3) / 3
+    u, v = (l2 - l3) / (d * SQRT3), (s - l1) / d
+    th = math.sqrt(u * u + v * v)
+    if th == 0:
+        return None  # 0/0
+    z, g = math.sin(th) / th, (math.cos(th) - 1) / th**2
+    return np.array([[g * v * v + 1, -g * u * v, z * v, -g * s * v], [-g * u * v, g * u * u + 1, -z * u, g * s * u],
+                     [-z * v, z * u, math.cos(th), z * s], [0, 0, 0, 1]])
+
+
+def jones_literal(l1, l2, l3, d, radicand="squares", half_angle=False):
+    """Seed eqs. 1–4 in float64: rotation by sκ about (cos φ, sin φ, 0), lateral offset (1 − cos sκ)/κ
+    (or 2 sin²(sκ/2)/κ), radicand as printed ("expanded") or as a sum of squares."""
+    if l1 == l2 == l3:
+        H = np.eye(4)
+        H[2, 3] = l1
+        return H
+    g = (l1**2 + l2**2 + l3**2 - l1 * l2 - l2 * l3 - l1 * l3 if radicand == "expanded"
+         else ((l1 - l2) ** 2 + (l2 - l3) ** 2 + (l3 - l1) ** 2) / 2)
+    if g <= 0:
+        return None  # √ of a negative number, or κ = 0 in a division: NaN
+    k = 2 * math.sqrt(g) / (d * (l1 + l2 + l3))
+    phi = math.atan2(SQRT3 * (l2 + l3 - 2 * l1), 3 * (l2 - l3))
+    s = (l1 + l2 + l3) / 3
+    c, sp, ck, sk = math.cos(phi), math.sin(phi), math.cos(s * k), math.sin(s * k)
+    vers = 2 * math.sin(s * k / 2) ** 2 / k if half_angle else (1 - ck) / k
+    K = np.array([[0, 0, sp], [0, 0, -c], [-sp, c, 0]])
+    H = np.eye(4)
+    H[:3, :3] = np.eye(3) + sk * K + (1 - ck) * K @ K
+    H[:3, 3] = [sp * vers, -c * vers, sk / k]
+    return H
+
+
+def exact_tip_mp(q, geometry, lateral_offsets=True):
+    """The exact constant-curvature arc, chained, at 50 digits (conventions.md), as mp numbers;
+    lateral_offsets=False: each section's tip displacement keeps only its axial component."""
+    with mp.workdps(50):
+        R, p = mp.eye(3), mp.matrix([0, 0, 0])
+        for i in range(len(q) // 3):
+            l = [mp.mpf(float(x)) for x in q[3 * i:3 * i + 3]]
+            d, off = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
+            s = sum(l) / 3
+            u, v = (l[1] - l[2]) / (d * mp.sqrt(3)), (s - l[0]) / d
+            th = mp.sqrt(u * u + v * v)
+            if th == 0:
+                Rl, pl = mp.eye(3), mp.matrix([0, 0, s])
+            else:
+                a = [u / th, v / th]
+                K = mp.matrix([[0, 0, a[1]], [0, 0, -a[0]], [-a[1], a[0], 0]])
+                Rl = mp.eye(3) + mp.sin(th) * K + (1 - mp.cos(th)) * K * K
+                pl = (s / th) * ((1 - mp.cos(th)) * mp.matrix([a[1], -a[0], 0]) + mp.sin(th) * mp.matrix([0, 0, 1]))
+            Rz = mp.matrix([[mp.cos(off), -mp.sin(off), 0], [mp.sin(off), mp.cos(off), 0], [0, 0, 1]])
+            if not lateral_offsets:
+                pl = mp.matrix([0, 0, pl[2]])
+            p = p + R * (Rz * pl)
+            R = R * (Rz * Rl * Rz.T)
+        return p
+
+
+def tip_error(tip, exact) -> float:
+    if not np.isfinite(tip).all():
+        return math.nan
+    with mp.workdps(50):
+        return float(max(abs(mp.mpf(float(tip[k])) - exact[k]) for k in range(3)))
+
+
+def sweep_q(robot, delta):
+    from ccik.compare.stability import sweep_lengths
+
+    return sweep_lengths(robot, delta)
+
+
+def test_printed_allen_loses_the_offsets_as_printed_jones_and_rewritten_jones_does_not(run, octarm):
+    from ccik.compare.forms import ALLEN_PRINTED, JONES_REWRITTEN
+
+    st = run.stability
+    for delta in (1e-9, 1e-12):
+        k = st.distances.index(delta)
+        q = sweep_q(octarm, delta)
+        exact = exact_tip_mp(q, octarm.geometry)
+        allen = tip_error(_chain_tip(q, octarm.geometry, allen_eq10_literal), exact)
+        jones = tip_error(_chain_tip(q, octarm.geometry, jones_literal), exact)
+        rewritten = tip_error(_chain_tip(q, octarm.geometry, lambda *a: jones_literal(*a, half_angle=True)), exact)
+        assert st.tip_error_m(ALLEN_PRINTED)[k] == pytest.approx(allen, rel=0.05)
+        assert st.tip_error_m("jones")[k] == pytest.approx(jones, rel=0.05)
+        assert allen == pytest.approx(jones, rel=0.05)  # the same loss
+        assert rewritten < 1e-15 and st.tip_error_m(JONES_REWRITTEN)[k] < 1e-15
+        assert st.tip_error_m("allen")[k] < 1e-15
+    assert allen > 1e3 * rewritten  # δ = 1e-12: printed Allen has lost the offset, ~2e-12 m
+    zero = st.distances.index(0.0)
+    assert st.points[ALLEN_PRINTED][zero].fk_status.startswith("raised")  # 0/0 as printed
+    assert st.points[JONES_REWRITTEN][zero].jacobian_status.startswith("raised")  # φ undefined: intrinsic
+
+
+def test_printed_allen_quoted_numbers_at_1e5_and_1e9(octarm):
+    """The issue's figures: printed eq. 10 is 6.7e-14 m off at δ = 1e-5 and 7.6e-10 m at 1e-9."""
+    from ccik.compare.forms import ALLEN_PRINTED, FormModel
+    from ccik.compare.stability import sweep
+
+    st = sweep(octarm, {ALLEN_PRINTED: FormModel(octarm, ALLEN_PRINTED)}, (1e-5, 1e-9))
+    for k, (delta, quoted) in enumerate(((1e-5, 6.7e-14), (1e-9, 7.6e-10))):
+        q = sweep_q(octarm, delta)
+        independent = tip_error(_chain_tip(q, octarm.geometry, allen_eq10_literal), exact_tip_mp(q, octarm.geometry))
+        assert independent == pytest.approx(quoted, rel=0.03)
+        assert st.tip_error_m(ALLEN_PRINTED)[k] == pytest.approx(independent, rel=0.03)
+
+
+def test_form_models_jacobians_match_the_exact_arc_when_bent(octarm):
+    from ccik.compare.forms import ALLEN_PRINTED, JONES_REWRITTEN, FormModel
+
+    q = sweep_q(octarm, 0.05)
+    J_ref = exact_arc.to_numpy(exact_arc.jacobian(q, octarm.geometry))
+    T_ref = exact_arc.to_numpy(exact_arc.tip_pose(q, octarm.geometry))
+    for form in (ALLEN_PRINTED, JONES_REWRITTEN):
+        m = FormModel(octarm, form)
+        assert np.abs(m.fk(q) - T_ref).max() < 1e-14
+        assert np.abs(m.jacobian(q) - J_ref).max() < 1e-10 * np.abs(J_ref).max()
+
+
+def test_forms_statement_quotes_the_run(run):
+    from ccik.compare.forms import ALLEN_PRINTED, JONES_REWRITTEN
+
+    s = next(s for s in differences(run) if s.key == "stability_forms")
+    st = run.stability
+    k = st.distances.index(1e-9)
+    assert f"{st.tip_error_m(ALLEN_PRINTED)[k]:.1e} m off at δ = 1e-09 m" in s.text
+    worst = max(e for e, d in zip(st.tip_error_m(JONES_REWRITTEN), st.distances) if d > 0)
+    assert s.numbers["worst_tip_m"][JONES_REWRITTEN] == worst < 1e-15
+    assert f"at most {worst:.1e} m off at every δ > 0" in s.text
+    jac = max(p.jacobian_error for p in st.points[JONES_REWRITTEN] if math.isfinite(p.jacobian_error))
+    assert jac > 1e-6 and f"reaches {jac:.1e}" in s.text  # the Jacobian through √g and φ: intrinsic
+    assert "evaluation order" in s.text and "intrinsic" in s.text
+
+
+def test_printed_radicand_literally_is_nan_only_at_some_distances(run, octarm):
+    rs = run.radicand
+    s = next(s for s in differences(run) if s.key == "printed_radicand")
+    nan, finite, worst = [], [], 0.0
+    for d, err in zip(rs.distances, rs.tip_error):
+        q = sweep_q(octarm, d)
+        mine = tip_error(_chain_tip(q, octarm.geometry, lambda *a: jones_literal(*a, radicand="expanded")),
+                         exact_tip_mp(q, octarm.geometry))
+        (finite if math.isfinite(mine) else nan).append(d)
+        assert math.isfinite(err) == math.isfinite(mine), d
+        if math.isfinite(mine):
+            assert err == pytest.approx(mine, rel=0.05)
+            # the lateral offsets' effect: the exact tip against the chain whose sections keep
+            # only their rotation and axial displacement
+            exact = exact_tip_mp(q, octarm.geometry)
+            dropped = exact_tip_mp(q, octarm.geometry, lateral_offsets=False)
+            with mp.workdps(50):
+                offsets = float(max(abs(exact[k] - dropped[k]) for k in range(3)))
+            worst = max(worst, mine / offsets)
+    assert nan and finite and min(finite) < max(nan)  # finite again below some NaN distances
+    assert s.numbers["nan_at_m"] == nan and s.numbers["finite_at_m"] == finite
+    assert worst > 1e3  # finite and wrong by far more than the whole lateral offset
+    assert s.numbers["worst_ratio_to_lateral_offset"] == pytest.approx(worst, rel=0.05)
+    assert f"NaN at {len(nan)} of them" in s.text and f"finite at the other {len(finite)}" in s.text
+    assert "worse than NaN" in s.text
+
+
+def test_godage_reproducing_order_depends_on_the_geometry(run, octarm):
+    go = next(s for s in differences(run) if s.key == "godage_order")
+    paper = load_configurations()
+    r = scaled_robot(octarm, "radius", 0.8)
+    L = configuration_lengths(r, paper)[4:]  # CFG 5-11
+    exact = _exact_tips(r, L)
+    mean = {o: np.linalg.norm(ccik.make_model(r, "godage", order=o).fk_batch(L)[:, :3, 3] - exact, axis=1).mean()
+            for o in (4, 5)}
+    assert mean[4] >= go.numbers["seed_gap_m"] > mean[5]  # radius ×0.8: N = 4 reproduces the gap
+    assert go.numbers["order_by_geometry"]["radius x0.8, length x1"] == 4
+    assert go.numbers["order_by_geometry"]["radius x1, length x1"] == 3
+    assert f"N = 4 ({mean[4] * 100:.2f} cm)" in go.text
+    assert "depends on the assumed geometry" in go.text
+    assert "Godage's CFG 5-11 mean distance" in text_report(run)
+
+
+def test_the_seeds_unsupported_statements_quote_the_run(run, octarm):
+    s = {st.key: st for st in differences(run)}
+    cost = run.cost.models
+    wf = s["wf_complexity"]
+    assert "Sec. II.D" in wf.text and "Sec. IV.A" in wf.text
+    for m in ("walker_frazelle", "jones", "allen"):
+        assert wf.numbers["fk_operations"][m] == cost[m].fk_operations
+        assert f"{cost[m].fk_ns:.0f} ns" in wf.text
+    assert f"FK has {cost['walker_frazelle'].fk_operations} instructions" in wf.text
+    cm = s["several_cm"]
+    assert cm.numbers["gap_total_cm"]["walker_frazelle"] == pytest.approx(7.1 - 6.3)
+    assert "only 0.8 cm closer than Walker-Frazelle (7.1 against 6.3 cm" in cm.text
+    wf_mean = run.accuracy.from_exact["walker_frazelle"][1:].mean()  # CFG 2-11, from the tips
+    assert cm.numbers["wf_mean_from_exact_m"] == pytest.approx(wf_mean, rel=1e-12)
+    sc = s["stability_claim"]
+    assert "relative numerical stability" in sc.text
+    worst = max(p.fk_error for p in run.stability.points["jones"] if math.isfinite(p.fk_error))
+    assert f"Jones (printed) {digits_lost(worst):.1f} /" in sc.text
+    ja = s["jones_vs_allen"]
+    jones, allen = ccik.make_model(octarm, "jones"), ccik.make_model(octarm, "allen")
+    dist = [np.linalg.norm(jones.fk(q)[:3, 3] - allen.fk(q)[:3, 3]) for q in
+            (sweep_q(octarm, d) for d in run.stability.distances)]
+    assert max(dist) < 1e-9 and ja.numbers["under_1_nm"]
+    assert ja.numbers["sweep_max_m"] == pytest.approx(max(dist), rel=1e-9)
+    assert f"at most {max(dist):.1e} m" in ja.text
+    report = markdown_report(run, {})
+    for key in ("wf_complexity", "several_cm", "stability_claim", "jones_vs_allen", "stability_forms",
+                "printed_radicand"):
+        assert s[key].text in report

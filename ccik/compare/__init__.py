@@ -352,7 +352,7 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         if "jones" in compared:
             say("stability: Jones's printed radicand evaluated literally at many distances")
             result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
-                                            RADICAND_DISTANCES[::2] if quick else RADICAND_DISTANCES)
+                                            RADICAND_DISTANCES)
     Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
         from ..bench import machine_info
