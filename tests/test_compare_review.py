@@ -256,7 +256,7 @@ def test_findings_call_approximation_error_by_its_name(full):
     for lab in ("Godage", "Walker-Frazelle"):
         line = next(x for x in lines if x.startswith(f"- {lab}"))
         assert "approximation" in line and "digits lost" not in line
-    assert "digits lost" in next(x for x in lines if x.startswith("- Jones:"))
+    assert "digits lost" in next(x for x in lines if x.startswith("- Jones (printed):"))
 
 
 def test_report_md_does_not_repeat_the_prose_in_the_tables(full):

@@ -94,13 +94,20 @@ class CalibratedComparison:
                 head += f"; 'after' includes the {n - ok} failed fold{'s' if n - ok > 1 else ''}, '[ ]' leaves " \
                         f"{'them' if n - ok > 1 else 'it'} out"
             lines.append(head)
+            raised: dict[str, list[str]] = {}  # folds that gave no result, grouped by their message
             for f in folds:
                 if f.ok:
+                    continue
+                if f.status == "raised":
+                    raised.setdefault(f.message, []).extend(f.held_out)
                     continue
                 err = ", ".join("no prediction" if not math.isfinite(e) else f"{e * 100:.2f} cm" for e in f.errors)
                 rms = "n/a" if not math.isfinite(f.rms_after) else f"{f.rms_after * 1e3:.3g} mm"
                 lines.append(f"    FAILED fold, {', '.join(f.held_out)} held out: status {f.status}, in-sample RMS "
                              f"{rms}, held-out error {err}: {f.message}")
+            for message, held in raised.items():
+                lines.append(f"    FAILED fold{'s' if len(held) > 1 else ''}, {', '.join(held)} held out: the "
+                             f"calibration raised, no prediction: {message}")
         return "\n".join(lines) + "\n"
 
 

@@ -415,7 +415,9 @@ def markdown_report(result, figures: dict[str, str]) -> str:
                "entirely: (1 − cos sκ)/κ rounds to 0 and the section loses its lateral offset (its rotation is kept; "
                "the third panel and table show it in metres). For Godage and "
                "Walker-Frazelle the error also contains their approximation error, which is not a "
-               "rounding effect.", ""]
+               "rounding effect. Jones and Allen are each swept in two evaluations of the same formula, as printed "
+               "and rewritten (the legend under the sweep's heading says which is which): what the two share is "
+               "intrinsic to the model, what differs is evaluation order.", ""]
     titles = {"backbones": "Backbones of every configuration, four models overlaid, tip deviations magnified",
               "accuracy": "Distance from the exact arc by model and Table III group, beside the seed's Table III",
               "stability": "Stability towards straight against the 50-digit reference",
