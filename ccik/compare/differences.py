@@ -604,7 +604,8 @@ def several_cm_statement(result) -> Statement | None:
             f"Walker-Frazelle ({total['walker_frazelle']} against {exact_total} cm; CFG 5-11: "
             f"{gap_bending['walker_frazelle']:.1f} cm): not several centimetres.")
     acc = result.accuracy
-    if "walker_frazelle" in acc.table_exact:
+    if "walker_frazelle" in acc.table_exact and acc.table_exact["walker_frazelle"].get(
+            "Total w/o control" if "Total w/o control" in result.columns else "Total", 0) > 0:
         col = "Total w/o control" if "Total w/o control" in result.columns else "Total"
         wf = float(acc.table_exact["walker_frazelle"][col])
         wf_max = float(acc.from_exact["walker_frazelle"].max())
