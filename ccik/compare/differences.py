@@ -282,8 +282,11 @@ def radicand_statement(result) -> Statement | None:
                      "offsets entirely")
     text += ". "
     if swept_nan:
-        text += (f"The main sweep happens to hit NaN at every δ ≤ {max(swept_nan):.0e} m it visits, but whether g rounds "
-                 "negative is chance; ")
+        below = [p.distance for p in main.points[rs.label] if 0 < p.distance <= max(swept_nan)]
+        text += ((f"The main sweep happens to hit NaN at every δ ≤ {max(swept_nan):.0e} m it visits"
+                  if len(below) == len(swept_nan) else
+                  f"The main sweep hits NaN at {len(swept_nan)} of the {len(below)} δ ≤ {max(swept_nan):.0e} m it visits")
+                 + ", but whether g rounds negative is chance; ")
     text += ("a finite wrong answer is worse than NaN, which is at least seen: ccik's compiled call raises "
              "SingularConfigurationError on NaN and cannot flag a wrong finite tip.")
     return Statement("printed_radicand", "Jones's printed radicand, evaluated literally", text, numbers)
