@@ -379,6 +379,13 @@ def stability(result, path: Path) -> Path:
         style = {k: v for k, v in STYLE[m].items() if k in ("color", "ls")}
         ax.loglog(xs, np.where(np.isfinite(err), np.maximum(err, 1e-20), np.nan), marker=MARKERS[m], ms=6, lw=1.6,
                   **style)
+    rs = getattr(result, "radicand", None)
+    if rs is not None and rs.finite_at:  # finite values of the printed radicand where the sweep refuses NaN
+        pts = [(d, e) for d, e in zip(rs.distances, rs.tip_error) if math.isfinite(e)]
+        ax.scatter([d for d, _ in pts], [max(e, 1e-20) for _, e in pts], s=40, facecolors="none",
+                   edgecolors=STYLE["jones (printed radicand)"]["color"], marker="v", zorder=4,
+                   label=f"{_label(result, rs.label)}, evaluated literally ({len(rs.nan_at)} of "
+                         f"{len(rs.distances)} distances NaN)")
     ax.text(1e-8, 1e-4, "a model on the grey line has lost the\nlateral offset of every section entirely\n(kept only the rotations)",
             fontsize=9, bbox=box)
     ax.axvline(3e-17, color="0.5", lw=0.8)
