@@ -145,8 +145,16 @@ def run(args) -> int:
             figures = write_figures(result, out, progress=progress)
             path = write_report(result, out, figures)
         progress(f"wrote {path} and {len(figures)} figures in {Path(args.out)}")
+    calibrated = None
+    if args.calibrate is not None:
+        calibrated = result.calibrated  # computed above, so that the report lists every fold
     for warning in (result.measured.warnings if result.measured is not None else ()):
         print(f"ccik: {warning}", file=sys.stderr)  # again after the tables, where it is seen
+    for model, folds in (calibrated.folds.items() if calibrated is not None else ()):
+        failed = [", ".join(f.held_out) for f in folds if not f.ok]
+        if failed:  # seen on stderr too; the tables give each fold's status and RMS
+            print(f"ccik: warning: {len(failed)} of {len(folds)} calibration folds of {model} failed "
+                  f"({'; '.join(failed)} held out)", file=sys.stderr)
     if args.json:
         print(dump_json(result.to_dict()))
     else:
