@@ -133,6 +133,10 @@ def run(args) -> int:
                             models=args.model, span=parse_span(args.span), jones_arc_length=args.jones_arc,
                             jones_disks=parse_counts(args.jones_disks), quick=args.quick, orders=orders,
                             progress=progress)
+    if args.calibrate is not None:  # before the report, which shows every fold
+        from ..compare.calibrated import calibrated_comparison
+
+        result.calibrated = calibrated_comparison(result, calibration_data, progress=progress)
     if folder is not None:
         from ..compare.figures import write_figures
 
@@ -142,17 +146,16 @@ def run(args) -> int:
         progress(f"wrote {path} and {len(figures)} figures in {folder.path}")
     calibrated = None
     if args.calibrate is not None:
-        from ..calibrate.table3 import calibrated_table3
-
-        calibrated = calibrated_table3(result, calibration_data, progress=progress)
+        calibrated = result.calibrated  # computed above, so that the report lists every fold
     for warning in (result.measured.warnings if result.measured is not None else ()):
         print(f"ccik: {warning}", file=sys.stderr)  # again after the tables, where it is seen
+    for model, folds in (calibrated.folds.items() if calibrated is not None else ()):
+        failed = [", ".join(f.held_out) for f in folds if not f.ok]
+        if failed:  # seen on stderr too; the tables give each fold's status and RMS
+            print(f"ccik: warning: {len(failed)} of {len(folds)} calibration folds of {model} failed "
+                  f"({'; '.join(failed)} held out)", file=sys.stderr)
     if args.json:
-        print(dump_json({**result.to_dict(), **({"calibrated": calibrated.to_dict()} if calibrated else {})}))
+        print(dump_json(result.to_dict()))
     else:
         print(text_report(result), end="")
-        if calibrated is not None:
-            from ..compare.accuracy import table3_columns
-
-            print(calibrated.text(table3_columns(result.configs)), end="")
     return 0
