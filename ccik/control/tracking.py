@@ -4,6 +4,12 @@ Loop, for t_k = k·dt, k = 0..N−1: the plant's tip pose at q_k is the measurem
 steps from q_k towards trajectory.reference(t_k) (with the measured pose as feedback when
 `tip_feedback`); the plant's actuators then reach q_{k+1} = step.q_next exactly.
 Errors are the *plant's* tip against the reference at t_k, i.e. what a tip tracker would see.
+
+The measurement fed back (`plant_feedback`): for a position trajectory only the plant's tip
+position (the controller's position error uses nothing else; a plant's rotation need not be a
+rotation: a truncated Godage series is off by up to ~0.05); for a pose trajectory its pose with
+the rotation re-orthonormalised (ccik.ik.nearest_rotation), the largest |RᵀR − I| seen reported in
+the summary as plant_rotation_deviation.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..ik.targets import nearest_rotation
 from ..inputs import positive_number
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
@@ -104,6 +111,7 @@ class TrackingResult:
     singular_model: bool = False  # the controller's model is singular when straight (Jones, W–F)
     _transient: float = 1.0  # [s], for ok / verdict (track's `transient`)
     posture_skipped: np.ndarray | None = None  # (N,) bool: the step's posture stage was not applied
+    plant_rotation_deviation: float = 0.0  # max over the run of |RᵀR − I| of the plant's tip rotation
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
@@ -148,6 +156,10 @@ class TrackingResult:
                               "max": float(np.max(sp))}
         out["iterations"] = {"median": float(np.median(self.iterations)), "max": int(np.max(self.iterations))}
         out["settle_steps"] = self.settle_steps
+        # how far the plant's tip "rotation" was from a rotation (max |RᵀR − I|); pose runs fed
+        # back its nearest rotation, position runs its position only
+        out["plant_rotation_deviation"] = float(self.plant_rotation_deviation)
+        out["plant_rotation_reorthonormalised"] = bool(self.trajectory.is_pose and self.plant_rotation_deviation > 0)
         ok, verdict = self._verdict(out)
         out["ok"], out["verdict"] = ok, verdict
         return out
@@ -282,11 +294,29 @@ class TrackingResult:
         return str(path)
 
 
+def plant_feedback(T: np.ndarray, pose: bool) -> tuple[np.ndarray, float]:
+    """(measurement, deviation): the plant's tip pose T (4, 4) as fed back to the controller, and
+    max |RᵀR − I| of its rotation part. pose False: T's position with an identity rotation (a
+    position reference reads only the position); pose True: R replaced by its nearest rotation
+    (ValueError if det R ≤ 0: no rotation is near it)."""
+    R = T[:3, :3]
+    dev = float(np.abs(R.T @ R - np.eye(3)).max())
+    M = np.eye(4)
+    M[:3, 3] = T[:3, 3]
+    if pose:
+        if not np.linalg.det(R) > 0:
+            raise ValueError(f"the plant's tip rotation is not near a rotation (det {np.linalg.det(R):.3g} ≤ 0, "
+                             f"max |RᵀR − I| = {dev:.3g}); a truncated plant model is too coarse here")
+        M[:3, :3] = nearest_rotation(R) if dev > 0 else R
+    return M, dev
+
+
 def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int, tol: float):
     """Run the controller on a static reference until the plant tip is within tol [m]."""
     static = Reference(ref.position, ref.orientation)
+    pose = ref.orientation is not None
     for k in range(max_steps):
-        T = plant.fk(q)
+        T = plant_feedback(plant.fk(q), pose)[0]
         err = float(np.linalg.norm(ref.position - T[:3, 3]))
         if ref.orientation is not None:
             err = max(err, 0.1 * float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3]))))
@@ -445,11 +475,13 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     report = max(1, N // 10)
     t_start = time.perf_counter()
     secant = feedforward == "secant"
+    pose, worst_dev = trajectory.is_pose, 0.0
     for k, t in enumerate(times):
         ref = trajectory.reference(t)
         if secant:
             ref = _secant(trajectory, ref, t, dt)
-        T = plant.fk(q)
+        T, dev = plant_feedback(plant.fk(q), pose)
+        worst_dev = max(worst_dev, dev)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
         d = ref.position - T[:3, 3]
         err[k] = math.hypot(*d.tolist())
@@ -482,4 +514,4 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
                           rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
                           name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
                           float(orientation_threshold), bool(getattr(model, "singular_model", False)),
-                          float(transient), skipped)
+                          float(transient), skipped, worst_dev)
