@@ -106,7 +106,7 @@ def test_posture_skipped_is_flagged_and_counted(octarm):
 
     m = ccik.make_model(octarm, "allen")
     c = ResolvedRateController(m, 0.01, solver="osqp")
-    c._posture_backend.solve = lambda qp, guess=None: (np.zeros(c.n), "inaccurate", 0)  # a posture stage that fails
+    c._posture_backend.solve = lambda qp, guess=None, deadline=None: (np.zeros(c.n), "inaccurate", 0)  # a posture stage that fails
     q = octarm.rest_lengths * 1.05
     s = c.step(q, m.fk(q)[:3, 3] + 1e-3)
     assert s.status == "solved" and s.posture_skipped

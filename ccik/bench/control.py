@@ -1,11 +1,17 @@
-"""`ccik bench control`: controller step time from Python, all in one run on the same states:
-the default compiled step (solver="ccik"), the OSQP path, daqp through qpsolvers, and a naive
-per-step qpsolvers.solve_qp(..., solver="osqp") that rebuilds OSQP every call (the baseline);
-then the accuracy of each against the exact optimum, and the secondary-objective variants
+"""`ccik bench control`: controller step time from Python, all candidates interleaved on the same
+states (each state visits every candidate in a rotating order, so load bursts hit all alike),
+CPU time (time.thread_time) beside wall time, the load average before and after:
+the default compiled step (solver="ccik"), the same on a polynomial-map robot, the OSQP path,
+daqp through qpsolvers (certified), qp.certify alone, and two simple baselines: a naive numpy
+stage-1 QP solved by daqp.solve (the strongest simple one) and a naive per-step
+qpsolvers.solve_qp(..., solver="osqp") that rebuilds OSQP every call; ratios on CPU medians.
+Then the accuracy of each against the exact optimum, and the secondary-objective variants
 (lexicographic / null space / weighted) on circles far from rest (speed and tip bias)."""
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import time
 import warnings
 from collections import Counter
@@ -14,7 +20,7 @@ import numpy as np
 
 from ..model import make_model
 from ..robot_file import load_robot
-from . import format_row, header, machine_info, print_machine, summary
+from . import machine_info, print_machine, summary
 
 
 def _naive(qp, scale):
@@ -23,6 +29,49 @@ def _naive(qp, scale):
     s = scale
     return qpsolvers.solve_qp(qp.H * np.outer(s, s), qp.g * s, lb=qp.lo / s, ub=qp.hi / s, solver="osqp",
                               eps_abs=1e-5, eps_rel=1e-5, polish=False, verbose=False)
+
+
+class NaiveDaqp:
+    """The simple baseline a user would write: FK + Jacobian, H = JₚᵀJₚ + λI and g from the
+    position error and feed-forward, the controller's δq box, daqp.solve. Stage 1 only, position
+    only, no certification, no posture, no sums or pressure rows beyond the box."""
+
+    def __init__(self, ctrl):
+        self.model, self.limits, self.dt = ctrl.model, ctrl.limits, ctrl.dt
+        self.w = ctrl.weights
+        n = ctrl.n
+        self.I = np.eye(n) * self.w.damping
+        self.A = np.zeros((0, n))
+        self.sense = np.zeros(n, dtype=np.intc)
+
+    def step(self, q, ref):
+        import daqp
+
+        T, J = self.model.fk_jacobian(q)
+        Jp = J[:3] * (self.dt * np.sqrt(self.w.position_weight))
+        v = (ref.velocity + self.w.gain * (ref.position - T[:3, 3])) * (self.dt * np.sqrt(self.w.position_weight))
+        box = self.limits.delta_bounds(q)
+        x, _, flag, _ = daqp.solve(Jp.T @ Jp + self.I, -Jp.T @ v, self.A, box[1].copy(), box[0].copy(), self.sense)
+        return q + x
+
+
+def polynomial_variant(robot, curvature: float = 0.05):
+    """`robot` with each section's affine map replaced by a quadratic one of the same gain at the
+    reference pressure and `curvature` more extension at the top of the pressure range (same
+    limits): the polynomial-map robot of the comparison."""
+    from ..actuators import PolynomialActuator
+
+    secs = []
+    for s in robot.sections:
+        a = s.actuator
+        if a is None or not a.is_affine:
+            secs.append(s)
+            continue
+        span = a.pressure_limits[1] - a.reference_pressure
+        poly = PolynomialActuator(coefficients=(a.gain, curvature * a.gain / span), pressure_limits=a.pressure_limits,
+                                  reference_pressure=a.reference_pressure, pressure_rate_limit=a.pressure_rate_limit)
+        secs.append(dataclasses.replace(s, actuator=poly))
+    return dataclasses.replace(robot, sections=secs, name=f"{robot.name} (polynomial maps)")
 
 
 def _far_circles(model, n, seed):
@@ -49,73 +98,142 @@ def _far_circles(model, n, seed):
     return out
 
 
+def interleaved(candidates: dict, n_states: int, reps: int, block: int = 25) -> dict:
+    """{label: (cpu seconds, wall seconds)} per call, one sample per block of `block` states: for
+    each repetition and block, every candidate runs the block, the starting candidate rotating
+    (load bursts hit all candidates alike; blocks keep each one's caches warm and the timers'
+    cost amortised)."""
+    labels = list(candidates)
+    out = {lbl: ([], []) for lbl in labels}
+    tt, pc = time.thread_time, time.perf_counter
+    starts = range(0, n_states, block)
+    for r in range(reps):
+        for i, k0 in enumerate(starts):
+            ks = range(k0, min(k0 + block, n_states))
+            off = (r + i) % len(labels)
+            for lbl in labels[off:] + labels[:off]:
+                f = candidates[lbl]
+                w0, c0 = pc(), tt()
+                for k in ks:
+                    f(k)
+                c1, w1 = tt(), pc()
+                out[lbl][0].append((c1 - c0) / len(ks))
+                out[lbl][1].append((w1 - w0) / len(ks))
+    return {lbl: (np.array(c), np.array(w)) for lbl, (c, w) in out.items()}
+
+
+def _row(label, cpu, wall, base_cpu, osqp_cpu):
+    return (f"{label:<58s} {np.median(cpu) * 1e6:9.2f} {np.percentile(cpu, 95) * 1e6:9.2f} "
+            f"{np.median(wall) * 1e6:9.2f} {np.percentile(wall, 95) * 1e6:9.2f} "
+            f"{np.median(cpu) / base_cpu:9.2f}x {osqp_cpu / np.median(cpu):9.1f}x")
+
+
+def _loadavg() -> tuple:
+    try:
+        return tuple(round(x, 2) for x in os.getloadavg())
+    except OSError:  # pragma: no cover - not on this platform
+        return (float("nan"),) * 3
+
+
+def _states(model, traj, ctrl):
+    from ..control import track
+
+    if traj is not None:  # states and references along the acceptance circle
+        rec = track(model, traj, ctrl, settle=True)
+        return rec.q[:-1], [traj.reference(t) for t in rec.t], f"the '{traj.name}' trajectory"
+    from ..control import Reference
+
+    robot = model.robot
+    rng = np.random.default_rng(0)
+    b = robot.feasible_length_bounds
+    states = b[:, 0] + rng.random((500, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+    refs = [Reference(model.fk(q)[:3, 3] + rng.normal(scale=1e-3, size=3)) for q in states]
+    return states, refs, "random states"
+
+
 def run(args) -> dict:
     from ..control import ResolvedRateController, load_trajectory, track
+    from ..control.qp import certify, scaled_problem
 
     robot = load_robot(getattr(args, "robot", None) or "octarm")
     quick = getattr(args, "quick", False)
     info = machine_info()
     print_machine(info)
+    load_before = _loadavg()
+    print(f"load average (1, 5, 15 min) before: {load_before}")
     model = make_model(robot, "allen")
     traj = load_trajectory("circle") if robot.name == "octarm" else None
     default = ResolvedRateController(model, 0.01)
-    if traj is not None:  # states and references along the acceptance circle
-        rec = track(model, traj, ResolvedRateController(model, traj.dt, solver="daqp"), settle=True)
-        states = rec.q[:-1]
-        refs = [traj.reference(t) for t in rec.t]
-        label = f"the '{traj.name}' trajectory"
-    else:
-        rng = np.random.default_rng(0)
-        b = robot.feasible_length_bounds
-        states = b[:, 0] + rng.random((500, robot.n_actuators)) * (b[:, 1] - b[:, 0])
-        refs = [model.fk(q)[:3, 3] + rng.normal(scale=1e-3, size=3) for q in states]
-        label = "random states"
-    reps = 3 if quick else 20
-    results = {"machine": info, "robot": robot.name, "model": "allen", "states": len(refs)}
-
-    def per_step(fn, reps):
-        out = []
-        for _ in range(reps):
-            for k in range(len(refs)):
-                t0 = time.perf_counter()
-                fn(k)
-                out.append(time.perf_counter() - t0)
-        return np.array(out)
-
+    states, refs, label = _states(model, traj, ResolvedRateController(model, 0.01, solver="daqp"))
+    probot = polynomial_variant(robot)
+    pmodel = make_model(probot, "allen")
+    poly = ResolvedRateController(pmodel, 0.01)
+    pstates, prefs, _ = _states(pmodel, traj, ResolvedRateController(pmodel, 0.01))
+    m = min(len(refs), len(prefs))
+    reps = 1 if quick else 4
+    results = {"machine": info, "robot": robot.name, "model": "allen", "states": m, "load_before": load_before}
     osqp = ResolvedRateController(model, 0.01, solver="osqp")
     exact = ResolvedRateController(model, 0.01, solver="daqp")
+    naive_daqp = NaiveDaqp(default)
+    # certify alone: on the task stage's daqp answer at each state (the problems prepared first)
+    import qpsolvers
+
+    problems = []
+    for k in range(m):
+        pr = scaled_problem(exact.qp(states[k], refs[k]), exact.scale)
+        P, c, lb, ub, A, b, G, r_lo, r_hi = pr
+        sol = qpsolvers.solve_problem(qpsolvers.Problem(P, c, None, None, A, b, lb, ub), solver="daqp")
+        problems.append((pr, sol.x))
+    L = {
+        "naive": "naive numpy + daqp.solve, stage 1 (strongest simple baseline)",
+        "naive_osqp": "naive qpsolvers.solve_qp(osqp) per step, stage 1 only",
+        "default": "ResolvedRateController.step, default (compiled, solver='ccik')",
+        "poly": "  the same, polynomial-map robot (its own circle states)",
+        "osqp": "ResolvedRateController.step, solver='osqp'",
+        "daqp": "ResolvedRateController.step, solver='daqp' (qpsolvers, certified)",
+        "certify": "  qp.certify alone (task stage, on daqp's answer)",
+        "fkj": "  for scale: model.fk_jacobian alone",
+    }
+    cands = {
+        L["naive"]: lambda k: naive_daqp.step(states[k], refs[k]),
+        L["naive_osqp"]: lambda k: _naive(default.qp(states[k], refs[k]), default.scale),
+        L["default"]: lambda k: default.step(states[k], refs[k]),
+        L["poly"]: lambda k: poly.step(pstates[k], prefs[k]),
+        L["osqp"]: lambda k: osqp.step(states[k], refs[k]),
+        L["daqp"]: lambda k: exact.step(states[k], refs[k]),
+        L["certify"]: lambda k: certify(*problems[k][0], problems[k][1], exact.scale),
+        L["fkj"]: lambda k: model.fk_jacobian(states[k]),
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        T_default = per_step(lambda k: default.step(states[k], refs[k]), reps)
-        T_osqp = per_step(lambda k: osqp.step(states[k], refs[k]), max(1, reps // 4))
-        T_exact = per_step(lambda k: exact.step(states[k], refs[k]), max(1, reps // 4))
-        T_naive = per_step(lambda k: _naive(default.qp(states[k], refs[k]), default.scale), max(1, reps // 4))
-    fkj = []
-    for _ in range(reps):
-        for k in range(len(refs)):
-            t0 = time.perf_counter()
-            model.fk_jacobian(states[k])
-            fkj.append(time.perf_counter() - t0)
-    base = summary(T_naive)
-    rows = {
-        "naive qpsolvers.solve_qp(osqp) per step, stage 1 only (baseline)": base,
-        "ResolvedRateController.step, default (compiled, solver='ccik')": summary(T_default),
-        "ResolvedRateController.step, solver='osqp'": summary(T_osqp),
-        "ResolvedRateController.step, solver='daqp' (qpsolvers)": summary(T_exact),
-        "  for scale: model.fk_jacobian alone": summary(np.array(fkj)),
-    }
-    print(f"\ncontroller step on {robot.name}/allen, {len(refs)} states of {label} x {reps} "
-          "(times in us; one sample per call, includes the timer)")
-    print(header())
-    for lbl, st in rows.items():
-        print(format_row(lbl, st, baseline=base if "baseline" not in lbl and "fk_jacobian" not in lbl else None))
+        for f in cands.values():  # warm up
+            f(0)
+        times = interleaved(cands, m, reps)
+    med = {lbl: float(np.median(c)) for lbl, (c, _) in times.items()}
+    base, osqp_base = med[L["naive"]], med[L["naive_osqp"]]
+    print(f"\ncontroller step on {robot.name}/allen, {m} states of {label} x {reps}, candidates interleaved "
+          "by blocks of 25 states (us per call; one sample per block)")
+    print(f"{'':<58s} {'CPU med':>9s} {'CPU p95':>9s} {'wall med':>9s} {'wall p95':>9s} "
+          f"{'/ naive':>10s} {'osqp-naive/':>10s}")
+    rows = {}
+    for lbl, (c, w) in times.items():
+        print(_row(lbl, c, w, base, osqp_base))
+        rows[lbl] = {"cpu": summary(c), "wall": summary(w)}
     results["rows"] = rows
-    dmed = rows["ResolvedRateController.step, default (compiled, solver='ccik')"]["median"]
-    results["default_median_us"] = dmed * 1e6
-    results["speedup_vs_naive"] = base["median"] / dmed
-    results["speedup_vs_osqp"] = rows["ResolvedRateController.step, solver='osqp'"]["median"] / dmed
-    print(f"default step: median {dmed * 1e6:.2f} us; {results['speedup_vs_osqp']:.1f}x the OSQP path, "
-          f"{results['speedup_vs_naive']:.1f}x the naive baseline (medians, same run)")
+    dmed = med[L["default"]]
+    results["default_median_cpu_us"] = dmed * 1e6
+    results["default_vs_naive_daqp"] = base / dmed
+    results["default_vs_naive_osqp"] = osqp_base / dmed
+    results["polynomial_vs_affine"] = med[L["poly"]] / dmed
+    results["daqp_vs_naive_daqp"] = med[L["daqp"]] / base
+    results["certify_share_of_daqp_step"] = med[L["certify"]] / med[L["daqp"]]
+    print(f"default step: CPU median {dmed * 1e6:.2f} us = {base / dmed:.1f}x faster than the naive numpy + daqp "
+          f"baseline, {osqp_base / dmed:.1f}x the naive OSQP one; polynomial-map robot {med[L['poly']] / dmed:.2f}x "
+          f"the affine step; solver='daqp' {med[L['daqp']] / base:.1f}x the naive daqp baseline, certify "
+          f"{100 * med[L['certify']] / med[L['daqp']]:.0f} % of its step (CPU medians, same run)")
+    load_after = _loadavg()
+    results["load_after"] = load_after
+    print(f"load average (1, 5, 15 min) after: {load_after}")
     # Accuracy and statuses against daqp (same two-stage QP, KKT-checked), one pass each.
     acc = {}
     with warnings.catch_warnings():

@@ -350,6 +350,10 @@ def main(argv=None):
                     continue
                 t, xs = [], []
                 for H, g, lb, ub, A, b in probs[:npy]:
+                    if solver == "osqp":  # OSQP takes sparse matrices (dense ones are converted with a warning)
+                        import scipy.sparse as sp
+
+                        H, A = sp.csc_matrix(H), sp.csc_matrix(A)
                     t0 = time.perf_counter_ns()
                     x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
                     t.append(time.perf_counter_ns() - t0)

@@ -40,6 +40,9 @@ OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": False, "max_iter": 2
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 MIN_EXACT_DAMPING = 1e-8  # [1/m²]: below it δq is not determined to 1e-9 m in the redundant directions
 _warned_no_compiler = []
+# The compiled step evaluates nonlinear actuator maps itself (native.compiled_maps: the
+# pressure-rate box at q, the pressures of q⁺). False: in Python (the reference the tests compare to).
+COMPILE_ACTUATOR_MAPS = True
 
 
 @dataclass(slots=True)
@@ -112,6 +115,12 @@ class ResolvedRateController:
         exact optimum when there are no sum rows); or any qpsolvers name, e.g. "daqp"];
       solver_options [dict]: backend settings ("osqp": OSQP settings and refine [True];
         "ccik": max_iter [0: ccik_qp's default]);
+      time_limit [max(dt, 1 s)]: the step's time budget [s] for the Python backends (every
+        qpsolvers name and "osqp"): each solver gets the time left as its own limit where it has one
+        (qp.NATIVE_TIME_LIMIT), backends other than daqp and osqp run under a watchdog thread
+        (qp.Watchdog: the step returns at the limit, the solve finishing in the background), and
+        a task stage not done in time gives status "error" with the fallback step (a posture
+        stage: posture_skipped). "ccik" is bounded in iterations instead (microseconds);
       limits [robot_limits(robot)]: a list of ccik.control.limits.Limit;
       constraints: extra Limit objects (e.g. LinearConstraint rows) added to `limits`.
     Requires 0 ≤ K·dt ≤ 1 (no overshoot of the discrete error dynamics).
@@ -126,7 +135,7 @@ class ResolvedRateController:
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
                 "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints", "secondary",
-                "posture_gain")
+                "posture_gain", "time_limit")
 
     def __init__(self, model: Model, dt: float, **options):
         if not isinstance(model, Model):
@@ -181,6 +190,8 @@ class ResolvedRateController:
         scale = np.where(np.isfinite(half), half, np.where(np.isfinite(span), span, 1.0))
         scale = np.where(scale > 0, scale, 1.0)
         self.scale = np.clip(scale, 1e-9, np.maximum(np.where(np.isfinite(span), span, 1.0), 1e-9))
+        tl = options.get("time_limit")
+        self.time_limit = max(dt, 1.0) if tl is None else positive_number("time_limit", tl, unit="s")
         solver = options.get("solver", "ccik")
         sopts = dict(options.get("solver_options") or {})
         if not isinstance(solver, str):
@@ -201,6 +212,7 @@ class ResolvedRateController:
                 self._pressure = lambda q: self.robot.pressures_from_lengths(q, allow_outside_limits=True)
         self._lock = threading.Lock()
         self._native = self._fast_workspace = None
+        self._rates_in_c = False
         if solver == "ccik":
             from .native import CompiledStep, load_library
 
@@ -221,12 +233,20 @@ class ResolvedRateController:
                                      f"got {max_iter}")
                 if sopts:
                     raise ValueError(f"unknown solver option(s) for 'ccik': {', '.join(sorted(sopts))}")
+                maps = None
+                if COMPILE_ACTUATOR_MAPS and (L.dynamic or (self._pressure is not None and affine is None)):
+                    from .native import compiled_maps
+
+                    maps = compiled_maps(self.robot, L, dt)
+
                 def workspace():
-                    return CompiledStep(lib, model, self.weights, L, self.scale, dt, secondary, max_iter, affine)
+                    return CompiledStep(lib, model, self.weights, L, self.scale, dt, secondary, max_iter, affine, maps)
 
                 self._native = workspace()
-                self._n_native_p = self._pressure is not None and affine is None
-                self._install_fast_step(lib, workspace, affine is not None)
+                c_pressures = affine is not None or (maps is not None and maps["pressures"])
+                self._n_native_p = self._pressure is not None and not c_pressures
+                self._rates_in_c = maps is not None and maps["dyn_rate"]
+                self._install_fast_step(lib, workspace, c_pressures)
         self.solver = solver
         self.backend = None
         self._fused = None
@@ -236,6 +256,7 @@ class ResolvedRateController:
             refine = bool(sopts.pop("refine", True)) if solver == "osqp" else False
             if solver == "osqp":
                 finite = bool(np.all(np.isfinite(np.minimum(L.rate_hi, L.pos_hi - L.pos_lo))) and not L.dynamic)
+                sopts.setdefault("time_limit", self.time_limit)
                 self.backend = OSQPWorkspace(n, L.S, L.C, self.scale, finite_box=finite, **sopts)
                 if secondary != "nullspace":
                     self._fused = make_loader(self.backend, stage1_weights, L, dt)
@@ -245,14 +266,14 @@ class ResolvedRateController:
                 try:
                     # Tight tolerances (certify then polishes): with OSQP's defaults (1e-3) its posture answer
                     # never passed the KKT check, so the posture stage was never applied.
-                    self._posture_backend = QpsolversBackend("osqp", n, self.scale, **OSQP_EXACT)
+                    self._posture_backend = QpsolversBackend("osqp", n, self.scale, self.time_limit, **OSQP_EXACT)
                 except (ValueError, ImportError):  # pragma: no cover - qpsolvers without osqp
                     pass
             else:
-                self.backend = QpsolversBackend(solver, n, self.scale, **sopts)
+                self.backend = QpsolversBackend(solver, n, self.scale, self.time_limit, **sopts)
                 self._posture_backend = self.backend
         self._no_groups = not L.groups
-        self._dynamic = bool(L.dynamic)
+        self._dynamic = bool(L.dynamic) and not self._rates_in_c  # rate box rewritten from Python per step
         # The settings' arrays too are fixed (the compiled step holds its own copies: an edit in
         # place would change the Python backends only).
         for a in (self.scale, self.weights.q_rest, L.pos_lo, L.pos_hi, L.rate_lo, L.rate_hi, L.S, L.b, L.C, L.c_lo,
@@ -263,7 +284,7 @@ class ResolvedRateController:
     # Settings are read-only once built: the compiled step baked them in (a changed dt would be
     # ignored by it while the Python path used it). Build a new controller to change one.
     _READ_ONLY = frozenset({"model", "robot", "n", "dt", "weights", "limits", "scale", "solver", "secondary",
-                            "backend"})
+                            "backend", "time_limit"})
 
     def __setattr__(self, name, value):
         if name in self._READ_ONLY and getattr(self, "_built", False):
@@ -286,8 +307,10 @@ class ResolvedRateController:
         measured tip pose, that ends "solved" inside the limits is one C call (no Python frame,
         ~2 µs less than the code in `step`). Every other call goes to `step` below with its
         arguments; that path keeps its own workspace, under the lock. Not used with dynamic rate
-        limits, a non-affine pressure map or a subclass that overrides `step`."""
-        if self.limits.dynamic or self._n_native_p or type(self).step is not ResolvedRateController.step:
+        limits the C step does not compute itself (user Limit subclasses), pressures it does not
+        compute, or a subclass that overrides `step`."""
+        if (self.limits.dynamic and not self._rates_in_c) or self._n_native_p \
+                or type(self).step is not ResolvedRateController.step:
             return
         fast = load_fastcall()
         if fast is None:
@@ -427,6 +450,7 @@ class ResolvedRateController:
         return ControlStep(x, x - q, p, np.full(n_err, np.nan), math.nan, math.nan if pose else None, "error", 0, 0.0)
 
     def _step_python(self, q, ref, T_meas) -> ControlStep:
+        deadline = time.perf_counter() + self.time_limit
         if self._gross(q):
             return self._rescue(q, ref, ref.orientation is not None)
         try:
@@ -459,8 +483,10 @@ class ResolvedRateController:
                     task = None
                 else:
                     task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    dq, status, iters = self.backend.solve(task)
+                    dq, status, iters = self._solve(self.backend, task, deadline)
                     box, targets, error = task.box, task.t, task.error
+                if time.perf_counter() > deadline:  # whatever the backend's own limit did
+                    status = "error"
                 if status == "solved" and self.solver == "osqp":
                     # OSQP's own "solved" is within its tolerances only: certify it (qp.certify;
                     # its active set solved exactly, or a bound on the distance to the optimum).
@@ -480,7 +506,7 @@ class ResolvedRateController:
                     # an LP proves it).
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
-                    dq_r, st_r, it_r = self._posture_backend.solve(task)
+                    dq_r, st_r, it_r = self._posture_backend.solve(task, deadline=deadline)
                     iters += it_r
                     if st_r == "solved" or status == "infeasible":
                         dq, status = dq_r, st_r
@@ -489,7 +515,7 @@ class ResolvedRateController:
                     if task is None:
                         task = build_qp(q, Tu, J, ref, self.weights, L, self.dt, self.secondary)
                     dq2, st2, it2 = self._posture_backend.solve(posture_qp(q, task, dq, self.weights, self.dt),
-                                                                guess=dq)
+                                                                guess=dq, deadline=deadline)
                     iters += it2
                     if st2 == "solved":
                         dq = dq2
@@ -523,6 +549,12 @@ class ResolvedRateController:
         oe = norm3(e[3], e[4], e[5]) if len(e) == 6 else None
         p = self._pressure(q_next) if self._pressure is not None else None
         return ControlStep(q_next, dq, p, error, pe, oe, status, int(iters), solve_time, skipped)
+
+    @staticmethod
+    def _solve(backend, task, deadline):
+        if isinstance(backend, QpsolversBackend):
+            return backend.solve(task, deadline=deadline)
+        return backend.solve(task)  # OSQPWorkspace: OSQP's own time limit (setting time_limit)
 
     def _affine_pressures(self, q: np.ndarray) -> np.ndarray:
         """p = (q − L0)/gain + p_ref [Pa] for affine actuators (robot.pressures_from_lengths

@@ -15,6 +15,8 @@ accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine
 from __future__ import annotations
 
 import math
+import threading
+import time
 import warnings
 
 import numpy as np
@@ -26,8 +28,9 @@ OSQP_INFTY = 1e30
 
 # OSQP's status_val → ours. Inaccurate and max-iteration iterates are still usable: the
 # controller projects them onto the limits.
+# 8: OSQP's time limit reached: "error" (the fallback step), as for every backend over its time.
 _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 5: "error", 6: "error",
-                7: "max_iter", 8: "max_iter", 9: "error", 10: "error", 11: "error"}
+                7: "max_iter", 8: "error", 9: "error", 10: "error", 11: "error"}
 
 OSQP_DEFAULTS = dict(
     # Tolerances on the scaled problem (u ∈ [−1, 1], max diag P = 1). The task directions of H are
@@ -339,50 +342,133 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
     return max(viol, r / scale)
 
 
+ACTIVE_TOLS = (1e-9, 1e-7, 1e-5)  # closeness (|u| ≲ 1) at which u "sits on" a bound or row
+
+
+def _face(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act, robust: bool = False):
+    """The exact optimum on the face u exhibits at closeness `act`, with its KKT residual.
+
+    The bounds and rows u sits on are held as equalities (A's rows always), and the KKT system of
+    the free coordinates F and the active rows is solved once, x_F and the row multipliers ν
+    together: size n_F + m_act, by LU, or by least squares when LU misses the rows (dependent
+    rows) or with robust=True.
+    Returns (x, r, viol, unique, key): r the stationarity residual with the sign-constrained
+    multipliers (a multiplier of wrong sign set to 0; bound multipliers from the gradient), viol
+    the primal violation, unique False when the multipliers may not be unique (dependent rows,
+    robust; or no free coordinate: kkt_residual then decides), key the face."""
+    # (numpy methods, not np.max / np.all: their Python wrappers cost more than the n = 9 work)
+    at_lo = u - lb <= act
+    at_hi = ub - u <= act
+    at_hi &= ~at_lo
+    fixed = at_lo | at_hi
+    z = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))  # fixed coordinates at their bound, else 0
+    M = A
+    t = b
+    sg = None
+    on = None
+    if G is not None:
+        Gu = G @ u
+        on_lo = Gu - r_lo <= act
+        on_hi = r_hi - Gu <= act
+        on_hi &= ~on_lo
+        on = on_lo | on_hi
+        if on.any():
+            Ga, ta = G[on], np.where(on_lo, r_lo, r_hi)[on]
+            sa = np.where(on_lo, -1.0, 1.0)[on]
+            if A is None:
+                M, t, sg = Ga, ta, sa
+            else:
+                M, t = np.vstack((A, Ga)), np.concatenate((b, ta))
+                sg = np.concatenate((np.zeros(A.shape[0]), sa))
+    key = (fixed.tobytes(), at_lo.tobytes(), None if on is None else on.tobytes())
+    any_fixed = fixed.any()
+    c_eff = c + P @ z if any_fixed else c
+    x = z
+    unique = True
+    F = np.flatnonzero(~fixed) if any_fixed else None
+    nF = u.shape[0] if F is None else F.size
+    nu = None
+    try:
+        if nF:
+            PFF = P if F is None else P[F][:, F]
+            cF = c_eff if F is None else c_eff[F]
+            if M is not None:
+                # the face's KKT system [P_FF M_Fᵀ; M_F 0] (LU with pivoting: stable for the
+                # ill-conditioned P_FF, σ_min ~ 1e-9, where a Schur complement loses ~1e-8)
+                MF = M if F is None else M[:, F]
+                m = M.shape[0]
+                K = np.zeros((nF + m, nF + m))
+                K[:nF, :nF] = PFF
+                K[:nF, nF:] = MF.T
+                K[nF:, :nF] = MF
+                rhs = np.concatenate((-cF, t - M @ z if any_fixed else t))
+                sol = None
+                if not robust:
+                    try:
+                        sol = np.linalg.solve(K, rhs)
+                    except np.linalg.LinAlgError:
+                        sol = None
+                    # dependent active rows make K singular: LU then fails or misses the rows
+                    if sol is not None and not float(np.abs(K[nF:] @ sol - rhs[nF:]).max()) <= 0.1 * KKT_TOL:
+                        sol = None
+                if sol is None:  # the least-squares solution; its multipliers need not be unique
+                    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+                    unique = False
+                xF, nu = sol[:nF], sol[nF:]
+            else:
+                xF = np.linalg.solve(PFF, -cF)
+            if F is None:
+                x = xF
+            else:
+                x = z.copy()
+                x[F] = xF
+        elif M is not None:
+            nu = np.zeros(M.shape[0])
+            unique = False
+    except np.linalg.LinAlgError:
+        return None
+    grad = P @ x + c
+    Px = grad - c
+    g = grad
+    if M is not None:
+        if sg is not None:
+            nu = np.where(sg * nu < 0, 0.0, nu)  # a multiplier of wrong sign: the best valid one is 0
+        g = grad + M.T @ nu
+    r = np.where(at_lo, np.minimum(g, 0.0), np.where(at_hi, np.maximum(g, 0.0), g)) if any_fixed else g
+    rr = float(r @ r)
+    if not math.isfinite(rr):
+        return None
+    viol = max(float((lb - x).max()), float((x - ub).max()), 0.0)
+    if A is not None:
+        viol = max(viol, float(np.abs(A @ x - b).max()))
+    if G is not None:
+        Gx = G @ x
+        viol = max(viol, float((r_lo - Gx).max()), float((Gx - r_hi).max()))
+    scale = max(1.0, math.sqrt(float(Px @ Px)), math.sqrt(float(c @ c)))
+    return x, math.sqrt(rr), viol, scale, unique, key
+
+
 def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough: bool = False) -> np.ndarray | None:
     """The exact optimum on the active set a solver's answer u exhibits, or None.
 
-    For each closeness 1e-9, 1e-7, 1e-5 (|u| ≲ 1), the bounds and rows u sits on within it are
-    held as equalities and the KKT system of the rest is solved (least squares: rows may be
-    dependent). The first point that passes the quick KKT test (≤ KKT_TOL), or with thorough=True
-    the full one (kkt_residual: sign-constrained multipliers, needed when they are not unique,
-    e.g. more active bounds and rows than free coordinates), is returned: it IS the optimum of
-    the convex QP, whoever guessed the active set (certify)."""
+    For each closeness in ACTIVE_TOLS the face u sits on is solved exactly (_face); the first
+    point whose KKT residual (sign-constrained multipliers) is within KKT_TOL, relative to
+    max(1, ‖Pu‖, ‖c‖), with the primal violation within KKT_TOL, is returned: it IS the optimum
+    of the convex QP, whoever guessed the active set (certify). thorough: where the multipliers
+    are not unique (dependent active rows), kkt_residual's bounded least squares decides."""
     if not np.all(np.isfinite(u)):
         return None
-    for act in (1e-9, 1e-7, 1e-5):
-        at_lo, at_hi = u - lb <= act, ub - u <= act
-        at_hi &= ~at_lo
-        fixed = at_lo | at_hi
-        x = np.where(at_lo, lb, np.where(at_hi, ub, u))
-        rows, rhs = [], []
-        if A is not None:
-            rows.append(A); rhs.append(b)
-        if G is not None:
-            Gu = G @ u
-            on_lo, on_hi = Gu - r_lo <= act, r_hi - Gu <= act
-            on_hi &= ~on_lo
-            rows += [G[on_lo], G[on_hi]]; rhs += [r_lo[on_lo], r_hi[on_hi]]
-        F = np.flatnonzero(~fixed)
-        M = np.vstack(rows)[:, F] if rows else np.zeros((0, F.size))
-        t = (np.concatenate(rhs) - (np.vstack(rows)[:, fixed] @ x[fixed] if fixed.any() else 0.0)) if rows \
-            else np.zeros(0)
-        m = M.shape[0]
-        K = np.zeros((F.size + m, F.size + m))
-        K[:F.size, :F.size] = P[np.ix_(F, F)]
-        K[:F.size, F.size:] = M.T
-        K[F.size:, :F.size] = M
-        r = np.concatenate([-c[F] - P[np.ix_(F, np.flatnonzero(fixed))] @ x[fixed], t])
-        try:
-            z = np.linalg.lstsq(K, r, rcond=None)[0]
-        except np.linalg.LinAlgError:
+    seen = set()
+    for act in ACTIVE_TOLS:
+        f = _face(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act)
+        if f is None or f[5] in seen:
             continue
-        x[F] = z[:F.size]
-        # the quick test only: it certifies what it passes (a rejected candidate costs nothing
-        # but the solver's own answer, which stands)
-        if np.all(np.isfinite(x)) and _kkt_quick(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
+        x, rn, viol, scale, unique, key = f
+        seen.add(key)
+        if viol <= KKT_TOL and rn / scale <= KKT_TOL:
             return x
-        if thorough and np.all(np.isfinite(x)) and kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
+        if thorough and not unique and viol <= KKT_TOL \
+                and kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x) <= KKT_TOL:
             return x
     return None
 
@@ -396,58 +482,169 @@ GAP_TOL = 1e-8
 def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u, scale=None) -> tuple[np.ndarray | None, float]:
     """(x, residual): x a certified optimum of the scaled QP, or None if u cannot be certified.
 
-    Candidates: u's active set solved exactly (polish), then u itself. A candidate counts when
-    its KKT residual (sign-constrained multipliers, kkt_residual) is within KKT_TOL AND that
-    residual r bounds its distance to the optimum by GAP_TOL in metres: for the strongly convex
-    QP ‖u − u*‖ ≤ ‖r‖/σ_min(P), times the largest scale s [m] (δq = s∘u; scale None: 1). The
-    residual alone is not enough: with the default damping σ_min(P) ~ 1e-9 (the arm's null
-    space), and answers within KKT_TOL were up to 5e-5 m off (OSQP on tendon arms, a polished
-    active set with a multiplier of slightly wrong sign)."""
-    if not np.all(np.isfinite(u)):
+    Candidates: the face u sits on, solved exactly (_face, at each closeness in ACTIVE_TOLS until
+    one passes; one factorisation of the free block each), then, only if none passes, u itself.
+    A candidate x counts when it is primal feasible within KKT_TOL, its KKT residual r (the
+    stationarity residual with sign-constrained multipliers) is within KKT_TOL relative to
+    max(1, ‖Px‖, ‖c‖), AND r bounds its distance to the optimum by GAP_TOL in metres: for the
+    strongly convex QP ‖x − x*‖ ≤ ‖r‖/σ_min(P), times the largest scale s [m] (δq = s∘u; scale
+    None: 1). The residual alone is not enough: with the default damping σ_min(P) ~ 1e-9 (the
+    arm's null space), and answers within KKT_TOL were up to 5e-5 m off (OSQP on tendon arms, a
+    polished active set with a multiplier of slightly wrong sign). residual: relative, as
+    kkt_residual."""
+    if not np.isfinite(u).all():
         return None, math.inf
     sigma = float(np.linalg.eigvalsh(P)[0])
+    if not sigma > 0:
+        return None, math.inf
     s_max = 1.0 if scale is None else float(np.max(scale))
-
-    def gap(x, res) -> float:
-        if not sigma > 0:
-            return math.inf
-        return res * max(1.0, float(np.linalg.norm(P @ x)), float(np.linalg.norm(c))) / sigma * s_max
-
-    x = polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough=True)
-    if x is not None:
-        res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
-        if res <= KKT_TOL and gap(x, res) <= GAP_TOL:
+    seen = set()
+    best = math.inf
+    for act in ACTIVE_TOLS:
+        f = _face(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act)
+        if f is None or f[5] in seen:
+            continue
+        x, rn, viol, xscale, unique, key = f
+        seen.add(key)
+        if viol > KKT_TOL:
+            continue
+        res = rn / xscale
+        best = min(best, res)
+        if res <= KKT_TOL and rn / sigma * s_max <= GAP_TOL:
             return x, res
+        if not unique:  # dependent active rows: the best sign-constrained multipliers (rare)
+            res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
+            if res <= KKT_TOL and res * xscale / sigma * s_max <= GAP_TOL:
+                return x, res
     res_u = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
-    if res_u <= KKT_TOL and gap(u, res_u) <= GAP_TOL:
-        return u, res_u
-    return None, res_u
+    if res_u <= KKT_TOL:
+        gap = res_u * max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c))) / sigma * s_max
+        if gap <= GAP_TOL:
+            return u, res_u
+    return None, min(res_u, best)
 
 
 _SPARSE_SOLVERS = ("osqp", "scs", "highs", "clarabel", "gurobi", "mosek", "piqp", "qpalm")
 
 
-def _infeasible(lb, ub, A, b, G, h) -> bool:
-    """The constraints {lb ≤ x ≤ ub, A x = b, G x ≤ h} are proven empty by an LP (HiGHS).
-    Only then may a backend's failure be reported as "infeasible"."""
+def _infeasible(lb, ub, A, b, G, h, time_limit: float = math.inf) -> bool:
+    """The constraints {lb ≤ x ≤ ub, A x = b, G x ≤ h} are proven empty by an LP (HiGHS, within
+    time_limit [s]). Only then may a backend's failure be reported as "infeasible"."""
     from scipy.optimize import linprog
 
+    if not time_limit > 0:
+        return False
     n = lb.shape[0]
     bounds = [(None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi) for lo, hi in zip(lb, ub)]
+    options = {"time_limit": float(time_limit)} if math.isfinite(time_limit) else {}
     try:
-        r = linprog(np.zeros(n), A_ub=G, b_ub=h, A_eq=A, b_eq=b, bounds=bounds, method="highs")
+        r = linprog(np.zeros(n), A_ub=G, b_ub=h, A_eq=A, b_eq=b, bounds=bounds, method="highs", options=options)
     except ValueError:
         return False
     return r.status == 2
+
+
+# The qpsolvers keyword of each backend's own time limit [s] (qpsolvers' per-solver docs).
+NATIVE_TIME_LIMIT = {"clarabel": "time_limit", "copt": "TimeLimit", "daqp": "time_limit", "gurobi": "TimeLimit",
+                     "highs": "time_limit", "osqp": "time_limit", "qpoases": "time_limit", "scs": "time_limit_secs",
+                     "sip": "time_limit"}
+# Backends called in the controller's thread: bounded in iterations (daqp's iter_limit, OSQP's
+# max_iter) and checking their own time limit inside their loop. Every other backend runs under a
+# watchdog thread (Watchdog), whatever its own options.
+IN_THREAD = ("daqp", "osqp")
+DEFAULT_TIME_LIMIT = 1.0  # [s] per solve (the controller passes its own time_limit)
+MAX_ABANDONED = 4  # solves left running past their limit; beyond this a watchdog refuses new ones
+
+
+class TimeLimitExceeded(Exception):
+    """A backend did not return within the step's time limit."""
+
+
+class Watchdog:
+    """Runs calls in one persistent worker thread and waits at most `timeout` for each.
+
+    A call past its timeout cannot be stopped from Python: its worker is abandoned (it finishes
+    in the background, its answer discarded) and the next call gets a new worker. With
+    MAX_ABANDONED of them still running, calls are refused at once (TimeLimitExceeded). The wait
+    needs the backend to release the GIL or to run Python code (a C extension that holds the GIL
+    blocks the wait too: only its own time limit stops it, NATIVE_TIME_LIMIT). Costs ~0.1 ms per
+    call (two thread switches)."""
+
+    def __init__(self):
+        self._worker = None
+        self._abandoned: list = []
+
+    def run(self, fn, timeout: float):
+        """fn()'s result, or TimeLimitExceeded after `timeout` [s]; fn's own exception re-raised."""
+        self._abandoned = [w for w in self._abandoned if w.thread.is_alive()]
+        if not timeout > 0 or len(self._abandoned) >= MAX_ABANDONED:
+            raise TimeLimitExceeded
+        w = self._worker
+        if w is None or not w.thread.is_alive():
+            w = self._worker = _Worker()
+        w.submit(fn)
+        if not w.done.wait(timeout):
+            self._abandoned.append(w)
+            self._worker = None
+            w.abandon()
+            raise TimeLimitExceeded
+        if w.error is not None:
+            raise w.error
+        return w.result
+
+
+class _Worker:
+    def __init__(self):
+        self._cv = threading.Condition()
+        self._job = None
+        self._stop = False
+        self.done = threading.Event()
+        self.result = self.error = None
+        self.thread = threading.Thread(target=self._loop, name="ccik-qp-watchdog", daemon=True)
+        self.thread.start()
+
+    def submit(self, fn):
+        self.done.clear()
+        self.result = self.error = None
+        with self._cv:
+            self._job = fn
+            self._cv.notify()
+
+    def abandon(self):
+        with self._cv:
+            self._stop = True
+
+    def _loop(self):
+        while True:
+            with self._cv:
+                while self._job is None:
+                    if self._stop:
+                        return
+                    self._cv.wait()
+                fn, self._job = self._job, None
+            try:
+                self.result = fn()
+            except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
+                self.error = exc
+            self.done.set()
+            with self._cv:
+                if self._stop:
+                    return
 
 
 class QpsolversBackend:
     """Any qpsolvers solver by name ("daqp", "quadprog", "proxqp", "osqp", ...), rebuilt per call,
     on the scaled problem (scaled_problem). Each answer is checked (kkt_residual ≤ KKT_TOL):
     a solution off the optimum is reported "inaccurate", never "solved". Two-sided rows become
-    G = [C; −C] with their finite sides only."""
+    G = [C; −C] with their finite sides only.
 
-    def __init__(self, name: str, n: int, scale: np.ndarray, **options):
+    time_limit [s]: the default budget of one `solve` (its `deadline` argument overrides it). The
+    solver gets the time left as its own limit where it has one (NATIVE_TIME_LIMIT, unless
+    solver_options set it), and the limit is enforced independently of it: backends outside
+    IN_THREAD run under a Watchdog; any answer after the deadline is discarded. Over its time a
+    solve returns status "error" (`timed_out` True)."""
+
+    def __init__(self, name: str, n: int, scale: np.ndarray, time_limit: float = DEFAULT_TIME_LIMIT, **options):
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
@@ -457,34 +654,71 @@ class QpsolversBackend:
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
+        self.time_limit = positive_number("time_limit", time_limit, unit="s")
+        self.timed_out = False
+        self._native_limit = NATIVE_TIME_LIMIT.get(name) if NATIVE_TIME_LIMIT.get(name) not in options else None
+        self._watchdog = None if name in IN_THREAD else Watchdog()
+        import scipy.optimize  # noqa: F401 - its import (~0.5 s) at build time, not in a timed step
         # A solver's own refusal of its options (an unknown keyword, a wrong type) here, once:
-        # inside the loop every exception becomes a step status, which would hide it.
+        # inside the loop every exception becomes a step status, which would hide it. (A probe
+        # over the time limit is no refusal.)
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                qpsolvers.solve_problem(qpsolvers.Problem(np.eye(1), np.zeros(1), lb=-np.ones(1), ub=np.ones(1)),
-                                        solver=name, **options)
+            self._run(qpsolvers.Problem(np.eye(1), np.zeros(1), lb=-np.ones(1), ub=np.ones(1)),
+                      time.perf_counter() + self.time_limit)
+        except TimeLimitExceeded:
+            pass
         except Exception as exc:  # noqa: BLE001 - reported with the solver's own message
             raise ValueError(f"solver_options for {name!r} refused by the solver: {type(exc).__name__}: {exc}") from None
 
-    def _call(self, P, c, G, h, A, b, lb, ub):
-        """The solver's solution, or None when it found none (or raised)."""
-        qs = self._qpsolvers
-        try:
-            problem = qs.Problem(P, c, G, h, A, b, lb, ub)
+    def _run(self, problem, deadline: float):
+        """qpsolvers.solve_problem within the deadline (perf_counter [s]), or TimeLimitExceeded."""
+        left = deadline - time.perf_counter()
+        if not left > 0:
+            raise TimeLimitExceeded
+        options = self.options
+        if self._native_limit is not None and math.isfinite(left):
+            options = {**options, self._native_limit: left}
+        qs, name = self._qpsolvers, self.name
+
+        def call():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a solver's own status warnings: we report a status
-                sol = qs.solve_problem(problem, solver=self.name, **self.options)
+                return qs.solve_problem(problem, solver=name, **options)
+
+        sol = call() if self._watchdog is None else self._watchdog.run(call, left)
+        if time.perf_counter() > deadline:
+            raise TimeLimitExceeded
+        return sol
+
+    def _call(self, P, c, G, h, A, b, lb, ub, deadline):
+        """The solver's solution, or None when it found none (or raised); TimeLimitExceeded."""
+        qs = self._qpsolvers
+        try:
+            sol = self._run(qs.Problem(P, c, G, h, A, b, lb, ub), deadline)
+        except TimeLimitExceeded:
+            raise
         except Exception:  # noqa: BLE001 - never raise inside the control loop
             return None
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             return None
         return sol
 
-    def solve(self, qp: QP, guess: np.ndarray | None = None) -> tuple[np.ndarray, str, int]:
+    def solve(self, qp: QP, guess: np.ndarray | None = None, deadline: float | None = None
+              ) -> tuple[np.ndarray, str, int]:
         """δq [m], status, iterations. guess: a δq [m] whose active set is likely the optimum's
         (the task stage's answer, for the posture stage): that set is solved exactly first
-        (polish) and, when the KKT check certifies it, the solver is not called."""
+        (polish) and, when the KKT check certifies it, the solver is not called. deadline:
+        time.perf_counter() value [s] (default: now + time_limit); past it: status "error"."""
+        if deadline is None:
+            deadline = time.perf_counter() + self.time_limit
+        self.timed_out = False
+        try:
+            return self._solve(qp, guess, deadline)
+        except TimeLimitExceeded:
+            self.timed_out = True
+            return np.zeros(self.n), "error", 0
+
+    def _solve(self, qp: QP, guess, deadline: float) -> tuple[np.ndarray, str, int]:
         s = self.s
         try:
             P, c, lb, ub, A, b, Gn, r_lo, r_hi = scaled_problem(qp, s)
@@ -512,7 +746,7 @@ class QpsolversBackend:
             Pq = sp.csc_matrix(P)
             Gq = None if G is None else sp.csc_matrix(G)
             Aq = None if A is None else sp.csc_matrix(A)
-        sol = self._call(Pq, c, Gq, h, Aq, b, lb, ub)
+        sol = self._call(Pq, c, Gq, h, Aq, b, lb, ub, deadline)
         if sol is None:
             # A failure is not a proof of infeasibility. The scaled cost can be very ill-conditioned
             # (eigenvalues of P from ~1e-9 to 1 with damping 1e-6: the arm's null space), and daqp's
@@ -525,9 +759,10 @@ class QpsolversBackend:
                 import scipy.sparse as sp
 
                 Pr = sp.csc_matrix(Pr)
-            sol = self._call(Pr, c, Gq, h, Aq, b, lb, ub)
+            sol = self._call(Pr, c, Gq, h, Aq, b, lb, ub, deadline)
         if sol is None:
-            return np.zeros(self.n), ("infeasible" if _infeasible(lb, ub, A, b, G, h) else "error"), 0
+            left = deadline - time.perf_counter()
+            return np.zeros(self.n), ("infeasible" if _infeasible(lb, ub, A, b, G, h, left) else "error"), 0
         iters = 0
         extras = sol.extras or {}
         for key in ("iter", "iterations", "iter_count"):
