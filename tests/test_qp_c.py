@@ -847,3 +847,19 @@ def test_no_uninitialized_reads_valgrind(build_dir, qp):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v", "-s"]))
+
+
+@pytest.mark.skipif(_cc() is None, reason="no C compiler")
+def test_bench_qp_converts_matrices_for_osqp(capsys):
+    """`ccik bench qp` hands OSQP sparse matrices: no qpsolvers SparseConversionWarning."""
+    import warnings
+
+    from qpsolvers.warnings import SparseConversionWarning
+
+    from ccik.bench.qp import main
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SparseConversionWarning)
+        assert main(["--problems", "20", "--reps", "1", "--runs", "1", "--py-problems", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "qpsolvers osqp" in out and "Warning" not in out

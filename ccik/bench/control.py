@@ -28,7 +28,7 @@ def _naive(qp, scale):
 
     s = scale
     return qpsolvers.solve_qp(qp.H * np.outer(s, s), qp.g * s, lb=qp.lo / s, ub=qp.hi / s, solver="osqp",
-                              eps_abs=1e-5, eps_rel=1e-5, polish=False, verbose=False)
+                              eps_abs=1e-5, eps_rel=1e-5, polishing=False, verbose=False)
 
 
 class NaiveDaqp:

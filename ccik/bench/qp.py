@@ -345,7 +345,7 @@ def main(argv=None):
             print(f"  daqp.solve (direct API)   : {stats_ns(t)}")
             print(f"    daqp internal setup+solve: {stats_ns(tin)}")
         if qpsolvers is not None:
-            for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polish=True))):
+            for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True))):
                 if solver not in qpsolvers.available_solvers:
                     continue
                 t, xs = [], []
