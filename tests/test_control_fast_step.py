@@ -155,14 +155,14 @@ def test_subclass_step_is_honoured_and_controllers_are_collected(octarm):
     assert ref() is None  # the controller <-> C step cycle is collected
 
 
-def test_nonaffine_pressures_use_the_python_step():
-    """A polynomial pressure map (pressures computed in Python, pressure-rate limits dynamic)
-    keeps the Python step, and its pressures are those of the map at q_next."""
+def test_nonaffine_pressures_take_the_c_step():
+    """A polynomial pressure map (pressure-rate limits dynamic) is evaluated in the compiled
+    step: `step` is the C method, and its pressures are those of the map at q_next."""
     act = ccik.PolynomialActuator((1e-6, 1e-12), (0.0, 6e5), pressure_rate_limit=1e6)
     robot = ccik.Robot([ccik.Section(0.3, 0.03, actuator=act)], name="poly")
     model = ccik.make_model(robot, "allen")
     ctrl = ResolvedRateController(model, DT)
-    assert type(ctrl.step).__name__ == "method"
+    assert type(ctrl.step).__name__ == "builtin_function_or_method"
     q = robot.rest_lengths + 0.01
     st = ctrl.step(q, model.fk(q)[:3, 3] + 1e-3)
     assert st.status == "solved"
