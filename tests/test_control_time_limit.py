@@ -115,3 +115,19 @@ def test_osqp_workspace_over_its_limit_is_an_error(model):
     assert step.status == "error" and np.array_equal(step.dq, np.zeros(model.n_actuators))
     assert independent_violation(model.robot, q, step.q_next, 0.01) <= TOL
     assert ResolvedRateController(model, 0.01, solver="osqp").step(q, p).status == "solved"
+
+
+def test_a_solver_option_time_limit_is_the_solvers_own(model, monkeypatch):
+    """solver_options={"time_limit": ...} goes to the solver as given; the step's budget stays."""
+    real = SOLVE_FUNCTION["daqp"]
+    seen = []
+
+    def spy(problem, **kwargs):
+        seen.append(kwargs.get("time_limit"))
+        return real(problem, **kwargs)
+
+    monkeypatch.setitem(SOLVE_FUNCTION, "daqp", spy)
+    ctrl = ResolvedRateController(model, 0.01, solver="daqp", time_limit=0.5, solver_options={"time_limit": 0.25})
+    q, p = _state(model, 4)
+    assert ctrl.step(q, p).status == "solved"
+    assert seen and set(seen) == {0.25} and ctrl.time_limit == 0.5

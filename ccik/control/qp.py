@@ -638,13 +638,13 @@ class QpsolversBackend:
     a solution off the optimum is reported "inaccurate", never "solved". Two-sided rows become
     G = [C; −C] with their finite sides only.
 
-    time_limit [s]: the default budget of one `solve` (its `deadline` argument overrides it). The
-    solver gets the time left as its own limit where it has one (NATIVE_TIME_LIMIT, unless
-    solver_options set it), and the limit is enforced independently of it: backends outside
+    budget [s] (`time_limit`): the default time of one `solve` (its `deadline` argument overrides
+    it). The solver gets the time left as its own limit where it has one (NATIVE_TIME_LIMIT, unless
+    `options` set that keyword), and the limit is enforced independently of it: backends outside
     IN_THREAD run under a Watchdog; any answer after the deadline is discarded. Over its time a
     solve returns status "error" (`timed_out` True)."""
 
-    def __init__(self, name: str, n: int, scale: np.ndarray, time_limit: float = DEFAULT_TIME_LIMIT, **options):
+    def __init__(self, name: str, n: int, scale: np.ndarray, budget: float = DEFAULT_TIME_LIMIT, **options):
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
@@ -654,7 +654,7 @@ class QpsolversBackend:
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
-        self.time_limit = positive_number("time_limit", time_limit, unit="s")
+        self.time_limit = positive_number("time_limit", budget, unit="s")
         self.timed_out = False
         self._native_limit = NATIVE_TIME_LIMIT.get(name) if NATIVE_TIME_LIMIT.get(name) not in options else None
         self._watchdog = None if name in IN_THREAD else Watchdog()
