@@ -60,9 +60,10 @@ class ControlStep:
         "recovering": solved, but q was outside a length/pressure bound, a sum constraint or a
         user row by more than 1e-9 m: q_next moves back towards the limits at the rate limits;
         "inaccurate" or "max_iter": the solver's iterate (not at the optimum), projected onto
-        the limits; "infeasible", "error" (QP not solved, or non-finite data such as a
-        reference 1e300 m away) or "model_error" (FK/Jacobian failed): fallback step =
-        projection of δq = 0, i.e. hold, or move back towards the limits.
+        the limits; "infeasible", "error" (QP not solved, not solved within the step's
+        time_limit (Python backends), or non-finite data such as a reference 1e300 m away) or
+        "model_error" (FK/Jacobian failed): fallback step = projection of δq = 0, i.e. hold, or
+        move back towards the limits.
     iterations: QP solver iterations, both stages (0 if unknown). solve_time: the step's solve [s]
         (for the default backend: the whole compiled call, FK + Jacobian + both QPs).
     posture_skipped: the lexicographic posture stage was due (stage 1 solved, rest_weight > 0)
