@@ -10,6 +10,11 @@ OSQP's ADMM iterate is accurate in the tip directions but only to ~0.1 mm in the
 (OSQP_DEFAULTS). With the controller's compiled loader, `OSQPWorkspace.refine` replaces it by the
 exact optimum of the box QP, found by an active-set method started from OSQP's active set and
 accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine; +~1 µs).
+
+Every solve is bounded in time: OSQP by its time_limit setting, a qpsolvers backend by the time
+left in the step (its own limit where it has one, NATIVE_TIME_LIMIT; a Watchdog thread for the
+backends outside IN_THREAD); past it the answer is "error". certify costs one solve of the
+answer's face (its free coordinates and active rows).
 """
 
 from __future__ import annotations
