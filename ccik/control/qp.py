@@ -484,11 +484,13 @@ def polish(P, c, lb, ub, A, b, G, r_lo, r_hi, u, thorough: bool = False) -> np.n
 GAP_TOL = 1e-8
 
 
-def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u, scale=None) -> tuple[np.ndarray | None, float]:
+def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u, scale=None, answer: bool = True
+            ) -> tuple[np.ndarray | None, float]:
     """(x, residual): x a certified optimum of the scaled QP, or None if u cannot be certified.
 
     Candidates: the face u sits on, solved exactly (_face, at each closeness in ACTIVE_TOLS until
-    one passes; one factorisation of the free block each), then, only if none passes, u itself.
+    one passes; one solve of its KKT system each), then, only if none passes, u itself (answer
+    False: not u itself, e.g. for a warm-start guess that is no solver's answer).
     A candidate x counts when it is primal feasible within KKT_TOL, its KKT residual r (the
     stationarity residual with sign-constrained multipliers) is within KKT_TOL relative to
     max(1, ‖Px‖, ‖c‖), AND r bounds its distance to the optimum by GAP_TOL in metres: for the
@@ -521,6 +523,8 @@ def certify(P, c, lb, ub, A, b, G, r_lo, r_hi, u, scale=None) -> tuple[np.ndarra
             res = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, x)
             if res <= KKT_TOL and res * xscale / sigma * s_max <= GAP_TOL:
                 return x, res
+    if not answer:
+        return None, best
     res_u = kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u)
     if res_u <= KKT_TOL:
         gap = res_u * max(1.0, float(np.linalg.norm(P @ u)), float(np.linalg.norm(c))) / sigma * s_max
@@ -733,7 +737,7 @@ class QpsolversBackend:
                 and (b is None or np.all(np.isfinite(b)))):
             return np.zeros(self.n), "error", 0
         if guess is not None:
-            x, res = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, np.asarray(guess, dtype=float) / s, s)
+            x, res = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, np.asarray(guess, dtype=float) / s, s, answer=False)
             if x is not None:
                 self.last_kkt = res
                 return x * s, "solved", 0
