@@ -345,11 +345,15 @@ def main(argv=None):
             print(f"  daqp.solve (direct API)   : {stats_ns(t)}")
             print(f"    daqp internal setup+solve: {stats_ns(tin)}")
         if qpsolvers is not None:
-            for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polish=True))):
+            for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True))):
                 if solver not in qpsolvers.available_solvers:
                     continue
                 t, xs = [], []
                 for H, g, lb, ub, A, b in probs[:npy]:
+                    if solver == "osqp":  # OSQP takes sparse matrices (dense ones are converted with a warning)
+                        import scipy.sparse as sp
+
+                        H, A = sp.csc_matrix(H), sp.csc_matrix(A)
                     t0 = time.perf_counter_ns()
                     x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
                     t.append(time.perf_counter_ns() - t0)
