@@ -63,6 +63,36 @@ def test_malformed_trajectory_file(tmp_path):
         load_trajectory("no_such_trajectory")
 
 
+_COMPLETE = {
+    "line": {"start": "[0, 0, 0.7]", "end": "[0, 0.01, 0.7]"},
+    "circle": {"center": "[0, 0, 0.7]", "radius": "0.05", "speed": "0.05"},
+    "figure_eight": {"center": "[0, 0, 0.7]", "size": "0.05", "speed": "0.05"},
+    "helix": {"center": "[0, 0, 0.7]", "radius": "0.05", "speed": "0.05", "pitch": "0.01"},
+}
+
+
+@pytest.mark.parametrize("kind", list(_COMPLETE))
+def test_trajectory_file_missing_key_is_named(tmp_path, kind):
+    """Each required key, left out, is reported as missing, with the file's name."""
+    keys = {"kind": f'"{kind}"', "duration": "5", **_COMPLETE[kind]}
+    load_trajectory(_write(tmp_path / "full.toml", keys))  # complete: loads
+    for key in keys:
+        path = _write(tmp_path / f"no_{key}.toml", {k: v for k, v in keys.items() if k != key})
+        with pytest.raises(ValueError) as exc:
+            load_trajectory(path)
+        assert f"missing key {key}" in str(exc.value) and str(path) in str(exc.value)
+
+
+def test_trajectory_object_missing_parameter_is_named():
+    with pytest.raises(ValueError, match="missing key radius"):
+        Trajectory("c", "circle", 5.0, {"center": [0, 0, 0.7], "speed": 0.05})
+
+
+def _write(path, keys: dict):
+    path.write_text("".join(f"{k} = {v}\n" for k, v in keys.items()))
+    return path
+
+
 def test_trajectory_file_in_declared_units(tmp_path):
     """mm and deg in the file give the same references as the SI file (speed in mm/s)."""
     common = 'kind = "helix"\naxis = [0, 0, 1]\nstart_direction = [1, 0, 0]\nduration = 6\nramp = 1\n'

@@ -49,6 +49,14 @@ _KEYS = {
     "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
     "helix": {"center", "radius", "axis", "start_direction", "speed", "pitch"},
 }
+# Keys without a default, per kind (the common ones: kind, duration).
+_REQUIRED = {
+    "common": ("kind", "duration"),
+    "line": ("start", "end"),
+    "circle": ("center", "radius", "speed"),
+    "figure_eight": ("center", "size", "speed"),
+    "helix": ("center", "radius", "speed", "pitch"),
+}
 MAX_SAMPLES = 10**7  # times() refuses more samples (a run of 10⁷ steps already takes minutes)
 _ORIENTATION_KEYS = {"rotation_vector", "axis", "amplitude", "frequency"}
 
@@ -108,6 +116,10 @@ class Trajectory:
         if unknown:
             raise ValueError(f"trajectory {self.name}: unknown parameter(s) {', '.join(sorted(unknown))} for kind "
                              f"{self.kind!r}; allowed: {', '.join(sorted(_KEYS[self.kind]))}")
+        missing = [k for k in _REQUIRED[self.kind] if k not in p]
+        if missing:
+            raise ValueError(f"trajectory {self.name}: missing key{'s' if len(missing) > 1 else ''} "
+                             f"{', '.join(missing)} (kind {self.kind!r})")
         vec = lambda k: _vec3(self.name, k, p.get(k))  # noqa: E731
         if self.kind == "line":
             self._set(start=vec("start"), end=vec("end"))
@@ -254,12 +266,18 @@ def load_trajectory(name_or_path: str | Path) -> Trajectory:
         raise ValueError(f"cannot read trajectory file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"trajectory file {path} is not valid TOML: {exc}") from None
+    if "kind" not in data:
+        raise ValueError(f"trajectory file {path}: missing key kind (one of {', '.join(KINDS)})")
     kind = data.get("kind")
     if kind not in KINDS:
         raise ValueError(f"trajectory file {path}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
     unknown = set(data) - _KEYS["common"] - _KEYS[kind]
     if unknown:
         raise ValueError(f"trajectory file {path}: unknown key(s) {', '.join(sorted(unknown))} for kind {kind!r}")
+    missing = [k for k in _REQUIRED["common"] + _REQUIRED[kind] if k not in data]
+    if missing:
+        raise ValueError(f"trajectory file {path}: missing key{'s' if len(missing) > 1 else ''} "
+                         f"{', '.join(missing)} (kind {kind!r})")
     params = {k: v for k, v in data.items() if k in _KEYS[kind]}
     name = str(data.get("name", path.stem))
     length = _file_unit(path, data, "length_unit", "length", "m")
