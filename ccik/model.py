@@ -20,6 +20,7 @@ from .inputs import real_array
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
 from .robot import ACTUATORS_PER_SECTION, Robot
+from .units import thousandfold_hint
 
 MODEL_NAMES = tuple(MODELS)
 # m: the per-call fast path takes lengths whose inextensible sums are exact to this; anything
@@ -28,6 +29,7 @@ FAST_SUM_TOL = 1e-12
 
 _FLOAT64 = np.dtype(np.float64)
 SUM_TOL = 1e-9  # [m]: how far l1 + l2 + l3 of an inextensible section may be from 3·L0 (rounding)
+LIMIT_TOL = 1e-7  # [m]: how far a length may be outside its limits (rounding: a clamped solver's q, float32 input)
 
 
 def make_model(robot: Robot, name: str, **options) -> "Model":
@@ -96,6 +98,11 @@ class Model:
         self._function: ca.Function | None = None
         # (first actuator index, 3·L0) of each inextensible section: its lengths must sum to 3·L0.
         self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections) if not s.extensible)
+        # [lo, hi] per length [m]: the robot's length limits and the images of its pressure limits
+        # (Robot.check_lengths' bounds), widened by LIMIT_TOL; the C fast path reads this array.
+        self._limits = np.ascontiguousarray(robot.feasible_length_bounds + np.array([-LIMIT_TOL, LIMIT_TOL]))
+        self._limits.setflags(write=False)
+        self._lo, self._hi = self._limits[:, 0].tolist(), self._limits[:, 1].tolist()
         # Zero-argument evaluators on the fixed buffers, for the checked (slow) path.
         if self._kernels is not None:
             # Closures rather than functools.partial: partial defeats ctypes' fast call path.
@@ -129,7 +136,7 @@ class Model:
                                 self.geometry, n, first, tuple(float(v) for v in b), FAST_SUM_TOL,
                                 # strong: a saved m.fk keeps its model alive (the cycle
                                 # model ↔ evaluator is collected; the Evaluator supports GC)
-                                self._fk_checked, self._fk_jacobian_checked)
+                                self._fk_checked, self._fk_jacobian_checked, self._limits)
             self._fk_call, self._fkj_call = ev.fk, ev.fk_jacobian
             # The bound C methods themselves, so that a call has no Python frame (the class
             # methods below document them and are the same functions otherwise).
@@ -160,18 +167,21 @@ class Model:
     # --- numeric evaluation ------------------------------------------------------------
     # Every entry point takes its lengths through `_load` (one evaluation) or `_validated`
     # (arrays): real numbers of the right shape, finite and positive, or a ValueError naming
-    # `actuator_lengths`. `fk`, `fk_batch`, `backbone` and `section_transforms` also refuse
-    # lengths off an inextensible section's sum l1 + l2 + l3 = 3·L0 (by more than SUM_TOL)
-    # unless allow_outside_limits=True; the length and pressure boxes are not checked here
-    # (Robot.check_lengths does), so models can be evaluated far from rest. `fk_jacobian` and
-    # `jacobian` are the solvers' inner loop and differentiate in every direction, so they
-    # accept any finite positive lengths.
+    # `actuator_lengths`. Unless allow_outside_limits=True, every entry point (fk, fk_jacobian,
+    # jacobian, the batches, backbone, section_transforms) also refuses lengths outside the
+    # robot's limits as Robot.check_lengths does (length limits and the images of the pressure
+    # limits, to within LIMIT_TOL; an inextensible section's sum l1 + l2 + l3 = 3·L0 to within
+    # SUM_TOL), with a hint when the values look 1000× off (mm given as m). Internal callers
+    # that evaluate off the limits on purpose (solvers' inner loops, stability studies, sampling)
+    # pass allow_outside_limits=True.
     # With the ccik_fastcall extension, the instance's fk / fk_jacobian are its C methods: a call
-    # fk(q) with a float64 (n,) array whose lengths meet every sum to FAST_SUM_TOL is one C call;
-    # every other call goes to _fk_checked / _fk_jacobian_checked with its arguments.
+    # fk(q) or fk(q, allow_outside_limits=True/False) with a float64 (n,) array that meets the
+    # limits (or with True) is one C call; every other call goes to _fk_checked /
+    # _fk_jacobian_checked with its arguments.
     def fk(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """Tip pose (4, 4) for actuator lengths (n,) [m], base frame. Lengths must be finite and
-        positive, and on every inextensible section's sum constraint unless allow_outside_limits."""
+        positive, and within the robot's limits (length, pressure, inextensible sums) unless
+        allow_outside_limits."""
         return self._fk_checked(actuator_lengths, allow_outside_limits)
 
     def _fk_checked(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
@@ -182,7 +192,7 @@ class Model:
     def jacobian(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
         """(6, n): rows 0–2 ∂p/∂q, rows 3–5 ω with Ṙ = [ω]×R, base frame. Raises
         SingularConfigurationError where the model's published Jacobian is not finite; lengths
-        off an inextensible sum are refused as by fk unless allow_outside_limits."""
+        outside the limits are refused as by fk unless allow_outside_limits."""
         if allow_outside_limits:
             return self.fk_jacobian(actuator_lengths, allow_outside_limits=True)[1]
         return self.fk_jacobian(actuator_lengths)[1]  # (one positional argument: the C path)
@@ -201,7 +211,7 @@ class Model:
         """Tip poses (N, 4, 4) for actuator lengths (N, n) [m], evaluated in C without a Python loop."""
         if self._kernels is None:
             Q = self._batch_lengths(actuator_lengths)
-            self._check_batch_sums(Q, allow_outside_limits)
+            self._check_batch_limits(Q, allow_outside_limits)
             N = Q.shape[0]
             out = np.empty((N, 4, 4))
             if N:
@@ -211,7 +221,7 @@ class Model:
             row = int(bad[0]) if bad.size else -1
         else:
             Q = self._batch_array(actuator_lengths)
-            self._check_batch_sums(Q, allow_outside_limits)
+            self._check_batch_limits(Q, allow_outside_limits)
             N = Q.shape[0]
             out = np.empty((N, 4, 4))
             # the C loop checks every row (lengths finite and positive, pose finite) as fk does
@@ -222,20 +232,27 @@ class Model:
             raise SingularConfigurationError(self.name, -1, f"row {row} of the batch")  # pragma: no cover
         return out
 
-    def _check_batch_sums(self, Q: np.ndarray, allow_outside_limits: bool):
-        if self._sums and not allow_outside_limits and Q.size:
-            for start, target in self._sums:
-                off = np.abs(Q[:, start:start + 3].sum(axis=1) - target)
-                if np.nanmax(off, initial=0.0) > SUM_TOL:
-                    row = int(np.nanargmax(off))
-                    self._check_sums(Q[row], where=f"actuator_lengths[{row}]")
+    def _check_batch_limits(self, Q: np.ndarray, allow_outside_limits: bool):
+        if allow_outside_limits or not Q.size:
+            return
+        outside = (Q < self._limits[:, 0]) | (Q > self._limits[:, 1])  # NaN: neither (reported later)
+        if outside.any():
+            row = int(np.flatnonzero(outside.any(axis=1))[0])
+            self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
+        for start, target in self._sums:
+            off = np.abs(Q[:, start:start + 3].sum(axis=1) - target)
+            if np.nanmax(off, initial=0.0) > SUM_TOL:
+                row = int(np.nanargmax(off))
+                self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
+
+    _check_batch_sums = _check_batch_limits  # the name ccik.batch's one up-front check calls
 
     def fk_jacobian_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Tip poses (N, 4, 4) and Jacobians (N, 6, n) for actuator lengths (N, n) [m], in C
         without a Python loop. A row where the model is not defined raises as fk_jacobian would;
         rows off an inextensible sum are refused as by fk_batch unless allow_outside_limits."""
         Q = self._batch_lengths(actuator_lengths)
-        self._check_batch_sums(Q, allow_outside_limits)
+        self._check_batch_limits(Q, allow_outside_limits)
         N, n = Q.shape[0], self.n_actuators
         T, J = np.empty((N, 4, 4)), np.empty((N, 6, n))
         if N == 0:
@@ -320,11 +337,22 @@ class Model:
         rc = self._eval_fkj() if jacobian else self._eval_fk()
         if rc:
             self._fail(rc, actuator_lengths)
-        if self._sums and not allow_outside_limits:
-            self._check_sums(self._q)
+        if not allow_outside_limits:
+            self._check_limits(self._q)
 
-    def _check_sums(self, q: np.ndarray, where: str = "actuator_lengths"):
+    def _check_limits(self, q: np.ndarray, where: str = "actuator_lengths"):
+        """Raise ValueError naming the first length outside its limits or the first violated
+        inextensible sum (`where` names the array in the message)."""
         v = q.tolist()
+        lo, hi = self._lo, self._hi
+        for i, x in enumerate(v):
+            if not lo[i] <= x <= hi[i]:
+                a, b = lo[i] + LIMIT_TOL, hi[i] - LIMIT_TOL
+                hint = thousandfold_hint("length", "m", q, self._limits[:, 0], self._limits[:, 1])
+                raise ValueError(
+                    f"{where}[{i}] = {x:.9g} m is outside its limits [{a:.9g}, {b:.9g}] m "
+                    f"(by {max(a - x, x - b):.3g} m){hint}; pass allow_outside_limits=True to evaluate anyway"
+                )
         for start, target in self._sums:
             total = v[start] + v[start + 1] + v[start + 2]
             if abs(total - target) > SUM_TOL:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .actuators import Actuator, AffineActuator, PolynomialActuator
 from .inputs import real_array
-from .units import PRESSURE_UNITS
+from .units import LENGTH_UNITS, PRESSURE_UNITS
 
 ACTUATORS_PER_SECTION = 3
 GEOMETRY_PER_SECTION = 4  # rest_length, radius, offset, n_disks: the models' parameter layout
@@ -219,6 +219,9 @@ class Robot:
     description: str = ""
     pressure_unit: str = "Pa"  # the unit its file declared, for display; values stay SI
     source: str = field(default="<code>", compare=False)
+    # the length unit its file declared: the command line reads and prints lengths in it (display
+    # only, like source: robots equal in SI are equal)
+    length_unit: str = field(default="m", compare=False)
 
     def __post_init__(self):
         sections = tuple(self.sections)
@@ -233,6 +236,8 @@ class Robot:
                 raise ValueError(f"{attr} must be a string, got {getattr(self, attr)!r}")
         if self.pressure_unit not in PRESSURE_UNITS:
             raise ValueError(f"pressure_unit must be one of {', '.join(PRESSURE_UNITS)}, got {self.pressure_unit!r}")
+        if self.length_unit not in LENGTH_UNITS:
+            raise ValueError(f"length_unit must be one of {', '.join(LENGTH_UNITS)}, got {self.length_unit!r}")
         object.__setattr__(self, "_feasible", np.vstack([s._feasible for s in sections]))
         self._feasible.setflags(write=False)
 

@@ -127,6 +127,7 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
             description=data.get("description", ""),
             pressure_unit=data.get("pressure_unit", "Pa"),
             source=source,
+            length_unit=data.get("length_unit", "m"),
         )
     except ValueError as exc:
         raise fail(_leading_field(exc, {"name", "description", "pressure_unit"}) or "<robot>", str(exc)) from None

@@ -31,3 +31,25 @@ def si_factor(kind: str, unit: str) -> float:
 def known_units(kind: str) -> tuple[str, ...]:
     """The unit names accepted for `kind` ("length", "pressure", "angle")."""
     return tuple(_TABLES[kind])
+
+
+def thousandfold_hint(kind: str, unit: str, values, lower, upper) -> str:
+    """" (looks like mm given as m?)"-style suffix when `values` (in `unit`) are outside
+    [lower, upper] (same unit) but would all fit if they were 1000× smaller or larger, i.e. were
+    meant in the unit 1000× smaller or larger than `unit`; "" otherwise."""
+    import numpy as np
+
+    v, lo, hi = (np.asarray(a, dtype=float) for a in (values, lower, upper))
+    table = _TABLES[kind]
+    base = table.get(unit)
+    if base is None or v.size == 0 or not np.all(np.isfinite(v)):
+        return ""
+    for scale, ratio in ((1e-3, 1e-3), (1e3, 1e3)):  # values 1000× too large, then too small
+        x = v * scale
+        if np.all((x >= lo) & (x <= hi)):
+            # too large: the numbers were in the unit `ratio` times `unit` (e.g. mm for m)
+            other = next((u for u, f in table.items() if math.isclose(f, base * ratio, rel_tol=1e-12)), None)
+            if other is not None:
+                return f" (looks like {other} given as {unit}?)"
+            return f" (looks 1000× too {'large' if scale < 1 else 'small'}: a unit mix-up?)"
+    return ""

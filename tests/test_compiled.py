@@ -258,7 +258,10 @@ def test_fast_methods_pass_other_calls_to_the_checked_path(octarm, monkeypatch):
     monkeypatch.setattr(Model, "_fk_checked", lambda self, q, **kw: seen.append(kw) or "checked")
     allen = ccik.make_model(octarm, "allen")  # binds its fallbacks at construction
     q = allen.robot.rest_lengths * 1.05
-    assert allen.fk(q, allow_outside_limits=True) == "checked" and seen == [{"allow_outside_limits": True}]
+    # a flag the C path does not read as exactly True or False
+    assert allen.fk(q, allow_outside_limits=1) == "checked" and seen == [{"allow_outside_limits": 1}]
     assert isinstance(allen.fk(q), np.ndarray)  # the plain call stays on the fast path
+    assert isinstance(allen.fk(q, allow_outside_limits=True), np.ndarray)  # and so does an exact bool
+    assert allen.fk(q * 2) == "checked" and len(seen) == 2  # outside the limits: the checked path decides
     with pytest.raises(TypeError):
         allen.fk()

@@ -15,8 +15,9 @@ from test_compiled import needs_cc, run_python
 
 
 def _configs(model, count, seed=1):
-    rng = np.random.default_rng(seed)
-    return [model.robot.rest_lengths * (1 + 0.05 * rng.standard_normal(model.n_actuators)) for _ in range(count)]
+    rng = np.random.default_rng(seed)  # within the limits (fk refuses lengths outside them)
+    lo, hi = model.robot.feasible_length_bounds.T
+    return [lo + (hi - lo) * rng.uniform(size=model.n_actuators) for _ in range(count)]
 
 
 def _threaded_mismatches(call, inputs, serial, threads=4, reps=6):
@@ -83,7 +84,8 @@ def test_threads_on_the_ctypes_path_in_a_process_without_fastcall(tmp_path):
         m = ccik.make_model(ccik.load_robot("octarm"), "allen")
         assert m.backend == "compiled", m.backend
         rng = np.random.default_rng(1)
-        qs = [m.robot.rest_lengths * (1 + 0.05 * rng.standard_normal(9)) for _ in range(100)]
+        lo, hi = m.robot.feasible_length_bounds.T  # within the limits
+        qs = [lo + (hi - lo) * rng.uniform(size=9) for _ in range(100)]
         serial = [m.fk_jacobian(q) for q in qs]
         bad = []
         def work():

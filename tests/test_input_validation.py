@@ -152,7 +152,7 @@ def test_inextensible_sum_is_checked(tdcr2, method):
 def test_cli_fk_refuses_inextensible_sum_violation():
     from ccik.cli import main
 
-    args = ["fk", "--robot", "tdcr2", "--lengths"] + ["0.045"] * 6
+    args = ["fk", "--robot", "tdcr2", "--lengths"] + ["45"] * 6  # mm, the file's unit: sums 135 ≠ 120 mm
     assert main(args) == 1
     assert main(args + ["--allow-outside-limits"]) == 0
 
@@ -163,14 +163,15 @@ def test_section_transforms_raises_where_fk_raises(octarm, name):
     model = ccik.make_model(octarm, name)
     q = np.full(9, 1e154)
     q[0] = 2e154
+    out = {"allow_outside_limits": True}  # far outside the limits on purpose: the models' own errors
     try:
-        model.fk(q)
+        model.fk(q, **out)
     except (ValueError, ArithmeticError) as exc:
         for method in ("section_transforms", "backbone"):
             with pytest.raises(type(exc)):
-                getattr(model, method)(q)
+                getattr(model, method)(q, **out)
     else:  # Walker–Frazelle stays finite here: then so must the others
-        assert np.isfinite(model.section_transforms(q)).all() and np.isfinite(model.backbone(q)).all()
+        assert np.isfinite(model.section_transforms(q, **out)).all() and np.isfinite(model.backbone(q, **out)).all()
 
 
 def test_section_transforms_of_jones_expanded_near_straight(octarm):
@@ -211,3 +212,111 @@ def test_jacobians_refuse_lengths_off_an_inextensible_sum_like_fk():
     np.testing.assert_array_equal(model.fk_jacobian_batch(off[None], allow_outside_limits=True)[1][0], J)
     q = robot.rest_lengths
     np.testing.assert_array_equal(model.fk_jacobian(q)[0], model.fk(q))
+
+
+LIMITED_CALLS = {
+    "fk": lambda m, q, **kw: m.fk(q, **kw),
+    "fk_jacobian": lambda m, q, **kw: m.fk_jacobian(q, **kw),
+    "jacobian": lambda m, q, **kw: m.jacobian(q, **kw),
+    "fk_batch": lambda m, q, **kw: m.fk_batch(q[None], **kw),
+    "fk_jacobian_batch": lambda m, q, **kw: m.fk_jacobian_batch(q[None], **kw),
+    "backbone": lambda m, q, **kw: m.backbone(q, **kw),
+    "section_transforms": lambda m, q, **kw: m.section_transforms(q, **kw),
+    "batch.fk": lambda m, q, **kw: ccik.batch.fk(m, q[None]),
+}
+
+
+@pytest.mark.parametrize("call", list(LIMITED_CALLS))
+def test_lengths_in_mm_given_to_the_si_api_are_refused_with_a_hint(allen, call):
+    """The Python API is SI: octarm's rest lengths in mm are refused as 1000× off (they used to
+    give a tip 840 "m" away), and allow_outside_limits=True evaluates them anyway."""
+    q_mm = allen.robot.rest_lengths * 1000
+    with pytest.raises(ValueError, match=r"outside its limits .*looks like mm given as m\?.*allow_outside_limits=True"):
+        LIMITED_CALLS[call](allen, q_mm)
+    if call != "batch.fk":
+        assert np.isfinite(LIMITED_CALLS[call](allen, q_mm, allow_outside_limits=True)[0]).all()
+
+
+def test_model_limits_agree_with_robot_check_lengths(octarm, allen):
+    """Accepted by fk exactly when Robot.check_lengths accepts (beyond the rounding tolerance),
+    on random lengths around the limits; the message names the first offending index."""
+    from ccik.model import LIMIT_TOL
+
+    rng = np.random.default_rng(3)
+    lo, hi = octarm.feasible_length_bounds.T
+    refused = 0
+    for _ in range(300):
+        q = lo + (hi - lo) * rng.uniform(-0.15, 1.15, 9)
+        q = np.where(np.abs(q - lo) < 2 * LIMIT_TOL, lo, q)  # no draws inside the tolerance band
+        try:
+            octarm.check_lengths(q)
+            ok = True
+        except ValueError:
+            ok = False
+        outside = np.flatnonzero((q < lo) | (q > hi))
+        if ok:
+            np.testing.assert_array_equal(allen.fk(q), allen.fk(q, allow_outside_limits=True))
+        else:
+            refused += 1
+            with pytest.raises(ValueError, match=rf"actuator_lengths\[{outside[0]}\] = "):
+                allen.fk(q)
+            with pytest.raises(ValueError, match=rf"actuator_lengths\[{outside[0]}\] = "):
+                allen.fk(list(q))  # the checked (Python) path says the same
+    assert 50 < refused < 300
+
+
+def test_limits_allow_rounding_at_a_bound(octarm, allen):
+    """A solver's clamped q or float32 input may sit a rounding error beyond a bound."""
+    from ccik.model import LIMIT_TOL
+
+    q = octarm.rest_lengths.copy()  # octarm's rest lengths are its lower limits
+    allen.fk(q - 0.5 * LIMIT_TOL)
+    with pytest.raises(ValueError, match=r"actuator_lengths\[0\]"):
+        allen.fk(q - np.r_[3 * LIMIT_TOL, np.zeros(8)])
+
+
+def _cli_json(capsys, args):
+    import json
+
+    from ccik.cli import main
+
+    assert main(args + ["--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_cli_fk_lengths_and_positions_in_the_robot_files_unit(capsys, tdcr2):
+    """tdcr2's file is in mm: --lengths are read in mm and positions printed in mm (text and
+    JSON), against model.fk on the same lengths in metres."""
+    from ccik.cli import main
+
+    q_mm = [42.0, 40.0, 38.0, 40.0, 39.0, 41.0]
+    out = _cli_json(capsys, ["fk", "--robot", "tdcr2", "--lengths", *map(str, q_mm)])
+    tip_m = ccik.make_model(tdcr2, "allen").fk(np.array(q_mm) / 1000)[:3, 3]
+    assert out["length_unit"] == "mm"
+    np.testing.assert_allclose(out["tip_position"], tip_m * 1000, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out["tip_position_m"], tip_m, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out["actuator_lengths"], q_mm, rtol=1e-15)
+    assert main(["fk", "--robot", "tdcr2", "--lengths", *map(str, q_mm)]) == 0
+    text = capsys.readouterr().out
+    assert "actuator lengths [mm]: 42.000 40.000 38.000" in text
+    assert "tip position [mm]:     " + " ".join(f"{v:+.3f}" for v in tip_m * 1000) in text
+
+
+@pytest.mark.parametrize("robot, values, hint", [
+    ("tdcr2", ["0.042", "0.04", "0.038", "0.04", "0.04", "0.04"], "looks like m given as mm?"),
+    ("octarm", ["310"] + ["300"] * 8, "looks like mm given as m?"),
+])
+def test_cli_fk_thousandfold_lengths_get_a_unit_hint(capsys, robot, values, hint):
+    from ccik.cli import main
+
+    assert main(["fk", "--robot", robot, "--lengths", *values]) == 1
+    err = capsys.readouterr().err
+    assert "outside its limits" in err and hint in err
+
+
+def test_cli_fk_lengths_slightly_outside_get_no_unit_hint(capsys):
+    from ccik.cli import main
+
+    assert main(["fk", "--lengths", "0.5"] + ["0.3"] * 8) == 1
+    err = capsys.readouterr().err
+    assert "outside its limits [0.3, 0.405] m" in err and "looks like" not in err

@@ -31,8 +31,9 @@ def test_jones_equals_allen_on_10000_configurations(octarm, models):
 
 
 def _allen_vs_reference(model, q):
-    T = model.fk(q)
-    J = model.jacobian(q)
+    # the series switch and bends far from rest lie outside octarm's limits on purpose
+    T = model.fk(q, allow_outside_limits=True)
+    J = model.jacobian(q, allow_outside_limits=True)
     T_ref = ref.tip_pose(q, model.geometry)
     J_ref = ref.jacobian(q, model.geometry)
     return ref.relative_error(T, T_ref), ref.relative_error(J, J_ref)
@@ -86,11 +87,12 @@ def test_godage_error_falls_with_order_and_elongation_is_exact(octarm):
     allen = ccik.make_model(octarm, "allen")
     q = arc_lengths(0.33, 1.2, 0.7, 0.04).tolist() + arc_lengths(0.30, 0.9, 2.5, 0.032).tolist() \
         + arc_lengths(0.29, 1.5, -1.0, 0.024).tolist()
-    q = np.array(q)
-    p_exact = allen.fk(q)[:3, 3]
+    q = np.array(q)  # shorter than octarm's rest lengths in places: outside its limits on purpose
+    p_exact = allen.fk(q, allow_outside_limits=True)[:3, 3]
     errors = []
     for order in range(2, 21):
-        errors.append(np.linalg.norm(ccik.make_model(octarm, "godage", order=order).fk(q)[:3, 3] - p_exact))
+        model = ccik.make_model(octarm, "godage", order=order)
+        errors.append(np.linalg.norm(model.fk(q, allow_outside_limits=True)[:3, 3] - p_exact))
     errors = np.array(errors)
     # even orders add the next term of every series, so the error must fall strictly there
     even = errors[::2]
@@ -275,7 +277,7 @@ def test_tdcr_models(tdcr2):
 def _fd_tip(model, q, j, h):
     """Forward and backward differences of the full tip twist (position rows, and ω from R)."""
     def twist(qa, qb):
-        Ta, Tb = model.fk(qa), model.fk(qb)
+        Ta, Tb = model.fk(qa, allow_outside_limits=True), model.fk(qb, allow_outside_limits=True)
         D = Tb[:3, :3] @ Ta[:3, :3].T
         W = (D - D.T) / 2  # ≈ [ω]x·h to O(h²)
         return np.concatenate([Tb[:3, 3] - Ta[:3, 3], [W[2, 1], W[0, 2], W[1, 0]]]) / h
@@ -291,8 +293,8 @@ def test_walker_frazelle_jacobian_is_one_sided_at_ties(octarm, section, span):
     """At a tie of the two shortest or two longest lengths the Jacobian column of every actuator
     equals its forward or its backward finite difference (one branch), not a mixture."""
     m = ccik.make_model(octarm, "walker_frazelle", span=span)
-    q = np.array([*section, 0.33, 0.31, 0.29, 0.30, 0.31, 0.27])
-    J = m.jacobian(q)
+    q = np.array([*section, 0.33, 0.31, 0.29, 0.30, 0.31, 0.27])  # ties below rest: outside the limits on purpose
+    J = m.jacobian(q, allow_outside_limits=True)
     h = 1e-7
     for j in range(9):
         fwd, bwd = _fd_tip(m, q, j, h)

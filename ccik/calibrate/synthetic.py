@@ -138,7 +138,7 @@ def synthetic_measurements(
         true_robot = _length_truth(robot, layout, theta)
         Q = sample_lengths(true_robot, n_samples, rng)
         P = Q
-    T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q)
+    T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q, allow_outside_limits=True)
     marker = np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     local = T[:, :3, 3] + T[:, :3, :3] @ marker
     if sag:

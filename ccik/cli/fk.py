@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..units import LENGTH_UNITS, thousandfold_hint
 from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
 
 
@@ -11,7 +12,7 @@ def register(sub):
     p = sub.add_parser("fk", help="forward kinematics: tip pose from actuator lengths or pressures")
     add_robot_model_args(p)
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--lengths", type=float, nargs="+", metavar="L", help="actuator lengths [m], 3 per section")
+    group.add_argument("--lengths", type=float, nargs="+", metavar="L", help="actuator lengths in the robot file's length unit, 3 per section")
     group.add_argument("--pressures", type=float, nargs="+", metavar="P",
                        help="actuator pressures in the robot file's pressure unit, 3 per section")
     p.add_argument("--allow-outside-limits", action="store_true", help="evaluate lengths outside the robot's limits or off an inextensible section's sum")
@@ -22,6 +23,8 @@ def register(sub):
 def run(args) -> int:
     robot, model = robot_and_model(args)
     n = robot.n_actuators
+    unit = robot.length_unit
+    to_m = LENGTH_UNITS[unit]
     if args.pressures is not None:
         if len(args.pressures) != n:
             raise ValueError(f"--pressures needs {n} values for robot '{robot.name}', got {len(args.pressures)}")
@@ -30,25 +33,62 @@ def run(args) -> int:
     elif args.lengths is not None:
         if len(args.lengths) != n:
             raise ValueError(f"--lengths needs {n} values for robot '{robot.name}', got {len(args.lengths)}")
-        lengths = np.array(args.lengths)
+        lengths = np.array(args.lengths) * to_m
     else:
         lengths = robot.rest_lengths
     if not np.all(np.isfinite(lengths)):
-        raise ValueError("lengths must be finite (got " + " ".join(f"{v:g}" for v in lengths) + ")")
+        raise ValueError("lengths must be finite (got " + " ".join(f"{v / to_m:g}" for v in lengths) + f" {unit})")
     if not args.allow_outside_limits:  # box limits and inextensible sums, for lengths and pressures alike
-        try:
-            robot.check_lengths(lengths)
-        except ValueError as exc:
-            raise ValueError(f"{exc}; --allow-outside-limits evaluates them anyway") from None
+        _check(robot, args, lengths)
     T = model.fk(lengths, allow_outside_limits=args.allow_outside_limits)
+    position = T[:3, 3] / to_m
     if args.json:
-        print(dump_json({"robot": robot.name, "model": model.name, "options": model.options,
-                         "actuator_lengths_m": lengths, "tip_pose": T, "tip_position_m": T[:3, 3]}))
+        print(dump_json({"robot": robot.name, "model": model.name, "options": model.options, "length_unit": unit,
+                         "actuator_lengths": lengths / to_m, "tip_position": position,
+                         "actuator_lengths_m": lengths, "tip_position_m": T[:3, 3], "tip_pose": T}))
         return 0
+    decimals = max(0, 6 + round(np.log10(to_m)))  # micrometres in every unit
     print(f"robot {robot.name}, model {model.name}{' ' + str(model.options) if model.options else ''}")
-    print("actuator lengths [m]: " + " ".join(f"{v:.6f}" for v in lengths))
-    print("tip position [m]:     " + " ".join(f"{v:+.6f}" for v in T[:3, 3]))
-    print("tip pose (4x4, base frame):")
+    print(f"actuator lengths [{unit}]: " + " ".join(f"{v:.{decimals}f}" for v in lengths / to_m))
+    print(f"tip position [{unit}]:     " + " ".join(f"{v:+.{decimals}f}" for v in position))
+    print("tip pose (4x4, base frame, translation in m):")
     for row in T:
         print("  " + " ".join(f"{v:+.9f}" for v in row))
     return 0
+
+
+def _check(robot, args, lengths):
+    """Refuse lengths [m] outside the robot's limits, in the file's length unit, with the 1000×
+    hint; then the inextensible sums (Robot.check_lengths)."""
+    unit, to_m = robot.length_unit, LENGTH_UNITS[robot.length_unit]
+    b = robot.feasible_length_bounds
+    bad = np.flatnonzero((lengths < b[:, 0]) | (lengths > b[:, 1]))
+    if bad.size:
+        i = int(bad[0])
+        lo, hi, v = b[i, 0] / to_m, b[i, 1] / to_m, lengths[i] / to_m
+        what = "--lengths" if args.lengths is not None else "the lengths of --pressures"
+        raise ValueError(f"{what}: length {i} = {v:.9g} {unit} is outside its limits [{lo:.9g}, {hi:.9g}] {unit} "
+                         f"(by {max(lo - v, v - hi):.3g} {unit}){_hint(robot, args)}; "
+                         f"--allow-outside-limits evaluates them anyway")
+    try:
+        robot.check_lengths(lengths)
+    except ValueError as exc:
+        raise ValueError(f"{exc}{_hint(robot, args)}; --allow-outside-limits evaluates them anyway") from None
+
+
+def _hint(robot, args) -> str:
+    """The 1000× suffix for --lengths (in the file's length unit) or --pressures (its pressure unit)."""
+    b = robot.feasible_length_bounds
+    if args.lengths is not None:
+        to_m = LENGTH_UNITS[robot.length_unit]
+        return thousandfold_hint("length", robot.length_unit, np.array(args.lengths), b[:, 0] / to_m, b[:, 1] / to_m)
+    if args.pressures is not None:
+        lo, hi = _pressure_bounds(robot)
+        return thousandfold_hint("pressure", robot.pressure_unit, np.array(args.pressures), lo, hi)
+    return ""
+
+
+def _pressure_bounds(robot):
+    """Per-actuator pressure limits in the file's unit (±inf for actuators without a pressure model)."""
+    limits = robot.pressure_limits / pressure_factor(robot)
+    return limits[:, 0], limits[:, 1]

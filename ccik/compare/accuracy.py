@@ -37,7 +37,7 @@ class AccuracyResult:
 
 def tip_positions(model: Model, lengths: np.ndarray) -> np.ndarray:
     """(m, 3) tip positions [m] for (m, n) actuator lengths, through the compiled path."""
-    return np.array([model.fk(q)[:3, 3] for q in lengths])
+    return np.array([model.fk(q, allow_outside_limits=True)[:3, 3] for q in lengths])
 
 
 def exact_tip_positions(robot: Robot, lengths: np.ndarray) -> np.ndarray:
@@ -103,7 +103,7 @@ def compare_accuracy(robot: Robot, configs: ConfigurationSet, models: dict[str, 
         result.jones_straight_sections.append(jones_straight_sections(robot, q))
         if jones is not None:
             try:
-                jones.jacobian(q)
+                jones.jacobian(q, allow_outside_limits=True)
                 result.jones_jacobian.append("ok")
             except SingularConfigurationError as exc:
                 result.jones_jacobian.append(f"SingularConfigurationError: {exc.what} at section {exc.section}")

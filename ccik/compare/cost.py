@@ -109,7 +109,7 @@ def cost_study(models: dict[str, Model], Q: np.ndarray, rounds: int = 21) -> Cos
             per_chunk = []
             for chunk in chunks:
                 t0 = time.perf_counter()
-                models[m].fk_batch(chunk)
+                models[m].fk_batch(chunk, allow_outside_limits=True)
                 per_chunk.append((time.perf_counter() - t0) / chunk.shape[0] * 1e9)
             times[m].append(float(np.median(per_chunk)))
     study = CostStudy(n_configs=Q.shape[0], rounds=rounds)

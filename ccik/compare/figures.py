@@ -124,7 +124,7 @@ def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) ->
         ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
         curves = {"exact": exact_arc.backbone(q, robot.geometry, points_per_section)}
         for m, model in models.items():
-            curves[m] = model.backbone(q, points_per_section)
+            curves[m] = model.backbone(q, points_per_section, allow_outside_limits=True)
         for m in STYLE:
             if m in curves:
                 pts = curves[m]

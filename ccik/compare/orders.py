@@ -92,7 +92,7 @@ def workspace_order_study(robot: Robot, orders, tolerance: float = WORKSPACE_TOL
     exact = exact_tip_positions(robot, Q)
     errors = {}
     for order in orders:
-        tips = make_model(robot, "godage", order=int(order)).fk_batch(Q)[:, :3, 3]
+        tips = make_model(robot, "godage", order=int(order)).fk_batch(Q, allow_outside_limits=True)[:, :3, 3]
         errors[int(order)] = float(np.linalg.norm(tips - exact, axis=1).max())
     met = [o for o in sorted(errors) if all(errors[p] <= tolerance for p in errors if p >= o)]
     return {"corners": Q, "max_error": errors, "order": met[0] if met else None, "tolerance": tolerance}

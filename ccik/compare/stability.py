@@ -150,12 +150,12 @@ def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=
             fk_status = jac_status = "ok"
             fk_err = jac_err = math.nan
             try:
-                T = model.fk(q)
+                T = model.fk(q, allow_outside_limits=True)
                 fk_err = exact_arc.relative_error(T[:3, 3].reshape(3, 1), p_ref)
             except SingularConfigurationError:
                 fk_status = f"raised SingularConfigurationError ({_raw_kind(model, q, False)})"
             try:
-                J = model.jacobian(q)
+                J = model.jacobian(q, allow_outside_limits=True)
                 jac_err = exact_arc.relative_error(J, J_ref)
             except SingularConfigurationError:
                 jac_status = f"raised SingularConfigurationError ({_raw_kind(model, q, True)})"

@@ -34,7 +34,7 @@ def section_direction_errors(robot: Robot, model, Q: np.ndarray) -> np.ndarray:
     allen = make_model(robot, "allen")
     out = np.zeros((len(Q), robot.n_sections))
     for k, q in enumerate(Q):
-        A, B = model.section_transforms(q), allen.section_transforms(q)
+        A, B = model.section_transforms(q, True), allen.section_transforms(q, True)
         for i in range(robot.n_sections):
             a, b = A[i, :2, 3], B[i, :2, 3]
             if np.linalg.norm(b) < 1e-12 * robot.sections[i].rest_length:
@@ -95,9 +95,9 @@ def walker_frazelle_spans(robot: Robot, Q_random: np.ndarray, lengths: np.ndarra
     for label, span in spans.items():
         m = make_model(robot, "walker_frazelle", span=span)
         dir_err = section_direction_errors(robot, m, Q_random)
-        tip_err = np.linalg.norm(m.fk_batch(Q_random)[:, :3, 3] - exact_random, axis=1)
-        cfg_err = np.linalg.norm(m.fk_batch(lengths)[:, :3, 3] - exact_tips, axis=1)
-        sweep_tip = np.linalg.norm(m.fk_batch(Q_sweep)[:, :3, 3] - exact_sweep, axis=1)
+        tip_err = np.linalg.norm(m.fk_batch(Q_random, allow_outside_limits=True)[:, :3, 3] - exact_random, axis=1)
+        cfg_err = np.linalg.norm(m.fk_batch(lengths, allow_outside_limits=True)[:, :3, 3] - exact_tips, axis=1)
+        sweep_tip = np.linalg.norm(m.fk_batch(Q_sweep, allow_outside_limits=True)[:, :3, 3] - exact_sweep, axis=1)
         sweep_dir = section_direction_errors(robot, m, Q_sweep)[:, 0]
         out.spans[label] = SpanResult(label, span, float(dir_err.max()), float(dir_err[dir_err > 0].mean())
                                       if (dir_err > 0).any() else 0.0, float(tip_err.max()), float(tip_err.mean()),
@@ -136,6 +136,6 @@ def jones_arc_lengths(robot: Robot, lengths: np.ndarray, exact_tips: np.ndarray,
         disked = with_disks(robot, n)
         for form in JONES_FORMS:
             m = make_model(disked, "jones", arc_length=form)
-            tips = np.array([m.fk(q)[:3, 3] for q in lengths])
+            tips = np.array([m.fk(q, allow_outside_limits=True)[:3, 3] for q in lengths])
             out.distance[form][n] = np.linalg.norm(tips - exact_tips, axis=1).tolist()
     return out

@@ -286,7 +286,7 @@ def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int
     """Run the controller on a static reference until the plant tip is within tol [m]."""
     static = Reference(ref.position, ref.orientation)
     for k in range(max_steps):
-        T = plant.fk(q)
+        T = plant.fk(q, allow_outside_limits=True)
         err = float(np.linalg.norm(ref.position - T[:3, 3]))
         if ref.orientation is not None:
             err = max(err, 0.1 * float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3]))))
@@ -449,7 +449,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         ref = trajectory.reference(t)
         if secant:
             ref = _secant(trajectory, ref, t, dt)
-        T = plant.fk(q)
+        T = plant.fk(q, allow_outside_limits=True)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
         d = ref.position - T[:3, 3]
         err[k] = math.hypot(*d.tolist())

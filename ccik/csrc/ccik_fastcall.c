@@ -4,10 +4,12 @@
  * kernels (ccik/compiled.py); without Python headers or a compiler ccik uses ctypes instead.
  *
  * Only the common case is handled here: q a float64 ndarray of shape (n,) whose lengths are
- * finite and positive (checked by the kernel) and that meets every inextensible section's sum
- * l1 + l2 + l3 = 3 L0 to within sum_tol.  Anything else -- lists, other dtypes, a violated sum,
- * a non-finite result -- goes to the Python fallback, which validates the input and raises the
- * specific error (or evaluates when its own rules accept the input).
+ * finite and positive (checked by the kernel), within their limits [lo - tol, hi + tol] and on
+ * every inextensible section's sum l1 + l2 + l3 = 3 L0 to within sum_tol; or any such array with
+ * allow_outside_limits=True (positional or keyword), which skips the limits.  Anything else --
+ * lists, other dtypes, a violated limit, a non-finite result -- goes to the Python fallback,
+ * which validates the input and raises the specific error (or evaluates when its own rules
+ * accept the input).
  *
  * Thread safety: the fast path holds the GIL throughout, reads only the caller's array and the
  * immutable geometry, keeps the kernel's work arrays on the C stack and writes into new output
@@ -34,28 +36,50 @@ typedef struct {
     npy_intp sum_first[64];  /* first actuator index of each */
     double sum_value[64];    /* 3 L0 [m] */
     double sum_tol;          /* m */
+    PyObject *bounds;        /* float64 (n, 2) [lo, hi] per length [m], kept alive; or NULL */
+    const double *b;
     PyObject *fallback_fk;   /* callables (q) -> result */
     PyObject *fallback_fkj;
 } Evaluator;
 
-static int fast_input(Evaluator *self, PyObject *q, const double **data) {
+static int fast_input(Evaluator *self, PyObject *q, const double **data, int check_limits) {
     PyArrayObject *a;
+    npy_intp i;
     int k;
     if (!PyArray_CheckExact(q)) return 0;
     a = (PyArrayObject *)q;
     if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != self->n ||
         !PyArray_ISCARRAY_RO(a) || PyArray_ISBYTESWAPPED(a)) return 0;
     *data = (const double *)PyArray_DATA(a);
+    if (!check_limits) return 1;
     for (k = 0; k < self->n_sums; ++k) {
         const double *l = *data + self->sum_first[k];
         if (!(fabs(l[0] + l[1] + l[2] - self->sum_value[k]) <= self->sum_tol)) return 0;
     }
+    if (self->b) {
+        const double *l = *data, *b = self->b;
+        for (i = 0; i < self->n; ++i)  /* the bounds already carry the tolerance */
+            if (!(l[i] >= b[2 * i] && l[i] <= b[2 * i + 1])) return 0;
+    }
     return 1;
 }
 
-/* One positional argument and no keywords is the fast case; any other call (extra options such
- * as a validator's flags) goes to the Python fallback unchanged. */
-#define EV_SIMPLE(nargs, kwnames) ((nargs) == 1 && (!(kwnames) || PyTuple_GET_SIZE(kwnames) == 0))
+/* The fast cases: (q), (q, flag) or (q, allow_outside_limits=flag) with flag exactly True or
+ * False; *check says whether the limits apply.  Any other call goes to the Python fallback
+ * unchanged. */
+static int ev_simple(PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames, int *check) {
+    Py_ssize_t nkw = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
+    PyObject *flag;
+    *check = 1;
+    if (nargs < 1 || nargs + nkw > 2) return 0;
+    if (nargs + nkw == 1) return 1;
+    if (nkw == 1 && PyUnicode_CompareWithASCIIString(PyTuple_GET_ITEM(kwnames, 0), "allow_outside_limits") != 0)
+        return 0;
+    flag = args[1];
+    if (flag != Py_True && flag != Py_False) return 0;
+    *check = flag == Py_False;
+    return 1;
+}
 
 /* A cleared evaluator (only reachable while the GC breaks a cycle) has no fallbacks. */
 static PyObject *ev_cleared(void) {
@@ -65,10 +89,11 @@ static PyObject *ev_cleared(void) {
 
 static PyObject *ev_fk(Evaluator *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const double *data;
+    int check;
     if (!self->fallback_fk) return ev_cleared();
     npy_intp dims[2] = {4, 4};
     PyObject *T;
-    if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
+    if (!ev_simple(args, nargs, kwnames, &check) || !fast_input(self, args[0], &data, check))
         return PyObject_Vectorcall(self->fallback_fk, args, nargs, kwnames);
     T = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
     if (!T) return NULL;
@@ -81,10 +106,11 @@ static PyObject *ev_fk(Evaluator *self, PyObject *const *args, Py_ssize_t nargs,
 
 static PyObject *ev_fkj(Evaluator *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const double *data;
+    int check;
     npy_intp dt[2] = {4, 4}, dj[2];
     PyObject *T, *J;
     if (!self->fallback_fkj) return ev_cleared();
-    if (!EV_SIMPLE(nargs, kwnames) || !fast_input(self, args[0], &data))
+    if (!ev_simple(args, nargs, kwnames, &check) || !fast_input(self, args[0], &data, check))
         return PyObject_Vectorcall(self->fallback_fkj, args, nargs, kwnames);
     dj[0] = 6; dj[1] = self->n;
     T = PyArray_SimpleNew(2, dt, NPY_DOUBLE);
@@ -109,6 +135,7 @@ static PyObject *ev_fkj(Evaluator *self, PyObject *const *args, Py_ssize_t nargs
  * model), and the model holds this evaluator: a reference cycle, so the type takes part in GC. */
 static int ev_traverse(Evaluator *self, visitproc visit, void *arg) {
     Py_VISIT(self->geometry);
+    Py_VISIT(self->bounds);
     Py_VISIT(self->fallback_fk);
     Py_VISIT(self->fallback_fkj);
     return 0;
@@ -118,6 +145,8 @@ static int ev_clear(Evaluator *self) {
     Py_CLEAR(self->fallback_fk);
     Py_CLEAR(self->fallback_fkj);
     Py_CLEAR(self->geometry);
+    Py_CLEAR(self->bounds);
+    self->b = NULL;
     return 0;
 }
 
@@ -146,16 +175,22 @@ static PyTypeObject EvaluatorType = {
     .tp_doc = "compiled FK / FK + Jacobian of one model, called from Python without ctypes",
 };
 
-/* evaluator(fk_address, fkj_address, geometry, n, sum_first, sum_value, sum_tol, fallback_fk, fallback_fkj) */
+/* evaluator(fk_address, fkj_address, geometry, n, sum_first, sum_value, sum_tol, fallback_fk, fallback_fkj
+ *           [, bounds]): bounds a contiguous float64 (n, 2) array of [lo, hi] per length, or None */
 static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
     unsigned long long fk_addr, fkj_addr;
-    PyObject *geometry, *first, *value, *fb_fk, *fb_fkj;
+    PyObject *geometry, *first, *value, *fb_fk, *fb_fkj, *bounds = Py_None;
     Py_ssize_t n, k, m;
     double tol;
     Evaluator *self;
     (void)mod;
-    if (!PyArg_ParseTuple(args, "KKO!nO!O!dOO", &fk_addr, &fkj_addr, &PyArray_Type, &geometry, &n,
-                          &PyTuple_Type, &first, &PyTuple_Type, &value, &tol, &fb_fk, &fb_fkj)) return NULL;
+    if (!PyArg_ParseTuple(args, "KKO!nO!O!dOO|O", &fk_addr, &fkj_addr, &PyArray_Type, &geometry, &n,
+                          &PyTuple_Type, &first, &PyTuple_Type, &value, &tol, &fb_fk, &fb_fkj, &bounds)) return NULL;
+    if (bounds != Py_None && (!PyArray_CheckExact(bounds) || PyArray_TYPE((PyArrayObject *)bounds) != NPY_DOUBLE ||
+                              !PyArray_ISCARRAY_RO((PyArrayObject *)bounds) || PyArray_SIZE((PyArrayObject *)bounds) != 2 * n)) {
+        PyErr_SetString(PyExc_ValueError, "bounds must be None or a contiguous float64 (n, 2) array");
+        return NULL;
+    }
     m = PyTuple_GET_SIZE(first);
     if (m != PyTuple_GET_SIZE(value) || m > 64) {
         PyErr_SetString(PyExc_ValueError, "sum_first and sum_value: same length, at most 64");
@@ -167,7 +202,12 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
     }
     self = PyObject_GC_New(Evaluator, &EvaluatorType);
     if (!self) return NULL;
-    self->geometry = self->fallback_fk = self->fallback_fkj = NULL;
+    self->geometry = self->fallback_fk = self->fallback_fkj = self->bounds = NULL;
+    self->b = NULL;
+    if (bounds != Py_None) {
+        Py_INCREF(bounds); self->bounds = bounds;
+        self->b = (const double *)PyArray_DATA((PyArrayObject *)bounds);
+    }
     self->fk = (fk_fn)(uintptr_t)fk_addr;
     self->fkj = (fkj_fn)(uintptr_t)fkj_addr;
     Py_INCREF(geometry); self->geometry = geometry;

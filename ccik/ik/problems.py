@@ -97,7 +97,7 @@ def _crvis(name, N, rng):
             st.append(np.concatenate([arc_lengths(sp[i], tp[i], pp[i], CRVIS_D) for i in range(ns)]))
         key = tuple(robot.geometry)
         model = make_model(robot, "allen")
-        targets.append(model.fk(q))
+        targets.append(model.fk(q, allow_outside_limits=True))
         robots.append(robot)
         Q.append(q)
         starts.append(np.array(st))
