@@ -8,12 +8,12 @@ import pytest
 
 import ccik
 from ccik.control import ResolvedRateController, Trajectory, bundled_trajectories, load_trajectory, track
-from ccik.control.reference import so3_log
+from ccik.control.reference import so3_exp, so3_log
 
 from conftest import ROOT
 from test_control import TOL, independent_violation
 
-TRAJECTORIES = ("circle", "line", "figure_eight", "helix", "pose_circle")
+TRAJECTORIES = ("circle", "line", "figure_eight", "helix", "pose_circle", "waypoints", "pose_waypoints")
 
 
 def test_bundled_set():
@@ -68,13 +68,14 @@ _COMPLETE = {
     "circle": {"center": "[0, 0, 0.7]", "radius": "0.05", "speed": "0.05"},
     "figure_eight": {"center": "[0, 0, 0.7]", "size": "0.05", "speed": "0.05"},
     "helix": {"center": "[0, 0, 0.7]", "radius": "0.05", "speed": "0.05", "pitch": "0.01"},
+    "waypoints": {"times": "[0, 1]", "positions": "[[0, 0, 0.7], [0, 0.01, 0.7]]"},
 }
 
 
 @pytest.mark.parametrize("kind", list(_COMPLETE))
 def test_trajectory_file_missing_key_is_named(tmp_path, kind):
     """Each required key, left out, is reported as missing, with the file's name."""
-    keys = {"kind": f'"{kind}"', "duration": "5", **_COMPLETE[kind]}
+    keys = {"kind": f'"{kind}"', **({} if kind == "waypoints" else {"duration": "5"}), **_COMPLETE[kind]}
     load_trajectory(_write(tmp_path / "full.toml", keys))  # complete: loads
     for key in keys:
         path = _write(tmp_path / f"no_{key}.toml", {k: v for k, v in keys.items() if k != key})
@@ -91,6 +92,129 @@ def test_trajectory_object_missing_parameter_is_named():
 def _write(path, keys: dict):
     path.write_text("".join(f"{k} = {v}\n" for k, v in keys.items()))
     return path
+
+
+# --- waypoint trajectories ---------------------------------------------------------------
+WP_TIMES = [0.0, 0.7, 2.0, 2.5, 4.0]
+WP_POS = [[0.0, 0.0, 0.0], [0.03, -0.01, 0.02], [0.01, 0.04, -0.01], [-0.02, 0.02, 0.0], [0.0, 0.0, 0.01]]
+WP_ROT = [[0.1, 0.0, 0.0], [0.3, -0.2, 0.1], [0.0, 0.5, -0.3], [-0.4, 0.1, 0.2], [0.2, 0.2, 0.2]]
+
+
+def _waypoints(rotations=True):
+    params = {"times": WP_TIMES, "positions": WP_POS}
+    if rotations:
+        params["rotation_vectors"] = WP_ROT
+    return Trajectory("wp", "waypoints", WP_TIMES[-1], params)
+
+
+def test_waypoint_spline_passes_through_the_waypoints_at_rest_at_the_ends():
+    tr = _waypoints()
+    for t, p, w in zip(WP_TIMES, WP_POS, WP_ROT):
+        r = tr.reference(t)
+        np.testing.assert_allclose(r.position, p, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(r.orientation, so3_exp(np.array(w)), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(r.angular_velocity, 0, atol=1e-15)  # smoothstep: rests at each
+    for t in (0.0, WP_TIMES[-1]):
+        np.testing.assert_allclose(tr.reference(t).velocity, 0, atol=1e-15)
+
+
+def test_waypoint_spline_equals_scipy_clamped_cubic_spline():
+    """Independent reference: scipy's CubicSpline with zero end derivatives."""
+    interpolate = pytest.importorskip("scipy.interpolate")
+    ref = interpolate.CubicSpline(WP_TIMES, WP_POS, bc_type="clamped")
+    tr = _waypoints(rotations=False)
+    for t in np.linspace(0, WP_TIMES[-1], 101):
+        r = tr.reference(t)
+        np.testing.assert_allclose(r.position, ref(t), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(r.velocity, ref(t, 1), rtol=0, atol=1e-13)
+
+
+def test_waypoint_spline_is_c2_and_its_velocities_are_its_derivatives():
+    """Finite differences: velocity = dp/dt and ω = d/dt of the orientation everywhere; at each
+    interior waypoint the one-sided first and second differences of the position agree from
+    the left and from the right (C¹ and C²)."""
+    tr = _waypoints()
+    pos = lambda t: tr.reference(t).position  # noqa: E731
+    h = 1e-5
+    for t in np.linspace(0.01, WP_TIMES[-1] - 0.01, 83):
+        r0, rm, rp = tr.reference(t), tr.reference(t - h), tr.reference(t + h)
+        np.testing.assert_allclose((rp.position - rm.position) / (2 * h), r0.velocity, atol=1e-8)
+        w = so3_log(rp.orientation @ rm.orientation.T) / (2 * h)
+        np.testing.assert_allclose(w, r0.angular_velocity, atol=1e-7)
+    h = 1e-4
+    for tk in WP_TIMES[1:-1]:
+        v_left, v_right = (pos(tk) - pos(tk - h)) / h, (pos(tk + h) - pos(tk)) / h
+        a_left = (pos(tk) - 2 * pos(tk - h) + pos(tk - 2 * h)) / h**2
+        a_right = (pos(tk + 2 * h) - 2 * pos(tk + h) + pos(tk)) / h**2
+        # one-sided differences are O(h) accurate: |a|·h for v, |a'|·3h for a (a' ~ 10 m/s³ here)
+        np.testing.assert_allclose(v_left, v_right, atol=2 * h * (np.abs(a_left).max() + 1e-3))
+        np.testing.assert_allclose(a_left, a_right, atol=1e-2 * max(1.0, np.abs(a_left).max()))
+        assert np.abs(a_left).max() > 1e-3  # a real curve, not a flat spot
+
+
+def test_waypoint_file_forms_agree_in_their_declared_units(tmp_path):
+    """Arrays (m, rad), [[waypoint]] tables (mm, deg) and a CSV beside the TOML (mm, quaternions)
+    give the same references."""
+    arrays = tmp_path / "a.toml"
+    arrays.write_text(f'kind = "waypoints"\ntimes = {WP_TIMES}\npositions = {WP_POS}\nrotation_vectors = {WP_ROT}\n')
+    tables = tmp_path / "b.toml"
+    tables.write_text('kind = "waypoints"\nlength_unit = "mm"\nangle_unit = "deg"\n' + "".join(
+        f"[[waypoint]]\nt = {t!r}\nposition = {[1000 * v for v in p]!r}\n"
+        f"rotation_vector = {[math.degrees(v) for v in w]!r}\n" for t, p, w in zip(WP_TIMES, WP_POS, WP_ROT)))
+    sub = tmp_path / "data"
+    sub.mkdir()
+    rows = []
+    for t, p, w in zip(WP_TIMES, WP_POS, WP_ROT):
+        th = np.linalg.norm(w)
+        q = [math.cos(th / 2), *(np.sin(th / 2) * np.array(w) / th)]
+        rows.append(",".join(repr(float(v)) for v in [t, *(1000 * np.array(p)), *q]))
+    (sub / "wp.csv").write_text("# waypoints\nt,x,y,z,qw,qx,qy,qz\n" + "\n".join(rows) + "\n")
+    csv_toml = sub / "c.toml"
+    csv_toml.write_text('kind = "waypoints"\nlength_unit = "mm"\ncsv = "wp.csv"\n')
+    a, b, c = load_trajectory(arrays), load_trajectory(tables), load_trajectory(csv_toml)
+    assert a.is_pose and b.is_pose and c.is_pose and a.duration == WP_TIMES[-1]
+    for t in np.linspace(0, WP_TIMES[-1], 41):
+        ra = a.reference(t)
+        for rb in (b.reference(t), c.reference(t)):
+            for f in ("position", "velocity", "orientation", "angular_velocity"):
+                np.testing.assert_allclose(getattr(rb, f), getattr(ra, f), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("body, match", [
+    ('times = [0, 1, 1, 2]\npositions = [[0,0,0],[1,0,0],[2,0,0],[3,0,0]]', r"times must be strictly increasing.*times\[2\]"),
+    ('times = [0]\npositions = [[0,0,0]]', "at least 2 waypoints"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0],[2,0,0]]', "positions must be 2 rows of 3"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0]]', "positions"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,nan]]', r"positions\[1\]\[2\] must be finite"),
+    ('times = [0, inf]\npositions = [[0,0,0],[1,0,0]]', r"times\[1\] must be finite"),
+    ('times = [1, 2]\npositions = [[0,0,0],[1,0,0]]', "times must start at 0"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0]]\nrotation_vectors = [[0,0,0]]', "rotation_vectors must be 2 rows"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0]]\nrotation_vectors = [[0,0,0],[3.1414,0,0]]', "less than 180"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0]]\nquaternions = [[1,0,0,0],[0,0,0,0]]', r"quaternions\[1\] is zero"),
+    ('times = [0, 1]', "missing key positions"),
+    ('positions = [[0,0,0],[1,0,0]]', "missing key times"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0]]\nduration = 3', "must equal the last waypoint's time"),
+    ('times = [0, 1]\npositions = [[0,0,0],[1,0,0]]\nramp = 0.5', "unknown key.*ramp.*no ramp"),
+    ('csv = "nothere.csv"', "cannot read csv"),
+    ('[[waypoint]]\nt = 0\nposition = [0,0,0]\n[[waypoint]]\nposition = [1,0,0]', r"waypoint\[1\]: missing key t"),
+])
+def test_bad_waypoint_files_name_the_field(tmp_path, body, match):
+    p = tmp_path / "bad.toml"
+    p.write_text('kind = "waypoints"\n' + body + "\n")
+    with pytest.raises(ValueError, match=match) as exc:
+        load_trajectory(p)
+    assert str(p) in str(exc.value)
+
+
+def test_bad_waypoint_csv_names_the_line(tmp_path):
+    (tmp_path / "w.csv").write_text("t,x,y,z\n0,0,0,0\n1,0.1,zero,0\n")
+    p = tmp_path / "w.toml"
+    p.write_text('kind = "waypoints"\ncsv = "w.csv"\n')
+    with pytest.raises(ValueError, match=r"w.csv line 3: not a number"):
+        load_trajectory(p)
+    (tmp_path / "w.csv").write_text("time,x,y,z\n0,0,0,0\n1,0.1,0,0\n")
+    with pytest.raises(ValueError, match=r"header must be t,x,y,z"):
+        load_trajectory(p)
 
 
 def test_trajectory_file_in_declared_units(tmp_path):

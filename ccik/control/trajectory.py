@@ -16,6 +16,12 @@ File format (SI units unless the file declares others):
     figure_eight:  center, size (half-width a) [m], axis, start_direction, speed [m/s]
                    (Gerono lemniscate a·(sin φ, sin φ cos φ) in the plane)
     helix:         center, radius, axis, start_direction, speed [m/s], pitch [m per turn]
+    waypoints:     times [s] (from 0, increasing) with positions [m] and optionally
+                   rotation_vectors [angle_unit] or quaternions (w, x, y, z); or [[waypoint]]
+                   tables (t, position, rotation_vector | quaternion); or csv = "file.csv"
+                   (beside the TOML; header t,x,y,z[,rx,ry,rz | ,qw,qx,qy,qz]). Interpolated by
+                   ccik.control.waypoints (C² clamped cubic spline; orientations by smoothstep
+                   SLERP); no ramp, the duration is the last time.
     [orientation]  optional table making it a pose trajectory: rotation_vector [rad] of the
                    orientation R0 at σ = 0, axis, amplitude [rad], frequency [Hz]:
                    R(t) = exp([axis·amplitude·sin(2π·f·τ(t))]×)·R0, τ the ramped time.
@@ -38,9 +44,10 @@ else:  # pragma: no cover
 from ..problems import PROBLEMS_DIR, bundled_names, resolve
 from ..units import known_units, si_factor
 from .reference import Reference, hat, so3_exp
+from .waypoints import WaypointPath, check_waypoints
 
 TRAJECTORIES_DIR = PROBLEMS_DIR / "trajectories"
-KINDS = ("line", "circle", "figure_eight", "helix")
+KINDS = ("line", "circle", "figure_eight", "helix", "waypoints")
 _KEYS = {
     "common": {"name", "description", "kind", "duration", "ramp", "dt", "orientation", "robot", "length_unit",
                "angle_unit"},
@@ -48,7 +55,9 @@ _KEYS = {
     "circle": {"center", "radius", "axis", "start_direction", "speed"},
     "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
     "helix": {"center", "radius", "axis", "start_direction", "speed", "pitch"},
+    "waypoints": {"times", "positions", "rotation_vectors", "quaternions"},
 }
+_WAYPOINT_SOURCES = {"waypoint", "csv"}  # file-only alternatives to the arrays
 # Keys without a default, per kind (the common ones: kind, duration).
 _REQUIRED = {
     "common": ("kind", "duration"),
@@ -56,6 +65,7 @@ _REQUIRED = {
     "circle": ("center", "radius", "speed"),
     "figure_eight": ("center", "size", "speed"),
     "helix": ("center", "radius", "speed", "pitch"),
+    "waypoints": ("times", "positions"),
 }
 MAX_SAMPLES = 10**7  # times() refuses more samples (a run of 10⁷ steps already takes minutes)
 _ORIENTATION_KEYS = {"rotation_vector", "axis", "amplitude", "frequency"}
@@ -107,6 +117,9 @@ class Trajectory:
             v = getattr(self, attr)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"trajectory {attr} must be a positive number [s], got {v!r}")
+        if self.kind == "waypoints":
+            self._waypoints()
+            return
         if not (math.isfinite(self.ramp) and 0 <= 2 * self.ramp <= self.duration):
             raise ValueError(f"trajectory ramp must be in [0, duration/2] s, got {self.ramp!r}")
         p = self.params
@@ -146,13 +159,36 @@ class Trajectory:
                       o_amp=_num(self.name, "orientation.amplitude", o.get("amplitude", 0.0)),
                       o_freq=_num(self.name, "orientation.frequency", o.get("frequency", 0.0)))
 
+    def _waypoints(self):
+        p, where = self.params, f"trajectory {self.name}"
+        if not isinstance(p, dict):
+            raise ValueError(f"{where}: params must be a dict, got {type(p).__name__}")
+        unknown = set(p) - _KEYS["waypoints"]
+        if unknown:
+            raise ValueError(f"{where}: unknown parameter(s) {', '.join(sorted(unknown))} for kind 'waypoints'; "
+                             f"allowed: {', '.join(sorted(_KEYS['waypoints']))}")
+        missing = [k for k in _REQUIRED["waypoints"] if k not in p]
+        if missing:
+            raise ValueError(f"{where}: missing key{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                             f"(kind 'waypoints')")
+        if self.orientation is not None:
+            raise ValueError(f"{where}: [orientation] does not apply to waypoints; give rotation_vectors or "
+                             f"quaternions per waypoint")
+        if "rotation_vectors" in p and "quaternions" in p:
+            raise ValueError(f"{where}: give rotation_vectors or quaternions, not both")
+        field_ = "quaternions" if "quaternions" in p else "rotation_vectors"
+        t, pos, R = check_waypoints(where, p["times"], p["positions"], p.get(field_), field_)
+        if abs(self.duration - t[-1]) > 1e-9 * max(1.0, t[-1]):
+            raise ValueError(f"{where}: duration {self.duration:g} s must equal the last waypoint's time {t[-1]:g} s")
+        self._set(path=WaypointPath(t, pos, R))
+
     def _set(self, **kw):
         cache = self.__dict__.setdefault("_c", {})
         cache.update(kw)
 
     @property
     def is_pose(self) -> bool:
-        return self.orientation is not None
+        return self.orientation is not None or (self.kind == "waypoints" and self._c["path"].rotations is not None)
 
     def times(self, dt: float | None = None) -> np.ndarray:
         """Sample times 0, dt, ..., ≤ duration [s]."""
@@ -166,6 +202,8 @@ class Trajectory:
     def reference(self, t: float) -> Reference:
         """The Reference at time t [s] (clamped to [0, duration])."""
         c = self._c
+        if self.kind == "waypoints":
+            return c["path"].reference(float(t))
         tau, dtau, _ = _ramp_time(float(t), self.duration, self.ramp)
         if self.kind == "line":
             T_move = self.duration - self.ramp  # τ runs over [0, duration − ramp]
@@ -271,6 +309,8 @@ def load_trajectory(name_or_path: str | Path) -> Trajectory:
     kind = data.get("kind")
     if kind not in KINDS:
         raise ValueError(f"trajectory file {path}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    if kind == "waypoints":
+        return _load_waypoints(path, data)
     unknown = set(data) - _KEYS["common"] - _KEYS[kind]
     if unknown:
         raise ValueError(f"trajectory file {path}: unknown key(s) {', '.join(sorted(unknown))} for kind {kind!r}")
@@ -294,3 +334,110 @@ def load_trajectory(name_or_path: str | Path) -> Trajectory:
                           robot=str(data.get("robot", "")), source=str(path))
     except (TypeError, KeyError) as exc:
         raise ValueError(f"trajectory file {path}: {exc}") from None
+
+
+def _load_waypoints(path: Path, data: dict) -> Trajectory:
+    """A kind = "waypoints" file: arrays, [[waypoint]] tables or a CSV file, in the file's units."""
+    where = f"trajectory file {path}"
+    unknown = set(data) - (_KEYS["common"] - {"ramp", "orientation"}) - _KEYS["waypoints"] - _WAYPOINT_SOURCES
+    if unknown:
+        extra = " (the spline starts and ends at rest: no ramp; orientations go with each waypoint)" \
+            if unknown & {"ramp", "orientation"} else ""
+        raise ValueError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} for kind 'waypoints'{extra}")
+    sources = [k for k in ("times", "waypoint", "csv") if k in data]
+    if not sources:
+        raise ValueError(f"{where}: missing key times (with positions), or [[waypoint]] tables, or csv")
+    if len(sources) > 1:
+        raise ValueError(f"{where}: give the waypoints one way (times/positions arrays, [[waypoint]] tables or "
+                         f"csv), got {', '.join(sources)}")
+    length = _file_unit(path, data, "length_unit", "length", "m")
+    angle = _file_unit(path, data, "angle_unit", "angle", "rad")
+    if sources[0] == "times":
+        for k in ("positions",):
+            if k not in data:
+                raise ValueError(f"{where}: missing key {k} (kind 'waypoints')")
+        columns = {k: data[k] for k in ("times", "positions", "rotation_vectors", "quaternions") if k in data}
+    elif sources[0] == "waypoint":
+        columns = _waypoint_tables(where, data["waypoint"])
+    else:
+        columns = _waypoint_csv(where, path, data["csv"])
+    if "rotation_vectors" in columns and "quaternions" in columns:
+        raise ValueError(f"{where}: give rotation_vectors or quaternions, not both")
+    field_ = "quaternions" if "quaternions" in columns else "rotation_vectors"
+    t, pos, _ = check_waypoints(where, columns["times"], columns["positions"], columns.get(field_), field_)
+    params = {"times": t, "positions": pos * length}
+    if field_ in columns:
+        r = np.array(columns[field_], dtype=float)
+        params[field_] = r * angle if field_ == "rotation_vectors" else r
+    duration = data.get("duration", float(t[-1]))
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or \
+            abs(duration - t[-1]) > 1e-9 * max(1.0, t[-1]):
+        raise ValueError(f"{where}: duration {duration!r} must equal the last waypoint's time {t[-1]:g} s "
+                         f"(or be left out)")
+    return Trajectory(name=str(data.get("name", path.stem)), kind="waypoints", duration=float(t[-1]),
+                      params=params, ramp=0.0, dt=data.get("dt", 0.01), description=str(data.get("description", "")),
+                      robot=str(data.get("robot", "")), source=str(path))
+
+
+_TABLE_KEYS = {"t": "times", "position": "positions", "rotation_vector": "rotation_vectors", "quaternion": "quaternions"}
+
+
+def _waypoint_tables(where: str, tables) -> dict:
+    if not isinstance(tables, list) or not all(isinstance(w, dict) for w in tables):
+        raise ValueError(f"{where}: waypoint must be [[waypoint]] tables, got {type(tables).__name__}")
+    columns: dict = {}
+    for k, w in enumerate(tables):
+        unknown = set(w) - set(_TABLE_KEYS)
+        if unknown:
+            raise ValueError(f"{where}: waypoint[{k}]: unknown key(s) {', '.join(sorted(unknown))}; "
+                             f"allowed: {', '.join(_TABLE_KEYS)}")
+        for key in ("t", "position"):
+            if key not in w:
+                raise ValueError(f"{where}: waypoint[{k}]: missing key {key}")
+        for key in ("rotation_vector", "quaternion"):
+            if (key in w) != (key in tables[0]):
+                raise ValueError(f"{where}: waypoint[{k}]: {key} must be given for every waypoint or none")
+        for key, col in _TABLE_KEYS.items():
+            if key in w:
+                columns.setdefault(col, []).append(w[key])
+    return columns
+
+
+_CSV_POSITION = ("t", "x", "y", "z")
+_CSV_ROTATIONS = {("rx", "ry", "rz"): "rotation_vectors", ("qw", "qx", "qy", "qz"): "quaternions"}
+
+
+def _waypoint_csv(where: str, toml_path: Path, name) -> dict:
+    """Columns of a waypoint CSV (header t,x,y,z[,rx,ry,rz | ,qw,qx,qy,qz]; '#' lines skipped),
+    its path relative to the TOML file."""
+    import csv
+
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"{where}: csv must be a file name (relative to the TOML file), got {name!r}")
+    csv_path = (toml_path.parent / name) if not Path(name).is_absolute() else Path(name)
+    try:
+        text = csv_path.read_text()
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read csv {csv_path}: {exc.strerror}") from None
+    rows = [(n, r) for n, r in enumerate(csv.reader(text.splitlines()), 1)
+            if r and not r[0].lstrip().startswith("#") and any(c.strip() for c in r)]
+    if not rows:
+        raise ValueError(f"{where}: csv {csv_path} is empty (it needs a header line t,x,y,z)")
+    header = [c.strip().lower() for c in rows[0][1]]
+    extra = tuple(header[4:])
+    if tuple(header[:4]) != _CSV_POSITION or (extra and extra not in _CSV_ROTATIONS):
+        raise ValueError(f"{where}: csv {csv_path} line {rows[0][0]}: the header must be t,x,y,z optionally "
+                         f"followed by rx,ry,rz or qw,qx,qy,qz; got {','.join(header)}")
+    values = []
+    for n, r in rows[1:]:
+        if len(r) != len(header):
+            raise ValueError(f"{where}: csv {csv_path} line {n}: {len(r)} values, the header has {len(header)}")
+        try:
+            values.append([float(c) for c in r])
+        except ValueError:
+            raise ValueError(f"{where}: csv {csv_path} line {n}: not a number in {','.join(r)}") from None
+    a = np.array(values, dtype=float).reshape(-1, len(header))
+    columns = {"times": a[:, 0], "positions": a[:, 1:4]}
+    if extra:
+        columns[_CSV_ROTATIONS[extra]] = a[:, 4:]
+    return columns
