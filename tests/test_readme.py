@@ -162,8 +162,24 @@ def test_trajectory_format_is_documented(tmp_path):
     traj = ccik.load_trajectory(path)
     assert traj.kind == "circle" and traj.is_pose
     start, end = traj.reference(0.0), traj.reference(traj.duration)
-    assert np.linalg.norm(start.position - [-0.2, 0.0, 0.75]) < 1e-12  # centre + radius·start_direction
+    assert np.linalg.norm(start.position - [-0.35, -0.05, 0.75]) < 1e-12  # centre + radius·start_direction
     assert np.linalg.norm(start.velocity) == 0 and np.linalg.norm(end.velocity) < 1e-12  # rest to rest
+    waypoints = tmp_path / "my_waypoints.toml"
+    waypoints.write_text(re.findall(r"```toml\n(.*?)```", doc, re.S)[1])
+    assert ccik.load_trajectory(waypoints).kind == "waypoints"
+
+
+@pytest.mark.parametrize("block", [0, 1])
+def test_trajectory_examples_are_tracked_on_the_octarm_they_name(tmp_path, capsys, block):
+    """`ccik track` on each example of the trajectory section, as a user would save it."""
+    path = tmp_path / f"example{block}.toml"
+    path.write_text(re.findall(r"```toml\n(.*?)```", section("Describe a trajectory"), re.S)[block])
+    assert 'robot = "octarm"' in path.read_text()
+    assert main(["track", str(path), "--out", str(tmp_path / "out"), "--json"]) == 0, capsys.readouterr().err
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["ok"], out
 
 
 @pytest.mark.skipif(sys.version_info < (3, 11), reason="tomllib")
