@@ -145,3 +145,67 @@ def test_batch_ik_csv_with_byte_order_mark_and_nan_line(positions, tmp_path, cap
     assert main(["batch-ik", str(nan), "--out", str(tmp_path / "s.npz"), "--no-progress"]) == 1
     err = capsys.readouterr().err
     assert "line 4" in err and "finite" in err
+
+
+def _csv(path, header, rows):
+    path.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def poses(octarm):
+    model = ccik.make_model(octarm, "allen")
+    return model.fk_batch(sample_actuator_space(octarm, 6, seed=5, method="uniform"))
+
+
+def test_batch_ik_pose_targets_from_csv_equal_the_api(octarm, poses, tmp_path, capsys):
+    """x, y, z plus the nine entries of R (row by row), or a rotation vector in rad or deg: the
+    same poses as the API's (N, 4, 4) targets, and the same solutions."""
+    from scipy.spatial.transform import Rotation
+
+    P, R = poses[:, :3, 3], poses[:, :3, :3]
+    matrix = ["x", "y", "z", "r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33"]
+    rv = Rotation.from_matrix(R).as_rotvec()  # independent of ccik's so3_log
+    files = {
+        "matrix": _csv(tmp_path / "m.csv", matrix, np.hstack([P, R.reshape(-1, 9)])),
+        "rotvec": _csv(tmp_path / "v.csv", ["x_mm", "y_mm", "z_mm", "rx", "ry", "rz"], np.hstack([P * 1000, rv])),
+        "degrees": _csv(tmp_path / "d.csv", ["x", "y", "z", "rx_deg", "ry_deg", "rz_deg"], np.hstack([P, np.degrees(rv)])),
+    }
+    ref = batch.solve_ik(ccik.make_model(octarm, "allen"), poses, progress=False)
+    assert ref.success.all()
+    for name, src in files.items():
+        out = tmp_path / f"{name}.npz"
+        assert main(["batch-ik", str(src), "--out", str(out), "--no-progress", "--json"]) == 0, name
+        assert json.loads(capsys.readouterr().out)["solved"] == len(poses)
+        q = np.load(out)["q"]
+        if name == "matrix":  # the same floats: the same solutions
+            assert np.array_equal(q, ref.q)
+        tips = ccik.make_model(octarm, "allen").fk_batch(q)
+        np.testing.assert_allclose(tips[:, :3, 3], P, atol=1e-4)
+        np.testing.assert_allclose(tips[:, :3, :3], R, atol=2e-2)
+
+
+def test_batch_ik_csv_bare_columns_are_in_the_robot_files_unit(tdcr2, tmp_path, capsys):
+    """tdcr2's file is in mm: bare x, y, z columns are mm (as every other length on the command line)."""
+    model = ccik.make_model(tdcr2, "allen")
+    P = model.fk_batch(sample_actuator_space(tdcr2, 4, seed=2, method="uniform"))[:, :3, 3]
+    src = _csv(tmp_path / "t.csv", ["x", "y", "z"], P * 1000)
+    out = tmp_path / "r.npz"
+    assert main(["batch-ik", str(src), "--robot", "tdcr2", "--out", str(out), "--no-progress"]) == 0
+    np.testing.assert_allclose(model.fk_batch(np.load(out)["q"])[:, :3, 3], P, atol=1e-6)
+
+
+@pytest.mark.parametrize("header, row, match", [
+    ("x,y,z,r11,r12,r13,r21,r22,r23,r31,r32", [0.1] * 11, "missing r33"),
+    ("x,y,z,rx,ry", [0.1] * 5, "needs all of rx, ry, rz"),
+    ("x,y,z,rx,ry,rz,rx_deg,ry_deg,rz_deg", [0.1] * 9, "one way"),
+    ("x,y,z,rx,ry,rz,zx,zy,zz", [0.1] * 9, "not both"),
+    ("x,y,z,r11,r12,r13,r21,r22,r23,r31,r32,r33", [0.1, 0, 0.5, 1, 0, 0, 0, 1, 0, 0, 0, 2], "line 2: r11..r33 must be a rotation"),
+    ("x,y,z,r11,r12,r13,r21,r22,r23,r31,r32,r33", [0.1, 0, 0.5, 1, 0, 0, 0, 1, 0, 0, 0, -1], "line 2: r11..r33 must be a rotation"),
+])
+def test_batch_ik_malformed_pose_csv(tmp_path, capsys, header, row, match):
+    src = tmp_path / "t.csv"
+    src.write_text(header + "\n" + ",".join(map(str, row)) + "\n")
+    assert main(["batch-ik", str(src), "--out", str(tmp_path / "r.npz"), "--no-progress"]) == 1
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "r.npz").exists()

@@ -2,8 +2,11 @@
 
 TARGETS.npz: `positions` (N, 3) [m], or `poses` (N, 4, 4), or `positions` + `directions` (N, 3)
 (pointing targets); optional `q0` ((n,) or (N, n), m) and `length_unit` (a string: m, cm, mm, in;
-default m). TARGETS.csv: a header row with columns `x, y, z` (metres) or `x_mm, y_mm, z_mm`
-(any unit of ccik.units), optionally `zx, zy, zz` for pointing targets.
+default m). TARGETS.csv: a header row with columns `x, y, z` (in the robot file's length unit) or
+`x_mm, y_mm, z_mm` (any unit of ccik.units), then one target per line; optionally `zx, zy, zz`
+for pointing targets, or a rotation for pose targets (the tip frame in the base frame): the nine
+entries `r11, r12, r13, r21, ..., r33` of R row by row, or a rotation vector `rx, ry, rz` [rad]
+(`rx_deg, ry_deg, rz_deg` in degrees), R = exp([r]×).
 Exit code: 0 when every target is solved, 3 when some are not (their rows say why), 1 on errors
 (also when chunks failed on the cluster: their reasons are printed, in --json and in the file).
 The IK options default to those of ccik.solve_ik.
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..units import LENGTH_UNITS
+from ..units import ANGLE_UNITS, LENGTH_UNITS
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model, whole_number
 
 
@@ -73,8 +76,12 @@ def _unit(name: str, unit) -> float:
     return LENGTH_UNITS[unit]
 
 
-def read_targets(path: Path):
-    """(targets for ccik.batch.solve_ik, q0 or None) from a .npz or .csv file, in SI."""
+_MATRIX_COLUMNS = tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+
+
+def read_targets(path: Path, length_unit: str = "m"):
+    """(targets for ccik.batch.solve_ik, q0 or None) from a .npz or .csv file, in SI; a CSV's bare
+    x, y, z columns are in `length_unit` (the robot file's)."""
     from ..batch import PointingTargets
 
     if not path.exists():
@@ -128,13 +135,14 @@ def read_targets(path: Path):
                 unknown = [h for h in header if h.startswith(axis + "_")]
                 if unknown:
                     _unit(f"{path}: column {unknown[0]!r}", unknown[0].split("_", 1)[1])
-                raise ValueError(f"{path}: the header needs a column '{axis}' (metres) or '{axis}_UNIT' "
+                raise ValueError(f"{path}: the header needs a column '{axis}' (the robot file's unit, "
+                                 f"{length_unit}) or '{axis}_UNIT' "
                                  f"(UNIT one of {', '.join(LENGTH_UNITS)}); got {header}")
             if len(match) > 1:
                 raise ValueError(f"{path}: the header has {len(match)} columns for {axis} "
                                  f"({', '.join(header[i] for i in match)}); keep one")
             h = header[match[0]]
-            fa = 1.0 if h == axis else LENGTH_UNITS[h.split("_", 1)[1]]
+            fa = LENGTH_UNITS[length_unit] if h == axis else LENGTH_UNITS[h.split("_", 1)[1]]
             if factor is not None and fa != factor:
                 raise ValueError(f"{path}: x, y and z must have the same unit")
             factor = fa
@@ -142,6 +150,11 @@ def read_targets(path: Path):
         pointing = [header.index(c) for c in ("zx", "zy", "zz") if c in header]
         if pointing and len(pointing) != 3:
             raise ValueError(f"{path}: pointing targets need all of zx, zy, zz")
+        rotation, angle = _rotation_columns(path, header)
+        if rotation and pointing:
+            raise ValueError(f"{path}: give a rotation (r11..r33 or rx, ry, rz) or a pointing direction "
+                             f"(zx, zy, zz), not both")
+        pointing = pointing or rotation
         # (file line, row): line numbers count the header as line 1
         body = [(line, r) for line, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
         P, Z = [], []
@@ -156,9 +169,54 @@ def read_targets(path: Path):
             P.append(p)
             Z.append(z)
         P = np.array(P, dtype=float).reshape(-1, 3) * factor
+        if rotation:
+            return _poses(path, P, np.array(Z, dtype=float).reshape(len(P), -1), angle, [ln for ln, _ in body]), None
         Z = np.array(Z, dtype=float).reshape(-1, 3) if pointing else None
         return (PointingTargets(P, Z) if Z is not None else P), None
     raise ValueError(f"targets file {path}: use .npz or .csv")
+
+
+def _rotation_columns(path: Path, header: list) -> tuple[list, float | None]:
+    """Column indices of a CSV's rotation (9 matrix entries, or a rotation vector) and the
+    rotation vector's angle factor (None for a matrix); [] when there is none."""
+    matrix = [c for c in _MATRIX_COLUMNS if c in header]
+    vector = {}
+    for unit in ("", *ANGLE_UNITS):
+        names = [f"r{a}{'_' + unit if unit else ''}" for a in "xyz"]
+        present = [c for c in names if c in header]
+        if present:
+            if len(present) != 3:
+                raise ValueError(f"{path}: a rotation vector needs all of {', '.join(names)}; got {', '.join(present)}")
+            vector[unit or "rad"] = names
+    if matrix and vector or len(vector) > 1:
+        raise ValueError(f"{path}: give the rotation one way (r11..r33, or rx, ry, rz in one unit)")
+    if matrix:
+        if len(matrix) != 9:
+            missing = [c for c in _MATRIX_COLUMNS if c not in header]
+            raise ValueError(f"{path}: a rotation matrix needs all nine columns r11..r33; missing {', '.join(missing)}")
+        return [header.index(c) for c in _MATRIX_COLUMNS], None
+    if vector:
+        (unit, names), = vector.items()
+        return [header.index(c) for c in names], ANGLE_UNITS[unit]
+    return [], None
+
+
+def _poses(path: Path, P: np.ndarray, R: np.ndarray, angle: float | None, lines: list) -> np.ndarray:
+    """(N, 4, 4) poses from positions [m] and rotation columns (9 entries or a rotation vector),
+    each rotation checked as solve_ik checks a pose (naming the file line)."""
+    from ..control.reference import so3_exp
+    from ..ik.targets import ROTATION_TOL
+
+    T = np.tile(np.eye(4), (len(P), 1, 1))
+    T[:, :3, 3] = P
+    for k, r in enumerate(R):
+        M = r.reshape(3, 3) if angle is None else so3_exp(r * angle)
+        dev = float(np.abs(M.T @ M - np.eye(3)).max())
+        if dev > ROTATION_TOL or np.linalg.det(M) <= 0:
+            raise ValueError(f"{path}, line {lines[k]}: r11..r33 must be a rotation matrix (RᵀR = I within "
+                             f"{ROTATION_TOL:g}, det R = +1); got max |RᵀR − I| = {dev:.3g}")
+        T[k, :3, :3] = M
+    return T
 
 
 def check_out_path(out: Path, force: bool) -> None:
@@ -229,8 +287,8 @@ def run(args) -> int:
     _check_options(args)
     client = dask_client(args.scheduler)  # a wrong address fails now, not after reading the targets
     try:
-        targets, q0 = read_targets(Path(args.targets))
         robot, model = robot_and_model(args)
+        targets, q0 = read_targets(Path(args.targets), robot.length_unit)
         res = batch.solve_ik(model, targets, q0, workers=args.workers, client=client, chunk_size=args.chunk_size,
                              progress=not args.no_progress, solver=args.solver, restarts=args.restarts,
                              seed=args.seed, max_iter=args.max_iter, time_limit=args.time_limit,
