@@ -1,11 +1,12 @@
 # Two commands on a fresh machine (Python >= 3.10 and a C compiler):
 #   make run    the main job on the bundled default robot (writes out/demo/report.md)
 #   make test   the test suite
+#   make test-fast  the suite without the tests marked slow (quick checks while editing)
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test bench install clean docs-figures
+.PHONY: run test test-fast test-timed bench install clean docs-figures docs-readme
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,10 +22,22 @@ run: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest
 
-# The comparison's figures and report in docs/figures (README.md shows them and quotes its
-# numbers): regenerate them with this command so that they cannot drift from the code.
+test-fast: $(VENV)/.installed
+	$(BIN)/python -m pytest -m "not slow"
+
+# Times `make test` and records it in docs/figures/test_time.txt, which README.md quotes.
+test-timed: $(VENV)/.installed
+	$(BIN)/python docs/figures/time_tests.py make test
+
+# Every figure README.md quotes, regenerated: the comparison's report, figures and compare.txt in
+# docs/figures, the other commands' figures in docs/figures/figures.json, and the README's quotes
+# rewritten from it (tests/test_readme.py checks them). One source: SOURCE=compare (or circle,
+# bench_fk, test_time); docs-readme only rewrites the README from figures.json.
 docs-figures: $(VENV)/.installed
-	$(BIN)/ccik compare --out docs/figures > docs/figures/compare.txt
+	$(BIN)/python docs/figures/make_figures.py $(SOURCE)
+
+docs-readme: $(VENV)/.installed
+	$(BIN)/python docs/figures/make_figures.py --readme
 
 bench: $(VENV)/.installed
 	$(BIN)/ccik bench all --json out/bench.json

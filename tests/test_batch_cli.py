@@ -68,6 +68,7 @@ def test_batch_ik_pointing_npz(octarm, tmp_path, capsys):
     assert np.array_equal(np.load(tmp_path / "r.npz")["q"], np.array([s.q for s in singles]))
 
 
+@pytest.mark.slow
 def test_workspace_cli_json_and_folder_rules(tmp_path, capsys):
     out = tmp_path / "ws"
     assert main(["workspace", "--samples", "2e3", "--out", str(out), "--json"]) == 0

@@ -91,6 +91,7 @@ def _four_section_tendon_arm():
 
 
 @pytest.mark.parametrize("robot_name", ["tdcr2", "octarm", "tendon4"])
+@pytest.mark.slow
 def test_reached_centres_are_certified_and_converge_in_the_sample_count(robot_name, request):
     """Every counted centre is reached: FK (the per-call model, not the batch path) of its actuator
     lengths lies within CENTRE_TOL of it, within every limit. And the volume from 10x fewer

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import ccik
 from conftest import ROOT
@@ -22,6 +23,7 @@ def ccik_cli(*args):
                           cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_calibrate_writes_robot_report_figure_and_json(tmp_path):
     out = tmp_path / "cal"
     run = ccik_cli("calibrate", "--robot", "octarm", "--measured", DATA, "--out", out, "--json")
@@ -67,6 +69,7 @@ def test_truth_outside_the_model_class_shows_in_the_report():
     assert sag.rms_after > 2 * clean.rms_after  # the sag is not a constant-curvature effect
 
 
+@pytest.mark.slow
 def test_compare_calibrate_leave_one_out():
     run = ccik_cli("compare", "--measured", ROOT / "tests" / "data" / "measured_example.csv", "--calibrate",
                    "--quick", "--orders", "0", "--json")
@@ -79,6 +82,7 @@ def test_compare_calibrate_leave_one_out():
     assert "jones" in cal["failures"]  # its parameter Jacobian is not finite at straight sections
 
 
+@pytest.mark.slow
 def test_calibrated_table3_with_calibration_data():
     from ccik.calibrate import synthetic_measurements
     from ccik.calibrate.table3 import calibrated_table3
@@ -95,6 +99,7 @@ def test_calibrated_table3_with_calibration_data():
     assert cal.table["allen"]["Total"] < 2e-3 < comparison.measured.table["allen"]["Total"]
 
 
+@pytest.mark.slow
 def test_reused_out_folder_has_no_stale_files_and_a_failure_writes_no_robot(tmp_path):
     out = tmp_path / "cal"
     first = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0")
@@ -142,6 +147,7 @@ def test_plot_refuses_to_overwrite_and_leaves_the_backend_alone(tmp_path):
     assert matplotlib.get_backend() == before
 
 
+@pytest.mark.slow
 def test_compare_calibrate_with_too_few_configurations_says_why(tmp_path):
     few = tmp_path / "few.csv"
     few.write_text("configuration,x,y,z,unit\nCFG1,3.00,-4.00,84.00,cm\nCFG2,3.00,-4.00,87.66,cm\n")

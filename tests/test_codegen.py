@@ -247,6 +247,7 @@ def test_constants_are_folded(allen):
     assert fkj.n_instructions() < allen.symbolic.fk_jacobian.n_instructions()
 
 
+@pytest.mark.slow
 def test_bench_harness_reports_every_measurement_and_its_baseline_agrees(allen, tmp_path):
     """`ccik bench codegen`'s C harness, small: every measurement is reported with positive
     times, and CasADi's own C of the same Function (the baseline) gives the same T and J."""
@@ -272,6 +273,7 @@ def test_bench_reports_the_middle_of_its_runs_whole():
 
 
 @pytest.mark.parametrize("model_name", ["walker_frazelle", "jones"])
+@pytest.mark.slow
 def test_generated_ik_default_start_is_not_singular(octarm, model_name, tmp_path):
     """Singular-when-straight models: load(dir).ik().solve(p) starts just off straight (the
     straight rest start would always return singular_start), and bad shapes are ValueErrors."""

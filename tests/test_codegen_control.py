@@ -116,6 +116,7 @@ def kkt_distance_bound(qp, x):
     return np.linalg.norm(total) / np.linalg.eigvalsh(qp.H)[0]
 
 
+@pytest.mark.slow
 def test_controller_step_matches_python_exact_backend(setup):
     """1,000+ random states (a fifth outside the limits) and references, half of them poses: the
     generated C step equals the Python controller's default step to 1e-9 m (one algorithm,
@@ -290,6 +291,7 @@ def test_frozen_actuator_is_held(setup):
     assert s.status in ("solved", "recovering") and s.dq[0] == 0.0  # tdcr2: 1.03·rest is off its sums
 
 
+@pytest.mark.slow
 def test_ik_matches_python_numpy_solver_on_1000_targets(setup):
     """The generated C IK against ccik's numpy LM (an independent implementation of the same
     algorithm: numpy linear algebra and QP, CasADi-compiled FK): 400 position, 300 pose and 300
@@ -324,6 +326,7 @@ def test_ik_matches_python_numpy_solver_on_1000_targets(setup):
     assert converged >= 0.95 * len(Q)
 
 
+@pytest.mark.slow
 def test_sanitized_controller_and_ik_agree(setup):
     """An -fsanitize=address,undefined build of the controller and IK, on 1,000 records, runs
     cleanly and agrees with the plain build to 1e-12 and with the independent Python references
@@ -359,6 +362,7 @@ def test_sanitized_controller_and_ik_agree(setup):
     assert np.abs(out[compared, 1:] - np.array([independent[k] for k in compared])).max() <= 1e-8
 
 
+@pytest.mark.slow
 def test_no_allocator_no_writable_globals_in_controller_and_ik(setup):
     import shutil
 
@@ -373,6 +377,7 @@ def test_no_allocator_no_writable_globals_in_controller_and_ik(setup):
         assert not [ln for ln in lines if ln.split()[-2] in "DdBbC"], obj.name
 
 
+@pytest.mark.slow
 def test_full_folder_builds_with_its_own_makefile_and_tracks(setup, tmp_path):
     """The folder with every part, copied without ccik's build cache, built by its Makefile
     (strict flags) and its example run: every status 0, and after the first second the tip
@@ -475,6 +480,7 @@ def test_float_controller_keeps_the_limits(tmp_path):
     assert solved >= 0.95 * len(Q)
 
 
+@pytest.mark.slow
 def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
     """Jones's Jacobian does not exist at equal lengths: status model_error, δq = projection of 0."""
     model = ccik.make_model(octarm, "jones")

@@ -161,6 +161,7 @@ int main(void) {
 
 @needs_cc
 @pytest.mark.parametrize("robot_name,model_name", [("octarm", "allen"), ("tdcr2", "jones")])
+@pytest.mark.slow
 def test_readme_ik_snippet_compiles_and_reaches_its_target(robot_name, model_name, tmp_path):
     robot = ccik.load_robot(robot_name)
     model = ccik.make_model(robot, model_name)
@@ -196,6 +197,7 @@ def test_readme_ik_snippet_compiles_and_reaches_its_target(robot_name, model_nam
 
 @needs_cc
 @pytest.mark.skipif(subprocess.run(["which", "make"], capture_output=True).returncode != 0, reason="no make")
+@pytest.mark.slow
 def test_example_04_prints_a_build_command_that_works(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "CCIK_EXAMPLE_OUT": str(tmp_path / "with space")}
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "04_embedded_codegen.py")], cwd=ROOT,

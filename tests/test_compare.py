@@ -107,6 +107,7 @@ def _synthetic_measurements(octarm, paper, offsets):
     return exact + offsets
 
 
+@pytest.mark.slow
 def test_measured_table_III_from_csv(tmp_path, octarm, paper):
     direction = np.array([2.0, -1.0, 2.0]) / 3.0  # unit vector
     offsets = np.outer(np.arange(1, 12) * 0.01, direction)  # CFG k measured k cm off the exact tip
@@ -129,6 +130,7 @@ def test_measured_table_III_from_csv(tmp_path, octarm, paper):
     assert ms.missing == []
 
 
+@pytest.mark.slow
 def test_measured_toml_with_a_constant_offset(tmp_path, octarm, paper):
     tips = _synthetic_measurements(octarm, paper, np.array([0.03, 0.04, 0.0]))  # 5 cm everywhere
     lines = ['length_unit = "mm"']
@@ -207,6 +209,7 @@ def test_quick_api_skips_the_slow_parts(octarm):
     assert "jones_vs_allen_max_m" in res.findings()
 
 
+@pytest.mark.slow
 def test_cli_json_is_clean_and_complete(capsys):
     assert main(["compare", "--json", "--quick", "--orders", "2,8"]) == 0
     out, err = capsys.readouterr()
@@ -221,6 +224,7 @@ def test_cli_json_is_clean_and_complete(capsys):
     assert jac["distance"] == 0 and jac["jacobian_error"] is None and jac["jacobian_status"].startswith("raised")
 
 
+@pytest.mark.slow
 def test_cli_out_writes_figures_and_report(tmp_path, capsys):
     out = tmp_path / "cmp"
     assert main(["compare", "--quick", "--orders", "1-4", "--out", str(out)]) == 0

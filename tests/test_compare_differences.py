@@ -72,6 +72,7 @@ def test_workspace_corners_of_an_inextensible_arm_keep_the_length_sum():
 
 
 @pytest.mark.parametrize("order", [1, 3, 6])
+@pytest.mark.slow
 def test_godage_shape_matrix_form_is_the_same_taylor_polynomial(order):
     """Godage's explicit form against the degree-N Taylor polynomial of the exact arc along a ray
     (mpmath), and against the Horner form in value and Jacobian on random configurations."""
@@ -184,6 +185,7 @@ def test_statements_change_when_the_input_changes(run, run_wider):
     assert b["total"].numbers == a["total"].numbers
 
 
+@pytest.mark.slow
 def test_statements_follow_the_configurations(octarm, tmp_path):
     """Without straight configurations there is no elongation statement; other configuration
     files get no comparison with the seed's numbers."""
@@ -220,6 +222,7 @@ def test_cost_ranking_ties_unless_one_wins_most_rounds():
     assert study.ranking() == [["a", "b"], ["c"]]
 
 
+@pytest.mark.slow
 def test_cli_compare_model_order_span_and_variants(capsys, tmp_path):
     assert main(["compare", "--model", "godage,allen", "--order", "4", "--quick", "--orders", "0", "--json",
                  "--jones-disks", "0"]) == 0

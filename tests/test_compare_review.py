@@ -151,6 +151,7 @@ def test_numeric_span_is_in_the_label(sparse):
     assert r.label("walker_frazelle") == "Walker-Frazelle"
 
 
+@pytest.mark.slow
 def test_jones_arc_refused_without_disks_and_applied_with_them(octarm, tdcr2):
     with pytest.raises(ValueError, match="--jones-arc sin.*no spacer disks"):
         _fast(octarm, jones_arc_length="sin")
@@ -196,6 +197,7 @@ def test_out_of_limit_lengths_name_the_configuration(octarm, tmp_path):
         _fast(octarm, configs=path)
 
 
+@pytest.mark.slow
 def test_tdcr2_runs_on_sampled_in_limit_configurations(tdcr2):
     r = run_comparison(tdcr2, quick=True, cost=False, variants=False, orders=(2, 4), stability=True)
     cs = r.configs
@@ -266,6 +268,7 @@ def test_report_md_does_not_repeat_the_prose_in_the_tables(full):
     assert "Findings" not in tables and "memory traffic" not in md
 
 
+@pytest.mark.slow
 def test_cli_tdcr2_compare_runs(capsys):
     assert main(["compare", "--robot", "tdcr2", "--quick", "--orders", "0", "--jones-disks", "0"]) == 0
     out = capsys.readouterr().out

@@ -134,6 +134,7 @@ def test_no_compiler_warning_once_without_internal_source(tmp_path):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_truncated_kernel_is_rebuilt_with_one_warning(tmp_path):
     cache = tmp_path / "cache"
     shutil.copytree(cache_dir(), cache, ignore=shutil.ignore_patterns("tmp*"))
@@ -162,6 +163,7 @@ LIBRARY_KINDS = ("ccik_allen_3s_", "ccik_fastcall_", "ccik_batch_")
 
 @needs_cc
 @pytest.mark.parametrize("keep", [1000, 4000, 20000])
+@pytest.mark.slow
 def test_truncated_libraries_of_every_kind_are_rebuilt_without_a_crash(tmp_path, keep):
     """A library cut short (full disk, killed copy) must never be mapped: loading it in-process can
     kill Python with SIGBUS. Each kind is truncated, a fresh process must succeed with one warning each."""

@@ -187,6 +187,7 @@ def _robot_variant(robot, length_scale, rate_scale, prate_scale):
 @given(seed=st.integers(0, 2**32 - 1), length_scale=st.floats(0.3, 1.0), rate_scale=st.floats(0.05, 3.0),
        prate_scale=st.floats(0.05, 3.0), outside=st.floats(0.0, 0.02), solver=st.sampled_from(["osqp", "daqp"]),
        pose=st.booleans())
+@pytest.mark.slow
 def test_limits_hold_for_random_states_references_limits(octarm, seed, length_scale, rate_scale, prate_scale,
                                                           outside, solver, pose):
     robot = _robot_variant(octarm, length_scale, rate_scale, prate_scale)

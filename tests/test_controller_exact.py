@@ -170,6 +170,7 @@ def _robot(name):
 
 
 @pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp", "osqp"])
+@pytest.mark.slow
 def test_steps_are_exact_on_robots_with_sum_rows(solver):
     """tdcr2, a 4-section tendon arm and 20 random robots with sum rows: every well-posed step
     (state inside the limits, sums exact) is `solved` (OSQP, an iterative solver: at least 98 %),
@@ -220,6 +221,7 @@ def test_default_and_daqp_agree_on_random_robots():
             assert np.abs(x.dq - y.dq).max() <= 1e-9
 
 
+@pytest.mark.slow
 def test_daqp_solves_every_step_of_the_octarm_circle(octarm):
     """Along the bundled circle (states of an exact run), daqp's step is `solved` on every step
     and equals the compiled default to 1e-9 m. On one step daqp stops ~2e-10 m off the stage-1

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import ROOT
 
 
@@ -14,6 +16,7 @@ def run_demo(out: Path, env_extra=None):
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_demo_writes_report_with_figures(tmp_path):
     out = run_demo(tmp_path / "demo")
     assert out.returncode == 0, out.stderr[-3000:]
@@ -39,6 +42,7 @@ def test_demo_writes_report_with_figures(tmp_path):
     assert (tmp_path / "demo" / "report.md").read_text() == report and main_c.read_text().endswith("// my edit\n")
 
 
+@pytest.mark.slow
 def test_demo_without_a_compiler_skips_the_c_step(tmp_path):
     # Only the interpreter's own folder on PATH: no cc, gcc or clang, and no $CC.
     env = {"PATH": str(Path(sys.executable).parent), "CC": "", "CCIK_CACHE_DIR": str(tmp_path / "cache")}
@@ -49,6 +53,7 @@ def test_demo_without_a_compiler_skips_the_c_step(tmp_path):
     assert "no C compiler found; evaluating models with CasADi's virtual machine" in out.stderr
 
 
+@pytest.mark.slow
 def test_demo_on_another_robot_with_another_model(tmp_path):
     """`ccik demo --robot tdcr2` exited 1 and `--model` did not exist (README: every command
     takes --robot and --model)."""

@@ -14,6 +14,7 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on PA
 
 
 @pytest.mark.parametrize("real", ["double"])
+@pytest.mark.slow
 def test_strict_build_without_malloc(tmp_path, real):
     obj = tmp_path / "ccik_ik.o"
     r = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c",
@@ -67,6 +68,7 @@ int main(void) {
 
 
 @pytest.mark.parametrize("robot_name", ["octarm", "tdcr2"])
+@pytest.mark.slow
 def test_sanitized_c_loop_agrees_with_python(tmp_path, robot_name):
     """The C loop built standalone (CasADi kernel + ccik_qp.c + ccik_ik.c, ASan + UBSan) gives
     the same q as the Python entry point, on exactly the documented workspace sizes."""

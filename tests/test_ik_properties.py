@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import ccik
@@ -29,6 +30,7 @@ coords = st.floats(-1.5, 1.5, allow_nan=False)
 @given(robot=st.sampled_from(["octarm", "tdcr2"]), u=st.lists(unit, min_size=9, max_size=9),
        s=st.lists(unit, min_size=9, max_size=9), p=st.tuples(coords, coords, coords),
        mode=st.sampled_from(["position", "pose", "random_position"]), backend=st.sampled_from(["c", "numpy"]))
+@pytest.mark.slow
 def test_result_invariants(robot, u, s, p, mode, backend):
     model = model_for(robot)
     rb = model.robot

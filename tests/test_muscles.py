@@ -143,6 +143,7 @@ def test_controller_step_and_ik_pressures_per_muscle():
         np.testing.assert_allclose(res.pressures, r + (res.q - L0) / g, rtol=1e-12, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_generated_c_controller_uses_each_muscles_map(tmp_path):
     pytest.importorskip("ccik.compiled")
     from ccik.compiled import compiler
@@ -269,6 +270,7 @@ def _mp_measurement(robot, layout, theta, u, R_guess):
     return t + mp.matrix(R_guess.tolist()) * Rw * (p + R * m)
 
 
+@pytest.mark.slow
 def test_muscle_parameter_jacobian_matches_mpmath():
     poly = PolynomialActuator(coefficients=(1.2e-3 / PSI, 4e-6 / PSI**2), pressure_limits=(0, 90 * PSI),
                               reference_pressure=1 * PSI)
@@ -328,6 +330,7 @@ def _muscle_truth(seed):
     return truth
 
 
+@pytest.mark.slow
 def test_per_muscle_fit_recovers_each_gain_and_section_fit_cannot(tmp_path):
     truth = _muscle_truth(11)
     # 32 parameters: 120 samples keep the held-out error's over-fitting share, √(1 + P/3N), near 4 %
@@ -401,6 +404,7 @@ def test_round_trip_of_a_per_muscle_robot_file(tmp_path):
     _assert_same_robot(ccik.load_robot(tmp_path / "r.toml"), robot)
 
 
+@pytest.mark.slow
 def test_a_muscle_never_pressurised_is_named():
     truth = {k: (0.0 if k.startswith("muscle_reference") else v) for k, v in _muscle_truth(5).items()}
     rng = np.random.default_rng(5)
@@ -422,6 +426,7 @@ def _predicted_by_robot(result, pressures):
     return (T[:, :3, 3] + T[:, :3, :3] @ result.marker_offset) @ B[:3, :3].T + B[:3, 3]
 
 
+@pytest.mark.slow
 def test_polynomial_and_affine_muscles_fit_and_the_fitted_robot_reproduces_the_fit():
     """A robot whose sections mix polynomial and affine muscles (so only per-muscle parameters
     exist): thresholds of 1–4 psi on every muscle, fitted to the noise floor; the fitted robot
@@ -448,6 +453,7 @@ def test_polynomial_and_affine_muscles_fit_and_the_fitted_robot_reproduces_the_f
     np.testing.assert_allclose(_predicted_by_robot(fit, P), fit.predict(pressures=P), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_cli_selects_per_muscle_groups(tmp_path):
     import json
     import os

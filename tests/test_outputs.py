@@ -51,6 +51,7 @@ def test_folder_rules(tmp_path):
     (["track", "line", "--dt", "0.05"], "line.json"),
     (["workspace", "--samples", "300", "--no-progress"], "workspace.json"),
 ])
+@pytest.mark.slow
 def test_commands_refuse_a_users_folder_and_rerun_in_their_own(tmp_path, capsys, argv, name):
     user = tmp_path / "user"
     user.mkdir()
@@ -80,6 +81,7 @@ def test_compare_refuses_before_the_computation(tmp_path, capsys):
     assert "--calibrate needs measured tips" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_track_writes_inside_out_whatever_the_trajectory_name(tmp_path):
     src = (ROOT / "problems" / "trajectories" / "line.toml").read_text()
     t = tmp_path / "t.toml"

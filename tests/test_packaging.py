@@ -39,6 +39,7 @@ def wheel(tmp_path_factory) -> Path:
     return whl
 
 
+@pytest.mark.slow
 def test_wheel_has_every_runtime_file(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     missing = [p for p in tracked("ccik") if p != "ccik/_problems" and p.split("/")[-1] != ".gitignore"
@@ -47,6 +48,7 @@ def test_wheel_has_every_runtime_file(wheel):
     assert not missing, f"not in the wheel: {missing}"
 
 
+@pytest.mark.slow
 def test_unpacked_wheel_loads_the_bundled_robot(wheel, tmp_path):
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)

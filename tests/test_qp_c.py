@@ -289,6 +289,7 @@ def reference_solve(p):
 # ---------------------------------------------------------------- tests
 
 
+@pytest.mark.slow
 def test_compiles_strict_both_precisions_and_no_heap_or_globals(build_dir):
     for tag, flags in (("d", []), ("f", ["-DCCIK_REAL=float"])):
         obj = build_dir / f"qp_{tag}.o"
@@ -328,6 +329,7 @@ def test_unconstrained_and_simple_box(qp):
 
 
 @pytest.mark.skipif(REF is None, reason="no reference QP solver (qpsolvers/daqp) installed")
+@pytest.mark.slow
 def test_random_against_reference_and_kkt(qp):
     rng = np.random.default_rng(20240611)
     worst = dict(dx=0.0, stat=0.0, prim=0.0, comp=0.0, dual=0.0)
@@ -744,6 +746,7 @@ int main(int argc, char **argv) {
 """
 
 
+@pytest.mark.slow
 def test_sanitizers(build_dir, qp):
     san = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all", "-g", "-O1"]
     probe = build_dir / "probe.c"
@@ -813,6 +816,7 @@ def test_sanitizers(build_dir, qp):
     assert {SOLVED, INFEASIBLE, BAD_INPUT} <= statuses
 
 
+@pytest.mark.slow
 def test_no_uninitialized_reads_valgrind(build_dir, qp):
     """The workspace is never read before written (memcheck sees heap buffers left
     uninitialized by the driver), so results cannot depend on its previous content."""

@@ -267,6 +267,7 @@ def test_acceptance_circle(octarm, runs):
 
 
 @pytest.mark.parametrize("name", TRAJECTORIES)
+@pytest.mark.slow
 def test_every_step_of_every_trajectory_within_limits(octarm, runs, name):
     res = runs[name]
     worst = max(independent_violation(octarm, res.q[k], res.q[k + 1], res.dt) for k in range(len(res.t)))
@@ -280,12 +281,14 @@ def test_every_step_of_every_trajectory_within_limits(octarm, runs, name):
     assert res.ok and set(res.statuses) == {"solved"}
 
 
+@pytest.mark.slow
 def test_daqp_tracks_too(allen):
     tr = load_trajectory("line")
     res = track(allen, tr, ResolvedRateController(allen, tr.dt, solver="daqp"))
     assert res.summary()["violation_count"] == 0 and res.summary()["rms_error_m"] <= 1e-4
 
 
+@pytest.mark.slow
 def test_perturbed_plant_and_plot(octarm, allen, tmp_path):
     from ccik.control.plant import parse_plant
 
@@ -309,6 +312,7 @@ def test_track_argument_errors(allen, octarm):
         track(allen, "line", ResolvedRateController(allen, 0.01))
 
 
+@pytest.mark.slow
 def test_cli_track_json(tmp_path, capsys):
     from ccik.cli import main
 
