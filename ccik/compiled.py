@@ -33,11 +33,10 @@ from .models.chain import Kind, SymbolicKinematics
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
-# The factor is `ccik bench fk`'s (octarm, Allen): the fallback's fk_jacobian against the compiled one.
+# No factor here: `ccik bench fk` measures it and README.md quotes it (docs/figures/figures.json).
 NO_COMPILER_WARNING = ("ccik: no C compiler found; evaluating models with CasADi's virtual machine, "
-                       "about 20x slower per call than compiled C, yet 3.5x faster than a plain CasADi call "
-                       "(`ccik bench fk`, octarm/Allen). Install gcc or set $CC (unset CCIK_NO_COMPILE) for "
-                       "the compiled path.")
+                       "many times slower per call than compiled C (`ccik bench fk` measures it). Install gcc "
+                       "or set $CC (unset CCIK_NO_COMPILE) for the compiled path.")
 
 WRAPPER = r"""
 /* ccik wrapper: input checks and batching around the CasADi-generated functions above. */

@@ -200,3 +200,57 @@ def test_docs_cite_the_seed_by_title_and_name_only_files_in_the_repo():
     conventions = (ROOT / "docs" / "conventions.md").read_text()
     assert "*A Comparison of Constant Curvature Forward Kinematics for Multisection Continuum\nManipulators*" \
         in conventions
+
+
+def _figures_tool():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_figures", ROOT / "docs" / "figures" / "make_figures.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_readme_figures_equal_the_regenerated_figures_file():
+    """Every figure of the README's QUOTES table equals docs/figures/figures.json's (written by
+    `make docs-figures`); the test time is test_time.txt's first line (`make test-timed`)."""
+    tool = _figures_tool()
+    figures = tool.load_figures()
+    quoted = tool.quoted(README)
+    assert len(quoted) >= 15
+    wrong = {k: (v, figures.get(k, {}).get("text")) for k, v in quoted.items() if figures.get(k, {}).get("text") != v}
+    assert not wrong, f"README figure ≠ docs/figures/figures.json (run make docs-figures): {wrong}"
+    assert quoted["test_time"] == (ROOT / "docs" / "figures" / "test_time.txt").read_text().splitlines()[0]
+    for key, fig in figures.items():
+        assert fig["command"], key  # each figure says which command made it
+
+
+def test_compare_txt_is_the_figures_files_run():
+    """compare.txt (the text of the same `ccik compare` run) has the instruction counts that the
+    figures file and the README quote."""
+    figures = _figures_tool().load_figures()
+    text = (ROOT / "docs" / "figures" / "compare.txt").read_text()
+    row = re.search(r"^Walker-Frazelle\s+(\d+)\s+\S+\s+\S+ %\s+\d+\s+(\d+)\s+(\d+)", text, re.M)
+    assert row and row.group(2) == figures["compare_ops_walker_frazelle"]["text"]
+    assert row.group(1) == figures["compare_ns_walker_frazelle"]["text"]
+
+
+def test_instruction_counts_in_the_figures_file_are_todays():
+    """The machine-independent figures match today's code: the FK graphs' instruction counts."""
+    figures = _figures_tool().load_figures()
+    robot = ccik.load_robot("octarm")
+    for key, name, options in (("godage", "godage", {}), ("allen", "allen", {}), ("jones", "jones", {}),
+                               ("walker_frazelle", "walker_frazelle", {}),
+                               ("shape_matrix", "godage", {"form": "shape_matrix"})):
+        ops = ccik.make_model(robot, name, **options).symbolic.fk.n_instructions()
+        assert figures[f"compare_ops_{key}"]["value"] == ops, key
+
+
+def test_readme_figures_tool_round_trips():
+    """The tool puts figures into the README's phrases (line breaks kept) and reads them back."""
+    tool = _figures_tool()
+    fake = {k: {"text": f"<{i}>"} for i, k in enumerate(tool.quoted(README))}
+    rewritten = tool.rewrite_readme(README, fake)
+    assert tool.quoted(rewritten) == {k: v["text"] for k, v in fake.items()}
+    assert rewritten.count("\n") == README.count("\n")
+    assert tool.rewrite_readme(README, {k: {"text": v} for k, v in tool.quoted(README).items()}) == README
