@@ -116,7 +116,7 @@ def test_ik_prints_pressures_fixed_point(octarm):
 
 
 def test_cli_fk_sum_message_names_the_flag():
-    line = one_error_line(ccik_cli("fk", "--robot", "tdcr2", "--lengths", *["0.045"] * 6))
+    line = one_error_line(ccik_cli("fk", "--robot", "tdcr2", "--lengths", *["45"] * 6))  # mm, tdcr2's unit
     assert "inextensible" in line and "--allow-outside-limits" in line, line
 
 

@@ -66,7 +66,7 @@ def test_fk_jacobian_match_python_on_1000_inputs(allen, lib):
         assert np.abs(T - Tr).max() <= 1e-12
         assert np.abs(J - Jr).max() <= 1e-12
         # and against the toolkit's own fast path
-        T2, J2 = allen.fk_jacobian(q)
+        T2, J2 = allen.fk_jacobian(q, allow_outside_limits=True)  # some rows are outside on purpose
         assert np.abs(T - T2).max() <= 1e-12 and np.abs(J - J2).max() <= 1e-12
     assert np.array_equal(lib.fk(Q[0]), lib.fk_jacobian(Q[0])[0])
     assert np.array_equal(lib.jacobian(Q[0]), lib.fk_jacobian(Q[0])[1])
@@ -281,7 +281,7 @@ def test_generated_ik_default_start_is_not_singular(octarm, model_name, tmp_path
     codegen.generate(model, tmp_path, what="fk,jacobian,ik")
     ik = codegen.load(tmp_path).ik()
     q_true = octarm.rest_lengths + np.tile([0.03, -0.01, -0.02], 3)
-    p = model.fk(q_true)[:3, 3]
+    p = model.fk(q_true, allow_outside_limits=True)[:3, 3]  # below rest (octarm's lower limit) on purpose
     r = ik.solve(p)
     assert r.status == "converged", r.status
     assert np.linalg.norm(model.fk(r.q)[:3, 3] - p) <= 1e-6  # re-measured with the Python model
