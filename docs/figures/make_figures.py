@@ -7,7 +7,7 @@ Each SOURCE runs one command and stores its figures in docs/figures/figures.json
 {key: {"text": as quoted, "value": number, "command": the command that made it}}:
     compare    ccik compare --out docs/figures  (also writes compare.txt, report.md and the PNGs)
     circle     ccik track circle --json
-    bench_fk   ccik bench fk --quick --json FILE
+    bench_fk   ccik bench fk --quick --json FILE  (timings: on an idle machine)
     test_time  reads docs/figures/test_time.txt (written by `make test-timed`)
 Then every phrase of QUOTES in README.md gets the stored text in its {key} slots (each key once
 per phrase); a phrase that is not found is an error (the README was edited: update QUOTES). tests/test_readme.py checks that the
@@ -142,7 +142,8 @@ def source_circle() -> dict:
 
 
 def source_bench_fk() -> dict:
-    command = "ccik bench fk --quick --json FILE"
+    """Timings: run it on an idle machine (the load average is recorded with the figures)."""
+    command = f"ccik bench fk --quick --json FILE (load average {os.getloadavg()[0]:.1f} at the start)"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "fk.json"
         _cli(["bench", "fk", "--quick", "--json", str(path)])
