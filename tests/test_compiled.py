@@ -128,7 +128,8 @@ def test_no_compiler_warning_once_without_internal_source(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split()[0] == "casadi-vm"
     assert proc.stderr.count("RuntimeWarning") == 1
-    assert "virtual machine" in proc.stderr and "x slower" in proc.stderr
+    # the factor is `ccik bench fk`'s (README quotes it once); the warning says where to measure it
+    assert "virtual machine" in proc.stderr and "slower per call" in proc.stderr and "ccik bench fk" in proc.stderr
     assert "compiled.py" not in proc.stderr and "warnings.warn" not in proc.stderr
     assert "script.py" in proc.stderr  # attributed to the user's line
 

@@ -137,7 +137,7 @@ def test_refined_osqp_equals_exact(octarm, allen, controllers):
     active = 0
     for k in range(60):
         q = b[:, 0] - 0.001 + rng.random(9) * (b[:, 1] - b[:, 0] + 0.002)
-        T = allen.fk(q)
+        T = allen.fk(q, allow_outside_limits=True)  # some states slightly outside on purpose
         R = Rotation.from_rotvec(rng.normal(scale=0.05, size=3)).as_matrix() @ T[:3, :3] if k % 3 == 0 else None
         ref = Reference(T[:3, 3] + rng.normal(scale=[2e-4, 2e-3, 2e-2][k % 3], size=3), R,
                         rng.normal(scale=0.05, size=3))
@@ -196,7 +196,7 @@ def test_limits_hold_for_random_states_references_limits(octarm, seed, length_sc
     rng = np.random.default_rng(seed)
     b = robot.feasible_length_bounds
     q = b[:, 0] - outside + rng.random(9) * (b[:, 1] - b[:, 0] + 2 * outside)  # some starts outside
-    T = model.fk(q)
+    T = model.fk(q, allow_outside_limits=True)
     R = Rotation.from_rotvec(rng.normal(scale=0.3, size=3)).as_matrix() @ T[:3, :3] if pose else None
     ref = Reference(T[:3, 3] + rng.normal(scale=0.05, size=3), R, rng.normal(scale=0.1, size=3))
     for _ in range(3):
@@ -286,7 +286,7 @@ def test_outside_limit_start_moves_back(octarm, allen, controllers):
     for solver, ctrl in controllers.items():
         x = q.copy()
         for k in range(10):
-            step = ctrl.step(x, allen.fk(q)[:3, 3])
+            step = ctrl.step(x, allen.fk(q, allow_outside_limits=True)[:3, 3])  # q outside on purpose
             assert step.status in ("recovering", "solved", "inaccurate", "max_iter")
             if x[0] < b[0, 0] - rate[0]:  # far out: back at exactly the full rate
                 assert step.q_next[0] == x[0] + rate[0]
