@@ -128,12 +128,14 @@ def test_no_compiler_warning_once_without_internal_source(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split()[0] == "casadi-vm"
     assert proc.stderr.count("RuntimeWarning") == 1
-    assert "virtual machine" in proc.stderr and "x slower" in proc.stderr
+    # the factor is `ccik bench fk`'s (README quotes it once); the warning says where to measure it
+    assert "virtual machine" in proc.stderr and "slower per call" in proc.stderr and "ccik bench fk" in proc.stderr
     assert "compiled.py" not in proc.stderr and "warnings.warn" not in proc.stderr
     assert "script.py" in proc.stderr  # attributed to the user's line
 
 
 @needs_cc
+@pytest.mark.slow
 def test_truncated_kernel_is_rebuilt_with_one_warning(tmp_path):
     cache = tmp_path / "cache"
     shutil.copytree(cache_dir(), cache, ignore=shutil.ignore_patterns("tmp*"))
@@ -162,6 +164,7 @@ LIBRARY_KINDS = ("ccik_allen_3s_", "ccik_fastcall_", "ccik_batch_")
 
 @needs_cc
 @pytest.mark.parametrize("keep", [1000, 4000, 20000])
+@pytest.mark.slow
 def test_truncated_libraries_of_every_kind_are_rebuilt_without_a_crash(tmp_path, keep):
     """A library cut short (full disk, killed copy) must never be mapped: loading it in-process can
     kill Python with SIGBUS. Each kind is truncated, a fresh process must succeed with one warning each."""
@@ -258,7 +261,10 @@ def test_fast_methods_pass_other_calls_to_the_checked_path(octarm, monkeypatch):
     monkeypatch.setattr(Model, "_fk_checked", lambda self, q, **kw: seen.append(kw) or "checked")
     allen = ccik.make_model(octarm, "allen")  # binds its fallbacks at construction
     q = allen.robot.rest_lengths * 1.05
-    assert allen.fk(q, allow_outside_limits=True) == "checked" and seen == [{"allow_outside_limits": True}]
+    # a flag the C path does not read as exactly True or False
+    assert allen.fk(q, allow_outside_limits=1) == "checked" and seen == [{"allow_outside_limits": 1}]
     assert isinstance(allen.fk(q), np.ndarray)  # the plain call stays on the fast path
+    assert isinstance(allen.fk(q, allow_outside_limits=True), np.ndarray)  # and so does an exact bool
+    assert allen.fk(q * 2) == "checked" and len(seen) == 2  # outside the limits: the checked path decides
     with pytest.raises(TypeError):
         allen.fk()

@@ -143,7 +143,7 @@ def synthetic_measurements(
         # Length data cannot carry a rest length: the arc of a section is its lengths' mean
         # (an inextensible section's sums fix L0 at the robot file's), so no true value exists.
         truth = {k: v for k, v in truth.items() if not k.startswith("rest_length[")}
-    T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q)
+    T = make_model(true_robot, truth_model, **(truth_options or {})).fk_batch(Q, allow_outside_limits=True)
     marker = np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     local = T[:, :3, 3] + T[:, :3, :3] @ marker
     if sag:

@@ -324,7 +324,7 @@ def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int
     static = Reference(ref.position, ref.orientation)
     pose = ref.orientation is not None
     for k in range(max_steps):
-        T = plant_feedback(plant.fk(q), pose)[0]
+        T = plant_feedback(plant.fk(q, allow_outside_limits=True), pose)[0]
         err = float(np.linalg.norm(ref.position - T[:3, 3]))
         if ref.orientation is not None:
             err = max(err, 0.1 * float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3]))))
@@ -488,7 +488,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         ref = trajectory.reference(t)
         if secant:
             ref = _secant(trajectory, ref, t, dt)
-        T, dev = plant_feedback(plant.fk(q), pose)
+        T, dev = plant_feedback(plant.fk(q, allow_outside_limits=True), pose)
         worst_dev = max(worst_dev, dev)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
         d = ref.position - T[:3, 3]
