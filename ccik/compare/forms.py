@@ -119,10 +119,12 @@ class FormModel:
             raise SingularConfigurationError(self.name, -1, f"{what} not finite")
         return value
 
-    def fk(self, q) -> np.ndarray:
+    # A study form evaluates wherever it is asked (the stability sweep goes outside the limits):
+    # the flag is accepted for the Model interface and changes nothing.
+    def fk(self, q, allow_outside_limits: bool = True) -> np.ndarray:
         return self._check(self._evaluate(q)[0], "tip pose")
 
-    def jacobian(self, q) -> np.ndarray:
+    def jacobian(self, q, allow_outside_limits: bool = True) -> np.ndarray:
         return self._check(self._evaluate(q)[1], "Jacobian")
 
 
