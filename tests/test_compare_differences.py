@@ -474,7 +474,8 @@ def test_the_seeds_unsupported_statements_quote_the_run(run, octarm):
     assert f"Jones (printed) {digits_lost(worst):.1f} /" in sc.text
     ja = s["jones_vs_allen"]
     jones, allen = ccik.make_model(octarm, "jones"), ccik.make_model(octarm, "allen")
-    dist = [np.linalg.norm(jones.fk(q)[:3, 3] - allen.fk(q)[:3, 3]) for q in
+    dist = [np.linalg.norm(jones.fk(q, allow_outside_limits=True)[:3, 3]
+                           - allen.fk(q, allow_outside_limits=True)[:3, 3]) for q in
             (sweep_q(octarm, d) for d in run.stability.distances)]
     assert max(dist) < 1e-9 and ja.numbers["under_1_nm"]
     assert ja.numbers["sweep_max_m"] == pytest.approx(max(dist), rel=1e-9)

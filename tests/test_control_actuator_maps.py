@@ -75,7 +75,7 @@ def test_compiled_maps_equal_the_python_step(name):
     for k in range(120):
         # inside the limits, and (every 4th) up to 5 % of the span outside: recovery
         q = b[:, 0] + rng.uniform(-0.05 if k % 4 == 0 else 0.0, 1.05 if k % 4 == 0 else 1.0, robot.n_actuators) * span
-        T = model.fk(q)
+        T = model.fk(q, allow_outside_limits=True)
         p = T[:3, 3] + rng.normal(scale=0.02, size=3)
         if k % 3 == 0:  # pose reference with a measured tip pose (the step's Python-side call)
             R = so3_exp(rng.normal(scale=0.1, size=3)) @ T[:3, :3]

@@ -90,8 +90,8 @@ def test_position_run_ignores_the_plant_rotation(octarm_allen):
     class Skewed:
         name = "skewed"
 
-        def fk(self, q):
-            T = plant.fk(q).copy()
+        def fk(self, q):  # a plant of the user's: fk(q) alone
+            T = plant.fk(q, allow_outside_limits=True).copy()
             T[:3, :3] *= 1.3
             return T
 

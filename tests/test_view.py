@@ -298,7 +298,7 @@ def test_compare_overlays_a_second_robot(viewer, octarm):
     drawing = viewer.compare(other)
     q = _bent_octarm(r)
     viewer.show_compared(q)
-    assert np.allclose(drawing.shape.tip, other.fk(q), atol=1e-9)
+    assert np.allclose(drawing.shape.tip, other.fk(q, allow_outside_limits=True), atol=1e-9)
     assert not np.allclose(drawing.shape.tip, viewer.tip, atol=1e-3)  # the two arms differ
 
 

@@ -18,11 +18,13 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
 from ..ik.targets import nearest_rotation
 from ..inputs import positive_number
+from ..model import Model
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
 from .reference import Reference, orientation_error, so3_log
@@ -319,12 +321,21 @@ def plant_feedback(T: np.ndarray, pose: bool) -> tuple[np.ndarray, float]:
     return M, dev
 
 
-def _settle(controller, plant, ref: Reference, q, feedback: bool, max_steps: int, tol: float):
+def _plant_fk(plant):
+    """The plant's q -> tip pose. A ccik Model is evaluated wherever the controller's q lies: a
+    plant of other geometry may have other limits, and the plant is the world, not a check. Any
+    other object with fk(q) is called as it is."""
+    if isinstance(plant, Model):
+        return partial(plant.fk, allow_outside_limits=True)
+    return plant.fk
+
+
+def _settle(controller, plant_fk, ref: Reference, q, feedback: bool, max_steps: int, tol: float):
     """Run the controller on a static reference until the plant tip is within tol [m]."""
     static = Reference(ref.position, ref.orientation)
     pose = ref.orientation is not None
     for k in range(max_steps):
-        T = plant_feedback(plant.fk(q, allow_outside_limits=True), pose)[0]
+        T = plant_feedback(plant_fk(q), pose)[0]
         err = float(np.linalg.norm(ref.position - T[:3, 3]))
         if ref.orientation is not None:
             err = max(err, 0.1 * float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3]))))
@@ -434,6 +445,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     plant = model if plant is None else plant
     if not hasattr(plant, "fk"):
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
+    plant_fk = _plant_fk(plant)
     dt = controller.dt
     error_threshold = (default_error_threshold(robot) if error_threshold is None
                        else positive_number("error_threshold", error_threshold, unit="m"))
@@ -472,7 +484,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
     n_settle = 0
     if settle:
-        q, n_settle = _settle(controller, plant, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
+        q, n_settle = _settle(controller, plant_fk, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
     Q = np.empty((N + 1, n))
     tip, ref_pos = np.empty((N, 3)), np.empty((N, 3))
     err = np.empty(N)
@@ -488,7 +500,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         ref = trajectory.reference(t)
         if secant:
             ref = _secant(trajectory, ref, t, dt)
-        T, dev = plant_feedback(plant.fk(q, allow_outside_limits=True), pose)
+        T, dev = plant_feedback(plant_fk(q), pose)
         worst_dev = max(worst_dev, dev)
         tip[k], ref_pos[k] = T[:3, 3], ref.position
         d = ref.position - T[:3, 3]
