@@ -21,7 +21,9 @@ from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
 from .robot import ACTUATORS_PER_SECTION, Robot
 
-MODEL_NAMES = tuple(MODELS)
+MODEL_NAMES = tuple(MODELS)  # the seed's four constant-curvature models
+ROD_MODEL = "cosserat"
+ALL_MODEL_NAMES = MODEL_NAMES + (ROD_MODEL,)
 # m: the per-call fast path takes lengths whose inextensible sums are exact to this; anything
 # else goes through the full (Python) input checks, which decide.
 FAST_SUM_TOL = 1e-12
@@ -37,7 +39,16 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
     "shape_matrix"); walker_frazelle `span` (interpolation span [rad], default π/3, or "paper"
     for the seed's printed eq. 15); jones `arc_length` ("auto": n-disk arc length with arcsin
     for sections with spacer disks, default; "sin": the seed's printed eq. 2; or "mean").
+    "cosserat" is the static rod under its weight and a tip force (ccik/models/cosserat.py):
+    bending_stiffness [N·m²], linear_weight [N/m of rest length], torsional_stiffness [N·m²],
+    gravity_direction, tip_force [N] (base frame), nodes.
     """
+    if name == ROD_MODEL:  # the static rod: mechanics in its parameter vector (ccik/rod_model.py)
+        from .rod_model import make_cosserat_model
+
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
+        return make_cosserat_model(robot, **options)
     kind = model_kind(robot, name, options)
     module = MODELS[name]
     if hasattr(module, "check_robot"):  # a per-robot accuracy check (Godage's series), once here
@@ -50,7 +61,7 @@ def model_kind(robot: Robot, name: str, options: dict) -> Kind:
     if not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
     if name not in MODELS:
-        raise ValueError(f"unknown model name {name!r}; choose one of {', '.join(MODEL_NAMES)}")
+        raise ValueError(f"unknown model name {name!r}; choose one of {', '.join(ALL_MODEL_NAMES)}")
     module = MODELS[name]
     unknown = set(options) - set(module.OPTIONS)
     if unknown:
@@ -79,9 +90,9 @@ class Model:
         self.options = dict(kind.options)
         self.kind = kind
         self.n_actuators = robot.n_actuators
-        self.singular_model = MODELS[kind.model].SINGULAR
-        self.symbolic: SymbolicKinematics = build(kind)
-        self.geometry = np.ascontiguousarray(robot.geometry, dtype=float)
+        self.singular_model = kind.model in MODELS and MODELS[kind.model].SINGULAR
+        self.symbolic: SymbolicKinematics = self._symbolic(kind)
+        self.geometry = np.ascontiguousarray(self._parameter_vector(robot), dtype=float)
         self._kernels: Kernels | None = load_kernels(self.symbolic) if compiled else None
         n = self.n_actuators
         self._shape = (n,)
@@ -135,6 +146,13 @@ class Model:
             # methods below document them and are the same functions otherwise).
             self.fk, self.fk_jacobian = ev.fk, ev.fk_jacobian
             self.backend = "compiled+fastcall"
+
+    def _symbolic(self, kind: Kind) -> SymbolicKinematics:
+        return build(kind)
+
+    def _parameter_vector(self, robot: Robot) -> np.ndarray:
+        """The symbolic functions' second argument: the geometry (rod models add mechanics)."""
+        return robot.geometry
 
     def __repr__(self):
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())

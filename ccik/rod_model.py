@@ -1,0 +1,201 @@
+"""The rod model ("cosserat") as a ccik Model: same entry points, the mechanics in its parameters.
+
+Its parameter vector (`Model.geometry`, the symbolic functions' second argument) is the robot's
+geometry (L0, d, ψ0, n_disks per section) followed by (EI [N·m²], w [N/m of rest length], GJ/EI)
+per section, the gravity direction (unit, base frame) and the tip force [N, base frame]. One
+compiled kernel serves every value of them (the Kind holds only `nodes`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+from .models import cosserat
+from .models.chain import Kind, SymbolicKinematics
+from .models.cosserat import RodSolveError
+from .robot import Robot
+
+_symbolic_cache: dict = {}
+
+
+def rod_symbolic(kind: Kind) -> SymbolicKinematics:
+    """CasADi Functions (actuator_lengths, parameters) of the rod: the fixed-iteration Newton solve
+    (one load level) followed by the pose; NaN where the solve did not converge."""
+    if kind in _symbolic_cache:
+        return _symbolic_cache[kind]
+    ns, nodes = kind.n_sections, dict(kind.options)["nodes"]
+    f = cosserat.rod_functions(ns, nodes)
+    n = 3 * ns
+    q = ca.MX.sym("actuator_lengths", n)
+    P = ca.MX.sym("geometry", cosserat.parameter_count(ns))
+    xi = ca.MX.sym("xi")
+    m = cosserat.solve_moment(f, q, P, n_sections=ns)
+    T, err = f.pose(m, q, P)
+    Tj, J, err_j = f.pose_jacobian(m, q, P)
+    nan = ca.DM.nan(1, 1)
+    ok, ok_j = err <= cosserat.TOLERANCE, err_j <= cosserat.TOLERANCE
+    T = ca.if_else(ok, T, nan * ca.DM.ones(16, 1))
+    Tj = ca.if_else(ok_j, Tj, nan * ca.DM.ones(16, 1))
+    J = ca.if_else(ok_j, J, nan * ca.DM.ones(6 * n, 1))
+    T44 = ca.reshape(T, 4, 4).T
+    pts = ca.if_else(err <= cosserat.TOLERANCE, f.points(m, q, P, xi), nan * ca.DM.ones(3, ns))
+    secs = ca.if_else(err <= cosserat.TOLERANCE, f.sections(m, q, P), nan * ca.DM.ones(4 * ns, 4))
+    name = f"cosserat_{ns}s_{kind.key}"
+    inputs = ["actuator_lengths", "geometry"]
+    sym = SymbolicKinematics(
+        kind=kind,
+        fk=ca.Function(f"fk_{name}", [q, P], [T44], inputs, ["tip_pose"]),
+        fk_rowmajor=ca.Function(f"fkr_{name}", [q, P], [T], inputs, ["tip_pose"]),
+        fk_jacobian=ca.Function(f"fkj_{name}", [q, P], [Tj, J], inputs, ["tip_pose", "jacobian"]),
+        points=ca.Function(f"pts_{name}", [q, P, xi], [pts], inputs + ["xi"], ["points"]),
+        sections=ca.Function(f"sec_{name}", [q, P], [secs], inputs, ["sections"]),
+    )
+    _symbolic_cache[kind] = sym
+    return sym
+
+
+_continuation_cache: dict = {}
+
+
+def continuation_function(n_sections: int, nodes: int) -> ca.Function:
+    """(q, P) → (T row-major, J row-major, error, m0): the load applied in
+    CONTINUATION_LEVELS equal steps, each solved from the previous one (CasADi's VM)."""
+    key = (n_sections, nodes)
+    if key not in _continuation_cache:
+        f = cosserat.rod_functions(n_sections, nodes)
+        q = ca.MX.sym("q", 3 * n_sections)
+        P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
+        m = cosserat.solve_moment(f, q, P, levels=cosserat.CONTINUATION_LEVELS, n_sections=n_sections)
+        T, J, err = f.pose_jacobian(m, q, P)
+        _continuation_cache[key] = ca.Function(f"rod_continuation_{n_sections}s_{nodes}", [q, P], [T, J, err, m])
+    return _continuation_cache[key]
+
+
+class CosseratModel(Model):
+    """Static rod under its weight and a tip force (ccik/models/cosserat.py). `mechanics` holds
+    the SI values; `status(q)` says how a configuration was solved."""
+
+    def __init__(self, robot: Robot, nodes: int, mechanics: cosserat.Mechanics, compiled: bool = True):
+        self.mechanics = mechanics
+        kind = Kind(cosserat.NAME, (("nodes", int(nodes)),), robot.n_sections)
+        super().__init__(robot, kind, compiled=compiled)
+        self.options = {"nodes": int(nodes), **{k: getattr(mechanics, k) for k in (
+            "bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction", "tip_force")}}
+
+    def __repr__(self):
+        return f"Model('cosserat', robot={self.robot.name!r}, nodes={self.options['nodes']})"
+
+    def _symbolic(self, kind: Kind) -> SymbolicKinematics:
+        return rod_symbolic(kind)
+
+    def _parameter_vector(self, robot: Robot) -> np.ndarray:
+        return np.concatenate([robot.geometry, self.mechanics.vector()])
+
+    @property
+    def parametric_function(self) -> ca.Function:
+        """CasADi Function (actuator_lengths, parameters) → tip_pose (one load level, no
+        continuation; NaN where it does not converge); parameters as `geometry` (module doc)."""
+        return self.symbolic.fk
+
+    # --- the solve's failure path: load continuation, else RodSolveError ------------------
+    def _evaluate_checked(self, actuator_lengths, allow_outside_limits: bool, jacobian: bool = False):
+        self._load(actuator_lengths)
+        rc = self._eval_fkj() if jacobian else self._eval_fk()
+        if rc > 0:
+            self._fail(rc, actuator_lengths)
+        if rc < 0:
+            self._continue()
+        if self._sums and not allow_outside_limits:
+            self._check_sums(self._q)
+
+    def _continue(self):
+        """Retry the solve with load continuation into the buffers, or raise RodSolveError."""
+        T, J, err, _ = continuation_function(self.robot.n_sections, self.options["nodes"])(self._q, self.geometry)
+        T, J, err = np.array(T).ravel(), np.array(J).ravel(), float(err)
+        if not (err <= cosserat.TOLERANCE and np.isfinite(T).all() and np.isfinite(J).all()):
+            raise RodSolveError(
+                f"model 'cosserat': no static equilibrium found for actuator lengths "
+                f"{np.array2string(self._q, precision=6)} (tip moment residual {err:.3g} rad after "
+                f"{cosserat.CONTINUATION_LEVELS} load levels): the load is too large for the solver or the rod buckles")
+        self._T[:] = T.reshape(4, 4)
+        self._J[:] = J.reshape(6, self.n_actuators)
+
+    def base_moment(self, actuator_lengths) -> np.ndarray:
+        """(3,) internal moment at the base [N·m, base frame] of the solved rod."""
+        q = self._validated(actuator_lengths, allow_outside_limits=True)
+        return self._moment(q)
+
+    def _moment(self, q) -> np.ndarray:
+        f = cosserat.rod_functions(self.robot.n_sections, self.options["nodes"])
+        m = np.zeros(3)
+        for _ in range(cosserat.NEWTON_ITERATIONS):
+            m = np.array(f.step(m, q, self.geometry)).ravel()
+        T, err = f.pose(m, q, self.geometry)
+        if not float(err) <= cosserat.TOLERANCE:
+            *_, err, m = continuation_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)
+            if not float(err) <= cosserat.TOLERANCE:
+                raise RodSolveError(f"model 'cosserat': no static equilibrium found for actuator lengths {q}")
+            m = np.array(m).ravel()
+        return m
+
+    def backbone(self, actuator_lengths, points_per_section: int = 20,
+                 allow_outside_limits: bool = False) -> np.ndarray:
+        """As Model.backbone: points at ξ = k/points_per_section of each section [m]; between the
+        RK4 nodes the load's correction is a cubic Hermite interpolant (exactly zero unloaded)."""
+        if isinstance(points_per_section, bool) or not isinstance(points_per_section, (int, np.integer)) \
+                or points_per_section < 1:
+            raise ValueError(f"points_per_section must be a positive integer, got {points_per_section!r}")
+        q = self._validated(actuator_lengths, allow_outside_limits)
+        m = self._moment(q)
+        f = cosserat.rod_functions(self.robot.n_sections, self.options["nodes"])
+        xi = np.arange(1, points_per_section + 1) / points_per_section
+        pts = np.array(f.points.map(points_per_section)(m, q, self.geometry, xi.reshape(1, -1)))
+        pts = pts.reshape(3, points_per_section, self.robot.n_sections).transpose(2, 1, 0).reshape(-1, 3)
+        return np.vstack([np.zeros(3), pts])
+
+    def section_transforms(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
+        q = self._validated(actuator_lengths, allow_outside_limits)
+        f = cosserat.rod_functions(self.robot.n_sections, self.options["nodes"])
+        return np.array(f.sections(self._moment(q), q, self.geometry)).reshape(self.robot.n_sections, 4, 4)
+
+    def fk_batch(self, actuator_lengths, allow_outside_limits: bool = False) -> np.ndarray:
+        Q = self._batch_lengths(actuator_lengths)
+        self._check_batch_sums(Q, allow_outside_limits)
+        N = Q.shape[0]
+        out = np.empty((N, 4, 4))
+        if N and self._kernels is not None:
+            Q = np.ascontiguousarray(Q)
+            self._kernels.fk_batch(N, Q.ctypes.data, self.geometry.ctypes.data, out.ctypes.data)
+        elif N:
+            out[:] = np.array(self.symbolic.fk_rowmajor.map(N, "serial")(Q.T, self.geometry)).T.reshape(N, 4, 4)
+        for row in np.flatnonzero(~np.isfinite(out).all(axis=(1, 2))):
+            out[row] = self._fk_checked(Q[row], allow_outside_limits=True)
+        return out
+
+    def fk_jacobian_batch(self, actuator_lengths, allow_outside_limits: bool = False):
+        Q = self._batch_lengths(actuator_lengths)
+        self._check_batch_sums(Q, allow_outside_limits)
+        N, n = Q.shape[0], self.n_actuators
+        T, J = np.empty((N, 4, 4)), np.empty((N, 6, n))
+        if N and self._kernels is not None:
+            Q = np.ascontiguousarray(Q)
+            rc = np.zeros(N, dtype=np.intc)
+            self._kernels.fk_jacobian_batch(N, Q.ctypes.data, self.geometry.ctypes.data, T.ctypes.data,
+                                            J.ctypes.data, rc.ctypes.data)
+            bad = np.flatnonzero(rc)
+        else:
+            bad = range(N)
+        for row in bad:
+            T[row], J[row] = self._fk_jacobian_checked(Q[row], allow_outside_limits=True)
+        return T, J
+
+
+def make_cosserat_model(robot: Robot, bending_stiffness=None, linear_weight=None, gravity_direction=(0.0, 0.0, -1.0),
+                        tip_force=(0.0, 0.0, 0.0), torsional_stiffness=None, nodes=cosserat.DEFAULT_NODES,
+                        compiled: bool = True) -> CosseratModel:
+    cosserat.check_options(nodes=nodes, gravity_direction=gravity_direction, tip_force=tip_force)
+    mech = cosserat.mechanics(robot, bending_stiffness, linear_weight, gravity_direction, tip_force,
+                              torsional_stiffness)
+    return CosseratModel(robot, nodes, mech, compiled=compiled)
