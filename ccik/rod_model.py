@@ -8,6 +8,8 @@ compiled kernel serves every value of them (the Kind holds only `nodes`).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -32,16 +34,17 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
     P = ca.MX.sym("geometry", cosserat.parameter_count(ns))
     xi = ca.MX.sym("xi")
     m = cosserat.solve_moment(f, q, P, n_sections=ns)
-    T, err = f.pose(m, q, P)
-    Tj, J, err_j = f.pose_jacobian(m, q, P)
+    T, err, load = f.pose(m, q, P)
+    Tj, J, err_j, _ = f.pose_jacobian(m, q, P)
     nan = ca.DM.nan(1, 1)
-    ok, ok_j = err <= cosserat.TOLERANCE, err_j <= cosserat.TOLERANCE
+    direct = load <= cosserat.DIRECT_LOAD_LIMIT
+    ok, ok_j = ca.logic_and(direct, err <= cosserat.TOLERANCE), ca.logic_and(direct, err_j <= cosserat.TOLERANCE)
     T = ca.if_else(ok, T, nan * ca.DM.ones(16, 1))
     Tj = ca.if_else(ok_j, Tj, nan * ca.DM.ones(16, 1))
     J = ca.if_else(ok_j, J, nan * ca.DM.ones(6 * n, 1))
     T44 = ca.reshape(T, 4, 4).T
-    pts = ca.if_else(err <= cosserat.TOLERANCE, f.points(m, q, P, xi), nan * ca.DM.ones(3, ns))
-    secs = ca.if_else(err <= cosserat.TOLERANCE, f.sections(m, q, P), nan * ca.DM.ones(4 * ns, 4))
+    pts = ca.if_else(ok, f.points(m, q, P, xi), nan * ca.DM.ones(3, ns))
+    secs = ca.if_else(ok, f.sections(m, q, P), nan * ca.DM.ones(4 * ns, 4))
     name = f"cosserat_{ns}s_{kind.key}"
     inputs = ["actuator_lengths", "geometry"]
     sym = SymbolicKinematics(
@@ -59,18 +62,40 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
 _continuation_cache: dict = {}
 
 
-def continuation_function(n_sections: int, nodes: int) -> ca.Function:
-    """(q, P) → (T row-major, J row-major, error, m0): the load applied in
-    CONTINUATION_LEVELS equal steps, each solved from the previous one (CasADi's VM)."""
-    key = (n_sections, nodes)
+def continuation_function(n_sections: int, nodes: int, levels: int) -> ca.Function:
+    """(q, P) → (T row-major, J row-major, error, Λ, m0): the load applied in `levels` equal
+    steps, each solved from the previous one (CasADi's VM)."""
+    key = (n_sections, nodes, levels)
     if key not in _continuation_cache:
         f = cosserat.rod_functions(n_sections, nodes)
         q = ca.MX.sym("q", 3 * n_sections)
         P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
-        m = cosserat.solve_moment(f, q, P, levels=cosserat.CONTINUATION_LEVELS, n_sections=n_sections)
-        T, J, err = f.pose_jacobian(m, q, P)
-        _continuation_cache[key] = ca.Function(f"rod_continuation_{n_sections}s_{nodes}", [q, P], [T, J, err, m])
+        m = cosserat.solve_moment(f, q, P, levels=levels, n_sections=n_sections)
+        T, J, err, load = f.pose_jacobian(m, q, P)
+        _continuation_cache[key] = ca.Function(f"rod_continuation_{n_sections}s_{nodes}_{levels}", [q, P],
+                                               [T, J, err, load, m])
     return _continuation_cache[key]
+
+
+def continuation_solve(n_sections: int, nodes: int, q, P):
+    """(T (16,), J (6n,), m0) by load continuation, or RodSolveError with the reason."""
+    f = cosserat.rod_functions(n_sections, nodes)
+    _, _, load = f.pose(np.zeros(3), q, P)
+    load = float(load)
+    levels = max(2, math.ceil(load / cosserat.LOAD_STEP))
+    if not math.isfinite(load) or levels > cosserat.MAX_CONTINUATION_LEVELS:
+        raise RodSolveError(
+            f"model 'cosserat': load parameter Λ = (|F| + ΣW)·length²/EI_min = {load:.4g} is beyond what load "
+            f"continuation follows ({cosserat.MAX_CONTINUATION_LEVELS} levels of {cosserat.LOAD_STEP}); "
+            f"actuator lengths {np.array2string(np.asarray(q), precision=6)}")
+    T, J, err, _, m = continuation_function(n_sections, nodes, levels)(q, P)
+    T, J, err = np.array(T).ravel(), np.array(J).ravel(), float(err)
+    if not (err <= cosserat.TOLERANCE and np.isfinite(T).all() and np.isfinite(J).all()):
+        raise RodSolveError(
+            f"model 'cosserat': no static equilibrium found for actuator lengths "
+            f"{np.array2string(np.asarray(q), precision=6)} (tip moment residual {err:.3g} rad after {levels} "
+            f"load levels, Λ = {load:.4g}): the load is too large for the solver or the rod buckles")
+    return T, J, np.array(m).ravel()
 
 
 class CosseratModel(Model):
@@ -112,13 +137,7 @@ class CosseratModel(Model):
 
     def _continue(self):
         """Retry the solve with load continuation into the buffers, or raise RodSolveError."""
-        T, J, err, _ = continuation_function(self.robot.n_sections, self.options["nodes"])(self._q, self.geometry)
-        T, J, err = np.array(T).ravel(), np.array(J).ravel(), float(err)
-        if not (err <= cosserat.TOLERANCE and np.isfinite(T).all() and np.isfinite(J).all()):
-            raise RodSolveError(
-                f"model 'cosserat': no static equilibrium found for actuator lengths "
-                f"{np.array2string(self._q, precision=6)} (tip moment residual {err:.3g} rad after "
-                f"{cosserat.CONTINUATION_LEVELS} load levels): the load is too large for the solver or the rod buckles")
+        T, J, _ = continuation_solve(self.robot.n_sections, self.options["nodes"], self._q, self.geometry)
         self._T[:] = T.reshape(4, 4)
         self._J[:] = J.reshape(6, self.n_actuators)
 
@@ -132,12 +151,9 @@ class CosseratModel(Model):
         m = np.zeros(3)
         for _ in range(cosserat.NEWTON_ITERATIONS):
             m = np.array(f.step(m, q, self.geometry)).ravel()
-        T, err = f.pose(m, q, self.geometry)
-        if not float(err) <= cosserat.TOLERANCE:
-            *_, err, m = continuation_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)
-            if not float(err) <= cosserat.TOLERANCE:
-                raise RodSolveError(f"model 'cosserat': no static equilibrium found for actuator lengths {q}")
-            m = np.array(m).ravel()
+        _, err, load = f.pose(m, q, self.geometry)
+        if not (float(err) <= cosserat.TOLERANCE and float(load) <= cosserat.DIRECT_LOAD_LIMIT):
+            m = continuation_solve(self.robot.n_sections, self.options["nodes"], q, self.geometry)[2]
         return m
 
     def backbone(self, actuator_lengths, points_per_section: int = 20,

@@ -38,7 +38,16 @@ NAME = "cosserat"
 POISSON = 0.3  # default GJ = EI/(1 + ν), ν = 0.3 (isotropic, G = E/(2(1+ν)), J = 2I)
 DEFAULT_NODES = 8  # RK4 steps per section
 NEWTON_ITERATIONS = 8  # per load level, fixed (the compiled solve has no branches)
-CONTINUATION_LEVELS = 16  # load levels of the retry: 1/16, 2/16, ..., 1
+# The load parameter Λ = (|F| + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
+# arc length) bounds the load's bending moment in units of EI/length. The direct solve (one
+# load level, from zero moment) is accepted only for Λ ≤ DIRECT_LOAD_LIMIT: beyond it Newton
+# can converge to another, unphysical equilibrium (a rod curled through its base). Larger loads
+# are applied in ceil(Λ/LOAD_STEP) equal levels, each solved from the last (load
+# continuation, which follows the branch that starts at the unloaded arc), up to
+# MAX_CONTINUATION_LEVELS; beyond that the solve fails with RodSolveError.
+DIRECT_LOAD_LIMIT = 3.0
+LOAD_STEP = 2.0
+MAX_CONTINUATION_LEVELS = 64
 # rad: the solve is accepted when the tip moment left, times arm length over the smallest EI,
 # is below this (the curvature error it implies, integrated over the arm: the tip is then
 # within about TOLERANCE·length of the converged rod)
@@ -330,8 +339,8 @@ class RodFunctions:
     """The rod's CasADi pieces: one Newton step, and the pose/Jacobian at a solution."""
 
     step: ca.Function  # (m0, q, P) → m0 − (∂r/∂m0)⁻¹·r
-    pose: ca.Function  # (m0, q, P) → (T row-major (16,), error)
-    pose_jacobian: ca.Function  # (m0, q, P) → (T (16,), J row-major (6n,), error)
+    pose: ca.Function  # (m0, q, P) → (T row-major (16,), error, load parameter Λ)
+    pose_jacobian: ca.Function  # (m0, q, P) → (T (16,), J row-major (6n,), error, Λ)
     points: ca.Function  # (m0, q, P, xi) → 3×n backbone points
     sections: ca.Function  # (m0, q, P) → stacked local transforms (4n×4)
     residual: ca.Function  # (m0, q, P) → tip moment (3,)
@@ -364,9 +373,13 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
     for i in range(1, n_sections):
         ei_min = ca.fmin(ei_min, lay.mech(P, i)[0])
     error = ca.norm_2(r) * length / ei_min
+    total = ca.norm_2(lay.tip_force(P))
+    for i in range(n_sections):
+        total = total + lay.mech(P, i)[1] * P[GEOMETRY_PER_SECTION * i]
+    load = total * length ** 2 / ei_min
     R, p = frames[-1]
     T = _homogeneous(R, p)
-    pose = ca.Function(f"rod_pose_{tag}", [m0, q, P], [ca.vec(T.T), error])
+    pose = ca.Function(f"rod_pose_{tag}", [m0, q, P], [ca.vec(T.T), error, load])
     # implicit differentiation: dm0/dq = −Jm⁻¹ ∂r/∂q
     y = ca.vertcat(p, ca.vec(R), r)
     dy = ca.jacobian(y, ca.vertcat(m0, q))
@@ -377,7 +390,7 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
         dR = ca.reshape(dpose[3:12, j], 3, 3)
         cols.append(ca.vertcat(dpose[:3, j], _vee_skew(dR @ R.T)))
     J = ca.horzcat(*cols)
-    pose_jacobian = ca.Function(f"rod_posejac_{tag}", [m0, q, P], [ca.vec(T.T), ca.vec(J.T), error])
+    pose_jacobian = ca.Function(f"rod_posejac_{tag}", [m0, q, P], [ca.vec(T.T), ca.vec(J.T), error, load])
     # backbone: cubic Hermite of the correction z between nodes (exactly zero without load)
     xi = ca.MX.sym("xi")
     _, frames_r, _, records, coords_r = _integrate(m0, q, P, n_sections, nodes, record=True)

@@ -1,0 +1,267 @@
+"""The static rod model ("cosserat"): exact arc without load, cantilever closed forms, an
+independent scipy shooting solution, Jacobians against finite differences, bad input, failure."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.models.cosserat import RodSolveError
+from ccik.rod_model import make_cosserat_model
+
+scipy = pytest.importorskip("scipy")
+from scipy.integrate import solve_ivp  # noqa: E402
+from scipy.optimize import root  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def octarm():
+    return ccik.load_robot("octarm")
+
+
+@pytest.fixture(scope="module")
+def unloaded(octarm):
+    return ccik.make_model(octarm, "cosserat", bending_stiffness=[4.0, 2.0, 1.0], linear_weight=0.0)
+
+
+@pytest.fixture(scope="module")
+def allen(octarm):
+    return ccik.make_model(octarm, "allen")
+
+
+def straight_robot(n_sections=1, L0=0.3, d=0.02):
+    sections = [ccik.Section(rest_length=L0, radius=d, length_limits=(0.5 * L0, 1.5 * L0)) for _ in range(n_sections)]
+    return ccik.Robot(sections=sections, name="rod-test")
+
+
+def random_configurations(robot, n, seed):
+    rng = np.random.default_rng(seed)
+    b = robot.feasible_length_bounds
+    Q = b[:, 0] + rng.random((n, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+    # straight ones: every section's three lengths equal (pure elongation), and all at rest
+    for k in range(0, n, 10):
+        for i in range(robot.n_sections):
+            Q[k, 3 * i:3 * i + 3] = Q[k, 3 * i]
+    Q[1] = [s.rest_length for s in robot.sections for _ in range(3)]
+    return np.clip(Q, b[:, 0], b[:, 1])
+
+
+def _exact_arc_check(model, allen, Q):
+    worst_tip = worst_backbone = 0.0
+    for k, q in enumerate(Q):
+        worst_tip = max(worst_tip, np.abs(model.fk(q) - allen.fk(q)).max())
+        if k % 5 == 0:
+            worst_backbone = max(worst_backbone, np.abs(model.backbone(q, 7) - allen.backbone(q, 7)).max())
+    return worst_tip, worst_backbone
+
+
+def test_unloaded_rod_is_the_exact_arc(octarm, unloaded, allen):
+    tip, backbone = _exact_arc_check(unloaded, allen, random_configurations(octarm, 60, seed=1))
+    assert tip <= 1e-12 and backbone <= 1e-12
+
+
+@pytest.mark.slow
+def test_unloaded_rod_is_the_exact_arc_on_1000_configurations(octarm, unloaded, allen):
+    Q = random_configurations(octarm, 1000, seed=2)
+    worst = max(np.abs(unloaded.fk(q) - allen.fk(q)).max() for q in Q)
+    worst_backbone = max(np.abs(unloaded.backbone(q, 5) - allen.backbone(q, 5)).max() for q in Q)
+    assert worst <= 1e-12 and worst_backbone <= 1e-12
+
+
+def test_unloaded_jacobian_is_allens(octarm, unloaded, allen):
+    for q in random_configurations(octarm, 10, seed=3):
+        assert np.abs(unloaded.jacobian(q) - allen.jacobian(q)).max() <= 1e-9
+
+
+# --- analytic cantilevers: one straight section, gravity or force across it -------------------
+def test_cantilever_under_uniform_weight():
+    robot = straight_robot()
+    L, EI, w = 0.3, 2.0, 0.05
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=w, gravity_direction=(1, 0, 0),
+                                compiled=False)
+    tip = model.fk(np.full(3, L))[:3, 3]
+    expected = w * L ** 4 / (8 * EI)
+    assert abs(tip[0] - expected) <= 1e-3 * expected
+    assert abs(tip[1]) < 1e-15
+
+
+def test_cantilever_under_tip_force():
+    robot = straight_robot()
+    L, EI, F = 0.3, 2.0, 0.02
+    model = make_cosserat_model(robot, bending_stiffness=EI, tip_force=(0, F, 0), compiled=False)
+    tip = model.fk(np.full(3, L))[:3, 3]
+    expected = F * L ** 3 / (3 * EI)
+    assert abs(tip[1] - expected) <= 1e-3 * expected
+
+
+def test_mass_is_conserved_when_a_section_extends():
+    """Weight per rest length: an extended section keeps its total weight W = w·L0, so a straight
+    cantilever of length L sags W·L³/(8EI) (the weight per current length is W/L)."""
+    robot = straight_robot(L0=0.3)
+    L, EI, w = 0.39, 2.0, 0.05
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=w, gravity_direction=(1, 0, 0),
+                                compiled=False)
+    tip = model.fk(np.full(3, L))[:3, 3]
+    expected = (w * 0.3 / L) * L ** 4 / (8 * EI)
+    assert abs(tip[0] - expected) <= 1e-3 * expected
+
+
+# --- large deflection against an independent scipy shooting solver ------------------------------
+def _skew(v):
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def scipy_rod_tip(lengths, L0s, d, EI, GJ, w, g, F, levels=1):
+    """Tip position of the Kirchhoff rod by shooting with solve_ivp in the global frame: state
+    (p, R, m); n(s) = F + g·(weight beyond s); intrinsic curvature of the arc of each section.
+    levels > 1: the load raised in equal steps, each solve started from the last."""
+    sections = []
+    for i, L0 in enumerate(L0s):
+        l1, l2, l3 = lengths[3 * i:3 * i + 3]
+        s = (l1 + l2 + l3) / 3
+        u, v = (l2 - l3) / (d * math.sqrt(3)), (l2 + l3 - 2 * l1) / (3 * d)
+        sections.append((s, np.array([u, v, 0.0]) / s, w[i] * L0))
+    K_inv = [np.diag([1 / EI[i], 1 / EI[i], 1 / GJ[i]]) for i in range(len(L0s))]
+
+    def shoot(m0, lam=1.0):
+        p, R, m = np.zeros(3), np.eye(3), np.array(m0, float)
+        for i, (s, u_star, W) in enumerate(sections):
+            after = sum(W_j for _, _, W_j in sections[i + 1:])
+
+            def rhs(t, y, s=s, u_star=u_star, W=W, after=after, i=i):
+                R = y[3:12].reshape(3, 3)
+                m = y[12:]
+                n = lam * (np.asarray(F) + np.asarray(g) * (after + W * (1 - t / s)))
+                u = u_star + K_inv[i] @ R.T @ m
+                dp = R[:, 2]
+                return np.concatenate([dp, (R @ _skew(u)).ravel(), -np.cross(dp, n)])
+
+            sol = solve_ivp(rhs, (0, s), np.concatenate([p, R.ravel(), m]), rtol=1e-11, atol=1e-13, method="DOP853")
+            y = sol.y[:, -1]
+            p, R, m = y[:3], y[3:12].reshape(3, 3), y[12:]
+        return p, m
+
+    m0 = np.zeros(3)
+    for k in range(1, levels + 1):
+        sol = root(lambda m: shoot(m, k / levels)[1], m0, method="hybr", tol=1e-12)
+        assert np.linalg.norm(sol.fun) < 1e-10  # (hybr may report slow progress once converged)
+        m0 = sol.x
+    return shoot(m0)[0]
+
+
+def test_large_deflection_matches_independent_shooting():
+    robot = straight_robot(n_sections=2, L0=0.3, d=0.02)
+    q = np.array([0.28, 0.33, 0.31, 0.35, 0.30, 0.29])
+    EI, w = [0.6, 0.3], [5.0, 4.0]
+    g = np.array([1.0, 0.3, -0.4])
+    g /= np.linalg.norm(g)
+    F = (0.3, -0.4, 0.1)
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=w, gravity_direction=g, tip_force=F,
+                                compiled=False)
+    tip = model.fk(q)[:3, 3]
+    reference = scipy_rod_tip(q, [0.3, 0.3], 0.02, EI, [e / 1.3 for e in EI], w, g, F)
+    arc = make_cosserat_model(robot, bending_stiffness=EI, compiled=False).fk(q)[:3, 3]
+    arm = 0.6
+    assert np.linalg.norm(tip - arc) > 0.15 * arm  # a large deflection indeed (about 18 %)
+    assert np.linalg.norm(tip - reference) <= 1e-3 * arm
+
+
+def test_convergence_in_nodes():
+    """The tip converges with the RK4 step count (4th order); printed for the report."""
+    robot = straight_robot(n_sections=2)
+    q = np.array([0.28, 0.33, 0.31, 0.35, 0.30, 0.29])
+    kw = dict(bending_stiffness=[0.6, 0.3], linear_weight=[2.0, 1.5], gravity_direction=(1, 0, 0), compiled=False)
+    tips = {n: make_cosserat_model(robot, nodes=n, **kw).fk(q)[:3, 3] for n in (2, 4, 8, 16, 32)}
+    errors = {n: float(np.linalg.norm(tips[n] - tips[32])) for n in (2, 4, 8, 16)}
+    print("tip error against nodes=32 [m]:", errors)
+    assert errors[2] > errors[4] > errors[8] > errors[16]
+    assert errors[8] < 1e-5 and errors[16] < errors[8] / 8  # better than 3rd order
+
+
+# --- Jacobians ---------------------------------------------------------------------------------
+def test_jacobian_matches_finite_differences(octarm):
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=[4.0, 2.0, 1.0], linear_weight=[14.0, 9.0, 5.0],
+                            gravity_direction=(0.6, 0, -0.8), tip_force=(0.2, 0.1, 0))
+    rng = np.random.default_rng(4)
+    b = octarm.feasible_length_bounds
+    for _ in range(3):
+        q = b[:, 0] + (0.1 + 0.8 * rng.random(9)) * (b[:, 1] - b[:, 0])
+        T, J = model.fk_jacobian(q)
+        h = 1e-6
+        J_fd = np.zeros((6, 9))
+        for j in range(9):
+            dq = np.zeros(9)
+            dq[j] = h
+            Tp, Tm = model.fk(q + dq), model.fk(q - dq)
+            J_fd[:3, j] = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
+            W = (Tp[:3, :3] - Tm[:3, :3]) / (2 * h) @ T[:3, :3].T
+            J_fd[3:, j] = 0.5 * np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])
+        assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J).max()
+        assert np.linalg.norm(T[:3, 3] - model.fk(q)[:3, 3]) == 0.0
+
+
+def test_batch_equals_single_calls(octarm):
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=[4.0, 2.0, 1.0], linear_weight=[14.0, 9.0, 5.0])
+    Q = random_configurations(octarm, 6, seed=5)
+    T, J = model.fk_jacobian_batch(Q)
+    assert np.array_equal(model.fk_batch(Q), T)
+    for k, q in enumerate(Q):
+        Tk, Jk = model.fk_jacobian(q)
+        assert np.array_equal(T[k], Tk) and np.array_equal(J[k], Jk)
+
+
+# --- bad input and failure -----------------------------------------------------------------------
+@pytest.mark.parametrize("options, field", [
+    (dict(bending_stiffness=-1.0), "bending_stiffness"),
+    (dict(bending_stiffness=0.0), "bending_stiffness"),
+    (dict(bending_stiffness=float("nan")), "bending_stiffness"),
+    (dict(bending_stiffness=[1.0, 2.0]), "bending_stiffness"),
+    (dict(bending_stiffness=1.0, linear_weight=-0.5), "linear_weight"),
+    (dict(bending_stiffness=1.0, linear_weight=float("nan")), "linear_weight"),
+    (dict(bending_stiffness=1.0, gravity_direction=(0, 0, -2)), "gravity_direction"),
+    (dict(bending_stiffness=1.0, gravity_direction=(0, float("nan"), -1)), "gravity_direction"),
+    (dict(bending_stiffness=1.0, tip_force=(0, 1)), "tip_force"),
+    (dict(bending_stiffness=1.0, tip_force=(0, float("inf"), 0)), "tip_force"),
+    (dict(bending_stiffness=1.0, torsional_stiffness=-1), "torsional_stiffness"),
+    (dict(bending_stiffness=1.0, nodes=0), "nodes"),
+    (dict(), "bending_stiffness"),
+])
+def test_bad_options_name_the_field(octarm, options, field):
+    with pytest.raises(ValueError, match=field):
+        ccik.make_model(octarm, "cosserat", **options)
+
+
+def test_load_too_large_is_a_documented_failure(octarm):
+    """A load the solver cannot follow raises RodSolveError; it never returns a pose."""
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=1e-3, linear_weight=500.0,
+                            gravity_direction=(1, 0, 0))
+    q = octarm.feasible_length_bounds.mean(axis=1)
+    with pytest.raises(RodSolveError):
+        model.fk(q)
+    with pytest.raises(RodSolveError):
+        model.fk_jacobian(q)
+    with pytest.raises(RodSolveError):
+        model.fk_batch(q[None, :])
+
+
+@pytest.mark.parametrize("w, nodes", [(20.0, 8), (80.0, 32)])
+def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
+    """Loads beyond the direct solve's limit (Λ = W·L²/EI = 10.8 and 43) are applied by load
+    continuation: the rod hangs, as the independent solver finds it by raising the load in
+    steps (a direct Newton solve from zero moment at Λ = 43 converges to a rod curled through
+    its base, tip near x = 0). At Λ = 43 the bend concentrates at the base: the default 8 nodes
+    are 0.7 mm off there, 32 nodes are needed for 1e-3 of the length."""
+    robot = straight_robot()
+    L, EI = 0.3, 0.05
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=w, gravity_direction=(1, 0, 0),
+                                nodes=nodes, compiled=False)
+    q = np.full(3, L)
+    tip = model.fk(q)[:3, 3]
+    reference = scipy_rod_tip(q, [L], 0.02, [EI], [EI / 1.3], [w], (1, 0, 0), (0, 0, 0), levels=40)
+    assert tip[0] > 0.2  # hanging along gravity
+    assert np.linalg.norm(tip - reference) <= 1e-3 * L
+    T, J = model.fk_jacobian(q)
+    assert np.array_equal(T, model.fk(q)) and np.isfinite(J).all()
