@@ -50,6 +50,10 @@ class Section:
     length_rate_limit: max |dl/dt| [m/s] per actuator (default: unlimited).
     n_disks: spacer-disk count of a tendon section (0: continuous backbone). Jones's model
         then uses the n-disk arc length.
+    bending_stiffness: EI [N·m²] of the section's backbone, or None (unknown); used by the rod
+        model ("cosserat"), ignored by the constant-curvature models.
+    linear_weight: weight [N/m] per unit *rest* length, or None (unknown; the rod model then
+        takes 0). Mass is conserved: an extended section keeps its total weight.
     """
 
     rest_length: float
@@ -61,6 +65,8 @@ class Section:
     length_rate_limit: float = math.inf
     n_disks: int = 0
     name: str = ""
+    bending_stiffness: float | None = None
+    linear_weight: float | None = None
 
     def __post_init__(self):
         # Messages start with the field's name: the robot-file loader reports them under it.
@@ -86,6 +92,13 @@ class Section:
         object.__setattr__(self, "length_rate_limit", rate)
         if not isinstance(self.name, str):
             raise ValueError(f"name must be a string, got {type(self.name).__name__} {self.name!r}")
+        for attr, strict in (("bending_stiffness", True), ("linear_weight", False)):
+            raw = getattr(self, attr)
+            if raw is not None:
+                value = _real(attr, raw)
+                if not (math.isfinite(value) and (value > 0 if strict else value >= 0)):
+                    raise ValueError(f"{attr} must be {'positive' if strict else 'non-negative'} and finite, got {raw}")
+                object.__setattr__(self, attr, value)
         maps = _actuator_maps(self.actuator)
         # Three equal maps are the shared one: a Section has one description whichever way it was given.
         object.__setattr__(self, "actuator", None if maps is None else maps[0] if _all_equal(maps) else maps)

@@ -26,7 +26,7 @@ ROBOTS_DIR = PROBLEMS_DIR / "robots"
 _TOP_KEYS = {"name", "description", "length_unit", "pressure_unit", "angle_unit", "section"}
 _SECTION_KEYS = {
     "name", "rest_length", "radius", "offset", "extensible", "length_limits",
-    "length_rate_limit", "n_disks", "actuator", "actuators",
+    "length_rate_limit", "n_disks", "actuator", "actuators", "bending_stiffness", "linear_weight",
 }
 _ACTUATOR_KEYS = {"model", "gain", "coefficients", "reference_pressure", "pressure_limits", "pressure_rate_limit"}
 
@@ -60,7 +60,10 @@ def load_robot(name_or_path: str | Path) -> Robot:
 
 
 # The unit each field is given in (a field not listed here is unitless).
-_LENGTH_FIELDS = ("rest_length", "radius", "length_limits", "length_rate_limit")
+_LENGTH_FIELDS = ("rest_length", "radius", "length_limits", "length_rate_limit", "bending_stiffness",
+                  "linear_weight")
+# Mechanics (the rod model's): forces are in newtons, lengths in the file's length_unit, so
+# bending_stiffness is N·length_unit² and linear_weight is N per length_unit (of rest length).
 _PRESSURE_FIELDS = ("pressure_limits", "reference_pressure", "pressure_rate_limit", "gain", "coefficients")
 
 
@@ -205,8 +208,18 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
     n_disks = raw.get("n_disks", 0)
     if not isinstance(n_disks, int) or isinstance(n_disks, bool) or n_disks < 0:
         raise fail(f"{where}.n_disks", f"must be a non-negative integer, got {n_disks!r}")
+    mechanics = {}
+    for key, power in (("bending_stiffness", 2), ("linear_weight", -1)):
+        if key in raw:
+            value = _number(raw[key], f"{where}.{key}", fail)
+            if not (math.isfinite(value) and (value > 0 if power == 2 else value >= 0)):
+                raise fail(f"{where}.{key}", f"must be {'positive' if power == 2 else 'non-negative'} and finite "
+                                             f"(N·length_unit² for bending_stiffness, N/length_unit for "
+                                             f"linear_weight), got {raw[key]}")
+            mechanics[key] = value * to_m ** power
     try:
         return Section(
+            **mechanics,
             rest_length=raw["rest_length"] * to_m,
             radius=raw["radius"] * to_m,
             offset=offset * (to_rad if to_rad is not None else 1.0),

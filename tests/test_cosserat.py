@@ -265,3 +265,40 @@ def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
     assert np.linalg.norm(tip - reference) <= 1e-3 * L
     T, J = model.fk_jacobian(q)
     assert np.array_equal(T, model.fk(q)) and np.isfinite(J).all()
+
+
+# --- robot files ---------------------------------------------------------------------------------
+def _robot_dict(**section_extra):
+    section = {"rest_length": 30.0, "radius": 2.0, "length_limits": [20.0, 40.0], **section_extra}
+    return {"name": "rod-file", "length_unit": "cm", "section": [section]}
+
+
+def test_robot_file_mechanics_are_in_newtons_and_the_files_length_unit():
+    from ccik.robot_file import robot_from_dict
+
+    robot = robot_from_dict(_robot_dict(bending_stiffness=1.0e4, linear_weight=0.1))
+    s = robot.sections[0]
+    assert s.bending_stiffness == pytest.approx(1.0)  # 1e4 N·cm² = 1 N·m²
+    assert s.linear_weight == pytest.approx(10.0)  # 0.1 N/cm = 10 N/m
+    from_file = make_cosserat_model(robot, gravity_direction=(1, 0, 0), compiled=False)
+    explicit = make_cosserat_model(robot, bending_stiffness=1.0, linear_weight=10.0, gravity_direction=(1, 0, 0),
+                                   compiled=False)
+    q = np.full(3, 0.3)
+    assert np.array_equal(from_file.fk(q), explicit.fk(q))
+
+
+@pytest.mark.parametrize("field, value", [("bending_stiffness", -1.0), ("bending_stiffness", 0.0),
+                                          ("linear_weight", -0.1), ("bending_stiffness", "stiff"),
+                                          ("linear_weight", float("nan"))])
+def test_robot_file_mechanics_errors_name_the_field(field, value):
+    from ccik.errors import RobotFileError
+    from ccik.robot_file import robot_from_dict
+
+    with pytest.raises(RobotFileError, match=rf"section\[0\]\.{field}"):
+        robot_from_dict(_robot_dict(**{field: value}))
+
+
+def test_section_refuses_bad_mechanics_by_name():
+    for field, value in (("bending_stiffness", -2.0), ("linear_weight", float("inf"))):
+        with pytest.raises(ValueError, match=field):
+            ccik.Section(rest_length=0.3, radius=0.02, length_limits=(0.2, 0.4), **{field: value})

@@ -40,8 +40,8 @@ def test_bad_batch(allen):
 
 
 def test_unknown_model_and_options(octarm):
-    with pytest.raises(ValueError, match="unknown model name 'cosserat'.*allen"):
-        ccik.make_model(octarm, "cosserat")
+    with pytest.raises(ValueError, match="unknown model name 'kirchhoff'.*allen"):
+        ccik.make_model(octarm, "kirchhoff")
     with pytest.raises(ValueError, match="unknown option.*order.*'allen'"):
         ccik.make_model(octarm, "allen", order=3)
     with pytest.raises(ValueError, match="option order"):
