@@ -33,7 +33,8 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
     q = ca.MX.sym("actuator_lengths", n)
     P = ca.MX.sym("geometry", cosserat.parameter_count(ns))
     xi = ca.MX.sym("xi")
-    m = cosserat.solve_moment(f, q, P, n_sections=ns)
+    m = cosserat.solve_moment(f, q, P, levels=cosserat.COMPILED_LEVELS, n_sections=ns,
+                              intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
     T, err, load = f.pose(m, q, P)
     Tj, J, err_j, _ = f.pose_jacobian(m, q, P)
     nan = ca.DM.nan(1, 1)
@@ -60,6 +61,20 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
 
 
 _continuation_cache: dict = {}
+_moment_cache: dict = {}
+
+
+def _moment_function(n_sections: int, nodes: int) -> ca.Function:
+    """(q, P) → m0 of the compiled path's solve (the same levels and iterations), in the VM."""
+    key = (n_sections, nodes)
+    if key not in _moment_cache:
+        f = cosserat.rod_functions(n_sections, nodes)
+        q = ca.MX.sym("q", 3 * n_sections)
+        P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
+        m = cosserat.solve_moment(f, q, P, levels=cosserat.COMPILED_LEVELS, n_sections=n_sections,
+                                  intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
+        _moment_cache[key] = ca.Function(f"rod_moment_{n_sections}s_{nodes}", [q, P], [m])
+    return _moment_cache[key]
 
 
 def continuation_function(n_sections: int, nodes: int, levels: int) -> ca.Function:
@@ -148,9 +163,7 @@ class CosseratModel(Model):
 
     def _moment(self, q) -> np.ndarray:
         f = cosserat.rod_functions(self.robot.n_sections, self.options["nodes"])
-        m = np.zeros(3)
-        for _ in range(cosserat.NEWTON_ITERATIONS):
-            m = np.array(f.step(m, q, self.geometry)).ravel()
+        m = np.array(_moment_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)).ravel()
         _, err, load = f.pose(m, q, self.geometry)
         if not (float(err) <= cosserat.TOLERANCE and float(load) <= cosserat.DIRECT_LOAD_LIMIT):
             m = continuation_solve(self.robot.n_sections, self.options["nodes"], q, self.geometry)[2]

@@ -29,6 +29,58 @@ def _buffer_call(function: ca.Function, q, geometry, n):
     return buf, ev, (q, geometry, T, J)
 
 
+# The rod model's mechanics for the benchmark: the octarm-like sag the calibration studies use
+# (weights 14/9/5 N/m, stiffness falling towards the tip), gravity across the arm's base axis.
+ROD_BENCH = {"bending_stiffness": (4.0, 2.0, 1.0), "linear_weight": (14.0, 9.0, 5.0),
+             "gravity_direction": (1.0, 0.0, 0.0)}
+
+
+def _interleaved(candidates: dict, rounds: int, batch: int) -> dict:
+    """{name: (wall summary, CPU summary)} per call, candidates timed in turn in every round."""
+    wall = {k: [] for k in candidates}
+    cpu = {k: [] for k in candidates}
+    for fn in candidates.values():
+        fn()  # warm up
+    for _ in range(rounds):
+        for k, fn in candidates.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(batch):
+                fn()
+            cpu[k].append((time.thread_time() - c0) / batch)
+            wall[k].append((time.perf_counter() - t0) / batch)
+    return {k: (summary(wall[k]), summary(cpu[k])) for k in candidates}
+
+
+def rod_rows(robot, q, quick: bool) -> dict:
+    """The rod model ("cosserat", self-weight and lateral gravity) per call, interleaved with the
+    plain CasADi call of the same Function (the baseline) and Allen's fk_jacobian (for scale)."""
+    import os
+
+    rod = make_model(robot, "cosserat", **ROD_BENCH)
+    allen = make_model(robot, "allen")
+    sym, geometry = rod.symbolic, rod.geometry
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    candidates = {
+        "casadi Function call, fk_jacobian (baseline)": lambda: sym.fk_jacobian(q, geometry),
+        f"fk ({rod.backend})": lambda: rod.fk(q),
+        f"fk_jacobian ({rod.backend})": lambda: rod.fk_jacobian(q),
+        "allen fk_jacobian (for scale)": lambda: allen.fk_jacobian(q),
+    }
+    rounds, batch = (5, 10) if quick else (20, 20)
+    stats = _interleaved(candidates, rounds, batch)
+    base = stats["casadi Function call, fk_jacobian (baseline)"][0]
+    print(f"\nrod model 'cosserat', {robot.n_sections} sections, nodes {rod.options['nodes']}, "
+          f"EI {ROD_BENCH['bending_stiffness']} N·m², w {ROD_BENCH['linear_weight']} N/m, gravity "
+          f"{ROD_BENCH['gravity_direction']}; {rounds} interleaved rounds of {batch} calls; load average {load:.2f}")
+    print(header() + "   (CPU median)")
+    out = {"load_average": load}
+    for k, (w, c) in stats.items():
+        print(format_row(f"cosserat: {k}" if "allen" not in k else k, w, baseline=base) +
+              f"   {c['median'] * 1e6:10.1f} us")
+        out[k] = {"wall": w, "cpu": c}
+    return out
+
+
 def run(args) -> dict:
     robot = load_robot(getattr(args, "robot", None) or "octarm")
     quick = getattr(args, "quick", False)
@@ -78,6 +130,7 @@ def run(args) -> dict:
         row["backend"] = model.backend
         results["per_call"][name] = row
         del keep
+    results["rod"] = rod_rows(robot, q, quick)
     print("\nno-compiler fallback per fk_jacobian, relative to " +
           ", ".join(f"{k}: {v['no_compiler_slowdown']:.1f}x slower than compiled, "
                     f"{v['casadi_call']['median'] / v['fk_jacobian_no_compiler']['median']:.1f}x faster than a "

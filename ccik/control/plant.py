@@ -37,6 +37,8 @@ def parse_plant(spec: str, robot: Robot) -> Model:
     (walker_frazelle), arc_length (jones), radius_scale, rest_length_scale."""
     name, _, rest = spec.partition(":")
     name = name.strip()
+    if name == "cosserat":
+        return _parse_rod_plant(rest, robot)
     if name not in MODEL_NAMES:
         raise ValueError(f"--plant: unknown model {name!r}; choose one of {', '.join(MODEL_NAMES)}")
     opts: dict = {}
@@ -66,3 +68,34 @@ def _model_options(name: str) -> tuple:
     import importlib
 
     return tuple(importlib.import_module(f"ccik.models.{name}").OPTIONS)
+
+
+# The rod plant's keys: SI values (N·m², N/m of rest length, N); per-section lists and vectors
+# separated by "/" (the comma separates keys), e.g.
+# "cosserat:bending_stiffness=4/2/1,linear_weight=14/9/5,gravity_direction=1/0/0".
+_ROD_KEYS = ("bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction", "tip_force", "nodes")
+
+
+def _parse_rod_plant(rest: str, robot: Robot) -> Model:
+    """'key=value,...' of the static rod plant (ccik/models/cosserat.py) → its model."""
+    opts: dict = {}
+    for item in filter(None, (s.strip() for s in rest.split(","))):
+        key, eq, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not eq:
+            raise ValueError(f"--plant: expected key=value, got {item!r}")
+        if key not in _ROD_KEYS:
+            raise ValueError(f"--plant: unknown option {key!r} for model cosserat; allowed: {', '.join(_ROD_KEYS)}")
+        try:
+            if key == "nodes":
+                opts[key] = int(value)
+            else:
+                numbers = [float(v) for v in value.split("/")]
+                opts[key] = numbers if len(numbers) > 1 or key in ("gravity_direction", "tip_force") else numbers[0]
+        except ValueError:
+            kind = "an integer" if key == "nodes" else "a number or numbers separated by '/'"
+            raise ValueError(f"--plant: {key} must be {kind}, got {value!r}") from None
+    try:
+        return make_model(robot, "cosserat", **opts)
+    except ValueError as exc:
+        raise ValueError(f"--plant cosserat: {exc}") from None

@@ -39,13 +39,17 @@ POISSON = 0.3  # default GJ = EI/(1 + ν), ν = 0.3 (isotropic, G = E/(2(1+ν)),
 DEFAULT_NODES = 8  # RK4 steps per section
 NEWTON_ITERATIONS = 8  # per load level, fixed (the compiled solve has no branches)
 # The load parameter Λ = (|F| + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
-# arc length) bounds the load's bending moment in units of EI/length. The direct solve (one
-# load level, from zero moment) is accepted only for Λ ≤ DIRECT_LOAD_LIMIT: beyond it Newton
-# can converge to another, unphysical equilibrium (a rod curled through its base). Larger loads
-# are applied in ceil(Λ/LOAD_STEP) equal levels, each solved from the last (load
+# arc length) bounds the load's bending moment in units of EI/length. One Newton solve from the
+# last level's moment is trusted for a load increment of at most Λ = 3: beyond it Newton can
+# converge to another, unphysical equilibrium (a rod curled through its base). The compiled
+# solve applies the load in COMPILED_LEVELS equal levels (3 Newton steps at each intermediate
+# one, NEWTON_ITERATIONS at the full load), so it is accepted for Λ ≤ DIRECT_LOAD_LIMIT. Larger
+# loads are applied in ceil(Λ/LOAD_STEP) equal levels, each solved from the last (load
 # continuation, which follows the branch that starts at the unloaded arc), up to
 # MAX_CONTINUATION_LEVELS; beyond that the solve fails with RodSolveError.
-DIRECT_LOAD_LIMIT = 3.0
+COMPILED_LEVELS = 3
+INTERMEDIATE_ITERATIONS = 3
+DIRECT_LOAD_LIMIT = 3.0 * COMPILED_LEVELS
 LOAD_STEP = 2.0
 MAX_CONTINUATION_LEVELS = 64
 # rad: the solve is accepted when the tip moment left, times arm length over the smallest EI,
@@ -421,12 +425,15 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
 
 
 def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int = NEWTON_ITERATIONS,
-                 n_sections: int | None = None):
-    """MX graph of the base moment: `levels` load levels (continuation), `iterations` Newton steps each."""
+                 n_sections: int | None = None, intermediate_iterations: int | None = None):
+    """MX graph of the base moment: `levels` equal load levels (continuation), `iterations`
+    Newton steps at the full load and `intermediate_iterations` (default the same) at the others,
+    which only start the next level."""
     m = ca.MX.zeros(3, 1)
     for k in range(1, levels + 1):
         P_k = P if k == levels else _scale_mx(P, n_sections, k / levels)
-        for _ in range(iterations):
+        its = iterations if k == levels or intermediate_iterations is None else intermediate_iterations
+        for _ in range(its):
             m = functions.step(m, q, P_k)
     return m
 

@@ -1,0 +1,46 @@
+"""Tracking a circle on a sagging arm: a constant-curvature controller against the rod model as
+the controller's model, with the rod as the plant (lengths-only feedback shows the model error)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.control import ResolvedRateController, load_trajectory, track
+from ccik.control.plant import parse_plant
+
+ROD = "cosserat:bending_stiffness=8/4/2,linear_weight=14/9/5,gravity_direction=0/0/1"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = ccik.load_robot("octarm")
+    return robot, load_trajectory("circle"), parse_plant(ROD, robot)
+
+
+def test_rod_plant_parses_with_per_section_values(setup):
+    robot, _, plant = setup
+    assert plant.name == "cosserat"
+    assert plant.options["bending_stiffness"] == (8.0, 4.0, 2.0)
+    assert plant.options["linear_weight"] == (14.0, 9.0, 5.0)
+    assert plant.options["gravity_direction"] == (0.0, 0.0, 1.0)
+    for spec, match in (("cosserat:stiffness=3", "unknown option 'stiffness'"),
+                        ("cosserat:bending_stiffness=-1", "bending_stiffness"),
+                        ("cosserat:bending_stiffness=1,gravity_direction=0/0/3", "gravity_direction"),
+                        ("cosserat:bending_stiffness=soft", "bending_stiffness must be a number")):
+        with pytest.raises(ValueError, match=match):
+            parse_plant(spec, robot)
+
+
+@pytest.mark.slow
+def test_rod_controller_tracks_a_sagging_arm_that_a_constant_curvature_controller_misses(setup):
+    robot, trajectory, plant = setup
+    errors = {}
+    for name, model in (("allen", ccik.make_model(robot, "allen")), ("cosserat", plant)):
+        controller = ResolvedRateController(model, trajectory.dt)
+        result = track(model, trajectory, controller, plant, tip_feedback=False)
+        errors[name] = result.summary(1.0)["rms_error_m"]
+    print("circle on the rod plant, lengths-only feedback, RMS tip error [m]:", errors)
+    assert errors["cosserat"] < 1e-4  # its own model: only the controller's own error
+    assert errors["allen"] > 100 * errors["cosserat"]  # the sag is the constant-curvature model's error
