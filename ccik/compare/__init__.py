@@ -72,6 +72,7 @@ class ComparisonResult:
     spans: WalkerFrazelleSpans | None = None
     jones_arcs: JonesArcLengths | None = None
     sensitivity: SensitivityStudy | None = None
+    gravity: "GravityStudy | None" = None  # the gravity hypothesis for CFG 1 (ccik.compare.gravity)
     runtime_s: float = 0.0
     machine: dict = field(default_factory=dict)
     robot_object: Robot | None = field(default=None, repr=False)  # the Robot compared
@@ -178,6 +179,10 @@ class ComparisonResult:
             d["jones_arc_lengths"] = vars(self.jones_arcs)
         if self.sensitivity is not None:
             d["sensitivity"] = self.sensitivity.to_dict()
+        if self.gravity is not None:
+            from .gravity import to_dict as gravity_dict
+
+            d["gravity_hypothesis"] = gravity_dict(self.gravity)
         from .differences import differences
 
         d["differences"] = [vars(s) for s in differences(self)]
@@ -258,7 +263,7 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
                    models=None, span="pi/3", jones_arc_length: str = "auto", jones_disks=JONES_DISK_COUNTS,
                    quick: bool = False, stability: bool = True, cost: bool = True, orders=None, distances=None,
                    variants: bool = True, sensitivity: bool = True, n_random: int = N_RANDOM,
-                   cost_rounds: int | None = None, progress=None) -> ComparisonResult:
+                   cost_rounds: int | None = None, progress=None, gravity: bool | None = None) -> ComparisonResult:
     """Run the comparison. robot/configs: objects, names or paths (default: the paper's
     configurations on the robot they name, octarm). measured: {name: (3,) [m]} or a CSV/TOML file;
     measured tips inside the configuration file are used too. models: names to compare (default
@@ -268,6 +273,8 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
     stability distances, fewer timing rounds, no Godage order study). orders: Godage orders to
     study (default 1–20; () to skip). n_random: random configurations for the cost table and the
     Walker–Frazelle spans (at least 1,000 unless quick). progress: callable taking one line of text.
+    gravity: the gravity hypothesis for the control configuration with the rod model
+    (ccik.compare.gravity; default: unless quick, for 3-section robots with a control group).
     """
     require("mpmath", "the 50-digit reference arc")
     from ..models.godage import check_options as check_godage
@@ -345,6 +352,15 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         result.sensitivity = sensitivity_study(robot, configs, lengths_of=configuration_lengths,
                                                options=options, names=[n for n in names if n in ("godage", "walker_frazelle")] or names,
                                                measured=tips or None)
+    if gravity is None:
+        gravity = not quick and robot.n_sections == 3 and any(g.control for g in configs.groups)
+    if gravity:
+        from .differences import PAPER_COLUMNS, PAPER_TABLE3_CM
+        from .gravity import gravity_study
+
+        say("gravity hypothesis: the rod model ('cosserat') sagging the unactuated arm by 3.3-3.6 cm")
+        result.gravity = gravity_study(robot, configs, lengths, accuracy.exact_tips,
+                                       dict(zip(PAPER_COLUMNS, PAPER_TABLE3_CM["allen"])), result.columns)
     result.runtime_s = time.perf_counter() - t_start
     return result
 

@@ -302,6 +302,9 @@ def differences_lines(result) -> list[str]:
         f"- {s.title}: {s.text}" for s in items]
 
 
+from .gravity import gravity_lines  # noqa: E402  (the rod model's section)
+
+
 def text_report(result, prose: bool = True) -> str:
     """Everything as plain-text tables (what `ccik compare` prints); prose=False leaves out the
     Findings and the differences (report.md gives them as text above its tables)."""
@@ -312,6 +315,7 @@ def text_report(result, prose: bool = True) -> str:
          f"models: " + ", ".join(result.label(m) for m in result.model_options)],
         configuration_lines(result), accuracy_lines(result), measured_lines(result), stability_lines(result),
         cost_lines(result), orders_lines(result), variants_lines(result), sensitivity_lines(result),
+        gravity_lines(getattr(result, "gravity", None)),
     ] + ([summary_lines(result), differences_lines(result)] if prose else [])
     return "\n\n".join("\n".join(s) for s in sections if s) + "\n"
 
