@@ -127,7 +127,7 @@ def calibrate(
 
     if parameters is None and data.tip_poses is not None:
         parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
-    layout = layout_for(robot, data.input_kind, parameters)  # per-muscle maps where selected
+    layout = layout_for(robot, data.input_kind, parameters, model=model)  # per-muscle maps where selected
     selected = layout.select(parameters)
     # Length data of an inextensible section fix its L0 (l1 + l2 + l3 = 3·L0 on every row): a
     # free rest_length there is set from the sums, not fitted; off-sum rows are refused.

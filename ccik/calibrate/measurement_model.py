@@ -102,12 +102,17 @@ class MeasurementFunctions:
     CasADi functions) when a compiler is available, else CasADi's virtual machine, mapped."""
 
     def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
-        kind = model_kind(robot, model, model_options)
         acts, disks = _structure(robot, layout)
         self.layout = layout
         self.n_parameters = len(layout)
-        structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
-        self._single, self._single_y, self._rotation = _build(*structure)
+        if model == "cosserat":
+            nodes, g0 = _rod_options(model_options, layout)
+            structure = ("cosserat", robot.n_sections, nodes, g0, acts, disks, tuple(layout.names), layout.inputs)
+            self._single, self._single_y, self._rotation = _build_rod(*structure[1:])
+        else:
+            kind = model_kind(robot, model, model_options)
+            structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
+            self._single, self._single_y, self._rotation = _build(*structure)
         self._batch = _compiled_batch(structure, self._single, self._single_y)
         self._mapped: dict = {}
 
@@ -172,6 +177,28 @@ def _build(kind, acts, disks, names, inputs):
     u = ca.SX.sym("inputs", n)
     rotation_guess = ca.SX.sym("rotation_guess", 9)  # column-major 3×3
     R_guess = ca.reshape(rotation_guess, 3, 3)
+    lengths, geometry = _lengths_and_geometry(theta, u, index, acts, disks, ns)
+    T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
+    base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
+    base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
+    marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
+    R_b = R_guess @ rotation_of_vector(base_r)
+    y = base_t + R_b @ (T[:3, 3] + T[:3, :3] @ marker)
+    J = ca.densify(ca.jacobian(y, theta))  # dense, so that generated C writes every entry
+    args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
+    with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
+    only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
+    # The marker frame's orientation (the tip frame turned by marker_rotation) and its derivative, for measured poses.
+    marker_r = ca.vertcat(*[theta[index[f"marker_rotation[{a}]"]] for a in "xyz"])
+    R_marker = ca.vec(R_b @ T[:3, :3] @ rotation_of_vector(marker_r))  # column-major
+    dR = ca.densify(ca.jacobian(R_marker, theta))
+    rotation = ca.Function("calibration_orientation_jacobian", args, [R_marker, dR], arg_names,
+                           ["marker_rotation", "d_marker_rotation_dtheta"])
+    return with_j, only_y, rotation
+
+
+def _lengths_and_geometry(theta, u, index, acts, disks, ns):
+    """(actuator lengths, geometry vector entries) as expressions of θ and the inputs u."""
     geometry, lengths = [], []
     for i in range(ns):
         L0 = theta[index[f"rest_length[{i}]"]]
@@ -197,20 +224,108 @@ def _build(kind, acts, disks, names, inputs):
                     power = power * x
                     ext = ext + value("coefficient", f"[{c}]") * power
                 lengths.append(L0 + ext)
-    T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
+    return lengths, geometry
+
+
+def _rod_options(model_options: dict, layout: ParameterLayout) -> tuple:
+    """(nodes, nominal gravity direction in the measurement frame) of a rod calibration; the
+    mechanics themselves are parameters (ccik.calibrate.parameters)."""
+    from ..models import cosserat
+
+    if layout.model != "cosserat":
+        raise ValueError("model 'cosserat': the parameter layout has no rod parameters (build it with "
+                         "layout_for(..., model='cosserat'))")
+    allowed = {"nodes", "gravity_direction"}
+    unknown = set(model_options) - allowed
+    if unknown:
+        raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for calibrating model 'cosserat' (allowed: "
+                         f"nodes, gravity_direction; the mechanics are parameters)")
+    nodes = model_options.get("nodes", cosserat.DEFAULT_NODES)
+    g0 = model_options.get("gravity_direction", (0.0, 0.0, -1.0))
+    cosserat.check_options(nodes=nodes, gravity_direction=g0)
+    g0 = np.asarray(g0, dtype=float)
+    return int(nodes), tuple(float(v) for v in g0 / np.linalg.norm(g0))
+
+
+def _tangent_basis(g0) -> tuple[np.ndarray, np.ndarray]:
+    g0 = np.asarray(g0, dtype=float)
+    helper = np.eye(3)[int(np.argmin(np.abs(g0)))]
+    e1 = np.cross(g0, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(g0, e1)
+
+
+@lru_cache(maxsize=16)
+def _build_rod(ns, nodes, g0, acts, disks, names, inputs):
+    """The measurement function of the rod model: the same y as _build, with the rod solved by
+    its fixed-iteration Newton solve and ∂y/∂θ by implicit differentiation at the solution
+    (∂m0/∂θ = −(∂r/∂m0)⁻¹·∂r/∂θ, r the tip moment)."""
+    from ..models import cosserat
+    from ..models.cosserat import MECHANICS_PER_SECTION, rod_functions, solve_moment
+
+    n = ACTUATORS_PER_SECTION * ns
+    index = {name: i for i, name in enumerate(names)}
+    theta = ca.SX.sym("theta", len(names))
+    u = ca.SX.sym("inputs", n)
+    rotation_guess = ca.SX.sym("rotation_guess", 9)
+    R_guess = ca.reshape(rotation_guess, 3, 3)
+    lengths, geometry = _lengths_and_geometry(theta, u, index, acts, disks, ns)
     base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
     base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
     marker = ca.vertcat(*[theta[index[f"marker_offset[{a}]"]] for a in "xyz"])
-    R_b = R_guess @ rotation_of_vector(base_r)
-    y = base_t + R_b @ (T[:3, 3] + T[:3, :3] @ marker)
-    J = ca.densify(ca.jacobian(y, theta))  # dense, so that generated C writes every entry
-    args, arg_names = [u, theta, rotation_guess], ["inputs", "theta", "rotation_guess"]
-    with_j = ca.Function("calibration_measurement_jacobian", args, [y, J], arg_names, ["y", "dy_dtheta"])
-    only_y = ca.Function("calibration_measurement", args, [y], arg_names, ["y"])
-    # The marker frame's orientation (the tip frame turned by marker_rotation) and its derivative, for measured poses.
     marker_r = ca.vertcat(*[theta[index[f"marker_rotation[{a}]"]] for a in "xyz"])
-    R_marker = ca.vec(R_b @ T[:3, :3] @ rotation_of_vector(marker_r))  # column-major
-    dR = ca.densify(ca.jacobian(R_marker, theta))
-    rotation = ca.Function("calibration_orientation_jacobian", args, [R_marker, dR], arg_names,
+    R_b = R_guess @ rotation_of_vector(base_r)
+    e1, e2 = _tangent_basis(g0)
+    g = ca.DM(g0) + theta[index["gravity_direction[a]"]] * ca.DM(e1) + theta[index["gravity_direction[b]"]] * ca.DM(e2)
+    g_base = R_b.T @ (g / ca.norm_2(g))  # gravity is a direction in the measurement frame
+    mech = []
+    for i in range(ns):
+        mech += [theta[index[f"bending_stiffness[{i}]"]], theta[index[f"linear_weight[{i}]"]],
+                 theta[index[f"torsional_stiffness[{i}]"]]]
+    force = ca.vertcat(*[theta[index[f"tip_force[{a}]"]] for a in "xyz"])
+    P = ca.vertcat(*geometry, *mech, g_base, force)
+    pre = ca.Function("rod_calibration_inputs", [u, theta, rotation_guess],
+                      [ca.vertcat(*lengths), P, base_t, ca.vec(R_b), marker, marker_r])
+    assert P.numel() == cosserat.parameter_count(ns) and MECHANICS_PER_SECTION == 3
+
+    f = rod_functions(ns, nodes)
+    U, TH, RG, M0 = ca.MX.sym("inputs", n), ca.MX.sym("theta", len(names)), ca.MX.sym("rotation_guess", 9), \
+        ca.MX.sym("m0", 3)
+    q, Pm, t_b, Rb_vec, mk, mk_r = pre(U, TH, RG)
+    Rb = ca.reshape(Rb_vec, 3, 3)
+    T_vec, err, load = f.pose(M0, q, Pm)
+    T = ca.reshape(T_vec, 4, 4).T
+    r = f.residual(M0, q, Pm)
+    y = t_b + Rb @ (T[:3, 3] + T[:3, :3] @ mk)
+    dm = -_inverse3_mx(ca.jacobian(r, M0)) @ ca.jacobian(r, TH)
+    J = ca.densify(ca.jacobian(y, TH) + ca.jacobian(y, M0) @ dm)
+    R_marker = ca.vec(Rb @ T[:3, :3] @ _rotation_of_vector_mx(mk_r))
+    dR = ca.densify(ca.jacobian(R_marker, TH) + ca.jacobian(R_marker, M0) @ dm)
+    inner = ca.Function("rod_calibration_at", [M0, U, TH, RG], [y, J, R_marker, dR, err, load])
+    q2, P2, *_ = pre(U, TH, RG)
+    m = solve_moment(f, q2, P2, levels=cosserat.COMPILED_LEVELS, n_sections=ns,
+                     intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
+    y_, J_, Rm_, dR_, err_, load_ = inner(m, U, TH, RG)
+    ok = ca.logic_and(err_ <= cosserat.TOLERANCE, load_ <= cosserat.DIRECT_LOAD_LIMIT)
+    nan = ca.DM.nan(1, 1)
+    y_ = ca.if_else(ok, y_, nan * ca.DM.ones(3, 1))
+    J_ = ca.if_else(ok, J_, nan * ca.DM.ones(3, len(names)))
+    args, arg_names = [U, TH, RG], ["inputs", "theta", "rotation_guess"]
+    with_j = ca.Function("calibration_rod_measurement_jacobian", args, [y_, J_], arg_names, ["y", "dy_dtheta"])
+    only_y = ca.Function("calibration_rod_measurement", args, [y_], arg_names, ["y"])
+    rotation = ca.Function("calibration_rod_orientation_jacobian", args, [Rm_, dR_], arg_names,
                            ["marker_rotation", "d_marker_rotation_dtheta"])
     return with_j, only_y, rotation
+
+
+def _inverse3_mx(A):
+    from ..models.cosserat import _inverse3
+
+    return _inverse3(A)
+
+
+def _rotation_of_vector_mx(w):
+    """exp([w]×) for an MX w (the marker rotation is small: the same series as rotation_of_vector)."""
+    w_s = ca.SX.sym("w", 3)
+    f = ca.Function("rotation_of_vector", [w_s], [rotation_of_vector(w_s)])
+    return f(w)

@@ -16,6 +16,19 @@ One flat vector θ holds every parameter a fit could touch, in SI units:
   orientation in the tip frame (a rotation vector; only measured poses see it, so it is in the
   default set only for pose data).
 
+The rod model ("cosserat") adds, in layouts built with model="cosserat":
+``bending_stiffness[i]`` EI [N·m²], ``linear_weight[i]`` w [N/m of rest length],
+``torsional_stiffness[i]`` the ratio GJ/EI [1], ``gravity_direction[a|b]`` [1] (the direction
+in the *measurement* frame, normalise(g0 + a·e1 + b·e2) with e1, e2 ⟂ g0: the tracker's frame is
+arbitrary and the base pose is fitted anyway) and ``tip_force[x|y|z]`` [N, base frame]. Its
+default set adds bending_stiffness, linear_weight, torsional_stiffness and gravity_direction.
+Without values in the robot file the nominal (initial guess) is w = ROD_GUESS_WEIGHT N/m per
+section and EI = w·L³/ROD_GUESS_SAG_DIVISOR (L the arm's rest length: a lateral sag of 2 % of L
+for a uniform cantilever), GJ/EI = 1/(1 + 0.3). Under self-weight alone the rod's shape depends
+on w/EI only (scaling both changes nothing), so only w/EI per section is identifiable: the
+identifiability analysis then fixes linear_weight[i] at its nominal value (it is ranked to be
+fixed before bending_stiffness) and reports it by name.
+
 Groups select several at once: rest_length, radius, offset, gain, coefficient,
 reference_pressure, muscle_gain, muscle_coefficient, muscle_reference_pressure, geometry,
 actuators, muscles (the three muscle groups), base_position, base_rotation, base_pose,
@@ -49,12 +62,18 @@ MUSCLE_GROUPS = ("muscle_gain", "muscle_coefficient", "muscle_reference_pressure
 _KIND = {"gain": "map", "coefficient": "map", "reference_pressure": "reference",
          "muscle_gain": "map", "muscle_coefficient": "map", "muscle_reference_pressure": "reference"}
 FRAME_GROUPS = ("base_position", "base_rotation", "marker_offset", "marker_rotation")
+ROD_GROUPS = ("bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction", "tip_force")
+ROD_DEFAULT = ("bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction")
+ROD_MODEL = "cosserat"
+ROD_GUESS_WEIGHT = 10.0  # [N/m]: the rod model's nominal weight per rest length without a file value
+ROD_GUESS_SAG_DIVISOR = 0.16  # EI = w·L³/0.16: wL⁴/(8·EI) = 2 % of L
 GROUPS = {
     "geometry": SECTION_GROUPS,
     "actuators": ACTUATOR_GROUPS,
     "muscles": MUSCLE_GROUPS,
     "base_pose": ("base_position", "base_rotation"),
     "all": SECTION_GROUPS + ACTUATOR_GROUPS + FRAME_GROUPS,
+    "mechanics": ROD_GROUPS,
 }
 DEFAULT_PARAMETERS = ("geometry", "actuators", "base_pose", "marker_offset")
 
@@ -63,7 +82,10 @@ DEFAULT_PARAMETERS = ("geometry", "actuators", "base_pose", "marker_offset")
 # the base frame's x axis, and a threshold pressure is what an extension at rest explains least.
 _PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation", "rest_length", "radius", "gain",
              "coefficient", "muscle_gain", "muscle_coefficient", "offset", "reference_pressure",
-             "muscle_reference_pressure")
+             "muscle_reference_pressure",
+             # the rod's: gravity's direction and EI are kept before w (only w/EI is identifiable
+             # under self-weight), GJ/EI and the tip force before w too
+             "gravity_direction", "bending_stiffness", "torsional_stiffness", "tip_force", "linear_weight")
 
 
 @dataclass(frozen=True)
@@ -89,6 +111,7 @@ class ParameterLayout:
 
     parameters: tuple[Parameter, ...]
     inputs: str
+    model: str | None = None  # "cosserat": the rod's parameters are in the layout
 
     @property
     def names(self) -> list[str]:
@@ -120,11 +143,12 @@ class ParameterLayout:
         """Indices of the parameters named by `selection` (names or groups, a string or a
         sequence; None for the default set). ValueError naming an unknown one."""
         if selection is None:
-            selection = DEFAULT_PARAMETERS
+            selection = DEFAULT_PARAMETERS + (ROD_DEFAULT if self.model == ROD_MODEL else ())
         if isinstance(selection, str):
             selection = [s.strip() for s in selection.split(",") if s.strip()]
         chosen: list[int] = []
-        base_groups = SECTION_GROUPS + ACTUATOR_GROUPS + MUSCLE_GROUPS + FRAME_GROUPS
+        base_groups = SECTION_GROUPS + ACTUATOR_GROUPS + MUSCLE_GROUPS + FRAME_GROUPS + \
+            (ROD_GROUPS if self.model == ROD_MODEL else ())
         for item in selection:
             if not isinstance(item, str):
                 raise ValueError(f"parameters: expected names, got {item!r}")
@@ -211,10 +235,11 @@ def per_muscle_kinds(robot: Robot, selection=None) -> dict[int, set]:
     return modes
 
 
-def layout_for(robot: Robot, inputs: str, selection=None) -> ParameterLayout:
+def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = None) -> ParameterLayout:
     """All parameters of `robot` for input kind "pressures" or "lengths". `selection` (the
     parameters to be fitted) decides which sections have per-muscle map parameters in place of
-    section-level ones (see the module docstring); None: only sections whose muscles differ."""
+    section-level ones (see the module docstring); None: only sections whose muscles differ.
+    model="cosserat" adds the rod's mechanical parameters."""
     total = sum(s.rest_length for s in robot.sections)
     params: list[Parameter] = []
     for i, s in enumerate(robot.sections):
@@ -239,7 +264,32 @@ def layout_for(robot: Robot, inputs: str, selection=None) -> ParameterLayout:
                                       ("marker_rotation", 1.0, math.pi, "rad")):
         for k, axis in enumerate(AXES):
             params.append(Parameter(f"{group}[{axis}]", group, -1, 0.0, scale, -bound, bound, unit, index=k))
-    return ParameterLayout(tuple(params), inputs)
+    if model == ROD_MODEL:
+        params += rod_parameters(robot)
+    return ParameterLayout(tuple(params), inputs, model if model == ROD_MODEL else None)
+
+
+def rod_parameters(robot: Robot) -> list[Parameter]:
+    """The rod model's mechanical parameters (module docstring), nominal from the robot file or
+    the documented initial guess."""
+    total = sum(s.rest_length for s in robot.sections)
+    out = []
+    for i, s in enumerate(robot.sections):
+        w = s.linear_weight if s.linear_weight is not None else ROD_GUESS_WEIGHT
+        ei = s.bending_stiffness if s.bending_stiffness is not None else \
+            max(w, ROD_GUESS_WEIGHT) * total ** 3 / ROD_GUESS_SAG_DIVISOR
+        out.append(Parameter(f"bending_stiffness[{i}]", "bending_stiffness", i, ei, ei, 1e-3 * ei, 1e3 * ei, "N·m²"))
+        w_scale = w if w > 0 else ROD_GUESS_WEIGHT
+        out.append(Parameter(f"linear_weight[{i}]", "linear_weight", i, w, w_scale, 0.0, 100.0 * w_scale, "N/m"))
+        out.append(Parameter(f"torsional_stiffness[{i}]", "torsional_stiffness", i, 1 / 1.3, 0.5, 0.05, 5.0, "1"))
+    for k, axis in enumerate(("a", "b")):
+        out.append(Parameter(f"gravity_direction[{axis}]", "gravity_direction", -1, 0.0, 0.5, -2.0, 2.0, "1", index=k))
+    weight = sum((s.linear_weight if s.linear_weight is not None else ROD_GUESS_WEIGHT) * s.rest_length
+                 for s in robot.sections)
+    for k, axis in enumerate(AXES):
+        out.append(Parameter(f"tip_force[{axis}]", "tip_force", -1, 0.0, 0.1 * weight, -10 * weight, 10 * weight, "N",
+                             index=k))
+    return out
 
 
 def _map_parameters(s, a, kind, prefix, where, i, j) -> list[Parameter]:
