@@ -100,7 +100,7 @@ def continuation_solve(n_sections: int, nodes: int, q, P):
     levels = max(2, math.ceil(load / cosserat.LOAD_STEP))
     if not math.isfinite(load) or levels > cosserat.MAX_CONTINUATION_LEVELS:
         raise RodSolveError(
-            f"model 'cosserat': load parameter Λ = (|F| + ΣW)·length²/EI_min = {load:.4g} is beyond what load "
+            f"model 'cosserat': load parameter Λ = (|F|₁ + ΣW)·length²/EI_min = {load:.4g} is beyond what load "
             f"continuation follows ({cosserat.MAX_CONTINUATION_LEVELS} levels of {cosserat.LOAD_STEP}); "
             f"actuator lengths {np.array2string(np.asarray(q), precision=6)}")
     T, J, err, _, m = continuation_function(n_sections, nodes, levels)(q, P)

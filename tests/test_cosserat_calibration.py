@@ -69,3 +69,20 @@ def test_rod_measurement_jacobian_matches_finite_differences(octarm, monkeypatch
     for k, q in enumerate(Q):
         expected = np.array([0, 0.05, 0]) + R0 @ model.fk(q)[:3, 3]
         assert np.abs(y[k] - expected).max() < 1e-12
+
+
+def test_rod_measurement_jacobian_is_finite_without_tip_force_or_load(octarm, monkeypatch):
+    """At zero tip force (the nominal) and at zero weight the parameter Jacobian is finite: the
+    solve's acceptance measures use 1-norms, whose derivative at 0 exists (a 2-norm's does not,
+    and reverse-mode AD multiplies it by a zero seed into NaN)."""
+    monkeypatch.setenv("CCIK_NO_COMPILE", "1")
+    lay = layout_for(octarm, "lengths", model="cosserat")
+    mf = MeasurementFunctions(octarm, "cosserat", {}, lay)
+    q = octarm.feasible_length_bounds.mean(axis=1)[None, :]
+    th = lay.nominal.copy()
+    _, J = mf.positions_and_jacobian(q, th, np.eye(3))
+    assert np.isfinite(J).all()
+    for i in range(3):
+        th[lay.index(f"linear_weight[{i}]")] = 0.0
+    _, J = mf.positions_and_jacobian(q, th, np.eye(3))
+    assert np.isfinite(J).all()

@@ -38,7 +38,7 @@ NAME = "cosserat"
 POISSON = 0.3  # default GJ = EI/(1 + ν), ν = 0.3 (isotropic, G = E/(2(1+ν)), J = 2I)
 DEFAULT_NODES = 8  # RK4 steps per section
 NEWTON_ITERATIONS = 8  # per load level, fixed (the compiled solve has no branches)
-# The load parameter Λ = (|F| + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
+# The load parameter Λ = (|F|₁ + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
 # arc length) bounds the load's bending moment in units of EI/length. One Newton solve from the
 # last level's moment is trusted for a load increment of at most Λ = 3: beyond it Newton can
 # converge to another, unphysical equilibrium (a rod curled through its base). The compiled
@@ -376,8 +376,10 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
     ei_min = lay.mech(P, 0)[0]
     for i in range(1, n_sections):
         ei_min = ca.fmin(ei_min, lay.mech(P, i)[0])
-    error = ca.norm_2(r) * length / ei_min
-    total = ca.norm_2(lay.tip_force(P))
+    # 1-norms (bounds of the 2-norms): |x| has a finite derivative at 0, √(x·x) does not, and
+    # reverse-mode derivatives of the pose multiply these outputs' partials by a zero seed
+    error = ca.sum1(ca.fabs(r)) * length / ei_min
+    total = ca.sum1(ca.fabs(lay.tip_force(P)))
     for i in range(n_sections):
         total = total + lay.mech(P, i)[1] * P[GEOMETRY_PER_SECTION * i]
     load = total * length ** 2 / ei_min
