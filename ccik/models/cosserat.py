@@ -37,18 +37,18 @@ from .arc import SectionGeometry
 NAME = "cosserat"
 POISSON = 0.3  # default GJ = EI/(1 + ν), ν = 0.3 (isotropic, G = E/(2(1+ν)), J = 2I)
 DEFAULT_NODES = 8  # RK4 steps per section
-NEWTON_ITERATIONS = 8  # per load level, fixed (the compiled solve has no branches)
+NEWTON_ITERATIONS = 5  # at the full load (and per continuation level), fixed: the compiled solve has no branches
 # The load parameter Λ = (|F|₁ + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
 # arc length) bounds the load's bending moment in units of EI/length. One Newton solve from the
 # last level's moment is trusted for a load increment of at most Λ = 3: beyond it Newton can
 # converge to another, unphysical equilibrium (a rod curled through its base). The compiled
-# solve applies the load in COMPILED_LEVELS equal levels (3 Newton steps at each intermediate
+# solve applies the load in COMPILED_LEVELS equal levels (2 Newton steps at each intermediate
 # one, NEWTON_ITERATIONS at the full load), so it is accepted for Λ ≤ DIRECT_LOAD_LIMIT. Larger
 # loads are applied in ceil(Λ/LOAD_STEP) equal levels, each solved from the last (load
 # continuation, which follows the branch that starts at the unloaded arc), up to
 # MAX_CONTINUATION_LEVELS; beyond that the solve fails with RodSolveError.
 COMPILED_LEVELS = 3
-INTERMEDIATE_ITERATIONS = 3
+INTERMEDIATE_ITERATIONS = 2
 DIRECT_LOAD_LIMIT = 3.0 * COMPILED_LEVELS
 LOAD_STEP = 2.0
 MAX_CONTINUATION_LEVELS = 64
