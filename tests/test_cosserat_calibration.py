@@ -86,3 +86,25 @@ def test_rod_measurement_jacobian_is_finite_without_tip_force_or_load(octarm, mo
         th[lay.index(f"linear_weight[{i}]")] = 0.0
     _, J = mf.positions_and_jacobian(q, th, np.eye(3))
     assert np.isfinite(J).all()
+
+
+@pytest.mark.slow
+def test_rod_calibration_fits_rod_data_that_the_arc_cannot(octarm):
+    """Synthetic data from a sagging rod (EI 8/4/2 N·m², 14/9/5 N/m, gravity tilted 37° from the
+    base axis, perturbed geometry, 0.3 mm noise): the rod model fits it from its documented
+    initial guess to near the noise floor, the exact arc does not; under self-weight the weights
+    are not identifiable beside EI and are reported fixed by name."""
+    from ccik.calibrate import synthetic_measurements
+    from ccik.calibrate.fit import calibrate
+
+    syn = synthetic_measurements(octarm, n_samples=60, noise=3e-4, seed=1, truth_model="cosserat",
+                                 truth_options=dict(bending_stiffness=[8.0, 4.0, 2.0], linear_weight=[14.0, 9.0, 5.0],
+                                                    gravity_direction=(0.6, 0.0, -0.8)))
+    rod = calibrate(octarm, syn.measurements, model="cosserat", cv_folds=3, time_limit=300)
+    arc = calibrate(octarm, syn.measurements, model="allen", cv_folds=3)
+    print(f"held-out RMS: rod {rod.cv_rms * 1e3:.3f} mm, arc {arc.cv_rms * 1e3:.3f} mm, noise floor "
+          f"{syn.noise_rms * 1e3:.3f} mm")
+    assert rod.cv_rms <= 0.2 * arc.cv_rms
+    assert rod.cv_rms <= 2.5 * syn.noise_rms
+    fixed = set(rod.identifiability.unidentifiable)
+    assert {"linear_weight[0]", "linear_weight[1]", "linear_weight[2]"} <= fixed

@@ -23,7 +23,7 @@ in the *measurement* frame, normalise(g0 + a·e1 + b·e2) with e1, e2 ⟂ g0: th
 arbitrary and the base pose is fitted anyway) and ``tip_force[x|y|z]`` [N, base frame]. Its
 default set adds bending_stiffness, linear_weight, torsional_stiffness and gravity_direction.
 Without values in the robot file the nominal (initial guess) is w = ROD_GUESS_WEIGHT N/m per
-section and EI = w·L³/ROD_GUESS_SAG_DIVISOR (L the arm's rest length: a lateral sag of 2 % of L
+section and EI = w·L³/ROD_GUESS_SAG_DIVISOR (L the arm's rest length: a lateral sag of 10 % of L
 for a uniform cantilever), GJ/EI = 1/(1 + 0.3). Under self-weight alone the rod's shape depends
 on w/EI only (scaling both changes nothing), so only w/EI per section is identifiable: the
 identifiability analysis then fixes linear_weight[i] at its nominal value (it is ranked to be
@@ -66,7 +66,7 @@ ROD_GROUPS = ("bending_stiffness", "linear_weight", "torsional_stiffness", "grav
 ROD_DEFAULT = ("bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction")
 ROD_MODEL = "cosserat"
 ROD_GUESS_WEIGHT = 10.0  # [N/m]: the rod model's nominal weight per rest length without a file value
-ROD_GUESS_SAG_DIVISOR = 0.16  # EI = w·L³/0.16: wL⁴/(8·EI) = 2 % of L
+ROD_GUESS_SAG_DIVISOR = 0.8  # EI = w·L³/0.8: wL⁴/(8·EI) = 10 % of L
 GROUPS = {
     "geometry": SECTION_GROUPS,
     "actuators": ACTUATOR_GROUPS,
