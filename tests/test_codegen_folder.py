@@ -287,8 +287,32 @@ def test_force_with_a_folder_at_a_file_name_writes_nothing(allen, tmp_path):
     with pytest.raises(FolderNotOwnedError, match="ccik_ik.c.*folder"):
         codegen.generate(allen, out, what="fk,jacobian,ik", force=True)
     assert _snapshot(out) == before  # no partial write, manifest unchanged
-    assert sorted(p.name for p in out.iterdir() if p.name.endswith(".ccik-tmp")) == []
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".ccik-tmp")) == []
     assert (out / "ccik_ik.c").is_dir()
+
+
+@pytest.mark.parametrize("link", ["hard", "symbolic"])
+def test_no_write_follows_a_link_at_any_name_in_the_folder(allen, tmp_path, link):
+    """Links at a product's name or at any temporary name ccik could use: the linked file keeps
+    its bytes, with and without force."""
+    out = tmp_path / "gen"
+    codegen.generate(allen, out, what="fk,jacobian")
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious\n")
+    names = [".main.c.ccik-tmp", ".ccik-tmp-abcd1234.tmp", "main.c"]
+    for name in names:
+        (out / name).unlink(missing_ok=True)
+        if link == "hard":
+            (out / name).hardlink_to(precious)
+        else:
+            (out / name).symlink_to(precious)
+    for force in (False, True):
+        try:
+            codegen.generate(allen, out, what="fk,jacobian", force=force)
+        except FolderNotOwnedError:
+            pass
+        assert precious.read_text() == "precious\n"
+    assert not (out / "main.c").is_symlink() and (out / "main.c").read_text() != "precious\n"
 
 
 # --- CLI messages (tester items 6, 7, 13) ------------------------------------------------------

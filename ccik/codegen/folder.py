@@ -28,14 +28,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
 from ..errors import CcikError
+from ..outputs import TEMP_PREFIX, atomic_write_bytes, atomic_write_text
 
 MANIFEST = "ccik_codegen.json"
 BUILD_DIR = ".build"
-TMP_SUFFIX = ".ccik-tmp"  # a file being written (left only by an interrupted run)
+# a file being written, as ccik.outputs names it (left only by an interrupted run)
+_TEMP_FILE = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp")
 # Products of the generated Makefile besides the objects (SOURCES:.c=.o).
 MAKE_PRODUCTS = ("libccik.a", "example")
 # Every generated source an older ccik (manifest without "files") could have written. Its
@@ -152,7 +155,7 @@ def mark_build_dir(build_dir: Path) -> None:
     fresh = not build_dir.exists()
     build_dir.mkdir(exist_ok=True)
     if fresh:
-        (build_dir / BUILD_MARKER).write_text("created by ccik.codegen.load; ccik codegen may delete this folder\n")
+        atomic_write_text(build_dir / BUILD_MARKER, "created by ccik.codegen.load; ccik codegen may delete this folder\n")
 
 
 def check_out_dir(out_dir) -> Path:
@@ -200,7 +203,7 @@ def plan(out: Path, files: dict[str, bytes], sources, force: bool = False) -> tu
                 stale.append(name)
         elif manifest is not None and name in products and is_build_product(path):
             remove.append(name)
-        elif manifest is not None and name.endswith(TMP_SUFFIX) and _regular(path):
+        elif manifest is not None and _TEMP_FILE.fullmatch(name) and _regular(path):
             remove.append(name)
         else:
             foreign.append(name)
@@ -238,15 +241,8 @@ def write(out: Path, files: dict[str, bytes], stale, remove) -> list[str]:
     except OSError as exc:
         raise ValueError(f"out_dir {out} cannot be created: {exc.strerror or exc}") from None
     order = [n for n in files if n != MANIFEST] + ([MANIFEST] if MANIFEST in files else [])
-    for name in order:
-        tmp = out / f".{name}{TMP_SUFFIX}"
-        try:
-            tmp.write_bytes(files[name])
-            os.replace(tmp, out / name)
-        except BaseException:
-            if tmp.is_file() and not tmp.is_symlink():
-                tmp.unlink()
-            raise
+    for name in order:  # each a new file renamed into place: a link at its name is replaced
+        atomic_write_bytes(out / name, files[name])
     removed = []
     for name in list(stale) + list(remove):
         path = out / name
