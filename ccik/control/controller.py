@@ -136,7 +136,7 @@ class ResolvedRateController:
 
     _OPTIONS = ("gain", "orientation_gain", "position_weight", "orientation_weight", "damping",
                 "rest_weight", "q_rest", "solver", "solver_options", "limits", "constraints", "secondary",
-                "posture_gain", "time_limit")
+                "posture_gain", "time_limit", "tasks")
 
     def __init__(self, model: Model, dt: float, **options):
         if not isinstance(model, Model):
@@ -182,6 +182,11 @@ class ResolvedRateController:
         limits = robot_limits(self.robot) if limits is None else list(limits)
         extra = options.get("constraints") or []
         extra = [extra] if isinstance(extra, Limit) else list(extra)
+        # tasks= or configuration-dependent limits (ccik.control.assemble): the stage driver
+        # (ccik.control.stages) replaces `step`; without them nothing below changes.
+        tasks = options.get("tasks")
+        climits = [c for c in extra if not isinstance(c, Limit)]
+        extra = [c for c in extra if isinstance(c, Limit)]
         self.limits = LimitSet(limits + extra, n, dt)
         L = self.limits
         half = np.minimum(L.rate_hi, -L.rate_lo)
@@ -274,6 +279,16 @@ class ResolvedRateController:
                 self.backend = QpsolversBackend(solver, n, self.scale, self.time_limit, **sopts)
                 self._posture_backend = self.backend
         self._no_groups = not L.groups
+        if tasks is not None or climits:
+            from .native import load_library
+            from .stages import StageController
+            from .tasks import Posture, TipPosition
+
+            if tasks is None:
+                tasks = [TipPosition(weight=self.weights.position_weight),
+                         Posture(self.weights.q_rest, self.weights.rest_weight, self.weights.posture_gain)]
+            self._stages = StageController(self, tasks, climits, load_library() if model._kernels is not None else None)
+            self.step = self._stages.step
         self._dynamic = bool(L.dynamic) and not self._rates_in_c  # rate box rewritten from Python per step
         # The settings' arrays too are fixed (the compiled step holds its own copies: an edit in
         # place would change the Python backends only).

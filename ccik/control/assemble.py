@@ -1,0 +1,175 @@
+"""Tasks + limits → each lexicographic stage's QP data, as ONE CasADi Function.
+
+Decision variable δq [m] (q⁺ = q + δq), period dt [s]. For the tasks of stage k (same priority),
+with e_i(q; p_i) their errors, J_i = ∂e_i/∂q (CasADi AD), W_i their weights, K_i their gains and
+f_i their feed-forwards:
+
+    stage k:  min ½ Σ_i ‖J_i δq + dt·(K_i e_i + f_i)‖²_{W_i} + ½λ‖δq‖²
+              ⇒ H_k = Σ J_iᵀ W_i J_i + λI,   g_k = dt·Σ J_iᵀ W_i (K_i e_i + f_i)
+    subject to (every stage)
+              lo ≤ δq ≤ hi                          box (ccik.control.limits.LimitSet.delta_bounds)
+              S δq = t                              inextensible sums (LimitSet.sum_targets)
+              r_lo ≤ C δq ≤ r_hi                    user rows (LimitSet.row_bounds)
+              ∇h_j·δq ≥ −γ_j h_j                    configuration-dependent limits (velocity damper)
+              J_i δq = J_i δq_m*  for every task i of every stage m < k (its optimal value kept)
+
+The box, sum targets and row bounds are evaluated by LimitSet (one statement of those formulas)
+and enter the Function as limit parameters; the configuration-dependent rows are evaluated
+symbolically here. The equality rows of earlier stages are appended by the stage driver
+(ccik.control.stages), which solves each stage with the exact dense QP (csrc/ccik_qp.c).
+
+A configuration-dependent limit (`ConfigurationLimit`) gives h(q; p) = d(q; p) − δ(q; p) − d_min
+≥ 0 where d is differentiable and δ ≥ 0 an inflation (e.g. the gap between sample points), held
+constant over the step: its row is ∇d·δq ≥ −γ·h (the linearisation of h(q⁺) ≥ (1 − γ)·h). The
+stage driver then checks the true h(q⁺) and tightens the rows where curvature ate into them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .tasks import Chain, Task
+
+
+class ConfigurationLimit:
+    """A limit h(q; p) ≥ 0 that depends on the configuration, evaluated every step.
+
+    Subclasses set `n_parameters`, fill `self.parameters` (runtime values) and define
+    `margins(chain, p) -> (d, inflation, labels)`: d (m,) a CasADi expression differentiated
+    for the rows, inflation (m,) ≥ 0 not differentiated (held over the step), labels m strings
+    naming each row ("obstacle 2 section 1"). h = d − inflation − min_distance.
+    gain γ ∈ (0, 1]: the fraction of the remaining margin a step may use.
+    """
+
+    n_parameters: int = 0
+    name: str = "limit"
+
+    def __init__(self, min_distance: float = 0.0, gain: float = 0.5):
+        from ..inputs import positive_number
+
+        self.min_distance = positive_number(f"{type(self).__name__}.min_distance", min_distance, allow_zero=True,
+                                            unit="m")
+        g = positive_number(f"{type(self).__name__}.gain", gain)
+        if g > 1:
+            raise ValueError(f"{type(self).__name__}.gain must be in (0, 1] (the fraction of the margin one step "
+                             f"may use), got {gain!r}")
+        self.gain = g
+        self.parameters = np.zeros(self.n_parameters)
+
+    def bind(self, chain: Chain) -> None:
+        """Check the limit against the robot (called once, when the controller is built)."""
+
+    def margins(self, chain: Chain, p: ca.SX):
+        raise NotImplementedError
+
+
+@dataclass
+class Assembly:
+    """The assembled Function and its layout.
+
+    function: (q (n), task_params, limit_params, dt) →
+        for each stage k: H_k (n×n), g_k (n), J_k (m_k×n);
+        then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), C (m_c×n), c_lo (m_c), c_hi (m_c), h (m_h).
+    margin: (q, limit_params) → h (m_h), the configuration-dependent margins alone (the check).
+    """
+
+    function: ca.Function
+    margin: ca.Function
+    stages: list  # per stage, the tasks
+    task_slices: list  # per task, slice of e
+    param_slices: list  # per task, (slice of its target, slice of its feed-forward) in task_params
+    n_task_params: int
+    limit_param_layout: dict  # name → slice in limit_params
+    n_limit_params: int
+    row_labels: list  # labels of the configuration-dependent rows (after the user rows in C)
+    n_user_rows: int
+    n_eq: int
+
+
+def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit], damping: float,
+             default_gain: float) -> Assembly:
+    """Build the stage Function for `model`, `tasks`, the LimitSet `limits` and the
+    configuration-dependent limits `climits`; damping λ [1/m²]; default_gain [1/s] for tasks
+    without their own."""
+    n = model.n_actuators
+    q = ca.SX.sym("q", n)
+    dt = ca.SX.sym("dt")
+    chain = Chain(model, q)
+    for i, t in enumerate(tasks):
+        if not isinstance(t, Task):
+            raise ValueError(f"tasks[{i}] must be a ccik.control.tasks.Task, got {type(t).__name__}")
+        if hasattr(t, "bind"):
+            t.bind(chain)
+    # task parameters: per task its target then its feed-forward
+    slices, off = [], 0
+    for t in tasks:
+        a = slice(off, off + t.n_parameters)
+        off += t.n_parameters
+        b = slice(off, off + t.size)
+        off += t.size
+        slices.append((a, b))
+    p_task = ca.SX.sym("task_params", off)
+    errors, jacs = [], []
+    for i, (t, (a, b)) in enumerate(zip(tasks, slices)):
+        e = t.error(chain, p_task[a])
+        if not isinstance(e, (ca.SX, ca.MX, ca.DM)) or e.shape != (t.size, 1):
+            raise ValueError(f"tasks[{i}] ({type(t).__name__}).error must return a CasADi ({t.size}, 1) column, "
+                             f"got {getattr(e, 'shape', type(e).__name__)}")
+        errors.append(ca.SX(e))
+        jacs.append(ca.jacobian(errors[-1], q))
+    priorities = sorted({t.priority for t in tasks})
+    stages = [[i for i, t in enumerate(tasks) if t.priority == pr] for pr in priorities]
+    outs, names = [], []
+    for k, members in enumerate(stages):
+        H = damping * ca.SX.eye(n)
+        g = ca.SX.zeros(n)
+        for i in members:
+            t, (a, b) = tasks[i], slices[i]
+            K = default_gain if t.gain is None else t.gain
+            W = ca.DM(t.weight)
+            v = dt * (K * errors[i] + p_task[b])
+            WJ = ca.diag(W) @ jacs[i]
+            H += jacs[i].T @ WJ
+            g += WJ.T @ v
+        outs += [H, g, ca.vertcat(*[jacs[i] for i in members])]
+        names += [f"H{k}", f"g{k}", f"J{k}"]
+    # limit parameters: LimitSet's box, sum targets and row bounds, then each limit's own
+    m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
+    layout, off = {}, 0
+    for name, size in (("lo", n), ("hi", n), ("t", m_eq), ("r_lo", m_u), ("r_hi", m_u)):
+        layout[name] = slice(off, off + size)
+        off += size
+    for j, lim in enumerate(climits):
+        if not isinstance(lim, ConfigurationLimit):
+            raise ValueError(f"constraints: {type(lim).__name__} is neither a Limit nor a ConfigurationLimit")
+        lim.bind(chain)
+        layout[j] = slice(off, off + lim.n_parameters)
+        off += lim.n_parameters
+    p_lim = ca.SX.sym("limit_params", off)
+    d_rows, h_rows, gam, labels = [], [], [], []
+    for j, lim in enumerate(climits):
+        d, infl, lab = lim.margins(chain, p_lim[layout[j]])
+        if d.shape[0] != len(lab) or infl.shape[0] != len(lab):
+            raise ValueError(f"constraints[{j}] ({type(lim).__name__}).margins: d, inflation and labels differ in length")
+        d_rows.append(d)
+        h_rows.append(d - infl - lim.min_distance)
+        gam += [lim.gain] * len(lab)
+        labels += list(lab)
+    h = ca.vertcat(*h_rows) if h_rows else ca.SX.zeros(0, 1)
+    Cd = ca.jacobian(ca.vertcat(*d_rows), q) if d_rows else ca.SX.zeros(0, n)
+    C = ca.vertcat(ca.SX(ca.DM(limits.C)), Cd) if m_u else Cd
+    c_lo = ca.vertcat(p_lim[layout["r_lo"]], -ca.DM(gam) * h) if gam else p_lim[layout["r_lo"]]
+    c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
+    outs += [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]], C, c_lo, c_hi, h]
+    names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h"]
+    f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
+    margin = ca.Function("ccik_margins", [q, p_lim], [h], ["q", "limit_params"], ["h"])
+    off_e, task_slices = 0, []
+    for t in tasks:
+        task_slices.append(slice(off_e, off_e + t.size))
+        off_e += t.size
+    return Assembly(f, margin, [[tasks[i] for i in s] for s in stages], task_slices, slices, p_task.shape[0],
+                    layout, off, labels, m_u, m_eq)

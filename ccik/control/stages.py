@@ -1,0 +1,294 @@
+"""The generic lexicographic stage driver over assembled stage data (ccik.control.assemble).
+
+Per step: evaluate the assembled Function once at (q, task parameters, limit parameters, dt);
+solve stage 0 with the exact dense QP (csrc/ccik_qp.c, through the default step's library); for
+each later stage add the earlier stages' task rows as equalities J δq = J δq* (their optimal
+values kept, so a later stage never biases an earlier one that was solved), solve again; project
+the result onto the box and the sums (ccik.control.limits.project); then check the
+configuration-dependent margins h(q⁺) and tighten the violated rows (re-solve), or shorten the
+step, until h(q⁺) ≥ min(0, h(q)) on every row. Each stage's QP is the scaled problem every
+backend of the default controller receives (ccik.control.qp.scaled_problem).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import SingularConfigurationError
+from .assemble import Assembly, assemble
+from .controller import ControlStep, norm3
+from .formulation import QP
+from .limits import project
+from .qp import scaled_problem
+from .reference import Reference, as_reference
+from .tasks import TipPointing, TipPose, TipPosition
+
+TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows before the step is shortened
+SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
+
+
+@dataclass(slots=True)
+class TaskStep(ControlStep):
+    """ControlStep of a controller built with tasks= or configuration-dependent constraints.
+
+    error / position_error / orientation_error: of the tip task (the first Tip* task; NaN if none).
+    task_errors: each task's error at q (in the order given). stages_solved: how many stages
+    were solved and applied. limited: (stage, labels of the limits active at its optimum), for
+    each stage where an inequality was active ("length bound a3", "rate limit a0", "row 1",
+    "obstacle 2 section 1 segment 4"). margin: min over the configuration-dependent rows of
+    h(q⁺) [m] (the certified clearance beyond min_distance), None without such rows.
+    shortened: the fraction of the solved step commanded (1: the full step)."""
+
+    task_errors: list = field(default_factory=list)
+    stages_solved: int = 0
+    limited: list = field(default_factory=list)
+    margin: float | None = None
+    shortened: float = 1.0
+
+
+class QPBinding:
+    """ccik_qp_solve_ex of the default step's library (native.load_library), with buffers."""
+
+    def __init__(self, lib, n: int):
+        self.f = lib.ccik_qp_solve_ex
+        P, I = ctypes.c_void_p, ctypes.c_int
+        self.f.argtypes = [I, I, I] + [P] * 10 + [P, P, P, I, P, P, I]
+        self.f.restype = ctypes.c_int
+        lib.ccik_qp_work_size.restype = lib.ccik_qp_iwork_size.restype = ctypes.c_size_t
+        lib.ccik_qp_work_size.argtypes = lib.ccik_qp_iwork_size.argtypes = [I, I, I]
+        self.lib, self.n = lib, n
+        self.x = np.zeros(n)
+        self.info = np.zeros(4, np.intc)
+        self._sizes = None
+
+    def solve(self, P, c, lb, ub, A, b, G, r_lo, r_hi):
+        n = self.n
+        me = 0 if A is None else A.shape[0]
+        mi = 0 if G is None else G.shape[0]
+        if self._sizes != (me, mi):
+            self.work = np.zeros(self.lib.ccik_qp_work_size(n, me, mi))
+            self.iwork = np.zeros(self.lib.ccik_qp_iwork_size(n, me, mi), np.intc)
+            self.active = np.zeros(n + mi, np.intc)
+            self._sizes = (me, mi)
+        arrs = [np.ascontiguousarray(a, dtype=float) if a is not None else None
+                for a in (P, c, lb, ub, A, b, G, r_lo, r_hi)]
+        ptr = [None if a is None else a.ctypes.data for a in arrs]
+        st = self.f(n, me, mi, *ptr, self.x.ctypes.data, self.info.ctypes.data, self.work.ctypes.data,
+                    self.iwork.ctypes.data, 0, None, self.active.ctypes.data, 0)
+        return self.x.copy(), int(st), int(self.info[1]), self.active.copy()
+
+
+class StageController:
+    """The step of ResolvedRateController(model, dt, tasks=[...], constraints=[...])."""
+
+    def __init__(self, ctrl, tasks, climits, lib):
+        self.ctrl, self.model, self.n = ctrl, ctrl.model, ctrl.n
+        if lib is None:
+            raise ValueError("tasks= and configuration-dependent constraints need the compiled QP (csrc/ccik_qp.c): "
+                             "no C compiler was found (or CCIK_NO_COMPILE is set)")
+        w = ctrl.weights
+        self.tasks = list(tasks)
+        self.climits = list(climits)
+        self.assembly: Assembly = assemble(self.model, self.tasks, ctrl.limits, self.climits, w.damping, w.gain)
+        self.qp = QPBinding(lib, self.n)
+        self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
+        a = self.assembly
+        self._f = a.function
+        self._margin = a.margin
+        self._p_task = np.zeros(a.n_task_params)
+        self._p_lim = np.zeros(a.n_limit_params)
+
+    # --- parameters ------------------------------------------------------------------
+    def _load_parameters(self, q):
+        a, L = self.assembly, self.ctrl.limits
+        for t, (s_target, s_ff) in zip(self.tasks, a.param_slices):
+            self._p_task[s_target] = t.target
+            self._p_task[s_ff] = t.feedforward
+        box = L.delta_bounds(q).copy()
+        lay = a.limit_param_layout
+        self._p_lim[lay["lo"]], self._p_lim[lay["hi"]] = box[0], box[1]
+        t = L.sum_targets(q, box) if L.S.shape[0] else L.b
+        self._p_lim[lay["t"]] = t
+        if L.C.shape[0]:
+            self._p_lim[lay["r_lo"]], self._p_lim[lay["r_hi"]] = L.row_bounds(q, box)
+        for j, lim in enumerate(self.climits):
+            self._p_lim[lay[j]] = lim.parameters
+        return box, t
+
+    def set_reference(self, reference) -> None:
+        """The tip task's target from a position (3,), a pose (4, 4) or a Reference."""
+        if self.tip is None:
+            raise ValueError("step(q, reference): no tip task (TipPosition, TipPose or TipPointing) among tasks=; "
+                             "call step(q) after setting the tasks' targets")
+        ref = reference if isinstance(reference, Reference) else as_reference(reference)
+        if isinstance(self.tip, TipPosition):
+            self.tip.set_target(ref.position, ref.velocity)
+        elif isinstance(self.tip, TipPose):
+            if ref.orientation is None:
+                raise ValueError("reference: the tip task is a TipPose, give a pose (4, 4) or a Reference with orientation")
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = ref.orientation, ref.position
+            self.tip.set_target(T, ref.velocity, ref.angular_velocity)
+        else:
+            if ref.orientation is None:
+                raise ValueError("reference: the tip task is a TipPointing, give a pose (4, 4) or a Reference with orientation")
+            self.tip.set_target(ref.orientation[:, 2])
+
+    # --- one step --------------------------------------------------------------------
+    def step(self, q, reference=None, tip_pose=None) -> TaskStep:
+        """One step from q [m]; with `reference` the tip task's target is set first."""
+        ctrl = self.ctrl
+        if tip_pose is not None:
+            raise ValueError("tip_pose is not supported with tasks= yet")
+        q = ctrl._check_q(q)
+        if reference is not None:
+            self.set_reference(reference)
+        with ctrl._lock:
+            return self._step(q)
+
+    def _evaluate(self, q, c_lo_extra=None):
+        out = self._f(q, self._p_task, self._p_lim, ctrl_dt(self.ctrl))
+        return [np.array(o) for o in out]
+
+    def _step(self, q) -> TaskStep:
+        t0 = time.perf_counter()
+        ctrl, a, n = self.ctrl, self.assembly, self.n
+        L = ctrl.limits
+        box, t_sum = self._load_parameters(q)
+        try:
+            out = self._evaluate(q)
+            ok = all(np.all(np.isfinite(o)) for o in out[:3 * len(a.stages) + 1])
+        except (SingularConfigurationError, RuntimeError, ValueError):
+            ok, out = False, None
+        ns = len(a.stages)
+        h = None
+        if out is not None:
+            e_all = out[3 * ns].ravel()
+            lb, ub, b_eq, C, c_lo, c_hi, h = out[3 * ns + 1:]
+            lb, ub, b_eq, c_lo, c_hi, h = (v.ravel() for v in (lb, ub, b_eq, c_lo, c_hi, h))
+        task_errors = [e_all[s].copy() for s in a.task_slices] if out is not None else \
+            [np.full(t.size, np.nan) for t in self.tasks]
+        status, iters, solved, limited, dq = "model_error", 0, 0, [], np.zeros(n)
+        alpha, margin = 1.0, None
+        if ok:
+            m_h = h.shape[0]
+            extra = np.zeros(m_h)  # tightening of the configuration-dependent rows' lower bounds
+            for _ in range(TIGHTEN_ROUNDS + 1):
+                lo_now = c_lo.copy()
+                if m_h:
+                    lo_now[a.n_user_rows:] += extra
+                dq_s, status, it, solved, limited = self._solve_stages(out, lb, ub, b_eq, C, lo_now, c_hi, q, box)
+                iters += it
+                if status != "solved":
+                    break
+                dq = project(dq_s, box, L.groups, t_sum) if L.groups else np.minimum(np.maximum(dq_s, box[0]), box[1])
+                if not m_h:
+                    break
+                h_next = np.array(self._margin(q + dq, self._p_lim)).ravel()
+                need = np.minimum(h, 0.0)
+                bad = h_next < need
+                if not bad.any():
+                    margin = float(h_next.min())
+                    break
+                # curvature ate into these rows: ask the linearised row for the deficit again
+                # (1.5×, beyond the current step's value), then re-solve every stage
+                rows_now = C[a.n_user_rows:] @ dq
+                want = rows_now + 1.5 * (need - h_next) + 1e-9
+                extra = np.where(bad, np.maximum(extra, want - c_lo[a.n_user_rows:]), extra)
+            if status == "solved" and m_h and margin is None:
+                # re-solves did not restore the margins: shorten the step (q + α·δq meets the box
+                # and the sums for every α ∈ [0, 1]: they are convex and δq = 0 meets them)
+                need = np.minimum(h, 0.0)
+                for alpha in SHORTEN:
+                    h_next = np.array(self._margin(q + alpha * dq, self._p_lim)).ravel()
+                    if np.all(h_next >= need):
+                        margin = float(h_next.min())
+                        break
+                dq = alpha * dq
+                if alpha == 0.0:
+                    dq = self._hold(q, box, t_sum)
+                    margin = float(np.array(self._margin(q + dq, self._p_lim)).min())
+        if status != "solved":
+            dq = self._hold(q, box, t_sum)
+            if status not in ("infeasible", "model_error", "max_iter"):
+                status = "error"
+            if h is not None and h.shape[0]:
+                margin = float(np.array(self._margin(q + dq, self._p_lim)).min())
+        elif ctrl._outside(q):
+            status = "recovering"
+        q_next = q + dq
+        pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
+        err, pe, oe = self._tip_error(task_errors)
+        return TaskStep(q_next, dq, pressures, err, pe, oe, status, iters, time.perf_counter() - t0, solved < len(a.stages),
+                        task_errors, solved, limited, margin, alpha)
+
+    def _hold(self, q, box, t_sum):
+        """The fallback step: δq = 0 projected onto the box and the sums (holds, or moves back
+        towards the limits from outside them)."""
+        L = self.ctrl.limits
+        z = np.zeros(self.n)
+        return project(z, box, L.groups, t_sum) if L.groups else np.minimum(np.maximum(z, box[0]), box[1])
+
+    def _tip_error(self, task_errors):
+        if self.tip is None:
+            return np.full(3, np.nan), math.nan, None
+        e = task_errors[self.tasks.index(self.tip)]
+        pe = norm3(*e[:3].tolist())
+        oe = norm3(*e[3:6].tolist()) if e.shape[0] == 6 else None
+        return e, pe, oe
+
+    def _solve_stages(self, out, lb, ub, b_eq, C, c_lo, c_hi, q, box):
+        """Stages in order; returns (δq, status of stage 0, iterations, stages solved, limited)."""
+        a, n, ctrl = self.assembly, self.n, self.ctrl
+        L = ctrl.limits
+        S_rows, t_rows = [L.S], [b_eq]
+        dq_best, status0, iters, solved, limited = None, "error", 0, 0, []
+        tik = ctrl.weights.damping
+        for k in range(len(a.stages)):
+            H, g, Jk = out[3 * k], out[3 * k + 1].ravel(), out[3 * k + 2]
+            qp = QP(H, g, np.vstack([lb, ub]), np.vstack(S_rows), np.concatenate(t_rows), C, c_lo, c_hi,
+                    np.zeros(0), None, tik)
+            try:
+                P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, ctrl.scale)
+            except FloatingPointError:
+                break
+            x, st, it, active = self.qp.solve(P, c, l, u, A, b, G, rl, rh)
+            iters += it
+            if st != 0 or not np.all(np.isfinite(x)):
+                if k == 0:
+                    status0 = {1: "max_iter", 2: "infeasible"}.get(st, "error")
+                break
+            dq = x * ctrl.scale
+            if k == 0:
+                status0 = "solved"
+            dq_best, solved = dq, k + 1
+            labels = self._active_labels(active, q, box)
+            if labels:
+                limited.append((k, labels))
+            S_rows.append(Jk)
+            t_rows.append(Jk @ dq)
+        return dq_best, status0, iters, solved, limited
+
+    def _active_labels(self, active, q, box):
+        n, a, L = self.n, self.assembly, self.ctrl.limits
+        out = []
+        for j in np.flatnonzero(active[:n]):
+            side = 0 if active[j] < 0 else 1
+            pos = (L.pos_lo[j] if side == 0 else L.pos_hi[j]) - q[j]
+            out.append(("length bound" if box[side, j] == pos else "rate limit") + f" a{j}")
+        rows = active[n:]
+        for r in np.flatnonzero(rows):
+            if r < a.n_user_rows:
+                out.append(f"row {r}")
+            else:
+                out.append(a.row_labels[r - a.n_user_rows])
+        return tuple(out)
+
+
+def ctrl_dt(ctrl) -> float:
+    return ctrl.dt
