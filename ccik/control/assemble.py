@@ -165,11 +165,49 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
     outs += [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]], C, c_lo, c_hi, h]
     names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h"]
+    outs = [ca.densify(o) for o in outs]
     f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
-    margin = ca.Function("ccik_margins", [q, p_lim], [h], ["q", "limit_params"], ["h"])
+    margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
     off_e, task_slices = 0, []
     for t in tasks:
         task_slices.append(slice(off_e, off_e + t.size))
         off_e += t.size
     return Assembly(f, margin, [[tasks[i] for i in s] for s in stages], task_slices, slices, p_task.shape[0],
                     layout, off, labels, m_u, m_eq)
+
+
+class Evaluator:
+    """Evaluates a CasADi Function on fixed numpy buffers (CasADi's FunctionBuffer: no DM
+    conversion). compiled=True: the Function is first generated as C and compiled once
+    (ccik.compiled.build_shared_library, cached by the source's hash), else CasADi's VM.
+    `inputs` are (n_i,) arrays to fill; `outputs` dense arrays, column-major as CasADi's."""
+
+    def __init__(self, f: ca.Function, compiled: bool = True):
+        self.backend = "casadi-vm"
+        if compiled:
+            try:
+                from ..compiled import build_shared_library, casadi_source, compiler
+
+                if compiler() is not None:
+                    lib = build_shared_library(casadi_source([f]), f.name(), ("-O1",))
+                    f = ca.external(f.name(), str(lib))
+                    self.backend = "compiled"
+            except (RuntimeError, OSError):
+                pass
+        self.f = f
+        self.inputs = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+        self.outputs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
+        self._buf, self._ev = f.buffer()
+        for i, a in enumerate(self.inputs):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outputs):
+            self._buf.set_res(i, memoryview(a))
+        self._shapes = [f.size_out(i) for i in range(f.n_out())]
+
+    def __call__(self) -> None:
+        self._ev()
+
+    def output(self, i: int) -> np.ndarray:
+        """Output i with its shape (a view; matrices column-major as CasADi's)."""
+        r, c = self._shapes[i]
+        return self.outputs[i].reshape((r, c), order="F") if c > 1 else self.outputs[i]

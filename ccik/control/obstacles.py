@@ -169,3 +169,53 @@ class ObstacleAvoidance(ConfigurationLimit):
         if not d:
             return ca.SX.zeros(0, 1), ca.SX.zeros(0, 1), []
         return ca.vertcat(*d), ca.vertcat(*infl), labels
+
+
+OBSTACLES_DIR = __import__("pathlib").Path(__file__).resolve().parents[2] / "problems" / "obstacles"
+
+
+def load_obstacles(name_or_path, **options) -> tuple["ObstacleAvoidance", dict]:
+    """An ObstacleAvoidance from a TOML file (or a bundled name in problems/obstacles/):
+    [[sphere]] center, radius; [[capsule]] a, b, radius; [[plane]] point, normal; min_distance;
+    all in the file's length_unit ("m" default; "cm", "mm", "in"). Returns (limit, the file's
+    other keys: name, robot, trajectory, ...). `options` go to ObstacleAvoidance (gain, ...)."""
+    from pathlib import Path
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python < 3.11
+        import tomli as tomllib
+
+    from ..units import LENGTH_UNITS
+
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = OBSTACLES_DIR / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise FileNotFoundError(f"obstacle file not found: {path}")
+    data = tomllib.loads(path.read_text())
+    unit = data.get("length_unit", "m")
+    if unit not in LENGTH_UNITS:
+        raise ValueError(f"{path}: length_unit must be one of {', '.join(LENGTH_UNITS)}, got {unit!r}")
+    k = LENGTH_UNITS[unit]
+    known = {"sphere", "capsule", "plane", "min_distance", "length_unit", "name", "description", "robot", "trajectory"}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(known))}")
+
+    def entries(kind, keys):
+        out = []
+        for j, e in enumerate(data.get(kind, [])):
+            missing = [key for key in keys if key not in e]
+            if missing or set(e) - set(keys):
+                raise ValueError(f"{path}: [[{kind}]] {j} needs exactly the keys {', '.join(keys)}")
+            out.append(e)
+        return out
+
+    spheres = [(np.asarray(e["center"], float) * k, float(e["radius"]) * k) for e in entries("sphere", ("center", "radius"))]
+    capsules = [(np.asarray(e["a"], float) * k, np.asarray(e["b"], float) * k, float(e["radius"]) * k)
+                for e in entries("capsule", ("a", "b", "radius"))]
+    planes = [(np.asarray(e["point"], float) * k, np.asarray(e["normal"], float)) for e in entries("plane", ("point", "normal"))]
+    d = positive_number(f"{path.name}: min_distance", data.get("min_distance", 0.0), allow_zero=True, unit=unit) * k
+    limit = ObstacleAvoidance(spheres, capsules, planes, min_distance=d, **options)
+    return limit, {key: data[key] for key in ("name", "description", "robot", "trajectory") if key in data}

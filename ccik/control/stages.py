@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SingularConfigurationError
-from .assemble import Assembly, assemble
+from .assemble import Assembly, Evaluator, assemble
 from .controller import ControlStep, norm3
 from .formulation import QP
 from .limits import project
@@ -98,10 +98,17 @@ class StageController:
         self.qp = QPBinding(lib, self.n)
         self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
         a = self.assembly
-        self._f = a.function
-        self._margin = a.margin
-        self._p_task = np.zeros(a.n_task_params)
-        self._p_lim = np.zeros(a.n_limit_params)
+        self._f = Evaluator(a.function)
+        self._m = Evaluator(a.margin, compiled=self._f.backend == "compiled")
+        self._f.inputs[3][:] = ctrl.dt
+        self._p_task, self._p_lim = self._f.inputs[1], self._f.inputs[2]
+
+    def _margin(self, q, p_lim):
+        m = self._m
+        m.inputs[0][:] = q
+        m.inputs[1][:] = p_lim
+        m()
+        return m.outputs[0].copy()
 
     # --- parameters ------------------------------------------------------------------
     def _load_parameters(self, q):
@@ -151,9 +158,11 @@ class StageController:
         with ctrl._lock:
             return self._step(q)
 
-    def _evaluate(self, q, c_lo_extra=None):
-        out = self._f(q, self._p_task, self._p_lim, ctrl_dt(self.ctrl))
-        return [np.array(o) for o in out]
+    def _evaluate(self, q):
+        f = self._f
+        f.inputs[0][:] = q
+        f()
+        return [f.output(i).copy() for i in range(len(f.outputs))]
 
     def _step(self, q) -> TaskStep:
         t0 = time.perf_counter()
@@ -288,7 +297,3 @@ class StageController:
             else:
                 out.append(a.row_labels[r - a.n_user_rows])
         return tuple(out)
-
-
-def ctrl_dt(ctrl) -> float:
-    return ctrl.dt
