@@ -1,0 +1,233 @@
+"""ObstacleAvoidance: the whole continuous backbone keeps min_distance from every obstacle at
+every commanded q⁺, measured by an independent sampling (200 points per section through
+model.backbone, not the limit's own chords); the sagitta bound against the exact arc; no effect
+where no obstacle binds; random steps; input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.control import ResolvedRateController, load_trajectory
+from ccik.control.native import load_library
+from ccik.control.obstacles import ObstacleAvoidance, load_obstacles, sagitta_bounds
+from ccik.control.tasks import Chain, Posture, TipPosition
+
+needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
+DT = 0.01
+TOL = 1e-6  # m
+
+
+@pytest.fixture(scope="module")
+def arm():
+    robot = ccik.load_robot("octarm")
+    return robot, ccik.make_model(robot, "allen")
+
+
+def clearance(model, q, spheres, points=200):
+    """Independent: min over 200 backbone points per section of |x − c| − r."""
+    P = model.backbone(q, points)
+    return min(float((np.linalg.norm(P - np.asarray(c), axis=1) - r).min()) for c, r in spheres)
+
+
+def sphere_list(limit):
+    p = limit.parameters
+    return [(p[4 * j:4 * j + 3], p[4 * j + 3]) for j in range(limit.n_spheres)]
+
+
+def run(model, ctrl, trajectory):
+    q = model.robot.rest_lengths.copy()
+    for t in trajectory.times():
+        s = ctrl.step(q, trajectory.reference(t))
+        yield s
+        q = s.q_next
+
+
+# --- the sagitta bound -----------------------------------------------------------------------
+def test_sagitta_bound_covers_the_arc_between_samples(arm):
+    """δ_i = s_i θ_i / (8N²) bounds the distance from the exact backbone (model.backbone at
+    400 points per section) to the chords between the N + 1 samples, on random configurations."""
+    import casadi as ca
+
+    robot, model = arm
+    N = 4
+    qs = ca.SX.sym("q", 9)
+    f = ca.Function("d", [qs], [ca.vertcat(*sagitta_bounds(Chain(model, qs), N))])
+    rng = np.random.default_rng(0)
+    lo, hi = robot.length_limits.T
+    for _ in range(20):
+        q = lo + (hi - lo) * rng.uniform(0, 1, 9)
+        delta = np.array(f(q)).ravel()
+        fine = model.backbone(q, 400 * N)
+        for i in range(3):
+            pts = fine[400 * N * i:400 * N * (i + 1) + 1]  # fraction 0..1 of section i
+            worst = 0.0
+            for k in range(N):
+                seg = pts[400 * k:400 * (k + 1) + 1]
+                A, B = seg[0], seg[-1]
+                d = B - A
+                t = np.clip((seg - A) @ d / (d @ d), 0, 1)
+                worst = max(worst, float(np.linalg.norm(seg - (A + t[:, None] * d), axis=1).max()))
+            assert worst <= delta[i] * (1 + 1e-9) + 1e-15
+            assert worst >= 0.5 * delta[i]  # and it is not loose by more than 2× (bends > 0 here)
+
+
+# --- the bundled scenario --------------------------------------------------------------------
+@needs_cc
+def test_bundled_scenario_keeps_the_clearance_on_every_step(arm):
+    robot, model = arm
+    limit, info = load_obstacles("circle_three_spheres")
+    assert info["robot"] == "octarm" and limit.n_spheres == 3
+    tr = load_trajectory(info["trajectory"])
+    spheres = sphere_list(limit)
+    free = ResolvedRateController(model, DT)
+    free_clear = [clearance(model, s.q_next, spheres, 50) for s in run(model, free, tr)]
+    assert min(free_clear) < limit.min_distance - 0.005  # the spheres do press on the free sweep
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    errors, worst, limited = [], np.inf, 0
+    for s in run(model, ctrl, tr):
+        assert s.status == "solved"
+        worst = min(worst, clearance(model, s.q_next, spheres))
+        errors.append(s.position_error)
+        limited += any(label.startswith("obstacle") for _, labels in s.limited for label in labels)
+    assert worst >= limit.min_distance - TOL
+    assert limited > 50
+    rms = float(np.sqrt(np.mean(np.array(errors[int(1.0 / DT):]) ** 2)))
+    assert rms <= 10e-6
+
+
+@needs_cc
+def test_tip_error_equals_the_free_run_where_no_obstacle_binds(arm):
+    """Obstacles far away: the whole run's tip errors equal the run without obstacles (and the
+    default controller's) to 1e-9 m. Pressing obstacles: every step where no obstacle row is
+    active moves the tip as the controller without obstacles does from the same q (1e-9 m)."""
+    robot, model = arm
+    tr = load_trajectory("circle")
+    limit, _ = load_obstacles("circle_three_spheres")
+    far = ObstacleAvoidance(spheres=[((1.0, 1.0, 0.2), 0.05), ((-1.0, 0.5, 0.5), 0.1)], min_distance=0.02)
+    free = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()])
+    with_far = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[far])
+    default = ResolvedRateController(model, DT)
+    for k, (a, b, d) in enumerate(zip(run(model, free, tr), run(model, with_far, tr), run(model, default, tr))):
+        assert abs(a.position_error - b.position_error) <= 1e-9
+        assert abs(a.position_error - d.position_error) <= 1e-9
+        if k > 250:
+            break
+    pressing = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    q, compared, bound = robot.rest_lengths.copy(), 0, 0
+    for t in tr.times():
+        ref = tr.reference(t)
+        s = pressing.step(q, ref)
+        if any(label.startswith("obstacle") for _, labels in s.limited for label in labels):
+            bound += 1
+        else:
+            f = free.step(q, ref)
+            assert np.linalg.norm(model.fk(s.q_next)[:3, 3] - model.fk(f.q_next)[:3, 3]) <= 1e-9
+            compared += 1
+        q = s.q_next
+    assert compared > 100 and bound > 50
+
+
+# --- random steps ----------------------------------------------------------------------------
+def random_steps(model, n_steps, seed):
+    robot = model.robot
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.length_limits.T
+    limit = ObstacleAvoidance(spheres=[((0.0, 0.0, 2.0), 0.01)] * 3, min_distance=0.01)
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    rate = robot.length_rate_limits * DT
+    done = violations = limit_violations = bound_steps = 0
+    while done < n_steps:
+        q = lo + (hi - lo) * rng.uniform(0, 1, 9)
+        P = model.backbone(q, 20)
+        spheres = []
+        for _ in range(3):  # near a random backbone point, outside min_distance of the start
+            x = P[rng.integers(5, len(P))]
+            r = rng.uniform(0.005, 0.05)
+            u = rng.normal(size=3)
+            spheres.append((x + u / np.linalg.norm(u) * (r + 0.01 + rng.uniform(0.0, 0.01)), r))
+        limit.set_obstacles(spheres=spheres)
+        if ctrl._stages._margin(q, _limit_params(ctrl, q)).min() < 0:
+            continue  # the guarantee's premise: the start keeps the (certified) clearance
+        ref = model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02
+        s = ctrl.step(q, ref)
+        done += 1
+        bound_steps += any(label.startswith("obstacle") for _, labels in s.limited for label in labels)
+        if clearance(model, s.q_next, spheres) < limit.min_distance - TOL:
+            violations += 1
+        if np.any(s.q_next < lo - 1e-12) or np.any(s.q_next > hi + 1e-12) or np.any(np.abs(s.dq) > rate + 1e-12):
+            limit_violations += 1
+    return violations, limit_violations, bound_steps
+
+
+def _limit_params(ctrl, q):
+    st = ctrl._stages
+    st._load_parameters(q)
+    return st._p_lim
+
+
+@needs_cc
+def test_random_steps_with_random_spheres_keep_clearance_and_limits(arm):
+    _, model = arm
+    violations, limit_violations, bound = random_steps(model, 1000, seed=11)
+    assert violations == 0 and limit_violations == 0
+    assert bound > 100  # the obstacles do bind on many of the steps
+
+
+@pytest.mark.slow
+@needs_cc
+def test_ten_thousand_random_steps_keep_clearance_and_limits(arm):
+    _, model = arm
+    violations, limit_violations, bound = random_steps(model, 10000, seed=12)
+    assert violations == 0 and limit_violations == 0
+
+
+# --- moving obstacles and inputs --------------------------------------------------------------
+@needs_cc
+def test_moved_obstacle_changes_the_step(arm):
+    robot, model = arm
+    q = robot.rest_lengths + 0.03
+    x = model.backbone(q, 4)[6]
+    limit = ObstacleAvoidance(spheres=[((5.0, 5.0, 5.0), 0.01)], min_distance=0.01)
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    ref = model.fk(q)[:3, 3] + [0.01, 0.0, 0.0]
+    a = ctrl.step(q, ref)
+    limit.set_obstacles(spheres=[(x + [0.03, 0.0, 0.0], 0.0195)])  # 0.5 mm beyond min_distance
+    b = ctrl.step(q, ref)
+    assert a.limited == [] or not any(label.startswith("obstacle") for _, ls in a.limited for label in ls)
+    assert any(label.startswith("obstacle 0") for _, ls in b.limited for label in ls)
+    assert clearance(model, b.q_next, [(x + [0.03, 0.0, 0.0], 0.0195)]) >= 0.01 - TOL
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(spheres=[((0, 0), 0.1)]), r"spheres\[0\]\[0\]"),
+    (dict(spheres=[((0, 0, 1), -0.1)]), r"spheres\[0\] radius"),
+    (dict(spheres=[((0, 0, np.nan), 0.1)]), r"spheres\[0\]\[0\]"),
+    (dict(capsules=[((0, 0, 1), (0, 0, 1), 0.1)]), r"capsules\[0\]: a and b must differ"),
+    (dict(planes=[((0, 0, 1), (0, 0, 0))]), r"planes\[0\] normal"),
+    (dict(min_distance=-1.0), "min_distance"),
+    (dict(gain=1.5), r"ObstacleAvoidance\.gain"),
+    (dict(segments_per_section=1), "segments_per_section"),
+])
+def test_bad_obstacle_input_names_the_field(kw, field):
+    with pytest.raises(ValueError, match=field):
+        ObstacleAvoidance(**kw)
+
+
+def test_obstacle_count_is_fixed_once_built():
+    limit = ObstacleAvoidance(spheres=[((0, 0, 1), 0.1)])
+    with pytest.raises(ValueError, match="built with 1"):
+        limit.set_obstacles(spheres=[((0, 0, 1), 0.1)] * 2)
+
+
+def test_obstacle_file_in_millimetres(tmp_path):
+    f = tmp_path / "obs.toml"
+    f.write_text('length_unit = "mm"\nmin_distance = 20\n[[sphere]]\ncenter = [100, 0, 500]\nradius = 30\n'
+                 '[[plane]]\npoint = [0, 0, 50]\nnormal = [0, 0, 2]\n')
+    limit, _ = load_obstacles(f)
+    assert limit.min_distance == pytest.approx(0.02)
+    assert np.allclose(limit.parameters, [0.1, 0, 0.5, 0.03, 0, 0, 0.05, 0, 0, 1])
+    f.write_text('[[sphere]]\ncentre = [0, 0, 1]\nradius = 1\n')
+    with pytest.raises(ValueError, match=r"\[\[sphere\]\] 0 needs exactly the keys center, radius"):
+        load_obstacles(f)
