@@ -18,6 +18,7 @@ _LAZY = {
     "ResolvedRateController": "ccik.control", "ControlStep": "ccik.control",
     "track": "ccik.control", "TrackingResult": "ccik.control", "Trajectory": "ccik.control",
     "load_trajectory": "ccik.control",
+    "ObstacleAvoidance": "ccik.control", "TipPosition": "ccik.control", "BackbonePoint": "ccik.control",
     "calibrate": "ccik.calibrate", "Measurements": "ccik.calibrate", "load_measurements": "ccik.calibrate",
     "CalibrationResult": "ccik.calibrate",
 }

@@ -141,15 +141,18 @@ def random_steps(model, n_steps, seed):
     while done < n_steps:
         q = lo + (hi - lo) * rng.uniform(0, 1, 9)
         P = model.backbone(q, 20)
-        spheres = []
-        for _ in range(3):  # near a random backbone point, outside min_distance of the start
-            x = P[rng.integers(5, len(P))]
-            r = rng.uniform(0.005, 0.05)
-            u = rng.normal(size=3)
-            spheres.append((x + u / np.linalg.norm(u) * (r + 0.01 + rng.uniform(0.0, 0.01)), r))
-        limit.set_obstacles(spheres=spheres)
-        if ctrl._stages._margin(q, _limit_params(ctrl, q)).min() < 0:
-            continue  # the guarantee's premise: the start keeps the (certified) clearance
+        for _attempt in range(20):
+            spheres = []
+            for _ in range(3):  # near a random backbone point, just outside min_distance of it
+                x = P[rng.integers(5, len(P))]
+                r = rng.uniform(0.005, 0.05)
+                u = rng.normal(size=3)
+                spheres.append((x + u / np.linalg.norm(u) * (r + 0.01 + rng.uniform(0.002, 0.012)), r))
+            limit.set_obstacles(spheres=spheres)
+            if ctrl._stages._margin(q, _limit_params(ctrl, q)).min() >= 0:
+                break  # the guarantee's premise: the start keeps the (certified) clearance
+        else:
+            continue
         ref = model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02
         s = ctrl.step(q, ref)
         done += 1

@@ -2,6 +2,10 @@
 
 - `ResolvedRateController(model, dt, **options).step(q, reference) -> ControlStep`
   (QP: ccik.control.formulation; limits: ccik.control.limits; solvers: ccik.control.qp).
+- `ResolvedRateController(model, dt, tasks=[...], constraints=[...])`: tasks as objects
+  (ccik.control.tasks), configuration-dependent limits such as `ObstacleAvoidance`
+  (ccik.control.obstacles), one assembled statement of the stages (ccik.control.assemble) and
+  the lexicographic stage driver (ccik.control.stages).
 - `Trajectory`, `load_trajectory(name_or_path)` (problems/trajectories/*.toml).
 - `track(model, trajectory, controller, plant=None) -> TrackingResult` (.ok, .verdict; an
   out-of-reach trajectory raises `UnreachableTrajectoryError` before the run).
@@ -11,12 +15,16 @@ from .controller import ControlStep, ResolvedRateController
 from .limits import (LengthBounds, LengthRateLimit, Limit, LimitSet, LinearConstraint, PressureBounds,
                      PressureRateLimit, SumConstraint, robot_limits)
 from .reference import Reference
+from .assemble import ConfigurationLimit
+from .obstacles import ObstacleAvoidance, load_obstacles
+from .tasks import ActuatorEffort, BackbonePoint, Posture, Task, TipPointing, TipPose, TipPosition
 
 __all__ = [
     "ResolvedRateController", "ControlStep", "Reference", "Limit", "LimitSet", "LengthBounds",
     "PressureBounds", "LengthRateLimit", "PressureRateLimit", "SumConstraint", "LinearConstraint",
     "robot_limits", "track", "TrackingResult", "UnreachableTrajectoryError", "Trajectory", "load_trajectory", "bundled_trajectories",
-    "make_plant",
+    "make_plant", "Task", "TipPosition", "TipPose", "TipPointing", "BackbonePoint", "Posture", "ActuatorEffort",
+    "ConfigurationLimit", "ObstacleAvoidance", "load_obstacles",
 ]
 
 
