@@ -165,7 +165,8 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
     outs += [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]], C, c_lo, c_hi, h]
     names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h"]
-    outs = [ca.densify(o) for o in outs]
+    # merge the repeated subexpressions (each backbone point inlines the model's chain)
+    outs = ca.cse([ca.densify(o) for o in outs])
     f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
     margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
     off_e, task_slices = 0, []
