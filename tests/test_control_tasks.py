@@ -217,3 +217,73 @@ def test_default_controller_is_unchanged_without_tasks(arm):
     ctrl = ResolvedRateController(model, DT)
     assert not hasattr(ctrl, "_stages")
     assert type(ctrl.step(model.robot.rest_lengths, [-0.1, 0, 0.8])) is ccik.control.ControlStep
+
+
+# --- user-defined tasks and limits --------------------------------------------------------------
+class TipHeight(ccik.control.Task):
+    size, n_parameters = 1, 1
+
+    def set_target(self, z):
+        self.target = np.array([float(z)])
+
+    def error(self, chain, p):
+        return p - chain.tip_pose()[2, 3]
+
+
+class TipFloor(ccik.control.ConfigurationLimit):
+    """h = z_tip − floor ≥ 0 (no inflation): a user-defined configuration-dependent limit."""
+
+    n_parameters = 1
+
+    def margins(self, chain, p):
+        import casadi as ca
+
+        return chain.tip_pose()[2, 3] - p[0], ca.SX.zeros(1), ["tip floor"]
+
+
+@needs_cc
+def test_user_task_and_user_limit_run_in_the_controller(arm):
+    robot, model = arm
+    q = robot.rest_lengths + 0.02
+    z = model.fk(q)[2, 3]
+    task = TipHeight()
+    task.set_target(z - 0.05)  # asks for 5 cm down
+    floor = TipFloor()
+    floor.parameters = np.array([z - 0.001])  # but the tip may go 1 mm down at most
+    ctrl = ResolvedRateController(model, DT, tasks=[task], constraints=[floor])
+    for _ in range(20):
+        s = ctrl.step(q)
+        assert s.status == "solved"
+        q = s.q_next
+        assert model.fk(q)[2, 3] >= z - 0.001 - 1e-12
+    assert any("tip floor" in labels for _, labels in s.limited)
+    assert model.fk(q)[2, 3] == pytest.approx(z - 0.001, abs=1e-6)
+
+
+@needs_cc
+def test_task_with_a_misshapen_error_is_refused_by_name(arm):
+    class Bad(TipHeight):
+        size = 2  # but error returns one row
+
+    with pytest.raises(ValueError, match=r"tasks\[0\] \(Bad\)\.error must return a CasADi \(2, 1\) column"):
+        ResolvedRateController(arm[1], DT, tasks=[Bad()])
+
+
+@needs_cc
+def test_non_finite_q_raises_and_failed_stages_hold(arm):
+    robot, model = arm
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()])
+    q = robot.rest_lengths.copy()
+    q[2] = np.nan
+    with pytest.raises(ValueError, match="q must be finite"):
+        ctrl.step(q, [0.0, 0.0, 0.8])
+    with pytest.raises(ValueError, match="reference position must be finite"):
+        ctrl.step(robot.rest_lengths, [0.0, np.inf, 0.8])
+    # a limit no step can meet (the tip 1 m up within one period): status infeasible, hold
+    floor = TipFloor()
+    q = robot.rest_lengths + 0.02
+    floor.parameters = np.array([model.fk(q)[2, 3] + 1.0])
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[floor])
+    s = ctrl.step(q, [0.0, 0.0, 0.8])
+    assert s.status == "infeasible" and not s.ok
+    assert np.array_equal(s.q_next, q) and s.stages_solved == 0
