@@ -287,3 +287,23 @@ def test_non_finite_q_raises_and_failed_stages_hold(arm):
     s = ctrl.step(q, [0.0, 0.0, 0.8])
     assert s.status == "infeasible" and not s.ok
     assert np.array_equal(s.q_next, q) and s.stages_solved == 0
+
+
+@needs_cc
+def test_tracking_with_a_plant_feeds_the_measured_tip_to_the_tip_task(arm):
+    """track() with a plant passes the measured tip pose; the tip task's error is then the
+    measured one: a plant that is the same model gives the model-only run's errors."""
+    robot, model = arm
+    tr = load_trajectory("circle")
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()])
+    plain = ccik.track(model, tr, ctrl)
+    same = ccik.track(model, tr, ctrl, plant=ccik.control.make_plant(robot, "allen"))
+    assert plain.ok and same.ok
+    assert np.allclose(plain.error, same.error, atol=1e-9)
+    q = robot.rest_lengths + 0.02
+    T = model.fk(q)
+    shifted = T.copy()
+    shifted[:3, 3] += [0.001, 0.0, 0.0]  # measured 1 mm off along x
+    s = ctrl.step(q, T[:3, 3], tip_pose=shifted)
+    assert np.allclose(s.error, [-0.001, 0.0, 0.0], atol=1e-12)
+    assert np.array_equal(ctrl._stages.tip.target, T[:3, 3])  # the user's target is kept

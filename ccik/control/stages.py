@@ -148,15 +148,41 @@ class StageController:
 
     # --- one step --------------------------------------------------------------------
     def step(self, q, reference=None, tip_pose=None) -> TaskStep:
-        """One step from q [m]; with `reference` the tip task's target is set first."""
+        """One step from q [m]; with `reference` the tip task's target is set first (and kept);
+        tip_pose: a measured tip pose (4, 4) for the tip task's error (track() with a plant)."""
         ctrl = self.ctrl
-        if tip_pose is not None:
-            raise ValueError("tip_pose is not supported with tasks= yet")
         q = ctrl._check_q(q)
         if reference is not None:
             self.set_reference(reference)
-        with ctrl._lock:
-            return self._step(q)
+        if tip_pose is None:
+            with ctrl._lock:
+                return self._step(q)
+        return self._step_measured(q, ctrl._check_pose(tip_pose))
+
+    def _step_measured(self, q, T_meas) -> TaskStep:
+        """The tip task's error from a measured tip pose: its target is moved by the model's
+        offset, target' = target + (p_fk − p_meas) (and R_target·R_measᵀ·R_fk), so that
+        e = target' − FK(q) is the measured error; the target is restored after the step."""
+        tip = self.tip
+        if tip is None:
+            raise ValueError("tip_pose given, but no tip task (TipPosition, TipPose or TipPointing) among tasks=")
+        try:
+            T_fk = self.model.fk(q, allow_outside_limits=True)
+        except (SingularConfigurationError, ValueError, ArithmeticError):
+            T_fk = T_meas
+        saved = tip.target.copy()
+        if isinstance(tip, TipPosition):
+            tip.target = saved + (T_fk[:3, 3] - T_meas[:3, 3])
+        elif isinstance(tip, TipPose):
+            R = saved[3:].reshape(3, 3) @ T_meas[:3, :3].T @ T_fk[:3, :3]
+            tip.target = np.concatenate([saved[:3] + (T_fk[:3, 3] - T_meas[:3, 3]), R.ravel()])
+        else:
+            tip.target = T_fk[:3, :3] @ T_meas[:3, :3].T @ saved
+        try:
+            with self.ctrl._lock:
+                return self._step(q)
+        finally:
+            tip.target = saved
 
     def _evaluate(self, q):
         f = self._f
