@@ -307,3 +307,22 @@ def test_tracking_with_a_plant_feeds_the_measured_tip_to_the_tip_task(arm):
     s = ctrl.step(q, T[:3, 3], tip_pose=shifted)
     assert np.allclose(s.error, [-0.001, 0.0, 0.0], atol=1e-12)
     assert np.array_equal(ctrl._stages.tip.target, T[:3, 3])  # the user's target is kept
+
+
+@needs_cc
+def test_tip_and_posture_stages_reproduce_the_default_controller_with_sum_rows():
+    """tdcr2 (inextensible sections: sum rows in every stage) on a circle below the rest tip."""
+    robot = ccik.load_robot("tdcr2")
+    model = ccik.make_model(robot, "allen")
+    c0 = ResolvedRateController(model, DT)
+    c1 = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()])
+    q0 = q1 = robot.rest_lengths.copy()
+    p = model.fk(q0)[:3, 3]
+    S, b = robot.sum_constraints()
+    for k in range(300):
+        ref = p + 0.01 * np.array([np.cos(k / 40) - 1.0, np.sin(k / 40), -0.2])
+        a, s = c0.step(q0, ref), c1.step(q1, ref)
+        assert a.status == s.status == "solved" and s.stages_solved == 2
+        assert np.abs(a.q_next - s.q_next).max() < 1e-12
+        assert np.abs(S @ s.q_next - b).max() < 1e-12
+        q0, q1 = a.q_next, s.q_next
