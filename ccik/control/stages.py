@@ -75,9 +75,16 @@ class QPBinding:
             self.iwork = np.zeros(self.lib.ccik_qp_iwork_size(n, me, mi), np.intc)
             self.active = np.zeros(n + mi, np.intc)
             self._sizes = (me, mi)
-        arrs = [np.ascontiguousarray(a, dtype=float) if a is not None else None
-                for a in (P, c, lb, ub, A, b, G, r_lo, r_hi)]
-        ptr = [None if a is None else a.ctypes.data for a in arrs]
+        arrs = (P, c, lb, ub, A, b, G, r_lo, r_hi)
+        ptr, keep = [], []
+        for a in arrs:  # scaled_problem's arrays are new float64 arrays: contiguous already
+            if a is None:
+                ptr.append(None)
+            else:
+                if not (a.flags.c_contiguous and a.dtype == np.float64):
+                    a = np.ascontiguousarray(a, dtype=float)
+                    keep.append(a)
+                ptr.append(a.ctypes.data)
         st = self.f(n, me, mi, *ptr, self.x.ctypes.data, self.info.ctypes.data, self.work.ctypes.data,
                     self.iwork.ctypes.data, 0, None, self.active.ctypes.data, 0)
         return self.x.copy(), int(st), int(self.info[1]), self.active.copy()
@@ -188,7 +195,7 @@ class StageController:
         f = self._f
         f.inputs[0][:] = q
         f()
-        return [f.output(i).copy() for i in range(len(f.outputs))]
+        return [f.output(i) for i in range(len(f.outputs))]  # views: valid until the next call
 
     def _step(self, q) -> TaskStep:
         t0 = time.perf_counter()
@@ -197,7 +204,7 @@ class StageController:
         box, t_sum = self._load_parameters(q)
         try:
             out = self._evaluate(q)
-            ok = all(np.all(np.isfinite(o)) for o in out[:3 * len(a.stages) + 1])
+            ok = math.isfinite(sum(float(o.sum()) for o in out[:3 * len(a.stages) + 1]))
         except (SingularConfigurationError, RuntimeError, ValueError):
             ok, out = False, None
         ns = len(a.stages)
