@@ -234,3 +234,48 @@ def test_obstacle_file_in_millimetres(tmp_path):
     f.write_text('[[sphere]]\ncentre = [0, 0, 1]\nradius = 1\n')
     with pytest.raises(ValueError, match=r"\[\[sphere\]\] 0 needs exactly the keys center, radius"):
         load_obstacles(f)
+
+
+def capsule_clearance(model, q, a, b, r, points=200):
+    """Independent: min over 200 backbone points per section of the distance to segment ab − r."""
+    P = model.backbone(q, points)
+    d = b - a
+    t = np.clip((P - a) @ d / (d @ d), 0, 1)
+    return float((np.linalg.norm(P - (a + t[:, None] * d), axis=1) - r).min())
+
+
+@needs_cc
+def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
+    robot, model = arm
+    rng = np.random.default_rng(21)
+    lo, hi = robot.length_limits.T
+    limit = ObstacleAvoidance(capsules=[((0, 0, 2.0), (0, 0.1, 2.0), 0.01)], planes=[((0, 0, -1.0), (0, 0, 1.0))],
+                              min_distance=0.01)
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    done, bound = 0, {"capsule": 0, "plane": 0}
+    while done < 150:
+        q = lo + (hi - lo) * rng.uniform(0, 1, 9)
+        P = model.backbone(q, 20)
+        x = P[rng.integers(8, len(P))]
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        r = rng.uniform(0.005, 0.03)
+        a = x + u * (r + 0.012 + rng.uniform(0, 0.01))
+        w = np.cross(u, rng.normal(size=3))
+        b = a + w / np.linalg.norm(w) * 0.1  # a 10 cm axis across the offset direction
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)  # a wall 12-22 mm from the backbone, facing it
+        point = normal * (float((P @ normal).min()) - 0.012 - rng.uniform(0, 0.01))
+        limit.set_obstacles(capsules=[(a, b, r)], planes=[(point, normal)])
+        st = ctrl._stages
+        st._load_parameters(q)
+        if st._margin(q, st._p_lim).min() < 0:
+            continue
+        s = ctrl.step(q, model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02)
+        done += 1
+        for kind in bound:
+            bound[kind] += any(f"({kind})" in label for _, labels in s.limited for label in labels)
+        assert capsule_clearance(model, s.q_next, a, b, r) >= 0.01 - TOL
+        Pn = model.backbone(s.q_next, 200)
+        assert float(((Pn - point) @ normal).min()) >= 0.01 - TOL
+    assert bound["capsule"] > 10 and bound["plane"] > 10, bound
