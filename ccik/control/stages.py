@@ -177,19 +177,19 @@ class StageController:
             T_fk = self.model.fk(q, allow_outside_limits=True)
         except (SingularConfigurationError, ValueError, ArithmeticError):
             T_fk = T_meas
-        saved = tip.target.copy()
-        if isinstance(tip, TipPosition):
-            tip.target = saved + (T_fk[:3, 3] - T_meas[:3, 3])
-        elif isinstance(tip, TipPose):
-            R = saved[3:].reshape(3, 3) @ T_meas[:3, :3].T @ T_fk[:3, :3]
-            tip.target = np.concatenate([saved[:3] + (T_fk[:3, 3] - T_meas[:3, 3]), R.ravel()])
-        else:
-            tip.target = T_fk[:3, :3] @ T_meas[:3, :3].T @ saved
-        try:
-            with self.ctrl._lock:
+        with self.ctrl._lock:  # the moved target is never seen by another thread's step
+            saved = tip.target.copy()
+            if isinstance(tip, TipPosition):
+                tip.target = saved + (T_fk[:3, 3] - T_meas[:3, 3])
+            elif isinstance(tip, TipPose):
+                R = saved[3:].reshape(3, 3) @ T_meas[:3, :3].T @ T_fk[:3, :3]
+                tip.target = np.concatenate([saved[:3] + (T_fk[:3, 3] - T_meas[:3, 3]), R.ravel()])
+            else:
+                tip.target = T_fk[:3, :3] @ T_meas[:3, :3].T @ saved
+            try:
                 return self._step(q)
-        finally:
-            tip.target = saved
+            finally:
+                tip.target = saved
 
     def _evaluate(self, q):
         f = self._f
