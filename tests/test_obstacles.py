@@ -130,11 +130,11 @@ def test_tip_error_equals_the_free_run_where_no_obstacle_binds(arm):
 
 
 # --- random steps ----------------------------------------------------------------------------
-def random_steps(model, n_steps, seed):
+def random_steps(model, n_steps, seed, gain=0.5):
     robot = model.robot
     rng = np.random.default_rng(seed)
     lo, hi = robot.length_limits.T
-    limit = ObstacleAvoidance(spheres=[((0.0, 0.0, 2.0), 0.01)] * 3, min_distance=0.01)
+    limit = ObstacleAvoidance(spheres=[((0.0, 0.0, 2.0), 0.01)] * 3, min_distance=0.01, gain=gain)
     ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
     rate = robot.length_rate_limits * DT
     done = violations = limit_violations = bound_steps = 0
@@ -279,3 +279,20 @@ def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
         Pn = model.backbone(s.q_next, 200)
         assert float(((Pn - point) @ normal).min()) >= 0.01 - TOL
     assert bound["capsule"] > 10 and bound["plane"] > 10, bound
+
+
+@needs_cc
+def test_full_gain_steps_are_tightened_and_keep_the_clearance(arm, monkeypatch):
+    """γ = 1 asks each step to use the whole linearised margin, so the curvature of d makes the
+    first solve overshoot on some steps: those are re-solved with tightened rows, and no commanded
+    q⁺ comes closer than min_distance."""
+    import ccik.control.stages as stages
+
+    _, model = arm
+    solves = []
+    original = stages.StageController._solve_stages
+    monkeypatch.setattr(stages.StageController, "_solve_stages",
+                        lambda self, *a: solves.append(1) or original(self, *a))
+    violations, limit_violations, bound = random_steps(model, 300, seed=13, gain=1.0)
+    assert violations == 0 and limit_violations == 0
+    assert len(solves) > 300 + 5  # some steps needed a re-solve

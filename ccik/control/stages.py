@@ -224,10 +224,13 @@ class StageController:
                 lo_now = c_lo.copy()
                 if m_h:
                     lo_now[a.n_user_rows:] += extra
-                dq_s, status, it, solved, limited = self._solve_stages(out, lb, ub, b_eq, C, lo_now, c_hi, q, box)
+                dq_s, st, it, solved_k, limited_k = self._solve_stages(out, lb, ub, b_eq, C, lo_now, c_hi, q, box)
                 iters += it
-                if status != "solved":
-                    break
+                if st != "solved":
+                    if status != "solved":  # the first solve: no step
+                        status, solved, limited = st, solved_k, limited_k
+                    break  # a tightened re-solve failed: shorten the last solved step below
+                status, solved, limited = st, solved_k, limited_k
                 dq = project(dq_s, box, L.groups, t_sum) if L.groups else np.minimum(np.maximum(dq_s, box[0]), box[1])
                 if not m_h:
                     break
