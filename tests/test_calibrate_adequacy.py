@@ -325,3 +325,61 @@ def test_nearest_neighbours_in_blocks_match_brute_force():
     np.fill_diagonal(D, np.inf)
     brute = np.sort(np.argsort(D, axis=1)[:, :3], axis=1)
     assert (np.sort(nearest_neighbours(X, 3, chunk=7), axis=1) == brute).all()
+
+
+# --- the measurement floor: duplicates, a tracker's rounding, noise-free data ----------------------
+def test_noise_floor_is_the_rounding_step_over_root_twelve():
+    rng = np.random.default_rng(0)
+    q = 5e-4
+    tips = np.round(rng.uniform(-0.3, 0.3, size=(50, 3)) / q) * q
+    from ccik.calibrate.adequacy import noise_floor, resolution_of
+
+    assert resolution_of(tips) == pytest.approx(q, rel=1e-9)
+    assert noise_floor(tips) == pytest.approx(q / np.sqrt(12.0), rel=1e-9)
+    assert resolution_of(rng.uniform(size=(50, 3))) == 0.0  # continuous values lie on no grid
+    assert noise_floor(rng.uniform(size=(50, 3)), resolution=1e-3) == pytest.approx(1e-3 / np.sqrt(12.0))
+    # exact duplicates average back only to a few ulps: that is at the floor, not a noise
+    labels = np.repeat(np.arange(20), 3)
+    dup = np.repeat(rng.uniform(-0.3, 0.3, size=(20, 3)), 3, axis=0)
+    from ccik.calibrate.adequacy import measured_noise
+
+    sigma, dof, _ = measured_noise(dup, labels)
+    assert dof == 0 and np.isnan(sigma)
+
+
+def test_exact_duplicate_rows_measure_no_noise_and_stay_ok():
+    data = ccik.load_measurements(DATA / "octarm_synthetic.csv")
+    rows = np.r_[np.arange(len(data)), np.arange(10), np.arange(10)]  # the first 10 rows ×3
+    res = calibrate(OCTARM, data.subset(rows))
+    assert res.ok and res.status == "converged", res.message
+    assert res.adequacy.repeats_at_floor and res.adequacy.repeat_dof == 0
+
+
+def _quantised(seed, step=5e-4, noise=5e-5):
+    """40 commands, 10 of them measured 3 times, tips rounded to `step` [m] like a tracker."""
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = sample_pressures(OCTARM, 40, np.random.default_rng(seed))
+    P = np.concatenate([P, np.repeat(P[:10], 2, axis=0)])
+    syn = synthetic_measurements(OCTARM, len(P), noise, seed=seed, pressures=P).measurements
+    return Measurements(pressures=syn.pressures, tip_positions=np.round(syn.tip_positions / step) * step)
+
+
+@pytest.mark.parametrize("seed", [1, 3, 6])
+def test_quantised_tracker_with_repeats_stays_ok_on_constant_curvature_truth(seed):
+    res = calibrate(OCTARM, _quantised(seed))
+    assert res.ok and res.status == "converged", res.message
+    assert res.adequacy.noise_floor == pytest.approx(5e-4 / np.sqrt(12.0), rel=1e-6)
+
+
+def test_noise_free_constant_curvature_data_stay_ok_quick():
+    for seed in (1, 3, 6):  # the cross-validated/in-sample ratio of rounding-level residuals is no evidence
+        res = calibrate(OCTARM, synthetic_measurements(OCTARM, 60, 0.0, seed=seed).measurements)
+        assert res.ok, (seed, res.message)
+
+
+@pytest.mark.slow
+def test_noise_free_constant_curvature_data_stay_ok_in_12_seeds():
+    bad = [(s, r.message) for s in range(12)
+           if not (r := calibrate(OCTARM, synthetic_measurements(OCTARM, 60, 0.0, seed=s).measurements)).ok]
+    assert bad == []

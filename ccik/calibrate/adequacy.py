@@ -22,6 +22,17 @@ Three tests, each on the fitted residuals r (predicted − measured tips [m]):
   the expected ratio is √((1 + p/m_train)/(1 − p/m)). Far above it (RATIO_FACTOR times) means
   model error or overfitting.
 
+**Floors.** Measurements are recorded to a finite resolution, so the data cannot measure a noise
+or a model error below it (noise_floor): the larger of a rounding floor (ROUNDING_ULPS units in
+the last place of the largest coordinate: exact duplicate rows average back only to that), the
+resolution the data show (the coordinates lie on a grid of step q, a tracker's or a file's
+rounding: q/√12, the standard deviation of rounding to it) and a resolution the caller gives.
+Repeats whose scatter is at or below the floor do not measure the noise (no lack-of-fit test);
+above it, the rounding variance floor² is added to the pure error, since repeats of one true
+position round alike and miss it. The cross-validated/in-sample ratio and the neighbour test
+are not judged when the residuals are below MODEL_ERROR_FLOOR or MODEL_ERROR_FLOOR_NOISE times
+the floor: a ratio of two rounding-level numbers is not evidence.
+
 The thresholds below are the documented choices; each test reports its statistic.
 """
 
@@ -43,6 +54,12 @@ NEIGHBOUR_Z = 4.0
 MIN_DISTINCT_FOR_NEIGHBOURS = 12
 # Cross-validated RMS more than this factor above the ratio the parameter count predicts.
 RATIO_FACTOR = 2.0
+# The rounding floor of averaging: this many units in the last place of the largest coordinate.
+ROUNDING_ULPS = 16
+# Residuals (RMS per sample [m]) below the larger of these are not judged by the neighbour and
+# cross-validation tests: below a micrometre, or a few times the measurement floor.
+MODEL_ERROR_FLOOR = 1e-6
+MODEL_ERROR_FLOOR_NOISE = 3.0
 
 
 @dataclass
@@ -52,11 +69,14 @@ class Adequacy:
     n_distinct: distinct commands; repeat_noise [m] per coordinate from repeated commands (NaN
     without repeats) on repeat_dof degrees of freedom; lack_of_fit_F and its tail probability;
     neighbour_correlation (Moran's I of the residuals over the 5-nearest-neighbour graph) and its
-    z against the permutation null; cv_ratio (cross-validated over in-sample RMS) and the ratio
+    z against the permutation null; noise_floor [m] (see the module docstring) and
+    repeats_at_floor (the repeats scatter at or below it: they measure no noise); cv_ratio (cross-validated over in-sample RMS) and the ratio
     the parameter count predicts; evidence: one sentence per test that fired.
     """
 
     n_distinct: int
+    noise_floor: float = 0.0
+    repeats_at_floor: bool = False
     repeat_noise: float = float("nan")
     repeat_dof: int = 0
     lack_of_fit_F: float = float("nan")
@@ -73,7 +93,8 @@ class Adequacy:
         return bool(self.evidence)
 
     def to_dict(self) -> dict:
-        return {"n_distinct": self.n_distinct, "repeat_noise_m": self.repeat_noise, "repeat_dof": self.repeat_dof,
+        return {"n_distinct": self.n_distinct, "noise_floor_m": self.noise_floor,
+                "repeats_at_floor": self.repeats_at_floor, "repeat_noise_m": self.repeat_noise, "repeat_dof": self.repeat_dof,
                 "lack_of_fit_F": self.lack_of_fit_F, "lack_of_fit_p": self.lack_of_fit_p,
                 "lack_of_fit_dof": list(self.lack_of_fit_dof), "neighbour_correlation": self.neighbour_correlation,
                 "neighbour_z": self.neighbour_z, "cv_ratio": self.cv_ratio,
@@ -91,6 +112,9 @@ class Adequacy:
                 out.append(f"lack of fit against it: F = {self.lack_of_fit_F:.3g} on {self.lack_of_fit_dof[0]}, "
                            f"{self.lack_of_fit_dof[1]} degrees of freedom (tail probability "
                            f"{self.lack_of_fit_p:.2g}; threshold {LACK_OF_FIT_P:g})")
+        elif self.repeats_at_floor:
+            out.append(f"repeated commands scatter at or below the measurement floor ({self.noise_floor * mm:.3g} mm): "
+                       "they do not measure the noise (no lack-of-fit test)")
         else:
             out.append("no repeated commands: the noise is not measured by the data")
         if math.isfinite(self.neighbour_z):
@@ -127,6 +151,37 @@ def noise_from_repeats(tips: np.ndarray, labels: np.ndarray) -> tuple[float, int
     means /= np.bincount(labels, minlength=G)[:, None]
     ss = float(np.sum((Y - means[labels]) ** 2))
     return math.sqrt(ss / dof), int(dof)
+
+
+def resolution_of(values: np.ndarray) -> float:
+    """The step q [same unit] of the grid the values lie on (the smallest non-zero spacing of
+    the distinct values of each column, when every spacing is a whole multiple of it), the
+    largest over the columns; 0 when the values are not on a grid (continuous data)."""
+    Y = np.asarray(values, dtype=float)
+    Y = Y.reshape(Y.shape[0], -1) if Y.ndim > 1 else Y[:, None]
+    tiny = ROUNDING_ULPS * np.finfo(float).eps * max(float(np.max(np.abs(Y))) if Y.size else 0.0, 1e-300)
+    best = 0.0
+    for column in Y.T:
+        v = np.unique(column[np.isfinite(column)])
+        d = np.diff(v)
+        d = d[d > tiny]  # spacings at rounding level are the same value
+        if d.size < 2:
+            continue
+        q = float(d.min())
+        k = d / q
+        if np.all(np.abs(k - np.round(k)) <= 1e-3 + 1e-9 * k):
+            best = max(best, q)
+    return best
+
+
+def noise_floor(tips: np.ndarray, resolution: float | None = None) -> float:
+    """The smallest noise [m] per coordinate that the measured tips (N, 3) can show: the larger
+    of ROUNDING_ULPS ulps of the largest coordinate, the data's own grid step / √12 and a given
+    resolution (the tracker's step [m]) / √12."""
+    Y = np.asarray(tips, dtype=float)
+    rounding = ROUNDING_ULPS * np.finfo(float).eps * (float(np.max(np.abs(Y))) if Y.size else 0.0)
+    q = max(resolution_of(Y), float(resolution or 0.0))
+    return max(rounding, q / math.sqrt(12.0))
 
 
 def f_tail(F: float, d1: int, d2: int) -> float:
@@ -235,16 +290,30 @@ def expected_cv_ratio(n_coordinates: int, n_params: int, folds: int) -> float:
     return math.sqrt((1.0 + p / m_train) / (1.0 - p / m))
 
 
+def measured_noise(tips, labels, resolution: float | None = None) -> tuple[float, int, float]:
+    """(σ [m] per coordinate, degrees of freedom, floor [m]): the noise that repeated commands
+    measure, with the rounding variance floor² added, or (NaN, 0, floor) when there are too few
+    repeats or they scatter at or below the floor (noise_floor): they then measure no noise."""
+    floor = noise_floor(tips, resolution)
+    sigma, dof = noise_from_repeats(tips, labels)
+    if dof < MIN_PURE_ERROR_DOF or not sigma > floor:
+        return float("nan"), 0, floor
+    return math.sqrt(sigma**2 + floor**2), dof, floor
+
+
 def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms_after: float,
-           folds: int) -> Adequacy:
+           folds: int, resolution: float | None = None) -> Adequacy:
     """The evidence for measured tips (N, 3), residuals (N, 3) and predictions (N, 3) [m], with
-    the distinct-command labels (N,), the number of fitted parameters and the CV result."""
+    the distinct-command labels (N,), the number of fitted parameters, the CV result and the
+    tracker's resolution [m] if known (the floor is never below the data's own grid)."""
     tips = np.asarray(tips, dtype=float)
     G = int(labels.max()) + 1
-    out = Adequacy(n_distinct=G)
-    sigma, dof = noise_from_repeats(tips, labels)
+    sigma, dof, floor = measured_noise(tips, labels, resolution)
+    out = Adequacy(n_distinct=G, noise_floor=floor)
+    out.repeats_at_floor = dof == 0 and noise_from_repeats(tips, labels)[1] >= MIN_PURE_ERROR_DOF
+    judged = max(MODEL_ERROR_FLOOR, MODEL_ERROR_FLOOR_NOISE * math.sqrt(3.0) * floor)  # per-sample RMS [m]
     mm = 1e3
-    if dof >= MIN_PURE_ERROR_DOF:
+    if dof:
         out.repeat_noise, out.repeat_dof = sigma, dof
         F, p, dfs = lack_of_fit(residuals, labels, n_params, sigma**2 * dof, dof)
         out.lack_of_fit_F, out.lack_of_fit_p, out.lack_of_fit_dof = F, p, dfs
@@ -254,7 +323,7 @@ def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms
                 f"the residuals at distinct commands ({lof * mm:.3g} mm per coordinate, lack-of-fit mean square) are "
                 f"{math.sqrt(F):.3g} times the noise that repeated commands measure ({sigma * mm:.3g} mm; F = {F:.3g} "
                 f"on {dfs[0]}, {dfs[1]} degrees of freedom, tail probability {p:.2g} < {LACK_OF_FIT_P:g})")
-    if G >= MIN_DISTINCT_FOR_NEIGHBOURS:
+    if G >= MIN_DISTINCT_FOR_NEIGHBOURS and rms_after > judged:
         counts = np.bincount(labels, minlength=G)
         rbar = np.zeros((G, 3))
         np.add.at(rbar, labels, np.asarray(residuals, float)[:, :3])
@@ -269,7 +338,7 @@ def assess(tips, residuals, predicted, labels, n_params: int, cv_rms: float, rms
                 f"neighbouring configurations have correlated residuals (correlation {I:+.2f} with the "
                 f"{min(NEIGHBOURS, G - 1)} nearest, z = {z:.1f} against the permuted residuals, threshold "
                 f"{NEIGHBOUR_Z:g}): a smooth error of the model, not noise")
-    if folds and math.isfinite(cv_rms) and rms_after > 0:
+    if folds and math.isfinite(cv_rms) and rms_after > 0 and cv_rms > judged:
         expected = expected_cv_ratio(3 * G, n_params, folds)
         out.cv_ratio, out.cv_ratio_expected = cv_rms / rms_after, expected
         if math.isfinite(expected) and out.cv_ratio > RATIO_FACTOR * expected:

@@ -44,6 +44,7 @@ def _calibrate(
     loss_scale: float | None = None,
     prior: dict | None = None,
     measurement_noise: float | None = None,
+    measurement_resolution: float | None = None,
     orientation_weight: float = 0.1,
     base_pose="auto",
     cv_folds: int = 5,
@@ -89,7 +90,9 @@ def _calibrate(
     Repeated identical commands count once towards the sample minimum, the identifiability
     analysis and the cross-validation folds (split by distinct command); too few distinct
     commands is ok=False (status "too_few_distinct_commands"). Their scatter measures the noise,
-    which then replaces the default measurement_noise. Whether the model class can explain the
+    which then replaces the default measurement_noise, unless it is at the measurement floor
+    (ccik.calibrate.adequacy.noise_floor: rounding, the data's grid step, or the tracker's
+    measurement_resolution [m], its quantisation step): such repeats measure no noise. Whether the model class can explain the
     data is judged without a guessed noise (ccik.calibrate.adequacy: lack of fit against the
     repeats, correlated residuals of neighbouring configurations, cross-validated against
     in-sample RMS): evidence of a model error is ok=False, status "model_inadequate", with the
@@ -130,6 +133,8 @@ def _calibrate(
     if measurement_noise is None:
         measurement_noise = DEFAULT_NOISE
     measurement_noise = _number("measurement_noise", measurement_noise, unit="m")
+    if measurement_resolution is not None:
+        measurement_resolution = _number("measurement_resolution", measurement_resolution, unit="m")
     orientation_weight = _number("orientation_weight", orientation_weight, unit="m/rad")
     # A tolerance of 0 (or below) would disable the rank test, 1 or more would fix everything.
     identifiability_tolerance = _number("identifiability_tolerance", identifiability_tolerance)
@@ -170,8 +175,10 @@ def _calibrate(
     too_few = (f"{G} distinct commands ({N} samples; repeated commands count once) give {3 * G} distinct tip "
                f"coordinates for {len(selected)} parameters: need more than {len(selected) // 3} distinct commands "
                "(many more for a useful fit), or fewer parameters") if 3 * G <= len(selected) else ""
-    repeat_noise, repeat_dof = _adequacy.noise_from_repeats(data.tip_positions, labels)
-    noise_measured = not noise_given and repeat_dof >= _adequacy.MIN_PURE_ERROR_DOF and repeat_noise > 0
+    # Repeats that scatter at the measurement floor (exact duplicates, a tracker's rounding)
+    # measure no noise: the default (or given) noise stays.
+    repeat_noise, repeat_dof, _ = _adequacy.measured_noise(data.tip_positions, labels, measurement_resolution)
+    noise_measured = not noise_given and repeat_dof > 0
     if noise_measured:  # the data's own noise, in place of the default guess
         measurement_noise = repeat_noise
     functions = MeasurementFunctions(robot, model, model_options, layout)
@@ -340,6 +347,7 @@ def _calibrate(
             robot, data, labels, len(kept), cv_folds, seed,
             dict(model=model, parameters=parameters, loss=loss, loss_scale=loss_scale, prior=prior,
                  measurement_noise=measurement_noise if noise_given else None,
+                 measurement_resolution=measurement_resolution,
                  orientation_weight=orientation_weight, base_pose=base_pose, cv_folds=0,
                  max_iterations=max_iterations, time_limit=time_limit,
                  identifiability_tolerance=identifiability_tolerance,
@@ -383,7 +391,8 @@ def _calibrate(
         sub_labels = np.unique(labels[rows], return_inverse=True)[1].ravel()
         predicted = residuals_after[rows] + data.tip_positions[rows]
         adequacy = _adequacy.assess(data.tip_positions[rows], residuals_after[rows], predicted, sub_labels, len(kept),
-                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0)
+                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0,
+                                    measurement_resolution)
     moved = implausible_moves(estimates)
     status_override = None
     if too_few:
