@@ -188,3 +188,57 @@ def test_ctrl_c_while_writing_leaves_the_earlier_results(tmp_path, capsys, monke
     fresh = tmp_path / "fresh"
     assert main([*argv[:-1], str(fresh)]) == 130
     assert not fresh.exists()
+
+
+def _first_rows(tmp_path, n):
+    """The bundled data's comment header, column header and first n samples, as a new CSV."""
+    lines = DATA.read_text().splitlines()
+    comments = [ln for ln in lines if ln.startswith("#")]
+    rows = [ln for ln in lines if not ln.startswith("#")]
+    path = tmp_path / f"first{n}.csv"
+    path.write_text("\n".join(comments + rows[: n + 1]) + "\n")
+    return path
+
+
+def test_calibrate_json_is_printed_for_every_failure(tmp_path):
+    # 8 distinct samples: too few for 24 parameters; a status, in JSON, not only an error line
+    run = ccik_cli("calibrate", "--measured", _first_rows(tmp_path, 8), "--json")
+    assert run.returncode == 1
+    d = json.loads(run.stdout)
+    assert d["ok"] is False and d["status"] == "too_few_distinct_commands" and d["n_distinct"] == 8
+    assert "calibration failed (too_few_distinct_commands" in run.stderr
+    # refused input: JSON with the reason, and the one-line error
+    run = ccik_cli("calibrate", "--measured", DATA, "--parameters", "radius,stiffness", "--json")
+    assert run.returncode == 1
+    d = json.loads(run.stdout)
+    assert d == {"ok": False, "status": "invalid_input", "message": d["message"]} and "stiffness" in d["message"]
+    assert "ccik: error: parameters: unknown parameter 'stiffness'" in run.stderr
+
+
+def test_noise_is_in_the_robot_files_length_unit_and_a_unit_error_is_refused():
+    from dataclasses import replace
+
+    from ccik.cli.calibrate import _length_option
+
+    octarm = ccik.load_robot("octarm")  # length_unit m, 0.84 m long
+    assert _length_option(octarm, "--noise", 5e-4) == 5e-4
+    assert _length_option(replace(octarm, length_unit="mm"), "--noise", 0.5) == pytest.approx(5e-4, rel=1e-12)
+    run = ccik_cli("calibrate", "--measured", DATA, "--noise", "20", "--folds", "0")
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    error = [ln for ln in run.stderr.splitlines() if ln.startswith("ccik: error:")]
+    assert len(error) == 1 and "--noise 20" in error[0] and "length unit (m)" in error[0] and "20 mm is 0.02 m" in error[0]
+    with pytest.raises(ValueError, match="measurement_noise = 20 m is more than 5%"):
+        ccik.calibrate(octarm, ccik.load_measurements(DATA), measurement_noise=20.0)
+
+
+def test_residuals_above_the_noise_floor_have_their_own_status():
+    from ccik.calibrate.report import report_markdown
+
+    # the bundled data have 0.5 mm noise; a stated 0.01 mm cannot be reached
+    res = ccik.calibrate("octarm", ccik.load_measurements(DATA), measurement_noise=1e-5, cv_folds=0)
+    assert not res.ok and res.status == "residual_above_noise", (res.status, res.message)
+    assert "not at the noise floor" in res.message
+    assert res.to_dict()["status"] == "residual_above_noise"
+    assert "(residual_above_noise: " in res.summary() and "(residual_above_noise: " in report_markdown(res, None, None)
+    run = ccik_cli("calibrate", "--measured", DATA, "--noise", "0.00001", "--folds", "0")
+    assert run.returncode == 1 and "calibration failed (residual_above_noise: " in run.stderr

@@ -27,6 +27,8 @@ from .solver import LOSSES, levenberg_marquardt
 # Residuals above 30 times it (10 times a given measurement_noise) fail the fit as not at the
 # noise floor; above 10 times the default they are a warning.
 DEFAULT_NOISE = 5e-4
+# A measurement noise or resolution above this fraction of the arm's length is a unit error.
+MAX_NOISE_FRACTION = 0.05
 
 
 def calibrate(robot, data, model: str = "allen", parameters=None, **options) -> CalibrationResult:
@@ -71,8 +73,11 @@ def _calibrate(
     is not (data in the robot's base frame); "identity"; or a (4, 4) transform of the robot base
     in the measurement frame: the starting guess when fitted, held fixed when base_pose is left
     out of `parameters`. The summary's notes say which. measurement_noise [m] per coordinate
-    (default 0.5 mm): weighs the prior and sets the noise floor: a fit whose residuals exceed 10
-    times it (30 times the default) returns ok=False with the reason; when the first fit is
+    (default 0.5 mm; above 5 % of the arm's length: ValueError, a unit error): weighs the prior
+    and sets the noise floor: a fit whose residuals exceed 10
+    times it (30 times the default) returns ok=False, status "residual_above_noise", with the
+    reason (the solver converged; the message starts with its stopping reason; tips more than half
+    the robot's length off: status "residual_too_large"); when the first fit is
     above 3 times it, the fit restarts with each fitted section offset ψ0 turned by ±120° (a
     muscle-numbering error) and keeps the lowest cost. With
     measured tip_poses the marker frame's orientation error [rad] enters too, weighted by
@@ -135,6 +140,11 @@ def _calibrate(
     measurement_noise = _number("measurement_noise", measurement_noise, unit="m")
     if measurement_resolution is not None:
         measurement_resolution = _number("measurement_resolution", measurement_resolution, unit="m")
+    arm = sum(s.rest_length for s in robot.sections)
+    for name, value in (("measurement_noise", measurement_noise), ("measurement_resolution", measurement_resolution)):
+        if value is not None and value > MAX_NOISE_FRACTION * arm:  # a unit error (mm given as m), not a tracker
+            raise ValueError(f"{name} = {value:g} m is more than {MAX_NOISE_FRACTION:.0%} of the robot's length "
+                             f"({arm:.3g} m): it is in metres per coordinate (0.5 mm is 0.0005)")
     orientation_weight = _number("orientation_weight", orientation_weight, unit="m/rad")
     # A tolerance of 0 (or below) would disable the rank test, 1 or more would fix everything.
     identifiability_tolerance = _number("identifiability_tolerance", identifiability_tolerance)
@@ -162,12 +172,7 @@ def _calibrate(
                              f"3·{L0:.6g} m, outside the bounds of {layout.names[i]} "
                              f"[{layout.lower[i]:.6g}, {layout.upper[i]:.6g}] m: check the length unit")
     selected = np.array([i for i in selected if i not in from_sums], dtype=int)
-    N = len(data)
-    if 3 * N <= len(selected):
-        raise ValueError(
-            f"{N} samples give {3 * N} tip coordinates for {len(selected)} parameters: need more than "
-            f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
-        )
+    N = len(data)  # too few samples is too few distinct commands: ok=False with the reason, below
     # Repeated identical commands measure the noise, not the model: they count once towards the
     # sample minimum, the identifiability analysis and the cross-validation folds.
     labels, distinct = _adequacy.command_groups(data.inputs)
@@ -357,11 +362,16 @@ def _calibrate(
         else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
     ok = fit.converged and np.isfinite(residuals_after).all()
     message = fit.message
+    # A converged fit that fails on its residuals says so in its status: "residual_too_large"
+    # (more than half the robot off), "residual_above_noise" (not at the noise floor).
+    noise_status = None
     size = sum(s.rest_length for s in robot.sections)
     rms_after = float(np.sqrt(np.mean(np.sum(residuals_after**2, axis=1))))
     if rms_after > 0.5 * size:
         message = (f"{'converged, but ' if ok else message + '; '}the fitted tips are {rms_after:.3g} m off (RMS), "
                    f"more than half the robot's length ({size:.3g} m): check the units and frame of the measurements")
+        if ok:
+            noise_status = "residual_too_large"
         ok = False
     noise_hat = _noise_per_coordinate(residuals_after)
     structurally_ok = ok  # converged, finite, not off by half the robot: the model's verdict applies
@@ -381,6 +391,8 @@ def _calibrate(
                        else f"expected measurement noise (measurement_noise = {measurement_noise * 1e3:.3g} mm)")
                     + ": the fit is not at the noise floor "
                     "(a local minimum, wrong units or frame, or a model that does not fit these data)")
+        if ok:
+            noise_status = "residual_above_noise"
         ok = False
     # Can the model class explain the data? Evidence that needs no guessed noise level.
     adequacy = None
@@ -410,7 +422,7 @@ def _calibrate(
                      "contain, or a wrong robot file): " + "; ".join(moved))
     if at_bound:
         message += f"; at a physical bound: {', '.join(at_bound)}"
-    status = status_override or fit.status
+    status = status_override or noise_status or fit.status
     try:
         new_robot = fitted_robot(robot, layout, theta)
     except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone

@@ -33,8 +33,12 @@ def register(sub):
     frame.add_argument("--base-pose", default=None, metavar="FILE",
                        help="a 4×4 transform [m] (whitespace text) of the robot base in the measurement frame: "
                             "the starting guess, or held fixed when base_pose is not in --parameters")
-    p.add_argument("--noise", type=float, default=None, metavar="M",
-                   help="measurement noise per coordinate [m]: residuals above 10 times it fail the fit")
+    p.add_argument("--noise", type=float, default=None, metavar="X",
+                   help="measurement noise per coordinate, in the robot file's length_unit: residuals above 10 "
+                        "times it fail the fit (more than 5 %% of the arm's length is refused as a unit error)")
+    p.add_argument("--resolution", type=float, default=None, metavar="X",
+                   help="the tracker's resolution (quantisation step), in the robot file's length_unit: repeats "
+                        "that scatter at or below it measure no noise (default: from the data's own rounding)")
     p.add_argument("--out", default=None, metavar="DIR", help="write the fitted robot, report.md and figure")
     p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print every number as JSON")
@@ -67,9 +71,17 @@ def run(args) -> int:
             base_pose = np.loadtxt(args.base_pose, ndmin=2)
         except (OSError, ValueError) as exc:
             raise ValueError(f"--base-pose {args.base_pose}: cannot read a 4×4 transform ({exc})") from None
-    result = calibrate(robot, data, model=args.model, parameters=args.parameters, loss=args.loss,
-                       loss_scale=args.loss_scale, cv_folds=args.folds, max_iterations=args.max_iterations,
-                       base_pose=base_pose, measurement_noise=args.noise, progress=progress, **model_options(args))
+    try:
+        noise, resolution = (_length_option(robot, name, value) for name, value in
+                             (("--noise", args.noise), ("--resolution", args.resolution)))
+        result = calibrate(robot, data, model=args.model, parameters=args.parameters, loss=args.loss,
+                           loss_scale=args.loss_scale, cv_folds=args.folds, max_iterations=args.max_iterations,
+                           base_pose=base_pose, measurement_noise=noise, measurement_resolution=resolution,
+                           progress=progress, **model_options(args))
+    except ValueError as exc:
+        if args.json:  # --json prints JSON for every failure; the one-line error follows on stderr
+            print(dump_json({"ok": False, "status": "invalid_input", "message": " ".join(str(exc).split())}))
+        raise
     for note in result.notes:  # warnings also on stderr, where a script's log sees them
         if note.startswith("warning:"):
             print(f"ccik: {note}", file=sys.stderr)
@@ -91,6 +103,28 @@ def run(args) -> int:
 
 
 LEGACY_STAMP = ".ccik-calibrate"
+
+
+def _length_option(robot, name: str, value: float | None) -> float | None:
+    """A length option given in the robot file's length_unit, in metres; ValueError naming the
+    option when it is not positive or implausibly large for the robot (a unit error)."""
+    if value is None:
+        return None
+    from ..calibrate.fit import MAX_NOISE_FRACTION
+    from ..units import LENGTH_UNITS
+
+    unit = robot.length_unit
+    if not (value > 0 and value != float("inf")):
+        raise ValueError(f"{name} must be a positive length in the robot file's unit ({unit}), got {value!r}")
+    metres = value * LENGTH_UNITS[unit]
+    size = sum(s.rest_length for s in robot.sections)
+    if metres > MAX_NOISE_FRACTION * size:
+        hint = ", ".join(f"{value:g} {u} is {value * f / LENGTH_UNITS[unit]:g} {unit}"
+                         for u, f in LENGTH_UNITS.items() if f < LENGTH_UNITS[unit])
+        raise ValueError(f"{name} {value:g} is in the robot file's length unit ({unit}): {metres:.4g} m is more than "
+                         f"{MAX_NOISE_FRACTION:.0%} of the arm's length ({size:.3g} m), not a measurement noise; "
+                         f"give it in {unit}" + (f" ({hint})" if hint else ""))
+    return metres
 
 
 def _write_outputs(staged, folder, result, robot, files: dict, progress) -> Path | None:
