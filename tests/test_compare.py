@@ -329,6 +329,72 @@ def test_every_failed_fold_is_shown_and_the_means_say_over_which_folds(octarm, p
     ok = np.array([r.ok for r, _ in fits])
     assert cal.table["allen"]["Total"] == pytest.approx(errors.mean(), rel=1e-9)
     assert cal.table_ok["allen"]["Total"] == pytest.approx(errors[ok].mean(), rel=1e-9)
-    assert f"{errors.mean() * 100:6.2f} [{errors[ok].mean() * 100:6.2f}]" in text
+    assert f"{errors.mean() * 100:6.2f}! [{errors[ok].mean() * 100:6.2f}]" in text  # '!': includes failed folds
     folds = res.to_dict()["calibrated"]["folds"]["allen"]
     assert [f["ok"] for f in folds] == ok.tolist() and len(folds) == len(fits)
+
+
+def _folds(model, oks, errors):
+    from ccik.compare.calibrated import Fold
+
+    return [Fold(model, [f"CFG{k + 1}"], ok, "converged" if ok else "residual_above_noise", "m", 0.01, [e])
+            for k, (ok, e) in enumerate(zip(oks, errors))]
+
+
+def test_after_means_of_failed_folds_are_marked_and_a_model_with_every_fold_failed_is_named():
+    from ccik.compare.calibrated import CalibratedComparison
+
+    folds = {"godage": _folds("godage", [False] * 3, [0.10, 0.11, 0.12]),
+             "allen": _folds("allen", [True, False, True], [0.001, 0.2, 0.003]),
+             "jones": _folds("jones", [True] * 3, [0.001, 0.002, 0.003])}
+    mean = {m: {"Total": float(np.mean([f.errors[0] for f in fs]))} for m, fs in folds.items()}
+    ok_mean = {m: {"Total": float(np.mean([f.errors[0] for f in fs if f.ok])) if any(f.ok for f in fs) else math.nan}
+               for m, fs in folds.items()}
+    cal = CalibratedComparison(configurations=["CFG1", "CFG2", "CFG3"], method="leave-one-out", folds=folds,
+                               errors={m: np.array([f.errors[0] for f in fs]) for m, fs in folds.items()},
+                               table=mean, table_ok=ok_mean, before={m: {"Total": 0.05} for m in folds})
+    rows = {line.split()[0]: line for line in cal.text(["Total"]).splitlines()[2:5]}
+    assert "11.00! [   n/a]" in rows["godage"]  # every fold failed: its mean is marked, not shown as valid
+    assert f"{100 * np.mean([0.001, 0.2, 0.003]):6.2f}! [  0.20]" in rows["allen"]
+    assert "  0.20 [  0.20]" in rows["jones"] and "!" not in rows["jones"]
+    text = cal.text(["Total"])
+    assert "godage: 0 of 3 folds ok; every fold FAILED: no calibrated result" in text
+    assert "'!': this 'after' mean includes folds whose calibration FAILED" in text
+    assert cal.all_failed == ["godage"]
+    d = cal.to_dict()
+    assert d["all_folds_failed"] == ["godage"]
+    assert d["after_includes_failed_folds"] == {"godage": True, "allen": True, "jones": False}
+
+
+def test_compare_exits_non_zero_when_every_fold_of_a_model_fails(monkeypatch, capsys):
+    """The command's verdict on a comparison whose every godage fold failed: exit 1, one line naming
+    the model; the tables are still printed."""
+    import ccik.compare as compare_pkg
+    import ccik.compare.calibrated as calibrated_mod
+    from ccik.compare.calibrated import CalibratedComparison
+
+    folds = {"godage": _folds("godage", [False] * 2, [0.1, 0.1])}
+
+    def fake(result, data=None, parameters=None, progress=None):
+        return CalibratedComparison(["CFG1", "CFG2"], "leave-one-out", folds, {"godage": np.array([0.1, 0.1])},
+                                    {"godage": {"Total": 0.1}}, {"godage": {"Total": math.nan}},
+                                    {"godage": {"Total": 0.05}})
+
+    monkeypatch.setattr(calibrated_mod, "calibrated_comparison", fake)
+    real = compare_pkg.run_comparison
+    monkeypatch.setattr(compare_pkg, "run_comparison",
+                        lambda *a, **k: real(*a, **{**k, "stability": False, "cost": False, "orders": (),
+                                                    "variants": False, "sensitivity": False, "gravity": False}))
+    from pathlib import Path
+
+    measured = Path(__file__).parent / "data" / "measured_example.csv"
+    code = main(["compare", "--measured", str(measured), "--calibrate", "--model", "godage", "--order", "2",
+                 "--quick", "--orders", "0"])
+    err = capsys.readouterr().err
+    assert code == 1
+    errors = [ln for ln in err.splitlines() if ln.startswith("ccik: error:")]
+    assert len(errors) == 1 and "every calibration fold failed for godage (2 of 2: residual_above_noise)" in errors[0]
+    folds["godage"][0] = _folds("godage", [True], [0.1])[0]  # one fold ok: a warning, exit 0
+    assert main(["compare", "--measured", str(measured), "--calibrate", "--model", "godage", "--order", "2",
+                 "--quick", "--orders", "0"]) == 0
+    assert "1 of 2 calibration folds of godage failed" in capsys.readouterr().err

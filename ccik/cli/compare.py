@@ -158,4 +158,9 @@ def run(args) -> int:
         print(dump_json(result.to_dict()))
     else:
         print(text_report(result), end="")
+    if calibrated is not None and calibrated.all_failed:  # no calibrated result for a model: a failed run
+        names = ", ".join(f"{m} ({len(calibrated.folds[m])} of {len(calibrated.folds[m])}: "
+                          f"{'; '.join(sorted({f.status for f in calibrated.folds[m]}))})" for m in calibrated.all_failed)
+        print(f"ccik: error: every calibration fold failed for {names}; see the fold list", file=sys.stderr)
+        return 1
     return 0

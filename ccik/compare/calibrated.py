@@ -5,7 +5,8 @@ not see: leave-one-out over the measured configurations (one fold per configurat
 to separate calibration data (one fold holding out every configuration). A fold whose fit failed
 (ok=False) still predicts its held-out configurations; its error enters the "every fold" mean,
 flagged, and the "ok folds" mean leaves it out. A fold whose calibration raised predicts
-nothing. Each failed fold is listed with its status, its in-sample RMS and its held-out error,
+nothing. An "every fold" mean that includes a failed fold is marked '!' in the text; a model
+whose every fold failed has no calibrated result (`all_failed`; `ccik compare` exits 1). Each failed fold is listed with its status, its in-sample RMS and its held-out error,
 and each mean says over how many folds it is taken. Lengths in m.
 """
 
@@ -62,6 +63,15 @@ class CalibratedComparison:
                 out[m] = "; ".join(f"{', '.join(f.held_out)} held out: {f.status}: {f.message}" for f in bad)
         return out
 
+    def includes_failed(self, model: str) -> bool:
+        """Whether `model`'s 'every fold' means include a failed fold's predictions."""
+        return any(not f.ok and f.predicted for f in self.folds[model])
+
+    @property
+    def all_failed(self) -> list[str]:
+        """The models none of whose folds calibrated ok (no calibrated result)."""
+        return [m for m, folds in self.folds.items() if folds and not any(f.ok for f in folds)]
+
     def fold_counts(self, model: str) -> tuple[int, int, int]:
         """(folds, folds that predicted, ok folds) of `model`."""
         folds = self.folds[model]
@@ -70,7 +80,8 @@ class CalibratedComparison:
     def to_dict(self) -> dict:
         return {"configurations": self.configurations, "method": self.method, "errors_m": self.errors,
                 "table_m": self.table, "table_ok_folds_m": self.table_ok, "before_m": self.before,
-                "failures": self.failures,
+                "failures": self.failures, "all_folds_failed": self.all_failed,
+                "after_includes_failed_folds": {m: self.includes_failed(m) for m in self.folds},
                 "folds": {m: [vars(f) for f in folds] for m, folds in self.folds.items()}}
 
     def text(self, columns: list[str]) -> str:
@@ -78,16 +89,27 @@ class CalibratedComparison:
                  "(every fold that predicted) [ok folds only]",
                  f"{'model':<26s}" + "".join(f"{c:>26s}" for c in columns)]
         cm = lambda x: "   n/a" if not math.isfinite(x) else f"{x * 100:6.2f}"  # noqa: E731
+        marked = False
         for m, row in self.table.items():
-            cells = "".join(f"{cm(self.before[m].get(c, np.nan)):>9s} -> {cm(row.get(c, np.nan))} "
+            # '!': the 'after' mean includes predictions of failed fits (not a valid calibrated error)
+            mark = "!" if self.includes_failed(m) else ""
+            marked |= bool(mark)
+            cells = "".join(f"{cm(self.before[m].get(c, np.nan)):>9s} -> "
+                            f"{cm(row.get(c, np.nan)) + (mark if math.isfinite(row.get(c, np.nan)) else '')} "
                             f"[{cm(self.table_ok[m].get(c, np.nan))}]" for c in columns)
             lines.append(f"{self.labels.get(m, m):<26s}{cells}")
+        if marked:
+            lines.append("'!': this 'after' mean includes folds whose calibration FAILED (their predictions, for "
+                         "diagnosis); '[ ]' is over the ok folds only")
         lines.append("Folds (a fold = one calibration; its held-out configurations are predicted by a fit that did "
                      "not see them):")
         for m, folds in self.folds.items():
             n, predicted, ok = self.fold_counts(m)
             head = f"  {self.labels.get(m, m)}: {ok} of {n} folds ok"
-            if predicted < n:
+            if ok == 0:
+                head += "; every fold FAILED: no calibrated result" + (
+                    ", the 'after' numbers (marked '!') are of failed fits" if predicted else "")
+            elif predicted < n:
                 head += f"; 'after' is over the {predicted} folds that predicted" if predicted else \
                         "; no fold predicted: no 'after' mean"
             elif ok < n:
