@@ -205,8 +205,9 @@ def test_calibrate_json_is_printed_for_every_failure(tmp_path):
     run = ccik_cli("calibrate", "--measured", _first_rows(tmp_path, 8), "--json")
     assert run.returncode == 1
     d = json.loads(run.stdout)
-    assert d["ok"] is False and d["status"] == "too_few_distinct_commands" and d["n_distinct"] == 8
-    assert "calibration failed (too_few_distinct_commands" in run.stderr
+    assert d["ok"] is False and d["status"] == "too_few_distinct_commands"
+    assert "8 samples give 24 tip coordinates for 24 parameters" in d["message"]
+    assert "ccik: error: 8 samples give 24 tip coordinates" in run.stderr
     # refused input: JSON with the reason, and the one-line error
     run = ccik_cli("calibrate", "--measured", DATA, "--parameters", "radius,stiffness", "--json")
     assert run.returncode == 1

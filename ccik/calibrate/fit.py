@@ -31,6 +31,13 @@ DEFAULT_NOISE = 5e-4
 MAX_NOISE_FRACTION = 0.05
 
 
+class TooFewSamples(ValueError):
+    """Fewer tip coordinates than selected parameters: no fit is possible. `status` is the one a
+    result with too few distinct commands carries (for `ccik calibrate --json`)."""
+
+    status = "too_few_distinct_commands"
+
+
 def calibrate(robot, data, model: str = "allen", parameters=None, **options) -> CalibrationResult:
     with single_blas_thread():  # small dense algebra: extra BLAS threads only wait for cores
         return _calibrate(robot, data, model, parameters, **options)
@@ -172,7 +179,12 @@ def _calibrate(
                              f"3·{L0:.6g} m, outside the bounds of {layout.names[i]} "
                              f"[{layout.lower[i]:.6g}, {layout.upper[i]:.6g}] m: check the length unit")
     selected = np.array([i for i in selected if i not in from_sums], dtype=int)
-    N = len(data)  # too few samples is too few distinct commands: ok=False with the reason, below
+    N = len(data)
+    if 3 * N <= len(selected):  # nothing to fit: refused, with the status a result would carry
+        raise TooFewSamples(
+            f"{N} samples give {3 * N} tip coordinates for {len(selected)} parameters: need more than "
+            f"{len(selected) // 3} samples (many more for a useful fit), or fewer parameters"
+        )
     # Repeated identical commands measure the noise, not the model: they count once towards the
     # sample minimum, the identifiability analysis and the cross-validation folds.
     labels, distinct = _adequacy.command_groups(data.inputs)

@@ -80,7 +80,8 @@ def run(args) -> int:
                            progress=progress, **model_options(args))
     except ValueError as exc:
         if args.json:  # --json prints JSON for every failure; the one-line error follows on stderr
-            print(dump_json({"ok": False, "status": "invalid_input", "message": " ".join(str(exc).split())}))
+            print(dump_json({"ok": False, "status": getattr(exc, "status", "invalid_input"),
+                             "message": " ".join(str(exc).split())}))
         raise
     for note in result.notes:  # warnings also on stderr, where a script's log sees them
         if note.startswith("warning:"):
