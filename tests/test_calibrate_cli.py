@@ -243,3 +243,13 @@ def test_residuals_above_the_noise_floor_have_their_own_status():
     assert "(residual_above_noise: " in res.summary() and "(residual_above_noise: " in report_markdown(res, None, None)
     run = ccik_cli("calibrate", "--measured", DATA, "--noise", "0.00001", "--folds", "0")
     assert run.returncode == 1 and "calibration failed (residual_above_noise: " in run.stderr
+
+
+def test_tips_off_by_more_than_half_the_robot_have_their_own_status():
+    from ccik.calibrate import Measurements
+
+    data = ccik.load_measurements(DATA)
+    tenfold = Measurements(pressures=data.pressures, tip_positions=10.0 * data.tip_positions)  # a unit error
+    res = ccik.calibrate("octarm", tenfold, cv_folds=0, max_iterations=30)
+    assert not res.ok and res.status == "residual_too_large", (res.status, res.message)
+    assert "more than half the robot's length" in res.message

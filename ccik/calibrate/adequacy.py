@@ -66,8 +66,9 @@ MODEL_ERROR_FLOOR_NOISE = 3.0
 class Adequacy:
     """The evidence on whether the model class explains the data (SI units).
 
-    n_distinct: distinct commands; repeat_noise [m] per coordinate from repeated commands (NaN
-    without repeats) on repeat_dof degrees of freedom; lack_of_fit_F and its tail probability;
+    n_distinct: distinct commands; repeat_noise [m] per coordinate from repeated commands, with
+    the floor's variance added (NaN without repeats, or with repeats at the floor) on repeat_dof
+    degrees of freedom; lack_of_fit_F and its tail probability;
     neighbour_correlation (Moran's I of the residuals over the 5-nearest-neighbour graph) and its
     z against the permutation null; noise_floor [m] (see the module docstring) and
     repeats_at_floor (the repeats scatter at or below it: they measure no noise); cv_ratio (cross-validated over in-sample RMS) and the ratio
