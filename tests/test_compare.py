@@ -398,3 +398,16 @@ def test_compare_exits_non_zero_when_every_fold_of_a_model_fails(monkeypatch, ca
     assert main(["compare", "--measured", str(measured), "--calibrate", "--model", "godage", "--order", "2",
                  "--quick", "--orders", "0"]) == 0
     assert "1 of 2 calibration folds of godage failed" in capsys.readouterr().err
+
+
+def test_a_model_whose_every_calibration_was_refused_shows_nothing_and_is_not_a_failed_run():
+    from ccik.compare.calibrated import CalibratedComparison, Fold
+
+    refused = [Fold("jones", [f"CFG{k}"], False, "raised", "Jacobian not finite", math.nan, [math.nan])
+               for k in (1, 2)]
+    cal = CalibratedComparison(["CFG1", "CFG2"], "leave-one-out", {"jones": refused},
+                               {"jones": np.array([math.nan, math.nan])}, {"jones": {"Total": math.nan}},
+                               {"jones": {"Total": math.nan}}, {"jones": {"Total": 0.05}})
+    assert cal.all_failed == [] and "jones" in cal.failures
+    row = cal.text(["Total"]).splitlines()[2]
+    assert "n/a" in row and "!" not in row

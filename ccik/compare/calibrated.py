@@ -6,7 +6,8 @@ to separate calibration data (one fold holding out every configuration). A fold 
 (ok=False) still predicts its held-out configurations; its error enters the "every fold" mean,
 flagged, and the "ok folds" mean leaves it out. A fold whose calibration raised predicts
 nothing. An "every fold" mean that includes a failed fold is marked '!' in the text; a model
-whose every fold failed has no calibrated result (`all_failed`; `ccik compare` exits 1). Each failed fold is listed with its status, its in-sample RMS and its held-out error,
+whose every fold failed after fitting has no calibrated result (`all_failed`; `ccik compare`
+exits 1); one whose every calibration was refused shows 'n/a' and is named as a failure. Each failed fold is listed with its status, its in-sample RMS and its held-out error,
 and each mean says over how many folds it is taken. Lengths in m.
 """
 
@@ -69,8 +70,12 @@ class CalibratedComparison:
 
     @property
     def all_failed(self) -> list[str]:
-        """The models none of whose folds calibrated ok (no calibrated result)."""
-        return [m for m, folds in self.folds.items() if folds and not any(f.ok for f in folds)]
+        """The models none of whose folds calibrated ok, though some fitted and predicted: their
+        'after' numbers are all of failed fits. A model whose every calibration was refused
+        (raised, e.g. a Jacobian not finite at straight sections) predicts nothing ('n/a') and is
+        named among the failures, not here."""
+        return [m for m, folds in self.folds.items()
+                if folds and not any(f.ok for f in folds) and any(f.predicted for f in folds)]
 
     def fold_counts(self, model: str) -> tuple[int, int, int]:
         """(folds, folds that predicted, ok folds) of `model`."""
