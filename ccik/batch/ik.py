@@ -17,6 +17,7 @@ import numpy as np
 
 from ..ik import lm
 from ..ik.context import baked_position_fkj, context, pressures
+from ..ik.far import far_distance, solved_positions, true_position_error
 from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
@@ -279,8 +280,11 @@ def solve_rows(model, job: Job) -> dict:
                     opt.posture_tol, opt.polish_tol, opt.lambda0, opt.posture_max_iter)
     ptr = lambda a: None if a is None else a.ctypes.data  # noqa: E731
     stride = lambda a: 0 if a is None or a.ndim == 1 else n  # noqa: E731
+    # solve_ik's far-target rule (ccik.ik.far): far rows are solved in their direction, and their
+    # error is measured to the real target below.
+    solved_P, far_rows = solved_positions(job.P, far_distance(ctx.ub))
     keep = [np.ascontiguousarray(a, dtype=float) if a is not None else None
-            for a in (job.P, job.R, job.Z, job.q0, job.q_rest, job.starts, job.weights)]
+            for a in (solved_P, job.R, job.Z, job.q0, job.q_rest, job.starts, job.weights)]
     P, R, Z, q0, q_rest, starts, weights = keep
     tg = CBatchTargets(N, job.kind, ptr(P), ptr(R), ptr(Z), ptr(q0), stride(q0), ptr(q_rest), stride(q_rest),
                        starts.shape[0] + 1, ptr(starts) if starts.size else None, ptr(weights),
@@ -300,7 +304,12 @@ def solve_rows(model, job: Job) -> dict:
         problem.fkj = baked_position_fkj(model, ctx) or problem.fkj
     lib.ccik_batch_ik_solve(solve_ptr, ctypes.byref(problem), ctypes.byref(tg), ctypes.byref(copt),
                             0, N, ctypes.byref(res), work.ctypes.data, iwork.ctypes.data, qrun.ctypes.data)
-    return _finish(model, job, out)
+    out = _finish(model, job, out)
+    pe = out["position_error"]
+    for k in far_rows:
+        if not math.isnan(pe[k]):
+            pe[k] = true_position_error(model, out["q"][k], job.P[k])
+    return out
 
 
 def _status_code(result) -> int:

@@ -88,7 +88,8 @@ def solver(model, ctx, far: float, q0_tol: float):
         affine = tuple(c(a).copy() for a in ctx.pressure_affine)
     keep = (lb, ub, A, b, q_rest, geometry, work, iwork, scratch, affine, ik, batch)
     address = lambda f: ctypes.cast(f, ctypes.c_void_p).value  # noqa: E731
-    # (far / 2)²: targets from there on take the Python path, which clamps the far ones exactly
+    # (far / 2)²: targets from there on take the Python path, which applies the far-target rule
+    # (far.py) exactly
     fkj = ctx.compiled.fkj_for(KIND_POSITION)  # the position-only kernel where there is one
     return mod.solver(address(ik.ccik_ik_solve), address(batch.ccik_batch_ik_solve), fkj, geometry,
                       lb, ub, A, b, q_rest, work, iwork, scratch, affine, (0.5 * far) ** 2, q0_tol, keep)

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..inputs import positive_number
 from . import fastpath, lm
+from .far import FAR_FACTOR, far_distance, solved_position, true_position_error  # noqa: F401 (FAR_FACTOR: API)
 from .qp import project
 from .context import context, pressures
 from .result import IKResult
@@ -23,8 +24,7 @@ SOLVERS = ("lm", "ipopt")
 # 20 leave 0.6 %; on octarm_pose one target in 10,000 needs 7.
 DEFAULT_RESTARTS = 10
 BACKENDS = ("auto", "c", "numpy")
-Q0_TOL = 1e-9
-FAR_FACTOR = 1e6  # targets beyond this many robot lengths are solved in their direction (no overflow)  # m: projecting q0 by up to this much is rounding, not worth a note
+Q0_TOL = 1e-9  # m: projecting q0 by up to this much is rounding, not worth a note
 # Orientation weight of start k, relative to the nominal one, cycled. For a reachable target
 # the weight changes only the path, not the solution; varying it across restarts escapes the
 # local minima of pose tasks where the orientation matches but the position does not.
@@ -133,8 +133,7 @@ def _solve_fast(model, target, q0, key, t_start) -> IKResult | None:
     ctx = context(model)
     fast = ctx.fast
     if fast is None:
-        far = FAR_FACTOR * (1.0 + float(np.sum(ctx.ub)))
-        fast = ctx.fast = fastpath.solver(model, ctx, far, Q0_TOL) or False
+        fast = ctx.fast = fastpath.solver(model, ctx, far_distance(ctx.ub), Q0_TOL) or False
     if fast is False:
         return None
     try:
@@ -229,15 +228,9 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
     first = q0 if q0 is not None else q_rest
 
     kind = tgt.kind
-    # A target farther than FAR_FACTOR × (1 + the longest possible robot) is solved as the point
-    # in its direction at that distance: the same closest configuration, but |r|² stays finite
-    # (1e300 m would overflow it). The reported distance is measured to the real target.
-    target_p = tgt.position
-    far = FAR_FACTOR * (1.0 + float(np.sum(ctx.ub)))
-    distance = math.hypot(*target_p)
-    clamped = distance > far
-    if clamped:
-        target_p = target_p / distance * far
+    # A far target is solved in its direction (far.py: the rule every path shares); the error
+    # reported is measured to the real target.
+    target_p, clamped = solved_position(tgt.position, far_distance(ctx.ub))
     target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
     target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
     weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
@@ -300,7 +293,7 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
     q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
     pe, oe = best.position_error, best.orientation_error
     if clamped and not math.isnan(pe):
-        pe = math.hypot(*(model.fk(q)[:3, 3] - tgt.position))
+        pe = true_position_error(model, q, tgt.position)
     return _result(model, q, pressures(ctx, robot, q), kind, best.status, pe, oe, iterations, attempts, singular,
                    notes, t_start, "ipopt" if solver == "ipopt" else "lm", used)
 
