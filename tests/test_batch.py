@@ -231,3 +231,32 @@ def test_empty_list_and_bad_progress(octarm):
 
 def octarm_tip(model):
     return model.fk(model.robot.rest_lengths)[:3, 3]
+
+
+def test_pointing_directions_are_normalised_once_on_every_path(allen):
+    # a PointingTarget's unit direction is kept as it is when a weight overrides its own, and
+    # the row-by-row path builds its targets from the normalised directions without normalising
+    # them again (a second normalisation can move a direction by an ulp, and the solution with it)
+    T = reachable_positions(allen, 40, seed=16)
+    P, Z = T[:, :3, 3], T[:, :3, 2] * np.linspace(0.7, 1.9, 40)[:, None]
+    singles = [ccik.solve_ik(allen, ccik.PointingTarget(p, z), orientation_weight=0.2) for p, z in zip(P, Z)]
+    res = batch.solve_ik(allen, batch.PointingTargets(P, Z), orientation_weight=0.2, workers=2, chunk_size=9,
+                         progress=False)
+    assert_rows_equal(res, singles, "pointing")
+    singles = [ccik.solve_ik(allen, ccik.PointingTarget(p, z), backend="numpy", restarts=0)
+               for p, z in zip(P[:12], Z[:12])]
+    res = batch.solve_ik(allen, batch.PointingTargets(P[:12], Z[:12]), backend="numpy", restarts=0, progress=False)
+    assert_rows_equal(res, singles, "pointing")
+
+
+def test_numpy_backend_projects_each_start_once_on_a_tendon_arm(tdcr2):
+    # starts outside the limits and off the sums: the row-by-row path hands solve_ik the q0 as
+    # given (projecting the projected start again moves it by an ulp on inextensible sections)
+    model = ccik.make_model(tdcr2, "allen")
+    P = reachable_positions(model, 12, seed=2)[:, :3, 3].copy()
+    P[::3] *= 1.7
+    lb, ub = tdcr2.feasible_length_bounds.T
+    q0 = lb - 0.05 * (ub - lb) + np.random.default_rng(1).random((12, lb.size)) * 1.1 * (ub - lb)
+    opts = dict(backend="numpy", restarts=2, time_limit=60.0)
+    singles = [ccik.solve_ik(model, p, q, **opts) for p, q in zip(P, q0)]
+    assert_rows_equal(batch.solve_ik(model, P, q0, progress=False, **opts), singles)

@@ -22,7 +22,7 @@ from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
-                          PoseTarget, PositionTarget, _weight)
+                          PoseTarget, PositionTarget, _weight, unit_pointing)
 from . import engine
 from .result import BatchIKResult
 
@@ -68,6 +68,7 @@ class Job:
     options: dict                 # solve_ik keyword arguments, resolved
     lm_options: lm.LMOptions
     bake: bool = False            # position targets: use the robot's baked position kernel (if it checks out)
+    q0_given: np.ndarray | None = None  # q0 as given, before its projection: the row-by-row path projects it
 
     @property
     def n_rows(self) -> int:
@@ -76,7 +77,8 @@ class Job:
     def rows(self, begin: int, end: int) -> "Job":
         cut = lambda a: a if a is None or a.ndim == 1 else a[begin:end]  # noqa: E731
         return Job(self.kind, self.P[begin:end], cut(self.R), cut(self.Z), cut(self.q0), cut(self.q_rest),
-                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options, self.bake)
+                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options, self.bake,
+                   cut(self.q0_given))
 
     def target(self, k: int):
         if self.kind == KIND_POSITION:
@@ -86,7 +88,7 @@ class Job:
             T[:3, :3] = self.R[k].reshape(3, 3)
             T[:3, 3] = self.P[k]
             return PoseTarget(T, self.options.get("orientation_weight"))
-        return PointingTarget(self.P[k], self.Z[k], self.options.get("orientation_weight"))
+        return unit_pointing(self.P[k], self.Z[k], self.options.get("orientation_weight"))
 
 
 def _finite_rows(name: str, a: np.ndarray) -> None:
@@ -203,12 +205,14 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
     n = robot.n_actuators
     ctx = context(model)
     N = P.shape[0]
+    q0_given = None
     if q0 is not None:
         q0 = _as_array("q0", q0)
         if q0.shape not in ((n,), (N, n)):
             raise ValueError(f"q0 must have shape ({n},) or ({N}, {n}), got {q0.shape}")
         Q = q0.reshape(-1, n)
         _finite_rows("q0", Q)
+        q0_given = q0
         # As solve_ik: each start is projected onto the limits and sum constraints (a start is a
         # guess); without sums the projection is a clip, elementwise and so vectorised.
         if ctx.A.shape[0]:
@@ -241,7 +245,7 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
                               tol_orientation=o["tol_orientation"], posture_weight=o["posture_weight"],
                               posture_max_iter=o["posture_iterations"])
     return Job(kind, P, R, Z, q0, q_rest, starts, weights, weight, o, lm_options,
-               bake=kind == KIND_POSITION and N >= BAKE_MIN_TARGETS)
+               bake=kind == KIND_POSITION and N >= BAKE_MIN_TARGETS, q0_given=q0_given)
 
 
 def _c_path(model, job: Job):
@@ -326,7 +330,9 @@ def _solve_rows_python(model, job: Job, out: dict) -> dict:
     """Without the C path (numpy backend, IPOPT, no compiler): solve_ik row by row."""
     opts = dict(job.options)
     for k in range(job.n_rows):
-        q0 = None if job.q0 is None else (job.q0 if job.q0.ndim == 1 else job.q0[k])
+        # the q0 given, which solve_ik projects (projecting the projected start again could
+        # move it by an ulp where sections are inextensible)
+        q0 = None if job.q0_given is None else (job.q0_given if job.q0_given.ndim == 1 else job.q0_given[k])
         r = solve_one_target(model, job.target(k), q0, **opts)
         out["q"][k] = r.q
         out["status"][k] = _status_code(r)

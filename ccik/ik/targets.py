@@ -146,6 +146,14 @@ class PointingTarget:
 Target = PositionTarget | PoseTarget | PointingTarget
 
 
+def unit_pointing(position: np.ndarray, direction: np.ndarray, orientation_weight=None) -> PointingTarget:
+    """A PointingTarget whose `direction` is already unit (one that a PointingTarget normalised):
+    kept as it is, since normalising it again can move it by an ulp."""
+    out = PointingTarget(position, direction, orientation_weight)
+    object.__setattr__(out, "direction", np.array(direction, dtype=float))
+    return out
+
+
 def as_target(target, orientation_weight=None) -> Target:
     """A target from an array ((3,) position, (4, 4) pose) or a target object. A weight given
     here overrides the target's own."""
@@ -160,7 +168,7 @@ def as_target(target, orientation_weight=None) -> Target:
             out = PoseTarget(target.pose, orientation_weight)
             object.__setattr__(out, "rotation_deviation", target.rotation_deviation)
             return out
-        return PointingTarget(target.position, target.direction, orientation_weight)
+        return unit_pointing(target.position, target.direction, orientation_weight)
     try:
         a = real_array(target, "target")
     except ValueError as exc:
