@@ -148,7 +148,6 @@ def test_far_targets_are_solved_in_their_direction(model):
     assert np.allclose(r.q, ccik.solve_ik(model, far * u).q, rtol=0, atol=1e-9)
 
 
-@pytest.mark.slow
 def test_one_call_path_equals_python_path_for_far_and_tiny_targets(model):
     for p in positions(model, seed=43):
         fast = ccik.solve_ik(model, p)
@@ -158,7 +157,6 @@ def test_one_call_path_equals_python_path_for_far_and_tiny_targets(model):
             assert getattr(fast, f) == getattr(ref, f), (f, p)
 
 
-@pytest.mark.slow
 def test_baked_kernel_batch_rows_are_solve_ik_for_far_targets(model, monkeypatch):
     if baked_position_fkj(model, context(model)) is None:
         pytest.skip("no baked position kernel for this robot")
