@@ -17,11 +17,12 @@ import numpy as np
 
 from ..ik import lm
 from ..ik.context import baked_position_fkj, context, pressures
+from ..ik.far import far_distance, solved_positions, true_position_error
 from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
-                          PoseTarget, PositionTarget, _weight)
+                          PoseTarget, PositionTarget, _weight, unit_pointing)
 from . import engine
 from .result import BatchIKResult
 
@@ -67,6 +68,7 @@ class Job:
     options: dict                 # solve_ik keyword arguments, resolved
     lm_options: lm.LMOptions
     bake: bool = False            # position targets: use the robot's baked position kernel (if it checks out)
+    q0_given: np.ndarray | None = None  # q0 as given, before its projection: the row-by-row path projects it
 
     @property
     def n_rows(self) -> int:
@@ -75,7 +77,8 @@ class Job:
     def rows(self, begin: int, end: int) -> "Job":
         cut = lambda a: a if a is None or a.ndim == 1 else a[begin:end]  # noqa: E731
         return Job(self.kind, self.P[begin:end], cut(self.R), cut(self.Z), cut(self.q0), cut(self.q_rest),
-                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options, self.bake)
+                   self.starts, self.weights, self.nominal_weight, self.options, self.lm_options, self.bake,
+                   cut(self.q0_given))
 
     def target(self, k: int):
         if self.kind == KIND_POSITION:
@@ -85,7 +88,7 @@ class Job:
             T[:3, :3] = self.R[k].reshape(3, 3)
             T[:3, 3] = self.P[k]
             return PoseTarget(T, self.options.get("orientation_weight"))
-        return PointingTarget(self.P[k], self.Z[k], self.options.get("orientation_weight"))
+        return unit_pointing(self.P[k], self.Z[k], self.options.get("orientation_weight"))
 
 
 def _finite_rows(name: str, a: np.ndarray) -> None:
@@ -202,12 +205,14 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
     n = robot.n_actuators
     ctx = context(model)
     N = P.shape[0]
+    q0_given = None
     if q0 is not None:
         q0 = _as_array("q0", q0)
         if q0.shape not in ((n,), (N, n)):
             raise ValueError(f"q0 must have shape ({n},) or ({N}, {n}), got {q0.shape}")
         Q = q0.reshape(-1, n)
         _finite_rows("q0", Q)
+        q0_given = q0
         # As solve_ik: each start is projected onto the limits and sum constraints (a start is a
         # guess); without sums the projection is a clip, elementwise and so vectorised.
         if ctx.A.shape[0]:
@@ -240,7 +245,7 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
                               tol_orientation=o["tol_orientation"], posture_weight=o["posture_weight"],
                               posture_max_iter=o["posture_iterations"])
     return Job(kind, P, R, Z, q0, q_rest, starts, weights, weight, o, lm_options,
-               bake=kind == KIND_POSITION and N >= BAKE_MIN_TARGETS)
+               bake=kind == KIND_POSITION and N >= BAKE_MIN_TARGETS, q0_given=q0_given)
 
 
 def _c_path(model, job: Job):
@@ -279,8 +284,11 @@ def solve_rows(model, job: Job) -> dict:
                     opt.posture_tol, opt.polish_tol, opt.lambda0, opt.posture_max_iter)
     ptr = lambda a: None if a is None else a.ctypes.data  # noqa: E731
     stride = lambda a: 0 if a is None or a.ndim == 1 else n  # noqa: E731
+    # solve_ik's far-target rule (ccik.ik.far): far rows are solved in their direction, and their
+    # error is measured to the real target below.
+    solved_P, far_rows = solved_positions(job.P, far_distance(ctx.ub))
     keep = [np.ascontiguousarray(a, dtype=float) if a is not None else None
-            for a in (job.P, job.R, job.Z, job.q0, job.q_rest, job.starts, job.weights)]
+            for a in (solved_P, job.R, job.Z, job.q0, job.q_rest, job.starts, job.weights)]
     P, R, Z, q0, q_rest, starts, weights = keep
     tg = CBatchTargets(N, job.kind, ptr(P), ptr(R), ptr(Z), ptr(q0), stride(q0), ptr(q_rest), stride(q_rest),
                        starts.shape[0] + 1, ptr(starts) if starts.size else None, ptr(weights),
@@ -300,7 +308,12 @@ def solve_rows(model, job: Job) -> dict:
         problem.fkj = baked_position_fkj(model, ctx) or problem.fkj
     lib.ccik_batch_ik_solve(solve_ptr, ctypes.byref(problem), ctypes.byref(tg), ctypes.byref(copt),
                             0, N, ctypes.byref(res), work.ctypes.data, iwork.ctypes.data, qrun.ctypes.data)
-    return _finish(model, job, out)
+    out = _finish(model, job, out)
+    pe = out["position_error"]
+    for k in far_rows:
+        if not math.isnan(pe[k]):
+            pe[k] = true_position_error(model, out["q"][k], job.P[k])
+    return out
 
 
 def _status_code(result) -> int:
@@ -317,7 +330,9 @@ def _solve_rows_python(model, job: Job, out: dict) -> dict:
     """Without the C path (numpy backend, IPOPT, no compiler): solve_ik row by row."""
     opts = dict(job.options)
     for k in range(job.n_rows):
-        q0 = None if job.q0 is None else (job.q0 if job.q0.ndim == 1 else job.q0[k])
+        # the q0 given, which solve_ik projects (projecting the projected start again could
+        # move it by an ulp where sections are inextensible)
+        q0 = None if job.q0_given is None else (job.q0_given if job.q0_given.ndim == 1 else job.q0_given[k])
         r = solve_one_target(model, job.target(k), q0, **opts)
         out["q"][k] = r.q
         out["status"][k] = _status_code(r)
