@@ -12,13 +12,25 @@ them. Anything else in the folder is the user's: the run is refused before any w
 with one line naming those files, unless force=True, which writes beside them and replaces only
 the ones whose names the run writes. Nothing of the user's is ever deleted. A run's files are
 written into a private staging folder and moved into place together at the end: a run that
-fails or is interrupted (Ctrl-C) leaves the folder as it was. (`ccik codegen` has its own,
-richer manifest: ccik.codegen.folder.)
+fails with an error or is interrupted (Ctrl-C) leaves the folder as it was. (`ccik codegen`
+has its own, richer manifest: ccik.codegen.folder.)
+
+A run that completes but fails its verdict (a tracking run that is not ok, a failed fit) sets
+`failed = True` before leaving: each of its files whose name is held by a file of an earlier
+successful run is written as `<stem>.failed<suffix>` instead (`circle.json` ->
+`circle.failed.json`), so the good results stay; `kept` lists them. The stamp records which
+files came from failed runs (its "failed" list); a later successful run replaces them.
+
+Runs into one folder at the same time take turns: an exclusive lock (flock) on the folder is held
+while a run clears leftovers, creates its staging folder, and while it moves its files into place
+and updates the stamp (read, merge, write). A staging folder carries its process id in its name and
+is cleared as a leftover only once that process has ended.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -118,13 +130,72 @@ def _plain_name(k) -> bool:
     return isinstance(k, str) and "/" not in k and "\\" not in k and k not in ("", ".", "..")
 
 
-_LEFTOVER = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp|" + re.escape(STAGING_PREFIX) + r"[a-z0-9_]{8}")
+_LEFTOVER = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp|"
+                       + re.escape(STAGING_PREFIX) + r"(?:(?P<pid>[0-9]+)-)?[a-z0-9_]{8}")
 
 
 def _leftover(p: Path) -> bool:
-    """A temporary file or staging folder of a ccik run that was killed (the names tempfile
-    gives them)."""
+    """A temporary file or staging folder of a ccik run (the names tempfile gives them), whether
+    or not that run still goes on."""
     return bool(_LEFTOVER.fullmatch(p.name)) and not p.is_symlink() and (p.is_file() or p.is_dir())
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):  # another user's process, or a platform without kill(0)
+        return True
+    return True
+
+
+def _dead_leftover(p: Path) -> bool:
+    """A leftover of a run that has ended (killed): a staging folder whose process is gone (one
+    without a process id, of an older ccik, counts as dead), or a temporary file (written only
+    while the folder's lock is held)."""
+    m = _LEFTOVER.fullmatch(p.name)
+    if not m or not _leftover(p):
+        return False
+    return not (m.group("pid") and _alive(int(m.group("pid"))))
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path, timeout: float = 600.0):
+    """An exclusive lock (flock) on `folder` itself (no lock file is left behind); waits up to
+    `timeout` s for another run's lock, then TimeoutError. A platform without flock: no lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    import time
+
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                    raise
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{folder}: another ccik run holds its lock for over {timeout:g} s") from None
+                time.sleep(0.02)
+        yield
+    finally:
+        os.close(fd)  # (releases the lock)
+
+
+def failed_name(name: str) -> str:
+    """The name a failed run writes a file under when a good result holds `name`:
+    `circle.json` -> `circle.failed.json`, `report` -> `report.failed`."""
+    p = Path(name)
+    return p.stem + ".failed" + p.suffix if p.suffix else name + ".failed"
 
 
 def _check_stamp(folder: Path, option: str) -> None:
@@ -139,21 +210,22 @@ def _check_stamp(folder: Path, option: str) -> None:
                                   f"writes through it (remove {path}, or choose another folder)")
 
 
-def _stamp(folder: Path, command: str) -> tuple[dict[str, str], set[str]]:
+def _stamp(folder: Path, command: str) -> tuple[dict[str, str], set[str], set[str]]:
     """({name: sha256} of the files `command` wrote into `folder` before, names of the folders
-    it created there), empty if it wrote none."""
+    it created there, names of the files written by failed runs), empty if it wrote none."""
     path = folder / STAMP
     if not path.is_file() or path.is_symlink():
-        return {}, set()
+        return {}, set(), set()
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return {}, set()
+        return {}, set(), set()
     if not isinstance(data, dict) or data.get("command") != command or not isinstance(data.get("files"), dict):
-        return {}, set()
+        return {}, set(), set()
     files = {k: v for k, v in data["files"].items() if _plain_name(k) and isinstance(v, str)}
-    dirs = data.get("folders", [])
-    return files, {k for k in dirs if _plain_name(k)} if isinstance(dirs, list) else set()
+    dirs, bad = data.get("folders", []), data.get("failed", [])
+    return (files, {k for k in dirs if _plain_name(k)} if isinstance(dirs, list) else set(),
+            {k for k in bad if k in files} if isinstance(bad, list) else set())
 
 
 @contextlib.contextmanager
@@ -188,6 +260,9 @@ class OutputFolder:
         if str(path).strip() == "":
             raise ValueError(f"{option} is empty: give a folder name")
         self.path, self.command, self.force, self.option = Path(path), command, force, option
+        if self.path.is_symlink() and not self.path.exists():
+            raise ValueError(f"{option} {self.path} is a symbolic link to nothing ({os.readlink(self.path)}); "
+                             "give a folder (remove the link, or choose another name)")
         if self.path.exists() and not self.path.is_dir():
             raise ValueError(f"{option} {self.path} is a file, not a folder")
         for name in names:
@@ -198,12 +273,16 @@ class OutputFolder:
                                  "name (rename or remove it, or choose another folder)")
         self._ours: dict[str, str] = {}
         self._dirs: set[str] = set()
+        self._failed_files: set[str] = set()
         self._staging: Path | None = None
         self.foreign: list[str] = []
+        self.failed = False  # set by the caller: the run completed but its verdict failed
+        self.kept: list[str] = []  # after a failed run: the earlier good files it did not replace
+        self.moved: dict[str, Path] = {}  # after leaving: staged name -> where the file went
         if not self.path.is_dir():
             return
         _check_stamp(self.path, option)
-        self._ours, self._dirs = _stamp(self.path, command)
+        self._ours, self._dirs, self._failed_files = _stamp(self.path, command)
         # legacy: files an older ccik wrote here without a stamp (no hashes): taken as the command's.
         for name in legacy:
             if (self.path / name).is_file():
@@ -236,20 +315,39 @@ class OutputFolder:
         return (name in self._ours and p.is_file() and not p.is_symlink()
                 and self._ours[name] in ("", _sha(p)))
 
+    def _good(self, name: str) -> bool:
+        """`name` is a file of an earlier successful run, unchanged since."""
+        return name not in self._failed_files and self.owns(name)
+
+    def name_for(self, name: str) -> str:
+        """The name a top-level file `name` gets in the folder: `failed_name(name)` when this run
+        is marked failed and a good result holds `name`, else `name`."""
+        return failed_name(name) if self.failed and self._good(name) else name
+
+    def _reread_stamp(self) -> None:
+        """Under the lock: the stamp as it is now (a run that ended meanwhile may have added files)."""
+        _check_stamp(self.path, self.option)
+        ours, dirs, bad = _stamp(self.path, self.command)
+        for name, digest in self._ours.items():  # legacy names, taken at the check
+            ours.setdefault(name, digest)
+        self._ours, self._dirs, self._failed_files = ours, self._dirs | dirs, bad
+
     def __enter__(self) -> Path:
         self._created = not self.path.exists()
         self.path.mkdir(parents=True, exist_ok=True)
         _check_stamp(self.path, self.option)  # (again: the folder may have changed since the check)
-        for p in self.path.iterdir():
-            if _leftover(p):
-                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-        self._dirs_before = {p.name for p in self.path.iterdir() if p.is_dir()} - self._dirs
-        self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=self.path))
+        with _folder_lock(self.path):
+            for p in self.path.iterdir():
+                if _dead_leftover(p):
+                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+            self._dirs_before = {p.name for p in self.path.iterdir() if p.is_dir()} - self._dirs
+            self._staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=self.path))
         return self._staging
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            with _sigint_deferred():
+            with _folder_lock(self.path), _sigint_deferred():
+                self._reread_stamp()
                 if exc_type is None:
                     self._commit()
                 elif self._new_folders():  # e.g. a codegen folder written in place: ours still
@@ -266,7 +364,10 @@ class OutputFolder:
 
     def _commit(self) -> None:
         staged = _walk(self._staging)
-        for rel in staged:  # refuse before moving anything: the files appear all together
+        names = {rel: Path(self.name_for(rel.name)) if len(rel.parts) == 1 else rel for rel in staged}
+        self.kept = sorted(rel.name for rel, new in names.items() if new != rel)
+        for rel in staged:
+            rel = names[rel]  # refuse before moving anything: the files appear all together
             target = self.path / rel
             for parent in list(reversed(target.relative_to(self.path).parents))[1:]:
                 d = self.path / parent
@@ -278,25 +379,29 @@ class OutputFolder:
                                           f"{self.command} writes a file of that name; nothing was written")
         written = {}
         for rel in staged:
-            source, target = self._staging / rel, self.path / rel
+            source, target = self._staging / rel, self.path / names[rel]
             if len(rel.parts) == 1:
-                written[rel.name] = _sha(source)
+                written[names[rel].name] = _sha(source)
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(source, target)
+            self.moved[str(rel)] = target
         files = {n: (d or _sha(self.path / n)) for n, d in self._ours.items() if n not in written and self.owns(n)}
         files.update(written)
-        self._write_stamp(files)
+        bad = (self._failed_files - set(written)) | (set(written) if self.failed else set())
+        self._write_stamp(files, bad)
 
-    def _write_stamp(self, files: dict[str, str]) -> None:
+    def _write_stamp(self, files: dict[str, str], failed: set[str] | None = None) -> None:
         folders = sorted(d for d in self._dirs | self._new_folders() if (self.path / d).is_dir())
+        failed = sorted((self._failed_files if failed is None else failed) & set(files))
         atomic_write_text(self.path / STAMP, json.dumps({"command": self.command, "files": dict(sorted(files.items())),
-                                                         "folders": folders}, indent=1) + "\n")
+                                                         "folders": folders, "failed": failed}, indent=1) + "\n")
 
     def final(self, path) -> Path:
         """Where a file written at `path` in the staging folder ends up."""
         p = Path(path)
         if self._staging is not None and p.is_relative_to(self._staging):
-            return self.path / p.relative_to(self._staging)
+            rel = p.relative_to(self._staging)
+            return self.path / (self.name_for(rel.name) if len(rel.parts) == 1 else rel)
         return p
 
 

@@ -295,3 +295,96 @@ def test_batch_results_and_bench_json_replace_links_instead_of_writing_through(t
     assert bench_cli.run(types.SimpleNamespace(name="fk", json_file=str(bench_json))) == 0
     assert precious.read_text() == "keep" and precious.stat().st_nlink == 1
     assert json.loads(bench_json.read_text()) == {"fk": {"median_ns": 1.0}}
+
+
+_CONCURRENT_RUN = """
+import sys, time
+from ccik.outputs import OutputFolder
+out, name = sys.argv[1], sys.argv[2]
+folder = OutputFolder(out, "ccik x")
+with folder as d:
+    time.sleep(0.5)  # the other runs start (and clear leftovers) meanwhile
+    (d / f"{name}.txt").write_text(name)
+"""
+
+
+def test_runs_into_one_folder_at_the_same_time_keep_every_result(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "par"
+    names = ["circle", "line", "helix", "figure_eight"]
+    procs = [subprocess.Popen([sys.executable, "-c", _CONCURRENT_RUN, str(out), n], stderr=subprocess.PIPE, text=True)
+             for n in names]
+    for p in procs:
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 0, err
+    assert sorted(p.name for p in out.iterdir()) == sorted([STAMP] + [f"{n}.txt" for n in names])
+    assert sorted(json.loads((out / STAMP).read_text())["files"]) == sorted(f"{n}.txt" for n in names)
+    for n in names:
+        assert (out / f"{n}.txt").read_text() == n
+
+
+def test_a_running_processs_staging_folder_is_not_cleared(tmp_path):
+    import os
+
+    out = tmp_path / "o"
+    out.mkdir()
+    live = out / f".ccik-staging-{os.getppid()}-abcd1234"  # a process that is alive
+    live.mkdir()
+    (live / "b.txt").write_text("staged")
+    with OutputFolder(out, "ccik x") as d:
+        (d / "a.txt").write_text("1")
+    assert (live / "b.txt").read_text() == "staged"
+
+
+def test_a_failed_run_keeps_the_good_runs_files(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(out, "ccik x") as d:
+        (d / "r.json").write_text("good")
+    folder = OutputFolder(out, "ccik x")
+    folder.failed = True
+    with folder as d:
+        (d / "r.json").write_text("bad")
+        (d / "new.txt").write_text("bad too")  # no good file of that name: its own name
+    assert (out / "r.json").read_text() == "good"
+    assert (out / "r.failed.json").read_text() == "bad"
+    assert (out / "new.txt").read_text() == "bad too"
+    assert folder.kept == ["r.json"] and folder.moved["r.json"] == out / "r.failed.json"
+    stamp = json.loads((out / STAMP).read_text())
+    assert sorted(stamp["failed"]) == ["new.txt", "r.failed.json"]
+    folder = OutputFolder(out, "ccik x")  # a second failed run: replaces the failed files only
+    folder.failed = True
+    with folder as d:
+        (d / "r.json").write_text("bad 2")
+        (d / "new.txt").write_text("bad 2")
+    assert (out / "r.json").read_text() == "good" and (out / "r.failed.json").read_text() == "bad 2"
+    assert (out / "new.txt").read_text() == "bad 2"
+    with OutputFolder(out, "ccik x") as d:  # a good run replaces the good files, under their names
+        (d / "r.json").write_text("good 2")
+        (d / "new.txt").write_text("good 2")
+    assert (out / "r.json").read_text() == "good 2" and (out / "new.txt").read_text() == "good 2"
+    assert json.loads((out / STAMP).read_text())["failed"] == ["r.failed.json"]
+
+
+@pytest.mark.slow
+def test_a_failed_tracking_run_keeps_the_good_runs_files(tmp_path, capsys):
+    out = tmp_path / "T"
+    assert main(["track", "circle", "--dt", "0.05", "--out", str(out)]) == 0
+    good = {n: (out / n).read_bytes() for n in ("circle.json", "circle.png")}
+    capsys.readouterr()
+    assert main(["track", "circle", "--dt", "0.05", "--error-threshold", "1e-12", "--out", str(out)]) == 1
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("ccik:")]  # (not the progress)
+    assert len(err) == 1 and "kept the earlier good results" in err[0] and "circle.json" in err[0]
+    assert {n: (out / n).read_bytes() for n in good} == good
+    assert json.loads((out / "circle.failed.json").read_text())["ok"] is False
+
+
+@pytest.mark.parametrize("argv", [["track", "line"], ["compare"], ["workspace"]])
+def test_a_dangling_link_as_out_is_refused_before_any_work(tmp_path, capsys, argv):
+    link = tmp_path / "dl"
+    link.symlink_to(tmp_path / "nowhere")
+    assert main(argv + ["--out", str(link)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "link" in err[0]
+    assert link.is_symlink() and not (tmp_path / "nowhere").exists()

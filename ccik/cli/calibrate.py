@@ -75,8 +75,12 @@ def run(args) -> int:
             print(f"ccik: {note}", file=sys.stderr)
     files, kept = {}, None
     if args.out:
+        folder.failed = not result.ok  # its report and figure do not replace a good fit's
         with folder as staged:
             kept = _write_outputs(staged, folder, result, robot, files, progress)
+        good = [folder.path / n for n in ("calibration.png", "report.md") if folder.name_for(n) != n]
+        if good:  # this failed run's figure and report went to *.failed.* beside them
+            kept = ", ".join(str(p) for p in ([kept] if kept else []) + good + [folder.path / n for n in folder.kept])
     if args.json:
 
         print(dump_json({**result.to_dict(), "files": files}))
@@ -107,19 +111,20 @@ def _write_outputs(staged, folder, result, robot, files: dict, progress) -> Path
         files["robot"] = str(folder.path / name)
     elif folder.owns(name):
         kept = folder.path / name
+    figure, report = folder.name_for("calibration.png"), folder.name_for("report.md")
     try:
-        result.plot(staged / "calibration.png")
-        files["figure"] = str(folder.path / "calibration.png")
+        result.plot(staged / figure)
+        files["figure"] = str(folder.path / figure)
     except RuntimeError as exc:  # no matplotlib: the report says so
         progress(str(exc))
     command = "ccik " + " ".join(sys.argv[1:]) if sys.argv and sys.argv[0].endswith("ccik") else ""
-    text = report_markdown(result, "calibration.png" if "figure" in files else None,
+    text = report_markdown(result, figure if "figure" in files else None,
                            name if "robot" in files else None, command)
     if kept is not None:  # said at the top, where the FAILED line is
         head, _, rest = text.partition("\n")
         text = (f"{head}\n\nThe earlier good fit `{name}` in this folder was kept; this run's failed fit did not "
                 f"replace it.\n{rest}")
-    atomic_write_text(staged / "report.md", text)
-    files["report"] = str(folder.path / "report.md")
+    atomic_write_text(staged / report, text)
+    files["report"] = str(folder.path / report)
     progress(f"writing {', '.join(files.values())}" + (f"; kept the earlier good fit {kept}" if kept else ""))
     return kept

@@ -109,7 +109,9 @@ def run(args) -> int:
         raise
     summary = result.summary(args.transient)
     paths = {}
+    failed = not summary["ok"]
     if folder is not None:
+        folder.failed = failed  # a failed run keeps an earlier good run's files (ccik.outputs)
         with folder as out:
             tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "")
             # a file name, never a path (a trajectory named "../x" must not write beside --out)
@@ -119,8 +121,10 @@ def run(args) -> int:
             atomic_write_text(out / f"{tag}.json",
                               summary_with_run(json.dumps(to_jsonable(summary), indent=2), result))
         # (each trajectory's files beside those of earlier runs in the same folder)
-        paths = {"plot": str(folder.path / f"{tag}.png"), "json": str(folder.path / f"{tag}.json")}
-    failed = not summary["ok"]
+        paths = {"plot": str(folder.moved.get(f"{tag}.png", folder.path / f"{tag}.png")),
+                 "json": str(folder.moved.get(f"{tag}.json", folder.path / f"{tag}.json"))}
+    kept = ("; kept the earlier good results " + ", ".join(str(folder.path / n) for n in folder.kept)
+            if folder is not None and folder.kept else "")
     if args.json:
         print(dump_json({**summary, **paths}))
         if viewer is not None:
@@ -130,7 +134,7 @@ def run(args) -> int:
 
             hold_view(viewer, result, "track")
         if failed:
-            print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
+            print(f"ccik: tracking failed: {summary['verdict']}{kept}", file=sys.stderr)
         return 1 if failed else 0
     s = summary
     print(f"trajectory {trajectory.name}: {s['steps']} steps of {dt * 1e3:g} ms; controller {s['controller_model']}, "
@@ -157,6 +161,6 @@ def run(args) -> int:
 
         hold_view(viewer, result, "track")
     if failed:
-        print(f"ccik: tracking failed: {summary['verdict']}", file=sys.stderr)
+        print(f"ccik: tracking failed: {summary['verdict']}{kept}", file=sys.stderr)
         return 1
     return 0
