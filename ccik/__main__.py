@@ -1,5 +1,9 @@
 import sys
 
-from .cli import main
+try:
+    from .cli import entry
+except KeyboardInterrupt:  # Ctrl-C while the command line's modules load: one line, no traceback
+    sys.stderr.write("ccik: interrupted\n")
+    sys.exit(130)
 
-sys.exit(main())
+entry()

@@ -49,6 +49,8 @@ def test_batch_ik_csv_and_never_overwrites(positions, tmp_path, capsys):
     ("x,y,z\n1,2,nope\n", "number"),
     ("x_furlong,y_furlong,z_furlong\n1,2,3\n", "unit"),
     ("x,y,z\n0.1,0,nan\n", "finite"),
+    ("x,y,z\n", "no data rows"),
+    ("x,y,z\n\n ,  ,\n", "no data rows"),
 ])
 def test_batch_ik_malformed_csv(tmp_path, capsys, content, match):
     src = tmp_path / "t.csv"
@@ -91,7 +93,8 @@ def test_bench_batch_quick(capsys):
     assert "identical workers 1 vs 2: True" in text and "identical to the loop: True" in text
 
 
-@pytest.mark.parametrize("where", ["missing folder", "directory", "directory with --force", "read-only folder"])
+@pytest.mark.parametrize("where", ["missing folder", "directory", "directory with --force", "read-only folder",
+                                   "dangling link"])
 def test_batch_ik_checks_the_out_path_before_solving(positions, tmp_path, capsys, monkeypatch, where):
     import os
 
@@ -106,6 +109,9 @@ def test_batch_ik_checks_the_out_path_before_solving(positions, tmp_path, capsys
         out = tmp_path / "d.npz"
         out.mkdir()
         extra = ["--force"] if "force" in where else []
+    elif where == "dangling link":
+        out = tmp_path / "dl.npz"
+        out.symlink_to(tmp_path / "nowhere.npz")
     else:
         ro = tmp_path / "ro"
         ro.mkdir()
@@ -120,6 +126,7 @@ def test_batch_ik_checks_the_out_path_before_solving(positions, tmp_path, capsys
     assert "--out" in err and str(out) in err
     assert not called  # refused before any solving
     assert (out.is_dir() and not any(out.iterdir())) if where.startswith("directory") else not out.exists()
+    assert out.is_symlink() == (where == "dangling link")
 
 
 @pytest.mark.parametrize("arrays, match", [

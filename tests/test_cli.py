@@ -213,3 +213,39 @@ def test_help_shows_every_default():
     assert "(default: linear)" in calibrate and "(default: 100)" in calibrate
     readme = (ROOT / "README.md").read_text()
     assert "[--loss soft_l1]" not in readme
+
+
+def test_ctrl_c_while_the_subcommands_load_is_one_line(monkeypatch, capsys):
+    import importlib
+
+    from ccik import cli
+
+    real = importlib.import_module
+
+    def interrupted(name, *a, **k):
+        if name.startswith("ccik.cli."):
+            raise KeyboardInterrupt
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(importlib, "import_module", interrupted)
+    assert cli.main(["fk", "--help"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["ccik: interrupted"]
+
+
+_INTERRUPTED_WITH_A_WORKER = """
+import threading, time
+from ccik import cli
+def handler(args):
+    threading.Thread(target=time.sleep, args=(60,)).start()  # a worker still inside a long call
+    raise KeyboardInterrupt
+cli._main = lambda argv: handler(None)
+cli.entry()
+"""
+
+
+def test_ctrl_c_exits_130_at_once_without_waiting_for_worker_threads():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", _INTERRUPTED_WITH_A_WORKER], capture_output=True, text=True,
+                       timeout=30, env=env)
+    assert p.returncode == 130
+    assert p.stderr.strip().splitlines() == ["ccik: interrupted"]

@@ -50,6 +50,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line: the exit code. Ctrl-C at any time (while the subcommands' modules are
+    imported too) prints one line, `ccik: interrupted`, and gives 130."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("ccik: interrupted", file=sys.stderr)
+        return 130
+
+
+def entry() -> None:
+    """The console script (`ccik`, `python -m ccik`): main(), then exit. After Ctrl-C the process
+    ends at once (os._exit), without waiting for worker threads still inside a C loop (the
+    interpreter's shutdown would join them, and a second Ctrl-C there shows a traceback)."""
+    try:
+        code = main()
+    except KeyboardInterrupt:  # pragma: no cover - between main's handler and here
+        code = 130
+    if code == 130:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # pragma: no cover
+                pass
+        os._exit(130)
+    sys.exit(code)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "handler", None):
@@ -103,4 +131,4 @@ def _name_the_cache(exc: Exception) -> str | None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -157,6 +157,8 @@ def read_targets(path: Path, length_unit: str = "m"):
         pointing = pointing or rotation
         # (file line, row): line numbers count the header as line 1
         body = [(line, r) for line, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
+        if not body:
+            raise ValueError(f"{path}: a header and no targets (no data rows)")
         P, Z = [], []
         for line, r in body:
             try:
@@ -224,6 +226,9 @@ def check_out_path(out: Path, force: bool) -> None:
     existing, writable folder, so that a long run never fails only when it saves."""
     if out.is_dir():
         raise ValueError(f"--out {out} is a directory; give a file name inside it")
+    if out.is_symlink() and not out.exists() and not force:
+        raise ValueError(f"--out {out} is a symbolic link to nothing ({os.readlink(out)}); not replacing it "
+                         "(remove it, or add --force)")
     if out.exists() and not force:
         raise ValueError(f"--out {out} exists; not overwriting it (add --force)")
     parent = out.parent
