@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import ccik
 from conftest import ROOT
@@ -249,3 +250,44 @@ def test_ctrl_c_exits_130_at_once_without_waiting_for_worker_threads():
                        timeout=30, env=env)
     assert p.returncode == 130
     assert p.stderr.strip().splitlines() == ["ccik: interrupted"]
+
+
+def test_bench_json_path_is_checked_before_any_benchmark(tmp_path, monkeypatch, capsys):
+    import types
+
+    import ccik.cli.bench as bench_cli
+    from ccik.cli import main
+
+    ran = []
+    fake = types.SimpleNamespace(run=lambda args: ran.append(1) or {"median_ns": 1.0})
+    real = bench_cli.importlib.import_module
+    monkeypatch.setattr(bench_cli.importlib, "import_module",
+                        lambda name, *a: fake if name.startswith("ccik.bench.") else real(name, *a))
+    existing = tmp_path / "mine.json"
+    existing.write_text("the user's")
+    folder = tmp_path / "d"
+    folder.mkdir()
+    for path, words in ((existing, "exists"), (folder, "folder"), (tmp_path / "no" / "b.json", "does not exist")):
+        assert main(["bench", "fk", "--json", str(path)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--json" in err[0] and words in err[0]
+    assert not ran and existing.read_text() == "the user's"
+    assert main(["bench", "fk", "--json", str(existing), "--force"]) == 0
+    assert ran and json.loads(existing.read_text()) == {"fk": {"median_ns": 1.0}}
+
+
+@pytest.mark.slow
+def test_bench_qp_json_holds_its_numbers(tmp_path):
+    import shutil
+
+    if not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("no C compiler")
+    from ccik.cli import main
+
+    out = tmp_path / "qp.json"
+    assert main(["bench", "qp", "--quick", "--json", str(out)]) == 0
+    qp = json.loads(out.read_text())["qp"]
+    assert qp["exit_code"] == 0 and qp["problems"] == 300 and qp["machine"]
+    cold = qp["c"]["-O2 random cold"]
+    assert 0 < cold["median_ns"] <= cold["p99_ns"]
+    assert qp["python"]["ccik_qp ctypes"]["n"] == 300  # 100 problems, 3 passes

@@ -292,7 +292,7 @@ def test_batch_results_and_bench_json_replace_links_instead_of_writing_through(t
     monkeypatch.setattr(bench_cli.importlib, "import_module", lambda name: fake)
     bench_json = tmp_path / "bench.json"
     bench_json.hardlink_to(precious)
-    assert bench_cli.run(types.SimpleNamespace(name="fk", json_file=str(bench_json))) == 0
+    assert bench_cli.run(types.SimpleNamespace(name="fk", json_file=str(bench_json), force=True)) == 0
     assert precious.read_text() == "keep" and precious.stat().st_nlink == 1
     assert json.loads(bench_json.read_text()) == {"fk": {"median_ns": 1.0}}
 

@@ -247,7 +247,15 @@ def stats_ns(t):
     return f"median {np.median(t):8.0f} ns   p99 {np.percentile(t, 99):8.0f} ns   mean {t.mean():8.0f} ns"
 
 
-def main(argv=None):
+def _stats(t) -> dict:
+    t = np.asarray(t, dtype=float)
+    return {"median_ns": float(np.median(t)), "p99_ns": float(np.percentile(t, 99)), "mean_ns": float(t.mean()),
+            "n": int(t.size)}
+
+
+def main(argv=None, figures: dict | None = None):
+    """The benchmark (prints its report); the exit code. figures: a dict that receives every number."""
+    figures = {} if figures is None else figures
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problems", type=int, default=2000)
     ap.add_argument("--reps", type=int, default=10, help="repetitions of the C timing loop")
@@ -262,8 +270,11 @@ def main(argv=None):
         print("no C compiler found (cc/gcc); nothing to benchmark")
         return 1
     print("== machine")
-    for line in machine_info(cc):
+    figures["machine"] = list(machine_info(cc))
+    for line in figures["machine"]:
         print("  " + line)
+    figures.update(problems=args.problems, reps=args.reps, runs=args.runs, seed=args.seed, c={}, python={},
+                   agreement={})
     rng = np.random.default_rng(args.seed)
     probs = make_problems(rng, args.problems)
     seq = perturbed_sequence(rng, args.problems)
@@ -284,12 +295,14 @@ def main(argv=None):
                             "-o", str(exe), "-lm"], check=True)
             res, xs = run_c(exe, tmp, probs, args.reps, 0, "cold", args.runs)
             x_c = xs if x_c is None else x_c
+            figures["c"][f"{name} random cold"] = {k: float(v) for k, v in res.items()}
             print(f"  [{name}] random problems, cold : median {res['median_ns']:6.0f} ns   p99 {res['p99_ns']:6.0f} ns"
                   f"   mean {res['mean_ns']:6.0f} ns   batch mean {res['batch_mean_ns']:6.0f} ns"
                   f"   (timer overhead ~{res['timer_overhead_ns']:.0f} ns, {res['mean_iter']:.2f} steps/solve,"
                   f" fails {int(res['fails'])})")
             for mode, label in ((0, "cold"), (1, "warm")):
                 r2, _ = run_c(exe, tmp, seq, args.reps, mode, f"seq{mode}", args.runs)
+                figures["c"][f"{name} sequence {label}"] = {k: float(v) for k, v in r2.items()}
                 print(f"  [{name}] controller sequence, {label}: median {r2['median_ns']:6.0f} ns   p99 {r2['p99_ns']:6.0f} ns"
                       f"   batch mean {r2['batch_mean_ns']:6.0f} ns   ({r2['mean_iter']:.2f} steps/solve)")
 
@@ -316,6 +329,7 @@ def main(argv=None):
                 cs.fx(*a)
                 t_cw.append(time.perf_counter_ns() - t0)
         print(f"\n== Python-level timings on {npy} problems (wall time per call, including call overhead)")
+        figures["python"].update({"ccik_qp ctypes": _stats(t_ct), "ccik_qp ctypes warm": _stats(t_cw)})
         print(f"  ccik_qp via ctypes        : {stats_ns(t_ct)}")
         print(f"  ccik_qp via ctypes, warm  : {stats_ns(t_cw)}  (controller sequence)")
 
@@ -342,6 +356,7 @@ def main(argv=None):
                 tin.append(1e9 * (info["solve_time"] + info["setup_time"]))
                 xs.append(np.asarray(x))
             x_ref["daqp"] = np.array(xs)
+            figures["python"].update({"daqp.solve": _stats(t), "daqp internal setup+solve": _stats(tin)})
             print(f"  daqp.solve (direct API)   : {stats_ns(t)}")
             print(f"    daqp internal setup+solve: {stats_ns(tin)}")
         if qpsolvers is not None:
@@ -359,12 +374,15 @@ def main(argv=None):
                     t.append(time.perf_counter_ns() - t0)
                     xs.append(x)
                 x_ref[f"qpsolvers/{solver}"] = np.array(xs)
+                figures["python"][f"qpsolvers {solver}"] = _stats(t)
                 print(f"  qpsolvers {solver:<16}: {stats_ns(t)}" + (f"  {kw}" if kw else ""))
         print("\n== agreement with the C solver (max |x_ccik - x_other| over the problems)")
         for k, v in x_ref.items():
-            print(f"  {k:<18}: {np.abs(v - x_c[:npy]).max():.2e}")
+            figures["agreement"][k] = float(np.abs(v - x_c[:npy]).max())
+            print(f"  {k:<18}: {figures['agreement'][k]:.2e}")
         act = np.mean([np.sum((np.abs(x - lb) < 1e-12) | (np.abs(x - ub) < 1e-12))
                        for x, (_, _, lb, ub, _, _) in zip(x_c, probs)])
+        figures["mean_active_bounds"] = float(act)
         print(f"  (mean number of active bounds at the solution: {act:.2f} of {n})")
     return 0
 
@@ -372,8 +390,9 @@ def main(argv=None):
 def run(args) -> dict:
     """`ccik bench qp` entry point (fewer problems with --quick)."""
     argv = ["--problems", "300", "--reps", "3", "--runs", "2", "--py-problems", "100"] if getattr(args, "quick", False) else []
-    rc = main(argv)
-    return {"exit_code": rc}
+    figures: dict = {}
+    rc = main(argv, figures)
+    return {"exit_code": rc, **figures}
 
 
 if __name__ == "__main__":
