@@ -15,7 +15,9 @@ Writes report.md and its figures into the output folder; prints a concise summar
 
 from __future__ import annotations
 
+import os
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -74,11 +76,19 @@ def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str 
     with folder as staged:  # the figures and report.md, moved into the folder together at the end
         result = DemoResult(robot=robot.name, out_dir=folder.path, model=model,
                             model_options=dict(model_options or {}), force=force, robot_arg=robot_arg)
-        for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
-            progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
-            fn(robot, staged, result, progress)
-        result.runtime_s = time.perf_counter() - t0
-        result.report = folder.final(_write_report(result, staged))
+        # step 4 writes its codegen folder in place (it has its own manifest): a run that fails or
+        # is interrupted removes it if this run created it, so the folder is left as it was
+        created = not (existing.exists() or existing.is_symlink())
+        try:
+            for step, fn in ((1, _compare), (2, _inverse_kinematics), (3, _tracking), (4, _codegen)):
+                progress(f"step {step}/4: {fn.__doc__.splitlines()[0]}")
+                fn(robot, staged, result, progress)
+            result.runtime_s = time.perf_counter() - t0
+            result.report = folder.final(_write_report(result, staged))
+        except BaseException:
+            if created and existing.is_dir() and not existing.is_symlink():
+                shutil.rmtree(existing, ignore_errors=True)
+            raise
     return result
 
 
@@ -378,14 +388,18 @@ def _model_flags(r: DemoResult) -> str:
 
 
 def _robot_flag(r: DemoResult) -> str:
-    """--robot as the demo was given it (a path as given, quoted for a shell), else its name."""
-    return f"--robot {shlex.quote(r.robot_arg if r.robot_arg is not None else r.robot)}"
+    """--robot as the demo was given it, quoted for a shell: a bundled name as it is, a path made
+    absolute (the command then works from any folder, the report's included); else the name."""
+    arg = r.robot_arg if r.robot_arg is not None else r.robot
+    if Path(arg).suffix or Path(arg).exists():  # a path, as load_robot reads it (ccik.problems.resolve)
+        arg = os.path.abspath(arg)
+    return f"--robot {shlex.quote(arg)}"
 
 
 def _write_report(r: DemoResult, staged: Path) -> Path:
     """report.md into `staged` (the run's staging folder); returns its path there."""
     md = ["# ccik demo", "", f"Robot `{r.robot}`, {r.runtime_s:.0f} s. Reproduce: `ccik demo {_robot_flag(r)} "
-          f"{_model_flags(r)} --out {shlex.quote(str(r.out_dir))}`.", "", "## Summary", ""]
+          f"{_model_flags(r)} --out {shlex.quote(os.path.abspath(r.out_dir))}`.", "", "## Summary", ""]
     md += [f"- {line}" for line in summary_lines(r)[1:]]
     if r.compare.get("source", "").startswith("the seed"):
         md += ["", "## 1. The seed paper's model comparison (short form)", "",

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+import ccik
+
 from conftest import ROOT
 
 
@@ -136,8 +138,46 @@ def test_reproduce_commands_of_a_robot_given_by_path_parse_and_load_it(tmp_path,
     for command in reproduced:
         argv = shlex.split(command)
         args = build_parser().parse_args(argv[1:])
-        assert args.robot == given and args.model == "godage" and args.order == 6
+        assert args.robot == str(tmp_path / given[2:]) and args.model == "godage" and args.order == 6
         assert ccik.load_robot(args.robot).sections == expected.sections
         assert ccik.load_robot(args.robot).name == "my_arm"
     demo = build_parser().parse_args(shlex.split(reproduced[0])[1:])
-    assert demo.command == "demo" and demo.out == "out dir"
+    assert demo.command == "demo" and demo.out == str(tmp_path / "out dir")
+    monkeypatch.chdir(folder)  # pasted in another folder: the same robot file
+    for command in reproduced:
+        assert ccik.load_robot(build_parser().parse_args(shlex.split(command)[1:]).robot).name == "my_arm"
+    bundled = DemoResult(robot="tdcr2", out_dir=Path("o"), robot_arg="tdcr2")
+    assert "--robot tdcr2 " in _write_report(bundled, staged).read_text()  # a bundled name stays a name
+
+
+@pytest.mark.parametrize("when", ["step 4", "the report"])
+def test_an_interrupted_demo_leaves_a_new_folder_absent(tmp_path, monkeypatch, when):
+    from ccik import codegen, demo
+
+    def codegen_then_interrupt(robot, out, result, progress):
+        """C code of the model, in place (as step 4), then Ctrl-C"""
+        model = ccik.make_model(robot, result.model)
+        codegen.generate(model, result.out_dir / "c_controller", what=("fk",), force=result.force)
+        if when == "step 4":
+            raise KeyboardInterrupt
+
+    def interrupted_report(result, staged):
+        raise KeyboardInterrupt
+
+    def skipped(robot, out, result, progress):
+        """a step skipped here"""
+
+    for step in ("_compare", "_inverse_kinematics", "_tracking"):
+        monkeypatch.setattr(demo, step, skipped)
+    monkeypatch.setattr(demo, "_codegen", codegen_then_interrupt)
+    if when == "the report":
+        monkeypatch.setattr(demo, "_write_report", interrupted_report)
+    out = tmp_path / "new"
+    with pytest.raises(KeyboardInterrupt):
+        demo.run_demo("tdcr2", out, progress=lambda m: None)
+    assert not out.exists()
+    earlier = tmp_path / "earlier"  # an existing empty folder: no c_controller (nor stamp) appears
+    (earlier).mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        demo.run_demo("tdcr2", earlier, progress=lambda m: None)
+    assert list(earlier.iterdir()) == []

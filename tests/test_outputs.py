@@ -388,3 +388,26 @@ def test_a_dangling_link_as_out_is_refused_before_any_work(tmp_path, capsys, arg
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--out" in err[0] and "link" in err[0]
     assert link.is_symlink() and not (tmp_path / "nowhere").exists()
+
+
+@pytest.mark.slow
+def test_comparison_figures_leave_matplotlib_alone(tmp_path):
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    import ccik
+    from ccik.compare import run_comparison
+    from ccik.compare.figures import backbones
+
+    robot = ccik.load_robot("octarm")
+    result = run_comparison(robot, None, quick=True, cost=False, progress=lambda m: None)
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")  # a backend other than Agg, as a notebook has its own
+    try:
+        figures_before = plt.get_fignums()
+        backbones(result, robot, tmp_path / "b.png")
+        assert matplotlib.get_backend() == "svg" and plt.get_fignums() == figures_before
+        assert (tmp_path / "b.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert [p.name for p in tmp_path.iterdir()] == ["b.png"]  # (no temporary file left)
+    finally:
+        matplotlib.use(previous)

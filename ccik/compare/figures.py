@@ -1,4 +1,4 @@
-"""Figures of a ComparisonResult (PNG, matplotlib with the headless Agg backend).
+"""Figures of a ComparisonResult (PNG: bare matplotlib Figures with the Agg canvas; pyplot untouched).
 
 Each figure stands on its own: titles say what is compared against what, axes carry units, and
 differences too small to see at the robot's scale are written on the plot.
@@ -32,14 +32,36 @@ MARKERS = {"jones": "o", "godage": "s", "allen": "^", "walker_frazelle": "D", "j
 FLOOR = 1e-18  # where exact zeros are drawn on log axes
 
 
-def _plt():
+class _Figures:
+    """figure() and subplots() as pyplot's, but bare Figures with their own Agg canvas: matplotlib's
+    global state (pyplot's figures, the backend a notebook chose) is left alone."""
+
+    @staticmethod
+    def figure(**options):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(**options)
+        FigureCanvasAgg(fig)
+        return fig
+
+    @classmethod
+    def subplots(cls, nrows: int = 1, ncols: int = 1, *, squeeze: bool = True, **options):
+        fig = cls.figure(**options)
+        return fig, fig.subplots(nrows, ncols, squeeze=squeeze)
+
+
+def _plt() -> type[_Figures]:
     from . import require
 
-    mpl = require("matplotlib", "the figures")
-    mpl.use("Agg")
-    import matplotlib.pyplot as plt
+    require("matplotlib", "the figures")
+    return _Figures
 
-    return plt
+
+def _save(fig, path) -> None:
+    from ..outputs import save_figure
+
+    save_figure(fig, path, dpi=90)  # a new file renamed into place
 
 
 def length_text(x: float) -> str:
@@ -173,8 +195,7 @@ def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) ->
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     for ax, k in axes3d:
         _deviation_inset(fig, ax, result, k)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -292,8 +313,7 @@ def accuracy(result, path: Path) -> Path:
     fig.suptitle(f"Accuracy of the four models on {len(names)} configurations, robot {result.robot}: grey band = "
                  f"float64 rounding (below 4ε·|p| = {length_text(floor)}), exact zeros on the '0' line", fontsize=13)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -404,8 +424,7 @@ def stability(result, path: Path) -> Path:
                  "(below 1e-18 drawn at 1e-18; Godage and Walker-Frazelle include their approximation error)",
                  fontsize=13)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -481,8 +500,7 @@ def godage_orders(result, path: Path) -> Path:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=9, frameon=False)
     fig.suptitle("Godage mode-shape model (Horner form) against its truncation order", fontsize=13)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -518,8 +536,7 @@ def walker_frazelle_direction(result, path: Path) -> Path:
                  "by symmetry, at r = 1/2",
                  fontsize=12)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -558,8 +575,7 @@ def sensitivity(result, path: Path) -> Path:
     fig.suptitle("Sensitivity to the illustrative geometry (±10 %); muscle layout assumed: actuator k at "
                  "(k−1)·120°, offsets as in the robot file", fontsize=12)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
