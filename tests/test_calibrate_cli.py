@@ -112,6 +112,7 @@ def test_reused_out_folder_keeps_the_good_fit_when_a_later_fit_fails(tmp_path):
     # A failed fit in the reused folder: the earlier good fit stays, and the error line and the
     # report (headed FAILED) say so.
     good = (out / "octarm_calibrated.toml").read_text()
+    good_files = {n: (out / n).read_bytes() for n in ("report.md", "calibration.png")}
     failed = ccik_cli("calibrate", "--measured", DATA, "--out", out, "--folds", "0", "--parameters",
                       "marker_offset", "--base-frame", "identity", "--noise", "0.0005")
     assert failed.returncode == 1
@@ -119,7 +120,12 @@ def test_reused_out_folder_keeps_the_good_fit_when_a_later_fit_fails(tmp_path):
     error = [line for line in failed.stderr.splitlines() if line.startswith("ccik: error:")]
     assert len(error) == 1 and "calibration failed" in error[0]
     assert f"kept the earlier good fit {out / 'octarm_calibrated.toml'}" in error[0]
-    report = (out / "report.md").read_text()
+    # the good fit's report and figure stay too; the failed run's are beside them (*.failed.*)
+    assert {n: (out / n).read_bytes() for n in good_files} == good_files
+    assert all(str(out / n) in error[0] for n in good_files)
+    assert (out / "calibration.failed.png").exists()
+    report = (out / "report.failed.md").read_text()
+    assert "calibration.failed.png" in report
     assert "FAILED" in report.splitlines()[0] and "No fitted robot file was written" in report
     assert "earlier good fit `octarm_calibrated.toml` in this folder was kept" in report
     # and it is still ccik's: the next run may replace it
