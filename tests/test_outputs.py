@@ -380,7 +380,7 @@ def test_a_failed_tracking_run_keeps_the_good_runs_files(tmp_path, capsys):
     assert json.loads((out / "circle.failed.json").read_text())["ok"] is False
 
 
-@pytest.mark.parametrize("argv", [["track", "line"], ["compare"], ["workspace"]])
+@pytest.mark.parametrize("argv", [["track", "line"], ["compare"], ["workspace"], ["demo"], ["codegen"]])
 def test_a_dangling_link_as_out_is_refused_before_any_work(tmp_path, capsys, argv):
     link = tmp_path / "dl"
     link.symlink_to(tmp_path / "nowhere")

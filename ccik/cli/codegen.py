@@ -6,7 +6,7 @@ import shlex
 import shutil
 import subprocess
 
-from .common import add_robot_model_args, robot_and_model
+from .common import add_robot_model_args, check_out_folder, robot_and_model
 
 
 def register(sub):
@@ -27,6 +27,7 @@ def run(args) -> int:
 
     if not args.out.strip():
         raise ValueError("--out must name a folder, got an empty string (use --out . for the current folder)")
+    check_out_folder(args.out)
     if args.build and shutil.which("make") is None:
         raise ValueError("--build needs `make` on PATH, and none was found; nothing was written "
                          "(generate without --build, then build with any C99 compiler)")

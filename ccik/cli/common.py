@@ -110,6 +110,20 @@ def model_options(args) -> dict:
     return opts
 
 
+def check_out_folder(path: str, option: str = "--out") -> None:
+    """Before any work: a folder option that names a link to nothing or a file is refused, one
+    line naming the option."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_symlink() and not p.exists():
+        raise ValueError(f"{option} {p} is a symbolic link to nothing ({os.readlink(p)}); give a folder "
+                         "(remove the link, or choose another name)")
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{option} {p} is a file, not a folder")
+
+
 def robot_and_model(args):
     """(Robot, Model) from --robot, --model and the model options."""
     from ..model import make_model

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import add_robot_model_args, dump_json, model_options
+from .common import add_robot_model_args, check_out_folder, dump_json, model_options
 
 
 def register(sub):
@@ -18,6 +18,7 @@ def register(sub):
 def run(args) -> int:
     from ..demo import run_demo, summary_lines
 
+    check_out_folder(args.out)
     result = run_demo(args.robot, args.out, model=args.model, model_options=model_options(args), force=args.force)
     if args.json:
         print(dump_json({"robot": result.robot, "model": result.model, "model_options": result.model_options,
