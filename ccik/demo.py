@@ -165,7 +165,8 @@ def _compare_sampled(robot, out, result, progress):
         options = {name: dict(m.options) for name, m in models.items()}
         label = lambda name: (f"Godage (N={options['godage']['order']})" if name == "godage"  # noqa: E731
                               else DISPLAY.get(name, name))
-        shim = SimpleNamespace(stability=st, model_options=options, label=label)  # what the figure reads
+        shim = SimpleNamespace(stability=st, model_options=options, label=label,  # what the figure reads
+                               sweep_label=lambda key: label(key) if key in options else key)
         result.figures["stability"] = stability(shim, out / "stability.png").name
     except ImportError as exc:  # pragma: no cover - matplotlib is a dependency of the report extra
         progress(f"  figures skipped: {exc}")
