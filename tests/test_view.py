@@ -125,6 +125,73 @@ def test_tendons_run_from_the_base_and_disks_follow_the_backbone(tdcr):
         assert np.min(np.linalg.norm(shape.backbone - T[:3, 3], axis=1)) < 0.5 * 0.04 / 100 + 1e-12
 
 
+BENDY = """
+name = "bendy"
+length_unit = "mm"
+angle_unit = "deg"
+[[section]]
+rest_length = 100
+radius = 3
+extensible = false
+n_disks = 8
+length_limits = [80, 120]
+[[section]]
+rest_length = 100
+radius = RADIUS2
+offset = 60
+extensible = false
+n_disks = 4
+length_limits = [80, 120]
+"""
+
+
+def _bendy(tmp_path, radius2=3):
+    path = tmp_path / "bendy.toml"
+    path.write_text(BENDY.replace("RADIUS2", str(radius2)))
+    return ccik.make_model(ccik.load_robot(path), "allen")
+
+
+def test_a_section_bent_past_half_a_turn_is_drawn_along_its_backbone(tmp_path):
+    """90/105/105 mm on a 3 mm section bends it by about 3.3 rad (> pi): the drawing must not
+    fold the angle back into [0, pi] (the tip pose alone cannot tell θ from 2π − θ)."""
+    model = _bendy(tmp_path)
+    q = np.array([90, 105, 105, 100, 100, 100]) * 1e-3
+    l1, l2, l3 = q[:3]
+    d = 3e-3
+    theta = math.hypot((l2 - l3) / (d * math.sqrt(3)), ((l1 + l2 + l3) / 3 - l1) / d)  # Allen's u, v
+    assert theta > math.pi
+    shape = arm_shape(model, q)
+    lengths = np.array([np.linalg.norm(np.diff(a, axis=0), axis=1).sum() for a in shape.actuators[:3]])
+    h = theta / (2 * (100 // ACTUATOR_STRIDE))
+    assert np.allclose(lengths, q[:3] * math.sin(h) / h, rtol=1e-6)
+    # every frame's z is the backbone's tangent (rings and disks square to the backbone)
+    chord = np.diff(shape.backbone, axis=0)
+    chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+    mid = shape.frames[:-1, :, 2] + shape.frames[1:, :, 2]
+    mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+    assert np.max(np.abs(chord - mid)) < 1e-9
+    assert np.allclose(shape.tip, model.fk(q, allow_outside_limits=True), atol=1e-9)
+    for T in shape.disks[1:]:
+        k = np.argmin(np.linalg.norm(shape.backbone - T[:3, 3], axis=1))
+        assert T[:3, 2] @ shape.frames[k, :, 2] > 0.99
+
+
+@needs_viser
+def test_each_sections_disks_are_drawn_at_its_own_radius(tmp_path):
+    from ccik.view import Viewer
+
+    model = _bendy(tmp_path, radius2=1.5)
+    v = Viewer(model)
+    try:
+        d = np.array([3e-3] * 9 + [1.5e-3] * 4)  # 1 + 8 disks on section 1, 4 on section 2
+        mesh = np.asarray(v.arm.disks.vertices)
+        unit = np.max(np.hypot(mesh[:, 0], mesh[:, 1]))
+        scales = np.asarray(v.arm.disks.batched_scales).reshape(-1)
+        assert np.allclose(unit * scales, 1.35 * d, rtol=1e-6)
+    finally:
+        v.close()
+
+
 def test_tube_vertices_lie_at_the_radius_around_the_backbone(octarm):
     q = _bent_octarm(octarm.robot)
     s = arm_shape(octarm, q)

@@ -51,15 +51,26 @@ def rotation_about(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * K + (1.0 - c) * (K @ K)
 
 
-def _bend(R: np.ndarray) -> tuple[float, np.ndarray]:
-    """(θ, axis) of a section's rotation R (its own base frame): the tip tangent R[:, 2] =
-    (sin θ cos β, sin θ sin β, cos θ) gives θ ∈ [0, π] and β; the axis is (−sin β, cos β, 0)."""
+def _bend(R: np.ndarray, points: np.ndarray) -> tuple[float, np.ndarray]:
+    """(θ, axis) of a section's rotation R and its backbone samples `points` (K, 3), both in the
+    section's own base frame. The tip tangent R[:, 2] = (sin θ cos β, sin θ sin β, cos θ) alone
+    fixes θ only up to the fold θ ↔ 2π − θ (β ↔ β + π); the backbone's bending direction
+    (cos β, sin β) ∝ the xy of its points (their x, y are (1 − cos ξθ)·r·(cos β, sin β), never of
+    the other sign for θ < 2π) removes it, so θ ∈ [0, 2π) and the axis is (−sin β, cos β, 0)."""
+    xy = points[:, :2]
+    k = int(np.argmax(np.hypot(xy[:, 0], xy[:, 1])))
+    h = math.hypot(*xy[k])
     zx, zy, zz = R[:, 2]
-    h = math.hypot(zx, zy)
-    theta = math.atan2(h, zz)
-    if h < 1e-15:
-        return 0.0, np.array([0.0, 1.0, 0.0])
-    return theta, np.array([-zy / h, zx / h, 0.0])
+    if h < 1e-12 * max(1.0, float(np.abs(points).max(initial=0.0))):
+        if math.hypot(zx, zy) < 1e-12:  # straight (or no sample off the axis): no bend to draw
+            return 0.0, np.array([0.0, 1.0, 0.0])
+        c, s = zx / math.hypot(zx, zy), zy / math.hypot(zx, zy)
+    else:
+        c, s = xy[k] / h
+    theta = math.atan2(zx * c + zy * s, zz)
+    if theta < 0.0:
+        theta += 2.0 * math.pi
+    return theta, np.array([-s, c, 0.0])
 
 
 def arm_shape(model, q, points_per_section: int = POINTS_PER_SECTION) -> ArmShape:
@@ -78,7 +89,9 @@ def arm_shape(model, q, points_per_section: int = POINTS_PER_SECTION) -> ArmShap
     base = np.eye(3)
     section_frames = []  # (R at ξ = 0..1 in P + 1 steps) per section, base frame
     for i, sec in enumerate(robot.sections):
-        theta, axis = _bend(local[i][:3, :3])
+        # this section's samples in its own base frame (base pose: the previous section's tip)
+        seg = (pts[i * P:(i + 1) * P + 1] - pts[i * P]) @ base
+        theta, axis = _bend(local[i][:3, :3], seg)
         Rx = base @ rotation_about(axis, xi * theta)
         frames[1 + i * P:1 + (i + 1) * P] = Rx
         radii[1 + i * P:1 + (i + 1) * P] = TUBE_RADIUS_FRACTION * sec.radius

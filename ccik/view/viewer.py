@@ -61,11 +61,12 @@ class ArmDrawing:
         self.disks = []
         if shape.disks.shape[0]:
             v, f = cylinder_mesh()
-            r = float(shape.disk_radii.max())
-            v = v * np.array([r, r, DISK_THICKNESS_FRACTION * r])
+            # a unit disk scaled per instance: each section's disks at its own DISK_RADIUS_FRACTION·d
+            v = v * np.array([1.0, 1.0, DISK_THICKNESS_FRACTION])
             self.disks = scene.add_batched_meshes_simple(
                 f"{root}/disks", v, f, batched_wxyzs=quaternion_wxyz(shape.disks[:, :3, :3]),
-                batched_positions=shape.disks[:, :3, 3], batched_colors=DISK_COLOR, opacity=opacity,
+                batched_positions=shape.disks[:, :3, 3], batched_scales=shape.disk_radii.astype(np.float32),
+                batched_colors=DISK_COLOR, opacity=opacity,
                 cast_shadow=False, receive_shadow=False)
         self.tip = scene.add_frame(f"{root}/tip", axes_length=0.08 * self.length, axes_radius=0.006 * self.length,
                                    origin_radius=0.01 * self.length)
