@@ -495,6 +495,75 @@ def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
 
 
 @needs_viser
+def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, octarm, capfd):
+    from ccik.view.app import ViewApp
+
+    app = ViewApp(viewer, rate=50)
+    try:
+        good = viewer.target
+        viewer.gizmo.position = (math.nan, 0.0, 0.5)  # what a tab's bad message sets
+        viewer.gizmo.wxyz = (0.0, 0.0, 0.0, 0.0)
+        time.sleep(0.3)
+        assert np.array_equal(viewer.target, good)  # the last good pose stands
+        assert app._thread.is_alive()
+        goal = np.array([0.30, 0.15, 0.62])
+        viewer.gizmo.wxyz = (1.0, 0.0, 0.0, 0.0)
+        viewer.target = goal
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and np.linalg.norm(viewer.tip[:3, 3] - goal) > 1e-3:
+            time.sleep(0.05)
+        assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-3  # it still follows
+    finally:
+        app.close()
+    assert "Traceback" not in capfd.readouterr().err
+
+
+@needs_viser
+def test_a_step_that_raises_does_not_end_following(viewer):
+    from ccik.view.app import ViewApp
+
+    app = ViewApp(viewer, rate=50)
+    calls = []
+    step = app.controller.step
+
+    def flaky(q, ref):
+        calls.append(1)
+        if len(calls) < 3:
+            raise ValueError("bad reference")
+        return step(q, ref)
+
+    app.controller.step = flaky
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and len(calls) < 6:
+            time.sleep(0.05)
+        assert len(calls) >= 6 and app._thread.is_alive()
+    finally:
+        app.close()
+
+
+@needs_viser
+@pytest.mark.parametrize("name", ["jones", "walker_frazelle"])
+def test_a_model_singular_at_the_straight_start_says_so_in_the_page(name):
+    from ccik.view import Viewer
+    from ccik.view.app import ViewApp
+
+    model = ccik.make_model(ccik.load_robot("tdcr2"), name)
+    v = Viewer(model)
+    app = ViewApp(v, rate=50)
+    try:
+        v.target = v.tip[:3, 3] + [0.005, 0.0, -0.001]
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and "singular" not in app.status.content:
+            time.sleep(0.05)
+        assert f"{name} is singular at the straight start" in app.status.content
+        assert "allen" in app.status.content and "godage" in app.status.content
+    finally:
+        app.close()
+        v.close()
+
+
+@needs_viser
 def test_ik_on_release_and_fk_sliders(tdcr):
     from ccik.view import Viewer
     from ccik.view.app import MODES, ViewApp

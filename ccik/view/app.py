@@ -20,6 +20,12 @@ TARGETS = ("position", "pose")
 DEFAULT_RATE = 50.0  # [Hz]: controller steps per second in follow mode
 
 
+def _straight(robot, q) -> bool:
+    """True if every inextensible section's three lengths are equal (within 1e-12 m): the
+    configuration at which the arc models of Jones and Walker–Frazelle are singular."""
+    return all(np.ptp(q[3 * i:3 * i + 3]) <= 1e-12 for i in range(robot.n_sections))
+
+
 class ViewApp:
     """GUI and behaviour on a Viewer; `close()` stops the controller thread (not the viewer)."""
 
@@ -33,6 +39,7 @@ class ViewApp:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._syncing = False
+        self._status_error = False
         self.model_options = dict(model_options or {})
         self.controller = ResolvedRateController(viewer.model, 1.0 / self.rate)
         gui = viewer.server.gui
@@ -95,6 +102,7 @@ class ViewApp:
         with self._lock:
             q = self.viewer.q
             step = self.controller.step(q, self.reference())
+            self._report(step.status)
             moved = bool(np.max(np.abs(step.q_next - q)) > 1e-12)
             if moved:
                 self.viewer.show(step.q_next)
@@ -113,15 +121,39 @@ class ViewApp:
             self.status.content = f"IK: {'reached' if r.success else 'closest point'}: {r.status}"
             return r
 
+    def _report(self, status: str):
+        """The page's status line for a controller step's status (changed only when it changes)."""
+        if status == "model_error":
+            name = self.viewer.model.name
+            text = (f"{name} is singular at the straight start: the arm cannot follow from here; pick allen "
+                    f"or godage in the model dropdown, or bend the arm first (FK sliders)"
+                    if _straight(self.viewer.model.robot, self.viewer.q)
+                    else f"{name}: the model failed at these lengths (model_error); the arm holds")
+        elif self._status_error:
+            text = "drag the gizmo: the arm follows"
+        else:
+            return
+        self._status_error = status == "model_error"
+        if self.status.content != text:
+            self.status.content = text
+
     def _follow(self):
         period = 1.0 / self.rate
+        warned = False
         while not self._stop.wait(period):
             if self.mode.value != MODES[0]:
                 continue
             try:
                 self.step()
-            except RuntimeError:  # the viewer closed under us
-                return
+            except Exception as exc:  # never die: one line on stderr (once)
+                if self.viewer.closed:  # the viewer closed under us
+                    return
+                if not warned:
+                    import sys
+
+                    print(f"ccik view: a controller step failed ({type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())}); still following", file=sys.stderr)
+                    warned = True
 
     def _slider_moved(self, j: int):
         if self._syncing or self.mode.value != MODES[2]:

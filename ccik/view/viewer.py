@@ -29,6 +29,7 @@ BINDING_COLOR = (220, 20, 20)
 DISK_COLOR = (170, 170, 180)
 REFERENCE_COLOR = (40, 40, 40)
 DISK_THICKNESS_FRACTION = 0.08  # of the disk radius
+_FAR = 1e3  # a target further than this many robot lengths from the base is not a pose (ignored / refused)
 
 
 def _robot_length(robot) -> float:
@@ -142,6 +143,7 @@ class Viewer:
         tip = self.arm.shape.tip
         self.gizmo = s.scene.add_transform_controls("/ccik/target", scale=0.2 * L, position=tip[:3, 3],
                                                     wxyz=quaternion_wxyz(tip[:3, :3]), depth_test=False)
+        self._good_target = tip.copy()
         self.set_camera()
         self._pressure = bool(robot.has_pressure.all())
         self._length_limits, self._pressure_limits = robot.length_limits, robot.pressure_limits
@@ -193,10 +195,22 @@ class Viewer:
     @property
     def target(self) -> np.ndarray:
         """The target gizmo's pose (4, 4) [m], base frame (drag it in the page, or set it)."""
+        p = np.asarray(self.gizmo.position, dtype=float)
+        w = np.asarray(self.gizmo.wxyz, dtype=float)
+        n = float(np.linalg.norm(w)) if w.shape == (4,) else math.nan
+        if p.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.abs(p) < _FAR * self.scale)
+                                   and math.isfinite(n) and n > 1e-6):
+            # a bad pose from a tab (NaN, a zero quaternion, far off): ignored, the last good one stays
+            return self._good_target.copy()
         T = np.eye(4)
-        T[:3, :3] = rotation_from_wxyz(self.gizmo.wxyz)
-        T[:3, 3] = self.gizmo.position
-        return T
+        T[:3, :3] = rotation_from_wxyz(w)
+        T[:3, 3] = p
+        self._good_target = T
+        return T.copy()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
     @target.setter
     def target(self, value) -> None:
