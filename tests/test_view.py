@@ -248,6 +248,9 @@ def test_run_file_round_trip_keeps_the_series(short_run, tmp_path):
     (lambda d: d.__setitem__("obstacles", [{"center": [0, 0], "radius": 1}]), "obstacles[0]"),
     (lambda d: d.__setitem__("format", "x"), "format"), (lambda d: d.__setitem__("dt", -1), "dt"),
     (lambda d: d["error"].__setitem__(0, None), "error"),
+    (lambda d: d.__setitem__("t", d["t"][::-1]), "t"), (lambda d: d.__setitem__("dt", 2 * d["dt"]), "t"),
+    (lambda d: d.__setitem__("q", [[0.0] * len(r) for r in d["q"]]), "q"),
+    (lambda d: d["q"][3].__setitem__(1, -0.1), "q"),
 ])
 def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
     path = Path(write_run(short_run, tmp_path / "r.run.json"))
@@ -256,6 +259,47 @@ def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
         load_run(path)
+
+
+def test_run_files_that_are_no_text_files_are_one_line_naming_them(tmp_path):
+    binary = tmp_path / "bin.json"
+    binary.write_bytes(b'{"format": "\xff\xfe"}')
+    with pytest.raises(ValueError, match="bin.json: not a UTF-8 text file"):
+        load_run(binary)
+    with pytest.raises(ValueError, match=f"{tmp_path.name}: a directory"):
+        load_run(tmp_path)
+    if Path("/dev/zero").exists():  # endless: refused, not read
+        with pytest.raises(ValueError, match="/dev/zero: not a regular file"):
+            load_run("/dev/zero")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--play", "x.json", "--speed", "1e308"], "--speed must be within"),
+    (["--play", "x.json", "--speed", "nan"], "--speed must be within"),
+    (["--rate", "0"], "--rate must be within"), (["--rate", "nan"], "--rate must be within"),
+    (["--rate", "5000"], "--rate must be within"),
+])
+def test_view_speed_and_rate_are_checked_when_parsed(argv, message, capsys):
+    from ccik.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["view", "--no-browser", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "serving" not in err
+
+
+@needs_viser
+def test_view_refuses_a_run_of_another_robot(short_run, tmp_path):
+    path = write_run(short_run, tmp_path / "octarm_run.json")  # octarm: 9 actuators, as five.toml below
+    robot = tmp_path / "other.toml"
+    robot.write_text("name = \"other\"\nlength_unit = \"mm\"\n" + "".join(
+        "[[section]]\nrest_length = 100\nradius = 10\nextensible = true\nlength_limits = [80, 120]\n"
+        for _ in range(3)))
+    p = subprocess.run([sys.executable, "-m", "ccik", "view", "--no-browser", "--play", str(path), "--robot",
+                        str(robot)], capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1, p.stderr
+    assert "'octarm'" in p.stderr and "'other'" in p.stderr and "serving" not in p.stdout
 
 
 def test_a_track_summary_without_a_run_is_refused_with_a_pointer(tmp_path):

@@ -17,6 +17,8 @@ from pathlib import Path
 
 from .common import add_robot_model_args, model_options
 
+MAX_SPEED = 1000.0  # the fastest replay (× real time) --speed takes (as Viewer.play)
+
 
 def register(sub):
     p = sub.add_parser("view", help="live 3-D view in the browser (needs ccik[view])")
@@ -26,10 +28,11 @@ def register(sub):
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab; print the address")
     p.add_argument("--play", default=None, metavar="RUN.json",
                    help="replay a saved tracking run (the DIR/TRAJ.json of `ccik track TRAJ --out DIR`)")
-    p.add_argument("--speed", type=float, default=1.0, help="--play: replay speed (1 = real time)")
+    p.add_argument("--speed", type=_speed, default=1.0,
+                   help=f"--play: replay speed (1 = real time; at most {MAX_SPEED:g})")
     p.add_argument("--compare", default=None, metavar="ROBOT",
                    help="overlay a second robot (bundled name or TOML), e.g. the nominal one under a fitted one")
-    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+    p.add_argument("--rate", type=_rate, default=50.0, metavar="HZ",
                    help="controller steps per second when the arm follows the target (default 50)")
     p.set_defaults(handler=run)
 
@@ -51,6 +54,34 @@ def _port(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--port needs a whole number, got {text!r}") from None
     if not 1 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"--port must be within 1..65535, got {v}")
+    return v
+
+
+def _speed(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed needs a number, got {text!r}") from None
+    if not (math.isfinite(v) and 0 < v <= MAX_SPEED):
+        raise argparse.ArgumentTypeError(f"--speed must be within (0, {MAX_SPEED:g}], got {text}")
+    return v
+
+
+def _rate(text: str) -> float:
+    import argparse
+    import math
+
+    from ..view.app import MAX_RATE, MIN_RATE
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--rate needs a number [Hz], got {text!r}") from None
+    if not (math.isfinite(v) and MIN_RATE <= v <= MAX_RATE):
+        raise argparse.ArgumentTypeError(f"--rate must be within {MIN_RATE:g}..{MAX_RATE:g} Hz, got {text}")
     return v
 
 
@@ -118,6 +149,7 @@ def run(args) -> int:
     from ..view.server import open_browser
 
     run_data = load_run(args.play) if args.play else None
+    robot_given = args.robot is not None
     if args.robot is None:
         source = run_data.robot_source if run_data is not None else None
         args.robot = source if source and source != "<code>" and Path(source).is_file() else (
@@ -125,9 +157,10 @@ def run(args) -> int:
     options = model_options(args) if args.model is not None else {}
     if args.model is None:
         args.model, options = _model_of_run(run_data.model) if run_data is not None else ("allen", {})
-    if not (args.speed > 0 and args.speed < float("inf")):
-        raise ValueError(f"--speed must be a positive number, got {args.speed:g}")
     robot = load_robot(args.robot)
+    if run_data is not None and robot_given and robot.name != run_data.robot:
+        raise ValueError(f"--play {args.play}: the run is of robot {run_data.robot!r}, --robot {args.robot} is "
+                         f"{robot.name!r}; leave --robot out to replay it on its own robot")
     model = make_model(robot, args.model, **options)
     other = make_model(load_robot(args.compare), args.model, **options) if args.compare else None
     if other is not None and other.n_actuators != model.n_actuators:

@@ -18,6 +18,7 @@ import numpy as np
 MODES = ("follow (controller)", "IK on release", "FK sliders")
 TARGETS = ("position", "pose")
 DEFAULT_RATE = 50.0  # [Hz]: controller steps per second in follow mode
+MIN_RATE, MAX_RATE = 1.0, 1000.0  # [Hz]: the rates follow mode takes
 
 
 def _straight(robot, q) -> bool:
@@ -32,8 +33,8 @@ class ViewApp:
     def __init__(self, viewer, rate: float = DEFAULT_RATE, model_options: dict | None = None):
         from ..control import ResolvedRateController
 
-        if not (isinstance(rate, (int, float)) and 1.0 <= rate <= 1000.0):
-            raise ValueError(f"rate must be within 1..1000 Hz, got {rate!r}")
+        if not (isinstance(rate, (int, float)) and MIN_RATE <= rate <= MAX_RATE):
+            raise ValueError(f"rate must be within {MIN_RATE:g}..{MAX_RATE:g} Hz, got {rate!r}")
         self.viewer = viewer
         self.rate = float(rate)
         self._lock = threading.RLock()

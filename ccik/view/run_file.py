@@ -145,12 +145,37 @@ def _obstacle(o, where: str) -> Obstacle:
     return Obstacle(c, r)
 
 
+MAX_BYTES = 1 << 30  # a run file larger than this (1 GiB) is refused, not read
+
+
+def _read_text(path: Path, where: str) -> str:
+    """The file's UTF-8 text; ValueError (one line naming it) for a directory, a device or pipe,
+    a file over MAX_BYTES, or bytes that are not UTF-8."""
+    import stat
+
+    st = path.stat()  # FileNotFoundError: the caller's message
+    if stat.S_ISDIR(st.st_mode):
+        raise ValueError(f"{where}: a directory, not a run file (`ccik track TRAJ --out DIR` writes DIR/TRAJ.json)")
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{where}: not a regular file (a run file is a JSON file)")
+    if st.st_size > MAX_BYTES:
+        raise ValueError(f"{where}: {st.st_size} bytes, more than a run file's {MAX_BYTES} at most")
+    with open(path, "rb") as f:
+        raw = f.read(MAX_BYTES + 1)
+    if len(raw) > MAX_BYTES:
+        raise ValueError(f"{where}: more than a run file's {MAX_BYTES} bytes at most")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{where}: not a UTF-8 text file (byte {exc.start}): a run file is JSON") from None
+
+
 def load_run(path) -> Run:
     """Read a run file (the module docstring's format); ValueError naming the field otherwise."""
     path = Path(path)
     where = str(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(_read_text(path, where))
     except FileNotFoundError:
         raise ValueError(f"{where}: no such run file (`ccik track TRAJ --out DIR` writes DIR/TRAJ.json)") from None
     except json.JSONDecodeError as exc:
@@ -180,7 +205,16 @@ def load_run(path) -> Run:
     N = t.size
     if N == 0:
         raise ValueError(f"{where}: `t` is empty: a run needs at least one frame")
+    steps = np.diff(t)
+    if steps.size and not np.all(np.abs(steps - dt) <= 1e-6 * dt):
+        k = int(np.flatnonzero(~(np.abs(steps - dt) <= 1e-6 * dt))[0])
+        raise ValueError(f"{where}: `t` must rise by dt = {dt:g} s per frame, but t[{k + 1}] - t[{k}] = "
+                         f"{steps[k]:g} s")
     q = _array(data, "q", (N + 1, -1), where)
+    if q.shape[1] == 0 or not np.all(q > 0):
+        bad = np.argwhere(~(q > 0))
+        at = f"q[{bad[0][0]}, {bad[0][1]}] = {q[tuple(bad[0])]:g}" if bad.size else "no actuators"
+        raise ValueError(f"{where}: `q` must hold positive actuator lengths [m] ({at})")
     tip = _array(data, "tip", (N, 3), where)
     reference = _array(data, "reference", (N, 3), where)
     error = _array(data, "error", (N,), where)

@@ -29,6 +29,7 @@ BINDING_COLOR = (220, 20, 20)
 DISK_COLOR = (170, 170, 180)
 REFERENCE_COLOR = (40, 40, 40)
 DISK_THICKNESS_FRACTION = 0.08  # of the disk radius
+MAX_SPEED = 1000.0  # the fastest replay play() takes (× real time)
 _FAR = 1e3  # a target further than this many robot lengths from the base is not a pose (ignored / refused)
 
 
@@ -292,8 +293,8 @@ class Viewer:
         if run.q.shape[1] != n:
             raise ValueError(f"the run has {run.q.shape[1]} actuators, the viewer's robot "
                              f"{self.model.robot.name} has {n}")
-        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
-            raise ValueError(f"speed must be a positive number, got {speed!r}")
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and 0 < speed <= MAX_SPEED):
+            raise ValueError(f"speed must be a number within (0, {MAX_SPEED:g}], got {speed!r}")
         self.stop_playback()
         s = self.server
         with self._lock:
