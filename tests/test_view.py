@@ -539,6 +539,71 @@ def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
 
 
 @needs_viser
+def test_a_tab_closed_while_a_run_streams_is_one_line(octarm, capsys):
+    from ccik.cli.view import _tab_lines
+    from ccik.view import Viewer
+    from ccik.view.probe import first_frame
+
+    v = Viewer(octarm)
+    try:
+        _tab_lines(v, "track")
+        first_frame(v.url, timeout=30, linger=0.3)  # a tab opens and closes
+        err, deadline = "", time.monotonic() + 10
+        while time.monotonic() < deadline and "tab closed" not in err:
+            time.sleep(0.05)
+            err += capsys.readouterr().err
+    finally:
+        v.close()
+    assert err.strip().splitlines() == ["ccik track: a browser tab closed (0 open); the run goes on"]
+
+
+@needs_viser
+def test_nothing_is_printed_after_stopped(octarm, capfd):
+    import _thread
+    import threading
+
+    from ccik.cli.view import serve
+    from ccik.view import Viewer
+    from ccik.view.probe import count_updates
+
+    v = Viewer(octarm)
+    tab = threading.Thread(target=lambda: count_updates(v.url, seconds=30, connect_timeout=30), daemon=True)
+    try:
+        tab.start()  # a tab that stays open (it counts updates)
+        assert v.wait_for_client(30)
+        threading.Timer(0.5, _thread.interrupt_main).start()  # Ctrl-C
+        serve(v, "view")
+    finally:
+        v.close()  # the open tab is dropped as the server stops
+    tab.join(30)
+    assert not tab.is_alive()  # (the probe ends when the server stops, without a traceback)
+    time.sleep(0.3)
+    err = capfd.readouterr().err
+    assert err.strip().splitlines()[-1] == "ccik view: stopped", err
+
+
+@needs_viser
+def test_track_view_of_an_unreachable_trajectory_is_refused_before_serving(tmp_path):
+    traj = tmp_path / "far.toml"
+    traj.write_text('name = "far"\nrobot = "tdcr2"\nkind = "line"\nstart = [0.3, 0.0, 0.3]\n'
+                    'end = [0.3, 0.1, 0.3]\nduration = 2.0\nramp = 0.5\ndt = 0.01\n')
+    p = subprocess.run([sys.executable, "-m", "ccik", "track", str(traj), "--view"],
+                       capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1, p.stderr
+    assert "tracking refused" in p.stderr and "leaves the reach of tdcr2" in p.stderr
+    assert "serving" not in p.stdout and "Traceback" not in p.stderr
+
+
+def test_track_and_workspace_view_take_host_and_port():
+    from ccik.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["track", "circle", "--view"], ["workspace", "--view"]):
+        args = parser.parse_args(argv + ["--host", "0.0.0.0", "--port", "8123"])
+        assert (args.host, args.port) == ("0.0.0.0", 8123)
+
+
+@needs_viser
 def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, octarm, capfd):
     from ccik.view.app import ViewApp
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..outputs import OutputFolder, atomic_write_text
 from ..view.run_file import summary_with_run
 from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
+from .view import add_view_args
 
 
 def register(sub):
@@ -36,6 +37,7 @@ def register(sub):
     p.add_argument("--force", action="store_true", help="write into DIR even if it holds other files")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--view", action="store_true", help="stream the run live to a browser view (needs ccik[view])")
+    add_view_args(p)
     p.set_defaults(handler=run)
 
 
@@ -89,11 +91,11 @@ def run(args) -> int:
     plant = parse_plant(args.plant, robot) if args.plant else None
     controller = ResolvedRateController(model, dt, solver=args.solver)
     viewer = None
-    if args.view:  # the plant draws each step, paced in real time (ccik.view.live)
-        from .view import live_view
+    from .view import live_view  # --view: the plant draws each step, paced in real time (ccik.view.live)
 
-        viewer, plant = live_view(model, plant, trajectory, dt)
     try:
+        if args.view:  # (the reach is checked before the view serves)
+            viewer, plant = live_view(model, plant, trajectory, dt, args)
         result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
                        progress=trajectory.times(dt).size > 2000 or args.out is not None,
                        transient=args.transient, error_threshold=args.error_threshold,

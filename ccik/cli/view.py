@@ -111,10 +111,14 @@ def start_viewer(model, args, what: str):
 
 def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
     """Block until Ctrl-C (or SIGTERM); with until_tabs_close also until the last browser tab
-    closes. A closed tab is one line on stderr, never a traceback."""
+    closes. A closed tab is one line on stderr, never a traceback; nothing after "stopped"."""
     closed = threading.Event()
+    stopped = threading.Event()
+    viewer._tab_line = None  # the streaming run's line (live_view) gives way to this one
     @viewer.server.on_client_disconnect
     def _(_client):
+        if stopped.is_set():
+            return
         left = len(viewer.server.get_clients())
         more = f"; still serving {viewer.url} (Ctrl-C to stop)" if not until_tabs_close else ""
         print(f"ccik {what}: a browser tab closed ({left} open){more}", file=sys.stderr, flush=True)
@@ -130,8 +134,10 @@ def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
         while not closed.wait(0.2):
             pass
     except KeyboardInterrupt:
+        stopped.set()
         print(f"ccik {what}: stopped", file=sys.stderr, flush=True)
     finally:
+        stopped.set()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return 0
@@ -199,17 +205,50 @@ def wait_for_browser(viewer, what: str, timeout: float = 15.0) -> bool:
     return False
 
 
-def live_view(model, plant, trajectory, dt: float):
-    """`ccik track --view`: (viewer, plant) where the plant draws each control step, paced in
-    real time; the reference path is drawn first. Waits up to 15 s for a browser tab."""
+def _tab_lines(viewer, what: str) -> None:
+    """While a run streams: a closed tab is one line on stderr (the run goes on)."""
+    def line(_client):
+        if getattr(viewer, "_tab_line", None) is line and not viewer.closed:
+            left = len(viewer.server.get_clients())
+            print(f"ccik {what}: a browser tab closed ({left} open); the run goes on", file=sys.stderr, flush=True)
+
+    viewer._tab_line = line
+    viewer.server.on_client_disconnect(line)
+
+
+def check_reachable(model, trajectory) -> None:
+    """UnreachableTrajectoryError (as `track` raises it) before a view serves anything."""
+    from ..control.tracking import UnreachableTrajectoryError, check_reach_details, default_reach_tol
+
+    bad = check_reach_details(model, trajectory)
+    if bad:
+        t, p, d, _ = bad[0]
+        tol = default_reach_tol(model.robot)
+        where = f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {tol * 1e3:.3g} mm)" \
+            if d == d and d < float("inf") else "not finite"
+        raise UnreachableTrajectoryError(
+            f"trajectory {trajectory.name} leaves the reach of {model.robot.name}: {len(bad)} of 5 checked points "
+            f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
+
+
+def _where(args):
     import argparse
 
+    return argparse.Namespace(host=getattr(args, "host", "127.0.0.1"), port=getattr(args, "port", None))
+
+
+def live_view(model, plant, trajectory, dt: float, args=None):
+    """`ccik track --view`: (viewer, plant) where the plant draws each control step, paced in
+    real time; the reference path is drawn first. Checks the trajectory's reach first, serves on
+    args.host/args.port, and waits up to 15 s for a browser tab."""
     import numpy as np
 
     from ..view.live import LivePlant
 
-    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), "track")
+    check_reachable(model, trajectory)
+    viewer = start_viewer(model, _where(args), "track")
     try:
+        _tab_lines(viewer, "track")
         times = trajectory.times(dt)
         viewer.path(np.array([trajectory.reference(float(t)).position for t in times]))
         wait_for_browser(viewer, "track")
@@ -231,17 +270,16 @@ def hold_view(viewer, result, what: str) -> None:
         viewer.close()
 
 
-def show_points(model, points, what: str, max_points: int = 200_000) -> None:
-    """`ccik workspace --view`: the point cloud (N, 3) [m] beside the arm at rest, served until
-    Ctrl-C or the last tab closes (at most max_points points, evenly subsampled)."""
-    import argparse
-
+def show_points(model, points, what: str, max_points: int = 200_000, args=None) -> None:
+    """`ccik workspace --view`: the point cloud (N, 3) [m] beside the arm at rest, served on
+    args.host/args.port until Ctrl-C or the last tab closes (at most max_points points, evenly
+    subsampled)."""
     import numpy as np
 
     pts = np.asarray(points, float).reshape(-1, 3)
     if len(pts) > max_points:
         pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
-    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), what)
+    viewer = start_viewer(model, _where(args), what)
     try:
         viewer.points(pts, name="workspace")
         if wait_for_browser(viewer, what, timeout=60.0):

@@ -9,6 +9,7 @@ from pathlib import Path
 from .batch_ik import non_negative_int
 from ..outputs import OutputFolder, atomic_write_text
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
+from .view import add_view_args
 
 LEGACY_MARKER = ".ccik-workspace"
 FILES = ("workspace.json", "workspace.png")
@@ -43,6 +44,7 @@ def register(sub):
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="machine-readable summary")
     p.add_argument("--view", action="store_true", help="show the reachable tips in a browser view (needs ccik[view])")
+    add_view_args(p)
     p.set_defaults(handler=run)
 
 
@@ -98,5 +100,5 @@ def run(args) -> int:
     if args.view:
         from .view import show_points
 
-        show_points(model, ws.points, "workspace")
+        show_points(model, ws.points, "workspace", args=args)
     return 0

@@ -57,6 +57,8 @@ async def _count(ws_url: str, seconds: float, node: str, connect_timeout: float,
                 frame = await asyncio.wait_for(ws.recv(), timeout=left)
             except asyncio.TimeoutError:
                 break
+            except websockets.ConnectionClosed:  # the server stopped: the count so far stands
+                break
             now = time.monotonic()
             if not isinstance(frame, bytes):
                 continue
@@ -81,7 +83,7 @@ async def _first_frame(ws_url: str, timeout: float, linger: float):
         while (left := end - time.monotonic()) > 0:
             try:
                 frame = await asyncio.wait_for(ws.recv(), timeout=left)
-            except asyncio.TimeoutError:
+            except (asyncio.TimeoutError, websockets.ConnectionClosed):
                 break
             if isinstance(frame, bytes):
                 messages += _messages_of(frame)
