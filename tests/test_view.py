@@ -364,6 +364,67 @@ def test_viewer_shows_lengths_and_reads_and_writes_the_target(viewer, octarm):
 
 
 @needs_viser
+@pytest.mark.parametrize("value, message", [
+    (np.diag([2.0, 1.0, 1.0, 1.0]), "rotation is not one"),  # scaled
+    (np.diag([1.0, 1.0, -1.0, 1.0]), "rotation is not one"),  # a reflection (det −1)
+    (np.vstack([np.hstack([np.eye(3), [[0], [0], [1e9]]]), [[0, 0, 0, 1]]]), "within"),
+    (np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 1.0]]), "last row"),
+    ([0.0, 0.0, 1e12], "within"), ("abc", "position"),
+])
+def test_viewer_target_must_be_a_rigid_transform(viewer, value, message):
+    before = viewer.target
+    with pytest.raises(ValueError, match=message):
+        viewer.target = value
+    assert np.array_equal(viewer.target, before)
+
+
+@needs_viser
+def test_a_closed_viewer_says_so_and_compare_needs_the_same_actuators(viewer, tdcr, short_run, recwarn):
+    with pytest.raises(ValueError, match="same actuators"):
+        viewer.compare(tdcr)
+    viewer.play(short_run, start=False)
+    with pytest.raises(ValueError, match="finite frame"):
+        viewer.seek(math.nan)
+    viewer.close()
+    for call in (lambda: setattr(viewer, "target", [0.0, 0.0, 0.5]), lambda: viewer.points(np.zeros((3, 3))),
+                 lambda: viewer.compare(viewer.model), lambda: viewer.play(short_run), lambda: viewer.seek(0),
+                 lambda: viewer.show(viewer.q)):
+        with pytest.raises(RuntimeError, match="the viewer is closed"):
+            call()
+    assert not [w for w in recwarn if "viser" in str(w.filename) or "viser" in str(w.message)]
+
+
+@needs_viser
+def test_the_probe_keeps_its_count_when_the_server_stops(octarm):
+    import threading
+
+    from ccik.view import Viewer
+    from ccik.view.probe import count_updates
+
+    v = Viewer(octarm)
+    out = {}
+
+    def tab():
+        try:
+            out["times"] = count_updates(v.url, seconds=30, connect_timeout=30)
+        except BaseException as exc:  # noqa: BLE001 (what the test reports)
+            out["error"] = exc
+
+    t = threading.Thread(target=tab, daemon=True)
+    t.start()
+    try:
+        assert v.wait_for_client(30)
+        for k in range(5):
+            v.show(_bent_octarm(octarm.robot) * (1 - 0.01 * k) + 0.01 * k * octarm.robot.rest_lengths)
+            time.sleep(0.05)
+    finally:
+        v.close()
+    t.join(30)
+    assert "error" not in out, repr(out.get("error"))
+    assert len(out["times"]) >= 1
+
+
+@needs_viser
 def test_viewer_refuses_a_port_in_use_in_one_line(octarm):
     from ccik.view import Viewer, ViewError
 

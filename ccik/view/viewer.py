@@ -30,6 +30,7 @@ DISK_COLOR = (170, 170, 180)
 REFERENCE_COLOR = (40, 40, 40)
 DISK_THICKNESS_FRACTION = 0.08  # of the disk radius
 MAX_SPEED = 1000.0  # the fastest replay play() takes (× real time)
+ROTATION_TOL = 1e-6  # a target's rotation: max |RᵀR − I| (and |last row − [0, 0, 0, 1]|)
 _FAR = 1e3  # a target further than this many robot lengths from the base is not a pose (ignored / refused)
 
 
@@ -215,16 +216,34 @@ class Viewer:
 
     @target.setter
     def target(self, value) -> None:
-        a = np.array(value, dtype=float)
+        self._check_open()
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("target must be a position (3,) or a pose (4, 4) [m] of numbers") from None
+        far = _FAR * self.scale
         if a.shape == (3,):
-            if not np.all(np.isfinite(a)):
-                raise ValueError("target position must be finite")
+            if not (np.all(np.isfinite(a)) and np.all(np.abs(a) <= far)):
+                raise ValueError(f"target position must be finite and within {far:g} m of the base, got {a.tolist()}")
             self.gizmo.position = a
             return
         if a.shape != (4, 4) or not np.all(np.isfinite(a)):
-            raise ValueError(f"target must be a position (3,) or a pose (4, 4) [m], got shape {a.shape}")
+            raise ValueError(f"target must be a position (3,) or a finite pose (4, 4) [m], got shape {a.shape}")
+        R = a[:3, :3]
+        dev = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        if not (dev <= ROTATION_TOL and np.linalg.det(R) > 0):
+            raise ValueError(f"target pose: its rotation is not one (max |RᵀR − I| = {dev:.3g}, det "
+                             f"{np.linalg.det(R):.3g}; needs ≤ {ROTATION_TOL:g} and det > 0)")
+        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=ROTATION_TOL):
+            raise ValueError(f"target pose: its last row must be [0, 0, 0, 1], got {a[3].tolist()}")
+        if not np.all(np.abs(a[:3, 3]) <= far):
+            raise ValueError(f"target pose: its position must be within {far:g} m of the base, got {a[:3, 3].tolist()}")
         self.gizmo.position = a[:3, 3]
-        self.gizmo.wxyz = quaternion_wxyz(a[:3, :3])
+        self.gizmo.wxyz = quaternion_wxyz(R)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the viewer is closed")
 
     def set_model(self, model) -> None:
         """Draw with another forward model of the same robot (e.g. godage instead of allen)."""
@@ -237,7 +256,15 @@ class Viewer:
     def compare(self, model) -> ArmDrawing:
         """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
         `show_compared(q)` moves it (it starts at its rest lengths)."""
+        from ..model import Model
+
+        if not isinstance(model, Model):
+            raise ValueError(f"compare needs a ccik Model (ccik.make_model), got {type(model).__name__}")
+        if model.n_actuators != self.model.n_actuators:
+            raise ValueError(f"compare: {model.robot.name} has {model.n_actuators} actuators, "
+                             f"{self.model.robot.name} {self.model.n_actuators}: overlaid robots need the same actuators")
         with self._lock:
+            self._check_open()
             if self.compared is not None:
                 self.compared.remove()
             self.compared = ArmDrawing(self.server.scene, model, "/ccik/compare", color=COMPARE_COLOR, opacity=0.55,
@@ -245,6 +272,7 @@ class Viewer:
             return self.compared
 
     def show_compared(self, q) -> None:
+        self._check_open()
         if self.compared is None:
             raise RuntimeError("no compared robot: call compare(model) first")
         with self._lock:
@@ -252,6 +280,7 @@ class Viewer:
 
     def path(self, points, color=REFERENCE_COLOR, name: str = "reference"):
         """A polyline (N, 3) [m], e.g. a trajectory's reference path."""
+        self._check_open()
         p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         if len(p) < 2:
             return None
@@ -274,6 +303,7 @@ class Viewer:
 
     def points(self, points, color=(40, 110, 200), size: float | None = None, name: str = "points"):
         """A point cloud (N, 3) [m], e.g. a workspace's reachable tips."""
+        self._check_open()
         p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         return self.server.scene.add_point_cloud(f"/ccik/{name}", p, colors=color, point_size=size or 0.006 * self.scale,
                                                  point_shape="circle")
@@ -283,6 +313,7 @@ class Viewer:
         TRAJ --out DIR` writes it into DIR/TRAJ.json). Draws the reference path, the tip trail coloured by
         its error, the obstacles, and a time slider; plays in real time × speed in a background
         thread (start=False: paused). Returns the Run; `seek(k)` shows frame k."""
+        self._check_open()
         if isinstance(result, Run):
             run = result
         elif hasattr(result, "trajectory") and hasattr(result, "tip"):
@@ -347,9 +378,16 @@ class Viewer:
     def seek(self, k: int) -> None:
         """Show frame k of the run being played: its lengths q[k], and the trail up to it."""
         run = self._run
+        self._check_open()
         if run is None:
             raise RuntimeError("nothing is being played: call play() first")
-        k = int(min(max(k, 0), run.frames - 1))
+        try:
+            kf = float(k)
+        except (TypeError, ValueError):
+            raise ValueError(f"seek needs a frame number, got {k!r}") from None
+        if not math.isfinite(kf):
+            raise ValueError(f"seek needs a finite frame number, got {k!r}")
+        k = int(min(max(kf, 0), run.frames - 1))
         with self._lock:
             self.show(run.q[k])
             if self.compared is not None:
