@@ -722,12 +722,14 @@ def test_a_model_singular_at_the_straight_start_says_so_in_the_page(name):
     v = Viewer(model)
     app = ViewApp(v, rate=50)
     try:
-        v.target = v.tip[:3, 3] + [0.005, 0.0, -0.001]
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and "singular" not in app.status.content:
+        goal = model.fk(_bent_tdcr(model.robot))[:3, 3]
+        v.target = goal
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and np.linalg.norm(v.tip[:3, 3] - goal) > 1e-4:
             time.sleep(0.05)
         assert f"{name} is singular at the straight start" in app.status.content
         assert "allen" in app.status.content and "godage" in app.status.content
+        assert np.linalg.norm(v.tip[:3, 3] - goal) <= 1e-4  # and, started bent, the arm follows
     finally:
         app.close()
         v.close()

@@ -125,11 +125,20 @@ class ViewApp:
     def _report(self, status: str):
         """The page's status line for a controller step's status (changed only when it changes)."""
         if status == "model_error":
-            name = self.viewer.model.name
-            text = (f"{name} is singular at the straight start: the arm cannot follow from here; pick allen "
-                    f"or godage in the model dropdown, or bend the arm first (FK sliders)"
-                    if _straight(self.viewer.model.robot, self.viewer.q)
-                    else f"{name}: the model failed at these lengths (model_error); the arm holds")
+            model = self.viewer.model
+            if _straight(model.robot, self.viewer.q) and getattr(model, "singular_model", False):
+                # the way out: start bent by (+δ, 0, −δ), δ = 1e-3 of each section's rest length (sums kept)
+                q = self.viewer.q.copy()
+                for i, sec in enumerate(model.robot.sections):
+                    q[3 * i] += 1e-3 * sec.rest_length
+                    q[3 * i + 2] -= 1e-3 * sec.rest_length
+                self.viewer.show(q)
+                text = (f"{model.name} is singular at the straight start: the arm starts slightly bent "
+                        f"(1e-3 of each section's length) to follow; allen or godage need no such start")
+                self._status_error = False
+                self.status.content = text
+                return
+            text = f"{model.name}: the model failed at these lengths (model_error); the arm holds"
         elif self._status_error:
             text = "drag the gizmo: the arm follows"
         else:
