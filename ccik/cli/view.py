@@ -218,14 +218,16 @@ def _tab_lines(viewer, what: str) -> None:
 
 def check_reachable(model, trajectory) -> None:
     """UnreachableTrajectoryError (as `track` raises it) before a view serves anything."""
+    import math
+
     from ..control.tracking import UnreachableTrajectoryError, check_reach_details, default_reach_tol
 
     bad = check_reach_details(model, trajectory)
     if bad:
         t, p, d, _ = bad[0]
         tol = default_reach_tol(model.robot)
-        where = f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {tol * 1e3:.3g} mm)" \
-            if d == d and d < float("inf") else "not finite"
+        where = (f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {tol * 1e3:.3g} mm)"
+                 if math.isfinite(d) else "not finite")
         raise UnreachableTrajectoryError(
             f"trajectory {trajectory.name} leaves the reach of {model.robot.name}: {len(bad)} of 5 checked points "
             f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
