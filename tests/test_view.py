@@ -151,11 +151,13 @@ def _bendy(tmp_path, radius2=3):
     return ccik.make_model(ccik.load_robot(path), "allen")
 
 
-def test_a_section_bent_past_half_a_turn_is_drawn_along_its_backbone(tmp_path):
-    """90/105/105 mm on a 3 mm section bends it by about 3.3 rad (> pi): the drawing must not
-    fold the angle back into [0, pi] (the tip pose alone cannot tell θ from 2π − θ)."""
+@pytest.mark.parametrize("lengths", [[90, 105, 105], [80, 110, 110]])
+def test_a_section_bent_past_half_a_turn_is_drawn_along_its_backbone(tmp_path, lengths):
+    """90/105/105 mm on a 3 mm section bends it by about 3.3 rad (> pi), 80/110/110 by 6.7 rad
+    (> 2 pi): the drawing must not fold the angle back into [0, pi] (the tip pose alone cannot
+    tell θ from 2π − θ, nor count whole turns)."""
     model = _bendy(tmp_path)
-    q = np.array([90, 105, 105, 100, 100, 100]) * 1e-3
+    q = np.array(lengths + [100, 100, 100]) * 1e-3
     l1, l2, l3 = q[:3]
     d = 3e-3
     theta = math.hypot((l2 - l3) / (d * math.sqrt(3)), ((l1 + l2 + l3) / 3 - l1) / d)  # Allen's u, v

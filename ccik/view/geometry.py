@@ -56,7 +56,8 @@ def _bend(R: np.ndarray, points: np.ndarray) -> tuple[float, np.ndarray]:
     section's own base frame. The tip tangent R[:, 2] = (sin θ cos β, sin θ sin β, cos θ) alone
     fixes θ only up to the fold θ ↔ 2π − θ (β ↔ β + π); the backbone's bending direction
     (cos β, sin β) ∝ the xy of its points (their x, y are (1 − cos ξθ)·r·(cos β, sin β), never of
-    the other sign for θ < 2π) removes it, so θ ∈ [0, 2π) and the axis is (−sin β, cos β, 0)."""
+    the other sign) removes it, and the backbone's turning counts whole turns; the axis is
+    (−sin β, cos β, 0)."""
     xy = points[:, :2]
     k = int(np.argmax(np.hypot(xy[:, 0], xy[:, 1])))
     h = math.hypot(*xy[k])
@@ -70,6 +71,16 @@ def _bend(R: np.ndarray, points: np.ndarray) -> tuple[float, np.ndarray]:
     theta = math.atan2(zx * c + zy * s, zz)
     if theta < 0.0:
         theta += 2.0 * math.pi
+    # Past a full turn the tangent repeats: the backbone's turning (the angles between its chords;
+    # on an arc sampled at K + 1 points they add up to θ·(K − 1)/K) gives the number of turns.
+    chords = np.diff(points, axis=0)
+    norms = np.linalg.norm(chords, axis=1)
+    chords = chords[norms > 0] / norms[norms > 0, None]
+    if len(chords) > 1:
+        K = len(chords)
+        cosines = np.clip(np.einsum("ij,ij->i", chords[:-1], chords[1:]), -1.0, 1.0)
+        turning = float(np.arccos(cosines).sum()) * K / (K - 1)
+        theta += 2.0 * math.pi * round((turning - theta) / (2.0 * math.pi))
     return theta, np.array([-s, c, 0.0])
 
 
