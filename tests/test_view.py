@@ -125,6 +125,75 @@ def test_tendons_run_from_the_base_and_disks_follow_the_backbone(tdcr):
         assert np.min(np.linalg.norm(shape.backbone - T[:3, 3], axis=1)) < 0.5 * 0.04 / 100 + 1e-12
 
 
+BENDY = """
+name = "bendy"
+length_unit = "mm"
+angle_unit = "deg"
+[[section]]
+rest_length = 100
+radius = 3
+extensible = false
+n_disks = 8
+length_limits = [80, 120]
+[[section]]
+rest_length = 100
+radius = RADIUS2
+offset = 60
+extensible = false
+n_disks = 4
+length_limits = [80, 120]
+"""
+
+
+def _bendy(tmp_path, radius2=3):
+    path = tmp_path / "bendy.toml"
+    path.write_text(BENDY.replace("RADIUS2", str(radius2)))
+    return ccik.make_model(ccik.load_robot(path), "allen")
+
+
+@pytest.mark.parametrize("lengths", [[90, 105, 105], [80, 110, 110]])
+def test_a_section_bent_past_half_a_turn_is_drawn_along_its_backbone(tmp_path, lengths):
+    """90/105/105 mm on a 3 mm section bends it by about 3.3 rad (> pi), 80/110/110 by 6.7 rad
+    (> 2 pi): the drawing must not fold the angle back into [0, pi] (the tip pose alone cannot
+    tell θ from 2π − θ, nor count whole turns)."""
+    model = _bendy(tmp_path)
+    q = np.array(lengths + [100, 100, 100]) * 1e-3
+    l1, l2, l3 = q[:3]
+    d = 3e-3
+    theta = math.hypot((l2 - l3) / (d * math.sqrt(3)), ((l1 + l2 + l3) / 3 - l1) / d)  # Allen's u, v
+    assert theta > math.pi
+    shape = arm_shape(model, q)
+    lengths = np.array([np.linalg.norm(np.diff(a, axis=0), axis=1).sum() for a in shape.actuators[:3]])
+    h = theta / (2 * (100 // ACTUATOR_STRIDE))
+    assert np.allclose(lengths, q[:3] * math.sin(h) / h, rtol=1e-6)
+    # every frame's z is the backbone's tangent (rings and disks square to the backbone)
+    chord = np.diff(shape.backbone, axis=0)
+    chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+    mid = shape.frames[:-1, :, 2] + shape.frames[1:, :, 2]
+    mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+    assert np.max(np.abs(chord - mid)) < 1e-9
+    assert np.allclose(shape.tip, model.fk(q, allow_outside_limits=True), atol=1e-9)
+    for T in shape.disks[1:]:
+        k = np.argmin(np.linalg.norm(shape.backbone - T[:3, 3], axis=1))
+        assert T[:3, 2] @ shape.frames[k, :, 2] > 0.99
+
+
+@needs_viser
+def test_each_sections_disks_are_drawn_at_its_own_radius(tmp_path):
+    from ccik.view import Viewer
+
+    model = _bendy(tmp_path, radius2=1.5)
+    v = Viewer(model)
+    try:
+        d = np.array([3e-3] * 9 + [1.5e-3] * 4)  # 1 + 8 disks on section 1, 4 on section 2
+        mesh = np.asarray(v.arm.disks.vertices)
+        unit = np.max(np.hypot(mesh[:, 0], mesh[:, 1]))
+        scales = np.asarray(v.arm.disks.batched_scales).reshape(-1)
+        assert np.allclose(unit * scales, 1.35 * d, rtol=1e-6)
+    finally:
+        v.close()
+
+
 def test_tube_vertices_lie_at_the_radius_around_the_backbone(octarm):
     q = _bent_octarm(octarm.robot)
     s = arm_shape(octarm, q)
@@ -181,6 +250,9 @@ def test_run_file_round_trip_keeps_the_series(short_run, tmp_path):
     (lambda d: d.__setitem__("obstacles", [{"center": [0, 0], "radius": 1}]), "obstacles[0]"),
     (lambda d: d.__setitem__("format", "x"), "format"), (lambda d: d.__setitem__("dt", -1), "dt"),
     (lambda d: d["error"].__setitem__(0, None), "error"),
+    (lambda d: d.__setitem__("t", d["t"][::-1]), "t"), (lambda d: d.__setitem__("dt", 2 * d["dt"]), "t"),
+    (lambda d: d.__setitem__("q", [[0.0] * len(r) for r in d["q"]]), "q"),
+    (lambda d: d["q"][3].__setitem__(1, -0.1), "q"),
 ])
 def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
     path = Path(write_run(short_run, tmp_path / "r.run.json"))
@@ -189,6 +261,47 @@ def test_bad_run_files_name_the_field(short_run, tmp_path, change, field):
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
         load_run(path)
+
+
+def test_run_files_that_are_no_text_files_are_one_line_naming_them(tmp_path):
+    binary = tmp_path / "bin.json"
+    binary.write_bytes(b'{"format": "\xff\xfe"}')
+    with pytest.raises(ValueError, match="bin.json: not a UTF-8 text file"):
+        load_run(binary)
+    with pytest.raises(ValueError, match=f"{tmp_path.name}: a directory"):
+        load_run(tmp_path)
+    if Path("/dev/zero").exists():  # endless: refused, not read
+        with pytest.raises(ValueError, match="/dev/zero: not a regular file"):
+            load_run("/dev/zero")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--play", "x.json", "--speed", "1e308"], "--speed must be within"),
+    (["--play", "x.json", "--speed", "nan"], "--speed must be within"),
+    (["--rate", "0"], "--rate must be within"), (["--rate", "nan"], "--rate must be within"),
+    (["--rate", "5000"], "--rate must be within"),
+])
+def test_view_speed_and_rate_are_checked_when_parsed(argv, message, capsys):
+    from ccik.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["view", "--no-browser", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "serving" not in err
+
+
+@needs_viser
+def test_view_refuses_a_run_of_another_robot(short_run, tmp_path):
+    path = write_run(short_run, tmp_path / "octarm_run.json")  # octarm: 9 actuators, as five.toml below
+    robot = tmp_path / "other.toml"
+    robot.write_text("name = \"other\"\nlength_unit = \"mm\"\n" + "".join(
+        "[[section]]\nrest_length = 100\nradius = 10\nextensible = true\nlength_limits = [80, 120]\n"
+        for _ in range(3)))
+    p = subprocess.run([sys.executable, "-m", "ccik", "view", "--no-browser", "--play", str(path), "--robot",
+                        str(robot)], capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1, p.stderr
+    assert "'octarm'" in p.stderr and "'other'" in p.stderr and "serving" not in p.stdout
 
 
 def test_a_track_summary_without_a_run_is_refused_with_a_pointer(tmp_path):
@@ -250,6 +363,67 @@ def test_viewer_shows_lengths_and_reads_and_writes_the_target(viewer, octarm):
     with pytest.raises(ValueError, match="finite and positive"):
         viewer.show(np.full(9, np.nan))
     assert viewer.url.startswith("http://127.0.0.1:")
+
+
+@needs_viser
+@pytest.mark.parametrize("value, message", [
+    (np.diag([2.0, 1.0, 1.0, 1.0]), "rotation is not one"),  # scaled
+    (np.diag([1.0, 1.0, -1.0, 1.0]), "rotation is not one"),  # a reflection (det −1)
+    (np.vstack([np.hstack([np.eye(3), [[0], [0], [1e9]]]), [[0, 0, 0, 1]]]), "within"),
+    (np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 1.0]]), "last row"),
+    ([0.0, 0.0, 1e12], "within"), ("abc", "position"),
+])
+def test_viewer_target_must_be_a_rigid_transform(viewer, value, message):
+    before = viewer.target
+    with pytest.raises(ValueError, match=message):
+        viewer.target = value
+    assert np.array_equal(viewer.target, before)
+
+
+@needs_viser
+def test_a_closed_viewer_says_so_and_compare_needs_the_same_actuators(viewer, tdcr, short_run, recwarn):
+    with pytest.raises(ValueError, match="same actuators"):
+        viewer.compare(tdcr)
+    viewer.play(short_run, start=False)
+    with pytest.raises(ValueError, match="finite frame"):
+        viewer.seek(math.nan)
+    viewer.close()
+    for call in (lambda: setattr(viewer, "target", [0.0, 0.0, 0.5]), lambda: viewer.points(np.zeros((3, 3))),
+                 lambda: viewer.compare(viewer.model), lambda: viewer.play(short_run), lambda: viewer.seek(0),
+                 lambda: viewer.show(viewer.q)):
+        with pytest.raises(RuntimeError, match="the viewer is closed"):
+            call()
+    assert not [w for w in recwarn if "viser" in str(w.filename) or "viser" in str(w.message)]
+
+
+@needs_viser
+def test_the_probe_keeps_its_count_when_the_server_stops(octarm):
+    import threading
+
+    from ccik.view import Viewer
+    from ccik.view.probe import count_updates
+
+    v = Viewer(octarm)
+    out = {}
+
+    def tab():
+        try:
+            out["times"] = count_updates(v.url, seconds=30, connect_timeout=30)
+        except BaseException as exc:  # noqa: BLE001 (what the test reports)
+            out["error"] = exc
+
+    t = threading.Thread(target=tab, daemon=True)
+    t.start()
+    try:
+        assert v.wait_for_client(30)
+        for k in range(5):
+            v.show(_bent_octarm(octarm.robot) * (1 - 0.01 * k) + 0.01 * k * octarm.robot.rest_lengths)
+            time.sleep(0.05)
+    finally:
+        v.close()
+    t.join(30)
+    assert "error" not in out, repr(out.get("error"))
+    assert len(out["times"]) >= 1
 
 
 @needs_viser
@@ -425,6 +599,142 @@ def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
         octarm.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
     finally:
         app.close()
+
+
+@needs_viser
+def test_a_tab_closed_while_a_run_streams_is_one_line(octarm, capsys):
+    from ccik.cli.view import _tab_lines
+    from ccik.view import Viewer
+    from ccik.view.probe import first_frame
+
+    v = Viewer(octarm)
+    try:
+        _tab_lines(v, "track")
+        first_frame(v.url, timeout=30, linger=0.3)  # a tab opens and closes
+        err, deadline = "", time.monotonic() + 10
+        while time.monotonic() < deadline and "tab closed" not in err:
+            time.sleep(0.05)
+            err += capsys.readouterr().err
+    finally:
+        v.close()
+    assert err.strip().splitlines() == ["ccik track: a browser tab closed (0 open); the run goes on"]
+
+
+@needs_viser
+def test_nothing_is_printed_after_stopped(octarm, capfd):
+    import _thread
+    import threading
+
+    from ccik.cli.view import serve
+    from ccik.view import Viewer
+    from ccik.view.probe import count_updates
+
+    v = Viewer(octarm)
+    tab = threading.Thread(target=lambda: count_updates(v.url, seconds=30, connect_timeout=30), daemon=True)
+    try:
+        tab.start()  # a tab that stays open (it counts updates)
+        assert v.wait_for_client(30)
+        threading.Timer(0.5, _thread.interrupt_main).start()  # Ctrl-C
+        serve(v, "view")
+    finally:
+        v.close()  # the open tab is dropped as the server stops
+    tab.join(30)
+    assert not tab.is_alive()  # (the probe ends when the server stops, without a traceback)
+    time.sleep(0.3)
+    err = capfd.readouterr().err
+    assert err.strip().splitlines()[-1] == "ccik view: stopped", err
+
+
+@needs_viser
+def test_track_view_of_an_unreachable_trajectory_is_refused_before_serving(tmp_path):
+    traj = tmp_path / "far.toml"
+    traj.write_text('name = "far"\nrobot = "tdcr2"\nkind = "line"\nstart = [0.3, 0.0, 0.3]\n'
+                    'end = [0.3, 0.1, 0.3]\nduration = 2.0\nramp = 0.5\ndt = 0.01\n')
+    p = subprocess.run([sys.executable, "-m", "ccik", "track", str(traj), "--view"],
+                       capture_output=True, text=True, timeout=120, env=_env())
+    assert p.returncode == 1, p.stderr
+    assert "tracking refused" in p.stderr and "leaves the reach of tdcr2" in p.stderr
+    assert "serving" not in p.stdout and "Traceback" not in p.stderr
+
+
+def test_track_and_workspace_view_take_host_and_port():
+    from ccik.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["track", "circle", "--view"], ["workspace", "--view"]):
+        args = parser.parse_args(argv + ["--host", "0.0.0.0", "--port", "8123"])
+        assert (args.host, args.port) == ("0.0.0.0", 8123)
+
+
+@needs_viser
+def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, octarm, capfd):
+    from ccik.view.app import ViewApp
+
+    app = ViewApp(viewer, rate=50)
+    try:
+        good = viewer.target
+        viewer.gizmo.position = (math.nan, 0.0, 0.5)  # what a tab's bad message sets
+        viewer.gizmo.wxyz = (0.0, 0.0, 0.0, 0.0)
+        time.sleep(0.3)
+        assert np.array_equal(viewer.target, good)  # the last good pose stands
+        assert app._thread.is_alive()
+        goal = np.array([0.30, 0.15, 0.62])
+        viewer.gizmo.wxyz = (1.0, 0.0, 0.0, 0.0)
+        viewer.target = goal
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and np.linalg.norm(viewer.tip[:3, 3] - goal) > 1e-3:
+            time.sleep(0.05)
+        assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-3  # it still follows
+    finally:
+        app.close()
+    assert "Traceback" not in capfd.readouterr().err
+
+
+@needs_viser
+def test_a_step_that_raises_does_not_end_following(viewer):
+    from ccik.view.app import ViewApp
+
+    app = ViewApp(viewer, rate=50)
+    calls = []
+    step = app.controller.step
+
+    def flaky(q, ref):
+        calls.append(1)
+        if len(calls) < 3:
+            raise ValueError("bad reference")
+        return step(q, ref)
+
+    app.controller.step = flaky
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and len(calls) < 6:
+            time.sleep(0.05)
+        assert len(calls) >= 6 and app._thread.is_alive()
+    finally:
+        app.close()
+
+
+@needs_viser
+@pytest.mark.parametrize("name", ["jones", "walker_frazelle"])
+def test_a_model_singular_at_the_straight_start_says_so_in_the_page(name):
+    from ccik.view import Viewer
+    from ccik.view.app import ViewApp
+
+    model = ccik.make_model(ccik.load_robot("tdcr2"), name)
+    v = Viewer(model)
+    app = ViewApp(v, rate=50)
+    try:
+        goal = model.fk(_bent_tdcr(model.robot))[:3, 3]
+        v.target = goal
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and np.linalg.norm(v.tip[:3, 3] - goal) > 1e-4:
+            time.sleep(0.05)
+        assert f"{name} is singular at the straight start" in app.status.content
+        assert "allen" in app.status.content and "godage" in app.status.content
+        assert np.linalg.norm(v.tip[:3, 3] - goal) <= 1e-4  # and, started bent, the arm follows
+    finally:
+        app.close()
+        v.close()
 
 
 @needs_viser

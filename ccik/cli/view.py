@@ -17,6 +17,8 @@ from pathlib import Path
 
 from .common import add_robot_model_args, model_options
 
+MAX_SPEED = 1000.0  # the fastest replay (× real time) --speed takes (as Viewer.play)
+
 
 def register(sub):
     p = sub.add_parser("view", help="live 3-D view in the browser (needs ccik[view])")
@@ -26,10 +28,11 @@ def register(sub):
     p.add_argument("--no-browser", action="store_true", help="do not open a browser tab; print the address")
     p.add_argument("--play", default=None, metavar="RUN.json",
                    help="replay a saved tracking run (the DIR/TRAJ.json of `ccik track TRAJ --out DIR`)")
-    p.add_argument("--speed", type=float, default=1.0, help="--play: replay speed (1 = real time)")
+    p.add_argument("--speed", type=_speed, default=1.0,
+                   help=f"--play: replay speed (1 = real time; at most {MAX_SPEED:g})")
     p.add_argument("--compare", default=None, metavar="ROBOT",
                    help="overlay a second robot (bundled name or TOML), e.g. the nominal one under a fitted one")
-    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+    p.add_argument("--rate", type=_rate, default=50.0, metavar="HZ",
                    help="controller steps per second when the arm follows the target (default 50)")
     p.set_defaults(handler=run)
 
@@ -51,6 +54,34 @@ def _port(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--port needs a whole number, got {text!r}") from None
     if not 1 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"--port must be within 1..65535, got {v}")
+    return v
+
+
+def _speed(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed needs a number, got {text!r}") from None
+    if not (math.isfinite(v) and 0 < v <= MAX_SPEED):
+        raise argparse.ArgumentTypeError(f"--speed must be within (0, {MAX_SPEED:g}], got {text}")
+    return v
+
+
+def _rate(text: str) -> float:
+    import argparse
+    import math
+
+    from ..view.app import MAX_RATE, MIN_RATE
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--rate needs a number [Hz], got {text!r}") from None
+    if not (math.isfinite(v) and MIN_RATE <= v <= MAX_RATE):
+        raise argparse.ArgumentTypeError(f"--rate must be within {MIN_RATE:g}..{MAX_RATE:g} Hz, got {text}")
     return v
 
 
@@ -80,10 +111,14 @@ def start_viewer(model, args, what: str):
 
 def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
     """Block until Ctrl-C (or SIGTERM); with until_tabs_close also until the last browser tab
-    closes. A closed tab is one line on stderr, never a traceback."""
+    closes. A closed tab is one line on stderr, never a traceback; nothing after "stopped"."""
     closed = threading.Event()
+    stopped = threading.Event()
+    viewer._tab_line = None  # the streaming run's line (live_view) gives way to this one
     @viewer.server.on_client_disconnect
     def _(_client):
+        if stopped.is_set():
+            return
         left = len(viewer.server.get_clients())
         more = f"; still serving {viewer.url} (Ctrl-C to stop)" if not until_tabs_close else ""
         print(f"ccik {what}: a browser tab closed ({left} open){more}", file=sys.stderr, flush=True)
@@ -99,8 +134,10 @@ def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
         while not closed.wait(0.2):
             pass
     except KeyboardInterrupt:
+        stopped.set()
         print(f"ccik {what}: stopped", file=sys.stderr, flush=True)
     finally:
+        stopped.set()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return 0
@@ -118,6 +155,7 @@ def run(args) -> int:
     from ..view.server import open_browser
 
     run_data = load_run(args.play) if args.play else None
+    robot_given = args.robot is not None
     if args.robot is None:
         source = run_data.robot_source if run_data is not None else None
         args.robot = source if source and source != "<code>" and Path(source).is_file() else (
@@ -125,9 +163,10 @@ def run(args) -> int:
     options = model_options(args) if args.model is not None else {}
     if args.model is None:
         args.model, options = _model_of_run(run_data.model) if run_data is not None else ("allen", {})
-    if not (args.speed > 0 and args.speed < float("inf")):
-        raise ValueError(f"--speed must be a positive number, got {args.speed:g}")
     robot = load_robot(args.robot)
+    if run_data is not None and robot_given and robot.name != run_data.robot:
+        raise ValueError(f"--play {args.play}: the run is of robot {run_data.robot!r}, --robot {args.robot} is "
+                         f"{robot.name!r}; leave --robot out to replay it on its own robot")
     model = make_model(robot, args.model, **options)
     other = make_model(load_robot(args.compare), args.model, **options) if args.compare else None
     if other is not None and other.n_actuators != model.n_actuators:
@@ -166,17 +205,52 @@ def wait_for_browser(viewer, what: str, timeout: float = 15.0) -> bool:
     return False
 
 
-def live_view(model, plant, trajectory, dt: float):
-    """`ccik track --view`: (viewer, plant) where the plant draws each control step, paced in
-    real time; the reference path is drawn first. Waits up to 15 s for a browser tab."""
+def _tab_lines(viewer, what: str) -> None:
+    """While a run streams: a closed tab is one line on stderr (the run goes on)."""
+    def line(_client):
+        if getattr(viewer, "_tab_line", None) is line and not viewer.closed:
+            left = len(viewer.server.get_clients())
+            print(f"ccik {what}: a browser tab closed ({left} open); the run goes on", file=sys.stderr, flush=True)
+
+    viewer._tab_line = line
+    viewer.server.on_client_disconnect(line)
+
+
+def check_reachable(model, trajectory) -> None:
+    """UnreachableTrajectoryError (as `track` raises it) before a view serves anything."""
+    import math
+
+    from ..control.tracking import UnreachableTrajectoryError, check_reach_details, default_reach_tol
+
+    bad = check_reach_details(model, trajectory)
+    if bad:
+        t, p, d, _ = bad[0]
+        tol = default_reach_tol(model.robot)
+        where = (f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {tol * 1e3:.3g} mm)"
+                 if math.isfinite(d) else "not finite")
+        raise UnreachableTrajectoryError(
+            f"trajectory {trajectory.name} leaves the reach of {model.robot.name}: {len(bad)} of 5 checked points "
+            f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
+
+
+def _where(args):
     import argparse
 
+    return argparse.Namespace(host=getattr(args, "host", "127.0.0.1"), port=getattr(args, "port", None))
+
+
+def live_view(model, plant, trajectory, dt: float, args=None):
+    """`ccik track --view`: (viewer, plant) where the plant draws each control step, paced in
+    real time; the reference path is drawn first. Checks the trajectory's reach first, serves on
+    args.host/args.port, and waits up to 15 s for a browser tab."""
     import numpy as np
 
     from ..view.live import LivePlant
 
-    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), "track")
+    check_reachable(model, trajectory)
+    viewer = start_viewer(model, _where(args), "track")
     try:
+        _tab_lines(viewer, "track")
         times = trajectory.times(dt)
         viewer.path(np.array([trajectory.reference(float(t)).position for t in times]))
         wait_for_browser(viewer, "track")
@@ -198,17 +272,16 @@ def hold_view(viewer, result, what: str) -> None:
         viewer.close()
 
 
-def show_points(model, points, what: str, max_points: int = 200_000) -> None:
-    """`ccik workspace --view`: the point cloud (N, 3) [m] beside the arm at rest, served until
-    Ctrl-C or the last tab closes (at most max_points points, evenly subsampled)."""
-    import argparse
-
+def show_points(model, points, what: str, max_points: int = 200_000, args=None) -> None:
+    """`ccik workspace --view`: the point cloud (N, 3) [m] beside the arm at rest, served on
+    args.host/args.port until Ctrl-C or the last tab closes (at most max_points points, evenly
+    subsampled)."""
     import numpy as np
 
     pts = np.asarray(points, float).reshape(-1, 3)
     if len(pts) > max_points:
         pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
-    viewer = start_viewer(model, argparse.Namespace(host="127.0.0.1", port=None), what)
+    viewer = start_viewer(model, _where(args), what)
     try:
         viewer.points(pts, name="workspace")
         if wait_for_browser(viewer, what, timeout=60.0):

@@ -18,6 +18,13 @@ import numpy as np
 MODES = ("follow (controller)", "IK on release", "FK sliders")
 TARGETS = ("position", "pose")
 DEFAULT_RATE = 50.0  # [Hz]: controller steps per second in follow mode
+MIN_RATE, MAX_RATE = 1.0, 1000.0  # [Hz]: the rates follow mode takes
+
+
+def _straight(robot, q) -> bool:
+    """True if every inextensible section's three lengths are equal (within 1e-12 m): the
+    configuration at which the arc models of Jones and Walker–Frazelle are singular."""
+    return all(np.ptp(q[3 * i:3 * i + 3]) <= 1e-12 for i in range(robot.n_sections))
 
 
 class ViewApp:
@@ -26,13 +33,14 @@ class ViewApp:
     def __init__(self, viewer, rate: float = DEFAULT_RATE, model_options: dict | None = None):
         from ..control import ResolvedRateController
 
-        if not (isinstance(rate, (int, float)) and 1.0 <= rate <= 1000.0):
-            raise ValueError(f"rate must be within 1..1000 Hz, got {rate!r}")
+        if not (isinstance(rate, (int, float)) and MIN_RATE <= rate <= MAX_RATE):
+            raise ValueError(f"rate must be within {MIN_RATE:g}..{MAX_RATE:g} Hz, got {rate!r}")
         self.viewer = viewer
         self.rate = float(rate)
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._syncing = False
+        self._status_error = False
         self.model_options = dict(model_options or {})
         self.controller = ResolvedRateController(viewer.model, 1.0 / self.rate)
         gui = viewer.server.gui
@@ -95,6 +103,7 @@ class ViewApp:
         with self._lock:
             q = self.viewer.q
             step = self.controller.step(q, self.reference())
+            self._report(step.status)
             moved = bool(np.max(np.abs(step.q_next - q)) > 1e-12)
             if moved:
                 self.viewer.show(step.q_next)
@@ -113,15 +122,48 @@ class ViewApp:
             self.status.content = f"IK: {'reached' if r.success else 'closest point'}: {r.status}"
             return r
 
+    def _report(self, status: str):
+        """The page's status line for a controller step's status (changed only when it changes)."""
+        if status == "model_error":
+            model = self.viewer.model
+            if _straight(model.robot, self.viewer.q) and getattr(model, "singular_model", False):
+                # the way out: start bent by (+δ, 0, −δ), δ = 1e-3 of each section's rest length (sums kept)
+                q = self.viewer.q.copy()
+                for i, sec in enumerate(model.robot.sections):
+                    q[3 * i] += 1e-3 * sec.rest_length
+                    q[3 * i + 2] -= 1e-3 * sec.rest_length
+                self.viewer.show(q)
+                text = (f"{model.name} is singular at the straight start: the arm starts slightly bent "
+                        f"(1e-3 of each section's length) to follow; allen or godage need no such start")
+                self._status_error = False
+                self.status.content = text
+                return
+            text = f"{model.name}: the model failed at these lengths (model_error); the arm holds"
+        elif self._status_error:
+            text = "drag the gizmo: the arm follows"
+        else:
+            return
+        self._status_error = status == "model_error"
+        if self.status.content != text:
+            self.status.content = text
+
     def _follow(self):
         period = 1.0 / self.rate
+        warned = False
         while not self._stop.wait(period):
             if self.mode.value != MODES[0]:
                 continue
             try:
                 self.step()
-            except RuntimeError:  # the viewer closed under us
-                return
+            except Exception as exc:  # never die: one line on stderr (once)
+                if self.viewer.closed:  # the viewer closed under us
+                    return
+                if not warned:
+                    import sys
+
+                    print(f"ccik view: a controller step failed ({type(exc).__name__}: "
+                          f"{' '.join(str(exc).split())}); still following", file=sys.stderr)
+                    warned = True
 
     def _slider_moved(self, j: int):
         if self._syncing or self.mode.value != MODES[2]:

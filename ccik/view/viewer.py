@@ -29,6 +29,9 @@ BINDING_COLOR = (220, 20, 20)
 DISK_COLOR = (170, 170, 180)
 REFERENCE_COLOR = (40, 40, 40)
 DISK_THICKNESS_FRACTION = 0.08  # of the disk radius
+MAX_SPEED = 1000.0  # the fastest replay play() takes (× real time)
+ROTATION_TOL = 1e-6  # a target's rotation: max |RᵀR − I| (and |last row − [0, 0, 0, 1]|)
+_FAR = 1e3  # a target further than this many robot lengths from the base is not a pose (ignored / refused)
 
 
 def _robot_length(robot) -> float:
@@ -61,11 +64,12 @@ class ArmDrawing:
         self.disks = []
         if shape.disks.shape[0]:
             v, f = cylinder_mesh()
-            r = float(shape.disk_radii.max())
-            v = v * np.array([r, r, DISK_THICKNESS_FRACTION * r])
+            # a unit disk scaled per instance: each section's disks at its own DISK_RADIUS_FRACTION·d
+            v = v * np.array([1.0, 1.0, DISK_THICKNESS_FRACTION])
             self.disks = scene.add_batched_meshes_simple(
                 f"{root}/disks", v, f, batched_wxyzs=quaternion_wxyz(shape.disks[:, :3, :3]),
-                batched_positions=shape.disks[:, :3, 3], batched_colors=DISK_COLOR, opacity=opacity,
+                batched_positions=shape.disks[:, :3, 3], batched_scales=shape.disk_radii.astype(np.float32),
+                batched_colors=DISK_COLOR, opacity=opacity,
                 cast_shadow=False, receive_shadow=False)
         self.tip = scene.add_frame(f"{root}/tip", axes_length=0.08 * self.length, axes_radius=0.006 * self.length,
                                    origin_radius=0.01 * self.length)
@@ -141,6 +145,7 @@ class Viewer:
         tip = self.arm.shape.tip
         self.gizmo = s.scene.add_transform_controls("/ccik/target", scale=0.2 * L, position=tip[:3, 3],
                                                     wxyz=quaternion_wxyz(tip[:3, :3]), depth_test=False)
+        self._good_target = tip.copy()
         self.set_camera()
         self._pressure = bool(robot.has_pressure.all())
         self._length_limits, self._pressure_limits = robot.length_limits, robot.pressure_limits
@@ -192,23 +197,53 @@ class Viewer:
     @property
     def target(self) -> np.ndarray:
         """The target gizmo's pose (4, 4) [m], base frame (drag it in the page, or set it)."""
+        p = np.asarray(self.gizmo.position, dtype=float)
+        w = np.asarray(self.gizmo.wxyz, dtype=float)
+        n = float(np.linalg.norm(w)) if w.shape == (4,) else math.nan
+        if p.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.abs(p) < _FAR * self.scale)
+                                   and math.isfinite(n) and n > 1e-6):
+            # a bad pose from a tab (NaN, a zero quaternion, far off): ignored, the last good one stays
+            return self._good_target.copy()
         T = np.eye(4)
-        T[:3, :3] = rotation_from_wxyz(self.gizmo.wxyz)
-        T[:3, 3] = self.gizmo.position
-        return T
+        T[:3, :3] = rotation_from_wxyz(w)
+        T[:3, 3] = p
+        self._good_target = T
+        return T.copy()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
     @target.setter
     def target(self, value) -> None:
-        a = np.array(value, dtype=float)
+        self._check_open()
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("target must be a position (3,) or a pose (4, 4) [m] of numbers") from None
+        far = _FAR * self.scale
         if a.shape == (3,):
-            if not np.all(np.isfinite(a)):
-                raise ValueError("target position must be finite")
+            if not (np.all(np.isfinite(a)) and np.all(np.abs(a) <= far)):
+                raise ValueError(f"target position must be finite and within {far:g} m of the base, got {a.tolist()}")
             self.gizmo.position = a
             return
         if a.shape != (4, 4) or not np.all(np.isfinite(a)):
-            raise ValueError(f"target must be a position (3,) or a pose (4, 4) [m], got shape {a.shape}")
+            raise ValueError(f"target must be a position (3,) or a finite pose (4, 4) [m], got shape {a.shape}")
+        R = a[:3, :3]
+        dev = float(np.max(np.abs(R.T @ R - np.eye(3))))
+        if not (dev <= ROTATION_TOL and np.linalg.det(R) > 0):
+            raise ValueError(f"target pose: its rotation is not one (max |RᵀR − I| = {dev:.3g}, det "
+                             f"{np.linalg.det(R):.3g}; needs ≤ {ROTATION_TOL:g} and det > 0)")
+        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=ROTATION_TOL):
+            raise ValueError(f"target pose: its last row must be [0, 0, 0, 1], got {a[3].tolist()}")
+        if not np.all(np.abs(a[:3, 3]) <= far):
+            raise ValueError(f"target pose: its position must be within {far:g} m of the base, got {a[:3, 3].tolist()}")
         self.gizmo.position = a[:3, 3]
-        self.gizmo.wxyz = quaternion_wxyz(a[:3, :3])
+        self.gizmo.wxyz = quaternion_wxyz(R)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("the viewer is closed")
 
     def set_model(self, model) -> None:
         """Draw with another forward model of the same robot (e.g. godage instead of allen)."""
@@ -221,7 +256,15 @@ class Viewer:
     def compare(self, model) -> ArmDrawing:
         """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
         `show_compared(q)` moves it (it starts at its rest lengths)."""
+        from ..model import Model
+
+        if not isinstance(model, Model):
+            raise ValueError(f"compare needs a ccik Model (ccik.make_model), got {type(model).__name__}")
+        if model.n_actuators != self.model.n_actuators:
+            raise ValueError(f"compare: {model.robot.name} has {model.n_actuators} actuators, "
+                             f"{self.model.robot.name} {self.model.n_actuators}: overlaid robots need the same actuators")
         with self._lock:
+            self._check_open()
             if self.compared is not None:
                 self.compared.remove()
             self.compared = ArmDrawing(self.server.scene, model, "/ccik/compare", color=COMPARE_COLOR, opacity=0.55,
@@ -229,6 +272,7 @@ class Viewer:
             return self.compared
 
     def show_compared(self, q) -> None:
+        self._check_open()
         if self.compared is None:
             raise RuntimeError("no compared robot: call compare(model) first")
         with self._lock:
@@ -236,6 +280,7 @@ class Viewer:
 
     def path(self, points, color=REFERENCE_COLOR, name: str = "reference"):
         """A polyline (N, 3) [m], e.g. a trajectory's reference path."""
+        self._check_open()
         p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         if len(p) < 2:
             return None
@@ -258,6 +303,7 @@ class Viewer:
 
     def points(self, points, color=(40, 110, 200), size: float | None = None, name: str = "points"):
         """A point cloud (N, 3) [m], e.g. a workspace's reachable tips."""
+        self._check_open()
         p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         return self.server.scene.add_point_cloud(f"/ccik/{name}", p, colors=color, point_size=size or 0.006 * self.scale,
                                                  point_shape="circle")
@@ -267,6 +313,7 @@ class Viewer:
         TRAJ --out DIR` writes it into DIR/TRAJ.json). Draws the reference path, the tip trail coloured by
         its error, the obstacles, and a time slider; plays in real time × speed in a background
         thread (start=False: paused). Returns the Run; `seek(k)` shows frame k."""
+        self._check_open()
         if isinstance(result, Run):
             run = result
         elif hasattr(result, "trajectory") and hasattr(result, "tip"):
@@ -277,8 +324,8 @@ class Viewer:
         if run.q.shape[1] != n:
             raise ValueError(f"the run has {run.q.shape[1]} actuators, the viewer's robot "
                              f"{self.model.robot.name} has {n}")
-        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
-            raise ValueError(f"speed must be a positive number, got {speed!r}")
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and 0 < speed <= MAX_SPEED):
+            raise ValueError(f"speed must be a number within (0, {MAX_SPEED:g}], got {speed!r}")
         self.stop_playback()
         s = self.server
         with self._lock:
@@ -331,9 +378,16 @@ class Viewer:
     def seek(self, k: int) -> None:
         """Show frame k of the run being played: its lengths q[k], and the trail up to it."""
         run = self._run
+        self._check_open()
         if run is None:
             raise RuntimeError("nothing is being played: call play() first")
-        k = int(min(max(k, 0), run.frames - 1))
+        try:
+            kf = float(k)
+        except (TypeError, ValueError):
+            raise ValueError(f"seek needs a frame number, got {k!r}") from None
+        if not math.isfinite(kf):
+            raise ValueError(f"seek needs a finite frame number, got {k!r}")
+        k = int(min(max(kf, 0), run.frames - 1))
         with self._lock:
             self.show(run.q[k])
             if self.compared is not None:
