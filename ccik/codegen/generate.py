@@ -422,7 +422,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         copies += ["ccik_rr.h", "ccik_rr.c", "ccik_controller.h", "ccik_controller.c"]
     for name in copies:
         files[name] = (CSRC / name).read_bytes()
-        if name.endswith(".c") and name != "ccik_rr.c":  # ccik_rr.c is #included by ccik_controller.c
+        if name.endswith(".c"):
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)

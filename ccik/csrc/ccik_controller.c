@@ -7,10 +7,8 @@
 
 #include "ccik_controller.h"
 
-/* The robot-independent step (ccik_rr.c) is compiled as part of this file, so a folder builds
- * with `cc -I. ccik_model.c ccik_qp.c ccik_controller.c main.c -lm`; do not compile ccik_rr.c
- * separately in the same program. */
-#include "ccik_rr.c"
+/* The robot-independent step, ccik_rr_step, is in ccik_rr.c: a folder builds with
+ * `cc -I. *.c -lm` (every .c file is compiled once, none includes another). */
 
 #define NQ CCIK_NQ
 #define IS_FLOAT_ (sizeof(ccik_real) == sizeof(float))
