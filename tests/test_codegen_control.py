@@ -497,7 +497,7 @@ def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
 
 @pytest.mark.parametrize("precision", ["float", "double"])
 def test_folder_builds_without_its_makefile_in_one_precision(tmp_path, precision):
-    """Issue 12 item 15: `cc -O2 -I. ccik_model.c ccik_qp.c ccik_controller.c main.c -lm` (no
+    """Issue 12 item 15: `cc -O2 -I. ccik_model.c ccik_qp.c ccik_rr.c ccik_controller.c main.c -lm` (no
     Makefile, no -DCCIK_REAL) builds a --float folder entirely in float (one ccik_real.h for the
     whole folder) and its example tracks: no step infeasible or bad, and the float header and
     the QP agree on sizeof(ccik_real)."""
@@ -509,7 +509,7 @@ def test_folder_builds_without_its_makefile_in_one_precision(tmp_path, precision
                      'int main(void) { printf("%u\\n", (unsigned)sizeof(ccik_real)); return 0; }\n')
     cc = compiler()
     exe = tmp_path / "ex"
-    r = subprocess.run([cc, "-O2", "-std=c99", "-I.", "ccik_model.c", "ccik_qp.c", "ccik_controller.c", "main.c",
+    r = subprocess.run([cc, "-O2", "-std=c99", "-I.", "ccik_model.c", "ccik_qp.c", "ccik_rr.c", "ccik_controller.c", "main.c",
                         "-o", str(exe), "-lm"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     r2 = subprocess.run([cc, "-std=c99", "-I.", "check.c", "-o", "check"], cwd=tmp_path, capture_output=True, text=True)

@@ -83,7 +83,7 @@ def test_regenerating_replaces_own_files_and_removes_stale_ones(allen, tmp_path,
     assert cli_main(["codegen", "--robot", "octarm", "--out", str(out), "--what", "fk"]) == 0
     printed = capsys.readouterr().out
     now = {p.name for p in out.iterdir()}
-    expected = {"ccik.h", "ccik_real.h", "ccik_model.c", "main.c", "Makefile", "README.md", MANIFEST}
+    expected = {"ccik.h", "ccik_real.h", "ccik_model.c", "main.c", "Makefile", "CMakeLists.txt", "README.md", MANIFEST}
     assert now == expected, now ^ expected
     wrote = re.search(r"^wrote [^:]+: (.*)$", printed, re.M).group(1).split(", ")
     assert set(wrote) == expected  # only ccik's own files, no .o / libccik.a / user files

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate", "batch", "qp")
+BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate", "batch", "qp", "embedded")
 LABEL_WIDTH = 56
 
 

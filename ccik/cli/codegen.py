@@ -16,6 +16,9 @@ def register(sub):
                    help="output folder: missing, empty, or one ccik generated before (created if missing)")
     p.add_argument("--what", default="fk,jacobian", help="comma list of fk, jacobian, ik, controller (default: fk,jacobian)")
     p.add_argument("--float", action="store_true", help="single precision by default (CCIK_REAL=float)")
+    p.add_argument("--prefix", default="ccik", metavar="NAME",
+                   help="C identifier every exported function, type, macro and file carries (NAME_fk, NAME_real, "
+                        "NAME_NQ upper-cased, NAME.h), so several folders link into one program (default: ccik)")
     p.add_argument("--build", action="store_true", help="also run the folder's Makefile and its example")
     p.add_argument("--force", action="store_true",
                    help="write even into a folder holding files ccik did not write (overwrites those that collide)")
@@ -30,8 +33,12 @@ def run(args) -> int:
     if args.build and shutil.which("make") is None:
         raise ValueError("--build needs `make` on PATH, and none was found; nothing was written "
                          "(generate without --build, then build with any C99 compiler)")
+    from ..codegen.generate import check_prefix
+
+    check_prefix(args.prefix)  # before the (slow) model build
     robot, model = robot_and_model(args)  # (warnings: one line each, ccik.cli.main)
-    gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force)
+    gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force,
+                   prefix=args.prefix)
     print(f"wrote {gen.out_dir}: {', '.join(sorted(gen.files))}")
     if gen.removed:
         print(f"removed its stale files and build products: {', '.join(sorted(gen.removed))}")

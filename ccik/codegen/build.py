@@ -7,6 +7,7 @@ them and different flag sets (double, float, sanitizers) coexist.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shlex
 import subprocess
@@ -20,11 +21,17 @@ from .generate import MANIFEST, STRICT_CFLAGS
 SANITIZE = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all", "-g")
 
 
-def _sources(folder: Path) -> list[Path]:
-    import json
+def _manifest(folder: Path) -> dict:
+    return json.loads((folder / MANIFEST).read_text())
 
-    manifest = json.loads((folder / MANIFEST).read_text())
-    return [folder / s for s in manifest["sources"]]
+
+def _sources(folder: Path) -> list[Path]:
+    return [folder / s for s in _manifest(folder)["sources"]]
+
+
+def prefix_of(folder) -> str:
+    """The folder's name prefix (`ccik` unless generated with another)."""
+    return str(_manifest(Path(folder)).get("prefix", "ccik"))
 
 
 def _digest(paths, flags) -> str:
@@ -54,13 +61,13 @@ def build(folder, kind: str = "shared", extra_flags=(), main: str | None = None,
 
     kind "shared": a .so for ctypes; "exe": an executable from the sources and `main` (C source
     text or a file name in the folder), linked with `extra_objects` (e.g. a benchmark baseline).
-    real: "float"/"double" overrides CCIK_REAL.
+    real: "float"/"double" overrides CCIK_REAL (<PREFIX>_REAL in a prefixed folder).
     """
     folder = Path(folder)
     cc = require_compiler()
     flags = shlex.split(STRICT_CFLAGS) + list(extra_flags)
     if real is not None:
-        flags.append(f"-DCCIK_REAL={real}")
+        flags.append(f"-D{prefix_of(folder).upper()}_REAL={real}")
     sources = _sources(folder)
     with tempfile.TemporaryDirectory() as tmp:
         extra_src = []

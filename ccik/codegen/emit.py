@@ -18,8 +18,8 @@ _BINARY = {
     "OP_ADD": "{0} + {1}", "OP_SUB": "{0} - {1}", "OP_MUL": "{0} * {1}", "OP_DIV": "{0} / {1}",
     "OP_LT": "(ccik_real)({0} < {1})", "OP_LE": "(ccik_real)({0} <= {1})",
     "OP_EQ": "(ccik_real)({0} == {1})", "OP_NE": "(ccik_real)({0} != {1})",
-    "OP_AND": "(ccik_real)({0} && {1})", "OP_OR": "(ccik_real)({0} || {1})",
-    "OP_IF_ELSE_ZERO": "({0} ? {1} : (ccik_real)0)",
+    "OP_AND": "(ccik_real)({0} != 0 && {1} != 0)", "OP_OR": "(ccik_real)({0} != 0 || {1} != 0)",
+    "OP_IF_ELSE_ZERO": "({0} != 0 ? {1} : (ccik_real)0)",  # != 0: no float→bool conversion
     "OP_POW": "ccik_pow({0}, {1})", "OP_CONSTPOW": "ccik_pow({0}, {1})",
     "OP_ATAN2": "ccik_atan2({0}, {1})", "OP_FMIN": "ccik_fmin({0}, {1})", "OP_FMAX": "ccik_fmax({0}, {1})",
     "OP_FMOD": "ccik_fmod({0}, {1})", "OP_COPYSIGN": "ccik_copysign({0}, {1})",
@@ -27,7 +27,7 @@ _BINARY = {
 }
 _UNARY = {
     "OP_NEG": "-{0}", "OP_SQ": "{0} * {0}", "OP_TWICE": "{0} + {0}", "OP_INV": "(ccik_real)1 / {0}",
-    "OP_NOT": "(ccik_real)(!{0})", "OP_ASSIGN": "{0}",
+    "OP_NOT": "(ccik_real)({0} == 0)", "OP_ASSIGN": "{0}",
     "OP_SQRT": "ccik_sqrt({0})", "OP_SIN": "ccik_sin({0})", "OP_COS": "ccik_cos({0})",
     "OP_TAN": "ccik_tan({0})", "OP_ASIN": "ccik_asin({0})", "OP_ACOS": "ccik_acos({0})",
     "OP_ATAN": "ccik_atan({0})", "OP_EXP": "ccik_exp({0})", "OP_LOG": "ccik_log({0})",

@@ -37,7 +37,7 @@ MANIFEST = "ccik_codegen.json"
 BUILD_DIR = ".build"
 TMP_SUFFIX = ".ccik-tmp"  # a file being written (left only by an interrupted run)
 # Products of the generated Makefile besides the objects (SOURCES:.c=.o).
-MAKE_PRODUCTS = ("libccik.a", "example")
+MAKE_PRODUCTS = ("libccik.a", "example")  # libccik.a: lib<prefix>.a in a prefixed folder
 # Every generated source an older ccik (manifest without "files") could have written. Its
 # Makefile, main.c and README.md are not included: users edit those, and without hashes an edit
 # cannot be told from ccik's text.
@@ -96,11 +96,14 @@ def _owned(manifest: dict | None, present: set[str]) -> dict[str, str | None]:
     return {name: None for name in LEGACY_NAMES & present}
 
 
-def _build_products(manifest: dict | None, new_sources) -> set[str]:
+def _build_products(manifest: dict | None, new_sources, prefix: str = "ccik") -> set[str]:
     sources = list(new_sources)
+    libs = {f"lib{prefix}.a"}
     if manifest is not None and isinstance(manifest.get("sources"), list):
         sources += [s for s in manifest["sources"] if isinstance(s, str)]
-    return {s[:-2] + ".o" for s in sources if s.endswith(".c")} | set(MAKE_PRODUCTS) | {BUILD_DIR}
+    if manifest is not None and isinstance(manifest.get("prefix"), str):
+        libs.add(f"lib{manifest['prefix']}.a")
+    return {s[:-2] + ".o" for s in sources if s.endswith(".c")} | set(MAKE_PRODUCTS) | libs | {BUILD_DIR}
 
 
 def _starts_with(path: Path, magics) -> bool:
@@ -139,7 +142,7 @@ def is_build_product(path: Path) -> bool:
         return _own_build_dir(path)
     if not _regular(path):
         return False  # a folder or link under a product's name is the user's
-    if name == "libccik.a":
+    if name.startswith("lib") and name.endswith(".a"):
         return _starts_with(path, (b"!<arch>\n", b"!<thin>\n"))
     if name == "example" or name.endswith(".o"):
         return _starts_with(path, _OBJECT_MAGIC)
@@ -178,7 +181,8 @@ def check_out_dir(out_dir) -> Path:
     return out
 
 
-def plan(out: Path, files: dict[str, bytes], sources, force: bool = False) -> tuple[list[str], list[str]]:
+def plan(out: Path, files: dict[str, bytes], sources, force: bool = False,
+         prefix: str = "ccik") -> tuple[list[str], list[str]]:
     """Check that ccik may write `files` into `out`: (stale own files, build products) to remove.
     Raises FolderNotOwnedError naming the foreign files, unless force."""
     if not out.exists():
@@ -188,7 +192,7 @@ def plan(out: Path, files: dict[str, bytes], sources, force: bool = False) -> tu
         return [], []
     manifest = _read_manifest(out)
     owned = _owned(manifest, set(entries))
-    products = _build_products(manifest, sources)
+    products = _build_products(manifest, sources, prefix)
     foreign, edited, stale, remove = [], [], [], []
     legacy = manifest is not None and "files" not in manifest
     for name, path in sorted(entries.items()):

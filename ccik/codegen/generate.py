@@ -27,6 +27,10 @@ CSRC = Path(__file__).resolve().parent.parent / "csrc"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 PARTS = ("fk", "jacobian", "ik", "controller")
 STRICT_CFLAGS = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
+# The warnings every generated and copied file (main.c included) is clean under, in both
+# precisions, on gcc and clang: the folder's Makefile and CMake build use them.
+WARN_CFLAGS = ("-std=c99 -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wdouble-promotion "
+               "-Wshadow")
 MANIFEST = folder.MANIFEST
 # Single precision (CCIK_REAL=float) against the double-precision Python model, over random
 # in-limit configurations of the bundled robots: max |ΔT| (m for positions, 1 for rotations) and
@@ -266,6 +270,12 @@ within the limits.
     return "".join(out)
 
 
+def _embedded_figures() -> str:
+    """The README's measured Cortex-M4 costs (placeholder until measured by `ccik bench embedded`)."""
+    return ("\nMeasure text size, worst stack and instructions per call of each entry point on an emulated\n"
+            "Cortex-M4: `ccik bench embedded` (needs arm-none-eabi-gcc and qemu-system-arm).\n")
+
+
 def _decimal(v: float) -> str:
     """A length [m] to the nanometre, as C and Python read it back (no -0, no 1e-17)."""
     return f"{round(float(v), 9) + 0.0:.9g}"
@@ -305,6 +315,42 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
     return np.array([float(_decimal(v)) for v in model.fk(bent, allow_outside_limits=True)[:3, 3]]), bent
 
 
+PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
+_C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
+    volatile while""".split())
+
+
+def check_prefix(prefix) -> str:
+    """prefix as given, or ValueError: a C identifier of letters, digits and single inner
+    underscores (no leading/trailing/double underscore: those names are reserved), at most 24
+    characters, not a C keyword."""
+    if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
+            or prefix in _C_KEYWORDS:
+        raise ValueError(f"prefix must be a C identifier (a letter, then letters, digits and single inner "
+                         f"underscores; at most 24 characters; not a C keyword), got {prefix!r}")
+    return prefix
+
+
+def apply_prefix(files: dict[str, bytes], prefix: str) -> dict[str, bytes]:
+    """The folder's files with every exported name carrying `prefix`: identifiers and file names
+    `ccik_*` → `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*`, `ccik.h` → `<prefix>.h`, `libccik.a` →
+    `lib<prefix>.a`. The one place the prefix is applied (the sources in ccik/csrc keep `ccik_`,
+    which the Python extensions compile); the manifest's name stays ccik_codegen.json."""
+    if prefix == "ccik":
+        return dict(files)
+    upper = prefix.upper()
+    rules = [(re.compile(r"\bccik_(?!codegen\.json)"), prefix + "_"), (re.compile(r"\bCCIK_"), upper + "_"),
+             (re.compile(r"\bccik\.h\b"), prefix + ".h"), (re.compile(r"\blibccik\.a\b"), f"lib{prefix}.a")]
+
+    def rename(text: str) -> str:
+        for pattern, repl in rules:
+            text = pattern.sub(repl, text)
+        return text
+
+    return {rename(name): rename(data.decode()).encode() for name, data in files.items()}
+
+
 def _render(name: str, **values) -> str:
     text = (TEMPLATES / name).read_text()
     for key, value in values.items():
@@ -316,12 +362,15 @@ def _render(name: str, **values) -> str:
 
 
 def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
-             force: bool = False) -> Generated:
+             force: bool = False, prefix: str = "ccik") -> Generated:
     """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
 
     what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
     sequence); fk and jacobian are always included. precision: "double" or "float" (the
     default of CCIK_REAL in the generated header; the sources build in either).
+    prefix: the C identifier every exported function, type, macro and file carries
+    (`<prefix>_fk`, `<prefix>_real`, `<PREFIX>_NQ`, `<prefix>.h`), so that several folders link
+    into one program.
     force: write even into a folder that holds files ccik did not write (see
     `ccik.codegen.folder`: by default only a missing or empty folder, or one ccik generated
     before, is written; its stale ccik files and build products are removed). Nothing is
@@ -332,6 +381,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     parts = _parse_what(what)
+    check_prefix(prefix)
     missing = [p for p in ("ik", "controller") if p in parts and not (CSRC / f"ccik_{'ik' if p == 'ik' else 'controller'}.c").exists()]
     if missing:
         raise ValueError(f"part(s) {', '.join(missing)} are not available in this version of ccik")
@@ -428,33 +478,39 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     speed, q_start = _example_motion(model)
     has_p = robot.has_pressure
     if has_p.all():
-        report = 'printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa\\n", worst, p_min, p_max);'
+        report = ('printf(" m; pressures in [");\n  print_sci(p_min, 4);\n  printf(", ");\n  print_sci(p_max, 4);\n'
+                  '  printf("] Pa\\n");')
     elif has_p.any():
-        report = ('printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa (pressure actuators '
-                  'only; the others are tendons)\\n", worst, p_min, p_max);')
+        report = ('printf(" m; pressures in [");\n  print_sci(p_min, 4);\n  printf(", ");\n  print_sci(p_max, 4);\n'
+                  '  printf("] Pa (pressure actuators only; the others are tendons)\\n");')
     else:  # tendons only: the pressure outputs are placeholders, not pressures
-        report = ('printf("max tip error after 1 s: %.3e m (tendon-driven: no pressure actuators)\\n", worst);\n'
-                  '  (void)p_min;\n  (void)p_max;')
+        report = 'printf(" m (tendon-driven: no pressure actuators)\\n");\n  (void)p_min;\n  (void)p_max;'
     mask = "{" + ", ".join("1" if h else "0" for h in has_p) + "}"
-    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
+    files["main.c"] = _render(example, **common, HELPERS=(TEMPLATES / "main_helpers.c.in").read_text(),
+                              EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
                               PRESSURE_ACTUATOR=mask,
                               EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
     files["Makefile"] = _render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
-                                HEADERS=" ".join(headers)).encode()
+                                HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode()
+    files["CMakeLists.txt"] = _render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
+                                      PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
     files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
-                                 PRECISION_BUILD=_readme_precision(parts, precision),
+                                 PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
+                                 EMBEDDED_FIGURES=_embedded_figures(),
                                  PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
                                  ).encode()
+    files = apply_prefix(files, prefix)
+    sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
     manifest = {
-        "generator": "ccik.codegen", "robot": robot.name, "model": model.name, "options": model.options,
+        "generator": "ccik.codegen", "prefix": prefix, "robot": robot.name, "model": model.name, "options": model.options,
         "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
         "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
         "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
         "files": {name: folder.sha256(data) for name, data in files.items()},
     }
     files[MANIFEST] = json.dumps(manifest, indent=2).encode()
-    stale, products = folder.plan(out, files, sources, force=force)
+    stale, products = folder.plan(out, files, sources, force=force, prefix=prefix)
     removed = folder.write(out, files, stale, products)
     return Generated(out, tuple(sources), parts, precision, n, tuple(files), tuple(removed))

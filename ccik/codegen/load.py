@@ -28,6 +28,18 @@ def load(folder, real: str | None = None, extra_flags=()) -> "GeneratedLibrary":
     return GeneratedLibrary(folder, real=real, extra_flags=extra_flags)
 
 
+class _Prefixed:
+    """A library of a prefixed folder, its `<prefix>_name` functions reached as `ccik_name`."""
+
+    def __init__(self, lib, prefix: str):
+        self._lib, self._prefix = lib, prefix
+
+    def __getattr__(self, name):
+        if name.startswith("ccik_"):
+            name = self._prefix + name[4:]
+        return getattr(self._lib, name)
+
+
 class GeneratedLibrary:
     """ctypes bindings of one generated folder. Threads may share it: each call holds the
     object's lock around its buffers (the C call itself releases the GIL)."""
@@ -48,7 +60,8 @@ class GeneratedLibrary:
                              "double, or generate a folder without ik for single precision")
         self.n_actuators = n = int(self.manifest["n_actuators"])
         self.path = build(self.folder, "shared", extra_flags=extra_flags, real=self.precision)
-        self.lib = lib = ctypes.CDLL(str(self.path))
+        lib = ctypes.CDLL(str(self.path))
+        self.lib = lib = lib if self.manifest.get("prefix", "ccik") == "ccik" else _Prefixed(lib, self.manifest["prefix"])
         self._ctype = ctypes.c_float if self.precision == "float" else ctypes.c_double
         for name in ("ccik_fk", "ccik_jacobian"):
             getattr(lib, name).argtypes = [_VP, _VP]

@@ -8,6 +8,7 @@
  * -DCCIK_REAL=float stops here, with this name in the message, rather than at a type error. */
 typedef char ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float[sizeof(ccik_real) == sizeof(double) ? 1 : -1];
 
+#define IK_NAN ((double)NAN) /* NAN is a float constant: no implicit promotion */
 #define IK_ACCEPT_RATIO 1e-4
 #define IK_LAMBDA_DOWN (1.0 / 3.0)
 #define IK_LAMBDA_MIN_REL 1e-7
@@ -148,7 +149,7 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
     for (i = 0; i < 3; ++i) r[i] = ep[i];
     memcpy(Jr, J, sizeof(double) * 3 * (size_t)n);
     if (t->kind == CCIK_IK_POSITION) {
-        *oe = NAN;
+        *oe = IK_NAN;
         return 3;
     }
     for (i = 0; i < 3; ++i)
@@ -180,8 +181,8 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
     for (i = 0; i < 3; ++i)
         for (j = 0; j < n; ++j) {
             double s = 0.0;
-            for (k = 0; k < 3; ++k) s += M[i * 3 + k] * J[(size_t)(3 + k) * n + j];
-            Jr[(size_t)(3 + i) * n + j] = t->weight * s;
+            for (k = 0; k < 3; ++k) s += M[i * 3 + k] * J[(ptrdiff_t)(3 + k) * n + j];
+            Jr[(ptrdiff_t)(3 + i) * n + j] = t->weight * s;
         }
     return 6;
 }
@@ -190,7 +191,7 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
 static void ik_repair_equalities(const ccik_ik_problem *pb, double *q) {
     int k, i, n = pb->n;
     for (k = 0; k < pb->m_eq; ++k) {
-        const double *a = pb->A_eq + (size_t)k * n;
+        const double *a = pb->A_eq + (ptrdiff_t)k * n;
         double res = ik_dot(a, q, n) - pb->b_eq[k], ares = fabs(res), aa = 0.0;
         if (res == 0.0) continue;
         for (i = 0; i < n; ++i)
@@ -225,7 +226,7 @@ static int ik_reduced_solve(int n, int m, const double *Jr, double c, const doub
         }
     }
     for (k = 0; k < m; ++k) { /* u = J x (x_F = 0 here, so J_W x_W); Jf = J's free columns */
-        const double *Jk = Jr + (size_t)k * n;
+        const double *Jk = Jr + (ptrdiff_t)k * n;
         double s = 0.0;
         if (nf < n)
             for (i = 0; i < n; ++i) s += Jk[i] * x[i];
@@ -295,7 +296,7 @@ static int ik_reduced_solve(int n, int m, const double *Jr, double c, const doub
         }
     }
     for (k = 0; k < m; ++k) { /* u = J x, for the multipliers (H x + g)_i = (J^T u)_i + c x_i + g_i */
-        const double *Jk = Jr + (size_t)k * n;
+        const double *Jk = Jr + (ptrdiff_t)k * n;
         double s = 0.0;
         for (i = 0; i < n; ++i) s += Jk[i] * x[i];
         u[k] = s;
@@ -421,7 +422,7 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     if (!pb || !t || !opt || !q0 || !q || !work || !iwork || !pb->lb || !pb->ub || !pb->q_rest || !pb->fkj ||
         pb->n < 1 || pb->m_eq < 0 || (pb->m_eq > 0 && (!pb->A_eq || !pb->b_eq)) ||
         t->kind < CCIK_IK_POSITION || t->kind > CCIK_IK_POINTING)
-        return ik_finish(info, CCIK_IK_BAD_INPUT, 0, NAN, NAN, NAN);
+        return ik_finish(info, CCIK_IK_BAD_INPUT, 0, IK_NAN, IK_NAN, IK_NAN);
     n = pb->n;
     meq = pb->m_eq;
     T = work;           J = T + 16;        Tn = J + 6 * n;     Jn = Tn + 16;
@@ -448,14 +449,14 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     }
     if (rc != CCIK_QP_SOLVED) {
         for (i = 0; i < n; ++i) q[i] = ik_clip(q0[i], pb->lb[i], pb->ub[i]);
-        return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, NAN, NAN, NAN);
+        return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, IK_NAN, IK_NAN, IK_NAN);
     }
     for (i = 0; i < n; ++i) q[i] = ik_clip(q[i], pb->lb[i], pb->ub[i]);
     ik_repair_equalities(pb, q);
     /* checked after the projection, so that q holds a point within the limits here too */
-    if (!ik_check_input(t, opt, &checked)) return ik_finish(info, CCIK_IK_BAD_INPUT, 0, NAN, NAN, NAN);
+    if (!ik_check_input(t, opt, &checked)) return ik_finish(info, CCIK_IK_BAD_INPUT, 0, IK_NAN, IK_NAN, IK_NAN);
     t = &checked;
-    if (pb->fkj(q, pb->geometry, T, J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, NAN, NAN, NAN);
+    if (pb->fkj(q, pb->geometry, T, J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, IK_NAN, IK_NAN, IK_NAN);
     m = ik_residual(t, n, T, J, r, Jr, &pe, &oe);
     mn = m * n;
     rho = rho0;
@@ -499,7 +500,7 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
         for (k = 0; k < m; ++k) /* g = Jr^T r + rho dr, row by row (the same sums, vectorisable) */
             for (i = 0; i < n; ++i) g[i] += Jr[k * n + i] * r[k];
         for (k = 0; k < meq; ++k) /* A dq = b - A q: ~0, removes rounding drift of the sums */
-            zeq[k] = pb->b_eq[k] - ik_dot(pb->A_eq + (size_t)k * n, q, n);
+            zeq[k] = pb->b_eq[k] - ik_dot(pb->A_eq + (ptrdiff_t)k * n, q, n);
         /* Without sum rows, first the direct step on the previous active set (ik_direct_step:
          * the same optimum, certified by the KKT conditions, at a fraction of the cost).
          * Otherwise, or if it does not certify, the full QP with H = Jr^T Jr + (lam + rho) I,

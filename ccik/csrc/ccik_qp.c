@@ -111,7 +111,7 @@ static void qp_gemv(const ccik_real *restrict A, int n, int k0, int k1, const cc
 {
     int i, k = k0;
     for (; k + 1 < k1; k += 2) {
-        const ccik_real *a0 = A + (size_t)k * n, *a1 = a0 + n;
+        const ccik_real *a0 = A + (ptrdiff_t)k * n, *a1 = a0 + n;
         const ccik_real c0 = c[k], c1 = c[k + 1];
         for (i = 0; i + 4 <= n; i += 4) { /* unrolled so that -O2 pairs the lanes (SLP) */
             y[i] += c0 * a0[i] + c1 * a1[i];
@@ -121,7 +121,7 @@ static void qp_gemv(const ccik_real *restrict A, int n, int k0, int k1, const cc
         }
         for (; i < n; ++i) y[i] += c0 * a0[i] + c1 * a1[i];
     }
-    if (k < k1) qp_vaxpy(c[k], A + (size_t)k * n, y, n);
+    if (k < k1) qp_vaxpy(c[k], A + (ptrdiff_t)k * n, y, n);
 }
 
 /* c[k] = A[:,k]' v */
@@ -130,7 +130,7 @@ static void qp_gemtv(const ccik_real *restrict A, int n, int k0, int k1, const c
 {
     int i, k = k0;
     for (; k + 1 < k1; k += 2) {
-        const ccik_real *a0 = A + (size_t)k * n, *a1 = a0 + n;
+        const ccik_real *a0 = A + (ptrdiff_t)k * n, *a1 = a0 + n;
         ccik_real s0 = 0, s1 = 0, t0 = 0, t1 = 0;
         for (i = 0; i + 2 <= n; i += 2) {
             s0 += a0[i] * v[i];
@@ -145,7 +145,7 @@ static void qp_gemtv(const ccik_real *restrict A, int n, int k0, int k1, const c
         c[k] = s0 + t0;
         c[k + 1] = s1 + t1;
     }
-    if (k < k1) c[k] = qp_vdot(A + (size_t)k * n, v, n);
+    if (k < k1) c[k] = qp_vdot(A + (ptrdiff_t)k * n, v, n);
 }
 
 /* A[:,k] += c[k] w (rank-1 update) */
@@ -154,7 +154,7 @@ static void qp_ger(ccik_real *restrict A, int n, int k0, int k1, const ccik_real
 {
     int i, k = k0;
     for (; k + 1 < k1; k += 2) {
-        ccik_real *a0 = A + (size_t)k * n, *a1 = a0 + n;
+        ccik_real *a0 = A + (ptrdiff_t)k * n, *a1 = a0 + n;
         const ccik_real c0 = c[k], c1 = c[k + 1];
         for (i = 0; i + 4 <= n; i += 4) {
             a0[i] += c0 * w[i];
@@ -171,7 +171,7 @@ static void qp_ger(ccik_real *restrict A, int n, int k0, int k1, const ccik_real
             a1[i] += c1 * w[i];
         }
     }
-    if (k < k1) qp_vaxpy(c[k], w, A + (size_t)k * n, n);
+    if (k < k1) qp_vaxpy(c[k], w, A + (ptrdiff_t)k * n, n);
 }
 
 /* In place Cholesky of the lower triangle of the row-major n x n matrix L (= L L'); dinv gets
@@ -182,7 +182,7 @@ static int qp_chol(ccik_real *L, int n, ccik_real *dinv)
     int i, j, k;
     /* Plain inner loops: the dot products are 0..n-1 long, too short for the unrolled kernel. */
     for (j = 0; j < n; ++j) {
-        ccik_real *Lj = L + (size_t)j * n;
+        ccik_real *Lj = L + (ptrdiff_t)j * n;
         const ccik_real hjj = Lj[j];
         ccik_real s = hjj;
         for (k = 0; k < j; ++k) s -= Lj[k] * Lj[k];
@@ -190,7 +190,7 @@ static int qp_chol(ccik_real *L, int n, ccik_real *dinv)
         Lj[j] = qp_sqrt(s);
         dinv[j] = 1 / Lj[j];
         for (i = j + 1; i < n; ++i) {
-            ccik_real *Li = L + (size_t)i * n;
+            ccik_real *Li = L + (ptrdiff_t)i * n;
             ccik_real t = Li[j];
             for (k = 0; k < j; ++k) t -= Li[k] * Lj[k];
             Li[j] = t * dinv[j];
@@ -204,7 +204,7 @@ static void qp_symv(const ccik_real *H, int n, const ccik_real *x, ccik_real *y)
 {
     int i, j;
     for (i = 0; i < n; ++i) { /* y[i] is assigned here and completed by the rows below */
-        const ccik_real *Hi = H + (size_t)i * n;
+        const ccik_real *Hi = H + (ptrdiff_t)i * n;
         ccik_real s = Hi[i] * x[i];
         for (j = 0; j < i; ++j) {
             s += Hi[j] * x[j];
@@ -251,7 +251,7 @@ static void qp_compute_d(ccik_qp_ws_ *p, int c, int sg)
     ccik_real *d = p->d;
     int k;
     if (!a) {
-        for (k = 0; k < n; ++k) d[k] = s * J[(size_t)k * n + c];
+        for (k = 0; k < n; ++k) d[k] = s * J[(ptrdiff_t)k * n + c];
     } else {
         qp_gemtv(J, n, 0, n, a, d);
         if (sg < 0)
@@ -265,7 +265,7 @@ static void qp_solve_R(const ccik_qp_ws_ *p, ccik_real *r)
     const int n = p->n;
     int i, j;
     for (j = p->q - 1; j >= 0; --j) {
-        const ccik_real *col = p->R + (size_t)j * n;
+        const ccik_real *col = p->R + (ptrdiff_t)j * n;
         const ccik_real rj = r[j] * p->rdi[j];
         r[j] = rj;
         for (i = 0; i < j; ++i) r[i] -= col[i] * rj;
@@ -278,7 +278,7 @@ static void qp_solve_RT(const ccik_qp_ws_ *p, ccik_real *y)
     const int n = p->n;
     int i;
     for (i = 0; i < p->q; ++i) {
-        const ccik_real *col = p->R + (size_t)i * n;
+        const ccik_real *col = p->R + (ptrdiff_t)i * n;
         y[i] = (y[i] - qp_vdot(col, y, i)) * p->rdi[i];
     }
 }
@@ -287,7 +287,7 @@ static void qp_solve_RT(const ccik_qp_ws_ *p, ccik_real *y)
 static void qp_compute_z(ccik_qp_ws_ *p)
 {
     const int n = p->n;
-    qp_vset(p->d[p->q], p->J + (size_t)p->q * n, p->z, n); /* q < n here */
+    qp_vset(p->d[p->q], p->J + (ptrdiff_t)p->q * n, p->z, n); /* q < n here */
     qp_gemv(p->J, n, p->q + 1, n, p->d, p->z);
 }
 
@@ -318,13 +318,13 @@ static ccik_real qp_tail_sq(const ccik_qp_ws_ *p, int from)
 static ccik_real qp_add_col(ccik_qp_ws_ *p, ccik_real zn)
 {
     const int n = p->n, q = p->q;
-    ccik_real *J = p->J, *d = p->d, *w = p->w3, *Rq = p->R + (size_t)q * n;
+    ccik_real *J = p->J, *d = p->d, *w = p->w3, *Rq = p->R + (ptrdiff_t)q * n;
     const ccik_real dq = d[q];
     ccik_real alpha = dq;
     int i, k;
     if (q < n - 1) { /* (for q = n-1 the reflection would only flip the sign of J[:,q]) */
         const ccik_real sigma = qp_sqrt(zn);
-        const ccik_real *Jq = J + (size_t)q * n;
+        const ccik_real *Jq = J + (ptrdiff_t)q * n;
         ccik_real *c = p->z; /* free here: full steps use z = alpha J[:,q] instead */
         ccik_real beta, vq;
         alpha = dq >= 0 ? -sigma : sigma; /* no cancellation in v_q = d_q - alpha */
@@ -370,14 +370,14 @@ static void qp_drop_col(ccik_qp_ws_ *p, int l)
         p->nimp = 0;
     }
     for (j = l; j < q - 1; ++j) {
-        const ccik_real *src = R + (size_t)(j + 1) * n;
-        ccik_real *dst = R + (size_t)j * n;
+        const ccik_real *src = R + (ptrdiff_t)(j + 1) * n;
+        ccik_real *dst = R + (ptrdiff_t)j * n;
         p->act[j] = p->act[j + 1];
         p->u[j] = p->u[j + 1];
         for (i = 0; i <= j + 1; ++i) dst[i] = src[i];
     }
     for (j = l; j < q - 1; ++j) {
-        ccik_real *Rj = R + (size_t)j * n;
+        ccik_real *Rj = R + (ptrdiff_t)j * n;
         ccik_real c, s, h;
         ccik_real *Ja, *Jb;
         if (Rj[j + 1] == 0) continue;
@@ -385,12 +385,12 @@ static void qp_drop_col(ccik_qp_ws_ *p, int l)
         Rj[j] = h;
         Rj[j + 1] = 0;
         for (jj = j + 1; jj < q - 1; ++jj) {
-            ccik_real *Rc = R + (size_t)jj * n;
+            ccik_real *Rc = R + (ptrdiff_t)jj * n;
             const ccik_real t1 = Rc[j], t2 = Rc[j + 1];
             Rc[j] = c * t1 + s * t2;
             Rc[j + 1] = c * t2 - s * t1;
         }
-        Ja = J + (size_t)j * n;
+        Ja = J + (ptrdiff_t)j * n;
         Jb = Ja + n;
         for (i = 0; i < n; ++i) {
             const ccik_real t1 = Ja[i], t2 = Jb[i];
@@ -398,7 +398,7 @@ static void qp_drop_col(ccik_qp_ws_ *p, int l)
             Jb[i] = c * t2 - s * t1;
         }
     }
-    for (j = l; j < q - 1; ++j) p->rdi[j] = 1 / R[(size_t)j * n + j];
+    for (j = l; j < q - 1; ++j) p->rdi[j] = 1 / R[(ptrdiff_t)j * n + j];
     p->q = q - 1;
 }
 
@@ -512,7 +512,7 @@ static int qp_scan(const ccik_qp_ws_ *p, const ccik_real *x, int *sg_out)
     for (j = 0; j < mi; ++j) {
         ci = cinv[j];
         if (ci == 0 || st[off + j]) continue;
-        v = qp_vdot(p->C + (size_t)j * n, x, n);
+        v = qp_vdot(p->C + (ptrdiff_t)j * n, x, n);
         if (clo) {
             bnd = clo[j];
             e = (bnd - v) * ci;
@@ -551,7 +551,7 @@ static ccik_real qp_dep_gap(const ccik_qp_ws_ *p, ccik_real bc, ccik_real *scale
         t = p->r[k] * qp_row_rhs(p, p->act[k], p->st[p->act[k]]);
         s -= t;
         sc += qp_abs(t);
-        t = qp_abs(p->R[(size_t)k * p->n + k]);
+        t = qp_abs(p->R[(ptrdiff_t)k * p->n + k]);
         if (t > rmax) rmax = t;
         if (t < rmin) rmin = t;
     }
@@ -596,7 +596,7 @@ static int qp_add_equality(ccik_qp_ws_ *p, int c, ccik_real *x, int max_iter)
     p->st[c] = sg;
     p->u[p->q] = t;
     t *= qp_add_col(p, zn); /* x += t z with z = alpha J[:,q] */
-    qp_vaxpy(t, p->J + (size_t)(p->q - 1) * n, x, n);
+    qp_vaxpy(t, p->J + (ptrdiff_t)(p->q - 1) * n, x, n);
     p->qeq = p->q;
     return CCIK_QP_SOLVED;
 }
@@ -698,7 +698,7 @@ static int qp_gi_loop(ccik_qp_ws_ *p, ccik_real *x, int max_iter, int *pend_c, i
             p->st[c] = sg;
             p->u[p->q] = up + t2;
             t2 *= qp_add_col(p, zn); /* full step x += t2 z, z = alpha J[:,q] */
-            qp_vaxpy(t2, p->J + (size_t)(p->q - 1) * n, x, n);
+            qp_vaxpy(t2, p->J + (ptrdiff_t)(p->q - 1) * n, x, n);
             break;
         }
     }
@@ -792,17 +792,17 @@ static int qp_direct(ccik_qp_ws_ *p, ccik_real *x, ccik_real *y, int *active)
 
     /* ---- reduced problem: Cholesky of H_FF, QR of Y = L^-1 A_wF' ---- */
     for (a = 0; a < nf; ++a) {
-        const ccik_real *Hr = H + (size_t)fi[a] * n;
-        for (k = 0; k <= a; ++k) L[(size_t)a * nf + k] = Hr[fi[k]];
+        const ccik_real *Hr = H + (ptrdiff_t)fi[a] * n;
+        for (k = 0; k <= a; ++k) L[(ptrdiff_t)a * nf + k] = Hr[fi[k]];
     }
     if (!qp_chol(L, nf, dinv)) return 0;
     for (j = 0; j < mw; ++j) {
         const ccik_real *row = qp_rowp(p, wi[j]);
-        ccik_real *col = Y + (size_t)j * nf;
-        for (a = 0; a < nf; ++a) col[a] = (row[fi[a]] - qp_vdot(L + (size_t)a * nf, col, a)) * dinv[a];
+        ccik_real *col = Y + (ptrdiff_t)j * nf;
+        for (a = 0; a < nf; ++a) col[a] = (row[fi[a]] - qp_vdot(L + (ptrdiff_t)a * nf, col, a)) * dinv[a];
     }
     for (j = 0; j < mw; ++j) {
-        ccik_real *col = Y + (size_t)j * nf;
+        ccik_real *col = Y + (ptrdiff_t)j * nf;
         const ccik_real full = qp_vdot(col, col, nf), tail = qp_vdot(col + j, col + j, nf - j);
         ccik_real sig, alpha;
         if (!(tail > p->tdep2 * full)) return 0; /* dependent rows: leave it to the GI */
@@ -812,7 +812,7 @@ static int qp_direct(ccik_qp_ws_ *p, ccik_real *x, ccik_real *y, int *active)
         col[j] -= alpha; /* Householder vector v = col[j..] */
         rdg[j] = alpha;
         for (k = j + 1; k < mw; ++k) {
-            ccik_real *ck = Y + (size_t)k * nf;
+            ccik_real *ck = Y + (ptrdiff_t)k * nf;
             s = tau[j] * qp_vdot(col + j, ck + j, nf - j);
             qp_vaxpy(-s, col + j, ck + j, nf - j);
         }
@@ -847,15 +847,15 @@ static int qp_direct(ccik_qp_ws_ *p, ccik_real *x, ccik_real *y, int *active)
             if (qp_abs(lam[j]) > ymax) ymax = qp_abs(lam[j]);
         if (pass > 0 && (res <= 64 * QP_EPS * (1 + sc + ymax) || pass == 3)) break;
         for (a = 0; a < nf; ++a) /* h = L^-1 rd_F */
-            h[a] = (sv[fi[a]] - qp_vdot(L + (size_t)a * nf, h, a)) * dinv[a];
+            h[a] = (sv[fi[a]] - qp_vdot(L + (ptrdiff_t)a * nf, h, a)) * dinv[a];
         for (j = 0; j < mw; ++j) { /* h <- Q' h */
-            const ccik_real *col = Y + (size_t)j * nf;
+            const ccik_real *col = Y + (ptrdiff_t)j * nf;
             s = tau[j] * qp_vdot(col + j, h + j, nf - j);
             qp_vaxpy(-s, col + j, h + j, nf - j);
         }
         for (j = 0; j < mw; ++j) { /* t = R^-T rp, rp = b - a'x */
             const int c = wi[j];
-            const ccik_real *col = Y + (size_t)j * nf;
+            const ccik_real *col = Y + (ptrdiff_t)j * nf;
             const ccik_real *row = qp_rowp(p, c);
             ccik_real b = qp_row_rhs(p, c, st[c] == -1 ? -1 : 1);
             if (st[c] == -1) b = -b;
@@ -863,20 +863,20 @@ static int qp_direct(ccik_qp_ws_ *p, ccik_real *x, ccik_real *y, int *active)
         }
         for (j = 0; j < mw; ++j) tmp[j] = bw[j] + h[j];
         for (j = mw - 1; j >= 0; --j) { /* dlam = R^-1 (t + h_1) */
-            const ccik_real *col = Y + (size_t)j * nf;
+            const ccik_real *col = Y + (ptrdiff_t)j * nf;
             tmp[j] /= rdg[j];
             qp_vaxpy(-tmp[j], col, tmp, j);
             lam[j] += tmp[j];
         }
         for (a = mw; a < nf; ++a) bw[a] = -h[a]; /* v = Q [t; -h_2] (in bw) */
         for (j = mw - 1; j >= 0; --j) {
-            const ccik_real *col = Y + (size_t)j * nf;
+            const ccik_real *col = Y + (ptrdiff_t)j * nf;
             s = tau[j] * qp_vdot(col + j, bw + j, nf - j);
             qp_vaxpy(-s, col + j, bw + j, nf - j);
         }
         for (a = nf - 1; a >= 0; --a) { /* dx_F = L^-T v */
             t = bw[a] * dinv[a];
-            qp_vaxpy(-t, L + (size_t)a * nf, bw, a);
+            qp_vaxpy(-t, L + (ptrdiff_t)a * nf, bw, a);
             x[fi[a]] += t;
         }
     }
@@ -900,7 +900,7 @@ static int qp_direct(ccik_qp_ws_ *p, ccik_real *x, ccik_real *y, int *active)
         const ccik_real ci = p->cinv[j];
         ccik_real v, e;
         if (ci == 0 || st[off + j]) continue;
-        v = qp_vdot(p->C + (size_t)j * n, x, n);
+        v = qp_vdot(p->C + (ptrdiff_t)j * n, x, n);
         if (clo && (e = (clo[j] - v) * ci) > 0 && e > tol * (1 + qp_abs(clo[j]) * ci)) return 0;
         if (chi && (e = (v - chi[j]) * ci) > 0 && e > tol * (1 + qp_abs(chi[j]) * ci)) return 0;
     }
@@ -1030,7 +1030,7 @@ int ccik_qp_solve_ex(int n, int m_eq, int m_in,
         ccik_real acc = 0;
         int bad = 0;
         for (i = 0; i < n; ++i)
-            for (j = 0; j <= i; ++j) acc += H[(size_t)i * n + j] * 0;
+            for (j = 0; j <= i; ++j) acc += H[(ptrdiff_t)i * n + j] * 0;
         for (i = 0; i < n; ++i) {
             if (g) acc += g[i] * 0;
             if (lb) bad |= qp_isnan(lb[i]);
@@ -1054,7 +1054,7 @@ int ccik_qp_solve_ex(int n, int m_eq, int m_in,
     }
     for (j = 0; j < m_in; ++j) {
         const ccik_real l = c_lo ? c_lo[j] : -P.inf, h = c_hi ? c_hi[j] : P.inf;
-        const ccik_real *row = C + (size_t)j * n;
+        const ccik_real *row = C + (ptrdiff_t)j * n;
         ccik_real nrm;
         if (l > h || l == P.inf || h == -P.inf) return qp_finish(p, CCIK_QP_INFEASIBLE, info, x, y, active, 0);
         nrm = qp_sqrt(qp_vdot(row, row, n));
@@ -1081,16 +1081,16 @@ int ccik_qp_solve_ex(int n, int m_eq, int m_in,
     {
         ccik_real *L = P.R, *dinv = P.d;
         for (i = 0; i < n; ++i)
-            for (j = 0; j <= i; ++j) L[(size_t)i * n + j] = H[(size_t)i * n + j];
+            for (j = 0; j <= i; ++j) L[(ptrdiff_t)i * n + j] = H[(ptrdiff_t)i * n + j];
         if (!qp_chol(L, n, dinv)) return qp_finish(p, CCIK_QP_NOT_CONVEX, info, x, y, active, 0);
         /* J = L^-T in column-major storage is M = L^-1 in row-major storage.  From L M = I,
          * row k of M is (e_k - sum_{i<k} L[k][i] M_i) / L[k][k]: contiguous row operations. */
         for (k = 0; k < n * n; ++k) P.J[k] = 0;
         for (k = 0; k < n; ++k) {
-            ccik_real *Mk = P.J + (size_t)k * n;
-            const ccik_real *Lk = L + (size_t)k * n;
+            ccik_real *Mk = P.J + (ptrdiff_t)k * n;
+            const ccik_real *Lk = L + (ptrdiff_t)k * n;
             for (i = 0; i < k; ++i) {
-                const ccik_real *Mi = P.J + (size_t)i * n;
+                const ccik_real *Mi = P.J + (ptrdiff_t)i * n;
                 const ccik_real c = -Lk[i];
                 for (j = 0; j <= i; ++j) Mk[j] += c * Mi[j];
             }
@@ -1103,7 +1103,7 @@ int ccik_qp_solve_ex(int n, int m_eq, int m_in,
     /* ---- unconstrained minimizer x = -J J' g ---- */
     if (g) {
         for (k = n - 1; k >= 0; --k) {
-            const ccik_real *Jk = P.J + (size_t)k * n;
+            const ccik_real *Jk = P.J + (ptrdiff_t)k * n;
             const ccik_real wk = qp_vdot(Jk, g, k + 1); /* J upper triangular */
             if (k == n - 1) qp_vset(-wk, Jk, x, n);
             else qp_vaxpy(-wk, Jk, x, k + 1);

@@ -142,7 +142,7 @@ static int rr_limits(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q)
     for (r = 0; r < pb->m_rows; ++r) {
         ccik_real cq = 0, reach_lo = 0, reach_hi = 0;
         for (i = 0; i < n; ++i) {
-            const ccik_real c = pb->C[(size_t)r * n + i];
+            const ccik_real c = pb->C[(ptrdiff_t)r * n + i];
             cq += c * q[i];
             if (c == 0) continue;
             reach_lo += c > 0 ? c * p->lo[i] : c * p->hi[i];
@@ -274,9 +274,9 @@ static int rr_orthonormal_task_rows(ccik_real *A, ccik_real *beq, int n, int k, 
 {
     int r, l, i, kept = 0;
     for (r = 0; r < m; ++r) {
-        ccik_real *row = A + (size_t)(k + r) * n, b = beq[k + r], nrm = 0;
+        ccik_real *row = A + (ptrdiff_t)(k + r) * n, b = beq[k + r], nrm = 0;
         for (l = 0; l < k + kept; ++l) {
-            const ccik_real *base = A + (size_t)l * n;
+            const ccik_real *base = A + (ptrdiff_t)l * n;
             ccik_real c = 0;
             for (i = 0; i < n; ++i) c += row[i] * base[i];
             for (i = 0; i < n; ++i) row[i] -= c * base[i];
@@ -286,7 +286,7 @@ static int rr_orthonormal_task_rows(ccik_real *A, ccik_real *beq, int n, int k, 
         nrm = rr_sqrt(nrm);
         if (!(nrm > RR_DEP_TOL) || !rr_finite(nrm)) continue;
         {
-            ccik_real *dst = A + (size_t)(k + kept) * n;
+            ccik_real *dst = A + (ptrdiff_t)(k + kept) * n;
             for (i = 0; i < n; ++i) dst[i] = row[i] / nrm;
             beq[k + kept] = b / nrm;
         }
@@ -382,20 +382,20 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     for (r = 0; r < m; ++r) {
         const ccik_real sw = rr_sqrt(r < 3 ? pb->position_weight : pb->orientation_weight);
         const ccik_real v = vt[r];
-        ccik_real *row = P.A + (size_t)(k + r) * n;
+        ccik_real *row = P.A + (ptrdiff_t)(k + r) * n;
         P.a[r] = sw * pb->dt * v;
         for (j = 0; j < n; ++j) row[j] = sw * J[r * n + j] * s[j];
     }
     /* Sum rows in scaled variables (normalised), user rows likewise. */
     for (j = 0; j < k; ++j) {
-        ccik_real *row = P.A + (size_t)j * n;
+        ccik_real *row = P.A + (ptrdiff_t)j * n;
         for (i = 0; i < n; ++i) row[i] = 0;
         for (r = pb->group_ptr[j]; r < pb->group_ptr[j + 1]; ++r) row[pb->group_idx[r]] = s[pb->group_idx[r]];
         rr_normalise_row(row, n, P.beq + j, NULL);
     }
     for (r = 0; r < mr; ++r) {
-        for (i = 0; i < n; ++i) P.Cs[(size_t)r * n + i] = pb->C[(size_t)r * n + i] * s[i];
-        rr_normalise_row(P.Cs + (size_t)r * n, n, P.clo + r, P.chi + r);
+        for (i = 0; i < n; ++i) P.Cs[(ptrdiff_t)r * n + i] = pb->C[(ptrdiff_t)r * n + i] * s[i];
+        rr_normalise_row(P.Cs + (ptrdiff_t)r * n, n, P.clo + r, P.chi + r);
     }
     for (i = 0; i < n; ++i) {
         P.ls[i] = P.lo[i] / s[i];
@@ -407,11 +407,11 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         ccik_real gi = 0;
         for (j = 0; j <= i; ++j) {
             ccik_real h = 0;
-            for (r = 0; r < m; ++r) h += P.A[(size_t)(k + r) * n + i] * P.A[(size_t)(k + r) * n + j];
+            for (r = 0; r < m; ++r) h += P.A[(ptrdiff_t)(k + r) * n + i] * P.A[(ptrdiff_t)(k + r) * n + j];
             P.H[i * n + j] = h;
         }
         P.H[i * n + i] += lam * s[i] * s[i];
-        for (r = 0; r < m; ++r) gi += P.A[(size_t)(k + r) * n + i] * P.a[r];
+        for (r = 0; r < m; ++r) gi += P.A[(ptrdiff_t)(k + r) * n + i] * P.a[r];
         P.g[i] = -gi;
         if (pb->secondary == CCIK_RR_WEIGHTED) {
             P.H[i * n + i] += mu * s[i] * s[i];
@@ -467,7 +467,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
             P.g[i] = c * mu * s[i] * pb->posture_gain * pb->dt * (q[i] - pb->q_rest[i]);
         }
         for (r = 0; r < m; ++r) {
-            ccik_real *row = P.A + (size_t)(k + r) * n, b = 0;
+            ccik_real *row = P.A + (ptrdiff_t)(k + r) * n, b = 0;
             for (j = 0; j < n; ++j) b += row[j] * P.u1[j];
             P.beq[k + r] = b;
             rr_normalise_row(row, n, P.beq + k + r, NULL);
