@@ -42,6 +42,7 @@ class Row:
     instructions: float  # per call (SysTick, calibrated)
     status: int          # the call's return code (0: ok)
     soft_double: bool    # the linked program calls __aeabi_d* (software double)
+    instructions_per_tick: float  # calibration: 40 on mps2-an386 (25 MHz SysTick, 1 ns per instruction)
 
 
 def missing_tools() -> str | None:
@@ -148,7 +149,7 @@ def measure(model, precision: str, entries=ENTRIES, work=None) -> list[Row]:
             v = _run_qemu(elf)
             per_tick = v["calib_insns"] / v["calib_ticks"]
             rows.append(Row(model.robot.name, precision, entry, _text_size(elf) - base, v["stack"],
-                            v["ticks"] * per_tick / v["calls"], v["rc"], _soft_double(elf)))
+                            v["ticks"] * per_tick / v["calls"], v["rc"], _soft_double(elf), per_tick))
         return rows
 
 

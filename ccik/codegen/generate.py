@@ -270,10 +270,36 @@ within the limits.
     return "".join(out)
 
 
-def _embedded_figures() -> str:
-    """The README's measured Cortex-M4 costs (placeholder until measured by `ccik bench embedded`)."""
-    return ("\nMeasure text size, worst stack and instructions per call of each entry point on an emulated\n"
-            "Cortex-M4: `ccik bench embedded` (needs arm-none-eabi-gcc and qemu-system-arm).\n")
+EMBEDDED_FIGURES = Path(__file__).resolve().parent / "embedded_figures.json"
+
+
+def _embedded_figures(model: Model) -> str:
+    """The README's measured Cortex-M4F costs: the table `ccik bench embedded` measured for this
+    robot (ccik/codegen/embedded_figures.json, written by `python -m ccik.bench.embedded --write`),
+    when it is the robot and model measured; else how to measure them."""
+    how = ("`ccik bench embedded --robot NAME` (needs arm-none-eabi-gcc and qemu-system-arm; it\n"
+           "links each entry point alone into a bare-metal program and runs it under\n"
+           "`qemu-system-arm -M mps2-an386 -icount shift=0`).")
+    try:
+        data = json.loads(EMBEDDED_FIGURES.read_text())
+        rows = [r for r in data["rows"] if r["robot"] == model.robot.name]
+    except (OSError, ValueError, KeyError, TypeError):
+        rows = []
+    if not rows or model.name != "allen":
+        return f"\nMeasure text size, worst stack and instructions per call of each entry point: {how}\n"
+    flags = " ".join(data.get("flags", []))
+    lines = [f"\n### Measured on an emulated Cortex-M4F (robot {model.robot.name}, model allen)\n",
+             f"arm-none-eabi-gcc `{flags}`,",
+             "each entry point linked alone (`--gc-sections`). Text: the code and constants it adds;",
+             "stack: its worst stack (painted); instructions per call (counts, not cycles: qemu has",
+             "no cycle model; multiply by your core's cycles per instruction). Measured by",
+             how + "\n",
+             "| precision | entry point | text [B] | stack [B] | instructions / call | software double |",
+             "|---|---|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['precision']} | `ccik_{r['entry']}` | {r['text_bytes']} | {r['stack_bytes']} | "
+                     f"{r['instructions']:.0f} | {'yes' if r['soft_double'] else 'no'} |")
+    return "\n".join(lines) + "\n"
 
 
 def _decimal(v: float) -> str:
@@ -498,7 +524,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                                       PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
     files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
                                  PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
-                                 EMBEDDED_FIGURES=_embedded_figures(),
+                                 EMBEDDED_FIGURES=_embedded_figures(model),
                                  PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
                                  ).encode()
     files = apply_prefix(files, prefix)

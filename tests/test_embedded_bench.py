@@ -1,0 +1,37 @@
+"""`ccik bench embedded`: the bare-metal Cortex-M4F harness under qemu. Skipped with the reason
+when arm-none-eabi-gcc or qemu-system-arm is missing (Debian packages gcc-arm-none-eabi,
+libnewlib-arm-none-eabi, qemu-system-arm)."""
+
+from __future__ import annotations
+
+import types
+
+import pytest
+
+import ccik
+from ccik.bench import BENCHMARKS, embedded
+
+
+def test_embedded_is_a_registered_benchmark():
+    assert "embedded" in BENCHMARKS
+
+
+def test_bench_skips_with_the_missing_tools_named(monkeypatch, capsys):
+    monkeypatch.setattr(embedded.shutil, "which", lambda name: None)
+    result = embedded.run(types.SimpleNamespace(robot=None))
+    out = capsys.readouterr().out
+    assert "skipped" in result and "arm-none-eabi-gcc" in out and "qemu-system-arm" in out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(embedded.missing_tools() is not None, reason=str(embedded.missing_tools()))
+def test_float_fk_measured_bare_metal_without_software_double(tdcr2, tmp_path):
+    rows = embedded.measure(ccik.make_model(tdcr2, "allen"), "float", entries=("fk", "fk_jacobian"), work=tmp_path)
+    assert [r.entry for r in rows] == ["fk", "fk_jacobian"]
+    for r in rows:
+        # 1 instruction = 1 ns (-icount shift=0), SysTick at mps2-an386's 25 MHz: 40 per tick.
+        assert 39.5 < r.instructions_per_tick < 40.5
+        assert r.status == 0 and not r.soft_double
+        assert 0 < r.stack_bytes < 4096 and r.text_bytes > 0 and r.instructions > 50
+    fk, fkj = rows
+    assert fkj.instructions > fk.instructions and fkj.text_bytes > fk.text_bytes
