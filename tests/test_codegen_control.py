@@ -400,20 +400,22 @@ def test_full_folder_builds_with_its_own_makefile_and_tracks(setup, tmp_path):
     assert float(re.search(r"max tip error after 1 s: (\S+) m", run.stdout).group(1)) <= 0.02 * speed * 1.0
 
 
-def test_float_build_of_a_folder_with_ik_is_refused_clearly(setup, tmp_path):
+def test_folder_with_ik_builds_in_float_and_its_python_ik_binding_says_double_only(setup, tmp_path):
     import shutil
 
     robot, model, folder, lib = setup
-    with pytest.raises(ValueError, match="double precision only"):
-        codegen.load(folder, real="float")
+    flib = codegen.load(folder, real="float")  # the kinematics and the IK compile in float
+    q = robot.rest_lengths.copy()
+    assert np.abs(flib.fk(q) - model.fk(q)).max() <= 1e-5
+    with pytest.raises(ValueError, match="binding of the generated IK is double precision only"):
+        flib.ik()
     if shutil.which("make") is None:
         pytest.skip("make not found")
     copy = tmp_path / "clean"
     shutil.copytree(folder, copy, ignore=shutil.ignore_patterns(".build"))
     proc = subprocess.run(["make", "-C", str(copy), "CPPFLAGS=-DCCIK_REAL=float"], capture_output=True,
-                          text=True, timeout=180)
-    assert proc.returncode != 0
-    assert "ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float" in proc.stderr
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 def test_header_states_this_robots_iteration_bounds(setup):
@@ -430,7 +432,7 @@ def test_header_states_this_robots_iteration_bounds(setup):
     assert f"then if needed one QP of at most {bound} steps" in header or m_eq
 
 
-def test_controller_refuses_nonlinear_actuators_and_float_ik(tmp_path):
+def test_controller_refuses_nonlinear_actuators(tmp_path):
     from ccik.actuators import PolynomialActuator
 
     act = PolynomialActuator((1e-6, 1e-12), (0.0, 6e5))
@@ -438,9 +440,6 @@ def test_controller_refuses_nonlinear_actuators_and_float_ik(tmp_path):
     model = ccik.make_model(ccik.Robot([sec], name="poly"), "allen")
     with pytest.raises(ValueError, match="affine"):
         codegen.generate(model, tmp_path / "a", what="controller")
-    octarm = ccik.make_model(ccik.load_robot("octarm"), "allen")
-    with pytest.raises(ValueError, match="double precision"):
-        codegen.generate(octarm, tmp_path / "b", what="ik", precision="float")
 
 
 def test_float_controller_on_a_tendon_arm_is_not_recovering_inside_its_limits(tmp_path):

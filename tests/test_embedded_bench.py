@@ -35,3 +35,13 @@ def test_float_fk_measured_bare_metal_without_software_double(tdcr2, tmp_path):
         assert 0 < r.stack_bytes < 4096 and r.text_bytes > 0 and r.instructions > 50
     fk, fkj = rows
     assert fkj.instructions > fk.instructions and fkj.text_bytes > fk.text_bytes
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(embedded.missing_tools() is not None, reason=str(embedded.missing_tools()))
+def test_float_ik_on_an_m4f_is_cheap_converges_and_uses_no_software_double(octarm, tmp_path):
+    (row,) = embedded.measure(ccik.make_model(octarm, "allen"), "float", entries=("ik_solve_position",),
+                              work=tmp_path)
+    assert row.status == 0 and not row.soft_double
+    assert row.position_error is not None and row.position_error <= 1e-4
+    assert row.instructions <= 300_000

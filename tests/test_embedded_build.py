@@ -17,12 +17,12 @@ from ccik.compiled import compiler
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc/gcc) on PATH: codegen needs one")
 
-# (robot, what, precision): the folders an embedded user builds. The IK is double only.
+# (robot, what, precision): the folders an embedded user builds.
 FOLDERS = {
     "octarm-double": ("octarm", "fk,jacobian,ik,controller", "double"),
-    "octarm-float": ("octarm", "fk,jacobian,controller", "float"),
+    "octarm-float": ("octarm", "fk,jacobian,ik,controller", "float"),
     "tdcr2-double": ("tdcr2", "fk,jacobian,ik,controller", "double"),
-    "tdcr2-float": ("tdcr2", "fk,jacobian,controller", "float"),
+    "tdcr2-float": ("tdcr2", "fk,jacobian,ik,controller", "float"),
 }
 
 
@@ -218,3 +218,41 @@ def test_cmake_exports_a_library_target_that_a_program_links(prefixed, tmp_path)
     _run(["cmake", "-S", ".", "-B", "build", "-DOCTARM_STRICT_WARNINGS=ON"], app)
     _run(["cmake", "--build", "build"], app)
     assert subprocess.run([str(app / "build" / "app")], timeout=30).returncode == 0
+
+
+# --- float IK ------------------------------------------------------------------------------
+
+def test_float_ik_reaches_position_targets_within_1e4_m(octarm, tmp_path):
+    """The IK in single precision (API in ccik_real): targets are tips of random in-limit
+    configurations (double Python FK); the solution's tip, by the double Python FK, is checked."""
+    import numpy as np
+
+    from conftest import random_lengths
+
+    model = ccik.make_model(octarm, "allen")
+    folder = tmp_path / "ikf"
+    codegen.generate(model, folder, what="fk,jacobian,ik", precision="float")
+    header = (folder / "ccik.h").read_text()
+    assert "int ccik_ik_solve_position(const ccik_real p[3]" in header
+    rng = np.random.default_rng(3)
+    Q = random_lengths(octarm, 8, rng, margin=0.002)
+    P = np.array([model.fk(q)[:3, 3] for q in Q])
+    rows = ",\n".join("{" + ", ".join(f"(ccik_real){float(v)!r}" for v in p) + "}" for p in P)
+    (folder / "ikmain.c").write_text(
+        '#include <stdio.h>\n#include "ccik.h"\n'
+        f"static const ccik_real P[{len(P)}][3] = {{{rows}}};\n"
+        "int main(void) { static ccik_ik_workspace ws; ccik_ik_info info; ccik_real q[CCIK_NQ]; int i, k;\n"
+        f"  for (i = 0; i < {len(P)}; ++i) {{ int rc = ccik_ik_solve_position(P[i], NULL, q, &info, &ws);\n"
+        '    printf("%d", rc); for (k = 0; k < CCIK_NQ; ++k) printf(" %.9g", (double)q[k]); printf("\\n"); }\n'
+        "  return 0; }\n")
+    srcs = [s for s in _c_files(folder) if s != "main.c"]
+    _run([compiler(), *STRICT, "-I.", *srcs, "-lm", "-o", "ikf"], folder)
+    out = _run([str(folder / "ikf")], folder).stdout.splitlines()
+    assert len(out) == len(P)
+    for line, p in zip(out, P):
+        rc, *q = line.split()
+        assert rc == "0", line
+        q = np.array(q, dtype=float)
+        lo, hi = octarm.feasible_length_bounds.T
+        assert np.all(q >= lo - 1e-6) and np.all(q <= hi + 1e-6)
+        assert np.linalg.norm(model.fk(q, allow_outside_limits=True)[:3, 3] - p) <= 1e-4

@@ -42,6 +42,7 @@ class Row:
     instructions: float  # per call (SysTick, calibrated)
     status: int          # the call's return code (0: ok)
     soft_double: bool    # the linked program calls __aeabi_d* (software double)
+    position_error: float | None  # IK: |p - p*| [m] of the solve on the target (else None)
     instructions_per_tick: float  # calibration: 40 on mps2-an386 (25 MHz SysTick, 1 ns per instruction)
 
 
@@ -80,11 +81,13 @@ def _entry_header(entry: str | None, model, precision: str) -> str:
         call = "ccik_controller_step(&ctrl, q, &ref, qn, &res)"
     elif entry == "ik_solve_position":
         p, q0 = ik_example(model)
-        data += (f" static const double p[3] = {_c_list(p)}; static double qs[CCIK_NQ];"
+        data += (f" static const ccik_real p[3] = {_c_list(p)}; static ccik_real qs[CCIK_NQ];"
                  " static ccik_ik_workspace ws; static ccik_ik_info info;")
         if q0 is not None:
-            data += f" static const double q0[CCIK_NQ] = {_c_list(q0)};"
+            data += f" static const ccik_real q0[CCIK_NQ] = {_c_list(q0)};"
         call = f"ccik_ik_solve_position(p, {'NULL' if q0 is None else 'q0'}, qs, &info, &ws)"
+        lines.append('#define BENCH_REPORT bench_put_u("error_pm ", (uint32_t)(info.position_error * (ccik_real)1e12)); '
+                     'bench_put_u("iterations ", (uint32_t)info.iterations);')
     else:
         data += " (void)q; (void)T; (void)J;"
     lines += [f"#define BENCH_DATA {data}", f"#define BENCH_SETUP {setup}", f"#define BENCH_CALL {call}"]
@@ -133,11 +136,10 @@ def _run_qemu(elf: Path) -> dict[str, int]:
 
 
 def measure(model, precision: str, entries=ENTRIES, work=None) -> list[Row]:
-    """The rows for one model in one precision (the float folder has no IK)."""
+    """The rows for one model in one precision."""
     from ..codegen import generate
 
-    what = "fk,jacobian,controller" + (",ik" if precision == "double" else "")
-    entries = [e for e in entries if precision == "double" or e != "ik_solve_position"]
+    what = "fk,jacobian,controller,ik"
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(work or tmp)
         folder = root / f"{model.robot.name}-{precision}"
@@ -149,16 +151,18 @@ def measure(model, precision: str, entries=ENTRIES, work=None) -> list[Row]:
             v = _run_qemu(elf)
             per_tick = v["calib_insns"] / v["calib_ticks"]
             rows.append(Row(model.robot.name, precision, entry, _text_size(elf) - base, v["stack"],
-                            v["ticks"] * per_tick / v["calls"], v["rc"], _soft_double(elf), per_tick))
+                            v["ticks"] * per_tick / v["calls"], v["rc"], _soft_double(elf),
+                            v["error_pm"] * 1e-12 if "error_pm" in v else None, per_tick))
         return rows
 
 
 def table(rows) -> str:
     lines = [f"{'robot':8s} {'precision':9s} {'entry point':20s} {'text [B]':>9s} {'stack [B]':>9s} "
-             f"{'instructions':>12s}  status  soft-double"]
+             f"{'instructions':>12s}  status  soft-double  IK error [m]"]
     for r in rows:
         lines.append(f"{r.robot:8s} {r.precision:9s} {r.entry:20s} {r.text_bytes:9d} {r.stack_bytes:9d} "
-                     f"{r.instructions:12.0f}  {r.status:6d}  {'yes' if r.soft_double else 'no'}")
+                     f"{r.instructions:12.0f}  {r.status:6d}  {'yes' if r.soft_double else 'no':11s}  "
+                     f"{'' if r.position_error is None else f'{r.position_error:.2e}'}")
     return "\n".join(lines)
 
 

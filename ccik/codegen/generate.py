@@ -208,9 +208,6 @@ def _example_motion(model: Model) -> tuple[float, np.ndarray]:
 
 
 def _readme_precision(parts, precision: str) -> str:
-    if "ik" in parts:
-        return ("\nThis folder includes the IK, which is double precision only (`ccik_ik.c`); for a\n"
-                "single-precision build generate a folder without it (`--what fk,jacobian,controller --float`).")
     other = "double" if precision == "float" else "float"
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
@@ -243,7 +240,7 @@ configuration, NULL): nothing written. `main.c` tracks a circle about the base a
         p, q0 = example
         start = "NULL" if q0 is None else "q0"
         start_decl = "" if q0 is None else (
-            "\n    /* a bent start: the model is singular when straight */\n    static const double q0[CCIK_NQ] = {"
+            "\n    /* a bent start: the model is singular when straight */\n    static const ccik_real q0[CCIK_NQ] = {"
             + ", ".join(_decimal(v) for v in q0) + "};")
         where = "from the rest lengths" if q0 is None else "from q0"
         out.append(f"""
@@ -253,7 +250,7 @@ One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate
 limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
 
     static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
-    double p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
+    ccik_real p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
     ccik_ik_info info;
     int rc = ccik_ik_solve_position(p, {start}, q, &info, &ws);   /* {where} */
 
@@ -414,8 +411,6 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if "controller" in parts and not data_affine(model):
         raise ValueError("the C controller step needs affine actuator maps (or none); "
                          f"robot '{model.robot.name}' has a nonlinear one")
-    if "ik" in parts and precision == "float":
-        raise ValueError("the C IK (ccik_ik.c) is double precision only; generate it without --float")
     out = folder.check_out_dir(out_dir)
     folder.plan(out, {}, (), force=force)  # refuse a foreign folder before the slow part
     files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
@@ -472,8 +467,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     header = _render(
         "ccik.h.in", **common, TABLE=_table(model, data), REAL_BLOCK=real_block,
         REAL_DEFAULT="float" if precision == "float" else "double",
-        PRECISION_NOTE=(" * The IK (ccik_ik.c) is double only: this folder builds in double." if "ik" in parts else
-                        " * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double."),
+        PRECISION_NOTE=(" * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double; the\n"
+                        " * IK and the controller step in float: see README.md, Accuracy."),
         BOUNDS=_bounds_text(model, parts, len(data["sum_rhs"])),
         PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
         INEXTENSIBLE=len(data["sum_rhs"]),

@@ -55,9 +55,6 @@ class GeneratedLibrary:
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
         self.dtype = np.float32 if self.precision == "float" else np.float64
         self.what = tuple(self.manifest["what"])
-        if self.precision == "float" and "ik" in self.what:
-            raise ValueError(f"{self.folder} includes the IK, which is double precision only: build it in "
-                             "double, or generate a folder without ik for single precision")
         self.n_actuators = n = int(self.manifest["n_actuators"])
         self.path = build(self.folder, "shared", extra_flags=extra_flags, real=self.precision)
         lib = ctypes.CDLL(str(self.path))
@@ -288,7 +285,8 @@ class CIK:
         if "ik" not in glib.what:
             raise ValueError(f"{glib.folder} was generated without the IK (--what ...,ik)")
         if glib.precision != "double":
-            raise ValueError("the generated IK is double precision only")
+            raise ValueError("the Python binding of the generated IK is double precision only (the C builds in "
+                             "float: call it from C, or load the folder with real='double')")
         lib, n = glib.lib, glib.n_actuators
         self.n = n
         lib.ccik_ik_workspace_sizeof.restype = ctypes.c_size_t

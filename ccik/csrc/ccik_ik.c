@@ -4,61 +4,74 @@
 #include <math.h>
 #include <string.h>
 
-/* ccik_ik.c is double precision throughout and calls ccik_qp in double: a build with
- * -DCCIK_REAL=float stops here, with this name in the message, rather than at a type error. */
-typedef char ccik_ik_is_double_only_do_not_build_with_CCIK_REAL_float[sizeof(ccik_real) == sizeof(double) ? 1 : -1];
+/* ccik_ik.c computes in ccik_real (double or float, like ccik_qp). The math calls go through
+ * these wrappers: sizeof is a constant, so a float build never calls double libm. */
+#define IK_IS_FLOAT (sizeof(ccik_real) == sizeof(float))
+static ccik_real ik_sqrt(ccik_real x) { return IK_IS_FLOAT ? (ccik_real)sqrtf((float)x) : (ccik_real)sqrt((double)x); }
+static ccik_real ik_fabs(ccik_real x) { return IK_IS_FLOAT ? (ccik_real)fabsf((float)x) : (ccik_real)fabs((double)x); }
+static ccik_real ik_sin(ccik_real x) { return IK_IS_FLOAT ? (ccik_real)sinf((float)x) : (ccik_real)sin((double)x); }
+static ccik_real ik_cos(ccik_real x) { return IK_IS_FLOAT ? (ccik_real)cosf((float)x) : (ccik_real)cos((double)x); }
+static ccik_real ik_hypot(ccik_real x, ccik_real y)
+{
+    return IK_IS_FLOAT ? (ccik_real)hypotf((float)x, (float)y) : (ccik_real)hypot((double)x, (double)y);
+}
+static ccik_real ik_atan2(ccik_real y, ccik_real x)
+{
+    return IK_IS_FLOAT ? (ccik_real)atan2f((float)y, (float)x) : (ccik_real)atan2((double)y, (double)x);
+}
 
-#define IK_NAN ((double)NAN) /* NAN is a float constant: no implicit promotion */
-#define IK_ACCEPT_RATIO 1e-4
-#define IK_LAMBDA_DOWN (1.0 / 3.0)
-#define IK_LAMBDA_MIN_REL 1e-7
-#define IK_LAMBDA_MAX_REL 1e16
-#define IK_NEAR_PI 1e-3
+#define IK_NAN ((ccik_real)NAN) /* NAN is a float constant: no implicit promotion */
+#define IK_ACCEPT_RATIO ((ccik_real)1e-4)
+#define IK_LAMBDA_DOWN ((ccik_real)(1.0 / 3.0))
+#define IK_LAMBDA_MIN_REL ((ccik_real)1e-7)
+#define IK_LAMBDA_MAX_REL ((ccik_real)1e16)
+#define IK_NEAR_PI ((ccik_real)1e-3)
 #define IK_DIRECT_TRIES 6          /* working-set guesses of the direct step */
 #define IK_PRIMAL_ITER 40          /* then at most this many solves of its primal active-set method */
-#define IK_DIRECT_TOL_PRIMAL 1e-15 /* m: rounding-level bound violation accepted (the step is clipped) */
+/* m: rounding-level bound violation accepted (the step is clipped); float rounds q (~0.2 m) to ~1e-8 m */
+#define IK_DIRECT_TOL_PRIMAL (IK_IS_FLOAT ? (ccik_real)1e-7 : (ccik_real)1e-15)
 
-#define IK_ORTHONORMAL_TOL 1e-9     /* |R^T R - I| of a pose target: a rotation to rounding (ccik.ik.PoseTarget
+#define IK_ORTHONORMAL_TOL (IK_IS_FLOAT ? (ccik_real)1e-5 : (ccik_real)1e-9) /* float: 1e-5; double: |R^T R - I| of a pose target: a rotation to rounding (ccik.ik.PoseTarget
                                        re-orthonormalises rotations off by up to 0.05 before they get here) */
 
 size_t ccik_ik_work_size(int n, int m_eq) { return CCIK_IK_WORK_SIZE(n, m_eq); }
 size_t ccik_ik_iwork_size(int n, int m_eq) { return CCIK_IK_IWORK_SIZE(n, m_eq); }
 
-static double ik_dot(const double *a, const double *b, int n);
+static ccik_real ik_dot(const ccik_real *a, const ccik_real *b, int n);
 
-static int ik_finite(double x) { return x - x == 0.0; }
+static int ik_finite(ccik_real x) { return x - x == (ccik_real)0.0; }
 
-static int ik_positive(double x) { return ik_finite(x) && x > 0.0; }
+static int ik_positive(ccik_real x) { return ik_finite(x) && x > (ccik_real)0.0; }
 
-static int ik_non_negative(double x) { return ik_finite(x) && x >= 0.0; }
+static int ik_non_negative(ccik_real x) { return ik_finite(x) && x >= (ccik_real)0.0; }
 
 /* 1 if the target and options can be solved for (the rules of ccik/ik/targets.py and solve.py:
  * finite entries, a rotation with det +1 to 1e-9, a non-zero direction, a positive weight,
  * positive tolerances), with *tt the target to use (z normalised); else 0. */
 static int ik_check_input(const ccik_ik_target *t, const ccik_ik_options *opt, ccik_ik_target *tt) {
     int i, j, k;
-    double norm;
+    ccik_real norm;
     *tt = *t;
     for (i = 0; i < 3; ++i)
         if (!ik_finite(t->p[i])) return 0;
     if (t->kind == CCIK_IK_POSE) {
-        const double *R = t->R;
+        const ccik_real *R = t->R;
         for (i = 0; i < 9; ++i)
             if (!ik_finite(R[i])) return 0;
         for (i = 0; i < 3; ++i)
             for (j = 0; j < 3; ++j) {
-                double s = 0.0;
+                ccik_real s = (ccik_real)0.0;
                 for (k = 0; k < 3; ++k) s += R[k * 3 + i] * R[k * 3 + j];
-                if (!(fabs(s - (i == j ? 1.0 : 0.0)) <= IK_ORTHONORMAL_TOL)) return 0;
+                if (!(ik_fabs(s - (i == j ? (ccik_real)1.0 : (ccik_real)0.0)) <= IK_ORTHONORMAL_TOL)) return 0;
             }
         if (!(R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
-              R[2] * (R[3] * R[7] - R[4] * R[6]) > 0.0))
+              R[2] * (R[3] * R[7] - R[4] * R[6]) > (ccik_real)0.0))
             return 0;
     }
     if (t->kind == CCIK_IK_POINTING) {
-        norm = sqrt(ik_dot(t->z, t->z, 3));
+        norm = ik_sqrt(ik_dot(t->z, t->z, 3));
         if (!ik_positive(norm)) return 0;
-        if (norm != 1.0)
+        if (norm != (ccik_real)1.0)
             for (i = 0; i < 3; ++i) tt->z[i] = t->z[i] / norm;
     }
     if (t->kind != CCIK_IK_POSITION && !ik_positive(t->weight)) return 0;
@@ -70,84 +83,84 @@ static int ik_check_input(const ccik_ik_target *t, const ccik_ik_options *opt, c
 
 /* x clipped to [lo, hi]; a non-finite x is replaced by a finite bound first, so the result is
  * within the limits whenever they are consistent. */
-static double ik_clip(double x, double lo, double hi) {
-    if (!ik_finite(x)) x = ik_finite(lo) ? lo : (ik_finite(hi) ? hi : 0.0);
+static ccik_real ik_clip(ccik_real x, ccik_real lo, ccik_real hi) {
+    if (!ik_finite(x)) x = ik_finite(lo) ? lo : (ik_finite(hi) ? hi : (ccik_real)0.0);
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
-static double ik_dot(const double *a, const double *b, int n) {
-    double s = 0.0;
+static ccik_real ik_dot(const ccik_real *a, const ccik_real *b, int n) {
+    ccik_real s = (ccik_real)0.0;
     int i;
     for (i = 0; i < n; ++i) s += a[i] * b[i];
     return s;
 }
 
-static void ik_skew(const double v[3], double S[9]) {
-    S[0] = 0.0;   S[1] = -v[2]; S[2] = v[1];
-    S[3] = v[2];  S[4] = 0.0;   S[5] = -v[0];
-    S[6] = -v[1]; S[7] = v[0];  S[8] = 0.0;
+static void ik_skew(const ccik_real v[3], ccik_real S[9]) {
+    S[0] = (ccik_real)0.0;   S[1] = -v[2]; S[2] = v[1];
+    S[3] = v[2];  S[4] = (ccik_real)0.0;   S[5] = -v[0];
+    S[6] = -v[1]; S[7] = v[0];  S[8] = (ccik_real)0.0;
 }
 
 /* Rotation vector phi and angle of Re (row-major), as residual.log_so3. */
-static double ik_log_so3(const double Re[9], double phi[3]) {
-    double c = 0.5 * (Re[0] + Re[4] + Re[8] - 1.0);
-    double v[3], s, theta, factor;
+static ccik_real ik_log_so3(const ccik_real Re[9], ccik_real phi[3]) {
+    ccik_real c = (ccik_real)0.5 * (Re[0] + Re[4] + Re[8] - (ccik_real)1.0);
+    ccik_real v[3], s, theta, factor;
     int i;
-    v[0] = 0.5 * (Re[7] - Re[5]);
-    v[1] = 0.5 * (Re[2] - Re[6]);
-    v[2] = 0.5 * (Re[3] - Re[1]);
-    s = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    theta = atan2(s, c);
-    if (c < 0.0 && s < IK_NEAR_PI) {
-        double B[9], a[3], d;
+    v[0] = (ccik_real)0.5 * (Re[7] - Re[5]);
+    v[1] = (ccik_real)0.5 * (Re[2] - Re[6]);
+    v[2] = (ccik_real)0.5 * (Re[3] - Re[1]);
+    s = ik_sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    theta = ik_atan2(s, c);
+    if (c < (ccik_real)0.0 && s < IK_NEAR_PI) {
+        ccik_real B[9], a[3], d;
         int k = 0;
-        for (i = 0; i < 9; ++i) B[i] = 0.5 * (Re[i] + Re[(i % 3) * 3 + i / 3]);
+        for (i = 0; i < 9; ++i) B[i] = (ccik_real)0.5 * (Re[i] + Re[(i % 3) * 3 + i / 3]);
         B[0] -= c; B[4] -= c; B[8] -= c;
         if (B[4] > B[0]) k = 1;
         if (B[8] > B[k * 4]) k = 2;
-        d = B[k * 4] * (1.0 - c);
-        d = sqrt(d > 1e-300 ? d : 1e-300);
+        d = B[k * 4] * ((ccik_real)1.0 - c);
+        d = ik_sqrt(d > (ccik_real)1e-300 ? d : (ccik_real)1e-300);
         for (i = 0; i < 3; ++i) a[i] = B[i * 3 + k] / d;
-        if (a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < 0.0)
+        if (a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < (ccik_real)0.0)
             for (i = 0; i < 3; ++i) a[i] = -a[i];
         for (i = 0; i < 3; ++i) phi[i] = theta * a[i];
         return theta;
     }
-    factor = s < 1e-8 ? 1.0 + theta * theta / 6.0 : theta / s;
+    factor = s < (ccik_real)1e-8 ? (ccik_real)1.0 + theta * theta / (ccik_real)6.0 : theta / s;
     for (i = 0; i < 3; ++i) phi[i] = factor * v[i];
     return theta;
 }
 
 /* M = J_l^-1(phi) = I - 1/2 [phi]x + alpha [phi]x^2 */
-static void ik_inv_left_jacobian(const double phi[3], double theta, double M[9]) {
-    double P[9], P2[9], alpha, sn;
+static void ik_inv_left_jacobian(const ccik_real phi[3], ccik_real theta, ccik_real M[9]) {
+    ccik_real P[9], P2[9], alpha, sn;
     int i, j, k;
-    if (theta < 1e-4) {
-        alpha = 1.0 / 12.0 + theta * theta / 720.0;
+    if (theta < (ccik_real)1e-4) {
+        alpha = (ccik_real)1.0 / (ccik_real)12.0 + theta * theta / (ccik_real)720.0;
     } else {
-        sn = sin(theta);
-        alpha = 1.0 / (theta * theta) - (1.0 + cos(theta)) / (2.0 * theta * (sn > 1e-6 ? sn : 1e-6));
+        sn = ik_sin(theta);
+        alpha = (ccik_real)1.0 / (theta * theta) - ((ccik_real)1.0 + ik_cos(theta)) / ((ccik_real)2.0 * theta * (sn > (ccik_real)1e-6 ? sn : (ccik_real)1e-6));
     }
     ik_skew(phi, P);
     for (i = 0; i < 3; ++i)
         for (j = 0; j < 3; ++j) {
-            double s = 0.0;
+            ccik_real s = (ccik_real)0.0;
             for (k = 0; k < 3; ++k) s += P[i * 3 + k] * P[k * 3 + j];
             P2[i * 3 + j] = s;
         }
-    for (i = 0; i < 9; ++i) M[i] = -0.5 * P[i] + alpha * P2[i];
-    M[0] += 1.0; M[4] += 1.0; M[8] += 1.0;
+    for (i = 0; i < 9; ++i) M[i] = -(ccik_real)0.5 * P[i] + alpha * P2[i];
+    M[0] += (ccik_real)1.0; M[4] += (ccik_real)1.0; M[8] += (ccik_real)1.0;
 }
 
 /* Residual r (m rows), its Jacobian Jr (m x n, row-major), and the errors. Returns m. */
-static int ik_residual(const ccik_ik_target *t, int n, const double *T, const double *J,
-                    double *r, double *Jr, double *pe, double *oe) {
-    double ep[3], R[9], M[9], phi[3], theta;
+static int ik_residual(const ccik_ik_target *t, int n, const ccik_real *T, const ccik_real *J,
+                    ccik_real *r, ccik_real *Jr, ccik_real *pe, ccik_real *oe) {
+    ccik_real ep[3], R[9], M[9], phi[3], theta;
     int i, j, k;
     for (i = 0; i < 3; ++i) ep[i] = T[i * 4 + 3] - t->p[i];
-    *pe = hypot(hypot(ep[0], ep[1]), ep[2]); /* no overflow for huge targets */
+    *pe = ik_hypot(ik_hypot(ep[0], ep[1]), ep[2]); /* no overflow for huge targets */
     for (i = 0; i < 3; ++i) r[i] = ep[i];
-    memcpy(Jr, J, sizeof(double) * 3 * (size_t)n);
+    memcpy(Jr, J, sizeof(ccik_real) * 3 * (size_t)n);
     if (t->kind == CCIK_IK_POSITION) {
         *oe = IK_NAN;
         return 3;
@@ -155,10 +168,10 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
     for (i = 0; i < 3; ++i)
         for (j = 0; j < 3; ++j) R[i * 3 + j] = T[i * 4 + j];
     if (t->kind == CCIK_IK_POSE) {
-        double Re[9];
+        ccik_real Re[9];
         for (i = 0; i < 3; ++i)
             for (j = 0; j < 3; ++j) {
-                double s = 0.0;
+                ccik_real s = (ccik_real)0.0;
                 for (k = 0; k < 3; ++k) s += R[i * 3 + k] * t->R[j * 3 + k];
                 Re[i * 3 + j] = s;
             }
@@ -167,7 +180,7 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
         ik_inv_left_jacobian(phi, theta, M);
         *oe = theta;
     } else { /* POINTING */
-        double z[3], cr[3], zz;
+        ccik_real z[3], cr[3], zz;
         for (i = 0; i < 3; ++i) z[i] = R[i * 3 + 2];
         for (i = 0; i < 3; ++i) r[3 + i] = t->weight * (z[i] - t->z[i]);
         ik_skew(z, M);
@@ -176,11 +189,11 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
         cr[1] = z[2] * t->z[0] - z[0] * t->z[2];
         cr[2] = z[0] * t->z[1] - z[1] * t->z[0];
         zz = z[0] * t->z[0] + z[1] * t->z[1] + z[2] * t->z[2];
-        *oe = atan2(sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]), zz);
+        *oe = ik_atan2(ik_sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]), zz);
     }
     for (i = 0; i < 3; ++i)
         for (j = 0; j < n; ++j) {
-            double s = 0.0;
+            ccik_real s = (ccik_real)0.0;
             for (k = 0; k < 3; ++k) s += M[i * 3 + k] * J[(ptrdiff_t)(3 + k) * n + j];
             Jr[(ptrdiff_t)(3 + i) * n + j] = t->weight * s;
         }
@@ -188,18 +201,18 @@ static int ik_residual(const ccik_ik_target *t, int n, const double *T, const do
 }
 
 /* Remove the rounding-level residual of A q = b left by clipping (as qp.repair_equalities). */
-static void ik_repair_equalities(const ccik_ik_problem *pb, double *q) {
+static void ik_repair_equalities(const ccik_ik_problem *pb, ccik_real *q) {
     int k, i, n = pb->n;
     for (k = 0; k < pb->m_eq; ++k) {
-        const double *a = pb->A_eq + (ptrdiff_t)k * n;
-        double res = ik_dot(a, q, n) - pb->b_eq[k], ares = fabs(res), aa = 0.0;
-        if (res == 0.0) continue;
+        const ccik_real *a = pb->A_eq + (ptrdiff_t)k * n;
+        ccik_real res = ik_dot(a, q, n) - pb->b_eq[k], ares = ik_fabs(res), aa = (ccik_real)0.0;
+        if (res == (ccik_real)0.0) continue;
         for (i = 0; i < n; ++i)
-            if (a[i] != 0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) aa += a[i] * a[i];
-        if (aa > 0.0) {
-            double f = res / aa;
+            if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) aa += a[i] * a[i];
+        if (aa > (ccik_real)0.0) {
+            ccik_real f = res / aa;
             for (i = 0; i < n; ++i)
-                if (a[i] != 0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) q[i] -= f * a[i];
+                if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) q[i] -= f * a[i];
         }
     }
 }
@@ -212,54 +225,54 @@ static void ik_repair_equalities(const ccik_ik_problem *pb, double *q) {
  * hi_i and the free variables F solve their reduced system by Woodbury's identity,
  * x_F = (b_F - Jf^T M^-1 Jf b_F) / c with the m x m M = c I + Jf Jf^T (m = 3 or 6 residual rows;
  * one small Cholesky, unrolled for m = 3).  Writes x (n) and u = Jr x (m, in w + 36).  Returns 0
- * if M is not numerically positive definite.  w: scratch of 7n + 48 doubles; idx: n ints. */
-static int ik_reduced_solve(int n, int m, const double *Jr, double c, const double *g, const double *lo,
-                            const double *hi, const int *active, double *x, double *w, int *idx) {
-    double *L = w, *u = w + 36, *y = u + 6, *b = y + 6, *Jf = b + n;
+ * if M is not numerically positive definite.  w: scratch of 7n + 48 ccik_reals; idx: n ints. */
+static int ik_reduced_solve(int n, int m, const ccik_real *Jr, ccik_real c, const ccik_real *g, const ccik_real *lo,
+                            const ccik_real *hi, const int *active, ccik_real *x, ccik_real *w, int *idx) {
+    ccik_real *L = w, *u = w + 36, *y = u + 6, *b = y + 6, *Jf = b + n;
     int i, j, k, nf = 0;
     for (i = 0; i < n; ++i) {
         if (active[i] == CCIK_QP_INACTIVE) {
             idx[nf++] = i;
-            x[i] = 0.0;
+            x[i] = (ccik_real)0.0;
         } else {
             x[i] = active[i] == CCIK_QP_AT_UPPER ? hi[i] : lo[i];
         }
     }
     for (k = 0; k < m; ++k) { /* u = J x (x_F = 0 here, so J_W x_W); Jf = J's free columns */
-        const double *Jk = Jr + (ptrdiff_t)k * n;
-        double s = 0.0;
+        const ccik_real *Jk = Jr + (ptrdiff_t)k * n;
+        ccik_real s = (ccik_real)0.0;
         if (nf < n)
             for (i = 0; i < n; ++i) s += Jk[i] * x[i];
         u[k] = s;
         for (j = 0; j < nf; ++j) Jf[k * nf + j] = Jk[idx[j]];
     }
     for (j = 0; j < nf; ++j) { /* b_F = -g_F - (J^T J)_FW x_W (the c I part has no FW block) */
-        double s = -g[idx[j]];
+        ccik_real s = -g[idx[j]];
         if (nf < n)
             for (k = 0; k < m; ++k) s -= Jf[k * nf + j] * u[k];
         b[j] = s;
     }
     if (m == 3) { /* position targets: the computation below, unrolled */
-        const double *J0 = Jf, *J1 = Jf + nf, *J2 = Jf + 2 * nf;
-        double m00 = c, m10 = 0.0, m20 = 0.0, m11 = c, m21 = 0.0, m22 = c, f0 = 0.0, f1 = 0.0, f2 = 0.0;
-        double e0, e1, e2, l10, l20, l21, y0, y1, y2, inv_c = 1.0 / c;
+        const ccik_real *J0 = Jf, *J1 = Jf + nf, *J2 = Jf + 2 * nf;
+        ccik_real m00 = c, m10 = (ccik_real)0.0, m20 = (ccik_real)0.0, m11 = c, m21 = (ccik_real)0.0, m22 = c, f0 = (ccik_real)0.0, f1 = (ccik_real)0.0, f2 = (ccik_real)0.0;
+        ccik_real e0, e1, e2, l10, l20, l21, y0, y1, y2, inv_c = (ccik_real)1.0 / c;
         for (i = 0; i < nf; ++i) {
             m00 += J0[i] * J0[i]; m10 += J1[i] * J0[i]; m20 += J2[i] * J0[i];
             m11 += J1[i] * J1[i]; m21 += J2[i] * J1[i]; m22 += J2[i] * J2[i];
             f0 += J0[i] * b[i];   f1 += J1[i] * b[i];   f2 += J2[i] * b[i];
         }
         /* M = L D L^T (no square roots); e_k = 1 / D_k */
-        if (!(m00 > 0.0)) return 0;
-        e0 = 1.0 / m00;
+        if (!(m00 > (ccik_real)0.0)) return 0;
+        e0 = (ccik_real)1.0 / m00;
         l10 = m10 * e0;
         l20 = m20 * e0;
         m11 -= l10 * m10;
-        if (!(m11 > 0.0)) return 0;
-        e1 = 1.0 / m11;
+        if (!(m11 > (ccik_real)0.0)) return 0;
+        e1 = (ccik_real)1.0 / m11;
         l21 = (m21 - l20 * m10) * e1;
         m22 -= l20 * m20 + l21 * l21 * m11;
-        if (!(m22 > 0.0)) return 0;
-        e2 = 1.0 / m22;
+        if (!(m22 > (ccik_real)0.0)) return 0;
+        e2 = (ccik_real)1.0 / m22;
         f1 -= l10 * f0;
         f2 -= l20 * f0 + l21 * f1;
         y2 = f2 * e2;
@@ -268,16 +281,16 @@ static int ik_reduced_solve(int n, int m, const double *Jr, double c, const doub
         for (j = 0; j < nf; ++j) x[idx[j]] = (b[j] - J0[j] * y0 - J1[j] * y1 - J2[j] * y2) * inv_c;
     } else {
         for (j = 0; j < m; ++j) { /* M = c I + Jf Jf^T = L L^T (lower, stride 6); y = L^-1 Jf b */
-            double sy = 0.0;
+            ccik_real sy = (ccik_real)0.0;
             for (k = 0; k <= j; ++k) {
-                double s = k == j ? c : 0.0;
+                ccik_real s = k == j ? c : (ccik_real)0.0;
                 for (i = 0; i < nf; ++i) s += Jf[j * nf + i] * Jf[k * nf + i];
                 for (i = 0; i < k; ++i) s -= L[j * 6 + i] * L[k * 6 + i];
                 if (k < j) {
                     L[j * 6 + k] = s / L[k * 6 + k];
                 } else {
-                    if (!(s > 0.0)) return 0;
-                    L[j * 6 + j] = sqrt(s);
+                    if (!(s > (ccik_real)0.0)) return 0;
+                    L[j * 6 + j] = ik_sqrt(s);
                 }
             }
             for (i = 0; i < nf; ++i) sy += Jf[j * nf + i] * b[i];
@@ -285,19 +298,19 @@ static int ik_reduced_solve(int n, int m, const double *Jr, double c, const doub
             y[j] = sy / L[j * 6 + j];
         }
         for (j = m - 1; j >= 0; --j) { /* y = L^-T y = M^-1 Jf b */
-            double s = y[j];
+            ccik_real s = y[j];
             for (k = j + 1; k < m; ++k) s -= L[k * 6 + j] * y[k];
             y[j] = s / L[j * 6 + j];
         }
         for (j = 0; j < nf; ++j) {
-            double s = b[j];
+            ccik_real s = b[j];
             for (k = 0; k < m; ++k) s -= Jf[k * nf + j] * y[k];
             x[idx[j]] = s / c;
         }
     }
     for (k = 0; k < m; ++k) { /* u = J x, for the multipliers (H x + g)_i = (J^T u)_i + c x_i + g_i */
-        const double *Jk = Jr + (ptrdiff_t)k * n;
-        double s = 0.0;
+        const ccik_real *Jk = Jr + (ptrdiff_t)k * n;
+        ccik_real s = (ccik_real)0.0;
         for (i = 0; i < n; ++i) s += Jk[i] * x[i];
         u[k] = s;
     }
@@ -305,10 +318,10 @@ static int ik_reduced_solve(int n, int m, const double *Jr, double c, const doub
 }
 
 /* (H x + g)_i for the x of the last ik_reduced_solve (u = Jr x in w + 36). */
-static double ik_multiplier(int n, int m, const double *Jr, double c, const double *g, const double *x,
-                            const double *w, int i) {
-    const double *u = w + 36;
-    double s = g[i] + c * x[i];
+static ccik_real ik_multiplier(int n, int m, const ccik_real *Jr, ccik_real c, const ccik_real *g, const ccik_real *x,
+                            const ccik_real *w, int i) {
+    const ccik_real *u = w + 36;
+    ccik_real s = g[i] + c * x[i];
     int k;
     for (k = 0; k < m; ++k) s += Jr[k * n + i] * u[k];
     return s;
@@ -327,14 +340,14 @@ static double ik_multiplier(int n, int m, const double *Jr, double c, const doub
  *      wrong, or stop when there is none.  At most IK_PRIMAL_ITER solves.
  * Either way an accepted x satisfies the KKT conditions (to the tolerances of qp.step_qp); the
  * QP is strictly convex, so it is the unique optimum, what ccik_qp_solve returns to rounding.
- * w: scratch of 8n + 48 doubles; idx: n ints. */
-static int ik_direct_step(int n, int m, const double *Jr, double c, const double *g, const double *lo,
-                          const double *hi, int *active, double *x, double *w, int *idx) {
-    double *xc = w + 7 * n + 48;
+ * w: scratch of 8n + 48 ccik_reals; idx: n ints. */
+static int ik_direct_step(int n, int m, const ccik_real *Jr, ccik_real c, const ccik_real *g, const ccik_real *lo,
+                          const ccik_real *hi, int *active, ccik_real *x, ccik_real *w, int *idx) {
+    ccik_real *xc = w + 7 * n + 48;
     int i, t;
-    double tol_d = 0.0;
-    for (i = 0; i < n; ++i) if (fabs(g[i]) > tol_d) tol_d = fabs(g[i]);
-    tol_d = 1e-13 * (1.0 + tol_d); /* the optimality tolerance of qp.step_qp (the numpy path) */
+    ccik_real tol_d = (ccik_real)0.0;
+    for (i = 0; i < n; ++i) if (ik_fabs(g[i]) > tol_d) tol_d = ik_fabs(g[i]);
+    tol_d = (ccik_real)1e-13 * ((ccik_real)1.0 + tol_d); /* the optimality tolerance of qp.step_qp (the numpy path) */
     for (i = 0; i < n; ++i)
         if (lo[i] >= hi[i]) active[i] = CCIK_QP_FIXED;
     for (t = 0; t < IK_DIRECT_TRIES; ++t) {
@@ -345,7 +358,7 @@ static int ik_direct_step(int n, int m, const double *Jr, double c, const double
                 if (!(x[i] >= lo[i] - IK_DIRECT_TOL_PRIMAL)) { active[i] = CCIK_QP_AT_LOWER; changed = 1; }
                 else if (!(x[i] <= hi[i] + IK_DIRECT_TOL_PRIMAL)) { active[i] = CCIK_QP_AT_UPPER; changed = 1; }
             } else if (active[i] != CCIK_QP_FIXED) {
-                double s = ik_multiplier(n, m, Jr, c, g, x, w, i);
+                ccik_real s = ik_multiplier(n, m, Jr, c, g, x, w, i);
                 /* KKT: at a lower bound (H x + g)_i >= 0, at an upper bound <= 0 (to rounding:
                  * a bound that is just active with a zero multiplier must not flip-flop) */
                 if (active[i] == CCIK_QP_AT_LOWER ? !(s >= -tol_d) : !(s <= tol_d)) {
@@ -359,21 +372,21 @@ static int ik_direct_step(int n, int m, const double *Jr, double c, const double
     /* 2. primal active set from x = 0: xc is the current (feasible) point */
     for (i = 0; i < n; ++i) {
         if (active[i] != CCIK_QP_FIXED) active[i] = CCIK_QP_INACTIVE;
-        xc[i] = active[i] == CCIK_QP_FIXED ? lo[i] : 0.0;
+        xc[i] = active[i] == CCIK_QP_FIXED ? lo[i] : (ccik_real)0.0;
     }
     for (t = 0; t < IK_PRIMAL_ITER; ++t) {
-        double alpha = 1.0, worst = tol_d;
+        ccik_real alpha = (ccik_real)1.0, worst = tol_d;
         int block = -1, drop = -1;
         if (!ik_reduced_solve(n, m, Jr, c, g, lo, hi, active, x, w, idx)) return 0;
         for (i = 0; i < n; ++i) { /* ratio test on the free variables */
-            double p;
+            ccik_real p;
             if (active[i] != CCIK_QP_INACTIVE) continue;
             p = x[i] - xc[i];
-            if (p < 0.0 && x[i] < lo[i]) {
-                double a = (lo[i] - xc[i]) / p;
+            if (p < (ccik_real)0.0 && x[i] < lo[i]) {
+                ccik_real a = (lo[i] - xc[i]) / p;
                 if (a < alpha) { alpha = a; block = i; }
-            } else if (p > 0.0 && x[i] > hi[i]) {
-                double a = (hi[i] - xc[i]) / p;
+            } else if (p > (ccik_real)0.0 && x[i] > hi[i]) {
+                ccik_real a = (hi[i] - xc[i]) / p;
                 if (a < alpha) { alpha = a; block = i; }
             }
         }
@@ -385,7 +398,7 @@ static int ik_direct_step(int n, int m, const double *Jr, double c, const double
             continue;
         }
         for (i = 0; i < n; ++i) { /* at the working-set optimum: the most wrong multiplier */
-            double s, v;
+            ccik_real s, v;
             xc[i] = x[i];
             if (active[i] != CCIK_QP_AT_LOWER && active[i] != CCIK_QP_AT_UPPER) continue;
             s = ik_multiplier(n, m, Jr, c, g, x, w, i);
@@ -398,7 +411,7 @@ static int ik_direct_step(int n, int m, const double *Jr, double c, const double
     return 0;
 }
 
-static int ik_finish(ccik_ik_info *info, int status, int it, double pe, double oe, double cost) {
+static int ik_finish(ccik_ik_info *info, int status, int it, ccik_real pe, ccik_real oe, ccik_real cost) {
     if (info) {
         info->status = status;
         info->iterations = it;
@@ -410,11 +423,11 @@ static int ik_finish(ccik_ik_info *info, int status, int it, double pe, double o
 }
 
 static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
-                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork, double rho0) {
+                  const ccik_real *q0, ccik_real *q, ccik_ik_info *info, ccik_real *work, int *iwork, ccik_real rho0) {
     int n, meq, m, mn, i, j, k, it = 0, phase, status = CCIK_IK_MAX_ITER, rc, qmax;
-    double *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw, *dsw;
+    ccik_real *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw, *dsw;
     int *active, *qpiw;
-    double pe, oe, pen, oen, rho, cost, scale, lam, nu, lam_min, lam_max;
+    ccik_real pe, oe, pen, oen, rho, cost, scale, lam, nu, lam_min, lam_max;
     ccik_qp_info qi;
 
     ccik_ik_target checked;
@@ -438,12 +451,12 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
      * reports infeasible limits or bad input). */
     rc = meq == 0 ? CCIK_QP_SOLVED : CCIK_QP_BAD_INPUT;
     for (i = 0; i < n && rc == CCIK_QP_SOLVED; ++i)
-        if (!(q0[i] - q0[i] == 0.0 && pb->lb[i] <= pb->ub[i])) rc = CCIK_QP_BAD_INPUT;
+        if (!(q0[i] - q0[i] == (ccik_real)0.0 && pb->lb[i] <= pb->ub[i])) rc = CCIK_QP_BAD_INPUT;
     if (rc == CCIK_QP_SOLVED) {
-        memcpy(q, q0, sizeof(double) * (size_t)n);
+        memcpy(q, q0, sizeof(ccik_real) * (size_t)n);
     } else {
-        for (i = 0; i < n * n; ++i) H[i] = 0.0;
-        for (i = 0; i < n; ++i) { H[i * n + i] = 1.0; g[i] = -q0[i]; }
+        for (i = 0; i < n * n; ++i) H[i] = (ccik_real)0.0;
+        for (i = 0; i < n; ++i) { H[i * n + i] = (ccik_real)1.0; g[i] = -q0[i]; }
         rc = ccik_qp_solve(n, meq, 0, H, g, pb->lb, pb->ub, pb->A_eq, pb->b_eq, NULL, NULL, NULL, q, &qi, qpw, qpiw,
                            qmax);
     }
@@ -460,28 +473,28 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
     m = ik_residual(t, n, T, J, r, Jr, &pe, &oe);
     mn = m * n;
     rho = rho0;
-    phase = rho > 0.0 ? 0 : 1;
-    if (phase == 1) rho = 0.0;
+    phase = rho > (ccik_real)0.0 ? 0 : 1;
+    if (phase == 1) rho = (ccik_real)0.0;
     for (i = 0; i < n; ++i) dr[i] = q[i] - pb->q_rest[i];
-    cost = 0.5 * ik_dot(r, r, m) + 0.5 * rho * ik_dot(dr, dr, n);
+    cost = (ccik_real)0.5 * ik_dot(r, r, m) + (ccik_real)0.5 * rho * ik_dot(dr, dr, n);
     /* H <- Jr^T Jr (full, symmetric) */
 #define JTJ()                                                              \
     for (i = 0; i < n; ++i)                                                \
         for (j = 0; j <= i; ++j) {                                         \
-            double s_ = 0.0;                                               \
+            ccik_real s_ = (ccik_real)0.0;                                               \
             for (k = 0; k < m; ++k) s_ += Jr[k * n + i] * Jr[k * n + j];   \
             H[i * n + j] = s_;                                             \
             H[j * n + i] = s_;                                             \
         }
-    scale = 0.0; /* max diag(Jr^T Jr) */
+    scale = (ccik_real)0.0; /* max diag(Jr^T Jr) */
     for (i = 0; i < n; ++i) {
-        double s = 0.0;
+        ccik_real s = (ccik_real)0.0;
         for (k = 0; k < m; ++k) s += Jr[k * n + i] * Jr[k * n + i];
         if (s > scale) scale = s;
     }
-    if (scale < 1e-12) scale = 1e-12;
+    if (scale < (ccik_real)1e-12) scale = (ccik_real)1e-12;
     lam = opt->lambda0 * scale;
-    nu = 2.0;
+    nu = (ccik_real)2.0;
     lam_min = IK_LAMBDA_MIN_REL * scale;
     lam_max = IK_LAMBDA_MAX_REL * scale;
     /* First working-set guess of the direct step: the bounds q starts on. */
@@ -489,7 +502,7 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
         active[i] = q[i] <= pb->lb[i] ? CCIK_QP_AT_LOWER : (q[i] >= pb->ub[i] ? CCIK_QP_AT_UPPER : CCIK_QP_INACTIVE);
 
     while (it < opt->max_iter) {
-        double step, pred, Jdq_sq, ratio, cost_new;
+        ccik_real step, pred, Jdq_sq, ratio, cost_new;
         int accepted = 0;
         ++it;
         for (i = 0; i < n; ++i) {
@@ -514,27 +527,27 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
                                   NULL, active, 0);
             if (rc != CCIK_QP_SOLVED) { status = CCIK_IK_QP_FAILED; break; }
         }
-        step = 0.0;
-        for (i = 0; i < n; ++i) if (fabs(dq[i]) > step) step = fabs(dq[i]);
+        step = (ccik_real)0.0;
+        for (i = 0; i < n; ++i) if (ik_fabs(dq[i]) > step) step = ik_fabs(dq[i]);
         if (step <= (phase == 0 ? opt->posture_tol : opt->step_tol) || (phase == 0 && it > opt->posture_max_iter)) {
             if (phase == 0) {
                 phase = 1;
-                rho = 0.0;
-                cost = 0.5 * ik_dot(r, r, m);
+                rho = (ccik_real)0.0;
+                cost = (ccik_real)0.5 * ik_dot(r, r, m);
                 continue;
             }
             status = CCIK_IK_STALLED;
             break;
         }
-        Jdq_sq = 0.0;
+        Jdq_sq = (ccik_real)0.0;
         for (k = 0; k < m; ++k) {
-            double s = 0.0;
+            ccik_real s = (ccik_real)0.0;
             for (i = 0; i < n; ++i) s += Jr[k * n + i] * dq[i];
             Jdq_sq += s * s;
         }
-        pred = -(ik_dot(g, dq, n) + 0.5 * Jdq_sq + 0.5 * rho * ik_dot(dq, dq, n));
+        pred = -(ik_dot(g, dq, n) + (ccik_real)0.5 * Jdq_sq + (ccik_real)0.5 * rho * ik_dot(dq, dq, n));
         for (i = 0; i < n; ++i) {
-            double v = q[i] + dq[i];
+            ccik_real v = q[i] + dq[i];
             v = v > pb->lb[i] ? v : pb->lb[i];
             qn[i] = v < pb->ub[i] ? v : pb->ub[i];
         }
@@ -542,23 +555,23 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
         if (pb->fkj(qn, pb->geometry, Tn, Jn) == 0) {
             ik_residual(t, n, Tn, Jn, rn, Jrn, &pen, &oen);
             for (i = 0; i < n; ++i) drn[i] = qn[i] - pb->q_rest[i];
-            cost_new = 0.5 * ik_dot(rn, rn, m) + 0.5 * rho * ik_dot(drn, drn, n);
-            if (pred > 0.0) {
+            cost_new = (ccik_real)0.5 * ik_dot(rn, rn, m) + (ccik_real)0.5 * rho * ik_dot(drn, drn, n);
+            if (pred > (ccik_real)0.0) {
                 ratio = (cost - cost_new) / pred;
                 if (ratio > IK_ACCEPT_RATIO) {
-                    double f = 2.0 * ratio - 1.0;
+                    ccik_real f = (ccik_real)2.0 * ratio - (ccik_real)1.0;
                     accepted = 1;
-                    memcpy(q, qn, sizeof(double) * (size_t)n);
-                    memcpy(r, rn, sizeof(double) * (size_t)m);
-                    memcpy(Jr, Jrn, sizeof(double) * (size_t)mn);
-                    memcpy(dr, drn, sizeof(double) * (size_t)n);
+                    memcpy(q, qn, sizeof(ccik_real) * (size_t)n);
+                    memcpy(r, rn, sizeof(ccik_real) * (size_t)m);
+                    memcpy(Jr, Jrn, sizeof(ccik_real) * (size_t)mn);
+                    memcpy(dr, drn, sizeof(ccik_real) * (size_t)n);
                     pe = pen;
                     oe = oen;
                     cost = cost_new;
-                    f = 1.0 - f * f * f;
+                    f = (ccik_real)1.0 - f * f * f;
                     lam *= f > IK_LAMBDA_DOWN ? f : IK_LAMBDA_DOWN;
                     if (lam < lam_min) lam = lam_min;
-                    nu = 2.0;
+                    nu = (ccik_real)2.0;
                     if (phase == 1 && pe <= opt->polish_tol * opt->tol_position &&
                         !(oe > opt->polish_tol * opt->tol_orientation)) {
                         status = CCIK_IK_CONVERGED;
@@ -569,13 +582,13 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
         }
         if (!accepted) {
             lam *= nu;
-            nu *= 2.0;
+            nu *= (ccik_real)2.0;
             if (lam > lam_max) { status = CCIK_IK_STALLED; break; }
         }
     }
 #undef JTJ
     if (pe <= opt->tol_position && !(oe > opt->tol_orientation)) status = CCIK_IK_CONVERGED;
-    return ik_finish(info, status, it, pe, oe, 0.5 * ik_dot(r, r, m));
+    return ik_finish(info, status, it, pe, oe, (ccik_real)0.5 * ik_dot(r, r, m));
 }
 
 /* Lexicographic: the posture term may only choose among solutions of the task.  A run with the
@@ -584,23 +597,23 @@ static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik
  * start that the task-only solver brings to the target also succeeds with the posture term,
  * and the extra run costs only on failing starts. */
 int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
-                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork) {
+                  const ccik_real *q0, ccik_real *q, ccik_ik_info *info, ccik_real *work, int *iwork) {
     ccik_ik_info first, second;
-    double *saved;
+    ccik_real *saved;
     int n, status;
-    status = ik_run(pb, t, opt, q0, q, &first, work, iwork, opt ? opt->posture_weight : 0.0);
+    status = ik_run(pb, t, opt, q0, q, &first, work, iwork, opt ? opt->posture_weight : (ccik_real)0.0);
     if (!(status == CCIK_IK_MAX_ITER || status == CCIK_IK_STALLED || status == CCIK_IK_QP_FAILED) ||
-        !(opt->posture_weight > 0.0)) {
+        !(opt->posture_weight > (ccik_real)0.0)) {
         if (info) *info = first;
         return status;
     }
     n = pb->n;
     saved = work + CCIK_IK_WORK_SIZE(n, pb->m_eq) - (size_t)n; /* beyond ik_run's scratch */
-    memcpy(saved, q, sizeof(double) * (size_t)n);
-    status = ik_run(pb, t, opt, q0, q, &second, work, iwork, 0.0);
+    memcpy(saved, q, sizeof(ccik_real) * (size_t)n);
+    status = ik_run(pb, t, opt, q0, q, &second, work, iwork, (ccik_real)0.0);
     second.iterations += first.iterations;
     if (status != CCIK_IK_CONVERGED && !(second.cost < first.cost)) {
-        memcpy(q, saved, sizeof(double) * (size_t)n);
+        memcpy(q, saved, sizeof(ccik_real) * (size_t)n);
         first.iterations = second.iterations;
         second = first;
     }

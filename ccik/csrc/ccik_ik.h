@@ -23,7 +23,7 @@
  *   POINTING  r = (p - p*, w (z - z*)), z = R[:, 2]        (6 rows, rank 5)
  *
  * MEMORY.  No allocation and no global mutable state: all scratch lives in the caller's
- * `work` (ccik_ik_work_size(n, m_eq) doubles, or CCIK_IK_WORK_SIZE for static arrays) and
+ * `work` (ccik_ik_work_size(n, m_eq) ccik_reals, or CCIK_IK_WORK_SIZE for static arrays) and
  * `iwork` (CCIK_IK_IWORK_SIZE ints).  Concurrent calls with separate workspaces are safe.
  *
  * BOUNDS ON WORK.  At most opt->max_iter iterations (2 max_iter when the task-only run follows), each one FK + Jacobian evaluation and one
@@ -54,7 +54,7 @@ extern "C" {
  * Returns 0 on success, nonzero where the model is not defined or not finite (for example the
  * Jones model's singular straight configuration).  This is the signature of ccik_fk_jacobian in
  * ccik's compiled kernels (ccik/compiled.py). */
-typedef int (*ccik_fkj_fn)(const double *q, const double *geometry, double *T, double *J);
+typedef int (*ccik_fkj_fn)(const ccik_real *q, const ccik_real *geometry, ccik_real *T, ccik_real *J);
 
 enum ccik_ik_kind { CCIK_IK_POSITION = 0, CCIK_IK_POSE = 1, CCIK_IK_POINTING = 2 };
 
@@ -75,40 +75,40 @@ enum ccik_ik_status {
 typedef struct {
     int n;                   /* actuators */
     int m_eq;                /* rows of A_eq (0: none) */
-    const double *lb, *ub;   /* n: limits [m] (length limits intersected with pressure limits) */
-    const double *A_eq;      /* m_eq x n row-major (NULL if m_eq == 0) */
-    const double *b_eq;      /* m_eq */
-    const double *q_rest;    /* n: posture the redundancy resolution pulls towards [m] */
-    const double *geometry;  /* passed through to fkj */
+    const ccik_real *lb, *ub;   /* n: limits [m] (length limits intersected with pressure limits) */
+    const ccik_real *A_eq;      /* m_eq x n row-major (NULL if m_eq == 0) */
+    const ccik_real *b_eq;      /* m_eq */
+    const ccik_real *q_rest;    /* n: posture the redundancy resolution pulls towards [m] */
+    const ccik_real *geometry;  /* passed through to fkj */
     ccik_fkj_fn fkj;
 } ccik_ik_problem;
 
 typedef struct {
     int kind;                /* ccik_ik_kind */
-    double p[3];             /* target position [m] */
-    double R[9];             /* POSE: target rotation, row-major */
-    double z[3];             /* POINTING: direction of the tip z axis (normalised here) */
-    double weight;           /* orientation weight w [m/rad] */
+    ccik_real p[3];             /* target position [m] */
+    ccik_real R[9];             /* POSE: target rotation, row-major */
+    ccik_real z[3];             /* POINTING: direction of the tip z axis (normalised here) */
+    ccik_real weight;           /* orientation weight w [m/rad] */
 } ccik_ik_target;
 
 typedef struct {
     int max_iter;            /* iterations (default in Python: 100) */
-    double tol_position;     /* m: success threshold (1e-6) */
-    double tol_orientation;  /* rad (1e-6) */
-    double posture_weight;   /* rho (1e-2); 0 disables the posture phase */
-    double step_tol;         /* m: |dq|_inf that ends the polish phase (1e-10) */
-    double posture_tol;      /* m: |dq|_inf that ends the posture phase (1e-8) */
-    double polish_tol;       /* polish also ends when errors <= polish_tol * tol (1e-3) */
-    double lambda0;          /* initial damping relative to max diag(Jr^T Jr) (1e-3) */
+    ccik_real tol_position;     /* m: success threshold (1e-6) */
+    ccik_real tol_orientation;  /* rad (1e-6) */
+    ccik_real posture_weight;   /* rho (1e-2); 0 disables the posture phase */
+    ccik_real step_tol;         /* m: |dq|_inf that ends the polish phase (1e-10) */
+    ccik_real posture_tol;      /* m: |dq|_inf that ends the posture phase (1e-8) */
+    ccik_real polish_tol;       /* polish also ends when errors <= polish_tol * tol (1e-3) */
+    ccik_real lambda0;          /* initial damping relative to max diag(Jr^T Jr) (1e-3) */
     int posture_max_iter;    /* the posture phase ends after at most this many iterations (15) */
 } ccik_ik_options;
 
 typedef struct {
     int status;              /* ccik_ik_status, same as the return value */
     int iterations;          /* LM iterations (QP solves after the projection) */
-    double position_error;   /* m, |p - p*| at q */
-    double orientation_error;/* rad, geodesic (pose) or angle between z axes (pointing); NaN for position */
-    double cost;             /* 1/2 |r|^2 at q */
+    ccik_real position_error;   /* m, |p - p*| at q */
+    ccik_real orientation_error;/* rad, geodesic (pose) or angle between z axes (pointing); NaN for position */
+    ccik_real cost;             /* 1/2 |r|^2 at q */
 } ccik_ik_info;
 
 #define CCIK_IK_WORK_SIZE(n, m_eq) \
@@ -122,7 +122,7 @@ size_t ccik_ik_iwork_size(int n, int m_eq);
 /* One LM run from q0 (n; projected onto the limits first).  Writes q (n, always within the
  * limits: at worst q0's projection) and info (may be NULL).  Returns a ccik_ik_status. */
 int ccik_ik_solve(const ccik_ik_problem *pb, const ccik_ik_target *target, const ccik_ik_options *opt,
-                  const double *q0, double *q, ccik_ik_info *info, double *work, int *iwork);
+                  const ccik_real *q0, ccik_real *q, ccik_ik_info *info, ccik_real *work, int *iwork);
 
 #ifdef __cplusplus
 }

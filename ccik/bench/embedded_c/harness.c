@@ -39,6 +39,9 @@ int main(void)
   rc = BENCH_CALL;
   bench_put_u("stack ", stack_used(sp));
   bench_put_u("rc ", (uint32_t)rc);
+#ifdef BENCH_REPORT
+  BENCH_REPORT
+#endif
   bench_timer_start();
   t0 = bench_timer_ticks();
   __asm volatile("1: subs %0, %0, #1\n bne 1b" : "+r"(n) : : "cc");
