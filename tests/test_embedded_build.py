@@ -256,3 +256,34 @@ def test_float_ik_reaches_position_targets_within_1e4_m(octarm, tmp_path):
         lo, hi = octarm.feasible_length_bounds.T
         assert np.all(q >= lo - 1e-6) and np.all(q <= hi + 1e-6)
         assert np.linalg.norm(model.fk(q, allow_outside_limits=True)[:3, 3] - p) <= 1e-4
+
+
+@pytest.mark.slow
+def test_float_controller_step_stays_within_the_documented_bounds_of_double(octarm, tmp_path):
+    """The README's float accuracy of ccik_controller_step, against the same C step in double
+    (octarm, 60 random in-limit q rounded to float, targets 2 mm away): position steps q_next
+    within 1e-5 m and the tip within 1e-5 m; steps with an orientation reference q_next within
+    2e-3 m, the tip within 1e-4 m."""
+    import numpy as np
+
+    from conftest import random_lengths
+
+    model = ccik.make_model(octarm, "allen")
+    codegen.generate(model, tmp_path, what="fk,jacobian,controller")
+    cd = codegen.load(tmp_path, real="double").controller(0.01)
+    cf = codegen.load(tmp_path, real="float").controller(0.01)
+    rng = np.random.default_rng(1)
+    worst = {"position": [0.0, 0.0], "pose": [0.0, 0.0]}
+    for q in random_lengths(octarm, 60, rng, margin=0.003):
+        q = q.astype(np.float32).astype(float)
+        T = model.fk(q)
+        p = T[:3, 3] + rng.normal(0, 2e-3, 3)
+        for kind, kw in (("position", {}), ("pose", {"orientation": T[:3, :3]})):
+            sd, sf = cd.step(q, p, **kw), cf.step(q, p, **kw)
+            assert sd.status == sf.status == "solved"
+            qd, qf = np.asarray(sd.q_next, float), np.asarray(sf.q_next, float)
+            tip = np.linalg.norm(model.fk(qd, allow_outside_limits=True)[:3, 3]
+                                 - model.fk(qf, allow_outside_limits=True)[:3, 3])
+            worst[kind] = [max(worst[kind][0], np.abs(qd - qf).max()), max(worst[kind][1], tip)]
+    assert worst["position"][0] <= 1e-5 and worst["position"][1] <= 1e-5, worst
+    assert worst["pose"][0] <= 2e-3 and worst["pose"][1] <= 1e-4, worst
