@@ -27,6 +27,10 @@ CSRC = Path(__file__).resolve().parent.parent / "csrc"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 PARTS = ("fk", "jacobian", "ik", "controller")
 STRICT_CFLAGS = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
+# The warnings every generated and copied file (main.c included) is clean under, in both
+# precisions, on gcc and clang: the folder's Makefile and CMake build use them.
+WARN_CFLAGS = ("-std=c99 -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wdouble-promotion "
+               "-Wshadow")
 MANIFEST = folder.MANIFEST
 # Single precision (CCIK_REAL=float) against the double-precision Python model, over random
 # in-limit configurations of the bundled robots: max |ΔT| (m for positions, 1 for rotations) and
@@ -204,9 +208,6 @@ def _example_motion(model: Model) -> tuple[float, np.ndarray]:
 
 
 def _readme_precision(parts, precision: str) -> str:
-    if "ik" in parts:
-        return ("\nThis folder includes the IK, which is double precision only (`ccik_ik.c`); for a\n"
-                "single-precision build generate a folder without it (`--what fk,jacobian,controller --float`).")
     other = "double" if precision == "float" else "float"
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
@@ -239,7 +240,7 @@ configuration, NULL): nothing written. `main.c` tracks a circle about the base a
         p, q0 = example
         start = "NULL" if q0 is None else "q0"
         start_decl = "" if q0 is None else (
-            "\n    /* a bent start: the model is singular when straight */\n    static const double q0[CCIK_NQ] = {"
+            "\n    /* a bent start: the model is singular when straight */\n    static const ccik_real q0[CCIK_NQ] = {"
             + ", ".join(_decimal(v) for v in q0) + "};")
         where = "from the rest lengths" if q0 is None else "from q0"
         out.append(f"""
@@ -249,7 +250,7 @@ One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate
 limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
 
     static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
-    double p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
+    ccik_real p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
     ccik_ik_info info;
     int rc = ccik_ik_solve_position(p, {start}, q, &info, &ws);   /* {where} */
 
@@ -264,6 +265,38 @@ rotation that is not one, a zero direction, non-positive weight or tolerances). 
 within the limits.
 """)
     return "".join(out)
+
+
+EMBEDDED_FIGURES = Path(__file__).resolve().parent / "embedded_figures.json"
+
+
+def _embedded_figures(model: Model) -> str:
+    """The README's measured Cortex-M4F costs: the table `ccik bench embedded` measured for this
+    robot (ccik/codegen/embedded_figures.json, written by `python -m ccik.bench.embedded --write`),
+    when it is the robot and model measured; else how to measure them."""
+    how = ("`ccik bench embedded --robot NAME` (needs arm-none-eabi-gcc and qemu-system-arm; it\n"
+           "links each entry point alone into a bare-metal program and runs it under\n"
+           "`qemu-system-arm -M mps2-an386 -icount shift=0`).")
+    try:
+        data = json.loads(EMBEDDED_FIGURES.read_text())
+        rows = [r for r in data["rows"] if r["robot"] == model.robot.name]
+    except (OSError, ValueError, KeyError, TypeError):
+        rows = []
+    if not rows or model.name != "allen":
+        return f"\nMeasure text size, worst stack and instructions per call of each entry point: {how}\n"
+    flags = " ".join(data.get("flags", []))
+    lines = [f"\n### Measured on an emulated Cortex-M4F (robot {model.robot.name}, model allen)\n",
+             f"arm-none-eabi-gcc `{flags}`,",
+             "each entry point linked alone (`--gc-sections`). Text: the code and constants it adds;",
+             "stack: its worst stack (painted); instructions per call (counts, not cycles: qemu has",
+             "no cycle model; multiply by your core's cycles per instruction). Measured by",
+             how + "\n",
+             "| precision | entry point | text [B] | stack [B] | instructions / call | software double |",
+             "|---|---|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['precision']} | `ccik_{r['entry']}` | {r['text_bytes']} | {r['stack_bytes']} | "
+                     f"{r['instructions']:.0f} | {'yes' if r['soft_double'] else 'no'} |")
+    return "\n".join(lines) + "\n"
 
 
 def _decimal(v: float) -> str:
@@ -305,6 +338,42 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
     return np.array([float(_decimal(v)) for v in model.fk(bent, allow_outside_limits=True)[:3, 3]]), bent
 
 
+PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
+_C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
+    volatile while""".split())
+
+
+def check_prefix(prefix) -> str:
+    """prefix as given, or ValueError: a C identifier of letters, digits and single inner
+    underscores (no leading/trailing/double underscore: those names are reserved), at most 24
+    characters, not a C keyword."""
+    if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
+            or prefix in _C_KEYWORDS:
+        raise ValueError(f"prefix must be a C identifier (a letter, then letters, digits and single inner "
+                         f"underscores; at most 24 characters; not a C keyword), got {prefix!r}")
+    return prefix
+
+
+def apply_prefix(files: dict[str, bytes], prefix: str) -> dict[str, bytes]:
+    """The folder's files with every exported name carrying `prefix`: identifiers and file names
+    `ccik_*` → `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*`, `ccik.h` → `<prefix>.h`, `libccik.a` →
+    `lib<prefix>.a`. The one place the prefix is applied (the sources in ccik/csrc keep `ccik_`,
+    which the Python extensions compile); the manifest's name stays ccik_codegen.json."""
+    if prefix == "ccik":
+        return dict(files)
+    upper = prefix.upper()
+    rules = [(re.compile(r"\bccik_(?!codegen\.json)"), prefix + "_"), (re.compile(r"\bCCIK_"), upper + "_"),
+             (re.compile(r"\bccik\.h\b"), prefix + ".h"), (re.compile(r"\blibccik\.a\b"), f"lib{prefix}.a")]
+
+    def rename(text: str) -> str:
+        for pattern, repl in rules:
+            text = pattern.sub(repl, text)
+        return text
+
+    return {rename(name): rename(data.decode()).encode() for name, data in files.items()}
+
+
 def _render(name: str, **values) -> str:
     text = (TEMPLATES / name).read_text()
     for key, value in values.items():
@@ -316,12 +385,15 @@ def _render(name: str, **values) -> str:
 
 
 def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
-             force: bool = False) -> Generated:
+             force: bool = False, prefix: str = "ccik") -> Generated:
     """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
 
     what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
     sequence); fk and jacobian are always included. precision: "double" or "float" (the
     default of CCIK_REAL in the generated header; the sources build in either).
+    prefix: the C identifier every exported function, type, macro and file carries
+    (`<prefix>_fk`, `<prefix>_real`, `<PREFIX>_NQ`, `<prefix>.h`), so that several folders link
+    into one program.
     force: write even into a folder that holds files ccik did not write (see
     `ccik.codegen.folder`: by default only a missing or empty folder, or one ccik generated
     before, is written; its stale ccik files and build products are removed). Nothing is
@@ -332,14 +404,13 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     parts = _parse_what(what)
+    check_prefix(prefix)
     missing = [p for p in ("ik", "controller") if p in parts and not (CSRC / f"ccik_{'ik' if p == 'ik' else 'controller'}.c").exists()]
     if missing:
         raise ValueError(f"part(s) {', '.join(missing)} are not available in this version of ccik")
     if "controller" in parts and not data_affine(model):
         raise ValueError("the C controller step needs affine actuator maps (or none); "
                          f"robot '{model.robot.name}' has a nonlinear one")
-    if "ik" in parts and precision == "float":
-        raise ValueError("the C IK (ccik_ik.c) is double precision only; generate it without --float")
     out = folder.check_out_dir(out_dir)
     folder.plan(out, {}, (), force=force)  # refuse a foreign folder before the slow part
     files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
@@ -396,8 +467,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     header = _render(
         "ccik.h.in", **common, TABLE=_table(model, data), REAL_BLOCK=real_block,
         REAL_DEFAULT="float" if precision == "float" else "double",
-        PRECISION_NOTE=(" * The IK (ccik_ik.c) is double only: this folder builds in double." if "ik" in parts else
-                        " * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double."),
+        PRECISION_NOTE=(" * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double; the\n"
+                        " * IK and the controller step in float: see README.md, Accuracy."),
         BOUNDS=_bounds_text(model, parts, len(data["sum_rhs"])),
         PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
         INEXTENSIBLE=len(data["sum_rhs"]),
@@ -422,39 +493,45 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         copies += ["ccik_rr.h", "ccik_rr.c", "ccik_controller.h", "ccik_controller.c"]
     for name in copies:
         files[name] = (CSRC / name).read_bytes()
-        if name.endswith(".c") and name != "ccik_rr.c":  # ccik_rr.c is #included by ccik_controller.c
+        if name.endswith(".c"):
             sources.append(name)
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
     speed, q_start = _example_motion(model)
     has_p = robot.has_pressure
     if has_p.all():
-        report = 'printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa\\n", worst, p_min, p_max);'
+        report = ('printf(" m; pressures in [");\n  print_sci(p_min, 4);\n  printf(", ");\n  print_sci(p_max, 4);\n'
+                  '  printf("] Pa\\n");')
     elif has_p.any():
-        report = ('printf("max tip error after 1 s: %.3e m; pressures in [%.4g, %.4g] Pa (pressure actuators '
-                  'only; the others are tendons)\\n", worst, p_min, p_max);')
+        report = ('printf(" m; pressures in [");\n  print_sci(p_min, 4);\n  printf(", ");\n  print_sci(p_max, 4);\n'
+                  '  printf("] Pa (pressure actuators only; the others are tendons)\\n");')
     else:  # tendons only: the pressure outputs are placeholders, not pressures
-        report = ('printf("max tip error after 1 s: %.3e m (tendon-driven: no pressure actuators)\\n", worst);\n'
-                  '  (void)p_min;\n  (void)p_max;')
+        report = 'printf(" m (tendon-driven: no pressure actuators)\\n");\n  (void)p_min;\n  (void)p_max;'
     mask = "{" + ", ".join("1" if h else "0" for h in has_p) + "}"
-    files["main.c"] = _render(example, **common, EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
+    files["main.c"] = _render(example, **common, HELPERS=(TEMPLATES / "main_helpers.c.in").read_text(),
+                              EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
                               PRESSURE_ACTUATOR=mask,
                               EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
     files["Makefile"] = _render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
-                                HEADERS=" ".join(headers)).encode()
+                                HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode()
+    files["CMakeLists.txt"] = _render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
+                                      PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
     files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
-                                 PRECISION_BUILD=_readme_precision(parts, precision),
+                                 PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
+                                 EMBEDDED_FIGURES=_embedded_figures(model),
                                  PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
                                  ).encode()
+    files = apply_prefix(files, prefix)
+    sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
     manifest = {
-        "generator": "ccik.codegen", "robot": robot.name, "model": model.name, "options": model.options,
+        "generator": "ccik.codegen", "prefix": prefix, "robot": robot.name, "model": model.name, "options": model.options,
         "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
         "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
         "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
         "files": {name: folder.sha256(data) for name, data in files.items()},
     }
     files[MANIFEST] = json.dumps(manifest, indent=2).encode()
-    stale, products = folder.plan(out, files, sources, force=force)
+    stale, products = folder.plan(out, files, sources, force=force, prefix=prefix)
     removed = folder.write(out, files, stale, products)
     return Generated(out, tuple(sources), parts, precision, n, tuple(files), tuple(removed))

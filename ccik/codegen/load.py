@@ -28,6 +28,18 @@ def load(folder, real: str | None = None, extra_flags=()) -> "GeneratedLibrary":
     return GeneratedLibrary(folder, real=real, extra_flags=extra_flags)
 
 
+class _Prefixed:
+    """A library of a prefixed folder, its `<prefix>_name` functions reached as `ccik_name`."""
+
+    def __init__(self, lib, prefix: str):
+        self._lib, self._prefix = lib, prefix
+
+    def __getattr__(self, name):
+        if name.startswith("ccik_"):
+            name = self._prefix + name[4:]
+        return getattr(self._lib, name)
+
+
 class GeneratedLibrary:
     """ctypes bindings of one generated folder. Threads may share it: each call holds the
     object's lock around its buffers (the C call itself releases the GIL)."""
@@ -43,12 +55,10 @@ class GeneratedLibrary:
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
         self.dtype = np.float32 if self.precision == "float" else np.float64
         self.what = tuple(self.manifest["what"])
-        if self.precision == "float" and "ik" in self.what:
-            raise ValueError(f"{self.folder} includes the IK, which is double precision only: build it in "
-                             "double, or generate a folder without ik for single precision")
         self.n_actuators = n = int(self.manifest["n_actuators"])
         self.path = build(self.folder, "shared", extra_flags=extra_flags, real=self.precision)
-        self.lib = lib = ctypes.CDLL(str(self.path))
+        lib = ctypes.CDLL(str(self.path))
+        self.lib = lib = lib if self.manifest.get("prefix", "ccik") == "ccik" else _Prefixed(lib, self.manifest["prefix"])
         self._ctype = ctypes.c_float if self.precision == "float" else ctypes.c_double
         for name in ("ccik_fk", "ccik_jacobian"):
             getattr(lib, name).argtypes = [_VP, _VP]
@@ -275,7 +285,8 @@ class CIK:
         if "ik" not in glib.what:
             raise ValueError(f"{glib.folder} was generated without the IK (--what ...,ik)")
         if glib.precision != "double":
-            raise ValueError("the generated IK is double precision only")
+            raise ValueError("the Python binding of the generated IK is double precision only (the C builds in "
+                             "float: call it from C, or load the folder with real='double')")
         lib, n = glib.lib, glib.n_actuators
         self.n = n
         lib.ccik_ik_workspace_sizeof.restype = ctypes.c_size_t
