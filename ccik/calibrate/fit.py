@@ -145,7 +145,15 @@ def _calibrate(
 
     if parameters is None and data.tip_poses is not None:
         parameters = DEFAULT_PARAMETERS + ("marker_rotation",)  # the marker body's orientation too
-    layout = layout_for(robot, data.input_kind, parameters, model=model)  # per-muscle maps where selected
+    declared_g = data.gravity_direction if model == "cosserat" else None
+    if declared_g is not None:  # gravity known in the measurement frame: the rod's nominal, not fitted
+        given = model_options.get("gravity_direction")
+        if given is not None and not np.allclose(np.asarray(given, float) / np.linalg.norm(given), declared_g, atol=1e-9):
+            raise ValueError(f"gravity_direction: the option {tuple(given)} differs from the measurements' "
+                             f"declared {declared_g}: give one")
+        model_options = {**model_options, "gravity_direction": declared_g}
+    layout = layout_for(robot, data.input_kind, parameters, model=model,
+                        gravity_declared=declared_g is not None)  # per-muscle maps where selected
     selected = layout.select(parameters)
     # Length data of an inextensible section fix its L0 (l1 + l2 + l3 = 3·L0 on every row): a
     # free rest_length there is set from the sums, not fitted; off-sum rows are refused.
@@ -544,7 +552,7 @@ def _poorly_determined(cov, kept, layout, threshold, report, say) -> int | None:
     if cov is None:
         return None
     rel = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    poor = [int(kept[k]) for k in np.flatnonzero(rel > threshold)]
+    poor = [int(kept[k]) for k in np.flatnonzero(rel > layout.fix_thresholds(kept, threshold))]
     if not poor:
         return None
     worst = layout.priority(poor)[-1]

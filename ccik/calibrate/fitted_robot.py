@@ -13,7 +13,8 @@ from .parameters import ParameterLayout
 
 
 def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Robot:
-    """`robot` with the section and actuator parameters of θ [SI].
+    """`robot` with the section and actuator parameters of θ [SI], and for a rod layout
+    (model "cosserat") each section's fitted bending_stiffness and linear_weight.
 
     Length limits that were the image of the pressure limits under the nominal map become the
     image under the fitted map; others are kept, widened if needed to contain the fitted L0.
@@ -21,7 +22,7 @@ def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Ro
     value = dict(zip(layout.names, theta))
     sections = []
     for i, s in enumerate(robot.sections):
-        L0 = float(value[f"rest_length[{i}]"])
+        L0 = L0_fit = float(value[f"rest_length[{i}]"])
         maps = s.actuators
         if maps is not None and layout.inputs == "pressures":
             values = [_fitted_values(a, value, i, 3 * i + k) for k, a in enumerate(maps)]
@@ -35,9 +36,14 @@ def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Ro
                     limits[k] = L0 + new.extension(np.array(new.pressure_limits))
         limits[:, 0] = np.minimum(limits[:, 0], L0)
         limits[:, 1] = np.maximum(limits[:, 1], L0)
+        mechanics = {}
+        if layout.model == "cosserat":
+            # w is per rest length: a rest length moved by the limits' gauge keeps the section's weight
+            mechanics = dict(bending_stiffness=float(value[f"bending_stiffness[{i}]"]),
+                             linear_weight=float(value[f"linear_weight[{i}]"]) * L0_fit / L0)
         sections.append(dataclasses.replace(
             s, rest_length=L0, radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"]),
-            actuator=maps, length_limits=tuple(map(tuple, limits)),
+            actuator=maps, length_limits=tuple(map(tuple, limits)), **mechanics,
         ))
     return Robot(sections=sections, name=robot.name, description=robot.description,
                  pressure_unit=robot.pressure_unit, source=robot.source)

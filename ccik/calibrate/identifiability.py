@@ -29,9 +29,13 @@ class Identifiability:
     unidentifiable: list[str] = field(default_factory=list)
     confounded_with: dict[str, list[str]] = field(default_factory=dict)
     poorly_determined: dict[str, float] = field(default_factory=dict)  # name → standard error / scale
+    notes: list[str] = field(default_factory=list)  # what the model's structure leaves unidentifiable
 
     @property
     def message(self) -> str:
+        return self._message() + "".join(f" {n}" for n in self.notes)
+
+    def _message(self) -> str:
         if not self.unidentifiable:
             return (f"all {self.n_selected} selected parameters are identifiable "
                     f"(rank {self.rank}, condition number {self.condition_number:.3g})")
@@ -87,8 +91,30 @@ def analyse(J: np.ndarray, selected, layout: ParameterLayout,
         condition_number=_condition(J[:, kept]), condition_number_selected=_condition(J[:, selected]),
         unidentifiable=[layout.names[i] for i in sorted(dropped)],
         confounded_with=confounded,
+        notes=_rod_notes(layout, selected, [layout.names[i] for i in sorted(dropped)]),
     )
     return np.array(kept, dtype=int), report
+
+
+def _rod_notes(layout: ParameterLayout, selected, fixed: list[str]) -> list[str]:
+    """The rod model's structural non-identifiability, by name: under self-weight alone (no tip
+    force fitted) its shape depends on the weights w and the stiffnesses EI only through their
+    ratios, and its weight per section is w·L0 while the lengths fix only L0 − gain·p_ref."""
+    if layout.model != "cosserat":
+        return []
+    groups = {layout.parameters[i].group for i in selected}
+    if "tip_force" in groups or not {"bending_stiffness", "linear_weight"} <= groups:
+        return []
+    weights = [n for n in fixed if n.startswith("linear_weight[")]
+    refs = [n for n in fixed if n.startswith(("reference_pressure[", "muscle_reference_pressure["))]
+    note = ("Under self-weight alone only the ratios of weight to bending stiffness (w/EI per section, "
+            "w·L0 the section's weight) are identifiable: scaling every linear_weight and bending_stiffness "
+            "together changes nothing, so the fitted values are meaningful only as ratios"
+            + (f"; {', '.join(weights)} fixed at the nominal value as that scale" if weights else "") + ".")
+    if refs:
+        note += (f" {', '.join(refs)} fixed: with rest_length they set the lengths only through L0 − gain·p_ref, "
+                 "and the weight through w·L0, which linear_weight carries.")
+    return [note]
 
 
 def _condition(A: np.ndarray) -> float:

@@ -247,6 +247,14 @@ def _rod_options(model_options: dict, layout: ParameterLayout) -> tuple:
     return int(nodes), tuple(float(v) for v in g0 / np.linalg.norm(g0))
 
 
+def rod_gravity(layout: ParameterLayout, theta, model_options: dict) -> np.ndarray:
+    """The rod calibration's gravity direction in the measurement frame (unit 3-vector) at θ."""
+    _, g0 = _rod_options(model_options, layout)
+    e1, e2 = _tangent_basis(g0)
+    g = np.asarray(g0) + theta[layout.index("gravity_direction[a]")] * e1 + theta[layout.index("gravity_direction[b]")] * e2
+    return g / np.linalg.norm(g)
+
+
 def _tangent_basis(g0) -> tuple[np.ndarray, np.ndarray]:
     g0 = np.asarray(g0, dtype=float)
     helper = np.eye(3)[int(np.argmin(np.abs(g0)))]

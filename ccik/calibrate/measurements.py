@@ -8,11 +8,13 @@ robot files declare units:
 
 or, as in robot files, declared once in comment lines (``# length_unit = "mm"``,
 ``# pressure_unit = "psi"``) above a header of bare names. A column without a unit either way is
-an error.
+an error. A comment line ``# gravity_direction = 0 0 -1`` declares the direction of gravity in
+the measurement frame (exactly three numbers, any length, alone on the line; the rod model then
+does not fit it; a comment line with other text after them is only a comment).
 Input columns are ``p1..pn`` (pressures) or ``l1..ln`` (actuator lengths), section by section;
 the measured marker position is ``x, y, z``. Units: the length and pressure units of robot files
 (m, cm, mm, in; Pa, kPa, MPa, bar, psi). NumPy ``.npz``: arrays ``pressures`` [Pa] or ``lengths``
-[m], and ``tip_positions`` [m] (N, 3) or ``tip_poses`` (N, 4, 4), in SI.
+[m], and ``tip_positions`` [m] (N, 3) or ``tip_poses`` (N, 4, 4), in SI, and optionally ``gravity_direction`` (3,).
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ from ..units import LENGTH_UNITS, PRESSURE_UNITS
 
 _HEADER = re.compile(r"^\s*([A-Za-z_]+?)_?(\d*)\s*(?:[\[(]\s*([^\])]*?)\s*[\])])?\s*$")
 _DECLARED = re.compile(r"^\s*#?\s*(length_unit|pressure_unit)\s*[=:]\s*[\"']?([A-Za-z]+)[\"']?\s*$")
+# exactly three numbers after '=' (bracketed or not): other text mentioning gravity is a comment
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_GRAVITY = re.compile(rf"^\s*#\s*gravity_direction\s*=\s*\[?\s*({_NUM})\s*[,\s]\s*({_NUM})\s*[,\s]\s*({_NUM})\s*\]?\s*$")
 
 
 @dataclass(frozen=True)
@@ -38,7 +43,9 @@ class Measurements:
 
     pressures: (N, n) [Pa] or lengths: (N, n) [m] (exactly one); tip_positions: (N, 3) [m] or
     tip_poses: (N, 4, 4), the marker frame (taken parallel to the tip frame): its translation is the
-    measured marker position and its rotation enters the fit too.
+    measured marker position and its rotation enters the fit too. gravity_direction: the direction
+    of gravity in the measurement frame (3 numbers, normalised here), when the measurement system
+    knows it (a levelled tracker); None: unknown, and the rod model fits it.
     """
 
     pressures: np.ndarray | None = None
@@ -46,8 +53,11 @@ class Measurements:
     tip_positions: np.ndarray | None = None
     tip_poses: np.ndarray | None = None
     source: str = "<code>"
+    gravity_direction: tuple | None = None
 
     def __post_init__(self):
+        if self.gravity_direction is not None:
+            object.__setattr__(self, "gravity_direction", _direction(self.gravity_direction))
         if (self.pressures is None) == (self.lengths is None):
             raise ValueError("Measurements: give exactly one of pressures (N, n) [Pa] or lengths (N, n) [m]")
         if (self.tip_positions is None) == (self.tip_poses is None):
@@ -144,7 +154,7 @@ class Measurements:
             kw["tip_poses"] = self.tip_poses[rows]
         else:
             kw["tip_positions"] = self.tip_positions[rows]
-        return Measurements(**kw, source=self.source)
+        return Measurements(**kw, source=self.source, gravity_direction=self.gravity_direction)
 
     def check_for(self, robot: Robot) -> None:
         """ValueError if the inputs do not fit `robot` (column count, sign, actuator models)."""
@@ -193,6 +203,20 @@ def _array(name, value, ndim) -> np.ndarray:
     return a
 
 
+def _direction(value, where: str = "Measurements: gravity_direction") -> tuple:
+    """A unit 3-vector from 3 finite numbers, not all zero, or ValueError naming `where`."""
+    try:
+        g = np.array(real_array(value, where), dtype=float).ravel()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: expected 3 numbers, got {value!r} ({exc})") from None
+    if g.shape != (3,) or not np.isfinite(g).all():
+        raise ValueError(f"{where}: expected 3 finite numbers, got {value!r}")
+    norm = float(np.linalg.norm(g))
+    if norm < 1e-12:
+        raise ValueError(f"{where}: the direction {g.tolist()} has zero length")
+    return tuple(float(v) for v in g / norm)
+
+
 def load_measurements(path: str | Path) -> Measurements:
     """Read a CSV (header with units, see the module docstring) or NumPy .npz file."""
     path = Path(path)
@@ -210,7 +234,7 @@ def _load_npz(path: Path) -> Measurements:
         data = np.load(path, allow_pickle=False)
     except Exception as exc:  # a corrupt archive raises several different errors
         raise ValueError(f"{path}: not a readable .npz file ({exc})") from None
-    known = {"pressures", "lengths", "tip_positions", "tip_poses"}
+    known = {"pressures", "lengths", "tip_positions", "tip_poses", "gravity_direction"}
     unknown = set(data.files) - known
     if unknown:
         raise ValueError(f"{path}: unknown array(s) {', '.join(sorted(unknown))} (known: {', '.join(sorted(known))})")
@@ -226,10 +250,16 @@ def _load_csv(path: Path) -> Measurements:
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"cannot read measurements file {path}: {exc}") from None
     declared = {}
-    for ln in text.splitlines():
+    gravity = None
+    for k, ln in enumerate(text.splitlines()):
         m = _DECLARED.match(ln)
         if m:
             declared[m.group(1)] = m.group(2)
+        g = _GRAVITY.match(ln)
+        if g:
+            if gravity is not None:
+                raise ValueError(f"{path}: line {k + 1}: gravity_direction is declared twice")
+            gravity = _direction([float(v) for v in g.groups()], f"{path}: line {k + 1}: gravity_direction")
     lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
              if ln.strip() and not ln.lstrip().startswith("#") and not _DECLARED.match(ln)]
     if not lines:
@@ -290,7 +320,7 @@ def _load_csv(path: Path) -> Measurements:
         raise ValueError(f"{path}: line {lines[1 + bad[0]][0]} has a NaN or infinite value: remove or fix that sample")
     inputs = np.column_stack([data[:, columns[kind][k][0]] * columns[kind][k][1] for k in indices])
     tips = np.column_stack([data[:, columns["tip"][k][0]] * columns["tip"][k][1] for k in range(3)])
-    return Measurements(**{kind: inputs, "tip_positions": tips}, source=str(path))
+    return Measurements(**{kind: inputs, "tip_positions": tips}, source=str(path), gravity_direction=gravity)
 
 
 def write_measurements_csv(path: str | Path, data: Measurements, pressure_unit: str = "Pa",
@@ -304,7 +334,10 @@ def write_measurements_csv(path: str | Path, data: Measurements, pressure_unit: 
         f_in, head = LENGTH_UNITS[length_unit], [f"l{k + 1} [{length_unit}]" for k in range(n)]
     f_tip = LENGTH_UNITS[length_unit]
     head += [f"{a} [{length_unit}]" for a in "xyz"]
-    out = [f"# {ln}" for ln in comment.splitlines()] + [", ".join(head)]
+    out = [f"# {ln}" for ln in comment.splitlines()]
+    if data.gravity_direction is not None:
+        out.append("# gravity_direction = " + " ".join(f"{v:.17g}" for v in data.gravity_direction))
+    out.append(", ".join(head))
     for u, y in zip(data.inputs / f_in, data.tip_positions / f_tip):
         out.append(", ".join(f"{v:.17g}" for v in np.concatenate([u, y])))
     path.write_text("\n".join(out) + "\n")

@@ -67,6 +67,13 @@ ROD_DEFAULT = ("bending_stiffness", "linear_weight", "torsional_stiffness", "gra
 ROD_MODEL = "cosserat"
 ROD_GUESS_WEIGHT = 10.0  # [N/m]: the rod model's nominal weight per rest length without a file value
 ROD_GUESS_SAG_DIVISOR = 0.8  # EI = w·L³/0.8: wL⁴/(8·EI) = 10 % of L
+# The rod's nominal mechanics are an uninformed guess (the sag rule above, when the robot file
+# has no values), not a measured value: a section's EI or w determined to ±50 % and fixed at that
+# guess biases everything else (the held-out error rises well above the noise), while fitting it
+# costs only its own wide standard error. So they are fixed only when the data do not determine
+# them at all (a standard error above their scale, the guess itself).
+_ROD_WEAK = ("bending_stiffness", "linear_weight", "torsional_stiffness")
+ROD_FIX_THRESHOLD = 1.0
 GROUPS = {
     "geometry": SECTION_GROUPS,
     "actuators": ACTUATOR_GROUPS,
@@ -86,6 +93,13 @@ _PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation
              # the rod's: gravity's direction and EI are kept before w (only w/EI is identifiable
              # under self-weight), GJ/EI and the tip force before w too
              "gravity_direction", "bending_stiffness", "torsional_stiffness", "tip_force", "linear_weight")
+# The rod's mass is conserved (w per rest length): a section's weight is w·L0, while its
+# lengths under an affine map depend on L0 − gain·p_ref only. So (L0, p_ref) are separated
+# only through the weight, exactly as w is, and the reference pressure, not w, is the gauge:
+# fixing w instead would leave L0 and p_ref to carry the weight, and with them EI's columns
+# (only the ratios weight/EI are identifiable under self-weight) would be ill-determined.
+_ROD_PRIORITY = tuple(g for g in _PRIORITY if g not in ("reference_pressure", "muscle_reference_pressure")) + \
+    ("reference_pressure", "muscle_reference_pressure")
 
 
 @dataclass(frozen=True)
@@ -112,6 +126,7 @@ class ParameterLayout:
     parameters: tuple[Parameter, ...]
     inputs: str
     model: str | None = None  # "cosserat": the rod's parameters are in the layout
+    gravity_declared: bool = False  # the data declare gravity's direction: it is not fitted
 
     @property
     def names(self) -> list[str]:
@@ -143,7 +158,8 @@ class ParameterLayout:
         """Indices of the parameters named by `selection` (names or groups, a string or a
         sequence; None for the default set). ValueError naming an unknown one."""
         if selection is None:
-            selection = DEFAULT_PARAMETERS + (ROD_DEFAULT if self.model == ROD_MODEL else ())
+            rod = tuple(g for g in ROD_DEFAULT if not (self.gravity_declared and g == "gravity_direction"))
+            selection = DEFAULT_PARAMETERS + (rod if self.model == ROD_MODEL else ())
         if isinstance(selection, str):
             selection = [s.strip() for s in selection.split(",") if s.strip()]
         chosen: list[int] = []
@@ -166,16 +182,28 @@ class ParameterLayout:
                     f"parameters: unknown parameter {item!r}; known: {', '.join(self.names)}, "
                     f"or a group: {', '.join(base_groups + tuple(GROUPS))}"
                 )
+            if self.gravity_declared and any(self.parameters[h].group == "gravity_direction" for h in hits):
+                raise ValueError(f"parameters: {item!r}: the measurements declare gravity's direction "
+                                 "(Measurements(gravity_direction=...) or the CSV's '# gravity_direction' line), "
+                                 "so it is not fitted; leave it out, or drop the declaration to fit it")
             chosen.extend(h for h in hits if h not in chosen)
         if not chosen:
             raise ValueError("parameters: the selection names no parameter of this robot")
         return np.array(sorted(chosen), dtype=int)
 
+    def fix_thresholds(self, indices, threshold: float) -> np.ndarray:
+        """Per parameter of `indices`, the scaled standard error above which a fit fixes it at
+        its nominal value: `threshold`, or ROD_FIX_THRESHOLD for the rod's mechanics."""
+        return np.array([max(threshold, ROD_FIX_THRESHOLD) if self.parameters[i].group in _ROD_WEAK else threshold
+                         for i in indices])
+
     def priority(self, indices) -> list[int]:
         """`indices` ordered from the parameter to keep most to the one to fix first."""
+        order = _ROD_PRIORITY if self.model == ROD_MODEL else _PRIORITY
+
         def key(i):
             p = self.parameters[i]
-            rank = _PRIORITY.index(p.group)
+            rank = order.index(p.group)
             # ψ0 of section 0 last among the offsets: it is the base frame's gauge.
             sub = -p.section if p.group == "offset" else p.section
             return (rank, sub, p.actuator, p.index)
@@ -235,11 +263,14 @@ def per_muscle_kinds(robot: Robot, selection=None) -> dict[int, set]:
     return modes
 
 
-def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = None) -> ParameterLayout:
+def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = None,
+               gravity_declared: bool = False) -> ParameterLayout:
     """All parameters of `robot` for input kind "pressures" or "lengths". `selection` (the
     parameters to be fitted) decides which sections have per-muscle map parameters in place of
     section-level ones (see the module docstring); None: only sections whose muscles differ.
-    model="cosserat" adds the rod's mechanical parameters."""
+    model="cosserat" adds the rod's mechanical parameters; gravity_declared: the data declare
+    gravity's direction, so gravity_direction is not in the default set (and naming it is an
+    error)."""
     total = sum(s.rest_length for s in robot.sections)
     params: list[Parameter] = []
     for i, s in enumerate(robot.sections):
@@ -266,7 +297,8 @@ def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = No
             params.append(Parameter(f"{group}[{axis}]", group, -1, 0.0, scale, -bound, bound, unit, index=k))
     if model == ROD_MODEL:
         params += rod_parameters(robot)
-    return ParameterLayout(tuple(params), inputs, model if model == ROD_MODEL else None)
+    return ParameterLayout(tuple(params), inputs, model if model == ROD_MODEL else None,
+                           bool(gravity_declared) and model == ROD_MODEL)
 
 
 def rod_parameters(robot: Robot) -> list[Parameter]:

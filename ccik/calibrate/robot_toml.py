@@ -34,6 +34,26 @@ def _str(s: str) -> str:
     return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ") + '"'
 
 
+def _rod_options_comment(result) -> list[str]:
+    """For a rod calibration, the fitted make_model options that a robot file does not hold:
+    gravity's direction in the base frame and the torsional stiffnesses GJ [N·m²]."""
+    layout = result.layout
+    if getattr(layout, "model", None) != "cosserat":
+        return []
+    import numpy as np
+
+    from .measurement_model import rod_gravity
+
+    g_base = result.base_pose[:3, :3].T @ rod_gravity(layout, result.theta, result.model_options)
+    gj = [result.theta[layout.index(f"torsional_stiffness[{i}]")] * result.theta[layout.index(f"bending_stiffness[{i}]")]
+          for i in range(len(result.robot.sections))]
+    force = np.array([result.theta[layout.index(f"tip_force[{a}]")] for a in "xyz"])
+    return ["# The rod model's fitted options (SI): make_model(robot, 'cosserat', "
+            f"gravity_direction=({', '.join(f'{v:.12g}' for v in g_base)}), "
+            f"torsional_stiffness=[{', '.join(f'{v:.12g}' for v in gj)}]"
+            + (f", tip_force=({', '.join(f'{v:.12g}' for v in force)})" if np.any(force != 0) else "") + ")"]
+
+
 def robot_toml_text(result) -> str:
     robot = result.robot
     units = _source_units(result.input_robot)
@@ -56,7 +76,9 @@ def robot_toml_text(result) -> str:
         "# The measurement frame is not part of the robot: base pose in the measurement frame [m]",
     ]
     lines += [f"#   [{', '.join(f'{v: .9f}' for v in row)}]" for row in T]
-    lines += [f"# and marker offset in the tip frame [m]: [{', '.join(f'{v:.9f}' for v in result.marker_offset)}]", ""]
+    lines += [f"# and marker offset in the tip frame [m]: [{', '.join(f'{v:.9f}' for v in result.marker_offset)}]"]
+    lines += _rod_options_comment(result)
+    lines += [""]
     lines += [f"name = {_str(robot.name)}"]
     if robot.description:
         lines += [f"description = {_str(robot.description + ' (calibrated)')}"]
@@ -80,6 +102,11 @@ def robot_toml_text(result) -> str:
             lines.append(f"length_rate_limit = {_num(s.length_rate_limit / to_m)}")
         if s.n_disks:
             lines.append(f"n_disks = {int(s.n_disks)}")
+        # N·length_unit² and N per length_unit of rest length, as robot files declare them
+        if s.bending_stiffness is not None:
+            lines.append(f"bending_stiffness = {_num(s.bending_stiffness / to_m ** 2)}")
+        if s.linear_weight is not None:
+            lines.append(f"linear_weight = {_num(s.linear_weight * to_m)}")
         if s.actuators is None:
             continue
         # One shared table, or three per-muscle tables when the muscles' maps differ.

@@ -14,7 +14,10 @@ def register(sub):
         description="Least-squares calibration with exact parameter Jacobians. Prints the before/after "
                     "summary; --out DIR writes the fitted robot TOML, report.md and calibration.png "
                     "(DIR must be new, empty, or written by ccik calibrate before). Exit 1 if the fit fails.")
-    add_robot_model_args(p)
+    add_robot_model_args(p, extra_models=("cosserat",),
+                         model_help="forward model (default: allen); cosserat: the static rod with its own weight, "
+                                    "fitting EI, weight, GJ/EI and gravity's direction (declared by the CSV's "
+                                    "'# gravity_direction = x y z' line: not fitted)")
     p.add_argument("--measured", required=True, metavar="FILE",
                    help="measurements: CSV with a unit header (p1 [psi], ..., x [mm], y [mm], z [mm]) or .npz")
     p.add_argument("--parameters", default=None, metavar="LIST",

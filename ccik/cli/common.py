@@ -51,13 +51,13 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 
 def add_robot_model_args(parser, model: bool = True, robot_default: str | None = "octarm",
-                         robot_help: str | None = None, model_help: str | None = None):
+                         robot_help: str | None = None, model_help: str | None = None, extra_models=()):
     """--robot, and with `model` also --model, --order (Godage) and --span (Walker–Frazelle):
     the arguments every command takes (README, command line)."""
     parser.add_argument("--robot", default=robot_default,
                         help=robot_help or f"bundled robot name or path to a robot TOML (default: {robot_default})")
     if model:
-        parser.add_argument("--model", default="allen", choices=MODEL_NAMES,
+        parser.add_argument("--model", default="allen", choices=tuple(MODEL_NAMES) + tuple(extra_models),
                             help=model_help or "forward model (default: allen)")
         parser.add_argument("--order", type=positive_int("--order"), default=None, metavar="N",
                             help="Godage truncation order N (with --model godage)")
