@@ -327,3 +327,34 @@ def test_cli_rod_calibration_writes_a_robot_that_reproduces_the_fit(octarm, tmp_
     rms = float(np.sqrt(np.mean(np.sum((tips - m.tip_positions) ** 2, axis=1))))
     assert rms == pytest.approx(report["rms_after_m"], rel=1e-6)
     assert rms < 2.0 * syn.noise_rms
+
+
+# --- outside every class: the bundled rod-truth and sag sets ------------------------------
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "problems" / "calibration"
+
+
+@pytest.mark.slow
+def test_rod_model_is_adequate_on_rod_truth_and_beats_every_constant_curvature_model(octarm):
+    """octarm_rod.csv (an independent simulator: curvature ±15 % along each section, EI growing
+    with pressure): the rod model's held-out RMS is at most 0.4× the best constant-curvature
+    model's, and its verdict is adequate at default settings."""
+    from ccik.calibrate.fit import calibrate
+
+    data = ccik.load_measurements(DATA / "octarm_rod.csv")
+    rod = calibrate(octarm, data, model="cosserat")
+    assert rod.ok and rod.status != "model_inadequate", rod.message
+    assert not rod.adequacy.inadequate
+    cc = {m: calibrate(octarm, data, model=m, **o).cv_rms
+          for m, o in (("allen", {}), ("jones", {}), ("walker_frazelle", {}), ("godage", {}))}
+    best = min(cc.values())
+    print(f"held out: rod {rod.cv_rms * 1e3:.3f} mm; " + ", ".join(f"{m} {v * 1e3:.3f} mm" for m, v in cc.items()))
+    assert rod.cv_rms <= 0.4 * best
+
+
+@pytest.mark.slow
+def test_bundled_sag_set_is_adequate_for_the_rod_model(octarm):
+    from ccik.calibrate.fit import calibrate
+
+    rod = calibrate(octarm, ccik.load_measurements(DATA / "octarm_sag.csv"), model="cosserat")
+    assert rod.ok and not rod.adequacy.inadequate, rod.message
