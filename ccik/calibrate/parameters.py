@@ -25,9 +25,10 @@ default set adds bending_stiffness, linear_weight, torsional_stiffness and gravi
 Without values in the robot file the nominal (initial guess) is w = ROD_GUESS_WEIGHT N/m per
 section and EI = w·L³/ROD_GUESS_SAG_DIVISOR (L the arm's rest length: a lateral sag of 10 % of L
 for a uniform cantilever), GJ/EI = 1/(1 + 0.3). Under self-weight alone the rod's shape depends
-on w/EI only (scaling both changes nothing), so only w/EI per section is identifiable: the
-identifiability analysis then fixes linear_weight[i] at its nominal value (it is ranked to be
-fixed before bending_stiffness) and reports it by name.
+on the weights and EI only through their ratios (scaling every w and EI together changes
+nothing), and a section's weight is w·L0 while an affine map gives its lengths through
+L0 − gain·p_ref only: the identifiability analysis then fixes one linear_weight (the scale) and
+the reference pressures (ranked last in a rod layout), and says so by name.
 
 Groups select several at once: rest_length, radius, offset, gain, coefficient,
 reference_pressure, muscle_gain, muscle_coefficient, muscle_reference_pressure, geometry,
