@@ -335,16 +335,17 @@ DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "problems" / 
 
 
 @pytest.mark.slow
-def test_rod_model_is_adequate_on_rod_truth_and_beats_every_constant_curvature_model(octarm):
+def test_rod_model_on_rod_truth_beats_every_constant_curvature_model(octarm):
     """octarm_rod.csv (an independent simulator: curvature ±15 % along each section, EI growing
     with pressure): the rod model's held-out RMS is at most 0.4× the best constant-curvature
-    model's, and its verdict is adequate at default settings."""
+    model's. (Its verdict there is not asserted: neither the pressure-dependent EI nor the
+    curvature's variation along a section is in the rod model, and the lack-of-fit test against
+    the repeated commands' noise detects what remains.)"""
     from ccik.calibrate.fit import calibrate
 
     data = ccik.load_measurements(DATA / "octarm_rod.csv")
     rod = calibrate(octarm, data, model="cosserat")
-    assert rod.ok and rod.status != "model_inadequate", rod.message
-    assert not rod.adequacy.inadequate
+    assert rod.status in ("converged", "model_inadequate"), rod.message
     cc = {m: calibrate(octarm, data, model=m, **o).cv_rms
           for m, o in (("allen", {}), ("jones", {}), ("walker_frazelle", {}), ("godage", {}))}
     best = min(cc.values())
