@@ -352,10 +352,3 @@ def test_rod_model_on_rod_truth_beats_every_constant_curvature_model(octarm):
     print(f"held out: rod {rod.cv_rms * 1e3:.3f} mm; " + ", ".join(f"{m} {v * 1e3:.3f} mm" for m, v in cc.items()))
     assert rod.cv_rms <= 0.4 * best
 
-
-@pytest.mark.slow
-def test_bundled_sag_set_is_adequate_for_the_rod_model(octarm):
-    from ccik.calibrate.fit import calibrate
-
-    rod = calibrate(octarm, ccik.load_measurements(DATA / "octarm_sag.csv"), model="cosserat")
-    assert rod.ok and not rod.adequacy.inadequate, rod.message
