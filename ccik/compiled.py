@@ -379,13 +379,16 @@ def load_partial_kernels(sym: SymbolicKinematics) -> PartialKernels | None:
     """The position-only FK + Jacobian and the Jacobian-only batch kernel of sym's Kind, in a
     library of their own built at first use (so that models that never need them never compile
     them); None without a compiler, with CCIK_NO_COMPILE set, or if the build fails (callers then
-    use the full fk_jacobian kernel)."""
+    use the full fk_jacobian kernel). Also None for a model whose fk_jacobian is not an SX graph
+    (the rod model's solve, an MX graph): slicing its outputs would expand the whole solve into
+    one flat SX graph, a C file that takes minutes and gigabytes to compile, to save nothing."""
     key = sym.kind.key
     with _lock:
         if key in _partial:
             return _partial[key]
         out = None
-        if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+        if (sym.fk_jacobian.is_a("SXFunction") and compiler() is not None
+                and not os.environ.get("CCIK_NO_COMPILE")):
             try:
                 path = build_shared_library(partial_kernel_source(sym),
                                             f"ccik_partial_{sym.kind.model}_{sym.kind.n_sections}s")
@@ -443,7 +446,8 @@ def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFu
         if key in _baked:
             return _baked[key]
         fn = None
-        if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
+        if (sym.fk_jacobian.is_a("SXFunction") and compiler() is not None  # as load_partial_kernels
+                and not os.environ.get("CCIK_NO_COMPILE")):
             try:
                 n = sym.fk_jacobian.size1_in(0)
                 q = ca.SX.sym("q", n)
