@@ -2,11 +2,12 @@
 #   make run    the main job on the bundled default robot (writes out/demo/report.md)
 #   make test   the test suite
 #   make test-fast  the suite without the tests marked slow (quick checks while editing)
+#   make test-long  the statistical acceptance runs that make test leaves out (minutes each)
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: run test test-fast test-timed bench install clean docs-figures docs-readme
+.PHONY: run test test-fast test-long test-timed bench install clean docs-figures docs-readme
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,10 +21,14 @@ run: $(VENV)/.installed
 	$(BIN)/ccik demo --out out/demo
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 -m "not long"
 
 test-fast: $(VENV)/.installed
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -n 2 -m "not slow and not long"
+
+# The statistical acceptance runs (minutes each: 50 seeded rod calibrations, 10,000 obstacle steps, ...).
+test-long: $(VENV)/.installed
+	$(BIN)/python -m pytest -m long
 
 # Times `make test` and records it in docs/figures/test_time.txt, which README.md quotes.
 test-timed: $(VENV)/.installed

@@ -29,6 +29,7 @@ def allen(octarm):
     return ccik.make_model(octarm, "allen")
 
 
+@pytest.mark.slow
 def test_cluster_threads_and_loop_give_identical_q(client, allen):
     Q = sample_actuator_space(allen.robot, 10_000, seed=21, method="uniform")
     P = allen.fk_batch(Q)[:, :3, 3]
@@ -53,6 +54,7 @@ def test_fk_and_jacobian_on_cluster(client, octarm):
     assert np.array_equal(J, J0) and np.array_equal(T, T0)
 
 
+@pytest.mark.slow
 def test_killed_worker_still_every_row(client, allen):
     rng = np.random.default_rng(23)
     Q = sample_actuator_space(allen.robot, 1200, seed=23, method="uniform")

@@ -213,6 +213,7 @@ def test_failed_chunks_give_their_reason_and_exit_1(one_worker_cluster, tmp_path
 
 # 7. no silent overwrite of figures -----------------------------------------------------------------
 
+@pytest.mark.slow
 def test_workspace_plot_refuses_an_existing_file(allen, tmp_path):
     w = batch.workspace(allen, 300, convergence=False)
     f = tmp_path / "fig.png"

@@ -45,6 +45,7 @@ def test_bad_arguments(octarm):
         batch.workspace(model, 10, resolution=-1.0)
 
 
+@pytest.mark.slow
 def test_explore_stays_within_limits_and_reaches_further(tdcr2, octarm):
     for robot in (tdcr2, octarm):
         model = ccik.make_model(robot, "allen")
@@ -66,6 +67,7 @@ def test_explore_stays_within_limits_and_reaches_further(tdcr2, octarm):
     assert v_explore > v_sobol  # the voxel count only grows with coverage
 
 
+@pytest.mark.slow
 def test_workspace_convergence_plot_and_dexterity(octarm, tmp_path):
     model = ccik.make_model(octarm, "allen")
     ws = batch.workspace(model, 20000, seed=4)

@@ -121,6 +121,7 @@ def test_marker_rotation_is_fitted_with_poses():
     assert abs(abs(error[2]) - abs(truth.sections[0].offset)) < np.radians(0.5), np.degrees(error)
 
 
+@pytest.mark.slow
 def test_generate_validates_refuses_to_overwrite_and_supports_length_driven_robots(tmp_path):
     import subprocess
     import sys

@@ -37,6 +37,7 @@ def test_fk_lengths_text(octarm):
     assert "tip position [m]" in out.stdout and "godage" in out.stdout
 
 
+@pytest.mark.slow
 def test_errors_are_one_line():
     cases = [
         ("fk", "--pressures", "0", "0"),

@@ -442,6 +442,7 @@ def test_controller_refuses_nonlinear_actuators(tmp_path):
         codegen.generate(model, tmp_path / "a", what="controller")
 
 
+@pytest.mark.slow
 def test_float_controller_on_a_tendon_arm_is_not_recovering_inside_its_limits(tmp_path):
     """Single precision on tdcr2 (inextensible sums): a state on its sums, within the limits,
     is not reported outside (a 1e-9 m test is below float resolution for a 0.12 m sum)."""
@@ -459,6 +460,7 @@ def test_float_controller_on_a_tendon_arm_is_not_recovering_inside_its_limits(tm
     assert c.step(far, model.fk(Q[0])[:3, 3]).status == "recovering"
 
 
+@pytest.mark.slow
 def test_float_controller_keeps_the_limits(tmp_path):
     """Single precision: the step stays within every limit (to float rounding). Its QP optimum is
     not resolved as in double with the default damping (documented in ccik_controller.h)."""
@@ -494,6 +496,7 @@ def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
     assert s.status == "model_error" and s.dq[0] > 0 and np.all(s.dq[1:] == 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["float", "double"])
 def test_folder_builds_without_its_makefile_in_one_precision(tmp_path, precision):
     """Issue 12 item 15: `cc -O2 -I. ccik_model.c ccik_qp.c ccik_rr.c ccik_controller.c main.c -lm` (no

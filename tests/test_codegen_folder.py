@@ -351,6 +351,7 @@ def test_what_names_the_bad_entry_and_accepts_any_case(allen, tmp_path):
     assert gen.what == ("fk", "jacobian", "ik")
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.skipif(shutil.which("make") is None, reason="no make")
 @pytest.mark.parametrize("robot_name", ["tdcr2", "octarm"])

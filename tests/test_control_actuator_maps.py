@@ -60,6 +60,7 @@ def _pair(robot, **options):
     return model, compiled, python
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("name", list(ROBOTS))
 def test_compiled_maps_equal_the_python_step(name):

@@ -289,6 +289,7 @@ def test_non_finite_q_raises_and_failed_stages_hold(arm):
     assert np.array_equal(s.q_next, q) and s.stages_solved == 0
 
 
+@pytest.mark.slow
 @needs_cc
 def test_tracking_with_a_plant_feeds_the_measured_tip_to_the_tip_task(arm):
     """track() with a plant passes the measured tip pose; the tip task's error is then the

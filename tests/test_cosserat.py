@@ -247,6 +247,7 @@ def test_load_too_large_is_a_documented_failure(octarm):
         model.fk_batch(q[None, :])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("w, nodes", [(20.0, 8), (80.0, 32)])
 def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
     """Loads beyond the direct solve's limit (Λ = W·L²/EI = 10.8 and 43) are applied by load

@@ -35,6 +35,7 @@ def test_rod_layout_adds_the_mechanics_and_selects_them_by_default(octarm):
         cc.select("bending_stiffness")
 
 
+@pytest.mark.slow
 def test_rod_measurement_jacobian_matches_finite_differences(octarm, monkeypatch):
     monkeypatch.setenv("CCIK_NO_COMPILE", "1")  # CasADi's VM: no kernel compile in this test
     lay = layout_for(octarm, "lengths", model="cosserat")
@@ -189,6 +190,7 @@ def _assert_self_weight_report(report):
     assert all(n in msg for n in fixed)
 
 
+@pytest.mark.slow
 def test_rod_calibration_inside_the_rod_class_reaches_the_noise_floor(octarm):
     """Three seeds: held-out RMS within 1.2× the noise floor, the identifiable combinations within
     3 standard errors of the truth, and the self-weight gauge reported by name."""
@@ -199,7 +201,7 @@ def test_rod_calibration_inside_the_rod_class_reaches_the_noise_floor(octarm):
         _assert_self_weight_report(r)
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_rod_calibration_inside_the_rod_class_over_50_seeds(octarm):
     ratios, within, reports = _check_rod_class_runs(octarm, range(50))
     print(f"held-out / noise floor: median {np.median(ratios):.3f}, max {ratios.max():.3f}; "
@@ -282,6 +284,7 @@ def test_robot_file_holds_the_fitted_mechanics_in_its_units(octarm, tmp_path):
         assert t.linear_weight == pytest.approx(s.linear_weight, rel=1e-15)
 
 
+@pytest.mark.long
 def test_cli_rod_calibration_writes_a_robot_that_reproduces_the_fit(octarm, tmp_path):
     """`ccik calibrate --model cosserat --out D` on rod data whose CSV declares gravity: the
     gravity is not fitted, and D's robot file with make_model(..., "cosserat") and the options
@@ -334,7 +337,7 @@ def test_cli_rod_calibration_writes_a_robot_that_reproduces_the_fit(octarm, tmp_
 DATA = __import__("pathlib").Path(__file__).resolve().parents[1] / "problems" / "calibration"
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_rod_model_on_rod_truth_beats_every_constant_curvature_model(octarm):
     """octarm_rod.csv (an independent simulator: curvature ±15 % along each section, EI growing
     with pressure): the rod model's held-out RMS is at most 0.4× the best constant-curvature

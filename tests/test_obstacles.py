@@ -74,6 +74,7 @@ def test_sagitta_bound_covers_the_arc_between_samples(arm):
 
 
 # --- the bundled scenario --------------------------------------------------------------------
+@pytest.mark.slow
 @needs_cc
 def test_bundled_scenario_keeps_the_clearance_on_every_step(arm):
     robot, model = arm
@@ -97,6 +98,7 @@ def test_bundled_scenario_keeps_the_clearance_on_every_step(arm):
     assert rms <= 10e-6
 
 
+@pytest.mark.slow
 @needs_cc
 def test_tip_error_equals_the_free_run_where_no_obstacle_binds(arm):
     """Obstacles far away: the whole run's tip errors equal the run without obstacles (and the
@@ -170,6 +172,7 @@ def _limit_params(ctrl, q):
     return st._p_lim
 
 
+@pytest.mark.slow
 @needs_cc
 def test_random_steps_with_random_spheres_keep_clearance_and_limits(arm):
     _, model = arm
@@ -180,6 +183,7 @@ def test_random_steps_with_random_spheres_keep_clearance_and_limits(arm):
 
 @pytest.mark.slow
 @needs_cc
+@pytest.mark.long
 def test_ten_thousand_random_steps_keep_clearance_and_limits(arm):
     _, model = arm
     violations, limit_violations, bound = random_steps(model, 10000, seed=12)
@@ -187,6 +191,7 @@ def test_ten_thousand_random_steps_keep_clearance_and_limits(arm):
 
 
 # --- moving obstacles and inputs --------------------------------------------------------------
+@pytest.mark.slow
 @needs_cc
 def test_moved_obstacle_changes_the_step(arm):
     robot, model = arm
@@ -244,6 +249,7 @@ def capsule_clearance(model, q, a, b, r, points=200):
     return float((np.linalg.norm(P - (a + t[:, None] * d), axis=1) - r).min())
 
 
+@pytest.mark.slow
 @needs_cc
 def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
     robot, model = arm
@@ -281,6 +287,7 @@ def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
     assert bound["capsule"] > 10 and bound["plane"] > 10, bound
 
 
+@pytest.mark.slow
 @needs_cc
 def test_full_gain_steps_are_tightened_and_keep_the_clearance(arm, monkeypatch):
     """γ = 1 asks each step to use the whole linearised margin, so the curvature of d makes the

@@ -853,6 +853,7 @@ if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v", "-s"]))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_cc() is None, reason="no C compiler")
 def test_bench_qp_converts_matrices_for_osqp(capsys):
     """`ccik bench qp` hands OSQP sparse matrices: no qpsolvers SparseConversionWarning."""

@@ -61,6 +61,7 @@ def _random_trajectory(model, rng, pose: bool, k: int) -> Trajectory:
                       ramp=0.3, dt=0.01, orientation=orientation)
 
 
+@pytest.mark.slow
 def test_random_runs_on_truncated_godage_plants(octarm_allen):
     robot, model = octarm_allen
     rng = np.random.default_rng(7)

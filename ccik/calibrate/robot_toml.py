@@ -37,9 +37,9 @@ def _str(s: str) -> str:
 def _rod_options_comment(result) -> list[str]:
     """For a rod calibration, the fitted make_model options that a robot file does not hold:
     gravity's direction in the base frame and the torsional stiffnesses GJ [N·m²]."""
-    layout = result.layout
-    if getattr(layout, "model", None) != "cosserat":
+    if result.model != "cosserat":
         return []
+    layout = result.layout
     import numpy as np
 
     from .measurement_model import rod_gravity
