@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -369,9 +370,13 @@ def main(argv=None, figures: dict | None = None):
                         import scipy.sparse as sp
 
                         H, A = sp.csc_matrix(H), sp.csc_matrix(A)
-                    t0 = time.perf_counter_ns()
-                    x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
-                    t.append(time.perf_counter_ns() - t0)
+                    with warnings.catch_warnings():
+                        # osqp >= 1.0 announces a future default of its raise_error flag on every
+                        # solve qpsolvers makes; the answer is checked below either way
+                        warnings.filterwarnings("ignore", category=PendingDeprecationWarning, module="osqp")
+                        t0 = time.perf_counter_ns()
+                        x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
+                        t.append(time.perf_counter_ns() - t0)
                     xs.append(x)
                 x_ref[f"qpsolvers/{solver}"] = np.array(xs)
                 figures["python"][f"qpsolvers {solver}"] = _stats(t)
