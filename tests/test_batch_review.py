@@ -95,6 +95,7 @@ def _server(reply: bytes | None):
     return srv, conns
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reply", [None, b"HTTP/1.0 426 Upgrade Required\r\ncontent-length: 0\r\n\r\n"])
 def test_scheduler_that_is_not_dask_fails_in_bounded_time(tmp_path, capsys, monkeypatch, reply):
     monkeypatch.setattr(common, "SCHEDULER_TIMEOUT_S", 1.0)
@@ -122,6 +123,7 @@ def empty_cluster():
     cluster.close()
 
 
+@pytest.mark.slow
 def test_scheduler_without_workers_is_an_error_not_a_hang(empty_cluster, allen, tmp_path, capsys, monkeypatch):
     import distributed
 

@@ -134,6 +134,7 @@ def test_unreached_neighbours_are_unreachable(tdcr2):
     assert found <= 2, f"{found} of {len(pick)} unreached neighbours are reachable"
 
 
+@pytest.mark.slow
 def test_volume_of_a_single_section_against_dense_sampling():
     """One extensible section: 3 actuators map onto a 3-D workspace. Brute force: the voxels whose
     centre lies within h/10 of one of 2·10⁶ uniform samples' tips. Nearly all of them are
@@ -156,6 +157,7 @@ def test_volume_of_a_single_section_against_dense_sampling():
     assert found <= 1, f"{found} of {len(pick)} missed centres are reachable"
 
 
+@pytest.mark.slow
 def test_dexterity_equals_a_brute_force_count(octarm):
     ws = batch.workspace(ccik.make_model(octarm, "allen"), 3000, method="uniform", resolution=0.1)
     bins = 4

@@ -94,6 +94,7 @@ def test_parameter_jacobian_matches_mpmath_octarm_pressures():
     _check_jacobian(OCTARM, "pressures", "allen", np.random.default_rng(1))
 
 
+@pytest.mark.slow
 def test_parameter_jacobian_matches_mpmath_jones_and_lengths():
     _check_jacobian(OCTARM, "pressures", "jones", np.random.default_rng(2))
     _check_jacobian(ccik.load_robot("tdcr2"), "lengths", "allen", np.random.default_rng(3))
@@ -149,6 +150,7 @@ def test_octarm_60_samples_heldout_within_10_percent_of_noise_floor():
     assert result.rms_after < syn.noise_rms  # in-sample beats the noise (it fits some of it)
 
 
+@pytest.mark.slow
 def test_true_parameters_within_three_standard_errors_in_95_percent_of_50_runs():
     inside = {}
     all_inside = 0

@@ -50,6 +50,7 @@ def test_calibrate_never_writes_into_a_user_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
+@pytest.mark.slow
 def test_calibrate_failure_exits_nonzero(tmp_path):
     run = ccik_cli("calibrate", "--measured", DATA, "--max-iterations", "1", "--folds", "0")
     assert run.returncode == 1 and "calibration failed" in run.stderr
@@ -143,6 +144,7 @@ def test_reused_out_folder_keeps_the_good_fit_when_a_later_fit_fails(tmp_path):
     assert (out / "report.md").read_text().endswith("my notes\n")
 
 
+@pytest.mark.slow
 def test_plot_refuses_to_overwrite_and_leaves_the_backend_alone(tmp_path):
     import matplotlib
 
@@ -206,6 +208,7 @@ def _first_rows(tmp_path, n):
     return path
 
 
+@pytest.mark.slow
 def test_calibrate_json_is_printed_for_every_failure(tmp_path):
     # 8 distinct samples: too few for 24 parameters; a status, in JSON, not only an error line
     run = ccik_cli("calibrate", "--measured", _first_rows(tmp_path, 8), "--json")
@@ -238,6 +241,7 @@ def test_noise_is_in_the_robot_files_length_unit_and_a_unit_error_is_refused():
         ccik.calibrate(octarm, ccik.load_measurements(DATA), measurement_noise=20.0)
 
 
+@pytest.mark.slow
 def test_residuals_above_the_noise_floor_have_their_own_status():
     from ccik.calibrate.report import report_markdown
 

@@ -62,6 +62,7 @@ def one_error_line(out):
     return lines[0]
 
 
+@pytest.mark.slow
 def test_span_and_order_errors_name_the_flag():
     line = one_error_line(ccik_cli("fk", "--model", "walker_frazelle", "--span", "abc"))
     assert line == "ccik: error: --span needs a number of radians or 'paper', got 'abc'"
@@ -70,6 +71,7 @@ def test_span_and_order_errors_name_the_flag():
     assert "invalid" not in out.stderr.lower()
 
 
+@pytest.mark.slow
 def test_robot_file_errors_are_one_clear_line(tmp_path):
     base = ('length_unit = "m"\nangle_unit = "deg"\n[[section]]\nrest_length = 0.04\nradius = 0.005\n'
             'length_limits = [0.035, 0.045]\n')
@@ -132,6 +134,7 @@ def test_pressures_at_their_limits_are_accepted_and_give_the_limit_lengths():
     assert np.all(lengths <= robot.length_limits[:, 1]) and np.allclose(lengths, robot.length_limits[:, 1], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_negative_numbers_in_scientific_notation_are_values():
     run = ccik_cli("ik", "--target", "-1e-3", "0", "0.8", "--json")
     assert run.returncode == 0, run.stderr
@@ -142,11 +145,13 @@ def test_negative_numbers_in_scientific_notation_are_values():
     assert run.returncode == 1 and "expected" not in run.stderr
 
 
+@pytest.mark.slow
 def test_non_finite_lengths_are_not_a_limit_question():
     run = ccik_cli("fk", "--lengths", "inf", *["0.3"] * 8)
     assert run.returncode == 1 and "finite" in run.stderr and "--allow-outside-limits" not in run.stderr
 
 
+@pytest.mark.slow
 def test_ccik_debug_zero_means_off_and_empty_robot_is_named():
     env = {**os.environ, "CCIK_DEBUG": "0", "PYTHONPATH": str(ROOT)}
     run = subprocess.run([sys.executable, "-m", "ccik", "fk", "--robot", "nope"], capture_output=True, text=True,

@@ -89,6 +89,7 @@ def test_generated_fk_reproduces_exact_arc(octarm, lib):
     np.testing.assert_allclose(T[:3, 3], p1 + rest * R1[:, 2], atol=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["jones", "godage", "walker_frazelle"])
 def test_other_models_generate_and_match(octarm, name, tmp_path):
     model = ccik.make_model(octarm, name)
@@ -124,6 +125,7 @@ def test_bad_lengths_give_specific_errors(lib, octarm):
         lib.fk(q[:5])
 
 
+@pytest.mark.slow
 def test_jones_singular_jacobian_is_reported(octarm, tmp_path):
     """Jones's published Jacobian does not exist at equal lengths: the C reports it (rc < 0)."""
     codegen.generate(ccik.make_model(octarm, "jones"), tmp_path)
@@ -146,6 +148,7 @@ def _run_harness(exe, Q, n):
     return out[:, 0], out[:, 1:17].reshape(-1, 4, 4), out[:, 17:].reshape(-1, 6, n)
 
 
+@pytest.mark.slow
 def test_sanitizer_build_runs_the_comparison_cleanly(allen, folder):
     probe = subprocess.run([compiler(), "-fsanitize=address,undefined", "-x", "c", "-", "-o", str(folder / ".build" / "probe")],
                            input="int main(void){return 0;}", capture_output=True, text=True)

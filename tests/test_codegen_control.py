@@ -400,6 +400,7 @@ def test_full_folder_builds_with_its_own_makefile_and_tracks(setup, tmp_path):
     assert float(re.search(r"max tip error after 1 s: (\S+) m", run.stdout).group(1)) <= 0.02 * speed * 1.0
 
 
+@pytest.mark.slow
 def test_folder_with_ik_builds_in_float_and_its_python_ik_binding_says_double_only(setup, tmp_path):
     import shutil
 

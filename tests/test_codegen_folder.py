@@ -369,6 +369,7 @@ def test_example_prints_pressures_only_for_pressure_robots(robot_name, tmp_path)
         assert "Pa" not in last and "tendon" in last, last
 
 
+@pytest.mark.slow
 def test_no_compiler_warning_is_one_line_without_source(tmp_path):
     env = {**os.environ, "CCIK_NO_COMPILE": "1", "CCIK_CACHE_DIR": str(tmp_path / "cache")}
     for cmd in (["codegen", "--out", str(tmp_path / "gen")], ["ik", "--target", "0.1", "0", "0.7"]):

@@ -213,6 +213,7 @@ def test_limits_hold_for_random_states_references_limits(octarm, seed, length_sc
         q = step.q_next
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1), solver=st.sampled_from(["osqp", "daqp"]))
 def test_inextensible_sums_hold(tdcr2, seed, solver):
@@ -230,6 +231,7 @@ def test_inextensible_sums_hold(tdcr2, seed, solver):
         q = step.q_next
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["daqp", "osqp", "ccik"])
 def test_polynomial_actuator_pressure_rate_is_exact(solver):
     """Nonlinear actuators: the pressure-rate box depends on q (dynamic limits; for OSQP the numpy

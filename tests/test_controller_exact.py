@@ -296,6 +296,7 @@ def random_circles(model, n, seed):
     return out
 
 
+@pytest.mark.slow
 @needs_cc
 def test_posture_does_not_bias_tracking_on_random_circles():
     """Default settings, model = plant, dt = 10 ms: RMS tip error ≤ 10 µm after a 1 s transient on
@@ -446,6 +447,7 @@ def test_no_compiler_falls_back_to_osqp_with_one_warning(octarm, monkeypatch):
     assert a.step(octarm.rest_lengths, model.fk(octarm.rest_lengths)[:3, 3]).ok
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", [pytest.param("ccik", marks=needs_cc), "daqp"])
 def test_tdcr2_reference_outside_the_workspace_is_solved(tdcr2, solver):
     """A reference the 80 mm arm cannot reach, held for 300 steps: every step `solved` (the QP is

@@ -152,6 +152,7 @@ def scipy_rod_tip(lengths, L0s, d, EI, GJ, w, g, F, levels=1):
     return shoot(m0)[0]
 
 
+@pytest.mark.slow
 def test_large_deflection_matches_independent_shooting():
     robot = straight_robot(n_sections=2, L0=0.3, d=0.02)
     q = np.array([0.28, 0.33, 0.31, 0.35, 0.30, 0.29])
@@ -169,6 +170,7 @@ def test_large_deflection_matches_independent_shooting():
     assert np.linalg.norm(tip - reference) <= 1e-3 * arm
 
 
+@pytest.mark.slow
 def test_convergence_in_nodes():
     """The tip converges with the RK4 step count (4th order); printed for the report."""
     robot = straight_robot(n_sections=2)

@@ -47,6 +47,7 @@ def _c_files(folder: Path, with_main: bool = True) -> list[str]:
     return sorted(p.name for p in folder.glob("*.c") if with_main or p.name != "main.c")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", sorted(FOLDERS))
 def test_every_c_file_compiles_once_and_links(folders, key):
     folder = folders[key]
@@ -74,6 +75,7 @@ def prefixed(octarm, tdcr2, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_two_prefixed_folders_link_into_one_program_matching_python(prefixed, octarm, tdcr2, tmp_path):
     import numpy as np
 
@@ -99,6 +101,7 @@ def test_two_prefixed_folders_link_into_one_program_matching_python(prefixed, oc
         np.testing.assert_allclose(out[16 * k:16 * (k + 1)].reshape(4, 4), T_py, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_prefixed_folder_exports_only_prefixed_symbols(prefixed):
     cc, nm = compiler(), shutil.which("nm")
     if nm is None:
@@ -115,6 +118,7 @@ def test_prefixed_folder_exports_only_prefixed_symbols(prefixed):
     assert "#define TDCR2_NQ 6" in header and "tdcr2_real" in header and not re.search(r"\bccik_|\bCCIK_", header)
 
 
+@pytest.mark.slow
 def test_prefixed_folder_loads_and_matches_python(prefixed, tdcr2):
     import numpy as np
 
@@ -136,6 +140,7 @@ STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "
           "-Wdouble-promotion", "-Wshadow", "-Werror"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cc_name", ["gcc", "clang"])
 @pytest.mark.parametrize("key", sorted(FOLDERS))
 def test_every_file_is_clean_under_strict_warnings(folders, key, cc_name):
@@ -161,6 +166,7 @@ def _undefined(obj: Path) -> set[str]:
     return {line.split()[0] for line in out.splitlines() if line.strip()}
 
 
+@pytest.mark.slow
 @needs_arm
 @pytest.mark.parametrize("key", ["octarm-float", "tdcr2-float"])
 def test_float_folder_and_its_example_call_no_software_double_on_an_m4f(folders, key):
@@ -178,6 +184,7 @@ def _copy(folder: Path, dest: Path) -> Path:
     return dest
 
 
+@pytest.mark.slow
 @needs_arm
 @pytest.mark.skipif(shutil.which("make") is None, reason="no make on PATH")
 def test_makefile_cross_builds_the_library_with_the_toolchains_ar(folders, tmp_path):
@@ -196,6 +203,7 @@ def test_makefile_cross_builds_the_library_with_the_toolchains_ar(folders, tmp_p
     assert bad.returncode != 0 and "false rcs" in bad.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("make") is None, reason="no make on PATH")
 def test_makefile_host_build_keeps_the_warnings_when_cflags_is_set(folders, tmp_path):
     folder = _copy(folders["tdcr2-double"], tmp_path / "host")
@@ -204,6 +212,7 @@ def test_makefile_host_build_keeps_the_warnings_when_cflags_is_set(folders, tmp_
     assert "max tip error after 1 s" in proc.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="no cmake on PATH")
 def test_cmake_exports_a_library_target_that_a_program_links(prefixed, tmp_path):
     lib_dir = prefixed["octarm"]
@@ -222,6 +231,7 @@ def test_cmake_exports_a_library_target_that_a_program_links(prefixed, tmp_path)
 
 # --- float IK ------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_float_ik_reaches_position_targets_within_1e4_m(octarm, tmp_path):
     """The IK in single precision (API in ccik_real): targets are tips of random in-limit
     configurations (double Python FK); the solution's tip, by the double Python FK, is checked."""

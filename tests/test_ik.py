@@ -83,6 +83,7 @@ def test_reachable_targets_succeed_within_limits(case, backend, allen_octarm, al
             assert np.all(r.pressures >= lim[:, 0]) and np.all(r.pressures <= lim[:, 1])
 
 
+@pytest.mark.slow
 def test_c_and_numpy_agree(allen_octarm, allen_tdcr2):
     rng = np.random.default_rng(7)
     worst = 0.0

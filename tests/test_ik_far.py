@@ -148,6 +148,7 @@ def test_far_targets_are_solved_in_their_direction(model):
     assert np.allclose(r.q, ccik.solve_ik(model, far * u).q, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_one_call_path_equals_python_path_for_far_and_tiny_targets(model):
     for p in positions(model, seed=43):
         fast = ccik.solve_ik(model, p)

@@ -308,6 +308,7 @@ with folder as d:
 """
 
 
+@pytest.mark.slow
 def test_runs_into_one_folder_at_the_same_time_keep_every_result(tmp_path):
     import subprocess
     import sys

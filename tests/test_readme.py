@@ -49,6 +49,7 @@ def readme_commands():
     return found
 
 
+@pytest.mark.slow
 def test_readme_names_real_commands_and_flags():
     cases = readme_commands()
     assert len(cases) > 20  # the parsing works
@@ -169,6 +170,7 @@ def test_trajectory_format_is_documented(tmp_path):
     assert ccik.load_trajectory(waypoints).kind == "waypoints"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", [0, 1])
 def test_trajectory_examples_are_tracked_on_the_octarm_they_name(tmp_path, capsys, block):
     """`ccik track` on each example of the trajectory section, as a user would save it."""

@@ -402,6 +402,7 @@ def test_cli_track_argument_messages(args, message, capsys):
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_plot_leaves_matplotlib_alone_and_refuses_to_overwrite(tmp_path):
     """TrackingResult.plot switched the global backend to Agg (breaking a notebook's) and
     overwrote an existing file."""

@@ -451,6 +451,7 @@ def test_playback_frames_have_the_run_files_tips(viewer, short_run, tmp_path):
         assert viewer.time_slider.value == pytest.approx(run.t[k])
 
 
+@pytest.mark.slow
 @needs_viser
 def test_playback_plays_in_time(viewer, short_run):
     viewer.play(short_run, speed=4.0, loop=False)
@@ -583,6 +584,7 @@ def test_playback_draws_the_runs_obstacles(viewer, short_run):
 
 
 # --- the page's behaviour (ViewApp), without a browser ---------------------------------------
+@pytest.mark.slow
 @needs_viser
 def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
     from ccik.view.app import ViewApp
@@ -620,6 +622,7 @@ def test_a_tab_closed_while_a_run_streams_is_one_line(octarm, capsys):
     assert err.strip().splitlines() == ["ccik track: a browser tab closed (0 open); the run goes on"]
 
 
+@pytest.mark.slow
 @needs_viser
 def test_nothing_is_printed_after_stopped(octarm, capfd):
     import _thread
@@ -666,6 +669,7 @@ def test_track_and_workspace_view_take_host_and_port():
         assert (args.host, args.port) == ("0.0.0.0", 8123)
 
 
+@pytest.mark.slow
 @needs_viser
 def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, octarm, capfd):
     from ccik.view.app import ViewApp
