@@ -15,6 +15,7 @@ the summary as plant_rotation_deviation.
 from __future__ import annotations
 
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from ..inputs import positive_number
 from ..model import Model
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
+from .obstacle_scene import CLEARANCE_POINTS, CLEARANCE_TOL, ObstacleScene
 from .reference import Reference, orientation_error, so3_log
 from .trajectory import Trajectory
 
@@ -42,6 +44,7 @@ FALLBACK = ("model_error", "infeasible", "error")  # step statuses that fail a r
 UNSOLVED = ("inaccurate", "max_iter")  # QP not solved to optimality (iterate projected)
 UNSOLVED_FRACTION = 0.01  # a run fails if more than 1 % of its steps are UNSOLVED
 MAX_STEPS = 10**7  # track refuses longer runs (memory ~ 200 bytes·n per step, and time)
+_OBSTACLE_LABEL = re.compile(r"obstacle (\d+)\b")  # a step's `limited` label of ObstacleAvoidance's row
 
 
 def robot_length(robot) -> float:
@@ -114,6 +117,11 @@ class TrackingResult:
     _transient: float = 1.0  # [s], for ok / verdict (track's `transient`)
     posture_skipped: np.ndarray | None = None  # (N,) bool: the step's posture stage was not applied
     plant_rotation_deviation: float = 0.0  # max over the run of |RᵀR − I| of the plant's tip rotation
+    obstacles: ObstacleScene | None = None  # the run's obstacles (None: none)
+    clearance: np.ndarray | None = None  # (N+1, count) [m]: q[k]'s distance to each obstacle at t_k (sampled)
+    obstacle_limited: np.ndarray | None = None  # (N, count) bool: an obstacle's row active in step k
+    snapshots: np.ndarray | None = None  # (S,) step indices of the backbone snapshots drawn by plot()
+    snapshot_backbones: np.ndarray | None = None  # (S, M, 3) [m] the controller model's backbone at q[k]
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
@@ -162,9 +170,34 @@ class TrackingResult:
         # back its nearest rotation, position runs its position only
         out["plant_rotation_deviation"] = float(self.plant_rotation_deviation)
         out["plant_rotation_reorthonormalised"] = bool(self.trajectory.is_pose and self.plant_rotation_deviation > 0)
+        if self.obstacles is not None:
+            out["obstacles"] = self.obstacle_summary()
         ok, verdict = self._verdict(out)
         out["ok"], out["verdict"] = ok, verdict
         return out
+
+    def obstacle_summary(self) -> dict:
+        """Clearance over the whole run (the start and every commanded state q[1..N]) measured
+        on CLEARANCE_POINTS backbone samples per section, per obstacle and overall [m]; steps
+        where an obstacle's row was active; states closer than min_distance − CLEARANCE_TOL."""
+        sc, C = self.obstacles, self.clearance
+        tq = np.arange(C.shape[0]) * self.dt
+        per = []
+        for j, label in enumerate(sc.labels):
+            k = int(np.argmin(C[:, j]))
+            per.append({"label": label, "min_clearance_m": float(C[k, j]), "t_s": float(tq[k]),
+                        "limited_steps": int(self.obstacle_limited[:, j].sum())})
+        worst = C.min(axis=1) if C.shape[1] else np.full(C.shape[0], np.inf)
+        k = int(np.argmin(worst))
+        bad = worst < sc.min_distance - CLEARANCE_TOL
+        return {"source": sc.source, "count": sc.count, "moving": sc.moving, "min_distance_m": sc.min_distance,
+                "gain": sc.gain, "sample_points_per_section": CLEARANCE_POINTS, "tolerance_m": CLEARANCE_TOL,
+                "min_clearance_m": float(worst[k]), "min_clearance_t_s": float(tq[k]),
+                "start_clearance_m": float(worst[0]),
+                "limited_steps": int(self.obstacle_limited.any(axis=1).sum()),
+                "violating_states": int(bad.sum()),
+                "first_violation_t_s": float(tq[int(np.argmax(bad))]) if bad.any() else None,
+                "per_obstacle": per}
 
     def _verdict(self, s: dict) -> tuple[bool, str]:
         n = int(self.t.size)
@@ -192,6 +225,11 @@ class TrackingResult:
         if not s["max_error_m"] <= thr:
             reasons.append(f"tip error after {s['transient_s']:g} s up to {s['max_error_m'] * 1e3:.3g} mm "
                            f"(RMS {s['rms_error_m'] * 1e3:.3g} mm) > threshold {thr * 1e3:g} mm")
+        ob = s.get("obstacles")
+        if ob and ob["violating_states"]:
+            reasons.append(f"{ob['violating_states']} of {n + 1} states closer than min_distance "
+                           f"{ob['min_distance_m'] * 1e3:g} mm − {ob['tolerance_m']:g} m to an obstacle (closest "
+                           f"{ob['min_clearance_m'] * 1e3:.4g} mm at t = {ob['min_clearance_t_s']:g} s)")
         othr = self.orientation_threshold
         if "max_orientation_error_rad" in s and not s["max_orientation_error_rad"] <= othr:
             reasons.append(f"orientation error after {s['transient_s']:g} s up to "
@@ -203,6 +241,9 @@ class TrackingResult:
             extra += f", posture stage skipped on {s['posture_skipped_steps']} step(s)"
         orient = (f", orientation max {math.degrees(s['max_orientation_error_rad']):.3g}°"
                   if "max_orientation_error_rad" in s else "")
+        if ob:
+            extra += (f"; clearance ≥ {ob['min_clearance_m'] * 1e3:.4g} mm (min_distance {ob['min_distance_m'] * 1e3:g} mm), "
+                      f"obstacle rows active on {ob['limited_steps']} step(s)")
         return True, (f"ok: RMS {s['rms_error_m'] * 1e6:.3g} µm, max {s['max_error_m'] * 1e6:.3g} µm{orient} after "
                       f"{s['transient_s']:g} s; no fallback step, no limit violation{extra}")
 
@@ -411,7 +452,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
           q0=None, settle: bool = True, settle_steps: int = 3000, tip_feedback: bool = True,
           progress: bool = False, check_reachable: bool = True, transient: float = 1.0,
           error_threshold: float | None = None, orientation_threshold: float = ORIENTATION_THRESHOLD,
-          reach_tol: float | None = None, feedforward: str = "secant") -> TrackingResult:
+          reach_tol: float | None = None, feedforward: str = "secant", obstacles: ObstacleScene | None = None,
+          obstacle_limit=None) -> TrackingResult:
     """Track `trajectory` with `controller` (built on `model`) on `plant` (default: model).
 
     q0: initial actuator lengths [m] (default: rest lengths). settle: first run the controller on
@@ -432,6 +474,12 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     (the run fails on any fallback step, more than 1 % unsolved steps, a limit violation, or an
     error above a threshold after the transient). Runs of more than MAX_STEPS = 10⁷ steps
     (duration/dt) are refused with a ValueError.
+    obstacles: an ObstacleScene whose clearance is measured at every state q_k (at t_k, on
+    CLEARANCE_POINTS backbone samples per section of the plant when it is a ccik Model, else of
+    `model`); the run fails if one is closer than min_distance − CLEARANCE_TOL. obstacle_limit:
+    the scene's ObstacleAvoidance that `controller` was built with (scene.limit()); the step from
+    t_k is solved with the obstacles where they are at t_k + dt, when q_next is reached (needed
+    for a moving scene).
     """
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
@@ -441,6 +489,13 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError(f"feedforward must be 'secant' or 'tangent', got {feedforward!r}")
     if controller.model is not model:
         raise ValueError("controller was built on a different model than `model`")
+    if obstacles is not None and not isinstance(obstacles, ObstacleScene):
+        raise ValueError(f"obstacles must be a ccik.control.obstacle_scene.ObstacleScene, got {type(obstacles).__name__}")
+    if obstacle_limit is not None and obstacles is None:
+        raise ValueError("obstacle_limit given without obstacles (the ObstacleScene it was built from)")
+    if obstacles is not None and obstacles.moving and obstacle_limit is None:
+        raise ValueError("the obstacles move: pass obstacle_limit, the ObstacleAvoidance the controller was built "
+                         "with (obstacles.limit()), so that track() moves it")
     robot = model.robot
     plant = model if plant is None else plant
     if not hasattr(plant, "fk"):
@@ -483,6 +538,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
     n_settle = 0
+    move = obstacles.move if obstacle_limit is not None else (lambda limit, t: None)
+    move(obstacle_limit, 0.0)
     if settle:
         q, n_settle = _settle(controller, plant_fk, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
     Q = np.empty((N + 1, n))
@@ -491,6 +548,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     oerr = np.empty(N) if trajectory.is_pose else None
     solve_t, step_t, iters, statuses = np.empty(N), np.empty(N), np.empty(N, dtype=int), []
     skipped = np.zeros(N, dtype=bool)
+    n_obs = obstacles.count if obstacles is not None else 0
+    obstacle_limited = np.zeros((N, n_obs), dtype=bool)
     Q[0] = q
     report = max(1, N // 10)
     t_start = time.perf_counter()
@@ -507,12 +566,19 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         err[k] = math.hypot(*d.tolist())
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
+        move(obstacle_limit, t + dt)  # where they are when q_next is reached
         t0 = time.perf_counter()
         step = controller.step(q, ref, T) if measured else controller.step(q, ref)
         step_t[k] = time.perf_counter() - t0
         solve_t[k], iters[k] = step.solve_time, step.iterations
         statuses.append(step.status)
         skipped[k] = step.posture_skipped
+        if n_obs:
+            for _stage, labels in getattr(step, "limited", ()):
+                for label in labels:
+                    m = _OBSTACLE_LABEL.match(label)
+                    if m and int(m.group(1)) < n_obs:
+                        obstacle_limited[k, int(m.group(1))] = True
         q = step.q_next
         Q[k + 1] = q
         if progress and (k + 1) % report == 0:
@@ -530,8 +596,15 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         prm = _rate_margin(robot.pressure_rate_limits * dt, np.abs(np.diff(P, axis=0)))
     name = lambda m: m.name + (f" {m.options}" if getattr(m, "options", None) else "") + (  # noqa: E731
         f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
+    clearance = snaps = backbones = None
+    if obstacles is not None:
+        body = plant if isinstance(plant, Model) else model  # the world's backbone where it has one
+        clearance = np.array([obstacles.clearances(body, Q[k], k * dt) for k in range(N + 1)]).reshape(N + 1, n_obs)
+        snaps = np.unique(np.linspace(0, N, 6).round().astype(int))
+        backbones = np.array([body.backbone(Q[k], 30, allow_outside_limits=True) for k in snaps])
     return TrackingResult(robot, trajectory, dt, times, Q, P, tip, ref_pos, err, oerr, length_margin, pm,
                           rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
                           name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
                           float(orientation_threshold), bool(getattr(model, "singular_model", False)),
-                          float(transient), skipped, worst_dev)
+                          float(transient), skipped, worst_dev, obstacles, clearance, obstacle_limited,
+                          snaps, backbones)

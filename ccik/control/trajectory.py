@@ -25,6 +25,9 @@ File format (SI units unless the file declares others):
     [orientation]  optional table making it a pose trajectory: rotation_vector [rad] of the
                    orientation R0 at σ = 0, axis, amplitude [rad], frequency [Hz]:
                    R(t) = exp([axis·amplitude·sin(2π·f·τ(t))]×)·R0, τ the ramped time.
+    [obstacles]    optional, in length_unit: min_distance, gain, [[obstacles.sphere]],
+                   [[obstacles.capsule]], [[obstacles.plane]] (ccik.control.obstacle_scene);
+                   `ccik track` then runs the controller with ObstacleAvoidance.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ else:  # pragma: no cover
 
 from ..problems import PROBLEMS_DIR, bundled_names, resolve
 from ..units import known_units, si_factor
+from .obstacle_scene import ObstacleScene, parse_scene
 from .reference import Reference, hat, so3_exp
 from .waypoints import WaypointPath, check_waypoints
 
@@ -50,7 +54,7 @@ TRAJECTORIES_DIR = PROBLEMS_DIR / "trajectories"
 KINDS = ("line", "circle", "figure_eight", "helix", "waypoints")
 _KEYS = {
     "common": {"name", "description", "kind", "duration", "ramp", "dt", "orientation", "robot", "length_unit",
-               "angle_unit"},
+               "angle_unit", "obstacles"},
     "line": {"start", "end"},
     "circle": {"center", "radius", "axis", "start_direction", "speed"},
     "figure_eight": {"center", "size", "axis", "start_direction", "speed"},
@@ -109,6 +113,7 @@ class Trajectory:
     orientation: dict | None = None
     robot: str = ""
     source: str = field(default="<code>", compare=False)
+    obstacles: ObstacleScene | None = field(default=None, compare=False)  # the file's [obstacles]
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -331,9 +336,18 @@ def load_trajectory(name_or_path: str | Path) -> Trajectory:
         return Trajectory(name=name, kind=kind, duration=data.get("duration"), params=params,
                           ramp=float(data.get("ramp", 1.0)), dt=data.get("dt", 0.01),
                           description=str(data.get("description", "")), orientation=orientation,
-                          robot=str(data.get("robot", "")), source=str(path))
+                          robot=str(data.get("robot", "")), source=str(path),
+                          obstacles=_obstacles(path, data, length))
     except (TypeError, KeyError) as exc:
         raise ValueError(f"trajectory file {path}: {exc}") from None
+
+
+def _obstacles(path: Path, data: dict, length: float) -> ObstacleScene | None:
+    """The file's [obstacles] table in its length_unit, or None."""
+    if "obstacles" not in data:
+        return None
+    return parse_scene(data["obstacles"], f"trajectory file {path}", "obstacles.", length, str(path),
+                       {"name": f"{data.get('name', path.stem)} [obstacles]"})
 
 
 def _load_waypoints(path: Path, data: dict) -> Trajectory:
@@ -376,7 +390,7 @@ def _load_waypoints(path: Path, data: dict) -> Trajectory:
                          f"(or be left out)")
     return Trajectory(name=str(data.get("name", path.stem)), kind="waypoints", duration=float(t[-1]),
                       params=params, ramp=0.0, dt=data.get("dt", 0.01), description=str(data.get("description", "")),
-                      robot=str(data.get("robot", "")), source=str(path))
+                      robot=str(data.get("robot", "")), source=str(path), obstacles=_obstacles(path, data, length))
 
 
 _TABLE_KEYS = {"t": "times", "position": "positions", "rotation_vector": "rotation_vectors", "quaternion": "quaternions"}
