@@ -30,6 +30,9 @@ def register(sub):
     p.add_argument("--orientation-threshold", type=float, default=0.05, metavar="RAD",
                    help="pose trajectories: the run fails if the orientation error after the transient "
                         "exceeds this [rad] (default 0.05, ~2.9°)")
+    p.add_argument("--obstacles", default=None, metavar="FILE",
+                   help="obstacle TOML (path, or a bundled name such as circle_three_spheres): the controller keeps "
+                        "the backbone min_distance from them; replaces the trajectory's [obstacles] table")
     p.add_argument("--no-tip-feedback", action="store_true",
                    help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
     p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
@@ -84,12 +87,36 @@ def run(args) -> int:
                              f"but --robot {args.robot} ({given.name!r}, another robot) was given; drop --robot or use a trajectory "
                              "for that robot")
     robot, model = robot_and_model(args)
+    scene = trajectory.obstacles
+    if args.obstacles is not None:
+        from ..control.obstacle_scene import load_obstacle_scene
+
+        scene = load_obstacle_scene(args.obstacles)
+        key = scene.info.get("robot")
+        if key:
+            try:
+                same = load_robot(key).sections == robot.sections
+            except ValueError:
+                same = key == robot.name
+            if not same:
+                raise ValueError(f"obstacle file {scene.source} is for robot {key!r} (its `robot` key), but the run "
+                                 f"is on {robot.name!r}; use obstacles made for that robot")
     dt = trajectory.dt if args.dt is None else args.dt
     if not args.transient >= 0 or not args.transient < trajectory.duration:
         raise ValueError(f"--transient {args.transient:g} s must be ≥ 0 and shorter than the trajectory "
                          f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
-    controller = ResolvedRateController(model, dt, solver=args.solver)
+    limit = None
+    if scene is None:
+        controller = ResolvedRateController(model, dt, solver=args.solver)
+    else:
+        from ..control.tasks import Posture, TipPose, TipPosition
+
+        # the task-based step with ObstacleAvoidance; the tip task as the default controller's
+        limit = scene.limit()
+        tip = TipPose() if trajectory.is_pose else TipPosition()
+        controller = ResolvedRateController(model, dt, solver=args.solver, tasks=[tip, Posture()],
+                                            constraints=[limit])
     viewer = None
     from .view import live_view  # --view: the plant draws each step, paced in real time (ccik.view.live)
 
@@ -99,7 +126,8 @@ def run(args) -> int:
         result = track(model, trajectory, controller, plant, tip_feedback=not args.no_tip_feedback,
                        progress=trajectory.times(dt).size > 2000 or args.out is not None,
                        transient=args.transient, error_threshold=args.error_threshold,
-                       orientation_threshold=args.orientation_threshold)
+                       orientation_threshold=args.orientation_threshold, obstacles=scene,
+                       obstacle_limit=limit)
     except UnreachableTrajectoryError as exc:
         print(f"ccik: tracking refused: {exc}", file=sys.stderr)
         if viewer is not None:
@@ -155,6 +183,16 @@ def run(args) -> int:
     print(f"  QP solve median {st['median'] * 1e6:.1f} µs, p99 {st['p99'] * 1e6:.1f} µs; whole step median "
           f"{sp['median'] * 1e6:.1f} µs, p99 {sp['p99'] * 1e6:.1f} µs; statuses {s['statuses']}"
           + (f"; posture stage skipped on {s['posture_skipped_steps']} steps" if s["posture_skipped_steps"] else ""))
+    if "obstacles" in s:
+        ob = s["obstacles"]
+        print(f"  obstacles ({ob['count']} from {ob['source']}, min_distance {ob['min_distance_m'] * 1e3:g} mm): "
+              f"clearance min {ob['min_clearance_m'] * 1e3:.4g} mm at t = {ob['min_clearance_t_s']:g} s "
+              f"({ob['sample_points_per_section']} backbone points per section); obstacle rows active on "
+              f"{ob['limited_steps']} steps; {ob['violating_states']} states closer than min_distance − "
+              f"{ob['tolerance_m']:g} m")
+        for o in ob["per_obstacle"]:
+            print(f"    {o['label']}: min {o['min_clearance_m'] * 1e3:.4g} mm at t = {o['t_s']:g} s, "
+                  f"active on {o['limited_steps']} steps")
     for k, pth in paths.items():
         print(f"  wrote {pth}")
     print(f"  verdict: {summary['verdict']}")

@@ -278,25 +278,44 @@ class TrackingResult:
         path = Path(path)
         if (path.exists() or path.is_symlink()) and not overwrite:  # before drawing, not after
             raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-        fig = Figure(figsize=(15, 4.8))
+        scene = self.obstacles is not None
+        # with obstacles: the scene (backbone, obstacles) and the clearance panel, 2 × 2
+        fig = Figure(figsize=(15, 10.5) if scene else (15, 4.8))
         FigureCanvasAgg(fig)
-        ax = fig.add_subplot(1, 3, 1, projection="3d")
+        grid, at = ((2, 2), {"path": 1, "clearance": 2, "error": 3, "actuators": 4}) if scene else \
+            ((1, 3), {"path": 1, "error": 2, "actuators": 3})
+        ax = fig.add_subplot(*grid, at["path"], projection="3d")
         mm = 1e3
         ax.plot(*(self.reference.T * mm), "k--", lw=1.2, label="reference")
         ax.plot(*(self.tip.T * mm), "C0", lw=1.0, label="plant tip")
         # Equal scales on all three axes: otherwise a planar path's micrometre-level height error
         # is stretched to fill the box and looks like large excursions.
         pts = np.vstack([self.reference, self.tip]) * mm
+        if scene:
+            from .obstacle_plot import draw_backbones, draw_obstacles, plot_clearance, scene_points
+
+            pts = np.vstack([pts, self.snapshot_backbones.reshape(-1, 3) * mm, scene_points(self.obstacles) * mm])
+            draw_backbones(ax, self.snapshot_backbones, self.snapshots * self.dt, mm)
         centre = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
         half = 0.5 * max(float(np.ptp(pts, axis=0).max()), 1.0)
         ax.set_xlim(centre[0] - half, centre[0] + half)
         ax.set_ylim(centre[1] - half, centre[1] + half)
         ax.set_zlim(centre[2] - half, centre[2] + half)
         ax.set_box_aspect((1, 1, 1))
+        if scene:
+            k = int(np.argmin(self.clearance.min(axis=1))) if self.clearance.shape[1] else 0
+            draw_obstacles(ax, self.obstacles, k * self.dt, centre, half, mm)
+            ax.set_xlim(centre[0] - half, centre[0] + half)  # a plane's patch must not widen the box
+            ax.set_ylim(centre[1] - half, centre[1] + half)
+            ax.set_zlim(centre[2] - half, centre[2] + half)
         ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]"); ax.set_zlabel("z [mm]")
-        ax.set_title(f"{self.trajectory.name}: tip path (equal axes)")
+        ax.set_title(f"{self.trajectory.name}: tip path (equal axes)" + (
+            f"\nbackbone at {len(self.snapshots)} times, obstacles at t = {k * self.dt:g} s (closest approach)"
+            if scene else ""), fontsize=9 if scene else None)
         ax.legend(loc="upper left", fontsize=8)
-        ax2 = fig.add_subplot(1, 3, 2)
+        if scene:
+            plot_clearance(fig.add_subplot(*grid, at["clearance"]), self, mm)
+        ax2 = fig.add_subplot(*grid, at["error"])
         ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1, label="position error")
         ax2.axvline(transient, color="0.6", ls=":", lw=1, label=f"end of transient ({transient:g} s)")
         s = self.summary(transient)
@@ -314,7 +333,7 @@ class TrackingResult:
             handles, labels = handles + h2, labels + l2
         ax2.legend(handles, labels, fontsize=7, loc="upper right")
         ax2.set_title(title, fontsize=9)
-        ax3 = fig.add_subplot(1, 3, 3)
+        ax3 = fig.add_subplot(*grid, at["actuators"])
         tq = np.append(self.t, self.t[-1] + self.dt)
         n_lines = self.q.shape[1]
         # Distinct colours for any number of actuators (the default cycle repeats after 10).
