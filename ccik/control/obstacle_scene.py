@@ -126,10 +126,21 @@ class ObstacleScene:
                                  [(p.point, p.normal) for p in self.planes], min_distance=self.min_distance,
                                  gain=self.gain, segments_per_section=self.segments_per_section)
 
-    def move(self, limit, t: float) -> None:
-        """Put `limit`'s spheres where they are at time t [s] (nothing to do for a static scene)."""
+    def move(self, limit, t: float, dt: float = 0.0) -> None:
+        """Put `limit`'s spheres where they are at time t [s], each radius grown by a lead margin
+        ρ/γ, ρ = how far its centre moves over [t, t + dt] (nothing to do for a static scene).
+
+        Why: the limit keeps q⁺ clear of the obstacle it is given when q is clear of it, but a
+        sphere that moved by ρ since the last step can start inside that margin; the damper
+        row then pushes out only by γ·|h| per step, so in steady motion h settles at
+        −(1 − γ)ρ/γ. The lead margin ρ/γ leaves the true clearance ≥ min_distance + ρ there. This
+        is an argument about the linearised row, not a proof; track() measures the clearance."""
         if self.moving:
-            limit.set_obstacles(spheres=self.spheres_at(t))
+            spheres = []
+            for s in self.spheres:
+                c = s.center_at(t)
+                spheres.append((c, s.radius + float(np.linalg.norm(s.center_at(t + dt) - c)) / self.gain))
+            limit.set_obstacles(spheres=spheres)
 
     def clearances(self, model, q, t: float = 0.0, points: int = CLEARANCE_POINTS) -> np.ndarray:
         """(count,) per obstacle, the smallest distance [m] from `points` backbone samples per

@@ -497,8 +497,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     CLEARANCE_POINTS backbone samples per section of the plant when it is a ccik Model, else of
     `model`); the run fails if one is closer than min_distance − CLEARANCE_TOL. obstacle_limit:
     the scene's ObstacleAvoidance that `controller` was built with (scene.limit()); the step from
-    t_k is solved with the obstacles where they are at t_k + dt, when q_next is reached (needed
-    for a moving scene).
+    t_k is solved with the obstacles where they are at t_k + dt, when q_next is reached, a moving
+    sphere with a lead margin (ObstacleScene.move; needed for a moving scene).
     """
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
@@ -557,7 +557,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     N, n = times.size, model.n_actuators
     q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
     n_settle = 0
-    move = obstacles.move if obstacle_limit is not None else (lambda limit, t: None)
+    move = partial(obstacles.move, dt=dt) if obstacle_limit is not None else (lambda limit, t: None)
     move(obstacle_limit, 0.0)
     if settle:
         q, n_settle = _settle(controller, plant_fk, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
