@@ -199,10 +199,11 @@ def test_moving_sphere_from_a_trajectory_file_keeps_the_clearance(allen, tmp_pat
     u /= np.linalg.norm(u)
     c0, c1 = (x + u * 0.12) * 1e3, (x + u * 0.032) * 1e3  # mm; radius 20 mm
     f = tmp_path / "line_moving.toml"
-    f.write_text((ccik.control.trajectory.TRAJECTORIES_DIR / "line.toml").read_text()
-                 + '\n[obstacles]\nmin_distance = 0.02\n[[obstacles.sphere]]\ntimes = [0.5, 2.0]\n'
-                 f'centers = [{list(c0)}, {list(c1)}]\nradius = 0.02\n')
-    tr = load_trajectory(f)
+    f.write_text('kind = "line"\nlength_unit = "mm"\nstart = [-300, -60, 700]\nend = [-220, 30, 740]\n'
+                 'duration = 4.0\n[obstacles]\nmin_distance = 20\n[[obstacles.sphere]]\ntimes = [0.5, 2.0]\n'
+                 f'centers = [{c0.tolist()}, {c1.tolist()}]\nradius = 20\n')
+    same, tr = tr, load_trajectory(f)
+    assert np.allclose(tr.positions(), same.positions(), rtol=0, atol=1e-12)  # the same line, in mm
     sc = tr.obstacles
     limit = sc.limit()
     res = track(allen, tr, ResolvedRateController(allen, tr.dt, constraints=[limit]), obstacles=sc,
@@ -217,11 +218,11 @@ def test_moving_sphere_from_a_trajectory_file_keeps_the_clearance(allen, tmp_pat
     assert "closer than min_distance" in s["verdict"]
 
 
-def test_moving_obstacles_need_the_limit_to_move(allen):
+def test_obstacle_limit_needs_its_scene(allen):
     tr = load_trajectory("line")
     sc = ObstacleScene(spheres=(Sphere(np.zeros(3), 0.01, np.array([0.0, 1.0]), np.zeros((2, 3))),))
-    with pytest.raises(ValueError, match="obstacle_limit"):
-        track(allen, tr, ResolvedRateController(allen, tr.dt), obstacles=sc)
+    with pytest.raises(ValueError, match="obstacles must be"):
+        track(allen, tr, ResolvedRateController(allen, tr.dt), obstacles=[((0, 0, 1), 0.1)])
     with pytest.raises(ValueError, match="obstacle_limit given without obstacles"):
         track(allen, tr, ResolvedRateController(allen, tr.dt), obstacle_limit=sc.limit())
 

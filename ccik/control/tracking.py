@@ -496,7 +496,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     obstacles: an ObstacleScene whose clearance is measured at every state q_k (at t_k, on
     CLEARANCE_POINTS backbone samples per section of the plant when it is a ccik Model, else of
     `model`); the run fails if one is closer than min_distance − CLEARANCE_TOL. obstacle_limit:
-    the scene's ObstacleAvoidance that `controller` was built with (scene.limit()); the step from
+    the scene's ObstacleAvoidance that `controller` was built with (scene.limit(); without it a
+    moving scene is measured, but a controller's limit is not moved); the step from
     t_k is solved with the obstacles where they are at t_k + dt, when q_next is reached, a moving
     sphere with a lead margin (ObstacleScene.move; needed for a moving scene).
     """
@@ -512,9 +513,6 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError(f"obstacles must be a ccik.control.obstacle_scene.ObstacleScene, got {type(obstacles).__name__}")
     if obstacle_limit is not None and obstacles is None:
         raise ValueError("obstacle_limit given without obstacles (the ObstacleScene it was built from)")
-    if obstacles is not None and obstacles.moving and obstacle_limit is None:
-        raise ValueError("the obstacles move: pass obstacle_limit, the ObstacleAvoidance the controller was built "
-                         "with (obstacles.limit()), so that track() moves it")
     robot = model.robot
     plant = model if plant is None else plant
     if not hasattr(plant, "fk"):
