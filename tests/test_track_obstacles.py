@@ -271,3 +271,18 @@ def test_figure_with_obstacles(allen, tmp_path):
     assert height > 0.6 * width  # the 2 × 2 layout with the clearance panel (1 × 3 is 0.32)
     with pytest.raises(FileExistsError):
         res.plot(out, 0.2)
+
+
+def test_readme_obstacles_example_loads(tmp_path):
+    import re
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"\*\*Obstacles\*\* \(optional.*?```toml\n(.*?)```", text, re.S).group(1)
+    f = tmp_path / "tr.toml"
+    f.write_text('kind = "line"\nlength_unit = "mm"\nstart = [-300, -60, 700]\nend = [-220, 30, 740]\n'
+                 'duration = 4.0\n' + block)
+    sc = load_trajectory(f).obstacles
+    assert (len(sc.spheres), len(sc.capsules), len(sc.planes)) == (2, 1, 1) and sc.moving
+    assert sc.min_distance == pytest.approx(0.02) and np.allclose(sc.spheres[1].center_at(2.0), [0.06, 0.0715, 0.45])

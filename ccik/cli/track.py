@@ -143,7 +143,8 @@ def run(args) -> int:
     if folder is not None:
         folder.failed = failed  # a failed run keeps an earlier good run's files (ccik.outputs)
         with folder as out:
-            tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "")
+            tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "") + (
+                f"_obstacles-{scene.info.get('name', 'file')}" if args.obstacles is not None else "")
             # a file name, never a path (a trajectory named "../x" must not write beside --out)
             tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
             result.plot(out / f"{tag}.png", args.transient)

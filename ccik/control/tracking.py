@@ -312,7 +312,7 @@ class TrackingResult:
         ax.set_title(f"{self.trajectory.name}: tip path (equal axes)" + (
             f"\nbackbone at {len(self.snapshots)} times, obstacles at t = {k * self.dt:g} s (closest approach)"
             if scene else ""), fontsize=9 if scene else None)
-        ax.legend(loc="upper left", fontsize=8)
+        ax.legend(loc="upper left", fontsize=6 if scene else 8)
         if scene:
             plot_clearance(fig.add_subplot(*grid, at["clearance"]), self, mm)
         ax2 = fig.add_subplot(*grid, at["error"])
