@@ -13,7 +13,7 @@ import ccik
 from ccik.cli import main
 from ccik.control import ResolvedRateController, Trajectory, load_trajectory, track
 from ccik.control.native import load_library
-from ccik.control.obstacle_scene import ObstacleScene, Sphere, load_obstacle_scene
+from ccik.control.obstacle_scene import Capsule, ObstacleScene, Plane, Sphere, load_obstacle_scene
 from ccik.control.reference import Reference
 
 needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
@@ -119,9 +119,8 @@ def test_clearance_of_points_against_closed_forms(allen):
     q = robot.rest_lengths
     L = float(allen.backbone(q, 1)[-1, 2])
     sc = ObstacleScene(spheres=(Sphere(np.array([0.1, 0.0, 0.3]), 0.02),),
-                       capsules=(ccik.control.obstacle_scene.Capsule(np.array([0.05, -1.0, L + 0.2]),
-                                                                     np.array([0.05, 1.0, L + 0.2]), 0.01),),
-                       planes=(ccik.control.obstacle_scene.Plane(np.array([0.0, 0.0, -0.1]), np.array([0.0, 0.0, 1.0])),))
+                       capsules=(Capsule(np.array([0.05, -1.0, L + 0.2]), np.array([0.05, 1.0, L + 0.2]), 0.01),),
+                       planes=(Plane(np.array([0.0, 0.0, -0.1]), np.array([0.0, 0.0, 1.0])),))
     c = sc.clearances(allen, q)
     assert c[0] == pytest.approx(0.1 - 0.02, abs=1e-12)  # the point (0, 0, 0.3) lies on the backbone
     assert c[1] == pytest.approx(np.hypot(0.05, 0.2) - 0.01, abs=1e-12)  # from the tip (0, 0, L)
@@ -257,9 +256,8 @@ def test_figure_with_obstacles(allen, tmp_path):
     pytest.importorskip("matplotlib")
     tr = Trajectory("short", "line", 0.6, {"start": [-0.30, -0.06, 0.70], "end": [-0.29, -0.05, 0.70]}, ramp=0.2)
     sc = ObstacleScene(spheres=(Sphere(np.array([0.0, 0.2, 0.4]), 0.03),),
-                       capsules=(ccik.control.obstacle_scene.Capsule(np.array([0.1, 0.0, 0.2]),
-                                                                     np.array([0.1, 0.1, 0.3]), 0.01),),
-                       planes=(ccik.control.obstacle_scene.Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])),),
+                       capsules=(Capsule(np.array([0.1, 0.0, 0.2]), np.array([0.1, 0.1, 0.3]), 0.01),),
+                       planes=(Plane(np.zeros(3), np.array([0.0, 0.0, 1.0])),),
                        min_distance=0.01)
     # measured, not avoided (static obstacles need no limit): the figure is the subject here
     res = track(allen, tr, ResolvedRateController(allen, tr.dt), obstacles=sc, transient=0.2)
@@ -286,3 +284,8 @@ def test_readme_obstacles_example_loads(tmp_path):
     sc = load_trajectory(f).obstacles
     assert (len(sc.spheres), len(sc.capsules), len(sc.planes)) == (2, 1, 1) and sc.moving
     assert sc.min_distance == pytest.approx(0.02) and np.allclose(sc.spheres[1].center_at(2.0), [0.06, 0.0715, 0.45])
+
+
+def test_obstacles_refuse_another_solver(capsys):
+    assert main(["track", "line", "--obstacles", "circle_three_spheres", "--solver", "osqp"]) != 0
+    assert "--solver osqp does not apply with obstacles" in capsys.readouterr().err

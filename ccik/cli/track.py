@@ -112,6 +112,10 @@ def run(args) -> int:
     else:
         from ..control.tasks import Posture, TipPose, TipPosition
 
+        if args.solver != "ccik":  # the stage driver solves every stage with ccik_qp
+            raise ValueError(f"--solver {args.solver} does not apply with obstacles: the task-based step solves "
+                             "its stages with ccik's exact QP (drop --solver)")
+
         # the task-based step with ObstacleAvoidance; the tip task as the default controller's
         limit = scene.limit()
         tip = TipPose() if trajectory.is_pose else TipPosition()
