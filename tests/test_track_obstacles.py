@@ -226,6 +226,7 @@ def test_obstacle_limit_needs_its_scene(allen):
         track(allen, tr, ResolvedRateController(allen, tr.dt), obstacle_limit=sc.limit())
 
 
+@pytest.mark.slow
 @needs_cc
 def test_a_start_inside_min_distance_fails_the_run_with_exit_1(tmp_path, capsys):
     """A sphere around the base (the backbone always starts at the origin): every state is
@@ -251,6 +252,7 @@ def test_obstacle_file_for_another_robot_is_refused(tmp_path, capsys):
 
 
 # --- the figure ------------------------------------------------------------------------------
+@pytest.mark.slow
 @needs_cc
 def test_figure_with_obstacles(allen, tmp_path):
     pytest.importorskip("matplotlib")
@@ -289,3 +291,20 @@ def test_readme_obstacles_example_loads(tmp_path):
 def test_obstacles_refuse_another_solver(capsys):
     assert main(["track", "line", "--obstacles", "circle_three_spheres", "--solver", "osqp"]) != 0
     assert "--solver osqp does not apply with obstacles" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@needs_cc
+def test_no_avoidance_measures_the_default_run_and_fails_it(allen, capsys):
+    """--no-avoidance: the default controller's run (the same tip errors as without obstacles),
+    its clearance measured; the bundled spheres press on its sweep, so the run fails (exit 1)."""
+    assert main(["track", "circle", "--json"]) == 0
+    free = json.loads(capsys.readouterr().out)
+    assert main(["track", "circle", "--obstacles", "circle_three_spheres", "--no-avoidance", "--json"]) == 1
+    cap = capsys.readouterr()
+    s = json.loads(cap.out)
+    assert s["rms_error_m"] == free["rms_error_m"] and s["obstacles"]["limited_steps"] == 0
+    assert s["obstacles"]["min_clearance_m"] < 0.02 - 0.005 and s["obstacles"]["violating_states"] > 0
+    assert "closer than min_distance" in cap.err
+    assert main(["track", "circle", "--no-avoidance"]) != 0
+    assert "--no-avoidance needs obstacles" in capsys.readouterr().err

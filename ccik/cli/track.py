@@ -33,6 +33,9 @@ def register(sub):
     p.add_argument("--obstacles", default=None, metavar="FILE",
                    help="obstacle TOML (path, or a bundled name such as circle_three_spheres): the controller keeps "
                         "the backbone min_distance from them; replaces the trajectory's [obstacles] table")
+    p.add_argument("--no-avoidance", action="store_true",
+                   help="with obstacles: run the default controller (no ObstacleAvoidance) and only measure the "
+                        "clearance (the run fails if the backbone comes closer than min_distance)")
     p.add_argument("--no-tip-feedback", action="store_true",
                    help="the controller sees actuator lengths only (its own FK), not the plant's measured tip")
     p.add_argument("--transient", type=float, default=1.0, help="seconds excluded from the error statistics")
@@ -107,7 +110,9 @@ def run(args) -> int:
                          f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
     limit = None
-    if scene is None:
+    if args.no_avoidance and scene is None:
+        raise ValueError("--no-avoidance needs obstacles (--obstacles FILE or the trajectory's [obstacles] table)")
+    if scene is None or args.no_avoidance:
         controller = ResolvedRateController(model, dt, solver=args.solver)
     else:
         from ..control.tasks import Posture, TipPose, TipPosition
@@ -148,7 +153,8 @@ def run(args) -> int:
         folder.failed = failed  # a failed run keeps an earlier good run's files (ccik.outputs)
         with folder as out:
             tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "") + (
-                f"_obstacles-{scene.info.get('name', 'file')}" if args.obstacles is not None else "")
+                f"_obstacles-{scene.info.get('name', 'file')}" if args.obstacles is not None else "") + (
+                "_no-avoidance" if args.no_avoidance else "")
             # a file name, never a path (a trajectory named "../x" must not write beside --out)
             tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
             result.plot(out / f"{tag}.png", args.transient)
@@ -190,7 +196,8 @@ def run(args) -> int:
           + (f"; posture stage skipped on {s['posture_skipped_steps']} steps" if s["posture_skipped_steps"] else ""))
     if "obstacles" in s:
         ob = s["obstacles"]
-        print(f"  obstacles ({ob['count']} from {ob['source']}, min_distance {ob['min_distance_m'] * 1e3:g} mm): "
+        print(f"  obstacles ({ob['count']} from {ob['source']}, min_distance {ob['min_distance_m'] * 1e3:g} mm"
+              f"{', measured only (--no-avoidance)' if args.no_avoidance else ''}): "
               f"clearance min {ob['min_clearance_m'] * 1e3:.4g} mm at t = {ob['min_clearance_t_s']:g} s "
               f"({ob['sample_points_per_section']} backbone points per section); obstacle rows active on "
               f"{ob['limited_steps']} steps; {ob['violating_states']} states closer than min_distance − "
