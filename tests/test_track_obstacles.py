@@ -70,6 +70,9 @@ def test_trajectory_obstacles_table_in_the_trajectory_unit(tmp_path):
     assert load_trajectory("circle").obstacles is None
 
 
+ONE = '[[sphere]]\ncenter = [0, 0, 1]\nradius = 1\n'
+
+
 @pytest.mark.parametrize("body, match", [
     ('length_unit = "ft"\n', r"length_unit must be one of"),
     ('spheres = 1\n', r"unknown key\(s\) spheres"),
@@ -82,9 +85,10 @@ def test_trajectory_obstacles_table_in_the_trajectory_unit(tmp_path):
     ('[[sphere]]\ntimes = [0, 1]\ncenters = [[0, 0, 1]]\nradius = 1\n', r"centers must hold one \[x, y, z\] per time"),
     ('[[capsule]]\na = [0, 0, 1]\nb = [0, 0, 1]\nradius = 1\n', r"capsule\[0\]: a and b must differ"),
     ('[[plane]]\npoint = [0, 0, 1]\nnormal = [0, 0, 0]\n', r"plane\[0\]\.normal must be non-zero"),
-    ('gain = 2\n', r"gain must be in \(0, 1\]"),
-    ('min_distance = "1"\n', r"min_distance must be a finite number"),
-    ('segments_per_section = 1.5\n', r"segments_per_section must be a finite whole number"),
+    ('gain = 2\n' + ONE, r"gain must be in \(0, 1\]"),
+    ('min_distance = "1"\n' + ONE, r"min_distance must be a finite number"),
+    ('segments_per_section = 1.5\n' + ONE, r"segments_per_section must be a finite whole number"),
+    ('min_distance = 1\n', r"the file declares no obstacle"),
 ])
 def test_bad_obstacle_file_names_the_file_and_field(tmp_path, body, match):
     f = tmp_path / "bad.toml"
@@ -222,6 +226,8 @@ def test_obstacle_limit_needs_its_scene(allen):
     sc = ObstacleScene(spheres=(Sphere(np.zeros(3), 0.01, np.array([0.0, 1.0]), np.zeros((2, 3))),))
     with pytest.raises(ValueError, match="obstacles must be"):
         track(allen, tr, ResolvedRateController(allen, tr.dt), obstacles=[((0, 0, 1), 0.1)])
+    with pytest.raises(ValueError, match="no sphere, capsule or plane"):
+        track(allen, tr, ResolvedRateController(allen, tr.dt), obstacles=ObstacleScene())
     with pytest.raises(ValueError, match="obstacle_limit given without obstacles"):
         track(allen, tr, ResolvedRateController(allen, tr.dt), obstacle_limit=sc.limit())
 

@@ -211,6 +211,9 @@ def parse_scene(data: dict, where: str, prefix: str, length: float, source: str 
             if missing:
                 raise ValueError(f"{w}: missing key {', '.join(missing)}")
             items[kind].append(_item(kind, w, e, length))
+    if not any(items.values()):
+        raise ValueError(f"{where}: {prefix.rstrip('.') or 'the file'} declares no obstacle "
+                         f"([[{prefix}sphere]], [[{prefix}capsule]] or [[{prefix}plane]])")
     md = _number(f"{where}: {prefix}min_distance", data.get("min_distance", 0.0)) * length
     gain = _number(f"{where}: {prefix}gain", data.get("gain", 0.5), positive=True)
     if gain > 1:

@@ -121,7 +121,7 @@ class TrackingResult:
     clearance: np.ndarray | None = None  # (N+1, count) [m]: q[k]'s distance to each obstacle at t_k (sampled)
     obstacle_limited: np.ndarray | None = None  # (N, count) bool: an obstacle's row active in step k
     snapshots: np.ndarray | None = None  # (S,) step indices of the backbone snapshots drawn by plot()
-    snapshot_backbones: np.ndarray | None = None  # (S, M, 3) [m] the controller model's backbone at q[k]
+    snapshot_backbones: np.ndarray | None = None  # (S, M, 3) [m] the backbone at q[k] (as the clearance)
 
     def summary(self, transient: float = 1.0, tol: float = VIOLATION_TOL) -> dict:
         """RMS and max position error after `transient` [s], limit violations (> tol), how
@@ -511,6 +511,8 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError("controller was built on a different model than `model`")
     if obstacles is not None and not isinstance(obstacles, ObstacleScene):
         raise ValueError(f"obstacles must be a ccik.control.obstacle_scene.ObstacleScene, got {type(obstacles).__name__}")
+    if obstacles is not None and obstacles.count == 0:
+        raise ValueError("obstacles holds no sphere, capsule or plane (pass None for a run without obstacles)")
     if obstacle_limit is not None and obstacles is None:
         raise ValueError("obstacle_limit given without obstacles (the ObstacleScene it was built from)")
     robot = model.robot
