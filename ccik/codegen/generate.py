@@ -117,9 +117,8 @@ def _robot_data(model: Model) -> dict:
     for j, a in enumerate(robot.actuators):  # per muscle
         if a is not None and a.is_affine:
             gain[j] = a.gain
-    p_ref = np.zeros(robot.n_actuators)
-    if robot.has_pressure.all():
-        p_ref = robot.pressures_from_lengths(robot.rest_lengths)
+    # every actuator map gives the section's rest length at its reference pressure
+    p_ref = np.array([0.0 if a is None else a.reference_pressure for a in robot.actuators])
     return {
         "rest_lengths": robot.rest_lengths,
         "length_min": bounds[:, 0], "length_max": bounds[:, 1],
@@ -132,6 +131,89 @@ def _robot_data(model: Model) -> dict:
         "inextensible": [0 if s.extensible else 1 for s in robot.sections],
         "sum_rows": A, "sum_rhs": b, "affine": affine,
     }
+
+
+_POLY_PRESSURE = r"""
+/* Extension [m] of a polynomial actuator map at x = p - p_ref [Pa]: x*(c[0] + x*(c[1] + ...)),
+ * and its slope d[0] + x*(d[1] + ...) [m/Pa] (d[k] = (k + 1) c[k]), in numpy's Horner order. */
+static ccik_real poly_extension(const ccik_real *c, int n, ccik_real x)
+{
+  ccik_real y = c[n - 1];
+  int k;
+  for (k = n - 2; k >= 0; --k) y = c[k] + y * x;
+  return y * x;
+}
+
+static ccik_real poly_slope(const ccik_real *d, int n, ccik_real x)
+{
+  ccik_real y = d[n - 1];
+  int k;
+  for (k = n - 2; k >= 0; --k) y = d[k] + y * x;
+  return y;
+}
+
+/* The pressure [Pa] giving extension t [m]: PolynomialActuator.pressure's algorithm (linear
+ * extrapolation beyond the pressure limits [lo, hi]; inside, Newton bracketed by bisection, at
+ * most 100 steps), its relative tolerance raised to float rounding in single precision. */
+static ccik_real poly_pressure(const ccik_real *c, const ccik_real *d, int n, ccik_real p_ref,
+                               ccik_real lo, ccik_real hi, ccik_real t)
+{
+  const ccik_real tol = sizeof(ccik_real) < sizeof(double) ? (ccik_real)1e-6 : (ccik_real)1e-15;
+  ccik_real e_lo = poly_extension(c, n, lo - p_ref), e_hi = poly_extension(c, n, hi - p_ref);
+  ccik_real a = lo, b = hi, p;
+  int it;
+  if (t <= e_lo) return lo + (t - e_lo) / poly_slope(d, n, lo - p_ref);
+  if (t >= e_hi) return hi + (t - e_hi) / poly_slope(d, n, hi - p_ref);
+  p = lo + (hi - lo) * (t - e_lo) / (e_hi - e_lo);
+  for (it = 0; it < 100; ++it) {
+    ccik_real f = poly_extension(c, n, p - p_ref) - t, p_new, scale;
+    if (f > 0) b = p;
+    else a = p;
+    p_new = p - f / poly_slope(d, n, p - p_ref);
+    if (!(a < p_new && p_new < b)) p_new = (ccik_real)0.5 * (a + b);
+    scale = p < 0 ? -p : p;
+    if (scale < 1) scale = 1;
+    if ((p_new > p ? p_new - p : p - p_new) <= tol * scale || b - a <= tol * scale) {
+      p = p_new;
+      break;
+    }
+    p = p_new;
+  }
+  return p;
+}
+"""
+
+
+def pressure_map_c(robot) -> str:
+    """C definition of ccik_pressures_from_lengths: each actuator's own map, as
+    `robot.pressures_from_lengths` evaluates it (affine: p_ref + (l - L0)/gain; polynomial: the
+    same bracketed Newton inverse), 0 for length-controlled (tendon) actuators."""
+    from ..actuators import AffineActuator, PolynomialActuator
+
+    L0 = robot.rest_lengths
+    tables, lines, poly_ids = [], [], {}
+    for j, a in enumerate(robot.actuators):
+        x = f"(q[{j}] - {literal(float(L0[j]))})"
+        if a is None:
+            lines.append(f"  p[{j}] = 0; /* length-controlled (tendon): no pressure */")
+        elif isinstance(a, AffineActuator):
+            lines.append(f"  p[{j}] = {literal(a.reference_pressure)} + {x} / {literal(a.gain)};")
+        elif isinstance(a, PolynomialActuator):
+            if a not in poly_ids:
+                k = poly_ids[a] = len(poly_ids)
+                d = a._poly.deriv().coef
+                tables.append(f"static const ccik_real poly{k}_c[{len(a.coefficients)}] = "
+                              f"{{{', '.join(literal(c) for c in a.coefficients)}}};\n"
+                              f"static const ccik_real poly{k}_d[{len(d)}] = {{{', '.join(literal(float(v)) for v in d)}}};")
+            k = poly_ids[a]
+            lo, hi = a.pressure_limits
+            lines.append(f"  p[{j}] = poly_pressure(poly{k}_c, poly{k}_d, {len(a.coefficients)}, "
+                         f"{literal(a.reference_pressure)}, {literal(lo)}, {literal(hi)}, {x});")
+        else:  # a new actuator model: refuse rather than emit a wrong map
+            raise ValueError(f"actuator {j} of robot '{robot.name}': no C translation of {type(a).__name__}")
+    head = (_POLY_PRESSURE.strip() + "\n\n" + "\n".join(tables) + "\n\n") if poly_ids else ""
+    return (head + "void ccik_pressures_from_lengths(const ccik_real q[CCIK_NQ], ccik_real p[CCIK_NQ])\n{\n"
+            + "\n".join(lines) + "\n}")
 
 
 def _controller_defaults(model: Model) -> str:
@@ -451,7 +533,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         FK_BODY=indent(fk_body), FKJ_BODY=indent(fkj_body),
         FK_OPS=fk.n_instructions(), FKJ_OPS=fkj.n_instructions(),
         ROBOT_DATA="\n\n".join(arrays),
-        SUM_ROWS=len(data["sum_rhs"]),
+        SUM_ROWS=len(data["sum_rhs"]), PRESSURE_MAP=pressure_map_c(robot),
     )
     # One definition of ccik_real for the whole folder (ccik_real.h, with this folder's default),
     # included by ccik.h and ccik_qp.h alike: no source compiled alone can pick another precision.
