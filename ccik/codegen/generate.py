@@ -211,6 +211,8 @@ def pressure_map_c(robot) -> str:
                          f"{literal(a.reference_pressure)}, {literal(lo)}, {literal(hi)}, {x});")
         else:  # a new actuator model: refuse rather than emit a wrong map
             raise ValueError(f"actuator {j} of robot '{robot.name}': no C translation of {type(a).__name__}")
+    if all(a is None for a in robot.actuators):
+        lines.insert(0, "  (void)q;")
     head = (_POLY_PRESSURE.strip() + "\n\n" + "\n".join(tables) + "\n\n") if poly_ids else ""
     return (head + "void ccik_pressures_from_lengths(const ccik_real q[CCIK_NQ], ccik_real p[CCIK_NQ])\n{\n"
             + "\n".join(lines) + "\n}")
