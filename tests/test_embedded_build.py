@@ -91,7 +91,7 @@ def test_two_prefixed_folders_link_into_one_program_matching_python(prefixed, oc
                   '    for (k = 0; k < 16; ++k) printf("%.17g\\n", T[k]); }']
     lines += ["  return 0;", "}"]
     (tmp_path / "main.c").write_text("\n".join(lines) + "\n")
-    sources = [str(p) for name in prefixed for p in sorted(prefixed[name].glob(f"{name}_*.c"))]
+    sources = [str(p) for name in prefixed for p in sorted(prefixed[name].glob(f"{name}-*.c"))]
     cc = compiler()
     _run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(prefixed["octarm"]),
           "-I", str(prefixed["tdcr2"]), "main.c", *sources, "-lm", "-o", "both"], tmp_path)

@@ -36,7 +36,7 @@ def run(args) -> int:
                          "(generate without --build, then build with any C99 compiler)")
     from ..codegen.generate import check_prefix
 
-    check_prefix(args.prefix)  # before the (slow) model build
+    check_prefix(args.prefix, "--prefix")  # before the (slow) model build
     robot, model = robot_and_model(args)  # (warnings: one line each, ccik.cli.main)
     gen = generate(model, args.out, what=args.what, precision="float" if args.float else "double", force=args.force,
                    prefix=args.prefix)

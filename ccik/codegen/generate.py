@@ -425,30 +425,79 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
 PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
 _C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
     inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
-    volatile while""".split())
+    volatile while asm fortran bool true false complex imaginary alignas alignof noreturn static_assert
+    thread_local""".split())
+# Names a prefix would collide with in a C build: the stems of the C standard and common POSIX
+# headers (a prefix `math` writes math.h), the C runtime's libraries (`m` writes libm.a, which
+# -lm would then pick), and the targets Make and CMake reserve or this folder's Makefile defines.
+_C_HEADERS = frozenset("""assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
+    stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath threads time uchar
+    wchar wctype unistd fcntl pthread sched semaphore strings syslog termios dirent dlfcn poll alloca malloc
+    memory endian features errno""".split())
+_SYSTEM_LIBRARIES = frozenset("c m rt dl g gcc gcc_s nosys pthread util crypt resolv nsl stdc atomic ssp".split())
+_BUILD_TARGETS = frozenset("""all clean help install test lib run example depend package package_source
+    edit_cache rebuild_cache list_install_components install_strip""".split())
+# A segment X after the first in a prefix P = Q_X_... would make a name of folder P equal one of
+# folder Q when Q's names include ccik_X_Y and ccik_Y both: only `fk` (ccik_fk_jacobian and
+# ccik_jacobian). Header guards and file names are kept apart otherwise (the main header's guard
+# ends in _H_INCLUDED; the other files are named <prefix>-<stem>). A test derives this set again
+# from a folder with every part.
+COLLIDING_SEGMENTS = frozenset({"fk"})
 
 
-def check_prefix(prefix) -> str:
-    """prefix as given, or ValueError: a C identifier of letters, digits and single inner
-    underscores (no leading/trailing/double underscore: those names are reserved), at most 24
-    characters, not a C keyword."""
+def check_prefix(prefix, name: str = "prefix") -> str:
+    """prefix as given, or ValueError naming `name` (the field: `--prefix` on the command line).
+
+    A C identifier of lower-case letters, digits and single inner underscores (no leading,
+    trailing or double underscore: those names are reserved), at most 24 characters; not a C
+    keyword, the stem of a C standard or POSIX header, a C runtime library (`m` → libm.a), a Make
+    or CMake target, nor `ccik_...` (the default folder's names). Lower case because the macros
+    carry it upper-cased: two prefixes differing only in case would share every macro (and, on
+    case-insensitive file systems, every file)."""
     if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
             or prefix in _C_KEYWORDS:
-        raise ValueError(f"prefix must be a C identifier (a letter, then letters, digits and single inner "
+        raise ValueError(f"{name} must be a C identifier (a letter, then letters, digits and single inner "
                          f"underscores; at most 24 characters; not a C keyword), got {prefix!r}")
+    if prefix != prefix.lower():
+        raise ValueError(f"{name} must be lower case (its macros are {prefix.upper()}_*: prefixes differing only "
+                         f"in case would share them, and their files on case-insensitive file systems), got "
+                         f"{prefix!r}; use {prefix.lower()!r}")
+    why = None
+    if prefix in _C_HEADERS:
+        why = f"its header {prefix}.h would hide the system header <{prefix}.h>"
+    elif prefix in _SYSTEM_LIBRARIES:
+        why = f"its library lib{prefix}.a would be taken for the system's (-l{prefix})"
+    elif prefix in _BUILD_TARGETS:
+        why = f"'{prefix}' is a Make/CMake target name (the folder's CMake target carries the prefix)"
+    elif prefix.startswith("ccik_"):
+        why = "names ccik_* are those of a folder generated with the default prefix ccik"
+    else:
+        bad = [seg for seg in prefix.split("_")[1:] if seg in COLLIDING_SEGMENTS]
+        if bad:
+            head = prefix[:prefix.index("_" + bad[0])]
+            why = (f"its names would collide with those of a folder prefixed {head!r} "
+                   f"({prefix}_jacobian is {head}_fk_jacobian); use another segment than '{bad[0]}'")
+    if why:
+        raise ValueError(f"{name} {prefix!r} is refused: {why}")
     return prefix
 
 
 def apply_prefix(files: dict[str, bytes], prefix: str) -> dict[str, bytes]:
-    """The folder's files with every exported name carrying `prefix`: identifiers and file names
-    `ccik_*` → `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*`, `ccik.h` → `<prefix>.h`, `libccik.a` →
-    `lib<prefix>.a`. The one place the prefix is applied (the sources in ccik/csrc keep `ccik_`,
-    which the Python extensions compile); the manifest's name stays ccik_codegen.json."""
+    """The folder's files with every exported name carrying `prefix`: identifiers `ccik_*` →
+    `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*` (also after -D), `ccik.h` → `<prefix>.h`,
+    `libccik.a` → `lib<prefix>.a`, and the other files `ccik_<stem>.c/.h` → `<prefix>-<stem>.c/.h`:
+    the hyphen, which no prefix holds, keeps them apart from the main header of a folder prefixed
+    `<prefix>_<stem>` (folders `arm` and `arm_ik` share one program). The one place the prefix is
+    applied (the sources in ccik/csrc keep `ccik_`, which the Python extensions compile); the
+    manifest's name stays ccik_codegen.json."""
     if prefix == "ccik":
         return dict(files)
     upper = prefix.upper()
-    rules = [(re.compile(r"\bccik_(?!codegen\.json)"), prefix + "_"), (re.compile(r"\bCCIK_"), upper + "_"),
-             (re.compile(r"\bccik\.h\b"), prefix + ".h"), (re.compile(r"\blibccik\.a\b"), f"lib{prefix}.a")]
+    rules = [(re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)(\w+)\.([ch])\b"), prefix + r"-\1.\2"),
+             (re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)"), prefix + "_"),
+             (re.compile(r"(?:(?<![A-Za-z0-9_])|(?<=-D))CCIK_"), upper + "_"),
+             (re.compile(r"(?<![A-Za-z0-9_])ccik\.h\b"), prefix + ".h"),
+             (re.compile(r"(?<![A-Za-z0-9_])libccik\.a\b"), f"lib{prefix}.a")]
 
     def rename(text: str) -> str:
         for pattern, repl in rules:
@@ -601,7 +650,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                                 HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode()
     files["CMakeLists.txt"] = _render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
                                       PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
-    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
+    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts), PREFIX=prefix,
                                  PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
                                  EMBEDDED_FIGURES=_embedded_figures(model),
                                  PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
