@@ -378,3 +378,41 @@ def test_no_compiler_warning_is_one_line_without_source(tmp_path):
         warning = [x for x in out.stderr.splitlines() if "no C compiler" in x]
         assert len(warning) == 1 and warning[0].startswith("ccik: warning: no C compiler"), out.stderr
         assert "return Model" not in out.stderr and ".py:" not in out.stderr, out.stderr
+
+
+FLOAT_HARNESS = """#include <stdio.h>
+#include "ccik.h"
+int main(void) {
+%s
+    int i;
+    printf("rc %%d\\n", rc);
+    for (i = 0; i < 3; ++i) printf("p %%.9g\\n", (double)p[i]);
+    for (i = 0; i < CCIK_NQ; ++i) printf("q %%.9g\\n", (double)q[i]);
+    return 0;
+}
+"""
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("robot_name,model_name", [("octarm", "allen"), ("tdcr2", "jones")])
+def test_float_readme_ik_snippet_is_clean_under_the_strict_warnings_and_reaches_its_target(robot_name, model_name,
+                                                                                          tmp_path):
+    from ccik.codegen.generate import WARN_CFLAGS
+
+    robot = ccik.load_robot(robot_name)
+    model = ccik.make_model(robot, model_name)
+    gen = codegen.generate(model, tmp_path / "gen", what="ik", precision="float")
+    snippet = _ik_snippet((gen.out_dir / "README.md").read_text())
+    main = tmp_path / "snippet.c"
+    main.write_text(FLOAT_HARNESS % snippet)
+    exe = tmp_path / "snippet"
+    cc = subprocess.run([compiler(), *WARN_CFLAGS.split(), "-O1", "-I", str(gen.out_dir), str(main),
+                         *[str(gen.out_dir / s) for s in gen.sources], "-o", str(exe), "-lm"],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr[-2000:]
+    out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60).stdout
+    assert int(re.search(r"^rc (-?\d+)$", out, re.M).group(1)) == 0
+    p = np.array([float(v) for v in re.findall(r"^p (\S+)$", out, re.M)])
+    q = np.array([float(v) for v in re.findall(r"^q (\S+)$", out, re.M)])
+    assert np.linalg.norm(model.fk(q, allow_outside_limits=True)[:3, 3] - p) < 1e-4  # the README's float bound

@@ -203,6 +203,34 @@ def test_makefile_cross_builds_the_library_with_the_toolchains_ar(folders, tmp_p
     assert bad.returncode != 0 and "false rcs" in bad.stdout
 
 
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("sed") is None, reason="no make or sed on PATH")
+@pytest.mark.parametrize("cc,tools,ar", [
+    ("arm-none-eabi-gcc-12", ["arm-none-eabi-ar"], "arm-none-eabi-ar"),
+    ("arm-none-eabi-gcc", ["arm-none-eabi-ar"], "arm-none-eabi-ar"),
+    ("gcc-12", ["gcc-ar-12"], "gcc-ar-12"),
+    ("clang-17", ["llvm-ar-17"], "llvm-ar-17"),
+    ("clang", ["llvm-ar"], "llvm-ar"),
+    ("BIN/riscv64-unknown-elf-gcc-13.2", ["riscv64-unknown-elf-ar"], "BIN/riscv64-unknown-elf-ar"),
+    ("clang-99", [], "ar"),            # no matching archiver on PATH: the host's
+    ("cc", ["llvm-ar"], "ar"),
+])
+def test_makefile_takes_the_archiver_of_a_versioned_compiler(tmp_path, cc, tools, ar):
+    """AR follows CC's tool chain, versioned names included, when that archiver exists."""
+    folder = tmp_path / "gen"
+    codegen.generate(ccik.make_model(ccik.load_robot("tdcr2"), "allen"), folder, what="fk")
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in tools:  # stand-ins: make -n only looks them up
+        (bin_dir / tool).write_text("#!/bin/sh\nexit 0\n")
+        (bin_dir / tool).chmod(0o755)
+    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "HOME": str(tmp_path)}
+    cc = cc.replace("BIN", str(bin_dir))
+    proc = subprocess.run(["make", "-n", f"CC={cc}", "lib"], cwd=folder, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    line = next(x for x in proc.stdout.splitlines() if " rcs " in x)
+    assert line.split()[0] == ar.replace("BIN", str(bin_dir)), line
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("make") is None, reason="no make on PATH")
 def test_makefile_host_build_keeps_the_warnings_when_cflags_is_set(folders, tmp_path):

@@ -211,9 +211,8 @@ def pressure_map_c(robot) -> str:
                          f"{literal(a.reference_pressure)}, {literal(lo)}, {literal(hi)}, {x});")
         else:  # a new actuator model: refuse rather than emit a wrong map
             raise ValueError(f"actuator {j} of robot '{robot.name}': no C translation of {type(a).__name__}")
-    if all(a is None for a in robot.actuators):
-        lines.insert(0, "  (void)q;")
     head = (_POLY_PRESSURE.strip() + "\n\n" + "\n".join(tables) + "\n\n") if poly_ids else ""
+    lines.insert(0, "  if (q == NULL || p == NULL) return; /* nothing to read or write */")
     return (head + "void ccik_pressures_from_lengths(const ccik_real q[CCIK_NQ], ccik_real p[CCIK_NQ])\n{\n"
             + "\n".join(lines) + "\n}")
 
@@ -296,10 +295,18 @@ def _readme_precision(parts, precision: str) -> str:
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
 
-def _readme_parts(parts, example=None) -> str:
+def _readme_parts(parts, example=None, precision: str = "double") -> str:
     """README sections for the controller and the IK, when generated. example: (IK target
-    position [m], start q0 or None for the rest lengths), from `ik_example`."""
+    position [m], start q0 or None for the rest lengths), from `ik_example`. precision: the
+    folder's ccik_real (float: the snippet's constants carry `f`, clean under -Wdouble-promotion
+    -Wconversion)."""
     out = []
+
+    def num(v) -> str:  # a C floating constant in the folder's precision
+        t = _decimal(v)
+        if precision != "float":
+            return t
+        return (t if any(c in t for c in ".e") else t + ".0") + "f"
     if "controller" in parts:
         out.append("""
 ## Controller (`ccik_controller.h`)
@@ -325,7 +332,7 @@ configuration, NULL): nothing written. `main.c` tracks a circle about the base a
         start = "NULL" if q0 is None else "q0"
         start_decl = "" if q0 is None else (
             "\n    /* a bent start: the model is singular when straight */\n    static const ccik_real q0[CCIK_NQ] = {"
-            + ", ".join(_decimal(v) for v in q0) + "};")
+            + ", ".join(num(v) for v in q0) + "};")
         where = "from the rest lengths" if q0 is None else "from q0"
         out.append(f"""
 ## Inverse kinematics (`ccik_ik.h`, declared in `ccik.h`)
@@ -334,7 +341,7 @@ One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate
 limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
 
     static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
-    ccik_real p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
+    ccik_real p[3] = {{{', '.join(num(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
     ccik_ik_info info;
     int rc = ccik_ik_solve_position(p, {start}, q, &info, &ws);   /* {where} */
 
@@ -345,8 +352,8 @@ Pose and pointing targets: `ccik_ik_solve_robot` with a `ccik_ik_target`. Return
 (`enum ccik_ik_status`): 0 converged (1e-6 m, 1e-6 rad by default); 1 iteration limit; 2 stalled
 (a local minimum: the target may be unreachable; `q` is the closest point found); 3 FK failed
 at the start; 4 inconsistent limits; 5 a QP failed; 6 bad input (NULL, non-finite numbers, a
-rotation that is not one, a zero direction, non-positive weight or tolerances). `q` is always
-within the limits.
+start q0 with a length that is not positive or outside `ccik_length_min/max`, a rotation that is
+not one, a zero direction, non-positive weight or tolerances). `q` is always within the limits.
 """)
     return "".join(out)
 
@@ -653,7 +660,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts), PREFIX=prefix,
                                  PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
                                  EMBEDDED_FIGURES=_embedded_figures(model),
-                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
+                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None, precision)
                                  ).encode()
     files = apply_prefix(files, prefix)
     sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
