@@ -42,7 +42,8 @@ def test_every_text_of_a_prefixed_folder_uses_the_prefix(allen, tmp_path, precis
 
 @pytest.mark.parametrize("bad", ["m", "c", "math", "errno", "assert", "stdio", "stdlib", "string", "time",
                                  "all", "clean", "help", "install", "test", "lib",
-                                 "CCIK", "Ccik", "Arm", "ccik_ik", "arm_fk", "bool"])
+                                 "CCIK", "Ccik", "Arm", "ccik_ik", "arm_fk", "bool",
+                                 "strarm", "memo", "isarm", "tool"])
 def test_prefixes_that_collide_are_refused_before_anything_is_written(allen, tmp_path, bad):
     with pytest.raises(ValueError, match=r"^prefix "):
         codegen.generate(allen, tmp_path / "out", prefix=bad)

@@ -458,7 +458,8 @@ def check_prefix(prefix, name: str = "prefix") -> str:
     A C identifier of lower-case letters, digits and single inner underscores (no leading,
     trailing or double underscore: those names are reserved), at most 24 characters; not a C
     keyword, the stem of a C standard or POSIX header, a C runtime library (`m` → libm.a), a Make
-    or CMake target, nor `ccik_...` (the default folder's names). Lower case because the macros
+    or CMake target, a name C reserves for its library (is*, to*, str*, mem*, wcs* then a
+    lower-case letter), nor `ccik_...` (the default folder's names). Lower case because the macros
     carry it upper-cased: two prefixes differing only in case would share every macro (and, on
     case-insensitive file systems, every file)."""
     if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
@@ -476,6 +477,9 @@ def check_prefix(prefix, name: str = "prefix") -> str:
         why = f"its library lib{prefix}.a would be taken for the system's (-l{prefix})"
     elif prefix in _BUILD_TARGETS:
         why = f"'{prefix}' is a Make/CMake target name (the folder's CMake target carries the prefix)"
+    elif re.match(r"(is|to|str|mem|wcs)[a-z]", prefix):
+        why = (f"C reserves external names beginning with {re.match(r'is|to|str|mem|wcs', prefix).group()} and a "
+               f"lower-case letter for its library ({prefix}_fk would be one)")
     elif prefix.startswith("ccik_"):
         why = "names ccik_* are those of a folder generated with the default prefix ccik"
     else:

@@ -298,6 +298,8 @@ class CIK:
         lib.ccik_ik_default_options(ctypes.byref(self.options))
         self._q0, self._q, self._q_rest = np.zeros(n), np.zeros(n), np.zeros(n)
         self.rest = np.array(glib.manifest["rest_lengths"])
+        raw, prefix = getattr(lib, "_lib", lib), glib.manifest.get("prefix", "ccik")
+        self.lb, self.ub = (np.array((ctypes.c_double * n).in_dll(raw, f"{prefix}_length_{k}")) for k in ("min", "max"))
         from ..models import MODELS
 
         module = MODELS.get(glib.manifest.get("model"))
@@ -341,14 +343,15 @@ class CIK:
         """The start `solve` uses without q0: the rest lengths, or for a model that is singular
         when straight (Jones, Walker–Frazelle) the rest lengths bent slightly in every section,
         (+δ, 0, −δ) with δ = 1e-3 of its rest length (sums unchanged), as a straight start would
-        always end in singular_start."""
+        always end in singular_start; then clipped into the limits (the C IK refuses a start
+        outside them, and a rest length can be a limit, as octarm's lower ones are)."""
         q = self.rest.copy()
         if self.singular_straight:
             for i in range(0, self.n, 3):
                 delta = 1e-3 * q[i]
                 q[i] += delta
                 q[i + 2] -= delta
-        return q
+        return np.clip(q, self.lb, self.ub)
 
     def solve(self, position=None, q0=None, q_rest=None, **target) -> CIKResult:
         """One run from q0 (default: default_start()) towards the target (set here, or before
