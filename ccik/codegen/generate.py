@@ -117,9 +117,8 @@ def _robot_data(model: Model) -> dict:
     for j, a in enumerate(robot.actuators):  # per muscle
         if a is not None and a.is_affine:
             gain[j] = a.gain
-    p_ref = np.zeros(robot.n_actuators)
-    if robot.has_pressure.all():
-        p_ref = robot.pressures_from_lengths(robot.rest_lengths)
+    # every actuator map gives the section's rest length at its reference pressure
+    p_ref = np.array([0.0 if a is None else a.reference_pressure for a in robot.actuators])
     return {
         "rest_lengths": robot.rest_lengths,
         "length_min": bounds[:, 0], "length_max": bounds[:, 1],
@@ -132,6 +131,90 @@ def _robot_data(model: Model) -> dict:
         "inextensible": [0 if s.extensible else 1 for s in robot.sections],
         "sum_rows": A, "sum_rhs": b, "affine": affine,
     }
+
+
+_POLY_PRESSURE = r"""
+/* Extension [m] of a polynomial actuator map at x = p - p_ref [Pa]: x*(c[0] + x*(c[1] + ...)),
+ * and its slope d[0] + x*(d[1] + ...) [m/Pa] (d[k] = (k + 1) c[k]), in numpy's Horner order. */
+static ccik_real poly_extension(const ccik_real *c, int n, ccik_real x)
+{
+  ccik_real y = c[n - 1];
+  int k;
+  for (k = n - 2; k >= 0; --k) y = c[k] + y * x;
+  return y * x;
+}
+
+static ccik_real poly_slope(const ccik_real *d, int n, ccik_real x)
+{
+  ccik_real y = d[n - 1];
+  int k;
+  for (k = n - 2; k >= 0; --k) y = d[k] + y * x;
+  return y;
+}
+
+/* The pressure [Pa] giving extension t [m]: PolynomialActuator.pressure's algorithm (linear
+ * extrapolation beyond the pressure limits [lo, hi]; inside, Newton bracketed by bisection, at
+ * most 100 steps), its relative tolerance raised to float rounding in single precision. */
+static ccik_real poly_pressure(const ccik_real *c, const ccik_real *d, int n, ccik_real p_ref,
+                               ccik_real lo, ccik_real hi, ccik_real t)
+{
+  const ccik_real tol = sizeof(ccik_real) < sizeof(double) ? (ccik_real)1e-6 : (ccik_real)1e-15;
+  ccik_real e_lo = poly_extension(c, n, lo - p_ref), e_hi = poly_extension(c, n, hi - p_ref);
+  ccik_real a = lo, b = hi, p;
+  int it;
+  if (t <= e_lo) return lo + (t - e_lo) / poly_slope(d, n, lo - p_ref);
+  if (t >= e_hi) return hi + (t - e_hi) / poly_slope(d, n, hi - p_ref);
+  p = lo + (hi - lo) * (t - e_lo) / (e_hi - e_lo);
+  for (it = 0; it < 100; ++it) {
+    ccik_real f = poly_extension(c, n, p - p_ref) - t, p_new, scale;
+    if (f > 0) b = p;
+    else a = p;
+    p_new = p - f / poly_slope(d, n, p - p_ref);
+    if (!(a < p_new && p_new < b)) p_new = (ccik_real)0.5 * (a + b);
+    scale = p < 0 ? -p : p;
+    if (scale < 1) scale = 1;
+    if ((p_new > p ? p_new - p : p - p_new) <= tol * scale || b - a <= tol * scale) {
+      p = p_new;
+      break;
+    }
+    p = p_new;
+  }
+  return p;
+}
+"""
+
+
+def pressure_map_c(robot) -> str:
+    """C definition of ccik_pressures_from_lengths: each actuator's own map, as
+    `robot.pressures_from_lengths` evaluates it (affine: p_ref + (l - L0)/gain; polynomial: the
+    same bracketed Newton inverse), 0 for length-controlled (tendon) actuators."""
+    from ..actuators import AffineActuator, PolynomialActuator
+
+    L0 = robot.rest_lengths
+    tables, lines, poly_ids = [], [], {}
+    for j, a in enumerate(robot.actuators):
+        x = f"(q[{j}] - {literal(float(L0[j]))})"
+        if a is None:
+            lines.append(f"  p[{j}] = 0; /* length-controlled (tendon): no pressure */")
+        elif isinstance(a, AffineActuator):
+            lines.append(f"  p[{j}] = {literal(a.reference_pressure)} + {x} / {literal(a.gain)};")
+        elif isinstance(a, PolynomialActuator):
+            if a not in poly_ids:
+                k = poly_ids[a] = len(poly_ids)
+                d = a._poly.deriv().coef
+                tables.append(f"static const ccik_real poly{k}_c[{len(a.coefficients)}] = "
+                              f"{{{', '.join(literal(c) for c in a.coefficients)}}};\n"
+                              f"static const ccik_real poly{k}_d[{len(d)}] = {{{', '.join(literal(float(v)) for v in d)}}};")
+            k = poly_ids[a]
+            lo, hi = a.pressure_limits
+            lines.append(f"  p[{j}] = poly_pressure(poly{k}_c, poly{k}_d, {len(a.coefficients)}, "
+                         f"{literal(a.reference_pressure)}, {literal(lo)}, {literal(hi)}, {x});")
+        else:  # a new actuator model: refuse rather than emit a wrong map
+            raise ValueError(f"actuator {j} of robot '{robot.name}': no C translation of {type(a).__name__}")
+    head = (_POLY_PRESSURE.strip() + "\n\n" + "\n".join(tables) + "\n\n") if poly_ids else ""
+    lines.insert(0, "  if (q == NULL || p == NULL) return; /* nothing to read or write */")
+    return (head + "void ccik_pressures_from_lengths(const ccik_real q[CCIK_NQ], ccik_real p[CCIK_NQ])\n{\n"
+            + "\n".join(lines) + "\n}")
 
 
 def _controller_defaults(model: Model) -> str:
@@ -212,10 +295,18 @@ def _readme_precision(parts, precision: str) -> str:
     return f"    make CPPFLAGS=-DCCIK_REAL={other}   # {other} precision instead of {precision}"
 
 
-def _readme_parts(parts, example=None) -> str:
+def _readme_parts(parts, example=None, precision: str = "double") -> str:
     """README sections for the controller and the IK, when generated. example: (IK target
-    position [m], start q0 or None for the rest lengths), from `ik_example`."""
+    position [m], start q0 or None for the rest lengths), from `ik_example`. precision: the
+    folder's ccik_real (float: the snippet's constants carry `f`, clean under -Wdouble-promotion
+    -Wconversion)."""
     out = []
+
+    def num(v) -> str:  # a C floating constant in the folder's precision
+        t = _decimal(v)
+        if precision != "float":
+            return t
+        return (t if any(c in t for c in ".e") else t + ".0") + "f"
     if "controller" in parts:
         out.append("""
 ## Controller (`ccik_controller.h`)
@@ -241,7 +332,7 @@ configuration, NULL): nothing written. `main.c` tracks a circle about the base a
         start = "NULL" if q0 is None else "q0"
         start_decl = "" if q0 is None else (
             "\n    /* a bent start: the model is singular when straight */\n    static const ccik_real q0[CCIK_NQ] = {"
-            + ", ".join(_decimal(v) for v in q0) + "};")
+            + ", ".join(num(v) for v in q0) + "};")
         where = "from the rest lengths" if q0 is None else "from q0"
         out.append(f"""
 ## Inverse kinematics (`ccik_ik.h`, declared in `ccik.h`)
@@ -250,7 +341,7 @@ One Levenberg–Marquardt run with a box (+ sum) QP per iteration, every iterate
 limits; the same algorithm as `ccik.solve_ik` (which adds random restarts on failure).
 
     static ccik_ik_workspace ws;             /* ccik_ik_workspace_sizeof() bytes, one per thread */
-    ccik_real p[3] = {{{', '.join(_decimal(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
+    ccik_real p[3] = {{{', '.join(num(v) for v in p)}}}, q[CCIK_NQ];{start_decl}
     ccik_ik_info info;
     int rc = ccik_ik_solve_position(p, {start}, q, &info, &ws);   /* {where} */
 
@@ -261,8 +352,8 @@ Pose and pointing targets: `ccik_ik_solve_robot` with a `ccik_ik_target`. Return
 (`enum ccik_ik_status`): 0 converged (1e-6 m, 1e-6 rad by default); 1 iteration limit; 2 stalled
 (a local minimum: the target may be unreachable; `q` is the closest point found); 3 FK failed
 at the start; 4 inconsistent limits; 5 a QP failed; 6 bad input (NULL, non-finite numbers, a
-rotation that is not one, a zero direction, non-positive weight or tolerances). `q` is always
-within the limits.
+start q0 with a length that is not positive or outside `ccik_length_min/max`, a rotation that is
+not one, a zero direction, non-positive weight or tolerances). `q` is always within the limits.
 """)
     return "".join(out)
 
@@ -341,30 +432,83 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
 PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
 _C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
     inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
-    volatile while""".split())
+    volatile while asm fortran bool true false complex imaginary alignas alignof noreturn static_assert
+    thread_local""".split())
+# Names a prefix would collide with in a C build: the stems of the C standard and common POSIX
+# headers (a prefix `math` writes math.h), the C runtime's libraries (`m` writes libm.a, which
+# -lm would then pick), and the targets Make and CMake reserve or this folder's Makefile defines.
+_C_HEADERS = frozenset("""assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
+    stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath threads time uchar
+    wchar wctype unistd fcntl pthread sched semaphore strings syslog termios dirent dlfcn poll alloca malloc
+    memory endian features errno""".split())
+_SYSTEM_LIBRARIES = frozenset("c m rt dl g gcc gcc_s nosys pthread util crypt resolv nsl stdc atomic ssp".split())
+_BUILD_TARGETS = frozenset("""all clean help install test lib run example depend package package_source
+    edit_cache rebuild_cache list_install_components install_strip""".split())
+# A segment X after the first in a prefix P = Q_X_... would make a name of folder P equal one of
+# folder Q when Q's names include ccik_X_Y and ccik_Y both: only `fk` (ccik_fk_jacobian and
+# ccik_jacobian). Header guards and file names are kept apart otherwise (the main header's guard
+# ends in _H_INCLUDED; the other files are named <prefix>-<stem>). A test derives this set again
+# from a folder with every part.
+COLLIDING_SEGMENTS = frozenset({"fk"})
 
 
-def check_prefix(prefix) -> str:
-    """prefix as given, or ValueError: a C identifier of letters, digits and single inner
-    underscores (no leading/trailing/double underscore: those names are reserved), at most 24
-    characters, not a C keyword."""
+def check_prefix(prefix, name: str = "prefix") -> str:
+    """prefix as given, or ValueError naming `name` (the field: `--prefix` on the command line).
+
+    A C identifier of lower-case letters, digits and single inner underscores (no leading,
+    trailing or double underscore: those names are reserved), at most 24 characters; not a C
+    keyword, the stem of a C standard or POSIX header, a C runtime library (`m` → libm.a), a Make
+    or CMake target, a name C reserves for its library (is*, to*, str*, mem*, wcs* then a
+    lower-case letter), nor `ccik_...` (the default folder's names). Lower case because the macros
+    carry it upper-cased: two prefixes differing only in case would share every macro (and, on
+    case-insensitive file systems, every file)."""
     if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
             or prefix in _C_KEYWORDS:
-        raise ValueError(f"prefix must be a C identifier (a letter, then letters, digits and single inner "
+        raise ValueError(f"{name} must be a C identifier (a letter, then letters, digits and single inner "
                          f"underscores; at most 24 characters; not a C keyword), got {prefix!r}")
+    if prefix != prefix.lower():
+        raise ValueError(f"{name} must be lower case (its macros are {prefix.upper()}_*: prefixes differing only "
+                         f"in case would share them, and their files on case-insensitive file systems), got "
+                         f"{prefix!r}; use {prefix.lower()!r}")
+    why = None
+    if prefix in _C_HEADERS:
+        why = f"its header {prefix}.h would hide the system header <{prefix}.h>"
+    elif prefix in _SYSTEM_LIBRARIES:
+        why = f"its library lib{prefix}.a would be taken for the system's (-l{prefix})"
+    elif prefix in _BUILD_TARGETS:
+        why = f"'{prefix}' is a Make/CMake target name (the folder's CMake target carries the prefix)"
+    elif re.match(r"(is|to|str|mem|wcs)[a-z]", prefix):
+        why = (f"C reserves external names beginning with {re.match(r'is|to|str|mem|wcs', prefix).group()} and a "
+               f"lower-case letter for its library ({prefix}_fk would be one)")
+    elif prefix.startswith("ccik_"):
+        why = "names ccik_* are those of a folder generated with the default prefix ccik"
+    else:
+        bad = [seg for seg in prefix.split("_")[1:] if seg in COLLIDING_SEGMENTS]
+        if bad:
+            head = prefix[:prefix.index("_" + bad[0])]
+            why = (f"its names would collide with those of a folder prefixed {head!r} "
+                   f"({prefix}_jacobian is {head}_fk_jacobian); use another segment than '{bad[0]}'")
+    if why:
+        raise ValueError(f"{name} {prefix!r} is refused: {why}")
     return prefix
 
 
 def apply_prefix(files: dict[str, bytes], prefix: str) -> dict[str, bytes]:
-    """The folder's files with every exported name carrying `prefix`: identifiers and file names
-    `ccik_*` → `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*`, `ccik.h` → `<prefix>.h`, `libccik.a` →
-    `lib<prefix>.a`. The one place the prefix is applied (the sources in ccik/csrc keep `ccik_`,
-    which the Python extensions compile); the manifest's name stays ccik_codegen.json."""
+    """The folder's files with every exported name carrying `prefix`: identifiers `ccik_*` →
+    `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*` (also after -D), `ccik.h` → `<prefix>.h`,
+    `libccik.a` → `lib<prefix>.a`, and the other files `ccik_<stem>.c/.h` → `<prefix>-<stem>.c/.h`:
+    the hyphen, which no prefix holds, keeps them apart from the main header of a folder prefixed
+    `<prefix>_<stem>` (folders `arm` and `arm_ik` share one program). The one place the prefix is
+    applied (the sources in ccik/csrc keep `ccik_`, which the Python extensions compile); the
+    manifest's name stays ccik_codegen.json."""
     if prefix == "ccik":
         return dict(files)
     upper = prefix.upper()
-    rules = [(re.compile(r"\bccik_(?!codegen\.json)"), prefix + "_"), (re.compile(r"\bCCIK_"), upper + "_"),
-             (re.compile(r"\bccik\.h\b"), prefix + ".h"), (re.compile(r"\blibccik\.a\b"), f"lib{prefix}.a")]
+    rules = [(re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)(\w+)\.([ch])\b"), prefix + r"-\1.\2"),
+             (re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)"), prefix + "_"),
+             (re.compile(r"(?:(?<![A-Za-z0-9_])|(?<=-D))CCIK_"), upper + "_"),
+             (re.compile(r"(?<![A-Za-z0-9_])ccik\.h\b"), prefix + ".h"),
+             (re.compile(r"(?<![A-Za-z0-9_])libccik\.a\b"), f"lib{prefix}.a")]
 
     def rename(text: str) -> str:
         for pattern, repl in rules:
@@ -451,7 +595,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         FK_BODY=indent(fk_body), FKJ_BODY=indent(fkj_body),
         FK_OPS=fk.n_instructions(), FKJ_OPS=fkj.n_instructions(),
         ROBOT_DATA="\n\n".join(arrays),
-        SUM_ROWS=len(data["sum_rhs"]),
+        SUM_ROWS=len(data["sum_rhs"]), PRESSURE_MAP=pressure_map_c(robot),
     )
     # One definition of ccik_real for the whole folder (ccik_real.h, with this folder's default),
     # included by ccik.h and ccik_qp.h alike: no source compiled alone can pick another precision.
@@ -517,10 +661,10 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                                 HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode()
     files["CMakeLists.txt"] = _render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
                                       PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
-    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts),
+    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts), PREFIX=prefix,
                                  PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
                                  EMBEDDED_FIGURES=_embedded_figures(model),
-                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None)
+                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None, precision)
                                  ).encode()
     files = apply_prefix(files, prefix)
     sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
