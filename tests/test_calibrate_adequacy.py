@@ -203,22 +203,20 @@ def test_rod_truth_is_inadequate_for_every_constant_curvature_model(model, opts)
 
 
 @pytest.mark.parametrize("model,opts", CC_MODELS)
-def test_bundled_sag_set_is_inadequate_and_names_the_absorbed_parameters(model, opts):
-    res = calibrate(OCTARM, ccik.load_measurements(DATA / "octarm_sag.csv"), model=model, **opts)
+def test_bundled_droop_set_is_inadequate_and_names_the_absorbed_parameters(model, opts):
+    res = calibrate(OCTARM, ccik.load_measurements(DATA / "octarm_droop.csv"), model=model, **opts)
     assert not res.ok and res.status == "model_inadequate", res.message
     names = [m.split(" ", 1)[0] for m in res.implausible]
     assert "marker_offset[z]" in names and "rest_length[2]" in names  # true marker z +22 mm, fitted -48
     assert "implausible parameters: " in res.message and "standard error" in res.message
 
 
-def test_suggests_the_rod_model_only_when_it_is_registered(monkeypatch):
+def test_suggests_the_rod_model_for_every_other_model():
     from ccik.calibrate.fit import _suggestion
-    from ccik.models import MODELS
+    from ccik.model import MODEL_NAMES
 
-    monkeypatch.delitem(MODELS, "cosserat", raising=False)
-    assert _suggestion("allen") == ""
-    monkeypatch.setitem(MODELS, "cosserat", object())
-    assert "model='cosserat'" in _suggestion("allen") and _suggestion("cosserat") == ""
+    assert all("model='cosserat'" in _suggestion(m) for m in MODEL_NAMES)
+    assert _suggestion("cosserat") == ""
 
 
 def test_cli_exits_non_zero_with_one_line_reason_for_an_inadequate_model():

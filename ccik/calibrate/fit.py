@@ -489,10 +489,11 @@ calibrate.__doc__ = _calibrate.__doc__
 
 
 def _suggestion(model: str) -> str:
-    """The rod model as the next candidate, once it is in the model registry."""
-    from ..models import MODELS
+    """The rod model as the next candidate for any other model (it is not in the registry of the
+    four constant-curvature models, ccik.models.MODELS: make_model dispatches it by name)."""
+    from ..model import ALL_MODEL_NAMES, ROD_MODEL
 
-    if "cosserat" in MODELS and model != "cosserat":
+    if ROD_MODEL in ALL_MODEL_NAMES and model != ROD_MODEL:
         return ("; a constant-curvature model has no gravity sag or non-uniform bending: try model='cosserat' "
                 "(`--model cosserat`, the static rod with its own weight) and compare the cross-validated RMS")
     return ""

@@ -9,8 +9,13 @@ actuator lengths as inputs. Without --out it rewrites the two committed sets (wi
 - octarm_synthetic.csv: the octarm perturbed as in ccik.calibrate.synthetic (rest lengths ±5 %,
   radii ±10 %, offsets ±10°, gains ±15 %, threshold pressures 1–4 psi, base pose ≤ 3 cm and 5°,
   marker offset), 60 samples, 0.5 mm noise per axis;
-- octarm_sag.csv: the same truth with a gravity-like sag of 0.1·(reach)² along −z, which no
-  constant-curvature model contains (what calibration cannot fix).
+- octarm_sag.csv: the same truth and commands (10 of them measured 3 times) as a sagging rod
+  (write_sag: rod_tips below with uniform curvature and constant EI, weight 14/9/5 N/m, EI 8/4/2
+  N·m², gravity along the base's −z): inside the rod model's class, outside every
+  constant-curvature model.
+- octarm_droop.csv: the same truth with a droop of 0.1·(reach)² [m] along −z added to the arc's
+  tips (--sag 0.1): a vertical-only displacement field, which no model contains (a rod under
+  gravity also moves its tip sideways).
 - octarm_rod.csv: a static rod under its own weight (this script's own simulator, rod_tips below),
   80 commands of which 10 are measured 3 times, 0.3 mm noise.
 Length-driven data get no true rest_length (the lengths define the arcs; they cannot carry one).
@@ -117,8 +122,9 @@ def _arc_chord(u, h):
 
 
 def rod_tips(robot, pressures, weights=ROD_WEIGHT, stiffness=ROD_EI, stiffening=STIFFENING, variation=VARIATION,
-             gravity=GRAVITY, nodes=NODES, tol=1e-13, max_iterations=500):
-    """(N, 3) tip positions [m] in the robot's base frame of the static rod for pressures (N, 9) [Pa]."""
+             gravity=GRAVITY, nodes=NODES, tol=1e-13, max_iterations=500, frames=False):
+    """(N, 3) tip positions [m] in the robot's base frame of the static rod for pressures (N, 9) [Pa];
+    frames: also the (N, 3, 3) tip orientations (base frame)."""
     P = np.atleast_2d(np.asarray(pressures, float))
     model = ccik.make_model(robot, "allen")
     n_sec, N = robot.n_sections, P.shape[0]
@@ -162,7 +168,7 @@ def rod_tips(robot, pressures, weights=ROD_WEIGHT, stiffness=ROD_EI, stiffening=
         change = float(np.max(np.abs(u_new - u) * h[..., None]))
         u = 0.5 * u + 0.5 * u_new
         if change < tol:
-            return p
+            return (p, R) if frames else p
     raise RuntimeError(f"rod_tips: the fixed point did not converge in {max_iterations} iterations ({change:.3g} rad)")
 
 
@@ -191,6 +197,52 @@ def write_rod(out, distinct=80, repeated=10, repeats=3, noise_mm=0.3, seed=2027,
             f"  gravity_direction = {list(GRAVITY)} in the base frame; geometry and actuator maps of the robot file\n"
             f"  true base_position = {list(TRACKER_BASE_POSITION)} m, base_rotation (rotation vector) = "
             f"{list(TRACKER_BASE_ROTATION)} rad, marker_offset = [0, 0, 0] m")
+    path = write_measurements_csv(out, Measurements(pressures=P, tip_positions=tips), pressure_unit=robot.pressure_unit,
+                                  length_unit="mm", comment=what)
+    print(f"wrote {path}")
+    return path
+
+
+# The sag set: a rod inside the rod model's class (uniform curvature along each section, EI
+# independent of pressure) on the perturbed truth of octarm_synthetic.csv, by rod_tips above.
+SAG_WEIGHT = (14.0, 9.0, 5.0)  # [N/m] per section, per rest length
+SAG_EI = (8.0, 4.0, 2.0)  # [N·m²]
+
+
+def write_sag(out, samples=60, repeated=10, repeats=3, noise_mm=0.5, seed=2026, force=False):
+    """A sagging-rod data set: the perturbed truth and commands of `write` (same seed), the first
+    `repeated` commands measured `repeats` times in all (they measure the noise); each
+    section a Kirchhoff rod carrying its unloaded arc under its own weight (SAG_WEIGHT, SAG_EI,
+    GJ = EI/(1 + ν), gravity along the base's −z), the marker offset in the rod's tip frame."""
+    from ccik.calibrate.fitted_robot import fitted_robot
+    from ccik.calibrate.measurement_model import rotation_matrix
+    from ccik.calibrate.parameters import layout_for
+    from ccik.calibrate.synthetic import perturbed_parameters, sample_pressures
+
+    out = Path(out)
+    if out.exists() and not force:
+        raise SystemExit(f"generate.py: {out} exists; pass --force to replace it")
+    robot = ccik.load_robot("octarm")
+    rng = np.random.default_rng(seed)
+    truth = perturbed_parameters(robot, rng)
+    layout = layout_for(robot, "pressures")
+    true_robot = fitted_robot(robot, layout, np.array([truth.get(n, p.nominal) for n, p in zip(layout.names, layout.parameters)]))
+    P = sample_pressures(robot, samples, rng)
+    P = np.vstack([P, np.repeat(P[:repeated], repeats - 1, axis=0)])
+    p, R_tip = rod_tips(true_robot, P, weights=SAG_WEIGHT, stiffness=SAG_EI, stiffening=0.0, variation=0.0, frames=True)
+    marker = np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
+    local = p + R_tip @ marker
+    R = rotation_matrix([truth[f"base_rotation[{a}]"] for a in "xyz"])
+    t = np.array([truth[f"base_position[{a}]"] for a in "xyz"])
+    tips = local @ R.T + t + rng.normal(0.0, noise_mm * 1e-3, size=local.shape)
+    what = (f"sagging-rod octarm data: {samples} distinct commands, {repeated} of them measured {repeats} times "
+            f"({len(P)} rows), seed {seed}, noise {noise_mm} mm per axis\n"
+            "generated by problems/calibration/generate.py (its own static-rod simulator, not ccik's models):\n"
+            "  a Kirchhoff rod carrying each section's constant-curvature arc (uniform along it) under its own weight\n"
+            f"  linear_weight = {list(SAG_WEIGHT)} N/m (per rest length), bending_stiffness = {list(SAG_EI)} N·m², "
+            f"GJ = EI/(1 + {POISSON:g})\n"
+            f"  gravity_direction = {list(GRAVITY)} in the base frame; true parameters (SI):\n"
+            + "\n".join(f"  {k} = {v!r}" for k, v in truth.items()) + _gauge_note(robot, truth))
     path = write_measurements_csv(out, Measurements(pressures=P, tip_positions=tips), pressure_unit=robot.pressure_unit,
                                   length_unit="mm", comment=what)
     print(f"wrote {path}")
@@ -227,7 +279,8 @@ def main():
         ap.error(f"--robot: {exc}")
     if a.out is None:
         write("octarm", HERE / "octarm_synthetic.csv", 60, 0.5, 2026, force=a.force)
-        write("octarm", HERE / "octarm_sag.csv", 60, 0.5, 2026, sag=0.1, force=a.force)
+        write("octarm", HERE / "octarm_droop.csv", 60, 0.5, 2026, sag=0.1, force=a.force)
+        write_sag(HERE / "octarm_sag.csv", force=a.force)
         write_rod(HERE / "octarm_rod.csv", force=a.force)
         return
     opts = {"order": a.truth_order} if a.truth_order is not None else None
