@@ -1,8 +1,9 @@
 """Actuator models: the map from a muscle's pressure to its length.
 
 Each model maps a pressure p [Pa] to an actuator extension Δl = l − L0 [m] from the section's
-rest length L0. The map is strictly increasing on the pressure limits, so it is invertible there
-and pressure limits are equivalent to length limits.
+rest length L0. The map is strictly monotone on the pressure limits — increasing for an
+extending muscle, decreasing for a contracting one (a McKibben muscle, negative gain) — so it is
+invertible there and pressure limits are equivalent to length limits.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def _check_limits(name: str, limits) -> tuple[float, float]:
 class AffineActuator:
     """l = L0 + gain·(p − reference_pressure) on pressure_limits.
 
-    gain [m/Pa] > 0; reference_pressure [Pa]; pressure_limits (p_min, p_max) [Pa];
+    gain [m/Pa] ≠ 0 (negative: a contracting muscle); reference_pressure [Pa]; pressure_limits (p_min, p_max) [Pa];
     pressure_rate_limit [Pa/s] (inf for none).
     """
 
@@ -51,8 +52,8 @@ class AffineActuator:
 
     def __post_init__(self):
         gain = _real("gain", self.gain)
-        if not (math.isfinite(gain) and gain > 0):
-            raise ValueError(f"gain must be positive and finite, got {self.gain}")
+        if not (math.isfinite(gain) and gain != 0):
+            raise ValueError(f"gain must be non-zero and finite (negative: a contracting muscle), got {self.gain}")
         object.__setattr__(self, "gain", gain)
         _check_common(self)
 
@@ -73,7 +74,8 @@ class AffineActuator:
 
 @dataclass(frozen=True)
 class PolynomialActuator:
-    """l = L0 + Σ_k c_k·(p − reference_pressure)^k, k = 1..K, strictly increasing on the limits.
+    """l = L0 + Σ_k c_k·(p − reference_pressure)^k, k = 1..K, strictly monotone on the limits
+    (increasing: extending muscle; decreasing: contracting muscle).
 
     coefficients (c_1, ..., c_K) in m/Pa^k. The inverse is computed by safeguarded Newton
     iterations (bounded, bracketed by the limits).
@@ -103,8 +105,8 @@ class PolynomialActuator:
         object.__setattr__(self, "_poly", poly)
         x_lo, x_hi = lo - self.reference_pressure, hi - self.reference_pressure
         deriv = poly.deriv()
-        # Strictly increasing on [lo, hi] ⇔ derivative > 0 at the ends and at every interior
-        # stationary point candidate (real roots of the derivative inside the interval).
+        # Strictly monotone on [lo, hi] ⇔ derivative of one sign (≠ 0) at the ends and at every
+        # interior stationary point candidate (real roots of the derivative inside the interval).
         candidates = [x_lo, x_hi, 0.5 * (x_lo + x_hi)]
         with np.errstate(all="ignore"):
             roots = deriv.roots() if deriv.degree() > 0 else []
@@ -116,10 +118,11 @@ class PolynomialActuator:
             ends = poly(np.array([x_lo, x_hi]))
         if not (np.all(np.isfinite(slopes)) and np.all(np.isfinite(ends))):
             raise ValueError("coefficients give a non-finite length on the pressure limits (overflow)")
-        if np.any(slopes <= 0):
+        sign = 1.0 if slopes[0] > 0 else -1.0
+        if np.any(sign * slopes <= 0):
             raise ValueError(
-                "actuator map is not strictly increasing on the pressure limits "
-                f"(derivative ≤ 0 at p = {candidates[int(np.argmin(slopes))] + self.reference_pressure:g} Pa)"
+                "actuator map is not strictly increasing nor strictly decreasing on the pressure limits (the derivative "
+                f"changes sign or is 0 at p = {candidates[int(np.argmin(sign * slopes))] + self.reference_pressure:g} Pa)"
             )
 
     def extension(self, p):
@@ -135,18 +138,19 @@ class PolynomialActuator:
         e_lo, e_hi = float(self.extension(lo)), float(self.extension(hi))
         s_lo, s_hi = float(self.slope(lo)), float(self.slope(hi))
         out = np.empty_like(target)
+        sign = 1.0 if e_hi > e_lo else -1.0  # −1: a contracting muscle, solved as the increasing −f
         for i, t in enumerate(target.flat):
-            if t <= e_lo:
+            if sign * t <= sign * e_lo:
                 out.flat[i] = lo + (t - e_lo) / s_lo
                 continue
-            if t >= e_hi:
+            if sign * t >= sign * e_hi:
                 out.flat[i] = hi + (t - e_hi) / s_hi
                 continue
             a, b = lo, hi
             p = lo + (hi - lo) * (t - e_lo) / (e_hi - e_lo)
             for _ in range(100):  # Newton with bisection fallback; converges in a handful
                 f = float(self.extension(p)) - t
-                if f > 0:
+                if sign * f > 0:
                     b = p
                 else:
                     a = p

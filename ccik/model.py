@@ -1,7 +1,7 @@
 """`make_model`: a forward model bound to a robot's geometry, with fast numeric evaluation.
 
-Units: actuator lengths q [m], ordered section by section (3 per section); poses are 4×4
-homogeneous transforms of the tip frame in the robot's base frame [m].
+Units: actuator lengths q [m], ordered section by section (m_i per section, 3 by default);
+poses are 4×4 homogeneous transforms of the tip frame in the robot's base frame [m].
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from .errors import SingularConfigurationError
 from .inputs import real_array
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
-from .robot import ACTUATORS_PER_SECTION, Robot
+from .robot import Robot, equality_violation
 from .units import thousandfold_hint
 
 MODEL_NAMES = tuple(MODELS)  # the seed's four constant-curvature models
@@ -71,7 +71,11 @@ def model_kind(robot: Robot, name: str, options: dict) -> Kind:
         raise ValueError(f"unknown option(s) {', '.join(sorted(unknown))} for model {name!r} (allowed: {allowed})")
     resolved = {**module.OPTIONS, **options}
     module.check_options(**resolved)
-    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections)
+    P = robot.model_map
+    if P is not None and hasattr(module, "check_layout"):
+        module.check_layout(robot)
+    return Kind(name, tuple(sorted(resolved.items())), robot.n_sections,
+                None if P is None else tuple(tuple(float(v) for v in row) for row in P))
 
 
 def _rebuild_model(robot: Robot, name: str, options: tuple) -> "Model":
@@ -108,7 +112,11 @@ class Model:
         self._q_ptr, self._g_ptr, self._T_ptr, self._J_ptr = ptr(self._q), ptr(self.geometry), ptr(self._T), ptr(self._J)
         self._function: ca.Function | None = None
         # (first actuator index, 3·L0) of each inextensible section: its lengths must sum to 3·L0.
-        self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections) if not s.extensible)
+        # A robot of another layout (m ≠ 3, angles, radii, routing) has general equality rows
+        # (Robot.sum_constraints) instead, checked to SUM_TOL; _sums is then empty.
+        self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections)
+                           if not s.extensible) if robot.standard_layout else ()
+        self._rows = None if robot.standard_layout else robot.sum_constraints()
         # [lo, hi] per length [m]: the robot's length limits and the images of its pressure limits
         # (Robot.check_lengths' bounds), widened by LIMIT_TOL; the C fast path reads this array.
         self._limits = np.ascontiguousarray(robot.feasible_length_bounds + np.array([-LIMIT_TOL, LIMIT_TOL]))
@@ -138,7 +146,8 @@ class Model:
             self.backend = "casadi-vm"
         # Per-call path: the ccik_fastcall extension (one C call from Python), else the checked path.
         self._fk_call, self._fkj_call = self._fk_checked, self._fk_jacobian_checked
-        fast = load_fastcall() if self._kernels is not None else None
+        # The C fast path checks sums of three consecutive lengths only: other layouts take the checked path.
+        fast = load_fastcall() if self._kernels is not None and robot.standard_layout else None
         if fast is not None:
             A, b = robot.sum_constraints()
             first = tuple(int(np.flatnonzero(row)[0]) for row in A)
@@ -262,6 +271,12 @@ class Model:
             if np.nanmax(off, initial=0.0) > SUM_TOL:
                 row = int(np.nanargmax(off))
                 self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
+        if self._rows is not None and self._rows[0].shape[0]:
+            A, b = self._rows
+            off = np.abs(Q @ A.T - b).max(axis=1)
+            if np.nanmax(off, initial=0.0) > SUM_TOL:
+                row = int(np.nanargmax(off))
+                self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
 
     _check_batch_sums = _check_batch_limits  # the name ccik.batch's one up-front check calls
 
@@ -379,6 +394,10 @@ class Model:
                     f"l1 + l2 + l3 must equal 3·L0 = {target:.9g} m (off by {total - target:+.3g} m); "
                     f"pass allow_outside_limits=True to evaluate anyway"
                 )
+        if self._rows is not None:
+            message = equality_violation(self.robot, q, SUM_TOL, where)
+            if message:
+                raise ValueError(message)
 
     def _not_finite(self, q: np.ndarray, what: str) -> Exception:
         """The error for a non-finite intermediate result where the tip pose itself was finite."""
@@ -412,7 +431,8 @@ class Model:
             )
         entry = -rc - 1
         if entry >= 16:
-            section = ((entry - 16) % self.n_actuators) // ACTUATORS_PER_SECTION
+            column = (entry - 16) % self.n_actuators
+            section = next(i for i in range(self.robot.n_sections) if column < self.robot.section_slice(i).stop)
             what = "Jacobian not finite"
         else:
             tfs = np.array(self.symbolic.sections(self._q, self.geometry)).reshape(-1, 4, 4)

@@ -1,8 +1,10 @@
-"""Robot descriptions: a chain of constant-curvature sections with three actuators each.
+"""Robot descriptions: a chain of constant-curvature sections with m ≥ 3 actuators each.
 
-Frames and actuator angles follow docs/conventions.md: actuator k of a section sits at radius
-`radius` and angle `offset + (k − 1)·2π/3` from the section base frame's +x axis.
-All quantities are SI (m, rad, Pa, s).
+Frames and actuator angles follow docs/conventions.md: by default actuator k of a section sits
+at radius `radius` and angle `offset + (k − 1)·2π/m` from the section base frame's +x axis
+(m = 3 unless the section says otherwise). A tendon routed from the base (`tendon_routing =
+"base"`) runs through every proximal section at its angle and radius. All quantities are SI
+(m, rad, Pa, s).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from .actuators import Actuator, AffineActuator, PolynomialActuator
 from .inputs import real_array
 from .units import LENGTH_UNITS, PRESSURE_UNITS
 
-ACTUATORS_PER_SECTION = 3
+ACTUATORS_PER_SECTION = 3  # the default, and what the models' section formulas take
+ROUTINGS = ("local", "base")
 GEOMETRY_PER_SECTION = 4  # rest_length, radius, offset, n_disks: the models' parameter layout
 PRESSURE_LENGTH_TOL = 1e-9  # [m]: lengths this close outside the pressure range are rounding
 IMPLAUSIBLE_LENGTH = 10.0  # [m]: a continuum section longer than this suggests mm or cm given as m
@@ -67,9 +70,21 @@ class Section:
     name: str = ""
     bending_stiffness: float | None = None
     linear_weight: float | None = None
+    relative_angles: Sequence[float] | None = None
+    n_actuators: int | None = None
+    tendon_routing: str = "local"
 
     def __post_init__(self):
         # Messages start with the field's name: the robot-file loader reports them under it.
+        radii = None
+        if not isinstance(self.radius, numbers.Real) and hasattr(self.radius, "__len__") \
+                and not isinstance(self.radius, (str, bytes)):
+            radii = tuple(_real("radius", r) for r in self.radius)
+            if not radii or not all(math.isfinite(r) and r > 0 for r in radii):
+                raise ValueError(f"radius must be positive and finite (one number or one per actuator), got {self.radius}")
+            # the section's reference radius (the models' d); the per-actuator radii enter by the actuator map
+            object.__setattr__(self, "radius", float(np.mean(radii)))
+        object.__setattr__(self, "_radii", radii)
         for attr in ("rest_length", "radius"):
             value = _real(attr, getattr(self, attr))
             if not (math.isfinite(value) and value > 0):
@@ -99,12 +114,14 @@ class Section:
                 if not (math.isfinite(value) and (value > 0 if strict else value >= 0)):
                     raise ValueError(f"{attr} must be {'positive' if strict else 'non-negative'} and finite, got {raw}")
                 object.__setattr__(self, attr, value)
-        maps = _actuator_maps(self.actuator)
+        m = self._resolve_layout()
+        maps = _actuator_maps(self.actuator, m)
         # Three equal maps are the shared one: a Section has one description whichever way it was given.
         object.__setattr__(self, "actuator", None if maps is None else maps[0] if _all_equal(maps) else maps)
         object.__setattr__(self, "_maps", maps)
-        images = None if maps is None else np.array(
-            [[self.rest_length + float(a.extension(p)) for p in a.pressure_limits] for a in maps])
+        # (min, max) length of each muscle: a contracting muscle's is reversed from its pressure limits
+        images = None if maps is None else np.sort(np.array(
+            [[self.rest_length + float(a.extension(p)) for p in a.pressure_limits] for a in maps]), axis=1)
         limits = self.length_limits
         if limits is None:
             if maps is None:
@@ -113,18 +130,21 @@ class Section:
         try:
             limits = np.array(limits, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"length_limits must be (min, max) numbers or three such pairs, got {limits!r}") from None
+            raise ValueError(f"length_limits must be (min, max) numbers or {m} such pairs, got {limits!r}") from None
         if limits.shape == (2,):
-            limits = np.tile(limits, (ACTUATORS_PER_SECTION, 1))
-        if limits.shape != (ACTUATORS_PER_SECTION, 2):
-            raise ValueError(f"length_limits must be (min, max) or three such pairs, got shape {limits.shape}")
+            limits = np.tile(limits, (m, 1))
+        if limits.shape != (m, 2):
+            raise ValueError(f"length_limits must be (min, max) or {m} such pairs (one per actuator), "
+                             f"got shape {limits.shape}")
         if not np.all(np.isfinite(limits)):
             raise ValueError("length_limits must be finite")
         if np.any(limits[:, 0] <= 0):
             raise ValueError(f"length_limits must be positive, got min {limits[:, 0].min()}")
         if np.any(limits[:, 0] >= limits[:, 1]):
             raise ValueError(f"length_limits need min < max, got {limits.tolist()}")
-        if np.any(limits[:, 0] > self.rest_length) or np.any(limits[:, 1] < self.rest_length):
+        # A tendon routed from the base is longer by the proximal sections' rest lengths: the Robot checks it.
+        if self.tendon_routing == "local" and (np.any(limits[:, 0] > self.rest_length)
+                                               or np.any(limits[:, 1] < self.rest_length)):
             raise ValueError(
                 f"rest_length {self.rest_length} m must lie within length_limits {limits.tolist()}"
             )
@@ -141,7 +161,7 @@ class Section:
                     f"length_limits {limits[k].tolist()} m and the lengths {which} pressure_limits "
                     f"produce, [{images[k, 0]:.6g}, {images[k, 1]:.6g}] m, do not overlap (or meet in one length only)"
                 )
-        if not self.extensible:
+        if not self.extensible and self.standard_layout:
             lo, hi = bounds[:, 0].sum(), bounds[:, 1].sum()
             if not lo <= 3 * self.rest_length <= hi:
                 raise ValueError(
@@ -150,6 +170,68 @@ class Section:
                 )
         object.__setattr__(self, "_feasible", bounds)
         self._warn_if_implausible()
+
+    def _resolve_layout(self) -> int:
+        """Check n_actuators, actuator_angles, radius list and tendon_routing; return m."""
+        if self.tendon_routing not in ROUTINGS:
+            raise ValueError(f"tendon_routing must be one of {', '.join(map(repr, ROUTINGS))}, got {self.tendon_routing!r}")
+        counts = {}
+        if self.n_actuators is not None:
+            n = self.n_actuators
+            if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 3:
+                raise ValueError(f"n_actuators must be an integer ≥ 3, got {n!r}")
+            object.__setattr__(self, "n_actuators", int(n))
+            counts["n_actuators"] = int(n)
+        angles = None
+        if self.relative_angles is not None:
+            raw = self.relative_angles
+            if isinstance(raw, (str, bytes)) or not hasattr(raw, "__len__"):
+                raise ValueError(f"actuator_angles must be a list of angles, got {raw!r}")
+            angles = tuple(_real("actuator_angles", a) for a in raw)  # the file's name for them
+            if not all(math.isfinite(a) for a in angles):
+                raise ValueError(f"actuator_angles must be finite, got {raw}")
+            if len(angles) < 3:
+                raise ValueError(f"actuator_angles needs at least 3 angles, got {len(angles)}")
+            object.__setattr__(self, "relative_angles", angles)
+            counts["actuator_angles"] = len(angles)
+        if self._radii is not None:
+            counts["radius"] = len(self._radii)
+        if len(set(counts.values())) > 1:
+            raise ValueError(f"{next(iter(counts))}: the numbers of actuators disagree: "
+                             + ", ".join(f"{k} gives {v}" for k, v in counts.items()))
+        m = next(iter(counts.values())) if counts else ACTUATORS_PER_SECTION
+        if m < 3:
+            raise ValueError(f"radius: a section needs at least 3 actuators, got {m}")
+        object.__setattr__(self, "_m", m)
+        psi = np.array(angles) if angles is not None else np.arange(m) * (2 * math.pi / m)
+        object.__setattr__(self, "_psi", psi)
+        M = np.column_stack([np.ones(m), np.cos(psi), np.sin(psi)])
+        if np.linalg.matrix_rank(M) < 3:
+            raise ValueError("actuator_angles must not all lie on one line through the backbone "
+                             "(three of them, not collinear, fix the arc)")
+        # standard: the layout the section formulas are written for (no actuator map needed)
+        object.__setattr__(self, "_standard", m == 3 and angles is None and self._radii is None
+                           and self.tendon_routing == "local")
+        if self.tendon_routing == "base" and self.actuator is not None:
+            raise ValueError("tendon_routing = 'base' is for length-controlled tendons; a pressure "
+                             "actuator acts on its own section only")
+        return m
+
+    @property
+    def m(self) -> int:
+        """The section's number of actuators."""
+        return self._m
+
+    @property
+    def radii(self) -> np.ndarray:
+        """(m,) [m] each actuator's distance from the backbone."""
+        return np.array(self._radii) if self._radii is not None else np.full(self._m, self.radius)
+
+    @property
+    def standard_layout(self) -> bool:
+        """Three actuators at offset + (k − 1)·2π/3, one radius, not routed: the models'
+        section formulas take the lengths as they are."""
+        return self._standard
 
     def _warn_if_implausible(self):
         """One warning for SI values that look like another unit (mm, cm or degrees given as SI)."""
@@ -168,8 +250,8 @@ class Section:
 
     @property
     def actuators(self) -> tuple | None:
-        """The three muscles' pressure → length maps (muscle 1, 2, 3; the shared map three
-        times), or None for length-controlled actuators."""
+        """The m muscles' pressure → length maps (muscle 1..m; the shared map m times), or
+        None for length-controlled actuators."""
         return self._maps
 
     @property
@@ -180,32 +262,34 @@ class Section:
 
     @property
     def pressure_limits(self) -> np.ndarray:
-        """(3, 2) [Pa], per muscle; (−inf, inf) for length-controlled actuators."""
+        """(m, 2) [Pa], per muscle; (−inf, inf) for length-controlled actuators."""
         if self._maps is None:
-            return np.tile([-np.inf, np.inf], (ACTUATORS_PER_SECTION, 1))
+            return np.tile([-np.inf, np.inf], (self._m, 1))
         return np.array([a.pressure_limits for a in self._maps], dtype=float)
 
     @property
     def actuator_angles(self) -> np.ndarray:
-        """ψ_k = offset + (k − 1)·2π/3 [rad]."""
-        return self.offset + np.arange(ACTUATORS_PER_SECTION) * (2 * math.pi / 3)
+        """(m,) ψ_k [rad] from the base frame's +x: offset + relative_angles, or
+        offset + (k − 1)·2π/m."""
+        return self.offset + self._psi
 
 
-def _actuator_maps(value) -> tuple | None:
-    """(map, map, map) from None, one map (shared) or a sequence of three; ValueError naming
-    `actuator` otherwise."""
+def _actuator_maps(value, m: int = ACTUATORS_PER_SECTION) -> tuple | None:
+    """(map,)·m from None, one map (shared) or a sequence of m; ValueError naming `actuator`
+    otherwise."""
     kinds = (AffineActuator, PolynomialActuator)
     if value is None:
         return None
     if isinstance(value, kinds):
-        return (value,) * ACTUATORS_PER_SECTION
+        return (value,) * m
     if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__") or not hasattr(value, "__iter__"):
-        raise ValueError(f"actuator must be an AffineActuator, a PolynomialActuator, a sequence of three of "
+        raise ValueError(f"actuator must be an AffineActuator, a PolynomialActuator, a sequence of "
+                         f"{'three' if m == 3 else m} of "
                          f"them (one per muscle) or None, got {type(value).__name__}")
     maps = tuple(value)
-    if len(maps) != ACTUATORS_PER_SECTION:
-        raise ValueError(f"actuator: a per-muscle sequence needs exactly {ACTUATORS_PER_SECTION} maps "
-                         f"(muscle 1, 2, 3), got {len(maps)}")
+    if len(maps) != m:
+        raise ValueError(f"actuator: a per-muscle sequence needs exactly {m} maps "
+                         f"(one per actuator of the section), got {len(maps)}")
     if any(a is None for a in maps):
         if all(a is None for a in maps):
             return None
@@ -225,7 +309,8 @@ def _all_equal(maps) -> bool:
 @dataclass(frozen=True)
 class Robot:
     """A chain of sections from base to tip. Actuator lengths are ordered section by section:
-    q = (l_1,1, l_1,2, l_1,3, l_2,1, ...) [m]."""
+    q = (l_1,1, ..., l_1,m1, l_2,1, ...) [m]; a tendon routed from the base has its whole
+    length from the robot's base (docs/conventions.md, "Sections with m actuators")."""
 
     sections: Sequence[Section]
     name: str = "robot"
@@ -251,6 +336,20 @@ class Robot:
             raise ValueError(f"pressure_unit must be one of {', '.join(PRESSURE_UNITS)}, got {self.pressure_unit!r}")
         if self.length_unit not in LENGTH_UNITS:
             raise ValueError(f"length_unit must be one of {', '.join(LENGTH_UNITS)}, got {self.length_unit!r}")
+        starts = np.concatenate([[0], np.cumsum([s.m for s in sections])]).astype(int)
+        object.__setattr__(self, "_starts", tuple(int(v) for v in starts))
+        layout = _layout(sections, self._starts)
+        object.__setattr__(self, "_layout", layout)
+        object.__setattr__(self, "_rest", layout.routing @ np.repeat([s.rest_length for s in sections],
+                                                                     [s.m for s in sections]))
+        for i, s in enumerate(sections):
+            if s.tendon_routing == "base":
+                rows = self.section_slice(i)
+                lim, rest = np.array(s.length_limits), self._rest[rows]
+                if np.any(lim[:, 0] > rest) or np.any(lim[:, 1] < rest):
+                    raise ValueError(f"length_limits of section {i} ({s.name or 'unnamed'}), routed from the base: "
+                                     f"the rest lengths {rest.tolist()} m (the sum of the rest lengths of sections "
+                                     f"0..{i}) must lie within {lim.tolist()}")
         object.__setattr__(self, "_feasible", np.vstack([s._feasible for s in sections]))
         self._feasible.setflags(write=False)
 
@@ -260,12 +359,48 @@ class Robot:
 
     @property
     def n_actuators(self) -> int:
-        return ACTUATORS_PER_SECTION * len(self.sections)
+        return self._starts[-1]
+
+    def section_slice(self, i: int) -> slice:
+        """The entries of q that are section i's actuators."""
+        return slice(self._starts[i], self._starts[i + 1])
+
+    @property
+    def actuators_per_section(self) -> tuple:
+        return tuple(s.m for s in self.sections)
+
+    @property
+    def standard_layout(self) -> bool:
+        """Every section has three unrouted actuators at offset + (k − 1)·2π/3, one radius: the
+        lengths are the models' inputs as they are (no actuator map)."""
+        return self._layout.standard
+
+    @property
+    def routing_matrix(self) -> np.ndarray:
+        """(n, n) R: routed lengths q = R·l of the per-section lengths l (identity when nothing
+        is routed); exact on consistent lengths (docs/conventions.md)."""
+        return self._layout.routing.copy()
+
+    @property
+    def model_map(self) -> np.ndarray | None:
+        """(3·n_sections, n) P: the three standard-layout lengths the section formulas take,
+        v = P·q, or None for a standard robot (v = q). Exact on the consistent subspace; off it,
+        the least-squares projection of docs/conventions.md."""
+        return None if self._layout.standard else self._layout.model_map.copy()
+
+    def arc_parameters_map(self) -> np.ndarray:
+        """(3·n_sections, n) X with x = X·q, x_i = (s_i, θ_i·cos β_i, θ_i·sin β_i) per section
+        (s [m], θ [rad], β the bending direction in section i's base frame)."""
+        return self._layout.arc_map.copy()
+
+    def consistency_rows(self) -> np.ndarray:
+        """(Σ (m_i − 3), n) C with C·q = 0 on every constant-curvature configuration."""
+        return self._layout.consistency.copy()
 
     @property
     def rest_lengths(self) -> np.ndarray:
-        """(n,) [m]."""
-        return np.repeat([s.rest_length for s in self.sections], ACTUATORS_PER_SECTION)
+        """(n,) [m]; a tendon routed from the base: the sum of the rest lengths it runs through."""
+        return self._rest.copy()
 
     @property
     def length_limits(self) -> np.ndarray:
@@ -280,17 +415,17 @@ class Robot:
     @property
     def has_pressure(self) -> np.ndarray:
         """(n,) bool: which actuators have a pressure model."""
-        return np.repeat([s.actuators is not None for s in self.sections], ACTUATORS_PER_SECTION)
+        return np.repeat([s.actuators is not None for s in self.sections], self.actuators_per_section)
 
     @property
     def actuators(self) -> tuple:
         """(n,) each actuator's pressure → length map, None for length-controlled ones."""
-        return tuple(a for s in self.sections for a in (s.actuators or (None,) * ACTUATORS_PER_SECTION))
+        return tuple(a for s in self.sections for a in (s.actuators or (None,) * s.m))
 
     @property
     def length_rate_limits(self) -> np.ndarray:
         """(n,) [m/s]."""
-        return np.repeat([float(s.length_rate_limit) for s in self.sections], ACTUATORS_PER_SECTION)
+        return np.repeat([float(s.length_rate_limit) for s in self.sections], self.actuators_per_section)
 
     @property
     def pressure_rate_limits(self) -> np.ndarray:
@@ -301,7 +436,7 @@ class Robot:
     def feasible_length_bounds(self) -> np.ndarray:
         """(n, 2) [m]: length limits intersected with the image of the pressure limits.
 
-        The actuator maps are strictly increasing, so a pressure box is exactly a length box.
+        The actuator maps are strictly monotone, so a pressure box is exactly a length box.
         """
         return self._feasible.copy()
 
@@ -313,15 +448,28 @@ class Robot:
         ).ravel()
 
     def sum_constraints(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows (A, b) with A·q = b: l1 + l2 + l3 = 3·L0 for each inextensible section."""
+        """Equality rows (A, b) with A·q = b that every configuration keeps: for a standard
+        robot, l1 + l2 + l3 = 3·L0 for each inextensible section; otherwise also the
+        consistency rows C·q = 0 of sections with m > 3, and an inextensible section's arc
+        length s_i = L0 written as m·(row of X)·q = m·L0 (docs/conventions.md)."""
+        if self._layout.standard:
+            rows, rhs = [], []
+            for i, s in enumerate(self.sections):
+                if not s.extensible:
+                    row = np.zeros(self.n_actuators)
+                    row[3 * i : 3 * i + 3] = 1.0
+                    rows.append(row)
+                    rhs.append(3.0 * s.rest_length)
+            return np.array(rows).reshape(-1, self.n_actuators), np.array(rhs)
         rows, rhs = [], []
+        X = self._layout.arc_map
         for i, s in enumerate(self.sections):
             if not s.extensible:
-                row = np.zeros(self.n_actuators)
-                row[3 * i : 3 * i + 3] = 1.0
-                rows.append(row)
-                rhs.append(3.0 * s.rest_length)
-        return np.array(rows).reshape(-1, self.n_actuators), np.array(rhs)
+                rows.append(s.m * X[3 * i])
+                rhs.append(s.m * s.rest_length)
+        C = self._layout.consistency
+        A = np.vstack([np.array(rows).reshape(-1, self.n_actuators), C])
+        return A, np.concatenate([rhs, np.zeros(C.shape[0])])
 
     def _vector(self, name: str, x) -> np.ndarray:
         x = real_array(x, name, (self.n_actuators,))
@@ -382,16 +530,16 @@ class Robot:
         """f(map, x[rows]) for each section's rows: one call for a shared map, one per muscle otherwise."""
         out = np.empty_like(x)
         for i, s in enumerate(self.sections):
-            rows = slice(3 * i, 3 * i + 3)
+            rows = self.section_slice(i)
             if s.actuators_shared:
                 out[rows] = f(s.actuator, x[rows])
             else:
-                out[rows] = [float(f(a, x[3 * i + k])) for k, a in enumerate(s.actuators)]
+                out[rows] = [float(f(a, x[rows.start + k])) for k, a in enumerate(s.actuators)]
         return out
 
     def _pressure_image(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (n,) [m]: the lengths the pressure limits produce."""
-        image = np.array([[float(a.extension(p)) for p in a.pressure_limits] for a in self.actuators])
+        image = np.sort(np.array([[float(a.extension(p)) for p in a.pressure_limits] for a in self.actuators]), axis=1)
         image += self.rest_lengths[:, None]
         return image[:, 0], image[:, 1]
 
@@ -418,11 +566,100 @@ class Robot:
                 f"lengths[{i}] = {q[i]:.12g} m is outside its limits [{b[i, 0]:.12g}, {b[i, 1]:.12g}] m "
                 f"(by {max(b[i, 0] - q[i], q[i] - b[i, 1]):.3g} m)"
             )
-        for i, s in enumerate(self.sections):
-            total = float(q[3 * i:3 * i + 3].sum())
-            if not s.extensible and abs(total - 3 * s.rest_length) > max(tol, 1e-9):
-                raise ValueError(
-                    f"lengths[{3 * i}:{3 * i + 3}] sum to {total:.9g} m, but section {i} is inextensible: "
-                    f"l1 + l2 + l3 must equal 3·L0 = {3 * s.rest_length:.9g} m"
-                )
+        if self._layout.standard:
+            for i, s in enumerate(self.sections):
+                total = float(q[3 * i:3 * i + 3].sum())
+                if not s.extensible and abs(total - 3 * s.rest_length) > max(tol, 1e-9):
+                    raise ValueError(
+                        f"lengths[{3 * i}:{3 * i + 3}] sum to {total:.9g} m, but section {i} is inextensible: "
+                        f"l1 + l2 + l3 must equal 3·L0 = {3 * s.rest_length:.9g} m"
+                    )
+            return q
+        message = equality_violation(self, q, max(tol, 1e-9), "lengths")
+        if message:
+            raise ValueError(message)
         return q
+
+
+def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str) -> str | None:
+    """The message for the first equality row of a non-standard robot that q misses by more
+    than tol [m] (an inextensible arc length, then the consistency rows), or None."""
+    X = robot._layout.arc_map
+    for i, s in enumerate(robot.sections):
+        rows = robot.section_slice(i)
+        if not s.extensible:
+            arc = float(X[3 * i] @ q)
+            if abs(arc - s.rest_length) > tol:
+                return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc:.9g} m, but it is "
+                        f"inextensible: s must equal L0 = {s.rest_length:.9g} m (off by {arc - s.rest_length:+.3g} m)")
+    C, owner = robot._layout.consistency, robot._layout.consistency_section
+    if C.shape[0]:
+        off = C @ q
+        bad = np.flatnonzero(np.abs(off) > tol)
+        if bad.size:
+            k = int(bad[0])
+            i = owner[k]
+            rows = robot.section_slice(i)
+            return (f"{where}[{rows.start}:{rows.stop}] are off the consistency rows of section {i} "
+                    f"({robot.sections[i].m} actuators): no constant-curvature arc has these lengths (row {k} "
+                    f"off by {off[k]:+.3g} m); pass allow_outside_limits=True to evaluate their least-squares "
+                    f"projection")
+    return None
+
+
+@dataclass(frozen=True)
+class _Layout:
+    standard: bool
+    routing: np.ndarray       # (n, n) R, q = R·l
+    arc_map: np.ndarray       # (3·ns, n) X, x = X·q
+    model_map: np.ndarray     # (3·ns, n) P, v = P·q
+    consistency: np.ndarray   # (Σ(m_i − 3), n) C, C·q = 0
+    consistency_section: tuple  # the section of each row of C
+
+
+def _path_rows(angles, radii) -> np.ndarray:
+    """(m, 3) M: the path lengths l_k = s − d_k·θ·cos(ψ_k − β) = M·(s, θ cos β, θ sin β)."""
+    return np.column_stack([np.ones(len(angles)), -radii * np.cos(angles), -radii * np.sin(angles)])
+
+
+def _layout(sections, starts) -> _Layout:
+    n, ns = starts[-1], len(sections)
+    M = [_path_rows(s.actuator_angles, s.radii) for s in sections]
+    # Per section: x_i = M_i⁺·l_i (least squares, exact when l_i is consistent), and the rows of
+    # the left null space of M_i (orthonormal, from the SVD): C_i·l_i = 0 exactly when consistent.
+    pinv, null = [], []
+    for s, Mi in zip(sections, M):
+        if s.standard_layout:
+            pinv.append(None)
+            null.append(np.zeros((0, 3)))
+            continue
+        U, sv, _ = np.linalg.svd(Mi)
+        pinv.append(np.linalg.pinv(Mi))
+        null.append(U[:, 3:].T)
+    R = np.eye(n)
+    for i, s in enumerate(sections):
+        if s.tendon_routing != "base":
+            continue
+        rows = slice(starts[i], starts[i + 1])
+        for j in range(i):  # the tendon's path through section j, at its angle and radius
+            Mj_pinv = pinv[j] if pinv[j] is not None else np.linalg.inv(M[j])
+            R[rows, starts[j]:starts[j + 1]] = _path_rows(s.actuator_angles, s.radii) @ Mj_pinv
+    standard = all(s.standard_layout for s in sections)
+    Rinv = np.eye(n) if standard else np.linalg.inv(R)
+    X, P = np.zeros((3 * ns, n)), np.zeros((3 * ns, n))
+    Cs, owner = [], []
+    for i, s in enumerate(sections):
+        unroute = Rinv[starts[i]:starts[i + 1]]  # the per-section lengths l_i of q
+        Mi_pinv = pinv[i] if pinv[i] is not None else np.linalg.inv(M[i])
+        X[3 * i:3 * i + 3] = Mi_pinv @ unroute
+        std = _path_rows(s.offset + np.arange(3) * (2 * math.pi / 3), np.full(3, s.radius))
+        P[3 * i:3 * i + 3] = unroute if s.standard_layout else std @ Mi_pinv @ unroute
+        if null[i].shape[0]:
+            Cs.append(null[i] @ unroute)
+            owner += [i] * null[i].shape[0]
+    C = np.vstack(Cs) if Cs else np.zeros((0, n))
+    for a in (R, X, P, C):
+        # rounding-level entries (1e-17 where the exact value is 0) would join rows that are disjoint
+        a[np.abs(a) < 1e-15 * max(1.0, np.abs(a).max(initial=0.0))] = 0.0
+        a.setflags(write=False)
+    return _Layout(standard, R, X, P, C, tuple(owner))

@@ -7,6 +7,7 @@ to SI on load. Every error names the file and the field.
 from __future__ import annotations
 
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -23,10 +24,11 @@ from .units import ANGLE_UNITS, LENGTH_UNITS, PRESSURE_UNITS, si_factor
 
 ROBOTS_DIR = PROBLEMS_DIR / "robots"
 
-_TOP_KEYS = {"name", "description", "length_unit", "pressure_unit", "angle_unit", "section"}
+_TOP_KEYS = {"name", "description", "length_unit", "pressure_unit", "angle_unit", "section", "tendon_routing"}
 _SECTION_KEYS = {
     "name", "rest_length", "radius", "offset", "extensible", "length_limits",
     "length_rate_limit", "n_disks", "actuator", "actuators", "bending_stiffness", "linear_weight",
+    "actuator_angles", "n_actuators", "tendon_routing",
 }
 _ACTUATOR_KEYS = {"model", "gain", "coefficients", "reference_pressure", "pressure_limits", "pressure_rate_limit"}
 
@@ -92,12 +94,14 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
                                                       "three muscles) or three [[section.actuators]] tables "
                                                       "(one per muscle), not both")
             tables = raw["actuators"]
+            m = _count(raw)
             if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-                raise fail(f"section[{i}].actuators", "must be three [[section.actuators]] tables (muscle 1, 2, 3), "
+                raise fail(f"section[{i}].actuators", f"must be {m} [[section.actuators]] tables (one per muscle), "
                                                       f"got {tables!r}")
-            if len(tables) != 3:
-                raise fail(f"section[{i}].actuators", "needs exactly three [[section.actuators]] tables "
-                                                      f"(muscle 1, 2, 3), got {len(tables)}")
+            if len(tables) != m:
+                raise fail(f"section[{i}].actuators", f"needs exactly {m} [[section.actuators]] tables "
+                                                      f"(one per muscle, as the section has {m} actuators), "
+                                                      f"got {len(tables)}")
             for k, t in enumerate(tables):
                 _reject_unknown(t, _ACTUATOR_KEYS, f"section[{i}].actuators[{k}].", fail)
 
@@ -121,8 +125,12 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
         except KeyError as exc:
             raise fail(key, str(exc.args[0])) from None
     to_m, to_pa, to_rad = units["length"], units["pressure"], units["angle"]
+    routing = data.get("tendon_routing", "local")
+    if routing not in ("local", "base"):
+        raise fail("tendon_routing", f"must be \"local\" or \"base\", got {routing!r}")
 
-    sections = [_section(raw, f"section[{i}]", i, to_m, to_pa, to_rad, fail) for i, raw in enumerate(raw_sections)]
+    sections = [_section(raw, f"section[{i}]", i, to_m, to_pa, to_rad, fail, routing)
+                for i, raw in enumerate(raw_sections)]
     try:
         return Robot(
             sections=sections,
@@ -133,7 +141,11 @@ def robot_from_dict(data: dict, source: str = "<dict>") -> Robot:
             length_unit=data.get("length_unit", "m"),
         )
     except ValueError as exc:
-        raise fail(_leading_field(exc, {"name", "description", "pressure_unit"}) or "<robot>", str(exc)) from None
+        field = _leading_field(exc, {"name", "description", "pressure_unit"}) or "<robot>"
+        routed = re.match(r"length_limits of section (\d+)", str(exc))
+        if routed:
+            field = f"section[{routed.group(1)}].length_limits"
+        raise fail(field, str(exc)) from None
 
 
 def _first_use(raw_sections, kind: str) -> str | None:
@@ -151,9 +163,22 @@ def _first_use(raw_sections, kind: str) -> str | None:
                 for key in _PRESSURE_FIELDS:
                     if key in act:
                         return f"{where}.{key}"
-        elif "offset" in raw:
-            return f"section[{i}].offset"
+        else:
+            for key in ("offset", "actuator_angles"):
+                if key in raw:
+                    return f"section[{i}].{key}"
     return None
+
+
+def _count(raw) -> int:
+    """The section's number of actuators as the file states it (n_actuators, actuator_angles or
+    a radius list), 3 by default; the Section checks that they agree."""
+    if isinstance(raw.get("n_actuators"), int) and not isinstance(raw.get("n_actuators"), bool):
+        return raw["n_actuators"]
+    for key in ("actuator_angles", "radius"):
+        if isinstance(raw.get(key), list):
+            return len(raw[key])
+    return 3
 
 
 def _actuator_tables(raw, i) -> list:
@@ -172,13 +197,31 @@ def _leading_field(exc: Exception, fields) -> str | None:
     return word if word in fields else None
 
 
-def _section(raw, where, index, to_m, to_pa, to_rad, fail):
+def _section(raw, where, index, to_m, to_pa, to_rad, fail, routing="local"):
     for key in ("rest_length", "radius"):
         if key not in raw:
             raise fail(f"{where}.{key}", "missing")
-        value = _number(raw[key], f"{where}.{key}", fail)
-        if not (math.isfinite(value) and value > 0):
-            raise fail(f"{where}.{key}", f"must be positive and finite, got {raw[key]}")
+        values = raw[key] if key == "radius" and isinstance(raw[key], list) else [raw[key]]
+        if not values:
+            raise fail(f"{where}.{key}", "an empty list")
+        for k, v in enumerate(values):
+            field = f"{where}.{key}" + (f"[{k}]" if isinstance(raw[key], list) else "")
+            value = _number(v, field, fail)
+            if not (math.isfinite(value) and value > 0):
+                raise fail(field, f"must be positive and finite, got {v}")
+    m = _count(raw)
+    angles = raw.get("actuator_angles")
+    if angles is not None:
+        if not isinstance(angles, list):
+            raise fail(f"{where}.actuator_angles", f"must be a list of angles, got {angles!r}")
+        angles = tuple(_number(a, f"{where}.actuator_angles[{k}]", fail) * (to_rad if to_rad is not None else 1.0)
+                       for k, a in enumerate(angles))
+    n_act = raw.get("n_actuators")
+    if n_act is not None and (not isinstance(n_act, int) or isinstance(n_act, bool) or n_act < 3):
+        raise fail(f"{where}.n_actuators", f"must be an integer ≥ 3, got {n_act!r}")
+    section_routing = raw.get("tendon_routing", routing)
+    if section_routing not in ("local", "base"):
+        raise fail(f"{where}.tendon_routing", f"must be \"local\" or \"base\", got {section_routing!r}")
     name = raw.get("name", f"section{index}")
     if not isinstance(name, str):
         raise fail(f"{where}.name", f"must be a string, got {name!r}")
@@ -194,8 +237,8 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
     limits = raw.get("length_limits")
     if limits is not None:
         if isinstance(limits, list) and limits and all(isinstance(v, list) for v in limits):
-            if len(limits) != 3:
-                raise fail(f"{where}.length_limits", f"must be [min, max] or three such pairs (one per muscle), "
+            if len(limits) != m:
+                raise fail(f"{where}.length_limits", f"must be [min, max] or {m} such pairs (one per actuator), "
                                                      f"got {len(limits)} pairs")
             limits = tuple(_limits(v, f"{where}.length_limits[{k}]", fail, scale=to_m) for k, v in enumerate(limits))
         else:
@@ -222,7 +265,10 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
         return Section(
             **mechanics,
             rest_length=raw["rest_length"] * to_m,
-            radius=raw["radius"] * to_m,
+            radius=[r * to_m for r in raw["radius"]] if isinstance(raw["radius"], list) else raw["radius"] * to_m,
+            relative_angles=angles,
+            n_actuators=n_act,
+            tendon_routing=section_routing,
             offset=offset * (to_rad if to_rad is not None else 1.0),
             extensible=extensible,
             length_limits=limits,
@@ -233,6 +279,8 @@ def _section(raw, where, index, to_m, to_pa, to_rad, fail):
         )
     except ValueError as exc:
         field = _leading_field(exc, _SECTION_KEYS) or "<section>"
+        if field == "<section>" and str(exc).startswith("tendon_routing"):
+            field = "tendon_routing"
         if field == "actuator" and "actuators" in raw:
             field = "actuators"
         raise fail(f"{where}.{field}", str(exc)) from None
@@ -295,8 +343,9 @@ def _actuator(raw, where, to_m, to_pa, fail):
             if "gain" not in raw:
                 raise fail(f"{where}.gain", "missing (length per pressure unit)")
             gain = _number(raw["gain"], f"{where}.gain", fail) * to_m / to_pa
-            if not (math.isfinite(gain) and gain > 0):
-                raise fail(f"{where}.gain", f"must be positive and finite (extensor muscle), got {raw['gain']}")
+            if not (math.isfinite(gain) and gain != 0):
+                raise fail(f"{where}.gain", f"must be non-zero and finite (positive: an extending muscle, "
+                                            f"negative: a contracting one), got {raw['gain']}")
             return AffineActuator(gain=gain, pressure_limits=p_lim, reference_pressure=p0, pressure_rate_limit=rate)
         coeffs = raw.get("coefficients")
         if not isinstance(coeffs, list) or not coeffs:

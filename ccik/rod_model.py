@@ -118,6 +118,9 @@ class CosseratModel(Model):
     the SI values; `status(q)` says how a configuration was solved."""
 
     def __init__(self, robot: Robot, nodes: int, mechanics: cosserat.Mechanics, compiled: bool = True):
+        if not robot.standard_layout:  # its section coordinates are written for three actuators
+            raise ValueError("model 'cosserat': m ≠ 3 actuators per section (or actuator_angles, per-actuator radii, "
+                             "tendon_routing = 'base') not supported by the rod model yet; use jones, godage or allen")
         self.mechanics = mechanics
         kind = Kind(cosserat.NAME, (("nodes", int(nodes)),), robot.n_sections)
         super().__init__(robot, kind, compiled=compiled)

@@ -209,7 +209,7 @@ def test_robot_file_per_muscle_tables(tmp_path):
     both = _TABLES + "[section.actuator]\ngain = 1\npressure_limits = [0, 90]\n"
     for body, field in ((both, "section[0].actuators"),
                         (_TABLES.rsplit("[[section.actuators]]", 1)[0], "section[0].actuators"),
-                        (_TABLES.replace("gain = 1.3", "gain = -1.3"), "section[0].actuators[1].gain"),
+                        (_TABLES.replace("gain = 1.3", "gain = 0"), "section[0].actuators[1].gain"),
                         (_TABLES.replace("gain = 1.3", "gian = 1.3"), "section[0].actuators[1].gian")):
         path.write_text(_FILE.format(body=body))
         with pytest.raises(ccik.RobotFileError) as info:

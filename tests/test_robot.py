@@ -37,7 +37,7 @@ def write(tmp_path, text, name="robot.toml"):
 
 
 def test_bundled_robots(octarm, tdcr2):
-    assert ccik.bundled_robots() == ["octarm", "tdcr2"]
+    assert ccik.bundled_robots() == ["octarm", "tdcr2", "tdcr4"]
     assert octarm.n_sections == 3 and octarm.n_actuators == 9
     assert octarm.rest_lengths.shape == (9,)
     assert octarm.length_limits.shape == (9, 2) and octarm.pressure_limits.shape == (9, 2)

@@ -1,6 +1,7 @@
 """From one section formula to the whole arm: chaining, Jacobians and the CasADi Functions.
 
-The symbolic functions depend on the actuator lengths q (3 per section) and on the geometry
+The symbolic functions depend on the actuator lengths q (3 per section, or any number through
+the Kind's constant actuator map, docs/conventions.md) and on the geometry
 vector (rest_length, radius, offset, n_disks per section), so one compiled function serves every
 robot with the same section count, model and options.
 """
@@ -26,11 +27,24 @@ class Kind:
     model: str
     options: tuple  # sorted (name, value) pairs
     n_sections: int
+    # P as a tuple of rows: the section formulas' three lengths per section, v = P·q, for robots
+    # with m ≠ 3 actuators, other angles or radii, or tendons routed from the base; None: v = q
+    actuator_map: tuple | None = None
 
     @property
     def key(self) -> str:
-        text = json.dumps([self.model, list(self.options), self.n_sections])
+        parts = [self.model, list(self.options), self.n_sections]
+        if self.actuator_map is not None:
+            parts.append([[float(v).hex() for v in row] for row in self.actuator_map])
+        text = json.dumps(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def n_actuators(self) -> int:
+        """Length of q: 3 per section, or the actuator map's column count."""
+        if self.actuator_map is None:
+            return ACTUATORS_PER_SECTION * self.n_sections
+        return len(self.actuator_map[0])
 
 
 @dataclass(frozen=True)
@@ -118,7 +132,7 @@ def build(kind: Kind) -> SymbolicKinematics:
     options = dict(kind.options)
     ns = kind.n_sections
     n = ACTUATORS_PER_SECTION * ns
-    q = ca.SX.sym("actuator_lengths", n)
+    q = ca.SX.sym("actuator_lengths", n)  # the section formulas' lengths (v = P·q with an actuator map)
     geometry = ca.SX.sym("geometry", GEOMETRY_PER_SECTION * ns)
     xi = ca.SX.sym("xi")
     lengths = [q[ACTUATORS_PER_SECTION * i : ACTUATORS_PER_SECTION * (i + 1)] for i in range(ns)]
@@ -169,14 +183,25 @@ def build(kind: Kind) -> SymbolicKinematics:
             columns.append(col)
     J = ca.horzcat(*columns)
     T = _homogeneous(R_tip, p_tip)
-    # CasADi builds each derivative sweep's nodes anew; merging them halves the instruction count.
-    T, J = ca.cse([T, J])
 
     points = []
     for i in range(ns):
         R_x, p_x = _section(module, options, lengths[i], geometry, i, xi)
         points.append(p_A[i] + R_A[i] @ p_x)
     points = ca.horzcat(*points)
+    section_tfs = ca.vertcat(*[_homogeneous(R, p) for R, p in local])
+    if kind.actuator_map is not None:
+        # The actuators' lengths enter through the constant linear map v = P·q (exact on the
+        # consistent subspace), so J = J_v·P exactly (docs/conventions.md).
+        # sparse, so that a singular section's NaN columns reach only the actuators it depends on
+        P = ca.sparsify(ca.DM(list(map(list, kind.actuator_map))))
+        q_actual = ca.SX.sym("actuator_lengths", P.shape[1])
+        v = P @ q_actual
+        T, J_v, points, section_tfs = ca.substitute([T, J, points, section_tfs], [q], [v])
+        J = J_v @ P
+        q = q_actual
+    # CasADi builds each derivative sweep's nodes anew; merging them halves the instruction count.
+    T, J = ca.cse([T, J])
 
     name = f"{kind.model}_{ns}s_{kind.key}"
     inputs = ["actuator_lengths", "geometry"]
@@ -188,7 +213,5 @@ def build(kind: Kind) -> SymbolicKinematics:
             f"fkj_{name}", [q, geometry], [ca.vec(T.T), ca.vec(J.T)], inputs, ["tip_pose", "jacobian"]
         ),
         points=ca.Function(f"pts_{name}", [q, geometry, xi], [points], inputs + ["xi"], ["points"]),
-        sections=ca.Function(
-            f"sec_{name}", [q, geometry], [ca.vertcat(*[_homogeneous(R, p) for R, p in local])], inputs, ["sections"]
-        ),
+        sections=ca.Function(f"sec_{name}", [q, geometry], [section_tfs], inputs, ["sections"]),
     )

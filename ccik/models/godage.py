@@ -230,6 +230,30 @@ def truncation_error(angle: float, order: int) -> float:
     return float(np.max(np.abs(R_series - R_exact)))
 
 
+def _max_bending_angle_of_rows(robot, directions: int = 24) -> float:
+    """Largest θ_i = |(θ cos β, θ sin β)_i| over the length box and the equality rows, for a robot
+    with an actuator map (θ_i is linear in q there): the largest support value over `directions`
+    bending directions, divided by cos(π/directions) so that it bounds the maximum. 0 (no
+    warning) without scipy's LP solver."""
+    try:
+        from scipy.optimize import linprog
+    except ImportError:  # pragma: no cover - scipy is an optional extra
+        return 0.0
+    X = robot.arc_parameters_map()
+    A, b = robot.sum_constraints()
+    box = list(map(tuple, robot.feasible_length_bounds))
+    best = 0.0
+    for i in range(robot.n_sections):
+        for k in range(directions):
+            a = 2 * math.pi * k / directions
+            c = -(math.cos(a) * X[3 * i + 1] + math.sin(a) * X[3 * i + 2])
+            res = linprog(c, A_eq=A if A.shape[0] else None, b_eq=b if A.shape[0] else None, bounds=box,
+                          method="highs")
+            if res.status == 0:
+                best = max(best, -res.fun)
+    return best / math.cos(math.pi / directions)
+
+
 def check_robot(robot, given=(), order=DEFAULT_ORDER, form="horner"):
     """Warn (once per make_model) when, at the default order, the robot's limits allow bends the
     series cannot represent to TRUNCATION_BOUND; the message names the largest angle and the order
@@ -241,8 +265,12 @@ def check_robot(robot, given=(), order=DEFAULT_ORDER, form="horner"):
         return
 
     bounds = robot.feasible_length_bounds
-    angle = max((max_bending_angle(bounds[3 * i:3 * i + 3, 0], bounds[3 * i:3 * i + 3, 1], s.radius, s.rest_length,
-                                   s.extensible) for i, s in enumerate(robot.sections)), default=0.0)
+    if robot.standard_layout:
+        angle = max((max_bending_angle(bounds[3 * i:3 * i + 3, 0], bounds[3 * i:3 * i + 3, 1], s.radius,
+                                       s.rest_length, s.extensible) for i, s in enumerate(robot.sections)),
+                    default=0.0)
+    else:
+        angle = _max_bending_angle_of_rows(robot)
     if not math.isfinite(angle) or truncation_error(angle, order) <= TRUNCATION_BOUND:
         return
     needed = next((n for n in range(order + 1, MAX_ORDER + 1)
