@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import SingularConfigurationError
 from ..compiled import load_baked_position_kernel, load_partial_kernels
 from .compiled import CompiledLM, load_library
+from .qp import disjoint_sums
 
 # One context per model and thread: the compiled solver's buffers are written on every solve, so
 # threads sharing a model must not share them.
@@ -64,7 +65,9 @@ def context(model) -> Context:
     position = None
     lib = load_library()
     kernels = getattr(model, "_kernels", None)
-    if lib is not None and kernels is not None:
+    # The compiled LM's projection and repair take a standard robot's sums (equal coefficients on
+    # disjoint supports); general rows (m > 3 actuators, routing) take the numpy path.
+    if lib is not None and kernels is not None and disjoint_sums(A):
         pointer = ctypes.cast(kernels.fk_jacobian, ctypes.c_void_p).value
         # Position targets read only the tip position and the Jacobian's position rows: their
         # own kernel, from the same expressions (bit for bit those entries of fk_jacobian).

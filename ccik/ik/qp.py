@@ -5,9 +5,12 @@ and the implementations agree to rounding.
 
 - `step_qp`: min ½ xᵀHx + gᵀx s.t. lo ≤ x ≤ hi, A x = c, with lo ≤ 0 ≤ hi and c ≈ 0:
   a primal active-set method started at x = 0.
-- `project`: the nearest point (Euclidean) to x0 in {lb ≤ x ≤ ub, A x = b}, for A made of
-  rows with equal coefficients on disjoint supports (Robot.sum_constraints): per row, the
-  solution is clip(x0 − τ, lb, ub) with τ the root of a monotone piecewise-linear function.
+- `project`: the nearest point (Euclidean) to x0 in {lb ≤ x ≤ ub, A x = b}. For A made of
+  rows with equal coefficients on disjoint supports (the inextensible sums of a standard robot):
+  per row, the solution is clip(x0 − τ, lb, ub) with τ the root of a monotone piecewise-linear
+  function. For general rows (the consistency rows of sections with m > 3 actuators, routed
+  tendons): x = clip(x0 − Aᵀν, lb, ub) with ν the maximiser of the concave dual, by Newton's
+  method on its piecewise-linear gradient A x(ν) − b with backtracking.
 """
 
 from __future__ import annotations
@@ -80,8 +83,65 @@ def step_qp(H, g, lo, hi, A, c=None, max_iter: int | None = None) -> tuple[np.nd
     return x, False
 
 
+def disjoint_sums(A) -> bool:
+    """True when each row of A has equal coefficients and no two rows share a column."""
+    A = np.asarray(A)
+    if A.shape[0] == 0:
+        return True
+    nz = A != 0.0
+    if np.any(nz.sum(axis=0) > 1):
+        return False
+    return all(np.all(row[r] == row[r][0]) for row, r in zip(A, nz) if r.any())
+
+
+DUAL_MAX_ITER = 200  # Newton steps of the general projection (a handful in practice)
+
+
+def _project_general(x0, lb, ub, A, b) -> np.ndarray | None:
+    """Nearest point to x0 in {lb ≤ x ≤ ub, A x = b} for general rows A (see the module docstring);
+    None when the dual does not converge (the set is empty, or as good as: off by > 1e-9 m)."""
+    m = A.shape[0]
+    nu = np.zeros(m)
+    scale = 1.0 + float(np.max(np.abs(b), initial=0.0))
+
+    def x_of(nu):
+        return np.minimum(np.maximum(x0 - A.T @ nu, lb), ub)
+
+    def dual(nu):
+        x = x_of(nu)
+        return 0.5 * float((x - x0) @ (x - x0)) + float(nu @ (A @ x - b))
+
+    value = dual(nu)
+    for _ in range(DUAL_MAX_ITER):
+        y = x0 - A.T @ nu
+        x = np.minimum(np.maximum(y, lb), ub)
+        F = A @ x - b  # the dual's gradient
+        if float(np.max(np.abs(F))) <= 1e-15 * scale:
+            break
+        free = (y > lb) & (y < ub)
+        H = A[:, free] @ A[:, free].T  # minus the dual's Hessian (semismooth)
+        d = np.linalg.lstsq(H + 1e-12 * np.trace(H) / m * np.eye(m) if H.any() else np.eye(m), F, rcond=None)[0]
+        t, slope = 1.0, float(F @ d)
+        while t > 1e-12:
+            trial = dual(nu + t * d)
+            if trial >= value + 1e-4 * t * slope:
+                break
+            t *= 0.5
+        else:
+            break
+        nu, value = nu + t * d, trial
+    x = x_of(nu)
+    if float(np.max(np.abs(A @ x - b))) > 1e-9:
+        return None
+    return x
+
+
 def project(x0, lb, ub, A, b) -> np.ndarray | None:
     """Nearest point to x0 in {lb ≤ x ≤ ub, A x = b}; None if that set is empty."""
+    if not disjoint_sums(A):
+        if np.any(lb > ub):
+            return None
+        return _project_general(np.asarray(x0, dtype=float), lb, ub, A, b)
     x = np.clip(x0, lb, ub)
     for row, rhs in zip(A, b):
         S = np.flatnonzero(row)
@@ -111,7 +171,11 @@ def project(x0, lb, ub, A, b) -> np.ndarray | None:
 def repair_equalities(q, lb, ub, A, b) -> np.ndarray:
     """Remove the rounding-level residual of A q = b left by clipping a step to the bounds: row by
     row, shift the row's variables that are strictly inside their bounds (exact in one pass for
-    rows with disjoint supports, such as Robot.sum_constraints). Mirrors csrc/ccik_ik.c."""
+    rows with disjoint supports, such as a standard robot's sums; mirrors csrc/ccik_ik.c). General
+    rows (sections with m > 3 actuators, routed tendons): the minimum-norm shift of the free
+    variables, repeated while it still reduces the residual."""
+    if not disjoint_sums(A):
+        return _repair_general(q, lb, ub, A, b)
     for k in range(A.shape[0]):
         a = A[k]
         res = float(a @ q) - b[k]
@@ -121,4 +185,22 @@ def repair_equalities(q, lb, ub, A, b) -> np.ndarray:
         aa = float(a[free] @ a[free])
         if aa > 0.0:
             q[free] -= (res / aa) * a[free]
+    return q
+
+
+def _repair_general(q, lb, ub, A, b) -> np.ndarray:
+    best = float(np.max(np.abs(A @ q - b), initial=0.0))
+    for _ in range(4):
+        if best == 0.0:
+            break
+        res = A @ q - b
+        free = (q - lb > 10 * best) & (ub - q > 10 * best)
+        if not free.any():
+            break
+        trial = q.copy()
+        trial[free] -= np.linalg.lstsq(A[:, free], res, rcond=None)[0]
+        err = float(np.max(np.abs(A @ trial - b)))
+        if not err < best:
+            break
+        q, best = trial, err
     return q
