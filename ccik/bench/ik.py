@@ -115,6 +115,10 @@ def _run_set(name, N, n_base, quick):
             line, sst = _row(f"{label} ({n_small} targets)", tt, oo, ii)
             print(line)
             out[kw.get("backend", kw.get("solver"))] = {**sst, "success": float(np.mean(oo))}
+    if not robot.standard_layout:
+        # the numpy Allen baseline is written for three unrouted actuators per section
+        print("  baseline scipy trf: not run (its numpy FK takes three unrouted actuators per section)")
+        return out
     # baseline on the first n_base targets, from the same first start (q_rest)
     bt, bok, bits = [], [], []
     weight = float(sum(s.rest_length for s in robot.sections))

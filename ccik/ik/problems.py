@@ -5,7 +5,8 @@ reachable by the model that generated it. `problems/ik/generate.py` writes small
 these sets as JSON; `ccik bench ik` regenerates them at any size.
 
 Sets: octarm_position, octarm_pose, tdcr2_pose, octarm_near_straight, octarm_near_limit,
-octarm_unreachable, and the CRVisToolkit protocol crvis_{2,3}seg_{ext,inext}.
+octarm_unreachable, the CRVisToolkit protocol crvis_{2,3}seg_{ext,inext}, and tdcr4_position
+(four routed tendons per section: uniform samples projected onto the consistency rows).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from ..robot_file import load_robot
 from .qp import project
 
 SETS = ("octarm_position", "octarm_pose", "tdcr2_pose", "octarm_near_straight", "octarm_near_limit",
-        "octarm_unreachable", "crvis_2seg_ext", "crvis_2seg_inext", "crvis_3seg_ext", "crvis_3seg_inext")
+        "octarm_unreachable", "crvis_2seg_ext", "crvis_2seg_inext", "crvis_3seg_ext", "crvis_3seg_inext",
+        "tdcr4_position")
 SEEDS = {name: 1000 + i for i, name in enumerate(SETS)}
 
 # CRVisToolkit IK benchmark protocol (University of Toronto Continuum Robotics Lab).
@@ -121,7 +123,7 @@ def generate(name: str, N: int) -> ProblemSet:
     model = make_model(robot, "allen")
     b = robot.feasible_length_bounds
     n = robot.n_actuators
-    if name in ("octarm_position", "octarm_pose", "tdcr2_pose"):
+    if name in ("octarm_position", "octarm_pose", "tdcr2_pose", "tdcr4_position"):
         Q = _uniform(rng, robot, N)
     elif name == "octarm_near_straight":
         # all three lengths of a section equal up to 1e-9..1e-4 m

@@ -133,7 +133,7 @@ def _project_general(x0, lb, ub, A, b) -> np.ndarray | None:
     x = x_of(nu)
     if float(np.max(np.abs(A @ x - b))) > 1e-9:
         return None
-    return x
+    return _repair_general(x, lb, ub, A, b)  # the dual's last rounding-level residual
 
 
 def project(x0, lb, ub, A, b) -> np.ndarray | None:
@@ -193,11 +193,13 @@ def _repair_general(q, lb, ub, A, b) -> np.ndarray:
     for _ in range(4):
         if best == 0.0:
             break
-        res = A @ q - b
         free = (q - lb > 10 * best) & (ub - q > 10 * best)
         if not free.any():
             break
-        trial = q.copy()
+        # variables within rounding of a bound go onto it: at a vertex the rows restricted to the
+        # free variables can be dependent, and only exact bounds keep the system consistent
+        trial = np.where(free, q, np.where(q - lb <= ub - q, lb, ub))
+        res = A @ trial - b
         trial[free] -= np.linalg.lstsq(A[:, free], res, rcond=None)[0]
         err = float(np.max(np.abs(A @ trial - b)))
         if not err < best:

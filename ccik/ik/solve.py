@@ -43,6 +43,25 @@ STATUS_TEXT = {
 }
 
 
+def random_arc_lengths(robot, rng) -> np.ndarray:
+    """Consistent lengths (n,) [m] of a random arc per section: s_i = L0_i (or uniform within
+    ±10 % when extensible), θ_i area-uniform up to what section i's own length range allows,
+    β_i uniform (the routing and the actuator map of Robot, exact)."""
+    X, C = robot.arc_parameters_map(), robot.consistency_rows()
+    G = np.linalg.inv(np.vstack([X, C]))[:, :X.shape[0]]  # q = G·x: X·G = I, C·G = 0
+    b = robot.feasible_length_bounds
+    x = np.empty(X.shape[0])
+    for i, s in enumerate(robot.sections):
+        rows = robot.section_slice(i)
+        span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
+        reach = i + 1 if s.tendon_routing == "base" else 1
+        cap = span / (reach * float(np.max(s.radii)))
+        theta, beta = cap * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
+        arc = s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1))
+        x[3 * i:3 * i + 3] = (arc, theta * math.cos(beta), theta * math.sin(beta))
+    return G @ x
+
+
 def _project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
     """q0 moved onto the feasible set {lb ≤ q ≤ ub, A q = b} (the nearest point), and a note
     for the status when it moved by more than rounding (Q0_TOL). A start is only a guess."""
@@ -276,6 +295,10 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
             if rng is None:
                 rng = np.random.default_rng(seed)
             q_start = ctx.lb + rng.random(n) * (ctx.ub - ctx.lb)
+            if not robot.standard_layout:
+                # a box sample projected onto the consistency rows lands near their middle or
+                # on a corner; a random arc per section spreads the starts over the shapes
+                q_start = random_arc_lengths(robot, rng)
         q, info = run(q_start, deadline, weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)])
         info.cost = _nominal_cost(kind, info, weight)
         attempts = k + 1
