@@ -214,12 +214,29 @@ def robot_limits(robot: Robot) -> list[Limit]:
     """The robot's own limits: length bounds, pressure bounds, length-rate and pressure-rate
     limits, and the sum constraint of each inextensible section."""
     out: list[Limit] = [LengthBounds(robot.length_limits[:, 0], robot.length_limits[:, 1])]
-    if robot.has_pressure.any():
+    maps = [a for a in robot.actuators if a is not None]
+    contracting = [a for a in maps if float(a.extension(a.pressure_limits[1])) < float(a.extension(a.pressure_limits[0]))]
+    rates = robot.length_rate_limits
+    if contracting:
+        # Contracting muscles (decreasing maps): the pressure box is exactly the robot's feasible
+        # length box (sorted images), and for affine maps |δp| ≤ ṗ_max·dt ⇔ |δl| ≤ |gain|·ṗ_max·dt.
+        if not all(a.is_affine for a in maps):
+            raise ValueError("actuator: contracting muscles with polynomial maps are not supported by the "
+                             "controller's pressure-rate limit yet (affine contracting maps are)")
+        b = robot.feasible_length_bounds
+        out.append(LengthBounds(b[:, 0], b[:, 1]))
+        rates = np.array([min(r, abs(a.gain) * a.pressure_rate_limit) if a is not None else r
+                          for r, a in zip(rates, robot.actuators)])
+    elif robot.has_pressure.any():
         out += [PressureBounds(robot), PressureRateLimit(robot)]
-    out.append(LengthRateLimit(robot.length_rate_limits))
+    out.append(LengthRateLimit(rates))
     S, b = robot.sum_constraints()
-    if S.shape[0]:
+    if S.shape[0] and robot.standard_layout:
         out.append(SumConstraint(S, b))
+    elif S.shape[0]:
+        # m > 3 actuators or routed tendons: the consistency rows (and inextensible arc lengths)
+        # are general equality rows, not 0/1 sums on disjoint supports
+        out.append(LinearConstraint(S, b, b))
     return out
 
 
