@@ -141,8 +141,11 @@ def _compare_sampled(robot, out, result, progress):
 
     require("mpmath", "the 50-digit reference arc")
     Q = feasible_samples(robot, COMPARE_SAMPLES, np.random.default_rng(11))
-    models = {name: make_model(robot, name) for name in MODEL_NAMES}
-    exact = np.array([reference.to_numpy(reference.tip_pose(q, robot.geometry))[:3, 3] for q in Q])
+    models = {name: make_model(robot, name) for name in demo_models(robot)}
+    # the reference takes the standard-layout lengths (Robot.model_map: exact on the consistent subspace)
+    P = robot.model_map
+    Qv = Q if P is None else Q @ P.T
+    exact = np.array([reference.to_numpy(reference.tip_pose(q, robot.geometry))[:3, 3] for q in Qv])
     tips = {name: np.array([m.fk(q)[:3, 3] for q in Q]) for name, m in models.items()}
     off = {name: float(np.max(np.linalg.norm(p - exact, axis=1))) for name, p in tips.items()}
     progress(f"  accuracy: {COMPARE_SAMPLES} sampled in-limit configurations, robot {robot.name}")
@@ -152,6 +155,9 @@ def _compare_sampled(robot, out, result, progress):
     try:
         _sampled_backbones(robot, models, Q, out / "backbones.png")
         result.figures["backbones"] = "backbones.png"
+        if P is not None:
+            progress("  stability sweep skipped: it bends three-actuator sections")
+            return
         from types import SimpleNamespace
 
         from .compare.figures import stability
@@ -187,7 +193,8 @@ def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 2
     FigureCanvasAgg(fig)
     for k in range(n):
         ax = fig.add_subplot(1, n, k + 1, projection="3d")
-        pts = reference.backbone(Q[k], robot.geometry, points_per_section)
+        P = robot.model_map
+        pts = reference.backbone(Q[k] if P is None else P @ Q[k], robot.geometry, points_per_section)
         ax.plot(*pts.T, color="k", lw=6, alpha=0.25, label="exact arc (50-digit)")
         for name, model in models.items():
             ax.plot(*model.backbone(Q[k], points_per_section).T, lw=1.4, label=name)
@@ -199,6 +206,14 @@ def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 2
     fig.suptitle(f"Backbones of sampled in-limit configurations, robot {robot.name}", fontsize=13)
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)
+
+
+def demo_models(robot) -> tuple:
+    """The constant-curvature models that take the robot: Walker–Frazelle needs three actuators
+    per section (docs/conventions.md)."""
+    if all(s.m == 3 and s.relative_angles is None and s._radii is None for s in robot.sections):
+        return MODEL_NAMES
+    return tuple(name for name in MODEL_NAMES if name != "walker_frazelle")
 
 
 def _ik_targets(robot, n: int) -> np.ndarray:
@@ -215,7 +230,8 @@ def _inverse_kinematics(robot, out, result, progress):
     targets = _ik_targets(robot, IK_TARGETS)
     exact = make_model(robot, "allen")
     rows = []
-    for name in MODEL_NAMES:
+    names = demo_models(robot)
+    for name in names:
         model = make_model(robot, name)
         for k, p in enumerate(targets):
             r = solve_ik(model, p)
@@ -227,7 +243,7 @@ def _inverse_kinematics(robot, out, result, progress):
                          "q": r.q})
         progress(f"  {name}: {sum(x['success'] for x in rows if x['model'] == name)}/{IK_TARGETS} solved")
     by_model = {}
-    for name in MODEL_NAMES:
+    for name in names:
         mine = [x for x in rows if x["model"] == name]
         by_model[name] = {
             "solved": sum(x["success"] for x in mine),
@@ -236,7 +252,7 @@ def _inverse_kinematics(robot, out, result, progress):
         }
     q_allen = np.array([x["q"] for x in rows if x["model"] == "allen"])
     spread = {name: float(np.max(np.abs(np.array([x["q"] for x in rows if x["model"] == name]) - q_allen)))
-              for name in MODEL_NAMES}
+              for name in names}
     result.ik = {"targets": targets, "by_model": by_model, "max_q_difference_vs_allen_m": spread,
                  "statuses": {f"{x['model']}#{x['target']}": x["status"] for x in rows if not x["success"]}}
 
@@ -249,8 +265,12 @@ def demo_circle(robot):
     if _is_paper_robot(robot):
         return load_trajectory("circle")
     lo, hi = robot.feasible_length_bounds.T
-    q = lo + np.tile([0.6, 0.3, 0.3], robot.n_sections) * (hi - lo)
-    for i, sec in enumerate(robot.sections):
+    if not robot.standard_layout:  # one gentle arc per section, on the consistency rows
+        q = robot.lengths_from_arcs([(s.rest_length, 0.25 * _bend_cap(robot, i), 0.0)
+                                     for i, s in enumerate(robot.sections)])
+    else:
+        q = lo + np.tile([0.6, 0.3, 0.3], robot.n_sections) * (hi - lo)
+    for i, sec in enumerate(robot.sections if robot.standard_layout else ()):
         if not sec.extensible:  # bend about the rest length, keeping l1 + l2 + l3 = 3·L0
             k = slice(3 * i, 3 * i + 3)
             q[k] = sec.rest_length + 0.2 * (hi[k] - lo[k]).min() * np.array([2.0, -1.0, -1.0]) / 2
@@ -265,6 +285,15 @@ def demo_circle(robot):
     )
 
 
+def _bend_cap(robot, i: int) -> float:
+    """A bend [rad] of section i that its own length range allows (routed: shared with the
+    proximal sections it runs through)."""
+    b = robot.feasible_length_bounds[robot.section_slice(i)]
+    s = robot.sections[i]
+    reach = i + 1 if s.tendon_routing == "base" else 1
+    return 0.5 * float(np.min(b[:, 1] - b[:, 0])) / (reach * float(np.max(s.radii)))
+
+
 def _start(robot, model):
     """None (start at rest), or rest lengths bent very slightly where `model`'s Jacobian is
     singular at exactly equal lengths (Jones, Walker–Frazelle): a controller cannot start there."""
@@ -276,6 +305,9 @@ def _start(robot, model):
     except SingularConfigurationError:
         pass
     lo, hi = robot.feasible_length_bounds.T
+    if not robot.standard_layout:
+        return robot.lengths_from_arcs([(s.rest_length, 1e-3 * _bend_cap(robot, i), 0.0)
+                                        for i, s in enumerate(robot.sections)])
     q = robot.rest_lengths.copy()
     for i, sec in enumerate(robot.sections):
         k = slice(3 * i, 3 * i + 3)
@@ -308,6 +340,10 @@ def _codegen(robot, out, result, progress):
     """C controller: generate, compile, run against the Python controller"""
     from .compiled import compiler
 
+    if not robot.standard_layout:
+        result.codegen = {"skipped": "the generated C takes three unrouted actuators per section; step 4 skipped"}
+        progress("  " + result.codegen["skipped"])
+        return
     if compiler() is None:
         result.codegen = {"skipped": "no C compiler found (set $CC or install gcc); step 4 skipped"}
         progress("  " + result.codegen["skipped"])

@@ -393,6 +393,18 @@ class Robot:
         (s [m], θ [rad], β the bending direction in section i's base frame)."""
         return self._layout.arc_map.copy()
 
+    def lengths_from_arcs(self, arcs) -> np.ndarray:
+        """(n,) actuator lengths [m] of one constant-curvature arc per section, arcs = [(s_i [m],
+        θ_i [rad], β_i [rad, bending direction in section i's base frame]), ...]; routed tendons
+        get their whole length. Exact (q = G·x with X·G = I, C·G = 0)."""
+        arcs = np.asarray(arcs, dtype=float)
+        if arcs.shape != (self.n_sections, 3) or not np.all(np.isfinite(arcs)):
+            raise ValueError(f"arcs must be finite (s, θ, β) per section, shape ({self.n_sections}, 3), "
+                             f"got shape {arcs.shape}")
+        x = np.column_stack([arcs[:, 0], arcs[:, 1] * np.cos(arcs[:, 2]), arcs[:, 1] * np.sin(arcs[:, 2])]).ravel()
+        X, C = self._layout.arc_map, self._layout.consistency
+        return np.linalg.solve(np.vstack([X, C]), np.concatenate([x, np.zeros(C.shape[0])]))
+
     def consistency_rows(self) -> np.ndarray:
         """(Σ (m_i − 3), n) C with C·q = 0 on every constant-curvature configuration."""
         return self._layout.consistency.copy()

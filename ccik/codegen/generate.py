@@ -401,6 +401,9 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     """
     if not isinstance(model, Model):
         raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
+    if not model.robot.standard_layout:  # the tables and the C IK/controller take 3 actuators per section
+        raise ValueError(f"robot '{model.robot.name}': m ≠ 3 actuators per section (or actuator_angles, per-actuator "
+                         "radii, tendon_routing = 'base') not supported by ccik codegen yet")
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     parts = _parse_what(what)

@@ -46,20 +46,17 @@ STATUS_TEXT = {
 def random_arc_lengths(robot, rng) -> np.ndarray:
     """Consistent lengths (n,) [m] of a random arc per section: s_i = L0_i (or uniform within
     ±10 % when extensible), θ_i area-uniform up to what section i's own length range allows,
-    β_i uniform (the routing and the actuator map of Robot, exact)."""
-    X, C = robot.arc_parameters_map(), robot.consistency_rows()
-    G = np.linalg.inv(np.vstack([X, C]))[:, :X.shape[0]]  # q = G·x: X·G = I, C·G = 0
+    β_i uniform (Robot.lengths_from_arcs, exact)."""
     b = robot.feasible_length_bounds
-    x = np.empty(X.shape[0])
+    arcs = []
     for i, s in enumerate(robot.sections):
         rows = robot.section_slice(i)
         span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
         reach = i + 1 if s.tendon_routing == "base" else 1
         cap = span / (reach * float(np.max(s.radii)))
         theta, beta = cap * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
-        arc = s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1))
-        x[3 * i:3 * i + 3] = (arc, theta * math.cos(beta), theta * math.sin(beta))
-    return G @ x
+        arcs.append((s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1)), theta, beta))
+    return robot.lengths_from_arcs(arcs)
 
 
 def _project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
