@@ -76,6 +76,8 @@ def sample_actuator_space(robot, n_samples: int, *, seed: int = 0, method: str =
         except ImportError:
             method = "uniform"
     n_samples = check_samples(n_samples)
+    if not robot.standard_layout:
+        return _sample_arcs(robot, n_samples, method, seed)
     b = robot.feasible_length_bounds
     lo, hi = b[:, 0], b[:, 1]
     n = robot.n_actuators
@@ -88,6 +90,35 @@ def sample_actuator_space(robot, n_samples: int, *, seed: int = 0, method: str =
         # (rounding of the sum may step 1 ulp past a limit)
         Q[:, 3 * i:3 * i + 3] = np.clip(Q[:, 3 * i:3 * i + 3], lo[3 * i:3 * i + 3], hi[3 * i:3 * i + 3])
     return Q
+
+
+MAX_REJECTION_ROUNDS = 64
+
+
+def _sample_arcs(robot, n_samples: int, method: str, seed: int) -> np.ndarray:
+    """Robots with m ≠ 3 actuators or routed tendons: lengths on the consistency rows, from arc
+    parameters (s_i, θ_i cos β_i, θ_i sin β_i) uniform in a box that covers every in-limit arc
+    (Robot.lengths_from_arcs), the samples outside the limits rejected (uniform on the feasible
+    set); a ValueError when too few land inside."""
+    b = robot.feasible_length_bounds
+    X, C = robot.arc_parameters_map(), robot.consistency_rows()
+    G = np.linalg.solve(np.vstack([X, C]), np.eye(robot.n_actuators))[:, :X.shape[0]]
+    mid, half = b.mean(axis=1), 0.5 * (b[:, 1] - b[:, 0])
+    # x = X·q over the box: centre X·mid, half-width |X|·half (a box holding every in-limit x)
+    xc, xh = X @ mid, np.abs(X) @ half
+    for i, s in enumerate(robot.sections):
+        if not s.extensible:
+            xc[3 * i], xh[3 * i] = s.rest_length, 0.0
+    out, have = [], 0
+    for r in range(MAX_REJECTION_ROUNDS):
+        U = _unit_samples(max(4 * n_samples, 64), X.shape[0], method, seed + r)
+        Q = (xc - xh + 2 * xh * U) @ G.T
+        inside = np.all((Q >= b[:, 0]) & (Q <= b[:, 1]), axis=1)
+        out.append(Q[inside])
+        have += int(inside.sum())
+        if have >= n_samples:
+            return np.vstack(out)[:n_samples]
+    raise ValueError(f"robot '{robot.name}': fewer than {n_samples} of the sampled arcs lie within the limits")
 
 
 def sum_polygon(robot, i: int) -> np.ndarray:
@@ -155,9 +186,15 @@ def check_seed(seed) -> int:
 
 
 def reach(robot) -> float:
-    """A bound on |tip| [m]: the sum of each section's longest actuator length."""
+    """A bound on |tip| [m]: the sum of each section's longest actuator length (with m ≠ 3 or
+    routed tendons: of each section's longest arc length s_i = (X·q)_i over the length box)."""
     b = robot.feasible_length_bounds
-    return float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
+    if not robot.standard_layout:
+        X = robot.arc_parameters_map()[0::3]
+        mid, half = b.mean(axis=1), 0.5 * (b[:, 1] - b[:, 0])
+        longest = X @ mid + np.abs(X) @ half
+        return float(sum(s.rest_length if not s.extensible else longest[i] for i, s in enumerate(robot.sections)))
+    return float(sum(b[robot.section_slice(i), 1].max() for i in range(robot.n_sections)))
 
 
 def check_resolution(robot, resolution, name: str = "resolution") -> float:
@@ -199,7 +236,9 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
     b = robot.feasible_length_bounds
     lo, hi = b[:, 0], b[:, 1]
     n = robot.n_actuators
-    inext = [i for i, s in enumerate(robot.sections) if not s.extensible]
+    # Non-standard robots (m ≠ 3, routing): children moved back onto the equality rows instead
+    inext = [i for i, s in enumerate(robot.sections) if not s.extensible] if robot.standard_layout else []
+    rows = None if robot.standard_layout else robot.sum_constraints()
     n0 = max(1, min(n_samples, int(EXPLORE_GLOBAL * n_samples)))
 
     def tips(Q):
@@ -214,8 +253,8 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
     counted = 0
     done = n0
     # Visits per voxel: a dense grid over the reach sphere when it is small, else sparse keys.
-    reach = float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
-    side = int(2 * math.ceil(reach / resolution) + 3)
+    reach_m = reach(robot)
+    side = int(2 * math.ceil(reach_m / resolution) + 3)
     cell = np.empty(n_samples, dtype=np.int64)
     if side ** 3 <= 1 << 24:
         visits = np.zeros(side ** 3, dtype=np.int64)
@@ -251,6 +290,11 @@ def explore_actuator_space(model, n_samples: int, resolution: float, *, seed: in
             C[:, 3 * i + 2] = 3 * s.rest_length - C[:, 3 * i] - C[:, 3 * i + 1]
             bad = (C[:, 3 * i + 2] < lo[3 * i + 2]) | (C[:, 3 * i + 2] > hi[3 * i + 2])
             C[bad, c] = parents[bad, c]
+        if rows is not None:
+            A, rhs = rows
+            C -= (C @ A.T - rhs) @ np.linalg.pinv(A).T  # the nearest point on the rows
+            bad = np.any((C < lo) | (C > hi), axis=1)
+            C[bad] = parents[bad]
         Q[done:done + m] = C
         P[done:done + m], Z[done:done + m] = tips(C)
         done += m
@@ -303,7 +347,7 @@ def reachable_centres(model, actuator_lengths: np.ndarray, points: np.ndarray, r
     h = float(resolution)
     b = robot.feasible_length_bounds
     A, sums = robot.sum_constraints()
-    reach = float(sum(b[3 * i:3 * i + 3, 1].max() for i in range(robot.n_sections)))
+    reach = float(sum(b[robot.section_slice(i), 1].max() for i in range(robot.n_sections)))
     occ_keys, first = np.unique(_keys(np.floor(points / h).astype(np.int64)), return_index=True)
     occ_q = actuator_lengths[first]
     if 4 * len(occ_keys) > MAX_CENTRES:  # each sampled voxel brings itself and its rim: refuse before any IK

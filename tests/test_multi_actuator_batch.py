@@ -1,0 +1,46 @@
+"""ccik.batch on tdcr4 (four routed tendons per section): samples on the consistency rows, batch
+FK equal to the model's, batch IK."""
+
+import numpy as np
+
+from ccik import batch
+from ccik.batch.workspace import reach, sample_actuator_space
+from ccik.model import make_model
+from ccik.robot_file import load_robot
+
+
+def test_samples_lie_on_the_rows_and_within_the_limits():
+    robot = load_robot("tdcr4")
+    A, b = robot.sum_constraints()
+    lb, ub = robot.feasible_length_bounds.T
+    for method in ("uniform", "sobol"):
+        Q = sample_actuator_space(robot, 500, seed=3, method=method)
+        assert Q.shape == (500, 8)
+        assert np.abs(Q @ A.T - b).max() <= 1e-12
+        assert np.all(Q >= lb) and np.all(Q <= ub)
+        # they spread over the bends: each section's bending angle covers most of its range
+        X = robot.arc_parameters_map()
+        theta = np.hypot(Q @ X[1::3].T, Q @ X[2::3].T)
+        assert theta[:, 0].max() > 1.2 and theta[:, 1].max() > 1.2
+
+
+def test_reach_bounds_the_tip_distance():
+    robot = load_robot("tdcr4")
+    model = make_model(robot, "allen")
+    Q = sample_actuator_space(robot, 300, seed=1, method="uniform")
+    tips = model.fk_batch(Q)[:, :3, 3]
+    assert np.linalg.norm(tips, axis=1).max() <= reach(robot) + 1e-12
+    assert reach(robot) <= 0.12 + 1e-12  # two inextensible 60 mm sections
+
+
+def test_batch_fk_and_ik():
+    robot = load_robot("tdcr4")
+    model = make_model(robot, "allen")
+    Q = sample_actuator_space(robot, 40, seed=2, method="uniform")
+    T = batch.fk(model, Q)
+    ref = np.array([model.fk(q) for q in Q])
+    assert np.abs(np.asarray(T) - ref).max() <= 1e-15
+    res = batch.solve_ik(model, ref[:, :3, 3])
+    assert np.all(res.success)
+    A, b = robot.sum_constraints()
+    assert np.abs(res.q @ A.T - b).max() <= 1e-12
