@@ -211,7 +211,7 @@ def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 2
 def demo_models(robot) -> tuple:
     """The constant-curvature models that take the robot: Walker–Frazelle needs three actuators
     per section (docs/conventions.md)."""
-    if all(s.m == 3 and s.relative_angles is None and s._radii is None for s in robot.sections):
+    if all(s.m == 3 and s.relative_angles is None and s.actuator_radii is None for s in robot.sections):
         return MODEL_NAMES
     return tuple(name for name in MODEL_NAMES if name != "walker_frazelle")
 

@@ -73,18 +73,25 @@ class Section:
     relative_angles: Sequence[float] | None = None
     n_actuators: int | None = None
     tendon_routing: str = "local"
+    # per-actuator radii [m] (from a `radius` list; then `radius` is their mean, the models' d)
+    actuator_radii: Sequence[float] | None = None
 
     def __post_init__(self):
         # Messages start with the field's name: the robot-file loader reports them under it.
         radii = None
+        raw_radii = self.actuator_radii
         if not isinstance(self.radius, numbers.Real) and hasattr(self.radius, "__len__") \
                 and not isinstance(self.radius, (str, bytes)):
-            radii = tuple(_real("radius", r) for r in self.radius)
+            raw_radii = self.radius
+        if raw_radii is not None:
+            if isinstance(raw_radii, (str, bytes)) or not hasattr(raw_radii, "__len__"):
+                raise ValueError(f"radius must be a number or one per actuator, got {raw_radii!r}")
+            radii = tuple(_real("radius", r) for r in raw_radii)
             if not radii or not all(math.isfinite(r) and r > 0 for r in radii):
                 raise ValueError(f"radius must be positive and finite (one number or one per actuator), got {self.radius}")
             # the section's reference radius (the models' d); the per-actuator radii enter by the actuator map
             object.__setattr__(self, "radius", float(np.mean(radii)))
-        object.__setattr__(self, "_radii", radii)
+        object.__setattr__(self, "actuator_radii", radii)
         for attr in ("rest_length", "radius"):
             value = _real(attr, getattr(self, attr))
             if not (math.isfinite(value) and value > 0):
@@ -194,8 +201,8 @@ class Section:
                 raise ValueError(f"actuator_angles needs at least 3 angles, got {len(angles)}")
             object.__setattr__(self, "relative_angles", angles)
             counts["actuator_angles"] = len(angles)
-        if self._radii is not None:
-            counts["radius"] = len(self._radii)
+        if self.actuator_radii is not None:
+            counts["radius"] = len(self.actuator_radii)
         if len(set(counts.values())) > 1:
             raise ValueError(f"{next(iter(counts))}: the numbers of actuators disagree: "
                              + ", ".join(f"{k} gives {v}" for k, v in counts.items()))
@@ -210,7 +217,7 @@ class Section:
             raise ValueError("actuator_angles must not all lie on one line through the backbone "
                              "(three of them, not collinear, fix the arc)")
         # standard: the layout the section formulas are written for (no actuator map needed)
-        object.__setattr__(self, "_standard", m == 3 and angles is None and self._radii is None
+        object.__setattr__(self, "_standard", m == 3 and angles is None and self.actuator_radii is None
                            and self.tendon_routing == "local")
         if self.tendon_routing == "base" and self.actuator is not None:
             raise ValueError("tendon_routing = 'base' is for length-controlled tendons; a pressure "
@@ -225,7 +232,7 @@ class Section:
     @property
     def radii(self) -> np.ndarray:
         """(m,) [m] each actuator's distance from the backbone."""
-        return np.array(self._radii) if self._radii is not None else np.full(self._m, self.radius)
+        return np.array(self.actuator_radii) if self.actuator_radii is not None else np.full(self._m, self.radius)
 
     @property
     def standard_layout(self) -> bool:

@@ -37,12 +37,12 @@ def check_layout(robot):
     """The ordering of l_max, l_med, l_min is defined for three actuators 2π/3 apart at one
     radius: refuse other layouts (tendons routed from the base are un-routed first, exactly)."""
     for i, s in enumerate(robot.sections):
-        if s.m != 3 or s.relative_angles is not None or s._radii is not None:
+        if s.m != 3 or s.relative_angles is not None or s.actuator_radii is not None:
             raise ValueError(
                 f"model 'walker_frazelle' needs three actuators per section at offset + (k − 1)·2π/3 and one "
                 f"radius; section {i} ({s.name or 'unnamed'}) has {s.m} actuators"
                 + (" at given actuator_angles" if s.relative_angles is not None else "")
-                + (" with per-actuator radii" if s._radii is not None else "")
+                + (" with per-actuator radii" if s.actuator_radii is not None else "")
                 + ": m ≠ 3 not supported by walker_frazelle; use jones, godage or allen")
 
 
