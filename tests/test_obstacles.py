@@ -139,7 +139,7 @@ def random_steps(model, n_steps, seed, gain=0.5):
     limit = ObstacleAvoidance(spheres=[((0.0, 0.0, 2.0), 0.01)] * 3, min_distance=0.01, gain=gain)
     ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
     rate = robot.length_rate_limits * DT
-    done = violations = limit_violations = bound_steps = 0
+    done = violations = limit_violations = bound_steps = resolves = 0
     while done < n_steps:
         q = lo + (hi - lo) * rng.uniform(0, 1, 9)
         P = model.backbone(q, 20)
@@ -158,12 +158,13 @@ def random_steps(model, n_steps, seed, gain=0.5):
         ref = model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02
         s = ctrl.step(q, ref)
         done += 1
+        resolves += s.resolves
         bound_steps += any(label.startswith("obstacle") for _, labels in s.limited for label in labels)
         if clearance(model, s.q_next, spheres) < limit.min_distance - TOL:
             violations += 1
         if np.any(s.q_next < lo - 1e-12) or np.any(s.q_next > hi + 1e-12) or np.any(np.abs(s.dq) > rate + 1e-12):
             limit_violations += 1
-    return violations, limit_violations, bound_steps
+    return violations, limit_violations, bound_steps, resolves
 
 
 def _limit_params(ctrl, q):
@@ -176,7 +177,7 @@ def _limit_params(ctrl, q):
 @needs_cc
 def test_random_steps_with_random_spheres_keep_clearance_and_limits(arm):
     _, model = arm
-    violations, limit_violations, bound = random_steps(model, 1000, seed=11)
+    violations, limit_violations, bound, _ = random_steps(model, 1000, seed=11)
     assert violations == 0 and limit_violations == 0
     assert bound > 100  # the obstacles do bind on many of the steps
 
@@ -186,7 +187,7 @@ def test_random_steps_with_random_spheres_keep_clearance_and_limits(arm):
 @pytest.mark.long
 def test_ten_thousand_random_steps_keep_clearance_and_limits(arm):
     _, model = arm
-    violations, limit_violations, bound = random_steps(model, 10000, seed=12)
+    violations, limit_violations, bound, _ = random_steps(model, 10000, seed=12)
     assert violations == 0 and limit_violations == 0
 
 
@@ -289,17 +290,11 @@ def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
 
 @pytest.mark.slow
 @needs_cc
-def test_full_gain_steps_are_tightened_and_keep_the_clearance(arm, monkeypatch):
+def test_full_gain_steps_are_tightened_and_keep_the_clearance(arm):
     """γ = 1 asks each step to use the whole linearised margin, so the curvature of d makes the
     first solve overshoot on some steps: those are re-solved with tightened rows, and no commanded
     q⁺ comes closer than min_distance."""
-    import ccik.control.stages as stages
-
     _, model = arm
-    solves = []
-    original = stages.StageController._solve_stages
-    monkeypatch.setattr(stages.StageController, "_solve_stages",
-                        lambda self, *a: solves.append(1) or original(self, *a))
-    violations, limit_violations, bound = random_steps(model, 300, seed=13, gain=1.0)
+    violations, limit_violations, bound, resolves = random_steps(model, 300, seed=13, gain=1.0)
     assert violations == 0 and limit_violations == 0
-    assert len(solves) > 300 + 5  # some steps needed a re-solve
+    assert resolves > 5  # some steps needed a re-solve

@@ -1,5 +1,10 @@
 """The generic lexicographic stage driver over assembled stage data (ccik.control.assemble).
 
+The step runs in C (csrc/ccik_stages.c, one call): the Assembly Function generated as C by
+CasADi, the driver and csrc/ccik_qp.c are compiled into one library per assembly (cached by the
+source's hash). `StageController.step_reference` is the same algorithm in Python over the same
+Function (the reference the tests compare with).
+
 Per step: evaluate the assembled Function once at (q, task parameters, limit parameters, dt);
 solve stage 0 with the exact dense QP (csrc/ccik_qp.c, through the default step's library); for
 each later stage add the earlier stages' task rows as equalities J δq = J δq* (their optimal
@@ -42,17 +47,131 @@ class TaskStep(ControlStep):
     each stage where an inequality was active ("length bound a3", "rate limit a0", "row 1",
     "obstacle 2 section 1 segment 4"). margin: min over the configuration-dependent rows of
     h(q⁺) [m] (the certified clearance beyond min_distance), None without such rows.
-    shortened: the fraction of the solved step commanded (1: the full step)."""
+    shortened: the fraction of the solved step commanded (1: the full step). resolves: the
+    re-solves with tightened configuration-dependent rows (0: the first solve kept its margins)."""
 
     task_errors: list = field(default_factory=list)
     stages_solved: int = 0
     limited: list = field(default_factory=list)
     margin: float | None = None
     shortened: float = 1.0
+    resolves: int = 0
+
+
+GLUE = r"""
+/* ---- glue: the assembled Function {f} (and {m}) bound to ccik_stages_problem ---- */
+static const int ccik_st_m_stage[{ns}] = {{{m_stage}}};
+
+static int ccik_st_eval(const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim, ccik_real dt,
+                        ccik_real *const *out)
+{{
+    const casadi_real *arg[{f_arg}];
+    casadi_real *res[{f_res}];
+    casadi_int iw[{f_iw} + 1];
+    casadi_real w[{f_w} + 1];
+    casadi_real d = dt;
+    int i;
+    arg[0] = q, arg[1] = p_task, arg[2] = p_lim, arg[3] = &d;
+    for (i = 0; i < {n_out}; ++i) res[i] = out[i];
+    return {f}(arg, res, iw, w, 0);
+}}
+
+static int ccik_st_margin(const ccik_real *q, const ccik_real *p_lim, ccik_real *h)
+{{
+    const casadi_real *arg[{m_arg}];
+    casadi_real *res[{m_res}];
+    casadi_int iw[{m_iw} + 1];
+    casadi_real w[{m_w} + 1];
+    arg[0] = q, arg[1] = p_lim, res[0] = h;
+    return {m}(arg, res, iw, w, 0);
+}}
+
+/* config: tikhonov, tighten_rounds, max_iter, scale (n), S (m_eq x n, row-major) */
+static void ccik_st_problem(const ccik_real *config, ccik_stages_problem *pb)
+{{
+    pb->n = {n}, pb->n_stages = {ns}, pb->m_stage = ccik_st_m_stage, pb->n_e = {n_e};
+    pb->m_eq = {m_eq}, pb->m_u = {m_u}, pb->m_h = {m_h};
+    pb->tikhonov = config[0], pb->tighten_rounds = (int)config[1], pb->max_iter = (int)config[2];
+    pb->scale = config + 3, pb->S = config + 3 + {n};
+    pb->eval = ccik_st_eval, pb->margin = ccik_st_margin;
+}}
+
+size_t ccik_st_work_size(void) {{ ccik_stages_problem pb; ccik_real c[3] = {{0, 0, 0}}; ccik_st_problem(c, &pb); return ccik_stages_work_size(&pb); }}
+size_t ccik_st_iwork_size(void) {{ ccik_stages_problem pb; ccik_real c[3] = {{0, 0, 0}}; ccik_st_problem(c, &pb); return ccik_stages_iwork_size(&pb); }}
+
+/* info: status, iterations, solved, has_margin, margin, alpha, resolves */
+int ccik_st_step(const ccik_real *config, const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim,
+                 ccik_real dt, ccik_real *dq, ccik_real *e, int *active, ccik_real *info, ccik_real *work, int *iwork)
+{{
+    ccik_stages_problem pb;
+    ccik_stages_info in;
+    int st;
+    ccik_st_problem(config, &pb);
+    st = ccik_stages_step(&pb, q, p_task, p_lim, dt, dq, e, active, &in, work, iwork);
+    info[0] = in.status, info[1] = in.iterations, info[2] = in.solved, info[3] = in.has_margin;
+    info[4] = in.margin, info[5] = in.alpha, info[6] = in.resolves;
+    return st;
+}}
+
+int ccik_st_margins(const ccik_real *q, const ccik_real *p_lim, ccik_real *h) {{ return ccik_st_margin(q, p_lim, h); }}
+"""
+
+STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
+
+
+def csrc_text(names=("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_stages.h", "ccik_stages.c")) -> str:
+    """The driver's C files as one translation unit (their local #includes dropped)."""
+    from ..compiled import CSRC
+
+    parts = []
+    for name in names:
+        text = (CSRC / name).read_text()
+        text = "\n".join(line for line in text.splitlines()
+                         if not line.strip().startswith(('#include "ccik_real.h"', '#include "ccik_qp.h"',
+                                                         '#include "ccik_stages.h"')))
+        parts.append(f"/* ---- {name} ---- */\n{text}")
+    return "\n".join(parts) + "\n"
+
+
+def glue_source(a: Assembly, n: int, m_eq: int) -> str:
+    """The lines binding the assembled Functions (generated by CasADi beside them) to the driver."""
+    f, m = a.function, a.margin
+    return GLUE.format(f=f.name(), m=m.name(), ns=len(a.stages), m_stage=", ".join(str(f.size1_out(3 * k + 2))
+                                                                                  for k in range(len(a.stages))),
+                       f_arg=f.sz_arg(), f_res=f.sz_res(), f_iw=f.sz_iw(), f_w=f.sz_w(), n_out=f.n_out(),
+                       m_arg=m.sz_arg(), m_res=m.sz_res(), m_iw=m.sz_iw(), m_w=m.sz_w(), n=n,
+                       n_e=f.size1_out(3 * len(a.stages)), m_eq=m_eq, m_u=a.n_user_rows, m_h=len(a.row_labels))
+
+
+def driver_source(a: Assembly, n: int, m_eq: int) -> str:
+    """One translation unit: the driver, ccik_qp.c, the CasADi C of the Assembly's Functions, the glue."""
+    from ..compiled import casadi_source
+
+    return csrc_text() + casadi_source([a.function, a.margin]) + glue_source(a, n, m_eq)
+
+
+def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
+    """The compiled driver for this assembly (built once, cached on disk by the source's hash)."""
+    import os
+
+    from ..compiled import build_shared_library, compiler
+
+    if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
+        raise ValueError("tasks= and configuration-dependent constraints need the compiled stage driver "
+                         "(csrc/ccik_stages.c): no C compiler was found (or CCIK_NO_COMPILE is set)")
+    lib = ctypes.CDLL(str(build_shared_library(driver_source(a, n, m_eq), "ccik_stages", ("-O1",))))
+    lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
+    lib.ccik_st_work_size.argtypes = lib.ccik_st_iwork_size.argtypes = []
+    P = ctypes.c_void_p
+    lib.ccik_st_step.argtypes = [P, P, P, P, ctypes.c_double, P, P, P, P, P, P]
+    lib.ccik_st_step.restype = ctypes.c_int
+    lib.ccik_st_margins.argtypes = [P, P, P]
+    lib.ccik_st_margins.restype = ctypes.c_int
+    return lib
 
 
 class QPBinding:
-    """ccik_qp_solve_ex of the default step's library (native.load_library), with buffers."""
+    """ccik_qp_solve_ex of a library that holds csrc/ccik_qp.c, with buffers (the reference driver)."""
 
     def __init__(self, lib, n: int):
         self.f = lib.ccik_qp_solve_ex
@@ -93,29 +212,40 @@ class QPBinding:
 class StageController:
     """The step of ResolvedRateController(model, dt, tasks=[...], constraints=[...])."""
 
-    def __init__(self, ctrl, tasks, climits, lib):
+    def __init__(self, ctrl, tasks, climits, lib=None):
         self.ctrl, self.model, self.n = ctrl, ctrl.model, ctrl.n
-        if lib is None:
-            raise ValueError("tasks= and configuration-dependent constraints need the compiled QP (csrc/ccik_qp.c): "
-                             "no C compiler was found (or CCIK_NO_COMPILE is set)")
         w = ctrl.weights
         self.tasks = list(tasks)
         self.climits = list(climits)
         self.assembly: Assembly = assemble(self.model, self.tasks, ctrl.limits, self.climits, w.damping, w.gain)
-        self.qp = QPBinding(lib, self.n)
         self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
-        a = self.assembly
-        self._f = Evaluator(a.function)
-        self._m = Evaluator(a.margin, compiled=self._f.backend == "compiled")
-        self._f.inputs[3][:] = ctrl.dt
-        self._p_task, self._p_lim = self._f.inputs[1], self._f.inputs[2]
+        a, L, n = self.assembly, ctrl.limits, self.n
+        self.lib = load_driver(a, n, L.S.shape[0])
+        self._p_task, self._p_lim = np.zeros(a.n_task_params), np.zeros(a.n_limit_params)
+        self._config = np.concatenate([[w.damping, TIGHTEN_ROUNDS, 0], ctrl.scale, L.S.ravel()]).astype(float)
+        self._work = np.zeros(self.lib.ccik_st_work_size())
+        self._iwork = np.zeros(self.lib.ccik_st_iwork_size(), np.intc)
+        m_c = a.n_user_rows + len(a.row_labels)
+        self._q, self._dq = np.zeros(n), np.zeros(n)
+        self._e = np.zeros(sum(t.size for t in self.tasks))
+        self._active = np.zeros((len(a.stages), n + m_c), np.intc)
+        self._info = np.zeros(7)
+        P = ctypes.c_void_p
+        ptr = lambda x: P(x.ctypes.data)  # noqa: E731
+        self._args = (ptr(self._config), ptr(self._q), ptr(self._p_task), ptr(self._p_lim), ctypes.c_double(ctrl.dt),
+                      ptr(self._dq), ptr(self._e), ptr(self._active), ptr(self._info), ptr(self._work),
+                      ptr(self._iwork))
+        self._call = self.lib.ccik_st_step
+        self._ref = None  # the Python reference driver's evaluators, built on first use
 
     def _margin(self, q, p_lim):
-        m = self._m
-        m.inputs[0][:] = q
-        m.inputs[1][:] = p_lim
-        m()
-        return m.outputs[0].copy()
+        """h(q; p_lim) (m_h,) [m], by the compiled margin function."""
+        q = np.ascontiguousarray(q, dtype=float)
+        p = np.ascontiguousarray(p_lim, dtype=float)
+        h = np.zeros(len(self.assembly.row_labels))
+        if h.shape[0]:
+            self.lib.ccik_st_margins(q.ctypes.data, p.ctypes.data, h.ctypes.data)
+        return h
 
     # --- parameters ------------------------------------------------------------------
     def _load_parameters(self, q):
@@ -191,13 +321,65 @@ class StageController:
             finally:
                 tip.target = saved
 
+    def _step(self, q) -> TaskStep:
+        t0 = time.perf_counter()
+        a, ctrl = self.assembly, self.ctrl
+        box, _ = self._load_parameters(q)
+        self._q[:] = q
+        self._call(*self._args)
+        info = self._info
+        status, solved = STATUS[int(info[0])], int(info[2])
+        dq = self._dq.copy()
+        if status == "solved" and ctrl._outside(q):
+            status = "recovering"
+        limited = []
+        for k in range(solved):
+            if self._active[k].any():
+                labels = self._active_labels(self._active[k], q, box)
+                if labels:
+                    limited.append((k, labels))
+        task_errors = [self._e[sl].copy() for sl in a.task_slices]
+        q_next = q + dq
+        pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
+        err, pe, oe = self._tip_error(task_errors)
+        margin = float(info[4]) if info[3] else None
+        return TaskStep(q_next, dq, pressures, err, pe, oe, status, int(info[1]), time.perf_counter() - t0,
+                        solved < len(a.stages), task_errors, solved, limited, margin, float(info[5]), int(info[6]))
+
+    # --- the reference driver: the same algorithm in Python over the same Function ---------------
+    def step_reference(self, q, reference=None) -> TaskStep:
+        """The step by the Python reference driver (the assembled Function evaluated from Python,
+        each stage solved by ccik_qp through ctypes); same results as `step` to rounding."""
+        q = self.ctrl._check_q(q)
+        if reference is not None:
+            self.set_reference(reference)
+        with self.ctrl._lock:
+            return self._step_reference(q)
+
+    def _reference(self):
+        if self._ref is None:
+            f = Evaluator(self.assembly.function)
+            m = Evaluator(self.assembly.margin, compiled=f.backend == "compiled")
+            f.inputs[3][:] = self.ctrl.dt
+            self._ref = (f, m, QPBinding(self.lib, self.n))
+        return self._ref
+
+    def _margin_reference(self, q, p_lim):
+        m = self._reference()[1]
+        m.inputs[0][:] = q
+        m.inputs[1][:] = p_lim
+        m()
+        return m.outputs[0].copy()
+
     def _evaluate(self, q):
-        f = self._f
+        f = self._reference()[0]
         f.inputs[0][:] = q
+        f.inputs[1][:] = self._p_task
+        f.inputs[2][:] = self._p_lim
         f()
         return [f.output(i) for i in range(len(f.outputs))]  # views: valid until the next call
 
-    def _step(self, q) -> TaskStep:
+    def _step_reference(self, q) -> TaskStep:
         t0 = time.perf_counter()
         ctrl, a, n = self.ctrl, self.assembly, self.n
         L = ctrl.limits
@@ -216,11 +398,11 @@ class StageController:
         task_errors = [e_all[s].copy() for s in a.task_slices] if out is not None else \
             [np.full(t.size, np.nan) for t in self.tasks]
         status, iters, solved, limited, dq = "model_error", 0, 0, [], np.zeros(n)
-        alpha, margin = 1.0, None
+        alpha, margin, resolves = 1.0, None, 0
         if ok:
             m_h = h.shape[0]
             extra = np.zeros(m_h)  # tightening of the configuration-dependent rows' lower bounds
-            for _ in range(TIGHTEN_ROUNDS + 1):
+            for resolves in range(TIGHTEN_ROUNDS + 1):
                 lo_now = c_lo.copy()
                 if m_h:
                     lo_now[a.n_user_rows:] += extra
@@ -234,7 +416,7 @@ class StageController:
                 dq = project(dq_s, box, L.groups, t_sum) if L.groups else np.minimum(np.maximum(dq_s, box[0]), box[1])
                 if not m_h:
                     break
-                h_next = np.array(self._margin(q + dq, self._p_lim)).ravel()
+                h_next = np.array(self._margin_reference(q + dq, self._p_lim)).ravel()
                 need = np.minimum(h, 0.0)
                 bad = h_next < need
                 if not bad.any():
@@ -250,27 +432,27 @@ class StageController:
                 # and the sums for every α ∈ [0, 1]: they are convex and δq = 0 meets them)
                 need = np.minimum(h, 0.0)
                 for alpha in SHORTEN:
-                    h_next = np.array(self._margin(q + alpha * dq, self._p_lim)).ravel()
+                    h_next = np.array(self._margin_reference(q + alpha * dq, self._p_lim)).ravel()
                     if np.all(h_next >= need):
                         margin = float(h_next.min())
                         break
                 dq = alpha * dq
                 if alpha == 0.0:
                     dq = self._hold(q, box, t_sum)
-                    margin = float(np.array(self._margin(q + dq, self._p_lim)).min())
+                    margin = float(np.array(self._margin_reference(q + dq, self._p_lim)).min())
         if status != "solved":
             dq = self._hold(q, box, t_sum)
             if status not in ("infeasible", "model_error", "max_iter"):
                 status = "error"
             if h is not None and h.shape[0]:
-                margin = float(np.array(self._margin(q + dq, self._p_lim)).min())
+                margin = float(np.array(self._margin_reference(q + dq, self._p_lim)).min())
         elif ctrl._outside(q):
             status = "recovering"
         q_next = q + dq
         pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
         err, pe, oe = self._tip_error(task_errors)
         return TaskStep(q_next, dq, pressures, err, pe, oe, status, iters, time.perf_counter() - t0, solved < len(a.stages),
-                        task_errors, solved, limited, margin, alpha)
+                        task_errors, solved, limited, margin, alpha, resolves)
 
     def _hold(self, q, box, t_sum):
         """The fallback step: δq = 0 projected onto the box and the sums (holds, or moves back
@@ -302,7 +484,7 @@ class StageController:
                 P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, ctrl.scale)
             except FloatingPointError:
                 break
-            x, st, it, active = self.qp.solve(P, c, l, u, A, b, G, rl, rh)
+            x, st, it, active = self._reference()[2].solve(P, c, l, u, A, b, G, rl, rh)
             iters += it
             if st != 0 or not np.all(np.isfinite(x)):
                 if k == 0:

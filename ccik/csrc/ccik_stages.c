@@ -1,0 +1,386 @@
+/*
+ * ccik_stages.c -- the generic lexicographic stage driver (ccik_stages.h states the step).
+ * Robot- and task-independent: everything specific comes through ccik_stages_problem.
+ * Static names are prefixed st_/ST_ (undefined at the end) so that the file can be concatenated
+ * with ccik_qp.c and the generated function into one translation unit.
+ */
+#include "ccik_stages.h"
+#include "ccik_qp.h"
+
+#include <math.h>
+#include <string.h>
+
+#define ST_REG 1e-12    /* ccik.control.qp.REG */
+#define ST_DEP_TOL 1e-6 /* ccik.control.qp.DEP_TOL */
+
+static const ccik_real st_shorten[5] = {0.5, 0.25, 0.125, 0.0625, 0.0}; /* stages.SHORTEN */
+
+static int st_finite(ccik_real x) { return x - x == 0; }
+static ccik_real st_clip(ccik_real x, ccik_real lo, ccik_real hi)
+{
+    x = x > lo ? x : lo; /* np.maximum then np.minimum */
+    return x < hi ? x : hi;
+}
+
+typedef struct {
+    int m_c, m_eq_max, n_out;
+    ccik_real *out[64];
+    ccik_real *P, *c, *l, *u, *Araw, *braw, *A, *b, *G, *rl, *rh, *x, *dqs, *dqk, *qn, *lo_now, *extra,
+        *hn, *knots, *vals, *qpw;
+    int *qpiw, *act;
+} st_ws;
+
+static int st_sizes(const ccik_stages_problem *pb, int *m_eq_max)
+{
+    int k, m = pb->m_eq;
+    for (k = 0; k < pb->n_stages; ++k) m += pb->m_stage[k];
+    *m_eq_max = m;
+    return pb->m_u + pb->m_h;
+}
+
+static size_t st_out_size(const ccik_stages_problem *pb, int m_c)
+{
+    size_t n = (size_t)pb->n, s = 0;
+    int k;
+    for (k = 0; k < pb->n_stages; ++k) s += n * n + n + (size_t)pb->m_stage[k] * n;
+    return s + (size_t)pb->n_e + 2 * n + (size_t)pb->m_eq + (size_t)m_c * n + 2 * (size_t)m_c + (size_t)pb->m_h;
+}
+
+size_t ccik_stages_work_size(const ccik_stages_problem *pb)
+{
+    int me, mc = st_sizes(pb, &me);
+    size_t n = (size_t)pb->n;
+    return st_out_size(pb, mc) + n * n + 4 * n + 2 * (size_t)me * (n + 1) + (size_t)mc * (n + 3) + 4 * n +
+           2 * (size_t)pb->m_h + 4 * n + CCIK_QP_WORK_SIZE(pb->n, me, mc) + 8;
+}
+
+size_t ccik_stages_iwork_size(const ccik_stages_problem *pb)
+{
+    int me, mc = st_sizes(pb, &me);
+    return CCIK_QP_IWORK_SIZE(pb->n, me, mc) + (size_t)pb->n_stages * ((size_t)pb->n + (size_t)mc) + 8;
+}
+
+static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws *p)
+{
+    const int n = pb->n;
+    int k, i = 0;
+    p->m_c = st_sizes(pb, &p->m_eq_max);
+    p->n_out = 3 * pb->n_stages + 8;
+    if (p->n_out > 64) return -1;
+    for (k = 0; k < pb->n_stages; ++k) {
+        p->out[i++] = w, w += n * n;
+        p->out[i++] = w, w += n;
+        p->out[i++] = w, w += pb->m_stage[k] * n;
+    }
+    p->out[i++] = w, w += pb->n_e;
+    p->out[i++] = w, w += n;
+    p->out[i++] = w, w += n;
+    p->out[i++] = w, w += pb->m_eq;
+    p->out[i++] = w, w += p->m_c * n;
+    p->out[i++] = w, w += p->m_c;
+    p->out[i++] = w, w += p->m_c;
+    p->out[i++] = w, w += pb->m_h;
+    p->P = w, w += n * n;
+    p->c = w, w += n;
+    p->l = w, w += n;
+    p->u = w, w += n;
+    p->x = w, w += n;
+    p->Araw = w, w += p->m_eq_max * n;
+    p->braw = w, w += p->m_eq_max;
+    p->A = w, w += p->m_eq_max * n;
+    p->b = w, w += p->m_eq_max;
+    p->G = w, w += p->m_c * n;
+    p->rl = w, w += p->m_c;
+    p->rh = w, w += p->m_c;
+    p->lo_now = w, w += p->m_c;
+    p->dqs = w, w += n;
+    p->dqk = w, w += n;
+    p->qn = w, w += n;
+    w += n;
+    p->extra = w, w += pb->m_h;
+    p->hn = w, w += pb->m_h;
+    p->knots = w, w += 2 * n;
+    p->vals = w, w += 2 * n;
+    p->qpw = w;
+    p->qpiw = iw;
+    p->act = iw + CCIK_QP_IWORK_SIZE(n, p->m_eq_max, p->m_c);
+    return 0;
+}
+
+/* Euclidean projection of x onto {lo <= y <= hi, S y = t} (S: 0/1 rows, disjoint supports), as
+ * ccik.control.limits.project: per row, y(nu) = clip(x - nu, lo, hi), nu exact from the breakpoints. */
+static void st_project(const ccik_stages_problem *pb, st_ws *p, const ccik_real *x, const ccik_real *lo,
+                       const ccik_real *hi, const ccik_real *t_sum, ccik_real *out)
+{
+    const int n = pb->n;
+    int i, j, c, m, nk, first, last, gs;
+    for (i = 0; i < n; ++i) out[i] = st_clip(x[i], lo[i], hi[i]);
+    for (j = 0; j < pb->m_eq; ++j) {
+        const ccik_real *row = pb->S + (size_t)j * n, t = t_sum[j];
+        ccik_real f0 = 0, nu, res, tmp;
+        gs = 0;
+        for (i = 0; i < n; ++i)
+            if (row[i] != 0) f0 += out[i], ++gs;
+        if (gs == 0 || f0 == t) continue;
+        m = 0;
+        for (i = 0; i < n; ++i)
+            if (row[i] != 0) {
+                p->knots[m++] = x[i] - hi[i];
+                p->knots[m++] = x[i] - lo[i];
+            }
+        for (i = 1; i < m; ++i) /* insertion sort, then unique */
+            for (c = i; c > 0 && p->knots[c - 1] > p->knots[c]; --c) {
+                tmp = p->knots[c];
+                p->knots[c] = p->knots[c - 1];
+                p->knots[c - 1] = tmp;
+            }
+        nk = 1;
+        for (i = 1; i < m; ++i)
+            if (p->knots[i] != p->knots[nk - 1]) p->knots[nk++] = p->knots[i];
+        for (c = 0; c < nk; ++c) {
+            ccik_real s = 0;
+            for (i = 0; i < n; ++i)
+                if (row[i] != 0) s += st_clip(x[i] - p->knots[c], lo[i], hi[i]);
+            p->vals[c] = s;
+        }
+        first = 0, last = nk - 1;
+        if (t >= p->vals[first]) {
+            nu = p->knots[first];
+        } else if (t <= p->vals[last]) {
+            nu = p->knots[last];
+        } else {
+            for (c = 1; c < nk && !(p->vals[c] < t); ++c) {
+            }
+            nu = p->knots[c - 1] +
+                 (p->vals[c - 1] - t) * (p->knots[c] - p->knots[c - 1]) / (p->vals[c - 1] - p->vals[c]);
+        }
+        res = t;
+        for (i = 0; i < n; ++i)
+            if (row[i] != 0) {
+                out[i] = st_clip(x[i] - nu, lo[i], hi[i]);
+                res -= out[i];
+            }
+        for (i = 0; i < n; ++i) /* the last rounding residual onto a free coordinate */
+            if (row[i] != 0 && out[i] + res > lo[i] && out[i] + res < hi[i]) {
+                out[i] += res;
+                break;
+            }
+    }
+}
+
+/* Row i of M (m x n, column-major) times diag(s), normalised; returns the norm used (1 if the
+ * row is zero or not finite), as qp.scaled_problem's rows(). */
+static ccik_real st_row(const ccik_real *M, int ld, int colmajor, int i, int n, const ccik_real *s, ccik_real *dst)
+{
+    ccik_real nrm = 0;
+    int j;
+    for (j = 0; j < n; ++j) {
+        dst[j] = (colmajor ? M[i + (size_t)j * ld] : M[(size_t)i * n + j]) * s[j];
+        nrm += dst[j] * dst[j];
+    }
+    nrm = sqrt(nrm);
+    if (!(nrm > 0 && st_finite(nrm))) nrm = 1;
+    for (j = 0; j < n; ++j) dst[j] /= nrm;
+    return nrm;
+}
+
+/* Every stage in order with the box, the sums, the rows (lower bounds lo_c) and the earlier
+ * stages' task rows; returns stage 0's status, the last solved stage's dq in p->dqs. */
+static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_c, int *iters, int *solved)
+{
+    const int n = pb->n, ns = pb->n_stages, mc = p->m_c;
+    const ccik_real *s = pb->scale;
+    const ccik_real *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2], *beq = p->out[3 * ns + 3];
+    const ccik_real *C = p->out[3 * ns + 4], *chi = p->out[3 * ns + 6];
+    int k, i, j, r, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
+    ccik_qp_info info;
+    *iters = 0, *solved = 0;
+    memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * n);
+    memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
+    for (i = 0; i < mc; ++i) {
+        ccik_real nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)i * n);
+        p->rl[i] = lo_c[i] / nrm;
+        p->rh[i] = chi[i] / nrm;
+    }
+    for (i = 0; i < n; ++i) p->l[i] = lb[i] / s[i], p->u[i] = ub[i] / s[i];
+    for (k = 0; k < ns; ++k) {
+        const ccik_real *H = p->out[3 * k], *g = p->out[3 * k + 1], *J = p->out[3 * k + 2];
+        const int mk = pb->m_stage[k];
+        int me = 0, st, *act = p->act + (size_t)k * (n + mc);
+        ccik_real d = -INFINITY;
+        for (i = 0; i < n; ++i)
+            for (j = 0; j < n; ++j) p->P[i * n + j] = H[i + j * n] * (s[i] * s[j]);
+        for (i = 0; i < n; ++i) d = p->P[i * n + i] > d ? p->P[i * n + i] : d;
+        if (!(d > 0 && st_finite(d))) break;
+        for (i = 0; i < n * n; ++i) p->P[i] /= d;
+        if (!(pb->tikhonov > 0))
+            for (i = 0; i < n; ++i) p->P[i * n + i] += ST_REG;
+        for (i = 0; i < n; ++i) p->c[i] = g[i] * s[i] / d;
+        /* equality rows scaled, normalised, then orthonormalised in order (qp._orthonormal_rows) */
+        for (r = 0; r < ma; ++r) {
+            ccik_real *row = p->A + (size_t)me * n, v, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
+            int b;
+            v = p->braw[r] / nrm;
+            for (b = 0; b < me; ++b) {
+                const ccik_real *base = p->A + (size_t)b * n;
+                ccik_real cc = 0;
+                for (j = 0; j < n; ++j) cc += row[j] * base[j];
+                for (j = 0; j < n; ++j) row[j] -= cc * base[j];
+                v -= cc * p->b[b];
+            }
+            nrm = 0;
+            for (j = 0; j < n; ++j) nrm += row[j] * row[j];
+            nrm = sqrt(nrm);
+            if (nrm > ST_DEP_TOL && st_finite(nrm)) {
+                for (j = 0; j < n; ++j) row[j] /= nrm;
+                p->b[me++] = v / nrm;
+            }
+        }
+        memset(act, 0, sizeof(int) * (size_t)(n + mc));
+        st = ccik_qp_solve_ex(n, me, mc, p->P, p->c, p->l, p->u, me ? p->A : NULL, me ? p->b : NULL,
+                              mc ? p->G : NULL, mc ? p->rl : NULL, mc ? p->rh : NULL, p->x, &info, p->qpw,
+                              p->qpiw, pb->max_iter, NULL, act, 0);
+        *iters += info.iter;
+        if (st == CCIK_QP_SOLVED)
+            for (i = 0; i < n; ++i)
+                if (!st_finite(p->x[i])) st = -1;
+        if (st != CCIK_QP_SOLVED) {
+            if (k == 0)
+                status0 = st == CCIK_QP_MAX_ITER     ? CCIK_STAGES_MAX_ITER
+                          : st == CCIK_QP_INFEASIBLE ? CCIK_STAGES_INFEASIBLE
+                                                     : CCIK_STAGES_ERROR;
+            break;
+        }
+        if (k == 0) status0 = CCIK_STAGES_SOLVED;
+        for (i = 0; i < n; ++i) p->dqs[i] = p->x[i] * s[i];
+        *solved = k + 1;
+        for (r = 0; r < mk; ++r) { /* this stage's task rows kept: J_k dq = J_k dq_k* */
+            ccik_real v = 0;
+            for (j = 0; j < n; ++j) {
+                p->Araw[(size_t)ma * n + j] = J[r + (size_t)j * mk];
+                v += J[r + (size_t)j * mk] * p->dqs[j];
+            }
+            p->braw[ma++] = v;
+        }
+    }
+    return status0;
+}
+
+int ccik_stages_margins(const ccik_stages_problem *pb, const ccik_real *q, const ccik_real *p_lim, ccik_real *h)
+{
+    return pb->m_h ? pb->margin(q, p_lim, h) : 0;
+}
+
+/* h(q + a dq) into p->hn; 0 if finite and computed */
+static int st_margin_at(const ccik_stages_problem *pb, st_ws *p, const ccik_real *q, ccik_real a,
+                        const ccik_real *dq, const ccik_real *p_lim)
+{
+    int i;
+    for (i = 0; i < pb->n; ++i) p->qn[i] = q[i] + a * dq[i];
+    return pb->margin(p->qn, p_lim, p->hn);
+}
+
+static ccik_real st_min(const ccik_real *x, int m)
+{
+    ccik_real v = INFINITY;
+    int i;
+    for (i = 0; i < m; ++i) v = x[i] < v || x[i] != x[i] ? x[i] : v;
+    return v;
+}
+
+int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const ccik_real *p_task,
+                     const ccik_real *p_lim, ccik_real dt, ccik_real *dq, ccik_real *e, int *active,
+                     ccik_stages_info *info, ccik_real *work, int *iwork)
+{
+    st_ws P;
+    const int n = pb->n, ns = pb->n_stages, mh = pb->m_h, mu = pb->m_u;
+    int i, k, round, resolves = 0, ok = 1, status = CCIK_STAGES_MODEL_ERROR, solved = 0, iters = 0, has_margin = 0;
+    int n_act = ns * (n + pb->m_u + pb->m_h);
+    ccik_real margin = NAN, alpha = 1;
+    const ccik_real *lb, *ub, *tsum, *C, *clo, *h;
+    if (st_carve(pb, work, iwork, &P) != 0) return CCIK_STAGES_ERROR;
+    lb = P.out[3 * ns + 1], ub = P.out[3 * ns + 2], tsum = P.out[3 * ns + 3], C = P.out[3 * ns + 4];
+    clo = P.out[3 * ns + 5], h = P.out[3 * ns + 7];
+    for (i = 0; i < n; ++i) dq[i] = 0;
+    if (pb->eval(q, p_task, p_lim, dt, P.out) != 0) ok = 0;
+    { /* H, g, J of every stage and e: one contiguous range of work (st_carve) */
+        size_t m = (size_t)pb->n_e, j;
+        for (k = 0; k < ns; ++k) m += (size_t)n * n + n + (size_t)pb->m_stage[k] * n;
+        for (j = 0; ok && j < m; ++j) ok = st_finite(P.out[0][j]);
+    }
+    if (e) memcpy(e, P.out[3 * ns], sizeof(ccik_real) * (size_t)pb->n_e);
+    if (active) memset(active, 0, sizeof(int) * (size_t)n_act);
+    if (ok) {
+        for (i = 0; i < mh; ++i) P.extra[i] = 0;
+        for (round = 0; round <= pb->tighten_rounds; ++round) {
+            int st, it, solved_k, bad = 0;
+            resolves = round;
+            for (i = 0; i < P.m_c; ++i) P.lo_now[i] = clo[i] + (i >= mu ? P.extra[i - mu] : 0);
+            st = st_solve_stages(pb, &P, P.lo_now, &it, &solved_k);
+            iters += it;
+            if (st != CCIK_STAGES_SOLVED) {
+                if (status != CCIK_STAGES_SOLVED) { /* the first solve: no step */
+                    status = st, solved = solved_k;
+                    if (active) memcpy(active, P.act, sizeof(int) * (size_t)n_act);
+                }
+                break; /* a tightened re-solve failed: shorten the last solved step below */
+            }
+            status = st, solved = solved_k;
+            if (active) memcpy(active, P.act, sizeof(int) * (size_t)n_act);
+            st_project(pb, &P, P.dqs, lb, ub, tsum, dq);
+            if (!mh) break;
+            if (st_margin_at(pb, &P, q, 1, dq, p_lim) != 0) break;
+            for (i = 0; i < mh; ++i) bad |= !(P.hn[i] >= (h[i] < 0 ? h[i] : 0));
+            if (!bad) {
+                has_margin = 1, margin = st_min(P.hn, mh);
+                break;
+            }
+            /* curvature ate into these rows: ask the linearised row for the deficit again (1.5x,
+             * beyond the current step's value), then re-solve every stage */
+            for (i = 0; i < mh; ++i) {
+                ccik_real need = h[i] < 0 ? h[i] : 0, now = 0, want;
+                int j;
+                if (P.hn[i] >= need) continue;
+                for (j = 0; j < n; ++j) now += C[(mu + i) + (size_t)j * P.m_c] * dq[j];
+                want = now + 1.5 * (need - P.hn[i]) + 1e-9;
+                if (want - clo[mu + i] > P.extra[i]) P.extra[i] = want - clo[mu + i];
+            }
+        }
+        if (status == CCIK_STAGES_SOLVED && mh && !has_margin) {
+            /* re-solves did not restore the margins: shorten the step */
+            for (k = 0; k < 5; ++k) {
+                int good = 1;
+                alpha = st_shorten[k];
+                if (st_margin_at(pb, &P, q, alpha, dq, p_lim) != 0) good = 0;
+                for (i = 0; good && i < mh; ++i) good = P.hn[i] >= (h[i] < 0 ? h[i] : 0);
+                if (good) {
+                    has_margin = 1, margin = st_min(P.hn, mh);
+                    break;
+                }
+            }
+            for (i = 0; i < n; ++i) dq[i] *= alpha;
+            if (alpha == 0) {
+                for (i = 0; i < n; ++i) P.dqk[i] = 0;
+                st_project(pb, &P, P.dqk, lb, ub, tsum, dq);
+                st_margin_at(pb, &P, q, 1, dq, p_lim);
+                has_margin = 1, margin = st_min(P.hn, mh);
+            }
+        }
+    }
+    if (status != CCIK_STAGES_SOLVED) {
+        for (i = 0; i < n; ++i) P.dqk[i] = 0;
+        st_project(pb, &P, P.dqk, lb, ub, tsum, dq); /* lb, ub, b_eq: copies of the limit parameters */
+        if (mh) {
+            st_margin_at(pb, &P, q, 1, dq, p_lim);
+            has_margin = 1, margin = st_min(P.hn, mh);
+        }
+    }
+    if (info) {
+        info->status = status, info->iterations = iters, info->solved = solved;
+        info->has_margin = has_margin, info->resolves = resolves, info->margin = margin, info->alpha = alpha;
+    }
+    return status;
+}
+
+#undef ST_REG
+#undef ST_DEP_TOL

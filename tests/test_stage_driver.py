@@ -1,0 +1,108 @@
+"""The compiled stage driver (csrc/ccik_stages.c, one C call per step) against the Python reference
+driver over the same assembled Function (StageController.step_reference): obstacle rows with
+re-solves and shortened steps, inextensible sums (the exact projection), failed stages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ccik
+from ccik.compiled import compiler
+from ccik.control import ResolvedRateController
+from ccik.control.obstacles import ObstacleAvoidance
+from ccik.control.tasks import BackbonePoint, Posture, TipPosition
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no compiled stage driver")
+DT = 0.01
+
+
+def same_step(s, r, tol=1e-12):
+    assert s.status == r.status
+    assert s.stages_solved == r.stages_solved and s.resolves == r.resolves and s.shortened == r.shortened
+    assert np.abs(s.q_next - r.q_next).max() <= tol
+    assert (s.margin is None) == (r.margin is None)
+    if s.margin is not None:
+        assert abs(s.margin - r.margin) <= tol
+    for a, b in zip(s.task_errors, r.task_errors):
+        assert np.array_equal(a, b)  # the same generated function at the same q
+
+
+@needs_cc
+@pytest.mark.slow
+def test_compiled_driver_equals_the_reference_with_obstacles():
+    """Random states with spheres just outside min_distance, full gain (so that curvature makes
+    the first solve overshoot and rows are tightened and re-solved on some steps)."""
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    rng = np.random.default_rng(5)
+    limit = ObstacleAvoidance(spheres=[((0.0, 0.0, 2.0), 0.01)] * 3, min_distance=0.01, gain=1.0)
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[limit])
+    st = ctrl._stages
+    lo, hi = robot.length_limits.T
+    resolves = limited = 0
+    for _ in range(150):
+        q = lo + (hi - lo) * rng.uniform(0, 1, 9)
+        P = model.backbone(q, 20)
+        spheres = []
+        for _ in range(3):
+            x = P[rng.integers(5, len(P))]
+            r = rng.uniform(0.005, 0.05)
+            u = rng.normal(size=3)
+            spheres.append((x + u / np.linalg.norm(u) * (r + 0.01 + rng.uniform(0.0, 0.012)), r))
+        limit.set_obstacles(spheres=spheres)
+        ref = model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02
+        s = ctrl.step(q, ref)
+        r = st.step_reference(q)
+        same_step(s, r)
+        resolves += s.resolves
+        limited += any(lab.startswith("obstacle") for _, labels in s.limited for lab in labels)
+    assert resolves > 0 and limited > 20  # the paths that differ from a plain solve were taken
+
+
+@needs_cc
+def test_compiled_driver_equals_the_reference_with_sum_rows():
+    """tdcr2: sum rows in every stage and the exact projection onto the box and the sums; a
+    backbone point as a third stage."""
+    robot = ccik.load_robot("tdcr2")
+    model = ccik.make_model(robot, "allen")
+    bp = BackbonePoint(0, 1.0)
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture(), bp])
+    q = robot.rest_lengths.copy()
+    p = model.fk(q)[:3, 3]
+    bp.set_target(model.backbone(q, 4)[4] + np.array([0.003, 0.0, 0.0]))
+    S, b = robot.sum_constraints()
+    for k in range(100):
+        ref = p + 0.01 * np.array([np.cos(k / 20) - 1.0, np.sin(k / 20), -0.2])
+        s = ctrl.step(q, ref)
+        same_step(s, ctrl._stages.step_reference(q))
+        assert s.status == "solved"
+        assert np.abs(S @ s.q_next - b).max() < 1e-12
+        q = s.q_next
+
+
+class TipFloor(ccik.control.ConfigurationLimit):
+    """h = z_tip − floor ≥ 0 (no inflation)."""
+
+    n_parameters = 1
+
+    def margins(self, chain, p):
+        import casadi as ca
+
+        return chain.tip_pose()[2, 3] - p[0], ca.SX.zeros(1), ["tip floor"]
+
+
+@needs_cc
+def test_compiled_driver_holds_like_the_reference_when_stage_zero_fails():
+    """A floor 1 m above the tip (no step within the rate limits meets it): stage 0 infeasible;
+    both drivers hold (the projection of δq = 0) and certify the same margin at the hold."""
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    floor = TipFloor()
+    q = robot.rest_lengths + 0.02
+    floor.parameters = np.array([model.fk(q)[2, 3] + 1.0])
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[floor])
+    s = ctrl.step(q, [0.0, 0.0, 0.8])
+    same_step(s, ctrl._stages.step_reference(q))
+    assert s.status == "infeasible" and s.stages_solved == 0 and np.array_equal(s.q_next, q)
+    assert abs(s.margin - (model.fk(q)[2, 3] - floor.parameters[0])) < 1e-12
