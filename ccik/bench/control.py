@@ -295,3 +295,53 @@ def run(args) -> dict:
         print(f"  {v:<14} median {np.median(a):.1e} m, max {a.max():.1e} m")
     results["secondary"] = sec
     return results
+
+
+def run_stages(args=None) -> dict:
+    """The stage driver with obstacles: ResolvedRateController(tasks=[TipPosition(), Posture()],
+    constraints=[10 spheres]) on octarm along the 'circle' trajectory; the compiled driver (one C
+    call per step) against the Python reference driver over the same Function (the strongest
+    simple baseline: the same stages, each QP solved by the same C solver through ctypes)."""
+    from ..control import ResolvedRateController, load_trajectory
+    from ..control.obstacles import ObstacleAvoidance, load_obstacles
+    from ..control.tasks import Posture, TipPosition
+
+    quick = getattr(args, "quick", False)
+    info = machine_info()
+    print_machine(info)
+    load_before = _loadavg()
+    robot = load_robot("octarm")
+    model = make_model(robot, "allen")
+    bundled, _ = load_obstacles("circle_three_spheres")
+    p = bundled.parameters
+    spheres = [(p[4 * j:4 * j + 3], p[4 * j + 3]) for j in range(bundled.n_spheres)]
+    rng = np.random.default_rng(0)
+    while len(spheres) < 10:  # seven more, 0.1-0.3 m off the arm's axis (they add rows, rarely bind)
+        u = rng.normal(size=2)
+        xy = u / np.linalg.norm(u) * rng.uniform(0.1, 0.3)
+        spheres.append((np.array([xy[0], xy[1], rng.uniform(0.2, 0.6)]), 0.02))
+    limit = ObstacleAvoidance(spheres=spheres, min_distance=bundled.min_distance)
+    ctrl = ResolvedRateController(model, 0.01, tasks=[TipPosition(), Posture()], constraints=[limit])
+    st = ctrl._stages
+    traj = load_trajectory("circle")
+    times = traj.times()[: 100 if quick else 400]
+    q, states = robot.rest_lengths.copy(), []
+    for t in times:
+        ref = traj.reference(t)
+        states.append((q, ref))
+        q = ctrl.step(q, ref).q_next
+    n_rows = len(st.assembly.row_labels)
+    cands = {"compiled stage driver (one C call)": lambda k: ctrl.step(*states[k]),
+             "Python reference driver": lambda k: st.step_reference(*states[k])}
+    res = interleaved(cands, len(states), 1 if quick else 3)
+    base = float(np.median(res["Python reference driver"][0]))
+    print(f"octarm, 10 spheres ({n_rows} obstacle rows), 2 stages, {len(states)} states of 'circle'")
+    print(f"{'candidate':<40s} {'cpu med':>9s} {'cpu p95':>9s} {'wall med':>9s}  vs reference [µs]")
+    out = {"machine": info, "load_before": load_before, "rows": n_rows, "states": len(states)}
+    for lbl, (cpu, wall) in res.items():
+        print(f"{lbl:<40s} {np.median(cpu) * 1e6:9.1f} {np.percentile(cpu, 95) * 1e6:9.1f} "
+              f"{np.median(wall) * 1e6:9.1f}  {np.median(cpu) / base:6.2f}x")
+        out[lbl] = {"cpu_median_s": float(np.median(cpu)), "wall_median_s": float(np.median(wall))}
+    out["load_after"] = _loadavg()
+    print(f"load average before {load_before}, after {out['load_after']}")
+    return out
