@@ -4,8 +4,14 @@ tip tracks a circle, and avoid a sphere with the whole backbone.
 A task is one class: its error e(q; p) as a CasADi expression of the model's symbolic chain
 (tip pose, backbone points), its size and its parameters. The controller differentiates it,
 stacks it into its lexicographic stage (priority 1: after the tip) and solves every stage
-exactly. Run from the repo root:  python examples/06_custom_task.py
+exactly. The same controller is then generated as C (ccik.codegen.generate(..., controller=ctrl)),
+compiled, and run for 1,000 steps beside the Python one: the user writes no C.
+Run from the repo root:  python examples/06_custom_task.py [OUT_DIR]
 """
+
+import os
+import sys
+import tempfile
 
 import numpy as np
 
@@ -58,3 +64,27 @@ print(f"tip RMS error after the ramp: {np.sqrt(np.mean(tip ** 2)) * 1e6:.2f} um;
       f"smallest certified clearance beyond min_distance: {margin * 1e3:.3f} mm")
 print(f"middle section's end, mean |z - {height.target[0]} m|: {np.mean(np.abs(z - height.target[0])) * 1e3:.2f} mm "
       f"with the task, {np.mean(np.abs(z_free - height.target[0])) * 1e3:.2f} mm without it")
+
+# --- the same controller in generated C --------------------------------------------------------
+from ccik.codegen.tasks import TaskControllerC, build_task_controller  # noqa: E402
+
+if len(sys.argv) > 1:
+    out_dir = sys.argv[1]
+elif os.environ.get("CCIK_EXAMPLE_OUT"):
+    out_dir = os.path.join(os.environ["CCIK_EXAMPLE_OUT"], "task_controller")
+else:
+    out_dir = tempfile.mkdtemp(prefix="ccik_tasks_")
+ccik.codegen.generate(model, out_dir, controller=ctrl, force=len(sys.argv) > 1)
+build_task_controller(out_dir)
+stages = ctrl._stages
+c_ctrl = TaskControllerC(out_dir, ctrl.n, stages.assembly.n_task_params, stages.assembly.n_limit_params)
+c_ctrl.p_lim[:] = stages.limit_parameters()  # the sphere's position and radius (runtime inputs)
+q_py = q_c = robot.rest_lengths.copy()
+worst = 0.0
+for t in trajectory.times()[:1000]:
+    step = ctrl.step(q_py, trajectory.reference(t))  # sets the tip task's target
+    dq, status = c_ctrl.step(q_c, stages.task_parameters())
+    q_py, q_c = step.q_next, q_c + dq
+    worst = max(worst, float(np.linalg.norm(model.fk(q_py)[:3, 3] - model.fk(q_c)[:3, 3])))
+print(f"generated C in {out_dir}: 1000 steps, largest tip difference from the Python controller {worst:.2e} m")
+assert worst <= 1e-9, worst

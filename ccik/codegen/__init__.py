@@ -13,5 +13,6 @@ else raises FolderNotOwnedError unless force=True.
 from .folder import FolderNotOwnedError
 from .generate import PARTS, Generated, baked_functions, generate
 from .load import GeneratedLibrary, load
+from .tasks import generate_task_controller
 
-__all__ = ["PARTS", "FolderNotOwnedError", "Generated", "GeneratedLibrary", "baked_functions", "generate", "load"]
+__all__ = ["PARTS", "FolderNotOwnedError", "Generated", "GeneratedLibrary", "baked_functions", "generate", "generate_task_controller", "load"]

@@ -385,8 +385,11 @@ def _render(name: str, **values) -> str:
 
 
 def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
-             force: bool = False, prefix: str = "ccik") -> Generated:
+             force: bool = False, prefix: str = "ccik", controller=None) -> Generated:
     """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
+
+    controller: a ResolvedRateController built with tasks= (and constraints=) for `model`: the
+    folder is then its task controller (ccik.codegen.tasks; `what`, precision and prefix unused).
 
     what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
     sequence); fk and jacobian are always included. precision: "double" or "float" (the
@@ -401,6 +404,12 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     """
     if not isinstance(model, Model):
         raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
+    if controller is not None:
+        from .tasks import generate_task_controller
+
+        if controller.model is not model:
+            raise ValueError("controller: built for another model than `model`")
+        return generate_task_controller(controller, out_dir, force=force)
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     parts = _parse_what(what)

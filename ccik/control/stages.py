@@ -264,6 +264,20 @@ class StageController:
             self._p_lim[lay[j]] = lim.parameters
         return box, t
 
+    def task_parameters(self) -> np.ndarray:
+        """The task parameters (every task's target and feed-forward, the layout of the generated
+        C's p_task), a copy."""
+        for t, (s_target, s_ff) in zip(self.tasks, self.assembly.param_slices):
+            self._p_task[s_target] = t.target
+            self._p_task[s_ff] = t.feedforward
+        return self._p_task.copy()
+
+    def limit_parameters(self, q=None) -> np.ndarray:
+        """The limit parameters (the box, sums and rows at q when given, then each constraint's
+        parameters: the layout of the generated C's p_lim), a copy."""
+        self._load_parameters(self.ctrl.robot.rest_lengths if q is None else np.asarray(q, dtype=float))
+        return self._p_lim.copy()
+
     def set_reference(self, reference) -> None:
         """The tip task's target from a position (3,), a pose (4, 4) or a Reference."""
         if self.tip is None:
