@@ -237,6 +237,21 @@ class StageController:
                       ptr(self._iwork))
         self._call = self.lib.ccik_st_step
         self._ref = None  # the Python reference driver's evaluators, built on first use
+        self._box_tol = None
+        self._pos_l = (L.pos_lo.tolist(), L.pos_hi.tolist())
+
+    def _outside(self, q) -> bool:
+        """ResolvedRateController._outside with the tolerances folded in once."""
+        if self._box_tol is None:
+            from .controller import OUTSIDE_TOL
+
+            L = self.ctrl.limits
+            self._box_tol = (L.pos_lo - OUTSIDE_TOL, L.pos_hi + OUTSIDE_TOL)
+            self._rows_too = bool(L.S.shape[0] or L.C.shape[0])
+        lo, hi = self._box_tol
+        if (q < lo).any() or (q > hi).any():
+            return True
+        return self.ctrl._outside(q) if self._rows_too else False
 
     def _margin(self, q, p_lim):
         """h(q; p_lim) (m_h,) [m], by the compiled margin function."""
@@ -283,6 +298,15 @@ class StageController:
         if self.tip is None:
             raise ValueError("step(q, reference): no tip task (TipPosition, TipPose or TipPointing) among tasks=; "
                              "call step(q) after setting the tasks' targets")
+        if type(self.tip) is TipPosition:  # the common case without re-validating a Reference
+            if isinstance(reference, Reference):
+                self.tip.target, self.tip.feedforward = reference.position.copy(), reference.velocity.copy()
+                return
+            if type(reference) is np.ndarray and reference.shape == (3,):
+                x, y, z = reference.tolist()
+                if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+                    self.tip.target, self.tip.feedforward = reference.astype(float), np.zeros(3)
+                    return
         ref = reference if isinstance(reference, Reference) else as_reference(reference)
         if isinstance(self.tip, TipPosition):
             self.tip.set_target(ref.position, ref.velocity)
@@ -344,15 +368,15 @@ class StageController:
         info = self._info
         status, solved = STATUS[int(info[0])], int(info[2])
         dq = self._dq.copy()
-        if status == "solved" and ctrl._outside(q):
+        if status == "solved" and self._outside(q):
             status = "recovering"
         limited = []
-        for k in range(solved):
-            if self._active[k].any():
-                labels = self._active_labels(self._active[k], q, box)
-                if labels:
-                    limited.append((k, labels))
-        task_errors = [self._e[sl].copy() for sl in a.task_slices]
+        if solved:
+            act = self._active[:solved]
+            for k in np.flatnonzero(act.any(axis=1)).tolist():
+                limited.append((k, self._active_labels(act[k], q, box)))
+        e = self._e.copy()
+        task_errors = [e[sl] for sl in a.task_slices]
         q_next = q + dq
         pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
         err, pe, oe = self._tip_error(task_errors)
@@ -516,16 +540,21 @@ class StageController:
         return dq_best, status0, iters, solved, limited
 
     def _active_labels(self, active, q, box):
-        n, a, L = self.n, self.assembly, self.ctrl.limits
+        """Labels of the active entries of one stage's active set (bounds, then rows of C)."""
+        n, a = self.n, self.assembly
+        act = active.tolist()
         out = []
-        for j in np.flatnonzero(active[:n]):
-            side = 0 if active[j] < 0 else 1
-            pos = (L.pos_lo[j] if side == 0 else L.pos_hi[j]) - q[j]
-            out.append(("length bound" if box[side, j] == pos else "rate limit") + f" a{j}")
-        rows = active[n:]
-        for r in np.flatnonzero(rows):
-            if r < a.n_user_rows:
-                out.append(f"row {r}")
-            else:
-                out.append(a.row_labels[r - a.n_user_rows])
+        qs = boxs = None
+        for j in range(n):
+            v = act[j]
+            if v:
+                if qs is None:
+                    qs, boxs = q.tolist(), box.tolist()
+                side = 0 if v < 0 else 1
+                pos = self._pos_l[side][j] - qs[j]
+                out.append(("length bound" if boxs[side][j] == pos else "rate limit") + f" a{j}")
+        nu = a.n_user_rows
+        for r, v in enumerate(act[n:]):
+            if v:
+                out.append(f"row {r}" if r < nu else a.row_labels[r - nu])
         return tuple(out)
