@@ -17,6 +17,14 @@ def octarm():
     return ccik.load_robot("octarm")
 
 
+@pytest.fixture(scope="module")
+def allen(octarm):
+    """The Allen model of the OctArm, one per test module (tests may change its state)."""
+    import ccik
+
+    return ccik.make_model(octarm, "allen")
+
+
 @pytest.fixture(scope="session")
 def tdcr2():
     import ccik

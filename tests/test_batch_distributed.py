@@ -24,11 +24,6 @@ def client():
     cluster.close()
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 @pytest.mark.slow
 def test_cluster_threads_and_loop_give_identical_q(client, allen):
     Q = sample_actuator_space(allen.robot, 10_000, seed=21, method="uniform")

@@ -13,6 +13,10 @@ import ccik
 from ccik.calibrate import Measurements, calibrate, layout_for, synthetic_measurements
 from ccik.calibrate.measurement_model import MeasurementFunctions
 from ccik.exact_arc import arc_parameters, arc_transform
+import dataclasses as dc
+from pathlib import Path
+from ccik.cli import main as ccik_main
+from ccik.units import PRESSURE_UNITS
 
 OCTARM = ccik.load_robot("octarm")
 
@@ -450,3 +454,427 @@ def test_measured_poses_add_orientation_residuals():
     bad[3, :3, :3] *= 2
     with pytest.raises(ValueError, match=r"tip_poses\[3\] has a rotation block that is not a rotation"):
         Measurements(pressures=syn.measurements.pressures, tip_poses=bad)
+
+
+# ==================================================================================================
+# Frames and fit quality: the base frame held when not fitted, identifiability re-tested at the
+# solution, the ψ0 multi-start and the noise floor, the marker rotation, output hygiene. Truth:
+# synthetic data made here with make_model(truth).fk, independent of the measurement model.
+# ==================================================================================================
+
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "problems" / "calibration" / "octarm_synthetic.csv"
+
+
+def _truth(robot, rng):
+    sections = []
+    for s in robot.sections:
+        a = s.actuator
+        sections.append(dc.replace(s, length_limits=None, rest_length=s.rest_length * (1 + 0.04 * rng.uniform(-1, 1)),
+                                   radius=s.radius * (1 + 0.08 * rng.uniform(-1, 1)),
+                                   offset=s.offset + 0.1 * rng.uniform(-1, 1),
+                                   actuator=dc.replace(a, gain=a.gain * (1 + 0.1 * rng.uniform(-1, 1)))))
+    return dc.replace(robot, sections=tuple(sections))
+
+
+def _poses(truth, pressures, T, marker, marker_rotation=np.eye(3)):
+    model = ccik.make_model(truth, "allen")
+    out = []
+    for p in pressures:
+        G = T @ model.fk(truth.lengths_from_pressures(p), allow_outside_limits=True)
+        H = np.eye(4)
+        H[:3, :3] = G[:3, :3] @ marker_rotation
+        H[:3, 3] = G[:3, 3] + G[:3, :3] @ marker
+        out.append(H)
+    return np.array(out)
+
+
+def _pressures(rng, n):
+    return rng.uniform(0, 0.8 * 620528, (n, 9))
+
+
+def test_base_pose_left_out_is_the_identity_not_an_alignment():
+    rng = np.random.default_rng(12)
+    truth = _truth(OCTARM, rng)
+    P = _pressures(rng, 50)
+    Y = _poses(truth, P, np.eye(4), np.zeros(3))[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y),
+                         parameters=["geometry", "actuators"], cv_folds=0)
+    assert res.ok, res.message
+    np.testing.assert_array_equal(res.base_pose, np.eye(4))
+    assert any("held at the identity" in n for n in res.notes)
+    for fitted, true in zip(res.robot.sections, truth.sections):
+        assert abs(fitted.rest_length - true.rest_length) < 2e-3  # the Kabsch-held fit was ~1.5 cm off
+    # A given transform is held as given when the base pose is not fitted.
+    T = np.eye(4)
+    T[:3, 3] = [0.01, -0.02, 0.005]
+    res2 = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y + T[:3, 3]),
+                          parameters=["geometry", "actuators"], base_pose=T, cv_folds=0)
+    np.testing.assert_allclose(res2.base_pose, T, atol=1e-15)
+    assert abs(res2.rms_after - res.rms_after) < 1e-6
+    with pytest.raises(ValueError, match="base_pose"):
+        ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y), base_pose="kabsch")
+
+
+@pytest.mark.parametrize("factor", [0.2])
+def test_identifiability_is_retested_at_the_solution(factor):
+    start = dc.replace(OCTARM, sections=tuple(dc.replace(s, actuator=dc.replace(s.actuator, gain=s.actuator.gain * factor))
+                                              for s in OCTARM.sections))
+    reference = ccik.calibrate(OCTARM, DATA, cv_folds=0)
+    res = ccik.calibrate(start, DATA, cv_folds=0)
+    assert res.ok, res.message
+    # Far from nominal the nominal-point test fixed radius[2] and marker_offset[z] (2 mm RMS);
+    # re-tested at the solution they are fitted and the fit reaches the same floor.
+    assert res.rms_after < 1.05 * reference.rms_after
+    assert sorted(res.identifiability.unidentifiable) == sorted(reference.identifiability.unidentifiable)
+    assert res.iterations > reference.iterations  # every stage counted
+
+
+def test_offset_numbering_error_restarts_and_a_stuck_fit_is_not_ok():
+    rng = np.random.default_rng(13)
+    truth = _truth(OCTARM, rng)
+    s = list(truth.sections)
+    s[1] = dc.replace(s[1], offset=s[1].offset + 2 * np.pi / 3)
+    truth = dc.replace(truth, sections=tuple(s))
+    P = _pressures(rng, 50)
+    Y = _poses(truth, P, np.eye(4), np.array([0.003, -0.004, 0.015]))[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+    data = ccik.Measurements(pressures=P, tip_positions=Y)
+    res = ccik.calibrate(OCTARM, data, cv_folds=0)
+    assert res.ok, res.message
+    assert res.rms_after < 2 * np.sqrt(3) * 5e-4
+    # Only the marker fitted: the residuals stay far above the stated noise → not ok, with why.
+    stuck = ccik.calibrate(OCTARM, data, parameters=["marker_offset"], base_pose="identity",
+                           measurement_noise=5e-4, cv_folds=0)
+    assert not stuck.ok and "noise floor" in stuck.message
+
+
+def test_marker_rotation_is_fitted_with_poses():
+    rng = np.random.default_rng(15)
+    truth = _truth(OCTARM, rng)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.02, -0.03, 0.04]).as_matrix()
+    T[:3, 3] = [0.01, -0.02, 0.015]
+    Rm = Rotation.from_rotvec([0.17, 0.0, 0.0]).as_matrix()  # the marker body turned 10° about x
+    P = _pressures(rng, 70)
+    H = _poses(truth, P, T, np.array([0.003, -0.004, 0.015]), Rm)
+    H[:, :3, 3] += rng.normal(0, 5e-4, (70, 3))
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P[:50], tip_poses=H[:50]), cv_folds=0)
+    assert res.ok, res.message
+    held_out = np.linalg.norm(res.predict(pressures=P[50:]) - H[50:, :3, 3], axis=1)
+    assert np.sqrt(np.mean(held_out**2)) < 1.5e-3  # was 6 mm with the marker held parallel
+    # The fitted marker orientation in the tip frame, up to the gauge about the tip's z axis:
+    # offset[0] is held at nominal (confounded with base_rotation[z]), so the twist it leaves
+    # (truth's offset[0]) moves into marker_rotation[z]; x and y are determined.
+    error = Rotation.from_matrix(res.marker_rotation.T @ Rm).as_rotvec()
+    assert np.abs(error[:2]).max() < np.radians(0.5), np.degrees(error)
+    assert abs(abs(error[2]) - abs(truth.sections[0].offset)) < np.radians(0.5), np.degrees(error)
+
+
+@pytest.mark.slow
+def test_generate_validates_refuses_to_overwrite_and_supports_length_driven_robots(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "problems" / "calibration" / "generate.py"
+
+    def run(*args):
+        return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True)
+
+    out = tmp_path / "tdcr2.csv"
+    first = run("--robot", "tdcr2", "--samples", "30", "--noise-mm", "0.05", "--out", out)
+    assert first.returncode == 0, first.stderr
+    data = ccik.load_measurements(out)
+    assert data.input_kind == "lengths" and len(data) == 30
+    res = ccik.calibrate("tdcr2", data, cv_folds=0, measurement_noise=5e-5)
+    assert res.ok and res.rms_after < 3 * np.sqrt(3) * 5e-5, res.summary()
+    again = run("--robot", "tdcr2", "--out", out)
+    assert again.returncode != 0 and "--force" in again.stderr
+    for bad in (["--samples", "0"], ["--noise-mm", "-1"], ["--outliers", "2"], ["--outliers", "-0.1"],
+                ["--truth-order", "0"]):
+        r = run(*bad, "--out", tmp_path / "x.csv")
+        assert r.returncode == 2 and "error" in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+    assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.parametrize("mode", ["poses", "huber"])
+def test_standard_errors_match_the_scatter_over_seeds(mode):
+    # z = (fitted − truth) / standard error over independent data sets: its RMS is ~1 when the
+    # standard errors are right (pooling orientation and position rows, or plugging robust
+    # weights into the variance, gave ~0.4).
+    z = []
+    for seed in range(8):
+        rng = np.random.default_rng(300 + seed)
+        truth = _truth(OCTARM, rng)
+        marker = np.array([0.004, -0.003, 0.015])
+        P = _pressures(rng, 50)
+        H = _poses(truth, P, np.eye(4), marker)
+        if mode == "poses":
+            for i in range(len(H)):
+                H[i, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.02, 3)).as_matrix() @ H[i, :3, :3]
+            H[:, :3, 3] += rng.normal(0, 5e-4, (50, 3))
+            data, kw = ccik.Measurements(pressures=P, tip_poses=H), {}
+        else:
+            Y = H[:, :3, 3] + rng.normal(0, 5e-4, (50, 3))
+            Y[rng.choice(50, 3, replace=False)] += rng.normal(0, 0.03, (3, 3))
+            data, kw = ccik.Measurements(pressures=P, tip_positions=Y), {"loss": "huber"}
+        res = ccik.calibrate(OCTARM, data, cv_folds=0, **kw)
+        fitted, se = res.fitted_parameters, res.standard_errors
+        for i, s in enumerate(truth.sections):
+            for name, true in ((f"rest_length[{i}]", s.rest_length), (f"radius[{i}]", s.radius),
+                               (f"gain[{i}]", s.actuator.gain)):
+                if name in se:
+                    z.append((fitted[name] - true) / se[name])
+        z.append((fitted["marker_offset[x]"] - marker[0]) / se["marker_offset[x]"])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.7 < rms < 1.6, rms
+
+
+def test_cross_validation_folds_are_independent_calibrations():
+    data = ccik.load_measurements(DATA).subset(np.arange(40))
+    res = ccik.calibrate(OCTARM, data, cv_folds=4, seed=1)
+    order = np.random.default_rng(1).permutation(40)
+    for fold in np.array_split(order, 4):
+        train = np.sort(np.setdiff1d(order, fold))
+        alone = ccik.calibrate(OCTARM, data.subset(train), cv_folds=0)  # sees nothing of the fold
+        expected = np.linalg.norm(alone.predict(data.inputs[fold]) - data.tip_positions[fold], axis=1)
+        np.testing.assert_allclose(res.cv_errors[fold], expected, rtol=1e-9, atol=1e-12)
+    assert res.cv_rms > res.rms_after  # held out is worse than in sample
+
+
+def test_small_input_checks(tmp_path):
+    text = DATA.read_text()
+    bom = tmp_path / "bom.csv"
+    bom.write_text("\ufeff" + text, encoding="utf-8")
+    a, b = ccik.load_measurements(bom), ccik.load_measurements(DATA)
+    np.testing.assert_array_equal(a.inputs, b.inputs)
+    with pytest.raises(ValueError, match="is a folder"):
+        ccik.load_measurements(tmp_path)
+    H = np.tile(np.eye(4), (5, 1, 1))
+    H[2, 3, 0] = 0.5
+    with pytest.raises(ValueError, match=r"tip_poses\[2\] has bottom row"):
+        ccik.Measurements(pressures=np.zeros((5, 9)), tip_poses=H)
+    res = ccik.calibrate(OCTARM, b, cv_folds=0)
+    too_high = b.inputs[:2].copy()
+    too_high[1, 4] = 10 * OCTARM.pressure_limits[4, 1]
+    with pytest.raises(ValueError, match=r"pressures\[1, 4\].*outside"):
+        res.predict(pressures=too_high)
+    assert np.isfinite(res.predict(pressures=too_high, allow_outside_limits=True)).all()
+    res.data_source = "line one\nline two"
+    saved = res.save(tmp_path / "fit.toml")
+    assert ccik.load_robot(saved).n_sections == 3
+
+
+# ==================================================================================================
+# Units, tendon sums, options and saving: pressures in the wrong unit, tendon lengths off the
+# inextensible sum, the muscle-numbering note, option validation, CalibrationResult.save and
+# implausible measured tips in `ccik compare`. Truth: data made with make_model(...).fk or the
+# bundled synthetic file, independent of the calibration's measurement model.
+# ==================================================================================================
+
+
+PSI_PER_KPA = PRESSURE_UNITS["psi"] / PRESSURE_UNITS["kPa"]  # 6.89...
+
+
+# --- 2: pressures in the wrong unit ----------------------------------------------------------------
+def test_psi_data_read_as_kpa_fail_as_implausible_and_say_the_unit(tmp_path, capsys):
+    good = ccik.load_measurements(DATA)
+    # The psi numbers read as kPa: every pressure PSI_PER_KPA times too small.
+    wrong = ccik.Measurements(pressures=good.pressures / PSI_PER_KPA, tip_positions=good.tip_positions)
+    res = ccik.calibrate(OCTARM, wrong, cv_folds=0)
+    assert not res.ok and res.status == "implausible_robot", res.message
+    assert "pressure unit" in res.message and "0.5–2 L0" in res.message
+    gains = [n for n in res.notes if n.startswith("warning: section") and "moved by a factor" in n]
+    assert len(gains) == 3 and all("% of the limits" in n and "pressure unit" in n for n in gains)
+    ratio = res.fitted_parameters["gain[0]"] / OCTARM.sections[0].actuator.gain
+    assert ratio > 2 and f"factor {ratio:.3g}" in gains[0]
+    # A failed fit is not saved unless asked; asked, its file says FAILED.
+    with pytest.raises(ValueError, match="allow_failed"):
+        res.save(tmp_path / "kpa.toml")
+    saved = res.save(tmp_path / "kpa.toml", allow_failed=True)
+    assert "# Status: FAILED" in saved.read_text()
+    # The right unit: ok, and no actuator warning.
+    ok = ccik.calibrate(OCTARM, good, cv_folds=0)
+    assert ok.ok and not [n for n in ok.notes if n.startswith("warning: section")], ok.notes
+    # The CLI prints the warnings on stderr and exits 1.
+    bad = tmp_path / "kpa.csv"
+    bad.write_text("\n".join(ln.replace("[psi]", "[kPa]") for ln in DATA.read_text().splitlines()) + "\n")
+    assert ccik_main(["calibrate", "--measured", str(bad), "--folds", "0"]) == 1
+    err = capsys.readouterr().err
+    assert "ccik: warning: section 1: gain[1] moved by a factor" in err and "pressure unit" in err
+
+
+def test_a_gain_far_from_nominal_is_a_warning_when_the_map_is_physical():
+    # The nominal robot's gains are 0.4 × the truth's: the fit recovers them (×2.5), the lengths at
+    # the pressure limits stay physical: ok, with a warning note naming the gain.
+    sections = [dc.replace(s, length_limits=None, actuator=dc.replace(s.actuator, gain=0.4 * s.actuator.gain))
+                for s in OCTARM.sections]
+    guess = dc.replace(OCTARM, sections=tuple(sections))
+    res = ccik.calibrate(guess, ccik.load_measurements(DATA), cv_folds=0)
+    assert res.ok, res.message
+    assert any("gain[0] moved by a factor" in n for n in res.notes)
+    reference = ccik.calibrate(OCTARM, ccik.load_measurements(DATA), cv_folds=0).fitted_parameters
+    for i in range(3):
+        assert abs(res.fitted_parameters[f"gain[{i}]"] / reference[f"gain[{i}]"] - 1) < 1e-6
+    assert not any("% of the limits" in n for n in res.notes)  # the data span the limits
+    # Only part of the pressure range used: a note on the span, still ok.
+    rng = np.random.default_rng(3)
+    truth = _truth(OCTARM, rng)
+    P = rng.uniform(0, 0.15 * 620528, (40, 9))
+    Y = _poses(truth, P, np.eye(4), np.array([0.003, -0.004, 0.015]))[:, :3, 3] + rng.normal(0, 2e-4, (40, 3))
+    small = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y), cv_folds=0,
+                           parameters=["geometry", "gain", "base_pose", "marker_offset"])
+    spans = [n for n in small.notes if "% of the limits" in n]
+    assert small.ok and len(spans) == 3, small.notes
+
+
+# --- 3: tendon lengths off the inextensible sum ------------------------------------------------------
+def _tendon_data(offset=5e-4, n=40):
+    rob = ccik.load_robot("tdcr2")
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-3e-3, 3e-3, (n, 6))
+    x[:, :3] -= x[:, :3].mean(1, keepdims=True)
+    x[:, 3:] -= x[:, 3:].mean(1, keepdims=True)
+    Q = rob.sections[0].rest_length + offset + x  # every tendon +offset: each sum is 3·(L0 + offset)
+    Y = ccik.make_model(rob, "allen").fk_batch(Q, allow_outside_limits=True)[:, :3, 3] + rng.normal(0, 2e-5, (n, 3))
+    return rob, Q, Y
+
+
+def test_tendon_lengths_set_L0_from_the_sums_and_the_fitted_robot_evaluates_them():
+    rob, Q, Y = _tendon_data()
+    res = ccik.calibrate(rob, ccik.Measurements(lengths=Q, tip_positions=Y), cv_folds=0)
+    assert res.ok, res.message
+    table = {p.name: p for p in res.parameters}
+    for i in range(2):
+        assert table[f"rest_length[{i}]"].status.startswith("set from the data")
+        assert abs(res.robot.sections[i].rest_length - Q[:, 3 * i:3 * i + 3].sum(1).mean() / 3) < 1e-15
+        assert abs(res.robot.sections[i].rest_length - 0.0405) < 1e-12
+    # The fitted robot evaluates its own training data (no sum error), and its FK through the
+    # fitted frame gives the tips predict() gives.
+    model = ccik.make_model(res.robot, "allen")
+    T = np.array([model.fk(q) for q in Q])
+    R, t = res.base_pose[:3, :3], res.base_pose[:3, 3]
+    tips = (T[:, :3, 3] + T[:, :3, :3] @ res.marker_offset) @ R.T + t
+    np.testing.assert_allclose(tips, res.predict(lengths=Q), atol=1e-12)
+    assert np.sqrt(np.mean(np.sum((tips - Y) ** 2, 1))) < 1e-4
+
+
+def test_tendon_rows_off_the_sum_are_refused_naming_section_and_rows():
+    rob, Q, Y = _tendon_data()
+    Q[[5, 9], 4] += 1e-6  # two rows of section 1 off the others' sum
+    with pytest.raises(ValueError, match=r"section 1 .*inextensible.*rows 5, 9"):
+        ccik.calibrate(rob, ccik.Measurements(lengths=Q, tip_positions=Y), cv_folds=0)
+    # L0 held at nominal: the sums must be 3·L0 = 0.12 m.
+    rob, Q, Y = _tendon_data()
+    with pytest.raises(ValueError, match=r"section 0 .*3·L0 = 0.12 m.*rows 0, 1, .*rest_length\[0\]"):
+        ccik.calibrate(rob, ccik.Measurements(lengths=Q, tip_positions=Y), parameters=["radius", "base_pose"],
+                       cv_folds=0)
+    # Exactly on the nominal sum, with L0 not selected: accepted.
+    rob, Q, Y = _tendon_data(offset=0.0)
+    res = ccik.calibrate(rob, ccik.Measurements(lengths=Q, tip_positions=Y), parameters=["radius", "base_pose",
+                                                                                           "marker_offset"], cv_folds=0)
+    assert res.ok, res.message
+
+
+# --- 6: the muscle-numbering note -------------------------------------------------------------------
+def test_a_restart_back_to_the_same_offsets_is_not_called_a_numbering_error():
+    rng = np.random.default_rng(0)
+    truth = _truth(OCTARM, rng)
+    P = _pressures(rng, 40)
+    Y = _poses(truth, P, np.eye(4), np.array([0.003, -0.004, 0.015]))[:, :3, 3] + rng.normal(0, 5e-3, (40, 3))
+    said = []
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y), cv_folds=0, progress=said.append)
+    assert any("returned to the first fit's offsets" in m for m in said)  # a restart was kept ...
+    assert not any("numbering" in n for n in res.notes), res.notes  # ... but it is the same minimum
+    fitted = [res.robot.sections[i].offset for i in range(3)]
+    assert np.all(np.abs(np.array(fitted) - [s.offset for s in truth.sections])[1:] < 0.2)
+
+
+def test_a_real_numbering_error_is_still_named():
+    rng = np.random.default_rng(13)
+    truth = _truth(OCTARM, rng)
+    s = [dc.replace(x, offset=x.offset + k * 2 * np.pi / 3) for x, k in zip(truth.sections, (0, 1, -1))]
+    truth = dc.replace(truth, sections=tuple(s))
+    P = _pressures(rng, 40)
+    Y = _poses(truth, P, np.eye(4), np.array([0.003, -0.004, 0.015]))[:, :3, 3] + rng.normal(0, 5e-4, (40, 3))
+    res = ccik.calibrate(OCTARM, ccik.Measurements(pressures=P, tip_positions=Y), cv_folds=0)
+    assert res.ok and res.rms_after < 2 * np.sqrt(3) * 5e-4, res.message
+    note = [n for n in res.notes if "numbering" in n]
+    assert len(note) == 1 and "was kept, which moved offset[2] by" in note[0], res.notes
+    # The kept offsets are the truth's (mod 360°, up to the base yaw's gauge in offset[0]).
+    gauge = res.robot.sections[0].offset - truth.sections[0].offset
+    for fitted, true in zip(res.robot.sections[1:], truth.sections[1:]):
+        assert abs((fitted.offset - true.offset - gauge + np.pi) % (2 * np.pi) - np.pi) < 0.1
+
+
+# --- 8: option and input validation -------------------------------------------------------------------
+@pytest.mark.parametrize("option, value", [
+    ("prior", {"radius": "x"}), ("prior", [1]), ("prior", {"radius": -1.0}), ("seed", "a"), ("seed", -1),
+    ("max_relative_standard_error", float("nan")), ("max_relative_standard_error", 0.0),
+    ("identifiability_tolerance", -1.0), ("identifiability_tolerance", 0.0), ("identifiability_tolerance", 2.0),
+    ("measurement_noise", "1e-3"), ("orientation_weight", float("inf")), ("loss_scale", True),
+    ("time_limit", float("nan")), ("max_iterations", 2.5), ("cv_folds", True), ("loss", ["huber"]),
+    ("progress", "yes"),
+])
+def test_calibrate_options_are_refused_by_name(option, value):
+    data = ccik.load_measurements(DATA)
+    with pytest.raises(ValueError, match=option):
+        ccik.calibrate(OCTARM, data, cv_folds=0, **{option: value}) if option != "cv_folds" else \
+            ccik.calibrate(OCTARM, data, cv_folds=value)
+
+
+@pytest.mark.parametrize("value, what", [
+    (np.zeros((4, 9), dtype=complex), "complex"), (np.zeros((4, 9), dtype=bool), "boolean"),
+    ([["1"] * 9] * 4, "strings|str"),
+])
+def test_measurement_arrays_must_be_real(value, what):
+    with pytest.raises(ValueError, match=rf"Measurements: pressures must be an array of real numbers.*({what})"):
+        ccik.Measurements(pressures=value, tip_positions=np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="Measurements: tip_positions"):
+        ccik.Measurements(pressures=np.zeros((4, 9)), tip_positions=np.zeros((4, 3), dtype=complex))
+
+
+# --- 9: CalibrationResult.save --------------------------------------------------------------------------
+def test_save_refuses_folders_other_suffixes_and_failed_fits(tmp_path):
+    data = ccik.load_measurements(DATA)
+    res = ccik.calibrate(OCTARM, data, parameters=["geometry", "gain", "base_pose"], cv_folds=0)
+    assert res.ok, res.message
+    folder = tmp_path / "dir"
+    folder.mkdir()
+    with pytest.raises(ValueError, match="is a folder"):
+        res.save(folder)
+    assert not (tmp_path / "dir.toml").exists() and not any(folder.iterdir())
+    with pytest.raises(ValueError, match=r"must end in \.toml"):
+        res.save(tmp_path / "fit.json")
+    assert res.save(tmp_path / "fit") == tmp_path / "fit.toml"
+    assert ccik.load_robot(tmp_path / "fit.toml").n_sections == 3
+    (tmp_path / "taken.toml").mkdir()
+    with pytest.raises(ValueError, match="is a folder"):
+        res.save(tmp_path / "taken")
+    failed = ccik.calibrate(OCTARM, data, parameters=["marker_offset"], base_pose="identity",
+                            measurement_noise=5e-4, cv_folds=0)
+    assert not failed.ok
+    with pytest.raises(ValueError, match="calibration failed.*allow_failed=True"):
+        failed.save(tmp_path / "failed.toml")
+    assert not (tmp_path / "failed.toml").exists()
+
+
+# --- 10b: ccik compare's measured tips ---------------------------------------------------------------------
+def test_compare_warns_when_measured_tips_are_far_from_every_model(tmp_path):
+    from ccik.compare import run_comparison
+    from ccik.compare.report import markdown_report, text_report
+
+    example = ROOT / "tests" / "data" / "measured_example.csv"
+    cm_as_mm = tmp_path / "mm.csv"  # the numbers are centimetres, the unit column says mm
+    cm_as_mm.write_text(example.read_text().replace(",cm", ",mm"))
+    quick = dict(quick=True, stability=False, cost=False, variants=False, sensitivity=False, orders=(),
+                 models=["allen", "godage"])
+    said = []
+    bad = run_comparison("octarm", None, measured=cm_as_mm, progress=said.append, **quick)
+    (warning,) = bad.measured.warnings
+    assert "more than half the robot's length" in warning and "length unit" in warning
+    assert "about 10× as far" in warning or "about 9.9" in warning
+    assert warning in text_report(bad) and warning[1:] in markdown_report(bad, {})
+    assert warning in said and bad.to_dict()["measured"]["warnings"] == [warning]
+    good = run_comparison("octarm", None, measured=example, **quick)
+    assert good.measured.warnings == [] and "warning" not in text_report(good)

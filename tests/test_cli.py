@@ -54,7 +54,7 @@ def test_errors_are_one_line():
         assert "Traceback" not in out.stderr
 
 
-# --- issue 12: messages that name the problem ------------------------------------------------
+# --- messages that name the problem ----------------------------------------------------------
 
 def one_error_line(out):
     lines = out.stderr.strip().splitlines()

@@ -23,11 +23,6 @@ FLOAT_T_TOL, FLOAT_J_TOL = FLOAT_TOLERANCE["T"], FLOAT_TOLERANCE["J"]
 
 
 @pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
-@pytest.fixture(scope="module")
 def folder(allen, tmp_path_factory):
     out = tmp_path_factory.mktemp("octarm_allen")
     codegen.generate(allen, out)

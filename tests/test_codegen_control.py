@@ -500,7 +500,7 @@ def test_model_error_falls_back_to_hold_or_move_back(octarm, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["float", "double"])
 def test_folder_builds_without_its_makefile_in_one_precision(tmp_path, precision):
-    """Issue 12 item 15: `cc -O2 -I. ccik_model.c ccik_qp.c ccik_rr.c ccik_controller.c main.c -lm` (no
+    """`cc -O2 -I. ccik_model.c ccik_qp.c ccik_rr.c ccik_controller.c main.c -lm` (no
     Makefile, no -DCCIK_REAL) builds a --float folder entirely in float (one ccik_real.h for the
     whole folder) and its example tracks: no step infeasible or bad, and the float header and
     the QP agree on sizeof(ccik_real)."""

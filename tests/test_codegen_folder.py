@@ -1,6 +1,6 @@
 """Output folders of ccik codegen: never destroy a user's file, never leave stale ones; the
 generated README's IK snippet compiles and gives the documented result; examples/04's build
-command works. (issue 12, items 1, 2, 14, 16)"""
+command works."""
 
 from __future__ import annotations
 
@@ -23,11 +23,6 @@ from ccik.compiled import compiler
 from conftest import ROOT
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
-
-
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
 
 
 def _snapshot(folder):

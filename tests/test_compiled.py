@@ -24,11 +24,6 @@ def run_python(code: str, env_extra: dict, cwd) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 @needs_cc
 def test_fast_path_equals_the_checked_path_bit_for_bit(octarm, tdcr2):
     rng = np.random.default_rng(41)

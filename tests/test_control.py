@@ -18,11 +18,6 @@ TOL = 1e-9  # [m] lengths, [Pa] pressures
 
 
 @pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
-@pytest.fixture(scope="module")
 def controllers(allen):
     return {s: ResolvedRateController(allen, 0.01, solver=s, secondary="weighted") for s in ("osqp", "daqp", "ccik")}
 

@@ -11,11 +11,6 @@ import ccik
 from ccik.control import ResolvedRateController
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 def _backends():
     out = ["ccik", "osqp"]
     try:

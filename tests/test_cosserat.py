@@ -27,11 +27,6 @@ def unloaded(octarm):
     return ccik.make_model(octarm, "cosserat", bending_stiffness=[4.0, 2.0, 1.0], linear_weight=0.0)
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 def straight_robot(n_sections=1, L0=0.3, d=0.02):
     sections = [ccik.Section(rest_length=L0, radius=d, length_limits=(0.5 * L0, 1.5 * L0)) for _ in range(n_sections)]
     return ccik.Robot(sections=sections, name="rod-test")

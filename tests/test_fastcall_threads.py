@@ -1,4 +1,4 @@
-"""Threads sharing one Model: every evaluation path gives the serial results (issue 14 review)."""
+"""Threads sharing one Model: every evaluation path gives the serial results."""
 
 import gc
 import sys

@@ -195,7 +195,7 @@ def test_malformed_options_raise(allen_octarm, octarm):
     p = allen_octarm.fk(octarm.rest_lengths + 0.01)[:3, 3]
     q_out = octarm.rest_lengths.copy()
     q_out[4] -= 0.01
-    # a start outside the limits is a guess, projected (issue 12, item 13), not an error
+    # a start outside the limits is a guess, projected, not an error
     r = solve_ik(allen_octarm, p, q0=q_out)
     assert r.success and r"q0[4]" in r.status and "projected" in r.status
     for kwargs, match in [({"q0": np.ones(3)}, "q0"), ({"solver": "x"}, "solver"),

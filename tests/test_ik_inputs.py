@@ -12,11 +12,6 @@ from ccik.cli import main as cli_main
 from ccik.ik import PointingTarget, solve_ik
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 @pytest.mark.parametrize("kw", [{"q0": ["0.3"] * 9}, {"q_rest": ["0.3"] * 9}, {"q0": [True] * 9},
                                 {"q_rest": [None] * 9}])
 def test_starts_and_rest_must_be_numbers(allen, kw):

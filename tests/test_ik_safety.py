@@ -1,4 +1,4 @@
-"""solve_ik on the paths a new user hits (issue 12, items 10-13; issue 11, the posture term):
+"""solve_ik on the paths a new user hits, and the posture term:
 Godage poses as targets, IPOPT with pointing targets, IPOPT's answer on inextensible sections,
 starts outside the feasible set, and the same success with or without the posture objective."""
 
@@ -179,7 +179,7 @@ def test_cli_ik_projects_q0(tdcr2, capsys):
     assert "--q0 needs 6" in capsys.readouterr().err
 
 
-# --- issue 11: the posture objective never costs task accuracy -------------------------------
+# --- the posture objective never costs task accuracy -----------------------------------------
 
 @pytest.mark.parametrize("set_name", ("octarm_position", "octarm_pose", "tdcr2_pose"))
 def test_same_accuracy_with_and_without_posture_objective(set_name):

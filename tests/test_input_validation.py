@@ -6,11 +6,6 @@ import pytest
 import ccik
 
 
-@pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
 @pytest.mark.parametrize("method", ["fk", "jacobian", "fk_jacobian", "backbone", "section_transforms"])
 @pytest.mark.parametrize(
     "bad, match",
@@ -72,7 +67,7 @@ def test_jones_near_straight_is_reported_not_nan(octarm):
     assert raised > 0
 
 
-# --- issue 12 --------------------------------------------------------------------------------
+# --- messages that name the field ------------------------------------------------------------
 
 ENTRY_POINTS = ["fk", "jacobian", "fk_jacobian", "backbone", "section_transforms", "fk_batch"]
 

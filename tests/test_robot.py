@@ -155,7 +155,7 @@ def test_unknown_robot_name():
         ccik.load_robot("nope")
 
 
-# --- issue 12: missing units, load-time checks, code-built robots ---------------------------
+# --- missing units, load-time checks, code-built robots -------------------------------------
 
 @pytest.mark.parametrize(
     "edit, field, user",

@@ -241,11 +241,6 @@ def test_trajectory_file_in_declared_units(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
-@pytest.fixture(scope="module")
 def runs(allen):
     out = {}
     for name in TRAJECTORIES:
@@ -273,7 +268,7 @@ def test_every_step_of_every_trajectory_within_limits(octarm, runs, name):
     worst = max(independent_violation(octarm, res.q[k], res.q[k + 1], res.dt) for k in range(len(res.t)))
     assert worst <= TOL
     assert res.summary()["violation_count"] == 0
-    # issue 11: RMS ≤ 10 µm after the 1 s transient on every bundled trajectory (default settings),
+    # RMS ≤ 10 µm after the 1 s transient on every bundled trajectory (default settings),
     # RMS computed here from the recorded plant tip and the trajectory itself
     after = res.t >= 1.0
     ref = np.array([load_trajectory(name).reference(t).position for t in res.t])
@@ -323,7 +318,7 @@ def test_cli_track_json(tmp_path, capsys):
     assert main(["track", "line", "--plant", "nosuch"]) == 1
 
 
-# --- runs that report failure (issue 11) and CLI messages (issue 12) ---------------------------
+# --- runs that report failure and CLI messages ---------------------------
 @pytest.mark.parametrize("model", ["jones", "walker_frazelle"])
 def test_cli_track_singular_model_fails_with_reason(model, capsys):
     from ccik.cli import main

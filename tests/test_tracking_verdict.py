@@ -13,11 +13,6 @@ from ccik.control.tracking import UnreachableTrajectoryError, check_reach, defau
 
 
 @pytest.fixture(scope="module")
-def allen(octarm):
-    return ccik.make_model(octarm, "allen")
-
-
-@pytest.fixture(scope="module")
 def line_run(allen):
     tr = load_trajectory("line")
     return track(allen, tr, ResolvedRateController(allen, tr.dt))

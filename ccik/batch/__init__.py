@@ -6,8 +6,8 @@ the number of workers: each row is what the single-call function returns for tha
 """
 
 from .evaluate import fk, jacobian
-from .ik import STATUS_NAMES, PointingTargets, solve_ik
-from .result import BatchIKResult
+from .ik import PointingTargets, solve_ik
+from .result import STATUS_NAMES, BatchIKResult
 from .spec import ModelSpec
 from .workspace import Workspace, sample_actuator_space, workspace
 

@@ -7,6 +7,7 @@ N rows whatever happened to the tasks.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -173,33 +174,26 @@ def concat(outputs: list[dict]) -> dict:
     return out
 
 
-def ik_chunk(spec: ModelSpec, job):
-    """A cluster task: this process's model for `spec` (built once per process), then the rows."""
-    from .ik import solve_rows
-
+def model_task(solve_rows, spec: ModelSpec, job):
+    """A cluster task: this process's model for `spec` (built once per process), then
+    solve_rows(model, job)."""
     return solve_rows(spec.model(), job)
 
 
-def run_ik(model, job, *, workers, client, chunk_size, progress):
-    from .ik import failed_rows, solve_rows
-    from .result import BatchIKResult
-
-    t0 = time.perf_counter()
+def run_rows(model, job, solve_rows, failed_rows, *, threads: bool, workers, client, chunk_size, progress,
+             label: str) -> tuple[dict, list[str]]:
+    """solve_rows(model, job.rows(begin, end)) -> dict of arrays for every chunk of `job`'s rows,
+    on the cluster of `client` or on threads here (one thread unless `threads`: row solvers that
+    hold the GIL gain nothing from more); the arrays concatenated in row order, and the chunks'
+    error messages. A chunk failed for good on the cluster gives failed_rows(model, rows, reason)."""
     n_rows = job.n_rows
     if client is not None:
-        outputs = cluster_map(client, n_rows, ik_chunk, ModelSpec.of(model), job.rows, chunk_size=chunk_size,
-                              progress=progress, label="batch IK",
+        outputs = cluster_map(client, n_rows, functools.partial(model_task, solve_rows), ModelSpec.of(model),
+                              job.rows, chunk_size=chunk_size, progress=progress, label=label,
                               failed=lambda b, e, r: failed_rows(model, job.rows(b, e), r))
     else:
-        from .ik import _c_path
-
-        if _c_path(model, job) is None:
-            # Row-by-row Python solves hold the GIL and share the model's buffers: one thread.
-            workers = 1
-        outputs = local_map(n_rows, lambda b, e: solve_rows(model, job.rows(b, e)), workers=workers,
-                            chunk_size=chunk_size, progress=progress, label="batch IK")
+        outputs = local_map(n_rows, lambda b, e: solve_rows(model, job.rows(b, e)),
+                            workers=workers if threads else 1, chunk_size=chunk_size, progress=progress,
+                            label=label)
     errors = [o["error"] for o in outputs if o.get("error")]
-    arrays = concat(outputs)
-    return BatchIKResult(model_name=model.name, robot_name=model.robot.name, kind=job.kind,
-                         tol_position=job.options["tol_position"], time_s=time.perf_counter() - t0,
-                         errors=errors, **{k: arrays[k] for k in BatchIKResult.ARRAYS})
+    return concat(outputs), errors

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import inspect
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,10 +36,6 @@ MAX_RESTARTS = 100_000
 # second) the position kernel with the robot's geometry folded in, ~30 % fewer instructions than
 # the generic one and checked equal to it bit for bit (ccik.ik.context.baked_position_fkj).
 BAKE_MIN_TARGETS = 20_000
-# Index = status code: 0–7 are ccik_ik_status / ccik.ik.lm codes; 8: the chunk's task failed
-# (after the cluster's retries), so the row has no solution.
-STATUS_NAMES = ("converged", "max_iter", "stalled", "singular_start", "infeasible_limits", "qp_failed",
-                "bad_input", "time_limit", "chunk_failed")
 IK_OPTIONS = tuple(p for p, v in inspect.signature(solve_one_target).parameters.items()
                    if v.kind is inspect.Parameter.KEYWORD_ONLY)
 
@@ -398,4 +395,11 @@ def solve_ik(model, targets, q0=None, *, workers: int | None = None, client=None
     """
     engine.check_progress(progress)
     job = make_job(model, targets, q0, ik_options)
-    return engine.run_ik(model, job, workers=workers, client=client, chunk_size=chunk_size, progress=progress)
+    t0 = time.perf_counter()
+    # Row-by-row Python solves (no C path) hold the GIL and share the model's buffers: one thread.
+    threads = client is None and _c_path(model, job) is not None
+    arrays, errors = engine.run_rows(model, job, solve_rows, failed_rows, threads=threads, workers=workers,
+                                     client=client, chunk_size=chunk_size, progress=progress, label="batch IK")
+    return BatchIKResult(model_name=model.name, robot_name=model.robot.name, kind=job.kind,
+                         tol_position=job.options["tol_position"], time_s=time.perf_counter() - t0,
+                         errors=errors, **{k: arrays[k] for k in BatchIKResult.ARRAYS})

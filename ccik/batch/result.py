@@ -10,6 +10,11 @@ import numpy as np
 
 from ..outputs import atomic_write_bytes
 
+# Index = status code: 0–7 are ccik_ik_status / ccik.ik.lm codes; 8: the chunk's task failed
+# (after the cluster's retries), so the row has no solution.
+STATUS_NAMES = ("converged", "max_iter", "stalled", "singular_start", "infeasible_limits", "qp_failed",
+                "bad_input", "time_limit", "chunk_failed")
+
 
 @dataclass
 class BatchIKResult:
@@ -59,14 +64,10 @@ class BatchIKResult:
     @property
     def status_names(self) -> np.ndarray:
         """(N,) status names (str)."""
-        from .ik import STATUS_NAMES
-
         return np.array(STATUS_NAMES, dtype=object)[self.status]
 
     def summary(self) -> dict:
         """Counts per status, success rate, error percentiles [m, rad], wall time [s]."""
-        from .ik import STATUS_NAMES
-
         N = len(self)
         counts = np.bincount(self.status, minlength=len(STATUS_NAMES)) if N else np.zeros(len(STATUS_NAMES), int)
         pe = self.position_error[np.isfinite(self.position_error)]

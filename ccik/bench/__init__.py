@@ -6,42 +6,15 @@ is measured in the same run. Shared helpers live here.
 
 from __future__ import annotations
 
-import os
-import platform
 import time
-from importlib import metadata
 from typing import Callable
 
 import numpy as np
 
+from ..machine import machine_info
+
 BENCHMARKS = ("fk", "ik", "control", "codegen", "calibrate", "batch", "qp", "embedded")
 LABEL_WIDTH = 56
-
-
-def machine_info() -> dict:
-    """CPU model, cores, Python and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    versions = {}
-    for pkg in ("numpy", "casadi", "osqp", "qpsolvers", "scipy"):
-        try:
-            versions[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            versions[pkg] = None
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        **versions,
-    }
 
 
 def print_machine(info: dict | None = None) -> None:

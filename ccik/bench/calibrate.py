@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from .. import so3
 from . import machine_info, print_machine, summary
 
 
@@ -280,14 +281,8 @@ def _equivalent_truth(truth, robot, result):
             truth[f"reference_pressure[{i}]"] - s.actuators[0].reference_pressure)  # (shared maps here)
     m = Rz.T @ np.array([truth[f"marker_offset[{a}]"] for a in "xyz"])
     Rb = rotation_matrix([truth[f"base_rotation[{a}]"] for a in "xyz"]) @ Rz
-    r_rel = _log(result.rotation_guess.T @ Rb)
+    r_rel = so3.log(result.rotation_guess.T @ Rb)
     for k, a in enumerate("xyz"):
         eq[f"marker_offset[{a}]"] = m[k]
         eq[f"base_rotation[{a}]"] = r_rel[k]
     return eq
-
-
-def _log(R):
-    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
-    return w if angle < 1e-12 else w * angle / np.sin(angle)

@@ -107,6 +107,98 @@ def run_c_exe(exe, n_samples: int) -> dict:
     return out
 
 
+def _time_c(folder: Path, what: list[str], model, n_samples: int) -> dict:
+    """The generated C in a C harness, per set of compiler flags (taken in turn) [ns per call]."""
+    robot, model_name = model.robot, model.name
+    out = {}
+    print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name}); "
+          f"{REPEATS} runs per flag set, taken in turn, and the middle one shown")
+    print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}")
+    exes = {}
+    for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS),
+                         ("-O2 " + " ".join(NATIVE_FLAGS), NATIVE_FLAGS)):
+        try:
+            exes[label] = (flags, build_c_harness(folder, what, flags, model))
+        except RuntimeError as exc:
+            print(f"  ({label}: not available here: {str(exc).splitlines()[0][:100]})")
+    # In turn, so that a slow spell of a shared machine (they last seconds) hits one run of
+    # each flag set rather than all runs of one.
+    runs = {label: [] for label in exes}
+    for _ in range(REPEATS):
+        for label, (_, exe) in exes.items():
+            runs[label].append(run_c_exe(exe, n_samples))
+    for label, (flags, _) in exes.items():
+        c = middle_run(runs[label])
+        print(f"  flags: {STRICT_CFLAGS} {' '.join(flags)}")
+        baseline = c.get(BASELINE)
+        if baseline is not None:
+            print(format_row("C fk_jacobian, CasADi's codegen (baseline)", baseline, scale=1.0, unit="ns")
+                  + f"  (max |difference| from ours {c['baseline_max_abs_diff']:.1e})")
+        for name, st in c.items():
+            if name in ("ik_converged", "baseline_max_abs_diff", BASELINE):
+                continue
+            target = TARGETS_NS.get(name)
+            flag = "" if target is None else f"  <= {target:g} ns: {'yes' if st['median'] <= target else 'NO'}"
+            ratio = baseline if name == "fk_jacobian" else None
+            medians = " / ".join(f"{m:.0f}" for m in st["run_medians"])
+            print(format_row(f"C {name}", st, scale=1.0, unit="ns", baseline=ratio) + flag
+                  + f"  (run medians {medians})")
+        if "ik_converged" in c:
+            ok, n = c["ik_converged"]
+            print(f"  IK runs converged: {ok}/{n} (one start each, from the rest lengths)")
+        out[label] = c
+    return out
+
+
+def _time_python(folder: Path, what: list[str], model, quick: bool) -> dict:
+    """The same calls through Python, beside the toolkit's own [s per call]."""
+    robot = model.robot
+    print("\nthe same calls through Python (us per call)")
+    print(header())
+    lib = load(folder)
+    b = robot.feasible_length_bounds
+    rng = np.random.default_rng(0)
+    q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+    calls = 2000 if quick else 20000
+    py = {}
+    py["model.fk_jacobian (toolkit, compiled)"] = summary(per_call_times(lambda: model.fk_jacobian(q), calls=calls))
+    py["codegen.load(...).fk_jacobian"] = summary(per_call_times(lambda: lib.fk_jacobian(q), calls=calls))
+    raw = lib._call_fkj
+    py["codegen ctypes call only (no copies)"] = summary(per_call_times(raw, calls=calls))
+    base = py["model.fk_jacobian (toolkit, compiled)"]
+    for k, st in py.items():
+        print(format_row(k, st, baseline=base if k != next(iter(py)) else None))
+    if "controller" in what:
+        from ..control import ResolvedRateController
+
+        T = model.fk(q)
+        ref = T[:3, 3] + np.array([0.01, -0.01, 0.005])
+        cc = lib.controller(0.01)
+        cc.set_reference(ref)
+        ctrl_calls = calls // 10
+        st_c = summary(per_call_times(lambda: cc.step(q), calls=ctrl_calls, batch=20))
+        py_ctrl = ResolvedRateController(model, 0.01)
+        st_py = summary(per_call_times(lambda: py_ctrl.step(q, ref), calls=ctrl_calls, batch=20))
+        print(format_row("ResolvedRateController.step (default)", st_py))
+        print(format_row("codegen controller step via ctypes", st_c, baseline=st_py))
+        py["ResolvedRateController.step (default)"], py["codegen controller step"] = st_py, st_c
+    if "ik" in what:
+        from ..ik import solve_ik
+
+        ik = lib.ik()
+        Q = b[:, 0] + rng.random((64, robot.n_actuators)) * (b[:, 1] - b[:, 0])
+        P = [model.fk(x)[:3, 3] for x in Q]
+        it = iter(range(10**9))
+        st_ik = summary(per_call_times(lambda: ik.solve(P[next(it) % 64]), calls=calls // 10, batch=1))
+        it2 = iter(range(10**9))
+        st_pik = summary(per_call_times(lambda: solve_ik(model, P[next(it2) % 64], restarts=0),
+                                        calls=calls // 20, batch=1))
+        print(format_row("ccik.solve_ik (restarts=0)", st_pik))
+        print(format_row("codegen IK solve via ctypes", st_ik, baseline=st_pik))
+        py["ccik.solve_ik"], py["codegen ik solve"] = st_pik, st_ik
+    return py
+
+
 def run(args) -> dict:
     robot = load_robot(getattr(args, "robot", None) or "octarm")
     model_name = getattr(args, "model", None) or "allen"
@@ -115,12 +207,7 @@ def run(args) -> dict:
     model = make_model(robot, model_name)
     info = machine_info()
     print_machine(info)
-    what = ["fk", "jacobian", "controller"]
-    try:
-        import ccik.ik  # noqa: F401
-        what.append("ik")
-    except ImportError:  # pragma: no cover
-        pass
+    what = ["fk", "jacobian", "controller", "ik"]
     results = {"machine": info, "robot": robot.name, "model": model_name, "c": {}, "python": {}}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "gen"
@@ -130,85 +217,6 @@ def run(args) -> dict:
             print(f"note: {exc}; timing FK + Jacobian only")
             what = ["fk", "jacobian"]
             generate(model, folder, what=what)
-        print(f"\nC harness (ns per call, median of batches; robot {robot.name}, model {model_name}); "
-              f"{REPEATS} runs per flag set, taken in turn, and the middle one shown")
-        print(f"{'':<44s} {'median':>10s} {'p5':>10s} {'p95':>10s} {'p99':>10s}")
-        exes = {}
-        for label, flags in (("-O2", ()), ("-O2 " + " ".join(FMA_FLAGS), FMA_FLAGS),
-                             ("-O2 " + " ".join(NATIVE_FLAGS), NATIVE_FLAGS)):
-            try:
-                exes[label] = (flags, build_c_harness(folder, what, flags, model))
-            except RuntimeError as exc:
-                print(f"  ({label}: not available here: {str(exc).splitlines()[0][:100]})")
-        # In turn, so that a slow spell of a shared machine (they last seconds) hits one run of
-        # each flag set rather than all runs of one.
-        runs = {label: [] for label in exes}
-        for _ in range(REPEATS):
-            for label, (_, exe) in exes.items():
-                runs[label].append(run_c_exe(exe, n_samples))
-        for label, (flags, _) in exes.items():
-            c = middle_run(runs[label])
-            print(f"  flags: {STRICT_CFLAGS} {' '.join(flags)}")
-            baseline = c.get(BASELINE)
-            if baseline is not None:
-                print(format_row("C fk_jacobian, CasADi's codegen (baseline)", baseline, scale=1.0, unit="ns")
-                      + f"  (max |difference| from ours {c['baseline_max_abs_diff']:.1e})")
-            for name, st in c.items():
-                if name in ("ik_converged", "baseline_max_abs_diff", BASELINE):
-                    continue
-                target = TARGETS_NS.get(name)
-                flag = "" if target is None else f"  <= {target:g} ns: {'yes' if st['median'] <= target else 'NO'}"
-                ratio = baseline if name == "fk_jacobian" else None
-                medians = " / ".join(f"{m:.0f}" for m in st["run_medians"])
-                print(format_row(f"C {name}", st, scale=1.0, unit="ns", baseline=ratio) + flag
-                      + f"  (run medians {medians})")
-            if "ik_converged" in c:
-                ok, n = c["ik_converged"]
-                print(f"  IK runs converged: {ok}/{n} (one start each, from the rest lengths)")
-            results["c"][label] = c
-
-        print("\nthe same calls through Python (us per call)")
-        print(header())
-        lib = load(folder)
-        b = robot.feasible_length_bounds
-        rng = np.random.default_rng(0)
-        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
-        calls = 2000 if quick else 20000
-        py = {}
-        py["model.fk_jacobian (toolkit, compiled)"] = summary(per_call_times(lambda: model.fk_jacobian(q), calls=calls))
-        py["codegen.load(...).fk_jacobian"] = summary(per_call_times(lambda: lib.fk_jacobian(q), calls=calls))
-        raw = lib._call_fkj
-        py["codegen ctypes call only (no copies)"] = summary(per_call_times(raw, calls=calls))
-        base = py["model.fk_jacobian (toolkit, compiled)"]
-        for k, st in py.items():
-            print(format_row(k, st, baseline=base if k != next(iter(py)) else None))
-        if "controller" in what:
-            from ..control import ResolvedRateController
-
-            T = model.fk(q)
-            ref = T[:3, 3] + np.array([0.01, -0.01, 0.005])
-            cc = lib.controller(0.01)
-            cc.set_reference(ref)
-            ctrl_calls = calls // 10
-            st_c = summary(per_call_times(lambda: cc.step(q), calls=ctrl_calls, batch=20))
-            py_ctrl = ResolvedRateController(model, 0.01)
-            st_py = summary(per_call_times(lambda: py_ctrl.step(q, ref), calls=ctrl_calls, batch=20))
-            print(format_row("ResolvedRateController.step (default)", st_py))
-            print(format_row("codegen controller step via ctypes", st_c, baseline=st_py))
-            py["ResolvedRateController.step (default)"], py["codegen controller step"] = st_py, st_c
-        if "ik" in what:
-            from ..ik import solve_ik
-
-            ik = lib.ik()
-            Q = b[:, 0] + rng.random((64, robot.n_actuators)) * (b[:, 1] - b[:, 0])
-            P = [model.fk(x)[:3, 3] for x in Q]
-            it = iter(range(10**9))
-            st_ik = summary(per_call_times(lambda: ik.solve(P[next(it) % 64]), calls=calls // 10, batch=1))
-            it2 = iter(range(10**9))
-            st_pik = summary(per_call_times(lambda: solve_ik(model, P[next(it2) % 64], restarts=0),
-                                            calls=calls // 20, batch=1))
-            print(format_row("ccik.solve_ik (restarts=0)", st_pik))
-            print(format_row("codegen IK solve via ctypes", st_ik, baseline=st_pik))
-            py["ccik.solve_ik"], py["codegen ik solve"] = st_pik, st_ik
-        results["python"] = py
+        results["c"] = _time_c(folder, what, model, n_samples)
+        results["python"] = _time_python(folder, what, model, quick)
     return results

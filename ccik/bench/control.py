@@ -151,8 +151,79 @@ def _states(model, traj, ctrl):
     return states, refs, "random states"
 
 
+def _accuracy(states, refs, exact, default, osqp) -> dict:
+    """Each controller's steps against daqp's (same two-stage QP, KKT-checked) [m], and their statuses."""
+    acc = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref_steps = [exact.step(states[k], refs[k]) for k in range(len(refs))]
+        # daqp's own answer is a reference only where it passed its KKT check
+        trusted = [r.status == "solved" for r in ref_steps]
+        n_bad = len(trusted) - sum(trusted)
+        print(f"daqp (the reference below) not solved on {n_bad} of {len(trusted)} steps "
+              f"(statuses {dict(Counter(r.status for r in ref_steps))}); those steps are left out")
+        acc["daqp_not_solved"] = n_bad
+        for lbl, ctrl in (("default", default), ("osqp", osqp)):
+            steps = [ctrl.step(states[k], refs[k]) for k in range(len(refs))]
+            d = np.array([np.abs(s.dq - r.dq).max() for s, r, ok in zip(steps, ref_steps, trusted) if ok])
+            counts: dict = {}
+            for s in steps:
+                counts[s.status] = counts.get(s.status, 0) + 1
+            skipped = int(sum(s.posture_skipped for s in steps))
+            acc[lbl] = {"median_m": float(np.median(d)), "max_m": float(d.max()), "statuses": counts,
+                        "posture_skipped": skipped}
+            print(f"max |dq - dq_daqp| per step, {lbl}: median {np.median(d):.1e} m, max {d.max():.1e} m; "
+                  f"statuses {counts}; posture stage skipped on {skipped} steps")
+    return acc
+
+
+def _secondary(model, quick: bool) -> dict:
+    """The secondary-objective formulations: tracking error and step time on far circles [m, s], and
+    the tip motion the posture adds in one step at random states [m]."""
+    from ..control import ResolvedRateController, track
+
+    robot = model.robot
+    # Secondary objective: which formulation is faster and keeps the task (formulation docstring).
+    n_circ = 2 if quick else 6
+    circles = _far_circles(model, n_circ, seed=11)
+    sec = {}
+    print(f"\nsecondary objective on {n_circ} reachable circles far from rest (radius 2-5 cm, 2-5 cm/s, "
+          "1 s transient; compiled step):")
+    for variant in ("lexicographic", "nullspace", "weighted"):
+        rms, tstep = [], []
+        for tr in circles:
+            res = track(model, tr, ResolvedRateController(model, 0.01, secondary=variant), check_reachable=False)
+            s = res.summary(1.0)
+            rms.append(s["rms_error_m"])
+            tstep.append(s["step_time_s"]["median"])
+        sec[variant] = {"rms_error_max_m": float(max(rms)), "rms_error_median_m": float(np.median(rms)),
+                        "step_median_s": float(np.median(tstep))}
+        print(f"  {variant:<14} RMS tip error: median {np.median(rms) * 1e6:8.2f} um, worst {max(rms) * 1e6:8.2f} um; "
+              f"step median {np.median(tstep) * 1e6:.2f} us")
+    # The posture's effect on the tip motion at random states (limits often active): |J (dq − dq_task)|
+    # with dq_task the step without posture (rest_weight 0).
+    rng = np.random.default_rng(1)
+    b = robot.feasible_length_bounds
+    task_only = ResolvedRateController(model, 0.01, rest_weight=0.0)
+    ctrls = {v: ResolvedRateController(model, 0.01, secondary=v) for v in sec}
+    moved = {v: [] for v in sec}
+    for _ in range(60 if quick else 300):
+        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
+        J = model.jacobian(q)[:3]
+        p = model.fk(q)[:3, 3] + rng.normal(scale=3e-4, size=3)
+        t = task_only.step(q, p).dq
+        for v, c in ctrls.items():
+            moved[v].append(float(np.linalg.norm(J @ (c.step(q, p).dq - t))))
+    print("tip motion changed by the posture in one step, random states in the limits (many at a bound):")
+    for v in sec:
+        a = np.array(moved[v])
+        sec[v]["tip_motion_change_max_m"] = float(a.max())
+        print(f"  {v:<14} median {np.median(a):.1e} m, max {a.max():.1e} m")
+    return sec
+
+
 def run(args) -> dict:
-    from ..control import ResolvedRateController, load_trajectory, track
+    from ..control import ResolvedRateController, load_trajectory
     from ..control.qp import certify, scaled_problem
 
     robot = load_robot(getattr(args, "robot", None) or "octarm")
@@ -234,64 +305,6 @@ def run(args) -> dict:
     load_after = _loadavg()
     results["load_after"] = load_after
     print(f"load average (1, 5, 15 min) after: {load_after}")
-    # Accuracy and statuses against daqp (same two-stage QP, KKT-checked), one pass each.
-    acc = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ref_steps = [exact.step(states[k], refs[k]) for k in range(len(refs))]
-        # daqp's own answer is a reference only where it passed its KKT check
-        trusted = [r.status == "solved" for r in ref_steps]
-        n_bad = len(trusted) - sum(trusted)
-        print(f"daqp (the reference below) not solved on {n_bad} of {len(trusted)} steps "
-              f"(statuses {dict(Counter(r.status for r in ref_steps))}); those steps are left out")
-        acc["daqp_not_solved"] = n_bad
-        for lbl, ctrl in (("default", default), ("osqp", osqp)):
-            steps = [ctrl.step(states[k], refs[k]) for k in range(len(refs))]
-            d = np.array([np.abs(s.dq - r.dq).max() for s, r, ok in zip(steps, ref_steps, trusted) if ok])
-            counts: dict = {}
-            for s in steps:
-                counts[s.status] = counts.get(s.status, 0) + 1
-            skipped = int(sum(s.posture_skipped for s in steps))
-            acc[lbl] = {"median_m": float(np.median(d)), "max_m": float(d.max()), "statuses": counts,
-                        "posture_skipped": skipped}
-            print(f"max |dq - dq_daqp| per step, {lbl}: median {np.median(d):.1e} m, max {d.max():.1e} m; "
-                  f"statuses {counts}; posture stage skipped on {skipped} steps")
-    results["accuracy_vs_daqp"] = acc
-    # Secondary objective: which formulation is faster and keeps the task (formulation docstring).
-    n_circ = 2 if quick else 6
-    circles = _far_circles(model, n_circ, seed=11)
-    sec = {}
-    print(f"\nsecondary objective on {n_circ} reachable circles far from rest (radius 2-5 cm, 2-5 cm/s, "
-          "1 s transient; compiled step):")
-    for variant in ("lexicographic", "nullspace", "weighted"):
-        rms, tstep = [], []
-        for tr in circles:
-            res = track(model, tr, ResolvedRateController(model, 0.01, secondary=variant), check_reachable=False)
-            s = res.summary(1.0)
-            rms.append(s["rms_error_m"])
-            tstep.append(s["step_time_s"]["median"])
-        sec[variant] = {"rms_error_max_m": float(max(rms)), "rms_error_median_m": float(np.median(rms)),
-                        "step_median_s": float(np.median(tstep))}
-        print(f"  {variant:<14} RMS tip error: median {np.median(rms) * 1e6:8.2f} um, worst {max(rms) * 1e6:8.2f} um; "
-              f"step median {np.median(tstep) * 1e6:.2f} us")
-    # The posture's effect on the tip motion at random states (limits often active): |J (dq − dq_task)|
-    # with dq_task the step without posture (rest_weight 0).
-    rng = np.random.default_rng(1)
-    b = robot.feasible_length_bounds
-    task_only = ResolvedRateController(model, 0.01, rest_weight=0.0)
-    ctrls = {v: ResolvedRateController(model, 0.01, secondary=v) for v in sec}
-    moved = {v: [] for v in sec}
-    for _ in range(60 if quick else 300):
-        q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
-        J = model.jacobian(q)[:3]
-        p = model.fk(q)[:3, 3] + rng.normal(scale=3e-4, size=3)
-        t = task_only.step(q, p).dq
-        for v, c in ctrls.items():
-            moved[v].append(float(np.linalg.norm(J @ (c.step(q, p).dq - t))))
-    print("tip motion changed by the posture in one step, random states in the limits (many at a bound):")
-    for v in sec:
-        a = np.array(moved[v])
-        sec[v]["tip_motion_change_max_m"] = float(a.max())
-        print(f"  {v:<14} median {np.median(a):.1e} m, max {a.max():.1e} m")
-    results["secondary"] = sec
+    results["accuracy_vs_daqp"] = _accuracy(states, refs, exact, default, osqp)
+    results["secondary"] = _secondary(model, quick)
     return results

@@ -117,9 +117,9 @@ def run(args) -> int:
 
         require("matplotlib", "the figures of --out")
         folder = OutputFolder(args.out, "ccik compare", force=args.force)
-    from ..compare import _resolve
+    from ..compare import resolve_inputs
 
-    robot, configs = _resolve(args.robot, args.configs)
+    robot, configs = resolve_inputs(args.robot, args.configs)
     calibration_data = None
     if args.calibrate is not None:
         if args.measured is None and not configs.measured():

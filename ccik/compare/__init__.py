@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..machine import machine_info
 from ..model import make_model
 from ..models.godage import DEFAULT_ORDER as GODAGE_DEFAULT_ORDER
 from ..robot import Robot
@@ -34,8 +35,11 @@ from ..robot_file import load_robot
 from .accuracy import AccuracyResult, MeasuredResult, compare_accuracy, compare_measured, table3, table3_columns
 from .configs import (PAPER_CONFIGS, Configuration, ConfigurationSet, ConfigFileError, Group, load_configurations,
                       load_measured)
+from .differences import PAPER_COLUMNS, PAPER_TABLE3_CM
+# (by another name: ccik.compare.differences stays the module)
+from .differences import differences as difference_statements
 from .cost import CostStudy, ModelCost, cost_study, random_configurations
-from .forms import ALLEN_PRINTED, JONES_REWRITTEN, FormModel
+from .forms import ALLEN_PRINTED, GODAGE_SHAPE_MATRIX, JONES_REWRITTEN, FormModel
 from .orders import DEFAULT_ORDERS, QUICK_ORDERS, THRESHOLDS, OrderGeometryStudy, OrderStudy, order_geometry_study, order_study
 from .sensitivity import SensitivityStudy, sensitivity_study
 from .stability import (DISTANCES, QUICK_DISTANCES, RADICAND_DISTANCES, LiteralSweep, StabilityResult, literal_sweep,
@@ -46,7 +50,6 @@ from .variants import JONES_DISK_COUNTS, JonesArcLengths, WalkerFrazelleSpans, j
 MODELS = ("jones", "godage", "allen", "walker_frazelle")
 DISPLAY = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
 JONES_PRINTED = "jones (printed radicand)"  # the stability sweep's extra variant
-GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
 ORDER_GEOMETRY_COLUMN = "CFG 5-11"  # the seed's bending column, where its Godage is far off
 ORDER_GEOMETRY_MAX = 10  # orders above this are far below any centimetre error: not rescanned per geometry
 N_RANDOM = 1000  # random in-limit configurations for the cost and Walker–Frazelle studies
@@ -211,13 +214,13 @@ class ComparisonResult:
             from .gravity import to_dict as gravity_dict
 
             d["gravity_hypothesis"] = gravity_dict(self.gravity)
-        from .differences import differences
-
-        d["differences"] = [vars(s) for s in differences(self)]
+        d["differences"] = [vars(s) for s in difference_statements(self)]
         return d
 
 
-def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
+def resolve_inputs(robot, configs) -> tuple[Robot, ConfigurationSet]:
+    """The robot and the configuration set of a comparison, from objects, bundled names or paths
+    (None: the paper's set and its robot); ValueError naming the argument otherwise."""
     default = configs is None
     if configs is None or isinstance(configs, (str, Path)):
         configs = load_configurations(PAPER_CONFIGS if configs is None else configs)
@@ -318,7 +321,7 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         raise ValueError(f"n_random must be an integer ≥ {10 if quick else 1000}, got {n_random!r}")
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
-    robot, configs = _resolve(robot, configs)
+    robot, configs = resolve_inputs(robot, configs)
     if jones_arc_length in ("sin", "arcsin") and "jones" in names and not any(s.n_disks for s in robot.sections):
         raise ValueError(f"--jones-arc {jones_arc_length} (jones_arc_length): robot '{robot.name}' has no spacer "
                          "disks (n_disks = 0 in every section), so the n-disk arc length does not apply and Jones "
@@ -362,8 +365,6 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
                                             RADICAND_DISTANCES)
     Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
-        from ..bench import machine_info
-
         result.machine = machine_info()
         timed = dict(compared)
         if "godage" in compared:
@@ -396,7 +397,6 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
     if gravity is None:
         gravity = not quick and robot.n_sections == 3 and any(g.control for g in configs.groups)
     if gravity:
-        from .differences import PAPER_COLUMNS, PAPER_TABLE3_CM
         from .gravity import gravity_study
 
         say("gravity hypothesis: the rod model ('cosserat') sagging the unactuated arm by 3.3-3.6 cm")

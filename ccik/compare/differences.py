@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .accuracy import table3
-from .stability import EPS
+from .forms import ALLEN_PRINTED, GODAGE_SHAPE_MATRIX, JONES_REWRITTEN
+from .stability import EPS, digits_lost
 
 PAPER_TABLE3_CM = {  # the seed's Table III [cm] (CFG 1, CFG 2-4, CFG 5-11, Total)
     "jones": (3.5, 5.3, 6.8, 6.3), "walker_frazelle": (3.3, 5.0, 8.0, 7.1),
@@ -194,8 +195,6 @@ def _at(values, distances, delta):
 
 def forms_statement(result) -> Statement | None:
     """Jones and Allen each as printed and rewritten: what is intrinsic, what is evaluation order."""
-    from .forms import ALLEN_PRINTED, JONES_REWRITTEN
-
     st = result.stability
     need = ("jones", JONES_REWRITTEN, ALLEN_PRINTED, "allen")
     if st is None or any(k not in st.points for k in need):
@@ -338,8 +337,6 @@ def _rank_of(ranking: list[list[str]], name: str) -> int:
 
 
 def cost_statement(result) -> Statement | None:
-    from . import GODAGE_SHAPE_MATRIX
-
     cs = result.cost
     if cs is None or "godage" not in cs.models:
         return None
@@ -625,7 +622,6 @@ def stability_claim_statement(result) -> Statement | None:
     st = result.stability
     if st is None:
         return None
-    from .forms import ALLEN_PRINTED
 
     exact_models = [m for m in st.points if m not in ("godage", "walker_frazelle")]
     worst = {m: (st.worst(m, "fk"), st.worst(m, "jacobian")) for m in exact_models}
@@ -649,7 +645,6 @@ def stability_claim_statement(result) -> Statement | None:
 
 
 def _digits(relative_error: float) -> float:
-    from .stability import digits_lost
 
     return digits_lost(relative_error)
 

@@ -477,7 +477,7 @@ def godage_orders(result, path: Path) -> Path:
                                label=f"{result.label(m)} fk")
         ax.set_ylim(0, 1.3 * max(ns.max(), max((c.fk_ns for m, c in (cs.models.items() if cs else [])
                                                  if m in STYLE), default=0)))
-        from . import GODAGE_SHAPE_MATRIX
+        from .forms import GODAGE_SHAPE_MATRIX
 
         if cs is not None and GODAGE_SHAPE_MATRIX in cs.models:
             ax.text(0.02, 0.97, f"{result.label(GODAGE_SHAPE_MATRIX)}: {cs.models[GODAGE_SHAPE_MATRIX].fk_ns:.0f} ns "

@@ -29,6 +29,7 @@ from ..robot import ACTUATORS_PER_SECTION, GEOMETRY_PER_SECTION, Robot
 
 ALLEN_PRINTED = "allen (printed)"
 JONES_REWRITTEN = "jones (rewritten)"
+GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
 
 
 def allen_printed_section(l1, l2, l3, d):

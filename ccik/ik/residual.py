@@ -1,4 +1,5 @@
-"""Task residuals and their exact Jacobians (numpy; mirrored line by line in csrc/ccik_ik.c).
+"""Task residuals and their exact Jacobians (numpy; mirrored line by line in csrc/ccik_ik.c;
+the rotation log is ccik.so3's).
 
 Given the tip pose T and the model Jacobian J (rows 0–2 ∂p/∂q, rows 3–5 ω with Ṙ = [ω]×R,
 base frame), each target kind defines a weighted residual r(q) and ∂r/∂q:
@@ -16,34 +17,9 @@ import math
 
 import numpy as np
 
+from ..so3 import hat as skew
+from ..so3 import log_angle as log_so3
 from .targets import KIND_POINTING, KIND_POSE, KIND_POSITION
-
-NEAR_PI = 1e-3  # below this sin θ the rotation vector is taken from the symmetric part of R
-
-
-def skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def log_so3(Re: np.ndarray) -> tuple[np.ndarray, float]:
-    """Rotation vector φ (3,) and angle θ = |φ| ∈ [0, π] of a rotation matrix."""
-    c = 0.5 * (Re[0, 0] + Re[1, 1] + Re[2, 2] - 1.0)
-    v = 0.5 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]])
-    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    theta = math.atan2(s, c)
-    if c < 0.0 and s < NEAR_PI:
-        # θ near π: v = sin θ·a has lost its digits; a·aᵀ = (sym(Re) − c·I)/(1 − c).
-        B = 0.5 * (Re + Re.T) - c * np.eye(3)
-        k = int(np.argmax(np.diag(B)))
-        a = B[:, k] / math.sqrt(max(B[k, k] * (1.0 - c), 1e-300))
-        if a @ v < 0.0:
-            a = -a
-        return theta * a, theta
-    if s < 1e-8:
-        factor = 1.0 + theta * theta / 6.0
-    else:
-        factor = theta / s
-    return factor * v, theta
 
 
 def inv_left_jacobian(phi: np.ndarray, theta: float) -> np.ndarray:
