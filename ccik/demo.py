@@ -135,7 +135,7 @@ def feasible_samples(robot, n: int, rng) -> np.ndarray:
 
 def _compare_sampled(robot, out, result, progress):
     """The four models against the 50-digit exact arc on sampled configurations (any robot)."""
-    from . import exact_arc as reference
+    from .truth import exact_arc as reference
     from .compare import require
     from .compare.stability import QUICK_DISTANCES, sweep
 
@@ -173,7 +173,7 @@ def _compare_sampled(robot, out, result, progress):
 
 
 def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 24):
-    from . import exact_arc as reference
+    from .truth import exact_arc as reference
     from .compare import require
 
     require("matplotlib", "the figures")

@@ -254,7 +254,7 @@ class OutputFolder:
     (e.g. a codegen folder with its own manifest, which may be written in `path` directly)."""
 
     def __init__(self, path, command: str, force: bool = False, option: str = "--out",
-                 legacy: tuple[str, ...] = (), names: tuple[str, ...] = ()):
+                 names: tuple[str, ...] = ()):
         """names: the files the run will write; any of them that is there as a folder or a
         symbolic link (which --force could not replace, or would write through) is refused now."""
         if str(path).strip() == "":
@@ -283,10 +283,6 @@ class OutputFolder:
             return
         _check_stamp(self.path, option)
         self._ours, self._dirs, self._failed_files = _stamp(self.path, command)
-        # legacy: files an older ccik wrote here without a stamp (no hashes): taken as the command's.
-        for name in legacy:
-            if (self.path / name).is_file():
-                self._ours.setdefault(name, "")
         foreign = []
         for p in sorted(self.path.iterdir()):
             if p.name == STAMP or _leftover(p) or self.owns(p.name):
@@ -313,7 +309,7 @@ class OutputFolder:
         """`name` in the folder is a file this command wrote there, unchanged since."""
         p = self.path / name
         return (name in self._ours and p.is_file() and not p.is_symlink()
-                and self._ours[name] in ("", _sha(p)))
+                and self._ours[name] == _sha(p))
 
     def _good(self, name: str) -> bool:
         """`name` is a file of an earlier successful run, unchanged since."""

@@ -27,7 +27,7 @@ LAYERS = (
     {"actuators", "outputs", "problems"},                      # actuator maps, files written, bundled data
     {"robot", "robot_file"},                                   # the robot description
     {"models"},                                                # the symbolic kinematic models
-    {"compiled", "model", "rod_model", "exact_arc", "baselines", "truth", "ccik"},  # models as callables
+    {"compiled", "model", "rod_model", "truth", "ccik"},  # models as callables; ground truth
     {"ik"},                                                    # inverse kinematics
     {"batch"},                                                 # IK, FK and workspaces at scale
     {"control", "calibrate", "compare"},                       # controller, calibration, the comparison
@@ -59,8 +59,6 @@ KNOWN_PENDING = {
     ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
     ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
     # functions over 100 lines, to split at their seams
-    ("long", "ccik/bench/codegen.py:run"),
-    ("long", "ccik/bench/control.py:run"),
     ("long", "ccik/bench/qp.py:main"),
     ("long", "ccik/compare/__init__.py:run_comparison"),
     ("long", "ccik/calibrate/fit.py:_calibrate"),
@@ -97,8 +95,13 @@ def _modules() -> dict[str, tuple[Path, bool]]:
 
 
 @lru_cache(maxsize=None)
+def _source(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+@lru_cache(maxsize=None)
 def _tree(path: Path) -> ast.Module:
-    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    return ast.parse(_source(path), filename=str(path))
 
 
 def _absolute(module: str | None, level: int, importer: str, is_pkg: bool) -> str:
@@ -249,7 +252,7 @@ SO3_LOG = re.compile(r"\[2,\s*1\]\s*-\s*\w+\[1,\s*2\]")
 
 
 def _defines_so3_log(path: Path) -> bool:
-    text = path.read_text(encoding="utf-8")
+    text = _source(path)
     for node in ast.walk(_tree(path)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             body = ast.get_source_segment(text, node) or ""

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 import ccik
 from ccik.calibrate import Measurements, calibrate, layout_for, synthetic_measurements
 from ccik.calibrate.measurement_model import MeasurementFunctions
-from ccik.exact_arc import arc_parameters, arc_transform
+from ccik.truth.exact_arc import arc_parameters, arc_transform
 import dataclasses as dc
 from pathlib import Path
 from ccik.cli import main as ccik_main

@@ -1,7 +1,7 @@
 """`ccik compare`: the paper's configurations, accuracy, Table III, stability sweep, order study.
 
 References are independent of the code under test: the seed's tables typed in below, the 50-digit
-arc of ccik.exact_arc, hand-computed group means, and known offsets in synthetic measurements.
+arc of ccik.truth.exact_arc, hand-computed group means, and known offsets in synthetic measurements.
 """
 
 import dataclasses
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import ccik
-from ccik import exact_arc
-from ccik import exact_arc as ref
+from ccik.truth import exact_arc
+from ccik.truth import exact_arc as ref
 from ccik.cli import main
 from ccik.cli.compare import parse_orders
 from ccik.compare import (ConfigFileError, configuration_lengths, load_configurations, load_measured,

@@ -2,7 +2,7 @@
 default order from the workspace criterion, Godage's explicit shape-matrix form, the printed
 variants of Walker–Frazelle and Jones, the cost study and the CLI flags.
 
-References are independent of the code under test: the 50-digit arc of ccik.exact_arc, mpmath
+References are independent of the code under test: the 50-digit arc of ccik.truth.exact_arc, mpmath
 Taylor coefficients, the leading-order expansion of the n-disk arc length, hand-built timings.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import ccik
-from ccik import exact_arc
+from ccik.truth import exact_arc
 from ccik.cli import main
 from ccik.compare import configuration_lengths, load_configurations, run_comparison
 from ccik.compare.cost import CostStudy, ModelCost, random_configurations

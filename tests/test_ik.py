@@ -274,7 +274,7 @@ def test_restarts_deterministic(allen_octarm):
 
 
 def test_committed_problem_sets_match_generator(allen_octarm):
-    from ccik.ik.problems import SETS, generate, to_json
+    from ccik.bench.ik_sets import SETS, generate, to_json
 
     for name in ("octarm_position", "tdcr2_pose", "octarm_unreachable", "crvis_2seg_inext"):
         data = json.loads((ROOT / "problems" / "ik" / f"{name}.json").read_text())

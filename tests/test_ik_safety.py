@@ -12,7 +12,7 @@ from scipy.optimize import minimize
 import ccik
 from ccik.cli import main as cli_main
 from ccik.ik import PointingTarget, PoseTarget, nearest_rotation, solve_ik
-from ccik.ik.problems import generate
+from ccik.bench.ik_sets import generate
 from ccik.ik.residual import angle_between, log_so3
 
 MODELS = ("allen", "godage", "jones", "walker_frazelle")

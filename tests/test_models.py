@@ -1,4 +1,4 @@
-"""The four forward models against independent references (ccik.exact_arc) and each other."""
+"""The four forward models against independent references (ccik.truth.exact_arc) and each other."""
 
 import math
 import re
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ccik
-from ccik import exact_arc as ref
+from ccik.truth import exact_arc as ref
 from conftest import arc_lengths, random_lengths
 
 MODELS = ccik.MODEL_NAMES

@@ -19,7 +19,7 @@ from ccik import AffineActuator, PolynomialActuator, Section
 from ccik.calibrate import calibrate, layout_for, synthetic_measurements
 from ccik.calibrate.measurement_model import MeasurementFunctions
 from ccik.control import ResolvedRateController
-from ccik.exact_arc import arc_parameters, arc_transform
+from ccik.truth.exact_arc import arc_parameters, arc_transform
 from test_calibrate import mp_column
 
 PSI = 6894.757293168361

@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 
-from ..baselines.numpy_allen import fk as np_fk, rotation_error, solve_ik_scipy
+from ..truth.numpy_allen import fk as np_fk, rotation_error, solve_ik_scipy
 from ..ik import solve_ik
-from ..ik.problems import SETS, generate
+from .ik_sets import SETS, generate
 from ..model import make_model
 from ..robot_file import load_robot
 from . import machine_info, print_machine, summary

@@ -60,12 +60,8 @@ def run(args) -> int:
     robot = load_robot(args.robot)
     data = load_measurements(args.measured)
     if args.out:
-        # before the fit; nothing is written if it raises (".ccik-calibrate": the names-only stamp
-        # of earlier versions: the files it lists, and it, count as ccik's)
-        legacy = Path(args.out) / LEGACY_STAMP
-        names = [ln.strip() for ln in legacy.read_text().splitlines()[1:]] if legacy.is_file() else []
-        folder = OutputFolder(args.out, "ccik calibrate", force=args.force,
-                              legacy=tuple(n for n in names if n) + ((LEGACY_STAMP,) if legacy.is_file() else ()))
+        # before the fit; nothing is written if it raises
+        folder = OutputFolder(args.out, "ccik calibrate", force=args.force)
     base_pose = args.base_frame
     if args.base_pose is not None:
         import numpy as np
@@ -108,9 +104,6 @@ def run(args) -> int:
               + (f"; kept the earlier good fit {kept}" if kept else ""), file=sys.stderr)
         return 1
     return 0
-
-
-LEGACY_STAMP = ".ccik-calibrate"
 
 
 def _length_option(robot, name: str, value: float | None) -> float | None:

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 from .batch_ik import non_negative_int
 from ..outputs import OutputFolder, atomic_write_text
 from .common import add_robot_model_args, dask_client, dump_json, robot_and_model
 from .view import add_view_args
 
-LEGACY_MARKER = ".ccik-workspace"
 FILES = ("workspace.json", "workspace.png")
 
 
@@ -60,10 +58,8 @@ def run(args) -> int:
     if args.out is not None:
         from ..compare import require
 
-        # (".ccik-workspace": the marker of earlier versions, which wrote only FILES)
         require("matplotlib", "the figure of --out", "ccik workspace")  # before the run, not after
-        folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES,
-                              legacy=FILES + (LEGACY_MARKER,) if (Path(args.out) / LEGACY_MARKER).is_file() else ())
+        folder = OutputFolder(args.out, "ccik workspace", force=args.force, names=FILES)
     robot, model = robot_and_model(args)
     if args.resolution is not None:
         check_resolution(robot, args.resolution, name="--resolution")

@@ -5,7 +5,7 @@
     result = run_comparison(robot, configs, measured="tips.csv", quick=True)
 
 `run_comparison` returns a ComparisonResult: accuracy against the exact arc (a 50-digit
-reference, ccik.exact_arc) and between models, Table III against measured tips when given, the
+reference, ccik.truth.exact_arc) and between models, Table III against measured tips when given, the
 near-straight stability sweep, the compiled FK's cost on random configurations, Godage's accuracy
 and cost against its order (on the configurations and the workspace corners), the seed's printed
 variants (Walker–Frazelle's span, Jones's n-disk arc length), the sensitivity of Table III to the

@@ -41,8 +41,8 @@ def tip_positions(model: Model, lengths: np.ndarray) -> np.ndarray:
 
 
 def exact_tip_positions(robot: Robot, lengths: np.ndarray) -> np.ndarray:
-    """(m, 3) tip positions [m] of the exact arc (ccik.exact_arc, 50 digits, independent code)."""
-    from .. import exact_arc
+    """(m, 3) tip positions [m] of the exact arc (ccik.truth.exact_arc, 50 digits, independent code)."""
+    from ..truth import exact_arc
 
     return np.array([exact_arc.to_numpy(exact_arc.tip_pose(q, robot.geometry))[:3, 3] for q in lengths])
 

@@ -133,7 +133,7 @@ def _cm(x: float) -> str:
 
 def backbones(result, robot: Robot, path: Path, points_per_section: int = 24) -> Path:
     """Each configuration's backbone in 3D, the four models over the exact arc."""
-    from .. import exact_arc
+    from ..truth import exact_arc
 
     plt = _plt()
     from matplotlib.ticker import MaxNLocator

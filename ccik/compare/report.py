@@ -391,7 +391,7 @@ def markdown_report(result, figures: dict[str, str]) -> str:
           + (f"{result.configs.description}. " if result.configs.source == "<sampled>" else "") +
           f"Models: {', '.join(result.label(m) for m in result.model_options)}. "
           "Every distance is against the exact constant-curvature arc, computed independently in "
-          "mpmath at 50 digits (`ccik.exact_arc`), unless it says measured.", "",
+          "mpmath at 50 digits (`ccik.truth.exact_arc`), unless it says measured.", "",
           f"Assumed muscle layout ({layout}): the seed gives neither the geometry nor the layout; where the "
           "geometry is illustrative, the section 'The geometry is assumed' below and the sensitivity table say "
           "how much the numbers depend on it.", "",

@@ -114,10 +114,10 @@ def lateral_offset_effect(q, geometry) -> float:
     """[m] max-norm change of the exact tip when every section's own lateral offset
     ((1 − cos θ)/κ, the term that rounds away near straight) is dropped and its rotation kept:
     the tip error of a model that has lost that term entirely (50 digits)."""
-    from .. import exact_arc
+    from ..truth import exact_arc
 
     mp = exact_arc.mp
-    with exact_arc._digits():
+    with exact_arc.digits():
         R, p, p_dropped = mp.eye(3), mp.matrix([0, 0, 0]), mp.matrix([0, 0, 0])
         for i in range(len(q) // ACTUATORS_PER_SECTION):
             d, offset = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
@@ -131,7 +131,7 @@ def lateral_offset_effect(q, geometry) -> float:
 
 def sweep(robot: Robot, models: dict[str, Model], distances=DISTANCES, progress=None) -> StabilityResult:
     """Tip-position and Jacobian errors of each model against the 50-digit arc at each δ."""
-    from .. import exact_arc
+    from ..truth import exact_arc
 
     feasible, skipped = [], []
     for d in distances:
@@ -212,7 +212,7 @@ class LiteralSweep:
 def literal_sweep(robot: Robot, model, label: str, distances=RADICAND_DISTANCES) -> LiteralSweep:
     """The tip of `model` as its formula gives it (model.symbolic.fk_jacobian, no finiteness
     check) at each δ of `distances` on sweep_lengths, against the 50-digit arc."""
-    from .. import exact_arc
+    from ..truth import exact_arc
 
     out = LiteralSweep(label, [], [], [])
     for delta in distances:
@@ -221,7 +221,7 @@ def literal_sweep(robot: Robot, model, label: str, distances=RADICAND_DISTANCES)
             continue
         T, _ = model.symbolic.fk_jacobian(q, model.geometry)
         tip = np.array(T, dtype=float).reshape(4, 4)[:3, 3]
-        with exact_arc._digits():
+        with exact_arc.digits():
             ref = exact_arc.tip_pose(q, robot.geometry)
             err = (float(max(abs(exact_arc.mp.mpf(float(tip[k])) - ref[k, 3]) for k in range(3)))
                    if np.isfinite(tip).all() else math.nan)

@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python problems/ik/generate.py [--n 100]
 
-The same sets at any size come from ccik.ik.problems.generate(name, N), which is what
+The same sets at any size come from ccik.bench.ik_sets.generate(name, N), which is what
 `ccik bench ik` uses. Reachable targets are the Allen-model FK of in-limit configurations
 (stored as q_true); CRVisToolkit-protocol sets also store the six starts per target.
 """
@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ccik.ik.problems import SETS, generate, to_json
+from ccik.bench.ik_sets import SETS, generate, to_json
 
 HERE = Path(__file__).resolve().parent
 

@@ -18,7 +18,7 @@ import numpy as np
 from ..model import make_model
 from ..robot import Robot, Section
 from ..robot_file import load_robot
-from .qp import project
+from ..ik.qp import project
 
 SETS = ("octarm_position", "octarm_pose", "tdcr2_pose", "octarm_near_straight", "octarm_near_limit",
         "octarm_unreachable", "crvis_2seg_ext", "crvis_2seg_inext", "crvis_3seg_ext", "crvis_3seg_inext")

@@ -14,7 +14,7 @@ try:
     import mpmath as mp
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError(
-        "ccik.exact_arc needs mpmath (the 50-digit reference of ccik compare): pip install mpmath"
+        "ccik.truth.exact_arc needs mpmath (the 50-digit reference of ccik compare): pip install mpmath"
     ) from exc
 import numpy as np
 
@@ -22,14 +22,14 @@ DIGITS = 50
 mp.mp.dps = max(mp.mp.dps, DIGITS)  # kept for callers that build mpf values themselves
 
 
-def _digits():
+def digits():
     """Work at DIGITS, or more if the caller already raised the precision."""
     return mp.workdps(max(mp.mp.dps, DIGITS))
 
 
 def arc_parameters(l1, l2, l3, d):
     """(s, θ, β) of the exact arc through three actuators at angles 0, 2π/3, 4π/3."""
-    with _digits():
+    with digits():
         l1, l2, l3, d = (mp.mpf(x) for x in (l1, l2, l3, d))
         s = (l1 + l2 + l3) / 3
         # θ·cos β and θ·sin β from l_k = s − θ d cos(ψ_k − β), by projection on cos ψ_k, sin ψ_k,
@@ -44,7 +44,7 @@ def arc_parameters(l1, l2, l3, d):
 
 def arc_transform(s, theta, beta):
     """(R, p) of the exact arc: rotation θ about (−sin β, cos β, 0)."""
-    with _digits():
+    with digits():
         if theta == 0:
             return mp.eye(3), mp.matrix([0, 0, s])
         axis = [-mp.sin(beta), mp.cos(beta), mp.mpf(0)]
@@ -58,7 +58,7 @@ def arc_transform(s, theta, beta):
 
 def tip_pose(q, geometry):
     """Exact tip pose (mp 4×4) of a chain; geometry = (L0, d, ψ0, n_disks) per section."""
-    with _digits():
+    with digits():
         q = [x if isinstance(x, mp.mpf) else mp.mpf(float(x)) for x in q]
         R, p = mp.eye(3), mp.matrix([0, 0, 0])
         for i in range(len(q) // 3):
@@ -77,7 +77,7 @@ def tip_pose(q, geometry):
 
 def backbone(q, geometry, points_per_section: int = 20) -> np.ndarray:
     """(1 + n_sections·points_per_section, 3) float points [m] of the exact backbone, base first."""
-    with _digits():
+    with digits():
         q = [mp.mpf(float(x)) for x in q]
         R, p = mp.eye(3), mp.matrix([0, 0, 0])
         points = [[0.0, 0.0, 0.0]]
@@ -99,7 +99,7 @@ def jacobian(q, geometry, h=None):
 
     Rows 0–2 ∂p/∂q, rows 3–5 ω with Ṙ = [ω]×R, base frame.
     """
-    with _digits():
+    with digits():
         h = mp.mpf("1e-20") if h is None else mp.mpf(h)
         q = [mp.mpf(float(x)) for x in q]
         T0 = tip_pose(q, geometry)
@@ -124,7 +124,7 @@ def to_numpy(M) -> np.ndarray:
 
 def relative_error(value: np.ndarray, reference_mp) -> float:
     """max |value − ref| / max |ref|, with the difference taken in high precision."""
-    with _digits():
+    with digits():
         ref = reference_mp
         rows, cols = ref.rows, ref.cols
         err = max(abs(mp.mpf(float(value[a, b])) - ref[a, b]) for a in range(rows) for b in range(cols))
