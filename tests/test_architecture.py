@@ -59,8 +59,6 @@ KNOWN_PENDING = {
     ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
     ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
     # functions over 100 lines, to split at their seams
-    ("long", "ccik/bench/qp.py:main"),
-    ("long", "ccik/compare/__init__.py:run_comparison"),
     ("long", "ccik/calibrate/fit.py:_calibrate"),
     ("long", "ccik/cli/track.py:run"),
     ("long", "ccik/codegen/generate.py:generate"),
@@ -71,6 +69,10 @@ KNOWN_PENDING = {
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
+    # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
+    ("csrc_path", "ccik/control/native.py"),
+    ("csrc_path", "ccik/ik/compiled.py"),
+    ("csrc_path", "ccik/codegen/generate.py"),
     # the SO(3) log written again (the one home is ccik/so3.py)
     ("so3_log", "ccik/control/reference.py"),
 }
@@ -265,6 +267,16 @@ def test_the_so3_log_has_one_home():
     found = {_rel(p) for p, _ in _modules().values() if _defines_so3_log(p)}
     assert "ccik/so3.py" in found  # the detector sees the real one
     assert not _pending("so3_log", found - {"ccik/so3.py"}), "use ccik.so3.log / log_angle"
+
+
+# A path built to the csrc folder: a string "csrc" next to a Path of the package.
+CSRC_PATH = re.compile(r"""/\s*["']csrc["']""")
+
+
+def test_the_csrc_path_has_one_home():
+    found = {_rel(p) for p, _ in _modules().values() if CSRC_PATH.search(_source(p))}
+    assert "ccik/compiled.py" in found  # the detector sees the real one
+    assert not _pending("csrc_path", found - {"ccik/compiled.py"}), "use ccik.compiled.CSRC"
 
 
 def test_test_files_are_named_by_subject():

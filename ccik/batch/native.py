@@ -9,8 +9,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 
-from ..compiled import load_c_library
-from ..ik.compiled import CSRC
+from ..compiled import CSRC, load_c_library
 
 vp = ctypes.c_void_p
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-CSRC = Path(__file__).resolve().parents[1] / "csrc"
+from ..compiled import CSRC
 
 BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -254,6 +254,58 @@ def _stats(t) -> dict:
             "n": int(t.size)}
 
 
+def reference_solvers(probs, n: int, me: int, figures: dict) -> dict:
+    """daqp (direct) and qpsolvers' daqp and osqp on `probs`, timed [ns per call] into figures["python"];
+    their solutions by name."""
+    try:
+        import daqp
+    except ImportError:
+        daqp = None
+    try:
+        import qpsolvers
+    except ImportError:
+        qpsolvers = None
+    x_ref = {}
+    if daqp is not None:
+        t, tin, xs = [], [], []
+        for H, g, lb, ub, A, b in probs:
+            Am = np.ascontiguousarray(A)
+            bu = np.concatenate([ub, b])
+            bl = np.concatenate([lb, b])
+            sense = np.array([0] * n + [5] * me, np.int32)
+            t0 = time.perf_counter_ns()
+            x, _, flag, info = daqp.solve(H, g, Am, bu, bl, sense)
+            t.append(time.perf_counter_ns() - t0)
+            tin.append(1e9 * (info["solve_time"] + info["setup_time"]))
+            xs.append(np.asarray(x))
+        x_ref["daqp"] = np.array(xs)
+        figures["python"].update({"daqp.solve": _stats(t), "daqp internal setup+solve": _stats(tin)})
+        print(f"  daqp.solve (direct API)   : {stats_ns(t)}")
+        print(f"    daqp internal setup+solve: {stats_ns(tin)}")
+    if qpsolvers is not None:
+        for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True))):
+            if solver not in qpsolvers.available_solvers:
+                continue
+            t, xs = [], []
+            for H, g, lb, ub, A, b in probs:
+                if solver == "osqp":  # OSQP takes sparse matrices (dense ones are converted with a warning)
+                    import scipy.sparse as sp
+
+                    H, A = sp.csc_matrix(H), sp.csc_matrix(A)
+                with warnings.catch_warnings():
+                    # osqp >= 1.0 announces a future default of its raise_error flag on every
+                    # solve qpsolvers makes; the answer is checked below either way
+                    warnings.filterwarnings("ignore", category=PendingDeprecationWarning, module="osqp")
+                    t0 = time.perf_counter_ns()
+                    x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
+                    t.append(time.perf_counter_ns() - t0)
+                xs.append(x)
+            x_ref[f"qpsolvers/{solver}"] = np.array(xs)
+            figures["python"][f"qpsolvers {solver}"] = _stats(t)
+            print(f"  qpsolvers {solver:<16}: {stats_ns(t)}" + (f"  {kw}" if kw else ""))
+    return x_ref
+
+
 def main(argv=None, figures: dict | None = None):
     """The benchmark (prints its report); the exit code. figures: a dict that receives every number."""
     figures = {} if figures is None else figures
@@ -334,53 +386,7 @@ def main(argv=None, figures: dict | None = None):
         print(f"  ccik_qp via ctypes        : {stats_ns(t_ct)}")
         print(f"  ccik_qp via ctypes, warm  : {stats_ns(t_cw)}  (controller sequence)")
 
-        # ---- reference solvers
-        try:
-            import daqp
-        except ImportError:
-            daqp = None
-        try:
-            import qpsolvers
-        except ImportError:
-            qpsolvers = None
-        x_ref = {}
-        if daqp is not None:
-            t, tin, xs = [], [], []
-            for H, g, lb, ub, A, b in probs[:npy]:
-                Am = np.ascontiguousarray(A)
-                bu = np.concatenate([ub, b])
-                bl = np.concatenate([lb, b])
-                sense = np.array([0] * n + [5] * me, np.int32)
-                t0 = time.perf_counter_ns()
-                x, _, flag, info = daqp.solve(H, g, Am, bu, bl, sense)
-                t.append(time.perf_counter_ns() - t0)
-                tin.append(1e9 * (info["solve_time"] + info["setup_time"]))
-                xs.append(np.asarray(x))
-            x_ref["daqp"] = np.array(xs)
-            figures["python"].update({"daqp.solve": _stats(t), "daqp internal setup+solve": _stats(tin)})
-            print(f"  daqp.solve (direct API)   : {stats_ns(t)}")
-            print(f"    daqp internal setup+solve: {stats_ns(tin)}")
-        if qpsolvers is not None:
-            for solver, kw in (("daqp", {}), ("osqp", dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True))):
-                if solver not in qpsolvers.available_solvers:
-                    continue
-                t, xs = [], []
-                for H, g, lb, ub, A, b in probs[:npy]:
-                    if solver == "osqp":  # OSQP takes sparse matrices (dense ones are converted with a warning)
-                        import scipy.sparse as sp
-
-                        H, A = sp.csc_matrix(H), sp.csc_matrix(A)
-                    with warnings.catch_warnings():
-                        # osqp >= 1.0 announces a future default of its raise_error flag on every
-                        # solve qpsolvers makes; the answer is checked below either way
-                        warnings.filterwarnings("ignore", category=PendingDeprecationWarning, module="osqp")
-                        t0 = time.perf_counter_ns()
-                        x = qpsolvers.solve_qp(H, g, None, None, A, b, lb, ub, solver=solver, **kw)
-                        t.append(time.perf_counter_ns() - t0)
-                    xs.append(x)
-                x_ref[f"qpsolvers/{solver}"] = np.array(xs)
-                figures["python"][f"qpsolvers {solver}"] = _stats(t)
-                print(f"  qpsolvers {solver:<16}: {stats_ns(t)}" + (f"  {kw}" if kw else ""))
+        x_ref = reference_solvers(probs[:npy], n, me, figures)
         print("\n== agreement with the C solver (max |x_ccik - x_other| over the problems)")
         for k, v in x_ref.items():
             figures["agreement"][k] = float(np.abs(v - x_c[:npy]).max())

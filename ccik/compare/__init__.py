@@ -338,31 +338,14 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         model_options={name: dict(m.options) for name, m in compared.items()}, accuracy=accuracy,
         robot_object=robot,
     )
-    tips = configs.measured()
-    if measured is not None:
-        extra = measured if isinstance(measured, dict) else load_measured(measured, configs.names)
-        tips.update({str(k): np.asarray(v, dtype=float).reshape(3) for k, v in extra.items()})
+    tips = _measured_tips(configs, measured)
     if tips:
         result.measured = compare_measured(accuracy, configs, tips,
                                            robot_length=sum(sec.rest_length for sec in robot.sections))
         for warning in result.measured.warnings:
             say(warning)
     if stability:
-        say("stability: sweep towards straight against the 50-digit reference")
-        # Jones and Allen each in both evaluations: as printed and rewritten (ccik.compare.forms)
-        swept = {}
-        for name, model in compared.items():
-            if name == "allen":
-                swept[ALLEN_PRINTED] = FormModel(robot, ALLEN_PRINTED)
-            swept[name] = model
-            if name == "jones":
-                swept[JONES_REWRITTEN] = FormModel(robot, JONES_REWRITTEN, arc_length=jones_arc_length)
-                swept[JONES_PRINTED] = make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length)
-        result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
-        if "jones" in compared:
-            say("stability: Jones's printed radicand evaluated literally at many distances")
-            result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
-                                            RADICAND_DISTANCES)
+        _stability(result, robot, compared, jones_arc_length, distances, quick, say)
     Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
         result.machine = machine_info()
@@ -404,6 +387,36 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
                                        dict(zip(PAPER_COLUMNS, PAPER_TABLE3_CM["allen"])), result.columns)
     result.runtime_s = time.perf_counter() - t_start
     return result
+
+
+def _measured_tips(configs: ConfigurationSet, measured) -> dict[str, np.ndarray]:
+    """Measured tip positions [m] by configuration name: the configuration file's, and those of
+    `measured` (a dict or a file) over them."""
+    tips = configs.measured()
+    if measured is not None:
+        extra = measured if isinstance(measured, dict) else load_measured(measured, configs.names)
+        tips.update({str(k): np.asarray(v, dtype=float).reshape(3) for k, v in extra.items()})
+    return tips
+
+
+def _stability(result, robot: Robot, compared: dict, jones_arc_length, distances, quick: bool, say) -> None:
+    """The stability sweep towards straight (Jones and Allen each as printed and rewritten) and
+    Jones's printed radicand evaluated literally, into `result`."""
+    say("stability: sweep towards straight against the 50-digit reference")
+    # Jones and Allen each in both evaluations: as printed and rewritten (ccik.compare.forms)
+    swept = {}
+    for name, model in compared.items():
+        if name == "allen":
+            swept[ALLEN_PRINTED] = FormModel(robot, ALLEN_PRINTED)
+        swept[name] = model
+        if name == "jones":
+            swept[JONES_REWRITTEN] = FormModel(robot, JONES_REWRITTEN, arc_length=jones_arc_length)
+            swept[JONES_PRINTED] = make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length)
+    result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
+    if "jones" in compared:
+        say("stability: Jones's printed radicand evaluated literally at many distances")
+        result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
+                                        RADICAND_DISTANCES)
 
 
 def _model_names(models) -> tuple[str, ...]:
