@@ -392,7 +392,7 @@ def _robot_flag(r: DemoResult) -> str:
     """--robot as the demo was given it, quoted for a shell: a bundled name as it is, a path made
     absolute (the command then works from any folder, the report's included); else the name."""
     arg = r.robot_arg if r.robot_arg is not None else r.robot
-    if Path(arg).suffix or Path(arg).exists():  # a path, as load_robot reads it (ccik.problems.resolve)
+    if Path(arg).suffix or Path(arg).exists():  # a path, as load_robot reads it (ccik.bundled.resolve)
         arg = os.path.abspath(arg)
     return f"--robot {shlex.quote(arg)}"
 

@@ -17,7 +17,7 @@ else:  # pragma: no cover
 
 from .actuators import MAX_COEFFICIENTS, AffineActuator, PolynomialActuator
 from .errors import RobotFileError
-from .problems import PROBLEMS_DIR, bundled_names, resolve
+from .bundled import PROBLEMS_DIR, bundled_names, resolve
 from .robot import Robot, Section
 from .units import ANGLE_UNITS, LENGTH_UNITS, PRESSURE_UNITS, si_factor
 

@@ -24,7 +24,7 @@ TESTS = ROOT / "tests"
 # component under ccik ("ccik" itself is the package's __init__, the public facade).
 LAYERS = (
     {"errors", "units", "inputs", "machine", "so3"},          # plain helpers
-    {"actuators", "outputs", "problems"},                      # actuator maps, files written, bundled data
+    {"actuators", "outputs", "bundled"},                       # actuator maps, files written, bundled data
     {"robot", "robot_file"},                                   # the robot description
     {"models"},                                                # the symbolic kinematic models
     {"compiled", "model", "rod_model", "truth", "ccik"},  # models as callables; ground truth
@@ -86,7 +86,7 @@ def _modules() -> dict[str, tuple[Path, bool]]:
     """Dotted module name -> (file, is a package's __init__)."""
     out = {}
     for path in sorted(PACKAGE.rglob("*.py")):
-        if "_problems" in path.parts:
+        if path.relative_to(PACKAGE).parts[:2] == ("bundled", "data"):  # the bundled problem files
             continue
         parts = list(path.relative_to(ROOT).with_suffix("").parts)
         is_pkg = parts[-1] == "__init__"

@@ -278,7 +278,7 @@ def test_csv_round_trip_in_declared_units(tmp_path):
 
 
 def test_committed_octarm_dataset_calibrates():
-    from ccik.problems import PROBLEMS_DIR
+    from ccik.bundled import PROBLEMS_DIR
 
     data = ccik.load_measurements(PROBLEMS_DIR / "calibration" / "octarm_synthetic.csv")
     result = calibrate(OCTARM, data)

@@ -42,9 +42,9 @@ def wheel(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_wheel_has_every_runtime_file(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    missing = [p for p in tracked("ccik") if p != "ccik/_problems" and p.split("/")[-1] != ".gitignore"
+    missing = [p for p in tracked("ccik") if p != "ccik/bundled/data" and p.split("/")[-1] != ".gitignore"
                and p not in names]
-    missing += [p for p in tracked("problems") if "ccik/_" + p not in names]
+    missing += [p for p in tracked("problems") if "ccik/bundled/data/" + p.removeprefix("problems/") not in names]
     assert not missing, f"not in the wheel: {missing}"
 
 

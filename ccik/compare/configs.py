@@ -21,7 +21,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from ..problems import PROBLEMS_DIR
+from ..bundled import PROBLEMS_DIR
 from ..units import LENGTH_UNITS, PRESSURE_UNITS
 
 PAPER_CONFIGS = PROBLEMS_DIR / "octarm_paper.toml"

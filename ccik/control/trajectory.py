@@ -41,7 +41,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from ..problems import PROBLEMS_DIR, bundled_names, resolve
+from ..bundled import PROBLEMS_DIR, bundled_names, resolve
 from ..units import known_units, si_factor
 from .reference import Reference, hat, so3_exp
 from .waypoints import WaypointPath, check_waypoints

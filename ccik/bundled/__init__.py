@@ -1,12 +1,13 @@
-"""The bundled problem files (problems/ in the repository): robots, the paper's configurations,
-IK sets and trajectories, and how a name or a path is resolved to one of them."""
+"""The bundled data: the problem files of problems/ in the repository (robots, the paper's
+configurations, IK sets, trajectories, calibration data) in `data`, and how a name or a path is
+resolved to one of them."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-# In the repository ccik/_problems is a link to problems/; in an installed wheel it is a copy.
-PROBLEMS_DIR = (Path(__file__).parent / "_problems").resolve()
+# In the repository ccik/bundled/data is a link to problems/; in an installed wheel it is a copy.
+PROBLEMS_DIR = (Path(__file__).parent / "data").resolve()
 
 
 def bundled_names(folder: Path) -> list[str]:
