@@ -135,7 +135,7 @@ def feasible_samples(robot, n: int, rng) -> np.ndarray:
 
 def _compare_sampled(robot, out, result, progress):
     """The four models against the 50-digit exact arc on sampled configurations (any robot)."""
-    from . import exact_arc as reference
+    from .truth import exact_arc as reference
     from .compare import require
     from .compare.stability import QUICK_DISTANCES, sweep
 
@@ -179,7 +179,7 @@ def _compare_sampled(robot, out, result, progress):
 
 
 def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 24):
-    from . import exact_arc as reference
+    from .truth import exact_arc as reference
     from .compare import require
 
     require("matplotlib", "the figures")
@@ -428,7 +428,7 @@ def _robot_flag(r: DemoResult) -> str:
     """--robot as the demo was given it, quoted for a shell: a bundled name as it is, a path made
     absolute (the command then works from any folder, the report's included); else the name."""
     arg = r.robot_arg if r.robot_arg is not None else r.robot
-    if Path(arg).suffix or Path(arg).exists():  # a path, as load_robot reads it (ccik.problems.resolve)
+    if Path(arg).suffix or Path(arg).exists():  # a path, as load_robot reads it (ccik.bundled.resolve)
         arg = os.path.abspath(arg)
     return f"--robot {shlex.quote(arg)}"
 

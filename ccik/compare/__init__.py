@@ -5,7 +5,7 @@
     result = run_comparison(robot, configs, measured="tips.csv", quick=True)
 
 `run_comparison` returns a ComparisonResult: accuracy against the exact arc (a 50-digit
-reference, ccik.exact_arc) and between models, Table III against measured tips when given, the
+reference, ccik.truth.exact_arc) and between models, Table III against measured tips when given, the
 near-straight stability sweep, the compiled FK's cost on random configurations, Godage's accuracy
 and cost against its order (on the configurations and the workspace corners), the seed's printed
 variants (Walker–Frazelle's span, Jones's n-disk arc length), the sensitivity of Table III to the
@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..machine import machine_info
 from ..model import make_model
 from ..models.godage import DEFAULT_ORDER as GODAGE_DEFAULT_ORDER
 from ..robot import Robot
@@ -34,8 +35,11 @@ from ..robot_file import load_robot
 from .accuracy import AccuracyResult, MeasuredResult, compare_accuracy, compare_measured, table3, table3_columns
 from .configs import (PAPER_CONFIGS, Configuration, ConfigurationSet, ConfigFileError, Group, load_configurations,
                       load_measured)
+from .differences import PAPER_COLUMNS, PAPER_TABLE3_CM
+# (by another name: ccik.compare.differences stays the module)
+from .differences import differences as difference_statements
 from .cost import CostStudy, ModelCost, cost_study, random_configurations
-from .forms import ALLEN_PRINTED, JONES_REWRITTEN, FormModel
+from .forms import ALLEN_PRINTED, GODAGE_SHAPE_MATRIX, JONES_REWRITTEN, FormModel
 from .orders import DEFAULT_ORDERS, QUICK_ORDERS, THRESHOLDS, OrderGeometryStudy, OrderStudy, order_geometry_study, order_study
 from .sensitivity import SensitivityStudy, sensitivity_study
 from .stability import (DISTANCES, QUICK_DISTANCES, RADICAND_DISTANCES, LiteralSweep, StabilityResult, literal_sweep,
@@ -46,7 +50,6 @@ from .variants import JONES_DISK_COUNTS, JonesArcLengths, WalkerFrazelleSpans, j
 MODELS = ("jones", "godage", "allen", "walker_frazelle")
 DISPLAY = {"jones": "Jones", "godage": "Godage", "allen": "Allen", "walker_frazelle": "Walker-Frazelle"}
 JONES_PRINTED = "jones (printed radicand)"  # the stability sweep's extra variant
-GODAGE_SHAPE_MATRIX = "godage (shape matrix)"  # the cost table's extra variant
 ORDER_GEOMETRY_COLUMN = "CFG 5-11"  # the seed's bending column, where its Godage is far off
 ORDER_GEOMETRY_MAX = 10  # orders above this are far below any centimetre error: not rescanned per geometry
 N_RANDOM = 1000  # random in-limit configurations for the cost and Walker–Frazelle studies
@@ -211,13 +214,13 @@ class ComparisonResult:
             from .gravity import to_dict as gravity_dict
 
             d["gravity_hypothesis"] = gravity_dict(self.gravity)
-        from .differences import differences
-
-        d["differences"] = [vars(s) for s in differences(self)]
+        d["differences"] = [vars(s) for s in difference_statements(self)]
         return d
 
 
-def _resolve(robot, configs) -> tuple[Robot, ConfigurationSet]:
+def resolve_inputs(robot, configs) -> tuple[Robot, ConfigurationSet]:
+    """The robot and the configuration set of a comparison, from objects, bundled names or paths
+    (None: the paper's set and its robot); ValueError naming the argument otherwise."""
     default = configs is None
     if configs is None or isinstance(configs, (str, Path)):
         configs = load_configurations(PAPER_CONFIGS if configs is None else configs)
@@ -318,7 +321,7 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         raise ValueError(f"n_random must be an integer ≥ {10 if quick else 1000}, got {n_random!r}")
     t_start = time.perf_counter()
     say = progress or (lambda _msg: None)
-    robot, configs = _resolve(robot, configs)
+    robot, configs = resolve_inputs(robot, configs)
     if jones_arc_length in ("sin", "arcsin") and "jones" in names and not any(s.n_disks for s in robot.sections):
         raise ValueError(f"--jones-arc {jones_arc_length} (jones_arc_length): robot '{robot.name}' has no spacer "
                          "disks (n_disks = 0 in every section), so the n-disk arc length does not apply and Jones "
@@ -335,35 +338,16 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
         model_options={name: dict(m.options) for name, m in compared.items()}, accuracy=accuracy,
         robot_object=robot,
     )
-    tips = configs.measured()
-    if measured is not None:
-        extra = measured if isinstance(measured, dict) else load_measured(measured, configs.names)
-        tips.update({str(k): np.asarray(v, dtype=float).reshape(3) for k, v in extra.items()})
+    tips = _measured_tips(configs, measured)
     if tips:
         result.measured = compare_measured(accuracy, configs, tips,
                                            robot_length=sum(sec.rest_length for sec in robot.sections))
         for warning in result.measured.warnings:
             say(warning)
     if stability:
-        say("stability: sweep towards straight against the 50-digit reference")
-        # Jones and Allen each in both evaluations: as printed and rewritten (ccik.compare.forms)
-        swept = {}
-        for name, model in compared.items():
-            if name == "allen":
-                swept[ALLEN_PRINTED] = FormModel(robot, ALLEN_PRINTED)
-            swept[name] = model
-            if name == "jones":
-                swept[JONES_REWRITTEN] = FormModel(robot, JONES_REWRITTEN, arc_length=jones_arc_length)
-                swept[JONES_PRINTED] = make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length)
-        result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
-        if "jones" in compared:
-            say("stability: Jones's printed radicand evaluated literally at many distances")
-            result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
-                                            RADICAND_DISTANCES)
+        _stability(result, robot, compared, jones_arc_length, distances, quick, say)
     Q_random = random_configurations(robot, n_random) if (cost or variants) else None
     if cost:
-        from ..bench import machine_info
-
         result.machine = machine_info()
         timed = dict(compared)
         if "godage" in compared:
@@ -396,7 +380,6 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
     if gravity is None:
         gravity = not quick and robot.n_sections == 3 and any(g.control for g in configs.groups)
     if gravity:
-        from .differences import PAPER_COLUMNS, PAPER_TABLE3_CM
         from .gravity import gravity_study
 
         say("gravity hypothesis: the rod model ('cosserat') sagging the unactuated arm by 3.3-3.6 cm")
@@ -404,6 +387,36 @@ def run_comparison(robot: Robot | str | None = None, configs: ConfigurationSet |
                                        dict(zip(PAPER_COLUMNS, PAPER_TABLE3_CM["allen"])), result.columns)
     result.runtime_s = time.perf_counter() - t_start
     return result
+
+
+def _measured_tips(configs: ConfigurationSet, measured) -> dict[str, np.ndarray]:
+    """Measured tip positions [m] by configuration name: the configuration file's, and those of
+    `measured` (a dict or a file) over them."""
+    tips = configs.measured()
+    if measured is not None:
+        extra = measured if isinstance(measured, dict) else load_measured(measured, configs.names)
+        tips.update({str(k): np.asarray(v, dtype=float).reshape(3) for k, v in extra.items()})
+    return tips
+
+
+def _stability(result, robot: Robot, compared: dict, jones_arc_length, distances, quick: bool, say) -> None:
+    """The stability sweep towards straight (Jones and Allen each as printed and rewritten) and
+    Jones's printed radicand evaluated literally, into `result`."""
+    say("stability: sweep towards straight against the 50-digit reference")
+    # Jones and Allen each in both evaluations: as printed and rewritten (ccik.compare.forms)
+    swept = {}
+    for name, model in compared.items():
+        if name == "allen":
+            swept[ALLEN_PRINTED] = FormModel(robot, ALLEN_PRINTED)
+        swept[name] = model
+        if name == "jones":
+            swept[JONES_REWRITTEN] = FormModel(robot, JONES_REWRITTEN, arc_length=jones_arc_length)
+            swept[JONES_PRINTED] = make_model(robot, "jones", radicand="expanded", arc_length=jones_arc_length)
+    result.stability = sweep(robot, swept, distances or (QUICK_DISTANCES if quick else DISTANCES), progress=say)
+    if "jones" in compared:
+        say("stability: Jones's printed radicand evaluated literally at many distances")
+        result.radicand = literal_sweep(robot, swept[JONES_PRINTED], JONES_PRINTED,
+                                        RADICAND_DISTANCES)
 
 
 def _model_names(models) -> tuple[str, ...]:
