@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ccik.ik.problems import generate
+from ccik.bench.ik_sets import generate
 from ccik.ik.qp import project
 from ccik.model import make_model
 from ccik.robot_file import load_robot

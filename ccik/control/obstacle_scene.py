@@ -41,7 +41,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from ..problems import PROBLEMS_DIR, resolve
+from ..bundled import PROBLEMS_DIR, resolve
 from ..units import known_units, si_factor
 
 OBSTACLES_DIR = PROBLEMS_DIR / "obstacles"
