@@ -6,6 +6,7 @@ All quantities are SI: metres, radians, pascals, seconds. See README.md and docs
 from .actuators import AffineActuator, PolynomialActuator
 from .errors import CcikError, RobotFileError, SingularConfigurationError
 from .model import MODEL_NAMES, Model, make_model
+from . import rod_model as _rod_model  # registers "cosserat" with make_model
 from .robot import Robot, Section
 from .robot_file import bundled_robots, load_robot
 

@@ -34,6 +34,18 @@ SUM_TOL = 1e-9  # [m]: how far l1 + l2 + l3 of an inextensible section may be fr
 LIMIT_TOL = 1e-7  # [m]: how far a length may be outside its limits (rounding: a clamped solver's q, float32 input)
 
 
+# name -> factory(robot, **options) for models that are not a chain of ccik.models arcs. They
+# register themselves (register_model), so that this module imports none of them.
+_FACTORIES: dict = {}
+
+
+def register_model(name: str, factory) -> None:
+    """Make `make_model(robot, name, **options)` call `factory(robot, **options)`."""
+    if name in MODELS:
+        raise ValueError(f"model name {name!r} is one of the constant-curvature models")
+    _FACTORIES[name] = factory
+
+
 def make_model(robot: Robot, name: str, **options) -> "Model":
     """Forward model `name` ("jones", "godage", "allen", "walker_frazelle") of `robot`.
 
@@ -45,12 +57,12 @@ def make_model(robot: Robot, name: str, **options) -> "Model":
     bending_stiffness [N·m²], linear_weight [N/m of rest length], torsional_stiffness [N·m²],
     gravity_direction, tip_force [N] (base frame), nodes.
     """
-    if name == ROD_MODEL:  # the static rod: mechanics in its parameter vector (ccik/rod_model.py)
-        from .rod_model import make_cosserat_model
-
+    if name in _FACTORIES:  # a model outside the chain of arcs (the rod: ccik/rod_model.py)
         if not isinstance(robot, Robot):
             raise ValueError(f"robot must be a ccik.Robot, got {type(robot).__name__}")
-        return make_cosserat_model(robot, **options)
+        return _FACTORIES[name](robot, **options)
+    if name == ROD_MODEL:  # its module registers it on import (ccik/__init__.py imports it)
+        raise RuntimeError("the rod model is not registered: import ccik.rod_model")
     kind = model_kind(robot, name, options)
     module = MODELS[name]
     if hasattr(module, "check_robot"):  # a per-robot accuracy check (Godage's series), once here

@@ -13,7 +13,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .model import Model
+from .model import ROD_MODEL, Model, register_model
 from .models import cosserat
 from .models.chain import Kind, SymbolicKinematics
 from .models.cosserat import RodSolveError
@@ -231,3 +231,6 @@ def make_cosserat_model(robot: Robot, bending_stiffness=None, linear_weight=None
     mech = cosserat.mechanics(robot, bending_stiffness, linear_weight, gravity_direction, tip_force,
                               torsional_stiffness)
     return CosseratModel(robot, nodes, mech, compiled=compiled)
+
+
+register_model(ROD_MODEL, make_cosserat_model)

@@ -39,7 +39,6 @@ LAYERS = (
 # (rule, subject) pairs that still break a rule, in files owned by work in progress elsewhere.
 KNOWN_PENDING = {
     # circles
-    ("circle", "ccik.model <-> ccik.rod_model"),        # the rod model registers itself in make_model
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
     # upward imports
     ("upward", "ccik.ik.fastpath -> ccik.batch.native"),  # the IK fast path loads the batch C library
@@ -49,7 +48,6 @@ KNOWN_PENDING = {
     ("private", "ccik.bench.calibrate: ccik.calibrate.fit._Problem"),  # the calibration problem object
     ("private", "ccik.bench.ik: ccik.ik.solve._solve"),          # the IK benchmark times the inner solve
     ("private", "ccik.bench.embedded: ccik.codegen.generate._example_motion"),  # the generated example's q
-    ("private", "ccik.calibrate.measurement_model: ccik.models.cosserat._inverse3"),
     # C source inside Python strings (its home is csrc/)
     ("c_source", "ccik/compiled.py"),
     ("c_source", "ccik/control/native.py"),

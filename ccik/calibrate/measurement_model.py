@@ -327,9 +327,9 @@ def _build_rod(ns, nodes, g0, acts, disks, names, inputs):
 
 
 def _inverse3_mx(A):
-    from ..models.cosserat import _inverse3
+    from ..models.cosserat import inverse3
 
-    return _inverse3(A)
+    return inverse3(A)
 
 
 def _rotation_of_vector_mx(w):

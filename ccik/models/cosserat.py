@@ -350,7 +350,7 @@ class RodFunctions:
     residual: ca.Function  # (m0, q, P) → tip moment (3,)
 
 
-def _inverse3(A):
+def inverse3(A):
     """Inverse of a 3×3 matrix by its adjugate (no pivoting branches: it generates to plain C)."""
     c0 = _cross(A[:, 1], A[:, 2])
     c1 = _cross(A[:, 2], A[:, 0])
@@ -368,7 +368,7 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
     lay = _Layout(n_sections)
     r, frames, local, _, coords = _integrate(m0, q, P, n_sections, nodes)
     Jm = ca.jacobian(r, m0)
-    Jm_inv = _inverse3(Jm)
+    Jm_inv = inverse3(Jm)
     tag = f"{n_sections}s_{nodes}"
     step = ca.Function(f"rod_step_{tag}", [m0, q, P], [m0 - Jm_inv @ r])
     # error: tip moment times arm length over the smallest EI [rad]
