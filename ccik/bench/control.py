@@ -307,6 +307,9 @@ def run(args) -> dict:
     print(f"load average (1, 5, 15 min) after: {load_after}")
     results["accuracy_vs_daqp"] = _accuracy(states, refs, exact, default, osqp)
     results["secondary"] = _secondary(model, quick)
+    if robot.name == "octarm":
+        print("\nstage driver with obstacles (tasks=[TipPosition(), Posture()], 10 spheres)")
+        results["stages"] = run_stages(args)
     return results
 
 
@@ -344,8 +347,26 @@ def run_stages(args=None) -> dict:
         states.append((q, ref))
         q = ctrl.step(q, ref).q_next
     n_rows = len(st.assembly.row_labels)
+    loaded = []  # each state's parameters, for the C call alone
+    for q, ref in states:
+        st.set_reference(ref)
+        st._load_parameters(q)
+        loaded.append((q, st._p_task.copy(), st._p_lim.copy()))
+
+    def c_alone(k):
+        q, pt, pl = loaded[k]
+        st._q[:], st._p_task[:], st._p_lim[:] = q, pt, pl
+        st._call(*st._args)
+
+    # the same stages without obstacles (what the default controller's step would run) and the
+    # default step itself, on the same states
+    free = ResolvedRateController(model, 0.01, tasks=[TipPosition(), Posture()])
+    default = ResolvedRateController(model, 0.01)
     cands = {"compiled stage driver (one C call)": lambda k: ctrl.step(*states[k]),
-             "Python reference driver": lambda k: st.step_reference(*states[k])}
+             "  its C call alone (parameters loaded)": c_alone,
+             "Python reference driver": lambda k: st.step_reference(*states[k]),
+             "stage driver, no obstacles": lambda k: free.step(*states[k]),
+             "default step (solver='ccik')": lambda k: default.step(*states[k])}
     res = interleaved(cands, len(states), 1 if quick else 3)
     base = float(np.median(res["Python reference driver"][0]))
     print(f"octarm, 10 spheres ({n_rows} obstacle rows), 2 stages, {len(states)} states of 'circle'")

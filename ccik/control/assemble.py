@@ -66,6 +66,50 @@ class ConfigurationLimit:
         raise NotImplementedError
 
 
+class PointChain(Chain):
+    """The chain for configuration-dependent limits: each backbone point at a fixed fraction is a
+    symbol Y_k standing for its expression y_k(q), so that a row's gradient is formed by the
+    chain rule, ∂d/∂q = (∂d/∂Y)(∂y/∂q) + ∂d/∂q|_Y, with ∂d/∂Y by one reverse sweep over that
+    row alone (a forward sweep per actuator over every row would cost several times more: each
+    row reads only two points, but many rows read each point)."""
+
+    def __init__(self, model, q: ca.SX):
+        super().__init__(model, q)
+        self._symbols, self._exprs, self._cache = [], [], {}
+
+    def point(self, section: int, fraction) -> ca.SX:
+        if isinstance(fraction, (ca.SX, ca.MX)):
+            return super().point(section, fraction)
+        key = (int(section), float(fraction))
+        if key not in self._cache:
+            self._cache[key] = ca.SX.sym(f"y{len(self._symbols)}", 3)
+            self._symbols.append(self._cache[key])
+            self._exprs.append(super().point(section, fraction))
+        return self._cache[key]
+
+    def jacobian(self, d: ca.SX) -> ca.SX:
+        """∂d/∂q (m×n) of a column d of expressions in the point symbols, q and parameters,
+        with the points substituted."""
+        q, n = self.q, self.n_actuators
+        if not self._symbols:
+            return ca.jacobian(d, q)
+        Y, y = ca.vertcat(*self._symbols), ca.vertcat(*self._exprs)
+        Jy = ca.jacobian(y, q)
+        rows = []
+        for r in range(d.shape[0]):
+            row = ca.gradient(d[r], Y).T @ Jy
+            if ca.depends_on(d[r], q):
+                row = row + ca.gradient(d[r], q).T
+            rows.append(row)
+        return self.substitute(ca.vertcat(*rows)) if rows else ca.SX.zeros(0, n)
+
+    def substitute(self, x: ca.SX) -> ca.SX:
+        """x with the point symbols replaced by their expressions in q."""
+        if not self._symbols:
+            return x
+        return ca.substitute(x, ca.vertcat(*self._symbols), ca.vertcat(*self._exprs))
+
+
 @dataclass
 class Assembly:
     """The assembled Function and its layout.
@@ -150,8 +194,9 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         off += lim.n_parameters
     p_lim = ca.SX.sym("limit_params", off)
     d_rows, h_rows, gam, labels = [], [], [], []
+    lchain = PointChain(model, q)
     for j, lim in enumerate(climits):
-        d, infl, lab = lim.margins(chain, p_lim[layout[j]])
+        d, infl, lab = lim.margins(lchain, p_lim[layout[j]])
         if d.shape[0] != len(lab) or infl.shape[0] != len(lab):
             raise ValueError(f"constraints[{j}] ({type(lim).__name__}).margins: d, inflation and labels differ in length")
         d_rows.append(d)
@@ -159,7 +204,8 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         gam += [lim.gain] * len(lab)
         labels += list(lab)
     h = ca.vertcat(*h_rows) if h_rows else ca.SX.zeros(0, 1)
-    Cd = ca.jacobian(ca.vertcat(*d_rows), q) if d_rows else ca.SX.zeros(0, n)
+    Cd = lchain.jacobian(ca.vertcat(*d_rows)) if d_rows else ca.SX.zeros(0, n)
+    h = lchain.substitute(h)
     C = ca.vertcat(ca.SX(ca.DM(limits.C)), Cd) if m_u else Cd
     c_lo = ca.vertcat(p_lim[layout["r_lo"]], -ca.DM(gam) * h) if gam else p_lim[layout["r_lo"]]
     c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]

@@ -246,11 +246,12 @@ class StageController:
             from .controller import OUTSIDE_TOL
 
             L = self.ctrl.limits
-            self._box_tol = (L.pos_lo - OUTSIDE_TOL, L.pos_hi + OUTSIDE_TOL)
+            self._box_tol = ((L.pos_lo - OUTSIDE_TOL).tolist(), (L.pos_hi + OUTSIDE_TOL).tolist())
             self._rows_too = bool(L.S.shape[0] or L.C.shape[0])
         lo, hi = self._box_tol
-        if (q < lo).any() or (q > hi).any():
-            return True
+        for x, a, b in zip(q.tolist(), lo, hi):  # n ≈ 9: a Python loop beats two numpy reductions
+            if x < a or x > b:
+                return True
         return self.ctrl._outside(q) if self._rows_too else False
 
     def _margin(self, q, p_lim):
@@ -372,9 +373,9 @@ class StageController:
             status = "recovering"
         limited = []
         if solved:
-            act = self._active[:solved]
-            for k in np.flatnonzero(act.any(axis=1)).tolist():
-                limited.append((k, self._active_labels(act[k], q, box)))
+            hits = np.flatnonzero(self._active[:solved]).tolist()  # few entries: the active set
+            if hits:
+                limited = self._labels_of(hits, q, box)
         e = self._e.copy()
         task_errors = [e[sl] for sl in a.task_slices]
         q_next = q + dq
@@ -539,14 +540,39 @@ class StageController:
             t_rows.append(Jk @ dq)
         return dq_best, status0, iters, solved, limited
 
+    def _labels_of(self, hits, q, box):
+        """(stage, labels) for the flat indices `hits` of the active array (stages × (n + m_c))."""
+        width, n, a = self._active.shape[1], self.n, self.assembly
+        nu, row_labels = a.n_user_rows, a.row_labels
+        values = self._active.ravel()[hits].tolist()
+        out, k_now, cur, qs, boxs = [], -1, None, None, None
+        for h, v in zip(hits, values):
+            k, j = divmod(h, width)
+            if k != k_now:
+                if cur is not None:
+                    out.append((k_now, tuple(cur)))
+                k_now, cur = k, []
+            if j < n:
+                if qs is None:
+                    qs, boxs = q.tolist(), box.tolist()
+                side = 0 if v < 0 else 1
+                cur.append(("length bound" if boxs[side][j] == self._pos_l[side][j] - qs[j] else "rate limit") + f" a{j}")
+            else:
+                r = j - n
+                cur.append(f"row {r}" if r < nu else row_labels[r - nu])
+        out.append((k_now, tuple(cur)))
+        return out
+
     def _active_labels(self, active, q, box):
         """Labels of the active entries of one stage's active set (bounds, then rows of C)."""
         n, a = self.n, self.assembly
-        act = active.tolist()
         out = []
         qs = boxs = None
-        for j in range(n):
-            v = act[j]
+        nz = np.flatnonzero(active).tolist()
+        for j in nz:
+            if j >= n:
+                break
+            v = int(active[j])
             if v:
                 if qs is None:
                     qs, boxs = q.tolist(), box.tolist()
@@ -554,7 +580,8 @@ class StageController:
                 pos = self._pos_l[side][j] - qs[j]
                 out.append(("length bound" if boxs[side][j] == pos else "rate limit") + f" a{j}")
         nu = a.n_user_rows
-        for r, v in enumerate(act[n:]):
-            if v:
+        for j in nz:
+            if j >= n:
+                r = j - n
                 out.append(f"row {r}" if r < nu else a.row_labels[r - nu])
         return tuple(out)

@@ -12,6 +12,7 @@
 
 #define ST_REG 1e-12    /* ccik.control.qp.REG */
 #define ST_DEP_TOL 1e-6 /* ccik.control.qp.DEP_TOL */
+#define ST_IMPLIED 1e-9 /* relative slack by which a row must be implied by the box to be left out */
 
 static const ccik_real st_shorten[5] = {0.5, 0.25, 0.125, 0.0625, 0.0}; /* stages.SHORTEN */
 
@@ -27,7 +28,7 @@ typedef struct {
     ccik_real *out[64];
     ccik_real *P, *c, *l, *u, *Araw, *braw, *A, *b, *G, *rl, *rh, *x, *dqs, *dqk, *qn, *lo_now, *extra,
         *hn, *knots, *vals, *qpw;
-    int *qpiw, *act;
+    int *qpiw, *act, *rowmap, *act_qp;
 } st_ws;
 
 static int st_sizes(const ccik_stages_problem *pb, int *m_eq_max)
@@ -57,7 +58,8 @@ size_t ccik_stages_work_size(const ccik_stages_problem *pb)
 size_t ccik_stages_iwork_size(const ccik_stages_problem *pb)
 {
     int me, mc = st_sizes(pb, &me);
-    return CCIK_QP_IWORK_SIZE(pb->n, me, mc) + (size_t)pb->n_stages * ((size_t)pb->n + (size_t)mc) + 8;
+    return CCIK_QP_IWORK_SIZE(pb->n, me, mc) + (size_t)(pb->n_stages + 1) * ((size_t)pb->n + (size_t)mc) +
+           (size_t)mc + 8;
 }
 
 static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws *p)
@@ -104,6 +106,8 @@ static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws 
     p->qpw = w;
     p->qpiw = iw;
     p->act = iw + CCIK_QP_IWORK_SIZE(n, p->m_eq_max, p->m_c);
+    p->act_qp = p->act + (size_t)pb->n_stages * (n + p->m_c);
+    p->rowmap = p->act_qp + n + p->m_c;
     return 0;
 }
 
@@ -192,17 +196,38 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
     const ccik_real *s = pb->scale;
     const ccik_real *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2], *beq = p->out[3 * ns + 3];
     const ccik_real *C = p->out[3 * ns + 4], *chi = p->out[3 * ns + 6];
-    int k, i, j, r, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
+    int k, i, j, r, mq, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
     ccik_qp_info info;
     *iters = 0, *solved = 0;
     memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * n);
     memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
-    for (i = 0; i < mc; ++i) {
-        ccik_real nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)i * n);
-        p->rl[i] = lo_c[i] / nrm;
-        p->rh[i] = chi[i] / nrm;
-    }
     for (i = 0; i < n; ++i) p->l[i] = lb[i] / s[i], p->u[i] = ub[i] / s[i];
+    /* Rows that every point of the box satisfies strictly are left out of the QPs: the feasible
+     * set, hence the (unique) optimum, is the same, and such a row is inactive there. Obstacle
+     * rows far from the backbone are of this kind; they would cost every QP iteration a scan.
+     * The reach of each row over the box first (column by column: C is column-major), in
+     * p->rl / p->rh, which the kept rows then overwrite in order (index r <= i). */
+    for (i = 0; i < mc; ++i) p->rl[i] = 0, p->rh[i] = 0;
+    for (j = 0; j < n; ++j) {
+        const ccik_real *col = C + (size_t)j * mc, lj = lb[j], uj = ub[j];
+        for (i = 0; i < mc; ++i) {
+            ccik_real a, b;
+            if (col[i] == 0) continue;
+            a = col[i] * lj, b = col[i] * uj;
+            p->rl[i] += a < b ? a : b, p->rh[i] += a < b ? b : a;
+        }
+    }
+    for (i = 0, r = 0; i < mc; ++i) {
+        const ccik_real reach_lo = p->rl[i], reach_hi = p->rh[i];
+        ccik_real nrm;
+        if (st_finite(reach_lo) && st_finite(reach_hi) &&
+            (!(lo_c[i] > -INFINITY) || reach_lo > lo_c[i] + ST_IMPLIED * (fabs(lo_c[i]) + fabs(reach_lo))) &&
+            (!(chi[i] < INFINITY) || reach_hi < chi[i] - ST_IMPLIED * (fabs(chi[i]) + fabs(reach_hi))))
+            continue;
+        nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)r * n);
+        p->rl[r] = lo_c[i] / nrm, p->rh[r] = chi[i] / nrm, p->rowmap[r++] = i;
+    }
+    mq = r;
     for (k = 0; k < ns; ++k) {
         const ccik_real *H = p->out[3 * k], *g = p->out[3 * k + 1], *J = p->out[3 * k + 2];
         const int mk = pb->m_stage[k];
@@ -236,10 +261,13 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
                 p->b[me++] = v / nrm;
             }
         }
+        memset(p->act_qp, 0, sizeof(int) * (size_t)(n + mq));
+        st = ccik_qp_solve_ex(n, me, mq, p->P, p->c, p->l, p->u, me ? p->A : NULL, me ? p->b : NULL,
+                              mq ? p->G : NULL, mq ? p->rl : NULL, mq ? p->rh : NULL, p->x, &info, p->qpw,
+                              p->qpiw, pb->max_iter, NULL, p->act_qp, 0);
         memset(act, 0, sizeof(int) * (size_t)(n + mc));
-        st = ccik_qp_solve_ex(n, me, mc, p->P, p->c, p->l, p->u, me ? p->A : NULL, me ? p->b : NULL,
-                              mc ? p->G : NULL, mc ? p->rl : NULL, mc ? p->rh : NULL, p->x, &info, p->qpw,
-                              p->qpiw, pb->max_iter, NULL, act, 0);
+        memcpy(act, p->act_qp, sizeof(int) * (size_t)n);
+        for (r = 0; r < mq; ++r) act[n + p->rowmap[r]] = p->act_qp[n + r];
         *iters += info.iter;
         if (st == CCIK_QP_SOLVED)
             for (i = 0; i < n; ++i)
@@ -384,3 +412,4 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
 
 #undef ST_REG
 #undef ST_DEP_TOL
+#undef ST_IMPLIED
