@@ -110,13 +110,56 @@ class PointChain(Chain):
         return ca.substitute(x, ca.vertcat(*self._symbols), ca.vertcat(*self._exprs))
 
 
+class ItemChain(Chain):
+    """The chain seen by the row function of one item of a limit (ConfigurationLimit.item_kinds):
+    backbone points at fixed fractions and the section transforms are symbols, inputs of that
+    function, evaluated once per step for all items."""
+
+    def __init__(self, model, q: ca.SX):
+        super().__init__(model, q)
+        self._symbols, self._exprs, self._cache = [], [], {}
+        self._T = None
+
+    def point(self, section: int, fraction) -> ca.SX:
+        if isinstance(fraction, (ca.SX, ca.MX)):
+            raise ValueError("an item limit reads backbone points at fixed fractions (numbers)")
+        key = (int(section), float(fraction))
+        if key not in self._cache:
+            self._cache[key] = ca.SX.sym(f"y{len(self._symbols)}", 3)
+            self._symbols.append(self._cache[key])
+            self._exprs.append(Chain.point(self, section, fraction))
+        return self._cache[key]
+
+    def section_transforms(self) -> ca.SX:
+        if self._T is None:
+            self._T = ca.SX.sym("T", 4 * self.n_sections, 4)
+        return self._T
+
+    def tip_pose(self):
+        raise ValueError("an item limit reads backbone points and section transforms only")
+
+    def tangent(self, section, fraction):
+        raise ValueError("an item limit reads backbone points and section transforms only")
+
+    def symbols(self):
+        """(Y, y(q)): the point symbols and their expressions, stacked."""
+        if not self._symbols:
+            return ca.SX.sym("Y", 0), ca.SX.zeros(0, 1)
+        return ca.vertcat(*self._symbols), ca.vertcat(*self._exprs)
+
+    def transforms(self):
+        """(T symbol, its expression in q); zeros when no item read them."""
+        return self.section_transforms(), Chain.section_transforms(self)
+
+
 @dataclass
 class Assembly:
     """The assembled Function and its layout.
 
     function: (q (n), task_params, limit_params, dt) →
         for each stage k: H_k (n×n), g_k (n), J_k (m_k×n);
-        then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), C (m_c×n), c_lo (m_c), c_hi (m_c), h (m_h).
+        then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), Cᵀ (n×m_c: C row-major), c_lo (m_c),
+        c_hi (m_c), h (m_h).
     margin: (q, limit_params) → h (m_h), the configuration-dependent margins alone (the check).
     """
 
@@ -193,34 +236,130 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         layout[j] = slice(off, off + lim.n_parameters)
         off += lim.n_parameters
     p_lim = ca.SX.sym("limit_params", off)
-    d_rows, h_rows, gam, labels = [], [], [], []
-    lchain = PointChain(model, q)
-    for j, lim in enumerate(climits):
-        d, infl, lab = lim.margins(lchain, p_lim[layout[j]])
-        if d.shape[0] != len(lab) or infl.shape[0] != len(lab):
-            raise ValueError(f"constraints[{j}] ({type(lim).__name__}).margins: d, inflation and labels differ in length")
-        d_rows.append(d)
-        h_rows.append(d - infl - lim.min_distance)
-        gam += [lim.gain] * len(lab)
-        labels += list(lab)
-    h = ca.vertcat(*h_rows) if h_rows else ca.SX.zeros(0, 1)
-    Cd = lchain.jacobian(ca.vertcat(*d_rows)) if d_rows else ca.SX.zeros(0, n)
-    h = lchain.substitute(h)
-    C = ca.vertcat(ca.SX(ca.DM(limits.C)), Cd) if m_u else Cd
-    c_lo = ca.vertcat(p_lim[layout["r_lo"]], -ca.DM(gam) * h) if gam else p_lim[layout["r_lo"]]
-    c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
-    outs += [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]], C, c_lo, c_hi, h]
+    lchain, ichain = PointChain(model, q), ItemChain(model, q)
+    blocks, gam, labels = _limit_rows(climits, layout, p_lim, lchain, ichain)
+    c_lo_tail = -ca.DM(gam) if gam else None
+    e_outs = [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]]]
     names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h"]
-    # merge the repeated subexpressions (each backbone point inlines the model's chain)
-    outs = ca.cse([ca.densify(o) for o in outs])
-    f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
-    margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
+    C_user = ca.DM(limits.C)
+    if not any(b[0] == "items" for b in blocks):
+        h = ca.vertcat(*[b[1] for b in blocks]) if blocks else ca.SX.zeros(0, 1)
+        Cd = ca.vertcat(*[b[2] for b in blocks]) if blocks else ca.SX.zeros(0, n)
+        C = ca.vertcat(ca.SX(C_user), Cd) if m_u else Cd
+        c_lo = ca.vertcat(p_lim[layout["r_lo"]], c_lo_tail * h) if gam else p_lim[layout["r_lo"]]
+        c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
+        outs += e_outs + [C.T, c_lo, c_hi, h]  # Cᵀ: the rows of C contiguous (row-major C)
+        # merge the repeated subexpressions (each backbone point inlines the model's chain)
+        outs = ca.cse([ca.densify(o) for o in outs])
+        f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
+        margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
+    else:
+        f, margin = _mapped(q, p_task, p_lim, dt, outs + e_outs, names, blocks, ichain, C_user, layout, c_lo_tail,
+                            len(gam))
     off_e, task_slices = 0, []
     for t in tasks:
         task_slices.append(slice(off_e, off_e + t.size))
         off_e += t.size
     return Assembly(f, margin, [[tasks[i] for i in s] for s in stages], task_slices, slices, p_task.shape[0],
                     layout, off, labels, m_u, m_eq)
+
+
+
+def _limit_rows(climits, layout, p_lim, lchain, ichain):
+    """Each configuration-dependent limit's rows: ("sx", h, C) from `margins` (generic), or
+    ("items", [(count, size, start, p_item, d, h)]) from `item_kinds`; with the gains and labels."""
+    blocks, gam, labels = [], [], []  # per limit: ("sx", h, C) or ("items", [(count, size, start, h, d, min)])
+    for j, lim in enumerate(climits):
+        kinds = lim.item_kinds() if hasattr(lim, "item_kinds") else None
+        if kinds is None:
+            d, infl, lab = lim.margins(lchain, p_lim[layout[j]])
+            if d.shape[0] != len(lab) or infl.shape[0] != len(lab):
+                raise ValueError(f"constraints[{j}] ({type(lim).__name__}).margins: d, inflation and labels differ "
+                                 "in length")
+            blocks.append(("sx", lchain.substitute(d - infl - lim.min_distance), lchain.jacobian(d)))
+            gam += [lim.gain] * len(lab)
+            labels += list(lab)
+            continue
+        parts, start = [], layout[j].start
+        for count, size, rows_of_one, prefix in kinds:
+            if count:
+                p_item = ca.SX.sym("p_item", size)
+                d, infl, suffixes = rows_of_one(ichain, p_item)
+                if d.shape[0] != len(suffixes) or infl.shape[0] != len(suffixes):
+                    raise ValueError(f"constraints[{j}] ({type(lim).__name__}).item_kinds: d, inflation and labels "
+                                     "differ in length")
+                parts.append((count, size, start, p_item, d, d - infl - lim.min_distance))
+                labels += [f"{prefix(i)} {x}" for i in range(count) for x in suffixes]
+                gam += [lim.gain] * (count * len(suffixes))
+            start += count * size
+        blocks.append(("items", parts))
+    return blocks, gam, labels
+
+
+def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layout, c_lo_tail, m_h):
+    """The Assembly's Functions when some limit has items (ObstacleAvoidance): the tasks, the box
+    and the generic limits as one SX Function, and each item kind's rows as one small SX Function
+    of (points Y, ∂Y/∂q, section transforms, the item's parameters) mapped over its items, so that
+    the generated C loops over obstacles instead of inlining every row (a row block costs the
+    same either way, but the inlined code outgrows the caches: ~1 MB for 10 spheres on octarm)."""
+    n = q.shape[0]
+    Y, y = ichain.symbols()
+    Jy = ca.jacobian(y, q)
+    JY = ca.SX.sym("JY", Jy.sparsity())
+    T_sym, T_expr = ichain.transforms()
+    fns = []
+    for kind in (b for b in blocks if b[0] == "items"):
+        for count, size, start, p_item, d, h in kind[1]:
+            if ca.depends_on(d, T_sym):
+                raise ValueError("an item limit's distance d may read the section transforms only for its inflation")
+            rows = [JY.T @ ca.gradient(d[r], Y) for r in range(d.shape[0])]  # the rows' transposes
+            F = ca.Function(f"ccik_rows{len(fns)}", [Y, JY, T_sym, p_item], [h, ca.densify(ca.horzcat(*rows))])
+            F0 = ca.Function(f"ccik_rowh{len(fns)}", [Y, T_sym, p_item], [h])
+            # the points, their Jacobian and the transforms shared by every item (not repeated)
+            fns.append((F.map(f"map_rows{len(fns)}", "serial", count, [0, 1, 2], []),
+                        F0.map(f"map_rowh{len(fns)}", "serial", count, [0, 1], []), count, size, start))
+    sx_h = [b[1] for b in blocks if b[0] == "sx"]
+    sx_C = [b[2] for b in blocks if b[0] == "sx"]
+    base = ca.Function("ccik_stages_base", [q, p_task, p_lim, dt],
+                       ca.cse([ca.densify(o) for o in base_outs + sx_h + sx_C] + [Jy, ca.densify(y), T_expr]))
+    base_h = ca.Function("ccik_margins_base", [q, p_lim], ca.cse([ca.densify(o) for o in sx_h] + [ca.densify(y), T_expr]))
+    qm, ptm, plm, dtm = (ca.MX.sym(name, x.shape[0]) for name, x in (("q", q), ("task_params", p_task),
+                                                                    ("limit_params", p_lim), ("dt", dt)))
+    nb = len(base_outs)
+
+    def rows(h_sx, C_sx, yv, Jv, Tv, with_C):
+        hs, Cs, it_sx, it_fn = [], [], iter(range(len(h_sx))), iter(fns)
+        for b in blocks:
+            if b[0] == "sx":
+                k = next(it_sx)
+                hs.append(h_sx[k])
+                if with_C:
+                    Cs.append(C_sx[k].T)
+                continue
+            for _ in b[1]:
+                Fm, F0m, count, size, start = next(it_fn)
+                P = ca.reshape(plm[start:start + count * size], size, count)
+                if with_C:
+                    hk, CkT = Fm(yv, Jv, Tv, P)  # n × (rows · count): Cᵀ of these rows, item by item
+                    Cs.append(CkT)
+                else:
+                    hk = F0m(yv, Tv, P)
+                hs.append(ca.reshape(hk, hk.numel(), 1))
+        return ca.vertcat(*hs), (ca.horzcat(*Cs) if with_C else None)
+
+    bo = base(qm, ptm, plm, dtm)
+    ns_h = len(sx_h)
+    h, Cd = rows(bo[nb:nb + ns_h], bo[nb + ns_h:nb + 2 * ns_h], bo[-2], bo[-3], bo[-1], True)
+    m_u = C_user.shape[0]
+    CT = ca.horzcat(ca.MX(C_user.T), Cd) if m_u else Cd  # Cᵀ (n × m_c): row-major C
+    c_lo = ca.vertcat(plm[layout["r_lo"]], c_lo_tail * h)
+    c_hi = ca.vertcat(plm[layout["r_hi"]], ca.DM.inf(m_h))
+    outs = [ca.densify(o) for o in list(bo[:nb]) + [CT, c_lo, c_hi, h]]
+    f = ca.Function("ccik_stages", [qm, ptm, plm, dtm], outs, ["q", "task_params", "limit_params", "dt"], names)
+    bm = base_h(qm, plm)
+    h0, _ = rows(bm[:ns_h], None, bm[-2], None, bm[-1], False)
+    margin = ca.Function("ccik_margins", [qm, plm], [ca.densify(h0)], ["q", "limit_params"], ["h"])
+    return f, margin
 
 
 class Evaluator:

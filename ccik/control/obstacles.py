@@ -136,36 +136,50 @@ class ObstacleAvoidance(ConfigurationLimit):
             raise ValueError(f"{where} normal must be non-zero")
         return np.concatenate([vecs[0], vecs[1] / nrm])
 
-    def margins(self, chain, p):
+    def item_kinds(self) -> list:
+        """The obstacles as items of three kinds, all items of a kind alike (the assembler maps one
+        compiled row function over them): [(count, parameters per item, rows_of_one, prefix)],
+        rows_of_one(chain, p_item) -> (d, inflation, suffixes) for one obstacle, prefix(j) the
+        start of the labels of item j of that kind; items follow each other in `parameters` in
+        the order spheres, capsules, planes."""
         N = self.segments
-        delta = sagitta_bounds(chain, N)
-        chords = []  # (section, segment, A, B)
-        for i in range(chain.n_sections):
-            pts = [chain.point(i, k / N) for k in range(N + 1)]
-            chords += [(i, k, pts[k], pts[k + 1]) for k in range(N)]
+
+        def chords(chain):
+            out = []
+            for i in range(chain.n_sections):
+                pts = [chain.point(i, k / N) for k in range(N + 1)]
+                out += [(i, k, pts[k], pts[k + 1]) for k in range(N)]
+            return out
+
+        def rows(distance):
+            def rows_of_one(chain, p):
+                delta = sagitta_bounds(chain, N)
+                d, infl, suffixes = [], [], []
+                for i, k, A, B in chords(chain):
+                    d.append(distance(A, B, p))
+                    infl.append(delta[i])
+                    suffixes.append(f"section {i} segment {k}")
+                return ca.vertcat(*d), ca.vertcat(*infl), suffixes
+            return rows_of_one
+
+        sphere = rows(lambda A, B, p: point_segment_distance(p[0:3], A, B) - p[3])
+        capsule = rows(lambda A, B, p: segment_segment_distance(A, B, p[0:3], p[3:6]) - p[6])
+        plane = rows(lambda A, B, p: ca.fmin(ca.dot(p[3:6], A - p[0:3]), ca.dot(p[3:6], B - p[0:3])))
+        ns, nc = self.n_spheres, self.n_capsules
+        return [(ns, 4, sphere, lambda j: f"obstacle {j} (sphere)"),
+                (nc, 7, capsule, lambda j: f"obstacle {ns + j} (capsule)"),
+                (self.n_planes, 6, plane, lambda j: f"obstacle {ns + nc + j} (plane)")]
+
+    def margins(self, chain, p):
         d, infl, labels = [], [], []
-        off, index = 0, 0
-        for j in range(self.n_spheres):
-            c, r = p[off:off + 3], p[off + 3]
-            for i, k, A, B in chords:
-                d.append(point_segment_distance(c, A, B) - r)
-                infl.append(delta[i])
-                labels.append(f"obstacle {index} (sphere) section {i} segment {k}")
-            off, index = off + 4, index + 1
-        for j in range(self.n_capsules):
-            a, b, r = p[off:off + 3], p[off + 3:off + 6], p[off + 6]
-            for i, k, A, B in chords:
-                d.append(segment_segment_distance(A, B, a, b) - r)
-                infl.append(delta[i])
-                labels.append(f"obstacle {index} (capsule) section {i} segment {k}")
-            off, index = off + 7, index + 1
-        for j in range(self.n_planes):
-            x0, nrm = p[off:off + 3], p[off + 3:off + 6]
-            for i, k, A, B in chords:
-                d.append(ca.fmin(ca.dot(nrm, A - x0), ca.dot(nrm, B - x0)))
-                infl.append(delta[i])
-                labels.append(f"obstacle {index} (plane) section {i} segment {k}")
-            off, index = off + 6, index + 1
+        off = 0
+        for count, size, rows_of_one, prefix in self.item_kinds():
+            for j in range(count):
+                dj, ij, suffixes = rows_of_one(chain, p[off:off + size])
+                d.append(dj)
+                infl.append(ij)
+                labels += [f"{prefix(j)} {x}" for x in suffixes]
+                off += size
         if not d:
             return ca.SX.zeros(0, 1), ca.SX.zeros(0, 1), []
         return ca.vertcat(*d), ca.vertcat(*infl), labels

@@ -188,34 +188,29 @@ static ccik_real st_row(const ccik_real *M, int ld, int colmajor, int i, int n, 
     return nrm;
 }
 
-/* Every stage in order with the box, the sums, the rows (lower bounds lo_c) and the earlier
- * stages' task rows; returns stage 0's status, the last solved stage's dq in p->dqs. */
-static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_c, int *iters, int *solved)
+/* The rows of C scaled and normalised into p->G, p->rl, p->rh (lower bounds lo_c), without the
+ * rows the box implies; returns how many were kept (p->rowmap: their indices in C). */
+static int st_rows(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_c)
 {
     const int n = pb->n, ns = pb->n_stages, mc = p->m_c;
-    const ccik_real *s = pb->scale;
-    const ccik_real *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2], *beq = p->out[3 * ns + 3];
+    const ccik_real *s = pb->scale, *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2];
     const ccik_real *C = p->out[3 * ns + 4], *chi = p->out[3 * ns + 6];
-    int k, i, j, r, mq, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
-    ccik_qp_info info;
-    *iters = 0, *solved = 0;
-    memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * n);
-    memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
-    for (i = 0; i < n; ++i) p->l[i] = lb[i] / s[i], p->u[i] = ub[i] / s[i];
+    int i, j, r;
     /* Rows that every point of the box satisfies strictly are left out of the QPs: the feasible
      * set, hence the (unique) optimum, is the same, and such a row is inactive there. Obstacle
      * rows far from the backbone are of this kind; they would cost every QP iteration a scan.
-     * The reach of each row over the box first (column by column: C is column-major), in
-     * p->rl / p->rh, which the kept rows then overwrite in order (index r <= i). */
-    for (i = 0; i < mc; ++i) p->rl[i] = 0, p->rh[i] = 0;
-    for (j = 0; j < n; ++j) {
-        const ccik_real *col = C + (size_t)j * mc, lj = lb[j], uj = ub[j];
-        for (i = 0; i < mc; ++i) {
+     * The reach of each row over the box first, in p->rl / p->rh, which the kept rows then
+     * overwrite in order (index r <= i). */
+    for (i = 0; i < mc; ++i) {
+        const ccik_real *row = C + (size_t)i * n;
+        ccik_real lo = 0, hi = 0;
+        for (j = 0; j < n; ++j) {
             ccik_real a, b;
-            if (col[i] == 0) continue;
-            a = col[i] * lj, b = col[i] * uj;
-            p->rl[i] += a < b ? a : b, p->rh[i] += a < b ? b : a;
+            if (row[j] == 0) continue;
+            a = row[j] * lb[j], b = row[j] * ub[j];
+            lo += a < b ? a : b, hi += a < b ? b : a;
         }
+        p->rl[i] = lo, p->rh[i] = hi;
     }
     for (i = 0, r = 0; i < mc; ++i) {
         const ccik_real reach_lo = p->rl[i], reach_hi = p->rh[i];
@@ -224,10 +219,26 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
             (!(lo_c[i] > -INFINITY) || reach_lo > lo_c[i] + ST_IMPLIED * (fabs(lo_c[i]) + fabs(reach_lo))) &&
             (!(chi[i] < INFINITY) || reach_hi < chi[i] - ST_IMPLIED * (fabs(chi[i]) + fabs(reach_hi))))
             continue;
-        nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)r * n);
+        nrm = st_row(C, 0, 0, i, n, s, p->G + (size_t)r * n);
         p->rl[r] = lo_c[i] / nrm, p->rh[r] = chi[i] / nrm, p->rowmap[r++] = i;
     }
-    mq = r;
+    return r;
+}
+
+/* Every stage in order with the box, the sums, the rows (lower bounds lo_c) and the earlier
+ * stages' task rows; returns stage 0's status, the last solved stage's dq in p->dqs. */
+static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_c, int *iters, int *solved)
+{
+    const int n = pb->n, ns = pb->n_stages, mc = p->m_c;
+    const ccik_real *s = pb->scale;
+    const ccik_real *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2], *beq = p->out[3 * ns + 3];
+    int k, i, j, r, mq, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
+    ccik_qp_info info;
+    *iters = 0, *solved = 0;
+    memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * n);
+    memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
+    for (i = 0; i < n; ++i) p->l[i] = lb[i] / s[i], p->u[i] = ub[i] / s[i];
+    mq = st_rows(pb, p, lo_c);
     for (k = 0; k < ns; ++k) {
         const ccik_real *H = p->out[3 * k], *g = p->out[3 * k + 1], *J = p->out[3 * k + 2];
         const int mk = pb->m_stage[k];
@@ -369,7 +380,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
                 ccik_real need = h[i] < 0 ? h[i] : 0, now = 0, want;
                 int j;
                 if (P.hn[i] >= need) continue;
-                for (j = 0; j < n; ++j) now += C[(mu + i) + (size_t)j * P.m_c] * dq[j];
+                for (j = 0; j < n; ++j) now += C[(size_t)(mu + i) * n + j] * dq[j];
                 want = now + 1.5 * (need - P.hn[i]) + 1e-9;
                 if (want - clo[mu + i] > P.extra[i]) P.extra[i] = want - clo[mu + i];
             }

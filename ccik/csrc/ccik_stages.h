@@ -6,7 +6,8 @@
  *   (q, task parameters, limit parameters, dt) ->
  *       per stage k: H_k (n x n), g_k (n), J_k (m_k x n);
  *       then e (n_e), lb (n), ub (n), b_eq (m_eq), C (m_c x n), c_lo (m_c), c_hi (m_c), h (m_h)
- *   (dense, column-major as CasADi writes them; m_c = m_u + m_h: user rows, then the rows of the
+ *   (dense, column-major as CasADi writes them, except C: row-major (the function writes C')
+ *   ; m_c = m_u + m_h: user rows, then the rows of the
  *   configuration-dependent limits), and `margin`: (q, limit parameters) -> h (m_h).
  *
  * One step (ccik_stages_step), as ccik/control/stages.py states it:

@@ -1,0 +1,80 @@
+/*
+ * ccik_stages_glue.h -- binds one assembly's CasADi-generated Functions to the stage driver
+ * (ccik_stages.h). Included once, after the generated C, with these macros defined by
+ * ccik.control.stages.glue_source (the sizes CasADi reports for the Functions):
+ *   CCIK_ST_F, CCIK_ST_M            the assembled Function and the margin Function
+ *   CCIK_ST_F_ARG/_RES/_IW/_W       sz_arg, sz_res, sz_iw, sz_w of CCIK_ST_F (and CCIK_ST_M_...)
+ *   CCIK_ST_N_OUT                   CCIK_ST_F's outputs
+ *   CCIK_ST_N, CCIK_ST_NS           actuators, stages
+ *   CCIK_ST_M_STAGE                 the stages' task rows, as an initializer list {m_0, m_1, ...}
+ *   CCIK_ST_N_E, CCIK_ST_M_EQ       task error size, sum rows
+ *   CCIK_ST_M_U, CCIK_ST_M_H        user rows, configuration-dependent rows
+ * Entry points: ccik_st_work_size, ccik_st_iwork_size, ccik_st_step, ccik_st_margins.
+ */
+static const int ccik_st_m_stage[CCIK_ST_NS] = CCIK_ST_M_STAGE;
+
+static int ccik_st_eval(const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim, ccik_real dt,
+                        ccik_real *const *out)
+{
+    const casadi_real *arg[CCIK_ST_F_ARG];
+    casadi_real *res[CCIK_ST_F_RES];
+    casadi_int iw[CCIK_ST_F_IW + 1];
+    casadi_real w[CCIK_ST_F_W + 1];
+    casadi_real d = dt;
+    int i;
+    arg[0] = q, arg[1] = p_task, arg[2] = p_lim, arg[3] = &d;
+    for (i = 0; i < CCIK_ST_N_OUT; ++i) res[i] = out[i];
+    return CCIK_ST_F(arg, res, iw, w, 0);
+}
+
+static int ccik_st_margin(const ccik_real *q, const ccik_real *p_lim, ccik_real *h)
+{
+    const casadi_real *arg[CCIK_ST_M_ARG];
+    casadi_real *res[CCIK_ST_M_RES];
+    casadi_int iw[CCIK_ST_M_IW + 1];
+    casadi_real w[CCIK_ST_M_W + 1];
+    arg[0] = q, arg[1] = p_lim, res[0] = h;
+    return CCIK_ST_M(arg, res, iw, w, 0);
+}
+
+/* config: tikhonov, tighten_rounds, max_iter, scale (n), S (m_eq x n, row-major) */
+static void ccik_st_problem(const ccik_real *config, ccik_stages_problem *pb)
+{
+    pb->n = CCIK_ST_N, pb->n_stages = CCIK_ST_NS, pb->m_stage = ccik_st_m_stage, pb->n_e = CCIK_ST_N_E;
+    pb->m_eq = CCIK_ST_M_EQ, pb->m_u = CCIK_ST_M_U, pb->m_h = CCIK_ST_M_H;
+    pb->tikhonov = config[0], pb->tighten_rounds = (int)config[1], pb->max_iter = (int)config[2];
+    pb->scale = config + 3, pb->S = config + 3 + CCIK_ST_N;
+    pb->eval = ccik_st_eval, pb->margin = ccik_st_margin;
+}
+
+size_t ccik_st_work_size(void)
+{
+    ccik_stages_problem pb;
+    ccik_real c[3] = {0, 0, 0};
+    ccik_st_problem(c, &pb);
+    return ccik_stages_work_size(&pb);
+}
+
+size_t ccik_st_iwork_size(void)
+{
+    ccik_stages_problem pb;
+    ccik_real c[3] = {0, 0, 0};
+    ccik_st_problem(c, &pb);
+    return ccik_stages_iwork_size(&pb);
+}
+
+/* info: status, iterations, solved, has_margin, margin, alpha, resolves */
+int ccik_st_step(const ccik_real *config, const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim,
+                 ccik_real dt, ccik_real *dq, ccik_real *e, int *active, ccik_real *info, ccik_real *work, int *iwork)
+{
+    ccik_stages_problem pb;
+    ccik_stages_info in;
+    int st;
+    ccik_st_problem(config, &pb);
+    st = ccik_stages_step(&pb, q, p_task, p_lim, dt, dq, e, active, &in, work, iwork);
+    info[0] = in.status, info[1] = in.iterations, info[2] = in.solved, info[3] = in.has_margin;
+    info[4] = in.margin, info[5] = in.alpha, info[6] = in.resolves;
+    return st;
+}
+
+int ccik_st_margins(const ccik_real *q, const ccik_real *p_lim, ccik_real *h) { return ccik_st_margin(q, p_lim, h); }
