@@ -114,9 +114,18 @@ def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
     P = ctypes.c_void_p
     lib.ccik_st_step.argtypes = [P, P, P, P, ctypes.c_double, P, P, P, P, P, P]
     lib.ccik_st_step.restype = ctypes.c_int
+    lib.ccik_st_call.argtypes = [P]
+    lib.ccik_st_call.restype = ctypes.c_int
     lib.ccik_st_margins.argtypes = [P, P, P]
     lib.ccik_st_margins.restype = ctypes.c_int
     return lib
+
+
+class StepArgs(ctypes.Structure):
+    """ccik_st_args (csrc/ccik_stages_glue.h): the step's buffers, passed as one pointer."""
+
+    _fields_ = [(name, ctypes.c_void_p) for name in ("config", "q", "p_task", "p_lim")] + [("dt", ctypes.c_double)] + \
+        [(name, ctypes.c_void_p) for name in ("dq", "e", "active", "info", "work", "iwork", "hits", "n_hits")]
 
 
 class QPBinding:
@@ -179,12 +188,14 @@ class StageController:
         self._e = np.zeros(sum(t.size for t in self.tasks))
         self._active = np.zeros((len(a.stages), n + m_c), np.intc)
         self._info = np.zeros(7)
-        P = ctypes.c_void_p
-        ptr = lambda x: P(x.ctypes.data)  # noqa: E731
-        self._args = (ptr(self._config), ptr(self._q), ptr(self._p_task), ptr(self._p_lim), ctypes.c_double(ctrl.dt),
-                      ptr(self._dq), ptr(self._e), ptr(self._active), ptr(self._info), ptr(self._work),
-                      ptr(self._iwork))
-        self._call = self.lib.ccik_st_step
+        self._hits = np.zeros(self._active.size, np.intc)
+        self._n_hits = np.zeros(1, np.intc)
+        arrays = (self._config, self._q, self._p_task, self._p_lim, None, self._dq, self._e, self._active, self._info,
+                  self._work, self._iwork, self._hits, self._n_hits)
+        self._struct = StepArgs(*[ctrl.dt if x is None else x.ctypes.data for x in arrays])
+        self._args = (ctypes.addressof(self._struct),)
+        self._call = self.lib.ccik_st_call
+        self._bound_labels = [(f"length bound a{j}", f"rate limit a{j}") for j in range(n)]
         self._ref = None  # the Python reference driver's evaluators, built on first use
         self._box_tol = None
         self._pos_l = (L.pos_lo.tolist(), L.pos_hi.tolist())
@@ -331,11 +342,8 @@ class StageController:
         dq = self._dq.copy()
         if status == "solved" and self._outside(q):
             status = "recovering"
-        limited = []
-        if solved:
-            hits = np.flatnonzero(self._active[:solved]).tolist()  # few entries: the active set
-            if hits:
-                limited = self._labels_of(hits, q, box)
+        nh = int(self._n_hits[0])
+        limited = self._labels_of(self._hits[:nh].tolist(), q, box) if nh else []
         e = self._e.copy()
         task_errors = [e[sl] for sl in a.task_slices]
         q_next = q + dq
@@ -502,13 +510,12 @@ class StageController:
         return dq_best, status0, iters, solved, limited
 
     def _labels_of(self, hits, q, box):
-        """(stage, labels) for the flat indices `hits` of the active array (stages × (n + m_c))."""
+        """(stage, labels) from the C step's list of active entries (2·flat index + upper side)."""
         width, n, a = self._active.shape[1], self.n, self.assembly
-        nu, row_labels = a.n_user_rows, a.row_labels
-        values = self._active.ravel()[hits].tolist()
+        nu, row_labels, names = a.n_user_rows, a.row_labels, self._bound_labels
         out, k_now, cur, qs, boxs = [], -1, None, None, None
-        for h, v in zip(hits, values):
-            k, j = divmod(h, width)
+        for h in hits:
+            k, j = divmod(h >> 1, width)
             if k != k_now:
                 if cur is not None:
                     out.append((k_now, tuple(cur)))
@@ -516,8 +523,8 @@ class StageController:
             if j < n:
                 if qs is None:
                     qs, boxs = q.tolist(), box.tolist()
-                side = 0 if v < 0 else 1
-                cur.append(("length bound" if boxs[side][j] == self._pos_l[side][j] - qs[j] else "rate limit") + f" a{j}")
+                side = h & 1
+                cur.append(names[j][0] if boxs[side][j] == self._pos_l[side][j] - qs[j] else names[j][1])
             else:
                 r = j - n
                 cur.append(f"row {r}" if r < nu else row_labels[r - nu])

@@ -9,7 +9,8 @@
  *   CCIK_ST_M_STAGE                 the stages' task rows, as an initializer list {m_0, m_1, ...}
  *   CCIK_ST_N_E, CCIK_ST_M_EQ       task error size, sum rows
  *   CCIK_ST_M_U, CCIK_ST_M_H        user rows, configuration-dependent rows
- * Entry points: ccik_st_work_size, ccik_st_iwork_size, ccik_st_step, ccik_st_margins.
+ * Entry points: ccik_st_work_size, ccik_st_iwork_size, ccik_st_step (and ccik_st_call: the same with
+ * its arguments in one struct), ccik_st_margins.
  */
 static const int ccik_st_m_stage[CCIK_ST_NS] = CCIK_ST_M_STAGE;
 
@@ -74,6 +75,31 @@ int ccik_st_step(const ccik_real *config, const ccik_real *q, const ccik_real *p
     st = ccik_stages_step(&pb, q, p_task, p_lim, dt, dq, e, active, &in, work, iwork);
     info[0] = in.status, info[1] = in.iterations, info[2] = in.solved, info[3] = in.has_margin;
     info[4] = in.margin, info[5] = in.alpha, info[6] = in.resolves;
+    return st;
+}
+
+/* The step's arguments in one struct (one pointer through a foreign-function interface), and
+ * the solved stages' active entries listed: hits[k] = 2 * (flat index into active) + (upper
+ * side), n_hits of them (at most n_stages * (n + m_u + m_h)). */
+typedef struct {
+    const ccik_real *config, *q, *p_task, *p_lim;
+    ccik_real dt;
+    ccik_real *dq, *e;
+    int *active;
+    ccik_real *info;
+    ccik_real *work;
+    int *iwork, *hits, *n_hits;
+} ccik_st_args;
+
+int ccik_st_call(const ccik_st_args *a)
+{
+    const int width = CCIK_ST_N + CCIK_ST_M_U + CCIK_ST_M_H;
+    int st = ccik_st_step(a->config, a->q, a->p_task, a->p_lim, a->dt, a->dq, a->e, a->active, a->info, a->work,
+                          a->iwork);
+    int i, m = 0, solved = (int)a->info[2];
+    for (i = 0; i < solved * width; ++i)
+        if (a->active[i]) a->hits[m++] = 2 * i + (a->active[i] > 0);
+    *a->n_hits = m;
     return st;
 }
 
