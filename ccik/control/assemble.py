@@ -299,8 +299,8 @@ def _limit_rows(climits, layout, p_lim, lchain, ichain):
 def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layout, c_lo_tail, m_h):
     """The Assembly's Functions when some limit has items (ObstacleAvoidance): the tasks, the box
     and the generic limits as one SX Function, and each item kind's rows as one small SX Function
-    of (points Y, ∂Y/∂q, section transforms, the item's parameters) mapped over its items, so that
-    the generated C loops over obstacles instead of inlining every row (a row block costs the
+    of (points Y, ∂Y/∂q, section transforms, the item's parameters) called once per item, so that
+    the generated C calls one row function per obstacle instead of inlining every row (a row block costs the
     same either way, but the inlined code outgrows the caches: ~1 MB for 10 spheres on octarm)."""
     n = q.shape[0]
     Y, y = ichain.symbols()
@@ -315,9 +315,8 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layo
             rows = [JY.T @ ca.gradient(d[r], Y) for r in range(d.shape[0])]  # the rows' transposes
             F = ca.Function(f"ccik_rows{len(fns)}", [Y, JY, T_sym, p_item], [h, ca.densify(ca.horzcat(*rows))])
             F0 = ca.Function(f"ccik_rowh{len(fns)}", [Y, T_sym, p_item], [h])
-            # the points, their Jacobian and the transforms shared by every item (not repeated)
-            fns.append((F.map(f"map_rows{len(fns)}", "serial", count, [0, 1, 2], []),
-                        F0.map(f"map_rowh{len(fns)}", "serial", count, [0, 1], []), count, size, start))
+            # called once per item (not Function.map: it would repeat the shared inputs per item)
+            fns.append((F, F0, count, size, start))
     sx_h = [b[1] for b in blocks if b[0] == "sx"]
     sx_C = [b[2] for b in blocks if b[0] == "sx"]
     base = ca.Function("ccik_stages_base", [q, p_task, p_lim, dt],
@@ -337,14 +336,15 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layo
                     Cs.append(C_sx[k].T)
                 continue
             for _ in b[1]:
-                Fm, F0m, count, size, start = next(it_fn)
-                P = ca.reshape(plm[start:start + count * size], size, count)
-                if with_C:
-                    hk, CkT = Fm(yv, Jv, Tv, P)  # n × (rows · count): Cᵀ of these rows, item by item
-                    Cs.append(CkT)
-                else:
-                    hk = F0m(yv, Tv, P)
-                hs.append(ca.reshape(hk, hk.numel(), 1))
+                F, F0, count, size, start = next(it_fn)
+                for i in range(count):
+                    P = plm[start + i * size:start + (i + 1) * size]
+                    if with_C:
+                        hk, CkT = F(yv, Jv, Tv, P)  # n × rows: Cᵀ of this item's rows
+                        Cs.append(CkT)
+                    else:
+                        hk = F0(yv, Tv, P)
+                    hs.append(hk)
         return ca.vertcat(*hs), (ca.horzcat(*Cs) if with_C else None)
 
     bo = base(qm, ptm, plm, dtm)
