@@ -106,3 +106,40 @@ def test_compiled_driver_holds_like_the_reference_when_stage_zero_fails():
     same_step(s, ctrl._stages.step_reference(q))
     assert s.status == "infeasible" and s.stages_solved == 0 and np.array_equal(s.q_next, q)
     assert abs(s.margin - (model.fk(q)[2, 3] - floor.parameters[0])) < 1e-12
+
+
+@pytest.mark.slow
+def test_assembled_obstacle_rows_equal_direct_differentiation():
+    """The assembled Function's obstacle rows (one row function per obstacle kind, gradients by the
+    chain rule through the backbone points) against h and ∂d/∂q formed directly: the limit's
+    margins on the plain symbolic chain, differentiated by CasADi in q, at random states."""
+    import casadi as ca
+
+    from ccik.control.assemble import assemble
+    from ccik.control.tasks import Chain
+
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    limit = ObstacleAvoidance(spheres=[((0.05, 0.0, 0.3), 0.02), ((-0.03, 0.04, 0.5), 0.01)],
+                              capsules=[((0.1, 0.1, 0.1), (0.1, -0.1, 0.4), 0.01)],
+                              planes=[((0.0, 0.0, -0.05), (0.0, 0.3, 1.0))], min_distance=0.005)
+    ctrl = ResolvedRateController(model, DT)
+    a = assemble(model, [TipPosition(), Posture()], ctrl.limits, [limit], 1e-6, 50.0)
+    qs = ca.SX.sym("q", 9)
+    d, infl, labels = limit.margins(Chain(model, qs), ca.DM(limit.parameters))
+    direct = ca.Function("direct", [qs], [d - infl - limit.min_distance, ca.jacobian(d, qs)])
+    assert labels == a.row_labels
+    rng = np.random.default_rng(3)
+    lo, hi = robot.length_limits.T
+    ns = len(a.stages)
+    for _ in range(20):
+        q = lo + (hi - lo) * rng.uniform(0, 1, 9)
+        p_lim = np.zeros(a.n_limit_params)
+        p_lim[a.limit_param_layout[0]] = limit.parameters
+        out = a.function(q, np.zeros(a.n_task_params), p_lim, DT)
+        h_ref, C_ref = (np.array(x) for x in direct(q))
+        C = np.array(out[3 * ns + 4]).T  # the Function writes Cᵀ
+        h = np.array(out[3 * ns + 7]).ravel()
+        assert np.abs(h - h_ref.ravel()).max() < 1e-14
+        assert np.abs(C - C_ref).max() < 1e-12
+        assert np.abs(np.array(a.margin(q, p_lim)).ravel() - h).max() < 1e-14

@@ -42,6 +42,8 @@ class ConfigurationLimit:
     for the rows, inflation (m,) ≥ 0 not differentiated (held over the step), labels m strings
     naming each row ("obstacle 2 section 1"). h = d − inflation − min_distance.
     gain γ ∈ (0, 1]: the fraction of the remaining margin a step may use.
+    Optionally `item_kinds()` states the rows as alike items (ObstacleAvoidance: one obstacle);
+    the assembler then compiles one row function per kind, called once per item.
     """
 
     n_parameters: int = 0
