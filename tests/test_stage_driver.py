@@ -143,3 +143,15 @@ def test_assembled_obstacle_rows_equal_direct_differentiation():
         assert np.abs(h - h_ref.ravel()).max() < 1e-14
         assert np.abs(C - C_ref).max() < 1e-12
         assert np.abs(np.array(a.margin(q, p_lim)).ravel() - h).max() < 1e-14
+
+
+@needs_cc
+@pytest.mark.slow
+def test_obstacle_limit_without_obstacles_adds_no_rows():
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[ObstacleAvoidance()])
+    q = robot.rest_lengths.copy()
+    s = ctrl.step(q, model.fk(q)[:3, 3] + 0.01)
+    assert ctrl._stages.assembly.row_labels == [] and s.margin is None and s.status == "solved"
+    same_step(s, ctrl._stages.step_reference(q))

@@ -294,7 +294,8 @@ def _limit_rows(climits, layout, p_lim, lchain, ichain):
                 labels += [f"{prefix(i)} {x}" for i in range(count) for x in suffixes]
                 gam += [lim.gain] * (count * len(suffixes))
             start += count * size
-        blocks.append(("items", parts))
+        if parts:  # a limit without items (no obstacles) has no rows
+            blocks.append(("items", parts))
     return blocks, gam, labels
 
 
