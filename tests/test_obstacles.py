@@ -11,7 +11,8 @@ import pytest
 import ccik
 from ccik.control import ResolvedRateController, load_trajectory
 from ccik.control.native import load_library
-from ccik.control.obstacles import ObstacleAvoidance, load_obstacles, sagitta_bounds
+from ccik.control.obstacle_scene import load_obstacles
+from ccik.control.obstacles import ObstacleAvoidance, sagitta_bounds
 from ccik.control.tasks import Chain, Posture, TipPosition
 
 needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
@@ -238,7 +239,7 @@ def test_obstacle_file_in_millimetres(tmp_path):
     assert limit.min_distance == pytest.approx(0.02)
     assert np.allclose(limit.parameters, [0.1, 0, 0.5, 0.03, 0, 0, 0.05, 0, 0, 1])
     f.write_text('[[sphere]]\ncentre = [0, 0, 1]\nradius = 1\n')
-    with pytest.raises(ValueError, match=r"\[\[sphere\]\] 0 needs exactly the keys center, radius"):
+    with pytest.raises(ValueError, match=r"sphere\[0\]: unknown key\(s\) centre"):
         load_obstacles(f)
 
 

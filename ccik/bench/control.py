@@ -319,7 +319,8 @@ def run_stages(args=None) -> dict:
     call per step) against the Python reference driver over the same Function (the strongest
     simple baseline: the same stages, each QP solved by the same C solver through ctypes)."""
     from ..control import ResolvedRateController, load_trajectory
-    from ..control.obstacles import ObstacleAvoidance, load_obstacles
+    from ..control.obstacle_scene import load_obstacles
+    from ..control.obstacles import ObstacleAvoidance
     from ..control.tasks import Posture, TipPosition
 
     quick = getattr(args, "quick", False)

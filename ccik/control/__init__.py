@@ -16,7 +16,8 @@ from .limits import (LengthBounds, LengthRateLimit, Limit, LimitSet, LinearConst
                      PressureRateLimit, SumConstraint, robot_limits)
 from .reference import Reference
 from .assemble import ConfigurationLimit
-from .obstacles import ObstacleAvoidance, load_obstacles
+from .obstacles import ObstacleAvoidance
+from .obstacle_scene import ObstacleScene, load_obstacle_scene, load_obstacles
 from .tasks import ActuatorEffort, BackbonePoint, Posture, Task, TipPointing, TipPose, TipPosition
 
 __all__ = [
@@ -24,7 +25,7 @@ __all__ = [
     "PressureBounds", "LengthRateLimit", "PressureRateLimit", "SumConstraint", "LinearConstraint",
     "robot_limits", "track", "TrackingResult", "UnreachableTrajectoryError", "Trajectory", "load_trajectory", "bundled_trajectories",
     "make_plant", "Task", "TipPosition", "TipPose", "TipPointing", "BackbonePoint", "Posture", "ActuatorEffort",
-    "ConfigurationLimit", "ObstacleAvoidance", "load_obstacles",
+    "ConfigurationLimit", "ObstacleAvoidance", "ObstacleScene", "load_obstacle_scene", "load_obstacles",
 ]
 
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +43,7 @@ else:  # pragma: no cover
 
 from ..bundled import PROBLEMS_DIR, resolve
 from ..units import known_units, si_factor
+from .obstacles import ObstacleAvoidance
 
 OBSTACLES_DIR = PROBLEMS_DIR / "obstacles"
 CLEARANCE_POINTS = 200  # backbone samples per section of the independent clearance measurement
@@ -120,8 +121,6 @@ class ObstacleScene:
 
     def limit(self, t: float = 0.0):
         """A new ObstacleAvoidance with the obstacles at time t [s]."""
-        from .obstacles import ObstacleAvoidance
-
         return ObstacleAvoidance(self.spheres_at(t), [(c.a, c.b, c.radius) for c in self.capsules],
                                  [(p.point, p.normal) for p in self.planes], min_distance=self.min_distance,
                                  gain=self.gain, segments_per_section=self.segments_per_section)
@@ -286,3 +285,19 @@ def load_obstacle_scene(name_or_path: str | Path) -> ObstacleScene:
             info[key] = data[key]
     info.setdefault("name", path.stem)
     return parse_scene(data, where, "", length_factor(where, data), str(path), info)
+
+
+def load_obstacles(name_or_path: str | Path, **options) -> tuple[ObstacleAvoidance, dict]:
+    """(ObstacleAvoidance, the file's name/description/robot/trajectory) from an obstacle file
+    (module docstring; the file's length_unit) by path, or a bundled one by name. `options`
+    (gain, segments_per_section) override the file's. A file with moving spheres is refused:
+    its limit changes with time (load_obstacle_scene(...).limit(t), .move(...))."""
+    scene = load_obstacle_scene(name_or_path)
+    if scene.moving:
+        raise ValueError(f"obstacle file {scene.source} has moving spheres (times/centers): use "
+                         "load_obstacle_scene(...) and its limit(t)/move(...)")
+    unknown = set(options) - {"gain", "segments_per_section"}
+    if unknown:
+        raise TypeError(f"load_obstacles: unknown option(s) {', '.join(sorted(unknown))}; allowed: gain, segments_per_section")
+    limit = replace(scene, **options).limit() if options else scene.limit()
+    return limit, dict(scene.info)
