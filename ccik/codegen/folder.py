@@ -72,7 +72,7 @@ def _read_manifest(folder: Path) -> dict | None:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    if not isinstance(manifest, dict) or manifest.get("generator") != "ccik.codegen":
+    if not isinstance(manifest, dict) or manifest.get("generator") not in ("ccik.codegen", "ccik.codegen.tasks"):
         return None
     if "files" in manifest:
         files = manifest["files"]

@@ -533,7 +533,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     """Write C99 sources, ccik.h, Makefile, main.c and README.md for `model` into `out_dir`.
 
     controller: a ResolvedRateController built with tasks= (and constraints=) for `model`: the
-    folder is then its task controller (ccik.codegen.tasks; `what`, precision and prefix unused).
+    folder is then its task controller (ccik.codegen.tasks): prefix applies; precision must be
+    "double" and `what` its default (refused by name otherwise).
 
     what: parts to include, any of "fk", "jacobian", "ik", "controller" (comma string or
     sequence); fk and jacobian are always included. precision: "double" or "float" (the
@@ -556,7 +557,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
 
         if controller.model is not model:
             raise ValueError("controller: built for another model than `model`")
-        return generate_task_controller(controller, out_dir, force=force)
+        return generate_task_controller(controller, out_dir, force=force, prefix=prefix, precision=precision,
+                                        what=what)
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     parts = _parse_what(what)

@@ -116,7 +116,7 @@ static void st_project(const ccik_stages_problem *pb, st_ws *p, const ccik_real 
     int i, j, c, m, nk, first, last, gs;
     for (i = 0; i < n; ++i) out[i] = st_clip(x[i], lo[i], hi[i]);
     for (j = 0; j < pb->m_eq; ++j) {
-        const ccik_real *row = pb->S + (size_t)j * n, t = t_sum[j];
+        const ccik_real *row = pb->S + (size_t)j * (size_t)n, t = t_sum[j];
         ccik_real f0 = 0, nu, res, tmp;
         gs = 0;
         for (i = 0; i < n; ++i)
@@ -175,7 +175,7 @@ static ccik_real st_row(const ccik_real *M, int ld, int colmajor, int i, int n, 
     ccik_real nrm = 0;
     int j;
     for (j = 0; j < n; ++j) {
-        dst[j] = (colmajor ? M[i + (size_t)j * ld] : M[(size_t)i * n + j]) * s[j];
+        dst[j] = (colmajor ? M[(size_t)i + (size_t)j * (size_t)ld] : M[(size_t)i * (size_t)n + (size_t)j]) * s[j];
         nrm += dst[j] * dst[j];
     }
     nrm = sqrt(nrm);
@@ -195,10 +195,10 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
     int k, i, j, r, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
     ccik_qp_info info;
     *iters = 0, *solved = 0;
-    memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * n);
+    memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * (size_t)n);
     memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
     for (i = 0; i < mc; ++i) {
-        ccik_real nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)i * n);
+        ccik_real nrm = st_row(C, mc, 1, i, n, s, p->G + (size_t)i * (size_t)n);
         p->rl[i] = lo_c[i] / nrm;
         p->rh[i] = chi[i] / nrm;
     }
@@ -206,8 +206,8 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
     for (k = 0; k < ns; ++k) {
         const ccik_real *H = p->out[3 * k], *g = p->out[3 * k + 1], *J = p->out[3 * k + 2];
         const int mk = pb->m_stage[k];
-        int me = 0, st, *act = p->act + (size_t)k * (n + mc);
-        ccik_real d = -INFINITY;
+        int me = 0, st, *act = p->act + (size_t)k * (size_t)(n + mc);
+        ccik_real d = -(ccik_real)INFINITY;
         for (i = 0; i < n; ++i)
             for (j = 0; j < n; ++j) p->P[i * n + j] = H[i + j * n] * (s[i] * s[j]);
         for (i = 0; i < n; ++i) d = p->P[i * n + i] > d ? p->P[i * n + i] : d;
@@ -218,11 +218,11 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
         for (i = 0; i < n; ++i) p->c[i] = g[i] * s[i] / d;
         /* equality rows scaled, normalised, then orthonormalised in order (qp._orthonormal_rows) */
         for (r = 0; r < ma; ++r) {
-            ccik_real *row = p->A + (size_t)me * n, v, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
+            ccik_real *row = p->A + (size_t)me * (size_t)n, v, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
             int b;
             v = p->braw[r] / nrm;
             for (b = 0; b < me; ++b) {
-                const ccik_real *base = p->A + (size_t)b * n;
+                const ccik_real *base = p->A + (size_t)b * (size_t)n;
                 ccik_real cc = 0;
                 for (j = 0; j < n; ++j) cc += row[j] * base[j];
                 for (j = 0; j < n; ++j) row[j] -= cc * base[j];
@@ -257,8 +257,8 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
         for (r = 0; r < mk; ++r) { /* this stage's task rows kept: J_k dq = J_k dq_k* */
             ccik_real v = 0;
             for (j = 0; j < n; ++j) {
-                p->Araw[(size_t)ma * n + j] = J[r + (size_t)j * mk];
-                v += J[r + (size_t)j * mk] * p->dqs[j];
+                p->Araw[(size_t)ma * (size_t)n + (size_t)j] = J[(size_t)r + (size_t)j * (size_t)mk];
+                v += J[(size_t)r + (size_t)j * (size_t)mk] * p->dqs[j];
             }
             p->braw[ma++] = v;
         }
@@ -282,7 +282,7 @@ static int st_margin_at(const ccik_stages_problem *pb, st_ws *p, const ccik_real
 
 static ccik_real st_min(const ccik_real *x, int m)
 {
-    ccik_real v = INFINITY;
+    ccik_real v = (ccik_real)INFINITY;
     int i;
     for (i = 0; i < m; ++i) v = x[i] < v || x[i] != x[i] ? x[i] : v;
     return v;
@@ -296,7 +296,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
     const int n = pb->n, ns = pb->n_stages, mh = pb->m_h, mu = pb->m_u;
     int i, k, round, resolves = 0, ok = 1, status = CCIK_STAGES_MODEL_ERROR, solved = 0, iters = 0, has_margin = 0;
     int n_act = ns * (n + pb->m_u + pb->m_h);
-    ccik_real margin = NAN, alpha = 1;
+    ccik_real margin = (ccik_real)NAN, alpha = 1;
     const ccik_real *lb, *ub, *tsum, *C, *clo, *h;
     if (st_carve(pb, work, iwork, &P) != 0) return CCIK_STAGES_ERROR;
     lb = P.out[3 * ns + 1], ub = P.out[3 * ns + 2], tsum = P.out[3 * ns + 3], C = P.out[3 * ns + 4];
@@ -305,7 +305,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
     if (pb->eval(q, p_task, p_lim, dt, P.out) != 0) ok = 0;
     { /* H, g, J of every stage and e: one contiguous range of work (st_carve) */
         size_t m = (size_t)pb->n_e, j;
-        for (k = 0; k < ns; ++k) m += (size_t)n * n + n + (size_t)pb->m_stage[k] * n;
+        for (k = 0; k < ns; ++k) m += (size_t)n * (size_t)n + (size_t)n + (size_t)pb->m_stage[k] * (size_t)n;
         for (j = 0; ok && j < m; ++j) ok = st_finite(P.out[0][j]);
     }
     if (e) memcpy(e, P.out[3 * ns], sizeof(ccik_real) * (size_t)pb->n_e);
@@ -341,7 +341,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
                 ccik_real need = h[i] < 0 ? h[i] : 0, now = 0, want;
                 int j;
                 if (P.hn[i] >= need) continue;
-                for (j = 0; j < n; ++j) now += C[(mu + i) + (size_t)j * P.m_c] * dq[j];
+                for (j = 0; j < n; ++j) now += C[(size_t)(mu + i) + (size_t)j * (size_t)P.m_c] * dq[j];
                 want = now + 1.5 * (need - P.hn[i]) + 1e-9;
                 if (want - clo[mu + i] > P.extra[i]) P.extra[i] = want - clo[mu + i];
             }
