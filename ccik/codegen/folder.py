@@ -8,7 +8,8 @@ run can tell its own files from the user's:
   longer has it: no stale `ccik_controller.c` after `--what fk`);
 - build products of the folder's own Makefile and of `ccik.codegen.load` are removed, since they
   belong to the old sources, but only real ones: `*.o` of the listed sources and `example` when
-  they are regular object / executable files, `libccik.a` when it is an `ar` archive, and `.build/`
+  they are regular object / executable files (also `<prefix>_tasks.so`, which
+  `ccik.codegen.tasks.build_task_controller` builds), `libccik.a` when it is an `ar` archive, and `.build/`
   when it is a real folder carrying the marker `load` writes and holding only what `load` builds;
 - anything else (a file ccik did not write, one of its files edited since, a folder or link under
   a product's name) is foreign: the run is refused before anything is written, with one line
@@ -101,11 +102,11 @@ def _owned(manifest: dict | None, present: set[str]) -> dict[str, str | None]:
 
 def _build_products(manifest: dict | None, new_sources, prefix: str = "ccik") -> set[str]:
     sources = list(new_sources)
-    libs = {f"lib{prefix}.a"}
+    libs = {f"lib{prefix}.a", f"{prefix}_tasks.so"}  # the latter: ccik.codegen.tasks.build_task_controller
     if manifest is not None and isinstance(manifest.get("sources"), list):
         sources += [s for s in manifest["sources"] if isinstance(s, str)]
     if manifest is not None and isinstance(manifest.get("prefix"), str):
-        libs.add(f"lib{manifest['prefix']}.a")
+        libs |= {f"lib{manifest['prefix']}.a", f"{manifest['prefix']}_tasks.so"}
     return {s[:-2] + ".o" for s in sources if s.endswith(".c")} | set(MAKE_PRODUCTS) | libs | {BUILD_DIR}
 
 
@@ -147,7 +148,7 @@ def is_build_product(path: Path) -> bool:
         return False  # a folder or link under a product's name is the user's
     if name.startswith("lib") and name.endswith(".a"):
         return _starts_with(path, (b"!<arch>\n", b"!<thin>\n"))
-    if name == "example" or name.endswith(".o"):
+    if name == "example" or name.endswith(".o") or name.endswith("_tasks.so"):
         return _starts_with(path, _OBJECT_MAGIC)
     return False
 
