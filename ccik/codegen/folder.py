@@ -163,15 +163,19 @@ def mark_build_dir(build_dir: Path) -> None:
 
 
 def check_out_dir(out_dir) -> Path:
-    """out_dir as a Path; ValueError for an empty name or a path that is not a folder."""
+    """out_dir as a Path; ValueError for an empty name, a symbolic link (to a folder or not), or a
+    path that is not a folder."""
     if out_dir is None or (isinstance(out_dir, str) and not out_dir.strip()):
         raise ValueError("out_dir must name a folder, got an empty string (use '.' explicitly for the "
                          "current folder)")
     if not isinstance(out_dir, (str, os.PathLike)):
         raise ValueError(f"out_dir must be a path, got {type(out_dir).__name__}")
     out = Path(out_dir)
-    if out.is_symlink() and not out.exists():
-        raise ValueError(f"out_dir {out} is a symbolic link to a missing folder ({os.readlink(out)})")
+    if out.is_symlink():  # ccik never writes through a link, even one to a folder
+        target = os.readlink(out)
+        to = f"a missing folder ({target})" if not out.exists() else f"{target}"
+        raise ValueError(f"out_dir (--out) {out} is a symbolic link to {to}; ccik does not write through links: "
+                         "give the folder itself, or a new name")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out_dir {out} exists and is not a folder")
     if not out.exists():
