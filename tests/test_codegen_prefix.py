@@ -13,7 +13,7 @@ import pytest
 import ccik
 from ccik import codegen
 from ccik.cli import main as cli_main
-from ccik.codegen.generate import COLLIDING_SEGMENTS
+from ccik.codegen.generate import COLLIDING_SEGMENTS, check_prefix
 from ccik.compiled import compiler
 
 ALL = "fk,jacobian,ik,controller"
@@ -48,6 +48,34 @@ def test_prefixes_that_collide_are_refused_before_anything_is_written(allen, tmp
     with pytest.raises(ValueError, match=r"^prefix "):
         codegen.generate(allen, tmp_path / "out", prefix=bad)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("bad,why", [
+    ("rdimon", "librdimon.a"), ("rdimon_nano", "librdimon_nano.a"), ("c_nano", "libc_nano.a"),
+    ("ieeefp", "newlib's <ieeefp.h>"), ("reent", "newlib's <reent.h>"), ("main", "STM32Cube"),
+    ("arm_math", "CMSIS-DSP's arm_math.h"), ("freertos", "FreeRTOS.h"),
+])
+def test_prefixes_shadowing_firmware_libraries_and_headers_are_refused_with_the_reason(bad, why):
+    """Names an arm-none-eabi (newlib) or STM32Cube/CMSIS build already has: the lists are the
+    files of Debian's libnewlib-arm-none-eabi and the headers those projects hold."""
+    with pytest.raises(ValueError, match=r"^prefix ") as err:
+        check_prefix(bad)
+    assert why in str(err.value)
+
+
+@pytest.mark.parametrize("bad,header", [("bool", "<stdbool.h>"), ("true", "<stdbool.h>"), ("complex", "<complex.h>"),
+                                        ("imaginary", "<complex.h>"), ("noreturn", "<stdnoreturn.h>")])
+def test_header_macros_are_refused_as_macros_not_as_keywords(bad, header):
+    with pytest.raises(ValueError) as err:
+        check_prefix(bad)
+    msg = str(err.value)
+    assert "macro" in msg and header in msg and "not a C keyword" not in msg, msg
+
+
+@pytest.mark.parametrize("keyword", ["int", "while", "restrict", "inline"])
+def test_c_keywords_are_refused_as_keywords(keyword):
+    with pytest.raises(ValueError, match="not a C keyword"):
+        check_prefix(keyword)
 
 
 def test_cli_names_the_prefix_option_when_refusing(tmp_path, capsys, monkeypatch):

@@ -432,8 +432,15 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
 PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
 _C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
     inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
-    volatile while asm fortran bool true false complex imaginary alignas alignof noreturn static_assert
-    thread_local""".split())
+    volatile while asm fortran""".split())
+# Not keywords in C99/C11 but macros of standard headers (keywords from C23 on for some): a
+# program including the header would have the prefix replaced wherever it appears alone.
+_C_HEADER_MACROS = {
+    "bool": "<stdbool.h>", "true": "<stdbool.h>", "false": "<stdbool.h>", "complex": "<complex.h>",
+    "imaginary": "<complex.h>", "alignas": "<stdalign.h>", "alignof": "<stdalign.h>",
+    "noreturn": "<stdnoreturn.h>", "static_assert": "<assert.h>", "thread_local": "<threads.h>",
+}
+_C23_KEYWORDS = frozenset("bool true false alignas alignof static_assert thread_local".split())
 # Names a prefix would collide with in a C build: the stems of the C standard and common POSIX
 # headers (a prefix `math` writes math.h), the C runtime's libraries (`m` writes libm.a, which
 # -lm would then pick), and the targets Make and CMake reserve or this folder's Makefile defines.
@@ -441,7 +448,22 @@ _C_HEADERS = frozenset("""assert complex ctype errno fenv float inttypes iso646 
     stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath threads time uchar
     wchar wctype unistd fcntl pthread sched semaphore strings syslog termios dirent dlfcn poll alloca malloc
     memory endian features errno""".split())
-_SYSTEM_LIBRARIES = frozenset("c m rt dl g gcc gcc_s nosys pthread util crypt resolv nsl stdc atomic ssp".split())
+# Headers of newlib (the C library of arm-none-eabi-gcc) beyond the standard and POSIX ones above.
+_NEWLIB_HEADERS = frozenset("""ar argz cpio devctl elf envlock envz fastmath fnmatch getopt glob grp iconv ieeefp
+    langinfo libgen ndbm newlib paths pwd reent regdef regex search spawn stdio_ext tar unctrl utime utmp
+    wordexp""".split())
+# Headers firmware projects commonly hold or include: a folder's header of that name would hide
+# theirs (on case-insensitive file systems too: FreeRTOS.h).
+_FIRMWARE_HEADERS = {
+    "main": "STM32Cube projects' main.h", "arm_math": "CMSIS-DSP's arm_math.h",
+    "arm_const_structs": "CMSIS-DSP's arm_const_structs.h", "cmsis_os": "CMSIS-RTOS's cmsis_os.h",
+    "cmsis_os2": "CMSIS-RTOS2's cmsis_os2.h", "cmsis_compiler": "CMSIS-Core's cmsis_compiler.h",
+    "freertos": "FreeRTOS.h", "task": "FreeRTOS's task.h", "queue": "FreeRTOS's queue.h",
+    "semphr": "FreeRTOS's semphr.h",
+}
+# The C runtime's libraries, host and newlib (-lrdimon: semihosting, -lc_nano: newlib-nano).
+_SYSTEM_LIBRARIES = frozenset("""c m rt dl g gcc gcc_s nosys pthread util crypt resolv nsl stdc atomic ssp rdimon
+    rdimon_nano rdpmon c_nano g_nano semihost""".split())
 _BUILD_TARGETS = frozenset("""all clean help install test lib run example depend package package_source
     edit_cache rebuild_cache list_install_components install_strip""".split())
 # A segment X after the first in a prefix P = Q_X_... would make a name of folder P equal one of
@@ -457,7 +479,8 @@ def check_prefix(prefix, name: str = "prefix") -> str:
 
     A C identifier of lower-case letters, digits and single inner underscores (no leading,
     trailing or double underscore: those names are reserved), at most 24 characters; not a C
-    keyword, the stem of a C standard or POSIX header, a C runtime library (`m` → libm.a), a Make
+    keyword, a macro of a standard header (`bool`, `complex`), the stem of a C standard, POSIX,
+    newlib or common firmware header (`main`, `arm_math`), a C runtime library (`m` → libm.a), a Make
     or CMake target, a name C reserves for its library (is*, to*, str*, mem*, wcs* then a
     lower-case letter), nor `ccik_...` (the default folder's names). Lower case because the macros
     carry it upper-cased: two prefixes differing only in case would share every macro (and, on
@@ -471,8 +494,16 @@ def check_prefix(prefix, name: str = "prefix") -> str:
                          f"in case would share them, and their files on case-insensitive file systems), got "
                          f"{prefix!r}; use {prefix.lower()!r}")
     why = None
-    if prefix in _C_HEADERS:
+    if prefix in _C_HEADER_MACROS:
+        why = (f"'{prefix}' is a macro of {_C_HEADER_MACROS[prefix]}, which a program including that header "
+               f"would expand wherever the prefix stands alone" + (" (and a keyword from C23 on)"
+                                                                    if prefix in _C23_KEYWORDS else ""))
+    elif prefix in _C_HEADERS:
         why = f"its header {prefix}.h would hide the system header <{prefix}.h>"
+    elif prefix in _NEWLIB_HEADERS:
+        why = f"its header {prefix}.h would hide newlib's <{prefix}.h> (the C library of arm-none-eabi-gcc)"
+    elif prefix in _FIRMWARE_HEADERS:
+        why = f"its header {prefix}.h would hide {_FIRMWARE_HEADERS[prefix]}"
     elif prefix in _SYSTEM_LIBRARIES:
         why = f"its library lib{prefix}.a would be taken for the system's (-l{prefix})"
     elif prefix in _BUILD_TARGETS:
