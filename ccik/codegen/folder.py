@@ -9,7 +9,8 @@ run can tell its own files from the user's:
 - build products of the folder's own Makefile and of `ccik.codegen.load` are removed, since they
   belong to the old sources, but only real ones: `*.o` of the listed sources and `example` when
   they are regular object / executable files (also `<prefix>_tasks.so`, which
-  `ccik.codegen.tasks.build_task_controller` builds), `libccik.a` when it is an `ar` archive, and `.build/`
+  `ccik.codegen.tasks.build_task_controller` builds), `libccik.a` when it is an `ar` archive,
+  `.build_flags` when it is the Makefile's one-line record of the flags, and `.build/`
   when it is a real folder carrying the marker `load` writes and holding only what `load` builds;
 - anything else (a file ccik did not write, one of its files edited since, a folder or link under
   a product's name) is foreign: the run is refused before anything is written, with one line
@@ -41,7 +42,8 @@ BUILD_DIR = ".build"
 # a file being written, as ccik.outputs names it (left only by an interrupted run)
 _TEMP_FILE = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp")
 # Products of the generated Makefile besides the objects (SOURCES:.c=.o).
-MAKE_PRODUCTS = ("libccik.a", "example")  # libccik.a: lib<prefix>.a in a prefixed folder
+MAKE_PRODUCTS = ("libccik.a", "example", ".build_flags")  # libccik.a: lib<prefix>.a in a prefixed folder
+BUILD_FLAGS_MARK = b"ccik-build-flags: "  # the first bytes of the Makefile's .build_flags
 # Every generated source an older ccik (manifest without "files") could have written. Its
 # Makefile, main.c and README.md are not included: users edit those, and without hashes an edit
 # cannot be told from ccik's text.
@@ -148,6 +150,8 @@ def is_build_product(path: Path) -> bool:
         return False  # a folder or link under a product's name is the user's
     if name.startswith("lib") and name.endswith(".a"):
         return _starts_with(path, (b"!<arch>\n", b"!<thin>\n"))
+    if name == ".build_flags":
+        return path.stat().st_size < 65536 and path.read_bytes().startswith(BUILD_FLAGS_MARK)
     if name == "example" or name.endswith(".o") or name.endswith("_tasks.so"):
         return _starts_with(path, _OBJECT_MAGIC)
     return False
