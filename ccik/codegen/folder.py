@@ -8,7 +8,9 @@ run can tell its own files from the user's:
   longer has it: no stale `ccik_controller.c` after `--what fk`);
 - build products of the folder's own Makefile and of `ccik.codegen.load` are removed, since they
   belong to the old sources, but only real ones: `*.o` of the listed sources and `example` when
-  they are regular object / executable files, `libccik.a` when it is an `ar` archive, and `.build/`
+  they are regular object / executable files (also `<prefix>_tasks.so`, which
+  `ccik.codegen.tasks.build_task_controller` builds), `libccik.a` when it is an `ar` archive,
+  `.build_flags` when it is the Makefile's one-line record of the flags, and `.build/`
   when it is a real folder carrying the marker `load` writes and holding only what `load` builds;
 - anything else (a file ccik did not write, one of its files edited since, a folder or link under
   a product's name) is foreign: the run is refused before anything is written, with one line
@@ -40,7 +42,8 @@ BUILD_DIR = ".build"
 # a file being written, as ccik.outputs names it (left only by an interrupted run)
 _TEMP_FILE = re.compile(re.escape(TEMP_PREFIX) + r"[a-z0-9_]{8}\.tmp")
 # Products of the generated Makefile besides the objects (SOURCES:.c=.o).
-MAKE_PRODUCTS = ("libccik.a", "example")  # libccik.a: lib<prefix>.a in a prefixed folder
+MAKE_PRODUCTS = ("libccik.a", "example", ".build_flags")  # libccik.a: lib<prefix>.a in a prefixed folder
+BUILD_FLAGS_MARK = b"ccik-build-flags: "  # the first bytes of the Makefile's .build_flags
 # Every generated source an older ccik (manifest without "files") could have written. Its
 # Makefile, main.c and README.md are not included: users edit those, and without hashes an edit
 # cannot be told from ccik's text.
@@ -72,7 +75,7 @@ def _read_manifest(folder: Path) -> dict | None:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    if not isinstance(manifest, dict) or manifest.get("generator") != "ccik.codegen":
+    if not isinstance(manifest, dict) or manifest.get("generator") not in ("ccik.codegen", "ccik.codegen.tasks"):
         return None
     if "files" in manifest:
         files = manifest["files"]
@@ -101,11 +104,11 @@ def _owned(manifest: dict | None, present: set[str]) -> dict[str, str | None]:
 
 def _build_products(manifest: dict | None, new_sources, prefix: str = "ccik") -> set[str]:
     sources = list(new_sources)
-    libs = {f"lib{prefix}.a"}
+    libs = {f"lib{prefix}.a", f"{prefix}_tasks.so"}  # the latter: ccik.codegen.tasks.build_task_controller
     if manifest is not None and isinstance(manifest.get("sources"), list):
         sources += [s for s in manifest["sources"] if isinstance(s, str)]
     if manifest is not None and isinstance(manifest.get("prefix"), str):
-        libs.add(f"lib{manifest['prefix']}.a")
+        libs |= {f"lib{manifest['prefix']}.a", f"{manifest['prefix']}_tasks.so"}
     return {s[:-2] + ".o" for s in sources if s.endswith(".c")} | set(MAKE_PRODUCTS) | libs | {BUILD_DIR}
 
 
@@ -147,7 +150,9 @@ def is_build_product(path: Path) -> bool:
         return False  # a folder or link under a product's name is the user's
     if name.startswith("lib") and name.endswith(".a"):
         return _starts_with(path, (b"!<arch>\n", b"!<thin>\n"))
-    if name == "example" or name.endswith(".o"):
+    if name == ".build_flags":
+        return path.stat().st_size < 65536 and path.read_bytes().startswith(BUILD_FLAGS_MARK)
+    if name == "example" or name.endswith(".o") or name.endswith("_tasks.so"):
         return _starts_with(path, _OBJECT_MAGIC)
     return False
 
@@ -162,15 +167,19 @@ def mark_build_dir(build_dir: Path) -> None:
 
 
 def check_out_dir(out_dir) -> Path:
-    """out_dir as a Path; ValueError for an empty name or a path that is not a folder."""
+    """out_dir as a Path; ValueError for an empty name, a symbolic link (to a folder or not), or a
+    path that is not a folder."""
     if out_dir is None or (isinstance(out_dir, str) and not out_dir.strip()):
         raise ValueError("out_dir must name a folder, got an empty string (use '.' explicitly for the "
                          "current folder)")
     if not isinstance(out_dir, (str, os.PathLike)):
         raise ValueError(f"out_dir must be a path, got {type(out_dir).__name__}")
     out = Path(out_dir)
-    if out.is_symlink() and not out.exists():
-        raise ValueError(f"out_dir {out} is a symbolic link to a missing folder ({os.readlink(out)})")
+    if out.is_symlink():  # ccik never writes through a link, even one to a folder
+        target = os.readlink(out)
+        to = f"a missing folder ({target})" if not out.exists() else f"{target}"
+        raise ValueError(f"out_dir (--out) {out} is a symbolic link to {to}; ccik does not write through links: "
+                         "give the folder itself, or a new name")
     if out.exists() and not out.is_dir():
         raise ValueError(f"out_dir {out} exists and is not a folder")
     if not out.exists():
