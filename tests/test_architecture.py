@@ -41,6 +41,7 @@ KNOWN_PENDING = {
     # circles
     ("circle", "ccik.model <-> ccik.rod_model"),        # the rod model registers itself in make_model
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
+    ("circle", "ccik.codegen.generate <-> ccik.codegen.tasks"),  # the tdcr codegen's task emitters, in rework
     # upward imports
     ("upward", "ccik.ik.fastpath -> ccik.batch.native"),  # the IK fast path loads the batch C library
     # private names across packages
@@ -58,6 +59,9 @@ KNOWN_PENDING = {
     ("c_source", "ccik/bench/batch.py"),           # the batch benchmark's C harness (to csrc/)
     ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
     ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
+    ("c_source", "ccik/codegen/generate.py"),      # the tdcr codegen's C pieces, to templates/ in its rework
+    ("c_source", "ccik/codegen/tasks.py"),         # the tdcr codegen's task C, to templates/ in its rework
+    ("c_source", "ccik/control/stages.py"),        # the stage C, goes with the controller rework
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
     ("long", "ccik/cli/track.py:run"),
