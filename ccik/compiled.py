@@ -15,104 +15,33 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib.machinery
+import importlib.util
 import json
 import os
 import shutil
 import subprocess
-import tempfile
 import sys
+import sysconfig
+import tempfile
 import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from .models.chain import Kind, SymbolicKinematics
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
+CSRC = Path(__file__).resolve().parent / "csrc"  # the hand-written C: the one home of its path
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
 # No factor here: `ccik bench fk` measures it and README.md quotes it (docs/figures/figures.json).
 NO_COMPILER_WARNING = ("ccik: no C compiler found; evaluating models with CasADi's virtual machine, "
                        "many times slower per call than compiled C (`ccik bench fk` measures it). Install gcc "
                        "or set $CC (unset CCIK_NO_COMPILE) for the compiled path.")
-
-WRAPPER = r"""
-/* ccik wrapper: input checks and batching around the CasADi-generated functions above. */
-#include <math.h>
-#define CCIK_NQ {nq}
-#define CCIK_NG {ng}
-
-/* 0 if every length is finite and positive, else 1 + index of the first bad one. */
-static int ccik_check_lengths(const casadi_real *q) {{
-  int i;
-  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
-  return 0;
-}}
-
-/* 0 if all finite, else −(1 + index of the first non-finite entry). */
-static int ccik_check_output(const casadi_real *x, int n) {{
-  int i;
-  for (i = 0; i < n; ++i) if (!isfinite(x[i])) return -(i + 1);
-  return 0;
-}}
-
-int ccik_fk(const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
-  const casadi_real *arg[{fk_arg}]; casadi_real *res[{fk_res}];
-  casadi_int iw[{fk_iw} + 1]; casadi_real w[{fk_w} + 1];
-  int bad = ccik_check_lengths(q);
-  if (bad) return bad;
-  arg[0] = q; arg[1] = geometry; res[0] = tip_pose;
-  {fk_name}(arg, res, iw, w, 0);
-  return ccik_check_output(tip_pose, 16);
-}}
-
-/* Returns −(1 + 16 + j) when Jacobian entry j (row-major) is not finite. */
-int ccik_fk_jacobian(const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
-                     casadi_real *jacobian) {{
-  const casadi_real *arg[{fj_arg}]; casadi_real *res[{fj_res}];
-  casadi_int iw[{fj_iw} + 1]; casadi_real w[{fj_w} + 1];
-  int bad = ccik_check_lengths(q);
-  if (bad) return bad;
-  arg[0] = q; arg[1] = geometry; res[0] = tip_pose; res[1] = jacobian;
-  {fj_name}(arg, res, iw, w, 0);
-  bad = ccik_check_output(tip_pose, 16);
-  if (bad) return bad;
-  bad = ccik_check_output(jacobian, 6 * CCIK_NQ);
-  return bad ? bad - 16 : 0;
-}}
-
-/* N configurations, row-major (N, NQ) → (N, 16). Non-finite results are left for the caller. */
-void ccik_fk_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
-  const casadi_real *arg[{fk_arg}]; casadi_real *res[{fk_res}];
-  casadi_int iw[{fk_iw} + 1]; casadi_real w[{fk_w} + 1];
-  long k;
-  arg[1] = geometry;
-  for (k = 0; k < n; ++k) {{
-    arg[0] = q + k * CCIK_NQ; res[0] = tip_pose + 16 * k;
-    {fk_name}(arg, res, iw, w, 0);
-  }}
-}}
-
-/* fk_batch with every check of ccik_fk: −1 when all N rows are fine, else the first bad row
- * (its inputs not finite and positive, or its pose not finite); rows after it are not computed. */
-long ccik_fk_batch_checked(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose) {{
-  long k;
-  for (k = 0; k < n; ++k)
-    if (ccik_fk(q + k * CCIK_NQ, geometry, tip_pose + 16 * k)) return k;
-  return -1;
-}}
-
-/* N configurations → tip poses (N, 16) and Jacobians (N, 6·NQ); rc[k] as ccik_fk_jacobian's. */
-void ccik_fk_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *tip_pose,
-                            casadi_real *jacobian, int *rc) {{
-  long k;
-  for (k = 0; k < n; ++k)
-    rc[k] = ccik_fk_jacobian(q + k * CCIK_NQ, geometry, tip_pose + 16 * k, jacobian + 6 * CCIK_NQ * k);
-}}
-"""
-
 
 def compiler() -> str | None:
     """The C compiler to use ($CC, else cc or gcc on PATH), or None."""
@@ -138,13 +67,24 @@ def casadi_source(functions: list[ca.Function], casadi_real: str = "double") -> 
     return cg.dump()
 
 
+def _kernels_source(variant: str, functions: dict[str, ca.Function]) -> str:
+    """One variant of csrc/ccik_kernels.c ("FULL", "PARTIAL" or "BAKED") after the CasADi source of
+    `functions` (macro prefix -> Function), with the macros it reads: self-contained C text."""
+    first = next(iter(functions.values()))
+    lines = [f"#define CCIK_KERNELS_{variant} 1", f"#define CCIK_NQ {first.size1_in(0)}"]
+    if first.n_in() > 1:
+        lines.append(f"#define CCIK_NG {first.size1_in(1)}")
+    for prefix, f in functions.items():
+        lines += [f"#define CCIK_{prefix} {f.name()}", f"#define CCIK_{prefix}_ARG {f.sz_arg()}",
+                  f"#define CCIK_{prefix}_RES {f.sz_res()}", f"#define CCIK_{prefix}_IW {f.sz_iw()}",
+                  f"#define CCIK_{prefix}_W {f.sz_w()}"]
+    return (casadi_source(list(functions.values())) + "\n" + "\n".join(lines) + "\n"
+            + (CSRC / "ccik_kernels.c").read_text())
+
+
 def kernel_source(sym: SymbolicKinematics) -> str:
-    fk, fj = sym.fk_rowmajor, sym.fk_jacobian
-    return casadi_source([fk, fj]) + WRAPPER.format(
-        nq=fk.size1_in(0), ng=fk.size1_in(1),
-        fk_name=fk.name(), fk_arg=fk.sz_arg(), fk_res=fk.sz_res(), fk_iw=fk.sz_iw(), fk_w=fk.sz_w(),
-        fj_name=fj.name(), fj_arg=fj.sz_arg(), fj_res=fj.sz_res(), fj_iw=fj.sz_iw(), fj_w=fj.sz_w(),
-    )
+    """C text of sym's FK and FK + Jacobian kernels with their checks and batches (self-contained)."""
+    return _kernels_source("FULL", {"FK": sym.fk_rowmajor, "FJ": sym.fk_jacobian})
 
 
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
@@ -288,58 +228,6 @@ def load_kernels(sym: SymbolicKinematics) -> Kernels | None:
         return kernels
 
 
-PARTIAL_WRAPPER = r"""
-/* ccik partial kernels: parts of fk_jacobian, from the same CasADi expressions (CasADi keeps only
- * the nodes an output needs, so every entry is computed by the same operations as there). */
-#include <math.h>
-#define CCIK_NQ {nq}
-
-static int ccik_check_lengths(const casadi_real *q) {{
-  int i;
-  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
-  return 0;
-}}
-
-/* Tip position and rows 0-2 of the Jacobian: writes T[3], T[7], T[11] and J[0 .. 3 NQ) only, the
- * entries a position-target IK reads.  Return codes as ccik_fk_jacobian's (for those entries). */
-int ccik_fk_position_jacobian(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
-                              casadi_real *J) {{
-  const casadi_real *arg[{fp_arg}]; casadi_real *res[{fp_res}];
-  casadi_int iw[{fp_iw} + 1]; casadi_real w[{fp_w} + 1];
-  casadi_real p[3];
-  int i, bad = ccik_check_lengths(q);
-  if (bad) return bad;
-  arg[0] = q; arg[1] = geometry; res[0] = p; res[1] = J;
-  {fp_name}(arg, res, iw, w, 0);
-  T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
-  for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
-  for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
-  return 0;
-}}
-
-/* N configurations (N, NQ) -> Jacobians (N, 6 NQ) only; rc[k] as ccik_fk_jacobian's for row k
- * (0, 1 + index of a bad length, or -(1 + 16 + j) for a non-finite entry j). */
-void ccik_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *jacobian,
-                         int *rc) {{
-  const casadi_real *arg[{jo_arg}]; casadi_real *res[{jo_res}];
-  casadi_int iw[{jo_iw} + 1]; casadi_real w[{jo_w} + 1];
-  long k;
-  int i, bad;
-  arg[1] = geometry;
-  for (k = 0; k < n; ++k) {{
-    casadi_real *Jk = jacobian + 6 * CCIK_NQ * k;
-    bad = ccik_check_lengths(q + k * CCIK_NQ);
-    if (!bad) {{
-      arg[0] = q + k * CCIK_NQ; res[0] = Jk;
-      {jo_name}(arg, res, iw, w, 0);
-      for (i = 0; i < 6 * CCIK_NQ; ++i) if (!isfinite(Jk[i])) {{ bad = -(1 + 16 + i); break; }}
-    }}
-    rc[k] = bad;
-  }}
-}}
-"""
-
-
 def partial_functions(sym: SymbolicKinematics) -> tuple[ca.Function, ca.Function]:
     """(position: (q, geometry) -> (tip position (3), Jacobian rows 0-2 row-major (3n)),
     jacobian: (q, geometry) -> Jacobian row-major (6n)): outputs of sym.fk_jacobian, on the same
@@ -356,16 +244,12 @@ def partial_functions(sym: SymbolicKinematics) -> tuple[ca.Function, ca.Function
 
 def partial_kernel_source(sym: SymbolicKinematics) -> str:
     fp, jo = partial_functions(sym)
-    return casadi_source([fp, jo]) + PARTIAL_WRAPPER.format(
-        nq=fp.size1_in(0),
-        fp_name=fp.name(), fp_arg=fp.sz_arg(), fp_res=fp.sz_res(), fp_iw=fp.sz_iw(), fp_w=fp.sz_w(),
-        jo_name=jo.name(), jo_arg=jo.sz_arg(), jo_res=jo.sz_res(), jo_iw=jo.sz_iw(), jo_w=jo.sz_w(),
-    )
+    return _kernels_source("PARTIAL", {"FP": fp, "JO": jo})
 
 
 @dataclass
 class PartialKernels:
-    """ctypes entry points of one Kind's partial kernels (PARTIAL_WRAPPER)."""
+    """ctypes entry points of one Kind's partial kernels (csrc/ccik_kernels.c, CCIK_KERNELS_PARTIAL)."""
 
     library: ctypes.CDLL
     fk_position_jacobian: ctypes._CFuncPtr
@@ -405,29 +289,6 @@ def load_partial_kernels(sym: SymbolicKinematics) -> PartialKernels | None:
         return out
 
 
-BAKED_WRAPPER = r"""
-/* ccik baked position kernel: ccik_fk_position_jacobian with one robot's geometry folded into the
- * generated code as constants (the geometry argument is ignored). */
-#include <math.h>
-#define CCIK_NQ {nq}
-
-int ccik_fk_position_jacobian_baked(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
-                                    casadi_real *J) {{
-  const casadi_real *arg[{fp_arg}]; casadi_real *res[{fp_res}];
-  casadi_int iw[{fp_iw} + 1]; casadi_real w[{fp_w} + 1];
-  casadi_real p[3];
-  int i;
-  (void)geometry;
-  for (i = 0; i < CCIK_NQ; ++i) if (!(q[i] > 0.0) || !isfinite(q[i])) return i + 1;
-  arg[0] = q; res[0] = p; res[1] = J;
-  {fp_name}(arg, res, iw, w, 0);
-  T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
-  for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
-  for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
-  return 0;
-}}
-"""
-
 _baked: dict[str, ctypes._CFuncPtr | None] = {}
 # sqrt inlined as one instruction (correctly rounded either way: the same values, no errno).
 BAKED_FLAGS = ("-fno-math-errno",)
@@ -438,8 +299,6 @@ def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFu
     codegen` does): fewer instructions, since CasADi evaluates the geometry-only subexpressions
     at generation. Built per robot at first use and cached on disk; None without a compiler or if
     the build fails. Callers check it against the generic kernel before relying on it."""
-    import numpy as np
-
     g = np.ascontiguousarray(geometry, dtype=float)
     key = sym.kind.key + ":" + g.tobytes().hex()
     with _lock:
@@ -454,8 +313,7 @@ def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFu
                 T, J = sym.fk_jacobian(q, ca.DM(g))
                 f = ca.Function(f"{sym.fk_jacobian.name()}_baked", [q],
                                 [ca.densify(ca.vertcat(T[3], T[7], T[11])), ca.densify(J[0:3 * n])], {"cse": True})
-                source = casadi_source([f]) + BAKED_WRAPPER.format(
-                    nq=n, fp_name=f.name(), fp_arg=f.sz_arg(), fp_res=f.sz_res(), fp_iw=f.sz_iw(), fp_w=f.sz_w())
+                source = _kernels_source("BAKED", {"FP": f})
                 path = build_shared_library(source, f"ccik_baked_{sym.kind.model}_{sym.kind.n_sections}s", BAKED_FLAGS)
                 lib = ctypes.CDLL(str(path))
                 fn = lib.ccik_fk_position_jacobian_baked
@@ -493,40 +351,47 @@ def load_c_library(name: str, source, declare, quiet: bool = False) -> ctypes.CD
         return _libraries[name]
 
 
-_fastcall = None
-_fastcall_tried = False
-CSRC = Path(__file__).resolve().parent / "csrc"
+def csrc_source(files: tuple[str, ...], headers: tuple[str, ...] = ()) -> tuple[str, tuple[str, ...]]:
+    """(C text, compiler flags) of csrc/ files, one after the other, built with -I csrc/: the text
+    starts with a hash of the headers they include, so that a header change rebuilds the library."""
+    tag = hashlib.sha256("".join((CSRC / h).read_text() for h in headers).encode()).hexdigest()[:16]
+    return f"/* headers {tag} */\n" + "\n".join((CSRC / f).read_text() for f in files), ("-I", str(CSRC))
+
+
+_extensions: dict[str, object] = {}
+
+
+def load_extension(name: str, file: str, headers: tuple[str, ...] = (), disable: str | None = None):
+    """The CPython extension module `name` built from csrc/`file` (with numpy's C API) at first use
+    and cached like the kernels; None where it cannot be built or loaded (no compiler, no Python
+    or numpy headers, $CCIK_NO_COMPILE, or the variable `disable` set): callers then use their
+    ctypes or Python path. One attempt per name and process."""
+    with _lock:
+        if name in _extensions:
+            return _extensions[name]
+        _extensions[name] = None
+        if compiler() is None or os.environ.get("CCIK_NO_COMPILE") or (disable and os.environ.get(disable)):
+            return None
+        include = sysconfig.get_paths().get("include")
+        if not include or not (Path(include) / "Python.h").exists():
+            return None
+        try:
+            text, flags = csrc_source((file,), headers)
+            # the interpreter and numpy versions in the text: another Python builds its own
+            source = f"/* python {sys.version.split()[0]} {sys.implementation.cache_tag} numpy {np.__version__} */\n" + text
+            path = build_shared_library(source, name, ("-I", include, "-I", np.get_include(), *flags))
+            loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+            spec = importlib.util.spec_from_file_location(name, str(path), loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+        except Exception:  # any build or load problem: the caller's other path works everywhere
+            return None
+        _extensions[name] = module
+        return module
 
 
 def load_fastcall():
     """The `ccik_fastcall` extension module (csrc/ccik_fastcall.c), built at first use beside the
     kernels; None where it cannot be built (no compiler, no Python or numpy headers), and then
     Model uses ctypes. CCIK_NO_FASTCALL=1 disables it."""
-    global _fastcall, _fastcall_tried
-    with _lock:
-        if _fastcall_tried:
-            return _fastcall
-        _fastcall_tried = True
-        if compiler() is None or os.environ.get("CCIK_NO_COMPILE") or os.environ.get("CCIK_NO_FASTCALL"):
-            return None
-        try:
-            import importlib.machinery
-            import importlib.util
-            import sysconfig
-
-            import numpy as np
-
-            include = sysconfig.get_paths().get("include")
-            if not include or not (Path(include) / "Python.h").exists():
-                return None
-            source = (f"/* python {sys.version.split()[0]} {sys.implementation.cache_tag} "
-                      f"numpy {np.__version__} */\n" + (CSRC / "ccik_fastcall.c").read_text())
-            path = build_shared_library(source, "ccik_fastcall", ("-I", include, "-I", np.get_include()))
-            loader = importlib.machinery.ExtensionFileLoader("ccik_fastcall", str(path))
-            spec = importlib.util.spec_from_file_location("ccik_fastcall", str(path), loader=loader)
-            module = importlib.util.module_from_spec(spec)
-            loader.exec_module(module)
-            _fastcall = module
-        except Exception:  # any build or load problem: the ctypes path works everywhere
-            _fastcall = None
-        return _fastcall
+    return load_extension("ccik_fastcall", "ccik_fastcall.c", disable="CCIK_NO_FASTCALL")

@@ -42,17 +42,11 @@ KNOWN_PENDING = {
     ("circle", "ccik.model <-> ccik.rod_model"),        # the rod model registers itself in make_model
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
     ("circle", "ccik.codegen.generate <-> ccik.codegen.tasks"),  # the tdcr codegen's task emitters, in rework
-    # upward imports
-    ("upward", "ccik.ik.fastpath -> ccik.batch.native"),  # the IK fast path loads the batch C library
     # private names across packages
-    ("private", "ccik.batch.ik: ccik.ik.solve._project_start"),  # solve_ik's start projection
-    ("private", "ccik.batch.ik: ccik.ik.targets._weight"),       # a target's orientation weight
     ("private", "ccik.bench.calibrate: ccik.calibrate.fit._Problem"),  # the calibration problem object
-    ("private", "ccik.bench.ik: ccik.ik.solve._solve"),          # the IK benchmark times the inner solve
     ("private", "ccik.bench.embedded: ccik.codegen.generate._example_motion"),  # the generated example's q
     ("private", "ccik.calibrate.measurement_model: ccik.models.cosserat._inverse3"),
     # C source inside Python strings (its home is csrc/)
-    ("c_source", "ccik/compiled.py"),
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
     ("c_source", "ccik/bench/qp.py"),              # the QP benchmark's C drivers, to csrc/ with the QP work
@@ -69,13 +63,11 @@ KNOWN_PENDING = {
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
     ("long", "ccik/control/tracking.py:track"),
-    ("long", "ccik/ik/solve.py:_solve"),
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
     # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
     ("csrc_path", "ccik/control/native.py"),
-    ("csrc_path", "ccik/ik/compiled.py"),
     ("csrc_path", "ccik/codegen/generate.py"),
     # the SO(3) log written again (the one home is ccik/so3.py)
     ("so3_log", "ccik/control/reference.py"),

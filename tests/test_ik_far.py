@@ -16,7 +16,7 @@ from ccik import batch
 from ccik.batch import ik as batch_ik
 from ccik.ik.context import baked_position_fkj, context
 from ccik.ik.far import FAR_FACTOR, far_distance
-from ccik.ik.solve import _solve
+from ccik.ik.solve import solve_ik_loop
 
 from ccik.batch.workspace import sample_actuator_space
 
@@ -152,7 +152,7 @@ def test_far_targets_are_solved_in_their_direction(model):
 def test_one_call_path_equals_python_path_for_far_and_tiny_targets(model):
     for p in positions(model, seed=43):
         fast = ccik.solve_ik(model, p)
-        ref = _solve(model, p, None, "lm", None, None, "rest", 10, 0, 100, 1.0, 1e-6, 1e-6, 1e-2, 15, "auto", 0.0)
+        ref = solve_ik_loop(model, p, None, "lm", None, None, "rest", 10, 0, 100, 1.0, 1e-6, 1e-6, 1e-2, 15, "auto", 0.0)
         assert np.array_equal(fast.q, ref.q)
         for f in ("success", "position_error", "iterations", "restarts", "status", "backend"):
             assert getattr(fast, f) == getattr(ref, f), (f, p)

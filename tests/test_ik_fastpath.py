@@ -11,7 +11,7 @@ import pytest
 
 import ccik
 from ccik.ik.context import context
-from ccik.ik.solve import DEFAULT_RESTARTS, Q0_TOL, _solve, solve_ik
+from ccik.ik.solve import DEFAULT_RESTARTS, Q0_TOL, solve_ik_loop, solve_ik
 from ccik.ik.targets import PositionTarget
 
 from conftest import random_lengths, run_in_threads
@@ -25,7 +25,7 @@ FIELDS = ("success", "position_error", "orientation_error", "iterations", "resta
 def python_path(model, target, q0=None, **options):
     """solve_ik's path around one C call per start (every option through the Python checks)."""
     o = {**DEFAULTS, **options}
-    return _solve(model, target, q0, o["solver"], o["orientation_weight"], o["q_rest"], o["redundancy"],
+    return solve_ik_loop(model, target, q0, o["solver"], o["orientation_weight"], o["q_rest"], o["redundancy"],
                   o["restarts"], o["seed"], o["max_iter"], o["time_limit"], o["tol_position"], o["tol_orientation"],
                   o["posture_weight"], o["posture_iterations"], o["backend"], 0.0)
 
@@ -177,6 +177,6 @@ def test_strided_targets_and_starts_take_the_one_call_path(model, monkeypatch):
     def python_loop(*args, **kwargs):
         raise AssertionError("took the Python loop")
 
-    monkeypatch.setattr(solve_module, "_solve", python_loop)
+    monkeypatch.setattr(solve_module, "solve_ik_loop", python_loop)
     for p, q0, ref in zip(P, Q0, expected):
         assert_same(solve_ik(model, p, q0), ref)

@@ -143,7 +143,7 @@ def test_q0_off_the_sum_constraint_is_projected(tdcr2, solver):
 
 def test_q0_outside_the_limits_is_projected_to_the_nearest_feasible_point(tdcr2, octarm):
     from ccik.ik.context import context
-    from ccik.ik.solve import _project_start
+    from ccik.ik.solve import project_start
 
     rng = np.random.default_rng(3)
     for robot in (tdcr2, octarm):
@@ -151,7 +151,7 @@ def test_q0_outside_the_limits_is_projected_to_the_nearest_feasible_point(tdcr2,
         for _ in range(20):
             lo, hi = robot.feasible_length_bounds.T
             q0 = lo + rng.uniform(-0.5, 1.5, robot.n_actuators) * (hi - lo)
-            q, note = _project_start(q0, ctx)
+            q, note = project_start(q0, ctx)
             ref = _nearest_feasible(robot, q0)
             assert np.max(np.abs(q - ref)) < 1e-9
             assert np.linalg.norm(q - q0) <= np.linalg.norm(ref - q0) + 1e-12

@@ -17,13 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ik import lm
+from ..ik.compiled import CBatchResults, CBatchTargets, COptions, load_batch_library
+from ..ik.compiled import load_library as load_ik_library
 from ..ik.context import baked_position_fkj, context, pressures
 from ..ik.far import far_distance, solved_positions, true_position_error
-from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, _project_start
+from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, project_start
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
-                          PoseTarget, PositionTarget, _weight, unit_pointing)
+                          PoseTarget, PositionTarget, check_orientation_weight, unit_pointing)
 from . import engine
 from .result import BatchIKResult
 
@@ -114,7 +116,7 @@ def parse_targets(targets, orientation_weight=None, _unit_directions=False):
                              f"got {P.shape} and {Z.shape}")
         _finite_rows("targets.positions", P)
         _finite_rows("targets.directions", Z)
-        w = _weight(orientation_weight if orientation_weight is not None else targets.orientation_weight)
+        w = check_orientation_weight(orientation_weight if orientation_weight is not None else targets.orientation_weight)
         # The same arithmetic as PointingTarget, row by row (np.linalg.norm of a 3-vector).
         Z = Z.copy()
         for k in range(0 if _unit_directions else Z.shape[0]):
@@ -167,7 +169,7 @@ def parse_targets(targets, orientation_weight=None, _unit_directions=False):
                     raise ValueError(f"targets[{k}]: {exc}") from None
             R = a[:, :3, :3]
         return (KIND_POSE, np.ascontiguousarray(a[:, :3, 3]), np.ascontiguousarray(R.reshape(-1, 9)), None,
-                _weight(orientation_weight))
+                check_orientation_weight(orientation_weight))
     raise ValueError(f"targets must be positions (N, 3), poses (N, 4, 4) or PointingTargets, got shape {a.shape}")
 
 
@@ -213,7 +215,7 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
         # As solve_ik: each start is projected onto the limits and sum constraints (a start is a
         # guess); without sums the projection is a clip, elementwise and so vectorised.
         if ctx.A.shape[0]:
-            Q = np.array([_project_start(row, ctx)[0] for row in Q]).reshape(Q.shape)
+            Q = np.array([project_start(row, ctx)[0] for row in Q]).reshape(Q.shape)
         else:
             Q = np.clip(Q, ctx.lb, ctx.ub)
         q0 = Q.reshape(q0.shape)
@@ -246,12 +248,10 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
 
 
 def _c_path(model, job: Job):
-    from .native import load_library
-
     if job.options["solver"] != "lm" or job.options["backend"] == "numpy":
         return None
     ctx = context(model)
-    lib = load_library()
+    lib = load_batch_library()
     if ctx.compiled is None or lib is None:
         if job.options["backend"] == "c":
             raise ValueError("backend='c' needs a C compiler and the model's compiled kernels")
@@ -272,10 +272,6 @@ def solve_rows(model, job: Job) -> dict:
     if c is None:
         return _solve_rows_python(model, job, out)
     ctx, lib = c
-    from ..ik.compiled import COptions
-    from ..ik.compiled import load_library as load_ik
-    from .native import CBatchResults, CBatchTargets
-
     opt = job.lm_options
     copt = COptions(opt.max_iter, opt.tol_position, opt.tol_orientation, opt.posture_weight, opt.step_tol,
                     opt.posture_tol, opt.polish_tol, opt.lambda0, opt.posture_max_iter)
@@ -292,7 +288,7 @@ def solve_rows(model, job: Job) -> dict:
                        job.nominal_weight, job.options["time_limit"])
     res = CBatchResults(*(out[k].ctypes.data for k in ("q", "status", "iterations", "attempts", "singular",
                                                        "time_limited", "position_error", "orientation_error")))
-    ik = load_ik()
+    ik = load_ik_library()
     m = ctx.A.shape[0]
     work = np.zeros(ik.ccik_ik_work_size(n, m))
     iwork = np.zeros(ik.ccik_ik_iwork_size(n, m), dtype=np.int32)

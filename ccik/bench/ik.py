@@ -149,7 +149,7 @@ def _position_call_rows(n: int, rounds: int = 5) -> dict:
     import os
 
     from ..batch import solve_ik as batch_solve_ik
-    from ..ik.solve import DEFAULT_RESTARTS, _solve
+    from ..ik.solve import DEFAULT_RESTARTS, solve_ik_loop
 
     ps = generate("octarm_position", n)
     model = make_model(load_robot(ps.robot), "allen")
@@ -166,12 +166,12 @@ def _position_call_rows(n: int, rounds: int = 5) -> dict:
             fast.append(time.thread_time() - t0)
         for p in P:
             t0 = time.thread_time()
-            _solve(model, p, None, *args, 0.0)
+            solve_ik_loop(model, p, None, *args, 0.0)
             python.append(time.thread_time() - t0)
         t0 = time.thread_time()
         res = batch_solve_ik(model, P, workers=1, progress=False)
         c.append((time.thread_time() - t0) / len(P))
-    ref = [_solve(model, p, None, *args, 0.0) for p in P]
+    ref = [solve_ik_loop(model, p, None, *args, 0.0) for p in P]
     got = [solve_ik(model, p) for p in P]
     same = all(np.array_equal(a.q, b.q) and a.status == b.status and a.iterations == b.iterations
                and a.restarts == b.restarts and a.position_error == b.position_error for a, b in zip(ref, got))

@@ -1,21 +1,22 @@
 """The compiled LM loop: csrc/ccik_qp.c + csrc/ccik_ik.c built once (cached like the model
 kernels) and called once per start through ctypes. The model's own compiled FK + Jacobian
 kernel is passed in as a function pointer, so one library serves every model.
+
+Also the restart loop over a chunk of targets (csrc/ccik_batch.c, used by ccik.batch and the
+one-C-call path): each run is a call through a pointer to the very ccik_ik_solve that single
+solve_ik calls use, so a batch is bit for bit the same.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-from pathlib import Path
 
 import numpy as np
 
-from ..compiled import load_c_library
+from ..compiled import csrc_source, load_c_library
 from .targets import KIND_POSITION
 
-CSRC = Path(__file__).resolve().parent.parent / "csrc"
-
+vp = ctypes.c_void_p
 c_double_p = ctypes.POINTER(ctypes.c_double)
 
 
@@ -42,10 +43,7 @@ class CInfo(ctypes.Structure):
 
 
 def library_source() -> tuple[str, tuple[str, ...]]:
-    headers = "".join((CSRC / h).read_text() for h in ("ccik_qp.h", "ccik_ik.h"))
-    tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
-    source = f"/* headers {tag} */\n" + (CSRC / "ccik_qp.c").read_text() + "\n" + (CSRC / "ccik_ik.c").read_text()
-    return source, ("-I", str(CSRC))
+    return csrc_source(("ccik_qp.c", "ccik_ik.c"), ("ccik_qp.h", "ccik_ik.h"))
 
 
 def _declare(lib) -> None:
@@ -58,6 +56,34 @@ def _declare(lib) -> None:
 def load_library():
     """The compiled IK library, or None without a C compiler (or with CCIK_NO_COMPILE set)."""
     return load_c_library("ccik_ik", library_source, _declare)
+
+
+class CBatchTargets(ctypes.Structure):
+    _fields_ = [("n_targets", ctypes.c_long), ("kind", ctypes.c_int), ("p", vp), ("R", vp), ("z", vp),
+                ("q0", vp), ("q0_stride", ctypes.c_long), ("q_rest", vp), ("q_rest_stride", ctypes.c_long),
+                ("n_starts", ctypes.c_int), ("starts", vp), ("weights", vp), ("nominal_weight", ctypes.c_double),
+                ("time_limit", ctypes.c_double)]
+
+
+class CBatchResults(ctypes.Structure):
+    _fields_ = [("q", vp), ("status", vp), ("iterations", vp), ("attempts", vp), ("singular", vp),
+                ("time_limited", vp), ("position_error", vp), ("orientation_error", vp)]
+
+
+def _batch_source() -> tuple[str, tuple[str, ...]]:
+    return csrc_source(("ccik_batch.c",), ("ccik_qp.h", "ccik_ik.h", "ccik_batch.h"))
+
+
+def _declare_batch(lib) -> None:
+    fn = lib.ccik_batch_ik_solve
+    fn.restype = ctypes.c_long
+    fn.argtypes = [vp, vp, vp, vp, ctypes.c_long, ctypes.c_long, vp, vp, vp, vp]
+
+
+def load_batch_library():
+    """The compiled restart loop over targets, or None without a C compiler (or with
+    CCIK_NO_COMPILE set)."""
+    return load_c_library("ccik_batch", _batch_source, _declare_batch)
 
 
 class CompiledLM:

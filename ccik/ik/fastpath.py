@@ -10,56 +10,21 @@ validated options frozen for it, cached per context by the exact option values a
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import sys
-import threading
 
 import numpy as np
 
-from ..compiled import build_shared_library, compiler
-from .compiled import CSRC
+from ..compiled import load_extension
+from .compiled import load_batch_library, load_library
 from .targets import KIND_POSITION
 
-_lock = threading.Lock()
-_module = None
-_tried = False
 MAX_PLANS = 64          # option sets cached per model and thread (oldest dropped beyond)
 MAX_PLAN_RESTARTS = 1000  # more restarts than this are drawn lazily by the Python loop instead
 
 
 def load_module():
     """The ccik_iksolve extension module, or None where it cannot be built."""
-    global _module, _tried
-    with _lock:
-        if _tried:
-            return _module
-        _tried = True
-        if compiler() is None or os.environ.get("CCIK_NO_COMPILE") or os.environ.get("CCIK_NO_IK_FASTPATH"):
-            return None
-        try:
-            import importlib.machinery
-            import importlib.util
-            import sysconfig
-
-            include = sysconfig.get_paths().get("include")
-            if not include or not os.path.exists(os.path.join(include, "Python.h")):
-                return None
-            headers = "".join((CSRC / h).read_text() for h in ("ccik_real.h", "ccik_qp.h", "ccik_ik.h",
-                                                                "ccik_batch.h"))
-            tag = hashlib.sha256(headers.encode()).hexdigest()[:16]
-            source = (f"/* python {sys.version.split()[0]} {sys.implementation.cache_tag} numpy {np.__version__} "
-                      f"headers {tag} */\n" + (CSRC / "ccik_iksolve.c").read_text())
-            path = build_shared_library(source, "ccik_iksolve",
-                                        ("-I", include, "-I", np.get_include(), "-I", str(CSRC)))
-            loader = importlib.machinery.ExtensionFileLoader("ccik_iksolve", str(path))
-            spec = importlib.util.spec_from_file_location("ccik_iksolve", str(path), loader=loader)
-            module = importlib.util.module_from_spec(spec)
-            loader.exec_module(module)
-            _module = module
-        except Exception:  # any build or load problem: solve_ik's Python loop works everywhere
-            _module = None
-        return _module
+    return load_extension("ccik_iksolve", "ccik_iksolve.c", ("ccik_real.h", "ccik_qp.h", "ccik_ik.h", "ccik_batch.h"),
+                          disable="CCIK_NO_IK_FASTPATH")
 
 
 def solver(model, ctx, far: float, q0_tol: float):
@@ -69,10 +34,7 @@ def solver(model, ctx, far: float, q0_tol: float):
     mod = load_module()
     if mod is None:
         return None
-    from ..batch.native import load_library as load_batch
-    from .compiled import load_library as load_ik
-
-    ik, batch = load_ik(), load_batch()
+    ik, batch = load_library(), load_batch_library()
     if ik is None or batch is None:
         return None
     n, m = ctx.lb.size, ctx.A.shape[0]

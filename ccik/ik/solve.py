@@ -10,6 +10,7 @@ import numpy as np
 
 from ..inputs import positive_number
 from . import fastpath, lm
+from .ipopt import solve_one_ipopt
 from .far import FAR_FACTOR, far_distance, solved_position, true_position_error  # noqa: F401 (FAR_FACTOR: API)
 from .qp import project
 from .context import context, pressures
@@ -59,7 +60,7 @@ def random_arc_lengths(robot, rng) -> np.ndarray:
     return robot.lengths_from_arcs(arcs)
 
 
-def _project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
+def project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
     """q0 moved onto the feasible set {lb ≤ q ≤ ub, A q = b} (the nearest point), and a note
     for the status when it moved by more than rounding (Q0_TOL). A start is only a guess."""
     q = project(q0, ctx.lb, ctx.ub, ctx.A, ctx.b)
@@ -136,8 +137,9 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
         result = _solve_fast(model, target, q0, key, t_start)
         if result is not None:
             return result
-    return _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed, max_iter,
-                  time_limit, tol_position, tol_orientation, posture_weight, posture_iterations, backend, t_start)
+    return solve_ik_loop(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed,
+                         max_iter, time_limit, tol_position, tol_orientation, posture_weight, posture_iterations,
+                         backend, t_start)
 
 
 def _solve_fast(model, target, q0, key, t_start) -> IKResult | None:
@@ -205,12 +207,12 @@ def _options(restarts, seed, max_iter, time_limit, tol_position, tol_orientation
     return restarts, opt, time_limit
 
 
-def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed, max_iter,
-           time_limit, tol_position, tol_orientation, posture_weight, posture_iterations, backend,
-           t_start) -> IKResult:
-    """solve_ik in Python around one C (or numpy, or IPOPT) call per start: every input."""
+def solve_ik_loop(model, target, q0, solver, orientation_weight, q_rest, redundancy, restarts, seed, max_iter,
+                  time_limit, tol_position, tol_orientation, posture_weight, posture_iterations, backend,
+                  t_start) -> IKResult:
+    """solve_ik's Python restart loop around one C (or numpy, or IPOPT) call per start: serves every
+    input (solve_ik's arguments in order, t_start its perf_counter start [s])."""
     robot = model.robot
-    n = robot.n_actuators
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
     if backend not in BACKENDS:
@@ -226,9 +228,36 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
     if deviation > ORTHONORMAL_TOL:
         notes.append(f"target rotation re-orthonormalised (max |RᵀR − I| was {deviation:.1e}, as from a "
                      "truncated model)")
+    q0, q_rest = _starts(robot, ctx, q0, q_rest, redundancy, notes)
+    first = q0 if q0 is not None else q_rest
+
+    kind = tgt.kind
+    # A far target is solved in its direction (far.py: the rule every path shares); the error
+    # reported is measured to the real target.
+    target_p, clamped = solved_position(tgt.position, far_distance(ctx.ub))
+    target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
+    target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
+    weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
+    problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, target_p, target_R, target_z, weight)
+    run, used = _runner(model, ctx, solver, backend, problem, opt)
+
+    best_q, best, iterations, attempts, singular = _restart_loop(robot, ctx, run, first, restarts, seed,
+                                                                 time_limit, kind, weight, notes)
+    q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
+    pe, oe = best.position_error, best.orientation_error
+    if clamped and not math.isnan(pe):
+        pe = true_position_error(model, q, tgt.position)
+    return _result(model, q, pressures(ctx, robot, q), kind, best.status, pe, oe, iterations, attempts, singular,
+                   notes, t_start, "ipopt" if solver == "ipopt" else "lm", used)
+
+
+def _starts(robot, ctx, q0, q_rest, redundancy, notes: list[str]) -> tuple[np.ndarray | None, np.ndarray]:
+    """(q0 checked and projected onto the limits, or None; q_rest [m]) from the redundancy rule;
+    a note for a projected start is appended to `notes`."""
+    n = robot.n_actuators
     if q0 is not None:
         q0 = finite_vector("q0", q0, n)
-        q0, note = _project_start(q0, ctx)
+        q0, note = project_start(q0, ctx)
         if note:
             notes.append(note)
     if q_rest is not None:
@@ -241,43 +270,40 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
         q_rest = q0
     else:
         q_rest = robot.rest_lengths
-    first = q0 if q0 is not None else q_rest
+    return q0, q_rest
 
-    kind = tgt.kind
-    # A far target is solved in its direction (far.py: the rule every path shares); the error
-    # reported is measured to the real target.
-    target_p, clamped = solved_position(tgt.position, far_distance(ctx.ub))
-    target_R = tgt.rotation if kind == KIND_POSE else np.eye(3)
-    target_z = tgt.direction if kind == KIND_POINTING else np.zeros(3)
-    weight = 0.0 if kind == KIND_POSITION else (tgt.orientation_weight or ctx.weight)
-    problem = lm.Problem(ctx.lb, ctx.ub, ctx.A, ctx.b, q_rest, kind, target_p, target_R, target_z, weight)
 
+def _runner(model, ctx, solver, backend, problem, opt):
+    """(run(q_start, deadline, weight) -> (q, lm.RunInfo), backend name): one start of the chosen
+    solver and backend on `problem`."""
     if solver == "ipopt":
-        from .ipopt import solve_one_ipopt
         def run(q_start, deadline, w):
             return solve_one_ipopt(model, replace(problem, weight=w), q_start, opt, deadline)
-        used = "casadi-ipopt"
-    else:
-        use_c = ctx.compiled is not None and backend != "numpy"
-        if backend == "c" and ctx.compiled is None:
-            raise ValueError("backend='c' needs a C compiler and the model's compiled kernels")
-        if use_c:
-            c = ctx.compiled
-            c.set_options(opt, q_rest)
+        return run, "casadi-ipopt"
+    if backend == "c" and ctx.compiled is None:
+        raise ValueError("backend='c' needs a C compiler and the model's compiled kernels")
+    if ctx.compiled is not None and backend != "numpy":
+        c = ctx.compiled
+        c.set_options(opt, problem.q_rest)
+        kind, target_p, target_R, target_z = problem.kind, problem.target_p, problem.target_R, problem.target_z
 
-            def run(q_start, deadline, w):
-                c.set_target(kind, target_p, target_R, target_z, w)
-                q, info = c.solve(q_start)
-                return q, lm.RunInfo(info.status, info.iterations, info.position_error,
-                                     info.orientation_error, info.cost)
-            used = "c"
-        else:
-            fkj = ctx.fkj(model)
-            def run(q_start, deadline, w):
-                return lm.solve_one(fkj, replace(problem, weight=w) if w != weight else problem, q_start, opt,
-                                    deadline)
-            used = "numpy"
+        def run(q_start, deadline, w):
+            c.set_target(kind, target_p, target_R, target_z, w)
+            q, info = c.solve(q_start)
+            return q, lm.RunInfo(info.status, info.iterations, info.position_error,
+                                 info.orientation_error, info.cost)
+        return run, "c"
+    fkj = ctx.fkj(model)
 
+    def run(q_start, deadline, w):
+        return lm.solve_one(fkj, replace(problem, weight=w) if w != problem.weight else problem, q_start, opt,
+                            deadline)
+    return run, "numpy"
+
+
+def _restart_loop(robot, ctx, run, first, restarts, seed, time_limit, kind, weight, notes: list[str]):
+    """(best q, its RunInfo, iterations, attempts, singular starts): `first`, then up to `restarts`
+    random starts until one converges; the best is the lowest nominal-weight cost."""
     # The budget bounds the solve itself: a first call may have spent seconds compiling kernels.
     deadline = time.perf_counter() + time_limit
     rng = None
@@ -291,7 +317,7 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
                 break
             if rng is None:
                 rng = np.random.default_rng(seed)
-            q_start = ctx.lb + rng.random(n) * (ctx.ub - ctx.lb)
+            q_start = ctx.lb + rng.random(robot.n_actuators) * (ctx.ub - ctx.lb)
             if not robot.standard_layout:
                 # a box sample projected onto the consistency rows lands near their middle or
                 # on a corner; a random arc per section spreads the starts over the shapes
@@ -303,19 +329,12 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
         if info.status == lm.SINGULAR_START:
             singular += 1
         if info.status in (lm.INFEASIBLE_LIMITS, lm.BAD_INPUT):
-            best_q, best = q, info
-            break
+            return q, info, iterations, attempts, singular
         if best is None or (not math.isnan(info.cost) and (math.isnan(best.cost) or info.cost < best.cost)):
             best_q, best = q, info
         if info.status == lm.CONVERGED:
-            best_q, best = q, info
-            break
-    q = np.minimum(np.maximum(best_q, ctx.lb), ctx.ub)
-    pe, oe = best.position_error, best.orientation_error
-    if clamped and not math.isnan(pe):
-        pe = true_position_error(model, q, tgt.position)
-    return _result(model, q, pressures(ctx, robot, q), kind, best.status, pe, oe, iterations, attempts, singular,
-                   notes, t_start, "ipopt" if solver == "ipopt" else "lm", used)
+            return q, info, iterations, attempts, singular
+    return best_q, best, iterations, attempts, singular
 
 
 def _result(model, q, p, kind, code, pe, oe, iterations, attempts, singular, notes, t_start, solver, used) -> IKResult:

@@ -40,7 +40,7 @@ def finite_vector(name: str, x, n: int) -> np.ndarray:
     return a
 
 
-def _weight(w) -> float | None:
+def check_orientation_weight(w) -> float | None:
     return None if w is None else positive_number("orientation_weight", w, unit="m/rad")
 
 
@@ -112,7 +112,7 @@ class PoseTarget:
             T[:3, :3] = nearest_rotation(R)
         object.__setattr__(self, "pose", T)
         object.__setattr__(self, "rotation_deviation", dev)
-        object.__setattr__(self, "orientation_weight", _weight(self.orientation_weight))
+        object.__setattr__(self, "orientation_weight", check_orientation_weight(self.orientation_weight))
 
     @property
     def position(self) -> np.ndarray:
@@ -140,7 +140,7 @@ class PointingTarget:
         if not norm > 1e-12:
             raise ValueError("target direction must be a non-zero vector")
         object.__setattr__(self, "direction", z / norm)
-        object.__setattr__(self, "orientation_weight", _weight(self.orientation_weight))
+        object.__setattr__(self, "orientation_weight", check_orientation_weight(self.orientation_weight))
 
 
 Target = PositionTarget | PoseTarget | PointingTarget
