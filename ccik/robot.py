@@ -78,6 +78,22 @@ class Section:
 
     def __post_init__(self):
         # Messages start with the field's name: the robot-file loader reports them under it.
+        self._check_radii()
+        self._check_scalars()
+        m = self._resolve_layout()
+        maps = _actuator_maps(self.actuator, m)
+        # Three equal maps are the shared one: a Section has one description whichever way it was given.
+        object.__setattr__(self, "actuator", None if maps is None else maps[0] if _all_equal(maps) else maps)
+        object.__setattr__(self, "_maps", maps)
+        # (min, max) length of each muscle: a contracting muscle's is reversed from its pressure limits
+        images = None if maps is None else np.sort(np.array(
+            [[self.rest_length + float(a.extension(p)) for p in a.pressure_limits] for a in maps]), axis=1)
+        limits = self._check_length_limits(m, maps, images)
+        object.__setattr__(self, "_feasible", self._feasible_bounds(limits, maps, images))
+        self._warn_if_implausible()
+
+    def _check_radii(self) -> None:
+        """radius: one number, or one per actuator (then `radius` is their mean)."""
         radii = None
         raw_radii = self.actuator_radii
         if not isinstance(self.radius, numbers.Real) and hasattr(self.radius, "__len__") \
@@ -92,6 +108,10 @@ class Section:
             # the section's reference radius (the models' d); the per-actuator radii enter by the actuator map
             object.__setattr__(self, "radius", float(np.mean(radii)))
         object.__setattr__(self, "actuator_radii", radii)
+
+    def _check_scalars(self) -> None:
+        """rest_length, radius, offset, extensible, n_disks, length_rate_limit, name and the rod's
+        mechanical properties, checked and stored as plain Python numbers."""
         for attr in ("rest_length", "radius"):
             value = _real(attr, getattr(self, attr))
             if not (math.isfinite(value) and value > 0):
@@ -121,14 +141,10 @@ class Section:
                 if not (math.isfinite(value) and (value > 0 if strict else value >= 0)):
                     raise ValueError(f"{attr} must be {'positive' if strict else 'non-negative'} and finite, got {raw}")
                 object.__setattr__(self, attr, value)
-        m = self._resolve_layout()
-        maps = _actuator_maps(self.actuator, m)
-        # Three equal maps are the shared one: a Section has one description whichever way it was given.
-        object.__setattr__(self, "actuator", None if maps is None else maps[0] if _all_equal(maps) else maps)
-        object.__setattr__(self, "_maps", maps)
-        # (min, max) length of each muscle: a contracting muscle's is reversed from its pressure limits
-        images = None if maps is None else np.sort(np.array(
-            [[self.rest_length + float(a.extension(p)) for p in a.pressure_limits] for a in maps]), axis=1)
+
+    def _check_length_limits(self, m: int, maps, images) -> np.ndarray:
+        """(m, 2) length limits [m] (default: each muscle's image of its pressure limits), checked
+        and stored; `images` as __post_init__ computes them, None without pressure maps."""
         limits = self.length_limits
         if limits is None:
             if maps is None:
@@ -156,6 +172,11 @@ class Section:
                 f"rest_length {self.rest_length} m must lie within length_limits {limits.tolist()}"
             )
         object.__setattr__(self, "length_limits", tuple(tuple(float(v) for v in row) for row in limits))
+        return limits
+
+    def _feasible_bounds(self, limits: np.ndarray, maps, images) -> np.ndarray:
+        """(m, 2) [m]: the length limits intersected with the pressure limits' images; ValueError
+        when they do not overlap, or an inextensible section's sum cannot be met."""
         bounds = limits.copy()
         if maps is not None:
             bounds[:, 0] = np.maximum(bounds[:, 0], images[:, 0])
@@ -175,8 +196,7 @@ class Section:
                     f"extensible = false needs l1 + l2 + l3 = 3·rest_length = {3 * self.rest_length:.6g} m, "
                     f"outside what the limits allow, [{lo:.6g}, {hi:.6g}] m"
                 )
-        object.__setattr__(self, "_feasible", bounds)
-        self._warn_if_implausible()
+        return bounds
 
     def _resolve_layout(self) -> int:
         """Check n_actuators, actuator_angles, radius list and tendon_routing; return m."""

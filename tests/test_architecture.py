@@ -58,11 +58,9 @@ KNOWN_PENDING = {
     ("c_source", "ccik/control/stages.py"),        # the stage C, goes with the controller rework
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
-    ("long", "ccik/cli/track.py:run"),
     ("long", "ccik/codegen/generate.py:generate"),
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
-    ("long", "ccik/control/tracking.py:track"),
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
@@ -251,9 +249,12 @@ SO3_LOG = re.compile(r"\[2,\s*1\]\s*-\s*\w+\[1,\s*2\]")
 
 def _defines_so3_log(path: Path) -> bool:
     text = _source(path)
+    if not SO3_LOG.search(text):  # most files: no function body to look at
+        return False
+    lines = text.splitlines()
     for node in ast.walk(_tree(path)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            body = ast.get_source_segment(text, node) or ""
+            body = "\n".join(lines[node.lineno - 1:node.end_lineno])  # line slice: get_source_segment is quadratic
             if SO3_LOG.search(body) and re.search(r"\b(atan2|arccos|acos|arctan2)\b", body):
                 return True
     return False

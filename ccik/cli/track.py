@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 from pathlib import Path
 
 from ..outputs import OutputFolder, atomic_write_text
+from ..robot_file import load_robot
 from ..view.run_file import summary_with_run
 from .common import add_robot_model_args, dump_json, robot_and_model, to_jsonable
-from .view import add_view_args
+from .view import add_view_args, hold_view
 
 
 def register(sub):
@@ -59,12 +61,11 @@ def _robot_key(trajectory) -> str:
 
 
 def run(args) -> int:
-    import sys
-
-    from ..control import ResolvedRateController, load_trajectory, track
+    # Imported here, not at the top: every `ccik` command imports this module to register it.
+    from ..control import load_trajectory, track
     from ..control.plant import parse_plant
     from ..control.tracking import UnreachableTrajectoryError
-    from ..robot_file import load_robot
+    from .view import live_view  # --view: the plant draws each step, paced in real time (ccik.view.live)
 
     trajectory = load_trajectory(args.trajectory)
     folder = None
@@ -73,62 +74,16 @@ def run(args) -> int:
 
         require("matplotlib", "the figure of --out", "ccik track")  # before the run, not after
         folder = OutputFolder(args.out, "ccik track", force=args.force)
-    key = _robot_key(trajectory)
-    if args.robot is None:
-        args.robot = key or "octarm"
-    elif key:
-        # the same robot: the same sections once loaded (a bundled name, a path, or a file beside
-        # the trajectory's); a key that names no loadable robot is compared with the robot's name
-        given = load_robot(args.robot)
-        try:
-            wanted = load_robot(key)
-            same = given.sections == wanted.sections  # the same geometry, limits and maps
-        except ValueError:
-            same = given.name == trajectory.robot
-        if not same:
-            raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
-                             f"but --robot {args.robot} ({given.name!r}, another robot) was given; drop --robot or use a trajectory "
-                             "for that robot")
+    _check_robot_key(args, trajectory)
     robot, model = robot_and_model(args)
-    scene = trajectory.obstacles
-    if args.obstacles is not None:
-        from ..control.obstacle_scene import load_obstacle_scene
-
-        scene = load_obstacle_scene(args.obstacles)
-        key = scene.info.get("robot")
-        if key:
-            try:
-                same = load_robot(key).sections == robot.sections
-            except ValueError:
-                same = key == robot.name
-            if not same:
-                raise ValueError(f"obstacle file {scene.source} is for robot {key!r} (its `robot` key), but the run "
-                                 f"is on {robot.name!r}; use obstacles made for that robot")
+    scene = _obstacle_scene(args, trajectory, robot)
     dt = trajectory.dt if args.dt is None else args.dt
     if not args.transient >= 0 or not args.transient < trajectory.duration:
         raise ValueError(f"--transient {args.transient:g} s must be ≥ 0 and shorter than the trajectory "
                          f"({trajectory.duration:g} s)")
     plant = parse_plant(args.plant, robot) if args.plant else None
-    limit = None
-    if args.no_avoidance and scene is None:
-        raise ValueError("--no-avoidance needs obstacles (--obstacles FILE or the trajectory's [obstacles] table)")
-    if scene is None or args.no_avoidance:
-        controller = ResolvedRateController(model, dt, solver=args.solver)
-    else:
-        from ..control.tasks import Posture, TipPose, TipPosition
-
-        if args.solver != "ccik":  # the stage driver solves every stage with ccik_qp
-            raise ValueError(f"--solver {args.solver} does not apply with obstacles: the task-based step solves "
-                             "its stages with ccik's exact QP (drop --solver)")
-
-        # the task-based step with ObstacleAvoidance; the tip task as the default controller's
-        limit = scene.limit()
-        tip = TipPose() if trajectory.is_pose else TipPosition()
-        controller = ResolvedRateController(model, dt, solver=args.solver, tasks=[tip, Posture()],
-                                            constraints=[limit])
+    controller, limit = _controller(args, model, trajectory, scene, dt)
     viewer = None
-    from .view import live_view  # --view: the plant draws each step, paced in real time (ccik.view.live)
-
     try:
         if args.view:  # (the reach is checked before the view serves)
             viewer, plant = live_view(model, plant, trajectory, dt, args)
@@ -147,37 +102,103 @@ def run(args) -> int:
             viewer.close()
         raise
     summary = result.summary(args.transient)
-    paths = {}
     failed = not summary["ok"]
-    if folder is not None:
-        folder.failed = failed  # a failed run keeps an earlier good run's files (ccik.outputs)
-        with folder as out:
-            tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "") + (
-                f"_obstacles-{scene.info.get('name', 'file')}" if args.obstacles is not None else "") + (
-                "_no-avoidance" if args.no_avoidance else "")
-            # a file name, never a path (a trajectory named "../x" must not write beside --out)
-            tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
-            result.plot(out / f"{tag}.png", args.transient)
-            # the time series too, for `ccik view --play`
-            atomic_write_text(out / f"{tag}.json",
-                              summary_with_run(json.dumps(to_jsonable(summary), indent=2), result))
-        # (each trajectory's files beside those of earlier runs in the same folder)
-        paths = {"plot": str(folder.moved.get(f"{tag}.png", folder.path / f"{tag}.png")),
-                 "json": str(folder.moved.get(f"{tag}.json", folder.path / f"{tag}.json"))}
+    paths = _write_outputs(folder, args, trajectory, scene, result, summary, failed)
     kept = ("; kept the earlier good results " + ", ".join(str(folder.path / n) for n in folder.kept)
             if folder is not None and folder.kept else "")
     if args.json:
         print(dump_json({**summary, **paths}))
-        if viewer is not None:
-            from .view import hold_view
+        sys.stdout.flush()
+    else:
+        _print_summary(args, trajectory, dt, summary, paths)
+    if viewer is not None:
+        hold_view(viewer, result, "track")
+    if failed:
+        print(f"ccik: tracking failed: {summary['verdict']}{kept}", file=sys.stderr)
+        return 1
+    return 0
 
-            sys.stdout.flush()
 
-            hold_view(viewer, result, "track")
-        if failed:
-            print(f"ccik: tracking failed: {summary['verdict']}{kept}", file=sys.stderr)
-        return 1 if failed else 0
-    s = summary
+def _check_robot_key(args, trajectory) -> None:
+    """--robot from the trajectory's `robot` key (else octarm), or ValueError when --robot names
+    another robot than the key."""
+    key = _robot_key(trajectory)
+    if args.robot is None:
+        args.robot = key or "octarm"
+    elif key:
+        # the same robot: the same sections once loaded (a bundled name, a path, or a file beside
+        # the trajectory's); a key that names no loadable robot is compared with the robot's name
+        given = load_robot(args.robot)
+        try:
+            wanted = load_robot(key)
+            same = given.sections == wanted.sections  # the same geometry, limits and maps
+        except ValueError:
+            same = given.name == trajectory.robot
+        if not same:
+            raise ValueError(f"trajectory {trajectory.name} is for robot {trajectory.robot!r} (its `robot` key), "
+                             f"but --robot {args.robot} ({given.name!r}, another robot) was given; drop --robot or use a trajectory "
+                             "for that robot")
+
+
+def _obstacle_scene(args, trajectory, robot):
+    """The run's ObstacleScene: --obstacles (checked against the robot), else the trajectory's."""
+    if args.obstacles is None:
+        return trajectory.obstacles
+    from ..control.obstacle_scene import load_obstacle_scene
+
+    scene = load_obstacle_scene(args.obstacles)
+    key = scene.info.get("robot")
+    if key:
+        try:
+            same = load_robot(key).sections == robot.sections
+        except ValueError:
+            same = key == robot.name
+        if not same:
+            raise ValueError(f"obstacle file {scene.source} is for robot {key!r} (its `robot` key), but the run "
+                             f"is on {robot.name!r}; use obstacles made for that robot")
+    return scene
+
+
+def _controller(args, model, trajectory, scene, dt):
+    """(controller, its ObstacleAvoidance or None): the default step, or with obstacles the
+    task-based step with the tip task as the default controller's."""
+    from ..control import ResolvedRateController
+    from ..control.tasks import Posture, TipPose, TipPosition
+
+    if args.no_avoidance and scene is None:
+        raise ValueError("--no-avoidance needs obstacles (--obstacles FILE or the trajectory's [obstacles] table)")
+    if scene is None or args.no_avoidance:
+        return ResolvedRateController(model, dt, solver=args.solver), None
+    if args.solver != "ccik":  # the stage driver solves every stage with ccik_qp
+        raise ValueError(f"--solver {args.solver} does not apply with obstacles: the task-based step solves "
+                         "its stages with ccik's exact QP (drop --solver)")
+    limit = scene.limit()
+    tip = TipPose() if trajectory.is_pose else TipPosition()
+    return ResolvedRateController(model, dt, solver=args.solver, tasks=[tip, Posture()], constraints=[limit]), limit
+
+
+def _write_outputs(folder, args, trajectory, scene, result, summary, failed: bool) -> dict:
+    """With --out: the figure and the JSON (summary and time series) in the folder; their paths."""
+    if folder is None:
+        return {}
+    folder.failed = failed  # a failed run keeps an earlier good run's files (ccik.outputs)
+    with folder as out:
+        tag = trajectory.name + (f"_plant-{args.plant}" if args.plant else "") + (
+            f"_obstacles-{scene.info.get('name', 'file')}" if args.obstacles is not None else "") + (
+            "_no-avoidance" if args.no_avoidance else "")
+        # a file name, never a path (a trajectory named "../x" must not write beside --out)
+        tag = re.sub(r"[^A-Za-z0-9_.-]+", "-", tag).strip(".-") or "trajectory"
+        result.plot(out / f"{tag}.png", args.transient)
+        # the time series too, for `ccik view --play`
+        atomic_write_text(out / f"{tag}.json",
+                          summary_with_run(json.dumps(to_jsonable(summary), indent=2), result))
+    # (each trajectory's files beside those of earlier runs in the same folder)
+    return {"plot": str(folder.moved.get(f"{tag}.png", folder.path / f"{tag}.png")),
+            "json": str(folder.moved.get(f"{tag}.json", folder.path / f"{tag}.json"))}
+
+
+def _print_summary(args, trajectory, dt: float, s: dict, paths: dict) -> None:
+    """The run's summary as text lines on stdout."""
     print(f"trajectory {trajectory.name}: {s['steps']} steps of {dt * 1e3:g} ms; controller {s['controller_model']}, "
           f"plant {s['plant_model']}, solver {args.solver}, tip feedback {'on' if not args.no_tip_feedback else 'off'}")
     print(f"  position error after {args.transient:g} s: RMS {s['rms_error_m'] * 1e6:.3f} µm, max {s['max_error_m'] * 1e6:.3f} µm "
@@ -205,14 +226,6 @@ def run(args) -> int:
         for o in ob["per_obstacle"]:
             print(f"    {o['label']}: min {o['min_clearance_m'] * 1e3:.4g} mm at t = {o['t_s']:g} s, "
                   f"active on {o['limited_steps']} steps")
-    for k, pth in paths.items():
+    for pth in paths.values():
         print(f"  wrote {pth}")
-    print(f"  verdict: {summary['verdict']}")
-    if viewer is not None:
-        from .view import hold_view
-
-        hold_view(viewer, result, "track")
-    if failed:
-        print(f"ccik: tracking failed: {summary['verdict']}{kept}", file=sys.stderr)
-        return 1
-    return 0
+    print(f"  verdict: {s['verdict']}")

@@ -20,14 +20,17 @@ import sys
 import time
 from dataclasses import dataclass, field
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 
 from ..ik.targets import nearest_rotation
 from ..inputs import positive_number
 from ..model import Model
+from ..outputs import save_figure
 from ..units import PRESSURE_UNITS
 from .controller import ResolvedRateController
+from .obstacle_plot import draw_backbones, draw_obstacles, plot_clearance, scene_points
 from .obstacle_scene import CLEARANCE_POINTS, CLEARANCE_TOL, ObstacleScene
 from .reference import Reference, orientation_error, so3_log
 from .trajectory import Trajectory
@@ -267,13 +270,8 @@ class TrackingResult:
         Refuses (FileExistsError) to replace an existing file unless overwrite=True; the file is
         written new and renamed into place. matplotlib's global state (pyplot, the backend) is
         left alone."""
-        from pathlib import Path
-
-        import matplotlib
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # optional: the report extra
         from matplotlib.figure import Figure
-
-        from ..outputs import save_figure
 
         path = Path(path)
         if (path.exists() or path.is_symlink()) and not overwrite:  # before drawing, not after
@@ -284,41 +282,53 @@ class TrackingResult:
         FigureCanvasAgg(fig)
         grid, at = ((2, 2), {"path": 1, "clearance": 2, "error": 3, "actuators": 4}) if scene else \
             ((1, 3), {"path": 1, "error": 2, "actuators": 3})
-        ax = fig.add_subplot(*grid, at["path"], projection="3d")
         mm = 1e3
+        self._plot_path(fig.add_subplot(*grid, at["path"], projection="3d"), scene, mm)
+        if scene:
+            plot_clearance(fig.add_subplot(*grid, at["clearance"]), self, mm)
+        s = self.summary(transient)
+        self._plot_errors(fig.add_subplot(*grid, at["error"]), transient, s)
+        self._plot_actuators(fig.add_subplot(*grid, at["actuators"]))
+        fig.suptitle(f"robot {self.robot.name}: controller {self.controller_model}, plant {self.plant_model}, "
+                     f"dt = {self.dt * 1e3:g} ms; limit violations (> 1e-9): {s['violation_count']}", fontsize=10)
+        fig.tight_layout()
+        return str(save_figure(fig, path, overwrite=overwrite, dpi=110))
+
+    def _plot_path(self, ax, scene: bool, mm: float) -> None:
+        """The tip path against the reference on equal axes [mm]; with obstacles, the backbone
+        snapshots and the obstacles at the closest approach."""
         ax.plot(*(self.reference.T * mm), "k--", lw=1.2, label="reference")
         ax.plot(*(self.tip.T * mm), "C0", lw=1.0, label="plant tip")
         # Equal scales on all three axes: otherwise a planar path's micrometre-level height error
         # is stretched to fill the box and looks like large excursions.
         pts = np.vstack([self.reference, self.tip]) * mm
         if scene:
-            from .obstacle_plot import draw_backbones, draw_obstacles, plot_clearance, scene_points
-
             pts = np.vstack([pts, self.snapshot_backbones.reshape(-1, 3) * mm, scene_points(self.obstacles) * mm])
             draw_backbones(ax, self.snapshot_backbones, self.snapshots * self.dt, mm)
         centre = 0.5 * (pts.max(axis=0) + pts.min(axis=0))
         half = 0.5 * max(float(np.ptp(pts, axis=0).max()), 1.0)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_zlim(centre[2] - half, centre[2] + half)
+
+        def equal_box():
+            ax.set_xlim(centre[0] - half, centre[0] + half)
+            ax.set_ylim(centre[1] - half, centre[1] + half)
+            ax.set_zlim(centre[2] - half, centre[2] + half)
+
+        equal_box()
         ax.set_box_aspect((1, 1, 1))
         if scene:
             k = int(np.argmin(self.clearance.min(axis=1))) if self.clearance.shape[1] else 0
             draw_obstacles(ax, self.obstacles, k * self.dt, centre, half, mm)
-            ax.set_xlim(centre[0] - half, centre[0] + half)  # a plane's patch must not widen the box
-            ax.set_ylim(centre[1] - half, centre[1] + half)
-            ax.set_zlim(centre[2] - half, centre[2] + half)
+            equal_box()  # a plane's patch must not widen the box
         ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]"); ax.set_zlabel("z [mm]")
         ax.set_title(f"{self.trajectory.name}: tip path (equal axes)" + (
             f"\nbackbone at {len(self.snapshots)} times, obstacles at t = {k * self.dt:g} s (closest approach)"
             if scene else ""), fontsize=9 if scene else None)
         ax.legend(loc="upper left", fontsize=6 if scene else 8)
-        if scene:
-            plot_clearance(fig.add_subplot(*grid, at["clearance"]), self, mm)
-        ax2 = fig.add_subplot(*grid, at["error"])
+
+    def _plot_errors(self, ax2, transient: float, s: dict) -> None:
+        """Position error [µm] (and orientation error [mrad] on a twin axis) over time."""
         ax2.semilogy(self.t, np.maximum(self.error, 1e-12) * 1e6, "C0", lw=1, label="position error")
         ax2.axvline(transient, color="0.6", ls=":", lw=1, label=f"end of transient ({transient:g} s)")
-        s = self.summary(transient)
         title = f"position error: RMS {s['rms_error_m'] * 1e6:.2f} µm, max {s['max_error_m'] * 1e6:.2f} µm (t ≥ {transient:g} s)"
         ax2.set_xlabel("t [s]"); ax2.set_ylabel("|p_ref − p| [µm]")
         ax2.grid(True, which="both", alpha=0.3)
@@ -333,7 +343,11 @@ class TrackingResult:
             handles, labels = handles + h2, labels + l2
         ax2.legend(handles, labels, fontsize=7, loc="upper right")
         ax2.set_title(title, fontsize=9)
-        ax3 = fig.add_subplot(*grid, at["actuators"])
+
+    def _plot_actuators(self, ax3) -> None:
+        """Pressures (or actuator lengths [mm]) over time, their limits dashed underneath."""
+        import matplotlib  # optional: the report extra
+
         tq = np.append(self.t, self.t[-1] + self.dt)
         n_lines = self.q.shape[1]
         # Distinct colours for any number of actuators (the default cycle repeats after 10).
@@ -358,10 +372,6 @@ class TrackingResult:
         ax3.margins(y=0.06)
         ax3.set_xlabel("t [s]")
         ax3.legend(fontsize=6, ncol=3, loc="best")
-        fig.suptitle(f"robot {self.robot.name}: controller {self.controller_model}, plant {self.plant_model}, "
-                     f"dt = {self.dt * 1e3:g} ms; limit violations (> 1e-9): {s['violation_count']}", fontsize=10)
-        fig.tight_layout()
-        return str(save_figure(fig, path, overwrite=overwrite, dpi=110))
 
 
 def plant_feedback(T: np.ndarray, pose: bool) -> tuple[np.ndarray, float]:
@@ -501,6 +511,58 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     t_k is solved with the obstacles where they are at t_k + dt, when q_next is reached, a moving
     sphere with a lead margin (ObstacleScene.move; needed for a moving scene).
     """
+    robot = model.robot
+    plant = model if plant is None else plant
+    error_threshold, orientation_threshold, transient = _check_run(
+        model, trajectory, controller, plant, feedforward, obstacles, obstacle_limit, error_threshold,
+        orientation_threshold, transient)
+    if check_reachable:
+        _check_trajectory_reach(model, trajectory, reach_tol)
+    plant_fk = _plant_fk(plant)
+    dt = controller.dt
+    # The plant's tip is the controller's own FK when the plant is its model: no measured pose
+    # then (the same step; and the compiled step's one-call path takes no tip_pose).
+    measured = tip_feedback and plant is not getattr(controller, "model", None)
+    q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
+    n_settle = 0
+    move = partial(obstacles.move, dt=dt) if obstacle_limit is not None else (lambda limit, t: None)
+    move(obstacle_limit, 0.0)
+    if settle:
+        q, n_settle = _settle(controller, plant_fk, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
+    run = _run_steps(model, trajectory, controller, plant_fk, q, measured, feedforward == "secant",
+                     obstacles.count if obstacles is not None else 0, partial(move, obstacle_limit), progress)
+    Q, N = run["Q"], run["times"].size
+    b = robot.length_limits
+    length_margin = np.min(np.minimum(Q - b[:, 0], b[:, 1] - Q), axis=1)
+    rate_margin = _rate_margin(robot.length_rate_limits * dt, np.abs(np.diff(Q, axis=0)))
+    P = pm = prm = None
+    if robot.has_pressure.all():
+        P = np.array([robot.pressures_from_lengths(x, allow_outside_limits=True) for x in Q])
+        pl = robot.pressure_limits
+        pm = np.min(np.minimum(P - pl[:, 0], pl[:, 1] - P), axis=1)
+        prm = _rate_margin(robot.pressure_rate_limits * dt, np.abs(np.diff(P, axis=0)))
+    name = lambda m: m.name + (f" {m.options}" if getattr(m, "options", None) else "") + (  # noqa: E731
+        f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
+    clearance = snaps = backbones = None
+    if obstacles is not None:
+        body = plant if isinstance(plant, Model) else model  # the world's backbone where it has one
+        clearance = np.array([obstacles.clearances(body, Q[k], k * dt) for k in range(N + 1)]).reshape(
+            N + 1, obstacles.count)
+        snaps = np.unique(np.linspace(0, N, 6).round().astype(int))
+        backbones = np.array([body.backbone(Q[k], 30, allow_outside_limits=True) for k in snaps])
+    return TrackingResult(robot, trajectory, dt, run["times"], Q, P, run["tip"], run["ref_pos"], run["err"],
+                          run["oerr"], length_margin, pm, rate_margin, prm, run["solve_t"], run["step_t"],
+                          run["iters"], run["statuses"], n_settle,
+                          name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
+                          float(orientation_threshold), bool(getattr(model, "singular_model", False)),
+                          float(transient), run["skipped"], run["worst_dev"], obstacles, clearance,
+                          run["obstacle_limited"], snaps, backbones)
+
+
+def _check_run(model, trajectory, controller, plant, feedforward, obstacles, obstacle_limit, error_threshold,
+               orientation_threshold, transient) -> tuple[float, float, float]:
+    """track's arguments checked (ValueError naming the one at fault): (error_threshold [m],
+    orientation_threshold [rad], transient [s])."""
     if not isinstance(controller, ResolvedRateController):
         raise ValueError(f"controller must be a ResolvedRateController, got {type(controller).__name__}")
     if not isinstance(trajectory, Trajectory):
@@ -515,13 +577,9 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         raise ValueError("obstacles holds no sphere, capsule or plane (pass None for a run without obstacles)")
     if obstacle_limit is not None and obstacles is None:
         raise ValueError("obstacle_limit given without obstacles (the ObstacleScene it was built from)")
-    robot = model.robot
-    plant = model if plant is None else plant
     if not hasattr(plant, "fk"):
         raise ValueError("plant must have fk(q) -> (4, 4) (e.g. a ccik Model)")
-    plant_fk = _plant_fk(plant)
-    dt = controller.dt
-    error_threshold = (default_error_threshold(robot) if error_threshold is None
+    error_threshold = (default_error_threshold(model.robot) if error_threshold is None
                        else positive_number("error_threshold", error_threshold, unit="m"))
     orientation_threshold = positive_number("orientation_threshold", orientation_threshold, unit="rad")
     try:
@@ -531,48 +589,53 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
     if not (math.isfinite(transient) and 0 <= transient < trajectory.duration):
         raise ValueError(f"transient must be ≥ 0 and shorter than the trajectory ({trajectory.duration:g} s), "
                          f"got {transient!r}")
-    n_steps = trajectory.duration / dt
+    n_steps = trajectory.duration / controller.dt
     if not n_steps <= MAX_STEPS:
-        raise ValueError(f"the run would take {n_steps:.3g} steps (duration {trajectory.duration:g} s / dt {dt:g} s), "
-                         f"more than the limit of {MAX_STEPS:.0e}: use a larger dt or a shorter trajectory")
-    if check_reachable:
-        bad = check_reach_details(model, trajectory, tol=reach_tol)
-        if bad:
-            t, p, d, o = bad[0]
-            rtol = default_reach_tol(robot) if reach_tol is None else float(reach_tol)
-            where = (f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {rtol * 1e3:.3g} mm)"
-                     if math.isfinite(d) else "not finite")
-            if trajectory.is_pose and math.isfinite(d):
-                where = (f"not reachable as a pose: the best IK pose is {d * 1e3:.3g} mm off in position "
-                         f"(tolerance {rtol * 1e3:.3g} mm) and {math.degrees(o):.3g}° in orientation (tolerance "
-                         f"{math.degrees(REACH_ORIENTATION_TOL):.2g}°); {robot.name} has "
-                         f"{model.n_actuators - len(robot.sum_constraints()[1])} degrees of freedom")
-            raise UnreachableTrajectoryError(
-                f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
-                f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
-    # The plant's tip is the controller's own FK when the plant is its model: no measured pose
-    # then (the same step; and the compiled step's one-call path takes no tip_pose).
-    measured = tip_feedback and plant is not getattr(controller, "model", None)
+        raise ValueError(f"the run would take {n_steps:.3g} steps (duration {trajectory.duration:g} s / dt "
+                         f"{controller.dt:g} s), more than the limit of {MAX_STEPS:.0e}: use a larger dt or a "
+                         "shorter trajectory")
+    return error_threshold, orientation_threshold, transient
+
+
+def _check_trajectory_reach(model, trajectory, reach_tol) -> None:
+    """UnreachableTrajectoryError, saying where and by how much, if a checked point of the
+    trajectory is out of reach (check_reach_details)."""
+    robot = model.robot
+    bad = check_reach_details(model, trajectory, tol=reach_tol)
+    if not bad:
+        return
+    t, p, d, o = bad[0]
+    rtol = default_reach_tol(robot) if reach_tol is None else float(reach_tol)
+    where = (f"{d * 1e3:.3g} mm from the nearest reachable point (tolerance {rtol * 1e3:.3g} mm)"
+             if math.isfinite(d) else "not finite")
+    if trajectory.is_pose and math.isfinite(d):
+        where = (f"not reachable as a pose: the best IK pose is {d * 1e3:.3g} mm off in position "
+                 f"(tolerance {rtol * 1e3:.3g} mm) and {math.degrees(o):.3g}° in orientation (tolerance "
+                 f"{math.degrees(REACH_ORIENTATION_TOL):.2g}°); {robot.name} has "
+                 f"{model.n_actuators - len(robot.sum_constraints()[1])} degrees of freedom")
+    raise UnreachableTrajectoryError(
+        f"trajectory {trajectory.name} leaves the reach of {robot.name}: {len(bad)} of 5 checked points "
+        f"are out of reach, e.g. t = {t:g} s, ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m is " + where)
+
+
+def _run_steps(model, trajectory, controller, plant_fk, q, measured: bool, secant: bool, n_obs: int, move,
+               progress: bool) -> dict:
+    """The closed loop from q: one controller step per time of trajectory.times(dt), the plant's
+    tip fed back (measured) or not; move(t) puts the obstacles where they are at t. The recorded
+    arrays, keyed by name (Q holds the N + 1 states)."""
+    dt = controller.dt
     times = trajectory.times(dt)
     N, n = times.size, model.n_actuators
-    q = robot.rest_lengths.copy() if q0 is None else robot._vector("q0", q0).copy()
-    n_settle = 0
-    move = partial(obstacles.move, dt=dt) if obstacle_limit is not None else (lambda limit, t: None)
-    move(obstacle_limit, 0.0)
-    if settle:
-        q, n_settle = _settle(controller, plant_fk, trajectory.reference(0.0), q, measured, settle_steps, 1e-5)
     Q = np.empty((N + 1, n))
     tip, ref_pos = np.empty((N, 3)), np.empty((N, 3))
     err = np.empty(N)
     oerr = np.empty(N) if trajectory.is_pose else None
     solve_t, step_t, iters, statuses = np.empty(N), np.empty(N), np.empty(N, dtype=int), []
     skipped = np.zeros(N, dtype=bool)
-    n_obs = obstacles.count if obstacles is not None else 0
     obstacle_limited = np.zeros((N, n_obs), dtype=bool)
     Q[0] = q
     report = max(1, N // 10)
     t_start = time.perf_counter()
-    secant = feedforward == "secant"
     pose, worst_dev = trajectory.is_pose, 0.0
     for k, t in enumerate(times):
         ref = trajectory.reference(t)
@@ -585,7 +648,7 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
         err[k] = math.hypot(*d.tolist())
         if oerr is not None:
             oerr[k] = float(np.linalg.norm(orientation_error(ref.orientation, T[:3, :3])))
-        move(obstacle_limit, t + dt)  # where they are when q_next is reached
+        move(t + dt)  # where they are when q_next is reached
         t0 = time.perf_counter()
         step = controller.step(q, ref, T) if measured else controller.step(q, ref)
         step_t[k] = time.perf_counter() - t0
@@ -604,26 +667,6 @@ def track(model, trajectory: Trajectory, controller: ResolvedRateController, pla
             el = time.perf_counter() - t_start
             print(f"  {trajectory.name}: {100 * (k + 1) // N:3d} % ({k + 1}/{N} steps, {el:.1f} s, "
                   f"error {err[k] * 1e6:.2f} µm)", file=sys.stderr, flush=True)
-    b = robot.length_limits
-    length_margin = np.min(np.minimum(Q - b[:, 0], b[:, 1] - Q), axis=1)
-    rate_margin = _rate_margin(robot.length_rate_limits * dt, np.abs(np.diff(Q, axis=0)))
-    P = pm = prm = None
-    if robot.has_pressure.all():
-        P = np.array([robot.pressures_from_lengths(x, allow_outside_limits=True) for x in Q])
-        pl = robot.pressure_limits
-        pm = np.min(np.minimum(P - pl[:, 0], pl[:, 1] - P), axis=1)
-        prm = _rate_margin(robot.pressure_rate_limits * dt, np.abs(np.diff(P, axis=0)))
-    name = lambda m: m.name + (f" {m.options}" if getattr(m, "options", None) else "") + (  # noqa: E731
-        f" [{m.robot.name}]" if getattr(m, "robot", robot) is not robot else "")
-    clearance = snaps = backbones = None
-    if obstacles is not None:
-        body = plant if isinstance(plant, Model) else model  # the world's backbone where it has one
-        clearance = np.array([obstacles.clearances(body, Q[k], k * dt) for k in range(N + 1)]).reshape(N + 1, n_obs)
-        snaps = np.unique(np.linspace(0, N, 6).round().astype(int))
-        backbones = np.array([body.backbone(Q[k], 30, allow_outside_limits=True) for k in snaps])
-    return TrackingResult(robot, trajectory, dt, times, Q, P, tip, ref_pos, err, oerr, length_margin, pm,
-                          rate_margin, prm, solve_t, step_t, iters, statuses, n_settle,
-                          name(model), name(plant), limit_violations(robot, Q, dt), float(error_threshold),
-                          float(orientation_threshold), bool(getattr(model, "singular_model", False)),
-                          float(transient), skipped, worst_dev, obstacles, clearance, obstacle_limited,
-                          snaps, backbones)
+    return dict(times=times, Q=Q, tip=tip, ref_pos=ref_pos, err=err, oerr=oerr, solve_t=solve_t, step_t=step_t,
+                iters=iters, statuses=statuses, skipped=skipped, worst_dev=worst_dev,
+                obstacle_limited=obstacle_limited)
