@@ -92,14 +92,23 @@ def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = 
 
     Each library has a sidecar recording its size and SHA-256; a cached file that does not match
     it (truncated by a full disk or a killed copy, or without a record) is rebuilt, with one warning."""
+    return _build(source, name, CFLAGS + tuple(extra_flags), ".so")
+
+
+def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """Compile C source with a main() to an executable in the cache, as build_shared_library
+    does a library (C99, linked with -lm; `flags` for the optimisation and include folders)."""
+    return _build(source, name, ("-std=c99",) + tuple(flags), "")
+
+
+def _build(source: str, name: str, flags: tuple[str, ...], suffix: str) -> Path:
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
-    flags = CFLAGS + tuple(extra_flags)
     digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
     out_dir = cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
-    lib = out_dir / f"{name}_{digest}.so"
+    lib = out_dir / f"{name}_{digest}{suffix}"
     sidecar = _sidecar(lib)
     if lib.exists() or sidecar.exists():
         # Verified by size and SHA-256 from the sidecar, never by loading: mapping a truncated

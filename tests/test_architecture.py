@@ -49,8 +49,6 @@ KNOWN_PENDING = {
     # C source inside Python strings (its home is csrc/)
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
-    ("c_source", "ccik/bench/qp.py"),              # the QP benchmark's C drivers, to csrc/ with the QP work
-    ("c_source", "ccik/bench/batch.py"),           # the batch benchmark's C harness (to csrc/)
     ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
     ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
     ("c_source", "ccik/codegen/generate.py"),      # the tdcr codegen's C pieces, to templates/ in its rework
@@ -283,7 +281,7 @@ def test_test_files_are_named_by_subject():
 
 def _code_and_tests() -> list[Path]:
     files = [p for p, _ in _modules().values()] + sorted(TESTS.rglob("*.py"))
-    files += sorted((PACKAGE / "csrc").glob("*.[ch]")) + sorted((PACKAGE / "codegen" / "templates").glob("*"))
+    files += sorted((PACKAGE / "csrc").rglob("*.[ch]")) + sorted((PACKAGE / "codegen" / "templates").glob("*"))
     return [p for p in files if p.is_file()]
 
 
@@ -357,7 +355,7 @@ def test_no_function_is_over_100_lines():
     for path, _ in _modules().values():
         found |= {f"{_rel(path)}:{name}" for name, n in _python_functions(path) if n > MAX_LINES}
     # Generated code (codegen's output, and kernels CasADi writes) is not read by people.
-    for path in sorted((PACKAGE / "csrc").glob("*.c")):
+    for path in sorted((PACKAGE / "csrc").rglob("*.c")):
         found |= {f"{_rel(path)}:{name}" for name, n in _c_functions(path.read_text(encoding="utf-8"))
                   if n > MAX_LINES}
     assert not _pending("long", found - LONG_FUNCTIONS)

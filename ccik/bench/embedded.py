@@ -1,7 +1,7 @@
 """`ccik bench embedded`: the generated C on an emulated Cortex-M4F, bare metal.
 
 Each entry point of a generated folder (double, and float) is linked alone into a bare-metal
-program (ccik/bench/embedded_c: start-up, SysTick, semihosting) for `qemu-system-arm -M
+program (ccik/csrc/bench/embedded: start-up, SysTick, semihosting) for `qemu-system-arm -M
 mps2-an386 -icount shift=0`, in which one instruction is one nanosecond of virtual time, so the
 SysTick (processor clock) counts instructions; a loop of a known instruction count calibrates
 the ticks. Per entry point: the text it adds to the program (linked with --gc-sections, against
@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent / "embedded_c"
+from ..compiled import CSRC
+
+HERE = CSRC / "bench" / "embedded"
 M4F_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
 OPT = "-Os"
 QEMU_TIMEOUT_S = 120.0
