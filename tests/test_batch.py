@@ -254,6 +254,7 @@ def test_pointing_directions_are_normalised_once_on_every_path(allen):
     assert_rows_equal(res, singles, "pointing")
 
 
+@pytest.mark.slow
 def test_numpy_backend_projects_each_start_once_on_a_tendon_arm(tdcr2):
     # starts outside the limits and off the sums: the row-by-row path hands solve_ik the q0 as
     # given (projecting the projected start again moves it by an ulp on inextensible sections)

@@ -40,6 +40,7 @@ def test_cluster_threads_and_loop_give_identical_q(client, allen):
     assert os.getpid() not in pids.values() and len(pids) == 2
 
 
+@pytest.mark.slow
 def test_fk_and_jacobian_on_cluster(client, octarm):
     model = ccik.make_model(octarm, "godage", order=6)
     Q = sample_actuator_space(octarm, 3000, seed=22, method="uniform")
@@ -75,6 +76,7 @@ def test_killed_worker_still_every_row(client, allen):
     client.wait_for_workers(2, timeout=60)
 
 
+@pytest.mark.slow
 def test_chunk_that_fails_for_good_is_rows_with_a_status(client, allen):
     def task(spec, rows):
         if rows[0] >= 10:

@@ -119,6 +119,7 @@ def test_reached_centres_are_certified_and_converge_in_the_sample_count(robot_na
     assert (m0, m1) == (n // 10, n) and abs(v1 - v0) / v1 < 0.01
 
 
+@pytest.mark.slow
 def test_unreached_neighbours_are_unreachable(tdcr2):
     """The flood tried every neighbour of a reached centre; those it did not reach are checked
     with the per-target solver and many more restarts: (almost) none of them is reachable."""

@@ -224,6 +224,7 @@ def test_library_with_same_size_but_other_bytes_or_no_record_is_rebuilt(tmp_path
     assert sidecar.exists() and _damaged(lib) is None and lib.read_bytes() != bytes(flipped)
 
 
+@pytest.mark.slow
 @needs_cc
 def test_fastcall_can_be_switched_off(tmp_path):
     code = """

@@ -78,6 +78,7 @@ def test_demo_on_another_robot_with_another_model(tmp_path):
         assert f"]({figure})" in report and (tmp_path / "demo" / figure).stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_demo_refuses_a_bad_model_option_before_running(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = subprocess.run([sys.executable, "-m", "ccik", "demo", "--model", "allen", "--order", "3",

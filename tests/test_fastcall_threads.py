@@ -76,6 +76,7 @@ def test_threads_sharing_a_virtual_machine_model(octarm):
     assert _threaded_mismatches(model.fk_jacobian, qs, serial, reps=3) == 0
 
 
+@pytest.mark.slow
 @needs_cc
 def test_threads_on_the_ctypes_path_in_a_process_without_fastcall(tmp_path):
     proc = run_python("""
@@ -99,6 +100,7 @@ def test_threads_on_the_ctypes_path_in_a_process_without_fastcall(tmp_path):
     assert proc.stdout.split() == ["mismatches", "0"]
 
 
+@pytest.mark.slow
 @needs_cc
 def test_fk_of_a_model_that_is_gone_still_evaluates_or_raises_cleanly(tmp_path):
     proc = run_python("""
@@ -126,6 +128,7 @@ def test_fk_of_a_model_that_is_gone_still_evaluates_or_raises_cleanly(tmp_path):
     assert lines[3] == "compiled+fastcall"
 
 
+@pytest.mark.slow
 def test_dropped_models_are_collected(octarm):
     model = ccik.make_model(octarm, "allen")
     probe = weakref.ref(model)

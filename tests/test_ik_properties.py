@@ -69,6 +69,7 @@ def test_result_invariants(robot, u, s, p, mode, backend):
         assert r.pressures is None
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(x=st.lists(st.floats(-0.2, 0.2, allow_nan=False), min_size=6, max_size=6))
 def test_projection_is_feasible_and_nearest(x):

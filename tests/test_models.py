@@ -83,6 +83,7 @@ def test_reference_is_independent_of_conventions_bug(octarm):
     assert T[0, 3] < 0 and abs(T[1, 3]) < 1e-12
 
 
+@pytest.mark.slow
 def test_godage_error_falls_with_order_and_elongation_is_exact(octarm):
     allen = ccik.make_model(octarm, "allen")
     q = arc_lengths(0.33, 1.2, 0.7, 0.04).tolist() + arc_lengths(0.30, 0.9, 2.5, 0.032).tolist() \

@@ -2,6 +2,7 @@
 FK equal to the model's, batch IK."""
 
 import numpy as np
+import pytest
 
 from ccik import batch
 from ccik.batch.workspace import reach, sample_actuator_space
@@ -33,6 +34,7 @@ def test_reach_bounds_the_tip_distance():
     assert reach(robot) <= 0.12 + 1e-12  # two inextensible 60 mm sections
 
 
+@pytest.mark.slow
 def test_batch_fk_and_ik():
     robot = load_robot("tdcr4")
     model = make_model(robot, "allen")

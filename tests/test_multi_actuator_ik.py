@@ -28,6 +28,7 @@ def check_solutions(model, ps):
         assert np.all(r.q >= lb - 1e-12) and np.all(r.q <= ub + 1e-12)
 
 
+@pytest.mark.slow
 def test_tdcr4_position_targets_are_reached_with_the_rows_held():
     model = make_model(load_robot("tdcr4"), "allen")
     check_solutions(model, generate("tdcr4_position", 200))
@@ -39,6 +40,7 @@ def test_tdcr4_position_set_of_ten_thousand_targets():
     check_solutions(model, generate("tdcr4_position", 10_000))
 
 
+@pytest.mark.slow
 def test_committed_tdcr4_set_matches_generator_and_is_consistent():
     data = json.loads((ROOT / "problems" / "ik" / "tdcr4_position.json").read_text())
     regen = generate("tdcr4_position", data["n"])
@@ -48,6 +50,7 @@ def test_committed_tdcr4_set_matches_generator_and_is_consistent():
     assert np.abs(np.array(data["q_true"]) @ A.T - b).max() <= 1e-12
 
 
+@pytest.mark.slow
 def test_projection_onto_general_rows_is_the_nearest_feasible_point():
     """The dual-Newton projection against an independent QP solver (OSQP through qpsolvers, a
     core dependency): the same nearest point, to OSQP's accuracy."""

@@ -249,6 +249,7 @@ def runs(allen):
     return out
 
 
+@pytest.mark.slow
 def test_acceptance_circle(octarm, runs):
     """RMS ≤ 0.1 mm after 1 s, with pressure limits active along the path."""
     res = runs["circle"]
@@ -329,6 +330,7 @@ def test_cli_track_singular_model_fails_with_reason(model, capsys):
     assert "model_error" in err[0] and "use --model allen or godage" in err[0]
 
 
+@pytest.mark.slow
 def test_tracking_result_ok_and_verdict(allen, octarm):
     tr = load_trajectory("line")
     res = track(allen, tr, ResolvedRateController(allen, tr.dt))

@@ -36,6 +36,7 @@ def test_verdict_fails_on_unsolved_steps(line_run):
         res.statuses = good
 
 
+@pytest.mark.slow
 def test_orientation_error_is_judged(allen):
     base = load_trajectory("pose_circle")
     res = track(allen, base, ResolvedRateController(allen, base.dt))

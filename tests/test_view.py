@@ -291,6 +291,7 @@ def test_view_speed_and_rate_are_checked_when_parsed(argv, message, capsys):
     assert message in err and "serving" not in err
 
 
+@pytest.mark.slow
 @needs_viser
 def test_view_refuses_a_run_of_another_robot(short_run, tmp_path):
     path = write_run(short_run, tmp_path / "octarm_run.json")  # octarm: 9 actuators, as five.toml below
@@ -505,6 +506,7 @@ def _stop(proc):
             proc.wait(timeout=5)
 
 
+@pytest.mark.slow
 @needs_viser
 def test_cli_refuses_a_port_in_use_in_one_line():
     with socket.socket() as s:
@@ -541,6 +543,7 @@ def test_cli_closed_tab_is_one_line_and_sigterm_stops(tmp_path):
     assert err.strip().splitlines()[-1] == "ccik view: stopped"
 
 
+@pytest.mark.slow
 @needs_viser
 def test_cli_compare_needs_the_same_actuators():
     p = subprocess.run([sys.executable, "-m", "ccik", "view", "--no-browser", "--robot", "octarm",
@@ -648,6 +651,7 @@ def test_nothing_is_printed_after_stopped(octarm, capfd):
     assert err.strip().splitlines()[-1] == "ccik view: stopped", err
 
 
+@pytest.mark.slow
 @needs_viser
 def test_track_view_of_an_unreachable_trajectory_is_refused_before_serving(tmp_path):
     traj = tmp_path / "far.toml"
