@@ -116,7 +116,7 @@ def _build(source: str, name: str, flags: tuple[str, ...], suffix: str) -> Path:
         problem = _damaged(lib)
         if problem is None:
             return lib
-        # No record (a cache from an older ccik, or another process between its two renames) or no
+        # No record (a library copied without it, or another process between its two renames) or no
         # library: rebuilt quietly. A record that the file contradicts is damage: say so once.
         if problem not in (_NO_RECORD, _NO_LIBRARY):
             _warn_once(f"damaged:{lib}:{problem}",

@@ -22,10 +22,22 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
+from . import codegen
+from .codegen.folder import plan
+from .compare import DISPLAY, require, run_comparison
+from .compare.figures import backbones, stability
+from .compare.stability import QUICK_DISTANCES, sweep
+from .compiled import compiler
+from .control import ResolvedRateController, Trajectory, load_trajectory, track
+from .errors import SingularConfigurationError
+from .ik import solve_ik
+from .ik.qp import project
 from .model import MODEL_NAMES, make_model
+from .outputs import OutputFolder, atomic_write_text, save_figure
 from .robot_file import load_robot
 
 IK_TARGETS = 5
@@ -61,14 +73,10 @@ def run_demo(robot="octarm", out_dir="out/demo", progress=_progress, model: str 
     """Run the four steps on `robot` (a name, path or Robot) and write out_dir/report.md.
     `model` (with `model_options`) is the controller's model in steps 3 and 4. out_dir must be
     new, empty or an earlier demo's (ccik.outputs; force=True writes beside other files)."""
-    from .outputs import OutputFolder
-
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, "ccik demo", force=force, option="output folder")
     existing = Path(out_dir) / "c_controller"
     if existing.exists() and not force:  # step 4's codegen folder: its own rule, checked now, not at step 4
-        from .codegen.folder import plan
-
         plan(existing, {}, ())
     robot_arg = str(robot) if isinstance(robot, (str, Path)) else None
     robot = load_robot(robot) if not hasattr(robot, "sections") else robot
@@ -104,9 +112,6 @@ def _compare(robot, out, result, progress):
     """model comparison against the exact arc (short form)"""
     if not _is_paper_robot(robot):
         return _compare_sampled(robot, out, result, progress)
-    from .compare import run_comparison
-    from .compare.figures import backbones, stability
-
     cmp = run_comparison(robot, None, quick=True, cost=False, progress=lambda m: progress("  " + m))
     f = cmp.findings()
     acc = cmp.accuracy
@@ -123,8 +128,6 @@ COMPARE_SAMPLES = 6
 
 def feasible_samples(robot, n: int, rng) -> np.ndarray:
     """(n, n_actuators) random lengths [m] within every limit, on the inextensible sums."""
-    from .ik.qp import project
-
     b = robot.feasible_length_bounds
     A, rhs = robot.sum_constraints()
     Q = b[:, 0] + rng.random((n, robot.n_actuators)) * (b[:, 1] - b[:, 0])
@@ -135,11 +138,9 @@ def feasible_samples(robot, n: int, rng) -> np.ndarray:
 
 def _compare_sampled(robot, out, result, progress):
     """The four models against the 50-digit exact arc on sampled configurations (any robot)."""
-    from .truth import exact_arc as reference
-    from .compare import require
-    from .compare.stability import QUICK_DISTANCES, sweep
-
     require("mpmath", "the 50-digit reference arc")
+    from .truth import exact_arc as reference  # optional: mpmath (the report extra)
+
     Q = feasible_samples(robot, COMPARE_SAMPLES, np.random.default_rng(11))
     models = {name: make_model(robot, name) for name in demo_models(robot)}
     # the reference takes the standard-layout lengths (Robot.model_map: exact on the consistent subspace)
@@ -158,16 +159,10 @@ def _compare_sampled(robot, out, result, progress):
         if P is not None:
             progress("  stability sweep skipped: it bends three-actuator sections")
             return
-        from types import SimpleNamespace
-
-        from .compare.figures import stability
-
         progress("  stability: sweep towards straight against the 50-digit reference")
         b = robot.feasible_length_bounds
         width = float(np.min(b[:, 1] - b[:, 0]))  # the sweep bends within the feasible box
         st = sweep(robot, models, [d for d in QUICK_DISTANCES if d <= 0.5 * width])
-        from .compare import DISPLAY
-
         options = {name: dict(m.options) for name, m in models.items()}
         label = lambda name: (f"Godage (N={options['godage']['order']})" if name == "godage"  # noqa: E731
                               else DISPLAY.get(name, name))
@@ -179,14 +174,11 @@ def _compare_sampled(robot, out, result, progress):
 
 
 def _sampled_backbones(robot, models, Q, path: Path, points_per_section: int = 24):
-    from .truth import exact_arc as reference
-    from .compare import require
-
     require("matplotlib", "the figures")
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # optional: the report extra
     from matplotlib.figure import Figure
 
-    from .outputs import save_figure
+    from .truth import exact_arc as reference  # optional: mpmath (the report extra)
 
     n = min(len(Q), 3)
     fig = Figure(figsize=(5.4 * n, 5.6))  # no pyplot: the user's matplotlib backend is left alone
@@ -225,8 +217,6 @@ def _ik_targets(robot, n: int) -> np.ndarray:
 
 def _inverse_kinematics(robot, out, result, progress):
     """IK for a handful of position targets with every model"""
-    from .ik import solve_ik
-
     targets = _ik_targets(robot, IK_TARGETS)
     exact = make_model(robot, "allen")
     rows = []
@@ -260,8 +250,6 @@ def _inverse_kinematics(robot, out, result, progress):
 def demo_circle(robot):
     """The tracking circle: the bundled one on the paper's octarm; otherwise a circle about the
     base axis through the tip of a gently bent in-limit configuration, one turn at 1 rad/s."""
-    from .control import Trajectory, load_trajectory
-
     if _is_paper_robot(robot):
         return load_trajectory("circle")
     lo, hi = robot.feasible_length_bounds.T
@@ -297,8 +285,6 @@ def _bend_cap(robot, i: int) -> float:
 def _start(robot, model):
     """None (start at rest), or rest lengths bent very slightly where `model`'s Jacobian is
     singular at exactly equal lengths (Jones, Walker–Frazelle): a controller cannot start there."""
-    from .errors import SingularConfigurationError
-
     try:
         model.jacobian(robot.rest_lengths)
         return None
@@ -318,8 +304,6 @@ def _start(robot, model):
 
 def _tracking(robot, out, result, progress):
     """circle tracking with the QP controller"""
-    from .control import ResolvedRateController, track
-
     model = make_model(robot, result.model, **result.model_options)
     trajectory = demo_circle(robot)
     ctrl = ResolvedRateController(model, dt=0.01)
@@ -338,8 +322,6 @@ def _tracking(robot, out, result, progress):
 
 def _codegen(robot, out, result, progress):
     """C controller: generate, compile, run against the Python controller"""
-    from .compiled import compiler
-
     if not robot.standard_layout:
         result.codegen = {"skipped": "the generated C takes three unrouted actuators per section; step 4 skipped"}
         progress("  " + result.codegen["skipped"])
@@ -348,13 +330,6 @@ def _codegen(robot, out, result, progress):
         result.codegen = {"skipped": "no C compiler found (set $CC or install gcc); step 4 skipped"}
         progress("  " + result.codegen["skipped"])
         return
-    try:
-        from . import codegen
-    except ImportError as exc:  # pragma: no cover
-        result.codegen = {"skipped": f"code generation unavailable: {exc}"}
-        return
-    from .control import ResolvedRateController
-
     model = make_model(robot, result.model, **result.model_options)
     folder = result.out_dir / "c_controller"  # in place, not staged: the codegen folder has its own manifest
     codegen.generate(model, folder, what=("fk", "jacobian", "ik", "controller"), force=result.force)
@@ -488,6 +463,4 @@ def _write_report(r: DemoResult, staged: Path) -> Path:
                   f"random states the C controller step matches the Python controller (daqp) to "
                   f"{g['max_q_next_difference_m']:.1e} m. Reproduce: `ccik codegen {_robot_flag(r)} "
                   f"{_model_flags(r)} --out DIR`.")
-    from .outputs import atomic_write_text
-
     return atomic_write_text(staged / "report.md", "\n".join(md) + "\n")

@@ -154,7 +154,7 @@ def _alive(pid: int) -> bool:
 
 def _dead_leftover(p: Path) -> bool:
     """A leftover of a run that has ended (killed): a staging folder whose process is gone (one
-    without a process id, of an older ccik, counts as dead), or a temporary file (written only
+    without a process id counts as dead), or a temporary file (written only
     while the folder's lock is held)."""
     m = _LEFTOVER.fullmatch(p.name)
     if not m or not _leftover(p):
@@ -324,7 +324,7 @@ class OutputFolder:
         """Under the lock: the stamp as it is now (a run that ended meanwhile may have added files)."""
         _check_stamp(self.path, self.option)
         ours, dirs, bad = _stamp(self.path, self.command)
-        for name, digest in self._ours.items():  # legacy names, taken at the check
+        for name, digest in self._ours.items():  # names known at the check, kept
             ours.setdefault(name, digest)
         self._ours, self._dirs, self._failed_files = ours, self._dirs | dirs, bad
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 PRESSURE_UNITS = {
     "Pa": 1.0,
@@ -37,7 +39,6 @@ def thousandfold_hint(kind: str, unit: str, values, lower, upper) -> str:
     """" (looks like mm given as m?)"-style suffix when `values` (in `unit`) are outside
     [lower, upper] (same unit) but would all fit if they were 1000× smaller or larger, i.e. were
     meant in the unit 1000× smaller or larger than `unit`; "" otherwise."""
-    import numpy as np
 
     v, lo, hi = (np.asarray(a, dtype=float) for a in (values, lower, upper))
     table = _TABLES[kind]

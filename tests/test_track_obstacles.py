@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 
-import ccik
 from ccik.cli import main
 from ccik.control import ResolvedRateController, Trajectory, load_trajectory, track
 from ccik.control.native import load_library
@@ -18,11 +17,6 @@ from ccik.control.reference import Reference
 
 needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
 TOL = 1e-6  # m
-
-
-@pytest.fixture(scope="module")
-def allen():
-    return ccik.make_model(ccik.load_robot("octarm"), "allen")
 
 
 def sampled_clearance(model, q, spheres, points=200):

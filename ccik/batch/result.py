@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -126,7 +127,6 @@ class BatchIKResult:
                         cols[f"{prefix}_{j}"] = v[:, j]
                 else:
                     cols[k] = v
-            import json
 
             sink = pa.BufferOutputStream()
             pq.write_table(pa.table(cols, metadata={"ccik_errors": json.dumps(errors.tolist())}), sink)

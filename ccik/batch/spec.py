@@ -12,6 +12,7 @@ import pickle
 import threading
 from dataclasses import dataclass
 
+from ..model import make_model
 from ..robot import Robot
 
 _lock = threading.Lock()
@@ -36,7 +37,6 @@ class ModelSpec:
         return hashlib.sha256(pickle.dumps((self.robot, self.name, self.options))).hexdigest()[:24]
 
     def build(self):
-        from ..model import make_model
 
         return make_model(self.robot, self.name, **dict(self.options))
 

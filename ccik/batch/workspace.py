@@ -29,12 +29,15 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..outputs import save_figure
 from .evaluate import fk as batch_fk
+from .ik import solve_ik as batch_solve_ik
 
 METHODS = ("explore", "sobol", "uniform")
 RESOLUTION_PER_LENGTH = 1 / 10  # default voxel edge: total rest length / 10
@@ -340,8 +343,6 @@ def reachable_centres(model, actuator_lengths: np.ndarray, points: np.ndarray, r
     CENTRE_TOL of it and the solution is within every limit: the count is a certified lower bound
     of the centres in the workspace; it misses a reachable centre only where IK fails from every
     start, or a piece of workspace no sample and no reached neighbour leads to."""
-    from .evaluate import fk as batch_fk
-    from .ik import solve_ik as batch_solve_ik
 
     robot = model.robot
     h = float(resolution)
@@ -490,8 +491,6 @@ class Workspace:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        from ..outputs import save_figure
-
         P = self.points
         step = max(1, len(P) // max_points)
         fig = Figure(figsize=(11, 9))  # no pyplot: the user's backend (a notebook's) is left alone
@@ -532,7 +531,6 @@ def workspace(model, n_samples: int, *, seed: int = 0, method: str = "explore", 
     the tip provably reaches (`reachable_centres`), voxels of edge `resolution` [m] (default:
     total rest length / 10). With convergence=True the same volume is measured with the first
     n/10 and n/3 of the samples as seeds, so the convergence in the sample count is reported."""
-    import time
 
     t0 = time.perf_counter()
     robot = model.robot

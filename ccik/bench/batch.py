@@ -20,11 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
+from . import machine_info, print_machine
+from ..batch import jacobian
+from ..batch import solve_ik as batch_solve_ik
+from ..batch.workspace import sample_actuator_space
+from ..codegen import generate
+from ..codegen.build import build
 from ..compiled import CSRC
 from ..ik import solve_ik
 from ..model import make_model
 from ..robot_file import load_robot
-from . import machine_info, print_machine
 
 ROUNDS = 5
 
@@ -40,8 +45,6 @@ class GeneratedIK:
     file of position targets and reports its own CPU time."""
 
     def __init__(self, model, folder: Path):
-        from ..codegen import generate
-        from ..codegen.build import build
 
         generate(model, folder / "gen", what=("fk", "jacobian", "ik"))
         harness = (CSRC / "bench" / "batch_ik_timing.c").read_text()
@@ -59,8 +62,6 @@ class GeneratedIK:
 
 def _jacobian_rows(model, robot):
     """ccik.batch.jacobian beside Model.fk_jacobian_batch and a Python loop of fk_jacobian, interleaved."""
-    from ..batch import jacobian
-    from ..batch.workspace import sample_actuator_space
 
     Q = sample_actuator_space(robot, 20000, seed=3, method="uniform")
     J_ref = model.fk_jacobian_batch(Q)[1]
@@ -88,8 +89,6 @@ def _jacobian_rows(model, robot):
 
 
 def run(args) -> dict:
-    from ..batch import solve_ik as batch_solve_ik
-    from ..batch.workspace import sample_actuator_space
 
     quick = getattr(args, "quick", False)
     robot = load_robot(getattr(args, "robot", None) or "octarm")

@@ -13,12 +13,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import format_row, header, machine_info, per_call_times, print_machine, summary
 from ..codegen import generate, load
 from ..codegen.build import build, require_compiler
 from ..codegen.generate import STRICT_CFLAGS, TEMPLATES, baked_functions
+from ..control import ResolvedRateController
+from ..ik import solve_ik
 from ..model import make_model
 from ..robot_file import load_robot
-from . import format_row, header, machine_info, per_call_times, print_machine, summary
 
 REPEATS = 3  # harness runs per flag set
 BASELINE = "fk_jacobian_casadi_codegen"  # CasADi's own C of the same Function, no checks
@@ -169,7 +171,6 @@ def _time_python(folder: Path, what: list[str], model, quick: bool) -> dict:
     for k, st in py.items():
         print(format_row(k, st, baseline=base if k != next(iter(py)) else None))
     if "controller" in what:
-        from ..control import ResolvedRateController
 
         T = model.fk(q)
         ref = T[:3, 3] + np.array([0.01, -0.01, 0.005])
@@ -183,7 +184,6 @@ def _time_python(folder: Path, what: list[str], model, quick: bool) -> dict:
         print(format_row("codegen controller step via ctypes", st_c, baseline=st_py))
         py["ResolvedRateController.step (default)"], py["codegen controller step"] = st_py, st_c
     if "ik" in what:
-        from ..ik import solve_ik
 
         ik = lib.ik()
         Q = b[:, 0] + rng.random((64, robot.n_actuators)) * (b[:, 1] - b[:, 0])

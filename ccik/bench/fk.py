@@ -8,14 +8,17 @@ no-compiler fallback (CasADi's virtual machine through FunctionBuffer, with ccik
 
 from __future__ import annotations
 
+import os
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
+from . import format_row, header, machine_info, per_call_times, print_machine, summary
+from ..compiled import build_shared_library, kernel_source
 from ..model import MODEL_NAMES, Model, make_model
 from ..robot_file import load_robot
-from . import format_row, header, machine_info, per_call_times, print_machine, summary
 
 
 def _buffer_call(function: ca.Function, q, geometry, n):
@@ -54,7 +57,6 @@ def _interleaved(candidates: dict, rounds: int, batch: int) -> dict:
 def rod_rows(robot, q, quick: bool) -> dict:
     """The rod model ("cosserat", self-weight and lateral gravity) per call, interleaved with the
     plain CasADi call of the same Function (the baseline) and Allen's fk_jacobian (for scale)."""
-    import os
 
     rod = make_model(robot, "cosserat", **ROD_BENCH)
     allen = make_model(robot, "allen")
@@ -105,7 +107,6 @@ def run(args) -> dict:
         row["casadi_buffer_vm"] = summary(per_call_times(keep[1], calls=calls))
         print(format_row(f"{name}: casadi FunctionBuffer, virtual machine", row["casadi_buffer_vm"], baseline=base))
         if model._kernels is not None:
-            from ..compiled import build_shared_library, kernel_source
 
             path = build_shared_library(kernel_source(sym), f"ccik_{sym.kind.model}_{sym.kind.n_sections}s")
             ext = ca.external(sym.fk_jacobian.name(), str(path))
@@ -137,7 +138,6 @@ def run(args) -> dict:
                     f"plain CasADi call" for k, v in results["per_call"].items() if k == "allen"))
 
     # A new geometry of an already-compiled kind only binds a parameter vector.
-    from dataclasses import replace
 
     allen = make_model(robot, "allen")
     times = []

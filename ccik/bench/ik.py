@@ -3,16 +3,19 @@ the in-run baseline (scipy least_squares "trf", bounds, finite differences, plai
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
-from ..truth.numpy_allen import fk as np_fk, rotation_error, solve_ik_scipy
+from . import machine_info, print_machine, summary
+from ..batch import solve_ik as batch_solve_ik
 from ..ik import solve_ik
-from .ik_sets import SETS, generate
+from ..ik.solve import DEFAULT_RESTARTS, solve_ik_loop
 from ..model import make_model
 from ..robot_file import load_robot
-from . import machine_info, print_machine, summary
+from ..truth.numpy_allen import fk as np_fk, rotation_error, solve_ik_scipy
+from .ik_sets import SETS, generate
 
 DEFAULT_N = {"octarm_position": 10000, "octarm_pose": 10000, "tdcr2_pose": 10000}
 CRVIS_PUBLISHED = {  # CRVisToolkit's figures (M2 Mac Studio, each solver with its own success rule)
@@ -144,12 +147,8 @@ def _run_set(name, N, n_base, quick):
 def _position_call_rows(n: int, rounds: int = 5) -> dict:
     """solve_ik on octarm position targets, per call from Python (CPU time, time.thread_time),
     beside the same solves in one C call (ccik.batch.solve_ik, 1 thread: the compiled LM and
-    restart loop alone) and the Python path around one C call per start that solve_ik took before
-    its one-call path; interleaved rounds, medians."""
-    import os
-
-    from ..batch import solve_ik as batch_solve_ik
-    from ..ik.solve import DEFAULT_RESTARTS, solve_ik_loop
+    restart loop alone) and solve_ik's Python restart loop (solve_ik_loop) around one C call per
+    start; interleaved rounds, medians."""
 
     ps = generate("octarm_position", n)
     model = make_model(load_robot(ps.robot), "allen")

@@ -1,5 +1,8 @@
 """The `ccik` command line. Each subcommand lives in its own module `ccik/cli/<name>.py`
-with `register(subparsers)`; the subcommand's handler returns the exit code.
+with `register(subparsers)`; the subcommand's handler returns the exit code. Every command
+imports every subcommand's module to register it, so those modules import the packages their
+handler uses (the controller, the comparison, the viewer, ...) inside the handler: `ccik fk`
+does not load the controller.
 
 Exit codes: 0 success; 1 an error (one line on stderr); 2 a usage error (argparse); 3 `ccik ik`
 found no solution within the tolerances (it prints the closest point it found); 130 interrupted.

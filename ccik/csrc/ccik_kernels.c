@@ -8,8 +8,8 @@
  *     <name>_ARG/_RES/_IW/_W     its argument, result, integer and real work sizes
  *   CCIK_KERNELS_PARTIAL         ccik_fk_position_jacobian and ccik_jacobian_batch, with
  *     CCIK_FP, CCIK_JO           (position, Jacobian rows 0-2) and (Jacobian only) functions
- *   CCIK_KERNELS_BAKED           ccik_fk_position_jacobian_baked, with CCIK_FP a function of q
- *                                alone (one robot's geometry folded in as constants)
+ *   CCIK_KERNELS_BAKED           ccik_fk_position_jacobian_baked, the same with CCIK_FP a
+ *                                function of q alone (one robot's geometry folded in)
  * Return codes: 0; 1 + i for a length q[i] not finite and positive; -(1 + j) for a non-finite
  * output entry j of the tip pose (row-major 4x4), -(1 + 16 + j) of the Jacobian (row-major).
  */
@@ -85,27 +85,40 @@ void ccik_fk_jacobian_batch(long n, const casadi_real *q, const casadi_real *geo
 }
 #endif /* CCIK_KERNELS_FULL */
 
-#ifdef CCIK_KERNELS_PARTIAL
+#if defined(CCIK_KERNELS_PARTIAL) || defined(CCIK_KERNELS_BAKED)
 /* Parts of fk_jacobian, from the same CasADi expressions (CasADi keeps only the nodes an output
  * needs, so every entry is computed by the same operations as there). */
 
+#ifdef CCIK_KERNELS_BAKED
+/* one robot's geometry folded into the generated code as constants: the argument is ignored */
+#define CCIK_FP_ENTRY ccik_fk_position_jacobian_baked
+#else
+#define CCIK_FP_ENTRY ccik_fk_position_jacobian
+#endif
+
 /* Tip position and rows 0-2 of the Jacobian: writes T[3], T[7], T[11] and J[0 .. 3 NQ) only, the
  * entries a position-target IK reads.  Return codes as ccik_fk_jacobian's (for those entries). */
-int ccik_fk_position_jacobian(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
-                              casadi_real *J) {
+int CCIK_FP_ENTRY(const casadi_real *q, const casadi_real *geometry, casadi_real *T, casadi_real *J) {
   const casadi_real *arg[CCIK_FP_ARG]; casadi_real *res[CCIK_FP_RES];
   casadi_int iw[CCIK_FP_IW + 1]; casadi_real w[CCIK_FP_W + 1];
   casadi_real p[3];
   int i, bad = ccik_check_lengths(q);
   if (bad) return bad;
-  arg[0] = q; arg[1] = geometry; res[0] = p; res[1] = J;
+  arg[0] = q; res[0] = p; res[1] = J;
+#ifdef CCIK_KERNELS_BAKED
+  (void)geometry;
+#else
+  arg[1] = geometry;
+#endif
   CCIK_FP(arg, res, iw, w, 0);
   T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
   for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
   for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
   return 0;
 }
+#endif /* CCIK_KERNELS_PARTIAL || CCIK_KERNELS_BAKED */
 
+#ifdef CCIK_KERNELS_PARTIAL
 /* N configurations (N, NQ) -> Jacobians (N, 6 NQ) only; rc[k] as ccik_fk_jacobian's for row k
  * (0, 1 + index of a bad length, or -(1 + 16 + j) for a non-finite entry j). */
 void ccik_jacobian_batch(long n, const casadi_real *q, const casadi_real *geometry, casadi_real *jacobian,
@@ -127,23 +140,3 @@ void ccik_jacobian_batch(long n, const casadi_real *q, const casadi_real *geomet
   }
 }
 #endif /* CCIK_KERNELS_PARTIAL */
-
-#ifdef CCIK_KERNELS_BAKED
-/* ccik_fk_position_jacobian with one robot's geometry folded into the generated code as
- * constants (the geometry argument is ignored). */
-int ccik_fk_position_jacobian_baked(const casadi_real *q, const casadi_real *geometry, casadi_real *T,
-                                    casadi_real *J) {
-  const casadi_real *arg[CCIK_FP_ARG]; casadi_real *res[CCIK_FP_RES];
-  casadi_int iw[CCIK_FP_IW + 1]; casadi_real w[CCIK_FP_W + 1];
-  casadi_real p[3];
-  int i, bad = ccik_check_lengths(q);
-  (void)geometry;
-  if (bad) return bad;
-  arg[0] = q; res[0] = p; res[1] = J;
-  CCIK_FP(arg, res, iw, w, 0);
-  T[3] = p[0]; T[7] = p[1]; T[11] = p[2];
-  for (i = 0; i < 3; ++i) if (!isfinite(p[i])) return -(1 + 4 * i + 3);
-  for (i = 0; i < 3 * CCIK_NQ; ++i) if (!isfinite(J[i])) return -(1 + 16 + i);
-  return 0;
-}
-#endif /* CCIK_KERNELS_BAKED */

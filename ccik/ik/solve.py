@@ -20,9 +20,9 @@ from .targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, 
 
 SOLVERS = ("lm", "ipopt")
 # Further random starts after a failed first one. They cost only when a start fails (unreachable
-# targets, local minima). 10 rather than 5: on pose targets of 30 random robots (2-4 sections,
-# some inextensible; 4,500 targets from their FK) 5 restarts leave 3.6 % unsolved, 10 leave 1.2 %,
-# 20 leave 0.6 %; on octarm_pose one target in 10,000 needs 7.
+# targets, local minima). 10 rather than 5: on pose targets of random robots (2-4 sections, some
+# inextensible) 5 leave about three times as many targets unsolved as 10, and a few octarm_pose
+# targets need more than 5.
 DEFAULT_RESTARTS = 10
 BACKENDS = ("auto", "c", "numpy")
 Q0_TOL = 1e-9  # m: projecting q0 by up to this much is rounding, not worth a note
@@ -118,8 +118,8 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     tol_position [m], tol_orientation [rad]: the success rule.
     posture_weight: weight ρ of the posture term ½ρ|q − q_rest|² (0: plain minimum-step LM).
     posture_iterations: at most this many iterations pull towards q_rest before the posture
-        term is dropped; more gives a solution nearer q_rest at a higher cost (the default keeps
-        the median solve under 100 µs; see `ccik bench ik`).
+        term is dropped; more gives a solution nearer q_rest at a higher cost (`ccik bench ik`
+        measures it).
     backend: "auto" (C if a compiler is available), "c" or "numpy" (lm only).
 
     An unreachable target is not an error: the result has success=False, the closest q found,

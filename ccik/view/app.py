@@ -11,9 +11,15 @@ The target is a position (the gizmo's origin) or a pose (its frame).
 
 from __future__ import annotations
 
+import sys
 import threading
 
 import numpy as np
+
+from ..control import ResolvedRateController
+from ..ik import solve_ik
+from ..model import MODEL_NAMES
+from ..model import make_model
 
 MODES = ("follow (controller)", "IK on release", "FK sliders")
 TARGETS = ("position", "pose")
@@ -31,7 +37,6 @@ class ViewApp:
     """GUI and behaviour on a Viewer; `close()` stops the controller thread (not the viewer)."""
 
     def __init__(self, viewer, rate: float = DEFAULT_RATE, model_options: dict | None = None):
-        from ..control import ResolvedRateController
 
         if not (isinstance(rate, (int, float)) and MIN_RATE <= rate <= MAX_RATE):
             raise ValueError(f"rate must be within {MIN_RATE:g}..{MAX_RATE:g} Hz, got {rate!r}")
@@ -45,7 +50,6 @@ class ViewApp:
         self.controller = ResolvedRateController(viewer.model, 1.0 / self.rate)
         gui = viewer.server.gui
         model = viewer.model
-        from ..model import MODEL_NAMES
 
         with gui.add_folder("Control", order=0.0):
             self.mode = gui.add_dropdown("mode", MODES, initial_value=MODES[0])
@@ -112,7 +116,6 @@ class ViewApp:
             return moved
 
     def solve_ik(self):
-        from ..ik import solve_ik
 
         with self._lock:
             r = solve_ik(self.viewer.model, self.reference(), q0=self.viewer.q, time_limit=0.5)
@@ -159,7 +162,6 @@ class ViewApp:
                 if self.viewer.closed:  # the viewer closed under us
                     return
                 if not warned:
-                    import sys
 
                     print(f"ccik view: a controller step failed ({type(exc).__name__}: "
                           f"{' '.join(str(exc).split())}); still following", file=sys.stderr)
@@ -201,8 +203,6 @@ class ViewApp:
             self._syncing = False
 
     def _change_model(self, name: str):
-        from ..control import ResolvedRateController
-        from ..model import make_model
 
         self.status.content = f"building model {name}…"
         try:

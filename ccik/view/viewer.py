@@ -18,6 +18,8 @@ import time
 import numpy as np
 
 from . import server as _server
+from ..model import Model
+from ..units import PRESSURE_UNITS
 from .geometry import (POINTS_PER_SECTION, arm_shape, binding, cylinder_mesh, quaternion_wxyz,
                        rotation_from_wxyz, tube_faces, tube_vertices)
 from .run_file import Run, load_run, run_from_result
@@ -110,7 +112,6 @@ class Viewer:
 
     def __init__(self, model, host: str = _server.DEFAULT_HOST, port: int | None = None, *,
                  points_per_section: int = POINTS_PER_SECTION, label: str | None = None):
-        from ..model import Model
 
         if not isinstance(model, Model):
             raise ValueError(f"model must be a ccik Model (ccik.make_model), got {type(model).__name__}")
@@ -256,7 +257,6 @@ class Viewer:
     def compare(self, model) -> ArmDrawing:
         """Overlay a second robot (e.g. a calibrated one on the nominal), drawn translucent blue;
         `show_compared(q)` moves it (it starts at its rest lengths)."""
-        from ..model import Model
 
         if not isinstance(model, Model):
             raise ValueError(f"compare needs a ccik Model (ccik.make_model), got {type(model).__name__}")
@@ -475,7 +475,6 @@ class Viewer:
         for j in range(n):
             rows.append(_bar(f"l{j + 1}", q[j] * 1e3, b[j, 0] * 1e3, b[j, 1] * 1e3, length_bind[j]))
         if robot.has_pressure.all():
-            from ..units import PRESSURE_UNITS
 
             f = PRESSURE_UNITS[robot.pressure_unit]
             p = (robot.pressures_from_lengths(q, allow_outside_limits=True) if pressures is None else pressures) / f
