@@ -5,6 +5,7 @@ the user's files and never deletes one."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -235,7 +236,9 @@ def test_workspace_plot_leaves_matplotlib_alone_and_gives_the_volume_in_cubic_me
         ws = workspace(ccik.make_model(ccik.load_robot("octarm"), "allen"), 300, progress=False)
         drawn = []
         real = outputs.save_figure
-        monkeypatch.setattr(outputs, "save_figure", lambda fig, path, **kw: drawn.append(fig) or real(fig, path, **kw))
+        # where Workspace.plot looks it up (the module, not the function `ccik.batch.workspace`)
+        monkeypatch.setattr(sys.modules["ccik.batch.workspace"], "save_figure",
+                            lambda fig, path, **kw: drawn.append(fig) or real(fig, path, **kw))
         ws.plot(tmp_path / "ws.png")
         assert matplotlib.get_backend() == "svg" and plt.get_fignums() == figures_before
         title = drawn[0].axes[0].get_title()

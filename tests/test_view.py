@@ -26,11 +26,6 @@ needs_viser = pytest.mark.skipif(not HAS_VISER, reason="viser is not installed (
 
 
 @pytest.fixture(scope="module")
-def octarm():
-    return ccik.make_model(ccik.load_robot("octarm"), "allen")
-
-
-@pytest.fixture(scope="module")
 def tdcr():
     return ccik.make_model(ccik.load_robot("tdcr2"), "allen")
 
@@ -52,19 +47,19 @@ def _bent_tdcr(robot):
 
 
 # --- geometry ----------------------------------------------------------------------------
-def test_arm_shape_tip_and_backbone_are_the_models(octarm):
-    q = _bent_octarm(octarm.robot)
-    shape = arm_shape(octarm, q)
-    T = octarm.fk(q)
+def test_arm_shape_tip_and_backbone_are_the_models(allen):
+    q = _bent_octarm(allen.robot)
+    shape = arm_shape(allen, q)
+    T = allen.fk(q)
     assert np.allclose(shape.backbone[-1], T[:3, 3], atol=1e-12)
     assert np.allclose(shape.tip, T, atol=1e-9)  # the frames' bend reproduces the model's tip rotation
-    assert np.allclose(shape.backbone, octarm.backbone(q, 100), atol=0)
+    assert np.allclose(shape.backbone, allen.backbone(q, 100), atol=0)
     assert shape.backbone.shape == (1 + 3 * 100, 3)
 
 
-def test_backbone_frames_are_tangent_rotations(octarm):
-    q = _bent_octarm(octarm.robot)
-    shape = arm_shape(octarm, q)
+def test_backbone_frames_are_tangent_rotations(allen):
+    q = _bent_octarm(allen.robot)
+    shape = arm_shape(allen, q)
     F = shape.frames
     assert np.allclose(np.einsum("mij,mik->mjk", F, F), np.eye(3), atol=1e-12)
     chord = np.diff(shape.backbone, axis=0)
@@ -74,12 +69,12 @@ def test_backbone_frames_are_tangent_rotations(octarm):
     assert np.max(np.abs(chord - mid)) < 1e-9
 
 
-def test_muscle_paths_are_as_long_as_their_lengths(octarm):
+def test_muscle_paths_are_as_long_as_their_lengths(allen):
     """Each drawn muscle runs at radius d and angle psi_k: its polyline length is the actuator
     length l_k = s - theta d cos(psi_k - beta) (conventions), to the polyline's chord error."""
-    robot = octarm.robot
+    robot = allen.robot
     q = _bent_octarm(robot)
-    shape = arm_shape(octarm, q)
+    shape = arm_shape(allen, q)
     assert len(shape.actuators) == robot.n_actuators
     lengths = np.array([np.linalg.norm(np.diff(a, axis=0), axis=1).sum() for a in shape.actuators])
     # each muscle is an arc of angle theta (Allen's u, v; conventions) drawn as a polyline of K
@@ -95,10 +90,10 @@ def test_muscle_paths_are_as_long_as_their_lengths(octarm):
     assert not np.allclose(lengths, robot.rest_lengths, rtol=1e-3)  # the bend is visible in them
 
 
-def test_muscles_sit_at_their_radius_and_angle(octarm):
-    robot = octarm.robot
+def test_muscles_sit_at_their_radius_and_angle(allen):
+    robot = allen.robot
     q = _bent_octarm(robot)
-    shape = arm_shape(octarm, q)
+    shape = arm_shape(allen, q)
     sec = robot.sections[0]
     for k, psi in enumerate(sec.actuator_angles):
         start = shape.actuators[k][0]  # at the base, in the base frame
@@ -194,9 +189,9 @@ def test_each_sections_disks_are_drawn_at_its_own_radius(tmp_path):
         v.close()
 
 
-def test_tube_vertices_lie_at_the_radius_around_the_backbone(octarm):
-    q = _bent_octarm(octarm.robot)
-    s = arm_shape(octarm, q)
+def test_tube_vertices_lie_at_the_radius_around_the_backbone(allen):
+    q = _bent_octarm(allen.robot)
+    s = arm_shape(allen, q)
     v = tube_vertices(s.backbone, s.frames, s.radii)
     M = s.backbone.shape[0]
     ring = v[:-2].reshape(M, -1, 3) - s.backbone[:, None, :]
@@ -215,8 +210,8 @@ def test_quaternion_round_trip():
     assert np.allclose(quaternion_wxyz(np.diag([1.0, -1.0, -1.0])) ** 2, [0, 1, 0, 0])  # 180° about x
 
 
-def test_binding_flags_limits(octarm):
-    robot = octarm.robot
+def test_binding_flags_limits(allen):
+    robot = allen.robot
     q = _bent_octarm(robot)
     lb, pb = binding(robot, q)
     b = robot.feasible_length_bounds
@@ -227,12 +222,12 @@ def test_binding_flags_limits(octarm):
 
 # --- run files -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def short_run(octarm):
+def short_run(allen):
     from ccik.control import ResolvedRateController, load_trajectory, track
 
     traj = load_trajectory("circle")
-    c = ResolvedRateController(octarm, 0.01)
-    return track(octarm, traj, c, transient=0.5)
+    c = ResolvedRateController(allen, 0.01)
+    return track(allen, traj, c, transient=0.5)
 
 
 def test_run_file_round_trip_keeps_the_series(short_run, tmp_path):
@@ -337,10 +332,10 @@ def test_write_run_never_writes_through_a_link(short_run, tmp_path):
 
 # --- the Viewer (a server, no browser) ------------------------------------------------------
 @pytest.fixture
-def viewer(octarm):
+def viewer(allen):
     from ccik.view import Viewer
 
-    v = Viewer(octarm)
+    v = Viewer(allen)
     try:
         yield v
     finally:
@@ -348,15 +343,15 @@ def viewer(octarm):
 
 
 @needs_viser
-def test_viewer_shows_lengths_and_reads_and_writes_the_target(viewer, octarm):
-    q = _bent_octarm(octarm.robot)
+def test_viewer_shows_lengths_and_reads_and_writes_the_target(viewer, allen):
+    q = _bent_octarm(allen.robot)
     viewer.show(q)
-    assert np.allclose(viewer.tip, octarm.fk(q), atol=1e-9)
+    assert np.allclose(viewer.tip, allen.fk(q), atol=1e-9)
     v = np.asarray(viewer.arm.backbone.vertices)
-    assert np.allclose(v[-1], octarm.fk(q)[:3, 3], atol=1e-6)  # the streamed mesh's tip cap (float32)
+    assert np.allclose(v[-1], allen.fk(q)[:3, 3], atol=1e-6)  # the streamed mesh's tip cap (float32)
     viewer.target = [0.1, 0.2, 0.5]
     assert np.allclose(viewer.target[:3, 3], [0.1, 0.2, 0.5])
-    T = octarm.fk(q)
+    T = allen.fk(q)
     viewer.target = T
     assert np.allclose(viewer.target, T, atol=1e-9)
     with pytest.raises(ValueError, match="shape"):
@@ -398,13 +393,13 @@ def test_a_closed_viewer_says_so_and_compare_needs_the_same_actuators(viewer, td
 
 
 @needs_viser
-def test_the_probe_keeps_its_count_when_the_server_stops(octarm):
+def test_the_probe_keeps_its_count_when_the_server_stops(allen):
     import threading
 
     from ccik.view import Viewer
     from ccik.view.probe import count_updates
 
-    v = Viewer(octarm)
+    v = Viewer(allen)
     out = {}
 
     def tab():
@@ -418,7 +413,7 @@ def test_the_probe_keeps_its_count_when_the_server_stops(octarm):
     try:
         assert v.wait_for_client(30)
         for k in range(5):
-            v.show(_bent_octarm(octarm.robot) * (1 - 0.01 * k) + 0.01 * k * octarm.robot.rest_lengths)
+            v.show(_bent_octarm(allen.robot) * (1 - 0.01 * k) + 0.01 * k * allen.robot.rest_lengths)
             time.sleep(0.05)
     finally:
         v.close()
@@ -428,7 +423,7 @@ def test_the_probe_keeps_its_count_when_the_server_stops(octarm):
 
 
 @needs_viser
-def test_viewer_refuses_a_port_in_use_in_one_line(octarm):
+def test_viewer_refuses_a_port_in_use_in_one_line(allen):
     from ccik.view import Viewer, ViewError
 
     with socket.socket() as s:
@@ -436,7 +431,7 @@ def test_viewer_refuses_a_port_in_use_in_one_line(octarm):
         s.listen()
         port = s.getsockname()[1]
         with pytest.raises(ViewError, match=f"port {port} on 127.0.0.1 is in use"):
-            Viewer(octarm, port=port)
+            Viewer(allen, port=port)
 
 
 @needs_viser
@@ -463,12 +458,12 @@ def test_playback_plays_in_time(viewer, short_run):
 
 
 @needs_viser
-def test_compare_overlays_a_second_robot(viewer, octarm):
+def test_compare_overlays_a_second_robot(viewer, allen):
     import dataclasses
 
     from ccik.robot import Robot
 
-    r = octarm.robot  # a "fitted" robot: sections 2 % longer
+    r = allen.robot  # a "fitted" robot: sections 2 % longer
     longer = Robot([dataclasses.replace(s, rest_length=1.02 * s.rest_length) for s in r.sections], name="fitted")
     other = ccik.make_model(longer, "allen")
     drawing = viewer.compare(other)
@@ -589,7 +584,7 @@ def test_playback_draws_the_runs_obstacles(viewer, short_run):
 # --- the page's behaviour (ViewApp), without a browser ---------------------------------------
 @pytest.mark.slow
 @needs_viser
-def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
+def test_the_arm_follows_the_target_with_the_controller(viewer, allen):
     from ccik.view.app import ViewApp
 
     app = ViewApp(viewer, rate=50)
@@ -600,19 +595,19 @@ def test_the_arm_follows_the_target_with_the_controller(viewer, octarm):
         while time.monotonic() < deadline and np.linalg.norm(viewer.tip[:3, 3] - goal) > 1e-4:
             time.sleep(0.05)
         assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-4
-        assert np.allclose(viewer.tip, octarm.fk(viewer.q), atol=1e-9)
-        octarm.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
+        assert np.allclose(viewer.tip, allen.fk(viewer.q), atol=1e-9)
+        allen.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
     finally:
         app.close()
 
 
 @needs_viser
-def test_a_tab_closed_while_a_run_streams_is_one_line(octarm, capsys):
+def test_a_tab_closed_while_a_run_streams_is_one_line(allen, capsys):
     from ccik.cli.view import _tab_lines
     from ccik.view import Viewer
     from ccik.view.probe import first_frame
 
-    v = Viewer(octarm)
+    v = Viewer(allen)
     try:
         _tab_lines(v, "track")
         first_frame(v.url, timeout=30, linger=0.3)  # a tab opens and closes
@@ -627,7 +622,7 @@ def test_a_tab_closed_while_a_run_streams_is_one_line(octarm, capsys):
 
 @pytest.mark.slow
 @needs_viser
-def test_nothing_is_printed_after_stopped(octarm, capfd):
+def test_nothing_is_printed_after_stopped(allen, capfd):
     import _thread
     import threading
 
@@ -635,7 +630,7 @@ def test_nothing_is_printed_after_stopped(octarm, capfd):
     from ccik.view import Viewer
     from ccik.view.probe import count_updates
 
-    v = Viewer(octarm)
+    v = Viewer(allen)
     tab = threading.Thread(target=lambda: count_updates(v.url, seconds=30, connect_timeout=30), daemon=True)
     try:
         tab.start()  # a tab that stays open (it counts updates)
@@ -675,7 +670,7 @@ def test_track_and_workspace_view_take_host_and_port():
 
 @pytest.mark.slow
 @needs_viser
-def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, octarm, capfd):
+def test_a_bad_gizmo_pose_is_ignored_and_following_goes_on(viewer, allen, capfd):
     from ccik.view.app import ViewApp
 
     app = ViewApp(viewer, rate=50)
@@ -820,14 +815,14 @@ def test_workspace_view_serves_the_point_cloud_until_the_tab_closes():
 
 
 @needs_viser
-def test_a_host_that_is_not_ours_is_one_line(octarm):
+def test_a_host_that_is_not_ours_is_one_line(allen):
     from ccik.view import Viewer, ViewError
 
     with pytest.raises(ViewError, match="not an address of this machine"):
-        Viewer(octarm, host="192.0.2.1")  # TEST-NET-1: never bound here (and nothing is sent)
+        Viewer(allen, host="192.0.2.1")  # TEST-NET-1: never bound here (and nothing is sent)
 
 
-def test_without_viser_the_view_says_how_to_install_it(monkeypatch, octarm):
+def test_without_viser_the_view_says_how_to_install_it(monkeypatch, allen):
     import ccik.view.server as server
     from ccik.cli import main
     from ccik.view import Viewer, ViewError
@@ -835,7 +830,7 @@ def test_without_viser_the_view_says_how_to_install_it(monkeypatch, octarm):
     real = server.importlib.util.find_spec
     monkeypatch.setattr(server.importlib.util, "find_spec", lambda name, *a: None if name == "viser" else real(name, *a))
     with pytest.raises(ViewError, match=r"pip install 'ccik\[view\]'"):
-        Viewer(octarm)
+        Viewer(allen)
     assert main(["view", "--no-browser"]) == 1
 
 
