@@ -40,36 +40,28 @@ LAYERS = (
 KNOWN_PENDING = {
     # circles
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
-    # upward imports
-    ("upward", "ccik.ik.fastpath -> ccik.batch.native"),  # the IK fast path loads the batch C library
+    ("circle", "ccik.codegen.generate <-> ccik.codegen.tasks"),  # the tdcr codegen's task emitters, in rework
     # private names across packages
-    ("private", "ccik.batch.ik: ccik.ik.solve._project_start"),  # solve_ik's start projection
-    ("private", "ccik.batch.ik: ccik.ik.targets._weight"),       # a target's orientation weight
     ("private", "ccik.bench.calibrate: ccik.calibrate.fit._Problem"),  # the calibration problem object
-    ("private", "ccik.bench.ik: ccik.ik.solve._solve"),          # the IK benchmark times the inner solve
     ("private", "ccik.bench.embedded: ccik.codegen.generate._example_motion"),  # the generated example's q
     # C source inside Python strings (its home is csrc/)
-    ("c_source", "ccik/compiled.py"),
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
-    ("c_source", "ccik/bench/qp.py"),              # the QP benchmark's C drivers, to csrc/ with the QP work
-    ("c_source", "ccik/bench/batch.py"),           # the batch benchmark's C harness (to csrc/)
     ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
     ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
+    ("c_source", "ccik/codegen/generate.py"),      # the tdcr codegen's C pieces, to templates/ in its rework
+    ("c_source", "ccik/codegen/tasks.py"),         # the tdcr codegen's task C, to templates/ in its rework
+    ("c_source", "ccik/control/stages.py"),        # the stage C, goes with the controller rework
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
-    ("long", "ccik/cli/track.py:run"),
     ("long", "ccik/codegen/generate.py:generate"),
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
-    ("long", "ccik/control/tracking.py:track"),
-    ("long", "ccik/ik/solve.py:_solve"),
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
     # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
     ("csrc_path", "ccik/control/native.py"),
-    ("csrc_path", "ccik/ik/compiled.py"),
     ("csrc_path", "ccik/codegen/generate.py"),
     # the SO(3) log written again (the one home is ccik/so3.py)
     ("so3_log", "ccik/control/reference.py"),
@@ -253,9 +245,12 @@ SO3_LOG = re.compile(r"\[2,\s*1\]\s*-\s*\w+\[1,\s*2\]")
 
 def _defines_so3_log(path: Path) -> bool:
     text = _source(path)
+    if not SO3_LOG.search(text):  # most files: no function body to look at
+        return False
+    lines = text.splitlines()
     for node in ast.walk(_tree(path)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            body = ast.get_source_segment(text, node) or ""
+            body = "\n".join(lines[node.lineno - 1:node.end_lineno])  # line slice: get_source_segment is quadratic
             if SO3_LOG.search(body) and re.search(r"\b(atan2|arccos|acos|arctan2)\b", body):
                 return True
     return False
@@ -284,7 +279,7 @@ def test_test_files_are_named_by_subject():
 
 def _code_and_tests() -> list[Path]:
     files = [p for p, _ in _modules().values()] + sorted(TESTS.rglob("*.py"))
-    files += sorted((PACKAGE / "csrc").glob("*.[ch]")) + sorted((PACKAGE / "codegen" / "templates").glob("*"))
+    files += sorted((PACKAGE / "csrc").rglob("*.[ch]")) + sorted((PACKAGE / "codegen" / "templates").glob("*"))
     return [p for p in files if p.is_file()]
 
 
@@ -358,7 +353,7 @@ def test_no_function_is_over_100_lines():
     for path, _ in _modules().values():
         found |= {f"{_rel(path)}:{name}" for name, n in _python_functions(path) if n > MAX_LINES}
     # Generated code (codegen's output, and kernels CasADi writes) is not read by people.
-    for path in sorted((PACKAGE / "csrc").glob("*.c")):
+    for path in sorted((PACKAGE / "csrc").rglob("*.c")):
         found |= {f"{_rel(path)}:{name}" for name, n in _c_functions(path.read_text(encoding="utf-8"))
                   if n > MAX_LINES}
     assert not _pending("long", found - LONG_FUNCTIONS)
