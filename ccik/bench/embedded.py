@@ -6,7 +6,10 @@ mps2-an386 -icount shift=0`, in which one instruction is one nanosecond of virtu
 SysTick (processor clock) counts instructions; a loop of a known instruction count calibrates
 the ticks. Per entry point: the text it adds to the program (linked with --gc-sections, against
 the same program calling nothing), the worst stack of its call (stack painting), and the
-instructions per call (BENCH_N calls). Every qemu run is bounded by a timeout.
+instructions per call (BENCH_N calls). The IK is also measured on a set of IK_SET_SIZE targets
+(tips of seeded random in-limit configurations, each solved once from the example's start), since
+its cost depends on the target: converged count, median and largest instructions, worst stack and
+largest error. Every qemu run is bounded by a timeout.
 
 `python -m ccik.bench.embedded --write FILE` writes the table as JSON; the figures shipped in
 ccik/codegen/embedded_figures.json (the generated README's) come from that command.
@@ -32,6 +35,8 @@ QEMU_TIMEOUT_S = 120.0
 QEMU = ("qemu-system-arm", "-M", "mps2-an386", "-icount", "shift=0", "-nographic", "-monitor", "none",
         "-serial", "none", "-semihosting-config", "enable=on,target=native", "-kernel")
 ENTRIES = ("fk", "jacobian", "fk_jacobian", "controller_step", "ik_solve_position")
+IK_SET_SIZE = 40
+IK_SET_SEED = 20261222
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,29 @@ class Row:
     soft_double: bool    # the linked program calls __aeabi_d* (software double)
     position_error: float | None  # IK: |p - p*| [m] of the solve on the target (else None)
     instructions_per_tick: float  # calibration: 40 on mps2-an386 (25 MHz SysTick, 1 ns per instruction)
+
+
+@dataclass(frozen=True)
+class IKSet:
+    """`ccik_ik_solve_position` on IK_SET_SIZE seeded random reachable targets, one solve each."""
+
+    robot: str
+    precision: str
+    targets: int
+    converged: int                 # return code 0
+    median_instructions: float
+    max_instructions: float
+    worst_stack_bytes: int
+    max_position_error: float      # [m], |p - p*| by the library's own FK, over every target
+    max_iterations: int
+
+
+def ik_set_targets(model, size: int = IK_SET_SIZE, seed: int = IK_SET_SEED) -> np.ndarray:
+    """(size, 3) [m]: tips of uniform random in-limit configurations (sums and rows held)."""
+    from .ik_sets import _uniform
+
+    Q = _uniform(np.random.default_rng(seed), model.robot, size)
+    return np.array([model.fk(q)[:3, 3] for q in Q])
 
 
 def missing_tools() -> str | None:
@@ -90,6 +118,12 @@ def _entry_header(entry: str | None, model, precision: str) -> str:
         call = f"ccik_ik_solve_position(p, {'NULL' if q0 is None else 'q0'}, qs, &info, &ws)"
         lines.append('#define BENCH_REPORT bench_put_u("error_pm ", (uint32_t)(info.position_error * (ccik_real)1e12)); '
                      'bench_put_u("iterations ", (uint32_t)info.iterations);')
+        P = ik_set_targets(model)
+        data += f" static const ccik_real P[{len(P)}][3] = {{{', '.join(_c_list(p) for p in P)}}};"
+        lines += [f"#define BENCH_SET_N {len(P)}u",
+                  f"#define BENCH_SET_CALL(k) ccik_ik_solve_position(P[k], {'NULL' if q0 is None else 'q0'}, qs, &info, &ws)",
+                  '#define BENCH_SET_REPORT(k) bench_put_u("set_error_nm ", (uint32_t)(info.position_error * '
+                  '(ccik_real)1e9)); bench_put_u("set_iterations ", (uint32_t)info.iterations);']
     else:
         data += " (void)q; (void)T; (void)J;"
     lines += [f"#define BENCH_DATA {data}", f"#define BENCH_SETUP {setup}", f"#define BENCH_CALL {call}"]
@@ -131,14 +165,17 @@ def _run_qemu(elf: Path) -> dict[str, int]:
     for line in (proc.stdout + proc.stderr).splitlines():
         parts = line.split()
         if len(parts) == 2 and parts[1].isdigit():
-            values[parts[0]] = int(parts[1])
+            if parts[0].startswith("set_"):  # one line per input of the set
+                values.setdefault(parts[0], []).append(int(parts[1]))
+            else:
+                values[parts[0]] = int(parts[1])
     if proc.returncode != 0 or "ticks" not in values:
         raise RuntimeError(f"qemu run of {elf} failed (exit {proc.returncode}): {proc.stdout[-500:]}{proc.stderr[-500:]}")
     return values
 
 
-def measure(model, precision: str, entries=ENTRIES, work=None) -> list[Row]:
-    """The rows for one model in one precision."""
+def measure(model, precision: str, entries=ENTRIES, work=None, ik_sets: list | None = None) -> list[Row]:
+    """The rows for one model in one precision (the IK set's figures appended to `ik_sets`)."""
     from ..codegen import generate
 
     what = "fk,jacobian,controller,ik"
@@ -155,6 +192,11 @@ def measure(model, precision: str, entries=ENTRIES, work=None) -> list[Row]:
             rows.append(Row(model.robot.name, precision, entry, _text_size(elf) - base, v["stack"],
                             v["ticks"] * per_tick / v["calls"], v["rc"], _soft_double(elf),
                             v["error_pm"] * 1e-12 if "error_pm" in v else None, per_tick))
+            if "set_ticks" in v and ik_sets is not None:
+                ins = np.array(v["set_ticks"]) * per_tick
+                ik_sets.append(IKSet(model.robot.name, precision, len(ins), sum(rc == 0 for rc in v["set_rc"]),
+                                     float(np.median(ins)), float(ins.max()), max(v["set_stack"]),
+                                     max(v["set_error_nm"]) * 1e-9, max(v["set_iterations"])))
         return rows
 
 
@@ -180,9 +222,15 @@ def run(args) -> dict:
     model = make_model(robot, "allen")
     print(f"target: qemu-system-arm -M mps2-an386 (Cortex-M4F) -icount shift=0; arm-none-eabi-gcc {OPT} "
           f"{' '.join(M4F_FLAGS)}; instructions counted, not timed (no cycle model)")
-    rows = measure(model, "double") + measure(model, "float")
+    sets: list[IKSet] = []
+    rows = measure(model, "double", ik_sets=sets) + measure(model, "float", ik_sets=sets)
     print(table(rows))
-    return {"rows": [asdict(r) for r in rows], "flags": [OPT, *M4F_FLAGS]}
+    for s in sets:
+        print(f"ik_solve_position on {s.targets} random reachable targets ({s.precision}): {s.converged}/{s.targets} "
+              f"converged; instructions median {s.median_instructions:.0f}, max {s.max_instructions:.0f}; worst "
+              f"stack {s.worst_stack_bytes} B; largest error {s.max_position_error:.1e} m; up to {s.max_iterations} "
+              "iterations")
+    return {"rows": [asdict(r) for r in rows], "ik_sets": [asdict(s) for s in sets], "flags": [OPT, *M4F_FLAGS]}
 
 
 def main(argv=None) -> int:

@@ -1,7 +1,8 @@
 /* One entry point measured bare-metal (`ccik bench embedded`): the stack its first call uses
  * (stack painting), then the SysTick ticks of BENCH_N calls and of a calibration loop of a known
  * instruction count. BENCH_SETUP, BENCH_CALL and BENCH_DATA come from the command line / the
- * generated bench_entry.h. */
+ * generated bench_entry.h. With BENCH_SET_N, each of a set of inputs is then measured alone too:
+ * BENCH_SET_CALL(k) is call k (its ticks and stack), BENCH_SET_REPORT(k) prints its outcome. */
 #include <stdint.h>
 #include "bench_entry.h"
 
@@ -57,5 +58,18 @@ int main(void)
   bench_put_u("ticks ", t1 - t0);
   bench_put_u("calls ", BENCH_N);
   bench_put_u("rc_last ", (uint32_t)rc);
+#ifdef BENCH_SET_N
+  for (i = 0; i < BENCH_SET_N; ++i) {
+    paint();
+    __asm volatile("mov %0, sp" : "=r"(sp));
+    t0 = bench_timer_ticks();
+    rc = BENCH_SET_CALL(i);
+    t1 = bench_timer_ticks();
+    bench_put_u("set_ticks ", t1 - t0);
+    bench_put_u("set_stack ", stack_used(sp));
+    bench_put_u("set_rc ", (uint32_t)rc);
+    BENCH_SET_REPORT(i)
+  }
+#endif
   return 0;
 }
