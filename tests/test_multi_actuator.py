@@ -305,13 +305,10 @@ def test_routed_limits_must_hold_the_routed_rest_length(tmp_path):
     assert err.value.field == "section[1].length_limits"
 
 
-def test_calibration_and_codegen_refuse_four_actuators_clearly(tmp_path):
-    from ccik.calibrate import calibrate
+def test_codegen_refuses_four_actuators_clearly(tmp_path):
     from ccik import codegen
 
     robot = load_robot("tdcr4")
-    with pytest.raises(ValueError, match="m ≠ 3 .* not supported by ccik calibrate yet"):
-        calibrate(robot, None)
     with pytest.raises(ValueError, match="m ≠ 3 .* not supported by ccik codegen yet"):
         codegen.generate(make_model(robot, "allen"), tmp_path / "c")
     assert not (tmp_path / "c").exists()

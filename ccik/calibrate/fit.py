@@ -128,9 +128,6 @@ def _calibrate(
         robot = load_robot(robot)
     if not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot or a robot name or file, got {type(robot).__name__}")
-    if not robot.standard_layout:  # its parameter layout is (L0, d, ψ0, n_disks) and 3 maps per section
-        raise ValueError(f"robot '{robot.name}': m ≠ 3 actuators per section (or actuator_angles, per-actuator radii, "
-                         "tendon_routing = 'base') not supported by ccik calibrate yet")
     if isinstance(data, (str, Path)):
         data = load_measurements(data)
     if not isinstance(data, Measurements):

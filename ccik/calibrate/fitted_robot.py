@@ -21,11 +21,13 @@ def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Ro
     """
     value = dict(zip(layout.names, theta))
     sections = []
+    arm = 0.0  # the rest lengths of the sections so far: a tendon routed from the base runs through them
     for i, s in enumerate(robot.sections):
         L0 = L0_fit = float(value[f"rest_length[{i}]"])
+        start = robot.section_slice(i).start
         maps = s.actuators
         if maps is not None and layout.inputs == "pressures":
-            values = [_fitted_values(a, value, i, 3 * i + k) for k, a in enumerate(maps)]
+            values = [_fitted_values(a, value, i, start + k) for k, a in enumerate(maps)]
             L0, values = _in_limits_gauge(L0, maps, values)
             maps = tuple(_map(a, *v) for a, v in zip(maps, values))
         limits = np.array(s.length_limits, dtype=float)
@@ -34,15 +36,22 @@ def fitted_robot(robot: Robot, layout: ParameterLayout, theta: np.ndarray) -> Ro
                 old_image = s.rest_length + old.extension(np.array(old.pressure_limits))
                 if np.allclose(limits[k], old_image, rtol=1e-9, atol=1e-12):
                     limits[k] = L0 + new.extension(np.array(new.pressure_limits))
-        limits[:, 0] = np.minimum(limits[:, 0], L0)
-        limits[:, 1] = np.maximum(limits[:, 1], L0)
+        rest = arm + L0 if s.tendon_routing == "base" else L0
+        arm += L0
+        limits[:, 0] = np.minimum(limits[:, 0], rest)
+        limits[:, 1] = np.maximum(limits[:, 1], rest)
         mechanics = {}
         if layout.model == "cosserat":
             # w is per rest length: a rest length moved by the limits' gauge keeps the section's weight
             mechanics = dict(bending_stiffness=float(value[f"bending_stiffness[{i}]"]),
                              linear_weight=float(value[f"linear_weight[{i}]"]) * L0_fit / L0)
+        if s.standard_layout:
+            radius = dict(radius=float(value[f"radius[{i}]"]))
+        else:  # per-actuator radii (the section's radius is their mean)
+            radii = tuple(float(value[f"actuator_radius[{start + k}]"]) for k in range(s.m))
+            radius = dict(radius=float(np.mean(radii)), actuator_radii=radii)
         sections.append(dataclasses.replace(
-            s, rest_length=L0, radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"]),
+            s, rest_length=L0, offset=float(value[f"offset[{i}]"]), **radius,
             actuator=maps, length_limits=tuple(map(tuple, limits)), **mechanics,
         ))
     return Robot(sections=sections, name=robot.name, description=robot.description,

@@ -11,6 +11,7 @@ derivatives are CasADi's exact ones.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import casadi as ca
@@ -45,11 +46,16 @@ def rotation_matrix(w) -> np.ndarray:
 
 
 def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
+    """(per actuator its map's form, per section n_disks, per section its actuator layout or
+    None for a standard section: (angles relative to the offset [rad], routed from the base))."""
     acts = []  # per muscle: its map's form (the layout's names say whose parameters it uses)
     for a in robot.actuators:
         acts.append(None if (a is None or layout.inputs == "lengths") else
                     ("affine",) if a.is_affine else ("polynomial", len(a.coefficients)))
-    return tuple(acts), tuple(float(s.n_disks) for s in robot.sections)
+    layouts = None if robot.standard_layout else tuple(
+        None if s.standard_layout else (tuple(float(v) for v in s.actuator_angles - s.offset),
+                                        s.tendon_routing == "base") for s in robot.sections)
+    return tuple(acts), tuple(float(s.n_disks) for s in robot.sections), layouts
 
 
 _WRAPPER = r"""
@@ -102,16 +108,22 @@ class MeasurementFunctions:
     CasADi functions) when a compiler is available, else CasADi's virtual machine, mapped."""
 
     def __init__(self, robot: Robot, model: str, model_options: dict, layout: ParameterLayout):
-        acts, disks = _structure(robot, layout)
+        acts, disks, layouts = _structure(robot, layout)
         self.layout = layout
         self.n_parameters = len(layout)
         if model == "cosserat":
+            if layouts is not None:
+                raise ValueError(f"model 'cosserat': robot '{robot.name}' has sections with m ≠ 3 actuators, "
+                                 "actuator_angles, per-actuator radii or routed tendons, which the rod model does not take")
             nodes, g0 = _rod_options(model_options, layout)
             structure = ("cosserat", robot.n_sections, nodes, g0, acts, disks, tuple(layout.names), layout.inputs)
             self._single, self._single_y, self._rotation = _build_rod(*structure[1:])
         else:
-            kind = model_kind(robot, model, model_options)
-            structure = (kind, acts, disks, tuple(layout.names), layout.inputs)
+            kind = model_kind(robot, model, model_options)  # checks the model takes this robot
+            # The constant actuator map of the Kind is the nominal geometry's; a calibration
+            # builds it from the parameters instead (_standard_lengths), into the standard kind.
+            kind = Kind(kind.model, kind.options, kind.n_sections)
+            structure = (kind, acts, disks, tuple(layout.names), layout.inputs, layouts)
             self._single, self._single_y, self._rotation = _build(*structure)
         self._batch = _compiled_batch(structure, self._single, self._single_y)
         self._mapped: dict = {}
@@ -168,16 +180,18 @@ class MeasurementFunctions:
 
 
 @lru_cache(maxsize=32)
-def _build(kind, acts, disks, names, inputs):
+def _build(kind, acts, disks, names, inputs, layouts=None):
     ns = kind.n_sections
-    n = ACTUATORS_PER_SECTION * ns
+    n = len(acts)
     P = len(names)
     index = {name: i for i, name in enumerate(names)}
     theta = ca.SX.sym("theta", P)
     u = ca.SX.sym("inputs", n)
     rotation_guess = ca.SX.sym("rotation_guess", 9)  # column-major 3×3
     R_guess = ca.reshape(rotation_guess, 3, 3)
-    lengths, geometry = _lengths_and_geometry(theta, u, index, acts, disks, ns)
+    lengths, geometry = _lengths_and_geometry(theta, u, index, acts, disks, ns, layouts)
+    if layouts is not None:
+        lengths = _standard_lengths(theta, index, lengths, layouts)
     T = build(kind).fk(ca.vertcat(*lengths), ca.vertcat(*geometry))
     base_t = ca.vertcat(*[theta[index[f"base_position[{a}]"]] for a in "xyz"])
     base_r = ca.vertcat(*[theta[index[f"base_rotation[{a}]"]] for a in "xyz"])
@@ -197,14 +211,28 @@ def _build(kind, acts, disks, names, inputs):
     return with_j, only_y, rotation
 
 
-def _lengths_and_geometry(theta, u, index, acts, disks, ns):
+def _section_counts(layouts, ns) -> list[int]:
+    return [ACTUATORS_PER_SECTION if layouts is None or layouts[i] is None else len(layouts[i][0]) for i in range(ns)]
+
+
+def _section_radius(theta, index, layouts, i, start):
+    """The models' d of section i: radius[i], or the mean of its per-actuator radii."""
+    if layouts is None or layouts[i] is None:
+        return theta[index[f"radius[{i}]"]]
+    m = len(layouts[i][0])
+    return sum(theta[index[f"actuator_radius[{start + k}]"]] for k in range(m)) / m
+
+
+def _lengths_and_geometry(theta, u, index, acts, disks, ns, layouts=None):
     """(actuator lengths, geometry vector entries) as expressions of θ and the inputs u."""
     geometry, lengths = [], []
+    counts = _section_counts(layouts, ns)
+    start = 0
     for i in range(ns):
         L0 = theta[index[f"rest_length[{i}]"]]
-        geometry += [L0, theta[index[f"radius[{i}]"]], theta[index[f"offset[{i}]"]], disks[i]]
-        for k in range(ACTUATORS_PER_SECTION):
-            j = ACTUATORS_PER_SECTION * i + k
+        geometry += [L0, _section_radius(theta, index, layouts, i, start), theta[index[f"offset[{i}]"]], disks[i]]
+        for k in range(counts[i]):
+            j = start + k
             ui = u[j]
             if acts[j] is None:
                 lengths.append(ui)
@@ -224,7 +252,52 @@ def _lengths_and_geometry(theta, u, index, acts, disks, ns):
                     power = power * x
                     ext = ext + value("coefficient", f"[{c}]") * power
                 lengths.append(L0 + ext)
+        start += counts[i]
     return lengths, geometry
+
+
+def _path_rows(angles, radii):
+    """(m, 3) M(θ): path lengths l_k = s − d_k·θ·cos(ψ_k − β) = M·(s, θ cos β, θ sin β)."""
+    return ca.vertcat(*[ca.horzcat(1, -d * ca.cos(a), -d * ca.sin(a)) for a, d in zip(angles, radii)])
+
+
+def _standard_lengths(theta, index, lengths, layouts):
+    """The section formulas' three lengths per section from the actuators' lengths, with the
+    actuator map built from the parameters (ccik.robot's _layout, symbolic in the offsets and
+    per-actuator radii): routed lengths unrouted section by section, each section's arc
+    x_i = M_i⁺·l_i (least squares, exact on consistent lengths), then the standard layout's
+    lengths of that arc, M_std,i·x_i (docs/conventions.md)."""
+    ns = len(layouts)
+    counts = _section_counts(layouts, ns)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    angles, radii, pinv = [], [], []
+    for i in range(ns):
+        offset = theta[index[f"offset[{i}]"]]
+        if layouts[i] is None:
+            d = theta[index[f"radius[{i}]"]]
+            angles.append([offset + k * 2 * math.pi / 3 for k in range(3)])
+            radii.append([d] * 3)
+        else:
+            angles.append([offset + a for a in layouts[i][0]])
+            radii.append([theta[index[f"actuator_radius[{starts[i] + k}]"]] for k in range(counts[i])])
+        M = _path_rows(angles[i], radii[i])
+        pinv.append(ca.solve(M.T @ M, M.T))  # (MᵀM)⁻¹Mᵀ: M has full column rank (three non-collinear actuators)
+    arcs, out = [], []
+    for i in range(ns):
+        q_i = ca.vertcat(*lengths[starts[i]:starts[i + 1]])
+        if layouts[i] is not None and layouts[i][1]:  # routed: minus its paths through sections 0..i−1
+            for j in range(i):
+                q_i = q_i - _path_rows(angles[i], radii[i]) @ arcs[j]
+        x = pinv[i] @ q_i
+        arcs.append(x)
+        if layouts[i] is None:
+            out += [q_i[k] for k in range(3)]
+            continue
+        d = _section_radius(theta, index, layouts, i, starts[i])
+        offset = theta[index[f"offset[{i}]"]]
+        std = _path_rows([offset + k * 2 * math.pi / 3 for k in range(3)], [d] * 3) @ x
+        out += [std[k] for k in range(3)]
+    return out
 
 
 def _rod_options(model_options: dict, layout: ParameterLayout) -> tuple:

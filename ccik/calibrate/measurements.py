@@ -122,7 +122,9 @@ class Measurements:
         found = {}
         free = set(int(i) for i in free_sections)
         for i, s in enumerate(robot.sections):
-            if s.extensible:
+            # A section of another layout (m ≠ 3, angles, radii, routing) has its arc length
+            # s = X·q through the fitted radii, not a fixed sum: its rest length is fitted.
+            if s.extensible or not s.standard_layout:
                 continue
             sums = self.lengths[:, 3 * i:3 * i + 3].sum(axis=1)
             if i in free:

@@ -2,7 +2,10 @@
 
 One flat vector θ holds every parameter a fit could touch, in SI units:
 
-- per section i: ``rest_length[i]`` L0 [m], ``radius[i]`` d [m], ``offset[i]`` ψ0 [rad];
+- per section i: ``rest_length[i]`` L0 [m], ``radius[i]`` d [m], ``offset[i]`` ψ0 [rad]; a
+  section with m ≠ 3 actuators, actuator_angles, per-actuator radii or routed tendons has
+  ``actuator_radius[j]`` d_j [m] per actuator (j = 0..n−1, section by section) in place of
+  ``radius[i]`` (its d is their mean, as in a robot file);
 - per section actuator map (shared by the section's three muscles, as in a robot file), only
   with pressure data: ``gain[i]`` [m/Pa] (affine) or ``coefficient[i][k]`` [m/Pa^k]
   (polynomial, k = 1..K), and ``reference_pressure[i]`` [Pa];
@@ -56,7 +59,7 @@ import numpy as np
 from ..robot import Robot
 
 AXES = ("x", "y", "z")
-SECTION_GROUPS = ("rest_length", "radius", "offset")
+SECTION_GROUPS = ("rest_length", "radius", "actuator_radius", "offset")
 ACTUATOR_GROUPS = ("gain", "coefficient", "reference_pressure")
 MUSCLE_GROUPS = ("muscle_gain", "muscle_coefficient", "muscle_reference_pressure")
 # The two kinds of map parameter: a section uses section-level or per-muscle values for each.
@@ -88,7 +91,8 @@ DEFAULT_PARAMETERS = ("geometry", "actuators", "base_pose", "marker_offset")
 # When the data cannot separate several parameters, the one latest in this order is fixed:
 # the measurement frame absorbs what it can, the first section's ψ0 is the conventional gauge of
 # the base frame's x axis, and a threshold pressure is what an extension at rest explains least.
-_PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation", "rest_length", "radius", "gain",
+_PRIORITY = ("base_position", "base_rotation", "marker_offset", "marker_rotation", "rest_length", "radius",
+             "actuator_radius", "gain",
              "coefficient", "muscle_gain", "muscle_coefficient", "offset", "reference_pressure",
              "muscle_reference_pressure",
              # the rod's: gravity's direction and EI are kept before w (only w/EI is identifiable
@@ -173,6 +177,8 @@ class ParameterLayout:
             groups = GROUPS.get(item, (item,))
             # a section-level actuator group also takes the per-muscle parameters that replace it
             groups = tuple(groups) + tuple("muscle_" + g for g in groups if g in ACTUATOR_GROUPS)
+            if "radius" in groups:  # a section with per-actuator radii has those in place of radius[i]
+                groups += ("actuator_radius",)
             hits = [i for i, p in enumerate(self.parameters) if p.group in groups or p.name == item]
             if not hits and not composite:
                 if item.split("[")[0] in ACTUATOR_GROUPS + MUSCLE_GROUPS and self.inputs == "lengths":
@@ -251,7 +257,7 @@ def per_muscle_kinds(robot: Robot, selection=None) -> dict[int, set]:
                 if has(i, item):
                     modes[i].add(_KIND[item])
         elif m and m.group(1).startswith("muscle_") and int(m.group(2)) < n:
-            modes[int(m.group(2)) // 3].add(_KIND[m.group(1)])
+            modes[section_of_actuator(robot, int(m.group(2)))].add(_KIND[m.group(1)])
     for item in items:
         m = _NAME.match(item)
         if m and not m.group(1).startswith("muscle_"):
@@ -259,9 +265,15 @@ def per_muscle_kinds(robot: Robot, selection=None) -> dict[int, set]:
             if i < robot.n_sections and _KIND[m.group(1)] in modes[i]:
                 why = ("its muscles have their own maps" if not robot.sections[i].actuators_shared
                        else f"a per-muscle {_KIND[m.group(1)]} parameter of section {i} is selected too")
+                rows = robot.section_slice(i)
                 raise ValueError(f"parameters: {item!r} is not a parameter here: {why}; name the muscles' "
-                                 f"own (muscle_{m.group(1)}[{3 * i}..{3 * i + 2}]) instead")
+                                 f"own (muscle_{m.group(1)}[{rows.start}..{rows.stop - 1}]) instead")
     return modes
+
+
+def section_of_actuator(robot: Robot, j: int) -> int:
+    """The section whose actuators include actuator j (0..n−1)."""
+    return next(i for i in range(robot.n_sections) if j < robot.section_slice(i).stop)
 
 
 def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = None,
@@ -277,8 +289,13 @@ def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = No
     for i, s in enumerate(robot.sections):
         params.append(Parameter(f"rest_length[{i}]", "rest_length", i, s.rest_length, s.rest_length,
                                 0.5 * s.rest_length, 2.0 * s.rest_length, "m"))
-        params.append(Parameter(f"radius[{i}]", "radius", i, s.radius, s.radius,
-                                0.2 * s.radius, 5.0 * s.radius, "m"))
+        if s.standard_layout:
+            params.append(Parameter(f"radius[{i}]", "radius", i, s.radius, s.radius,
+                                    0.2 * s.radius, 5.0 * s.radius, "m"))
+        else:  # each actuator its own distance from the backbone (a routed tendon: in every section it crosses)
+            start = robot.section_slice(i).start
+            params += [Parameter(f"actuator_radius[{start + k}]", "actuator_radius", i, d, d, 0.2 * d, 5.0 * d, "m",
+                                 actuator=start + k) for k, d in enumerate(s.radii)]
         params.append(Parameter(f"offset[{i}]", "offset", i, s.offset, 1.0,
                                 s.offset - math.pi, s.offset + math.pi, "rad"))
     if inputs == "pressures":
@@ -286,8 +303,9 @@ def layout_for(robot: Robot, inputs: str, selection=None, model: str | None = No
         for i, s in enumerate(robot.sections):
             for kind in ("map", "reference"):
                 if kind in modes[i]:
+                    start = robot.section_slice(i).start
                     for k, a in enumerate(s.actuators):
-                        params += _map_parameters(s, a, kind, "muscle_", f"{3 * i + k}", i, 3 * i + k)
+                        params += _map_parameters(s, a, kind, "muscle_", f"{start + k}", i, start + k)
                 else:
                     params += _map_parameters(s, s.actuators[0], kind, "", f"{i}", i, -1)
     for group, scale, bound, unit in (("base_position", 0.1 * total, 10.0 * total, "m"),

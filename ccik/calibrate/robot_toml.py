@@ -85,19 +85,28 @@ def robot_toml_text(result) -> str:
     lines += [f"length_unit = {_str(units['length_unit'])}", f"pressure_unit = {_str(units['pressure_unit'])}",
               f"angle_unit = {_str(units['angle_unit'])}"]
     for s in robot.sections:
-        limits = [tuple(r) for r in s.length_limits]
+        limits = [tuple(r) for r in s.length_limits]  # one pair, or one per actuator
         lines += ["", "[[section]]"]
         if s.name:
             lines.append(f"name = {_str(s.name)}")
+        radius = (f"[{', '.join(_num(d / to_m) for d in s.actuator_radii)}]" if s.actuator_radii is not None
+                  else _num(s.radius / to_m))
         lines += [
             f"rest_length = {_num(s.rest_length / to_m)}",
-            f"radius = {_num(s.radius / to_m)}",
+            f"radius = {radius}",
             f"offset = {_num(s.offset / to_rad)}",
             f"extensible = {'true' if s.extensible else 'false'}",
             "length_limits = " + (f"[{_num(limits[0][0] / to_m)}, {_num(limits[0][1] / to_m)}]"
-                                  if all(r == limits[0] for r in limits) else  # per muscle: three pairs
+                                  if all(r == limits[0] for r in limits) else  # per actuator: m pairs
                                   "[" + ", ".join(f"[{_num(lo / to_m)}, {_num(hi / to_m)}]" for lo, hi in limits) + "]"),
         ]
+        # the actuator layout (m ≠ 3, angles, routing) as the input file had it
+        if s.relative_angles is not None:
+            lines.append(f"actuator_angles = [{', '.join(_num(a / to_rad) for a in s.relative_angles)}]")
+        elif s.m != 3:
+            lines.append(f"n_actuators = {s.m}")
+        if s.tendon_routing != "local":
+            lines.append(f"tendon_routing = {_str(s.tendon_routing)}")
         if math.isfinite(s.length_rate_limit):
             lines.append(f"length_rate_limit = {_num(s.length_rate_limit / to_m)}")
         if s.n_disks:

@@ -57,7 +57,7 @@ def perturbed_parameters(robot: Robot, rng: np.random.Generator, scale: float = 
         u = rng.uniform(-1.0, 1.0) * scale
         if p.group == "rest_length":
             v = p.nominal * (1 + 0.05 * u)
-        elif p.group == "radius":
+        elif p.group in ("radius", "actuator_radius"):
             v = p.nominal * (1 + 0.10 * u)
         elif p.group == "offset":
             v = p.nominal + math.radians(10.0) * u
@@ -168,8 +168,14 @@ def synthetic_measurements(
 
 
 def sample_lengths(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(n, 3·sections) actuator lengths [m] uniform within each section's length limits; an
-    inextensible section's three lengths sum to 3·L0 (its backbone length is fixed)."""
+    """(n, n_actuators) actuator lengths [m] uniform within each section's length limits; an
+    inextensible section's three lengths sum to 3·L0 (its backbone length is fixed). A robot of
+    another layout (m ≠ 3, angles, radii, routing): the lengths of random arcs, consistent with
+    its rows (ccik.ik.solve.random_arc_lengths)."""
+    if not robot.standard_layout:
+        from ..ik.solve import random_arc_lengths
+
+        return np.array([random_arc_lengths(robot, rng) for _ in range(n)])
     rows = np.empty((n, robot.n_actuators))
     for i, s in enumerate(robot.sections):
         lim = np.asarray(s.length_limits, float)
@@ -189,8 +195,14 @@ def _length_truth(robot, layout, theta) -> Robot:
     value = dict(zip(layout.names, theta))
     sections = []
     for i, s in enumerate(robot.sections):
+        if s.standard_layout:
+            radius = dict(radius=float(value[f"radius[{i}]"]))
+        else:
+            start = robot.section_slice(i).start
+            radii = tuple(float(value[f"actuator_radius[{start + k}]"]) for k in range(s.m))
+            radius = dict(radius=float(np.mean(radii)), actuator_radii=radii)
         sections.append(dataclasses.replace(  # the rest length stays: the lengths define the arcs
-            s, radius=float(value[f"radius[{i}]"]), offset=float(value[f"offset[{i}]"])))
+            s, offset=float(value[f"offset[{i}]"]), **radius))
     return dataclasses.replace(robot, sections=tuple(sections))
 
 
