@@ -23,12 +23,15 @@ FOLDERS = {
     "octarm-float": ("octarm", "fk,jacobian,ik,controller", "float"),
     "tdcr2-double": ("tdcr2", "fk,jacobian,ik,controller", "double"),
     "tdcr2-float": ("tdcr2", "fk,jacobian,ik,controller", "float"),
+    # four routed tendons per section: the general equality rows in the IK and the controller
+    "tdcr4-double": ("tdcr4", "fk,jacobian,ik,controller", "double"),
+    "tdcr4-float": ("tdcr4", "fk,jacobian,ik,controller", "float"),
 }
 
 
 @pytest.fixture(scope="module")
 def folders(octarm, tdcr2, tmp_path_factory):
-    robots = {"octarm": octarm, "tdcr2": tdcr2}
+    robots = {"octarm": octarm, "tdcr2": tdcr2, "tdcr4": ccik.load_robot("tdcr4")}
     out = {}
     for key, (robot, what, precision) in FOLDERS.items():
         path = tmp_path_factory.mktemp(key)
@@ -168,7 +171,7 @@ def _undefined(obj: Path) -> set[str]:
 
 @pytest.mark.slow
 @needs_arm
-@pytest.mark.parametrize("key", ["octarm-float", "tdcr2-float"])
+@pytest.mark.parametrize("key", ["octarm-float", "tdcr2-float", "tdcr4-float"])
 def test_float_folder_and_its_example_call_no_software_double_on_an_m4f(folders, key):
     folder = folders[key]
     for src in _c_files(folder):

@@ -305,15 +305,6 @@ def test_routed_limits_must_hold_the_routed_rest_length(tmp_path):
     assert err.value.field == "section[1].length_limits"
 
 
-def test_codegen_refuses_four_actuators_clearly(tmp_path):
-    from ccik import codegen
-
-    robot = load_robot("tdcr4")
-    with pytest.raises(ValueError, match="m ≠ 3 .* not supported by ccik codegen yet"):
-        codegen.generate(make_model(robot, "allen"), tmp_path / "c")
-    assert not (tmp_path / "c").exists()
-
-
 def test_sections_with_other_radii_are_not_equal():
     a = Section(rest_length=0.05, radius=[0.004, 0.006, 0.005, 0.005], n_actuators=4, length_limits=(0.04, 0.06))
     b = Section(rest_length=0.05, radius=[0.005, 0.005, 0.004, 0.006], n_actuators=4, length_limits=(0.04, 0.06))

@@ -130,7 +130,62 @@ def _robot_data(model: Model) -> dict:
         "pressure_at_rest": p_ref, "length_per_pressure": gain,
         "inextensible": [0 if s.extensible else 1 for s in robot.sections],
         "sum_rows": A, "sum_rhs": b, "affine": affine,
+        # a robot of another layout (m ≠ 3, angles, radii, routing): its equality rows in general
+        # form (Robot.sum_constraints: inextensible arc lengths, then the consistency rows)
+        "general_rows": not robot.standard_layout and len(b) > 0,
     }
+
+
+_STANDARD_EQ_SETUP = """\
+  for (s = 0; s < CCIK_N_SECTIONS; ++s) {
+    if (!ccik_inextensible[s]) continue;
+    for (i = 0; i < CCIK_NQ; ++i) ws->A_eq[m * CCIK_NQ + i] = (i / 3 == s) ? (ccik_real)1 : (ccik_real)0;
+    ws->b_eq[m++] = (ccik_real)3 * ccik_rest_lengths[3 * s];
+  }"""
+_GENERAL_EQ_SETUP = """\
+  for (s = 0; s < CCIK_N_EQ_ROWS; ++s) { /* the general equality rows of ccik_model.c */
+    for (i = 0; i < CCIK_NQ; ++i) ws->A_eq[s * CCIK_NQ + i] = ccik_eq_rows[s * CCIK_NQ + i];
+    ws->b_eq[m++] = ccik_eq_rhs[s];
+  }"""
+
+
+def _equality_text(model: Model, data: dict) -> dict:
+    """The header's and ccik_model.c's equality-row macros, declarations and tables, and the IK's
+    setup of its rows: a standard robot's inextensible sums (0/1 groups of three), or the general
+    rows (A q = b, Robot.sum_constraints) of a robot with m ≠ 3 actuators, angles, radii or
+    routed tendons, which the IK and the controller take as general equality rows."""
+    robot = model.robot
+    k = len(data["sum_rhs"])
+    general = data["general_rows"]
+    n_inext = sum(data["inextensible"])
+    defines = [f"#define CCIK_N_EQ {k}         /* equality rows A q = b the IK and the controller keep */",
+               f"#define CCIK_N_SUM_GROUPS {0 if general else k} /* of them, 0/1 sums of three lengths */",
+               f"#define CCIK_N_EQ_ROWS {k if general else 0}    /* of them, general rows (ccik_eq_rows) */"]
+    decls, tables, note = "", "", ""
+    if general:
+        decls = ("/* The equality rows A q = b (row-major, CCIK_N_EQ_ROWS x CCIK_NQ): inextensible arc lengths\n"
+                 " * and the consistency rows of sections with more than three actuators or routed tendons. */\n"
+                 "extern const ccik_real ccik_eq_rows[CCIK_N_EQ_ROWS * CCIK_NQ];\n"
+                 "extern const ccik_real ccik_eq_rhs[CCIK_N_EQ_ROWS];\n")
+        tables = ("/* equality rows A q = b: inextensible arc lengths, then consistency rows (row-major) */\n"
+                  f"const ccik_real ccik_eq_rows[CCIK_N_EQ_ROWS * CCIK_NQ] = {_carray(data['sum_rows'], per_line=robot.n_actuators)};"
+                  f"\n/* [m] */\nconst ccik_real ccik_eq_rhs[CCIK_N_EQ_ROWS] = {_carray(data['sum_rhs'])};")
+        note = (f"\n * Equality rows (ccik_eq_rows, A q = b): {k}, of which {n_inext} fix the inextensible sections'\n"
+                " * arc lengths and the rest are the consistency rows of constant curvature (docs/conventions.md).")
+    return {"defines": "\n".join(defines), "decls": decls, "tables": tables, "note": note,
+            "setup": _GENERAL_EQ_SETUP if general else _STANDARD_EQ_SETUP}
+
+
+def _layout_text(robot) -> tuple[str, str]:
+    """(q's layout sentence, the per-section count) for the header."""
+    if robot.standard_layout:
+        return ("q[3*s + k] = actuator k of section s, at angle offset + k*2*pi/3 from the section base "
+                "frame's +x axis", "3 per section")
+    counts = robot.actuators_per_section
+    routed = any(s.tendon_routing == "base" for s in robot.sections)
+    text = (f"{', '.join(map(str, counts))} actuators per section; see the table for each actuator's section"
+            + ("; a tendon routed from the base has its whole length from the base" if routed else ""))
+    return text, "+".join(map(str, counts))
 
 
 _POLY_PRESSURE = r"""
@@ -241,11 +296,15 @@ def data_affine(model: Model) -> bool:
 def _table(model: Model, data: dict) -> str:
     lines = [" *   i  section  L0 [m]   d [m]   psi0 [rad]  length [min, max] [m]   rate [m/s]   "
              "pressure [min, max] [Pa]   rate [Pa/s]"]
-    offsets = model.geometry.reshape(model.robot.n_sections, -1)[:, 2]  # (L0, d, psi0, n_disks)
+    robot = model.robot
+    offsets = model.geometry.reshape(robot.n_sections, -1)[:, 2]  # (L0, d, psi0, n_disks)
+    owner = np.repeat(np.arange(robot.n_sections), robot.actuators_per_section)
     for i in range(model.n_actuators):
-        s = model.robot.sections[i // 3]
+        k = int(owner[i])
+        s = robot.sections[k]
+        d = float(s.radii[i - robot.section_slice(k).start])
         lines.append(
-            f" *  {i:2d}  {i // 3:3d}     {s.rest_length:.4f}  {s.radius:.4f}  {offsets[i // 3]:+.4f}     "
+            f" *  {i:2d}  {k:3d}     {s.rest_length:.4f}  {d:.4f}  {offsets[k]:+.4f}     "
             f"[{data['length_min'][i]:.6f}, {data['length_max'][i]:.6f}]  {data['length_rate'][i]:8.4g}   "
             f"[{data['pressure_min'][i]:.6g}, {data['pressure_max'][i]:.6g}]   {data['pressure_rate'][i]:8.4g}"
         )
@@ -282,12 +341,34 @@ def _example_motion(model: Model) -> tuple[float, np.ndarray]:
     the box whatever the bending plane), its length sum kept if inextensible."""
     robot = model.robot
     lo, hi = robot.feasible_length_bounds.T
+    if not robot.standard_layout:  # a consistent start: each section bent a little (an exact arc)
+        q = _consistent_bent_start(robot)
+        return 0.05 * float(sum(s.rest_length for s in robot.sections)), q
     q = lo + np.tile([0.6, 0.3, 0.3], robot.n_sections) * (hi - lo)
     for i, sec in enumerate(robot.sections):
         if not sec.extensible:
             k = slice(3 * i, 3 * i + 3)
             q[k] = robot.rest_lengths[k] + 0.1 * (hi[k] - lo[k]).min() * np.array([2.0, -1.0, -1.0]) / 2
     return 0.05 * float(sum(s.rest_length for s in robot.sections)), np.clip(q, lo, hi)
+
+
+def _consistent_bent_start(robot) -> np.ndarray:
+    """The lengths of one constant-curvature arc per section (s = L0, bent towards its first
+    actuator by a tenth of what its length limits allow), within the limits: on every equality
+    row of a robot with m ≠ 3 actuators, angles, radii or routed tendons."""
+    b = robot.feasible_length_bounds
+    for fraction in (0.1, 0.05, 0.02, 0.0):
+        arcs = []
+        for i, s in enumerate(robot.sections):
+            rows = robot.section_slice(i)
+            span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
+            reach = i + 1 if s.tendon_routing == "base" else 1
+            arcs.append((s.rest_length, fraction * span / (reach * float(np.max(s.radii))),
+                         float(s.actuator_angles[0] - s.offset)))
+        q = robot.lengths_from_arcs(arcs)
+        if np.all((q >= b[:, 0]) & (q <= b[:, 1])):
+            return q
+    return np.clip(robot.rest_lengths, b[:, 0], b[:, 1])
 
 
 def _readme_precision(parts, precision: str) -> str:
@@ -548,9 +629,6 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     """
     if not isinstance(model, Model):
         raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
-    if not model.robot.standard_layout:  # the tables and the C IK/controller take 3 actuators per section
-        raise ValueError(f"robot '{model.robot.name}': m ≠ 3 actuators per section (or actuator_angles, per-actuator "
-                         "radii, tendon_routing = 'base') not supported by ccik codegen yet")
     if controller is not None:
         from .tasks import generate_task_controller
 
@@ -599,8 +677,11 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                          ("pressure_at_rest", "pressure at the rest length [Pa]"),
                          ("length_per_pressure", "dl/dp [m/Pa] of affine actuator maps (0: none)")):
         arrays.append(f"/* {comment} */\nconst ccik_real ccik_{key}[CCIK_NQ] = {_carray(data[key])};")
-    arrays.append("/* 1 for sections whose length sum is fixed (l1 + l2 + l3 = 3 L0) */\n"
+    arrays.append("/* 1 for sections whose arc length is fixed (standard layout: l1 + l2 + l3 = 3 L0) */\n"
                   f"const int ccik_inextensible[CCIK_N_SECTIONS] = {{{', '.join(map(str, data['inextensible']))}}};")
+    eq = _equality_text(model, data)
+    if eq["tables"]:
+        arrays.append(eq["tables"])
     model_c = _render(
         "ccik_model.c.in", **common,
         MATH=math_helpers(used1 | used2),
@@ -627,7 +708,8 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
                         " * IK and the controller step in float: see README.md, Accuracy."),
         BOUNDS=_bounds_text(model, parts, len(data["sum_rhs"])),
         PART_INCLUDES="\n".join(includes) or "/* (no IK / controller in this build) */",
-        INEXTENSIBLE=len(data["sum_rhs"]),
+        INEXTENSIBLE=sum(data["inextensible"]), EQ_NOTE=eq["note"], EQ_DEFINES=eq["defines"], EQ_DECLS=eq["decls"],
+        LAYOUT=_layout_text(robot)[0], PER_SECTION=_layout_text(robot)[1],
     )
     files["ccik.h"] = header.encode()
     files["ccik_real.h"] = (CSRC / "ccik_real.h").read_text().replace(
@@ -642,7 +724,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         fkp = position_function(model)
         fkp_body, used_p = function_body(fkp, finite_flag="*finite")
         files["ccik_ik_robot.c"] = _render(
-            "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=indent(fkp_body),
+            "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=indent(fkp_body), EQ_SETUP=eq["setup"],
             FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()).encode()
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
@@ -685,6 +767,7 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
         "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
         "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
+        **({} if robot.standard_layout else {"bent_start": _consistent_bent_start(robot).tolist()}),
         "files": {name: folder.sha256(data) for name, data in files.items()},
     }
     files[MANIFEST] = json.dumps(manifest, indent=2).encode()

@@ -205,8 +205,14 @@ class CController:
     def like(cls, glib: "GeneratedLibrary", controller) -> "CController":
         """A C controller with the weights and limits of a Python ResolvedRateController."""
         L = controller.limits
-        if L.C.shape[0] or L.dynamic:
-            raise ValueError("the C controller has no user rows and no nonlinear pressure-rate limits")
+        robot = controller.model.robot
+        A, b = robot.sum_constraints()
+        # the robot's own general equality rows (m ≠ 3, routing) are baked into the C step as such
+        own = not robot.standard_layout and L.C.shape == A.shape and np.array_equal(L.C, A) and \
+            np.array_equal(L.c_lo, b) and np.array_equal(L.c_hi, b)
+        if (L.C.shape[0] and not own) or L.dynamic:
+            raise ValueError("the C controller has no user rows (beyond the robot's own equality rows) and no "
+                             "nonlinear pressure-rate limits")
         c = cls(glib, controller.dt)
         w, k = controller.weights, c.config
         k.gain, k.orientation_gain = w.gain, w.orientation_gain
@@ -298,6 +304,9 @@ class CIK:
         lib.ccik_ik_default_options(ctypes.byref(self.options))
         self._q0, self._q, self._q_rest = np.zeros(n), np.zeros(n), np.zeros(n)
         self.rest = np.array(glib.manifest["rest_lengths"])
+        self.geometry = glib.manifest["geometry"]
+        bent = glib.manifest.get("bent_start")  # robots with m ≠ 3 actuators or routing only
+        self.bent_start = None if bent is None else np.array(bent, dtype=float)
         raw, prefix = getattr(lib, "_lib", lib), glib.manifest.get("prefix", "ccik")
         self.lb, self.ub = (np.array((ctypes.c_double * n).in_dll(raw, f"{prefix}_length_{k}")) for k in ("min", "max"))
         from ..models import MODELS
@@ -337,7 +346,8 @@ class CIK:
 
     @property
     def default_weight(self) -> float:
-        return float(np.sum(self.rest[::3]))
+        """The robot's total rest length [m] (each section's L0: the manifest's geometry)."""
+        return float(np.sum(np.asarray(self.geometry).reshape(-1, 4)[:, 0]))
 
     def default_start(self) -> np.ndarray:
         """The start `solve` uses without q0: the rest lengths, or for a model that is singular
@@ -346,6 +356,8 @@ class CIK:
         always end in singular_start; then clipped into the limits (the C IK refuses a start
         outside them, and a rest length can be a limit, as octarm's lower ones are)."""
         q = self.rest.copy()
+        if self.singular_straight and self.bent_start is not None:  # m ≠ 3 or routing: a consistent bend
+            return np.clip(self.bent_start, self.lb, self.ub)
         if self.singular_straight:
             for i in range(0, self.n, 3):
                 delta = 1e-3 * q[i]

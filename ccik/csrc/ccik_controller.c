@@ -29,10 +29,12 @@ void ccik_controller_set_rate_limits(ccik_controller_config *cfg)
             lo = r_max(lo, -(ccik_length_rate[i] * cfg->dt));
             hi = r_min(hi, ccik_length_rate[i] * cfg->dt);
         }
-        if (ccik_length_per_pressure[i] > 0 && r_finite(ccik_pressure_rate[i])) {
+        if (ccik_length_per_pressure[i] != 0 && r_finite(ccik_pressure_rate[i])) {
+            /* |dl| <= |gain| dp_max dt: a contracting muscle (gain < 0) has the same box */
+            ccik_real g = ccik_length_per_pressure[i] > 0 ? ccik_length_per_pressure[i] : -ccik_length_per_pressure[i];
             ccik_real step = ccik_pressure_rate[i] * cfg->dt;
-            lo = r_max(lo, -ccik_length_per_pressure[i] * step);
-            hi = r_min(hi, ccik_length_per_pressure[i] * step);
+            lo = r_max(lo, -g * step);
+            hi = r_min(hi, g * step);
         }
         cfg->rate_lo[i] = lo;
         cfg->rate_hi[i] = hi;
@@ -69,7 +71,7 @@ int ccik_controller_init(ccik_controller *c, ccik_real dt)
     ccik_controller_set_rate_limits(&c->cfg);
     c->n_groups = 0;
     c->group_ptr[0] = 0;
-    for (i = 0; i < CCIK_N_SECTIONS; ++i) {
+    for (i = 0; i < CCIK_N_SECTIONS && CCIK_N_SUM_GROUPS > 0; ++i) { /* general rows: none of these */
         int k;
         if (!ccik_inextensible[i]) continue;
         for (k = 0; k < 3; ++k) c->group_idx[c->group_ptr[c->n_groups] + k] = 3 * i + k;
@@ -175,8 +177,14 @@ int ccik_controller_step(ccik_controller *c, const ccik_real q[CCIK_NQ], const c
     pb.group_ptr = c->group_ptr;
     pb.group_idx = c->group_idx;
     pb.group_rhs = c->group_rhs;
+#if CCIK_N_EQ_ROWS > 0
+    pb.m_rows = CCIK_N_EQ_ROWS; /* the robot's equality rows, lower = upper */
+    pb.C = ccik_eq_rows;
+    pb.c_lo = pb.c_hi = ccik_eq_rhs;
+#else
     pb.m_rows = 0;
     pb.C = pb.c_lo = pb.c_hi = NULL;
+#endif
     pb.dt = k->dt;
     pb.gain = k->gain;
     pb.orientation_gain = k->orientation_gain;

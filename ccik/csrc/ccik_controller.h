@@ -38,8 +38,12 @@
  * MEMORY. No allocation, no globals: everything lives in the caller's ccik_controller (size
  * sizeof(ccik_controller), workspace constants below). Controllers are independent.
  *
- * GENERAL USER ROWS (ccik.control.LinearConstraint) and nonlinear actuator maps are not part of
- * this C step (the generator refuses nonlinear maps).
+ * EQUALITY ROWS. The robot's own rows are kept by every step: a standard robot's inextensible
+ * sums (CCIK_N_SUM_GROUPS groups of three), or, for a robot with m != 3 actuators, other angles
+ * or radii or tendons routed from the base, its general rows ccik_eq_rows q = ccik_eq_rhs
+ * (CCIK_N_EQ_ROWS: inextensible arc lengths and consistency rows), as the Python controller's
+ * LinearConstraint rows of the same matrix.  Other user rows (ccik.control.LinearConstraint) and
+ * nonlinear actuator maps are not part of this C step (the generator refuses nonlinear maps).
  */
 #ifndef CCIK_CONTROLLER_H
 #define CCIK_CONTROLLER_H
@@ -52,8 +56,8 @@
 extern "C" {
 #endif
 
-#define CCIK_CONTROLLER_WORK_SIZE CCIK_RR_WORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
-#define CCIK_CONTROLLER_IWORK_SIZE CCIK_RR_IWORK_SIZE(CCIK_NQ, CCIK_N_INEXTENSIBLE, 0)
+#define CCIK_CONTROLLER_WORK_SIZE CCIK_RR_WORK_SIZE(CCIK_NQ, CCIK_N_SUM_GROUPS, CCIK_N_EQ_ROWS)
+#define CCIK_CONTROLLER_IWORK_SIZE CCIK_RR_IWORK_SIZE(CCIK_NQ, CCIK_N_SUM_GROUPS, CCIK_N_EQ_ROWS)
 
 enum ccik_controller_status {
     CCIK_CTRL_SOLVED = 0,      /* QP solved exactly */
@@ -102,7 +106,7 @@ typedef struct {
 
 typedef struct {
     ccik_controller_config cfg;    /* may be changed between steps */
-    int group_ptr[CCIK_N_SECTIONS + 1], group_idx[CCIK_NQ]; /* the inextensible sections */
+    int group_ptr[CCIK_N_SECTIONS + 1], group_idx[CCIK_NQ]; /* the inextensible sums (standard layout) */
     ccik_real group_rhs[CCIK_N_SECTIONS + 1];
     int n_groups;
     ccik_real work[CCIK_CONTROLLER_WORK_SIZE];

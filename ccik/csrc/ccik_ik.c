@@ -200,19 +200,33 @@ static int ik_residual(const ccik_ik_target *t, int n, const ccik_real *T, const
     return 6;
 }
 
-/* Remove the rounding-level residual of A q = b left by clipping (as qp.repair_equalities). */
+/* Remove the rounding-level residual of A q = b left by clipping (as qp.repair_equalities): row
+ * by row, shift the row's variables strictly inside their bounds.  Exact in one sweep for rows
+ * on disjoint supports (a standard robot's sums); rows that share variables (consistency rows of
+ * sections with m > 3 actuators, routed tendons) are swept again while a sweep still changes q
+ * (IK_REPAIR_SWEEPS at most: the residuals are rounding-level, each sweep shrinks them). */
+#define IK_REPAIR_SWEEPS 4
 static void ik_repair_equalities(const ccik_ik_problem *pb, ccik_real *q) {
-    int k, i, n = pb->n;
-    for (k = 0; k < pb->m_eq; ++k) {
-        const ccik_real *a = pb->A_eq + (ptrdiff_t)k * n;
-        ccik_real res = ik_dot(a, q, n) - pb->b_eq[k], ares = ik_fabs(res), aa = (ccik_real)0.0;
-        if (res == (ccik_real)0.0) continue;
-        for (i = 0; i < n; ++i)
-            if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) aa += a[i] * a[i];
-        if (aa > (ccik_real)0.0) {
-            ccik_real f = res / aa;
+    int k, i, sweep, changed = 1, sweeps = 1, n = pb->n;
+    for (i = 0; i < n && sweeps == 1; ++i) { /* a variable in two rows: the rows are coupled */
+        int rows = 0;
+        for (k = 0; k < pb->m_eq; ++k) rows += pb->A_eq[(ptrdiff_t)k * n + i] != (ccik_real)0.0;
+        if (rows > 1) sweeps = IK_REPAIR_SWEEPS;
+    }
+    for (sweep = 0; sweep < sweeps && changed; ++sweep) {
+        changed = 0;
+        for (k = 0; k < pb->m_eq; ++k) {
+            const ccik_real *a = pb->A_eq + (ptrdiff_t)k * n;
+            ccik_real res = ik_dot(a, q, n) - pb->b_eq[k], ares = ik_fabs(res), aa = (ccik_real)0.0;
+            if (res == (ccik_real)0.0) continue;
             for (i = 0; i < n; ++i)
-                if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) q[i] -= f * a[i];
+                if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) aa += a[i] * a[i];
+            if (aa > (ccik_real)0.0) {
+                ccik_real f = res / aa;
+                for (i = 0; i < n; ++i)
+                    if (a[i] != (ccik_real)0.0 && q[i] - pb->lb[i] > ares && pb->ub[i] - q[i] > ares) q[i] -= f * a[i];
+                changed = 1;
+            }
         }
     }
 }
