@@ -56,8 +56,6 @@ KNOWN_PENDING = {
     ("c_source", "ccik/control/fastpath.py"),
     ("c_source", "ccik/bench/qp.py"),              # the QP benchmark's C drivers, to csrc/ with the QP work
     ("c_source", "ccik/bench/batch.py"),           # the batch benchmark's C harness (to csrc/)
-    ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
-    ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
     ("long", "ccik/cli/track.py:run"),

@@ -145,6 +145,7 @@ def test_default_weight_is_the_arm_length(tdcr4):
     assert lib.ik().default_weight == pytest.approx(sum(s.rest_length for s in robot.sections), rel=1e-15)
 
 
+@pytest.mark.slow
 def test_generate_takes_a_robot_with_routed_tendons_and_bakes_its_rows(tmp_path):
     robot = ccik.load_robot("tdcr4")
     g = codegen.generate(ccik.make_model(robot, "allen"), tmp_path / "c", what="fk,jacobian,ik,controller")

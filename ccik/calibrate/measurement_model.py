@@ -58,22 +58,9 @@ def _structure(robot: Robot, layout: ParameterLayout) -> tuple:
     return tuple(acts), tuple(float(s.n_disks) for s in robot.sections), layouts
 
 
-_WRAPPER = r"""
-/* ccik calibration: the measurement function over N samples. inputs (N, NU) row-major,
-   y (N, 3), dy_dtheta (N, P, 3): per sample the 3×P Jacobian column-major. */
-void ccik_calibration_batch(long n, const casadi_real *inputs, const casadi_real *theta,
-                            const casadi_real *rotation_guess, casadi_real *y, casadi_real *jacobian) {{
-  const casadi_real *arg[{arg}]; casadi_real *res[{res}];
-  casadi_int iw[{iw} + 1]; casadi_real w[{w} + 1];
-  long k;
-  arg[1] = theta; arg[2] = rotation_guess;
-  for (k = 0; k < n; ++k) {{
-    arg[0] = inputs + k * {nu}; res[0] = y + 3 * k;
-    if (jacobian) {{ res[1] = jacobian + 3 * {p} * k; {fj}(arg, res, iw, w, 0); }}
-    else {fy}(arg, res, iw, w, 0);
-  }}
-}}
-"""
+# The batch loop's sizes and names, defined before ccik/csrc/ccik_calibration_batch.c.
+_WRAPPER_DEFINES = ("#define CAL_ARG {arg}\n#define CAL_RES {res}\n#define CAL_IW {iw}\n#define CAL_W {w}\n"
+                    "#define CAL_NU {nu}\n#define CAL_P {p}\n#define CAL_FJ {fj}\n#define CAL_FY {fy}\n")
 _compiled: dict = {}
 
 
@@ -83,7 +70,7 @@ def _compiled_batch(key: tuple, with_j: ca.Function, only_y: ca.Function):
     import ctypes
     import os
 
-    from ..compiled import build_shared_library, casadi_source, compiler
+    from ..compiled import CSRC, build_shared_library, casadi_source, compiler
 
     if key in _compiled:
         return _compiled[key]
@@ -91,8 +78,9 @@ def _compiled_batch(key: tuple, with_j: ca.Function, only_y: ca.Function):
     if compiler() is not None and not os.environ.get("CCIK_NO_COMPILE"):
         try:
             size = {k: max(getattr(with_j, f"sz_{k}")(), getattr(only_y, f"sz_{k}")()) for k in ("arg", "res", "iw", "w")}
-            source = casadi_source([with_j, only_y]) + _WRAPPER.format(
-                **size, nu=with_j.size1_in(0), p=with_j.size2_out(1), fj=with_j.name(), fy=only_y.name())
+            source = casadi_source([with_j, only_y]) + _WRAPPER_DEFINES.format(
+                **size, nu=with_j.size1_in(0), p=with_j.size2_out(1), fj=with_j.name(), fy=only_y.name()) + \
+                (CSRC / "ccik_calibration_batch.c").read_text()
             lib = ctypes.CDLL(str(build_shared_library(source, "ccik_calibration")))
             fn = lib.ccik_calibration_batch
             fn.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 5

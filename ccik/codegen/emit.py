@@ -11,6 +11,9 @@ exactly CasADi's (same operations, same order) in double.
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import casadi as ca
 
 # Opcode → C template; {0}, {1} are the operands. Comparisons give 0/1 like CasADi.
@@ -132,10 +135,10 @@ def _note(expr: str, used: set[str]):
 
 # fmax/fmin inline with C99's NaN rule (a NaN argument is ignored): a libm call would make the
 # compiler spill every live floating-point register around it (all are caller-saved).
-_INLINE = {
-    "fmax": "static ccik_real ccik_fmax(ccik_real x, ccik_real y) { return (x > y || y != y) ? x : y; }",
-    "fmin": "static ccik_real ccik_fmin(ccik_real x, ccik_real y) { return (x < y || y != y) ? x : y; }",
-}
+# One definition per line in templates/math_inline.c.in, keyed by the function after ccik_.
+_INLINE = {re.match(r"static ccik_real ccik_(\w+)\(", line).group(1): line
+           for line in (Path(__file__).resolve().parent / "templates" / "math_inline.c.in").read_text().splitlines()
+           if line.startswith("static ")}
 
 
 def math_helpers(used: set[str]) -> str:

@@ -188,57 +188,6 @@ def _layout_text(robot) -> tuple[str, str]:
     return text, "+".join(map(str, counts))
 
 
-_POLY_PRESSURE = r"""
-/* Extension [m] of a polynomial actuator map at x = p - p_ref [Pa]: x*(c[0] + x*(c[1] + ...)),
- * and its slope d[0] + x*(d[1] + ...) [m/Pa] (d[k] = (k + 1) c[k]), in numpy's Horner order. */
-static ccik_real poly_extension(const ccik_real *c, int n, ccik_real x)
-{
-  ccik_real y = c[n - 1];
-  int k;
-  for (k = n - 2; k >= 0; --k) y = c[k] + y * x;
-  return y * x;
-}
-
-static ccik_real poly_slope(const ccik_real *d, int n, ccik_real x)
-{
-  ccik_real y = d[n - 1];
-  int k;
-  for (k = n - 2; k >= 0; --k) y = d[k] + y * x;
-  return y;
-}
-
-/* The pressure [Pa] giving extension t [m]: PolynomialActuator.pressure's algorithm (linear
- * extrapolation beyond the pressure limits [lo, hi]; inside, Newton bracketed by bisection, at
- * most 100 steps), its relative tolerance raised to float rounding in single precision. */
-static ccik_real poly_pressure(const ccik_real *c, const ccik_real *d, int n, ccik_real p_ref,
-                               ccik_real lo, ccik_real hi, ccik_real t)
-{
-  const ccik_real tol = sizeof(ccik_real) < sizeof(double) ? (ccik_real)1e-6 : (ccik_real)1e-15;
-  ccik_real e_lo = poly_extension(c, n, lo - p_ref), e_hi = poly_extension(c, n, hi - p_ref);
-  ccik_real a = lo, b = hi, p;
-  int it;
-  if (t <= e_lo) return lo + (t - e_lo) / poly_slope(d, n, lo - p_ref);
-  if (t >= e_hi) return hi + (t - e_hi) / poly_slope(d, n, hi - p_ref);
-  p = lo + (hi - lo) * (t - e_lo) / (e_hi - e_lo);
-  for (it = 0; it < 100; ++it) {
-    ccik_real f = poly_extension(c, n, p - p_ref) - t, p_new, scale;
-    if (f > 0) b = p;
-    else a = p;
-    p_new = p - f / poly_slope(d, n, p - p_ref);
-    if (!(a < p_new && p_new < b)) p_new = (ccik_real)0.5 * (a + b);
-    scale = p < 0 ? -p : p;
-    if (scale < 1) scale = 1;
-    if ((p_new > p ? p_new - p : p - p_new) <= tol * scale || b - a <= tol * scale) {
-      p = p_new;
-      break;
-    }
-    p = p_new;
-  }
-  return p;
-}
-"""
-
-
 def pressure_map_c(robot) -> str:
     """C definition of ccik_pressures_from_lengths: each actuator's own map, as
     `robot.pressures_from_lengths` evaluates it (affine: p_ref + (l - L0)/gain; polynomial: the
@@ -266,10 +215,10 @@ def pressure_map_c(robot) -> str:
                          f"{literal(a.reference_pressure)}, {literal(lo)}, {literal(hi)}, {x});")
         else:  # a new actuator model: refuse rather than emit a wrong map
             raise ValueError(f"actuator {j} of robot '{robot.name}': no C translation of {type(a).__name__}")
-    head = (_POLY_PRESSURE.strip() + "\n\n" + "\n".join(tables) + "\n\n") if poly_ids else ""
+    head = ((TEMPLATES / "poly_pressure.c.in").read_text().strip() + "\n\n" + "\n".join(tables) + "\n\n") \
+        if poly_ids else ""
     lines.insert(0, "  if (q == NULL || p == NULL) return; /* nothing to read or write */")
-    return (head + "void ccik_pressures_from_lengths(const ccik_real q[CCIK_NQ], ccik_real p[CCIK_NQ])\n{\n"
-            + "\n".join(lines) + "\n}")
+    return _render("pressure_map.c.in", HEAD=head, LINES="\n".join(lines)).rstrip("\n")
 
 
 def _controller_defaults(model: Model) -> str:
