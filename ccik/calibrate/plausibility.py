@@ -107,7 +107,7 @@ def implausible_moves(parameters) -> list[str]:
         if group == "marker_offset" and abs(move) > MARKER_MOVE and significant:
             out.append(f"{p.name} {move * 1e3:+.1f} mm from the robot file's {p.nominal * 1e3:.1f} mm "
                        f"(standard error {se * 1e3:.2g} mm)")
-        elif group in ("rest_length", "radius") and p.nominal > 0 and significant and \
+        elif group in ("rest_length", "radius", "actuator_radius") and p.nominal > 0 and significant and \
                 abs(move) > (REST_LENGTH_CHANGE if group == "rest_length" else RADIUS_CHANGE) * p.nominal:
             out.append(f"{p.name} {100 * move / p.nominal:+.0f} % ({p.nominal * 1e3:.4g} → {p.fitted * 1e3:.4g} mm, "
                        f"standard error {se * 1e3:.2g} mm)")

@@ -65,9 +65,9 @@ def context(model) -> Context:
     position = None
     lib = load_library()
     kernels = getattr(model, "_kernels", None)
-    # The compiled LM's projection and repair take a standard robot's sums (equal coefficients on
-    # disjoint supports); general rows (m > 3 actuators, routing) take the numpy path.
-    if lib is not None and kernels is not None and disjoint_sums(A):
+    # The compiled LM (csrc/ccik_ik.c) takes general equality rows too: its start projection is a
+    # QP and its repair sweeps rows that share actuators (m > 3 actuators, routing).
+    if lib is not None and kernels is not None:
         pointer = ctypes.cast(kernels.fk_jacobian, ctypes.c_void_p).value
         # Position targets read only the tip position and the Jacobian's position rows: their
         # own kernel, from the same expressions (bit for bit those entries of fk_jacobian).
@@ -83,6 +83,10 @@ def context(model) -> Context:
                   robot.pressure_limits[:, 0].copy(), robot.pressure_limits[:, 1].copy())
     weight = float(sum(s.rest_length for s in robot.sections))
     ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure, position)
+    if not robot.standard_layout:
+        # the one-call C restart loop (fastpath.py) draws box starts; general rows take
+        # solve_ik's loop, whose restarts are random arcs (each start still solved in C)
+        ctx.fast = False
     _contexts()[model] = ctx
     return ctx
 

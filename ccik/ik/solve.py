@@ -292,9 +292,10 @@ def _solve(model, target, q0, solver, orientation_weight, q_rest, redundancy, re
             if rng is None:
                 rng = np.random.default_rng(seed)
             q_start = ctx.lb + rng.random(n) * (ctx.ub - ctx.lb)
-            if not robot.standard_layout:
+            if not robot.standard_layout and k % 2:
                 # a box sample projected onto the consistency rows lands near their middle or
                 # on a corner; a random arc per section spreads the starts over the shapes
+                # (every other start: the corners are where targets at the reach's edge start best)
                 q_start = random_arc_lengths(robot, rng)
         q, info = run(q_start, deadline, weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)])
         info.cost = _nominal_cost(kind, info, weight)
