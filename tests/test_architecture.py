@@ -47,11 +47,6 @@ KNOWN_PENDING = {
     # C source inside Python strings (its home is csrc/)
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
-    ("c_source", "ccik/calibrate/measurement_model.py"),  # the calibration's batch C loop
-    ("c_source", "ccik/codegen/emit.py"),          # two C helpers emitted beside generated expressions
-    ("c_source", "ccik/codegen/generate.py"),      # the tdcr codegen's C pieces, to templates/ in its rework
-    ("c_source", "ccik/codegen/tasks.py"),         # the tdcr codegen's task C, to templates/ in its rework
-    ("c_source", "ccik/control/stages.py"),        # the stage C, goes with the controller rework
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
     ("long", "ccik/codegen/generate.py:generate"),
