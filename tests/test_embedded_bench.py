@@ -45,3 +45,17 @@ def test_float_ik_on_an_m4f_is_cheap_converges_and_uses_no_software_double(octar
     assert row.status == 0 and not row.soft_double
     assert row.position_error is not None and row.position_error <= 1e-4
     assert row.instructions <= 300_000
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(embedded.missing_tools() is not None, reason=str(embedded.missing_tools()))
+def test_float_ik_converges_on_random_reachable_targets_checked_by_the_double_model(octarm, tmp_path):
+    model = ccik.make_model(octarm, "allen")
+    sets = []
+    embedded.measure(model, "float", entries=("ik_solve_position",), work=tmp_path, ik_sets=sets)
+    (s,) = sets
+    targets = embedded.ik_set_targets(model)
+    # The targets are tips of in-limit configurations by the double model: exactly reachable.
+    assert s.targets == len(targets) == embedded.IK_SET_SIZE
+    assert s.converged == s.targets and s.max_position_error <= 1e-5
+    assert s.median_instructions <= 300_000 and s.worst_stack_bytes < 4096

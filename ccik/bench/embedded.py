@@ -64,7 +64,7 @@ class IKSet:
     median_instructions: float
     max_instructions: float
     worst_stack_bytes: int
-    max_position_error: float      # [m], |p - p*| by the library's own FK, over every target
+    max_position_error: float      # [m], |p - p*| by the library's own FK, over every target (to 1e-9 m)
     max_iterations: int
 
 
@@ -228,7 +228,8 @@ def run(args) -> dict:
     for s in sets:
         print(f"ik_solve_position on {s.targets} random reachable targets ({s.precision}): {s.converged}/{s.targets} "
               f"converged; instructions median {s.median_instructions:.0f}, max {s.max_instructions:.0f}; worst "
-              f"stack {s.worst_stack_bytes} B; largest error {s.max_position_error:.1e} m; up to {s.max_iterations} "
+              f"stack {s.worst_stack_bytes} B; largest error "
+              f"{'below 1e-9' if s.max_position_error == 0 else f'{s.max_position_error:.1e}'} m; up to {s.max_iterations} "
               "iterations")
     return {"rows": [asdict(r) for r in rows], "ik_sets": [asdict(s) for s in sets], "flags": [OPT, *M4F_FLAGS]}
 

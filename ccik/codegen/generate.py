@@ -417,6 +417,17 @@ def _embedded_figures(model: Model) -> str:
     for r in rows:
         lines.append(f"| {r['precision']} | `ccik_{r['entry']}` | {r['text_bytes']} | {r['stack_bytes']} | "
                      f"{r['instructions']:.0f} | {'yes' if r['soft_double'] else 'no'} |")
+    sets = [x for x in data.get("ik_sets", []) if x.get("robot") == model.robot.name]
+    if sets:
+        lines += ["", "The IK row is one target (the README's example). Its cost depends on the target: over "
+                  f"{sets[0]['targets']} seeded random reachable", "targets (tips of uniform in-limit "
+                  "configurations), each solved once from the same start:", ""]
+        for x in sets:
+            lines.append(f"- {x['precision']}: {x['converged']}/{x['targets']} converged, instructions median "
+                         f"{x['median_instructions']:.0f} and largest {x['max_instructions']:.0f}, worst stack "
+                         f"{x['worst_stack_bytes']} B, largest error "
+                         + ("below 1e-9 m" if x['max_position_error'] == 0 else f"{x['max_position_error']:.1e} m")
+                         + " (its own FK, to 1e-9 m).")
     return "\n".join(lines) + "\n"
 
 
