@@ -49,7 +49,7 @@ def test_float_ik_on_an_m4f_is_cheap_converges_and_uses_no_software_double(octar
 
 @pytest.mark.slow
 @pytest.mark.skipif(embedded.missing_tools() is not None, reason=str(embedded.missing_tools()))
-def test_float_ik_converges_on_random_reachable_targets_checked_by_the_double_model(octarm, tmp_path):
+def test_float_ik_converges_on_random_reachable_targets(octarm, tmp_path):
     model = ccik.make_model(octarm, "allen")
     sets = []
     embedded.measure(model, "float", entries=("ik_solve_position",), work=tmp_path, ik_sets=sets)
