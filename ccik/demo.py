@@ -322,10 +322,6 @@ def _tracking(robot, out, result, progress):
 
 def _codegen(robot, out, result, progress):
     """C controller: generate, compile, run against the Python controller"""
-    if not robot.standard_layout:
-        result.codegen = {"skipped": "the generated C takes three unrouted actuators per section; step 4 skipped"}
-        progress("  " + result.codegen["skipped"])
-        return
     if compiler() is None:
         result.codegen = {"skipped": "no C compiler found (set $CC or install gcc); step 4 skipped"}
         progress("  " + result.codegen["skipped"])

@@ -1,5 +1,5 @@
 """`ccik demo --robot tdcr4`: four routed tendons per section through every demo step that takes
-them (Walker–Frazelle and the generated C are skipped with a note)."""
+them (Walker–Frazelle is skipped with a note)."""
 
 import json
 import os
@@ -24,4 +24,5 @@ def test_demo_on_tdcr4(tmp_path):
     # Allen through the actuator map against the 50-digit arc of the same configurations
     assert data["compare"]["max_distance_from_exact_arc_m"]["allen"] < 1e-14
     assert data["tracking"]["violation_count"] == 0
-    assert "skipped" in data["codegen"]
+    # the generated C controller (the robot's equality rows baked in) against the Python step
+    assert data["codegen"]["states"] == 200 and data["codegen"]["max_q_next_difference_m"] <= 1e-9
