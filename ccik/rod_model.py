@@ -148,10 +148,10 @@ class CosseratModel(Model):
         rc = self._eval_fkj() if jacobian else self._eval_fk()
         if rc > 0:
             self._fail(rc, actuator_lengths)
+        if not allow_outside_limits:  # before any continuation: out-of-limit lengths cost no solve
+            self._check_limits(self._q)
         if rc < 0:
             self._continue()
-        if self._sums and not allow_outside_limits:
-            self._check_sums(self._q)
 
     def _continue(self):
         """Retry the solve with load continuation into the buffers, or raise RodSolveError."""

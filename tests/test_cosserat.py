@@ -231,6 +231,28 @@ def test_bad_options_name_the_field(octarm, options, field):
         ccik.make_model(octarm, "cosserat", **options)
 
 
+@pytest.mark.parametrize("robot_name, ei, q, message", [
+    ("octarm", 1.0, [0.29] + [0.3] * 8, "outside its limits"),
+    ("tdcr2", 0.01, [0.042, 0.0395, 0.0395, 0.04, 0.04, 0.04], "inextensible"),
+])
+def test_lengths_outside_the_limits_are_refused_as_by_allen(robot_name, ei, q, message):
+    """Every entry point refuses what Allen's model refuses (length limit, inextensible sum),
+    and evaluates it with allow_outside_limits=True."""
+    robot = ccik.load_robot(robot_name)
+    model = ccik.make_model(robot, "cosserat", bending_stiffness=ei)
+    allen = ccik.make_model(robot, "allen")
+    q = np.array(q)
+    with pytest.raises(ValueError, match=message):
+        allen.fk(q)
+    for call in (model.fk, model.fk_jacobian, model.backbone, model.section_transforms,
+                 lambda x: model.fk_batch(x[None, :]), lambda x: model.fk_jacobian_batch(x[None, :])):
+        with pytest.raises(ValueError, match=message):
+            call(q)
+    assert np.abs(model.fk(q, allow_outside_limits=True) - allen.fk(q, allow_outside_limits=True)).max() <= 1e-12
+    model.fk_jacobian(q, allow_outside_limits=True)
+    model.fk_batch(q[None, :], allow_outside_limits=True)
+
+
 def test_load_too_large_is_a_documented_failure(octarm):
     """A load the solver cannot follow raises RodSolveError; it never returns a pose."""
     model = ccik.make_model(octarm, "cosserat", bending_stiffness=1e-3, linear_weight=500.0,
