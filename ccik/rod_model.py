@@ -8,8 +8,6 @@ compiled kernel serves every value of them (the Kind holds only `nodes`).
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
 import numpy as np
 
@@ -33,12 +31,11 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
     q = ca.MX.sym("actuator_lengths", n)
     P = ca.MX.sym("geometry", cosserat.parameter_count(ns))
     xi = ca.MX.sym("xi")
-    m = cosserat.solve_moment(f, q, P, levels=cosserat.COMPILED_LEVELS, n_sections=ns,
-                              intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
+    m, connected = cosserat.solve_moment_checked(f, q, P, ns)
     T, err, load = f.pose(m, q, P)
     Tj, J, err_j, _ = f.pose_jacobian(m, q, P)
     nan = ca.DM.nan(1, 1)
-    direct = load <= cosserat.DIRECT_LOAD_LIMIT
+    direct = ca.logic_and(load <= cosserat.DIRECT_LOAD_LIMIT, connected)
     ok, ok_j = ca.logic_and(direct, err <= cosserat.TOLERANCE), ca.logic_and(direct, err_j <= cosserat.TOLERANCE)
     T = ca.if_else(ok, T, nan * ca.DM.ones(16, 1))
     Tj = ca.if_else(ok_j, Tj, nan * ca.DM.ones(16, 1))
@@ -60,57 +57,37 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
     return sym
 
 
-_continuation_cache: dict = {}
 _moment_cache: dict = {}
 
 
 def _moment_function(n_sections: int, nodes: int) -> ca.Function:
-    """(q, P) → m0 of the compiled path's solve (the same levels and iterations), in the VM."""
+    """(q, P) → (m0, accepted) of the compiled path's solve (the same levels, iterations and
+    branch checks), in the VM."""
     key = (n_sections, nodes)
     if key not in _moment_cache:
         f = cosserat.rod_functions(n_sections, nodes)
         q = ca.MX.sym("q", 3 * n_sections)
         P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
-        m = cosserat.solve_moment(f, q, P, levels=cosserat.COMPILED_LEVELS, n_sections=n_sections,
-                                  intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
-        _moment_cache[key] = ca.Function(f"rod_moment_{n_sections}s_{nodes}", [q, P], [m])
+        m, connected = cosserat.solve_moment_checked(f, q, P, n_sections)
+        _, err, load = f.pose(m, q, P)
+        ok = ca.logic_and(ca.logic_and(connected, err <= cosserat.TOLERANCE), load <= cosserat.DIRECT_LOAD_LIMIT)
+        _moment_cache[key] = ca.Function(f"rod_moment_{n_sections}s_{nodes}", [q, P], [m, ok])
     return _moment_cache[key]
 
 
-def continuation_function(n_sections: int, nodes: int, levels: int) -> ca.Function:
-    """(q, P) → (T row-major, J row-major, error, Λ, m0): the load applied in `levels` equal
-    steps, each solved from the previous one (CasADi's VM)."""
-    key = (n_sections, nodes, levels)
-    if key not in _continuation_cache:
-        f = cosserat.rod_functions(n_sections, nodes)
-        q = ca.MX.sym("q", 3 * n_sections)
-        P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
-        m = cosserat.solve_moment(f, q, P, levels=levels, n_sections=n_sections)
-        T, J, err, load = f.pose_jacobian(m, q, P)
-        _continuation_cache[key] = ca.Function(f"rod_continuation_{n_sections}s_{nodes}_{levels}", [q, P],
-                                               [T, J, err, load, m])
-    return _continuation_cache[key]
-
-
 def continuation_solve(n_sections: int, nodes: int, q, P):
-    """(T (16,), J (6n,), m0) by load continuation, or RodSolveError with the reason."""
+    """(T (16,), J (6n,), m0) by adaptive load continuation from the unloaded arc, or
+    RodSolveError with the reason (cosserat.continuation_moment)."""
     f = cosserat.rod_functions(n_sections, nodes)
-    _, _, load = f.pose(np.zeros(3), q, P)
-    load = float(load)
-    levels = max(2, math.ceil(load / cosserat.LOAD_STEP))
-    if not math.isfinite(load) or levels > cosserat.MAX_CONTINUATION_LEVELS:
-        raise RodSolveError(
-            f"model 'cosserat': load parameter Λ = (|F|₁ + ΣW)·length²/EI_min = {load:.4g} is beyond what load "
-            f"continuation follows ({cosserat.MAX_CONTINUATION_LEVELS} levels of {cosserat.LOAD_STEP}); "
-            f"actuator lengths {np.array2string(np.asarray(q), precision=6)}")
-    T, J, err, _, m = continuation_function(n_sections, nodes, levels)(q, P)
+    m = cosserat.continuation_moment(f, q, P, n_sections)
+    T, J, err, load = f.pose_jacobian(m, q, P)
     T, J, err = np.array(T).ravel(), np.array(J).ravel(), float(err)
     if not (err <= cosserat.TOLERANCE and np.isfinite(T).all() and np.isfinite(J).all()):
         raise RodSolveError(
             f"model 'cosserat': no static equilibrium found for actuator lengths "
-            f"{np.array2string(np.asarray(q), precision=6)} (tip moment residual {err:.3g} rad after {levels} "
-            f"load levels, Λ = {load:.4g}): the load is too large for the solver or the rod buckles")
-    return T, J, np.array(m).ravel()
+            f"{np.array2string(np.asarray(q), precision=6)} (tip moment residual {err:.3g} rad, "
+            f"Λ = {float(load):.4g}): the load is too large for the solver or the rod buckles")
+    return T, J, m
 
 
 class CosseratModel(Model):
@@ -165,10 +142,9 @@ class CosseratModel(Model):
         return self._moment(q)
 
     def _moment(self, q) -> np.ndarray:
-        f = cosserat.rod_functions(self.robot.n_sections, self.options["nodes"])
-        m = np.array(_moment_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)).ravel()
-        _, err, load = f.pose(m, q, self.geometry)
-        if not (float(err) <= cosserat.TOLERANCE and float(load) <= cosserat.DIRECT_LOAD_LIMIT):
+        m, ok = _moment_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)
+        m = np.array(m).ravel()
+        if not float(ok):
             m = continuation_solve(self.robot.n_sections, self.options["nodes"], q, self.geometry)[2]
         return m
 

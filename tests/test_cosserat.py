@@ -117,7 +117,8 @@ def scipy_rod_tip(lengths, L0s, d, EI, GJ, w, g, F, levels=1):
     for i, L0 in enumerate(L0s):
         l1, l2, l3 = lengths[3 * i:3 * i + 3]
         s = (l1 + l2 + l3) / 3
-        u, v = (l2 - l3) / (d * math.sqrt(3)), (l2 + l3 - 2 * l1) / (3 * d)
+        d_i = d[i] if np.ndim(d) else d
+        u, v = (l2 - l3) / (d_i * math.sqrt(3)), (l2 + l3 - 2 * l1) / (3 * d_i)
         sections.append((s, np.array([u, v, 0.0]) / s, w[i] * L0))
     K_inv = [np.diag([1 / EI[i], 1 / EI[i], 1 / GJ[i]]) for i in range(len(L0s))]
 
@@ -285,6 +286,56 @@ def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
     assert np.linalg.norm(tip - reference) <= 1e-3 * L
     T, J = model.fk_jacobian(q)
     assert np.array_equal(T, model.fk(q)) and np.isfinite(J).all()
+
+
+_BENT_OCTARM = np.array([0.322, 0.3, 0.3, 0.302, 0.28, 0.28, 0.282, 0.26, 0.26])
+_big_load_reference: dict = {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("force, nodes", [(45.0, 4), (45.0, 8), (45.0, 16), (100.0, 8)])
+def test_large_tip_force_on_a_bent_arm_follows_the_branch_from_the_unloaded_arc(octarm, force, nodes):
+    """A lateral tip force of 45 N on the bent OctArm (Λ = 8.4, within the compiled solve's
+    range): a direct Newton solve can land on an equilibrium curled through the base; the model
+    must return the one the independent solver reaches by raising the load in small steps."""
+    if force not in _big_load_reference:
+        _big_load_reference[force] = scipy_rod_tip(
+            _BENT_OCTARM, [0.3, 0.28, 0.26], [0.04, 0.032, 0.024], [4.0] * 3, [4.0 / 1.3] * 3, [0.0] * 3,
+            (1, 0, 0), (force, 0, 0), levels=int(force // 3))
+    reference = _big_load_reference[force]
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=4.0, tip_force=(force, 0, 0), nodes=nodes)
+    tip = model.fk(_BENT_OCTARM)[:3, 3]
+    print(f"F = {force} N, nodes = {nodes}: tip {tip}, reference {reference}")
+    assert reference[0] > 0.6  # pushed along the force, not curled back through the base
+    assert np.linalg.norm(tip - reference) <= 1e-3 * 0.84
+    T, J = model.fk_jacobian(_BENT_OCTARM)
+    assert np.array_equal(T[:3, 3], tip) and np.isfinite(J).all()
+    assert np.array_equal(model.fk_batch(_BENT_OCTARM[None, :])[0, :3, 3], tip)
+
+
+@pytest.mark.parametrize("ratio", [0.9, 1.1])
+def test_compression_beyond_the_euler_load_is_refused(ratio):
+    """A straight clamped-free column buckles at P = π²EI/(4L²): below it the rod stays straight;
+    above it the model raises RodSolveError naming the buckling, never the straight pose."""
+    robot = straight_robot()
+    L, EI = 0.3, 0.5
+    P_cr = math.pi ** 2 * EI / (4 * L ** 2)
+    model = make_cosserat_model(robot, bending_stiffness=EI, tip_force=(0, 0, -ratio * P_cr), compiled=False)
+    q = np.full(3, L)
+    if ratio < 1:
+        assert np.abs(model.fk(q)[:3, 3] - [0, 0, L]).max() <= 1e-12
+        return
+    for call in (model.fk, model.fk_jacobian, model.backbone, lambda x: model.fk_batch(x[None, :])):
+        with pytest.raises(RodSolveError, match="buckles"):
+            call(q)
+
+
+@pytest.mark.slow
+def test_compression_beyond_the_euler_load_of_the_octarm_is_refused(octarm):
+    q = np.array([s.rest_length for s in octarm.sections for _ in range(3)])
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=(4, 2, 1), tip_force=(0, 0, -50))
+    with pytest.raises(RodSolveError, match="buckles"):
+        model.fk(q)
 
 
 # --- robot files ---------------------------------------------------------------------------------

@@ -17,8 +17,9 @@ Without load the moment is exactly zero, Q stays exactly the identity quaternion
 zero, so the pose is the exact arc to rounding, whatever the step count.
 
 Jacobians are implicit differentiation at the solution: dm0/dq = −(∂r/∂m0)⁻¹·∂r/∂q with r the tip
-moment. A solve whose final residual is above tolerance gives NaN in the compiled kernel; the
-Python model then retries with load continuation and raises RodSolveError if that fails too.
+moment. A solve whose final residual is above tolerance, or that fails the branch or stability
+checks, gives NaN in the compiled kernel; the Python model then retries with adaptive load
+continuation and raises RodSolveError if that fails too (or the rod buckles).
 """
 
 from __future__ import annotations
@@ -39,19 +40,28 @@ POISSON = 0.3  # default GJ = EI/(1 + ν), ν = 0.3 (isotropic, G = E/(2(1+ν)),
 DEFAULT_NODES = 8  # RK4 steps per section
 NEWTON_ITERATIONS = 5  # at the full load (and per continuation level), fixed: the compiled solve has no branches
 # The load parameter Λ = (|F|₁ + Σ W_i)·length²/EI_min (W_i a section's weight, length the arm's
-# arc length) bounds the load's bending moment in units of EI/length. One Newton solve from the
-# last level's moment is trusted for a load increment of at most Λ = 3: beyond it Newton can
-# converge to another, unphysical equilibrium (a rod curled through its base). The compiled
-# solve applies the load in COMPILED_LEVELS equal levels (2 Newton steps at each intermediate
-# one, NEWTON_ITERATIONS at the full load), so it is accepted for Λ ≤ DIRECT_LOAD_LIMIT. Larger
-# loads are applied in ceil(Λ/LOAD_STEP) equal levels, each solved from the last (load
-# continuation, which follows the branch that starts at the unloaded arc), up to
-# MAX_CONTINUATION_LEVELS; beyond that the solve fails with RodSolveError.
+# arc length) bounds the load's bending moment in units of EI/length. The compiled solve applies
+# the load in COMPILED_LEVELS equal levels (INTERMEDIATE_ITERATIONS Newton steps at each
+# intermediate one, NEWTON_ITERATIONS at the full load) and is accepted for Λ ≤ DIRECT_LOAD_LIMIT
+# only when it passes the branch checks below; otherwise the load is raised by the adaptive
+# continuation (first step Λ = LOAD_STEP), which follows the branch that starts at the unloaded
+# arc, or the solve fails with RodSolveError.
 COMPILED_LEVELS = 3
 INTERMEDIATE_ITERATIONS = 2
 DIRECT_LOAD_LIMIT = 3.0 * COMPILED_LEVELS
 LOAD_STEP = 2.0
-MAX_CONTINUATION_LEVELS = 64
+# Branch checks. A level's solution is accepted as the continuation of the previous one only if
+# the base moment moved by at most MAX_LEVEL_CHANGE (in units of EI_min/length, 1-norm: rad of
+# bend): a Newton jump to another equilibrium (a rod curled through its base) moves it by several.
+# The compiled solve applies this to each of its levels and hands over to the adaptive
+# continuation (continuation_moment) when any level moved more. That continuation halves its
+# step when Newton needs more than CONTINUATION_ITERATIONS iterations or the moment moves more,
+# and gives up (RodSolveError) below MIN_LOAD_FRACTION_STEP or after MAX_CONTINUATION_STEPS.
+# Both also require the equilibrium to be stable (_hurwitz_margin > 0), else the rod buckles.
+MAX_LEVEL_CHANGE = 0.5
+CONTINUATION_ITERATIONS = 8
+MIN_LOAD_FRACTION_STEP = 1e-4
+MAX_CONTINUATION_STEPS = 2000
 # rad: the solve is accepted when the tip moment left, times arm length over the smallest EI,
 # is below this (the curvature error it implies, integrated over the arm: the tip is then
 # within about TOLERANCE·length of the converged rod)
@@ -348,6 +358,18 @@ class RodFunctions:
     points: ca.Function  # (m0, q, P, xi) → 3×n backbone points
     sections: ca.Function  # (m0, q, P) → stacked local transforms (4n×4)
     residual: ca.Function  # (m0, q, P) → tip moment (3,)
+    newton: ca.Function  # (m0, q, P) → (Newton update of m0, error at m0, stability margin at m0)
+    scale: ca.Function  # (q, P) → length/EI_min [1/(N·m)]: moment to rad of bend
+
+
+def _hurwitz_margin(M):
+    """min(a2, a0, a2·a1 − a0) of M's characteristic polynomial s³ − a2 s² + a1 s − a0: positive
+    iff every eigenvalue of M has a positive real part (Routh–Hurwitz), in closed form."""
+    a2 = M[0, 0] + M[1, 1] + M[2, 2]
+    a1 = (M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]) + (M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]) \
+        + (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1])
+    a0 = ca.det(M)
+    return ca.fmin(ca.fmin(a2, a0), a2 * a1 - a0)
 
 
 def inverse3(A):
@@ -423,7 +445,15 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
     sections = ca.Function(f"rod_sections_{tag}", [m0, q, P],
                            [ca.vertcat(*[_homogeneous(Rl, pl) for Rl, pl in local])])
     residual = ca.Function(f"rod_residual_{tag}", [m0, q, P], [r])
-    return RodFunctions(step, pose, pose_jacobian, points, sections, residual)
+    # stability: the shooting Jacobian relative to the unloaded rod's (M = I without load). An
+    # eigenvalue of M through zero is a bifurcation or a limit point of the equilibrium followed
+    # from the unloaded arc (buckling); past it the state is not the one the arm settles in.
+    r0 = _integrate(m0, q, _scale_mx(P, n_sections, 0.0), n_sections, nodes)[0]
+    J0 = ca.substitute(ca.jacobian(r0, m0), m0, ca.DM.zeros(3, 1))
+    margin = _hurwitz_margin(Jm @ inverse3(J0))
+    newton = ca.Function(f"rod_newton_{tag}", [m0, q, P], [m0 - Jm_inv @ r, error, margin])
+    scale = ca.Function(f"rod_scale_{tag}", [q, P], [length / ei_min])
+    return RodFunctions(step, pose, pose_jacobian, points, sections, residual, newton, scale)
 
 
 def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int = NEWTON_ITERATIONS,
@@ -438,6 +468,87 @@ def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int
         for _ in range(its):
             m = functions.step(m, q, P_k)
     return m
+
+
+def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int):
+    """MX graph of the compiled solve (COMPILED_LEVELS levels, as solve_moment) and a flag that
+    is 1 where every level's moment moved by at most MAX_LEVEL_CHANGE and the solution is stable:
+    the solve followed the branch from the unloaded arc. Where it is 0 the caller must not use
+    the pose (the adaptive continuation decides)."""
+    scale = functions.scale(q, P)
+    m = ca.MX.zeros(3, 1)
+    connected = ca.MX.ones(1, 1)
+    for k in range(1, COMPILED_LEVELS + 1):
+        last = k == COMPILED_LEVELS
+        P_k = P if last else _scale_mx(P, n_sections, k / COMPILED_LEVELS)
+        m_start = m
+        for _ in range(NEWTON_ITERATIONS if last else INTERMEDIATE_ITERATIONS):
+            m = functions.step(m, q, P_k)
+        change = ca.sum1(ca.fabs(m - m_start)) * scale
+        connected = ca.logic_and(connected, change <= MAX_LEVEL_CHANGE)
+    margin = functions.newton(m, q, P)[2]
+    return m, ca.logic_and(connected, margin > 0)
+
+
+def continuation_moment(functions: RodFunctions, q, P, n_sections: int) -> np.ndarray:
+    """Base moment (3,) [N·m] by adaptive load continuation from the unloaded arc (numpy loop
+    over the CasADi Newton step), or RodSolveError. Each step raises the load fraction λ by h from
+    the last accepted solution (secant predictor); it is accepted when Newton converges within
+    CONTINUATION_ITERATIONS iterations, the moment moved at most MAX_LEVEL_CHANGE, and the
+    equilibrium is still stable (else the rod buckles: RodSolveError)."""
+    q = np.asarray(q, float)
+    P = np.asarray(P, float)
+    where = f"actuator lengths {np.array2string(q, precision=6)}"
+    scale = float(functions.scale(q, P))
+    _, _, load = functions.pose(np.zeros(3), q, P)
+    load = float(load)
+    if not (math.isfinite(load) and math.isfinite(scale)):
+        raise RodSolveError(f"model 'cosserat': load parameter not finite for {where}")
+    factors = _load_factors(n_sections)
+    lam, m, m_prev, h_prev = 0.0, np.zeros(3), None, None
+    h = min(1.0, LOAD_STEP / load) if load > 0 else 1.0
+    steps = 0
+    while lam < 1.0:
+        steps += 1
+        if steps > MAX_CONTINUATION_STEPS or h < MIN_LOAD_FRACTION_STEP:
+            raise RodSolveError(
+                f"model 'cosserat': load continuation stalled at load fraction {lam:.4g} (Λ = {load:.4g}, step "
+                f"{h:.2g}, {steps} steps) for {where}: the load is too large for the solver or the rod buckles")
+        h = min(h, 1.0 - lam)
+        lam_new = 1.0 if h >= 1.0 - lam - 1e-12 else lam + h
+        P_k = P * (1.0 + (lam_new - 1.0) * factors)
+        guess = m if m_prev is None else m + (m - m_prev) * (h / h_prev)
+        x, accepted, margin = guess, False, 0.0
+        for it in range(CONTINUATION_ITERATIONS + 1):
+            x_next, err, margin = functions.newton(x, q, P_k)
+            if float(err) <= TOLERANCE:
+                accepted = True
+                break
+            x = np.array(x_next).ravel()
+            if not np.isfinite(x).all():
+                break
+        if accepted and np.abs(x - m).sum() * scale <= MAX_LEVEL_CHANGE:
+            if not float(margin) > 0:
+                raise RodSolveError(
+                    f"model 'cosserat': the rod buckles at load fraction {lam_new:.4g} of the given load (Λ = "
+                    f"{load:.4g}; the equilibrium followed from the unloaded arc becomes unstable: the shooting "
+                    f"Jacobian relative to the unloaded one has an eigenvalue through zero) for {where}")
+            m_prev, h_prev, m, lam = m, h, x, lam_new
+            if it <= 3:
+                h *= 2.0
+        else:
+            h *= 0.5
+    return m
+
+
+def _load_factors(n_sections: int) -> np.ndarray:
+    """1 at the parameter entries the load fraction scales (weights, tip force), else 0."""
+    lay = _Layout(n_sections)
+    f = np.zeros(parameter_count(n_sections))
+    for i in range(n_sections):
+        f[lay.geometry_end + MECHANICS_PER_SECTION * i + 1] = 1.0
+    f[lay.mech_end + 3: lay.mech_end + 6] = 1.0
+    return f
 
 
 def _scale_mx(P, n_sections, lam):
