@@ -330,6 +330,21 @@ def test_compression_beyond_the_euler_load_is_refused(ratio):
             call(q)
 
 
+@pytest.mark.parametrize("ratio", [0.95, 1.05])
+def test_upright_column_beyond_its_self_weight_buckling_load_is_refused(ratio):
+    """Greenhill: a clamped upright column buckles under its weight at w·L³/EI = 7.837."""
+    robot = straight_robot()
+    L, EI = 0.3, 0.1
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=ratio * 7.837 * EI / L ** 3,
+                                compiled=False)
+    q = np.full(3, L)
+    if ratio < 1:
+        assert np.abs(model.fk(q)[:3, 3] - [0, 0, L]).max() <= 1e-12
+    else:
+        with pytest.raises(RodSolveError, match="buckles"):
+            model.fk(q)
+
+
 @pytest.mark.slow
 def test_compression_beyond_the_euler_load_of_the_octarm_is_refused(octarm):
     q = np.array([s.rest_length for s in octarm.sections for _ in range(3)])
