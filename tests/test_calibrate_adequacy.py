@@ -140,6 +140,46 @@ def test_five_distinct_samples_repeated_are_not_ok():
     assert "5 distinct commands (60 samples" in res.message
 
 
+@pytest.mark.parametrize("jitter", [1e-9, 1e-5])
+def test_commands_within_the_relative_tolerance_count_once(jitter):
+    """60 commands that differ by jitter × k (relative; 1e-5 is 3 Pa at 300 kPa) are one command;
+    commands 1 % apart are not."""
+    rng = np.random.default_rng(2)
+    from ccik.calibrate.synthetic import sample_pressures
+
+    p0 = sample_pressures(OCTARM, 1, rng)[0]
+    near = p0 * (1 + jitter * np.arange(60))[:, None]
+    assert len(command_groups(near)[1]) == 1
+    apart = p0 * (1 + 0.01 * np.arange(60))[:, None]
+    assert len(command_groups(apart)[1]) == 60
+
+
+def test_jittered_copies_of_one_sample_are_not_ok():
+    rng = np.random.default_rng(5)
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = sample_pressures(OCTARM, 1, rng)[0] * (1 + 1e-5 * np.arange(60))[:, None]
+    syn = synthetic_measurements(OCTARM, len(P), 3e-4, seed=5, pressures=P)
+    result = calibrate(OCTARM, syn.measurements)
+    assert not result.ok and result.status == "too_few_distinct_commands" and result.n_distinct == 1
+
+
+def test_a_fit_that_determines_few_of_its_parameters_is_not_ok():
+    """Commands that move only section 0 along one line: sections 1 and 2 stay one rigid body,
+    so their radii and offsets cannot be seen; the fit says so by name and is not ok."""
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = sample_pressures(OCTARM, 30, np.random.default_rng(3))
+    P[:, 3:] = P[0, 3:]
+    P[:, 1:3] = P[:, [0]] * np.array([0.5, 0.25])
+    syn = synthetic_measurements(OCTARM, len(P), 3e-4, seed=3, pressures=P)
+    result = calibrate(OCTARM, syn.measurements)
+    assert not result.ok and result.status == "unidentifiable"
+    assert result.identifiability.rank < 0.5 * result.identifiability.n_selected
+    for name in ("radius[1]", "offset[1]", "radius[2]", "offset[2]"):
+        assert name in result.message
+
+
 def test_folds_split_by_distinct_command():
     labels = np.repeat(np.arange(23), [1, 2, 3] * 7 + [4, 1])
     folds = group_folds(labels, 5, seed=1)

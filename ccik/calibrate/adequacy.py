@@ -127,11 +127,45 @@ class Adequacy:
         return out
 
 
-def command_groups(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(labels (N,), first (G,)): the distinct command each sample repeats (identical rows), and
-    the first sample of each distinct command, in order of first appearance."""
+# Commands closer than this fraction of each input column's largest magnitude in every column
+# are one command (a pressure sensor's resolution is about 1e-3 of full scale): jitter below it
+# is not new information about the model, only a repeat.
+COMMAND_RELATIVE_TOLERANCE = 1e-4
+
+
+def command_groups(inputs: np.ndarray, relative_tolerance: float = COMMAND_RELATIVE_TOLERANCE
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(labels (N,), first (G,)): the distinct command each sample repeats, and the first sample
+    of each distinct command, in order of first appearance. Two commands are the same when
+    every column differs by at most relative_tolerance times that column's largest magnitude;
+    chains of such neighbours are one command."""
     U = np.ascontiguousarray(np.asarray(inputs, dtype=float))
-    _, first, labels = np.unique(U, axis=0, return_index=True, return_inverse=True)
+    U = U.reshape(U.shape[0], -1)
+    if U.shape[0] == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    tol = relative_tolerance * np.max(np.abs(U), axis=0)
+    tol = np.where(tol > 0, tol, 1.0)  # an all-zero column separates nothing
+    V = U / tol  # same command: Chebyshev distance ≤ 1 in these units
+    parent = np.arange(U.shape[0])
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    order = np.argsort(V[:, 0], kind="stable")
+    Vs = V[order]
+    for a in range(len(order)):
+        b = a + 1
+        while b < len(order) and Vs[b, 0] - Vs[a, 0] <= 1.0:
+            if np.max(np.abs(Vs[b] - Vs[a])) <= 1.0:
+                ra, rb = root(order[a]), root(order[b])
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+            b += 1
+    roots = np.array([root(i) for i in range(U.shape[0])])
+    _, first, labels = np.unique(roots, return_index=True, return_inverse=True)
     labels = np.asarray(labels).ravel()
     order = np.argsort(first)  # relabel by first appearance: stable, readable
     rank = np.empty_like(order)

@@ -433,6 +433,12 @@ def _calibrate(
     if too_few:
         ok, status_override = False, "too_few_distinct_commands"
         message = too_few + ("; " + message if message else "")
+    elif structurally_ok and report.rank < MIN_RANK_FRACTION * report.n_selected:
+        ok, status_override = False, "unidentifiable"
+        message = (f"the data determine only {report.rank} of the {report.n_selected} selected parameters "
+                   f"(fewer than {MIN_RANK_FRACTION:.0%}); not identifiable, held at nominal: "
+                   f"{', '.join(report.unidentifiable)}; leave them out of `parameters` or give them a prior by "
+                   "name, or collect more distinct commands" + ("; " + message if message else ""))
     elif adequacy is not None and adequacy.inadequate and structurally_ok:
         ok, status_override = False, "model_inadequate"
         message = (f"the {model} model cannot explain these data: " + "; ".join(adequacy.evidence)
@@ -489,6 +495,11 @@ def _calibrate(
 
 
 calibrate.__doc__ = _calibrate.__doc__
+
+
+# A fit that leaves most selected parameters to the identifiability analysis (held at nominal
+# without the user naming them) has not calibrated the robot: not ok, status "unidentifiable".
+MIN_RANK_FRACTION = 0.5
 
 
 def _suggestion(model: str) -> str:
