@@ -236,12 +236,47 @@ def test_csv_header_declares_gravity_and_round_trips(tmp_path):
     (tmp_path / "other.csv").write_text("# gravity_direction = [0, 0.0, -1]\n" + "\n".join(
         ln for ln in path.read_text().splitlines() if not ln.startswith("# gravity")))
     assert ccik.load_measurements(tmp_path / "other.csv").gravity_direction == (0.0, 0.0, -1.0)
-    # a comment that mentions gravity among other words is a comment, not a declaration
+    # a line that starts with gravity_direction is a declaration: text after the numbers is refused
     (tmp_path / "comment.csv").write_text(text)
-    assert ccik.load_measurements(tmp_path / "comment.csv").gravity_direction is None
+    with pytest.raises(ValueError, match="line 1: gravity_direction"):
+        ccik.load_measurements(tmp_path / "comment.csv")
     (tmp_path / "zero.csv").write_text("# gravity_direction = 0 0 0\n" + path.read_text())
     with pytest.raises(ValueError, match="line 1: gravity_direction"):
         ccik.load_measurements(tmp_path / "zero.csv")
+    # other comments that mention gravity are comments
+    (tmp_path / "mention.csv").write_text("# gravity along -z in the base frame\n" + "\n".join(
+        ln for ln in path.read_text().splitlines() if not ln.startswith("# gravity")))
+    assert ccik.load_measurements(tmp_path / "mention.csv").gravity_direction is None
+
+
+@pytest.mark.parametrize("line", ["# gravity_direction = nan 0 -1", "# gravity_direction = 0 0",
+                                  "# gravity_direction = 1 0 0 # lateral", "# gravity_direction: 0 0 -1",
+                                  "# gravity_direction = [0.0, 0.0, -1.0] in the base frame",
+                                  "# gravity_direction = 0 0 -2", "#gravity_direction 0 0 -1"])
+def test_a_malformed_gravity_declaration_is_refused_by_line(tmp_path, line):
+    body = "l1 [m], l2 [m], l3 [m], x [m], y [m], z [m]\n0.3, 0.3, 0.3, 0, 0, 0.3\n"
+    (tmp_path / "g.csv").write_text("# a comment\n" + line + "\n" + body)
+    with pytest.raises(ValueError, match="line 2: gravity_direction"):
+        ccik.load_measurements(tmp_path / "g.csv")
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("# gravity_direction = 0 0.6 -0.8", (0.0, 0.6, -0.8)),
+    ("# gravity_direction = [0, 0.6, -0.8]", (0.0, 0.6, -0.8)),
+    ("#   gravity_direction = 0,0.6,-0.8   ", (0.0, 0.6, -0.8)),
+])
+def test_a_gravity_declaration_in_the_documented_format_is_read(tmp_path, line, expected):
+    body = "l1 [m], l2 [m], l3 [m], x [m], y [m], z [m]\n0.3, 0.3, 0.3, 0, 0, 0.3\n"
+    (tmp_path / "g.csv").write_text(line + "\n" + body)
+    assert np.allclose(ccik.load_measurements(tmp_path / "g.csv").gravity_direction, expected, atol=1e-15)
+
+
+def test_bundled_rod_data_declare_no_gravity():
+    """Their simulator's gravity is in the base frame, the tips in the tracker's: nothing declared."""
+    from conftest import ROOT
+
+    for name in ("octarm_sag.csv", "octarm_rod.csv"):
+        assert ccik.load_measurements(ROOT / "problems" / "calibration" / name).gravity_direction is None
 
 
 def test_declared_gravity_is_not_fitted(octarm):

@@ -9,8 +9,10 @@ robot files declare units:
 or, as in robot files, declared once in comment lines (``# length_unit = "mm"``,
 ``# pressure_unit = "psi"``) above a header of bare names. A column without a unit either way is
 an error. A comment line ``# gravity_direction = 0 0 -1`` declares the direction of gravity in
-the measurement frame (exactly three numbers, any length, alone on the line; the rod model then
-does not fit it; a comment line with other text after them is only a comment).
+the measurement frame (exactly three finite numbers, separated by spaces or commas, optionally in
+brackets, nothing after them, a unit vector to 1e-6; the rod model then does not fit it). Any
+line that starts with ``gravity_direction`` (after ``#``) is such a declaration: in another form
+it is refused with an error naming the line.
 Input columns are ``p1..pn`` (pressures) or ``l1..ln`` (actuator lengths), section by section;
 the measured marker position is ``x, y, z``. Units: the length and pressure units of robot files
 (m, cm, mm, in; Pa, kPa, MPa, bar, psi). NumPy ``.npz``: arrays ``pressures`` [Pa] or ``lengths``
@@ -35,6 +37,9 @@ _DECLARED = re.compile(r"^\s*#?\s*(length_unit|pressure_unit)\s*[=:]\s*[\"']?([A
 # exactly three numbers after '=' (bracketed or not): other text mentioning gravity is a comment
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _GRAVITY = re.compile(rf"^\s*#\s*gravity_direction\s*=\s*\[?\s*({_NUM})\s*[,\s]\s*({_NUM})\s*[,\s]\s*({_NUM})\s*\]?\s*$")
+# a line that starts with gravity_direction (after '#') is a declaration: parsed, or refused
+_GRAVITY_LINE = re.compile(r"^\s*#?\s*gravity_direction\b", re.IGNORECASE)
+GRAVITY_UNIT_TOLERANCE = 1e-6  # the declared direction's norm must be 1 to this (printed digits)
 
 
 @dataclass(frozen=True)
@@ -255,11 +260,20 @@ def _load_csv(path: Path) -> Measurements:
         m = _DECLARED.match(ln)
         if m:
             declared[m.group(1)] = m.group(2)
-        g = _GRAVITY.match(ln)
-        if g:
+        if _GRAVITY_LINE.match(ln):
+            where = f"{path}: line {k + 1}: gravity_direction"
+            g = _GRAVITY.match(ln)
+            if not g:
+                raise ValueError(f"{where}: expected '# gravity_direction = gx gy gz' (three finite numbers, a unit "
+                                 f"vector in the measurement frame, nothing after them), got {ln.strip()!r}")
             if gravity is not None:
                 raise ValueError(f"{path}: line {k + 1}: gravity_direction is declared twice")
-            gravity = _direction([float(v) for v in g.groups()], f"{path}: line {k + 1}: gravity_direction")
+            values = [float(v) for v in g.groups()]
+            norm = float(np.linalg.norm(values))
+            if not abs(norm - 1.0) <= GRAVITY_UNIT_TOLERANCE:
+                raise ValueError(f"{where}: {values} is not a unit vector (norm {norm:.12g}; within "
+                                 f"{GRAVITY_UNIT_TOLERANCE:g} of 1 is normalised)")
+            gravity = _direction(values, where)
     lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
              if ln.strip() and not ln.lstrip().startswith("#") and not _DECLARED.match(ln)]
     if not lines:

@@ -194,7 +194,8 @@ def write_rod(out, distinct=80, repeated=10, repeats=3, noise_mm=0.3, seed=2027,
             "along it, under its own weight\n"
             f"  linear_weight = {list(ROD_WEIGHT)} N/m (per rest length), bending_stiffness = {list(ROD_EI)} N·m² "
             f"× (1 + {STIFFENING:g}·mean pressure / max), GJ = EI/(1 + {POISSON:g})\n"
-            f"  gravity_direction = {list(GRAVITY)} in the base frame; geometry and actuator maps of the robot file\n"
+            f"  gravity along {list(GRAVITY)} in the base frame (not declared: the tips are in the tracker's frame); "
+            "geometry and actuator maps of the robot file\n"
             f"  true base_position = {list(TRACKER_BASE_POSITION)} m, base_rotation (rotation vector) = "
             f"{list(TRACKER_BASE_ROTATION)} rad, marker_offset = [0, 0, 0] m")
     path = write_measurements_csv(out, Measurements(pressures=P, tip_positions=tips), pressure_unit=robot.pressure_unit,
@@ -241,7 +242,8 @@ def write_sag(out, samples=60, repeated=10, repeats=3, noise_mm=0.5, seed=2026, 
             "  a Kirchhoff rod carrying each section's constant-curvature arc (uniform along it) under its own weight\n"
             f"  linear_weight = {list(SAG_WEIGHT)} N/m (per rest length), bending_stiffness = {list(SAG_EI)} N·m², "
             f"GJ = EI/(1 + {POISSON:g})\n"
-            f"  gravity_direction = {list(GRAVITY)} in the base frame; true parameters (SI):\n"
+            f"  gravity along {list(GRAVITY)} in the base frame (not declared: the tips are in the tracker's frame); "
+            "true parameters (SI):\n"
             + "\n".join(f"  {k} = {v!r}" for k, v in truth.items()) + _gauge_note(robot, truth))
     path = write_measurements_csv(out, Measurements(pressures=P, tip_positions=tips), pressure_unit=robot.pressure_unit,
                                   length_unit="mm", comment=what)
