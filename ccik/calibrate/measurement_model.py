@@ -269,7 +269,7 @@ def _build_rod(ns, nodes, g0, acts, disks, names, inputs):
     its fixed-iteration Newton solve and ∂y/∂θ by implicit differentiation at the solution
     (∂m0/∂θ = −(∂r/∂m0)⁻¹·∂r/∂θ, r the tip moment)."""
     from ..models import cosserat
-    from ..models.cosserat import MECHANICS_PER_SECTION, rod_functions, solve_moment_checked
+    from ..models.cosserat import MECHANICS_PER_SECTION, rod_functions, solve_moment
 
     n = ACTUATORS_PER_SECTION * ns
     index = {name: i for i, name in enumerate(names)}
@@ -311,9 +311,10 @@ def _build_rod(ns, nodes, g0, acts, disks, names, inputs):
     dR = ca.densify(ca.jacobian(R_marker, TH) + ca.jacobian(R_marker, M0) @ dm)
     inner = ca.Function("rod_calibration_at", [M0, U, TH, RG], [y, J, R_marker, dR, err, load])
     q2, P2, *_ = pre(U, TH, RG)
-    m, connected = solve_moment_checked(f, q2, P2, ns)  # on the branch from the unloaded arc, stable
+    m = solve_moment(f, q2, P2, levels=cosserat.COMPILED_LEVELS, n_sections=ns,
+                     intermediate_iterations=cosserat.INTERMEDIATE_ITERATIONS)
     y_, J_, Rm_, dR_, err_, load_ = inner(m, U, TH, RG)
-    ok = ca.logic_and(ca.logic_and(err_ <= cosserat.TOLERANCE, load_ <= cosserat.DIRECT_LOAD_LIMIT), connected)
+    ok = ca.logic_and(err_ <= cosserat.TOLERANCE, load_ <= cosserat.DIRECT_LOAD_LIMIT)
     nan = ca.DM.nan(1, 1)
     y_ = ca.if_else(ok, y_, nan * ca.DM.ones(3, 1))
     J_ = ca.if_else(ok, J_, nan * ca.DM.ones(3, len(names)))
