@@ -201,6 +201,27 @@ def test_rod_calibration_inside_the_rod_class_reaches_the_noise_floor(octarm):
         _assert_self_weight_report(r)
 
 
+@pytest.mark.slow
+def test_rod_calibration_on_constant_curvature_truth_is_ok_with_no_sag(octarm):
+    """Data from Allen's arcs (no sag): the rod model must be able to reach zero sag (EI so stiff,
+    or w so small, that the section does not bend under its weight) and say ok; the mechanics it
+    cannot identify there keep the fitted value, not the sagging guess."""
+    rng = np.random.default_rng(11)
+    from ccik.calibrate.synthetic import sample_pressures
+
+    P = sample_pressures(octarm, 40, rng)
+    P = np.vstack([P, np.repeat(P[:10], 2, axis=0)])
+    syn = ccik.calibrate.synthetic_measurements(octarm, len(P), 3e-4, seed=11, pressures=P)
+    result = ccik.calibrate(octarm, syn.measurements, model="cosserat", cv_folds=0)
+    assert result.ok, (result.status, result.message)
+    theta = dict(zip(result.layout.names, result.theta))
+    L = sum(s.rest_length for s in octarm.sections)
+    # the fitted sag measure w·L³/EI of every section is far below the 10 % guess (0.8)
+    for i in range(octarm.n_sections):
+        assert theta[f"linear_weight[{i}]"] * L ** 3 / theta[f"bending_stiffness[{i}]"] < 0.08
+    assert np.sqrt(np.mean(np.sum(result.residuals_after ** 2, axis=1) / 3)) < 2 * 3e-4
+
+
 @pytest.mark.long
 def test_rod_calibration_inside_the_rod_class_over_50_seeds(octarm):
     ratios, within, reports = _check_rod_class_runs(octarm, range(50))

@@ -342,7 +342,12 @@ def _calibrate(
             break
         theta = fit.theta.copy()
         dropped = sorted(set(kept) - set(kept_new))
-        theta[dropped] = theta0[dropped]
+        # A dropped geometry or frame parameter returns to its nominal. A rod mechanical one
+        # keeps the value the fit reached: it is dropped there because it has no effect at that
+        # value (an EI so stiff that the section does not sag), and its nominal, a guess, would
+        # put back the sag the data ruled out.
+        reset = [i for i in dropped if layout.parameters[i].group not in _ROD_MECHANICS]
+        theta[reset] = theta0[reset]
         admitted = [layout.names[i] for i in sorted(set(kept_new) - set(kept))]
         say(f"at the solution: {report.message}" + (f" (re-admitted: {', '.join(admitted)})" if admitted else ""))
         kept = np.array(sorted(kept_new), dtype=int)
@@ -496,6 +501,8 @@ def _calibrate(
 
 calibrate.__doc__ = _calibrate.__doc__
 
+
+_ROD_MECHANICS = ("bending_stiffness", "linear_weight", "torsional_stiffness")
 
 # A fit that leaves most selected parameters to the identifiability analysis (held at nominal
 # without the user naming them) has not calibrated the robot: not ok, status "unidentifiable".
