@@ -92,7 +92,7 @@ def continuation_solve(n_sections: int, nodes: int, q, P):
 
 class CosseratModel(Model):
     """Static rod under its weight and a tip force (ccik/models/cosserat.py). `mechanics` holds
-    the SI values; `status(q)` says how a configuration was solved."""
+    the SI values; a configuration it cannot solve, or where the rod buckles, raises RodSolveError."""
 
     def __init__(self, robot: Robot, nodes: int, mechanics: cosserat.Mechanics, compiled: bool = True):
         if not robot.standard_layout:  # its section coordinates are written for three actuators

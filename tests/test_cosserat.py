@@ -388,3 +388,44 @@ def test_section_refuses_bad_mechanics_by_name():
     for field, value in (("bending_stiffness", -2.0), ("linear_weight", float("inf"))):
         with pytest.raises(ValueError, match=field):
             ccik.Section(rest_length=0.3, radius=0.02, length_limits=(0.2, 0.4), **{field: value})
+
+
+# --- command line ---------------------------------------------------------------------------------
+def _cli(*args):
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    return subprocess.run([sys.executable, "-m", "ccik", *map(str, args)], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
+
+
+@pytest.mark.slow
+def test_cli_ik_and_track_take_the_rod_model_with_the_robot_files_mechanics(tmp_path):
+    import json
+
+    path = tmp_path / "rod.toml"
+    path.write_text('name = "rodcli"\nlength_unit = "m"\n[[section]]\nrest_length = 0.3\nradius = 0.02\n'
+                    'length_limits = [0.2, 0.4]\nbending_stiffness = 0.5\nlinear_weight = 5.0\n')
+    target = np.array([0.05, 0.0, 0.28])
+    run = _cli("ik", "--robot", path, "--model", "cosserat", "--target", *target, "--json")
+    assert run.returncode == 0, run.stderr
+    q = np.array(json.loads(run.stdout)["actuator_lengths_m"])
+    robot = ccik.load_robot(str(path))
+    # the rod under its weight reaches the target; Allen's arc at the same lengths does not
+    rod = ccik.make_model(robot, "cosserat", bending_stiffness=0.5, linear_weight=5.0, compiled=False)
+    assert np.linalg.norm(rod.fk(q)[:3, 3] - target) < 1e-6
+    assert np.linalg.norm(ccik.make_model(robot, "allen").fk(q)[:3, 3] - target) > 1e-3
+    missing = _cli("ik", "--model", "cosserat", "--target", 0.05, 0, 0.8)
+    assert missing.returncode != 0 and "bending_stiffness" in missing.stderr
+    assert "cosserat" in _cli("track", "--help").stdout
+
+
+
+def test_gravity_direction_within_1e_9_of_unit_is_normalised_and_otherwise_shows_its_norm(octarm):
+    m = ccik.make_model(octarm, "cosserat", bending_stiffness=1.0, gravity_direction=(0, 0, -1 - 5e-10))
+    assert m.mechanics.gravity_direction == (0.0, 0.0, -1.0)
+    with pytest.raises(ValueError, match=r"norm 1\.0000001"):
+        ccik.make_model(octarm, "cosserat", bending_stiffness=1.0, gravity_direction=(0, 0, -1.0000001))

@@ -11,7 +11,9 @@ from .common import add_robot_model_args, dump_json, format_pressures, robot_and
 
 def register(sub):
     p = sub.add_parser("ik", help="inverse kinematics: actuator lengths for a tip position, pose or pointing target")
-    add_robot_model_args(p)
+    add_robot_model_args(p, extra_models=("cosserat",),  # its mechanics from the robot file
+                         model_help="forward model (default: allen); cosserat takes bending_stiffness and "
+                                    "linear_weight from the robot file")
     p.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"), required=True, help="tip position [m]")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--pose", type=float, nargs=9, metavar="R", help="target rotation, 9 numbers row-major")

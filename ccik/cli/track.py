@@ -16,7 +16,9 @@ def register(sub):
     p = sub.add_parser("track", help="track a trajectory with the QP resolved-rate controller")
     p.add_argument("trajectory", help="bundled trajectory name (circle, line, figure_eight, helix, pose_circle) or TOML path")
     add_robot_model_args(p, robot_help="bundled robot name or path to a robot TOML (default: the trajectory's "
-                                       "`robot` key, else octarm)")
+                                       "`robot` key, else octarm)", extra_models=("cosserat",),
+                         model_help="controller's model (default: allen); cosserat takes bending_stiffness and "
+                                    "linear_weight from the robot file")
     p.set_defaults(robot=None)  # the trajectory file's `robot` key, else octarm
     p.add_argument("--plant", default=None, metavar="SPEC",
                    help="plant model MODEL[:key=value,...], e.g. godage:order=4 or allen:radius_scale=1.05 "

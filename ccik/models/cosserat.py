@@ -148,7 +148,8 @@ def check_options(bending_stiffness=None, linear_weight=None, gravity_direction=
     g = _vector3("gravity_direction", gravity_direction)
     norm = math.sqrt(sum(v * v for v in g))
     if abs(norm - 1.0) > 1e-9:
-        raise ValueError(f"gravity_direction must be a unit vector, got {gravity_direction!r} (norm {norm:.6g})")
+        raise ValueError(f"gravity_direction must be a unit vector (norm within 1e-9 of 1, then normalised), "
+                         f"got {gravity_direction!r} (norm {norm:.17g})")
     _vector3("tip_force", tip_force)
 
 
@@ -174,7 +175,8 @@ def mechanics(robot, bending_stiffness=None, linear_weight=None, gravity_directi
     g = _vector3("gravity_direction", gravity_direction)
     norm = math.sqrt(sum(v * v for v in g))
     if abs(norm - 1.0) > 1e-9:
-        raise ValueError(f"gravity_direction must be a unit vector, got {gravity_direction!r} (norm {norm:.6g})")
+        raise ValueError(f"gravity_direction must be a unit vector (norm within 1e-9 of 1, then normalised), "
+                         f"got {gravity_direction!r} (norm {norm:.17g})")
     return Mechanics(ei, w, gj, tuple(v / norm for v in g), _vector3("tip_force", tip_force))
 
 
