@@ -117,7 +117,8 @@ def scipy_rod_tip(lengths, L0s, d, EI, GJ, w, g, F, levels=1):
     for i, L0 in enumerate(L0s):
         l1, l2, l3 = lengths[3 * i:3 * i + 3]
         s = (l1 + l2 + l3) / 3
-        u, v = (l2 - l3) / (d * math.sqrt(3)), (l2 + l3 - 2 * l1) / (3 * d)
+        d_i = d[i] if np.ndim(d) else d
+        u, v = (l2 - l3) / (d_i * math.sqrt(3)), (l2 + l3 - 2 * l1) / (3 * d_i)
         sections.append((s, np.array([u, v, 0.0]) / s, w[i] * L0))
     K_inv = [np.diag([1 / EI[i], 1 / EI[i], 1 / GJ[i]]) for i in range(len(L0s))]
 
@@ -231,6 +232,28 @@ def test_bad_options_name_the_field(octarm, options, field):
         ccik.make_model(octarm, "cosserat", **options)
 
 
+@pytest.mark.parametrize("robot_name, ei, q, message", [
+    ("octarm", 1.0, [0.29] + [0.3] * 8, "outside its limits"),
+    ("tdcr2", 0.01, [0.042, 0.0395, 0.0395, 0.04, 0.04, 0.04], "inextensible"),
+])
+def test_lengths_outside_the_limits_are_refused_as_by_allen(robot_name, ei, q, message):
+    """Every entry point refuses what Allen's model refuses (length limit, inextensible sum),
+    and evaluates it with allow_outside_limits=True."""
+    robot = ccik.load_robot(robot_name)
+    model = ccik.make_model(robot, "cosserat", bending_stiffness=ei)
+    allen = ccik.make_model(robot, "allen")
+    q = np.array(q)
+    with pytest.raises(ValueError, match=message):
+        allen.fk(q)
+    for call in (model.fk, model.fk_jacobian, model.backbone, model.section_transforms,
+                 lambda x: model.fk_batch(x[None, :]), lambda x: model.fk_jacobian_batch(x[None, :])):
+        with pytest.raises(ValueError, match=message):
+            call(q)
+    assert np.abs(model.fk(q, allow_outside_limits=True) - allen.fk(q, allow_outside_limits=True)).max() <= 1e-12
+    model.fk_jacobian(q, allow_outside_limits=True)
+    model.fk_batch(q[None, :], allow_outside_limits=True)
+
+
 def test_load_too_large_is_a_documented_failure(octarm):
     """A load the solver cannot follow raises RodSolveError; it never returns a pose."""
     model = ccik.make_model(octarm, "cosserat", bending_stiffness=1e-3, linear_weight=500.0,
@@ -263,6 +286,71 @@ def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
     assert np.linalg.norm(tip - reference) <= 1e-3 * L
     T, J = model.fk_jacobian(q)
     assert np.array_equal(T, model.fk(q)) and np.isfinite(J).all()
+
+
+_BENT_OCTARM = np.array([0.322, 0.3, 0.3, 0.302, 0.28, 0.28, 0.282, 0.26, 0.26])
+_big_load_reference: dict = {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("force, nodes", [(45.0, 4), (45.0, 8), (45.0, 16), (100.0, 8)])
+def test_large_tip_force_on_a_bent_arm_follows_the_branch_from_the_unloaded_arc(octarm, force, nodes):
+    """A lateral tip force of 45 N on the bent OctArm (Λ = 8.4, within the compiled solve's
+    range): a direct Newton solve can land on an equilibrium curled through the base; the model
+    must return the one the independent solver reaches by raising the load in small steps."""
+    if force not in _big_load_reference:
+        _big_load_reference[force] = scipy_rod_tip(
+            _BENT_OCTARM, [0.3, 0.28, 0.26], [0.04, 0.032, 0.024], [4.0] * 3, [4.0 / 1.3] * 3, [0.0] * 3,
+            (1, 0, 0), (force, 0, 0), levels=int(force // 3))
+    reference = _big_load_reference[force]
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=4.0, tip_force=(force, 0, 0), nodes=nodes)
+    tip = model.fk(_BENT_OCTARM)[:3, 3]
+    print(f"F = {force} N, nodes = {nodes}: tip {tip}, reference {reference}")
+    assert reference[0] > 0.6  # pushed along the force, not curled back through the base
+    assert np.linalg.norm(tip - reference) <= 1e-3 * 0.84
+    T, J = model.fk_jacobian(_BENT_OCTARM)
+    assert np.array_equal(T[:3, 3], tip) and np.isfinite(J).all()
+    assert np.array_equal(model.fk_batch(_BENT_OCTARM[None, :])[0, :3, 3], tip)
+
+
+@pytest.mark.parametrize("ratio", [0.9, 1.1])
+def test_compression_beyond_the_euler_load_is_refused(ratio):
+    """A straight clamped-free column buckles at P = π²EI/(4L²): below it the rod stays straight;
+    above it the model raises RodSolveError naming the buckling, never the straight pose."""
+    robot = straight_robot()
+    L, EI = 0.3, 0.5
+    P_cr = math.pi ** 2 * EI / (4 * L ** 2)
+    model = make_cosserat_model(robot, bending_stiffness=EI, tip_force=(0, 0, -ratio * P_cr), compiled=False)
+    q = np.full(3, L)
+    if ratio < 1:
+        assert np.abs(model.fk(q)[:3, 3] - [0, 0, L]).max() <= 1e-12
+        return
+    for call in (model.fk, model.fk_jacobian, model.backbone, lambda x: model.fk_batch(x[None, :])):
+        with pytest.raises(RodSolveError, match="buckles"):
+            call(q)
+
+
+@pytest.mark.parametrize("ratio", [0.95, 1.05])
+def test_upright_column_beyond_its_self_weight_buckling_load_is_refused(ratio):
+    """Greenhill: a clamped upright column buckles under its weight at w·L³/EI = 7.837."""
+    robot = straight_robot()
+    L, EI = 0.3, 0.1
+    model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=ratio * 7.837 * EI / L ** 3,
+                                compiled=False)
+    q = np.full(3, L)
+    if ratio < 1:
+        assert np.abs(model.fk(q)[:3, 3] - [0, 0, L]).max() <= 1e-12
+    else:
+        with pytest.raises(RodSolveError, match="buckles"):
+            model.fk(q)
+
+
+@pytest.mark.slow
+def test_compression_beyond_the_euler_load_of_the_octarm_is_refused(octarm):
+    q = np.array([s.rest_length for s in octarm.sections for _ in range(3)])
+    model = ccik.make_model(octarm, "cosserat", bending_stiffness=(4, 2, 1), tip_force=(0, 0, -50))
+    with pytest.raises(RodSolveError, match="buckles"):
+        model.fk(q)
 
 
 # --- robot files ---------------------------------------------------------------------------------
@@ -300,3 +388,44 @@ def test_section_refuses_bad_mechanics_by_name():
     for field, value in (("bending_stiffness", -2.0), ("linear_weight", float("inf"))):
         with pytest.raises(ValueError, match=field):
             ccik.Section(rest_length=0.3, radius=0.02, length_limits=(0.2, 0.4), **{field: value})
+
+
+# --- command line ---------------------------------------------------------------------------------
+def _cli(*args):
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    return subprocess.run([sys.executable, "-m", "ccik", *map(str, args)], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT)
+
+
+@pytest.mark.slow
+def test_cli_ik_and_track_take_the_rod_model_with_the_robot_files_mechanics(tmp_path):
+    import json
+
+    path = tmp_path / "rod.toml"
+    path.write_text('name = "rodcli"\nlength_unit = "m"\n[[section]]\nrest_length = 0.3\nradius = 0.02\n'
+                    'length_limits = [0.2, 0.4]\nbending_stiffness = 0.5\nlinear_weight = 5.0\n')
+    target = np.array([0.05, 0.0, 0.28])
+    run = _cli("ik", "--robot", path, "--model", "cosserat", "--target", *target, "--json")
+    assert run.returncode == 0, run.stderr
+    q = np.array(json.loads(run.stdout)["actuator_lengths_m"])
+    robot = ccik.load_robot(str(path))
+    # the rod under its weight reaches the target; Allen's arc at the same lengths does not
+    rod = ccik.make_model(robot, "cosserat", bending_stiffness=0.5, linear_weight=5.0, compiled=False)
+    assert np.linalg.norm(rod.fk(q)[:3, 3] - target) < 1e-6
+    assert np.linalg.norm(ccik.make_model(robot, "allen").fk(q)[:3, 3] - target) > 1e-3
+    missing = _cli("ik", "--model", "cosserat", "--target", 0.05, 0, 0.8)
+    assert missing.returncode != 0 and "bending_stiffness" in missing.stderr
+    assert "cosserat" in _cli("track", "--help").stdout
+
+
+
+def test_gravity_direction_within_1e_9_of_unit_is_normalised_and_otherwise_shows_its_norm(octarm):
+    m = ccik.make_model(octarm, "cosserat", bending_stiffness=1.0, gravity_direction=(0, 0, -1 - 5e-10))
+    assert m.mechanics.gravity_direction == (0.0, 0.0, -1.0)
+    with pytest.raises(ValueError, match=r"norm 1\.0000001"):
+        ccik.make_model(octarm, "cosserat", bending_stiffness=1.0, gravity_direction=(0, 0, -1.0000001))

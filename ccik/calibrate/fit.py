@@ -339,7 +339,12 @@ def _calibrate(
             break
         theta = fit.theta.copy()
         dropped = sorted(set(kept) - set(kept_new))
-        theta[dropped] = theta0[dropped]
+        # A dropped geometry or frame parameter returns to its nominal. A rod mechanical one
+        # keeps the value the fit reached: it is dropped there because it has no effect at that
+        # value (an EI so stiff that the section does not sag), and its nominal, a guess, would
+        # put back the sag the data ruled out.
+        reset = [i for i in dropped if layout.parameters[i].group not in _ROD_MECHANICS]
+        theta[reset] = theta0[reset]
         admitted = [layout.names[i] for i in sorted(set(kept_new) - set(kept))]
         say(f"at the solution: {report.message}" + (f" (re-admitted: {', '.join(admitted)})" if admitted else ""))
         kept = np.array(sorted(kept_new), dtype=int)
@@ -430,6 +435,12 @@ def _calibrate(
     if too_few:
         ok, status_override = False, "too_few_distinct_commands"
         message = too_few + ("; " + message if message else "")
+    elif structurally_ok and report.rank < MIN_RANK_FRACTION * report.n_selected:
+        ok, status_override = False, "unidentifiable"
+        message = (f"the data determine only {report.rank} of the {report.n_selected} selected parameters "
+                   f"(fewer than {MIN_RANK_FRACTION:.0%}); not identifiable, held at nominal: "
+                   f"{', '.join(report.unidentifiable)}; leave them out of `parameters` or give them a prior by "
+                   "name, or collect more distinct commands" + ("; " + message if message else ""))
     elif adequacy is not None and adequacy.inadequate and structurally_ok:
         ok, status_override = False, "model_inadequate"
         message = (f"the {model} model cannot explain these data: " + "; ".join(adequacy.evidence)
@@ -486,6 +497,13 @@ def _calibrate(
 
 
 calibrate.__doc__ = _calibrate.__doc__
+
+
+_ROD_MECHANICS = ("bending_stiffness", "linear_weight", "torsional_stiffness")
+
+# A fit that leaves most selected parameters to the identifiability analysis (held at nominal
+# without the user naming them) has not calibrated the robot: not ok, status "unidentifiable".
+MIN_RANK_FRACTION = 0.5
 
 
 def _suggestion(model: str) -> str:
