@@ -34,7 +34,7 @@ def test_tdcr4_position_targets_are_reached_with_the_rows_held():
     check_solutions(model, generate("tdcr4_position", 200))
 
 
-@pytest.mark.slow
+@pytest.mark.long  # minutes: the statistical acceptance run (make test-long); the 200-target set above runs in make test
 def test_tdcr4_position_set_of_ten_thousand_targets():
     model = make_model(load_robot("tdcr4"), "allen")
     check_solutions(model, generate("tdcr4_position", 10_000))
