@@ -59,6 +59,11 @@ LOAD_STEP = 2.0
 # and gives up (RodSolveError) below MIN_LOAD_FRACTION_STEP or after MAX_CONTINUATION_STEPS.
 # Both also require the equilibrium to be stable (_hurwitz_margin > 0), else the rod buckles.
 MAX_LEVEL_CHANGE = 0.5
+# The compiled solve's levels may move the moment by more under a large load: at most the fraction
+# LEVEL_SHARE_OF_BOUND of Λ/COMPILED_LEVELS, the bound on the moment one level's load can add
+# along a smooth path (lever arms ≤ the arm's length), while a jump to another branch moves it by
+# up to 2Λ. Below that the level is accepted; above it the adaptive continuation decides.
+LEVEL_SHARE_OF_BOUND = 0.75
 CONTINUATION_ITERATIONS = 8
 MIN_LOAD_FRACTION_STEP = 1e-4
 MAX_CONTINUATION_STEPS = 2000
@@ -474,10 +479,13 @@ def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int
 
 def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int):
     """MX graph of the compiled solve (COMPILED_LEVELS levels, as solve_moment) and a flag that
-    is 1 where every level's moment moved by at most MAX_LEVEL_CHANGE and the solution is stable:
+    is 1 where every level's moment moved by at most max(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND·Λ/
+    COMPILED_LEVELS) and the solution is stable:
     the solve followed the branch from the unloaded arc. Where it is 0 the caller must not use
     the pose (the adaptive continuation decides)."""
     scale = functions.scale(q, P)
+    load = functions.pose(ca.MX.zeros(3, 1), q, P)[2]
+    allowed = ca.fmax(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND * load / COMPILED_LEVELS)
     m = ca.MX.zeros(3, 1)
     connected = ca.MX.ones(1, 1)
     for k in range(1, COMPILED_LEVELS + 1):
@@ -487,7 +495,7 @@ def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int):
         for _ in range(NEWTON_ITERATIONS if last else INTERMEDIATE_ITERATIONS):
             m = functions.step(m, q, P_k)
         change = ca.sum1(ca.fabs(m - m_start)) * scale
-        connected = ca.logic_and(connected, change <= MAX_LEVEL_CHANGE)
+        connected = ca.logic_and(connected, change <= allowed)
     margin = functions.newton(m, q, P)[2]
     return m, ca.logic_and(connected, margin > 0)
 
