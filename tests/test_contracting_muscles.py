@@ -1,6 +1,7 @@
 """Contracting muscles (McKibben: shorter under pressure, negative gain or decreasing map): exact
 maps both ways, monotone checks kept, and a 3-section pneumatic arm that passes IK and tracking."""
 
+import dataclasses as dc
 import math
 import textwrap
 
@@ -117,3 +118,16 @@ def test_circle_on_the_contracting_arm(model):
     P = np.array([robot.pressures_from_lengths(q) for q in res.q])
     assert P.min() >= -1e-6 and P.max() <= 90 * PSI + 1e-6
     assert np.max(np.abs(np.diff(P, axis=0))) <= 100 * PSI * tr.dt * (1 + 1e-9)
+
+
+def test_calibration_bounds_keep_a_contracting_gain_contracting():
+    from ccik.calibrate.parameters import _map_parameters
+    a = AffineActuator(gain=-2e-7, pressure_limits=(0.0, 4e5))
+    s = Section(rest_length=0.3, radius=0.03, actuator=a)
+    (par,) = _map_parameters(s, a, "map", "", "0", 0, -1)
+    assert par.scale == pytest.approx(2e-7, rel=1e-15)
+    assert par.lower == pytest.approx(-2e-6, rel=1e-15) and par.upper == pytest.approx(-2e-8, rel=1e-15)
+    assert par.lower < par.nominal < par.upper < 0
+    poly = PolynomialActuator(coefficients=(-1e-7, -2e-13), pressure_limits=(0.0, 6e5))
+    lin = _map_parameters(dc.replace(s, actuator=poly), poly, "map", "", "0", 0, -1)[0]
+    assert lin.lower == pytest.approx(-1e-6, rel=1e-15) and lin.upper == pytest.approx(-1e-8, rel=1e-15)

@@ -358,14 +358,17 @@ def _map_parameters(s, a, kind, prefix, where, i, j) -> list[Parameter]:
                           a.reference_pressure, span, lo - span if wide else lo, hi + span if wide else hi,
                           "Pa", actuator=j)]
     if a.is_affine:
-        return [Parameter(f"{prefix}gain[{where}]", prefix + "gain", i, a.gain, a.gain, 0.1 * a.gain,
-                          10.0 * a.gain, "m/Pa", actuator=j)]
+        # Bounds keep the gain's sign: an extending muscle stays extending, a contracting one contracting.
+        g = a.gain
+        return [Parameter(f"{prefix}gain[{where}]", prefix + "gain", i, g, abs(g), min(0.1 * g, 10.0 * g),
+                          max(0.1 * g, 10.0 * g), "m/Pa", actuator=j)]
     out = []
     for k, c in enumerate(a.coefficients, start=1):
         scale = abs(c) if c != 0 else s.rest_length / span**k
         bound = 10.0 * max(abs(c), s.rest_length / span**k)
-        lower = 0.1 * c if (k == 1 and c > 0) else -bound
-        upper = 10.0 * c if (k == 1 and c > 0) else bound
+        signed = k == 1 and c != 0  # the linear term keeps its sign (extending or contracting)
+        lower = min(0.1 * c, 10.0 * c) if signed else -bound
+        upper = max(0.1 * c, 10.0 * c) if signed else bound
         out.append(Parameter(f"{prefix}coefficient[{where}][{k}]", prefix + "coefficient", i, c, scale, lower, upper,
                              f"m/Pa^{k}", index=k, actuator=j))
     return out
