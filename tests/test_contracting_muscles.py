@@ -131,3 +131,33 @@ def test_calibration_bounds_keep_a_contracting_gain_contracting():
     poly = PolynomialActuator(coefficients=(-1e-7, -2e-13), pressure_limits=(0.0, 6e5))
     lin = _map_parameters(dc.replace(s, actuator=poly), poly, "map", "", "0", 0, -1)[0]
     assert lin.lower == pytest.approx(-1e-6, rel=1e-15) and lin.upper == pytest.approx(-1e-8, rel=1e-15)
+
+
+def _poly_arm(rate_limit: float) -> Robot:
+    sections = []
+    for L0, d in ((0.30, 0.040), (0.26, 0.024)):
+        act = PolynomialActuator(coefficients=(-1e-7, -2e-13), pressure_limits=(0.0, 6e5),
+                                 pressure_rate_limit=rate_limit)
+        sections.append(Section(rest_length=L0, radius=d, actuator=act, length_rate_limit=0.1))
+    return Robot(sections, name="poly_mckibben")
+
+
+@pytest.mark.parametrize("rate_limit", [math.inf, 2e5])
+def test_controller_takes_decreasing_polynomial_maps(rate_limit):
+    from ccik.control.limits import PressureRateLimit, robot_limits
+    robot = _poly_arm(rate_limit)
+    limits = robot_limits(robot)  # no refusal, with or without a pressure-rate limit
+    rate = [lim for lim in limits if isinstance(lim, PressureRateLimit)]
+    assert len(rate) == (0 if math.isinf(rate_limit) else 1)
+    if rate:
+        # closed form of the map: Δl(p) = c1·p + c2·p² (reference pressure 0); at p the step
+        # p ± ṗ·dt gives lengths Δl(p + ṗ·dt) < Δl(p) < Δl(p − ṗ·dt) (decreasing map)
+        c1, c2 = -1e-7, -2e-13
+        f = lambda p: c1 * p + c2 * p * p
+        p, dt = 3e5, 0.01
+        q = robot.rest_lengths + f(p)
+        lo, hi = rate[0].rate_box(q, dt)
+        step = rate_limit * dt
+        np.testing.assert_allclose(lo, f(p + step) - f(p), rtol=1e-9, atol=0)
+        np.testing.assert_allclose(hi, f(p - step) - f(p), rtol=1e-9, atol=0)
+        assert np.all(lo < 0) and np.all(hi > 0)

@@ -94,8 +94,9 @@ class LengthBounds(Limit):
 
 @dataclass(frozen=True, eq=False)
 class PressureBounds(Limit):
-    """Pressure limits of every actuator with a pressure model, as the exact length box
-    [L0 + Δl(p_min), L0 + Δl(p_max)] (the map is strictly increasing)."""
+    """Pressure limits of every actuator with a pressure model, as the exact length box between
+    L0 + Δl(p_min) and L0 + Δl(p_max) (the map is strictly monotone: increasing, or decreasing
+    for a contracting muscle)."""
 
     robot: Robot
 
@@ -105,8 +106,8 @@ class PressureBounds(Limit):
         L0 = self.robot.rest_lengths
         for j, a in enumerate(self.robot.actuators):
             if a is not None:
-                e = a.extension(np.array(a.pressure_limits))
-                lo[j], hi[j] = L0[j] + e[0], L0[j] + e[1]
+                e = a.extension(np.array(a.pressure_limits))  # decreasing for a contracting muscle
+                lo[j], hi[j] = L0[j] + min(e[0], e[1]), L0[j] + max(e[0], e[1])
         return lo, hi
 
 
@@ -156,12 +157,15 @@ class PressureRateLimit(Limit):
                 continue
             step = a.pressure_rate_limit * dt
             if a.is_affine:
-                lo[j], hi[j] = -a.gain * step, a.gain * step
+                lo[j], hi[j] = -abs(a.gain) * step, abs(a.gain) * step
                 continue
             e = q[j] - L0[j]
             p = a.pressure(e)
-            lo[j] = min(float(_extension(a, p - step)) - e, 0.0)
-            hi[j] = max(float(_extension(a, p + step)) - e, 0.0)
+            # A decreasing (contracting) map is the mirror of the increasing case: p + step gives
+            # the lower length, p − step the upper one.
+            down, up = float(_extension(a, p - step)) - e, float(_extension(a, p + step)) - e
+            lo[j] = min(down, up, 0.0)
+            hi[j] = max(down, up, 0.0)
         return lo, hi
 
 
@@ -220,13 +224,13 @@ def robot_limits(robot: Robot) -> list[Limit]:
     if contracting:
         # Contracting muscles (decreasing maps): the pressure box is exactly the robot's feasible
         # length box (sorted images), and for affine maps |δp| ≤ ṗ_max·dt ⇔ |δl| ≤ |gain|·ṗ_max·dt.
-        if not all(a.is_affine for a in maps):
-            raise ValueError("actuator: contracting muscles with polynomial maps are not supported by the "
-                             "controller's pressure-rate limit yet (affine contracting maps are)")
         b = robot.feasible_length_bounds
         out.append(LengthBounds(b[:, 0], b[:, 1]))
-        rates = np.array([min(r, abs(a.gain) * a.pressure_rate_limit) if a is not None else r
+        rates = np.array([min(r, abs(a.gain) * a.pressure_rate_limit) if a is not None and a.is_affine else r
                           for r, a in zip(rates, robot.actuators)])
+        if any(not a.is_affine and math.isfinite(a.pressure_rate_limit) for a in maps):
+            # nonlinear maps: the exact per-step image of the pressure-rate limit (sign-general)
+            out.append(PressureRateLimit(robot))
     elif robot.has_pressure.any():
         out += [PressureBounds(robot), PressureRateLimit(robot)]
     out.append(LengthRateLimit(rates))
