@@ -19,7 +19,7 @@ from .errors import SingularConfigurationError
 from .inputs import real_array
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
-from .robot import Robot, equality_violation
+from .robot import Robot, consistency_tolerances, equality_violation
 from .units import thousandfold_hint
 
 MODEL_NAMES = tuple(MODELS)  # the seed's four constant-curvature models
@@ -129,6 +129,11 @@ class Model:
         self._sums = tuple((3 * i, 3.0 * s.rest_length) for i, s in enumerate(robot.sections)
                            if not s.extensible) if robot.standard_layout else ()
         self._rows = None if robot.standard_layout else robot.sum_constraints()
+        if self._rows is not None:
+            # per row [m]: SUM_TOL for an inextensible arc length, the relative tolerance of a
+            # consistency row (within which the lengths' least-squares projection is evaluated)
+            n_arc = self._rows[0].shape[0] - robot.consistency_rows().shape[0]
+            self._row_tol = np.concatenate([np.full(n_arc, SUM_TOL), consistency_tolerances(robot, SUM_TOL)])
         # [lo, hi] per length [m]: the robot's length limits and the images of its pressure limits
         # (Robot.check_lengths' bounds), widened by LIMIT_TOL; the C fast path reads this array.
         self._limits = np.ascontiguousarray(robot.feasible_length_bounds + np.array([-LIMIT_TOL, LIMIT_TOL]))
@@ -285,8 +290,8 @@ class Model:
                 self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
         if self._rows is not None and self._rows[0].shape[0]:
             A, b = self._rows
-            off = np.abs(Q @ A.T - b).max(axis=1)
-            if np.nanmax(off, initial=0.0) > SUM_TOL:
+            off = (np.abs(Q @ A.T - b) / self._row_tol).max(axis=1)
+            if np.nanmax(off, initial=0.0) > 1.0:
                 row = int(np.nanargmax(off))
                 self._check_limits(Q[row], where=f"actuator_lengths[{row}]")
 

@@ -620,9 +620,28 @@ class Robot:
         return q
 
 
+# Lengths may be off a section's (unit) consistency rows by up to max(CONSISTENCY_ABS_TOL,
+# CONSISTENCY_REL_TOL × the section's longest tendon rest length) and are then evaluated at
+# their least-squares projection (docs/conventions.md). Measured or rounded lengths are never
+# exactly consistent: lengths rounded to an encoder resolution of 0.01 mm miss a unit row by
+# 2.9 µm RMS and √m·5 µm at worst (≤ 20 µm for m ≤ 16), and a calibrated robot's own rows move
+# by µm; a real inconsistency (a wrong angle, a slack tendon) is of millimetres.
+CONSISTENCY_ABS_TOL = 20e-6  # [m]
+CONSISTENCY_REL_TOL = 1e-4  # [1]: 20 µm for a 0.2 m tendon
+
+
+def consistency_tolerances(robot: Robot, tol: float = 0.0) -> np.ndarray:
+    """(rows of C,) [m]: how far C·q may be from 0 per consistency row: max(tol, CONSISTENCY_ABS_TOL,
+    CONSISTENCY_REL_TOL × the longest rest length of the row's section's tendons, routed: summed)."""
+    owner, L0 = robot._layout.consistency_section, robot.rest_lengths
+    return np.array([max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL * float(L0[robot.section_slice(i)].max())) for i in owner],
+                    dtype=float)
+
+
 def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str) -> str | None:
-    """The message for the first equality row of a non-standard robot that q misses by more
-    than tol [m] (an inextensible arc length, then the consistency rows), or None."""
+    """The message for the first equality row of a non-standard robot that q misses: an
+    inextensible arc length by more than tol [m], then a consistency row by more than
+    consistency_tolerances (within it the models evaluate the least-squares projection), or None."""
     X = robot._layout.arc_map
     for i, s in enumerate(robot.sections):
         rows = robot.section_slice(i)
@@ -634,14 +653,14 @@ def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str) -> s
     C, owner = robot._layout.consistency, robot._layout.consistency_section
     if C.shape[0]:
         off = C @ q
-        bad = np.flatnonzero(np.abs(off) > tol)
+        bad = np.flatnonzero(np.abs(off) > consistency_tolerances(robot, tol))
         if bad.size:
             k = int(bad[0])
             i = owner[k]
             rows = robot.section_slice(i)
             return (f"{where}[{rows.start}:{rows.stop}] are off the consistency rows of section {i} "
                     f"({robot.sections[i].m} actuators): no constant-curvature arc has these lengths (row {k} "
-                    f"off by {off[k]:+.3g} m); pass allow_outside_limits=True to evaluate their least-squares "
+                    f"off by {off[k]:+.3g} m, more than its tolerance {consistency_tolerances(robot, tol)[k]:.3g} m); pass allow_outside_limits=True to evaluate their least-squares "
                     f"projection")
     return None
 

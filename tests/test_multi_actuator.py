@@ -193,7 +193,7 @@ def test_fk_refuses_lengths_off_the_consistency_rows():
     model = make_model(build(spec), "allen")
     q = tendon_lengths(spec, random_arcs(np.random.default_rng(2), 2))
     q_off = q.copy()
-    q_off[1] += 1e-6
+    q_off[1] += 1e-3  # beyond the tolerance (1e-4 × the rest length)
     with pytest.raises(ValueError, match="consistency rows of section 0"):
         model.fk(q_off)
     with pytest.raises(ValueError, match="consistency rows"):
@@ -204,6 +204,29 @@ def test_fk_refuses_lengths_off_the_consistency_rows():
     arcs = [(x[3 * i], math.hypot(x[3 * i + 1], x[3 * i + 2]), math.atan2(x[3 * i + 2], x[3 * i + 1]))
             for i in range(2)]
     assert np.abs(model.fk(q_off, allow_outside_limits=True) - chain_pose(arcs)).max() <= 1e-12
+
+
+def test_fk_takes_lengths_within_the_consistency_tolerance_at_their_projection():
+    from ccik.robot import CONSISTENCY_ABS_TOL
+    spec = SPECS["four_unrouted"]
+    model = make_model(build(spec), "allen")
+    robot = model.robot
+    q = tendon_lengths(spec, random_arcs(np.random.default_rng(3), 2))
+    q_round = np.round(q, 5)  # lengths rounded to 0.01 mm, as an encoder gives them
+    C = robot.consistency_rows()
+    assert 0 < np.abs(C @ q_round).max() <= 2 * 5e-6 < CONSISTENCY_ABS_TOL  # √m·(0.01 mm / 2) at worst
+    X = robot.arc_parameters_map()
+    x = X @ q_round
+    arcs = [(x[3 * i], math.hypot(x[3 * i + 1], x[3 * i + 2]), math.atan2(x[3 * i + 2], x[3 * i + 1]))
+            for i in range(2)]
+    np.testing.assert_allclose(model.fk(q_round), chain_pose(arcs), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(model.fk_batch(q_round[None])[0], chain_pose(arcs), rtol=0, atol=1e-12)
+    robot.check_lengths(q_round)
+    # just beyond the tolerance along the first row: refused
+    tol = CONSISTENCY_ABS_TOL  # the floor: this robot's tendons are 50 mm long
+    q_far = q + 1.01 * tol * C[0]
+    with pytest.raises(ValueError, match="consistency rows of section 0"):
+        model.fk(q_far)
 
 
 def test_tdcr4_bundled_robot():
