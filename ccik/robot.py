@@ -232,10 +232,25 @@ class Section:
         object.__setattr__(self, "_m", m)
         psi = np.array(angles) if angles is not None else np.arange(m) * (2 * math.pi / m)
         object.__setattr__(self, "_psi", psi)
-        M = np.column_stack([np.ones(m), np.cos(psi), np.sin(psi)])
-        if np.linalg.matrix_rank(M) < 3:
-            raise ValueError("actuator_angles must not all lie on one line through the backbone "
-                             "(three of them, not collinear, fix the arc)")
+        radii = np.array(self.actuator_radii, dtype=float) if self.actuator_radii is not None else np.ones(m)
+        for k in range(m):
+            for j in range(k):
+                gap = abs(math.remainder(psi[k] - psi[j], 2 * math.pi))
+                if gap < DUPLICATE_ANGLE_TOL and abs(radii[k] - radii[j]) <= 1e-9 * max(radii[k], radii[j]):
+                    raise ValueError(f"actuator_angles: entry {k} duplicates entry {j} (the same angle modulo a "
+                                     f"full turn, {math.degrees(gap):.3g}° apart, at the same radius): two actuators "
+                                     "on one path; give each actuator its own angle")
+        # The least-squares map from lengths to the arc: M = [1, ρ_k cos ψ_k, ρ_k sin ψ_k] (radii
+        # over their mean). Its condition number is √2 for evenly spaced actuators; a large one
+        # amplifies length errors (rounding, noise) into the arc by that factor.
+        rho = radii / radii.mean()
+        M = np.column_stack([np.ones(m), rho * np.cos(psi), rho * np.sin(psi)])
+        cond = np.linalg.cond(M)
+        if not cond <= MAX_LAYOUT_CONDITION:
+            raise ValueError(f"actuator_angles: the layout is ill-conditioned (condition number {cond:.3g} of the "
+                             f"least-squares length map, above {MAX_LAYOUT_CONDITION:g}; √2 when evenly spaced): the "
+                             "actuators (nearly) lie on one line through the backbone, so their lengths barely fix "
+                             "the arc; spread them around the backbone")
         # standard: the layout the section formulas are written for (no actuator map needed)
         object.__setattr__(self, "_standard", m == 3 and angles is None and self.actuator_radii is None
                            and self.tendon_routing == "local")
@@ -619,6 +634,13 @@ class Robot:
             raise ValueError(message)
         return q
 
+
+# Two actuators closer than this [rad] (modulo a full turn) at the same radius are one path.
+DUPLICATE_ANGLE_TOL = 1e-6
+# The largest condition number of a section's least-squares length map (radii over their mean)
+# accepted [1]: √2 when evenly spaced, 29 for three actuators 30° apart, 1.1e3 for three 5°
+# apart, where a length error moves the arc 800× more than for an even layout.
+MAX_LAYOUT_CONDITION = 1e3
 
 # Lengths may be off a section's (unit) consistency rows by up to max(CONSISTENCY_ABS_TOL,
 # CONSISTENCY_REL_TOL × the section's longest tendon rest length) and are then evaluated at

@@ -334,3 +334,37 @@ def test_sections_with_other_radii_are_not_equal():
     assert a.radius == b.radius and a != b
     assert a == Section(rest_length=0.05, radius=[0.004, 0.006, 0.005, 0.005], n_actuators=4,
                         length_limits=(0.04, 0.06))
+
+
+@pytest.mark.parametrize("angles, what", [
+    ("[0, 90, 90, 270]", "entry 2 duplicates entry 1"),
+    ("[0, 90, 360, 270]", "entry 2 duplicates entry 0"),
+    ("[0, 1e-9, 180, 180.000000001]", "duplicates"),
+    ("[0, 0.1, 180, 180.1]", "ill-conditioned"),
+    ("[0, 180, 0.05, 180.05]", "ill-conditioned"),
+])
+def test_duplicate_and_near_collinear_angles_are_refused(tmp_path, angles, what):
+    path = tmp_path / "r.toml"
+    path.write_text(f'name = "b"\nlength_unit = "mm"\nangle_unit = "deg"\n[[section]]\nrest_length = 100\n'
+                    f'length_limits = [80, 120]\nradius = 5\nactuator_angles = {angles}\n')
+    with pytest.raises(RobotFileError, match=rf"section\[0\].*actuator_angles.*{what}"):
+        load_robot(path)
+
+
+def test_layout_condition_bound_against_closed_form():
+    # M = [1, cos ψ, sin ψ] for ψ = 0, δ, π, π + δ: its condition number from the closed-form
+    # Gram matrix MᵀM (sums of cos², sin·cos, sin² over the four angles).
+    from ccik.robot import MAX_LAYOUT_CONDITION
+    for deg, ok in ((10.0, True), (0.1, False)):
+        d = math.radians(deg)
+        psi = np.array([0, d, math.pi, math.pi + d])
+        G = np.array([[4, 0, 0], [0, 2 + 2 * math.cos(d) ** 2, 2 * math.sin(d) * math.cos(d)],
+                      [0, 2 * math.sin(d) * math.cos(d), 2 * math.sin(d) ** 2]])
+        ev = np.linalg.eigvalsh(G)
+        cond = math.sqrt(ev[-1] / ev[0])
+        assert (cond <= MAX_LAYOUT_CONDITION) == ok
+        if ok:
+            Section(rest_length=0.1, radius=0.005, relative_angles=tuple(psi), length_limits=(0.08, 0.12))
+        else:
+            with pytest.raises(ValueError, match="ill-conditioned"):
+                Section(rest_length=0.1, radius=0.005, relative_angles=tuple(psi), length_limits=(0.08, 0.12))
