@@ -94,7 +94,8 @@ class Adequacy:
         return bool(self.evidence)
 
     def to_dict(self) -> dict:
-        return {"n_distinct": self.n_distinct, "noise_floor_m": self.noise_floor,
+        # the floor is what repeated commands are compared with: without repeats it measures nothing
+        return {"n_distinct": self.n_distinct, "noise_floor_m": self.noise_floor if self.repeat_dof else None,
                 "repeats_at_floor": self.repeats_at_floor, "repeat_noise_m": self.repeat_noise, "repeat_dof": self.repeat_dof,
                 "lack_of_fit_F": self.lack_of_fit_F, "lack_of_fit_p": self.lack_of_fit_p,
                 "lack_of_fit_dof": list(self.lack_of_fit_dof), "neighbour_correlation": self.neighbour_correlation,
