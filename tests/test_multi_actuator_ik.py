@@ -75,3 +75,18 @@ def test_projection_reports_an_empty_set():
     A, b = robot.sum_constraints()
     lb, ub = robot.feasible_length_bounds.T
     assert project(robot.rest_lengths, lb, ub, A, b + np.array([1.0, 0, 0, 0])) is None
+
+
+def test_projected_start_note_names_the_general_rows_on_tdcr4():
+    import ccik
+    from ccik.ik.solve import solve_ik
+    model = ccik.make_model(ccik.load_robot("tdcr4"), "allen")
+    q = model.robot.lengths_from_arcs([(0.06, 0.3, 0.4), (0.06, 0.5, -1.0)])
+    target = model.fk(q)[:3, 3]
+    far = solve_ik(model, target, q0=np.array([1.0] * 4 + [2.0] * 4))
+    assert far.success and "q0 projected onto the limits" in far.status and "outside the limits" in far.status
+    near = q.copy()
+    near[0] += 1e-4  # inside the limits, off the rows
+    r = solve_ik(model, target, q0=near)
+    assert r.success and "q0 projected" in r.status and "equality rows" in r.status
+    assert "l1 + l2 + l3" not in r.status

@@ -78,8 +78,11 @@ def project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
     if ctx.A.shape[0]:
         res = ctx.A @ q0 - ctx.b
         k = int(np.argmax(np.abs(res)))
-        if abs(res[k]) > Q0_TOL:
+        if abs(res[k]) > Q0_TOL and np.all((ctx.A == 0) | (ctx.A == 1)):
             parts.append(f"off an inextensible section's sum (l1 + l2 + l3 − 3·L0 = {res[k]:.3g} m)")
+        elif abs(res[k]) > Q0_TOL:  # m ≠ 3 actuators or routed tendons: general equality rows
+            parts.append(f"off the robot's equality rows (Robot.sum_constraints: inextensible arc lengths and "
+                         f"consistency rows; row {k} off by {res[k]:.3g} m)")
     return q, (f"q0 projected onto the limits and sum constraints ({'; '.join(parts) or 'rounding'}; moved by up "
                f"to {moved:.3g} m)")
 
