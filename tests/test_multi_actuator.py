@@ -368,3 +368,14 @@ def test_layout_condition_bound_against_closed_form():
         else:
             with pytest.raises(ValueError, match="ill-conditioned"):
                 Section(rest_length=0.1, radius=0.005, relative_angles=tuple(psi), length_limits=(0.08, 0.12))
+
+
+def test_compare_refuses_sections_of_other_than_three_actuators_up_front():
+    import subprocess
+    import sys
+    from ccik.compare import resolve_inputs
+    with pytest.raises(ValueError, match=r"robot: .*three-actuator.*'tdcr4' has 4 actuators in section 0"):
+        resolve_inputs("tdcr4", None)
+    run = subprocess.run([sys.executable, "-m", "ccik", "compare", "--robot", "tdcr4", "--quick"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0 and run.stderr.count("error") == 1 and "three-actuator" in run.stderr

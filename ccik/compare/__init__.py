@@ -232,6 +232,13 @@ def resolve_inputs(robot, configs) -> tuple[Robot, ConfigurationSet]:
         robot = load_robot(robot)
     elif not isinstance(robot, Robot):
         raise ValueError(f"robot must be a ccik.Robot, a bundled robot name or a path, got {type(robot).__name__}")
+    other = [i for i, s in enumerate(robot.sections) if s.m != 3]
+    if other:
+        # the seed comparison (its models, Walker–Frazelle's ordering, its sampled configurations)
+        # is of three-actuator sections
+        raise ValueError(f"robot: the model comparison is of three-actuator sections; robot '{robot.name}' has "
+                         f"{robot.sections[other[0]].m} actuators in section {other[0]}: compare models on it with "
+                         "ccik fk --model, or ccik calibrate --model")
     if default:
         n_given = configs.configurations[0].inputs.size
         if n_given != robot.n_actuators:
