@@ -141,34 +141,6 @@ def test_four_muscle_arm_calibrates_per_muscle_gains_to_the_noise_floor():
     assert rms <= 1.15 * floor, (rms, floor)
 
 
-def _four_tendon(radii) -> Robot:
-    return Robot([Section(rest_length=0.1, radius=0.005, actuator_radii=tuple(radii), n_actuators=4,
-                          length_limits=(0.07, 0.13), name="a")], name="four_tendons")
-
-
-def test_lengths_off_the_fitted_rows_are_not_ok():
-    from ccik.calibrate import Measurements
-    true_radii = (0.005, 0.0056, 0.0061, 0.0047)
-    truth = _four_tendon(true_radii)
-    rng = np.random.default_rng(5)
-    N = 60
-    s = rng.uniform(0.09, 0.11, N)
-    th = rng.uniform(0.1, 1.0, N)
-    phi = rng.uniform(-np.pi, np.pi, N)
-    psi = np.arange(4) * np.pi / 2
-    # the closed-form tendon lengths of a constant-curvature arc (s, θ, φ)
-    Q = s[:, None] - np.array(true_radii)[None, :] * th[:, None] * np.cos(psi[None, :] - phi[:, None])
-    # tip of the arc in closed form: (1 − cos θ)/κ in the bending plane, sin θ/κ along z
-    r = s / th
-    P = np.column_stack([r * (1 - np.cos(th)) * np.cos(phi), r * (1 - np.cos(th)) * np.sin(phi), r * np.sin(th)])
-    data = Measurements(lengths=Q, tip_positions=P + rng.normal(0, 1e-5, P.shape))
-    held = calibrate(_four_tendon((0.005,) * 4), data, parameters="base_pose", cv_folds=0)
-    assert not held.ok and held.status in ("lengths_off_rows", "model_inadequate"), held.status
-    assert "off the fitted robot's consistency rows in " in held.message
-    right = calibrate(truth, data, parameters="base_pose", cv_folds=0)
-    assert right.ok and "consistency rows" not in right.message, right.message
-
-
 def test_noise_floor_is_null_without_repeated_commands():
     from ccik.calibrate.adequacy import Adequacy
     assert Adequacy(n_distinct=10, noise_floor=4e-16).to_dict()["noise_floor_m"] is None

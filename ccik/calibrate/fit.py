@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from ..inputs import positive_number
-from ..robot import Robot, consistency_tolerances
+from ..robot import Robot
 from ..robot_file import load_robot
 from . import adequacy as _adequacy
 from .blas import single_blas_thread
@@ -119,10 +119,7 @@ def _calibrate(
     length limits would be that image, so the result is ok=False (status "implausible_robot").
     Length data of an inextensible section must meet l1 + l2 + l3 = 3·L0 on every row (to
     ccik.model.SUM_TOL): a free rest_length there is set from the sums (not fitted), a held one
-    must match them; otherwise ValueError naming the section and rows. Length data of sections
-    with m > 3 actuators that lie off the fitted robot's consistency rows (beyond fk's tolerance,
-    in the median sample) mean a wrong fitted geometry: ok=False, status "lengths_off_rows".
-    Every option is checked
+    must match them; otherwise ValueError naming the section and rows. Every option is checked
     (ValueError naming it).
     """
     t_start = time.perf_counter()
@@ -460,20 +457,6 @@ def _calibrate(
                 notes.append(f"section {i}: its muscles' fitted thresholds lie outside their pressure limits in "
                              f"the fit's gauge; the fitted robot moves rest_length[{i}] ({L0:.6g} → "
                              f"{t.rest_length:.6g} m) and them together into the limits (the same lengths)")
-    if new_robot is not None and data.input_kind == "lengths" and new_robot.consistency_rows().shape[0]:
-        # Measured lengths of m > 3 actuators are the fitted robot's own test: the true geometry
-        # puts them on its consistency rows (to the encoder's resolution). Lengths off the fitted
-        # robot's rows (the robot's fk would refuse them) mean a wrong fitted geometry, whatever
-        # the tip residuals say (e.g. radii fixed as unidentifiable at a wrong value).
-        off = np.abs(data.lengths @ new_robot.consistency_rows().T) / consistency_tolerances(new_robot)
-        worst = np.max(off, axis=1)
-        if np.median(worst) > 1.0:
-            ok = False
-            status = status_override or "lengths_off_rows"
-            message += (f"; the measured lengths are off the fitted robot's consistency rows in "
-                        f"{int(np.sum(worst > 1.0))} of {len(worst)} samples (median {np.median(worst):.3g} times "
-                        "the tolerance): the fitted radii and offsets do not describe the robot that produced "
-                        "them (fit more parameters, or start from a closer robot file)")
     if new_robot is not None and data.input_kind == "pressures":
         # A gain far from nominal, or data in a corner of the limits, is a warning (the fit does
         # reproduce the data, and a nominal gain may be a rough guess: started from gains ×0.2 the
