@@ -660,30 +660,36 @@ def consistency_tolerances(robot: Robot, tol: float = 0.0) -> np.ndarray:
                     dtype=float)
 
 
-def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str) -> str | None:
-    """The message for the first equality row of a non-standard robot that q misses: an
+def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str, unit: str = "m",
+                       hint: str = "pass allow_outside_limits=True to evaluate their least-squares projection"
+                       ) -> str | None:
+    """The message for the first equality row of a non-standard robot that q [m] misses: an
     inextensible arc length by more than tol [m], then a consistency row by more than
-    consistency_tolerances (within it the models evaluate the least-squares projection), or None."""
+    consistency_tolerances (within it the models evaluate the least-squares projection), or None.
+    Lengths in the message are in `unit` (a key of ccik.units.LENGTH_UNITS); `hint` ends it."""
+    from .units import LENGTH_UNITS
+    f = 1.0 / LENGTH_UNITS[unit]
     X = robot._layout.arc_map
     for i, s in enumerate(robot.sections):
         rows = robot.section_slice(i)
         if not s.extensible:
             arc = float(X[3 * i] @ q)
             if abs(arc - s.rest_length) > tol:
-                return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc:.9g} m, but it is "
-                        f"inextensible: s must equal L0 = {s.rest_length:.9g} m (off by {arc - s.rest_length:+.3g} m)")
+                return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc * f:.9g} {unit}, but "
+                        f"it is inextensible: s must equal L0 = {s.rest_length * f:.9g} {unit} (off by "
+                        f"{(arc - s.rest_length) * f:+.3g} {unit}); {hint}")
     C, owner = robot._layout.consistency, robot._layout.consistency_section
     if C.shape[0]:
         off = C @ q
-        bad = np.flatnonzero(np.abs(off) > consistency_tolerances(robot, tol))
+        tols = consistency_tolerances(robot, tol)
+        bad = np.flatnonzero(np.abs(off) > tols)
         if bad.size:
             k = int(bad[0])
             i = owner[k]
             rows = robot.section_slice(i)
             return (f"{where}[{rows.start}:{rows.stop}] are off the consistency rows of section {i} "
                     f"({robot.sections[i].m} actuators): no constant-curvature arc has these lengths (row {k} "
-                    f"off by {off[k]:+.3g} m, more than its tolerance {consistency_tolerances(robot, tol)[k]:.3g} m); pass allow_outside_limits=True to evaluate their least-squares "
-                    f"projection")
+                    f"off by {off[k] * f:+.3g} {unit}, more than its tolerance {tols[k] * f:.3g} {unit}); {hint}")
     return None
 
 

@@ -379,3 +379,49 @@ def test_compare_refuses_sections_of_other_than_three_actuators_up_front():
     run = subprocess.run([sys.executable, "-m", "ccik", "compare", "--robot", "tdcr4", "--quick"],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode != 0 and run.stderr.count("error") == 1 and "three-actuator" in run.stderr
+
+
+MCK4 = """
+name = "mck4"
+length_unit = "mm"
+pressure_unit = "bar"
+angle_unit = "deg"
+[[section]]
+rest_length = 200
+radius = 20
+n_actuators = 4
+[[section.actuators]]
+gain = -12
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -13
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -11
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -12.5
+pressure_limits = [0, 4]
+"""
+
+
+def test_fk_cli_row_errors_in_the_files_unit_with_one_hint(tmp_path):
+    import subprocess
+    import sys
+
+    def fk(*args):
+        return subprocess.run([sys.executable, "-m", "ccik", "fk", *args], capture_output=True, text=True, timeout=120)
+    r = fk("--robot", "tdcr4", "--lengths", "60", "60", "60", "61", "120", "120", "120", "120")
+    assert r.returncode != 0
+    # closed form: s = mean of the four lengths = 60.25 mm for evenly spaced, equal radii
+    assert "arc length 60.25 mm" in r.stderr and "off by +0.25 mm" in r.stderr
+    assert "allow_outside_limits=True" not in r.stderr and r.stderr.count("--allow-outside-limits") == 1
+    path = tmp_path / "mck4.toml"
+    path.write_text(MCK4)
+    r = fk("--robot", str(path), "--pressures", "1", "1", "1", "1")
+    assert r.returncode != 0 and "--pressures" in r.stderr and "consistency rows of section 0" in r.stderr
+    # C = ±½(−1, 1, −1, 1) for four evenly spaced tendons: C·l = ±½(−g1 + g2 − g3 + g4)·(1 bar)
+    # = ±½(12 − 13 + 11 − 12.5) mm = ±1.25 mm
+    assert "row 0 off by -1.25 mm" in r.stderr or "row 0 off by +1.25 mm" in r.stderr, r.stderr
+    assert "1000×" not in r.stderr and "looks like" not in r.stderr
+    assert "allow_outside_limits=True" not in r.stderr

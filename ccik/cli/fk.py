@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..robot import equality_violation
 from ..units import LENGTH_UNITS, thousandfold_hint
 from .common import add_robot_model_args, dump_json, pressure_factor, robot_and_model
 
@@ -70,10 +71,21 @@ def _check(robot, args, lengths):
         raise ValueError(f"{what}: length {i} = {v:.9g} {unit} is outside its limits [{lo:.9g}, {hi:.9g}] {unit} "
                          f"(by {max(lo - v, v - hi):.3g} {unit}){_hint(robot, args)}; "
                          f"--allow-outside-limits evaluates them anyway")
-    try:
-        robot.check_lengths(lengths)
-    except ValueError as exc:
-        raise ValueError(f"{exc}{_hint(robot, args)}; --allow-outside-limits evaluates them anyway") from None
+    # within the limits: no 1000× hint; lengths in the file's unit
+    prefix = "" if args.lengths is not None else "--pressures: the muscles' lengths at these pressures: "
+    what = "--lengths" if args.lengths is not None else "lengths"
+    if not robot.standard_layout:
+        message = equality_violation(robot, lengths, 1e-9, what, unit,
+                                     "--allow-outside-limits evaluates their least-squares projection")
+        if message:
+            raise ValueError(prefix + message)
+        return
+    for i, s in enumerate(robot.sections):
+        total = float(lengths[3 * i:3 * i + 3].sum())
+        if not s.extensible and abs(total - 3 * s.rest_length) > 1e-9:
+            raise ValueError(f"{prefix}{what}[{3 * i}:{3 * i + 3}] sum to {total / to_m:.9g} {unit}, but section {i} "
+                             f"is inextensible: l1 + l2 + l3 must equal 3·L0 = {3 * s.rest_length / to_m:.9g} {unit}; "
+                             "--allow-outside-limits evaluates them anyway")
 
 
 def _hint(robot, args) -> str:
