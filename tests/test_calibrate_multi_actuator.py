@@ -145,3 +145,38 @@ def test_noise_floor_is_null_without_repeated_commands():
     from ccik.calibrate.adequacy import Adequacy
     assert Adequacy(n_distinct=10, noise_floor=4e-16).to_dict()["noise_floor_m"] is None
     assert Adequacy(n_distinct=10, noise_floor=4e-16, repeat_dof=3).to_dict()["noise_floor_m"] == 4e-16
+
+
+def _six_tendon_arm(offset1: float, radii) -> Robot:
+    return Robot([Section(rest_length=0.1, radius=0.006, n_actuators=6, actuator_radii=tuple(radii[:6]),
+                          length_limits=(0.08, 0.12), extensible=False, name="a"),
+                  Section(rest_length=0.08, radius=0.005, n_actuators=6, actuator_radii=tuple(radii[6:]),
+                          offset=offset1, length_limits=(0.06, 0.10), name="b")], name="six_tendons")
+
+
+@pytest.mark.slow
+def test_offsets_of_six_actuator_sections_are_fitted_not_fixed():
+    # per-actuator radii span an offset's first-order effect; the offset must be the one kept
+    rng = np.random.default_rng(11)
+    nominal = _six_tendon_arm(0.2, [0.006] * 6 + [0.005] * 6)
+    true_radii = np.r_[np.full(6, 0.006), np.full(6, 0.005)] * (1 + rng.uniform(-0.08, 0.08, 12))
+    truth = _six_tendon_arm(0.2 + math.radians(6.0), true_radii)
+    model = make_model(truth, "allen")
+    Q, P = [], []
+    while len(Q) < 120:
+        arcs = [(0.1, rng.uniform(0, 1.0), rng.uniform(-np.pi, np.pi)),
+                (0.08 * rng.uniform(0.9, 1.1), rng.uniform(0, 1.0), rng.uniform(-np.pi, np.pi))]
+        q = truth.lengths_from_arcs(arcs)
+        lo, hi = truth.length_limits.T
+        if np.all(q > lo) and np.all(q < hi):
+            Q.append(q)
+            P.append(model.fk(q)[:3, 3])
+    noise = 1e-4
+    data = ccik.Measurements(lengths=np.array(Q), tip_positions=np.array(P) + rng.normal(0, noise, (120, 3)))
+    result = calibrate(nominal, data, cv_folds=0)
+    assert result.ok, result.message
+    fitted = {e.name: e for e in result.parameters}
+    assert fitted["offset[1]"].status == "fitted"
+    assert abs(fitted["offset[1]"].fitted - (0.2 + math.radians(6.0))) < math.radians(0.5)
+    rms = float(np.sqrt(np.mean(np.sum(result.residuals_after ** 2, axis=1))))
+    assert rms < 1.15 * math.sqrt(3) * noise, rms

@@ -208,9 +208,16 @@ class ParameterLayout:
         """`indices` ordered from the parameter to keep most to the one to fix first."""
         order = _ROD_PRIORITY if self.model == ROD_MODEL else _PRIORITY
 
+        # Per-actuator radii of a section with m > 3 actuators span, to first order, the effect of
+        # its offset (a rotation of the layout): keep the offset and fix a radius instead, or the
+        # fit stays far from the data with every offset at its nominal value.
+        per_actuator = any(p.group == "actuator_radius" for p in self.parameters)
+
         def key(i):
             p = self.parameters[i]
             rank = order.index(p.group)
+            if per_actuator and p.group == "offset":
+                rank = order.index("actuator_radius") - 0.5
             # ψ0 of section 0 last among the offsets: it is the base frame's gauge.
             sub = -p.section if p.group == "offset" else p.section
             return (rank, sub, p.actuator, p.index)
