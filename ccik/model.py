@@ -19,7 +19,7 @@ from .errors import SingularConfigurationError
 from .inputs import real_array
 from .models import MODELS
 from .models.chain import Kind, SymbolicKinematics, build
-from .robot import Robot, consistency_tolerances, equality_violation
+from .robot import Robot, consistency_tolerances, equality_violation, section_row_tolerance
 from .units import thousandfold_hint
 
 MODEL_NAMES = tuple(MODELS)  # the seed's four constant-curvature models
@@ -130,10 +130,12 @@ class Model:
                            if not s.extensible) if robot.standard_layout else ()
         self._rows = None if robot.standard_layout else robot.sum_constraints()
         if self._rows is not None:
-            # per row [m]: SUM_TOL for an inextensible arc length, the relative tolerance of a
-            # consistency row (within which the lengths' least-squares projection is evaluated)
-            n_arc = self._rows[0].shape[0] - robot.consistency_rows().shape[0]
-            self._row_tol = np.concatenate([np.full(n_arc, SUM_TOL), consistency_tolerances(robot, SUM_TOL)])
+            # per row [m]: the section's tolerance (within which the lengths' least-squares
+            # projection is evaluated), for its arc length and its consistency rows
+            # an arc-length row is m·(row s_i of X)·q = m·L0: m times the section's tolerance
+            arc = [s.m * section_row_tolerance(robot, i, SUM_TOL) for i, s in enumerate(robot.sections)
+                   if not s.extensible]
+            self._row_tol = np.concatenate([np.array(arc, dtype=float), consistency_tolerances(robot, SUM_TOL)])
         # [lo, hi] per length [m]: the robot's length limits and the images of its pressure limits
         # (Robot.check_lengths' bounds), widened by LIMIT_TOL; the C fast path reads this array.
         self._limits = np.ascontiguousarray(robot.feasible_length_bounds + np.array([-LIMIT_TOL, LIMIT_TOL]))

@@ -655,9 +655,14 @@ CONSISTENCY_REL_TOL = 1e-4  # [1]: 20 µm for a 0.2 m tendon
 def consistency_tolerances(robot: Robot, tol: float = 0.0) -> np.ndarray:
     """(rows of C,) [m]: how far C·q may be from 0 per consistency row: max(tol, CONSISTENCY_ABS_TOL,
     CONSISTENCY_REL_TOL × the longest rest length of the row's section's tendons, routed: summed)."""
-    owner, L0 = robot._layout.consistency_section, robot.rest_lengths
-    return np.array([max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL * float(L0[robot.section_slice(i)].max())) for i in owner],
-                    dtype=float)
+    return np.array([section_row_tolerance(robot, i, tol) for i in robot._layout.consistency_section], dtype=float)
+
+
+def section_row_tolerance(robot: Robot, i: int, tol: float = 0.0) -> float:
+    """[m] max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL × section i's longest tendon rest
+    length): how far section i's lengths may be off its consistency rows, and (inextensible) its
+    least-squares arc length off L0, on a non-standard robot."""
+    return max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL * float(robot.rest_lengths[robot.section_slice(i)].max()))
 
 
 def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str, unit: str = "m",
@@ -674,7 +679,7 @@ def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str, unit
         rows = robot.section_slice(i)
         if not s.extensible:
             arc = float(X[3 * i] @ q)
-            if abs(arc - s.rest_length) > tol:
+            if abs(arc - s.rest_length) > section_row_tolerance(robot, i, tol):
                 return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc * f:.9g} {unit}, but "
                         f"it is inextensible: s must equal L0 = {s.rest_length * f:.9g} {unit} (off by "
                         f"{(arc - s.rest_length) * f:+.3g} {unit}); {hint}")

@@ -425,3 +425,18 @@ def test_fk_cli_row_errors_in_the_files_unit_with_one_hint(tmp_path):
     assert "row 0 off by -1.25 mm" in r.stderr or "row 0 off by +1.25 mm" in r.stderr, r.stderr
     assert "1000×" not in r.stderr and "looks like" not in r.stderr
     assert "allow_outside_limits=True" not in r.stderr
+
+
+def test_inextensible_arc_length_within_the_section_tolerance_is_accepted():
+    from ccik.robot import CONSISTENCY_ABS_TOL
+    robot = load_robot("tdcr4")  # inextensible sections of four evenly spaced tendons: s = mean of l
+    model = make_model(robot, "allen")
+    q = robot.lengths_from_arcs([(0.06, 0.3, 0.4), (0.06, 0.5, -1.0)])
+    near = q + 0.5 * CONSISTENCY_ABS_TOL * np.r_[np.ones(4), np.zeros(4)]  # s off L0 by 10 µm
+    model.fk(near)
+    model.fk_batch(near[None])
+    far = q + 1.5 * CONSISTENCY_ABS_TOL * np.r_[np.ones(4), np.zeros(4)]
+    with pytest.raises(ValueError, match="section 0 the arc length"):
+        model.fk(far)
+    with pytest.raises(ValueError, match="arc length"):
+        model.fk_batch(far[None])
