@@ -232,10 +232,25 @@ class Section:
         object.__setattr__(self, "_m", m)
         psi = np.array(angles) if angles is not None else np.arange(m) * (2 * math.pi / m)
         object.__setattr__(self, "_psi", psi)
-        M = np.column_stack([np.ones(m), np.cos(psi), np.sin(psi)])
-        if np.linalg.matrix_rank(M) < 3:
-            raise ValueError("actuator_angles must not all lie on one line through the backbone "
-                             "(three of them, not collinear, fix the arc)")
+        radii = np.array(self.actuator_radii, dtype=float) if self.actuator_radii is not None else np.ones(m)
+        for k in range(m):
+            for j in range(k):
+                gap = abs(math.remainder(psi[k] - psi[j], 2 * math.pi))
+                if gap < DUPLICATE_ANGLE_TOL and abs(radii[k] - radii[j]) <= 1e-9 * max(radii[k], radii[j]):
+                    raise ValueError(f"actuator_angles: entry {k} duplicates entry {j} (the same angle modulo a "
+                                     f"full turn, {math.degrees(gap):.3g}° apart, at the same radius): two actuators "
+                                     "on one path; give each actuator its own angle")
+        # The least-squares map from lengths to the arc: M = [1, ρ_k cos ψ_k, ρ_k sin ψ_k] (radii
+        # over their mean). Its condition number is √2 for evenly spaced actuators; a large one
+        # amplifies length errors (rounding, noise) into the arc by that factor.
+        rho = radii / radii.mean()
+        M = np.column_stack([np.ones(m), rho * np.cos(psi), rho * np.sin(psi)])
+        cond = np.linalg.cond(M)
+        if not cond <= MAX_LAYOUT_CONDITION:
+            raise ValueError(f"actuator_angles: the layout is ill-conditioned (condition number {cond:.3g} of the "
+                             f"least-squares length map, above {MAX_LAYOUT_CONDITION:g}; √2 when evenly spaced): the "
+                             "actuators (nearly) lie on one line through the backbone, so their lengths barely fix "
+                             "the arc; spread them around the backbone")
         # standard: the layout the section formulas are written for (no actuator map needed)
         object.__setattr__(self, "_standard", m == 3 and angles is None and self.actuator_radii is None
                            and self.tendon_routing == "local")
@@ -620,29 +635,66 @@ class Robot:
         return q
 
 
-def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str) -> str | None:
-    """The message for the first equality row of a non-standard robot that q misses by more
-    than tol [m] (an inextensible arc length, then the consistency rows), or None."""
+# Two actuators closer than this [rad] (modulo a full turn) at the same radius are one path.
+DUPLICATE_ANGLE_TOL = 1e-6
+# The largest condition number of a section's least-squares length map (radii over their mean)
+# accepted [1]: √2 when evenly spaced, 29 for three actuators 30° apart, 1.1e3 for three 5°
+# apart, where a length error moves the arc 800× more than for an even layout.
+MAX_LAYOUT_CONDITION = 1e3
+
+# Lengths may be off a section's (unit) consistency rows by up to max(CONSISTENCY_ABS_TOL,
+# CONSISTENCY_REL_TOL × the section's longest tendon rest length) and are then evaluated at
+# their least-squares projection (docs/conventions.md). Measured or rounded lengths are never
+# exactly consistent: lengths rounded to an encoder resolution of 0.01 mm miss a unit row by
+# 2.9 µm RMS and √m·5 µm at worst (≤ 20 µm for m ≤ 16), and a calibrated robot's own rows move
+# by µm; a real inconsistency (a wrong angle, a slack tendon) is of millimetres.
+CONSISTENCY_ABS_TOL = 20e-6  # [m]
+CONSISTENCY_REL_TOL = 1e-4  # [1]: 20 µm for a 0.2 m tendon
+
+
+def consistency_tolerances(robot: Robot, tol: float = 0.0) -> np.ndarray:
+    """(rows of C,) [m]: how far C·q may be from 0 per consistency row: max(tol, CONSISTENCY_ABS_TOL,
+    CONSISTENCY_REL_TOL × the longest rest length of the row's section's tendons, routed: summed)."""
+    return np.array([section_row_tolerance(robot, i, tol) for i in robot._layout.consistency_section], dtype=float)
+
+
+def section_row_tolerance(robot: Robot, i: int, tol: float = 0.0) -> float:
+    """[m] max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL × section i's longest tendon rest
+    length): how far section i's lengths may be off its consistency rows, and (inextensible) its
+    least-squares arc length off L0, on a non-standard robot."""
+    return max(tol, CONSISTENCY_ABS_TOL, CONSISTENCY_REL_TOL * float(robot.rest_lengths[robot.section_slice(i)].max()))
+
+
+def equality_violation(robot: Robot, q: np.ndarray, tol: float, where: str, unit: str = "m",
+                       hint: str = "pass allow_outside_limits=True to evaluate their least-squares projection"
+                       ) -> str | None:
+    """The message for the first equality row of a non-standard robot that q [m] misses: an
+    inextensible arc length by more than tol [m], then a consistency row by more than
+    consistency_tolerances (within it the models evaluate the least-squares projection), or None.
+    Lengths in the message are in `unit` (a key of ccik.units.LENGTH_UNITS); `hint` ends it."""
+    from .units import LENGTH_UNITS
+    f = 1.0 / LENGTH_UNITS[unit]
     X = robot._layout.arc_map
     for i, s in enumerate(robot.sections):
         rows = robot.section_slice(i)
         if not s.extensible:
             arc = float(X[3 * i] @ q)
-            if abs(arc - s.rest_length) > tol:
-                return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc:.9g} m, but it is "
-                        f"inextensible: s must equal L0 = {s.rest_length:.9g} m (off by {arc - s.rest_length:+.3g} m)")
+            if abs(arc - s.rest_length) > section_row_tolerance(robot, i, tol):
+                return (f"{where}[{rows.start}:{rows.stop}] give section {i} the arc length {arc * f:.9g} {unit}, but "
+                        f"it is inextensible: s must equal L0 = {s.rest_length * f:.9g} {unit} (off by "
+                        f"{(arc - s.rest_length) * f:+.3g} {unit}); {hint}")
     C, owner = robot._layout.consistency, robot._layout.consistency_section
     if C.shape[0]:
         off = C @ q
-        bad = np.flatnonzero(np.abs(off) > tol)
+        tols = consistency_tolerances(robot, tol)
+        bad = np.flatnonzero(np.abs(off) > tols)
         if bad.size:
             k = int(bad[0])
             i = owner[k]
             rows = robot.section_slice(i)
             return (f"{where}[{rows.start}:{rows.stop}] are off the consistency rows of section {i} "
                     f"({robot.sections[i].m} actuators): no constant-curvature arc has these lengths (row {k} "
-                    f"off by {off[k]:+.3g} m); pass allow_outside_limits=True to evaluate their least-squares "
-                    f"projection")
+                    f"off by {off[k] * f:+.3g} {unit}, more than its tolerance {tols[k] * f:.3g} {unit}); {hint}")
     return None
 
 

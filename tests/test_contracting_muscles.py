@@ -1,6 +1,7 @@
 """Contracting muscles (McKibben: shorter under pressure, negative gain or decreasing map): exact
 maps both ways, monotone checks kept, and a 3-section pneumatic arm that passes IK and tracking."""
 
+import dataclasses as dc
 import math
 import textwrap
 
@@ -117,3 +118,46 @@ def test_circle_on_the_contracting_arm(model):
     P = np.array([robot.pressures_from_lengths(q) for q in res.q])
     assert P.min() >= -1e-6 and P.max() <= 90 * PSI + 1e-6
     assert np.max(np.abs(np.diff(P, axis=0))) <= 100 * PSI * tr.dt * (1 + 1e-9)
+
+
+def test_calibration_bounds_keep_a_contracting_gain_contracting():
+    from ccik.calibrate.parameters import _map_parameters
+    a = AffineActuator(gain=-2e-7, pressure_limits=(0.0, 4e5))
+    s = Section(rest_length=0.3, radius=0.03, actuator=a)
+    (par,) = _map_parameters(s, a, "map", "", "0", 0, -1)
+    assert par.scale == pytest.approx(2e-7, rel=1e-15)
+    assert par.lower == pytest.approx(-2e-6, rel=1e-15) and par.upper == pytest.approx(-2e-8, rel=1e-15)
+    assert par.lower < par.nominal < par.upper < 0
+    poly = PolynomialActuator(coefficients=(-1e-7, -2e-13), pressure_limits=(0.0, 6e5))
+    lin = _map_parameters(dc.replace(s, actuator=poly), poly, "map", "", "0", 0, -1)[0]
+    assert lin.lower == pytest.approx(-1e-6, rel=1e-15) and lin.upper == pytest.approx(-1e-8, rel=1e-15)
+
+
+def _poly_arm(rate_limit: float) -> Robot:
+    sections = []
+    for L0, d in ((0.30, 0.040), (0.26, 0.024)):
+        act = PolynomialActuator(coefficients=(-1e-7, -2e-13), pressure_limits=(0.0, 6e5),
+                                 pressure_rate_limit=rate_limit)
+        sections.append(Section(rest_length=L0, radius=d, actuator=act, length_rate_limit=0.1))
+    return Robot(sections, name="poly_mckibben")
+
+
+@pytest.mark.parametrize("rate_limit", [math.inf, 2e5])
+def test_controller_takes_decreasing_polynomial_maps(rate_limit):
+    from ccik.control.limits import PressureRateLimit, robot_limits
+    robot = _poly_arm(rate_limit)
+    limits = robot_limits(robot)  # no refusal, with or without a pressure-rate limit
+    rate = [lim for lim in limits if isinstance(lim, PressureRateLimit)]
+    assert len(rate) == (0 if math.isinf(rate_limit) else 1)
+    if rate:
+        # closed form of the map: Δl(p) = c1·p + c2·p² (reference pressure 0); at p the step
+        # p ± ṗ·dt gives lengths Δl(p + ṗ·dt) < Δl(p) < Δl(p − ṗ·dt) (decreasing map)
+        c1, c2 = -1e-7, -2e-13
+        f = lambda p: c1 * p + c2 * p * p
+        p, dt = 3e5, 0.01
+        q = robot.rest_lengths + f(p)
+        lo, hi = rate[0].rate_box(q, dt)
+        step = rate_limit * dt
+        np.testing.assert_allclose(lo, f(p + step) - f(p), rtol=1e-9, atol=0)
+        np.testing.assert_allclose(hi, f(p - step) - f(p), rtol=1e-9, atol=0)
+        assert np.all(lo < 0) and np.all(hi > 0)

@@ -193,7 +193,7 @@ def test_fk_refuses_lengths_off_the_consistency_rows():
     model = make_model(build(spec), "allen")
     q = tendon_lengths(spec, random_arcs(np.random.default_rng(2), 2))
     q_off = q.copy()
-    q_off[1] += 1e-6
+    q_off[1] += 1e-3  # beyond the tolerance (1e-4 × the rest length)
     with pytest.raises(ValueError, match="consistency rows of section 0"):
         model.fk(q_off)
     with pytest.raises(ValueError, match="consistency rows"):
@@ -204,6 +204,29 @@ def test_fk_refuses_lengths_off_the_consistency_rows():
     arcs = [(x[3 * i], math.hypot(x[3 * i + 1], x[3 * i + 2]), math.atan2(x[3 * i + 2], x[3 * i + 1]))
             for i in range(2)]
     assert np.abs(model.fk(q_off, allow_outside_limits=True) - chain_pose(arcs)).max() <= 1e-12
+
+
+def test_fk_takes_lengths_within_the_consistency_tolerance_at_their_projection():
+    from ccik.robot import CONSISTENCY_ABS_TOL
+    spec = SPECS["four_unrouted"]
+    model = make_model(build(spec), "allen")
+    robot = model.robot
+    q = tendon_lengths(spec, random_arcs(np.random.default_rng(3), 2))
+    q_round = np.round(q, 5)  # lengths rounded to 0.01 mm, as an encoder gives them
+    C = robot.consistency_rows()
+    assert 0 < np.abs(C @ q_round).max() <= 2 * 5e-6 < CONSISTENCY_ABS_TOL  # √m·(0.01 mm / 2) at worst
+    X = robot.arc_parameters_map()
+    x = X @ q_round
+    arcs = [(x[3 * i], math.hypot(x[3 * i + 1], x[3 * i + 2]), math.atan2(x[3 * i + 2], x[3 * i + 1]))
+            for i in range(2)]
+    np.testing.assert_allclose(model.fk(q_round), chain_pose(arcs), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(model.fk_batch(q_round[None])[0], chain_pose(arcs), rtol=0, atol=1e-12)
+    robot.check_lengths(q_round)
+    # just beyond the tolerance along the first row: refused
+    tol = CONSISTENCY_ABS_TOL  # the floor: this robot's tendons are 50 mm long
+    q_far = q + 1.01 * tol * C[0]
+    with pytest.raises(ValueError, match="consistency rows of section 0"):
+        model.fk(q_far)
 
 
 def test_tdcr4_bundled_robot():
@@ -311,3 +334,109 @@ def test_sections_with_other_radii_are_not_equal():
     assert a.radius == b.radius and a != b
     assert a == Section(rest_length=0.05, radius=[0.004, 0.006, 0.005, 0.005], n_actuators=4,
                         length_limits=(0.04, 0.06))
+
+
+@pytest.mark.parametrize("angles, what", [
+    ("[0, 90, 90, 270]", "entry 2 duplicates entry 1"),
+    ("[0, 90, 360, 270]", "entry 2 duplicates entry 0"),
+    ("[0, 1e-9, 180, 180.000000001]", "duplicates"),
+    ("[0, 0.1, 180, 180.1]", "ill-conditioned"),
+    ("[0, 180, 0.05, 180.05]", "ill-conditioned"),
+])
+def test_duplicate_and_near_collinear_angles_are_refused(tmp_path, angles, what):
+    path = tmp_path / "r.toml"
+    path.write_text(f'name = "b"\nlength_unit = "mm"\nangle_unit = "deg"\n[[section]]\nrest_length = 100\n'
+                    f'length_limits = [80, 120]\nradius = 5\nactuator_angles = {angles}\n')
+    with pytest.raises(RobotFileError, match=rf"section\[0\].*actuator_angles.*{what}"):
+        load_robot(path)
+
+
+def test_layout_condition_bound_against_closed_form():
+    # M = [1, cos ψ, sin ψ] for ψ = 0, δ, π, π + δ: its condition number from the closed-form
+    # Gram matrix MᵀM (sums of cos², sin·cos, sin² over the four angles).
+    from ccik.robot import MAX_LAYOUT_CONDITION
+    for deg, ok in ((10.0, True), (0.1, False)):
+        d = math.radians(deg)
+        psi = np.array([0, d, math.pi, math.pi + d])
+        G = np.array([[4, 0, 0], [0, 2 + 2 * math.cos(d) ** 2, 2 * math.sin(d) * math.cos(d)],
+                      [0, 2 * math.sin(d) * math.cos(d), 2 * math.sin(d) ** 2]])
+        ev = np.linalg.eigvalsh(G)
+        cond = math.sqrt(ev[-1] / ev[0])
+        assert (cond <= MAX_LAYOUT_CONDITION) == ok
+        if ok:
+            Section(rest_length=0.1, radius=0.005, relative_angles=tuple(psi), length_limits=(0.08, 0.12))
+        else:
+            with pytest.raises(ValueError, match="ill-conditioned"):
+                Section(rest_length=0.1, radius=0.005, relative_angles=tuple(psi), length_limits=(0.08, 0.12))
+
+
+def test_compare_refuses_sections_of_other_than_three_actuators_up_front():
+    import subprocess
+    import sys
+    from ccik.compare import resolve_inputs
+    with pytest.raises(ValueError, match=r"robot: .*three-actuator.*'tdcr4' has 4 actuators in section 0"):
+        resolve_inputs("tdcr4", None)
+    run = subprocess.run([sys.executable, "-m", "ccik", "compare", "--robot", "tdcr4", "--quick"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0 and run.stderr.count("error") == 1 and "three-actuator" in run.stderr
+
+
+MCK4 = """
+name = "mck4"
+length_unit = "mm"
+pressure_unit = "bar"
+angle_unit = "deg"
+[[section]]
+rest_length = 200
+radius = 20
+n_actuators = 4
+[[section.actuators]]
+gain = -12
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -13
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -11
+pressure_limits = [0, 4]
+[[section.actuators]]
+gain = -12.5
+pressure_limits = [0, 4]
+"""
+
+
+def test_fk_cli_row_errors_in_the_files_unit_with_one_hint(tmp_path):
+    import subprocess
+    import sys
+
+    def fk(*args):
+        return subprocess.run([sys.executable, "-m", "ccik", "fk", *args], capture_output=True, text=True, timeout=120)
+    r = fk("--robot", "tdcr4", "--lengths", "60", "60", "60", "61", "120", "120", "120", "120")
+    assert r.returncode != 0
+    # closed form: s = mean of the four lengths = 60.25 mm for evenly spaced, equal radii
+    assert "arc length 60.25 mm" in r.stderr and "off by +0.25 mm" in r.stderr
+    assert "allow_outside_limits=True" not in r.stderr and r.stderr.count("--allow-outside-limits") == 1
+    path = tmp_path / "mck4.toml"
+    path.write_text(MCK4)
+    r = fk("--robot", str(path), "--pressures", "1", "1", "1", "1")
+    assert r.returncode != 0 and "--pressures" in r.stderr and "consistency rows of section 0" in r.stderr
+    # C = ±½(−1, 1, −1, 1) for four evenly spaced tendons: C·l = ±½(−g1 + g2 − g3 + g4)·(1 bar)
+    # = ±½(12 − 13 + 11 − 12.5) mm = ±1.25 mm
+    assert "row 0 off by -1.25 mm" in r.stderr or "row 0 off by +1.25 mm" in r.stderr, r.stderr
+    assert "1000×" not in r.stderr and "looks like" not in r.stderr
+    assert "allow_outside_limits=True" not in r.stderr
+
+
+def test_inextensible_arc_length_within_the_section_tolerance_is_accepted():
+    from ccik.robot import CONSISTENCY_ABS_TOL
+    robot = load_robot("tdcr4")  # inextensible sections of four evenly spaced tendons: s = mean of l
+    model = make_model(robot, "allen")
+    q = robot.lengths_from_arcs([(0.06, 0.3, 0.4), (0.06, 0.5, -1.0)])
+    near = q + 0.5 * CONSISTENCY_ABS_TOL * np.r_[np.ones(4), np.zeros(4)]  # s off L0 by 10 µm
+    model.fk(near)
+    model.fk_batch(near[None])
+    far = q + 1.5 * CONSISTENCY_ABS_TOL * np.r_[np.ones(4), np.zeros(4)]
+    with pytest.raises(ValueError, match="section 0 the arc length"):
+        model.fk(far)
+    with pytest.raises(ValueError, match="arc length"):
+        model.fk_batch(far[None])
