@@ -62,7 +62,7 @@ def test_sag_set_is_inadequate_for_every_constant_curvature_model(model, opts):
     assert "cosserat" in res.message  # the rod model is suggested
 
 
-@pytest.mark.slow
+@pytest.mark.long  # about a minute: make test-long
 def test_sag_set_is_adequate_for_the_rod_model_and_better_than_the_arc():
     """The rod model at default settings (its documented initial guess, gravity fitted, 5 folds):
     ok, no lack of fit against the repeated commands, held out within 1.2× the noise floor (0.5 mm

@@ -190,7 +190,7 @@ def _assert_self_weight_report(report):
     assert all(n in msg for n in fixed)
 
 
-@pytest.mark.slow
+@pytest.mark.long  # about a minute: make test-long
 def test_rod_calibration_inside_the_rod_class_reaches_the_noise_floor(octarm):
     """Three seeds: held-out RMS within 1.2× the noise floor, the identifiable combinations within
     3 standard errors of the truth, and the self-weight gauge reported by name."""
@@ -201,7 +201,7 @@ def test_rod_calibration_inside_the_rod_class_reaches_the_noise_floor(octarm):
         _assert_self_weight_report(r)
 
 
-@pytest.mark.slow
+@pytest.mark.long  # about a minute: make test-long
 def test_rod_calibration_on_constant_curvature_truth_is_ok_with_no_sag(octarm):
     """Data from Allen's arcs (no sag): the rod model must be able to reach zero sag (EI so stiff,
     or w so small, that the section does not bend under its weight) and say ok; the mechanics it
