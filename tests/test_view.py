@@ -595,10 +595,11 @@ def test_the_arm_follows_the_target_with_the_controller(viewer, allen):
         while time.monotonic() < deadline and np.linalg.norm(viewer.tip[:3, 3] - goal) > 1e-4:
             time.sleep(0.05)
         assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-4
-        assert np.allclose(viewer.tip, allen.fk(viewer.q), atol=1e-9)
-        allen.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
     finally:
         app.close()
+    # tip and q read after the app stopped stepping: one state, not two moments of the motion
+    assert np.allclose(viewer.tip, allen.fk(viewer.q), atol=1e-9)
+    allen.robot.check_lengths(viewer.q, tol=1e-9)  # the controller kept every limit
 
 
 @needs_viser
