@@ -447,6 +447,21 @@ class Robot:
         X, C = self._layout.arc_map, self._layout.consistency
         return np.linalg.solve(np.vstack([X, C]), np.concatenate([x, np.zeros(C.shape[0])]))
 
+
+    def random_arc_lengths(self, rng: np.random.Generator) -> np.ndarray:
+        """Consistent lengths (n,) [m] of one random arc per section: s_i = L0_i (uniform within
+        ±10 % when extensible), θ_i area-uniform up to half section i's smallest length range over
+        its reach and largest radius, β_i uniform (lengths_from_arcs, exact)."""
+        b = self.feasible_length_bounds
+        arcs = []
+        for i, s in enumerate(self.sections):
+            rows = self.section_slice(i)
+            span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
+            reach = i + 1 if s.tendon_routing == "base" else 1
+            cap = span / (reach * float(np.max(s.radii)))
+            theta, beta = cap * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
+            arcs.append((s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1)), theta, beta))
+        return self.lengths_from_arcs(arcs)
     def consistency_rows(self) -> np.ndarray:
         """(Σ (m_i − 3), n) C with C·q = 0 on every constant-curvature configuration."""
         return self._layout.consistency.copy()

@@ -59,9 +59,8 @@ def test_measurement_model_of_tdcr4_equals_the_forward_model_with_other_radii():
                           offset=values[f"offset[{i}]"], relative_angles=list(s.actuator_angles - s.offset),
                           extensible=False, length_limits=s.length_limits, tendon_routing=s.tendon_routing)
                   for i, s in enumerate(robot.sections)])
-    from ccik.ik.solve import random_arc_lengths
 
-    Q = np.array([random_arc_lengths(true, rng) for _ in range(50)])
+    Q = np.array([true.random_arc_lengths(rng) for _ in range(50)])
     Q[25:] += rng.normal(0, 2e-4, size=(25, robot.n_actuators))  # off the rows: the least-squares projection
     y = _positions_at(robot, Q, layout, values)
     ref = make_model(true, "allen").fk_batch(Q, allow_outside_limits=True)[:, :3, 3]

@@ -17,7 +17,6 @@ from ccik.bench.ik_sets import generate as problem_set
 from ccik.compiled import compiler
 from ccik.control import ResolvedRateController, load_trajectory
 from ccik.control.tracking import track
-from ccik.ik.solve import random_arc_lengths
 from ccik.robot import Robot, Section
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc/gcc) on PATH: codegen needs one")
@@ -57,7 +56,7 @@ def test_fk_and_jacobian_equal_the_python_model(robot_of, tmp_path):
     lib = codegen.load(tmp_path / "c")
     rng = np.random.default_rng(4)
     for _ in range(200):
-        q = random_arc_lengths(robot, rng)
+        q = robot.random_arc_lengths(rng)
         T, J = model.fk_jacobian(q, allow_outside_limits=True)  # an arc; the limits are not the subject
         assert np.abs(lib.fk(q) - T).max() <= 1e-12
         assert np.abs(lib.jacobian(q) - J).max() <= 1e-9 * np.abs(J).max()
@@ -133,8 +132,8 @@ def test_ik_answers_reach_the_targets_with_the_rows_held(tdcr4):
 @pytest.mark.slow
 def test_start_off_the_rows_is_projected_onto_them(tdcr4):
     robot, model, lib = tdcr4
-    q0 = random_arc_lengths(robot, np.random.default_rng(1)) + 1e-4 * np.array([1, 0, 0, 0, 0, 1, 0, 0])
-    r = lib.ik().solve(model.fk(random_arc_lengths(robot, np.random.default_rng(2)))[:3, 3], q0=q0)
+    q0 = robot.random_arc_lengths(np.random.default_rng(1)) + 1e-4 * np.array([1, 0, 0, 0, 0, 1, 0, 0])
+    r = lib.ik().solve(model.fk(robot.random_arc_lengths(np.random.default_rng(2)))[:3, 3], q0=q0)
     A, b = robot.sum_constraints()
     assert np.abs(A @ r.q - b).max() <= 1e-12
 

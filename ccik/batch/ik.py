@@ -21,7 +21,7 @@ from ..ik.compiled import CBatchResults, CBatchTargets, COptions, load_batch_lib
 from ..ik.compiled import load_library as load_ik_library
 from ..ik.context import baked_position_fkj, context, pressures
 from ..ik.far import far_distance, solved_positions, true_position_error
-from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, project_start, random_arc_lengths
+from ..ik.solve import BACKENDS, SOLVERS, STATUS_TEXT, WEIGHT_SCHEDULE, project_start
 from ..inputs import positive_number, real_array
 from ..ik.solve import solve_ik as solve_one_target
 from ..ik.targets import (KIND_POINTING, KIND_POSE, KIND_POSITION, ORTHONORMAL_TOL, PointingTarget,
@@ -240,13 +240,13 @@ def make_job(model, targets, q0, ik_options: dict) -> Job:
     starts = ctx.lb + rng.random((restarts, n)) * (ctx.ub - ctx.lb)
     if not robot.standard_layout:
         # solve_ik's restart loop on general rows: every other start is a random arc per section
-        # (random_arc_lengths), drawn from the same stream right after that start's box sample
+        # (Robot.random_arc_lengths), drawn from the same stream right after that start's box sample
         rng = np.random.default_rng(seed)
         starts = np.empty((restarts, n))
         for k in range(1, restarts + 1):
             starts[k - 1] = ctx.lb + rng.random(n) * (ctx.ub - ctx.lb)
             if k % 2:
-                starts[k - 1] = random_arc_lengths(robot, rng)
+                starts[k - 1] = robot.random_arc_lengths(rng)
     weight = 0.0 if kind == KIND_POSITION else (w_override or ctx.weight)
     weights = np.array([weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)] for k in range(restarts + 1)])
     lm_options = lm.LMOptions(max_iter=o["max_iter"], tol_position=o["tol_position"],

@@ -171,9 +171,9 @@ def sample_lengths(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray
     """(n, n_actuators) actuator lengths [m] uniform within each section's length limits; an
     inextensible section's three lengths sum to 3·L0 (its backbone length is fixed). A robot of
     another layout (m ≠ 3, angles, radii, routing): the lengths of random arcs, consistent with
-    its rows (_arc_lengths)."""
+    its rows (Robot.random_arc_lengths)."""
     if not robot.standard_layout:
-        return np.array([_arc_lengths(robot, rng) for _ in range(n)])
+        return np.array([robot.random_arc_lengths(rng) for _ in range(n)])
     rows = np.empty((n, robot.n_actuators))
     for i, s in enumerate(robot.sections):
         lim = np.asarray(s.length_limits, float)
@@ -185,22 +185,6 @@ def sample_lengths(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray
         a = rng.uniform(-half, half, size=(n, 2))
         rows[:, 3 * i: 3 * i + 3] = L0 + np.column_stack([a[:, 0], a[:, 1], -a[:, 0] - a[:, 1]])
     return rows
-
-
-def _arc_lengths(robot: Robot, rng: np.random.Generator) -> np.ndarray:
-    """Consistent lengths (n,) [m] of one random arc per section: s_i = L0_i (uniform within
-    ±10 % when extensible), θ_i area-uniform up to half section i's smallest length range over
-    its reach and largest radius, β_i uniform (Robot.lengths_from_arcs, exact)."""
-    b = robot.feasible_length_bounds
-    arcs = []
-    for i, s in enumerate(robot.sections):
-        rows = robot.section_slice(i)
-        span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
-        reach = i + 1 if s.tendon_routing == "base" else 1
-        cap = span / (reach * float(np.max(s.radii)))
-        theta, beta = cap * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
-        arcs.append((s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1)), theta, beta))
-    return robot.lengths_from_arcs(arcs)
 
 
 def _length_truth(robot, layout, theta) -> Robot:

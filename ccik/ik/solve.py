@@ -44,22 +44,6 @@ STATUS_TEXT = {
 }
 
 
-def random_arc_lengths(robot, rng) -> np.ndarray:
-    """Consistent lengths (n,) [m] of a random arc per section: s_i = L0_i (or uniform within
-    ±10 % when extensible), θ_i area-uniform up to what section i's own length range allows,
-    β_i uniform (Robot.lengths_from_arcs, exact)."""
-    b = robot.feasible_length_bounds
-    arcs = []
-    for i, s in enumerate(robot.sections):
-        rows = robot.section_slice(i)
-        span = 0.5 * float(np.min(b[rows, 1] - b[rows, 0]))
-        reach = i + 1 if s.tendon_routing == "base" else 1
-        cap = span / (reach * float(np.max(s.radii)))
-        theta, beta = cap * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
-        arcs.append((s.rest_length * (1.0 if not s.extensible else rng.uniform(0.9, 1.1)), theta, beta))
-    return robot.lengths_from_arcs(arcs)
-
-
 def project_start(q0: np.ndarray, ctx) -> tuple[np.ndarray, str]:
     """q0 moved onto the feasible set {lb ≤ q ≤ ub, A q = b} (the nearest point), and a note
     for the status when it moved by more than rounding (Q0_TOL). A start is only a guess."""
@@ -325,7 +309,7 @@ def _restart_loop(robot, ctx, run, first, restarts, seed, time_limit, kind, weig
                 # a box sample projected onto the consistency rows lands near their middle or
                 # on a corner; a random arc per section spreads the starts over the shapes
                 # (every other start: the corners are where targets at the reach's edge start best)
-                q_start = random_arc_lengths(robot, rng)
+                q_start = robot.random_arc_lengths(rng)
         q, info = run(q_start, deadline, weight * WEIGHT_SCHEDULE[k % len(WEIGHT_SCHEDULE)])
         info.cost = _nominal_cost(kind, info, weight)
         attempts = k + 1
