@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ik.targets import ROTATION_TOL, nearest_rotation
+from ..so3 import exp as so3_exp, hat
 
 
 def _vec(name: str, value, shape: tuple) -> np.ndarray:
@@ -80,21 +81,6 @@ def as_reference(reference) -> Reference:
     if a is None:  # duck-typed target objects (e.g. ccik.ik targets) with position / orientation
         return Reference(reference.position, getattr(reference, "orientation", None))
     raise ValueError(f"reference must be a ccik.control.Reference, a position (3,) or a pose (4, 4); got shape {a.shape}")
-
-
-def hat(w) -> np.ndarray:
-    """Skew matrix [w]× with [w]× v = w × v."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def so3_exp(w) -> np.ndarray:
-    """Rotation exp([w]×) (Rodrigues)."""
-    w = np.asarray(w, dtype=float)
-    th = math.sqrt(float(w @ w))
-    K = hat(w)
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (math.sin(th) / th) * K + ((1 - math.cos(th)) / th**2) * K @ K
 
 
 def so3_log(R) -> np.ndarray:
