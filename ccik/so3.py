@@ -56,3 +56,21 @@ def log_angle(R) -> tuple[np.ndarray, float]:
 def log(R) -> np.ndarray:
     """Rotation vector φ (3,) with exp([φ]×) = R, |φ| ∈ [0, π]."""
     return log_angle(np.asarray(R, dtype=float))[0]
+
+
+def log_casadi(R):
+    """`log` of a CasADi (3, 3) rotation expression R: the same branches as log_angle, selected by
+    if_else (both are evaluated; each is guarded so that the unselected one stays finite)."""
+    import casadi as ca
+
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    v = 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+    s = ca.sqrt(ca.sumsqr(v))
+    theta = ca.atan2(s, c)
+    regular = ca.if_else(s < 1e-8, 1.0 + theta * theta / 6.0, theta / ca.fmax(s, 1e-300)) * v
+    B = 0.5 * (R + R.T) - c * ca.SX.eye(3)
+    d0, d1, d2 = B[0, 0], B[1, 1], B[2, 2]
+    cols = [B[:, k] / ca.sqrt(ca.fmax(B[k, k] * (1.0 - c), 1e-300)) for k in range(3)]
+    a = ca.if_else(ca.logic_and(d0 >= d1, d0 >= d2), cols[0], ca.if_else(d1 >= d2, cols[1], cols[2]))
+    a = ca.if_else(ca.dot(a, v) < 0.0, -a, a)
+    return ca.if_else(ca.logic_and(c < 0.0, s < NEAR_PI), theta * a, regular)

@@ -58,41 +58,56 @@ def test_generated_task_controller_steps_as_the_python_one(tmp_path):
 
 
 @needs_cc
-def test_generated_limit_parameters_equal_limitset(tmp_path):
-    """tdcr2 (sum rows) with a user row: the C box, sum targets and row bounds at random q,
-    inside and outside the limits, equal LimitSet.delta_bounds / sum_targets / row_bounds."""
+def test_box_sums_and_row_bounds_of_the_function_equal_the_formulas(tmp_path):
+    """tdcr2 (sum rows) with a user row: the assembled Function's box, sum targets and row bounds
+    at random q, inside and outside the limits, equal the formulas written out here with numpy
+    from the robot's limits; the generated C steps with the same Function as Python."""
     robot = ccik.load_robot("tdcr2")
     model = ccik.make_model(robot, "allen")
     n = robot.n_actuators
-    row = LinearConstraint(np.eye(n)[:1] - np.eye(n)[1:2], [-0.002], [0.002])
+    C = np.eye(n)[:1] - np.eye(n)[1:2]
+    row = LinearConstraint(C, [-0.002], [0.002])
     ctrl = ResolvedRateController(model, 0.01, tasks=[TipPosition(), Posture()], limits=robot_limits(robot) + [row])
+    st = ctrl._stages
     c = generated(ctrl, tmp_path / "tc")
-    L, lay = ctrl.limits, ctrl._stages.assembly.limit_param_layout
-    f = c.limit_params
+    c.limit_params(robot.rest_lengths.ctypes.data, c.p_lim.ctypes.data)
+    assert np.array_equal(c.p_lim[:2 * n], np.concatenate([ctrl.limits.rate_lo, ctrl.limits.rate_hi]))
     rng = np.random.default_rng(3)
-    lo, hi = robot.length_limits.T
+    lo_q, hi_q = robot.length_limits.T
+    rate = robot.length_rate_limits * 0.01
+    S, b = robot.sum_constraints()
+    ns = len(st.assembly.stages)
     for _ in range(50):
-        q = lo + (hi - lo) * rng.uniform(-0.2, 1.2, n)
-        p = np.zeros(c.p_lim.shape[0])
-        f(q.ctypes.data, p.ctypes.data)
-        box = L.delta_bounds(q).copy()
-        r_lo, r_hi = L.row_bounds(q, box)
-        assert np.array_equal(p[lay["lo"]], box[0]) and np.array_equal(p[lay["hi"]], box[1])
-        assert np.allclose(p[lay["t"]], L.sum_targets(q, box), rtol=0, atol=1e-15)
-        assert np.allclose(p[lay["r_lo"]], r_lo, rtol=0, atol=1e-15)
-        assert np.allclose(p[lay["r_hi"]], r_hi, rtol=0, atol=1e-15)
+        q = lo_q + (hi_q - lo_q) * rng.uniform(-0.2, 1.2, n)
+        out = st.evaluate(q)
+        lb, ub, t, _, r_lo, r_hi = (np.ravel(out[3 * ns + k]) for k in range(1, 7))
+        lo, hi = np.clip(lo_q - q, -rate, rate), np.clip(hi_q - q, -rate, rate)
+        assert np.array_equal(lb, lo) and np.array_equal(ub, hi)
+        assert np.allclose(t, np.clip(b - S @ q, S @ lo, S @ hi), rtol=0, atol=1e-15)
+        reach_lo = np.maximum(C, 0) @ lo + np.minimum(C, 0) @ hi
+        reach_hi = np.maximum(C, 0) @ hi + np.minimum(C, 0) @ lo
+        assert np.allclose(r_lo, np.minimum(-0.002 - C @ q, reach_hi), rtol=0, atol=1e-15)
+        assert np.allclose(r_hi, np.maximum(0.002 - C @ q, reach_lo), rtol=0, atol=1e-15)
+        py = ctrl.step(q, model.fk(robot.rest_lengths)[:3, 3])
+        dq, status = c.step(q, st.task_parameters())
+        assert status == ("solved", "max_iter", "infeasible", "error", "model_error").index(
+            "solved" if py.status == "recovering" else py.status)
+        assert np.abs(dq - py.dq).max() <= 1e-12
 
 
-def test_generate_with_a_default_controller_is_refused_by_name(tmp_path):
+def test_generate_with_a_default_controller_writes_its_position_stages(tmp_path):
+    """The default controller is tasks too: its folder is its position assembly (tip, posture),
+    and a controller of another model is refused by name."""
     robot = ccik.load_robot("octarm")
     model = ccik.make_model(robot, "allen")
-    with pytest.raises(ValueError, match="controller"):
-        ccik.codegen.generate(model, tmp_path / "x", controller=ResolvedRateController(model, 0.01))
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    gen = ccik.codegen.generate(model, tmp_path / "x", controller=ResolvedRateController(model, 0.01))
+    assert "TipPosition, Posture" in (gen.out_dir / "ccik_tasks.h").read_text()
     other = ccik.make_model(robot, "allen")
-    ctrl = ResolvedRateController(other, 0.01, tasks=[TipPosition()]) if compiler() else None
-    if ctrl is not None:
-        with pytest.raises(ValueError, match="another model"):
-            ccik.codegen.generate(model, tmp_path / "y", controller=ctrl)
+    ctrl = ResolvedRateController(other, 0.01, tasks=[TipPosition()])
+    with pytest.raises(ValueError, match="another model"):
+        ccik.codegen.generate(model, tmp_path / "y", controller=ctrl)
 
 
 def _sphere_controller():

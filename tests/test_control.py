@@ -72,12 +72,8 @@ def _cost_gradient(model, q, ref, dq, w, dt):
 @pytest.mark.parametrize("solver", ["daqp", "osqp", "ccik"])
 def test_step_satisfies_kkt(octarm, allen, controllers, solver):
     """The single weighted QP (secondary="weighted"), box only (octarm): at the optimum each gradient entry is ≥ 0 at a lower bound, ≤ 0 at an
-    upper bound and 0 when free. Bounds rebuilt from the robot data. OSQP passes through the exact
-    active-set refinement of its solution (fastpath.ccik_rr_refine)."""
-    from ccik.control import fastpath
-
-    if solver == "osqp" and fastpath._kernel() is None:
-        pytest.skip("no C compiler: OSQP's iterate is not refined to the exact optimum")
+    upper bound and 0 when free. Bounds rebuilt from the robot data. OSQP's answer is certified
+    (its active set solved exactly) before it counts as solved."""
     ctrl = controllers[solver]
     rng = np.random.default_rng(2)
     b = octarm.feasible_length_bounds
@@ -100,35 +96,15 @@ def test_step_satisfies_kkt(octarm, allen, controllers, solver):
         assert np.all(np.abs(g[free]) <= 1e-7 * scale)
 
 
-def test_osqp_matches_exact_in_tip_motion(octarm, allen, controllers):
-    """The OSQP iterate itself (refinement off) agrees with the exact solver in the task (tip)
-    directions; its redundant directions are only good to ~0.1 mm (hence the refinement)."""
-    rng = np.random.default_rng(4)
-    b = octarm.feasible_length_bounds
-    plain = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted", solver_options={"refine": False})
-    assert plain.backend.refine is None
-    for _ in range(20):
-        q = b[:, 0] + 0.1 * (b[:, 1] - b[:, 0]) + rng.random(9) * 0.5 * (b[:, 1] - b[:, 0])
-        ref = Reference(allen.fk(q)[:3, 3] + rng.normal(scale=2e-4, size=3))
-        a, e = plain.step(q, ref), controllers["daqp"].step(q, ref)
-        J = allen.jacobian(q)[:3]
-        assert np.linalg.norm(J @ (a.dq - e.dq)) <= 2e-6  # [m] per step; steps are ~0.5 mm
-
-
-def test_refined_osqp_equals_exact(octarm, allen, controllers):
-    """With the refinement (default), the OSQP step is the exact QP optimum: equal to daqp's to
-    rounding, over states, references and velocities that make length, pressure and rate bounds
-    active (and starts just outside the limits)."""
-    from ccik.control import fastpath
-
-    if fastpath._kernel() is None:
-        pytest.skip("no C compiler: no refinement")
-    ctrl = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted")
-    refined = []
-    inner = ctrl.backend.refine
-    ctrl.backend.refine = lambda x, y: refined.append(inner(x, y)) or refined[-1]
+def test_osqp_equals_exact(octarm, allen, controllers):
+    """The OSQP step, certified, is the exact QP optimum: equal to daqp's to rounding, over
+    states, references and velocities that make length, pressure and rate bounds active (and
+    starts just outside the limits)."""
+    ctrl = controllers["osqp"]
     rng = np.random.default_rng(8)
     b = octarm.feasible_length_bounds
+    rate = np.minimum(octarm.length_rate_limits, octarm.pressure_rate_limits *
+                      np.repeat([s.actuator.gain for s in octarm.sections], 3)) * ctrl.dt
     active = 0
     for k in range(60):
         q = b[:, 0] - 0.001 + rng.random(9) * (b[:, 1] - b[:, 0] + 0.002)
@@ -138,11 +114,10 @@ def test_refined_osqp_equals_exact(octarm, allen, controllers):
                         rng.normal(scale=0.05, size=3))
         a, e = ctrl.step(q, ref), controllers["daqp"].step(q, ref)
         assert a.status == e.status and a.ok
-        box = ctrl.limits.delta_bounds(q)
-        active += np.any((e.dq <= box[0] + 1e-15) | (e.dq >= box[1] - 1e-15))
-        if refined[-1] is not None:
-            assert np.abs(a.dq - e.dq).max() <= 1e-12  # [m]; OSQP alone: ~1e-4
-    assert sum(r is not None for r in refined) >= 0.95 * len(refined)
+        lo = np.clip(b[:, 0] - q, -rate, rate)  # the box, from the robot data
+        hi = np.clip(b[:, 1] - q, -rate, rate)
+        active += np.any((e.dq <= lo + 1e-15) | (e.dq >= hi - 1e-15))
+        assert np.abs(a.dq - e.dq).max() <= 1e-12  # [m]
     assert active >= 20  # the bounds do matter in these steps
 
 
@@ -229,16 +204,12 @@ def test_inextensible_sums_hold(tdcr2, seed, solver):
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["daqp", "osqp", "ccik"])
 def test_polynomial_actuator_pressure_rate_is_exact(solver):
-    """Nonlinear actuators: the pressure-rate box depends on q (dynamic limits; for OSQP the numpy
-    loader of ccik.control.fastpath)."""
-    from ccik.control.fastpath import FusedOSQPLoader
-
+    """Nonlinear actuators: the pressure-rate box depends on q (dynamic limits)."""
     act = PolynomialActuator((1.5e-7, 2e-13), pressure_limits=(0, 6e5), pressure_rate_limit=2e5)
     sec = lambda L: ccik.Section(rest_length=L, radius=0.03, actuator=act, length_rate_limit=1.0)  # noqa: E731
     robot = ccik.Robot([sec(0.3), sec(0.28)], name="poly")
     model = ccik.make_model(robot, "allen")
     ctrl = ResolvedRateController(model, 0.01, solver=solver)
-    assert solver != "osqp" or isinstance(ctrl._fused, FusedOSQPLoader)
     rng = np.random.default_rng(5)
     b = robot.feasible_length_bounds
     for _ in range(30):
@@ -331,7 +302,7 @@ def test_bad_arguments(allen, octarm):
         ResolvedRateController(allen, 0.01, gain=200.0)
     with pytest.raises(ValueError, match="not installed"):
         ResolvedRateController(allen, 0.01, solver="no_such_solver")
-    with pytest.raises(ValueError, match="unknown OSQP"):
+    with pytest.raises(ValueError, match="solver_options for 'osqp' refused"):
         ResolvedRateController(allen, 0.01, solver="osqp", solver_options={"eps": 1})
 
 
@@ -350,87 +321,3 @@ def test_project_against_qp(tdcr2):
         assert np.allclose(x, ref, atol=1e-15)
         assert np.all(x >= box[0]) and np.all(x <= box[1])
         assert np.allclose(L.S @ x, t, atol=1e-18)
-
-
-# --- the fused OSQP hot path against the reference QP -------------------------------------------
-@pytest.mark.parametrize("loader", ["numpy", "compiled"])
-@pytest.mark.parametrize("robot_name, options", [
-    ("octarm", {}), ("octarm", {"rest_weight": 0.0, "damping": 1e-5}), ("octarm", {"position_weight": 4.0, "gain": 20.0}),
-    ("tdcr2", {})])
-def test_fused_osqp_data_equal_build_qp(octarm, tdcr2, robot_name, options, loader):
-    """ccik.control.fastpath (numpy and C loaders) writes exactly the OSQP data of
-    OSQPWorkspace.load(build_qp(...)) (to rounding): P values, linear cost, l/u (box and sum
-    targets), for position and pose references, measured tip poses and starts outside the limits."""
-    from ccik.control import fastpath
-    from ccik.control.formulation import build_qp
-
-    robot = {"octarm": octarm, "tdcr2": tdcr2}[robot_name]
-    model = ccik.make_model(robot, "allen")
-    ctrl = ResolvedRateController(model, 0.01, solver="osqp", secondary="weighted", **options)
-    ws = ctrl.backend
-    if loader == "compiled" and fastpath._kernel() is None:
-        pytest.skip("no C compiler")
-    cls = fastpath.CompiledOSQPLoader if loader == "compiled" else fastpath.FusedOSQPLoader
-    fused = cls(ws, ctrl.weights, ctrl.limits, ctrl.dt)
-    assert isinstance(ctrl._fused, fastpath.CompiledOSQPLoader if fastpath._kernel() else fastpath.FusedOSQPLoader)
-    rng = np.random.default_rng(7)
-    b = robot.feasible_length_bounds
-    n = robot.n_actuators
-    for k in range(40):
-        q = b[:, 0] - 0.002 + rng.random(n) * (b[:, 1] - b[:, 0] + 0.004)
-        T, J = model.fk_jacobian(q, allow_outside_limits=True)  # states off the limits too
-        R = Rotation.from_rotvec(rng.normal(scale=0.2, size=3)).as_matrix() @ T[:3, :3] if k % 2 else None
-        ref = Reference(T[:3, 3] + rng.normal(scale=0.01, size=3), R, rng.normal(scale=0.05, size=3),
-                        rng.normal(scale=0.1, size=3) if R is not None else None)
-        Tm = None
-        if k % 3 == 0:  # a measured tip pose, offset from the model's
-            Tm = T.copy()
-            Tm[:3, 3] += rng.normal(scale=1e-3, size=3)
-        if k % 4 == 1:  # on target and at rest (zero task error): g is the rest term alone
-            Te = T if Tm is None else Tm
-            ref = Reference(Te[:3, 3], Te[:3, :3])
-        box, t, e = fused.load(q, T if Tm is None else Tm, J, ref)
-        box, t, e = box.copy(), np.array(t), e.copy()
-        cost, lu = ws._cost.copy(), ws._lu.copy()
-        qp = build_qp(q, T if Tm is None else Tm, J, ref, ctrl.weights, ctrl.limits, ctrl.dt, "weighted")
-        ws.load(qp)
-        nnz = ws.nnz
-        P_ref, g_ref = ws._cost[:nnz], ws._cost[nnz + 1:-1]  # without the anchor entries (= 1)
-        assert cost[nnz] == cost[-1] == 1.0
-        assert np.abs(cost[:nnz] - P_ref).max() <= 1e-13 * np.abs(P_ref).max()
-        assert np.abs(cost[nnz + 1:-1] - g_ref).max() <= 1e-12 * np.abs(g_ref).max()
-        assert np.array_equal(lu, ws._lu) and np.array_equal(box, qp.box) and np.array_equal(t, qp.t)
-        assert np.array_equal(e, qp.error)
-
-
-def test_refinement_from_bad_guesses(octarm, allen, controllers):
-    """ccik_rr_refine returns the exact optimum (daqp's, to rounding) or nothing, from any starting
-    guess: random primal points and duals that name wrong active sets, so that bounds must be
-    added and released along the way."""
-    from ccik.control import fastpath
-
-    if fastpath._kernel() is None:
-        pytest.skip("no C compiler: no refinement")
-    ctrl = ResolvedRateController(allen, 0.01, solver="osqp", secondary="weighted")
-    loader = ctrl._fused
-    loader.rounds = 100  # from random guesses it may take ~2n rounds (from OSQP's: 1–2)
-    rng = np.random.default_rng(9)
-    b = octarm.feasible_length_bounds
-    done = tries = 0
-    for k in range(40):
-        q = b[:, 0] + rng.random(9) * (b[:, 1] - b[:, 0])
-        T, J = allen.fk_jacobian(q)
-        ref = Reference(T[:3, 3] + rng.normal(scale=[5e-4, 5e-3][k % 2], size=3), velocity=rng.normal(scale=0.05, size=3))
-        exact = controllers["daqp"].step(q, ref).dq
-        for scale in (0.0, 0.3, 3.0):
-            loader.load(q, T, J, ref)
-            x = rng.uniform(-1.5, 1.5, size=10)
-            y = rng.normal(scale=scale, size=ctrl.backend.m)
-            dq = loader.refine(x, y)
-            tries += 1
-            if dq is not None:
-                done += 1
-                assert np.abs(dq - exact).max() <= 1e-12
-        loader.load(q, T, J, ref)
-        assert loader.refine(np.full(10, np.nan), np.zeros(ctrl.backend.m)) is None  # failed solves: no refinement
-    assert done == tries

@@ -1,21 +1,22 @@
 """Polynomial actuator maps in the compiled step: its pressure-rate box and pressures (computed in
-C) equal the Python ones (ccik.control.limits, robot.pressures_from_lengths) to 1e-12, and it
-keeps the one-call C path (no Python fallback per step)."""
+C, csrc/ccik_actuator_maps.c) equal the Python ones (ccik.control.limits,
+robot.pressures_from_lengths) to 1e-12, and it keeps the one-call C path (no Python fallback per
+step)."""
 
 import numpy as np
 import pytest
 
 import ccik
-import ccik.control.controller as controller_module
 from ccik import AffineActuator, PolynomialActuator, Section
 from ccik.bench.control import polynomial_variant
 from ccik.control import Reference, ResolvedRateController
 from ccik.control.reference import so3_exp
 
-from ccik.control.native import load_library
+from ccik.compiled import compiler, load_fastcall
 from test_control import TOL
 
-needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled controller step")
+needs_cc = pytest.mark.skipif(compiler() is None or load_fastcall() is None,
+                              reason="no C compiler: no compiled controller step")
 OCTARM = ccik.load_robot("octarm")
 
 
@@ -49,15 +50,9 @@ def violation(robot, q, q_next, dt):
 ROBOTS = {"shared polynomial": lambda: polynomial_variant(OCTARM, 0.2), "per muscle": _per_muscle}
 
 
-def _pair(robot, **options):
+def _controller(robot, **options):
     model = ccik.make_model(robot, "allen")
-    compiled = ResolvedRateController(model, 0.01, **options)
-    controller_module.COMPILE_ACTUATOR_MAPS = False
-    try:
-        python = ResolvedRateController(model, 0.01, **options)
-    finally:
-        controller_module.COMPILE_ACTUATOR_MAPS = True
-    return model, compiled, python
+    return model, ResolvedRateController(model, 0.01, **options)
 
 
 @pytest.mark.slow
@@ -65,9 +60,8 @@ def _pair(robot, **options):
 @pytest.mark.parametrize("name", list(ROBOTS))
 def test_compiled_maps_equal_the_python_step(name):
     robot = ROBOTS[name]()
-    model, c, py = _pair(robot)
-    assert c._rates_in_c and not c._n_native_p and c._fast_workspace is not None  # the one-call path
-    assert not py._rates_in_c and py._n_native_p
+    model, c = _controller(robot)
+    assert type(c.step).__name__ == "builtin_function_or_method" and c._stages.fast  # the one-call C path
     rng = np.random.default_rng(11)
     b = robot.feasible_length_bounds
     span = b[:, 1] - b[:, 0]
@@ -83,7 +77,10 @@ def test_compiled_maps_equal_the_python_step(name):
             args = (Reference(p, R, rng.normal(scale=0.01, size=3), rng.normal(scale=0.01, size=3)), T)
         else:  # a plain position: the one-call C stepper
             args = (p,)
-        sc, sp = c.step(q, *args), py.step(q, *args)
+        # the controller's step (C maps when the Stepper takes it), and the Python-side step of
+        # the same assembly (rate box by LimitSet.rate_bounds, pressures by the robot)
+        sc = c.step(q, *args)
+        sp = c._kind(len(args) == 2).step(q, args[0] if len(args) == 2 else args[0], args[1] if len(args) == 2 else None)
         assert sc.status == sp.status
         statuses.add(sc.status)
         worst_dq = max(worst_dq, float(np.abs(sc.dq - sp.dq).max()))
@@ -99,16 +96,18 @@ def test_compiled_maps_equal_the_python_step(name):
 
 @needs_cc
 def test_compiled_rate_box_equals_the_limits_module():
-    """The box the C step wrote into its problem equals LimitSet.rate_bounds(q) (Python)."""
+    """The rate box the C step wrote into its limit parameters equals LimitSet.rate_bounds(q) (Python)."""
     robot = _per_muscle()
-    model, c, _ = _pair(robot)
+    model, c = _controller(robot)
     rng = np.random.default_rng(2)
     b = robot.feasible_length_bounds
-    nat = c._native
+    st = c._stages
     for _ in range(40):
         q = b[:, 0] + rng.random(robot.n_actuators) * (b[:, 1] - b[:, 0])
-        c.step(q, Reference(model.fk(q)[:3, 3] + 0.01), tip_pose=model.fk(q))  # through c._native
+        st._fast.rate[...] = np.nan
+        c.step(q, model.fk(q)[:3, 3] + 0.001)  # the Stepper: the box computed in C
         lo, hi = c.limits.rate_bounds(q)
-        assert np.abs(nat.rate_lo - lo).max() <= 1e-12 * np.abs(lo).max()
-        assert np.abs(nat.rate_hi - hi).max() <= 1e-12 * np.abs(hi).max()
-        assert np.all(nat.rate_lo < 0) and np.all(nat.rate_hi > 0)
+        rate_lo, rate_hi = st._fast.rate
+        assert np.abs(rate_lo - lo).max() <= 1e-12 * np.abs(lo).max()
+        assert np.abs(rate_hi - hi).max() <= 1e-12 * np.abs(hi).max()
+        assert np.all(rate_lo < 0) and np.all(rate_hi > 0)

@@ -11,15 +11,13 @@ import numpy as np
 import pytest
 
 import ccik
-from ccik.compiled import load_fastcall
-from ccik.control import Reference, ResolvedRateController
-from ccik.control.controller import ControlStep
-from ccik.control.native import load_library
+from ccik.compiled import compiler, load_fastcall
+from ccik.control import ControlStep, Reference, ResolvedRateController
 
 from conftest import run_in_threads
 from test_controller_exact import feasible_state, tendon_arm
 
-pytestmark = pytest.mark.skipif(load_library() is None or load_fastcall() is None,
+pytestmark = pytest.mark.skipif(compiler() is None or load_fastcall() is None,
                                 reason="no C compiler or Python headers: no C step")
 DT = 0.01
 
@@ -43,6 +41,7 @@ def same(a: ControlStep, b: ControlStep):
     if a.orientation_error is not None:
         np.testing.assert_array_equal([a.orientation_error], [b.orientation_error])
     assert isinstance(a.solve_time, float) and a.solve_time >= 0
+    assert a.limited == b.limited
 
 
 def references(model, q, rng):
@@ -95,7 +94,7 @@ def test_inputs_the_c_step_does_not_take_go_to_the_python_step(octarm):
         assert str(fast_exc.value) == str(py_exc.value)
     with pytest.raises(ValueError, match="finite"):
         ctrl.step(q, np.array([np.nan, 0.0, 0.5]))
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match="needs a reference"):
         ctrl.step(q)
     # a Reference whose arrays were changed to NaN after validation: the Python step's status
     r = Reference(p)
@@ -171,17 +170,17 @@ def test_nonaffine_pressures_take_the_c_step():
 
 def test_tip_pose_none_takes_the_c_step(octarm):
     """step(q, p, None) and step(q, p, tip_pose=None) are the plain step (track() calls it so):
-    the C path runs (its workspace's counters move, the Python path's do not)."""
+    the C path runs (it writes the controller's info buffer; the Python path does not)."""
     model = ccik.make_model(octarm, "allen")
     ctrl = ResolvedRateController(model, DT)
     q = octarm.rest_lengths * 1.05
     p = model.fk(q)[:3, 3] + 1e-3
+    info = ctrl._buffers["info"]
     for call in (lambda: ctrl.step(q, p, None), lambda: ctrl.step(q, p, tip_pose=None)):
-        ctrl._native.info[:] = -7
-        ctrl._fast_workspace.info[:] = -7
+        info[:] = -7
         st = call()
         assert st.status == "solved"
-        assert (ctrl._native.info == -7).all() and not (ctrl._fast_workspace.info == -7).all()
-    ctrl._native.info[:] = -7
+        assert not (info == -7).all()
+    info[:] = -7
     ctrl.step(q, p, model.fk(q))  # a measured pose: the Python path
-    assert not (ctrl._native.info == -7).all()
+    assert (info == -7).all()

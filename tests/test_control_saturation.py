@@ -1,5 +1,5 @@
-"""Huge finite references: the step is the saturated step (task velocity clipped before the QP,
-formulation.saturation_factor), with status solved, on every backend; q far outside the limits."""
+"""Huge finite references: the step is the saturated step (the tip task's commanded rate clipped
+in the assembled Function, ccik.control.assemble), with status solved, on every backend."""
 
 import math
 
@@ -29,7 +29,9 @@ def test_huge_reference_gives_the_saturated_step(allen, octarm, solver):
     T, J = allen.fk_jacobian(q)
     d = np.array([0.3, 0.5, -0.2]) / np.linalg.norm([0.3, 0.5, -0.2])
     c = ResolvedRateController(allen, 0.01, solver=solver)
-    box = c.limits.delta_bounds(q)
+    rate = np.minimum(octarm.length_rate_limits, octarm.pressure_rate_limits *
+                      np.repeat([sec.actuator.gain for sec in octarm.sections], 3)) * 0.01
+    box = np.vstack([np.clip(lo - q, -rate, rate), np.clip(hi - q, -rate, rate)])  # from the robot data
     # independent reference: the (damped) box-constrained least squares for a target 100 m away
     a = 0.01 * (0.5 / 0.01) * 100.0 * d
     lam = c.weights.damping

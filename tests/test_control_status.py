@@ -106,7 +106,14 @@ def test_posture_skipped_is_flagged_and_counted(octarm):
 
     m = ccik.make_model(octarm, "allen")
     c = ResolvedRateController(m, 0.01, solver="osqp")
-    c._posture_backend.solve = lambda qp, guess=None, deadline=None: (np.zeros(c.n), "inaccurate", 0)  # a posture stage that fails
+    solve = c.backend.solve
+
+    def failing_posture(qp, guess=None, deadline=None):  # the posture stage (the tip's rows among its equalities) fails
+        if qp.S.shape[0] > c.limits.S.shape[0]:
+            return np.zeros(c.n), "inaccurate", 0
+        return solve(qp, guess, deadline)
+
+    c.backend.solve = failing_posture
     q = octarm.rest_lengths * 1.05
     s = c.step(q, m.fk(q)[:3, 3] + 1e-3)
     assert s.status == "solved" and s.posture_skipped
@@ -136,7 +143,7 @@ def test_settings_are_fixed_once_built(octarm):
         copy.deepcopy(c)
     assert c.step(octarm.rest_lengths, [0, 0, 0.8]).status == "solved"  # still usable
     for solver, opts, msg in (("osqp", {"max_iter": 0}, "max_iter must be positive"),
-                              ("osqp", {"eps_abs": -1.0}, "eps_abs must be non-negative"),
+                              ("osqp", {"eps_abs": -1.0}, "tolerances non-negative"),
                               ("daqp", {"foo": 1}, "refused by the solver"),
                               ("ccik", {"max_iter": -5}, "max_iter"),
                               ("ccik", {"max_iter": 2.5}, "max_iter")):

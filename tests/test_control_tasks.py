@@ -10,10 +10,10 @@ import pytest
 
 import ccik
 from ccik.control import ResolvedRateController, load_trajectory
-from ccik.control.native import load_library
+from ccik.compiled import compiler
 from ccik.control.tasks import (ActuatorEffort, BackbonePoint, Chain, Posture, TipPointing, TipPose, TipPosition)
 
-needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no compiled QP")
 DT = 0.01
 
 
@@ -212,11 +212,21 @@ def test_step_without_reference_steps_towards_the_current_targets(arm):
 
 
 @needs_cc
-def test_default_controller_is_unchanged_without_tasks(arm):
+@needs_cc
+def test_default_controller_is_the_tip_and_posture_tasks(arm):
+    """Without tasks= the controller is TipPosition then Posture (priority 1) with its weights:
+    the same steps as tasks=[TipPosition(), Posture()] built explicitly, as a ControlStep."""
     _, model = arm
     ctrl = ResolvedRateController(model, DT)
-    assert not hasattr(ctrl, "_stages")
-    assert type(ctrl.step(model.robot.rest_lengths, [-0.1, 0, 0.8])) is ccik.control.ControlStep
+    explicit = ResolvedRateController(model, DT, tasks=[TipPosition(gain=0.5 / DT), Posture()])
+    rng = np.random.default_rng(4)
+    q = model.robot.rest_lengths.copy()
+    for _ in range(20):
+        p = model.fk(q)[:3, 3] + rng.normal(scale=0.01, size=3)
+        a, b = ctrl.step(q, p), explicit.step(q, p)
+        assert type(a) is ccik.control.ControlStep and type(b) is ccik.control.TaskStep
+        assert a.status == b.status == "solved" and np.array_equal(a.dq, b.dq)
+        q = a.q_next
 
 
 # --- user-defined tasks and limits --------------------------------------------------------------

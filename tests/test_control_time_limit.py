@@ -105,11 +105,10 @@ def test_time_limit_option_is_checked(model):
             ResolvedRateController(model, 0.01, solver="daqp", time_limit=bad)
 
 
-def test_osqp_workspace_over_its_limit_is_an_error(model):
-    """solver="osqp" (the persistent workspace): OSQP gets the limit as its own setting, and a step
-    past it is "error" with the fallback step."""
+def test_osqp_over_its_limit_is_an_error(model):
+    """solver="osqp": OSQP gets the time left as its own limit, and a step past the budget is
+    "error" with the fallback step."""
     ctrl = ResolvedRateController(model, 0.01, solver="osqp", time_limit=1e-7)
-    assert ctrl.backend.settings["time_limit"] == 1e-7
     q, p = _state(model, 3)
     step = ctrl.step(q, p)
     assert step.status == "error" and np.array_equal(step.dq, np.zeros(model.n_actuators))

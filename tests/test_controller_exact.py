@@ -12,11 +12,11 @@ import pytest
 
 import ccik
 from ccik.control import Reference, ResolvedRateController, Trajectory, track
-from ccik.control.native import load_library
+from ccik.compiled import compiler
 from ccik.control.tracking import check_reach
 from conftest import run_in_threads
 
-needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled controller step")
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no compiled controller step")
 DT = 0.01
 DEBUG = False
 
@@ -340,7 +340,7 @@ def test_huge_rate_limit_does_not_raise(tdcr2):
     secs = [dataclasses.replace(s, length_rate_limit=1e10) for s in tdcr2.sections]
     robot = dataclasses.replace(tdcr2, sections=secs)
     model = ccik.make_model(robot, "allen")
-    for solver in ("osqp", "daqp") + (("ccik",) if load_library() else ()):
+    for solver in ("osqp", "daqp") + (("ccik",) if compiler() else ()):
         c = ResolvedRateController(model, DT, solver=solver)
         st = c.step(robot.rest_lengths, model.fk(robot.rest_lengths)[:3, 3] + [0.001, 0, 0])
         assert st.status in ("solved", "inaccurate", "max_iter")
@@ -422,7 +422,7 @@ def test_one_controller_shared_by_threads(octarm):
 
 def test_orientation_error_is_none_for_position_references(octarm):
     model = ccik.make_model(octarm, "allen")
-    for solver in ("daqp",) + (("ccik",) if load_library() else ()):
+    for solver in ("daqp",) + (("ccik",) if compiler() else ()):
         c = ResolvedRateController(model, DT, solver=solver)
         q = octarm.rest_lengths
         assert c.step(q, [0, 0, 0.8]).orientation_error is None
@@ -435,7 +435,8 @@ def test_no_compiler_falls_back_to_osqp_with_one_warning(octarm, monkeypatch):
 
     from ccik.control import controller as ctl
 
-    monkeypatch.setattr("ccik.control.native.load_library", lambda: None)
+    monkeypatch.setattr("ccik.control.controller.compiler", lambda: None)
+    monkeypatch.setattr("ccik.control.stages.compiler", lambda: None)
     monkeypatch.setattr(ctl, "_warned_no_compiler", [])
     model = ccik.make_model(octarm, "allen")
     with warnings.catch_warnings(record=True) as w:

@@ -10,12 +10,12 @@ import pytest
 
 import ccik
 from ccik.control import ResolvedRateController, load_trajectory
-from ccik.control.native import load_library
+from ccik.compiled import compiler
 from ccik.control.obstacle_scene import load_obstacles
 from ccik.control.obstacles import ObstacleAvoidance, sagitta_bounds
 from ccik.control.tasks import Chain, Posture, TipPosition
 
-needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no compiled QP")
 DT = 0.01
 TOL = 1e-6  # m
 
@@ -170,7 +170,7 @@ def random_steps(model, n_steps, seed, gain=0.5):
 
 def _limit_params(ctrl, q):
     st = ctrl._stages
-    st._load_parameters(q)
+    st._load_rate_box(q)
     return st._p_lim
 
 
@@ -276,7 +276,7 @@ def test_capsule_and_plane_keep_the_clearance_on_random_steps(arm):
         point = normal * (float((P @ normal).min()) - 0.012 - rng.uniform(0, 0.01))
         limit.set_obstacles(capsules=[(a, b, r)], planes=[(point, normal)])
         st = ctrl._stages
-        st._load_parameters(q)
+        st._load_rate_box(q)
         if st._margin(q, st._p_lim).min() < 0:
             continue
         s = ctrl.step(q, model.fk(q)[:3, 3] + rng.normal(size=3) * 0.02)

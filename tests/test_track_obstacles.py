@@ -11,11 +11,11 @@ import pytest
 
 from ccik.cli import main
 from ccik.control import ResolvedRateController, Trajectory, load_trajectory, track
-from ccik.control.native import load_library
+from ccik.compiled import compiler
 from ccik.control.obstacle_scene import Capsule, ObstacleScene, Plane, Sphere, load_obstacle_scene
 from ccik.control.reference import Reference
 
-needs_cc = pytest.mark.skipif(load_library() is None, reason="no C compiler: no compiled QP")
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no compiled QP")
 TOL = 1e-6  # m
 
 

@@ -12,9 +12,8 @@ Function, the driver's glue, the robot's static limits; templates/tasks_controll
 ccik_tasks.h (sizes, parameter layout, `ccik_tasks_step`), README.md and the folder manifest;
 with a prefix P every exported name and file carries it as in generate (P_tasks_step,
 P-tasks.c, ...). Double precision only: precision="float" is refused. The limit box, sum targets and user row
-bounds are computed in C from the robot's static limits by the formulas of LimitSet
-(delta_bounds, sum_targets, row_bounds); a q-dependent rate limit (nonlinear pressure maps) is
-refused.
+bounds are outputs of the assembled Function (as in Python); the robot's static rate box is
+baked; a q-dependent rate limit (nonlinear pressure maps) is refused.
 """
 
 from __future__ import annotations
@@ -104,9 +103,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     common = dict(ROBOT=controller.model.robot.name, N=n, DT=repr(float(controller.dt)), TASKS=tasks)
     files["ccik_tasks.c"] = _render(
         "tasks_controller.c.in", **common, CASADI=_strict_casadi(casadi_source([f, m])),
-        M_EQ=m_eq, M_U=m_u, M_EQ1=max(m_eq, 1), M_U0=max(m_u, 1), M_U1=max(m_u * n, 1),
-        POS_LO=_carray(L.pos_lo), POS_HI=_carray(L.pos_hi), RATE_LO=_carray(L.rate_lo),
-        RATE_HI=_carray(L.rate_hi), B=_carray(L.b), C=_carray(L.C), C_LO=_carray(L.c_lo), C_HI=_carray(L.c_hi),
+        M_EQ=m_eq, M_U=m_u, RATE_LO=_carray(L.rate_lo), RATE_HI=_carray(L.rate_hi),
         N_CONFIG=st._config.shape[0], CONFIG=_carray(st._config), NS=len(a.stages),
         M_STAGE=", ".join(str(f.size1_out(3 * k + 2)) for k in range(len(a.stages))),
         F=f.name(), M=m.name(), F_ARG=f.sz_arg(), F_RES=f.sz_res(), F_IW=f.sz_iw(), F_W=f.sz_w(), N_OUT=f.n_out(),
@@ -202,7 +199,7 @@ class TaskControllerC:
         work_size.restype = iwork_size.restype = ctypes.c_size_t
         self.work = np.zeros(work_size())
         self.iwork = np.zeros(iwork_size(), np.intc)
-        self.n, self.dq, self.info = n, np.zeros(n), np.zeros(7)
+        self.n, self.dq, self.info = n, np.zeros(n), np.zeros(8)
         self.p_lim = np.zeros(n_lim)
         self.limit_params = getattr(self.lib, f"{prefix}_tasks_limit_params")
         self.limit_params.argtypes = [ctypes.c_void_p, ctypes.c_void_p]

@@ -1,17 +1,18 @@
 """Resolved-rate control over actuator lengths and trajectory tracking.
 
-- `ResolvedRateController(model, dt, **options).step(q, reference) -> ControlStep`
-  (QP: ccik.control.formulation; limits: ccik.control.limits; solvers: ccik.control.qp).
-- `ResolvedRateController(model, dt, tasks=[...], constraints=[...])`: tasks as objects
-  (ccik.control.tasks), configuration-dependent limits such as `ObstacleAvoidance`
-  (ccik.control.obstacles), one assembled statement of the stages (ccik.control.assemble) and
-  the lexicographic stage driver (ccik.control.stages).
+- `ResolvedRateController(model, dt, **options).step(q, reference) -> ControlStep`: the tip
+  task, then the posture (limits: ccik.control.limits; Python solvers: ccik.control.qp).
+- `ResolvedRateController(model, dt, tasks=[...], constraints=[...])` -> TaskStep: tasks as
+  objects (ccik.control.tasks), configuration-dependent limits such as `ObstacleAvoidance`
+  (ccik.control.obstacles). Every controller is one assembled statement of its stages
+  (ccik.control.assemble) and the lexicographic stage driver (ccik.control.stages).
 - `Trajectory`, `load_trajectory(name_or_path)` (problems/trajectories/*.toml).
 - `track(model, trajectory, controller, plant=None) -> TrackingResult` (.ok, .verdict; an
   out-of-reach trajectory raises `UnreachableTrajectoryError` before the run).
 """
 
-from .controller import ControlStep, ResolvedRateController
+from .controller import ResolvedRateController
+from .step import ControlStep, TaskStep
 from .limits import (LengthBounds, LengthRateLimit, Limit, LimitSet, LinearConstraint, PressureBounds,
                      PressureRateLimit, SumConstraint, robot_limits)
 from .reference import Reference
@@ -21,7 +22,7 @@ from .obstacle_scene import ObstacleScene, load_obstacle_scene, load_obstacles
 from .tasks import ActuatorEffort, BackbonePoint, Posture, Task, TipPointing, TipPose, TipPosition
 
 __all__ = [
-    "ResolvedRateController", "ControlStep", "Reference", "Limit", "LimitSet", "LengthBounds",
+    "ResolvedRateController", "ControlStep", "TaskStep", "Reference", "Limit", "LimitSet", "LengthBounds",
     "PressureBounds", "LengthRateLimit", "PressureRateLimit", "SumConstraint", "LinearConstraint",
     "robot_limits", "track", "TrackingResult", "UnreachableTrajectoryError", "Trajectory", "load_trajectory", "bundled_trajectories",
     "make_plant", "Task", "TipPosition", "TipPose", "TipPointing", "BackbonePoint", "Posture", "ActuatorEffort",

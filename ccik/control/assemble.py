@@ -1,22 +1,37 @@
 """Tasks + limits → each lexicographic stage's QP data, as ONE CasADi Function.
 
 Decision variable δq [m] (q⁺ = q + δq), period dt [s]. For the tasks of stage k (same priority),
-with e_i(q; p_i) their errors, J_i = ∂e_i/∂q (CasADi AD), W_i their weights, K_i their gains and
-f_i their feed-forwards:
+with e_i(q; p_i) their errors, J_i = ∂e_i/∂q (CasADi AD), W_i their weights, K_i their gains,
+f_i their feed-forwards and v_i = sat(K_i e_i + f_i) their commanded error rates:
 
-    stage k:  min ½ Σ_i ‖J_i δq + dt·(K_i e_i + f_i)‖²_{W_i} + ½λ‖δq‖²
-              ⇒ H_k = Σ J_iᵀ W_i J_i + λI,   g_k = dt·Σ J_iᵀ W_i (K_i e_i + f_i)
+    stage k:  min ½ Σ_i ‖J_i δq + dt·v_i‖²_{W_i} + ½λ‖δq‖²
+              ⇒ H_k = Σ J_iᵀ W_i J_i + λI,   g_k = dt·Σ J_iᵀ W_i v_i
     subject to (every stage)
-              lo ≤ δq ≤ hi                          box (ccik.control.limits.LimitSet.delta_bounds)
-              S δq = t                              inextensible sums (LimitSet.sum_targets)
-              r_lo ≤ C δq ≤ r_hi                    user rows (LimitSet.row_bounds)
+              lo ≤ δq ≤ hi                          box
+              S δq = t                              inextensible sums
+              r_lo ≤ C δq ≤ r_hi                    user rows
               ∇h_j·δq ≥ −γ_j h_j                    configuration-dependent limits (velocity damper)
               J_i δq = J_i δq_m*  for every task i of every stage m < k (its optimal value kept)
 
-The box, sum targets and row bounds are evaluated by LimitSet (one statement of those formulas)
-and enter the Function as limit parameters; the configuration-dependent rows are evaluated
-symbolically here. The equality rows of earlier stages are appended by the stage driver
-(ccik.control.stages), which solves each stage with the exact dense QP (csrc/ccik_qp.c).
+with, from the LimitSet (position box [q_lo, q_hi], rate box [r_lo(q), r_hi(q)], S q⁺ = b,
+c_lo ≤ C q⁺ ≤ c_hi):
+
+    lo = clip(q_lo − q, r_lo, r_hi),  hi = clip(q_hi − q, r_lo, r_hi)
+        (outside [q_lo, q_hi] the rate wins: the box lies on the side that moves back);
+    t = clip(b − S q, S·lo, S·hi)  (the exact sum when reachable within the box, else the nearest);
+    r_lo = min(c_lo − C q, reach_hi),  r_hi = max(c_hi − C q, reach_lo)  (reach of C δq over the box:
+        a state off a row moves back at the rate limits instead of holding with an infeasible QP);
+    sat(v): for the tasks with `saturate` (the tip and backbone-point tasks), per block b of the
+        task (TipPose: position, orientation), v_b scaled down so that
+        |dt·v_b| ≤ 10·Σ_j |J_b[:, j]|·max(|lo_j|, |hi_j|), ten times the largest block displacement
+        a step in the box can make: a larger command saturates the step anyway, and the clip keeps
+        a target 1e50 m away from overflowing the QP data.
+
+The rate box enters as limit parameters (constant for static limits, rewritten each step for
+q-dependent ones); everything else is symbolic here, once, and every consumer (the compiled
+stage driver, its Python reference, the generated C) evaluates this one Function. The equality
+rows of earlier stages are appended by the stage driver (ccik.control.stages), which solves each
+stage with the exact dense QP (csrc/ccik_qp.c).
 
 A configuration-dependent limit (`ConfigurationLimit`) gives h(q; p) = d(q; p) − δ(q; p) − d_min
 ≥ 0 where d is differentiable and δ ≥ 0 an inflation (e.g. the gap between sample points), held
@@ -31,7 +46,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .tasks import Chain, Task
+from .tasks import Chain, Task, _write
 
 
 class ConfigurationLimit:
@@ -60,6 +75,23 @@ class ConfigurationLimit:
                              f"may use), got {gain!r}")
         self.gain = g
         self.parameters = np.zeros(self.n_parameters)
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """The limit's runtime parameters (n_parameters,), e.g. obstacle positions [m]."""
+        return self._parameters
+
+    @parameters.setter
+    def parameters(self, value) -> None:
+        self._parameters = value
+        _write(getattr(self, "_sinks", ()), value)
+
+    def attach(self, view: np.ndarray) -> None:
+        """Also write the parameters into this buffer (a controller's limit parameters) from now on."""
+        import weakref
+
+        self._sinks = [r for r in getattr(self, "_sinks", []) if r() is not None] + [weakref.ref(view)]
+        view[...] = self._parameters
 
     def bind(self, chain: Chain) -> None:
         """Check the limit against the robot (called once, when the controller is built)."""
@@ -161,7 +193,10 @@ class Assembly:
     function: (q (n), task_params, limit_params, dt) →
         for each stage k: H_k (n×n), g_k (n), J_k (m_k×n);
         then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), Cᵀ (n×m_c: C row-major), c_lo (m_c),
-        c_hi (m_c), h (m_h).
+        c_hi (m_c), h (m_h), outside (1) [m]: how far q lies beyond a position bound, a sum or a
+        user row (≤ 0 inside).
+    limit_params: the rate box (rate_lo (n), rate_hi (n)) [m], then each configuration-dependent
+        limit's parameters (limit_param_layout).
     margin: (q, limit_params) → h (m_h), the configuration-dependent margins alone (the check).
     """
 
@@ -208,27 +243,16 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
             raise ValueError(f"tasks[{i}] ({type(t).__name__}).error must return a CasADi ({t.size}, 1) column, "
                              f"got {getattr(e, 'shape', type(e).__name__)}")
         errors.append(ca.SX(e))
-        jacs.append(ca.jacobian(errors[-1], q))
-    priorities = sorted({t.priority for t in tasks})
-    stages = [[i for i, t in enumerate(tasks) if t.priority == pr] for pr in priorities]
-    outs, names = [], []
-    for k, members in enumerate(stages):
-        H = damping * ca.SX.eye(n)
-        g = ca.SX.zeros(n)
-        for i in members:
-            t, (a, b) = tasks[i], slices[i]
-            K = default_gain if t.gain is None else t.gain
-            W = ca.DM(t.weight)
-            v = dt * (K * errors[i] + p_task[b])
-            WJ = ca.diag(W) @ jacs[i]
-            H += jacs[i].T @ WJ
-            g += WJ.T @ v
-        outs += [H, g, ca.vertcat(*[jacs[i] for i in members])]
-        names += [f"H{k}", f"g{k}", f"J{k}"]
-    # limit parameters: LimitSet's box, sum targets and row bounds, then each limit's own
+        J = t.jacobian(chain, p_task[a])
+        if J is not None and (not isinstance(J, (ca.SX, ca.MX, ca.DM)) or J.shape != (t.size, n)):
+            raise ValueError(f"tasks[{i}] ({type(t).__name__}).jacobian must return a CasADi ({t.size}, {n}) "
+                             f"matrix or None, got {getattr(J, 'shape', type(J).__name__)}")
+        jacs.append(ca.jacobian(errors[-1], q) if J is None else ca.SX(J))
+    # limit parameters: the rate box (the only q-dependent part computed outside), then each
+    # configuration-dependent limit's own
     m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
     layout, off = {}, 0
-    for name, size in (("lo", n), ("hi", n), ("t", m_eq), ("r_lo", m_u), ("r_hi", m_u)):
+    for name, size in (("rate_lo", n), ("rate_hi", n)):
         layout[name] = slice(off, off + size)
         off += size
     for j, lim in enumerate(climits):
@@ -238,26 +262,45 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         layout[j] = slice(off, off + lim.n_parameters)
         off += lim.n_parameters
     p_lim = ca.SX.sym("limit_params", off)
+    lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, p_lim[layout["rate_lo"]], p_lim[layout["rate_hi"]])
+    priorities = sorted({t.priority for t in tasks})
+    stages = [[i for i, t in enumerate(tasks) if t.priority == pr] for pr in priorities]
+    outs, names = [], []
+    for k, members in enumerate(stages):
+        H = damping * ca.SX.eye(n)
+        g = ca.SX.zeros(n)
+        for i in members:
+            t, (a, b) = tasks[i], slices[i]
+            K = np.broadcast_to(np.asarray(default_gain if t.gain is None else t.gain, dtype=float), (t.size,))
+            v = ca.DM(K) * errors[i] + p_task[b]
+            if t.saturate:
+                v = _saturated(errors[i], p_task[b], K, jacs[i], t.blocks or (t.size,), lb, ub, dt)
+            v = dt * v
+            WJ = ca.diag(ca.DM(t.weight)) @ jacs[i]
+            H += jacs[i].T @ WJ
+            g += WJ.T @ v
+        outs += [H, g, ca.vertcat(*[jacs[i] for i in members])]
+        names += [f"H{k}", f"g{k}", f"J{k}"]
     lchain, ichain = PointChain(model, q), ItemChain(model, q)
     blocks, gam, labels = _limit_rows(climits, layout, p_lim, lchain, ichain)
     c_lo_tail = -ca.DM(gam) if gam else None
-    e_outs = [ca.vertcat(*errors), p_lim[layout["lo"]], p_lim[layout["hi"]], p_lim[layout["t"]]]
-    names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h"]
+    e_outs = [ca.vertcat(*errors), lb, ub, t_sum]
+    names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h", "outside"]
     C_user = ca.DM(limits.C)
     if not any(b[0] == "items" for b in blocks):
         h = ca.vertcat(*[b[1] for b in blocks]) if blocks else ca.SX.zeros(0, 1)
         Cd = ca.vertcat(*[b[2] for b in blocks]) if blocks else ca.SX.zeros(0, n)
         C = ca.vertcat(ca.SX(C_user), Cd) if m_u else Cd
-        c_lo = ca.vertcat(p_lim[layout["r_lo"]], c_lo_tail * h) if gam else p_lim[layout["r_lo"]]
-        c_hi = ca.vertcat(p_lim[layout["r_hi"]], ca.DM.inf(len(gam))) if gam else p_lim[layout["r_hi"]]
-        outs += e_outs + [C.T, c_lo, c_hi, h]  # Cᵀ: the rows of C contiguous (row-major C)
+        c_lo = ca.vertcat(r_lo_u, c_lo_tail * h) if gam else r_lo_u
+        c_hi = ca.vertcat(r_hi_u, ca.DM.inf(len(gam))) if gam else r_hi_u
+        outs += e_outs + [C.T, c_lo, c_hi, h, viol]  # Cᵀ: the rows of C contiguous (row-major C)
         # merge the repeated subexpressions (each backbone point inlines the model's chain)
         outs = ca.cse([ca.densify(o) for o in outs])
         f = ca.Function("ccik_stages", [q, p_task, p_lim, dt], outs, ["q", "task_params", "limit_params", "dt"], names)
         margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
     else:
-        f, margin = _mapped(q, p_task, p_lim, dt, outs + e_outs, names, blocks, ichain, C_user, layout, c_lo_tail,
-                            len(gam))
+        f, margin = _mapped(q, p_task, p_lim, dt, outs + e_outs + [r_lo_u, r_hi_u, viol], names, blocks, ichain,
+                            C_user, c_lo_tail, len(gam))
     off_e, task_slices = 0, []
     for t in tasks:
         task_slices.append(slice(off_e, off_e + t.size))
@@ -265,6 +308,56 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     return Assembly(f, margin, [[tasks[i] for i in s] for s in stages], task_slices, slices, p_task.shape[0],
                     layout, off, labels, m_u, m_eq)
 
+
+
+SATURATION_MARGIN = 10.0  # sat(v): |dt·v_b| ≤ this × the block's largest displacement over the box
+
+
+def _limit_data(limits, q, rate_lo, rate_hi):
+    """(lo, hi, t, r_lo, r_hi, outside) at q (module docstring); outside [m]: how far q lies
+    beyond the position box, a sum or a user row (≤ 0 inside)."""
+    pos_lo, pos_hi = ca.DM(limits.pos_lo), ca.DM(limits.pos_hi)
+    lb = ca.fmin(ca.fmax(pos_lo - q, rate_lo), rate_hi)
+    ub = ca.fmin(ca.fmax(pos_hi - q, rate_lo), rate_hi)
+    S, C = limits.S, limits.C
+    viol = [ca.mmax(ca.vertcat(pos_lo - q, q - pos_hi))]
+    if S.shape[0]:
+        Sd = ca.DM(S)
+        d = ca.DM(limits.b) - Sd @ q
+        t = ca.fmin(ca.fmax(d, Sd @ lb), Sd @ ub)
+        viol.append(ca.mmax(ca.fabs(d)))
+    else:
+        t = ca.SX.zeros(0, 1)
+    if C.shape[0]:
+        Cp, Cn = ca.DM(np.maximum(C, 0.0)), ca.DM(np.minimum(C, 0.0))
+        Cq = ca.DM(C) @ q
+        lo, hi = ca.DM(limits.c_lo) - Cq, ca.DM(limits.c_hi) - Cq
+        reach_lo, reach_hi = Cp @ lb + Cn @ ub, Cp @ ub + Cn @ lb
+        r_lo, r_hi = ca.fmin(lo, reach_hi), ca.fmax(hi, reach_lo)
+        viol.append(ca.mmax(ca.vertcat(lo, -hi)))
+    else:
+        r_lo = r_hi = ca.SX.zeros(0, 1)
+    return lb, ub, t, r_lo, r_hi, ca.mmax(ca.vertcat(*viol))
+
+
+def _saturated(e, f, K, J, blocks, lb, ub, dt):
+    """sat(K∘e + f) per block (module docstring), computed with the block's entries divided by
+    their largest magnitude σ (a target 1e300 m away neither overflows nor loses the direction)."""
+    out, r0 = [], 0
+    reach = ca.fmax(ca.fabs(lb), ca.fabs(ub))
+    for size in blocks:
+        rows = slice(r0, r0 + size)
+        eb, fb, Kb = e[rows], f[rows], ca.DM(K[rows])
+        sig = ca.mmax(ca.fabs(ca.vertcat(fb, eb)))
+        inv = 1.0 / ca.fmax(sig, 1e-300)
+        w = fb * inv + Kb * (eb * inv)
+        nw = ca.norm_2(w)
+        Jb = J[rows, :]
+        D = SATURATION_MARGIN * ca.dot(ca.sqrt(ca.sum1(Jb * Jb)).T, reach)
+        v = ca.if_else(dt * nw > D * inv, w * (D / ca.fmax(dt * nw, 1e-300)), w * sig)
+        out.append(ca.if_else(sig > 1e-30, v, fb + Kb * eb))
+        r0 += size
+    return ca.vertcat(*out)
 
 
 def _limit_rows(climits, layout, p_lim, lchain, ichain):
@@ -299,7 +392,7 @@ def _limit_rows(climits, layout, p_lim, lchain, ichain):
     return blocks, gam, labels
 
 
-def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layout, c_lo_tail, m_h):
+def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, c_lo_tail, m_h):
     """The Assembly's Functions when some limit has items (ObstacleAvoidance): the tasks, the box
     and the generic limits as one SX Function, and each item kind's rows as one small SX Function
     of (points Y, ∂Y/∂q, section transforms, the item's parameters) called once per item, so that
@@ -355,9 +448,9 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, layo
     h, Cd = rows(bo[nb:nb + ns_h], bo[nb + ns_h:nb + 2 * ns_h], bo[-2], bo[-3], bo[-1], True)
     m_u = C_user.shape[0]
     CT = ca.horzcat(ca.MX(C_user.T), Cd) if m_u else Cd  # Cᵀ (n × m_c): row-major C
-    c_lo = ca.vertcat(plm[layout["r_lo"]], c_lo_tail * h)
-    c_hi = ca.vertcat(plm[layout["r_hi"]], ca.DM.inf(m_h))
-    outs = [ca.densify(o) for o in list(bo[:nb]) + [CT, c_lo, c_hi, h]]
+    c_lo = ca.vertcat(bo[nb - 3], c_lo_tail * h)
+    c_hi = ca.vertcat(bo[nb - 2], ca.DM.inf(m_h))
+    outs = [ca.densify(o) for o in list(bo[:nb - 3]) + [CT, c_lo, c_hi, h, bo[nb - 1]]]
     f = ca.Function("ccik_stages", [qm, ptm, plm, dtm], outs, ["q", "task_params", "limit_params", "dt"], names)
     bm = base_h(qm, plm)
     h0, _ = rows(bm[:ns_h], None, bm[-2], None, bm[-1], False)

@@ -7,14 +7,15 @@ Every limit constrains the next actuator lengths q⁺ = q + δq [m] in one of fo
 - *equality rows* S q⁺ = b (the inextensible-section sum l1 + l2 + l3 = 3·L0);
 - *general rows* c_lo ≤ C q⁺ ≤ c_hi (user constraints).
 
-`LimitSet` combines them. The boxes become one box on δq (see `LimitSet.delta_bounds` for the
-rule that moves an out-of-limit start back), the equalities and rows become QP rows with a
-constant matrix, so the solver's sparsity never changes.
+`LimitSet` combines them: one position box, one rate box (rate_bounds: the q-dependent ones
+intersected at q), the equalities and the rows. The assembler (ccik.control.assemble) turns them
+into each stage's box on δq, sum targets and row bounds, including the rule that moves a start
+outside the limits back at the rate limits.
 
 Pressure limits are *exact* length limits here: each actuator map p ↦ l is strictly increasing
 (ccik.actuators), so p ∈ [p_min, p_max] ⇔ l ∈ [l(p_min), l(p_max)], and
 |p(l⁺) − p(l)| ≤ ṗ_max·dt ⇔ l⁺ ∈ [l(p − ṗ_max·dt), l(p + ṗ_max·dt)]. For affine maps these are
-the linear constraints the issue asks for; for nonlinear maps this exact 1-D image replaces a
+linear constraints; for nonlinear maps this exact 1-D image replaces a
 linearisation (same cost, no linearisation error, so the limits hold exactly).
 """
 
@@ -284,9 +285,6 @@ class LimitSet:
             raise ValueError(f"limits do not overlap for actuator {i}: [{self.pos_lo[i]}, {self.pos_hi[i]}] m")
         if np.any(self.rate_lo > 0) or np.any(self.rate_hi < 0):
             raise ValueError("rate limits must allow δq = 0")
-        if not np.all(np.isfinite(self.rate_lo) & np.isfinite(self.rate_hi)) and self.dynamic == []:
-            # Unlimited rates are allowed; the box then comes from the position bounds alone.
-            pass
         eqs = [lim.equalities() for lim in self.limits if lim.equalities() is not None]
         self.S = np.vstack([e[0] for e in eqs]).reshape(-1, n) if eqs else np.zeros((0, n))
         self.b = np.concatenate([e[1] for e in eqs]) if eqs else np.zeros(0)
@@ -302,12 +300,6 @@ class LimitSet:
         self.c_hi = np.concatenate([r[2] for r in rows]) if rows else np.zeros(0)
         if self.C.shape[0]:
             self._check_rows_feasible()
-        self._pos = np.vstack([self.pos_lo, self.pos_hi])
-        self._box = np.empty((2, n))
-        # delta_bounds' operands with matching (2, n) shapes: numpy's broadcasting costs more
-        # than the arithmetic on arrays this small (the box is built on every control step).
-        self._rate_lo2 = np.vstack([self.rate_lo, self.rate_lo])
-        self._rate_hi2 = np.vstack([self.rate_hi, self.rate_hi])
 
     def _check_rows_feasible(self) -> None:
         """ValueError when no lengths within the length limits meet the sums and the user rows
@@ -338,44 +330,6 @@ class LimitSet:
                 np.minimum(hi, box[1], out=hi)
         return lo, hi
 
-    def delta_bounds(self, q: np.ndarray) -> np.ndarray:
-        """(2, n) box [lo; hi] on δq [m]: lo = clip(pos_lo − q, r_lo, r_hi), hi = clip(pos_hi − q, r_lo, r_hi).
-
-        Inside the position box this is the plain intersection. Outside it, the rate limit wins:
-        the box then lies entirely on the side that moves back towards the limits (at up to the
-        full rate), so a start outside the limits is never driven further out. Returns a view of
-        an internal buffer (valid until the next call).
-        """
-        box = self._box
-        np.subtract(self._pos, q, out=box)
-        if self.dynamic:
-            r_lo, r_hi = self.rate_bounds(q)
-            np.maximum(box, r_lo, out=box)
-            np.minimum(box, r_hi, out=box)
-        else:
-            np.maximum(box, self._rate_lo2, out=box)
-            np.minimum(box, self._rate_hi2, out=box)
-        return box
-
-    def sum_targets(self, q: np.ndarray, box: np.ndarray) -> np.ndarray:
-        """Right-hand sides t of S δq = t: t = clip(b − S q, Σ lo, Σ hi) over each row's support,
-        i.e. the exact sum when reachable within the box, otherwise the closest reachable one."""
-        t = self.b - self.S @ q
-        return np.clip(t, self.S @ box[0], self.S @ box[1])
-
-    def row_bounds(self, q: np.ndarray, box: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) of C δq for the user rows: c_lo − C q ≤ C δq ≤ c_hi − C q, each side moved
-        to the reach [m_r, M_r] of C_r δq over the box when it lies beyond it (as sum_targets):
-        a state off a row moves back towards it at the rate limits instead of holding with an
-        infeasible QP."""
-        Cq = self.C @ q
-        lo, hi = self.c_lo - Cq, self.c_hi - Cq
-        if box is not None:
-            Cp, Cn = np.maximum(self.C, 0.0), np.minimum(self.C, 0.0)
-            reach_lo, reach_hi = Cp @ box[0] + Cn @ box[1], Cp @ box[1] + Cn @ box[0]
-            lo, hi = np.minimum(lo, reach_hi), np.maximum(hi, reach_lo)
-        return lo, hi
-
 
 def project(dq: np.ndarray, box: np.ndarray, groups: list, targets: np.ndarray) -> np.ndarray:
     """Euclidean projection of δq onto {lo ≤ δq ≤ hi, Σ_{i∈G_j} δq_i = t_j} (disjoint groups G_j).
@@ -383,7 +337,7 @@ def project(dq: np.ndarray, box: np.ndarray, groups: list, targets: np.ndarray) 
     For each group the projection is δq_i(ν) = clip(δq_i − ν, lo_i, hi_i) with the ν that meets
     the sum; Σ δq_i(ν) is piecewise linear and non-increasing in ν, so ν is found exactly from its
     breakpoints (no iteration). The result satisfies the box exactly and each sum to rounding
-    (|residual| ≲ 1e-16·Σ|δq|), provided Σ lo ≤ t ≤ Σ hi (guaranteed by LimitSet.sum_targets).
+    (|residual| ≲ 1e-16·Σ|δq|), provided Σ lo ≤ t ≤ Σ hi (the assembler's sum targets are).
     """
     out = np.minimum(np.maximum(dq, box[0]), box[1])
     for G, t in zip(groups, targets):

@@ -1,18 +1,13 @@
-"""QP backends for the controller: one persistent OSQP workspace, or any qpsolvers solver.
+"""The scaled QP every backend receives, and the Python backends (any qpsolvers solver).
 
-Both solve the same problem (ccik.control.formulation.QP) in scaled variables u = δq / s, with s
-a fixed per-actuator scale (the rate box half-width): the boxes become O(1), which is what the
-solvers' tolerances are relative to. Scaling changes no solution. A backend never raises on a
-hard problem; it returns (δq, status, iterations), with status one of
-"solved", "inaccurate", "max_iter", "infeasible", "error".
+Each stage's problem (ccik.control.formulation.QP, from the assembled Function) is solved in
+scaled variables u = δq / s, with s a fixed per-actuator scale (the rate box half-width): the
+boxes become O(1), which is what the solvers' tolerances are relative to. Scaling changes no
+solution. A backend never raises on a hard problem; it returns (δq, status, iterations), with
+status one of "solved", "inaccurate", "max_iter", "infeasible", "error". An answer counts as
+"solved" only when certified (certify: its active set solved exactly, KKT-checked).
 
-OSQP's ADMM iterate is accurate in the tip directions but only to ~0.1 mm in the redundant ones
-(OSQP_DEFAULTS). With the controller's compiled loader, `OSQPWorkspace.refine` replaces it by the
-exact optimum of the box QP, found by an active-set method started from OSQP's active set and
-accepted only when its KKT conditions hold (ccik.control.fastpath.ccik_rr_refine; +~1 µs).
-
-Every solve is bounded in time: OSQP by its time_limit setting, a qpsolvers backend by the time
-left in the step (its own limit where it has one, NATIVE_TIME_LIMIT; a Watchdog thread for the
+Every solve is bounded in time: a qpsolvers backend by the time left in the step (its own limit where it has one, NATIVE_TIME_LIMIT; a Watchdog thread for the
 backends outside IN_THREAD); past it the answer is "error". certify costs one solve of the
 answer's face (its free coordinates and active rows).
 """
@@ -28,180 +23,6 @@ import numpy as np
 
 from ..inputs import positive_number
 from .formulation import QP
-
-OSQP_INFTY = 1e30
-
-# OSQP's status_val → ours. Inaccurate and max-iteration iterates are still usable: the
-# controller projects them onto the limits.
-# 8: OSQP's time limit reached: "error" (the fallback step), as for every backend over its time.
-_OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 5: "error", 6: "error",
-                7: "max_iter", 8: "error", 9: "error", 10: "error", 11: "error"}
-
-OSQP_DEFAULTS = dict(
-    # Tolerances on the scaled problem (u ∈ [−1, 1], max diag P = 1). The task directions of H are
-    # ~1e7 times stiffer than the redundant ones (μ, λ small), so ADMM resolves the tip motion
-    # far below a micrometre but the redundancy only to ~1e-4 m per step. OSQP's polishing costs
-    # ~5 µs and fixes that only to ~2e-6 m (its regularisation), in 90 % of steps; the refinement
-    # of OSQP's solution (module docstring) makes it exact in ~1 µs, so polishing is off. Limits
-    # never depend on these tolerances: the controller projects the result onto them exactly.
-    eps_abs=1e-5, eps_rel=1e-5,
-    eps_prim_inf=1e-7, eps_dual_inf=1e-7,
-    max_iter=500,  # bounded: ~0.05 µs per iteration for n = 9
-    polishing=False, polish_refine_iter=1, delta=1e-10,
-    warm_starting=True, check_termination=5, adaptive_rho=True, scaling=0,  # we scale ourselves
-    verbose=False,
-)
-
-
-class OSQPWorkspace:
-    """One OSQP solver set up once with the fixed sparsity of the controller's QP and updated in
-    place each step (values of P, q, l, u only), warm-started from the previous solution.
-
-    Variables x = (u, z): u = δq / s, and z an *anchor*: cost ½z² + z with 0 ≤ z ≤ 1, so z = 0
-    with its bound always active. It changes nothing in u, but guarantees that OSQP's polishing
-    (the exact active-set refinement after ADMM) always has an active constraint; without one,
-    OSQP 1.x prints "Polishing not needed" to stdout on every solve.
-    P = [triu((s sᵀ)∘H), 0; 0, 1]; A = [I 0; 0 1; S·diag(s) 0; C·diag(s) 0] (constant).
-    """
-
-    name = "osqp"
-
-    def __init__(self, n: int, S: np.ndarray, C: np.ndarray, scale: np.ndarray, finite_box: bool = False,
-                 **settings):
-        import osqp
-        import scipy.sparse as sp
-
-        allowed = set(OSQP_DEFAULTS) | {"rho", "sigma", "alpha", "scaling", "time_limit", "delta",
-                                        "adaptive_rho_interval", "adaptive_rho_tolerance", "check_dualgap"}
-        unknown = set(settings) - allowed
-        if unknown:
-            raise ValueError(f"unknown OSQP setting(s): {', '.join(sorted(unknown))}")
-        self.n, self.k, self.m_rows = n, S.shape[0], C.shape[0]
-        self.s = np.asarray(scale, dtype=float)
-        self.inv_s = 1.0 / self.s
-        self.ss = np.outer(self.s, self.s)
-        rows, cols = np.triu_indices(n)
-        order = np.lexsort((rows, cols))  # CSC order: by column, then row
-        rows, cols = rows[order], cols[order]
-        self._flat = rows * n + cols
-        nnz = rows.size
-        P = sp.csc_matrix((np.r_[np.where(rows == cols, 1.0, 0.0), 1.0], (np.r_[rows, n], np.r_[cols, n])),
-                          shape=(n + 1, n + 1))
-        A = np.zeros((n + 1 + self.k + self.m_rows, n + 1))
-        A[: n + 1, : n + 1] = np.eye(n + 1)
-        A[n + 1: n + 1 + self.k, :n] = S * self.s
-        A[n + 1 + self.k:, :n] = C * self.s
-        A = sp.csc_matrix(A)
-        self.m = A.shape[0]
-        # P's values and the linear cost share one buffer [P_u, 1 | g_u, 1] (anchor entries = 1),
-        # so that a loader can fill and normalise both with one take and one multiply.
-        self._cost = np.zeros(nnz + 1 + n + 1)
-        self._Px, self._g = self._cost[:nnz + 1], self._cost[nnz + 1:]
-        self._Px[-1] = self._g[-1] = 1.0
-        self._Pu = self._Px[:nnz]
-        self.nnz = nnz
-        self._lu = np.zeros((2, self.m))
-        self._lu[0, :n], self._lu[1, :n + 1] = -1.0, 1.0
-        self._box = self._lu[:, :n]
-        self.settings = {**OSQP_DEFAULTS, **settings}
-        self._osqp = osqp.OSQP()
-        # the common settings checked here, so that OSQP's C code does not print its own error first
-        for key in ("max_iter", "check_termination"):
-            if key in settings:
-                positive_number(f"OSQP setting {key}", settings[key], integer=True, allow_zero=key != "max_iter")
-        for key in ("eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "time_limit", "delta", "rho", "sigma"):
-            if key in settings:
-                positive_number(f"OSQP setting {key}", settings[key], allow_zero=key != "rho" and key != "sigma")
-        try:
-            self._osqp.setup(P, self._g.copy(), A, self._lu[0].copy(), self._lu[1].copy(), **self.settings)
-        except Exception as exc:  # noqa: BLE001 - OSQP's own refusal (OSQPException codes, ValueError)
-            given = {k: v for k, v in settings.items()}
-            raise ValueError(f"OSQP refused its settings {given or '(the defaults)'}: {type(exc).__name__}: {exc} "
-                             "(e.g. max_iter must be positive, tolerances non-negative)") from None
-        # The pybind solver object: the public wrapper adds ~15 µs of Python per solve (copies,
-        # info namespaces). Same library, same calls; fall back to the public API if absent.
-        self._raw = getattr(self._osqp, "_solver", None)
-        if self._raw is not None:
-            # pybind returns the same live info/solution objects on every access: keep them.
-            self._info, self._solution = self._raw.info, self._raw.solution
-        self._l, self._u = self._lu[0], self._lu[1]
-        self._clip = not finite_box or self.m_rows > 0
-        # Optional exact refinement of OSQP's solution: callable (x, y) → δq [m] or None, set by
-        # the controller's compiled loader (ccik.control.fastpath.CompiledOSQPLoader.refine).
-        self.refine = None
-
-    def solve(self, qp: QP) -> tuple[np.ndarray, str, int]:
-        """δq [m], status, iterations for a QP built by formulation.build_qp."""
-        self.load(qp)
-        return self.run()
-
-    def load(self, qp: QP) -> None:
-        """Write the scaled data of `qp` into the workspace buffers (P values, q, l, u)."""
-        n, k = self.n, self.k
-        lu = self._lu
-        np.multiply(qp.box, self.inv_s, out=self._box)
-        if k:
-            lu[0, n + 1:n + 1 + k] = qp.t
-            lu[1, n + 1:n + 1 + k] = qp.t
-        if self.m_rows:
-            lu[0, n + 1 + k:] = qp.r_lo
-            lu[1, n + 1 + k:] = qp.r_hi
-        if self._clip:
-            self.clip_infinite()
-        # Cost normalised so that max diag(P) = 1: OSQP's own cost scaling is clamped to
-        # [1e-4, 1e4] and its polish regularisation (delta) is absolute; the solution is unchanged.
-        Hs = qp.H * self.ss
-        c = 1.0 / Hs.ravel()[:: n + 1].max()
-        np.take(Hs, self._flat, out=self._Pu)
-        self._Pu *= c
-        np.multiply(qp.g, self.s * c, out=self._g[:n])
-
-    def clip_infinite(self) -> None:
-        """Unlimited sides (±inf) of l, u → ±OSQP's infinity."""
-        lu = self._lu
-        np.maximum(lu, -OSQP_INFTY, out=lu)
-        np.minimum(lu, OSQP_INFTY, out=lu)
-
-    def run(self) -> tuple[np.ndarray, str, int]:
-        """Send the loaded buffers to OSQP, solve warm-started, and return (δq [m], status, iters)."""
-        n = self.n
-        raw = self._raw
-        try:
-            if raw is not None:
-                # Positional arguments: pybind's keyword matching costs ~0.3 µs per call here.
-                raw.update_data_vec(self._g, self._l, self._u)
-                raw.update_data_mat(self._Px, None, None, None)
-                raw.solve()
-                info, sol = self._info, self._solution
-                status, iters, x = _OSQP_STATUS.get(info.status_val, "error"), info.iter, sol.x
-            else:  # pragma: no cover - other osqp builds
-                self._osqp.update(q=self._g, l=self._l, u=self._u, Px=self._Px)
-                sol = self._osqp.solve(raise_error=False)
-                status, iters, x = _OSQP_STATUS.get(sol.info.status_val, "error"), sol.info.iter, sol.x
-        except Exception:  # noqa: BLE001 - a solver failure must not escape the control loop
-            return np.zeros(n), "error", 0
-        failed = status in ("infeasible", "error")
-        if self.refine is not None and not failed:  # (it checks x, y for NaN/inf itself)
-            try:
-                dq = self.refine(x, sol.y)
-            except Exception:  # noqa: BLE001  # pragma: no cover - keep OSQP's iterate
-                dq = None
-            if dq is not None:  # the exact optimum of the box QP (the controller still certifies it)
-                return dq, status, iters
-        u = x[:n]
-        # u·u is finite iff every entry is (|u| ≲ 1 here, so no overflow); one dot instead of
-        # isfinite + all. The exact test runs only if the cheap one fails.
-        if failed or not (math.isfinite(u @ u) or np.isfinite(u).all()):
-            self._reset()
-            return np.zeros(n), status if status != "solved" else "error", int(iters)
-        return np.multiply(u, self.s), status, iters
-
-    def _reset(self):
-        try:
-            self._osqp.warm_start(x=np.zeros(self.n + 1), y=np.zeros(self.m))
-        except Exception:  # noqa: BLE001  # pragma: no cover
-            pass
-
 
 KKT_TOL = 1e-8  # relative stationarity and absolute feasibility tolerance on the scaled QP (|u| ≲ 1)
 REG = 1e-12      # the relative diagonal term of a normalised QP without damping (formulation docstring)
@@ -677,7 +498,10 @@ class QpsolversBackend:
         except TimeLimitExceeded:
             pass
         except Exception as exc:  # noqa: BLE001 - reported with the solver's own message
-            raise ValueError(f"solver_options for {name!r} refused by the solver: {type(exc).__name__}: {exc}") from None
+            hint = " (OSQP checks its settings: e.g. max_iter must be positive, tolerances non-negative)" \
+                if name == "osqp" else ""
+            raise ValueError(f"solver_options for {name!r} refused by the solver: {type(exc).__name__}: {exc}{hint}") \
+                from None
 
     def _run(self, problem, deadline: float):
         """qpsolvers.solve_problem within the deadline (perf_counter [s]), or TimeLimitExceeded."""

@@ -1,76 +1,56 @@
 """The generic lexicographic stage driver over assembled stage data (ccik.control.assemble).
 
 The step runs in C (csrc/ccik_stages.c, one call): the Assembly Function generated as C by
-CasADi, the driver and csrc/ccik_qp.c are compiled into one library per assembly (cached by the
-source's hash). `StageController.step_reference` is the same algorithm in Python over the same
-Function (the reference the tests compare with).
+CasADi, the driver, csrc/ccik_qp.c and csrc/ccik_actuator_maps.c are compiled into one library
+per assembly (cached by the source's hash). `StageController.step_reference` is the same
+algorithm in Python over the same Function: the reference the tests compare with, and the path
+of the Python QP backends (qpsolvers, OSQP), which receive each stage's scaled problem.
 
 Per step: evaluate the assembled Function once at (q, task parameters, limit parameters, dt);
-solve stage 0 with the exact dense QP (csrc/ccik_qp.c, through the default step's library); for
-each later stage add the earlier stages' task rows as equalities J δq = J δq* (their optimal
-values kept, so a later stage never biases an earlier one that was solved), solve again; project
-the result onto the box and the sums (ccik.control.limits.project); then check the
-configuration-dependent margins h(q⁺) and tighten the violated rows (re-solve), or shorten the
-step, until h(q⁺) ≥ min(0, h(q)) on every row. Each stage's QP is the scaled problem every
-backend of the default controller receives (ccik.control.qp.scaled_problem).
+solve stage 0 with the exact dense QP; for each later stage add the earlier stages' task rows as
+equalities J δq = J δq* (their optimal values kept, so a later stage never biases an earlier one
+that was solved), solve again; project the result onto the box and the sums
+(ccik.control.limits.project); then check the configuration-dependent margins h(q⁺) and
+tighten the violated rows (re-solve), or shorten the step, until h(q⁺) ≥ min(0, h(q)) on every
+row. Each stage's QP is the scaled problem of ccik.control.qp.scaled_problem.
 """
 
 from __future__ import annotations
 
 import ctypes
 import math
+import os
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..compiled import CSRC, build_shared_library, casadi_source, compiler
 from ..errors import SingularConfigurationError
 from .assemble import Assembly, Evaluator, assemble
-from .controller import ControlStep, norm3
 from .formulation import QP
-from .limits import project
+from .limits import PressureRateLimit, project
 from .qp import scaled_problem
 from .reference import Reference, as_reference
+from .step import ControlStep, TaskStep, norm3
 from .tasks import TipPointing, TipPose, TipPosition
 
 TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows before the step is shortened
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
-
-
-@dataclass(slots=True)
-class TaskStep(ControlStep):
-    """ControlStep of a controller built with tasks= or configuration-dependent constraints.
-
-    error / position_error / orientation_error: of the tip task (the first Tip* task; NaN if none).
-    task_errors: each task's error at q (in the order given). stages_solved: how many stages
-    were solved and applied. limited: (stage, labels of the limits active at its optimum), for
-    each stage where an inequality was active ("length bound a3", "rate limit a0", "row 1",
-    "obstacle 2 section 1 segment 4"). margin: min over the configuration-dependent rows of
-    h(q⁺) [m] (the certified clearance beyond min_distance), None without such rows.
-    shortened: the fraction of the solved step commanded (1: the full step). resolves: the
-    re-solves with tightened configuration-dependent rows (0: the first solve kept its margins)."""
-
-    task_errors: list = field(default_factory=list)
-    stages_solved: int = 0
-    limited: list = field(default_factory=list)
-    margin: float | None = None
-    shortened: float = 1.0
-    resolves: int = 0
-
-
+OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
+MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
+_HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")
+C_FILES = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_actuator_maps.h", "ccik_actuator_maps.c", "ccik_stages.h",
+           "ccik_stages.c")
 
 
-def csrc_text(names=("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_stages.h", "ccik_stages.c")) -> str:
+def csrc_text(names=C_FILES) -> str:
     """The driver's C files as one translation unit (their local #includes dropped)."""
-    from ..compiled import CSRC
-
     parts = []
     for name in names:
         text = (CSRC / name).read_text()
         text = "\n".join(line for line in text.splitlines()
-                         if not line.strip().startswith(('#include "ccik_real.h"', '#include "ccik_qp.h"',
-                                                         '#include "ccik_stages.h"')))
+                         if not any(line.strip().startswith(f'#include "{h}"') for h in _HEADERS))
         parts.append(f"/* ---- {name} ---- */\n{text}")
     return "\n".join(parts) + "\n"
 
@@ -78,8 +58,6 @@ def csrc_text(names=("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_stages.h", "
 def glue_source(a: Assembly, n: int, m_eq: int) -> str:
     """The lines binding the assembled Functions (generated by CasADi beside them) to the driver:
     their sizes as macros, then csrc/ccik_stages_glue.h."""
-    from ..compiled import CSRC
-
     f, m = a.function, a.margin
     ns = len(a.stages)
     sizes = {"F": f.name(), "M": m.name(), "F_ARG": f.sz_arg(), "F_RES": f.sz_res(), "F_IW": f.sz_iw(),
@@ -93,27 +71,20 @@ def glue_source(a: Assembly, n: int, m_eq: int) -> str:
 
 
 def driver_source(a: Assembly, n: int, m_eq: int) -> str:
-    """One translation unit: the driver, ccik_qp.c, the CasADi C of the Assembly's Functions, the glue."""
-    from ..compiled import casadi_source
-
+    """One translation unit: the driver, ccik_qp.c, the actuator maps, the CasADi C of the
+    Assembly's Functions, the glue."""
     return csrc_text() + casadi_source([a.function, a.margin]) + glue_source(a, n, m_eq)
 
 
 def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
     """The compiled driver for this assembly (built once, cached on disk by the source's hash)."""
-    import os
-
-    from ..compiled import build_shared_library, compiler
-
     if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
-        raise ValueError("tasks= and configuration-dependent constraints need the compiled stage driver "
-                         "(csrc/ccik_stages.c): no C compiler was found (or CCIK_NO_COMPILE is set)")
+        raise ValueError("the controller needs the compiled stage driver (csrc/ccik_stages.c): no C compiler was "
+                         "found (or CCIK_NO_COMPILE is set); install cc/gcc or set $CC")
     lib = ctypes.CDLL(str(build_shared_library(driver_source(a, n, m_eq), "ccik_stages", ("-O1",))))
     lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
     lib.ccik_st_work_size.argtypes = lib.ccik_st_iwork_size.argtypes = []
     P = ctypes.c_void_p
-    lib.ccik_st_step.argtypes = [P, P, P, P, ctypes.c_double, P, P, P, P, P, P]
-    lib.ccik_st_step.restype = ctypes.c_int
     lib.ccik_st_call.argtypes = [P]
     lib.ccik_st_call.restype = ctypes.c_int
     lib.ccik_st_margins.argtypes = [P, P, P]
@@ -125,7 +96,48 @@ class StepArgs(ctypes.Structure):
     """ccik_st_args (csrc/ccik_stages_glue.h): the step's buffers, passed as one pointer."""
 
     _fields_ = [(name, ctypes.c_void_p) for name in ("config", "q", "p_task", "p_lim")] + [("dt", ctypes.c_double)] + \
-        [(name, ctypes.c_void_p) for name in ("dq", "e", "active", "info", "work", "iwork", "hits", "n_hits")]
+        [(name, ctypes.c_void_p) for name in ("dq", "e", "active", "info", "work", "iwork", "hits", "n_hits", "box")]
+
+
+class ActuatorMaps(ctypes.Structure):
+    """ccik_actuator_maps (csrc/ccik_actuator_maps.h)."""
+
+    _fields_ = [("n", ctypes.c_int)] + [(name, ctypes.c_void_p) for name in (
+        "deg", "coef", "p_ref", "L0", "p_lo", "p_hi", "p_step", "rate_lo0", "rate_hi0")]
+
+
+class ControlArgs(ctypes.Structure):
+    """ccik_st_ctrl (csrc/ccik_stages_glue.h): a resolved-rate controller's step."""
+
+    _fields_ = [(name, ctypes.c_void_p) for name in ("st", "ref", "out", "info")] + \
+        [(name, ctypes.c_int) for name in ("tip", "tip_size", "tip_err")] + [("maps", ctypes.c_void_p)] + \
+        [("dyn_rate", ctypes.c_int), ("pressures", ctypes.c_int), ("outside_tol", ctypes.c_double)]
+
+
+def actuator_maps(robot, limits, dt: float):
+    """The arrays of ccik_actuator_maps for `robot`, or None when a map has more coefficients than
+    the C step holds. Returns (dict of arrays, whether the rate box can be computed in C: every
+    q-dependent limit is the robot's pressure-rate limit)."""
+    maps = robot.actuators
+    n = len(maps)
+    deg = np.zeros(n, np.intc)
+    coef = np.zeros((n, MAP_MAX))
+    for j, a in enumerate(maps):
+        if a is None:
+            continue
+        if a.is_affine:
+            deg[j], coef[j, 0] = -1, a.gain
+        elif len(a.coefficients) > MAP_MAX:
+            return None, False
+        else:
+            deg[j] = len(a.coefficients)
+            coef[j, :deg[j]] = a.coefficients
+    rate = np.array([math.inf if a is None else a.pressure_rate_limit for a in maps])
+    get = lambda f: np.array([0.0 if a is None else f(a) for a in maps], dtype=float)  # noqa: E731
+    arrays = dict(deg=deg, coef=coef, p_ref=get(lambda a: a.reference_pressure), L0=robot.rest_lengths.astype(float),
+                  p_lo=get(lambda a: a.pressure_limits[0]), p_hi=get(lambda a: a.pressure_limits[1]),
+                  p_step=rate * dt, rate_lo0=limits.rate_lo.astype(float), rate_hi0=limits.rate_hi.astype(float))
+    return arrays, all(isinstance(lim, PressureRateLimit) for lim in limits.dynamic)
 
 
 class QPBinding:
@@ -152,9 +164,8 @@ class QPBinding:
             self.iwork = np.zeros(self.lib.ccik_qp_iwork_size(n, me, mi), np.intc)
             self.active = np.zeros(n + mi, np.intc)
             self._sizes = (me, mi)
-        arrs = (P, c, lb, ub, A, b, G, r_lo, r_hi)
         ptr, keep = [], []
-        for a in arrs:  # scaled_problem's arrays are new float64 arrays: contiguous already
+        for a in (P, c, lb, ub, A, b, G, r_lo, r_hi):
             if a is None:
                 ptr.append(None)
             else:
@@ -167,102 +178,152 @@ class QPBinding:
         return self.x.copy(), int(st), int(self.info[1]), self.active.copy()
 
 
-class StageController:
-    """The step of ResolvedRateController(model, dt, tasks=[...], constraints=[...])."""
+class DriverBuffers:
+    """The buffers of one ccik_st_call (csrc/ccik_stages_glue.h, ccik_st_args), set up once."""
 
-    def __init__(self, ctrl, tasks, climits, lib=None):
+    def __init__(self, sc, config: np.ndarray, q: np.ndarray):
+        a, n, L = sc.assembly, sc.n, sc.ctrl.limits
+        m_c = a.n_user_rows + len(a.row_labels)
+        self.p_task, self.p_lim = np.zeros(a.n_task_params), np.zeros(a.n_limit_params)
+        self.rate = self.p_lim[:2 * n].reshape(2, n)  # a view: the rate box, rewritten in place when dynamic
+        self.rate[0], self.rate[1] = L.rate_lo, L.rate_hi
+        self.q, self.dq, self.e = q, np.zeros(n), np.zeros(sum(t.size for t in sc.tasks))
+        self.active = np.zeros((len(a.stages), n + m_c), np.intc)
+        self.info = np.zeros(8)
+        self.hits = np.zeros(self.active.size, np.intc)
+        self.n_hits = np.zeros(1, np.intc)
+        self.box = np.zeros((2, n))
+        self.work = np.zeros(sc.lib.ccik_st_work_size() if sc.lib else 0)
+        self.iwork = np.zeros(sc.lib.ccik_st_iwork_size() if sc.lib else 0, np.intc)
+        self.config = config
+        arrays = (config, self.q, self.p_task, self.p_lim, None, self.dq, self.e, self.active, self.info,
+                  self.work, self.iwork, self.hits, self.n_hits, self.box)
+        self.struct = StepArgs(*[sc.ctrl.dt if x is None else x.ctypes.data for x in arrays])
+        self.args = (ctypes.addressof(self.struct),)
+        self._views = []
+
+    def keep(self, view: np.ndarray) -> np.ndarray:
+        """view, held here (tasks and limits keep only weak references to the views they write)."""
+        self._views.append(view)
+        return view
+
+
+class StageController:
+    """One assembly (tasks + limits) of a ResolvedRateController: its compiled step, its Python
+    reference, and the binding the controller's C Stepper calls.
+
+    ctrl: the controller (weights, limits, scale, dt, time_limit, pressures). result: ControlStep
+    (the default controller) or TaskStep. backend: None (ccik_qp, compiled) or a Python QP
+    backend (qp.QpsolversBackend) that solves each stage in `step` instead. buffers: the q, ref,
+    out and info arrays shared with the controller's other assembly (the Stepper writes them)."""
+
+    def __init__(self, ctrl, tasks, climits, result=TaskStep, backend=None, buffers=None, max_iter: int = 0):
         self.ctrl, self.model, self.n = ctrl, ctrl.model, ctrl.n
+        self.result, self.backend = result, backend
         w = ctrl.weights
-        self.tasks = list(tasks)
-        self.climits = list(climits)
+        self.tasks, self.climits = list(tasks), list(climits)
         self.assembly: Assembly = assemble(self.model, self.tasks, ctrl.limits, self.climits, w.damping, w.gain)
         self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
         a, L, n = self.assembly, ctrl.limits, self.n
-        self.lib = load_driver(a, n, L.S.shape[0])
-        self._p_task, self._p_lim = np.zeros(a.n_task_params), np.zeros(a.n_limit_params)
-        self._config = np.concatenate([[w.damping, TIGHTEN_ROUNDS, 0], ctrl.scale, L.S.ravel()]).astype(float)
-        self._work = np.zeros(self.lib.ccik_st_work_size())
-        self._iwork = np.zeros(self.lib.ccik_st_iwork_size(), np.intc)
-        m_c = a.n_user_rows + len(a.row_labels)
-        self._q, self._dq = np.zeros(n), np.zeros(n)
-        self._e = np.zeros(sum(t.size for t in self.tasks))
-        self._active = np.zeros((len(a.stages), n + m_c), np.intc)
-        self._info = np.zeros(7)
-        self._hits = np.zeros(self._active.size, np.intc)
-        self._n_hits = np.zeros(1, np.intc)
-        arrays = (self._config, self._q, self._p_task, self._p_lim, None, self._dq, self._e, self._active, self._info,
-                  self._work, self._iwork, self._hits, self._n_hits)
-        self._struct = StepArgs(*[ctrl.dt if x is None else x.ctypes.data for x in arrays])
-        self._args = (ctypes.addressof(self._struct),)
-        self._call = self.lib.ccik_st_call
+        # a Python backend without a C compiler evaluates the Function in CasADi's VM instead
+        self.lib = None if backend is not None and compiler() is None else load_driver(a, n, L.S.shape[0])
+        config = np.concatenate([[w.damping, TIGHTEN_ROUNDS, max_iter], ctrl.scale, L.S.ravel()]).astype(float)
+        b = buffers or dict(q=np.zeros(n), ref=np.zeros(18), out=np.zeros(3 * n + 6), info=np.zeros(4, np.intc))
+        # Two sets of buffers: the Stepper's (C, under the GIL; its q is the shared buffer it
+        # writes) and the Python path's (under the controller's lock; its ctypes call releases
+        # the GIL), so that threads mixing both never share one.
+        self._fast = DriverBuffers(self, config, b["q"])
+        ws = self._ws = DriverBuffers(self, config, np.zeros(n))
+        self._p_task, self._p_lim, self._q, self._dq, self._e = ws.p_task, ws.p_lim, ws.q, ws.dq, ws.e
+        self._active, self._info, self._hits, self._n_hits, self._box = ws.active, ws.info, ws.hits, ws.n_hits, ws.box
+        self._rate, self._args = ws.rate, ws.args
+        self._config = config
+        # the tasks and limits write their targets into both sets (the Stepper's first: a task's
+        # target reads back from it, where step(q, reference) wrote the tip's in C)
+        for t, (s_target, s_ff) in zip(self.tasks, a.param_slices):
+            for buf in (self._fast, ws):
+                t.attach(buf.keep(buf.p_task[s_target]), buf.keep(buf.p_task[s_ff]))
+        for j, lim in enumerate(self.climits):
+            for buf in (self._fast, ws):
+                lim.attach(buf.keep(buf.p_lim[a.limit_param_layout[j]]))
+        self._call = self.lib.ccik_st_call if self.lib else None
+        self.fast = False
+        self._dynamic = bool(L.dynamic)  # the rate box depends on q
+        if self.lib is not None:
+            self._bind_control(ctrl, b)
         self._bound_labels = [(f"length bound a{j}", f"rate limit a{j}") for j in range(n)]
         self._ref = None  # the Python reference driver's evaluators, built on first use
-        self._box_tol = None
         self._pos_l = (L.pos_lo.tolist(), L.pos_hi.tolist())
-        lay = a.limit_param_layout
-        assert lay["lo"] == slice(0, n) and lay["hi"] == slice(n, 2 * n)
-        self._p_box = self._p_lim[:2 * n].reshape(2, n)  # a view: the box is written in place
-        self._task_bounds = [(sa.start, sa.stop, sb.stop) for sa, sb in a.param_slices]
-        self._has_sums, self._has_rows, self._lay_t = bool(L.S.shape[0]), bool(L.C.shape[0]), lay["t"]
-        self._lim_slices = [(lim, lay[j]) for j, lim in enumerate(self.climits)]
         self._tip_index = None if self.tip is None else self.tasks.index(self.tip)
 
-    def _outside(self, q) -> bool:
-        """ResolvedRateController._outside with the tolerances folded in once."""
-        if self._box_tol is None:
-            from .controller import OUTSIDE_TOL
+    def _bind_control(self, ctrl, b) -> None:
+        """ccik_st_control's arguments: the tip task's offsets, the actuator maps (rate box at q
+        and pressures of q⁺ in C); `fast` says whether the Stepper may call it."""
+        L, n, robot = ctrl.limits, self.n, ctrl.robot
+        maps, rate_in_c = actuator_maps(robot, L, ctrl.dt)
+        self._dynamic = bool(L.dynamic)  # the rate box depends on q
+        self._maps_struct = None
+        pressures = ctrl.has_pressures and maps is not None
+        if maps is not None and (pressures or (self._dynamic and rate_in_c)):
+            self._maps = {k: np.ascontiguousarray(v) for k, v in maps.items()}
+            self._maps_struct = ActuatorMaps(n, *(self._maps[k].ctypes.data for k in (
+                "deg", "coef", "p_ref", "L0", "p_lo", "p_hi", "p_step", "rate_lo0", "rate_hi0")))
+        dyn_c = self._dynamic and rate_in_c and self._maps_struct is not None
+        tip_kind = type(self.tip) if type(self.tip) in (TipPosition, TipPose) else None
+        self.fast = tip_kind is not None and (not self._dynamic or dyn_c) and (pressures or not ctrl.has_pressures)
+        tip_slice = self.assembly.param_slices[self._tip_index_of()][0] if tip_kind else slice(0, 0)
+        err = self.assembly.task_slices[self._tip_index_of()].start if tip_kind else 0
+        self._control = ControlArgs(ctypes.addressof(self._fast.struct), b["ref"].ctypes.data, b["out"].ctypes.data,
+                                    b["info"].ctypes.data, tip_slice.start, self.tip.size if tip_kind else 0, err,
+                                    ctypes.addressof(self._maps_struct) if self._maps_struct is not None else None,
+                                    int(dyn_c), int(pressures), OUTSIDE_TOL)
 
-            L = self.ctrl.limits
-            self._box_tol = ((L.pos_lo - OUTSIDE_TOL).tolist(), (L.pos_hi + OUTSIDE_TOL).tolist())
-            self._rows_too = bool(L.S.shape[0] or L.C.shape[0])
-        lo, hi = self._box_tol
-        for x, a, b in zip(q.tolist(), lo, hi):  # n ≈ 9: a Python loop beats two numpy reductions
-            if x < a or x > b:
-                return True
-        return self.ctrl._outside(q) if self._rows_too else False
+    def _tip_index_of(self) -> int:
+        return self.tasks.index(self.tip)
+
+    def stepper_binding(self) -> tuple:
+        """This assembly's entry for ccik_fastcall.stepper (csrc/ccik_fastcall.c, parse_kind)."""
+        a = self.assembly
+        call = ctypes.cast(self.lib.ccik_st_control, ctypes.c_void_p).value
+        slices = tuple((s.start, s.stop) for s in a.task_slices)
+        f = self._fast
+        return (call, ctypes.addressof(self._control), f.info.ctypes.data, f.hits.ctypes.data,
+                f.n_hits.ctypes.data, f.e.ctypes.data, f.box.ctypes.data, f.active.shape[1],
+                len(a.stages), bool(a.row_labels), slices)
+
+    def labels(self) -> tuple:
+        """The Stepper's label table: per actuator its length bound and rate limit, then per row of C."""
+        a = self.assembly
+        rows = [f"row {r}" for r in range(a.n_user_rows)] + list(a.row_labels)
+        return tuple(x for pair in self._bound_labels for x in pair) + tuple(rows)
 
     def _margin(self, q, p_lim):
         """h(q; p_lim) (m_h,) [m], by the compiled margin function."""
         q = np.ascontiguousarray(q, dtype=float)
         p = np.ascontiguousarray(p_lim, dtype=float)
+        if self.lib is None:
+            return self._margin_reference(q, p)
         h = np.zeros(len(self.assembly.row_labels))
         if h.shape[0]:
             self.lib.ccik_st_margins(q.ctypes.data, p.ctypes.data, h.ctypes.data)
         return h
 
     # --- parameters ------------------------------------------------------------------
-    def _load_parameters(self, q):
-        """Every task's target and feed-forward into p_task, LimitSet's box (then sums and rows) at
-        q and each constraint's parameters into p_lim; returns (box (2, n), a view into p_lim that
-        stays valid until the next call, and the sum targets)."""
-        pt = self._p_task
-        for t, (a0, a1, b1) in zip(self.tasks, self._task_bounds):
-            pt[a0:a1] = t.target
-            pt[a1:b1] = t.feedforward
-        L, box = self.ctrl.limits, self._p_box
-        box[...] = L.delta_bounds(q)
-        t = L.b
-        if self._has_sums:
-            t = self._p_lim[self._lay_t] = L.sum_targets(q, box)
-        if self._has_rows:
-            lay = self.assembly.limit_param_layout
-            self._p_lim[lay["r_lo"]], self._p_lim[lay["r_hi"]] = L.row_bounds(q, box)
-        for lim, sl in self._lim_slices:
-            self._p_lim[sl] = lim.parameters
-        return box, t
+    def _load_rate_box(self, q) -> None:
+        """The q-dependent rate box into the limit parameters (static boxes are there already)."""
+        if self._dynamic:
+            lo, hi = self.ctrl.limits.rate_bounds(q)
+            self._rate[0], self._rate[1] = lo, hi
 
     def task_parameters(self) -> np.ndarray:
         """The task parameters (every task's target and feed-forward, the layout of the generated
         C's p_task), a copy."""
-        for t, (s_target, s_ff) in zip(self.tasks, self.assembly.param_slices):
-            self._p_task[s_target] = t.target
-            self._p_task[s_ff] = t.feedforward
         return self._p_task.copy()
 
     def limit_parameters(self, q=None) -> np.ndarray:
-        """The limit parameters (the box, sums and rows at q when given, then each constraint's
-        parameters: the layout of the generated C's p_lim), a copy."""
-        self._load_parameters(self.ctrl.robot.rest_lengths if q is None else np.asarray(q, dtype=float))
+        """The limit parameters (the rate box at q, the robot's rest lengths when None, then each
+        constraint's parameters: the layout of the generated C's p_lim), a copy."""
+        self._load_rate_box(self.ctrl.robot.rest_lengths if q is None else np.asarray(q, dtype=float))
         return self._p_lim.copy()
 
     def set_reference(self, reference) -> None:
@@ -294,19 +355,15 @@ class StageController:
             self.tip.set_target(ref.orientation[:, 2])
 
     # --- one step --------------------------------------------------------------------
-    def step(self, q, reference=None, tip_pose=None) -> TaskStep:
-        """One step from q [m]; with `reference` the tip task's target is set first (and kept);
-        tip_pose: a measured tip pose (4, 4) for the tip task's error (track() with a plant)."""
-        ctrl = self.ctrl
-        q = ctrl._check_q(q)
-        if reference is not None:
-            self.set_reference(reference)
+    def step(self, q, reference=None, tip_pose=None):
+        """One step from q [m] (checked by the controller); with `reference` the tip task's target
+        is set first (and kept); tip_pose: a measured tip pose (4, 4) for the tip task's error."""
+        self._targets(reference)
         if tip_pose is None:
-            with ctrl._lock:
-                return self._step(q)
-        return self._step_measured(q, ctrl._check_pose(tip_pose))
+            return self._step(q)
+        return self._step_measured(q, tip_pose)
 
-    def _step_measured(self, q, T_meas) -> TaskStep:
+    def _step_measured(self, q, T_meas):
         """The tip task's error from a measured tip pose: its target is moved by the model's
         offset, target' = target + (p_fk − p_meas) (and R_target·R_measᵀ·R_fk), so that
         e = target' − FK(q) is the measured error; the target is restored after the step."""
@@ -317,58 +374,76 @@ class StageController:
             T_fk = self.model.fk(q, allow_outside_limits=True)
         except (SingularConfigurationError, ValueError, ArithmeticError):
             T_fk = T_meas
-        with self.ctrl._lock:  # the moved target is never seen by another thread's step
-            saved = tip.target.copy()
-            if isinstance(tip, TipPosition):
-                tip.target = saved + (T_fk[:3, 3] - T_meas[:3, 3])
-            elif isinstance(tip, TipPose):
-                R = saved[3:].reshape(3, 3) @ T_meas[:3, :3].T @ T_fk[:3, :3]
-                tip.target = np.concatenate([saved[:3] + (T_fk[:3, 3] - T_meas[:3, 3]), R.ravel()])
-            else:
-                tip.target = T_fk[:3, :3] @ T_meas[:3, :3].T @ saved
-            try:
-                return self._step(q)
-            finally:
-                tip.target = saved
+        saved = tip.target.copy()
+        if isinstance(tip, TipPosition):
+            tip.target = saved + (T_fk[:3, 3] - T_meas[:3, 3])
+        elif isinstance(tip, TipPose):
+            R = saved[3:].reshape(3, 3) @ T_meas[:3, :3].T @ T_fk[:3, :3]
+            tip.target = np.concatenate([saved[:3] + (T_fk[:3, 3] - T_meas[:3, 3]), R.ravel()])
+        else:
+            tip.target = T_fk[:3, :3] @ T_meas[:3, :3].T @ saved
+        try:
+            return self._step(q)
+        finally:
+            tip.target = saved
 
-    def _step(self, q) -> TaskStep:
+    def _step(self, q):
+        if self.backend is not None:
+            return self._step_reference(q)
         t0 = time.perf_counter()
-        a, ctrl = self.assembly, self.ctrl
-        box, _ = self._load_parameters(q)
+        self._load_rate_box(q)
         self._q[:] = q
         self._call(*self._args)
         info = self._info.tolist()
         status, solved = STATUS[int(info[0])], int(info[2])
-        dq = self._dq.copy()
-        if status == "solved" and self._outside(q):
+        if status == "solved" and not info[7] <= OUTSIDE_TOL:
             status = "recovering"
+        dq = self._dq.copy()
         nh = int(self._n_hits[0])
-        limited = self._labels_of(self._hits[:nh].tolist(), q, box) if nh else []
-        e = self._e.copy()
-        task_errors = [e[sl] for sl in a.task_slices]
-        q_next = q + dq
-        pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
-        err, pe, oe = self._tip_error(task_errors)
+        limited = self._labels_of(self._hits[:nh].tolist(), q, self._box) if nh else []
+        task_errors = [self._e[sl].copy() for sl in self.assembly.task_slices]
         margin = info[4] if info[3] else None
-        return TaskStep(q_next, dq, pressures, err, pe, oe, status, int(info[1]), time.perf_counter() - t0,
-                        solved < len(a.stages), task_errors, solved, limited, margin, info[5], int(info[6]))
+        return self._result(q, dq, status, int(info[1]), time.perf_counter() - t0, solved, limited, task_errors,
+                            margin, info[5], int(info[6]))
+
+    def _result(self, q, dq, status, iters, solve_time, solved, limited, task_errors, margin, alpha, resolves,
+                q_next=None):
+        ctrl = self.ctrl
+        q_next = q + dq if q_next is None else q_next
+        pressures = ctrl.pressures(q_next)
+        if status == "model_error":
+            task_errors = [np.full(t.size, np.nan) for t in self.tasks]
+        err, pe, oe = self._tip_error(task_errors)
+        skipped = status in ("solved", "recovering") and solved < len(self.assembly.stages)
+        if self.result is ControlStep:
+            return ControlStep(q_next, dq, pressures, err, pe, oe, status, iters, solve_time, skipped, limited)
+        return TaskStep(q_next, dq, pressures, err, pe, oe, status, iters, solve_time, skipped, limited, task_errors,
+                        solved, margin, alpha, resolves)
 
     # --- the reference driver: the same algorithm in Python over the same Function ---------------
-    def step_reference(self, q, reference=None) -> TaskStep:
+    def step_reference(self, q, reference=None):
         """The step by the Python reference driver (the assembled Function evaluated from Python,
-        each stage solved by ccik_qp through ctypes); same results as `step` to rounding."""
+        each stage solved by ccik_qp through ctypes, or by the backend); same results as `step`
+        to rounding for ccik_qp."""
         q = self.ctrl._check_q(q)
+        with self.ctrl._lock:
+            self._targets(reference)
+            return self._step_reference(q)
+
+    def _targets(self, reference) -> None:
+        """The tip task's target from `reference`, else the newest one (the Stepper writes the
+        tip's target into its own buffers only)."""
         if reference is not None:
             self.set_reference(reference)
-        with self.ctrl._lock:
-            return self._step_reference(q)
+        elif self.tip is not None:
+            self.tip.target, self.tip.feedforward = self.tip.target, self.tip.feedforward
 
     def _reference(self):
         if self._ref is None:
             f = Evaluator(self.assembly.function)
             m = Evaluator(self.assembly.margin, compiled=f.backend == "compiled")
             f.inputs[3][:] = self.ctrl.dt
-            self._ref = (f, m, QPBinding(self.lib, self.n))
+            self._ref = (f, m, QPBinding(self.lib, self.n) if self.lib else None)
         return self._ref
 
     def _margin_reference(self, q, p_lim):
@@ -378,34 +453,56 @@ class StageController:
         m()
         return m.outputs[0].copy()
 
-    def _evaluate(self, q):
+    def evaluate(self, q):
+        """The assembled Function's outputs at q with the current parameters (views: valid until
+        the next call), the rate box loaded first."""
+        self._load_rate_box(q)
         f = self._reference()[0]
         f.inputs[0][:] = q
         f.inputs[1][:] = self._p_task
         f.inputs[2][:] = self._p_lim
         f()
-        return [f.output(i) for i in range(len(f.outputs))]  # views: valid until the next call
+        return [f.output(i) for i in range(len(f.outputs))]
 
-    def _step_reference(self, q) -> TaskStep:
+    def stage_qp(self, q, stage: int = 0) -> QP:
+        """Stage `stage`'s QP at q without the earlier stages' rows (for stage 0: the whole stage)."""
+        out = self.evaluate(q)
+        ns, n = len(self.assembly.stages), self.n
+        e, lb, ub, b_eq, CT, c_lo, c_hi = (np.array(v) for v in out[3 * ns:3 * ns + 7])
+        C = CT.T if CT.ndim == 2 else CT.reshape(-1, n)
+        L = self.ctrl.limits
+        return QP(np.array(out[3 * stage]), np.array(out[3 * stage + 1]).ravel(), np.vstack([lb.ravel(), ub.ravel()]),
+                  L.S, b_eq.ravel(), C, c_lo.ravel(), c_hi.ravel(), e.ravel(), np.array(out[3 * stage + 2]),
+                  self.ctrl.weights.damping)
+
+    def _step_reference(self, q):
         t0 = time.perf_counter()
+        deadline = t0 + self.ctrl.time_limit
         ctrl, a, n = self.ctrl, self.assembly, self.n
         L = ctrl.limits
-        box, t_sum = self._load_parameters(q)
-        try:
-            out = self._evaluate(q)
-            ok = math.isfinite(sum(float(o.sum()) for o in out[:3 * len(a.stages) + 1]))
-        except (SingularConfigurationError, RuntimeError, ValueError):
-            ok, out = False, None
         ns = len(a.stages)
+        model_ok = True
+        try:
+            out = self.evaluate(q)
+            # H and J (the model at q) finite, else "model_error"; g and e (the targets), else "error"
+            model_ok = math.isfinite(sum(float(out[3 * k].sum() + out[3 * k + 2].sum()) for k in range(ns)))
+            ok = model_ok and math.isfinite(sum(float(out[3 * k + 1].sum()) for k in range(ns)) + float(out[3 * ns].sum()))
+        except (SingularConfigurationError, RuntimeError, ValueError):
+            ok, out, model_ok = False, None, False
         h = None
+        box = t_sum = None
         if out is not None:
             e_all = out[3 * ns].ravel()
-            lb, ub, b_eq, CT, c_lo, c_hi, h = out[3 * ns + 1:]
+            lb, ub, b_eq, CT, c_lo, c_hi, h, outside = out[3 * ns + 1:]
             C = CT.T if CT.ndim == 2 else CT.reshape(-1, n)  # the Function writes Cᵀ (n × m_c)
-            lb, ub, b_eq, c_lo, c_hi, h = (v.ravel() for v in (lb, ub, b_eq, c_lo, c_hi, h))
+            lb, ub, t_sum, c_lo, c_hi, h = (np.array(v).ravel() for v in (lb, ub, b_eq, c_lo, c_hi, h))
+            box = np.vstack([lb, ub])
+            outside = float(np.ravel(outside)[0])
+        if box is None or not np.all(np.isfinite(t_sum)) or np.isnan(box).any():
+            ok = False
         task_errors = [e_all[s].copy() for s in a.task_slices] if out is not None else \
             [np.full(t.size, np.nan) for t in self.tasks]
-        status, iters, solved, limited, dq = "model_error", 0, 0, [], np.zeros(n)
+        status, iters, solved, limited, dq = "model_error" if not model_ok else "error", 0, 0, [], np.zeros(n)
         alpha, margin, resolves = 1.0, None, 0
         if ok:
             m_h = h.shape[0]
@@ -414,15 +511,15 @@ class StageController:
                 lo_now = c_lo.copy()
                 if m_h:
                     lo_now[a.n_user_rows:] += extra
-                dq_s, st, it, solved_k, limited_k = self._solve_stages(out, lb, ub, b_eq, C, lo_now, c_hi, q, box)
+                dq_s, st, it, solved_k, limited_k = self._solve_stages(out, box, t_sum, C, lo_now, c_hi, q, deadline)
                 iters += it
-                if st != "solved":
+                if st not in ("solved", "inaccurate", "max_iter") or (st != "solved" and m_h):
                     if status != "solved":  # the first solve: no step
                         status, solved, limited = st, solved_k, limited_k
                     break  # a tightened re-solve failed: shorten the last solved step below
                 status, solved, limited = st, solved_k, limited_k
                 dq = project(dq_s, box, L.groups, t_sum) if L.groups else np.minimum(np.maximum(dq_s, box[0]), box[1])
-                if not m_h:
+                if not m_h or st != "solved":
                     break
                 h_next = np.array(self._margin_reference(q + dq, self._p_lim)).ravel()
                 need = np.minimum(h, 0.0)
@@ -446,23 +543,22 @@ class StageController:
                         break
                 dq = alpha * dq
                 if alpha == 0.0:
-                    dq = self._hold(q, box, t_sum)
+                    dq = self._hold(box, t_sum)
                     margin = float(np.array(self._margin_reference(q + dq, self._p_lim)).min())
-        if status != "solved":
-            dq = self._hold(q, box, t_sum)
-            if status not in ("infeasible", "model_error", "max_iter"):
+        if status not in ("solved", "inaccurate", "max_iter") or (status != "solved" and not solved):
+            dq = self._hold(box, t_sum) if box is not None and np.all(np.isfinite(t_sum)) else np.zeros(n)
+            if status not in ("infeasible", "model_error", "max_iter", "inaccurate"):
                 status = "error"
-            if h is not None and h.shape[0]:
+            if h is not None and h.shape[0] and box is not None:
                 margin = float(np.array(self._margin_reference(q + dq, self._p_lim)).min())
-        elif ctrl._outside(q):
+        elif status == "solved" and not outside <= OUTSIDE_TOL:
             status = "recovering"
-        q_next = q + dq
-        pressures = ctrl._pressure(q_next) if ctrl._pressure is not None else None
-        err, pe, oe = self._tip_error(task_errors)
-        return TaskStep(q_next, dq, pressures, err, pe, oe, status, iters, time.perf_counter() - t0, solved < len(a.stages),
-                        task_errors, solved, limited, margin, alpha, resolves)
+        if time.perf_counter() > deadline and self.backend is not None and status != "model_error":
+            status, dq = "error", self._hold(box, t_sum) if box is not None else np.zeros(n)
+        return self._result(q, dq, status, iters, time.perf_counter() - t0, solved, limited, task_errors, margin,
+                            alpha, resolves)
 
-    def _hold(self, q, box, t_sum):
+    def _hold(self, box, t_sum):
         """The fallback step: δq = 0 projected onto the box and the sums (holds, or moves back
         towards the limits from outside them)."""
         L = self.ctrl.limits
@@ -477,34 +573,45 @@ class StageController:
         oe = norm3(*e[3:6].tolist()) if e.shape[0] == 6 else None
         return e, pe, oe
 
-    def _solve_stages(self, out, lb, ub, b_eq, C, c_lo, c_hi, q, box):
+    def _solve_one(self, qp: QP, deadline: float):
+        """(δq or None, status, iterations, active set or None) of one stage's QP."""
+        if self.backend is not None:
+            dq, st, it = self.backend.solve(qp, deadline=deadline)
+            return (dq if np.all(np.isfinite(dq)) else None), st, it, None
+        try:
+            P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, self.ctrl.scale)
+        except FloatingPointError:
+            return None, "error", 0, None
+        x, st, it, active = self._reference()[2].solve(P, c, l, u, A, b, G, rl, rh)
+        if st != 0 or not np.all(np.isfinite(x)):
+            return None, {1: "max_iter", 2: "infeasible"}.get(st, "error"), it, None
+        return x * self.ctrl.scale, "solved", it, active
+
+    def _solve_stages(self, out, box, t_sum, C, c_lo, c_hi, q, deadline):
         """Stages in order; returns (δq, status of stage 0, iterations, stages solved, limited)."""
-        a, n, ctrl = self.assembly, self.n, self.ctrl
-        L = ctrl.limits
-        S_rows, t_rows = [L.S], [b_eq]
+        a, ctrl = self.assembly, self.ctrl
+        S_rows, t_rows = [ctrl.limits.S], [t_sum]
         dq_best, status0, iters, solved, limited = None, "error", 0, 0, []
         tik = ctrl.weights.damping
         for k in range(len(a.stages)):
             H, g, Jk = out[3 * k], out[3 * k + 1].ravel(), out[3 * k + 2]
-            qp = QP(H, g, np.vstack([lb, ub]), np.vstack(S_rows), np.concatenate(t_rows), C, c_lo, c_hi,
-                    np.zeros(0), None, tik)
-            try:
-                P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, ctrl.scale)
-            except FloatingPointError:
-                break
-            x, st, it, active = self._reference()[2].solve(P, c, l, u, A, b, G, rl, rh)
+            qp = QP(H, g, box, np.vstack(S_rows), np.concatenate(t_rows), C, c_lo, c_hi, np.zeros(0), None, tik)
+            dq, st, it, active = self._solve_one(qp, deadline)
             iters += it
-            if st != 0 or not np.all(np.isfinite(x)):
+            if dq is None or st not in ("solved", "inaccurate", "max_iter") or (k and st != "solved"):
                 if k == 0:
-                    status0 = {1: "max_iter", 2: "infeasible"}.get(st, "error")
+                    status0 = st if st in ("max_iter", "infeasible", "inaccurate") else "error"
+                    if dq is not None and st in ("inaccurate", "max_iter"):
+                        dq_best = dq  # the solver's iterate, projected by the caller
                 break
-            dq = x * ctrl.scale
-            if k == 0:
-                status0 = "solved"
+            status0 = st if k == 0 else status0
             dq_best, solved = dq, k + 1
-            labels = self._active_labels(active, q, box)
+            labels = self._active_labels(active, q, box) if active is not None else self._near_labels(dq, box, C,
+                                                                                                      c_lo, c_hi, q)
             if labels:
                 limited.append((k, labels))
+            if st != "solved":
+                break
             S_rows.append(Jk)
             t_rows.append(Jk @ dq)
         return dq_best, status0, iters, solved, limited
@@ -541,15 +648,25 @@ class StageController:
             if j >= n:
                 break
             v = int(active[j])
-            if v:
-                if qs is None:
-                    qs, boxs = q.tolist(), box.tolist()
-                side = 0 if v < 0 else 1
-                pos = self._pos_l[side][j] - qs[j]
-                out.append(("length bound" if boxs[side][j] == pos else "rate limit") + f" a{j}")
+            if qs is None:
+                qs, boxs = q.tolist(), box.tolist()
+            side = 0 if v < 0 else 1
+            pos = self._pos_l[side][j] - qs[j]
+            out.append(self._bound_labels[j][0 if boxs[side][j] == pos else 1])
         nu = a.n_user_rows
         for j in nz:
             if j >= n:
                 r = j - n
                 out.append(f"row {r}" if r < nu else a.row_labels[r - nu])
         return tuple(out)
+
+    def _near_labels(self, dq, box, C, c_lo, c_hi, q):
+        """Labels of the bounds and rows a Python backend's answer lies on (to 1e-9 of the scale)."""
+        tol = 1e-9 * self.ctrl.scale
+        act = np.zeros(self.n + C.shape[0], np.intc)
+        act[:self.n] = np.where(dq - box[0] <= tol, -1, np.where(box[1] - dq <= tol, 1, 0))
+        if C.shape[0]:
+            r = C @ dq
+            rt = 1e-9 * (1.0 + np.abs(r))
+            act[self.n:] = np.where(r - c_lo <= rt, -1, np.where(c_hi - r <= rt, 1, 0))
+        return self._active_labels(act, q, box)

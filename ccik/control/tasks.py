@@ -23,6 +23,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from .. import so3
 from ..inputs import positive_number, real_array
 
 
@@ -59,6 +60,33 @@ class Chain:
         """Each section's transform in its own base frame, stacked (4·n_sections × 4)."""
         return self.model.symbolic.sections(self.q, self._geometry)
 
+    def angular_jacobian(self) -> ca.SX:
+        """J_ω (3×n) [rad/m]: the tip's angular velocity ω = J_ω q̇, base frame (Ṙ = [ω]×R)."""
+        R = self.tip_pose()[:3, :3]
+        JR = ca.jacobian(ca.vec(R), self.q)
+        cols = []
+        for k in range(self.n_actuators):
+            W = ca.reshape(JR[:, k], 3, 3) @ R.T
+            cols.append(0.5 * ca.vertcat(W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]))
+        return ca.horzcat(*cols)
+
+
+def _write(sinks, value) -> None:
+    """value into every live buffer of `sinks` (weak references to parameter views)."""
+    for ref in sinks:
+        view = ref()
+        if view is not None and view.shape == np.shape(value):
+            view[...] = value
+
+
+def _read(sinks, value) -> np.ndarray:
+    """The newest of value and the first live buffer of `sinks` (a copy of the buffer)."""
+    for ref in sinks:
+        view = ref()
+        if view is not None and view.shape == np.shape(value):
+            return view.copy()
+    return value
+
 
 def _vector(field: str, value, size: int) -> np.ndarray:
     a = real_array(value, field)
@@ -87,13 +115,15 @@ class Task:
     """Base class. Subclasses set `size` (m, the error's dimension) and `n_parameters`, and
     define `error(chain, p)`; `set_target` fills `self.target` (the parameters, (n_parameters,)).
 
-    weight: W [1/unit²] (a number or (size,) per component); gain K [1/s] (None: the
-    controller's gain); priority: stage index (0 first; smaller is more important).
+    weight: W [1/unit²] (a number or (size,) per component); gain K [1/s] (a number or (size,);
+    None: the controller's gain); priority: stage index (0 first; smaller is more important).
     """
 
     size: int = 0
     n_parameters: int = 0
     name: str = "task"
+    saturate: bool = False  # scale the commanded rate K·e + ė_ff down to what a step can reach (assemble)
+    blocks: tuple | None = None  # sizes of the error's blocks saturated apart (None: one block)
 
     def __init__(self, weight=1.0, gain=None, priority: int = 0, name: str | None = None):
         w = np.broadcast_to(np.asarray(weight, dtype=float), (self.size,)).copy() if np.ndim(weight) == 0 \
@@ -101,7 +131,13 @@ class Task:
         if self.size and (not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0)):
             raise ValueError(f"{type(self).__name__}.weight must be finite, ≥ 0 and not all 0, got {np.ravel(weight).tolist()}")
         self.weight = w
-        self.gain = None if gain is None else positive_number(f"{type(self).__name__}.gain", gain, allow_zero=True)
+        if gain is None or np.ndim(gain) == 0:
+            self.gain = None if gain is None else positive_number(f"{type(self).__name__}.gain", gain, allow_zero=True)
+        else:
+            k = _vector(f"{type(self).__name__}.gain", gain, self.size)
+            if np.any(k < 0):
+                raise ValueError(f"{type(self).__name__}.gain must be ≥ 0, got {k.tolist()}")
+            self.gain = k
         if isinstance(priority, bool) or not isinstance(priority, (int, np.integer)) or priority < 0:
             raise ValueError(f"{type(self).__name__}.priority must be an integer ≥ 0, got {priority!r}")
         self.priority = int(priority)
@@ -109,9 +145,47 @@ class Task:
         self.target = np.zeros(self.n_parameters)
         self.feedforward = np.zeros(self.size)
 
+    # target and feedforward are also written into every controller built with this task (its
+    # parameter buffer, which its compiled step reads): set_target between steps is all it takes.
+    @property
+    def target(self) -> np.ndarray:
+        """The task's parameters (n_parameters,): as set_target stored them, or as a controller's
+        compiled step last wrote them (step(q, reference) sets the tip task's target in C)."""
+        return _read(getattr(self, "_target_sinks", ()), self._target)
+
+    @target.setter
+    def target(self, value) -> None:
+        self._target = value
+        _write(getattr(self, "_target_sinks", ()), value)
+
+    @property
+    def feedforward(self) -> np.ndarray:
+        """ė_ff (size,) [unit/s]."""
+        return _read(getattr(self, "_feedforward_sinks", ()), self._feedforward)
+
+    @feedforward.setter
+    def feedforward(self, value) -> None:
+        self._feedforward = value
+        _write(getattr(self, "_feedforward_sinks", ()), value)
+
+    def attach(self, target_view: np.ndarray, feedforward_view: np.ndarray) -> None:
+        """Also write target and feedforward into these buffers (a controller's parameters) from now on."""
+        import weakref
+
+        for name, view, value in (("_target_sinks", target_view, self._target),
+                                  ("_feedforward_sinks", feedforward_view, self._feedforward)):
+            sinks = [r for r in getattr(self, name, []) if r() is not None]
+            sinks.append(weakref.ref(view))
+            object.__setattr__(self, name, sinks)
+            view[...] = value
+
     def error(self, chain: Chain, p: ca.SX) -> ca.SX:
         """e(q; p) (size,) as a CasADi expression of chain.q and the parameters p."""
         raise NotImplementedError
+
+    def jacobian(self, chain: Chain, p: ca.SX) -> ca.SX | None:
+        """The error's Jacobian (size × n) where it is not ∂e/∂q (None: ∂e/∂q by CasADi AD)."""
+        return None
 
     def set_feedforward(self, rate) -> None:
         """ė_ff (size,): the error's rate due to the target's own motion (e.g. the reference
@@ -126,6 +200,7 @@ class TipPosition(Task):
     """e = p_target − p_tip (3) [m]."""
 
     size, n_parameters, name = 3, 3, "tip position"
+    saturate = True
 
     def __init__(self, target=(0.0, 0.0, 0.0), **kw):
         super().__init__(**kw)
@@ -148,13 +223,22 @@ def _rotation_error(R_ref, R) -> ca.SX:
 
 
 class TipPose(Task):
-    """e = (p_target − p_tip, ½·vee(R_target Rᵀ − R R_targetᵀ)) (6) [m, rad·]. The orientation
-    part is sin φ times the axis of the rotation error φ (equal to the log map to O(φ³)).
-    weight: (6,) or a number; default (1, 1, 1, 0.01, 0.01, 0.01) as the default controller."""
+    """e = (p_target − p_tip, e_o) (6) [m, rad].
+
+    rotation_error "sin" (default): e_o = ½·vee(R_target Rᵀ − R R_targetᵀ) = sin φ times the axis
+    of the rotation error φ (the log map to O(φ³); smooth, its Jacobian by AD);
+    "log": e_o = log(R_target Rᵀ)^∨, |e_o| ≤ π, with the Jacobian −J_ω of the tip's angular
+    velocity (the default controller's pose task: its rate of error is −ω for a fixed target).
+    weight: (6,) or a number; default (1, 1, 1, 0.01, 0.01, 0.01) as the default controller.
+    Position and orientation are saturated apart (blocks)."""
 
     size, n_parameters, name = 6, 12, "tip pose"
+    saturate, blocks = True, (3, 3)
 
-    def __init__(self, target=None, weight=(1.0, 1.0, 1.0, 0.01, 0.01, 0.01), **kw):
+    def __init__(self, target=None, weight=(1.0, 1.0, 1.0, 0.01, 0.01, 0.01), rotation_error: str = "sin", **kw):
+        if rotation_error not in ("sin", "log"):
+            raise ValueError(f"TipPose.rotation_error must be 'sin' or 'log', got {rotation_error!r}")
+        self.rotation_error = rotation_error
         super().__init__(weight=weight, **kw)
         self.set_target(np.eye(4) if target is None else target)
 
@@ -173,13 +257,22 @@ class TipPose(Task):
     def error(self, chain, p):
         T = chain.tip_pose()
         R_ref = ca.reshape(p[3:12], 3, 3).T  # row-major in the parameters
+        if self.rotation_error == "log":
+            return ca.vertcat(p[:3] - T[:3, 3], so3.log_casadi(R_ref @ T[:3, :3].T))
         return ca.vertcat(p[:3] - T[:3, 3], _rotation_error(R_ref, T[:3, :3]))
+
+    def jacobian(self, chain, p):
+        if self.rotation_error != "log":
+            return None
+        Jp = ca.jacobian(chain.tip_pose()[:3, 3], chain.q)
+        return -ca.vertcat(Jp, chain.angular_jacobian())
 
 
 class TipPointing(Task):
     """e = a_target − z_tip (3): the tip's z axis towards the unit direction a_target."""
 
     size, n_parameters, name = 3, 3, "tip pointing"
+    saturate = True
 
     def __init__(self, direction=(0.0, 0.0, 1.0), **kw):
         super().__init__(**kw)
@@ -201,7 +294,7 @@ class BackbonePoint(Task):
     of `section` (0-based); with_tangent: also t_target − t(section, fraction) (3 more rows,
     the unit tangent). set_target(position[, tangent])."""
 
-    name = "backbone point"
+    name, saturate = "backbone point", True
 
     def __init__(self, section: int, fraction: float, with_tangent: bool = False, target=None, **kw):
         if isinstance(section, bool) or not isinstance(section, (int, np.integer)) or section < 0:

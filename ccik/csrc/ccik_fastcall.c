@@ -227,19 +227,19 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
 }
 
 /* ---------------------------------------------------------------------------------------------
- * Stepper: ResolvedRateController.step for the compiled backend (ccik/control/native.py), one C
- * call from Python.  The common case -- q a float64 (n,) array, the reference a float64 (3,)
+ * Stepper: ResolvedRateController.step for the compiled stage driver (ccik/control/stages.py), one
+ * C call from Python.  The common case -- q a float64 (n,) array, the reference a float64 (3,)
  * position or a ccik Reference, no measured tip pose -- copies its inputs into the step's own
- * buffers, calls ccik_rr_call (csrc/ccik_rr.c through native.py's glue) and builds the
- * ControlStep here.  Every other call, and every step whose status is not "solved" from inside
- * the limits (model error, recovery, QP failure, non-finite data), goes to the Python step with
- * its arguments unchanged; that path has its own workspace and lock, and raises the specific
- * errors.
+ * buffers, calls ccik_st_control (csrc/ccik_stages_glue.h) of the assembly for that reference
+ * kind (position or pose) and builds the step's result here.  Every other call, and every step
+ * whose status is not "solved" from inside the limits (model error, recovery, QP failure,
+ * non-finite data), goes to the Python step with its arguments unchanged; that path raises the
+ * specific errors.
  *
  * Thread safety: the fast path holds the GIL from the first read of its inputs to the last
  * write of its outputs, so threads sharing one controller never interleave in its buffers.
- * ControlStep is a slots dataclass: its fields are written at the member offsets read from the
- * class at set-up (checked there), which skips the dataclass __init__ (~0.5 us).
+ * The result type is a slots dataclass: its fields are written at the member offsets read from
+ * the class at set-up (checked there), which skips the dataclass __init__ (~0.5 us).
  * ------------------------------------------------------------------------------------------- */
 #include <time.h>
 #ifndef Py_T_OBJECT_EX
@@ -247,23 +247,36 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
 #define Py_T_OBJECT_EX T_OBJECT_EX
 #endif
 
-typedef int (*rr_call_fn)(const void *args, int has_orientation, int use_meas);
-#define ST_FIELDS 10
+typedef int (*st_control_fn)(const void *args, int has_orientation, int use_meas);
+#define ST_BASE 11   /* ControlStep's fields */
+#define ST_TASK 16   /* TaskStep's: ControlStep's, then task_errors, stages_solved, margin, shortened, resolves */
+#define ST_KIND 2    /* position, pose */
+
+typedef struct {
+    st_control_fn call;
+    const void *args;
+    const double *st_info;   /* ccik_st_args.info: status, iterations, solved, has_margin, margin, alpha, resolves */
+    const int *hits, *n_hits;
+    const double *e, *box;   /* task errors, the step's box (lb, ub) */
+    int width, n_stages, has_margin;
+    PyObject *slices;        /* tuple of (start, stop) per task, into e */
+} StageKind;
 
 typedef struct {
     PyObject_HEAD
-    rr_call_fn call;
-    const void *args;
+    StageKind kind[ST_KIND];
     double *q, *ref, *out;
     const int *info;
+    const double *pos;       /* length bounds: lo (n), hi (n) */
     npy_intp n;
-    int has_pressure;
+    int has_pressure, n_fields;
     PyObject *keep;          /* the Python object that owns the buffers */
-    PyObject *step_type;     /* ControlStep */
+    PyObject *step_type;     /* ControlStep or TaskStep */
     PyObject *ref_type;      /* ccik.control.Reference */
     PyObject *fallback;      /* the Python step (q, reference, tip_pose=None) */
+    PyObject *labels;        /* tuple: 2 per actuator (length bound, rate limit), then one per row of C */
     PyObject *solved;        /* "solved" */
-    Py_ssize_t offset[ST_FIELDS];
+    Py_ssize_t offset[ST_TASK];
 } Stepper;
 
 static PyObject *s_position, *s_orientation, *s_velocity, *s_angular_velocity;
@@ -335,14 +348,62 @@ static PyObject *vector_from(const double *src, npy_intp size) {
     return a;
 }
 
+/* ControlStep.limited from the driver's hits (2 * flat index + upper side): [(stage, (labels...))],
+ * as StageController._labels_of. */
+static PyObject *limited_from(Stepper *self, const StageKind *k) {
+    const npy_intp n = self->n;
+    int i, nh = *k->n_hits, stage_now = -1;
+    PyObject *out = PyList_New(0), *cur = NULL;
+    if (!out) return NULL;
+    for (i = 0; i <= nh; ++i) {
+        int stage = -1, j = 0, side = 0;
+        PyObject *label;
+        if (i < nh) {
+            int flat = k->hits[i] >> 1;
+            side = k->hits[i] & 1;
+            stage = flat / k->width;
+            j = flat % k->width;
+        }
+        if (stage != stage_now && cur) {
+            PyObject *t = PyList_AsTuple(cur), *pair;
+            Py_DECREF(cur);
+            cur = NULL;
+            if (!t) goto fail;
+            pair = Py_BuildValue("(iN)", stage_now, t);
+            if (!pair || PyList_Append(out, pair) < 0) { Py_XDECREF(pair); goto fail; }
+            Py_DECREF(pair);
+        }
+        if (i == nh) break;
+        if (!cur) {
+            cur = PyList_New(0);
+            if (!cur) goto fail;
+            stage_now = stage;
+        }
+        if (j < n) {
+            /* a length bound when the box side is the bound's own distance, else the rate limit */
+            int is_rate = k->box[side * n + j] != self->pos[side * n + j] - self->q[j];
+            label = PyTuple_GET_ITEM(self->labels, 2 * j + is_rate);
+        } else {
+            label = PyTuple_GET_ITEM(self->labels, 2 * n + (j - n));
+        }
+        if (PyList_Append(cur, label) < 0) goto fail;
+    }
+    return out;
+fail:
+    Py_XDECREF(cur);
+    Py_DECREF(out);
+    return NULL;
+}
+
 static PyObject *st_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs, PyObject *kwnames) {
     const npy_intp n = self->n;
-    PyObject *v[ST_FIELDS] = {NULL}, *res;
+    PyObject *v[ST_TASK] = {NULL}, *res;
+    const StageKind *k;
     double t0, t1, pe, oe = 0;
-    int kind, rc, i, ne;
+    int kind, rc, i, ne, nf = self->n_fields;
     if (!self->fallback) return ev_cleared();
     /* step(q, reference), step(q, reference, None) or step(q, reference, tip_pose=None): no
-     * measured pose. (Lengths that are not positive make ccik_rr_call return -1: the Python
+     * measured pose. (Lengths that are not positive make the call return -1: the Python
      * step raises.) */
     {
         Py_ssize_t nkw = kwnames ? PyTuple_GET_SIZE(kwnames) : 0;
@@ -352,10 +413,12 @@ static PyObject *st_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs,
             plain = args[2] == Py_None && PyUnicode_CompareWithASCIIString(PyTuple_GET_ITEM(kwnames, 0), "tip_pose") == 0;
         if (!plain) return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
     }
-    if (!copy_finite(args[0], n, 1, self->q) || !(kind = load_reference(self, args[1])))
+    if (!copy_finite(args[0], n, 1, self->q) || !(kind = load_reference(self, args[1])) ||
+        !self->kind[kind - 1].call)
         return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
+    k = &self->kind[kind - 1];
     t0 = now_seconds();
-    rc = self->call(self->args, kind == 2, 0);
+    rc = k->call(k->args, kind == 2, 0);
     t1 = now_seconds();
     if (rc != 0 || (self->info[1] & 1))
         return PyObject_Vectorcall(self->fallback, args, nargs, kwnames);
@@ -377,30 +440,57 @@ static PyObject *st_step(Stepper *self, PyObject *const *args, Py_ssize_t nargs,
     v[7] = PyLong_FromLong(self->info[2]);
     v[8] = PyFloat_FromDouble(t1 - t0);
     v[9] = (self->info[1] & 2) ? Py_True : Py_False; Py_INCREF(v[9]);
-    for (i = 0; i < ST_FIELDS; ++i)
+    v[10] = limited_from(self, k);
+    if (nf == ST_TASK) {
+        Py_ssize_t nt = PyTuple_GET_SIZE(k->slices), t;
+        v[11] = PyList_New(nt);
+        if (v[11])
+            for (t = 0; t < nt; ++t) {
+                PyObject *sl = PyTuple_GET_ITEM(k->slices, t);
+                Py_ssize_t a = PyLong_AsSsize_t(PyTuple_GET_ITEM(sl, 0)), b = PyLong_AsSsize_t(PyTuple_GET_ITEM(sl, 1));
+                PyObject *x = vector_from(k->e + a, b - a);
+                if (!x) { Py_CLEAR(v[11]); break; }
+                PyList_SET_ITEM(v[11], t, x);
+            }
+        v[12] = PyLong_FromLong((long)k->st_info[2]);
+        if (k->has_margin) v[13] = PyFloat_FromDouble(k->st_info[4]);
+        else { v[13] = Py_None; Py_INCREF(Py_None); }
+        v[14] = PyFloat_FromDouble(k->st_info[5]);
+        v[15] = PyLong_FromLong((long)k->st_info[6]);
+    }
+    for (i = 0; i < nf; ++i)
         if (!v[i]) goto fail;
     res = ((PyTypeObject *)self->step_type)->tp_alloc((PyTypeObject *)self->step_type, 0);
     if (!res) goto fail;
-    for (i = 0; i < ST_FIELDS; ++i) *(PyObject **)((char *)res + self->offset[i]) = v[i];  /* steals */
+    for (i = 0; i < nf; ++i) *(PyObject **)((char *)res + self->offset[i]) = v[i];  /* steals */
     return res;
 fail:
-    for (i = 0; i < ST_FIELDS; ++i) Py_XDECREF(v[i]);
+    for (i = 0; i < nf; ++i) Py_XDECREF(v[i]);
     return NULL;
 }
 
 static int st_traverse(Stepper *self, visitproc visit, void *arg) {
+    int i;
     Py_VISIT(self->keep);
     Py_VISIT(self->step_type);
     Py_VISIT(self->ref_type);
     Py_VISIT(self->fallback);
+    Py_VISIT(self->labels);
+    for (i = 0; i < ST_KIND; ++i) Py_VISIT(self->kind[i].slices);
     return 0;
 }
 
 static int st_clear(Stepper *self) {
+    int i;
     Py_CLEAR(self->keep);
     Py_CLEAR(self->step_type);
     Py_CLEAR(self->ref_type);
     Py_CLEAR(self->fallback);
+    Py_CLEAR(self->labels);
+    for (i = 0; i < ST_KIND; ++i) {
+        Py_CLEAR(self->kind[i].slices);
+        self->kind[i].call = NULL;
+    }
     return 0;
 }
 
@@ -413,7 +503,7 @@ static void st_dealloc(Stepper *self) {
 
 static PyMethodDef st_methods[] = {
     {"step", (PyCFunction)(void (*)(void))st_step, METH_FASTCALL | METH_KEYWORDS,
-     "ControlStep from actuator lengths q (n,) [m] towards a reference (ResolvedRateController.step)"},
+     "the step from actuator lengths q (n,) [m] towards a reference (ResolvedRateController.step)"},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject StepperType = {
@@ -428,54 +518,93 @@ static PyTypeObject StepperType = {
     .tp_doc = "the compiled controller step of one ResolvedRateController, called from Python without ctypes",
 };
 
-/* stepper(call_address, args_address, q_address, ref_address, out_address, info_address, n,
- *         has_pressure, keep, step_type, field_names, ref_type, fallback) */
+/* One assembly's binding: (call, args, st_info, hits, n_hits, e, box, width, n_stages, has_margin,
+ * slices) with addresses as integers, or None. */
+static int parse_kind(PyObject *o, StageKind *k) {
+    unsigned long long call, a, info, hits, nh, e, box;
+    int width, ns, hm;
+    PyObject *slices;
+    memset(k, 0, sizeof(*k));
+    if (o == Py_None) return 1;
+    if (!PyArg_ParseTuple(o, "KKKKKKKiipO!", &call, &a, &info, &hits, &nh, &e, &box, &width, &ns, &hm,
+                          &PyTuple_Type, &slices)) return 0;
+    k->call = (st_control_fn)(uintptr_t)call;
+    k->args = (const void *)(uintptr_t)a;
+    k->st_info = (const double *)(uintptr_t)info;
+    k->hits = (const int *)(uintptr_t)hits;
+    k->n_hits = (const int *)(uintptr_t)nh;
+    k->e = (const double *)(uintptr_t)e;
+    k->box = (const double *)(uintptr_t)box;
+    k->width = width, k->n_stages = ns, k->has_margin = hm;
+    Py_INCREF(slices); k->slices = slices;
+    return 1;
+}
+
+/* stepper(position_kind, pose_kind, q_address, ref_address, out_address, info_address, pos_address, n,
+ *         has_pressure, keep, step_type, field_names, ref_type, fallback, labels) */
 static PyObject *make_stepper(PyObject *mod, PyObject *args) {
-    unsigned long long call, a, q, ref, out, info;
-    Py_ssize_t n, i;
+    unsigned long long q, ref, out, info, pos;
+    Py_ssize_t n, i, nf;
     int has_p;
-    PyObject *keep, *step_type, *names, *ref_type, *fallback;
+    PyObject *kpos, *kpose, *keep, *step_type, *names, *ref_type, *fallback, *labels;
     Stepper *self;
-    Py_ssize_t offset[ST_FIELDS];
+    Py_ssize_t offset[ST_TASK];
+    StageKind kinds[ST_KIND];
     (void)mod;
-    if (!PyArg_ParseTuple(args, "KKKKKKnpOO!O!O!O", &call, &a, &q, &ref, &out, &info, &n, &has_p, &keep,
-                          &PyType_Type, &step_type, &PyTuple_Type, &names, &PyType_Type, &ref_type, &fallback))
+    if (!PyArg_ParseTuple(args, "OOKKKKKnpOO!O!O!OO!", &kpos, &kpose, &q, &ref, &out, &info, &pos, &n, &has_p,
+                          &keep, &PyType_Type, &step_type, &PyTuple_Type, &names, &PyType_Type, &ref_type,
+                          &fallback, &PyTuple_Type, &labels))
         return NULL;
-    if (PyTuple_GET_SIZE(names) != ST_FIELDS) {
-        PyErr_Format(PyExc_ValueError, "ControlStep must have %d fields", ST_FIELDS);
+    nf = PyTuple_GET_SIZE(names);
+    if (nf != ST_BASE && nf != ST_TASK) {
+        PyErr_Format(PyExc_ValueError, "the step type must have %d or %d fields", ST_BASE, ST_TASK);
         return NULL;
     }
     /* Each field must be a slot (a member descriptor holding an object) inside the instance. */
-    for (i = 0; i < ST_FIELDS; ++i) {
+    for (i = 0; i < nf; ++i) {
         PyObject *d = PyDict_GetItemWithError(((PyTypeObject *)step_type)->tp_dict, PyTuple_GET_ITEM(names, i));
         PyMemberDef *m;
-        if (!d || !PyObject_TypeCheck(d, &PyMemberDescr_Type)) {
-            if (!PyErr_Occurred()) PyErr_SetString(PyExc_TypeError, "ControlStep fields must be slots");
+        if (!d) {  /* a field of a base class */
+            if (PyErr_Occurred()) return NULL;
+            d = PyObject_GetAttr(step_type, PyTuple_GET_ITEM(names, i));
+            if (!d) return NULL;
+            Py_DECREF(d);  /* the type holds it */
+        }
+        if (!PyObject_TypeCheck(d, &PyMemberDescr_Type)) {
+            PyErr_SetString(PyExc_TypeError, "the step type's fields must be slots");
             return NULL;
         }
         m = ((PyMemberDescrObject *)d)->d_member;
         if (m->type != Py_T_OBJECT_EX || m->offset < (Py_ssize_t)sizeof(PyObject) ||
             m->offset + (Py_ssize_t)sizeof(PyObject *) > ((PyTypeObject *)step_type)->tp_basicsize) {
-            PyErr_SetString(PyExc_TypeError, "ControlStep fields must be object slots");
+            PyErr_SetString(PyExc_TypeError, "the step type's fields must be object slots");
             return NULL;
         }
         offset[i] = m->offset;
     }
+    if (PyTuple_GET_SIZE(labels) < 2 * n) {
+        PyErr_SetString(PyExc_ValueError, "labels: two per actuator, then one per row");
+        return NULL;
+    }
+    if (!parse_kind(kpos, &kinds[0])) return NULL;
+    if (!parse_kind(kpose, &kinds[1])) { Py_XDECREF(kinds[0].slices); return NULL; }
     self = PyObject_GC_New(Stepper, &StepperType);
-    if (!self) return NULL;
-    self->call = (rr_call_fn)(uintptr_t)call;
-    self->args = (const void *)(uintptr_t)a;
+    if (!self) { Py_XDECREF(kinds[0].slices); Py_XDECREF(kinds[1].slices); return NULL; }
+    for (i = 0; i < ST_KIND; ++i) self->kind[i] = kinds[i];
     self->q = (double *)(uintptr_t)q;
     self->ref = (double *)(uintptr_t)ref;
     self->out = (double *)(uintptr_t)out;
     self->info = (const int *)(uintptr_t)info;
+    self->pos = (const double *)(uintptr_t)pos;
     self->n = n;
     self->has_pressure = has_p;
-    for (i = 0; i < ST_FIELDS; ++i) self->offset[i] = offset[i];
+    self->n_fields = (int)nf;
+    for (i = 0; i < nf; ++i) self->offset[i] = offset[i];
     Py_INCREF(keep); self->keep = keep;
     Py_INCREF(step_type); self->step_type = step_type;
     Py_INCREF(ref_type); self->ref_type = ref_type;
     Py_INCREF(fallback); self->fallback = fallback;
+    Py_INCREF(labels); self->labels = labels;
     self->solved = PyUnicode_InternFromString("solved");
     PyObject_GC_Track((PyObject *)self);
     if (!self->solved) { Py_DECREF(self); return NULL; }

@@ -44,7 +44,7 @@ static size_t st_out_size(const ccik_stages_problem *pb, int m_c)
     size_t n = (size_t)pb->n, s = 0;
     int k;
     for (k = 0; k < pb->n_stages; ++k) s += n * n + n + (size_t)pb->m_stage[k] * n;
-    return s + (size_t)pb->n_e + 2 * n + (size_t)pb->m_eq + (size_t)m_c * n + 2 * (size_t)m_c + (size_t)pb->m_h;
+    return s + (size_t)pb->n_e + 2 * n + (size_t)pb->m_eq + (size_t)m_c * n + 2 * (size_t)m_c + (size_t)pb->m_h + 1;
 }
 
 size_t ccik_stages_work_size(const ccik_stages_problem *pb)
@@ -67,7 +67,7 @@ static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws 
     const int n = pb->n;
     int k, i = 0;
     p->m_c = st_sizes(pb, &p->m_eq_max);
-    p->n_out = 3 * pb->n_stages + 8;
+    p->n_out = 3 * pb->n_stages + 9;
     if (p->n_out > 64) return -1;
     for (k = 0; k < pb->n_stages; ++k) {
         p->out[i++] = w, w += n * n;
@@ -82,6 +82,7 @@ static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws 
     p->out[i++] = w, w += p->m_c;
     p->out[i++] = w, w += p->m_c;
     p->out[i++] = w, w += pb->m_h;
+    p->out[i++] = w, w += 1;
     p->P = w, w += n * n;
     p->c = w, w += n;
     p->l = w, w += n;
@@ -342,10 +343,18 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
     clo = P.out[3 * ns + 5], h = P.out[3 * ns + 7];
     for (i = 0; i < n; ++i) dq[i] = 0;
     if (pb->eval(q, p_task, p_lim, dt, P.out) != 0) ok = 0;
-    { /* H, g, J of every stage and e: one contiguous range of work (st_carve) */
-        size_t m = (size_t)pb->n_e, j;
-        for (k = 0; k < ns; ++k) m += (size_t)n * (size_t)n + (size_t)n + (size_t)pb->m_stage[k] * (size_t)n;
-        for (j = 0; ok && j < m; ++j) ok = st_finite(P.out[0][j]);
+    { /* H and J (the model's, at q) finite, else MODEL_ERROR; g and e (the targets' too), else ERROR */
+        int model_ok = ok, data_ok = 1;
+        size_t j, nn = (size_t)n * (size_t)n;
+        for (k = 0; k < ns; ++k) {
+            const size_t mk = (size_t)pb->m_stage[k] * (size_t)n;
+            for (j = 0; model_ok && j < nn; ++j) model_ok = st_finite(P.out[3 * k][j]);
+            for (j = 0; model_ok && j < mk; ++j) model_ok = st_finite(P.out[3 * k + 2][j]);
+            for (j = 0; data_ok && j < (size_t)n; ++j) data_ok = st_finite(P.out[3 * k + 1][j]);
+        }
+        for (j = 0; data_ok && j < (size_t)pb->n_e; ++j) data_ok = st_finite(P.out[3 * ns][j]);
+        ok = model_ok && data_ok;
+        if (model_ok && !data_ok) status = CCIK_STAGES_ERROR;
     }
     if (e) memcpy(e, P.out[3 * ns], sizeof(ccik_real) * (size_t)pb->n_e);
     if (active) memset(active, 0, sizeof(int) * (size_t)n_act);
@@ -417,6 +426,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
     if (info) {
         info->status = status, info->iterations = iters, info->solved = solved;
         info->has_margin = has_margin, info->resolves = resolves, info->margin = margin, info->alpha = alpha;
+        info->outside = ok ? P.out[3 * ns + 8][0] : (ccik_real)NAN;
     }
     return status;
 }

@@ -5,13 +5,15 @@
  * The stage data come from ONE function `eval` (CasADi-generated C of the Assembly Function):
  *   (q, task parameters, limit parameters, dt) ->
  *       per stage k: H_k (n x n), g_k (n), J_k (m_k x n);
- *       then e (n_e), lb (n), ub (n), b_eq (m_eq), C (m_c x n), c_lo (m_c), c_hi (m_c), h (m_h)
+ *       then e (n_e), lb (n), ub (n), b_eq (m_eq), C (m_c x n), c_lo (m_c), c_hi (m_c), h (m_h),
+ *       outside (1) [m]: how far q lies beyond a length bound, a sum or a user row (<= 0 inside)
  *   (dense, column-major as CasADi writes them, except C: row-major (the function writes C')
  *   ; m_c = m_u + m_h: user rows, then the rows of the
  *   configuration-dependent limits), and `margin`: (q, limit parameters) -> h (m_h).
  *
  * One step (ccik_stages_step), as ccik/control/stages.py states it:
- *   1. evaluate; non-finite H, g, J or e: status MODEL_ERROR (dq = projection of 0).
+ *   1. evaluate; non-finite H or J (the model at q): status MODEL_ERROR; non-finite g or e (the
+ *      targets): status ERROR (dq = projection of 0 in both).
  *   2. stage k: min 1/2 dq'H_k dq + g_k'dq over lb <= dq <= ub, S dq = b_eq, the earlier
  *      stages' task rows J_m dq = J_m dq_m* (m < k), c_lo <= C dq <= c_hi; each stage's QP is
  *      the scaled problem of ccik.control.qp.scaled_problem (u = dq / s, cost divided by its
@@ -42,7 +44,7 @@ enum ccik_stages_status {
     CCIK_STAGES_SOLVED = 0,
     CCIK_STAGES_MAX_ITER = 1,   /* stage 0 hit its iteration limit: dq = projection of 0 */
     CCIK_STAGES_INFEASIBLE = 2, /* stage 0 infeasible: dq = projection of 0 */
-    CCIK_STAGES_ERROR = 3,      /* stage 0 not solved otherwise (bad data, not convex) */
+    CCIK_STAGES_ERROR = 3,      /* stage 0 not solved otherwise (non-finite targets, not convex) */
     CCIK_STAGES_MODEL_ERROR = 4 /* the model gave non-finite data at q */
 };
 
@@ -59,7 +61,7 @@ typedef struct {
     ccik_real tikhonov; /* the cost's multiple of I (damping); <= 0: 1e-12 added to the scaled QP */
     int tighten_rounds; /* re-solves with tightened rows before the step is shortened */
     int max_iter;       /* per QP; <= 0: ccik_qp's default */
-    /* the assembled function: writes its outputs (layout above) to out[0..3 n_stages + 8);
+    /* the assembled function: writes its outputs (layout above) to out[0..3 n_stages + 9);
      * returns 0 on success */
     int (*eval)(const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim, ccik_real dt,
                 ccik_real *const *out);
@@ -75,6 +77,7 @@ typedef struct {
     int resolves;    /* re-solves with tightened rows */
     ccik_real margin; /* min_j h_j(q + dq) [m] */
     ccik_real alpha;  /* fraction of the solved step commanded (1: the full step) */
+    ccik_real outside; /* the function's output `outside` at q [m] (NaN when it was not finite) */
 } ccik_stages_info;
 
 size_t ccik_stages_work_size(const ccik_stages_problem *pb);

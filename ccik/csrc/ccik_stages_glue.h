@@ -10,7 +10,9 @@
  *   CCIK_ST_N_E, CCIK_ST_M_EQ       task error size, sum rows
  *   CCIK_ST_M_U, CCIK_ST_M_H        user rows, configuration-dependent rows
  * Entry points: ccik_st_work_size, ccik_st_iwork_size, ccik_st_step (and ccik_st_call: the same with
- * its arguments in one struct), ccik_st_margins.
+ * its arguments in one struct), ccik_st_margins, and ccik_st_control: a resolved-rate controller's
+ * whole step (the rate box of nonlinear actuator maps, the tip task's reference, the stages,
+ * q+ and its pressures), the call ccik_fastcall's Stepper makes.
  */
 static const int ccik_st_m_stage[CCIK_ST_NS] = CCIK_ST_M_STAGE;
 
@@ -64,7 +66,7 @@ size_t ccik_st_iwork_size(void)
     return ccik_stages_iwork_size(&pb);
 }
 
-/* info: status, iterations, solved, has_margin, margin, alpha, resolves */
+/* info: status, iterations, solved, has_margin, margin, alpha, resolves, outside */
 int ccik_st_step(const ccik_real *config, const ccik_real *q, const ccik_real *p_task, const ccik_real *p_lim,
                  ccik_real dt, ccik_real *dq, ccik_real *e, int *active, ccik_real *info, ccik_real *work, int *iwork)
 {
@@ -74,7 +76,7 @@ int ccik_st_step(const ccik_real *config, const ccik_real *q, const ccik_real *p
     ccik_st_problem(config, &pb);
     st = ccik_stages_step(&pb, q, p_task, p_lim, dt, dq, e, active, &in, work, iwork);
     info[0] = in.status, info[1] = in.iterations, info[2] = in.solved, info[3] = in.has_margin;
-    info[4] = in.margin, info[5] = in.alpha, info[6] = in.resolves;
+    info[4] = in.margin, info[5] = in.alpha, info[6] = in.resolves, info[7] = in.outside;
     return st;
 }
 
@@ -89,6 +91,7 @@ typedef struct {
     ccik_real *info;
     ccik_real *work;
     int *iwork, *hits, *n_hits;
+    ccik_real *box; /* lb (n), ub (n) of the step (the function's), or NULL */
 } ccik_st_args;
 
 int ccik_st_call(const ccik_st_args *a)
@@ -100,6 +103,66 @@ int ccik_st_call(const ccik_st_args *a)
     for (i = 0; i < solved * width; ++i)
         if (a->active[i]) a->hits[m++] = 2 * i + (a->active[i] > 0);
     *a->n_hits = m;
+    if (a->box) { /* lb, ub: outputs 3 n_stages + 1 and + 2, right after e in the work (st_carve) */
+        size_t off = (size_t)CCIK_ST_N_E;
+        int k;
+        for (k = 0; k < CCIK_ST_NS; ++k)
+            off += (size_t)CCIK_ST_N * (size_t)CCIK_ST_N + (size_t)CCIK_ST_N + (size_t)ccik_st_m_stage[k] * (size_t)CCIK_ST_N;
+        memcpy(a->box, a->work + off, sizeof(ccik_real) * 2 * (size_t)CCIK_ST_N);
+    }
+    return st;
+}
+
+/* A resolved-rate controller's step around ccik_st_call. ref: p (3), v (3), R (9, row-major),
+ * w (3): the tip task's target and feed-forward, copied into p_task at `tip` (TipPosition:
+ * p, v; TipPose: p, R, v, w). maps (may be NULL): the actuator maps, for the rate box at q
+ * (dyn_rate) and the pressures of q+ (pressures). out: q+ (n), dq (n), pressures (n), the tip
+ * task's error (6; zeros past its size); info: status (ccik_stages_status; -1: q not finite and
+ * positive), flags (1: q outside a limit by > outside_tol, 2: a later stage not applied),
+ * iterations, 0. */
+typedef struct {
+    ccik_st_args *st;
+    const ccik_real *ref;
+    ccik_real *out;
+    int *info;
+    int tip, tip_size, tip_err; /* offsets of the tip task's target in p_task and of its error in e */
+    const ccik_actuator_maps *maps;
+    int dyn_rate, pressures;
+    ccik_real outside_tol;
+} ccik_st_ctrl;
+
+int ccik_st_control(const ccik_st_ctrl *c, int has_orientation, int use_meas)
+{
+    const int n = CCIK_ST_N;
+    ccik_st_args *a = c->st;
+    ccik_real *p = (ccik_real *)a->p_task + c->tip, *qn = c->out, *dq = c->out + n, *pr = c->out + 2 * n;
+    ccik_real *err = c->out + 3 * n;
+    const ccik_real *q = a->q, *ref = c->ref;
+    int i, st;
+    if (use_meas || (has_orientation ? c->tip_size != 6 : c->tip_size != 3)) {
+        c->info[0] = -2; /* not this assembly's reference kind: the caller's other path */
+        return -2;
+    }
+    for (i = 0; i < n; ++i)
+        if (!(q[i] > 0) || q[i] - q[i] != 0) { c->info[0] = -1; return -1; }
+    if (c->dyn_rate) ccik_map_rate_box(c->maps, q, (ccik_real *)a->p_lim, (ccik_real *)a->p_lim + n);
+    for (i = 0; i < 3; ++i) p[i] = ref[i];
+    if (has_orientation) {
+        for (i = 0; i < 9; ++i) p[3 + i] = ref[6 + i];
+        for (i = 0; i < 3; ++i) p[12 + i] = ref[3 + i], p[15 + i] = ref[15 + i];
+    } else {
+        for (i = 0; i < 3; ++i) p[3 + i] = ref[3 + i];
+    }
+    st = ccik_st_call(a);
+    for (i = 0; i < n; ++i) qn[i] = q[i] + a->dq[i], dq[i] = a->dq[i];
+    if (c->pressures)
+        for (i = 0; i < n; ++i) pr[i] = ccik_map_pressure(c->maps, i, qn[i]);
+    for (i = 0; i < 6; ++i) err[i] = i < c->tip_size ? a->e[c->tip_err + i] : 0;
+    c->info[0] = st;
+    c->info[1] = (a->info[7] > c->outside_tol || a->info[7] != a->info[7] ? 1 : 0) |
+                 ((int)a->info[2] < CCIK_ST_NS ? 2 : 0);
+    c->info[2] = (int)a->info[1];
+    c->info[3] = 0;
     return st;
 }
 
