@@ -40,16 +40,13 @@ LAYERS = (
 KNOWN_PENDING = {
     # circles
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
-    ("circle", "ccik.codegen.generate <-> ccik.codegen.tasks"),  # the tdcr codegen's task emitters, in rework
     # private names across packages
     ("private", "ccik.bench.calibrate: ccik.calibrate.fit._Problem"),  # the calibration problem object
-    ("private", "ccik.bench.embedded: ccik.codegen.generate._example_motion"),  # the generated example's q
     # C source inside Python strings (its home is csrc/)
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
     # functions over 100 lines, to split at their seams
     ("long", "ccik/calibrate/fit.py:_calibrate"),
-    ("long", "ccik/codegen/generate.py:generate"),
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),
@@ -57,7 +54,6 @@ KNOWN_PENDING = {
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
     # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
     ("csrc_path", "ccik/control/native.py"),
-    ("csrc_path", "ccik/codegen/generate.py"),
     # the SO(3) log written again (the one home is ccik/so3.py)
     ("so3_log", "ccik/control/reference.py"),
 }

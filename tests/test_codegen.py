@@ -17,7 +17,8 @@ from conftest import arc_lengths, random_lengths
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc/gcc) on PATH: codegen needs one")
 
-from ccik.codegen.generate import FLOAT_TOLERANCE, TEMPLATES
+from ccik.codegen.conventions import TEMPLATES
+from ccik.codegen.generate import FLOAT_TOLERANCE
 
 FLOAT_T_TOL, FLOAT_J_TOL = FLOAT_TOLERANCE["T"], FLOAT_TOLERANCE["J"]
 

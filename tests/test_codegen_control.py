@@ -11,7 +11,7 @@ import pytest
 import ccik
 from ccik import codegen
 from ccik.codegen.build import SANITIZE, build, objects
-from ccik.codegen.generate import TEMPLATES
+from ccik.codegen.conventions import TEMPLATES
 from ccik.compiled import compiler
 from ccik.control import Reference, ResolvedRateController
 from ccik.control.limits import project

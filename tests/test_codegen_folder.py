@@ -393,7 +393,7 @@ int main(void) {
 @pytest.mark.parametrize("robot_name,model_name", [("octarm", "allen"), ("tdcr2", "jones")])
 def test_float_readme_ik_snippet_is_clean_under_the_strict_warnings_and_reaches_its_target(robot_name, model_name,
                                                                                           tmp_path):
-    from ccik.codegen.generate import WARN_CFLAGS
+    from ccik.codegen.conventions import WARN_CFLAGS
 
     robot = ccik.load_robot(robot_name)
     model = ccik.make_model(robot, model_name)

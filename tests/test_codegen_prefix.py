@@ -13,7 +13,7 @@ import pytest
 import ccik
 from ccik import codegen
 from ccik.cli import main as cli_main
-from ccik.codegen.generate import COLLIDING_SEGMENTS, check_prefix
+from ccik.codegen.conventions import COLLIDING_SEGMENTS, check_prefix
 from ccik.compiled import compiler
 
 ALL = "fk,jacobian,ik,controller"

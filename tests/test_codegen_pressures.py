@@ -98,7 +98,7 @@ def test_polynomial_maps_in_float_within_float_rounding(tmp_path):
 def test_polynomial_map_code_is_clean_under_the_strict_warnings(tmp_path, precision):
     import subprocess
 
-    from ccik.codegen.generate import WARN_CFLAGS
+    from ccik.codegen.conventions import WARN_CFLAGS
 
     codegen.generate(ccik.make_model(_polynomial_robot(), "allen"), tmp_path, what="fk", precision=precision)
     proc = subprocess.run([compiler(), *WARN_CFLAGS.split(), "-c", "ccik_model.c", "-o", "m.o"], cwd=tmp_path,

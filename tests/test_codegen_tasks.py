@@ -17,7 +17,7 @@ from ccik.compiled import compiler
 from ccik.control import ObstacleAvoidance, ResolvedRateController, load_trajectory
 from ccik.control.limits import LinearConstraint, robot_limits
 from ccik.control.tasks import BackbonePoint, Posture, TipPosition
-from ccik.codegen.generate import WARN_CFLAGS
+from ccik.codegen.conventions import WARN_CFLAGS
 from ccik.codegen.tasks import TaskControllerC, build_task_controller
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")

@@ -16,7 +16,8 @@ import numpy as np
 from . import format_row, header, machine_info, per_call_times, print_machine, summary
 from ..codegen import generate, load
 from ..codegen.build import build, require_compiler
-from ..codegen.generate import STRICT_CFLAGS, TEMPLATES, baked_functions
+from ..codegen.conventions import STRICT_CFLAGS, TEMPLATES
+from ..codegen.generate import baked_functions
 from ..control import ResolvedRateController
 from ..ik import solve_ik
 from ..model import make_model

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..codegen import generate
+from ..codegen.generate import example_motion, ik_example
 from ..compiled import CSRC
 
 HERE = CSRC / "bench" / "embedded"
@@ -90,9 +92,7 @@ def _c_list(values) -> str:
 
 def _entry_header(entry: str | None, model, precision: str) -> str:
     """bench_entry.h: the data, set-up and call of one entry point (None: calls nothing)."""
-    from ..codegen.generate import _example_motion, ik_example
-
-    _, q = _example_motion(model)
+    _, q = example_motion(model)
     lines = ['#include "ccik.h"', "#define BENCH_N 20u"]
     data = f"static const ccik_real q[CCIK_NQ] = {_c_list(q)}; static ccik_real T[16], J[6 * CCIK_NQ];"
     setup, call = "", "0"
@@ -176,8 +176,6 @@ def _run_qemu(elf: Path) -> dict[str, int]:
 
 def measure(model, precision: str, entries=ENTRIES, work=None, ik_sets: list | None = None) -> list[Row]:
     """The rows for one model in one precision (the IK set's figures appended to `ik_sets`)."""
-    from ..codegen import generate
-
     what = "fk,jacobian,controller,ik"
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(work or tmp)

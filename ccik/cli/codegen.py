@@ -34,7 +34,7 @@ def run(args) -> int:
     if args.build and shutil.which("make") is None:
         raise ValueError("--build needs `make` on PATH, and none was found; nothing was written "
                          "(generate without --build, then build with any C99 compiler)")
-    from ..codegen.generate import check_prefix
+    from ..codegen.conventions import check_prefix
 
     check_prefix(args.prefix, "--prefix")  # before the (slow) model build
     robot, model = robot_and_model(args)  # (warnings: one line each, ccik.cli.main)

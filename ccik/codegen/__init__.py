@@ -11,7 +11,8 @@ else raises FolderNotOwnedError unless force=True.
 """
 
 from .folder import FolderNotOwnedError
-from .generate import PARTS, Generated, baked_functions, generate
+from .conventions import PARTS, Generated
+from .generate import baked_functions, generate
 from .load import GeneratedLibrary, load
 from .tasks import generate_task_controller
 

@@ -15,8 +15,8 @@ import tempfile
 from pathlib import Path
 
 from ..compiled import compiler
-from .folder import mark_build_dir
-from .generate import MANIFEST, STRICT_CFLAGS
+from .conventions import STRICT_CFLAGS
+from .folder import MANIFEST, mark_build_dir
 
 SANITIZE = ("-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all", "-g")
 

@@ -11,27 +11,19 @@ robot's limits baked in as `const` data.
 from __future__ import annotations
 
 import json
-import re
 import textwrap
-from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from ..compiled import CSRC
 from ..model import Model
 from . import folder
+from .conventions import (MANIFEST, STRICT_CFLAGS, TEMPLATES, WARN_CFLAGS, Generated, apply_prefix, check_prefix,
+                          parse_what, render)
 from .emit import function_body, literal, math_helpers
-
-CSRC = Path(__file__).resolve().parent.parent / "csrc"
-TEMPLATES = Path(__file__).resolve().parent / "templates"
-PARTS = ("fk", "jacobian", "ik", "controller")
-STRICT_CFLAGS = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic"
-# The warnings every generated and copied file (main.c included) is clean under, in both
-# precisions, on gcc and clang: the folder's Makefile and CMake build use them.
-WARN_CFLAGS = ("-std=c99 -Wall -Wextra -Werror -pedantic -Wconversion -Wsign-conversion -Wdouble-promotion "
-               "-Wshadow")
-MANIFEST = folder.MANIFEST
+from .tasks import generate_task_controller
 # Single precision (CCIK_REAL=float) against the double-precision Python model, over random
 # in-limit configurations of the bundled robots: max |ΔT| (m for positions, 1 for rotations) and
 # max |ΔJ| / max |J|. Measured (octarm): Allen 2.9e-6 / 2.1e-6, Godage 1.2e-6 / 1.1e-6, Jones
@@ -39,21 +31,6 @@ MANIFEST = folder.MANIFEST
 # more digits); the bounds below leave a factor ≥ 3. Part of it is rounding q itself to float.
 FLOAT_TOLERANCE = {"T": 1e-5, "J": 1e-4}
 
-
-@dataclass(frozen=True)
-class Generated:
-    """What `generate` wrote: the folder, its C sources, and the parts included."""
-
-    out_dir: Path
-    sources: tuple[str, ...]
-    what: tuple[str, ...]
-    precision: str
-    n_actuators: int
-    files: tuple[str, ...] = ()    # every file ccik wrote (the manifest last)
-    removed: tuple[str, ...] = ()  # its stale files and old build products, removed
-
-    def manifest(self) -> dict:
-        return json.loads((self.out_dir / MANIFEST).read_text())
 
 
 def baked_functions(model: Model) -> tuple[ca.Function, ca.Function]:
@@ -82,23 +59,6 @@ def position_function(model: Model) -> ca.Function:
     p = ca.vertcat(T[3], T[7], T[11])
     return ca.Function("ccik_fkp_eval", [q], [ca.densify(p), ca.densify(J[0:3 * n])], {"cse": True})
 
-
-def _parse_what(what) -> tuple[str, ...]:
-    """Part names, case-insensitive; repeats are allowed (a set); unknown names are named."""
-    if isinstance(what, str):
-        what = [w.strip() for w in what.split(",") if w.strip()]
-    try:
-        what = tuple(what)
-    except TypeError:
-        raise ValueError(f"what must be a comma list or a sequence of {', '.join(PARTS)}, got {what!r}") from None
-    bad = [w for w in what if not isinstance(w, str) or w.strip().lower() not in PARTS]
-    if bad:
-        raise ValueError(f"what: unknown part{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))}; "
-                         f"the parts are {', '.join(PARTS)} (case-insensitive, comma-separated)")
-    if not what:
-        raise ValueError(f"what must name at least one of {', '.join(PARTS)}")
-    need = {w.strip().lower() for w in what} | {"fk", "jacobian"}  # IK and controller call both
-    return tuple(p for p in PARTS if p in need)
 
 
 def _carray(values, per_line: int = 4) -> str:
@@ -218,7 +178,7 @@ def pressure_map_c(robot) -> str:
     head = ((TEMPLATES / "poly_pressure.c.in").read_text().strip() + "\n\n" + "\n".join(tables) + "\n\n") \
         if poly_ids else ""
     lines.insert(0, "  if (q == NULL || p == NULL) return; /* nothing to read or write */")
-    return _render("pressure_map.c.in", HEAD=head, LINES="\n".join(lines)).rstrip("\n")
+    return render("pressure_map.c.in", HEAD=head, LINES="\n".join(lines)).rstrip("\n")
 
 
 def _controller_defaults(model: Model) -> str:
@@ -284,7 +244,7 @@ def _bounds_text(model: Model, parts, n_sum_rows: int) -> str:
     return "\n".join(" * " + line for sentence in sentences for line in textwrap.wrap(sentence, 94))
 
 
-def _example_motion(model: Model) -> tuple[float, np.ndarray]:
+def example_motion(model: Model) -> tuple[float, np.ndarray]:
     """main.c's tip speed [m/s] (5 % of the arm's rest length per second) and its start: each
     section bent a little within the feasible box (first actuator longer; the lengths stay within
     the box whatever the bending plane), its length sum kept if inextensible."""
@@ -449,7 +409,7 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
     ctx = context(model)
     fkj = ctx.fkj(model)
     rest = robot.rest_lengths
-    _, bent = _example_motion(model)
+    _, bent = example_motion(model)
     starts = [None, bent] if fkj(rest) is not None else [bent]
     for scale in (0.5, 0.25, 0.1, 0.02):
         q_target = rest + scale * (bent - rest)
@@ -469,135 +429,6 @@ def ik_example(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
         return np.array([float(_decimal(v)) for v in model.fk(rest)[:3, 3]]), None
     return np.array([float(_decimal(v)) for v in model.fk(bent, allow_outside_limits=True)[:3, 3]]), bent
 
-
-PREFIX_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*")
-_C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if
-    inline int long register restrict return short signed sizeof static struct switch typedef union unsigned void
-    volatile while asm fortran""".split())
-# Not keywords in C99/C11 but macros of standard headers (keywords from C23 on for some): a
-# program including the header would have the prefix replaced wherever it appears alone.
-_C_HEADER_MACROS = {
-    "bool": "<stdbool.h>", "true": "<stdbool.h>", "false": "<stdbool.h>", "complex": "<complex.h>",
-    "imaginary": "<complex.h>", "alignas": "<stdalign.h>", "alignof": "<stdalign.h>",
-    "noreturn": "<stdnoreturn.h>", "static_assert": "<assert.h>", "thread_local": "<threads.h>",
-}
-_C23_KEYWORDS = frozenset("bool true false alignas alignof static_assert thread_local".split())
-# Names a prefix would collide with in a C build: the stems of the C standard and common POSIX
-# headers (a prefix `math` writes math.h), the C runtime's libraries (`m` writes libm.a, which
-# -lm would then pick), and the targets Make and CMake reserve or this folder's Makefile defines.
-_C_HEADERS = frozenset("""assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
-    stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath threads time uchar
-    wchar wctype unistd fcntl pthread sched semaphore strings syslog termios dirent dlfcn poll alloca malloc
-    memory endian features errno""".split())
-# Headers of newlib (the C library of arm-none-eabi-gcc) beyond the standard and POSIX ones above.
-_NEWLIB_HEADERS = frozenset("""ar argz cpio devctl elf envlock envz fastmath fnmatch getopt glob grp iconv ieeefp
-    langinfo libgen ndbm newlib paths pwd reent regdef regex search spawn stdio_ext tar unctrl utime utmp
-    wordexp""".split())
-# Headers firmware projects commonly hold or include: a folder's header of that name would hide
-# theirs (on case-insensitive file systems too: FreeRTOS.h).
-_FIRMWARE_HEADERS = {
-    "main": "STM32Cube projects' main.h", "arm_math": "CMSIS-DSP's arm_math.h",
-    "arm_const_structs": "CMSIS-DSP's arm_const_structs.h", "cmsis_os": "CMSIS-RTOS's cmsis_os.h",
-    "cmsis_os2": "CMSIS-RTOS2's cmsis_os2.h", "cmsis_compiler": "CMSIS-Core's cmsis_compiler.h",
-    "freertos": "FreeRTOS.h", "task": "FreeRTOS's task.h", "queue": "FreeRTOS's queue.h",
-    "semphr": "FreeRTOS's semphr.h",
-}
-# The C runtime's libraries, host and newlib (-lrdimon: semihosting, -lc_nano: newlib-nano).
-_SYSTEM_LIBRARIES = frozenset("""c m rt dl g gcc gcc_s nosys pthread util crypt resolv nsl stdc atomic ssp rdimon
-    rdimon_nano rdpmon c_nano g_nano semihost""".split())
-_BUILD_TARGETS = frozenset("""all clean help install test lib run example depend package package_source
-    edit_cache rebuild_cache list_install_components install_strip""".split())
-# A segment X after the first in a prefix P = Q_X_... would make a name of folder P equal one of
-# folder Q when Q's names include ccik_X_Y and ccik_Y both: only `fk` (ccik_fk_jacobian and
-# ccik_jacobian). Header guards and file names are kept apart otherwise (the main header's guard
-# ends in _H_INCLUDED; the other files are named <prefix>-<stem>). A test derives this set again
-# from a folder with every part.
-COLLIDING_SEGMENTS = frozenset({"fk"})
-
-
-def check_prefix(prefix, name: str = "prefix") -> str:
-    """prefix as given, or ValueError naming `name` (the field: `--prefix` on the command line).
-
-    A C identifier of lower-case letters, digits and single inner underscores (no leading,
-    trailing or double underscore: those names are reserved), at most 24 characters; not a C
-    keyword, a macro of a standard header (`bool`, `complex`), the stem of a C standard, POSIX,
-    newlib or common firmware header (`main`, `arm_math`), a C runtime library (`m` → libm.a), a Make
-    or CMake target, a name C reserves for its library (is*, to*, str*, mem*, wcs* then a
-    lower-case letter), nor `ccik_...` (the default folder's names). Lower case because the macros
-    carry it upper-cased: two prefixes differing only in case would share every macro (and, on
-    case-insensitive file systems, every file)."""
-    if not isinstance(prefix, str) or not PREFIX_PATTERN.fullmatch(prefix) or len(prefix) > 24 \
-            or prefix in _C_KEYWORDS:
-        raise ValueError(f"{name} must be a C identifier (a letter, then letters, digits and single inner "
-                         f"underscores; at most 24 characters; not a C keyword), got {prefix!r}")
-    if prefix != prefix.lower():
-        raise ValueError(f"{name} must be lower case (its macros are {prefix.upper()}_*: prefixes differing only "
-                         f"in case would share them, and their files on case-insensitive file systems), got "
-                         f"{prefix!r}; use {prefix.lower()!r}")
-    why = None
-    if prefix in _C_HEADER_MACROS:
-        why = (f"'{prefix}' is a macro of {_C_HEADER_MACROS[prefix]}, which a program including that header "
-               f"would expand wherever the prefix stands alone" + (" (and a keyword from C23 on)"
-                                                                    if prefix in _C23_KEYWORDS else ""))
-    elif prefix in _C_HEADERS:
-        why = f"its header {prefix}.h would hide the system header <{prefix}.h>"
-    elif prefix in _NEWLIB_HEADERS:
-        why = f"its header {prefix}.h would hide newlib's <{prefix}.h> (the C library of arm-none-eabi-gcc)"
-    elif prefix in _FIRMWARE_HEADERS:
-        why = f"its header {prefix}.h would hide {_FIRMWARE_HEADERS[prefix]}"
-    elif prefix in _SYSTEM_LIBRARIES:
-        why = f"its library lib{prefix}.a would be taken for the system's (-l{prefix})"
-    elif prefix in _BUILD_TARGETS:
-        why = f"'{prefix}' is a Make/CMake target name (the folder's CMake target carries the prefix)"
-    elif re.match(r"(is|to|str|mem|wcs)[a-z]", prefix):
-        why = (f"C reserves external names beginning with {re.match(r'is|to|str|mem|wcs', prefix).group()} and a "
-               f"lower-case letter for its library ({prefix}_fk would be one)")
-    elif prefix.startswith("ccik_"):
-        why = "names ccik_* are those of a folder generated with the default prefix ccik"
-    else:
-        bad = [seg for seg in prefix.split("_")[1:] if seg in COLLIDING_SEGMENTS]
-        if bad:
-            head = prefix[:prefix.index("_" + bad[0])]
-            why = (f"its names would collide with those of a folder prefixed {head!r} "
-                   f"({prefix}_jacobian is {head}_fk_jacobian); use another segment than '{bad[0]}'")
-    if why:
-        raise ValueError(f"{name} {prefix!r} is refused: {why}")
-    return prefix
-
-
-def apply_prefix(files: dict[str, bytes], prefix: str) -> dict[str, bytes]:
-    """The folder's files with every exported name carrying `prefix`: identifiers `ccik_*` →
-    `<prefix>_*`, macros `CCIK_*` → `<PREFIX>_*` (also after -D), `ccik.h` → `<prefix>.h`,
-    `libccik.a` → `lib<prefix>.a`, and the other files `ccik_<stem>.c/.h` → `<prefix>-<stem>.c/.h`:
-    the hyphen, which no prefix holds, keeps them apart from the main header of a folder prefixed
-    `<prefix>_<stem>` (folders `arm` and `arm_ik` share one program). The one place the prefix is
-    applied (the sources in ccik/csrc keep `ccik_`, which the Python extensions compile); the
-    manifest's name stays ccik_codegen.json."""
-    if prefix == "ccik":
-        return dict(files)
-    upper = prefix.upper()
-    rules = [(re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)(\w+)\.([ch])\b"), prefix + r"-\1.\2"),
-             (re.compile(r"(?<![A-Za-z0-9_])ccik_(?!codegen\.json)"), prefix + "_"),
-             (re.compile(r"(?:(?<![A-Za-z0-9_])|(?<=-D))CCIK_"), upper + "_"),
-             (re.compile(r"(?<![A-Za-z0-9_])ccik\.h\b"), prefix + ".h"),
-             (re.compile(r"(?<![A-Za-z0-9_])libccik\.a\b"), f"lib{prefix}.a")]
-
-    def rename(text: str) -> str:
-        for pattern, repl in rules:
-            text = pattern.sub(repl, text)
-        return text
-
-    return {rename(name): rename(data.decode()).encode() for name, data in files.items()}
-
-
-def _render(name: str, **values) -> str:
-    text = (TEMPLATES / name).read_text()
-    for key, value in values.items():
-        text = text.replace("@" + key + "@", str(value))
-    leftover = re.findall(r"@[A-Z][A-Z_]*@", text)
-    if leftover:  # a template placeholder with no value: a bug here, not in user input
-        raise RuntimeError(f"template {name}: unfilled placeholder(s) {leftover}")
-    return text
 
 
 def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "double",
@@ -622,15 +453,54 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if not isinstance(model, Model):
         raise ValueError(f"model must be a ccik Model (from make_model), got {type(model).__name__}")
     if controller is not None:
-        from .tasks import generate_task_controller
-
         if controller.model is not model:
             raise ValueError("controller: built for another model than `model`")
         return generate_task_controller(controller, out_dir, force=force, prefix=prefix, precision=precision,
                                         what=what)
+    parts = _checked_parts(model, what, precision, prefix)
+    out = folder.check_out_dir(out_dir)
+    folder.plan(out, {}, (), force=force)  # refuse a foreign folder before the slow part
+
+    fk, fkj = baked_functions(model)
+    data = _robot_data(model)
+    eq = _equality_text(model, data)
+    robot = model.robot
+    opts = ", ".join(f"{k}={v!r}" for k, v in model.options.items()) or "none"
+    common = dict(
+        ROBOT=robot.name, MODEL=model.name, OPTIONS=opts, NQ=model.n_actuators, NS=robot.n_sections,
+        PRECISION=precision, CFLAGS=STRICT_CFLAGS,
+    )
+    files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
+    model_c = _model_source(model, common, fk, fkj, data, eq)
+    files["ccik.h"] = _header(model, parts, precision, common, data, eq).encode()
+    files["ccik_real.h"] = (CSRC / "ccik_real.h").read_text().replace(
+        "#define CCIK_REAL double", f"#define CCIK_REAL {precision}").encode()
+    files["ccik_model.c"] = model_c.encode()
+    sources, copies = _part_sources(model, parts, common, fkj, eq, files)
+    files["main.c"] = _example_main(model, parts, common).encode()
+    files.update(_build_and_readme(model, parts, precision, prefix, common, sources, copies))
+    files = apply_prefix(files, prefix)
+    sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
+    manifest = {
+        "generator": "ccik.codegen", "prefix": prefix, "robot": robot.name, "model": model.name, "options": model.options,
+        "n_actuators": model.n_actuators, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
+        "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
+        "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
+        **({} if robot.standard_layout else {"bent_start": _consistent_bent_start(robot).tolist()}),
+        "files": {name: folder.sha256(data) for name, data in files.items()},
+    }
+    files[MANIFEST] = json.dumps(manifest, indent=2).encode()
+    stale, products = folder.plan(out, files, sources, force=force, prefix=prefix)
+    removed = folder.write(out, files, stale, products)
+    return Generated(out, tuple(sources), parts, precision, model.n_actuators, tuple(files), tuple(removed))
+
+
+def _checked_parts(model: Model, what, precision: str, prefix: str) -> tuple[str, ...]:
+    """The parts `what` names (fk and jacobian always), after checking precision, prefix, that
+    each part's C source ships with ccik, and that a controller's actuator maps are affine."""
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
-    parts = _parse_what(what)
+    parts = parse_what(what)
     check_prefix(prefix)
     missing = [p for p in ("ik", "controller") if p in parts and not (CSRC / f"ccik_{'ik' if p == 'ik' else 'controller'}.c").exists()]
     if missing:
@@ -638,26 +508,18 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     if "controller" in parts and not data_affine(model):
         raise ValueError("the C controller step needs affine actuator maps (or none); "
                          f"robot '{model.robot.name}' has a nonlinear one")
-    out = folder.check_out_dir(out_dir)
-    folder.plan(out, {}, (), force=force)  # refuse a foreign folder before the slow part
-    files: dict[str, bytes] = {}  # name → content, written together once everything is rendered
+    return parts
 
-    n = model.n_actuators
-    fk, fkj = baked_functions(model)
+
+def _indent(body: str) -> str:
+    return "\n".join("  " + line for line in body.splitlines())
+
+
+def _model_source(model: Model, common: dict, fk: ca.Function, fkj: ca.Function, data: dict, eq: dict) -> str:
+    """ccik_model.c: the FK and FK + Jacobian bodies CasADi's instructions print, the robot's
+    limits and equality rows as const tables, and the pressure map."""
     fk_body, used1 = function_body(fk, finite_flag="*finite")
     fkj_body, used2 = function_body(fkj, finite_flag="*finite")
-    data = _robot_data(model)
-    uses_qp = "controller" in parts or "ik" in parts
-    robot = model.robot
-    opts = ", ".join(f"{k}={v!r}" for k, v in model.options.items()) or "none"
-    common = dict(
-        ROBOT=robot.name, MODEL=model.name, OPTIONS=opts, NQ=n, NS=robot.n_sections,
-        PRECISION=precision, CFLAGS=STRICT_CFLAGS,
-    )
-
-    def indent(body: str) -> str:
-        return "\n".join("  " + line for line in body.splitlines())
-
     arrays = []
     for key, comment in (("rest_lengths", "rest length L0 of each actuator's section [m]"),
                          ("length_min", "feasible length lower bound (length limits ∩ pressure-limit image) [m]"),
@@ -672,29 +534,33 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         arrays.append(f"/* {comment} */\nconst ccik_real ccik_{key}[CCIK_NQ] = {_carray(data[key])};")
     arrays.append("/* 1 for sections whose arc length is fixed (standard layout: l1 + l2 + l3 = 3 L0) */\n"
                   f"const int ccik_inextensible[CCIK_N_SECTIONS] = {{{', '.join(map(str, data['inextensible']))}}};")
-    eq = _equality_text(model, data)
     if eq["tables"]:
         arrays.append(eq["tables"])
-    model_c = _render(
+    return render(
         "ccik_model.c.in", **common,
         MATH=math_helpers(used1 | used2),
-        FK_BODY=indent(fk_body), FKJ_BODY=indent(fkj_body),
+        FK_BODY=_indent(fk_body), FKJ_BODY=_indent(fkj_body),
         FK_OPS=fk.n_instructions(), FKJ_OPS=fkj.n_instructions(),
         ROBOT_DATA="\n\n".join(arrays),
-        SUM_ROWS=len(data["sum_rhs"]), PRESSURE_MAP=pressure_map_c(robot),
+        SUM_ROWS=len(data["sum_rhs"]), PRESSURE_MAP=pressure_map_c(model.robot),
     )
+
+
+def _header(model: Model, parts, precision: str, common: dict, data: dict, eq: dict) -> str:
+    """ccik.h: the robot's table, sizes and bounds, and the declarations of the parts."""
+    robot = model.robot
     # One definition of ccik_real for the whole folder (ccik_real.h, with this folder's default),
     # included by ccik.h and ccik_qp.h alike: no source compiled alone can pick another precision.
     real_block = '#include "ccik_real.h" /* ccik_real = CCIK_REAL, default ' + precision + ' in this folder */'
-    if uses_qp:
+    if "controller" in parts or "ik" in parts:
         real_block += '\n#include "ccik_qp.h"'
     includes = []
     if "ik" in parts:
         weight = float(sum(sec.rest_length for sec in robot.sections))
-        includes.append(_render("ik_api.h.in", IK_WEIGHT=repr(weight)).strip())
+        includes.append(render("ik_api.h.in", IK_WEIGHT=repr(weight)).strip())
     if "controller" in parts:
         includes.append(_controller_defaults(model) + '\n#include "ccik_controller.h"')
-    header = _render(
+    return render(
         "ccik.h.in", **common, TABLE=_table(model, data), REAL_BLOCK=real_block,
         REAL_DEFAULT="float" if precision == "float" else "double",
         PRECISION_NOTE=(" * Single-precision results stay within |dT| <= 1e-5 and |dJ| <= 1e-4 max|J| of double; the\n"
@@ -704,20 +570,21 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         INEXTENSIBLE=sum(data["inextensible"]), EQ_NOTE=eq["note"], EQ_DEFINES=eq["defines"], EQ_DECLS=eq["decls"],
         LAYOUT=_layout_text(robot)[0], PER_SECTION=_layout_text(robot)[1],
     )
-    files["ccik.h"] = header.encode()
-    files["ccik_real.h"] = (CSRC / "ccik_real.h").read_text().replace(
-        "#define CCIK_REAL double", f"#define CCIK_REAL {precision}").encode()
-    files["ccik_model.c"] = model_c.encode()
+
+
+def _part_sources(model: Model, parts, common: dict, fkj: ca.Function, eq: dict, files: dict) -> tuple[list, list]:
+    """(the folder's C sources, the ccik/csrc files it copies): the IK's robot file (position
+    FK and the equality setup) and the copies of the QP, IK and controller C, added to `files`."""
     sources = ["ccik_model.c"]
     copies = []
-    if uses_qp:
+    if "controller" in parts or "ik" in parts:
         copies += ["ccik_qp.h", "ccik_qp.c"]
     if "ik" in parts:
         copies += ["ccik_ik.h", "ccik_ik.c"]
         fkp = position_function(model)
         fkp_body, used_p = function_body(fkp, finite_flag="*finite")
-        files["ccik_ik_robot.c"] = _render(
-            "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=indent(fkp_body), EQ_SETUP=eq["setup"],
+        files["ccik_ik_robot.c"] = render(
+            "ccik_ik_robot.c.in", **common, MATH=math_helpers(used_p), FKP_BODY=_indent(fkp_body), EQ_SETUP=eq["setup"],
             FKP_OPS=fkp.n_instructions(), FKJ_OPS=fkj.n_instructions()).encode()
         sources.append("ccik_ik_robot.c")
     if "controller" in parts:
@@ -726,9 +593,15 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
         files[name] = (CSRC / name).read_bytes()
         if name.endswith(".c"):
             sources.append(name)
+    return sources, copies
+
+
+def _example_main(model: Model, parts, common: dict) -> str:
+    """main.c: the FK example, or with the controller a tracked tip motion from example_motion,
+    reporting the pressures of the pressure actuators."""
     example = "main_controller.c.in" if "controller" in parts else "main_fk.c.in"
-    speed, q_start = _example_motion(model)
-    has_p = robot.has_pressure
+    speed, q_start = example_motion(model)
+    has_p = model.robot.has_pressure
     if has_p.all():
         report = ('printf(" m; pressures in [");\n  print_sci(p_min, 4);\n  printf(", ");\n  print_sci(p_max, 4);\n'
                   '  printf("] Pa\\n");')
@@ -738,32 +611,24 @@ def generate(model: Model, out_dir, what=("fk", "jacobian"), precision: str = "d
     else:  # tendons only: the pressure outputs are placeholders, not pressures
         report = 'printf(" m (tendon-driven: no pressure actuators)\\n");\n  (void)p_min;\n  (void)p_max;'
     mask = "{" + ", ".join("1" if h else "0" for h in has_p) + "}"
-    files["main.c"] = _render(example, **common, HELPERS=(TEMPLATES / "main_helpers.c.in").read_text(),
-                              EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
-                              PRESSURE_ACTUATOR=mask,
-                              EXAMPLE_Q0=_carray(q_start, per_line=3)).encode()
+    return render(example, **common, HELPERS=(TEMPLATES / "main_helpers.c.in").read_text(),
+                  EXAMPLE_SPEED=f"{speed:.4g}", PRESSURE_REPORT=report,
+                  PRESSURE_ACTUATOR=mask,
+                  EXAMPLE_Q0=_carray(q_start, per_line=3))
+
+
+def _build_and_readme(model: Model, parts, precision: str, prefix: str, common: dict, sources, copies) -> dict:
+    """{name: bytes} of the Makefile, CMakeLists.txt and README.md."""
     real_flag = "-DCCIK_REAL=float" if precision == "float" else ""
     headers = ["ccik.h", "ccik_real.h"] + [c for c in copies if c.endswith(".h")]
-    files["Makefile"] = _render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
-                                HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode()
-    files["CMakeLists.txt"] = _render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
-                                      PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode()
-    files["README.md"] = _render("README.md.in", **common, PARTS=", ".join(parts), PREFIX=prefix,
-                                 PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
-                                 EMBEDDED_FIGURES=_embedded_figures(model),
-                                 PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None, precision)
-                                 ).encode()
-    files = apply_prefix(files, prefix)
-    sources = [next(iter(apply_prefix({name: b""}, prefix))) for name in sources]
-    manifest = {
-        "generator": "ccik.codegen", "prefix": prefix, "robot": robot.name, "model": model.name, "options": model.options,
-        "n_actuators": n, "n_sections": robot.n_sections, "what": list(parts), "precision": precision,
-        "sources": sources, "geometry": model.geometry.tolist(), "rest_lengths": robot.rest_lengths.tolist(),
-        "fk_instructions": fk.n_instructions(), "fk_jacobian_instructions": fkj.n_instructions(),
-        **({} if robot.standard_layout else {"bent_start": _consistent_bent_start(robot).tolist()}),
-        "files": {name: folder.sha256(data) for name, data in files.items()},
+    return {
+        "Makefile": render("Makefile.in", **common, SOURCES=" ".join(sources), REAL_FLAG=real_flag,
+                           HEADERS=" ".join(headers), WARNFLAGS=WARN_CFLAGS).encode(),
+        "CMakeLists.txt": render("CMakeLists.txt.in", **common, SOURCES=" ".join(sources), PREFIX=prefix,
+                                 PREFIX_UPPER=prefix.upper(), WARNFLAGS=WARN_CFLAGS).encode(),
+        "README.md": render("README.md.in", **common, PARTS=", ".join(parts), PREFIX=prefix,
+                            PRECISION_BUILD=_readme_precision(parts, precision), WARNFLAGS=WARN_CFLAGS,
+                            EMBEDDED_FIGURES=_embedded_figures(model),
+                            PART_SECTIONS=_readme_parts(parts, ik_example(model) if "ik" in parts else None, precision)
+                            ).encode(),
     }
-    files[MANIFEST] = json.dumps(manifest, indent=2).encode()
-    stale, products = folder.plan(out, files, sources, force=force, prefix=prefix)
-    removed = folder.write(out, files, stale, products)
-    return Generated(out, tuple(sources), parts, precision, n, tuple(files), tuple(removed))

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .build import build
-from .generate import MANIFEST
+from .folder import MANIFEST
 
 _VP = ctypes.c_void_p
 

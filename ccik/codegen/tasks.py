@@ -31,6 +31,8 @@ import numpy as np
 
 from ..compiled import CSRC, casadi_source, compiler
 from . import folder
+from .conventions import WARN_CFLAGS, Generated, apply_prefix, check_prefix, parse_what, render
+from .folder import MANIFEST
 
 COPIED = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_stages.h", "ccik_stages.c")
 SOURCES = ("ccik_qp.c", "ccik_stages.c", "ccik_tasks.c")
@@ -84,17 +86,13 @@ def _check_options(precision, what) -> None:
                          f"and the stage driver are double), got {precision!r}; use precision='double' "
                          "(the fk/jacobian/ik/controller folders also take 'float')")
     if what is not None:
-        from .generate import _parse_what
-
-        if _parse_what(what) != ("fk", "jacobian"):
+        if parse_what(what) != ("fk", "jacobian"):
             raise ValueError(f"what: a task-controller folder holds the task controller only, got {what!r}; "
                              "generate the fk/jacobian/ik/controller parts into another folder with another prefix")
 
 
 def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     """The folder's files (name → bytes), manifest excluded, every exported name carrying prefix."""
-    from .generate import WARN_CFLAGS, _render, apply_prefix
-
     st = _stages(controller)
     a, L, n = st.assembly, controller.limits, controller.n
     m_eq, m_u = L.S.shape[0], L.C.shape[0]
@@ -102,7 +100,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     files = {name: (CSRC / name).read_bytes() for name in COPIED}
     tasks = ", ".join(type(t).__name__ for t in st.tasks)
     common = dict(ROBOT=controller.model.robot.name, N=n, DT=repr(float(controller.dt)), TASKS=tasks)
-    files["ccik_tasks.c"] = _render(
+    files["ccik_tasks.c"] = render(
         "tasks_controller.c.in", **common, CASADI=_strict_casadi(casadi_source([f, m])),
         M_EQ=m_eq, M_U=m_u, M_EQ1=max(m_eq, 1), M_U0=max(m_u, 1), M_U1=max(m_u * n, 1),
         POS_LO=_carray(L.pos_lo), POS_HI=_carray(L.pos_hi), RATE_LO=_carray(L.rate_lo),
@@ -123,10 +121,10 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
         offs.append(f"#define CCIK_TASKS_LIMIT{j}_PARAMS {a.limit_param_layout[j].start} "
                     f"/* {type(c).__name__}: {c.n_parameters} */")
     lim_off = min([a.limit_param_layout[j].start for j in range(len(st.climits))] or [a.n_limit_params])
-    files["ccik_tasks.h"] = _render(
+    files["ccik_tasks.h"] = render(
         "tasks_controller.h.in", **common, N_TASK=a.n_task_params, N_LIM=a.n_limit_params, LIM_OFF=lim_off,
         N_E=st._e.shape[0], N_ACTIVE=st._active.size, OFFSETS="\n".join(offs)).encode()
-    files["README.md"] = _render("tasks_README.md.in", **common, PREFIX=prefix, WARNFLAGS=WARN_CFLAGS,
+    files["README.md"] = render("tasks_README.md.in", **common, PREFIX=prefix, WARNFLAGS=WARN_CFLAGS,
                                  SOURCES=" ".join(SOURCES)).encode()
     return apply_prefix(files, prefix)
 
@@ -137,8 +135,6 @@ def generate_task_controller(controller, out_dir, force: bool = False, prefix: s
     ccik.codegen.generate hold: only a new, empty or ccik-written folder unless force. prefix:
     as generate's (every exported name and file carries it). precision: "double" only; what:
     None (or generate's default): other values are refused by name rather than ignored."""
-    from .generate import MANIFEST, Generated, apply_prefix, check_prefix
-
     _stages(controller)
     check_prefix(prefix)
     _check_options(precision, what)
@@ -158,8 +154,6 @@ def generate_task_controller(controller, out_dir, force: bool = False, prefix: s
 
 def _folder_layout(out: Path) -> tuple[str, list[str]]:
     """(prefix, sources) of a generated task-controller folder, from its manifest."""
-    from .generate import MANIFEST
-
     try:
         manifest = json.loads((out / MANIFEST).read_text())
         prefix, names = manifest.get("prefix", "ccik"), manifest["sources"]
