@@ -40,13 +40,10 @@ LAYERS = (
 KNOWN_PENDING = {
     # circles
     ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
-    # private names across packages
-    ("private", "ccik.bench.calibrate: ccik.calibrate.fit._Problem"),  # the calibration problem object
     # C source inside Python strings (its home is csrc/)
     ("c_source", "ccik/control/native.py"),
     ("c_source", "ccik/control/fastpath.py"),
     # functions over 100 lines, to split at their seams
-    ("long", "ccik/calibrate/fit.py:_calibrate"),
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
     ("long", "ccik/csrc/ccik_ik.c:ik_run"),

@@ -424,7 +424,7 @@ def test_nothing_identifiable_returns_not_ok_with_the_reason():
 
 
 def test_measured_poses_add_orientation_residuals():
-    from ccik.calibrate.fit import _Problem
+    from ccik.calibrate.problem import CalibrationProblem
 
     syn = synthetic_measurements(OCTARM, 40, 5e-4, seed=12)
     truth_fit = calibrate(OCTARM, syn.measurements, cv_folds=0)
@@ -437,18 +437,18 @@ def test_measured_poses_add_orientation_residuals():
     result = calibrate(OCTARM, Measurements(pressures=syn.measurements.pressures, tip_poses=poses), cv_folds=0)
     assert result.ok and result.rms_after < 1.2 * syn.noise_rms
     # The orientation rows' Jacobian against central differences of their residual.
-    problem = _Problem(result.functions, layout, syn.measurements.pressures, syn.measurements.tip_positions,
-                       None, 5e-4, rotations=R, orientation_weight=0.1)
+    problem = CalibrationProblem(result.functions, layout, syn.measurements.pressures, syn.measurements.tip_positions,
+                                 None, 5e-4, rotations=R, orientation_weight=0.1)
     problem.rotation_guess = result.rotation_guess
-    r0, J = problem._data_rows(problem.inputs, problem.tips, R, result.theta)
+    r0, J = problem.data_rows(problem.inputs, problem.tips, R, result.theta)
     assert J.shape == (40, 6, len(layout))
     for j in (layout.index("radius[1]"), layout.index("base_rotation[z]"), layout.index("gain[2]")):
         h = 1e-6 * layout.scales[j]
         tp, tm = result.theta.copy(), result.theta.copy()
         tp[j] += h
         tm[j] -= h
-        fd = (problem._data_rows(problem.inputs, problem.tips, R, tp)[0]
-              - problem._data_rows(problem.inputs, problem.tips, R, tm)[0]) / (2 * h)
+        fd = (problem.data_rows(problem.inputs, problem.tips, R, tp)[0]
+              - problem.data_rows(problem.inputs, problem.tips, R, tm)[0]) / (2 * h)
         assert np.abs(fd - J[:, :, j]).max() <= 1e-6 * np.abs(J[:, :, j]).max()
     bad = poses.copy()
     bad[3, :3, :3] *= 2

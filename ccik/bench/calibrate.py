@@ -14,20 +14,19 @@ import time
 import numpy as np
 
 from .. import so3
+from ..calibrate.problem import CalibrationProblem
 from . import machine_info, print_machine, summary
 
 
 def _problem_of(result, data):
     """The calibration's own residual (scaled coordinates) at its start, for the baselines."""
-    from ..calibrate.fit import _Problem
-
     theta0 = np.array([p.nominal for p in result.parameters])
     kept = np.array([i for i, p in enumerate(result.parameters) if p.status == "fitted"])
-    problem = _Problem(result.functions, result.layout, data.inputs, data.tip_positions, None, 5e-4)
+    problem = CalibrationProblem(result.functions, result.layout, data.inputs, data.tip_positions, None, 5e-4)
     problem.nominal, problem.rotation_guess = theta0.copy(), result.rotation_guess
     shift = theta0 - result.layout.nominal
     problem.lower, problem.upper = result.layout.lower + shift, result.layout.upper + shift
-    fun, theta_of, _ = problem._fun(kept, theta0, None)
+    fun, theta_of, _ = problem.scaled_objective(kept, theta0, None)
     s = problem.scales[kept]
     lo = (problem.lower[kept] - theta0[kept]) / s
     hi = (problem.upper[kept] - theta0[kept]) / s
@@ -56,7 +55,7 @@ def _ipopt(result, data, problem, kept, theta0):
     E[kept, np.arange(len(kept))] = s
     x = ca.MX.sym("x", len(kept))
     theta = ca.DM(theta0) + ca.DM(E) @ x
-    f_y = result.functions._map(N, False)
+    f_y = result.functions.mapped(N, False)
     y = f_y(ca.DM(data.inputs.T), theta, ca.DM(result.rotation_guess.reshape(-1, order="F")))
     r = ca.vec(y - ca.DM(data.tip_positions.T))
     solver = ca.nlpsol("calibration_ipopt", "ipopt", {"x": x, "f": 0.5 * ca.sumsqr(r)},

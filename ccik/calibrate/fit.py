@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -18,10 +19,11 @@ from .fitted_robot import fitted_robot
 from .identifiability import DEFAULT_TOLERANCE, _condition, _reduced, analyse
 from .measurement_model import MeasurementFunctions, rotation_matrix
 from .measurements import Measurements, load_measurements
-from .plausibility import check_actuator_maps, implausible_moves
 from .parameters import DEFAULT_PARAMETERS, ParameterLayout, layout_for
+from .plausibility import check_actuator_maps, implausible_moves
+from .problem import CalibrationProblem
 from .result import CalibrationResult, ParameterEstimate
-from .solver import LOSSES, levenberg_marquardt
+from .solver import LOSSES
 
 # The measurement noise [m] per coordinate assumed when none is given: a typical optical tracker.
 # Residuals above 30 times it (10 times a given measurement_noise) fail the fit as not at the
@@ -39,33 +41,6 @@ class TooFewSamples(ValueError):
 
 
 def calibrate(robot, data, model: str = "allen", parameters=None, **options) -> CalibrationResult:
-    with single_blas_thread():  # small dense algebra: extra BLAS threads only wait for cores
-        return _calibrate(robot, data, model, parameters, **options)
-
-
-def _calibrate(
-    robot: Robot,
-    data: Measurements,
-    model: str = "allen",
-    parameters=None,
-    *,
-    loss: str = "linear",
-    loss_scale: float | None = None,
-    prior: dict | None = None,
-    measurement_noise: float | None = None,
-    measurement_resolution: float | None = None,
-    orientation_weight: float = 0.1,
-    base_pose="auto",
-    cv_folds: int = 5,
-    max_iterations: int = 100,
-    time_limit: float = 60.0,
-    identifiability_tolerance: float = DEFAULT_TOLERANCE,
-    max_relative_standard_error: float = 0.25,
-    seed: int = 0,
-    progress: Callable[[str], None] | None = None,
-    _assess: bool = True,
-    **model_options,
-) -> CalibrationResult:
     """Least-squares fit (robot: a Robot, bundled name or TOML path; data: Measurements or a
     CSV/.npz path) of `parameters` (names or groups, see ccik.calibrate.parameters; default:
     geometry, actuator maps, base pose and marker offset) so that `model` reproduces the measured
@@ -122,8 +97,166 @@ def _calibrate(
     must match them; otherwise ValueError naming the section and rows. Every option is checked
     (ValueError naming it).
     """
+    with single_blas_thread():  # small dense algebra: extra BLAS threads only wait for cores
+        return _calibrate(robot, data, model, parameters, **options)
+
+
+def _calibrate(
+    robot: Robot,
+    data: Measurements,
+    model: str = "allen",
+    parameters=None,
+    *,
+    loss: str = "linear",
+    loss_scale: float | None = None,
+    prior: dict | None = None,
+    measurement_noise: float | None = None,
+    measurement_resolution: float | None = None,
+    orientation_weight: float = 0.1,
+    base_pose="auto",
+    cv_folds: int = 5,
+    max_iterations: int = 100,
+    time_limit: float = 60.0,
+    identifiability_tolerance: float = DEFAULT_TOLERANCE,
+    max_relative_standard_error: float = 0.25,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = None,
+    _assess: bool = True,
+    **model_options,
+) -> CalibrationResult:
+    """`calibrate` in the calling thread's BLAS setting (cross-validation calls it per fold)."""
     t_start = time.perf_counter()
     say = progress or (lambda msg: None)
+    robot, data = _robot_and_data(robot, data)
+    opts = _checked_options(
+        robot, data, model, parameters, model_options, loss=loss, loss_scale=loss_scale, prior=prior,
+        measurement_noise=measurement_noise, measurement_resolution=measurement_resolution,
+        orientation_weight=orientation_weight, base_pose=base_pose, cv_folds=cv_folds,
+        max_iterations=max_iterations, time_limit=time_limit, identifiability_tolerance=identifiability_tolerance,
+        max_relative_standard_error=max_relative_standard_error, seed=seed, progress=progress, assess=_assess)
+    setup = _set_up(robot, data, opts)
+    problem, layout = setup.problem, setup.layout
+    R0, theta0, reported_nominal, frame_note = _measurement_frame(setup, opts.base_pose)
+    residuals_before = _checked_nominal(setup, data, opts.model, theta0, R0)
+
+    # Before the fit, with the expected noise, so that a nearly flat direction does not send the
+    # first fit wandering along its valley.
+    kept, report = _choose_parameters(setup, opts, theta0, "linear", 1.0, setup.noise, say)
+    if report.unidentifiable:
+        say("at the nominal point: " + report.message)
+    fit, iterations, restarts = _fit_with_restarts(setup, opts, theta0, kept, say)
+    fit, scale, n = _robust_refit(setup, opts, fit, kept, say)
+    iterations += n
+    fit, kept, report, rounds, settled, n = _settle_fitted_set(setup, opts, fit, kept, theta0, scale, say)
+    iterations += n
+    fit_seconds = time.perf_counter() - t_start
+
+    theta = fit.theta
+    residuals_after = problem.residuals(theta)
+    estimates, at_bound = _estimates(setup, theta, kept, report, reported_nominal, opts.loss, scale)
+    cv_errors, cv_note = _cross_validation(robot, data, setup, opts, kept, say)
+    notes = [frame_note, "identifiability tested at the solution" + (
+        f" (fitted set settled after {rounds} re-test{'s' if rounds > 1 else ''})" if settled
+        else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
+    if restarts:
+        notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} "
+                     "(check the section's muscle numbering)")
+    verdict = _verdict(robot, data, setup, opts, fit, residuals_after, scale, kept, report, estimates, cv_errors,
+                       notes)
+    message = verdict.message
+    if at_bound:
+        message += f"; at a physical bound: {', '.join(at_bound)}"
+    new_robot, ok, status, message = _fitted_robot_checks(robot, data, layout, theta, verdict, message, notes)
+    R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
+    base = np.eye(4)
+    base[:3, :3] = R_fit
+    base[:3, 3] = [theta[layout.index(f"base_position[{a}]")] for a in "xyz"]
+    return CalibrationResult(
+        robot=new_robot, input_robot=robot, base_pose=base,
+        marker_offset=np.array([theta[layout.index(f"marker_offset[{a}]")] for a in "xyz"]),
+        model=opts.model, model_options=dict(opts.model_options), input_kind=data.input_kind,
+        parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=setup.functions,
+        residuals_before=residuals_before, residuals_after=residuals_after,
+        cv_errors=cv_errors, cv_folds=opts.cv_folds if cv_errors is not None else 0, cv_note=cv_note,
+        identifiability=report, ok=bool(ok), status=status, message=message, iterations=iterations,
+        fit_seconds=fit_seconds, loss=opts.loss, loss_scale=scale, measured=data.tip_positions.copy(),
+        data_source=data.source, n_samples=len(data), notes=notes, n_distinct=len(setup.distinct),
+        adequacy=verdict.adequacy, implausible=verdict.moved,
+    )
+
+
+@dataclass
+class _Options:
+    """The checked options of one calibration (as `calibrate` takes them; measurement_noise [m]
+    is the given one or DEFAULT_NOISE; parameters and model_options completed for the data)."""
+
+    model: str
+    parameters: object
+    model_options: dict
+    loss: str
+    loss_scale: float | None
+    prior: dict | None
+    measurement_noise: float
+    noise_given: bool
+    measurement_resolution: float | None
+    orientation_weight: float
+    base_pose: object
+    cv_folds: int
+    max_iterations: int
+    time_limit: float
+    identifiability_tolerance: float
+    max_relative_standard_error: float
+    seed: int
+    assess: bool
+
+    def for_cross_validation(self) -> dict:
+        """The keyword arguments of `_calibrate` for one fold's fit: the same options, no nested
+        cross-validation or model assessment, the noise only when it was given."""
+        return dict(model=self.model, parameters=self.parameters, loss=self.loss, loss_scale=self.loss_scale,
+                    prior=self.prior, measurement_noise=self.measurement_noise if self.noise_given else None,
+                    measurement_resolution=self.measurement_resolution,
+                    orientation_weight=self.orientation_weight, base_pose=self.base_pose, cv_folds=0,
+                    max_iterations=self.max_iterations, time_limit=self.time_limit,
+                    identifiability_tolerance=self.identifiability_tolerance,
+                    max_relative_standard_error=self.max_relative_standard_error, _assess=False,
+                    **self.model_options)
+
+
+@dataclass
+class _Setup:
+    """One calibration's data side: the parameter layout and the selected (fitted) indices, the
+    L0 set from length sums {index: L0 [m]}, the distinct commands (labels (N,), first rows),
+    the too-few-commands message ("" when enough), the noise in use [m] (measured by repeats
+    when noise_measured), and the measurement functions and residual problem."""
+
+    layout: ParameterLayout
+    selected: np.ndarray
+    from_sums: dict
+    labels: np.ndarray
+    distinct: np.ndarray
+    too_few: str
+    noise: float
+    noise_measured: bool
+    functions: MeasurementFunctions
+    problem: CalibrationProblem
+
+
+@dataclass
+class _Verdict:
+    """The fit's judgement: ok, the status a failure or the solver gives (status_override: the
+    model's verdict, which the fitted-robot checks keep), the message, the adequacy tests and the
+    implausible parameter moves."""
+
+    ok: bool
+    status: str
+    status_override: str | None
+    message: str
+    adequacy: object
+    moved: list
+
+
+def _robot_and_data(robot, data) -> tuple[Robot, Measurements]:
+    """The robot and measurements, loaded from their files when given as paths."""
     if isinstance(robot, (str, Path)):
         robot = load_robot(robot)
     if not isinstance(robot, Robot):
@@ -133,6 +266,15 @@ def _calibrate(
     if not isinstance(data, Measurements):
         raise ValueError(f"data must be a ccik.Measurements or a measurements file, got {type(data).__name__}")
     data.check_for(robot)
+    return robot, data
+
+
+def _checked_options(robot, data, model, parameters, model_options, *, loss, loss_scale, prior,
+                     measurement_noise, measurement_resolution, orientation_weight, base_pose, cv_folds,
+                     max_iterations, time_limit, identifiability_tolerance, max_relative_standard_error, seed,
+                     progress, assess) -> _Options:
+    """Every option checked (ValueError naming it), the default parameters completed for measured
+    poses and the rod's gravity direction taken from the measurements."""
     if not isinstance(loss, str) or loss not in LOSSES:
         raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
     if loss_scale is not None:
@@ -174,9 +316,18 @@ def _calibrate(
             raise ValueError(f"gravity_direction: the option {tuple(given)} differs from the measurements' "
                              f"declared {declared_g}: give one")
         model_options = {**model_options, "gravity_direction": declared_g}
-    layout = layout_for(robot, data.input_kind, parameters, model=model,
-                        gravity_declared=declared_g is not None)  # per-muscle maps where selected
-    selected = layout.select(parameters)
+    return _Options(model, parameters, model_options, loss, loss_scale, prior, measurement_noise, noise_given,
+                    measurement_resolution, orientation_weight, base_pose, cv_folds, max_iterations, time_limit,
+                    identifiability_tolerance, max_relative_standard_error, seed, assess)
+
+
+def _set_up(robot, data, opts: _Options) -> _Setup:
+    """The parameter layout and selection, the L0 the length sums fix, the distinct commands and
+    the noise their repeats measure, and the residual problem."""
+    gravity_declared = opts.model == "cosserat" and data.gravity_direction is not None
+    layout = layout_for(robot, data.input_kind, opts.parameters, model=opts.model,
+                        gravity_declared=gravity_declared)  # per-muscle maps where selected
+    selected = layout.select(opts.parameters)
     # Length data of an inextensible section fix its L0 (l1 + l2 + l3 = 3·L0 on every row): a
     # free rest_length there is set from the sums, not fitted; off-sum rows are refused.
     free_l0 = {layout.parameters[i].section: int(i) for i in selected if layout.parameters[i].group == "rest_length"}
@@ -202,19 +353,26 @@ def _calibrate(
                "(many more for a useful fit), or fewer parameters") if 3 * G <= len(selected) else ""
     # Repeats that scatter at the measurement floor (exact duplicates, a tracker's rounding)
     # measure no noise: the default (or given) noise stays.
-    repeat_noise, repeat_dof, _ = _adequacy.measured_noise(data.tip_positions, labels, measurement_resolution)
-    noise_measured = not noise_given and repeat_dof > 0
+    noise = opts.measurement_noise
+    repeat_noise, repeat_dof, _ = _adequacy.measured_noise(data.tip_positions, labels, opts.measurement_resolution)
+    noise_measured = not opts.noise_given and repeat_dof > 0
     if noise_measured:  # the data's own noise, in place of the default guess
-        measurement_noise = repeat_noise
-    functions = MeasurementFunctions(robot, model, model_options, layout)
+        noise = repeat_noise
+    functions = MeasurementFunctions(robot, opts.model, opts.model_options, layout)
     rotations = None if data.tip_poses is None else data.tip_poses[:, :3, :3]
-    problem = _Problem(functions, layout, data.inputs, data.tip_positions, prior, measurement_noise,
-                       rotations, orientation_weight)
+    problem = CalibrationProblem(functions, layout, data.inputs, data.tip_positions, opts.prior, noise,
+                                 rotations, opts.orientation_weight)
+    return _Setup(layout, selected, from_sums, labels, distinct, too_few, noise, noise_measured, functions, problem)
 
-    # The measurement frame. A fitted base pose starts from a rigid alignment of the nominal
-    # tips to the measured ones ("auto") or from the given transform; a base pose left out of
-    # `parameters` is held at the given transform, or the identity (data in the robot's base
-    # frame) for "auto"/"identity": never at an alignment the fit cannot correct.
+
+def _measurement_frame(setup: _Setup, base_pose):
+    """(R0, θ0, the table's nominal θ, the note on the frame): the measurement frame's starting
+    guess. A fitted base pose starts from a rigid alignment of the nominal tips to the measured
+    ones ("auto") or from the given transform; a base pose left out of `parameters` is held at
+    the given transform, or the identity (data in the robot's base frame) for "auto"/"identity":
+    never at an alignment the fit cannot correct. The problem's nominal, rotation guess and
+    bounds are set to match."""
+    layout, selected, problem = setup.layout, setup.selected, setup.problem
     theta0 = layout.nominal
     fit_position = any(layout.parameters[i].group == "base_position" for i in selected)
     fit_rotation = any(layout.parameters[i].group == "base_rotation" for i in selected)
@@ -242,13 +400,19 @@ def _calibrate(
     for k, a in enumerate("xyz"):
         theta0[layout.index(f"base_position[{a}]")] = t0[k]
     reported_nominal = theta0.copy()  # the table's nominal: the input robot's L0, not the sums'
-    for i, L0 in from_sums.items():
+    for i, L0 in setup.from_sums.items():
         theta0[i] = L0
     problem.nominal = theta0.copy()
     problem.rotation_guess = R0
     problem.lower = layout.lower + (theta0 - layout.nominal)  # the base position's box moves with its guess
     problem.upper = layout.upper + (theta0 - layout.nominal)
+    return R0, theta0, reported_nominal, frame_note
 
+
+def _checked_nominal(setup: _Setup, data, model: str, theta0, R0) -> np.ndarray:
+    """The residuals [m] (N, 3) at the nominal parameters; ValueError where the model or its
+    parameter Jacobian is not finite there."""
+    functions = setup.functions
     y0 = functions.positions(data.inputs, theta0, R0)
     residuals_before = y0 - data.tip_positions
     if not np.isfinite(residuals_before).all():
@@ -258,82 +422,97 @@ def _calibrate(
     bad = np.flatnonzero(~np.isfinite(J0).all(axis=(1, 2)))
     if bad.size:
         raise ValueError(
-            f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {N} samples (first: sample "
-                       f"{bad[0]}): its published formula is singular where a section is exactly straight; use "
-                       "'allen' or 'godage', or leave out those samples")
-    def choose(theta, loss_now, scale_now, sigma):
-        """(kept, report): the rank test, then fixing what is determined only to worse than its
-        scale (a standard error above a fraction of it, e.g. L0 against a threshold pressure),
-        one at a time, the lowest in priority first, all at θ."""
-        J_distinct = problem.jacobian(theta, rows=distinct)  # each distinct command once
-        kept, report = analyse(J_distinct, selected, layout, identifiability_tolerance)
-        for _ in range(len(kept)):
-            worst = _poorly_determined(problem.covariance(theta, kept, loss_now, scale_now, sigma=sigma,
-                                                          rows=distinct),
-                                       kept, layout, max_relative_standard_error, report, say)
-            if worst is None:
-                break
-            kept = np.array([i for i in kept if i != worst], dtype=int)
-        report.rank = len(kept)
-        report.condition_number = _condition_of(J_distinct, kept, layout)
-        return kept, report
+            f"model '{model}': the parameter Jacobian is not finite on {bad.size} of {len(data)} samples (first: "
+            f"sample {bad[0]}): its published formula is singular where a section is exactly straight; use "
+            "'allen' or 'godage', or leave out those samples")
+    return residuals_before
 
-    # Before the fit, with the expected noise, so that a nearly flat direction does not send the
-    # first fit wandering along its valley.
-    kept, report = choose(theta0, "linear", 1.0, measurement_noise)
-    if report.unidentifiable:
-        say("at the nominal point: " + report.message)
-    iterations = 0
-    scale = loss_scale
-    fit = problem.fit(kept, theta0, "linear", 1.0, max_iterations, time_limit, say)
-    iterations += fit.iterations
-    # Multi-start over each section's ψ0 in 120° steps when the first fit is not near the
-    # noise floor: a muscle-numbering error is a common local minimum that LM cannot leave.
+
+def _choose_parameters(setup: _Setup, opts: _Options, theta, loss, scale, sigma, say):
+    """(kept, report): the rank test, then fixing what is determined only to worse than its
+    scale (a standard error above a fraction of it, e.g. L0 against a threshold pressure),
+    one at a time, the lowest in priority first, all at θ [SI]. sigma [m]: the noise for the
+    covariance before a fit (None: the robust covariance at a solution)."""
+    problem, layout, distinct = setup.problem, setup.layout, setup.distinct
+    J_distinct = problem.jacobian(theta, rows=distinct)  # each distinct command once
+    kept, report = analyse(J_distinct, setup.selected, layout, opts.identifiability_tolerance)
+    for _ in range(len(kept)):
+        worst = _poorly_determined(problem.covariance(theta, kept, loss, scale, sigma=sigma, rows=distinct),
+                                   kept, layout, opts.max_relative_standard_error, report, say)
+        if worst is None:
+            break
+        kept = np.array([i for i in kept if i != worst], dtype=int)
+    report.rank = len(kept)
+    report.condition_number = _condition_of(J_distinct, kept, layout)
+    return kept, report
+
+
+def _fit_with_restarts(setup: _Setup, opts: _Options, theta0, kept, say):
+    """(fit, iterations, restarts): the linear fit from θ0, then, when it is not near the noise
+    floor, restarts with each fitted section offset ψ0 turned by ±120° (a muscle-numbering
+    error is a common local minimum that LM cannot leave), keeping the lowest cost. restarts:
+    the sentence naming a kept restart that moved the offsets (empty otherwise)."""
+    problem, layout = setup.problem, setup.layout
+    fit = problem.fit(kept, theta0, "linear", 1.0, opts.max_iterations, opts.time_limit, say)
+    iterations = fit.iterations
     restarts = []
-    if _noise_per_coordinate(problem.residuals(fit.theta)) > 3.0 * measurement_noise:
-        best, best_start = fit, None
-        for i in kept:
-            if layout.parameters[i].group != "offset":
-                continue
-            for shift in (2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0):
-                start = theta0.copy()
-                start[i] += shift
-                trial = problem.fit(kept, start, "linear", 1.0, max_iterations, time_limit, lambda m: None)
-                iterations += trial.iterations
-                if trial.converged and trial.cost < best.cost:
-                    best, best_start = trial, (i, shift)
-        if best is not fit:
-            # A restart that came back to the first fit's offsets (mod 360°) is the same minimum
-            # reached a little lower, not a muscle-numbering error: only a kept offset that
-            # moved by more than 60° from the first fit's is named.
-            moved = [(layout.names[j], math.degrees(_wrapped(best.theta[j] - fit.theta[j]))) for j in kept
-                     if layout.parameters[j].group == "offset"
-                     and abs(_wrapped(best.theta[j] - fit.theta[j])) > math.pi / 3.0]
-            i, shift = best_start
-            if moved:
-                restarts = [f"{layout.names[i]} {math.degrees(shift):+.0f}° was kept, which moved "
-                            + ", ".join(f"{name} by {deg:+.0f}°" for name, deg in moved) + " from the first fit"]
-                say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° from nominal reached a lower cost")
-            else:
-                say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° returned to the first fit's "
-                    "offsets at a slightly lower cost")
-            fit = best
-    if loss != "linear":
-        if scale is None:  # from the linear fit, then once more from the robust one
-            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
-            fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
-            iterations += fit.iterations
-            scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
-        fit = problem.fit(kept, fit.theta, loss, max(scale, 1e-12), max_iterations, time_limit, say)
-        iterations += fit.iterations
+    if not _noise_per_coordinate(problem.residuals(fit.theta)) > 3.0 * setup.noise:  # near the floor (or NaN)
+        return fit, iterations, restarts
+    best, best_start = fit, None
+    for i in kept:
+        if layout.parameters[i].group != "offset":
+            continue
+        for shift in (2.0 * math.pi / 3.0, -2.0 * math.pi / 3.0):
+            start = theta0.copy()
+            start[i] += shift
+            trial = problem.fit(kept, start, "linear", 1.0, opts.max_iterations, opts.time_limit, lambda m: None)
+            iterations += trial.iterations
+            if trial.converged and trial.cost < best.cost:
+                best, best_start = trial, (i, shift)
+    if best is fit:
+        return fit, iterations, restarts
+    # A restart that came back to the first fit's offsets (mod 360°) is the same minimum
+    # reached a little lower, not a muscle-numbering error: only a kept offset that
+    # moved by more than 60° from the first fit's is named.
+    moved = [(layout.names[j], math.degrees(_wrapped(best.theta[j] - fit.theta[j]))) for j in kept
+             if layout.parameters[j].group == "offset"
+             and abs(_wrapped(best.theta[j] - fit.theta[j])) > math.pi / 3.0]
+    i, shift = best_start
+    if moved:
+        restarts = [f"{layout.names[i]} {math.degrees(shift):+.0f}° was kept, which moved "
+                    + ", ".join(f"{name} by {deg:+.0f}°" for name, deg in moved) + " from the first fit"]
+        say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° from nominal reached a lower cost")
+    else:
+        say(f"a restart with {layout.names[i]} {math.degrees(shift):+.0f}° returned to the first fit's "
+            "offsets at a slightly lower cost")
+    return best, iterations, restarts
 
-    # Identifiability again at the solution, from scratch: what the nominal point could not
-    # separate may be identifiable where the fit went (and the reverse). Refit until the set
-    # of fitted parameters settles (a few rounds at most).
-    rounds = 1
-    settled = False
+
+def _robust_refit(setup: _Setup, opts: _Options, fit, kept, say):
+    """(fit, loss scale [m] or None, iterations): the robust loss's fit from the linear one; a
+    scale not given is 2 × the median tip error of the linear fit, then of a first robust one."""
+    problem = setup.problem
+    scale, iterations = opts.loss_scale, 0
+    if opts.loss == "linear":
+        return fit, scale, iterations
+    if scale is None:  # from the linear fit, then once more from the robust one
+        scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+        fit = problem.fit(kept, fit.theta, opts.loss, max(scale, 1e-12), opts.max_iterations, opts.time_limit, say)
+        iterations += fit.iterations
+        scale = 2.0 * float(np.median(np.linalg.norm(problem.residuals(fit.theta), axis=1)))
+    fit = problem.fit(kept, fit.theta, opts.loss, max(scale, 1e-12), opts.max_iterations, opts.time_limit, say)
+    return fit, scale, iterations + fit.iterations
+
+
+def _settle_fitted_set(setup: _Setup, opts: _Options, fit, kept, theta0, scale, say):
+    """(fit, kept, report, rounds, settled, iterations): identifiability again at the solution,
+    from scratch (what the nominal point could not separate may be identifiable where the fit
+    went, and the reverse), refitting until the set of fitted parameters settles (4 rounds at
+    most)."""
+    problem, layout = setup.problem, setup.layout
+    iterations, rounds, settled = 0, 1, False
     for rounds in range(1, 5):
-        kept_new, report = choose(fit.theta, loss, scale or 1.0, None)
+        kept_new, report = _choose_parameters(setup, opts, fit.theta, opts.loss, scale or 1.0, None, say)
         if sorted(kept_new) == sorted(kept):
             settled = True
             break
@@ -348,17 +527,18 @@ def _calibrate(
         admitted = [layout.names[i] for i in sorted(set(kept_new) - set(kept))]
         say(f"at the solution: {report.message}" + (f" (re-admitted: {', '.join(admitted)})" if admitted else ""))
         kept = np.array(sorted(kept_new), dtype=int)
-        fit = problem.fit(kept, theta, loss, scale or 1.0, max_iterations, time_limit, say)
+        fit = problem.fit(kept, theta, opts.loss, scale or 1.0, opts.max_iterations, opts.time_limit, say)
         iterations += fit.iterations
-    J = problem.jacobian(fit.theta)
-    fit_seconds = time.perf_counter() - t_start
+    return fit, kept, report, rounds, settled, iterations
 
-    theta = fit.theta
-    residuals_after = problem.residuals(theta)
+
+def _estimates(setup: _Setup, theta, kept, report, reported_nominal, loss, scale):
+    """(the table's ParameterEstimate rows, the names of fitted parameters at a physical bound)."""
+    problem, layout = setup.problem, setup.layout
     se = problem.standard_errors(theta, kept, loss, scale or 1.0)
     estimates = []
     for i, p in enumerate(layout.parameters):
-        status = ("fitted" if i in kept else "set from the data: l1 + l2 + l3 = 3·L0" if i in from_sums
+        status = ("fitted" if i in kept else "set from the data: l1 + l2 + l3 = 3·L0" if i in setup.from_sums
                   else "fixed: unidentifiable" if p.name in report.unidentifiable else "not selected")
         nominal = reported_nominal[i]
         change = 100.0 * (theta[i] - nominal) / abs(nominal) if nominal != 0 else float("nan")
@@ -367,24 +547,26 @@ def _calibrate(
     width = problem.upper - problem.lower
     at_bound = [layout.names[i] for i in kept
                 if theta[i] <= problem.lower[i] + 1e-9 * width[i] or theta[i] >= problem.upper[i] - 1e-9 * width[i]]
+    return estimates, at_bound
 
-    cv_errors, cv_note = None, ""
-    if cv_folds and len(kept) == 0:
-        cv_note = "nothing was fitted"
-    elif cv_folds:
-        say(f"{cv_folds}-fold cross-validation")
-        cv_errors, cv_note = _cross_validate(
-            robot, data, labels, len(kept), cv_folds, seed,
-            dict(model=model, parameters=parameters, loss=loss, loss_scale=loss_scale, prior=prior,
-                 measurement_noise=measurement_noise if noise_given else None,
-                 measurement_resolution=measurement_resolution,
-                 orientation_weight=orientation_weight, base_pose=base_pose, cv_folds=0,
-                 max_iterations=max_iterations, time_limit=time_limit,
-                 identifiability_tolerance=identifiability_tolerance,
-                 max_relative_standard_error=max_relative_standard_error, _assess=False, **model_options))
-    notes = [frame_note, "identifiability tested at the solution" + (
-        f" (fitted set settled after {rounds} re-test{'s' if rounds > 1 else ''})" if settled
-        else f" (fitted set still changing after {rounds} rounds: the last refit was not re-tested)")]
+
+def _cross_validation(robot, data, setup: _Setup, opts: _Options, kept, say):
+    """(held-out tip errors [m] (N,) or None, the note on them) of opts.cv_folds folds."""
+    if opts.cv_folds and len(kept) == 0:
+        return None, "nothing was fitted"
+    if not opts.cv_folds:
+        return None, ""
+    say(f"{opts.cv_folds}-fold cross-validation")
+    return _cross_validate(robot, data, setup.labels, len(kept), opts.cv_folds, opts.seed,
+                           opts.for_cross_validation())
+
+
+def _verdict(robot, data, setup: _Setup, opts: _Options, fit, residuals_after, scale, kept, report, estimates,
+             cv_errors, notes) -> _Verdict:
+    """Whether the fit calibrated the robot: converged and finite, its residuals at the noise
+    floor, enough distinct commands and identifiable parameters, and a model class the
+    adequacy tests do not reject. Notes (warnings) are appended to `notes`."""
+    noise, noise_measured = setup.noise, setup.noise_measured
     ok = fit.converged and np.isfinite(residuals_after).all()
     message = fit.message
     # A converged fit that fails on its residuals says so in its status: "residual_too_large"
@@ -400,41 +582,28 @@ def _calibrate(
         ok = False
     noise_hat = _noise_per_coordinate(residuals_after)
     structurally_ok = ok  # converged, finite, not off by half the robot: the model's verdict applies
-    if restarts:
-        notes.append(f"the fit from nominal stopped higher; the restart with {restarts[0]} "
-                     "(check the section's muscle numbering)")
-    if noise_hat > 10.0 * measurement_noise and not (noise_given or noise_measured) \
-            and noise_hat <= 30.0 * measurement_noise:
+    if noise_hat > 10.0 * noise and not (opts.noise_given or noise_measured) and noise_hat <= 30.0 * noise:
         notes.append(f"warning: the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
-                     f"{noise_hat / measurement_noise:.0f} times the default measurement noise "
-                     f"({measurement_noise * 1e3:.3g} mm): a model that does not fit these data, or a local minimum; "
+                     f"{noise_hat / noise:.0f} times the default measurement noise "
+                     f"({noise * 1e3:.3g} mm): a model that does not fit these data, or a local minimum; "
                      "give measurement_noise to make this a failure")
-    elif noise_hat > 10.0 * measurement_noise:
+    elif noise_hat > 10.0 * noise:
         message += (f"; the residuals ({noise_hat * 1e3:.3g} mm per coordinate, robust estimate) are "
-                    f"{noise_hat / measurement_noise:.0f} times the "
-                    + (f"noise measured by repeated commands ({measurement_noise * 1e3:.3g} mm)" if noise_measured
-                       else f"expected measurement noise (measurement_noise = {measurement_noise * 1e3:.3g} mm)")
+                    f"{noise_hat / noise:.0f} times the "
+                    + (f"noise measured by repeated commands ({noise * 1e3:.3g} mm)" if noise_measured
+                       else f"expected measurement noise (measurement_noise = {noise * 1e3:.3g} mm)")
                     + ": the fit is not at the noise floor "
                     "(a local minimum, wrong units or frame, or a model that does not fit these data)")
         if ok:
             noise_status = "residual_above_noise"
         ok = False
-    # Can the model class explain the data? Evidence that needs no guessed noise level.
-    adequacy = None
-    if _assess:
-        # A robust loss treats samples beyond 3 × its scale as outliers: so do the tests.
-        rows = np.arange(N) if loss == "linear" or not scale else \
-            np.flatnonzero(np.linalg.norm(residuals_after, axis=1) <= 3.0 * scale)
-        sub_labels = np.unique(labels[rows], return_inverse=True)[1].ravel()
-        predicted = residuals_after[rows] + data.tip_positions[rows]
-        adequacy = _adequacy.assess(data.tip_positions[rows], residuals_after[rows], predicted, sub_labels, len(kept),
-                                    _rms_of_errors(cv_errors), rms_after, cv_folds if cv_errors is not None else 0,
-                                    measurement_resolution)
+    adequacy = _adequacy_of(data, setup, opts, residuals_after, scale, kept, cv_errors, rms_after) \
+        if opts.assess else None
     moved = implausible_moves(estimates)
     status_override = None
-    if too_few:
+    if setup.too_few:
         ok, status_override = False, "too_few_distinct_commands"
-        message = too_few + ("; " + message if message else "")
+        message = setup.too_few + ("; " + message if message else "")
     elif structurally_ok and report.rank < MIN_RANK_FRACTION * report.n_selected:
         ok, status_override = False, "unidentifiable"
         message = (f"the data determine only {report.rank} of the {report.n_selected} selected parameters "
@@ -443,32 +612,49 @@ def _calibrate(
                    "name, or collect more distinct commands" + ("; " + message if message else ""))
     elif adequacy is not None and adequacy.inadequate and structurally_ok:
         ok, status_override = False, "model_inadequate"
-        message = (f"the {model} model cannot explain these data: " + "; ".join(adequacy.evidence)
+        message = (f"the {opts.model} model cannot explain these data: " + "; ".join(adequacy.evidence)
                    + (f"; the fit absorbed it into implausible parameters: {'; '.join(moved)}" if moved else "")
-                   + _suggestion(model) + f" (fit: {message})")
+                   + _suggestion(opts.model) + f" (fit: {message})")
     if status_override == "model_inadequate":  # the verdict replaces the default-noise warning
-        notes = [n for n in notes if not n.startswith("warning: the residuals")]
+        notes[:] = [n for n in notes if not n.startswith("warning: the residuals")]
     if moved and status_override != "model_inadequate":
         notes.append("warning: parameters moved implausibly far from the robot file (an effect the model does not "
                      "contain, or a wrong robot file): " + "; ".join(moved))
-    if at_bound:
-        message += f"; at a physical bound: {', '.join(at_bound)}"
-    status = status_override or noise_status or fit.status
+    return _Verdict(ok, status_override or noise_status or fit.status, status_override, message, adequacy, moved)
+
+
+def _adequacy_of(data, setup: _Setup, opts: _Options, residuals_after, scale, kept, cv_errors, rms_after):
+    """Can the model class explain the data? Evidence that needs no guessed noise level
+    (ccik.calibrate.adequacy), on the samples a robust loss keeps (within 3 × its scale)."""
+    N = len(data)
+    rows = np.arange(N) if opts.loss == "linear" or not scale else \
+        np.flatnonzero(np.linalg.norm(residuals_after, axis=1) <= 3.0 * scale)
+    sub_labels = np.unique(setup.labels[rows], return_inverse=True)[1].ravel()
+    predicted = residuals_after[rows] + data.tip_positions[rows]
+    return _adequacy.assess(data.tip_positions[rows], residuals_after[rows], predicted, sub_labels, len(kept),
+                            _rms_of_errors(cv_errors), rms_after, opts.cv_folds if cv_errors is not None else 0,
+                            opts.measurement_resolution)
+
+
+def _fitted_robot_checks(robot, data, layout, theta, verdict: _Verdict, message, notes):
+    """(the fitted Robot or None, ok, status, message): the fitted values made a robot, its moved
+    rest lengths noted, its actuator maps checked for the signature of a wrong pressure unit."""
+    ok, status = verdict.ok, verdict.status
     try:
         new_robot = fitted_robot(robot, layout, theta)
     except ValueError as exc:  # e.g. a fitted polynomial map that is not monotone
         ok, new_robot, status = False, None, "invalid_robot"
         message = (f"the fitted values do not make a valid robot: {exc}; constrain the map with a prior "
                    "(prior={'coefficient': σ}) or a lower polynomial order, or fit over the full pressure range")
-
-    if new_robot is not None:
-        for i, (s, t) in enumerate(zip(robot.sections, new_robot.sections)):
-            L0 = theta[layout.index(f"rest_length[{i}]")]
-            if t.rest_length != L0:
-                notes.append(f"section {i}: its muscles' fitted thresholds lie outside their pressure limits in "
-                             f"the fit's gauge; the fitted robot moves rest_length[{i}] ({L0:.6g} → "
-                             f"{t.rest_length:.6g} m) and them together into the limits (the same lengths)")
-    if new_robot is not None and data.input_kind == "pressures":
+    if new_robot is None:
+        return new_robot, ok, status, message
+    for i, (s, t) in enumerate(zip(robot.sections, new_robot.sections)):
+        L0 = theta[layout.index(f"rest_length[{i}]")]
+        if t.rest_length != L0:
+            notes.append(f"section {i}: its muscles' fitted thresholds lie outside their pressure limits in "
+                         f"the fit's gauge; the fitted robot moves rest_length[{i}] ({L0:.6g} → "
+                         f"{t.rest_length:.6g} m) and them together into the limits (the same lengths)")
+    if data.input_kind == "pressures":
         # A gain far from nominal, or data in a corner of the limits, is a warning (the fit does
         # reproduce the data, and a nominal gain may be a rough guess: started from gains ×0.2 the
         # fit recovers the truth); a map that takes the pressure limits to lengths outside
@@ -477,26 +663,9 @@ def _calibrate(
         notes += map_notes
         if implausible:
             ok = False
-            status = status if status_override else "implausible_robot"
+            status = status if verdict.status_override else "implausible_robot"
             message += "; " + implausible
-    R_fit = R0 @ rotation_matrix([theta[layout.index(f"base_rotation[{a}]")] for a in "xyz"])
-    base = np.eye(4)
-    base[:3, :3] = R_fit
-    base[:3, 3] = [theta[layout.index(f"base_position[{a}]")] for a in "xyz"]
-    return CalibrationResult(
-        robot=new_robot, input_robot=robot, base_pose=base,
-        marker_offset=np.array([theta[layout.index(f"marker_offset[{a}]")] for a in "xyz"]),
-        model=model, model_options=dict(model_options), input_kind=data.input_kind,
-        parameters=estimates, theta=theta, layout=layout, rotation_guess=R0, functions=functions,
-        residuals_before=residuals_before, residuals_after=residuals_after,
-        cv_errors=cv_errors, cv_folds=cv_folds if cv_errors is not None else 0, cv_note=cv_note,
-        identifiability=report, ok=bool(ok), status=status, message=message, iterations=iterations,
-        fit_seconds=fit_seconds, loss=loss, loss_scale=scale, measured=data.tip_positions.copy(),
-        data_source=data.source, n_samples=N, notes=notes, n_distinct=G, adequacy=adequacy, implausible=moved,
-    )
-
-
-calibrate.__doc__ = _calibrate.__doc__
+    return new_robot, ok, status, message
 
 
 _ROD_MECHANICS = ("bending_stiffness", "linear_weight", "torsional_stiffness")
@@ -619,163 +788,8 @@ def _poorly_determined(cov, kept, layout, threshold, report, say) -> int | None:
     return worst
 
 
-class _Fit:
-    def __init__(self, theta, result):
-        self.theta = theta
-        self.converged = result.converged
-        self.status = result.status
-        self.message = result.message
-        self.iterations = result.iterations
-        self.cost = result.cost
 
-
-class _Problem:
-    """The residuals of one data set for a choice of free parameters, in scaled coordinates."""
-
-    def __init__(self, functions: MeasurementFunctions, layout: ParameterLayout, inputs, tips, prior, noise,
-                 rotations=None, orientation_weight: float = 0.1):
-        self.functions, self.layout = functions, layout
-        self.inputs, self.tips = inputs, tips
-        # Measured marker orientations (N, 3, 3), if poses were given: 3 more residuals per sample,
-        # the rotation error [rad] times orientation_weight [m/rad].
-        self.rotations, self.orientation_weight = rotations, orientation_weight
-        self.group = 3 if rotations is None else 6
-        self.nominal = layout.nominal
-        self.rotation_guess = np.eye(3)
-        self.scales = layout.scales
-        self.prior_sigma = {}
-        for key, sigma in (prior or {}).items():
-            sigma = float(sigma)
-            if not (math.isfinite(sigma) and sigma > 0):
-                raise ValueError(f"prior[{key!r}] must be a positive standard deviation, got {sigma}")
-            for i in layout.select([key]):
-                self.prior_sigma[int(i)] = sigma
-        self.prior_indices = sorted(self.prior_sigma)
-        self.noise = noise
-        self.lower, self.upper = layout.lower, layout.upper
-
-    def jacobian(self, theta, rows=None) -> np.ndarray:
-        """(group·N + n_prior, P): the data Jacobian [m/SI] (orientation rows included) of the
-        samples `rows` (default all) and the prior's rows in the same units, for the
-        identifiability analysis."""
-        U, Y = (self.inputs, self.tips) if rows is None else (self.inputs[rows], self.tips[rows])
-        Rm = None if self.rotations is None else self.rotations if rows is None else self.rotations[rows]
-        _, J = self._data_rows(U, Y, Rm, theta)
-        return self.with_prior_rows(J)
-
-    def _data_rows(self, U, Y, Rm, theta):
-        """(r (N, group), J (N, group, P)) of the data at θ [SI]."""
-        y, J = self.functions.positions_and_jacobian(U, theta, self.rotation_guess)
-        if Rm is None:
-            return y - Y, J
-        R, dR = self.functions.orientations_and_jacobian(U, theta, self.rotation_guess)
-        w = self.orientation_weight
-        M = np.einsum("nji,njk->nik", Rm, R)  # R_measuredᵀ R_predicted
-        e = 0.5 * np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1)
-        dM = np.einsum("nji,njkp->nikp", Rm, dR)
-        de = 0.5 * np.stack([dM[:, 2, 1] - dM[:, 1, 2], dM[:, 0, 2] - dM[:, 2, 0], dM[:, 1, 0] - dM[:, 0, 1]], axis=1)
-        return np.concatenate([y - Y, w * e], axis=1), np.concatenate([J, w * de], axis=1)
-
-    def with_prior_rows(self, J: np.ndarray) -> np.ndarray:
-        """(rows + n_prior, P): a data Jacobian [m/SI] and the prior's rows in the same units."""
-        J = J.reshape(-1, J.shape[-1])
-        if not self.prior_indices:
-            return J
-        rows = np.zeros((len(self.prior_indices), J.shape[1]))
-        for r, i in enumerate(self.prior_indices):
-            rows[r, i] = self.noise / self.prior_sigma[i]
-        return np.vstack([J, rows])
-
-    def residuals(self, theta, rows=None) -> np.ndarray:
-        U = self.inputs if rows is None else self.inputs[rows]
-        Y = self.tips if rows is None else self.tips[rows]
-        return self.functions.positions(U, theta, self.rotation_guess) - Y
-
-    def _fun(self, kept, theta_base, rows):
-        U = self.inputs if rows is None else self.inputs[rows]
-        Y = self.tips if rows is None else self.tips[rows]
-        Rm = None if self.rotations is None else self.rotations if rows is None else self.rotations[rows]
-        s = self.scales[kept]
-        prior = [(k, i) for k, i in enumerate(kept) if i in self.prior_sigma]
-
-        def theta_of(x):
-            theta = theta_base.copy()
-            theta[kept] = self.nominal[kept] + s * x
-            return theta
-
-        def fun(x):
-            theta = theta_of(x)
-            r, J = self._data_rows(U, Y, Rm, theta)
-            r = r.ravel()
-            Jx = J.reshape(r.size, -1)[:, kept] * s
-            if prior:
-                w = np.array([self.noise / self.prior_sigma[i] for _, i in prior])
-                rp = w * np.array([theta[i] - self.nominal[i] for _, i in prior])
-                Jp = np.zeros((len(prior), len(kept)))
-                for row, (k, _) in enumerate(prior):
-                    Jp[row, k] = w[row] * s[k]
-                r, Jx = np.concatenate([r, rp]), np.vstack([Jx, Jp])
-            return r, Jx
-
-        return fun, theta_of, U.shape[0]
-
-    def fit(self, kept, theta_start, loss, scale, max_iterations, time_limit, say, rows=None) -> _Fit:
-        if len(kept) == 0:  # every selected parameter was fixed: nothing is left to fit
-            from .solver import SolverResult
-
-            return _Fit(theta_start.copy(), SolverResult(np.zeros(0), float("nan"), 0, 0, False, "unidentifiable",
-                                                         "no selected parameter can be identified from these data"))
-        fun, theta_of, n = self._fun(kept, theta_start, rows)
-        s = self.scales[kept]
-        x0 = (theta_start[kept] - self.nominal[kept]) / s
-        lo = (self.lower[kept] - self.nominal[kept]) / s
-        hi = (self.upper[kept] - self.nominal[kept]) / s
-        report = None if rows is not None else (lambda it, cost: say(f"iteration {it}: cost {cost:.6g}"))
-        result = levenberg_marquardt(fun, x0, lo, hi, self.group, n, loss, scale, max_iterations, time_limit,
-                                     progress=report)
-        return _Fit(theta_of(result.x), result)
-
-    def standard_errors(self, theta, kept, loss, scale) -> dict[int, float]:
-        """{index: standard error [SI]} from the Jacobian and the residual variance (weighted by
-        the robust loss's weights at the solution)."""
-        cov = self.covariance(theta, kept, loss, scale)
-        if cov is None:
-            return {}
-        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) * self.scales[kept]
-        return {int(i): float(v) for i, v in zip(kept, se)}
-
-    def covariance(self, theta, kept, loss, scale, sigma: float | None = None, rows=None) -> np.ndarray | None:
-        """Covariance of the scaled free parameters (θ − nominal)/scale, or None without
-        degrees of freedom. sigma [m]: the noise per coordinate, for σ²·(JᵀWJ)⁻¹ before a fit.
-        Without it, the robust (sandwich) covariance A⁻¹BA⁻¹ at the solution: A = Σ wᵢJᵢᵀJᵢ (the
-        IRLS weights wᵢ of the loss) and B = Σ wᵢ²(Jᵢᵀrᵢ)(Jᵢᵀrᵢ)ᵀ over samples, so position and
-        orientation rows each count with their own scatter and down-weighted outliers do not
-        inflate it; scaled by m/(m − P) for the degrees of freedom. rows: the samples (default all)."""
-        fun, _, n = self._fun(kept, theta, rows)
-        x = (theta[kept] - self.nominal[kept]) / self.scales[kept]
-        r, J = fun(x)
-        from .solver import robust_rho
-
-        g = self.group
-        _, drho = robust_rho((r[: g * n].reshape(n, g) ** 2).sum(axis=1), loss, scale)
-        w = np.concatenate([np.repeat(drho, g), np.ones(r.size - g * n)])
-        dof = g * n - len(kept)
-        if dof <= 0:
-            return None
-        A = J.T @ (J * w[:, None])
-        Ainv = np.linalg.pinv(A)
-        if sigma is not None:
-            return Ainv * sigma**2
-        Jd = J[: g * n].reshape(n, g, -1)
-        grad = np.einsum("ngk,ng->nk", Jd, r[: g * n].reshape(n, g)) * drho[:, None]
-        B = grad.T @ grad
-        if r.size > g * n:  # prior rows: pseudo-observations with the noise's variance
-            Jp = J[g * n:]
-            B += Jp.T @ Jp * self.noise**2
-        return Ainv @ B @ Ainv * (g * n / dof)
-
-
-def _initial_frame(problem: _Problem, theta, base_pose):
+def _initial_frame(problem: CalibrationProblem, theta, base_pose):
     """(R, t): the initial base pose in the measurement frame."""
     if isinstance(base_pose, str):
         if base_pose == "identity":

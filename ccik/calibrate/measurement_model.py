@@ -116,7 +116,9 @@ class MeasurementFunctions:
         self._batch = _compiled_batch(structure, self._single, self._single_y)
         self._mapped: dict = {}
 
-    def _map(self, n: int, jacobian: bool):
+    def mapped(self, n: int, jacobian: bool):
+        """The CasADi Function of n samples at once (inputs (k, n), θ, the rotation guess
+        column-major) → positions (3, n) [m], with jacobian their ∂y/∂θ (3n, P) too."""
         key = (n, jacobian)
         if key not in self._mapped:
             if len(self._mapped) > 8:
@@ -140,7 +142,7 @@ class MeasurementFunctions:
         if self._batch is not None:
             return self._c_eval(inputs, theta, rotation_guess, False)[0]
         N = inputs.shape[0]
-        y = self._map(N, False)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        y = self.mapped(N, False)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
         return np.asarray(y).T.reshape(N, 3)
 
     def positions_and_jacobian(self, inputs, theta, rotation_guess) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +150,7 @@ class MeasurementFunctions:
         if self._batch is not None:
             return self._c_eval(inputs, theta, rotation_guess, True)
         N = inputs.shape[0]
-        y, J = self._map(N, True)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
+        y, J = self.mapped(N, True)(inputs.T, theta, rotation_guess.reshape(-1, order="F"))
         y = np.asarray(y).T.reshape(N, 3)
         J = np.asarray(J).reshape(3, N, self.n_parameters).transpose(1, 0, 2)
         return y, J
