@@ -46,7 +46,6 @@ KNOWN_PENDING = {
     # functions over 100 lines, to split at their seams
     ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
-    ("long", "ccik/csrc/ccik_ik.c:ik_run"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
     # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)

@@ -436,173 +436,221 @@ static int ik_finish(ccik_ik_info *info, int status, int it, ccik_real pe, ccik_
     return status;
 }
 
-static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
-                  const ccik_real *q0, ccik_real *q, ccik_ik_info *info, ccik_real *work, int *iwork, ccik_real rho0) {
-    int n, meq, m, mn, i, j, k, it = 0, phase, status = CCIK_IK_MAX_ITER, rc, qmax;
+/* One LM run's scratch, pointers into the caller's work and iwork (CCIK_IK_WORK_SIZE and
+ * CCIK_IK_IWORK_SIZE), and its state: FK at q (T, J), the residual r (m rows) and its Jacobian Jr
+ * (m x n), the trial point's (qn, Tn, Jn, rn, Jrn, drn), the step QP's H, g, dq, bounds lo/hi and
+ * equality right-hand side zeq, dr = q - q_rest, the errors pe [m] and oe [rad], the posture
+ * weight rho, the cost, and the damping lam (raised by the factor nu, within lam_min / lam_max). */
+typedef struct {
+    int n, meq, m, qmax;
     ccik_real *T, *J, *Tn, *Jn, *r, *rn, *Jr, *Jrn, *H, *g, *dq, *qn, *lo, *hi, *dr, *drn, *zeq, *qpw, *dsw;
     int *active, *qpiw;
-    ccik_real pe, oe, pen, oen, rho, cost, scale, lam, nu, lam_min, lam_max;
-    ccik_qp_info qi;
+    ccik_real pe, oe, rho, cost, lam, nu, lam_min, lam_max;
+} ik_state;
 
+static void ik_layout(ik_state *st, int n, int meq, ccik_real *work, int *iwork) {
+    st->n = n;
+    st->meq = meq;
+    st->T = work;            st->J = st->T + 16;      st->Tn = st->J + 6 * n;   st->Jn = st->Tn + 16;
+    st->r = st->Jn + 6 * n;  st->rn = st->r + 6;      st->Jr = st->rn + 6;      st->Jrn = st->Jr + 6 * n;
+    st->H = st->Jrn + 6 * n; st->g = st->H + n * n;   st->dq = st->g + n;       st->qn = st->dq + n;
+    st->lo = st->qn + n;     st->hi = st->lo + n;     st->dr = st->hi + n;      st->drn = st->dr + n;
+    st->zeq = st->drn + n;   st->qpw = st->zeq + meq + 4;   st->dsw = st->qpw + CCIK_QP_WORK_SIZE(n, meq, 0);
+    st->active = iwork;      st->qpiw = iwork + n;
+    st->qmax = ccik_qp_default_max_iter(n, meq, 0);
+}
+
+/* q0 projected onto the limits, min 1/2 |q - q0|^2, into q (clipped, its equality rows repaired).
+ * Without sum rows, for finite q0 and consistent bounds, that is the clip (no QP needed);
+ * otherwise the QP decides (and reports infeasible limits or bad input). Returns CCIK_QP_SOLVED,
+ * or the QP's failure with q = q0 clipped. */
+static int ik_project_start(ik_state *st, const ccik_ik_problem *pb, const ccik_real *q0, ccik_real *q) {
+    int i, rc, n = st->n;
+    ccik_qp_info qi;
+    rc = st->meq == 0 ? CCIK_QP_SOLVED : CCIK_QP_BAD_INPUT;
+    for (i = 0; i < n && rc == CCIK_QP_SOLVED; ++i)
+        if (!(q0[i] - q0[i] == (ccik_real)0.0 && pb->lb[i] <= pb->ub[i])) rc = CCIK_QP_BAD_INPUT;
+    if (rc == CCIK_QP_SOLVED) {
+        memcpy(q, q0, sizeof(ccik_real) * (size_t)n);
+    } else {
+        for (i = 0; i < n * n; ++i) st->H[i] = (ccik_real)0.0;
+        for (i = 0; i < n; ++i) { st->H[i * n + i] = (ccik_real)1.0; st->g[i] = -q0[i]; }
+        rc = ccik_qp_solve(n, st->meq, 0, st->H, st->g, pb->lb, pb->ub, pb->A_eq, pb->b_eq, NULL, NULL, NULL, q, &qi,
+                           st->qpw, st->qpiw, st->qmax);
+    }
+    if (rc != CCIK_QP_SOLVED) {
+        for (i = 0; i < n; ++i) q[i] = ik_clip(q0[i], pb->lb[i], pb->ub[i]);
+        return rc;
+    }
+    for (i = 0; i < n; ++i) q[i] = ik_clip(q[i], pb->lb[i], pb->ub[i]);
+    ik_repair_equalities(pb, q);
+    return CCIK_QP_SOLVED;
+}
+
+/* The run's start at q, whose FK is in T, J: the residual and errors, the posture weight (rho0 > 0:
+ * phase 0, with the posture term; else phase 1, the task alone), the cost, the damping from
+ * max diag(Jr^T Jr), and the direct step's first working set (the bounds q starts on).
+ * Returns the phase. */
+static int ik_start(ik_state *st, const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
+                    const ccik_real *q, ccik_real rho0) {
+    int i, k, phase, n = st->n;
+    ccik_real scale;
+    st->m = ik_residual(t, n, st->T, st->J, st->r, st->Jr, &st->pe, &st->oe);
+    st->rho = rho0;
+    phase = st->rho > (ccik_real)0.0 ? 0 : 1;
+    if (phase == 1) st->rho = (ccik_real)0.0;
+    for (i = 0; i < n; ++i) st->dr[i] = q[i] - pb->q_rest[i];
+    st->cost = (ccik_real)0.5 * ik_dot(st->r, st->r, st->m) + (ccik_real)0.5 * st->rho * ik_dot(st->dr, st->dr, n);
+    scale = (ccik_real)0.0; /* max diag(Jr^T Jr) */
+    for (i = 0; i < n; ++i) {
+        ccik_real s = (ccik_real)0.0;
+        for (k = 0; k < st->m; ++k) s += st->Jr[k * n + i] * st->Jr[k * n + i];
+        if (s > scale) scale = s;
+    }
+    if (scale < (ccik_real)1e-12) scale = (ccik_real)1e-12;
+    st->lam = opt->lambda0 * scale;
+    st->nu = (ccik_real)2.0;
+    st->lam_min = IK_LAMBDA_MIN_REL * scale;
+    st->lam_max = IK_LAMBDA_MAX_REL * scale;
+    for (i = 0; i < n; ++i)
+        st->active[i] = q[i] <= pb->lb[i] ? CCIK_QP_AT_LOWER
+                                          : (q[i] >= pb->ub[i] ? CCIK_QP_AT_UPPER : CCIK_QP_INACTIVE);
+    return phase;
+}
+
+/* H <- Jr^T Jr (full, symmetric) */
+static void ik_jtj(ik_state *st) {
+    int i, j, k, n = st->n;
+    for (i = 0; i < n; ++i)
+        for (j = 0; j <= i; ++j) {
+            ccik_real s = (ccik_real)0.0;
+            for (k = 0; k < st->m; ++k) s += st->Jr[k * n + i] * st->Jr[k * n + j];
+            st->H[i * n + j] = s;
+            st->H[j * n + i] = s;
+        }
+}
+
+/* The LM step dq at q: g = Jr^T r + rho dr, the bounds lo/hi of dq, and A dq = b - A q (~0, it
+ * removes rounding drift of the sums). Without sum rows, first the direct step on the previous
+ * active set (ik_direct_step: the same optimum, certified by the KKT conditions, at a fraction
+ * of the cost). Otherwise, or if it does not certify, the full QP with H = Jr^T Jr + (lam + rho) I,
+ * cold-started (a warm start from the previous active set would save a few QP steps, but
+ * ccik_qp_solve_ex's warm start can return a non-optimal point when a warm-started bound should
+ * be released); it also gives the active set for the next direct step. Returns CCIK_QP_SOLVED or
+ * the QP's failure. */
+static int ik_step(ik_state *st, const ccik_ik_problem *pb, const ccik_real *q) {
+    int i, k, n = st->n, meq = st->meq;
+    ccik_qp_info qi;
+    for (i = 0; i < n; ++i) {
+        st->g[i] = st->rho * st->dr[i];
+        st->lo[i] = pb->lb[i] - q[i];
+        st->hi[i] = pb->ub[i] - q[i];
+    }
+    for (k = 0; k < st->m; ++k) /* g = Jr^T r + rho dr, row by row (the same sums, vectorisable) */
+        for (i = 0; i < n; ++i) st->g[i] += st->Jr[k * n + i] * st->r[k];
+    for (k = 0; k < meq; ++k)
+        st->zeq[k] = pb->b_eq[k] - ik_dot(pb->A_eq + (ptrdiff_t)k * n, q, n);
+    if (meq == 0 && ik_direct_step(n, st->m, st->Jr, st->lam + st->rho, st->g, st->lo, st->hi, st->active, st->dq,
+                                   st->dsw, st->qpiw))
+        return CCIK_QP_SOLVED;
+    ik_jtj(st);
+    for (i = 0; i < n; ++i) st->H[i * n + i] += st->lam + st->rho;
+    return ccik_qp_solve_ex(n, meq, 0, st->H, st->g, st->lo, st->hi, pb->A_eq, st->zeq, NULL, NULL, NULL, st->dq, &qi,
+                            st->qpw, st->qpiw, st->qmax, NULL, st->active, 0);
+}
+
+/* Try q + dq (clipped, its equality rows repaired). Accepted when the cost falls by more than
+ * IK_ACCEPT_RATIO of the decrease the linear model predicts: q, r, Jr, dr, the errors and the
+ * cost move to the trial point and the damping falls (by at most IK_LAMBDA_DOWN, not below
+ * lam_min). Returns 1 if accepted, else 0 (q and the state unchanged). */
+static int ik_trial(ik_state *st, const ccik_ik_problem *pb, const ccik_ik_target *t, ccik_real *q) {
+    int i, k, n = st->n, m = st->m;
+    ccik_real pred, Jdq_sq = (ccik_real)0.0, ratio, cost_new, pen, oen, f;
+    for (k = 0; k < m; ++k) {
+        ccik_real s = (ccik_real)0.0;
+        for (i = 0; i < n; ++i) s += st->Jr[k * n + i] * st->dq[i];
+        Jdq_sq += s * s;
+    }
+    pred = -(ik_dot(st->g, st->dq, n) + (ccik_real)0.5 * Jdq_sq + (ccik_real)0.5 * st->rho * ik_dot(st->dq, st->dq, n));
+    for (i = 0; i < n; ++i) {
+        ccik_real v = q[i] + st->dq[i];
+        v = v > pb->lb[i] ? v : pb->lb[i];
+        st->qn[i] = v < pb->ub[i] ? v : pb->ub[i];
+    }
+    ik_repair_equalities(pb, st->qn);
+    if (pb->fkj(st->qn, pb->geometry, st->Tn, st->Jn) != 0) return 0;
+    ik_residual(t, n, st->Tn, st->Jn, st->rn, st->Jrn, &pen, &oen);
+    for (i = 0; i < n; ++i) st->drn[i] = st->qn[i] - pb->q_rest[i];
+    cost_new = (ccik_real)0.5 * ik_dot(st->rn, st->rn, m) + (ccik_real)0.5 * st->rho * ik_dot(st->drn, st->drn, n);
+    if (!(pred > (ccik_real)0.0)) return 0;
+    ratio = (st->cost - cost_new) / pred;
+    if (!(ratio > IK_ACCEPT_RATIO)) return 0;
+    f = (ccik_real)2.0 * ratio - (ccik_real)1.0;
+    memcpy(q, st->qn, sizeof(ccik_real) * (size_t)n);
+    memcpy(st->r, st->rn, sizeof(ccik_real) * (size_t)m);
+    memcpy(st->Jr, st->Jrn, sizeof(ccik_real) * (size_t)(m * n));
+    memcpy(st->dr, st->drn, sizeof(ccik_real) * (size_t)n);
+    st->pe = pen;
+    st->oe = oen;
+    st->cost = cost_new;
+    f = (ccik_real)1.0 - f * f * f;
+    st->lam *= f > IK_LAMBDA_DOWN ? f : IK_LAMBDA_DOWN;
+    if (st->lam < st->lam_min) st->lam = st->lam_min;
+    st->nu = (ccik_real)2.0;
+    return 1;
+}
+
+static int ik_run(const ccik_ik_problem *pb, const ccik_ik_target *t, const ccik_ik_options *opt,
+                  const ccik_real *q0, ccik_real *q, ccik_ik_info *info, ccik_real *work, int *iwork, ccik_real rho0) {
+    int i, it = 0, phase, status = CCIK_IK_MAX_ITER, rc;
+    ik_state st;
     ccik_ik_target checked;
 
     if (!pb || !t || !opt || !q0 || !q || !work || !iwork || !pb->lb || !pb->ub || !pb->q_rest || !pb->fkj ||
         pb->n < 1 || pb->m_eq < 0 || (pb->m_eq > 0 && (!pb->A_eq || !pb->b_eq)) ||
         t->kind < CCIK_IK_POSITION || t->kind > CCIK_IK_POINTING)
         return ik_finish(info, CCIK_IK_BAD_INPUT, 0, IK_NAN, IK_NAN, IK_NAN);
-    n = pb->n;
-    meq = pb->m_eq;
-    T = work;           J = T + 16;        Tn = J + 6 * n;     Jn = Tn + 16;
-    r = Jn + 6 * n;     rn = r + 6;        Jr = rn + 6;        Jrn = Jr + 6 * n;
-    H = Jrn + 6 * n;    g = H + n * n;     dq = g + n;         qn = dq + n;
-    lo = qn + n;        hi = lo + n;       dr = hi + n;        drn = dr + n;
-    zeq = drn + n;      qpw = zeq + meq + 4;   dsw = qpw + CCIK_QP_WORK_SIZE(n, meq, 0);
-    active = iwork;     qpiw = iwork + n;
-    qmax = ccik_qp_default_max_iter(n, meq, 0);
-
-    /* Project q0 onto the limits: min 1/2 |q - q0|^2.  Without sum rows, for finite q0 and
-     * consistent bounds, that is the clip below (no QP needed); otherwise the QP decides (and
-     * reports infeasible limits or bad input). */
-    rc = meq == 0 ? CCIK_QP_SOLVED : CCIK_QP_BAD_INPUT;
-    for (i = 0; i < n && rc == CCIK_QP_SOLVED; ++i)
-        if (!(q0[i] - q0[i] == (ccik_real)0.0 && pb->lb[i] <= pb->ub[i])) rc = CCIK_QP_BAD_INPUT;
-    if (rc == CCIK_QP_SOLVED) {
-        memcpy(q, q0, sizeof(ccik_real) * (size_t)n);
-    } else {
-        for (i = 0; i < n * n; ++i) H[i] = (ccik_real)0.0;
-        for (i = 0; i < n; ++i) { H[i * n + i] = (ccik_real)1.0; g[i] = -q0[i]; }
-        rc = ccik_qp_solve(n, meq, 0, H, g, pb->lb, pb->ub, pb->A_eq, pb->b_eq, NULL, NULL, NULL, q, &qi, qpw, qpiw,
-                           qmax);
-    }
-    if (rc != CCIK_QP_SOLVED) {
-        for (i = 0; i < n; ++i) q[i] = ik_clip(q0[i], pb->lb[i], pb->ub[i]);
-        return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, IK_NAN, IK_NAN, IK_NAN);
-    }
-    for (i = 0; i < n; ++i) q[i] = ik_clip(q[i], pb->lb[i], pb->ub[i]);
-    ik_repair_equalities(pb, q);
+    ik_layout(&st, pb->n, pb->m_eq, work, iwork);
+    rc = ik_project_start(&st, pb, q0, q);
+    if (rc != CCIK_QP_SOLVED)
+        return ik_finish(info, rc == CCIK_QP_BAD_INPUT ? CCIK_IK_BAD_INPUT : CCIK_IK_INFEASIBLE_LIMITS, 0, IK_NAN,
+                         IK_NAN, IK_NAN);
     /* checked after the projection, so that q holds a point within the limits here too */
     if (!ik_check_input(t, opt, &checked)) return ik_finish(info, CCIK_IK_BAD_INPUT, 0, IK_NAN, IK_NAN, IK_NAN);
     t = &checked;
-    if (pb->fkj(q, pb->geometry, T, J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, IK_NAN, IK_NAN, IK_NAN);
-    m = ik_residual(t, n, T, J, r, Jr, &pe, &oe);
-    mn = m * n;
-    rho = rho0;
-    phase = rho > (ccik_real)0.0 ? 0 : 1;
-    if (phase == 1) rho = (ccik_real)0.0;
-    for (i = 0; i < n; ++i) dr[i] = q[i] - pb->q_rest[i];
-    cost = (ccik_real)0.5 * ik_dot(r, r, m) + (ccik_real)0.5 * rho * ik_dot(dr, dr, n);
-    /* H <- Jr^T Jr (full, symmetric) */
-#define JTJ()                                                              \
-    for (i = 0; i < n; ++i)                                                \
-        for (j = 0; j <= i; ++j) {                                         \
-            ccik_real s_ = (ccik_real)0.0;                                               \
-            for (k = 0; k < m; ++k) s_ += Jr[k * n + i] * Jr[k * n + j];   \
-            H[i * n + j] = s_;                                             \
-            H[j * n + i] = s_;                                             \
-        }
-    scale = (ccik_real)0.0; /* max diag(Jr^T Jr) */
-    for (i = 0; i < n; ++i) {
-        ccik_real s = (ccik_real)0.0;
-        for (k = 0; k < m; ++k) s += Jr[k * n + i] * Jr[k * n + i];
-        if (s > scale) scale = s;
-    }
-    if (scale < (ccik_real)1e-12) scale = (ccik_real)1e-12;
-    lam = opt->lambda0 * scale;
-    nu = (ccik_real)2.0;
-    lam_min = IK_LAMBDA_MIN_REL * scale;
-    lam_max = IK_LAMBDA_MAX_REL * scale;
-    /* First working-set guess of the direct step: the bounds q starts on. */
-    for (i = 0; i < n; ++i)
-        active[i] = q[i] <= pb->lb[i] ? CCIK_QP_AT_LOWER : (q[i] >= pb->ub[i] ? CCIK_QP_AT_UPPER : CCIK_QP_INACTIVE);
+    if (pb->fkj(q, pb->geometry, st.T, st.J)) return ik_finish(info, CCIK_IK_SINGULAR_START, 0, IK_NAN, IK_NAN, IK_NAN);
+    phase = ik_start(&st, pb, t, opt, q, rho0);
 
     while (it < opt->max_iter) {
-        ccik_real step, pred, Jdq_sq, ratio, cost_new;
-        int accepted = 0;
+        ccik_real step;
         ++it;
-        for (i = 0; i < n; ++i) {
-            g[i] = rho * dr[i];
-            lo[i] = pb->lb[i] - q[i];
-            hi[i] = pb->ub[i] - q[i];
-        }
-        for (k = 0; k < m; ++k) /* g = Jr^T r + rho dr, row by row (the same sums, vectorisable) */
-            for (i = 0; i < n; ++i) g[i] += Jr[k * n + i] * r[k];
-        for (k = 0; k < meq; ++k) /* A dq = b - A q: ~0, removes rounding drift of the sums */
-            zeq[k] = pb->b_eq[k] - ik_dot(pb->A_eq + (ptrdiff_t)k * n, q, n);
-        /* Without sum rows, first the direct step on the previous active set (ik_direct_step:
-         * the same optimum, certified by the KKT conditions, at a fraction of the cost).
-         * Otherwise, or if it does not certify, the full QP with H = Jr^T Jr + (lam + rho) I,
-         * cold-started (a warm start from the previous active set would save a few QP steps,
-         * but ccik_qp_solve_ex's warm start can return a non-optimal point when a warm-started
-         * bound should be released); it also gives the active set for the next direct step. */
-        if (meq > 0 || !ik_direct_step(n, m, Jr, lam + rho, g, lo, hi, active, dq, dsw, qpiw)) {
-            JTJ();
-            for (i = 0; i < n; ++i) H[i * n + i] += lam + rho;
-            rc = ccik_qp_solve_ex(n, meq, 0, H, g, lo, hi, pb->A_eq, zeq, NULL, NULL, NULL, dq, &qi, qpw, qpiw, qmax,
-                                  NULL, active, 0);
-            if (rc != CCIK_QP_SOLVED) { status = CCIK_IK_QP_FAILED; break; }
-        }
+        if (ik_step(&st, pb, q) != CCIK_QP_SOLVED) { status = CCIK_IK_QP_FAILED; break; }
         step = (ccik_real)0.0;
-        for (i = 0; i < n; ++i) if (ik_fabs(dq[i]) > step) step = ik_fabs(dq[i]);
+        for (i = 0; i < st.n; ++i) if (ik_fabs(st.dq[i]) > step) step = ik_fabs(st.dq[i]);
         if (step <= (phase == 0 ? opt->posture_tol : opt->step_tol) || (phase == 0 && it > opt->posture_max_iter)) {
-            if (phase == 0) {
+            if (phase == 0) { /* the posture phase ends: the task alone from here */
                 phase = 1;
-                rho = (ccik_real)0.0;
-                cost = (ccik_real)0.5 * ik_dot(r, r, m);
+                st.rho = (ccik_real)0.0;
+                st.cost = (ccik_real)0.5 * ik_dot(st.r, st.r, st.m);
                 continue;
             }
             status = CCIK_IK_STALLED;
             break;
         }
-        Jdq_sq = (ccik_real)0.0;
-        for (k = 0; k < m; ++k) {
-            ccik_real s = (ccik_real)0.0;
-            for (i = 0; i < n; ++i) s += Jr[k * n + i] * dq[i];
-            Jdq_sq += s * s;
-        }
-        pred = -(ik_dot(g, dq, n) + (ccik_real)0.5 * Jdq_sq + (ccik_real)0.5 * rho * ik_dot(dq, dq, n));
-        for (i = 0; i < n; ++i) {
-            ccik_real v = q[i] + dq[i];
-            v = v > pb->lb[i] ? v : pb->lb[i];
-            qn[i] = v < pb->ub[i] ? v : pb->ub[i];
-        }
-        ik_repair_equalities(pb, qn);
-        if (pb->fkj(qn, pb->geometry, Tn, Jn) == 0) {
-            ik_residual(t, n, Tn, Jn, rn, Jrn, &pen, &oen);
-            for (i = 0; i < n; ++i) drn[i] = qn[i] - pb->q_rest[i];
-            cost_new = (ccik_real)0.5 * ik_dot(rn, rn, m) + (ccik_real)0.5 * rho * ik_dot(drn, drn, n);
-            if (pred > (ccik_real)0.0) {
-                ratio = (cost - cost_new) / pred;
-                if (ratio > IK_ACCEPT_RATIO) {
-                    ccik_real f = (ccik_real)2.0 * ratio - (ccik_real)1.0;
-                    accepted = 1;
-                    memcpy(q, qn, sizeof(ccik_real) * (size_t)n);
-                    memcpy(r, rn, sizeof(ccik_real) * (size_t)m);
-                    memcpy(Jr, Jrn, sizeof(ccik_real) * (size_t)mn);
-                    memcpy(dr, drn, sizeof(ccik_real) * (size_t)n);
-                    pe = pen;
-                    oe = oen;
-                    cost = cost_new;
-                    f = (ccik_real)1.0 - f * f * f;
-                    lam *= f > IK_LAMBDA_DOWN ? f : IK_LAMBDA_DOWN;
-                    if (lam < lam_min) lam = lam_min;
-                    nu = (ccik_real)2.0;
-                    if (phase == 1 && pe <= opt->polish_tol * opt->tol_position &&
-                        !(oe > opt->polish_tol * opt->tol_orientation)) {
-                        status = CCIK_IK_CONVERGED;
-                        break;
-                    }
-                }
+        if (ik_trial(&st, pb, t, q)) {
+            if (phase == 1 && st.pe <= opt->polish_tol * opt->tol_position &&
+                !(st.oe > opt->polish_tol * opt->tol_orientation)) {
+                status = CCIK_IK_CONVERGED;
+                break;
             }
-        }
-        if (!accepted) {
-            lam *= nu;
-            nu *= (ccik_real)2.0;
-            if (lam > lam_max) { status = CCIK_IK_STALLED; break; }
+        } else {
+            st.lam *= st.nu;
+            st.nu *= (ccik_real)2.0;
+            if (st.lam > st.lam_max) { status = CCIK_IK_STALLED; break; }
         }
     }
-#undef JTJ
-    if (pe <= opt->tol_position && !(oe > opt->tol_orientation)) status = CCIK_IK_CONVERGED;
-    return ik_finish(info, status, it, pe, oe, (ccik_real)0.5 * ik_dot(r, r, m));
+    if (st.pe <= opt->tol_position && !(st.oe > opt->tol_orientation)) status = CCIK_IK_CONVERGED;
+    return ik_finish(info, status, it, st.pe, st.oe, (ccik_real)0.5 * ik_dot(st.r, st.r, st.m));
 }
 
 /* Lexicographic: the posture term may only choose among solutions of the task.  A run with the
