@@ -50,8 +50,6 @@ KNOWN_PENDING = {
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
     # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
     ("csrc_path", "ccik/control/native.py"),
-    # the SO(3) log written again (the one home is ccik/so3.py)
-    ("so3_log", "ccik/control/reference.py"),
 }
 
 

@@ -1,17 +1,18 @@
-"""`Reference`: what the controller tracks at one instant, and rotation helpers on SO(3).
+"""`Reference`: what the controller tracks at one instant, and the orientation error; the SO(3)
+helpers hat, so3_exp and so3_log are ccik.so3's (hat, exp, log), under the names the control
+modules use.
 
 Frames: everything is in the robot's base frame. Units: m, m/s, rad/s.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..ik.targets import ROTATION_TOL, nearest_rotation
-from ..so3 import exp as so3_exp, hat
+from ..so3 import exp as so3_exp, hat, log as so3_log  # noqa: F401 (the control modules' names)
 
 
 def _vec(name: str, value, shape: tuple) -> np.ndarray:
@@ -81,24 +82,6 @@ def as_reference(reference) -> Reference:
     if a is None:  # duck-typed target objects (e.g. ccik.ik targets) with position / orientation
         return Reference(reference.position, getattr(reference, "orientation", None))
     raise ValueError(f"reference must be a ccik.control.Reference, a position (3,) or a pose (4, 4); got shape {a.shape}")
-
-
-def so3_log(R) -> np.ndarray:
-    """Rotation vector w with exp([w]×) = R, |w| ∈ [0, π]. Accurate near 0 and near π."""
-    R = np.asarray(R, dtype=float)
-    s = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # sin θ · axis
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)  # cos θ
-    sn = math.sqrt(float(s @ s))
-    th = math.atan2(sn, c)
-    if c > -0.99:  # θ < ~172°: w = θ/sin θ · s is well conditioned
-        return s * (th / sn if sn > 1e-300 else 1.0)
-    # Near π: axis from the symmetric part, R + Rᵀ − (tr R − 1) I = 2(1 − cos θ) a aᵀ; sign from s.
-    B = 0.5 * (R + R.T) - c * np.eye(3)
-    k = int(np.argmax(np.diag(B)))
-    a = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
-    if a @ s < 0:
-        a = -a
-    return th * a / np.linalg.norm(a)
 
 
 def orientation_error(R_ref, R) -> np.ndarray:
