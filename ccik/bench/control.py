@@ -6,7 +6,7 @@ daqp through qpsolvers (certified), qp.certify alone, and two simple baselines: 
 stage-1 QP solved by daqp.solve (the strongest simple one) and a naive per-step
 qpsolvers.solve_qp(..., solver="osqp") that rebuilds OSQP every call; ratios on CPU medians.
 Then the accuracy of each against the exact optimum, and the secondary-objective variants
-(lexicographic / null space / weighted) on circles far from rest (speed and tip bias)."""
+(lexicographic / weighted) on circles far from rest (speed and tip bias)."""
 
 from __future__ import annotations
 
@@ -50,7 +50,8 @@ class NaiveDaqp:
         T, J = self.model.fk_jacobian(q)
         Jp = J[:3] * (self.dt * np.sqrt(self.w.position_weight))
         v = (ref.velocity + self.w.gain * (ref.position - T[:3, 3])) * (self.dt * np.sqrt(self.w.position_weight))
-        box = self.limits.delta_bounds(q)
+        L = self.limits
+        box = np.clip(np.vstack([L.pos_lo - q, L.pos_hi - q]), L.rate_lo, L.rate_hi)
         x, _, flag, _ = daqp.solve(Jp.T @ Jp + self.I, -Jp.T @ v, self.A, box[1].copy(), box[0].copy(), self.sense)
         return q + x
 
@@ -189,7 +190,7 @@ def _secondary(model, quick: bool) -> dict:
     sec = {}
     print(f"\nsecondary objective on {n_circ} reachable circles far from rest (radius 2-5 cm, 2-5 cm/s, "
           "1 s transient; compiled step):")
-    for variant in ("lexicographic", "nullspace", "weighted"):
+    for variant in ("lexicographic", "weighted"):
         rms, tstep = [], []
         for tr in circles:
             res = track(model, tr, ResolvedRateController(model, 0.01, secondary=variant), check_reachable=False)
@@ -351,7 +352,7 @@ def run_stages(args=None) -> dict:
     loaded = []  # each state's parameters, for the C call alone
     for q, ref in states:
         st.set_reference(ref)
-        st._load_parameters(q)
+        st._load_rate_box(q)
         loaded.append((q, st._p_task.copy(), st._p_lim.copy()))
 
     def c_alone(k):

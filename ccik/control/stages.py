@@ -255,6 +255,8 @@ class StageController:
         self._ref = None  # the Python reference driver's evaluators, built on first use
         self._pos_l = (L.pos_lo.tolist(), L.pos_hi.tolist())
         self._tip_index = None if self.tip is None else self.tasks.index(self.tip)
+        if backend is not None:
+            self._reference()  # its compiled Function now, not inside the first step's time budget
 
     def _bind_control(self, ctrl, b) -> None:
         """ccik_st_control's arguments: the tip task's offsets, the actuator maps (rate box at q

@@ -36,7 +36,7 @@ class Chain:
         self.model, self.q = model, q
         self.n_actuators, self.n_sections = model.n_actuators, model.robot.n_sections
         self._geometry = ca.DM(model.geometry)
-        self._tip = None
+        self._tip = self._J = None
 
     def tip_pose(self) -> ca.SX:
         """T (4×4) of the tip frame, base frame [m]."""
@@ -60,15 +60,13 @@ class Chain:
         """Each section's transform in its own base frame, stacked (4·n_sections × 4)."""
         return self.model.symbolic.sections(self.q, self._geometry)
 
-    def angular_jacobian(self) -> ca.SX:
-        """J_ω (3×n) [rad/m]: the tip's angular velocity ω = J_ω q̇, base frame (Ṙ = [ω]×R)."""
-        R = self.tip_pose()[:3, :3]
-        JR = ca.jacobian(ca.vec(R), self.q)
-        cols = []
-        for k in range(self.n_actuators):
-            W = ca.reshape(JR[:, k], 3, 3) @ R.T
-            cols.append(0.5 * ca.vertcat(W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]))
-        return ca.horzcat(*cols)
+    def tip_jacobian(self) -> ca.SX:
+        """J (6×n): the model's own tip Jacobian (ccik.models.chain: rows ∂p/∂q [m/m], then ω
+        [rad/m] with Ṙ = [ω]×R, base frame; NaN columns where the model's formula is singular)."""
+        if self._J is None:
+            _, J_rows = self.model.symbolic.fk_jacobian(self.q, self._geometry)
+            self._J = ca.reshape(J_rows, self.n_actuators, 6).T  # J row-major in the Function
+        return self._J
 
 
 def _write(sinks, value) -> None:
@@ -214,6 +212,9 @@ class TipPosition(Task):
     def error(self, chain, p):
         return p - chain.tip_pose()[:3, 3]
 
+    def jacobian(self, chain, p):
+        return -chain.tip_jacobian()[:3, :]
+
 
 def _rotation_error(R_ref, R) -> ca.SX:
     """½·vee(R_ref Rᵀ − R R_refᵀ) = sin(φ)·axis for the rotation R_ref Rᵀ of angle φ: the log
@@ -264,8 +265,7 @@ class TipPose(Task):
     def jacobian(self, chain, p):
         if self.rotation_error != "log":
             return None
-        Jp = ca.jacobian(chain.tip_pose()[:3, 3], chain.q)
-        return -ca.vertcat(Jp, chain.angular_jacobian())
+        return -chain.tip_jacobian()
 
 
 class TipPointing(Task):

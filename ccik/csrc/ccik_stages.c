@@ -328,6 +328,24 @@ static ccik_real st_min(const ccik_real *x, int m)
     return v;
 }
 
+/* 1 if H, g, J of every stage and e are finite; else 0 and *status MODEL_ERROR (H or J: the
+ * model at q) or ERROR (g or e: the targets). */
+static int st_check_data(const ccik_stages_problem *pb, const st_ws *p, int *status)
+{
+    const int n = pb->n, ns = pb->n_stages;
+    int model_ok = 1, data_ok = 1, k;
+    size_t j, nn = (size_t)n * (size_t)n;
+    for (k = 0; k < ns; ++k) {
+        const size_t mk = (size_t)pb->m_stage[k] * (size_t)n;
+        for (j = 0; model_ok && j < nn; ++j) model_ok = st_finite(p->out[3 * k][j]);
+        for (j = 0; model_ok && j < mk; ++j) model_ok = st_finite(p->out[3 * k + 2][j]);
+        for (j = 0; data_ok && j < (size_t)n; ++j) data_ok = st_finite(p->out[3 * k + 1][j]);
+    }
+    for (j = 0; data_ok && j < (size_t)pb->n_e; ++j) data_ok = st_finite(p->out[3 * ns][j]);
+    *status = model_ok ? CCIK_STAGES_ERROR : CCIK_STAGES_MODEL_ERROR;
+    return model_ok && data_ok;
+}
+
 int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const ccik_real *p_task,
                      const ccik_real *p_lim, ccik_real dt, ccik_real *dq, ccik_real *e, int *active,
                      ccik_stages_info *info, ccik_real *work, int *iwork)
@@ -343,19 +361,7 @@ int ccik_stages_step(const ccik_stages_problem *pb, const ccik_real *q, const cc
     clo = P.out[3 * ns + 5], h = P.out[3 * ns + 7];
     for (i = 0; i < n; ++i) dq[i] = 0;
     if (pb->eval(q, p_task, p_lim, dt, P.out) != 0) ok = 0;
-    { /* H and J (the model's, at q) finite, else MODEL_ERROR; g and e (the targets' too), else ERROR */
-        int model_ok = ok, data_ok = 1;
-        size_t j, nn = (size_t)n * (size_t)n;
-        for (k = 0; k < ns; ++k) {
-            const size_t mk = (size_t)pb->m_stage[k] * (size_t)n;
-            for (j = 0; model_ok && j < nn; ++j) model_ok = st_finite(P.out[3 * k][j]);
-            for (j = 0; model_ok && j < mk; ++j) model_ok = st_finite(P.out[3 * k + 2][j]);
-            for (j = 0; data_ok && j < (size_t)n; ++j) data_ok = st_finite(P.out[3 * k + 1][j]);
-        }
-        for (j = 0; data_ok && j < (size_t)pb->n_e; ++j) data_ok = st_finite(P.out[3 * ns][j]);
-        ok = model_ok && data_ok;
-        if (model_ok && !data_ok) status = CCIK_STAGES_ERROR;
-    }
+    if (ok) ok = st_check_data(pb, &P, &status);
     if (e) memcpy(e, P.out[3 * ns], sizeof(ccik_real) * (size_t)pb->n_e);
     if (active) memset(active, 0, sizeof(int) * (size_t)n_act);
     if (ok) {
