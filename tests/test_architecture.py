@@ -38,18 +38,10 @@ LAYERS = (
 
 # (rule, subject) pairs that still break a rule, in files owned by work in progress elsewhere.
 KNOWN_PENDING = {
-    # circles
-    ("circle", "ccik.control.controller <-> ccik.control.stages"),  # the controller's stage objects
-    # C source inside Python strings (its home is csrc/)
-    ("c_source", "ccik/control/native.py"),
-    ("c_source", "ccik/control/fastpath.py"),
     # functions over 100 lines, to split at their seams
-    ("long", "ccik/control/controller.py:__init__"),
     ("long", "ccik/control/qp.py:_face"),
     ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
     ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
-    # the csrc/ path defined again (the one home is ccik/compiled.py's CSRC)
-    ("csrc_path", "ccik/control/native.py"),
 }
 
 

@@ -147,7 +147,9 @@ def test_controller_step_matches_python_exact_backend(setup):
         np.testing.assert_allclose(b.error, a.error, atol=1e-12)
         if a.pressures is not None:  # the same map: p(q_next) [Pa]
             np.testing.assert_allclose(b.pressures, robot.pressures_from_lengths(b.q_next, allow_outside_limits=True), rtol=1e-12, atol=1e-6)
-        interior += np.any((b.dq > py.limits.delta_bounds(q)[0] + 1e-9) & (b.dq < py.limits.delta_bounds(q)[1] - 1e-9))
+        L = py.limits  # the box at q (LimitSet's bounds; octarm's and tdcr2's rate boxes are static)
+        lo, hi = np.clip(L.pos_lo - q, L.rate_lo, L.rate_hi), np.clip(L.pos_hi - q, L.rate_lo, L.rate_hi)
+        interior += np.any((b.dq > lo + 1e-9) & (b.dq < hi - 1e-9))
     assert worst <= 1e-9, worst
     assert worst_ex <= 1e-8, worst_ex
     assert compared >= 0.9 * len(Q)

@@ -38,6 +38,7 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
+DRIVER_FLAGS = ("-O2",)  # the compiled driver library's optimisation
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
 _HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")
 C_FILES = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_actuator_maps.h", "ccik_actuator_maps.c", "ccik_stages.h",
@@ -81,7 +82,7 @@ def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
     if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
         raise ValueError("the controller needs the compiled stage driver (csrc/ccik_stages.c): no C compiler was "
                          "found (or CCIK_NO_COMPILE is set); install cc/gcc or set $CC")
-    lib = ctypes.CDLL(str(build_shared_library(driver_source(a, n, m_eq), "ccik_stages", ("-O1",))))
+    lib = ctypes.CDLL(str(build_shared_library(driver_source(a, n, m_eq), "ccik_stages", DRIVER_FLAGS)))
     lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
     lib.ccik_st_work_size.argtypes = lib.ccik_st_iwork_size.argtypes = []
     P = ctypes.c_void_p

@@ -9,11 +9,9 @@
 #include "ccik_rr.h"
 
 #define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
-/* Each QP is solved cold (Goldfarb–Idnani from the unconstrained minimum). A warm start from the
- * previous step's active set was ~0.3 µs faster but, on an ill-conditioned tendon-arm step
- * (σ_min(H) ~ 1e-8), its direct solve on that set passed the tolerance test 4.6e-5 m off the
- * optimum: exactness first. */
-#define RR_WARM_START 0
+/* Each QP is solved cold (Goldfarb–Idnani from the unconstrained minimum): a warm start's direct
+ * solve on the previous active set can pass the tolerance test off the optimum on an
+ * ill-conditioned tendon-arm step (σ_min(H) ~ 1e-8). */
 /* [m]: a start further off a limit than this is "outside" (status recovering): 1e-9 m as in
  * Python; in float also 8 rounding units of the value compared (a tendon sum 3 L0 = 0.12 m is
  * only known to ~1e-8 m in float, and every step would report "recovering"). */
@@ -354,7 +352,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
 {
     const int n = pb->n, k = pb->n_groups, mr = pb->m_rows, m = has_orientation ? 6 : 3;
     const ccik_real *s = pb->scale, lam = pb->damping, mu = pb->rest_weight;
-    int *warm1 = iwork, *warm2 = iwork + 1, *act1 = iwork + 4, *act2 = iwork + 4 + n + mr;
+    int *act1 = iwork + 4, *act2 = iwork + 4 + n + mr; /* iwork[0..3]: reserved */
     int *qiw = iwork + 4 + 2 * (n + mr);
     ccik_qp_info info;
     rr_ws P;
@@ -434,7 +432,6 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         if (P.clo[r] != P.clo[r] || P.chi[r] != P.chi[r]) finite = 0;
     if (!finite || !(dmax > 0) || !rr_finite(dmax)) {
         status = finite ? CCIK_RR_QP_ERROR : CCIK_RR_BAD_INPUT;
-        *warm1 = *warm2 = 0;
         for (i = 0; i < n; ++i) P.dq0[i] = 0;
         rr_project(pb, &P, P.dq0, dq);
         return status;
@@ -451,8 +448,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
     }
     st1 = ccik_qp_solve_ex(n, k, mr, P.H, P.g, P.ls, P.us, k ? P.A : NULL, k ? P.beq : NULL, mr ? P.Cs : NULL,
                            mr ? P.clo : NULL, mr ? P.chi : NULL, P.u1, &info, P.qp, qiw, pb->max_iter, NULL,
-                           act1, RR_WARM_START && *warm1);
-    *warm1 = st1 == CCIK_QP_SOLVED;
+                           act1, 0);
     *iterations += info.iter;
     for (i = 0; i < n; ++i) P.dq0[i] = (st1 == CCIK_QP_SOLVED || st1 == CCIK_QP_MAX_ITER) ? s[i] * P.u1[i] : 0;
 
@@ -475,8 +471,7 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         m2 = rr_orthonormal_task_rows(P.A, P.beq, n, k, m);
         st2 = ccik_qp_solve_ex(n, k + m2, mr, P.H, P.g, P.ls, P.us, P.A, P.beq, mr ? P.Cs : NULL, mr ? P.clo : NULL,
                                mr ? P.chi : NULL, P.u2, &info, P.qp, qiw, pb->max_iter, NULL, act2,
-                               RR_WARM_START && *warm2);
-        *warm2 = st2 == CCIK_QP_SOLVED;
+                               0);
         *iterations += info.iter;
         if (st2 == CCIK_QP_SOLVED)
             for (i = 0; i < n; ++i) P.dq0[i] = s[i] * P.u2[i];

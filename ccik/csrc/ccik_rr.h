@@ -17,10 +17,10 @@
  *                      min 1/2 mu |s o u + a (q - q_rest)|^2 + 1/2 lambda |s o u|^2
  *                      s.t. Js u = Js u1 (the task motion of stage 1 kept exactly) and the limits
  *   (NULLSPACE: one QP, stage 1 plus 1/2 mu |N (dq + a (q - q_rest))|^2, N = I - J_t^+ J_t;
- *    WEIGHTED: one QP, stage 1 plus 1/2 mu |q + dq - q_rest|^2 -- the pre-0.2 form, biased.)
+ *    WEIGHTED: one QP, stage 1 plus 1/2 mu |q + dq - q_rest|^2 -- biased wherever q is far from q_rest.)
  * Each QP's cost is divided by its largest diagonal entry (and gets 1e-12 on the diagonal if it
  * has no Tikhonov term: lambda = 0 in stage 1), then goes to ccik_qp_solve_ex (exact dual active set, KKT-checked), solved
- * cold (RR_WARM_START in ccik_rr.c). dq = s o u, then the exact Euclidean
+ * cold. dq = s o u, then the exact Euclidean
  * projection onto the box and the sums (rounding only, for an exact solve).
  *
  * RETURN (ccik_rr_status): SOLVED, MAX_ITER (stage 1 hit max_iter: its iterate, projected),
