@@ -31,9 +31,11 @@ from .step import STATUSES, ControlStep, TaskStep, norm3  # noqa: F401 - re-expo
 from .tasks import Posture, TipPose, TipPosition
 
 FALLBACK_STATUSES = ("infeasible", "error", "model_error")
-# solver="osqp": tight tolerances; qp.certify solves the answer's active set exactly anyway (and
-# OSQP's polish prints "Polishing not needed" to stdout on some steps).
-OSQP_EXACT = {"eps_abs": 1e-11, "eps_rel": 1e-11, "polish": False, "max_iter": 20000}
+# solver="osqp": its ADMM iterate names the active set; qp.certify then solves that face exactly,
+# and an iterate it cannot certify is finished by the exact dense QP started from that set
+# (StageController._solve_one). No OSQP polishing (certify does it; OSQP's prints "Polishing not
+# needed" to stdout on some steps).
+OSQP_FAST = {"eps_abs": 1e-6, "eps_rel": 1e-6, "polish": False, "max_iter": 4000}
 MIN_EXACT_DAMPING = 1e-8  # [1/m²]: below it δq is not determined to 1e-9 m in the redundant directions
 _warned_no_compiler = []
 
@@ -225,7 +227,7 @@ class ResolvedRateController:
                 raise ValueError(f"unknown solver option(s) for 'ccik': {', '.join(sorted(sopts))}")
             return solver, None, max_iter
         if solver == "osqp":
-            sopts = {**OSQP_EXACT, **sopts}
+            sopts = {**OSQP_FAST, **sopts}
         return solver, QpsolversBackend(solver, self.n, self.scale, self.time_limit, **sopts), 0
 
     def _stage_controller(self, tasks) -> StageController:

@@ -472,15 +472,18 @@ class QpsolversBackend:
     it). The solver gets the time left as its own limit where it has one (NATIVE_TIME_LIMIT, unless
     `options` set that keyword), and the limit is enforced independently of it: backends outside
     IN_THREAD run under a Watchdog; any answer after the deadline is discarded. Over its time a
-    solve returns status "error" (`timed_out` True)."""
+    solve returns status "error" (`timed_out` True). retry: solver options for one more solve of a
+    problem whose answer could not be certified (OSQP: loose tolerances first, tight ones then)."""
 
-    def __init__(self, name: str, n: int, scale: np.ndarray, budget: float = DEFAULT_TIME_LIMIT, **options):
+    def __init__(self, name: str, n: int, scale: np.ndarray, budget: float = DEFAULT_TIME_LIMIT,
+                 retry: dict | None = None, **options):
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
             raise ValueError(f"QP solver {name!r} is not installed; available: ccik (the default, compiled), "
                              f"{', '.join(qpsolvers.available_solvers)}")
         self.name, self.n, self.options = name, n, options
+        self.retry = dict(retry) if retry else None  # options of one more solve when an answer is not certified
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
@@ -523,8 +526,10 @@ class QpsolversBackend:
             raise TimeLimitExceeded
         return sol
 
-    def _call(self, P, c, G, h, A, b, lb, ub, deadline):
-        """The solver's solution, or None when it found none (or raised); TimeLimitExceeded."""
+    def _call(self, P, c, G, h, A, b, lb, ub, deadline, any_iterate: bool = False):
+        """The solver's solution, or None when it found none (or raised); TimeLimitExceeded.
+        any_iterate: also a finite iterate the solver did not call a solution (it is certified
+        or reported inaccurate by the caller, never trusted)."""
         qs = self._qpsolvers
         try:
             sol = self._run(qs.Problem(P, c, G, h, A, b, lb, ub), deadline)
@@ -532,7 +537,7 @@ class QpsolversBackend:
             raise
         except Exception:  # noqa: BLE001 - never raise inside the control loop
             return None
-        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+        if (not sol.found and not any_iterate) or sol.x is None or not np.all(np.isfinite(sol.x)):
             return None
         return sol
 
@@ -611,6 +616,15 @@ class QpsolversBackend:
             except (TypeError, ValueError, IndexError):
                 pass
         x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x, s)
+        if x is None and self.retry is not None:  # e.g. OSQP: fast tolerances first, tight ones for the rest
+            options, self.options = self.options, {**self.options, **self.retry}
+            try:
+                again = self._call(Pq, c, Gq, h, Aq, b, lb, ub, deadline, any_iterate=True)
+            finally:
+                self.options = options
+            if again is not None:
+                sol = again
+                x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x, s)
         if x is None:  # the solver's answer, not certified (finite: _call checked)
             return sol.x * s, "inaccurate", iters
         return x * s, "solved", iters

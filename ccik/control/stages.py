@@ -38,7 +38,9 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
-DRIVER_FLAGS = ("-O1",)  # -O2 compiles a 10-sphere driver in 7 s instead of 4 s, for no measurable step time
+# The driver library's optimisation: -O2, ~7 % off the default step; -O1 for a large source (the
+# obstacle rows: -O2 compiles a 10-sphere driver in 7 s instead of 4 s, for no measurable gain).
+DRIVER_FLAGS, LARGE_DRIVER_FLAGS, LARGE_SOURCE = ("-O2",), ("-O1",), 200_000
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
 _HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")
 C_FILES = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_actuator_maps.h", "ccik_actuator_maps.c", "ccik_stages.h",
@@ -82,7 +84,9 @@ def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
     if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
         raise ValueError("the controller needs the compiled stage driver (csrc/ccik_stages.c): no C compiler was "
                          "found (or CCIK_NO_COMPILE is set); install cc/gcc or set $CC")
-    lib = ctypes.CDLL(str(build_shared_library(driver_source(a, n, m_eq), "ccik_stages", DRIVER_FLAGS)))
+    source = driver_source(a, n, m_eq)
+    flags = DRIVER_FLAGS if len(source) < LARGE_SOURCE else LARGE_DRIVER_FLAGS
+    lib = ctypes.CDLL(str(build_shared_library(source, "ccik_stages", flags)))
     lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
     lib.ccik_st_work_size.argtypes = lib.ccik_st_iwork_size.argtypes = []
     P = ctypes.c_void_p
@@ -156,7 +160,8 @@ class QPBinding:
         self.info = np.zeros(4, np.intc)
         self._sizes = None
 
-    def solve(self, P, c, lb, ub, A, b, G, r_lo, r_hi):
+    def solve(self, P, c, lb, ub, A, b, G, r_lo, r_hi, warm=None):
+        """(u, status, iterations, active set); warm: a starting active set (n + rows of G)."""
         n = self.n
         me = 0 if A is None else A.shape[0]
         mi = 0 if G is None else G.shape[0]
@@ -174,8 +179,10 @@ class QPBinding:
                     a = np.ascontiguousarray(a, dtype=float)
                     keep.append(a)
                 ptr.append(a.ctypes.data)
+        if warm is not None:
+            self.active[:] = warm
         st = self.f(n, me, mi, *ptr, self.x.ctypes.data, self.info.ctypes.data, self.work.ctypes.data,
-                    self.iwork.ctypes.data, 0, None, self.active.ctypes.data, 0)
+                    self.iwork.ctypes.data, 0, None, self.active.ctypes.data, int(warm is not None))
         return self.x.copy(), int(st), int(self.info[1]), self.active.copy()
 
 
@@ -578,17 +585,34 @@ class StageController:
 
     def _solve_one(self, qp: QP, deadline: float):
         """(δq or None, status, iterations, active set or None) of one stage's QP."""
+        warm = None
         if self.backend is not None:
             dq, st, it = self.backend.solve(qp, deadline=deadline)
-            return (dq if np.all(np.isfinite(dq)) else None), st, it, None
+            if st not in ("inaccurate", "max_iter") or self.lib is None or not np.all(np.isfinite(dq)):
+                return (dq if np.all(np.isfinite(dq)) else None), st, it, None
+            # an iterate that could not be certified (OSQP's ADMM on an ill-conditioned stage):
+            # the exact dense QP started from the active set it exhibits, KKT-checked
+            warm = self._iterate_active(qp, dq)
         try:
             P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, self.ctrl.scale)
         except FloatingPointError:
             return None, "error", 0, None
-        x, st, it, active = self._reference()[2].solve(P, c, l, u, A, b, G, rl, rh)
+        x, st, it, active = self._reference()[2].solve(P, c, l, u, A, b, G, rl, rh, warm)
         if st != 0 or not np.all(np.isfinite(x)):
             return None, {1: "max_iter", 2: "infeasible"}.get(st, "error"), it, None
         return x * self.ctrl.scale, "solved", it, active
+
+    def _iterate_active(self, qp: QP, dq) -> np.ndarray:
+        """The active set (ccik_qp's convention: −1 lower, 1 upper; bounds, then rows of C) that
+        an iterate dq [m] lies on, to 1e-7 of the scale."""
+        tol = 1e-7 * self.ctrl.scale
+        act = np.zeros(self.n + qp.C.shape[0], np.intc)
+        act[:self.n] = np.where(dq - qp.lo <= tol, -1, np.where(qp.hi - dq <= tol, 1, 0))
+        if qp.C.shape[0]:
+            r = qp.C @ dq
+            rt = 1e-7 * (np.abs(qp.C) @ self.ctrl.scale)
+            act[self.n:] = np.where(r - qp.r_lo <= rt, -1, np.where(qp.r_hi - r <= rt, 1, 0))
+        return act
 
     def _solve_stages(self, out, box, t_sum, C, c_lo, c_hi, q, deadline):
         """Stages in order; returns (δq, status of stage 0, iterations, stages solved, limited)."""
