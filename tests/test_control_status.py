@@ -110,7 +110,7 @@ def test_posture_skipped_is_flagged_and_counted(octarm):
 
     def failing_posture(qp, guess=None, deadline=None):  # the posture stage (the tip's rows among its equalities) fails
         if qp.S.shape[0] > c.limits.S.shape[0]:
-            return np.zeros(c.n), "inaccurate", 0
+            return np.zeros(c.n), "error", 0
         return solve(qp, guess, deadline)
 
     c.backend.solve = failing_posture

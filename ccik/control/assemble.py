@@ -193,8 +193,8 @@ class Assembly:
     function: (q (n), task_params, limit_params, dt) →
         for each stage k: H_k (n×n), g_k (n), J_k (m_k×n);
         then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), Cᵀ (n×m_c: C row-major), c_lo (m_c),
-        c_hi (m_c), h (m_h), outside (1) [m]: how far q lies beyond a position bound, a sum or a
-        user row (≤ 0 inside).
+        c_hi (m_c), h (m_h), outside (2): how far q lies beyond a position bound, a sum or a
+        user row [m] (≤ 0 inside), and the model check (NaN where the model is singular at q, else 0).
     limit_params: the rate box (rate_lo (n), rate_hi (n)) [m], then each configuration-dependent
         limit's parameters (limit_param_layout).
     margin: (q, limit_params) → h (m_h), the configuration-dependent margins alone (the check).
@@ -263,6 +263,11 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         off += lim.n_parameters
     p_lim = ca.SX.sym("limit_params", off)
     lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, p_lim[layout["rate_lo"]], p_lim[layout["rate_hi"]])
+    # A model whose formula is singular at q reports it by NaN columns of its own Jacobian (the
+    # AD of the other tasks' errors may still be finite there, and wrong): its sum, checked by the
+    # driver, makes such a step "model_error" whatever the tasks.
+    check = ca.sum1(ca.sum2(chain.tip_jacobian())) if getattr(model, "singular_model", False) else ca.SX(0)
+    viol = ca.vertcat(viol, check)
     priorities = sorted({t.priority for t in tasks})
     stages = [[i for i, t in enumerate(tasks) if t.priority == pr] for pr in priorities]
     outs, names = [], []

@@ -14,10 +14,11 @@ chord; the gap is bounded by the sagitta:
     ρ(1 − cos(σκ/2)) ≤ σ²κ/8 of its chord (ρ = 1/κ, 1 − cos x ≤ x²/2; for σκ ≤ π the arc's
     points project inside the chord, so this is the distance to the chord segment).
 
-With σ = s_i/N and κ = θ_i/s_i (θ_i the section's bending angle, s_i its arc length), the
-inflation is δ_i = s_i·θ_i/(8N²), computed from the section's transform at the configuration
-itself (θ_i = the angle between its base and tip tangents, s_i = c_i·(θ_i/2)/sin(θ_i/2) from
-its chord c_i). So h = d − δ_i − min_distance ≥ 0 proves that the continuous section keeps
+The inflation of chord k of section i is that bound written with the chord's own length c_k:
+δ_ik = ρ − √(ρ² − (c_k/2)²) = (c_k/2)²κ / (1 + √(1 − (c_k κ/2)²)), with the section's curvature κ
+from three of its samples (the circle through x_0, x_1, x_2: κ = 2|(x_1 − x_0) × (x_2 − x_0)| /
+(|x_1 − x_0|·|x_2 − x_1|·|x_2 − x_0|)), so it holds for any bend up to Nπ (a section bent beyond π
+included: each chord spans θ/N). So h = d − δ_ik − min_distance ≥ 0 proves that the continuous section keeps
 min_distance. The stage driver evaluates h at the commanded q⁺ (δ at q⁺, not at q: no bound
 over the step is needed, the check is at the commanded configuration itself) and tightens or
 shortens the step until h(q⁺) ≥ 0 on every row (or ≥ h(q) where the start was already inside).
@@ -60,16 +61,18 @@ def segment_segment_distance(A, B, a, b):
 
 
 def sagitta_bounds(chain, n_segments: int) -> list:
-    """Per section, δ_i = s_i·θ_i/(8N²) [m] (module docstring), not differentiated."""
-    T = chain.section_transforms()
+    """Per section i, per chord k, δ_ik [m] (module docstring), not differentiated."""
+    N = n_segments
     out = []
     for i in range(chain.n_sections):
-        R, p = T[4 * i:4 * i + 3, :3], T[4 * i:4 * i + 3, 3]
-        theta = ca.atan2(ca.sqrt(R[0, 2] ** 2 + R[1, 2] ** 2), R[2, 2])
-        half = theta / 2
-        ratio = ca.if_else(half > 1e-6, half / ca.sin(ca.fmax(half, 1e-6)), 1.0)  # s/c
-        s = ca.norm_2(p) * ratio
-        out.append(s * theta / (8.0 * n_segments ** 2))
+        x = [chain.point(i, k / N) for k in range(N + 1)]
+        u, w = x[1] - x[0], x[2] - x[0]
+        kappa = 2.0 * ca.norm_2(ca.cross(u, w)) / ca.fmax(ca.norm_2(u) * ca.norm_2(x[2] - x[1]) * ca.norm_2(w), 1e-300)
+        chords = []
+        for k in range(N):
+            half = 0.5 * ca.norm_2(x[k + 1] - x[k])
+            chords.append(half * half * kappa / (1.0 + ca.sqrt(ca.fmax(1.0 - (half * kappa) ** 2, 0.0))))
+        out.append(chords)
     return out
 
 
@@ -157,7 +160,7 @@ class ObstacleAvoidance(ConfigurationLimit):
                 d, infl, suffixes = [], [], []
                 for i, k, A, B in chords(chain):
                     d.append(distance(A, B, p))
-                    infl.append(delta[i])
+                    infl.append(delta[i][k])
                     suffixes.append(f"section {i} segment {k}")
                 return ca.vertcat(*d), ca.vertcat(*infl), suffixes
             return rows_of_one

@@ -472,18 +472,15 @@ class QpsolversBackend:
     it). The solver gets the time left as its own limit where it has one (NATIVE_TIME_LIMIT, unless
     `options` set that keyword), and the limit is enforced independently of it: backends outside
     IN_THREAD run under a Watchdog; any answer after the deadline is discarded. Over its time a
-    solve returns status "error" (`timed_out` True). retry: solver options for one more solve of a
-    problem whose answer could not be certified (OSQP: loose tolerances first, tight ones then)."""
+    solve returns status "error" (`timed_out` True)."""
 
-    def __init__(self, name: str, n: int, scale: np.ndarray, budget: float = DEFAULT_TIME_LIMIT,
-                 retry: dict | None = None, **options):
+    def __init__(self, name: str, n: int, scale: np.ndarray, budget: float = DEFAULT_TIME_LIMIT, **options):
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
             raise ValueError(f"QP solver {name!r} is not installed; available: ccik (the default, compiled), "
                              f"{', '.join(qpsolvers.available_solvers)}")
         self.name, self.n, self.options = name, n, options
-        self.retry = dict(retry) if retry else None  # options of one more solve when an answer is not certified
         self.s = np.asarray(scale, dtype=float)
         self._qpsolvers = qpsolvers
         self.last_kkt = math.nan
@@ -584,7 +581,9 @@ class QpsolversBackend:
             Pq = sp.csc_matrix(P)
             Gq = None if G is None else sp.csc_matrix(G)
             Aq = None if A is None else sp.csc_matrix(A)
-        sol = self._call(Pq, c, Gq, h, Aq, b, lb, ub, deadline)
+        # OSQP's iterate at its iteration limit still names the active set (the controller
+        # finishes it exactly); it is certified or reported inaccurate, never trusted
+        sol = self._call(Pq, c, Gq, h, Aq, b, lb, ub, deadline, any_iterate=self.name == "osqp")
         if sol is None:
             # A failure is not a proof of infeasibility. The scaled cost can be very ill-conditioned
             # (eigenvalues of P from ~1e-9 to 1 with damping 1e-6: the arm's null space), and daqp's
@@ -616,15 +615,6 @@ class QpsolversBackend:
             except (TypeError, ValueError, IndexError):
                 pass
         x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x, s)
-        if x is None and self.retry is not None:  # e.g. OSQP: fast tolerances first, tight ones for the rest
-            options, self.options = self.options, {**self.options, **self.retry}
-            try:
-                again = self._call(Pq, c, Gq, h, Aq, b, lb, ub, deadline, any_iterate=True)
-            finally:
-                self.options = options
-            if again is not None:
-                sol = again
-                x, self.last_kkt = certify(P, c, lb, ub, A, b, Gn, r_lo, r_hi, sol.x, s)
         if x is None:  # the solver's answer, not certified (finite: _call checked)
             return sol.x * s, "inaccurate", iters
         return x * s, "solved", iters

@@ -78,6 +78,8 @@ def as_reference(reference) -> Reference:
     if a is not None and a.shape == (4, 4):
         if not np.all(np.isfinite(a)):
             raise ValueError("reference pose must be finite")
+        if np.abs(a[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-9:
+            raise ValueError(f"reference pose's last row must be (0, 0, 0, 1), got {a[3].tolist()}")
         return Reference(a[:3, 3], a[:3, :3])
     if a is None:  # duck-typed target objects (e.g. ccik.ik targets) with position / orientation
         return Reference(reference.position, getattr(reference, "orientation", None))

@@ -327,7 +327,8 @@ class StageController:
 
     def task_parameters(self) -> np.ndarray:
         """The task parameters (every task's target and feed-forward, the layout of the generated
-        C's p_task), a copy."""
+        C's p_task, as the last step used them), a copy."""
+        self._targets(None)
         return self._p_task.copy()
 
     def limit_parameters(self, q=None) -> np.ndarray:
@@ -342,7 +343,7 @@ class StageController:
             raise ValueError("step(q, reference): no tip task (TipPosition, TipPose or TipPointing) among tasks=; "
                              "call step(q) after setting the tasks' targets")
         if type(self.tip) is TipPosition:  # the common case without re-validating a Reference
-            if isinstance(reference, Reference):
+            if isinstance(reference, Reference) and reference.orientation is None:
                 self.tip.target, self.tip.feedforward = reference.position.copy(), reference.velocity.copy()
                 return
             if type(reference) is np.ndarray and reference.shape == (3,):
@@ -352,6 +353,9 @@ class StageController:
                     return
         ref = reference if isinstance(reference, Reference) else as_reference(reference)
         if isinstance(self.tip, TipPosition):
+            if ref.orientation is not None and self.ctrl._tasks_mode:
+                raise ValueError("reference: the tip task is a TipPosition, give a position (3,) (a pose's "
+                                 "orientation would be ignored; use TipPose to track it)")
             self.tip.set_target(ref.position, ref.velocity)
         elif isinstance(self.tip, TipPose):
             if ref.orientation is None:
@@ -495,7 +499,8 @@ class StageController:
         try:
             out = self.evaluate(q)
             # H and J (the model at q) finite, else "model_error"; g and e (the targets), else "error"
-            model_ok = math.isfinite(sum(float(out[3 * k].sum() + out[3 * k + 2].sum()) for k in range(ns)))
+            model_ok = math.isfinite(sum(float(out[3 * k].sum() + out[3 * k + 2].sum()) for k in range(ns))
+                                     + float(np.ravel(out[3 * ns + 8])[1]))
             ok = model_ok and math.isfinite(sum(float(out[3 * k + 1].sum()) for k in range(ns)) + float(out[3 * ns].sum()))
         except (SingularConfigurationError, RuntimeError, ValueError):
             ok, out, model_ok = False, None, False
@@ -521,6 +526,10 @@ class StageController:
                 lo_now = c_lo.copy()
                 if m_h:
                     lo_now[a.n_user_rows:] += extra
+                    # a row asking for more than the box can give asks for its reach (as the C driver)
+                    Ch = C[a.n_user_rows:]
+                    reach = np.maximum(Ch * box[0], Ch * box[1]).sum(axis=1)
+                    lo_now[a.n_user_rows:] = np.where(lo_now[a.n_user_rows:] > reach, reach, lo_now[a.n_user_rows:])
                 dq_s, st, it, solved_k, limited_k = self._solve_stages(out, box, t_sum, C, lo_now, c_hi, q, deadline)
                 iters += it
                 if st not in ("solved", "inaccurate", "max_iter") or (st != "solved" and m_h):
@@ -588,10 +597,13 @@ class StageController:
         warm = None
         if self.backend is not None:
             dq, st, it = self.backend.solve(qp, deadline=deadline)
-            if st not in ("inaccurate", "max_iter") or self.lib is None or not np.all(np.isfinite(dq)):
+            finish = self.backend.name == "osqp" and st in ("solved", "inaccurate", "max_iter")
+            finish = finish or st in ("inaccurate", "max_iter")
+            if not finish or self.lib is None or not np.all(np.isfinite(dq)):
                 return (dq if np.all(np.isfinite(dq)) else None), st, it, None
-            # an iterate that could not be certified (OSQP's ADMM on an ill-conditioned stage):
-            # the exact dense QP started from the active set it exhibits, KKT-checked
+            # an iterate that could not be certified, and every OSQP answer (its ADMM iterate is
+            # only as good as its tolerance): the exact dense QP started from the active set it
+            # exhibits (a few iterations), KKT-checked
             warm = self._iterate_active(qp, dq)
         try:
             P, c, l, u, A, b, G, rl, rh = scaled_problem(qp, self.ctrl.scale)

@@ -44,7 +44,7 @@ static size_t st_out_size(const ccik_stages_problem *pb, int m_c)
     size_t n = (size_t)pb->n, s = 0;
     int k;
     for (k = 0; k < pb->n_stages; ++k) s += n * n + n + (size_t)pb->m_stage[k] * n;
-    return s + (size_t)pb->n_e + 2 * n + (size_t)pb->m_eq + (size_t)m_c * n + 2 * (size_t)m_c + (size_t)pb->m_h + 1;
+    return s + (size_t)pb->n_e + 2 * n + (size_t)pb->m_eq + (size_t)m_c * n + 2 * (size_t)m_c + (size_t)pb->m_h + 2;
 }
 
 size_t ccik_stages_work_size(const ccik_stages_problem *pb)
@@ -82,7 +82,7 @@ static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws 
     p->out[i++] = w, w += p->m_c;
     p->out[i++] = w, w += p->m_c;
     p->out[i++] = w, w += pb->m_h;
-    p->out[i++] = w, w += 1;
+    p->out[i++] = w, w += 2;
     p->P = w, w += n * n;
     p->c = w, w += n;
     p->l = w, w += n;
@@ -215,13 +215,16 @@ static int st_rows(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_
     }
     for (i = 0, r = 0; i < mc; ++i) {
         const ccik_real reach_lo = p->rl[i], reach_hi = p->rh[i];
-        ccik_real nrm;
+        ccik_real nrm, lo = lo_c[i];
+        /* a configuration-dependent row asking for more than the box can give (a start inside the
+         * margin: −γ h > 0, e.g. an obstacle at the fixed base) asks for its reach instead */
+        if (i >= pb->m_u && lo > reach_hi && st_finite(reach_hi)) lo = reach_hi;
         if (st_finite(reach_lo) && st_finite(reach_hi) &&
-            (!(lo_c[i] > -(ccik_real)INFINITY) || reach_lo > lo_c[i] + ST_IMPLIED * (fabs(lo_c[i]) + fabs(reach_lo))) &&
+            (!(lo > -(ccik_real)INFINITY) || reach_lo > lo + ST_IMPLIED * (fabs(lo) + fabs(reach_lo))) &&
             (!(chi[i] < (ccik_real)INFINITY) || reach_hi < chi[i] - ST_IMPLIED * (fabs(chi[i]) + fabs(reach_hi))))
             continue;
         nrm = st_row(C, 0, 0, i, n, s, p->G + (size_t)r * (size_t)n);
-        p->rl[r] = lo_c[i] / nrm, p->rh[r] = chi[i] / nrm, p->rowmap[r++] = i;
+        p->rl[r] = lo / nrm, p->rh[r] = chi[i] / nrm, p->rowmap[r++] = i;
     }
     return r;
 }
@@ -342,6 +345,7 @@ static int st_check_data(const ccik_stages_problem *pb, const st_ws *p, int *sta
         for (j = 0; data_ok && j < (size_t)n; ++j) data_ok = st_finite(p->out[3 * k + 1][j]);
     }
     for (j = 0; data_ok && j < (size_t)pb->n_e; ++j) data_ok = st_finite(p->out[3 * ns][j]);
+    model_ok = model_ok && st_finite(p->out[3 * ns + 8][1]); /* the model's own check */
     *status = model_ok ? CCIK_STAGES_ERROR : CCIK_STAGES_MODEL_ERROR;
     return model_ok && data_ok;
 }

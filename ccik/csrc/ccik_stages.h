@@ -6,19 +6,22 @@
  *   (q, task parameters, limit parameters, dt) ->
  *       per stage k: H_k (n x n), g_k (n), J_k (m_k x n);
  *       then e (n_e), lb (n), ub (n), b_eq (m_eq), C (m_c x n), c_lo (m_c), c_hi (m_c), h (m_h),
- *       outside (1) [m]: how far q lies beyond a length bound, a sum or a user row (<= 0 inside)
+ *       outside (2): how far q lies beyond a length bound, a sum or a user row [m] (<= 0 inside),
+ *       then the model's check (not finite where the model is singular at q: MODEL_ERROR)
  *   (dense, column-major as CasADi writes them, except C: row-major (the function writes C')
  *   ; m_c = m_u + m_h: user rows, then the rows of the
  *   configuration-dependent limits), and `margin`: (q, limit parameters) -> h (m_h).
  *
  * One step (ccik_stages_step), as ccik/control/stages.py states it:
- *   1. evaluate; non-finite H or J (the model at q): status MODEL_ERROR; non-finite g or e (the
- *      targets): status ERROR (dq = projection of 0 in both).
+ *   1. evaluate; non-finite H, J or the model check (the model at q): status MODEL_ERROR;
+ *      non-finite g or e (the targets): status ERROR (dq = projection of 0 in both).
  *   2. stage k: min 1/2 dq'H_k dq + g_k'dq over lb <= dq <= ub, S dq = b_eq, the earlier
  *      stages' task rows J_m dq = J_m dq_m* (m < k), c_lo <= C dq <= c_hi; each stage's QP is
  *      the scaled problem of ccik.control.qp.scaled_problem (u = dq / s, cost divided by its
  *      largest diagonal entry, rows of unit norm, equality rows orthonormalised in order with
- *      dependent ones dropped), solved by ccik_qp_solve_ex (cold). A failed stage k > 0 keeps
+ *      dependent ones dropped), solved by ccik_qp_solve_ex (cold); a configuration-dependent
+ *      row whose lower bound exceeds its reach over the box asks for its reach instead (a start
+ *      inside a margin moves out as fast as the box allows). A failed stage k > 0 keeps
  *      the stages before it; a failed stage 0 is the step's status.
  *   3. dq = the Euclidean projection of the solution onto the box and the sums.
  *   4. with m_h > 0: h(q + dq) >= min(0, h(q)) on every row, or the violated rows' lower bounds
