@@ -251,6 +251,17 @@ class TipFloor(ccik.control.ConfigurationLimit):
         return chain.tip_pose()[2, 3] - p[0], ca.SX.zeros(1), ["tip floor"]
 
 
+class TipCeiling(ccik.control.ConfigurationLimit):
+    """h = ceiling − z_tip ≥ 0 (no inflation)."""
+
+    n_parameters = 1
+
+    def margins(self, chain, p):
+        import casadi as ca
+
+        return p[0] - chain.tip_pose()[2, 3], ca.SX.zeros(1), ["tip ceiling"]
+
+
 @needs_cc
 def test_user_task_and_user_limit_run_in_the_controller(arm):
     robot, model = arm
@@ -289,11 +300,13 @@ def test_non_finite_q_raises_and_failed_stages_hold(arm):
         ctrl.step(q, [0.0, 0.0, 0.8])
     with pytest.raises(ValueError, match="reference position must be finite"):
         ctrl.step(robot.rest_lengths, [0.0, np.inf, 0.8])
-    # a limit no step can meet (the tip 1 m up within one period): status infeasible, hold
-    floor = TipFloor()
+    # limits no step can meet together (the tip 1 m up and 1 m down within one period): status
+    # infeasible, hold
+    floor, ceiling = TipFloor(), TipCeiling()
     q = robot.rest_lengths + 0.02
     floor.parameters = np.array([model.fk(q)[2, 3] + 1.0])
-    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[floor])
+    ceiling.parameters = np.array([model.fk(q)[2, 3] - 1.0])
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[floor, ceiling])
     s = ctrl.step(q, [0.0, 0.0, 0.8])
     assert s.status == "infeasible" and not s.ok
     assert np.array_equal(s.q_next, q) and s.stages_solved == 0

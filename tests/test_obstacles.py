@@ -46,32 +46,61 @@ def run(model, ctrl, trajectory):
 
 
 # --- the sagitta bound -----------------------------------------------------------------------
-def test_sagitta_bound_covers_the_arc_between_samples(arm):
-    """δ_i = s_i θ_i / (8N²) bounds the distance from the exact backbone (model.backbone at
-    400 points per section) to the chords between the N + 1 samples, on random configurations."""
+def _chord_gaps(model, q, n_sections, N, per=400):
+    """The largest distance from the exact backbone (model.backbone, `per` points per chord) to
+    each chord between the N + 1 samples of each section, (n_sections, N)."""
+    fine = model.backbone(q, per * N)
+    out = np.zeros((n_sections, N))
+    for i in range(n_sections):
+        pts = fine[per * N * i:per * N * (i + 1) + 1]  # fraction 0..1 of section i
+        for k in range(N):
+            seg = pts[per * k:per * (k + 1) + 1]
+            A, B = seg[0], seg[-1]
+            d = B - A
+            t = np.clip((seg - A) @ d / (d @ d), 0, 1)
+            out[i, k] = float(np.linalg.norm(seg - (A + t[:, None] * d), axis=1).max())
+    return out
+
+
+def _inflation(model, n, N):
     import casadi as ca
 
+    qs = ca.SX.sym("q", n)
+    return ca.Function("d", [qs], [ca.vertcat(*[ca.vertcat(*c) for c in sagitta_bounds(Chain(model, qs), N)])])
+
+
+def test_sagitta_bound_covers_the_arc_between_samples(arm):
+    """δ_ik, each chord's sagitta from the section's curvature, bounds the distance from the exact
+    backbone (model.backbone at 400 points per chord) to the chord on random configurations, and
+    is that distance (an arc's largest distance to its chord is its sagitta)."""
     robot, model = arm
     N = 4
-    qs = ca.SX.sym("q", 9)
-    f = ca.Function("d", [qs], [ca.vertcat(*sagitta_bounds(Chain(model, qs), N))])
+    f = _inflation(model, 9, N)
     rng = np.random.default_rng(0)
     lo, hi = robot.length_limits.T
     for _ in range(20):
         q = lo + (hi - lo) * rng.uniform(0, 1, 9)
-        delta = np.array(f(q)).ravel()
-        fine = model.backbone(q, 400 * N)
-        for i in range(3):
-            pts = fine[400 * N * i:400 * N * (i + 1) + 1]  # fraction 0..1 of section i
-            worst = 0.0
-            for k in range(N):
-                seg = pts[400 * k:400 * (k + 1) + 1]
-                A, B = seg[0], seg[-1]
-                d = B - A
-                t = np.clip((seg - A) @ d / (d @ d), 0, 1)
-                worst = max(worst, float(np.linalg.norm(seg - (A + t[:, None] * d), axis=1).max()))
-            assert worst <= delta[i] * (1 + 1e-9) + 1e-15
-            assert worst >= 0.5 * delta[i]  # and it is not loose by more than 2× (bends > 0 here)
+        delta = np.array(f(q)).reshape(3, N)
+        worst = _chord_gaps(model, q, 3, N)
+        assert np.all(worst <= delta * (1 + 1e-9) + 1e-15)
+        assert np.all(worst >= 0.999 * delta - 1e-12)
+
+
+def test_sagitta_bound_holds_for_a_section_bent_beyond_pi():
+    """A thin tendon section bent 3.6 rad and 5 rad (more than π: the tip tangent's angle alone
+    would read 2π − θ): the inflation still covers the arc between the samples."""
+    L0 = 0.05
+    robot = ccik.Robot(sections=[ccik.Section(rest_length=L0, radius=0.002, extensible=False,
+                                              length_limits=(0.8 * L0, 1.2 * L0), length_rate_limit=0.01)])
+    model = ccik.make_model(robot, "allen")
+    for N in (2, 4):
+        f = _inflation(model, 3, N)
+        for theta in (3.6, 5.0):
+            q = robot.lengths_from_arcs([(L0, theta, 0.3)])
+            delta = np.array(f(q)).reshape(1, N)
+            worst = _chord_gaps(model, q, 1, N, per=2000)
+            assert np.all(worst <= delta * (1 + 1e-9) + 1e-15), (N, theta, worst, delta)
+            assert np.all(worst >= 0.999 * delta)
 
 
 # --- the bundled scenario --------------------------------------------------------------------

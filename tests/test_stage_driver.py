@@ -92,20 +92,56 @@ class TipFloor(ccik.control.ConfigurationLimit):
         return chain.tip_pose()[2, 3] - p[0], ca.SX.zeros(1), ["tip floor"]
 
 
+class TipBand(ccik.control.ConfigurationLimit):
+    """floor ≤ z_tip ≤ ceiling, as two rows h = z − floor and h = ceiling − z (no inflation)."""
+
+    n_parameters = 2
+
+    def margins(self, chain, p):
+        import casadi as ca
+
+        z = chain.tip_pose()[2, 3]
+        return ca.vertcat(z - p[0], p[1] - z), ca.SX.zeros(2), ["tip floor", "tip ceiling"]
+
+
 @needs_cc
 def test_compiled_driver_holds_like_the_reference_when_stage_zero_fails():
-    """A floor 1 m above the tip (no step within the rate limits meets it): stage 0 infeasible;
-    both drivers hold (the projection of δq = 0) and certify the same margin at the hold."""
+    """A floor 1 m above the tip and a ceiling 1 m below it: each row asks for its reach over the
+    box, together they cannot both be met: stage 0 infeasible; both drivers hold (the projection
+    of δq = 0) and certify the same margin at the hold."""
     robot = ccik.load_robot("octarm")
     model = ccik.make_model(robot, "allen")
-    floor = TipFloor()
+    band = TipBand()
     q = robot.rest_lengths + 0.02
-    floor.parameters = np.array([model.fk(q)[2, 3] + 1.0])
-    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[floor])
+    z = model.fk(q)[2, 3]
+    band.parameters = np.array([z + 1.0, z - 1.0])
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[band])
     s = ctrl.step(q, [0.0, 0.0, 0.8])
     same_step(s, ctrl._stages.step_reference(q))
     assert s.status == "infeasible" and s.stages_solved == 0 and np.array_equal(s.q_next, q)
-    assert abs(s.margin - (model.fk(q)[2, 3] - floor.parameters[0])) < 1e-12
+    assert abs(s.margin - (-1.0)) < 1e-12
+
+
+@needs_cc
+def test_a_row_beyond_its_reach_moves_out_as_fast_as_the_box_allows():
+    """A floor 1 m above the tip (a start deep inside the margin): the row asks for its reach
+    over the box instead of being infeasible; the tip rises by the most one step can give, and
+    both drivers agree."""
+    robot = ccik.load_robot("octarm")
+    model = ccik.make_model(robot, "allen")
+    band = TipBand()
+    q = robot.rest_lengths + 0.02
+    z = model.fk(q)[2, 3]
+    band.parameters = np.array([z + 1.0, z + 10.0])
+    ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()], constraints=[band])
+    s = ctrl.step(q, model.fk(q)[:3, 3])  # the tip task asks to stay
+    same_step(s, ctrl._stages.step_reference(q))
+    assert s.status == "solved" and s.stages_solved >= 1
+    J = model.jacobian(q)[2]
+    L = ctrl.limits
+    lo, hi = np.clip(L.pos_lo - q, L.rate_lo, L.rate_hi), np.clip(L.pos_hi - q, L.rate_lo, L.rate_hi)
+    reach = np.maximum(J * lo, J * hi).sum()  # the largest first-order rise over the box
+    assert J @ s.dq >= reach * (1 - 1e-9) > 0
 
 
 @pytest.mark.slow
