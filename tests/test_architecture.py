@@ -36,13 +36,9 @@ LAYERS = (
     {"cli", "__main__"},                                       # the command line
 )
 
-# (rule, subject) pairs that still break a rule, in files owned by work in progress elsewhere.
-KNOWN_PENDING = {
-    # functions over 100 lines, to split at their seams
-    ("long", "ccik/control/qp.py:_face"),
-    ("long", "ccik/csrc/ccik_qp.c:qp_direct"),
-    ("long", "ccik/csrc/ccik_rr.c:ccik_rr_step"),
-}
+# (rule, subject) pairs that still break a rule, in files owned by work in progress elsewhere:
+# none today.
+KNOWN_PENDING: set[tuple[str, str]] = set()
 
 
 def _rel(path: Path) -> str:
@@ -288,6 +284,9 @@ LONG_FUNCTIONS = {
     # The active-set QP's one loop: its steps share the factorisation's state; split, each piece
     # would take a dozen pointers.
     "ccik/csrc/ccik_qp.c:ccik_qp_solve_ex",
+    # The solver core's warm start: one direct solve on a working set (Cholesky of H_FF, QR of
+    # the rows, the optimality checks) over the same factorisation state.
+    "ccik/csrc/ccik_qp.c:qp_direct",
 }
 
 

@@ -171,6 +171,72 @@ def kkt_residual(P, c, lb, ub, A, b, G, r_lo, r_hi, u) -> float:
 ACTIVE_TOLS = (1e-9, 1e-7, 1e-5)  # closeness (|u| ≲ 1) at which u "sits on" a bound or row
 
 
+def _face_rows(A, b, G, r_lo, r_hi, u, act):
+    """The equality rows of u's face: A's rows, then the rows of G that u sits on (at closeness
+    act). Returns (M, t, sg, on): M δ = t, sg the sign each row's multiplier must have (0 for A's
+    rows; None without active rows of G), on the active rows of G (None without G)."""
+    M, t, sg, on = A, b, None, None
+    if G is not None:
+        Gu = G @ u
+        on_lo = Gu - r_lo <= act
+        on_hi = r_hi - Gu <= act
+        on_hi &= ~on_lo
+        on = on_lo | on_hi
+        if on.any():
+            Ga, ta = G[on], np.where(on_lo, r_lo, r_hi)[on]
+            sa = np.where(on_lo, -1.0, 1.0)[on]
+            if A is None:
+                M, t, sg = Ga, ta, sa
+            else:
+                M, t = np.vstack((A, Ga)), np.concatenate((b, ta))
+                sg = np.concatenate((np.zeros(A.shape[0]), sa))
+    return M, t, sg, on
+
+
+def _face_solve(P, c_eff, z, F, M, t, any_fixed: bool, robust: bool):
+    """(x, ν, unique): the face's KKT system [P_FF M_Fᵀ; M_F 0] solved for the free coordinates F
+    (None: all) and the row multipliers ν (LU with pivoting: stable for the ill-conditioned P_FF,
+    σ_min ~ 1e-9, where a Schur complement loses ~1e-8; least squares when LU misses dependent
+    rows, or robust). Raises LinAlgError."""
+    nF = z.shape[0] if F is None else F.size
+    x, nu, unique = z, None, True
+    if nF:
+        PFF = P if F is None else P[F][:, F]
+        cF = c_eff if F is None else c_eff[F]
+        if M is not None:
+            MF = M if F is None else M[:, F]
+            m = M.shape[0]
+            K = np.zeros((nF + m, nF + m))
+            K[:nF, :nF] = PFF
+            K[:nF, nF:] = MF.T
+            K[nF:, :nF] = MF
+            rhs = np.concatenate((-cF, t - M @ z if any_fixed else t))
+            sol = None
+            if not robust:
+                try:
+                    sol = np.linalg.solve(K, rhs)
+                except np.linalg.LinAlgError:
+                    sol = None
+                # dependent active rows make K singular: LU then fails or misses the rows
+                if sol is not None and not float(np.abs(K[nF:] @ sol - rhs[nF:]).max()) <= 0.1 * KKT_TOL:
+                    sol = None
+            if sol is None:  # the least-squares solution; its multipliers need not be unique
+                sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+                unique = False
+            xF, nu = sol[:nF], sol[nF:]
+        else:
+            xF = np.linalg.solve(PFF, -cF)
+        if F is None:
+            x = xF
+        else:
+            x = z.copy()
+            x[F] = xF
+    elif M is not None:
+        nu = np.zeros(M.shape[0])
+        unique = False
+    return x, nu, unique
+
+
 def _face(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act, robust: bool = False):
     """The exact optimum on the face u exhibits at closeness `act`, with its KKT residual.
 
@@ -188,69 +254,13 @@ def _face(P, c, lb, ub, A, b, G, r_lo, r_hi, u, act, robust: bool = False):
     at_hi &= ~at_lo
     fixed = at_lo | at_hi
     z = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))  # fixed coordinates at their bound, else 0
-    M = A
-    t = b
-    sg = None
-    on = None
-    if G is not None:
-        Gu = G @ u
-        on_lo = Gu - r_lo <= act
-        on_hi = r_hi - Gu <= act
-        on_hi &= ~on_lo
-        on = on_lo | on_hi
-        if on.any():
-            Ga, ta = G[on], np.where(on_lo, r_lo, r_hi)[on]
-            sa = np.where(on_lo, -1.0, 1.0)[on]
-            if A is None:
-                M, t, sg = Ga, ta, sa
-            else:
-                M, t = np.vstack((A, Ga)), np.concatenate((b, ta))
-                sg = np.concatenate((np.zeros(A.shape[0]), sa))
+    M, t, sg, on = _face_rows(A, b, G, r_lo, r_hi, u, act)
     key = (fixed.tobytes(), at_lo.tobytes(), None if on is None else on.tobytes())
-    any_fixed = fixed.any()
+    any_fixed = bool(fixed.any())
     c_eff = c + P @ z if any_fixed else c
-    x = z
-    unique = True
     F = np.flatnonzero(~fixed) if any_fixed else None
-    nF = u.shape[0] if F is None else F.size
-    nu = None
     try:
-        if nF:
-            PFF = P if F is None else P[F][:, F]
-            cF = c_eff if F is None else c_eff[F]
-            if M is not None:
-                # the face's KKT system [P_FF M_Fᵀ; M_F 0] (LU with pivoting: stable for the
-                # ill-conditioned P_FF, σ_min ~ 1e-9, where a Schur complement loses ~1e-8)
-                MF = M if F is None else M[:, F]
-                m = M.shape[0]
-                K = np.zeros((nF + m, nF + m))
-                K[:nF, :nF] = PFF
-                K[:nF, nF:] = MF.T
-                K[nF:, :nF] = MF
-                rhs = np.concatenate((-cF, t - M @ z if any_fixed else t))
-                sol = None
-                if not robust:
-                    try:
-                        sol = np.linalg.solve(K, rhs)
-                    except np.linalg.LinAlgError:
-                        sol = None
-                    # dependent active rows make K singular: LU then fails or misses the rows
-                    if sol is not None and not float(np.abs(K[nF:] @ sol - rhs[nF:]).max()) <= 0.1 * KKT_TOL:
-                        sol = None
-                if sol is None:  # the least-squares solution; its multipliers need not be unique
-                    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
-                    unique = False
-                xF, nu = sol[:nF], sol[nF:]
-            else:
-                xF = np.linalg.solve(PFF, -cF)
-            if F is None:
-                x = xF
-            else:
-                x = z.copy()
-                x[F] = xF
-        elif M is not None:
-            nu = np.zeros(M.shape[0])
-            unique = False
+        x, nu, unique = _face_solve(P, c_eff, z, F, M, t, any_fixed, robust)
     except np.linalg.LinAlgError:
         return None
     grad = P @ x + c
@@ -397,8 +407,8 @@ class Watchdog:
     in the background, its answer discarded) and the next call gets a new worker. With
     MAX_ABANDONED of them still running, calls are refused at once (TimeLimitExceeded). The wait
     needs the backend to release the GIL or to run Python code (a C extension that holds the GIL
-    blocks the wait too: only its own time limit stops it, NATIVE_TIME_LIMIT). Costs ~0.1 ms per
-    call (two thread switches)."""
+    blocks the wait too: only its own time limit stops it, NATIVE_TIME_LIMIT). Each call costs
+    two thread switches."""
 
     def __init__(self):
         self._worker = None

@@ -38,8 +38,8 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
-# The driver library's optimisation: -O2, ~7 % off the default step; -O1 for a large source (the
-# obstacle rows: -O2 compiles a 10-sphere driver in 7 s instead of 4 s, for no measurable gain).
+# The driver library's optimisation: -O2 (it shortens the default step); -O1 for a large source
+# (many obstacle rows: -O2 then doubles the compile time for no measurable gain).
 DRIVER_FLAGS, LARGE_DRIVER_FLAGS, LARGE_SOURCE = ("-O2",), ("-O1",), 200_000
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
 _HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")

@@ -239,7 +239,7 @@ static PyObject *make_evaluator(PyObject *mod, PyObject *args) {
  * Thread safety: the fast path holds the GIL from the first read of its inputs to the last
  * write of its outputs, so threads sharing one controller never interleave in its buffers.
  * The result type is a slots dataclass: its fields are written at the member offsets read from
- * the class at set-up (checked there), which skips the dataclass __init__ (~0.5 us).
+ * the class at set-up (checked there), which skips the dataclass __init__.
  * ------------------------------------------------------------------------------------------- */
 #include <time.h>
 #ifndef Py_T_OBJECT_EX

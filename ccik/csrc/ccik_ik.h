@@ -32,10 +32,8 @@
  * c I with Jr of only m = 3 or 6 rows (Woodbury: one m x m factorisation per working set):
  * first on the previous iteration's active set (at most 6 guesses), then, if needed, by a
  * primal active-set method (at most 40 solves), each result accepted only when the KKT
- * conditions certify it as the QP's unique optimum; ccik_qp runs only if both fail.  On
- * octarm position targets (20,000 solves from the rest lengths) no QP call was left, and the
- * median generated-C solve of `ccik bench codegen` went from ~21 us to ~9 us (with the
- * position-only FK + Jacobian of ccik codegen's ccik_ik_robot.c: ~8.5 us).
+ * conditions certify it as the QP's unique optimum; ccik_qp runs only if both fail (rarely:
+ * `ccik bench codegen` times the generated-C solve).
  * There is no clock in C99; callers that need a wall-time limit bound max_iter (the Python
  * wrapper checks its deadline between restarts).
  */

@@ -346,24 +346,15 @@ static int rr_nullspace(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q,
     return 1;
 }
 
-int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const ccik_real *q,
-                 const ccik_real *T, const ccik_real *J, const ccik_real *ref, int has_orientation,
-                 ccik_real *dq, ccik_real *err, int *flags, int *iterations)
+/* The task error e (err), the commanded velocity v* (saturated) and the task rows Js (stored
+ * below the sum rows in A), a = sqrt(w) dt v*. */
+static void rr_task(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *T, const ccik_real *J, const ccik_real *ref,
+                    int has_orientation, ccik_real *err)
 {
-    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows, m = has_orientation ? 6 : 3;
-    const ccik_real *s = pb->scale, lam = pb->damping, mu = pb->rest_weight;
-    int *act1 = iwork + 4, *act2 = iwork + 4 + n + mr; /* iwork[0..3]: reserved */
-    int *qiw = iwork + 4 + 2 * (n + mr);
-    ccik_qp_info info;
-    rr_ws P;
-    ccik_real e[6], vt[6], Rt[9], Mr[9], dmax, c, reg;
-    int i, j, r, st1, st2, status, m2, finite = 1;
-
-    rr_carve(pb, work, &P);
-    *flags = rr_limits(pb, &P, q) ? CCIK_RR_OUTSIDE : 0;
-    *iterations = 0;
-
-    /* Task error e and the task rows Js (stored below the sum rows in A), a = sqrt(w) dt v*. */
+    const int n = pb->n, k = pb->n_groups, m = has_orientation ? 6 : 3;
+    const ccik_real *s = pb->scale;
+    ccik_real e[6], vt[6], Rt[9], Mr[9];
+    int i, j, r;
     for (i = 0; i < 3; ++i) e[i] = ref[i] - T[4 * i + 3];
     for (i = 3; i < 6; ++i) e[i] = 0;
     if (has_orientation) {
@@ -375,109 +366,152 @@ int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const c
         rr_so3_log(Mr, e + 3);
     }
     for (i = 0; i < 6; ++i) err[i] = e[i];
-    rr_task_velocity(ref + 3, e, pb->gain, J, n, P.lo, P.hi, pb->dt, vt);
-    if (has_orientation) rr_task_velocity(ref + 15, e + 3, pb->orientation_gain, J + 3 * n, n, P.lo, P.hi, pb->dt, vt + 3);
+    rr_task_velocity(ref + 3, e, pb->gain, J, n, p->lo, p->hi, pb->dt, vt);
+    if (has_orientation) rr_task_velocity(ref + 15, e + 3, pb->orientation_gain, J + 3 * n, n, p->lo, p->hi, pb->dt, vt + 3);
     for (r = 0; r < m; ++r) {
         const ccik_real sw = rr_sqrt(r < 3 ? pb->position_weight : pb->orientation_weight);
-        const ccik_real v = vt[r];
-        ccik_real *row = P.A + (ptrdiff_t)(k + r) * n;
-        P.a[r] = sw * pb->dt * v;
+        ccik_real *row = p->A + (ptrdiff_t)(k + r) * n;
+        p->a[r] = sw * pb->dt * vt[r];
         for (j = 0; j < n; ++j) row[j] = sw * J[r * n + j] * s[j];
     }
-    /* Sum rows in scaled variables (normalised), user rows likewise. */
+}
+
+/* Sum rows and user rows in scaled variables (normalised), and the scaled box. */
+static void rr_scaled_rows(const ccik_rr_problem *pb, rr_ws *p)
+{
+    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows;
+    const ccik_real *s = pb->scale;
+    int i, j, r;
     for (j = 0; j < k; ++j) {
-        ccik_real *row = P.A + (ptrdiff_t)j * n;
+        ccik_real *row = p->A + (ptrdiff_t)j * n;
         for (i = 0; i < n; ++i) row[i] = 0;
         for (r = pb->group_ptr[j]; r < pb->group_ptr[j + 1]; ++r) row[pb->group_idx[r]] = s[pb->group_idx[r]];
-        rr_normalise_row(row, n, P.beq + j, NULL);
+        rr_normalise_row(row, n, p->beq + j, NULL);
     }
     for (r = 0; r < mr; ++r) {
-        for (i = 0; i < n; ++i) P.Cs[(ptrdiff_t)r * n + i] = pb->C[(ptrdiff_t)r * n + i] * s[i];
-        rr_normalise_row(P.Cs + (ptrdiff_t)r * n, n, P.clo + r, P.chi + r);
+        for (i = 0; i < n; ++i) p->Cs[(ptrdiff_t)r * n + i] = pb->C[(ptrdiff_t)r * n + i] * s[i];
+        rr_normalise_row(p->Cs + (ptrdiff_t)r * n, n, p->clo + r, p->chi + r);
     }
     for (i = 0; i < n; ++i) {
-        P.ls[i] = P.lo[i] / s[i];
-        P.us[i] = P.hi[i] / s[i];
+        p->ls[i] = p->lo[i] / s[i];
+        p->us[i] = p->hi[i] / s[i];
     }
+}
 
-    /* Stage 1 (task): H = Js^T Js + lambda diag(s^2) [+ the single-QP posture variants]. */
+/* Stage 1's cost (task): H = Js^T Js + lambda diag(s^2) [+ the single-QP posture variants],
+ * normalised by its largest diagonal entry. Returns 0, or the step's ccik_rr_status when the
+ * data are not finite (BAD_INPUT) or the cost is degenerate (QP_ERROR). */
+static int rr_stage1_cost(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q, const ccik_real *J, int m)
+{
+    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows;
+    const ccik_real *s = pb->scale, lam = pb->damping, mu = pb->rest_weight;
+    ccik_real dmax = 0, c, reg;
+    int i, j, r, finite = 1;
     for (i = 0; i < n; ++i) {
         ccik_real gi = 0;
         for (j = 0; j <= i; ++j) {
             ccik_real h = 0;
-            for (r = 0; r < m; ++r) h += P.A[(ptrdiff_t)(k + r) * n + i] * P.A[(ptrdiff_t)(k + r) * n + j];
-            P.H[i * n + j] = h;
+            for (r = 0; r < m; ++r) h += p->A[(ptrdiff_t)(k + r) * n + i] * p->A[(ptrdiff_t)(k + r) * n + j];
+            p->H[i * n + j] = h;
         }
-        P.H[i * n + i] += lam * s[i] * s[i];
-        for (r = 0; r < m; ++r) gi += P.A[(ptrdiff_t)(k + r) * n + i] * P.a[r];
-        P.g[i] = -gi;
+        p->H[i * n + i] += lam * s[i] * s[i];
+        for (r = 0; r < m; ++r) gi += p->A[(ptrdiff_t)(k + r) * n + i] * p->a[r];
+        p->g[i] = -gi;
         if (pb->secondary == CCIK_RR_WEIGHTED) {
-            P.H[i * n + i] += mu * s[i] * s[i];
-            P.g[i] += mu * s[i] * (q[i] - pb->q_rest[i]);
+            p->H[i * n + i] += mu * s[i] * s[i];
+            p->g[i] += mu * s[i] * (q[i] - pb->q_rest[i]);
         }
     }
-    if (pb->secondary == CCIK_RR_NULLSPACE && mu > 0 && !rr_nullspace(pb, &P, q, J, m)) finite = 0;
-    dmax = 0;
-    for (i = 0; i < n; ++i) dmax = rr_max(dmax, P.H[i * n + i]);
+    if (pb->secondary == CCIK_RR_NULLSPACE && mu > 0 && !rr_nullspace(pb, p, q, J, m)) finite = 0;
+    for (i = 0; i < n; ++i) dmax = rr_max(dmax, p->H[i * n + i]);
     for (i = 0; i < n && finite; ++i) {
-        if (!rr_finite(P.g[i]) || P.ls[i] != P.ls[i] || P.us[i] != P.us[i]) finite = 0;
+        if (!rr_finite(p->g[i]) || p->ls[i] != p->ls[i] || p->us[i] != p->us[i]) finite = 0;
         for (j = 0; j <= i; ++j)
-            if (!rr_finite(P.H[i * n + j])) finite = 0;
+            if (!rr_finite(p->H[i * n + j])) finite = 0;
     }
     for (j = 0; j < k; ++j)
-        if (!rr_finite(P.beq[j])) finite = 0;
+        if (!rr_finite(p->beq[j])) finite = 0;
     for (r = 0; r < m; ++r)
-        if (!rr_finite(P.a[r])) finite = 0;
+        if (!rr_finite(p->a[r])) finite = 0;
     for (r = 0; r < mr; ++r)
-        if (P.clo[r] != P.clo[r] || P.chi[r] != P.chi[r]) finite = 0;
-    if (!finite || !(dmax > 0) || !rr_finite(dmax)) {
-        status = finite ? CCIK_RR_QP_ERROR : CCIK_RR_BAD_INPUT;
-        for (i = 0; i < n; ++i) P.dq0[i] = 0;
-        rr_project(pb, &P, P.dq0, dq);
-        return status;
-    }
+        if (p->clo[r] != p->clo[r] || p->chi[r] != p->chi[r]) finite = 0;
+    if (!finite || !(dmax > 0) || !rr_finite(dmax)) return finite ? CCIK_RR_QP_ERROR : CCIK_RR_BAD_INPUT;
     c = 1 / dmax;
     reg = (pb->secondary == CCIK_RR_WEIGHTED ? lam + mu : lam) > 0 ? 0 : RR_REG;
     /* In float, ccik_qp's Cholesky needs cond(H) below ~1e5: a floor of 1e-5 (relative) on the
      * diagonal, which shortens the float step in poorly conditioned directions (ccik_controller.h). */
     if (RR_FLOAT_) reg = rr_max(reg, (ccik_real)1e-5);
     for (i = 0; i < n; ++i) {
-        for (j = 0; j <= i; ++j) P.H[i * n + j] *= c;
-        P.H[i * n + i] += reg;
-        P.g[i] *= c;
+        for (j = 0; j <= i; ++j) p->H[i * n + j] *= c;
+        p->H[i * n + i] += reg;
+        p->g[i] *= c;
+    }
+    return 0;
+}
+
+/* Stage 2 (posture, lexicographic): the task motion Js u1 held as m equality rows. Writes the
+ * step into dq0 when solved, else sets CCIK_RR_POSTURE_SKIPPED. */
+static void rr_posture(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *q, int m, int *qiw, int *act2,
+                       int *flags, int *iterations)
+{
+    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows;
+    const ccik_real *s = pb->scale, lam = pb->damping, mu = pb->rest_weight;
+    ccik_qp_info info;
+    ccik_real dmax = 0, c;
+    int i, j, r, m2, st2;
+    for (i = 0; i < n; ++i) dmax = rr_max(dmax, (mu + lam) * s[i] * s[i]);
+    c = 1 / dmax;
+    for (i = 0; i < n; ++i) {
+        for (j = 0; j < i; ++j) p->H[i * n + j] = 0;
+        p->H[i * n + i] = c * (mu + lam) * s[i] * s[i];
+        p->g[i] = c * mu * s[i] * pb->posture_gain * pb->dt * (q[i] - pb->q_rest[i]);
+    }
+    for (r = 0; r < m; ++r) {
+        ccik_real *row = p->A + (ptrdiff_t)(k + r) * n, b = 0;
+        for (j = 0; j < n; ++j) b += row[j] * p->u1[j];
+        p->beq[k + r] = b;
+        rr_normalise_row(row, n, p->beq + k + r, NULL);
+    }
+    m2 = rr_orthonormal_task_rows(p->A, p->beq, n, k, m);
+    st2 = ccik_qp_solve_ex(n, k + m2, mr, p->H, p->g, p->ls, p->us, p->A, p->beq, mr ? p->Cs : NULL, mr ? p->clo : NULL,
+                           mr ? p->chi : NULL, p->u2, &info, p->qp, qiw, pb->max_iter, NULL, act2, 0);
+    *iterations += info.iter;
+    if (st2 == CCIK_QP_SOLVED)
+        for (i = 0; i < n; ++i) p->dq0[i] = s[i] * p->u2[i];
+    else
+        *flags |= CCIK_RR_POSTURE_SKIPPED;
+}
+
+int ccik_rr_step(const ccik_rr_problem *pb, ccik_real *work, int *iwork, const ccik_real *q,
+                 const ccik_real *T, const ccik_real *J, const ccik_real *ref, int has_orientation,
+                 ccik_real *dq, ccik_real *err, int *flags, int *iterations)
+{
+    const int n = pb->n, k = pb->n_groups, mr = pb->m_rows, m = has_orientation ? 6 : 3;
+    const ccik_real *s = pb->scale;
+    int *act1 = iwork + 4, *act2 = iwork + 4 + n + mr; /* iwork[0..3]: reserved */
+    int *qiw = iwork + 4 + 2 * (n + mr);
+    ccik_qp_info info;
+    rr_ws P;
+    int i, st1, status;
+
+    rr_carve(pb, work, &P);
+    *flags = rr_limits(pb, &P, q) ? CCIK_RR_OUTSIDE : 0;
+    *iterations = 0;
+    rr_task(pb, &P, T, J, ref, has_orientation, err);
+    rr_scaled_rows(pb, &P);
+    status = rr_stage1_cost(pb, &P, q, J, m);
+    if (status != 0) {
+        for (i = 0; i < n; ++i) P.dq0[i] = 0;
+        rr_project(pb, &P, P.dq0, dq);
+        return status;
     }
     st1 = ccik_qp_solve_ex(n, k, mr, P.H, P.g, P.ls, P.us, k ? P.A : NULL, k ? P.beq : NULL, mr ? P.Cs : NULL,
                            mr ? P.clo : NULL, mr ? P.chi : NULL, P.u1, &info, P.qp, qiw, pb->max_iter, NULL,
                            act1, 0);
     *iterations += info.iter;
     for (i = 0; i < n; ++i) P.dq0[i] = (st1 == CCIK_QP_SOLVED || st1 == CCIK_QP_MAX_ITER) ? s[i] * P.u1[i] : 0;
-
-    /* Stage 2 (posture, lexicographic): the task motion Js u1 held as m equality rows. */
-    if (st1 == CCIK_QP_SOLVED && pb->secondary == CCIK_RR_LEXICOGRAPHIC && mu > 0) {
-        dmax = 0;
-        for (i = 0; i < n; ++i) dmax = rr_max(dmax, (mu + lam) * s[i] * s[i]);
-        c = 1 / dmax;
-        for (i = 0; i < n; ++i) {
-            for (j = 0; j < i; ++j) P.H[i * n + j] = 0;
-            P.H[i * n + i] = c * (mu + lam) * s[i] * s[i];
-            P.g[i] = c * mu * s[i] * pb->posture_gain * pb->dt * (q[i] - pb->q_rest[i]);
-        }
-        for (r = 0; r < m; ++r) {
-            ccik_real *row = P.A + (ptrdiff_t)(k + r) * n, b = 0;
-            for (j = 0; j < n; ++j) b += row[j] * P.u1[j];
-            P.beq[k + r] = b;
-            rr_normalise_row(row, n, P.beq + k + r, NULL);
-        }
-        m2 = rr_orthonormal_task_rows(P.A, P.beq, n, k, m);
-        st2 = ccik_qp_solve_ex(n, k + m2, mr, P.H, P.g, P.ls, P.us, P.A, P.beq, mr ? P.Cs : NULL, mr ? P.clo : NULL,
-                               mr ? P.chi : NULL, P.u2, &info, P.qp, qiw, pb->max_iter, NULL, act2,
-                               0);
-        *iterations += info.iter;
-        if (st2 == CCIK_QP_SOLVED)
-            for (i = 0; i < n; ++i) P.dq0[i] = s[i] * P.u2[i];
-        else
-            *flags |= CCIK_RR_POSTURE_SKIPPED;
-    }
+    if (st1 == CCIK_QP_SOLVED && pb->secondary == CCIK_RR_LEXICOGRAPHIC && pb->rest_weight > 0)
+        rr_posture(pb, &P, q, m, qiw, act2, flags, iterations);
     status = st1 == CCIK_QP_SOLVED ? CCIK_RR_SOLVED : st1 == CCIK_QP_MAX_ITER ? CCIK_RR_MAX_ITER
            : st1 == CCIK_QP_INFEASIBLE ? CCIK_RR_INFEASIBLE : st1 == CCIK_QP_BAD_INPUT ? CCIK_RR_BAD_INPUT
            : CCIK_RR_QP_ERROR;
