@@ -301,8 +301,8 @@ def _readme_parts(parts, example=None, precision: str = "double") -> str:
         out.append("""
 ## Controller (`ccik_controller.h`)
 
-One resolved-rate step per call, the same C function (`ccik_rr_step`, ccik_rr.c) as the default
-`ccik.control.ResolvedRateController` step (agreement ≤ 1e-9 m per step): a task QP, then a
+One resolved-rate step per call (`ccik_rr_step`, ccik_rr.c), the default
+`ccik.control.ResolvedRateController`'s two stages (agreement ≤ 1e-9 m per step): a task QP, then a
 posture QP that keeps the task motion, q_next within the length, pressure and rate limits.
 
     static ccik_controller ctrl;             /* one per controller (ccik_controller_sizeof() bytes) */

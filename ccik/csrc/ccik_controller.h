@@ -20,9 +20,8 @@
  * UNITS. q, dq [m]; dt [s]; gains [1/s]; position weight [1/m^2], orientation weight [1/rad^2];
  * damping lambda and rest weight mu [1/m^2]; pressures [Pa]; base frame throughout.
  *
- * QP METHOD. ccik_rr_step (ccik_rr.h): the SAME C function that ccik.control.ResolvedRateController
- * runs by default from Python, so the two controllers are one algorithm (they differ only in the
- * FK/Jacobian rounding; ccik's tests check <= 1e-9 m per step on 1,000 states). Two exact
+ * QP METHOD. ccik_rr_step (ccik_rr.h): the default ccik.control.ResolvedRateController's two
+ * stages (ccik's tests check <= 1e-9 m per step against it on 1,000 states). Two exact
  * dense QPs (ccik_qp, Goldfarb-Idnani dual active set, each solved cold: a warm start from the
  * previous step's active set could end off the optimum on ill-conditioned steps): the task, then
  * the posture with the task motion held as equalities

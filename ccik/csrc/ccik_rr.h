@@ -1,11 +1,9 @@
 /*
- * ccik_rr.h -- the resolved-rate controller's QP step, robot-independent: ONE implementation of
- * the formulation stated in ccik/control/formulation.py, bound twice:
- *   - from Python: ResolvedRateController(model, dt) (the default solver "ccik") builds this
- *     file with ccik_qp.c once per process and calls ccik_rr_step on preallocated buffers;
- *   - in generated C: ccik_controller_step (ccik_controller.c) evaluates the generated FK and
- *     Jacobian, then calls ccik_rr_step with the robot's tables.
- * So the two controllers are the same algorithm; they differ only in the FK/J rounding.
+ * ccik_rr.h -- the generated C controller's QP step (ccik_controller_step, ccik_controller.c,
+ * evaluates the generated FK and Jacobian, then calls ccik_rr_step with the robot's tables),
+ * robot-independent, float or double. It is the default ccik.control.ResolvedRateController's
+ * two stages (tip, then posture; ccik/control/assemble.py states them for Python) written for
+ * firmware; ccik's tests keep the two within 1e-9 m per step.
  *
  * The step, with n actuators, s the per-actuator scale (u = dq / s), m = 3 (position) or 6
  * (pose) task rows, Js = diag(sqrt w) J_t diag(s), a = sqrt(w) o (dt v*):
