@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..compiled import CSRC, casadi_source, compiler
+from ..control.assemble import limit_data_values
 from . import folder
 from .conventions import WARN_CFLAGS, Generated, apply_prefix, check_prefix, parse_what, render
 from .folder import MANIFEST
@@ -94,6 +95,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     """The folder's files (name → bytes), manifest excluded, every exported name carrying prefix."""
     st = _stages(controller)
     a, L, n = st.assembly, controller.limits, controller.n
+    head = limit_data_values(L)
     m_eq, m_u = L.S.shape[0], L.C.shape[0]
     f, m = a.function, a.margin
     files = {name: (CSRC / name).read_bytes() for name in COPIED}
@@ -101,7 +103,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     common = dict(ROBOT=controller.model.robot.name, N=n, DT=repr(float(controller.dt)), TASKS=tasks)
     files["ccik_tasks.c"] = render(
         "tasks_controller.c.in", **common, CASADI=_strict_casadi(casadi_source([f, m])),
-        M_EQ=m_eq, M_U=m_u, RATE_LO=_carray(L.rate_lo), RATE_HI=_carray(L.rate_hi),
+        M_EQ=m_eq, M_U=m_u, N_HEAD=head.shape[0], N_HEAD1=max(head.shape[0], 1), LIMIT_HEAD=_carray(head),
         N_CONFIG=st._config.shape[0], CONFIG=_carray(st._config), NS=len(a.stages),
         M_STAGE=", ".join(str(f.size1_out(3 * k + 2)) for k in range(len(a.stages))),
         F=f.name(), M=m.name(), F_ARG=f.sz_arg(), F_RES=f.sz_res(), F_IW=f.sz_iw(), F_W=f.sz_w(), N_OUT=f.n_out(),

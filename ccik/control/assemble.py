@@ -27,9 +27,10 @@ c_lo ≤ C q⁺ ≤ c_hi):
         a step in the box can make: a larger command saturates the step anyway, and the clip keeps
         a target 1e50 m away from overflowing the QP data.
 
-The rate box enters as limit parameters (constant for static limits, rewritten each step for
-q-dependent ones); everything else is symbolic here, once, and every consumer (the compiled
-stage driver, its Python reference, the generated C) evaluates this one Function. The equality
+The LimitSet's numbers (the boxes, b, the user rows) enter as limit parameters (the rate box
+rewritten each step for q-dependent limits), so that one compiled Function serves every limit
+set of the same structure; the formulas are symbolic here, once, and every consumer (the
+compiled stage driver, its Python reference, the generated C) evaluates this one Function. The equality
 rows of earlier stages are appended by the stage driver (ccik.control.stages), which solves each
 stage with the exact dense QP (csrc/ccik_qp.c).
 
@@ -195,8 +196,9 @@ class Assembly:
         then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), Cᵀ (n×m_c: C row-major), c_lo (m_c),
         c_hi (m_c), h (m_h), outside (2): how far q lies beyond a position bound, a sum or a
         user row [m] (≤ 0 inside), and the model check (NaN where the model is singular at q, else 0).
-    limit_params: the rate box (rate_lo (n), rate_hi (n)) [m], then each configuration-dependent
-        limit's parameters (limit_param_layout).
+    limit_params: the LimitSet's numbers (LIMIT_DATA: rate box, position box [m], the sums' b,
+        the user rows' bounds and C row-major), then each configuration-dependent limit's
+        parameters (limit_param_layout).
     margin: (q, limit_params) → h (m_h), the configuration-dependent margins alone (the check).
     """
 
@@ -252,7 +254,8 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     # configuration-dependent limit's own
     m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
     layout, off = {}, 0
-    for name, size in (("rate_lo", n), ("rate_hi", n)):
+    for name, size in (("rate_lo", n), ("rate_hi", n), ("pos_lo", n), ("pos_hi", n), ("b", m_eq), ("c_lo", m_u),
+                       ("c_hi", m_u), ("C", m_u * n)):
         layout[name] = slice(off, off + size)
         off += size
     for j, lim in enumerate(climits):
@@ -262,7 +265,7 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         layout[j] = slice(off, off + lim.n_parameters)
         off += lim.n_parameters
     p_lim = ca.SX.sym("limit_params", off)
-    lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, p_lim[layout["rate_lo"]], p_lim[layout["rate_hi"]])
+    lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, {k: p_lim[layout[k]] for k in LIMIT_DATA})
     # A model whose formula is singular at q reports it by NaN columns of its own Jacobian (the
     # AD of the other tasks' errors may still be finite there, and wrong): its sum, checked by the
     # driver, makes such a step "model_error" whatever the tasks.
@@ -291,11 +294,11 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     c_lo_tail = -ca.DM(gam) if gam else None
     e_outs = [ca.vertcat(*errors), lb, ub, t_sum]
     names += ["e", "lb", "ub", "b_eq", "C", "c_lo", "c_hi", "h", "outside"]
-    C_user = ca.DM(limits.C)
+    C_user = ca.reshape(p_lim[layout["C"]], n, m_u).T if m_u else ca.SX.zeros(0, n)  # row-major parameters
     if not any(b[0] == "items" for b in blocks):
         h = ca.vertcat(*[b[1] for b in blocks]) if blocks else ca.SX.zeros(0, 1)
         Cd = ca.vertcat(*[b[2] for b in blocks]) if blocks else ca.SX.zeros(0, n)
-        C = ca.vertcat(ca.SX(C_user), Cd) if m_u else Cd
+        C = ca.vertcat(C_user, Cd) if m_u else Cd
         c_lo = ca.vertcat(r_lo_u, c_lo_tail * h) if gam else r_lo_u
         c_hi = ca.vertcat(r_hi_u, ca.DM.inf(len(gam))) if gam else r_hi_u
         outs += e_outs + [C.T, c_lo, c_hi, h, viol]  # Cᵀ: the rows of C contiguous (row-major C)
@@ -305,7 +308,7 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         margin = ca.Function("ccik_margins", [q, p_lim], [ca.densify(h)], ["q", "limit_params"], ["h"])
     else:
         f, margin = _mapped(q, p_task, p_lim, dt, outs + e_outs + [r_lo_u, r_hi_u, viol], names, blocks, ichain,
-                            C_user, c_lo_tail, len(gam))
+                            m_u, layout["C"], c_lo_tail, len(gam))
     off_e, task_slices = 0, []
     for t in tasks:
         task_slices.append(slice(off_e, off_e + t.size))
@@ -318,26 +321,40 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
 SATURATION_MARGIN = 10.0  # sat(v): |dt·v_b| ≤ this × the block's largest displacement over the box
 
 
-def _limit_data(limits, q, rate_lo, rate_hi):
-    """(lo, hi, t, r_lo, r_hi, outside) at q (module docstring); outside [m]: how far q lies
-    beyond the position box, a sum or a user row (≤ 0 inside)."""
-    pos_lo, pos_hi = ca.DM(limits.pos_lo), ca.DM(limits.pos_hi)
-    lb = ca.fmin(ca.fmax(pos_lo - q, rate_lo), rate_hi)
-    ub = ca.fmin(ca.fmax(pos_hi - q, rate_lo), rate_hi)
-    S, C = limits.S, limits.C
+LIMIT_DATA = ("rate_lo", "rate_hi", "pos_lo", "pos_hi", "b", "c_lo", "c_hi", "C")  # the limit parameters' head
+
+
+def limit_data_values(limits) -> np.ndarray:
+    """The head of the limit parameters for a LimitSet (layout of assemble: the static rate box,
+    the position box, the sums' b, the user rows' bounds and C row-major)."""
+    return np.concatenate([limits.rate_lo, limits.rate_hi, limits.pos_lo, limits.pos_hi, limits.b, limits.c_lo,
+                           limits.c_hi, limits.C.ravel()]).astype(float)
+
+
+def _limit_data(limits, q, P):
+    """(lo, hi, t, r_lo, r_hi, outside) at q (module docstring) from the limit parameters P
+    (LIMIT_DATA: the numbers are runtime inputs, so that one compiled Function serves every
+    robot and limit set of the same structure; S, the sums' 0/1 pattern, is structure);
+    outside [m]: how far q lies beyond the position box, a sum or a user row (≤ 0 inside)."""
+    n = q.shape[0]
+    pos_lo, pos_hi = P["pos_lo"], P["pos_hi"]
+    lb = ca.fmin(ca.fmax(pos_lo - q, P["rate_lo"]), P["rate_hi"])
+    ub = ca.fmin(ca.fmax(pos_hi - q, P["rate_lo"]), P["rate_hi"])
+    S, m_u = limits.S, limits.C.shape[0]
     viol = [ca.mmax(ca.vertcat(pos_lo - q, q - pos_hi))]
     if S.shape[0]:
         Sd = ca.DM(S)
-        d = ca.DM(limits.b) - Sd @ q
+        d = P["b"] - Sd @ q
         t = ca.fmin(ca.fmax(d, Sd @ lb), Sd @ ub)
         viol.append(ca.mmax(ca.fabs(d)))
     else:
         t = ca.SX.zeros(0, 1)
-    if C.shape[0]:
-        Cp, Cn = ca.DM(np.maximum(C, 0.0)), ca.DM(np.minimum(C, 0.0))
-        Cq = ca.DM(C) @ q
-        lo, hi = ca.DM(limits.c_lo) - Cq, ca.DM(limits.c_hi) - Cq
-        reach_lo, reach_hi = Cp @ lb + Cn @ ub, Cp @ ub + Cn @ lb
+    if m_u:
+        C = ca.reshape(P["C"], n, m_u).T  # row-major in the parameters
+        Cq = C @ q
+        lo, hi = P["c_lo"] - Cq, P["c_hi"] - Cq
+        a, b = C * ca.repmat(lb.T, m_u, 1), C * ca.repmat(ub.T, m_u, 1)
+        reach_lo, reach_hi = ca.sum2(ca.fmin(a, b)), ca.sum2(ca.fmax(a, b))
         r_lo, r_hi = ca.fmin(lo, reach_hi), ca.fmax(hi, reach_lo)
         viol.append(ca.mmax(ca.vertcat(lo, -hi)))
     else:
@@ -397,7 +414,7 @@ def _limit_rows(climits, layout, p_lim, lchain, ichain):
     return blocks, gam, labels
 
 
-def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, c_lo_tail, m_h):
+def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, m_u, C_slice, c_lo_tail, m_h):
     """The Assembly's Functions when some limit has items (ObstacleAvoidance): the tasks, the box
     and the generic limits as one SX Function, and each item kind's rows as one small SX Function
     of (points Y, ∂Y/∂q, section transforms, the item's parameters) called once per item, so that
@@ -451,8 +468,7 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, c_lo
     bo = base(qm, ptm, plm, dtm)
     ns_h = len(sx_h)
     h, Cd = rows(bo[nb:nb + ns_h], bo[nb + ns_h:nb + 2 * ns_h], bo[-2], bo[-3], bo[-1], True)
-    m_u = C_user.shape[0]
-    CT = ca.horzcat(ca.MX(C_user.T), Cd) if m_u else Cd  # Cᵀ (n × m_c): row-major C
+    CT = ca.horzcat(ca.reshape(plm[C_slice], n, m_u), Cd) if m_u else Cd  # Cᵀ (n × m_c): row-major C
     c_lo = ca.vertcat(bo[nb - 3], c_lo_tail * h)
     c_hi = ca.vertcat(bo[nb - 2], ca.DM.inf(m_h))
     outs = [ca.densify(o) for o in list(bo[:nb - 3]) + [CT, c_lo, c_hi, h, bo[nb - 1]]]
@@ -466,12 +482,16 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, C_user, c_lo
 class Evaluator:
     """Evaluates a CasADi Function on fixed numpy buffers (CasADi's FunctionBuffer: no DM
     conversion). compiled=True: the Function is first generated as C and compiled once
-    (ccik.compiled.build_shared_library, cached by the source's hash), else CasADi's VM.
+    (ccik.compiled.build_shared_library, cached by the source's hash), or taken from `library`
+    (a shared library that holds its C), else CasADi's VM.
     `inputs` are (n_i,) arrays to fill; `outputs` dense arrays, column-major as CasADi's."""
 
-    def __init__(self, f: ca.Function, compiled: bool = True):
+    def __init__(self, f: ca.Function, compiled: bool = True, library=None):
         self.backend = "casadi-vm"
-        if compiled:
+        if compiled and library is not None:  # a library that already holds f's C (the stage driver's)
+            f = ca.external(f.name(), str(library))
+            self.backend = "compiled"
+        elif compiled:
             try:
                 from ..compiled import build_shared_library, casadi_source, compiler
 

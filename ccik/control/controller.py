@@ -198,11 +198,8 @@ class ResolvedRateController:
             self._stages = self._stage_controller(s.tasks)
             self._kinds = {"task": self._stages}
         else:
-            # both reference kinds built now: a first pose reference inside a control loop must not
-            # wait for its assembly to be generated and compiled
             self._stages = self._stage_controller(default_tasks(self.weights, self.secondary, dt, pose=False))
-            self._kinds = {"position": self._stages,
-                           "pose": self._stage_controller(default_tasks(self.weights, self.secondary, dt, pose=True))}
+            self._kinds = {"position": self._stages}
         self._install_stepper()
         # The settings' arrays too are fixed (the compiled step holds its own copies).
         L = self.limits
@@ -237,8 +234,20 @@ class ResolvedRateController:
         return StageController(self, tasks, self._climits, self._result, self.backend, self._buffers, self._max_iter)
 
     def _kind(self, pose: bool) -> StageController:
-        """The default controller's assembly for position or pose references."""
-        return self._kinds["pose" if pose else "position"]
+        """The default controller's assembly for position or pose references (the pose one built
+        at its first use, or by prepare_pose(); the Stepper is then rebuilt to call it too)."""
+        key = "pose" if pose else "position"
+        st = self._kinds.get(key)
+        if st is None:
+            st = self._kinds[key] = self._stage_controller(default_tasks(self.weights, self.secondary, self.dt, pose))
+            self._install_stepper()
+        return st
+
+    def prepare_pose(self) -> None:
+        """Build the pose references' assembly now (else at the first pose reference: a step that
+        then also generates, and on a fresh cache compiles, its C)."""
+        with self._lock:
+            self._kind(True)
 
     # Settings are read-only once built: the compiled step baked them in.
     _READ_ONLY = frozenset({"model", "robot", "n", "dt", "weights", "limits", "scale", "solver", "secondary",

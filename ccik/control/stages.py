@@ -26,7 +26,7 @@ import numpy as np
 
 from ..compiled import CSRC, build_shared_library, casadi_source, compiler
 from ..errors import SingularConfigurationError
-from .assemble import Assembly, Evaluator, assemble
+from .assemble import Assembly, Evaluator, assemble, limit_data_values
 from .formulation import QP
 from .limits import PressureRateLimit, project
 from .qp import scaled_problem
@@ -86,7 +86,9 @@ def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
                          "found (or CCIK_NO_COMPILE is set); install cc/gcc or set $CC")
     source = driver_source(a, n, m_eq)
     flags = DRIVER_FLAGS if len(source) < LARGE_SOURCE else LARGE_DRIVER_FLAGS
-    lib = ctypes.CDLL(str(build_shared_library(source, "ccik_stages", flags)))
+    path = build_shared_library(source, "ccik_stages", flags)
+    lib = ctypes.CDLL(str(path))
+    lib.path = path  # the Python reference evaluates the Functions from the same library
     lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
     lib.ccik_st_work_size.argtypes = lib.ccik_st_iwork_size.argtypes = []
     P = ctypes.c_void_p
@@ -193,8 +195,9 @@ class DriverBuffers:
         a, n, L = sc.assembly, sc.n, sc.ctrl.limits
         m_c = a.n_user_rows + len(a.row_labels)
         self.p_task, self.p_lim = np.zeros(a.n_task_params), np.zeros(a.n_limit_params)
+        head = limit_data_values(L)
+        self.p_lim[:head.shape[0]] = head  # the LimitSet's numbers (assemble.LIMIT_DATA)
         self.rate = self.p_lim[:2 * n].reshape(2, n)  # a view: the rate box, rewritten in place when dynamic
-        self.rate[0], self.rate[1] = L.rate_lo, L.rate_hi
         self.q, self.dq, self.e = q, np.zeros(n), np.zeros(sum(t.size for t in sc.tasks))
         self.active = np.zeros((len(a.stages), n + m_c), np.intc)
         self.info = np.zeros(8)
@@ -454,8 +457,9 @@ class StageController:
 
     def _reference(self):
         if self._ref is None:
-            f = Evaluator(self.assembly.function)
-            m = Evaluator(self.assembly.margin, compiled=f.backend == "compiled")
+            lib = getattr(self.lib, "path", None)  # the driver's library holds the Functions' C
+            f = Evaluator(self.assembly.function, library=lib)
+            m = Evaluator(self.assembly.margin, compiled=f.backend == "compiled", library=lib)
             f.inputs[3][:] = self.ctrl.dt
             self._ref = (f, m, QPBinding(self.lib, self.n) if self.lib else None)
         return self._ref
