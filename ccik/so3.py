@@ -1,5 +1,6 @@
-"""Rotations SO(3) (numpy): hat, vee, exp and log. Rotation vectors are in the frame the matrices
-act in; angles in radians. csrc/ccik_ik.c mirrors `log_angle` line by line."""
+"""Rotations SO(3) (numpy): hat, vee, exp and log; `log_casadi` for CasADi expressions. Rotation
+vectors are in the frame the matrices act in; angles in radians. csrc/ccik_so3.h (the IK's and
+the generated controller's C) mirrors `log_angle` line by line."""
 
 from __future__ import annotations
 

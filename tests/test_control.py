@@ -87,7 +87,7 @@ def test_step_satisfies_kkt(octarm, allen, controllers, solver):
         assert step.status == "solved"
         lo = np.maximum(b[:, 0] - q, -rate)
         hi = np.minimum(b[:, 1] - q, rate)
-        g = _cost_gradient(allen, q, ref, step.dq, ctrl.weights, dt)
+        g = _cost_gradient(allen, q, ref, step.dq, ctrl.tuning, dt)
         scale = np.abs(g).max() + 1e-12
         at_lo, at_hi = step.dq <= lo + 1e-12, step.dq >= hi - 1e-12
         free = ~(at_lo | at_hi)
@@ -129,7 +129,7 @@ def test_qp_matches_formula(octarm, allen, controllers):
     R_ref = Rotation.from_rotvec([0.01, -0.02, 0.005]).as_matrix() @ T[:3, :3]
     ref = Reference(T[:3, 3] + [0.001, 0, 0], R_ref, [0.01, 0, 0], [0, 0.1, 0])
     qp = ctrl.qp(q, ref)  # secondary="weighted": the posture term is in this QP
-    w = ctrl.weights
+    w = ctrl.tuning
     W = np.diag([w.position_weight] * 3 + [w.orientation_weight] * 3)
     eo = Rotation.from_matrix(R_ref @ T[:3, :3].T).as_rotvec()
     v = np.r_[ref.velocity + w.gain * (ref.position - T[:3, 3]), ref.angular_velocity + w.orientation_gain * eo]

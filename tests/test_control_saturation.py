@@ -34,7 +34,7 @@ def test_huge_reference_gives_the_saturated_step(allen, octarm, solver):
     box = np.vstack([np.clip(lo - q, -rate, rate), np.clip(hi - q, -rate, rate)])  # from the robot data
     # independent reference: the (damped) box-constrained least squares for a target 100 m away
     a = 0.01 * (0.5 / 0.01) * 100.0 * d
-    lam = c.weights.damping
+    lam = c.tuning.damping
     A = np.vstack([J[:3], math.sqrt(lam) * np.eye(9)])
     ref = lsq_linear(A, np.concatenate([a, np.zeros(9)]), bounds=(box[0], box[1]), tol=1e-12).x
     move_ref = J[:3] @ ref

@@ -136,7 +136,7 @@ def test_settings_are_fixed_once_built(octarm):
     c = ResolvedRateController(m, 0.01)
     with pytest.raises(AttributeError, match="fixed when the controller is built"):
         c.dt = 0.02
-    for a in (c.weights.q_rest, c.limits.pos_hi, c.limits.rate_hi, c.scale):
+    for a in (c.tuning.q_rest, c.limits.pos_hi, c.limits.rate_hi, c.scale):
         with pytest.raises(ValueError, match="read-only"):
             a[0] = 1.0
     with pytest.raises(TypeError, match="build a new one"):

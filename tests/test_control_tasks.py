@@ -133,7 +133,7 @@ def test_backbone_section_out_of_range_is_refused_when_the_controller_is_built(a
 @needs_cc
 def test_tip_and_posture_stages_reproduce_the_default_controller(arm):
     """The generic assembler + stage driver with [TipPosition, Posture] is the default
-    controller's two-stage QP (formulation.py, csrc/ccik_rr.c), stated independently."""
+    controller's two-stage QP (the tip, then the posture), stated independently."""
     robot, model = arm
     tr = load_trajectory("circle")
     c0 = ResolvedRateController(model, DT)

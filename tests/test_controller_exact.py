@@ -143,7 +143,7 @@ def stage_errors(ctrl_task, ctrl_full, q, ref, only_solved=False):
     A = qp.S if qp.S.shape[0] else None
     x1 = exact_on_active_set(qp.H, qp.g, qp.lo, qp.hi, A, qp.t, s1.dq)
     assert x1 is not None, "stage 1: the active set of the step is not optimal"
-    w = ctrl_full.weights
+    w = ctrl_full.tuning
     A2 = np.vstack([qp.S, qp.Jt])
     t2 = np.concatenate([qp.t, qp.Jt @ x1])
     # The posture stage holds the task rows that are independent of the sums (and of each other)

@@ -38,7 +38,7 @@ class NaiveDaqp:
 
     def __init__(self, ctrl):
         self.model, self.limits, self.dt = ctrl.model, ctrl.limits, ctrl.dt
-        self.w = ctrl.weights
+        self.w = ctrl.tuning
         n = ctrl.n
         self.I = np.eye(n) * self.w.damping
         self.A = np.zeros((0, n))

@@ -98,15 +98,21 @@ def _model_of_run(text: str) -> tuple[str, dict]:
     return name, options if isinstance(options, dict) else {}
 
 
-def start_viewer(model, args, what: str):
-    """A Viewer on --host/--port, with the one line that says where (and what a non-local host exposes)."""
+def start_viewer(model, args, what: str, announce: bool = True):
+    """A Viewer on --host/--port, with the one line that says where (and what a non-local host
+    exposes); announce=False: the caller prints it (announce_viewer) when the view is ready."""
     from ..view import Viewer
 
     viewer = Viewer(model, host=args.host, port=args.port)
+    if announce:
+        announce_viewer(viewer, args, what)
+    return viewer
+
+
+def announce_viewer(viewer, args, what: str) -> None:
     note = "" if args.host in ("127.0.0.1", "localhost", "::1") else (
         f" (bound to {args.host}: anyone who can reach this address sees the view and can move its controls)")
     print(f"ccik {what}: serving {viewer.url}{note}", flush=True)
-    return viewer
 
 
 def serve(viewer, what: str, until_tabs_close: bool = False) -> int:
@@ -172,7 +178,7 @@ def run(args) -> int:
     if other is not None and other.n_actuators != model.n_actuators:
         raise ValueError(f"--compare {args.compare}: {other.robot.name} has {other.n_actuators} actuators, "
                          f"{robot.name} {model.n_actuators}: overlaid robots need the same actuators")
-    viewer = start_viewer(model, args, "view")
+    viewer = start_viewer(model, args, "view", announce=False)
     app = None
     try:
         if other is not None:
@@ -180,7 +186,8 @@ def run(args) -> int:
         if run_data is not None:
             viewer.play(run_data, speed=args.speed)
         else:
-            app = ViewApp(viewer, rate=args.rate)
+            app = ViewApp(viewer, rate=args.rate)  # its controller built (and compiled) first
+        announce_viewer(viewer, args, "view")
         if not args.no_browser and not open_browser(viewer.url):
             print(f"ccik view: open {viewer.url} in a browser", file=sys.stderr, flush=True)
         return serve(viewer, "view")

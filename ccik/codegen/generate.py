@@ -186,7 +186,7 @@ def _controller_defaults(model: Model) -> str:
     so its gain is gain·dt) and baked in for ccik_controller_init."""
     from ..control import ResolvedRateController
 
-    w = ResolvedRateController(model, 1.0).weights
+    w = ResolvedRateController(model, 1.0).tuning
     rows = [("GAIN_DT", w.gain, "K_p·dt (ccik_controller_init sets K_p = this / dt)"),
             ("ORIENTATION_GAIN_DT", w.orientation_gain, "K_o·dt"),
             ("POSITION_WEIGHT", w.position_weight, "w_p [1/m^2]"),
@@ -578,7 +578,7 @@ def _part_sources(model: Model, parts, common: dict, fkj: ca.Function, eq: dict,
     sources = ["ccik_model.c"]
     copies = []
     if "controller" in parts or "ik" in parts:
-        copies += ["ccik_qp.h", "ccik_qp.c"]
+        copies += ["ccik_qp.h", "ccik_qp.c", "ccik_so3.h"]
     if "ik" in parts:
         copies += ["ccik_ik.h", "ccik_ik.c"]
         fkp = position_function(model)

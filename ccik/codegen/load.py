@@ -214,7 +214,7 @@ class CController:
             raise ValueError("the C controller has no user rows (beyond the robot's own equality rows) and no "
                              "nonlinear pressure-rate limits")
         c = cls(glib, controller.dt)
-        w, k = controller.weights, c.config
+        w, k = controller.tuning, c.config
         k.gain, k.orientation_gain = w.gain, w.orientation_gain
         k.position_weight, k.orientation_weight = w.position_weight, w.orientation_weight
         k.damping, k.rest_weight = w.damping, w.rest_weight

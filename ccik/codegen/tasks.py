@@ -104,6 +104,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     files["ccik_tasks.c"] = render(
         "tasks_controller.c.in", **common, CASADI=_strict_casadi(casadi_source([f, m])),
         M_EQ=m_eq, M_U=m_u, N_HEAD=head.shape[0], N_HEAD1=max(head.shape[0], 1), LIMIT_HEAD=_carray(head),
+        N_TASK=a.n_task_params, N_TASK1=max(a.n_task_params, 1), TASK_DEFAULTS=_carray(st.task_parameters()),
         N_CONFIG=st._config.shape[0], CONFIG=_carray(st._config), NS=len(a.stages),
         M_STAGE=", ".join(str(f.size1_out(3 * k + 2)) for k in range(len(a.stages))),
         F=f.name(), M=m.name(), F_ARG=f.sz_arg(), F_RES=f.sz_res(), F_IW=f.sz_iw(), F_W=f.sz_w(), N_OUT=f.n_out(),
@@ -112,10 +113,12 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     if a.n_user_rows != m_u:  # the glue's m_u is the assembly's; LimitSet's C holds the same rows
         raise RuntimeError(f"task controller: {a.n_user_rows} user rows in the assembly, {m_u} in the limits")
     offs = []
-    for t, (s_t, s_f) in zip(st.tasks, a.param_slices):
+    for t, (s_t, s_f), (s_w, s_k) in zip(st.tasks, a.param_slices, a.tuning_slices):
         name = "".join(ch if ch.isalnum() else "_" for ch in type(t).__name__).upper()
-        offs.append(f"#define CCIK_TASKS_TASK{len(offs)}_TARGET {s_t.start} /* {type(t).__name__}: {t.n_parameters} */")
-        offs[-1] += f"\n#define CCIK_TASKS_TASK{len(offs) - 1}_FEEDFORWARD {s_f.start} /* {name} */"
+        k = len(offs)
+        offs.append(f"#define CCIK_TASKS_TASK{k}_TARGET {s_t.start} /* {type(t).__name__}: {t.n_parameters} */\n"
+                    f"#define CCIK_TASKS_TASK{k}_FEEDFORWARD {s_f.start} /* {name} */\n"
+                    f"#define CCIK_TASKS_TASK{k}_WEIGHT {s_w.start}\n#define CCIK_TASKS_TASK{k}_GAIN {s_k.start}")
     for j, c in enumerate(st.climits):
         offs.append(f"#define CCIK_TASKS_LIMIT{j}_PARAMS {a.limit_param_layout[j].start} "
                     f"/* {type(c).__name__}: {c.n_parameters} */")

@@ -191,7 +191,7 @@ class ItemChain(Chain):
 class Assembly:
     """The assembled Function and its layout.
 
-    function: (q (n), task_params, limit_params, dt) →
+    function: (q (n), task_params (per task: target, feed-forward, weight, gain), limit_params, dt) →
         for each stage k: H_k (n×n), g_k (n), J_k (m_k×n);
         then e (Σ task sizes), lb (n), ub (n), b_eq (m_eq), Cᵀ (n×m_c: C row-major), c_lo (m_c),
         c_hi (m_c), h (m_h), outside (2): how far q lies beyond a position bound, a sum or a
@@ -213,6 +213,61 @@ class Assembly:
     row_labels: list  # labels of the configuration-dependent rows (after the user rows in C)
     n_user_rows: int
     n_eq: int
+    tuning_slices: list  # per task, (slice of its weight, slice of its gain) in task_params
+    default_gain: float  # [1/s]: the gain of the tasks without their own
+
+    def tuning_values(self, task):
+        """(weight, gain) (size,) each of a task of this assembly, as task_params hold them."""
+        K = self.default_gain if task.gain is None else task.gain
+        return np.asarray(task.weight, dtype=float), np.broadcast_to(np.asarray(K, dtype=float), (task.size,))
+
+
+def _task_terms(tasks, chain, q):
+    """The task parameters (per task its target, its feed-forward, then its weight and gain:
+    runtime inputs, so that one compiled Function serves every tuning of the same tasks) and
+    each task's error and Jacobian (its own, else CasADi AD)."""
+    n = q.shape[0]
+    slices, tuning, off = [], [], 0
+    for t in tasks:
+        a = slice(off, off + t.n_parameters)
+        off += t.n_parameters
+        b = slice(off, off + t.size)
+        off += t.size
+        slices.append((a, b))
+        tuning.append((slice(off, off + t.size), slice(off + t.size, off + 2 * t.size)))
+        off += 2 * t.size
+    p_task = ca.SX.sym("task_params", off)
+    errors, jacs = [], []
+    for i, (t, (a, b)) in enumerate(zip(tasks, slices)):
+        e = t.error(chain, p_task[a])
+        if not isinstance(e, (ca.SX, ca.MX, ca.DM)) or e.shape != (t.size, 1):
+            raise ValueError(f"tasks[{i}] ({type(t).__name__}).error must return a CasADi ({t.size}, 1) column, "
+                             f"got {getattr(e, 'shape', type(e).__name__)}")
+        errors.append(ca.SX(e))
+        J = t.jacobian(chain, p_task[a])
+        if J is not None and (not isinstance(J, (ca.SX, ca.MX, ca.DM)) or J.shape != (t.size, n)):
+            raise ValueError(f"tasks[{i}] ({type(t).__name__}).jacobian must return a CasADi ({t.size}, {n}) "
+                             f"matrix or None, got {getattr(J, 'shape', type(J).__name__)}")
+        jacs.append(ca.jacobian(errors[-1], q) if J is None else ca.SX(J))
+    return slices, tuning, p_task, errors, jacs
+
+
+def _limit_layout(limits, climits, chain, n):
+    """The limit parameters: the LimitSet's numbers (LIMIT_DATA), then each configuration-
+    dependent limit's own; returns (layout: name or limit index → slice, the symbol)."""
+    m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
+    layout, off = {}, 0
+    for name, size in (("rate_lo", n), ("rate_hi", n), ("pos_lo", n), ("pos_hi", n), ("b", m_eq), ("c_lo", m_u),
+                       ("c_hi", m_u), ("C", m_u * n)):
+        layout[name] = slice(off, off + size)
+        off += size
+    for j, lim in enumerate(climits):
+        if not isinstance(lim, ConfigurationLimit):
+            raise ValueError(f"constraints: {type(lim).__name__} is neither a Limit nor a ConfigurationLimit")
+        lim.bind(chain)
+        layout[j] = slice(off, off + lim.n_parameters)
+        off += lim.n_parameters
+    return layout, ca.SX.sym("limit_params", off)
 
 
 def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit], damping: float,
@@ -229,42 +284,9 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
             raise ValueError(f"tasks[{i}] must be a ccik.control.tasks.Task, got {type(t).__name__}")
         if hasattr(t, "bind"):
             t.bind(chain)
-    # task parameters: per task its target then its feed-forward
-    slices, off = [], 0
-    for t in tasks:
-        a = slice(off, off + t.n_parameters)
-        off += t.n_parameters
-        b = slice(off, off + t.size)
-        off += t.size
-        slices.append((a, b))
-    p_task = ca.SX.sym("task_params", off)
-    errors, jacs = [], []
-    for i, (t, (a, b)) in enumerate(zip(tasks, slices)):
-        e = t.error(chain, p_task[a])
-        if not isinstance(e, (ca.SX, ca.MX, ca.DM)) or e.shape != (t.size, 1):
-            raise ValueError(f"tasks[{i}] ({type(t).__name__}).error must return a CasADi ({t.size}, 1) column, "
-                             f"got {getattr(e, 'shape', type(e).__name__)}")
-        errors.append(ca.SX(e))
-        J = t.jacobian(chain, p_task[a])
-        if J is not None and (not isinstance(J, (ca.SX, ca.MX, ca.DM)) or J.shape != (t.size, n)):
-            raise ValueError(f"tasks[{i}] ({type(t).__name__}).jacobian must return a CasADi ({t.size}, {n}) "
-                             f"matrix or None, got {getattr(J, 'shape', type(J).__name__)}")
-        jacs.append(ca.jacobian(errors[-1], q) if J is None else ca.SX(J))
-    # limit parameters: the rate box (the only q-dependent part computed outside), then each
-    # configuration-dependent limit's own
+    slices, tuning, p_task, errors, jacs = _task_terms(tasks, chain, q)
+    layout, p_lim = _limit_layout(limits, climits, chain, n)
     m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
-    layout, off = {}, 0
-    for name, size in (("rate_lo", n), ("rate_hi", n), ("pos_lo", n), ("pos_hi", n), ("b", m_eq), ("c_lo", m_u),
-                       ("c_hi", m_u), ("C", m_u * n)):
-        layout[name] = slice(off, off + size)
-        off += size
-    for j, lim in enumerate(climits):
-        if not isinstance(lim, ConfigurationLimit):
-            raise ValueError(f"constraints: {type(lim).__name__} is neither a Limit nor a ConfigurationLimit")
-        lim.bind(chain)
-        layout[j] = slice(off, off + lim.n_parameters)
-        off += lim.n_parameters
-    p_lim = ca.SX.sym("limit_params", off)
     lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, {k: p_lim[layout[k]] for k in LIMIT_DATA})
     # A model whose formula is singular at q reports it by NaN columns of its own Jacobian (the
     # AD of the other tasks' errors may still be finite there, and wrong): its sum, checked by the
@@ -278,13 +300,13 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         H = damping * ca.SX.eye(n)
         g = ca.SX.zeros(n)
         for i in members:
-            t, (a, b) = tasks[i], slices[i]
-            K = np.broadcast_to(np.asarray(default_gain if t.gain is None else t.gain, dtype=float), (t.size,))
-            v = ca.DM(K) * errors[i] + p_task[b]
+            t, (a, b), (sw, sk) = tasks[i], slices[i], tuning[i]
+            K = p_task[sk]
+            v = K * errors[i] + p_task[b]
             if t.saturate:
                 v = _saturated(errors[i], p_task[b], K, jacs[i], t.blocks or (t.size,), lb, ub, dt)
             v = dt * v
-            WJ = ca.diag(ca.DM(t.weight)) @ jacs[i]
+            WJ = ca.diag(p_task[sw]) @ jacs[i]
             H += jacs[i].T @ WJ
             g += WJ.T @ v
         outs += [H, g, ca.vertcat(*[jacs[i] for i in members])]
@@ -314,7 +336,7 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
         task_slices.append(slice(off_e, off_e + t.size))
         off_e += t.size
     return Assembly(f, margin, [[tasks[i] for i in s] for s in stages], task_slices, slices, p_task.shape[0],
-                    layout, off, labels, m_u, m_eq)
+                    layout, p_lim.shape[0], labels, m_u, m_eq, tuning, default_gain)
 
 
 
@@ -369,7 +391,7 @@ def _saturated(e, f, K, J, blocks, lb, ub, dt):
     reach = ca.fmax(ca.fabs(lb), ca.fabs(ub))
     for size in blocks:
         rows = slice(r0, r0 + size)
-        eb, fb, Kb = e[rows], f[rows], ca.DM(K[rows])
+        eb, fb, Kb = e[rows], f[rows], K[rows]
         sig = ca.mmax(ca.fabs(ca.vertcat(fb, eb)))
         inv = 1.0 / ca.fmax(sig, 1e-300)
         w = fb * inv + Kb * (eb * inv)

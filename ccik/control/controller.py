@@ -22,7 +22,7 @@ from ..compiled import compiler, load_fastcall
 from ..ik.targets import ROTATION_TOL, nearest_rotation
 from ..inputs import positive_number, real_array
 from ..model import Model
-from .formulation import QP, Weights
+from .formulation import QP, Tuning
 from .limits import Limit, LimitSet, project, robot_limits
 from .qp import QpsolversBackend
 from .reference import Reference, as_reference
@@ -46,7 +46,7 @@ __all__ = ["ResolvedRateController", "ControlStep", "TaskStep", "STATUSES", "nor
 class ControllerSettings:
     """The validated options of one controller (ResolvedRateController's docstring)."""
 
-    weights: Weights
+    tuning: Tuning
     secondary: str
     limits: LimitSet
     scale: np.ndarray
@@ -86,9 +86,9 @@ def _settings(model: Model, dt: float, options: dict) -> ControllerSettings:
             f"dt = {dt:g} s is too long for posture_gain = {pgain:g} /s{'' if given else ' (the default)'}: "
             f"posture_gain·dt = {pgain * dt:g} must be ≤ 1 (the posture stage would overshoot q_rest); "
             f"use dt ≤ {1 / pgain:g} s or pass posture_gain={1 / dt:.3g} (≤ 1/dt)")
-    weights = Weights(gain, ogain, positive_number("position_weight", options.get("position_weight", 1.0)),
-                      positive_number("orientation_weight", options.get("orientation_weight", 0.01)),
-                      damping, rest_weight, np.array(q_rest, dtype=float), pgain)
+    tuning = Tuning(gain, ogain, positive_number("position_weight", options.get("position_weight", 1.0)),
+                    positive_number("orientation_weight", options.get("orientation_weight", 0.01)),
+                    damping, rest_weight, np.array(q_rest, dtype=float), pgain)
     limits = options.get("limits")
     limits = robot_limits(robot) if limits is None else list(limits)
     extra = options.get("constraints") or []
@@ -99,7 +99,7 @@ def _settings(model: Model, dt: float, options: dict) -> ControllerSettings:
     if not isinstance(solver, str):
         raise ValueError(f"solver must be a name (str), got {solver!r}")
     tasks = options.get("tasks")
-    return ControllerSettings(weights, secondary, L, _scale(L), max(dt, 1.0) if tl is None else
+    return ControllerSettings(tuning, secondary, L, _scale(L), max(dt, 1.0) if tl is None else
                               positive_number("time_limit", tl, unit="s"), solver,
                               dict(options.get("solver_options") or {}), None if tasks is None else list(tasks),
                               [c for c in extra if not isinstance(c, Limit)])
@@ -116,12 +116,12 @@ def _scale(L: LimitSet) -> np.ndarray:
     return np.clip(scale, 1e-9, np.maximum(np.where(np.isfinite(span), span, 1.0), 1e-9))
 
 
-def default_tasks(weights: Weights, secondary: str, dt: float, pose: bool) -> list:
+def default_tasks(tuning: Tuning, secondary: str, dt: float, pose: bool) -> list:
     """The default controller's tasks: the tip (TipPosition, or TipPose with the log-map
     orientation error for pose references) and, with rest_weight > 0, the posture: a later stage
     ("lexicographic") or beside the tip in one stage with gain 1/dt ("weighted": the single
     weighted QP, biased wherever q is far from q_rest; for comparison)."""
-    w = weights
+    w = tuning
     if pose:
         tip = TipPose(weight=[w.position_weight] * 3 + [w.orientation_weight] * 3,
                       gain=[w.gain] * 3 + [w.orientation_gain] * 3, rotation_error="log")
@@ -165,7 +165,7 @@ class ResolvedRateController:
     Threads: `step` is safe to call from several threads on one controller. The compiled C step
     (ccik_fastcall's Stepper) holds the GIL from its first read to its last write; every other
     path holds the controller's lock around its buffers. Steps are therefore serialised: for
-    parallel speed use one controller per thread. Settings (dt, weights, limits, solver, ...)
+    parallel speed use one controller per thread. Settings (dt, tuning, limits, solver, ...)
     are fixed once built, and a controller is not copied or pickled: build another.
     """
 
@@ -183,7 +183,7 @@ class ResolvedRateController:
         self.n = n = model.n_actuators
         self.dt = dt = positive_number("dt", dt)
         s = _settings(model, dt, options)
-        self.weights, self.secondary, self.limits, self.scale = s.weights, s.secondary, s.limits, s.scale
+        self.tuning, self.secondary, self.limits, self.scale = s.tuning, s.secondary, s.limits, s.scale
         self.time_limit = s.time_limit
         self.has_pressures = bool(self.robot.has_pressure.all())
         self._lock = threading.Lock()
@@ -198,12 +198,12 @@ class ResolvedRateController:
             self._stages = self._stage_controller(s.tasks)
             self._kinds = {"task": self._stages}
         else:
-            self._stages = self._stage_controller(default_tasks(self.weights, self.secondary, dt, pose=False))
+            self._stages = self._stage_controller(default_tasks(self.tuning, self.secondary, dt, pose=False))
             self._kinds = {"position": self._stages}
         self._install_stepper()
         # The settings' arrays too are fixed (the compiled step holds its own copies).
         L = self.limits
-        for a in (self.scale, self.weights.q_rest, L.pos_lo, L.pos_hi, L.rate_lo, L.rate_hi, L.S, L.b, L.C, L.c_lo,
+        for a in (self.scale, self.tuning.q_rest, L.pos_lo, L.pos_hi, L.rate_lo, L.rate_hi, L.S, L.b, L.C, L.c_lo,
                   L.c_hi):
             a.setflags(write=False)
         self._built = True
@@ -239,7 +239,7 @@ class ResolvedRateController:
         key = "pose" if pose else "position"
         st = self._kinds.get(key)
         if st is None:
-            st = self._kinds[key] = self._stage_controller(default_tasks(self.weights, self.secondary, self.dt, pose))
+            st = self._kinds[key] = self._stage_controller(default_tasks(self.tuning, self.secondary, self.dt, pose))
             self._install_stepper()
         return st
 
@@ -250,7 +250,7 @@ class ResolvedRateController:
             self._kind(True)
 
     # Settings are read-only once built: the compiled step baked them in.
-    _READ_ONLY = frozenset({"model", "robot", "n", "dt", "weights", "limits", "scale", "solver", "secondary",
+    _READ_ONLY = frozenset({"model", "robot", "n", "dt", "tuning", "limits", "scale", "solver", "secondary",
                             "backend", "time_limit"})
 
     def __setattr__(self, name, value):

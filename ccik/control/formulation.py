@@ -1,4 +1,4 @@
-"""The data of one stage's QP (`QP`) and the default controller's weights (`Weights`).
+"""The data of one stage's QP (`QP`) and the default controller's tuning (`Tuning`).
 
 The QP itself is stated once, by the assembler (ccik.control.assemble): each stage's H, g, box,
 sums and rows are outputs of one CasADi Function. `QP` carries one stage's data to the Python
@@ -13,7 +13,7 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class Weights:
+class Tuning:
     """The default controller's gains and weights (its tip and posture tasks): gain K_p,
     orientation_gain K_o [1/s]; position_weight w_p [1/m²], orientation_weight w_o [1/rad²];
     damping λ (every stage's Tikhonov term) and rest_weight μ [1/m²]; q_rest [m]; posture_gain K_r."""

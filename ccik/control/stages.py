@@ -231,7 +231,7 @@ class StageController:
     def __init__(self, ctrl, tasks, climits, result=TaskStep, backend=None, buffers=None, max_iter: int = 0):
         self.ctrl, self.model, self.n = ctrl, ctrl.model, ctrl.n
         self.result, self.backend = result, backend
-        w = ctrl.weights
+        w = ctrl.tuning
         self.tasks, self.climits = list(tasks), list(climits)
         self.assembly: Assembly = assemble(self.model, self.tasks, ctrl.limits, self.climits, w.damping, w.gain)
         self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
@@ -251,9 +251,11 @@ class StageController:
         self._config = config
         # the tasks and limits write their targets into both sets (the Stepper's first: a task's
         # target reads back from it, where step(q, reference) wrote the tip's in C)
-        for t, (s_target, s_ff) in zip(self.tasks, a.param_slices):
+        for t, (s_target, s_ff), (s_w, s_k) in zip(self.tasks, a.param_slices, a.tuning_slices):
+            weight, gain = a.tuning_values(t)
             for buf in (self._fast, ws):
                 t.attach(buf.keep(buf.p_task[s_target]), buf.keep(buf.p_task[s_ff]))
+                buf.p_task[s_w], buf.p_task[s_k] = weight, gain
         for j, lim in enumerate(self.climits):
             for buf in (self._fast, ws):
                 lim.attach(buf.keep(buf.p_lim[a.limit_param_layout[j]]))
@@ -491,7 +493,7 @@ class StageController:
         L = self.ctrl.limits
         return QP(np.array(out[3 * stage]), np.array(out[3 * stage + 1]).ravel(), np.vstack([lb.ravel(), ub.ravel()]),
                   L.S, b_eq.ravel(), C, c_lo.ravel(), c_hi.ravel(), e.ravel(), np.array(out[3 * stage + 2]),
-                  self.ctrl.weights.damping)
+                  self.ctrl.tuning.damping)
 
     def _step_reference(self, q):
         t0 = time.perf_counter()
@@ -635,7 +637,7 @@ class StageController:
         a, ctrl = self.assembly, self.ctrl
         S_rows, t_rows = [ctrl.limits.S], [t_sum]
         dq_best, status0, iters, solved, limited = None, "error", 0, 0, []
-        tik = ctrl.weights.damping
+        tik = ctrl.tuning.damping
         for k in range(len(a.stages)):
             H, g, Jk = out[3 * k], out[3 * k + 1].ravel(), out[3 * k + 2]
             qp = QP(H, g, box, np.vstack(S_rows), np.concatenate(t_rows), C, c_lo, c_hi, np.zeros(0), None, tik)

@@ -1,5 +1,6 @@
 /* ccik_ik.c -- see ccik_ik.h.  Mirrors ccik/ik/lm.py and ccik/ik/residual.py line by line. */
 #include "ccik_ik.h"
+#include "ccik_so3.h"
 
 #include <math.h>
 #include <string.h>
@@ -25,7 +26,6 @@ static ccik_real ik_atan2(ccik_real y, ccik_real x)
 #define IK_LAMBDA_DOWN ((ccik_real)(1.0 / 3.0))
 #define IK_LAMBDA_MIN_REL ((ccik_real)1e-7)
 #define IK_LAMBDA_MAX_REL ((ccik_real)1e16)
-#define IK_NEAR_PI ((ccik_real)1e-3)
 #define IK_DIRECT_TRIES 6          /* working-set guesses of the direct step */
 #define IK_PRIMAL_ITER 40          /* then at most this many solves of its primal active-set method */
 /* m: rounding-level bound violation accepted (the step is clipped); float rounds q (~0.2 m) to ~1e-8 m */
@@ -101,36 +101,6 @@ static void ik_skew(const ccik_real v[3], ccik_real S[9]) {
     S[6] = -v[1]; S[7] = v[0];  S[8] = (ccik_real)0.0;
 }
 
-/* Rotation vector phi and angle of Re (row-major), as residual.log_so3. */
-static ccik_real ik_log_so3(const ccik_real Re[9], ccik_real phi[3]) {
-    ccik_real c = (ccik_real)0.5 * (Re[0] + Re[4] + Re[8] - (ccik_real)1.0);
-    ccik_real v[3], s, theta, factor;
-    int i;
-    v[0] = (ccik_real)0.5 * (Re[7] - Re[5]);
-    v[1] = (ccik_real)0.5 * (Re[2] - Re[6]);
-    v[2] = (ccik_real)0.5 * (Re[3] - Re[1]);
-    s = ik_sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    theta = ik_atan2(s, c);
-    if (c < (ccik_real)0.0 && s < IK_NEAR_PI) {
-        ccik_real B[9], a[3], d;
-        int k = 0;
-        for (i = 0; i < 9; ++i) B[i] = (ccik_real)0.5 * (Re[i] + Re[(i % 3) * 3 + i / 3]);
-        B[0] -= c; B[4] -= c; B[8] -= c;
-        if (B[4] > B[0]) k = 1;
-        if (B[8] > B[k * 4]) k = 2;
-        d = B[k * 4] * ((ccik_real)1.0 - c);
-        d = ik_sqrt(d > (ccik_real)1e-300 ? d : (ccik_real)1e-300);
-        for (i = 0; i < 3; ++i) a[i] = B[i * 3 + k] / d;
-        if (a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < (ccik_real)0.0)
-            for (i = 0; i < 3; ++i) a[i] = -a[i];
-        for (i = 0; i < 3; ++i) phi[i] = theta * a[i];
-        return theta;
-    }
-    factor = s < (ccik_real)1e-8 ? (ccik_real)1.0 + theta * theta / (ccik_real)6.0 : theta / s;
-    for (i = 0; i < 3; ++i) phi[i] = factor * v[i];
-    return theta;
-}
-
 /* M = J_l^-1(phi) = I - 1/2 [phi]x + alpha [phi]x^2 */
 static void ik_inv_left_jacobian(const ccik_real phi[3], ccik_real theta, ccik_real M[9]) {
     ccik_real P[9], P2[9], alpha, sn;
@@ -175,7 +145,7 @@ static int ik_residual(const ccik_ik_target *t, int n, const ccik_real *T, const
                 for (k = 0; k < 3; ++k) s += R[i * 3 + k] * t->R[j * 3 + k];
                 Re[i * 3 + j] = s;
             }
-        theta = ik_log_so3(Re, phi);
+        theta = ccik_so3_log(Re, phi);
         for (i = 0; i < 3; ++i) r[3 + i] = t->weight * phi[i];
         ik_inv_left_jacobian(phi, theta, M);
         *oe = theta;

@@ -7,6 +7,7 @@
 #include <stddef.h>
 
 #include "ccik_rr.h"
+#include "ccik_so3.h"
 
 #define RR_FLOAT_ (sizeof(ccik_real) == sizeof(float))
 /* Each QP is solved cold (Goldfarb–Idnani from the unconstrained minimum): a warm start's direct
@@ -20,10 +21,6 @@
 #define RR_SAT ((ccik_real)10)           /* task-velocity saturation margin (formulation.SATURATION_MARGIN) */
 
 static ccik_real rr_sqrt(ccik_real x) { return RR_FLOAT_ ? (ccik_real)sqrtf((float)x) : (ccik_real)sqrt((double)x); }
-static ccik_real rr_atan2(ccik_real y, ccik_real x)
-{
-    return RR_FLOAT_ ? (ccik_real)atan2f((float)y, (float)x) : (ccik_real)atan2((double)y, (double)x);
-}
 static int rr_finite(ccik_real x) { return x - x == 0; }
 static ccik_real rr_max(ccik_real a, ccik_real b) { return a > b ? a : b; } /* np.maximum without NaN */
 static ccik_real rr_min(ccik_real a, ccik_real b) { return a < b ? a : b; }
@@ -219,35 +216,6 @@ void ccik_rr_hold(const ccik_rr_problem *pb, ccik_real *work, const ccik_real *q
     rr_project(pb, &P, P.dq0, dq);
 }
 
-/* Rotation vector w with exp([w]x) = M, |w| in [0, pi] (ccik.control.reference.so3_log). */
-static void rr_so3_log(const ccik_real M[9], ccik_real w[3])
-{
-    ccik_real s[3], c, sn, th, B[9], a[3], na, f;
-    int i, k;
-    s[0] = (ccik_real)0.5 * (M[7] - M[5]);
-    s[1] = (ccik_real)0.5 * (M[2] - M[6]);
-    s[2] = (ccik_real)0.5 * (M[3] - M[1]);
-    c = (ccik_real)0.5 * (M[0] + M[4] + M[8] - (ccik_real)1.0);
-    sn = rr_sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
-    th = rr_atan2(sn, c);
-    if (c > (ccik_real)-0.99) {
-        f = sn > (ccik_real)1e-300 ? th / sn : (ccik_real)1;
-        for (i = 0; i < 3; ++i) w[i] = s[i] * f;
-        return;
-    }
-    for (i = 0; i < 3; ++i)
-        for (k = 0; k < 3; ++k) B[3 * i + k] = (ccik_real)0.5 * (M[3 * i + k] + M[3 * k + i]) - (i == k ? c : 0);
-    k = 0;
-    for (i = 1; i < 3; ++i)
-        if (B[4 * i] > B[4 * k]) k = i;
-    f = rr_sqrt(rr_max(B[4 * k], (ccik_real)1e-300));
-    for (i = 0; i < 3; ++i) a[i] = B[3 * i + k] / f;
-    if (a[0] * s[0] + a[1] * s[1] + a[2] * s[2] < 0)
-        for (i = 0; i < 3; ++i) a[i] = -a[i];
-    na = rr_sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-    for (i = 0; i < 3; ++i) w[i] = th * a[i] / na;
-}
-
 /* Divide a row (and its right-hand sides) by its 2-norm, so that ccik_qp's relative
  * tolerances see O(1) rows whatever the scale of s and J. */
 static void rr_normalise_row(ccik_real *row, int n, ccik_real *b0, ccik_real *b1)
@@ -363,7 +331,7 @@ static void rr_task(const ccik_rr_problem *pb, rr_ws *p, const ccik_real *T, con
         for (i = 0; i < 3; ++i)
             for (j = 0; j < 3; ++j)
                 Mr[3 * i + j] = (ref[6 + 3 * i] * Rt[j] + ref[6 + 3 * i + 1] * Rt[3 + j]) + ref[6 + 3 * i + 2] * Rt[6 + j];
-        rr_so3_log(Mr, e + 3);
+        (void)ccik_so3_log(Mr, e + 3);
     }
     for (i = 0; i < 6; ++i) err[i] = e[i];
     rr_task_velocity(ref + 3, e, pb->gain, J, n, p->lo, p->hi, pb->dt, vt);

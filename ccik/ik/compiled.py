@@ -43,7 +43,7 @@ class CInfo(ctypes.Structure):
 
 
 def library_source() -> tuple[str, tuple[str, ...]]:
-    return csrc_source(("ccik_qp.c", "ccik_ik.c"), ("ccik_qp.h", "ccik_ik.h"))
+    return csrc_source(("ccik_qp.c", "ccik_ik.c"), ("ccik_qp.h", "ccik_ik.h", "ccik_so3.h"))
 
 
 def _declare(lib) -> None:
