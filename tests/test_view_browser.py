@@ -66,6 +66,17 @@ def _check_arm_drawn(img, backbone, camera):
     return np.array([xs.mean(), ys.mean()])
 
 
+def _rendered(url, path, tries: int = 3):
+    """A screenshot once the scene is drawn: on a loaded machine the software-WebGL page can be
+    captured before its first frame (a white page); up to `tries` captures, 2 s apart."""
+    for k in range(tries):
+        img = read_png(screenshot(url, path, width=W, height=H, timeout=240))
+        if _amber(img).sum() > 300 or k == tries - 1:
+            return img
+        time.sleep(2.0)
+    return img
+
+
 def test_browser_shows_the_arm_and_it_follows_the_target(tmp_path):
     from ccik.view import Viewer
     from ccik.view.app import ViewApp
@@ -76,7 +87,7 @@ def test_browser_shows_the_arm_and_it_follows_the_target(tmp_path):
     try:
         cam = viewer.server.initial_camera
         camera = (np.array(cam.position), np.array(cam.look_at), float(cam.fov))
-        first = read_png(screenshot(viewer.url, tmp_path / "one.png", width=W, height=H, timeout=240))
+        first = _rendered(viewer.url, tmp_path / "one.png")
         straight = viewer.arm.shape.backbone.copy()
         c1 = _check_arm_drawn(first, straight, camera)
 
@@ -89,7 +100,7 @@ def test_browser_shows_the_arm_and_it_follows_the_target(tmp_path):
         assert np.linalg.norm(viewer.tip[:3, 3] - goal) <= 1e-3, "the arm did not reach the target"
         app.close()
         bent = viewer.arm.shape.backbone.copy()
-        second = read_png(screenshot(viewer.url, tmp_path / "two.png", width=W, height=H, timeout=240))
+        second = _rendered(viewer.url, tmp_path / "two.png")
         c2 = _check_arm_drawn(second, bent, camera)
     finally:
         if app is not None:
