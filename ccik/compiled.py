@@ -87,12 +87,20 @@ def kernel_source(sym: SymbolicKinematics) -> str:
     return _kernels_source("FULL", {"FK": sym.fk_rowmajor, "FJ": sym.fk_jacobian})
 
 
-def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile C source to a shared library in the cache (reused when the source is unchanged).
+def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = (),
+                         objects: tuple[Path, ...] = ()) -> Path:
+    """Compile C source to a shared library in the cache (reused when the source is unchanged),
+    linked with `objects` (build_object's, for C that many libraries share).
 
     Each library has a sidecar recording its size and SHA-256; a cached file that does not match
     it (truncated by a full disk or a killed copy, or without a record) is rebuilt, with one warning."""
-    return _build(source, name, CFLAGS + tuple(extra_flags), ".so")
+    return _build(source, name, CFLAGS + tuple(extra_flags), ".so", objects)
+
+
+def build_object(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """Compile C source to a position-independent object file in the cache, verified and reused
+    as build_shared_library's libraries: C that many libraries link, compiled once."""
+    return _build(source, name, ("-c", "-fPIC", "-std=c99") + tuple(flags), ".o")
 
 
 def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
@@ -101,11 +109,13 @@ def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> 
     return _build(source, name, ("-std=c99",) + tuple(flags), "")
 
 
-def _build(source: str, name: str, flags: tuple[str, ...], suffix: str) -> Path:
+def _build(source: str, name: str, flags: tuple[str, ...], suffix: str, objects: tuple[Path, ...] = ()) -> Path:
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
-    digest = hashlib.sha256((source + "\0" + cc + "\0" + " ".join(flags)).encode()).hexdigest()[:20]
+    # an object's name holds the hash of its own source and flags: naming it keys its content
+    key = "\0".join([source, cc, " ".join(flags), *(Path(o).name for o in objects)])
+    digest = hashlib.sha256(key.encode()).hexdigest()[:20]
     out_dir = cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
     lib = out_dir / f"{name}_{digest}{suffix}"
@@ -132,7 +142,8 @@ def _build(source: str, name: str, flags: tuple[str, ...], suffix: str) -> Path:
         tmp_lib = Path(tmp) / lib.name
         # relative names, run in the temporary folder: the object records the source file name,
         # so that concurrent builds of one source give identical bytes (and match either sidecar)
-        proc = subprocess.run([cc, *flags, "-o", tmp_lib.name, src.name, "-lm"], capture_output=True, text=True,
+        libs = [] if "-c" in flags else [*(str(Path(o).resolve()) for o in objects), "-lm"]
+        proc = subprocess.run([cc, *flags, "-o", tmp_lib.name, src.name, *libs], capture_output=True, text=True,
                               cwd=tmp)
         if proc.returncode != 0:
             raise RuntimeError(f"C compilation of {name} failed:\n{proc.stderr[-2000:]}")

@@ -172,6 +172,7 @@ def test_assembled_obstacle_rows_equal_direct_differentiation():
         q = lo + (hi - lo) * rng.uniform(0, 1, 9)
         p_lim = np.zeros(a.n_limit_params)
         p_lim[a.limit_param_layout[0]] = limit.parameters
+        p_lim[a.limit_param_layout["geometry"]] = model.geometry
         out = a.function(q, np.zeros(a.n_task_params), p_lim, DT)
         h_ref, C_ref = (np.array(x) for x in direct(q))
         C = np.array(out[3 * ns + 4]).T  # the Function writes Cᵀ
@@ -191,3 +192,64 @@ def test_obstacle_limit_without_obstacles_adds_no_rows():
     s = ctrl.step(q, model.fk(q)[:3, 3] + 0.01)
     assert ctrl._stages.assembly.row_labels == [] and s.margin is None and s.status == "solved"
     same_step(s, ctrl._stages.step_reference(q))
+
+
+def _two_section_arm(L0, d, name):
+    return ccik.Robot(sections=tuple(
+        ccik.Section(rest_length=L0[i], radius=d[i], offset=0.3 * i, extensible=False,
+                     length_limits=(0.9 * L0[i], 1.1 * L0[i]), length_rate_limit=0.2 * L0[i]) for i in range(2)),
+        name=name)
+
+
+@needs_cc
+def test_robots_of_one_structure_share_one_driver_and_each_steps_on_its_own_geometry():
+    """The geometry is a runtime input of the assembled Function: two arms of one structure
+    (lengths, radii and limits differ) load the same compiled library, and each step's task error
+    is the reference minus that arm's own FK, and equals the Python reference driver's step."""
+    arms = [_two_section_arm((0.05, 0.04), (0.006, 0.005), "arm_a"),
+            _two_section_arm((0.09, 0.03), (0.011, 0.004), "arm_b")]
+    ctrls = [ResolvedRateController(ccik.make_model(r, "allen"), DT) for r in arms]
+    assert ctrls[0]._stages.lib.path == ctrls[1]._stages.lib.path
+    rng = np.random.default_rng(11)
+    for robot, ctrl in zip(arms, ctrls):
+        model = ctrl.model
+        for _ in range(10):
+            q = robot.rest_lengths.copy()
+            for i in range(2):
+                g = slice(3 * i, 3 * i + 3)
+                q[g] += 0.03 * robot.sections[i].rest_length * rng.uniform(-1, 1, 3)
+                q[g] += robot.sections[i].rest_length - q[g].mean()  # the sum stays 3 L0
+            ref = model.fk(q)[:3, 3] + rng.normal(scale=0.002, size=3)
+            s = ctrl.step(q, ref)
+            assert s.status == "solved"
+            assert np.abs(s.error - (ref - model.fk(q)[:3, 3])).max() < 1e-12
+            r = ctrl._stages.step_reference(q)
+            assert r.status == s.status and np.abs(r.q_next - s.q_next).max() <= 1e-12
+
+
+def _has_call(f) -> bool:
+    import casadi as ca
+
+    return any(f.instruction_id(k) == ca.OP_CALL for k in range(f.n_instructions()))
+
+
+@needs_cc
+def test_a_rod_model_controller_calls_the_rods_functions_instead_of_inlining_them():
+    """The rod model's FK is an MX graph of small Functions: the assembled SX Function calls it
+    (inlined, the driver's C was ~19 MB and took minutes to compile); a constant-curvature
+    model's closed form is inlined."""
+    from ccik.control.plant import parse_plant
+
+    robot = ccik.load_robot("octarm")
+    rod = parse_plant("cosserat:bending_stiffness=8/4/2,linear_weight=14/9/5", robot)
+    ctrl = ResolvedRateController(rod, DT)
+    assert _has_call(ctrl._stages.assembly.function)
+    assert not _has_call(ResolvedRateController(ccik.make_model(robot, "allen"), DT)._stages.assembly.function)
+    q = robot.rest_lengths.copy()
+    q[:3] += np.array([0.006, 0.002, 0.004])
+    ref = rod.fk(q)[:3, 3] + np.array([0.002, 0.0, 0.001])
+    s = ctrl.step(q, ref)
+    assert s.status == "solved"
+    assert np.abs(s.error - (ref - rod.fk(q)[:3, 3])).max() < 1e-9
+    r = ctrl._stages.step_reference(q)
+    assert r.status == s.status and np.abs(r.q_next - s.q_next).max() <= 1e-12

@@ -95,7 +95,7 @@ def sources(controller, prefix: str = "ccik") -> dict[str, bytes]:
     """The folder's files (name → bytes), manifest excluded, every exported name carrying prefix."""
     st = _stages(controller)
     a, L, n = st.assembly, controller.limits, controller.n
-    head = limit_data_values(L)
+    head = limit_data_values(L, controller.model)
     m_eq, m_u = L.S.shape[0], L.C.shape[0]
     f, m = a.function, a.margin
     files = {name: (CSRC / name).read_bytes() for name in COPIED}

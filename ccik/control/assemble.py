@@ -108,8 +108,8 @@ class PointChain(Chain):
     row alone (a forward sweep per actuator over every row would cost several times more: each
     row reads only two points, but many rows read each point)."""
 
-    def __init__(self, model, q: ca.SX):
-        super().__init__(model, q)
+    def __init__(self, model, q: ca.SX, geometry: ca.SX | None = None):
+        super().__init__(model, q, geometry)
         self._symbols, self._exprs, self._cache = [], [], {}
 
     def point(self, section: int, fraction) -> ca.SX:
@@ -150,8 +150,8 @@ class ItemChain(Chain):
     backbone points at fixed fractions and the section transforms are symbols, inputs of that
     function, evaluated once per step for all items."""
 
-    def __init__(self, model, q: ca.SX):
-        super().__init__(model, q)
+    def __init__(self, model, q: ca.SX, geometry: ca.SX | None = None):
+        super().__init__(model, q, geometry)
         self._symbols, self._exprs, self._cache = [], [], {}
         self._T = None
 
@@ -252,22 +252,27 @@ def _task_terms(tasks, chain, q):
     return slices, tuning, p_task, errors, jacs
 
 
-def _limit_layout(limits, climits, chain, n):
-    """The limit parameters: the LimitSet's numbers (LIMIT_DATA), then each configuration-
-    dependent limit's own; returns (layout: name or limit index → slice, the symbol)."""
+def _limit_layout(limits, climits, chain, n, geometry: ca.SX):
+    """The limit parameters: the LimitSet's numbers (LIMIT_DATA), the model's geometry, then
+    each configuration-dependent limit's own; returns (layout: name or limit index → slice, the
+    symbol column)."""
     m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
     layout, off = {}, 0
     for name, size in (("rate_lo", n), ("rate_hi", n), ("pos_lo", n), ("pos_hi", n), ("b", m_eq), ("c_lo", m_u),
                        ("c_hi", m_u), ("C", m_u * n)):
         layout[name] = slice(off, off + size)
         off += size
+    head = ca.SX.sym("limit_data", off)
+    layout["geometry"] = slice(off, off + geometry.shape[0])
+    off += geometry.shape[0]
     for j, lim in enumerate(climits):
         if not isinstance(lim, ConfigurationLimit):
             raise ValueError(f"constraints: {type(lim).__name__} is neither a Limit nor a ConfigurationLimit")
         lim.bind(chain)
         layout[j] = slice(off, off + lim.n_parameters)
         off += lim.n_parameters
-    return layout, ca.SX.sym("limit_params", off)
+    tail = ca.SX.sym("limit_params", off - layout["geometry"].stop)
+    return layout, ca.vertcat(head, geometry, tail)
 
 
 def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit], damping: float,
@@ -278,14 +283,15 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
     n = model.n_actuators
     q = ca.SX.sym("q", n)
     dt = ca.SX.sym("dt")
-    chain = Chain(model, q)
+    geometry = ca.SX.sym("geometry", len(model.geometry))
+    chain = Chain(model, q, geometry)
     for i, t in enumerate(tasks):
         if not isinstance(t, Task):
             raise ValueError(f"tasks[{i}] must be a ccik.control.tasks.Task, got {type(t).__name__}")
         if hasattr(t, "bind"):
             t.bind(chain)
     slices, tuning, p_task, errors, jacs = _task_terms(tasks, chain, q)
-    layout, p_lim = _limit_layout(limits, climits, chain, n)
+    layout, p_lim = _limit_layout(limits, climits, chain, n, geometry)
     m_eq, m_u = limits.S.shape[0], limits.C.shape[0]
     lb, ub, t_sum, r_lo_u, r_hi_u, viol = _limit_data(limits, q, {k: p_lim[layout[k]] for k in LIMIT_DATA})
     # A model whose formula is singular at q reports it by NaN columns of its own Jacobian (the
@@ -311,7 +317,7 @@ def assemble(model, tasks: list[Task], limits, climits: list[ConfigurationLimit]
             g += WJ.T @ v
         outs += [H, g, ca.vertcat(*[jacs[i] for i in members])]
         names += [f"H{k}", f"g{k}", f"J{k}"]
-    lchain, ichain = PointChain(model, q), ItemChain(model, q)
+    lchain, ichain = PointChain(model, q, geometry), ItemChain(model, q, geometry)
     blocks, gam, labels = _limit_rows(climits, layout, p_lim, lchain, ichain)
     c_lo_tail = -ca.DM(gam) if gam else None
     e_outs = [ca.vertcat(*errors), lb, ub, t_sum]
@@ -346,11 +352,12 @@ SATURATION_MARGIN = 10.0  # sat(v): |dt·v_b| ≤ this × the block's largest di
 LIMIT_DATA = ("rate_lo", "rate_hi", "pos_lo", "pos_hi", "b", "c_lo", "c_hi", "C")  # the limit parameters' head
 
 
-def limit_data_values(limits) -> np.ndarray:
-    """The head of the limit parameters for a LimitSet (layout of assemble: the static rate box,
-    the position box, the sums' b, the user rows' bounds and C row-major)."""
+def limit_data_values(limits, model) -> np.ndarray:
+    """The head of the limit parameters for a LimitSet and the model (layout of assemble: the
+    static rate box, the position box, the sums' b, the user rows' bounds and C row-major, then
+    the model's geometry)."""
     return np.concatenate([limits.rate_lo, limits.rate_hi, limits.pos_lo, limits.pos_hi, limits.b, limits.c_lo,
-                           limits.c_hi, limits.C.ravel()]).astype(float)
+                           limits.c_hi, limits.C.ravel(), np.asarray(model.geometry, dtype=float).ravel()]).astype(float)
 
 
 def _limit_data(limits, q, P):

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from ..compiled import CSRC, build_shared_library, casadi_source, compiler
+from ..compiled import CSRC, build_object, build_shared_library, casadi_source, compiler
 from ..errors import SingularConfigurationError
 from .assemble import Assembly, Evaluator, assemble, limit_data_values
 from .formulation import QP
@@ -38,9 +38,16 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
-# The driver library's optimisation: -O2 (it shortens the default step); -O1 for a large source
-# (many obstacle rows: -O2 then doubles the compile time for no measurable gain).
-DRIVER_FLAGS, LARGE_DRIVER_FLAGS, LARGE_SOURCE = ("-O2",), ("-O1",), 200_000
+# The driver library's optimisation by the source's size [characters]: -O2 (it shortens the
+# default step); -O1 for a large source (many obstacle rows: -O2 then doubles the compile time for
+# no measurable gain); -O0 for a huge one (a rod model's unrolled solve: -O1 compiles it for
+# minutes, -O0 in well under one, and its step stays far below the control period).
+DRIVER_OPTIMISATION = ((200_000, ("-O2",)), (2_000_000, ("-O1",)), (None, ("-O0",)))
+
+
+def driver_flags(size: int) -> tuple[str, ...]:
+    """The compiler flags of a driver source of `size` characters (DRIVER_OPTIMISATION)."""
+    return next(flags for limit, flags in DRIVER_OPTIMISATION if limit is None or size < limit)
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
 _HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")
 C_FILES = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_actuator_maps.h", "ccik_actuator_maps.c", "ccik_stages.h",
@@ -74,9 +81,17 @@ def glue_source(a: Assembly, n: int, m_eq: int) -> str:
 
 
 def driver_source(a: Assembly, n: int, m_eq: int) -> str:
-    """One translation unit: the driver, ccik_qp.c, the actuator maps, the CasADi C of the
-    Assembly's Functions, the glue."""
-    return csrc_text() + casadi_source([a.function, a.margin]) + glue_source(a, n, m_eq)
+    """The assembly's translation unit: the driver's headers, the CasADi C of the Assembly's
+    Functions, the glue. It links with core_object() (ccik_stages.c, ccik_qp.c, the actuator
+    maps), the same object for every assembly."""
+    return ("#include <math.h>\n#include <string.h>\n" + csrc_text(_HEADERS)
+            + casadi_source([a.function, a.margin]) + glue_source(a, n, m_eq))
+
+
+def core_object() -> Path:
+    """The robot-independent driver (ccik_stages.c, ccik_qp.c, the actuator maps) compiled once at
+    -O2: each assembly's library compiles only its own Functions and the glue."""
+    return build_object(csrc_text(), "ccik_stages_core", ("-O2",))
 
 
 def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
@@ -85,8 +100,7 @@ def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
         raise ValueError("the controller needs the compiled stage driver (csrc/ccik_stages.c): no C compiler was "
                          "found (or CCIK_NO_COMPILE is set); install cc/gcc or set $CC")
     source = driver_source(a, n, m_eq)
-    flags = DRIVER_FLAGS if len(source) < LARGE_SOURCE else LARGE_DRIVER_FLAGS
-    path = build_shared_library(source, "ccik_stages", flags)
+    path = build_shared_library(source, "ccik_stages", driver_flags(len(source)), objects=(core_object(),))
     lib = ctypes.CDLL(str(path))
     lib.path = path  # the Python reference evaluates the Functions from the same library
     lib.ccik_st_work_size.restype = lib.ccik_st_iwork_size.restype = ctypes.c_size_t
@@ -195,8 +209,8 @@ class DriverBuffers:
         a, n, L = sc.assembly, sc.n, sc.ctrl.limits
         m_c = a.n_user_rows + len(a.row_labels)
         self.p_task, self.p_lim = np.zeros(a.n_task_params), np.zeros(a.n_limit_params)
-        head = limit_data_values(L)
-        self.p_lim[:head.shape[0]] = head  # the LimitSet's numbers (assemble.LIMIT_DATA)
+        head = limit_data_values(L, sc.model)
+        self.p_lim[:head.shape[0]] = head  # the LimitSet's numbers (assemble.LIMIT_DATA) and the geometry
         self.rate = self.p_lim[:2 * n].reshape(2, n)  # a view: the rate box, rewritten in place when dynamic
         self.q, self.dq, self.e = q, np.zeros(n), np.zeros(sum(t.size for t in sc.tasks))
         self.active = np.zeros((len(a.stages), n + m_c), np.intc)
@@ -235,6 +249,7 @@ class StageController:
         self.tasks, self.climits = list(tasks), list(climits)
         self.assembly: Assembly = assemble(self.model, self.tasks, ctrl.limits, self.climits, w.damping, w.gain)
         self.tip = next((t for t in self.tasks if isinstance(t, (TipPosition, TipPose, TipPointing))), None)
+        self._tip_index = None if self.tip is None else self.tasks.index(self.tip)
         a, L, n = self.assembly, ctrl.limits, self.n
         # a Python backend without a C compiler evaluates the Function in CasADi's VM instead
         self.lib = None if backend is not None and compiler() is None else load_driver(a, n, L.S.shape[0])
@@ -267,7 +282,6 @@ class StageController:
         self._bound_labels = [(f"length bound a{j}", f"rate limit a{j}") for j in range(n)]
         self._ref = None  # the Python reference driver's evaluators, built on first use
         self._pos_l = (L.pos_lo.tolist(), L.pos_hi.tolist())
-        self._tip_index = None if self.tip is None else self.tasks.index(self.tip)
         if backend is not None:
             self._reference()  # its compiled Function now, not inside the first step's time budget
 
@@ -286,15 +300,12 @@ class StageController:
         dyn_c = self._dynamic and rate_in_c and self._maps_struct is not None
         tip_kind = type(self.tip) if type(self.tip) in (TipPosition, TipPose) else None
         self.fast = tip_kind is not None and (not self._dynamic or dyn_c) and (pressures or not ctrl.has_pressures)
-        tip_slice = self.assembly.param_slices[self._tip_index_of()][0] if tip_kind else slice(0, 0)
-        err = self.assembly.task_slices[self._tip_index_of()].start if tip_kind else 0
+        tip_slice = self.assembly.param_slices[self._tip_index][0] if tip_kind else slice(0, 0)
+        err = self.assembly.task_slices[self._tip_index].start if tip_kind else 0
         self._control = ControlArgs(ctypes.addressof(self._fast.struct), b["ref"].ctypes.data, b["out"].ctypes.data,
                                     b["info"].ctypes.data, tip_slice.start, self.tip.size if tip_kind else 0, err,
                                     ctypes.addressof(self._maps_struct) if self._maps_struct is not None else None,
                                     int(dyn_c), int(pressures), OUTSIDE_TOL)
-
-    def _tip_index_of(self) -> int:
-        return self.tasks.index(self.tip)
 
     def stepper_binding(self) -> tuple:
         """This assembly's entry for ccik_fastcall.stepper (csrc/ccik_fastcall.c, parse_kind)."""
@@ -621,15 +632,19 @@ class StageController:
         return x * self.ctrl.scale, "solved", it, active
 
     def _iterate_active(self, qp: QP, dq) -> np.ndarray:
-        """The active set (ccik_qp's convention: −1 lower, 1 upper; bounds, then rows of C) that
-        an iterate dq [m] lies on, to 1e-7 of the scale."""
-        tol = 1e-7 * self.ctrl.scale
-        act = np.zeros(self.n + qp.C.shape[0], np.intc)
-        act[:self.n] = np.where(dq - qp.lo <= tol, -1, np.where(qp.hi - dq <= tol, 1, 0))
-        if qp.C.shape[0]:
-            r = qp.C @ dq
-            rt = 1e-7 * (np.abs(qp.C) @ self.ctrl.scale)
-            act[self.n:] = np.where(r - qp.r_lo <= rt, -1, np.where(qp.r_hi - r <= rt, 1, 0))
+        """The active set an iterate dq [m] lies on, to 1e-7 of the scale (_lies_on)."""
+        return self._lies_on(dq, qp.lo, qp.hi, qp.C, qp.r_lo, qp.r_hi, 1e-7)
+
+    def _lies_on(self, dq, lo, hi, C, r_lo, r_hi, rel: float) -> np.ndarray:
+        """The bounds and rows of C that dq [m] lies on, in ccik_qp's convention (−1 lower, 1
+        upper; bounds, then the rows of C), to `rel` of the scale (a row: of its reach, |C|·scale)."""
+        tol = rel * self.ctrl.scale
+        act = np.zeros(self.n + C.shape[0], np.intc)
+        act[:self.n] = np.where(dq - lo <= tol, -1, np.where(hi - dq <= tol, 1, 0))
+        if C.shape[0]:
+            r = C @ dq
+            rt = rel * (np.abs(C) @ self.ctrl.scale)
+            act[self.n:] = np.where(r - r_lo <= rt, -1, np.where(r_hi - r <= rt, 1, 0))
         return act
 
     def _solve_stages(self, out, box, t_sum, C, c_lo, c_hi, q, deadline):
@@ -707,11 +722,4 @@ class StageController:
 
     def _near_labels(self, dq, box, C, c_lo, c_hi, q):
         """Labels of the bounds and rows a Python backend's answer lies on (to 1e-9 of the scale)."""
-        tol = 1e-9 * self.ctrl.scale
-        act = np.zeros(self.n + C.shape[0], np.intc)
-        act[:self.n] = np.where(dq - box[0] <= tol, -1, np.where(box[1] - dq <= tol, 1, 0))
-        if C.shape[0]:
-            r = C @ dq
-            rt = 1e-9 * (1.0 + np.abs(r))
-            act[self.n:] = np.where(r - c_lo <= rt, -1, np.where(c_hi - r <= rt, 1, 0))
-        return self._active_labels(act, q, box)
+        return self._active_labels(self._lies_on(dq, box[0], box[1], C, c_lo, c_hi, 1e-9), q, box)

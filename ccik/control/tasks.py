@@ -28,25 +28,34 @@ from ..inputs import positive_number, real_array
 
 
 class Chain:
-    """The model's symbolic chain at symbolic actuator lengths `q` (CasADi SX, (n,)), geometry
-    fixed to the robot: the model's own FK and backbone Functions (ccik.models.chain.build),
-    called on symbols (nothing is re-derived here)."""
+    """The model's symbolic chain at symbolic actuator lengths `q` (CasADi SX, (n,)): the model's
+    own FK and backbone Functions (ccik.models.chain.build), called on symbols (nothing is
+    re-derived here). geometry: the model's geometry vector as symbols (the assembler's: a
+    runtime input, so that robots of one structure share a compiled Function), else the robot's
+    numbers."""
 
-    def __init__(self, model, q: ca.SX):
+    def __init__(self, model, q: ca.SX, geometry: ca.SX | None = None):
         self.model, self.q = model, q
         self.n_actuators, self.n_sections = model.n_actuators, model.robot.n_sections
-        self._geometry = ca.DM(model.geometry)
+        self._geometry = ca.DM(model.geometry) if geometry is None else geometry
         self._tip = self._J = None
 
     def tip_pose(self) -> ca.SX:
         """T (4×4) of the tip frame, base frame [m]."""
-        if self._tip is None:
-            self._tip = self.model.symbolic.fk(self.q, self._geometry)
+        self._fk_jacobian()
         return self._tip
+
+    def _fk_jacobian(self) -> None:
+        # T and J from one call of the model's FK + Jacobian Function: one graph, so that a model
+        # whose FK is a long unrolled solve (the rod) is inlined once, not once per output
+        if self._tip is None:
+            T_rows, J_rows = _called(self.model.symbolic.fk_jacobian)(self.q, self._geometry)
+            self._tip = ca.reshape(T_rows, 4, 4).T
+            self._J = ca.reshape(J_rows, self.n_actuators, 6).T  # J row-major in the Function
 
     def point(self, section: int, fraction) -> ca.SX:
         """Backbone point (3,) [m] at `fraction` ∈ [0, 1] (number or SX) of `section` (0-based)."""
-        return self.model.symbolic.points(self.q, self._geometry, fraction)[:, section]
+        return _called(self.model.symbolic.points)(self.q, self._geometry, fraction)[:, section]
 
     def tangent(self, section: int, fraction: float) -> ca.SX:
         """Unit backbone tangent (3,) at `fraction` of `section` (∂point/∂ξ normalised; the
@@ -58,15 +67,30 @@ class Chain:
 
     def section_transforms(self) -> ca.SX:
         """Each section's transform in its own base frame, stacked (4·n_sections × 4)."""
-        return self.model.symbolic.sections(self.q, self._geometry)
+        return _called(self.model.symbolic.sections)(self.q, self._geometry)
 
     def tip_jacobian(self) -> ca.SX:
         """J (6×n): the model's own tip Jacobian (ccik.models.chain: rows ∂p/∂q [m/m], then ω
         [rad/m] with Ṙ = [ω]×R, base frame; NaN columns where the model's formula is singular)."""
-        if self._J is None:
-            _, J_rows = self.model.symbolic.fk_jacobian(self.q, self._geometry)
-            self._J = ca.reshape(J_rows, self.n_actuators, 6).T  # J row-major in the Function
+        self._fk_jacobian()
         return self._J
+
+
+_CALLS: dict[int, tuple] = {}
+
+
+def _called(f: ca.Function) -> ca.Function:
+    """f, or for a Function that is not SX (the rod model: an MX graph of small SX Functions) a
+    wrapper that SX expressions call instead of inlining: inlined, the rod's unrolled solve
+    would be copied into every expression that reads it (tens of MB of C)."""
+    if f.is_a("SXFunction"):
+        return f
+    hit = _CALLS.get(id(f))
+    if hit is None or hit[0] is not f:
+        x = f.mx_in()
+        hit = _CALLS[id(f)] = (f, ca.Function(f"{f.name()}_call", x, f.call(x), f.name_in(), f.name_out(),
+                                              {"never_inline": True}))
+    return hit[1]
 
 
 def _write(sinks, value) -> None:

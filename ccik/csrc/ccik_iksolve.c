@@ -2,7 +2,7 @@
  * ccik_iksolve.c -- a CPython extension for solve_ik on position targets: one C call from Python
  * runs the whole restart loop (ccik_batch_ik_solve of ccik_batch.c over one target, each run the
  * same ccik_ik_solve that every other path calls, through pointers handed in at set-up), the
- * clip of q to the limits and the affine pressures.  Built at first use (ccik/ik/fastpath.py);
+ * clip of q to the limits and the affine pressures.  Built at first use (ccik/ik/compiled.py, bound_solver);
  * without Python headers or a compiler solve_ik keeps its Python loop.
  *
  * Only the common case is handled: the target a float64 (3,) array (any stride) of finite entries well inside

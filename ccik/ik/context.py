@@ -37,7 +37,7 @@ class Context:
     pressure_affine: tuple | None   # (L0, gain, reference, p_lo, p_hi) arrays when all actuators are affine
     has_pressure: bool
     position_fkj: int | None = None  # address of the position-only FK + Jacobian kernel
-    fast: object = None              # ccik_iksolve.Solver (fastpath.py), made at first use; False: none
+    fast: object = None              # ccik_iksolve.Solver (compiled.bound_solver), made at first use; False: none
     plans: dict = field(default_factory=dict)  # validated options -> ccik_iksolve.Plan
     baked: object = None             # address of the checked baked position kernel; False: none
 
@@ -84,7 +84,7 @@ def context(model) -> Context:
     weight = float(sum(s.rest_length for s in robot.sections))
     ctx = Context(lb, ub, A, b, weight, compiled, affine, has_pressure, position)
     if not robot.standard_layout:
-        # the one-call C restart loop (fastpath.py) draws box starts; general rows take
+        # the one-call C restart loop (compiled.bound_solver) draws box starts; general rows take
         # solve_ik's loop, whose restarts are random arcs (each start still solved in C)
         ctx.fast = False
     _contexts()[model] = ctx

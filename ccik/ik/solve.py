@@ -9,7 +9,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..inputs import positive_number
-from . import fastpath, lm
+from . import lm
+from .compiled import bound_solver, solver_plan
 from .ipopt import solve_one_ipopt
 from .far import FAR_FACTOR, far_distance, solved_position, true_position_error  # noqa: F401 (FAR_FACTOR: API)
 from .qp import project
@@ -115,7 +116,7 @@ def solve_ik(model, target, q0=None, *, solver: str = "lm", orientation_weight=N
     """
     t_start = time.perf_counter()
     if orientation_weight is None and q_rest is None:
-        # Position targets on the compiled path: one C call (fastpath.py) with the options
+        # Position targets on the compiled path: one C call (compiled.bound_solver) with the options
         # validated once per set of values; any other call, or one it declines, goes on below.
         key = (solver, redundancy, backend, type(restarts), restarts, type(seed), seed, type(max_iter), max_iter,
                type(time_limit), time_limit, type(tol_position), tol_position, type(tol_orientation),
@@ -138,7 +139,7 @@ def _solve_fast(model, target, q0, key, t_start) -> IKResult | None:
     ctx = context(model)
     fast = ctx.fast
     if fast is None:
-        fast = ctx.fast = fastpath.solver(model, ctx, far_distance(ctx.ub), Q0_TOL) or False
+        fast = ctx.fast = bound_solver(model, ctx, far_distance(ctx.ub), Q0_TOL) or False
     if fast is False:
         return None
     try:
@@ -174,7 +175,7 @@ def _fast_plan(model, ctx, key):
     except ValueError:
         return None
     restarts, opt, time_limit = opts
-    return fastpath.plan(ctx, key, opt, restarts, seed, time_limit)
+    return solver_plan(ctx, key, opt, restarts, seed, time_limit)
 
 
 def _options(restarts, seed, max_iter, time_limit, tol_position, tol_orientation, posture_weight,

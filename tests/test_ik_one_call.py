@@ -1,4 +1,4 @@
-"""solve_ik's one-C-call path for position targets (ccik/ik/fastpath.py, csrc/ccik_iksolve.c):
+"""solve_ik's one-C-call path for position targets (ccik/ik/compiled.py, csrc/ccik_iksolve.c):
 the same IKResult as the Python path around one C call per start, checked against FK and the
 limits, the same errors, and safe from several threads."""
 
