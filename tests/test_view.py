@@ -7,6 +7,7 @@ import json
 import math
 import os
 import socket
+import signal
 import subprocess
 import sys
 import time
@@ -633,12 +634,26 @@ def test_nothing_is_printed_after_stopped(allen, capfd):
 
     v = Viewer(allen)
     tab = threading.Thread(target=lambda: count_updates(v.url, seconds=30, connect_timeout=30), daemon=True)
+    # Ctrl-C as the command line gets it: Python's own SIGINT handler (interrupt_main does
+    # nothing under another one, and serve would then wait for ever)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    returned = threading.Event()
+
+    def ctrl_c():
+        time.sleep(0.5)
+        while not returned.is_set():  # again only if serve has not returned 10 s later
+            _thread.interrupt_main()
+            returned.wait(10)
+
     try:
         tab.start()  # a tab that stays open (it counts updates)
         assert v.wait_for_client(30)
-        threading.Timer(0.5, _thread.interrupt_main).start()  # Ctrl-C
+        threading.Thread(target=ctrl_c, daemon=True).start()
         serve(v, "view")
+        returned.set()
     finally:
+        returned.set()
+        signal.signal(signal.SIGINT, previous)
         v.close()  # the open tab is dropped as the server stops
     tab.join(30)
     assert not tab.is_alive()  # (the probe ends when the server stops, without a traceback)
