@@ -51,6 +51,34 @@ def compiler() -> str | None:
     return None
 
 
+_supported: dict[tuple[str, str], bool] = {}
+
+
+def supported_flags(flags: tuple[str, ...]) -> tuple[str, ...]:
+    """The flags of `flags` that the compiler accepts (each tried once per compiler and process
+    on an empty translation unit): for optional ones such as -fno-semantic-interposition, which
+    an older clang refuses."""
+    cc = compiler()
+    out = []
+    for flag in flags:
+        key = (cc or "", flag)
+        if key not in _supported:
+            ok = False
+            if cc is not None:
+                with tempfile.TemporaryDirectory() as tmp:
+                    src = Path(tmp) / "probe.c"
+                    src.write_text("int ccik_probe(void) { return 0; }\n")
+                    try:
+                        ok = subprocess.run([cc, flag, "-Werror", "-c", "-o", str(Path(tmp) / "probe.o"), str(src)],
+                                            capture_output=True, timeout=60).returncode == 0
+                    except (OSError, subprocess.TimeoutExpired):
+                        ok = False
+            _supported[key] = ok
+        if _supported[key]:
+            out.append(flag)
+    return tuple(out)
+
+
 def cache_dir() -> Path:
     base = os.environ.get("CCIK_CACHE_DIR")
     if base:

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from ..compiled import CSRC, build_object, build_shared_library, casadi_source, compiler
+from ..compiled import CSRC, build_object, build_shared_library, casadi_source, compiler, supported_flags
 from ..errors import SingularConfigurationError
 from .assemble import Assembly, Evaluator, assemble, limit_data_values
 from .formulation import QP
@@ -38,16 +38,20 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
-# The driver library's optimisation by the source's size [characters]: -O2 (it shortens the
-# default step); -O1 for a large source (many obstacle rows: -O2 then doubles the compile time for
-# no measurable gain); -O0 for a huge one (a rod model's unrolled solve: -O1 compiles it for
-# minutes, -O0 in well under one, and its step stays far below the control period).
-DRIVER_OPTIMISATION = ((200_000, ("-O2",)), (2_000_000, ("-O1",)), (None, ("-O0",)))
+# The driver library's optimisation by the source's size [characters]: -O2 (with calls between
+# the generated functions resolved inside the library, -fno-semantic-interposition, it inlines
+# CasADi's helpers: a quarter off a step with many obstacle rows); -O1 for a large source; -O0
+# for a huge one (minutes at -O1, and its step stays far below the control period).
+DRIVER_OPTIMISATION = ((1_000_000, ("-O2",)), (4_000_000, ("-O1",)), (None, ("-O0",)))
+LOCAL_CALLS = ("-fno-semantic-interposition",)  # where the compiler takes it
 
 
 def driver_flags(size: int) -> tuple[str, ...]:
     """The compiler flags of a driver source of `size` characters (DRIVER_OPTIMISATION)."""
-    return next(flags for limit, flags in DRIVER_OPTIMISATION if limit is None or size < limit)
+    level = next(flags for limit, flags in DRIVER_OPTIMISATION if limit is None or size < limit)
+    return level + supported_flags(LOCAL_CALLS)
+
+
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
 _HEADERS = ("ccik_real.h", "ccik_qp.h", "ccik_actuator_maps.h", "ccik_stages.h")
 C_FILES = ("ccik_real.h", "ccik_qp.h", "ccik_qp.c", "ccik_actuator_maps.h", "ccik_actuator_maps.c", "ccik_stages.h",
@@ -91,7 +95,7 @@ def driver_source(a: Assembly, n: int, m_eq: int) -> str:
 def core_object() -> Path:
     """The robot-independent driver (ccik_stages.c, ccik_qp.c, the actuator maps) compiled once at
     -O2: each assembly's library compiles only its own Functions and the glue."""
-    return build_object(csrc_text(), "ccik_stages_core", ("-O2",))
+    return build_object(csrc_text(), "ccik_stages_core", ("-O2",) + supported_flags(LOCAL_CALLS))
 
 
 def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
