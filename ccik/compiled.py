@@ -67,7 +67,7 @@ def supported_flags(flags: tuple[str, ...]) -> tuple[str, ...]:
             if cc is not None:
                 with tempfile.TemporaryDirectory() as tmp:
                     src = Path(tmp) / "probe.c"
-                    src.write_text("int ccik_probe(void) { return 0; }\n")
+                    src.write_text("")
                     try:
                         ok = subprocess.run([cc, flag, "-Werror", "-c", "-o", str(Path(tmp) / "probe.o"), str(src)],
                                             capture_output=True, timeout=60).returncode == 0
@@ -115,20 +115,29 @@ def kernel_source(sym: SymbolicKinematics) -> str:
     return _kernels_source("FULL", {"FK": sym.fk_rowmajor, "FJ": sym.fk_jacobian})
 
 
+@dataclass(frozen=True)
+class ObjectSource:
+    """C that many libraries link, compiled to a position-independent object file in the cache
+    (verified and reused like the libraries) only when a library that links it has to be
+    compiled: a verified library never needs its object (a read-only cache keeps working)."""
+
+    source: str
+    name: str
+    flags: tuple[str, ...] = ("-O2",)
+
+    @property
+    def build_flags(self) -> tuple[str, ...]:
+        return ("-c", "-fPIC", "-std=c99") + tuple(self.flags)
+
+
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = (),
-                         objects: tuple[Path, ...] = ()) -> Path:
+                         objects: tuple[ObjectSource, ...] = ()) -> Path:
     """Compile C source to a shared library in the cache (reused when the source is unchanged),
-    linked with `objects` (build_object's, for C that many libraries share).
+    linked with `objects` (compiled, once, into the cache when the library is).
 
     Each library has a sidecar recording its size and SHA-256; a cached file that does not match
     it (truncated by a full disk or a killed copy, or without a record) is rebuilt, with one warning."""
     return _build(source, name, CFLAGS + tuple(extra_flags), ".so", objects)
-
-
-def build_object(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
-    """Compile C source to a position-independent object file in the cache, verified and reused
-    as build_shared_library's libraries: C that many libraries link, compiled once."""
-    return _build(source, name, ("-c", "-fPIC", "-std=c99") + tuple(flags), ".o")
 
 
 def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:
@@ -137,13 +146,19 @@ def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> 
     return _build(source, name, ("-std=c99",) + tuple(flags), "")
 
 
-def _build(source: str, name: str, flags: tuple[str, ...], suffix: str, objects: tuple[Path, ...] = ()) -> Path:
+def _digest(source: str, cc: str, flags: tuple[str, ...], objects: tuple[ObjectSource, ...] = ()) -> str:
+    # a library's key holds its objects' keys (their sources and flags)
+    key = "\0".join([source, cc, " ".join(flags),
+                     *(f"{o.name}_{_digest(o.source, cc, o.build_flags)}.o" for o in objects)])
+    return hashlib.sha256(key.encode()).hexdigest()[:20]
+
+
+def _build(source: str, name: str, flags: tuple[str, ...], suffix: str,
+           objects: tuple[ObjectSource, ...] = ()) -> Path:
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (set $CC or install cc/gcc)")
-    # an object's name holds the hash of its own source and flags: naming it keys its content
-    key = "\0".join([source, cc, " ".join(flags), *(Path(o).name for o in objects)])
-    digest = hashlib.sha256(key.encode()).hexdigest()[:20]
+    digest = _digest(source, cc, flags, objects)
     out_dir = cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)  # an OSError names the folder (the CLI adds the variable)
     lib = out_dir / f"{name}_{digest}{suffix}"
@@ -170,7 +185,8 @@ def _build(source: str, name: str, flags: tuple[str, ...], suffix: str, objects:
         tmp_lib = Path(tmp) / lib.name
         # relative names, run in the temporary folder: the object records the source file name,
         # so that concurrent builds of one source give identical bytes (and match either sidecar)
-        libs = [] if "-c" in flags else [*(str(Path(o).resolve()) for o in objects), "-lm"]
+        built = [_build(o.source, o.name, o.build_flags, ".o") for o in objects]
+        libs = [] if "-c" in flags else [*(str(p.resolve()) for p in built), "-lm"]
         proc = subprocess.run([cc, *flags, "-o", tmp_lib.name, src.name, *libs], capture_output=True, text=True,
                               cwd=tmp)
         if proc.returncode != 0:

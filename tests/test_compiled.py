@@ -264,3 +264,27 @@ def test_fast_methods_pass_other_calls_to_the_checked_path(octarm, monkeypatch):
     assert allen.fk(q * 2) == "checked" and len(seen) == 2  # outside the limits: the checked path decides
     with pytest.raises(TypeError):
         allen.fk()
+
+
+@needs_cc
+def test_a_verified_driver_library_loads_without_its_core_object(tmp_path, monkeypatch):
+    """The stage driver's libraries link one cached object (the solver and driver C): it is
+    compiled only when a library has to be, so deleting it (a cache that cannot be written, or
+    cleaned) leaves a built controller loadable; a library built later compiles it again."""
+    from ccik.control import ResolvedRateController
+
+    monkeypatch.setenv("CCIK_CACHE_DIR", str(tmp_path))
+    model = ccik.make_model(ccik.load_robot("tdcr2"), "allen")
+    q = model.robot.rest_lengths.copy()
+    target = model.fk(q)[:3, 3] + np.array([0.002, 0.0, 0.0])
+    first = ResolvedRateController(model, 0.01).step(q, target)
+    (obj,) = tmp_path.glob("ccik_stages_core_*.o")
+    obj.unlink()
+    (tmp_path / (obj.name + ".sha256.json")).unlink()
+    again = ResolvedRateController(model, 0.01).step(q, target)
+    assert np.array_equal(again.q_next, first.q_next) and again.status == first.status == "solved"
+    assert not list(tmp_path.glob("ccik_stages_core_*.o"))  # the verified library was enough
+    ResolvedRateController(model, 0.01, rest_weight=0.0, tasks=None)  # same structure: nothing to build
+    other = ResolvedRateController(ccik.make_model(ccik.load_robot("octarm"), "allen"), 0.01)
+    assert other.step(other.robot.rest_lengths * 1.01, other.model.fk(other.robot.rest_lengths * 1.01)[:3, 3]).ok
+    assert [p.name for p in tmp_path.glob("ccik_stages_core_*.o")] == [obj.name]  # built again, same key

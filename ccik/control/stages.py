@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from ..compiled import CSRC, build_object, build_shared_library, casadi_source, compiler, supported_flags
+from ..compiled import CSRC, ObjectSource, build_shared_library, casadi_source, compiler, supported_flags
 from ..errors import SingularConfigurationError
 from .assemble import Assembly, Evaluator, assemble, limit_data_values
 from .formulation import QP
@@ -92,10 +92,11 @@ def driver_source(a: Assembly, n: int, m_eq: int) -> str:
             + casadi_source([a.function, a.margin]) + glue_source(a, n, m_eq))
 
 
-def core_object() -> Path:
-    """The robot-independent driver (ccik_stages.c, ccik_qp.c, the actuator maps) compiled once at
-    -O2: each assembly's library compiles only its own Functions and the glue."""
-    return build_object(csrc_text(), "ccik_stages_core", ("-O2",) + supported_flags(LOCAL_CALLS))
+def core_object() -> ObjectSource:
+    """The robot-independent driver (ccik_stages.c, ccik_qp.c, the actuator maps), compiled once at
+    -O2 (when a library that links it is built): each assembly's library compiles only its own
+    Functions and the glue."""
+    return ObjectSource(csrc_text(), "ccik_stages_core", ("-O2",) + supported_flags(LOCAL_CALLS))
 
 
 def load_driver(a: Assembly, n: int, m_eq: int) -> ctypes.CDLL:
