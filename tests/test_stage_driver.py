@@ -253,3 +253,43 @@ def test_a_rod_model_controller_calls_the_rods_functions_instead_of_inlining_the
     assert np.abs(s.error - (ref - rod.fk(q)[:3, 3])).max() < 1e-9
     r = ctrl._stages.step_reference(q)
     assert r.status == s.status and np.abs(r.q_next - s.q_next).max() <= 1e-12
+
+
+def _tdcr4_variant(scale_len, offset):
+    """tdcr4 (four tendons per section, routed from the base) with its lengths scaled and its
+    tendons turned by `offset` [rad]."""
+    secs = []
+    for s in ccik.load_robot("tdcr4").sections:
+        secs.append(ccik.Section(
+            rest_length=s.rest_length * scale_len, radius=s.radius, offset=s.offset + offset, extensible=s.extensible,
+            length_rate_limit=s.length_rate_limit, n_disks=s.n_disks, relative_angles=s.relative_angles,
+            n_actuators=s.n_actuators, tendon_routing=s.tendon_routing, actuator_radii=s.actuator_radii,
+            length_limits=tuple((lo * scale_len, hi * scale_len) for lo, hi in s.length_limits)))
+    return ccik.Robot(sections=secs, name="tdcr4_variant")
+
+
+@needs_cc
+@pytest.mark.parametrize("scale_len, offset", [(0.8, 0.0), (1.0, -0.7), (0.8, -0.7)])
+def test_a_later_stage_on_a_straight_tendon_arm_is_solved_like_daqp(scale_len, offset):
+    """At a straight tendon arm the tip's axial motion is implied by the consistency rows (rows
+    with equal bounds): the tip task's rows that the next stage keeps are then dependent on them.
+    Every backend solves both stages (a backbone point moving sideways while the tip holds) and
+    the exact driver equals daqp."""
+    robot = _tdcr4_variant(scale_len, offset)
+    model = ccik.make_model(robot, "allen")
+    q = robot.rest_lengths.astype(float)
+    L = sum(s.rest_length for s in robot.sections)
+    mid = model.backbone(q, 40)[20]
+    steps = {}
+    for solver in ("ccik", "daqp", "osqp"):
+        bp = BackbonePoint(0, 0.5, priority=1)
+        bp.set_target(mid + np.array([0.02 * L, 0.0, 0.0]))
+        ctrl = ResolvedRateController(model, DT, tasks=[TipPosition(model.fk(q)[:3, 3]), bp, Posture()],
+                                      solver=solver)
+        s = steps[solver] = ctrl.step(q)
+        n_stages = len(ctrl._stages.assembly.stages)
+        assert n_stages == 2  # the tip, then the backbone point with the posture
+        assert s.status == "solved" and s.stages_solved == n_stages, (solver, s.status, s.stages_solved)
+        assert np.abs(s.q_next - q).max() > 1e-5  # the backbone point moves
+    assert np.abs(steps["ccik"].q_next - steps["daqp"].q_next).max() <= 1e-12
+    assert np.abs(steps["osqp"].q_next - steps["daqp"].q_next).max() <= 1e-9

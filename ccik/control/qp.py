@@ -48,26 +48,32 @@ def scaled_problem(qp: QP, s: np.ndarray):
         return (M / norm[:, None],) + tuple(r / norm for r in rhs)
 
     A, b = rows(qp.S, qp.t) if qp.S.shape[0] else (None, None)
-    if A is not None:
-        A, b = _orthonormal_rows(A, b)
     G, r_lo, r_hi = rows(qp.C, qp.r_lo, qp.r_hi) if qp.C.shape[0] else (None, None, None)
+    if A is not None:
+        # the rows with equal bounds are equalities: an equality row they imply (a stage's task
+        # row at a straight tendon arm, the tip's axial motion) is dropped, not left dependent
+        eq = np.flatnonzero((r_lo == r_hi) & np.isfinite(r_lo)) if G is not None else np.zeros(0, int)
+        basis = _orthonormal_rows(G[eq], r_lo[eq]) if eq.size else None
+        A, b = _orthonormal_rows(A, b, basis)
     return P, c, qp.lo / s, qp.hi / s, A, b, G, r_lo, r_hi
 
 
 DEP_TOL = 1e-6  # an equality row whose part independent of the rows before it is smaller is dropped
 
 
-def _orthonormal_rows(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _orthonormal_rows(A: np.ndarray, b: np.ndarray, basis=None) -> tuple[np.ndarray, np.ndarray]:
     """Equality rows A u = b (each of norm 1) made orthonormal in order, right-hand sides
-    alongside (modified Gram–Schmidt, as csrc/ccik_rr.c does for the posture stage): the same
-    solutions while the system is consistent; a row left with norm < DEP_TOL is implied by the
-    others and dropped. The sums have disjoint supports (unchanged); the posture stage's task
-    rows can be nearly dependent on them (σ_min ~ 2e-9 on a tendon arm), which left its optimum
-    1e-6 m uncertain in the redundant directions."""
+    alongside (modified Gram–Schmidt, as csrc/ccik_stages.c does): the same solutions while the
+    system is consistent; a row left with norm < DEP_TOL is implied by the others and dropped.
+    basis: (Q, t), orthonormal rows whose equalities hold anyway (the rows of G with equal bounds),
+    projected out of each row first and not returned. The sums have disjoint supports
+    (unchanged); a later stage's task rows can be nearly dependent on them (σ_min ~ 2e-9 on a
+    tendon arm), which left its optimum 1e-6 m uncertain in the redundant directions."""
+    known = list(zip(*basis)) if basis is not None and basis[0] is not None else []
     Q, t = [], []
     for row, rhs in zip(A, b):
         r, v = row.copy(), float(rhs)
-        for base, bv in zip(Q, t):
+        for base, bv in known + list(zip(Q, t)):
             c = float(r @ base)
             r -= c * base
             v -= c * bv

@@ -27,7 +27,7 @@ typedef struct {
     int m_c, m_eq_max, n_out;
     ccik_real *out[64];
     ccik_real *P, *c, *l, *u, *Araw, *braw, *A, *b, *G, *rl, *rh, *x, *dqs, *dqk, *qn, *lo_now, *extra,
-        *hn, *knots, *vals, *qpw;
+        *hn, *knots, *vals, *Qe, *te, *qpw;
     int *qpiw, *act, *rowmap, *act_qp;
 } st_ws;
 
@@ -52,7 +52,7 @@ size_t ccik_stages_work_size(const ccik_stages_problem *pb)
     int me, mc = st_sizes(pb, &me);
     size_t n = (size_t)pb->n;
     return st_out_size(pb, mc) + n * n + 4 * n + 2 * (size_t)me * (n + 1) + (size_t)mc * (n + 3) + 4 * n +
-           2 * (size_t)pb->m_h + 4 * n + CCIK_QP_WORK_SIZE(pb->n, me, mc) + 8;
+           2 * (size_t)pb->m_h + 4 * n + (size_t)mc * (n + 1) + CCIK_QP_WORK_SIZE(pb->n, me, mc) + 8;
 }
 
 size_t ccik_stages_iwork_size(const ccik_stages_problem *pb)
@@ -104,6 +104,8 @@ static int st_carve(const ccik_stages_problem *pb, ccik_real *w, int *iw, st_ws 
     p->hn = w, w += pb->m_h;
     p->knots = w, w += 2 * n;
     p->vals = w, w += 2 * n;
+    p->Qe = w, w += (size_t)p->m_c * (size_t)n;
+    p->te = w, w += p->m_c;
     p->qpw = w;
     p->qpiw = iw;
     p->act = iw + CCIK_QP_IWORK_SIZE(n, p->m_eq_max, p->m_c);
@@ -229,6 +231,34 @@ static int st_rows(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_
     return r;
 }
 
+/* An orthonormal basis (p->Qe, right-hand sides p->te) of the kept rows whose bounds are equal
+ * (equalities such as a tendon arm's consistency rows), as qp.scaled_problem's: an equality row
+ * implied by them (a stage's task row at a straight tendon arm: the tip's axial motion) is then
+ * dropped instead of making the QP's active set dependent. Returns its size. */
+static int st_equal_rows_basis(int n, int mq, st_ws *p)
+{
+    int r, b, j, m = 0;
+    for (r = 0; r < mq; ++r) {
+        ccik_real *row = p->Qe + (size_t)m * (size_t)n, v = p->rl[r], nrm = 0;
+        if (!(p->rl[r] == p->rh[r]) || !st_finite(v)) continue;
+        for (j = 0; j < n; ++j) row[j] = p->G[(size_t)r * (size_t)n + (size_t)j];
+        for (b = 0; b < m; ++b) {
+            const ccik_real *base = p->Qe + (size_t)b * (size_t)n;
+            ccik_real cc = 0;
+            for (j = 0; j < n; ++j) cc += row[j] * base[j];
+            for (j = 0; j < n; ++j) row[j] -= cc * base[j];
+            v -= cc * p->te[b];
+        }
+        for (j = 0; j < n; ++j) nrm += row[j] * row[j];
+        nrm = sqrt(nrm);
+        if (nrm > ST_DEP_TOL && st_finite(nrm)) {
+            for (j = 0; j < n; ++j) row[j] /= nrm;
+            p->te[m++] = v / nrm;
+        }
+    }
+    return m;
+}
+
 /* Every stage in order with the box, the sums, the rows (lower bounds lo_c) and the earlier
  * stages' task rows; returns stage 0's status, the last solved stage's dq in p->dqs. */
 static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_c, int *iters, int *solved)
@@ -236,13 +266,14 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
     const int n = pb->n, ns = pb->n_stages, mc = p->m_c;
     const ccik_real *s = pb->scale;
     const ccik_real *lb = p->out[3 * ns + 1], *ub = p->out[3 * ns + 2], *beq = p->out[3 * ns + 3];
-    int k, i, j, r, mq, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
+    int k, i, j, r, mq, nqe, ma = pb->m_eq, status0 = CCIK_STAGES_ERROR;
     ccik_qp_info info;
     *iters = 0, *solved = 0;
     memcpy(p->Araw, pb->S, sizeof(ccik_real) * (size_t)pb->m_eq * (size_t)n);
     memcpy(p->braw, beq, sizeof(ccik_real) * (size_t)pb->m_eq);
     for (i = 0; i < n; ++i) p->l[i] = lb[i] / s[i], p->u[i] = ub[i] / s[i];
     mq = st_rows(pb, p, lo_c);
+    nqe = st_equal_rows_basis(n, mq, p);
     for (k = 0; k < ns; ++k) {
         const ccik_real *H = p->out[3 * k], *g = p->out[3 * k + 1], *J = p->out[3 * k + 2];
         const int mk = pb->m_stage[k];
@@ -261,6 +292,13 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
             ccik_real *row = p->A + (size_t)me * (size_t)n, v, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
             int b;
             v = p->braw[r] / nrm;
+            for (b = 0; b < nqe; ++b) { /* the span of the rows with equal bounds first */
+                const ccik_real *base = p->Qe + (size_t)b * (size_t)n;
+                ccik_real cc = 0;
+                for (j = 0; j < n; ++j) cc += row[j] * base[j];
+                for (j = 0; j < n; ++j) row[j] -= cc * base[j];
+                v -= cc * p->te[b];
+            }
             for (b = 0; b < me; ++b) {
                 const ccik_real *base = p->A + (size_t)b * (size_t)n;
                 ccik_real cc = 0;
