@@ -21,10 +21,10 @@ run: $(VENV)/.installed
 	$(BIN)/ccik demo --out out/demo
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -n 2 -m "not long"
+	$(BIN)/python -m pytest -n 2 --dist worksteal -m "not long"
 
 test-fast: $(VENV)/.installed
-	$(BIN)/python -m pytest -n 2 -m "not slow and not long"
+	$(BIN)/python -m pytest -n 2 --dist worksteal -m "not slow and not long"
 
 # The statistical acceptance runs (minutes each: 50 seeded rod calibrations, 10,000 obstacle steps, ...).
 test-long: $(VENV)/.installed
