@@ -231,30 +231,42 @@ static int st_rows(const ccik_stages_problem *pb, st_ws *p, const ccik_real *lo_
     return r;
 }
 
+/* Modified Gram-Schmidt step (qp._orthonormal_rows): the row at Q + m n (right-hand side v)
+ * without its parts along the m1 rows of B (right-hand sides tb), then along the m rows of Q
+ * (tq), normalised; kept as row m of Q (tq[m] set) unless less than ST_DEP_TOL is left (implied
+ * by the others). Returns the new count of rows in Q. */
+static int st_orthonormal_append(int n, ccik_real *row, ccik_real v, const ccik_real *B, const ccik_real *tb, int m1,
+                                 ccik_real *Q, ccik_real *tq, int m)
+{
+    ccik_real nrm = 0;
+    int b, j;
+    for (b = 0; b < m1 + m; ++b) {
+        const ccik_real *base = b < m1 ? B + (size_t)b * (size_t)n : Q + (size_t)(b - m1) * (size_t)n;
+        ccik_real cc = 0;
+        for (j = 0; j < n; ++j) cc += row[j] * base[j];
+        for (j = 0; j < n; ++j) row[j] -= cc * base[j];
+        v -= cc * (b < m1 ? tb[b] : tq[b - m1]);
+    }
+    for (j = 0; j < n; ++j) nrm += row[j] * row[j];
+    nrm = sqrt(nrm);
+    if (!(nrm > ST_DEP_TOL && st_finite(nrm))) return m;
+    for (j = 0; j < n; ++j) row[j] /= nrm;
+    tq[m] = v / nrm;
+    return m + 1;
+}
+
 /* An orthonormal basis (p->Qe, right-hand sides p->te) of the kept rows whose bounds are equal
  * (equalities such as a tendon arm's consistency rows), as qp.scaled_problem's: an equality row
  * implied by them (a stage's task row at a straight tendon arm: the tip's axial motion) is then
  * dropped instead of making the QP's active set dependent. Returns its size. */
 static int st_equal_rows_basis(int n, int mq, st_ws *p)
 {
-    int r, b, j, m = 0;
+    int r, j, m = 0;
     for (r = 0; r < mq; ++r) {
-        ccik_real *row = p->Qe + (size_t)m * (size_t)n, v = p->rl[r], nrm = 0;
-        if (!(p->rl[r] == p->rh[r]) || !st_finite(v)) continue;
+        ccik_real *row = p->Qe + (size_t)m * (size_t)n;
+        if (!(p->rl[r] == p->rh[r]) || !st_finite(p->rl[r])) continue;
         for (j = 0; j < n; ++j) row[j] = p->G[(size_t)r * (size_t)n + (size_t)j];
-        for (b = 0; b < m; ++b) {
-            const ccik_real *base = p->Qe + (size_t)b * (size_t)n;
-            ccik_real cc = 0;
-            for (j = 0; j < n; ++j) cc += row[j] * base[j];
-            for (j = 0; j < n; ++j) row[j] -= cc * base[j];
-            v -= cc * p->te[b];
-        }
-        for (j = 0; j < n; ++j) nrm += row[j] * row[j];
-        nrm = sqrt(nrm);
-        if (nrm > ST_DEP_TOL && st_finite(nrm)) {
-            for (j = 0; j < n; ++j) row[j] /= nrm;
-            p->te[m++] = v / nrm;
-        }
+        m = st_orthonormal_append(n, row, p->rl[r], NULL, NULL, 0, p->Qe, p->te, m);
     }
     return m;
 }
@@ -288,31 +300,9 @@ static int st_solve_stages(const ccik_stages_problem *pb, st_ws *p, const ccik_r
             for (i = 0; i < n; ++i) p->P[i * n + i] += ST_REG;
         for (i = 0; i < n; ++i) p->c[i] = g[i] * s[i] / d;
         /* equality rows scaled, normalised, then orthonormalised in order (qp._orthonormal_rows) */
-        for (r = 0; r < ma; ++r) {
-            ccik_real *row = p->A + (size_t)me * (size_t)n, v, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
-            int b;
-            v = p->braw[r] / nrm;
-            for (b = 0; b < nqe; ++b) { /* the span of the rows with equal bounds first */
-                const ccik_real *base = p->Qe + (size_t)b * (size_t)n;
-                ccik_real cc = 0;
-                for (j = 0; j < n; ++j) cc += row[j] * base[j];
-                for (j = 0; j < n; ++j) row[j] -= cc * base[j];
-                v -= cc * p->te[b];
-            }
-            for (b = 0; b < me; ++b) {
-                const ccik_real *base = p->A + (size_t)b * (size_t)n;
-                ccik_real cc = 0;
-                for (j = 0; j < n; ++j) cc += row[j] * base[j];
-                for (j = 0; j < n; ++j) row[j] -= cc * base[j];
-                v -= cc * p->b[b];
-            }
-            nrm = 0;
-            for (j = 0; j < n; ++j) nrm += row[j] * row[j];
-            nrm = sqrt(nrm);
-            if (nrm > ST_DEP_TOL && st_finite(nrm)) {
-                for (j = 0; j < n; ++j) row[j] /= nrm;
-                p->b[me++] = v / nrm;
-            }
+        for (r = 0; r < ma; ++r) { /* the span of the rows with equal bounds first */
+            ccik_real *row = p->A + (size_t)me * (size_t)n, nrm = st_row(p->Araw, 0, 0, r, n, s, row);
+            me = st_orthonormal_append(n, row, p->braw[r] / nrm, p->Qe, p->te, nqe, p->A, p->b, me);
         }
         memset(p->act_qp, 0, sizeof(int) * (size_t)(n + mq));
         st = ccik_qp_solve_ex(n, me, mq, p->P, p->c, p->l, p->u, me ? p->A : NULL, me ? p->b : NULL,
