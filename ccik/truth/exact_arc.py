@@ -42,35 +42,70 @@ def arc_parameters(l1, l2, l3, d):
         return s, theta, beta
 
 
+# The arithmetic is on nested lists of mpf, not mpmath matrices: the same formulas, at a fraction
+# of the cost (an mp.matrix operation costs more in bookkeeping than in arithmetic at 50 digits).
+def _matmul(A, B):
+    """A·B of 3×3 row lists (mpf)."""
+    Bt = list(zip(*B))
+    return [[mp.fdot(row, col) for col in Bt] for row in A]
+
+
+def _apply(R, v):
+    """R·v of a 3×3 row list and a 3-list (mpf)."""
+    return [mp.fdot(row, v) for row in R]
+
+
+def _eye3():
+    one, zero = mp.mpf(1), mp.mpf(0)
+    return [[one, zero, zero], [zero, one, zero], [zero, zero, one]]
+
+
+def _arc(s, theta, beta):
+    """(R rows, p) of the exact arc as lists of mpf (arc_transform)."""
+    if theta == 0:
+        return _eye3(), [mp.mpf(0), mp.mpf(0), s]
+    sb, cb = mp.sin(beta), mp.cos(beta)
+    # R = I + sin θ·K + (1 − cos θ)·K² (Rodrigues) about the axis (−sin β, cos β, 0), whose
+    # K = [[0, 0, cb], [0, 0, sb], [−cb, −sb, 0]] gives K² = [[−cb², −cb·sb, 0], [−sb·cb, −sb², 0],
+    # [0, 0, −(cb² + sb²)]], written out: the zeros of K cost nothing.
+    versine = 2 * mp.sin(theta / 2) ** 2  # 1 − cos θ without cancellation at tiny θ
+    st = mp.sin(theta)
+    cc, ss, cs = cb * cb, sb * sb, cb * sb
+    R = [[1 - versine * cc, -versine * cs, st * cb],
+         [-versine * cs, 1 - versine * ss, st * sb],
+         [-st * cb, -st * sb, 1 - versine * (cc + ss)]]
+    rho = s / theta
+    return R, [rho * versine * cb, rho * versine * sb, rho * st]
+
+
 def arc_transform(s, theta, beta):
-    """(R, p) of the exact arc: rotation θ about (−sin β, cos β, 0)."""
+    """(R, p) of the exact arc: rotation θ about (−sin β, cos β, 0) (mp 3×3 and 3×1)."""
     with digits():
-        if theta == 0:
-            return mp.eye(3), mp.matrix([0, 0, s])
-        axis = [-mp.sin(beta), mp.cos(beta), mp.mpf(0)]
-        K = mp.matrix([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        versine = 2 * mp.sin(theta / 2) ** 2  # 1 − cos θ without cancellation at tiny θ
-        R = mp.eye(3) + mp.sin(theta) * K + versine * K * K
-        rho = s / theta
-        p = mp.matrix([rho * versine * mp.cos(beta), rho * versine * mp.sin(beta), rho * mp.sin(theta)])
-        return R, p
+        R, p = _arc(s, theta, beta)
+        return mp.matrix(R), mp.matrix(p)
+
+
+def _sections(q, geometry):
+    """Per section (s, θ, β + offset) of the exact arcs, q as mpf."""
+    for i in range(len(q) // 3):
+        d, offset = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
+        s, theta, beta = arc_parameters(q[3 * i], q[3 * i + 1], q[3 * i + 2], d)
+        yield s, theta, beta + offset  # offset rotates the actuators, hence β
 
 
 def tip_pose(q, geometry):
     """Exact tip pose (mp 4×4) of a chain; geometry = (L0, d, ψ0, n_disks) per section."""
     with digits():
         q = [x if isinstance(x, mp.mpf) else mp.mpf(float(x)) for x in q]
-        R, p = mp.eye(3), mp.matrix([0, 0, 0])
-        for i in range(len(q) // 3):
-            d, offset = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
-            s, theta, beta = arc_parameters(q[3 * i], q[3 * i + 1], q[3 * i + 2], d)
-            Ri, pi = arc_transform(s, theta, beta + offset)  # offset rotates the actuators, hence β
-            p = p + R * pi
-            R = R * Ri
+        R, p = _eye3(), [mp.mpf(0)] * 3
+        for s, theta, beta in _sections(q, geometry):
+            Ri, pi = _arc(s, theta, beta)
+            p = [a + b for a, b in zip(p, _apply(R, pi))]
+            R = _matmul(R, Ri)
         T = mp.eye(4)
         for a in range(3):
             for b in range(3):
-                T[a, b] = R[a, b]
+                T[a, b] = R[a][b]
             T[a, 3] = p[a]
         return T
 
@@ -79,18 +114,16 @@ def backbone(q, geometry, points_per_section: int = 20) -> np.ndarray:
     """(1 + n_sections·points_per_section, 3) float points [m] of the exact backbone, base first."""
     with digits():
         q = [mp.mpf(float(x)) for x in q]
-        R, p = mp.eye(3), mp.matrix([0, 0, 0])
+        R, p = _eye3(), [mp.mpf(0)] * 3
         points = [[0.0, 0.0, 0.0]]
-        for i in range(len(q) // 3):
-            d, offset = mp.mpf(float(geometry[4 * i + 1])), mp.mpf(float(geometry[4 * i + 2]))
-            s, theta, beta = arc_parameters(q[3 * i], q[3 * i + 1], q[3 * i + 2], d)
+        for s, theta, beta in _sections(q, geometry):
             for k in range(1, points_per_section + 1):
                 xi = mp.mpf(k) / points_per_section
-                _, px = arc_transform(xi * s, xi * theta, beta + offset)
-                points.append([float(v) for v in p + R * px])
-            Ri, pi = arc_transform(s, theta, beta + offset)
-            p = p + R * pi
-            R = R * Ri
+                _, px = _arc(xi * s, xi * theta, beta)
+                points.append([float(a + b) for a, b in zip(p, _apply(R, px))])
+            Ri, pi = _arc(s, theta, beta)
+            p = [a + b for a, b in zip(p, _apply(R, pi))]
+            R = _matmul(R, Ri)
         return np.array(points)
 
 
