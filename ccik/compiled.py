@@ -34,7 +34,12 @@ import numpy as np
 
 from .models.chain import Kind, SymbolicKinematics
 
-CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99")
+CFLAGS = ("-fPIC", "-shared", "-std=c99")
+# The optimisation of a generated source by its size [characters], unless the caller names one:
+# -O2; -O1 for a large source (the rod model's kernel, ~2 MB: half the compile time of -O2 for a
+# call a few per cent slower); -O0 for a huge one (minutes at -O1, for a call still far below a
+# control period).
+OPTIMISATION_BY_SIZE = ((1_000_000, ("-O2",)), (4_000_000, ("-O1",)), (None, ("-O0",)))
 CSRC = Path(__file__).resolve().parent / "csrc"  # the hand-written C: the one home of its path
 _lock = threading.Lock()
 _loaded: dict[str, "Kernels"] = {}
@@ -130,14 +135,21 @@ class ObjectSource:
         return ("-c", "-fPIC", "-std=c99") + tuple(self.flags)
 
 
+def optimisation_flags(size: int) -> tuple[str, ...]:
+    """The optimisation flag of a source of `size` characters (OPTIMISATION_BY_SIZE)."""
+    return next(flags for limit, flags in OPTIMISATION_BY_SIZE if limit is None or size < limit)
+
+
 def build_shared_library(source: str, name: str, extra_flags: tuple[str, ...] = (),
                          objects: tuple[ObjectSource, ...] = ()) -> Path:
     """Compile C source to a shared library in the cache (reused when the source is unchanged),
-    linked with `objects` (compiled, once, into the cache when the library is).
+    linked with `objects` (compiled, once, into the cache when the library is), at the
+    optimisation that extra_flags names, else at optimisation_flags(len(source)).
 
     Each library has a sidecar recording its size and SHA-256; a cached file that does not match
     it (truncated by a full disk or a killed copy, or without a record) is rebuilt, with one warning."""
-    return _build(source, name, CFLAGS + tuple(extra_flags), ".so", objects)
+    level = () if any(f.startswith("-O") for f in extra_flags) else optimisation_flags(len(source))
+    return _build(source, name, level + CFLAGS + tuple(extra_flags), ".so", objects)
 
 
 def build_program(source: str, name: str, flags: tuple[str, ...] = ("-O2",)) -> Path:

@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from ..compiled import CSRC, ObjectSource, build_shared_library, casadi_source, compiler, supported_flags
+from ..compiled import (CSRC, ObjectSource, build_shared_library, casadi_source, compiler, optimisation_flags,
+                        supported_flags)
 from ..errors import SingularConfigurationError
 from .assemble import Assembly, Evaluator, assemble, limit_data_values
 from .formulation import QP
@@ -38,18 +39,14 @@ TIGHTEN_ROUNDS = 4  # re-solves with tightened configuration-dependent rows befo
 SHORTEN = (0.5, 0.25, 0.125, 0.0625, 0.0)  # fractions of the step tried when re-solves did not restore h ≥ 0
 OUTSIDE_TOL = 1e-9  # [m]: a state further than this off a limit is "outside" (status "recovering")
 STATUS = ("solved", "max_iter", "infeasible", "error", "model_error")
-# The driver library's optimisation by the source's size [characters]: -O2 (with calls between
-# the generated functions resolved inside the library, -fno-semantic-interposition, it inlines
-# CasADi's helpers: a quarter off a step with many obstacle rows); -O1 for a large source; -O0
-# for a huge one (minutes at -O1, and its step stays far below the control period).
-DRIVER_OPTIMISATION = ((1_000_000, ("-O2",)), (4_000_000, ("-O1",)), (None, ("-O0",)))
-LOCAL_CALLS = ("-fno-semantic-interposition",)  # where the compiler takes it
+# Calls between the generated functions resolved inside the driver library (where the compiler
+# takes it): at -O2 CasADi's helpers are then inlined, a quarter off a step with many obstacle rows.
+LOCAL_CALLS = ("-fno-semantic-interposition",)
 
 
 def driver_flags(size: int) -> tuple[str, ...]:
-    """The compiler flags of a driver source of `size` characters (DRIVER_OPTIMISATION)."""
-    level = next(flags for limit, flags in DRIVER_OPTIMISATION if limit is None or size < limit)
-    return level + supported_flags(LOCAL_CALLS)
+    """The compiler flags of a driver source of `size` characters (compiled.OPTIMISATION_BY_SIZE)."""
+    return optimisation_flags(size) + supported_flags(LOCAL_CALLS)
 
 
 MAP_MAX = 10  # CCIK_MAP_MAX (csrc/ccik_actuator_maps.h): ccik.actuators.MAX_COEFFICIENTS
