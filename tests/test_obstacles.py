@@ -328,3 +328,36 @@ def test_full_gain_steps_are_tightened_and_keep_the_clearance(arm):
     violations, limit_violations, bound, resolves = random_steps(model, 300, seed=13, gain=1.0)
     assert violations == 0 and limit_violations == 0
     assert resolves > 5  # some steps needed a re-solve
+
+
+class _RadiusInInflation(ObstacleAvoidance):
+    """The spheres of ObstacleAvoidance with each radius moved from d into the inflation: the
+    same rows h = |c − chord| − δ − r − min_distance, through the assembler's path for an
+    inflation that reads the item's parameters (the built-in one reads only the chain)."""
+
+    def item_kinds(self):
+        (count, size, sphere, prefix), *rest = super().item_kinds()
+
+        def rows_of_one(chain, p):
+            d, infl, suffixes = sphere(chain, p)
+            return d + p[3], infl + p[3], suffixes
+        return [(count, size, rows_of_one, prefix), *rest]
+
+
+@needs_cc
+def test_an_inflation_read_from_the_items_parameters_gives_the_same_steps(arm):
+    robot, model = arm
+    traj = load_trajectory("circle")
+    bundled, _ = load_obstacles("circle_three_spheres")
+    spheres = sphere_list(bundled)
+    ctrls = [ResolvedRateController(model, DT, tasks=[TipPosition(), Posture()],
+                                    constraints=[kind(spheres=spheres, min_distance=bundled.min_distance)])
+             for kind in (ObstacleAvoidance, _RadiusInInflation)]
+    q, bound = robot.rest_lengths.copy(), 0
+    for t in traj.times()[:150]:
+        a, b = (c.step(q, traj.reference(t)) for c in ctrls)
+        assert a.status == b.status == "solved"
+        assert np.abs(a.q_next - b.q_next).max() <= 1e-12
+        bound += any(label.startswith("obstacle") for _, ls in a.limited for label in ls)
+        q = a.q_next
+    assert bound > 0  # the spheres bound on some steps: the rows were exercised

@@ -413,8 +413,9 @@ def _saturated(e, f, K, J, blocks, lb, ub, dt):
 
 def _limit_rows(climits, layout, p_lim, lchain, ichain):
     """Each configuration-dependent limit's rows: ("sx", h, C) from `margins` (generic), or
-    ("items", [(count, size, start, p_item, d, h)]) from `item_kinds`; with the gains and labels."""
-    blocks, gam, labels = [], [], []  # per limit: ("sx", h, C) or ("items", [(count, size, start, h, d, min)])
+    ("items", [(count, size, start, p_item, d, inflation, min_distance)]) from `item_kinds`; with
+    the gains and labels."""
+    blocks, gam, labels = [], [], []
     for j, lim in enumerate(climits):
         kinds = lim.item_kinds() if hasattr(lim, "item_kinds") else None
         if kinds is None:
@@ -434,7 +435,7 @@ def _limit_rows(climits, layout, p_lim, lchain, ichain):
                 if d.shape[0] != len(suffixes) or infl.shape[0] != len(suffixes):
                     raise ValueError(f"constraints[{j}] ({type(lim).__name__}).item_kinds: d, inflation and labels "
                                      "differ in length")
-                parts.append((count, size, start, p_item, d, d - infl - lim.min_distance))
+                parts.append((count, size, start, p_item, d, infl, lim.min_distance))
                 labels += [f"{prefix(i)} {x}" for i in range(count) for x in suffixes]
                 gam += [lim.gain] * (count * len(suffixes))
             start += count * size
@@ -454,26 +455,41 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, m_u, C_slice
     Jy = ca.jacobian(y, q)
     JY = ca.SX.sym("JY", Jy.sparsity())
     T_sym, T_expr = ichain.transforms()
-    fns = []
+    chain_symbols = ca.vertcat(Y, ca.vec(T_sym))
+    chain_values = ca.vertcat(ca.densify(y), ca.vec(T_expr))
+    fns, shared = [], []
     for kind in (b for b in blocks if b[0] == "items"):
-        for count, size, start, p_item, d, h in kind[1]:
+        for count, size, start, p_item, d, infl, dmin in kind[1]:
             if ca.depends_on(d, T_sym):
                 raise ValueError("an item limit's distance d may read the section transforms only for its inflation")
             rows = [JY.T @ ca.gradient(d[r], Y) for r in range(d.shape[0])]  # the rows' transposes
-            F = ca.Function(f"ccik_rows{len(fns)}", [Y, JY, T_sym, p_item], [h, ca.densify(ca.horzcat(*rows))])
-            F0 = ca.Function(f"ccik_rowh{len(fns)}", [Y, T_sym, p_item], [h])
+            C_rows = ca.densify(ca.horzcat(*rows))
+            if ca.depends_on(infl, p_item):
+                h = d - infl - dmin
+                F = ca.Function(f"ccik_rows{len(fns)}", [Y, JY, T_sym, p_item], [h, C_rows])
+                F0 = ca.Function(f"ccik_rowh{len(fns)}", [Y, T_sym, p_item], [h])
+                fns.append((F, F0, count, size, start, None))
+            else:
+                # An inflation that reads no item parameter (the sagitta bound: the chords' own)
+                # is the same for every item: evaluated once per step, an input of the row function.
+                I = ca.SX.sym("inflation", infl.shape[0])
+                h = d - I - dmin
+                F = ca.Function(f"ccik_rows{len(fns)}", [Y, JY, p_item, I], [h, C_rows])
+                F0 = ca.Function(f"ccik_rowh{len(fns)}", [Y, p_item, I], [h])
+                fns.append((F, F0, count, size, start, len(shared)))
+                shared.append(ca.densify(ca.substitute(infl, chain_symbols, chain_values)))
             # called once per item (not Function.map: it would repeat the shared inputs per item)
-            fns.append((F, F0, count, size, start))
     sx_h = [b[1] for b in blocks if b[0] == "sx"]
     sx_C = [b[2] for b in blocks if b[0] == "sx"]
     base = ca.Function("ccik_stages_base", [q, p_task, p_lim, dt],
-                       ca.cse([ca.densify(o) for o in base_outs + sx_h + sx_C] + [Jy, ca.densify(y), T_expr]))
-    base_h = ca.Function("ccik_margins_base", [q, p_lim], ca.cse([ca.densify(o) for o in sx_h] + [ca.densify(y), T_expr]))
+                       ca.cse([ca.densify(o) for o in base_outs + sx_h + sx_C] + shared + [Jy, ca.densify(y), T_expr]))
+    base_h = ca.Function("ccik_margins_base", [q, p_lim],
+                         ca.cse([ca.densify(o) for o in sx_h] + shared + [ca.densify(y), T_expr]))
     qm, ptm, plm, dtm = (ca.MX.sym(name, x.shape[0]) for name, x in (("q", q), ("task_params", p_task),
                                                                     ("limit_params", p_lim), ("dt", dt)))
     nb = len(base_outs)
 
-    def rows(h_sx, C_sx, yv, Jv, Tv, with_C):
+    def rows(h_sx, C_sx, inflations, yv, Jv, Tv, with_C):
         hs, Cs, it_sx, it_fn = [], [], iter(range(len(h_sx))), iter(fns)
         for b in blocks:
             if b[0] == "sx":
@@ -483,27 +499,29 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, m_u, C_slice
                     Cs.append(C_sx[k].T)
                 continue
             for _ in b[1]:
-                F, F0, count, size, start = next(it_fn)
+                F, F0, count, size, start, k_shared = next(it_fn)
                 for i in range(count):
                     P = plm[start + i * size:start + (i + 1) * size]
+                    last = (Tv, P) if k_shared is None else (P, inflations[k_shared])
                     if with_C:
-                        hk, CkT = F(yv, Jv, Tv, P)  # n × rows: Cᵀ of this item's rows
+                        hk, CkT = F(yv, Jv, *last)  # n × rows: Cᵀ of this item's rows
                         Cs.append(CkT)
                     else:
-                        hk = F0(yv, Tv, P)
+                        hk = F0(yv, *last)
                     hs.append(hk)
         return ca.vertcat(*hs), (ca.horzcat(*Cs) if with_C else None)
 
     bo = base(qm, ptm, plm, dtm)
-    ns_h = len(sx_h)
-    h, Cd = rows(bo[nb:nb + ns_h], bo[nb + ns_h:nb + 2 * ns_h], bo[-2], bo[-3], bo[-1], True)
+    ns_h, n_sh = len(sx_h), len(shared)
+    h, Cd = rows(bo[nb:nb + ns_h], bo[nb + ns_h:nb + 2 * ns_h], bo[nb + 2 * ns_h:nb + 2 * ns_h + n_sh],
+                 bo[-2], bo[-3], bo[-1], True)
     CT = ca.horzcat(ca.reshape(plm[C_slice], n, m_u), Cd) if m_u else Cd  # Cᵀ (n × m_c): row-major C
     c_lo = ca.vertcat(bo[nb - 3], c_lo_tail * h)
     c_hi = ca.vertcat(bo[nb - 2], ca.DM.inf(m_h))
     outs = [ca.densify(o) for o in list(bo[:nb - 3]) + [CT, c_lo, c_hi, h, bo[nb - 1]]]
     f = ca.Function("ccik_stages", [qm, ptm, plm, dtm], outs, ["q", "task_params", "limit_params", "dt"], names)
     bm = base_h(qm, plm)
-    h0, _ = rows(bm[:ns_h], None, bm[-2], None, bm[-1], False)
+    h0, _ = rows(bm[:ns_h], None, bm[ns_h:ns_h + n_sh], bm[-2], None, bm[-1], False)
     margin = ca.Function("ccik_margins", [qm, plm], [ca.densify(h0)], ["q", "limit_params"], ["h"])
     return f, margin
 
