@@ -8,6 +8,8 @@ compiled kernel serves every value of them (the Kind holds only `nodes`).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -22,20 +24,22 @@ _symbolic_cache: dict = {}
 
 def rod_symbolic(kind: Kind) -> SymbolicKinematics:
     """CasADi Functions (actuator_lengths, parameters) of the rod: the fixed-iteration Newton solve
-    (one load level) followed by the pose; NaN where the solve did not converge."""
+    over the Kind's load levels followed by the pose; NaN where the solve did not converge or the
+    load parameter exceeds what those levels cover."""
     if kind in _symbolic_cache:
         return _symbolic_cache[kind]
-    ns, nodes = kind.n_sections, dict(kind.options)["nodes"]
+    options = dict(kind.options)
+    ns, nodes, levels = kind.n_sections, options["nodes"], options.get("levels", cosserat.COMPILED_LEVELS)
     f = cosserat.rod_functions(ns, nodes)
     n = 3 * ns
     q = ca.MX.sym("actuator_lengths", n)
     P = ca.MX.sym("geometry", cosserat.parameter_count(ns))
     xi = ca.MX.sym("xi")
-    m, connected = cosserat.solve_moment_checked(f, q, P, ns)
+    m, connected = cosserat.solve_moment_checked(f, q, P, ns, levels)
     T, err, load = f.pose(m, q, P)
     Tj, J, err_j, _ = f.pose_jacobian(m, q, P)
     nan = ca.DM.nan(1, 1)
-    direct = ca.logic_and(load <= cosserat.DIRECT_LOAD_LIMIT, connected)
+    direct = ca.logic_and(load <= cosserat.LOAD_PER_LEVEL * levels, connected)
     ok, ok_j = ca.logic_and(direct, err <= cosserat.TOLERANCE), ca.logic_and(direct, err_j <= cosserat.TOLERANCE)
     T = ca.if_else(ok, T, nan * ca.DM.ones(16, 1))
     Tj = ca.if_else(ok_j, Tj, nan * ca.DM.ones(16, 1))
@@ -60,19 +64,31 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
 _moment_cache: dict = {}
 
 
-def _moment_function(n_sections: int, nodes: int) -> ca.Function:
+def _moment_function(n_sections: int, nodes: int, levels: int = cosserat.COMPILED_LEVELS) -> ca.Function:
     """(q, P) → (m0, accepted) of the compiled path's solve (the same levels, iterations and
     branch checks), in the VM."""
-    key = (n_sections, nodes)
+    key = (n_sections, nodes, levels)
     if key not in _moment_cache:
         f = cosserat.rod_functions(n_sections, nodes)
         q = ca.MX.sym("q", 3 * n_sections)
         P = ca.MX.sym("P", cosserat.parameter_count(n_sections))
-        m, connected = cosserat.solve_moment_checked(f, q, P, n_sections)
+        m, connected = cosserat.solve_moment_checked(f, q, P, n_sections, levels)
         _, err, load = f.pose(m, q, P)
-        ok = ca.logic_and(ca.logic_and(connected, err <= cosserat.TOLERANCE), load <= cosserat.DIRECT_LOAD_LIMIT)
-        _moment_cache[key] = ca.Function(f"rod_moment_{n_sections}s_{nodes}", [q, P], [m, ok])
+        ok = ca.logic_and(ca.logic_and(connected, err <= cosserat.TOLERANCE), load <= cosserat.LOAD_PER_LEVEL * levels)
+        _moment_cache[key] = ca.Function(f"rod_moment_{n_sections}s_{nodes}_{levels}", [q, P], [m, ok])
     return _moment_cache[key]
+
+
+def compiled_levels(robot: Robot, nodes: int, P) -> int:
+    """The compiled solve's load levels for this robot and parameters P: one per
+    cosserat.LOAD_PER_LEVEL of the load parameter Λ at the longest lengths (where Λ is largest),
+    at least COMPILED_LEVELS, at most MAX_COMPILED_LEVELS (beyond: the adaptive continuation)."""
+    f = cosserat.rod_functions(robot.n_sections, nodes)
+    q_max = np.asarray(robot.length_limits, float)[:, 1]
+    load = float(f.pose(ca.DM.zeros(3, 1), q_max, P)[2])
+    if not np.isfinite(load):
+        return cosserat.COMPILED_LEVELS
+    return int(min(cosserat.MAX_COMPILED_LEVELS, max(cosserat.COMPILED_LEVELS, math.ceil(load / cosserat.LOAD_PER_LEVEL))))
 
 
 def continuation_solve(n_sections: int, nodes: int, q, P):
@@ -99,13 +115,19 @@ class CosseratModel(Model):
             raise ValueError("model 'cosserat': m ≠ 3 actuators per section (or actuator_angles, per-actuator radii, "
                              "tendon_routing = 'base') not supported by the rod model yet; use jones, godage or allen")
         self.mechanics = mechanics
-        kind = Kind(cosserat.NAME, (("nodes", int(nodes)),), robot.n_sections)
+        # the compiled solve's load levels: part of the symbolic model (its Kind), from the load
+        # this robot carries (compiled_levels); the default where it carries little
+        self.levels = compiled_levels(robot, int(nodes), np.concatenate([robot.geometry, mechanics.vector()]))
+        options = (("nodes", int(nodes)),)
+        if self.levels != cosserat.COMPILED_LEVELS:
+            options = (("levels", self.levels),) + options
+        kind = Kind(cosserat.NAME, options, robot.n_sections)
         super().__init__(robot, kind, compiled=compiled)
         self.options = {"nodes": int(nodes), **{k: getattr(mechanics, k) for k in (
             "bending_stiffness", "linear_weight", "torsional_stiffness", "gravity_direction", "tip_force")}}
 
     def __repr__(self):
-        return f"Model('cosserat', robot={self.robot.name!r}, nodes={self.options['nodes']})"
+        return f"Model('cosserat', robot={self.robot.name!r}, nodes={self.options['nodes']}, levels={self.levels})"
 
     def _symbolic(self, kind: Kind) -> SymbolicKinematics:
         return rod_symbolic(kind)
@@ -142,7 +164,7 @@ class CosseratModel(Model):
         return self._moment(q)
 
     def _moment(self, q) -> np.ndarray:
-        m, ok = _moment_function(self.robot.n_sections, self.options["nodes"])(q, self.geometry)
+        m, ok = _moment_function(self.robot.n_sections, self.options["nodes"], self.levels)(q, self.geometry)
         m = np.array(m).ravel()
         if not float(ok):
             m = continuation_solve(self.robot.n_sections, self.options["nodes"], q, self.geometry)[2]

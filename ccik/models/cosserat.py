@@ -48,7 +48,12 @@ NEWTON_ITERATIONS = 5  # at the full load (and per continuation level), fixed: t
 # arc, or the solve fails with RodSolveError.
 COMPILED_LEVELS = 3
 INTERMEDIATE_ITERATIONS = 2
-DIRECT_LOAD_LIMIT = 3.0 * COMPILED_LEVELS
+LOAD_PER_LEVEL = 3.0
+DIRECT_LOAD_LIMIT = LOAD_PER_LEVEL * COMPILED_LEVELS
+# A model whose robot carries more load (at its longest lengths) compiles more levels, one per
+# LOAD_PER_LEVEL, up to MAX_COMPILED_LEVELS: the compiled solve (the kernels, the controller's
+# Functions) then covers its loads, and the adaptive continuation is left for the rest.
+MAX_COMPILED_LEVELS = 24
 LOAD_STEP = 2.0
 # Branch checks. A level's solution is accepted as the continuation of the previous one only if
 # the base moment moved by at most MAX_LEVEL_CHANGE (in units of EI_min/length, 1-norm: rad of
@@ -477,20 +482,20 @@ def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int
     return m
 
 
-def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int):
-    """MX graph of the compiled solve (COMPILED_LEVELS levels, as solve_moment) and a flag that
-    is 1 where every level's moment moved by at most max(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND·Λ/
-    COMPILED_LEVELS) and the solution is stable:
+def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int, levels: int = COMPILED_LEVELS):
+    """MX graph of the compiled solve (`levels` levels, as solve_moment) and a flag that is 1
+    where every level's moment moved by at most max(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND·Λ/
+    levels) and the solution is stable:
     the solve followed the branch from the unloaded arc. Where it is 0 the caller must not use
     the pose (the adaptive continuation decides)."""
     scale = functions.scale(q, P)
     load = functions.pose(ca.MX.zeros(3, 1), q, P)[2]
-    allowed = ca.fmax(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND * load / COMPILED_LEVELS)
+    allowed = ca.fmax(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND * load / levels)
     m = ca.MX.zeros(3, 1)
     connected = ca.MX.ones(1, 1)
-    for k in range(1, COMPILED_LEVELS + 1):
-        last = k == COMPILED_LEVELS
-        P_k = P if last else _scale_mx(P, n_sections, k / COMPILED_LEVELS)
+    for k in range(1, levels + 1):
+        last = k == levels
+        P_k = P if last else _scale_mx(P, n_sections, k / levels)
         m_start = m
         for _ in range(NEWTON_ITERATIONS if last else INTERMEDIATE_ITERATIONS):
             m = functions.step(m, q, P_k)
