@@ -401,6 +401,19 @@ def load_baked_position_kernel(sym: SymbolicKinematics, geometry) -> ctypes._CFu
         return fn
 
 
+def compiled_function(f: ca.Function, flags: tuple[str, ...] = ()) -> ca.Function | None:
+    """f as compiled C: its CasADi C built once into the cache (build_shared_library, at `flags`
+    or the optimisation by size) and loaded as a CasADi external Function with f's name and
+    signature. None without a C compiler, with $CCIK_NO_COMPILE set, or if the build or load
+    fails: callers then evaluate f itself (CasADi's virtual machine)."""
+    if compiler() is None or os.environ.get("CCIK_NO_COMPILE"):
+        return None
+    try:
+        return ca.external(f.name(), str(build_shared_library(casadi_source([f]), f.name(), tuple(flags))))
+    except (RuntimeError, OSError):
+        return None
+
+
 _libraries: dict[str, ctypes.CDLL | None] = {}
 _library_lock = threading.Lock()
 

@@ -13,6 +13,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from .compiled import compiled_function
 from .model import ROD_MODEL, Model, register_model
 from .models import cosserat
 from .models.chain import Kind, SymbolicKinematics
@@ -62,6 +63,7 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
 
 
 _moment_cache: dict = {}
+_compiled_moment: dict = {}
 
 
 def _moment_function(n_sections: int, nodes: int, levels: int = cosserat.COMPILED_LEVELS) -> ca.Function:
@@ -164,7 +166,13 @@ class CosseratModel(Model):
         return self._moment(q)
 
     def _moment(self, q) -> np.ndarray:
-        m, ok = _moment_function(self.robot.n_sections, self.options["nodes"], self.levels)(q, self.geometry)
+        key = (self.robot.n_sections, self.options["nodes"], self.levels)
+        f = _moment_function(*key)
+        if self._kernels is not None:  # compiled at first use (backbone, section transforms)
+            if key not in _compiled_moment:
+                _compiled_moment[key] = compiled_function(f) or f
+            f = _compiled_moment[key]
+        m, ok = f(q, self.geometry)
         m = np.array(m).ravel()
         if not float(ok):
             m = continuation_solve(self.robot.n_sections, self.options["nodes"], q, self.geometry)[2]

@@ -66,6 +66,18 @@ def test_unloaded_rod_is_the_exact_arc_on_1000_configurations(octarm, unloaded, 
     assert worst <= 1e-12 and worst_backbone <= 1e-12
 
 
+def test_loaded_backbone_and_sections_compiled_equal_the_virtual_machines(octarm):
+    """The backbone's base moment is solved by compiled C (built at first use) where the model
+    is compiled: the same points and section transforms as CasADi's virtual machine."""
+    options = dict(bending_stiffness=[4.0, 2.0, 1.0], linear_weight=[14.0, 9.0, 5.0], gravity_direction=(1, 0, 0))
+    fast = ccik.make_model(octarm, "cosserat", **options)
+    vm = ccik.make_model(octarm, "cosserat", compiled=False, **options)
+    for q in random_configurations(octarm, 5, seed=11):
+        assert np.abs(fast.backbone(q, 7) - vm.backbone(q, 7)).max() <= 1e-12
+        assert np.abs(fast.section_transforms(q) - vm.section_transforms(q)).max() <= 1e-12
+        assert np.abs(fast.backbone(q, 7)[-1] - fast.fk(q)[:3, 3]).max() <= 1e-12
+
+
 def test_unloaded_jacobian_is_allens(octarm, unloaded, allen):
     for q in random_configurations(octarm, 10, seed=3):
         assert np.abs(unloaded.jacobian(q) - allen.jacobian(q)).max() <= 1e-9

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..compiled import compiled_function
 from .tasks import Chain, Task, _write
 
 
@@ -529,7 +530,7 @@ def _mapped(q, p_task, p_lim, dt, base_outs, names, blocks, ichain, m_u, C_slice
 class Evaluator:
     """Evaluates a CasADi Function on fixed numpy buffers (CasADi's FunctionBuffer: no DM
     conversion). compiled=True: the Function is first generated as C and compiled once
-    (ccik.compiled.build_shared_library, cached by the source's hash), or taken from `library`
+    (ccik.compiled.compiled_function, cached by the source's hash), or taken from `library`
     (a shared library that holds its C), else CasADi's VM.
     `inputs` are (n_i,) arrays to fill; `outputs` dense arrays, column-major as CasADi's."""
 
@@ -539,15 +540,9 @@ class Evaluator:
             f = ca.external(f.name(), str(library))
             self.backend = "compiled"
         elif compiled:
-            try:
-                from ..compiled import build_shared_library, casadi_source, compiler
-
-                if compiler() is not None:
-                    lib = build_shared_library(casadi_source([f]), f.name(), ("-O1",))
-                    f = ca.external(f.name(), str(lib))
-                    self.backend = "compiled"
-            except (RuntimeError, OSError):
-                pass
+            built = compiled_function(f, ("-O1",))
+            if built is not None:
+                f, self.backend = built, "compiled"
         self.f = f
         self.inputs = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
         self.outputs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
