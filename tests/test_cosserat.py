@@ -300,6 +300,23 @@ def test_large_load_follows_the_branch_from_the_unloaded_arc(w, nodes):
     assert np.array_equal(T, model.fk(q)) and np.isfinite(J).all()
 
 
+def test_a_heavy_tendon_arm_is_solved_by_the_compiled_solve():
+    """tdcr2 (inextensible) under a sideways weight at Λ ≈ 55: its levels (model.levels) track
+    the branch, so the compiled solve itself (the one the controller runs) gives the pose that the
+    adaptive continuation finds, instead of NaN."""
+    from ccik.rod_model import continuation_solve
+
+    robot = ccik.load_robot("tdcr2")
+    model = ccik.make_model(robot, "cosserat", bending_stiffness=0.05, linear_weight=70.0 * 0.05 / 0.08 ** 3,
+                            gravity_direction=(1, 0, 0), compiled=False)
+    for dq in (np.zeros(6), np.array([1, -0.5, -0.5, 0, 0, 0]) * 2e-3, np.array([0, 0, 0, -0.5, 1, -0.5]) * 4e-3):
+        q = robot.rest_lengths + dq
+        direct = np.array(model.symbolic.fk(q, model.geometry))
+        T_cont = continuation_solve(robot.n_sections, model.options["nodes"], q, model.geometry)[0].reshape(4, 4)
+        assert np.isfinite(direct).all()
+        assert np.abs(direct - T_cont).max() <= 1e-8
+
+
 _BENT_OCTARM = np.array([0.322, 0.3, 0.3, 0.302, 0.28, 0.28, 0.282, 0.26, 0.26])
 _big_load_reference: dict = {}
 
@@ -342,9 +359,11 @@ def test_compression_beyond_the_euler_load_is_refused(ratio):
             call(q)
 
 
-@pytest.mark.parametrize("ratio", [0.95, 1.05])
+@pytest.mark.parametrize("ratio", [0.95, 1.05, 7.5, 9.0])
 def test_upright_column_beyond_its_self_weight_buckling_load_is_refused(ratio):
-    """Greenhill: a clamped upright column buckles under its weight at w·L³/EI = 7.837."""
+    """Greenhill: a clamped upright column buckles under its weight at w·L³/EI = 7.837. Beyond
+    its second critical load (55.98, ratio 7.14) the straight column is stable again, but the
+    load path from the unloaded rod crossed the first: still refused."""
     robot = straight_robot()
     L, EI = 0.3, 0.1
     model = make_cosserat_model(robot, bending_stiffness=EI, linear_weight=ratio * 7.837 * EI / L ** 3,

@@ -50,10 +50,14 @@ COMPILED_LEVELS = 3
 INTERMEDIATE_ITERATIONS = 2
 LOAD_PER_LEVEL = 3.0
 DIRECT_LOAD_LIMIT = LOAD_PER_LEVEL * COMPILED_LEVELS
-# A model whose robot carries more load (at its longest lengths) compiles more levels, one per
-# LOAD_PER_LEVEL, up to MAX_COMPILED_LEVELS: the compiled solve (the kernels, the controller's
-# Functions) then covers its loads, and the adaptive continuation is left for the rest.
-MAX_COMPILED_LEVELS = 24
+# A model whose robot carries more load than that (at its longest lengths) compiles more levels,
+# one per HEAVY_LOAD_PER_LEVEL (below LOAD_PER_LEVEL: headroom for the heaviest arms, where two
+# Newton steps from the secant predictor can still lose the branch on levels of 3), up to
+# MAX_COMPILED_LEVELS, and accepts up to LOAD_PER_LEVEL per level: the compiled solve (the
+# kernels, the controller's Functions) then covers its loads, and the adaptive continuation is
+# left for the rest.
+HEAVY_LOAD_PER_LEVEL = 2.5
+MAX_COMPILED_LEVELS = 48
 LOAD_STEP = 2.0
 # Branch checks. A level's solution is accepted as the continuation of the previous one only if
 # the base moment moved by at most MAX_LEVEL_CHANGE (in units of EI_min/length, 1-norm: rad of
@@ -372,6 +376,8 @@ class RodFunctions:
     residual: ca.Function  # (m0, q, P) → tip moment (3,)
     newton: ca.Function  # (m0, q, P) → (Newton update of m0, error at m0, stability margin at m0)
     scale: ca.Function  # (q, P) → length/EI_min [1/(N·m)]: moment to rad of bend
+    unloaded_inverse: ca.Function  # (q, P) → (∂r/∂m0)⁻¹ of the unloaded rod at m0 = 0 (3×3)
+    step_margin: ca.Function  # (m0, q, P, unloaded_inverse) → (Newton update of m0, margin at m0)
 
 
 def _hurwitz_margin(M):
@@ -464,8 +470,13 @@ def rod_functions(n_sections: int, nodes: int) -> RodFunctions:
     J0 = ca.substitute(ca.jacobian(r0, m0), m0, ca.DM.zeros(3, 1))
     margin = _hurwitz_margin(Jm @ inverse3(J0))
     newton = ca.Function(f"rod_newton_{tag}", [m0, q, P], [m0 - Jm_inv @ r, error, margin])
+    unloaded_inverse = ca.Function(f"rod_unloaded_inverse_{tag}", [q, P], [inverse3(J0)])
+    J0_inv = ca.MX.sym("unloaded_inverse", 3, 3)
+    step_margin = ca.Function(f"rod_step_margin_{tag}", [m0, q, P, J0_inv],
+                              [m0 - Jm_inv @ r, _hurwitz_margin(Jm @ J0_inv)])
     scale = ca.Function(f"rod_scale_{tag}", [q, P], [length / ei_min])
-    return RodFunctions(step, pose, pose_jacobian, points, sections, residual, newton, scale)
+    return RodFunctions(step, pose, pose_jacobian, points, sections, residual, newton, scale, unloaded_inverse,
+                        step_margin)
 
 
 def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int = NEWTON_ITERATIONS,
@@ -485,22 +496,31 @@ def solve_moment(functions: RodFunctions, q, P, levels: int = 1, iterations: int
 def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int, levels: int = COMPILED_LEVELS):
     """MX graph of the compiled solve (`levels` levels, as solve_moment) and a flag that is 1
     where every level's moment moved by at most max(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND·Λ/
-    levels) and the solution is stable:
-    the solve followed the branch from the unloaded arc. Where it is 0 the caller must not use
-    the pose (the adaptive continuation decides)."""
+    levels) and the equilibrium is stable at every level (at its last Newton step) and at the
+    solution: the solve followed the branch from the unloaded arc and never crossed a buckling
+    load (past the second critical load of a column the straight state is stable again, so the
+    solution's own check is not enough). Where it is 0 the caller must not use the pose (the
+    adaptive continuation decides)."""
     scale = functions.scale(q, P)
     load = functions.pose(ca.MX.zeros(3, 1), q, P)[2]
     allowed = ca.fmax(MAX_LEVEL_CHANGE, LEVEL_SHARE_OF_BOUND * load / levels)
-    m = ca.MX.zeros(3, 1)
+    J0_inv = functions.unloaded_inverse(q, P)
+    m = m_previous = ca.MX.zeros(3, 1)
     connected = ca.MX.ones(1, 1)
     for k in range(1, levels + 1):
         last = k == levels
         P_k = P if last else _scale_mx(P, n_sections, k / levels)
         m_start = m
-        for _ in range(NEWTON_ITERATIONS if last else INTERMEDIATE_ITERATIONS):
+        # secant predictor along the load (equal levels): Newton starts O(h²) from the level's
+        # solution instead of O(h), so two steps track the branch under heavy loads
+        if k > 1:
+            m, m_previous = 2 * m - m_previous, m
+        iterations = NEWTON_ITERATIONS if last else INTERMEDIATE_ITERATIONS
+        for _ in range(iterations - 1):
             m = functions.step(m, q, P_k)
+        m, level_margin = functions.step_margin(m, q, P_k, J0_inv)
         change = ca.sum1(ca.fabs(m - m_start)) * scale
-        connected = ca.logic_and(connected, change <= allowed)
+        connected = ca.logic_and(connected, ca.logic_and(change <= allowed, level_margin > 0))
     margin = functions.newton(m, q, P)[2]
     return m, ca.logic_and(connected, margin > 0)
 
