@@ -100,6 +100,10 @@ class Model:
     has no shared state; the checked path locks its evaluation buffers).
     """
 
+    # Each section's backbone is a constant-curvature arc (Godage's series: to ~1e-9 m), which
+    # the obstacle limit's sagitta bound between samples assumes.
+    sections_are_arcs = True
+
     def __init__(self, robot: Robot, kind: Kind, compiled: bool = True):
         """compiled=False: CasADi's virtual machine even where a C compiler exists (the
         no-compiler fallback, for comparisons)."""

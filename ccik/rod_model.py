@@ -113,6 +113,8 @@ class CosseratModel(Model):
     """Static rod under its weight and a tip force (ccik/models/cosserat.py). `mechanics` holds
     the SI values; a configuration it cannot solve, or where the rod buckles, raises RodSolveError."""
 
+    sections_are_arcs = False  # under load a section bends unevenly
+
     def __init__(self, robot: Robot, nodes: int, mechanics: cosserat.Mechanics, compiled: bool = True):
         if not robot.standard_layout:  # its section coordinates are written for three actuators
             raise ValueError("model 'cosserat': m ≠ 3 actuators per section (or actuator_angles, per-actuator radii, "

@@ -361,3 +361,21 @@ def test_an_inflation_read_from_the_items_parameters_gives_the_same_steps(arm):
         bound += any(label.startswith("obstacle") for _, ls in a.limited for label in ls)
         q = a.q_next
     assert bound > 0  # the spheres bound on some steps: the rows were exercised
+
+
+def test_the_sagitta_bound_warns_on_a_model_whose_sections_are_not_arcs(arm):
+    """The bound assumes constant-curvature sections; the loaded rod's are not arcs: building its
+    rows says so (once), the constant-curvature models' do not."""
+    import warnings
+
+    import casadi as ca
+
+    robot, allen = arm
+    rod = ccik.make_model(robot, "cosserat", bending_stiffness=[4.0, 2.0, 1.0], linear_weight=[14.0, 9.0, 5.0],
+                          compiled=False)
+    qs = ca.SX.sym("q", robot.n_actuators)
+    with pytest.warns(RuntimeWarning, match="bends its sections unevenly under load"):
+        sagitta_bounds(Chain(rod, qs), 8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sagitta_bounds(Chain(allen, qs), 8)

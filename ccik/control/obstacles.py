@@ -22,11 +22,14 @@ included: each chord spans θ/N). So h = d − δ_ik − min_distance ≥ 0 prov
 min_distance. The stage driver evaluates h at the commanded q⁺ (δ at q⁺, not at q: no bound
 over the step is needed, the check is at the commanded configuration itself) and tightens or
 shortens the step until h(q⁺) ≥ 0 on every row (or ≥ h(q) where the start was already inside).
-This assumes each section's backbone is a constant-curvature arc, as in every model here (the
-point at fraction ξ is the arc with s → ξs, θ → ξθ).
+This assumes each section's backbone is a constant-curvature arc, as in every constant-curvature
+model here (the point at fraction ξ is the arc with s → ξs, θ → ξθ). The rod model's loaded
+sections are not arcs: there the bound is approximate, and building the limit warns.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import casadi as ca
 import numpy as np
@@ -61,7 +64,16 @@ def segment_segment_distance(A, B, a, b):
 
 
 def sagitta_bounds(chain, n_segments: int) -> list:
-    """Per section i, per chord k, δ_ik [m] (module docstring), not differentiated."""
+    """Per section i, per chord k, δ_ik [m] (module docstring), not differentiated. Warns where the
+    model's sections are not arcs (model.sections_are_arcs), which the bound assumes."""
+    if not getattr(chain.model, "sections_are_arcs", True):
+        warnings.warn(
+            f"ObstacleAvoidance: the inflation between backbone samples bounds the gap of a "
+            f"constant-curvature section; model {chain.model.name!r} bends its sections unevenly under "
+            f"load, so between the samples the clearance can fall short of min_distance by the sections' "
+            f"deviation from arcs (tenths of a millimetre on OctArm under its own weight): add that margin "
+            f"to min_distance, or raise segments_per_section (the gap shrinks with the chord squared)",
+            RuntimeWarning, stacklevel=2)
     N = n_segments
     out = []
     for i in range(chain.n_sections):
