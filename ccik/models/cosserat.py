@@ -68,11 +68,13 @@ LOAD_STEP = 2.0
 # and gives up (RodSolveError) below MIN_LOAD_FRACTION_STEP or after MAX_CONTINUATION_STEPS.
 # Both also require the equilibrium to be stable (_hurwitz_margin > 0), else the rod buckles.
 MAX_LEVEL_CHANGE = 0.5
-# The compiled solve's levels may move the moment by more under a large load: at most the fraction
-# LEVEL_SHARE_OF_BOUND of Λ/COMPILED_LEVELS, the bound on the moment one level's load can add
-# along a smooth path (lever arms ≤ the arm's length), while a jump to another branch moves it by
-# up to 2Λ. Below that the level is accepted; above it the adaptive continuation decides.
-LEVEL_SHARE_OF_BOUND = 0.75
+# The compiled solve's levels may move the moment by more under a large load: at most
+# LEVEL_SHARE_OF_BOUND times Λ/levels, what one level's load adds at fixed geometry (lever arms
+# ≤ the arm's length); the arm's own bending lengthens the lever arms of a tip force and weight,
+# so a level on the branch can move it by more than Λ/levels (1.2× measured on OctArm under a
+# tip force), while a jump to another branch moves it by up to 2Λ. Below that the level is
+# accepted; above it the adaptive continuation decides.
+LEVEL_SHARE_OF_BOUND = 1.5
 CONTINUATION_ITERATIONS = 8
 MIN_LOAD_FRACTION_STEP = 1e-4
 MAX_CONTINUATION_STEPS = 2000
