@@ -3,7 +3,8 @@
 Its parameter vector (`Model.geometry`, the symbolic functions' second argument) is the robot's
 geometry (L0, d, ψ0, n_disks per section) followed by (EI [N·m²], w [N/m of rest length], GJ/EI)
 per section, the gravity direction (unit, base frame) and the tip force [N, base frame]. One
-compiled kernel serves every value of them (the Kind holds only `nodes`).
+compiled kernel serves every value of them (the Kind holds `nodes`, and the load levels where
+the robot's load needs more than the default, `compiled_levels`).
 """
 
 from __future__ import annotations
