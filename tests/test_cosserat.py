@@ -317,6 +317,26 @@ def test_a_heavy_tendon_arm_is_solved_by_the_compiled_solve():
         assert np.abs(direct - T_cont).max() <= 1e-8
 
 
+@pytest.mark.slow
+def test_a_tip_force_against_the_bend_is_followed_past_a_branch_the_moment_cannot_tell_apart():
+    """A bent section pushed back by a tip force along −x at Λ = 43. The force's moment at the base
+    depends on the tip's height alone, and another, unstable equilibrium (tip near (−0.10, 0.10))
+    has nearly the same height: a long continuation step that lands there must be shortened, not
+    reported as buckling. The tip is on the independent shooting solver's branch (the load raised
+    in 100 steps; 8 RK4 nodes put the tip within 2 mm of the converged rod at this bend, the other
+    equilibrium is 0.3 m away), and the continuation's pose equals the compiled solve's."""
+    from ccik.rod_model import continuation_solve
+
+    robot = straight_robot(L0=0.4, d=0.03)
+    q = np.array([0.4, 0.46, 0.46])
+    force = -43.0 / q.mean() ** 2  # Λ = |F|·L²/EI, EI = 1
+    model = make_cosserat_model(robot, bending_stiffness=1.0, tip_force=(force, 0, 0), compiled=False)
+    T_cont = continuation_solve(1, model.options["nodes"], q, model.geometry)[0].reshape(4, 4)
+    reference = scipy_rod_tip(q, [0.4], 0.03, [1.0], [1.0 / 1.3], [0.0], (1, 0, 0), (force, 0, 0), levels=100)
+    assert np.linalg.norm(T_cont[:3, 3] - reference) <= 5e-3
+    assert np.abs(T_cont - np.array(model.symbolic.fk(q, model.geometry))).max() <= 1e-8
+
+
 _BENT_OCTARM = np.array([0.322, 0.3, 0.3, 0.302, 0.28, 0.28, 0.282, 0.26, 0.26])
 _big_load_reference: dict = {}
 

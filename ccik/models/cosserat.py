@@ -77,6 +77,9 @@ MAX_LEVEL_CHANGE = 0.5
 LEVEL_SHARE_OF_BOUND = 1.5
 CONTINUATION_ITERATIONS = 8
 MIN_LOAD_FRACTION_STEP = 1e-4
+# A step ending at an unstable equilibrium is retried at half its length until it is this short
+# (a load fraction); only then is the rod said to buckle (at that fraction).
+BUCKLING_RESOLUTION = 1e-3
 MAX_CONTINUATION_STEPS = 2000
 # rad: the solve is accepted when the tip moment left, times arm length over the smallest EI,
 # is below this (the curvature error it implies, integrated over the arm: the tip is then
@@ -532,7 +535,8 @@ def continuation_moment(functions: RodFunctions, q, P, n_sections: int) -> np.nd
     over the CasADi Newton step), or RodSolveError. Each step raises the load fraction λ by h from
     the last accepted solution (secant predictor); it is accepted when Newton converges within
     CONTINUATION_ITERATIONS iterations, the moment moved at most MAX_LEVEL_CHANGE, and the
-    equilibrium is still stable (else the rod buckles: RodSolveError)."""
+    equilibrium is still stable; a step that ends unstable is halved down to BUCKLING_RESOLUTION,
+    and then the rod buckles (RodSolveError)."""
     q = np.asarray(q, float)
     P = np.asarray(P, float)
     where = f"actuator lengths {np.array2string(q, precision=6)}"
@@ -565,6 +569,12 @@ def continuation_moment(functions: RodFunctions, q, P, n_sections: int) -> np.nd
             if not np.isfinite(x).all():
                 break
         if accepted and np.abs(x - m).sum() * scale <= MAX_LEVEL_CHANGE:
+            if not float(margin) > 0 and h > BUCKLING_RESOLUTION:
+                # An unstable equilibrium after a long step may be another branch that the
+                # moment check cannot tell apart (a tip force whose moment depends on the tip's
+                # height alone): shorten the step. Buckling persists as the step shrinks.
+                h *= 0.5
+                continue
             if not float(margin) > 0:
                 raise RodSolveError(
                     f"model 'cosserat': the rod buckles at load fraction {lam_new:.4g} of the given load (Λ = "
