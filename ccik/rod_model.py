@@ -85,14 +85,19 @@ def _moment_function(n_sections: int, nodes: int, levels: int = cosserat.COMPILE
 def compiled_levels(robot: Robot, nodes: int, P) -> int:
     """The compiled solve's load levels for this robot and parameters P: COMPILED_LEVELS where
     the load parameter Λ at the longest lengths (where Λ is largest) is within DIRECT_LOAD_LIMIT,
-    else one per cosserat.HEAVY_LOAD_PER_LEVEL of it, at most MAX_COMPILED_LEVELS (beyond: the
-    adaptive continuation)."""
+    else one per cosserat.HEAVY_LOAD_PER_LEVEL of it, rounded up to COMPILED_LEVELS times a power
+    of two (so that arms of similar loads share one compiled kernel and driver), at most
+    MAX_COMPILED_LEVELS (beyond: the adaptive continuation)."""
     f = cosserat.rod_functions(robot.n_sections, nodes)
     q_max = np.asarray(robot.length_limits, float)[:, 1]
     load = float(f.pose(ca.DM.zeros(3, 1), q_max, P)[2])
     if not (np.isfinite(load) and load > cosserat.DIRECT_LOAD_LIMIT):
         return cosserat.COMPILED_LEVELS
-    return int(min(cosserat.MAX_COMPILED_LEVELS, math.ceil(load / cosserat.HEAVY_LOAD_PER_LEVEL)))
+    needed = math.ceil(load / cosserat.HEAVY_LOAD_PER_LEVEL)
+    levels = cosserat.COMPILED_LEVELS
+    while levels < needed and levels < cosserat.MAX_COMPILED_LEVELS:
+        levels *= 2
+    return int(min(levels, cosserat.MAX_COMPILED_LEVELS))
 
 
 def continuation_solve(n_sections: int, nodes: int, q, P):

@@ -317,7 +317,7 @@ def test_a_heavy_tendon_arm_is_solved_by_the_compiled_solve():
         assert np.abs(direct - T_cont).max() <= 1e-8
 
 
-@pytest.mark.slow
+@pytest.mark.long  # the independent reference raises the load in 100 shooting solves (~30 s)
 def test_a_tip_force_against_the_bend_is_followed_past_a_branch_the_moment_cannot_tell_apart():
     """A bent section pushed back by a tip force along −x at Λ = 43. The force's moment at the base
     depends on the tip's height alone, and another, unstable equilibrium (tip near (−0.10, 0.10))
