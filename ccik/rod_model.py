@@ -64,13 +64,19 @@ def rod_symbolic(kind: Kind) -> SymbolicKinematics:
 
 
 _moment_cache: dict = {}
-_compiled_moment: dict = {}
 
 
-def _moment_function(n_sections: int, nodes: int, levels: int = cosserat.COMPILED_LEVELS) -> ca.Function:
+def _moment_function(n_sections: int, nodes: int, levels: int = cosserat.COMPILED_LEVELS,
+                     compiled: bool = False) -> ca.Function:
     """(q, P) → (m0, accepted) of the compiled path's solve (the same levels, iterations and
-    branch checks), in the VM."""
+    branch checks), in the VM, or compiled=True: as compiled C (built at first use) where a
+    compiler is available."""
     key = (n_sections, nodes, levels)
+    if compiled:
+        if key + (True,) not in _moment_cache:
+            f = _moment_function(n_sections, nodes, levels)
+            _moment_cache[key + (True,)] = compiled_function(f) or f
+        return _moment_cache[key + (True,)]
     if key not in _moment_cache:
         f = cosserat.rod_functions(n_sections, nodes)
         q = ca.MX.sym("q", 3 * n_sections)
@@ -175,12 +181,8 @@ class CosseratModel(Model):
         return self._moment(q)
 
     def _moment(self, q) -> np.ndarray:
-        key = (self.robot.n_sections, self.options["nodes"], self.levels)
-        f = _moment_function(*key)
-        if self._kernels is not None:  # compiled at first use (backbone, section transforms)
-            if key not in _compiled_moment:
-                _compiled_moment[key] = compiled_function(f) or f
-            f = _compiled_moment[key]
+        f = _moment_function(self.robot.n_sections, self.options["nodes"], self.levels,
+                             compiled=self._kernels is not None)
         m, ok = f(q, self.geometry)
         m = np.array(m).ravel()
         if not float(ok):

@@ -526,7 +526,7 @@ def solve_moment_checked(functions: RodFunctions, q, P, n_sections: int, levels:
         m, level_margin = functions.step_margin(m, q, P_k, J0_inv)
         change = ca.sum1(ca.fabs(m - m_start)) * scale
         connected = ca.logic_and(connected, ca.logic_and(change <= allowed, level_margin > 0))
-    margin = functions.newton(m, q, P)[2]
+    margin = functions.step_margin(m, q, P, J0_inv)[1]  # at the solution, the unloaded inverse reused
     return m, ca.logic_and(connected, margin > 0)
 
 
